@@ -1,0 +1,241 @@
+"""Stage 1 of the generator: a TOML model spec -> a validated, exact `LinearModel`.
+
+Spec format (all matrices as lists of rows; entries are numbers or strings of SymPy
+expressions over the `[constants]` table, e.g. ``"l/J"``; floats are read as the exact decimal
+they print as, so ``9.81`` is ``981/100``)::
+
+    name = "double_integrator_2d"
+    state = ["px", "py", "vx", "vy"]     # state names, n of them
+    input = ["ax", "ay"]                 # input names, m of them
+    A = [[0,0,1,0], ...]                 # n x n
+    B = [[0,0], ...]                     # n x m
+    c = [0,0,0,0]                        # optional drift, default 0
+    R = [[1,0],[0,1]]                    # m x m, symmetric positive definite
+    S = [[...]]                          # optional, free-part size, symmetric PSD
+    sampled = ["px", "py"]               # x1: names or indices
+    free = ["vx", "vy"]                  # x2: the rest, each state exactly once
+    [constants]                          # optional named numbers
+    g = 9.81
+    [bounds]                             # optional, for the planner
+    state_lower = [..]; state_upper = [..]; input_lower = [..]; input_upper = [..]
+    # use "-inf"/"inf" for an unbounded component
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import sympy as sp
+
+from kinorrt.errors import SpecError
+
+KNOWN_KEYS = {"name", "description", "state", "input", "A", "B", "c", "R", "S", "sampled",
+              "free", "constants", "bounds", "nonlinear"}
+BOUND_KEYS = {"state_lower", "state_upper", "input_lower", "input_upper"}
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """A validated linear model with exact rational matrices (SymPy)."""
+    name: str
+    description: str
+    state: tuple[str, ...]
+    input: tuple[str, ...]
+    A: sp.Matrix
+    B: sp.Matrix
+    c: sp.Matrix
+    R: sp.Matrix
+    S: sp.Matrix | None
+    sampled: tuple[int, ...]
+    free: tuple[int, ...]
+    bounds: dict          # name -> tuple of floats (inf allowed), only keys given
+    nonlinear: dict | None  # raw [nonlinear] table, interpreted by codegen.nonlinear
+    spec_hash: str
+
+    @property
+    def n(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def m(self) -> int:
+        return self.B.shape[1]
+
+    @property
+    def nilpotent(self) -> bool:
+        return (self.A ** self.n).is_zero_matrix
+
+
+def _number(value, field: str, constants: dict) -> sp.Rational | sp.Expr:
+    if isinstance(value, bool):
+        raise SpecError(field, f"expected a number or expression string, got {value!r}")
+    if isinstance(value, int):
+        return sp.Integer(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise SpecError(field, f"expected a finite number, got {value!r}")
+        f = Fraction(repr(value))
+        return sp.Rational(f.numerator, f.denominator)
+    if isinstance(value, str):
+        try:
+            expr = sp.sympify(value, locals=dict(constants), rational=True)
+        except (sp.SympifyError, SyntaxError, TypeError) as exc:
+            raise SpecError(field, f"cannot parse expression {value!r}: {exc}") from None
+        if expr.free_symbols:
+            names = ", ".join(sorted(str(s) for s in expr.free_symbols))
+            raise SpecError(field, f"expression {value!r} uses undefined constant(s) {names}; "
+                                   "define them in [constants]")
+        expr = sp.nsimplify(expr, rational=True) if not expr.is_Rational else expr
+        if not expr.is_real:
+            raise SpecError(field, f"expression {value!r} is not a real number")
+        return expr
+    raise SpecError(field, f"expected a number or expression string, got {type(value).__name__}")
+
+
+def _matrix(raw, field: str, rows: int | None, cols: int | None, constants) -> sp.Matrix:
+    if not isinstance(raw, list) or not raw or not all(isinstance(r, list) for r in raw):
+        raise SpecError(field, f"expected a list of rows (a matrix), got {raw!r}")
+    widths = {len(r) for r in raw}
+    if len(widths) != 1:
+        raise SpecError(field, f"rows have different lengths {sorted(widths)}")
+    shape = (len(raw), widths.pop())
+    want = (rows if rows is not None else shape[0], cols if cols is not None else shape[1])
+    if shape != want:
+        raise SpecError(field, f"expected shape {want[0]}x{want[1]}, got {shape[0]}x{shape[1]}")
+    return sp.Matrix([[_number(v, f"{field}[{i}][{j}]", constants) for j, v in enumerate(r)]
+                      for i, r in enumerate(raw)])
+
+
+def _vector(raw, field: str, n: int, constants) -> sp.Matrix:
+    if not isinstance(raw, list) or len(raw) != n:
+        raise SpecError(field, f"expected a list of {n} numbers, got {raw!r}")
+    return sp.Matrix([_number(v, f"{field}[{i}]", constants) for i, v in enumerate(raw)])
+
+
+def _names(raw, field: str) -> tuple[str, ...]:
+    if not isinstance(raw, list) or not raw or not all(isinstance(s, str) for s in raw):
+        raise SpecError(field, f"expected a non-empty list of names, got {raw!r}")
+    if len(set(raw)) != len(raw):
+        raise SpecError(field, f"names must be distinct, got {raw!r}")
+    return tuple(raw)
+
+
+def _indices(raw, field: str, names: tuple[str, ...]) -> tuple[int, ...]:
+    if not isinstance(raw, list):
+        raise SpecError(field, f"expected a list of state names or indices, got {raw!r}")
+    out = []
+    for item in raw:
+        if isinstance(item, str) and item in names:
+            out.append(names.index(item))
+        elif isinstance(item, int) and not isinstance(item, bool) and 0 <= item < len(names):
+            out.append(item)
+        else:
+            raise SpecError(field, f"{item!r} is not a state name ({', '.join(names)}) "
+                                   f"or an index in 0..{len(names) - 1}")
+    return tuple(out)
+
+
+def _bounds(raw, n: int, m: int) -> dict:
+    if not isinstance(raw, dict):
+        raise SpecError("bounds", f"expected a table, got {raw!r}")
+    unknown = set(raw) - BOUND_KEYS
+    if unknown:
+        raise SpecError("bounds", f"unknown key(s) {sorted(unknown)}; known: {sorted(BOUND_KEYS)}")
+    out = {}
+    for key, value in raw.items():
+        size = n if key.startswith("state") else m
+        if not isinstance(value, list) or len(value) != size:
+            raise SpecError(f"bounds.{key}", f"expected a list of {size} numbers, got {value!r}")
+        try:
+            out[key] = tuple(float(v) for v in value)
+        except (TypeError, ValueError):
+            raise SpecError(f"bounds.{key}", f"expected numbers or 'inf'/'-inf', got {value!r}") \
+                from None
+    for lo, hi in (("state_lower", "state_upper"), ("input_lower", "input_upper")):
+        if lo in out and hi in out and any(a > b for a, b in zip(out[lo], out[hi])):
+            raise SpecError(f"bounds.{lo}", f"lower bound exceeds upper bound in {hi}")
+    return out
+
+
+def _check_psd(M: sp.Matrix, field: str, strict: bool) -> None:
+    if M != M.T:
+        raise SpecError(field, "expected a symmetric matrix")
+    ok = M.is_positive_definite if strict else M.is_positive_semidefinite
+    if not ok:
+        kind = "positive definite" if strict else "positive semi-definite"
+        eig = min(complex(e).real for e in M.evalf().eigenvals())
+        raise SpecError(field, f"expected a symmetric {kind} matrix, smallest eigenvalue {eig:g}")
+
+
+def normalized_hash(raw: dict) -> str:
+    """Hash of the spec table with sorted keys, so formatting and comments do not matter."""
+    text = json.dumps(raw, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def parse_spec(raw: dict) -> LinearModel:
+    """Validate a spec table (already parsed from TOML) into a `LinearModel`."""
+    if not isinstance(raw, dict):
+        raise SpecError("spec", "expected a TOML table")
+    unknown = set(raw) - KNOWN_KEYS
+    if unknown:
+        raise SpecError("spec", f"unknown key(s) {sorted(unknown)}; known: {sorted(KNOWN_KEYS)}")
+    for key in ("name", "state", "input", "A", "B", "R", "sampled", "free"):
+        if key not in raw:
+            raise SpecError(key, "required key is missing")
+    name = raw["name"]
+    if not isinstance(name, str) or not name.isidentifier():
+        raise SpecError("name", f"expected an identifier (letters, digits, _), got {name!r}")
+    constants = {}
+    for cname, cval in (raw.get("constants") or {}).items():
+        constants[sp.Symbol(cname)] = _number(cval, f"constants.{cname}", {})
+    constants = {str(k): v for k, v in constants.items()}
+    state = _names(raw["state"], "state")
+    inputs = _names(raw["input"], "input")
+    n, m = len(state), len(inputs)
+    A = _matrix(raw["A"], "A", n, n, constants)
+    B = _matrix(raw["B"], "B", n, m, constants)
+    c = _vector(raw.get("c", [0] * n), "c", n, constants)
+    R = _matrix(raw["R"], "R", m, m, constants)
+    _check_psd(R, "R", strict=True)
+    sampled = _indices(raw["sampled"], "sampled", state)
+    free = _indices(raw["free"], "free", state)
+    if not sampled:
+        raise SpecError("sampled", "expected at least one sampled state component")
+    every = sorted(sampled + free)
+    if every != list(range(n)):
+        dup = sorted({i for i in every if every.count(i) > 1})
+        missing = sorted(set(range(n)) - set(every))
+        raise SpecError("free", "sampled and free must cover every state exactly once; "
+                                f"repeated {[state[i] for i in dup]}, "
+                                f"missing {[state[i] for i in missing]}")
+    S = None
+    if "S" in raw:
+        S = _matrix(raw["S"], "S", len(free), len(free), constants)
+        _check_psd(S, "S", strict=False)
+    ctrb = sp.Matrix.hstack(*[A ** k * B for k in range(n)])
+    rank = ctrb.rank()
+    if rank < n:
+        raise SpecError("A, B", f"(A, B) is not controllable: the controllability matrix has "
+                                f"rank {rank}, expected {n}")
+    bounds = _bounds(raw.get("bounds", {}), n, m)
+    return LinearModel(name=name, description=str(raw.get("description", "")), state=state,
+                       input=inputs, A=A, B=B, c=c, R=R, S=S, sampled=sampled, free=free,
+                       bounds=bounds, nonlinear=raw.get("nonlinear"),
+                       spec_hash=normalized_hash(raw))
+
+
+def load_spec(path: str | Path) -> LinearModel:
+    """Read and validate a TOML spec file."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise SpecError("spec", f"file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError("spec", f"{path} is not valid TOML: {exc}") from None
+    return parse_spec(raw)

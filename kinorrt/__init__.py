@@ -1,0 +1,10 @@
+"""kinorrt: optimal kinodynamic motion planning with generated closed-form steering.
+
+The runtime never imports sympy or the generator; it loads artifacts from ``generated/``.
+"""
+from kinorrt.errors import ArtifactError, BuildError, KinorrtError, ProblemError, SpecError
+
+
+__all__ = ["ArtifactError", "BuildError", "KinorrtError", "ProblemError", "SpecError",
+           ]
+__version__ = "0.1.0"

@@ -1,0 +1,30 @@
+"""The exception hierarchy: every user-facing failure is one of these, with a message that
+says which field was wrong, what was expected and what was given."""
+
+
+class KinorrtError(Exception):
+    """Base of all kinorrt errors."""
+
+
+class SpecError(KinorrtError, ValueError):
+    """A model spec is malformed or describes an unusable model."""
+
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(f"{field}: {message}")
+
+
+class ArtifactError(KinorrtError, RuntimeError):
+    """A generated artifact is missing, stale or altered."""
+
+
+class BuildError(KinorrtError, RuntimeError):
+    """Compiling generated C failed; carries the compiler's stderr."""
+
+
+class ProblemError(KinorrtError, ValueError):
+    """A problem file is malformed or inconsistent with its model."""
+
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(f"{field}: {message}")

@@ -1,0 +1,78 @@
+"""Planner settings and budgets: frozen, validated dataclasses with documented defaults."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from kinorrt.errors import ProblemError
+
+PLANNERS = ("kino", "kinodynamic", "kino-delayed", "kinodynamic-delayed")
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Tuning of all four planners (paper defaults for the 2-D double integrator).
+
+    step: Shrink length in the sampled subspace (paper: 4 for DI and quadrotor, 5 for 3-D DI).
+    radius: constant Near radius in the sampled subspace (paper: 3, 4, 5).
+    shrinking_radius: if true, radius = min(radius, gamma * (log n / n) ** (1 / d)).
+    gamma: constant of the shrinking radius (paper: 60).
+    goal_bias: probability of sampling the goal's sampled part instead of a uniform sample.
+    avg_speed: the delayed variants' heuristic arrival time is distance / avg_speed.
+    update_every: the delayed variants re-solve every edge at its optimal time every N nodes.
+    """
+    step: float = 4.0
+    radius: float = 3.0
+    shrinking_radius: bool = False
+    gamma: float = 60.0
+    goal_bias: float = 0.0
+    avg_speed: float = 1.0
+    update_every: int = 500
+
+    def __post_init__(self):
+        for f in ("step", "radius", "gamma", "avg_speed"):
+            v = getattr(self, f)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0 \
+                    or not math.isfinite(v):
+                raise ProblemError(f"planner.{f}", f"expected a positive number, got {v!r}")
+        if not (isinstance(self.goal_bias, (int, float)) and 0 <= self.goal_bias < 1):
+            raise ProblemError("planner.goal_bias", f"expected a number in [0, 1), got "
+                                                    f"{self.goal_bias!r}")
+        if not isinstance(self.update_every, int) or isinstance(self.update_every, bool) \
+                or self.update_every < 1:
+            raise ProblemError("planner.update_every", f"expected a positive integer, got "
+                                                       f"{self.update_every!r}")
+        if not isinstance(self.shrinking_radius, bool):
+            raise ProblemError("planner.shrinking_radius", "expected true or false")
+
+    @classmethod
+    def from_dict(cls, raw: dict, field: str = "planner") -> "PlannerSettings":
+        known = {f.name for f in fields(cls)}
+        unknown = set(raw) - known
+        if unknown:
+            raise ProblemError(field, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+        return cls(**raw)
+
+
+@dataclass(frozen=True)
+class Budget:
+    """When solve() stops: the first limit reached. At least one must be given.
+
+    iterations: sampling iterations; nodes: tree size; time: wall seconds;
+    target_cost: stop as soon as a solution of at most this cost is found.
+    Iteration and node budgets are deterministic for a given seed; time is not.
+    """
+    iterations: int | None = None
+    nodes: int | None = None
+    time: float | None = None
+    target_cost: float | None = None
+
+    def __post_init__(self):
+        if all(v is None for v in (self.iterations, self.nodes, self.time, self.target_cost)):
+            raise ValueError("Budget: give at least one of iterations, nodes, time, target_cost")
+        for f in ("iterations", "nodes"):
+            v = getattr(self, f)
+            if v is not None and (not isinstance(v, int) or v < 1):
+                raise ValueError(f"Budget.{f}: expected a positive integer, got {v!r}")
+        if self.time is not None and not self.time > 0:
+            raise ValueError(f"Budget.time: expected positive seconds, got {self.time!r}")
