@@ -1,0 +1,92 @@
+"""Plots: files are written, and the figure shows the world, tree, path, start and goal."""
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from matplotlib.collections import LineCollection
+from matplotlib.patches import Circle, Rectangle
+
+from kinorrt.plot import plot_result, plot_tree_snapshots, result_figure, snapshots_figure
+from kinorrt.problem import load_problem
+from kinorrt.result import Edge, Result, Status
+
+
+class LineModel:
+    """Straight-line edges from x0 to x0 + lam (lam = x1 - x0 over unit time scale)."""
+    def __init__(self, n, d):
+        self.n, self.m = n, d
+        self.sampled, self.free = np.arange(d), np.arange(d, n)
+        self.state_names = [f"p{i}" for i in range(d)] + [f"v{i}" for i in range(n - d)]
+        self.bounds = {}
+
+    def trajectory(self, x0, lam, tf, t):
+        s = (t / tf)[:, None]
+        return x0 + s * lam, np.zeros((len(t), self.m))
+
+
+def path_result(problem, waypoints, tree_n=60, seed=0):
+    rng = np.random.default_rng(seed)
+    n = problem.n
+    xs = [np.r_[w, np.zeros(n - len(w))] for w in waypoints]
+    path = [Edge(a, b, 1.0, 2.0, b - a) for a, b in zip(xs[:-1], xs[1:])]
+    states = rng.uniform(problem.sample_lower, problem.sample_upper, (tree_n, n))
+    states[0] = problem.start
+    parents = np.r_[-1, [rng.integers(0, i) for i in range(1, tree_n)]]
+    return Result(Status.EXACT, "kino", seed, 2.0 * len(path), path, tree_n, tree_n, 0.1,
+                  tree_states=states, tree_parents=parents)
+
+
+def test_plot_2d(tmp_path):
+    model = LineModel(4, 2)
+    problem = load_problem("di2d", model_info=model)
+    result = path_result(problem, [[2, 2], [10, 3], [18, 18]])
+    fig = result_figure(result, model, problem)
+    (ax,) = fig.axes
+    circles = [p for p in ax.patches if isinstance(p, Circle)]
+    assert len(circles) == 10                     # 5 obstacles + 5 inflated outlines
+    assert sorted(c.radius for c in circles)[-1] == pytest.approx(3.6)
+    (tree,) = [c for c in ax.collections if isinstance(c, LineCollection)]
+    assert len(tree.get_segments()) == 59
+    best = [ln for ln in ax.lines if ln.get_label() == "best path"][0]
+    xy = best.get_xydata()
+    np.testing.assert_allclose(xy[0], [2, 2])
+    np.testing.assert_allclose(xy[-1], [18, 18])
+    assert len(xy) > 100                          # densely sampled, not just the waypoints
+    assert "di2d" in fig._suptitle.get_text() and "EXACT" in fig._suptitle.get_text()
+    out = plot_result(tmp_path / "sub" / "di2d.png", result, model, problem, title="t")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+
+
+def test_plot_3d_projections(tmp_path):
+    model = LineModel(10, 3)
+    problem = load_problem("quadrotor", model_info=model)
+    result = path_result(problem, [[2, 2, 2], [10, 6, 7], [18, 8, 8]])
+    fig = result_figure(result, model, problem)
+    xy, xz = fig.axes
+    assert (xy.get_xlabel(), xy.get_ylabel(), xz.get_ylabel()) == ("p0", "p1", "p2")
+    assert sum(isinstance(p, Rectangle) for p in xz.patches) == 4
+    assert xz.get_ylim() == (0, 10) and xy.get_xlim() == (0, 20)
+    best = [ln for ln in xz.lines if ln.get_label() == "best path"][0]
+    np.testing.assert_allclose(best.get_xydata()[-1], [18, 8])
+    assert plot_result(tmp_path / "q.png", result, model, problem).is_file()
+
+
+def test_no_solution_and_snapshots(tmp_path):
+    model = LineModel(4, 2)
+    problem = load_problem("di2d", model_info=model)
+    result = path_result(problem, [[2, 2]], tree_n=300)
+    parents = result.tree_parents.copy()
+    parents[10] = 200                             # node 10 was rewired to a later node
+    result = Result(Status.TIMEOUT, "kino", 0, np.inf, [], 300, 300, 0.1,
+                    tree_states=result.tree_states, tree_parents=parents)
+    fig = result_figure(result, model, problem)
+    assert not [ln for ln in fig.axes[0].lines if ln.get_label() == "best path"]
+    assert "none" in fig._suptitle.get_text()
+    fig = snapshots_figure(result, problem, counts=(50, 100, 5000))
+    assert [ax.get_title() for ax in fig.axes] == ["50 nodes", "100 nodes", "300 nodes"]
+    segs = [len([c for c in ax.collections if isinstance(c, LineCollection)][0].get_segments())
+            for ax in fig.axes]
+    assert segs == [48, 98, 299]                  # an edge shows once its parent exists
+    assert plot_tree_snapshots(tmp_path / "s.png", result, problem).is_file()
+    with pytest.raises(ValueError, match="no tree"):
+        snapshots_figure(SimpleNamespace(tree_states=None, tree_parents=None), problem)
