@@ -1,0 +1,187 @@
+"""Campaign files, parallel execution, resume, executors and the `kinorrt bench` dispatch."""
+import sqlite3
+import sys
+import types
+from pathlib import Path
+
+import pytest
+
+from kinorrt import campaign as cmp
+from kinorrt.campaign import (CampaignError, expand, load_campaign, parse_campaign,
+                              progress_rows, run_campaign, synthetic_run)
+from kinorrt.cli import main
+from kinorrt.executors import ExecutorError, make_executor
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = {"planners": ["kino", "kinodynamic"], "seeds": {"start": 0, "count": 3},
+        "problems": ["di2d"], "budgets": [{"nodes": 100}],
+        "options": {"executor": "inline", "progress_interval": 0.0}}
+
+
+def camp(**over):
+    raw = {**BASE, **over}
+    return parse_campaign(raw, text="x")
+
+
+def keys(db):
+    with sqlite3.connect(db) as conn:
+        return [r[0] for r in conn.execute("SELECT run_key FROM runs")]
+
+
+def test_expand_is_the_cross_product():
+    c = camp(budgets=[{"nodes": 100}, {"time": 2, "nodes": 50}],
+             problems=["di2d", {"problem": "di2d", "label": "di2d-b", "planner": {"step": 2}}])
+    specs = expand(c)
+    assert len(specs) == 2 * 3 * 2 * 2
+    assert len({s.key for s in specs}) == len(specs)
+    assert specs[0].key == "di2d/kino/0/nodes=100"
+    assert {s.budget_label for s in specs} == {"nodes=100", "nodes=50,time=2"}
+    assert {s.settings for s in specs} == {(), (("step", 2),)}
+    assert c.seeds == (0, 1, 2) and c.seeds_label == "0..2"
+
+
+@pytest.mark.parametrize("over, match", [
+    ({"planners": ["rrt"]}, r"planners: expected a non-empty list"),
+    ({"seeds": [1, 1]}, r"seeds: duplicate"),
+    ({"seeds": {"count": 0}}, r"seeds: expected integers"),
+    ({"budgets": [{"nodez": 3}]}, r"budgets\[0\]: unknown key\(s\) \['nodez'\]"),
+    ({"budgets": [{}]}, r"budgets\[0\]: Budget: give at least one"),
+    ({"problems": [{"problem": "di2d", "planner": {"stepp": 1}}]},
+     r"problems\[0\]\.planner: unknown key"),
+    ({"problems": ["di2d", "di2d"]}, r"labels must be unique"),
+    ({"problems": ["nowhere/x.toml"]}, r"problems\[0\]\.problem: no file"),
+    ({"planners": ["ompl-sst"], "budgets": [{"nodes": 5}]}, r"stop on time only"),
+    ({"options": {"workers": 0}}, r"options\.workers"),
+    ({"options": {"executor": "ray"}}, r"options\.executor: expected one of"),
+    ({"colour": 1}, r"campaign: unknown key\(s\) \['colour'\]"),
+])
+def test_bad_campaigns_name_the_field(over, match):
+    with pytest.raises(CampaignError, match=match):
+        camp(**over)
+
+
+def test_bundled_campaigns_parse():
+    for name in ("tiny", "paper", "dynobench"):
+        c = load_campaign(ROOT / "campaigns" / f"{name}.toml")
+        assert c.name == name and expand(c)
+    paper = load_campaign(ROOT / "campaigns" / "paper.toml")
+    assert len(paper.seeds) >= 10 and set(paper.planners) >= {
+        "kino", "kinodynamic", "kino-delayed", "kinodynamic-delayed"}
+    assert {p.model for p in paper.problems} >= {None, "quadrotor_10d_code"}
+
+
+class Interrupt(BaseException):
+    pass
+
+
+def interrupting_run(after):
+    calls = []
+
+    def fn(spec):
+        if len(calls) == after:
+            raise Interrupt
+        calls.append(spec.key)
+        return synthetic_run(spec)
+    return fn, calls
+
+
+def test_resume_skips_finished_runs(tmp_path):
+    c = camp()
+    db = str(tmp_path / "r.db")
+    fn, calls = interrupting_run(after=4)
+    with pytest.raises(Interrupt):
+        run_campaign(c, run_fn=fn, db_path=db, progress=False)
+    assert sorted(keys(db)) == sorted(calls) and len(calls) == 4   # committed per run
+    with pytest.raises(CampaignError, match="exists: pass --resume"):
+        run_campaign(c, run_fn=synthetic_run, db_path=db, progress=False)
+    fn2, calls2 = interrupting_run(after=10 ** 6)
+    s = run_campaign(c, run_fn=fn2, db_path=db, resume=True, progress=False)
+    assert (s.total, s.skipped, s.done) == (6, 4, 2)
+    assert not set(calls) & set(calls2) and len(calls2) == 2
+    assert sorted(keys(db)) == sorted(x.key for x in expand(c))
+    s = run_campaign(c, run_fn=fn2, db_path=db, resume=True, progress=False)
+    assert (s.skipped, s.done) == (6, 0) and len(calls2) == 2      # nothing redone
+    s = run_campaign(c, run_fn=synthetic_run, db_path=db, overwrite=True, progress=False)
+    assert (s.skipped, s.done) == (0, 6) and len(keys(db)) == 6
+
+
+def test_process_pool_matches_inline(tmp_path):
+    c = camp()
+    a, b = str(tmp_path / "inline.db"), str(tmp_path / "pool.db")
+    run_campaign(c, run_fn=synthetic_run, db_path=a, progress=False)
+    s = run_campaign(c, run_fn=synthetic_run, db_path=b, executor="local", workers=2,
+                     progress=False)
+    assert s.done == 6 and s.crashed == 0
+    q = "SELECT run_key, cost, graph_states FROM runs ORDER BY run_key"
+    with sqlite3.connect(a) as ca, sqlite3.connect(b) as cb:
+        assert ca.execute(q).fetchall() == cb.execute(q).fetchall()
+
+
+def test_crashes_are_recorded_not_swallowed(tmp_path, monkeypatch):
+    c = camp(seeds=[0])
+
+    def boom(spec):
+        raise RuntimeError("steering exploded")
+    monkeypatch.setattr(cmp, "load_run_problem", boom)
+    s = run_campaign(c, run_fn=cmp.run_planner, db_path=str(tmp_path / "c.db"), progress=False)
+    assert s.crashed == 2 and "steering exploded" in s.first_error
+    with sqlite3.connect(tmp_path / "c.db") as conn:
+        rows = conn.execute("SELECT status, solved, error FROM runs").fetchall()
+    assert all(r[0] == 7 and r[1] == 0 and "RuntimeError: steering exploded" in r[2]
+               for r in rows)
+
+
+def test_executor_errors(tmp_path):
+    with pytest.raises(ExecutorError, match="unknown executor 'ray'"):
+        make_executor("ray", 1)
+    with make_executor("local", 1) as ex:
+        with pytest.raises(ExecutorError, match="failed in a worker"):
+            list(ex.imap_unordered(int, ["not a number"]))
+
+
+def test_progress_rows_resample():
+    rows = progress_rows([(0.1, 10, 9.0), (0.3, 30, 7.0)], elapsed=0.45, nodes=45,
+                         iterations=50, interval=0.2)
+    assert [r[0] for r in rows] == [0.0, 0.1, 0.2, 0.3, 0.4, 0.45]
+    assert [r[1] for r in rows] == [float("inf"), 9.0, 9.0, 7.0, 7.0, 7.0]
+    assert [r[2] for r in rows] == [1, 10, 20, 30, 40, 45]
+    assert rows[-1][3] == 50 and all(r[3] is None for r in rows[:-1])
+
+
+def test_cli_runs_a_campaign_dry(tmp_path, capsys):
+    db = tmp_path / "tiny.db"
+    argv = ["bench", str(ROOT / "campaigns" / "tiny.toml"), "--dry-run", "--executor",
+            "inline", "--db", str(db), "--no-progress"]
+    assert main(argv) == 0
+    assert "4 runs done, 0 already" in capsys.readouterr().out
+    assert main(argv) == 2                                  # exists, no --resume
+    assert "pass --resume" in capsys.readouterr().err
+    assert main(argv + ["--resume"]) == 0
+    assert "0 runs done, 4 already" in capsys.readouterr().out
+    assert db.with_suffix(".csv").is_file()
+
+
+def test_cli_dispatches_micro_benchmarks(monkeypatch):
+    seen = {}
+    mod = types.ModuleType("kinorrt.bench_steer")
+    mod.add_arguments = lambda p: p.add_argument("--pairs", type=int, default=1)
+    mod.run = lambda args: seen.setdefault("pairs", args.pairs) and 0
+    monkeypatch.setitem(sys.modules, "kinorrt.bench_steer", mod)
+    assert main(["bench", "steer", "--pairs", "7"]) == 0
+    assert seen == {"pairs": 7}
+    assert main(["bench", "missing.toml"]) == 2
+
+
+@pytest.mark.cluster
+def test_dask_local_cluster(tmp_path):
+    pytest.importorskip("distributed", reason="the optional extra 'cluster' (dask) is not "
+                                              "installed: pip install -e '.[cluster]'")
+    c = camp()
+    s = run_campaign(c, run_fn=synthetic_run, db_path=str(tmp_path / "dask.db"),
+                     executor="dask", workers=2, progress=False)
+    assert (s.done, s.crashed) == (6, 0)
+    assert sorted(keys(tmp_path / "dask.db")) == sorted(x.key for x in expand(c))
+    with make_executor("dask", 2) as ex:
+        assert len(ex.client.scheduler_info()["workers"]) == 2
+        got = sorted(r for _, r in ex.imap_unordered(abs, [-1, -2, 3]))
+    assert got == [1, 2, 3]
