@@ -1,0 +1,362 @@
+"""The four planners of `kinorrt.settings.PLANNERS`, one `solve(budget) -> Result` interface.
+
+* ``kinodynamic`` -- Kinodynamic RRT* (Webb and van den Berg): full-state samples,
+  fixed-final-state free-final-time steering for ChooseParent, Rewire and the goal.
+* ``kino`` -- Kino-RRT* (paper Algorithms 1-3): samples only ``x1 = model.sampled``;
+  ChooseParent uses PFF steering ("pffs" when the model has a terminal penalty, else "pff"),
+  which fixes the new node's free state; Rewire uses fixed steering to the near node's
+  full state. The tree cost is the running cost (tf + control energy); the penalty only
+  shapes the free state (parents are ranked by cost-to-come + total PFF cost, penalty
+  included) and is reported on the edge.
+* ``kino-delayed`` / ``kinodynamic-delayed`` -- the paper's delayed, intermittent update
+  (section IV-A): edges are grown at a heuristic arrival time ``tf = |dz| / avg_speed``
+  (distance in the sampled subspace, `model.cost_at`, no root finding); every
+  ``update_every`` nodes, and once at the end of `solve`, every edge not yet solved at its
+  optimal time is re-solved with `model.steer`. The re-solve uses *fixed* steering to the
+  child's current full state, so no node state changes (re-solving a PFF edge with PFF
+  would move the child's free state and invalidate its children's edges); the new edge
+  replaces the old one only if it is cheaper and valid (collision and bounds), else the
+  old edge stays. Costs are then propagated to all descendants. Goal edges are re-solved
+  the same way.
+
+Per iteration: sample; Nearest (Euclidean, sampled subspace, `NearestIndex`); Shrink to
+``step``; point check of the new sampled part; Near within ``radius`` (or the shrinking
+``min(radius, gamma (log n / n)^(1/d))``), plus the nearest node; the TRUE steering cost from
+every candidate in ONE batched call; candidates collision-checked lazily in increasing
+cost-to-come + edge cost until one is valid (the node is added if any candidate edge is
+valid -- a superset of the paper's "nearest edge must be valid"); Rewire with one batched
+fixed-steering call from the new node to all other candidates (the fixed goal edge rides in
+the same batch); a rewired node's whole subtree gets its cost shifted (`Tree.set_edge`).
+
+Edges are checked exactly with ``checker.poly_valid(*model.poly(x0, lam, tf), tf)`` for
+nilpotent models, else by dense sampling of `model.trajectory` (``checker.sampled_valid``).
+`solve` may be called again to continue growing the same tree; budgets on iterations and
+time count per call, the node budget is the tree size.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from kinorrt.planner_goal import GoalEdges
+from kinorrt.result import Edge, Result, Status
+from kinorrt.sampling import Sampler, shrink
+from kinorrt.settings import PLANNERS, Budget, PlannerSettings
+from kinorrt.tree import KIND_CODE, KINDS, Tree
+
+MIN_TF = 1e-6          # floor of the heuristic arrival time (coincident points)
+SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
+PROGRESS_EVERY = 100   # iterations between progress(...) calls
+
+
+def make_planner(name: str, model, problem, rng: np.random.Generator, checker=None,
+                 settings: PlannerSettings | None = None, index=None):
+    """A planner ``name`` (one of `kinorrt.settings.PLANNERS`) for ``problem``.
+
+    checker: an `EdgeChecker` (built from the problem's world and bounds when None);
+    settings: overrides ``problem.planner``; index: a `NearestIndex`-like object over the
+    sampled subspace (a fresh `kinorrt.nearest.NearestIndex` when None)."""
+    if name not in PLANNERS:
+        raise ValueError(f"make_planner: unknown planner {name!r}; known: {list(PLANNERS)}")
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"make_planner: expected a numpy.random.Generator, got "
+                        f"{type(rng).__name__}")
+    return Planner(name, model, problem, rng, checker, settings, index)
+
+
+class Planner:
+    """One of the four RRT* variants over a generated steering model (see module doc)."""
+
+    def __init__(self, name, model, problem, rng, checker=None, settings=None, index=None):
+        self.name = name
+        self.model, self.problem, self.rng = model, problem, rng
+        self.settings = s = settings if settings is not None else problem.planner
+        self.full = name.startswith("kinodynamic")
+        self.delayed = name.endswith("-delayed")
+        self.pff_kind = "pffs" if "pffs" in model.kinds else "pff"
+        self.parent_kind = "fixed" if self.full else self.pff_kind
+        self.sampled = np.asarray(model.sampled, dtype=np.int64)
+        self.d = len(self.sampled)
+        if checker is None:
+            from kinorrt.geometry import EdgeChecker
+            checker = EdgeChecker(problem.world, problem.position,
+                                  state_lower=problem.state_lower,
+                                  state_upper=problem.state_upper,
+                                  input_lower=problem.input_lower,
+                                  input_upper=problem.input_upper)
+        if index is None:
+            from kinorrt.nearest import NearestIndex
+            index = NearestIndex(self.d)
+        self.checker, self.index, self.world = checker, index, problem.world
+        pos = [int(p) for p in problem.position]
+        where = {int(k): j for j, k in enumerate(self.sampled)}
+        # positions inside the sampled part: CollisionPoint(z_new) (paper line 6)
+        self.point_sel = np.array([where[p] for p in pos]) if all(p in where for p in pos) \
+            else None
+        self.nilpotent = bool(getattr(model, "nilpotent", True))
+        self.step, self.radius = float(s.step), float(s.radius)
+        self.tree = Tree(problem.start, capacity=1024)
+        self.sampler = Sampler(problem.sample_lower, problem.sample_upper, self.sampled,
+                               problem.goal.state, rng, full=self.full, goal_bias=s.goal_bias)
+        tol = np.asarray(problem.goal.tolerance, dtype=float)
+        mode = "fixed" if self.full or np.all(tol[np.asarray(model.free)] == 0) else "pff"
+        self.goal = GoalEdges(self, problem.goal, model, mode, self.pff_kind)
+        self.counts = dict(steer_calls=0, candidates=0, collision_checks=0, edges_rejected=0,
+                           rewires=0, samples_rejected=0, no_parent=0, updates=0,
+                           update_replaced=0, update_kept=0, goal_checks=0)
+        self.history: list[tuple[float, int, float]] = []
+        self.iterations = 0
+        self.elapsed = 0.0
+        self._t0 = None
+        self._status = None
+        self._started = False
+
+    # ---------------------------------------------------------------- primitives
+    def _steer(self, kind, x0, target, tf=None):
+        """Batched steering; with ``tf`` (delayed variants) at those arrival times."""
+        c = self.counts
+        c["steer_calls"] += 1
+        c["candidates"] += len(x0)
+        if tf is None:
+            return self.model.steer(kind, x0, target)
+        return self.model.cost_at(kind, x0, target, tf)
+
+    def _valid(self, x0, lam, tf) -> bool:
+        """Collision and bound check of the edge from x0 with costate lam, duration tf."""
+        self.counts["collision_checks"] += 1
+        if self.nilpotent:
+            cx, cu = self.model.poly(x0, lam, tf)
+            ok = self.checker.poly_valid(cx, cu, tf)
+        else:
+            t = np.linspace(0.0, tf, max(2, int(math.ceil(tf / SAMPLED_DT)) + 1))
+            x, u = self.model.trajectory(x0, lam, tf, t)
+            p = x[:, np.asarray(self.problem.position)]
+            dp = np.diff(p, axis=0)
+            speed = float(np.max(np.linalg.norm(dp, axis=1)) / (t[1] - t[0])) if len(dp) \
+                else 0.0
+            ok = self.checker.sampled_valid(t, x, u, 2.0 * speed)
+        if not ok:
+            self.counts["edges_rejected"] += 1
+        return bool(ok)
+
+    def _radius(self) -> float:
+        s = self.settings
+        n = self.tree.n
+        if not s.shrinking_radius or n < 2:
+            return self.radius
+        return min(self.radius, s.gamma * (math.log(n) / n) ** (1.0 / self.d))
+
+    def _improved(self):
+        now = self.elapsed + (time.perf_counter() - self._t0 if self._t0 else 0.0)
+        self.history.append((now, self.tree.n, self.goal.best_cost))
+
+    # ---------------------------------------------------------------- one iteration
+    def _iterate(self):
+        tree, sampled, step = self.tree, self.sampled, self.step
+        self.iterations += 1
+        xr = self.sampler.sample()
+        zr = xr[sampled] if self.full else xr
+        inear = self.index.nearest(zr)
+        zn = tree.states[inear][sampled]
+        if self.full:
+            xnew, znew = shrink(tree.states[inear], xr, zn, zr, step)
+        else:
+            xnew = znew = shrink(zn, zr, zn, zr, step)[1]
+        if self.point_sel is not None and not self.world.point_free(znew[self.point_sel]):
+            self.counts["samples_rejected"] += 1
+            return
+        near = np.asarray(self.index.within(znew, self._radius()), dtype=np.int64)
+        cand = near if np.any(near == inear) else np.append(near, inear)
+        x0 = tree.states[cand]
+        k = len(cand)
+        target = np.repeat(xnew[None, :], k, axis=0)
+        if self.delayed:
+            dist = np.sqrt(np.sum((x0[:, sampled] - znew) ** 2, axis=1))
+            b = self._steer(self.parent_kind, x0, target,
+                            np.maximum(dist / self.settings.avg_speed, MIN_TF))
+        else:
+            dist = None
+            b = self._steer(self.parent_kind, x0, target)
+        total = tree.cost[cand] + b.cost
+        order = np.argsort(total, kind="stable").tolist()
+        tot = total.tolist()
+        j = -1
+        for q in order:
+            if not tot[q] < math.inf:
+                break
+            if self._valid(x0[q], b.lam[q], b.tf[q]):
+                j = q
+                break
+        if j < 0:
+            self.counts["no_parent"] += 1
+            return
+        state = xnew if self.full else b.xf[j]
+        i = tree.add(state, int(cand[j]), float(b.running[j]), float(b.tf[j]), b.lam[j],
+                     KIND_CODE[self.parent_kind], float(b.penalty[j]), not self.delayed)
+        if self.goal.cap < tree.cap:
+            self.goal._alloc(i, tree.cap)
+        id_ = self.index.add(znew)
+        if id_ != i:
+            raise RuntimeError(f"NearestIndex returned id {id_} for tree node {i}")
+        keep = np.ones(k, dtype=bool)
+        keep[j] = False
+        self._rewire_and_goal(i, state, znew, cand[keep], x0[keep],
+                              None if dist is None else dist[keep])
+        if self.delayed and tree.n % self.settings.update_every == 0:
+            from kinorrt.planner_update import delayed_update
+            delayed_update(self)
+
+    def _rewire_and_goal(self, i, xnew, znew, others, x_others, dist):
+        tree, goal = self.tree, self.goal
+        k = len(others)
+        fixed_goal = not goal.region or not goal.in_region(xnew)
+        rows = k + (1 if fixed_goal else 0)
+        b = None
+        if rows:
+            targets = np.vstack([x_others, goal.state[None, :]]) if fixed_goal else x_others
+            x0 = np.repeat(xnew[None, :], rows, axis=0)
+            if self.delayed:
+                dg = math.sqrt(float(np.sum((znew - goal.z) ** 2)))
+                tf = np.maximum(np.append(dist, dg) / self.settings.avg_speed if fixed_goal
+                                else dist / self.settings.avg_speed, MIN_TF)
+                b = self._steer("fixed", x0, targets, tf)
+            else:
+                b = self._steer("fixed", x0, targets)
+        if k:
+            cost_i = tree.cost[i]
+            newc = cost_i + b.cost[:k]
+            better = np.flatnonzero(newc < tree.cost[others])
+            if len(better):
+                for q in better[np.argsort(newc[better], kind="stable")].tolist():
+                    node = int(others[q])
+                    c = float(b.cost[q])
+                    if not (c > 0 and cost_i + c < tree.cost[node]):
+                        continue   # an earlier rewire in this loop already lowered it
+                    if self._valid(xnew, b.lam[q], b.tf[q]):
+                        sub = tree.set_edge(node, i, float(b.running[q]), float(b.tf[q]),
+                                            b.lam[q], 0, 0.0, not self.delayed)
+                        self.counts["rewires"] += 1
+                        goal.offer(sub)
+        # goal connection of the new node
+        if not fixed_goal:
+            goal.set_reached(i)
+        else:
+            pff = None
+            if goal.mode == "pff":
+                if self.delayed:
+                    dg = math.sqrt(float(np.sum((znew - goal.z) ** 2)))
+                    pff = self._steer(self.pff_kind, xnew, goal.z,
+                                      np.array([max(dg / self.settings.avg_speed, MIN_TF)]))
+                else:
+                    pff = self._steer(self.pff_kind, xnew, goal.z)
+            edge = goal.pick(pff, 0, b, k)
+            goal.set(i, edge, not self.delayed)
+        goal.offer_one(i)
+
+    # ---------------------------------------------------------------- solve
+    def _check_endpoints(self) -> Status | None:
+        p = self.problem
+        pos = np.asarray(p.position)
+
+        def ok(x):
+            return bool(self.world.point_free(np.asarray(x, float)[pos])) and \
+                bool(np.all(x >= p.state_lower) and np.all(x <= p.state_upper))
+        if not ok(p.start):
+            return Status.INVALID_START
+        if not ok(p.goal.state):
+            return Status.INVALID_GOAL
+        return None
+
+    def solve(self, budget: Budget, progress=None) -> Result:
+        """Grow the tree until the first budget limit; ``progress(iterations, nodes,
+        best_cost)`` is called every few iterations when given."""
+        if not isinstance(budget, Budget):
+            raise TypeError(f"solve: expected a kinorrt.settings.Budget, got "
+                            f"{type(budget).__name__}")
+        self._t0 = t0 = time.perf_counter()
+        if not self._started:
+            self._started = True
+            self._status = self._check_endpoints()
+            if self._status is None:
+                i = self.index.add(self.tree.states[0][self.sampled])
+                if i != 0:
+                    raise RuntimeError(f"NearestIndex returned id {i} for the root")
+                self._connect_root()
+        if self._status is not None:
+            self.elapsed += time.perf_counter() - t0
+            self._t0 = None
+            return self._result(self._status)
+        it_limit = budget.iterations
+        node_limit = budget.nodes
+        deadline = t0 + budget.time if budget.time is not None else math.inf
+        target = budget.target_cost if budget.target_cost is not None else -math.inf
+        tree, goal = self.tree, self.goal
+        it = 0
+        while True:
+            if it_limit is not None and it >= it_limit:
+                break
+            if node_limit is not None and tree.n >= node_limit:
+                break
+            if goal.best_cost <= target:
+                break
+            if time.perf_counter() >= deadline:
+                break
+            self._iterate()
+            it += 1
+            if progress is not None and it % PROGRESS_EVERY == 0:
+                progress(self.iterations, tree.n, goal.best_cost)
+        if self.delayed:
+            from kinorrt.planner_update import delayed_update
+            delayed_update(self)
+        if progress is not None:
+            progress(self.iterations, tree.n, goal.best_cost)
+        self.elapsed += time.perf_counter() - t0
+        self._t0 = None
+        self.history.append((self.elapsed, tree.n, goal.best_cost))
+        status = Status.EXACT if goal.best_node >= 0 else Status.TIMEOUT
+        return self._result(status)
+
+    def _connect_root(self):
+        """The start itself may already reach the goal."""
+        x = self.tree.states[0]
+        self._rewire_and_goal(0, x, x[self.sampled], np.zeros(0, dtype=np.int64),
+                              np.zeros((0, len(x))), np.zeros(0))
+
+    def _result(self, status: Status) -> Result:
+        tree, goal = self.tree, self.goal
+        path: list[Edge] = []
+        cost = math.inf
+        if status is Status.EXACT:
+            b = goal.best_node
+            nodes = tree.path(b)
+            for p, c in zip(nodes[:-1], nodes[1:]):
+                path.append(Edge(x0=tree.states[p].copy(), x1=tree.states[c].copy(),
+                                 tf=float(tree.tf[c]), cost=float(tree.edge_cost[c]),
+                                 lam=tree.lam[c].copy(), kind=KINDS[tree.kind[c]],
+                                 penalty=float(tree.penalty[c])))
+            if goal.kind[b] >= 0:
+                path.append(Edge(x0=tree.states[b].copy(), x1=goal.xf[b].copy(),
+                                 tf=float(goal.tf[b]), cost=float(goal.cost[b]),
+                                 lam=goal.lam[b].copy(), kind=KINDS[goal.kind[b]],
+                                 penalty=float(goal.pen[b])))
+            cost = float(tree.cost[b] + goal.cost[b])
+        counts = dict(self.counts)
+        counts["goal_checks"] = goal.checks
+        for k, v in getattr(self.checker, "counts", {}).items():
+            counts[f"checker_{k}"] = v
+        n = tree.n
+        return Result(status=status, planner=self.name, seed=_seed_of(self.rng), cost=cost,
+                      path=path, nodes=n, iterations=self.iterations, elapsed=self.elapsed,
+                      history=list(self.history), tree_states=tree.states[:n].copy(),
+                      tree_parents=tree.parent[:n].copy(), counts=counts)
+
+
+def _seed_of(rng) -> int | None:
+    """The integer seed of a Generator made by ``default_rng(int)``, when recoverable."""
+    try:
+        seed = rng.bit_generator.seed_seq.entropy
+    except AttributeError:
+        return None
+    return int(seed) if isinstance(seed, int) else None

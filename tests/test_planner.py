@@ -1,0 +1,218 @@
+"""Planner invariants over many seeded runs: tree costs consistent after every iteration
+(and so after every rewire and delayed update), best cost never increasing, deterministic
+results per seed, budgets, goal rules, and paths whose edges chain and add up."""
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from kinorrt.geometry import EdgeChecker, Sphere, World
+from kinorrt.planner import make_planner
+from kinorrt.problem import Goal, Problem
+from kinorrt.result import Status
+from kinorrt.settings import PLANNERS, Budget, PlannerSettings
+
+
+# ---------------------------------------------------------------- test doubles
+
+class SingleIntegrator:
+    """x = [px, py, q], xdot = u, R = I, cost = tf + int |u|^2. sampled = [px, py],
+    free = [q]. fixed: tf* = |dx|, cost 2|dx|; PFF: q stays (lambda_q = 0). u = -lam / 2."""
+    name = "fake_single_integrator"
+    n, m = 3, 3
+    sampled = np.array([0, 1])
+    free = np.array([2])
+    kinds = ("fixed", "pff")
+    nilpotent = True
+
+    def _batch(self, kind, x0, target, tf=None):
+        x0 = np.atleast_2d(np.asarray(x0, float))
+        target = np.atleast_2d(np.asarray(target, float))
+        if kind == "fixed":
+            xf = target.copy()
+        else:
+            xf = x0.copy()
+            xf[:, self.sampled] = target
+        delta = xf - x0
+        d2 = np.einsum("ki,ki->k", delta, delta)
+        tf = np.sqrt(d2) if tf is None else np.asarray(tf, float)
+        tf = np.maximum(tf, 1e-9)
+        running = tf + d2 / tf
+        return SimpleNamespace(tf=tf, cost=running, running=running,
+                               penalty=np.zeros(len(tf)), lam=-2 * delta / tf[:, None], xf=xf)
+
+    def steer(self, kind, x0, target):
+        return self._batch(kind, x0, target)
+
+    def cost_at(self, kind, x0, target, tf):
+        return self._batch(kind, x0, target, tf)
+
+    def poly(self, x0, lam, tf):
+        u = -0.5 * np.asarray(lam, float)
+        return np.stack([np.asarray(x0, float), u], axis=1), u[:, None]
+
+
+class BruteIndex:
+    """Brute-force NearestIndex."""
+
+    def __init__(self, dim):
+        self.P = np.zeros((0, dim))
+
+    def add(self, p):
+        self.P = np.vstack([self.P, np.asarray(p, float)[None]])
+        return len(self.P) - 1
+
+    def nearest(self, q):
+        return int(np.argmin(np.sum((self.P - q) ** 2, axis=1)))
+
+    def within(self, q, r):
+        return np.flatnonzero(np.sum((self.P - q) ** 2, axis=1) <= r * r)
+
+    def __len__(self):
+        return len(self.P)
+
+
+def fake_problem(goal_tol=(0.0, 0.0, 0.0), start=(1, 1, 0), goal=(9, 9, 0), **planner):
+    world = World([0, 0], [10, 10], obstacles=(Sphere([5, 5], 2.0), Sphere([2, 7], 1.0)))
+    n = 3
+    return Problem(name="fake", model="fake", world=world, start=np.array(start, float),
+                   goal=Goal(np.array(goal, float), np.array(goal_tol, float)),
+                   sample_lower=np.array([0, 0, -1.0]), sample_upper=np.array([10, 10, 1.0]),
+                   position=np.array([0, 1]),
+                   planner=PlannerSettings(**{"step": 2.0, "radius": 2.0, **planner}),
+                   state_lower=np.full(n, -np.inf), state_upper=np.full(n, np.inf),
+                   input_lower=np.full(n, -np.inf), input_upper=np.full(n, np.inf))
+
+
+def fake_planner(name, seed, problem=None, **planner):
+    problem = problem or fake_problem(**planner)
+    model = SingleIntegrator()
+    return make_planner(name, model, problem, np.random.default_rng(seed),
+                        index=BruteIndex(2))
+
+
+def check_invariants(planner, last_best):
+    tree = planner.tree
+    assert tree.max_cost_error() < 1e-9
+    assert np.all(tree.edge_cost[1:tree.n] > 0)
+    best = planner.goal.best_cost
+    assert best <= last_best
+    if planner.goal.best_node >= 0:
+        b = planner.goal.best_node
+        assert best == pytest.approx(tree.cost[b] + planner.goal.cost[b], rel=1e-12)
+    return best
+
+
+def check_path(result, problem):
+    assert result.solved
+    assert np.allclose(result.path[0].x0, problem.start)
+    for a, b in zip(result.path[:-1], result.path[1:]):
+        np.testing.assert_allclose(a.x1, b.x0, atol=1e-12)
+    end = result.path[-1].x1
+    assert problem.goal.contains(end)
+    assert result.cost == pytest.approx(sum(e.cost for e in result.path), rel=1e-9)
+    assert all(e.tf > 0 and e.cost >= e.tf for e in result.path)
+
+
+# ---------------------------------------------------------------- fake-model tests
+
+@pytest.mark.parametrize("name", PLANNERS)
+@pytest.mark.parametrize("seed", range(6))
+def test_fake_invariants_every_iteration(name, seed):
+    planner = fake_planner(name, seed, update_every=25)
+    best = math.inf
+    for _ in range(150):
+        planner.solve(Budget(iterations=1))
+        best = check_invariants(planner, best)
+    planner.tree.check_structure()
+    res = planner.solve(Budget(iterations=1))
+    assert res.counts["rewires"] > 0
+    if name.endswith("delayed"):
+        assert res.counts["updates"] >= 2
+        assert np.all(planner.tree.optimal[:planner.tree.n])
+    if res.solved:
+        check_path(res, planner.problem)
+        # history: non-increasing best costs, ends with the final cost
+        costs = [h[2] for h in res.history]
+        assert all(b <= a for a, b in zip(costs, costs[1:]))
+        assert costs[-1] == pytest.approx(res.cost)
+
+
+def test_fake_converges_near_optimum():
+    # straight-line optimum around the obstacles: cost of the single integrator is 2*length
+    res = fake_planner("kino", 0).solve(Budget(nodes=600))
+    assert res.solved
+    lower = 2 * math.dist((1, 1), (9, 9))
+    assert lower <= res.cost < 1.15 * lower + 2
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_fake_same_seed_same_result(name):
+    a = fake_planner(name, 7).solve(Budget(nodes=120))
+    b = fake_planner(name, 7).solve(Budget(nodes=120))
+    assert a.cost == b.cost and a.nodes == b.nodes == 120 and a.iterations == b.iterations
+    np.testing.assert_array_equal(a.tree_states, b.tree_states)
+    np.testing.assert_array_equal(a.tree_parents, b.tree_parents)
+    assert [h[1:] for h in a.history] == [h[1:] for h in b.history]
+    c = fake_planner(name, 8).solve(Budget(nodes=120))
+    assert not np.array_equal(a.tree_states, c.tree_states)
+
+
+def test_fake_budgets():
+    p = fake_planner("kino", 1)
+    r = p.solve(Budget(iterations=30))
+    assert r.iterations == 30
+    r = p.solve(Budget(iterations=20))     # continues the same tree
+    assert r.iterations == 50
+    r = fake_planner("kino", 1).solve(Budget(nodes=50))
+    assert r.nodes == 50
+    r = fake_planner("kino", 1).solve(Budget(time=0.05))
+    assert 0.05 <= r.elapsed < 1.0
+    r = fake_planner("kino", 1).solve(Budget(target_cost=40.0, iterations=5000))
+    assert r.solved and r.cost <= 40.0 and r.iterations < 5000
+
+
+def test_fake_invalid_start_and_goal():
+    r = fake_planner("kino", 0, problem=fake_problem(start=(5, 5, 0))).solve(Budget(nodes=10))
+    assert r.status is Status.INVALID_START and not r.path and r.cost == math.inf
+    r = fake_planner("kino", 0, problem=fake_problem(goal=(5, 5.5, 0))).solve(Budget(nodes=10))
+    assert r.status is Status.INVALID_GOAL
+
+
+def test_fake_goal_rules():
+    # free component exact -> fixed steering to the goal state, final q == 0.5
+    prob = fake_problem(goal=(9, 9, 0.5))
+    r = fake_planner("kino", 2, problem=prob).solve(Budget(nodes=200))
+    assert r.path[-1].kind == "fixed" and r.path[-1].x1[2] == 0.5
+    # free component free -> PFF to the goal position
+    prob = fake_problem(goal=(9, 9, 0.5), goal_tol=(0, 0, np.inf))
+    r = fake_planner("kino", 2, problem=prob).solve(Budget(nodes=200))
+    assert r.path[-1].kind == "pff" and np.allclose(r.path[-1].x1[:2], (9, 9))
+    # finite tolerance: PFF accepted only within it (q stays at its sampled-free value 0)
+    prob = fake_problem(goal=(9, 9, 0.5), goal_tol=(0, 0, 0.6))
+    r = fake_planner("kino", 2, problem=prob).solve(Budget(nodes=200))
+    assert r.path[-1].kind == "pff"
+    prob = fake_problem(goal=(9, 9, 0.5), goal_tol=(0, 0, 0.4))
+    r = fake_planner("kino", 2, problem=prob).solve(Budget(nodes=200))
+    assert r.path[-1].kind == "fixed" and r.path[-1].x1[2] == 0.5
+    # kinodynamic RRT*: fixed everywhere
+    prob = fake_problem(goal=(9, 9, 0.5), goal_tol=(0, 0, np.inf))
+    r = fake_planner("kinodynamic", 2, problem=prob).solve(Budget(nodes=200))
+    assert all(e.kind == "fixed" for e in r.path)
+    # a goal region in position: a node inside it is a solution with no extra edge
+    prob = fake_problem(goal=(9, 9, 0.0), goal_tol=(1.5, 1.5, np.inf))
+    r = fake_planner("kino", 2, problem=prob).solve(Budget(nodes=300))
+    check_path(r, prob)
+
+
+def test_fake_shrinking_radius_and_bad_args():
+    p = fake_planner("kino", 0, shrinking_radius=True, gamma=5.0)
+    p.solve(Budget(nodes=200))
+    assert p._radius() < 2.0
+    with pytest.raises(ValueError, match="unknown planner"):
+        make_planner("rrt", SingleIntegrator(), fake_problem(), np.random.default_rng(0))
+    with pytest.raises(TypeError, match="Generator"):
+        make_planner("kino", SingleIntegrator(), fake_problem(), 0)
+    with pytest.raises(TypeError, match="Budget"):
+        fake_planner("kino", 0).solve(10)
