@@ -2,8 +2,8 @@
 
 2-D problems get one axes; 3-D problems get xy and xz projections side by side. Figures are
 built with `matplotlib.figure.Figure` and saved through the Agg canvas: no display, no pyplot
-state, and the global backend is left alone. Obstacles are drawn at their true size, with the robot-radius
-inflation as a dashed outline.
+state, and the global backend is left alone. Obstacles are drawn at their true size, with the
+robot-radius inflation as a dashed outline.
 """
 from __future__ import annotations
 

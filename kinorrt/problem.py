@@ -409,14 +409,14 @@ def load_problem(path_or_name: str | Path, model_info=None) -> Problem:
     model_info: object with .n, .m, .sampled, .free, .state_names (and optional .bounds)
     standing in for the model; None loads it with kinorrt.steering.load_model."""
     path = resolve(path_or_name)
-    text = path.read_text()
     try:
+        text = path.read_text()
         if path.suffix.lower() in (".yaml", ".yml"):
             raw = yaml.safe_load(text)
         else:
             raw = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:
-        raise ProblemError("problem", f"cannot parse {path}: {exc}") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, yaml.YAMLError) as exc:
+        raise ProblemError("problem", f"cannot read {path}: {exc}") from None
     if not isinstance(raw, dict):
         raise ProblemError("problem", f"expected a table of keys in {path}, got {type(raw)}")
     if "environment" in raw and "robots" in raw:

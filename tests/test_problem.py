@@ -185,7 +185,7 @@ def test_unknown_model_and_unknown_problem(tmp_path, monkeypatch):
     with pytest.raises(ProblemError, match="bundled:.*di2d") as exc:
         load_problem("no_such_problem")
     assert exc.value.field == "problem"
-    with pytest.raises(ProblemError, match="cannot parse"):
+    with pytest.raises(ProblemError, match="cannot read"):
         load_problem(write(tmp_path, "start = [1, 2"), model_info=DI2)
 
 
