@@ -22,8 +22,6 @@ they print as, so ``9.81`` is ``981/100``)::
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import tomllib
 from dataclasses import dataclass
@@ -32,6 +30,7 @@ from pathlib import Path
 
 import sympy as sp
 
+from kinorrt.artifacts import normalized_hash
 from kinorrt.errors import SpecError
 
 KNOWN_KEYS = {"name", "description", "state", "input", "A", "B", "c", "R", "S", "sampled",
@@ -169,12 +168,6 @@ def _check_psd(M: sp.Matrix, field: str, strict: bool) -> None:
         kind = "positive definite" if strict else "positive semi-definite"
         eig = min(complex(e).real for e in M.evalf().eigenvals())
         raise SpecError(field, f"expected a symmetric {kind} matrix, smallest eigenvalue {eig:g}")
-
-
-def normalized_hash(raw: dict) -> str:
-    """Hash of the spec table with sorted keys, so formatting and comments do not matter."""
-    text = json.dumps(raw, sort_keys=True, separators=(",", ":"), default=str)
-    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def parse_spec(raw: dict) -> LinearModel:

@@ -1,0 +1,339 @@
+"""Stage 3 of the generator: CasADi functions from the derivation.
+
+For each steering kind (``fixed``; ``pff``; ``pffs`` when the model has S):
+  ``<kind>_cost(x0, target, tf) -> (cost, running, penalty, lam, xf)``  cost at a given tf
+  ``<kind>_opt(x0, target) -> (tf, cost, running, penalty, lam, xf)``   global optimum in tf
+and, kind-independent, ``traj(x0, lam, tf, s) -> (x, u)`` (state and control at time s of an
+edge whose costate at tf is lam), and for nilpotent A ``poly(x0, lam, tf) -> (Cx, Cu)``, the
+polynomial coefficients (ascending powers of s) of x(s) and u(s).
+
+Conventions: u(s) = -1/2 R^-1 B^T e^{A^T (tf - s)} lam and
+x(s) = e^{As} x0 + int_0^s e^{Ar} c dr - 1/2 G(s) e^{A^T (tf - s)} lam.
+The fixed-final-state costate is lam = -2 G(tf)^-1 (x1 - xbar(tf)).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import sympy as sp
+
+from codegen import roots
+from codegen.derive import (RING, S_, T, Derivation, coefficient_matrices, entry_rational,
+                            exp_nilpotent)
+from codegen.spec import LinearModel
+
+
+@dataclass(frozen=True)
+class Emitted:
+    """Neutral description of the emitted functions: name -> casadi.Function, plus facts."""
+    functions: dict
+    degrees: dict           # kind -> polynomial degree of the stationarity condition (or 0)
+    poly_degrees: tuple     # (degree of x(s), degree of u(s)) for nilpotent models, else ()
+
+
+def fl(v) -> float:
+    return float(sp.Rational(v)) if not isinstance(v, float) else v
+
+
+def to_casadi(expr, env: dict):
+    """SymPy expression (rationals, symbols in env, +, *, **, exp) -> CasADi SX."""
+    expr = sp.sympify(expr)
+    if expr.is_Number:
+        return ca.SX(float(expr))
+    if expr.is_Symbol:
+        return env[expr]
+    args = [to_casadi(a, env) for a in expr.args]
+    if expr.is_Add:
+        out = args[0]
+        for a in args[1:]:
+            out = out + a
+        return out
+    if expr.is_Mul:
+        out = args[0]
+        for a in args[1:]:
+            out = out * a
+        return out
+    if expr.is_Pow:
+        base, ex = expr.args
+        if ex.is_Integer:
+            k = int(ex)
+            return args[0] ** k if k >= 0 else 1 / args[0] ** (-k)
+        return ca.power(args[0], args[1])
+    if isinstance(expr, sp.exp):
+        return ca.exp(args[0])
+    raise TypeError(f"cannot emit {type(expr).__name__} in {expr}")
+
+
+def poly_sx(coeffs, x):
+    return roots.horner([ca.SX(fl(c)) for c in coeffs], x)
+
+
+def matrix_sx(M: sp.Matrix, env) -> ca.SX:
+    out = ca.SX(*M.shape)
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            if M[i, j] != 0:
+                out[i, j] = to_casadi(M[i, j], env)
+    return out
+
+
+def rational_matrix_sx(rm, t) -> ca.SX:
+    """A RationalMatrix evaluated entrywise (each entry cancelled on its own)."""
+    rows, cols = rm.num.shape
+    flat = rm.num.to_list()
+    out = ca.SX(rows, cols)
+    for i in range(rows):
+        for j in range(cols):
+            if flat[i][j] != RING.zero:
+                num, den = entry_rational(flat[i][j], rm.den)
+                out[i, j] = poly_sx(num, t) / poly_sx(den, t)
+    return out
+
+
+def quad_forms_sx(mats: list[sp.Matrix], w) -> ca.SX:
+    """[w^T M_k w for k] with symmetric rational M_k."""
+    out = []
+    for M in mats:
+        acc = ca.SX(0)
+        for i in range(M.shape[0]):
+            for j in range(i, M.shape[1]):
+                if M[i, j] != 0:
+                    acc = acc + (fl(M[i, j]) * (1 if i == j else 2)) * w[i] * w[j]
+        out.append(acc)
+    return ca.vertcat(*out)
+
+
+def _dm(M: sp.Matrix) -> ca.DM:
+    return ca.DM(np.array(M.evalf(), dtype=float))
+
+
+class _Model:
+    """Float views of the model and the permutation to [x1; x2]."""
+
+    def __init__(self, model: LinearModel):
+        self.model = model
+        self.n, self.m = model.n, model.m
+        self.perm = list(model.sampled) + list(model.free)
+        self.n1 = len(model.sampled)
+        self.A, self.B, self.c = _dm(model.A), _dm(model.B), _dm(model.c)
+        self.BRB = _dm(model.B * model.R.inv() * model.B.T)
+        self.RinvBT = _dm(model.R.inv() * model.B.T)
+        self.S = _dm(model.S) if model.S is not None else None
+
+    def kinds(self):
+        return [("fixed", None), ("pff", ca.DM.zeros(self.n - self.n1, self.n - self.n1))] + \
+            ([("pffs", self.S)] if self.S is not None else [])
+
+    def pff_outputs(self, x0, xc, lam1, x2f, S, Gp_fn, t):
+        """Assemble (cost, running, penalty, lam, xf) from the PFF solution (permuted)."""
+        lamp = ca.vertcat(lam1, ca.mtimes(S, x2f))
+        running = t + 0.25 * ca.dot(lamp, ca.mtimes(Gp_fn, lamp))
+        penalty = 0.5 * ca.dot(x2f, ca.mtimes(S, x2f))
+        inv = np.argsort(self.perm)
+        lam = lamp[list(inv)]
+        xf = ca.vertcat(xc, x2f)[list(inv)]
+        return [running + penalty, running, penalty, lam, xf]
+
+
+def _cost_function(kind, mdl: _Model, body) -> ca.Function:
+    x0 = ca.SX.sym("x0", mdl.n)
+    xt = ca.SX.sym("target", mdl.n if kind == "fixed" else mdl.n1)
+    t = ca.SX.sym("tf")
+    outs = [ca.densify(ca.SX(o)) for o in body(x0, xt, t)]
+    return ca.Function(f"{kind}_cost", [x0, xt, t], outs, ["x0", "target", "tf"],
+                       ["cost", "running", "penalty", "lam", "xf"])
+
+
+def emit_polynomial(der: Derivation) -> Emitted:
+    """All functions of a nilpotent model."""
+    mdl = _Model(der.model)
+    env = {T: None}
+    fns, degrees = {}, {}
+    perm = mdl.perm
+
+    def blocks(t):
+        env[T] = t
+        return matrix_sx(der.phi, env), matrix_sx(der.gamma, env), matrix_sx(der.gram, env)
+
+    for kind, S in mdl.kinds():
+        forms = der.forms[kind]
+
+        def body(x0, xt, t, kind=kind, S=S):
+            phi, gam, gram = blocks(t)
+            xbar = ca.mtimes(phi, x0) + ca.mtimes(gam, mdl.c)
+            if kind == "fixed":
+                delta = xt - xbar
+                d = ca.mtimes(rational_matrix_sx(der.gram_inv, t), delta)
+                cost = t + ca.dot(delta, d)
+                return [cost, cost, ca.SX(0), -2 * d, xt]
+            xbp = xbar[perm]
+            rhs = ca.vertcat(xbp[:mdl.n1] - xt, xbp[mdl.n1:])
+            sol = ca.mtimes(rational_matrix_sx(der.pff_inv[kind], t), rhs)
+            gp = gram[perm, perm]
+            return mdl.pff_outputs(x0, xt, sol[:mdl.n1], sol[mdl.n1:], S, gp, t)
+        cost_fn = _cost_function(kind, mdl, body)
+        x0, xt = cost_fn.sx_in(0), cost_fn.sx_in(1)
+        w = ca.vertcat(x0, xt, 1)
+        coeff_fn = ca.Function(f"{kind}_coeffs", [x0, xt],
+                               [quad_forms_sx(coefficient_matrices(forms.stationarity), w)])
+        fns[f"{kind}_cost"] = cost_fn
+        fns[f"{kind}_opt"] = roots.optimal_time_polynomial(
+            f"{kind}_opt", cost_fn, coeff_fn, forms.degree, mdl.n, xt.numel())
+        degrees[kind] = forms.degree
+    fns["traj"] = _traj_function(mdl, lambda s: blocks(s), lambda t: blocks(t)[0])
+    fns["poly"], poly_degrees = _poly_function(der, mdl)
+    return Emitted(functions=fns, degrees=degrees, poly_degrees=poly_degrees)
+
+
+def _traj_function(mdl: _Model, blocks, phi_of) -> ca.Function:
+    x0, lam = ca.SX.sym("x0", mdl.n), ca.SX.sym("lam", mdl.n)
+    tf, s = ca.SX.sym("tf"), ca.SX.sym("s")
+    phi, gam, gram = blocks(s)
+    back = ca.mtimes(phi_of(tf - s).T, lam)
+    x = ca.mtimes(phi, x0) + ca.mtimes(gam, mdl.c) - 0.5 * ca.mtimes(gram, back)
+    u = -0.5 * ca.mtimes(mdl.RinvBT, back)
+    return ca.Function("traj", [x0, lam, tf, s], [ca.densify(x), ca.densify(u)], ["x0", "lam", "tf", "s"], ["x", "u"])
+
+
+def _poly_function(der: Derivation, mdl: _Model):
+    """Coefficients in s of x(s) and u(s), as polynomials in tf (nilpotent A)."""
+    model = der.model
+    tfs = sp.Symbol("tf", positive=True)
+    phi_s = der.phi.subs(T, S_)
+    back = exp_nilpotent(model.A, tfs - S_).T               # multiplies lam
+    xl = sp.expand(-der.gram.subs(T, S_) * back / 2)
+    ul = sp.expand(-model.R.inv() * model.B.T * back / 2)
+    gc = sp.expand(der.gamma.subs(T, S_) * model.c)
+
+    def coeffs_in_s(M):
+        deg = max(sp.Poly(e, S_).degree() for e in M if e != 0) if any(M) else 0
+        return [M.applyfunc(lambda e: sp.Poly(e, S_).coeff_monomial(S_ ** k)
+                            if e != 0 else 0) for k in range(deg + 1)]
+    x0, lam, tf = ca.SX.sym("x0", mdl.n), ca.SX.sym("lam", mdl.n), ca.SX.sym("tf")
+    env = {tfs: tf}
+    cx_phi, cx_lam, cx_c = coeffs_in_s(phi_s), coeffs_in_s(xl), coeffs_in_s(gc)
+    dx = max(len(cx_phi), len(cx_lam), len(cx_c))
+    cols = []
+    for k in range(dx):
+        col = ca.SX.zeros(mdl.n, 1)
+        if k < len(cx_phi):
+            col += ca.mtimes(matrix_sx(cx_phi[k], env), x0)
+        if k < len(cx_lam):
+            col += ca.mtimes(matrix_sx(cx_lam[k], env), lam)
+        if k < len(cx_c):
+            col += matrix_sx(cx_c[k], env)
+        cols.append(col)
+    cu = coeffs_in_s(ul)
+    ucols = [ca.mtimes(matrix_sx(M, env), lam) for M in cu]
+    fn = ca.Function("poly", [x0, lam, tf], [ca.densify(ca.horzcat(*cols)),
+                                             ca.densify(ca.horzcat(*ucols))],
+                     ["x0", "lam", "tf"], ["Cx", "Cu"])
+    return fn, (dx - 1, len(ucols) - 1)
+
+
+# ----------------------------------------------------------------------------- non-nilpotent
+
+SERIES_TERMS = 24
+
+
+def _series_blocks(model: LinearModel):
+    """Taylor coefficients of e^{At}, int e^{At} and G(t): accurate for ||A|| t < 1."""
+    A = np.array(model.A.evalf(), dtype=float)
+    BRB = np.array((model.B * model.R.inv() * model.B.T).evalf(), dtype=float)
+    n = A.shape[0]
+    powers = [np.eye(n)]
+    for _ in range(SERIES_TERMS + 1):
+        powers.append(powers[-1] @ A)
+    phi = [powers[k] / math.factorial(k) for k in range(SERIES_TERMS)]
+    gam = [np.zeros((n, n))] + [powers[k - 1] / math.factorial(k)
+                                for k in range(1, SERIES_TERMS)]
+    # d/dt G = e^{At} BRB e^{A^T t} = sum_k t^k / k! sum_i C(k,i) A^i BRB A^T^(k-i)
+    gram = [np.zeros((n, n))]
+    for k in range(SERIES_TERMS - 1):
+        Mk = sum(math.comb(k, i) * powers[i] @ BRB @ powers[k - i].T for i in range(k + 1))
+        gram.append(Mk / math.factorial(k + 1))
+    return phi, gam, gram
+
+
+def emit_exponential(model: LinearModel) -> Emitted:
+    """All functions of a model whose A is not nilpotent (closed forms with exponentials)."""
+    mdl = _Model(model)
+    r = sp.Symbol("r", positive=True)
+    phi_r = sp.simplify((model.A * r).exp())
+    phi = phi_r.subs(r, T)
+    gamma = sp.simplify(phi_r.applyfunc(lambda e: sp.integrate(e, (r, 0, T))))
+    BRB = model.B * model.R.inv() * model.B.T
+    gram = sp.simplify((phi_r * BRB * phi_r.T).applyfunc(lambda e: sp.integrate(e, (r, 0, T))))
+    ser = _series_blocks(model)
+    t_switch = 1.0 / max(1.0, float(np.abs(np.array(model.A.evalf(), dtype=float)).sum(1).max()))
+
+    def blocks(t):
+        env = {T: t}
+        closed = [matrix_sx(M, env) for M in (phi, gamma, gram)]
+        out = []
+        for C, coeffs in zip(closed, ser):
+            acc = ca.SX.zeros(mdl.n, mdl.n)
+            for k in range(len(coeffs) - 1, -1, -1):
+                acc = acc * t + ca.DM(coeffs[k])
+            out.append(ca.if_else(t < t_switch, acc, C))
+        return out
+
+    fns, degrees = {}, {}
+    perm = mdl.perm
+    for kind, S in mdl.kinds():
+        def solve(x0, xt, t, kind=kind, S=S):
+            """(cost outputs, dc/dt) at t, by numeric linear solves of G or M."""
+            phi_t, gam_t, gram_t = blocks(t)
+            xbar = ca.mtimes(phi_t, x0) + ca.mtimes(gam_t, mdl.c)
+            if kind == "fixed":
+                delta = xt - xbar
+                d = ca.solve(gram_t, delta)
+                cost = t + ca.dot(delta, d)
+                dc = 1 - 2 * ca.dot(ca.mtimes(mdl.A, xt) + mdl.c, d) \
+                    - ca.dot(d, ca.mtimes(mdl.BRB, d))
+                return [cost, cost, ca.SX(0), -2 * d, xt], dc
+            gp = gram_t[perm, perm]
+            n1 = mdl.n1
+            blk = ca.diagcat(ca.DM.eye(n1), S)
+            M = 0.5 * ca.mtimes(gp, blk) + ca.diagcat(ca.DM.zeros(n1, n1),
+                                                       ca.DM.eye(mdl.n - n1))
+            xbp = xbar[perm]
+            sol = ca.solve(M, ca.vertcat(xbp[:n1] - xt, xbp[n1:]))
+            outs = mdl.pff_outputs(x0, xt, sol[:n1], sol[n1:], S, gp, t)
+            lam, xf = outs[3], outs[4]
+            h = 1 + ca.dot(lam, ca.mtimes(mdl.A, xf) + mdl.c) \
+                - 0.25 * ca.dot(lam, ca.mtimes(mdl.BRB, lam))
+            return outs, h
+        cost_fn = _cost_function(kind, mdl, lambda x0, xt, t, f=solve: f(x0, xt, t)[0])
+        x0, xt, t = cost_fn.sx_in(0), cost_fn.sx_in(1), cost_fn.sx_in(2)
+        outs, dc = solve(x0, xt, t)
+        dcost_fn = ca.Function(f"{kind}_dcost", [x0, xt, t], [outs[0], dc])
+        _check_derivative(kind, dcost_fn, mdl)
+        fns[f"{kind}_cost"] = cost_fn
+        fns[f"{kind}_opt"] = roots.optimal_time_search(f"{kind}_opt", cost_fn, dcost_fn,
+                                                       mdl.n, xt.numel())
+        degrees[kind] = 0
+    phi_of = lambda t: blocks(t)[0]
+    fns["traj"] = _traj_function(mdl, blocks, phi_of)
+    return Emitted(functions=fns, degrees=degrees, poly_degrees=())
+
+
+def _check_derivative(kind, dcost_fn, mdl: _Model, points: int = 6):
+    """Numeric identity check for exponential models: the closed-form dc/dt (Webb's formula,
+    or H for PFF) must match a central difference of the cost."""
+    from codegen.derive import DerivationError
+    rng = np.random.default_rng(0)
+    for _ in range(points):
+        x0 = rng.normal(size=mdl.n)
+        xt = rng.normal(size=dcost_fn.size1_in(1))
+        t = float(rng.uniform(0.3, 3.0))
+        h = 1e-5 * t
+        cp, cm = float(dcost_fn(x0, xt, t + h)[0]), float(dcost_fn(x0, xt, t - h)[0])
+        fd = (cp - cm) / (2 * h)
+        dc = float(dcost_fn(x0, xt, t)[1])
+        if abs(fd - dc) > 1e-5 * max(1.0, abs(fd)):
+            raise DerivationError(f"{kind}: dc/dt identity failed at t={t:.3g}: closed form "
+                                  f"{dc:.10g}, finite difference {fd:.10g}")

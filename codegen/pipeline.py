@@ -1,0 +1,28 @@
+"""The generator as one call: spec file -> validated model -> derivation -> functions ->
+file texts -> atomic write. Each stage is a pure function of the previous one."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from codegen.derive import derive
+from codegen.emit import Emitted, emit_exponential, emit_polynomial
+from codegen.spec import LinearModel, load_spec
+from codegen.write import render, write_atomic
+
+
+def emit(model: LinearModel) -> Emitted:
+    return emit_polynomial(derive(model)) if model.nilpotent else emit_exponential(model)
+
+
+def generate_files(spec_path: str | Path) -> tuple[LinearModel, dict[str, str]]:
+    spec_path = Path(spec_path)
+    model = load_spec(spec_path)
+    return model, render(model, emit(model), spec_path.read_text())
+
+
+def generate(spec_path: str | Path, out: str | Path | None = None) -> tuple[LinearModel, Path]:
+    """Generate the artifact of a spec into `out` (default generated/<name>/)."""
+    model, files = generate_files(spec_path)
+    folder = Path(out) if out is not None else Path("generated") / model.name
+    write_atomic(folder, files)
+    return model, folder

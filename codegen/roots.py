@@ -1,0 +1,181 @@
+"""Global minimisation of the arrival time, as CasADi graphs that code-generate to C.
+
+Upper bound. Every cost has the form c(t) = t + (something >= 0), so the global minimiser
+t* satisfies t* <= c(t*) <= c(t0) for every t0 > 0. We evaluate c on a coarse geometric grid,
+take T = the smallest value, and search (0, T] only; t0 itself stays a candidate.
+
+Nilpotent A (polynomial stationarity condition p(t) of degree n). With s = t / T, the
+polynomial q(s) = p(T s) is normalised and all its real roots in [0, 1] are isolated by the
+*derivative cascade*: the single root of q^(n-1) splits [0, 1] into brackets on which q^(n-2)
+is monotone, so each bracket holds at most one of its roots, found by safeguarded Newton
+(Newton steps kept inside the shrinking sign-change bracket, bisection otherwise); those roots
+bracket q^(n-3), and so on down to q itself. No root can hide between grid points, and
+several positive roots (common) and narrow coasting minima are all found. The cost is then
+evaluated directly (t + delta^T G^-1 delta, not the expanded polynomial) at every root and at
+t0, and the smallest wins.
+
+Other A (exponentials, no polynomial). dc/dt is evaluated in closed form on a grid in s that
+is quadratic (dense near 0) over (0, 1], every sign-change bracket is refined the same way
+(safeguarded secant/bisection on dc/dt), and costs are compared as above. This finds every
+minimum separated by at least one grid cell (64 cells); a pair of roots closer than that can be
+missed, which the documentation states.
+"""
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+BOUND_GRID = tuple(10.0 ** k for k in range(-4, 7))   # t0 candidates for the upper bound
+INNER_ITER = 8     # safeguarded Newton steps per bracket on derivative levels
+TOP_ITER = 14      # ... on q itself (the arrival-time roots)
+S_MIN = 1e-12      # s below this is treated as "no interior root" (t would be ~0)
+EXP_GRID = 64
+FALSI_ITER = 12   # alternating bisection / false-position steps per grid cell
+
+
+def horner(coeffs, x):
+    """sum_k coeffs[k] x^k (ascending), coeffs an SX/MX vector or list."""
+    out = coeffs[len(coeffs) - 1] if isinstance(coeffs, list) else coeffs[coeffs.numel() - 1]
+    size = len(coeffs) if isinstance(coeffs, list) else coeffs.numel()
+    for k in range(size - 2, -1, -1):
+        out = out * x + coeffs[k]
+    return out
+
+
+def _safeguarded(f, df, a, b, fa, fb, iters):
+    """Root of a monotone f on [a, b] when f(a) f(b) <= 0; otherwise return a."""
+    has = fa * fb <= 0
+    lo, hi, flo = a, b, fa
+    x = (a + b) / 2
+    for _ in range(iters):
+        fx = f(x)
+        same = fx * flo > 0
+        exact = fx == 0
+        lo, hi, flo = ca.if_else(same, x, lo), ca.if_else(same, hi, x), \
+            ca.if_else(same, fx, flo)
+        xn = x - fx / df(x, fx)
+        ok = ca.logic_and(xn > lo, xn < hi)
+        x = ca.if_else(exact, x, ca.if_else(ok, xn, (lo + hi) / 2))
+    return ca.if_else(has, x, a)
+
+
+def _falsi(f, a, b, fa, fb, iters):
+    """Root of f in [a, b] if f(a) f(b) <= 0 (else a): false position alternating with
+    bisection, so the bracket at least halves every two steps."""
+    has = fa * fb <= 0
+    lo, hi, flo, fhi = a, b, fa, fb
+    for i in range(iters):
+        x = (lo + hi) / 2
+        if i % 2:
+            xs = (lo * fhi - hi * flo) / (fhi - flo)
+            x = ca.if_else(ca.logic_and(xs > lo, xs < hi), xs, x)
+        fx = f(x)
+        same = fx * flo > 0
+        lo, flo = ca.if_else(same, x, lo), ca.if_else(same, fx, flo)
+        hi, fhi = ca.if_else(same, hi, x), ca.if_else(same, fhi, fx)
+    x = ca.if_else(ca.fabs(flo) < ca.fabs(fhi), lo, hi)
+    return ca.if_else(has, x, a)
+
+
+def bracket_root_function(degree: int, iters: int) -> ca.Function:
+    """SX function (q[degree+1], a, b) -> root of q in [a, b] (q monotone there)."""
+    q = ca.SX.sym("q", degree + 1)
+    a, b = ca.SX.sym("a"), ca.SX.sym("b")
+    dq = [k * q[k] for k in range(1, degree + 1)]
+    qs = [q[k] for k in range(degree + 1)]
+    f = lambda x: horner(qs, x)
+    df = lambda x, fx: horner(dq, x) if dq else ca.SX(1)
+    r = _safeguarded(f, df, a, b, f(a), f(b), iters)
+    return ca.Function(f"root_deg{degree}", [q, a, b], [r])
+
+
+def _derivative_coeffs(b: ca.MX, order: int, degree: int) -> ca.MX:
+    """Coefficients of the order-th derivative of sum_k b_k s^k, normalised."""
+    scale_ = np.array([math.factorial(j + order) / math.factorial(j)
+                       for j in range(degree - order + 1)])
+    q = b[order:] * ca.DM(scale_)
+    return q / (ca.mmax(ca.fabs(q)) + 1e-300)
+
+
+def polynomial_roots(b: ca.MX, degree: int) -> ca.MX:
+    """All real roots in [0, 1] of sum_k b_k s^k via the derivative cascade.
+
+    Returns a column of `degree` points; a bracket without a root contributes its left end,
+    so every returned point is a valid candidate and every root is among them."""
+    pts = ca.vertcat(0, 1)
+    roots = None
+    for d in range(1, degree + 1):
+        q = _derivative_coeffs(b, degree - d, degree)
+        fn = bracket_root_function(d, TOP_ITER if d == degree else INNER_ITER)
+        a_, b_ = pts[:-1].T, pts[1:].T     # d brackets from d + 1 sorted points
+        roots = fn.map(d)(ca.repmat(q, 1, d), a_, b_).T
+        pts = ca.vertcat(0, roots, 1)
+    return roots
+
+
+def select_min(costs: ca.MX, values: list[ca.MX]) -> list[ca.MX]:
+    """For columns i, pick values[:, i] of the smallest finite cost (first on ties)."""
+    best = costs[0]
+    chosen = [v[:, 0] for v in values]
+    for i in range(1, costs.numel()):
+        better = costs[i] < best
+        best = ca.if_else(better, costs[i], best)
+        chosen = [ca.if_else(better, v[:, i], c) for v, c in zip(values, chosen)]
+    return chosen
+
+
+def optimal_time_polynomial(name, cost_fn: ca.Function, coeff_fn: ca.Function, degree: int,
+                            n_x0: int, n_target: int) -> ca.Function:
+    """(x0, target) -> cost_fn outputs at the global minimiser of cost over t > 0."""
+    x0, xt = ca.MX.sym("x0", n_x0), ca.MX.sym("target", n_target)
+    tf_grid, outs = _bound(cost_fn, x0, xt)
+    big_t = outs[0][0]
+    a = coeff_fn(x0, xt)
+    b = a * ca.power(big_t, ca.DM(np.arange(degree + 1)))
+    b = b / (ca.mmax(ca.fabs(b)) + 1e-300)
+    s = polynomial_roots(b, degree)
+    t = ca.if_else(s > S_MIN, s, 1) * big_t
+    return _finish(name, cost_fn, x0, xt, t, tf_grid, outs)
+
+
+def optimal_time_search(name, cost_fn: ca.Function, dcost_fn: ca.Function, n_x0: int,
+                        n_target: int) -> ca.Function:
+    """Same contract for non-polynomial costs: grid on dc/dt, then bracketed refinement."""
+    x0, xt = ca.MX.sym("x0", n_x0), ca.MX.sym("target", n_target)
+    tf_grid, outs = _bound(cost_fn, x0, xt)
+    big_t = outs[0][0]
+    grid = ca.DM([((j + 1) / EXP_GRID) ** 2 for j in range(EXP_GRID)]).T
+    # one refinement function: (x0, target, T, sa, sb) -> root of dc/dt(T s) in [sa, sb]
+    sx0, sxt = ca.SX.sym("x0", n_x0), ca.SX.sym("target", n_target)
+    sT, sa, sb = ca.SX.sym("T"), ca.SX.sym("sa"), ca.SX.sym("sb")
+    g = lambda s_: dcost_fn(sx0, sxt, sT * s_)[1]
+    r = _falsi(g, sa, sb, g(sa), g(sb), FALSI_ITER)
+    refine = ca.Function("refine", [sx0, sxt, sT, sa, sb], [r])
+    k = EXP_GRID - 1
+    roots = refine.map(k)(ca.repmat(x0, 1, k), ca.repmat(xt, 1, k), big_t,
+                          grid[:, :-1], grid[:, 1:]).T
+    t = roots * big_t
+    return _finish(name, cost_fn, x0, xt, t, tf_grid, outs)
+
+
+def _bound(cost_fn, x0, xt):
+    """Cost on the geometric grid; outs[0][0] is T = min cost (the search bound)."""
+    k = len(BOUND_GRID)
+    grid = ca.DM(BOUND_GRID).T
+    res = cost_fn.map(k)(ca.repmat(x0, 1, k), ca.repmat(xt, 1, k), grid)
+    chosen = select_min(res[0], [res[0], grid])
+    return chosen[1], [chosen[0]]
+
+
+def _finish(name, cost_fn, x0, xt, t, t0, outs):
+    k = t.numel()
+    res = cost_fn.map(k)(ca.repmat(x0, 1, k), ca.repmat(xt, 1, k), t.T)
+    res0 = cost_fn(x0, xt, t0)
+    costs = ca.horzcat(res[0], res0[0])
+    values = [ca.horzcat(t.T, t0)] + [ca.horzcat(r, r0) for r, r0 in zip(res, res0)]
+    chosen = select_min(costs, values)
+    names = ["tf"] + cost_fn.name_out()
+    return ca.Function(name, [x0, xt], [ca.densify(c) for c in chosen], ["x0", "target"],
+                       names)
