@@ -1,0 +1,84 @@
+"""NearestIndex against brute force, on random data and on integer grids with many ties."""
+import numpy as np
+import pytest
+
+from kinorrt.nearest import NearestIndex
+
+
+def brute_d(P, q):
+    return np.sqrt(((P - q) ** 2).sum(1))
+
+
+def check_all(idx, P, rng, queries, k=5, r=1.0):
+    for q in queries:
+        d = brute_d(P, q)
+        i = idx.nearest(q)
+        assert d[i] == d.min()
+        got = idx.knearest(q, k)
+        assert len(got) == min(k, len(P)) and len(set(got)) == len(got)
+        np.testing.assert_array_equal(d[got], np.sort(d)[: len(got)])
+        np.testing.assert_array_equal(idx.within(q, r), np.flatnonzero(d <= r))
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3, 6])
+def test_random_interleaved_against_brute_force(dim):
+    rng = np.random.default_rng(dim)
+    idx = NearestIndex(dim, buffer_size=16, fraction=0.25)
+    P = rng.uniform(-5, 5, (1500, dim))
+    for n in range(len(P)):
+        assert idx.add(P[n]) == n
+        if n % 97 == 0 or n < 40:
+            check_all(idx, P[: n + 1], rng, rng.uniform(-6, 6, (3, dim)), k=7, r=1.5)
+    assert len(idx) == len(P)
+    np.testing.assert_array_equal(idx.points, P)
+    assert len(idx._trees) >= 1 and len(idx) - idx._b <= 16
+
+
+def test_ties_on_integer_grid():
+    rng = np.random.default_rng(7)
+    idx = NearestIndex(2, buffer_size=8, fraction=0.5)
+    G = rng.integers(0, 6, (600, 2)).astype(float)       # many duplicates and equal distances
+    for n, p in enumerate(G):
+        idx.add(p)
+        if n % 23 == 0:
+            Q = rng.integers(0, 6, (4, 2)) + rng.choice([0.0, 0.5], (4, 2))
+            check_all(idx, G[: n + 1], rng, Q, k=9, r=2.0)   # r hits points exactly at r
+
+
+def test_nearest_tie_prefers_lower_id_across_levels():
+    idx = NearestIndex(2, buffer_size=4)
+    for _ in range(30):
+        idx.add([1.0, 0.0])
+    idx.add([-1.0, 0.0])
+    assert idx.nearest([0.0, 0.0]) < 30
+    ids = idx.knearest([0.0, 0.0], 40)
+    assert len(ids) == 31 and ids[0] == 0
+
+
+def test_extend_points_view_and_errors():
+    idx = NearestIndex(3)
+    with pytest.raises(LookupError, match="empty"):
+        idx.nearest([0, 0, 0])
+    ids = idx.extend(np.eye(3))
+    np.testing.assert_array_equal(ids, [0, 1, 2])
+    with pytest.raises(ValueError):
+        idx.points[0, 0] = 5.0
+    with pytest.raises(ValueError, match="expected 3 finite"):
+        idx.add([1.0, np.nan, 0.0])
+    with pytest.raises(ValueError, match="shape"):
+        idx.nearest([0.0, 0.0])
+    with pytest.raises(ValueError, match="k >= 1"):
+        idx.knearest([0, 0, 0], 0)
+    with pytest.raises(ValueError, match="r >= 0"):
+        idx.within([0, 0, 0], -1.0)
+    with pytest.raises(ValueError, match="dim"):
+        NearestIndex(0)
+    assert idx.within([9, 9, 9], 0.1).size == 0
+
+
+def test_growth_beyond_initial_capacity_keeps_trees_valid():
+    rng = np.random.default_rng(3)
+    idx = NearestIndex(2, buffer_size=32, fraction=0.125)
+    P = rng.normal(size=(5000, 2))
+    idx.extend(P)
+    check_all(idx, P, rng, rng.normal(size=(20, 2)), k=12, r=0.2)
