@@ -216,8 +216,7 @@ def model_info_for(name: str, model_info=None):
     try:
         return _load_model(name)
     except (KinorrtError, FileNotFoundError, KeyError, ValueError) as exc:
-        raise ProblemError("model", f"cannot load model {name!r}: {exc}; expected a bundled "
-                                    "model name or a generated model folder") from None
+        raise ProblemError("model", f"cannot load model {name!r}: {exc}") from None
 
 
 def _model_bounds(info, n: int, m: int) -> dict:

@@ -2,6 +2,7 @@
 with a stand-in planner (exit 0 / 1, summary, --out, --plot, progress)."""
 import json
 import math
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -132,6 +133,19 @@ def test_progress_support_is_inspected(fake_backend, monkeypatch, capsys):
     assert fake_backend[0].calls[0] == (Budget(time=1.5), None)
     assert plan_cli.accepts_progress(lambda budget, **kw: None)
     assert not plan_cli.accepts_progress(lambda budget: None)
+
+
+def test_end_to_end_dynobench(tmp_path, capsys):
+    pytest.importorskip("kinorrt.nearest")       # the real planner stack
+    problem = Path(__file__).parents[2] / "shared/problems/dynobench/integrator2_2d_v0_park.yaml"
+    out = tmp_path / "park.json"
+    code = main(["plan", str(problem), "--nodes", "200", "--seed", "1", "--out", str(out)])
+    data = json.loads(out.read_text())
+    assert code == (0 if data["solved"] else 1) and data["nodes"] == 200 and data["seed"] == 1
+    if data["solved"]:
+        x = np.array(data["samples"]["x"])
+        np.testing.assert_allclose(x[-1], [1.9, 0.2, 0, 0], atol=1e-6)
+        assert np.abs(x[:, 2:]).max() <= 0.5 + 1e-6          # Dynobench velocity limit
 
 
 def test_progress_bar_reads_planner_calls():

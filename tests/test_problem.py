@@ -197,6 +197,15 @@ def test_model_path_resolved_relative_to_file(tmp_path):
     assert Path(p.model) == (tmp_path / "gen" / "my_model").resolve()
 
 
+@pytest.mark.parametrize("name", ["di2d", "di3d", "quadrotor"])
+def test_bundled_problems_fit_real_models(name):
+    steering = pytest.importorskip("kinorrt.steering")
+    p = load_problem(name)                       # dimensions checked against the real model
+    model = steering.load_model(p.model)
+    assert (p.n, p.m) == (model.n, model.m)
+    np.testing.assert_array_equal(p.position, model.sampled)
+
+
 @pytest.mark.parametrize("name", INSTANCES)
 def test_dynobench_instances_load(name):
     p = load_problem(DYNOBENCH / name, model_info=DI2)
