@@ -246,3 +246,25 @@ def test_dynobench_bad_instances(tmp_path):
         with pytest.raises(ProblemError, match=message) as exc:
             load_text(tmp_path, good.replace(old, new, 1), name="bad.yaml")
         assert exc.value.field == field
+
+
+def test_problem_built_in_code_is_validated():
+    from kinorrt.geometry import World
+    from kinorrt.settings import PlannerSettings
+    world = World([0, 0], [1, 1])
+    kw = dict(name="c", model="double_integrator_2d", world=world, start=[0.5, 0.5, 0, 0],
+              goal=Goal(np.array([0.9, 0.9, 0, 0]), np.zeros(4)), sample_lower=[0, 0, -1, -1],
+              sample_upper=[1, 1, 1, 1], position=[0, 1], planner=PlannerSettings(),
+              state_lower=[-np.inf] * 4, state_upper=[np.inf] * 4, input_lower=[-1, -1],
+              input_upper=[1, 1])
+    p = kp.Problem(**kw)
+    assert p.source == "" and p.position.dtype.kind == "i" and p.m == 2
+    for change, field in [(dict(position=[0]), "position"), (dict(position=[0, 0]), "position"),
+                          (dict(sample_upper=[1, 1, 1]), "sample_upper"),
+                          (dict(sample_upper=[1, 1, -2, 1]), "sampling"),
+                          (dict(input_upper=[1, 1, 1]), "input_upper"),
+                          (dict(input_upper=[-2, 1]), "bounds.input_lower"),
+                          (dict(goal=Goal(np.zeros(3), np.zeros(3))), "goal.state")]:
+        with pytest.raises(ProblemError) as exc:
+            kp.Problem(**{**kw, **change})
+        assert exc.value.field == field
