@@ -303,13 +303,14 @@ def peak_memory_mb() -> float:
 
 
 def progress_rows(history, elapsed: float, nodes: int, iterations: int | None,
-                  interval: float) -> tuple[tuple, ...]:
-    """Progress samples from a Result.history of (t, nodes, best cost) improvements.
+                  interval: float, samples=()) -> tuple[tuple, ...]:
+    """Progress rows (time, best cost, nodes, iterations) of one run.
 
-    Rows at every improvement (exact), at t = 0 (the root alone), every `interval` seconds
-    (best cost as a step function; nodes interpolated linearly between recorded events: the
-    planner records node counts only at improvements) and at the end (exact, with the
-    iteration count). Times are unique (PRIMARY KEY (runid, time))."""
+    history: Result.history, (t, nodes, best cost) at every improvement (exact rows);
+    samples: (t, best cost, nodes, iterations) taken by the planner's progress callback
+    (exact rows). Without samples, rows every `interval` seconds are derived: best cost as a
+    step function, nodes interpolated linearly between recorded events. Plus t = 0 (the root
+    alone) and the end. Times are unique (PRIMARY KEY (runid, time))."""
     events = sorted((float(t), int(n), float(c)) for t, n, c in history)
     ts = [0.0] + [t for t, _, _ in events] + [float(elapsed)]
     ns = [1] + [n for _, n, _ in events] + [int(nodes)]
@@ -318,7 +319,11 @@ def progress_rows(history, elapsed: float, nodes: int, iterations: int | None,
     for t, n, c in events:
         best = min(best, c)
         rows[t] = (t, best, n, None)
-    if interval > 0:
+    for t, c, n, it in samples:
+        t = float(t)
+        if t not in rows and t < elapsed:
+            rows[t] = (t, float(c), int(n), it)
+    if interval > 0 and not samples:
         import numpy as np
         k = 1
         while k * interval < elapsed:
@@ -333,7 +338,7 @@ def progress_rows(history, elapsed: float, nodes: int, iterations: int | None,
 
 
 def record_from_result(result, spec: RunSpec, problem=None, settings: dict | None = None,
-                       ) -> RunRecord:
+                       samples=()) -> RunRecord:
     """A RunRecord from a kinorrt.result.Result (or the OMPL peer's equivalent)."""
     from kinorrt.result import Status
     counts = dict(result.counts)
@@ -356,7 +361,7 @@ def record_from_result(result, spec: RunSpec, problem=None, settings: dict | Non
                                                                  len(result.path)),
         counters={k: v for k, v in sorted(counts.items()) if isinstance(v, (int, float))},
         progress=progress_rows(result.history, result.elapsed, result.nodes, result.iterations,
-                               spec.progress_interval),
+                               spec.progress_interval, samples),
         settings=settings or {}, problem_info=info)
 
 
@@ -383,6 +388,23 @@ def crash_record(spec: RunSpec, started: float) -> RunRecord:
                      memory=peak_memory_mb(), error=traceback.format_exc(limit=8))
 
 
+class ProgressSampler:
+    """The planner's progress(iterations, nodes, best_cost) callback: keeps one sample per
+    `interval` seconds (every call when 0) as (t, best_cost, nodes, iterations)."""
+
+    def __init__(self, interval: float):
+        self.interval = interval
+        self.t0 = time.perf_counter()
+        self.next = 0.0
+        self.samples: list[tuple] = []
+
+    def __call__(self, iterations: int, nodes: int, best_cost: float) -> None:
+        t = time.perf_counter() - self.t0
+        if t >= self.next:
+            self.samples.append((t, float(best_cost), int(nodes), int(iterations)))
+            self.next = t + self.interval
+
+
 def run_planner(spec: RunSpec) -> RunRecord:
     """The default run function: a kinorrt planner, or an OMPL peer (ompl-*) on the problem.
     An exception becomes a CRASH record carrying its traceback (never swallowed silently:
@@ -394,6 +416,7 @@ def run_planner(spec: RunSpec) -> RunRecord:
         settings["budget"] = spec.budget_label
         if spec.model:
             settings["model"] = spec.model
+        samples = ()
         if spec.planner in PEER_PLANNERS:
             from kinorrt import ompl_peer
             result = ompl_peer.solve(spec.planner, problem, _model(problem.model),
@@ -405,8 +428,10 @@ def run_planner(spec: RunSpec) -> RunRecord:
             from kinorrt.planner import make_planner
             planner = make_planner(spec.planner, _model(problem.model), problem,
                                    np.random.default_rng(spec.seed))
-            result = planner.solve(Budget(**dict(spec.budget)))
-        return record_from_result(result, spec, problem, settings)
+            sampler = ProgressSampler(spec.progress_interval)
+            result = planner.solve(Budget(**dict(spec.budget)), progress=sampler)
+            samples = sampler.samples
+        return record_from_result(result, spec, problem, settings, samples)
     except Exception:  # noqa: BLE001 - recorded as a CRASH run with its traceback
         return crash_record(spec, started)
 

@@ -1,4 +1,5 @@
 """Campaign files, parallel execution, resume, executors and the `kinorrt bench` dispatch."""
+import math
 import sqlite3
 import sys
 import types
@@ -185,3 +186,44 @@ def test_dask_local_cluster(tmp_path):
         assert len(ex.client.scheduler_info()["workers"]) == 2
         got = sorted(r for _, r in ex.imap_unordered(abs, [-1, -2, 3]))
     assert got == [1, 2, 3]
+
+
+def test_report_tables_ratios_and_figures(tmp_path):
+    from kinorrt import campaign_report as rep
+    c = camp(planners=["kinodynamic", "kino", "kinodynamic-delayed", "kino-delayed"],
+             seeds=[0, 1, 2, 3], budgets=[{"nodes": 4000}],
+             options={"executor": "inline", "progress_interval": 0.0,
+                      "planner_prefix": "control_"})
+    db = str(tmp_path / "rep.db")
+    run_campaign(c, run_fn=synthetic_run, db_path=db, progress=False)
+    runs = rep.load(db)
+    assert len(runs) == 16 and {r.planner for r in runs} == set(c.planners)  # prefix stripped
+    r = runs[0]
+    # synthetic runs grow 20000 nodes/s (40000 delayed): time at n nodes is n / rate
+    rate = 40000.0 if r.planner.endswith("delayed") else 20000.0
+    assert r.time_at_nodes(2000) == pytest.approx(2000 / rate)
+    assert math.isnan(r.time_at_nodes(10 ** 6))
+    assert all(a >= b for a, b in zip(r.cost, r.cost[1:]))
+    groups = rep.group(runs)
+    lines = rep.headline(groups)
+    delayed = [ln for ln in lines if "faster per node" in ln]
+    assert len(delayed) == 2 and all("**2x faster per node**" in ln for ln in delayed)
+    sooner = [ln for ln in lines if "sooner" in ln]
+    assert len(sooner) == 1 and "4000 nodes" in sooner[0] and "4/4 seeds" in sooner[0]
+    table = rep.paper_table(groups)
+    assert sum("| di2d | Kino-RRT* |" in ln for ln in table) == 4     # first, 400, 2000, 4000
+    assert any("| 2000 | 2.38 |" in ln for ln in table)
+    text = rep.report(db, str(tmp_path / "out"))
+    pngs = sorted(p.name for p in (tmp_path / "out").glob("*.png"))
+    assert any(p.startswith("fig5_9_cost_time_di2d") for p in pngs)
+    assert any(p.startswith("fig8_12_delayed_di2d") for p in pngs)
+    assert any(p.startswith("cost_nodes_di2d") for p in pngs)
+    assert "## Against the paper" in text and (tmp_path / "out" / "report.md").is_file()
+
+
+def test_quantiles_are_inf_safe():
+    from kinorrt.campaign_report import quantiles
+    q25, q50, q75 = quantiles([1.0, 2.0, float("inf"), float("inf")])
+    assert (q25, q50, q75) == (1.0, 2.0, float("inf"))
+    assert quantiles([[1.0, float("inf")], [3.0, float("inf")]], axis=0)[1].tolist() == \
+        [1.0, float("inf")]
