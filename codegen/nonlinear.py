@@ -33,7 +33,7 @@ F_FILE = "nlp_f.casadi"
 JSON_FILE = "nlp.json"
 FORMAT = 1
 DEFAULT_INTERVALS = 30
-DEFAULT_SUBSTEPS = 1
+DEFAULT_SUBSTEPS = 2
 
 _CASADI_FUNCS = {
     sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.exp: ca.exp, sp.log: ca.log,
