@@ -49,6 +49,7 @@ from kinorrt.tree import KIND_CODE, KINDS, Tree
 MIN_TF = 1e-6          # floor of the heuristic arrival time (coincident points)
 SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
 PROGRESS_EVERY = 100   # iterations between progress(...) calls
+STAGE1 = 8             # ChooseParent candidates steered before the cost bound prunes the rest
 
 
 def make_planner(name: str, model, problem, rng: np.random.Generator, checker=None,
@@ -97,6 +98,7 @@ class Planner:
             else None
         self.nilpotent = bool(getattr(model, "nilpotent", True))
         self.step, self.radius = float(s.step), float(s.radius)
+        self.prune = True
         self.tree = Tree(problem.start, capacity=1024)
         self.sampler = Sampler(problem.sample_lower, problem.sample_upper, self.sampled,
                                problem.goal.state, rng, full=self.full, goal_bias=s.goal_bias)
@@ -170,43 +172,79 @@ class Planner:
         near = np.asarray(self.index.within(znew, self._radius()), dtype=np.int64)
         cand = near if np.any(near == inear) else np.append(near, inear)
         x0 = tree.states[cand]
-        k = len(cand)
-        target = np.repeat(xnew[None, :], k, axis=0)
-        if self.delayed:
-            dist = np.sqrt(np.sum((x0[:, sampled] - znew) ** 2, axis=1))
-            b = self._steer(self.parent_kind, x0, target,
-                            np.maximum(dist / self.settings.avg_speed, MIN_TF))
-        else:
-            dist = None
-            b = self._steer(self.parent_kind, x0, target)
-        total = tree.cost[cand] + b.cost
-        order = np.argsort(total, kind="stable").tolist()
-        tot = total.tolist()
-        j = -1
-        for q in order:
-            if not tot[q] < math.inf:
-                break
-            if self._valid(x0[q], b.lam[q], b.tf[q]):
-                j = q
-                break
-        if j < 0:
+        dist = np.sqrt(np.sum((x0[:, sampled] - znew) ** 2, axis=1))
+        found = self._choose_parent(cand, x0, xnew, dist)
+        if found is None:
             self.counts["no_parent"] += 1
             return
-        state = xnew if self.full else b.xf[j]
-        i = tree.add(state, int(cand[j]), float(b.running[j]), float(b.tf[j]), b.lam[j],
-                     KIND_CODE[self.parent_kind], float(b.penalty[j]), not self.delayed)
+        j, b, q = found
+        state = xnew if self.full else b.xf[q]
+        i = tree.add(state, int(cand[j]), float(b.running[q]), float(b.tf[q]), b.lam[q],
+                     KIND_CODE[self.parent_kind], float(b.penalty[q]), not self.delayed)
         if self.goal.cap < tree.cap:
             self.goal._alloc(i, tree.cap)
         id_ = self.index.add(znew)
         if id_ != i:
             raise RuntimeError(f"NearestIndex returned id {id_} for tree node {i}")
-        keep = np.ones(k, dtype=bool)
+        # Rewire candidates: an edge cost is positive, so only nodes dearer than the new
+        # one can improve (exact pruning, no steering spent on the others)
+        keep = tree.cost[cand] > tree.cost[i] if self.prune else np.ones(len(cand), bool)
         keep[j] = False
-        self._rewire_and_goal(i, state, znew, cand[keep], x0[keep],
-                              None if dist is None else dist[keep])
+        self._rewire_and_goal(i, state, znew, cand[keep], x0[keep], dist[keep])
         if self.delayed and tree.n % self.settings.update_every == 0:
             from kinorrt.planner_update import delayed_update
             delayed_update(self)
+
+    def _choose_parent(self, cand, x0, xnew, dist):
+        """ChooseParent over all candidates: the valid edge of least cost-to-come + edge
+        cost. Returns (candidate index, batch, row in batch) or None.
+
+        With pruning, the STAGE1 candidates of least cost-to-come + sampled distance are
+        steered first; the best valid one gives an upper bound U, and only the remaining
+        candidates with cost-to-come < U (edge costs are positive) are steered in a second
+        batch. The result is the same parent as steering all of them at once."""
+        c0 = self.tree.cost[cand]
+        k = len(cand)
+        if self.prune and k > STAGE1:
+            first = np.argpartition(c0 + dist, STAGE1 - 1)[:STAGE1]
+            first.sort()
+        else:
+            first = None
+        rows = first if first is not None else slice(None)
+        b = self._parent_batch(x0[rows], xnew, dist[rows])
+        tot = (c0[rows] + b.cost).tolist()
+        best, q_best = math.inf, -1
+        for q in sorted(range(len(tot)), key=tot.__getitem__):
+            if not tot[q] < math.inf:
+                break
+            if self._valid(x0[rows][q], b.lam[q], b.tf[q]):
+                best, q_best = tot[q], q
+                break
+        found = None if q_best < 0 else (int(first[q_best]) if first is not None else q_best,
+                                        b, q_best)
+        if first is None:
+            return found
+        rest = np.ones(k, dtype=bool)
+        rest[first] = False
+        rest &= c0 < best
+        rest = np.flatnonzero(rest)
+        if len(rest) == 0:
+            return found
+        b2 = self._parent_batch(x0[rest], xnew, dist[rest])
+        tot2 = (c0[rest] + b2.cost).tolist()
+        for q in sorted(range(len(tot2)), key=tot2.__getitem__):
+            if not tot2[q] < best:
+                break
+            if self._valid(x0[rest[q]], b2.lam[q], b2.tf[q]):
+                return int(rest[q]), b2, q
+        return found
+
+    def _parent_batch(self, x0, xnew, dist):
+        target = np.repeat(xnew[None, :], len(x0), axis=0)
+        if self.delayed:
+            return self._steer(self.parent_kind, x0, target,
+                               np.maximum(dist / self.settings.avg_speed, MIN_TF))
+        return self._steer(self.parent_kind, x0, target)
 
     def _rewire_and_goal(self, i, xnew, znew, others, x_others, dist):
         tree, goal = self.tree, self.goal

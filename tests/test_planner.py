@@ -216,3 +216,127 @@ def test_fake_shrinking_radius_and_bad_args():
         make_planner("kino", SingleIntegrator(), fake_problem(), 0)
     with pytest.raises(TypeError, match="Budget"):
         fake_planner("kino", 0).solve(10)
+
+
+# ---------------------------------------------------------------- real steering and geometry
+
+@pytest.fixture(scope="module")
+def di2d():
+    from kinorrt.problem import load_problem
+    from kinorrt.steering import load_model
+    problem = load_problem("di2d")
+    return problem, load_model(problem.model)
+
+
+@pytest.fixture(scope="module")
+def quad():
+    from kinorrt.problem import load_problem
+    from kinorrt.steering import load_model
+    problem = load_problem("quadrotor")
+    return problem, load_model(problem.model)
+
+
+def real_planner(name, setup, seed, **settings):
+    from dataclasses import replace
+    problem, model = setup
+    s = replace(problem.planner, **settings) if settings else None
+    return make_planner(name, model, problem, np.random.default_rng(seed), settings=s)
+
+
+def independent_path_check(result, problem, model):
+    """Integrate each edge's control with scipy from the start; compare the states at the
+    knots (1e-6), recompute each edge cost by quadrature (1e-6 relative), and sample the
+    path densely against the obstacles."""
+    from scipy.integrate import quad, solve_ivp
+    A, B, c, R = model.A, model.B, model.c, model.R
+    x = np.array(problem.start, float)
+    world = problem.world
+    for e in result.path:
+        def u_of(s, e=e):
+            return model.trajectory(e.x0, e.lam, e.tf, np.array([s]))[1][0]
+        sol = solve_ivp(lambda s, y: A @ y + B @ u_of(s) + c, (0.0, e.tf), x,
+                        rtol=1e-11, atol=1e-11)
+        x = sol.y[:, -1]
+        np.testing.assert_allclose(x, e.x1, atol=1e-6 * max(1.0, np.abs(e.x1).max()))
+        energy = quad(lambda s: float(u_of(s) @ R @ u_of(s)), 0.0, e.tf, limit=200,
+                      epsabs=1e-12, epsrel=1e-10)[0]
+        assert e.tf + energy == pytest.approx(e.cost, rel=1e-6)
+        ts = np.linspace(0.0, e.tf, 400)
+        X = model.trajectory(e.x0, e.lam, e.tf, ts)[0]
+        P = X[:, np.asarray(problem.position)]
+        assert world.points_free(P).all()
+    assert problem.goal.contains(x)
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+@pytest.mark.parametrize("seed", range(4))
+def test_di2d_invariants_every_iteration(di2d, name, seed):
+    planner = real_planner(name, di2d, seed, update_every=40)
+    best = math.inf
+    for _ in range(160):
+        planner.solve(Budget(iterations=1))
+        best = check_invariants(planner, best)
+    planner.tree.check_structure()
+    res = planner.solve(Budget(iterations=1))
+    assert res.counts["rewires"] > 0
+    if name.endswith("delayed"):
+        assert res.counts["updates"] >= 2 and res.counts["update_replaced"] > 0
+        assert np.all(planner.tree.optimal[:planner.tree.n])
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_di2d_solution_is_independently_valid(di2d, name):
+    problem, model = di2d
+    res = real_planner(name, di2d, 3).solve(Budget(nodes=500))
+    assert res.solved, res.counts
+    check_path(res, problem)
+    independent_path_check(res, problem, model)
+    assert res.cost >= 10.0           # straight-line lower bounds are well below this
+    costs = [h[2] for h in res.history]
+    assert all(b <= a for a, b in zip(costs, costs[1:]))
+
+
+@pytest.mark.parametrize("name", ["kino", "kinodynamic-delayed"])
+def test_di2d_same_seed_same_result(di2d, name):
+    a = real_planner(name, di2d, 11).solve(Budget(nodes=250))
+    b = real_planner(name, di2d, 11).solve(Budget(nodes=250))
+    assert a.cost == b.cost and a.iterations == b.iterations
+    np.testing.assert_array_equal(a.tree_states, b.tree_states)
+    np.testing.assert_array_equal(a.tree_parents, b.tree_parents)
+    assert [(e.tf, e.cost) for e in a.path] == [(e.tf, e.cost) for e in b.path]
+
+
+def test_di2d_pruning_is_exact(di2d):
+    """The cost-bound pruning of ChooseParent / Rewire candidates changes nothing."""
+    full = real_planner("kino", di2d, 5)
+    full.prune = False
+    pruned = real_planner("kino", di2d, 5)
+    for _ in range(8):
+        a, b = full.solve(Budget(iterations=60)), pruned.solve(Budget(iterations=60))
+        np.testing.assert_array_equal(a.tree_parents, b.tree_parents)
+        np.testing.assert_allclose(full.tree.cost[:a.nodes], pruned.tree.cost[:b.nodes],
+                                   rtol=1e-12)
+        assert a.cost == b.cost
+    assert b.counts["candidates"] < a.counts["candidates"]
+
+
+def test_di2d_kino_beats_kinodynamic_early(di2d):
+    """The paper's claim in miniature: at 400 nodes Kino-RRT* is cheaper (median, 3 seeds)."""
+    kino = np.median([real_planner("kino", di2d, s).solve(Budget(nodes=400)).cost
+                      for s in range(3)])
+    base = np.median([real_planner("kinodynamic", di2d, s).solve(Budget(nodes=400)).cost
+                      for s in range(3)])
+    assert kino < base
+
+
+@pytest.mark.parametrize("name", ["kino", "kino-delayed", "kinodynamic"])
+def test_quadrotor_invariants(quad, name):
+    planner = real_planner(name, quad, 0, update_every=30)
+    best = math.inf
+    for _ in range(80):
+        planner.solve(Budget(iterations=1))
+        best = check_invariants(planner, best)
+    planner.tree.check_structure()
+    if name.startswith("kino"):
+        kinds = set(planner.tree.kind[1:planner.tree.n].tolist())
+        assert kinds <= {0, 2}     # PFF with the terminal penalty ("pffs") and fixed

@@ -1,0 +1,148 @@
+"""`kinorrt bench planner`: wall time and best cost of the four planners on the bundled
+problems, and a scale test (time and memory per node up to 100k nodes).
+
+Quality table: for each problem (default di2d to 4000 nodes, quadrotor to 2000 nodes) and
+planner, ``--seeds`` runs with node budgets; prints median wall time, median best cost,
+solved runs, median steer calls and collision checks per node. The paper's figures
+(MATLAB, i5-8250U) are printed beside them.
+
+Scale test (``--scale``): Kino-RRT* on di2d with the shrinking radius; one run grown to the
+largest size, timing windows [0.9 n, 1.1 n] around each size n, so "time per node" is the
+marginal cost of a node when the tree has about n nodes. Memory per node: growth of the
+process's resident set (VmRSS) over the run divided by the node count, and the tree's own
+array bytes per node.
+"""
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+
+PAPER = {("di2d", "kinodynamic"): (4000, 8.17, 25.72), ("di2d", "kino"): (4000, 7.64, 16.42),
+         ("quadrotor", "kinodynamic"): (2000, 6.18, 24.61),
+         ("quadrotor", "kino"): (2000, 11.35, 15.52)}
+DEFAULT_NODES = {"di2d": 4000, "di3d": 4000, "quadrotor": 2000}
+
+
+def add_arguments(parser):
+    parser.add_argument("--problems", default="di2d,quadrotor",
+                        help="comma-separated bundled problems (default di2d,quadrotor)")
+    parser.add_argument("--planners", default="kino,kinodynamic,kino-delayed,"
+                        "kinodynamic-delayed", help="comma-separated planners")
+    parser.add_argument("--nodes", type=int, default=None,
+                        help="node budget (default 4000 for di2d/di3d, 2000 for quadrotor)")
+    parser.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
+    parser.add_argument("--scale", action="store_true", help="also run the scale test")
+    parser.add_argument("--scale-only", action="store_true", help="only the scale test")
+    parser.add_argument("--scale-sizes", default="1000,10000,100000",
+                        help="tree sizes of the scale test (default 1000,10000,100000)")
+    parser.add_argument("--gamma", type=float, default=None,
+                        help="gamma of the shrinking radius in the scale test "
+                             "(default: the problem's)")
+
+
+def _load(problem_name):
+    from kinorrt.problem import load_problem
+    from kinorrt.steering import load_model
+    problem = load_problem(problem_name)
+    return problem, load_model(problem.model)
+
+
+def _one(name, model, problem, seed, nodes, settings=None):
+    from kinorrt.planner import make_planner
+    from kinorrt.settings import Budget
+    planner = make_planner(name, model, problem, np.random.default_rng(seed),
+                           settings=settings)
+    t = time.perf_counter()
+    res = planner.solve(Budget(nodes=nodes))
+    return time.perf_counter() - t, res
+
+
+def quality(problems, planners, seeds, nodes=None, out=print):
+    rows = []
+    for pname in problems:
+        problem, model = _load(pname)
+        n = nodes or DEFAULT_NODES.get(pname, 2000)
+        _one(planners[0], model, problem, 999, 50)          # warm-up (compiled functions)
+        for name in planners:
+            walls, costs, solved, steer, checks = [], [], 0, [], []
+            for seed in range(seeds):
+                wall, res = _one(name, model, problem, seed, n)
+                walls.append(wall)
+                costs.append(res.cost)
+                solved += res.solved
+                steer.append(res.counts["steer_calls"] / res.nodes)
+                checks.append(res.counts["collision_checks"] / res.nodes)
+            paper = PAPER.get((pname, name))
+            rows.append((pname, name, n, statistics.median(walls), statistics.median(costs),
+                         f"{solved}/{seeds}", statistics.median(steer),
+                         statistics.median(checks),
+                         f"{paper[1]:.2f} s / {paper[2]:.2f}" if paper and paper[0] == n
+                         else "-"))
+            out(_fmt_row(rows[-1]))
+    return rows
+
+
+def _fmt_row(r):
+    return (f"{r[0]:<10} {r[1]:<20} {r[2]:>6} {r[3]:>9.3f} {r[4]:>10.2f} {r[5]:>7} "
+            f"{r[6]:>8.2f} {r[7]:>8.2f}   {r[8]}")
+
+
+def _rss_bytes() -> int:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0
+
+
+def scale(sizes, gamma=None, seed=0, out=print):
+    from dataclasses import replace
+
+    from kinorrt.planner import make_planner
+    from kinorrt.settings import Budget
+    problem, model = _load("di2d")
+    settings = replace(problem.planner, shrinking_radius=True,
+                       **({"gamma": gamma} if gamma else {}))
+    planner = make_planner("kino", model, problem, np.random.default_rng(seed),
+                           settings=settings)
+    rss0 = _rss_bytes()
+    rows = []
+    for n in sorted(sizes):
+        lo, hi = int(0.9 * n), int(1.1 * n)
+        planner.solve(Budget(nodes=lo))
+        t = time.perf_counter()
+        steer0 = planner.counts["candidates"]
+        res = planner.solve(Budget(nodes=hi))
+        dt = time.perf_counter() - t
+        per = dt / (hi - lo)
+        cand = (planner.counts["candidates"] - steer0) / (hi - lo)
+        rows.append((n, per * 1e6, planner._radius(), cand, res.cost))
+        out(f"  n = {n:>7}: {per * 1e6:8.1f} us/node   radius {planner._radius():.3f}   "
+            f"{cand:6.1f} steered candidates/node   best cost {res.cost:.2f}")
+    n = planner.tree.n
+    rss = (_rss_bytes() - rss0) / n
+    tree_b = (planner.tree.nbytes() + planner.goal.cost.nbytes * 0) / planner.tree.cap
+    out(f"  memory: {rss:.0f} B/node resident-set growth over {n} nodes; tree arrays "
+        f"{tree_b:.0f} B/node (+ goal edges)")
+    if rows:
+        out(f"  time per node {rows[-1][0]} vs {rows[0][0]}: "
+            f"{rows[-1][1] / rows[0][1]:.2f}x")
+    return rows, rss
+
+
+def run(args) -> int:
+    problems = [p for p in args.problems.split(",") if p]
+    planners = [p for p in args.planners.split(",") if p]
+    if not args.scale_only:
+        print(f"{'problem':<10} {'planner':<20} {'nodes':>6} {'wall(s)':>9} {'best cost':>10} "
+              f"{'solved':>7} {'steer/n':>8} {'check/n':>8}   paper (time / cost)")
+        quality(problems, planners, args.seeds, args.nodes)
+    if args.scale or args.scale_only:
+        print("scale test: kino on di2d, shrinking radius")
+        scale([int(s) for s in args.scale_sizes.split(",") if s], args.gamma)
+    return 0
