@@ -210,14 +210,17 @@ class Planner:
             first.sort()
         else:
             first = None
-        rows = first if first is not None else slice(None)
-        b = self._parent_batch(x0[rows], xnew, dist[rows])
-        tot = (c0[rows] + b.cost).tolist()
+        if first is not None:
+            x1, b = x0[first], self._parent_batch(x0[first], xnew, dist[first])
+            tot = (c0[first] + b.cost).tolist()
+        else:
+            x1, b = x0, self._parent_batch(x0, xnew, dist)
+            tot = (c0 + b.cost).tolist()
         best, q_best = math.inf, -1
         for q in sorted(range(len(tot)), key=tot.__getitem__):
             if not tot[q] < math.inf:
                 break
-            if self._valid(x0[rows][q], b.lam[q], b.tf[q]):
+            if self._valid(x1[q], b.lam[q], b.tf[q]):
                 best, q_best = tot[q], q
                 break
         found = None if q_best < 0 else (int(first[q_best]) if first is not None else q_best,

@@ -52,6 +52,19 @@ class SingleIntegrator:
         u = -0.5 * np.asarray(lam, float)
         return np.stack([np.asarray(x0, float), u], axis=1), u[:, None]
 
+    def trajectory(self, x0, lam, tf, t):
+        u = -0.5 * np.asarray(lam, float)
+        t = np.asarray(t, float)
+        return x0[None, :] + t[:, None] * u[None, :], np.repeat(u[None, :], len(t), 0)
+
+
+class SampledOnly(SingleIntegrator):
+    """The same system declared non-nilpotent: edges are checked by dense sampling."""
+    nilpotent = False
+
+    def poly(self, x0, lam, tf):
+        raise AssertionError("poly() must not be called for a non-nilpotent model")
+
 
 class BruteIndex:
     """Brute-force NearestIndex."""
@@ -206,6 +219,16 @@ def test_fake_goal_rules():
     check_path(r, prob)
 
 
+def test_fake_non_nilpotent_uses_sampled_checks():
+    problem = fake_problem()
+    planner = make_planner("kino", SampledOnly(), problem, np.random.default_rng(4),
+                           index=BruteIndex(2))
+    res = planner.solve(Budget(nodes=150))
+    assert res.solved and res.counts["edges_rejected"] > 0
+    check_path(res, problem)
+    assert res.counts["checker_checks"] == res.counts["collision_checks"]
+
+
 def test_fake_shrinking_radius_and_bad_args():
     p = fake_planner("kino", 0, shrinking_radius=True, gamma=5.0)
     p.solve(Budget(nodes=200))
@@ -265,7 +288,7 @@ def independent_path_check(result, problem, model):
         X = model.trajectory(e.x0, e.lam, e.tf, ts)[0]
         P = X[:, np.asarray(problem.position)]
         assert world.points_free(P).all()
-    assert problem.goal.contains(x)
+    assert np.all(np.abs(x - problem.goal.state) <= problem.goal.tolerance + 1e-6)
 
 
 @pytest.mark.parametrize("name", PLANNERS)
