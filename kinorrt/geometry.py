@@ -205,26 +205,35 @@ def _polyval(a: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def _real_roots(a: np.ndarray) -> np.ndarray:
-    """Real parts of all roots of ``a`` (companion eigenvalues; near-zero leading
-    coefficients trimmed, closed form up to degree 2). Complex roots are kept as their real
-    parts: callers only use them as extra evaluation or cut points, which is harmless, and
-    near-double real roots that come out slightly complex are never lost."""
-    top = np.abs(a).max() if a.size else 0.0
-    nz = np.flatnonzero(np.abs(a) > 1e-14 * top) if top > 0 else ()
-    if len(nz) == 0 or nz[-1] == 0:
-        return np.empty(0)
-    a = a[: nz[-1] + 1]
-    n = a.shape[0] - 1
-    if n == 1:
-        return np.array([-a[0] / a[1]])
-    if n == 2:
-        c, b, q = a
-        disc = np.sqrt(max(b * b - 4 * q * c, 0.0))
-        return (-b + np.array([-disc, disc])) / (2 * q)
-    comp = np.zeros((n, n))
-    comp[1:, :-1] = np.eye(n - 1)
-    comp[:, -1] = -a[:-1] / a[-1]
-    return np.linalg.eigvals(comp).real
+    """Real parts of all roots of the rows of ``a`` (m, k+1) or of one polynomial (k+1,),
+    as one flat array (companion eigenvalues, batched; near-zero leading coefficients are
+    trimmed). Complex roots are kept as their real parts: callers only use them as extra
+    cut or evaluation points, which is harmless, so near-double real roots that come out
+    slightly complex are never lost."""
+    a = np.atleast_2d(a)
+    scale = np.abs(a).max(1)
+    full = np.abs(a[:, -1]) > 1e-14 * scale
+    out = []
+    if not full.all():                                   # lower the degree of these rows
+        for row, sc in zip(a[~full], scale[~full]):
+            nz = np.flatnonzero(np.abs(row) > 1e-14 * sc)
+            if nz.size and nz[-1] > 0:
+                out.append(_real_roots(row[: nz[-1] + 1]))
+        a = a[full]
+    n = a.shape[1] - 1
+    if a.shape[0] and n == 1:
+        out.append(-a[:, 0] / a[:, 1])
+    elif a.shape[0] and n == 2:              # stable formula; -b/2q for complex pairs
+        c, b, q = a.T
+        h = -0.5 * (b + np.copysign(np.sqrt(np.maximum(b * b - 4 * q * c, 0.0)), b))
+        safe = np.where(h != 0, h, 1.0)
+        out.append(np.concatenate([h / q, np.where(h != 0, c / safe, 0.0)]))
+    elif a.shape[0] and n >= 3:
+        comp = np.zeros((a.shape[0], n, n))
+        comp[:, np.arange(1, n), np.arange(n - 1)] = 1.0
+        comp[:, :, -1] = -a[:, :-1] / a[:, -1:]
+        out.append(np.linalg.eigvals(comp).real.reshape(-1))
+    return np.concatenate(out) if out else np.empty(0)
 
 
 def _critical_points(a: np.ndarray) -> np.ndarray:
@@ -239,16 +248,6 @@ def _range01(a: np.ndarray) -> tuple[float, float]:
     return float(v.min()), float(v.max())
 
 
-def _roots01(a: np.ndarray) -> np.ndarray:
-    """Candidate roots of ``a`` in (0, 1); none when the Bernstein coefficients agree in
-    sign (then ``a`` has no root in [0, 1])."""
-    b = a @ _mats(a.shape[0] - 1)[0]
-    if (b > 0).all() or (b < 0).all():
-        return np.empty(0)
-    r = _real_roots(a)
-    return r[(r > 0) & (r < 1)]
-
-
 def _box_hit(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, r: float) -> bool:
     """Exact test whether the curve with power rows ``A`` (d, k+1), tau in [0, 1], comes
     closer than r to the box [lo, hi] (or enters its interior when r == 0).
@@ -257,11 +256,16 @@ def _box_hit(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, r: float) -> bool:
     or above its slab, so the squared distance to the box is one polynomial g; compare its
     minimum over the piece (endpoints and critical points) with r^2."""
     d, k1 = A.shape
+    tau = np.linspace(0.0, 1.0, 9)
+    V = A @ tau ** np.arange(k1)[:, None]                    # quick samples first
+    g = np.maximum(lo[:, None] - V, V - hi[:, None])
+    if ((g < 0).all(0) | ((np.maximum(g, 0) ** 2).sum(0) < r * r)).any():
+        return True
     F = np.concatenate([A, A])
     F[:, 0] -= np.concatenate([lo, hi])
     Bf = F @ _mats(k1 - 1)[0]
-    cross = np.flatnonzero(~((Bf > 0).all(1) | (Bf < 0).all(1)))
-    t = np.unique(np.concatenate([[0.0, 1.0]] + [_real_roots(F[i]) for i in cross]).clip(0, 1))
+    cross = ~((Bf > 0).all(1) | (Bf < 0).all(1))         # rows that may change sign
+    t = np.unique(np.concatenate([[0.0, 1.0], _real_roots(F[cross]).clip(0, 1)]))
     mid = 0.5 * (t[:-1] + t[1:])
     V = A @ mid[None, :] ** np.arange(k1)[:, None]
     below, above = V <= lo[:, None], V >= hi[:, None]

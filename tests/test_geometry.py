@@ -177,7 +177,8 @@ def test_tiny_clip_missed_by_ten_points_is_caught():
     s0, depth = 4.5, 1e-4
     Cx = np.array([[0.5, 1.0, 0.0], [4.8 + depth - 40.0 * s0 ** 2, 80.0 * s0, -40.0]])
     assert ten_point_valid(world, Cx, tf, [0, 1])
-    assert dense_margin(ch, Cx, None, tf, 2_000_001) < 0
+    s = np.linspace(s0 - 0.01, s0 + 0.01, 20001)
+    assert clearance(world, poly_eval(Cx, s)).min() < -0.5 * depth
     assert not ch.poly_valid(Cx, None, tf)
     Cx[1, 0] -= 2 * depth                      # the same apex 1e-4 below the circle: free
     assert ch.poly_valid(Cx, None, tf)
