@@ -34,6 +34,8 @@ def campaign_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Dask scheduler address (default: a LocalCluster)")
     parser.add_argument("--resume", action="store_true",
                         help="continue an interrupted campaign; finished runs are kept")
+    parser.add_argument("--retry-crashed", action="store_true",
+                        help="with --resume: run the runs recorded as crashed again")
     parser.add_argument("--overwrite", action="store_true",
                         help="delete the campaign database first")
     parser.add_argument("--db", default=None, help="SQLite output (default: the campaign's)")
@@ -53,7 +55,7 @@ def _run_campaign(path: str, argv: list[str]) -> int:
     summary = cmp.run_campaign(
         c, run_fn=cmp.synthetic_run if args.dry_run else cmp.run_planner,
         executor=args.executor, workers=args.workers, address=args.address,
-        resume=args.resume, overwrite=args.overwrite, db_path=args.db, csv_path=args.csv,
+        resume=args.resume, overwrite=args.overwrite, retry_crashed=args.retry_crashed, db_path=args.db, csv_path=args.csv,
         progress=not args.no_progress)
     db = args.db or c.db_path
     print(f"{c.name}: {summary.done} runs done, {summary.skipped} already in {db}, "

@@ -479,9 +479,11 @@ class Summary:
 def run_campaign(campaign: Campaign, *, run_fn: Callable[[RunSpec], RunRecord] = run_planner,
                  executor: str | None = None, workers: int | None = None,
                  address: str | None = None, resume: bool = False, overwrite: bool = False,
+                 retry_crashed: bool = False,
                  db_path: str | None = None, csv_path: str | None = None,
                  progress: bool = True) -> Summary:
-    """Run every run not yet in the database; the parent process is the only DB writer."""
+    """Run every run not yet in the database; the parent process is the only DB writer.
+    retry_crashed (with resume): runs recorded as CRASH are deleted and run again."""
     from tqdm import tqdm
 
     from kinorrt.executors import make_executor
@@ -500,6 +502,8 @@ def run_campaign(campaign: Campaign, *, run_fn: Callable[[RunSpec], RunRecord] =
     specs = expand(campaign)
     started = time.perf_counter()
     with BenchmarkDB(db_path, planner_prefix=campaign.options.planner_prefix) as db:
+        if retry_crashed:
+            db.delete_crashed()
         done = db.finished_keys()
         todo = [s for s in specs if s.key not in done]
         summary = Summary(total=len(specs), skipped=len(specs) - len(todo))

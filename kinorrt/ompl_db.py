@@ -132,6 +132,11 @@ class BenchmarkDB:
         """Run keys already in the database: a resumed campaign skips these."""
         return {k for (k,) in self.conn.execute("SELECT run_key FROM runs")}
 
+    def delete_crashed(self) -> int:
+        """Remove CRASH runs (and their progress) so a resumed campaign runs them again."""
+        with self.conn:
+            return self.conn.execute("DELETE FROM runs WHERE status = 7").rowcount
+
     def _experiment_id(self, spec: "RunSpec", record: "RunRecord", runcount: int,
                        setup: str, seeds: str) -> int:
         key = (spec.campaign, spec.problem, spec.budget_label)

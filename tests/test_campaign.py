@@ -130,6 +130,17 @@ def test_crashes_are_recorded_not_swallowed(tmp_path, monkeypatch):
         rows = conn.execute("SELECT status, solved, error FROM runs").fetchall()
     assert all(r[0] == 7 and r[1] == 0 and "RuntimeError: steering exploded" in r[2]
                for r in rows)
+    monkeypatch.undo()
+    s = run_campaign(c, run_fn=synthetic_run, db_path=str(tmp_path / "c.db"), resume=True,
+                     progress=False)
+    assert (s.skipped, s.done) == (2, 0)                   # crashed runs count as finished
+    s = run_campaign(c, run_fn=synthetic_run, db_path=str(tmp_path / "c.db"), resume=True,
+                     retry_crashed=True, progress=False)
+    assert (s.skipped, s.done, s.crashed) == (0, 2, 0)
+    with sqlite3.connect(tmp_path / "c.db") as conn:
+        assert conn.execute("SELECT COUNT(*), SUM(status = 6) FROM runs").fetchone() == (2, 2)
+        assert conn.execute("SELECT COUNT(*) FROM progress WHERE runid NOT IN "
+                            "(SELECT id FROM runs)").fetchone() == (0,)   # cascade
 
 
 def test_executor_errors(tmp_path):
