@@ -238,3 +238,27 @@ def test_quantiles_are_inf_safe():
     assert (q25, q50, q75) == (1.0, 2.0, float("inf"))
     assert quantiles([[1.0, float("inf")], [3.0, float("inf")]], axis=0)[1].tolist() == \
         [1.0, float("inf")]
+
+
+def test_tiny_campaign_with_the_real_planner(tmp_path):
+    """End to end: load problem + model, make_planner, solve(budget), record, CSV."""
+    c = load_campaign(ROOT / "campaigns" / "tiny.toml")
+    db = tmp_path / "tiny.db"
+    s = run_campaign(c, executor="inline", db_path=str(db), progress=False)
+    assert (s.done, s.crashed) == (4, 0), s.first_error
+    with sqlite3.connect(db) as conn:
+        rows = conn.execute("SELECT status, solved, cost, best_cost, graph_states, iterations, "
+                            "solution_duration, seed FROM runs ORDER BY run_key").fetchall()
+        settings = conn.execute("SELECT settings FROM plannerConfigs").fetchall()
+        prog = conn.execute("SELECT runid, nodes, best_cost FROM progress ORDER BY runid, "
+                            "time").fetchall()
+    for status, solved, cost, best, nodes, its, dur, seed in rows:
+        assert status in (4, 6) and bool(solved) == (status == 6)
+        assert nodes == 60 and its >= 59 and seed in (0, 1)      # the node budget
+        if solved:
+            assert 0 < dur < cost == best
+    assert all('"step": 4.0' in t for (t,) in settings)
+    ends = {}
+    for rid, n, _ in prog:
+        ends[rid] = n
+    assert set(ends.values()) == {60}
