@@ -20,15 +20,28 @@ REL_TOL = 1e-9
 
 
 def _vector(field: str, value, dim: int | None = None, finite: bool = True) -> np.ndarray:
-    a = np.array(value, dtype=float).reshape(-1) if np.ndim(value) <= 1 else None
-    if a is None:
-        raise ProblemError(field, f"expected a 1-D array, got shape {np.shape(value)}")
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ProblemError(field, f"expected an array of numbers, got {value!r}") from None
+    if a.ndim != 1:
+        raise ProblemError(field, f"expected a 1-D array, got shape {a.shape}")
     if dim is not None and a.shape[0] != dim:
         raise ProblemError(field, f"expected length {dim}, got {a.shape[0]}")
     if np.isnan(a).any() or (finite and not np.isfinite(a).all()):
         raise ProblemError(field, f"expected {'finite ' if finite else ''}numbers, got {a}")
     a.setflags(write=False)
     return a
+
+
+def _radius(field: str, value) -> float:
+    try:
+        r = float(value)
+    except (TypeError, ValueError):
+        r = np.nan
+    if not (np.isfinite(r) and r >= 0):
+        raise ProblemError(field, f"expected a finite number >= 0, got {value!r}")
+    return r
 
 
 def _arrays_equal(a, b) -> bool:
@@ -65,10 +78,7 @@ class Sphere:
 
     def __post_init__(self):
         object.__setattr__(self, "center", _vector("sphere.center", self.center))
-        r = float(self.radius)
-        if not (np.isfinite(r) and r >= 0):
-            raise ProblemError("sphere.radius", f"expected a finite radius >= 0, got {r}")
-        object.__setattr__(self, "radius", r)
+        object.__setattr__(self, "radius", _radius("sphere.radius", self.radius))
 
     @property
     def dim(self) -> int:
@@ -97,9 +107,7 @@ class World:
         upper = _vector("world.upper", self.upper, d)
         if d == 0 or (lower > upper).any():
             raise ProblemError("world", f"expected lower <= upper, got {lower}, {upper}")
-        rr = float(self.robot_radius)
-        if not (np.isfinite(rr) and rr >= 0):
-            raise ProblemError("world.robot_radius", f"expected a finite value >= 0, got {rr}")
+        rr = _radius("world.robot_radius", self.robot_radius)
         obstacles = tuple(self.obstacles)
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, (Box, Sphere)):
@@ -111,15 +119,16 @@ class World:
         tol = REL_TOL * max(1.0, float((upper - lower).max()))
         sph = [o for o in obstacles if isinstance(o, Sphere)]
         box = [o for o in obstacles if isinstance(o, Box)]
-        grow = [rr - tol if rr >= tol else 0.0 for _ in box]
-        shrink = np.array([[0.0 if rr >= tol else tol - rr] for _ in box]).reshape(-1, 1)
+        # Touching is allowed up to tol: spheres shrink by tol; boxes lose tol from the
+        # rounding radius, or from their sides when the robot radius is below tol.
+        shrink = max(tol - rr, 0.0)
         derived = dict(
             lower=lower, upper=upper, obstacles=obstacles, robot_radius=rr, tol=tol,
             _sc=np.array([o.center for o in sph]).reshape(-1, d),
             _sr=np.array([o.radius + rr - tol for o in sph]),
             _blo=np.array([o.lo for o in box]).reshape(-1, d) + shrink,
             _bhi=np.array([o.hi for o in box]).reshape(-1, d) - shrink,
-            _br=np.array(grow))
+            _br=np.full(len(box), max(rr - tol, 0.0)))
         for k, v in derived.items():
             object.__setattr__(self, k, v)
 
@@ -151,7 +160,7 @@ class World:
         hit = np.zeros(P.shape[0], dtype=bool)
         if self._sr.size:
             diff = P[:, None, :] - self._sc[None]
-            rad = self._sr[None] + m
+            rad = np.maximum(self._sr[None] + m, 0.0)
             hit |= (np.einsum("ksd,ksd->ks", diff, diff) < rad * rad).any(1)
         if self._br.size:
             g = np.maximum(self._blo[None] - P[:, None, :], P[:, None, :] - self._bhi[None])

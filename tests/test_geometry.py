@@ -163,6 +163,46 @@ def test_poly_valid_matches_dense_sampling(d, degree):
     assert ch.counts["checks"] == 8
 
 
+def refined_margin(world, C, tf):
+    """Geometric margin of an edge: dense samples, then a bounded 1-D refinement."""
+    from scipy.optimize import minimize_scalar
+    s = np.linspace(0, tf, 2001)
+    m = clearance(world, poly_eval(C, s))
+    j = int(m.argmin())
+    f = lambda x: clearance(world, poly_eval(C, np.array([x])))[0]   # noqa: E731
+    r = minimize_scalar(f, bounds=(s[max(j - 1, 0)], s[min(j + 1, len(s) - 1)]),
+                        method="bounded", options={"xatol": 1e-13})
+    return min(m[j], r.fun), s[j]
+
+
+def test_grazing_random_edges():
+    """Random edges translated until they graze their closest obstacle (or the domain
+    wall) with margin +-2e-6: the verdict must follow the sign of the true margin."""
+    rng = np.random.default_rng(11)
+    seen, tested = set(), 0
+    for trial in range(30):
+        d = 2 + trial % 2
+        world = random_world(rng, d)
+        ch = EdgeChecker(world, np.arange(d))
+        C, _, tf = random_edge(rng, world, int(rng.choice([1, 2, 3, 5])), n_extra=0)
+        m, s_min = refined_margin(world, C, tf)
+        p = poly_eval(C, np.array([s_min]))
+        e = 1e-6 * np.eye(d)
+        grad = (clearance(world, p + e) - clearance(world, p - e)) / 2e-6
+        if np.linalg.norm(grad) < 0.5:
+            continue
+        for target in (2e-6, -2e-6):
+            C2 = C.copy()
+            for _ in range(2):
+                C2[:, 0] += (target - m) * grad / np.linalg.norm(grad)
+                m, _ = refined_margin(world, C2, tf)
+            if abs(m) > 1e-7:
+                assert ch.poly_valid(C2, None, tf) is bool(m > 0), (trial, target, m)
+                seen.add(bool(m > 0))
+                tested += 1
+    assert seen == {True, False} and tested >= 20
+
+
 def test_tiny_clip_missed_by_ten_points_is_caught():
     world = World([0, 0], [20, 20], [Sphere([5.0, 5.0], 0.2)])
     ch = EdgeChecker(world, [0, 1])
