@@ -220,6 +220,8 @@ def _real_roots(a: np.ndarray) -> np.ndarray:
     cut or evaluation points, which is harmless, so near-double real roots that come out
     slightly complex are never lost."""
     a = np.atleast_2d(a)
+    if a.shape[1] < 2 or a.shape[0] == 0:
+        return np.empty(0)
     scale = np.abs(a).max(1)
     full = np.abs(a[:, -1]) > 1e-14 * scale
     out = []
