@@ -62,7 +62,10 @@ def test_bad_campaigns_name_the_field(over, match):
 
 
 def test_bundled_campaigns_parse():
-    for name in ("tiny", "paper", "dynobench"):
+    names = ["tiny", "paper"]
+    if (ROOT.parent / "shared" / "problems" / "dynobench").is_dir():   # CI: shared/ beside
+        names.append("dynobench")
+    for name in names:
         c = load_campaign(ROOT / "campaigns" / f"{name}.toml")
         assert c.name == name and expand(c)
     paper = load_campaign(ROOT / "campaigns" / "paper.toml")
@@ -230,6 +233,8 @@ def test_report_tables_ratios_and_figures(tmp_path):
     assert any(p.startswith("fig8_12_delayed_di2d") for p in pngs)
     assert any(p.startswith("cost_nodes_di2d") for p in pngs)
     assert "## Against the paper" in text and (tmp_path / "out" / "report.md").is_file()
+    assert main(["bench", "report", db, "--out", str(tmp_path / "o2"), "--no-plots"]) == 0
+    assert (tmp_path / "o2" / "report.md").read_text().count("| di2d |") == 8 + 4
 
 
 def test_quantiles_are_inf_safe():

@@ -122,3 +122,24 @@ def test_ompl_rrt_on_dynobench_respects_bounds():
     # velocity |v| <= 0.5 and |a| <= 2 hold along the whole re-propagated path
     assert r.counts["clipped_samples"] == 0 and r.counts["correct_solution"] == 1
     assert r.counts["goal_position_error"] <= 0.1 * 3.5 + 1e-9
+
+
+@needs_ompl
+def test_ompl_peer_in_a_campaign(tmp_path):
+    import sqlite3
+
+    from kinorrt.campaign import parse_campaign, run_campaign
+    c = parse_campaign({"planners": ["ompl-rrt"], "seeds": [0], "problems": ["di2d"],
+                        "budgets": [{"time": 1.5}],
+                        "options": {"executor": "inline", "progress_interval": 0.25}})
+    s = run_campaign(c, db_path=str(tmp_path / "o.db"), progress=False)
+    assert (s.done, s.crashed) == (1, 0), s.first_error
+    conn = sqlite3.connect(tmp_path / "o.db")
+    conn.row_factory = sqlite3.Row
+    r = conn.execute("SELECT * FROM runs").fetchone()
+    assert r["status"] == 6 and r["solved"] == 1 and r["cost"] > r["time_cost"] > 0
+    assert r["clipped_segments"] >= 0 and r["correct_solution"] in (0, 1)
+    assert r["ompl_cost"] > 0 and r["graph_states"] > 1
+    cfg = conn.execute("SELECT name, settings FROM plannerConfigs").fetchone()
+    assert cfg["name"] == "ompl-rrt" and '"ompl_planner": "RRT"' in cfg["settings"]
+    conn.close()
