@@ -2,7 +2,8 @@
 problems, and a scale test (time and memory per node up to 100k nodes).
 
 Quality table: for each problem (default di2d to 4000 nodes, quadrotor to 2000 nodes) and
-planner, ``--seeds`` runs with node budgets; prints median wall time, median best cost,
+planner, ``--seeds`` runs with node budgets; prints median wall and CPU time (the machine
+may be shared: CPU time is the steadier figure), median best cost,
 solved runs, median steer calls and collision checks per node. The paper's figures
 (MATLAB, i5-8250U) are printed beside them.
 
@@ -54,9 +55,9 @@ def _one(name, model, problem, seed, nodes, settings=None):
     from kinorrt.settings import Budget
     planner = make_planner(name, model, problem, np.random.default_rng(seed),
                            settings=settings)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     res = planner.solve(Budget(nodes=nodes))
-    return time.perf_counter() - t, res
+    return time.perf_counter() - t, time.process_time() - c, res
 
 
 def quality(problems, planners, seeds, nodes=None, out=print):
@@ -65,17 +66,21 @@ def quality(problems, planners, seeds, nodes=None, out=print):
         problem, model = _load(pname)
         n = nodes or DEFAULT_NODES.get(pname, 2000)
         _one(planners[0], model, problem, 999, 50)          # warm-up (compiled functions)
+        out(f"# {pname}: model {model.name}, R = {np.diag(model.R).tolist()}"
+            + (f", S = {np.diag(model.S).tolist()}" if model.S is not None else ""))
         for name in planners:
-            walls, costs, solved, steer, checks = [], [], 0, [], []
+            walls, cpus, costs, solved, steer, checks = [], [], [], 0, [], []
             for seed in range(seeds):
-                wall, res = _one(name, model, problem, seed, n)
+                wall, cpu, res = _one(name, model, problem, seed, n)
                 walls.append(wall)
+                cpus.append(cpu)
                 costs.append(res.cost)
                 solved += res.solved
                 steer.append(res.counts["steer_calls"] / res.nodes)
                 checks.append(res.counts["collision_checks"] / res.nodes)
             paper = PAPER.get((pname, name))
-            rows.append((pname, name, n, statistics.median(walls), statistics.median(costs),
+            rows.append((pname, name, n, statistics.median(walls), statistics.median(cpus),
+                         statistics.median(costs),
                          f"{solved}/{seeds}", statistics.median(steer),
                          statistics.median(checks),
                          f"{paper[1]:.2f} s / {paper[2]:.2f}" if paper and paper[0] == n
@@ -85,8 +90,8 @@ def quality(problems, planners, seeds, nodes=None, out=print):
 
 
 def _fmt_row(r):
-    return (f"{r[0]:<10} {r[1]:<20} {r[2]:>6} {r[3]:>9.3f} {r[4]:>10.2f} {r[5]:>7} "
-            f"{r[6]:>8.2f} {r[7]:>8.2f}   {r[8]}")
+    return (f"{r[0]:<10} {r[1]:<20} {r[2]:>6} {r[3]:>9.3f} {r[4]:>8.3f} {r[5]:>10.2f} "
+            f"{r[6]:>7} {r[7]:>8.2f} {r[8]:>8.2f}   {r[9]}")
 
 
 def _rss_bytes() -> int:
@@ -126,9 +131,12 @@ def scale(sizes, gamma=None, seed=0, out=print):
             f"{cand:6.1f} steered candidates/node   best cost {res.cost:.2f}")
     n = planner.tree.n
     rss = (_rss_bytes() - rss0) / n
-    tree_b = (planner.tree.nbytes() + planner.goal.cost.nbytes * 0) / planner.tree.cap
+    g = planner.goal
+    goal_b = sum(getattr(g, k).nbytes for k in ("cost", "tf", "pen", "lam", "xf", "kind",
+                                                "status", "opt")) / g.cap
+    tree_b = planner.tree.nbytes() / planner.tree.cap + goal_b
     out(f"  memory: {rss:.0f} B/node resident-set growth over {n} nodes; tree arrays "
-        f"{tree_b:.0f} B/node (+ goal edges)")
+        f"{tree_b:.0f} B/node (with goal edges)")
     if rows:
         out(f"  time per node {rows[-1][0]} vs {rows[0][0]}: "
             f"{rows[-1][1] / rows[0][1]:.2f}x")
@@ -139,7 +147,8 @@ def run(args) -> int:
     problems = [p for p in args.problems.split(",") if p]
     planners = [p for p in args.planners.split(",") if p]
     if not args.scale_only:
-        print(f"{'problem':<10} {'planner':<20} {'nodes':>6} {'wall(s)':>9} {'best cost':>10} "
+        print(f"{'problem':<10} {'planner':<20} {'nodes':>6} {'wall(s)':>9} {'cpu(s)':>8} "
+              f"{'best cost':>10} "
               f"{'solved':>7} {'steer/n':>8} {'check/n':>8}   paper (time / cost)")
         quality(problems, planners, args.seeds, args.nodes)
     if args.scale or args.scale_only:

@@ -199,13 +199,14 @@ class Planner:
         """ChooseParent over all candidates: the valid edge of least cost-to-come + edge
         cost. Returns (candidate index, batch, row in batch) or None.
 
-        With pruning, the STAGE1 candidates of least cost-to-come + sampled distance are
+        With pruning (not for the delayed variants, whose fixed-time evaluations are cheap
+        next to a second call), the STAGE1 candidates of least cost-to-come + sampled distance are
         steered first; the best valid one gives an upper bound U, and only the remaining
         candidates with cost-to-come < U (edge costs are positive) are steered in a second
         batch. The result is the same parent as steering all of them at once."""
         c0 = self.tree.cost[cand]
         k = len(cand)
-        if self.prune and k > STAGE1:
+        if self.prune and k > STAGE1 and not self.delayed:
             first = np.argpartition(c0 + dist, STAGE1 - 1)[:STAGE1]
             first.sort()
         else:
