@@ -26,13 +26,14 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.interpolate import CubicHermiteSpline
 
 from kinorrt.errors import ArtifactError
 
@@ -70,12 +71,9 @@ class NlpSettings:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not (0 < v < math.inf):
                 raise ValueError(f"NlpSettings.{name}: expected a positive number, got {v!r}")
-        if self.tf_min >= self.tf_max:
-            raise ValueError(f"NlpSettings: tf_min {self.tf_min} must be below tf_max "
-                             f"{self.tf_max}")
-        if self.tf_guess is not None and not self.tf_min <= self.tf_guess <= self.tf_max:
-            raise ValueError(f"NlpSettings.tf_guess: expected a number in [tf_min, tf_max], "
-                             f"got {self.tf_guess!r}")
+        if not self.tf_min < (self.tf_guess or self.tf_max) <= self.tf_max:
+            raise ValueError(f"NlpSettings: expected tf_min < tf_guess (if given) <= tf_max, "
+                             f"got {self.tf_min}, {self.tf_guess}, {self.tf_max}")
 
 
 @dataclass(frozen=True)
@@ -129,8 +127,8 @@ class NlpStats:
     iterations: int = 0
 
     def as_counts(self) -> dict:
-        return {"nlp_solves": self.solves, "nlp_failures": self.failures,
-                "nlp_seconds": self.seconds, "nlp_iterations": self.iterations}
+        """For Result.counts: nlp_solves, nlp_failures, nlp_seconds, nlp_iterations."""
+        return {f"nlp_{k}": v for k, v in asdict(self).items()}
 
 
 class Verification(NamedTuple):
@@ -332,6 +330,38 @@ class NlpSteer:
     def verify(self, edge: NlpEdge, tol: float = 1e-4) -> Verification:
         """`verify_edge` under this steer's f."""
         return verify_edge(self.f, edge, tol)
+
+
+def closed_form_guess(model, nlp: NlpSteer, kind: str, x0, target) -> NlpGuess | None:
+    """Warm start from the closed form of the linearization (a kinorrt.steering Model): its
+    optimal tf and x(t), u(t) on the NLP grid; None when the closed form has no finite tf."""
+    b = model.steer(kind, x0, target)
+    tf = float(b.tf[0])
+    if not (math.isfinite(tf) and tf > 0):
+        return None
+    X, U = model.trajectory(x0, b.lam[0], tf, nlp.grid(tf))
+    return NlpGuess(tf, X, U)
+
+
+def dense_states(f, edge: NlpEdge, t) -> np.ndarray:
+    """States (T, n) at times t: cubic Hermite through the nodes with slopes f(X_k, U_k)
+    (error O(h^4), for collision checking between the nodes)."""
+    slopes = np.asarray(f(edge.X.T, edge.U.T), dtype=float).T
+    return CubicHermiteSpline(edge.t, edge.X, slopes, axis=0)(np.asarray(t, dtype=float))
+
+
+def accept_edge(nlp: NlpSteer, model, kind: str, x0, target, checker, position,
+                dt: float = 0.01, tol: float = 1e-4) -> NlpEdge | None:
+    """'Rank with the closed form, solve the NLP for accepted edges': the NLP warm-started
+    from the closed form, kept only if ipopt converged, `verify_edge` passes and
+    `checker.sampled_valid` accepts dense samples (position: state indices of the centre)."""
+    edge = nlp.solve(kind, x0, target, warm=closed_form_guess(model, nlp, kind, x0, target))
+    if not nlp.verify(edge, tol).ok:
+        return None
+    t = np.linspace(0.0, edge.tf, max(2, int(math.ceil(edge.tf / dt)) + 1))
+    X = dense_states(nlp.f, edge, t)
+    speed = float(np.max(np.linalg.norm(np.diff(X[:, position], axis=0), axis=1)) / t[1])
+    return edge if checker.sampled_valid(t, X, edge.control(t), 2.0 * speed) else None
 
 
 def verify_edge(f, edge: NlpEdge, tol: float = 1e-4, rtol: float = 1e-10,

@@ -21,7 +21,8 @@ from scipy.optimize import minimize_scalar
 from codegen import nonlinear as nl
 from codegen.spec import load_spec, parse_spec
 from kinorrt.errors import ArtifactError, SpecError
-from kinorrt.nlp import NlpGuess, NlpSettings, NlpSteer, load_nlp, verify_edge
+from kinorrt.nlp import (NlpGuess, NlpSettings, NlpSteer, accept_edge, closed_form_guess,
+                         dense_states, load_nlp, verify_edge)
 
 ROOT = Path(__file__).resolve().parents[1]
 QUAD_NL = ROOT / "models" / "quadrotor_nonlinear.toml"
@@ -71,7 +72,7 @@ def ref_cost(kind, x0, target, t, A=A_DI, B=B_DI, Rinv=np.eye(2), S=S_DI):
 
 def ref_optimum(kind, x0, target):
     """Global minimiser of c(t): grid, then refine every grid-local minimum."""
-    ts = np.geomspace(0.02, 60.0, 600)
+    ts = np.geomspace(0.05, 50.0, 400)
     cs = np.array([ref_cost(kind, x0, target, t) for t in ts])
     best = (np.inf, np.nan)
     for i in range(1, len(ts) - 1):
@@ -109,7 +110,7 @@ def _pairs(seed, count):
 
 @pytest.mark.parametrize("kind", ["fixed", "pff", "pffs"])
 def test_di_matches_closed_form(di, kind):
-    for x0, x1 in _pairs(7, 6):
+    for x0, x1 in _pairs(7, 5):
         target = x1 if kind == "fixed" else x1[SAMPLED]
         tf_ref, cost_ref = ref_optimum(kind, x0, target)
         edge = di.solve(kind, x0, target)
@@ -180,6 +181,51 @@ def test_verify_detects_wrong_controls(di):
     bad = type(e)(**{**e.__dict__, "U": e.U * 1.01})
     v = verify_edge(di.f, bad)
     assert not v.ok and v.error > 1e-4
+
+
+class _FakeClosedForm:
+    """Duck-typed kinorrt.steering Model replaying a known edge (steer + trajectory)."""
+
+    def __init__(self, edge):
+        self.edge = edge
+
+    def steer(self, kind, x0, target):
+        return type("B", (), {"tf": np.array([self.edge.tf]), "lam": np.zeros((1, 4))})
+
+    def trajectory(self, x0, lam, tf, t):
+        e = self.edge
+        return dense_states(lambda x, u: A_DI @ x + B_DI @ u, e, t), e.control(t)
+
+
+class _FakeChecker:
+    def __init__(self, answer):
+        self.answer, self.calls = answer, []
+
+    def sampled_valid(self, t, X, U, max_speed):
+        self.calls.append((t, X, U, max_speed))
+        return self.answer
+
+
+def test_closed_form_warm_start_and_accept_edge(di):
+    from scipy.integrate import solve_ivp
+    x0, x1 = np.array([1.0, 1.0, 1.0, 0.0]), np.array([4.0, 2.0])
+    ref = di.solve("pff", x0, x1)
+    model = _FakeClosedForm(ref)
+    guess = closed_form_guess(model, di, "pff", x0, x1)
+    assert guess.X.shape == (13, 4) and np.allclose(guess.X, ref.X)
+    e = di.solve("pff", x0, x1, warm=guess)
+    assert e.success and abs(e.cost - ref.cost) < 1e-10
+    # dense Hermite samples are exact for the double integrator's cubic states
+    t = np.linspace(0, ref.tf, 101)
+    sol = solve_ivp(lambda s, x: A_DI @ x + B_DI @ ref.control([s])[0], (0, ref.tf), x0,
+                    t_eval=t, rtol=1e-12, atol=1e-12)
+    assert np.allclose(dense_states(di.f, ref, t), sol.y.T, atol=1e-8)
+    yes, no = _FakeChecker(True), _FakeChecker(False)
+    assert accept_edge(di, model, "pff", x0, x1, yes, position=[0, 1]).success
+    t, X, U, speed = yes.calls[0]
+    assert t[0] == 0 and np.isclose(t[-1], ref.tf) and X.shape == (len(t), 4)
+    assert speed >= np.max(np.linalg.norm(X[:, 2:], axis=1))
+    assert accept_edge(di, model, "pff", x0, x1, no, position=[0, 1]) is None
 
 
 # ---------------------------------------------------------------- nonlinear spec

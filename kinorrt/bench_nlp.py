@@ -1,0 +1,112 @@
+"""`kinorrt bench nlp`: milliseconds per NLP steering solve (median over seeded random pairs).
+
+Two models: the 2-D double integrator (f = A x + B u, where the NLP is exact) and the
+nonlinear quadrotor (generated/quadrotor_nonlinear/). Each pair is solved cold (the NLP's own
+straight-line guess) and warm (the closed form of the linearization, when its generated model
+loads; generated/double_integrator_2d and generated/quadrotor_10d). The first solve of each
+kind, which builds the solver, is not timed. Every edge is checked by `verify_edge`.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from kinorrt.nlp import NlpSettings, NlpSteer, closed_form_guess, load_nlp
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = __doc__.splitlines()[0]
+    parser.add_argument("--pairs", type=int, default=20, help="random pairs per kind (20)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the pairs (0)")
+    parser.add_argument("--models", nargs="+", default=["di", "quadrotor"],
+                        choices=["di", "quadrotor"], help="models to run (both)")
+    parser.add_argument("--quad", default=str(ROOT / "generated" / "quadrotor_nonlinear"),
+                        help="folder with the nonlinear quadrotor's nlp.json / nlp_f.casadi")
+    parser.add_argument("--intervals", type=int, default=None,
+                        help="override the shooting intervals N")
+
+
+def _linear_model(name: str):
+    """The closed form of a bundled linear model, or None when it does not load or run."""
+    try:
+        from kinorrt.steering import load_model
+        model = load_model(name)
+        model.steer("pff", np.zeros(model.n), np.ones(len(model.sampled)))
+        return model
+    except Exception as exc:   # noqa: BLE001 - the bench just runs cold without it
+        print(f"  (no closed-form warm start: {name}: {exc})")
+        return None
+
+
+def _di_pairs(rng, count):
+    for _ in range(count):
+        x0 = np.concatenate([rng.uniform(0, 20, 2), rng.uniform(-2, 2, 2)])
+        yield x0, np.concatenate([x0[:2] + rng.uniform(-4, 4, 2), rng.uniform(-2, 2, 2)])
+
+
+def _quad_pairs(rng, count):
+    for _ in range(count):
+        x0 = np.zeros(10)
+        x0[:3], x0[3:6] = rng.uniform([0, 0, 0], [20, 10, 10]), rng.uniform(-1, 1, 3)
+        x1 = np.zeros(10)
+        x1[:3] = x0[:3] + rng.uniform(-3, 3, 3)
+        yield x0, x1
+
+
+def _measure(nlp: NlpSteer, model, kind: str, pairs) -> dict:
+    rows = {"cold": [], "warm": []}
+    targets = [x1 if kind == "fixed" else x1[nlp.sampled] for _, x1 in pairs]
+    nlp.solve(kind, pairs[0][0], targets[0])        # builds the solver: not timed
+    worst = 0.0
+    for (x0, _), target in zip(pairs, targets):
+        guesses = {"cold": None}
+        if model is not None:
+            guesses["warm"] = closed_form_guess(model, nlp, kind, x0, target)
+        for mode, guess in guesses.items():
+            e = nlp.solve(kind, x0, target, warm=guess)
+            check = nlp.verify(e)
+            worst = max(worst, check.error) if e.success else worst
+            rows[mode].append((e.seconds * 1e3, e.iterations, e.success, check.ok))
+    out = {}
+    for mode, r in rows.items():
+        if r:
+            ms, its, ok, ver = map(np.array, zip(*r))
+            out[mode] = (float(np.median(ms)), float(np.median(its)), int((~ok).sum()),
+                         int((ok & ~ver).sum()), len(r))
+    return {"modes": out, "worst": worst}
+
+
+def _report(name: str, kind: str, res: dict) -> None:
+    for mode, (ms, its, fail, unver, count) in res["modes"].items():
+        print(f"{name:12s} {kind:6s} {mode:5s} {ms:9.2f} ms  {its:5.0f} it  "
+              f"failed {fail}/{count}  unverified {unver}")
+    print(f"{'':12s} {kind:6s} max |x(t_k) - X_k| of successful edges: {res['worst']:.2e}")
+
+
+def run(args: argparse.Namespace) -> int:
+    rng = np.random.default_rng(args.seed)
+    print("model        kind   start    median  ipopt it  failures")
+    if "di" in args.models:
+        A = np.zeros((4, 4))
+        A[0, 2] = A[1, 3] = 1.0
+        B = np.vstack([np.zeros((2, 2)), np.eye(2)])
+        nlp = NlpSteer.linear(A, B, R=np.eye(2), sampled=[0, 1], free=[2, 3],
+                              settings=NlpSettings(intervals=args.intervals or 12))
+        model = _linear_model("double_integrator_2d")
+        pairs = list(_di_pairs(rng, args.pairs))
+        for kind in nlp.kinds:
+            _report("di2d", kind, _measure(nlp, model, kind, pairs))
+    if "quadrotor" in args.models:
+        nlp = load_nlp(args.quad)
+        if args.intervals:
+            nlp = load_nlp(args.quad, NlpSettings(intervals=args.intervals,
+                                                  substeps=nlp.settings.substeps))
+        model = _linear_model("quadrotor_10d")
+        pairs = list(_quad_pairs(rng, args.pairs))
+        for kind in nlp.kinds:
+            _report("quadrotor_nl", kind, _measure(nlp, model, kind, pairs))
+    return 0
