@@ -67,7 +67,8 @@ def _robot_params(source: str, robot_type) -> tuple[float, float, float]:
 
 def parse_dynobench(raw: dict, source: str = "", model_info=None, robot: int = 0) -> Problem:
     """A Problem from a parsed Dynobench instance; plans robots[robot]."""
-    raw = table(raw, "", {"name", "environment", "robots"}, ("environment", "robots"))
+    raw = table(raw, "problem", {"name", "environment", "robots"}, ("environment", "robots"),
+                prefix="")
     env = table(raw["environment"], "environment", {"min", "max", "obstacles"}, ("min", "max"))
     lower = vector(env["min"], "environment.min", 2)
     upper = vector(env["max"], "environment.max", 2)

@@ -191,8 +191,10 @@ def vector(raw, field: str, size: int | None = None, allow_inf: bool = False) ->
     return np.array([number(v, f"{field}[{i}]", allow_inf) for i, v in enumerate(raw)])
 
 
-def table(raw, field: str, known: set[str], required: tuple[str, ...] = ()) -> dict:
-    """A dict with only known keys and all required ones."""
+def table(raw, field: str, known: set[str], required: tuple[str, ...] = (),
+          prefix: str | None = None) -> dict:
+    """A dict with only known keys and all required ones (named prefix.key; prefix defaults
+    to field, "" names them bare)."""
     if not isinstance(raw, dict):
         raise ProblemError(field, f"expected a table, got {raw!r}")
     unknown = set(raw) - known
@@ -200,7 +202,8 @@ def table(raw, field: str, known: set[str], required: tuple[str, ...] = ()) -> d
         raise ProblemError(field, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
     for key in required:
         if key not in raw:
-            raise ProblemError(f"{field}.{key}" if field else key, "required key is missing")
+            prefix = field if prefix is None else prefix
+            raise ProblemError(f"{prefix}.{key}" if prefix else key, "required key is missing")
     return raw
 
 
@@ -339,7 +342,7 @@ def check_endpoints(world, position, start, goal: Goal, state_lo, state_hi, name
 def parse_problem(raw: dict, source: str = "", model_info=None, base: Path | None = None
                   ) -> Problem:
     """A Problem from a parsed problem file (dict); see the module docstring for the format."""
-    raw = table(raw, "", TOP_KEYS, ("model", "domain", "start", "goal"))
+    raw = table(raw, "problem", TOP_KEYS, ("model", "domain", "start", "goal"), prefix="")
     model = raw["model"]
     if not isinstance(model, str) or not model:
         raise ProblemError("model", f"expected a model name or folder path, got {model!r}")
@@ -418,6 +421,9 @@ def load_problem(path_or_name: str | Path, model_info=None) -> Problem:
         raise ProblemError("problem", f"cannot read {path}: {exc}") from None
     if not isinstance(raw, dict):
         raise ProblemError("problem", f"expected a table of keys in {path}, got {type(raw)}")
+    if "dynamics" in raw and "environment" not in raw:
+        raise ProblemError("problem", f"{path} is a Dynobench robot model file, not a problem; "
+                                      "expected an instance with 'environment' and 'robots'")
     if "environment" in raw and "robots" in raw:
         from kinorrt.dynobench import parse_dynobench
         return parse_dynobench(raw, source=str(path), model_info=model_info)

@@ -134,7 +134,7 @@ def test_model_bounds_used_and_overridden(tmp_path):
 
 
 @pytest.mark.parametrize("edit, field, message", [
-    (("", "colour = 1\n"), "", "unknown key.*'colour'.*known:.*'obstacles'"),
+    (("", "colour = 1\n"), "problem", "unknown key.*'colour'.*known:.*'obstacles'"),
     (("start = [2, 2, 0, 0]", "start = [2, 2, 0]"), "start", "list of 4 numbers"),
     (("start = [2, 2, 0, 0]", "start = [10, 11, 0, 0]"), "start", "collision"),
     (("start = [2, 2, 0, 0]", "start = [2, 20.5, 0, 0]"), "start", "outside the domain"),
@@ -231,7 +231,7 @@ def test_dynobench_contents():
     np.testing.assert_array_equal(forest.start, [0, -1, 0, 0])     # robots[0]
     other = load_dynobench(DYNOBENCH / "dbcbs_forest.yaml", model_info=DI2, robot=2)
     np.testing.assert_array_equal(other.start, [-0.5, 2, 0, 0])
-    with pytest.raises(ProblemError, match="unknown key"):       # a model file, not a world
+    with pytest.raises(ProblemError, match="robot model file"):  # a model file, not a world
         load_problem(DYNOBENCH / "model_integrator2_2d_v0.yaml", model_info=DI2)
 
 
