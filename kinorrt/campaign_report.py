@@ -8,7 +8,10 @@
   last checkpoint (4000 nodes DI, 2000 quadrotor; paper: over 50x on the DI), and how much
   faster per node the delayed variants grow (paper: 3x DI, 2x quadrotor);
 - a per-planner summary (success, both costs: ours = time + control energy, Dynobench's =
-  time only, OMPL peers' clipped solutions).
+  time only, OMPL peers' clipped solutions);
+- with ``--trees``: tree snapshots at the first solution and the paper's node counts
+  (Figures 3, 4, 10, 11), by re-running the campaign's first seed of Kinodynamic RRT* and
+  Kino-RRT* under the problem's node budget (deterministic per seed, so the same tree).
 
 Statistics over seeds treat a run without a solution yet as cost +inf, and use order
 statistics (no interpolation), so "median" is a real run's value and inf where half the
@@ -310,6 +313,53 @@ def figures(groups, out_dir: str) -> list[str]:
     return written
 
 
+def tree_snapshots(db_path: str, out_dir: str, campaign=None) -> list[str]:
+    """Figures 3, 4, 10, 11: re-run seed 0 of kinodynamic / kino with a node budget and draw
+    the tree at the first solution and the paper's node counts. campaign: a Campaign, else
+    the one stored in experiments.setup (problem names resolve from the current directory)."""
+    import tomllib
+
+    import numpy as np
+
+    from kinorrt.campaign import RunSpec, load_run_problem, parse_campaign
+    from kinorrt.planner import make_planner
+    from kinorrt.plot import plot_tree_snapshots
+    from kinorrt.settings import Budget
+    from kinorrt.steering import load_model
+    if campaign is None:
+        conn = sqlite3.connect(db_path)
+        try:
+            setup = conn.execute("SELECT setup FROM experiments LIMIT 1").fetchone()[0]
+        finally:
+            conn.close()
+        campaign = parse_campaign(tomllib.loads(setup))
+    written = []
+    for entry in campaign.problems:
+        pk = paper_key(entry.label)
+        if pk is None:
+            continue
+        for planner in ("kinodynamic", "kino"):
+            if planner not in campaign.planners:
+                continue
+            rows = PAPER[pk][planner]
+            budget = {"nodes": rows[-1][0]}
+            seed = campaign.seeds[0]
+            spec = RunSpec(campaign.name, entry.label, entry.ref, entry.model, entry.settings,
+                           planner, seed, tuple(budget.items()))
+            problem = load_run_problem(spec)
+            model = load_model(problem.model)
+            result = make_planner(planner, model, problem,
+                                  np.random.default_rng(seed)).solve(Budget(**budget))
+            first = next((n for _, n, c in result.history if math.isfinite(c)), None)
+            counts = ([first] if first else []) + [r[0] for r in rows[1:]]
+            path = os.path.join(out_dir, f"trees_{entry.label}_{planner}.png")
+            plot_tree_snapshots(path, result, problem, counts=counts, model=model,
+                                title=f"{entry.label}: {LABELS[planner]}, seed {seed} "
+                                      f"(paper: {', '.join(str(r[0]) for r in rows)} nodes)")
+            written.append(path)
+    return written
+
+
 def machine(db_path: str) -> str:
     conn = sqlite3.connect(db_path)
     try:
@@ -320,7 +370,8 @@ def machine(db_path: str) -> str:
     return f"{row[0]}; {row[2]}; started {row[3]}; {_fmt(row[4], 4)} s of runs"
 
 
-def report(db_path: str, out_dir: str, plots: bool = True, command: str = "") -> str:
+def report(db_path: str, out_dir: str, plots: bool = True, command: str = "",
+           trees: bool = False) -> str:
     """Write report.md (+ PNG figures) into out_dir; returns the markdown."""
     os.makedirs(out_dir, exist_ok=True)
     runs = load(db_path)
@@ -337,6 +388,10 @@ def report(db_path: str, out_dir: str, plots: bool = True, command: str = "") ->
         md += ["", "## Figures", ""]
         for path in figures(groups, out_dir):
             md.append(f"![{os.path.basename(path)}]({os.path.basename(path)})")
+    if trees:
+        md += ["", "## Tree snapshots", ""]
+        for path in tree_snapshots(db_path, out_dir):
+            md.append(f"![{os.path.basename(path)}]({os.path.basename(path)})")
     text = "\n".join(md) + "\n"
     with open(os.path.join(out_dir, "report.md"), "w", encoding="utf-8") as f:
         f.write(text)
@@ -347,6 +402,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("db", help="campaign database (SQLite, OMPL schema)")
     parser.add_argument("--out", default=None, help="output folder (default: DB name + _report)")
     parser.add_argument("--no-plots", action="store_true", help="tables only")
+    parser.add_argument("--trees", action="store_true",
+                        help="also re-run seed 0 of kinodynamic/kino for tree snapshots")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -354,8 +411,9 @@ def run(args: argparse.Namespace) -> int:
     if not os.path.isfile(args.db):
         raise CampaignError("db", f"no database {args.db!r}")
     out = args.out or os.path.splitext(args.db)[0] + "_report"
-    text = report(args.db, out, plots=not args.no_plots,
-                  command=f"kinorrt bench report {args.db} --out {out}")
+    text = report(args.db, out, plots=not args.no_plots, trees=args.trees,
+                  command=f"kinorrt bench report {args.db} --out {out}"
+                          + (" --trees" if args.trees else ""))
     print(text)
     print(f"written to {out}/report.md")
     return 0

@@ -267,3 +267,13 @@ def test_tiny_campaign_with_the_real_planner(tmp_path):
     for rid, n, _ in prog:
         ends[rid] = n
     assert set(ends.values()) == {60}
+
+
+def test_tree_snapshots_rerun_the_first_seed(tmp_path, monkeypatch):
+    from kinorrt import campaign_report as rep
+    monkeypatch.setattr(rep, "PAPER", {"di2d": {p: [(0, 0, 0), (40, 0, 0), (80, 0, 0)]
+                                                for p in ("kinodynamic", "kino")}})
+    c = camp(seeds=[5], budgets=[{"nodes": 80}])
+    out = rep.tree_snapshots("unused.db", str(tmp_path), campaign=c)
+    assert [Path(p).name for p in out] == ["trees_di2d_kinodynamic.png", "trees_di2d_kino.png"]
+    assert all(Path(p).stat().st_size > 10_000 for p in out)
