@@ -160,19 +160,38 @@ class Planner:
         self.iterations += 1
         xr = self.sampler.sample()
         zr = xr[sampled] if self.full else xr
-        inear = self.index.nearest(zr)
-        zn = tree.states[inear][sampled]
-        if self.full:
-            xnew, znew = shrink(tree.states[inear], xr, zn, zr, step)
-        else:
-            xnew = znew = shrink(zn, zr, zn, zr, step)[1]
-        if self.point_sel is not None and not self.world.point_free(znew[self.point_sel]):
-            self.counts["samples_rejected"] += 1
-            return
-        near = np.asarray(self.index.within(znew, self._radius()), dtype=np.int64)
-        cand = near if np.any(near == inear) else np.append(near, inear)
-        x0 = tree.states[cand]
-        dist = np.sqrt(np.sum((x0[:, sampled] - znew) ** 2, axis=1))
+        radius = self._radius()
+        cand = None
+        if radius <= step:
+            # One index query in the common case: if some node lies within the Near radius
+            # of the sample, the nearest node is the closest of them, Shrink leaves the
+            # sample as it is, and Near(z_new) is that same set.
+            near = self.index.within(zr, radius)
+            if len(near):
+                cand = np.asarray(near, dtype=np.int64)
+                x0 = tree.states[cand]
+                d2 = np.sum((x0[:, sampled] - zr) ** 2, axis=1)
+                xnew, znew = xr, zr
+                if self.point_sel is not None and \
+                        not self.world.point_free(znew[self.point_sel]):
+                    self.counts["samples_rejected"] += 1
+                    return
+                dist = np.sqrt(d2)
+        if cand is None:
+            inear = self.index.nearest(zr)
+            zn = tree.states[inear][sampled]
+            if self.full:
+                xnew, znew = shrink(tree.states[inear], xr, zn, zr, step)
+            else:
+                xnew = znew = shrink(zn, zr, zn, zr, step)[1]
+            if self.point_sel is not None and \
+                    not self.world.point_free(znew[self.point_sel]):
+                self.counts["samples_rejected"] += 1
+                return
+            near = np.asarray(self.index.within(znew, radius), dtype=np.int64)
+            cand = near if np.any(near == inear) else np.append(near, inear)
+            x0 = tree.states[cand]
+            dist = np.sqrt(np.sum((x0[:, sampled] - znew) ** 2, axis=1))
         found = self._choose_parent(cand, x0, xnew, dist)
         if found is None:
             self.counts["no_parent"] += 1
