@@ -29,7 +29,10 @@ fixed-steering call from the new node to all other candidates (the fixed goal ed
 the same batch); a rewired node's whole subtree gets its cost shifted (`Tree.set_edge`).
 
 Edges are checked exactly with ``checker.poly_valid(*model.poly(x0, lam, tf), tf)`` for
-nilpotent models, else by dense sampling of `model.trajectory` (``checker.sampled_valid``).
+nilpotent models, else by dense sampling of `model.trajectory` every SAMPLED_DT seconds
+(``checker.sampled_valid``, which inflates obstacles by speed x half the step; the speed
+bound is SPEED_MARGIN times the largest centre speed at the samples -- a heuristic bound,
+not a proof, for smooth edges sampled this densely).
 `solve` may be called again to continue growing the same tree; budgets on iterations and
 time count per call, the node budget is the tree size.
 """
@@ -49,6 +52,7 @@ from kinorrt.tree import KIND_CODE, KINDS, Tree
 MIN_TF = 1e-6          # floor of the heuristic arrival time (coincident points)
 SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
 PROGRESS_EVERY = 100   # iterations between progress(...) calls
+SPEED_MARGIN = 1.5     # sampled checks: bound on the centre speed = 1.5 x the sampled maximum
 STAGE1 = 8             # ChooseParent candidates steered before the cost bound prunes the rest
 
 
@@ -134,14 +138,21 @@ class Planner:
         else:
             t = np.linspace(0.0, tf, max(2, int(math.ceil(tf / SAMPLED_DT)) + 1))
             x, u = self.model.trajectory(x0, lam, tf, t)
-            p = x[:, np.asarray(self.problem.position)]
-            dp = np.diff(p, axis=0)
-            speed = float(np.max(np.linalg.norm(dp, axis=1)) / (t[1] - t[0])) if len(dp) \
-                else 0.0
-            ok = self.checker.sampled_valid(t, x, u, 2.0 * speed)
+            ok = self.checker.sampled_valid(t, x, u, SPEED_MARGIN * self._speed(x, u, t))
         if not ok:
             self.counts["edges_rejected"] += 1
         return bool(ok)
+
+    def _speed(self, x, u, t) -> float:
+        """Largest speed of the robot centre at the samples, from the dynamics
+        (p' = A_p x + B_p u + c_p) when the model has A, B, c, else from secants."""
+        pos = np.asarray(self.problem.position)
+        m = self.model
+        if all(hasattr(m, k) for k in ("A", "B", "c")):
+            pdot = x @ m.A[pos].T + u @ m.B[pos].T + m.c[pos]
+        else:
+            pdot = np.diff(x[:, pos], axis=0) / np.diff(t)[:, None]
+        return float(np.max(np.linalg.norm(pdot, axis=1))) if len(pdot) else 0.0
 
     def _radius(self) -> float:
         s = self.settings
