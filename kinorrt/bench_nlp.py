@@ -4,11 +4,13 @@ Two models: the 2-D double integrator (f = A x + B u, where the NLP is exact) an
 nonlinear quadrotor (generated/quadrotor_nonlinear/). Each pair is solved cold (the NLP's own
 straight-line guess) and warm (the closed form of the linearization, when its generated model
 loads; generated/double_integrator_2d and generated/quadrotor_10d). The first solve of each
-kind, which builds the solver, is not timed. Every edge is checked by `verify_edge`.
+kind, which builds the solver, is not timed. Medians of wall and process CPU time per solve,
+ipopt iterations, failures (success False) and successful edges that fail `verify_edge`.
 """
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
 import numpy as np
@@ -67,29 +69,31 @@ def _measure(nlp: NlpSteer, model, kind: str, pairs) -> dict:
         if model is not None:
             guesses["warm"] = closed_form_guess(model, nlp, kind, x0, target)
         for mode, guess in guesses.items():
+            cpu = time.process_time()
             e = nlp.solve(kind, x0, target, warm=guess)
+            cpu = time.process_time() - cpu
             check = nlp.verify(e)
             worst = max(worst, check.error) if e.success else worst
-            rows[mode].append((e.seconds * 1e3, e.iterations, e.success, check.ok))
+            rows[mode].append((e.seconds * 1e3, cpu * 1e3, e.iterations, e.success, check.ok))
     out = {}
     for mode, r in rows.items():
         if r:
-            ms, its, ok, ver = map(np.array, zip(*r))
-            out[mode] = (float(np.median(ms)), float(np.median(its)), int((~ok).sum()),
-                         int((ok & ~ver).sum()), len(r))
+            ms, cpu, its, ok, ver = map(np.array, zip(*r))
+            out[mode] = (float(np.median(ms)), float(np.median(cpu)), float(np.median(its)),
+                         int((~ok).sum()), int((ok & ~ver).sum()), len(r))
     return {"modes": out, "worst": worst}
 
 
 def _report(name: str, kind: str, res: dict) -> None:
-    for mode, (ms, its, fail, unver, count) in res["modes"].items():
-        print(f"{name:12s} {kind:6s} {mode:5s} {ms:9.2f} ms  {its:5.0f} it  "
+    for mode, (ms, cpu, its, fail, unver, count) in res["modes"].items():
+        print(f"{name:12s} {kind:6s} {mode:5s} {ms:8.2f} ms {cpu:8.2f} ms {its:4.0f} it  "
               f"failed {fail}/{count}  unverified {unver}")
     print(f"{'':12s} {kind:6s} max |x(t_k) - X_k| of successful edges: {res['worst']:.2e}")
 
 
 def run(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
-    print("model        kind   start    median  ipopt it  failures")
+    print("model        kind   start   median wall / CPU  ipopt it  failures")
     if "di" in args.models:
         A = np.zeros((4, 4))
         A[0, 2] = A[1, 3] = 1.0

@@ -334,3 +334,13 @@ def test_quadrotor_edges_reach_their_end_state(quad_folder):
         # the nonlinear edge differs from its linearization only mildly on these short hops
         assert abs(e.cost - guess.cost) < 0.5 * guess.cost
     assert quad.stats.failures == 0 and quad.stats.solves == 8
+
+
+def test_bench_nlp_runs(quad_folder, capsys):
+    import argparse
+    from kinorrt import bench_nlp
+    parser = argparse.ArgumentParser()
+    bench_nlp.add_arguments(parser)
+    assert bench_nlp.run(parser.parse_args(["--pairs", "2", "--quad", str(quad_folder)])) == 0
+    out = capsys.readouterr().out
+    assert "di2d" in out and "quadrotor_nl" in out and "pffs" in out
