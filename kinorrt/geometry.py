@@ -192,9 +192,7 @@ def _mats(k: int):
         return np.array([[comb(j, i) / comb(n, i) if i <= j else 0.0 for j in range(n + 1)]
                          for i in range(n + 1)])
     sq = np.zeros(((k + 1) ** 2, 2 * k + 1))
-    for i in range(k + 1):
-        for j in range(k + 1):
-            sq[i * (k + 1) + j, i + j] = 1.0
+    sq[np.arange((k + 1) ** 2), (np.arange(k + 1)[:, None] + np.arange(k + 1)).ravel()] = 1
     T, T2 = bern(k), bern(2 * k)
     tau = np.linspace(0.0, 1.0, 5)
     j = np.arange(2 * k + 1)[:, None]

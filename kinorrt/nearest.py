@@ -67,6 +67,7 @@ class NearestIndex:
         small_start = big
         if self._n - big > self.fraction * big:
             small_start = 0                              # rebuild the big tree
+        # the tree keeps a view of the rows (no copy): inserted rows are never modified
         tree = cKDTree(self._pts[small_start: self._n], balanced_tree=False)
         self._trees = ([] if small_start == 0 else self._trees[:1]) + [(small_start, tree)]
         self._b = self._n
