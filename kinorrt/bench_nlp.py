@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinorrt.nlp import NlpSettings, NlpSteer, closed_form_guess, load_nlp
+from kinorrt.nlp import NlpSettings, NlpSteer, accept_edge, closed_form_guess, load_nlp
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,6 +30,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="folder with the nonlinear quadrotor's nlp.json / nlp_f.casadi")
     parser.add_argument("--intervals", type=int, default=None,
                         help="override the shooting intervals N")
+    parser.add_argument("--plan", type=int, default=0, metavar="SEEDS",
+                        help="also plan the 'quadrotor' problem with the closed form (Kino-RRT*) "
+                             "for SEEDS seeds and re-solve each path edge on the nonlinear f")
+    parser.add_argument("--nodes", type=int, default=300, help="planner node budget (300)")
+    parser.add_argument("--chain", action="store_true",
+                        help="re-solve path edges with their own kind, chained from the NLP end "
+                             "states (default: fixed to the path's states)")
 
 
 def _linear_model(name: str):
@@ -84,6 +91,59 @@ def _measure(nlp: NlpSteer, model, kind: str, pairs) -> dict:
     return {"modes": out, "worst": worst}
 
 
+def repair_path(nlp: NlpSteer, model, path, checker, position, keep_states=True):
+    """Re-solve a closed-form path edge by edge on f with `accept_edge` (warm-started from the
+    closed form). keep_states: every edge "fixed" to the path's full states; else each edge
+    keeps its kind and starts from the previous NLP end state (PFF end states drift).
+    Returns (all edges accepted, running cost of the NLP path, NLP seconds)."""
+    x, cost, seconds = np.asarray(path[0].x0, dtype=float), 0.0, 0.0
+    for edge in path:
+        kind = "fixed" if keep_states else edge.kind
+        target = edge.x1 if kind == "fixed" else edge.x1[nlp.sampled]
+        e = accept_edge(nlp, model, kind, x, target, checker, position)
+        seconds = nlp.stats.seconds
+        if e is None:
+            return False, float("nan"), seconds
+        x, cost = e.X[-1], cost + e.running
+    return True, cost, seconds
+
+
+def _plan(args, nlp: NlpSteer) -> None:
+    from kinorrt.geometry import EdgeChecker
+    from kinorrt.planner import make_planner
+    from kinorrt.problem import load_problem
+    from kinorrt.settings import Budget
+    model = _linear_model("quadrotor_10d")
+    problem = load_problem("quadrotor")
+    print(f"\nquadrotor problem, kino, {args.nodes} nodes: closed-form plan, then NLP per edge "
+          f"({'chained, own kinds' if args.chain else 'fixed to the path states'})")
+    rows = []
+    for seed in range(args.plan):
+        t0 = time.perf_counter()
+        res = make_planner("kino", model, problem, np.random.default_rng(seed)).solve(
+            Budget(nodes=args.nodes))
+        t_plan = time.perf_counter() - t0
+        if not res.solved:
+            rows.append((seed, False, res.cost, t_plan, False, float("nan"), 0.0, 0))
+            continue
+        checker = EdgeChecker(problem.world, problem.position, problem.state_lower,
+                              problem.state_upper, problem.input_lower, problem.input_upper)
+        before = (nlp.stats.solves, nlp.stats.seconds)
+        ok, cost, _ = repair_path(nlp, model, res.path, checker, problem.position,
+                                  keep_states=not args.chain)
+        rows.append((seed, True, res.cost, t_plan, ok, cost, nlp.stats.seconds - before[1],
+                     nlp.stats.solves - before[0]))
+    for seed, solved, c_lin, t_plan, ok, c_nl, t_nl, solves in rows:
+        print(f"seed {seed}: plan {'ok' if solved else 'FAIL'} cost {c_lin:7.3f} in "
+              f"{t_plan:6.2f} s | NLP path {'ok' if ok else 'REJECTED'} cost {c_nl:7.3f} "
+              f"({solves} solves, {t_nl * 1e3:7.1f} ms)")
+    good = [r for r in rows if r[4]]
+    print(f"plans solved {sum(r[1] for r in rows)}/{len(rows)}, NLP paths accepted "
+          f"{len(good)}/{len(rows)}" + (f", median cost closed form {np.median([r[2] for r in good]):.3f}"
+                                        f" vs nonlinear {np.median([r[5] for r in good]):.3f}"
+                                        if good else ""))
+
+
 def _report(name: str, kind: str, res: dict) -> None:
     for mode, (ms, cpu, its, fail, unver, count) in res["modes"].items():
         print(f"{name:12s} {kind:6s} {mode:5s} {ms:8.2f} ms {cpu:8.2f} ms {its:4.0f} it  "
@@ -113,4 +173,6 @@ def run(args: argparse.Namespace) -> int:
         pairs = list(_quad_pairs(rng, args.pairs))
         for kind in nlp.kinds:
             _report("quadrotor_nl", kind, _measure(nlp, model, kind, pairs))
+        if args.plan:
+            _plan(args, nlp)
     return 0

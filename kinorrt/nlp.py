@@ -19,6 +19,9 @@ linear u without error, so the NLP optimum is the continuous optimum up to ipopt
 On nonlinear f the RK4 error remains: check edges with `verify_edge`.
 
 One ipopt solver per kind is built on first use (x0 and target are parameters) and reused.
+Warm starts (`NlpGuess`, e.g. `closed_form_guess`) are resampled onto the grid. Without one,
+a straight line in the state (zero control) is solved first at a fixed tf = `tf_guess`, then
+with free tf from there: straight to free tf, ipopt's first step often collapses tf.
 """
 from __future__ import annotations
 

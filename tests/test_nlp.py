@@ -294,7 +294,7 @@ def quad_folder(tmp_path_factory):
 def test_load_nlp_rejects_altered_artifacts(quad_folder, tmp_path):
     s = load_nlp(quad_folder)
     assert (s.n, s.m, s.kinds) == (10, 3, ("fixed", "pff", "pffs"))
-    assert s.settings.intervals == 30 and s.settings.substeps == 2
+    assert s.settings.intervals == 30 and s.settings.substeps == 4
     bad = tmp_path / "quadrotor_nonlinear"
     bad.mkdir()
     for p in quad_folder.iterdir():
