@@ -140,12 +140,25 @@ def jacobians(raw_spec: dict) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
 
 
 def linearize(raw_spec: dict) -> dict:
-    """Return a copy of the raw spec with A, B, c filled in from the [nonlinear] table."""
-    present = [k for k in DERIVED_KEYS if k in raw_spec]
-    if present:
-        raise SpecError(present[0], "a spec with a [nonlinear] table must not give "
-                                    f"{', '.join(present)}: they are derived from nonlinear.f")
+    """Return a copy of the raw spec with A, B, c filled in from the [nonlinear] table.
+
+    Idempotent: A, B, c already in the spec must equal the derived ones (else SpecError)."""
     A, B, c = jacobians(raw_spec)
+    derived = {"A": A, "B": B, "c": c}
+    constants = {k: _exact(v, f"constants.{k}", {})
+                 for k, v in (raw_spec.get("constants") or {}).items()}
+    for key in (k for k in DERIVED_KEYS if k in raw_spec):
+        M = derived[key]
+        given = raw_spec[key] if key != "c" else [[v] for v in raw_spec[key]] \
+            if isinstance(raw_spec[key], list) else raw_spec[key]
+        try:
+            same = sp.Matrix([[_exact(v, key, constants) for v in row] for row in given]) == M
+        except (TypeError, ValueError, SpecError):
+            same = False
+        if not same:
+            raise SpecError(key, f"differs from the Jacobian of nonlinear.f at the operating "
+                                 f"point; a spec with a [nonlinear] table should not give "
+                                 f"{', '.join(DERIVED_KEYS)} (they are derived)")
     out = copy.deepcopy(raw_spec)
     out["A"] = [[_spec_value(A[i, j], f"A[{i}][{j}]") for j in range(A.cols)]
                 for i in range(A.rows)]

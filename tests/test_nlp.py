@@ -246,10 +246,14 @@ def test_linearize_offset_operating_point_has_drift():
     out = nl.linearize(raw)       # A = [[0, 1], [-k cos(pi/2), 0]], c = f(op) - A x_op
     assert out["A"] == [[0, 1], [0, 0]] and out["B"] == [[0], [1]] and out["c"] == [0, -2]
     assert "A" not in raw                               # the input is not modified
+    assert nl.linearize(out) == out                     # idempotent on its own output
+    assert nl.linearize({**raw, "A": [[0, 1], ["-k*cos(pi/2)", 0]]})["A"] == out["A"]
 
 
 @pytest.mark.parametrize("change, match", [
-    ({"A": [[0]]}, "must not give A"),
+    ({"A": [[0, 1], [0, 1]], "nonlinear": {"f": ["w", "u"], "x_op": [0, 0], "u_op": [0]}},
+     "differs from the Jacobian"),
+    ({"nonlinear": [1]}, "nonlinear: expected a table"),
     ({"nonlinear": {"f": ["w", "u"], "x_op": [0, 0], "u_op": [0], "bogus": 1}}, "bogus"),
     ({"nonlinear": {"f": ["w", "q*u"], "x_op": [0, 0], "u_op": [0]}}, "undefined name"),
     ({"nonlinear": {"f": ["w"], "x_op": [0, 0], "u_op": [0]}}, "expected a list of 2"),
