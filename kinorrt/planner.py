@@ -43,6 +43,7 @@ import time
 
 import numpy as np
 
+from kinorrt.planner_bound import CostBound
 from kinorrt.planner_goal import GoalEdges
 from kinorrt.result import Edge, Result, Status
 from kinorrt.sampling import Sampler, shrink
@@ -103,6 +104,12 @@ class Planner:
         self.nilpotent = bool(getattr(model, "nilpotent", True))
         self.step, self.radius = float(s.step), float(s.radius)
         self.prune = True
+        self.parent_rows = np.arange(model.n) if self.full else self.sampled
+        if self.delayed:        # fixed-time evaluations are cheaper than the bound
+            self.bound_parent = self.bound_rewire = None
+        else:
+            self.bound_parent = CostBound.for_model(model, self.parent_rows)
+            self.bound_rewire = CostBound.for_model(model, np.arange(model.n))
         self.tree = Tree(problem.start, capacity=1024)
         self.sampler = Sampler(problem.sample_lower, problem.sample_upper, self.sampled,
                                problem.goal.state, rng, full=self.full, goal_bias=s.goal_bias)
@@ -110,7 +117,7 @@ class Planner:
         mode = "fixed" if self.full or np.all(tol[np.asarray(model.free)] == 0) else "pff"
         self.goal = GoalEdges(self, problem.goal, model, mode, self.pff_kind)
         self.counts = dict(steer_calls=0, candidates=0, collision_checks=0, edges_rejected=0,
-                           rewires=0, samples_rejected=0, no_parent=0, updates=0,
+                           rewires=0, bound_pruned=0, samples_rejected=0, no_parent=0, updates=0,
                            update_replaced=0, update_kept=0, goal_checks=0)
         self.history: list[tuple[float, int, float]] = []
         self.iterations = 0
@@ -220,6 +227,12 @@ class Planner:
         # one can improve (exact pruning, no steering spent on the others)
         keep = tree.cost[cand] > tree.cost[i] if self.prune else np.ones(len(cand), bool)
         keep[j] = False
+        if self.prune and self.bound_rewire is not None and keep.any():
+            sel = np.flatnonzero(keep)
+            ok = self.bound_rewire.can_matter(np.repeat(state[None, :], len(sel), 0), x0[sel],
+                                              tree.cost[cand[sel]] - tree.cost[i])
+            self.counts["bound_pruned"] += int(len(sel) - ok.sum())
+            keep[sel[~ok]] = False
         self._rewire_and_goal(i, state, znew, cand[keep], x0[keep], dist[keep])
         if self.delayed and tree.n % self.settings.update_every == 0:
             from kinorrt.planner_update import delayed_update
@@ -262,6 +275,11 @@ class Planner:
         rest[first] = False
         rest &= c0 < best
         rest = np.flatnonzero(rest)
+        if len(rest) and self.prune and self.bound_parent is not None and best < math.inf:
+            tg = xnew[self.parent_rows]
+            keep = self.bound_parent.can_matter(x0[rest], tg, best - c0[rest])
+            self.counts["bound_pruned"] += int(len(rest) - keep.sum())
+            rest = rest[keep]
         if len(rest) == 0:
             return found
         b2 = self._parent_batch(x0[rest], xnew, dist[rest])

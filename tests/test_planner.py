@@ -25,6 +25,7 @@ class SingleIntegrator:
     free = np.array([2])
     kinds = ("fixed", "pff")
     nilpotent = True
+    A, B, R, c = np.zeros((3, 3)), np.eye(3), np.eye(3), np.zeros(3)
 
     def _batch(self, kind, x0, target, tf=None):
         x0 = np.atleast_2d(np.asarray(x0, float))
@@ -329,11 +330,12 @@ def test_di2d_same_seed_same_result(di2d, name):
     assert [(e.tf, e.cost) for e in a.path] == [(e.tf, e.cost) for e in b.path]
 
 
-def test_di2d_pruning_is_exact(di2d):
+@pytest.mark.parametrize("name", ["kino", "kinodynamic"])
+def test_di2d_pruning_is_exact(di2d, name):
     """The cost-bound pruning of ChooseParent / Rewire candidates changes nothing."""
-    full = real_planner("kino", di2d, 5)
+    full = real_planner(name, di2d, 5)
     full.prune = False
-    pruned = real_planner("kino", di2d, 5)
+    pruned = real_planner(name, di2d, 5)
     for _ in range(8):
         a, b = full.solve(Budget(iterations=60)), pruned.solve(Budget(iterations=60))
         np.testing.assert_array_equal(a.tree_parents, b.tree_parents)
@@ -341,6 +343,16 @@ def test_di2d_pruning_is_exact(di2d):
                                    rtol=1e-12)
         assert a.cost == b.cost
     assert b.counts["candidates"] < a.counts["candidates"]
+    assert b.counts["bound_pruned"] > 0 and a.counts["bound_pruned"] == 0
+
+
+def test_fake_pruning_is_exact():
+    full = fake_planner("kino", 9)
+    full.prune = False
+    pruned = fake_planner("kino", 9)
+    a, b = full.solve(Budget(nodes=300)), pruned.solve(Budget(nodes=300))
+    np.testing.assert_array_equal(a.tree_parents, b.tree_parents)
+    assert a.cost == b.cost and b.counts["bound_pruned"] > 0
 
 
 def test_di2d_kino_beats_kinodynamic_early(di2d):
@@ -363,3 +375,30 @@ def test_quadrotor_invariants(quad, name):
     if name.startswith("kino"):
         kinds = set(planner.tree.kind[1:planner.tree.n].tolist())
         assert kinds <= {0, 2}     # PFF with the terminal penalty ("pffs") and fixed
+
+
+@pytest.mark.parametrize("model_name", ["double_integrator_2d", "quadrotor_10d"])
+def test_cost_bound_is_below_every_cost_up_to_the_slack(model_name):
+    """CostBound.lower <= min over t in (0, s] of the generated cost at t, and never prunes
+    an edge whose optimal cost is below the slack."""
+    from kinorrt.planner_bound import CostBound
+    from kinorrt.steering import load_model
+    m = load_model(model_name)
+    rng = np.random.default_rng(2)
+    n, d, K = m.n, len(m.sampled), 60
+    for kind in m.kinds:
+        rows = np.arange(n) if kind == "fixed" else m.sampled
+        cb = CostBound.for_model(m, rows)
+        x0, x1 = rng.uniform(-1, 1, (K, n)), rng.uniform(-1, 1, (K, n))
+        x0[:, :d], x1[:, :d] = rng.uniform(0, 3, (K, d)), rng.uniform(0, 3, (K, d))
+        tg = x1 if kind == "fixed" else x1[:, m.sampled]
+        opt = m.steer(kind, x0, tg).cost
+        s = opt * rng.uniform(0.2, 3.0, K)
+        lb = cb.lower(x0, tg, s)
+        ts = np.linspace(1e-3, 1.0, 300)
+        for q in range(K):
+            c = m.cost_at(kind, np.repeat(x0[q][None], len(ts), 0),
+                          np.repeat(tg[q][None], len(ts), 0), ts * s[q]).cost
+            assert lb[q] <= c.min() * (1 + 1e-9) + 1e-12
+        keep = cb.can_matter(x0, tg, s)
+        assert np.all(keep[opt < s]) and not np.all(keep)
