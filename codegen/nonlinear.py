@@ -224,7 +224,7 @@ def _bound(values) -> list | None:
 
 def nlp_artifacts(raw_spec: dict) -> dict[str, str]:
     """Files for generated/<name>/: the serialized f and a JSON description (deterministic)."""
-    from codegen.spec import parse_spec   # lazy: spec.py may import this module
+    from codegen.spec import normalized_hash, parse_spec   # lazy: spec.py imports this module
     model = parse_spec(linearize(raw_spec))
     table = raw_spec["nonlinear"]
     _, _, _, x_op, u_op = _model(raw_spec)
@@ -249,7 +249,7 @@ def nlp_artifacts(raw_spec: dict) -> dict[str, str]:
         },
         "function": {"file": F_FILE, "sha256": hashlib.sha256(text.encode()).hexdigest(),
                      "casadi": ca.__version__},
-        "spec_hash": model.spec_hash,
+        "spec_hash": normalized_hash(raw_spec),   # of the spec as written, as in manifest.json
     }
     body = ",\n".join(f" {json.dumps(k)}: {json.dumps(info[k], sort_keys=True)}"
                       for k in sorted(info))

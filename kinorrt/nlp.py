@@ -406,6 +406,11 @@ def load_nlp(folder: str | Path, settings: NlpSettings | None = None) -> NlpStee
     if hashlib.sha256(text.encode()).hexdigest() != info["function"]["sha256"]:
         raise ArtifactError(f"{folder / info['function']['file']}: hash does not match "
                             f"{JSON_FILE}; {fix}")
+    manifest = folder / "manifest.json"
+    if manifest.is_file() and json.loads(manifest.read_text()).get("spec_hash") != \
+            info.get("spec_hash"):
+        raise ArtifactError(f"{folder / JSON_FILE} is stale: its spec hash differs from "
+                            f"manifest.json; {fix}")
     f = ca.Function.deserialize(text)
     if settings is None:
         d = info["discretisation"]
