@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 SAFETY = 1e-6          # relative margin: prune only when the bound clears the slack by it
+SUBDIVIDE = 3          # Bernstein bound over 2^3 equal pieces of the time window
 
 
 def _bernstein(deg: int) -> np.ndarray:
@@ -33,6 +34,23 @@ def _bernstein(deg: int) -> np.ndarray:
         for k in range(j, deg + 1):
             T[j, k] = math.comb(k, j) / math.comb(deg, j)
     return T
+
+
+def _subdivided(T: np.ndarray, levels: int) -> np.ndarray:
+    """Extend the power->Bernstein matrix T (N+1, N+1) to the Bernstein coefficients of
+    the 2^levels equal pieces of [0, 1] (de Casteljau halving), side by side."""
+    N = T.shape[0] - 1
+    left = np.zeros((N + 1, N + 1))       # bernstein on [0, 1/2] from bernstein on [0, 1]
+    right = np.zeros((N + 1, N + 1))
+    for j in range(N + 1):
+        for i in range(j + 1):
+            left[i, j] = math.comb(j, i) / 2.0 ** j
+        for i in range(j, N + 1):
+            right[i, j] = math.comb(N - j, i - j) / 2.0 ** (N - j)
+    mats = [np.eye(N + 1)]
+    for _ in range(levels):
+        mats = [m @ h for m in mats for h in (left, right)]
+    return np.concatenate([T @ m for m in mats], axis=1)
 
 
 class CostBound:
@@ -81,7 +99,7 @@ class CostBound:
         nf = max(2 * deg, 1) + 1                      # coefficients of f (at least t^0, t^1)
         self._scatter = np.zeros((D * D, nf))
         self._scatter[:, :2 * deg + 1] = scatter
-        self._bern = _bernstein(nf - 1)
+        self._bern = _subdivided(_bernstein(nf - 1), SUBDIVIDE)
         self._pow_f = np.arange(nf)
         self._pow_g = np.arange(2 * P)
         self._r, self._d = len(r), D
@@ -119,28 +137,43 @@ class CostBound:
         except (ValueError, np.linalg.LinAlgError):
             return None
 
-    def lower(self, x0, target, s) -> np.ndarray:
-        """Lower bounds (K,) of the edge costs from x0 (K, n) to target (K, len(rows)),
-        valid wherever the cost is below s (K,), s > 0."""
-        s = np.asarray(s, dtype=float)
-        K = len(s)
-        # delta coefficients (K, D, r): x1 - sum_k t^k (A^k x0 / k! + ...)_rows
+    def _delta(self, x0, target, K):
+        """Coefficients (K, D, r) of delta(t) = x1 - xbar(t) on the bounded rows."""
         D = (x0 @ self._ax_flat).reshape(K, self._d, self._r)
         D += self._cc[None]
         np.negative(D, out=D)
         D[:, 0, :] += target
+        return D
+
+    def _energy(self, D0, s):
+        """Coefficients (K, nf) of delta^T G(s)^-1 delta as a polynomial in t."""
         if self._a is not None:
-            D *= np.power.outer(s, -self._a)[:, None, :]                       # T^-1 delta
+            D = D0 * np.power.outer(s, -self._a)[:, None, :]                   # T^-1 delta
             W = (D @ self._g1inv).transpose(0, 2, 1)
         else:
+            K = len(s)
             G = (np.power.outer(s, self._pow_g) @ self._gm_flat).reshape(K, self._r, self._r)
-            W = np.linalg.solve(G, D.transpose(0, 2, 1))                       # G^-1 delta
-        F = (D @ W).reshape(K, -1) @ self._scatter                             # (K, 2deg+1)
-        F[:, 1] += 1.0                                                         # + t
-        return ((F * np.power.outer(s, self._pow_f)) @ self._bern).min(axis=1)
+            D, W = D0, np.linalg.solve(G, D0.transpose(0, 2, 1))               # G^-1 delta
+        return (D @ W).reshape(len(s), -1) @ self._scatter
+
+    def _bern_on(self, E, s):
+        """Bernstein coefficients of the polynomial E(t) on the pieces of [0, s]."""
+        return (E * np.power.outer(s, self._pow_f)) @ self._bern
+
+    def lower(self, x0, target, s) -> np.ndarray:
+        """Lower bounds (K,) of the edge costs from x0 (K, n) to target (K, len(rows)),
+        valid wherever the cost is below s (K,), s > 0: the least Bernstein coefficient of
+        t + delta^T G(s)^-1 delta over 2^SUBDIVIDE equal pieces of [0, s]."""
+        s = np.asarray(s, dtype=float)
+        E = self._energy(self._delta(x0, target, len(s)), s)
+        E[:, 1] += 1.0
+        return self._bern_on(E, s).min(axis=1)
 
     def can_matter(self, x0, target, s) -> np.ndarray:
         """Boolean mask: edges whose cost may be below the slack s > 0 (K,); the others
-        cannot be. NaN bounds (ill-conditioned) never prune."""
+        cannot be (their bound reaches s). NaN bounds (ill-conditioned) never prune.
+        (Cutting the window into geometric pieces, each with its own G, was tried: it
+        pruned under 1% more on the double integrator, so it is not done.)"""
+        s = np.asarray(s, dtype=float)
         lb = self.lower(x0, target, s)
         return ~(lb >= s * (1.0 + SAFETY) + 1e-12)
