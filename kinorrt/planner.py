@@ -54,7 +54,7 @@ MIN_TF = 1e-6          # floor of the heuristic arrival time (coincident points)
 SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
 PROGRESS_EVERY = 100   # iterations between progress(...) calls
 SPEED_MARGIN = 1.5     # sampled checks: bound on the centre speed = 1.5 x the sampled maximum
-STAGE1 = 8             # ChooseParent candidates steered before the cost bound prunes the rest
+STAGE1 = 16            # ChooseParent candidates steered before the cost bound prunes the rest
 
 
 def make_planner(name: str, model, problem, rng: np.random.Generator, checker=None,
