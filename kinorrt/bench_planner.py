@@ -24,6 +24,7 @@ PAPER = {("di2d", "kinodynamic"): (4000, 8.17, 25.72), ("di2d", "kino"): (4000, 
          ("quadrotor", "kinodynamic"): (2000, 6.18, 24.61),
          ("quadrotor", "kino"): (2000, 11.35, 15.52)}
 DEFAULT_NODES = {"di2d": 4000, "di3d": 4000, "quadrotor": 2000}
+SCALE_GAMMA = 20.0
 
 
 def add_arguments(parser):
@@ -38,9 +39,11 @@ def add_arguments(parser):
     parser.add_argument("--scale-only", action="store_true", help="only the scale test")
     parser.add_argument("--scale-sizes", default="1000,10000,100000",
                         help="tree sizes of the scale test (default 1000,10000,100000)")
-    parser.add_argument("--gamma", type=float, default=None,
-                        help="gamma of the shrinking radius in the scale test "
-                             "(default: the problem's)")
+    parser.add_argument("--gamma", type=float, default=SCALE_GAMMA,
+                        help="gamma of the shrinking radius in the scale test (default "
+                             f"{SCALE_GAMMA}: below the constant radius 3 from 1,000 nodes "
+                             "on, so the whole range is in the log n / n regime; the "
+                             "problem's 60 keeps the radius at 3 up to ~3,000 nodes)")
 
 
 def _load(problem_name):
@@ -152,6 +155,6 @@ def run(args) -> int:
               f"{'solved':>7} {'steer/n':>8} {'check/n':>8}   paper (time / cost)")
         quality(problems, planners, args.seeds, args.nodes)
     if args.scale or args.scale_only:
-        print("scale test: kino on di2d, shrinking radius")
+        print(f"scale test: kino on di2d, shrinking radius, gamma {args.gamma}")
         scale([int(s) for s in args.scale_sizes.split(",") if s], args.gamma)
     return 0

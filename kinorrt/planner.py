@@ -45,10 +45,12 @@ import numpy as np
 
 from kinorrt.planner_bound import CostBound
 from kinorrt.planner_goal import GoalEdges
-from kinorrt.result import Edge, Result, Status
+from kinorrt.planner_result import build_result
+from kinorrt.errors import ProblemError
+from kinorrt.result import Result, Status
 from kinorrt.sampling import Sampler, shrink
 from kinorrt.settings import PLANNERS, Budget, PlannerSettings
-from kinorrt.tree import KIND_CODE, KINDS, Tree
+from kinorrt.tree import KIND_CODE, Tree
 
 MIN_TF = 1e-6          # floor of the heuristic arrival time (coincident points)
 SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
@@ -85,6 +87,9 @@ class Planner:
         self.parent_kind = "fixed" if self.full else self.pff_kind
         self.sampled = np.asarray(model.sampled, dtype=np.int64)
         self.d = len(self.sampled)
+        if getattr(model, "n", problem.n) != problem.n:
+            raise ProblemError("model", f"the model has {model.n} states, the problem "
+                                        f"{problem.n} (start {list(problem.start)})")
         if checker is None:
             from kinorrt.geometry import EdgeChecker
             checker = EdgeChecker(problem.world, problem.position,
@@ -415,38 +420,4 @@ class Planner:
                               np.zeros((0, len(x))), np.zeros(0))
 
     def _result(self, status: Status) -> Result:
-        tree, goal = self.tree, self.goal
-        path: list[Edge] = []
-        cost = math.inf
-        if status is Status.EXACT:
-            b = goal.best_node
-            nodes = tree.path(b)
-            for p, c in zip(nodes[:-1], nodes[1:]):
-                path.append(Edge(x0=tree.states[p].copy(), x1=tree.states[c].copy(),
-                                 tf=float(tree.tf[c]), cost=float(tree.edge_cost[c]),
-                                 lam=tree.lam[c].copy(), kind=KINDS[tree.kind[c]],
-                                 penalty=float(tree.penalty[c])))
-            if goal.kind[b] >= 0:
-                path.append(Edge(x0=tree.states[b].copy(), x1=goal.xf[b].copy(),
-                                 tf=float(goal.tf[b]), cost=float(goal.cost[b]),
-                                 lam=goal.lam[b].copy(), kind=KINDS[goal.kind[b]],
-                                 penalty=float(goal.pen[b])))
-            cost = float(tree.cost[b] + goal.cost[b])
-        counts = dict(self.counts)
-        counts["goal_checks"] = goal.checks
-        for k, v in getattr(self.checker, "counts", {}).items():
-            counts[f"checker_{k}"] = v
-        n = tree.n
-        return Result(status=status, planner=self.name, seed=_seed_of(self.rng), cost=cost,
-                      path=path, nodes=n, iterations=self.iterations, elapsed=self.elapsed,
-                      history=list(self.history), tree_states=tree.states[:n].copy(),
-                      tree_parents=tree.parent[:n].copy(), counts=counts)
-
-
-def _seed_of(rng) -> int | None:
-    """The integer seed of a Generator made by ``default_rng(int)``, when recoverable."""
-    try:
-        seed = rng.bit_generator.seed_seq.entropy
-    except AttributeError:
-        return None
-    return int(seed) if isinstance(seed, int) else None
+        return build_result(self, status)

@@ -240,6 +240,11 @@ def test_fake_shrinking_radius_and_bad_args():
         make_planner("kino", SingleIntegrator(), fake_problem(), 0)
     with pytest.raises(TypeError, match="Budget"):
         fake_planner("kino", 0).solve(10)
+    from kinorrt.errors import ProblemError
+    four = SingleIntegrator()
+    four.n = 4
+    with pytest.raises(ProblemError, match="4 states"):
+        make_planner("kino", four, fake_problem(), np.random.default_rng(0))
 
 
 # ---------------------------------------------------------------- real steering and geometry
