@@ -407,3 +407,27 @@ def test_cost_bound_is_below_every_cost_up_to_the_slack(model_name):
             assert lb[q] <= c.min() * (1 + 1e-9) + 1e-12
         keep = cb.can_matter(x0, tg, s)
         assert np.all(keep[opt < s]) and not np.all(keep)
+
+
+def test_drag_model_uses_dense_sampled_checks(di2d):
+    """A non-nilpotent model (double integrator with drag): edges are checked by dense
+    sampling of the generated trajectory; the tree stays consistent and the solution is
+    collision free when re-sampled finer."""
+    from dataclasses import replace
+
+    from kinorrt.steering import load_model
+    problem = replace(di2d[0], model="double_integrator_drag_2d")
+    model = load_model(problem.model)
+    assert not model.nilpotent
+    planner = make_planner("kino", model, problem, np.random.default_rng(1))
+    best = math.inf
+    for _ in range(10):
+        planner.solve(Budget(iterations=20))
+        best = check_invariants(planner, best)
+    assert planner.bound_parent is None            # no polynomial bound without nilpotency
+    res = planner.solve(Budget(nodes=250))
+    assert res.solved and res.counts["edges_rejected"] > 0
+    check_path(res, problem)
+    for e in res.path:
+        X = model.trajectory(e.x0, e.lam, e.tf, np.linspace(0.0, e.tf, 2000))[0]
+        assert problem.world.points_free(X[:, [0, 1]]).all()
