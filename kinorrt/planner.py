@@ -21,12 +21,21 @@
 
 Per iteration: sample; Nearest (Euclidean, sampled subspace, `NearestIndex`); Shrink to
 ``step``; point check of the new sampled part; Near within ``radius`` (or the shrinking
-``min(radius, gamma (log n / n)^(1/d))``), plus the nearest node; the TRUE steering cost from
-every candidate in ONE batched call; candidates collision-checked lazily in increasing
+``min(radius, gamma (log n / n)^(1/d))``), plus the nearest node (one `within` query serves
+as Nearest and Near when a node lies within the radius of the sample); the TRUE steering
+cost of the candidates in batched calls; candidates collision-checked lazily in increasing
 cost-to-come + edge cost until one is valid (the node is added if any candidate edge is
 valid -- a superset of the paper's "nearest edge must be valid"); Rewire with one batched
-fixed-steering call from the new node to all other candidates (the fixed goal edge rides in
+fixed-steering call from the new node to the other candidates (the fixed goal edge rides in
 the same batch); a rewired node's whole subtree gets its cost shifted (`Tree.set_edge`).
+
+Exact pruning (``prune``, on by default; the tree is the same as without it, tested):
+ChooseParent steers the STAGE1 most promising candidates first; the best valid one bounds
+the winner's cost U, and of the rest only those whose certified lower bound
+(`kinorrt.planner_bound.CostBound`: edge cost >= 0, Gramian monotonicity, Bernstein bound)
+can beat U are steered, in a second batch. Rewire steers only near nodes j whose bound
+allows cost(new) + edge < cost(j). The delayed variants skip the bound (their fixed-time
+evaluations cost less than it) and the staging.
 
 Edges are checked exactly with ``checker.poly_valid(*model.poly(x0, lam, tf), tf)`` for
 nilpotent models, else by dense sampling of `model.trajectory` every SAMPLED_DT seconds
@@ -43,10 +52,10 @@ import time
 
 import numpy as np
 
+from kinorrt.errors import ProblemError
 from kinorrt.planner_bound import CostBound
 from kinorrt.planner_goal import GoalEdges
 from kinorrt.planner_result import build_result
-from kinorrt.errors import ProblemError
 from kinorrt.result import Result, Status
 from kinorrt.sampling import Sampler, shrink
 from kinorrt.settings import PLANNERS, Budget, PlannerSettings
