@@ -142,9 +142,15 @@ def _cost_function(kind, mdl: _Model, body) -> ca.Function:
     x0 = ca.SX.sym("x0", mdl.n)
     xt = ca.SX.sym("target", mdl.n if kind == "fixed" else mdl.n1)
     t = ca.SX.sym("tf")
-    outs = [ca.densify(ca.SX(o)) for o in body(x0, xt, t)]
+    outs = body(x0, xt, t)
+    lam, xf = outs[3], outs[4]
+    # dc/dt in closed form from the numeric costate (Webb's formula; H(tf) for PFF): used to
+    # polish the root of the expanded polynomial, which loses accuracy when coasting
+    dcost = 1 + ca.dot(lam, ca.mtimes(mdl.A, xf) + mdl.c) \
+        - 0.25 * ca.dot(lam, ca.mtimes(mdl.BRB, lam))
+    outs = [ca.densify(ca.SX(o)) for o in outs] + [dcost]
     return ca.Function(f"{kind}_cost", [x0, xt, t], outs, ["x0", "target", "tf"],
-                       ["cost", "running", "penalty", "lam", "xf"])
+                       ["cost", "running", "penalty", "lam", "xf", "dcost"])
 
 
 def emit_polynomial(der: Derivation) -> Emitted:

@@ -2,6 +2,7 @@
 file texts -> atomic write. Each stage is a pure function of the previous one."""
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 from codegen.derive import derive
@@ -17,7 +18,11 @@ def emit(model: LinearModel) -> Emitted:
 def generate_files(spec_path: str | Path) -> tuple[LinearModel, dict[str, str]]:
     spec_path = Path(spec_path)
     model = load_spec(spec_path)
-    return model, render(model, emit(model), spec_path.read_text())
+    extra = None
+    if model.nonlinear is not None:
+        from codegen.nonlinear import nlp_artifacts
+        extra = nlp_artifacts(tomllib.loads(spec_path.read_text()))
+    return model, render(model, emit(model), spec_path.read_text(), extra)
 
 
 def generate(spec_path: str | Path, out: str | Path | None = None) -> tuple[LinearModel, Path]:

@@ -45,19 +45,27 @@ def horner(coeffs, x):
 
 
 def _safeguarded(f, df, a, b, fa, fb, iters):
-    """Root of a monotone f on [a, b] when f(a) f(b) <= 0; otherwise return a."""
+    """Root of a monotone f on [a, b] when f(a) f(b) <= 0; otherwise return a.
+
+    Newton steps kept inside the shrinking sign-change bracket, with a bisection whenever the
+    Newton step would leave it or would not halve the step before last (Numerical Recipes'
+    rtsafe rule), so slow convergence near clustered roots still shrinks the bracket."""
     has = fa * fb <= 0
     lo, hi, flo = a, b, fa
     x = (a + b) / 2
+    dxold = b - a
+    dx = dxold
     for _ in range(iters):
         fx = f(x)
+        dfx = df(x, fx)
         same = fx * flo > 0
-        exact = fx == 0
         lo, hi, flo = ca.if_else(same, x, lo), ca.if_else(same, hi, x), \
             ca.if_else(same, fx, flo)
-        xn = x - fx / df(x, fx)
-        ok = ca.logic_and(xn > lo, xn < hi)
-        x = ca.if_else(exact, x, ca.if_else(ok, xn, (lo + hi) / 2))
+        xn = x - fx / dfx
+        ok = ca.logic_and(ca.logic_and(xn > lo, xn < hi), ca.fabs(2 * fx) <= ca.fabs(dxold * dfx))
+        dxold = dx
+        dx = ca.if_else(ok, fx / dfx, (hi - lo) / 2)
+        x = ca.if_else(fx == 0, x, ca.if_else(ok, xn, (lo + hi) / 2))
     return ca.if_else(has, x, a)
 
 
@@ -161,12 +169,21 @@ def optimal_time_search(name, cost_fn: ca.Function, dcost_fn: ca.Function, n_x0:
 
 
 def _bound(cost_fn, x0, xt):
-    """Cost on the geometric grid; outs[0][0] is T = min cost (the search bound)."""
+    """Cost on a geometric grid (factor 10), then at the best point times 10^(+-1/2) and
+    10^(+-1/4); the smallest value T bounds the search, and its t0 stays a candidate."""
     k = len(BOUND_GRID)
     grid = ca.DM(BOUND_GRID).T
     res = cost_fn.map(k)(ca.repmat(x0, 1, k), ca.repmat(xt, 1, k), grid)
-    chosen = select_min(res[0], [res[0], grid])
-    return chosen[1], [chosen[0]]
+    best, t0 = select_min(res[0], [res[0], grid])
+    for f in (10 ** 0.5, 10 ** 0.25):
+        ts = ca.horzcat(t0 / f, t0 * f)
+        r = cost_fn.map(2)(ca.repmat(x0, 1, 2), ca.repmat(xt, 1, 2), ts)
+        best, t0 = select_min(ca.horzcat(best, r[0]), [ca.horzcat(best, r[0]),
+                                                       ca.horzcat(t0, ts)])
+    return t0, [best]
+
+
+POLISH = 2   # secant steps on the closed-form dc/dt at the winning candidate
 
 
 def _finish(name, cost_fn, x0, xt, t, t0, outs):
@@ -176,6 +193,18 @@ def _finish(name, cost_fn, x0, xt, t, t0, outs):
     costs = ca.horzcat(res[0], res0[0])
     values = [ca.horzcat(t.T, t0)] + [ca.horzcat(r, r0) for r, r0 in zip(res, res0)]
     chosen = select_min(costs, values)
+    # polish: secant iterations on dc/dt from the best candidate, kept only if cheaper
+    ta, ga = chosen[0], chosen[-1]
+    tb = ta * (1 + 1e-6)
+    gb = cost_fn(x0, xt, tb)[-1]
+    for _ in range(POLISH):
+        tn = tb - gb * (tb - ta) / (gb - ga)
+        ok = ca.logic_and(tn > 0, tn < 2 * ta)
+        tn = ca.if_else(ok, tn, ta)
+        rn = cost_fn(x0, xt, tn)
+        better = rn[0] < chosen[1]
+        chosen = [ca.if_else(better, v, c) for v, c in zip([tn] + list(rn), chosen)]
+        ta, ga, tb, gb = tb, gb, tn, rn[-1]
     names = ["tf"] + cost_fn.name_out()
     return ca.Function(name, [x0, xt], [ca.densify(c) for c in chosen], ["x0", "target"],
                        names)

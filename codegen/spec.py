@@ -177,6 +177,10 @@ def parse_spec(raw: dict) -> LinearModel:
     unknown = set(raw) - KNOWN_KEYS
     if unknown:
         raise SpecError("spec", f"unknown key(s) {sorted(unknown)}; known: {sorted(KNOWN_KEYS)}")
+    hashed = raw
+    if "nonlinear" in raw:
+        from codegen.nonlinear import linearize   # fills A, B, c; lazy (no import cycle)
+        raw = linearize(raw)
     for key in ("name", "state", "input", "A", "B", "R", "sampled", "free"):
         if key not in raw:
             raise SpecError(key, "required key is missing")
@@ -219,7 +223,7 @@ def parse_spec(raw: dict) -> LinearModel:
     return LinearModel(name=name, description=str(raw.get("description", "")), state=state,
                        input=inputs, A=A, B=B, c=c, R=R, S=S, sampled=sampled, free=free,
                        bounds=bounds, nonlinear=raw.get("nonlinear"),
-                       spec_hash=normalized_hash(raw))
+                       spec_hash=normalized_hash(hashed))
 
 
 def load_spec(path: str | Path) -> LinearModel:

@@ -35,21 +35,60 @@ class SteerBatch:
 
 
 class _Compiled:
+    """ctypes calls of the kr_batch_* loops; one output buffer per call, sliced per output."""
+
     def __init__(self, lib_path: Path, signatures: dict):
         self.lib = ctypes.CDLL(str(lib_path))
-        self.fns, self.sig = {}, signatures
+        self.fns, self.sig, self.widths = {}, signatures, {}
         for name in signatures:
             f = getattr(self.lib, f"kr_batch_{name}")
             f.argtypes = [ctypes.c_longlong, ctypes.c_void_p, ctypes.c_void_p]
             f.restype = ctypes.c_int
             self.fns[name] = f
+            self.widths[name] = [r * c for _, r, c in signatures[name]["outputs"]]
+        self._ptr = {k: ctypes.c_void_p * k for k in range(1, 9)}
+        self._stage = {}
+
+    def _staging(self, name, K, inputs):
+        """Persistent input/output buffers and pointer arrays for small K (no per-call
+        pointer building: ctypes attribute access dominates tiny calls)."""
+        key = (name, K)
+        st = self._stage.get(key)
+        if st is None:
+            ins = [np.empty((K, a.shape[1])) for a in inputs]
+            widths = self.widths[name]
+            buf = np.empty(K * sum(widths))
+            pin = self._ptr[len(ins)](*[a.ctypes.data for a in ins])
+            offs, acc = [], 0
+            for w in widths:
+                offs.append(buf.ctypes.data + acc * buf.itemsize)
+                acc += K * w
+            pout = self._ptr[len(widths)](*offs)
+            st = self._stage[key] = (ins, buf, pin, pout, widths)
+        return st
 
     def __call__(self, name, K, inputs):
-        outs = [np.empty((K, r * c)) for _, r, c in self.sig[name]["outputs"]]
-        pin = (ctypes.c_void_p * len(inputs))(*[a.ctypes.data for a in inputs])
-        pout = (ctypes.c_void_p * len(outs))(*[a.ctypes.data for a in outs])
-        if self.fns[name](K, pin, pout):
-            raise RuntimeError(f"generated function {name} failed")
+        if K <= 64:
+            ins, buf, pin, pout, widths = self._staging(name, K, inputs)
+            for dst, src in zip(ins, inputs):
+                dst[...] = src
+            if self.fns[name](K, pin, pout):
+                raise RuntimeError(f"generated function {name} failed")
+            buf = buf.copy()
+        else:
+            widths = self.widths[name]
+            buf = np.empty(K * sum(widths))
+            pin = self._ptr[len(inputs)](*[a.ctypes.data for a in inputs])
+            offs, acc, base = [], 0, buf.ctypes.data
+            for w in widths:
+                offs.append(base + acc * buf.itemsize)
+                acc += K * w
+            if self.fns[name](K, pin, self._ptr[len(widths)](*offs)):
+                raise RuntimeError(f"generated function {name} failed")
+        outs, off = [], 0
+        for w in widths:
+            outs.append(buf[off:off + K * w].reshape(K, w))
+            off += K * w
         return outs
 
 
@@ -114,8 +153,11 @@ class Model:
 
     @staticmethod
     def _rows(a, width: int, what: str) -> np.ndarray:
-        a = np.ascontiguousarray(np.atleast_2d(np.asarray(a, dtype=float)))
-        if a.shape[1] != width:
+        if type(a) is not np.ndarray or a.dtype != np.float64 or not a.flags.c_contiguous:
+            a = np.ascontiguousarray(a, dtype=float)
+        if a.ndim == 1:
+            a = a.reshape(1, -1)
+        if a.ndim != 2 or a.shape[1] != width:
             raise ValueError(f"{what}: expected {width} columns, got shape {a.shape}")
         return a
 
@@ -131,7 +173,7 @@ class Model:
         if x0.shape[0] != tg.shape[0]:
             x0, tg = np.broadcast_arrays(x0, tg)
             x0, tg = np.ascontiguousarray(x0), np.ascontiguousarray(tg)
-        tf, cost, run, pen, lam, xf = self._call(f"{kind}_opt", tg.shape[0], [x0, tg])
+        tf, cost, run, pen, lam, xf, _ = self._call(f"{kind}_opt", tg.shape[0], [x0, tg])
         return SteerBatch(tf[:, 0], cost[:, 0], run[:, 0], pen[:, 0], lam, xf)
 
     def cost_at(self, kind: str, x0, target, tf) -> SteerBatch:
@@ -139,10 +181,15 @@ class Model:
         x0 = self._rows(x0, self.n, "x0")
         tg = self._rows(target, self._target_width(kind), "target")
         K = max(x0.shape[0], tg.shape[0])
-        tf = np.ascontiguousarray(np.broadcast_to(np.asarray(tf, dtype=float).reshape(-1), K))
-        x0 = np.ascontiguousarray(np.broadcast_to(x0, (K, self.n)))
-        tg = np.ascontiguousarray(np.broadcast_to(tg, (K, tg.shape[1])))
-        cost, run, pen, lam, xf = self._call(f"{kind}_cost", K, [x0, tg, tf.reshape(K, 1)])
+        tf = np.asarray(tf, dtype=float).reshape(-1)
+        if tf.shape[0] != K:
+            tf = np.broadcast_to(tf, K)
+        tf = np.ascontiguousarray(tf)
+        if x0.shape[0] != K:
+            x0 = np.ascontiguousarray(np.broadcast_to(x0, (K, self.n)))
+        if tg.shape[0] != K:
+            tg = np.ascontiguousarray(np.broadcast_to(tg, (K, tg.shape[1])))
+        cost, run, pen, lam, xf, _ = self._call(f"{kind}_cost", K, [x0, tg, tf.reshape(K, 1)])
         return SteerBatch(tf.copy(), cost[:, 0], run[:, 0], pen[:, 0], lam, xf)
 
     def trajectory(self, x0, lam, tf: float, t) -> tuple[np.ndarray, np.ndarray]:

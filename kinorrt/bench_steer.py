@@ -1,0 +1,64 @@
+"""`kinorrt bench steer`: microseconds per candidate of the generated steering, single call
+and batched (K = 32 and 1000), against the numeric scipy route on the same pairs.
+
+Times are process CPU time (time.process_time), medians over repeats: on a shared machine
+they are far steadier than wall time."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+DEFAULT_MODELS = ("double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
+                  "double_integrator_drag_2d")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--models", nargs="+", default=list(DEFAULT_MODELS))
+    parser.add_argument("--repeats", type=int, default=7, help="timing repeats (median)")
+    parser.add_argument("--numeric-pairs", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def _pairs(model, kind, K, rng):
+    x0 = rng.uniform(-1, 1, (K, model.n)) * 3
+    x1 = x0 + rng.uniform(-1, 1, (K, model.n)) * 2
+    return x0, (x1 if kind == "fixed" else x1[:, model.sampled])
+
+
+def _median_time(fn, repeats):
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return float(np.median(times))
+
+
+def run(args) -> int:
+    from kinorrt.numeric_steer import NumericSteer
+    from kinorrt.steering import load_model
+    rng = np.random.default_rng(args.seed)
+    head = f"{'model':28s} {'kind':5s} {'single':>9s} {'K=32':>8s} {'K=1000':>8s} " \
+           f"{'numeric':>10s} {'ratio':>8s}  (us per candidate, median of {args.repeats})"
+    print(head)
+    for name in args.models:
+        model = load_model(name)
+        num = NumericSteer(model)
+        for kind in model.kinds:
+            x0, xt = _pairs(model, kind, 1000, rng)
+            single = _median_time(lambda: [model.steer(kind, x0[i], xt[i])
+                                           for i in range(100)], args.repeats) / 100
+            k32 = _median_time(lambda: model.steer(kind, x0[:32], xt[:32]), args.repeats) / 32
+            k1000 = _median_time(lambda: model.steer(kind, x0, xt), args.repeats) / 1000
+            P = args.numeric_pairs
+            t0 = time.process_time()
+            ref = [num.steer(kind, x0[i], xt[i]) for i in range(P)]
+            numeric = (time.process_time() - t0) / P
+            gen = model.steer(kind, x0[:P], xt[:P]).cost
+            worse = sum(g > r[1] * (1 + 1e-9) for g, r in zip(gen, ref))
+            print(f"{name:28s} {kind:5s} {single * 1e6:9.2f} {k32 * 1e6:8.2f} "
+                  f"{k1000 * 1e6:8.2f} {numeric * 1e6:10.0f} {numeric / k1000:7.0f}x"
+                  + (f"  (generated worse than numeric on {worse}/{P})" if worse else ""))
+    return 0

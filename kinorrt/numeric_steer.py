@@ -1,0 +1,49 @@
+"""The plain numpy/scipy steering route, for comparison in `kinorrt bench steer`.
+
+What a user would write without the generator: the Gramian from a Van Loan matrix
+exponential at each trial time, the cost t + delta^T G^-1 delta (PFF: minimised in closed form
+over the free state), a log-spaced scan over tf and a bounded Brent refinement of the best
+scan point. It is slower by orders of magnitude and, being a scan, can miss narrow minima."""
+from __future__ import annotations
+
+import numpy as np
+from scipy import linalg, optimize
+
+
+class NumericSteer:
+    def __init__(self, model):
+        self.model = model
+        n = model.n
+        BRB = model.B @ np.linalg.solve(model.R, model.B.T)
+        self.M = np.zeros((2 * n + 1, 2 * n + 1))
+        self.M[:n, :n], self.M[:n, n:2 * n], self.M[n:2 * n, n:2 * n] = model.A, BRB, -model.A.T
+        self.M[:n, 2 * n] = model.c
+
+    def cost(self, kind: str, x0, target, t: float) -> float:
+        n, mdl = self.model.n, self.model
+        E = linalg.expm(self.M * t)
+        phi = E[:n, :n]
+        G = E[:n, n:2 * n] @ phi.T
+        xbar = phi @ x0 + E[:n, 2 * n]
+        if kind == "fixed":
+            d = target - xbar
+            return t + d @ np.linalg.solve(G, d)
+        W = np.linalg.inv(G)
+        i1, i2 = mdl.sampled, mdl.free
+        S = mdl.S if (kind == "pffs" and mdl.S is not None) else np.zeros((len(i2),) * 2)
+        e1 = target - xbar[i1]
+        x2 = np.linalg.solve(2 * W[np.ix_(i2, i2)] + S,
+                             2 * W[np.ix_(i2, i2)] @ xbar[i2] - 2 * W[np.ix_(i2, i1)] @ e1)
+        e = np.empty(n)
+        e[i1], e[i2] = e1, x2 - xbar[i2]
+        return t + e @ W @ e + 0.5 * x2 @ S @ x2
+
+    def steer(self, kind: str, x0, target, scan: int = 40) -> tuple[float, float]:
+        """(tf, cost) by a log scan over [1e-2, 1e3] and Brent around the best point."""
+        ts = np.geomspace(1e-2, 1e3, scan)
+        cs = [self.cost(kind, x0, target, t) for t in ts]
+        j = int(np.argmin(cs))
+        lo, hi = ts[max(j - 1, 0)], ts[min(j + 1, scan - 1)]
+        r = optimize.minimize_scalar(lambda t: self.cost(kind, x0, target, t), bounds=(lo, hi),
+                                     method="bounded", options={"xatol": 1e-10})
+        return (r.x, r.fun) if r.fun < cs[j] else (ts[j], cs[j])

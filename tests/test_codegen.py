@@ -1,0 +1,136 @@
+"""Generator: spec validation, symbolic identities, determinism, artifact checks, imports."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codegen.derive import derive
+from codegen.pipeline import generate, generate_files
+from codegen.spec import load_spec, parse_spec
+from kinorrt.errors import ArtifactError, SpecError
+
+REPO = Path(__file__).resolve().parents[1]
+BUNDLED = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
+           "double_integrator_drag_2d", "quadrotor_nonlinear"]
+
+
+def base_spec(**over):
+    spec = {"name": "di1", "state": ["p", "v"], "input": ["a"], "A": [[0, 1], [0, 0]],
+            "B": [[0], [1]], "R": [[1]], "sampled": ["p"], "free": ["v"]}
+    spec.update(over)
+    return spec
+
+
+@pytest.mark.parametrize("over,field,pattern", [
+    ({"A": [[0, 1]]}, "A", "expected shape 2x2"),
+    ({"B": [[1], [0]]}, "A, B", "not controllable.*rank 1, expected 2"),
+    ({"R": [[-1]]}, "R", "positive definite"),
+    ({"R": [[1, 2]]}, "R", "expected shape 1x1"),
+    ({"S": [[-1]]}, "S", "positive semi-definite"),
+    ({"S": [[1, 0], [0, 1]]}, "S", "expected shape 1x1"),
+    ({"free": []}, "free", "cover every state exactly once"),
+    ({"free": ["v", "p"]}, "free", "exactly once"),
+    ({"sampled": ["q"]}, "sampled", "not a state name"),
+    ({"A": [[0, "1/x"], [0, 0]]}, r"A\[0\]\[1\]", "undefined constant"),
+    ({"A": [[0, True], [0, 0]]}, r"A\[0\]\[1\]", "expected a number"),
+    ({"colour": 1}, "spec", "unknown key"),
+    ({"name": "has space"}, "name", "identifier"),
+])
+def test_bad_specs_name_the_field(over, field, pattern):
+    with pytest.raises(SpecError, match=f"{field}.*{pattern}"):
+        parse_spec(base_spec(**over))
+
+
+def test_missing_key_and_bad_file(tmp_path):
+    spec = base_spec()
+    del spec["R"]
+    with pytest.raises(SpecError, match="R: required key is missing"):
+        parse_spec(spec)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = [")
+    with pytest.raises(SpecError, match="not valid TOML"):
+        load_spec(bad)
+
+
+def test_numbers_are_exact_rationals():
+    m = load_spec(REPO / "models" / "quadrotor_10d.toml")
+    import sympy as sp
+    assert m.A[3, 7] == sp.Rational(981, 100)
+    assert m.B[8, 1] == sp.Rational(125, 1000) / sp.Rational(3507, 1000000)
+
+
+def test_degrees_match_the_feasibility_study():
+    """DESIGN.md: DI stationarity degree 4, quadrotor 8 (fixed and PFF), 14 with penalty."""
+    di = derive(load_spec(REPO / "models" / "double_integrator_2d.toml"))
+    quad = derive(load_spec(REPO / "models" / "quadrotor_10d.toml"))
+    assert {k: f.degree for k, f in di.forms.items()} == {"fixed": 4, "pff": 4}
+    assert {k: f.degree for k, f in quad.forms.items()} == {"fixed": 8, "pff": 8, "pffs": 14}
+
+
+def test_identity_check_fails_loudly(monkeypatch):
+    """Corrupting the Webb formula input must raise, proving the check is live."""
+    import codegen.derive as d
+    real = d._stationarity
+
+    def broken(kind, nw, cost_num, cost_den, check_num):
+        return real(kind, nw, cost_num, cost_den, d.scale(check_num, 2 * cost_den))
+    monkeypatch.setattr(d, "_stationarity", broken)
+    with pytest.raises(d.DerivationError, match="stationarity identity failed"):
+        d.derive(load_spec(REPO / "models" / "double_integrator_2d.toml"))
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_regeneration_is_byte_identical(name):
+    _, files = generate_files(REPO / "models" / f"{name}.toml")
+    folder = REPO / "generated" / name
+    for fname, content in files.items():
+        assert (folder / fname).read_text() == content, f"{name}/{fname} differs: regenerate"
+    manifest = json.loads(files["manifest.json"])
+    assert "/" not in manifest["regenerate"].split()[-1].rsplit("models/", 1)[0]
+    assert str(REPO) not in files["manifest.json"]
+
+
+def test_altered_artifact_is_refused(tmp_path):
+    from kinorrt.steering import Model
+    model, folder = generate(REPO / "models" / "double_integrator_2d.toml", tmp_path / "di")
+    Model(folder)  # loads
+    c_file = folder / "double_integrator_2d.c"
+    c_file.write_text(c_file.read_text() + "\n/* edit */\n")
+    with pytest.raises(ArtifactError, match="altered.*kinorrt codegen"):
+        Model(folder)
+
+
+def test_serialized_fallback_matches_compiled():
+    import kinorrt
+    comp = kinorrt.load_model("quadrotor_10d")
+    ser = kinorrt.load_model("quadrotor_10d", backend="serialized")
+    rng = np.random.default_rng(3)
+    x0, xt = rng.normal(size=(8, 10)), rng.normal(size=(8, 3))
+    for kind in ("pff", "pffs"):
+        a, b = comp.steer(kind, x0, xt), ser.steer(kind, x0, xt)
+        assert np.allclose(a.cost, b.cost, rtol=1e-12) and np.allclose(a.xf, b.xf, rtol=1e-10)
+
+
+def test_kinorrt_import_loads_no_sympy():
+    code = ("import sys, kinorrt; m = kinorrt.load_model('double_integrator_2d'); "
+            "m.steer('fixed', [0, 0, 0, 0], [1, 1, 0, 0]); "
+            "import kinorrt.planner, kinorrt.problem, kinorrt.geometry; "
+            "bad = [k for k in sys.modules if k.split('.')[0] in ('sympy', 'codegen')]; "
+            "print(bad); sys.exit(1 if bad else 0)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=REPO)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_codegen_cli_bad_spec_exit_code(tmp_path):
+    spec = tmp_path / "m.toml"
+    spec.write_text('name = "x"\nstate = ["p"]\ninput = ["a"]\nA = [[0]]\nB = [[0]]\n'
+                    'R = [[1]]\nsampled = ["p"]\nfree = []\n')
+    proc = subprocess.run([sys.executable, "-m", "kinorrt.cli", "codegen", str(spec),
+                           "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "not controllable" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "o").exists()

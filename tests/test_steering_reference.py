@@ -1,0 +1,84 @@
+"""Generated steering against the independent numeric reference (tests/reference.py)."""
+import numpy as np
+import pytest
+
+import kinorrt
+from reference import NumericModel
+from regimes import REGIMES, pairs
+
+MODELS = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
+          "double_integrator_drag_2d"]
+
+
+def cases():
+    for name in MODELS:
+        model = kinorrt.load_model(name)
+        for kind in model.kinds:
+            yield name, kind
+
+
+@pytest.mark.parametrize("name,kind", list(cases()))
+def test_cost_at_matches_numeric(name, kind):
+    model = kinorrt.load_model(name)
+    ref = NumericModel.of(model)
+    rng = np.random.default_rng(1)
+    x0, tg = pairs(model, kind, "nominal", 40, rng)
+    tf = rng.uniform(0.2, 8.0, 40)
+    got = model.cost_at(kind, x0, tg, tf)
+    want = np.array([ref.costs(kind, x0[i:i + 1], tg[i:i + 1], tf[i:i + 1])[0, 0]
+                     for i in range(40)])
+    assert np.all(np.abs(got.cost - want) <= 1e-8 * np.abs(want))
+    # the returned final state and costate reproduce the same edge
+    if kind != "fixed":
+        for i in range(5):
+            x2, J = ref.pff_free_state(kind, x0[i], tg[i], tf[i])
+            # BFGS on an ill-conditioned quadratic: the state agrees loosely, the cost tightly
+            assert np.allclose(got.xf[i, model.free], x2, rtol=1e-6, atol=1e-6)
+            assert np.allclose(got.xf[i, model.sampled], tg[i])
+            assert abs(J - got.cost[i]) <= 1e-8 * J
+
+
+def test_quadrature_gramian_agrees_with_van_loan():
+    model = kinorrt.load_model("quadrotor_10d")
+    ref = NumericModel.of(model)
+    for t in (0.3, 2.0):
+        assert np.allclose(ref.gram_quad(t), ref.blocks([t])[2][0], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("name,kind", list(cases()))
+@pytest.mark.parametrize("regime", REGIMES)
+def test_global_optimum_sample(name, kind, regime):
+    """A small version of the 10,000-pair sweep (the full one is marked slow)."""
+    check_global(name, kind, regime, 25, seed=7)
+
+
+def check_global(name, kind, regime, count, seed):
+    model = kinorrt.load_model(name)
+    ref = NumericModel.of(model)
+    rng = np.random.default_rng(seed)
+    x0, tg = pairs(model, kind, regime, count, rng)
+    got = model.steer(kind, x0, tg)
+    # the returned cost is the true cost at the returned tf
+    for i in range(min(count, 50)):
+        c = ref.costs(kind, x0[i:i + 1], tg[i:i + 1], got.tf[i:i + 1])[0, 0]
+        assert abs(c - got.cost[i]) <= 1e-7 * abs(c) + 1e-12, (i, c, got.cost[i])
+    # dense grid first; Brent refinement only where the grid beats the generated cost
+    grid = np.geomspace(1e-5, 1e5, 3000)
+    best = np.empty(count)
+    for lo in range(0, count, 500):
+        best[lo:lo + 500] = ref.costs(kind, x0[lo:lo + 500], tg[lo:lo + 500], grid).min(1)
+    suspect = np.flatnonzero(got.cost > best)
+    if suspect.size:
+        _, refined = ref.brute_force(kind, x0[suspect], tg[suspect], grid=grid)
+        best[suspect] = np.minimum(best[suspect], refined)
+    wrong = np.flatnonzero(got.cost > best * (1 + 1e-6) + 1e-12)
+    assert wrong.size == 0, f"{wrong.size} wrong minima, e.g. pair {wrong[:3]}: " \
+                            f"{got.cost[wrong[:3]]} vs {best[wrong[:3]]}"
+    return got, best
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,kind", list(cases()))
+@pytest.mark.parametrize("regime", REGIMES)
+def test_global_optimum_sweep_10000(name, kind, regime):
+    check_global(name, kind, regime, 10000, seed=2026)
