@@ -28,8 +28,10 @@ import casadi as ca
 import numpy as np
 
 BOUND_GRID = tuple(10.0 ** k for k in range(-4, 7))   # t0 candidates for the upper bound
-INNER_ITER = 8     # safeguarded Newton steps per bracket on derivative levels
-TOP_ITER = 14      # ... on q itself (the arrival-time roots)
+INNER_ITER = 10     # safeguarded Newton steps per bracket on derivative levels
+TOP_ITER = 16      # ... on q itself (the arrival-time roots)
+DEEP_ITER = 10      # ... on levels more than NEAR_LEVELS below the top
+NEAR_LEVELS = 2
 S_MIN = 1e-12      # s below this is treated as "no interior root" (t would be ~0)
 EXP_GRID = 64
 FALSI_ITER = 12   # alternating bisection / false-position steps per grid cell
@@ -44,15 +46,23 @@ def horner(coeffs, x):
     return out
 
 
+def _split(lo, hi):
+    """Bisection point: geometric when the bracket spans more than a factor 8 (roots in t
+    spread over decades, and s = t / T puts many close to 0), arithmetic otherwise."""
+    geo = ca.sqrt(ca.fmax(lo, 1e-9 * hi) * hi)
+    return ca.if_else(hi > 8 * lo, geo, (lo + hi) / 2)
+
+
 def _safeguarded(f, df, a, b, fa, fb, iters):
     """Root of a monotone f on [a, b] when f(a) f(b) <= 0; otherwise return a.
 
     Newton steps kept inside the shrinking sign-change bracket, with a bisection whenever the
     Newton step would leave it or would not halve the step before last (Numerical Recipes'
-    rtsafe rule), so slow convergence near clustered roots still shrinks the bracket."""
+    rtsafe rule), so slow convergence near clustered roots still shrinks the bracket; the
+    bisection is geometric on wide brackets (see _split)."""
     has = fa * fb <= 0
     lo, hi, flo = a, b, fa
-    x = (a + b) / 2
+    x = _split(lo, hi)
     dxold = b - a
     dx = dxold
     for _ in range(iters):
@@ -65,7 +75,7 @@ def _safeguarded(f, df, a, b, fa, fb, iters):
         ok = ca.logic_and(ca.logic_and(xn > lo, xn < hi), ca.fabs(2 * fx) <= ca.fabs(dxold * dfx))
         dxold = dx
         dx = ca.if_else(ok, fx / dfx, (hi - lo) / 2)
-        x = ca.if_else(fx == 0, x, ca.if_else(ok, xn, (lo + hi) / 2))
+        x = ca.if_else(fx == 0, x, ca.if_else(ok, xn, _split(lo, hi)))
     return ca.if_else(has, x, a)
 
 
@@ -107,6 +117,13 @@ def _derivative_coeffs(b: ca.MX, order: int, degree: int) -> ca.MX:
     return q / (ca.mmax(ca.fabs(q)) + 1e-300)
 
 
+def iterations(d: int, degree: int) -> int:
+    """Newton steps for the bracket roots of the derivative level of degree d."""
+    if d == degree:
+        return TOP_ITER
+    return INNER_ITER if d >= degree - NEAR_LEVELS else DEEP_ITER
+
+
 def polynomial_roots(b: ca.MX, degree: int) -> ca.MX:
     """All real roots in [0, 1] of sum_k b_k s^k via the derivative cascade.
 
@@ -116,7 +133,7 @@ def polynomial_roots(b: ca.MX, degree: int) -> ca.MX:
     roots = None
     for d in range(1, degree + 1):
         q = _derivative_coeffs(b, degree - d, degree)
-        fn = bracket_root_function(d, TOP_ITER if d == degree else INNER_ITER)
+        fn = bracket_root_function(d, iterations(d, degree))
         a_, b_ = pts[:-1].T, pts[1:].T     # d brackets from d + 1 sorted points
         roots = fn.map(d)(ca.repmat(q, 1, d), a_, b_).T
         pts = ca.vertcat(0, roots, 1)
