@@ -9,14 +9,15 @@ domain size (obstacles, domain) or to the bound's magnitude (state and input bou
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
-from math import comb
+from math import inf, sqrt
 
 import numpy as np
 
+from kinorrt import polynomial as poly
 from kinorrt.errors import ProblemError
 
 REL_TOL = 1e-9
+_PY_OBSTACLES = 32         # point_free loops in Python up to this many obstacles
 
 
 def _vector(field: str, value, dim: int | None = None, finite: bool = True) -> np.ndarray:
@@ -129,6 +130,13 @@ class World:
             _blo=np.array([o.lo for o in box]).reshape(-1, d) + shrink,
             _bhi=np.array([o.hi for o in box]).reshape(-1, d) - shrink,
             _br=np.full(len(box), max(rr - tol, 0.0)))
+        # plain-float copies for point_free (a single point is cheaper without numpy)
+        derived.update(
+            _dom=tuple(zip((lower - tol).tolist(), (upper + tol).tolist())),
+            _sph=tuple((c, max(r, 0.0) ** 2) for c, r in zip(derived["_sc"].tolist(),
+                                                             derived["_sr"].tolist())),
+            _box=tuple(zip(derived["_blo"].tolist(), derived["_bhi"].tolist(),
+                           derived["_br"].tolist())))
         for k, v in derived.items():
             object.__setattr__(self, k, v)
 
@@ -143,8 +151,29 @@ class World:
                 and self.robot_radius == other.robot_radius)
 
     def point_free(self, p) -> bool:
-        """True if the robot centred at ``p`` (d,) is in the domain and collision free."""
-        return bool(self.points_free(np.asarray(p, dtype=float).reshape(1, -1))[0])
+        """True if the robot centred at ``p`` (d,) is in the domain and collision free
+        (the same tests as `points_free`, on plain floats)."""
+        if len(self._sph) + len(self._box) > _PY_OBSTACLES:
+            return bool(self.points_free(np.asarray(p, dtype=float).reshape(1, -1))[0])
+        try:
+            v = (p if type(p) is np.ndarray else np.asarray(p, dtype=float)).ravel().tolist()
+        except (TypeError, ValueError):
+            raise ProblemError("points", f"expected {self.dim} numbers, got {p!r}") from None
+        if len(v) != len(self._dom):
+            raise ProblemError("points", f"expected shape (K, {self.dim}), got (1, {len(v)})")
+        for x, (lo, hi) in zip(v, self._dom):
+            if not lo <= x <= hi:                                     # NaN fails too
+                return False
+        for c, r2 in self._sph:
+            s = 0.0
+            for x, cx in zip(v, c):
+                s += (x - cx) * (x - cx)
+            if s < r2:
+                return False
+        for lo, hi, r in self._box:
+            if _box_point_hit(v, lo, hi, r):
+                return False
+        return True
 
     def points_free(self, P, margin=0.0) -> np.ndarray:
         """Vectorised ``point_free`` over rows of ``P`` (K, d); obstacles and the domain
@@ -171,6 +200,18 @@ class World:
         return hit
 
 
+def _box_point_hit(v, lo, hi, r: float) -> bool:
+    """`World._hits` for one point ``v`` and one box (plain floats)."""
+    d2, gmax = 0.0, -inf
+    for x, lx, hx in zip(v, lo, hi):
+        g = lx - x if lx - x > x - hx else x - hx
+        if g > 0.0:
+            d2 += g * g
+        if g > gmax:
+            gmax = g
+    return (sqrt(d2) if d2 > 0.0 else gmax) < r
+
+
 def sample_step(max_speed: float, clearance: float) -> float:
     """Largest sampling step for which ``sampled_valid`` inflates obstacles by at most
     ``clearance`` (the centre is within ``max_speed * dt / 2`` of a sample)."""
@@ -178,127 +219,6 @@ def sample_step(max_speed: float, clearance: float) -> float:
         raise ProblemError("sample_step", f"expected positive values, got {max_speed}, "
                            f"{clearance}")
     return 2.0 * clearance / max_speed
-
-
-# ---------------------------------------------------------------- polynomial tools
-# Polynomials are ascending coefficient arrays in the normalised time tau = s / tf in [0, 1].
-
-@lru_cache(maxsize=None)
-def _mats(k: int):
-    """Constant matrices for degree k: power->Bernstein (b = a @ T) for degrees k and 2k,
-    the maps taking P^T P and c^T P (P: (d, k+1) power rows) to the Bernstein
-    coefficients of |p|^2 and -2 c.p, and the degree-2k Bernstein basis at 5 points."""
-    def bern(n):
-        return np.array([[comb(j, i) / comb(n, i) if i <= j else 0.0 for j in range(n + 1)]
-                         for i in range(n + 1)])
-    sq = np.zeros(((k + 1) ** 2, 2 * k + 1))
-    sq[np.arange((k + 1) ** 2), (np.arange(k + 1)[:, None] + np.arange(k + 1)).ravel()] = 1
-    T, T2 = bern(k), bern(2 * k)
-    tau = np.linspace(0.0, 1.0, 5)
-    j = np.arange(2 * k + 1)[:, None]
-    basis = np.array([comb(2 * k, i) for i in range(2 * k + 1)])[:, None] * tau ** j * (
-        1 - tau) ** (2 * k - j)                              # Bernstein basis at tau
-    out = (T, T2, sq @ T2, -2.0 * T2[: k + 1], basis)
-    for m in out:
-        m.setflags(write=False)
-    return out
-
-
-def _polyval(a: np.ndarray, t: np.ndarray) -> np.ndarray:
-    v = np.full_like(t, a[-1])
-    for c in a[-2::-1]:
-        v = v * t + c
-    return v
-
-
-def _real_roots(a: np.ndarray) -> np.ndarray:
-    """Real parts of all roots of the rows of ``a`` (m, k+1) or of one polynomial (k+1,),
-    as one flat array (companion eigenvalues, batched; near-zero leading coefficients are
-    trimmed). Complex roots are kept as their real parts: callers only use them as extra
-    cut or evaluation points, which is harmless, so near-double real roots that come out
-    slightly complex are never lost."""
-    a = np.atleast_2d(a)
-    if a.shape[1] < 2 or a.shape[0] == 0:
-        return np.empty(0)
-    scale = np.abs(a).max(1)
-    full = np.abs(a[:, -1]) > 1e-14 * scale
-    out = []
-    if not full.all():                                   # lower the degree of these rows
-        for row, sc in zip(a[~full], scale[~full]):
-            nz = np.flatnonzero(np.abs(row) > 1e-14 * sc)
-            if nz.size and nz[-1] > 0:
-                out.append(_real_roots(row[: nz[-1] + 1]))
-        a = a[full]
-    n = a.shape[1] - 1
-    if a.shape[0] and n == 1:
-        out.append(-a[:, 0] / a[:, 1])
-    elif a.shape[0] and n == 2:              # stable formula; -b/2q for complex pairs
-        c, b, q = a.T
-        h = -0.5 * (b + np.copysign(np.sqrt(np.maximum(b * b - 4 * q * c, 0.0)), b))
-        safe = np.where(h != 0, h, 1.0)
-        out.append(np.concatenate([h / q, np.where(h != 0, c / safe, 0.0)]))
-    elif a.shape[0] and n >= 3:
-        comp = np.zeros((a.shape[0], n, n))
-        comp[:, np.arange(1, n), np.arange(n - 1)] = 1.0
-        comp[:, :, -1] = -a[:, :-1] / a[:, -1:]
-        out.append(np.linalg.eigvals(comp).real.reshape(-1))
-    return np.concatenate(out) if out else np.empty(0)
-
-
-def _critical_points(a: np.ndarray) -> np.ndarray:
-    """Endpoints 0, 1 and the derivative's roots clipped to [0, 1]: the extrema of ``a``
-    on [0, 1] are attained among these points."""
-    r = _real_roots(a[1:] * np.arange(1, a.shape[0]))
-    return np.concatenate([[0.0, 1.0], np.clip(r, 0.0, 1.0)])
-
-
-def _range01(a: np.ndarray) -> tuple[float, float]:
-    v = _polyval(a, _critical_points(a))
-    return float(v.min()), float(v.max())
-
-
-def _box_hit(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, r: float) -> bool:
-    """Exact test whether the curve with power rows ``A`` (d, k+1), tau in [0, 1], comes
-    closer than r to the box [lo, hi] (or enters its interior when r == 0).
-
-    Cut [0, 1] where a coordinate crosses a face; on each piece every axis is below, inside
-    or above its slab, so the squared distance to the box is one polynomial g; compare its
-    minimum over the piece (endpoints and critical points) with r^2."""
-    d, k1 = A.shape
-    tau = np.linspace(0.0, 1.0, 9)
-    V = A @ tau ** np.arange(k1)[:, None]                    # quick samples first
-    g = np.maximum(lo[:, None] - V, V - hi[:, None])
-    if ((g < 0).all(0) | ((np.maximum(g, 0) ** 2).sum(0) < r * r)).any():
-        return True
-    F = np.concatenate([A, A])
-    F[:, 0] -= np.concatenate([lo, hi])
-    Bf = F @ _mats(k1 - 1)[0]
-    cross = ~((Bf > 0).all(1) | (Bf < 0).all(1))         # rows that may change sign
-    t = np.unique(np.concatenate([[0.0, 1.0], _real_roots(F[cross]).clip(0, 1)]))
-    mid = 0.5 * (t[:-1] + t[1:])
-    V = A @ mid[None, :] ** np.arange(k1)[:, None]
-    below, above = V <= lo[:, None], V >= hi[:, None]
-    if (~(below | above)).all(0).any():
-        return True
-    if r <= 0:
-        return False
-    keys = below.astype(int) - above.astype(int)           # (d, pieces): +1 below, -1 above
-    groups: dict = {}
-    for j, key in enumerate(map(tuple, keys.T)):
-        groups.setdefault(key, []).append(j)
-    for key, pieces in groups.items():
-        g = np.zeros(2 * k1 - 1)
-        g[0] = -r * r
-        for i, side in enumerate(key):
-            if side:
-                q = F[i] if side > 0 else F[d + i]
-                g += np.convolve(q, q)
-        crit = _critical_points(g)
-        for j in pieces:
-            c = crit[(crit >= t[j]) & (crit <= t[j + 1])]
-            if _polyval(g, np.concatenate([c, t[j:j + 2]])).min() < 0:
-                return True
-    return False
 
 
 # ---------------------------------------------------------------- edge checking
@@ -329,8 +249,8 @@ class EdgeChecker:
     """Validity of edges against a world and state/input bounds (``+-inf`` = unbounded).
 
     ``position`` holds the state indices of the robot centre's d coordinates. ``counts``
-    records checks, rejections by cause, and ``exact_solves`` (edges the Bernstein
-    prefilter left undecided, per polynomial solved).
+    records checks, rejections by cause, and ``exact_solves`` (polynomials or obstacles the
+    Bernstein prefilters left undecided, decided by root finding).
     """
 
     def __init__(self, world: World, position, state_lower=None, state_upper=None,
@@ -377,94 +297,213 @@ class EdgeChecker:
         self._sc, self._sr2 = world._sc[keep], world._sr[keep] ** 2
         self._scc = (np.einsum("sd,sd->s", self._sc, self._sc) - self._sr2)[:, None]
         keep = (world._br > 0) | (world._blo <= world._bhi).all(1)
+        self._box_ids = np.flatnonzero(keep).tolist()
         self._blo, self._bhi, self._br = world._blo[keep], world._bhi[keep], world._br[keep]
         self._ar = np.arange(64, dtype=float)
+        self._prefix = bool(np.array_equal(self._rows, np.arange(len(rows))))  # Cx[:R]
+        self._lo1, self._hi1 = lo, hi
+        # positions whose merged bound is the domain's: leaving it is a domain rejection
+        self._dom_only = (lo[:d] == self._dlo) & (hi[:d] == self._dhi)
+        self._glo = (self._blo - self._br[:, None])[:, None, :]      # boxes grown by r,
+        self._ghi = (self._bhi + self._br[:, None])[:, None, :]      # (B, 1, d)
+        self._round = bool((self._br > 0).any())
+        self._lo_t, self._hi_t = lo.tolist(), hi.tolist()
+        if ulo is not None:
+            self._ulo_t, self._uhi_t = self._ulo[:, 0].tolist(), self._uhi[:, 0].tolist()
+        self._sph = [(c, r2) for c, r2 in zip(self._sc.tolist(), self._sr2.tolist())]
+        self._grown = list(zip(self._glo[:, 0].tolist(), self._ghi[:, 0].tolist()))
+        self._scc = self._scc.reshape(-1, 1)
+        self._sc_rows = [self._sc[j: j + 1] for j in range(len(self._sph))]
+        self._scc_rows = [self._scc[j: j + 1] for j in range(len(self._sph))]
         self.counts = dict.fromkeys(_COUNTERS, 0)
 
     def _reject(self, cause: str) -> bool:
         self.counts[cause] += 1
         return False
 
-    def _leaves(self, a, B, lo, hi) -> bool:
-        """True if the polynomial row ``a`` (Bernstein coefficients ``B``) leaves [lo, hi]
-        on [0, 1]: endpoint values first, exact extrema only if still undecided."""
-        if not (lo <= B[0] <= hi and lo <= B[-1] <= hi):
-            if not (np.isfinite(B[0]) and np.isfinite(B[-1])):
-                raise ProblemError("edge", f"expected finite coefficients, got {a}")
-            return True
-        self.counts["exact_solves"] += 1
-        vmin, vmax = _range01(a)
-        return vmin < lo or vmax > hi
-
     def poly_valid(self, Cx, Cu, tf) -> bool:
         """Exact validity of the polynomial edge ``x_i(s) = sum_k Cx[i, k] s**k`` with
         control ``u_j(s) = sum_k Cu[j, k] s**k`` for s in [0, tf]: domain, obstacles, state
-        and input bounds. ``Cu`` may be None when there are no input bounds."""
+        and input bounds. ``Cu`` may be None when there are no input bounds.
+
+        Every test is decided by the cheapest certificate that applies: Bernstein hulls of 8
+        (then 64) pieces of the curve accept, values at the pieces' ends (real points of the
+        curve) reject, and only what both leave open reaches root finding (batched)."""
         self.counts["checks"] += 1
         Cx = np.asarray(Cx, dtype=float)
         tf = float(tf)
-        if not (0.0 <= tf < np.inf):
+        if not (0.0 <= tf < inf):
             raise ProblemError("tf", f"expected a finite duration >= 0, got {tf}")
         if Cx.ndim != 2 or Cx.shape[0] <= self._pmax or (
                 self.n is not None and Cx.shape[0] != self.n):
             raise ProblemError("Cx", f"expected shape ({self.n or 'n'}, k+1), got {Cx.shape}")
-        k = Cx.shape[1] - 1
-        T, _, M1, M2, _ = _mats(k)
-        A = Cx[self._rows] * tf ** self._ar[: k + 1]            # power basis in tau
-        B = A @ T
-        d = self.world.dim
-        inside = (B >= self._lo) & (B <= self._hi)              # False for NaN too
-        if not inside.all():
-            lo, hi = self._lo[:, 0], self._hi[:, 0]
-            for i in np.flatnonzero(~inside.all(1)):
-                if self._leaves(A[i], B[i], lo[i], hi[i]):
-                    out = i < d and self._leaves(A[i], B[i], self._dlo[i], self._dhi[i])
-                    return self._reject("rejected_domain" if out else "rejected_state_bound")
+        k1 = Cx.shape[1]
+        A = (Cx[: self._rows.shape[0]] if self._prefix else Cx[self._rows]) \
+            * tf ** self._ar[:k1]                                # power basis in tau
+        W = A @ poly.edge_mats(k1 - 1)["S"][8]                   # 8-piece Bernstein
+        hmin, hmax = W.min(1).tolist(), W.max(1).tolist()       # hull of each row
+        for a, b, lo, hi in zip(hmin, hmax, self._lo_t, self._hi_t):
+            if not (lo <= a and b <= hi):                       # NaN fails too
+                i = self._leaving_row(A, W, self._lo_t, self._hi_t)
+                if i >= 0:
+                    return self._reject(self._bound_cause(A, i))
+                break
         if self._urows.size:
             Cu = np.asarray(Cu, dtype=float)
             if Cu.ndim != 2 or Cu.shape[0] != self.input_lower.shape[0]:
                 raise ProblemError("Cu", f"expected shape ({self.input_lower.shape[0]}, "
                                    f"j+1), got {Cu.shape}")
-            Au = Cu[self._urows] * tf ** self._ar[: Cu.shape[1]]
-            Bu = Au @ _mats(Cu.shape[1] - 1)[0]
-            inside = (Bu >= self._ulo) & (Bu <= self._uhi)
-            if not inside.all():
-                for i in np.flatnonzero(~inside.all(1)):
-                    if self._leaves(Au[i], Bu[i], self._ulo[i, 0], self._uhi[i, 0]):
-                        return self._reject("rejected_input_bound")
-        P = A[:d]
-        if self._sr2.size:
-            # Bernstein coefficients of |p - c|^2 - r^2 for every sphere at once.
-            Bf = (P.T @ P).reshape(-1) @ M1 + (self._sc @ P) @ M2 + self._scc
-            if Bf.min() < 0 and self._spheres_hit(P, Bf):
-                return self._reject("rejected_obstacle")
-        if self._br.size:
-            pmin, pmax = B[:d].min(1), B[:d].max(1)
-            r = self._br[:, None]
-            near = ((pmax > self._blo - r) & (pmin < self._bhi + r)).all(1)
-            for j in np.flatnonzero(near):
-                self.counts["exact_solves"] += 1
-                if _box_hit(P, self._blo[j], self._bhi[j], self._br[j]):
-                    return self._reject("rejected_obstacle")
+            ku1 = Cu.shape[1]
+            Au = Cu[self._urows] * tf ** self._ar[:ku1]
+            Wu = Au @ poly.edge_mats(ku1 - 1)["S"][8]
+            if not ((Wu >= self._ulo).all() and (Wu <= self._uhi).all()):
+                if self._leaving_row(Au, Wu, self._ulo_t, self._uhi_t) >= 0:
+                    return self._reject("rejected_input_bound")
+        d = self.world.dim
+        if self._sr2.size and self._spheres_hit(A[:d], W[:d], hmin[:d], hmax[:d]):
+            return self._reject("rejected_obstacle")
+        if self._br.size and self._boxes_hit(A[:d], W[:d], hmin[:d], hmax[:d]):
+            return self._reject("rejected_obstacle")
         return True
 
-    def _spheres_hit(self, P, Bf) -> bool:
-        """Decide the spheres whose Bernstein coefficients were not all >= 0."""
-        und = np.flatnonzero(Bf.min(1) < 0)
-        if (Bf[und] @ _mats(P.shape[1] - 1)[4] < 0).any():       # values at 5 points
-            return True
+    def _leaving_row(self, A, W, lo, hi) -> int:
+        """Index of a row of ``A`` (R, k+1) (8-piece Bernstein coefficients ``W``) that
+        leaves its [lo, hi] (lists) on [0, 1], or -1: samples (the pieces' end values)
+        first, then 64-piece hulls and samples, then exact extrema of what is still open."""
+        k1 = A.shape[1]
+        rows = []
+        for i, (w, l, h) in enumerate(zip(W.tolist(), lo, hi)):
+            v = w[::k1] + w[-1:]                                # values at tau = j / 8
+            if min(v) < l or max(v) > h:
+                return i
+            if not (l <= min(w) and max(w) <= h):               # NaN: stays open
+                rows.append(i)
+        if not rows:
+            return -1
+        if not np.isfinite(A).all():
+            raise ProblemError("edge", f"expected finite coefficients, got {A}")
+        lo_, hi_ = np.array(lo)[rows, None], np.array(hi)[rows, None]
+        rows = np.array(rows)
+        W = (A[rows] @ poly.edge_mats(k1 - 1)["S"][64]).reshape(len(rows), 64, k1)
+        out = ((W[:, :, 0] < lo_) | (W[:, :, 0] > hi_)).any(1)
+        if out.any():
+            return int(rows[out.argmax()])
+        open_ = ~((W.min(2) >= lo_).all(1) & (W.max(2) <= hi_).all(1))
+        rows, lo_, hi_ = rows[open_], lo_[open_], hi_[open_]
+        if not rows.size:
+            return -1
+        self.counts["exact_solves"] += rows.size
+        V = poly.rows_at(A[rows], poly.critical_points(A[rows]))
+        out = ((V < lo_) | (V > hi_)).any(1)
+        return int(rows[out.argmax()]) if out.any() else -1
+
+    def _bound_cause(self, A, i: int) -> str:
+        if i >= self.world.dim:
+            return "rejected_state_bound"
+        if self._dom_only[i]:
+            return "rejected_domain"
+        vmin, vmax = poly.range01(A[i])
+        out = vmin < self._dlo[i] or vmax > self._dhi[i]
+        return "rejected_domain" if out else "rejected_state_bound"
+
+    def _near(self, hmin, hmax, spheres: bool) -> list:
+        """Obstacles (indices) the hull box [hmin, hmax] of the curve comes near."""
+        if spheres:
+            out = []
+            for j, (c, r2) in enumerate(self._sph):
+                s = 0.0
+                for x, lo, hi in zip(c, hmin, hmax):
+                    if x < lo:
+                        s += (lo - x) * (lo - x)
+                    elif x > hi:
+                        s += (x - hi) * (x - hi)
+                if s < r2:
+                    out.append(j)
+            return out
+        return [j for j, (lo, hi) in enumerate(self._grown)
+                if all(a < h and b > l for a, b, l, h in zip(hmin, hmax, lo, hi))]
+
+    def _spheres_hit(self, P, W, hmin, hmax) -> bool:
+        """Spheres: the curve's hull box far from a sphere clears it; then the piecewise
+        Bernstein coefficients of |p - c|^2 - r^2 (8, then 64 pieces) accept (all >= 0) or
+        reject (a value < 0, at a piece end); exact minima (batched roots) decide the rest."""
+        if len(self._sph) <= _PY_OBSTACLES:
+            s = self._near(hmin, hmax, True)
+            if not s:
+                return False
+        else:
+            C = self._sc
+            e = np.minimum(np.maximum(C, hmin), hmax) - C
+            s = np.flatnonzero(np.einsum("sd,sd->s", e, e) < self._sr2)
+            if not s.size:
+                return False
+        k1 = P.shape[1]
+        k2 = 2 * k1 - 1
+        M = poly.edge_mats(k1 - 1)
+        G = (P.T @ P).reshape(-1)
+        if len(s) == 1:                                 # the common case: no fancy indexing
+            cP, scc = self._sc_rows[s[0]] @ P, self._scc_rows[s[0]]
+        else:
+            cP, scc = self._sc[s] @ P, self._scc[s]
+        for L in (8, 64):
+            Bf = G @ M["sq"][L] + cP @ M["lin"][L] + scc   # (S', L (2k+1)) piecewise
+            if Bf.min() >= 0:
+                return False
+            if Bf[:, ::k2].min() < 0 or Bf[:, -1].min() < 0:   # values at the piece ends
+                return True
+            keep = (Bf.reshape(len(cP), L, k2).min(2) < 0).any(1)
+            cP, scc = cP[keep], scc[keep]
+        self.counts["exact_solves"] += len(cP)
         sq = np.convolve(P[0], P[0])
         for i in range(1, P.shape[0]):
             sq += np.convolve(P[i], P[i])
-        k = P.shape[1] - 1
-        for s in und:
-            self.counts["exact_solves"] += 1
-            f = sq.copy()
-            f[: k + 1] -= 2.0 * (self._sc[s] @ P)
-            f[0] += self._scc[s, 0]
-            if _range01(f)[0] < 0:
+        F = np.tile(sq, (len(cP), 1))
+        F[:, :k1] -= 2.0 * cP
+        F[:, :1] += scc
+        return bool((poly.rows_at(F, poly.critical_points(F)) < 0).any())
+
+    def _boxes_hit(self, P, W, hmin, hmax) -> bool:
+        """Boxes: the curve's hull box, then its 8 piece hulls, missing a box grown by its
+        rounding radius clear it; a sample (piece end) in collision rejects; the same on 64
+        pieces; then exact tests (one batched root call for all point-robot boxes)."""
+        b = self._near(hmin, hmax, False)
+        if not b:
+            return False
+        k1 = P.shape[1]
+        boxes = self.world._box
+        for p in zip(*[w[::k1] + w[-1:] for w in W.tolist()]):     # values at tau = j / 8
+            for j in b:
+                if _box_point_hit(p, *boxes[self._box_ids[j]]):
+                    return True
+        b = np.array(b)
+        for L in (8, 64):
+            if L == 64:
+                W = P @ poly.edge_mats(k1 - 1)["S"][64]
+            W = W.reshape(P.shape[0], L, k1)
+            ov = ((W.max(2).T > self._glo[b]) & (W.min(2).T < self._ghi[b])).all(2)
+            b = b[ov.any(1)]
+            if not b.size:
+                return False
+            if L == 64 and self._sample_hits(np.concatenate(
+                    [W[:, :, 0], W[:, -1:, -1]], 1).T, b):             # values at j / 64
                 return True
-        return False
+        self.counts["exact_solves"] += b.size
+        br = self._br[b]
+        flat = br == 0
+        if flat.any() and poly.boxes_entered(P, self._blo[b[flat]], self._bhi[b[flat]]):
+            return True
+        return any(poly.box_hit(P, self._blo[j], self._bhi[j], self._br[j])
+                   for j in b[~flat])
+
+    def _sample_hits(self, V, b) -> bool:
+        """True if a point of ``V`` (T, d) collides with one of the boxes ``b``."""
+        g = np.maximum(self._blo[b][:, None] - V, V - self._bhi[b][:, None])   # (B, T, d)
+        if not self._round:
+            return bool((g < 0).all(2).any())
+        out = np.maximum(g, 0.0)
+        d2 = np.einsum("btd,btd->bt", out, out)
+        sd = np.where(d2 > 0, np.sqrt(d2), g.max(2))
+        return bool((sd < self._br[b][:, None]).any())
 
     def sampled_valid(self, t, X, U=None, max_speed=0.0) -> bool:
         """Conservative validity of an edge known only at samples ``X`` (T, n) (and inputs

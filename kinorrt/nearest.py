@@ -1,37 +1,55 @@
-"""Dynamic Euclidean nearest-neighbour index: static k-d trees plus a brute-force buffer.
+"""Dynamic Euclidean nearest-neighbour index: brute force while small, then static k-d trees
+plus a brute-force buffer.
 
-Points live in one growing array in insertion order (ids 0..N-1). They are covered by a big
-``cKDTree`` over ``[0, a)``, a small one over ``[a, b)`` and an unindexed buffer ``[b, N)``.
-When the buffer exceeds ``buffer_size`` the small tree is rebuilt to absorb it; when the small
-tree exceeds ``fraction`` of the big one, the big tree is rebuilt over everything. A query is
-two tree queries plus a numpy scan of at most ``buffer_size`` points. Rebuilding the big
-tree is geometric (amortised O(log n / fraction) per insertion); the small tree costs
-amortised O(fraction * n log n / buffer_size), a few microseconds at 100k points.
+Points live in one growing coordinate-major array ``(dim, capacity)`` in insertion order (ids
+0..N-1), so a brute-force scan is a few contiguous vector operations. Up to ``brute_max``
+points nothing else is kept: a query is one scan. Beyond that the points are covered by a
+big ``cKDTree`` over ``[0, a)``, possibly a small one over ``[a, b)``, and an unindexed
+buffer ``[b, N)`` scanned by brute force. Without a small tree the buffer grows to
+``brute_max`` points; then either the big tree is rebuilt over everything (when the points
+after it exceed ``fraction`` of it) or a small tree is built over them, which from then on
+is rebuilt whenever its buffer exceeds ``buffer_size``. So up to ``brute_max / fraction``
+points a query costs one tree and one scan; beyond, two trees and a scan. Rebuilding is
+amortised O(log n / fraction) per insertion for the big tree and O(fraction * n log n /
+buffer_size) for the small one.
+
+Queries avoid ``cKDTree.query`` (about 10 us of fixed overhead per call): radius queries use
+``query_ball_point(..., return_sorted=False)`` (a few us), and ``nearest`` scans the buffer,
+then asks the trees for the points within a radius guessed from recent answers (capped by
+the buffer's best distance). The answer is exact whenever the best distance found is within
+that radius (every point within it was seen); otherwise the trees are queried exactly.
+Distances of candidates are always recomputed with numpy, so answers do not depend on the
+tree's rounding.
 """
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+_INFLATE = 1.0 + 1e-9      # radius queries used as candidate filters are widened by this
+_SURE = 1.0 + 5e-10       # ... and certify every point within this factor of the radius
+
 
 class NearestIndex:
     """Insert points of dimension ``dim``; query nearest, k nearest and radius neighbours.
 
-    Distances are Euclidean; ties between equidistant points are broken deterministically
-    (towards the lower id across the trees and the buffer, by the tree's order within one).
+    Distances are Euclidean; ties between equidistant points are broken towards the lower id.
     """
 
-    def __init__(self, dim: int, buffer_size: int = 256, fraction: float = 0.125):
+    def __init__(self, dim: int, buffer_size: int = 1024, fraction: float = 1 / 64,
+                 brute_max: int = 2048):
         if int(dim) != dim or dim < 1:
             raise ValueError(f"dim: expected a positive integer, got {dim!r}")
-        if buffer_size < 1 or not 0 < fraction <= 1:
-            raise ValueError(f"expected buffer_size >= 1 and 0 < fraction <= 1, got "
-                             f"{buffer_size}, {fraction}")
+        if buffer_size < 1 or not 0 < fraction <= 1 or brute_max < 0:
+            raise ValueError(f"expected buffer_size >= 1, 0 < fraction <= 1 and brute_max >= 0"
+                             f", got {buffer_size}, {fraction}, {brute_max}")
         self.dim, self.buffer_size, self.fraction = int(dim), int(buffer_size), fraction
-        self._pts = np.empty((64, self.dim))
+        self.brute_max = int(brute_max)
+        self._X = np.empty((self.dim, 64))
         self._n = 0
         self._trees: list[tuple[int, cKDTree]] = []      # (first id, tree) for big, small
         self._b = 0                                      # first id in the buffer
+        self._guess = np.inf                             # radius guess for nearest()
 
     def __len__(self) -> int:
         return self._n
@@ -39,7 +57,7 @@ class NearestIndex:
     @property
     def points(self) -> np.ndarray:
         """Read-only view (N, dim) of the points in id order."""
-        v = self._pts[: self._n]
+        v = self._X[:, : self._n].T
         v.flags.writeable = False
         return v
 
@@ -48,15 +66,16 @@ class NearestIndex:
         p = np.asarray(p, dtype=float)
         if p.shape != (self.dim,) or not np.isfinite(p).all():
             raise ValueError(f"point: expected {self.dim} finite numbers, got {p!r}")
-        if self._n == self._pts.shape[0]:
-            grown = np.empty((2 * self._n, self.dim))
-            grown[: self._n] = self._pts[: self._n]
-            self._pts = grown
-        self._pts[self._n] = p
-        self._n += 1
-        if self._n - self._b > self.buffer_size:
+        n = self._n
+        if n == self._X.shape[1]:
+            grown = np.empty((self.dim, 2 * n))
+            grown[:, :n] = self._X[:, :n]
+            self._X = grown
+        self._X[:, n] = p
+        self._n = n + 1
+        if self._n - self._b > (self.buffer_size if len(self._trees) > 1 else self.brute_max):
             self._rebuild()
-        return self._n - 1
+        return n
 
     def extend(self, P) -> np.ndarray:
         """Insert the rows of ``P`` (K, dim); return their ids."""
@@ -64,12 +83,10 @@ class NearestIndex:
 
     def _rebuild(self) -> None:
         big = self._trees[0][1].n if self._trees else 0
-        small_start = big
-        if self._n - big > self.fraction * big:
-            small_start = 0                              # rebuild the big tree
-        # the tree keeps a view of the rows (no copy): inserted rows are never modified
-        tree = cKDTree(self._pts[small_start: self._n], balanced_tree=False)
-        self._trees = ([] if small_start == 0 else self._trees[:1]) + [(small_start, tree)]
+        start = 0 if self._n - big > self.fraction * big else big   # 0: the big tree
+        tree = cKDTree(self._X[:, start: self._n].T, balanced_tree=False,  # copies the rows
+                       compact_nodes=False)
+        self._trees = ([] if start == 0 else self._trees[:1]) + [(start, tree)]
         self._b = self._n
 
     def _query(self, q) -> np.ndarray:
@@ -80,23 +97,69 @@ class NearestIndex:
             raise LookupError("query on an empty NearestIndex")
         return q
 
-    def _buffer_d2(self, q) -> np.ndarray:
-        diff = self._pts[self._b: self._n] - q
-        return np.einsum("ij,ij->i", diff, diff)
+    def _d2(self, q, lo: int, hi: int) -> np.ndarray:
+        """Squared distances from ``q`` to the points with ids in [lo, hi)."""
+        X = self._X
+        t = X[0, lo:hi] - q[0]
+        d2 = t * t
+        for i in range(1, self.dim):
+            t = X[i, lo:hi] - q[i]
+            t *= t
+            d2 += t
+        return d2
+
+    def _d2_ids(self, q, ids) -> np.ndarray:
+        D = self._X[:, ids] - q[:, None]
+        D *= D
+        return D.sum(0)
+
+    def _ball(self, q, r: float):
+        """Ids (unsorted array, or None) of the tree points within ``r`` of ``q``."""
+        out = None
+        for start, tree in self._trees:
+            got = tree.query_ball_point(q, r, return_sorted=False)
+            if got:
+                a = np.array(got, dtype=np.intp)
+                if start:
+                    a += start
+                out = a if out is None else np.concatenate([out, a])
+        return out
+
+    def _best(self, q, ids, best_d2: float, best: int) -> tuple[float, int]:
+        """Nearest of the tree candidates ``ids`` and the buffer's (best_d2, best); ties go
+        to the lower id (tree ids are below buffer ids)."""
+        ids.sort()
+        d2 = self._d2_ids(q, ids)
+        j = int(d2.argmin())
+        if d2[j] <= best_d2:
+            return float(d2[j]), int(ids[j])
+        return best_d2, best
 
     def nearest(self, q) -> int:
         """Id of the point nearest to ``q``."""
         q = self._query(q)
-        best_d, best = np.inf, -1
-        for start, tree in self._trees:
-            dist, i = tree.query(q)
-            if dist < best_d:
-                best_d, best = dist, start + int(i)
-        if self._n > self._b:
-            d2 = self._buffer_d2(q)
+        b, n = self._b, self._n
+        best_d2, best = np.inf, -1
+        if n > b:
+            d2 = self._d2(q, b, n)
             j = int(d2.argmin())
-            if np.sqrt(d2[j]) < best_d:
-                best = self._b + j
+            best_d2, best = float(d2[j]), b + j
+        if not self._trees:
+            return best
+        if n > b:                    # the buffer's best, scaled to the density of all points
+            db = best_d2 ** 0.5
+            rho = min(db, 3.0 * db * ((n - b) / n) ** (1.0 / self.dim))
+        else:
+            rho = self._guess
+        for attempt in range(2):
+            found = self._ball(q, rho * _INFLATE)
+            if found is not None:
+                best_d2, best = self._best(q, found, best_d2, best)
+            if best_d2 <= (rho * _SURE) ** 2:           # every point within rho was seen
+                break
+            # not certified: the exact nearest distance from the trees, then the ball again
+            rho = min([best_d2 ** 0.5] + [tree.query(q)[0] for _, tree in self._trees])
+        self._guess = 3.0 * best_d2 ** 0.5
         return best
 
     def knearest(self, q, k: int) -> np.ndarray:
@@ -104,16 +167,19 @@ class NearestIndex:
         q = self._query(q)
         if k < 1:
             raise ValueError(f"k: expected k >= 1, got {k}")
-        ids, dists = [], []
+        ids = [np.arange(self._b, self._n)]
         for start, tree in self._trees:
-            dist, i = tree.query(q, k=min(k, tree.n))
+            _, i = tree.query(q, k=min(k, tree.n))
             ids.append(start + np.atleast_1d(i))
-            dists.append(np.atleast_1d(dist))
-        if self._n > self._b:
-            ids.append(np.arange(self._b, self._n))
-            dists.append(np.sqrt(self._buffer_d2(q)))
-        ids, dists = np.concatenate(ids), np.concatenate(dists)
-        order = np.lexsort((ids, dists))[:k]
+        ids = np.concatenate(ids)
+        d2 = self._d2_ids(q, ids)
+        kth = np.partition(d2, min(k, len(d2)) - 1)[min(k, len(d2)) - 1]
+        if self._trees:         # points tied with the k-th may be missing from a tree's k
+            ball = self._ball(q, np.sqrt(kth) * _INFLATE)
+            ids = np.unique(np.concatenate([ids[d2 < kth], np.arange(self._b, self._n)]
+                                           + ([] if ball is None else [ball])))
+            d2 = self._d2_ids(q, ids)
+        order = np.lexsort((ids, d2))[:k]
         return ids[order].astype(int)
 
     def within(self, q, r: float) -> np.ndarray:
@@ -121,8 +187,14 @@ class NearestIndex:
         q = self._query(q)
         if not r >= 0:
             raise ValueError(f"r: expected r >= 0, got {r}")
-        out = [start + np.asarray(tree.query_ball_point(q, r), dtype=int)
-               for start, tree in self._trees]
+        res = self._ball(q, r) if self._trees else None
         if self._n > self._b:
-            out.append(self._b + np.flatnonzero(self._buffer_d2(q) <= r * r))
-        return np.sort(np.concatenate(out)) if out else np.empty(0, dtype=int)
+            hit = np.flatnonzero(self._d2(q, self._b, self._n) <= r * r)
+            if hit.size:
+                if self._b:
+                    hit += self._b
+                res = hit if res is None else np.concatenate([res, hit])
+        if res is None:
+            return np.empty(0, dtype=np.intp)
+        res.sort()
+        return res
