@@ -25,6 +25,7 @@ with free tf from there: straight to free tf, ipopt's first step often collapses
 """
 from __future__ import annotations
 
+import enum
 import hashlib
 import json
 import math
@@ -39,6 +40,7 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicHermiteSpline
 
 from kinorrt.errors import ArtifactError
+from kinorrt.result import DenseTrajectory
 
 F_FILE = "nlp_f.casadi"
 JSON_FILE = "nlp.json"
@@ -353,29 +355,82 @@ def dense_states(f, edge: NlpEdge, t) -> np.ndarray:
     return CubicHermiteSpline(edge.t, edge.X, slopes, axis=0)(np.asarray(t, dtype=float))
 
 
-def accept_edge(nlp: NlpSteer, model, kind: str, x0, target, checker, position,
-                dt: float = 0.01, tol: float = 1e-4) -> NlpEdge | None:
-    """'Rank with the closed form, solve the NLP for accepted edges': the NLP warm-started
-    from the closed form, kept only if ipopt converged, `verify_edge` passes and
-    `checker.sampled_valid` accepts dense samples (position: state indices of the centre)."""
-    edge = nlp.solve(kind, x0, target, warm=closed_form_guess(model, nlp, kind, x0, target))
-    if not nlp.verify(edge, tol).ok:
-        return None
+class EdgeCheck(enum.Enum):
+    """Outcome of `check_edge`."""
+    OK = "ok"
+    FAILED = "failed"           # ipopt did not converge (edge.success False)
+    UNVERIFIED = "unverified"   # scipy under f does not reproduce the node states within tol
+    INVALID = "invalid"         # collision or bound violation on the dense samples
+
+
+def check_edge(nlp: NlpSteer, edge: NlpEdge, checker, position, dt: float = 0.01,
+               tol: float = 1e-4) -> EdgeCheck:
+    """Whether a solved edge may enter a tree: ipopt converged, `checker.sampled_valid`
+    accepts its dense Hermite samples every <= dt seconds (position: state indices of the
+    robot centre; speed bound 2 x the largest secant speed), and `verify_edge` is within tol
+    (checked last: it costs the most)."""
+    if not edge.success:
+        return EdgeCheck.FAILED
     t = np.linspace(0.0, edge.tf, max(2, int(math.ceil(edge.tf / dt)) + 1))
     X = dense_states(nlp.f, edge, t)
     speed = float(np.max(np.linalg.norm(np.diff(X[:, position], axis=0), axis=1)) / t[1])
-    return edge if checker.sampled_valid(t, X, edge.control(t), 2.0 * speed) else None
+    if not checker.sampled_valid(t, X, edge.control(t), 2.0 * speed):
+        return EdgeCheck.INVALID
+    if not nlp.verify(edge, tol).ok:
+        return EdgeCheck.UNVERIFIED
+    return EdgeCheck.OK
+
+
+def dense_trajectory(f, edge: NlpEdge) -> DenseTrajectory:
+    """The edge as a `kinorrt.result.DenseTrajectory` (nodes, slopes f(X_k, U_k), controls)."""
+    slopes = np.asarray(f(edge.X.T, edge.U.T), dtype=float).T
+    return DenseTrajectory(edge.t.copy(), edge.X.copy(), slopes, edge.U.copy())
+
+
+def accept_edge(nlp: NlpSteer, model, kind: str, x0, target, checker, position,
+                dt: float = 0.01, tol: float = 1e-4) -> NlpEdge | None:
+    """'Rank with the closed form, solve the NLP for accepted edges': the NLP warm-started
+    from the closed form, kept only if `check_edge` passes."""
+    edge = nlp.solve(kind, x0, target, warm=closed_form_guess(model, nlp, kind, x0, target))
+    ok = check_edge(nlp, edge, checker, position, dt, tol) is EdgeCheck.OK
+    return edge if ok else None
+
+
+class _Evaluator:
+    """f(x, u) -> xdot as numpy for one point, through a CasADi evaluation buffer (about
+    1 us a call instead of about 30 us for ``f(x, u)``, which converts to DM each time);
+    falls back to the plain call for functions without buffers (non-CasADi callables)."""
+
+    def __init__(self, f, n: int, m: int):
+        self.f = f
+        self.x, self.u, self.out = np.zeros(n), np.zeros(m), np.zeros(n)
+        try:
+            self.buf, self.run = f.buffer()
+            self.buf.set_arg(0, memoryview(self.x))
+            self.buf.set_arg(1, memoryview(self.u))
+            self.buf.set_res(0, memoryview(self.out))
+        except (AttributeError, RuntimeError, TypeError):
+            self.run = None
+
+    def __call__(self, x, u) -> np.ndarray:
+        if self.run is None:
+            return np.asarray(self.f(x, u), dtype=float).ravel()
+        self.x[:] = x
+        self.u[:] = u
+        self.run()
+        return self.out.copy()
 
 
 def verify_edge(f, edge: NlpEdge, tol: float = 1e-4, rtol: float = 1e-10,
                 atol: float = 1e-10) -> Verification:
     """Integrate the edge's piecewise-linear control under f (solve_ivp, DOP853, interval by
     interval from X_0) and compare with the node states; ok needs edge.success too."""
+    fx = _Evaluator(f, edge.X.shape[1], edge.U.shape[1])
+
     def rhs_for(k):
         t0, h = edge.t[k], edge.t[k + 1] - edge.t[k]
         ua, ub = edge.U[k], edge.U[k + 1]
-        return lambda t, x: np.asarray(f(x, ua + (t - t0) / h * (ub - ua)),
-                                       dtype=float).ravel()
+        return lambda t, x: fx(x, ua + (t - t0) / h * (ub - ua))
     x = np.asarray(edge.X[0], dtype=float)
     error = 0.0
     for k in range(len(edge.t) - 1):

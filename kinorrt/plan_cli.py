@@ -54,7 +54,8 @@ def _seed(text: str) -> int:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The `plan` subcommand's arguments."""
     parser.add_argument("problem", help="problem file (.toml / .yaml, Dynobench YAML) or a "
-                                        "bundled name: di2d, di3d, quadrotor")
+                                        "bundled name: di2d, di3d, quadrotor, "
+                                        "quadrotor_nonlinear")
     parser.add_argument("--planner", choices=PLANNERS, default="kino",
                         help="planner (default kino = Kino-RRT*)")
     budget = parser.add_mutually_exclusive_group()
@@ -68,6 +69,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     parser.add_argument("--out", metavar="TRAJ.json", help="write the trajectory JSON here")
     parser.add_argument("--plot", metavar="OUT.png", help="write a plot here")
+    parser.add_argument("--nlp", choices=("off", "accepted", "every"), default="off",
+                        help="solve tree edges on the model's nonlinear dynamics (its generated "
+                             "nlp.json): 'accepted' only the edges about to be accepted, "
+                             "'every' every candidate edge (default off: closed form only)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
 
@@ -131,9 +136,9 @@ def accepts_progress(solve) -> bool:
     return "progress" in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
 
 
-def _make_planner(name, model, problem, rng):
+def _make_planner(name, model, problem, rng, **nlp):
     from kinorrt.planner import make_planner
-    return make_planner(name, model, problem, rng)
+    return make_planner(name, model, problem, rng, **nlp)
 
 
 def summary(problem, result) -> str:
@@ -142,7 +147,17 @@ def summary(problem, result) -> str:
     dur = f"{result.duration:.4g} s" if result.path else "-"
     return (f"{problem.name} [{problem.model}] planner {result.planner}, seed {result.seed}\n"
             f"status {result.status.name}  cost {cost}  duration {dur}  nodes {result.nodes}"
-            f"  iterations {result.iterations}  time {result.elapsed:.3g} s")
+            f"  iterations {result.iterations}  time {result.elapsed:.3g} s" + _nlp_line(result))
+
+
+def _nlp_line(result) -> str:
+    c = result.counts
+    if "nlp_solves" not in c:
+        return ""
+    per = 1e3 * c["nlp_seconds"] / c["nlp_solves"] if c["nlp_solves"] else 0.0
+    return (f"\nnlp: {c['nlp_solves']} solves ({per:.1f} ms each), {c['nlp_failures']} failed, "
+            f"{c['nlp_rejected']} edges rejected ({c['nlp_invalid']} invalid, "
+            f"{c['nlp_unverified']} unverified)")
 
 
 def run(args) -> int:
@@ -152,7 +167,14 @@ def run(args) -> int:
     problem = load_problem(args.problem)
     model = model_info_for(problem.model)      # the steering model (ProblemError if unknown)
     rng = np.random.default_rng(args.seed)
-    planner = _make_planner(args.planner, model, problem, rng)
+    nlp_mode = getattr(args, "nlp", "off")
+    if nlp_mode == "off":
+        planner = _make_planner(args.planner, model, problem, rng)
+    else:
+        from kinorrt.artifacts import locate
+        from kinorrt.nlp import load_nlp
+        nlp = load_nlp(locate(problem.model))
+        planner = _make_planner(args.planner, model, problem, rng, nlp=nlp, nlp_mode=nlp_mode)
     if not args.quiet and accepts_progress(planner.solve):
         bar = ProgressBar(budget)
         try:

@@ -44,6 +44,10 @@ bound is SPEED_MARGIN times the largest centre speed at the samples -- a heurist
 not a proof, for smooth edges sampled this densely).
 `solve` may be called again to continue growing the same tree; budgets on iterations and
 time count per call, the node budget is the tree size.
+
+Nonlinear dynamics (``nlp``, a `kinorrt.nlp.NlpSteer` on f; ``model`` is then the closed form
+of f's linearization): ``nlp_mode`` "accepted" solves f only for the edges about to be
+accepted, "every" for every candidate edge; see `kinorrt.planner_nlp`.
 """
 from __future__ import annotations
 
@@ -69,24 +73,28 @@ STAGE1 = 16            # ChooseParent candidates steered before the cost bound p
 
 
 def make_planner(name: str, model, problem, rng: np.random.Generator, checker=None,
-                 settings: PlannerSettings | None = None, index=None):
+                 settings: PlannerSettings | None = None, index=None, nlp=None,
+                 nlp_mode: str = "accepted"):
     """A planner ``name`` (one of `kinorrt.settings.PLANNERS`) for ``problem``.
 
     checker: an `EdgeChecker` (built from the problem's world and bounds when None);
     settings: overrides ``problem.planner``; index: a `NearestIndex`-like object over the
-    sampled subspace (a fresh `kinorrt.nearest.NearestIndex` when None)."""
+    sampled subspace (a fresh `kinorrt.nearest.NearestIndex` when None); nlp: None (edges
+    are the closed form's) or a `kinorrt.nlp.NlpSteer` on the nonlinear dynamics, used per
+    ``nlp_mode`` "accepted" or "every" (`kinorrt.planner_nlp`; not for delayed planners)."""
     if name not in PLANNERS:
         raise ValueError(f"make_planner: unknown planner {name!r}; known: {list(PLANNERS)}")
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"make_planner: expected a numpy.random.Generator, got "
                         f"{type(rng).__name__}")
-    return Planner(name, model, problem, rng, checker, settings, index)
+    return Planner(name, model, problem, rng, checker, settings, index, nlp, nlp_mode)
 
 
 class Planner:
     """One of the four RRT* variants over a generated steering model (see module doc)."""
 
-    def __init__(self, name, model, problem, rng, checker=None, settings=None, index=None):
+    def __init__(self, name, model, problem, rng, checker=None, settings=None, index=None,
+                 nlp=None, nlp_mode="accepted"):
         self.name = name
         self.model, self.problem, self.rng = model, problem, rng
         self.settings = s = settings if settings is not None else problem.planner
@@ -133,6 +141,12 @@ class Planner:
         self.counts = dict(steer_calls=0, candidates=0, collision_checks=0, edges_rejected=0,
                            rewires=0, bound_pruned=0, samples_rejected=0, no_parent=0, updates=0,
                            update_replaced=0, update_kept=0, goal_checks=0)
+        self.nlp = None
+        if nlp is not None:
+            from kinorrt.planner_nlp import NlpEdges
+            self.nlp = NlpEdges(self, nlp, nlp_mode)
+            if self.nlp.every:   # closed-form bounds do not bound costs on f
+                self.bound_parent = self.bound_rewire = None
         self.history: list[tuple[float, int, float]] = []
         self.iterations = 0
         self.elapsed = 0.0
@@ -224,14 +238,23 @@ class Planner:
             cand = near if np.any(near == inear) else np.append(near, inear)
             x0 = tree.states[cand]
             dist = np.sqrt(np.sum((x0[:, sampled] - znew) ** 2, axis=1))
-        found = self._choose_parent(cand, x0, xnew, dist)
+        if self.nlp is not None and self.nlp.every:
+            found = self.nlp.choose_parent(cand, x0, xnew, self._parent_batch(x0, xnew, dist))
+        else:
+            found = self._choose_parent(cand, x0, xnew, dist)
         if found is None:
             self.counts["no_parent"] += 1
             return
-        j, b, q = found
-        state = xnew if self.full else b.xf[q]
-        i = tree.add(state, int(cand[j]), float(b.running[q]), float(b.tf[q]), b.lam[q],
-                     KIND_CODE[self.parent_kind], float(b.penalty[q]), not self.delayed)
+        j, b, q, e = found
+        if e is None:
+            state = xnew if self.full else b.xf[q]
+            i = tree.add(state, int(cand[j]), float(b.running[q]), float(b.tf[q]), b.lam[q],
+                         KIND_CODE[self.parent_kind], float(b.penalty[q]), not self.delayed)
+        else:               # the edge solved on f
+            state = self.nlp.node_state(e, self.parent_kind, xnew)
+            i = tree.add(state, int(cand[j]), float(e.running), float(e.tf), b.lam[q],
+                         KIND_CODE[self.parent_kind], float(e.penalty), True)
+            self.nlp.tree[i] = e
         if self.goal.cap < tree.cap:
             self.goal._alloc(i, tree.cap)
         id_ = self.index.add(znew)
@@ -254,7 +277,7 @@ class Planner:
 
     def _choose_parent(self, cand, x0, xnew, dist):
         """ChooseParent over all candidates: the valid edge of least cost-to-come + edge
-        cost. Returns (candidate index, batch, row in batch) or None.
+        cost. Returns (candidate index, batch, row in batch, NLP edge or None) or None.
 
         With pruning (not for the delayed variants, whose fixed-time evaluations are cheap
         next to a second call), the STAGE1 candidates of least cost-to-come + sampled distance are
@@ -274,15 +297,16 @@ class Planner:
         else:
             x1, b = x0, self._parent_batch(x0, xnew, dist)
             tot = (c0 + b.cost).tolist()
-        best, q_best = math.inf, -1
+        best, q_best, e_best = math.inf, -1, None
         for q in sorted(range(len(tot)), key=tot.__getitem__):
             if not tot[q] < math.inf:
                 break
-            if self._valid(x1[q], b.lam[q], b.tf[q]):
-                best, q_best = tot[q], q
+            ok, e = self._parent_ok(x1[q], xnew, b, q)
+            if ok:
+                best, q_best, e_best = tot[q], q, e
                 break
         found = None if q_best < 0 else (int(first[q_best]) if first is not None else q_best,
-                                        b, q_best)
+                                        b, q_best, e_best)
         if first is None:
             return found
         rest = np.ones(k, dtype=bool)
@@ -301,9 +325,20 @@ class Planner:
         for q in sorted(range(len(tot2)), key=tot2.__getitem__):
             if not tot2[q] < best:
                 break
-            if self._valid(x0[rest[q]], b2.lam[q], b2.tf[q]):
-                return int(rest[q]), b2, q
+            ok, e = self._parent_ok(x0[rest[q]], xnew, b2, q)
+            if ok:
+                return int(rest[q]), b2, q, e
         return found
+
+    def _parent_ok(self, x0, xnew, b, q):
+        """(valid, NLP edge or None) of row q of a ChooseParent batch: the closed-form check,
+        then with NLP mode "accepted" the edge solved on f and checked."""
+        if not self._valid(x0, b.lam[q], b.tf[q]):
+            return False, None
+        if self.nlp is None:
+            return True, None
+        e = self.nlp.accept(self.parent_kind, x0, xnew, float(b.tf[q]), b.lam[q])
+        return e is not None, e
 
     def _parent_batch(self, x0, xnew, dist):
         target = np.repeat(xnew[None, :], len(x0), axis=0)
@@ -328,7 +363,9 @@ class Planner:
                 b = self._steer("fixed", x0, targets, tf)
             else:
                 b = self._steer("fixed", x0, targets)
-        if k:
+        if k and self.nlp is not None:
+            self.nlp.rewire(i, xnew, others, x_others, b, k)
+        elif k:
             cost_i = tree.cost[i]
             newc = cost_i + b.cost[:k]
             better = np.flatnonzero(newc < tree.cost[others])
@@ -357,7 +394,16 @@ class Planner:
                     pff = self._steer(self.pff_kind, xnew, goal.z)
             edge = goal.pick(pff, 0, b, k)
             goal.set(i, edge, not self.delayed)
+            if self.nlp is not None and self.nlp.every:
+                self.nlp.goal_added(i)
         goal.offer_one(i)
+
+    def _valid_goal(self, i: int) -> bool:
+        """Validity of node i's goal edge (with NLP: its edge on f, `NlpEdges.goal_valid`)."""
+        if self.nlp is not None:
+            return self.nlp.goal_valid(i)
+        g = self.goal
+        return self._valid(self.tree.states[i], g.lam[i], g.tf[i])
 
     # ---------------------------------------------------------------- solve
     def _check_endpoints(self) -> Status | None:

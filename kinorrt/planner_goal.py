@@ -94,7 +94,7 @@ class GoalEdges:
         st = self.status[i]
         if st == UNKNOWN:
             self.checks += 1
-            ok = self.p._valid(self.p.tree.states[i], self.lam[i], self.tf[i])
+            ok = self.p._valid_goal(i)     # with NLP, may replace the edge's cost
             self.status[i] = st = VALID if ok else INVALID
         return st == VALID
 
@@ -102,8 +102,10 @@ class GoalEdges:
         """Node i just got its goal edge, or its cost dropped."""
         tot = self.p.tree.cost[i] + self.cost[i]
         if tot < self.best_cost and self._validate(i):
-            self.best_cost, self.best_node = float(tot), int(i)
-            self.p._improved()
+            tot = self.p.tree.cost[i] + self.cost[i]
+            if tot < self.best_cost:
+                self.best_cost, self.best_node = float(tot), int(i)
+                self.p._improved()
 
     def offer(self, nodes: np.ndarray):
         """Nodes whose cost dropped: the best may now pass through one of them."""
@@ -116,9 +118,11 @@ class GoalEdges:
         for k in sel[np.argsort(tot[sel], kind="stable")].tolist():
             i = int(nodes[k])
             if self._validate(i):
-                self.best_cost, self.best_node = float(tot[k]), i
-                self.p._improved()
-                return
+                t = float(self.p.tree.cost[i] + self.cost[i])   # NLP may have changed it
+                if t < self.best_cost:
+                    self.best_cost, self.best_node = t, i
+                    self.p._improved()
+                    return
 
     def recompute(self):
         """Rescan every node (after a delayed update changed many costs)."""

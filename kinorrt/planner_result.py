@@ -16,16 +16,19 @@ def build_result(planner, status: Status) -> Result:
     if status is Status.EXACT:
         b = goal.best_node
         nodes = tree.path(b)
+        nlp = getattr(planner, "nlp", None)
         for p, c in zip(nodes[:-1], nodes[1:]):
             path.append(Edge(x0=tree.states[p].copy(), x1=tree.states[c].copy(),
                              tf=float(tree.tf[c]), cost=float(tree.edge_cost[c]),
                              lam=tree.lam[c].copy(), kind=KINDS[tree.kind[c]],
-                             penalty=float(tree.penalty[c])))
+                             penalty=float(tree.penalty[c]),
+                             dense=None if nlp is None else nlp.dense(nlp.tree.get(c))))
         if goal.kind[b] >= 0:
             path.append(Edge(x0=tree.states[b].copy(), x1=goal.xf[b].copy(),
                              tf=float(goal.tf[b]), cost=float(goal.cost[b]),
                              lam=goal.lam[b].copy(), kind=KINDS[goal.kind[b]],
-                             penalty=float(goal.pen[b])))
+                             penalty=float(goal.pen[b]),
+                             dense=None if nlp is None else nlp.dense(nlp.goal.get(b))))
         cost = float(tree.cost[b] + goal.cost[b])
     counts = dict(planner.counts)
     counts["goal_checks"] = goal.checks

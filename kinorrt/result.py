@@ -19,12 +19,37 @@ class Status(enum.Enum):
 
 
 @dataclass(frozen=True)
+class DenseTrajectory:
+    """An edge known at its nodes, e.g. an NLP solution on nonlinear dynamics
+    (`kinorrt.nlp.NlpEdge`): times t (K,) from 0 to tf, states X (K, n), their derivatives dX
+    (K, n) = f(X, U), inputs U (K, m). Between the nodes the state is the cubic Hermite
+    interpolant (error O(h^4)) and the input is linear (the NLP's piecewise-linear control)."""
+    t: np.ndarray
+    X: np.ndarray
+    dX: np.ndarray
+    U: np.ndarray
+
+    def states(self, t) -> np.ndarray:
+        """States (T, n) at times t (T,) in [0, tf]."""
+        from scipy.interpolate import CubicHermiteSpline
+        return CubicHermiteSpline(self.t, self.X, self.dX, axis=0)(np.asarray(t, dtype=float))
+
+    def inputs(self, t) -> np.ndarray:
+        """Inputs (T, m) at times t (T,), linear between the nodes."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return np.stack([np.interp(t, self.t, self.U[:, j]) for j in range(self.U.shape[1])],
+                        axis=1)
+
+
+@dataclass(frozen=True)
 class Edge:
     """One steering segment: from x0 (full state) to x1 (full state) in time tf.
 
     lam is the costate at tf that generates the control; kind is the steering kind used
     ("fixed", "pff", "pffs"); cost = running cost (tf + control energy); penalty is the PFF
-    terminal penalty of the segment if any (reported, not part of the tree cost)."""
+    terminal penalty of the segment if any (reported, not part of the tree cost).
+    dense: the edge as solved on the nonlinear dynamics (planner NLP modes), or None when
+    the closed form (x0, lam, tf) is the edge; lam is then only the closed form's warm start."""
     x0: np.ndarray
     x1: np.ndarray
     tf: float
@@ -32,6 +57,7 @@ class Edge:
     lam: np.ndarray
     kind: str = "fixed"
     penalty: float = 0.0
+    dense: DenseTrajectory | None = None
 
 
 @dataclass

@@ -14,7 +14,8 @@ JSON format (keys sorted; ``null`` stands for an infinite cost, i.e. no solution
       "counts": {"steer_calls": ...},
       "history": [[elapsed_s, nodes, best_cost | null], ...],
       "edges": [{"x0": [..n], "x1": [..n], "tf": 1.2, "cost": 3.4, "kind": "pff",
-                 "lam": [..n], "penalty": 0.0, "t0": 0.0}, ...],   # t0: edge start time
+                 "lam": [..n], "penalty": 0.0, "t0": 0.0,     # t0: edge start time
+                 "dense": false}, ...],     # true: solved on nonlinear f, see below
       "samples": {"dt_max": 0.01,
                   "t": [..T],         # global time, strictly increasing, spacing <= dt_max
                   "x": [[..n], ..T],  # state at t
@@ -23,7 +24,9 @@ JSON format (keys sorted; ``null`` stands for an infinite cost, i.e. no solution
     }
 
 Each edge is sampled at ``ceil(tf / dt_max) + 1`` evenly spaced times with
-``model.trajectory(x0, lam, tf, t)``; the first sample of every edge after the first is
+``model.trajectory(x0, lam, tf, t)``, or, for an edge solved on nonlinear dynamics (its
+``dense`` trajectory, planner NLP modes; edge key ``"dense": true``), with
+``dense.states(t)`` / ``dense.inputs(t)``; the first sample of every edge after the first is
 dropped (it repeats the previous edge's last state).
 """
 from __future__ import annotations
@@ -60,7 +63,11 @@ def sample_path(path, model, dt_max: float = DT_MAX) -> dict:
         tf = float(e.tf)
         count = max(2, int(math.ceil(tf / dt_max - 1e-9)) + 1)
         t = np.linspace(0.0, tf, count)
-        x, u = model.trajectory(np.asarray(e.x0, float), np.asarray(e.lam, float), tf, t)
+        dense = getattr(e, "dense", None)
+        if dense is not None:
+            x, u = dense.states(t), dense.inputs(t)
+        else:
+            x, u = model.trajectory(np.asarray(e.x0, float), np.asarray(e.lam, float), tf, t)
         x, u = np.atleast_2d(np.asarray(x, float)), np.atleast_2d(np.asarray(u, float))
         if x.shape[0] != count or u.shape[0] != count:
             raise ValueError(f"model.trajectory returned {x.shape[0]} / {u.shape[0]} rows for "
@@ -84,7 +91,8 @@ def trajectory_dict(result, model, problem=None, dt_max: float = DT_MAX) -> dict
     for e in result.path:
         edges.append({"x0": _list(e.x0), "x1": _list(e.x1), "tf": float(e.tf),
                       "cost": _num(e.cost), "kind": str(e.kind), "lam": _list(e.lam),
-                      "penalty": float(e.penalty), "t0": t0})
+                      "penalty": float(e.penalty), "t0": t0,
+                      "dense": getattr(e, "dense", None) is not None})
         t0 += float(e.tf)
     s = sample_path(result.path, model, dt_max)
     return {
