@@ -17,7 +17,6 @@ from kinorrt import polynomial as poly
 from kinorrt.errors import ProblemError
 
 REL_TOL = 1e-9
-_PY_OBSTACLES = 32         # point_free loops in Python up to this many obstacles
 
 
 def _vector(field: str, value, dim: int | None = None, finite: bool = True) -> np.ndarray:
@@ -153,7 +152,7 @@ class World:
     def point_free(self, p) -> bool:
         """True if the robot centred at ``p`` (d,) is in the domain and collision free
         (the same tests as `points_free`, on plain floats)."""
-        if len(self._sph) + len(self._box) > _PY_OBSTACLES:
+        if len(self._sph) + len(self._box) > poly.PY_OBSTACLES:
             return bool(self.points_free(np.asarray(p, dtype=float).reshape(1, -1))[0])
         try:
             v = (p if type(p) is np.ndarray else np.asarray(p, dtype=float)).ravel().tolist()
@@ -171,7 +170,7 @@ class World:
             if s < r2:
                 return False
         for lo, hi, r in self._box:
-            if _box_point_hit(v, lo, hi, r):
+            if poly.box_point_hit(v, lo, hi, r):
                 return False
         return True
 
@@ -198,18 +197,6 @@ class World:
             sd = np.where(d2 > 0, np.sqrt(d2), g.max(-1))
             hit |= (sd < self._br[None] + m).any(1)
         return hit
-
-
-def _box_point_hit(v, lo, hi, r: float) -> bool:
-    """`World._hits` for one point ``v`` and one box (plain floats)."""
-    d2, gmax = 0.0, -inf
-    for x, lx, hx in zip(v, lo, hi):
-        g = lx - x if lx - x > x - hx else x - hx
-        if g > 0.0:
-            d2 += g * g
-        if g > gmax:
-            gmax = g
-    return (sqrt(d2) if d2 > 0.0 else gmax) < r
 
 
 def sample_step(max_speed: float, clearance: float) -> float:
@@ -287,34 +274,23 @@ class EdgeChecker:
             rows += extra
             lo = np.concatenate([lo, _tol(slo[extra], -1)])
             hi = np.concatenate([hi, _tol(shi[extra], 1)])
-        self._rows, self._lo, self._hi = np.array(rows), lo[:, None], hi[:, None]
+        self._rows = np.array(rows)
         self._urows = np.array([], dtype=int)
         if ulo is not None:
             self._urows = np.flatnonzero(np.isfinite(ulo) | np.isfinite(uhi))
             self._ulo = _tol(ulo[self._urows], -1)[:, None]
             self._uhi = _tol(uhi[self._urows], 1)[:, None]
-        keep = world._sr > 0
-        self._sc, self._sr2 = world._sc[keep], world._sr[keep] ** 2
-        self._scc = (np.einsum("sd,sd->s", self._sc, self._sc) - self._sr2)[:, None]
-        keep = (world._br > 0) | (world._blo <= world._bhi).all(1)
-        self._box_ids = np.flatnonzero(keep).tolist()
-        self._blo, self._bhi, self._br = world._blo[keep], world._bhi[keep], world._br[keep]
+        keep = (world._br > 0) | (world._blo <= world._bhi).all(1)    # boxes one can enter
+        self._obstacles = poly.CurveObstacles(world._sc[world._sr > 0],
+                                              world._sr[world._sr > 0], world._blo[keep],
+                                              world._bhi[keep], world._br[keep])
         self._ar = np.arange(64, dtype=float)
         self._prefix = bool(np.array_equal(self._rows, np.arange(len(rows))))  # Cx[:R]
-        self._lo1, self._hi1 = lo, hi
         # positions whose merged bound is the domain's: leaving it is a domain rejection
         self._dom_only = (lo[:d] == self._dlo) & (hi[:d] == self._dhi)
-        self._glo = (self._blo - self._br[:, None])[:, None, :]      # boxes grown by r,
-        self._ghi = (self._bhi + self._br[:, None])[:, None, :]      # (B, 1, d)
-        self._round = bool((self._br > 0).any())
         self._lo_t, self._hi_t = lo.tolist(), hi.tolist()
         if ulo is not None:
             self._ulo_t, self._uhi_t = self._ulo[:, 0].tolist(), self._uhi[:, 0].tolist()
-        self._sph = [(c, r2) for c, r2 in zip(self._sc.tolist(), self._sr2.tolist())]
-        self._grown = list(zip(self._glo[:, 0].tolist(), self._ghi[:, 0].tolist()))
-        self._scc = self._scc.reshape(-1, 1)
-        self._sc_rows = [self._sc[j: j + 1] for j in range(len(self._sph))]
-        self._scc_rows = [self._scc[j: j + 1] for j in range(len(self._sph))]
         self.counts = dict.fromkeys(_COUNTERS, 0)
 
     def _reject(self, cause: str) -> bool:
@@ -360,42 +336,14 @@ class EdgeChecker:
                 if self._leaving_row(Au, Wu, self._ulo_t, self._uhi_t) >= 0:
                     return self._reject("rejected_input_bound")
         d = self.world.dim
-        if self._sr2.size and self._spheres_hit(A[:d], W[:d], hmin[:d], hmax[:d]):
-            return self._reject("rejected_obstacle")
-        if self._br.size and self._boxes_hit(A[:d], W[:d], hmin[:d], hmax[:d]):
-            return self._reject("rejected_obstacle")
-        return True
+        hit, solved = self._obstacles.hit(A[:d], W[:d], hmin[:d], hmax[:d])
+        self.counts["exact_solves"] += solved
+        return self._reject("rejected_obstacle") if hit else True
 
     def _leaving_row(self, A, W, lo, hi) -> int:
-        """Index of a row of ``A`` (R, k+1) (8-piece Bernstein coefficients ``W``) that
-        leaves its [lo, hi] (lists) on [0, 1], or -1: samples (the pieces' end values)
-        first, then 64-piece hulls and samples, then exact extrema of what is still open."""
-        k1 = A.shape[1]
-        rows = []
-        for i, (w, l, h) in enumerate(zip(W.tolist(), lo, hi)):
-            v = w[::k1] + w[-1:]                                # values at tau = j / 8
-            if min(v) < l or max(v) > h:
-                return i
-            if not (l <= min(w) and max(w) <= h):               # NaN: stays open
-                rows.append(i)
-        if not rows:
-            return -1
-        if not np.isfinite(A).all():
-            raise ProblemError("edge", f"expected finite coefficients, got {A}")
-        lo_, hi_ = np.array(lo)[rows, None], np.array(hi)[rows, None]
-        rows = np.array(rows)
-        W = (A[rows] @ poly.edge_mats(k1 - 1)["S"][64]).reshape(len(rows), 64, k1)
-        out = ((W[:, :, 0] < lo_) | (W[:, :, 0] > hi_)).any(1)
-        if out.any():
-            return int(rows[out.argmax()])
-        open_ = ~((W.min(2) >= lo_).all(1) & (W.max(2) <= hi_).all(1))
-        rows, lo_, hi_ = rows[open_], lo_[open_], hi_[open_]
-        if not rows.size:
-            return -1
-        self.counts["exact_solves"] += rows.size
-        V = poly.rows_at(A[rows], poly.critical_points(A[rows]))
-        out = ((V < lo_) | (V > hi_)).any(1)
-        return int(rows[out.argmax()]) if out.any() else -1
+        i, solved = poly.leaving_row(A, W, lo, hi)
+        self.counts["exact_solves"] += solved
+        return i
 
     def _bound_cause(self, A, i: int) -> str:
         if i >= self.world.dim:
@@ -405,105 +353,6 @@ class EdgeChecker:
         vmin, vmax = poly.range01(A[i])
         out = vmin < self._dlo[i] or vmax > self._dhi[i]
         return "rejected_domain" if out else "rejected_state_bound"
-
-    def _near(self, hmin, hmax, spheres: bool) -> list:
-        """Obstacles (indices) the hull box [hmin, hmax] of the curve comes near."""
-        if spheres:
-            out = []
-            for j, (c, r2) in enumerate(self._sph):
-                s = 0.0
-                for x, lo, hi in zip(c, hmin, hmax):
-                    if x < lo:
-                        s += (lo - x) * (lo - x)
-                    elif x > hi:
-                        s += (x - hi) * (x - hi)
-                if s < r2:
-                    out.append(j)
-            return out
-        return [j for j, (lo, hi) in enumerate(self._grown)
-                if all(a < h and b > l for a, b, l, h in zip(hmin, hmax, lo, hi))]
-
-    def _spheres_hit(self, P, W, hmin, hmax) -> bool:
-        """Spheres: the curve's hull box far from a sphere clears it; then the piecewise
-        Bernstein coefficients of |p - c|^2 - r^2 (8, then 64 pieces) accept (all >= 0) or
-        reject (a value < 0, at a piece end); exact minima (batched roots) decide the rest."""
-        if len(self._sph) <= _PY_OBSTACLES:
-            s = self._near(hmin, hmax, True)
-            if not s:
-                return False
-        else:
-            C = self._sc
-            e = np.minimum(np.maximum(C, hmin), hmax) - C
-            s = np.flatnonzero(np.einsum("sd,sd->s", e, e) < self._sr2)
-            if not s.size:
-                return False
-        k1 = P.shape[1]
-        k2 = 2 * k1 - 1
-        M = poly.edge_mats(k1 - 1)
-        G = (P.T @ P).reshape(-1)
-        if len(s) == 1:                                 # the common case: no fancy indexing
-            cP, scc = self._sc_rows[s[0]] @ P, self._scc_rows[s[0]]
-        else:
-            cP, scc = self._sc[s] @ P, self._scc[s]
-        for L in (8, 64):
-            Bf = G @ M["sq"][L] + cP @ M["lin"][L] + scc   # (S', L (2k+1)) piecewise
-            if Bf.min() >= 0:
-                return False
-            if Bf[:, ::k2].min() < 0 or Bf[:, -1].min() < 0:   # values at the piece ends
-                return True
-            keep = (Bf.reshape(len(cP), L, k2).min(2) < 0).any(1)
-            cP, scc = cP[keep], scc[keep]
-        self.counts["exact_solves"] += len(cP)
-        sq = np.convolve(P[0], P[0])
-        for i in range(1, P.shape[0]):
-            sq += np.convolve(P[i], P[i])
-        F = np.tile(sq, (len(cP), 1))
-        F[:, :k1] -= 2.0 * cP
-        F[:, :1] += scc
-        return bool((poly.rows_at(F, poly.critical_points(F)) < 0).any())
-
-    def _boxes_hit(self, P, W, hmin, hmax) -> bool:
-        """Boxes: the curve's hull box, then its 8 piece hulls, missing a box grown by its
-        rounding radius clear it; a sample (piece end) in collision rejects; the same on 64
-        pieces; then exact tests (one batched root call for all point-robot boxes)."""
-        b = self._near(hmin, hmax, False)
-        if not b:
-            return False
-        k1 = P.shape[1]
-        boxes = self.world._box
-        for p in zip(*[w[::k1] + w[-1:] for w in W.tolist()]):     # values at tau = j / 8
-            for j in b:
-                if _box_point_hit(p, *boxes[self._box_ids[j]]):
-                    return True
-        b = np.array(b)
-        for L in (8, 64):
-            if L == 64:
-                W = P @ poly.edge_mats(k1 - 1)["S"][64]
-            W = W.reshape(P.shape[0], L, k1)
-            ov = ((W.max(2).T > self._glo[b]) & (W.min(2).T < self._ghi[b])).all(2)
-            b = b[ov.any(1)]
-            if not b.size:
-                return False
-            if L == 64 and self._sample_hits(np.concatenate(
-                    [W[:, :, 0], W[:, -1:, -1]], 1).T, b):             # values at j / 64
-                return True
-        self.counts["exact_solves"] += b.size
-        br = self._br[b]
-        flat = br == 0
-        if flat.any() and poly.boxes_entered(P, self._blo[b[flat]], self._bhi[b[flat]]):
-            return True
-        return any(poly.box_hit(P, self._blo[j], self._bhi[j], self._br[j])
-                   for j in b[~flat])
-
-    def _sample_hits(self, V, b) -> bool:
-        """True if a point of ``V`` (T, d) collides with one of the boxes ``b``."""
-        g = np.maximum(self._blo[b][:, None] - V, V - self._bhi[b][:, None])   # (B, T, d)
-        if not self._round:
-            return bool((g < 0).all(2).any())
-        out = np.maximum(g, 0.0)
-        d2 = np.einsum("btd,btd->bt", out, out)
-        sd = np.where(d2 > 0, np.sqrt(d2), g.max(2))
-        return bool((sd < self._br[b][:, None]).any())
 
     def sampled_valid(self, t, X, U=None, max_speed=0.0) -> bool:
         """Conservative validity of an edge known only at samples ``X`` (T, n) (and inputs

@@ -10,11 +10,14 @@ undecided reaches `real_roots` (companion eigenvalues, batched into one call).
 from __future__ import annotations
 
 from functools import lru_cache
-from math import comb
+from math import comb, inf, sqrt
 
 import numpy as np
 
+from kinorrt.errors import ProblemError
+
 PIECES = (8, 64)          # subdivision levels: coarse pieces, then fine pieces if needed
+PY_OBSTACLES = 32         # hull tests loop in plain Python up to this many obstacles
 
 
 def _bern(n: int) -> np.ndarray:
@@ -180,3 +183,189 @@ def boxes_entered(A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
     V = rows_at(A, 0.5 * (t[:-1] + t[1:]))                  # (d, pieces)
     inside = (V[None] > lo[:, :, None]) & (V[None] < hi[:, :, None])
     return bool(inside.all(1).any())
+
+
+# ---------------------------------------------------------------- certified decisions
+# Each takes the curve's power rows in tau and returns (verdict, number of polynomials or
+# obstacles that needed root finding).
+
+def leaving_row(A: np.ndarray, W: np.ndarray, lo, hi) -> tuple[int, int]:
+    """Index of a row of ``A`` (R, k+1) (8-piece Bernstein coefficients ``W`` (R, 8 (k+1)))
+    that leaves its [lo, hi] (lists) on [0, 1], or -1: samples (the pieces' end values)
+    first, then 64-piece hulls and samples, then exact extrema of what is still open."""
+    if not np.isfinite(A).all():
+        raise ProblemError("edge", f"expected finite coefficients, got {A}")
+    k1 = A.shape[1]
+    rows = []
+    for i, (w, l, h) in enumerate(zip(W.tolist(), lo, hi)):
+        v = w[::k1] + w[-1:]                                # values at tau = j / 8
+        if min(v) < l or max(v) > h:
+            return i, 0
+        if not (l <= min(w) and max(w) <= h):
+            rows.append(i)
+    if not rows:
+        return -1, 0
+    lo_, hi_ = np.array(lo)[rows, None], np.array(hi)[rows, None]
+    rows = np.array(rows)
+    W = (A[rows] @ edge_mats(k1 - 1)["S"][64]).reshape(len(rows), 64, k1)
+    out = ((W[:, :, 0] < lo_) | (W[:, :, 0] > hi_)).any(1)
+    if out.any():
+        return int(rows[out.argmax()]), 0
+    open_ = ~((W.min(2) >= lo_).all(1) & (W.max(2) <= hi_).all(1))
+    rows, lo_, hi_ = rows[open_], lo_[open_], hi_[open_]
+    if not rows.size:
+        return -1, 0
+    V = rows_at(A[rows], critical_points(A[rows]))
+    out = ((V < lo_) | (V > hi_)).any(1)
+    return (int(rows[out.argmax()]) if out.any() else -1), rows.size
+
+
+def spheres_hit(P: np.ndarray, cP: np.ndarray, scc: np.ndarray) -> tuple[bool, int]:
+    """Whether f_j = |p|^2 - 2 cP[j] + scc[j] (= |p - c_j|^2 - r_j^2 when cP = c_j^T P and
+    scc = |c_j|^2 - r_j^2) is < 0 somewhere on [0, 1] for some j. Piecewise Bernstein
+    coefficients (8, then 64 pieces) accept (all >= 0) or reject (a value < 0, at a piece
+    end); exact minima (one batched root call) decide what is left."""
+    k1 = P.shape[1]
+    k2 = 2 * k1 - 1
+    M = edge_mats(k1 - 1)
+    G = (P.T @ P).reshape(-1)
+    for L in PIECES:
+        Bf = G @ M["sq"][L] + cP @ M["lin"][L] + scc       # (S, L (2k+1)) piecewise
+        if Bf.min() >= 0:
+            return False, 0
+        if Bf[:, ::k2].min() < 0 or Bf[:, -1].min() < 0:   # values at the piece ends
+            return True, 0
+        keep = (Bf.reshape(len(cP), L, k2).min(2) < 0).any(1)
+        cP, scc = cP[keep], scc[keep]
+    sq = np.convolve(P[0], P[0])
+    for i in range(1, P.shape[0]):
+        sq += np.convolve(P[i], P[i])
+    F = np.tile(sq, (len(cP), 1))
+    F[:, :k1] -= 2.0 * cP
+    F[:, :1] += scc
+    return bool((rows_at(F, critical_points(F)) < 0).any()), len(cP)
+
+
+def boxes_hit(P, W, glo, ghi, blo, bhi, br) -> tuple[bool, int]:
+    """Whether the curve ``P`` (d, k+1) (8-piece Bernstein ``W`` (d, 8 (k+1))) comes closer
+    than ``br[b]`` to box ``[blo[b], bhi[b]]`` (enters it if br[b] == 0) for some b; ``glo``,
+    ``ghi`` (B, 1, d) are the boxes grown by br. Piece hulls (8, then 64 pieces) missing a
+    grown box clear it, a 64-piece end value in collision rejects; exact tests decide the
+    rest (one batched root call for all the boxes with br == 0)."""
+    k1 = P.shape[1]
+    d = P.shape[0]
+    for L in PIECES:
+        if L != PIECES[0]:
+            W = P @ edge_mats(k1 - 1)["S"][L]
+        W = W.reshape(d, L, k1)
+        ov = ((W.max(2).T > glo) & (W.min(2).T < ghi)).all(2).any(1)   # (B,)
+        if not ov.any():
+            return False, 0
+        glo, ghi, blo, bhi, br = glo[ov], ghi[ov], blo[ov], bhi[ov], br[ov]
+        if L != PIECES[0] and _points_hit(np.concatenate([W[:, :, 0], W[:, -1:, -1]], 1).T,
+                                          blo, bhi, br):
+            return True, 0
+    flat = br == 0
+    if flat.any() and boxes_entered(P, blo[flat], bhi[flat]):
+        return True, len(br)
+    return any(box_hit(P, lo, hi, r) for lo, hi, r in zip(blo[~flat], bhi[~flat],
+                                                           br[~flat])), len(br)
+
+
+def _points_hit(V, blo, bhi, br) -> bool:
+    """True if a point of ``V`` (T, d) is closer than br[b] to box b (inside if br == 0)."""
+    g = np.maximum(blo[:, None] - V, V - bhi[:, None])              # (B, T, d)
+    out = np.maximum(g, 0.0)
+    d2 = np.einsum("btd,btd->bt", out, out)
+    sd = np.where(d2 > 0, np.sqrt(d2), g.max(2))
+    return bool((sd < br[:, None]).any())
+
+
+def box_point_hit(v, lo, hi, r: float) -> bool:
+    """Whether the point ``v`` is closer than r to the box [lo, hi] (strictly inside it if
+    r == 0), on plain floats: the test of `kinorrt.geometry.World.points_free`."""
+    d2, gmax = 0.0, -inf
+    for x, lx, hx in zip(v, lo, hi):
+        g = lx - x if lx - x > x - hx else x - hx
+        if g > 0.0:
+            d2 += g * g
+        if g > gmax:
+            gmax = g
+    return (sqrt(d2) if d2 > 0.0 else gmax) < r
+
+
+class CurveObstacles:
+    """Spheres (centres ``sc`` (S, d), radii ``sr`` > 0) and boxes ``[blo, bhi]`` (B, d)
+    with rounding radii ``br`` (B,), all already inflated/shrunk for the robot and the
+    tolerance; `hit` decides whether a polynomial curve collides with any of them."""
+
+    def __init__(self, sc, sr, blo, bhi, br):
+        self._sc, self._sr2 = sc, sr ** 2
+        self._scc = (np.einsum("sd,sd->s", sc, sc) - self._sr2)[:, None]
+        self._sph = list(zip(sc.tolist(), self._sr2.tolist()))
+        self._sc_rows = [sc[j: j + 1] for j in range(len(sc))]
+        self._scc_rows = [self._scc[j: j + 1] for j in range(len(sc))]
+        self._blo, self._bhi, self._br = blo, bhi, br
+        self._glo = (blo - br[:, None])[:, None, :]             # boxes grown by br,
+        self._ghi = (bhi + br[:, None])[:, None, :]             # (B, 1, d)
+        self._box = list(zip(blo.tolist(), bhi.tolist(), br.tolist()))
+        self._grown = list(zip(self._glo[:, 0].tolist(), self._ghi[:, 0].tolist()))
+
+    def hit(self, P, W, hmin, hmax) -> tuple[bool, int]:
+        """Whether the curve ``P`` (d, k+1) in tau, with 8-piece Bernstein coefficients
+        ``W`` (d, 8 (k+1)) and hull box [hmin, hmax] (lists), collides; and the number of
+        obstacles decided by root finding."""
+        solved = 0
+        if self._sph:
+            hit, solved = self._spheres(P, hmin, hmax)
+            if hit:
+                return True, solved
+        if self._box:
+            hit, more = self._boxes(P, W, hmin, hmax)
+            return hit, solved + more
+        return False, solved
+
+    def _spheres(self, P, hmin, hmax) -> tuple[bool, int]:
+        """The hull box far from a sphere clears it; `spheres_hit` decides the others."""
+        if len(self._sph) <= PY_OBSTACLES:
+            s = []
+            for j, (c, r2) in enumerate(self._sph):
+                e = 0.0
+                for x, lo, hi in zip(c, hmin, hmax):
+                    if x < lo:
+                        e += (lo - x) * (lo - x)
+                    elif x > hi:
+                        e += (x - hi) * (x - hi)
+                if e < r2:
+                    s.append(j)
+        else:
+            C = self._sc
+            e = np.minimum(np.maximum(C, hmin), hmax) - C
+            s = np.flatnonzero(np.einsum("sd,sd->s", e, e) < self._sr2)
+        if not len(s):
+            return False, 0
+        if len(s) == 1:                                 # the common case: no fancy indexing
+            return spheres_hit(P, self._sc_rows[s[0]] @ P, self._scc_rows[s[0]])
+        return spheres_hit(P, self._sc[s] @ P, self._scc[s])
+
+    def _boxes(self, P, W, hmin, hmax) -> tuple[bool, int]:
+        """The hull box missing a grown box clears it, a value at tau = j / 8 in collision
+        rejects (plain floats), `boxes_hit` decides the others."""
+        if len(self._box) <= PY_OBSTACLES:
+            b = [j for j, (lo, hi) in enumerate(self._grown)
+                 if all(a < h and c > l for a, c, l, h in zip(hmin, hmax, lo, hi))]
+            if not b:
+                return False, 0
+            k1 = P.shape[1]
+            for p in zip(*[w[::k1] + w[-1:] for w in W.tolist()]):
+                for j in b:
+                    if box_point_hit(p, *self._box[j]):
+                        return True, 0
+            b = np.array(b)
+        else:
+            b = np.flatnonzero(((np.array(hmax) > self._glo[:, 0])
+                                & (np.array(hmin) < self._ghi[:, 0])).all(1))
+            if not b.size:
+                return False, 0
+        return boxes_hit(P, W, self._glo[b], self._ghi[b], self._blo[b], self._bhi[b],
+                         self._br[b])
