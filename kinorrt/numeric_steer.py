@@ -38,12 +38,18 @@ class NumericSteer:
         e[i1], e[i2] = e1, x2 - xbar[i2]
         return t + e @ W @ e + 0.5 * x2 @ S @ x2
 
+    def _safe(self, kind, x0, target, t):
+        try:
+            return self.cost(kind, x0, target, t)
+        except np.linalg.LinAlgError:      # Gramian numerically singular at tiny t
+            return np.inf
+
     def steer(self, kind: str, x0, target, scan: int = 40) -> tuple[float, float]:
         """(tf, cost) by a log scan over [1e-2, 1e3] and Brent around the best point."""
         ts = np.geomspace(1e-2, 1e3, scan)
-        cs = [self.cost(kind, x0, target, t) for t in ts]
+        cs = [self._safe(kind, x0, target, t) for t in ts]
         j = int(np.argmin(cs))
         lo, hi = ts[max(j - 1, 0)], ts[min(j + 1, scan - 1)]
-        r = optimize.minimize_scalar(lambda t: self.cost(kind, x0, target, t), bounds=(lo, hi),
+        r = optimize.minimize_scalar(lambda t: self._safe(kind, x0, target, t), bounds=(lo, hi),
                                      method="bounded", options={"xatol": 1e-10})
         return (r.x, r.fun) if r.fun < cs[j] else (ts[j], cs[j])

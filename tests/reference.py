@@ -47,24 +47,31 @@ class NumericModel:
 
     def costs(self, kind, x0, target, t):
         """Costs (K, len(t)) of K pairs at every t; PFF minimises exactly over x2."""
-        phi, drift, gram = self.blocks(t)
-        ok = np.linalg.cond(gram) < 1e15          # numerically singular at tiny t: skip
+        phi, drift, gram, W, ok = self._grid(t)
         out = np.full((x0.shape[0], len(t)), np.inf)
-        phi, drift, gram, tt = phi[ok], drift[ok], gram[ok], t[ok]
+        tt = t[ok]
         xbar = np.einsum("tij,kj->kti", phi, x0) + drift[None]
         if kind == "fixed":
             delta = target[:, None, :] - xbar
-            sol = np.linalg.solve(gram[None], delta[..., None])[..., 0]
-            out[:, ok] = tt[None] + np.einsum("kti,kti->kt", delta, sol)
+            out[:, ok] = tt[None] + np.einsum("kti,tij,ktj->kt", delta, W, delta, optimize=True)
             return out
         cols = np.flatnonzero(ok)
         for j in range(len(tt)):
-            out[:, cols[j]] = self._pff_costs_vec(kind, xbar[:, j], target, tt[j], gram[j])
+            out[:, cols[j]] = self._pff_costs_vec(kind, xbar[:, j], target, tt[j], W[j])
         return out
 
-    def _pff_costs_vec(self, kind, xbar, target, t, gram):
-        """min over x2 of t + e^T G^-1 e + 1/2 x2^T S x2, e = [xc; x2] - xbar (quadratic)."""
-        W = np.linalg.inv(gram)
+    def _grid(self, t):
+        """Blocks and inverse Gramians at times t, cached for the last grid used."""
+        key = (t.shape, float(t[0]), float(t[-1]), float(t.sum()))
+        if getattr(self, "_key", None) != key:
+            phi, drift, gram = self.blocks(t)
+            ok = np.linalg.cond(gram) < 1e15          # numerically singular at tiny t: skip
+            self._cache = (phi[ok], drift[ok], gram[ok], np.linalg.inv(gram[ok]), ok)
+            self._key = key
+        return self._cache
+
+    def _pff_costs_vec(self, kind, xbar, target, t, W):
+        """min over x2 of t + e^T W e + 1/2 x2^T S x2, e = [xc; x2] - xbar, W = G^-1."""
         i1, i2 = self.sampled, self.free
         S = self.S if (kind == "pffs" and self.S is not None) else np.zeros((len(i2), len(i2)))
         W22, W21 = W[np.ix_(i2, i2)], W[np.ix_(i2, i1)]
