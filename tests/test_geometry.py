@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from kinorrt import polynomial as poly
 from kinorrt.errors import ProblemError
 from kinorrt.geometry import Box, EdgeChecker, Sphere, World, sample_step
 
@@ -318,3 +319,185 @@ def test_sampled_bounds_and_sample_step():
     assert not ch.sampled_valid(t, X3, None, 1.0)
     assert not ch.sampled_valid(t, X, np.full((len(t), 2), 1.5), 1.0)
     assert ch.counts["rejected_state_bound"] == 1 and ch.counts["rejected_input_bound"] == 1
+
+
+# ---------------------------------------------------------------- prefilters vs plain exact
+
+def exact_reference(ch, Cx, Cu, tf):
+    """Verdict of the plain exact algorithm (no Bernstein prefilters, no samples): exact
+    range of every bounded row, exact minimum of |p - c|^2 - r^2 per sphere, `box_hit`
+    per box (the decisions poly_valid must reproduce)."""
+    from kinorrt.geometry import REL_TOL
+    w = ch.world
+    A = np.asarray(Cx, float) * tf ** np.arange(np.shape(Cx)[1])
+
+    def leaves(a, lo, hi):
+        if not (np.isfinite(lo) or np.isfinite(hi)):
+            return False
+        vmin, vmax = poly.range01(a)
+        lo = lo - REL_TOL * max(1.0, abs(lo)) if np.isfinite(lo) else lo
+        hi = hi + REL_TOL * max(1.0, abs(hi)) if np.isfinite(hi) else hi
+        return vmin < lo or vmax > hi
+    for j, p in enumerate(ch.position):
+        vmin, vmax = poly.range01(A[p])
+        if vmin < w.lower[j] - w.tol or vmax > w.upper[j] + w.tol:
+            return False
+    if ch.state_lower is not None and any(
+            leaves(A[i], ch.state_lower[i], ch.state_upper[i]) for i in range(len(A))):
+        return False
+    if ch.input_lower is not None:
+        Au = np.asarray(Cu, float) * tf ** np.arange(np.shape(Cu)[1])
+        if any(leaves(Au[i], ch.input_lower[i], ch.input_upper[i]) for i in range(len(Au))):
+            return False
+    P = A[ch.position]
+    sq = sum(np.convolve(q, q) for q in P)
+    shrink = max(w.tol - w.robot_radius, 0.0)
+    for ob in w.obstacles:
+        if isinstance(ob, Sphere):
+            r = ob.radius + w.robot_radius - w.tol
+            f = sq.copy()
+            f[: P.shape[1]] -= 2.0 * (ob.center @ P)
+            f[0] += ob.center @ ob.center - r * r
+            if r > 0 and poly.range01(f)[0] < 0:
+                return False
+        elif poly.box_hit(P, ob.lo + shrink, ob.hi - shrink, max(w.robot_radius - w.tol, 0)):
+            return False
+    return True
+
+
+def graze(world, C, tf, target):
+    """C translated so that its geometric margin is about ``target`` (unchanged if the
+    closest point has no usable gradient)."""
+    d = C.shape[0]
+    m, s_min = refined_margin(world, C, tf)
+    p = poly_eval(C, np.array([s_min]))
+    e = 1e-6 * np.eye(d)
+    grad = (clearance(world, p + e) - clearance(world, p - e)) / 2e-6
+    if np.linalg.norm(grad) < 0.5:
+        return C
+    C = C.copy()
+    for _ in range(2):
+        C[:, 0] += (target - m) * grad / np.linalg.norm(grad)
+        m, _ = refined_margin(world, C, tf)
+    return C
+
+
+@pytest.mark.parametrize("d,degree,n_sph,n_box", [(2, 3, 5, 0), (2, 5, 3, 3), (3, 7, 0, 4),
+                                                  (3, 3, 2, 2), (2, 1, 2, 2)])
+def test_prefilters_match_plain_exact(d, degree, n_sph, n_box):
+    """poly_valid (hulls, subdivision, samples, batched roots) against the plain exact
+    algorithm on random and grazing edges: the verdicts agree wherever the true margin is
+    not within 1e-7 of zero."""
+    rng = np.random.default_rng(1000 * d + 10 * degree + n_box)
+    tested = borderline = 0
+    for trial in range(25):
+        world = random_world(rng, d, n_sph, n_box)
+        bounded = trial % 2 == 0
+        ch = EdgeChecker(world, np.arange(d), *((np.r_[np.full(d, -INF), np.full(d, -4.0)],
+                                                 np.r_[np.full(d, INF), np.full(d, 4.0)],
+                                                 np.full(d, -6.0), np.full(d, 6.0))
+                                                if bounded else ()))
+        for _ in range(12):
+            Cx, Cu, tf = random_edge(rng, world, degree)
+            if rng.random() < 0.5:                     # translate it to graze an obstacle
+                Cx[:d] = graze(world, Cx[:d], tf, rng.choice([-2e-6, 2e-6]))
+            ok = ch.poly_valid(Cx, Cu, tf)
+            ref = exact_reference(ch, Cx, Cu if bounded else None, tf)
+            if ok != ref:
+                assert abs(dense_margin(ch, Cx, Cu if bounded else None, tf, 40001)) < 1e-7
+                borderline += 1
+            tested += 1
+    assert tested == 300 and borderline <= 2
+
+
+def test_grazing_boxes_point_robot_high_degree():
+    """Degree-7 curves tangent to a box face from outside (free) and pushed 1e-6 in (hit):
+    the batched face-root test must tell them apart where samples and hulls cannot."""
+    world = World([0, 0, 0], [20, 10, 10], [Box([6, 0, 0], [8, 5, 10]),
+                                            Box([12, 5, 0], [14, 10, 10])])
+    ch = EdgeChecker(world, [0, 1, 2])
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        s0 = rng.uniform(0.2, 0.8)
+        C = np.zeros((3, 8))
+        C[2, :2] = [5.0, rng.uniform(-1, 1)]
+        # y = 5 + a u^2 + b u^4 + c u^6, u = s - s0: touches the face y = 5 at s = s0,
+        # inside the wall's x slab; x gets a degree-7 term
+        u = np.polynomial.Polynomial([-s0, 1.0])
+        a, b, c = rng.uniform(0.5, 2.0), rng.uniform(0.0, 1.0), rng.uniform(-0.1, 0.1)
+        y = 5.0 + a * u ** 2 + b * u ** 4 + abs(c) * u ** 6
+        C[1, : len(y.coef)] = y.coef
+        C[0] = (6.5 + 4.0 * u + c * u ** 7).coef
+        for lift, ok in ((0.0, True), (-1e-6, False), (1e-6, True)):
+            C2 = C.copy()
+            C2[1, 0] += lift
+            assert ch.poly_valid(C2, None, 1.0) is ok, (trial, lift)
+            assert exact_reference(ch, C2, None, 1.0) is ok
+
+
+def test_point_free_matches_points_free():
+    rng = np.random.default_rng(9)
+    for trial in range(30):
+        d = 2 + trial % 2
+        world = random_world(rng, d)
+        P = rng.uniform(-0.5, 10.5, (300, d))
+        # points exactly on sphere surfaces, box faces and the domain boundary
+        ob = world.obstacles
+        on = [o.center + (o.radius + world.robot_radius) * np.eye(d)[0] for o in ob
+              if isinstance(o, Sphere)] + [np.where(rng.random(d) < 0.5, o.lo, o.hi)
+                                           for o in ob if isinstance(o, Box)]
+        P = np.vstack([P, on, world.lower, world.upper, [np.full(d, np.nan)]])
+        np.testing.assert_array_equal([world.point_free(p) for p in P], world.points_free(P))
+        assert [world.point_free(list(p)) for p in P[:20]] == list(world.points_free(P[:20]))
+    with pytest.raises(ProblemError, match="shape"):
+        world.point_free([1.0] * (d + 1))
+
+
+def test_polynomial_tools():
+    rng = np.random.default_rng(4)
+    for k in (1, 3, 7):
+        M = poly.edge_mats(k)
+        A = rng.normal(size=(3, k + 1))
+        tau = np.linspace(0, 1, 2001)
+        V = poly.rows_at(A, tau)
+        for L in poly.PIECES:
+            W = (A @ M["S"][L]).reshape(3, L, k + 1)
+            ends = np.arange(L + 1) / L             # values at the piece ends
+            np.testing.assert_allclose(np.concatenate([W[:, :, 0], W[:, -1:, -1]], 1),
+                                       poly.rows_at(A, ends), atol=1e-12)
+            piece = np.minimum((tau * L).astype(int), L - 1)   # hull property
+            assert (V >= W.min(2)[:, piece] - 1e-12).all()
+            assert (V <= W.max(2)[:, piece] + 1e-12).all()
+        r = np.sort(poly.real_roots(A).reshape(-1))
+        ref = np.sort(np.concatenate([np.roots(a[::-1]).real for a in A]))
+        np.testing.assert_allclose(r, ref, atol=1e-8)
+        vmin, vmax = poly.range01(A[0])
+        assert vmin <= V[0].min() + 1e-12 and vmax >= V[0].max() - 1e-12
+        assert vmin >= V[0].min() - 1e-3 and vmax <= V[0].max() + 1e-3
+    # boxes_entered (batched) agrees with box_hit per box, r = 0
+    for trial in range(200):
+        A = rng.normal(0, 2, (2, 4))
+        lo = rng.uniform(-2, 1, (3, 2))
+        hi = lo + rng.uniform(0.1, 2, (3, 2))
+        assert poly.boxes_entered(A, lo, hi) is any(poly.box_hit(A, a, b, 0.0)
+                                                     for a, b in zip(lo, hi))
+
+
+def test_real_edges_of_bundled_models():
+    """Edges of the generated di2d and quadrotor models (steer + poly) on the bundled
+    problems: poly_valid agrees with the plain exact algorithm and never accepts an edge
+    whose dense samples collide."""
+    from kinorrt.bench_geometry import _edges
+    from kinorrt.problem import load_problem
+    from kinorrt.steering import load_model
+    rng = np.random.default_rng(0)
+    for name in ("di2d", "quadrotor"):
+        problem = load_problem(name)
+        ch = EdgeChecker(problem.world, problem.position)
+        edges = _edges(problem, load_model(problem.model), 150, rng)
+        verdicts = [ch.poly_valid(cx, cu, tf) for cx, cu, tf in edges]
+        assert 0 < sum(verdicts) < len(edges)
+        for (cx, cu, tf), ok in zip(edges, verdicts):
+            assert ok is exact_reference(ch, cx, None, tf)
+            if ok:
+                assert dense_margin(ch, cx, None, tf, 2001) >= -1e-7
