@@ -6,6 +6,15 @@ straight-line guess) and warm (the closed form of the linearization, when its ge
 loads; generated/double_integrator_2d and generated/quadrotor_10d). The first solve of each
 kind, which builds the solver, is not timed. Medians of wall and process CPU time per solve,
 ipopt iterations, failures (success False) and successful edges that fail `verify_edge`.
+
+``--plan SEEDS``: the bundled ``quadrotor_nonlinear`` problem planned by Kino-RRT* over seeds
+0..SEEDS-1 in three modes -- ``off`` (closed form of the linearization only, for reference:
+its edges are not trajectories of f), ``accepted`` and ``every`` (`kinorrt.planner_nlp`) --
+with a node budget (``--nodes``) or a time budget (``--time``). Per mode: success rate,
+median cost and wall time, median NLP solves per run, total failures and rejected edges, ms
+per NLP solve, and the worst end-state miss of the returned path edges integrated under f by
+scipy (closed-form controls for ``off``, the NLP's for the others). ``--repair`` also
+re-solves the ``off`` paths edge by edge on f (`repair_path`, the earlier report).
 """
 from __future__ import annotations
 
@@ -15,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kinorrt.nlp import NlpSettings, NlpSteer, accept_edge, closed_form_guess, load_nlp
+from kinorrt.nlp import (NlpSettings, NlpSteer, accept_edge, closed_form_guess,
+                         end_state_error, load_nlp)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,12 +41,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--intervals", type=int, default=None,
                         help="override the shooting intervals N")
     parser.add_argument("--plan", type=int, default=0, metavar="SEEDS",
-                        help="also plan the 'quadrotor' problem with the closed form (Kino-RRT*) "
-                             "for SEEDS seeds and re-solve each path edge on the nonlinear f")
-    parser.add_argument("--nodes", type=int, default=300, help="planner node budget (300)")
+                        help="also plan the 'quadrotor_nonlinear' problem (Kino-RRT*) for SEEDS "
+                             "seeds with NLP modes off, accepted and every")
+    parser.add_argument("--modes", nargs="+", default=["off", "accepted", "every"],
+                        choices=["off", "accepted", "every"], help="--plan: NLP modes (all)")
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--nodes", type=int, default=None,
+                        help="--plan: node budget per run (default 300 unless --time)")
+    budget.add_argument("--time", type=float, default=None, metavar="S",
+                        help="--plan: wall-clock budget per run")
+    parser.add_argument("--repair", action="store_true",
+                        help="--plan: also re-solve the closed-form paths edge by edge on f")
     parser.add_argument("--chain", action="store_true",
-                        help="re-solve path edges with their own kind, chained from the NLP end "
-                             "states (default: fixed to the path's states)")
+                        help="--repair: re-solve path edges with their own kind, chained from "
+                             "the NLP end states (default: fixed to the path's states)")
 
 
 def _linear_model(name: str):
@@ -108,40 +126,81 @@ def repair_path(nlp: NlpSteer, model, path, checker, position, keep_states=True)
     return True, cost, seconds
 
 
+def path_miss(nlp: NlpSteer, model, path) -> float:
+    """Worst |x(tf) - x1| over the path's edges integrated from x0 under f (`end_state_error`):
+    the edge's NLP control when it has one (``edge.dense``), else its closed-form control."""
+    worst = 0.0
+    for e in path:
+        if e.dense is not None:
+            def control(t, d=e.dense):
+                return d.inputs([t])[0]
+        else:
+            def control(t, e=e):
+                return model.trajectory(e.x0, e.lam, e.tf, np.array([t]))[1][0]
+        worst = max(worst, end_state_error(nlp.f, e.x0, e.x1, e.tf, control))
+    return worst
+
+
 def _plan(args, nlp: NlpSteer) -> None:
-    from kinorrt.geometry import EdgeChecker
     from kinorrt.planner import make_planner
     from kinorrt.problem import load_problem
     from kinorrt.settings import Budget
-    model = _linear_model("quadrotor_10d")
-    problem = load_problem("quadrotor")
-    print(f"\nquadrotor problem, kino, {args.nodes} nodes: closed-form plan, then NLP per edge "
-          f"({'chained, own kinds' if args.chain else 'fixed to the path states'})")
-    rows = []
-    for seed in range(args.plan):
-        t0 = time.perf_counter()
-        res = make_planner("kino", model, problem, np.random.default_rng(seed)).solve(
-            Budget(nodes=args.nodes))
-        t_plan = time.perf_counter() - t0
-        if not res.solved:
-            rows.append((seed, False, res.cost, t_plan, False, float("nan"), 0.0, 0))
-            continue
-        checker = EdgeChecker(problem.world, problem.position, problem.state_lower,
-                              problem.state_upper, problem.input_lower, problem.input_upper)
-        before = (nlp.stats.solves, nlp.stats.seconds)
-        ok, cost, _ = repair_path(nlp, model, res.path, checker, problem.position,
-                                  keep_states=not args.chain)
-        rows.append((seed, True, res.cost, t_plan, ok, cost, nlp.stats.seconds - before[1],
-                     nlp.stats.solves - before[0]))
-    for seed, solved, c_lin, t_plan, ok, c_nl, t_nl, solves in rows:
-        print(f"seed {seed}: plan {'ok' if solved else 'FAIL'} cost {c_lin:7.3f} in "
-              f"{t_plan:6.2f} s | NLP path {'ok' if ok else 'REJECTED'} cost {c_nl:7.3f} "
-              f"({solves} solves, {t_nl * 1e3:7.1f} ms)")
-    good = [r for r in rows if r[4]]
-    print(f"plans solved {sum(r[1] for r in rows)}/{len(rows)}, NLP paths accepted "
-          f"{len(good)}/{len(rows)}" + (f", median cost closed form {np.median([r[2] for r in good]):.3f}"
-                                        f" vs nonlinear {np.median([r[5] for r in good]):.3f}"
-                                        if good else ""))
+    from kinorrt.steering import load_model
+    problem = load_problem("quadrotor_nonlinear")
+    model = load_model(problem.model)          # closed form of the linearization about hover
+    budget = Budget(time=args.time) if args.time else Budget(nodes=args.nodes or 300)
+    what = f"{args.time:g} s" if args.time else f"{budget.nodes} nodes"
+    print(f"\nquadrotor_nonlinear problem, kino, {what} per run, seeds 0..{args.plan - 1}")
+    print(f"{'mode':9s} {'seed':>4s} {'status':7s} {'cost':>8s} {'time s':>7s} {'nodes':>5s} "
+          f"{'iters':>5s} {'solves':>6s} {'fail':>4s} {'rej':>4s} {'ms/solve':>8s} "
+          f"{'miss on f':>9s}")
+    rows = {m: [] for m in args.modes}
+    for mode in args.modes:
+        for seed in range(args.plan):
+            planner = make_planner("kino", model, problem, np.random.default_rng(seed),
+                                   nlp=None if mode == "off" else nlp,
+                                   nlp_mode="accepted" if mode == "off" else mode)
+            t0 = time.perf_counter()
+            res = planner.solve(budget)
+            wall = time.perf_counter() - t0
+            c = res.counts
+            solves, secs = c.get("nlp_solves", 0), c.get("nlp_seconds", 0.0)
+            miss = path_miss(nlp, model, res.path) if res.solved else float("nan")
+            row = dict(solved=res.solved, cost=res.cost, wall=wall, nodes=res.nodes,
+                       solves=solves, secs=secs, fail=c.get("nlp_failures", 0),
+                       rej=c.get("nlp_rejected", 0), miss=miss)
+            rows[mode].append(row)
+            ms = f"{1e3 * secs / solves:8.1f}" if solves else f"{'-':>8s}"
+            print(f"{mode:9s} {seed:4d} {'EXACT' if res.solved else 'TIMEOUT':7s} "
+                  f"{res.cost:8.3f} {wall:7.2f} {res.nodes:5d} {res.iterations:5d} "
+                  f"{solves:6d} {row['fail']:4d} {row['rej']:4d} {ms} {miss:9.1e}", flush=True)
+            if args.repair and mode == "off" and res.solved:
+                _repair(args, nlp, model, problem, res)
+    print(f"\n{'mode':9s} {'success':>7s} {'med cost':>8s} {'med time s':>10s} "
+          f"{'med solves':>10s} {'failures':>8s} {'rejected':>8s} {'ms/solve':>8s} "
+          f"{'max miss on f':>13s}")
+    for mode, r in rows.items():
+        ok = [x for x in r if x["solved"]]
+        solves = sum(x["solves"] for x in r)
+        med = (lambda k: float(np.median([x[k] for x in ok])) if ok else float("nan"))  # noqa: E731
+        ms = f"{1e3 * sum(x['secs'] for x in r) / solves:8.1f}" if solves else f"{'-':>8s}"
+        print(f"{mode:9s} {len(ok):3d}/{len(r):<3d} {med('cost'):8.3f} "
+              f"{float(np.median([x['wall'] for x in r])):10.2f} "
+              f"{float(np.median([x['solves'] for x in r])):10.0f} "
+              f"{sum(x['fail'] for x in r):8d} {sum(x['rej'] for x in r):8d} {ms} "
+              f"{max((x['miss'] for x in ok), default=float('nan')):13.1e}")
+
+
+def _repair(args, nlp, model, problem, res) -> None:
+    from kinorrt.geometry import EdgeChecker
+    checker = EdgeChecker(problem.world, problem.position, problem.state_lower,
+                          problem.state_upper, problem.input_lower, problem.input_upper)
+    before = (nlp.stats.solves, nlp.stats.seconds)
+    ok, cost, _ = repair_path(nlp, model, res.path, checker, problem.position,
+                              keep_states=not args.chain)
+    print(f"{'':9s} repair on f ({'chained' if args.chain else 'fixed to the path states'}): "
+          f"{'ok' if ok else 'REJECTED'} cost {cost:7.3f} ({nlp.stats.solves - before[0]} "
+          f"solves, {1e3 * (nlp.stats.seconds - before[1]):.1f} ms)")
 
 
 def _report(name: str, kind: str, res: dict) -> None:

@@ -445,6 +445,19 @@ def verify_edge(f, edge: NlpEdge, tol: float = 1e-4, rtol: float = 1e-10,
     return Verification(bool(edge.success and error <= tol), error)
 
 
+def end_state_error(f, x0, x1, tf: float, control, rtol: float = 1e-10,
+                    atol: float = 1e-10) -> float:
+    """|x(tf) - x1|_inf for x integrated from x0 under f with the input control(t) -> (m,)
+    (solve_ivp, DOP853): how far an edge misses its end state on f (inf if scipy fails)."""
+    x0 = np.asarray(x0, dtype=float)
+    fx = _Evaluator(f, len(x0), len(np.atleast_1d(control(0.0))))
+    sol = solve_ivp(lambda t, x: fx(x, control(t)), (0.0, float(tf)), x0, method="DOP853",
+                    rtol=rtol, atol=atol)
+    if not sol.success:
+        return math.inf
+    return float(np.max(np.abs(sol.y[:, -1] - np.asarray(x1, dtype=float))))
+
+
 def load_nlp(folder: str | Path, settings: NlpSettings | None = None) -> NlpSteer:
     """An NlpSteer from generated/<name>/ (nlp.json + nlp_f.casadi). Settings default to the
     discretisation recorded there; a missing or altered file raises ArtifactError."""

@@ -348,3 +348,18 @@ def test_bench_nlp_runs(quad_folder, capsys):
     assert bench_nlp.run(parser.parse_args(["--pairs", "2", "--quad", str(quad_folder)])) == 0
     out = capsys.readouterr().out
     assert "di2d" in out and "quadrotor_nl" in out and "pffs" in out
+
+
+def test_bench_nlp_plan_runs(quad_folder, capsys):
+    """`kinorrt bench nlp --plan`: the nonlinear quadrotor planned in each mode (tiny budget)."""
+    import argparse
+    from kinorrt import bench_nlp
+    parser = argparse.ArgumentParser()
+    bench_nlp.add_arguments(parser)
+    args = parser.parse_args(["--models", "quadrotor", "--pairs", "1", "--quad", str(quad_folder),
+                              "--plan", "1", "--nodes", "3"])
+    assert bench_nlp.run(args) == 0
+    out = capsys.readouterr().out
+    assert "quadrotor_nonlinear problem" in out and "ms/solve" in out
+    for mode in ("off", "accepted", "every"):
+        assert any(line.startswith(mode) for line in out.splitlines())
