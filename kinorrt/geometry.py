@@ -284,7 +284,8 @@ class EdgeChecker:
         self._obstacles = poly.CurveObstacles(world._sc[world._sr > 0],
                                               world._sr[world._sr > 0], world._blo[keep],
                                               world._bhi[keep], world._br[keep])
-        self._ar = np.arange(64, dtype=float)
+        self._mats: dict = {}                # k + 1 -> (0..k as floats, 8-piece matrix)
+        self._nrows = len(rows)
         self._prefix = bool(np.array_equal(self._rows, np.arange(len(rows))))  # Cx[:R]
         # positions whose merged bound is the domain's: leaving it is a domain rejection
         self._dom_only = (lo[:d] == self._dlo) & (hi[:d] == self._dhi)
@@ -292,6 +293,10 @@ class EdgeChecker:
         if ulo is not None:
             self._ulo_t, self._uhi_t = self._ulo[:, 0].tolist(), self._uhi[:, 0].tolist()
         self.counts = dict.fromkeys(_COUNTERS, 0)
+
+    def _load(self, k1: int):
+        self._mats[k1] = m = (np.arange(k1, dtype=float), poly.edge_mats(k1 - 1)["S"][8])
+        return m
 
     def _reject(self, cause: str) -> bool:
         self.counts[cause] += 1
@@ -314,13 +319,13 @@ class EdgeChecker:
                 self.n is not None and Cx.shape[0] != self.n):
             raise ProblemError("Cx", f"expected shape ({self.n or 'n'}, k+1), got {Cx.shape}")
         k1 = Cx.shape[1]
-        A = (Cx[: self._rows.shape[0]] if self._prefix else Cx[self._rows]) \
-            * tf ** self._ar[:k1]                                # power basis in tau
-        W = A @ poly.edge_mats(k1 - 1)["S"][8]                   # 8-piece Bernstein
+        ar, S8 = self._mats.get(k1) or self._load(k1)
+        A = (Cx[: self._nrows] if self._prefix else Cx[self._rows]) * tf ** ar  # in tau
+        W = A @ S8                                               # 8-piece Bernstein
         hmin, hmax = W.min(1).tolist(), W.max(1).tolist()       # hull of each row
         for a, b, lo, hi in zip(hmin, hmax, self._lo_t, self._hi_t):
             if not (lo <= a and b <= hi):                       # NaN fails too
-                i = self._leaving_row(A, W, self._lo_t, self._hi_t)
+                i = self._leaving_row(A, W, self._lo_t, self._hi_t, hmin, hmax)
                 if i >= 0:
                     return self._reject(self._bound_cause(A, i))
                 break
@@ -329,19 +334,21 @@ class EdgeChecker:
             if Cu.ndim != 2 or Cu.shape[0] != self.input_lower.shape[0]:
                 raise ProblemError("Cu", f"expected shape ({self.input_lower.shape[0]}, "
                                    f"j+1), got {Cu.shape}")
-            ku1 = Cu.shape[1]
-            Au = Cu[self._urows] * tf ** self._ar[:ku1]
-            Wu = Au @ poly.edge_mats(ku1 - 1)["S"][8]
-            if not ((Wu >= self._ulo).all() and (Wu <= self._uhi).all()):
-                if self._leaving_row(Au, Wu, self._ulo_t, self._uhi_t) >= 0:
+            ar, S8 = self._mats.get(Cu.shape[1]) or self._load(Cu.shape[1])
+            Au = Cu[self._urows] * tf ** ar
+            Wu = Au @ S8
+            umin, umax = Wu.min(1).tolist(), Wu.max(1).tolist()
+            if not all(lo <= a and b <= hi for a, b, lo, hi in
+                       zip(umin, umax, self._ulo_t, self._uhi_t)):
+                if self._leaving_row(Au, Wu, self._ulo_t, self._uhi_t, umin, umax) >= 0:
                     return self._reject("rejected_input_bound")
         d = self.world.dim
         hit, solved = self._obstacles.hit(A[:d], W[:d], hmin[:d], hmax[:d])
         self.counts["exact_solves"] += solved
         return self._reject("rejected_obstacle") if hit else True
 
-    def _leaving_row(self, A, W, lo, hi) -> int:
-        i, solved = poly.leaving_row(A, W, lo, hi)
+    def _leaving_row(self, A, W, lo, hi, hmin, hmax) -> int:
+        i, solved = poly.leaving_row(A, W, lo, hi, hmin, hmax)
         self.counts["exact_solves"] += solved
         return i
 

@@ -189,19 +189,25 @@ def boxes_entered(A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
 # Each takes the curve's power rows in tau and returns (verdict, number of polynomials or
 # obstacles that needed root finding).
 
-def leaving_row(A: np.ndarray, W: np.ndarray, lo, hi) -> tuple[int, int]:
-    """Index of a row of ``A`` (R, k+1) (8-piece Bernstein coefficients ``W`` (R, 8 (k+1)))
-    that leaves its [lo, hi] (lists) on [0, 1], or -1: samples (the pieces' end values)
-    first, then 64-piece hulls and samples, then exact extrema of what is still open."""
-    if not np.isfinite(A).all():
-        raise ProblemError("edge", f"expected finite coefficients, got {A}")
+def sample_rows(W: np.ndarray, k1: int) -> list:
+    """Values (lists, one per row) at tau = j / 8, j = 0..8, from 8-piece coefficients."""
+    return [v + [e] for v, e in zip(W[:, ::k1].tolist(), W[:, -1].tolist())]
+
+
+def leaving_row(A: np.ndarray, W: np.ndarray, lo, hi, hmin, hmax) -> tuple[int, int]:
+    """Index of a row of ``A`` (R, k+1) (8-piece Bernstein coefficients ``W`` (R, 8 (k+1)),
+    hull [hmin, hmax] per row) that leaves its [lo, hi] (lists) on [0, 1], or -1: samples
+    (the pieces' end values) first, then 64-piece hulls and samples, then exact extrema of
+    what is still open."""
     k1 = A.shape[1]
     rows = []
-    for i, (w, l, h) in enumerate(zip(W.tolist(), lo, hi)):
-        v = w[::k1] + w[-1:]                                # values at tau = j / 8
+    for i, (v, l, h, a, b) in enumerate(zip(sample_rows(W, k1), lo, hi, hmin, hmax)):
+        t = sum(v)                  # not finite if a coefficient is not (inf * 0 = NaN)
+        if t - t != 0.0:
+            raise ProblemError("edge", f"expected finite coefficients, got {A}")
         if min(v) < l or max(v) > h:
             return i, 0
-        if not (l <= min(w) and max(w) <= h):
+        if not (l <= a and b <= h):
             rows.append(i)
     if not rows:
         return -1, 0
@@ -317,7 +323,7 @@ class CurveObstacles:
         obstacles decided by root finding."""
         solved = 0
         if self._sph:
-            hit, solved = self._spheres(P, hmin, hmax)
+            hit, solved = self._spheres(P, W, hmin, hmax)
             if hit:
                 return True, solved
         if self._box:
@@ -325,8 +331,9 @@ class CurveObstacles:
             return hit, solved + more
         return False, solved
 
-    def _spheres(self, P, hmin, hmax) -> tuple[bool, int]:
-        """The hull box far from a sphere clears it; `spheres_hit` decides the others."""
+    def _spheres(self, P, W, hmin, hmax) -> tuple[bool, int]:
+        """The hull box far from a sphere clears it, a value at tau = j / 8 inside one
+        rejects (plain floats), `spheres_hit` decides the others."""
         if len(self._sph) <= PY_OBSTACLES:
             s = []
             for j, (c, r2) in enumerate(self._sph):
@@ -344,6 +351,14 @@ class CurveObstacles:
             s = np.flatnonzero(np.einsum("sd,sd->s", e, e) < self._sr2)
         if not len(s):
             return False, 0
+        for p in zip(*sample_rows(W, P.shape[1])):
+            for j in s:
+                c, r2 = self._sph[j]
+                e = 0.0
+                for x, cx in zip(p, c):
+                    e += (x - cx) * (x - cx)
+                if e < r2:
+                    return True, 0
         if len(s) == 1:                                 # the common case: no fancy indexing
             return spheres_hit(P, self._sc_rows[s[0]] @ P, self._scc_rows[s[0]])
         return spheres_hit(P, self._sc[s] @ P, self._scc[s])
@@ -356,8 +371,7 @@ class CurveObstacles:
                  if all(a < h and c > l for a, c, l, h in zip(hmin, hmax, lo, hi))]
             if not b:
                 return False, 0
-            k1 = P.shape[1]
-            for p in zip(*[w[::k1] + w[-1:] for w in W.tolist()]):
+            for p in zip(*sample_rows(W, P.shape[1])):
                 for j in b:
                     if box_point_hit(p, *self._box[j]):
                         return True, 0
