@@ -1,9 +1,12 @@
 """The world (domain box, obstacles, robot radius) and edge validity checking.
 
-Polynomial edges (nilpotent models) are decided exactly: Bernstein control points on
-[0, tf] give a cheap conservative accept/reject, and only undecided cases fall back to
-polynomial extrema (companion-matrix roots of the derivative, endpoints included).
-Touching an obstacle or a bound is allowed up to a tolerance of ``REL_TOL`` relative to the
+Polynomial edges (nilpotent models) are decided exactly (`kinorrt.polynomial`): one matrix
+product gives the Bernstein coefficients of the curve on 8 pieces of [0, tf], whose hulls
+accept (per row for bounds; per obstacle, after a plain-float test of the curve's hull box)
+and whose end values, real points of the curve, reject. What is left is subdivided into 64
+pieces, and only what is still undecided (grazing, tangency) falls back to polynomial
+extrema or face crossings: companion-matrix roots, batched into one eigenvalue call.
+``World.point_free`` tests a single point on plain floats. Touching an obstacle or a bound is allowed up to a tolerance of ``REL_TOL`` relative to the
 domain size (obstacles, domain) or to the bound's magnitude (state and input bounds).
 """
 from __future__ import annotations

@@ -151,6 +151,8 @@ class NearestIndex:
             rho = min(db, 3.0 * db * ((n - b) / n) ** (1.0 / self.dim))
         else:
             rho = self._guess
+        if not rho < np.inf:                            # no guess yet: one exact query
+            rho = min(tree.query(q)[0] for _, tree in self._trees)
         for attempt in range(2):
             found = self._ball(q, rho * _INFLATE)
             if found is not None:
