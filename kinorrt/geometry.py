@@ -308,11 +308,8 @@ class EdgeChecker:
     def poly_valid(self, Cx, Cu, tf) -> bool:
         """Exact validity of the polynomial edge ``x_i(s) = sum_k Cx[i, k] s**k`` with
         control ``u_j(s) = sum_k Cu[j, k] s**k`` for s in [0, tf]: domain, obstacles, state
-        and input bounds. ``Cu`` may be None when there are no input bounds.
-
-        Every test is decided by the cheapest certificate that applies: Bernstein hulls of 8
-        (then 64) pieces of the curve accept, values at the pieces' ends (real points of the
-        curve) reject, and only what both leave open reaches root finding (batched)."""
+        and input bounds. ``Cu`` may be None when there are no input bounds. Each test is
+        decided by the cheapest certificate that applies (see the module docstring)."""
         self.counts["checks"] += 1
         Cx = np.asarray(Cx, dtype=float)
         tf = float(tf)
