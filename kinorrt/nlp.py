@@ -467,7 +467,8 @@ def load_nlp(folder: str | Path, settings: NlpSettings | None = None) -> NlpStee
         info = json.loads((folder / JSON_FILE).read_text())
         text = (folder / info["function"]["file"]).read_text()
     except (FileNotFoundError, KeyError, json.JSONDecodeError) as exc:
-        raise ArtifactError(f"{folder}: no usable NLP artifacts ({exc}); {fix}") from None
+        raise ArtifactError(f"{folder}: no usable NLP artifacts ({exc}); NLP steering needs "
+                            f"a model spec with a [nonlinear] table; {fix}") from None
     if info.get("format") != FORMAT:
         raise ArtifactError(f"{folder / JSON_FILE}: format {info.get('format')!r}, expected "
                             f"{FORMAT}; {fix}")
