@@ -108,8 +108,10 @@ class _Serialized:
         res = res if isinstance(res, tuple) else (res,)
         outs = []
         for r, (_, rows, cols) in zip(res, self.sig[name]["outputs"]):
-            arr = np.asarray(r, dtype=float).reshape(rows * cols if K > 1 else -1, -1, order="F")
-            outs.append(np.ascontiguousarray(arr.reshape(-1, K).T if K > 1 else arr.T))
+            # map(K) concatenates outputs horizontally: (rows, K * cols); per candidate the
+            # C layout is column-major (cols, rows)
+            arr = np.asarray(r, dtype=float).reshape(rows, K, cols)
+            outs.append(np.ascontiguousarray(arr.transpose(1, 2, 0).reshape(K, rows * cols)))
         return outs
 
 

@@ -134,3 +134,33 @@ def test_codegen_cli_bad_spec_exit_code(tmp_path):
     assert proc.returncode == 2
     assert "not controllable" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_no_compiler_falls_back_to_serialized_with_one_warning(monkeypatch, tmp_path):
+    from kinorrt import artifacts, steering
+    monkeypatch.setattr(artifacts, "compiler", lambda: None)
+    monkeypatch.setitem(steering._WARNED, "no_compiler", False)
+    _, folder = generate(REPO / "models" / "double_integrator_2d.toml", tmp_path / "di")
+    with pytest.warns(RuntimeWarning, match="no C compiler"):
+        m = steering.Model(folder)
+    assert m.backend == "serialized"
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        steering.Model(folder)          # warned once only
+    b = m.steer("fixed", [0, 0, 0, 0], [1, 1, 0, 0])
+    assert b.cost[0] > b.tf[0] > 0
+
+
+def test_build_failure_carries_compiler_stderr(tmp_path):
+    from kinorrt import artifacts
+    from kinorrt.errors import BuildError
+    bad = tmp_path / "broken.c"
+    bad.write_text("int f( {\n")
+    import os
+    os.environ["KINORRT_CACHE"] = str(tmp_path / "cache")
+    try:
+        with pytest.raises(BuildError, match="compiling .*broken.c failed"):
+            artifacts.build(bad, artifacts.compiler())
+    finally:
+        del os.environ["KINORRT_CACHE"]
