@@ -14,11 +14,12 @@ several positive roots (common) and narrow coasting minima are all found. The co
 evaluated directly (t + delta^T G^-1 delta, not the expanded polynomial) at every root and at
 t0, and the smallest wins.
 
-Other A (exponentials, no polynomial). dc/dt is evaluated in closed form on a grid in s that
-is quadratic (dense near 0) over (0, 1], every sign-change bracket is refined the same way
-(safeguarded secant/bisection on dc/dt), and costs are compared as above. This finds every
-minimum separated by at least one grid cell (64 cells); a pair of roots closer than that can be
-missed, which the documentation states.
+Other A (exponentials, no polynomial). dc/dt is evaluated in closed form on a geometric grid
+in s over [1e-9, 1] (96 points; when the control energy dominates, t* can be many decades
+below T), every sign-change bracket is refined (false position alternating with bisection on
+dc/dt), and costs are compared as above. This finds every minimum separated from the next
+stationary point by at least one grid cell (a factor 1.25 in t); a pair of roots closer than
+that can be missed.
 """
 from __future__ import annotations
 
@@ -33,7 +34,8 @@ TOP_ITER = 16      # ... on q itself (the arrival-time roots)
 DEEP_ITER = 10      # ... on levels more than NEAR_LEVELS below the top
 NEAR_LEVELS = 2
 S_MIN = 1e-12      # s below this is treated as "no interior root" (t would be ~0)
-EXP_GRID = 64
+EXP_GRID = 96     # geometric grid in s = t / T over [EXP_S_MIN, 1] (ratio 1.25 per cell)
+EXP_S_MIN = 1e-9
 FALSI_ITER = 12   # alternating bisection / false-position steps per grid cell
 
 
@@ -171,7 +173,7 @@ def optimal_time_search(name, cost_fn: ca.Function, dcost_fn: ca.Function, n_x0:
     x0, xt = ca.MX.sym("x0", n_x0), ca.MX.sym("target", n_target)
     tf_grid, outs = _bound(cost_fn, x0, xt)
     big_t = outs[0][0]
-    grid = ca.DM([((j + 1) / EXP_GRID) ** 2 for j in range(EXP_GRID)]).T
+    grid = ca.DM(np.geomspace(EXP_S_MIN, 1.0, EXP_GRID)).T
     # one refinement function: (x0, target, T, sa, sb) -> root of dc/dt(T s) in [sa, sb]
     sx0, sxt = ca.SX.sym("x0", n_x0), ca.SX.sym("target", n_target)
     sT, sa, sb = ca.SX.sym("T"), ca.SX.sym("sa"), ca.SX.sym("sb")
