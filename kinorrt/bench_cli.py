@@ -15,12 +15,13 @@ import argparse
 import importlib
 
 MODULES = {"steer": "kinorrt.bench_steer", "nlp": "kinorrt.bench_nlp",
-           "planner": "kinorrt.bench_planner", "report": "kinorrt.campaign_report"}
+           "planner": "kinorrt.bench_planner", "report": "kinorrt.campaign_report",
+           "geometry": "kinorrt.bench_geometry"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = __doc__.splitlines()[0]
-    parser.add_argument("target", help="steer | nlp | planner | report | CAMPAIGN.toml")
+    parser.add_argument("target", help="steer | nlp | planner | geometry | report | CAMPAIGN.toml")
     parser.add_argument("rest", nargs=argparse.REMAINDER,
                         help="options of the target (see `kinorrt bench TARGET --help`)")
 
