@@ -142,6 +142,44 @@ def polynomial_roots(b: ca.MX, degree: int) -> ca.MX:
     return roots
 
 
+SINGLE_ITER = 40   # safeguarded Newton steps when [0, 1] holds at most one root
+TINY = 1e-12       # Bernstein coefficients this small (relative) count as sign changes
+
+
+def bernstein_matrix(degree: int) -> np.ndarray:
+    """beta = M b: Bernstein coefficients on [0, 1] of sum_k b_k s^k."""
+    return np.array([[math.comb(j, k) / math.comb(degree, k) if k <= j else 0.0
+                      for k in range(degree + 1)] for j in range(degree + 1)])
+
+
+def roots_with_fast_path(b: ca.MX, degree: int) -> ca.MX:
+    """polynomial_roots, with a fast path certified by Descartes' rule in Bernstein form.
+
+    The number of roots in [0, 1] is at most the number of sign changes V of the Bernstein
+    coefficients. A coefficient within TINY of zero counts as a change on both sides, so
+    rounding can only raise V. When V <= 1 there is at most one root, found by one
+    safeguarded Newton solve on [0, 1]; otherwise the full derivative cascade runs. The choice
+    is a runtime switch (only one branch is evaluated)."""
+    bs = ca.MX.sym("b", degree + 1)
+    beta = ca.mtimes(ca.DM(bernstein_matrix(degree)), bs)
+    big = ca.mmax(ca.fabs(beta))
+    pos = beta >= 0
+    tiny = ca.fabs(beta) <= TINY * big
+    change = ca.fmax(ca.fabs(pos[1:] - pos[:-1]), ca.fmax(tiny[1:], tiny[:-1]))
+    count = ca.sum1(change)
+    selector = ca.Function("descartes_count", [bs], [count])
+    q = ca.SX.sym("q", degree + 1)
+    qs = [q[k] for k in range(degree + 1)]
+    dq = [k * q[k] for k in range(1, degree + 1)]
+    f = lambda x: horner(qs, x)
+    df = lambda x, fx: horner(dq, x)
+    r = _safeguarded(f, df, ca.SX(0), ca.SX(1), q[0], ca.sum1(q), SINGLE_ITER)
+    single = ca.Function("single_root", [q], [ca.vertcat(r, ca.SX.zeros(degree - 1, 1))])
+    cascade = ca.Function("cascade_roots", [bs], [polynomial_roots(bs, degree)])
+    switch = ca.Function.conditional("roots_switch", [single], cascade)
+    return switch(ca.if_else(selector(b) <= 1, 0, 1), b)
+
+
 def select_min(costs: ca.MX, values: list[ca.MX]) -> list[ca.MX]:
     """For columns i, pick values[:, i] of the smallest finite cost (first on ties)."""
     best = costs[0]
@@ -162,7 +200,7 @@ def optimal_time_polynomial(name, cost_fn: ca.Function, coeff_fn: ca.Function, d
     a = coeff_fn(x0, xt)
     b = a * ca.power(big_t, ca.DM(np.arange(degree + 1)))
     b = b / (ca.mmax(ca.fabs(b)) + 1e-300)
-    s = polynomial_roots(b, degree)
+    s = roots_with_fast_path(b, degree)
     t = ca.if_else(s > S_MIN, s, 1) * big_t
     return _finish(name, cost_fn, x0, xt, t, tf_grid, outs)
 
