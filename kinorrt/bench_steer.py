@@ -21,9 +21,14 @@ def add_arguments(parser) -> None:
 
 
 def _pairs(model, kind, K, rng):
-    x0 = rng.uniform(-1, 1, (K, model.n)) * 3
-    x1 = x0 + rng.uniform(-1, 1, (K, model.n)) * 2
-    return x0, (x1 if kind == "fixed" else x1[:, model.sampled])
+    """RRT*-like neighbour pairs: positions (the sampled part) in a 20-unit box with targets
+    within 4 units, every other component uniform in [-1, 1] at both ends."""
+    samp = model.sampled
+    x0 = rng.uniform(-1, 1, (K, model.n))
+    x1 = rng.uniform(-1, 1, (K, model.n))
+    x0[:, samp] = rng.uniform(0, 20, (K, len(samp)))
+    x1[:, samp] = x0[:, samp] + rng.uniform(-4, 4, (K, len(samp)))
+    return x0, (x1 if kind == "fixed" else x1[:, samp])
 
 
 def _median_time(fn, repeats):
