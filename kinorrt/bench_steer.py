@@ -45,18 +45,20 @@ def run(args) -> int:
     from kinorrt.numeric_steer import NumericSteer
     from kinorrt.steering import load_model
     rng = np.random.default_rng(args.seed)
-    head = f"{'model':28s} {'kind':5s} {'single':>9s} {'K=32':>8s} {'K=1000':>8s} " \
+    head = f"{'model':28s} {'kind':5s} {'single':>9s} {'K=32':>8s} {'K=1024':>8s} " \
            f"{'numeric':>10s} {'ratio':>8s}  (us per candidate, median of {args.repeats})"
     print(head)
     for name in args.models:
         model = load_model(name)
         num = NumericSteer(model)
         for kind in model.kinds:
-            x0, xt = _pairs(model, kind, 1000, rng)
+            x0, xt = _pairs(model, kind, 1024, rng)
+            # every figure over the same 1024 pairs: the cost per pair depends on the pair
             single = _median_time(lambda: [model.steer(kind, x0[i], xt[i])
-                                           for i in range(100)], args.repeats) / 100
-            k32 = _median_time(lambda: model.steer(kind, x0[:32], xt[:32]), args.repeats) / 32
-            k1000 = _median_time(lambda: model.steer(kind, x0, xt), args.repeats) / 1000
+                                           for i in range(1024)], args.repeats) / 1024
+            k32 = _median_time(lambda: [model.steer(kind, x0[i:i + 32], xt[i:i + 32])
+                                        for i in range(0, 1024, 32)], args.repeats) / 1024
+            k1000 = _median_time(lambda: model.steer(kind, x0, xt), args.repeats) / 1024
             P = args.numeric_pairs
             t0 = time.process_time()
             ref = [num.steer(kind, x0[i], xt[i]) for i in range(P)]
