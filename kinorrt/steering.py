@@ -86,8 +86,8 @@ class _Compiled:
             if self.fns[name](K, pin, self._ptr[len(widths)](*offs)):
                 raise RuntimeError(f"generated function {name} failed")
         outs, off = [], 0
-        for w in widths:
-            outs.append(buf[off:off + K * w].reshape(K, w))
+        for w in widths:   # scalar outputs as (K,) views, others as (K, w)
+            outs.append(buf[off:off + K] if w == 1 else buf[off:off + K * w].reshape(K, w))
             off += K * w
         return outs
 
@@ -111,7 +111,8 @@ class _Serialized:
             # map(K) concatenates outputs horizontally: (rows, K * cols); per candidate the
             # C layout is column-major (cols, rows)
             arr = np.asarray(r, dtype=float).reshape(rows, K, cols)
-            outs.append(np.ascontiguousarray(arr.transpose(1, 2, 0).reshape(K, rows * cols)))
+            flat = np.ascontiguousarray(arr.transpose(1, 2, 0).reshape(K, rows * cols))
+            outs.append(flat[:, 0] if rows * cols == 1 else flat)
         return outs
 
 
@@ -176,7 +177,7 @@ class Model:
             x0, tg = np.broadcast_arrays(x0, tg)
             x0, tg = np.ascontiguousarray(x0), np.ascontiguousarray(tg)
         tf, cost, run, pen, lam, xf, _ = self._call(f"{kind}_opt", tg.shape[0], [x0, tg])
-        return SteerBatch(tf[:, 0], cost[:, 0], run[:, 0], pen[:, 0], lam, xf)
+        return SteerBatch(tf, cost, run, pen, lam, xf)
 
     def cost_at(self, kind: str, x0, target, tf) -> SteerBatch:
         """Cost and costate at given arrival times tf (K,)."""
@@ -192,7 +193,7 @@ class Model:
         if tg.shape[0] != K:
             tg = np.ascontiguousarray(np.broadcast_to(tg, (K, tg.shape[1])))
         cost, run, pen, lam, xf, _ = self._call(f"{kind}_cost", K, [x0, tg, tf.reshape(K, 1)])
-        return SteerBatch(tf.copy(), cost[:, 0], run[:, 0], pen[:, 0], lam, xf)
+        return SteerBatch(tf.copy(), cost, run, pen, lam, xf)
 
     def trajectory(self, x0, lam, tf: float, t) -> tuple[np.ndarray, np.ndarray]:
         """State (T, n) and control (T, m) of one edge at times t in [0, tf]."""
@@ -202,7 +203,7 @@ class Model:
         lam = np.ascontiguousarray(np.broadcast_to(np.asarray(lam, float), (K, self.n)))
         tfa = np.full((K, 1), float(tf))
         x, u = self._call("traj", K, [x0, lam, tfa, t])
-        return x, u
+        return x.reshape(K, self.n), u.reshape(K, self.m)
 
     def poly(self, x0, lam, tf: float) -> tuple[np.ndarray, np.ndarray]:
         """Coefficients (ascending powers of s) of x(s) (n, dx+1) and u(s) (m, du+1)."""
