@@ -23,12 +23,13 @@ that can be missed.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
 import numpy as np
 
-BOUND_GRID = tuple(10.0 ** k for k in range(-4, 7))   # t0 candidates for the upper bound
+BOUND_GRID = tuple(10.0 ** k for k in range(-4, 7, 2))   # t0 candidates for the upper bound
 INNER_ITER = 10     # safeguarded Newton steps per bracket on derivative levels
 TOP_ITER = 16      # ... on q itself (the arrival-time roots)
 DEEP_ITER = 10      # ... on levels more than NEAR_LEVELS below the top
@@ -99,6 +100,7 @@ def _falsi(f, a, b, fa, fb, iters):
     return ca.if_else(has, x, a)
 
 
+@functools.lru_cache(maxsize=None)
 def bracket_root_function(degree: int, iters: int) -> ca.Function:
     """SX function (q[degree+1], a, b) -> root of q in [a, b] (q monotone there)."""
     q = ca.SX.sym("q", degree + 1)
@@ -144,6 +146,7 @@ def polynomial_roots(b: ca.MX, degree: int) -> ca.MX:
 
 SINGLE_ITER = 40   # safeguarded Newton steps when [0, 1] holds at most one root
 TINY = 1e-12       # Bernstein coefficients this small (relative) count as sign changes
+MAX_START = 4      # derivative orders tried as the cascade's starting level
 
 
 def bernstein_matrix(degree: int) -> np.ndarray:
@@ -152,32 +155,73 @@ def bernstein_matrix(degree: int) -> np.ndarray:
                       for k in range(degree + 1)] for j in range(degree + 1)])
 
 
-def roots_with_fast_path(b: ca.MX, degree: int) -> ca.MX:
-    """polynomial_roots, with a fast path certified by Descartes' rule in Bernstein form.
-
-    The number of roots in [0, 1] is at most the number of sign changes V of the Bernstein
-    coefficients. A coefficient within TINY of zero counts as a change on both sides, so
-    rounding can only raise V. When V <= 1 there is at most one root, found by one
-    safeguarded Newton solve on [0, 1]; otherwise the full derivative cascade runs. The choice
-    is a runtime switch (only one branch is evaluated)."""
-    bs = ca.MX.sym("b", degree + 1)
-    beta = ca.mtimes(ca.DM(bernstein_matrix(degree)), bs)
-    big = ca.mmax(ca.fabs(beta))
+def sign_changes(q: ca.MX, degree: int) -> ca.MX:
+    """Descartes bound in Bernstein form: the number of roots of q in [0, 1] is at most the
+    number of sign changes of its Bernstein coefficients. A coefficient within TINY of zero
+    counts as a change on both sides, so rounding can only raise the count."""
+    beta = ca.mtimes(ca.DM(bernstein_matrix(degree)), q)
     pos = beta >= 0
-    tiny = ca.fabs(beta) <= TINY * big
-    change = ca.fmax(ca.fabs(pos[1:] - pos[:-1]), ca.fmax(tiny[1:], tiny[:-1]))
-    count = ca.sum1(change)
-    selector = ca.Function("descartes_count", [bs], [count])
+    tiny = ca.fabs(beta) <= TINY * ca.mmax(ca.fabs(beta))
+    return ca.sum1(ca.fmax(ca.fabs(pos[1:] - pos[:-1]), ca.fmax(tiny[1:], tiny[:-1])))
+
+
+@functools.lru_cache(maxsize=None)
+def single_root_function(degree: int) -> ca.Function:
+    """SX (q) -> the root of q in [0, 1] when there is at most one (else 0)."""
     q = ca.SX.sym("q", degree + 1)
-    qs = [q[k] for k in range(degree + 1)]
-    dq = [k * q[k] for k in range(1, degree + 1)]
-    f = lambda x: horner(qs, x)
-    df = lambda x, fx: horner(dq, x)
-    r = _safeguarded(f, df, ca.SX(0), ca.SX(1), q[0], ca.sum1(q), SINGLE_ITER)
-    single = ca.Function("single_root", [q], [ca.vertcat(r, ca.SX.zeros(degree - 1, 1))])
-    cascade = ca.Function("cascade_roots", [bs], [polynomial_roots(bs, degree)])
-    switch = ca.Function.conditional("roots_switch", [single], cascade)
-    return switch(ca.if_else(selector(b) <= 1, 0, 1), b)
+    qs, dq = [q[k] for k in range(degree + 1)], [k * q[k] for k in range(1, degree + 1)]
+    r = _safeguarded(lambda x: horner(qs, x), lambda x, fx: horner(dq, x), ca.SX(0), ca.SX(1),
+                     q[0], ca.sum1(q), SINGLE_ITER)
+    return ca.Function(f"single_root_deg{degree}", [q], [r])
+
+
+def cascade_from(b: ca.MX, degree: int, start: int) -> ca.MX:
+    """Roots in [0, 1] of sum b_k s^k when its start-th derivative has at most one root
+    there: one single-root solve at that level, then bracketed solves down to q itself
+    (start + 1 candidates; start = degree - 1 is the full derivative cascade)."""
+    q = _derivative_coeffs(b, start, degree)
+    pts = ca.vertcat(0, single_root_function(degree - start)(q), 1)
+    roots = pts[1:-1]
+    for order in range(start - 1, -1, -1):
+        d = degree - order
+        q = _derivative_coeffs(b, order, degree)
+        nb = pts.numel() - 1
+        fn = bracket_root_function(d, iterations(d, degree))
+        roots = fn.map(nb)(ca.repmat(q, 1, nb), pts[:-1].T, pts[1:].T).T
+        pts = ca.vertcat(0, roots, 1)
+    return roots
+
+
+def _branch(name, cost_fn, n_x0, n_target, degree, start) -> ca.Function:
+    """(x0, target, b, T) -> cost outputs (with tf first) at the best root candidate."""
+    x0, xt = ca.MX.sym("x0", n_x0), ca.MX.sym("target", n_target)
+    b, big_t = ca.MX.sym("b", degree + 1), ca.MX.sym("T")
+    s = cascade_from(b, degree, start) if start < degree - 1 else polynomial_roots(b, degree)
+    t = ca.if_else(s > S_MIN, s, 1) * big_t
+    k = t.numel()
+    res = cost_fn.map(k)(ca.repmat(x0, 1, k), ca.repmat(xt, 1, k), t.T)
+    chosen = select_min(res[0], [t.T] + list(res))
+    return ca.Function(f"{name}_from{start}", [x0, xt, b, big_t], chosen)
+
+
+def roots_switch(name, cost_fn, x0, xt, b, big_t, degree) -> list[ca.MX]:
+    """Best root candidate, choosing at run time the cheapest certified cascade.
+
+    Starting level = the lowest derivative order k < MAX_START whose Bernstein coefficients
+    change sign at most once (so q^(k) has at most one root in [0, 1] and the cascade may
+    start there); otherwise the full derivative cascade. Only the chosen branch runs."""
+    n_x0, n_t = x0.numel(), xt.numel()
+    top = min(MAX_START, degree - 1)
+    start = ca.MX(degree - 1)
+    for k in range(top - 1, -1, -1):
+        count = sign_changes(_derivative_coeffs(b, k, degree), degree - k)
+        start = ca.if_else(count <= 1, k, start)
+    branches = [_branch(name, cost_fn, n_x0, n_t, degree, k) for k in range(top)]
+    full = _branch(name, cost_fn, n_x0, n_t, degree, degree - 1)
+    if not branches:
+        return full(x0, xt, b, big_t)
+    switch = ca.Function.conditional(f"{name}_switch", branches, full)
+    return switch(ca.fmin(start, top), x0, xt, b, big_t)
 
 
 def select_min(costs: ca.MX, values: list[ca.MX]) -> list[ca.MX]:
@@ -200,9 +244,8 @@ def optimal_time_polynomial(name, cost_fn: ca.Function, coeff_fn: ca.Function, d
     a = coeff_fn(x0, xt)
     b = a * ca.power(big_t, ca.DM(np.arange(degree + 1)))
     b = b / (ca.mmax(ca.fabs(b)) + 1e-300)
-    s = roots_with_fast_path(b, degree)
-    t = ca.if_else(s > S_MIN, s, 1) * big_t
-    return _finish(name, cost_fn, x0, xt, t, tf_grid, outs)
+    chosen = roots_switch(name, cost_fn, x0, xt, b, big_t, degree)
+    return _finish(name, cost_fn, x0, xt, None, tf_grid, outs, chosen=chosen)
 
 
 def optimal_time_search(name, cost_fn: ca.Function, dcost_fn: ca.Function, n_x0: int,
@@ -226,13 +269,14 @@ def optimal_time_search(name, cost_fn: ca.Function, dcost_fn: ca.Function, n_x0:
 
 
 def _bound(cost_fn, x0, xt):
-    """Cost on a geometric grid (factor 10), then at the best point times 10^(+-1/2) and
-    10^(+-1/4); the smallest value T bounds the search, and its t0 stays a candidate."""
+    """Cost on a geometric grid (factor 100), then at the best point times 10^(+-1),
+    10^(+-1/2) and 10^(+-1/4); the smallest value T bounds the search, and its t0 stays a
+    candidate."""
     k = len(BOUND_GRID)
     grid = ca.DM(BOUND_GRID).T
     res = cost_fn.map(k)(ca.repmat(x0, 1, k), ca.repmat(xt, 1, k), grid)
     best, t0 = select_min(res[0], [res[0], grid])
-    for f in (10 ** 0.5, 10 ** 0.25):
+    for f in (10.0, 10 ** 0.5, 10 ** 0.25):
         ts = ca.horzcat(t0 / f, t0 * f)
         r = cost_fn.map(2)(ca.repmat(x0, 1, 2), ca.repmat(xt, 1, 2), ts)
         best, t0 = select_min(ca.horzcat(best, r[0]), [ca.horzcat(best, r[0]),
@@ -243,13 +287,16 @@ def _bound(cost_fn, x0, xt):
 POLISH = 2   # secant steps on the closed-form dc/dt at the winning candidate
 
 
-def _finish(name, cost_fn, x0, xt, t, t0, outs):
-    k = t.numel()
-    res = cost_fn.map(k)(ca.repmat(x0, 1, k), ca.repmat(xt, 1, k), t.T)
+def _finish(name, cost_fn, x0, xt, t, t0, outs, chosen=None):
+    """Best of the candidates t (or of a branch's pre-chosen outputs) and t0, polished."""
     res0 = cost_fn(x0, xt, t0)
-    costs = ca.horzcat(res[0], res0[0])
-    values = [ca.horzcat(t.T, t0)] + [ca.horzcat(r, r0) for r, r0 in zip(res, res0)]
-    chosen = select_min(costs, values)
+    if chosen is None:
+        k = t.numel()
+        res = cost_fn.map(k)(ca.repmat(x0, 1, k), ca.repmat(xt, 1, k), t.T)
+        values = [ca.horzcat(t.T, t0)] + [ca.horzcat(r, r0) for r, r0 in zip(res, res0)]
+    else:
+        values = [ca.horzcat(c, r0) for c, r0 in zip(chosen, [t0] + list(res0))]
+    chosen = select_min(values[1], values)
     # polish: secant iterations on dc/dt from the best candidate, kept only if cheaper
     ta, ga = chosen[0], chosen[-1]
     tb = ta * (1 + 1e-6)

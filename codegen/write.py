@@ -134,6 +134,7 @@ def write_atomic(folder: Path, files: dict[str, str]) -> None:
         try:
             with os.fdopen(fd, "w") as fh:
                 fh.write(content)
+            os.chmod(tmp, 0o644)        # mkstemp creates 0600; artifacts are shared data
             os.replace(tmp, folder / name)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

@@ -35,6 +35,8 @@ extern "C" {
 #define casadi_c3 CASADI_PREFIX(c3)
 #define casadi_c4 CASADI_PREFIX(c4)
 #define casadi_c5 CASADI_PREFIX(c5)
+#define casadi_c6 CASADI_PREFIX(c6)
+#define casadi_c7 CASADI_PREFIX(c7)
 #define casadi_clear CASADI_PREFIX(clear)
 #define casadi_copy CASADI_PREFIX(copy)
 #define casadi_f0 CASADI_PREFIX(f0)
@@ -67,6 +69,9 @@ extern "C" {
 #define casadi_f33 CASADI_PREFIX(f33)
 #define casadi_f34 CASADI_PREFIX(f34)
 #define casadi_f35 CASADI_PREFIX(f35)
+#define casadi_f36 CASADI_PREFIX(f36)
+#define casadi_f37 CASADI_PREFIX(f37)
+#define casadi_f38 CASADI_PREFIX(f38)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -76,6 +81,7 @@ extern "C" {
 #define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_fill CASADI_PREFIX(fill)
 #define casadi_fmax CASADI_PREFIX(fmax)
+#define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_mmax CASADI_PREFIX(mmax)
 #define casadi_mtimes_dense CASADI_PREFIX(mtimes_dense)
 #define casadi_s0 CASADI_PREFIX(s0)
@@ -103,6 +109,53 @@ extern "C" {
 
 casadi_real casadi_sq(casadi_real x) { return x*x;}
 
+casadi_real casadi_fabs(casadi_real x) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>0 ? x : -x;
+#else
+  return fabs(x);
+#endif
+}
+
+casadi_real casadi_fmax(casadi_real x, casadi_real y) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>y ? x : y;
+#else
+  return fmax(x, y);
+#endif
+}
+
+void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
+  casadi_int i;
+  if (y) {
+    if (x) {
+      for (i=0; i<n; ++i) *y++ = *x++;
+    } else {
+      for (i=0; i<n; ++i) *y++ = 0.;
+    }
+  }
+}
+
+casadi_real casadi_vfmax(const casadi_real* x, casadi_int n, casadi_real r) {
+  casadi_int i;
+  for (i=0; i<n; ++i) r = casadi_fmax(r, x[i]);
+  return r;
+}
+
+#ifndef casadi_inf
+  #define casadi_inf INFINITY
+#endif
+
+casadi_real casadi_mmax(const casadi_real* x, casadi_int n, casadi_int is_dense) {
+  casadi_real r = is_dense ? -casadi_inf : 0;
+  if (!x) return r;
+  return casadi_vfmax(x, n, r);
+}
+
+#define casadi_to_int(x) ((casadi_int) x)
+
 void casadi_fill(casadi_real* x, casadi_int n, casadi_real alpha) {
   casadi_int i;
   if (x) {
@@ -114,17 +167,6 @@ void casadi_clear(casadi_real* x, casadi_int n) {
   casadi_int i;
   if (x) {
     for (i=0; i<n; ++i) *x++ = 0;
-  }
-}
-
-void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
-  casadi_int i;
-  if (y) {
-    if (x) {
-      for (i=0; i<n; ++i) *y++ = *x++;
-    } else {
-      for (i=0; i<n; ++i) *y++ = 0.;
-    }
   }
 }
 
@@ -150,41 +192,14 @@ void casadi_mtimes_dense(const casadi_real* x, casadi_int nrow_x, casadi_int nco
   }
 }
 
-casadi_real casadi_fabs(casadi_real x) {
+casadi_real casadi_fmin(casadi_real x, casadi_real y) {
 /* Pre-c99 compatibility */
 #if __STDC_VERSION__ < 199901L
-  return x>0 ? x : -x;
+  return x<y ? x : y;
 #else
-  return fabs(x);
+  return fmin(x, y);
 #endif
 }
-
-casadi_real casadi_fmax(casadi_real x, casadi_real y) {
-/* Pre-c99 compatibility */
-#if __STDC_VERSION__ < 199901L
-  return x>y ? x : y;
-#else
-  return fmax(x, y);
-#endif
-}
-
-casadi_real casadi_vfmax(const casadi_real* x, casadi_int n, casadi_real r) {
-  casadi_int i;
-  for (i=0; i<n; ++i) r = casadi_fmax(r, x[i]);
-  return r;
-}
-
-#ifndef casadi_inf
-  #define casadi_inf INFINITY
-#endif
-
-casadi_real casadi_mmax(const casadi_real* x, casadi_int n, casadi_int is_dense) {
-  casadi_real r = is_dense ? -casadi_inf : 0;
-  if (!x) return r;
-  return casadi_vfmax(x, n, r);
-}
-
-#define casadi_to_int(x) ((casadi_int) x)
 
 /* Configuration this file was compiled with */
 CASADI_SYMBOL_EXPORT void double_integrator_2d_casadi_version(int* major, int* minor, int* patch) {
@@ -201,18 +216,22 @@ static const casadi_int casadi_s2[3] = {2, 1, 1};
 static const casadi_int casadi_s3[3] = {4, 4, 1};
 static const casadi_int casadi_s4[3] = {2, 2, 1};
 
-static const casadi_real casadi_c0[25] = 
+static const casadi_real casadi_c0[4] = {1., 2., 3., 4.};
+static const casadi_real casadi_c1[3] = {2., 6., 12.};
+static const casadi_real casadi_c2[2] = {6., 24.};
+static const casadi_real casadi_c3[6] = {1.0000000000000000e-04, 1.0000000000000000e-02, 1., 100., 10000., 1000000.};
+static const casadi_real casadi_c4[25] = 
   {1., 1., 1., 1., 1., 0., 2.5000000000000000e-01, 5.0000000000000000e-01,
   7.5000000000000000e-01, 1., 0., 0., 1.6666666666666666e-01, 5.0000000000000000e-01, 1., 0.,
   0., 0., 2.5000000000000000e-01, 1., 0., 0., 0., 0.,
   1.};
-static const casadi_real casadi_c1[4] = {1., 2., 3., 4.};
-static const casadi_real casadi_c2[3] = {2., 6., 12.};
-static const casadi_real casadi_c3[2] = {6., 24.};
-static const casadi_real casadi_c4[11] = 
-  {1.0000000000000000e-04, 1.0000000000000000e-03, 1.0000000000000000e-02, 1.0000000000000001e-01, 1., 10., 100., 1000.,
-  10000., 100000., 1000000.};
 static const casadi_real casadi_c5[5] = {0., 1., 2., 3., 4.};
+static const casadi_real casadi_c6[16] = 
+  {1., 1., 1., 1., 0., 3.3333333333333331e-01, 6.6666666666666663e-01, 1.,
+  0., 0., 3.3333333333333331e-01, 1., 0., 0., 0., 1.};
+static const casadi_real casadi_c7[9] = 
+  {1., 1., 1., 0., 5.0000000000000000e-01, 1., 0., 0.,
+  1.};
 
 /* fixed_cost:(x0[4],target[4],tf)->(cost,running,penalty,lam[4],xf[4],dcost) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -391,7 +410,7 @@ CASADI_SYMBOL_EXPORT int fixed_cost_work_bytes(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-/* map11_fixed_cost:(x0[4x11],target[4x11],tf[1x11])->(cost[1x11],running[1x11],penalty[1x11],lam[4x11],xf[4x11],dcost[1x11]) */
+/* map6_fixed_cost:(x0[4x6],target[4x6],tf[1x6])->(cost[1x6],running[1x6],penalty[1x6],lam[4x6],xf[4x6],dcost[1x6]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -400,7 +419,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   for (i=0; i<3; ++i) arg1[i]=arg[i];
   res1 = res+6;
   for (i=0; i<6; ++i) res1[i]=res[i];
-  for (i=0; i<11; ++i) {
+  for (i=0; i<6; ++i) {
     if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=4;
     if (arg1[1]) arg1[1]+=4;
@@ -522,68 +541,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* descartes_count:(i0[5])->(o0) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_int i;
-  casadi_real *rr, w00, *w01=w+5, *w02=w+9, *w03=w+14, *w05=w+19, *w06=w+24, *w07=w+28, w08, w09, *w10=w+32;
-  const casadi_real *cr, *cs, *wr04;
-  /* #0: @0 = 0 */
-  w00 = 0.;
-  /* #1: @1 = ones(1x4) */
-  casadi_fill(w01, 4, 1.);
-  /* #2: @2 = zeros(5x1) */
-  casadi_clear(w02, 5);
-  /* #3: @3 = zeros(5x1) */
-  casadi_clear(w03, 5);
-  /* #4: @4 = 
-  [[1, 0, 0, 0, 0], 
-   [1, 0.25, 0, 0, 0], 
-   [1, 0.5, 0.166667, 0, 0], 
-   [1, 0.75, 0.5, 0.25, 0], 
-   [1, 1, 1, 1, 1]] */
-  wr04 = casadi_c0;
-  /* #5: @5 = input[0][0] */
-  casadi_copy(arg[0], 5, w05);
-  /* #6: @3 = mac(@4,@5,@3) */
-  casadi_mtimes_dense(wr04, 5, 5, w05, 1, w03, 0);
-  /* #7: @2 = (@2<=@3) */
-  for (i=0, rr=w02, cr=w02, cs=w03; i<5; ++i) (*rr++)  = ((*cr++)<=(*cs++));
-  /* #8: @6 = @2[1:5] */
-  for (rr=w06, cs=w02+1; cs!=w02+5; cs+=1) *rr++ = *cs;
-  /* #9: @7 = @2[:4] */
-  for (rr=w07, cs=w02+0; cs!=w02+4; cs+=1) *rr++ = *cs;
-  /* #10: @6 = (@6-@7) */
-  for (i=0, rr=w06, cs=w07; i<4; ++i) (*rr++) -= (*cs++);
-  /* #11: @6 = fabs(@6) */
-  for (i=0, rr=w06, cs=w06; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #12: @2 = fabs(@3) */
-  for (i=0, rr=w02, cs=w03; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #13: @8 = 1e-12 */
-  w08 = 9.9999999999999998e-13;
-  /* #14: @3 = fabs(@3) */
-  for (i=0, rr=w03, cs=w03; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #15: @9 = max(@3) */
-  w09 = casadi_mmax(w03, 5, 1);
-  /* #16: @8 = (@8*@9) */
-  w08 *= w09;
-  /* #17: @2 = (@2<=@8) */
-  for (i=0, rr=w02, cr=w02; i<5; ++i) (*rr++)  = ((*cr++)<=w08);
-  /* #18: @7 = @2[1:5] */
-  for (rr=w07, cs=w02+1; cs!=w02+5; cs+=1) *rr++ = *cs;
-  /* #19: @10 = @2[:4] */
-  for (rr=w10, cs=w02+0; cs!=w02+4; cs+=1) *rr++ = *cs;
-  /* #20: @7 = fmax(@7,@10) */
-  for (i=0, rr=w07, cr=w07, cs=w10; i<4; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
-  /* #21: @6 = fmax(@6,@7) */
-  for (i=0, rr=w06, cr=w06, cs=w07; i<4; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
-  /* #22: @0 = mac(@1,@6,@0) */
-  casadi_mtimes_dense(w01, 1, 4, w06, 1, (&w00), 0);
-  /* #23: output[0][0] = @0 */
-  if (res[0]) res[0][0] = w00;
-  return 0;
-}
-
-/* single_root:(i0[5])->(o0[4]) */
+/* single_root_deg4:(i0[5])->(o0) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3218,11 +3176,11 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a11=(a11?a17:0);
   a18=(a18+a11);
   a18=(a05*a18);
-  a18=(a06<a18);
-  a11=(a18?a28:0);
-  a17=(!a18);
-  a17=(a17?a30:0);
-  a11=(a11+a17);
+  a06=(a06<a18);
+  a18=(a06?a28:0);
+  a11=(!a06);
+  a11=(a11?a30:0);
+  a18=(a18+a11);
   a22=(a22*a28);
   a22=(a22+a14);
   a22=(a22*a28);
@@ -3231,13 +3189,13 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a22=(a22+a01);
   a01=(a05/a22);
   a01=(a28-a01);
-  a15=(a11<a01);
-  a29=(a18?a29:0);
-  a18=(!a18);
-  a18=(a18?a28:0);
-  a29=(a29+a18);
-  a18=(a01<a29);
-  a15=(a15&&a18);
+  a15=(a18<a01);
+  a29=(a06?a29:0);
+  a06=(!a06);
+  a06=(a06?a28:0);
+  a29=(a29+a06);
+  a06=(a01<a29);
+  a15=(a15&&a06);
   a05=(2.*a05);
   a05=casadi_fabs(a05);
   a31=(a31/a09);
@@ -3253,17 +3211,17 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a15=(a15&&a05);
   a01=(a15?a01:0);
   a15=(!a15);
-  a10=(a10*a11);
+  a10=(a10*a18);
   a10=(a10<a29);
   a20=(a20*a29);
-  a20=casadi_fmax(a11,a20);
+  a20=casadi_fmax(a18,a20);
   a20=(a20*a29);
   a20=sqrt(a20);
   a20=(a10?a20:0);
   a10=(!a10);
-  a11=(a11+a29);
-  a11=(a11/a23);
-  a10=(a10?a11:0);
+  a18=(a18+a29);
+  a18=(a18/a23);
+  a10=(a10?a18:0);
   a20=(a20+a10);
   a15=(a15?a20:0);
   a01=(a01+a15);
@@ -3271,1907 +3229,2610 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(a03+a00);
   a02=(a02?a03:0);
   if (res[0]!=0) res[0][0]=a02;
-  if (res[0]!=0) res[0][1]=a06;
-  if (res[0]!=0) res[0][2]=a06;
-  if (res[0]!=0) res[0][3]=a06;
   return 0;
 }
 
-/* root_deg1:(i0[2],i1,i2)->(o0) */
+/* fixed_opt_from0:(i0[4],i1[4],i2[5],i3)->(o0,o1,o2,o3,o4[4],o5[4],o6) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real **res1=res+7, *rr, w00, *w01=w+35, w02, *w03=w+40, w04, *w05=w+45, *w06=w+49, w07, *w08=w+53, *w09=w+57;
+  casadi_real w10;
+  const casadi_real **arg1=arg+4, *cs;
+  /* #0: @0 = 1e-12 */
+  w00 = 9.9999999999999998e-13;
+  /* #1: @1 = input[2][0] */
+  casadi_copy(arg[2], 5, w01);
+  /* #2: @2 = 1e-300 */
+  w02 = 1.0000000000000000e-300;
+  /* #3: @3 = fabs(@1) */
+  for (i=0, rr=w03, cs=w01; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #4: @4 = max(@3) */
+  w04 = casadi_mmax(w03, 5, 1);
+  /* #5: @2 = (@2+@4) */
+  w02 += w04;
+  /* #6: @1 = (@1/@2) */
+  for (i=0, rr=w01; i<5; ++i) (*rr++) /= w02;
+  /* #7: @2 = single_root_deg4(@1) */
+  arg1[0]=w01;
+  res1[0]=(&w02);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #8: @0 = (@0<@2) */
+  w00  = (w00<w02);
+  /* #9: @2 = (@0?@2:0) */
+  w02  = (w00?w02:0);
+  /* #10: @0 = (!@0) */
+  w00 = (! w00 );
+  /* #11: @4 = 1 */
+  w04 = 1.;
+  /* #12: @0 = (@0?@4:0) */
+  w00  = (w00?w04:0);
+  /* #13: @2 = (@2+@0) */
+  w02 += w00;
+  /* #14: @0 = input[3][0] */
+  w00 = arg[3] ? arg[3][0] : 0;
+  /* #15: @2 = (@2*@0) */
+  w02 *= w00;
+  /* #16: output[0][0] = @2 */
+  if (res[0]) res[0][0] = w02;
+  /* #17: @5 = input[0][0] */
+  casadi_copy(arg[0], 4, w05);
+  /* #18: @6 = input[1][0] */
+  casadi_copy(arg[1], 4, w06);
+  /* #19: {@0, @4, @7, @8, @9, @10} = fixed_cost(@5, @6, @2) */
+  arg1[0]=w05;
+  arg1[1]=w06;
+  arg1[2]=(&w02);
+  res1[0]=(&w00);
+  res1[1]=(&w04);
+  res1[2]=(&w07);
+  res1[3]=w08;
+  res1[4]=w09;
+  res1[5]=(&w10);
+  if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
+  /* #20: output[1][0] = @0 */
+  if (res[1]) res[1][0] = w00;
+  /* #21: output[2][0] = @4 */
+  if (res[2]) res[2][0] = w04;
+  /* #22: output[3][0] = @7 */
+  if (res[3]) res[3][0] = w07;
+  /* #23: output[4][0] = @8 */
+  casadi_copy(w08, 4, res[4]);
+  /* #24: output[5][0] = @9 */
+  casadi_copy(w09, 4, res[5]);
+  /* #25: output[6][0] = @10 */
+  if (res[6]) res[6][0] = w10;
+  return 0;
+}
+
+/* single_root_deg3:(i0[4])->(o0) */
 static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26;
-  a00=arg[0]? arg[0][1] : 0;
-  a01=arg[1]? arg[1][0] : 0;
-  a02=(a00*a01);
-  a03=arg[0]? arg[0][0] : 0;
-  a02=(a02+a03);
-  a04=arg[2]? arg[2][0] : 0;
-  a05=(a00*a04);
-  a05=(a05+a03);
-  a05=(a02*a05);
-  a06=0.;
-  a05=(a05<=a06);
-  a07=8.;
-  a08=(a07*a01);
-  a08=(a08<a04);
-  a09=1.0000000000000001e-09;
-  a10=(a09*a04);
-  a10=casadi_fmax(a01,a10);
-  a10=(a10*a04);
-  a10=sqrt(a10);
-  a10=(a08?a10:0);
-  a08=(!a08);
-  a11=(a01+a04);
-  a12=2.;
-  a11=(a11/a12);
-  a08=(a08?a11:0);
-  a10=(a10+a08);
-  a08=(a00*a10);
-  a08=(a08+a03);
-  a11=(a08==a06);
-  a13=(a11?a10:0);
-  a11=(!a11);
-  a14=(a08*a02);
-  a14=(a06<a14);
-  a15=(a14?a10:0);
-  a16=(!a14);
-  a16=(a16?a01:0);
-  a15=(a15+a16);
-  a16=(a08/a00);
-  a16=(a10-a16);
-  a17=(a15<a16);
-  a18=(a14?a04:0);
-  a19=(!a14);
-  a19=(a19?a10:0);
-  a18=(a18+a19);
-  a19=(a16<a18);
-  a17=(a17&&a19);
-  a19=(2.*a08);
-  a19=casadi_fabs(a19);
-  a04=(a04-a01);
-  a10=(a04*a00);
-  a10=casadi_fabs(a10);
-  a19=(a19<=a10);
-  a17=(a17&&a19);
-  a16=(a17?a16:0);
-  a19=(!a17);
-  a10=(a07*a15);
-  a10=(a10<a18);
-  a20=(a09*a18);
-  a20=casadi_fmax(a15,a20);
-  a20=(a20*a18);
-  a20=sqrt(a20);
-  a20=(a10?a20:0);
-  a10=(!a10);
-  a21=(a15+a18);
-  a21=(a21/a12);
-  a10=(a10?a21:0);
-  a20=(a20+a10);
-  a19=(a19?a20:0);
-  a16=(a16+a19);
-  a11=(a11?a16:0);
-  a13=(a13+a11);
-  a11=(a00*a13);
-  a11=(a11+a03);
-  a16=(a11==a06);
-  a19=(a16?a13:0);
-  a16=(!a16);
-  a20=(a14?a08:0);
-  a14=(!a14);
-  a14=(a14?a02:0);
-  a20=(a20+a14);
-  a14=(a11*a20);
-  a14=(a06<a14);
-  a02=(a14?a13:0);
-  a10=(!a14);
-  a10=(a10?a15:0);
-  a02=(a02+a10);
-  a10=(a11/a00);
-  a10=(a13-a10);
-  a21=(a02<a10);
-  a22=(a14?a18:0);
-  a23=(!a14);
-  a23=(a23?a13:0);
-  a22=(a22+a23);
-  a23=(a10<a22);
-  a21=(a21&&a23);
-  a23=(2.*a11);
-  a23=casadi_fabs(a23);
-  a04=(a04*a00);
-  a04=casadi_fabs(a04);
-  a23=(a23<=a04);
-  a21=(a21&&a23);
-  a10=(a21?a10:0);
-  a23=(!a21);
-  a04=(a07*a02);
-  a04=(a04<a22);
-  a13=(a09*a22);
-  a13=casadi_fmax(a02,a13);
-  a13=(a13*a22);
-  a13=sqrt(a13);
-  a13=(a04?a13:0);
-  a04=(!a04);
-  a24=(a02+a22);
-  a24=(a24/a12);
-  a04=(a04?a24:0);
-  a13=(a13+a04);
-  a23=(a23?a13:0);
-  a10=(a10+a23);
-  a16=(a16?a10:0);
-  a19=(a19+a16);
-  a16=(a00*a19);
-  a16=(a16+a03);
-  a10=(a16==a06);
-  a23=(a10?a19:0);
-  a10=(!a10);
-  a13=(a14?a11:0);
-  a14=(!a14);
-  a14=(a14?a20:0);
-  a13=(a13+a14);
-  a14=(a16*a13);
-  a14=(a06<a14);
-  a20=(a14?a19:0);
-  a04=(!a14);
-  a04=(a04?a02:0);
-  a20=(a20+a04);
-  a04=(a16/a00);
-  a04=(a19-a04);
-  a24=(a20<a04);
-  a25=(a14?a22:0);
-  a26=(!a14);
-  a26=(a26?a19:0);
-  a25=(a25+a26);
-  a26=(a04<a25);
-  a24=(a24&&a26);
-  a26=(2.*a16);
-  a26=casadi_fabs(a26);
-  a08=(a08/a00);
-  a08=(a17?a08:0);
-  a17=(!a17);
-  a18=(a18-a15);
-  a18=(a18/a12);
-  a17=(a17?a18:0);
-  a08=(a08+a17);
-  a08=(a08*a00);
-  a08=casadi_fabs(a08);
-  a26=(a26<=a08);
-  a24=(a24&&a26);
-  a04=(a24?a04:0);
-  a26=(!a24);
-  a08=(a07*a20);
-  a08=(a08<a25);
-  a17=(a09*a25);
-  a17=casadi_fmax(a20,a17);
-  a17=(a17*a25);
-  a17=sqrt(a17);
-  a17=(a08?a17:0);
-  a08=(!a08);
-  a18=(a20+a25);
-  a18=(a18/a12);
-  a08=(a08?a18:0);
-  a17=(a17+a08);
-  a26=(a26?a17:0);
-  a04=(a04+a26);
-  a10=(a10?a04:0);
-  a23=(a23+a10);
-  a10=(a00*a23);
-  a10=(a10+a03);
-  a04=(a10==a06);
-  a26=(a04?a23:0);
-  a04=(!a04);
-  a17=(a14?a16:0);
-  a14=(!a14);
-  a14=(a14?a13:0);
-  a17=(a17+a14);
-  a14=(a10*a17);
-  a14=(a06<a14);
-  a13=(a14?a23:0);
-  a08=(!a14);
-  a08=(a08?a20:0);
-  a13=(a13+a08);
-  a08=(a10/a00);
-  a08=(a23-a08);
-  a18=(a13<a08);
-  a15=(a14?a25:0);
-  a19=(!a14);
-  a19=(a19?a23:0);
-  a15=(a15+a19);
-  a19=(a08<a15);
-  a18=(a18&&a19);
-  a19=(2.*a10);
-  a19=casadi_fabs(a19);
-  a11=(a11/a00);
-  a11=(a21?a11:0);
-  a21=(!a21);
-  a22=(a22-a02);
-  a22=(a22/a12);
-  a21=(a21?a22:0);
-  a11=(a11+a21);
-  a11=(a11*a00);
-  a11=casadi_fabs(a11);
-  a19=(a19<=a11);
-  a18=(a18&&a19);
-  a08=(a18?a08:0);
-  a19=(!a18);
-  a11=(a07*a13);
-  a11=(a11<a15);
-  a21=(a09*a15);
-  a21=casadi_fmax(a13,a21);
-  a21=(a21*a15);
-  a21=sqrt(a21);
-  a21=(a11?a21:0);
-  a11=(!a11);
-  a22=(a13+a15);
-  a22=(a22/a12);
-  a11=(a11?a22:0);
-  a21=(a21+a11);
-  a19=(a19?a21:0);
-  a08=(a08+a19);
-  a04=(a04?a08:0);
-  a26=(a26+a04);
-  a04=(a00*a26);
-  a04=(a04+a03);
-  a08=(a04==a06);
-  a19=(a08?a26:0);
-  a08=(!a08);
-  a21=(a14?a10:0);
-  a14=(!a14);
-  a14=(a14?a17:0);
-  a21=(a21+a14);
-  a14=(a04*a21);
-  a14=(a06<a14);
-  a17=(a14?a26:0);
-  a11=(!a14);
-  a11=(a11?a13:0);
-  a17=(a17+a11);
-  a11=(a04/a00);
-  a11=(a26-a11);
-  a22=(a17<a11);
-  a02=(a14?a15:0);
-  a23=(!a14);
-  a23=(a23?a26:0);
-  a02=(a02+a23);
-  a23=(a11<a02);
-  a22=(a22&&a23);
-  a23=(2.*a04);
-  a23=casadi_fabs(a23);
-  a16=(a16/a00);
-  a16=(a24?a16:0);
-  a24=(!a24);
-  a25=(a25-a20);
-  a25=(a25/a12);
-  a24=(a24?a25:0);
-  a16=(a16+a24);
-  a16=(a16*a00);
-  a16=casadi_fabs(a16);
-  a23=(a23<=a16);
-  a22=(a22&&a23);
-  a11=(a22?a11:0);
-  a23=(!a22);
-  a16=(a07*a17);
-  a16=(a16<a02);
-  a24=(a09*a02);
-  a24=casadi_fmax(a17,a24);
-  a24=(a24*a02);
-  a24=sqrt(a24);
-  a24=(a16?a24:0);
-  a16=(!a16);
-  a25=(a17+a02);
-  a25=(a25/a12);
-  a16=(a16?a25:0);
-  a24=(a24+a16);
-  a23=(a23?a24:0);
-  a11=(a11+a23);
-  a08=(a08?a11:0);
-  a19=(a19+a08);
-  a08=(a00*a19);
-  a08=(a08+a03);
-  a11=(a08==a06);
-  a23=(a11?a19:0);
-  a11=(!a11);
-  a24=(a14?a04:0);
-  a14=(!a14);
-  a14=(a14?a21:0);
-  a24=(a24+a14);
-  a14=(a08*a24);
-  a14=(a06<a14);
-  a21=(a14?a19:0);
-  a16=(!a14);
-  a16=(a16?a17:0);
-  a21=(a21+a16);
-  a16=(a08/a00);
-  a16=(a19-a16);
-  a25=(a21<a16);
-  a20=(a14?a02:0);
-  a26=(!a14);
-  a26=(a26?a19:0);
-  a20=(a20+a26);
-  a26=(a16<a20);
-  a25=(a25&&a26);
-  a26=(2.*a08);
-  a26=casadi_fabs(a26);
-  a10=(a10/a00);
-  a10=(a18?a10:0);
-  a18=(!a18);
-  a15=(a15-a13);
-  a15=(a15/a12);
-  a18=(a18?a15:0);
-  a10=(a10+a18);
-  a10=(a10*a00);
-  a10=casadi_fabs(a10);
-  a26=(a26<=a10);
-  a25=(a25&&a26);
-  a16=(a25?a16:0);
-  a26=(!a25);
-  a10=(a07*a21);
-  a10=(a10<a20);
-  a18=(a09*a20);
-  a18=casadi_fmax(a21,a18);
-  a18=(a18*a20);
-  a18=sqrt(a18);
-  a18=(a10?a18:0);
-  a10=(!a10);
-  a15=(a21+a20);
-  a15=(a15/a12);
-  a10=(a10?a15:0);
-  a18=(a18+a10);
-  a26=(a26?a18:0);
-  a16=(a16+a26);
-  a11=(a11?a16:0);
-  a23=(a23+a11);
-  a11=(a00*a23);
-  a11=(a11+a03);
-  a16=(a11==a06);
-  a26=(a16?a23:0);
-  a16=(!a16);
-  a18=(a14?a08:0);
-  a14=(!a14);
-  a14=(a14?a24:0);
-  a18=(a18+a14);
-  a14=(a11*a18);
-  a14=(a06<a14);
-  a24=(a14?a23:0);
-  a10=(!a14);
-  a10=(a10?a21:0);
-  a24=(a24+a10);
-  a10=(a11/a00);
-  a10=(a23-a10);
-  a15=(a24<a10);
-  a13=(a14?a20:0);
-  a19=(!a14);
-  a19=(a19?a23:0);
-  a13=(a13+a19);
-  a19=(a10<a13);
-  a15=(a15&&a19);
-  a19=(2.*a11);
-  a19=casadi_fabs(a19);
-  a04=(a04/a00);
-  a04=(a22?a04:0);
-  a22=(!a22);
-  a02=(a02-a17);
-  a02=(a02/a12);
-  a22=(a22?a02:0);
-  a04=(a04+a22);
-  a04=(a04*a00);
-  a04=casadi_fabs(a04);
-  a19=(a19<=a04);
-  a15=(a15&&a19);
-  a10=(a15?a10:0);
-  a19=(!a15);
-  a04=(a07*a24);
-  a04=(a04<a13);
-  a22=(a09*a13);
-  a22=casadi_fmax(a24,a22);
-  a22=(a22*a13);
-  a22=sqrt(a22);
-  a22=(a04?a22:0);
-  a04=(!a04);
-  a02=(a24+a13);
-  a02=(a02/a12);
-  a04=(a04?a02:0);
-  a22=(a22+a04);
-  a19=(a19?a22:0);
-  a10=(a10+a19);
-  a16=(a16?a10:0);
-  a26=(a26+a16);
-  a16=(a00*a26);
-  a16=(a16+a03);
-  a10=(a16==a06);
-  a19=(a10?a26:0);
-  a10=(!a10);
-  a22=(a14?a11:0);
-  a14=(!a14);
-  a14=(a14?a18:0);
-  a22=(a22+a14);
-  a14=(a16*a22);
-  a14=(a06<a14);
-  a18=(a14?a26:0);
-  a04=(!a14);
-  a04=(a04?a24:0);
-  a18=(a18+a04);
-  a04=(a16/a00);
-  a04=(a26-a04);
-  a02=(a18<a04);
-  a17=(a14?a13:0);
-  a23=(!a14);
-  a23=(a23?a26:0);
-  a17=(a17+a23);
-  a23=(a04<a17);
-  a02=(a02&&a23);
-  a23=(2.*a16);
-  a23=casadi_fabs(a23);
-  a08=(a08/a00);
-  a08=(a25?a08:0);
-  a25=(!a25);
-  a20=(a20-a21);
-  a20=(a20/a12);
-  a25=(a25?a20:0);
-  a08=(a08+a25);
-  a08=(a08*a00);
-  a08=casadi_fabs(a08);
-  a23=(a23<=a08);
-  a02=(a02&&a23);
-  a04=(a02?a04:0);
-  a23=(!a02);
-  a08=(a07*a18);
-  a08=(a08<a17);
-  a25=(a09*a17);
-  a25=casadi_fmax(a18,a25);
-  a25=(a25*a17);
-  a25=sqrt(a25);
-  a25=(a08?a25:0);
-  a08=(!a08);
-  a20=(a18+a17);
-  a20=(a20/a12);
-  a08=(a08?a20:0);
-  a25=(a25+a08);
-  a23=(a23?a25:0);
-  a04=(a04+a23);
-  a10=(a10?a04:0);
-  a19=(a19+a10);
-  a10=(a00*a19);
-  a10=(a10+a03);
-  a04=(a10==a06);
-  a23=(a04?a19:0);
-  a04=(!a04);
-  a25=(a14?a16:0);
-  a14=(!a14);
-  a14=(a14?a22:0);
-  a25=(a25+a14);
-  a14=(a10*a25);
-  a14=(a06<a14);
-  a22=(a14?a19:0);
-  a08=(!a14);
-  a08=(a08?a18:0);
-  a22=(a22+a08);
-  a08=(a10/a00);
-  a08=(a19-a08);
-  a20=(a22<a08);
-  a21=(a14?a17:0);
-  a26=(!a14);
-  a26=(a26?a19:0);
-  a21=(a21+a26);
-  a26=(a08<a21);
-  a20=(a20&&a26);
-  a26=(2.*a10);
-  a26=casadi_fabs(a26);
-  a11=(a11/a00);
-  a11=(a15?a11:0);
-  a15=(!a15);
-  a13=(a13-a24);
-  a13=(a13/a12);
-  a15=(a15?a13:0);
-  a11=(a11+a15);
-  a11=(a11*a00);
-  a11=casadi_fabs(a11);
-  a26=(a26<=a11);
-  a20=(a20&&a26);
-  a08=(a20?a08:0);
-  a20=(!a20);
-  a26=(a07*a22);
-  a26=(a26<a21);
-  a11=(a09*a21);
-  a11=casadi_fmax(a22,a11);
-  a11=(a11*a21);
-  a11=sqrt(a11);
-  a11=(a26?a11:0);
-  a26=(!a26);
-  a15=(a22+a21);
-  a15=(a15/a12);
-  a26=(a26?a15:0);
-  a11=(a11+a26);
-  a20=(a20?a11:0);
-  a08=(a08+a20);
-  a04=(a04?a08:0);
-  a23=(a23+a04);
-  a04=(a00*a23);
-  a04=(a04+a03);
-  a03=(a04==a06);
-  a08=(a03?a23:0);
-  a03=(!a03);
-  a10=(a14?a10:0);
-  a14=(!a14);
-  a14=(a14?a25:0);
-  a10=(a10+a14);
-  a10=(a04*a10);
-  a06=(a06<a10);
-  a10=(a06?a23:0);
-  a14=(!a06);
-  a14=(a14?a22:0);
-  a10=(a10+a14);
-  a14=(a04/a00);
-  a14=(a23-a14);
-  a22=(a10<a14);
-  a21=(a06?a21:0);
-  a06=(!a06);
-  a06=(a06?a23:0);
-  a21=(a21+a06);
-  a06=(a14<a21);
-  a22=(a22&&a06);
-  a04=(2.*a04);
-  a04=casadi_fabs(a04);
-  a16=(a16/a00);
-  a16=(a02?a16:0);
-  a02=(!a02);
-  a17=(a17-a18);
-  a17=(a17/a12);
-  a02=(a02?a17:0);
-  a16=(a16+a02);
-  a16=(a16*a00);
-  a16=casadi_fabs(a16);
-  a04=(a04<=a16);
-  a22=(a22&&a04);
-  a14=(a22?a14:0);
-  a22=(!a22);
-  a07=(a07*a10);
-  a07=(a07<a21);
-  a09=(a09*a21);
-  a09=casadi_fmax(a10,a09);
-  a09=(a09*a21);
-  a09=sqrt(a09);
-  a09=(a07?a09:0);
-  a07=(!a07);
-  a10=(a10+a21);
-  a10=(a10/a12);
-  a07=(a07?a10:0);
-  a09=(a09+a07);
-  a22=(a22?a09:0);
-  a14=(a14+a22);
-  a03=(a03?a14:0);
-  a08=(a08+a03);
-  a08=(a05?a08:0);
-  a05=(!a05);
-  a05=(a05?a01:0);
-  a08=(a08+a05);
-  if (res[0]!=0) res[0][0]=a08;
-  return 0;
-}
-
-/* root_deg2:(i0[3],i1,i2)->(o0) */
-static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31;
-  a00=arg[0]? arg[0][2] : 0;
-  a01=arg[1]? arg[1][0] : 0;
-  a02=(a00*a01);
-  a03=arg[0]? arg[0][1] : 0;
-  a02=(a02+a03);
-  a02=(a02*a01);
-  a04=arg[0]? arg[0][0] : 0;
-  a02=(a02+a04);
-  a05=arg[2]? arg[2][0] : 0;
-  a06=(a00*a05);
-  a06=(a06+a03);
-  a06=(a06*a05);
-  a06=(a06+a04);
-  a06=(a02*a06);
-  a07=0.;
-  a06=(a06<=a07);
-  a08=8.;
-  a09=(a08*a01);
-  a09=(a09<a05);
-  a10=1.0000000000000001e-09;
-  a11=(a10*a05);
-  a11=casadi_fmax(a01,a11);
-  a11=(a11*a05);
-  a11=sqrt(a11);
-  a11=(a09?a11:0);
-  a09=(!a09);
-  a12=(a01+a05);
-  a13=2.;
-  a12=(a12/a13);
-  a09=(a09?a12:0);
-  a11=(a11+a09);
-  a09=(a00*a11);
-  a09=(a09+a03);
-  a09=(a09*a11);
-  a09=(a09+a04);
-  a12=(a09==a07);
-  a14=(a12?a11:0);
-  a12=(!a12);
-  a15=(a09*a02);
-  a15=(a07<a15);
-  a16=(a15?a11:0);
-  a17=(!a15);
-  a17=(a17?a01:0);
-  a16=(a16+a17);
-  a17=(2.*a00);
-  a18=(a17*a11);
-  a18=(a18+a03);
-  a19=(a09/a18);
-  a19=(a11-a19);
-  a20=(a16<a19);
-  a21=(a15?a05:0);
-  a22=(!a15);
-  a22=(a22?a11:0);
-  a21=(a21+a22);
-  a22=(a19<a21);
-  a20=(a20&&a22);
-  a22=(2.*a09);
-  a22=casadi_fabs(a22);
-  a05=(a05-a01);
-  a11=(a05*a18);
-  a11=casadi_fabs(a11);
-  a22=(a22<=a11);
-  a20=(a20&&a22);
-  a19=(a20?a19:0);
-  a22=(!a20);
-  a11=(a08*a16);
-  a11=(a11<a21);
-  a23=(a10*a21);
-  a23=casadi_fmax(a16,a23);
-  a23=(a23*a21);
-  a23=sqrt(a23);
-  a23=(a11?a23:0);
-  a11=(!a11);
-  a24=(a16+a21);
-  a24=(a24/a13);
-  a11=(a11?a24:0);
-  a23=(a23+a11);
-  a22=(a22?a23:0);
-  a19=(a19+a22);
-  a12=(a12?a19:0);
-  a14=(a14+a12);
-  a12=(a00*a14);
-  a12=(a12+a03);
-  a12=(a12*a14);
-  a12=(a12+a04);
-  a19=(a12==a07);
-  a22=(a19?a14:0);
-  a19=(!a19);
-  a23=(a15?a09:0);
-  a15=(!a15);
-  a15=(a15?a02:0);
-  a23=(a23+a15);
-  a15=(a12*a23);
-  a15=(a07<a15);
-  a02=(a15?a14:0);
-  a11=(!a15);
-  a11=(a11?a16:0);
-  a02=(a02+a11);
-  a11=(a17*a14);
-  a11=(a11+a03);
-  a24=(a12/a11);
-  a24=(a14-a24);
-  a25=(a02<a24);
-  a26=(a15?a21:0);
-  a27=(!a15);
-  a27=(a27?a14:0);
-  a26=(a26+a27);
-  a27=(a24<a26);
-  a25=(a25&&a27);
-  a27=(2.*a12);
-  a27=casadi_fabs(a27);
-  a05=(a05*a11);
-  a05=casadi_fabs(a05);
-  a27=(a27<=a05);
-  a25=(a25&&a27);
-  a24=(a25?a24:0);
-  a27=(!a25);
-  a05=(a08*a02);
-  a05=(a05<a26);
-  a14=(a10*a26);
-  a14=casadi_fmax(a02,a14);
-  a14=(a14*a26);
-  a14=sqrt(a14);
-  a14=(a05?a14:0);
-  a05=(!a05);
-  a28=(a02+a26);
-  a28=(a28/a13);
-  a05=(a05?a28:0);
-  a14=(a14+a05);
-  a27=(a27?a14:0);
-  a24=(a24+a27);
-  a19=(a19?a24:0);
-  a22=(a22+a19);
-  a19=(a00*a22);
-  a19=(a19+a03);
-  a19=(a19*a22);
-  a19=(a19+a04);
-  a24=(a19==a07);
-  a27=(a24?a22:0);
-  a24=(!a24);
-  a14=(a15?a12:0);
-  a15=(!a15);
-  a15=(a15?a23:0);
-  a14=(a14+a15);
-  a15=(a19*a14);
-  a15=(a07<a15);
-  a23=(a15?a22:0);
-  a05=(!a15);
-  a05=(a05?a02:0);
-  a23=(a23+a05);
-  a05=(a17*a22);
-  a05=(a05+a03);
-  a28=(a19/a05);
-  a28=(a22-a28);
-  a29=(a23<a28);
-  a30=(a15?a26:0);
-  a31=(!a15);
-  a31=(a31?a22:0);
-  a30=(a30+a31);
-  a31=(a28<a30);
-  a29=(a29&&a31);
-  a31=(2.*a19);
-  a31=casadi_fabs(a31);
-  a09=(a09/a18);
-  a09=(a20?a09:0);
-  a20=(!a20);
-  a21=(a21-a16);
-  a21=(a21/a13);
-  a20=(a20?a21:0);
-  a09=(a09+a20);
-  a09=(a09*a05);
-  a09=casadi_fabs(a09);
-  a31=(a31<=a09);
-  a29=(a29&&a31);
-  a28=(a29?a28:0);
-  a31=(!a29);
-  a09=(a08*a23);
-  a09=(a09<a30);
-  a20=(a10*a30);
-  a20=casadi_fmax(a23,a20);
-  a20=(a20*a30);
-  a20=sqrt(a20);
-  a20=(a09?a20:0);
-  a09=(!a09);
-  a21=(a23+a30);
-  a21=(a21/a13);
-  a09=(a09?a21:0);
-  a20=(a20+a09);
-  a31=(a31?a20:0);
-  a28=(a28+a31);
-  a24=(a24?a28:0);
-  a27=(a27+a24);
-  a24=(a00*a27);
-  a24=(a24+a03);
-  a24=(a24*a27);
-  a24=(a24+a04);
-  a28=(a24==a07);
-  a31=(a28?a27:0);
-  a28=(!a28);
-  a20=(a15?a19:0);
-  a15=(!a15);
-  a15=(a15?a14:0);
-  a20=(a20+a15);
-  a15=(a24*a20);
-  a15=(a07<a15);
-  a14=(a15?a27:0);
-  a09=(!a15);
-  a09=(a09?a23:0);
-  a14=(a14+a09);
-  a09=(a17*a27);
-  a09=(a09+a03);
-  a21=(a24/a09);
-  a21=(a27-a21);
-  a16=(a14<a21);
-  a18=(a15?a30:0);
-  a22=(!a15);
-  a22=(a22?a27:0);
-  a18=(a18+a22);
-  a22=(a21<a18);
-  a16=(a16&&a22);
-  a22=(2.*a24);
-  a22=casadi_fabs(a22);
-  a12=(a12/a11);
-  a12=(a25?a12:0);
-  a25=(!a25);
-  a26=(a26-a02);
-  a26=(a26/a13);
-  a25=(a25?a26:0);
-  a12=(a12+a25);
-  a12=(a12*a09);
-  a12=casadi_fabs(a12);
-  a22=(a22<=a12);
-  a16=(a16&&a22);
-  a21=(a16?a21:0);
-  a22=(!a16);
-  a12=(a08*a14);
-  a12=(a12<a18);
-  a25=(a10*a18);
-  a25=casadi_fmax(a14,a25);
-  a25=(a25*a18);
-  a25=sqrt(a25);
-  a25=(a12?a25:0);
-  a12=(!a12);
-  a26=(a14+a18);
-  a26=(a26/a13);
-  a12=(a12?a26:0);
-  a25=(a25+a12);
-  a22=(a22?a25:0);
-  a21=(a21+a22);
-  a28=(a28?a21:0);
-  a31=(a31+a28);
-  a28=(a00*a31);
-  a28=(a28+a03);
-  a28=(a28*a31);
-  a28=(a28+a04);
-  a21=(a28==a07);
-  a22=(a21?a31:0);
-  a21=(!a21);
-  a25=(a15?a24:0);
-  a15=(!a15);
-  a15=(a15?a20:0);
-  a25=(a25+a15);
-  a15=(a28*a25);
-  a15=(a07<a15);
-  a20=(a15?a31:0);
-  a12=(!a15);
-  a12=(a12?a14:0);
-  a20=(a20+a12);
-  a12=(a17*a31);
-  a12=(a12+a03);
-  a26=(a28/a12);
-  a26=(a31-a26);
-  a02=(a20<a26);
-  a11=(a15?a18:0);
-  a27=(!a15);
-  a27=(a27?a31:0);
-  a11=(a11+a27);
-  a27=(a26<a11);
-  a02=(a02&&a27);
-  a27=(2.*a28);
-  a27=casadi_fabs(a27);
-  a19=(a19/a05);
-  a19=(a29?a19:0);
-  a29=(!a29);
-  a30=(a30-a23);
-  a30=(a30/a13);
-  a29=(a29?a30:0);
-  a19=(a19+a29);
-  a19=(a19*a12);
-  a19=casadi_fabs(a19);
-  a27=(a27<=a19);
-  a02=(a02&&a27);
-  a26=(a02?a26:0);
-  a27=(!a02);
-  a19=(a08*a20);
-  a19=(a19<a11);
-  a29=(a10*a11);
-  a29=casadi_fmax(a20,a29);
-  a29=(a29*a11);
-  a29=sqrt(a29);
-  a29=(a19?a29:0);
-  a19=(!a19);
-  a30=(a20+a11);
-  a30=(a30/a13);
-  a19=(a19?a30:0);
-  a29=(a29+a19);
-  a27=(a27?a29:0);
-  a26=(a26+a27);
-  a21=(a21?a26:0);
-  a22=(a22+a21);
-  a21=(a00*a22);
-  a21=(a21+a03);
-  a21=(a21*a22);
-  a21=(a21+a04);
-  a26=(a21==a07);
-  a27=(a26?a22:0);
-  a26=(!a26);
-  a29=(a15?a28:0);
-  a15=(!a15);
-  a15=(a15?a25:0);
-  a29=(a29+a15);
-  a15=(a21*a29);
-  a15=(a07<a15);
-  a25=(a15?a22:0);
-  a19=(!a15);
-  a19=(a19?a20:0);
-  a25=(a25+a19);
-  a19=(a17*a22);
-  a19=(a19+a03);
-  a30=(a21/a19);
-  a30=(a22-a30);
-  a23=(a25<a30);
-  a05=(a15?a11:0);
-  a31=(!a15);
-  a31=(a31?a22:0);
-  a05=(a05+a31);
-  a31=(a30<a05);
-  a23=(a23&&a31);
-  a31=(2.*a21);
-  a31=casadi_fabs(a31);
-  a24=(a24/a09);
-  a24=(a16?a24:0);
-  a16=(!a16);
-  a18=(a18-a14);
-  a18=(a18/a13);
-  a16=(a16?a18:0);
-  a24=(a24+a16);
-  a24=(a24*a19);
-  a24=casadi_fabs(a24);
-  a31=(a31<=a24);
-  a23=(a23&&a31);
-  a30=(a23?a30:0);
-  a31=(!a23);
-  a24=(a08*a25);
-  a24=(a24<a05);
-  a16=(a10*a05);
-  a16=casadi_fmax(a25,a16);
-  a16=(a16*a05);
-  a16=sqrt(a16);
-  a16=(a24?a16:0);
-  a24=(!a24);
-  a18=(a25+a05);
-  a18=(a18/a13);
-  a24=(a24?a18:0);
-  a16=(a16+a24);
-  a31=(a31?a16:0);
-  a30=(a30+a31);
-  a26=(a26?a30:0);
-  a27=(a27+a26);
-  a26=(a00*a27);
-  a26=(a26+a03);
-  a26=(a26*a27);
-  a26=(a26+a04);
-  a30=(a26==a07);
-  a31=(a30?a27:0);
-  a30=(!a30);
-  a16=(a15?a21:0);
-  a15=(!a15);
-  a15=(a15?a29:0);
-  a16=(a16+a15);
-  a15=(a26*a16);
-  a15=(a07<a15);
-  a29=(a15?a27:0);
-  a24=(!a15);
-  a24=(a24?a25:0);
-  a29=(a29+a24);
-  a24=(a17*a27);
-  a24=(a24+a03);
-  a18=(a26/a24);
-  a18=(a27-a18);
-  a14=(a29<a18);
-  a09=(a15?a05:0);
-  a22=(!a15);
-  a22=(a22?a27:0);
-  a09=(a09+a22);
-  a22=(a18<a09);
-  a14=(a14&&a22);
-  a22=(2.*a26);
-  a22=casadi_fabs(a22);
-  a28=(a28/a12);
-  a28=(a02?a28:0);
-  a02=(!a02);
-  a11=(a11-a20);
-  a11=(a11/a13);
-  a02=(a02?a11:0);
-  a28=(a28+a02);
-  a28=(a28*a24);
-  a28=casadi_fabs(a28);
-  a22=(a22<=a28);
-  a14=(a14&&a22);
-  a18=(a14?a18:0);
-  a22=(!a14);
-  a28=(a08*a29);
-  a28=(a28<a09);
-  a02=(a10*a09);
-  a02=casadi_fmax(a29,a02);
-  a02=(a02*a09);
-  a02=sqrt(a02);
-  a02=(a28?a02:0);
-  a28=(!a28);
-  a11=(a29+a09);
-  a11=(a11/a13);
-  a28=(a28?a11:0);
-  a02=(a02+a28);
-  a22=(a22?a02:0);
-  a18=(a18+a22);
-  a30=(a30?a18:0);
-  a31=(a31+a30);
-  a30=(a00*a31);
-  a30=(a30+a03);
-  a30=(a30*a31);
-  a30=(a30+a04);
-  a18=(a30==a07);
-  a22=(a18?a31:0);
-  a18=(!a18);
-  a02=(a15?a26:0);
-  a15=(!a15);
-  a15=(a15?a16:0);
-  a02=(a02+a15);
-  a15=(a30*a02);
-  a15=(a07<a15);
-  a16=(a15?a31:0);
-  a28=(!a15);
-  a28=(a28?a29:0);
-  a16=(a16+a28);
-  a28=(a17*a31);
-  a28=(a28+a03);
-  a11=(a30/a28);
-  a11=(a31-a11);
-  a20=(a16<a11);
-  a12=(a15?a09:0);
-  a27=(!a15);
-  a27=(a27?a31:0);
-  a12=(a12+a27);
-  a27=(a11<a12);
-  a20=(a20&&a27);
-  a27=(2.*a30);
-  a27=casadi_fabs(a27);
-  a21=(a21/a19);
-  a21=(a23?a21:0);
-  a23=(!a23);
-  a05=(a05-a25);
-  a05=(a05/a13);
-  a23=(a23?a05:0);
-  a21=(a21+a23);
-  a21=(a21*a28);
-  a21=casadi_fabs(a21);
-  a27=(a27<=a21);
-  a20=(a20&&a27);
-  a11=(a20?a11:0);
-  a27=(!a20);
-  a21=(a08*a16);
-  a21=(a21<a12);
-  a23=(a10*a12);
-  a23=casadi_fmax(a16,a23);
-  a23=(a23*a12);
-  a23=sqrt(a23);
-  a23=(a21?a23:0);
-  a21=(!a21);
-  a05=(a16+a12);
-  a05=(a05/a13);
-  a21=(a21?a05:0);
-  a23=(a23+a21);
-  a27=(a27?a23:0);
-  a11=(a11+a27);
-  a18=(a18?a11:0);
-  a22=(a22+a18);
-  a18=(a00*a22);
-  a18=(a18+a03);
-  a18=(a18*a22);
-  a18=(a18+a04);
-  a11=(a18==a07);
-  a27=(a11?a22:0);
-  a11=(!a11);
-  a23=(a15?a30:0);
-  a15=(!a15);
-  a15=(a15?a02:0);
-  a23=(a23+a15);
-  a15=(a18*a23);
-  a15=(a07<a15);
-  a02=(a15?a22:0);
-  a21=(!a15);
-  a21=(a21?a16:0);
-  a02=(a02+a21);
-  a21=(a17*a22);
-  a21=(a21+a03);
-  a05=(a18/a21);
-  a05=(a22-a05);
-  a25=(a02<a05);
-  a19=(a15?a12:0);
-  a31=(!a15);
-  a31=(a31?a22:0);
-  a19=(a19+a31);
-  a31=(a05<a19);
-  a25=(a25&&a31);
-  a31=(2.*a18);
-  a31=casadi_fabs(a31);
-  a26=(a26/a24);
-  a26=(a14?a26:0);
-  a14=(!a14);
-  a09=(a09-a29);
-  a09=(a09/a13);
-  a14=(a14?a09:0);
-  a26=(a26+a14);
-  a26=(a26*a21);
-  a26=casadi_fabs(a26);
-  a31=(a31<=a26);
-  a25=(a25&&a31);
-  a05=(a25?a05:0);
-  a25=(!a25);
-  a31=(a08*a02);
-  a31=(a31<a19);
-  a26=(a10*a19);
-  a26=casadi_fmax(a02,a26);
-  a26=(a26*a19);
-  a26=sqrt(a26);
-  a26=(a31?a26:0);
-  a31=(!a31);
-  a21=(a02+a19);
-  a21=(a21/a13);
-  a31=(a31?a21:0);
-  a26=(a26+a31);
-  a25=(a25?a26:0);
-  a05=(a05+a25);
-  a11=(a11?a05:0);
-  a27=(a27+a11);
-  a00=(a00*a27);
-  a00=(a00+a03);
-  a00=(a00*a27);
-  a00=(a00+a04);
-  a04=(a00==a07);
-  a11=(a04?a27:0);
-  a04=(!a04);
-  a18=(a15?a18:0);
-  a15=(!a15);
-  a15=(a15?a23:0);
-  a18=(a18+a15);
-  a18=(a00*a18);
-  a07=(a07<a18);
-  a18=(a07?a27:0);
-  a15=(!a07);
-  a15=(a15?a02:0);
-  a18=(a18+a15);
-  a17=(a17*a27);
-  a17=(a17+a03);
-  a03=(a00/a17);
-  a03=(a27-a03);
-  a15=(a18<a03);
-  a19=(a07?a19:0);
-  a07=(!a07);
-  a07=(a07?a27:0);
-  a19=(a19+a07);
-  a07=(a03<a19);
-  a15=(a15&&a07);
-  a00=(2.*a00);
-  a00=casadi_fabs(a00);
-  a30=(a30/a28);
-  a30=(a20?a30:0);
-  a20=(!a20);
-  a12=(a12-a16);
-  a12=(a12/a13);
-  a20=(a20?a12:0);
-  a30=(a30+a20);
-  a30=(a30*a17);
-  a30=casadi_fabs(a30);
-  a00=(a00<=a30);
-  a15=(a15&&a00);
-  a03=(a15?a03:0);
-  a15=(!a15);
-  a08=(a08*a18);
-  a08=(a08<a19);
-  a10=(a10*a19);
-  a10=casadi_fmax(a18,a10);
-  a10=(a10*a19);
-  a10=sqrt(a10);
-  a10=(a08?a10:0);
-  a08=(!a08);
-  a18=(a18+a19);
-  a18=(a18/a13);
-  a08=(a08?a18:0);
-  a10=(a10+a08);
-  a15=(a15?a10:0);
-  a03=(a03+a15);
-  a04=(a04?a03:0);
-  a11=(a11+a04);
-  a11=(a06?a11:0);
-  a06=(!a06);
-  a06=(a06?a01:0);
-  a11=(a11+a06);
-  if (res[0]!=0) res[0][0]=a11;
-  return 0;
-}
-
-/* map2_root_deg2:(i0[3x2],i1[1x2],i2[1x2])->(o0[1x2]) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_int i;
-  casadi_real* *res1;
-  const casadi_real* *arg1;
-  arg1 = arg+3;
-  for (i=0; i<3; ++i) arg1[i]=arg[i];
-  res1 = res+1;
-  for (i=0; i<1; ++i) res1[i]=res[i];
-  for (i=0; i<2; ++i) {
-    if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
-    if (arg1[0]) arg1[0]+=3;
-    if (arg1[1]) arg1[1]+=1;
-    if (arg1[2]) arg1[2]+=1;
-    if (res1[0]) res1[0]+=1;
-  }
-  return 0;
-}
-
-/* root_deg3:(i0[4],i1,i2)->(o0) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33;
-  a00=arg[0]? arg[0][3] : 0;
-  a01=arg[1]? arg[1][0] : 0;
-  a02=(a00*a01);
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[0]? arg[0][1] : 0;
+  a02=(a00+a01);
   a03=arg[0]? arg[0][2] : 0;
   a02=(a02+a03);
-  a02=(a02*a01);
-  a04=arg[0]? arg[0][1] : 0;
+  a04=arg[0]? arg[0][3] : 0;
   a02=(a02+a04);
-  a02=(a02*a01);
-  a05=arg[0]? arg[0][0] : 0;
-  a02=(a02+a05);
-  a06=arg[2]? arg[2][0] : 0;
-  a07=(a00*a06);
+  a02=(a00*a02);
+  a05=0.;
+  a02=(a02<=a05);
+  a06=3.1622776601683795e-05;
+  a07=(a06*a04);
   a07=(a07+a03);
-  a07=(a07*a06);
-  a07=(a07+a04);
-  a07=(a07*a06);
-  a07=(a07+a05);
-  a07=(a02*a07);
-  a08=0.;
-  a07=(a07<=a08);
-  a09=8.;
-  a10=(a09*a01);
-  a10=(a10<a06);
-  a11=1.0000000000000001e-09;
-  a12=(a11*a06);
-  a12=casadi_fmax(a01,a12);
-  a12=(a12*a06);
-  a12=sqrt(a12);
-  a12=(a10?a12:0);
-  a10=(!a10);
-  a13=(a01+a06);
-  a14=2.;
-  a13=(a13/a14);
-  a10=(a10?a13:0);
-  a12=(a12+a10);
-  a10=(a00*a12);
-  a10=(a10+a03);
-  a10=(a10*a12);
-  a10=(a10+a04);
-  a10=(a10*a12);
-  a10=(a10+a05);
-  a13=(a10==a08);
-  a15=(a13?a12:0);
-  a13=(!a13);
-  a16=(a10*a02);
-  a16=(a08<a16);
-  a17=(a16?a12:0);
-  a18=(!a16);
-  a18=(a18?a01:0);
-  a17=(a17+a18);
-  a18=3.;
-  a18=(a18*a00);
-  a19=(a18*a12);
-  a20=(2.*a03);
-  a19=(a19+a20);
-  a19=(a19*a12);
-  a19=(a19+a04);
-  a21=(a10/a19);
-  a21=(a12-a21);
-  a22=(a17<a21);
-  a23=(a16?a06:0);
-  a24=(!a16);
-  a24=(a24?a12:0);
-  a23=(a23+a24);
-  a24=(a21<a23);
-  a22=(a22&&a24);
-  a24=(2.*a10);
-  a24=casadi_fabs(a24);
-  a06=(a06-a01);
-  a12=(a06*a19);
-  a12=casadi_fabs(a12);
-  a24=(a24<=a12);
-  a22=(a22&&a24);
-  a21=(a22?a21:0);
-  a24=(!a22);
-  a12=(a09*a17);
-  a12=(a12<a23);
-  a25=(a11*a23);
-  a25=casadi_fmax(a17,a25);
-  a25=(a25*a23);
-  a25=sqrt(a25);
-  a25=(a12?a25:0);
-  a12=(!a12);
-  a26=(a17+a23);
-  a26=(a26/a14);
-  a12=(a12?a26:0);
-  a25=(a25+a12);
-  a24=(a24?a25:0);
-  a21=(a21+a24);
-  a13=(a13?a21:0);
-  a15=(a15+a13);
-  a13=(a00*a15);
-  a13=(a13+a03);
-  a13=(a13*a15);
-  a13=(a13+a04);
-  a13=(a13*a15);
-  a13=(a13+a05);
-  a21=(a13==a08);
-  a24=(a21?a15:0);
-  a21=(!a21);
-  a25=(a16?a10:0);
-  a16=(!a16);
-  a16=(a16?a02:0);
-  a25=(a25+a16);
-  a16=(a13*a25);
-  a16=(a08<a16);
-  a02=(a16?a15:0);
-  a12=(!a16);
-  a12=(a12?a17:0);
-  a02=(a02+a12);
-  a12=(a18*a15);
-  a12=(a12+a20);
-  a12=(a12*a15);
-  a12=(a12+a04);
-  a26=(a13/a12);
-  a26=(a15-a26);
-  a27=(a02<a26);
-  a28=(a16?a23:0);
-  a29=(!a16);
-  a29=(a29?a15:0);
-  a28=(a28+a29);
-  a29=(a26<a28);
-  a27=(a27&&a29);
-  a29=(2.*a13);
-  a29=casadi_fabs(a29);
-  a06=(a06*a12);
-  a06=casadi_fabs(a06);
-  a29=(a29<=a06);
-  a27=(a27&&a29);
-  a26=(a27?a26:0);
-  a29=(!a27);
-  a06=(a09*a02);
-  a06=(a06<a28);
-  a15=(a11*a28);
-  a15=casadi_fmax(a02,a15);
-  a15=(a15*a28);
-  a15=sqrt(a15);
-  a15=(a06?a15:0);
+  a07=(a06*a07);
+  a07=(a07+a01);
+  a07=(a06*a07);
+  a07=(a07+a00);
+  a08=(a07==a05);
+  a09=(a08?a06:0);
+  a08=(!a08);
+  a10=(a07*a00);
+  a10=(a05<a10);
+  a11=(a10?a06:0);
+  a12=9.4868329805051393e-05;
+  a12=(a12*a04);
+  a13=(2.*a03);
+  a12=(a12+a13);
+  a12=(a06*a12);
+  a12=(a12+a01);
+  a14=(a07/a12);
+  a14=(a06-a14);
+  a15=(a11<a14);
+  a16=1.;
+  a16=(a10?a16:0);
+  a17=(!a10);
+  a17=(a17?a06:0);
+  a16=(a16+a17);
+  a17=(a14<a16);
+  a15=(a15&&a17);
+  a17=(2.*a07);
+  a17=casadi_fabs(a17);
+  a06=casadi_fabs(a12);
+  a17=(a17<=a06);
+  a15=(a15&&a17);
+  a14=(a15?a14:0);
+  a17=(!a15);
+  a06=2.5298221281347036e-04;
+  a06=(a10?a06:0);
+  a06=(a06<a16);
+  a18=1.0000000000000001e-09;
+  a19=(a18*a16);
+  a19=casadi_fmax(a11,a19);
+  a19=(a19*a16);
+  a19=sqrt(a19);
+  a19=(a06?a19:0);
   a06=(!a06);
-  a30=(a02+a28);
-  a30=(a30/a14);
-  a06=(a06?a30:0);
-  a15=(a15+a06);
-  a29=(a29?a15:0);
-  a26=(a26+a29);
-  a21=(a21?a26:0);
-  a24=(a24+a21);
-  a21=(a00*a24);
-  a21=(a21+a03);
-  a21=(a21*a24);
-  a21=(a21+a04);
-  a21=(a21*a24);
-  a21=(a21+a05);
-  a26=(a21==a08);
-  a29=(a26?a24:0);
-  a26=(!a26);
-  a15=(a16?a13:0);
-  a16=(!a16);
-  a16=(a16?a25:0);
-  a15=(a15+a16);
-  a16=(a21*a15);
-  a16=(a08<a16);
-  a25=(a16?a24:0);
-  a06=(!a16);
-  a06=(a06?a02:0);
-  a25=(a25+a06);
-  a06=(a18*a24);
-  a06=(a06+a20);
-  a06=(a06*a24);
-  a06=(a06+a04);
-  a30=(a21/a06);
-  a30=(a24-a30);
-  a31=(a25<a30);
-  a32=(a16?a28:0);
-  a33=(!a16);
-  a33=(a33?a24:0);
-  a32=(a32+a33);
-  a33=(a30<a32);
-  a31=(a31&&a33);
-  a33=(2.*a21);
-  a33=casadi_fabs(a33);
-  a10=(a10/a19);
-  a10=(a22?a10:0);
-  a22=(!a22);
-  a23=(a23-a17);
-  a23=(a23/a14);
-  a22=(a22?a23:0);
-  a10=(a10+a22);
-  a10=(a10*a06);
-  a10=casadi_fabs(a10);
-  a33=(a33<=a10);
-  a31=(a31&&a33);
-  a30=(a31?a30:0);
-  a33=(!a31);
-  a10=(a09*a25);
-  a10=(a10<a32);
-  a22=(a11*a32);
-  a22=casadi_fmax(a25,a22);
-  a22=(a22*a32);
-  a22=sqrt(a22);
-  a22=(a10?a22:0);
-  a10=(!a10);
-  a23=(a25+a32);
-  a23=(a23/a14);
-  a10=(a10?a23:0);
-  a22=(a22+a10);
-  a33=(a33?a22:0);
-  a30=(a30+a33);
-  a26=(a26?a30:0);
-  a29=(a29+a26);
-  a26=(a00*a29);
-  a26=(a26+a03);
-  a26=(a26*a29);
-  a26=(a26+a04);
-  a26=(a26*a29);
-  a26=(a26+a05);
-  a30=(a26==a08);
-  a33=(a30?a29:0);
-  a30=(!a30);
-  a22=(a16?a21:0);
-  a16=(!a16);
-  a16=(a16?a15:0);
-  a22=(a22+a16);
-  a16=(a26*a22);
-  a16=(a08<a16);
-  a15=(a16?a29:0);
-  a10=(!a16);
-  a10=(a10?a25:0);
-  a15=(a15+a10);
-  a10=(a18*a29);
-  a10=(a10+a20);
-  a10=(a10*a29);
-  a10=(a10+a04);
-  a23=(a26/a10);
-  a23=(a29-a23);
-  a17=(a15<a23);
-  a19=(a16?a32:0);
-  a24=(!a16);
-  a24=(a24?a29:0);
-  a19=(a19+a24);
-  a24=(a23<a19);
-  a17=(a17&&a24);
-  a24=(2.*a26);
-  a24=casadi_fabs(a24);
-  a13=(a13/a12);
-  a13=(a27?a13:0);
-  a27=(!a27);
-  a28=(a28-a02);
-  a28=(a28/a14);
-  a27=(a27?a28:0);
-  a13=(a13+a27);
-  a13=(a13*a10);
-  a13=casadi_fabs(a13);
-  a24=(a24<=a13);
-  a17=(a17&&a24);
-  a23=(a17?a23:0);
-  a24=(!a17);
-  a13=(a09*a15);
-  a13=(a13<a19);
-  a27=(a11*a19);
-  a27=casadi_fmax(a15,a27);
-  a27=(a27*a19);
-  a27=sqrt(a27);
-  a27=(a13?a27:0);
-  a13=(!a13);
-  a28=(a15+a19);
-  a28=(a28/a14);
-  a13=(a13?a28:0);
-  a27=(a27+a13);
-  a24=(a24?a27:0);
-  a23=(a23+a24);
-  a30=(a30?a23:0);
-  a33=(a33+a30);
-  a30=(a00*a33);
-  a30=(a30+a03);
-  a30=(a30*a33);
-  a30=(a30+a04);
-  a30=(a30*a33);
-  a30=(a30+a05);
-  a23=(a30==a08);
-  a24=(a23?a33:0);
-  a23=(!a23);
-  a27=(a16?a26:0);
-  a16=(!a16);
-  a16=(a16?a22:0);
-  a27=(a27+a16);
-  a16=(a30*a27);
-  a16=(a08<a16);
-  a22=(a16?a33:0);
-  a13=(!a16);
-  a13=(a13?a15:0);
-  a22=(a22+a13);
-  a13=(a18*a33);
-  a13=(a13+a20);
-  a13=(a13*a33);
-  a13=(a13+a04);
-  a28=(a30/a13);
-  a28=(a33-a28);
-  a02=(a22<a28);
-  a12=(a16?a19:0);
-  a29=(!a16);
-  a29=(a29?a33:0);
-  a12=(a12+a29);
-  a29=(a28<a12);
-  a02=(a02&&a29);
-  a29=(2.*a30);
-  a29=casadi_fabs(a29);
-  a21=(a21/a06);
-  a21=(a31?a21:0);
-  a31=(!a31);
-  a32=(a32-a25);
-  a32=(a32/a14);
-  a31=(a31?a32:0);
-  a21=(a21+a31);
-  a21=(a21*a13);
-  a21=casadi_fabs(a21);
-  a29=(a29<=a21);
-  a02=(a02&&a29);
-  a28=(a02?a28:0);
-  a29=(!a02);
-  a21=(a09*a22);
-  a21=(a21<a12);
-  a31=(a11*a12);
-  a31=casadi_fmax(a22,a31);
-  a31=(a31*a12);
-  a31=sqrt(a31);
-  a31=(a21?a31:0);
-  a21=(!a21);
-  a32=(a22+a12);
-  a32=(a32/a14);
-  a21=(a21?a32:0);
-  a31=(a31+a21);
-  a29=(a29?a31:0);
-  a28=(a28+a29);
-  a23=(a23?a28:0);
-  a24=(a24+a23);
-  a23=(a00*a24);
-  a23=(a23+a03);
-  a23=(a23*a24);
-  a23=(a23+a04);
-  a23=(a23*a24);
-  a23=(a23+a05);
-  a28=(a23==a08);
-  a29=(a28?a24:0);
-  a28=(!a28);
-  a31=(a16?a30:0);
-  a16=(!a16);
-  a16=(a16?a27:0);
-  a31=(a31+a16);
-  a16=(a23*a31);
-  a16=(a08<a16);
-  a27=(a16?a24:0);
-  a21=(!a16);
-  a21=(a21?a22:0);
-  a27=(a27+a21);
-  a21=(a18*a24);
-  a21=(a21+a20);
-  a21=(a21*a24);
-  a21=(a21+a04);
-  a32=(a23/a21);
-  a32=(a24-a32);
-  a25=(a27<a32);
-  a06=(a16?a12:0);
-  a33=(!a16);
-  a33=(a33?a24:0);
-  a06=(a06+a33);
-  a33=(a32<a06);
-  a25=(a25&&a33);
-  a33=(2.*a23);
-  a33=casadi_fabs(a33);
-  a26=(a26/a10);
-  a26=(a17?a26:0);
-  a17=(!a17);
-  a19=(a19-a15);
-  a19=(a19/a14);
+  a20=(a11+a16);
+  a21=2.;
+  a20=(a20/a21);
+  a06=(a06?a20:0);
+  a19=(a19+a06);
   a17=(a17?a19:0);
-  a26=(a26+a17);
-  a26=(a26*a21);
+  a14=(a14+a17);
+  a08=(a08?a14:0);
+  a09=(a09+a08);
+  a08=(a04*a09);
+  a08=(a08+a03);
+  a08=(a08*a09);
+  a08=(a08+a01);
+  a08=(a08*a09);
+  a08=(a08+a00);
+  a14=(a08==a05);
+  a17=(a14?a09:0);
+  a14=(!a14);
+  a19=(a10?a07:0);
+  a10=(!a10);
+  a10=(a10?a00:0);
+  a19=(a19+a10);
+  a10=(a08*a19);
+  a10=(a05<a10);
+  a06=(a10?a09:0);
+  a20=(!a10);
+  a20=(a20?a11:0);
+  a06=(a06+a20);
+  a20=3.;
+  a20=(a20*a04);
+  a22=(a20*a09);
+  a22=(a22+a13);
+  a22=(a22*a09);
+  a22=(a22+a01);
+  a23=(a08/a22);
+  a23=(a09-a23);
+  a24=(a06<a23);
+  a25=(a10?a16:0);
+  a26=(!a10);
+  a26=(a26?a09:0);
+  a25=(a25+a26);
+  a26=(a23<a25);
+  a24=(a24&&a26);
+  a26=(2.*a08);
   a26=casadi_fabs(a26);
-  a33=(a33<=a26);
-  a25=(a25&&a33);
-  a32=(a25?a32:0);
-  a33=(!a25);
-  a26=(a09*a27);
-  a26=(a26<a06);
-  a17=(a11*a06);
-  a17=casadi_fmax(a27,a17);
-  a17=(a17*a06);
-  a17=sqrt(a17);
-  a17=(a26?a17:0);
-  a26=(!a26);
-  a19=(a27+a06);
-  a19=(a19/a14);
-  a26=(a26?a19:0);
-  a17=(a17+a26);
-  a33=(a33?a17:0);
-  a32=(a32+a33);
-  a28=(a28?a32:0);
-  a29=(a29+a28);
-  a28=(a00*a29);
-  a28=(a28+a03);
-  a28=(a28*a29);
-  a28=(a28+a04);
-  a28=(a28*a29);
-  a28=(a28+a05);
-  a32=(a28==a08);
-  a33=(a32?a29:0);
-  a32=(!a32);
-  a17=(a16?a23:0);
-  a16=(!a16);
-  a16=(a16?a31:0);
-  a17=(a17+a16);
-  a16=(a28*a17);
-  a16=(a08<a16);
-  a31=(a16?a29:0);
-  a26=(!a16);
-  a26=(a26?a27:0);
-  a31=(a31+a26);
-  a26=(a18*a29);
-  a26=(a26+a20);
-  a26=(a26*a29);
-  a26=(a26+a04);
-  a19=(a28/a26);
-  a19=(a29-a19);
-  a15=(a31<a19);
-  a10=(a16?a06:0);
-  a24=(!a16);
-  a24=(a24?a29:0);
-  a10=(a10+a24);
-  a24=(a19<a10);
-  a15=(a15&&a24);
-  a24=(2.*a28);
-  a24=casadi_fabs(a24);
-  a30=(a30/a13);
-  a30=(a02?a30:0);
-  a02=(!a02);
-  a12=(a12-a22);
-  a12=(a12/a14);
-  a02=(a02?a12:0);
-  a30=(a30+a02);
-  a30=(a30*a26);
-  a30=casadi_fabs(a30);
-  a24=(a24<=a30);
-  a15=(a15&&a24);
-  a19=(a15?a19:0);
-  a24=(!a15);
-  a30=(a09*a31);
-  a30=(a30<a10);
-  a02=(a11*a10);
-  a02=casadi_fmax(a31,a02);
-  a02=(a02*a10);
-  a02=sqrt(a02);
-  a02=(a30?a02:0);
-  a30=(!a30);
-  a12=(a31+a10);
-  a12=(a12/a14);
-  a30=(a30?a12:0);
-  a02=(a02+a30);
-  a24=(a24?a02:0);
-  a19=(a19+a24);
-  a32=(a32?a19:0);
-  a33=(a33+a32);
-  a32=(a00*a33);
-  a32=(a32+a03);
-  a32=(a32*a33);
-  a32=(a32+a04);
-  a32=(a32*a33);
-  a32=(a32+a05);
-  a19=(a32==a08);
-  a24=(a19?a33:0);
-  a19=(!a19);
-  a02=(a16?a28:0);
-  a16=(!a16);
-  a16=(a16?a17:0);
-  a02=(a02+a16);
-  a16=(a32*a02);
-  a16=(a08<a16);
-  a17=(a16?a33:0);
-  a30=(!a16);
-  a30=(a30?a31:0);
-  a17=(a17+a30);
-  a30=(a18*a33);
-  a30=(a30+a20);
-  a30=(a30*a33);
-  a30=(a30+a04);
-  a12=(a32/a30);
-  a12=(a33-a12);
-  a22=(a17<a12);
-  a13=(a16?a10:0);
-  a29=(!a16);
-  a29=(a29?a33:0);
-  a13=(a13+a29);
-  a29=(a12<a13);
-  a22=(a22&&a29);
-  a29=(2.*a32);
-  a29=casadi_fabs(a29);
-  a23=(a23/a21);
-  a23=(a25?a23:0);
-  a25=(!a25);
-  a06=(a06-a27);
-  a06=(a06/a14);
-  a25=(a25?a06:0);
-  a23=(a23+a25);
-  a23=(a23*a30);
-  a23=casadi_fabs(a23);
-  a29=(a29<=a23);
-  a22=(a22&&a29);
-  a12=(a22?a12:0);
-  a29=(!a22);
-  a23=(a09*a17);
-  a23=(a23<a13);
-  a25=(a11*a13);
-  a25=casadi_fmax(a17,a25);
-  a25=(a25*a13);
-  a25=sqrt(a25);
-  a25=(a23?a25:0);
-  a23=(!a23);
-  a06=(a17+a13);
-  a06=(a06/a14);
-  a23=(a23?a06:0);
-  a25=(a25+a23);
-  a29=(a29?a25:0);
-  a12=(a12+a29);
-  a19=(a19?a12:0);
-  a24=(a24+a19);
-  a19=(a00*a24);
-  a19=(a19+a03);
-  a19=(a19*a24);
-  a19=(a19+a04);
-  a19=(a19*a24);
-  a19=(a19+a05);
-  a12=(a19==a08);
-  a29=(a12?a24:0);
-  a12=(!a12);
-  a25=(a16?a32:0);
-  a16=(!a16);
-  a16=(a16?a02:0);
-  a25=(a25+a16);
-  a16=(a19*a25);
-  a16=(a08<a16);
-  a02=(a16?a24:0);
-  a23=(!a16);
-  a23=(a23?a17:0);
-  a02=(a02+a23);
-  a23=(a18*a24);
-  a23=(a23+a20);
-  a23=(a23*a24);
-  a23=(a23+a04);
-  a06=(a19/a23);
-  a06=(a24-a06);
-  a27=(a02<a06);
-  a21=(a16?a13:0);
-  a33=(!a16);
-  a33=(a33?a24:0);
-  a21=(a21+a33);
-  a33=(a06<a21);
-  a27=(a27&&a33);
-  a33=(2.*a19);
-  a33=casadi_fabs(a33);
-  a28=(a28/a26);
-  a28=(a15?a28:0);
-  a15=(!a15);
-  a10=(a10-a31);
-  a10=(a10/a14);
-  a15=(a15?a10:0);
-  a28=(a28+a15);
-  a28=(a28*a23);
-  a28=casadi_fabs(a28);
-  a33=(a33<=a28);
-  a27=(a27&&a33);
-  a06=(a27?a06:0);
-  a27=(!a27);
-  a33=(a09*a02);
-  a33=(a33<a21);
-  a28=(a11*a21);
-  a28=casadi_fmax(a02,a28);
-  a28=(a28*a21);
+  a09=casadi_fabs(a22);
+  a26=(a26<=a09);
+  a24=(a24&&a26);
+  a23=(a24?a23:0);
+  a26=(!a24);
+  a09=8.;
+  a27=(a09*a06);
+  a27=(a27<a25);
+  a28=(a18*a25);
+  a28=casadi_fmax(a06,a28);
+  a28=(a28*a25);
   a28=sqrt(a28);
-  a28=(a33?a28:0);
-  a33=(!a33);
-  a23=(a02+a21);
-  a23=(a23/a14);
-  a33=(a33?a23:0);
-  a28=(a28+a33);
-  a27=(a27?a28:0);
-  a06=(a06+a27);
-  a12=(a12?a06:0);
-  a29=(a29+a12);
-  a00=(a00*a29);
-  a00=(a00+a03);
-  a00=(a00*a29);
-  a00=(a00+a04);
-  a00=(a00*a29);
-  a00=(a00+a05);
-  a05=(a00==a08);
-  a03=(a05?a29:0);
-  a05=(!a05);
+  a28=(a27?a28:0);
+  a27=(!a27);
+  a29=(a06+a25);
+  a29=(a29/a21);
+  a27=(a27?a29:0);
+  a28=(a28+a27);
+  a26=(a26?a28:0);
+  a23=(a23+a26);
+  a14=(a14?a23:0);
+  a17=(a17+a14);
+  a14=(a04*a17);
+  a14=(a14+a03);
+  a14=(a14*a17);
+  a14=(a14+a01);
+  a14=(a14*a17);
+  a14=(a14+a00);
+  a23=(a14==a05);
+  a26=(a23?a17:0);
+  a23=(!a23);
+  a28=(a10?a08:0);
+  a10=(!a10);
+  a10=(a10?a19:0);
+  a28=(a28+a10);
+  a10=(a14*a28);
+  a10=(a05<a10);
+  a19=(a10?a17:0);
+  a27=(!a10);
+  a27=(a27?a06:0);
+  a19=(a19+a27);
+  a27=(a20*a17);
+  a27=(a27+a13);
+  a27=(a27*a17);
+  a27=(a27+a01);
+  a29=(a14/a27);
+  a29=(a17-a29);
+  a30=(a19<a29);
+  a31=(a10?a25:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a31=(a31+a32);
+  a32=(a29<a31);
+  a30=(a30&&a32);
+  a32=(2.*a14);
+  a32=casadi_fabs(a32);
+  a07=(a07/a12);
+  a07=(a15?a07:0);
+  a15=(!a15);
+  a16=(a16-a11);
+  a16=(a16/a21);
+  a15=(a15?a16:0);
+  a07=(a07+a15);
+  a07=(a07*a27);
+  a07=casadi_fabs(a07);
+  a32=(a32<=a07);
+  a30=(a30&&a32);
+  a29=(a30?a29:0);
+  a32=(!a30);
+  a07=(a09*a19);
+  a07=(a07<a31);
+  a15=(a18*a31);
+  a15=casadi_fmax(a19,a15);
+  a15=(a15*a31);
+  a15=sqrt(a15);
+  a15=(a07?a15:0);
+  a07=(!a07);
+  a16=(a19+a31);
+  a16=(a16/a21);
+  a07=(a07?a16:0);
+  a15=(a15+a07);
+  a32=(a32?a15:0);
+  a29=(a29+a32);
+  a23=(a23?a29:0);
+  a26=(a26+a23);
+  a23=(a04*a26);
+  a23=(a23+a03);
+  a23=(a23*a26);
+  a23=(a23+a01);
+  a23=(a23*a26);
+  a23=(a23+a00);
+  a29=(a23==a05);
+  a32=(a29?a26:0);
+  a29=(!a29);
+  a15=(a10?a14:0);
+  a10=(!a10);
+  a10=(a10?a28:0);
+  a15=(a15+a10);
+  a10=(a23*a15);
+  a10=(a05<a10);
+  a28=(a10?a26:0);
+  a07=(!a10);
+  a07=(a07?a19:0);
+  a28=(a28+a07);
+  a07=(a20*a26);
+  a07=(a07+a13);
+  a07=(a07*a26);
+  a07=(a07+a01);
+  a16=(a23/a07);
+  a16=(a26-a16);
+  a11=(a28<a16);
+  a12=(a10?a31:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a12=(a12+a17);
+  a17=(a16<a12);
+  a11=(a11&&a17);
+  a17=(2.*a23);
+  a17=casadi_fabs(a17);
+  a08=(a08/a22);
+  a08=(a24?a08:0);
+  a24=(!a24);
+  a25=(a25-a06);
+  a25=(a25/a21);
+  a24=(a24?a25:0);
+  a08=(a08+a24);
+  a08=(a08*a07);
+  a08=casadi_fabs(a08);
+  a17=(a17<=a08);
+  a11=(a11&&a17);
+  a16=(a11?a16:0);
+  a17=(!a11);
+  a08=(a09*a28);
+  a08=(a08<a12);
+  a24=(a18*a12);
+  a24=casadi_fmax(a28,a24);
+  a24=(a24*a12);
+  a24=sqrt(a24);
+  a24=(a08?a24:0);
+  a08=(!a08);
+  a25=(a28+a12);
+  a25=(a25/a21);
+  a08=(a08?a25:0);
+  a24=(a24+a08);
+  a17=(a17?a24:0);
+  a16=(a16+a17);
+  a29=(a29?a16:0);
+  a32=(a32+a29);
+  a29=(a04*a32);
+  a29=(a29+a03);
+  a29=(a29*a32);
+  a29=(a29+a01);
+  a29=(a29*a32);
+  a29=(a29+a00);
+  a16=(a29==a05);
+  a17=(a16?a32:0);
+  a16=(!a16);
+  a24=(a10?a23:0);
+  a10=(!a10);
+  a10=(a10?a15:0);
+  a24=(a24+a10);
+  a10=(a29*a24);
+  a10=(a05<a10);
+  a15=(a10?a32:0);
+  a08=(!a10);
+  a08=(a08?a28:0);
+  a15=(a15+a08);
+  a08=(a20*a32);
+  a08=(a08+a13);
+  a08=(a08*a32);
+  a08=(a08+a01);
+  a25=(a29/a08);
+  a25=(a32-a25);
+  a06=(a15<a25);
+  a22=(a10?a12:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a22=(a22+a26);
+  a26=(a25<a22);
+  a06=(a06&&a26);
+  a26=(2.*a29);
+  a26=casadi_fabs(a26);
+  a14=(a14/a27);
+  a14=(a30?a14:0);
+  a30=(!a30);
+  a31=(a31-a19);
+  a31=(a31/a21);
+  a30=(a30?a31:0);
+  a14=(a14+a30);
+  a14=(a14*a08);
+  a14=casadi_fabs(a14);
+  a26=(a26<=a14);
+  a06=(a06&&a26);
+  a25=(a06?a25:0);
+  a26=(!a06);
+  a14=(a09*a15);
+  a14=(a14<a22);
+  a30=(a18*a22);
+  a30=casadi_fmax(a15,a30);
+  a30=(a30*a22);
+  a30=sqrt(a30);
+  a30=(a14?a30:0);
+  a14=(!a14);
+  a31=(a15+a22);
+  a31=(a31/a21);
+  a14=(a14?a31:0);
+  a30=(a30+a14);
+  a26=(a26?a30:0);
+  a25=(a25+a26);
+  a16=(a16?a25:0);
+  a17=(a17+a16);
+  a16=(a04*a17);
+  a16=(a16+a03);
+  a16=(a16*a17);
+  a16=(a16+a01);
+  a16=(a16*a17);
+  a16=(a16+a00);
+  a25=(a16==a05);
+  a26=(a25?a17:0);
+  a25=(!a25);
+  a30=(a10?a29:0);
+  a10=(!a10);
+  a10=(a10?a24:0);
+  a30=(a30+a10);
+  a10=(a16*a30);
+  a10=(a05<a10);
+  a24=(a10?a17:0);
+  a14=(!a10);
+  a14=(a14?a15:0);
+  a24=(a24+a14);
+  a14=(a20*a17);
+  a14=(a14+a13);
+  a14=(a14*a17);
+  a14=(a14+a01);
+  a31=(a16/a14);
+  a31=(a17-a31);
+  a19=(a24<a31);
+  a27=(a10?a22:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a27=(a27+a32);
+  a32=(a31<a27);
+  a19=(a19&&a32);
+  a32=(2.*a16);
+  a32=casadi_fabs(a32);
+  a23=(a23/a07);
+  a23=(a11?a23:0);
+  a11=(!a11);
+  a12=(a12-a28);
+  a12=(a12/a21);
+  a11=(a11?a12:0);
+  a23=(a23+a11);
+  a23=(a23*a14);
+  a23=casadi_fabs(a23);
+  a32=(a32<=a23);
+  a19=(a19&&a32);
+  a31=(a19?a31:0);
+  a32=(!a19);
+  a23=(a09*a24);
+  a23=(a23<a27);
+  a11=(a18*a27);
+  a11=casadi_fmax(a24,a11);
+  a11=(a11*a27);
+  a11=sqrt(a11);
+  a11=(a23?a11:0);
+  a23=(!a23);
+  a12=(a24+a27);
+  a12=(a12/a21);
+  a23=(a23?a12:0);
+  a11=(a11+a23);
+  a32=(a32?a11:0);
+  a31=(a31+a32);
+  a25=(a25?a31:0);
+  a26=(a26+a25);
+  a25=(a04*a26);
+  a25=(a25+a03);
+  a25=(a25*a26);
+  a25=(a25+a01);
+  a25=(a25*a26);
+  a25=(a25+a00);
+  a31=(a25==a05);
+  a32=(a31?a26:0);
+  a31=(!a31);
+  a11=(a10?a16:0);
+  a10=(!a10);
+  a10=(a10?a30:0);
+  a11=(a11+a10);
+  a10=(a25*a11);
+  a10=(a05<a10);
+  a30=(a10?a26:0);
+  a23=(!a10);
+  a23=(a23?a24:0);
+  a30=(a30+a23);
+  a23=(a20*a26);
+  a23=(a23+a13);
+  a23=(a23*a26);
+  a23=(a23+a01);
+  a12=(a25/a23);
+  a12=(a26-a12);
+  a28=(a30<a12);
+  a07=(a10?a27:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a07=(a07+a17);
+  a17=(a12<a07);
+  a28=(a28&&a17);
+  a17=(2.*a25);
+  a17=casadi_fabs(a17);
+  a29=(a29/a08);
+  a29=(a06?a29:0);
+  a06=(!a06);
+  a22=(a22-a15);
+  a22=(a22/a21);
+  a06=(a06?a22:0);
+  a29=(a29+a06);
+  a29=(a29*a23);
+  a29=casadi_fabs(a29);
+  a17=(a17<=a29);
+  a28=(a28&&a17);
+  a12=(a28?a12:0);
+  a17=(!a28);
+  a29=(a09*a30);
+  a29=(a29<a07);
+  a06=(a18*a07);
+  a06=casadi_fmax(a30,a06);
+  a06=(a06*a07);
+  a06=sqrt(a06);
+  a06=(a29?a06:0);
+  a29=(!a29);
+  a22=(a30+a07);
+  a22=(a22/a21);
+  a29=(a29?a22:0);
+  a06=(a06+a29);
+  a17=(a17?a06:0);
+  a12=(a12+a17);
+  a31=(a31?a12:0);
+  a32=(a32+a31);
+  a31=(a04*a32);
+  a31=(a31+a03);
+  a31=(a31*a32);
+  a31=(a31+a01);
+  a31=(a31*a32);
+  a31=(a31+a00);
+  a12=(a31==a05);
+  a17=(a12?a32:0);
+  a12=(!a12);
+  a06=(a10?a25:0);
+  a10=(!a10);
+  a10=(a10?a11:0);
+  a06=(a06+a10);
+  a10=(a31*a06);
+  a10=(a05<a10);
+  a11=(a10?a32:0);
+  a29=(!a10);
+  a29=(a29?a30:0);
+  a11=(a11+a29);
+  a29=(a20*a32);
+  a29=(a29+a13);
+  a29=(a29*a32);
+  a29=(a29+a01);
+  a22=(a31/a29);
+  a22=(a32-a22);
+  a15=(a11<a22);
+  a08=(a10?a07:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a08=(a08+a26);
+  a26=(a22<a08);
+  a15=(a15&&a26);
+  a26=(2.*a31);
+  a26=casadi_fabs(a26);
+  a16=(a16/a14);
+  a16=(a19?a16:0);
+  a19=(!a19);
+  a27=(a27-a24);
+  a27=(a27/a21);
+  a19=(a19?a27:0);
+  a16=(a16+a19);
+  a16=(a16*a29);
+  a16=casadi_fabs(a16);
+  a26=(a26<=a16);
+  a15=(a15&&a26);
+  a22=(a15?a22:0);
+  a26=(!a15);
+  a16=(a09*a11);
+  a16=(a16<a08);
+  a19=(a18*a08);
+  a19=casadi_fmax(a11,a19);
+  a19=(a19*a08);
+  a19=sqrt(a19);
   a19=(a16?a19:0);
   a16=(!a16);
-  a16=(a16?a25:0);
+  a27=(a11+a08);
+  a27=(a27/a21);
+  a16=(a16?a27:0);
   a19=(a19+a16);
-  a19=(a00*a19);
-  a08=(a08<a19);
-  a19=(a08?a29:0);
-  a16=(!a08);
-  a16=(a16?a02:0);
-  a19=(a19+a16);
-  a18=(a18*a29);
-  a18=(a18+a20);
-  a18=(a18*a29);
-  a18=(a18+a04);
-  a04=(a00/a18);
-  a04=(a29-a04);
-  a20=(a19<a04);
-  a21=(a08?a21:0);
-  a08=(!a08);
-  a08=(a08?a29:0);
-  a21=(a21+a08);
-  a08=(a04<a21);
-  a20=(a20&&a08);
-  a00=(2.*a00);
-  a00=casadi_fabs(a00);
-  a32=(a32/a30);
-  a32=(a22?a32:0);
+  a26=(a26?a19:0);
+  a22=(a22+a26);
+  a12=(a12?a22:0);
+  a17=(a17+a12);
+  a12=(a04*a17);
+  a12=(a12+a03);
+  a12=(a12*a17);
+  a12=(a12+a01);
+  a12=(a12*a17);
+  a12=(a12+a00);
+  a22=(a12==a05);
+  a26=(a22?a17:0);
   a22=(!a22);
-  a13=(a13-a17);
-  a13=(a13/a14);
-  a22=(a22?a13:0);
-  a32=(a32+a22);
-  a32=(a32*a18);
+  a19=(a10?a31:0);
+  a10=(!a10);
+  a10=(a10?a06:0);
+  a19=(a19+a10);
+  a10=(a12*a19);
+  a10=(a05<a10);
+  a06=(a10?a17:0);
+  a16=(!a10);
+  a16=(a16?a11:0);
+  a06=(a06+a16);
+  a16=(a20*a17);
+  a16=(a16+a13);
+  a16=(a16*a17);
+  a16=(a16+a01);
+  a27=(a12/a16);
+  a27=(a17-a27);
+  a24=(a06<a27);
+  a14=(a10?a08:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a14=(a14+a32);
+  a32=(a27<a14);
+  a24=(a24&&a32);
+  a32=(2.*a12);
   a32=casadi_fabs(a32);
-  a00=(a00<=a32);
-  a20=(a20&&a00);
-  a04=(a20?a04:0);
-  a20=(!a20);
-  a09=(a09*a19);
-  a09=(a09<a21);
-  a11=(a11*a21);
-  a11=casadi_fmax(a19,a11);
-  a11=(a11*a21);
-  a11=sqrt(a11);
-  a11=(a09?a11:0);
-  a09=(!a09);
-  a19=(a19+a21);
-  a19=(a19/a14);
-  a09=(a09?a19:0);
-  a11=(a11+a09);
-  a20=(a20?a11:0);
-  a04=(a04+a20);
-  a05=(a05?a04:0);
-  a03=(a03+a05);
-  a03=(a07?a03:0);
+  a25=(a25/a23);
+  a25=(a28?a25:0);
+  a28=(!a28);
+  a07=(a07-a30);
+  a07=(a07/a21);
+  a28=(a28?a07:0);
+  a25=(a25+a28);
+  a25=(a25*a16);
+  a25=casadi_fabs(a25);
+  a32=(a32<=a25);
+  a24=(a24&&a32);
+  a27=(a24?a27:0);
+  a32=(!a24);
+  a25=(a09*a06);
+  a25=(a25<a14);
+  a28=(a18*a14);
+  a28=casadi_fmax(a06,a28);
+  a28=(a28*a14);
+  a28=sqrt(a28);
+  a28=(a25?a28:0);
+  a25=(!a25);
+  a07=(a06+a14);
+  a07=(a07/a21);
+  a25=(a25?a07:0);
+  a28=(a28+a25);
+  a32=(a32?a28:0);
+  a27=(a27+a32);
+  a22=(a22?a27:0);
+  a26=(a26+a22);
+  a22=(a04*a26);
+  a22=(a22+a03);
+  a22=(a22*a26);
+  a22=(a22+a01);
+  a22=(a22*a26);
+  a22=(a22+a00);
+  a27=(a22==a05);
+  a32=(a27?a26:0);
+  a27=(!a27);
+  a28=(a10?a12:0);
+  a10=(!a10);
+  a10=(a10?a19:0);
+  a28=(a28+a10);
+  a10=(a22*a28);
+  a10=(a05<a10);
+  a19=(a10?a26:0);
+  a25=(!a10);
+  a25=(a25?a06:0);
+  a19=(a19+a25);
+  a25=(a20*a26);
+  a25=(a25+a13);
+  a25=(a25*a26);
+  a25=(a25+a01);
+  a07=(a22/a25);
+  a07=(a26-a07);
+  a30=(a19<a07);
+  a23=(a10?a14:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a23=(a23+a17);
+  a17=(a07<a23);
+  a30=(a30&&a17);
+  a17=(2.*a22);
+  a17=casadi_fabs(a17);
+  a31=(a31/a29);
+  a31=(a15?a31:0);
+  a15=(!a15);
+  a08=(a08-a11);
+  a08=(a08/a21);
+  a15=(a15?a08:0);
+  a31=(a31+a15);
+  a31=(a31*a25);
+  a31=casadi_fabs(a31);
+  a17=(a17<=a31);
+  a30=(a30&&a17);
+  a07=(a30?a07:0);
+  a17=(!a30);
+  a31=(a09*a19);
+  a31=(a31<a23);
+  a15=(a18*a23);
+  a15=casadi_fmax(a19,a15);
+  a15=(a15*a23);
+  a15=sqrt(a15);
+  a15=(a31?a15:0);
+  a31=(!a31);
+  a08=(a19+a23);
+  a08=(a08/a21);
+  a31=(a31?a08:0);
+  a15=(a15+a31);
+  a17=(a17?a15:0);
+  a07=(a07+a17);
+  a27=(a27?a07:0);
+  a32=(a32+a27);
+  a27=(a04*a32);
+  a27=(a27+a03);
+  a27=(a27*a32);
+  a27=(a27+a01);
+  a27=(a27*a32);
+  a27=(a27+a00);
+  a07=(a27==a05);
+  a17=(a07?a32:0);
   a07=(!a07);
-  a07=(a07?a01:0);
-  a03=(a03+a07);
-  if (res[0]!=0) res[0][0]=a03;
-  return 0;
-}
-
-/* map3_root_deg3:(i0[4x3],i1[1x3],i2[1x3])->(o0[1x3]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_int i;
-  casadi_real* *res1;
-  const casadi_real* *arg1;
-  arg1 = arg+3;
-  for (i=0; i<3; ++i) arg1[i]=arg[i];
-  res1 = res+1;
-  for (i=0; i<1; ++i) res1[i]=res[i];
-  for (i=0; i<3; ++i) {
-    if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-    if (arg1[0]) arg1[0]+=4;
-    if (arg1[1]) arg1[1]+=1;
-    if (arg1[2]) arg1[2]+=1;
-    if (res1[0]) res1[0]+=1;
-  }
+  a15=(a10?a22:0);
+  a10=(!a10);
+  a10=(a10?a28:0);
+  a15=(a15+a10);
+  a10=(a27*a15);
+  a10=(a05<a10);
+  a28=(a10?a32:0);
+  a31=(!a10);
+  a31=(a31?a19:0);
+  a28=(a28+a31);
+  a31=(a20*a32);
+  a31=(a31+a13);
+  a31=(a31*a32);
+  a31=(a31+a01);
+  a08=(a27/a31);
+  a08=(a32-a08);
+  a11=(a28<a08);
+  a29=(a10?a23:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a29=(a29+a26);
+  a26=(a08<a29);
+  a11=(a11&&a26);
+  a26=(2.*a27);
+  a26=casadi_fabs(a26);
+  a12=(a12/a16);
+  a12=(a24?a12:0);
+  a24=(!a24);
+  a14=(a14-a06);
+  a14=(a14/a21);
+  a24=(a24?a14:0);
+  a12=(a12+a24);
+  a12=(a12*a31);
+  a12=casadi_fabs(a12);
+  a26=(a26<=a12);
+  a11=(a11&&a26);
+  a08=(a11?a08:0);
+  a26=(!a11);
+  a12=(a09*a28);
+  a12=(a12<a29);
+  a24=(a18*a29);
+  a24=casadi_fmax(a28,a24);
+  a24=(a24*a29);
+  a24=sqrt(a24);
+  a24=(a12?a24:0);
+  a12=(!a12);
+  a14=(a28+a29);
+  a14=(a14/a21);
+  a12=(a12?a14:0);
+  a24=(a24+a12);
+  a26=(a26?a24:0);
+  a08=(a08+a26);
+  a07=(a07?a08:0);
+  a17=(a17+a07);
+  a07=(a04*a17);
+  a07=(a07+a03);
+  a07=(a07*a17);
+  a07=(a07+a01);
+  a07=(a07*a17);
+  a07=(a07+a00);
+  a08=(a07==a05);
+  a26=(a08?a17:0);
+  a08=(!a08);
+  a24=(a10?a27:0);
+  a10=(!a10);
+  a10=(a10?a15:0);
+  a24=(a24+a10);
+  a10=(a07*a24);
+  a10=(a05<a10);
+  a15=(a10?a17:0);
+  a12=(!a10);
+  a12=(a12?a28:0);
+  a15=(a15+a12);
+  a12=(a20*a17);
+  a12=(a12+a13);
+  a12=(a12*a17);
+  a12=(a12+a01);
+  a14=(a07/a12);
+  a14=(a17-a14);
+  a06=(a15<a14);
+  a16=(a10?a29:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a16=(a16+a32);
+  a32=(a14<a16);
+  a06=(a06&&a32);
+  a32=(2.*a07);
+  a32=casadi_fabs(a32);
+  a22=(a22/a25);
+  a22=(a30?a22:0);
+  a30=(!a30);
+  a23=(a23-a19);
+  a23=(a23/a21);
+  a30=(a30?a23:0);
+  a22=(a22+a30);
+  a22=(a22*a12);
+  a22=casadi_fabs(a22);
+  a32=(a32<=a22);
+  a06=(a06&&a32);
+  a14=(a06?a14:0);
+  a32=(!a06);
+  a22=(a09*a15);
+  a22=(a22<a16);
+  a30=(a18*a16);
+  a30=casadi_fmax(a15,a30);
+  a30=(a30*a16);
+  a30=sqrt(a30);
+  a30=(a22?a30:0);
+  a22=(!a22);
+  a23=(a15+a16);
+  a23=(a23/a21);
+  a22=(a22?a23:0);
+  a30=(a30+a22);
+  a32=(a32?a30:0);
+  a14=(a14+a32);
+  a08=(a08?a14:0);
+  a26=(a26+a08);
+  a08=(a04*a26);
+  a08=(a08+a03);
+  a08=(a08*a26);
+  a08=(a08+a01);
+  a08=(a08*a26);
+  a08=(a08+a00);
+  a14=(a08==a05);
+  a32=(a14?a26:0);
+  a14=(!a14);
+  a30=(a10?a07:0);
+  a10=(!a10);
+  a10=(a10?a24:0);
+  a30=(a30+a10);
+  a10=(a08*a30);
+  a10=(a05<a10);
+  a24=(a10?a26:0);
+  a22=(!a10);
+  a22=(a22?a15:0);
+  a24=(a24+a22);
+  a22=(a20*a26);
+  a22=(a22+a13);
+  a22=(a22*a26);
+  a22=(a22+a01);
+  a23=(a08/a22);
+  a23=(a26-a23);
+  a19=(a24<a23);
+  a25=(a10?a16:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a25=(a25+a17);
+  a17=(a23<a25);
+  a19=(a19&&a17);
+  a17=(2.*a08);
+  a17=casadi_fabs(a17);
+  a27=(a27/a31);
+  a27=(a11?a27:0);
+  a11=(!a11);
+  a29=(a29-a28);
+  a29=(a29/a21);
+  a11=(a11?a29:0);
+  a27=(a27+a11);
+  a27=(a27*a22);
+  a27=casadi_fabs(a27);
+  a17=(a17<=a27);
+  a19=(a19&&a17);
+  a23=(a19?a23:0);
+  a17=(!a19);
+  a27=(a09*a24);
+  a27=(a27<a25);
+  a11=(a18*a25);
+  a11=casadi_fmax(a24,a11);
+  a11=(a11*a25);
+  a11=sqrt(a11);
+  a11=(a27?a11:0);
+  a27=(!a27);
+  a29=(a24+a25);
+  a29=(a29/a21);
+  a27=(a27?a29:0);
+  a11=(a11+a27);
+  a17=(a17?a11:0);
+  a23=(a23+a17);
+  a14=(a14?a23:0);
+  a32=(a32+a14);
+  a14=(a04*a32);
+  a14=(a14+a03);
+  a14=(a14*a32);
+  a14=(a14+a01);
+  a14=(a14*a32);
+  a14=(a14+a00);
+  a23=(a14==a05);
+  a17=(a23?a32:0);
+  a23=(!a23);
+  a11=(a10?a08:0);
+  a10=(!a10);
+  a10=(a10?a30:0);
+  a11=(a11+a10);
+  a10=(a14*a11);
+  a10=(a05<a10);
+  a30=(a10?a32:0);
+  a27=(!a10);
+  a27=(a27?a24:0);
+  a30=(a30+a27);
+  a27=(a20*a32);
+  a27=(a27+a13);
+  a27=(a27*a32);
+  a27=(a27+a01);
+  a29=(a14/a27);
+  a29=(a32-a29);
+  a28=(a30<a29);
+  a31=(a10?a25:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a31=(a31+a26);
+  a26=(a29<a31);
+  a28=(a28&&a26);
+  a26=(2.*a14);
+  a26=casadi_fabs(a26);
+  a07=(a07/a12);
+  a07=(a06?a07:0);
+  a06=(!a06);
+  a16=(a16-a15);
+  a16=(a16/a21);
+  a06=(a06?a16:0);
+  a07=(a07+a06);
+  a07=(a07*a27);
+  a07=casadi_fabs(a07);
+  a26=(a26<=a07);
+  a28=(a28&&a26);
+  a29=(a28?a29:0);
+  a26=(!a28);
+  a07=(a09*a30);
+  a07=(a07<a31);
+  a06=(a18*a31);
+  a06=casadi_fmax(a30,a06);
+  a06=(a06*a31);
+  a06=sqrt(a06);
+  a06=(a07?a06:0);
+  a07=(!a07);
+  a16=(a30+a31);
+  a16=(a16/a21);
+  a07=(a07?a16:0);
+  a06=(a06+a07);
+  a26=(a26?a06:0);
+  a29=(a29+a26);
+  a23=(a23?a29:0);
+  a17=(a17+a23);
+  a23=(a04*a17);
+  a23=(a23+a03);
+  a23=(a23*a17);
+  a23=(a23+a01);
+  a23=(a23*a17);
+  a23=(a23+a00);
+  a29=(a23==a05);
+  a26=(a29?a17:0);
+  a29=(!a29);
+  a06=(a10?a14:0);
+  a10=(!a10);
+  a10=(a10?a11:0);
+  a06=(a06+a10);
+  a10=(a23*a06);
+  a10=(a05<a10);
+  a11=(a10?a17:0);
+  a07=(!a10);
+  a07=(a07?a30:0);
+  a11=(a11+a07);
+  a07=(a20*a17);
+  a07=(a07+a13);
+  a07=(a07*a17);
+  a07=(a07+a01);
+  a16=(a23/a07);
+  a16=(a17-a16);
+  a15=(a11<a16);
+  a12=(a10?a31:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a12=(a12+a32);
+  a32=(a16<a12);
+  a15=(a15&&a32);
+  a32=(2.*a23);
+  a32=casadi_fabs(a32);
+  a08=(a08/a22);
+  a08=(a19?a08:0);
+  a19=(!a19);
+  a25=(a25-a24);
+  a25=(a25/a21);
+  a19=(a19?a25:0);
+  a08=(a08+a19);
+  a08=(a08*a07);
+  a08=casadi_fabs(a08);
+  a32=(a32<=a08);
+  a15=(a15&&a32);
+  a16=(a15?a16:0);
+  a32=(!a15);
+  a08=(a09*a11);
+  a08=(a08<a12);
+  a19=(a18*a12);
+  a19=casadi_fmax(a11,a19);
+  a19=(a19*a12);
+  a19=sqrt(a19);
+  a19=(a08?a19:0);
+  a08=(!a08);
+  a25=(a11+a12);
+  a25=(a25/a21);
+  a08=(a08?a25:0);
+  a19=(a19+a08);
+  a32=(a32?a19:0);
+  a16=(a16+a32);
+  a29=(a29?a16:0);
+  a26=(a26+a29);
+  a29=(a04*a26);
+  a29=(a29+a03);
+  a29=(a29*a26);
+  a29=(a29+a01);
+  a29=(a29*a26);
+  a29=(a29+a00);
+  a16=(a29==a05);
+  a32=(a16?a26:0);
+  a16=(!a16);
+  a19=(a10?a23:0);
+  a10=(!a10);
+  a10=(a10?a06:0);
+  a19=(a19+a10);
+  a10=(a29*a19);
+  a10=(a05<a10);
+  a06=(a10?a26:0);
+  a08=(!a10);
+  a08=(a08?a11:0);
+  a06=(a06+a08);
+  a08=(a20*a26);
+  a08=(a08+a13);
+  a08=(a08*a26);
+  a08=(a08+a01);
+  a25=(a29/a08);
+  a25=(a26-a25);
+  a24=(a06<a25);
+  a22=(a10?a12:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a22=(a22+a17);
+  a17=(a25<a22);
+  a24=(a24&&a17);
+  a17=(2.*a29);
+  a17=casadi_fabs(a17);
+  a14=(a14/a27);
+  a14=(a28?a14:0);
+  a28=(!a28);
+  a31=(a31-a30);
+  a31=(a31/a21);
+  a28=(a28?a31:0);
+  a14=(a14+a28);
+  a14=(a14*a08);
+  a14=casadi_fabs(a14);
+  a17=(a17<=a14);
+  a24=(a24&&a17);
+  a25=(a24?a25:0);
+  a17=(!a24);
+  a14=(a09*a06);
+  a14=(a14<a22);
+  a28=(a18*a22);
+  a28=casadi_fmax(a06,a28);
+  a28=(a28*a22);
+  a28=sqrt(a28);
+  a28=(a14?a28:0);
+  a14=(!a14);
+  a31=(a06+a22);
+  a31=(a31/a21);
+  a14=(a14?a31:0);
+  a28=(a28+a14);
+  a17=(a17?a28:0);
+  a25=(a25+a17);
+  a16=(a16?a25:0);
+  a32=(a32+a16);
+  a16=(a04*a32);
+  a16=(a16+a03);
+  a16=(a16*a32);
+  a16=(a16+a01);
+  a16=(a16*a32);
+  a16=(a16+a00);
+  a25=(a16==a05);
+  a17=(a25?a32:0);
+  a25=(!a25);
+  a28=(a10?a29:0);
+  a10=(!a10);
+  a10=(a10?a19:0);
+  a28=(a28+a10);
+  a10=(a16*a28);
+  a10=(a05<a10);
+  a19=(a10?a32:0);
+  a14=(!a10);
+  a14=(a14?a06:0);
+  a19=(a19+a14);
+  a14=(a20*a32);
+  a14=(a14+a13);
+  a14=(a14*a32);
+  a14=(a14+a01);
+  a31=(a16/a14);
+  a31=(a32-a31);
+  a30=(a19<a31);
+  a27=(a10?a22:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a27=(a27+a26);
+  a26=(a31<a27);
+  a30=(a30&&a26);
+  a26=(2.*a16);
+  a26=casadi_fabs(a26);
+  a23=(a23/a07);
+  a23=(a15?a23:0);
+  a15=(!a15);
+  a12=(a12-a11);
+  a12=(a12/a21);
+  a15=(a15?a12:0);
+  a23=(a23+a15);
+  a23=(a23*a14);
+  a23=casadi_fabs(a23);
+  a26=(a26<=a23);
+  a30=(a30&&a26);
+  a31=(a30?a31:0);
+  a26=(!a30);
+  a23=(a09*a19);
+  a23=(a23<a27);
+  a15=(a18*a27);
+  a15=casadi_fmax(a19,a15);
+  a15=(a15*a27);
+  a15=sqrt(a15);
+  a15=(a23?a15:0);
+  a23=(!a23);
+  a12=(a19+a27);
+  a12=(a12/a21);
+  a23=(a23?a12:0);
+  a15=(a15+a23);
+  a26=(a26?a15:0);
+  a31=(a31+a26);
+  a25=(a25?a31:0);
+  a17=(a17+a25);
+  a25=(a04*a17);
+  a25=(a25+a03);
+  a25=(a25*a17);
+  a25=(a25+a01);
+  a25=(a25*a17);
+  a25=(a25+a00);
+  a31=(a25==a05);
+  a26=(a31?a17:0);
+  a31=(!a31);
+  a15=(a10?a16:0);
+  a10=(!a10);
+  a10=(a10?a28:0);
+  a15=(a15+a10);
+  a10=(a25*a15);
+  a10=(a05<a10);
+  a28=(a10?a17:0);
+  a23=(!a10);
+  a23=(a23?a19:0);
+  a28=(a28+a23);
+  a23=(a20*a17);
+  a23=(a23+a13);
+  a23=(a23*a17);
+  a23=(a23+a01);
+  a12=(a25/a23);
+  a12=(a17-a12);
+  a11=(a28<a12);
+  a07=(a10?a27:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a07=(a07+a32);
+  a32=(a12<a07);
+  a11=(a11&&a32);
+  a32=(2.*a25);
+  a32=casadi_fabs(a32);
+  a29=(a29/a08);
+  a29=(a24?a29:0);
+  a24=(!a24);
+  a22=(a22-a06);
+  a22=(a22/a21);
+  a24=(a24?a22:0);
+  a29=(a29+a24);
+  a29=(a29*a23);
+  a29=casadi_fabs(a29);
+  a32=(a32<=a29);
+  a11=(a11&&a32);
+  a12=(a11?a12:0);
+  a32=(!a11);
+  a29=(a09*a28);
+  a29=(a29<a07);
+  a24=(a18*a07);
+  a24=casadi_fmax(a28,a24);
+  a24=(a24*a07);
+  a24=sqrt(a24);
+  a24=(a29?a24:0);
+  a29=(!a29);
+  a22=(a28+a07);
+  a22=(a22/a21);
+  a29=(a29?a22:0);
+  a24=(a24+a29);
+  a32=(a32?a24:0);
+  a12=(a12+a32);
+  a31=(a31?a12:0);
+  a26=(a26+a31);
+  a31=(a04*a26);
+  a31=(a31+a03);
+  a31=(a31*a26);
+  a31=(a31+a01);
+  a31=(a31*a26);
+  a31=(a31+a00);
+  a12=(a31==a05);
+  a32=(a12?a26:0);
+  a12=(!a12);
+  a24=(a10?a25:0);
+  a10=(!a10);
+  a10=(a10?a15:0);
+  a24=(a24+a10);
+  a10=(a31*a24);
+  a10=(a05<a10);
+  a15=(a10?a26:0);
+  a29=(!a10);
+  a29=(a29?a28:0);
+  a15=(a15+a29);
+  a29=(a20*a26);
+  a29=(a29+a13);
+  a29=(a29*a26);
+  a29=(a29+a01);
+  a22=(a31/a29);
+  a22=(a26-a22);
+  a06=(a15<a22);
+  a08=(a10?a07:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a08=(a08+a17);
+  a17=(a22<a08);
+  a06=(a06&&a17);
+  a17=(2.*a31);
+  a17=casadi_fabs(a17);
+  a16=(a16/a14);
+  a16=(a30?a16:0);
+  a30=(!a30);
+  a27=(a27-a19);
+  a27=(a27/a21);
+  a30=(a30?a27:0);
+  a16=(a16+a30);
+  a16=(a16*a29);
+  a16=casadi_fabs(a16);
+  a17=(a17<=a16);
+  a06=(a06&&a17);
+  a22=(a06?a22:0);
+  a17=(!a06);
+  a16=(a09*a15);
+  a16=(a16<a08);
+  a30=(a18*a08);
+  a30=casadi_fmax(a15,a30);
+  a30=(a30*a08);
+  a30=sqrt(a30);
+  a30=(a16?a30:0);
+  a16=(!a16);
+  a27=(a15+a08);
+  a27=(a27/a21);
+  a16=(a16?a27:0);
+  a30=(a30+a16);
+  a17=(a17?a30:0);
+  a22=(a22+a17);
+  a12=(a12?a22:0);
+  a32=(a32+a12);
+  a12=(a04*a32);
+  a12=(a12+a03);
+  a12=(a12*a32);
+  a12=(a12+a01);
+  a12=(a12*a32);
+  a12=(a12+a00);
+  a22=(a12==a05);
+  a17=(a22?a32:0);
+  a22=(!a22);
+  a30=(a10?a31:0);
+  a10=(!a10);
+  a10=(a10?a24:0);
+  a30=(a30+a10);
+  a10=(a12*a30);
+  a10=(a05<a10);
+  a24=(a10?a32:0);
+  a16=(!a10);
+  a16=(a16?a15:0);
+  a24=(a24+a16);
+  a16=(a20*a32);
+  a16=(a16+a13);
+  a16=(a16*a32);
+  a16=(a16+a01);
+  a27=(a12/a16);
+  a27=(a32-a27);
+  a19=(a24<a27);
+  a14=(a10?a08:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a14=(a14+a26);
+  a26=(a27<a14);
+  a19=(a19&&a26);
+  a26=(2.*a12);
+  a26=casadi_fabs(a26);
+  a25=(a25/a23);
+  a25=(a11?a25:0);
+  a11=(!a11);
+  a07=(a07-a28);
+  a07=(a07/a21);
+  a11=(a11?a07:0);
+  a25=(a25+a11);
+  a25=(a25*a16);
+  a25=casadi_fabs(a25);
+  a26=(a26<=a25);
+  a19=(a19&&a26);
+  a27=(a19?a27:0);
+  a26=(!a19);
+  a25=(a09*a24);
+  a25=(a25<a14);
+  a11=(a18*a14);
+  a11=casadi_fmax(a24,a11);
+  a11=(a11*a14);
+  a11=sqrt(a11);
+  a11=(a25?a11:0);
+  a25=(!a25);
+  a07=(a24+a14);
+  a07=(a07/a21);
+  a25=(a25?a07:0);
+  a11=(a11+a25);
+  a26=(a26?a11:0);
+  a27=(a27+a26);
+  a22=(a22?a27:0);
+  a17=(a17+a22);
+  a22=(a04*a17);
+  a22=(a22+a03);
+  a22=(a22*a17);
+  a22=(a22+a01);
+  a22=(a22*a17);
+  a22=(a22+a00);
+  a27=(a22==a05);
+  a26=(a27?a17:0);
+  a27=(!a27);
+  a11=(a10?a12:0);
+  a10=(!a10);
+  a10=(a10?a30:0);
+  a11=(a11+a10);
+  a10=(a22*a11);
+  a10=(a05<a10);
+  a30=(a10?a17:0);
+  a25=(!a10);
+  a25=(a25?a24:0);
+  a30=(a30+a25);
+  a25=(a20*a17);
+  a25=(a25+a13);
+  a25=(a25*a17);
+  a25=(a25+a01);
+  a07=(a22/a25);
+  a07=(a17-a07);
+  a28=(a30<a07);
+  a23=(a10?a14:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a23=(a23+a32);
+  a32=(a07<a23);
+  a28=(a28&&a32);
+  a32=(2.*a22);
+  a32=casadi_fabs(a32);
+  a31=(a31/a29);
+  a31=(a06?a31:0);
+  a06=(!a06);
+  a08=(a08-a15);
+  a08=(a08/a21);
+  a06=(a06?a08:0);
+  a31=(a31+a06);
+  a31=(a31*a25);
+  a31=casadi_fabs(a31);
+  a32=(a32<=a31);
+  a28=(a28&&a32);
+  a07=(a28?a07:0);
+  a32=(!a28);
+  a31=(a09*a30);
+  a31=(a31<a23);
+  a06=(a18*a23);
+  a06=casadi_fmax(a30,a06);
+  a06=(a06*a23);
+  a06=sqrt(a06);
+  a06=(a31?a06:0);
+  a31=(!a31);
+  a08=(a30+a23);
+  a08=(a08/a21);
+  a31=(a31?a08:0);
+  a06=(a06+a31);
+  a32=(a32?a06:0);
+  a07=(a07+a32);
+  a27=(a27?a07:0);
+  a26=(a26+a27);
+  a27=(a04*a26);
+  a27=(a27+a03);
+  a27=(a27*a26);
+  a27=(a27+a01);
+  a27=(a27*a26);
+  a27=(a27+a00);
+  a07=(a27==a05);
+  a32=(a07?a26:0);
+  a07=(!a07);
+  a06=(a10?a22:0);
+  a10=(!a10);
+  a10=(a10?a11:0);
+  a06=(a06+a10);
+  a10=(a27*a06);
+  a10=(a05<a10);
+  a11=(a10?a26:0);
+  a31=(!a10);
+  a31=(a31?a30:0);
+  a11=(a11+a31);
+  a31=(a20*a26);
+  a31=(a31+a13);
+  a31=(a31*a26);
+  a31=(a31+a01);
+  a08=(a27/a31);
+  a08=(a26-a08);
+  a15=(a11<a08);
+  a29=(a10?a23:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a29=(a29+a17);
+  a17=(a08<a29);
+  a15=(a15&&a17);
+  a17=(2.*a27);
+  a17=casadi_fabs(a17);
+  a12=(a12/a16);
+  a12=(a19?a12:0);
+  a19=(!a19);
+  a14=(a14-a24);
+  a14=(a14/a21);
+  a19=(a19?a14:0);
+  a12=(a12+a19);
+  a12=(a12*a31);
+  a12=casadi_fabs(a12);
+  a17=(a17<=a12);
+  a15=(a15&&a17);
+  a08=(a15?a08:0);
+  a17=(!a15);
+  a12=(a09*a11);
+  a12=(a12<a29);
+  a19=(a18*a29);
+  a19=casadi_fmax(a11,a19);
+  a19=(a19*a29);
+  a19=sqrt(a19);
+  a19=(a12?a19:0);
+  a12=(!a12);
+  a14=(a11+a29);
+  a14=(a14/a21);
+  a12=(a12?a14:0);
+  a19=(a19+a12);
+  a17=(a17?a19:0);
+  a08=(a08+a17);
+  a07=(a07?a08:0);
+  a32=(a32+a07);
+  a07=(a04*a32);
+  a07=(a07+a03);
+  a07=(a07*a32);
+  a07=(a07+a01);
+  a07=(a07*a32);
+  a07=(a07+a00);
+  a08=(a07==a05);
+  a17=(a08?a32:0);
+  a08=(!a08);
+  a19=(a10?a27:0);
+  a10=(!a10);
+  a10=(a10?a06:0);
+  a19=(a19+a10);
+  a10=(a07*a19);
+  a10=(a05<a10);
+  a06=(a10?a32:0);
+  a12=(!a10);
+  a12=(a12?a11:0);
+  a06=(a06+a12);
+  a12=(a20*a32);
+  a12=(a12+a13);
+  a12=(a12*a32);
+  a12=(a12+a01);
+  a14=(a07/a12);
+  a14=(a32-a14);
+  a24=(a06<a14);
+  a16=(a10?a29:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a16=(a16+a26);
+  a26=(a14<a16);
+  a24=(a24&&a26);
+  a26=(2.*a07);
+  a26=casadi_fabs(a26);
+  a22=(a22/a25);
+  a22=(a28?a22:0);
+  a28=(!a28);
+  a23=(a23-a30);
+  a23=(a23/a21);
+  a28=(a28?a23:0);
+  a22=(a22+a28);
+  a22=(a22*a12);
+  a22=casadi_fabs(a22);
+  a26=(a26<=a22);
+  a24=(a24&&a26);
+  a14=(a24?a14:0);
+  a26=(!a24);
+  a22=(a09*a06);
+  a22=(a22<a16);
+  a28=(a18*a16);
+  a28=casadi_fmax(a06,a28);
+  a28=(a28*a16);
+  a28=sqrt(a28);
+  a28=(a22?a28:0);
+  a22=(!a22);
+  a23=(a06+a16);
+  a23=(a23/a21);
+  a22=(a22?a23:0);
+  a28=(a28+a22);
+  a26=(a26?a28:0);
+  a14=(a14+a26);
+  a08=(a08?a14:0);
+  a17=(a17+a08);
+  a08=(a04*a17);
+  a08=(a08+a03);
+  a08=(a08*a17);
+  a08=(a08+a01);
+  a08=(a08*a17);
+  a08=(a08+a00);
+  a14=(a08==a05);
+  a26=(a14?a17:0);
+  a14=(!a14);
+  a28=(a10?a07:0);
+  a10=(!a10);
+  a10=(a10?a19:0);
+  a28=(a28+a10);
+  a10=(a08*a28);
+  a10=(a05<a10);
+  a19=(a10?a17:0);
+  a22=(!a10);
+  a22=(a22?a06:0);
+  a19=(a19+a22);
+  a22=(a20*a17);
+  a22=(a22+a13);
+  a22=(a22*a17);
+  a22=(a22+a01);
+  a23=(a08/a22);
+  a23=(a17-a23);
+  a30=(a19<a23);
+  a25=(a10?a16:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a25=(a25+a32);
+  a32=(a23<a25);
+  a30=(a30&&a32);
+  a32=(2.*a08);
+  a32=casadi_fabs(a32);
+  a27=(a27/a31);
+  a27=(a15?a27:0);
+  a15=(!a15);
+  a29=(a29-a11);
+  a29=(a29/a21);
+  a15=(a15?a29:0);
+  a27=(a27+a15);
+  a27=(a27*a22);
+  a27=casadi_fabs(a27);
+  a32=(a32<=a27);
+  a30=(a30&&a32);
+  a23=(a30?a23:0);
+  a32=(!a30);
+  a27=(a09*a19);
+  a27=(a27<a25);
+  a15=(a18*a25);
+  a15=casadi_fmax(a19,a15);
+  a15=(a15*a25);
+  a15=sqrt(a15);
+  a15=(a27?a15:0);
+  a27=(!a27);
+  a29=(a19+a25);
+  a29=(a29/a21);
+  a27=(a27?a29:0);
+  a15=(a15+a27);
+  a32=(a32?a15:0);
+  a23=(a23+a32);
+  a14=(a14?a23:0);
+  a26=(a26+a14);
+  a14=(a04*a26);
+  a14=(a14+a03);
+  a14=(a14*a26);
+  a14=(a14+a01);
+  a14=(a14*a26);
+  a14=(a14+a00);
+  a23=(a14==a05);
+  a32=(a23?a26:0);
+  a23=(!a23);
+  a15=(a10?a08:0);
+  a10=(!a10);
+  a10=(a10?a28:0);
+  a15=(a15+a10);
+  a10=(a14*a15);
+  a10=(a05<a10);
+  a28=(a10?a26:0);
+  a27=(!a10);
+  a27=(a27?a19:0);
+  a28=(a28+a27);
+  a27=(a20*a26);
+  a27=(a27+a13);
+  a27=(a27*a26);
+  a27=(a27+a01);
+  a29=(a14/a27);
+  a29=(a26-a29);
+  a11=(a28<a29);
+  a31=(a10?a25:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a31=(a31+a17);
+  a17=(a29<a31);
+  a11=(a11&&a17);
+  a17=(2.*a14);
+  a17=casadi_fabs(a17);
+  a07=(a07/a12);
+  a07=(a24?a07:0);
+  a24=(!a24);
+  a16=(a16-a06);
+  a16=(a16/a21);
+  a24=(a24?a16:0);
+  a07=(a07+a24);
+  a07=(a07*a27);
+  a07=casadi_fabs(a07);
+  a17=(a17<=a07);
+  a11=(a11&&a17);
+  a29=(a11?a29:0);
+  a17=(!a11);
+  a07=(a09*a28);
+  a07=(a07<a31);
+  a24=(a18*a31);
+  a24=casadi_fmax(a28,a24);
+  a24=(a24*a31);
+  a24=sqrt(a24);
+  a24=(a07?a24:0);
+  a07=(!a07);
+  a16=(a28+a31);
+  a16=(a16/a21);
+  a07=(a07?a16:0);
+  a24=(a24+a07);
+  a17=(a17?a24:0);
+  a29=(a29+a17);
+  a23=(a23?a29:0);
+  a32=(a32+a23);
+  a23=(a04*a32);
+  a23=(a23+a03);
+  a23=(a23*a32);
+  a23=(a23+a01);
+  a23=(a23*a32);
+  a23=(a23+a00);
+  a29=(a23==a05);
+  a17=(a29?a32:0);
+  a29=(!a29);
+  a24=(a10?a14:0);
+  a10=(!a10);
+  a10=(a10?a15:0);
+  a24=(a24+a10);
+  a10=(a23*a24);
+  a10=(a05<a10);
+  a15=(a10?a32:0);
+  a07=(!a10);
+  a07=(a07?a28:0);
+  a15=(a15+a07);
+  a07=(a20*a32);
+  a07=(a07+a13);
+  a07=(a07*a32);
+  a07=(a07+a01);
+  a16=(a23/a07);
+  a16=(a32-a16);
+  a06=(a15<a16);
+  a12=(a10?a31:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a12=(a12+a26);
+  a26=(a16<a12);
+  a06=(a06&&a26);
+  a26=(2.*a23);
+  a26=casadi_fabs(a26);
+  a08=(a08/a22);
+  a08=(a30?a08:0);
+  a30=(!a30);
+  a25=(a25-a19);
+  a25=(a25/a21);
+  a30=(a30?a25:0);
+  a08=(a08+a30);
+  a08=(a08*a07);
+  a08=casadi_fabs(a08);
+  a26=(a26<=a08);
+  a06=(a06&&a26);
+  a16=(a06?a16:0);
+  a26=(!a06);
+  a08=(a09*a15);
+  a08=(a08<a12);
+  a30=(a18*a12);
+  a30=casadi_fmax(a15,a30);
+  a30=(a30*a12);
+  a30=sqrt(a30);
+  a30=(a08?a30:0);
+  a08=(!a08);
+  a25=(a15+a12);
+  a25=(a25/a21);
+  a08=(a08?a25:0);
+  a30=(a30+a08);
+  a26=(a26?a30:0);
+  a16=(a16+a26);
+  a29=(a29?a16:0);
+  a17=(a17+a29);
+  a29=(a04*a17);
+  a29=(a29+a03);
+  a29=(a29*a17);
+  a29=(a29+a01);
+  a29=(a29*a17);
+  a29=(a29+a00);
+  a16=(a29==a05);
+  a26=(a16?a17:0);
+  a16=(!a16);
+  a30=(a10?a23:0);
+  a10=(!a10);
+  a10=(a10?a24:0);
+  a30=(a30+a10);
+  a10=(a29*a30);
+  a10=(a05<a10);
+  a24=(a10?a17:0);
+  a08=(!a10);
+  a08=(a08?a15:0);
+  a24=(a24+a08);
+  a08=(a20*a17);
+  a08=(a08+a13);
+  a08=(a08*a17);
+  a08=(a08+a01);
+  a25=(a29/a08);
+  a25=(a17-a25);
+  a19=(a24<a25);
+  a22=(a10?a12:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a22=(a22+a32);
+  a32=(a25<a22);
+  a19=(a19&&a32);
+  a32=(2.*a29);
+  a32=casadi_fabs(a32);
+  a14=(a14/a27);
+  a14=(a11?a14:0);
+  a11=(!a11);
+  a31=(a31-a28);
+  a31=(a31/a21);
+  a11=(a11?a31:0);
+  a14=(a14+a11);
+  a14=(a14*a08);
+  a14=casadi_fabs(a14);
+  a32=(a32<=a14);
+  a19=(a19&&a32);
+  a25=(a19?a25:0);
+  a32=(!a19);
+  a14=(a09*a24);
+  a14=(a14<a22);
+  a11=(a18*a22);
+  a11=casadi_fmax(a24,a11);
+  a11=(a11*a22);
+  a11=sqrt(a11);
+  a11=(a14?a11:0);
+  a14=(!a14);
+  a31=(a24+a22);
+  a31=(a31/a21);
+  a14=(a14?a31:0);
+  a11=(a11+a14);
+  a32=(a32?a11:0);
+  a25=(a25+a32);
+  a16=(a16?a25:0);
+  a26=(a26+a16);
+  a16=(a04*a26);
+  a16=(a16+a03);
+  a16=(a16*a26);
+  a16=(a16+a01);
+  a16=(a16*a26);
+  a16=(a16+a00);
+  a25=(a16==a05);
+  a32=(a25?a26:0);
+  a25=(!a25);
+  a11=(a10?a29:0);
+  a10=(!a10);
+  a10=(a10?a30:0);
+  a11=(a11+a10);
+  a10=(a16*a11);
+  a10=(a05<a10);
+  a30=(a10?a26:0);
+  a14=(!a10);
+  a14=(a14?a24:0);
+  a30=(a30+a14);
+  a14=(a20*a26);
+  a14=(a14+a13);
+  a14=(a14*a26);
+  a14=(a14+a01);
+  a31=(a16/a14);
+  a31=(a26-a31);
+  a28=(a30<a31);
+  a27=(a10?a22:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a27=(a27+a17);
+  a17=(a31<a27);
+  a28=(a28&&a17);
+  a17=(2.*a16);
+  a17=casadi_fabs(a17);
+  a23=(a23/a07);
+  a23=(a06?a23:0);
+  a06=(!a06);
+  a12=(a12-a15);
+  a12=(a12/a21);
+  a06=(a06?a12:0);
+  a23=(a23+a06);
+  a23=(a23*a14);
+  a23=casadi_fabs(a23);
+  a17=(a17<=a23);
+  a28=(a28&&a17);
+  a31=(a28?a31:0);
+  a17=(!a28);
+  a23=(a09*a30);
+  a23=(a23<a27);
+  a06=(a18*a27);
+  a06=casadi_fmax(a30,a06);
+  a06=(a06*a27);
+  a06=sqrt(a06);
+  a06=(a23?a06:0);
+  a23=(!a23);
+  a12=(a30+a27);
+  a12=(a12/a21);
+  a23=(a23?a12:0);
+  a06=(a06+a23);
+  a17=(a17?a06:0);
+  a31=(a31+a17);
+  a25=(a25?a31:0);
+  a32=(a32+a25);
+  a25=(a04*a32);
+  a25=(a25+a03);
+  a25=(a25*a32);
+  a25=(a25+a01);
+  a25=(a25*a32);
+  a25=(a25+a00);
+  a31=(a25==a05);
+  a17=(a31?a32:0);
+  a31=(!a31);
+  a06=(a10?a16:0);
+  a10=(!a10);
+  a10=(a10?a11:0);
+  a06=(a06+a10);
+  a10=(a25*a06);
+  a10=(a05<a10);
+  a11=(a10?a32:0);
+  a23=(!a10);
+  a23=(a23?a30:0);
+  a11=(a11+a23);
+  a23=(a20*a32);
+  a23=(a23+a13);
+  a23=(a23*a32);
+  a23=(a23+a01);
+  a12=(a25/a23);
+  a12=(a32-a12);
+  a15=(a11<a12);
+  a07=(a10?a27:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a07=(a07+a26);
+  a26=(a12<a07);
+  a15=(a15&&a26);
+  a26=(2.*a25);
+  a26=casadi_fabs(a26);
+  a29=(a29/a08);
+  a29=(a19?a29:0);
+  a19=(!a19);
+  a22=(a22-a24);
+  a22=(a22/a21);
+  a19=(a19?a22:0);
+  a29=(a29+a19);
+  a29=(a29*a23);
+  a29=casadi_fabs(a29);
+  a26=(a26<=a29);
+  a15=(a15&&a26);
+  a12=(a15?a12:0);
+  a26=(!a15);
+  a29=(a09*a11);
+  a29=(a29<a07);
+  a19=(a18*a07);
+  a19=casadi_fmax(a11,a19);
+  a19=(a19*a07);
+  a19=sqrt(a19);
+  a19=(a29?a19:0);
+  a29=(!a29);
+  a22=(a11+a07);
+  a22=(a22/a21);
+  a29=(a29?a22:0);
+  a19=(a19+a29);
+  a26=(a26?a19:0);
+  a12=(a12+a26);
+  a31=(a31?a12:0);
+  a17=(a17+a31);
+  a31=(a04*a17);
+  a31=(a31+a03);
+  a31=(a31*a17);
+  a31=(a31+a01);
+  a31=(a31*a17);
+  a31=(a31+a00);
+  a12=(a31==a05);
+  a26=(a12?a17:0);
+  a12=(!a12);
+  a19=(a10?a25:0);
+  a10=(!a10);
+  a10=(a10?a06:0);
+  a19=(a19+a10);
+  a10=(a31*a19);
+  a10=(a05<a10);
+  a06=(a10?a17:0);
+  a29=(!a10);
+  a29=(a29?a11:0);
+  a06=(a06+a29);
+  a29=(a20*a17);
+  a29=(a29+a13);
+  a29=(a29*a17);
+  a29=(a29+a01);
+  a22=(a31/a29);
+  a22=(a17-a22);
+  a24=(a06<a22);
+  a08=(a10?a07:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a08=(a08+a32);
+  a32=(a22<a08);
+  a24=(a24&&a32);
+  a32=(2.*a31);
+  a32=casadi_fabs(a32);
+  a16=(a16/a14);
+  a16=(a28?a16:0);
+  a28=(!a28);
+  a27=(a27-a30);
+  a27=(a27/a21);
+  a28=(a28?a27:0);
+  a16=(a16+a28);
+  a16=(a16*a29);
+  a16=casadi_fabs(a16);
+  a32=(a32<=a16);
+  a24=(a24&&a32);
+  a22=(a24?a22:0);
+  a32=(!a24);
+  a16=(a09*a06);
+  a16=(a16<a08);
+  a28=(a18*a08);
+  a28=casadi_fmax(a06,a28);
+  a28=(a28*a08);
+  a28=sqrt(a28);
+  a28=(a16?a28:0);
+  a16=(!a16);
+  a27=(a06+a08);
+  a27=(a27/a21);
+  a16=(a16?a27:0);
+  a28=(a28+a16);
+  a32=(a32?a28:0);
+  a22=(a22+a32);
+  a12=(a12?a22:0);
+  a26=(a26+a12);
+  a12=(a04*a26);
+  a12=(a12+a03);
+  a12=(a12*a26);
+  a12=(a12+a01);
+  a12=(a12*a26);
+  a12=(a12+a00);
+  a22=(a12==a05);
+  a32=(a22?a26:0);
+  a22=(!a22);
+  a28=(a10?a31:0);
+  a10=(!a10);
+  a10=(a10?a19:0);
+  a28=(a28+a10);
+  a10=(a12*a28);
+  a10=(a05<a10);
+  a19=(a10?a26:0);
+  a16=(!a10);
+  a16=(a16?a06:0);
+  a19=(a19+a16);
+  a16=(a20*a26);
+  a16=(a16+a13);
+  a16=(a16*a26);
+  a16=(a16+a01);
+  a27=(a12/a16);
+  a27=(a26-a27);
+  a30=(a19<a27);
+  a14=(a10?a08:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a14=(a14+a17);
+  a17=(a27<a14);
+  a30=(a30&&a17);
+  a17=(2.*a12);
+  a17=casadi_fabs(a17);
+  a25=(a25/a23);
+  a25=(a15?a25:0);
+  a15=(!a15);
+  a07=(a07-a11);
+  a07=(a07/a21);
+  a15=(a15?a07:0);
+  a25=(a25+a15);
+  a25=(a25*a16);
+  a25=casadi_fabs(a25);
+  a17=(a17<=a25);
+  a30=(a30&&a17);
+  a27=(a30?a27:0);
+  a17=(!a30);
+  a25=(a09*a19);
+  a25=(a25<a14);
+  a15=(a18*a14);
+  a15=casadi_fmax(a19,a15);
+  a15=(a15*a14);
+  a15=sqrt(a15);
+  a15=(a25?a15:0);
+  a25=(!a25);
+  a07=(a19+a14);
+  a07=(a07/a21);
+  a25=(a25?a07:0);
+  a15=(a15+a25);
+  a17=(a17?a15:0);
+  a27=(a27+a17);
+  a22=(a22?a27:0);
+  a32=(a32+a22);
+  a22=(a04*a32);
+  a22=(a22+a03);
+  a22=(a22*a32);
+  a22=(a22+a01);
+  a22=(a22*a32);
+  a22=(a22+a00);
+  a27=(a22==a05);
+  a17=(a27?a32:0);
+  a27=(!a27);
+  a15=(a10?a12:0);
+  a10=(!a10);
+  a10=(a10?a28:0);
+  a15=(a15+a10);
+  a10=(a22*a15);
+  a10=(a05<a10);
+  a28=(a10?a32:0);
+  a25=(!a10);
+  a25=(a25?a19:0);
+  a28=(a28+a25);
+  a25=(a20*a32);
+  a25=(a25+a13);
+  a25=(a25*a32);
+  a25=(a25+a01);
+  a07=(a22/a25);
+  a07=(a32-a07);
+  a11=(a28<a07);
+  a23=(a10?a14:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a23=(a23+a26);
+  a26=(a07<a23);
+  a11=(a11&&a26);
+  a26=(2.*a22);
+  a26=casadi_fabs(a26);
+  a31=(a31/a29);
+  a31=(a24?a31:0);
+  a24=(!a24);
+  a08=(a08-a06);
+  a08=(a08/a21);
+  a24=(a24?a08:0);
+  a31=(a31+a24);
+  a31=(a31*a25);
+  a31=casadi_fabs(a31);
+  a26=(a26<=a31);
+  a11=(a11&&a26);
+  a07=(a11?a07:0);
+  a26=(!a11);
+  a31=(a09*a28);
+  a31=(a31<a23);
+  a24=(a18*a23);
+  a24=casadi_fmax(a28,a24);
+  a24=(a24*a23);
+  a24=sqrt(a24);
+  a24=(a31?a24:0);
+  a31=(!a31);
+  a08=(a28+a23);
+  a08=(a08/a21);
+  a31=(a31?a08:0);
+  a24=(a24+a31);
+  a26=(a26?a24:0);
+  a07=(a07+a26);
+  a27=(a27?a07:0);
+  a17=(a17+a27);
+  a27=(a04*a17);
+  a27=(a27+a03);
+  a27=(a27*a17);
+  a27=(a27+a01);
+  a27=(a27*a17);
+  a27=(a27+a00);
+  a07=(a27==a05);
+  a26=(a07?a17:0);
+  a07=(!a07);
+  a24=(a10?a22:0);
+  a10=(!a10);
+  a10=(a10?a15:0);
+  a24=(a24+a10);
+  a10=(a27*a24);
+  a10=(a05<a10);
+  a15=(a10?a17:0);
+  a31=(!a10);
+  a31=(a31?a28:0);
+  a15=(a15+a31);
+  a31=(a20*a17);
+  a31=(a31+a13);
+  a31=(a31*a17);
+  a31=(a31+a01);
+  a08=(a27/a31);
+  a08=(a17-a08);
+  a06=(a15<a08);
+  a29=(a10?a23:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a29=(a29+a32);
+  a32=(a08<a29);
+  a06=(a06&&a32);
+  a32=(2.*a27);
+  a32=casadi_fabs(a32);
+  a12=(a12/a16);
+  a12=(a30?a12:0);
+  a30=(!a30);
+  a14=(a14-a19);
+  a14=(a14/a21);
+  a30=(a30?a14:0);
+  a12=(a12+a30);
+  a12=(a12*a31);
+  a12=casadi_fabs(a12);
+  a32=(a32<=a12);
+  a06=(a06&&a32);
+  a08=(a06?a08:0);
+  a32=(!a06);
+  a12=(a09*a15);
+  a12=(a12<a29);
+  a30=(a18*a29);
+  a30=casadi_fmax(a15,a30);
+  a30=(a30*a29);
+  a30=sqrt(a30);
+  a30=(a12?a30:0);
+  a12=(!a12);
+  a14=(a15+a29);
+  a14=(a14/a21);
+  a12=(a12?a14:0);
+  a30=(a30+a12);
+  a32=(a32?a30:0);
+  a08=(a08+a32);
+  a07=(a07?a08:0);
+  a26=(a26+a07);
+  a07=(a04*a26);
+  a07=(a07+a03);
+  a07=(a07*a26);
+  a07=(a07+a01);
+  a07=(a07*a26);
+  a07=(a07+a00);
+  a08=(a07==a05);
+  a32=(a08?a26:0);
+  a08=(!a08);
+  a30=(a10?a27:0);
+  a10=(!a10);
+  a10=(a10?a24:0);
+  a30=(a30+a10);
+  a10=(a07*a30);
+  a10=(a05<a10);
+  a24=(a10?a26:0);
+  a12=(!a10);
+  a12=(a12?a15:0);
+  a24=(a24+a12);
+  a12=(a20*a26);
+  a12=(a12+a13);
+  a12=(a12*a26);
+  a12=(a12+a01);
+  a14=(a07/a12);
+  a14=(a26-a14);
+  a19=(a24<a14);
+  a16=(a10?a29:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a16=(a16+a17);
+  a17=(a14<a16);
+  a19=(a19&&a17);
+  a17=(2.*a07);
+  a17=casadi_fabs(a17);
+  a22=(a22/a25);
+  a22=(a11?a22:0);
+  a11=(!a11);
+  a23=(a23-a28);
+  a23=(a23/a21);
+  a11=(a11?a23:0);
+  a22=(a22+a11);
+  a22=(a22*a12);
+  a22=casadi_fabs(a22);
+  a17=(a17<=a22);
+  a19=(a19&&a17);
+  a14=(a19?a14:0);
+  a17=(!a19);
+  a22=(a09*a24);
+  a22=(a22<a16);
+  a11=(a18*a16);
+  a11=casadi_fmax(a24,a11);
+  a11=(a11*a16);
+  a11=sqrt(a11);
+  a11=(a22?a11:0);
+  a22=(!a22);
+  a23=(a24+a16);
+  a23=(a23/a21);
+  a22=(a22?a23:0);
+  a11=(a11+a22);
+  a17=(a17?a11:0);
+  a14=(a14+a17);
+  a08=(a08?a14:0);
+  a32=(a32+a08);
+  a08=(a04*a32);
+  a08=(a08+a03);
+  a08=(a08*a32);
+  a08=(a08+a01);
+  a08=(a08*a32);
+  a08=(a08+a00);
+  a14=(a08==a05);
+  a17=(a14?a32:0);
+  a14=(!a14);
+  a11=(a10?a07:0);
+  a10=(!a10);
+  a10=(a10?a30:0);
+  a11=(a11+a10);
+  a10=(a08*a11);
+  a10=(a05<a10);
+  a30=(a10?a32:0);
+  a22=(!a10);
+  a22=(a22?a24:0);
+  a30=(a30+a22);
+  a22=(a20*a32);
+  a22=(a22+a13);
+  a22=(a22*a32);
+  a22=(a22+a01);
+  a23=(a08/a22);
+  a23=(a32-a23);
+  a28=(a30<a23);
+  a25=(a10?a16:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a25=(a25+a26);
+  a26=(a23<a25);
+  a28=(a28&&a26);
+  a26=(2.*a08);
+  a26=casadi_fabs(a26);
+  a27=(a27/a31);
+  a27=(a06?a27:0);
+  a06=(!a06);
+  a29=(a29-a15);
+  a29=(a29/a21);
+  a06=(a06?a29:0);
+  a27=(a27+a06);
+  a27=(a27*a22);
+  a27=casadi_fabs(a27);
+  a26=(a26<=a27);
+  a28=(a28&&a26);
+  a23=(a28?a23:0);
+  a26=(!a28);
+  a27=(a09*a30);
+  a27=(a27<a25);
+  a06=(a18*a25);
+  a06=casadi_fmax(a30,a06);
+  a06=(a06*a25);
+  a06=sqrt(a06);
+  a06=(a27?a06:0);
+  a27=(!a27);
+  a29=(a30+a25);
+  a29=(a29/a21);
+  a27=(a27?a29:0);
+  a06=(a06+a27);
+  a26=(a26?a06:0);
+  a23=(a23+a26);
+  a14=(a14?a23:0);
+  a17=(a17+a14);
+  a14=(a04*a17);
+  a14=(a14+a03);
+  a14=(a14*a17);
+  a14=(a14+a01);
+  a14=(a14*a17);
+  a14=(a14+a00);
+  a23=(a14==a05);
+  a26=(a23?a17:0);
+  a23=(!a23);
+  a06=(a10?a08:0);
+  a10=(!a10);
+  a10=(a10?a11:0);
+  a06=(a06+a10);
+  a10=(a14*a06);
+  a10=(a05<a10);
+  a11=(a10?a17:0);
+  a27=(!a10);
+  a27=(a27?a30:0);
+  a11=(a11+a27);
+  a27=(a20*a17);
+  a27=(a27+a13);
+  a27=(a27*a17);
+  a27=(a27+a01);
+  a29=(a14/a27);
+  a29=(a17-a29);
+  a15=(a11<a29);
+  a31=(a10?a25:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a31=(a31+a32);
+  a32=(a29<a31);
+  a15=(a15&&a32);
+  a32=(2.*a14);
+  a32=casadi_fabs(a32);
+  a07=(a07/a12);
+  a07=(a19?a07:0);
+  a19=(!a19);
+  a16=(a16-a24);
+  a16=(a16/a21);
+  a19=(a19?a16:0);
+  a07=(a07+a19);
+  a07=(a07*a27);
+  a07=casadi_fabs(a07);
+  a32=(a32<=a07);
+  a15=(a15&&a32);
+  a29=(a15?a29:0);
+  a32=(!a15);
+  a07=(a09*a11);
+  a07=(a07<a31);
+  a19=(a18*a31);
+  a19=casadi_fmax(a11,a19);
+  a19=(a19*a31);
+  a19=sqrt(a19);
+  a19=(a07?a19:0);
+  a07=(!a07);
+  a16=(a11+a31);
+  a16=(a16/a21);
+  a07=(a07?a16:0);
+  a19=(a19+a07);
+  a32=(a32?a19:0);
+  a29=(a29+a32);
+  a23=(a23?a29:0);
+  a26=(a26+a23);
+  a23=(a04*a26);
+  a23=(a23+a03);
+  a23=(a23*a26);
+  a23=(a23+a01);
+  a23=(a23*a26);
+  a23=(a23+a00);
+  a29=(a23==a05);
+  a32=(a29?a26:0);
+  a29=(!a29);
+  a19=(a10?a14:0);
+  a10=(!a10);
+  a10=(a10?a06:0);
+  a19=(a19+a10);
+  a10=(a23*a19);
+  a10=(a05<a10);
+  a06=(a10?a26:0);
+  a07=(!a10);
+  a07=(a07?a11:0);
+  a06=(a06+a07);
+  a07=(a20*a26);
+  a07=(a07+a13);
+  a07=(a07*a26);
+  a07=(a07+a01);
+  a16=(a23/a07);
+  a16=(a26-a16);
+  a24=(a06<a16);
+  a12=(a10?a31:0);
+  a17=(!a10);
+  a17=(a17?a26:0);
+  a12=(a12+a17);
+  a17=(a16<a12);
+  a24=(a24&&a17);
+  a17=(2.*a23);
+  a17=casadi_fabs(a17);
+  a08=(a08/a22);
+  a08=(a28?a08:0);
+  a28=(!a28);
+  a25=(a25-a30);
+  a25=(a25/a21);
+  a28=(a28?a25:0);
+  a08=(a08+a28);
+  a08=(a08*a07);
+  a08=casadi_fabs(a08);
+  a17=(a17<=a08);
+  a24=(a24&&a17);
+  a16=(a24?a16:0);
+  a17=(!a24);
+  a08=(a09*a06);
+  a08=(a08<a12);
+  a28=(a18*a12);
+  a28=casadi_fmax(a06,a28);
+  a28=(a28*a12);
+  a28=sqrt(a28);
+  a28=(a08?a28:0);
+  a08=(!a08);
+  a25=(a06+a12);
+  a25=(a25/a21);
+  a08=(a08?a25:0);
+  a28=(a28+a08);
+  a17=(a17?a28:0);
+  a16=(a16+a17);
+  a29=(a29?a16:0);
+  a32=(a32+a29);
+  a29=(a04*a32);
+  a29=(a29+a03);
+  a29=(a29*a32);
+  a29=(a29+a01);
+  a29=(a29*a32);
+  a29=(a29+a00);
+  a16=(a29==a05);
+  a17=(a16?a32:0);
+  a16=(!a16);
+  a28=(a10?a23:0);
+  a10=(!a10);
+  a10=(a10?a19:0);
+  a28=(a28+a10);
+  a10=(a29*a28);
+  a10=(a05<a10);
+  a19=(a10?a32:0);
+  a08=(!a10);
+  a08=(a08?a06:0);
+  a19=(a19+a08);
+  a08=(a20*a32);
+  a08=(a08+a13);
+  a08=(a08*a32);
+  a08=(a08+a01);
+  a25=(a29/a08);
+  a25=(a32-a25);
+  a30=(a19<a25);
+  a22=(a10?a12:0);
+  a26=(!a10);
+  a26=(a26?a32:0);
+  a22=(a22+a26);
+  a26=(a25<a22);
+  a30=(a30&&a26);
+  a26=(2.*a29);
+  a26=casadi_fabs(a26);
+  a14=(a14/a27);
+  a14=(a15?a14:0);
+  a15=(!a15);
+  a31=(a31-a11);
+  a31=(a31/a21);
+  a15=(a15?a31:0);
+  a14=(a14+a15);
+  a14=(a14*a08);
+  a14=casadi_fabs(a14);
+  a26=(a26<=a14);
+  a30=(a30&&a26);
+  a25=(a30?a25:0);
+  a26=(!a30);
+  a14=(a09*a19);
+  a14=(a14<a22);
+  a15=(a18*a22);
+  a15=casadi_fmax(a19,a15);
+  a15=(a15*a22);
+  a15=sqrt(a15);
+  a15=(a14?a15:0);
+  a14=(!a14);
+  a31=(a19+a22);
+  a31=(a31/a21);
+  a14=(a14?a31:0);
+  a15=(a15+a14);
+  a26=(a26?a15:0);
+  a25=(a25+a26);
+  a16=(a16?a25:0);
+  a17=(a17+a16);
+  a16=(a04*a17);
+  a16=(a16+a03);
+  a16=(a16*a17);
+  a16=(a16+a01);
+  a16=(a16*a17);
+  a16=(a16+a00);
+  a25=(a16==a05);
+  a26=(a25?a17:0);
+  a25=(!a25);
+  a15=(a10?a29:0);
+  a10=(!a10);
+  a10=(a10?a28:0);
+  a15=(a15+a10);
+  a10=(a16*a15);
+  a10=(a05<a10);
+  a28=(a10?a17:0);
+  a14=(!a10);
+  a14=(a14?a19:0);
+  a28=(a28+a14);
+  a14=(a20*a17);
+  a14=(a14+a13);
+  a14=(a14*a17);
+  a14=(a14+a01);
+  a31=(a16/a14);
+  a31=(a17-a31);
+  a11=(a28<a31);
+  a27=(a10?a22:0);
+  a32=(!a10);
+  a32=(a32?a17:0);
+  a27=(a27+a32);
+  a32=(a31<a27);
+  a11=(a11&&a32);
+  a32=(2.*a16);
+  a32=casadi_fabs(a32);
+  a23=(a23/a07);
+  a23=(a24?a23:0);
+  a24=(!a24);
+  a12=(a12-a06);
+  a12=(a12/a21);
+  a24=(a24?a12:0);
+  a23=(a23+a24);
+  a23=(a23*a14);
+  a23=casadi_fabs(a23);
+  a32=(a32<=a23);
+  a11=(a11&&a32);
+  a31=(a11?a31:0);
+  a11=(!a11);
+  a32=(a09*a28);
+  a32=(a32<a27);
+  a23=(a18*a27);
+  a23=casadi_fmax(a28,a23);
+  a23=(a23*a27);
+  a23=sqrt(a23);
+  a23=(a32?a23:0);
+  a32=(!a32);
+  a14=(a28+a27);
+  a14=(a14/a21);
+  a32=(a32?a14:0);
+  a23=(a23+a32);
+  a11=(a11?a23:0);
+  a31=(a31+a11);
+  a25=(a25?a31:0);
+  a26=(a26+a25);
+  a04=(a04*a26);
+  a04=(a04+a03);
+  a04=(a04*a26);
+  a04=(a04+a01);
+  a04=(a04*a26);
+  a04=(a04+a00);
+  a00=(a04==a05);
+  a03=(a00?a26:0);
+  a00=(!a00);
+  a16=(a10?a16:0);
+  a10=(!a10);
+  a10=(a10?a15:0);
+  a16=(a16+a10);
+  a16=(a04*a16);
+  a05=(a05<a16);
+  a16=(a05?a26:0);
+  a10=(!a05);
+  a10=(a10?a28:0);
+  a16=(a16+a10);
+  a20=(a20*a26);
+  a20=(a20+a13);
+  a20=(a20*a26);
+  a20=(a20+a01);
+  a01=(a04/a20);
+  a01=(a26-a01);
+  a13=(a16<a01);
+  a27=(a05?a27:0);
+  a05=(!a05);
+  a05=(a05?a26:0);
+  a27=(a27+a05);
+  a05=(a01<a27);
+  a13=(a13&&a05);
+  a04=(2.*a04);
+  a04=casadi_fabs(a04);
+  a29=(a29/a08);
+  a29=(a30?a29:0);
+  a30=(!a30);
+  a22=(a22-a19);
+  a22=(a22/a21);
+  a30=(a30?a22:0);
+  a29=(a29+a30);
+  a29=(a29*a20);
+  a29=casadi_fabs(a29);
+  a04=(a04<=a29);
+  a13=(a13&&a04);
+  a01=(a13?a01:0);
+  a13=(!a13);
+  a09=(a09*a16);
+  a09=(a09<a27);
+  a18=(a18*a27);
+  a18=casadi_fmax(a16,a18);
+  a18=(a18*a27);
+  a18=sqrt(a18);
+  a18=(a09?a18:0);
+  a09=(!a09);
+  a16=(a16+a27);
+  a16=(a16/a21);
+  a09=(a09?a16:0);
+  a18=(a18+a09);
+  a13=(a13?a18:0);
+  a01=(a01+a13);
+  a00=(a00?a01:0);
+  a03=(a03+a00);
+  a02=(a02?a03:0);
+  if (res[0]!=0) res[0][0]=a02;
   return 0;
 }
 
 /* root_deg4:(i0[5],i1,i2)->(o0) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -6284,8 +6945,8 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* map4_root_deg4:(i0[5x4],i1[1x4],i2[1x4])->(o0[1x4]) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* map2_root_deg4:(i0[5x2],i1[1x2],i2[1x2])->(o0[1x2]) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -6293,8 +6954,8 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (i=0; i<3; ++i) arg1[i]=arg[i];
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
-  for (i=0; i<4; ++i) {
-    if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  for (i=0; i<2; ++i) {
+    if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=5;
     if (arg1[1]) arg1[1]+=1;
     if (arg1[2]) arg1[2]+=1;
@@ -6303,176 +6964,4902 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* cascade_roots:(i0[5])->(o0[4]) */
+/* fixed_opt_from1:(i0[4],i1[4],i2[5],i3)->(o0,o1,o2,o3,o4[4],o5[4],o6) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *rr, *w00=w+36, w01, *w02=w+41, w03, *w04=w+46, *w05=w+66, *w06=w+70, w07, *w08=w+74, *w09=w+86;
-  casadi_real *w10=w+89, w11, *w12=w+92, *w13=w+98, *w14=w+100, w15, w16, *w17=w+102, *w18=w+104, *w19=w+107;
-  const casadi_real **arg1=arg+1, *cr, *cs;
+  casadi_real **res1=res+7, *rr, *w00=w+36, *w01=w+40, *w02=w+48, w03, *w04=w+56, w05, *w06=w+61, w07, *w08=w+66, *w09=w+76;
+  casadi_real w10, *w11=w+80, *w12=w+83, *w13=w+85, *w14=w+87, *w15=w+89, *w16=w+91, *w17=w+93, *w18=w+101, *w19=w+109;
+  const casadi_real **arg1=arg+4, *cr, *cs;
   /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 5, w00);
-  /* #1: @1 = 1e-300 */
-  w01 = 1.0000000000000000e-300;
-  /* #2: @2 = fabs(@0) */
-  for (i=0, rr=w02, cs=w00; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #3: @3 = max(@2) */
-  w03 = casadi_mmax(w02, 5, 1);
-  /* #4: @1 = (@1+@3) */
-  w01 += w03;
-  /* #5: @2 = (@0/@1) */
-  for (i=0, rr=w02, cr=w00; i<5; ++i) (*rr++)  = ((*cr++)/w01);
-  /* #6: @4 = repmat(@2, 4) */
-  for (i=0;i<4;++i) {
-    casadi_copy(w02, 5, w04+ i*5);
-  }
-  /* #7: @1 = 0 */
-  w01 = 0.;
-  /* #8: @5 = [1, 2, 3, 4] */
-  casadi_copy(casadi_c1, 4, w05);
-  /* #9: @6 = @0[1:5] */
-  for (rr=w06, cs=w00+1; cs!=w00+5; cs+=1) *rr++ = *cs;
-  /* #10: @5 = (@5*@6) */
-  for (i=0, rr=w05, cs=w06; i<4; ++i) (*rr++) *= (*cs++);
-  /* #11: @3 = 1e-300 */
-  w03 = 1.0000000000000000e-300;
-  /* #12: @6 = fabs(@5) */
-  for (i=0, rr=w06, cs=w05; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #13: @7 = max(@6) */
-  w07 = casadi_mmax(w06, 4, 1);
-  /* #14: @3 = (@3+@7) */
-  w03 += w07;
-  /* #15: @5 = (@5/@3) */
-  for (i=0, rr=w05; i<4; ++i) (*rr++) /= w03;
-  /* #16: @8 = repmat(@5, 3) */
-  for (i=0;i<3;++i) {
-    casadi_copy(w05, 4, w08+ i*4);
-  }
-  /* #17: @3 = 0 */
-  w03 = 0.;
-  /* #18: @9 = [2, 6, 12] */
-  casadi_copy(casadi_c2, 3, w09);
-  /* #19: @10 = @0[2:5] */
-  for (rr=w10, cs=w00+2; cs!=w00+5; cs+=1) *rr++ = *cs;
-  /* #20: @9 = (@9*@10) */
-  for (i=0, rr=w09, cs=w10; i<3; ++i) (*rr++) *= (*cs++);
-  /* #21: @7 = 1e-300 */
-  w07 = 1.0000000000000000e-300;
-  /* #22: @10 = fabs(@9) */
-  for (i=0, rr=w10, cs=w09; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #23: @11 = max(@10) */
-  w11 = casadi_mmax(w10, 3, 1);
-  /* #24: @7 = (@7+@11) */
-  w07 += w11;
-  /* #25: @9 = (@9/@7) */
-  for (i=0, rr=w09; i<3; ++i) (*rr++) /= w07;
-  /* #26: @12 = repmat(@9, 2) */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = repmat(@0, 2) */
   for (i=0;i<2;++i) {
-    casadi_copy(w09, 3, w12+ i*3);
+    casadi_copy(w00, 4, w01+ i*4);
   }
-  /* #27: @7 = 0 */
-  w07 = 0.;
-  /* #28: @13 = [6, 24] */
-  casadi_copy(casadi_c3, 2, w13);
-  /* #29: @14 = @0[3:5] */
-  for (rr=w14, cs=w00+3; cs!=w00+5; cs+=1) *rr++ = *cs;
-  /* #30: @13 = (@13*@14) */
-  for (i=0, rr=w13, cs=w14; i<2; ++i) (*rr++) *= (*cs++);
-  /* #31: @11 = 1e-300 */
-  w11 = 1.0000000000000000e-300;
-  /* #32: @14 = fabs(@13) */
-  for (i=0, rr=w14, cs=w13; i<2; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #33: @15 = max(@14) */
-  w15 = casadi_mmax(w14, 2, 1);
-  /* #34: @11 = (@11+@15) */
-  w11 += w15;
-  /* #35: @13 = (@13/@11) */
-  for (i=0, rr=w13; i<2; ++i) (*rr++) /= w11;
-  /* #36: @11 = 0 */
-  w11 = 0.;
-  /* #37: @15 = 1 */
-  w15 = 1.;
-  /* #38: @16 = root_deg1(@13, @11, @15) */
-  arg1[0]=w13;
-  arg1[1]=(&w11);
-  arg1[2]=(&w15);
-  res1[0]=(&w16);
+  /* #2: @0 = input[1][0] */
+  casadi_copy(arg[1], 4, w00);
+  /* #3: @2 = repmat(@0, 2) */
+  for (i=0;i<2;++i) {
+    casadi_copy(w00, 4, w02+ i*4);
+  }
+  /* #4: @3 = 1e-12 */
+  w03 = 9.9999999999999998e-13;
+  /* #5: @4 = input[2][0] */
+  casadi_copy(arg[2], 5, w04);
+  /* #6: @5 = 1e-300 */
+  w05 = 1.0000000000000000e-300;
+  /* #7: @6 = fabs(@4) */
+  for (i=0, rr=w06, cs=w04; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #8: @7 = max(@6) */
+  w07 = casadi_mmax(w06, 5, 1);
+  /* #9: @5 = (@5+@7) */
+  w05 += w07;
+  /* #10: @6 = (@4/@5) */
+  for (i=0, rr=w06, cr=w04; i<5; ++i) (*rr++)  = ((*cr++)/w05);
+  /* #11: @8 = repmat(@6, 2) */
+  for (i=0;i<2;++i) {
+    casadi_copy(w06, 5, w08+ i*5);
+  }
+  /* #12: @5 = 0 */
+  w05 = 0.;
+  /* #13: @0 = [1, 2, 3, 4] */
+  casadi_copy(casadi_c0, 4, w00);
+  /* #14: @9 = @4[1:5] */
+  for (rr=w09, cs=w04+1; cs!=w04+5; cs+=1) *rr++ = *cs;
+  /* #15: @0 = (@0*@9) */
+  for (i=0, rr=w00, cs=w09; i<4; ++i) (*rr++) *= (*cs++);
+  /* #16: @7 = 1e-300 */
+  w07 = 1.0000000000000000e-300;
+  /* #17: @9 = fabs(@0) */
+  for (i=0, rr=w09, cs=w00; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #18: @10 = max(@9) */
+  w10 = casadi_mmax(w09, 4, 1);
+  /* #19: @7 = (@7+@10) */
+  w07 += w10;
+  /* #20: @0 = (@0/@7) */
+  for (i=0, rr=w00; i<4; ++i) (*rr++) /= w07;
+  /* #21: @7 = single_root_deg3(@0) */
+  arg1[0]=w00;
+  res1[0]=(&w07);
   if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
-  /* #39: @11 = 1 */
-  w11 = 1.;
-  /* #40: @9 = vertcat(@7, @16, @11) */
-  rr=w09;
+  /* #22: @10 = 1 */
+  w10 = 1.;
+  /* #23: @11 = vertcat(@5, @7, @10) */
+  rr=w11;
+  *rr++ = w05;
   *rr++ = w07;
-  *rr++ = w16;
-  *rr++ = w11;
-  /* #41: @13 = @9[:2] */
-  for (rr=w13, cs=w09+0; cs!=w09+2; cs+=1) *rr++ = *cs;
-  /* #42: @13 = @13' */
-  /* #43: @14 = @9[1:3] */
-  for (rr=w14, cs=w09+1; cs!=w09+3; cs+=1) *rr++ = *cs;
-  /* #44: @14 = @14' */
-  /* #45: @17 = map2_root_deg2(@12, @13, @14) */
-  arg1[0]=w12;
-  arg1[1]=w13;
-  arg1[2]=w14;
-  res1[0]=w17;
-  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
-  /* #46: @17 = @17' */
-  /* #47: @7 = 1 */
-  w07 = 1.;
-  /* #48: @5 = vertcat(@3, @17, @7) */
-  rr=w05;
-  *rr++ = w03;
-  for (i=0, cs=w17; i<2; ++i) *rr++ = *cs++;
-  *rr++ = w07;
-  /* #49: @9 = @5[:3] */
-  for (rr=w09, cs=w05+0; cs!=w05+3; cs+=1) *rr++ = *cs;
-  /* #50: @9 = @9' */
-  /* #51: @10 = @5[1:4] */
-  for (rr=w10, cs=w05+1; cs!=w05+4; cs+=1) *rr++ = *cs;
-  /* #52: @10 = @10' */
-  /* #53: @18 = map3_root_deg3(@8, @9, @10) */
+  *rr++ = w10;
+  /* #24: @12 = @11[:2] */
+  for (rr=w12, cs=w11+0; cs!=w11+2; cs+=1) *rr++ = *cs;
+  /* #25: @12 = @12' */
+  /* #26: @13 = @11[1:3] */
+  for (rr=w13, cs=w11+1; cs!=w11+3; cs+=1) *rr++ = *cs;
+  /* #27: @13 = @13' */
+  /* #28: @14 = map2_root_deg4(@8, @12, @13) */
   arg1[0]=w08;
-  arg1[1]=w09;
-  arg1[2]=w10;
-  res1[0]=w18;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  /* #54: @18 = @18' */
-  /* #55: @3 = 1 */
+  arg1[1]=w12;
+  arg1[2]=w13;
+  res1[0]=w14;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  /* #29: @14 = @14' */
+  /* #30: @12 = (@3<@14) */
+  for (i=0, rr=w12, cs=w14; i<2; ++i) (*rr++)  = (w03<(*cs++));
+  /* #31: @14 = (@12?@14:0) */
+  for (i=0, rr=w14, cr=w12, cs=w14; i<2; ++i) (*rr++)  = ((*cr++)?cs[i]:0);
+  /* #32: @12 = (!@12) */
+  for (i=0, rr=w12, cs=w12; i<2; ++i) *rr++ = (! *cs++ );
+  /* #33: @3 = 1 */
   w03 = 1.;
-  /* #56: @0 = vertcat(@1, @18, @3) */
-  rr=w00;
-  *rr++ = w01;
-  for (i=0, cs=w18; i<3; ++i) *rr++ = *cs++;
-  *rr++ = w03;
-  /* #57: @5 = @0[:4] */
-  for (rr=w05, cs=w00+0; cs!=w00+4; cs+=1) *rr++ = *cs;
-  /* #58: @5 = @5' */
-  /* #59: @6 = @0[1:5] */
-  for (rr=w06, cs=w00+1; cs!=w00+5; cs+=1) *rr++ = *cs;
-  /* #60: @6 = @6' */
-  /* #61: @19 = map4_root_deg4(@4, @5, @6) */
-  arg1[0]=w04;
-  arg1[1]=w05;
-  arg1[2]=w06;
-  res1[0]=w19;
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  /* #62: output[0][0] = @19 */
-  casadi_copy(w19, 4, res[0]);
+  /* #34: @12 = (@12?@3:0) */
+  for (i=0, rr=w12, cr=w12; i<2; ++i) (*rr++)  = ((*cr++)?w03:0);
+  /* #35: @14 = (@14+@12) */
+  for (i=0, rr=w14, cs=w12; i<2; ++i) (*rr++) += (*cs++);
+  /* #36: @3 = input[3][0] */
+  w03 = arg[3] ? arg[3][0] : 0;
+  /* #37: @14 = (@14*@3) */
+  for (i=0, rr=w14; i<2; ++i) (*rr++) *= w03;
+  /* #38: @12 = @14' */
+  casadi_copy(w14, 2, w12);
+  /* #39: {@13, @15, @16, @17, @18, @19} = map2_fixed_cost(@1, @2, @12) */
+  arg1[0]=w01;
+  arg1[1]=w02;
+  arg1[2]=w12;
+  res1[0]=w13;
+  res1[1]=w15;
+  res1[2]=w16;
+  res1[3]=w17;
+  res1[4]=w18;
+  res1[5]=w19;
+  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
+  /* #40: @3 = @13[1] */
+  for (rr=(&w03), cs=w13+1; cs!=w13+2; cs+=1) *rr++ = *cs;
+  /* #41: @5 = @13[0] */
+  for (rr=(&w05), cs=w13+0; cs!=w13+1; cs+=1) *rr++ = *cs;
+  /* #42: @3 = (@3<@5) */
+  w03  = (w03<w05);
+  /* #43: @14 = @14' */
+  /* #44: @5 = @14[1] */
+  for (rr=(&w05), cs=w14+1; cs!=w14+2; cs+=1) *rr++ = *cs;
+  /* #45: @5 = (@3?@5:0) */
+  w05  = (w03?w05:0);
+  /* #46: @7 = (!@3) */
+  w07 = (! w03 );
+  /* #47: @10 = @14[0] */
+  for (rr=(&w10), cs=w14+0; cs!=w14+1; cs+=1) *rr++ = *cs;
+  /* #48: @7 = (@7?@10:0) */
+  w07  = (w07?w10:0);
+  /* #49: @5 = (@5+@7) */
+  w05 += w07;
+  /* #50: output[0][0] = @5 */
+  if (res[0]) res[0][0] = w05;
+  /* #51: @5 = @13[1] */
+  for (rr=(&w05), cs=w13+1; cs!=w13+2; cs+=1) *rr++ = *cs;
+  /* #52: @5 = (@3?@5:0) */
+  w05  = (w03?w05:0);
+  /* #53: @7 = (!@3) */
+  w07 = (! w03 );
+  /* #54: @10 = @13[0] */
+  for (rr=(&w10), cs=w13+0; cs!=w13+1; cs+=1) *rr++ = *cs;
+  /* #55: @7 = (@7?@10:0) */
+  w07  = (w07?w10:0);
+  /* #56: @5 = (@5+@7) */
+  w05 += w07;
+  /* #57: output[1][0] = @5 */
+  if (res[1]) res[1][0] = w05;
+  /* #58: @5 = @15[1] */
+  for (rr=(&w05), cs=w15+1; cs!=w15+2; cs+=1) *rr++ = *cs;
+  /* #59: @5 = (@3?@5:0) */
+  w05  = (w03?w05:0);
+  /* #60: @7 = (!@3) */
+  w07 = (! w03 );
+  /* #61: @10 = @15[0] */
+  for (rr=(&w10), cs=w15+0; cs!=w15+1; cs+=1) *rr++ = *cs;
+  /* #62: @7 = (@7?@10:0) */
+  w07  = (w07?w10:0);
+  /* #63: @5 = (@5+@7) */
+  w05 += w07;
+  /* #64: output[2][0] = @5 */
+  if (res[2]) res[2][0] = w05;
+  /* #65: @5 = @16[1] */
+  for (rr=(&w05), cs=w16+1; cs!=w16+2; cs+=1) *rr++ = *cs;
+  /* #66: @5 = (@3?@5:0) */
+  w05  = (w03?w05:0);
+  /* #67: @7 = (!@3) */
+  w07 = (! w03 );
+  /* #68: @10 = @16[0] */
+  for (rr=(&w10), cs=w16+0; cs!=w16+1; cs+=1) *rr++ = *cs;
+  /* #69: @7 = (@7?@10:0) */
+  w07  = (w07?w10:0);
+  /* #70: @5 = (@5+@7) */
+  w05 += w07;
+  /* #71: output[3][0] = @5 */
+  if (res[3]) res[3][0] = w05;
+  /* #72: @0 = @17[4:8] */
+  for (rr=w00, cs=w17+4; cs!=w17+8; cs+=1) *rr++ = *cs;
+  /* #73: @0 = (@3?@0:0) */
+  for (i=0, rr=w00, cs=w00; i<4; ++i) (*rr++)  = (w03?cs[i]:0);
+  /* #74: @5 = (!@3) */
+  w05 = (! w03 );
+  /* #75: @9 = @17[:4] */
+  for (rr=w09, cs=w17+0; cs!=w17+4; cs+=1) *rr++ = *cs;
+  /* #76: @9 = (@5?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w05?cs[i]:0);
+  /* #77: @0 = (@0+@9) */
+  for (i=0, rr=w00, cs=w09; i<4; ++i) (*rr++) += (*cs++);
+  /* #78: output[4][0] = @0 */
+  casadi_copy(w00, 4, res[4]);
+  /* #79: @0 = @18[4:8] */
+  for (rr=w00, cs=w18+4; cs!=w18+8; cs+=1) *rr++ = *cs;
+  /* #80: @0 = (@3?@0:0) */
+  for (i=0, rr=w00, cs=w00; i<4; ++i) (*rr++)  = (w03?cs[i]:0);
+  /* #81: @5 = (!@3) */
+  w05 = (! w03 );
+  /* #82: @9 = @18[:4] */
+  for (rr=w09, cs=w18+0; cs!=w18+4; cs+=1) *rr++ = *cs;
+  /* #83: @9 = (@5?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w05?cs[i]:0);
+  /* #84: @0 = (@0+@9) */
+  for (i=0, rr=w00, cs=w09; i<4; ++i) (*rr++) += (*cs++);
+  /* #85: output[5][0] = @0 */
+  casadi_copy(w00, 4, res[5]);
+  /* #86: @5 = @19[1] */
+  for (rr=(&w05), cs=w19+1; cs!=w19+2; cs+=1) *rr++ = *cs;
+  /* #87: @5 = (@3?@5:0) */
+  w05  = (w03?w05:0);
+  /* #88: @3 = (!@3) */
+  w03 = (! w03 );
+  /* #89: @7 = @19[0] */
+  for (rr=(&w07), cs=w19+0; cs!=w19+1; cs+=1) *rr++ = *cs;
+  /* #90: @3 = (@3?@7:0) */
+  w03  = (w03?w07:0);
+  /* #91: @5 = (@5+@3) */
+  w05 += w03;
+  /* #92: output[6][0] = @5 */
+  if (res[6]) res[6][0] = w05;
   return 0;
 }
 
-/* roots_switch:(i0,i1[5])->(o0[4]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  if (arg[0] ? casadi_to_int(*arg[0]) : 0) {
-    if (casadi_f8(arg+1, res, iw, w, 0)) return 1;
-  } else {
-    if (casadi_f7(arg+1, res, iw, w, 0)) return 1;
+/* single_root_deg2:(i0[3])->(o0) */
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[0]? arg[0][1] : 0;
+  a02=(a00+a01);
+  a03=arg[0]? arg[0][2] : 0;
+  a02=(a02+a03);
+  a02=(a00*a02);
+  a04=0.;
+  a02=(a02<=a04);
+  a05=3.1622776601683795e-05;
+  a06=(a05*a03);
+  a06=(a06+a01);
+  a06=(a05*a06);
+  a06=(a06+a00);
+  a07=(a06==a04);
+  a08=(a07?a05:0);
+  a07=(!a07);
+  a09=(a06*a00);
+  a09=(a04<a09);
+  a10=(a09?a05:0);
+  a11=6.3245553203367591e-05;
+  a11=(a11*a03);
+  a11=(a11+a01);
+  a12=(a06/a11);
+  a12=(a05-a12);
+  a13=(a10<a12);
+  a14=1.;
+  a14=(a09?a14:0);
+  a15=(!a09);
+  a15=(a15?a05:0);
+  a14=(a14+a15);
+  a15=(a12<a14);
+  a13=(a13&&a15);
+  a15=(2.*a06);
+  a15=casadi_fabs(a15);
+  a05=casadi_fabs(a11);
+  a15=(a15<=a05);
+  a13=(a13&&a15);
+  a12=(a13?a12:0);
+  a15=(!a13);
+  a05=2.5298221281347036e-04;
+  a05=(a09?a05:0);
+  a05=(a05<a14);
+  a16=1.0000000000000001e-09;
+  a17=(a16*a14);
+  a17=casadi_fmax(a10,a17);
+  a17=(a17*a14);
+  a17=sqrt(a17);
+  a17=(a05?a17:0);
+  a05=(!a05);
+  a18=(a10+a14);
+  a19=2.;
+  a18=(a18/a19);
+  a05=(a05?a18:0);
+  a17=(a17+a05);
+  a15=(a15?a17:0);
+  a12=(a12+a15);
+  a07=(a07?a12:0);
+  a08=(a08+a07);
+  a07=(a03*a08);
+  a07=(a07+a01);
+  a07=(a07*a08);
+  a07=(a07+a00);
+  a12=(a07==a04);
+  a15=(a12?a08:0);
+  a12=(!a12);
+  a17=(a09?a06:0);
+  a09=(!a09);
+  a09=(a09?a00:0);
+  a17=(a17+a09);
+  a09=(a07*a17);
+  a09=(a04<a09);
+  a05=(a09?a08:0);
+  a18=(!a09);
+  a18=(a18?a10:0);
+  a05=(a05+a18);
+  a18=(2.*a03);
+  a20=(a18*a08);
+  a20=(a20+a01);
+  a21=(a07/a20);
+  a21=(a08-a21);
+  a22=(a05<a21);
+  a23=(a09?a14:0);
+  a24=(!a09);
+  a24=(a24?a08:0);
+  a23=(a23+a24);
+  a24=(a21<a23);
+  a22=(a22&&a24);
+  a24=(2.*a07);
+  a24=casadi_fabs(a24);
+  a08=casadi_fabs(a20);
+  a24=(a24<=a08);
+  a22=(a22&&a24);
+  a21=(a22?a21:0);
+  a24=(!a22);
+  a08=8.;
+  a25=(a08*a05);
+  a25=(a25<a23);
+  a26=(a16*a23);
+  a26=casadi_fmax(a05,a26);
+  a26=(a26*a23);
+  a26=sqrt(a26);
+  a26=(a25?a26:0);
+  a25=(!a25);
+  a27=(a05+a23);
+  a27=(a27/a19);
+  a25=(a25?a27:0);
+  a26=(a26+a25);
+  a24=(a24?a26:0);
+  a21=(a21+a24);
+  a12=(a12?a21:0);
+  a15=(a15+a12);
+  a12=(a03*a15);
+  a12=(a12+a01);
+  a12=(a12*a15);
+  a12=(a12+a00);
+  a21=(a12==a04);
+  a24=(a21?a15:0);
+  a21=(!a21);
+  a26=(a09?a07:0);
+  a09=(!a09);
+  a09=(a09?a17:0);
+  a26=(a26+a09);
+  a09=(a12*a26);
+  a09=(a04<a09);
+  a17=(a09?a15:0);
+  a25=(!a09);
+  a25=(a25?a05:0);
+  a17=(a17+a25);
+  a25=(a18*a15);
+  a25=(a25+a01);
+  a27=(a12/a25);
+  a27=(a15-a27);
+  a28=(a17<a27);
+  a29=(a09?a23:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a29=(a29+a30);
+  a30=(a27<a29);
+  a28=(a28&&a30);
+  a30=(2.*a12);
+  a30=casadi_fabs(a30);
+  a06=(a06/a11);
+  a06=(a13?a06:0);
+  a13=(!a13);
+  a14=(a14-a10);
+  a14=(a14/a19);
+  a13=(a13?a14:0);
+  a06=(a06+a13);
+  a06=(a06*a25);
+  a06=casadi_fabs(a06);
+  a30=(a30<=a06);
+  a28=(a28&&a30);
+  a27=(a28?a27:0);
+  a30=(!a28);
+  a06=(a08*a17);
+  a06=(a06<a29);
+  a13=(a16*a29);
+  a13=casadi_fmax(a17,a13);
+  a13=(a13*a29);
+  a13=sqrt(a13);
+  a13=(a06?a13:0);
+  a06=(!a06);
+  a14=(a17+a29);
+  a14=(a14/a19);
+  a06=(a06?a14:0);
+  a13=(a13+a06);
+  a30=(a30?a13:0);
+  a27=(a27+a30);
+  a21=(a21?a27:0);
+  a24=(a24+a21);
+  a21=(a03*a24);
+  a21=(a21+a01);
+  a21=(a21*a24);
+  a21=(a21+a00);
+  a27=(a21==a04);
+  a30=(a27?a24:0);
+  a27=(!a27);
+  a13=(a09?a12:0);
+  a09=(!a09);
+  a09=(a09?a26:0);
+  a13=(a13+a09);
+  a09=(a21*a13);
+  a09=(a04<a09);
+  a26=(a09?a24:0);
+  a06=(!a09);
+  a06=(a06?a17:0);
+  a26=(a26+a06);
+  a06=(a18*a24);
+  a06=(a06+a01);
+  a14=(a21/a06);
+  a14=(a24-a14);
+  a10=(a26<a14);
+  a11=(a09?a29:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a11=(a11+a15);
+  a15=(a14<a11);
+  a10=(a10&&a15);
+  a15=(2.*a21);
+  a15=casadi_fabs(a15);
+  a07=(a07/a20);
+  a07=(a22?a07:0);
+  a22=(!a22);
+  a23=(a23-a05);
+  a23=(a23/a19);
+  a22=(a22?a23:0);
+  a07=(a07+a22);
+  a07=(a07*a06);
+  a07=casadi_fabs(a07);
+  a15=(a15<=a07);
+  a10=(a10&&a15);
+  a14=(a10?a14:0);
+  a15=(!a10);
+  a07=(a08*a26);
+  a07=(a07<a11);
+  a22=(a16*a11);
+  a22=casadi_fmax(a26,a22);
+  a22=(a22*a11);
+  a22=sqrt(a22);
+  a22=(a07?a22:0);
+  a07=(!a07);
+  a23=(a26+a11);
+  a23=(a23/a19);
+  a07=(a07?a23:0);
+  a22=(a22+a07);
+  a15=(a15?a22:0);
+  a14=(a14+a15);
+  a27=(a27?a14:0);
+  a30=(a30+a27);
+  a27=(a03*a30);
+  a27=(a27+a01);
+  a27=(a27*a30);
+  a27=(a27+a00);
+  a14=(a27==a04);
+  a15=(a14?a30:0);
+  a14=(!a14);
+  a22=(a09?a21:0);
+  a09=(!a09);
+  a09=(a09?a13:0);
+  a22=(a22+a09);
+  a09=(a27*a22);
+  a09=(a04<a09);
+  a13=(a09?a30:0);
+  a07=(!a09);
+  a07=(a07?a26:0);
+  a13=(a13+a07);
+  a07=(a18*a30);
+  a07=(a07+a01);
+  a23=(a27/a07);
+  a23=(a30-a23);
+  a05=(a13<a23);
+  a20=(a09?a11:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a20=(a20+a24);
+  a24=(a23<a20);
+  a05=(a05&&a24);
+  a24=(2.*a27);
+  a24=casadi_fabs(a24);
+  a12=(a12/a25);
+  a12=(a28?a12:0);
+  a28=(!a28);
+  a29=(a29-a17);
+  a29=(a29/a19);
+  a28=(a28?a29:0);
+  a12=(a12+a28);
+  a12=(a12*a07);
+  a12=casadi_fabs(a12);
+  a24=(a24<=a12);
+  a05=(a05&&a24);
+  a23=(a05?a23:0);
+  a24=(!a05);
+  a12=(a08*a13);
+  a12=(a12<a20);
+  a28=(a16*a20);
+  a28=casadi_fmax(a13,a28);
+  a28=(a28*a20);
+  a28=sqrt(a28);
+  a28=(a12?a28:0);
+  a12=(!a12);
+  a29=(a13+a20);
+  a29=(a29/a19);
+  a12=(a12?a29:0);
+  a28=(a28+a12);
+  a24=(a24?a28:0);
+  a23=(a23+a24);
+  a14=(a14?a23:0);
+  a15=(a15+a14);
+  a14=(a03*a15);
+  a14=(a14+a01);
+  a14=(a14*a15);
+  a14=(a14+a00);
+  a23=(a14==a04);
+  a24=(a23?a15:0);
+  a23=(!a23);
+  a28=(a09?a27:0);
+  a09=(!a09);
+  a09=(a09?a22:0);
+  a28=(a28+a09);
+  a09=(a14*a28);
+  a09=(a04<a09);
+  a22=(a09?a15:0);
+  a12=(!a09);
+  a12=(a12?a13:0);
+  a22=(a22+a12);
+  a12=(a18*a15);
+  a12=(a12+a01);
+  a29=(a14/a12);
+  a29=(a15-a29);
+  a17=(a22<a29);
+  a25=(a09?a20:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a25=(a25+a30);
+  a30=(a29<a25);
+  a17=(a17&&a30);
+  a30=(2.*a14);
+  a30=casadi_fabs(a30);
+  a21=(a21/a06);
+  a21=(a10?a21:0);
+  a10=(!a10);
+  a11=(a11-a26);
+  a11=(a11/a19);
+  a10=(a10?a11:0);
+  a21=(a21+a10);
+  a21=(a21*a12);
+  a21=casadi_fabs(a21);
+  a30=(a30<=a21);
+  a17=(a17&&a30);
+  a29=(a17?a29:0);
+  a30=(!a17);
+  a21=(a08*a22);
+  a21=(a21<a25);
+  a10=(a16*a25);
+  a10=casadi_fmax(a22,a10);
+  a10=(a10*a25);
+  a10=sqrt(a10);
+  a10=(a21?a10:0);
+  a21=(!a21);
+  a11=(a22+a25);
+  a11=(a11/a19);
+  a21=(a21?a11:0);
+  a10=(a10+a21);
+  a30=(a30?a10:0);
+  a29=(a29+a30);
+  a23=(a23?a29:0);
+  a24=(a24+a23);
+  a23=(a03*a24);
+  a23=(a23+a01);
+  a23=(a23*a24);
+  a23=(a23+a00);
+  a29=(a23==a04);
+  a30=(a29?a24:0);
+  a29=(!a29);
+  a10=(a09?a14:0);
+  a09=(!a09);
+  a09=(a09?a28:0);
+  a10=(a10+a09);
+  a09=(a23*a10);
+  a09=(a04<a09);
+  a28=(a09?a24:0);
+  a21=(!a09);
+  a21=(a21?a22:0);
+  a28=(a28+a21);
+  a21=(a18*a24);
+  a21=(a21+a01);
+  a11=(a23/a21);
+  a11=(a24-a11);
+  a26=(a28<a11);
+  a06=(a09?a25:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a06=(a06+a15);
+  a15=(a11<a06);
+  a26=(a26&&a15);
+  a15=(2.*a23);
+  a15=casadi_fabs(a15);
+  a27=(a27/a07);
+  a27=(a05?a27:0);
+  a05=(!a05);
+  a20=(a20-a13);
+  a20=(a20/a19);
+  a05=(a05?a20:0);
+  a27=(a27+a05);
+  a27=(a27*a21);
+  a27=casadi_fabs(a27);
+  a15=(a15<=a27);
+  a26=(a26&&a15);
+  a11=(a26?a11:0);
+  a15=(!a26);
+  a27=(a08*a28);
+  a27=(a27<a06);
+  a05=(a16*a06);
+  a05=casadi_fmax(a28,a05);
+  a05=(a05*a06);
+  a05=sqrt(a05);
+  a05=(a27?a05:0);
+  a27=(!a27);
+  a20=(a28+a06);
+  a20=(a20/a19);
+  a27=(a27?a20:0);
+  a05=(a05+a27);
+  a15=(a15?a05:0);
+  a11=(a11+a15);
+  a29=(a29?a11:0);
+  a30=(a30+a29);
+  a29=(a03*a30);
+  a29=(a29+a01);
+  a29=(a29*a30);
+  a29=(a29+a00);
+  a11=(a29==a04);
+  a15=(a11?a30:0);
+  a11=(!a11);
+  a05=(a09?a23:0);
+  a09=(!a09);
+  a09=(a09?a10:0);
+  a05=(a05+a09);
+  a09=(a29*a05);
+  a09=(a04<a09);
+  a10=(a09?a30:0);
+  a27=(!a09);
+  a27=(a27?a28:0);
+  a10=(a10+a27);
+  a27=(a18*a30);
+  a27=(a27+a01);
+  a20=(a29/a27);
+  a20=(a30-a20);
+  a13=(a10<a20);
+  a07=(a09?a06:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a07=(a07+a24);
+  a24=(a20<a07);
+  a13=(a13&&a24);
+  a24=(2.*a29);
+  a24=casadi_fabs(a24);
+  a14=(a14/a12);
+  a14=(a17?a14:0);
+  a17=(!a17);
+  a25=(a25-a22);
+  a25=(a25/a19);
+  a17=(a17?a25:0);
+  a14=(a14+a17);
+  a14=(a14*a27);
+  a14=casadi_fabs(a14);
+  a24=(a24<=a14);
+  a13=(a13&&a24);
+  a20=(a13?a20:0);
+  a24=(!a13);
+  a14=(a08*a10);
+  a14=(a14<a07);
+  a17=(a16*a07);
+  a17=casadi_fmax(a10,a17);
+  a17=(a17*a07);
+  a17=sqrt(a17);
+  a17=(a14?a17:0);
+  a14=(!a14);
+  a25=(a10+a07);
+  a25=(a25/a19);
+  a14=(a14?a25:0);
+  a17=(a17+a14);
+  a24=(a24?a17:0);
+  a20=(a20+a24);
+  a11=(a11?a20:0);
+  a15=(a15+a11);
+  a11=(a03*a15);
+  a11=(a11+a01);
+  a11=(a11*a15);
+  a11=(a11+a00);
+  a20=(a11==a04);
+  a24=(a20?a15:0);
+  a20=(!a20);
+  a17=(a09?a29:0);
+  a09=(!a09);
+  a09=(a09?a05:0);
+  a17=(a17+a09);
+  a09=(a11*a17);
+  a09=(a04<a09);
+  a05=(a09?a15:0);
+  a14=(!a09);
+  a14=(a14?a10:0);
+  a05=(a05+a14);
+  a14=(a18*a15);
+  a14=(a14+a01);
+  a25=(a11/a14);
+  a25=(a15-a25);
+  a22=(a05<a25);
+  a12=(a09?a07:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a12=(a12+a30);
+  a30=(a25<a12);
+  a22=(a22&&a30);
+  a30=(2.*a11);
+  a30=casadi_fabs(a30);
+  a23=(a23/a21);
+  a23=(a26?a23:0);
+  a26=(!a26);
+  a06=(a06-a28);
+  a06=(a06/a19);
+  a26=(a26?a06:0);
+  a23=(a23+a26);
+  a23=(a23*a14);
+  a23=casadi_fabs(a23);
+  a30=(a30<=a23);
+  a22=(a22&&a30);
+  a25=(a22?a25:0);
+  a30=(!a22);
+  a23=(a08*a05);
+  a23=(a23<a12);
+  a26=(a16*a12);
+  a26=casadi_fmax(a05,a26);
+  a26=(a26*a12);
+  a26=sqrt(a26);
+  a26=(a23?a26:0);
+  a23=(!a23);
+  a06=(a05+a12);
+  a06=(a06/a19);
+  a23=(a23?a06:0);
+  a26=(a26+a23);
+  a30=(a30?a26:0);
+  a25=(a25+a30);
+  a20=(a20?a25:0);
+  a24=(a24+a20);
+  a20=(a03*a24);
+  a20=(a20+a01);
+  a20=(a20*a24);
+  a20=(a20+a00);
+  a25=(a20==a04);
+  a30=(a25?a24:0);
+  a25=(!a25);
+  a26=(a09?a11:0);
+  a09=(!a09);
+  a09=(a09?a17:0);
+  a26=(a26+a09);
+  a09=(a20*a26);
+  a09=(a04<a09);
+  a17=(a09?a24:0);
+  a23=(!a09);
+  a23=(a23?a05:0);
+  a17=(a17+a23);
+  a23=(a18*a24);
+  a23=(a23+a01);
+  a06=(a20/a23);
+  a06=(a24-a06);
+  a28=(a17<a06);
+  a21=(a09?a12:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a21=(a21+a15);
+  a15=(a06<a21);
+  a28=(a28&&a15);
+  a15=(2.*a20);
+  a15=casadi_fabs(a15);
+  a29=(a29/a27);
+  a29=(a13?a29:0);
+  a13=(!a13);
+  a07=(a07-a10);
+  a07=(a07/a19);
+  a13=(a13?a07:0);
+  a29=(a29+a13);
+  a29=(a29*a23);
+  a29=casadi_fabs(a29);
+  a15=(a15<=a29);
+  a28=(a28&&a15);
+  a06=(a28?a06:0);
+  a15=(!a28);
+  a29=(a08*a17);
+  a29=(a29<a21);
+  a13=(a16*a21);
+  a13=casadi_fmax(a17,a13);
+  a13=(a13*a21);
+  a13=sqrt(a13);
+  a13=(a29?a13:0);
+  a29=(!a29);
+  a07=(a17+a21);
+  a07=(a07/a19);
+  a29=(a29?a07:0);
+  a13=(a13+a29);
+  a15=(a15?a13:0);
+  a06=(a06+a15);
+  a25=(a25?a06:0);
+  a30=(a30+a25);
+  a25=(a03*a30);
+  a25=(a25+a01);
+  a25=(a25*a30);
+  a25=(a25+a00);
+  a06=(a25==a04);
+  a15=(a06?a30:0);
+  a06=(!a06);
+  a13=(a09?a20:0);
+  a09=(!a09);
+  a09=(a09?a26:0);
+  a13=(a13+a09);
+  a09=(a25*a13);
+  a09=(a04<a09);
+  a26=(a09?a30:0);
+  a29=(!a09);
+  a29=(a29?a17:0);
+  a26=(a26+a29);
+  a29=(a18*a30);
+  a29=(a29+a01);
+  a07=(a25/a29);
+  a07=(a30-a07);
+  a10=(a26<a07);
+  a27=(a09?a21:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a27=(a27+a24);
+  a24=(a07<a27);
+  a10=(a10&&a24);
+  a24=(2.*a25);
+  a24=casadi_fabs(a24);
+  a11=(a11/a14);
+  a11=(a22?a11:0);
+  a22=(!a22);
+  a12=(a12-a05);
+  a12=(a12/a19);
+  a22=(a22?a12:0);
+  a11=(a11+a22);
+  a11=(a11*a29);
+  a11=casadi_fabs(a11);
+  a24=(a24<=a11);
+  a10=(a10&&a24);
+  a07=(a10?a07:0);
+  a24=(!a10);
+  a11=(a08*a26);
+  a11=(a11<a27);
+  a22=(a16*a27);
+  a22=casadi_fmax(a26,a22);
+  a22=(a22*a27);
+  a22=sqrt(a22);
+  a22=(a11?a22:0);
+  a11=(!a11);
+  a12=(a26+a27);
+  a12=(a12/a19);
+  a11=(a11?a12:0);
+  a22=(a22+a11);
+  a24=(a24?a22:0);
+  a07=(a07+a24);
+  a06=(a06?a07:0);
+  a15=(a15+a06);
+  a06=(a03*a15);
+  a06=(a06+a01);
+  a06=(a06*a15);
+  a06=(a06+a00);
+  a07=(a06==a04);
+  a24=(a07?a15:0);
+  a07=(!a07);
+  a22=(a09?a25:0);
+  a09=(!a09);
+  a09=(a09?a13:0);
+  a22=(a22+a09);
+  a09=(a06*a22);
+  a09=(a04<a09);
+  a13=(a09?a15:0);
+  a11=(!a09);
+  a11=(a11?a26:0);
+  a13=(a13+a11);
+  a11=(a18*a15);
+  a11=(a11+a01);
+  a12=(a06/a11);
+  a12=(a15-a12);
+  a05=(a13<a12);
+  a14=(a09?a27:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a14=(a14+a30);
+  a30=(a12<a14);
+  a05=(a05&&a30);
+  a30=(2.*a06);
+  a30=casadi_fabs(a30);
+  a20=(a20/a23);
+  a20=(a28?a20:0);
+  a28=(!a28);
+  a21=(a21-a17);
+  a21=(a21/a19);
+  a28=(a28?a21:0);
+  a20=(a20+a28);
+  a20=(a20*a11);
+  a20=casadi_fabs(a20);
+  a30=(a30<=a20);
+  a05=(a05&&a30);
+  a12=(a05?a12:0);
+  a30=(!a05);
+  a20=(a08*a13);
+  a20=(a20<a14);
+  a28=(a16*a14);
+  a28=casadi_fmax(a13,a28);
+  a28=(a28*a14);
+  a28=sqrt(a28);
+  a28=(a20?a28:0);
+  a20=(!a20);
+  a21=(a13+a14);
+  a21=(a21/a19);
+  a20=(a20?a21:0);
+  a28=(a28+a20);
+  a30=(a30?a28:0);
+  a12=(a12+a30);
+  a07=(a07?a12:0);
+  a24=(a24+a07);
+  a07=(a03*a24);
+  a07=(a07+a01);
+  a07=(a07*a24);
+  a07=(a07+a00);
+  a12=(a07==a04);
+  a30=(a12?a24:0);
+  a12=(!a12);
+  a28=(a09?a06:0);
+  a09=(!a09);
+  a09=(a09?a22:0);
+  a28=(a28+a09);
+  a09=(a07*a28);
+  a09=(a04<a09);
+  a22=(a09?a24:0);
+  a20=(!a09);
+  a20=(a20?a13:0);
+  a22=(a22+a20);
+  a20=(a18*a24);
+  a20=(a20+a01);
+  a21=(a07/a20);
+  a21=(a24-a21);
+  a17=(a22<a21);
+  a23=(a09?a14:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a23=(a23+a15);
+  a15=(a21<a23);
+  a17=(a17&&a15);
+  a15=(2.*a07);
+  a15=casadi_fabs(a15);
+  a25=(a25/a29);
+  a25=(a10?a25:0);
+  a10=(!a10);
+  a27=(a27-a26);
+  a27=(a27/a19);
+  a10=(a10?a27:0);
+  a25=(a25+a10);
+  a25=(a25*a20);
+  a25=casadi_fabs(a25);
+  a15=(a15<=a25);
+  a17=(a17&&a15);
+  a21=(a17?a21:0);
+  a15=(!a17);
+  a25=(a08*a22);
+  a25=(a25<a23);
+  a10=(a16*a23);
+  a10=casadi_fmax(a22,a10);
+  a10=(a10*a23);
+  a10=sqrt(a10);
+  a10=(a25?a10:0);
+  a25=(!a25);
+  a27=(a22+a23);
+  a27=(a27/a19);
+  a25=(a25?a27:0);
+  a10=(a10+a25);
+  a15=(a15?a10:0);
+  a21=(a21+a15);
+  a12=(a12?a21:0);
+  a30=(a30+a12);
+  a12=(a03*a30);
+  a12=(a12+a01);
+  a12=(a12*a30);
+  a12=(a12+a00);
+  a21=(a12==a04);
+  a15=(a21?a30:0);
+  a21=(!a21);
+  a10=(a09?a07:0);
+  a09=(!a09);
+  a09=(a09?a28:0);
+  a10=(a10+a09);
+  a09=(a12*a10);
+  a09=(a04<a09);
+  a28=(a09?a30:0);
+  a25=(!a09);
+  a25=(a25?a22:0);
+  a28=(a28+a25);
+  a25=(a18*a30);
+  a25=(a25+a01);
+  a27=(a12/a25);
+  a27=(a30-a27);
+  a26=(a28<a27);
+  a29=(a09?a23:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a29=(a29+a24);
+  a24=(a27<a29);
+  a26=(a26&&a24);
+  a24=(2.*a12);
+  a24=casadi_fabs(a24);
+  a06=(a06/a11);
+  a06=(a05?a06:0);
+  a05=(!a05);
+  a14=(a14-a13);
+  a14=(a14/a19);
+  a05=(a05?a14:0);
+  a06=(a06+a05);
+  a06=(a06*a25);
+  a06=casadi_fabs(a06);
+  a24=(a24<=a06);
+  a26=(a26&&a24);
+  a27=(a26?a27:0);
+  a24=(!a26);
+  a06=(a08*a28);
+  a06=(a06<a29);
+  a05=(a16*a29);
+  a05=casadi_fmax(a28,a05);
+  a05=(a05*a29);
+  a05=sqrt(a05);
+  a05=(a06?a05:0);
+  a06=(!a06);
+  a14=(a28+a29);
+  a14=(a14/a19);
+  a06=(a06?a14:0);
+  a05=(a05+a06);
+  a24=(a24?a05:0);
+  a27=(a27+a24);
+  a21=(a21?a27:0);
+  a15=(a15+a21);
+  a21=(a03*a15);
+  a21=(a21+a01);
+  a21=(a21*a15);
+  a21=(a21+a00);
+  a27=(a21==a04);
+  a24=(a27?a15:0);
+  a27=(!a27);
+  a05=(a09?a12:0);
+  a09=(!a09);
+  a09=(a09?a10:0);
+  a05=(a05+a09);
+  a09=(a21*a05);
+  a09=(a04<a09);
+  a10=(a09?a15:0);
+  a06=(!a09);
+  a06=(a06?a28:0);
+  a10=(a10+a06);
+  a06=(a18*a15);
+  a06=(a06+a01);
+  a14=(a21/a06);
+  a14=(a15-a14);
+  a13=(a10<a14);
+  a11=(a09?a29:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a11=(a11+a30);
+  a30=(a14<a11);
+  a13=(a13&&a30);
+  a30=(2.*a21);
+  a30=casadi_fabs(a30);
+  a07=(a07/a20);
+  a07=(a17?a07:0);
+  a17=(!a17);
+  a23=(a23-a22);
+  a23=(a23/a19);
+  a17=(a17?a23:0);
+  a07=(a07+a17);
+  a07=(a07*a06);
+  a07=casadi_fabs(a07);
+  a30=(a30<=a07);
+  a13=(a13&&a30);
+  a14=(a13?a14:0);
+  a30=(!a13);
+  a07=(a08*a10);
+  a07=(a07<a11);
+  a17=(a16*a11);
+  a17=casadi_fmax(a10,a17);
+  a17=(a17*a11);
+  a17=sqrt(a17);
+  a17=(a07?a17:0);
+  a07=(!a07);
+  a23=(a10+a11);
+  a23=(a23/a19);
+  a07=(a07?a23:0);
+  a17=(a17+a07);
+  a30=(a30?a17:0);
+  a14=(a14+a30);
+  a27=(a27?a14:0);
+  a24=(a24+a27);
+  a27=(a03*a24);
+  a27=(a27+a01);
+  a27=(a27*a24);
+  a27=(a27+a00);
+  a14=(a27==a04);
+  a30=(a14?a24:0);
+  a14=(!a14);
+  a17=(a09?a21:0);
+  a09=(!a09);
+  a09=(a09?a05:0);
+  a17=(a17+a09);
+  a09=(a27*a17);
+  a09=(a04<a09);
+  a05=(a09?a24:0);
+  a07=(!a09);
+  a07=(a07?a10:0);
+  a05=(a05+a07);
+  a07=(a18*a24);
+  a07=(a07+a01);
+  a23=(a27/a07);
+  a23=(a24-a23);
+  a22=(a05<a23);
+  a20=(a09?a11:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a20=(a20+a15);
+  a15=(a23<a20);
+  a22=(a22&&a15);
+  a15=(2.*a27);
+  a15=casadi_fabs(a15);
+  a12=(a12/a25);
+  a12=(a26?a12:0);
+  a26=(!a26);
+  a29=(a29-a28);
+  a29=(a29/a19);
+  a26=(a26?a29:0);
+  a12=(a12+a26);
+  a12=(a12*a07);
+  a12=casadi_fabs(a12);
+  a15=(a15<=a12);
+  a22=(a22&&a15);
+  a23=(a22?a23:0);
+  a15=(!a22);
+  a12=(a08*a05);
+  a12=(a12<a20);
+  a26=(a16*a20);
+  a26=casadi_fmax(a05,a26);
+  a26=(a26*a20);
+  a26=sqrt(a26);
+  a26=(a12?a26:0);
+  a12=(!a12);
+  a29=(a05+a20);
+  a29=(a29/a19);
+  a12=(a12?a29:0);
+  a26=(a26+a12);
+  a15=(a15?a26:0);
+  a23=(a23+a15);
+  a14=(a14?a23:0);
+  a30=(a30+a14);
+  a14=(a03*a30);
+  a14=(a14+a01);
+  a14=(a14*a30);
+  a14=(a14+a00);
+  a23=(a14==a04);
+  a15=(a23?a30:0);
+  a23=(!a23);
+  a26=(a09?a27:0);
+  a09=(!a09);
+  a09=(a09?a17:0);
+  a26=(a26+a09);
+  a09=(a14*a26);
+  a09=(a04<a09);
+  a17=(a09?a30:0);
+  a12=(!a09);
+  a12=(a12?a05:0);
+  a17=(a17+a12);
+  a12=(a18*a30);
+  a12=(a12+a01);
+  a29=(a14/a12);
+  a29=(a30-a29);
+  a28=(a17<a29);
+  a25=(a09?a20:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a25=(a25+a24);
+  a24=(a29<a25);
+  a28=(a28&&a24);
+  a24=(2.*a14);
+  a24=casadi_fabs(a24);
+  a21=(a21/a06);
+  a21=(a13?a21:0);
+  a13=(!a13);
+  a11=(a11-a10);
+  a11=(a11/a19);
+  a13=(a13?a11:0);
+  a21=(a21+a13);
+  a21=(a21*a12);
+  a21=casadi_fabs(a21);
+  a24=(a24<=a21);
+  a28=(a28&&a24);
+  a29=(a28?a29:0);
+  a24=(!a28);
+  a21=(a08*a17);
+  a21=(a21<a25);
+  a13=(a16*a25);
+  a13=casadi_fmax(a17,a13);
+  a13=(a13*a25);
+  a13=sqrt(a13);
+  a13=(a21?a13:0);
+  a21=(!a21);
+  a11=(a17+a25);
+  a11=(a11/a19);
+  a21=(a21?a11:0);
+  a13=(a13+a21);
+  a24=(a24?a13:0);
+  a29=(a29+a24);
+  a23=(a23?a29:0);
+  a15=(a15+a23);
+  a23=(a03*a15);
+  a23=(a23+a01);
+  a23=(a23*a15);
+  a23=(a23+a00);
+  a29=(a23==a04);
+  a24=(a29?a15:0);
+  a29=(!a29);
+  a13=(a09?a14:0);
+  a09=(!a09);
+  a09=(a09?a26:0);
+  a13=(a13+a09);
+  a09=(a23*a13);
+  a09=(a04<a09);
+  a26=(a09?a15:0);
+  a21=(!a09);
+  a21=(a21?a17:0);
+  a26=(a26+a21);
+  a21=(a18*a15);
+  a21=(a21+a01);
+  a11=(a23/a21);
+  a11=(a15-a11);
+  a10=(a26<a11);
+  a06=(a09?a25:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a06=(a06+a30);
+  a30=(a11<a06);
+  a10=(a10&&a30);
+  a30=(2.*a23);
+  a30=casadi_fabs(a30);
+  a27=(a27/a07);
+  a27=(a22?a27:0);
+  a22=(!a22);
+  a20=(a20-a05);
+  a20=(a20/a19);
+  a22=(a22?a20:0);
+  a27=(a27+a22);
+  a27=(a27*a21);
+  a27=casadi_fabs(a27);
+  a30=(a30<=a27);
+  a10=(a10&&a30);
+  a11=(a10?a11:0);
+  a30=(!a10);
+  a27=(a08*a26);
+  a27=(a27<a06);
+  a22=(a16*a06);
+  a22=casadi_fmax(a26,a22);
+  a22=(a22*a06);
+  a22=sqrt(a22);
+  a22=(a27?a22:0);
+  a27=(!a27);
+  a20=(a26+a06);
+  a20=(a20/a19);
+  a27=(a27?a20:0);
+  a22=(a22+a27);
+  a30=(a30?a22:0);
+  a11=(a11+a30);
+  a29=(a29?a11:0);
+  a24=(a24+a29);
+  a29=(a03*a24);
+  a29=(a29+a01);
+  a29=(a29*a24);
+  a29=(a29+a00);
+  a11=(a29==a04);
+  a30=(a11?a24:0);
+  a11=(!a11);
+  a22=(a09?a23:0);
+  a09=(!a09);
+  a09=(a09?a13:0);
+  a22=(a22+a09);
+  a09=(a29*a22);
+  a09=(a04<a09);
+  a13=(a09?a24:0);
+  a27=(!a09);
+  a27=(a27?a26:0);
+  a13=(a13+a27);
+  a27=(a18*a24);
+  a27=(a27+a01);
+  a20=(a29/a27);
+  a20=(a24-a20);
+  a05=(a13<a20);
+  a07=(a09?a06:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a07=(a07+a15);
+  a15=(a20<a07);
+  a05=(a05&&a15);
+  a15=(2.*a29);
+  a15=casadi_fabs(a15);
+  a14=(a14/a12);
+  a14=(a28?a14:0);
+  a28=(!a28);
+  a25=(a25-a17);
+  a25=(a25/a19);
+  a28=(a28?a25:0);
+  a14=(a14+a28);
+  a14=(a14*a27);
+  a14=casadi_fabs(a14);
+  a15=(a15<=a14);
+  a05=(a05&&a15);
+  a20=(a05?a20:0);
+  a15=(!a05);
+  a14=(a08*a13);
+  a14=(a14<a07);
+  a28=(a16*a07);
+  a28=casadi_fmax(a13,a28);
+  a28=(a28*a07);
+  a28=sqrt(a28);
+  a28=(a14?a28:0);
+  a14=(!a14);
+  a25=(a13+a07);
+  a25=(a25/a19);
+  a14=(a14?a25:0);
+  a28=(a28+a14);
+  a15=(a15?a28:0);
+  a20=(a20+a15);
+  a11=(a11?a20:0);
+  a30=(a30+a11);
+  a11=(a03*a30);
+  a11=(a11+a01);
+  a11=(a11*a30);
+  a11=(a11+a00);
+  a20=(a11==a04);
+  a15=(a20?a30:0);
+  a20=(!a20);
+  a28=(a09?a29:0);
+  a09=(!a09);
+  a09=(a09?a22:0);
+  a28=(a28+a09);
+  a09=(a11*a28);
+  a09=(a04<a09);
+  a22=(a09?a30:0);
+  a14=(!a09);
+  a14=(a14?a13:0);
+  a22=(a22+a14);
+  a14=(a18*a30);
+  a14=(a14+a01);
+  a25=(a11/a14);
+  a25=(a30-a25);
+  a17=(a22<a25);
+  a12=(a09?a07:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a12=(a12+a24);
+  a24=(a25<a12);
+  a17=(a17&&a24);
+  a24=(2.*a11);
+  a24=casadi_fabs(a24);
+  a23=(a23/a21);
+  a23=(a10?a23:0);
+  a10=(!a10);
+  a06=(a06-a26);
+  a06=(a06/a19);
+  a10=(a10?a06:0);
+  a23=(a23+a10);
+  a23=(a23*a14);
+  a23=casadi_fabs(a23);
+  a24=(a24<=a23);
+  a17=(a17&&a24);
+  a25=(a17?a25:0);
+  a24=(!a17);
+  a23=(a08*a22);
+  a23=(a23<a12);
+  a10=(a16*a12);
+  a10=casadi_fmax(a22,a10);
+  a10=(a10*a12);
+  a10=sqrt(a10);
+  a10=(a23?a10:0);
+  a23=(!a23);
+  a06=(a22+a12);
+  a06=(a06/a19);
+  a23=(a23?a06:0);
+  a10=(a10+a23);
+  a24=(a24?a10:0);
+  a25=(a25+a24);
+  a20=(a20?a25:0);
+  a15=(a15+a20);
+  a20=(a03*a15);
+  a20=(a20+a01);
+  a20=(a20*a15);
+  a20=(a20+a00);
+  a25=(a20==a04);
+  a24=(a25?a15:0);
+  a25=(!a25);
+  a10=(a09?a11:0);
+  a09=(!a09);
+  a09=(a09?a28:0);
+  a10=(a10+a09);
+  a09=(a20*a10);
+  a09=(a04<a09);
+  a28=(a09?a15:0);
+  a23=(!a09);
+  a23=(a23?a22:0);
+  a28=(a28+a23);
+  a23=(a18*a15);
+  a23=(a23+a01);
+  a06=(a20/a23);
+  a06=(a15-a06);
+  a26=(a28<a06);
+  a21=(a09?a12:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a21=(a21+a30);
+  a30=(a06<a21);
+  a26=(a26&&a30);
+  a30=(2.*a20);
+  a30=casadi_fabs(a30);
+  a29=(a29/a27);
+  a29=(a05?a29:0);
+  a05=(!a05);
+  a07=(a07-a13);
+  a07=(a07/a19);
+  a05=(a05?a07:0);
+  a29=(a29+a05);
+  a29=(a29*a23);
+  a29=casadi_fabs(a29);
+  a30=(a30<=a29);
+  a26=(a26&&a30);
+  a06=(a26?a06:0);
+  a30=(!a26);
+  a29=(a08*a28);
+  a29=(a29<a21);
+  a05=(a16*a21);
+  a05=casadi_fmax(a28,a05);
+  a05=(a05*a21);
+  a05=sqrt(a05);
+  a05=(a29?a05:0);
+  a29=(!a29);
+  a07=(a28+a21);
+  a07=(a07/a19);
+  a29=(a29?a07:0);
+  a05=(a05+a29);
+  a30=(a30?a05:0);
+  a06=(a06+a30);
+  a25=(a25?a06:0);
+  a24=(a24+a25);
+  a25=(a03*a24);
+  a25=(a25+a01);
+  a25=(a25*a24);
+  a25=(a25+a00);
+  a06=(a25==a04);
+  a30=(a06?a24:0);
+  a06=(!a06);
+  a05=(a09?a20:0);
+  a09=(!a09);
+  a09=(a09?a10:0);
+  a05=(a05+a09);
+  a09=(a25*a05);
+  a09=(a04<a09);
+  a10=(a09?a24:0);
+  a29=(!a09);
+  a29=(a29?a28:0);
+  a10=(a10+a29);
+  a29=(a18*a24);
+  a29=(a29+a01);
+  a07=(a25/a29);
+  a07=(a24-a07);
+  a13=(a10<a07);
+  a27=(a09?a21:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a27=(a27+a15);
+  a15=(a07<a27);
+  a13=(a13&&a15);
+  a15=(2.*a25);
+  a15=casadi_fabs(a15);
+  a11=(a11/a14);
+  a11=(a17?a11:0);
+  a17=(!a17);
+  a12=(a12-a22);
+  a12=(a12/a19);
+  a17=(a17?a12:0);
+  a11=(a11+a17);
+  a11=(a11*a29);
+  a11=casadi_fabs(a11);
+  a15=(a15<=a11);
+  a13=(a13&&a15);
+  a07=(a13?a07:0);
+  a15=(!a13);
+  a11=(a08*a10);
+  a11=(a11<a27);
+  a17=(a16*a27);
+  a17=casadi_fmax(a10,a17);
+  a17=(a17*a27);
+  a17=sqrt(a17);
+  a17=(a11?a17:0);
+  a11=(!a11);
+  a12=(a10+a27);
+  a12=(a12/a19);
+  a11=(a11?a12:0);
+  a17=(a17+a11);
+  a15=(a15?a17:0);
+  a07=(a07+a15);
+  a06=(a06?a07:0);
+  a30=(a30+a06);
+  a06=(a03*a30);
+  a06=(a06+a01);
+  a06=(a06*a30);
+  a06=(a06+a00);
+  a07=(a06==a04);
+  a15=(a07?a30:0);
+  a07=(!a07);
+  a17=(a09?a25:0);
+  a09=(!a09);
+  a09=(a09?a05:0);
+  a17=(a17+a09);
+  a09=(a06*a17);
+  a09=(a04<a09);
+  a05=(a09?a30:0);
+  a11=(!a09);
+  a11=(a11?a10:0);
+  a05=(a05+a11);
+  a11=(a18*a30);
+  a11=(a11+a01);
+  a12=(a06/a11);
+  a12=(a30-a12);
+  a22=(a05<a12);
+  a14=(a09?a27:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a14=(a14+a24);
+  a24=(a12<a14);
+  a22=(a22&&a24);
+  a24=(2.*a06);
+  a24=casadi_fabs(a24);
+  a20=(a20/a23);
+  a20=(a26?a20:0);
+  a26=(!a26);
+  a21=(a21-a28);
+  a21=(a21/a19);
+  a26=(a26?a21:0);
+  a20=(a20+a26);
+  a20=(a20*a11);
+  a20=casadi_fabs(a20);
+  a24=(a24<=a20);
+  a22=(a22&&a24);
+  a12=(a22?a12:0);
+  a24=(!a22);
+  a20=(a08*a05);
+  a20=(a20<a14);
+  a26=(a16*a14);
+  a26=casadi_fmax(a05,a26);
+  a26=(a26*a14);
+  a26=sqrt(a26);
+  a26=(a20?a26:0);
+  a20=(!a20);
+  a21=(a05+a14);
+  a21=(a21/a19);
+  a20=(a20?a21:0);
+  a26=(a26+a20);
+  a24=(a24?a26:0);
+  a12=(a12+a24);
+  a07=(a07?a12:0);
+  a15=(a15+a07);
+  a07=(a03*a15);
+  a07=(a07+a01);
+  a07=(a07*a15);
+  a07=(a07+a00);
+  a12=(a07==a04);
+  a24=(a12?a15:0);
+  a12=(!a12);
+  a26=(a09?a06:0);
+  a09=(!a09);
+  a09=(a09?a17:0);
+  a26=(a26+a09);
+  a09=(a07*a26);
+  a09=(a04<a09);
+  a17=(a09?a15:0);
+  a20=(!a09);
+  a20=(a20?a05:0);
+  a17=(a17+a20);
+  a20=(a18*a15);
+  a20=(a20+a01);
+  a21=(a07/a20);
+  a21=(a15-a21);
+  a28=(a17<a21);
+  a23=(a09?a14:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a23=(a23+a30);
+  a30=(a21<a23);
+  a28=(a28&&a30);
+  a30=(2.*a07);
+  a30=casadi_fabs(a30);
+  a25=(a25/a29);
+  a25=(a13?a25:0);
+  a13=(!a13);
+  a27=(a27-a10);
+  a27=(a27/a19);
+  a13=(a13?a27:0);
+  a25=(a25+a13);
+  a25=(a25*a20);
+  a25=casadi_fabs(a25);
+  a30=(a30<=a25);
+  a28=(a28&&a30);
+  a21=(a28?a21:0);
+  a30=(!a28);
+  a25=(a08*a17);
+  a25=(a25<a23);
+  a13=(a16*a23);
+  a13=casadi_fmax(a17,a13);
+  a13=(a13*a23);
+  a13=sqrt(a13);
+  a13=(a25?a13:0);
+  a25=(!a25);
+  a27=(a17+a23);
+  a27=(a27/a19);
+  a25=(a25?a27:0);
+  a13=(a13+a25);
+  a30=(a30?a13:0);
+  a21=(a21+a30);
+  a12=(a12?a21:0);
+  a24=(a24+a12);
+  a12=(a03*a24);
+  a12=(a12+a01);
+  a12=(a12*a24);
+  a12=(a12+a00);
+  a21=(a12==a04);
+  a30=(a21?a24:0);
+  a21=(!a21);
+  a13=(a09?a07:0);
+  a09=(!a09);
+  a09=(a09?a26:0);
+  a13=(a13+a09);
+  a09=(a12*a13);
+  a09=(a04<a09);
+  a26=(a09?a24:0);
+  a25=(!a09);
+  a25=(a25?a17:0);
+  a26=(a26+a25);
+  a25=(a18*a24);
+  a25=(a25+a01);
+  a27=(a12/a25);
+  a27=(a24-a27);
+  a10=(a26<a27);
+  a29=(a09?a23:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a29=(a29+a15);
+  a15=(a27<a29);
+  a10=(a10&&a15);
+  a15=(2.*a12);
+  a15=casadi_fabs(a15);
+  a06=(a06/a11);
+  a06=(a22?a06:0);
+  a22=(!a22);
+  a14=(a14-a05);
+  a14=(a14/a19);
+  a22=(a22?a14:0);
+  a06=(a06+a22);
+  a06=(a06*a25);
+  a06=casadi_fabs(a06);
+  a15=(a15<=a06);
+  a10=(a10&&a15);
+  a27=(a10?a27:0);
+  a15=(!a10);
+  a06=(a08*a26);
+  a06=(a06<a29);
+  a22=(a16*a29);
+  a22=casadi_fmax(a26,a22);
+  a22=(a22*a29);
+  a22=sqrt(a22);
+  a22=(a06?a22:0);
+  a06=(!a06);
+  a14=(a26+a29);
+  a14=(a14/a19);
+  a06=(a06?a14:0);
+  a22=(a22+a06);
+  a15=(a15?a22:0);
+  a27=(a27+a15);
+  a21=(a21?a27:0);
+  a30=(a30+a21);
+  a21=(a03*a30);
+  a21=(a21+a01);
+  a21=(a21*a30);
+  a21=(a21+a00);
+  a27=(a21==a04);
+  a15=(a27?a30:0);
+  a27=(!a27);
+  a22=(a09?a12:0);
+  a09=(!a09);
+  a09=(a09?a13:0);
+  a22=(a22+a09);
+  a09=(a21*a22);
+  a09=(a04<a09);
+  a13=(a09?a30:0);
+  a06=(!a09);
+  a06=(a06?a26:0);
+  a13=(a13+a06);
+  a06=(a18*a30);
+  a06=(a06+a01);
+  a14=(a21/a06);
+  a14=(a30-a14);
+  a05=(a13<a14);
+  a11=(a09?a29:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a11=(a11+a24);
+  a24=(a14<a11);
+  a05=(a05&&a24);
+  a24=(2.*a21);
+  a24=casadi_fabs(a24);
+  a07=(a07/a20);
+  a07=(a28?a07:0);
+  a28=(!a28);
+  a23=(a23-a17);
+  a23=(a23/a19);
+  a28=(a28?a23:0);
+  a07=(a07+a28);
+  a07=(a07*a06);
+  a07=casadi_fabs(a07);
+  a24=(a24<=a07);
+  a05=(a05&&a24);
+  a14=(a05?a14:0);
+  a24=(!a05);
+  a07=(a08*a13);
+  a07=(a07<a11);
+  a28=(a16*a11);
+  a28=casadi_fmax(a13,a28);
+  a28=(a28*a11);
+  a28=sqrt(a28);
+  a28=(a07?a28:0);
+  a07=(!a07);
+  a23=(a13+a11);
+  a23=(a23/a19);
+  a07=(a07?a23:0);
+  a28=(a28+a07);
+  a24=(a24?a28:0);
+  a14=(a14+a24);
+  a27=(a27?a14:0);
+  a15=(a15+a27);
+  a27=(a03*a15);
+  a27=(a27+a01);
+  a27=(a27*a15);
+  a27=(a27+a00);
+  a14=(a27==a04);
+  a24=(a14?a15:0);
+  a14=(!a14);
+  a28=(a09?a21:0);
+  a09=(!a09);
+  a09=(a09?a22:0);
+  a28=(a28+a09);
+  a09=(a27*a28);
+  a09=(a04<a09);
+  a22=(a09?a15:0);
+  a07=(!a09);
+  a07=(a07?a13:0);
+  a22=(a22+a07);
+  a07=(a18*a15);
+  a07=(a07+a01);
+  a23=(a27/a07);
+  a23=(a15-a23);
+  a17=(a22<a23);
+  a20=(a09?a11:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a20=(a20+a30);
+  a30=(a23<a20);
+  a17=(a17&&a30);
+  a30=(2.*a27);
+  a30=casadi_fabs(a30);
+  a12=(a12/a25);
+  a12=(a10?a12:0);
+  a10=(!a10);
+  a29=(a29-a26);
+  a29=(a29/a19);
+  a10=(a10?a29:0);
+  a12=(a12+a10);
+  a12=(a12*a07);
+  a12=casadi_fabs(a12);
+  a30=(a30<=a12);
+  a17=(a17&&a30);
+  a23=(a17?a23:0);
+  a30=(!a17);
+  a12=(a08*a22);
+  a12=(a12<a20);
+  a10=(a16*a20);
+  a10=casadi_fmax(a22,a10);
+  a10=(a10*a20);
+  a10=sqrt(a10);
+  a10=(a12?a10:0);
+  a12=(!a12);
+  a29=(a22+a20);
+  a29=(a29/a19);
+  a12=(a12?a29:0);
+  a10=(a10+a12);
+  a30=(a30?a10:0);
+  a23=(a23+a30);
+  a14=(a14?a23:0);
+  a24=(a24+a14);
+  a14=(a03*a24);
+  a14=(a14+a01);
+  a14=(a14*a24);
+  a14=(a14+a00);
+  a23=(a14==a04);
+  a30=(a23?a24:0);
+  a23=(!a23);
+  a10=(a09?a27:0);
+  a09=(!a09);
+  a09=(a09?a28:0);
+  a10=(a10+a09);
+  a09=(a14*a10);
+  a09=(a04<a09);
+  a28=(a09?a24:0);
+  a12=(!a09);
+  a12=(a12?a22:0);
+  a28=(a28+a12);
+  a12=(a18*a24);
+  a12=(a12+a01);
+  a29=(a14/a12);
+  a29=(a24-a29);
+  a26=(a28<a29);
+  a25=(a09?a20:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a25=(a25+a15);
+  a15=(a29<a25);
+  a26=(a26&&a15);
+  a15=(2.*a14);
+  a15=casadi_fabs(a15);
+  a21=(a21/a06);
+  a21=(a05?a21:0);
+  a05=(!a05);
+  a11=(a11-a13);
+  a11=(a11/a19);
+  a05=(a05?a11:0);
+  a21=(a21+a05);
+  a21=(a21*a12);
+  a21=casadi_fabs(a21);
+  a15=(a15<=a21);
+  a26=(a26&&a15);
+  a29=(a26?a29:0);
+  a15=(!a26);
+  a21=(a08*a28);
+  a21=(a21<a25);
+  a05=(a16*a25);
+  a05=casadi_fmax(a28,a05);
+  a05=(a05*a25);
+  a05=sqrt(a05);
+  a05=(a21?a05:0);
+  a21=(!a21);
+  a11=(a28+a25);
+  a11=(a11/a19);
+  a21=(a21?a11:0);
+  a05=(a05+a21);
+  a15=(a15?a05:0);
+  a29=(a29+a15);
+  a23=(a23?a29:0);
+  a30=(a30+a23);
+  a23=(a03*a30);
+  a23=(a23+a01);
+  a23=(a23*a30);
+  a23=(a23+a00);
+  a29=(a23==a04);
+  a15=(a29?a30:0);
+  a29=(!a29);
+  a05=(a09?a14:0);
+  a09=(!a09);
+  a09=(a09?a10:0);
+  a05=(a05+a09);
+  a09=(a23*a05);
+  a09=(a04<a09);
+  a10=(a09?a30:0);
+  a21=(!a09);
+  a21=(a21?a28:0);
+  a10=(a10+a21);
+  a21=(a18*a30);
+  a21=(a21+a01);
+  a11=(a23/a21);
+  a11=(a30-a11);
+  a13=(a10<a11);
+  a06=(a09?a25:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a06=(a06+a24);
+  a24=(a11<a06);
+  a13=(a13&&a24);
+  a24=(2.*a23);
+  a24=casadi_fabs(a24);
+  a27=(a27/a07);
+  a27=(a17?a27:0);
+  a17=(!a17);
+  a20=(a20-a22);
+  a20=(a20/a19);
+  a17=(a17?a20:0);
+  a27=(a27+a17);
+  a27=(a27*a21);
+  a27=casadi_fabs(a27);
+  a24=(a24<=a27);
+  a13=(a13&&a24);
+  a11=(a13?a11:0);
+  a24=(!a13);
+  a27=(a08*a10);
+  a27=(a27<a06);
+  a17=(a16*a06);
+  a17=casadi_fmax(a10,a17);
+  a17=(a17*a06);
+  a17=sqrt(a17);
+  a17=(a27?a17:0);
+  a27=(!a27);
+  a20=(a10+a06);
+  a20=(a20/a19);
+  a27=(a27?a20:0);
+  a17=(a17+a27);
+  a24=(a24?a17:0);
+  a11=(a11+a24);
+  a29=(a29?a11:0);
+  a15=(a15+a29);
+  a29=(a03*a15);
+  a29=(a29+a01);
+  a29=(a29*a15);
+  a29=(a29+a00);
+  a11=(a29==a04);
+  a24=(a11?a15:0);
+  a11=(!a11);
+  a17=(a09?a23:0);
+  a09=(!a09);
+  a09=(a09?a05:0);
+  a17=(a17+a09);
+  a09=(a29*a17);
+  a09=(a04<a09);
+  a05=(a09?a15:0);
+  a27=(!a09);
+  a27=(a27?a10:0);
+  a05=(a05+a27);
+  a27=(a18*a15);
+  a27=(a27+a01);
+  a20=(a29/a27);
+  a20=(a15-a20);
+  a22=(a05<a20);
+  a07=(a09?a06:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a07=(a07+a30);
+  a30=(a20<a07);
+  a22=(a22&&a30);
+  a30=(2.*a29);
+  a30=casadi_fabs(a30);
+  a14=(a14/a12);
+  a14=(a26?a14:0);
+  a26=(!a26);
+  a25=(a25-a28);
+  a25=(a25/a19);
+  a26=(a26?a25:0);
+  a14=(a14+a26);
+  a14=(a14*a27);
+  a14=casadi_fabs(a14);
+  a30=(a30<=a14);
+  a22=(a22&&a30);
+  a20=(a22?a20:0);
+  a30=(!a22);
+  a14=(a08*a05);
+  a14=(a14<a07);
+  a26=(a16*a07);
+  a26=casadi_fmax(a05,a26);
+  a26=(a26*a07);
+  a26=sqrt(a26);
+  a26=(a14?a26:0);
+  a14=(!a14);
+  a25=(a05+a07);
+  a25=(a25/a19);
+  a14=(a14?a25:0);
+  a26=(a26+a14);
+  a30=(a30?a26:0);
+  a20=(a20+a30);
+  a11=(a11?a20:0);
+  a24=(a24+a11);
+  a11=(a03*a24);
+  a11=(a11+a01);
+  a11=(a11*a24);
+  a11=(a11+a00);
+  a20=(a11==a04);
+  a30=(a20?a24:0);
+  a20=(!a20);
+  a26=(a09?a29:0);
+  a09=(!a09);
+  a09=(a09?a17:0);
+  a26=(a26+a09);
+  a09=(a11*a26);
+  a09=(a04<a09);
+  a17=(a09?a24:0);
+  a14=(!a09);
+  a14=(a14?a05:0);
+  a17=(a17+a14);
+  a14=(a18*a24);
+  a14=(a14+a01);
+  a25=(a11/a14);
+  a25=(a24-a25);
+  a28=(a17<a25);
+  a12=(a09?a07:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a12=(a12+a15);
+  a15=(a25<a12);
+  a28=(a28&&a15);
+  a15=(2.*a11);
+  a15=casadi_fabs(a15);
+  a23=(a23/a21);
+  a23=(a13?a23:0);
+  a13=(!a13);
+  a06=(a06-a10);
+  a06=(a06/a19);
+  a13=(a13?a06:0);
+  a23=(a23+a13);
+  a23=(a23*a14);
+  a23=casadi_fabs(a23);
+  a15=(a15<=a23);
+  a28=(a28&&a15);
+  a25=(a28?a25:0);
+  a15=(!a28);
+  a23=(a08*a17);
+  a23=(a23<a12);
+  a13=(a16*a12);
+  a13=casadi_fmax(a17,a13);
+  a13=(a13*a12);
+  a13=sqrt(a13);
+  a13=(a23?a13:0);
+  a23=(!a23);
+  a06=(a17+a12);
+  a06=(a06/a19);
+  a23=(a23?a06:0);
+  a13=(a13+a23);
+  a15=(a15?a13:0);
+  a25=(a25+a15);
+  a20=(a20?a25:0);
+  a30=(a30+a20);
+  a20=(a03*a30);
+  a20=(a20+a01);
+  a20=(a20*a30);
+  a20=(a20+a00);
+  a25=(a20==a04);
+  a15=(a25?a30:0);
+  a25=(!a25);
+  a13=(a09?a11:0);
+  a09=(!a09);
+  a09=(a09?a26:0);
+  a13=(a13+a09);
+  a09=(a20*a13);
+  a09=(a04<a09);
+  a26=(a09?a30:0);
+  a23=(!a09);
+  a23=(a23?a17:0);
+  a26=(a26+a23);
+  a23=(a18*a30);
+  a23=(a23+a01);
+  a06=(a20/a23);
+  a06=(a30-a06);
+  a10=(a26<a06);
+  a21=(a09?a12:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a21=(a21+a24);
+  a24=(a06<a21);
+  a10=(a10&&a24);
+  a24=(2.*a20);
+  a24=casadi_fabs(a24);
+  a29=(a29/a27);
+  a29=(a22?a29:0);
+  a22=(!a22);
+  a07=(a07-a05);
+  a07=(a07/a19);
+  a22=(a22?a07:0);
+  a29=(a29+a22);
+  a29=(a29*a23);
+  a29=casadi_fabs(a29);
+  a24=(a24<=a29);
+  a10=(a10&&a24);
+  a06=(a10?a06:0);
+  a24=(!a10);
+  a29=(a08*a26);
+  a29=(a29<a21);
+  a22=(a16*a21);
+  a22=casadi_fmax(a26,a22);
+  a22=(a22*a21);
+  a22=sqrt(a22);
+  a22=(a29?a22:0);
+  a29=(!a29);
+  a07=(a26+a21);
+  a07=(a07/a19);
+  a29=(a29?a07:0);
+  a22=(a22+a29);
+  a24=(a24?a22:0);
+  a06=(a06+a24);
+  a25=(a25?a06:0);
+  a15=(a15+a25);
+  a25=(a03*a15);
+  a25=(a25+a01);
+  a25=(a25*a15);
+  a25=(a25+a00);
+  a06=(a25==a04);
+  a24=(a06?a15:0);
+  a06=(!a06);
+  a22=(a09?a20:0);
+  a09=(!a09);
+  a09=(a09?a13:0);
+  a22=(a22+a09);
+  a09=(a25*a22);
+  a09=(a04<a09);
+  a13=(a09?a15:0);
+  a29=(!a09);
+  a29=(a29?a26:0);
+  a13=(a13+a29);
+  a29=(a18*a15);
+  a29=(a29+a01);
+  a07=(a25/a29);
+  a07=(a15-a07);
+  a05=(a13<a07);
+  a27=(a09?a21:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a27=(a27+a30);
+  a30=(a07<a27);
+  a05=(a05&&a30);
+  a30=(2.*a25);
+  a30=casadi_fabs(a30);
+  a11=(a11/a14);
+  a11=(a28?a11:0);
+  a28=(!a28);
+  a12=(a12-a17);
+  a12=(a12/a19);
+  a28=(a28?a12:0);
+  a11=(a11+a28);
+  a11=(a11*a29);
+  a11=casadi_fabs(a11);
+  a30=(a30<=a11);
+  a05=(a05&&a30);
+  a07=(a05?a07:0);
+  a30=(!a05);
+  a11=(a08*a13);
+  a11=(a11<a27);
+  a28=(a16*a27);
+  a28=casadi_fmax(a13,a28);
+  a28=(a28*a27);
+  a28=sqrt(a28);
+  a28=(a11?a28:0);
+  a11=(!a11);
+  a12=(a13+a27);
+  a12=(a12/a19);
+  a11=(a11?a12:0);
+  a28=(a28+a11);
+  a30=(a30?a28:0);
+  a07=(a07+a30);
+  a06=(a06?a07:0);
+  a24=(a24+a06);
+  a06=(a03*a24);
+  a06=(a06+a01);
+  a06=(a06*a24);
+  a06=(a06+a00);
+  a07=(a06==a04);
+  a30=(a07?a24:0);
+  a07=(!a07);
+  a28=(a09?a25:0);
+  a09=(!a09);
+  a09=(a09?a22:0);
+  a28=(a28+a09);
+  a09=(a06*a28);
+  a09=(a04<a09);
+  a22=(a09?a24:0);
+  a11=(!a09);
+  a11=(a11?a13:0);
+  a22=(a22+a11);
+  a11=(a18*a24);
+  a11=(a11+a01);
+  a12=(a06/a11);
+  a12=(a24-a12);
+  a17=(a22<a12);
+  a14=(a09?a27:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a14=(a14+a15);
+  a15=(a12<a14);
+  a17=(a17&&a15);
+  a15=(2.*a06);
+  a15=casadi_fabs(a15);
+  a20=(a20/a23);
+  a20=(a10?a20:0);
+  a10=(!a10);
+  a21=(a21-a26);
+  a21=(a21/a19);
+  a10=(a10?a21:0);
+  a20=(a20+a10);
+  a20=(a20*a11);
+  a20=casadi_fabs(a20);
+  a15=(a15<=a20);
+  a17=(a17&&a15);
+  a12=(a17?a12:0);
+  a15=(!a17);
+  a20=(a08*a22);
+  a20=(a20<a14);
+  a10=(a16*a14);
+  a10=casadi_fmax(a22,a10);
+  a10=(a10*a14);
+  a10=sqrt(a10);
+  a10=(a20?a10:0);
+  a20=(!a20);
+  a21=(a22+a14);
+  a21=(a21/a19);
+  a20=(a20?a21:0);
+  a10=(a10+a20);
+  a15=(a15?a10:0);
+  a12=(a12+a15);
+  a07=(a07?a12:0);
+  a30=(a30+a07);
+  a07=(a03*a30);
+  a07=(a07+a01);
+  a07=(a07*a30);
+  a07=(a07+a00);
+  a12=(a07==a04);
+  a15=(a12?a30:0);
+  a12=(!a12);
+  a10=(a09?a06:0);
+  a09=(!a09);
+  a09=(a09?a28:0);
+  a10=(a10+a09);
+  a09=(a07*a10);
+  a09=(a04<a09);
+  a28=(a09?a30:0);
+  a20=(!a09);
+  a20=(a20?a22:0);
+  a28=(a28+a20);
+  a20=(a18*a30);
+  a20=(a20+a01);
+  a21=(a07/a20);
+  a21=(a30-a21);
+  a26=(a28<a21);
+  a23=(a09?a14:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a23=(a23+a24);
+  a24=(a21<a23);
+  a26=(a26&&a24);
+  a24=(2.*a07);
+  a24=casadi_fabs(a24);
+  a25=(a25/a29);
+  a25=(a05?a25:0);
+  a05=(!a05);
+  a27=(a27-a13);
+  a27=(a27/a19);
+  a05=(a05?a27:0);
+  a25=(a25+a05);
+  a25=(a25*a20);
+  a25=casadi_fabs(a25);
+  a24=(a24<=a25);
+  a26=(a26&&a24);
+  a21=(a26?a21:0);
+  a24=(!a26);
+  a25=(a08*a28);
+  a25=(a25<a23);
+  a05=(a16*a23);
+  a05=casadi_fmax(a28,a05);
+  a05=(a05*a23);
+  a05=sqrt(a05);
+  a05=(a25?a05:0);
+  a25=(!a25);
+  a27=(a28+a23);
+  a27=(a27/a19);
+  a25=(a25?a27:0);
+  a05=(a05+a25);
+  a24=(a24?a05:0);
+  a21=(a21+a24);
+  a12=(a12?a21:0);
+  a15=(a15+a12);
+  a12=(a03*a15);
+  a12=(a12+a01);
+  a12=(a12*a15);
+  a12=(a12+a00);
+  a21=(a12==a04);
+  a24=(a21?a15:0);
+  a21=(!a21);
+  a05=(a09?a07:0);
+  a09=(!a09);
+  a09=(a09?a10:0);
+  a05=(a05+a09);
+  a09=(a12*a05);
+  a09=(a04<a09);
+  a10=(a09?a15:0);
+  a25=(!a09);
+  a25=(a25?a28:0);
+  a10=(a10+a25);
+  a25=(a18*a15);
+  a25=(a25+a01);
+  a27=(a12/a25);
+  a27=(a15-a27);
+  a13=(a10<a27);
+  a29=(a09?a23:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a29=(a29+a30);
+  a30=(a27<a29);
+  a13=(a13&&a30);
+  a30=(2.*a12);
+  a30=casadi_fabs(a30);
+  a06=(a06/a11);
+  a06=(a17?a06:0);
+  a17=(!a17);
+  a14=(a14-a22);
+  a14=(a14/a19);
+  a17=(a17?a14:0);
+  a06=(a06+a17);
+  a06=(a06*a25);
+  a06=casadi_fabs(a06);
+  a30=(a30<=a06);
+  a13=(a13&&a30);
+  a27=(a13?a27:0);
+  a30=(!a13);
+  a06=(a08*a10);
+  a06=(a06<a29);
+  a17=(a16*a29);
+  a17=casadi_fmax(a10,a17);
+  a17=(a17*a29);
+  a17=sqrt(a17);
+  a17=(a06?a17:0);
+  a06=(!a06);
+  a14=(a10+a29);
+  a14=(a14/a19);
+  a06=(a06?a14:0);
+  a17=(a17+a06);
+  a30=(a30?a17:0);
+  a27=(a27+a30);
+  a21=(a21?a27:0);
+  a24=(a24+a21);
+  a21=(a03*a24);
+  a21=(a21+a01);
+  a21=(a21*a24);
+  a21=(a21+a00);
+  a27=(a21==a04);
+  a30=(a27?a24:0);
+  a27=(!a27);
+  a17=(a09?a12:0);
+  a09=(!a09);
+  a09=(a09?a05:0);
+  a17=(a17+a09);
+  a09=(a21*a17);
+  a09=(a04<a09);
+  a05=(a09?a24:0);
+  a06=(!a09);
+  a06=(a06?a10:0);
+  a05=(a05+a06);
+  a06=(a18*a24);
+  a06=(a06+a01);
+  a14=(a21/a06);
+  a14=(a24-a14);
+  a22=(a05<a14);
+  a11=(a09?a29:0);
+  a15=(!a09);
+  a15=(a15?a24:0);
+  a11=(a11+a15);
+  a15=(a14<a11);
+  a22=(a22&&a15);
+  a15=(2.*a21);
+  a15=casadi_fabs(a15);
+  a07=(a07/a20);
+  a07=(a26?a07:0);
+  a26=(!a26);
+  a23=(a23-a28);
+  a23=(a23/a19);
+  a26=(a26?a23:0);
+  a07=(a07+a26);
+  a07=(a07*a06);
+  a07=casadi_fabs(a07);
+  a15=(a15<=a07);
+  a22=(a22&&a15);
+  a14=(a22?a14:0);
+  a15=(!a22);
+  a07=(a08*a05);
+  a07=(a07<a11);
+  a26=(a16*a11);
+  a26=casadi_fmax(a05,a26);
+  a26=(a26*a11);
+  a26=sqrt(a26);
+  a26=(a07?a26:0);
+  a07=(!a07);
+  a23=(a05+a11);
+  a23=(a23/a19);
+  a07=(a07?a23:0);
+  a26=(a26+a07);
+  a15=(a15?a26:0);
+  a14=(a14+a15);
+  a27=(a27?a14:0);
+  a30=(a30+a27);
+  a27=(a03*a30);
+  a27=(a27+a01);
+  a27=(a27*a30);
+  a27=(a27+a00);
+  a14=(a27==a04);
+  a15=(a14?a30:0);
+  a14=(!a14);
+  a26=(a09?a21:0);
+  a09=(!a09);
+  a09=(a09?a17:0);
+  a26=(a26+a09);
+  a09=(a27*a26);
+  a09=(a04<a09);
+  a17=(a09?a30:0);
+  a07=(!a09);
+  a07=(a07?a05:0);
+  a17=(a17+a07);
+  a07=(a18*a30);
+  a07=(a07+a01);
+  a23=(a27/a07);
+  a23=(a30-a23);
+  a28=(a17<a23);
+  a20=(a09?a11:0);
+  a24=(!a09);
+  a24=(a24?a30:0);
+  a20=(a20+a24);
+  a24=(a23<a20);
+  a28=(a28&&a24);
+  a24=(2.*a27);
+  a24=casadi_fabs(a24);
+  a12=(a12/a25);
+  a12=(a13?a12:0);
+  a13=(!a13);
+  a29=(a29-a10);
+  a29=(a29/a19);
+  a13=(a13?a29:0);
+  a12=(a12+a13);
+  a12=(a12*a07);
+  a12=casadi_fabs(a12);
+  a24=(a24<=a12);
+  a28=(a28&&a24);
+  a23=(a28?a23:0);
+  a24=(!a28);
+  a12=(a08*a17);
+  a12=(a12<a20);
+  a13=(a16*a20);
+  a13=casadi_fmax(a17,a13);
+  a13=(a13*a20);
+  a13=sqrt(a13);
+  a13=(a12?a13:0);
+  a12=(!a12);
+  a29=(a17+a20);
+  a29=(a29/a19);
+  a12=(a12?a29:0);
+  a13=(a13+a12);
+  a24=(a24?a13:0);
+  a23=(a23+a24);
+  a14=(a14?a23:0);
+  a15=(a15+a14);
+  a14=(a03*a15);
+  a14=(a14+a01);
+  a14=(a14*a15);
+  a14=(a14+a00);
+  a23=(a14==a04);
+  a24=(a23?a15:0);
+  a23=(!a23);
+  a13=(a09?a27:0);
+  a09=(!a09);
+  a09=(a09?a26:0);
+  a13=(a13+a09);
+  a09=(a14*a13);
+  a09=(a04<a09);
+  a26=(a09?a15:0);
+  a12=(!a09);
+  a12=(a12?a17:0);
+  a26=(a26+a12);
+  a12=(a18*a15);
+  a12=(a12+a01);
+  a29=(a14/a12);
+  a29=(a15-a29);
+  a10=(a26<a29);
+  a25=(a09?a20:0);
+  a30=(!a09);
+  a30=(a30?a15:0);
+  a25=(a25+a30);
+  a30=(a29<a25);
+  a10=(a10&&a30);
+  a30=(2.*a14);
+  a30=casadi_fabs(a30);
+  a21=(a21/a06);
+  a21=(a22?a21:0);
+  a22=(!a22);
+  a11=(a11-a05);
+  a11=(a11/a19);
+  a22=(a22?a11:0);
+  a21=(a21+a22);
+  a21=(a21*a12);
+  a21=casadi_fabs(a21);
+  a30=(a30<=a21);
+  a10=(a10&&a30);
+  a29=(a10?a29:0);
+  a10=(!a10);
+  a30=(a08*a26);
+  a30=(a30<a25);
+  a21=(a16*a25);
+  a21=casadi_fmax(a26,a21);
+  a21=(a21*a25);
+  a21=sqrt(a21);
+  a21=(a30?a21:0);
+  a30=(!a30);
+  a12=(a26+a25);
+  a12=(a12/a19);
+  a30=(a30?a12:0);
+  a21=(a21+a30);
+  a10=(a10?a21:0);
+  a29=(a29+a10);
+  a23=(a23?a29:0);
+  a24=(a24+a23);
+  a03=(a03*a24);
+  a03=(a03+a01);
+  a03=(a03*a24);
+  a03=(a03+a00);
+  a00=(a03==a04);
+  a23=(a00?a24:0);
+  a00=(!a00);
+  a14=(a09?a14:0);
+  a09=(!a09);
+  a09=(a09?a13:0);
+  a14=(a14+a09);
+  a14=(a03*a14);
+  a04=(a04<a14);
+  a14=(a04?a24:0);
+  a09=(!a04);
+  a09=(a09?a26:0);
+  a14=(a14+a09);
+  a18=(a18*a24);
+  a18=(a18+a01);
+  a01=(a03/a18);
+  a01=(a24-a01);
+  a09=(a14<a01);
+  a25=(a04?a25:0);
+  a04=(!a04);
+  a04=(a04?a24:0);
+  a25=(a25+a04);
+  a04=(a01<a25);
+  a09=(a09&&a04);
+  a03=(2.*a03);
+  a03=casadi_fabs(a03);
+  a27=(a27/a07);
+  a27=(a28?a27:0);
+  a28=(!a28);
+  a20=(a20-a17);
+  a20=(a20/a19);
+  a28=(a28?a20:0);
+  a27=(a27+a28);
+  a27=(a27*a18);
+  a27=casadi_fabs(a27);
+  a03=(a03<=a27);
+  a09=(a09&&a03);
+  a01=(a09?a01:0);
+  a09=(!a09);
+  a08=(a08*a14);
+  a08=(a08<a25);
+  a16=(a16*a25);
+  a16=casadi_fmax(a14,a16);
+  a16=(a16*a25);
+  a16=sqrt(a16);
+  a16=(a08?a16:0);
+  a08=(!a08);
+  a14=(a14+a25);
+  a14=(a14/a19);
+  a08=(a08?a14:0);
+  a16=(a16+a08);
+  a09=(a09?a16:0);
+  a01=(a01+a09);
+  a00=(a00?a01:0);
+  a23=(a23+a00);
+  a02=(a02?a23:0);
+  if (res[0]!=0) res[0][0]=a02;
+  return 0;
+}
+
+/* root_deg3:(i0[4],i1,i2)->(o0) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33;
+  a00=arg[0]? arg[0][3] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=(a00*a01);
+  a03=arg[0]? arg[0][2] : 0;
+  a02=(a02+a03);
+  a02=(a02*a01);
+  a04=arg[0]? arg[0][1] : 0;
+  a02=(a02+a04);
+  a02=(a02*a01);
+  a05=arg[0]? arg[0][0] : 0;
+  a02=(a02+a05);
+  a06=arg[2]? arg[2][0] : 0;
+  a07=(a00*a06);
+  a07=(a07+a03);
+  a07=(a07*a06);
+  a07=(a07+a04);
+  a07=(a07*a06);
+  a07=(a07+a05);
+  a07=(a02*a07);
+  a08=0.;
+  a07=(a07<=a08);
+  a09=8.;
+  a10=(a09*a01);
+  a10=(a10<a06);
+  a11=1.0000000000000001e-09;
+  a12=(a11*a06);
+  a12=casadi_fmax(a01,a12);
+  a12=(a12*a06);
+  a12=sqrt(a12);
+  a12=(a10?a12:0);
+  a10=(!a10);
+  a13=(a01+a06);
+  a14=2.;
+  a13=(a13/a14);
+  a10=(a10?a13:0);
+  a12=(a12+a10);
+  a10=(a00*a12);
+  a10=(a10+a03);
+  a10=(a10*a12);
+  a10=(a10+a04);
+  a10=(a10*a12);
+  a10=(a10+a05);
+  a13=(a10==a08);
+  a15=(a13?a12:0);
+  a13=(!a13);
+  a16=(a10*a02);
+  a16=(a08<a16);
+  a17=(a16?a12:0);
+  a18=(!a16);
+  a18=(a18?a01:0);
+  a17=(a17+a18);
+  a18=3.;
+  a18=(a18*a00);
+  a19=(a18*a12);
+  a20=(2.*a03);
+  a19=(a19+a20);
+  a19=(a19*a12);
+  a19=(a19+a04);
+  a21=(a10/a19);
+  a21=(a12-a21);
+  a22=(a17<a21);
+  a23=(a16?a06:0);
+  a24=(!a16);
+  a24=(a24?a12:0);
+  a23=(a23+a24);
+  a24=(a21<a23);
+  a22=(a22&&a24);
+  a24=(2.*a10);
+  a24=casadi_fabs(a24);
+  a06=(a06-a01);
+  a12=(a06*a19);
+  a12=casadi_fabs(a12);
+  a24=(a24<=a12);
+  a22=(a22&&a24);
+  a21=(a22?a21:0);
+  a24=(!a22);
+  a12=(a09*a17);
+  a12=(a12<a23);
+  a25=(a11*a23);
+  a25=casadi_fmax(a17,a25);
+  a25=(a25*a23);
+  a25=sqrt(a25);
+  a25=(a12?a25:0);
+  a12=(!a12);
+  a26=(a17+a23);
+  a26=(a26/a14);
+  a12=(a12?a26:0);
+  a25=(a25+a12);
+  a24=(a24?a25:0);
+  a21=(a21+a24);
+  a13=(a13?a21:0);
+  a15=(a15+a13);
+  a13=(a00*a15);
+  a13=(a13+a03);
+  a13=(a13*a15);
+  a13=(a13+a04);
+  a13=(a13*a15);
+  a13=(a13+a05);
+  a21=(a13==a08);
+  a24=(a21?a15:0);
+  a21=(!a21);
+  a25=(a16?a10:0);
+  a16=(!a16);
+  a16=(a16?a02:0);
+  a25=(a25+a16);
+  a16=(a13*a25);
+  a16=(a08<a16);
+  a02=(a16?a15:0);
+  a12=(!a16);
+  a12=(a12?a17:0);
+  a02=(a02+a12);
+  a12=(a18*a15);
+  a12=(a12+a20);
+  a12=(a12*a15);
+  a12=(a12+a04);
+  a26=(a13/a12);
+  a26=(a15-a26);
+  a27=(a02<a26);
+  a28=(a16?a23:0);
+  a29=(!a16);
+  a29=(a29?a15:0);
+  a28=(a28+a29);
+  a29=(a26<a28);
+  a27=(a27&&a29);
+  a29=(2.*a13);
+  a29=casadi_fabs(a29);
+  a06=(a06*a12);
+  a06=casadi_fabs(a06);
+  a29=(a29<=a06);
+  a27=(a27&&a29);
+  a26=(a27?a26:0);
+  a29=(!a27);
+  a06=(a09*a02);
+  a06=(a06<a28);
+  a15=(a11*a28);
+  a15=casadi_fmax(a02,a15);
+  a15=(a15*a28);
+  a15=sqrt(a15);
+  a15=(a06?a15:0);
+  a06=(!a06);
+  a30=(a02+a28);
+  a30=(a30/a14);
+  a06=(a06?a30:0);
+  a15=(a15+a06);
+  a29=(a29?a15:0);
+  a26=(a26+a29);
+  a21=(a21?a26:0);
+  a24=(a24+a21);
+  a21=(a00*a24);
+  a21=(a21+a03);
+  a21=(a21*a24);
+  a21=(a21+a04);
+  a21=(a21*a24);
+  a21=(a21+a05);
+  a26=(a21==a08);
+  a29=(a26?a24:0);
+  a26=(!a26);
+  a15=(a16?a13:0);
+  a16=(!a16);
+  a16=(a16?a25:0);
+  a15=(a15+a16);
+  a16=(a21*a15);
+  a16=(a08<a16);
+  a25=(a16?a24:0);
+  a06=(!a16);
+  a06=(a06?a02:0);
+  a25=(a25+a06);
+  a06=(a18*a24);
+  a06=(a06+a20);
+  a06=(a06*a24);
+  a06=(a06+a04);
+  a30=(a21/a06);
+  a30=(a24-a30);
+  a31=(a25<a30);
+  a32=(a16?a28:0);
+  a33=(!a16);
+  a33=(a33?a24:0);
+  a32=(a32+a33);
+  a33=(a30<a32);
+  a31=(a31&&a33);
+  a33=(2.*a21);
+  a33=casadi_fabs(a33);
+  a10=(a10/a19);
+  a10=(a22?a10:0);
+  a22=(!a22);
+  a23=(a23-a17);
+  a23=(a23/a14);
+  a22=(a22?a23:0);
+  a10=(a10+a22);
+  a10=(a10*a06);
+  a10=casadi_fabs(a10);
+  a33=(a33<=a10);
+  a31=(a31&&a33);
+  a30=(a31?a30:0);
+  a33=(!a31);
+  a10=(a09*a25);
+  a10=(a10<a32);
+  a22=(a11*a32);
+  a22=casadi_fmax(a25,a22);
+  a22=(a22*a32);
+  a22=sqrt(a22);
+  a22=(a10?a22:0);
+  a10=(!a10);
+  a23=(a25+a32);
+  a23=(a23/a14);
+  a10=(a10?a23:0);
+  a22=(a22+a10);
+  a33=(a33?a22:0);
+  a30=(a30+a33);
+  a26=(a26?a30:0);
+  a29=(a29+a26);
+  a26=(a00*a29);
+  a26=(a26+a03);
+  a26=(a26*a29);
+  a26=(a26+a04);
+  a26=(a26*a29);
+  a26=(a26+a05);
+  a30=(a26==a08);
+  a33=(a30?a29:0);
+  a30=(!a30);
+  a22=(a16?a21:0);
+  a16=(!a16);
+  a16=(a16?a15:0);
+  a22=(a22+a16);
+  a16=(a26*a22);
+  a16=(a08<a16);
+  a15=(a16?a29:0);
+  a10=(!a16);
+  a10=(a10?a25:0);
+  a15=(a15+a10);
+  a10=(a18*a29);
+  a10=(a10+a20);
+  a10=(a10*a29);
+  a10=(a10+a04);
+  a23=(a26/a10);
+  a23=(a29-a23);
+  a17=(a15<a23);
+  a19=(a16?a32:0);
+  a24=(!a16);
+  a24=(a24?a29:0);
+  a19=(a19+a24);
+  a24=(a23<a19);
+  a17=(a17&&a24);
+  a24=(2.*a26);
+  a24=casadi_fabs(a24);
+  a13=(a13/a12);
+  a13=(a27?a13:0);
+  a27=(!a27);
+  a28=(a28-a02);
+  a28=(a28/a14);
+  a27=(a27?a28:0);
+  a13=(a13+a27);
+  a13=(a13*a10);
+  a13=casadi_fabs(a13);
+  a24=(a24<=a13);
+  a17=(a17&&a24);
+  a23=(a17?a23:0);
+  a24=(!a17);
+  a13=(a09*a15);
+  a13=(a13<a19);
+  a27=(a11*a19);
+  a27=casadi_fmax(a15,a27);
+  a27=(a27*a19);
+  a27=sqrt(a27);
+  a27=(a13?a27:0);
+  a13=(!a13);
+  a28=(a15+a19);
+  a28=(a28/a14);
+  a13=(a13?a28:0);
+  a27=(a27+a13);
+  a24=(a24?a27:0);
+  a23=(a23+a24);
+  a30=(a30?a23:0);
+  a33=(a33+a30);
+  a30=(a00*a33);
+  a30=(a30+a03);
+  a30=(a30*a33);
+  a30=(a30+a04);
+  a30=(a30*a33);
+  a30=(a30+a05);
+  a23=(a30==a08);
+  a24=(a23?a33:0);
+  a23=(!a23);
+  a27=(a16?a26:0);
+  a16=(!a16);
+  a16=(a16?a22:0);
+  a27=(a27+a16);
+  a16=(a30*a27);
+  a16=(a08<a16);
+  a22=(a16?a33:0);
+  a13=(!a16);
+  a13=(a13?a15:0);
+  a22=(a22+a13);
+  a13=(a18*a33);
+  a13=(a13+a20);
+  a13=(a13*a33);
+  a13=(a13+a04);
+  a28=(a30/a13);
+  a28=(a33-a28);
+  a02=(a22<a28);
+  a12=(a16?a19:0);
+  a29=(!a16);
+  a29=(a29?a33:0);
+  a12=(a12+a29);
+  a29=(a28<a12);
+  a02=(a02&&a29);
+  a29=(2.*a30);
+  a29=casadi_fabs(a29);
+  a21=(a21/a06);
+  a21=(a31?a21:0);
+  a31=(!a31);
+  a32=(a32-a25);
+  a32=(a32/a14);
+  a31=(a31?a32:0);
+  a21=(a21+a31);
+  a21=(a21*a13);
+  a21=casadi_fabs(a21);
+  a29=(a29<=a21);
+  a02=(a02&&a29);
+  a28=(a02?a28:0);
+  a29=(!a02);
+  a21=(a09*a22);
+  a21=(a21<a12);
+  a31=(a11*a12);
+  a31=casadi_fmax(a22,a31);
+  a31=(a31*a12);
+  a31=sqrt(a31);
+  a31=(a21?a31:0);
+  a21=(!a21);
+  a32=(a22+a12);
+  a32=(a32/a14);
+  a21=(a21?a32:0);
+  a31=(a31+a21);
+  a29=(a29?a31:0);
+  a28=(a28+a29);
+  a23=(a23?a28:0);
+  a24=(a24+a23);
+  a23=(a00*a24);
+  a23=(a23+a03);
+  a23=(a23*a24);
+  a23=(a23+a04);
+  a23=(a23*a24);
+  a23=(a23+a05);
+  a28=(a23==a08);
+  a29=(a28?a24:0);
+  a28=(!a28);
+  a31=(a16?a30:0);
+  a16=(!a16);
+  a16=(a16?a27:0);
+  a31=(a31+a16);
+  a16=(a23*a31);
+  a16=(a08<a16);
+  a27=(a16?a24:0);
+  a21=(!a16);
+  a21=(a21?a22:0);
+  a27=(a27+a21);
+  a21=(a18*a24);
+  a21=(a21+a20);
+  a21=(a21*a24);
+  a21=(a21+a04);
+  a32=(a23/a21);
+  a32=(a24-a32);
+  a25=(a27<a32);
+  a06=(a16?a12:0);
+  a33=(!a16);
+  a33=(a33?a24:0);
+  a06=(a06+a33);
+  a33=(a32<a06);
+  a25=(a25&&a33);
+  a33=(2.*a23);
+  a33=casadi_fabs(a33);
+  a26=(a26/a10);
+  a26=(a17?a26:0);
+  a17=(!a17);
+  a19=(a19-a15);
+  a19=(a19/a14);
+  a17=(a17?a19:0);
+  a26=(a26+a17);
+  a26=(a26*a21);
+  a26=casadi_fabs(a26);
+  a33=(a33<=a26);
+  a25=(a25&&a33);
+  a32=(a25?a32:0);
+  a33=(!a25);
+  a26=(a09*a27);
+  a26=(a26<a06);
+  a17=(a11*a06);
+  a17=casadi_fmax(a27,a17);
+  a17=(a17*a06);
+  a17=sqrt(a17);
+  a17=(a26?a17:0);
+  a26=(!a26);
+  a19=(a27+a06);
+  a19=(a19/a14);
+  a26=(a26?a19:0);
+  a17=(a17+a26);
+  a33=(a33?a17:0);
+  a32=(a32+a33);
+  a28=(a28?a32:0);
+  a29=(a29+a28);
+  a28=(a00*a29);
+  a28=(a28+a03);
+  a28=(a28*a29);
+  a28=(a28+a04);
+  a28=(a28*a29);
+  a28=(a28+a05);
+  a32=(a28==a08);
+  a33=(a32?a29:0);
+  a32=(!a32);
+  a17=(a16?a23:0);
+  a16=(!a16);
+  a16=(a16?a31:0);
+  a17=(a17+a16);
+  a16=(a28*a17);
+  a16=(a08<a16);
+  a31=(a16?a29:0);
+  a26=(!a16);
+  a26=(a26?a27:0);
+  a31=(a31+a26);
+  a26=(a18*a29);
+  a26=(a26+a20);
+  a26=(a26*a29);
+  a26=(a26+a04);
+  a19=(a28/a26);
+  a19=(a29-a19);
+  a15=(a31<a19);
+  a10=(a16?a06:0);
+  a24=(!a16);
+  a24=(a24?a29:0);
+  a10=(a10+a24);
+  a24=(a19<a10);
+  a15=(a15&&a24);
+  a24=(2.*a28);
+  a24=casadi_fabs(a24);
+  a30=(a30/a13);
+  a30=(a02?a30:0);
+  a02=(!a02);
+  a12=(a12-a22);
+  a12=(a12/a14);
+  a02=(a02?a12:0);
+  a30=(a30+a02);
+  a30=(a30*a26);
+  a30=casadi_fabs(a30);
+  a24=(a24<=a30);
+  a15=(a15&&a24);
+  a19=(a15?a19:0);
+  a24=(!a15);
+  a30=(a09*a31);
+  a30=(a30<a10);
+  a02=(a11*a10);
+  a02=casadi_fmax(a31,a02);
+  a02=(a02*a10);
+  a02=sqrt(a02);
+  a02=(a30?a02:0);
+  a30=(!a30);
+  a12=(a31+a10);
+  a12=(a12/a14);
+  a30=(a30?a12:0);
+  a02=(a02+a30);
+  a24=(a24?a02:0);
+  a19=(a19+a24);
+  a32=(a32?a19:0);
+  a33=(a33+a32);
+  a32=(a00*a33);
+  a32=(a32+a03);
+  a32=(a32*a33);
+  a32=(a32+a04);
+  a32=(a32*a33);
+  a32=(a32+a05);
+  a19=(a32==a08);
+  a24=(a19?a33:0);
+  a19=(!a19);
+  a02=(a16?a28:0);
+  a16=(!a16);
+  a16=(a16?a17:0);
+  a02=(a02+a16);
+  a16=(a32*a02);
+  a16=(a08<a16);
+  a17=(a16?a33:0);
+  a30=(!a16);
+  a30=(a30?a31:0);
+  a17=(a17+a30);
+  a30=(a18*a33);
+  a30=(a30+a20);
+  a30=(a30*a33);
+  a30=(a30+a04);
+  a12=(a32/a30);
+  a12=(a33-a12);
+  a22=(a17<a12);
+  a13=(a16?a10:0);
+  a29=(!a16);
+  a29=(a29?a33:0);
+  a13=(a13+a29);
+  a29=(a12<a13);
+  a22=(a22&&a29);
+  a29=(2.*a32);
+  a29=casadi_fabs(a29);
+  a23=(a23/a21);
+  a23=(a25?a23:0);
+  a25=(!a25);
+  a06=(a06-a27);
+  a06=(a06/a14);
+  a25=(a25?a06:0);
+  a23=(a23+a25);
+  a23=(a23*a30);
+  a23=casadi_fabs(a23);
+  a29=(a29<=a23);
+  a22=(a22&&a29);
+  a12=(a22?a12:0);
+  a29=(!a22);
+  a23=(a09*a17);
+  a23=(a23<a13);
+  a25=(a11*a13);
+  a25=casadi_fmax(a17,a25);
+  a25=(a25*a13);
+  a25=sqrt(a25);
+  a25=(a23?a25:0);
+  a23=(!a23);
+  a06=(a17+a13);
+  a06=(a06/a14);
+  a23=(a23?a06:0);
+  a25=(a25+a23);
+  a29=(a29?a25:0);
+  a12=(a12+a29);
+  a19=(a19?a12:0);
+  a24=(a24+a19);
+  a19=(a00*a24);
+  a19=(a19+a03);
+  a19=(a19*a24);
+  a19=(a19+a04);
+  a19=(a19*a24);
+  a19=(a19+a05);
+  a12=(a19==a08);
+  a29=(a12?a24:0);
+  a12=(!a12);
+  a25=(a16?a32:0);
+  a16=(!a16);
+  a16=(a16?a02:0);
+  a25=(a25+a16);
+  a16=(a19*a25);
+  a16=(a08<a16);
+  a02=(a16?a24:0);
+  a23=(!a16);
+  a23=(a23?a17:0);
+  a02=(a02+a23);
+  a23=(a18*a24);
+  a23=(a23+a20);
+  a23=(a23*a24);
+  a23=(a23+a04);
+  a06=(a19/a23);
+  a06=(a24-a06);
+  a27=(a02<a06);
+  a21=(a16?a13:0);
+  a33=(!a16);
+  a33=(a33?a24:0);
+  a21=(a21+a33);
+  a33=(a06<a21);
+  a27=(a27&&a33);
+  a33=(2.*a19);
+  a33=casadi_fabs(a33);
+  a28=(a28/a26);
+  a28=(a15?a28:0);
+  a15=(!a15);
+  a10=(a10-a31);
+  a10=(a10/a14);
+  a15=(a15?a10:0);
+  a28=(a28+a15);
+  a28=(a28*a23);
+  a28=casadi_fabs(a28);
+  a33=(a33<=a28);
+  a27=(a27&&a33);
+  a06=(a27?a06:0);
+  a27=(!a27);
+  a33=(a09*a02);
+  a33=(a33<a21);
+  a28=(a11*a21);
+  a28=casadi_fmax(a02,a28);
+  a28=(a28*a21);
+  a28=sqrt(a28);
+  a28=(a33?a28:0);
+  a33=(!a33);
+  a23=(a02+a21);
+  a23=(a23/a14);
+  a33=(a33?a23:0);
+  a28=(a28+a33);
+  a27=(a27?a28:0);
+  a06=(a06+a27);
+  a12=(a12?a06:0);
+  a29=(a29+a12);
+  a00=(a00*a29);
+  a00=(a00+a03);
+  a00=(a00*a29);
+  a00=(a00+a04);
+  a00=(a00*a29);
+  a00=(a00+a05);
+  a05=(a00==a08);
+  a03=(a05?a29:0);
+  a05=(!a05);
+  a19=(a16?a19:0);
+  a16=(!a16);
+  a16=(a16?a25:0);
+  a19=(a19+a16);
+  a19=(a00*a19);
+  a08=(a08<a19);
+  a19=(a08?a29:0);
+  a16=(!a08);
+  a16=(a16?a02:0);
+  a19=(a19+a16);
+  a18=(a18*a29);
+  a18=(a18+a20);
+  a18=(a18*a29);
+  a18=(a18+a04);
+  a04=(a00/a18);
+  a04=(a29-a04);
+  a20=(a19<a04);
+  a21=(a08?a21:0);
+  a08=(!a08);
+  a08=(a08?a29:0);
+  a21=(a21+a08);
+  a08=(a04<a21);
+  a20=(a20&&a08);
+  a00=(2.*a00);
+  a00=casadi_fabs(a00);
+  a32=(a32/a30);
+  a32=(a22?a32:0);
+  a22=(!a22);
+  a13=(a13-a17);
+  a13=(a13/a14);
+  a22=(a22?a13:0);
+  a32=(a32+a22);
+  a32=(a32*a18);
+  a32=casadi_fabs(a32);
+  a00=(a00<=a32);
+  a20=(a20&&a00);
+  a04=(a20?a04:0);
+  a20=(!a20);
+  a09=(a09*a19);
+  a09=(a09<a21);
+  a11=(a11*a21);
+  a11=casadi_fmax(a19,a11);
+  a11=(a11*a21);
+  a11=sqrt(a11);
+  a11=(a09?a11:0);
+  a09=(!a09);
+  a19=(a19+a21);
+  a19=(a19/a14);
+  a09=(a09?a19:0);
+  a11=(a11+a09);
+  a20=(a20?a11:0);
+  a04=(a04+a20);
+  a05=(a05?a04:0);
+  a03=(a03+a05);
+  a03=(a07?a03:0);
+  a07=(!a07);
+  a07=(a07?a01:0);
+  a03=(a03+a07);
+  if (res[0]!=0) res[0][0]=a03;
+  return 0;
+}
+
+/* map2_root_deg3:(i0[4x2],i1[1x2],i2[1x2])->(o0[1x2]) */
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<2; ++i) {
+    if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=4;
+    if (arg1[1]) arg1[1]+=1;
+    if (arg1[2]) arg1[2]+=1;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/* map3_root_deg4:(i0[5x3],i1[1x3],i2[1x3])->(o0[1x3]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<3; ++i) {
+    if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=5;
+    if (arg1[1]) arg1[1]+=1;
+    if (arg1[2]) arg1[2]+=1;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/* map3_fixed_cost:(x0[4x3],target[4x3],tf[1x3])->(cost[1x3],running[1x3],penalty[1x3],lam[4x3],xf[4x3],dcost[1x3]) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+6;
+  for (i=0; i<6; ++i) res1[i]=res[i];
+  for (i=0; i<3; ++i) {
+    if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=4;
+    if (arg1[1]) arg1[1]+=4;
+    if (arg1[2]) arg1[2]+=1;
+    if (res1[0]) res1[0]+=1;
+    if (res1[1]) res1[1]+=1;
+    if (res1[2]) res1[2]+=1;
+    if (res1[3]) res1[3]+=4;
+    if (res1[4]) res1[4]+=4;
+    if (res1[5]) res1[5]+=1;
+  }
+  return 0;
+}
+
+/* fixed_opt_from2:(i0[4],i1[4],i2[5],i3)->(o0,o1,o2,o3,o4[4],o5[4],o6) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real **res1=res+7, *rr, *w00=w+36, *w01=w+40, *w02=w+52, w03, *w04=w+64, w05, *w06=w+69, w07, *w08=w+74, *w09=w+89;
+  casadi_real w10, *w11=w+93, *w12=w+101, *w13=w+104, w14, *w15=w+107, *w16=w+109, *w17=w+111, *w18=w+113, *w19=w+116, *w20=w+119, *w21=w+122;
+  casadi_real *w22=w+134, *w23=w+146, w24, w25, *w26=w+149;
+  const casadi_real **arg1=arg+4, *cr, *cs;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = repmat(@0, 3) */
+  for (i=0;i<3;++i) {
+    casadi_copy(w00, 4, w01+ i*4);
+  }
+  /* #2: @0 = input[1][0] */
+  casadi_copy(arg[1], 4, w00);
+  /* #3: @2 = repmat(@0, 3) */
+  for (i=0;i<3;++i) {
+    casadi_copy(w00, 4, w02+ i*4);
+  }
+  /* #4: @3 = 1e-12 */
+  w03 = 9.9999999999999998e-13;
+  /* #5: @4 = input[2][0] */
+  casadi_copy(arg[2], 5, w04);
+  /* #6: @5 = 1e-300 */
+  w05 = 1.0000000000000000e-300;
+  /* #7: @6 = fabs(@4) */
+  for (i=0, rr=w06, cs=w04; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #8: @7 = max(@6) */
+  w07 = casadi_mmax(w06, 5, 1);
+  /* #9: @5 = (@5+@7) */
+  w05 += w07;
+  /* #10: @6 = (@4/@5) */
+  for (i=0, rr=w06, cr=w04; i<5; ++i) (*rr++)  = ((*cr++)/w05);
+  /* #11: @8 = repmat(@6, 3) */
+  for (i=0;i<3;++i) {
+    casadi_copy(w06, 5, w08+ i*5);
+  }
+  /* #12: @5 = 0 */
+  w05 = 0.;
+  /* #13: @0 = [1, 2, 3, 4] */
+  casadi_copy(casadi_c0, 4, w00);
+  /* #14: @9 = @4[1:5] */
+  for (rr=w09, cs=w04+1; cs!=w04+5; cs+=1) *rr++ = *cs;
+  /* #15: @0 = (@0*@9) */
+  for (i=0, rr=w00, cs=w09; i<4; ++i) (*rr++) *= (*cs++);
+  /* #16: @7 = 1e-300 */
+  w07 = 1.0000000000000000e-300;
+  /* #17: @9 = fabs(@0) */
+  for (i=0, rr=w09, cs=w00; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #18: @10 = max(@9) */
+  w10 = casadi_mmax(w09, 4, 1);
+  /* #19: @7 = (@7+@10) */
+  w07 += w10;
+  /* #20: @0 = (@0/@7) */
+  for (i=0, rr=w00; i<4; ++i) (*rr++) /= w07;
+  /* #21: @11 = repmat(@0, 2) */
+  for (i=0;i<2;++i) {
+    casadi_copy(w00, 4, w11+ i*4);
+  }
+  /* #22: @7 = 0 */
+  w07 = 0.;
+  /* #23: @12 = [2, 6, 12] */
+  casadi_copy(casadi_c1, 3, w12);
+  /* #24: @13 = @4[2:5] */
+  for (rr=w13, cs=w04+2; cs!=w04+5; cs+=1) *rr++ = *cs;
+  /* #25: @12 = (@12*@13) */
+  for (i=0, rr=w12, cs=w13; i<3; ++i) (*rr++) *= (*cs++);
+  /* #26: @10 = 1e-300 */
+  w10 = 1.0000000000000000e-300;
+  /* #27: @13 = fabs(@12) */
+  for (i=0, rr=w13, cs=w12; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #28: @14 = max(@13) */
+  w14 = casadi_mmax(w13, 3, 1);
+  /* #29: @10 = (@10+@14) */
+  w10 += w14;
+  /* #30: @12 = (@12/@10) */
+  for (i=0, rr=w12; i<3; ++i) (*rr++) /= w10;
+  /* #31: @10 = single_root_deg2(@12) */
+  arg1[0]=w12;
+  res1[0]=(&w10);
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #32: @14 = 1 */
+  w14 = 1.;
+  /* #33: @12 = vertcat(@7, @10, @14) */
+  rr=w12;
+  *rr++ = w07;
+  *rr++ = w10;
+  *rr++ = w14;
+  /* #34: @15 = @12[:2] */
+  for (rr=w15, cs=w12+0; cs!=w12+2; cs+=1) *rr++ = *cs;
+  /* #35: @15 = @15' */
+  /* #36: @16 = @12[1:3] */
+  for (rr=w16, cs=w12+1; cs!=w12+3; cs+=1) *rr++ = *cs;
+  /* #37: @16 = @16' */
+  /* #38: @17 = map2_root_deg3(@11, @15, @16) */
+  arg1[0]=w11;
+  arg1[1]=w15;
+  arg1[2]=w16;
+  res1[0]=w17;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #39: @17 = @17' */
+  /* #40: @7 = 1 */
+  w07 = 1.;
+  /* #41: @0 = vertcat(@5, @17, @7) */
+  rr=w00;
+  *rr++ = w05;
+  for (i=0, cs=w17; i<2; ++i) *rr++ = *cs++;
+  *rr++ = w07;
+  /* #42: @12 = @0[:3] */
+  for (rr=w12, cs=w00+0; cs!=w00+3; cs+=1) *rr++ = *cs;
+  /* #43: @12 = @12' */
+  /* #44: @13 = @0[1:4] */
+  for (rr=w13, cs=w00+1; cs!=w00+4; cs+=1) *rr++ = *cs;
+  /* #45: @13 = @13' */
+  /* #46: @18 = map3_root_deg4(@8, @12, @13) */
+  arg1[0]=w08;
+  arg1[1]=w12;
+  arg1[2]=w13;
+  res1[0]=w18;
+  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  /* #47: @18 = @18' */
+  /* #48: @12 = (@3<@18) */
+  for (i=0, rr=w12, cs=w18; i<3; ++i) (*rr++)  = (w03<(*cs++));
+  /* #49: @18 = (@12?@18:0) */
+  for (i=0, rr=w18, cr=w12, cs=w18; i<3; ++i) (*rr++)  = ((*cr++)?cs[i]:0);
+  /* #50: @12 = (!@12) */
+  for (i=0, rr=w12, cs=w12; i<3; ++i) *rr++ = (! *cs++ );
+  /* #51: @3 = 1 */
+  w03 = 1.;
+  /* #52: @12 = (@12?@3:0) */
+  for (i=0, rr=w12, cr=w12; i<3; ++i) (*rr++)  = ((*cr++)?w03:0);
+  /* #53: @18 = (@18+@12) */
+  for (i=0, rr=w18, cs=w12; i<3; ++i) (*rr++) += (*cs++);
+  /* #54: @3 = input[3][0] */
+  w03 = arg[3] ? arg[3][0] : 0;
+  /* #55: @18 = (@18*@3) */
+  for (i=0, rr=w18; i<3; ++i) (*rr++) *= w03;
+  /* #56: @12 = @18' */
+  casadi_copy(w18, 3, w12);
+  /* #57: {@13, @19, @20, @21, @22, @23} = map3_fixed_cost(@1, @2, @12) */
+  arg1[0]=w01;
+  arg1[1]=w02;
+  arg1[2]=w12;
+  res1[0]=w13;
+  res1[1]=w19;
+  res1[2]=w20;
+  res1[3]=w21;
+  res1[4]=w22;
+  res1[5]=w23;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  /* #58: @3 = @13[2] */
+  for (rr=(&w03), cs=w13+2; cs!=w13+3; cs+=1) *rr++ = *cs;
+  /* #59: @5 = @13[1] */
+  for (rr=(&w05), cs=w13+1; cs!=w13+2; cs+=1) *rr++ = *cs;
+  /* #60: @7 = @13[0] */
+  for (rr=(&w07), cs=w13+0; cs!=w13+1; cs+=1) *rr++ = *cs;
+  /* #61: @5 = (@5<@7) */
+  w05  = (w05<w07);
+  /* #62: @10 = @13[1] */
+  for (rr=(&w10), cs=w13+1; cs!=w13+2; cs+=1) *rr++ = *cs;
+  /* #63: @10 = (@5?@10:0) */
+  w10  = (w05?w10:0);
+  /* #64: @14 = (!@5) */
+  w14 = (! w05 );
+  /* #65: @14 = (@14?@7:0) */
+  w14  = (w14?w07:0);
+  /* #66: @10 = (@10+@14) */
+  w10 += w14;
+  /* #67: @3 = (@3<@10) */
+  w03  = (w03<w10);
+  /* #68: @18 = @18' */
+  /* #69: @10 = @18[2] */
+  for (rr=(&w10), cs=w18+2; cs!=w18+3; cs+=1) *rr++ = *cs;
+  /* #70: @10 = (@3?@10:0) */
+  w10  = (w03?w10:0);
+  /* #71: @14 = (!@3) */
+  w14 = (! w03 );
+  /* #72: @7 = @18[1] */
+  for (rr=(&w07), cs=w18+1; cs!=w18+2; cs+=1) *rr++ = *cs;
+  /* #73: @7 = (@5?@7:0) */
+  w07  = (w05?w07:0);
+  /* #74: @24 = (!@5) */
+  w24 = (! w05 );
+  /* #75: @25 = @18[0] */
+  for (rr=(&w25), cs=w18+0; cs!=w18+1; cs+=1) *rr++ = *cs;
+  /* #76: @24 = (@24?@25:0) */
+  w24  = (w24?w25:0);
+  /* #77: @7 = (@7+@24) */
+  w07 += w24;
+  /* #78: @14 = (@14?@7:0) */
+  w14  = (w14?w07:0);
+  /* #79: @10 = (@10+@14) */
+  w10 += w14;
+  /* #80: output[0][0] = @10 */
+  if (res[0]) res[0][0] = w10;
+  /* #81: @10 = @13[2] */
+  for (rr=(&w10), cs=w13+2; cs!=w13+3; cs+=1) *rr++ = *cs;
+  /* #82: @10 = (@3?@10:0) */
+  w10  = (w03?w10:0);
+  /* #83: @14 = (!@3) */
+  w14 = (! w03 );
+  /* #84: @7 = @13[1] */
+  for (rr=(&w07), cs=w13+1; cs!=w13+2; cs+=1) *rr++ = *cs;
+  /* #85: @7 = (@5?@7:0) */
+  w07  = (w05?w07:0);
+  /* #86: @24 = (!@5) */
+  w24 = (! w05 );
+  /* #87: @25 = @13[0] */
+  for (rr=(&w25), cs=w13+0; cs!=w13+1; cs+=1) *rr++ = *cs;
+  /* #88: @24 = (@24?@25:0) */
+  w24  = (w24?w25:0);
+  /* #89: @7 = (@7+@24) */
+  w07 += w24;
+  /* #90: @14 = (@14?@7:0) */
+  w14  = (w14?w07:0);
+  /* #91: @10 = (@10+@14) */
+  w10 += w14;
+  /* #92: output[1][0] = @10 */
+  if (res[1]) res[1][0] = w10;
+  /* #93: @10 = @19[2] */
+  for (rr=(&w10), cs=w19+2; cs!=w19+3; cs+=1) *rr++ = *cs;
+  /* #94: @10 = (@3?@10:0) */
+  w10  = (w03?w10:0);
+  /* #95: @14 = (!@3) */
+  w14 = (! w03 );
+  /* #96: @7 = @19[1] */
+  for (rr=(&w07), cs=w19+1; cs!=w19+2; cs+=1) *rr++ = *cs;
+  /* #97: @7 = (@5?@7:0) */
+  w07  = (w05?w07:0);
+  /* #98: @24 = (!@5) */
+  w24 = (! w05 );
+  /* #99: @25 = @19[0] */
+  for (rr=(&w25), cs=w19+0; cs!=w19+1; cs+=1) *rr++ = *cs;
+  /* #100: @24 = (@24?@25:0) */
+  w24  = (w24?w25:0);
+  /* #101: @7 = (@7+@24) */
+  w07 += w24;
+  /* #102: @14 = (@14?@7:0) */
+  w14  = (w14?w07:0);
+  /* #103: @10 = (@10+@14) */
+  w10 += w14;
+  /* #104: output[2][0] = @10 */
+  if (res[2]) res[2][0] = w10;
+  /* #105: @10 = @20[2] */
+  for (rr=(&w10), cs=w20+2; cs!=w20+3; cs+=1) *rr++ = *cs;
+  /* #106: @10 = (@3?@10:0) */
+  w10  = (w03?w10:0);
+  /* #107: @14 = (!@3) */
+  w14 = (! w03 );
+  /* #108: @7 = @20[1] */
+  for (rr=(&w07), cs=w20+1; cs!=w20+2; cs+=1) *rr++ = *cs;
+  /* #109: @7 = (@5?@7:0) */
+  w07  = (w05?w07:0);
+  /* #110: @24 = (!@5) */
+  w24 = (! w05 );
+  /* #111: @25 = @20[0] */
+  for (rr=(&w25), cs=w20+0; cs!=w20+1; cs+=1) *rr++ = *cs;
+  /* #112: @24 = (@24?@25:0) */
+  w24  = (w24?w25:0);
+  /* #113: @7 = (@7+@24) */
+  w07 += w24;
+  /* #114: @14 = (@14?@7:0) */
+  w14  = (w14?w07:0);
+  /* #115: @10 = (@10+@14) */
+  w10 += w14;
+  /* #116: output[3][0] = @10 */
+  if (res[3]) res[3][0] = w10;
+  /* #117: @0 = @21[8:12] */
+  for (rr=w00, cs=w21+8; cs!=w21+12; cs+=1) *rr++ = *cs;
+  /* #118: @0 = (@3?@0:0) */
+  for (i=0, rr=w00, cs=w00; i<4; ++i) (*rr++)  = (w03?cs[i]:0);
+  /* #119: @10 = (!@3) */
+  w10 = (! w03 );
+  /* #120: @9 = @21[4:8] */
+  for (rr=w09, cs=w21+4; cs!=w21+8; cs+=1) *rr++ = *cs;
+  /* #121: @9 = (@5?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w05?cs[i]:0);
+  /* #122: @14 = (!@5) */
+  w14 = (! w05 );
+  /* #123: @26 = @21[:4] */
+  for (rr=w26, cs=w21+0; cs!=w21+4; cs+=1) *rr++ = *cs;
+  /* #124: @26 = (@14?@26:0) */
+  for (i=0, rr=w26, cs=w26; i<4; ++i) (*rr++)  = (w14?cs[i]:0);
+  /* #125: @9 = (@9+@26) */
+  for (i=0, rr=w09, cs=w26; i<4; ++i) (*rr++) += (*cs++);
+  /* #126: @9 = (@10?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w10?cs[i]:0);
+  /* #127: @0 = (@0+@9) */
+  for (i=0, rr=w00, cs=w09; i<4; ++i) (*rr++) += (*cs++);
+  /* #128: output[4][0] = @0 */
+  casadi_copy(w00, 4, res[4]);
+  /* #129: @0 = @22[8:12] */
+  for (rr=w00, cs=w22+8; cs!=w22+12; cs+=1) *rr++ = *cs;
+  /* #130: @0 = (@3?@0:0) */
+  for (i=0, rr=w00, cs=w00; i<4; ++i) (*rr++)  = (w03?cs[i]:0);
+  /* #131: @10 = (!@3) */
+  w10 = (! w03 );
+  /* #132: @9 = @22[4:8] */
+  for (rr=w09, cs=w22+4; cs!=w22+8; cs+=1) *rr++ = *cs;
+  /* #133: @9 = (@5?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w05?cs[i]:0);
+  /* #134: @14 = (!@5) */
+  w14 = (! w05 );
+  /* #135: @26 = @22[:4] */
+  for (rr=w26, cs=w22+0; cs!=w22+4; cs+=1) *rr++ = *cs;
+  /* #136: @26 = (@14?@26:0) */
+  for (i=0, rr=w26, cs=w26; i<4; ++i) (*rr++)  = (w14?cs[i]:0);
+  /* #137: @9 = (@9+@26) */
+  for (i=0, rr=w09, cs=w26; i<4; ++i) (*rr++) += (*cs++);
+  /* #138: @9 = (@10?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w10?cs[i]:0);
+  /* #139: @0 = (@0+@9) */
+  for (i=0, rr=w00, cs=w09; i<4; ++i) (*rr++) += (*cs++);
+  /* #140: output[5][0] = @0 */
+  casadi_copy(w00, 4, res[5]);
+  /* #141: @10 = @23[2] */
+  for (rr=(&w10), cs=w23+2; cs!=w23+3; cs+=1) *rr++ = *cs;
+  /* #142: @10 = (@3?@10:0) */
+  w10  = (w03?w10:0);
+  /* #143: @3 = (!@3) */
+  w03 = (! w03 );
+  /* #144: @14 = @23[1] */
+  for (rr=(&w14), cs=w23+1; cs!=w23+2; cs+=1) *rr++ = *cs;
+  /* #145: @14 = (@5?@14:0) */
+  w14  = (w05?w14:0);
+  /* #146: @5 = (!@5) */
+  w05 = (! w05 );
+  /* #147: @7 = @23[0] */
+  for (rr=(&w07), cs=w23+0; cs!=w23+1; cs+=1) *rr++ = *cs;
+  /* #148: @5 = (@5?@7:0) */
+  w05  = (w05?w07:0);
+  /* #149: @14 = (@14+@5) */
+  w14 += w05;
+  /* #150: @3 = (@3?@14:0) */
+  w03  = (w03?w14:0);
+  /* #151: @10 = (@10+@3) */
+  w10 += w03;
+  /* #152: output[6][0] = @10 */
+  if (res[6]) res[6][0] = w10;
+  return 0;
+}
+
+/* root_deg1:(i0[2],i1,i2)->(o0) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26;
+  a00=arg[0]? arg[0][1] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=(a00*a01);
+  a03=arg[0]? arg[0][0] : 0;
+  a02=(a02+a03);
+  a04=arg[2]? arg[2][0] : 0;
+  a05=(a00*a04);
+  a05=(a05+a03);
+  a05=(a02*a05);
+  a06=0.;
+  a05=(a05<=a06);
+  a07=8.;
+  a08=(a07*a01);
+  a08=(a08<a04);
+  a09=1.0000000000000001e-09;
+  a10=(a09*a04);
+  a10=casadi_fmax(a01,a10);
+  a10=(a10*a04);
+  a10=sqrt(a10);
+  a10=(a08?a10:0);
+  a08=(!a08);
+  a11=(a01+a04);
+  a12=2.;
+  a11=(a11/a12);
+  a08=(a08?a11:0);
+  a10=(a10+a08);
+  a08=(a00*a10);
+  a08=(a08+a03);
+  a11=(a08==a06);
+  a13=(a11?a10:0);
+  a11=(!a11);
+  a14=(a08*a02);
+  a14=(a06<a14);
+  a15=(a14?a10:0);
+  a16=(!a14);
+  a16=(a16?a01:0);
+  a15=(a15+a16);
+  a16=(a08/a00);
+  a16=(a10-a16);
+  a17=(a15<a16);
+  a18=(a14?a04:0);
+  a19=(!a14);
+  a19=(a19?a10:0);
+  a18=(a18+a19);
+  a19=(a16<a18);
+  a17=(a17&&a19);
+  a19=(2.*a08);
+  a19=casadi_fabs(a19);
+  a04=(a04-a01);
+  a10=(a04*a00);
+  a10=casadi_fabs(a10);
+  a19=(a19<=a10);
+  a17=(a17&&a19);
+  a16=(a17?a16:0);
+  a19=(!a17);
+  a10=(a07*a15);
+  a10=(a10<a18);
+  a20=(a09*a18);
+  a20=casadi_fmax(a15,a20);
+  a20=(a20*a18);
+  a20=sqrt(a20);
+  a20=(a10?a20:0);
+  a10=(!a10);
+  a21=(a15+a18);
+  a21=(a21/a12);
+  a10=(a10?a21:0);
+  a20=(a20+a10);
+  a19=(a19?a20:0);
+  a16=(a16+a19);
+  a11=(a11?a16:0);
+  a13=(a13+a11);
+  a11=(a00*a13);
+  a11=(a11+a03);
+  a16=(a11==a06);
+  a19=(a16?a13:0);
+  a16=(!a16);
+  a20=(a14?a08:0);
+  a14=(!a14);
+  a14=(a14?a02:0);
+  a20=(a20+a14);
+  a14=(a11*a20);
+  a14=(a06<a14);
+  a02=(a14?a13:0);
+  a10=(!a14);
+  a10=(a10?a15:0);
+  a02=(a02+a10);
+  a10=(a11/a00);
+  a10=(a13-a10);
+  a21=(a02<a10);
+  a22=(a14?a18:0);
+  a23=(!a14);
+  a23=(a23?a13:0);
+  a22=(a22+a23);
+  a23=(a10<a22);
+  a21=(a21&&a23);
+  a23=(2.*a11);
+  a23=casadi_fabs(a23);
+  a04=(a04*a00);
+  a04=casadi_fabs(a04);
+  a23=(a23<=a04);
+  a21=(a21&&a23);
+  a10=(a21?a10:0);
+  a23=(!a21);
+  a04=(a07*a02);
+  a04=(a04<a22);
+  a13=(a09*a22);
+  a13=casadi_fmax(a02,a13);
+  a13=(a13*a22);
+  a13=sqrt(a13);
+  a13=(a04?a13:0);
+  a04=(!a04);
+  a24=(a02+a22);
+  a24=(a24/a12);
+  a04=(a04?a24:0);
+  a13=(a13+a04);
+  a23=(a23?a13:0);
+  a10=(a10+a23);
+  a16=(a16?a10:0);
+  a19=(a19+a16);
+  a16=(a00*a19);
+  a16=(a16+a03);
+  a10=(a16==a06);
+  a23=(a10?a19:0);
+  a10=(!a10);
+  a13=(a14?a11:0);
+  a14=(!a14);
+  a14=(a14?a20:0);
+  a13=(a13+a14);
+  a14=(a16*a13);
+  a14=(a06<a14);
+  a20=(a14?a19:0);
+  a04=(!a14);
+  a04=(a04?a02:0);
+  a20=(a20+a04);
+  a04=(a16/a00);
+  a04=(a19-a04);
+  a24=(a20<a04);
+  a25=(a14?a22:0);
+  a26=(!a14);
+  a26=(a26?a19:0);
+  a25=(a25+a26);
+  a26=(a04<a25);
+  a24=(a24&&a26);
+  a26=(2.*a16);
+  a26=casadi_fabs(a26);
+  a08=(a08/a00);
+  a08=(a17?a08:0);
+  a17=(!a17);
+  a18=(a18-a15);
+  a18=(a18/a12);
+  a17=(a17?a18:0);
+  a08=(a08+a17);
+  a08=(a08*a00);
+  a08=casadi_fabs(a08);
+  a26=(a26<=a08);
+  a24=(a24&&a26);
+  a04=(a24?a04:0);
+  a26=(!a24);
+  a08=(a07*a20);
+  a08=(a08<a25);
+  a17=(a09*a25);
+  a17=casadi_fmax(a20,a17);
+  a17=(a17*a25);
+  a17=sqrt(a17);
+  a17=(a08?a17:0);
+  a08=(!a08);
+  a18=(a20+a25);
+  a18=(a18/a12);
+  a08=(a08?a18:0);
+  a17=(a17+a08);
+  a26=(a26?a17:0);
+  a04=(a04+a26);
+  a10=(a10?a04:0);
+  a23=(a23+a10);
+  a10=(a00*a23);
+  a10=(a10+a03);
+  a04=(a10==a06);
+  a26=(a04?a23:0);
+  a04=(!a04);
+  a17=(a14?a16:0);
+  a14=(!a14);
+  a14=(a14?a13:0);
+  a17=(a17+a14);
+  a14=(a10*a17);
+  a14=(a06<a14);
+  a13=(a14?a23:0);
+  a08=(!a14);
+  a08=(a08?a20:0);
+  a13=(a13+a08);
+  a08=(a10/a00);
+  a08=(a23-a08);
+  a18=(a13<a08);
+  a15=(a14?a25:0);
+  a19=(!a14);
+  a19=(a19?a23:0);
+  a15=(a15+a19);
+  a19=(a08<a15);
+  a18=(a18&&a19);
+  a19=(2.*a10);
+  a19=casadi_fabs(a19);
+  a11=(a11/a00);
+  a11=(a21?a11:0);
+  a21=(!a21);
+  a22=(a22-a02);
+  a22=(a22/a12);
+  a21=(a21?a22:0);
+  a11=(a11+a21);
+  a11=(a11*a00);
+  a11=casadi_fabs(a11);
+  a19=(a19<=a11);
+  a18=(a18&&a19);
+  a08=(a18?a08:0);
+  a19=(!a18);
+  a11=(a07*a13);
+  a11=(a11<a15);
+  a21=(a09*a15);
+  a21=casadi_fmax(a13,a21);
+  a21=(a21*a15);
+  a21=sqrt(a21);
+  a21=(a11?a21:0);
+  a11=(!a11);
+  a22=(a13+a15);
+  a22=(a22/a12);
+  a11=(a11?a22:0);
+  a21=(a21+a11);
+  a19=(a19?a21:0);
+  a08=(a08+a19);
+  a04=(a04?a08:0);
+  a26=(a26+a04);
+  a04=(a00*a26);
+  a04=(a04+a03);
+  a08=(a04==a06);
+  a19=(a08?a26:0);
+  a08=(!a08);
+  a21=(a14?a10:0);
+  a14=(!a14);
+  a14=(a14?a17:0);
+  a21=(a21+a14);
+  a14=(a04*a21);
+  a14=(a06<a14);
+  a17=(a14?a26:0);
+  a11=(!a14);
+  a11=(a11?a13:0);
+  a17=(a17+a11);
+  a11=(a04/a00);
+  a11=(a26-a11);
+  a22=(a17<a11);
+  a02=(a14?a15:0);
+  a23=(!a14);
+  a23=(a23?a26:0);
+  a02=(a02+a23);
+  a23=(a11<a02);
+  a22=(a22&&a23);
+  a23=(2.*a04);
+  a23=casadi_fabs(a23);
+  a16=(a16/a00);
+  a16=(a24?a16:0);
+  a24=(!a24);
+  a25=(a25-a20);
+  a25=(a25/a12);
+  a24=(a24?a25:0);
+  a16=(a16+a24);
+  a16=(a16*a00);
+  a16=casadi_fabs(a16);
+  a23=(a23<=a16);
+  a22=(a22&&a23);
+  a11=(a22?a11:0);
+  a23=(!a22);
+  a16=(a07*a17);
+  a16=(a16<a02);
+  a24=(a09*a02);
+  a24=casadi_fmax(a17,a24);
+  a24=(a24*a02);
+  a24=sqrt(a24);
+  a24=(a16?a24:0);
+  a16=(!a16);
+  a25=(a17+a02);
+  a25=(a25/a12);
+  a16=(a16?a25:0);
+  a24=(a24+a16);
+  a23=(a23?a24:0);
+  a11=(a11+a23);
+  a08=(a08?a11:0);
+  a19=(a19+a08);
+  a08=(a00*a19);
+  a08=(a08+a03);
+  a11=(a08==a06);
+  a23=(a11?a19:0);
+  a11=(!a11);
+  a24=(a14?a04:0);
+  a14=(!a14);
+  a14=(a14?a21:0);
+  a24=(a24+a14);
+  a14=(a08*a24);
+  a14=(a06<a14);
+  a21=(a14?a19:0);
+  a16=(!a14);
+  a16=(a16?a17:0);
+  a21=(a21+a16);
+  a16=(a08/a00);
+  a16=(a19-a16);
+  a25=(a21<a16);
+  a20=(a14?a02:0);
+  a26=(!a14);
+  a26=(a26?a19:0);
+  a20=(a20+a26);
+  a26=(a16<a20);
+  a25=(a25&&a26);
+  a26=(2.*a08);
+  a26=casadi_fabs(a26);
+  a10=(a10/a00);
+  a10=(a18?a10:0);
+  a18=(!a18);
+  a15=(a15-a13);
+  a15=(a15/a12);
+  a18=(a18?a15:0);
+  a10=(a10+a18);
+  a10=(a10*a00);
+  a10=casadi_fabs(a10);
+  a26=(a26<=a10);
+  a25=(a25&&a26);
+  a16=(a25?a16:0);
+  a26=(!a25);
+  a10=(a07*a21);
+  a10=(a10<a20);
+  a18=(a09*a20);
+  a18=casadi_fmax(a21,a18);
+  a18=(a18*a20);
+  a18=sqrt(a18);
+  a18=(a10?a18:0);
+  a10=(!a10);
+  a15=(a21+a20);
+  a15=(a15/a12);
+  a10=(a10?a15:0);
+  a18=(a18+a10);
+  a26=(a26?a18:0);
+  a16=(a16+a26);
+  a11=(a11?a16:0);
+  a23=(a23+a11);
+  a11=(a00*a23);
+  a11=(a11+a03);
+  a16=(a11==a06);
+  a26=(a16?a23:0);
+  a16=(!a16);
+  a18=(a14?a08:0);
+  a14=(!a14);
+  a14=(a14?a24:0);
+  a18=(a18+a14);
+  a14=(a11*a18);
+  a14=(a06<a14);
+  a24=(a14?a23:0);
+  a10=(!a14);
+  a10=(a10?a21:0);
+  a24=(a24+a10);
+  a10=(a11/a00);
+  a10=(a23-a10);
+  a15=(a24<a10);
+  a13=(a14?a20:0);
+  a19=(!a14);
+  a19=(a19?a23:0);
+  a13=(a13+a19);
+  a19=(a10<a13);
+  a15=(a15&&a19);
+  a19=(2.*a11);
+  a19=casadi_fabs(a19);
+  a04=(a04/a00);
+  a04=(a22?a04:0);
+  a22=(!a22);
+  a02=(a02-a17);
+  a02=(a02/a12);
+  a22=(a22?a02:0);
+  a04=(a04+a22);
+  a04=(a04*a00);
+  a04=casadi_fabs(a04);
+  a19=(a19<=a04);
+  a15=(a15&&a19);
+  a10=(a15?a10:0);
+  a19=(!a15);
+  a04=(a07*a24);
+  a04=(a04<a13);
+  a22=(a09*a13);
+  a22=casadi_fmax(a24,a22);
+  a22=(a22*a13);
+  a22=sqrt(a22);
+  a22=(a04?a22:0);
+  a04=(!a04);
+  a02=(a24+a13);
+  a02=(a02/a12);
+  a04=(a04?a02:0);
+  a22=(a22+a04);
+  a19=(a19?a22:0);
+  a10=(a10+a19);
+  a16=(a16?a10:0);
+  a26=(a26+a16);
+  a16=(a00*a26);
+  a16=(a16+a03);
+  a10=(a16==a06);
+  a19=(a10?a26:0);
+  a10=(!a10);
+  a22=(a14?a11:0);
+  a14=(!a14);
+  a14=(a14?a18:0);
+  a22=(a22+a14);
+  a14=(a16*a22);
+  a14=(a06<a14);
+  a18=(a14?a26:0);
+  a04=(!a14);
+  a04=(a04?a24:0);
+  a18=(a18+a04);
+  a04=(a16/a00);
+  a04=(a26-a04);
+  a02=(a18<a04);
+  a17=(a14?a13:0);
+  a23=(!a14);
+  a23=(a23?a26:0);
+  a17=(a17+a23);
+  a23=(a04<a17);
+  a02=(a02&&a23);
+  a23=(2.*a16);
+  a23=casadi_fabs(a23);
+  a08=(a08/a00);
+  a08=(a25?a08:0);
+  a25=(!a25);
+  a20=(a20-a21);
+  a20=(a20/a12);
+  a25=(a25?a20:0);
+  a08=(a08+a25);
+  a08=(a08*a00);
+  a08=casadi_fabs(a08);
+  a23=(a23<=a08);
+  a02=(a02&&a23);
+  a04=(a02?a04:0);
+  a23=(!a02);
+  a08=(a07*a18);
+  a08=(a08<a17);
+  a25=(a09*a17);
+  a25=casadi_fmax(a18,a25);
+  a25=(a25*a17);
+  a25=sqrt(a25);
+  a25=(a08?a25:0);
+  a08=(!a08);
+  a20=(a18+a17);
+  a20=(a20/a12);
+  a08=(a08?a20:0);
+  a25=(a25+a08);
+  a23=(a23?a25:0);
+  a04=(a04+a23);
+  a10=(a10?a04:0);
+  a19=(a19+a10);
+  a10=(a00*a19);
+  a10=(a10+a03);
+  a04=(a10==a06);
+  a23=(a04?a19:0);
+  a04=(!a04);
+  a25=(a14?a16:0);
+  a14=(!a14);
+  a14=(a14?a22:0);
+  a25=(a25+a14);
+  a14=(a10*a25);
+  a14=(a06<a14);
+  a22=(a14?a19:0);
+  a08=(!a14);
+  a08=(a08?a18:0);
+  a22=(a22+a08);
+  a08=(a10/a00);
+  a08=(a19-a08);
+  a20=(a22<a08);
+  a21=(a14?a17:0);
+  a26=(!a14);
+  a26=(a26?a19:0);
+  a21=(a21+a26);
+  a26=(a08<a21);
+  a20=(a20&&a26);
+  a26=(2.*a10);
+  a26=casadi_fabs(a26);
+  a11=(a11/a00);
+  a11=(a15?a11:0);
+  a15=(!a15);
+  a13=(a13-a24);
+  a13=(a13/a12);
+  a15=(a15?a13:0);
+  a11=(a11+a15);
+  a11=(a11*a00);
+  a11=casadi_fabs(a11);
+  a26=(a26<=a11);
+  a20=(a20&&a26);
+  a08=(a20?a08:0);
+  a20=(!a20);
+  a26=(a07*a22);
+  a26=(a26<a21);
+  a11=(a09*a21);
+  a11=casadi_fmax(a22,a11);
+  a11=(a11*a21);
+  a11=sqrt(a11);
+  a11=(a26?a11:0);
+  a26=(!a26);
+  a15=(a22+a21);
+  a15=(a15/a12);
+  a26=(a26?a15:0);
+  a11=(a11+a26);
+  a20=(a20?a11:0);
+  a08=(a08+a20);
+  a04=(a04?a08:0);
+  a23=(a23+a04);
+  a04=(a00*a23);
+  a04=(a04+a03);
+  a03=(a04==a06);
+  a08=(a03?a23:0);
+  a03=(!a03);
+  a10=(a14?a10:0);
+  a14=(!a14);
+  a14=(a14?a25:0);
+  a10=(a10+a14);
+  a10=(a04*a10);
+  a06=(a06<a10);
+  a10=(a06?a23:0);
+  a14=(!a06);
+  a14=(a14?a22:0);
+  a10=(a10+a14);
+  a14=(a04/a00);
+  a14=(a23-a14);
+  a22=(a10<a14);
+  a21=(a06?a21:0);
+  a06=(!a06);
+  a06=(a06?a23:0);
+  a21=(a21+a06);
+  a06=(a14<a21);
+  a22=(a22&&a06);
+  a04=(2.*a04);
+  a04=casadi_fabs(a04);
+  a16=(a16/a00);
+  a16=(a02?a16:0);
+  a02=(!a02);
+  a17=(a17-a18);
+  a17=(a17/a12);
+  a02=(a02?a17:0);
+  a16=(a16+a02);
+  a16=(a16*a00);
+  a16=casadi_fabs(a16);
+  a04=(a04<=a16);
+  a22=(a22&&a04);
+  a14=(a22?a14:0);
+  a22=(!a22);
+  a07=(a07*a10);
+  a07=(a07<a21);
+  a09=(a09*a21);
+  a09=casadi_fmax(a10,a09);
+  a09=(a09*a21);
+  a09=sqrt(a09);
+  a09=(a07?a09:0);
+  a07=(!a07);
+  a10=(a10+a21);
+  a10=(a10/a12);
+  a07=(a07?a10:0);
+  a09=(a09+a07);
+  a22=(a22?a09:0);
+  a14=(a14+a22);
+  a03=(a03?a14:0);
+  a08=(a08+a03);
+  a08=(a05?a08:0);
+  a05=(!a05);
+  a05=(a05?a01:0);
+  a08=(a08+a05);
+  if (res[0]!=0) res[0][0]=a08;
+  return 0;
+}
+
+/* root_deg2:(i0[3],i1,i2)->(o0) */
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31;
+  a00=arg[0]? arg[0][2] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=(a00*a01);
+  a03=arg[0]? arg[0][1] : 0;
+  a02=(a02+a03);
+  a02=(a02*a01);
+  a04=arg[0]? arg[0][0] : 0;
+  a02=(a02+a04);
+  a05=arg[2]? arg[2][0] : 0;
+  a06=(a00*a05);
+  a06=(a06+a03);
+  a06=(a06*a05);
+  a06=(a06+a04);
+  a06=(a02*a06);
+  a07=0.;
+  a06=(a06<=a07);
+  a08=8.;
+  a09=(a08*a01);
+  a09=(a09<a05);
+  a10=1.0000000000000001e-09;
+  a11=(a10*a05);
+  a11=casadi_fmax(a01,a11);
+  a11=(a11*a05);
+  a11=sqrt(a11);
+  a11=(a09?a11:0);
+  a09=(!a09);
+  a12=(a01+a05);
+  a13=2.;
+  a12=(a12/a13);
+  a09=(a09?a12:0);
+  a11=(a11+a09);
+  a09=(a00*a11);
+  a09=(a09+a03);
+  a09=(a09*a11);
+  a09=(a09+a04);
+  a12=(a09==a07);
+  a14=(a12?a11:0);
+  a12=(!a12);
+  a15=(a09*a02);
+  a15=(a07<a15);
+  a16=(a15?a11:0);
+  a17=(!a15);
+  a17=(a17?a01:0);
+  a16=(a16+a17);
+  a17=(2.*a00);
+  a18=(a17*a11);
+  a18=(a18+a03);
+  a19=(a09/a18);
+  a19=(a11-a19);
+  a20=(a16<a19);
+  a21=(a15?a05:0);
+  a22=(!a15);
+  a22=(a22?a11:0);
+  a21=(a21+a22);
+  a22=(a19<a21);
+  a20=(a20&&a22);
+  a22=(2.*a09);
+  a22=casadi_fabs(a22);
+  a05=(a05-a01);
+  a11=(a05*a18);
+  a11=casadi_fabs(a11);
+  a22=(a22<=a11);
+  a20=(a20&&a22);
+  a19=(a20?a19:0);
+  a22=(!a20);
+  a11=(a08*a16);
+  a11=(a11<a21);
+  a23=(a10*a21);
+  a23=casadi_fmax(a16,a23);
+  a23=(a23*a21);
+  a23=sqrt(a23);
+  a23=(a11?a23:0);
+  a11=(!a11);
+  a24=(a16+a21);
+  a24=(a24/a13);
+  a11=(a11?a24:0);
+  a23=(a23+a11);
+  a22=(a22?a23:0);
+  a19=(a19+a22);
+  a12=(a12?a19:0);
+  a14=(a14+a12);
+  a12=(a00*a14);
+  a12=(a12+a03);
+  a12=(a12*a14);
+  a12=(a12+a04);
+  a19=(a12==a07);
+  a22=(a19?a14:0);
+  a19=(!a19);
+  a23=(a15?a09:0);
+  a15=(!a15);
+  a15=(a15?a02:0);
+  a23=(a23+a15);
+  a15=(a12*a23);
+  a15=(a07<a15);
+  a02=(a15?a14:0);
+  a11=(!a15);
+  a11=(a11?a16:0);
+  a02=(a02+a11);
+  a11=(a17*a14);
+  a11=(a11+a03);
+  a24=(a12/a11);
+  a24=(a14-a24);
+  a25=(a02<a24);
+  a26=(a15?a21:0);
+  a27=(!a15);
+  a27=(a27?a14:0);
+  a26=(a26+a27);
+  a27=(a24<a26);
+  a25=(a25&&a27);
+  a27=(2.*a12);
+  a27=casadi_fabs(a27);
+  a05=(a05*a11);
+  a05=casadi_fabs(a05);
+  a27=(a27<=a05);
+  a25=(a25&&a27);
+  a24=(a25?a24:0);
+  a27=(!a25);
+  a05=(a08*a02);
+  a05=(a05<a26);
+  a14=(a10*a26);
+  a14=casadi_fmax(a02,a14);
+  a14=(a14*a26);
+  a14=sqrt(a14);
+  a14=(a05?a14:0);
+  a05=(!a05);
+  a28=(a02+a26);
+  a28=(a28/a13);
+  a05=(a05?a28:0);
+  a14=(a14+a05);
+  a27=(a27?a14:0);
+  a24=(a24+a27);
+  a19=(a19?a24:0);
+  a22=(a22+a19);
+  a19=(a00*a22);
+  a19=(a19+a03);
+  a19=(a19*a22);
+  a19=(a19+a04);
+  a24=(a19==a07);
+  a27=(a24?a22:0);
+  a24=(!a24);
+  a14=(a15?a12:0);
+  a15=(!a15);
+  a15=(a15?a23:0);
+  a14=(a14+a15);
+  a15=(a19*a14);
+  a15=(a07<a15);
+  a23=(a15?a22:0);
+  a05=(!a15);
+  a05=(a05?a02:0);
+  a23=(a23+a05);
+  a05=(a17*a22);
+  a05=(a05+a03);
+  a28=(a19/a05);
+  a28=(a22-a28);
+  a29=(a23<a28);
+  a30=(a15?a26:0);
+  a31=(!a15);
+  a31=(a31?a22:0);
+  a30=(a30+a31);
+  a31=(a28<a30);
+  a29=(a29&&a31);
+  a31=(2.*a19);
+  a31=casadi_fabs(a31);
+  a09=(a09/a18);
+  a09=(a20?a09:0);
+  a20=(!a20);
+  a21=(a21-a16);
+  a21=(a21/a13);
+  a20=(a20?a21:0);
+  a09=(a09+a20);
+  a09=(a09*a05);
+  a09=casadi_fabs(a09);
+  a31=(a31<=a09);
+  a29=(a29&&a31);
+  a28=(a29?a28:0);
+  a31=(!a29);
+  a09=(a08*a23);
+  a09=(a09<a30);
+  a20=(a10*a30);
+  a20=casadi_fmax(a23,a20);
+  a20=(a20*a30);
+  a20=sqrt(a20);
+  a20=(a09?a20:0);
+  a09=(!a09);
+  a21=(a23+a30);
+  a21=(a21/a13);
+  a09=(a09?a21:0);
+  a20=(a20+a09);
+  a31=(a31?a20:0);
+  a28=(a28+a31);
+  a24=(a24?a28:0);
+  a27=(a27+a24);
+  a24=(a00*a27);
+  a24=(a24+a03);
+  a24=(a24*a27);
+  a24=(a24+a04);
+  a28=(a24==a07);
+  a31=(a28?a27:0);
+  a28=(!a28);
+  a20=(a15?a19:0);
+  a15=(!a15);
+  a15=(a15?a14:0);
+  a20=(a20+a15);
+  a15=(a24*a20);
+  a15=(a07<a15);
+  a14=(a15?a27:0);
+  a09=(!a15);
+  a09=(a09?a23:0);
+  a14=(a14+a09);
+  a09=(a17*a27);
+  a09=(a09+a03);
+  a21=(a24/a09);
+  a21=(a27-a21);
+  a16=(a14<a21);
+  a18=(a15?a30:0);
+  a22=(!a15);
+  a22=(a22?a27:0);
+  a18=(a18+a22);
+  a22=(a21<a18);
+  a16=(a16&&a22);
+  a22=(2.*a24);
+  a22=casadi_fabs(a22);
+  a12=(a12/a11);
+  a12=(a25?a12:0);
+  a25=(!a25);
+  a26=(a26-a02);
+  a26=(a26/a13);
+  a25=(a25?a26:0);
+  a12=(a12+a25);
+  a12=(a12*a09);
+  a12=casadi_fabs(a12);
+  a22=(a22<=a12);
+  a16=(a16&&a22);
+  a21=(a16?a21:0);
+  a22=(!a16);
+  a12=(a08*a14);
+  a12=(a12<a18);
+  a25=(a10*a18);
+  a25=casadi_fmax(a14,a25);
+  a25=(a25*a18);
+  a25=sqrt(a25);
+  a25=(a12?a25:0);
+  a12=(!a12);
+  a26=(a14+a18);
+  a26=(a26/a13);
+  a12=(a12?a26:0);
+  a25=(a25+a12);
+  a22=(a22?a25:0);
+  a21=(a21+a22);
+  a28=(a28?a21:0);
+  a31=(a31+a28);
+  a28=(a00*a31);
+  a28=(a28+a03);
+  a28=(a28*a31);
+  a28=(a28+a04);
+  a21=(a28==a07);
+  a22=(a21?a31:0);
+  a21=(!a21);
+  a25=(a15?a24:0);
+  a15=(!a15);
+  a15=(a15?a20:0);
+  a25=(a25+a15);
+  a15=(a28*a25);
+  a15=(a07<a15);
+  a20=(a15?a31:0);
+  a12=(!a15);
+  a12=(a12?a14:0);
+  a20=(a20+a12);
+  a12=(a17*a31);
+  a12=(a12+a03);
+  a26=(a28/a12);
+  a26=(a31-a26);
+  a02=(a20<a26);
+  a11=(a15?a18:0);
+  a27=(!a15);
+  a27=(a27?a31:0);
+  a11=(a11+a27);
+  a27=(a26<a11);
+  a02=(a02&&a27);
+  a27=(2.*a28);
+  a27=casadi_fabs(a27);
+  a19=(a19/a05);
+  a19=(a29?a19:0);
+  a29=(!a29);
+  a30=(a30-a23);
+  a30=(a30/a13);
+  a29=(a29?a30:0);
+  a19=(a19+a29);
+  a19=(a19*a12);
+  a19=casadi_fabs(a19);
+  a27=(a27<=a19);
+  a02=(a02&&a27);
+  a26=(a02?a26:0);
+  a27=(!a02);
+  a19=(a08*a20);
+  a19=(a19<a11);
+  a29=(a10*a11);
+  a29=casadi_fmax(a20,a29);
+  a29=(a29*a11);
+  a29=sqrt(a29);
+  a29=(a19?a29:0);
+  a19=(!a19);
+  a30=(a20+a11);
+  a30=(a30/a13);
+  a19=(a19?a30:0);
+  a29=(a29+a19);
+  a27=(a27?a29:0);
+  a26=(a26+a27);
+  a21=(a21?a26:0);
+  a22=(a22+a21);
+  a21=(a00*a22);
+  a21=(a21+a03);
+  a21=(a21*a22);
+  a21=(a21+a04);
+  a26=(a21==a07);
+  a27=(a26?a22:0);
+  a26=(!a26);
+  a29=(a15?a28:0);
+  a15=(!a15);
+  a15=(a15?a25:0);
+  a29=(a29+a15);
+  a15=(a21*a29);
+  a15=(a07<a15);
+  a25=(a15?a22:0);
+  a19=(!a15);
+  a19=(a19?a20:0);
+  a25=(a25+a19);
+  a19=(a17*a22);
+  a19=(a19+a03);
+  a30=(a21/a19);
+  a30=(a22-a30);
+  a23=(a25<a30);
+  a05=(a15?a11:0);
+  a31=(!a15);
+  a31=(a31?a22:0);
+  a05=(a05+a31);
+  a31=(a30<a05);
+  a23=(a23&&a31);
+  a31=(2.*a21);
+  a31=casadi_fabs(a31);
+  a24=(a24/a09);
+  a24=(a16?a24:0);
+  a16=(!a16);
+  a18=(a18-a14);
+  a18=(a18/a13);
+  a16=(a16?a18:0);
+  a24=(a24+a16);
+  a24=(a24*a19);
+  a24=casadi_fabs(a24);
+  a31=(a31<=a24);
+  a23=(a23&&a31);
+  a30=(a23?a30:0);
+  a31=(!a23);
+  a24=(a08*a25);
+  a24=(a24<a05);
+  a16=(a10*a05);
+  a16=casadi_fmax(a25,a16);
+  a16=(a16*a05);
+  a16=sqrt(a16);
+  a16=(a24?a16:0);
+  a24=(!a24);
+  a18=(a25+a05);
+  a18=(a18/a13);
+  a24=(a24?a18:0);
+  a16=(a16+a24);
+  a31=(a31?a16:0);
+  a30=(a30+a31);
+  a26=(a26?a30:0);
+  a27=(a27+a26);
+  a26=(a00*a27);
+  a26=(a26+a03);
+  a26=(a26*a27);
+  a26=(a26+a04);
+  a30=(a26==a07);
+  a31=(a30?a27:0);
+  a30=(!a30);
+  a16=(a15?a21:0);
+  a15=(!a15);
+  a15=(a15?a29:0);
+  a16=(a16+a15);
+  a15=(a26*a16);
+  a15=(a07<a15);
+  a29=(a15?a27:0);
+  a24=(!a15);
+  a24=(a24?a25:0);
+  a29=(a29+a24);
+  a24=(a17*a27);
+  a24=(a24+a03);
+  a18=(a26/a24);
+  a18=(a27-a18);
+  a14=(a29<a18);
+  a09=(a15?a05:0);
+  a22=(!a15);
+  a22=(a22?a27:0);
+  a09=(a09+a22);
+  a22=(a18<a09);
+  a14=(a14&&a22);
+  a22=(2.*a26);
+  a22=casadi_fabs(a22);
+  a28=(a28/a12);
+  a28=(a02?a28:0);
+  a02=(!a02);
+  a11=(a11-a20);
+  a11=(a11/a13);
+  a02=(a02?a11:0);
+  a28=(a28+a02);
+  a28=(a28*a24);
+  a28=casadi_fabs(a28);
+  a22=(a22<=a28);
+  a14=(a14&&a22);
+  a18=(a14?a18:0);
+  a22=(!a14);
+  a28=(a08*a29);
+  a28=(a28<a09);
+  a02=(a10*a09);
+  a02=casadi_fmax(a29,a02);
+  a02=(a02*a09);
+  a02=sqrt(a02);
+  a02=(a28?a02:0);
+  a28=(!a28);
+  a11=(a29+a09);
+  a11=(a11/a13);
+  a28=(a28?a11:0);
+  a02=(a02+a28);
+  a22=(a22?a02:0);
+  a18=(a18+a22);
+  a30=(a30?a18:0);
+  a31=(a31+a30);
+  a30=(a00*a31);
+  a30=(a30+a03);
+  a30=(a30*a31);
+  a30=(a30+a04);
+  a18=(a30==a07);
+  a22=(a18?a31:0);
+  a18=(!a18);
+  a02=(a15?a26:0);
+  a15=(!a15);
+  a15=(a15?a16:0);
+  a02=(a02+a15);
+  a15=(a30*a02);
+  a15=(a07<a15);
+  a16=(a15?a31:0);
+  a28=(!a15);
+  a28=(a28?a29:0);
+  a16=(a16+a28);
+  a28=(a17*a31);
+  a28=(a28+a03);
+  a11=(a30/a28);
+  a11=(a31-a11);
+  a20=(a16<a11);
+  a12=(a15?a09:0);
+  a27=(!a15);
+  a27=(a27?a31:0);
+  a12=(a12+a27);
+  a27=(a11<a12);
+  a20=(a20&&a27);
+  a27=(2.*a30);
+  a27=casadi_fabs(a27);
+  a21=(a21/a19);
+  a21=(a23?a21:0);
+  a23=(!a23);
+  a05=(a05-a25);
+  a05=(a05/a13);
+  a23=(a23?a05:0);
+  a21=(a21+a23);
+  a21=(a21*a28);
+  a21=casadi_fabs(a21);
+  a27=(a27<=a21);
+  a20=(a20&&a27);
+  a11=(a20?a11:0);
+  a27=(!a20);
+  a21=(a08*a16);
+  a21=(a21<a12);
+  a23=(a10*a12);
+  a23=casadi_fmax(a16,a23);
+  a23=(a23*a12);
+  a23=sqrt(a23);
+  a23=(a21?a23:0);
+  a21=(!a21);
+  a05=(a16+a12);
+  a05=(a05/a13);
+  a21=(a21?a05:0);
+  a23=(a23+a21);
+  a27=(a27?a23:0);
+  a11=(a11+a27);
+  a18=(a18?a11:0);
+  a22=(a22+a18);
+  a18=(a00*a22);
+  a18=(a18+a03);
+  a18=(a18*a22);
+  a18=(a18+a04);
+  a11=(a18==a07);
+  a27=(a11?a22:0);
+  a11=(!a11);
+  a23=(a15?a30:0);
+  a15=(!a15);
+  a15=(a15?a02:0);
+  a23=(a23+a15);
+  a15=(a18*a23);
+  a15=(a07<a15);
+  a02=(a15?a22:0);
+  a21=(!a15);
+  a21=(a21?a16:0);
+  a02=(a02+a21);
+  a21=(a17*a22);
+  a21=(a21+a03);
+  a05=(a18/a21);
+  a05=(a22-a05);
+  a25=(a02<a05);
+  a19=(a15?a12:0);
+  a31=(!a15);
+  a31=(a31?a22:0);
+  a19=(a19+a31);
+  a31=(a05<a19);
+  a25=(a25&&a31);
+  a31=(2.*a18);
+  a31=casadi_fabs(a31);
+  a26=(a26/a24);
+  a26=(a14?a26:0);
+  a14=(!a14);
+  a09=(a09-a29);
+  a09=(a09/a13);
+  a14=(a14?a09:0);
+  a26=(a26+a14);
+  a26=(a26*a21);
+  a26=casadi_fabs(a26);
+  a31=(a31<=a26);
+  a25=(a25&&a31);
+  a05=(a25?a05:0);
+  a25=(!a25);
+  a31=(a08*a02);
+  a31=(a31<a19);
+  a26=(a10*a19);
+  a26=casadi_fmax(a02,a26);
+  a26=(a26*a19);
+  a26=sqrt(a26);
+  a26=(a31?a26:0);
+  a31=(!a31);
+  a21=(a02+a19);
+  a21=(a21/a13);
+  a31=(a31?a21:0);
+  a26=(a26+a31);
+  a25=(a25?a26:0);
+  a05=(a05+a25);
+  a11=(a11?a05:0);
+  a27=(a27+a11);
+  a00=(a00*a27);
+  a00=(a00+a03);
+  a00=(a00*a27);
+  a00=(a00+a04);
+  a04=(a00==a07);
+  a11=(a04?a27:0);
+  a04=(!a04);
+  a18=(a15?a18:0);
+  a15=(!a15);
+  a15=(a15?a23:0);
+  a18=(a18+a15);
+  a18=(a00*a18);
+  a07=(a07<a18);
+  a18=(a07?a27:0);
+  a15=(!a07);
+  a15=(a15?a02:0);
+  a18=(a18+a15);
+  a17=(a17*a27);
+  a17=(a17+a03);
+  a03=(a00/a17);
+  a03=(a27-a03);
+  a15=(a18<a03);
+  a19=(a07?a19:0);
+  a07=(!a07);
+  a07=(a07?a27:0);
+  a19=(a19+a07);
+  a07=(a03<a19);
+  a15=(a15&&a07);
+  a00=(2.*a00);
+  a00=casadi_fabs(a00);
+  a30=(a30/a28);
+  a30=(a20?a30:0);
+  a20=(!a20);
+  a12=(a12-a16);
+  a12=(a12/a13);
+  a20=(a20?a12:0);
+  a30=(a30+a20);
+  a30=(a30*a17);
+  a30=casadi_fabs(a30);
+  a00=(a00<=a30);
+  a15=(a15&&a00);
+  a03=(a15?a03:0);
+  a15=(!a15);
+  a08=(a08*a18);
+  a08=(a08<a19);
+  a10=(a10*a19);
+  a10=casadi_fmax(a18,a10);
+  a10=(a10*a19);
+  a10=sqrt(a10);
+  a10=(a08?a10:0);
+  a08=(!a08);
+  a18=(a18+a19);
+  a18=(a18/a13);
+  a08=(a08?a18:0);
+  a10=(a10+a08);
+  a15=(a15?a10:0);
+  a03=(a03+a15);
+  a04=(a04?a03:0);
+  a11=(a11+a04);
+  a11=(a06?a11:0);
+  a06=(!a06);
+  a06=(a06?a01:0);
+  a11=(a11+a06);
+  if (res[0]!=0) res[0][0]=a11;
+  return 0;
+}
+
+/* map2_root_deg2:(i0[3x2],i1[1x2],i2[1x2])->(o0[1x2]) */
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<2; ++i) {
+    if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=1;
+    if (arg1[2]) arg1[2]+=1;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/* map3_root_deg3:(i0[4x3],i1[1x3],i2[1x3])->(o0[1x3]) */
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<3; ++i) {
+    if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=4;
+    if (arg1[1]) arg1[1]+=1;
+    if (arg1[2]) arg1[2]+=1;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/* map4_root_deg4:(i0[5x4],i1[1x4],i2[1x4])->(o0[1x4]) */
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<4; ++i) {
+    if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=5;
+    if (arg1[1]) arg1[1]+=1;
+    if (arg1[2]) arg1[2]+=1;
+    if (res1[0]) res1[0]+=1;
   }
   return 0;
 }
 
 /* map4_fixed_cost:(x0[4x4],target[4x4],tf[1x4])->(cost[1x4],running[1x4],penalty[1x4],lam[4x4],xf[4x4],dcost[1x4]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -6495,16 +11882,508 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
+/* fixed_opt_from3:(i0[4],i1[4],i2[5],i3)->(o0,o1,o2,o3,o4[4],o5[4],o6) */
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real **res1=res+7, *rr, *w00=w+36, *w01=w+40, *w02=w+56, w03, *w04=w+72, w05, *w06=w+77, w07, *w08=w+82, *w09=w+102;
+  casadi_real w10, *w11=w+106, *w12=w+118, *w13=w+121, w14, *w15=w+124, *w16=w+130, *w17=w+132, w18, w19, *w20=w+134, *w21=w+136;
+  casadi_real *w22=w+139, *w23=w+143, *w24=w+147, *w25=w+151, *w26=w+167, *w27=w+183, w28, w29, w30;
+  const casadi_real **arg1=arg+4, *cr, *cs;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = repmat(@0, 4) */
+  for (i=0;i<4;++i) {
+    casadi_copy(w00, 4, w01+ i*4);
+  }
+  /* #2: @0 = input[1][0] */
+  casadi_copy(arg[1], 4, w00);
+  /* #3: @2 = repmat(@0, 4) */
+  for (i=0;i<4;++i) {
+    casadi_copy(w00, 4, w02+ i*4);
+  }
+  /* #4: @3 = 1e-12 */
+  w03 = 9.9999999999999998e-13;
+  /* #5: @4 = input[2][0] */
+  casadi_copy(arg[2], 5, w04);
+  /* #6: @5 = 1e-300 */
+  w05 = 1.0000000000000000e-300;
+  /* #7: @6 = fabs(@4) */
+  for (i=0, rr=w06, cs=w04; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #8: @7 = max(@6) */
+  w07 = casadi_mmax(w06, 5, 1);
+  /* #9: @5 = (@5+@7) */
+  w05 += w07;
+  /* #10: @6 = (@4/@5) */
+  for (i=0, rr=w06, cr=w04; i<5; ++i) (*rr++)  = ((*cr++)/w05);
+  /* #11: @8 = repmat(@6, 4) */
+  for (i=0;i<4;++i) {
+    casadi_copy(w06, 5, w08+ i*5);
+  }
+  /* #12: @5 = 0 */
+  w05 = 0.;
+  /* #13: @0 = [1, 2, 3, 4] */
+  casadi_copy(casadi_c0, 4, w00);
+  /* #14: @9 = @4[1:5] */
+  for (rr=w09, cs=w04+1; cs!=w04+5; cs+=1) *rr++ = *cs;
+  /* #15: @0 = (@0*@9) */
+  for (i=0, rr=w00, cs=w09; i<4; ++i) (*rr++) *= (*cs++);
+  /* #16: @7 = 1e-300 */
+  w07 = 1.0000000000000000e-300;
+  /* #17: @9 = fabs(@0) */
+  for (i=0, rr=w09, cs=w00; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #18: @10 = max(@9) */
+  w10 = casadi_mmax(w09, 4, 1);
+  /* #19: @7 = (@7+@10) */
+  w07 += w10;
+  /* #20: @0 = (@0/@7) */
+  for (i=0, rr=w00; i<4; ++i) (*rr++) /= w07;
+  /* #21: @11 = repmat(@0, 3) */
+  for (i=0;i<3;++i) {
+    casadi_copy(w00, 4, w11+ i*4);
+  }
+  /* #22: @7 = 0 */
+  w07 = 0.;
+  /* #23: @12 = [2, 6, 12] */
+  casadi_copy(casadi_c1, 3, w12);
+  /* #24: @13 = @4[2:5] */
+  for (rr=w13, cs=w04+2; cs!=w04+5; cs+=1) *rr++ = *cs;
+  /* #25: @12 = (@12*@13) */
+  for (i=0, rr=w12, cs=w13; i<3; ++i) (*rr++) *= (*cs++);
+  /* #26: @10 = 1e-300 */
+  w10 = 1.0000000000000000e-300;
+  /* #27: @13 = fabs(@12) */
+  for (i=0, rr=w13, cs=w12; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #28: @14 = max(@13) */
+  w14 = casadi_mmax(w13, 3, 1);
+  /* #29: @10 = (@10+@14) */
+  w10 += w14;
+  /* #30: @12 = (@12/@10) */
+  for (i=0, rr=w12; i<3; ++i) (*rr++) /= w10;
+  /* #31: @15 = repmat(@12, 2) */
+  for (i=0;i<2;++i) {
+    casadi_copy(w12, 3, w15+ i*3);
+  }
+  /* #32: @10 = 0 */
+  w10 = 0.;
+  /* #33: @16 = [6, 24] */
+  casadi_copy(casadi_c2, 2, w16);
+  /* #34: @17 = @4[3:5] */
+  for (rr=w17, cs=w04+3; cs!=w04+5; cs+=1) *rr++ = *cs;
+  /* #35: @16 = (@16*@17) */
+  for (i=0, rr=w16, cs=w17; i<2; ++i) (*rr++) *= (*cs++);
+  /* #36: @14 = 1e-300 */
+  w14 = 1.0000000000000000e-300;
+  /* #37: @17 = fabs(@16) */
+  for (i=0, rr=w17, cs=w16; i<2; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #38: @18 = max(@17) */
+  w18 = casadi_mmax(w17, 2, 1);
+  /* #39: @14 = (@14+@18) */
+  w14 += w18;
+  /* #40: @16 = (@16/@14) */
+  for (i=0, rr=w16; i<2; ++i) (*rr++) /= w14;
+  /* #41: @14 = 0 */
+  w14 = 0.;
+  /* #42: @18 = 1 */
+  w18 = 1.;
+  /* #43: @19 = root_deg1(@16, @14, @18) */
+  arg1[0]=w16;
+  arg1[1]=(&w14);
+  arg1[2]=(&w18);
+  res1[0]=(&w19);
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #44: @14 = 1 */
+  w14 = 1.;
+  /* #45: @12 = vertcat(@10, @19, @14) */
+  rr=w12;
+  *rr++ = w10;
+  *rr++ = w19;
+  *rr++ = w14;
+  /* #46: @16 = @12[:2] */
+  for (rr=w16, cs=w12+0; cs!=w12+2; cs+=1) *rr++ = *cs;
+  /* #47: @16 = @16' */
+  /* #48: @17 = @12[1:3] */
+  for (rr=w17, cs=w12+1; cs!=w12+3; cs+=1) *rr++ = *cs;
+  /* #49: @17 = @17' */
+  /* #50: @20 = map2_root_deg2(@15, @16, @17) */
+  arg1[0]=w15;
+  arg1[1]=w16;
+  arg1[2]=w17;
+  res1[0]=w20;
+  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
+  /* #51: @20 = @20' */
+  /* #52: @10 = 1 */
+  w10 = 1.;
+  /* #53: @0 = vertcat(@7, @20, @10) */
+  rr=w00;
+  *rr++ = w07;
+  for (i=0, cs=w20; i<2; ++i) *rr++ = *cs++;
+  *rr++ = w10;
+  /* #54: @12 = @0[:3] */
+  for (rr=w12, cs=w00+0; cs!=w00+3; cs+=1) *rr++ = *cs;
+  /* #55: @12 = @12' */
+  /* #56: @13 = @0[1:4] */
+  for (rr=w13, cs=w00+1; cs!=w00+4; cs+=1) *rr++ = *cs;
+  /* #57: @13 = @13' */
+  /* #58: @21 = map3_root_deg3(@11, @12, @13) */
+  arg1[0]=w11;
+  arg1[1]=w12;
+  arg1[2]=w13;
+  res1[0]=w21;
+  if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
+  /* #59: @21 = @21' */
+  /* #60: @7 = 1 */
+  w07 = 1.;
+  /* #61: @4 = vertcat(@5, @21, @7) */
+  rr=w04;
+  *rr++ = w05;
+  for (i=0, cs=w21; i<3; ++i) *rr++ = *cs++;
+  *rr++ = w07;
+  /* #62: @0 = @4[:4] */
+  for (rr=w00, cs=w04+0; cs!=w04+4; cs+=1) *rr++ = *cs;
+  /* #63: @0 = @0' */
+  /* #64: @9 = @4[1:5] */
+  for (rr=w09, cs=w04+1; cs!=w04+5; cs+=1) *rr++ = *cs;
+  /* #65: @9 = @9' */
+  /* #66: @22 = map4_root_deg4(@8, @0, @9) */
+  arg1[0]=w08;
+  arg1[1]=w00;
+  arg1[2]=w09;
+  res1[0]=w22;
+  if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
+  /* #67: @22 = @22' */
+  /* #68: @0 = (@3<@22) */
+  for (i=0, rr=w00, cs=w22; i<4; ++i) (*rr++)  = (w03<(*cs++));
+  /* #69: @22 = (@0?@22:0) */
+  for (i=0, rr=w22, cr=w00, cs=w22; i<4; ++i) (*rr++)  = ((*cr++)?cs[i]:0);
+  /* #70: @0 = (!@0) */
+  for (i=0, rr=w00, cs=w00; i<4; ++i) *rr++ = (! *cs++ );
+  /* #71: @3 = 1 */
+  w03 = 1.;
+  /* #72: @0 = (@0?@3:0) */
+  for (i=0, rr=w00, cr=w00; i<4; ++i) (*rr++)  = ((*cr++)?w03:0);
+  /* #73: @22 = (@22+@0) */
+  for (i=0, rr=w22, cs=w00; i<4; ++i) (*rr++) += (*cs++);
+  /* #74: @3 = input[3][0] */
+  w03 = arg[3] ? arg[3][0] : 0;
+  /* #75: @22 = (@22*@3) */
+  for (i=0, rr=w22; i<4; ++i) (*rr++) *= w03;
+  /* #76: @0 = @22' */
+  casadi_copy(w22, 4, w00);
+  /* #77: {@9, @23, @24, @25, @26, @27} = map4_fixed_cost(@1, @2, @0) */
+  arg1[0]=w01;
+  arg1[1]=w02;
+  arg1[2]=w00;
+  res1[0]=w09;
+  res1[1]=w23;
+  res1[2]=w24;
+  res1[3]=w25;
+  res1[4]=w26;
+  res1[5]=w27;
+  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+  /* #78: @3 = @9[3] */
+  for (rr=(&w03), cs=w09+3; cs!=w09+4; cs+=1) *rr++ = *cs;
+  /* #79: @5 = @9[2] */
+  for (rr=(&w05), cs=w09+2; cs!=w09+3; cs+=1) *rr++ = *cs;
+  /* #80: @7 = @9[1] */
+  for (rr=(&w07), cs=w09+1; cs!=w09+2; cs+=1) *rr++ = *cs;
+  /* #81: @10 = @9[0] */
+  for (rr=(&w10), cs=w09+0; cs!=w09+1; cs+=1) *rr++ = *cs;
+  /* #82: @7 = (@7<@10) */
+  w07  = (w07<w10);
+  /* #83: @19 = @9[1] */
+  for (rr=(&w19), cs=w09+1; cs!=w09+2; cs+=1) *rr++ = *cs;
+  /* #84: @19 = (@7?@19:0) */
+  w19  = (w07?w19:0);
+  /* #85: @14 = (!@7) */
+  w14 = (! w07 );
+  /* #86: @14 = (@14?@10:0) */
+  w14  = (w14?w10:0);
+  /* #87: @19 = (@19+@14) */
+  w19 += w14;
+  /* #88: @5 = (@5<@19) */
+  w05  = (w05<w19);
+  /* #89: @14 = @9[2] */
+  for (rr=(&w14), cs=w09+2; cs!=w09+3; cs+=1) *rr++ = *cs;
+  /* #90: @14 = (@5?@14:0) */
+  w14  = (w05?w14:0);
+  /* #91: @10 = (!@5) */
+  w10 = (! w05 );
+  /* #92: @10 = (@10?@19:0) */
+  w10  = (w10?w19:0);
+  /* #93: @14 = (@14+@10) */
+  w14 += w10;
+  /* #94: @3 = (@3<@14) */
+  w03  = (w03<w14);
+  /* #95: @22 = @22' */
+  /* #96: @14 = @22[3] */
+  for (rr=(&w14), cs=w22+3; cs!=w22+4; cs+=1) *rr++ = *cs;
+  /* #97: @14 = (@3?@14:0) */
+  w14  = (w03?w14:0);
+  /* #98: @10 = (!@3) */
+  w10 = (! w03 );
+  /* #99: @19 = @22[2] */
+  for (rr=(&w19), cs=w22+2; cs!=w22+3; cs+=1) *rr++ = *cs;
+  /* #100: @19 = (@5?@19:0) */
+  w19  = (w05?w19:0);
+  /* #101: @18 = (!@5) */
+  w18 = (! w05 );
+  /* #102: @28 = @22[1] */
+  for (rr=(&w28), cs=w22+1; cs!=w22+2; cs+=1) *rr++ = *cs;
+  /* #103: @28 = (@7?@28:0) */
+  w28  = (w07?w28:0);
+  /* #104: @29 = (!@7) */
+  w29 = (! w07 );
+  /* #105: @30 = @22[0] */
+  for (rr=(&w30), cs=w22+0; cs!=w22+1; cs+=1) *rr++ = *cs;
+  /* #106: @29 = (@29?@30:0) */
+  w29  = (w29?w30:0);
+  /* #107: @28 = (@28+@29) */
+  w28 += w29;
+  /* #108: @18 = (@18?@28:0) */
+  w18  = (w18?w28:0);
+  /* #109: @19 = (@19+@18) */
+  w19 += w18;
+  /* #110: @10 = (@10?@19:0) */
+  w10  = (w10?w19:0);
+  /* #111: @14 = (@14+@10) */
+  w14 += w10;
+  /* #112: output[0][0] = @14 */
+  if (res[0]) res[0][0] = w14;
+  /* #113: @14 = @9[3] */
+  for (rr=(&w14), cs=w09+3; cs!=w09+4; cs+=1) *rr++ = *cs;
+  /* #114: @14 = (@3?@14:0) */
+  w14  = (w03?w14:0);
+  /* #115: @10 = (!@3) */
+  w10 = (! w03 );
+  /* #116: @19 = @9[2] */
+  for (rr=(&w19), cs=w09+2; cs!=w09+3; cs+=1) *rr++ = *cs;
+  /* #117: @19 = (@5?@19:0) */
+  w19  = (w05?w19:0);
+  /* #118: @18 = (!@5) */
+  w18 = (! w05 );
+  /* #119: @28 = @9[1] */
+  for (rr=(&w28), cs=w09+1; cs!=w09+2; cs+=1) *rr++ = *cs;
+  /* #120: @28 = (@7?@28:0) */
+  w28  = (w07?w28:0);
+  /* #121: @29 = (!@7) */
+  w29 = (! w07 );
+  /* #122: @30 = @9[0] */
+  for (rr=(&w30), cs=w09+0; cs!=w09+1; cs+=1) *rr++ = *cs;
+  /* #123: @29 = (@29?@30:0) */
+  w29  = (w29?w30:0);
+  /* #124: @28 = (@28+@29) */
+  w28 += w29;
+  /* #125: @18 = (@18?@28:0) */
+  w18  = (w18?w28:0);
+  /* #126: @19 = (@19+@18) */
+  w19 += w18;
+  /* #127: @10 = (@10?@19:0) */
+  w10  = (w10?w19:0);
+  /* #128: @14 = (@14+@10) */
+  w14 += w10;
+  /* #129: output[1][0] = @14 */
+  if (res[1]) res[1][0] = w14;
+  /* #130: @14 = @23[3] */
+  for (rr=(&w14), cs=w23+3; cs!=w23+4; cs+=1) *rr++ = *cs;
+  /* #131: @14 = (@3?@14:0) */
+  w14  = (w03?w14:0);
+  /* #132: @10 = (!@3) */
+  w10 = (! w03 );
+  /* #133: @19 = @23[2] */
+  for (rr=(&w19), cs=w23+2; cs!=w23+3; cs+=1) *rr++ = *cs;
+  /* #134: @19 = (@5?@19:0) */
+  w19  = (w05?w19:0);
+  /* #135: @18 = (!@5) */
+  w18 = (! w05 );
+  /* #136: @28 = @23[1] */
+  for (rr=(&w28), cs=w23+1; cs!=w23+2; cs+=1) *rr++ = *cs;
+  /* #137: @28 = (@7?@28:0) */
+  w28  = (w07?w28:0);
+  /* #138: @29 = (!@7) */
+  w29 = (! w07 );
+  /* #139: @30 = @23[0] */
+  for (rr=(&w30), cs=w23+0; cs!=w23+1; cs+=1) *rr++ = *cs;
+  /* #140: @29 = (@29?@30:0) */
+  w29  = (w29?w30:0);
+  /* #141: @28 = (@28+@29) */
+  w28 += w29;
+  /* #142: @18 = (@18?@28:0) */
+  w18  = (w18?w28:0);
+  /* #143: @19 = (@19+@18) */
+  w19 += w18;
+  /* #144: @10 = (@10?@19:0) */
+  w10  = (w10?w19:0);
+  /* #145: @14 = (@14+@10) */
+  w14 += w10;
+  /* #146: output[2][0] = @14 */
+  if (res[2]) res[2][0] = w14;
+  /* #147: @14 = @24[3] */
+  for (rr=(&w14), cs=w24+3; cs!=w24+4; cs+=1) *rr++ = *cs;
+  /* #148: @14 = (@3?@14:0) */
+  w14  = (w03?w14:0);
+  /* #149: @10 = (!@3) */
+  w10 = (! w03 );
+  /* #150: @19 = @24[2] */
+  for (rr=(&w19), cs=w24+2; cs!=w24+3; cs+=1) *rr++ = *cs;
+  /* #151: @19 = (@5?@19:0) */
+  w19  = (w05?w19:0);
+  /* #152: @18 = (!@5) */
+  w18 = (! w05 );
+  /* #153: @28 = @24[1] */
+  for (rr=(&w28), cs=w24+1; cs!=w24+2; cs+=1) *rr++ = *cs;
+  /* #154: @28 = (@7?@28:0) */
+  w28  = (w07?w28:0);
+  /* #155: @29 = (!@7) */
+  w29 = (! w07 );
+  /* #156: @30 = @24[0] */
+  for (rr=(&w30), cs=w24+0; cs!=w24+1; cs+=1) *rr++ = *cs;
+  /* #157: @29 = (@29?@30:0) */
+  w29  = (w29?w30:0);
+  /* #158: @28 = (@28+@29) */
+  w28 += w29;
+  /* #159: @18 = (@18?@28:0) */
+  w18  = (w18?w28:0);
+  /* #160: @19 = (@19+@18) */
+  w19 += w18;
+  /* #161: @10 = (@10?@19:0) */
+  w10  = (w10?w19:0);
+  /* #162: @14 = (@14+@10) */
+  w14 += w10;
+  /* #163: output[3][0] = @14 */
+  if (res[3]) res[3][0] = w14;
+  /* #164: @24 = @25[12:16] */
+  for (rr=w24, cs=w25+12; cs!=w25+16; cs+=1) *rr++ = *cs;
+  /* #165: @24 = (@3?@24:0) */
+  for (i=0, rr=w24, cs=w24; i<4; ++i) (*rr++)  = (w03?cs[i]:0);
+  /* #166: @14 = (!@3) */
+  w14 = (! w03 );
+  /* #167: @23 = @25[8:12] */
+  for (rr=w23, cs=w25+8; cs!=w25+12; cs+=1) *rr++ = *cs;
+  /* #168: @23 = (@5?@23:0) */
+  for (i=0, rr=w23, cs=w23; i<4; ++i) (*rr++)  = (w05?cs[i]:0);
+  /* #169: @10 = (!@5) */
+  w10 = (! w05 );
+  /* #170: @9 = @25[4:8] */
+  for (rr=w09, cs=w25+4; cs!=w25+8; cs+=1) *rr++ = *cs;
+  /* #171: @9 = (@7?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w07?cs[i]:0);
+  /* #172: @19 = (!@7) */
+  w19 = (! w07 );
+  /* #173: @22 = @25[:4] */
+  for (rr=w22, cs=w25+0; cs!=w25+4; cs+=1) *rr++ = *cs;
+  /* #174: @22 = (@19?@22:0) */
+  for (i=0, rr=w22, cs=w22; i<4; ++i) (*rr++)  = (w19?cs[i]:0);
+  /* #175: @9 = (@9+@22) */
+  for (i=0, rr=w09, cs=w22; i<4; ++i) (*rr++) += (*cs++);
+  /* #176: @9 = (@10?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w10?cs[i]:0);
+  /* #177: @23 = (@23+@9) */
+  for (i=0, rr=w23, cs=w09; i<4; ++i) (*rr++) += (*cs++);
+  /* #178: @23 = (@14?@23:0) */
+  for (i=0, rr=w23, cs=w23; i<4; ++i) (*rr++)  = (w14?cs[i]:0);
+  /* #179: @24 = (@24+@23) */
+  for (i=0, rr=w24, cs=w23; i<4; ++i) (*rr++) += (*cs++);
+  /* #180: output[4][0] = @24 */
+  casadi_copy(w24, 4, res[4]);
+  /* #181: @24 = @26[12:16] */
+  for (rr=w24, cs=w26+12; cs!=w26+16; cs+=1) *rr++ = *cs;
+  /* #182: @24 = (@3?@24:0) */
+  for (i=0, rr=w24, cs=w24; i<4; ++i) (*rr++)  = (w03?cs[i]:0);
+  /* #183: @14 = (!@3) */
+  w14 = (! w03 );
+  /* #184: @23 = @26[8:12] */
+  for (rr=w23, cs=w26+8; cs!=w26+12; cs+=1) *rr++ = *cs;
+  /* #185: @23 = (@5?@23:0) */
+  for (i=0, rr=w23, cs=w23; i<4; ++i) (*rr++)  = (w05?cs[i]:0);
+  /* #186: @10 = (!@5) */
+  w10 = (! w05 );
+  /* #187: @9 = @26[4:8] */
+  for (rr=w09, cs=w26+4; cs!=w26+8; cs+=1) *rr++ = *cs;
+  /* #188: @9 = (@7?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w07?cs[i]:0);
+  /* #189: @19 = (!@7) */
+  w19 = (! w07 );
+  /* #190: @22 = @26[:4] */
+  for (rr=w22, cs=w26+0; cs!=w26+4; cs+=1) *rr++ = *cs;
+  /* #191: @22 = (@19?@22:0) */
+  for (i=0, rr=w22, cs=w22; i<4; ++i) (*rr++)  = (w19?cs[i]:0);
+  /* #192: @9 = (@9+@22) */
+  for (i=0, rr=w09, cs=w22; i<4; ++i) (*rr++) += (*cs++);
+  /* #193: @9 = (@10?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w10?cs[i]:0);
+  /* #194: @23 = (@23+@9) */
+  for (i=0, rr=w23, cs=w09; i<4; ++i) (*rr++) += (*cs++);
+  /* #195: @23 = (@14?@23:0) */
+  for (i=0, rr=w23, cs=w23; i<4; ++i) (*rr++)  = (w14?cs[i]:0);
+  /* #196: @24 = (@24+@23) */
+  for (i=0, rr=w24, cs=w23; i<4; ++i) (*rr++) += (*cs++);
+  /* #197: output[5][0] = @24 */
+  casadi_copy(w24, 4, res[5]);
+  /* #198: @14 = @27[3] */
+  for (rr=(&w14), cs=w27+3; cs!=w27+4; cs+=1) *rr++ = *cs;
+  /* #199: @14 = (@3?@14:0) */
+  w14  = (w03?w14:0);
+  /* #200: @3 = (!@3) */
+  w03 = (! w03 );
+  /* #201: @10 = @27[2] */
+  for (rr=(&w10), cs=w27+2; cs!=w27+3; cs+=1) *rr++ = *cs;
+  /* #202: @10 = (@5?@10:0) */
+  w10  = (w05?w10:0);
+  /* #203: @5 = (!@5) */
+  w05 = (! w05 );
+  /* #204: @19 = @27[1] */
+  for (rr=(&w19), cs=w27+1; cs!=w27+2; cs+=1) *rr++ = *cs;
+  /* #205: @19 = (@7?@19:0) */
+  w19  = (w07?w19:0);
+  /* #206: @7 = (!@7) */
+  w07 = (! w07 );
+  /* #207: @18 = @27[0] */
+  for (rr=(&w18), cs=w27+0; cs!=w27+1; cs+=1) *rr++ = *cs;
+  /* #208: @7 = (@7?@18:0) */
+  w07  = (w07?w18:0);
+  /* #209: @19 = (@19+@7) */
+  w19 += w07;
+  /* #210: @5 = (@5?@19:0) */
+  w05  = (w05?w19:0);
+  /* #211: @10 = (@10+@5) */
+  w10 += w05;
+  /* #212: @3 = (@3?@10:0) */
+  w03  = (w03?w10:0);
+  /* #213: @14 = (@14+@3) */
+  w14 += w03;
+  /* #214: output[6][0] = @14 */
+  if (res[6]) res[6][0] = w14;
+  return 0;
+}
+
+/* fixed_opt_switch:(i0,i1[4],i2[4],i3[5],i4)->(o0,o1,o2,o3,o4[4],o5[4],o6) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  switch (arg[0] ? casadi_to_int(*arg[0]) : 0) {
+    case 0:
+    if (casadi_f6(arg+1, res, iw, w, 0)) return 1;
+    break;
+    case 1:
+    if (casadi_f8(arg+1, res, iw, w, 0)) return 1;
+    break;
+    case 2:
+    if (casadi_f12(arg+1, res, iw, w, 0)) return 1;
+    break;
+    default:
+    if (casadi_f18(arg+1, res, iw, w, 0)) return 1;
+    break;
+  }
+  return 0;
+}
+
 /* fixed_opt:(x0[4],target[4])->(tf,cost,running,penalty,lam[4],xf[4],dcost) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+7, *rr, *w00=w+117, *w01=w+121, w02, w03, w04, *w05=w+125, *w06=w+133, *w07=w+141, *w08=w+149, *w09=w+157;
-  casadi_real *w10=w+201, *w12=w+245, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
-  casadi_real w23, w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34;
-  casadi_real w35, w36, w37, w38, w39, w40, w41, w42, w43, *w44=w+256, *w45=w+258, *w46=w+260;
-  casadi_real *w47=w+262, *w48=w+266, *w49=w+270, *w50=w+286, *w51=w+302, *w52=w+307, *w53=w+312, *w54=w+316, *w55=w+320, *w56=w+324, *w57=w+328, *w58=w+332;
-  casadi_real *w59=w+348, *w60=w+364, *w61=w+368;
-  const casadi_real **arg1=arg+2, *cr, *cs, *wr11;
+  casadi_real **res1=res+7, *rr, *w00=w+197, *w01=w+201, w02, w03, w04, *w05=w+205, *w06=w+213, *w07=w+221, *w08=w+229, *w09=w+237;
+  casadi_real *w10=w+245, *w11=w+253, *w12=w+277, *w13=w+301, *w14=w+307, w15, w16, w17, w18, w19, w20, w21;
+  casadi_real w22, w23, w24, w25, w26, w27, w28, w29, w30, *w31=w+313, *w32=w+315, *w33=w+317;
+  casadi_real *w34=w+319, *w35=w+323, *w36=w+327, *w37=w+331, *w38=w+336, *w40=w+341, *w41=w+346, *w42=w+351, *w43=w+355, *w44=w+359, *w45=w+363, *w47=w+366;
+  casadi_real *w48=w+369, *w49=w+372, *w51=w+375, *w52=w+377, *w53=w+381, w54, w55;
+  const casadi_real **arg1=arg+2, *cr, *cs, *wr39, *wr46, *wr50;
   /* #0: @0 = input[0][0] */
   casadi_copy(arg[0], 4, w00);
   /* #1: @1 = input[1][0] */
@@ -6531,695 +12410,719 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   for (i=0;i<2;++i) {
     casadi_copy(w01, 4, w08+ i*4);
   }
-  /* #9: @9 = repmat(@0, 11) */
-  for (i=0;i<11;++i) {
+  /* #9: @9 = repmat(@0, 2) */
+  for (i=0;i<2;++i) {
     casadi_copy(w00, 4, w09+ i*4);
   }
-  /* #10: @10 = repmat(@1, 11) */
-  for (i=0;i<11;++i) {
+  /* #10: @10 = repmat(@1, 2) */
+  for (i=0;i<2;++i) {
     casadi_copy(w01, 4, w10+ i*4);
   }
-  /* #11: @11 = [[0.0001, 0.001, 0.01, 0.1, 1, 10, 100, 1000, 10000, 100000, 1e+06]] */
-  wr11 = casadi_c4;
-  /* #12: {@12, NULL, NULL, NULL, NULL, NULL} = map11_fixed_cost(@9, @10, @11) */
-  arg1[0]=w09;
-  arg1[1]=w10;
-  arg1[2]=wr11;
-  res1[0]=w12;
+  /* #11: @11 = repmat(@0, 6) */
+  for (i=0;i<6;++i) {
+    casadi_copy(w00, 4, w11+ i*4);
+  }
+  /* #12: @12 = repmat(@1, 6) */
+  for (i=0;i<6;++i) {
+    casadi_copy(w01, 4, w12+ i*4);
+  }
+  /* #13: @13 = [[0.0001, 0.01, 1, 100, 10000, 1e+06]] */
+  casadi_copy(casadi_c3, 6, w13);
+  /* #14: {@14, NULL, NULL, NULL, NULL, NULL} = map6_fixed_cost(@11, @12, @13) */
+  arg1[0]=w11;
+  arg1[1]=w12;
+  arg1[2]=w13;
+  res1[0]=w14;
   res1[1]=0;
   res1[2]=0;
   res1[3]=0;
   res1[4]=0;
   res1[5]=0;
   if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
-  /* #13: @13 = @12[10] */
-  for (rr=(&w13), cs=w12+10; cs!=w12+11; cs+=1) *rr++ = *cs;
-  /* #14: @14 = @12[9] */
-  for (rr=(&w14), cs=w12+9; cs!=w12+10; cs+=1) *rr++ = *cs;
-  /* #15: @15 = @12[8] */
-  for (rr=(&w15), cs=w12+8; cs!=w12+9; cs+=1) *rr++ = *cs;
-  /* #16: @16 = @12[7] */
-  for (rr=(&w16), cs=w12+7; cs!=w12+8; cs+=1) *rr++ = *cs;
-  /* #17: @17 = @12[6] */
-  for (rr=(&w17), cs=w12+6; cs!=w12+7; cs+=1) *rr++ = *cs;
-  /* #18: @18 = @12[5] */
-  for (rr=(&w18), cs=w12+5; cs!=w12+6; cs+=1) *rr++ = *cs;
-  /* #19: @19 = @12[4] */
-  for (rr=(&w19), cs=w12+4; cs!=w12+5; cs+=1) *rr++ = *cs;
-  /* #20: @20 = @12[3] */
-  for (rr=(&w20), cs=w12+3; cs!=w12+4; cs+=1) *rr++ = *cs;
-  /* #21: @21 = @12[2] */
-  for (rr=(&w21), cs=w12+2; cs!=w12+3; cs+=1) *rr++ = *cs;
-  /* #22: @22 = @12[1] */
-  for (rr=(&w22), cs=w12+1; cs!=w12+2; cs+=1) *rr++ = *cs;
-  /* #23: @23 = @12[0] */
-  for (rr=(&w23), cs=w12+0; cs!=w12+1; cs+=1) *rr++ = *cs;
-  /* #24: @22 = (@22<@23) */
-  w22  = (w22<w23);
-  /* #25: @24 = @12[1] */
-  for (rr=(&w24), cs=w12+1; cs!=w12+2; cs+=1) *rr++ = *cs;
-  /* #26: @24 = (@22?@24:0) */
-  w24  = (w22?w24:0);
-  /* #27: @25 = (!@22) */
-  w25 = (! w22 );
-  /* #28: @25 = (@25?@23:0) */
-  w25  = (w25?w23:0);
-  /* #29: @24 = (@24+@25) */
+  /* #15: @15 = @14[5] */
+  for (rr=(&w15), cs=w14+5; cs!=w14+6; cs+=1) *rr++ = *cs;
+  /* #16: @16 = @14[4] */
+  for (rr=(&w16), cs=w14+4; cs!=w14+5; cs+=1) *rr++ = *cs;
+  /* #17: @17 = @14[3] */
+  for (rr=(&w17), cs=w14+3; cs!=w14+4; cs+=1) *rr++ = *cs;
+  /* #18: @18 = @14[2] */
+  for (rr=(&w18), cs=w14+2; cs!=w14+3; cs+=1) *rr++ = *cs;
+  /* #19: @19 = @14[1] */
+  for (rr=(&w19), cs=w14+1; cs!=w14+2; cs+=1) *rr++ = *cs;
+  /* #20: @20 = @14[0] */
+  for (rr=(&w20), cs=w14+0; cs!=w14+1; cs+=1) *rr++ = *cs;
+  /* #21: @19 = (@19<@20) */
+  w19  = (w19<w20);
+  /* #22: @21 = @14[1] */
+  for (rr=(&w21), cs=w14+1; cs!=w14+2; cs+=1) *rr++ = *cs;
+  /* #23: @21 = (@19?@21:0) */
+  w21  = (w19?w21:0);
+  /* #24: @22 = (!@19) */
+  w22 = (! w19 );
+  /* #25: @22 = (@22?@20:0) */
+  w22  = (w22?w20:0);
+  /* #26: @21 = (@21+@22) */
+  w21 += w22;
+  /* #27: @18 = (@18<@21) */
+  w18  = (w18<w21);
+  /* #28: @22 = @14[2] */
+  for (rr=(&w22), cs=w14+2; cs!=w14+3; cs+=1) *rr++ = *cs;
+  /* #29: @22 = (@18?@22:0) */
+  w22  = (w18?w22:0);
+  /* #30: @20 = (!@18) */
+  w20 = (! w18 );
+  /* #31: @20 = (@20?@21:0) */
+  w20  = (w20?w21:0);
+  /* #32: @22 = (@22+@20) */
+  w22 += w20;
+  /* #33: @17 = (@17<@22) */
+  w17  = (w17<w22);
+  /* #34: @20 = @14[3] */
+  for (rr=(&w20), cs=w14+3; cs!=w14+4; cs+=1) *rr++ = *cs;
+  /* #35: @20 = (@17?@20:0) */
+  w20  = (w17?w20:0);
+  /* #36: @21 = (!@17) */
+  w21 = (! w17 );
+  /* #37: @21 = (@21?@22:0) */
+  w21  = (w21?w22:0);
+  /* #38: @20 = (@20+@21) */
+  w20 += w21;
+  /* #39: @16 = (@16<@20) */
+  w16  = (w16<w20);
+  /* #40: @21 = @14[4] */
+  for (rr=(&w21), cs=w14+4; cs!=w14+5; cs+=1) *rr++ = *cs;
+  /* #41: @21 = (@16?@21:0) */
+  w21  = (w16?w21:0);
+  /* #42: @22 = (!@16) */
+  w22 = (! w16 );
+  /* #43: @22 = (@22?@20:0) */
+  w22  = (w22?w20:0);
+  /* #44: @21 = (@21+@22) */
+  w21 += w22;
+  /* #45: @15 = (@15<@21) */
+  w15  = (w15<w21);
+  /* #46: @21 = 1000000 */
+  w21 = 1000000.;
+  /* #47: @21 = (@15?@21:0) */
+  w21  = (w15?w21:0);
+  /* #48: @22 = (!@15) */
+  w22 = (! w15 );
+  /* #49: @20 = 10000 */
+  w20 = 10000.;
+  /* #50: @20 = (@16?@20:0) */
+  w20  = (w16?w20:0);
+  /* #51: @23 = (!@16) */
+  w23 = (! w16 );
+  /* #52: @24 = 100 */
+  w24 = 100.;
+  /* #53: @24 = (@17?@24:0) */
+  w24  = (w17?w24:0);
+  /* #54: @25 = (!@17) */
+  w25 = (! w17 );
+  /* #55: @26 = 1 */
+  w26 = 1.;
+  /* #56: @26 = (@18?@26:0) */
+  w26  = (w18?w26:0);
+  /* #57: @27 = (!@18) */
+  w27 = (! w18 );
+  /* #58: @28 = 0.01 */
+  w28 = 1.0000000000000000e-02;
+  /* #59: @28 = (@19?@28:0) */
+  w28  = (w19?w28:0);
+  /* #60: @29 = (!@19) */
+  w29 = (! w19 );
+  /* #61: @30 = 0.0001 */
+  w30 = 1.0000000000000000e-04;
+  /* #62: @29 = (@29?@30:0) */
+  w29  = (w29?w30:0);
+  /* #63: @28 = (@28+@29) */
+  w28 += w29;
+  /* #64: @27 = (@27?@28:0) */
+  w27  = (w27?w28:0);
+  /* #65: @26 = (@26+@27) */
+  w26 += w27;
+  /* #66: @25 = (@25?@26:0) */
+  w25  = (w25?w26:0);
+  /* #67: @24 = (@24+@25) */
   w24 += w25;
-  /* #30: @21 = (@21<@24) */
-  w21  = (w21<w24);
-  /* #31: @25 = @12[2] */
-  for (rr=(&w25), cs=w12+2; cs!=w12+3; cs+=1) *rr++ = *cs;
-  /* #32: @25 = (@21?@25:0) */
-  w25  = (w21?w25:0);
-  /* #33: @23 = (!@21) */
-  w23 = (! w21 );
-  /* #34: @23 = (@23?@24:0) */
+  /* #68: @23 = (@23?@24:0) */
   w23  = (w23?w24:0);
-  /* #35: @25 = (@25+@23) */
-  w25 += w23;
-  /* #36: @20 = (@20<@25) */
-  w20  = (w20<w25);
-  /* #37: @23 = @12[3] */
-  for (rr=(&w23), cs=w12+3; cs!=w12+4; cs+=1) *rr++ = *cs;
-  /* #38: @23 = (@20?@23:0) */
-  w23  = (w20?w23:0);
-  /* #39: @24 = (!@20) */
-  w24 = (! w20 );
-  /* #40: @24 = (@24?@25:0) */
-  w24  = (w24?w25:0);
-  /* #41: @23 = (@23+@24) */
-  w23 += w24;
-  /* #42: @19 = (@19<@23) */
-  w19  = (w19<w23);
-  /* #43: @24 = @12[4] */
-  for (rr=(&w24), cs=w12+4; cs!=w12+5; cs+=1) *rr++ = *cs;
-  /* #44: @24 = (@19?@24:0) */
-  w24  = (w19?w24:0);
-  /* #45: @25 = (!@19) */
-  w25 = (! w19 );
-  /* #46: @25 = (@25?@23:0) */
-  w25  = (w25?w23:0);
-  /* #47: @24 = (@24+@25) */
-  w24 += w25;
-  /* #48: @18 = (@18<@24) */
-  w18  = (w18<w24);
-  /* #49: @25 = @12[5] */
-  for (rr=(&w25), cs=w12+5; cs!=w12+6; cs+=1) *rr++ = *cs;
-  /* #50: @25 = (@18?@25:0) */
-  w25  = (w18?w25:0);
-  /* #51: @23 = (!@18) */
-  w23 = (! w18 );
-  /* #52: @23 = (@23?@24:0) */
-  w23  = (w23?w24:0);
-  /* #53: @25 = (@25+@23) */
-  w25 += w23;
-  /* #54: @17 = (@17<@25) */
-  w17  = (w17<w25);
-  /* #55: @23 = @12[6] */
-  for (rr=(&w23), cs=w12+6; cs!=w12+7; cs+=1) *rr++ = *cs;
-  /* #56: @23 = (@17?@23:0) */
-  w23  = (w17?w23:0);
-  /* #57: @24 = (!@17) */
-  w24 = (! w17 );
-  /* #58: @24 = (@24?@25:0) */
-  w24  = (w24?w25:0);
-  /* #59: @23 = (@23+@24) */
-  w23 += w24;
-  /* #60: @16 = (@16<@23) */
-  w16  = (w16<w23);
-  /* #61: @24 = @12[7] */
-  for (rr=(&w24), cs=w12+7; cs!=w12+8; cs+=1) *rr++ = *cs;
-  /* #62: @24 = (@16?@24:0) */
-  w24  = (w16?w24:0);
-  /* #63: @25 = (!@16) */
-  w25 = (! w16 );
-  /* #64: @25 = (@25?@23:0) */
-  w25  = (w25?w23:0);
-  /* #65: @24 = (@24+@25) */
-  w24 += w25;
-  /* #66: @15 = (@15<@24) */
-  w15  = (w15<w24);
-  /* #67: @25 = @12[8] */
-  for (rr=(&w25), cs=w12+8; cs!=w12+9; cs+=1) *rr++ = *cs;
-  /* #68: @25 = (@15?@25:0) */
+  /* #69: @20 = (@20+@23) */
+  w20 += w23;
+  /* #70: @22 = (@22?@20:0) */
+  w22  = (w22?w20:0);
+  /* #71: @21 = (@21+@22) */
+  w21 += w22;
+  /* #72: @22 = 10 */
+  w22 = 10.;
+  /* #73: @22 = (@21/@22) */
+  w22  = (w21/w22);
+  /* #74: @20 = 10 */
+  w20 = 10.;
+  /* #75: @20 = (@20*@21) */
+  w20 *= w21;
+  /* #76: @31 = horzcat(@22, @20) */
+  rr=w31;
+  *rr++ = w22;
+  *rr++ = w20;
+  /* #77: {@32, NULL, NULL, NULL, NULL, NULL} = map2_fixed_cost(@9, @10, @31) */
+  arg1[0]=w09;
+  arg1[1]=w10;
+  arg1[2]=w31;
+  res1[0]=w32;
+  res1[1]=0;
+  res1[2]=0;
+  res1[3]=0;
+  res1[4]=0;
+  res1[5]=0;
+  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
+  /* #78: @23 = @32[1] */
+  for (rr=(&w23), cs=w32+1; cs!=w32+2; cs+=1) *rr++ = *cs;
+  /* #79: @24 = @32[0] */
+  for (rr=(&w24), cs=w32+0; cs!=w32+1; cs+=1) *rr++ = *cs;
+  /* #80: @25 = @14[5] */
+  for (rr=(&w25), cs=w14+5; cs!=w14+6; cs+=1) *rr++ = *cs;
+  /* #81: @25 = (@15?@25:0) */
   w25  = (w15?w25:0);
-  /* #69: @23 = (!@15) */
-  w23 = (! w15 );
-  /* #70: @23 = (@23?@24:0) */
-  w23  = (w23?w24:0);
-  /* #71: @25 = (@25+@23) */
-  w25 += w23;
-  /* #72: @14 = (@14<@25) */
-  w14  = (w14<w25);
-  /* #73: @23 = @12[9] */
-  for (rr=(&w23), cs=w12+9; cs!=w12+10; cs+=1) *rr++ = *cs;
-  /* #74: @23 = (@14?@23:0) */
-  w23  = (w14?w23:0);
-  /* #75: @24 = (!@14) */
-  w24 = (! w14 );
-  /* #76: @24 = (@24?@25:0) */
-  w24  = (w24?w25:0);
-  /* #77: @23 = (@23+@24) */
-  w23 += w24;
-  /* #78: @13 = (@13<@23) */
-  w13  = (w13<w23);
-  /* #79: @23 = 1000000 */
-  w23 = 1000000.;
-  /* #80: @23 = (@13?@23:0) */
-  w23  = (w13?w23:0);
-  /* #81: @24 = (!@13) */
-  w24 = (! w13 );
-  /* #82: @25 = 100000 */
-  w25 = 100000.;
-  /* #83: @25 = (@14?@25:0) */
-  w25  = (w14?w25:0);
-  /* #84: @26 = (!@14) */
-  w26 = (! w14 );
-  /* #85: @27 = 10000 */
-  w27 = 10000.;
-  /* #86: @27 = (@15?@27:0) */
-  w27  = (w15?w27:0);
-  /* #87: @28 = (!@15) */
-  w28 = (! w15 );
-  /* #88: @29 = 1000 */
-  w29 = 1000.;
-  /* #89: @29 = (@16?@29:0) */
-  w29  = (w16?w29:0);
-  /* #90: @30 = (!@16) */
-  w30 = (! w16 );
-  /* #91: @31 = 100 */
-  w31 = 100.;
-  /* #92: @31 = (@17?@31:0) */
-  w31  = (w17?w31:0);
-  /* #93: @32 = (!@17) */
-  w32 = (! w17 );
-  /* #94: @33 = 10 */
-  w33 = 10.;
-  /* #95: @33 = (@18?@33:0) */
-  w33  = (w18?w33:0);
-  /* #96: @34 = (!@18) */
-  w34 = (! w18 );
-  /* #97: @35 = 1 */
-  w35 = 1.;
-  /* #98: @35 = (@19?@35:0) */
-  w35  = (w19?w35:0);
-  /* #99: @36 = (!@19) */
-  w36 = (! w19 );
-  /* #100: @37 = 0.1 */
-  w37 = 1.0000000000000001e-01;
-  /* #101: @37 = (@20?@37:0) */
-  w37  = (w20?w37:0);
-  /* #102: @38 = (!@20) */
-  w38 = (! w20 );
-  /* #103: @39 = 0.01 */
-  w39 = 1.0000000000000000e-02;
-  /* #104: @39 = (@21?@39:0) */
-  w39  = (w21?w39:0);
-  /* #105: @40 = (!@21) */
-  w40 = (! w21 );
-  /* #106: @41 = 0.001 */
-  w41 = 1.0000000000000000e-03;
-  /* #107: @41 = (@22?@41:0) */
-  w41  = (w22?w41:0);
-  /* #108: @42 = (!@22) */
-  w42 = (! w22 );
-  /* #109: @43 = 0.0001 */
-  w43 = 1.0000000000000000e-04;
-  /* #110: @42 = (@42?@43:0) */
-  w42  = (w42?w43:0);
-  /* #111: @41 = (@41+@42) */
-  w41 += w42;
-  /* #112: @40 = (@40?@41:0) */
-  w40  = (w40?w41:0);
-  /* #113: @39 = (@39+@40) */
-  w39 += w40;
-  /* #114: @38 = (@38?@39:0) */
-  w38  = (w38?w39:0);
-  /* #115: @37 = (@37+@38) */
-  w37 += w38;
-  /* #116: @36 = (@36?@37:0) */
-  w36  = (w36?w37:0);
-  /* #117: @35 = (@35+@36) */
-  w35 += w36;
-  /* #118: @34 = (@34?@35:0) */
-  w34  = (w34?w35:0);
-  /* #119: @33 = (@33+@34) */
-  w33 += w34;
-  /* #120: @32 = (@32?@33:0) */
-  w32  = (w32?w33:0);
-  /* #121: @31 = (@31+@32) */
-  w31 += w32;
-  /* #122: @30 = (@30?@31:0) */
-  w30  = (w30?w31:0);
-  /* #123: @29 = (@29+@30) */
-  w29 += w30;
-  /* #124: @28 = (@28?@29:0) */
-  w28  = (w28?w29:0);
-  /* #125: @27 = (@27+@28) */
-  w27 += w28;
-  /* #126: @26 = (@26?@27:0) */
-  w26  = (w26?w27:0);
-  /* #127: @25 = (@25+@26) */
-  w25 += w26;
-  /* #128: @24 = (@24?@25:0) */
-  w24  = (w24?w25:0);
-  /* #129: @23 = (@23+@24) */
-  w23 += w24;
-  /* #130: @24 = 3.16228 */
-  w24 = 3.1622776601683795e+00;
-  /* #131: @24 = (@23/@24) */
-  w24  = (w23/w24);
-  /* #132: @25 = 3.16228 */
-  w25 = 3.1622776601683795e+00;
-  /* #133: @25 = (@25*@23) */
-  w25 *= w23;
-  /* #134: @44 = horzcat(@24, @25) */
-  rr=w44;
-  *rr++ = w24;
-  *rr++ = w25;
-  /* #135: {@45, NULL, NULL, NULL, NULL, NULL} = map2_fixed_cost(@7, @8, @44) */
+  /* #82: @15 = (!@15) */
+  w15 = (! w15 );
+  /* #83: @26 = @14[4] */
+  for (rr=(&w26), cs=w14+4; cs!=w14+5; cs+=1) *rr++ = *cs;
+  /* #84: @26 = (@16?@26:0) */
+  w26  = (w16?w26:0);
+  /* #85: @16 = (!@16) */
+  w16 = (! w16 );
+  /* #86: @27 = @14[3] */
+  for (rr=(&w27), cs=w14+3; cs!=w14+4; cs+=1) *rr++ = *cs;
+  /* #87: @27 = (@17?@27:0) */
+  w27  = (w17?w27:0);
+  /* #88: @17 = (!@17) */
+  w17 = (! w17 );
+  /* #89: @28 = @14[2] */
+  for (rr=(&w28), cs=w14+2; cs!=w14+3; cs+=1) *rr++ = *cs;
+  /* #90: @28 = (@18?@28:0) */
+  w28  = (w18?w28:0);
+  /* #91: @18 = (!@18) */
+  w18 = (! w18 );
+  /* #92: @29 = @14[1] */
+  for (rr=(&w29), cs=w14+1; cs!=w14+2; cs+=1) *rr++ = *cs;
+  /* #93: @29 = (@19?@29:0) */
+  w29  = (w19?w29:0);
+  /* #94: @19 = (!@19) */
+  w19 = (! w19 );
+  /* #95: @30 = @14[0] */
+  for (rr=(&w30), cs=w14+0; cs!=w14+1; cs+=1) *rr++ = *cs;
+  /* #96: @19 = (@19?@30:0) */
+  w19  = (w19?w30:0);
+  /* #97: @29 = (@29+@19) */
+  w29 += w19;
+  /* #98: @18 = (@18?@29:0) */
+  w18  = (w18?w29:0);
+  /* #99: @28 = (@28+@18) */
+  w28 += w18;
+  /* #100: @17 = (@17?@28:0) */
+  w17  = (w17?w28:0);
+  /* #101: @27 = (@27+@17) */
+  w27 += w17;
+  /* #102: @16 = (@16?@27:0) */
+  w16  = (w16?w27:0);
+  /* #103: @26 = (@26+@16) */
+  w26 += w16;
+  /* #104: @15 = (@15?@26:0) */
+  w15  = (w15?w26:0);
+  /* #105: @25 = (@25+@15) */
+  w25 += w15;
+  /* #106: @24 = (@24<@25) */
+  w24  = (w24<w25);
+  /* #107: @15 = @32[0] */
+  for (rr=(&w15), cs=w32+0; cs!=w32+1; cs+=1) *rr++ = *cs;
+  /* #108: @15 = (@24?@15:0) */
+  w15  = (w24?w15:0);
+  /* #109: @26 = (!@24) */
+  w26 = (! w24 );
+  /* #110: @26 = (@26?@25:0) */
+  w26  = (w26?w25:0);
+  /* #111: @15 = (@15+@26) */
+  w15 += w26;
+  /* #112: @23 = (@23<@15) */
+  w23  = (w23<w15);
+  /* #113: @20 = (@23?@20:0) */
+  w20  = (w23?w20:0);
+  /* #114: @15 = (!@23) */
+  w15 = (! w23 );
+  /* #115: @22 = (@24?@22:0) */
+  w22  = (w24?w22:0);
+  /* #116: @26 = (!@24) */
+  w26 = (! w24 );
+  /* #117: @26 = (@26?@21:0) */
+  w26  = (w26?w21:0);
+  /* #118: @22 = (@22+@26) */
+  w22 += w26;
+  /* #119: @15 = (@15?@22:0) */
+  w15  = (w15?w22:0);
+  /* #120: @20 = (@20+@15) */
+  w20 += w15;
+  /* #121: @15 = 3.16228 */
+  w15 = 3.1622776601683795e+00;
+  /* #122: @15 = (@20/@15) */
+  w15  = (w20/w15);
+  /* #123: @22 = 3.16228 */
+  w22 = 3.1622776601683795e+00;
+  /* #124: @22 = (@22*@20) */
+  w22 *= w20;
+  /* #125: @31 = horzcat(@15, @22) */
+  rr=w31;
+  *rr++ = w15;
+  *rr++ = w22;
+  /* #126: {@33, NULL, NULL, NULL, NULL, NULL} = map2_fixed_cost(@7, @8, @31) */
   arg1[0]=w07;
   arg1[1]=w08;
-  arg1[2]=w44;
-  res1[0]=w45;
+  arg1[2]=w31;
+  res1[0]=w33;
   res1[1]=0;
   res1[2]=0;
   res1[3]=0;
   res1[4]=0;
   res1[5]=0;
   if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  /* #136: @26 = @45[1] */
-  for (rr=(&w26), cs=w45+1; cs!=w45+2; cs+=1) *rr++ = *cs;
-  /* #137: @27 = @45[0] */
-  for (rr=(&w27), cs=w45+0; cs!=w45+1; cs+=1) *rr++ = *cs;
-  /* #138: @28 = @12[10] */
-  for (rr=(&w28), cs=w12+10; cs!=w12+11; cs+=1) *rr++ = *cs;
-  /* #139: @28 = (@13?@28:0) */
-  w28  = (w13?w28:0);
-  /* #140: @13 = (!@13) */
-  w13 = (! w13 );
-  /* #141: @29 = @12[9] */
-  for (rr=(&w29), cs=w12+9; cs!=w12+10; cs+=1) *rr++ = *cs;
-  /* #142: @29 = (@14?@29:0) */
-  w29  = (w14?w29:0);
-  /* #143: @14 = (!@14) */
-  w14 = (! w14 );
-  /* #144: @30 = @12[8] */
-  for (rr=(&w30), cs=w12+8; cs!=w12+9; cs+=1) *rr++ = *cs;
-  /* #145: @30 = (@15?@30:0) */
-  w30  = (w15?w30:0);
-  /* #146: @15 = (!@15) */
-  w15 = (! w15 );
-  /* #147: @31 = @12[7] */
-  for (rr=(&w31), cs=w12+7; cs!=w12+8; cs+=1) *rr++ = *cs;
-  /* #148: @31 = (@16?@31:0) */
-  w31  = (w16?w31:0);
-  /* #149: @16 = (!@16) */
-  w16 = (! w16 );
-  /* #150: @32 = @12[6] */
-  for (rr=(&w32), cs=w12+6; cs!=w12+7; cs+=1) *rr++ = *cs;
-  /* #151: @32 = (@17?@32:0) */
-  w32  = (w17?w32:0);
-  /* #152: @17 = (!@17) */
-  w17 = (! w17 );
-  /* #153: @33 = @12[5] */
-  for (rr=(&w33), cs=w12+5; cs!=w12+6; cs+=1) *rr++ = *cs;
-  /* #154: @33 = (@18?@33:0) */
-  w33  = (w18?w33:0);
-  /* #155: @18 = (!@18) */
-  w18 = (! w18 );
-  /* #156: @34 = @12[4] */
-  for (rr=(&w34), cs=w12+4; cs!=w12+5; cs+=1) *rr++ = *cs;
-  /* #157: @34 = (@19?@34:0) */
-  w34  = (w19?w34:0);
-  /* #158: @19 = (!@19) */
-  w19 = (! w19 );
-  /* #159: @35 = @12[3] */
-  for (rr=(&w35), cs=w12+3; cs!=w12+4; cs+=1) *rr++ = *cs;
-  /* #160: @35 = (@20?@35:0) */
-  w35  = (w20?w35:0);
-  /* #161: @20 = (!@20) */
-  w20 = (! w20 );
-  /* #162: @36 = @12[2] */
-  for (rr=(&w36), cs=w12+2; cs!=w12+3; cs+=1) *rr++ = *cs;
-  /* #163: @36 = (@21?@36:0) */
-  w36  = (w21?w36:0);
-  /* #164: @21 = (!@21) */
-  w21 = (! w21 );
-  /* #165: @37 = @12[1] */
-  for (rr=(&w37), cs=w12+1; cs!=w12+2; cs+=1) *rr++ = *cs;
-  /* #166: @37 = (@22?@37:0) */
-  w37  = (w22?w37:0);
-  /* #167: @22 = (!@22) */
-  w22 = (! w22 );
-  /* #168: @38 = @12[0] */
-  for (rr=(&w38), cs=w12+0; cs!=w12+1; cs+=1) *rr++ = *cs;
-  /* #169: @22 = (@22?@38:0) */
-  w22  = (w22?w38:0);
-  /* #170: @37 = (@37+@22) */
-  w37 += w22;
-  /* #171: @21 = (@21?@37:0) */
-  w21  = (w21?w37:0);
-  /* #172: @36 = (@36+@21) */
-  w36 += w21;
-  /* #173: @20 = (@20?@36:0) */
-  w20  = (w20?w36:0);
-  /* #174: @35 = (@35+@20) */
-  w35 += w20;
-  /* #175: @19 = (@19?@35:0) */
-  w19  = (w19?w35:0);
-  /* #176: @34 = (@34+@19) */
-  w34 += w19;
-  /* #177: @18 = (@18?@34:0) */
-  w18  = (w18?w34:0);
-  /* #178: @33 = (@33+@18) */
-  w33 += w18;
-  /* #179: @17 = (@17?@33:0) */
-  w17  = (w17?w33:0);
-  /* #180: @32 = (@32+@17) */
-  w32 += w17;
-  /* #181: @16 = (@16?@32:0) */
-  w16  = (w16?w32:0);
-  /* #182: @31 = (@31+@16) */
-  w31 += w16;
-  /* #183: @15 = (@15?@31:0) */
-  w15  = (w15?w31:0);
-  /* #184: @30 = (@30+@15) */
-  w30 += w15;
-  /* #185: @14 = (@14?@30:0) */
-  w14  = (w14?w30:0);
-  /* #186: @29 = (@29+@14) */
-  w29 += w14;
-  /* #187: @13 = (@13?@29:0) */
-  w13  = (w13?w29:0);
-  /* #188: @28 = (@28+@13) */
-  w28 += w13;
-  /* #189: @27 = (@27<@28) */
-  w27  = (w27<w28);
-  /* #190: @13 = @45[0] */
-  for (rr=(&w13), cs=w45+0; cs!=w45+1; cs+=1) *rr++ = *cs;
-  /* #191: @13 = (@27?@13:0) */
-  w13  = (w27?w13:0);
-  /* #192: @29 = (!@27) */
-  w29 = (! w27 );
-  /* #193: @29 = (@29?@28:0) */
-  w29  = (w29?w28:0);
-  /* #194: @13 = (@13+@29) */
-  w13 += w29;
-  /* #195: @26 = (@26<@13) */
-  w26  = (w26<w13);
-  /* #196: @25 = (@26?@25:0) */
-  w25  = (w26?w25:0);
-  /* #197: @13 = (!@26) */
-  w13 = (! w26 );
-  /* #198: @24 = (@27?@24:0) */
-  w24  = (w27?w24:0);
-  /* #199: @29 = (!@27) */
-  w29 = (! w27 );
-  /* #200: @29 = (@29?@23:0) */
-  w29  = (w29?w23:0);
-  /* #201: @24 = (@24+@29) */
-  w24 += w29;
-  /* #202: @13 = (@13?@24:0) */
-  w13  = (w13?w24:0);
-  /* #203: @25 = (@25+@13) */
-  w25 += w13;
-  /* #204: @13 = 1.77828 */
-  w13 = 1.7782794100389228e+00;
-  /* #205: @13 = (@25/@13) */
-  w13  = (w25/w13);
-  /* #206: @24 = 1.77828 */
-  w24 = 1.7782794100389228e+00;
-  /* #207: @24 = (@24*@25) */
-  w24 *= w25;
-  /* #208: @44 = horzcat(@13, @24) */
-  rr=w44;
-  *rr++ = w13;
-  *rr++ = w24;
-  /* #209: {@46, NULL, NULL, NULL, NULL, NULL} = map2_fixed_cost(@5, @6, @44) */
+  /* #127: @26 = @33[1] */
+  for (rr=(&w26), cs=w33+1; cs!=w33+2; cs+=1) *rr++ = *cs;
+  /* #128: @21 = @33[0] */
+  for (rr=(&w21), cs=w33+0; cs!=w33+1; cs+=1) *rr++ = *cs;
+  /* #129: @16 = @32[1] */
+  for (rr=(&w16), cs=w32+1; cs!=w32+2; cs+=1) *rr++ = *cs;
+  /* #130: @16 = (@23?@16:0) */
+  w16  = (w23?w16:0);
+  /* #131: @23 = (!@23) */
+  w23 = (! w23 );
+  /* #132: @27 = @32[0] */
+  for (rr=(&w27), cs=w32+0; cs!=w32+1; cs+=1) *rr++ = *cs;
+  /* #133: @27 = (@24?@27:0) */
+  w27  = (w24?w27:0);
+  /* #134: @24 = (!@24) */
+  w24 = (! w24 );
+  /* #135: @24 = (@24?@25:0) */
+  w24  = (w24?w25:0);
+  /* #136: @27 = (@27+@24) */
+  w27 += w24;
+  /* #137: @23 = (@23?@27:0) */
+  w23  = (w23?w27:0);
+  /* #138: @16 = (@16+@23) */
+  w16 += w23;
+  /* #139: @21 = (@21<@16) */
+  w21  = (w21<w16);
+  /* #140: @23 = @33[0] */
+  for (rr=(&w23), cs=w33+0; cs!=w33+1; cs+=1) *rr++ = *cs;
+  /* #141: @23 = (@21?@23:0) */
+  w23  = (w21?w23:0);
+  /* #142: @27 = (!@21) */
+  w27 = (! w21 );
+  /* #143: @27 = (@27?@16:0) */
+  w27  = (w27?w16:0);
+  /* #144: @23 = (@23+@27) */
+  w23 += w27;
+  /* #145: @26 = (@26<@23) */
+  w26  = (w26<w23);
+  /* #146: @22 = (@26?@22:0) */
+  w22  = (w26?w22:0);
+  /* #147: @23 = (!@26) */
+  w23 = (! w26 );
+  /* #148: @15 = (@21?@15:0) */
+  w15  = (w21?w15:0);
+  /* #149: @27 = (!@21) */
+  w27 = (! w21 );
+  /* #150: @27 = (@27?@20:0) */
+  w27  = (w27?w20:0);
+  /* #151: @15 = (@15+@27) */
+  w15 += w27;
+  /* #152: @23 = (@23?@15:0) */
+  w23  = (w23?w15:0);
+  /* #153: @22 = (@22+@23) */
+  w22 += w23;
+  /* #154: @23 = 1.77828 */
+  w23 = 1.7782794100389228e+00;
+  /* #155: @23 = (@22/@23) */
+  w23  = (w22/w23);
+  /* #156: @15 = 1.77828 */
+  w15 = 1.7782794100389228e+00;
+  /* #157: @15 = (@15*@22) */
+  w15 *= w22;
+  /* #158: @32 = horzcat(@23, @15) */
+  rr=w32;
+  *rr++ = w23;
+  *rr++ = w15;
+  /* #159: {@31, NULL, NULL, NULL, NULL, NULL} = map2_fixed_cost(@5, @6, @32) */
   arg1[0]=w05;
   arg1[1]=w06;
-  arg1[2]=w44;
-  res1[0]=w46;
+  arg1[2]=w32;
+  res1[0]=w31;
   res1[1]=0;
   res1[2]=0;
   res1[3]=0;
   res1[4]=0;
   res1[5]=0;
   if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  /* #210: @29 = @46[1] */
-  for (rr=(&w29), cs=w46+1; cs!=w46+2; cs+=1) *rr++ = *cs;
-  /* #211: @23 = @46[0] */
-  for (rr=(&w23), cs=w46+0; cs!=w46+1; cs+=1) *rr++ = *cs;
-  /* #212: @14 = @45[1] */
-  for (rr=(&w14), cs=w45+1; cs!=w45+2; cs+=1) *rr++ = *cs;
-  /* #213: @14 = (@26?@14:0) */
-  w14  = (w26?w14:0);
-  /* #214: @26 = (!@26) */
+  /* #160: @27 = @31[1] */
+  for (rr=(&w27), cs=w31+1; cs!=w31+2; cs+=1) *rr++ = *cs;
+  /* #161: @20 = @31[0] */
+  for (rr=(&w20), cs=w31+0; cs!=w31+1; cs+=1) *rr++ = *cs;
+  /* #162: @24 = @33[1] */
+  for (rr=(&w24), cs=w33+1; cs!=w33+2; cs+=1) *rr++ = *cs;
+  /* #163: @24 = (@26?@24:0) */
+  w24  = (w26?w24:0);
+  /* #164: @26 = (!@26) */
   w26 = (! w26 );
-  /* #215: @30 = @45[0] */
-  for (rr=(&w30), cs=w45+0; cs!=w45+1; cs+=1) *rr++ = *cs;
-  /* #216: @30 = (@27?@30:0) */
-  w30  = (w27?w30:0);
-  /* #217: @27 = (!@27) */
-  w27 = (! w27 );
-  /* #218: @27 = (@27?@28:0) */
-  w27  = (w27?w28:0);
-  /* #219: @30 = (@30+@27) */
-  w30 += w27;
-  /* #220: @26 = (@26?@30:0) */
-  w26  = (w26?w30:0);
-  /* #221: @14 = (@14+@26) */
-  w14 += w26;
-  /* #222: @23 = (@23<@14) */
-  w23  = (w23<w14);
-  /* #223: @26 = @46[0] */
-  for (rr=(&w26), cs=w46+0; cs!=w46+1; cs+=1) *rr++ = *cs;
-  /* #224: @26 = (@23?@26:0) */
-  w26  = (w23?w26:0);
-  /* #225: @30 = (!@23) */
-  w30 = (! w23 );
-  /* #226: @30 = (@30?@14:0) */
-  w30  = (w30?w14:0);
-  /* #227: @26 = (@26+@30) */
-  w26 += w30;
-  /* #228: @29 = (@29<@26) */
-  w29  = (w29<w26);
-  /* #229: @24 = (@29?@24:0) */
-  w24  = (w29?w24:0);
-  /* #230: @26 = (!@29) */
-  w26 = (! w29 );
-  /* #231: @13 = (@23?@13:0) */
-  w13  = (w23?w13:0);
-  /* #232: @30 = (!@23) */
-  w30 = (! w23 );
-  /* #233: @30 = (@30?@25:0) */
-  w30  = (w30?w25:0);
-  /* #234: @13 = (@13+@30) */
-  w13 += w30;
-  /* #235: @26 = (@26?@13:0) */
-  w26  = (w26?w13:0);
-  /* #236: @24 = (@24+@26) */
+  /* #165: @25 = @33[0] */
+  for (rr=(&w25), cs=w33+0; cs!=w33+1; cs+=1) *rr++ = *cs;
+  /* #166: @25 = (@21?@25:0) */
+  w25  = (w21?w25:0);
+  /* #167: @21 = (!@21) */
+  w21 = (! w21 );
+  /* #168: @21 = (@21?@16:0) */
+  w21  = (w21?w16:0);
+  /* #169: @25 = (@25+@21) */
+  w25 += w21;
+  /* #170: @26 = (@26?@25:0) */
+  w26  = (w26?w25:0);
+  /* #171: @24 = (@24+@26) */
   w24 += w26;
-  /* #237: {@26, @13, @30, @47, @48, @25} = fixed_cost(@0, @1, @24) */
+  /* #172: @20 = (@20<@24) */
+  w20  = (w20<w24);
+  /* #173: @26 = @31[0] */
+  for (rr=(&w26), cs=w31+0; cs!=w31+1; cs+=1) *rr++ = *cs;
+  /* #174: @26 = (@20?@26:0) */
+  w26  = (w20?w26:0);
+  /* #175: @25 = (!@20) */
+  w25 = (! w20 );
+  /* #176: @25 = (@25?@24:0) */
+  w25  = (w25?w24:0);
+  /* #177: @26 = (@26+@25) */
+  w26 += w25;
+  /* #178: @27 = (@27<@26) */
+  w27  = (w27<w26);
+  /* #179: @15 = (@27?@15:0) */
+  w15  = (w27?w15:0);
+  /* #180: @26 = (!@27) */
+  w26 = (! w27 );
+  /* #181: @23 = (@20?@23:0) */
+  w23  = (w20?w23:0);
+  /* #182: @25 = (!@20) */
+  w25 = (! w20 );
+  /* #183: @25 = (@25?@22:0) */
+  w25  = (w25?w22:0);
+  /* #184: @23 = (@23+@25) */
+  w23 += w25;
+  /* #185: @26 = (@26?@23:0) */
+  w26  = (w26?w23:0);
+  /* #186: @15 = (@15+@26) */
+  w15 += w26;
+  /* #187: {@26, @23, @25, @34, @35, @22} = fixed_cost(@0, @1, @15) */
   arg1[0]=w00;
   arg1[1]=w01;
-  arg1[2]=(&w24);
+  arg1[2]=(&w15);
   res1[0]=(&w26);
-  res1[1]=(&w13);
-  res1[2]=(&w30);
-  res1[3]=w47;
-  res1[4]=w48;
-  res1[5]=(&w25);
+  res1[1]=(&w23);
+  res1[2]=(&w25);
+  res1[3]=w34;
+  res1[4]=w35;
+  res1[5]=(&w22);
   if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
-  /* #238: @49 = repmat(@0, 4) */
-  for (i=0;i<4;++i) {
-    casadi_copy(w00, 4, w49+ i*4);
-  }
-  /* #239: @50 = repmat(@1, 4) */
-  for (i=0;i<4;++i) {
-    casadi_copy(w01, 4, w50+ i*4);
-  }
-  /* #240: @27 = 1e-12 */
-  w27 = 9.9999999999999998e-13;
-  /* #241: @51 = fixed_coeffs(@0, @1) */
+  /* #188: @21 = 3 */
+  w21 = 3.;
+  /* #189: @16 = 0 */
+  w16 = 0.;
+  /* #190: @36 = ones(1x4) */
+  casadi_fill(w36, 4, 1.);
+  /* #191: @37 = zeros(5x1) */
+  casadi_clear(w37, 5);
+  /* #192: @38 = zeros(5x1) */
+  casadi_clear(w38, 5);
+  /* #193: @39 = 
+  [[1, 0, 0, 0, 0], 
+   [1, 0.25, 0, 0, 0], 
+   [1, 0.5, 0.166667, 0, 0], 
+   [1, 0.75, 0.5, 0.25, 0], 
+   [1, 1, 1, 1, 1]] */
+  wr39 = casadi_c4;
+  /* #194: @40 = fixed_coeffs(@0, @1) */
   arg1[0]=w00;
   arg1[1]=w01;
-  res1[0]=w51;
+  res1[0]=w40;
   if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  /* #242: @28 = @46[1] */
-  for (rr=(&w28), cs=w46+1; cs!=w46+2; cs+=1) *rr++ = *cs;
-  /* #243: @28 = (@29?@28:0) */
-  w28  = (w29?w28:0);
-  /* #244: @29 = (!@29) */
-  w29 = (! w29 );
-  /* #245: @15 = @46[0] */
-  for (rr=(&w15), cs=w46+0; cs!=w46+1; cs+=1) *rr++ = *cs;
-  /* #246: @15 = (@23?@15:0) */
-  w15  = (w23?w15:0);
-  /* #247: @23 = (!@23) */
-  w23 = (! w23 );
-  /* #248: @23 = (@23?@14:0) */
-  w23  = (w23?w14:0);
-  /* #249: @15 = (@15+@23) */
-  w15 += w23;
-  /* #250: @29 = (@29?@15:0) */
-  w29  = (w29?w15:0);
-  /* #251: @28 = (@28+@29) */
-  w28 += w29;
-  /* #252: @52 = [0, 1, 2, 3, 4] */
-  casadi_copy(casadi_c5, 5, w52);
-  /* #253: @52 = pow(@28,@52) */
-  for (i=0, rr=w52, cs=w52; i<5; ++i) (*rr++)  = pow(w28,(*cs++));
-  /* #254: @51 = (@51*@52) */
-  for (i=0, rr=w51, cs=w52; i<5; ++i) (*rr++) *= (*cs++);
-  /* #255: @29 = 1e-300 */
-  w29 = 1.0000000000000000e-300;
-  /* #256: @52 = fabs(@51) */
-  for (i=0, rr=w52, cs=w51; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #257: @15 = max(@52) */
-  w15 = casadi_mmax(w52, 5, 1);
-  /* #258: @29 = (@29+@15) */
-  w29 += w15;
-  /* #259: @51 = (@51/@29) */
-  for (i=0, rr=w51; i<5; ++i) (*rr++) /= w29;
-  /* #260: @29 = descartes_count(@51) */
-  arg1[0]=w51;
-  res1[0]=(&w29);
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
-  /* #261: @15 = 1 */
-  w15 = 1.;
-  /* #262: @29 = (@29<=@15) */
-  w29  = (w29<=w15);
-  /* #263: @29 = (!@29) */
-  w29 = (! w29 );
-  /* #264: @15 = 1 */
-  w15 = 1.;
-  /* #265: @29 = (@29?@15:0) */
-  w29  = (w29?w15:0);
-  /* #266: @53 = roots_switch(@29, @51) */
-  arg1[0]=(&w29);
-  arg1[1]=w51;
-  res1[0]=w53;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
-  /* #267: @54 = (@27<@53) */
-  for (i=0, rr=w54, cs=w53; i<4; ++i) (*rr++)  = (w27<(*cs++));
-  /* #268: @53 = (@54?@53:0) */
-  for (i=0, rr=w53, cr=w54, cs=w53; i<4; ++i) (*rr++)  = ((*cr++)?cs[i]:0);
-  /* #269: @54 = (!@54) */
-  for (i=0, rr=w54, cs=w54; i<4; ++i) *rr++ = (! *cs++ );
-  /* #270: @27 = 1 */
+  /* #195: @17 = @31[1] */
+  for (rr=(&w17), cs=w31+1; cs!=w31+2; cs+=1) *rr++ = *cs;
+  /* #196: @17 = (@27?@17:0) */
+  w17  = (w27?w17:0);
+  /* #197: @27 = (!@27) */
+  w27 = (! w27 );
+  /* #198: @28 = @31[0] */
+  for (rr=(&w28), cs=w31+0; cs!=w31+1; cs+=1) *rr++ = *cs;
+  /* #199: @28 = (@20?@28:0) */
+  w28  = (w20?w28:0);
+  /* #200: @20 = (!@20) */
+  w20 = (! w20 );
+  /* #201: @20 = (@20?@24:0) */
+  w20  = (w20?w24:0);
+  /* #202: @28 = (@28+@20) */
+  w28 += w20;
+  /* #203: @27 = (@27?@28:0) */
+  w27  = (w27?w28:0);
+  /* #204: @17 = (@17+@27) */
+  w17 += w27;
+  /* #205: @41 = [0, 1, 2, 3, 4] */
+  casadi_copy(casadi_c5, 5, w41);
+  /* #206: @41 = pow(@17,@41) */
+  for (i=0, rr=w41, cs=w41; i<5; ++i) (*rr++)  = pow(w17,(*cs++));
+  /* #207: @40 = (@40*@41) */
+  for (i=0, rr=w40, cs=w41; i<5; ++i) (*rr++) *= (*cs++);
+  /* #208: @27 = 1e-300 */
+  w27 = 1.0000000000000000e-300;
+  /* #209: @41 = fabs(@40) */
+  for (i=0, rr=w41, cs=w40; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #210: @28 = max(@41) */
+  w28 = casadi_mmax(w41, 5, 1);
+  /* #211: @27 = (@27+@28) */
+  w27 += w28;
+  /* #212: @40 = (@40/@27) */
+  for (i=0, rr=w40; i<5; ++i) (*rr++) /= w27;
+  /* #213: @27 = 1e-300 */
+  w27 = 1.0000000000000000e-300;
+  /* #214: @41 = fabs(@40) */
+  for (i=0, rr=w41, cs=w40; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #215: @28 = max(@41) */
+  w28 = casadi_mmax(w41, 5, 1);
+  /* #216: @27 = (@27+@28) */
+  w27 += w28;
+  /* #217: @41 = (@40/@27) */
+  for (i=0, rr=w41, cr=w40; i<5; ++i) (*rr++)  = ((*cr++)/w27);
+  /* #218: @38 = mac(@39,@41,@38) */
+  casadi_mtimes_dense(wr39, 5, 5, w41, 1, w38, 0);
+  /* #219: @37 = (@37<=@38) */
+  for (i=0, rr=w37, cr=w37, cs=w38; i<5; ++i) (*rr++)  = ((*cr++)<=(*cs++));
+  /* #220: @42 = @37[1:5] */
+  for (rr=w42, cs=w37+1; cs!=w37+5; cs+=1) *rr++ = *cs;
+  /* #221: @43 = @37[:4] */
+  for (rr=w43, cs=w37+0; cs!=w37+4; cs+=1) *rr++ = *cs;
+  /* #222: @42 = (@42-@43) */
+  for (i=0, rr=w42, cs=w43; i<4; ++i) (*rr++) -= (*cs++);
+  /* #223: @42 = fabs(@42) */
+  for (i=0, rr=w42, cs=w42; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #224: @37 = fabs(@38) */
+  for (i=0, rr=w37, cs=w38; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #225: @27 = 1e-12 */
+  w27 = 9.9999999999999998e-13;
+  /* #226: @38 = fabs(@38) */
+  for (i=0, rr=w38, cs=w38; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #227: @28 = max(@38) */
+  w28 = casadi_mmax(w38, 5, 1);
+  /* #228: @27 = (@27*@28) */
+  w27 *= w28;
+  /* #229: @37 = (@37<=@27) */
+  for (i=0, rr=w37, cr=w37; i<5; ++i) (*rr++)  = ((*cr++)<=w27);
+  /* #230: @43 = @37[1:5] */
+  for (rr=w43, cs=w37+1; cs!=w37+5; cs+=1) *rr++ = *cs;
+  /* #231: @44 = @37[:4] */
+  for (rr=w44, cs=w37+0; cs!=w37+4; cs+=1) *rr++ = *cs;
+  /* #232: @43 = fmax(@43,@44) */
+  for (i=0, rr=w43, cr=w43, cs=w44; i<4; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #233: @42 = fmax(@42,@43) */
+  for (i=0, rr=w42, cr=w42, cs=w43; i<4; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #234: @16 = mac(@36,@42,@16) */
+  casadi_mtimes_dense(w36, 1, 4, w42, 1, (&w16), 0);
+  /* #235: @27 = 1 */
   w27 = 1.;
-  /* #271: @54 = (@54?@27:0) */
-  for (i=0, rr=w54, cr=w54; i<4; ++i) (*rr++)  = ((*cr++)?w27:0);
-  /* #272: @53 = (@53+@54) */
-  for (i=0, rr=w53, cs=w54; i<4; ++i) (*rr++) += (*cs++);
-  /* #273: @53 = (@53*@28) */
-  for (i=0, rr=w53; i<4; ++i) (*rr++) *= w28;
-  /* #274: @54 = @53' */
-  casadi_copy(w53, 4, w54);
-  /* #275: {@55, @56, @57, @58, @59, @60} = map4_fixed_cost(@49, @50, @54) */
-  arg1[0]=w49;
-  arg1[1]=w50;
-  arg1[2]=w54;
-  res1[0]=w55;
-  res1[1]=w56;
-  res1[2]=w57;
-  res1[3]=w58;
-  res1[4]=w59;
-  res1[5]=w60;
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
-  /* #276: @28 = @55[3] */
-  for (rr=(&w28), cs=w55+3; cs!=w55+4; cs+=1) *rr++ = *cs;
-  /* #277: @27 = @55[2] */
-  for (rr=(&w27), cs=w55+2; cs!=w55+3; cs+=1) *rr++ = *cs;
-  /* #278: @29 = @55[1] */
-  for (rr=(&w29), cs=w55+1; cs!=w55+2; cs+=1) *rr++ = *cs;
-  /* #279: @15 = @55[0] */
-  for (rr=(&w15), cs=w55+0; cs!=w55+1; cs+=1) *rr++ = *cs;
-  /* #280: @29 = (@29<@15) */
-  w29  = (w29<w15);
-  /* #281: @23 = @55[1] */
-  for (rr=(&w23), cs=w55+1; cs!=w55+2; cs+=1) *rr++ = *cs;
-  /* #282: @23 = (@29?@23:0) */
-  w23  = (w29?w23:0);
-  /* #283: @14 = (!@29) */
-  w14 = (! w29 );
-  /* #284: @14 = (@14?@15:0) */
-  w14  = (w14?w15:0);
-  /* #285: @23 = (@23+@14) */
-  w23 += w14;
-  /* #286: @27 = (@27<@23) */
-  w27  = (w27<w23);
-  /* #287: @14 = @55[2] */
-  for (rr=(&w14), cs=w55+2; cs!=w55+3; cs+=1) *rr++ = *cs;
-  /* #288: @14 = (@27?@14:0) */
-  w14  = (w27?w14:0);
-  /* #289: @15 = (!@27) */
-  w15 = (! w27 );
-  /* #290: @15 = (@15?@23:0) */
-  w15  = (w15?w23:0);
-  /* #291: @14 = (@14+@15) */
-  w14 += w15;
-  /* #292: @28 = (@28<@14) */
-  w28  = (w28<w14);
-  /* #293: @15 = @55[3] */
-  for (rr=(&w15), cs=w55+3; cs!=w55+4; cs+=1) *rr++ = *cs;
-  /* #294: @15 = (@28?@15:0) */
-  w15  = (w28?w15:0);
-  /* #295: @23 = (!@28) */
-  w23 = (! w28 );
-  /* #296: @23 = (@23?@14:0) */
-  w23  = (w23?w14:0);
-  /* #297: @15 = (@15+@23) */
-  w15 += w23;
-  /* #298: @15 = (@26<@15) */
-  w15  = (w26<w15);
-  /* #299: @24 = (@15?@24:0) */
-  w24  = (w15?w24:0);
-  /* #300: @23 = (!@15) */
-  w23 = (! w15 );
-  /* #301: @53 = @53' */
-  /* #302: @14 = @53[3] */
-  for (rr=(&w14), cs=w53+3; cs!=w53+4; cs+=1) *rr++ = *cs;
-  /* #303: @14 = (@28?@14:0) */
-  w14  = (w28?w14:0);
-  /* #304: @31 = (!@28) */
-  w31 = (! w28 );
-  /* #305: @16 = @53[2] */
-  for (rr=(&w16), cs=w53+2; cs!=w53+3; cs+=1) *rr++ = *cs;
-  /* #306: @16 = (@27?@16:0) */
-  w16  = (w27?w16:0);
-  /* #307: @32 = (!@27) */
-  w32 = (! w27 );
-  /* #308: @17 = @53[1] */
-  for (rr=(&w17), cs=w53+1; cs!=w53+2; cs+=1) *rr++ = *cs;
-  /* #309: @17 = (@29?@17:0) */
-  w17  = (w29?w17:0);
-  /* #310: @33 = (!@29) */
-  w33 = (! w29 );
-  /* #311: @18 = @53[0] */
-  for (rr=(&w18), cs=w53+0; cs!=w53+1; cs+=1) *rr++ = *cs;
-  /* #312: @33 = (@33?@18:0) */
-  w33  = (w33?w18:0);
-  /* #313: @17 = (@17+@33) */
-  w17 += w33;
-  /* #314: @32 = (@32?@17:0) */
-  w32  = (w32?w17:0);
-  /* #315: @16 = (@16+@32) */
-  w16 += w32;
-  /* #316: @31 = (@31?@16:0) */
-  w31  = (w31?w16:0);
-  /* #317: @14 = (@14+@31) */
-  w14 += w31;
-  /* #318: @23 = (@23?@14:0) */
-  w23  = (w23?w14:0);
-  /* #319: @24 = (@24+@23) */
-  w24 += w23;
-  /* #320: @4 = (@4*@24) */
-  w04 *= w24;
-  /* #321: {NULL, NULL, NULL, NULL, NULL, @23} = fixed_cost(@0, @1, @4) */
+  /* #236: @16 = (@16<=@27) */
+  w16  = (w16<=w27);
+  /* #237: @16 = (!@16) */
+  w16 = (! w16 );
+  /* #238: @27 = 0 */
+  w27 = 0.;
+  /* #239: @45 = ones(1x3) */
+  casadi_fill(w45, 3, 1.);
+  /* #240: @36 = zeros(4x1) */
+  casadi_clear(w36, 4);
+  /* #241: @42 = zeros(4x1) */
+  casadi_clear(w42, 4);
+  /* #242: @46 = 
+  [[1, 0, 0, 0], 
+   [1, 0.333333, 0, 0], 
+   [1, 0.666667, 0.333333, 0], 
+   [1, 1, 1, 1]] */
+  wr46 = casadi_c6;
+  /* #243: @43 = [1, 2, 3, 4] */
+  casadi_copy(casadi_c0, 4, w43);
+  /* #244: @44 = @40[1:5] */
+  for (rr=w44, cs=w40+1; cs!=w40+5; cs+=1) *rr++ = *cs;
+  /* #245: @43 = (@43*@44) */
+  for (i=0, rr=w43, cs=w44; i<4; ++i) (*rr++) *= (*cs++);
+  /* #246: @28 = 1e-300 */
+  w28 = 1.0000000000000000e-300;
+  /* #247: @44 = fabs(@43) */
+  for (i=0, rr=w44, cs=w43; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #248: @20 = max(@44) */
+  w20 = casadi_mmax(w44, 4, 1);
+  /* #249: @28 = (@28+@20) */
+  w28 += w20;
+  /* #250: @43 = (@43/@28) */
+  for (i=0, rr=w43; i<4; ++i) (*rr++) /= w28;
+  /* #251: @42 = mac(@46,@43,@42) */
+  casadi_mtimes_dense(wr46, 4, 4, w43, 1, w42, 0);
+  /* #252: @36 = (@36<=@42) */
+  for (i=0, rr=w36, cr=w36, cs=w42; i<4; ++i) (*rr++)  = ((*cr++)<=(*cs++));
+  /* #253: @47 = @36[1:4] */
+  for (rr=w47, cs=w36+1; cs!=w36+4; cs+=1) *rr++ = *cs;
+  /* #254: @48 = @36[:3] */
+  for (rr=w48, cs=w36+0; cs!=w36+3; cs+=1) *rr++ = *cs;
+  /* #255: @47 = (@47-@48) */
+  for (i=0, rr=w47, cs=w48; i<3; ++i) (*rr++) -= (*cs++);
+  /* #256: @47 = fabs(@47) */
+  for (i=0, rr=w47, cs=w47; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #257: @36 = fabs(@42) */
+  for (i=0, rr=w36, cs=w42; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #258: @28 = 1e-12 */
+  w28 = 9.9999999999999998e-13;
+  /* #259: @42 = fabs(@42) */
+  for (i=0, rr=w42, cs=w42; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #260: @20 = max(@42) */
+  w20 = casadi_mmax(w42, 4, 1);
+  /* #261: @28 = (@28*@20) */
+  w28 *= w20;
+  /* #262: @36 = (@36<=@28) */
+  for (i=0, rr=w36, cr=w36; i<4; ++i) (*rr++)  = ((*cr++)<=w28);
+  /* #263: @48 = @36[1:4] */
+  for (rr=w48, cs=w36+1; cs!=w36+4; cs+=1) *rr++ = *cs;
+  /* #264: @49 = @36[:3] */
+  for (rr=w49, cs=w36+0; cs!=w36+3; cs+=1) *rr++ = *cs;
+  /* #265: @48 = fmax(@48,@49) */
+  for (i=0, rr=w48, cr=w48, cs=w49; i<3; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #266: @47 = fmax(@47,@48) */
+  for (i=0, rr=w47, cr=w47, cs=w48; i<3; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #267: @27 = mac(@45,@47,@27) */
+  casadi_mtimes_dense(w45, 1, 3, w47, 1, (&w27), 0);
+  /* #268: @28 = 1 */
+  w28 = 1.;
+  /* #269: @27 = (@27<=@28) */
+  w27  = (w27<=w28);
+  /* #270: @28 = 1 */
+  w28 = 1.;
+  /* #271: @28 = (@27?@28:0) */
+  w28  = (w27?w28:0);
+  /* #272: @27 = (!@27) */
+  w27 = (! w27 );
+  /* #273: @20 = 0 */
+  w20 = 0.;
+  /* #274: @31 = ones(1x2) */
+  casadi_fill(w31, 2, 1.);
+  /* #275: @45 = zeros(3x1) */
+  casadi_clear(w45, 3);
+  /* #276: @47 = zeros(3x1) */
+  casadi_clear(w47, 3);
+  /* #277: @50 = 
+  [[1, 0, 0], 
+   [1, 0.5, 0], 
+   [1, 1, 1]] */
+  wr50 = casadi_c7;
+  /* #278: @48 = [2, 6, 12] */
+  casadi_copy(casadi_c1, 3, w48);
+  /* #279: @49 = @40[2:5] */
+  for (rr=w49, cs=w40+2; cs!=w40+5; cs+=1) *rr++ = *cs;
+  /* #280: @48 = (@48*@49) */
+  for (i=0, rr=w48, cs=w49; i<3; ++i) (*rr++) *= (*cs++);
+  /* #281: @24 = 1e-300 */
+  w24 = 1.0000000000000000e-300;
+  /* #282: @49 = fabs(@48) */
+  for (i=0, rr=w49, cs=w48; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #283: @18 = max(@49) */
+  w18 = casadi_mmax(w49, 3, 1);
+  /* #284: @24 = (@24+@18) */
+  w24 += w18;
+  /* #285: @48 = (@48/@24) */
+  for (i=0, rr=w48; i<3; ++i) (*rr++) /= w24;
+  /* #286: @47 = mac(@50,@48,@47) */
+  casadi_mtimes_dense(wr50, 3, 3, w48, 1, w47, 0);
+  /* #287: @45 = (@45<=@47) */
+  for (i=0, rr=w45, cr=w45, cs=w47; i<3; ++i) (*rr++)  = ((*cr++)<=(*cs++));
+  /* #288: @33 = @45[1:3] */
+  for (rr=w33, cs=w45+1; cs!=w45+3; cs+=1) *rr++ = *cs;
+  /* #289: @32 = @45[:2] */
+  for (rr=w32, cs=w45+0; cs!=w45+2; cs+=1) *rr++ = *cs;
+  /* #290: @33 = (@33-@32) */
+  for (i=0, rr=w33, cs=w32; i<2; ++i) (*rr++) -= (*cs++);
+  /* #291: @33 = fabs(@33) */
+  for (i=0, rr=w33, cs=w33; i<2; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #292: @45 = fabs(@47) */
+  for (i=0, rr=w45, cs=w47; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #293: @24 = 1e-12 */
+  w24 = 9.9999999999999998e-13;
+  /* #294: @47 = fabs(@47) */
+  for (i=0, rr=w47, cs=w47; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #295: @18 = max(@47) */
+  w18 = casadi_mmax(w47, 3, 1);
+  /* #296: @24 = (@24*@18) */
+  w24 *= w18;
+  /* #297: @45 = (@45<=@24) */
+  for (i=0, rr=w45, cr=w45; i<3; ++i) (*rr++)  = ((*cr++)<=w24);
+  /* #298: @32 = @45[1:3] */
+  for (rr=w32, cs=w45+1; cs!=w45+3; cs+=1) *rr++ = *cs;
+  /* #299: @51 = @45[:2] */
+  for (rr=w51, cs=w45+0; cs!=w45+2; cs+=1) *rr++ = *cs;
+  /* #300: @32 = fmax(@32,@51) */
+  for (i=0, rr=w32, cr=w32, cs=w51; i<2; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #301: @33 = fmax(@33,@32) */
+  for (i=0, rr=w33, cr=w33, cs=w32; i<2; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #302: @20 = mac(@31,@33,@20) */
+  casadi_mtimes_dense(w31, 1, 2, w33, 1, (&w20), 0);
+  /* #303: @24 = 1 */
+  w24 = 1.;
+  /* #304: @20 = (@20<=@24) */
+  w20  = (w20<=w24);
+  /* #305: @24 = 2 */
+  w24 = 2.;
+  /* #306: @24 = (@20?@24:0) */
+  w24  = (w20?w24:0);
+  /* #307: @20 = (!@20) */
+  w20 = (! w20 );
+  /* #308: @18 = 3 */
+  w18 = 3.;
+  /* #309: @20 = (@20?@18:0) */
+  w20  = (w20?w18:0);
+  /* #310: @24 = (@24+@20) */
+  w24 += w20;
+  /* #311: @27 = (@27?@24:0) */
+  w27  = (w27?w24:0);
+  /* #312: @28 = (@28+@27) */
+  w28 += w27;
+  /* #313: @16 = (@16?@28:0) */
+  w16  = (w16?w28:0);
+  /* #314: @21 = fmin(@21,@16) */
+  w21  = casadi_fmin(w21,w16);
+  /* #315: {@16, @28, @27, @24, @36, @42, @20} = fixed_opt_switch(@21, @0, @1, @40, @17) */
+  arg1[0]=(&w21);
+  arg1[1]=w00;
+  arg1[2]=w01;
+  arg1[3]=w40;
+  arg1[4]=(&w17);
+  res1[0]=(&w16);
+  res1[1]=(&w28);
+  res1[2]=(&w27);
+  res1[3]=(&w24);
+  res1[4]=w36;
+  res1[5]=w42;
+  res1[6]=(&w20);
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  /* #316: @21 = (@26<@28) */
+  w21  = (w26<w28);
+  /* #317: @15 = (@21?@15:0) */
+  w15  = (w21?w15:0);
+  /* #318: @17 = (!@21) */
+  w17 = (! w21 );
+  /* #319: @17 = (@17?@16:0) */
+  w17  = (w17?w16:0);
+  /* #320: @15 = (@15+@17) */
+  w15 += w17;
+  /* #321: @4 = (@4*@15) */
+  w04 *= w15;
+  /* #322: {NULL, NULL, NULL, NULL, NULL, @17} = fixed_cost(@0, @1, @4) */
   arg1[0]=w00;
   arg1[1]=w01;
   arg1[2]=(&w04);
@@ -7228,452 +13131,260 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=0;
   res1[3]=0;
   res1[4]=0;
-  res1[5]=(&w23);
+  res1[5]=(&w17);
   if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
-  /* #322: @14 = (@4-@24) */
-  w14  = (w04-w24);
-  /* #323: @14 = (@23*@14) */
-  w14  = (w23*w14);
-  /* #324: @25 = (@15?@25:0) */
-  w25  = (w15?w25:0);
-  /* #325: @31 = (!@15) */
-  w31 = (! w15 );
-  /* #326: @16 = @60[3] */
-  for (rr=(&w16), cs=w60+3; cs!=w60+4; cs+=1) *rr++ = *cs;
-  /* #327: @16 = (@28?@16:0) */
-  w16  = (w28?w16:0);
-  /* #328: @32 = (!@28) */
-  w32 = (! w28 );
-  /* #329: @17 = @60[2] */
-  for (rr=(&w17), cs=w60+2; cs!=w60+3; cs+=1) *rr++ = *cs;
-  /* #330: @17 = (@27?@17:0) */
-  w17  = (w27?w17:0);
-  /* #331: @33 = (!@27) */
-  w33 = (! w27 );
-  /* #332: @18 = @60[1] */
-  for (rr=(&w18), cs=w60+1; cs!=w60+2; cs+=1) *rr++ = *cs;
-  /* #333: @18 = (@29?@18:0) */
-  w18  = (w29?w18:0);
-  /* #334: @34 = (!@29) */
-  w34 = (! w29 );
-  /* #335: @19 = @60[0] */
-  for (rr=(&w19), cs=w60+0; cs!=w60+1; cs+=1) *rr++ = *cs;
-  /* #336: @34 = (@34?@19:0) */
-  w34  = (w34?w19:0);
-  /* #337: @18 = (@18+@34) */
-  w18 += w34;
-  /* #338: @33 = (@33?@18:0) */
-  w33  = (w33?w18:0);
-  /* #339: @17 = (@17+@33) */
-  w17 += w33;
-  /* #340: @32 = (@32?@17:0) */
-  w32  = (w32?w17:0);
-  /* #341: @16 = (@16+@32) */
-  w16 += w32;
-  /* #342: @31 = (@31?@16:0) */
-  w31  = (w31?w16:0);
-  /* #343: @25 = (@25+@31) */
-  w25 += w31;
-  /* #344: @31 = (@23-@25) */
-  w31  = (w23-w25);
-  /* #345: @14 = (@14/@31) */
-  w14 /= w31;
-  /* #346: @14 = (@4-@14) */
-  w14  = (w04-w14);
-  /* #347: @3 = (@3<@14) */
-  w03  = (w03<w14);
-  /* #348: @31 = (2.*@24) */
-  w31 = (2.* w24 );
-  /* #349: @31 = (@14<@31) */
-  w31  = (w14<w31);
-  /* #350: @3 = (@3&&@31) */
-  w03  = (w03&&w31);
-  /* #351: @14 = (@3?@14:0) */
-  w14  = (w03?w14:0);
-  /* #352: @3 = (!@3) */
+  /* #323: @16 = (@4-@15) */
+  w16  = (w04-w15);
+  /* #324: @16 = (@17*@16) */
+  w16  = (w17*w16);
+  /* #325: @22 = (@21?@22:0) */
+  w22  = (w21?w22:0);
+  /* #326: @18 = (!@21) */
+  w18 = (! w21 );
+  /* #327: @18 = (@18?@20:0) */
+  w18  = (w18?w20:0);
+  /* #328: @22 = (@22+@18) */
+  w22 += w18;
+  /* #329: @18 = (@17-@22) */
+  w18  = (w17-w22);
+  /* #330: @16 = (@16/@18) */
+  w16 /= w18;
+  /* #331: @16 = (@4-@16) */
+  w16  = (w04-w16);
+  /* #332: @3 = (@3<@16) */
+  w03  = (w03<w16);
+  /* #333: @18 = (2.*@15) */
+  w18 = (2.* w15 );
+  /* #334: @18 = (@16<@18) */
+  w18  = (w16<w18);
+  /* #335: @3 = (@3&&@18) */
+  w03  = (w03&&w18);
+  /* #336: @16 = (@3?@16:0) */
+  w16  = (w03?w16:0);
+  /* #337: @3 = (!@3) */
   w03 = (! w03 );
-  /* #353: @3 = (@3?@24:0) */
-  w03  = (w03?w24:0);
-  /* #354: @14 = (@14+@3) */
-  w14 += w03;
-  /* #355: {@3, @31, @16, @60, @53, @32} = fixed_cost(@0, @1, @14) */
+  /* #338: @3 = (@3?@15:0) */
+  w03  = (w03?w15:0);
+  /* #339: @16 = (@16+@3) */
+  w16 += w03;
+  /* #340: {@3, @18, @20, @43, @44, @29} = fixed_cost(@0, @1, @16) */
   arg1[0]=w00;
   arg1[1]=w01;
-  arg1[2]=(&w14);
+  arg1[2]=(&w16);
   res1[0]=(&w03);
-  res1[1]=(&w31);
-  res1[2]=(&w16);
-  res1[3]=w60;
-  res1[4]=w53;
-  res1[5]=(&w32);
+  res1[1]=(&w18);
+  res1[2]=(&w20);
+  res1[3]=w43;
+  res1[4]=w44;
+  res1[5]=(&w29);
   if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
-  /* #356: @17 = (@14-@4) */
-  w17  = (w14-w04);
-  /* #357: @17 = (@32*@17) */
-  w17  = (w32*w17);
-  /* #358: @23 = (@32-@23) */
-  w23  = (w32-w23);
-  /* #359: @17 = (@17/@23) */
-  w17 /= w23;
-  /* #360: @17 = (@14-@17) */
-  w17  = (w14-w17);
-  /* #361: @2 = (@2<@17) */
-  w02  = (w02<w17);
-  /* #362: @23 = (2.*@4) */
-  w23 = (2.* w04 );
-  /* #363: @23 = (@17<@23) */
-  w23  = (w17<w23);
-  /* #364: @2 = (@2&&@23) */
-  w02  = (w02&&w23);
-  /* #365: @17 = (@2?@17:0) */
-  w17  = (w02?w17:0);
-  /* #366: @2 = (!@2) */
+  /* #341: @19 = (@16-@4) */
+  w19  = (w16-w04);
+  /* #342: @19 = (@29*@19) */
+  w19  = (w29*w19);
+  /* #343: @17 = (@29-@17) */
+  w17  = (w29-w17);
+  /* #344: @19 = (@19/@17) */
+  w19 /= w17;
+  /* #345: @19 = (@16-@19) */
+  w19  = (w16-w19);
+  /* #346: @2 = (@2<@19) */
+  w02  = (w02<w19);
+  /* #347: @17 = (2.*@4) */
+  w17 = (2.* w04 );
+  /* #348: @17 = (@19<@17) */
+  w17  = (w19<w17);
+  /* #349: @2 = (@2&&@17) */
+  w02  = (w02&&w17);
+  /* #350: @19 = (@2?@19:0) */
+  w19  = (w02?w19:0);
+  /* #351: @2 = (!@2) */
   w02 = (! w02 );
-  /* #367: @2 = (@2?@4:0) */
+  /* #352: @2 = (@2?@4:0) */
   w02  = (w02?w04:0);
-  /* #368: @17 = (@17+@2) */
-  w17 += w02;
-  /* #369: {@2, @4, @23, @54, @61, @33} = fixed_cost(@0, @1, @17) */
+  /* #353: @19 = (@19+@2) */
+  w19 += w02;
+  /* #354: {@2, @4, @17, @52, @53, @30} = fixed_cost(@0, @1, @19) */
   arg1[0]=w00;
   arg1[1]=w01;
-  arg1[2]=(&w17);
+  arg1[2]=(&w19);
   res1[0]=(&w02);
   res1[1]=(&w04);
-  res1[2]=(&w23);
-  res1[3]=w54;
-  res1[4]=w61;
-  res1[5]=(&w33);
+  res1[2]=(&w17);
+  res1[3]=w52;
+  res1[4]=w53;
+  res1[5]=(&w30);
   if (casadi_f0(arg1, res1, iw, w, 0)) return 1;
-  /* #370: @26 = (@15?@26:0) */
-  w26  = (w15?w26:0);
-  /* #371: @18 = (!@15) */
-  w18 = (! w15 );
-  /* #372: @34 = @55[3] */
-  for (rr=(&w34), cs=w55+3; cs!=w55+4; cs+=1) *rr++ = *cs;
-  /* #373: @34 = (@28?@34:0) */
-  w34  = (w28?w34:0);
-  /* #374: @19 = (!@28) */
+  /* #355: @26 = (@21?@26:0) */
+  w26  = (w21?w26:0);
+  /* #356: @54 = (!@21) */
+  w54 = (! w21 );
+  /* #357: @54 = (@54?@28:0) */
+  w54  = (w54?w28:0);
+  /* #358: @26 = (@26+@54) */
+  w26 += w54;
+  /* #359: @54 = (@3<@26) */
+  w54  = (w03<w26);
+  /* #360: @3 = (@54?@3:0) */
+  w03  = (w54?w03:0);
+  /* #361: @28 = (!@54) */
+  w28 = (! w54 );
+  /* #362: @28 = (@28?@26:0) */
+  w28  = (w28?w26:0);
+  /* #363: @3 = (@3+@28) */
+  w03 += w28;
+  /* #364: @28 = (@2<@3) */
+  w28  = (w02<w03);
+  /* #365: @19 = (@28?@19:0) */
+  w19  = (w28?w19:0);
+  /* #366: @26 = (!@28) */
+  w26 = (! w28 );
+  /* #367: @16 = (@54?@16:0) */
+  w16  = (w54?w16:0);
+  /* #368: @55 = (!@54) */
+  w55 = (! w54 );
+  /* #369: @55 = (@55?@15:0) */
+  w55  = (w55?w15:0);
+  /* #370: @16 = (@16+@55) */
+  w16 += w55;
+  /* #371: @26 = (@26?@16:0) */
+  w26  = (w26?w16:0);
+  /* #372: @19 = (@19+@26) */
+  w19 += w26;
+  /* #373: output[0][0] = @19 */
+  if (res[0]) res[0][0] = w19;
+  /* #374: @2 = (@28?@2:0) */
+  w02  = (w28?w02:0);
+  /* #375: @19 = (!@28) */
   w19 = (! w28 );
-  /* #375: @35 = @55[2] */
-  for (rr=(&w35), cs=w55+2; cs!=w55+3; cs+=1) *rr++ = *cs;
-  /* #376: @35 = (@27?@35:0) */
-  w35  = (w27?w35:0);
-  /* #377: @20 = (!@27) */
-  w20 = (! w27 );
-  /* #378: @36 = @55[1] */
-  for (rr=(&w36), cs=w55+1; cs!=w55+2; cs+=1) *rr++ = *cs;
-  /* #379: @36 = (@29?@36:0) */
-  w36  = (w29?w36:0);
-  /* #380: @21 = (!@29) */
-  w21 = (! w29 );
-  /* #381: @37 = @55[0] */
-  for (rr=(&w37), cs=w55+0; cs!=w55+1; cs+=1) *rr++ = *cs;
-  /* #382: @21 = (@21?@37:0) */
-  w21  = (w21?w37:0);
-  /* #383: @36 = (@36+@21) */
-  w36 += w21;
-  /* #384: @20 = (@20?@36:0) */
-  w20  = (w20?w36:0);
-  /* #385: @35 = (@35+@20) */
-  w35 += w20;
-  /* #386: @19 = (@19?@35:0) */
-  w19  = (w19?w35:0);
-  /* #387: @34 = (@34+@19) */
-  w34 += w19;
-  /* #388: @18 = (@18?@34:0) */
-  w18  = (w18?w34:0);
-  /* #389: @26 = (@26+@18) */
-  w26 += w18;
-  /* #390: @18 = (@3<@26) */
-  w18  = (w03<w26);
-  /* #391: @3 = (@18?@3:0) */
-  w03  = (w18?w03:0);
-  /* #392: @34 = (!@18) */
-  w34 = (! w18 );
-  /* #393: @34 = (@34?@26:0) */
-  w34  = (w34?w26:0);
-  /* #394: @3 = (@3+@34) */
-  w03 += w34;
-  /* #395: @34 = (@2<@3) */
-  w34  = (w02<w03);
-  /* #396: @17 = (@34?@17:0) */
-  w17  = (w34?w17:0);
-  /* #397: @26 = (!@34) */
-  w26 = (! w34 );
-  /* #398: @14 = (@18?@14:0) */
-  w14  = (w18?w14:0);
-  /* #399: @19 = (!@18) */
-  w19 = (! w18 );
-  /* #400: @19 = (@19?@24:0) */
-  w19  = (w19?w24:0);
-  /* #401: @14 = (@14+@19) */
-  w14 += w19;
-  /* #402: @26 = (@26?@14:0) */
-  w26  = (w26?w14:0);
-  /* #403: @17 = (@17+@26) */
-  w17 += w26;
-  /* #404: output[0][0] = @17 */
-  if (res[0]) res[0][0] = w17;
-  /* #405: @2 = (@34?@2:0) */
-  w02  = (w34?w02:0);
-  /* #406: @17 = (!@34) */
-  w17 = (! w34 );
-  /* #407: @17 = (@17?@3:0) */
-  w17  = (w17?w03:0);
-  /* #408: @2 = (@2+@17) */
-  w02 += w17;
-  /* #409: output[1][0] = @2 */
+  /* #376: @19 = (@19?@3:0) */
+  w19  = (w19?w03:0);
+  /* #377: @2 = (@2+@19) */
+  w02 += w19;
+  /* #378: output[1][0] = @2 */
   if (res[1]) res[1][0] = w02;
-  /* #410: @4 = (@34?@4:0) */
-  w04  = (w34?w04:0);
-  /* #411: @2 = (!@34) */
-  w02 = (! w34 );
-  /* #412: @31 = (@18?@31:0) */
-  w31  = (w18?w31:0);
-  /* #413: @17 = (!@18) */
-  w17 = (! w18 );
-  /* #414: @13 = (@15?@13:0) */
-  w13  = (w15?w13:0);
-  /* #415: @3 = (!@15) */
-  w03 = (! w15 );
-  /* #416: @26 = @56[3] */
-  for (rr=(&w26), cs=w56+3; cs!=w56+4; cs+=1) *rr++ = *cs;
-  /* #417: @26 = (@28?@26:0) */
-  w26  = (w28?w26:0);
-  /* #418: @14 = (!@28) */
-  w14 = (! w28 );
-  /* #419: @19 = @56[2] */
-  for (rr=(&w19), cs=w56+2; cs!=w56+3; cs+=1) *rr++ = *cs;
-  /* #420: @19 = (@27?@19:0) */
-  w19  = (w27?w19:0);
-  /* #421: @24 = (!@27) */
-  w24 = (! w27 );
-  /* #422: @35 = @56[1] */
-  for (rr=(&w35), cs=w56+1; cs!=w56+2; cs+=1) *rr++ = *cs;
-  /* #423: @35 = (@29?@35:0) */
-  w35  = (w29?w35:0);
-  /* #424: @20 = (!@29) */
-  w20 = (! w29 );
-  /* #425: @36 = @56[0] */
-  for (rr=(&w36), cs=w56+0; cs!=w56+1; cs+=1) *rr++ = *cs;
-  /* #426: @20 = (@20?@36:0) */
-  w20  = (w20?w36:0);
-  /* #427: @35 = (@35+@20) */
-  w35 += w20;
-  /* #428: @24 = (@24?@35:0) */
-  w24  = (w24?w35:0);
-  /* #429: @19 = (@19+@24) */
-  w19 += w24;
-  /* #430: @14 = (@14?@19:0) */
-  w14  = (w14?w19:0);
-  /* #431: @26 = (@26+@14) */
-  w26 += w14;
-  /* #432: @3 = (@3?@26:0) */
-  w03  = (w03?w26:0);
-  /* #433: @13 = (@13+@3) */
-  w13 += w03;
-  /* #434: @17 = (@17?@13:0) */
-  w17  = (w17?w13:0);
-  /* #435: @31 = (@31+@17) */
-  w31 += w17;
-  /* #436: @2 = (@2?@31:0) */
-  w02  = (w02?w31:0);
-  /* #437: @4 = (@4+@2) */
-  w04 += w02;
-  /* #438: output[2][0] = @4 */
-  if (res[2]) res[2][0] = w04;
-  /* #439: @23 = (@34?@23:0) */
-  w23  = (w34?w23:0);
-  /* #440: @4 = (!@34) */
-  w04 = (! w34 );
-  /* #441: @16 = (@18?@16:0) */
-  w16  = (w18?w16:0);
-  /* #442: @2 = (!@18) */
-  w02 = (! w18 );
-  /* #443: @30 = (@15?@30:0) */
-  w30  = (w15?w30:0);
-  /* #444: @31 = (!@15) */
-  w31 = (! w15 );
-  /* #445: @17 = @57[3] */
-  for (rr=(&w17), cs=w57+3; cs!=w57+4; cs+=1) *rr++ = *cs;
-  /* #446: @17 = (@28?@17:0) */
-  w17  = (w28?w17:0);
-  /* #447: @13 = (!@28) */
-  w13 = (! w28 );
-  /* #448: @3 = @57[2] */
-  for (rr=(&w03), cs=w57+2; cs!=w57+3; cs+=1) *rr++ = *cs;
-  /* #449: @3 = (@27?@3:0) */
-  w03  = (w27?w03:0);
-  /* #450: @26 = (!@27) */
-  w26 = (! w27 );
-  /* #451: @14 = @57[1] */
-  for (rr=(&w14), cs=w57+1; cs!=w57+2; cs+=1) *rr++ = *cs;
-  /* #452: @14 = (@29?@14:0) */
-  w14  = (w29?w14:0);
-  /* #453: @19 = (!@29) */
-  w19 = (! w29 );
-  /* #454: @24 = @57[0] */
-  for (rr=(&w24), cs=w57+0; cs!=w57+1; cs+=1) *rr++ = *cs;
-  /* #455: @19 = (@19?@24:0) */
-  w19  = (w19?w24:0);
-  /* #456: @14 = (@14+@19) */
-  w14 += w19;
-  /* #457: @26 = (@26?@14:0) */
-  w26  = (w26?w14:0);
-  /* #458: @3 = (@3+@26) */
-  w03 += w26;
-  /* #459: @13 = (@13?@3:0) */
-  w13  = (w13?w03:0);
-  /* #460: @17 = (@17+@13) */
-  w17 += w13;
-  /* #461: @31 = (@31?@17:0) */
-  w31  = (w31?w17:0);
-  /* #462: @30 = (@30+@31) */
-  w30 += w31;
-  /* #463: @2 = (@2?@30:0) */
-  w02  = (w02?w30:0);
-  /* #464: @16 = (@16+@2) */
-  w16 += w02;
-  /* #465: @4 = (@4?@16:0) */
-  w04  = (w04?w16:0);
-  /* #466: @23 = (@23+@4) */
-  w23 += w04;
-  /* #467: output[3][0] = @23 */
-  if (res[3]) res[3][0] = w23;
-  /* #468: @54 = (@34?@54:0) */
-  for (i=0, rr=w54, cs=w54; i<4; ++i) (*rr++)  = (w34?cs[i]:0);
-  /* #469: @23 = (!@34) */
-  w23 = (! w34 );
-  /* #470: @60 = (@18?@60:0) */
-  for (i=0, rr=w60, cs=w60; i<4; ++i) (*rr++)  = (w18?cs[i]:0);
-  /* #471: @4 = (!@18) */
-  w04 = (! w18 );
-  /* #472: @47 = (@15?@47:0) */
-  for (i=0, rr=w47, cs=w47; i<4; ++i) (*rr++)  = (w15?cs[i]:0);
-  /* #473: @16 = (!@15) */
-  w16 = (! w15 );
-  /* #474: @57 = @58[12:16] */
-  for (rr=w57, cs=w58+12; cs!=w58+16; cs+=1) *rr++ = *cs;
-  /* #475: @57 = (@28?@57:0) */
-  for (i=0, rr=w57, cs=w57; i<4; ++i) (*rr++)  = (w28?cs[i]:0);
-  /* #476: @2 = (!@28) */
+  /* #379: @4 = (@28?@4:0) */
+  w04  = (w28?w04:0);
+  /* #380: @2 = (!@28) */
   w02 = (! w28 );
-  /* #477: @56 = @58[8:12] */
-  for (rr=w56, cs=w58+8; cs!=w58+12; cs+=1) *rr++ = *cs;
-  /* #478: @56 = (@27?@56:0) */
-  for (i=0, rr=w56, cs=w56; i<4; ++i) (*rr++)  = (w27?cs[i]:0);
-  /* #479: @30 = (!@27) */
-  w30 = (! w27 );
-  /* #480: @55 = @58[4:8] */
-  for (rr=w55, cs=w58+4; cs!=w58+8; cs+=1) *rr++ = *cs;
-  /* #481: @55 = (@29?@55:0) */
-  for (i=0, rr=w55, cs=w55; i<4; ++i) (*rr++)  = (w29?cs[i]:0);
-  /* #482: @31 = (!@29) */
-  w31 = (! w29 );
-  /* #483: @0 = @58[:4] */
-  for (rr=w00, cs=w58+0; cs!=w58+4; cs+=1) *rr++ = *cs;
-  /* #484: @0 = (@31?@0:0) */
-  for (i=0, rr=w00, cs=w00; i<4; ++i) (*rr++)  = (w31?cs[i]:0);
-  /* #485: @55 = (@55+@0) */
-  for (i=0, rr=w55, cs=w00; i<4; ++i) (*rr++) += (*cs++);
-  /* #486: @55 = (@30?@55:0) */
-  for (i=0, rr=w55, cs=w55; i<4; ++i) (*rr++)  = (w30?cs[i]:0);
-  /* #487: @56 = (@56+@55) */
-  for (i=0, rr=w56, cs=w55; i<4; ++i) (*rr++) += (*cs++);
-  /* #488: @56 = (@2?@56:0) */
-  for (i=0, rr=w56, cs=w56; i<4; ++i) (*rr++)  = (w02?cs[i]:0);
-  /* #489: @57 = (@57+@56) */
-  for (i=0, rr=w57, cs=w56; i<4; ++i) (*rr++) += (*cs++);
-  /* #490: @57 = (@16?@57:0) */
-  for (i=0, rr=w57, cs=w57; i<4; ++i) (*rr++)  = (w16?cs[i]:0);
-  /* #491: @47 = (@47+@57) */
-  for (i=0, rr=w47, cs=w57; i<4; ++i) (*rr++) += (*cs++);
-  /* #492: @47 = (@4?@47:0) */
-  for (i=0, rr=w47, cs=w47; i<4; ++i) (*rr++)  = (w04?cs[i]:0);
-  /* #493: @60 = (@60+@47) */
-  for (i=0, rr=w60, cs=w47; i<4; ++i) (*rr++) += (*cs++);
-  /* #494: @60 = (@23?@60:0) */
-  for (i=0, rr=w60, cs=w60; i<4; ++i) (*rr++)  = (w23?cs[i]:0);
-  /* #495: @54 = (@54+@60) */
-  for (i=0, rr=w54, cs=w60; i<4; ++i) (*rr++) += (*cs++);
-  /* #496: output[4][0] = @54 */
-  casadi_copy(w54, 4, res[4]);
-  /* #497: @61 = (@34?@61:0) */
-  for (i=0, rr=w61, cs=w61; i<4; ++i) (*rr++)  = (w34?cs[i]:0);
-  /* #498: @23 = (!@34) */
-  w23 = (! w34 );
-  /* #499: @53 = (@18?@53:0) */
-  for (i=0, rr=w53, cs=w53; i<4; ++i) (*rr++)  = (w18?cs[i]:0);
-  /* #500: @4 = (!@18) */
-  w04 = (! w18 );
-  /* #501: @48 = (@15?@48:0) */
-  for (i=0, rr=w48, cs=w48; i<4; ++i) (*rr++)  = (w15?cs[i]:0);
-  /* #502: @15 = (!@15) */
-  w15 = (! w15 );
-  /* #503: @54 = @59[12:16] */
-  for (rr=w54, cs=w59+12; cs!=w59+16; cs+=1) *rr++ = *cs;
-  /* #504: @54 = (@28?@54:0) */
-  for (i=0, rr=w54, cs=w54; i<4; ++i) (*rr++)  = (w28?cs[i]:0);
-  /* #505: @28 = (!@28) */
+  /* #381: @18 = (@54?@18:0) */
+  w18  = (w54?w18:0);
+  /* #382: @19 = (!@54) */
+  w19 = (! w54 );
+  /* #383: @23 = (@21?@23:0) */
+  w23  = (w21?w23:0);
+  /* #384: @3 = (!@21) */
+  w03 = (! w21 );
+  /* #385: @3 = (@3?@27:0) */
+  w03  = (w03?w27:0);
+  /* #386: @23 = (@23+@3) */
+  w23 += w03;
+  /* #387: @19 = (@19?@23:0) */
+  w19  = (w19?w23:0);
+  /* #388: @18 = (@18+@19) */
+  w18 += w19;
+  /* #389: @2 = (@2?@18:0) */
+  w02  = (w02?w18:0);
+  /* #390: @4 = (@4+@2) */
+  w04 += w02;
+  /* #391: output[2][0] = @4 */
+  if (res[2]) res[2][0] = w04;
+  /* #392: @17 = (@28?@17:0) */
+  w17  = (w28?w17:0);
+  /* #393: @4 = (!@28) */
+  w04 = (! w28 );
+  /* #394: @20 = (@54?@20:0) */
+  w20  = (w54?w20:0);
+  /* #395: @2 = (!@54) */
+  w02 = (! w54 );
+  /* #396: @25 = (@21?@25:0) */
+  w25  = (w21?w25:0);
+  /* #397: @18 = (!@21) */
+  w18 = (! w21 );
+  /* #398: @18 = (@18?@24:0) */
+  w18  = (w18?w24:0);
+  /* #399: @25 = (@25+@18) */
+  w25 += w18;
+  /* #400: @2 = (@2?@25:0) */
+  w02  = (w02?w25:0);
+  /* #401: @20 = (@20+@2) */
+  w20 += w02;
+  /* #402: @4 = (@4?@20:0) */
+  w04  = (w04?w20:0);
+  /* #403: @17 = (@17+@4) */
+  w17 += w04;
+  /* #404: output[3][0] = @17 */
+  if (res[3]) res[3][0] = w17;
+  /* #405: @52 = (@28?@52:0) */
+  for (i=0, rr=w52, cs=w52; i<4; ++i) (*rr++)  = (w28?cs[i]:0);
+  /* #406: @17 = (!@28) */
+  w17 = (! w28 );
+  /* #407: @43 = (@54?@43:0) */
+  for (i=0, rr=w43, cs=w43; i<4; ++i) (*rr++)  = (w54?cs[i]:0);
+  /* #408: @4 = (!@54) */
+  w04 = (! w54 );
+  /* #409: @34 = (@21?@34:0) */
+  for (i=0, rr=w34, cs=w34; i<4; ++i) (*rr++)  = (w21?cs[i]:0);
+  /* #410: @20 = (!@21) */
+  w20 = (! w21 );
+  /* #411: @36 = (@20?@36:0) */
+  for (i=0, rr=w36, cs=w36; i<4; ++i) (*rr++)  = (w20?cs[i]:0);
+  /* #412: @34 = (@34+@36) */
+  for (i=0, rr=w34, cs=w36; i<4; ++i) (*rr++) += (*cs++);
+  /* #413: @34 = (@4?@34:0) */
+  for (i=0, rr=w34, cs=w34; i<4; ++i) (*rr++)  = (w04?cs[i]:0);
+  /* #414: @43 = (@43+@34) */
+  for (i=0, rr=w43, cs=w34; i<4; ++i) (*rr++) += (*cs++);
+  /* #415: @43 = (@17?@43:0) */
+  for (i=0, rr=w43, cs=w43; i<4; ++i) (*rr++)  = (w17?cs[i]:0);
+  /* #416: @52 = (@52+@43) */
+  for (i=0, rr=w52, cs=w43; i<4; ++i) (*rr++) += (*cs++);
+  /* #417: output[4][0] = @52 */
+  casadi_copy(w52, 4, res[4]);
+  /* #418: @53 = (@28?@53:0) */
+  for (i=0, rr=w53, cs=w53; i<4; ++i) (*rr++)  = (w28?cs[i]:0);
+  /* #419: @17 = (!@28) */
+  w17 = (! w28 );
+  /* #420: @44 = (@54?@44:0) */
+  for (i=0, rr=w44, cs=w44; i<4; ++i) (*rr++)  = (w54?cs[i]:0);
+  /* #421: @4 = (!@54) */
+  w04 = (! w54 );
+  /* #422: @35 = (@21?@35:0) */
+  for (i=0, rr=w35, cs=w35; i<4; ++i) (*rr++)  = (w21?cs[i]:0);
+  /* #423: @21 = (!@21) */
+  w21 = (! w21 );
+  /* #424: @42 = (@21?@42:0) */
+  for (i=0, rr=w42, cs=w42; i<4; ++i) (*rr++)  = (w21?cs[i]:0);
+  /* #425: @35 = (@35+@42) */
+  for (i=0, rr=w35, cs=w42; i<4; ++i) (*rr++) += (*cs++);
+  /* #426: @35 = (@4?@35:0) */
+  for (i=0, rr=w35, cs=w35; i<4; ++i) (*rr++)  = (w04?cs[i]:0);
+  /* #427: @44 = (@44+@35) */
+  for (i=0, rr=w44, cs=w35; i<4; ++i) (*rr++) += (*cs++);
+  /* #428: @44 = (@17?@44:0) */
+  for (i=0, rr=w44, cs=w44; i<4; ++i) (*rr++)  = (w17?cs[i]:0);
+  /* #429: @53 = (@53+@44) */
+  for (i=0, rr=w53, cs=w44; i<4; ++i) (*rr++) += (*cs++);
+  /* #430: output[5][0] = @53 */
+  casadi_copy(w53, 4, res[5]);
+  /* #431: @30 = (@28?@30:0) */
+  w30  = (w28?w30:0);
+  /* #432: @28 = (!@28) */
   w28 = (! w28 );
-  /* #506: @60 = @59[8:12] */
-  for (rr=w60, cs=w59+8; cs!=w59+12; cs+=1) *rr++ = *cs;
-  /* #507: @60 = (@27?@60:0) */
-  for (i=0, rr=w60, cs=w60; i<4; ++i) (*rr++)  = (w27?cs[i]:0);
-  /* #508: @27 = (!@27) */
-  w27 = (! w27 );
-  /* #509: @47 = @59[4:8] */
-  for (rr=w47, cs=w59+4; cs!=w59+8; cs+=1) *rr++ = *cs;
-  /* #510: @47 = (@29?@47:0) */
-  for (i=0, rr=w47, cs=w47; i<4; ++i) (*rr++)  = (w29?cs[i]:0);
-  /* #511: @29 = (!@29) */
-  w29 = (! w29 );
-  /* #512: @57 = @59[:4] */
-  for (rr=w57, cs=w59+0; cs!=w59+4; cs+=1) *rr++ = *cs;
-  /* #513: @57 = (@29?@57:0) */
-  for (i=0, rr=w57, cs=w57; i<4; ++i) (*rr++)  = (w29?cs[i]:0);
-  /* #514: @47 = (@47+@57) */
-  for (i=0, rr=w47, cs=w57; i<4; ++i) (*rr++) += (*cs++);
-  /* #515: @47 = (@27?@47:0) */
-  for (i=0, rr=w47, cs=w47; i<4; ++i) (*rr++)  = (w27?cs[i]:0);
-  /* #516: @60 = (@60+@47) */
-  for (i=0, rr=w60, cs=w47; i<4; ++i) (*rr++) += (*cs++);
-  /* #517: @60 = (@28?@60:0) */
-  for (i=0, rr=w60, cs=w60; i<4; ++i) (*rr++)  = (w28?cs[i]:0);
-  /* #518: @54 = (@54+@60) */
-  for (i=0, rr=w54, cs=w60; i<4; ++i) (*rr++) += (*cs++);
-  /* #519: @54 = (@15?@54:0) */
-  for (i=0, rr=w54, cs=w54; i<4; ++i) (*rr++)  = (w15?cs[i]:0);
-  /* #520: @48 = (@48+@54) */
-  for (i=0, rr=w48, cs=w54; i<4; ++i) (*rr++) += (*cs++);
-  /* #521: @48 = (@4?@48:0) */
-  for (i=0, rr=w48, cs=w48; i<4; ++i) (*rr++)  = (w04?cs[i]:0);
-  /* #522: @53 = (@53+@48) */
-  for (i=0, rr=w53, cs=w48; i<4; ++i) (*rr++) += (*cs++);
-  /* #523: @53 = (@23?@53:0) */
-  for (i=0, rr=w53, cs=w53; i<4; ++i) (*rr++)  = (w23?cs[i]:0);
-  /* #524: @61 = (@61+@53) */
-  for (i=0, rr=w61, cs=w53; i<4; ++i) (*rr++) += (*cs++);
-  /* #525: output[5][0] = @61 */
-  casadi_copy(w61, 4, res[5]);
-  /* #526: @33 = (@34?@33:0) */
-  w33  = (w34?w33:0);
-  /* #527: @34 = (!@34) */
-  w34 = (! w34 );
-  /* #528: @32 = (@18?@32:0) */
-  w32  = (w18?w32:0);
-  /* #529: @18 = (!@18) */
-  w18 = (! w18 );
-  /* #530: @18 = (@18?@25:0) */
-  w18  = (w18?w25:0);
-  /* #531: @32 = (@32+@18) */
-  w32 += w18;
-  /* #532: @34 = (@34?@32:0) */
-  w34  = (w34?w32:0);
-  /* #533: @33 = (@33+@34) */
-  w33 += w34;
-  /* #534: output[6][0] = @33 */
-  if (res[6]) res[6][0] = w33;
+  /* #433: @29 = (@54?@29:0) */
+  w29  = (w54?w29:0);
+  /* #434: @54 = (!@54) */
+  w54 = (! w54 );
+  /* #435: @54 = (@54?@22:0) */
+  w54  = (w54?w22:0);
+  /* #436: @29 = (@29+@54) */
+  w29 += w54;
+  /* #437: @28 = (@28?@29:0) */
+  w28  = (w28?w29:0);
+  /* #438: @30 = (@30+@28) */
+  w30 += w28;
+  /* #439: output[6][0] = @30 */
+  if (res[6]) res[6][0] = w30;
   return 0;
 }
 
@@ -7747,23 +13458,23 @@ CASADI_SYMBOL_EXPORT const casadi_int* fixed_opt_sparsity_out(casadi_int i) {
 }
 
 CASADI_SYMBOL_EXPORT int fixed_opt_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 11;
-  if (sz_res) *sz_res = 19;
+  if (sz_arg) *sz_arg = 17;
+  if (sz_res) *sz_res = 33;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 372;
+  if (sz_w) *sz_w = 385;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int fixed_opt_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 19*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 33*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 372*sizeof(casadi_real);
+  if (sz_w) *sz_w = 385*sizeof(casadi_real);
   return 0;
 }
 
 /* pff_cost:(x0[4],target[2],tf)->(cost,running,penalty,lam[4],xf[4],dcost) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12;
   a00=arg[2]? arg[2][0] : 0;
@@ -7834,7 +13545,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int pff_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int pff_cost_checkout(void) {
@@ -7918,8 +13629,8 @@ CASADI_SYMBOL_EXPORT int pff_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-/* map11_pff_cost:(x0[4x11],target[2x11],tf[1x11])->(cost[1x11],running[1x11],penalty[1x11],lam[4x11],xf[4x11],dcost[1x11]) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* map6_pff_cost:(x0[4x6],target[2x6],tf[1x6])->(cost[1x6],running[1x6],penalty[1x6],lam[4x6],xf[4x6],dcost[1x6]) */
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -7927,8 +13638,8 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (i=0; i<3; ++i) arg1[i]=arg[i];
   res1 = res+6;
   for (i=0; i<6; ++i) res1[i]=res[i];
-  for (i=0; i<11; ++i) {
-    if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  for (i=0; i<6; ++i) {
+    if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=4;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=1;
@@ -7943,7 +13654,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* map2_pff_cost:(x0[4x2],target[2x2],tf[1x2])->(cost[1x2],running[1x2],penalty[1x2],lam[4x2],xf[4x2],dcost[1x2]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -7952,7 +13663,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+6;
   for (i=0; i<6; ++i) res1[i]=res[i];
   for (i=0; i<2; ++i) {
-    if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=4;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=1;
@@ -7967,7 +13678,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* pff_coeffs:(i0[4],i1[2])->(o0[5]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=-9.;
   a1=arg[0]? arg[0][0] : 0;
@@ -8023,5957 +13734,295 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* descartes_count:(i0[5])->(o0) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_int i;
-  casadi_real *rr, w00, *w01=w+5, *w02=w+9, *w03=w+14, *w05=w+19, *w06=w+24, *w07=w+28, w08, w09, *w10=w+32;
-  const casadi_real *cr, *cs, *wr04;
-  /* #0: @0 = 0 */
-  w00 = 0.;
-  /* #1: @1 = ones(1x4) */
-  casadi_fill(w01, 4, 1.);
-  /* #2: @2 = zeros(5x1) */
-  casadi_clear(w02, 5);
-  /* #3: @3 = zeros(5x1) */
-  casadi_clear(w03, 5);
-  /* #4: @4 = 
-  [[1, 0, 0, 0, 0], 
-   [1, 0.25, 0, 0, 0], 
-   [1, 0.5, 0.166667, 0, 0], 
-   [1, 0.75, 0.5, 0.25, 0], 
-   [1, 1, 1, 1, 1]] */
-  wr04 = casadi_c0;
-  /* #5: @5 = input[0][0] */
-  casadi_copy(arg[0], 5, w05);
-  /* #6: @3 = mac(@4,@5,@3) */
-  casadi_mtimes_dense(wr04, 5, 5, w05, 1, w03, 0);
-  /* #7: @2 = (@2<=@3) */
-  for (i=0, rr=w02, cr=w02, cs=w03; i<5; ++i) (*rr++)  = ((*cr++)<=(*cs++));
-  /* #8: @6 = @2[1:5] */
-  for (rr=w06, cs=w02+1; cs!=w02+5; cs+=1) *rr++ = *cs;
-  /* #9: @7 = @2[:4] */
-  for (rr=w07, cs=w02+0; cs!=w02+4; cs+=1) *rr++ = *cs;
-  /* #10: @6 = (@6-@7) */
-  for (i=0, rr=w06, cs=w07; i<4; ++i) (*rr++) -= (*cs++);
-  /* #11: @6 = fabs(@6) */
-  for (i=0, rr=w06, cs=w06; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #12: @2 = fabs(@3) */
-  for (i=0, rr=w02, cs=w03; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #13: @8 = 1e-12 */
-  w08 = 9.9999999999999998e-13;
-  /* #14: @3 = fabs(@3) */
-  for (i=0, rr=w03, cs=w03; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #15: @9 = max(@3) */
-  w09 = casadi_mmax(w03, 5, 1);
-  /* #16: @8 = (@8*@9) */
-  w08 *= w09;
-  /* #17: @2 = (@2<=@8) */
-  for (i=0, rr=w02, cr=w02; i<5; ++i) (*rr++)  = ((*cr++)<=w08);
-  /* #18: @7 = @2[1:5] */
-  for (rr=w07, cs=w02+1; cs!=w02+5; cs+=1) *rr++ = *cs;
-  /* #19: @10 = @2[:4] */
-  for (rr=w10, cs=w02+0; cs!=w02+4; cs+=1) *rr++ = *cs;
-  /* #20: @7 = fmax(@7,@10) */
-  for (i=0, rr=w07, cr=w07, cs=w10; i<4; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
-  /* #21: @6 = fmax(@6,@7) */
-  for (i=0, rr=w06, cr=w06, cs=w07; i<4; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
-  /* #22: @0 = mac(@1,@6,@0) */
-  casadi_mtimes_dense(w01, 1, 4, w06, 1, (&w00), 0);
-  /* #23: output[0][0] = @0 */
-  if (res[0]) res[0][0] = w00;
-  return 0;
-}
-
-/* single_root:(i0[5])->(o0[4]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34;
-  a00=arg[0]? arg[0][0] : 0;
-  a01=arg[0]? arg[0][1] : 0;
-  a02=(a00+a01);
-  a03=arg[0]? arg[0][2] : 0;
-  a02=(a02+a03);
-  a04=arg[0]? arg[0][3] : 0;
-  a02=(a02+a04);
-  a05=arg[0]? arg[0][4] : 0;
-  a02=(a02+a05);
-  a02=(a00*a02);
-  a06=0.;
-  a02=(a02<=a06);
-  a07=3.1622776601683795e-05;
-  a08=(a07*a05);
-  a08=(a08+a04);
-  a08=(a07*a08);
-  a08=(a08+a03);
-  a08=(a07*a08);
-  a08=(a08+a01);
-  a08=(a07*a08);
-  a08=(a08+a00);
-  a09=(a08==a06);
-  a10=(a09?a07:0);
-  a09=(!a09);
-  a11=(a08*a00);
-  a11=(a06<a11);
-  a12=(a11?a07:0);
-  a13=1.2649110640673518e-04;
-  a13=(a13*a05);
-  a14=3.;
-  a14=(a14*a04);
-  a13=(a13+a14);
-  a13=(a07*a13);
-  a15=(2.*a03);
-  a13=(a13+a15);
-  a13=(a07*a13);
-  a13=(a13+a01);
-  a16=(a08/a13);
-  a16=(a07-a16);
-  a17=(a12<a16);
-  a18=1.;
-  a18=(a11?a18:0);
-  a19=(!a11);
-  a19=(a19?a07:0);
-  a18=(a18+a19);
-  a19=(a16<a18);
-  a17=(a17&&a19);
-  a19=(2.*a08);
-  a19=casadi_fabs(a19);
-  a07=casadi_fabs(a13);
-  a19=(a19<=a07);
-  a17=(a17&&a19);
-  a16=(a17?a16:0);
-  a19=(!a17);
-  a07=2.5298221281347036e-04;
-  a07=(a11?a07:0);
-  a07=(a07<a18);
-  a20=1.0000000000000001e-09;
-  a21=(a20*a18);
-  a21=casadi_fmax(a12,a21);
-  a21=(a21*a18);
-  a21=sqrt(a21);
-  a21=(a07?a21:0);
-  a07=(!a07);
-  a22=(a12+a18);
-  a23=2.;
-  a22=(a22/a23);
-  a07=(a07?a22:0);
-  a21=(a21+a07);
-  a19=(a19?a21:0);
-  a16=(a16+a19);
-  a09=(a09?a16:0);
-  a10=(a10+a09);
-  a09=(a05*a10);
-  a09=(a09+a04);
-  a09=(a09*a10);
-  a09=(a09+a03);
-  a09=(a09*a10);
-  a09=(a09+a01);
-  a09=(a09*a10);
-  a09=(a09+a00);
-  a16=(a09==a06);
-  a19=(a16?a10:0);
-  a16=(!a16);
-  a21=(a11?a08:0);
-  a11=(!a11);
-  a11=(a11?a00:0);
-  a21=(a21+a11);
-  a11=(a09*a21);
-  a11=(a06<a11);
-  a07=(a11?a10:0);
-  a22=(!a11);
-  a22=(a22?a12:0);
-  a07=(a07+a22);
-  a22=4.;
-  a22=(a22*a05);
-  a24=(a22*a10);
-  a24=(a24+a14);
-  a24=(a24*a10);
-  a24=(a24+a15);
-  a24=(a24*a10);
-  a24=(a24+a01);
-  a25=(a09/a24);
-  a25=(a10-a25);
-  a26=(a07<a25);
-  a27=(a11?a18:0);
-  a28=(!a11);
-  a28=(a28?a10:0);
-  a27=(a27+a28);
-  a28=(a25<a27);
-  a26=(a26&&a28);
-  a28=(2.*a09);
-  a28=casadi_fabs(a28);
-  a10=casadi_fabs(a24);
-  a28=(a28<=a10);
-  a26=(a26&&a28);
-  a25=(a26?a25:0);
-  a28=(!a26);
-  a10=8.;
-  a29=(a10*a07);
-  a29=(a29<a27);
-  a30=(a20*a27);
-  a30=casadi_fmax(a07,a30);
-  a30=(a30*a27);
-  a30=sqrt(a30);
-  a30=(a29?a30:0);
-  a29=(!a29);
-  a31=(a07+a27);
-  a31=(a31/a23);
-  a29=(a29?a31:0);
-  a30=(a30+a29);
-  a28=(a28?a30:0);
-  a25=(a25+a28);
-  a16=(a16?a25:0);
-  a19=(a19+a16);
-  a16=(a05*a19);
-  a16=(a16+a04);
-  a16=(a16*a19);
-  a16=(a16+a03);
-  a16=(a16*a19);
-  a16=(a16+a01);
-  a16=(a16*a19);
-  a16=(a16+a00);
-  a25=(a16==a06);
-  a28=(a25?a19:0);
-  a25=(!a25);
-  a30=(a11?a09:0);
-  a11=(!a11);
-  a11=(a11?a21:0);
-  a30=(a30+a11);
-  a11=(a16*a30);
-  a11=(a06<a11);
-  a21=(a11?a19:0);
-  a29=(!a11);
-  a29=(a29?a07:0);
-  a21=(a21+a29);
-  a29=(a22*a19);
-  a29=(a29+a14);
-  a29=(a29*a19);
-  a29=(a29+a15);
-  a29=(a29*a19);
-  a29=(a29+a01);
-  a31=(a16/a29);
-  a31=(a19-a31);
-  a32=(a21<a31);
-  a33=(a11?a27:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a33=(a33+a34);
-  a34=(a31<a33);
-  a32=(a32&&a34);
-  a34=(2.*a16);
-  a34=casadi_fabs(a34);
-  a08=(a08/a13);
-  a08=(a17?a08:0);
-  a17=(!a17);
-  a18=(a18-a12);
-  a18=(a18/a23);
-  a17=(a17?a18:0);
-  a08=(a08+a17);
-  a08=(a08*a29);
-  a08=casadi_fabs(a08);
-  a34=(a34<=a08);
-  a32=(a32&&a34);
-  a31=(a32?a31:0);
-  a34=(!a32);
-  a08=(a10*a21);
-  a08=(a08<a33);
-  a17=(a20*a33);
-  a17=casadi_fmax(a21,a17);
-  a17=(a17*a33);
-  a17=sqrt(a17);
-  a17=(a08?a17:0);
-  a08=(!a08);
-  a18=(a21+a33);
-  a18=(a18/a23);
-  a08=(a08?a18:0);
-  a17=(a17+a08);
-  a34=(a34?a17:0);
-  a31=(a31+a34);
-  a25=(a25?a31:0);
-  a28=(a28+a25);
-  a25=(a05*a28);
-  a25=(a25+a04);
-  a25=(a25*a28);
-  a25=(a25+a03);
-  a25=(a25*a28);
-  a25=(a25+a01);
-  a25=(a25*a28);
-  a25=(a25+a00);
-  a31=(a25==a06);
-  a34=(a31?a28:0);
-  a31=(!a31);
-  a17=(a11?a16:0);
-  a11=(!a11);
-  a11=(a11?a30:0);
-  a17=(a17+a11);
-  a11=(a25*a17);
-  a11=(a06<a11);
-  a30=(a11?a28:0);
-  a08=(!a11);
-  a08=(a08?a21:0);
-  a30=(a30+a08);
-  a08=(a22*a28);
-  a08=(a08+a14);
-  a08=(a08*a28);
-  a08=(a08+a15);
-  a08=(a08*a28);
-  a08=(a08+a01);
-  a18=(a25/a08);
-  a18=(a28-a18);
-  a12=(a30<a18);
-  a13=(a11?a33:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a13=(a13+a19);
-  a19=(a18<a13);
-  a12=(a12&&a19);
-  a19=(2.*a25);
-  a19=casadi_fabs(a19);
-  a09=(a09/a24);
-  a09=(a26?a09:0);
-  a26=(!a26);
-  a27=(a27-a07);
-  a27=(a27/a23);
-  a26=(a26?a27:0);
-  a09=(a09+a26);
-  a09=(a09*a08);
-  a09=casadi_fabs(a09);
-  a19=(a19<=a09);
-  a12=(a12&&a19);
-  a18=(a12?a18:0);
-  a19=(!a12);
-  a09=(a10*a30);
-  a09=(a09<a13);
-  a26=(a20*a13);
-  a26=casadi_fmax(a30,a26);
-  a26=(a26*a13);
-  a26=sqrt(a26);
-  a26=(a09?a26:0);
-  a09=(!a09);
-  a27=(a30+a13);
-  a27=(a27/a23);
-  a09=(a09?a27:0);
-  a26=(a26+a09);
-  a19=(a19?a26:0);
-  a18=(a18+a19);
-  a31=(a31?a18:0);
-  a34=(a34+a31);
-  a31=(a05*a34);
-  a31=(a31+a04);
-  a31=(a31*a34);
-  a31=(a31+a03);
-  a31=(a31*a34);
-  a31=(a31+a01);
-  a31=(a31*a34);
-  a31=(a31+a00);
-  a18=(a31==a06);
-  a19=(a18?a34:0);
-  a18=(!a18);
-  a26=(a11?a25:0);
-  a11=(!a11);
-  a11=(a11?a17:0);
-  a26=(a26+a11);
-  a11=(a31*a26);
-  a11=(a06<a11);
-  a17=(a11?a34:0);
-  a09=(!a11);
-  a09=(a09?a30:0);
-  a17=(a17+a09);
-  a09=(a22*a34);
-  a09=(a09+a14);
-  a09=(a09*a34);
-  a09=(a09+a15);
-  a09=(a09*a34);
-  a09=(a09+a01);
-  a27=(a31/a09);
-  a27=(a34-a27);
-  a07=(a17<a27);
-  a24=(a11?a13:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a24=(a24+a28);
-  a28=(a27<a24);
-  a07=(a07&&a28);
-  a28=(2.*a31);
-  a28=casadi_fabs(a28);
-  a16=(a16/a29);
-  a16=(a32?a16:0);
-  a32=(!a32);
-  a33=(a33-a21);
-  a33=(a33/a23);
-  a32=(a32?a33:0);
-  a16=(a16+a32);
-  a16=(a16*a09);
-  a16=casadi_fabs(a16);
-  a28=(a28<=a16);
-  a07=(a07&&a28);
-  a27=(a07?a27:0);
-  a28=(!a07);
-  a16=(a10*a17);
-  a16=(a16<a24);
-  a32=(a20*a24);
-  a32=casadi_fmax(a17,a32);
-  a32=(a32*a24);
-  a32=sqrt(a32);
-  a32=(a16?a32:0);
-  a16=(!a16);
-  a33=(a17+a24);
-  a33=(a33/a23);
-  a16=(a16?a33:0);
-  a32=(a32+a16);
-  a28=(a28?a32:0);
-  a27=(a27+a28);
-  a18=(a18?a27:0);
-  a19=(a19+a18);
-  a18=(a05*a19);
-  a18=(a18+a04);
-  a18=(a18*a19);
-  a18=(a18+a03);
-  a18=(a18*a19);
-  a18=(a18+a01);
-  a18=(a18*a19);
-  a18=(a18+a00);
-  a27=(a18==a06);
-  a28=(a27?a19:0);
-  a27=(!a27);
-  a32=(a11?a31:0);
-  a11=(!a11);
-  a11=(a11?a26:0);
-  a32=(a32+a11);
-  a11=(a18*a32);
-  a11=(a06<a11);
-  a26=(a11?a19:0);
-  a16=(!a11);
-  a16=(a16?a17:0);
-  a26=(a26+a16);
-  a16=(a22*a19);
-  a16=(a16+a14);
-  a16=(a16*a19);
-  a16=(a16+a15);
-  a16=(a16*a19);
-  a16=(a16+a01);
-  a33=(a18/a16);
-  a33=(a19-a33);
-  a21=(a26<a33);
-  a29=(a11?a24:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a29=(a29+a34);
-  a34=(a33<a29);
-  a21=(a21&&a34);
-  a34=(2.*a18);
-  a34=casadi_fabs(a34);
-  a25=(a25/a08);
-  a25=(a12?a25:0);
-  a12=(!a12);
-  a13=(a13-a30);
-  a13=(a13/a23);
-  a12=(a12?a13:0);
-  a25=(a25+a12);
-  a25=(a25*a16);
-  a25=casadi_fabs(a25);
-  a34=(a34<=a25);
-  a21=(a21&&a34);
-  a33=(a21?a33:0);
-  a34=(!a21);
-  a25=(a10*a26);
-  a25=(a25<a29);
-  a12=(a20*a29);
-  a12=casadi_fmax(a26,a12);
-  a12=(a12*a29);
-  a12=sqrt(a12);
-  a12=(a25?a12:0);
-  a25=(!a25);
-  a13=(a26+a29);
-  a13=(a13/a23);
-  a25=(a25?a13:0);
-  a12=(a12+a25);
-  a34=(a34?a12:0);
-  a33=(a33+a34);
-  a27=(a27?a33:0);
-  a28=(a28+a27);
-  a27=(a05*a28);
-  a27=(a27+a04);
-  a27=(a27*a28);
-  a27=(a27+a03);
-  a27=(a27*a28);
-  a27=(a27+a01);
-  a27=(a27*a28);
-  a27=(a27+a00);
-  a33=(a27==a06);
-  a34=(a33?a28:0);
-  a33=(!a33);
-  a12=(a11?a18:0);
-  a11=(!a11);
-  a11=(a11?a32:0);
-  a12=(a12+a11);
-  a11=(a27*a12);
-  a11=(a06<a11);
-  a32=(a11?a28:0);
-  a25=(!a11);
-  a25=(a25?a26:0);
-  a32=(a32+a25);
-  a25=(a22*a28);
-  a25=(a25+a14);
-  a25=(a25*a28);
-  a25=(a25+a15);
-  a25=(a25*a28);
-  a25=(a25+a01);
-  a13=(a27/a25);
-  a13=(a28-a13);
-  a30=(a32<a13);
-  a08=(a11?a29:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a08=(a08+a19);
-  a19=(a13<a08);
-  a30=(a30&&a19);
-  a19=(2.*a27);
-  a19=casadi_fabs(a19);
-  a31=(a31/a09);
-  a31=(a07?a31:0);
-  a07=(!a07);
-  a24=(a24-a17);
-  a24=(a24/a23);
-  a07=(a07?a24:0);
-  a31=(a31+a07);
-  a31=(a31*a25);
-  a31=casadi_fabs(a31);
-  a19=(a19<=a31);
-  a30=(a30&&a19);
-  a13=(a30?a13:0);
-  a19=(!a30);
-  a31=(a10*a32);
-  a31=(a31<a08);
-  a07=(a20*a08);
-  a07=casadi_fmax(a32,a07);
-  a07=(a07*a08);
-  a07=sqrt(a07);
-  a07=(a31?a07:0);
-  a31=(!a31);
-  a24=(a32+a08);
-  a24=(a24/a23);
-  a31=(a31?a24:0);
-  a07=(a07+a31);
-  a19=(a19?a07:0);
-  a13=(a13+a19);
-  a33=(a33?a13:0);
-  a34=(a34+a33);
-  a33=(a05*a34);
-  a33=(a33+a04);
-  a33=(a33*a34);
-  a33=(a33+a03);
-  a33=(a33*a34);
-  a33=(a33+a01);
-  a33=(a33*a34);
-  a33=(a33+a00);
-  a13=(a33==a06);
-  a19=(a13?a34:0);
-  a13=(!a13);
-  a07=(a11?a27:0);
-  a11=(!a11);
-  a11=(a11?a12:0);
-  a07=(a07+a11);
-  a11=(a33*a07);
-  a11=(a06<a11);
-  a12=(a11?a34:0);
-  a31=(!a11);
-  a31=(a31?a32:0);
-  a12=(a12+a31);
-  a31=(a22*a34);
-  a31=(a31+a14);
-  a31=(a31*a34);
-  a31=(a31+a15);
-  a31=(a31*a34);
-  a31=(a31+a01);
-  a24=(a33/a31);
-  a24=(a34-a24);
-  a17=(a12<a24);
-  a09=(a11?a08:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a09=(a09+a28);
-  a28=(a24<a09);
-  a17=(a17&&a28);
-  a28=(2.*a33);
-  a28=casadi_fabs(a28);
-  a18=(a18/a16);
-  a18=(a21?a18:0);
-  a21=(!a21);
-  a29=(a29-a26);
-  a29=(a29/a23);
-  a21=(a21?a29:0);
-  a18=(a18+a21);
-  a18=(a18*a31);
-  a18=casadi_fabs(a18);
-  a28=(a28<=a18);
-  a17=(a17&&a28);
-  a24=(a17?a24:0);
-  a28=(!a17);
-  a18=(a10*a12);
-  a18=(a18<a09);
-  a21=(a20*a09);
-  a21=casadi_fmax(a12,a21);
-  a21=(a21*a09);
-  a21=sqrt(a21);
-  a21=(a18?a21:0);
-  a18=(!a18);
-  a29=(a12+a09);
-  a29=(a29/a23);
-  a18=(a18?a29:0);
-  a21=(a21+a18);
-  a28=(a28?a21:0);
-  a24=(a24+a28);
-  a13=(a13?a24:0);
-  a19=(a19+a13);
-  a13=(a05*a19);
-  a13=(a13+a04);
-  a13=(a13*a19);
-  a13=(a13+a03);
-  a13=(a13*a19);
-  a13=(a13+a01);
-  a13=(a13*a19);
-  a13=(a13+a00);
-  a24=(a13==a06);
-  a28=(a24?a19:0);
-  a24=(!a24);
-  a21=(a11?a33:0);
-  a11=(!a11);
-  a11=(a11?a07:0);
-  a21=(a21+a11);
-  a11=(a13*a21);
-  a11=(a06<a11);
-  a07=(a11?a19:0);
-  a18=(!a11);
-  a18=(a18?a12:0);
-  a07=(a07+a18);
-  a18=(a22*a19);
-  a18=(a18+a14);
-  a18=(a18*a19);
-  a18=(a18+a15);
-  a18=(a18*a19);
-  a18=(a18+a01);
-  a29=(a13/a18);
-  a29=(a19-a29);
-  a26=(a07<a29);
-  a16=(a11?a09:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a16=(a16+a34);
-  a34=(a29<a16);
-  a26=(a26&&a34);
-  a34=(2.*a13);
-  a34=casadi_fabs(a34);
-  a27=(a27/a25);
-  a27=(a30?a27:0);
-  a30=(!a30);
-  a08=(a08-a32);
-  a08=(a08/a23);
-  a30=(a30?a08:0);
-  a27=(a27+a30);
-  a27=(a27*a18);
-  a27=casadi_fabs(a27);
-  a34=(a34<=a27);
-  a26=(a26&&a34);
-  a29=(a26?a29:0);
-  a34=(!a26);
-  a27=(a10*a07);
-  a27=(a27<a16);
-  a30=(a20*a16);
-  a30=casadi_fmax(a07,a30);
-  a30=(a30*a16);
-  a30=sqrt(a30);
-  a30=(a27?a30:0);
-  a27=(!a27);
-  a08=(a07+a16);
-  a08=(a08/a23);
-  a27=(a27?a08:0);
-  a30=(a30+a27);
-  a34=(a34?a30:0);
-  a29=(a29+a34);
-  a24=(a24?a29:0);
-  a28=(a28+a24);
-  a24=(a05*a28);
-  a24=(a24+a04);
-  a24=(a24*a28);
-  a24=(a24+a03);
-  a24=(a24*a28);
-  a24=(a24+a01);
-  a24=(a24*a28);
-  a24=(a24+a00);
-  a29=(a24==a06);
-  a34=(a29?a28:0);
-  a29=(!a29);
-  a30=(a11?a13:0);
-  a11=(!a11);
-  a11=(a11?a21:0);
-  a30=(a30+a11);
-  a11=(a24*a30);
-  a11=(a06<a11);
-  a21=(a11?a28:0);
-  a27=(!a11);
-  a27=(a27?a07:0);
-  a21=(a21+a27);
-  a27=(a22*a28);
-  a27=(a27+a14);
-  a27=(a27*a28);
-  a27=(a27+a15);
-  a27=(a27*a28);
-  a27=(a27+a01);
-  a08=(a24/a27);
-  a08=(a28-a08);
-  a32=(a21<a08);
-  a25=(a11?a16:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a25=(a25+a19);
-  a19=(a08<a25);
-  a32=(a32&&a19);
-  a19=(2.*a24);
-  a19=casadi_fabs(a19);
-  a33=(a33/a31);
-  a33=(a17?a33:0);
-  a17=(!a17);
-  a09=(a09-a12);
-  a09=(a09/a23);
-  a17=(a17?a09:0);
-  a33=(a33+a17);
-  a33=(a33*a27);
-  a33=casadi_fabs(a33);
-  a19=(a19<=a33);
-  a32=(a32&&a19);
-  a08=(a32?a08:0);
-  a19=(!a32);
-  a33=(a10*a21);
-  a33=(a33<a25);
-  a17=(a20*a25);
-  a17=casadi_fmax(a21,a17);
-  a17=(a17*a25);
-  a17=sqrt(a17);
-  a17=(a33?a17:0);
-  a33=(!a33);
-  a09=(a21+a25);
-  a09=(a09/a23);
-  a33=(a33?a09:0);
-  a17=(a17+a33);
-  a19=(a19?a17:0);
-  a08=(a08+a19);
-  a29=(a29?a08:0);
-  a34=(a34+a29);
-  a29=(a05*a34);
-  a29=(a29+a04);
-  a29=(a29*a34);
-  a29=(a29+a03);
-  a29=(a29*a34);
-  a29=(a29+a01);
-  a29=(a29*a34);
-  a29=(a29+a00);
-  a08=(a29==a06);
-  a19=(a08?a34:0);
-  a08=(!a08);
-  a17=(a11?a24:0);
-  a11=(!a11);
-  a11=(a11?a30:0);
-  a17=(a17+a11);
-  a11=(a29*a17);
-  a11=(a06<a11);
-  a30=(a11?a34:0);
-  a33=(!a11);
-  a33=(a33?a21:0);
-  a30=(a30+a33);
-  a33=(a22*a34);
-  a33=(a33+a14);
-  a33=(a33*a34);
-  a33=(a33+a15);
-  a33=(a33*a34);
-  a33=(a33+a01);
-  a09=(a29/a33);
-  a09=(a34-a09);
-  a12=(a30<a09);
-  a31=(a11?a25:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a31=(a31+a28);
-  a28=(a09<a31);
-  a12=(a12&&a28);
-  a28=(2.*a29);
-  a28=casadi_fabs(a28);
-  a13=(a13/a18);
-  a13=(a26?a13:0);
-  a26=(!a26);
-  a16=(a16-a07);
-  a16=(a16/a23);
-  a26=(a26?a16:0);
-  a13=(a13+a26);
-  a13=(a13*a33);
-  a13=casadi_fabs(a13);
-  a28=(a28<=a13);
-  a12=(a12&&a28);
-  a09=(a12?a09:0);
-  a28=(!a12);
-  a13=(a10*a30);
-  a13=(a13<a31);
-  a26=(a20*a31);
-  a26=casadi_fmax(a30,a26);
-  a26=(a26*a31);
-  a26=sqrt(a26);
-  a26=(a13?a26:0);
-  a13=(!a13);
-  a16=(a30+a31);
-  a16=(a16/a23);
-  a13=(a13?a16:0);
-  a26=(a26+a13);
-  a28=(a28?a26:0);
-  a09=(a09+a28);
-  a08=(a08?a09:0);
-  a19=(a19+a08);
-  a08=(a05*a19);
-  a08=(a08+a04);
-  a08=(a08*a19);
-  a08=(a08+a03);
-  a08=(a08*a19);
-  a08=(a08+a01);
-  a08=(a08*a19);
-  a08=(a08+a00);
-  a09=(a08==a06);
-  a28=(a09?a19:0);
-  a09=(!a09);
-  a26=(a11?a29:0);
-  a11=(!a11);
-  a11=(a11?a17:0);
-  a26=(a26+a11);
-  a11=(a08*a26);
-  a11=(a06<a11);
-  a17=(a11?a19:0);
-  a13=(!a11);
-  a13=(a13?a30:0);
-  a17=(a17+a13);
-  a13=(a22*a19);
-  a13=(a13+a14);
-  a13=(a13*a19);
-  a13=(a13+a15);
-  a13=(a13*a19);
-  a13=(a13+a01);
-  a16=(a08/a13);
-  a16=(a19-a16);
-  a07=(a17<a16);
-  a18=(a11?a31:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a18=(a18+a34);
-  a34=(a16<a18);
-  a07=(a07&&a34);
-  a34=(2.*a08);
-  a34=casadi_fabs(a34);
-  a24=(a24/a27);
-  a24=(a32?a24:0);
-  a32=(!a32);
-  a25=(a25-a21);
-  a25=(a25/a23);
-  a32=(a32?a25:0);
-  a24=(a24+a32);
-  a24=(a24*a13);
-  a24=casadi_fabs(a24);
-  a34=(a34<=a24);
-  a07=(a07&&a34);
-  a16=(a07?a16:0);
-  a34=(!a07);
-  a24=(a10*a17);
-  a24=(a24<a18);
-  a32=(a20*a18);
-  a32=casadi_fmax(a17,a32);
-  a32=(a32*a18);
-  a32=sqrt(a32);
-  a32=(a24?a32:0);
-  a24=(!a24);
-  a25=(a17+a18);
-  a25=(a25/a23);
-  a24=(a24?a25:0);
-  a32=(a32+a24);
-  a34=(a34?a32:0);
-  a16=(a16+a34);
-  a09=(a09?a16:0);
-  a28=(a28+a09);
-  a09=(a05*a28);
-  a09=(a09+a04);
-  a09=(a09*a28);
-  a09=(a09+a03);
-  a09=(a09*a28);
-  a09=(a09+a01);
-  a09=(a09*a28);
-  a09=(a09+a00);
-  a16=(a09==a06);
-  a34=(a16?a28:0);
-  a16=(!a16);
-  a32=(a11?a08:0);
-  a11=(!a11);
-  a11=(a11?a26:0);
-  a32=(a32+a11);
-  a11=(a09*a32);
-  a11=(a06<a11);
-  a26=(a11?a28:0);
-  a24=(!a11);
-  a24=(a24?a17:0);
-  a26=(a26+a24);
-  a24=(a22*a28);
-  a24=(a24+a14);
-  a24=(a24*a28);
-  a24=(a24+a15);
-  a24=(a24*a28);
-  a24=(a24+a01);
-  a25=(a09/a24);
-  a25=(a28-a25);
-  a21=(a26<a25);
-  a27=(a11?a18:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a27=(a27+a19);
-  a19=(a25<a27);
-  a21=(a21&&a19);
-  a19=(2.*a09);
-  a19=casadi_fabs(a19);
-  a29=(a29/a33);
-  a29=(a12?a29:0);
-  a12=(!a12);
-  a31=(a31-a30);
-  a31=(a31/a23);
-  a12=(a12?a31:0);
-  a29=(a29+a12);
-  a29=(a29*a24);
-  a29=casadi_fabs(a29);
-  a19=(a19<=a29);
-  a21=(a21&&a19);
-  a25=(a21?a25:0);
-  a19=(!a21);
-  a29=(a10*a26);
-  a29=(a29<a27);
-  a12=(a20*a27);
-  a12=casadi_fmax(a26,a12);
-  a12=(a12*a27);
-  a12=sqrt(a12);
-  a12=(a29?a12:0);
-  a29=(!a29);
-  a31=(a26+a27);
-  a31=(a31/a23);
-  a29=(a29?a31:0);
-  a12=(a12+a29);
-  a19=(a19?a12:0);
-  a25=(a25+a19);
-  a16=(a16?a25:0);
-  a34=(a34+a16);
-  a16=(a05*a34);
-  a16=(a16+a04);
-  a16=(a16*a34);
-  a16=(a16+a03);
-  a16=(a16*a34);
-  a16=(a16+a01);
-  a16=(a16*a34);
-  a16=(a16+a00);
-  a25=(a16==a06);
-  a19=(a25?a34:0);
-  a25=(!a25);
-  a12=(a11?a09:0);
-  a11=(!a11);
-  a11=(a11?a32:0);
-  a12=(a12+a11);
-  a11=(a16*a12);
-  a11=(a06<a11);
-  a32=(a11?a34:0);
-  a29=(!a11);
-  a29=(a29?a26:0);
-  a32=(a32+a29);
-  a29=(a22*a34);
-  a29=(a29+a14);
-  a29=(a29*a34);
-  a29=(a29+a15);
-  a29=(a29*a34);
-  a29=(a29+a01);
-  a31=(a16/a29);
-  a31=(a34-a31);
-  a30=(a32<a31);
-  a33=(a11?a27:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a33=(a33+a28);
-  a28=(a31<a33);
-  a30=(a30&&a28);
-  a28=(2.*a16);
-  a28=casadi_fabs(a28);
-  a08=(a08/a13);
-  a08=(a07?a08:0);
-  a07=(!a07);
-  a18=(a18-a17);
-  a18=(a18/a23);
-  a07=(a07?a18:0);
-  a08=(a08+a07);
-  a08=(a08*a29);
-  a08=casadi_fabs(a08);
-  a28=(a28<=a08);
-  a30=(a30&&a28);
-  a31=(a30?a31:0);
-  a28=(!a30);
-  a08=(a10*a32);
-  a08=(a08<a33);
-  a07=(a20*a33);
-  a07=casadi_fmax(a32,a07);
-  a07=(a07*a33);
-  a07=sqrt(a07);
-  a07=(a08?a07:0);
-  a08=(!a08);
-  a18=(a32+a33);
-  a18=(a18/a23);
-  a08=(a08?a18:0);
-  a07=(a07+a08);
-  a28=(a28?a07:0);
-  a31=(a31+a28);
-  a25=(a25?a31:0);
-  a19=(a19+a25);
-  a25=(a05*a19);
-  a25=(a25+a04);
-  a25=(a25*a19);
-  a25=(a25+a03);
-  a25=(a25*a19);
-  a25=(a25+a01);
-  a25=(a25*a19);
-  a25=(a25+a00);
-  a31=(a25==a06);
-  a28=(a31?a19:0);
-  a31=(!a31);
-  a07=(a11?a16:0);
-  a11=(!a11);
-  a11=(a11?a12:0);
-  a07=(a07+a11);
-  a11=(a25*a07);
-  a11=(a06<a11);
-  a12=(a11?a19:0);
-  a08=(!a11);
-  a08=(a08?a32:0);
-  a12=(a12+a08);
-  a08=(a22*a19);
-  a08=(a08+a14);
-  a08=(a08*a19);
-  a08=(a08+a15);
-  a08=(a08*a19);
-  a08=(a08+a01);
-  a18=(a25/a08);
-  a18=(a19-a18);
-  a17=(a12<a18);
-  a13=(a11?a33:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a13=(a13+a34);
-  a34=(a18<a13);
-  a17=(a17&&a34);
-  a34=(2.*a25);
-  a34=casadi_fabs(a34);
-  a09=(a09/a24);
-  a09=(a21?a09:0);
-  a21=(!a21);
-  a27=(a27-a26);
-  a27=(a27/a23);
-  a21=(a21?a27:0);
-  a09=(a09+a21);
-  a09=(a09*a08);
-  a09=casadi_fabs(a09);
-  a34=(a34<=a09);
-  a17=(a17&&a34);
-  a18=(a17?a18:0);
-  a34=(!a17);
-  a09=(a10*a12);
-  a09=(a09<a13);
-  a21=(a20*a13);
-  a21=casadi_fmax(a12,a21);
-  a21=(a21*a13);
-  a21=sqrt(a21);
-  a21=(a09?a21:0);
-  a09=(!a09);
-  a27=(a12+a13);
-  a27=(a27/a23);
-  a09=(a09?a27:0);
-  a21=(a21+a09);
-  a34=(a34?a21:0);
-  a18=(a18+a34);
-  a31=(a31?a18:0);
-  a28=(a28+a31);
-  a31=(a05*a28);
-  a31=(a31+a04);
-  a31=(a31*a28);
-  a31=(a31+a03);
-  a31=(a31*a28);
-  a31=(a31+a01);
-  a31=(a31*a28);
-  a31=(a31+a00);
-  a18=(a31==a06);
-  a34=(a18?a28:0);
-  a18=(!a18);
-  a21=(a11?a25:0);
-  a11=(!a11);
-  a11=(a11?a07:0);
-  a21=(a21+a11);
-  a11=(a31*a21);
-  a11=(a06<a11);
-  a07=(a11?a28:0);
-  a09=(!a11);
-  a09=(a09?a12:0);
-  a07=(a07+a09);
-  a09=(a22*a28);
-  a09=(a09+a14);
-  a09=(a09*a28);
-  a09=(a09+a15);
-  a09=(a09*a28);
-  a09=(a09+a01);
-  a27=(a31/a09);
-  a27=(a28-a27);
-  a26=(a07<a27);
-  a24=(a11?a13:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a24=(a24+a19);
-  a19=(a27<a24);
-  a26=(a26&&a19);
-  a19=(2.*a31);
-  a19=casadi_fabs(a19);
-  a16=(a16/a29);
-  a16=(a30?a16:0);
-  a30=(!a30);
-  a33=(a33-a32);
-  a33=(a33/a23);
-  a30=(a30?a33:0);
-  a16=(a16+a30);
-  a16=(a16*a09);
-  a16=casadi_fabs(a16);
-  a19=(a19<=a16);
-  a26=(a26&&a19);
-  a27=(a26?a27:0);
-  a19=(!a26);
-  a16=(a10*a07);
-  a16=(a16<a24);
-  a30=(a20*a24);
-  a30=casadi_fmax(a07,a30);
-  a30=(a30*a24);
-  a30=sqrt(a30);
-  a30=(a16?a30:0);
-  a16=(!a16);
-  a33=(a07+a24);
-  a33=(a33/a23);
-  a16=(a16?a33:0);
-  a30=(a30+a16);
-  a19=(a19?a30:0);
-  a27=(a27+a19);
-  a18=(a18?a27:0);
-  a34=(a34+a18);
-  a18=(a05*a34);
-  a18=(a18+a04);
-  a18=(a18*a34);
-  a18=(a18+a03);
-  a18=(a18*a34);
-  a18=(a18+a01);
-  a18=(a18*a34);
-  a18=(a18+a00);
-  a27=(a18==a06);
-  a19=(a27?a34:0);
-  a27=(!a27);
-  a30=(a11?a31:0);
-  a11=(!a11);
-  a11=(a11?a21:0);
-  a30=(a30+a11);
-  a11=(a18*a30);
-  a11=(a06<a11);
-  a21=(a11?a34:0);
-  a16=(!a11);
-  a16=(a16?a07:0);
-  a21=(a21+a16);
-  a16=(a22*a34);
-  a16=(a16+a14);
-  a16=(a16*a34);
-  a16=(a16+a15);
-  a16=(a16*a34);
-  a16=(a16+a01);
-  a33=(a18/a16);
-  a33=(a34-a33);
-  a32=(a21<a33);
-  a29=(a11?a24:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a29=(a29+a28);
-  a28=(a33<a29);
-  a32=(a32&&a28);
-  a28=(2.*a18);
-  a28=casadi_fabs(a28);
-  a25=(a25/a08);
-  a25=(a17?a25:0);
-  a17=(!a17);
-  a13=(a13-a12);
-  a13=(a13/a23);
-  a17=(a17?a13:0);
-  a25=(a25+a17);
-  a25=(a25*a16);
-  a25=casadi_fabs(a25);
-  a28=(a28<=a25);
-  a32=(a32&&a28);
-  a33=(a32?a33:0);
-  a28=(!a32);
-  a25=(a10*a21);
-  a25=(a25<a29);
-  a17=(a20*a29);
-  a17=casadi_fmax(a21,a17);
-  a17=(a17*a29);
-  a17=sqrt(a17);
-  a17=(a25?a17:0);
-  a25=(!a25);
-  a13=(a21+a29);
-  a13=(a13/a23);
-  a25=(a25?a13:0);
-  a17=(a17+a25);
-  a28=(a28?a17:0);
-  a33=(a33+a28);
-  a27=(a27?a33:0);
-  a19=(a19+a27);
-  a27=(a05*a19);
-  a27=(a27+a04);
-  a27=(a27*a19);
-  a27=(a27+a03);
-  a27=(a27*a19);
-  a27=(a27+a01);
-  a27=(a27*a19);
-  a27=(a27+a00);
-  a33=(a27==a06);
-  a28=(a33?a19:0);
-  a33=(!a33);
-  a17=(a11?a18:0);
-  a11=(!a11);
-  a11=(a11?a30:0);
-  a17=(a17+a11);
-  a11=(a27*a17);
-  a11=(a06<a11);
-  a30=(a11?a19:0);
-  a25=(!a11);
-  a25=(a25?a21:0);
-  a30=(a30+a25);
-  a25=(a22*a19);
-  a25=(a25+a14);
-  a25=(a25*a19);
-  a25=(a25+a15);
-  a25=(a25*a19);
-  a25=(a25+a01);
-  a13=(a27/a25);
-  a13=(a19-a13);
-  a12=(a30<a13);
-  a08=(a11?a29:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a08=(a08+a34);
-  a34=(a13<a08);
-  a12=(a12&&a34);
-  a34=(2.*a27);
-  a34=casadi_fabs(a34);
-  a31=(a31/a09);
-  a31=(a26?a31:0);
-  a26=(!a26);
-  a24=(a24-a07);
-  a24=(a24/a23);
-  a26=(a26?a24:0);
-  a31=(a31+a26);
-  a31=(a31*a25);
-  a31=casadi_fabs(a31);
-  a34=(a34<=a31);
-  a12=(a12&&a34);
-  a13=(a12?a13:0);
-  a34=(!a12);
-  a31=(a10*a30);
-  a31=(a31<a08);
-  a26=(a20*a08);
-  a26=casadi_fmax(a30,a26);
-  a26=(a26*a08);
-  a26=sqrt(a26);
-  a26=(a31?a26:0);
-  a31=(!a31);
-  a24=(a30+a08);
-  a24=(a24/a23);
-  a31=(a31?a24:0);
-  a26=(a26+a31);
-  a34=(a34?a26:0);
-  a13=(a13+a34);
-  a33=(a33?a13:0);
-  a28=(a28+a33);
-  a33=(a05*a28);
-  a33=(a33+a04);
-  a33=(a33*a28);
-  a33=(a33+a03);
-  a33=(a33*a28);
-  a33=(a33+a01);
-  a33=(a33*a28);
-  a33=(a33+a00);
-  a13=(a33==a06);
-  a34=(a13?a28:0);
-  a13=(!a13);
-  a26=(a11?a27:0);
-  a11=(!a11);
-  a11=(a11?a17:0);
-  a26=(a26+a11);
-  a11=(a33*a26);
-  a11=(a06<a11);
-  a17=(a11?a28:0);
-  a31=(!a11);
-  a31=(a31?a30:0);
-  a17=(a17+a31);
-  a31=(a22*a28);
-  a31=(a31+a14);
-  a31=(a31*a28);
-  a31=(a31+a15);
-  a31=(a31*a28);
-  a31=(a31+a01);
-  a24=(a33/a31);
-  a24=(a28-a24);
-  a07=(a17<a24);
-  a09=(a11?a08:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a09=(a09+a19);
-  a19=(a24<a09);
-  a07=(a07&&a19);
-  a19=(2.*a33);
-  a19=casadi_fabs(a19);
-  a18=(a18/a16);
-  a18=(a32?a18:0);
-  a32=(!a32);
-  a29=(a29-a21);
-  a29=(a29/a23);
-  a32=(a32?a29:0);
-  a18=(a18+a32);
-  a18=(a18*a31);
-  a18=casadi_fabs(a18);
-  a19=(a19<=a18);
-  a07=(a07&&a19);
-  a24=(a07?a24:0);
-  a19=(!a07);
-  a18=(a10*a17);
-  a18=(a18<a09);
-  a32=(a20*a09);
-  a32=casadi_fmax(a17,a32);
-  a32=(a32*a09);
-  a32=sqrt(a32);
-  a32=(a18?a32:0);
-  a18=(!a18);
-  a29=(a17+a09);
-  a29=(a29/a23);
-  a18=(a18?a29:0);
-  a32=(a32+a18);
-  a19=(a19?a32:0);
-  a24=(a24+a19);
-  a13=(a13?a24:0);
-  a34=(a34+a13);
-  a13=(a05*a34);
-  a13=(a13+a04);
-  a13=(a13*a34);
-  a13=(a13+a03);
-  a13=(a13*a34);
-  a13=(a13+a01);
-  a13=(a13*a34);
-  a13=(a13+a00);
-  a24=(a13==a06);
-  a19=(a24?a34:0);
-  a24=(!a24);
-  a32=(a11?a33:0);
-  a11=(!a11);
-  a11=(a11?a26:0);
-  a32=(a32+a11);
-  a11=(a13*a32);
-  a11=(a06<a11);
-  a26=(a11?a34:0);
-  a18=(!a11);
-  a18=(a18?a17:0);
-  a26=(a26+a18);
-  a18=(a22*a34);
-  a18=(a18+a14);
-  a18=(a18*a34);
-  a18=(a18+a15);
-  a18=(a18*a34);
-  a18=(a18+a01);
-  a29=(a13/a18);
-  a29=(a34-a29);
-  a21=(a26<a29);
-  a16=(a11?a09:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a16=(a16+a28);
-  a28=(a29<a16);
-  a21=(a21&&a28);
-  a28=(2.*a13);
-  a28=casadi_fabs(a28);
-  a27=(a27/a25);
-  a27=(a12?a27:0);
-  a12=(!a12);
-  a08=(a08-a30);
-  a08=(a08/a23);
-  a12=(a12?a08:0);
-  a27=(a27+a12);
-  a27=(a27*a18);
-  a27=casadi_fabs(a27);
-  a28=(a28<=a27);
-  a21=(a21&&a28);
-  a29=(a21?a29:0);
-  a28=(!a21);
-  a27=(a10*a26);
-  a27=(a27<a16);
-  a12=(a20*a16);
-  a12=casadi_fmax(a26,a12);
-  a12=(a12*a16);
-  a12=sqrt(a12);
-  a12=(a27?a12:0);
-  a27=(!a27);
-  a08=(a26+a16);
-  a08=(a08/a23);
-  a27=(a27?a08:0);
-  a12=(a12+a27);
-  a28=(a28?a12:0);
-  a29=(a29+a28);
-  a24=(a24?a29:0);
-  a19=(a19+a24);
-  a24=(a05*a19);
-  a24=(a24+a04);
-  a24=(a24*a19);
-  a24=(a24+a03);
-  a24=(a24*a19);
-  a24=(a24+a01);
-  a24=(a24*a19);
-  a24=(a24+a00);
-  a29=(a24==a06);
-  a28=(a29?a19:0);
-  a29=(!a29);
-  a12=(a11?a13:0);
-  a11=(!a11);
-  a11=(a11?a32:0);
-  a12=(a12+a11);
-  a11=(a24*a12);
-  a11=(a06<a11);
-  a32=(a11?a19:0);
-  a27=(!a11);
-  a27=(a27?a26:0);
-  a32=(a32+a27);
-  a27=(a22*a19);
-  a27=(a27+a14);
-  a27=(a27*a19);
-  a27=(a27+a15);
-  a27=(a27*a19);
-  a27=(a27+a01);
-  a08=(a24/a27);
-  a08=(a19-a08);
-  a30=(a32<a08);
-  a25=(a11?a16:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a25=(a25+a34);
-  a34=(a08<a25);
-  a30=(a30&&a34);
-  a34=(2.*a24);
-  a34=casadi_fabs(a34);
-  a33=(a33/a31);
-  a33=(a07?a33:0);
-  a07=(!a07);
-  a09=(a09-a17);
-  a09=(a09/a23);
-  a07=(a07?a09:0);
-  a33=(a33+a07);
-  a33=(a33*a27);
-  a33=casadi_fabs(a33);
-  a34=(a34<=a33);
-  a30=(a30&&a34);
-  a08=(a30?a08:0);
-  a34=(!a30);
-  a33=(a10*a32);
-  a33=(a33<a25);
-  a07=(a20*a25);
-  a07=casadi_fmax(a32,a07);
-  a07=(a07*a25);
-  a07=sqrt(a07);
-  a07=(a33?a07:0);
-  a33=(!a33);
-  a09=(a32+a25);
-  a09=(a09/a23);
-  a33=(a33?a09:0);
-  a07=(a07+a33);
-  a34=(a34?a07:0);
-  a08=(a08+a34);
-  a29=(a29?a08:0);
-  a28=(a28+a29);
-  a29=(a05*a28);
-  a29=(a29+a04);
-  a29=(a29*a28);
-  a29=(a29+a03);
-  a29=(a29*a28);
-  a29=(a29+a01);
-  a29=(a29*a28);
-  a29=(a29+a00);
-  a08=(a29==a06);
-  a34=(a08?a28:0);
-  a08=(!a08);
-  a07=(a11?a24:0);
-  a11=(!a11);
-  a11=(a11?a12:0);
-  a07=(a07+a11);
-  a11=(a29*a07);
-  a11=(a06<a11);
-  a12=(a11?a28:0);
-  a33=(!a11);
-  a33=(a33?a32:0);
-  a12=(a12+a33);
-  a33=(a22*a28);
-  a33=(a33+a14);
-  a33=(a33*a28);
-  a33=(a33+a15);
-  a33=(a33*a28);
-  a33=(a33+a01);
-  a09=(a29/a33);
-  a09=(a28-a09);
-  a17=(a12<a09);
-  a31=(a11?a25:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a31=(a31+a19);
-  a19=(a09<a31);
-  a17=(a17&&a19);
-  a19=(2.*a29);
-  a19=casadi_fabs(a19);
-  a13=(a13/a18);
-  a13=(a21?a13:0);
-  a21=(!a21);
-  a16=(a16-a26);
-  a16=(a16/a23);
-  a21=(a21?a16:0);
-  a13=(a13+a21);
-  a13=(a13*a33);
-  a13=casadi_fabs(a13);
-  a19=(a19<=a13);
-  a17=(a17&&a19);
-  a09=(a17?a09:0);
-  a19=(!a17);
-  a13=(a10*a12);
-  a13=(a13<a31);
-  a21=(a20*a31);
-  a21=casadi_fmax(a12,a21);
-  a21=(a21*a31);
-  a21=sqrt(a21);
-  a21=(a13?a21:0);
-  a13=(!a13);
-  a16=(a12+a31);
-  a16=(a16/a23);
-  a13=(a13?a16:0);
-  a21=(a21+a13);
-  a19=(a19?a21:0);
-  a09=(a09+a19);
-  a08=(a08?a09:0);
-  a34=(a34+a08);
-  a08=(a05*a34);
-  a08=(a08+a04);
-  a08=(a08*a34);
-  a08=(a08+a03);
-  a08=(a08*a34);
-  a08=(a08+a01);
-  a08=(a08*a34);
-  a08=(a08+a00);
-  a09=(a08==a06);
-  a19=(a09?a34:0);
-  a09=(!a09);
-  a21=(a11?a29:0);
-  a11=(!a11);
-  a11=(a11?a07:0);
-  a21=(a21+a11);
-  a11=(a08*a21);
-  a11=(a06<a11);
-  a07=(a11?a34:0);
-  a13=(!a11);
-  a13=(a13?a12:0);
-  a07=(a07+a13);
-  a13=(a22*a34);
-  a13=(a13+a14);
-  a13=(a13*a34);
-  a13=(a13+a15);
-  a13=(a13*a34);
-  a13=(a13+a01);
-  a16=(a08/a13);
-  a16=(a34-a16);
-  a26=(a07<a16);
-  a18=(a11?a31:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a18=(a18+a28);
-  a28=(a16<a18);
-  a26=(a26&&a28);
-  a28=(2.*a08);
-  a28=casadi_fabs(a28);
-  a24=(a24/a27);
-  a24=(a30?a24:0);
-  a30=(!a30);
-  a25=(a25-a32);
-  a25=(a25/a23);
-  a30=(a30?a25:0);
-  a24=(a24+a30);
-  a24=(a24*a13);
-  a24=casadi_fabs(a24);
-  a28=(a28<=a24);
-  a26=(a26&&a28);
-  a16=(a26?a16:0);
-  a28=(!a26);
-  a24=(a10*a07);
-  a24=(a24<a18);
-  a30=(a20*a18);
-  a30=casadi_fmax(a07,a30);
-  a30=(a30*a18);
-  a30=sqrt(a30);
-  a30=(a24?a30:0);
-  a24=(!a24);
-  a25=(a07+a18);
-  a25=(a25/a23);
-  a24=(a24?a25:0);
-  a30=(a30+a24);
-  a28=(a28?a30:0);
-  a16=(a16+a28);
-  a09=(a09?a16:0);
-  a19=(a19+a09);
-  a09=(a05*a19);
-  a09=(a09+a04);
-  a09=(a09*a19);
-  a09=(a09+a03);
-  a09=(a09*a19);
-  a09=(a09+a01);
-  a09=(a09*a19);
-  a09=(a09+a00);
-  a16=(a09==a06);
-  a28=(a16?a19:0);
-  a16=(!a16);
-  a30=(a11?a08:0);
-  a11=(!a11);
-  a11=(a11?a21:0);
-  a30=(a30+a11);
-  a11=(a09*a30);
-  a11=(a06<a11);
-  a21=(a11?a19:0);
-  a24=(!a11);
-  a24=(a24?a07:0);
-  a21=(a21+a24);
-  a24=(a22*a19);
-  a24=(a24+a14);
-  a24=(a24*a19);
-  a24=(a24+a15);
-  a24=(a24*a19);
-  a24=(a24+a01);
-  a25=(a09/a24);
-  a25=(a19-a25);
-  a32=(a21<a25);
-  a27=(a11?a18:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a27=(a27+a34);
-  a34=(a25<a27);
-  a32=(a32&&a34);
-  a34=(2.*a09);
-  a34=casadi_fabs(a34);
-  a29=(a29/a33);
-  a29=(a17?a29:0);
-  a17=(!a17);
-  a31=(a31-a12);
-  a31=(a31/a23);
-  a17=(a17?a31:0);
-  a29=(a29+a17);
-  a29=(a29*a24);
-  a29=casadi_fabs(a29);
-  a34=(a34<=a29);
-  a32=(a32&&a34);
-  a25=(a32?a25:0);
-  a34=(!a32);
-  a29=(a10*a21);
-  a29=(a29<a27);
-  a17=(a20*a27);
-  a17=casadi_fmax(a21,a17);
-  a17=(a17*a27);
-  a17=sqrt(a17);
-  a17=(a29?a17:0);
-  a29=(!a29);
-  a31=(a21+a27);
-  a31=(a31/a23);
-  a29=(a29?a31:0);
-  a17=(a17+a29);
-  a34=(a34?a17:0);
-  a25=(a25+a34);
-  a16=(a16?a25:0);
-  a28=(a28+a16);
-  a16=(a05*a28);
-  a16=(a16+a04);
-  a16=(a16*a28);
-  a16=(a16+a03);
-  a16=(a16*a28);
-  a16=(a16+a01);
-  a16=(a16*a28);
-  a16=(a16+a00);
-  a25=(a16==a06);
-  a34=(a25?a28:0);
-  a25=(!a25);
-  a17=(a11?a09:0);
-  a11=(!a11);
-  a11=(a11?a30:0);
-  a17=(a17+a11);
-  a11=(a16*a17);
-  a11=(a06<a11);
-  a30=(a11?a28:0);
-  a29=(!a11);
-  a29=(a29?a21:0);
-  a30=(a30+a29);
-  a29=(a22*a28);
-  a29=(a29+a14);
-  a29=(a29*a28);
-  a29=(a29+a15);
-  a29=(a29*a28);
-  a29=(a29+a01);
-  a31=(a16/a29);
-  a31=(a28-a31);
-  a12=(a30<a31);
-  a33=(a11?a27:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a33=(a33+a19);
-  a19=(a31<a33);
-  a12=(a12&&a19);
-  a19=(2.*a16);
-  a19=casadi_fabs(a19);
-  a08=(a08/a13);
-  a08=(a26?a08:0);
-  a26=(!a26);
-  a18=(a18-a07);
-  a18=(a18/a23);
-  a26=(a26?a18:0);
-  a08=(a08+a26);
-  a08=(a08*a29);
-  a08=casadi_fabs(a08);
-  a19=(a19<=a08);
-  a12=(a12&&a19);
-  a31=(a12?a31:0);
-  a19=(!a12);
-  a08=(a10*a30);
-  a08=(a08<a33);
-  a26=(a20*a33);
-  a26=casadi_fmax(a30,a26);
-  a26=(a26*a33);
-  a26=sqrt(a26);
-  a26=(a08?a26:0);
-  a08=(!a08);
-  a18=(a30+a33);
-  a18=(a18/a23);
-  a08=(a08?a18:0);
-  a26=(a26+a08);
-  a19=(a19?a26:0);
-  a31=(a31+a19);
-  a25=(a25?a31:0);
-  a34=(a34+a25);
-  a25=(a05*a34);
-  a25=(a25+a04);
-  a25=(a25*a34);
-  a25=(a25+a03);
-  a25=(a25*a34);
-  a25=(a25+a01);
-  a25=(a25*a34);
-  a25=(a25+a00);
-  a31=(a25==a06);
-  a19=(a31?a34:0);
-  a31=(!a31);
-  a26=(a11?a16:0);
-  a11=(!a11);
-  a11=(a11?a17:0);
-  a26=(a26+a11);
-  a11=(a25*a26);
-  a11=(a06<a11);
-  a17=(a11?a34:0);
-  a08=(!a11);
-  a08=(a08?a30:0);
-  a17=(a17+a08);
-  a08=(a22*a34);
-  a08=(a08+a14);
-  a08=(a08*a34);
-  a08=(a08+a15);
-  a08=(a08*a34);
-  a08=(a08+a01);
-  a18=(a25/a08);
-  a18=(a34-a18);
-  a07=(a17<a18);
-  a13=(a11?a33:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a13=(a13+a28);
-  a28=(a18<a13);
-  a07=(a07&&a28);
-  a28=(2.*a25);
-  a28=casadi_fabs(a28);
-  a09=(a09/a24);
-  a09=(a32?a09:0);
-  a32=(!a32);
-  a27=(a27-a21);
-  a27=(a27/a23);
-  a32=(a32?a27:0);
-  a09=(a09+a32);
-  a09=(a09*a08);
-  a09=casadi_fabs(a09);
-  a28=(a28<=a09);
-  a07=(a07&&a28);
-  a18=(a07?a18:0);
-  a28=(!a07);
-  a09=(a10*a17);
-  a09=(a09<a13);
-  a32=(a20*a13);
-  a32=casadi_fmax(a17,a32);
-  a32=(a32*a13);
-  a32=sqrt(a32);
-  a32=(a09?a32:0);
-  a09=(!a09);
-  a27=(a17+a13);
-  a27=(a27/a23);
-  a09=(a09?a27:0);
-  a32=(a32+a09);
-  a28=(a28?a32:0);
-  a18=(a18+a28);
-  a31=(a31?a18:0);
-  a19=(a19+a31);
-  a31=(a05*a19);
-  a31=(a31+a04);
-  a31=(a31*a19);
-  a31=(a31+a03);
-  a31=(a31*a19);
-  a31=(a31+a01);
-  a31=(a31*a19);
-  a31=(a31+a00);
-  a18=(a31==a06);
-  a28=(a18?a19:0);
-  a18=(!a18);
-  a32=(a11?a25:0);
-  a11=(!a11);
-  a11=(a11?a26:0);
-  a32=(a32+a11);
-  a11=(a31*a32);
-  a11=(a06<a11);
-  a26=(a11?a19:0);
-  a09=(!a11);
-  a09=(a09?a17:0);
-  a26=(a26+a09);
-  a09=(a22*a19);
-  a09=(a09+a14);
-  a09=(a09*a19);
-  a09=(a09+a15);
-  a09=(a09*a19);
-  a09=(a09+a01);
-  a27=(a31/a09);
-  a27=(a19-a27);
-  a21=(a26<a27);
-  a24=(a11?a13:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a24=(a24+a34);
-  a34=(a27<a24);
-  a21=(a21&&a34);
-  a34=(2.*a31);
-  a34=casadi_fabs(a34);
-  a16=(a16/a29);
-  a16=(a12?a16:0);
-  a12=(!a12);
-  a33=(a33-a30);
-  a33=(a33/a23);
-  a12=(a12?a33:0);
-  a16=(a16+a12);
-  a16=(a16*a09);
-  a16=casadi_fabs(a16);
-  a34=(a34<=a16);
-  a21=(a21&&a34);
-  a27=(a21?a27:0);
-  a34=(!a21);
-  a16=(a10*a26);
-  a16=(a16<a24);
-  a12=(a20*a24);
-  a12=casadi_fmax(a26,a12);
-  a12=(a12*a24);
-  a12=sqrt(a12);
-  a12=(a16?a12:0);
-  a16=(!a16);
-  a33=(a26+a24);
-  a33=(a33/a23);
-  a16=(a16?a33:0);
-  a12=(a12+a16);
-  a34=(a34?a12:0);
-  a27=(a27+a34);
-  a18=(a18?a27:0);
-  a28=(a28+a18);
-  a18=(a05*a28);
-  a18=(a18+a04);
-  a18=(a18*a28);
-  a18=(a18+a03);
-  a18=(a18*a28);
-  a18=(a18+a01);
-  a18=(a18*a28);
-  a18=(a18+a00);
-  a27=(a18==a06);
-  a34=(a27?a28:0);
-  a27=(!a27);
-  a12=(a11?a31:0);
-  a11=(!a11);
-  a11=(a11?a32:0);
-  a12=(a12+a11);
-  a11=(a18*a12);
-  a11=(a06<a11);
-  a32=(a11?a28:0);
-  a16=(!a11);
-  a16=(a16?a26:0);
-  a32=(a32+a16);
-  a16=(a22*a28);
-  a16=(a16+a14);
-  a16=(a16*a28);
-  a16=(a16+a15);
-  a16=(a16*a28);
-  a16=(a16+a01);
-  a33=(a18/a16);
-  a33=(a28-a33);
-  a30=(a32<a33);
-  a29=(a11?a24:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a29=(a29+a19);
-  a19=(a33<a29);
-  a30=(a30&&a19);
-  a19=(2.*a18);
-  a19=casadi_fabs(a19);
-  a25=(a25/a08);
-  a25=(a07?a25:0);
-  a07=(!a07);
-  a13=(a13-a17);
-  a13=(a13/a23);
-  a07=(a07?a13:0);
-  a25=(a25+a07);
-  a25=(a25*a16);
-  a25=casadi_fabs(a25);
-  a19=(a19<=a25);
-  a30=(a30&&a19);
-  a33=(a30?a33:0);
-  a19=(!a30);
-  a25=(a10*a32);
-  a25=(a25<a29);
-  a07=(a20*a29);
-  a07=casadi_fmax(a32,a07);
-  a07=(a07*a29);
-  a07=sqrt(a07);
-  a07=(a25?a07:0);
-  a25=(!a25);
-  a13=(a32+a29);
-  a13=(a13/a23);
-  a25=(a25?a13:0);
-  a07=(a07+a25);
-  a19=(a19?a07:0);
-  a33=(a33+a19);
-  a27=(a27?a33:0);
-  a34=(a34+a27);
-  a27=(a05*a34);
-  a27=(a27+a04);
-  a27=(a27*a34);
-  a27=(a27+a03);
-  a27=(a27*a34);
-  a27=(a27+a01);
-  a27=(a27*a34);
-  a27=(a27+a00);
-  a33=(a27==a06);
-  a19=(a33?a34:0);
-  a33=(!a33);
-  a07=(a11?a18:0);
-  a11=(!a11);
-  a11=(a11?a12:0);
-  a07=(a07+a11);
-  a11=(a27*a07);
-  a11=(a06<a11);
-  a12=(a11?a34:0);
-  a25=(!a11);
-  a25=(a25?a32:0);
-  a12=(a12+a25);
-  a25=(a22*a34);
-  a25=(a25+a14);
-  a25=(a25*a34);
-  a25=(a25+a15);
-  a25=(a25*a34);
-  a25=(a25+a01);
-  a13=(a27/a25);
-  a13=(a34-a13);
-  a17=(a12<a13);
-  a08=(a11?a29:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a08=(a08+a28);
-  a28=(a13<a08);
-  a17=(a17&&a28);
-  a28=(2.*a27);
-  a28=casadi_fabs(a28);
-  a31=(a31/a09);
-  a31=(a21?a31:0);
-  a21=(!a21);
-  a24=(a24-a26);
-  a24=(a24/a23);
-  a21=(a21?a24:0);
-  a31=(a31+a21);
-  a31=(a31*a25);
-  a31=casadi_fabs(a31);
-  a28=(a28<=a31);
-  a17=(a17&&a28);
-  a13=(a17?a13:0);
-  a28=(!a17);
-  a31=(a10*a12);
-  a31=(a31<a08);
-  a21=(a20*a08);
-  a21=casadi_fmax(a12,a21);
-  a21=(a21*a08);
-  a21=sqrt(a21);
-  a21=(a31?a21:0);
-  a31=(!a31);
-  a24=(a12+a08);
-  a24=(a24/a23);
-  a31=(a31?a24:0);
-  a21=(a21+a31);
-  a28=(a28?a21:0);
-  a13=(a13+a28);
-  a33=(a33?a13:0);
-  a19=(a19+a33);
-  a33=(a05*a19);
-  a33=(a33+a04);
-  a33=(a33*a19);
-  a33=(a33+a03);
-  a33=(a33*a19);
-  a33=(a33+a01);
-  a33=(a33*a19);
-  a33=(a33+a00);
-  a13=(a33==a06);
-  a28=(a13?a19:0);
-  a13=(!a13);
-  a21=(a11?a27:0);
-  a11=(!a11);
-  a11=(a11?a07:0);
-  a21=(a21+a11);
-  a11=(a33*a21);
-  a11=(a06<a11);
-  a07=(a11?a19:0);
-  a31=(!a11);
-  a31=(a31?a12:0);
-  a07=(a07+a31);
-  a31=(a22*a19);
-  a31=(a31+a14);
-  a31=(a31*a19);
-  a31=(a31+a15);
-  a31=(a31*a19);
-  a31=(a31+a01);
-  a24=(a33/a31);
-  a24=(a19-a24);
-  a26=(a07<a24);
-  a09=(a11?a08:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a09=(a09+a34);
-  a34=(a24<a09);
-  a26=(a26&&a34);
-  a34=(2.*a33);
-  a34=casadi_fabs(a34);
-  a18=(a18/a16);
-  a18=(a30?a18:0);
-  a30=(!a30);
-  a29=(a29-a32);
-  a29=(a29/a23);
-  a30=(a30?a29:0);
-  a18=(a18+a30);
-  a18=(a18*a31);
-  a18=casadi_fabs(a18);
-  a34=(a34<=a18);
-  a26=(a26&&a34);
-  a24=(a26?a24:0);
-  a34=(!a26);
-  a18=(a10*a07);
-  a18=(a18<a09);
-  a30=(a20*a09);
-  a30=casadi_fmax(a07,a30);
-  a30=(a30*a09);
-  a30=sqrt(a30);
-  a30=(a18?a30:0);
-  a18=(!a18);
-  a29=(a07+a09);
-  a29=(a29/a23);
-  a18=(a18?a29:0);
-  a30=(a30+a18);
-  a34=(a34?a30:0);
-  a24=(a24+a34);
-  a13=(a13?a24:0);
-  a28=(a28+a13);
-  a13=(a05*a28);
-  a13=(a13+a04);
-  a13=(a13*a28);
-  a13=(a13+a03);
-  a13=(a13*a28);
-  a13=(a13+a01);
-  a13=(a13*a28);
-  a13=(a13+a00);
-  a24=(a13==a06);
-  a34=(a24?a28:0);
-  a24=(!a24);
-  a30=(a11?a33:0);
-  a11=(!a11);
-  a11=(a11?a21:0);
-  a30=(a30+a11);
-  a11=(a13*a30);
-  a11=(a06<a11);
-  a21=(a11?a28:0);
-  a18=(!a11);
-  a18=(a18?a07:0);
-  a21=(a21+a18);
-  a18=(a22*a28);
-  a18=(a18+a14);
-  a18=(a18*a28);
-  a18=(a18+a15);
-  a18=(a18*a28);
-  a18=(a18+a01);
-  a29=(a13/a18);
-  a29=(a28-a29);
-  a32=(a21<a29);
-  a16=(a11?a09:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a16=(a16+a19);
-  a19=(a29<a16);
-  a32=(a32&&a19);
-  a19=(2.*a13);
-  a19=casadi_fabs(a19);
-  a27=(a27/a25);
-  a27=(a17?a27:0);
-  a17=(!a17);
-  a08=(a08-a12);
-  a08=(a08/a23);
-  a17=(a17?a08:0);
-  a27=(a27+a17);
-  a27=(a27*a18);
-  a27=casadi_fabs(a27);
-  a19=(a19<=a27);
-  a32=(a32&&a19);
-  a29=(a32?a29:0);
-  a19=(!a32);
-  a27=(a10*a21);
-  a27=(a27<a16);
-  a17=(a20*a16);
-  a17=casadi_fmax(a21,a17);
-  a17=(a17*a16);
-  a17=sqrt(a17);
-  a17=(a27?a17:0);
-  a27=(!a27);
-  a08=(a21+a16);
-  a08=(a08/a23);
-  a27=(a27?a08:0);
-  a17=(a17+a27);
-  a19=(a19?a17:0);
-  a29=(a29+a19);
-  a24=(a24?a29:0);
-  a34=(a34+a24);
-  a24=(a05*a34);
-  a24=(a24+a04);
-  a24=(a24*a34);
-  a24=(a24+a03);
-  a24=(a24*a34);
-  a24=(a24+a01);
-  a24=(a24*a34);
-  a24=(a24+a00);
-  a29=(a24==a06);
-  a19=(a29?a34:0);
-  a29=(!a29);
-  a17=(a11?a13:0);
-  a11=(!a11);
-  a11=(a11?a30:0);
-  a17=(a17+a11);
-  a11=(a24*a17);
-  a11=(a06<a11);
-  a30=(a11?a34:0);
-  a27=(!a11);
-  a27=(a27?a21:0);
-  a30=(a30+a27);
-  a27=(a22*a34);
-  a27=(a27+a14);
-  a27=(a27*a34);
-  a27=(a27+a15);
-  a27=(a27*a34);
-  a27=(a27+a01);
-  a08=(a24/a27);
-  a08=(a34-a08);
-  a12=(a30<a08);
-  a25=(a11?a16:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a25=(a25+a28);
-  a28=(a08<a25);
-  a12=(a12&&a28);
-  a28=(2.*a24);
-  a28=casadi_fabs(a28);
-  a33=(a33/a31);
-  a33=(a26?a33:0);
-  a26=(!a26);
-  a09=(a09-a07);
-  a09=(a09/a23);
-  a26=(a26?a09:0);
-  a33=(a33+a26);
-  a33=(a33*a27);
-  a33=casadi_fabs(a33);
-  a28=(a28<=a33);
-  a12=(a12&&a28);
-  a08=(a12?a08:0);
-  a28=(!a12);
-  a33=(a10*a30);
-  a33=(a33<a25);
-  a26=(a20*a25);
-  a26=casadi_fmax(a30,a26);
-  a26=(a26*a25);
-  a26=sqrt(a26);
-  a26=(a33?a26:0);
-  a33=(!a33);
-  a09=(a30+a25);
-  a09=(a09/a23);
-  a33=(a33?a09:0);
-  a26=(a26+a33);
-  a28=(a28?a26:0);
-  a08=(a08+a28);
-  a29=(a29?a08:0);
-  a19=(a19+a29);
-  a29=(a05*a19);
-  a29=(a29+a04);
-  a29=(a29*a19);
-  a29=(a29+a03);
-  a29=(a29*a19);
-  a29=(a29+a01);
-  a29=(a29*a19);
-  a29=(a29+a00);
-  a08=(a29==a06);
-  a28=(a08?a19:0);
-  a08=(!a08);
-  a26=(a11?a24:0);
-  a11=(!a11);
-  a11=(a11?a17:0);
-  a26=(a26+a11);
-  a11=(a29*a26);
-  a11=(a06<a11);
-  a17=(a11?a19:0);
-  a33=(!a11);
-  a33=(a33?a30:0);
-  a17=(a17+a33);
-  a33=(a22*a19);
-  a33=(a33+a14);
-  a33=(a33*a19);
-  a33=(a33+a15);
-  a33=(a33*a19);
-  a33=(a33+a01);
-  a09=(a29/a33);
-  a09=(a19-a09);
-  a07=(a17<a09);
-  a31=(a11?a25:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a31=(a31+a34);
-  a34=(a09<a31);
-  a07=(a07&&a34);
-  a34=(2.*a29);
-  a34=casadi_fabs(a34);
-  a13=(a13/a18);
-  a13=(a32?a13:0);
-  a32=(!a32);
-  a16=(a16-a21);
-  a16=(a16/a23);
-  a32=(a32?a16:0);
-  a13=(a13+a32);
-  a13=(a13*a33);
-  a13=casadi_fabs(a13);
-  a34=(a34<=a13);
-  a07=(a07&&a34);
-  a09=(a07?a09:0);
-  a34=(!a07);
-  a13=(a10*a17);
-  a13=(a13<a31);
-  a32=(a20*a31);
-  a32=casadi_fmax(a17,a32);
-  a32=(a32*a31);
-  a32=sqrt(a32);
-  a32=(a13?a32:0);
-  a13=(!a13);
-  a16=(a17+a31);
-  a16=(a16/a23);
-  a13=(a13?a16:0);
-  a32=(a32+a13);
-  a34=(a34?a32:0);
-  a09=(a09+a34);
-  a08=(a08?a09:0);
-  a28=(a28+a08);
-  a08=(a05*a28);
-  a08=(a08+a04);
-  a08=(a08*a28);
-  a08=(a08+a03);
-  a08=(a08*a28);
-  a08=(a08+a01);
-  a08=(a08*a28);
-  a08=(a08+a00);
-  a09=(a08==a06);
-  a34=(a09?a28:0);
-  a09=(!a09);
-  a32=(a11?a29:0);
-  a11=(!a11);
-  a11=(a11?a26:0);
-  a32=(a32+a11);
-  a11=(a08*a32);
-  a11=(a06<a11);
-  a26=(a11?a28:0);
-  a13=(!a11);
-  a13=(a13?a17:0);
-  a26=(a26+a13);
-  a13=(a22*a28);
-  a13=(a13+a14);
-  a13=(a13*a28);
-  a13=(a13+a15);
-  a13=(a13*a28);
-  a13=(a13+a01);
-  a16=(a08/a13);
-  a16=(a28-a16);
-  a21=(a26<a16);
-  a18=(a11?a31:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a18=(a18+a19);
-  a19=(a16<a18);
-  a21=(a21&&a19);
-  a19=(2.*a08);
-  a19=casadi_fabs(a19);
-  a24=(a24/a27);
-  a24=(a12?a24:0);
-  a12=(!a12);
-  a25=(a25-a30);
-  a25=(a25/a23);
-  a12=(a12?a25:0);
-  a24=(a24+a12);
-  a24=(a24*a13);
-  a24=casadi_fabs(a24);
-  a19=(a19<=a24);
-  a21=(a21&&a19);
-  a16=(a21?a16:0);
-  a19=(!a21);
-  a24=(a10*a26);
-  a24=(a24<a18);
-  a12=(a20*a18);
-  a12=casadi_fmax(a26,a12);
-  a12=(a12*a18);
-  a12=sqrt(a12);
-  a12=(a24?a12:0);
-  a24=(!a24);
-  a25=(a26+a18);
-  a25=(a25/a23);
-  a24=(a24?a25:0);
-  a12=(a12+a24);
-  a19=(a19?a12:0);
-  a16=(a16+a19);
-  a09=(a09?a16:0);
-  a34=(a34+a09);
-  a09=(a05*a34);
-  a09=(a09+a04);
-  a09=(a09*a34);
-  a09=(a09+a03);
-  a09=(a09*a34);
-  a09=(a09+a01);
-  a09=(a09*a34);
-  a09=(a09+a00);
-  a16=(a09==a06);
-  a19=(a16?a34:0);
-  a16=(!a16);
-  a12=(a11?a08:0);
-  a11=(!a11);
-  a11=(a11?a32:0);
-  a12=(a12+a11);
-  a11=(a09*a12);
-  a11=(a06<a11);
-  a32=(a11?a34:0);
-  a24=(!a11);
-  a24=(a24?a26:0);
-  a32=(a32+a24);
-  a24=(a22*a34);
-  a24=(a24+a14);
-  a24=(a24*a34);
-  a24=(a24+a15);
-  a24=(a24*a34);
-  a24=(a24+a01);
-  a25=(a09/a24);
-  a25=(a34-a25);
-  a30=(a32<a25);
-  a27=(a11?a18:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a27=(a27+a28);
-  a28=(a25<a27);
-  a30=(a30&&a28);
-  a28=(2.*a09);
-  a28=casadi_fabs(a28);
-  a29=(a29/a33);
-  a29=(a07?a29:0);
-  a07=(!a07);
-  a31=(a31-a17);
-  a31=(a31/a23);
-  a07=(a07?a31:0);
-  a29=(a29+a07);
-  a29=(a29*a24);
-  a29=casadi_fabs(a29);
-  a28=(a28<=a29);
-  a30=(a30&&a28);
-  a25=(a30?a25:0);
-  a28=(!a30);
-  a29=(a10*a32);
-  a29=(a29<a27);
-  a07=(a20*a27);
-  a07=casadi_fmax(a32,a07);
-  a07=(a07*a27);
-  a07=sqrt(a07);
-  a07=(a29?a07:0);
-  a29=(!a29);
-  a31=(a32+a27);
-  a31=(a31/a23);
-  a29=(a29?a31:0);
-  a07=(a07+a29);
-  a28=(a28?a07:0);
-  a25=(a25+a28);
-  a16=(a16?a25:0);
-  a19=(a19+a16);
-  a16=(a05*a19);
-  a16=(a16+a04);
-  a16=(a16*a19);
-  a16=(a16+a03);
-  a16=(a16*a19);
-  a16=(a16+a01);
-  a16=(a16*a19);
-  a16=(a16+a00);
-  a25=(a16==a06);
-  a28=(a25?a19:0);
-  a25=(!a25);
-  a07=(a11?a09:0);
-  a11=(!a11);
-  a11=(a11?a12:0);
-  a07=(a07+a11);
-  a11=(a16*a07);
-  a11=(a06<a11);
-  a12=(a11?a19:0);
-  a29=(!a11);
-  a29=(a29?a32:0);
-  a12=(a12+a29);
-  a29=(a22*a19);
-  a29=(a29+a14);
-  a29=(a29*a19);
-  a29=(a29+a15);
-  a29=(a29*a19);
-  a29=(a29+a01);
-  a31=(a16/a29);
-  a31=(a19-a31);
-  a17=(a12<a31);
-  a33=(a11?a27:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a33=(a33+a34);
-  a34=(a31<a33);
-  a17=(a17&&a34);
-  a34=(2.*a16);
-  a34=casadi_fabs(a34);
-  a08=(a08/a13);
-  a08=(a21?a08:0);
-  a21=(!a21);
-  a18=(a18-a26);
-  a18=(a18/a23);
-  a21=(a21?a18:0);
-  a08=(a08+a21);
-  a08=(a08*a29);
-  a08=casadi_fabs(a08);
-  a34=(a34<=a08);
-  a17=(a17&&a34);
-  a31=(a17?a31:0);
-  a34=(!a17);
-  a08=(a10*a12);
-  a08=(a08<a33);
-  a21=(a20*a33);
-  a21=casadi_fmax(a12,a21);
-  a21=(a21*a33);
-  a21=sqrt(a21);
-  a21=(a08?a21:0);
-  a08=(!a08);
-  a18=(a12+a33);
-  a18=(a18/a23);
-  a08=(a08?a18:0);
-  a21=(a21+a08);
-  a34=(a34?a21:0);
-  a31=(a31+a34);
-  a25=(a25?a31:0);
-  a28=(a28+a25);
-  a25=(a05*a28);
-  a25=(a25+a04);
-  a25=(a25*a28);
-  a25=(a25+a03);
-  a25=(a25*a28);
-  a25=(a25+a01);
-  a25=(a25*a28);
-  a25=(a25+a00);
-  a31=(a25==a06);
-  a34=(a31?a28:0);
-  a31=(!a31);
-  a21=(a11?a16:0);
-  a11=(!a11);
-  a11=(a11?a07:0);
-  a21=(a21+a11);
-  a11=(a25*a21);
-  a11=(a06<a11);
-  a07=(a11?a28:0);
-  a08=(!a11);
-  a08=(a08?a12:0);
-  a07=(a07+a08);
-  a08=(a22*a28);
-  a08=(a08+a14);
-  a08=(a08*a28);
-  a08=(a08+a15);
-  a08=(a08*a28);
-  a08=(a08+a01);
-  a18=(a25/a08);
-  a18=(a28-a18);
-  a26=(a07<a18);
-  a13=(a11?a33:0);
-  a19=(!a11);
-  a19=(a19?a28:0);
-  a13=(a13+a19);
-  a19=(a18<a13);
-  a26=(a26&&a19);
-  a19=(2.*a25);
-  a19=casadi_fabs(a19);
-  a09=(a09/a24);
-  a09=(a30?a09:0);
-  a30=(!a30);
-  a27=(a27-a32);
-  a27=(a27/a23);
-  a30=(a30?a27:0);
-  a09=(a09+a30);
-  a09=(a09*a08);
-  a09=casadi_fabs(a09);
-  a19=(a19<=a09);
-  a26=(a26&&a19);
-  a18=(a26?a18:0);
-  a19=(!a26);
-  a09=(a10*a07);
-  a09=(a09<a13);
-  a30=(a20*a13);
-  a30=casadi_fmax(a07,a30);
-  a30=(a30*a13);
-  a30=sqrt(a30);
-  a30=(a09?a30:0);
-  a09=(!a09);
-  a27=(a07+a13);
-  a27=(a27/a23);
-  a09=(a09?a27:0);
-  a30=(a30+a09);
-  a19=(a19?a30:0);
-  a18=(a18+a19);
-  a31=(a31?a18:0);
-  a34=(a34+a31);
-  a31=(a05*a34);
-  a31=(a31+a04);
-  a31=(a31*a34);
-  a31=(a31+a03);
-  a31=(a31*a34);
-  a31=(a31+a01);
-  a31=(a31*a34);
-  a31=(a31+a00);
-  a18=(a31==a06);
-  a19=(a18?a34:0);
-  a18=(!a18);
-  a30=(a11?a25:0);
-  a11=(!a11);
-  a11=(a11?a21:0);
-  a30=(a30+a11);
-  a11=(a31*a30);
-  a11=(a06<a11);
-  a21=(a11?a34:0);
-  a09=(!a11);
-  a09=(a09?a07:0);
-  a21=(a21+a09);
-  a09=(a22*a34);
-  a09=(a09+a14);
-  a09=(a09*a34);
-  a09=(a09+a15);
-  a09=(a09*a34);
-  a09=(a09+a01);
-  a27=(a31/a09);
-  a27=(a34-a27);
-  a32=(a21<a27);
-  a24=(a11?a13:0);
-  a28=(!a11);
-  a28=(a28?a34:0);
-  a24=(a24+a28);
-  a28=(a27<a24);
-  a32=(a32&&a28);
-  a28=(2.*a31);
-  a28=casadi_fabs(a28);
-  a16=(a16/a29);
-  a16=(a17?a16:0);
-  a17=(!a17);
-  a33=(a33-a12);
-  a33=(a33/a23);
-  a17=(a17?a33:0);
-  a16=(a16+a17);
-  a16=(a16*a09);
-  a16=casadi_fabs(a16);
-  a28=(a28<=a16);
-  a32=(a32&&a28);
-  a27=(a32?a27:0);
-  a28=(!a32);
-  a16=(a10*a21);
-  a16=(a16<a24);
-  a17=(a20*a24);
-  a17=casadi_fmax(a21,a17);
-  a17=(a17*a24);
-  a17=sqrt(a17);
-  a17=(a16?a17:0);
-  a16=(!a16);
-  a33=(a21+a24);
-  a33=(a33/a23);
-  a16=(a16?a33:0);
-  a17=(a17+a16);
-  a28=(a28?a17:0);
-  a27=(a27+a28);
-  a18=(a18?a27:0);
-  a19=(a19+a18);
-  a18=(a05*a19);
-  a18=(a18+a04);
-  a18=(a18*a19);
-  a18=(a18+a03);
-  a18=(a18*a19);
-  a18=(a18+a01);
-  a18=(a18*a19);
-  a18=(a18+a00);
-  a27=(a18==a06);
-  a28=(a27?a19:0);
-  a27=(!a27);
-  a17=(a11?a31:0);
-  a11=(!a11);
-  a11=(a11?a30:0);
-  a17=(a17+a11);
-  a11=(a18*a17);
-  a11=(a06<a11);
-  a30=(a11?a19:0);
-  a16=(!a11);
-  a16=(a16?a21:0);
-  a30=(a30+a16);
-  a16=(a22*a19);
-  a16=(a16+a14);
-  a16=(a16*a19);
-  a16=(a16+a15);
-  a16=(a16*a19);
-  a16=(a16+a01);
-  a33=(a18/a16);
-  a33=(a19-a33);
-  a12=(a30<a33);
-  a29=(a11?a24:0);
-  a34=(!a11);
-  a34=(a34?a19:0);
-  a29=(a29+a34);
-  a34=(a33<a29);
-  a12=(a12&&a34);
-  a34=(2.*a18);
-  a34=casadi_fabs(a34);
-  a25=(a25/a08);
-  a25=(a26?a25:0);
-  a26=(!a26);
-  a13=(a13-a07);
-  a13=(a13/a23);
-  a26=(a26?a13:0);
-  a25=(a25+a26);
-  a25=(a25*a16);
-  a25=casadi_fabs(a25);
-  a34=(a34<=a25);
-  a12=(a12&&a34);
-  a33=(a12?a33:0);
-  a12=(!a12);
-  a34=(a10*a30);
-  a34=(a34<a29);
-  a25=(a20*a29);
-  a25=casadi_fmax(a30,a25);
-  a25=(a25*a29);
-  a25=sqrt(a25);
-  a25=(a34?a25:0);
-  a34=(!a34);
-  a16=(a30+a29);
-  a16=(a16/a23);
-  a34=(a34?a16:0);
-  a25=(a25+a34);
-  a12=(a12?a25:0);
-  a33=(a33+a12);
-  a27=(a27?a33:0);
-  a28=(a28+a27);
-  a05=(a05*a28);
-  a05=(a05+a04);
-  a05=(a05*a28);
-  a05=(a05+a03);
-  a05=(a05*a28);
-  a05=(a05+a01);
-  a05=(a05*a28);
-  a05=(a05+a00);
-  a00=(a05==a06);
-  a03=(a00?a28:0);
-  a00=(!a00);
-  a18=(a11?a18:0);
-  a11=(!a11);
-  a11=(a11?a17:0);
-  a18=(a18+a11);
-  a18=(a05*a18);
-  a18=(a06<a18);
-  a11=(a18?a28:0);
-  a17=(!a18);
-  a17=(a17?a30:0);
-  a11=(a11+a17);
-  a22=(a22*a28);
-  a22=(a22+a14);
-  a22=(a22*a28);
-  a22=(a22+a15);
-  a22=(a22*a28);
-  a22=(a22+a01);
-  a01=(a05/a22);
-  a01=(a28-a01);
-  a15=(a11<a01);
-  a29=(a18?a29:0);
-  a18=(!a18);
-  a18=(a18?a28:0);
-  a29=(a29+a18);
-  a18=(a01<a29);
-  a15=(a15&&a18);
-  a05=(2.*a05);
-  a05=casadi_fabs(a05);
-  a31=(a31/a09);
-  a31=(a32?a31:0);
-  a32=(!a32);
-  a24=(a24-a21);
-  a24=(a24/a23);
-  a32=(a32?a24:0);
-  a31=(a31+a32);
-  a31=(a31*a22);
-  a31=casadi_fabs(a31);
-  a05=(a05<=a31);
-  a15=(a15&&a05);
-  a01=(a15?a01:0);
-  a15=(!a15);
-  a10=(a10*a11);
-  a10=(a10<a29);
-  a20=(a20*a29);
-  a20=casadi_fmax(a11,a20);
-  a20=(a20*a29);
-  a20=sqrt(a20);
-  a20=(a10?a20:0);
-  a10=(!a10);
-  a11=(a11+a29);
-  a11=(a11/a23);
-  a10=(a10?a11:0);
-  a20=(a20+a10);
-  a15=(a15?a20:0);
-  a01=(a01+a15);
-  a00=(a00?a01:0);
-  a03=(a03+a00);
-  a02=(a02?a03:0);
-  if (res[0]!=0) res[0][0]=a02;
-  if (res[0]!=0) res[0][1]=a06;
-  if (res[0]!=0) res[0][2]=a06;
-  if (res[0]!=0) res[0][3]=a06;
-  return 0;
-}
-
-/* root_deg1:(i0[2],i1,i2)->(o0) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26;
-  a00=arg[0]? arg[0][1] : 0;
-  a01=arg[1]? arg[1][0] : 0;
-  a02=(a00*a01);
-  a03=arg[0]? arg[0][0] : 0;
-  a02=(a02+a03);
-  a04=arg[2]? arg[2][0] : 0;
-  a05=(a00*a04);
-  a05=(a05+a03);
-  a05=(a02*a05);
-  a06=0.;
-  a05=(a05<=a06);
-  a07=8.;
-  a08=(a07*a01);
-  a08=(a08<a04);
-  a09=1.0000000000000001e-09;
-  a10=(a09*a04);
-  a10=casadi_fmax(a01,a10);
-  a10=(a10*a04);
-  a10=sqrt(a10);
-  a10=(a08?a10:0);
-  a08=(!a08);
-  a11=(a01+a04);
-  a12=2.;
-  a11=(a11/a12);
-  a08=(a08?a11:0);
-  a10=(a10+a08);
-  a08=(a00*a10);
-  a08=(a08+a03);
-  a11=(a08==a06);
-  a13=(a11?a10:0);
-  a11=(!a11);
-  a14=(a08*a02);
-  a14=(a06<a14);
-  a15=(a14?a10:0);
-  a16=(!a14);
-  a16=(a16?a01:0);
-  a15=(a15+a16);
-  a16=(a08/a00);
-  a16=(a10-a16);
-  a17=(a15<a16);
-  a18=(a14?a04:0);
-  a19=(!a14);
-  a19=(a19?a10:0);
-  a18=(a18+a19);
-  a19=(a16<a18);
-  a17=(a17&&a19);
-  a19=(2.*a08);
-  a19=casadi_fabs(a19);
-  a04=(a04-a01);
-  a10=(a04*a00);
-  a10=casadi_fabs(a10);
-  a19=(a19<=a10);
-  a17=(a17&&a19);
-  a16=(a17?a16:0);
-  a19=(!a17);
-  a10=(a07*a15);
-  a10=(a10<a18);
-  a20=(a09*a18);
-  a20=casadi_fmax(a15,a20);
-  a20=(a20*a18);
-  a20=sqrt(a20);
-  a20=(a10?a20:0);
-  a10=(!a10);
-  a21=(a15+a18);
-  a21=(a21/a12);
-  a10=(a10?a21:0);
-  a20=(a20+a10);
-  a19=(a19?a20:0);
-  a16=(a16+a19);
-  a11=(a11?a16:0);
-  a13=(a13+a11);
-  a11=(a00*a13);
-  a11=(a11+a03);
-  a16=(a11==a06);
-  a19=(a16?a13:0);
-  a16=(!a16);
-  a20=(a14?a08:0);
-  a14=(!a14);
-  a14=(a14?a02:0);
-  a20=(a20+a14);
-  a14=(a11*a20);
-  a14=(a06<a14);
-  a02=(a14?a13:0);
-  a10=(!a14);
-  a10=(a10?a15:0);
-  a02=(a02+a10);
-  a10=(a11/a00);
-  a10=(a13-a10);
-  a21=(a02<a10);
-  a22=(a14?a18:0);
-  a23=(!a14);
-  a23=(a23?a13:0);
-  a22=(a22+a23);
-  a23=(a10<a22);
-  a21=(a21&&a23);
-  a23=(2.*a11);
-  a23=casadi_fabs(a23);
-  a04=(a04*a00);
-  a04=casadi_fabs(a04);
-  a23=(a23<=a04);
-  a21=(a21&&a23);
-  a10=(a21?a10:0);
-  a23=(!a21);
-  a04=(a07*a02);
-  a04=(a04<a22);
-  a13=(a09*a22);
-  a13=casadi_fmax(a02,a13);
-  a13=(a13*a22);
-  a13=sqrt(a13);
-  a13=(a04?a13:0);
-  a04=(!a04);
-  a24=(a02+a22);
-  a24=(a24/a12);
-  a04=(a04?a24:0);
-  a13=(a13+a04);
-  a23=(a23?a13:0);
-  a10=(a10+a23);
-  a16=(a16?a10:0);
-  a19=(a19+a16);
-  a16=(a00*a19);
-  a16=(a16+a03);
-  a10=(a16==a06);
-  a23=(a10?a19:0);
-  a10=(!a10);
-  a13=(a14?a11:0);
-  a14=(!a14);
-  a14=(a14?a20:0);
-  a13=(a13+a14);
-  a14=(a16*a13);
-  a14=(a06<a14);
-  a20=(a14?a19:0);
-  a04=(!a14);
-  a04=(a04?a02:0);
-  a20=(a20+a04);
-  a04=(a16/a00);
-  a04=(a19-a04);
-  a24=(a20<a04);
-  a25=(a14?a22:0);
-  a26=(!a14);
-  a26=(a26?a19:0);
-  a25=(a25+a26);
-  a26=(a04<a25);
-  a24=(a24&&a26);
-  a26=(2.*a16);
-  a26=casadi_fabs(a26);
-  a08=(a08/a00);
-  a08=(a17?a08:0);
-  a17=(!a17);
-  a18=(a18-a15);
-  a18=(a18/a12);
-  a17=(a17?a18:0);
-  a08=(a08+a17);
-  a08=(a08*a00);
-  a08=casadi_fabs(a08);
-  a26=(a26<=a08);
-  a24=(a24&&a26);
-  a04=(a24?a04:0);
-  a26=(!a24);
-  a08=(a07*a20);
-  a08=(a08<a25);
-  a17=(a09*a25);
-  a17=casadi_fmax(a20,a17);
-  a17=(a17*a25);
-  a17=sqrt(a17);
-  a17=(a08?a17:0);
-  a08=(!a08);
-  a18=(a20+a25);
-  a18=(a18/a12);
-  a08=(a08?a18:0);
-  a17=(a17+a08);
-  a26=(a26?a17:0);
-  a04=(a04+a26);
-  a10=(a10?a04:0);
-  a23=(a23+a10);
-  a10=(a00*a23);
-  a10=(a10+a03);
-  a04=(a10==a06);
-  a26=(a04?a23:0);
-  a04=(!a04);
-  a17=(a14?a16:0);
-  a14=(!a14);
-  a14=(a14?a13:0);
-  a17=(a17+a14);
-  a14=(a10*a17);
-  a14=(a06<a14);
-  a13=(a14?a23:0);
-  a08=(!a14);
-  a08=(a08?a20:0);
-  a13=(a13+a08);
-  a08=(a10/a00);
-  a08=(a23-a08);
-  a18=(a13<a08);
-  a15=(a14?a25:0);
-  a19=(!a14);
-  a19=(a19?a23:0);
-  a15=(a15+a19);
-  a19=(a08<a15);
-  a18=(a18&&a19);
-  a19=(2.*a10);
-  a19=casadi_fabs(a19);
-  a11=(a11/a00);
-  a11=(a21?a11:0);
-  a21=(!a21);
-  a22=(a22-a02);
-  a22=(a22/a12);
-  a21=(a21?a22:0);
-  a11=(a11+a21);
-  a11=(a11*a00);
-  a11=casadi_fabs(a11);
-  a19=(a19<=a11);
-  a18=(a18&&a19);
-  a08=(a18?a08:0);
-  a19=(!a18);
-  a11=(a07*a13);
-  a11=(a11<a15);
-  a21=(a09*a15);
-  a21=casadi_fmax(a13,a21);
-  a21=(a21*a15);
-  a21=sqrt(a21);
-  a21=(a11?a21:0);
-  a11=(!a11);
-  a22=(a13+a15);
-  a22=(a22/a12);
-  a11=(a11?a22:0);
-  a21=(a21+a11);
-  a19=(a19?a21:0);
-  a08=(a08+a19);
-  a04=(a04?a08:0);
-  a26=(a26+a04);
-  a04=(a00*a26);
-  a04=(a04+a03);
-  a08=(a04==a06);
-  a19=(a08?a26:0);
-  a08=(!a08);
-  a21=(a14?a10:0);
-  a14=(!a14);
-  a14=(a14?a17:0);
-  a21=(a21+a14);
-  a14=(a04*a21);
-  a14=(a06<a14);
-  a17=(a14?a26:0);
-  a11=(!a14);
-  a11=(a11?a13:0);
-  a17=(a17+a11);
-  a11=(a04/a00);
-  a11=(a26-a11);
-  a22=(a17<a11);
-  a02=(a14?a15:0);
-  a23=(!a14);
-  a23=(a23?a26:0);
-  a02=(a02+a23);
-  a23=(a11<a02);
-  a22=(a22&&a23);
-  a23=(2.*a04);
-  a23=casadi_fabs(a23);
-  a16=(a16/a00);
-  a16=(a24?a16:0);
-  a24=(!a24);
-  a25=(a25-a20);
-  a25=(a25/a12);
-  a24=(a24?a25:0);
-  a16=(a16+a24);
-  a16=(a16*a00);
-  a16=casadi_fabs(a16);
-  a23=(a23<=a16);
-  a22=(a22&&a23);
-  a11=(a22?a11:0);
-  a23=(!a22);
-  a16=(a07*a17);
-  a16=(a16<a02);
-  a24=(a09*a02);
-  a24=casadi_fmax(a17,a24);
-  a24=(a24*a02);
-  a24=sqrt(a24);
-  a24=(a16?a24:0);
-  a16=(!a16);
-  a25=(a17+a02);
-  a25=(a25/a12);
-  a16=(a16?a25:0);
-  a24=(a24+a16);
-  a23=(a23?a24:0);
-  a11=(a11+a23);
-  a08=(a08?a11:0);
-  a19=(a19+a08);
-  a08=(a00*a19);
-  a08=(a08+a03);
-  a11=(a08==a06);
-  a23=(a11?a19:0);
-  a11=(!a11);
-  a24=(a14?a04:0);
-  a14=(!a14);
-  a14=(a14?a21:0);
-  a24=(a24+a14);
-  a14=(a08*a24);
-  a14=(a06<a14);
-  a21=(a14?a19:0);
-  a16=(!a14);
-  a16=(a16?a17:0);
-  a21=(a21+a16);
-  a16=(a08/a00);
-  a16=(a19-a16);
-  a25=(a21<a16);
-  a20=(a14?a02:0);
-  a26=(!a14);
-  a26=(a26?a19:0);
-  a20=(a20+a26);
-  a26=(a16<a20);
-  a25=(a25&&a26);
-  a26=(2.*a08);
-  a26=casadi_fabs(a26);
-  a10=(a10/a00);
-  a10=(a18?a10:0);
-  a18=(!a18);
-  a15=(a15-a13);
-  a15=(a15/a12);
-  a18=(a18?a15:0);
-  a10=(a10+a18);
-  a10=(a10*a00);
-  a10=casadi_fabs(a10);
-  a26=(a26<=a10);
-  a25=(a25&&a26);
-  a16=(a25?a16:0);
-  a26=(!a25);
-  a10=(a07*a21);
-  a10=(a10<a20);
-  a18=(a09*a20);
-  a18=casadi_fmax(a21,a18);
-  a18=(a18*a20);
-  a18=sqrt(a18);
-  a18=(a10?a18:0);
-  a10=(!a10);
-  a15=(a21+a20);
-  a15=(a15/a12);
-  a10=(a10?a15:0);
-  a18=(a18+a10);
-  a26=(a26?a18:0);
-  a16=(a16+a26);
-  a11=(a11?a16:0);
-  a23=(a23+a11);
-  a11=(a00*a23);
-  a11=(a11+a03);
-  a16=(a11==a06);
-  a26=(a16?a23:0);
-  a16=(!a16);
-  a18=(a14?a08:0);
-  a14=(!a14);
-  a14=(a14?a24:0);
-  a18=(a18+a14);
-  a14=(a11*a18);
-  a14=(a06<a14);
-  a24=(a14?a23:0);
-  a10=(!a14);
-  a10=(a10?a21:0);
-  a24=(a24+a10);
-  a10=(a11/a00);
-  a10=(a23-a10);
-  a15=(a24<a10);
-  a13=(a14?a20:0);
-  a19=(!a14);
-  a19=(a19?a23:0);
-  a13=(a13+a19);
-  a19=(a10<a13);
-  a15=(a15&&a19);
-  a19=(2.*a11);
-  a19=casadi_fabs(a19);
-  a04=(a04/a00);
-  a04=(a22?a04:0);
-  a22=(!a22);
-  a02=(a02-a17);
-  a02=(a02/a12);
-  a22=(a22?a02:0);
-  a04=(a04+a22);
-  a04=(a04*a00);
-  a04=casadi_fabs(a04);
-  a19=(a19<=a04);
-  a15=(a15&&a19);
-  a10=(a15?a10:0);
-  a19=(!a15);
-  a04=(a07*a24);
-  a04=(a04<a13);
-  a22=(a09*a13);
-  a22=casadi_fmax(a24,a22);
-  a22=(a22*a13);
-  a22=sqrt(a22);
-  a22=(a04?a22:0);
-  a04=(!a04);
-  a02=(a24+a13);
-  a02=(a02/a12);
-  a04=(a04?a02:0);
-  a22=(a22+a04);
-  a19=(a19?a22:0);
-  a10=(a10+a19);
-  a16=(a16?a10:0);
-  a26=(a26+a16);
-  a16=(a00*a26);
-  a16=(a16+a03);
-  a10=(a16==a06);
-  a19=(a10?a26:0);
-  a10=(!a10);
-  a22=(a14?a11:0);
-  a14=(!a14);
-  a14=(a14?a18:0);
-  a22=(a22+a14);
-  a14=(a16*a22);
-  a14=(a06<a14);
-  a18=(a14?a26:0);
-  a04=(!a14);
-  a04=(a04?a24:0);
-  a18=(a18+a04);
-  a04=(a16/a00);
-  a04=(a26-a04);
-  a02=(a18<a04);
-  a17=(a14?a13:0);
-  a23=(!a14);
-  a23=(a23?a26:0);
-  a17=(a17+a23);
-  a23=(a04<a17);
-  a02=(a02&&a23);
-  a23=(2.*a16);
-  a23=casadi_fabs(a23);
-  a08=(a08/a00);
-  a08=(a25?a08:0);
-  a25=(!a25);
-  a20=(a20-a21);
-  a20=(a20/a12);
-  a25=(a25?a20:0);
-  a08=(a08+a25);
-  a08=(a08*a00);
-  a08=casadi_fabs(a08);
-  a23=(a23<=a08);
-  a02=(a02&&a23);
-  a04=(a02?a04:0);
-  a23=(!a02);
-  a08=(a07*a18);
-  a08=(a08<a17);
-  a25=(a09*a17);
-  a25=casadi_fmax(a18,a25);
-  a25=(a25*a17);
-  a25=sqrt(a25);
-  a25=(a08?a25:0);
-  a08=(!a08);
-  a20=(a18+a17);
-  a20=(a20/a12);
-  a08=(a08?a20:0);
-  a25=(a25+a08);
-  a23=(a23?a25:0);
-  a04=(a04+a23);
-  a10=(a10?a04:0);
-  a19=(a19+a10);
-  a10=(a00*a19);
-  a10=(a10+a03);
-  a04=(a10==a06);
-  a23=(a04?a19:0);
-  a04=(!a04);
-  a25=(a14?a16:0);
-  a14=(!a14);
-  a14=(a14?a22:0);
-  a25=(a25+a14);
-  a14=(a10*a25);
-  a14=(a06<a14);
-  a22=(a14?a19:0);
-  a08=(!a14);
-  a08=(a08?a18:0);
-  a22=(a22+a08);
-  a08=(a10/a00);
-  a08=(a19-a08);
-  a20=(a22<a08);
-  a21=(a14?a17:0);
-  a26=(!a14);
-  a26=(a26?a19:0);
-  a21=(a21+a26);
-  a26=(a08<a21);
-  a20=(a20&&a26);
-  a26=(2.*a10);
-  a26=casadi_fabs(a26);
-  a11=(a11/a00);
-  a11=(a15?a11:0);
-  a15=(!a15);
-  a13=(a13-a24);
-  a13=(a13/a12);
-  a15=(a15?a13:0);
-  a11=(a11+a15);
-  a11=(a11*a00);
-  a11=casadi_fabs(a11);
-  a26=(a26<=a11);
-  a20=(a20&&a26);
-  a08=(a20?a08:0);
-  a20=(!a20);
-  a26=(a07*a22);
-  a26=(a26<a21);
-  a11=(a09*a21);
-  a11=casadi_fmax(a22,a11);
-  a11=(a11*a21);
-  a11=sqrt(a11);
-  a11=(a26?a11:0);
-  a26=(!a26);
-  a15=(a22+a21);
-  a15=(a15/a12);
-  a26=(a26?a15:0);
-  a11=(a11+a26);
-  a20=(a20?a11:0);
-  a08=(a08+a20);
-  a04=(a04?a08:0);
-  a23=(a23+a04);
-  a04=(a00*a23);
-  a04=(a04+a03);
-  a03=(a04==a06);
-  a08=(a03?a23:0);
-  a03=(!a03);
-  a10=(a14?a10:0);
-  a14=(!a14);
-  a14=(a14?a25:0);
-  a10=(a10+a14);
-  a10=(a04*a10);
-  a06=(a06<a10);
-  a10=(a06?a23:0);
-  a14=(!a06);
-  a14=(a14?a22:0);
-  a10=(a10+a14);
-  a14=(a04/a00);
-  a14=(a23-a14);
-  a22=(a10<a14);
-  a21=(a06?a21:0);
-  a06=(!a06);
-  a06=(a06?a23:0);
-  a21=(a21+a06);
-  a06=(a14<a21);
-  a22=(a22&&a06);
-  a04=(2.*a04);
-  a04=casadi_fabs(a04);
-  a16=(a16/a00);
-  a16=(a02?a16:0);
-  a02=(!a02);
-  a17=(a17-a18);
-  a17=(a17/a12);
-  a02=(a02?a17:0);
-  a16=(a16+a02);
-  a16=(a16*a00);
-  a16=casadi_fabs(a16);
-  a04=(a04<=a16);
-  a22=(a22&&a04);
-  a14=(a22?a14:0);
-  a22=(!a22);
-  a07=(a07*a10);
-  a07=(a07<a21);
-  a09=(a09*a21);
-  a09=casadi_fmax(a10,a09);
-  a09=(a09*a21);
-  a09=sqrt(a09);
-  a09=(a07?a09:0);
-  a07=(!a07);
-  a10=(a10+a21);
-  a10=(a10/a12);
-  a07=(a07?a10:0);
-  a09=(a09+a07);
-  a22=(a22?a09:0);
-  a14=(a14+a22);
-  a03=(a03?a14:0);
-  a08=(a08+a03);
-  a08=(a05?a08:0);
-  a05=(!a05);
-  a05=(a05?a01:0);
-  a08=(a08+a05);
-  if (res[0]!=0) res[0][0]=a08;
-  return 0;
-}
-
-/* root_deg2:(i0[3],i1,i2)->(o0) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31;
-  a00=arg[0]? arg[0][2] : 0;
-  a01=arg[1]? arg[1][0] : 0;
-  a02=(a00*a01);
-  a03=arg[0]? arg[0][1] : 0;
-  a02=(a02+a03);
-  a02=(a02*a01);
-  a04=arg[0]? arg[0][0] : 0;
-  a02=(a02+a04);
-  a05=arg[2]? arg[2][0] : 0;
-  a06=(a00*a05);
-  a06=(a06+a03);
-  a06=(a06*a05);
-  a06=(a06+a04);
-  a06=(a02*a06);
-  a07=0.;
-  a06=(a06<=a07);
-  a08=8.;
-  a09=(a08*a01);
-  a09=(a09<a05);
-  a10=1.0000000000000001e-09;
-  a11=(a10*a05);
-  a11=casadi_fmax(a01,a11);
-  a11=(a11*a05);
-  a11=sqrt(a11);
-  a11=(a09?a11:0);
-  a09=(!a09);
-  a12=(a01+a05);
-  a13=2.;
-  a12=(a12/a13);
-  a09=(a09?a12:0);
-  a11=(a11+a09);
-  a09=(a00*a11);
-  a09=(a09+a03);
-  a09=(a09*a11);
-  a09=(a09+a04);
-  a12=(a09==a07);
-  a14=(a12?a11:0);
-  a12=(!a12);
-  a15=(a09*a02);
-  a15=(a07<a15);
-  a16=(a15?a11:0);
-  a17=(!a15);
-  a17=(a17?a01:0);
-  a16=(a16+a17);
-  a17=(2.*a00);
-  a18=(a17*a11);
-  a18=(a18+a03);
-  a19=(a09/a18);
-  a19=(a11-a19);
-  a20=(a16<a19);
-  a21=(a15?a05:0);
-  a22=(!a15);
-  a22=(a22?a11:0);
-  a21=(a21+a22);
-  a22=(a19<a21);
-  a20=(a20&&a22);
-  a22=(2.*a09);
-  a22=casadi_fabs(a22);
-  a05=(a05-a01);
-  a11=(a05*a18);
-  a11=casadi_fabs(a11);
-  a22=(a22<=a11);
-  a20=(a20&&a22);
-  a19=(a20?a19:0);
-  a22=(!a20);
-  a11=(a08*a16);
-  a11=(a11<a21);
-  a23=(a10*a21);
-  a23=casadi_fmax(a16,a23);
-  a23=(a23*a21);
-  a23=sqrt(a23);
-  a23=(a11?a23:0);
-  a11=(!a11);
-  a24=(a16+a21);
-  a24=(a24/a13);
-  a11=(a11?a24:0);
-  a23=(a23+a11);
-  a22=(a22?a23:0);
-  a19=(a19+a22);
-  a12=(a12?a19:0);
-  a14=(a14+a12);
-  a12=(a00*a14);
-  a12=(a12+a03);
-  a12=(a12*a14);
-  a12=(a12+a04);
-  a19=(a12==a07);
-  a22=(a19?a14:0);
-  a19=(!a19);
-  a23=(a15?a09:0);
-  a15=(!a15);
-  a15=(a15?a02:0);
-  a23=(a23+a15);
-  a15=(a12*a23);
-  a15=(a07<a15);
-  a02=(a15?a14:0);
-  a11=(!a15);
-  a11=(a11?a16:0);
-  a02=(a02+a11);
-  a11=(a17*a14);
-  a11=(a11+a03);
-  a24=(a12/a11);
-  a24=(a14-a24);
-  a25=(a02<a24);
-  a26=(a15?a21:0);
-  a27=(!a15);
-  a27=(a27?a14:0);
-  a26=(a26+a27);
-  a27=(a24<a26);
-  a25=(a25&&a27);
-  a27=(2.*a12);
-  a27=casadi_fabs(a27);
-  a05=(a05*a11);
-  a05=casadi_fabs(a05);
-  a27=(a27<=a05);
-  a25=(a25&&a27);
-  a24=(a25?a24:0);
-  a27=(!a25);
-  a05=(a08*a02);
-  a05=(a05<a26);
-  a14=(a10*a26);
-  a14=casadi_fmax(a02,a14);
-  a14=(a14*a26);
-  a14=sqrt(a14);
-  a14=(a05?a14:0);
-  a05=(!a05);
-  a28=(a02+a26);
-  a28=(a28/a13);
-  a05=(a05?a28:0);
-  a14=(a14+a05);
-  a27=(a27?a14:0);
-  a24=(a24+a27);
-  a19=(a19?a24:0);
-  a22=(a22+a19);
-  a19=(a00*a22);
-  a19=(a19+a03);
-  a19=(a19*a22);
-  a19=(a19+a04);
-  a24=(a19==a07);
-  a27=(a24?a22:0);
-  a24=(!a24);
-  a14=(a15?a12:0);
-  a15=(!a15);
-  a15=(a15?a23:0);
-  a14=(a14+a15);
-  a15=(a19*a14);
-  a15=(a07<a15);
-  a23=(a15?a22:0);
-  a05=(!a15);
-  a05=(a05?a02:0);
-  a23=(a23+a05);
-  a05=(a17*a22);
-  a05=(a05+a03);
-  a28=(a19/a05);
-  a28=(a22-a28);
-  a29=(a23<a28);
-  a30=(a15?a26:0);
-  a31=(!a15);
-  a31=(a31?a22:0);
-  a30=(a30+a31);
-  a31=(a28<a30);
-  a29=(a29&&a31);
-  a31=(2.*a19);
-  a31=casadi_fabs(a31);
-  a09=(a09/a18);
-  a09=(a20?a09:0);
-  a20=(!a20);
-  a21=(a21-a16);
-  a21=(a21/a13);
-  a20=(a20?a21:0);
-  a09=(a09+a20);
-  a09=(a09*a05);
-  a09=casadi_fabs(a09);
-  a31=(a31<=a09);
-  a29=(a29&&a31);
-  a28=(a29?a28:0);
-  a31=(!a29);
-  a09=(a08*a23);
-  a09=(a09<a30);
-  a20=(a10*a30);
-  a20=casadi_fmax(a23,a20);
-  a20=(a20*a30);
-  a20=sqrt(a20);
-  a20=(a09?a20:0);
-  a09=(!a09);
-  a21=(a23+a30);
-  a21=(a21/a13);
-  a09=(a09?a21:0);
-  a20=(a20+a09);
-  a31=(a31?a20:0);
-  a28=(a28+a31);
-  a24=(a24?a28:0);
-  a27=(a27+a24);
-  a24=(a00*a27);
-  a24=(a24+a03);
-  a24=(a24*a27);
-  a24=(a24+a04);
-  a28=(a24==a07);
-  a31=(a28?a27:0);
-  a28=(!a28);
-  a20=(a15?a19:0);
-  a15=(!a15);
-  a15=(a15?a14:0);
-  a20=(a20+a15);
-  a15=(a24*a20);
-  a15=(a07<a15);
-  a14=(a15?a27:0);
-  a09=(!a15);
-  a09=(a09?a23:0);
-  a14=(a14+a09);
-  a09=(a17*a27);
-  a09=(a09+a03);
-  a21=(a24/a09);
-  a21=(a27-a21);
-  a16=(a14<a21);
-  a18=(a15?a30:0);
-  a22=(!a15);
-  a22=(a22?a27:0);
-  a18=(a18+a22);
-  a22=(a21<a18);
-  a16=(a16&&a22);
-  a22=(2.*a24);
-  a22=casadi_fabs(a22);
-  a12=(a12/a11);
-  a12=(a25?a12:0);
-  a25=(!a25);
-  a26=(a26-a02);
-  a26=(a26/a13);
-  a25=(a25?a26:0);
-  a12=(a12+a25);
-  a12=(a12*a09);
-  a12=casadi_fabs(a12);
-  a22=(a22<=a12);
-  a16=(a16&&a22);
-  a21=(a16?a21:0);
-  a22=(!a16);
-  a12=(a08*a14);
-  a12=(a12<a18);
-  a25=(a10*a18);
-  a25=casadi_fmax(a14,a25);
-  a25=(a25*a18);
-  a25=sqrt(a25);
-  a25=(a12?a25:0);
-  a12=(!a12);
-  a26=(a14+a18);
-  a26=(a26/a13);
-  a12=(a12?a26:0);
-  a25=(a25+a12);
-  a22=(a22?a25:0);
-  a21=(a21+a22);
-  a28=(a28?a21:0);
-  a31=(a31+a28);
-  a28=(a00*a31);
-  a28=(a28+a03);
-  a28=(a28*a31);
-  a28=(a28+a04);
-  a21=(a28==a07);
-  a22=(a21?a31:0);
-  a21=(!a21);
-  a25=(a15?a24:0);
-  a15=(!a15);
-  a15=(a15?a20:0);
-  a25=(a25+a15);
-  a15=(a28*a25);
-  a15=(a07<a15);
-  a20=(a15?a31:0);
-  a12=(!a15);
-  a12=(a12?a14:0);
-  a20=(a20+a12);
-  a12=(a17*a31);
-  a12=(a12+a03);
-  a26=(a28/a12);
-  a26=(a31-a26);
-  a02=(a20<a26);
-  a11=(a15?a18:0);
-  a27=(!a15);
-  a27=(a27?a31:0);
-  a11=(a11+a27);
-  a27=(a26<a11);
-  a02=(a02&&a27);
-  a27=(2.*a28);
-  a27=casadi_fabs(a27);
-  a19=(a19/a05);
-  a19=(a29?a19:0);
-  a29=(!a29);
-  a30=(a30-a23);
-  a30=(a30/a13);
-  a29=(a29?a30:0);
-  a19=(a19+a29);
-  a19=(a19*a12);
-  a19=casadi_fabs(a19);
-  a27=(a27<=a19);
-  a02=(a02&&a27);
-  a26=(a02?a26:0);
-  a27=(!a02);
-  a19=(a08*a20);
-  a19=(a19<a11);
-  a29=(a10*a11);
-  a29=casadi_fmax(a20,a29);
-  a29=(a29*a11);
-  a29=sqrt(a29);
-  a29=(a19?a29:0);
-  a19=(!a19);
-  a30=(a20+a11);
-  a30=(a30/a13);
-  a19=(a19?a30:0);
-  a29=(a29+a19);
-  a27=(a27?a29:0);
-  a26=(a26+a27);
-  a21=(a21?a26:0);
-  a22=(a22+a21);
-  a21=(a00*a22);
-  a21=(a21+a03);
-  a21=(a21*a22);
-  a21=(a21+a04);
-  a26=(a21==a07);
-  a27=(a26?a22:0);
-  a26=(!a26);
-  a29=(a15?a28:0);
-  a15=(!a15);
-  a15=(a15?a25:0);
-  a29=(a29+a15);
-  a15=(a21*a29);
-  a15=(a07<a15);
-  a25=(a15?a22:0);
-  a19=(!a15);
-  a19=(a19?a20:0);
-  a25=(a25+a19);
-  a19=(a17*a22);
-  a19=(a19+a03);
-  a30=(a21/a19);
-  a30=(a22-a30);
-  a23=(a25<a30);
-  a05=(a15?a11:0);
-  a31=(!a15);
-  a31=(a31?a22:0);
-  a05=(a05+a31);
-  a31=(a30<a05);
-  a23=(a23&&a31);
-  a31=(2.*a21);
-  a31=casadi_fabs(a31);
-  a24=(a24/a09);
-  a24=(a16?a24:0);
-  a16=(!a16);
-  a18=(a18-a14);
-  a18=(a18/a13);
-  a16=(a16?a18:0);
-  a24=(a24+a16);
-  a24=(a24*a19);
-  a24=casadi_fabs(a24);
-  a31=(a31<=a24);
-  a23=(a23&&a31);
-  a30=(a23?a30:0);
-  a31=(!a23);
-  a24=(a08*a25);
-  a24=(a24<a05);
-  a16=(a10*a05);
-  a16=casadi_fmax(a25,a16);
-  a16=(a16*a05);
-  a16=sqrt(a16);
-  a16=(a24?a16:0);
-  a24=(!a24);
-  a18=(a25+a05);
-  a18=(a18/a13);
-  a24=(a24?a18:0);
-  a16=(a16+a24);
-  a31=(a31?a16:0);
-  a30=(a30+a31);
-  a26=(a26?a30:0);
-  a27=(a27+a26);
-  a26=(a00*a27);
-  a26=(a26+a03);
-  a26=(a26*a27);
-  a26=(a26+a04);
-  a30=(a26==a07);
-  a31=(a30?a27:0);
-  a30=(!a30);
-  a16=(a15?a21:0);
-  a15=(!a15);
-  a15=(a15?a29:0);
-  a16=(a16+a15);
-  a15=(a26*a16);
-  a15=(a07<a15);
-  a29=(a15?a27:0);
-  a24=(!a15);
-  a24=(a24?a25:0);
-  a29=(a29+a24);
-  a24=(a17*a27);
-  a24=(a24+a03);
-  a18=(a26/a24);
-  a18=(a27-a18);
-  a14=(a29<a18);
-  a09=(a15?a05:0);
-  a22=(!a15);
-  a22=(a22?a27:0);
-  a09=(a09+a22);
-  a22=(a18<a09);
-  a14=(a14&&a22);
-  a22=(2.*a26);
-  a22=casadi_fabs(a22);
-  a28=(a28/a12);
-  a28=(a02?a28:0);
-  a02=(!a02);
-  a11=(a11-a20);
-  a11=(a11/a13);
-  a02=(a02?a11:0);
-  a28=(a28+a02);
-  a28=(a28*a24);
-  a28=casadi_fabs(a28);
-  a22=(a22<=a28);
-  a14=(a14&&a22);
-  a18=(a14?a18:0);
-  a22=(!a14);
-  a28=(a08*a29);
-  a28=(a28<a09);
-  a02=(a10*a09);
-  a02=casadi_fmax(a29,a02);
-  a02=(a02*a09);
-  a02=sqrt(a02);
-  a02=(a28?a02:0);
-  a28=(!a28);
-  a11=(a29+a09);
-  a11=(a11/a13);
-  a28=(a28?a11:0);
-  a02=(a02+a28);
-  a22=(a22?a02:0);
-  a18=(a18+a22);
-  a30=(a30?a18:0);
-  a31=(a31+a30);
-  a30=(a00*a31);
-  a30=(a30+a03);
-  a30=(a30*a31);
-  a30=(a30+a04);
-  a18=(a30==a07);
-  a22=(a18?a31:0);
-  a18=(!a18);
-  a02=(a15?a26:0);
-  a15=(!a15);
-  a15=(a15?a16:0);
-  a02=(a02+a15);
-  a15=(a30*a02);
-  a15=(a07<a15);
-  a16=(a15?a31:0);
-  a28=(!a15);
-  a28=(a28?a29:0);
-  a16=(a16+a28);
-  a28=(a17*a31);
-  a28=(a28+a03);
-  a11=(a30/a28);
-  a11=(a31-a11);
-  a20=(a16<a11);
-  a12=(a15?a09:0);
-  a27=(!a15);
-  a27=(a27?a31:0);
-  a12=(a12+a27);
-  a27=(a11<a12);
-  a20=(a20&&a27);
-  a27=(2.*a30);
-  a27=casadi_fabs(a27);
-  a21=(a21/a19);
-  a21=(a23?a21:0);
-  a23=(!a23);
-  a05=(a05-a25);
-  a05=(a05/a13);
-  a23=(a23?a05:0);
-  a21=(a21+a23);
-  a21=(a21*a28);
-  a21=casadi_fabs(a21);
-  a27=(a27<=a21);
-  a20=(a20&&a27);
-  a11=(a20?a11:0);
-  a27=(!a20);
-  a21=(a08*a16);
-  a21=(a21<a12);
-  a23=(a10*a12);
-  a23=casadi_fmax(a16,a23);
-  a23=(a23*a12);
-  a23=sqrt(a23);
-  a23=(a21?a23:0);
-  a21=(!a21);
-  a05=(a16+a12);
-  a05=(a05/a13);
-  a21=(a21?a05:0);
-  a23=(a23+a21);
-  a27=(a27?a23:0);
-  a11=(a11+a27);
-  a18=(a18?a11:0);
-  a22=(a22+a18);
-  a18=(a00*a22);
-  a18=(a18+a03);
-  a18=(a18*a22);
-  a18=(a18+a04);
-  a11=(a18==a07);
-  a27=(a11?a22:0);
-  a11=(!a11);
-  a23=(a15?a30:0);
-  a15=(!a15);
-  a15=(a15?a02:0);
-  a23=(a23+a15);
-  a15=(a18*a23);
-  a15=(a07<a15);
-  a02=(a15?a22:0);
-  a21=(!a15);
-  a21=(a21?a16:0);
-  a02=(a02+a21);
-  a21=(a17*a22);
-  a21=(a21+a03);
-  a05=(a18/a21);
-  a05=(a22-a05);
-  a25=(a02<a05);
-  a19=(a15?a12:0);
-  a31=(!a15);
-  a31=(a31?a22:0);
-  a19=(a19+a31);
-  a31=(a05<a19);
-  a25=(a25&&a31);
-  a31=(2.*a18);
-  a31=casadi_fabs(a31);
-  a26=(a26/a24);
-  a26=(a14?a26:0);
-  a14=(!a14);
-  a09=(a09-a29);
-  a09=(a09/a13);
-  a14=(a14?a09:0);
-  a26=(a26+a14);
-  a26=(a26*a21);
-  a26=casadi_fabs(a26);
-  a31=(a31<=a26);
-  a25=(a25&&a31);
-  a05=(a25?a05:0);
-  a25=(!a25);
-  a31=(a08*a02);
-  a31=(a31<a19);
-  a26=(a10*a19);
-  a26=casadi_fmax(a02,a26);
-  a26=(a26*a19);
-  a26=sqrt(a26);
-  a26=(a31?a26:0);
-  a31=(!a31);
-  a21=(a02+a19);
-  a21=(a21/a13);
-  a31=(a31?a21:0);
-  a26=(a26+a31);
-  a25=(a25?a26:0);
-  a05=(a05+a25);
-  a11=(a11?a05:0);
-  a27=(a27+a11);
-  a00=(a00*a27);
-  a00=(a00+a03);
-  a00=(a00*a27);
-  a00=(a00+a04);
-  a04=(a00==a07);
-  a11=(a04?a27:0);
-  a04=(!a04);
-  a18=(a15?a18:0);
-  a15=(!a15);
-  a15=(a15?a23:0);
-  a18=(a18+a15);
-  a18=(a00*a18);
-  a07=(a07<a18);
-  a18=(a07?a27:0);
-  a15=(!a07);
-  a15=(a15?a02:0);
-  a18=(a18+a15);
-  a17=(a17*a27);
-  a17=(a17+a03);
-  a03=(a00/a17);
-  a03=(a27-a03);
-  a15=(a18<a03);
-  a19=(a07?a19:0);
-  a07=(!a07);
-  a07=(a07?a27:0);
-  a19=(a19+a07);
-  a07=(a03<a19);
-  a15=(a15&&a07);
-  a00=(2.*a00);
-  a00=casadi_fabs(a00);
-  a30=(a30/a28);
-  a30=(a20?a30:0);
-  a20=(!a20);
-  a12=(a12-a16);
-  a12=(a12/a13);
-  a20=(a20?a12:0);
-  a30=(a30+a20);
-  a30=(a30*a17);
-  a30=casadi_fabs(a30);
-  a00=(a00<=a30);
-  a15=(a15&&a00);
-  a03=(a15?a03:0);
-  a15=(!a15);
-  a08=(a08*a18);
-  a08=(a08<a19);
-  a10=(a10*a19);
-  a10=casadi_fmax(a18,a10);
-  a10=(a10*a19);
-  a10=sqrt(a10);
-  a10=(a08?a10:0);
-  a08=(!a08);
-  a18=(a18+a19);
-  a18=(a18/a13);
-  a08=(a08?a18:0);
-  a10=(a10+a08);
-  a15=(a15?a10:0);
-  a03=(a03+a15);
-  a04=(a04?a03:0);
-  a11=(a11+a04);
-  a11=(a06?a11:0);
-  a06=(!a06);
-  a06=(a06?a01:0);
-  a11=(a11+a06);
-  if (res[0]!=0) res[0][0]=a11;
-  return 0;
-}
-
-/* map2_root_deg2:(i0[3x2],i1[1x2],i2[1x2])->(o0[1x2]) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_int i;
-  casadi_real* *res1;
-  const casadi_real* *arg1;
-  arg1 = arg+3;
-  for (i=0; i<3; ++i) arg1[i]=arg[i];
-  res1 = res+1;
-  for (i=0; i<1; ++i) res1[i]=res[i];
-  for (i=0; i<2; ++i) {
-    if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
-    if (arg1[0]) arg1[0]+=3;
-    if (arg1[1]) arg1[1]+=1;
-    if (arg1[2]) arg1[2]+=1;
-    if (res1[0]) res1[0]+=1;
-  }
-  return 0;
-}
-
-/* root_deg3:(i0[4],i1,i2)->(o0) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33;
-  a00=arg[0]? arg[0][3] : 0;
-  a01=arg[1]? arg[1][0] : 0;
-  a02=(a00*a01);
-  a03=arg[0]? arg[0][2] : 0;
-  a02=(a02+a03);
-  a02=(a02*a01);
-  a04=arg[0]? arg[0][1] : 0;
-  a02=(a02+a04);
-  a02=(a02*a01);
-  a05=arg[0]? arg[0][0] : 0;
-  a02=(a02+a05);
-  a06=arg[2]? arg[2][0] : 0;
-  a07=(a00*a06);
-  a07=(a07+a03);
-  a07=(a07*a06);
-  a07=(a07+a04);
-  a07=(a07*a06);
-  a07=(a07+a05);
-  a07=(a02*a07);
-  a08=0.;
-  a07=(a07<=a08);
-  a09=8.;
-  a10=(a09*a01);
-  a10=(a10<a06);
-  a11=1.0000000000000001e-09;
-  a12=(a11*a06);
-  a12=casadi_fmax(a01,a12);
-  a12=(a12*a06);
-  a12=sqrt(a12);
-  a12=(a10?a12:0);
-  a10=(!a10);
-  a13=(a01+a06);
-  a14=2.;
-  a13=(a13/a14);
-  a10=(a10?a13:0);
-  a12=(a12+a10);
-  a10=(a00*a12);
-  a10=(a10+a03);
-  a10=(a10*a12);
-  a10=(a10+a04);
-  a10=(a10*a12);
-  a10=(a10+a05);
-  a13=(a10==a08);
-  a15=(a13?a12:0);
-  a13=(!a13);
-  a16=(a10*a02);
-  a16=(a08<a16);
-  a17=(a16?a12:0);
-  a18=(!a16);
-  a18=(a18?a01:0);
-  a17=(a17+a18);
-  a18=3.;
-  a18=(a18*a00);
-  a19=(a18*a12);
-  a20=(2.*a03);
-  a19=(a19+a20);
-  a19=(a19*a12);
-  a19=(a19+a04);
-  a21=(a10/a19);
-  a21=(a12-a21);
-  a22=(a17<a21);
-  a23=(a16?a06:0);
-  a24=(!a16);
-  a24=(a24?a12:0);
-  a23=(a23+a24);
-  a24=(a21<a23);
-  a22=(a22&&a24);
-  a24=(2.*a10);
-  a24=casadi_fabs(a24);
-  a06=(a06-a01);
-  a12=(a06*a19);
-  a12=casadi_fabs(a12);
-  a24=(a24<=a12);
-  a22=(a22&&a24);
-  a21=(a22?a21:0);
-  a24=(!a22);
-  a12=(a09*a17);
-  a12=(a12<a23);
-  a25=(a11*a23);
-  a25=casadi_fmax(a17,a25);
-  a25=(a25*a23);
-  a25=sqrt(a25);
-  a25=(a12?a25:0);
-  a12=(!a12);
-  a26=(a17+a23);
-  a26=(a26/a14);
-  a12=(a12?a26:0);
-  a25=(a25+a12);
-  a24=(a24?a25:0);
-  a21=(a21+a24);
-  a13=(a13?a21:0);
-  a15=(a15+a13);
-  a13=(a00*a15);
-  a13=(a13+a03);
-  a13=(a13*a15);
-  a13=(a13+a04);
-  a13=(a13*a15);
-  a13=(a13+a05);
-  a21=(a13==a08);
-  a24=(a21?a15:0);
-  a21=(!a21);
-  a25=(a16?a10:0);
-  a16=(!a16);
-  a16=(a16?a02:0);
-  a25=(a25+a16);
-  a16=(a13*a25);
-  a16=(a08<a16);
-  a02=(a16?a15:0);
-  a12=(!a16);
-  a12=(a12?a17:0);
-  a02=(a02+a12);
-  a12=(a18*a15);
-  a12=(a12+a20);
-  a12=(a12*a15);
-  a12=(a12+a04);
-  a26=(a13/a12);
-  a26=(a15-a26);
-  a27=(a02<a26);
-  a28=(a16?a23:0);
-  a29=(!a16);
-  a29=(a29?a15:0);
-  a28=(a28+a29);
-  a29=(a26<a28);
-  a27=(a27&&a29);
-  a29=(2.*a13);
-  a29=casadi_fabs(a29);
-  a06=(a06*a12);
-  a06=casadi_fabs(a06);
-  a29=(a29<=a06);
-  a27=(a27&&a29);
-  a26=(a27?a26:0);
-  a29=(!a27);
-  a06=(a09*a02);
-  a06=(a06<a28);
-  a15=(a11*a28);
-  a15=casadi_fmax(a02,a15);
-  a15=(a15*a28);
-  a15=sqrt(a15);
-  a15=(a06?a15:0);
-  a06=(!a06);
-  a30=(a02+a28);
-  a30=(a30/a14);
-  a06=(a06?a30:0);
-  a15=(a15+a06);
-  a29=(a29?a15:0);
-  a26=(a26+a29);
-  a21=(a21?a26:0);
-  a24=(a24+a21);
-  a21=(a00*a24);
-  a21=(a21+a03);
-  a21=(a21*a24);
-  a21=(a21+a04);
-  a21=(a21*a24);
-  a21=(a21+a05);
-  a26=(a21==a08);
-  a29=(a26?a24:0);
-  a26=(!a26);
-  a15=(a16?a13:0);
-  a16=(!a16);
-  a16=(a16?a25:0);
-  a15=(a15+a16);
-  a16=(a21*a15);
-  a16=(a08<a16);
-  a25=(a16?a24:0);
-  a06=(!a16);
-  a06=(a06?a02:0);
-  a25=(a25+a06);
-  a06=(a18*a24);
-  a06=(a06+a20);
-  a06=(a06*a24);
-  a06=(a06+a04);
-  a30=(a21/a06);
-  a30=(a24-a30);
-  a31=(a25<a30);
-  a32=(a16?a28:0);
-  a33=(!a16);
-  a33=(a33?a24:0);
-  a32=(a32+a33);
-  a33=(a30<a32);
-  a31=(a31&&a33);
-  a33=(2.*a21);
-  a33=casadi_fabs(a33);
-  a10=(a10/a19);
-  a10=(a22?a10:0);
-  a22=(!a22);
-  a23=(a23-a17);
-  a23=(a23/a14);
-  a22=(a22?a23:0);
-  a10=(a10+a22);
-  a10=(a10*a06);
-  a10=casadi_fabs(a10);
-  a33=(a33<=a10);
-  a31=(a31&&a33);
-  a30=(a31?a30:0);
-  a33=(!a31);
-  a10=(a09*a25);
-  a10=(a10<a32);
-  a22=(a11*a32);
-  a22=casadi_fmax(a25,a22);
-  a22=(a22*a32);
-  a22=sqrt(a22);
-  a22=(a10?a22:0);
-  a10=(!a10);
-  a23=(a25+a32);
-  a23=(a23/a14);
-  a10=(a10?a23:0);
-  a22=(a22+a10);
-  a33=(a33?a22:0);
-  a30=(a30+a33);
-  a26=(a26?a30:0);
-  a29=(a29+a26);
-  a26=(a00*a29);
-  a26=(a26+a03);
-  a26=(a26*a29);
-  a26=(a26+a04);
-  a26=(a26*a29);
-  a26=(a26+a05);
-  a30=(a26==a08);
-  a33=(a30?a29:0);
-  a30=(!a30);
-  a22=(a16?a21:0);
-  a16=(!a16);
-  a16=(a16?a15:0);
-  a22=(a22+a16);
-  a16=(a26*a22);
-  a16=(a08<a16);
-  a15=(a16?a29:0);
-  a10=(!a16);
-  a10=(a10?a25:0);
-  a15=(a15+a10);
-  a10=(a18*a29);
-  a10=(a10+a20);
-  a10=(a10*a29);
-  a10=(a10+a04);
-  a23=(a26/a10);
-  a23=(a29-a23);
-  a17=(a15<a23);
-  a19=(a16?a32:0);
-  a24=(!a16);
-  a24=(a24?a29:0);
-  a19=(a19+a24);
-  a24=(a23<a19);
-  a17=(a17&&a24);
-  a24=(2.*a26);
-  a24=casadi_fabs(a24);
-  a13=(a13/a12);
-  a13=(a27?a13:0);
-  a27=(!a27);
-  a28=(a28-a02);
-  a28=(a28/a14);
-  a27=(a27?a28:0);
-  a13=(a13+a27);
-  a13=(a13*a10);
-  a13=casadi_fabs(a13);
-  a24=(a24<=a13);
-  a17=(a17&&a24);
-  a23=(a17?a23:0);
-  a24=(!a17);
-  a13=(a09*a15);
-  a13=(a13<a19);
-  a27=(a11*a19);
-  a27=casadi_fmax(a15,a27);
-  a27=(a27*a19);
-  a27=sqrt(a27);
-  a27=(a13?a27:0);
-  a13=(!a13);
-  a28=(a15+a19);
-  a28=(a28/a14);
-  a13=(a13?a28:0);
-  a27=(a27+a13);
-  a24=(a24?a27:0);
-  a23=(a23+a24);
-  a30=(a30?a23:0);
-  a33=(a33+a30);
-  a30=(a00*a33);
-  a30=(a30+a03);
-  a30=(a30*a33);
-  a30=(a30+a04);
-  a30=(a30*a33);
-  a30=(a30+a05);
-  a23=(a30==a08);
-  a24=(a23?a33:0);
-  a23=(!a23);
-  a27=(a16?a26:0);
-  a16=(!a16);
-  a16=(a16?a22:0);
-  a27=(a27+a16);
-  a16=(a30*a27);
-  a16=(a08<a16);
-  a22=(a16?a33:0);
-  a13=(!a16);
-  a13=(a13?a15:0);
-  a22=(a22+a13);
-  a13=(a18*a33);
-  a13=(a13+a20);
-  a13=(a13*a33);
-  a13=(a13+a04);
-  a28=(a30/a13);
-  a28=(a33-a28);
-  a02=(a22<a28);
-  a12=(a16?a19:0);
-  a29=(!a16);
-  a29=(a29?a33:0);
-  a12=(a12+a29);
-  a29=(a28<a12);
-  a02=(a02&&a29);
-  a29=(2.*a30);
-  a29=casadi_fabs(a29);
-  a21=(a21/a06);
-  a21=(a31?a21:0);
-  a31=(!a31);
-  a32=(a32-a25);
-  a32=(a32/a14);
-  a31=(a31?a32:0);
-  a21=(a21+a31);
-  a21=(a21*a13);
-  a21=casadi_fabs(a21);
-  a29=(a29<=a21);
-  a02=(a02&&a29);
-  a28=(a02?a28:0);
-  a29=(!a02);
-  a21=(a09*a22);
-  a21=(a21<a12);
-  a31=(a11*a12);
-  a31=casadi_fmax(a22,a31);
-  a31=(a31*a12);
-  a31=sqrt(a31);
-  a31=(a21?a31:0);
-  a21=(!a21);
-  a32=(a22+a12);
-  a32=(a32/a14);
-  a21=(a21?a32:0);
-  a31=(a31+a21);
-  a29=(a29?a31:0);
-  a28=(a28+a29);
-  a23=(a23?a28:0);
-  a24=(a24+a23);
-  a23=(a00*a24);
-  a23=(a23+a03);
-  a23=(a23*a24);
-  a23=(a23+a04);
-  a23=(a23*a24);
-  a23=(a23+a05);
-  a28=(a23==a08);
-  a29=(a28?a24:0);
-  a28=(!a28);
-  a31=(a16?a30:0);
-  a16=(!a16);
-  a16=(a16?a27:0);
-  a31=(a31+a16);
-  a16=(a23*a31);
-  a16=(a08<a16);
-  a27=(a16?a24:0);
-  a21=(!a16);
-  a21=(a21?a22:0);
-  a27=(a27+a21);
-  a21=(a18*a24);
-  a21=(a21+a20);
-  a21=(a21*a24);
-  a21=(a21+a04);
-  a32=(a23/a21);
-  a32=(a24-a32);
-  a25=(a27<a32);
-  a06=(a16?a12:0);
-  a33=(!a16);
-  a33=(a33?a24:0);
-  a06=(a06+a33);
-  a33=(a32<a06);
-  a25=(a25&&a33);
-  a33=(2.*a23);
-  a33=casadi_fabs(a33);
-  a26=(a26/a10);
-  a26=(a17?a26:0);
-  a17=(!a17);
-  a19=(a19-a15);
-  a19=(a19/a14);
-  a17=(a17?a19:0);
-  a26=(a26+a17);
-  a26=(a26*a21);
-  a26=casadi_fabs(a26);
-  a33=(a33<=a26);
-  a25=(a25&&a33);
-  a32=(a25?a32:0);
-  a33=(!a25);
-  a26=(a09*a27);
-  a26=(a26<a06);
-  a17=(a11*a06);
-  a17=casadi_fmax(a27,a17);
-  a17=(a17*a06);
-  a17=sqrt(a17);
-  a17=(a26?a17:0);
-  a26=(!a26);
-  a19=(a27+a06);
-  a19=(a19/a14);
-  a26=(a26?a19:0);
-  a17=(a17+a26);
-  a33=(a33?a17:0);
-  a32=(a32+a33);
-  a28=(a28?a32:0);
-  a29=(a29+a28);
-  a28=(a00*a29);
-  a28=(a28+a03);
-  a28=(a28*a29);
-  a28=(a28+a04);
-  a28=(a28*a29);
-  a28=(a28+a05);
-  a32=(a28==a08);
-  a33=(a32?a29:0);
-  a32=(!a32);
-  a17=(a16?a23:0);
-  a16=(!a16);
-  a16=(a16?a31:0);
-  a17=(a17+a16);
-  a16=(a28*a17);
-  a16=(a08<a16);
-  a31=(a16?a29:0);
-  a26=(!a16);
-  a26=(a26?a27:0);
-  a31=(a31+a26);
-  a26=(a18*a29);
-  a26=(a26+a20);
-  a26=(a26*a29);
-  a26=(a26+a04);
-  a19=(a28/a26);
-  a19=(a29-a19);
-  a15=(a31<a19);
-  a10=(a16?a06:0);
-  a24=(!a16);
-  a24=(a24?a29:0);
-  a10=(a10+a24);
-  a24=(a19<a10);
-  a15=(a15&&a24);
-  a24=(2.*a28);
-  a24=casadi_fabs(a24);
-  a30=(a30/a13);
-  a30=(a02?a30:0);
-  a02=(!a02);
-  a12=(a12-a22);
-  a12=(a12/a14);
-  a02=(a02?a12:0);
-  a30=(a30+a02);
-  a30=(a30*a26);
-  a30=casadi_fabs(a30);
-  a24=(a24<=a30);
-  a15=(a15&&a24);
-  a19=(a15?a19:0);
-  a24=(!a15);
-  a30=(a09*a31);
-  a30=(a30<a10);
-  a02=(a11*a10);
-  a02=casadi_fmax(a31,a02);
-  a02=(a02*a10);
-  a02=sqrt(a02);
-  a02=(a30?a02:0);
-  a30=(!a30);
-  a12=(a31+a10);
-  a12=(a12/a14);
-  a30=(a30?a12:0);
-  a02=(a02+a30);
-  a24=(a24?a02:0);
-  a19=(a19+a24);
-  a32=(a32?a19:0);
-  a33=(a33+a32);
-  a32=(a00*a33);
-  a32=(a32+a03);
-  a32=(a32*a33);
-  a32=(a32+a04);
-  a32=(a32*a33);
-  a32=(a32+a05);
-  a19=(a32==a08);
-  a24=(a19?a33:0);
-  a19=(!a19);
-  a02=(a16?a28:0);
-  a16=(!a16);
-  a16=(a16?a17:0);
-  a02=(a02+a16);
-  a16=(a32*a02);
-  a16=(a08<a16);
-  a17=(a16?a33:0);
-  a30=(!a16);
-  a30=(a30?a31:0);
-  a17=(a17+a30);
-  a30=(a18*a33);
-  a30=(a30+a20);
-  a30=(a30*a33);
-  a30=(a30+a04);
-  a12=(a32/a30);
-  a12=(a33-a12);
-  a22=(a17<a12);
-  a13=(a16?a10:0);
-  a29=(!a16);
-  a29=(a29?a33:0);
-  a13=(a13+a29);
-  a29=(a12<a13);
-  a22=(a22&&a29);
-  a29=(2.*a32);
-  a29=casadi_fabs(a29);
-  a23=(a23/a21);
-  a23=(a25?a23:0);
-  a25=(!a25);
-  a06=(a06-a27);
-  a06=(a06/a14);
-  a25=(a25?a06:0);
-  a23=(a23+a25);
-  a23=(a23*a30);
-  a23=casadi_fabs(a23);
-  a29=(a29<=a23);
-  a22=(a22&&a29);
-  a12=(a22?a12:0);
-  a29=(!a22);
-  a23=(a09*a17);
-  a23=(a23<a13);
-  a25=(a11*a13);
-  a25=casadi_fmax(a17,a25);
-  a25=(a25*a13);
-  a25=sqrt(a25);
-  a25=(a23?a25:0);
-  a23=(!a23);
-  a06=(a17+a13);
-  a06=(a06/a14);
-  a23=(a23?a06:0);
-  a25=(a25+a23);
-  a29=(a29?a25:0);
-  a12=(a12+a29);
-  a19=(a19?a12:0);
-  a24=(a24+a19);
-  a19=(a00*a24);
-  a19=(a19+a03);
-  a19=(a19*a24);
-  a19=(a19+a04);
-  a19=(a19*a24);
-  a19=(a19+a05);
-  a12=(a19==a08);
-  a29=(a12?a24:0);
-  a12=(!a12);
-  a25=(a16?a32:0);
-  a16=(!a16);
-  a16=(a16?a02:0);
-  a25=(a25+a16);
-  a16=(a19*a25);
-  a16=(a08<a16);
-  a02=(a16?a24:0);
-  a23=(!a16);
-  a23=(a23?a17:0);
-  a02=(a02+a23);
-  a23=(a18*a24);
-  a23=(a23+a20);
-  a23=(a23*a24);
-  a23=(a23+a04);
-  a06=(a19/a23);
-  a06=(a24-a06);
-  a27=(a02<a06);
-  a21=(a16?a13:0);
-  a33=(!a16);
-  a33=(a33?a24:0);
-  a21=(a21+a33);
-  a33=(a06<a21);
-  a27=(a27&&a33);
-  a33=(2.*a19);
-  a33=casadi_fabs(a33);
-  a28=(a28/a26);
-  a28=(a15?a28:0);
-  a15=(!a15);
-  a10=(a10-a31);
-  a10=(a10/a14);
-  a15=(a15?a10:0);
-  a28=(a28+a15);
-  a28=(a28*a23);
-  a28=casadi_fabs(a28);
-  a33=(a33<=a28);
-  a27=(a27&&a33);
-  a06=(a27?a06:0);
-  a27=(!a27);
-  a33=(a09*a02);
-  a33=(a33<a21);
-  a28=(a11*a21);
-  a28=casadi_fmax(a02,a28);
-  a28=(a28*a21);
-  a28=sqrt(a28);
-  a28=(a33?a28:0);
-  a33=(!a33);
-  a23=(a02+a21);
-  a23=(a23/a14);
-  a33=(a33?a23:0);
-  a28=(a28+a33);
-  a27=(a27?a28:0);
-  a06=(a06+a27);
-  a12=(a12?a06:0);
-  a29=(a29+a12);
-  a00=(a00*a29);
-  a00=(a00+a03);
-  a00=(a00*a29);
-  a00=(a00+a04);
-  a00=(a00*a29);
-  a00=(a00+a05);
-  a05=(a00==a08);
-  a03=(a05?a29:0);
-  a05=(!a05);
-  a19=(a16?a19:0);
-  a16=(!a16);
-  a16=(a16?a25:0);
-  a19=(a19+a16);
-  a19=(a00*a19);
-  a08=(a08<a19);
-  a19=(a08?a29:0);
-  a16=(!a08);
-  a16=(a16?a02:0);
-  a19=(a19+a16);
-  a18=(a18*a29);
-  a18=(a18+a20);
-  a18=(a18*a29);
-  a18=(a18+a04);
-  a04=(a00/a18);
-  a04=(a29-a04);
-  a20=(a19<a04);
-  a21=(a08?a21:0);
-  a08=(!a08);
-  a08=(a08?a29:0);
-  a21=(a21+a08);
-  a08=(a04<a21);
-  a20=(a20&&a08);
-  a00=(2.*a00);
-  a00=casadi_fabs(a00);
-  a32=(a32/a30);
-  a32=(a22?a32:0);
-  a22=(!a22);
-  a13=(a13-a17);
-  a13=(a13/a14);
-  a22=(a22?a13:0);
-  a32=(a32+a22);
-  a32=(a32*a18);
-  a32=casadi_fabs(a32);
-  a00=(a00<=a32);
-  a20=(a20&&a00);
-  a04=(a20?a04:0);
-  a20=(!a20);
-  a09=(a09*a19);
-  a09=(a09<a21);
-  a11=(a11*a21);
-  a11=casadi_fmax(a19,a11);
-  a11=(a11*a21);
-  a11=sqrt(a11);
-  a11=(a09?a11:0);
-  a09=(!a09);
-  a19=(a19+a21);
-  a19=(a19/a14);
-  a09=(a09?a19:0);
-  a11=(a11+a09);
-  a20=(a20?a11:0);
-  a04=(a04+a20);
-  a05=(a05?a04:0);
-  a03=(a03+a05);
-  a03=(a07?a03:0);
-  a07=(!a07);
-  a07=(a07?a01:0);
-  a03=(a03+a07);
-  if (res[0]!=0) res[0][0]=a03;
-  return 0;
-}
-
-/* map3_root_deg3:(i0[4x3],i1[1x3],i2[1x3])->(o0[1x3]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_int i;
-  casadi_real* *res1;
-  const casadi_real* *arg1;
-  arg1 = arg+3;
-  for (i=0; i<3; ++i) arg1[i]=arg[i];
-  res1 = res+1;
-  for (i=0; i<1; ++i) res1[i]=res[i];
-  for (i=0; i<3; ++i) {
-    if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
-    if (arg1[0]) arg1[0]+=4;
-    if (arg1[1]) arg1[1]+=1;
-    if (arg1[2]) arg1[2]+=1;
-    if (res1[0]) res1[0]+=1;
-  }
-  return 0;
-}
-
-/* root_deg4:(i0[5],i1,i2)->(o0) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
-  a00=arg[0]? arg[0][4] : 0;
-  a01=arg[1]? arg[1][0] : 0;
-  a02=(a00*a01);
-  a03=arg[0]? arg[0][3] : 0;
-  a02=(a02+a03);
-  a02=(a02*a01);
-  a04=arg[0]? arg[0][2] : 0;
-  a02=(a02+a04);
-  a02=(a02*a01);
-  a05=arg[0]? arg[0][1] : 0;
-  a02=(a02+a05);
-  a02=(a02*a01);
-  a06=arg[0]? arg[0][0] : 0;
-  a02=(a02+a06);
-  a07=arg[2]? arg[2][0] : 0;
-  a08=(a00*a07);
-  a08=(a08+a03);
-  a08=(a08*a07);
-  a08=(a08+a04);
-  a08=(a08*a07);
-  a08=(a08+a05);
-  a08=(a08*a07);
-  a08=(a08+a06);
-  a08=(a02*a08);
-  a09=0.;
-  a08=(a08<=a09);
-  a10=8.;
-  a11=(a10*a01);
-  a11=(a11<a07);
-  a12=1.0000000000000001e-09;
-  a13=(a12*a07);
-  a13=casadi_fmax(a01,a13);
-  a13=(a13*a07);
-  a13=sqrt(a13);
-  a13=(a11?a13:0);
-  a11=(!a11);
-  a14=(a01+a07);
-  a15=2.;
-  a14=(a14/a15);
-  a11=(a11?a14:0);
-  a13=(a13+a11);
-  a11=(a00*a13);
-  a11=(a11+a03);
-  a11=(a11*a13);
-  a11=(a11+a04);
-  a11=(a11*a13);
-  a11=(a11+a05);
-  a11=(a11*a13);
-  a11=(a11+a06);
-  a14=(a11==a09);
-  a16=(a14?a13:0);
-  a14=(!a14);
-  a17=(a11*a02);
-  a17=(a09<a17);
-  a18=(a17?a13:0);
-  a19=(!a17);
-  a19=(a19?a01:0);
-  a18=(a18+a19);
-  a19=4.;
-  a19=(a19*a00);
-  a20=(a19*a13);
-  a21=3.;
-  a21=(a21*a03);
-  a20=(a20+a21);
-  a20=(a20*a13);
-  a22=(2.*a04);
-  a20=(a20+a22);
-  a20=(a20*a13);
-  a20=(a20+a05);
-  a23=(a11/a20);
-  a23=(a13-a23);
-  a24=(a18<a23);
-  a25=(a17?a07:0);
-  a26=(!a17);
-  a26=(a26?a13:0);
-  a25=(a25+a26);
-  a26=(a23<a25);
-  a24=(a24&&a26);
-  a26=(2.*a11);
-  a26=casadi_fabs(a26);
-  a07=(a07-a01);
-  a13=(a07*a20);
-  a13=casadi_fabs(a13);
-  a26=(a26<=a13);
-  a24=(a24&&a26);
-  a23=(a24?a23:0);
-  a26=(!a24);
-  a13=(a10*a18);
-  a13=(a13<a25);
-  a27=(a12*a25);
-  a27=casadi_fmax(a18,a27);
-  a27=(a27*a25);
-  a27=sqrt(a27);
-  a27=(a13?a27:0);
-  a13=(!a13);
-  a28=(a18+a25);
-  a28=(a28/a15);
-  a13=(a13?a28:0);
-  a27=(a27+a13);
-  a26=(a26?a27:0);
-  a23=(a23+a26);
-  a14=(a14?a23:0);
-  a16=(a16+a14);
-  a14=(a00*a16);
-  a14=(a14+a03);
-  a14=(a14*a16);
-  a14=(a14+a04);
-  a14=(a14*a16);
-  a14=(a14+a05);
-  a14=(a14*a16);
-  a14=(a14+a06);
-  a23=(a14==a09);
-  a26=(a23?a16:0);
-  a23=(!a23);
-  a27=(a17?a11:0);
-  a17=(!a17);
-  a17=(a17?a02:0);
-  a27=(a27+a17);
-  a17=(a14*a27);
-  a17=(a09<a17);
-  a02=(a17?a16:0);
-  a13=(!a17);
-  a13=(a13?a18:0);
-  a02=(a02+a13);
-  a13=(a19*a16);
-  a13=(a13+a21);
-  a13=(a13*a16);
-  a13=(a13+a22);
-  a13=(a13*a16);
-  a13=(a13+a05);
-  a28=(a14/a13);
-  a28=(a16-a28);
-  a29=(a02<a28);
-  a30=(a17?a25:0);
-  a31=(!a17);
-  a31=(a31?a16:0);
-  a30=(a30+a31);
-  a31=(a28<a30);
-  a29=(a29&&a31);
-  a31=(2.*a14);
-  a31=casadi_fabs(a31);
-  a07=(a07*a13);
-  a07=casadi_fabs(a07);
-  a31=(a31<=a07);
-  a29=(a29&&a31);
-  a28=(a29?a28:0);
-  a31=(!a29);
-  a07=(a10*a02);
-  a07=(a07<a30);
-  a16=(a12*a30);
-  a16=casadi_fmax(a02,a16);
-  a16=(a16*a30);
-  a16=sqrt(a16);
-  a16=(a07?a16:0);
-  a07=(!a07);
-  a32=(a02+a30);
-  a32=(a32/a15);
-  a07=(a07?a32:0);
-  a16=(a16+a07);
-  a31=(a31?a16:0);
-  a28=(a28+a31);
-  a23=(a23?a28:0);
-  a26=(a26+a23);
-  a23=(a00*a26);
-  a23=(a23+a03);
-  a23=(a23*a26);
-  a23=(a23+a04);
-  a23=(a23*a26);
-  a23=(a23+a05);
-  a23=(a23*a26);
-  a23=(a23+a06);
-  a28=(a23==a09);
-  a31=(a28?a26:0);
-  a28=(!a28);
-  a16=(a17?a14:0);
-  a17=(!a17);
-  a17=(a17?a27:0);
-  a16=(a16+a17);
-  a17=(a23*a16);
-  a17=(a09<a17);
-  a27=(a17?a26:0);
-  a07=(!a17);
-  a07=(a07?a02:0);
-  a27=(a27+a07);
-  a07=(a19*a26);
-  a07=(a07+a21);
-  a07=(a07*a26);
-  a07=(a07+a22);
-  a07=(a07*a26);
-  a07=(a07+a05);
-  a32=(a23/a07);
-  a32=(a26-a32);
-  a33=(a27<a32);
-  a34=(a17?a30:0);
-  a35=(!a17);
-  a35=(a35?a26:0);
-  a34=(a34+a35);
-  a35=(a32<a34);
-  a33=(a33&&a35);
-  a35=(2.*a23);
-  a35=casadi_fabs(a35);
-  a11=(a11/a20);
-  a11=(a24?a11:0);
-  a24=(!a24);
-  a25=(a25-a18);
-  a25=(a25/a15);
-  a24=(a24?a25:0);
-  a11=(a11+a24);
-  a11=(a11*a07);
-  a11=casadi_fabs(a11);
-  a35=(a35<=a11);
-  a33=(a33&&a35);
-  a32=(a33?a32:0);
-  a35=(!a33);
-  a11=(a10*a27);
-  a11=(a11<a34);
-  a24=(a12*a34);
-  a24=casadi_fmax(a27,a24);
-  a24=(a24*a34);
-  a24=sqrt(a24);
-  a24=(a11?a24:0);
-  a11=(!a11);
-  a25=(a27+a34);
-  a25=(a25/a15);
-  a11=(a11?a25:0);
-  a24=(a24+a11);
-  a35=(a35?a24:0);
-  a32=(a32+a35);
-  a28=(a28?a32:0);
-  a31=(a31+a28);
-  a28=(a00*a31);
-  a28=(a28+a03);
-  a28=(a28*a31);
-  a28=(a28+a04);
-  a28=(a28*a31);
-  a28=(a28+a05);
-  a28=(a28*a31);
-  a28=(a28+a06);
-  a32=(a28==a09);
-  a35=(a32?a31:0);
-  a32=(!a32);
-  a24=(a17?a23:0);
-  a17=(!a17);
-  a17=(a17?a16:0);
-  a24=(a24+a17);
-  a17=(a28*a24);
-  a17=(a09<a17);
-  a16=(a17?a31:0);
-  a11=(!a17);
-  a11=(a11?a27:0);
-  a16=(a16+a11);
-  a11=(a19*a31);
-  a11=(a11+a21);
-  a11=(a11*a31);
-  a11=(a11+a22);
-  a11=(a11*a31);
-  a11=(a11+a05);
-  a25=(a28/a11);
-  a25=(a31-a25);
-  a18=(a16<a25);
-  a20=(a17?a34:0);
-  a26=(!a17);
-  a26=(a26?a31:0);
-  a20=(a20+a26);
-  a26=(a25<a20);
-  a18=(a18&&a26);
-  a26=(2.*a28);
-  a26=casadi_fabs(a26);
-  a14=(a14/a13);
-  a14=(a29?a14:0);
-  a29=(!a29);
-  a30=(a30-a02);
-  a30=(a30/a15);
-  a29=(a29?a30:0);
-  a14=(a14+a29);
-  a14=(a14*a11);
-  a14=casadi_fabs(a14);
-  a26=(a26<=a14);
-  a18=(a18&&a26);
-  a25=(a18?a25:0);
-  a26=(!a18);
-  a14=(a10*a16);
-  a14=(a14<a20);
-  a29=(a12*a20);
-  a29=casadi_fmax(a16,a29);
-  a29=(a29*a20);
-  a29=sqrt(a29);
-  a29=(a14?a29:0);
-  a14=(!a14);
-  a30=(a16+a20);
-  a30=(a30/a15);
-  a14=(a14?a30:0);
-  a29=(a29+a14);
-  a26=(a26?a29:0);
-  a25=(a25+a26);
-  a32=(a32?a25:0);
-  a35=(a35+a32);
-  a32=(a00*a35);
-  a32=(a32+a03);
-  a32=(a32*a35);
-  a32=(a32+a04);
-  a32=(a32*a35);
-  a32=(a32+a05);
-  a32=(a32*a35);
-  a32=(a32+a06);
-  a25=(a32==a09);
-  a26=(a25?a35:0);
-  a25=(!a25);
-  a29=(a17?a28:0);
-  a17=(!a17);
-  a17=(a17?a24:0);
-  a29=(a29+a17);
-  a17=(a32*a29);
-  a17=(a09<a17);
-  a24=(a17?a35:0);
-  a14=(!a17);
-  a14=(a14?a16:0);
-  a24=(a24+a14);
-  a14=(a19*a35);
-  a14=(a14+a21);
-  a14=(a14*a35);
-  a14=(a14+a22);
-  a14=(a14*a35);
-  a14=(a14+a05);
-  a30=(a32/a14);
-  a30=(a35-a30);
-  a02=(a24<a30);
-  a13=(a17?a20:0);
-  a31=(!a17);
-  a31=(a31?a35:0);
-  a13=(a13+a31);
-  a31=(a30<a13);
-  a02=(a02&&a31);
-  a31=(2.*a32);
-  a31=casadi_fabs(a31);
-  a23=(a23/a07);
-  a23=(a33?a23:0);
-  a33=(!a33);
-  a34=(a34-a27);
-  a34=(a34/a15);
-  a33=(a33?a34:0);
-  a23=(a23+a33);
-  a23=(a23*a14);
-  a23=casadi_fabs(a23);
-  a31=(a31<=a23);
-  a02=(a02&&a31);
-  a30=(a02?a30:0);
-  a31=(!a02);
-  a23=(a10*a24);
-  a23=(a23<a13);
-  a33=(a12*a13);
-  a33=casadi_fmax(a24,a33);
-  a33=(a33*a13);
-  a33=sqrt(a33);
-  a33=(a23?a33:0);
-  a23=(!a23);
-  a34=(a24+a13);
-  a34=(a34/a15);
-  a23=(a23?a34:0);
-  a33=(a33+a23);
-  a31=(a31?a33:0);
-  a30=(a30+a31);
-  a25=(a25?a30:0);
-  a26=(a26+a25);
-  a25=(a00*a26);
-  a25=(a25+a03);
-  a25=(a25*a26);
-  a25=(a25+a04);
-  a25=(a25*a26);
-  a25=(a25+a05);
-  a25=(a25*a26);
-  a25=(a25+a06);
-  a30=(a25==a09);
-  a31=(a30?a26:0);
-  a30=(!a30);
-  a33=(a17?a32:0);
-  a17=(!a17);
-  a17=(a17?a29:0);
-  a33=(a33+a17);
-  a17=(a25*a33);
-  a17=(a09<a17);
-  a29=(a17?a26:0);
-  a23=(!a17);
-  a23=(a23?a24:0);
-  a29=(a29+a23);
-  a23=(a19*a26);
-  a23=(a23+a21);
-  a23=(a23*a26);
-  a23=(a23+a22);
-  a23=(a23*a26);
-  a23=(a23+a05);
-  a34=(a25/a23);
-  a34=(a26-a34);
-  a27=(a29<a34);
-  a07=(a17?a13:0);
-  a35=(!a17);
-  a35=(a35?a26:0);
-  a07=(a07+a35);
-  a35=(a34<a07);
-  a27=(a27&&a35);
-  a35=(2.*a25);
-  a35=casadi_fabs(a35);
-  a28=(a28/a11);
-  a28=(a18?a28:0);
-  a18=(!a18);
-  a20=(a20-a16);
-  a20=(a20/a15);
-  a18=(a18?a20:0);
-  a28=(a28+a18);
-  a28=(a28*a23);
-  a28=casadi_fabs(a28);
-  a35=(a35<=a28);
-  a27=(a27&&a35);
-  a34=(a27?a34:0);
-  a35=(!a27);
-  a28=(a10*a29);
-  a28=(a28<a07);
-  a18=(a12*a07);
-  a18=casadi_fmax(a29,a18);
-  a18=(a18*a07);
-  a18=sqrt(a18);
-  a18=(a28?a18:0);
-  a28=(!a28);
-  a20=(a29+a07);
-  a20=(a20/a15);
-  a28=(a28?a20:0);
-  a18=(a18+a28);
-  a35=(a35?a18:0);
-  a34=(a34+a35);
-  a30=(a30?a34:0);
-  a31=(a31+a30);
-  a30=(a00*a31);
-  a30=(a30+a03);
-  a30=(a30*a31);
-  a30=(a30+a04);
-  a30=(a30*a31);
-  a30=(a30+a05);
-  a30=(a30*a31);
-  a30=(a30+a06);
-  a34=(a30==a09);
-  a35=(a34?a31:0);
-  a34=(!a34);
-  a18=(a17?a25:0);
-  a17=(!a17);
-  a17=(a17?a33:0);
-  a18=(a18+a17);
-  a17=(a30*a18);
-  a17=(a09<a17);
-  a33=(a17?a31:0);
-  a28=(!a17);
-  a28=(a28?a29:0);
-  a33=(a33+a28);
-  a28=(a19*a31);
-  a28=(a28+a21);
-  a28=(a28*a31);
-  a28=(a28+a22);
-  a28=(a28*a31);
-  a28=(a28+a05);
-  a20=(a30/a28);
-  a20=(a31-a20);
-  a16=(a33<a20);
-  a11=(a17?a07:0);
-  a26=(!a17);
-  a26=(a26?a31:0);
-  a11=(a11+a26);
-  a26=(a20<a11);
-  a16=(a16&&a26);
-  a26=(2.*a30);
-  a26=casadi_fabs(a26);
-  a32=(a32/a14);
-  a32=(a02?a32:0);
-  a02=(!a02);
-  a13=(a13-a24);
-  a13=(a13/a15);
-  a02=(a02?a13:0);
-  a32=(a32+a02);
-  a32=(a32*a28);
-  a32=casadi_fabs(a32);
-  a26=(a26<=a32);
-  a16=(a16&&a26);
-  a20=(a16?a20:0);
-  a26=(!a16);
-  a32=(a10*a33);
-  a32=(a32<a11);
-  a02=(a12*a11);
-  a02=casadi_fmax(a33,a02);
-  a02=(a02*a11);
-  a02=sqrt(a02);
-  a02=(a32?a02:0);
-  a32=(!a32);
-  a13=(a33+a11);
-  a13=(a13/a15);
-  a32=(a32?a13:0);
-  a02=(a02+a32);
-  a26=(a26?a02:0);
-  a20=(a20+a26);
-  a34=(a34?a20:0);
-  a35=(a35+a34);
-  a34=(a00*a35);
-  a34=(a34+a03);
-  a34=(a34*a35);
-  a34=(a34+a04);
-  a34=(a34*a35);
-  a34=(a34+a05);
-  a34=(a34*a35);
-  a34=(a34+a06);
-  a20=(a34==a09);
-  a26=(a20?a35:0);
-  a20=(!a20);
-  a02=(a17?a30:0);
-  a17=(!a17);
-  a17=(a17?a18:0);
-  a02=(a02+a17);
-  a17=(a34*a02);
-  a17=(a09<a17);
-  a18=(a17?a35:0);
-  a32=(!a17);
-  a32=(a32?a33:0);
-  a18=(a18+a32);
-  a32=(a19*a35);
-  a32=(a32+a21);
-  a32=(a32*a35);
-  a32=(a32+a22);
-  a32=(a32*a35);
-  a32=(a32+a05);
-  a13=(a34/a32);
-  a13=(a35-a13);
-  a24=(a18<a13);
-  a14=(a17?a11:0);
-  a31=(!a17);
-  a31=(a31?a35:0);
-  a14=(a14+a31);
-  a31=(a13<a14);
-  a24=(a24&&a31);
-  a31=(2.*a34);
-  a31=casadi_fabs(a31);
-  a25=(a25/a23);
-  a25=(a27?a25:0);
-  a27=(!a27);
-  a07=(a07-a29);
-  a07=(a07/a15);
-  a27=(a27?a07:0);
-  a25=(a25+a27);
-  a25=(a25*a32);
-  a25=casadi_fabs(a25);
-  a31=(a31<=a25);
-  a24=(a24&&a31);
-  a13=(a24?a13:0);
-  a31=(!a24);
-  a25=(a10*a18);
-  a25=(a25<a14);
-  a27=(a12*a14);
-  a27=casadi_fmax(a18,a27);
-  a27=(a27*a14);
-  a27=sqrt(a27);
-  a27=(a25?a27:0);
-  a25=(!a25);
-  a07=(a18+a14);
-  a07=(a07/a15);
-  a25=(a25?a07:0);
-  a27=(a27+a25);
-  a31=(a31?a27:0);
-  a13=(a13+a31);
-  a20=(a20?a13:0);
-  a26=(a26+a20);
-  a20=(a00*a26);
-  a20=(a20+a03);
-  a20=(a20*a26);
-  a20=(a20+a04);
-  a20=(a20*a26);
-  a20=(a20+a05);
-  a20=(a20*a26);
-  a20=(a20+a06);
-  a13=(a20==a09);
-  a31=(a13?a26:0);
-  a13=(!a13);
-  a27=(a17?a34:0);
-  a17=(!a17);
-  a17=(a17?a02:0);
-  a27=(a27+a17);
-  a17=(a20*a27);
-  a17=(a09<a17);
-  a02=(a17?a26:0);
-  a25=(!a17);
-  a25=(a25?a18:0);
-  a02=(a02+a25);
-  a25=(a19*a26);
-  a25=(a25+a21);
-  a25=(a25*a26);
-  a25=(a25+a22);
-  a25=(a25*a26);
-  a25=(a25+a05);
-  a07=(a20/a25);
-  a07=(a26-a07);
-  a29=(a02<a07);
-  a23=(a17?a14:0);
-  a35=(!a17);
-  a35=(a35?a26:0);
-  a23=(a23+a35);
-  a35=(a07<a23);
-  a29=(a29&&a35);
-  a35=(2.*a20);
-  a35=casadi_fabs(a35);
-  a30=(a30/a28);
-  a30=(a16?a30:0);
-  a16=(!a16);
-  a11=(a11-a33);
-  a11=(a11/a15);
-  a16=(a16?a11:0);
-  a30=(a30+a16);
-  a30=(a30*a25);
-  a30=casadi_fabs(a30);
-  a35=(a35<=a30);
-  a29=(a29&&a35);
-  a07=(a29?a07:0);
-  a35=(!a29);
-  a30=(a10*a02);
-  a30=(a30<a23);
-  a16=(a12*a23);
-  a16=casadi_fmax(a02,a16);
-  a16=(a16*a23);
-  a16=sqrt(a16);
-  a16=(a30?a16:0);
-  a30=(!a30);
-  a11=(a02+a23);
-  a11=(a11/a15);
-  a30=(a30?a11:0);
-  a16=(a16+a30);
-  a35=(a35?a16:0);
-  a07=(a07+a35);
-  a13=(a13?a07:0);
-  a31=(a31+a13);
-  a13=(a00*a31);
-  a13=(a13+a03);
-  a13=(a13*a31);
-  a13=(a13+a04);
-  a13=(a13*a31);
-  a13=(a13+a05);
-  a13=(a13*a31);
-  a13=(a13+a06);
-  a07=(a13==a09);
-  a35=(a07?a31:0);
-  a07=(!a07);
-  a16=(a17?a20:0);
-  a17=(!a17);
-  a17=(a17?a27:0);
-  a16=(a16+a17);
-  a17=(a13*a16);
-  a17=(a09<a17);
-  a27=(a17?a31:0);
-  a30=(!a17);
-  a30=(a30?a02:0);
-  a27=(a27+a30);
-  a30=(a19*a31);
-  a30=(a30+a21);
-  a30=(a30*a31);
-  a30=(a30+a22);
-  a30=(a30*a31);
-  a30=(a30+a05);
-  a11=(a13/a30);
-  a11=(a31-a11);
-  a33=(a27<a11);
-  a28=(a17?a23:0);
-  a26=(!a17);
-  a26=(a26?a31:0);
-  a28=(a28+a26);
-  a26=(a11<a28);
-  a33=(a33&&a26);
-  a26=(2.*a13);
-  a26=casadi_fabs(a26);
-  a34=(a34/a32);
-  a34=(a24?a34:0);
-  a24=(!a24);
-  a14=(a14-a18);
-  a14=(a14/a15);
-  a24=(a24?a14:0);
-  a34=(a34+a24);
-  a34=(a34*a30);
-  a34=casadi_fabs(a34);
-  a26=(a26<=a34);
-  a33=(a33&&a26);
-  a11=(a33?a11:0);
-  a26=(!a33);
-  a34=(a10*a27);
-  a34=(a34<a28);
-  a24=(a12*a28);
-  a24=casadi_fmax(a27,a24);
-  a24=(a24*a28);
-  a24=sqrt(a24);
-  a24=(a34?a24:0);
-  a34=(!a34);
-  a14=(a27+a28);
-  a14=(a14/a15);
-  a34=(a34?a14:0);
-  a24=(a24+a34);
-  a26=(a26?a24:0);
-  a11=(a11+a26);
-  a07=(a07?a11:0);
-  a35=(a35+a07);
-  a07=(a00*a35);
-  a07=(a07+a03);
-  a07=(a07*a35);
-  a07=(a07+a04);
-  a07=(a07*a35);
-  a07=(a07+a05);
-  a07=(a07*a35);
-  a07=(a07+a06);
-  a11=(a07==a09);
-  a26=(a11?a35:0);
-  a11=(!a11);
-  a24=(a17?a13:0);
-  a17=(!a17);
-  a17=(a17?a16:0);
-  a24=(a24+a17);
-  a17=(a07*a24);
-  a17=(a09<a17);
-  a16=(a17?a35:0);
-  a34=(!a17);
-  a34=(a34?a27:0);
-  a16=(a16+a34);
-  a34=(a19*a35);
-  a34=(a34+a21);
-  a34=(a34*a35);
-  a34=(a34+a22);
-  a34=(a34*a35);
-  a34=(a34+a05);
-  a14=(a07/a34);
-  a14=(a35-a14);
-  a18=(a16<a14);
-  a32=(a17?a28:0);
-  a31=(!a17);
-  a31=(a31?a35:0);
-  a32=(a32+a31);
-  a31=(a14<a32);
-  a18=(a18&&a31);
-  a31=(2.*a07);
-  a31=casadi_fabs(a31);
-  a20=(a20/a25);
-  a20=(a29?a20:0);
-  a29=(!a29);
-  a23=(a23-a02);
-  a23=(a23/a15);
-  a29=(a29?a23:0);
-  a20=(a20+a29);
-  a20=(a20*a34);
-  a20=casadi_fabs(a20);
-  a31=(a31<=a20);
-  a18=(a18&&a31);
-  a14=(a18?a14:0);
-  a31=(!a18);
-  a20=(a10*a16);
-  a20=(a20<a32);
-  a29=(a12*a32);
-  a29=casadi_fmax(a16,a29);
-  a29=(a29*a32);
-  a29=sqrt(a29);
-  a29=(a20?a29:0);
-  a20=(!a20);
-  a23=(a16+a32);
-  a23=(a23/a15);
-  a20=(a20?a23:0);
-  a29=(a29+a20);
-  a31=(a31?a29:0);
-  a14=(a14+a31);
-  a11=(a11?a14:0);
-  a26=(a26+a11);
-  a11=(a00*a26);
-  a11=(a11+a03);
-  a11=(a11*a26);
-  a11=(a11+a04);
-  a11=(a11*a26);
-  a11=(a11+a05);
-  a11=(a11*a26);
-  a11=(a11+a06);
-  a14=(a11==a09);
-  a31=(a14?a26:0);
-  a14=(!a14);
-  a29=(a17?a07:0);
-  a17=(!a17);
-  a17=(a17?a24:0);
-  a29=(a29+a17);
-  a17=(a11*a29);
-  a17=(a09<a17);
-  a24=(a17?a26:0);
-  a20=(!a17);
-  a20=(a20?a16:0);
-  a24=(a24+a20);
-  a20=(a19*a26);
-  a20=(a20+a21);
-  a20=(a20*a26);
-  a20=(a20+a22);
-  a20=(a20*a26);
-  a20=(a20+a05);
-  a23=(a11/a20);
-  a23=(a26-a23);
-  a02=(a24<a23);
-  a25=(a17?a32:0);
-  a35=(!a17);
-  a35=(a35?a26:0);
-  a25=(a25+a35);
-  a35=(a23<a25);
-  a02=(a02&&a35);
-  a35=(2.*a11);
-  a35=casadi_fabs(a35);
-  a13=(a13/a30);
-  a13=(a33?a13:0);
-  a33=(!a33);
-  a28=(a28-a27);
-  a28=(a28/a15);
-  a33=(a33?a28:0);
-  a13=(a13+a33);
-  a13=(a13*a20);
-  a13=casadi_fabs(a13);
-  a35=(a35<=a13);
-  a02=(a02&&a35);
-  a23=(a02?a23:0);
-  a35=(!a02);
-  a13=(a10*a24);
-  a13=(a13<a25);
-  a33=(a12*a25);
-  a33=casadi_fmax(a24,a33);
-  a33=(a33*a25);
-  a33=sqrt(a33);
-  a33=(a13?a33:0);
-  a13=(!a13);
-  a28=(a24+a25);
-  a28=(a28/a15);
-  a13=(a13?a28:0);
-  a33=(a33+a13);
-  a35=(a35?a33:0);
-  a23=(a23+a35);
-  a14=(a14?a23:0);
-  a31=(a31+a14);
-  a14=(a00*a31);
-  a14=(a14+a03);
-  a14=(a14*a31);
-  a14=(a14+a04);
-  a14=(a14*a31);
-  a14=(a14+a05);
-  a14=(a14*a31);
-  a14=(a14+a06);
-  a23=(a14==a09);
-  a35=(a23?a31:0);
-  a23=(!a23);
-  a33=(a17?a11:0);
-  a17=(!a17);
-  a17=(a17?a29:0);
-  a33=(a33+a17);
-  a17=(a14*a33);
-  a17=(a09<a17);
-  a29=(a17?a31:0);
-  a13=(!a17);
-  a13=(a13?a24:0);
-  a29=(a29+a13);
-  a13=(a19*a31);
-  a13=(a13+a21);
-  a13=(a13*a31);
-  a13=(a13+a22);
-  a13=(a13*a31);
-  a13=(a13+a05);
-  a28=(a14/a13);
-  a28=(a31-a28);
-  a27=(a29<a28);
-  a30=(a17?a25:0);
-  a26=(!a17);
-  a26=(a26?a31:0);
-  a30=(a30+a26);
-  a26=(a28<a30);
-  a27=(a27&&a26);
-  a26=(2.*a14);
-  a26=casadi_fabs(a26);
-  a07=(a07/a34);
-  a07=(a18?a07:0);
-  a18=(!a18);
-  a32=(a32-a16);
-  a32=(a32/a15);
-  a18=(a18?a32:0);
-  a07=(a07+a18);
-  a07=(a07*a13);
-  a07=casadi_fabs(a07);
-  a26=(a26<=a07);
-  a27=(a27&&a26);
-  a28=(a27?a28:0);
-  a26=(!a27);
-  a07=(a10*a29);
-  a07=(a07<a30);
-  a18=(a12*a30);
-  a18=casadi_fmax(a29,a18);
-  a18=(a18*a30);
-  a18=sqrt(a18);
-  a18=(a07?a18:0);
-  a07=(!a07);
-  a32=(a29+a30);
-  a32=(a32/a15);
-  a07=(a07?a32:0);
-  a18=(a18+a07);
-  a26=(a26?a18:0);
-  a28=(a28+a26);
-  a23=(a23?a28:0);
-  a35=(a35+a23);
-  a23=(a00*a35);
-  a23=(a23+a03);
-  a23=(a23*a35);
-  a23=(a23+a04);
-  a23=(a23*a35);
-  a23=(a23+a05);
-  a23=(a23*a35);
-  a23=(a23+a06);
-  a28=(a23==a09);
-  a26=(a28?a35:0);
-  a28=(!a28);
-  a18=(a17?a14:0);
-  a17=(!a17);
-  a17=(a17?a33:0);
-  a18=(a18+a17);
-  a17=(a23*a18);
-  a17=(a09<a17);
-  a33=(a17?a35:0);
-  a07=(!a17);
-  a07=(a07?a29:0);
-  a33=(a33+a07);
-  a07=(a19*a35);
-  a07=(a07+a21);
-  a07=(a07*a35);
-  a07=(a07+a22);
-  a07=(a07*a35);
-  a07=(a07+a05);
-  a32=(a23/a07);
-  a32=(a35-a32);
-  a16=(a33<a32);
-  a34=(a17?a30:0);
-  a31=(!a17);
-  a31=(a31?a35:0);
-  a34=(a34+a31);
-  a31=(a32<a34);
-  a16=(a16&&a31);
-  a31=(2.*a23);
-  a31=casadi_fabs(a31);
-  a11=(a11/a20);
-  a11=(a02?a11:0);
-  a02=(!a02);
-  a25=(a25-a24);
-  a25=(a25/a15);
-  a02=(a02?a25:0);
-  a11=(a11+a02);
-  a11=(a11*a07);
-  a11=casadi_fabs(a11);
-  a31=(a31<=a11);
-  a16=(a16&&a31);
-  a32=(a16?a32:0);
-  a31=(!a16);
-  a11=(a10*a33);
-  a11=(a11<a34);
-  a02=(a12*a34);
-  a02=casadi_fmax(a33,a02);
-  a02=(a02*a34);
-  a02=sqrt(a02);
-  a02=(a11?a02:0);
-  a11=(!a11);
-  a25=(a33+a34);
-  a25=(a25/a15);
-  a11=(a11?a25:0);
-  a02=(a02+a11);
-  a31=(a31?a02:0);
-  a32=(a32+a31);
-  a28=(a28?a32:0);
-  a26=(a26+a28);
-  a28=(a00*a26);
-  a28=(a28+a03);
-  a28=(a28*a26);
-  a28=(a28+a04);
-  a28=(a28*a26);
-  a28=(a28+a05);
-  a28=(a28*a26);
-  a28=(a28+a06);
-  a32=(a28==a09);
-  a31=(a32?a26:0);
-  a32=(!a32);
-  a02=(a17?a23:0);
-  a17=(!a17);
-  a17=(a17?a18:0);
-  a02=(a02+a17);
-  a17=(a28*a02);
-  a17=(a09<a17);
-  a18=(a17?a26:0);
-  a11=(!a17);
-  a11=(a11?a33:0);
-  a18=(a18+a11);
-  a11=(a19*a26);
-  a11=(a11+a21);
-  a11=(a11*a26);
-  a11=(a11+a22);
-  a11=(a11*a26);
-  a11=(a11+a05);
-  a25=(a28/a11);
-  a25=(a26-a25);
-  a24=(a18<a25);
-  a20=(a17?a34:0);
-  a35=(!a17);
-  a35=(a35?a26:0);
-  a20=(a20+a35);
-  a35=(a25<a20);
-  a24=(a24&&a35);
-  a35=(2.*a28);
-  a35=casadi_fabs(a35);
-  a14=(a14/a13);
-  a14=(a27?a14:0);
-  a27=(!a27);
-  a30=(a30-a29);
-  a30=(a30/a15);
-  a27=(a27?a30:0);
-  a14=(a14+a27);
-  a14=(a14*a11);
-  a14=casadi_fabs(a14);
-  a35=(a35<=a14);
-  a24=(a24&&a35);
-  a25=(a24?a25:0);
-  a24=(!a24);
-  a35=(a10*a18);
-  a35=(a35<a20);
-  a14=(a12*a20);
-  a14=casadi_fmax(a18,a14);
-  a14=(a14*a20);
-  a14=sqrt(a14);
-  a14=(a35?a14:0);
-  a35=(!a35);
-  a11=(a18+a20);
-  a11=(a11/a15);
-  a35=(a35?a11:0);
-  a14=(a14+a35);
-  a24=(a24?a14:0);
-  a25=(a25+a24);
-  a32=(a32?a25:0);
-  a31=(a31+a32);
-  a00=(a00*a31);
-  a00=(a00+a03);
-  a00=(a00*a31);
-  a00=(a00+a04);
-  a00=(a00*a31);
-  a00=(a00+a05);
-  a00=(a00*a31);
-  a00=(a00+a06);
-  a06=(a00==a09);
-  a04=(a06?a31:0);
-  a06=(!a06);
-  a28=(a17?a28:0);
-  a17=(!a17);
-  a17=(a17?a02:0);
-  a28=(a28+a17);
-  a28=(a00*a28);
-  a09=(a09<a28);
-  a28=(a09?a31:0);
-  a17=(!a09);
-  a17=(a17?a18:0);
-  a28=(a28+a17);
-  a19=(a19*a31);
-  a19=(a19+a21);
-  a19=(a19*a31);
-  a19=(a19+a22);
-  a19=(a19*a31);
-  a19=(a19+a05);
-  a05=(a00/a19);
-  a05=(a31-a05);
-  a22=(a28<a05);
-  a20=(a09?a20:0);
-  a09=(!a09);
-  a09=(a09?a31:0);
-  a20=(a20+a09);
-  a09=(a05<a20);
-  a22=(a22&&a09);
-  a00=(2.*a00);
-  a00=casadi_fabs(a00);
-  a23=(a23/a07);
-  a23=(a16?a23:0);
-  a16=(!a16);
-  a34=(a34-a33);
-  a34=(a34/a15);
-  a16=(a16?a34:0);
-  a23=(a23+a16);
-  a23=(a23*a19);
-  a23=casadi_fabs(a23);
-  a00=(a00<=a23);
-  a22=(a22&&a00);
-  a05=(a22?a05:0);
-  a22=(!a22);
-  a10=(a10*a28);
-  a10=(a10<a20);
-  a12=(a12*a20);
-  a12=casadi_fmax(a28,a12);
-  a12=(a12*a20);
-  a12=sqrt(a12);
-  a12=(a10?a12:0);
-  a10=(!a10);
-  a28=(a28+a20);
-  a28=(a28/a15);
-  a10=(a10?a28:0);
-  a12=(a12+a10);
-  a22=(a22?a12:0);
-  a05=(a05+a22);
-  a06=(a06?a05:0);
-  a04=(a04+a06);
-  a04=(a08?a04:0);
-  a08=(!a08);
-  a08=(a08?a01:0);
-  a04=(a04+a08);
-  if (res[0]!=0) res[0][0]=a04;
-  return 0;
-}
-
-/* map4_root_deg4:(i0[5x4],i1[1x4],i2[1x4])->(o0[1x4]) */
+/* pff_opt_from0:(i0[4],i1[2],i2[5],i3)->(o0,o1,o2,o3,o4[4],o5[4],o6) */
 static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real* *res1;
-  const casadi_real* *arg1;
-  arg1 = arg+3;
-  for (i=0; i<3; ++i) arg1[i]=arg[i];
-  res1 = res+1;
-  for (i=0; i<1; ++i) res1[i]=res[i];
-  for (i=0; i<4; ++i) {
-    if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
-    if (arg1[0]) arg1[0]+=5;
-    if (arg1[1]) arg1[1]+=1;
-    if (arg1[2]) arg1[2]+=1;
-    if (res1[0]) res1[0]+=1;
-  }
+  casadi_real **res1=res+7, *rr, w00, *w01=w+35, w02, *w03=w+40, w04, *w05=w+45, *w06=w+49, w07, *w08=w+51, *w09=w+55;
+  casadi_real w10;
+  const casadi_real **arg1=arg+4, *cs;
+  /* #0: @0 = 1e-12 */
+  w00 = 9.9999999999999998e-13;
+  /* #1: @1 = input[2][0] */
+  casadi_copy(arg[2], 5, w01);
+  /* #2: @2 = 1e-300 */
+  w02 = 1.0000000000000000e-300;
+  /* #3: @3 = fabs(@1) */
+  for (i=0, rr=w03, cs=w01; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #4: @4 = max(@3) */
+  w04 = casadi_mmax(w03, 5, 1);
+  /* #5: @2 = (@2+@4) */
+  w02 += w04;
+  /* #6: @1 = (@1/@2) */
+  for (i=0, rr=w01; i<5; ++i) (*rr++) /= w02;
+  /* #7: @2 = single_root_deg4(@1) */
+  arg1[0]=w01;
+  res1[0]=(&w02);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  /* #8: @0 = (@0<@2) */
+  w00  = (w00<w02);
+  /* #9: @2 = (@0?@2:0) */
+  w02  = (w00?w02:0);
+  /* #10: @0 = (!@0) */
+  w00 = (! w00 );
+  /* #11: @4 = 1 */
+  w04 = 1.;
+  /* #12: @0 = (@0?@4:0) */
+  w00  = (w00?w04:0);
+  /* #13: @2 = (@2+@0) */
+  w02 += w00;
+  /* #14: @0 = input[3][0] */
+  w00 = arg[3] ? arg[3][0] : 0;
+  /* #15: @2 = (@2*@0) */
+  w02 *= w00;
+  /* #16: output[0][0] = @2 */
+  if (res[0]) res[0][0] = w02;
+  /* #17: @5 = input[0][0] */
+  casadi_copy(arg[0], 4, w05);
+  /* #18: @6 = input[1][0] */
+  casadi_copy(arg[1], 2, w06);
+  /* #19: {@0, @4, @7, @8, @9, @10} = pff_cost(@5, @6, @2) */
+  arg1[0]=w05;
+  arg1[1]=w06;
+  arg1[2]=(&w02);
+  res1[0]=(&w00);
+  res1[1]=(&w04);
+  res1[2]=(&w07);
+  res1[3]=w08;
+  res1[4]=w09;
+  res1[5]=(&w10);
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  /* #20: output[1][0] = @0 */
+  if (res[1]) res[1][0] = w00;
+  /* #21: output[2][0] = @4 */
+  if (res[2]) res[2][0] = w04;
+  /* #22: output[3][0] = @7 */
+  if (res[3]) res[3][0] = w07;
+  /* #23: output[4][0] = @8 */
+  casadi_copy(w08, 4, res[4]);
+  /* #24: output[5][0] = @9 */
+  casadi_copy(w09, 4, res[5]);
+  /* #25: output[6][0] = @10 */
+  if (res[6]) res[6][0] = w10;
   return 0;
 }
 
-/* cascade_roots:(i0[5])->(o0[4]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* pff_opt_from1:(i0[4],i1[2],i2[5],i3)->(o0,o1,o2,o3,o4[4],o5[4],o6) */
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *rr, *w00=w+36, w01, *w02=w+41, w03, *w04=w+46, *w05=w+66, *w06=w+70, w07, *w08=w+74, *w09=w+86;
-  casadi_real *w10=w+89, w11, *w12=w+92, *w13=w+98, *w14=w+100, w15, w16, *w17=w+102, *w18=w+104, *w19=w+107;
-  const casadi_real **arg1=arg+1, *cr, *cs;
+  casadi_real **res1=res+7, *rr, *w00=w+36, *w01=w+40, *w02=w+48, w03, *w04=w+50, w05, *w06=w+55, w07, *w08=w+60, *w09=w+70;
+  casadi_real *w10=w+74, w11, *w12=w+78, *w13=w+81, *w14=w+83, *w15=w+85, *w16=w+87, *w17=w+89, *w18=w+97, *w19=w+105;
+  const casadi_real **arg1=arg+4, *cr, *cs;
   /* #0: @0 = input[0][0] */
-  casadi_copy(arg[0], 5, w00);
-  /* #1: @1 = 1e-300 */
-  w01 = 1.0000000000000000e-300;
-  /* #2: @2 = fabs(@0) */
-  for (i=0, rr=w02, cs=w00; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #3: @3 = max(@2) */
-  w03 = casadi_mmax(w02, 5, 1);
-  /* #4: @1 = (@1+@3) */
-  w01 += w03;
-  /* #5: @2 = (@0/@1) */
-  for (i=0, rr=w02, cr=w00; i<5; ++i) (*rr++)  = ((*cr++)/w01);
-  /* #6: @4 = repmat(@2, 4) */
-  for (i=0;i<4;++i) {
-    casadi_copy(w02, 5, w04+ i*5);
-  }
-  /* #7: @1 = 0 */
-  w01 = 0.;
-  /* #8: @5 = [1, 2, 3, 4] */
-  casadi_copy(casadi_c1, 4, w05);
-  /* #9: @6 = @0[1:5] */
-  for (rr=w06, cs=w00+1; cs!=w00+5; cs+=1) *rr++ = *cs;
-  /* #10: @5 = (@5*@6) */
-  for (i=0, rr=w05, cs=w06; i<4; ++i) (*rr++) *= (*cs++);
-  /* #11: @3 = 1e-300 */
-  w03 = 1.0000000000000000e-300;
-  /* #12: @6 = fabs(@5) */
-  for (i=0, rr=w06, cs=w05; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #13: @7 = max(@6) */
-  w07 = casadi_mmax(w06, 4, 1);
-  /* #14: @3 = (@3+@7) */
-  w03 += w07;
-  /* #15: @5 = (@5/@3) */
-  for (i=0, rr=w05; i<4; ++i) (*rr++) /= w03;
-  /* #16: @8 = repmat(@5, 3) */
-  for (i=0;i<3;++i) {
-    casadi_copy(w05, 4, w08+ i*4);
-  }
-  /* #17: @3 = 0 */
-  w03 = 0.;
-  /* #18: @9 = [2, 6, 12] */
-  casadi_copy(casadi_c2, 3, w09);
-  /* #19: @10 = @0[2:5] */
-  for (rr=w10, cs=w00+2; cs!=w00+5; cs+=1) *rr++ = *cs;
-  /* #20: @9 = (@9*@10) */
-  for (i=0, rr=w09, cs=w10; i<3; ++i) (*rr++) *= (*cs++);
-  /* #21: @7 = 1e-300 */
-  w07 = 1.0000000000000000e-300;
-  /* #22: @10 = fabs(@9) */
-  for (i=0, rr=w10, cs=w09; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #23: @11 = max(@10) */
-  w11 = casadi_mmax(w10, 3, 1);
-  /* #24: @7 = (@7+@11) */
-  w07 += w11;
-  /* #25: @9 = (@9/@7) */
-  for (i=0, rr=w09; i<3; ++i) (*rr++) /= w07;
-  /* #26: @12 = repmat(@9, 2) */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = repmat(@0, 2) */
   for (i=0;i<2;++i) {
-    casadi_copy(w09, 3, w12+ i*3);
+    casadi_copy(w00, 4, w01+ i*4);
   }
-  /* #27: @7 = 0 */
-  w07 = 0.;
-  /* #28: @13 = [6, 24] */
-  casadi_copy(casadi_c3, 2, w13);
-  /* #29: @14 = @0[3:5] */
-  for (rr=w14, cs=w00+3; cs!=w00+5; cs+=1) *rr++ = *cs;
-  /* #30: @13 = (@13*@14) */
-  for (i=0, rr=w13, cs=w14; i<2; ++i) (*rr++) *= (*cs++);
-  /* #31: @11 = 1e-300 */
-  w11 = 1.0000000000000000e-300;
-  /* #32: @14 = fabs(@13) */
-  for (i=0, rr=w14, cs=w13; i<2; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #33: @15 = max(@14) */
-  w15 = casadi_mmax(w14, 2, 1);
-  /* #34: @11 = (@11+@15) */
-  w11 += w15;
-  /* #35: @13 = (@13/@11) */
-  for (i=0, rr=w13; i<2; ++i) (*rr++) /= w11;
-  /* #36: @11 = 0 */
-  w11 = 0.;
-  /* #37: @15 = 1 */
-  w15 = 1.;
-  /* #38: @16 = root_deg1(@13, @11, @15) */
-  arg1[0]=w13;
-  arg1[1]=(&w11);
-  arg1[2]=(&w15);
-  res1[0]=(&w16);
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
-  /* #39: @11 = 1 */
+  /* #2: @2 = input[1][0] */
+  casadi_copy(arg[1], 2, w02);
+  /* #3: @0 = repmat(@2, 2) */
+  for (i=0;i<2;++i) {
+    casadi_copy(w02, 2, w00+ i*2);
+  }
+  /* #4: @3 = 1e-12 */
+  w03 = 9.9999999999999998e-13;
+  /* #5: @4 = input[2][0] */
+  casadi_copy(arg[2], 5, w04);
+  /* #6: @5 = 1e-300 */
+  w05 = 1.0000000000000000e-300;
+  /* #7: @6 = fabs(@4) */
+  for (i=0, rr=w06, cs=w04; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #8: @7 = max(@6) */
+  w07 = casadi_mmax(w06, 5, 1);
+  /* #9: @5 = (@5+@7) */
+  w05 += w07;
+  /* #10: @6 = (@4/@5) */
+  for (i=0, rr=w06, cr=w04; i<5; ++i) (*rr++)  = ((*cr++)/w05);
+  /* #11: @8 = repmat(@6, 2) */
+  for (i=0;i<2;++i) {
+    casadi_copy(w06, 5, w08+ i*5);
+  }
+  /* #12: @5 = 0 */
+  w05 = 0.;
+  /* #13: @9 = [1, 2, 3, 4] */
+  casadi_copy(casadi_c0, 4, w09);
+  /* #14: @10 = @4[1:5] */
+  for (rr=w10, cs=w04+1; cs!=w04+5; cs+=1) *rr++ = *cs;
+  /* #15: @9 = (@9*@10) */
+  for (i=0, rr=w09, cs=w10; i<4; ++i) (*rr++) *= (*cs++);
+  /* #16: @7 = 1e-300 */
+  w07 = 1.0000000000000000e-300;
+  /* #17: @10 = fabs(@9) */
+  for (i=0, rr=w10, cs=w09; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #18: @11 = max(@10) */
+  w11 = casadi_mmax(w10, 4, 1);
+  /* #19: @7 = (@7+@11) */
+  w07 += w11;
+  /* #20: @9 = (@9/@7) */
+  for (i=0, rr=w09; i<4; ++i) (*rr++) /= w07;
+  /* #21: @7 = single_root_deg3(@9) */
+  arg1[0]=w09;
+  res1[0]=(&w07);
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  /* #22: @11 = 1 */
   w11 = 1.;
-  /* #40: @9 = vertcat(@7, @16, @11) */
-  rr=w09;
+  /* #23: @12 = vertcat(@5, @7, @11) */
+  rr=w12;
+  *rr++ = w05;
   *rr++ = w07;
-  *rr++ = w16;
   *rr++ = w11;
-  /* #41: @13 = @9[:2] */
-  for (rr=w13, cs=w09+0; cs!=w09+2; cs+=1) *rr++ = *cs;
-  /* #42: @13 = @13' */
-  /* #43: @14 = @9[1:3] */
-  for (rr=w14, cs=w09+1; cs!=w09+3; cs+=1) *rr++ = *cs;
-  /* #44: @14 = @14' */
-  /* #45: @17 = map2_root_deg2(@12, @13, @14) */
-  arg1[0]=w12;
-  arg1[1]=w13;
-  arg1[2]=w14;
-  res1[0]=w17;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
-  /* #46: @17 = @17' */
-  /* #47: @7 = 1 */
-  w07 = 1.;
-  /* #48: @5 = vertcat(@3, @17, @7) */
-  rr=w05;
-  *rr++ = w03;
-  for (i=0, cs=w17; i<2; ++i) *rr++ = *cs++;
-  *rr++ = w07;
-  /* #49: @9 = @5[:3] */
-  for (rr=w09, cs=w05+0; cs!=w05+3; cs+=1) *rr++ = *cs;
-  /* #50: @9 = @9' */
-  /* #51: @10 = @5[1:4] */
-  for (rr=w10, cs=w05+1; cs!=w05+4; cs+=1) *rr++ = *cs;
-  /* #52: @10 = @10' */
-  /* #53: @18 = map3_root_deg3(@8, @9, @10) */
+  /* #24: @2 = @12[:2] */
+  for (rr=w02, cs=w12+0; cs!=w12+2; cs+=1) *rr++ = *cs;
+  /* #25: @2 = @2' */
+  /* #26: @13 = @12[1:3] */
+  for (rr=w13, cs=w12+1; cs!=w12+3; cs+=1) *rr++ = *cs;
+  /* #27: @13 = @13' */
+  /* #28: @14 = map2_root_deg4(@8, @2, @13) */
   arg1[0]=w08;
-  arg1[1]=w09;
-  arg1[2]=w10;
-  res1[0]=w18;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
-  /* #54: @18 = @18' */
-  /* #55: @3 = 1 */
+  arg1[1]=w02;
+  arg1[2]=w13;
+  res1[0]=w14;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  /* #29: @14 = @14' */
+  /* #30: @2 = (@3<@14) */
+  for (i=0, rr=w02, cs=w14; i<2; ++i) (*rr++)  = (w03<(*cs++));
+  /* #31: @14 = (@2?@14:0) */
+  for (i=0, rr=w14, cr=w02, cs=w14; i<2; ++i) (*rr++)  = ((*cr++)?cs[i]:0);
+  /* #32: @2 = (!@2) */
+  for (i=0, rr=w02, cs=w02; i<2; ++i) *rr++ = (! *cs++ );
+  /* #33: @3 = 1 */
   w03 = 1.;
-  /* #56: @0 = vertcat(@1, @18, @3) */
-  rr=w00;
-  *rr++ = w01;
-  for (i=0, cs=w18; i<3; ++i) *rr++ = *cs++;
-  *rr++ = w03;
-  /* #57: @5 = @0[:4] */
-  for (rr=w05, cs=w00+0; cs!=w00+4; cs+=1) *rr++ = *cs;
-  /* #58: @5 = @5' */
-  /* #59: @6 = @0[1:5] */
-  for (rr=w06, cs=w00+1; cs!=w00+5; cs+=1) *rr++ = *cs;
-  /* #60: @6 = @6' */
-  /* #61: @19 = map4_root_deg4(@4, @5, @6) */
-  arg1[0]=w04;
-  arg1[1]=w05;
-  arg1[2]=w06;
-  res1[0]=w19;
-  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
-  /* #62: output[0][0] = @19 */
-  casadi_copy(w19, 4, res[0]);
+  /* #34: @2 = (@2?@3:0) */
+  for (i=0, rr=w02, cr=w02; i<2; ++i) (*rr++)  = ((*cr++)?w03:0);
+  /* #35: @14 = (@14+@2) */
+  for (i=0, rr=w14, cs=w02; i<2; ++i) (*rr++) += (*cs++);
+  /* #36: @3 = input[3][0] */
+  w03 = arg[3] ? arg[3][0] : 0;
+  /* #37: @14 = (@14*@3) */
+  for (i=0, rr=w14; i<2; ++i) (*rr++) *= w03;
+  /* #38: @2 = @14' */
+  casadi_copy(w14, 2, w02);
+  /* #39: {@13, @15, @16, @17, @18, @19} = map2_pff_cost(@1, @0, @2) */
+  arg1[0]=w01;
+  arg1[1]=w00;
+  arg1[2]=w02;
+  res1[0]=w13;
+  res1[1]=w15;
+  res1[2]=w16;
+  res1[3]=w17;
+  res1[4]=w18;
+  res1[5]=w19;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  /* #40: @3 = @13[1] */
+  for (rr=(&w03), cs=w13+1; cs!=w13+2; cs+=1) *rr++ = *cs;
+  /* #41: @5 = @13[0] */
+  for (rr=(&w05), cs=w13+0; cs!=w13+1; cs+=1) *rr++ = *cs;
+  /* #42: @3 = (@3<@5) */
+  w03  = (w03<w05);
+  /* #43: @14 = @14' */
+  /* #44: @5 = @14[1] */
+  for (rr=(&w05), cs=w14+1; cs!=w14+2; cs+=1) *rr++ = *cs;
+  /* #45: @5 = (@3?@5:0) */
+  w05  = (w03?w05:0);
+  /* #46: @7 = (!@3) */
+  w07 = (! w03 );
+  /* #47: @11 = @14[0] */
+  for (rr=(&w11), cs=w14+0; cs!=w14+1; cs+=1) *rr++ = *cs;
+  /* #48: @7 = (@7?@11:0) */
+  w07  = (w07?w11:0);
+  /* #49: @5 = (@5+@7) */
+  w05 += w07;
+  /* #50: output[0][0] = @5 */
+  if (res[0]) res[0][0] = w05;
+  /* #51: @5 = @13[1] */
+  for (rr=(&w05), cs=w13+1; cs!=w13+2; cs+=1) *rr++ = *cs;
+  /* #52: @5 = (@3?@5:0) */
+  w05  = (w03?w05:0);
+  /* #53: @7 = (!@3) */
+  w07 = (! w03 );
+  /* #54: @11 = @13[0] */
+  for (rr=(&w11), cs=w13+0; cs!=w13+1; cs+=1) *rr++ = *cs;
+  /* #55: @7 = (@7?@11:0) */
+  w07  = (w07?w11:0);
+  /* #56: @5 = (@5+@7) */
+  w05 += w07;
+  /* #57: output[1][0] = @5 */
+  if (res[1]) res[1][0] = w05;
+  /* #58: @5 = @15[1] */
+  for (rr=(&w05), cs=w15+1; cs!=w15+2; cs+=1) *rr++ = *cs;
+  /* #59: @5 = (@3?@5:0) */
+  w05  = (w03?w05:0);
+  /* #60: @7 = (!@3) */
+  w07 = (! w03 );
+  /* #61: @11 = @15[0] */
+  for (rr=(&w11), cs=w15+0; cs!=w15+1; cs+=1) *rr++ = *cs;
+  /* #62: @7 = (@7?@11:0) */
+  w07  = (w07?w11:0);
+  /* #63: @5 = (@5+@7) */
+  w05 += w07;
+  /* #64: output[2][0] = @5 */
+  if (res[2]) res[2][0] = w05;
+  /* #65: @5 = @16[1] */
+  for (rr=(&w05), cs=w16+1; cs!=w16+2; cs+=1) *rr++ = *cs;
+  /* #66: @5 = (@3?@5:0) */
+  w05  = (w03?w05:0);
+  /* #67: @7 = (!@3) */
+  w07 = (! w03 );
+  /* #68: @11 = @16[0] */
+  for (rr=(&w11), cs=w16+0; cs!=w16+1; cs+=1) *rr++ = *cs;
+  /* #69: @7 = (@7?@11:0) */
+  w07  = (w07?w11:0);
+  /* #70: @5 = (@5+@7) */
+  w05 += w07;
+  /* #71: output[3][0] = @5 */
+  if (res[3]) res[3][0] = w05;
+  /* #72: @0 = @17[4:8] */
+  for (rr=w00, cs=w17+4; cs!=w17+8; cs+=1) *rr++ = *cs;
+  /* #73: @0 = (@3?@0:0) */
+  for (i=0, rr=w00, cs=w00; i<4; ++i) (*rr++)  = (w03?cs[i]:0);
+  /* #74: @5 = (!@3) */
+  w05 = (! w03 );
+  /* #75: @9 = @17[:4] */
+  for (rr=w09, cs=w17+0; cs!=w17+4; cs+=1) *rr++ = *cs;
+  /* #76: @9 = (@5?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w05?cs[i]:0);
+  /* #77: @0 = (@0+@9) */
+  for (i=0, rr=w00, cs=w09; i<4; ++i) (*rr++) += (*cs++);
+  /* #78: output[4][0] = @0 */
+  casadi_copy(w00, 4, res[4]);
+  /* #79: @0 = @18[4:8] */
+  for (rr=w00, cs=w18+4; cs!=w18+8; cs+=1) *rr++ = *cs;
+  /* #80: @0 = (@3?@0:0) */
+  for (i=0, rr=w00, cs=w00; i<4; ++i) (*rr++)  = (w03?cs[i]:0);
+  /* #81: @5 = (!@3) */
+  w05 = (! w03 );
+  /* #82: @9 = @18[:4] */
+  for (rr=w09, cs=w18+0; cs!=w18+4; cs+=1) *rr++ = *cs;
+  /* #83: @9 = (@5?@9:0) */
+  for (i=0, rr=w09, cs=w09; i<4; ++i) (*rr++)  = (w05?cs[i]:0);
+  /* #84: @0 = (@0+@9) */
+  for (i=0, rr=w00, cs=w09; i<4; ++i) (*rr++) += (*cs++);
+  /* #85: output[5][0] = @0 */
+  casadi_copy(w00, 4, res[5]);
+  /* #86: @5 = @19[1] */
+  for (rr=(&w05), cs=w19+1; cs!=w19+2; cs+=1) *rr++ = *cs;
+  /* #87: @5 = (@3?@5:0) */
+  w05  = (w03?w05:0);
+  /* #88: @3 = (!@3) */
+  w03 = (! w03 );
+  /* #89: @7 = @19[0] */
+  for (rr=(&w07), cs=w19+0; cs!=w19+1; cs+=1) *rr++ = *cs;
+  /* #90: @3 = (@3?@7:0) */
+  w03  = (w03?w07:0);
+  /* #91: @5 = (@5+@3) */
+  w05 += w03;
+  /* #92: output[6][0] = @5 */
+  if (res[6]) res[6][0] = w05;
   return 0;
 }
 
-/* roots_switch:(i0,i1[5])->(o0[4]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  if (arg[0] ? casadi_to_int(*arg[0]) : 0) {
-    if (casadi_f25(arg+1, res, iw, w, 0)) return 1;
-  } else {
-    if (casadi_f24(arg+1, res, iw, w, 0)) return 1;
-  }
-  return 0;
-}
-
-/* map4_pff_cost:(x0[4x4],target[2x4],tf[1x4])->(cost[1x4],running[1x4],penalty[1x4],lam[4x4],xf[4x4],dcost[1x4]) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* map3_pff_cost:(x0[4x3],target[2x3],tf[1x3])->(cost[1x3],running[1x3],penalty[1x3],lam[4x3],xf[4x3],dcost[1x3]) */
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -13981,8 +14030,8 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (i=0; i<3; ++i) arg1[i]=arg[i];
   res1 = res+6;
   for (i=0; i<6; ++i) res1[i]=res[i];
-  for (i=0; i<4; ++i) {
-    if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  for (i=0; i<3; ++i) {
+    if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=4;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=1;
@@ -13996,15 +14045,874 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* pff_opt:(x0[4],target[2])->(tf,cost,running,penalty,lam[4],xf[4],dcost) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* pff_opt_from2:(i0[4],i1[2],i2[5],i3)->(o0,o1,o2,o3,o4[4],o5[4],o6) */
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+7, *rr, *w00=w+117, *w01=w+121, w02, w03, w04, *w05=w+123, *w06=w+131, *w07=w+135, *w08=w+143, *w09=w+147;
-  casadi_real *w10=w+191, *w12=w+213, w13, w14, w15, w16, w17, w18, w19, w20, w21, w22;
-  casadi_real w23, w24, w25, w26, w27, w28, w29, w30, w31, w32, w33, w34;
-  casadi_real w35, w36, w37, w38, w39, w40, w41, w42, w43, *w44=w+224, *w45=w+226, *w46=w+228;
-  casadi_real *w47=w+230, *w48=w+246, *w49=w+251, *w50=w+256, *w51=w+260, *w52=w+264, *w53=w+268, *w54=w+272, *w55=w+276, *w56=w+292, *w57=w+308, *w58=w+312;
-  const casadi_real **arg1=arg+2, *cr, *cs, *wr11;
+  casadi_real **res1=res+7, *rr, *w00=w+36, *w01=w+40, *w02=w+52, *w03=w+54, w04, *w05=w+60, w06, *w07=w+65, w08, *w09=w+70;
+  casadi_real *w10=w+85, w11, *w12=w+89, *w13=w+97, *w14=w+100, w15, *w16=w+103, *w17=w+105, *w18=w+107, *w19=w+110, *w20=w+113, *w21=w+116;
+  casadi_real *w22=w+128, *w23=w+140, w24, w25, *w26=w+143;
+  const casadi_real **arg1=arg+4, *cr, *cs;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = repmat(@0, 3) */
+  for (i=0;i<3;++i) {
+    casadi_copy(w00, 4, w01+ i*4);
+  }
+  /* #2: @2 = input[1][0] */
+  casadi_copy(arg[1], 2, w02);
+  /* #3: @3 = repmat(@2, 3) */
+  for (i=0;i<3;++i) {
+    casadi_copy(w02, 2, w03+ i*2);
+  }
+  /* #4: @4 = 1e-12 */
+  w04 = 9.9999999999999998e-13;
+  /* #5: @5 = input[2][0] */
+  casadi_copy(arg[2], 5, w05);
+  /* #6: @6 = 1e-300 */
+  w06 = 1.0000000000000000e-300;
+  /* #7: @7 = fabs(@5) */
+  for (i=0, rr=w07, cs=w05; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #8: @8 = max(@7) */
+  w08 = casadi_mmax(w07, 5, 1);
+  /* #9: @6 = (@6+@8) */
+  w06 += w08;
+  /* #10: @7 = (@5/@6) */
+  for (i=0, rr=w07, cr=w05; i<5; ++i) (*rr++)  = ((*cr++)/w06);
+  /* #11: @9 = repmat(@7, 3) */
+  for (i=0;i<3;++i) {
+    casadi_copy(w07, 5, w09+ i*5);
+  }
+  /* #12: @6 = 0 */
+  w06 = 0.;
+  /* #13: @0 = [1, 2, 3, 4] */
+  casadi_copy(casadi_c0, 4, w00);
+  /* #14: @10 = @5[1:5] */
+  for (rr=w10, cs=w05+1; cs!=w05+5; cs+=1) *rr++ = *cs;
+  /* #15: @0 = (@0*@10) */
+  for (i=0, rr=w00, cs=w10; i<4; ++i) (*rr++) *= (*cs++);
+  /* #16: @8 = 1e-300 */
+  w08 = 1.0000000000000000e-300;
+  /* #17: @10 = fabs(@0) */
+  for (i=0, rr=w10, cs=w00; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #18: @11 = max(@10) */
+  w11 = casadi_mmax(w10, 4, 1);
+  /* #19: @8 = (@8+@11) */
+  w08 += w11;
+  /* #20: @0 = (@0/@8) */
+  for (i=0, rr=w00; i<4; ++i) (*rr++) /= w08;
+  /* #21: @12 = repmat(@0, 2) */
+  for (i=0;i<2;++i) {
+    casadi_copy(w00, 4, w12+ i*4);
+  }
+  /* #22: @8 = 0 */
+  w08 = 0.;
+  /* #23: @13 = [2, 6, 12] */
+  casadi_copy(casadi_c1, 3, w13);
+  /* #24: @14 = @5[2:5] */
+  for (rr=w14, cs=w05+2; cs!=w05+5; cs+=1) *rr++ = *cs;
+  /* #25: @13 = (@13*@14) */
+  for (i=0, rr=w13, cs=w14; i<3; ++i) (*rr++) *= (*cs++);
+  /* #26: @11 = 1e-300 */
+  w11 = 1.0000000000000000e-300;
+  /* #27: @14 = fabs(@13) */
+  for (i=0, rr=w14, cs=w13; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #28: @15 = max(@14) */
+  w15 = casadi_mmax(w14, 3, 1);
+  /* #29: @11 = (@11+@15) */
+  w11 += w15;
+  /* #30: @13 = (@13/@11) */
+  for (i=0, rr=w13; i<3; ++i) (*rr++) /= w11;
+  /* #31: @11 = single_root_deg2(@13) */
+  arg1[0]=w13;
+  res1[0]=(&w11);
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  /* #32: @15 = 1 */
+  w15 = 1.;
+  /* #33: @13 = vertcat(@8, @11, @15) */
+  rr=w13;
+  *rr++ = w08;
+  *rr++ = w11;
+  *rr++ = w15;
+  /* #34: @2 = @13[:2] */
+  for (rr=w02, cs=w13+0; cs!=w13+2; cs+=1) *rr++ = *cs;
+  /* #35: @2 = @2' */
+  /* #36: @16 = @13[1:3] */
+  for (rr=w16, cs=w13+1; cs!=w13+3; cs+=1) *rr++ = *cs;
+  /* #37: @16 = @16' */
+  /* #38: @17 = map2_root_deg3(@12, @2, @16) */
+  arg1[0]=w12;
+  arg1[1]=w02;
+  arg1[2]=w16;
+  res1[0]=w17;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  /* #39: @17 = @17' */
+  /* #40: @8 = 1 */
+  w08 = 1.;
+  /* #41: @0 = vertcat(@6, @17, @8) */
+  rr=w00;
+  *rr++ = w06;
+  for (i=0, cs=w17; i<2; ++i) *rr++ = *cs++;
+  *rr++ = w08;
+  /* #42: @13 = @0[:3] */
+  for (rr=w13, cs=w00+0; cs!=w00+3; cs+=1) *rr++ = *cs;
+  /* #43: @13 = @13' */
+  /* #44: @14 = @0[1:4] */
+  for (rr=w14, cs=w00+1; cs!=w00+4; cs+=1) *rr++ = *cs;
+  /* #45: @14 = @14' */
+  /* #46: @18 = map3_root_deg4(@9, @13, @14) */
+  arg1[0]=w09;
+  arg1[1]=w13;
+  arg1[2]=w14;
+  res1[0]=w18;
+  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  /* #47: @18 = @18' */
+  /* #48: @13 = (@4<@18) */
+  for (i=0, rr=w13, cs=w18; i<3; ++i) (*rr++)  = (w04<(*cs++));
+  /* #49: @18 = (@13?@18:0) */
+  for (i=0, rr=w18, cr=w13, cs=w18; i<3; ++i) (*rr++)  = ((*cr++)?cs[i]:0);
+  /* #50: @13 = (!@13) */
+  for (i=0, rr=w13, cs=w13; i<3; ++i) *rr++ = (! *cs++ );
+  /* #51: @4 = 1 */
+  w04 = 1.;
+  /* #52: @13 = (@13?@4:0) */
+  for (i=0, rr=w13, cr=w13; i<3; ++i) (*rr++)  = ((*cr++)?w04:0);
+  /* #53: @18 = (@18+@13) */
+  for (i=0, rr=w18, cs=w13; i<3; ++i) (*rr++) += (*cs++);
+  /* #54: @4 = input[3][0] */
+  w04 = arg[3] ? arg[3][0] : 0;
+  /* #55: @18 = (@18*@4) */
+  for (i=0, rr=w18; i<3; ++i) (*rr++) *= w04;
+  /* #56: @13 = @18' */
+  casadi_copy(w18, 3, w13);
+  /* #57: {@14, @19, @20, @21, @22, @23} = map3_pff_cost(@1, @3, @13) */
+  arg1[0]=w01;
+  arg1[1]=w03;
+  arg1[2]=w13;
+  res1[0]=w14;
+  res1[1]=w19;
+  res1[2]=w20;
+  res1[3]=w21;
+  res1[4]=w22;
+  res1[5]=w23;
+  if (casadi_f34(arg1, res1, iw, w, 0)) return 1;
+  /* #58: @4 = @14[2] */
+  for (rr=(&w04), cs=w14+2; cs!=w14+3; cs+=1) *rr++ = *cs;
+  /* #59: @6 = @14[1] */
+  for (rr=(&w06), cs=w14+1; cs!=w14+2; cs+=1) *rr++ = *cs;
+  /* #60: @8 = @14[0] */
+  for (rr=(&w08), cs=w14+0; cs!=w14+1; cs+=1) *rr++ = *cs;
+  /* #61: @6 = (@6<@8) */
+  w06  = (w06<w08);
+  /* #62: @11 = @14[1] */
+  for (rr=(&w11), cs=w14+1; cs!=w14+2; cs+=1) *rr++ = *cs;
+  /* #63: @11 = (@6?@11:0) */
+  w11  = (w06?w11:0);
+  /* #64: @15 = (!@6) */
+  w15 = (! w06 );
+  /* #65: @15 = (@15?@8:0) */
+  w15  = (w15?w08:0);
+  /* #66: @11 = (@11+@15) */
+  w11 += w15;
+  /* #67: @4 = (@4<@11) */
+  w04  = (w04<w11);
+  /* #68: @18 = @18' */
+  /* #69: @11 = @18[2] */
+  for (rr=(&w11), cs=w18+2; cs!=w18+3; cs+=1) *rr++ = *cs;
+  /* #70: @11 = (@4?@11:0) */
+  w11  = (w04?w11:0);
+  /* #71: @15 = (!@4) */
+  w15 = (! w04 );
+  /* #72: @8 = @18[1] */
+  for (rr=(&w08), cs=w18+1; cs!=w18+2; cs+=1) *rr++ = *cs;
+  /* #73: @8 = (@6?@8:0) */
+  w08  = (w06?w08:0);
+  /* #74: @24 = (!@6) */
+  w24 = (! w06 );
+  /* #75: @25 = @18[0] */
+  for (rr=(&w25), cs=w18+0; cs!=w18+1; cs+=1) *rr++ = *cs;
+  /* #76: @24 = (@24?@25:0) */
+  w24  = (w24?w25:0);
+  /* #77: @8 = (@8+@24) */
+  w08 += w24;
+  /* #78: @15 = (@15?@8:0) */
+  w15  = (w15?w08:0);
+  /* #79: @11 = (@11+@15) */
+  w11 += w15;
+  /* #80: output[0][0] = @11 */
+  if (res[0]) res[0][0] = w11;
+  /* #81: @11 = @14[2] */
+  for (rr=(&w11), cs=w14+2; cs!=w14+3; cs+=1) *rr++ = *cs;
+  /* #82: @11 = (@4?@11:0) */
+  w11  = (w04?w11:0);
+  /* #83: @15 = (!@4) */
+  w15 = (! w04 );
+  /* #84: @8 = @14[1] */
+  for (rr=(&w08), cs=w14+1; cs!=w14+2; cs+=1) *rr++ = *cs;
+  /* #85: @8 = (@6?@8:0) */
+  w08  = (w06?w08:0);
+  /* #86: @24 = (!@6) */
+  w24 = (! w06 );
+  /* #87: @25 = @14[0] */
+  for (rr=(&w25), cs=w14+0; cs!=w14+1; cs+=1) *rr++ = *cs;
+  /* #88: @24 = (@24?@25:0) */
+  w24  = (w24?w25:0);
+  /* #89: @8 = (@8+@24) */
+  w08 += w24;
+  /* #90: @15 = (@15?@8:0) */
+  w15  = (w15?w08:0);
+  /* #91: @11 = (@11+@15) */
+  w11 += w15;
+  /* #92: output[1][0] = @11 */
+  if (res[1]) res[1][0] = w11;
+  /* #93: @11 = @19[2] */
+  for (rr=(&w11), cs=w19+2; cs!=w19+3; cs+=1) *rr++ = *cs;
+  /* #94: @11 = (@4?@11:0) */
+  w11  = (w04?w11:0);
+  /* #95: @15 = (!@4) */
+  w15 = (! w04 );
+  /* #96: @8 = @19[1] */
+  for (rr=(&w08), cs=w19+1; cs!=w19+2; cs+=1) *rr++ = *cs;
+  /* #97: @8 = (@6?@8:0) */
+  w08  = (w06?w08:0);
+  /* #98: @24 = (!@6) */
+  w24 = (! w06 );
+  /* #99: @25 = @19[0] */
+  for (rr=(&w25), cs=w19+0; cs!=w19+1; cs+=1) *rr++ = *cs;
+  /* #100: @24 = (@24?@25:0) */
+  w24  = (w24?w25:0);
+  /* #101: @8 = (@8+@24) */
+  w08 += w24;
+  /* #102: @15 = (@15?@8:0) */
+  w15  = (w15?w08:0);
+  /* #103: @11 = (@11+@15) */
+  w11 += w15;
+  /* #104: output[2][0] = @11 */
+  if (res[2]) res[2][0] = w11;
+  /* #105: @11 = @20[2] */
+  for (rr=(&w11), cs=w20+2; cs!=w20+3; cs+=1) *rr++ = *cs;
+  /* #106: @11 = (@4?@11:0) */
+  w11  = (w04?w11:0);
+  /* #107: @15 = (!@4) */
+  w15 = (! w04 );
+  /* #108: @8 = @20[1] */
+  for (rr=(&w08), cs=w20+1; cs!=w20+2; cs+=1) *rr++ = *cs;
+  /* #109: @8 = (@6?@8:0) */
+  w08  = (w06?w08:0);
+  /* #110: @24 = (!@6) */
+  w24 = (! w06 );
+  /* #111: @25 = @20[0] */
+  for (rr=(&w25), cs=w20+0; cs!=w20+1; cs+=1) *rr++ = *cs;
+  /* #112: @24 = (@24?@25:0) */
+  w24  = (w24?w25:0);
+  /* #113: @8 = (@8+@24) */
+  w08 += w24;
+  /* #114: @15 = (@15?@8:0) */
+  w15  = (w15?w08:0);
+  /* #115: @11 = (@11+@15) */
+  w11 += w15;
+  /* #116: output[3][0] = @11 */
+  if (res[3]) res[3][0] = w11;
+  /* #117: @0 = @21[8:12] */
+  for (rr=w00, cs=w21+8; cs!=w21+12; cs+=1) *rr++ = *cs;
+  /* #118: @0 = (@4?@0:0) */
+  for (i=0, rr=w00, cs=w00; i<4; ++i) (*rr++)  = (w04?cs[i]:0);
+  /* #119: @11 = (!@4) */
+  w11 = (! w04 );
+  /* #120: @10 = @21[4:8] */
+  for (rr=w10, cs=w21+4; cs!=w21+8; cs+=1) *rr++ = *cs;
+  /* #121: @10 = (@6?@10:0) */
+  for (i=0, rr=w10, cs=w10; i<4; ++i) (*rr++)  = (w06?cs[i]:0);
+  /* #122: @15 = (!@6) */
+  w15 = (! w06 );
+  /* #123: @26 = @21[:4] */
+  for (rr=w26, cs=w21+0; cs!=w21+4; cs+=1) *rr++ = *cs;
+  /* #124: @26 = (@15?@26:0) */
+  for (i=0, rr=w26, cs=w26; i<4; ++i) (*rr++)  = (w15?cs[i]:0);
+  /* #125: @10 = (@10+@26) */
+  for (i=0, rr=w10, cs=w26; i<4; ++i) (*rr++) += (*cs++);
+  /* #126: @10 = (@11?@10:0) */
+  for (i=0, rr=w10, cs=w10; i<4; ++i) (*rr++)  = (w11?cs[i]:0);
+  /* #127: @0 = (@0+@10) */
+  for (i=0, rr=w00, cs=w10; i<4; ++i) (*rr++) += (*cs++);
+  /* #128: output[4][0] = @0 */
+  casadi_copy(w00, 4, res[4]);
+  /* #129: @0 = @22[8:12] */
+  for (rr=w00, cs=w22+8; cs!=w22+12; cs+=1) *rr++ = *cs;
+  /* #130: @0 = (@4?@0:0) */
+  for (i=0, rr=w00, cs=w00; i<4; ++i) (*rr++)  = (w04?cs[i]:0);
+  /* #131: @11 = (!@4) */
+  w11 = (! w04 );
+  /* #132: @10 = @22[4:8] */
+  for (rr=w10, cs=w22+4; cs!=w22+8; cs+=1) *rr++ = *cs;
+  /* #133: @10 = (@6?@10:0) */
+  for (i=0, rr=w10, cs=w10; i<4; ++i) (*rr++)  = (w06?cs[i]:0);
+  /* #134: @15 = (!@6) */
+  w15 = (! w06 );
+  /* #135: @26 = @22[:4] */
+  for (rr=w26, cs=w22+0; cs!=w22+4; cs+=1) *rr++ = *cs;
+  /* #136: @26 = (@15?@26:0) */
+  for (i=0, rr=w26, cs=w26; i<4; ++i) (*rr++)  = (w15?cs[i]:0);
+  /* #137: @10 = (@10+@26) */
+  for (i=0, rr=w10, cs=w26; i<4; ++i) (*rr++) += (*cs++);
+  /* #138: @10 = (@11?@10:0) */
+  for (i=0, rr=w10, cs=w10; i<4; ++i) (*rr++)  = (w11?cs[i]:0);
+  /* #139: @0 = (@0+@10) */
+  for (i=0, rr=w00, cs=w10; i<4; ++i) (*rr++) += (*cs++);
+  /* #140: output[5][0] = @0 */
+  casadi_copy(w00, 4, res[5]);
+  /* #141: @11 = @23[2] */
+  for (rr=(&w11), cs=w23+2; cs!=w23+3; cs+=1) *rr++ = *cs;
+  /* #142: @11 = (@4?@11:0) */
+  w11  = (w04?w11:0);
+  /* #143: @4 = (!@4) */
+  w04 = (! w04 );
+  /* #144: @15 = @23[1] */
+  for (rr=(&w15), cs=w23+1; cs!=w23+2; cs+=1) *rr++ = *cs;
+  /* #145: @15 = (@6?@15:0) */
+  w15  = (w06?w15:0);
+  /* #146: @6 = (!@6) */
+  w06 = (! w06 );
+  /* #147: @8 = @23[0] */
+  for (rr=(&w08), cs=w23+0; cs!=w23+1; cs+=1) *rr++ = *cs;
+  /* #148: @6 = (@6?@8:0) */
+  w06  = (w06?w08:0);
+  /* #149: @15 = (@15+@6) */
+  w15 += w06;
+  /* #150: @4 = (@4?@15:0) */
+  w04  = (w04?w15:0);
+  /* #151: @11 = (@11+@4) */
+  w11 += w04;
+  /* #152: output[6][0] = @11 */
+  if (res[6]) res[6][0] = w11;
+  return 0;
+}
+
+/* map4_pff_cost:(x0[4x4],target[2x4],tf[1x4])->(cost[1x4],running[1x4],penalty[1x4],lam[4x4],xf[4x4],dcost[1x4]) */
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+6;
+  for (i=0; i<6; ++i) res1[i]=res[i];
+  for (i=0; i<4; ++i) {
+    if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=4;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=1;
+    if (res1[0]) res1[0]+=1;
+    if (res1[1]) res1[1]+=1;
+    if (res1[2]) res1[2]+=1;
+    if (res1[3]) res1[3]+=4;
+    if (res1[4]) res1[4]+=4;
+    if (res1[5]) res1[5]+=1;
+  }
+  return 0;
+}
+
+/* pff_opt_from3:(i0[4],i1[2],i2[5],i3)->(o0,o1,o2,o3,o4[4],o5[4],o6) */
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real **res1=res+7, *rr, *w00=w+36, *w01=w+40, *w02=w+56, *w03=w+58, w04, *w05=w+66, w06, *w07=w+71, w08, *w09=w+76;
+  casadi_real *w10=w+96, w11, *w12=w+100, *w13=w+112, *w14=w+115, w15, *w16=w+118, *w17=w+124, w18, w19, *w20=w+126, *w21=w+128;
+  casadi_real *w22=w+131, *w23=w+135, *w24=w+139, *w25=w+143, *w26=w+159, *w27=w+175, w28, w29, w30;
+  const casadi_real **arg1=arg+4, *cr, *cs;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 4, w00);
+  /* #1: @1 = repmat(@0, 4) */
+  for (i=0;i<4;++i) {
+    casadi_copy(w00, 4, w01+ i*4);
+  }
+  /* #2: @2 = input[1][0] */
+  casadi_copy(arg[1], 2, w02);
+  /* #3: @3 = repmat(@2, 4) */
+  for (i=0;i<4;++i) {
+    casadi_copy(w02, 2, w03+ i*2);
+  }
+  /* #4: @4 = 1e-12 */
+  w04 = 9.9999999999999998e-13;
+  /* #5: @5 = input[2][0] */
+  casadi_copy(arg[2], 5, w05);
+  /* #6: @6 = 1e-300 */
+  w06 = 1.0000000000000000e-300;
+  /* #7: @7 = fabs(@5) */
+  for (i=0, rr=w07, cs=w05; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #8: @8 = max(@7) */
+  w08 = casadi_mmax(w07, 5, 1);
+  /* #9: @6 = (@6+@8) */
+  w06 += w08;
+  /* #10: @7 = (@5/@6) */
+  for (i=0, rr=w07, cr=w05; i<5; ++i) (*rr++)  = ((*cr++)/w06);
+  /* #11: @9 = repmat(@7, 4) */
+  for (i=0;i<4;++i) {
+    casadi_copy(w07, 5, w09+ i*5);
+  }
+  /* #12: @6 = 0 */
+  w06 = 0.;
+  /* #13: @0 = [1, 2, 3, 4] */
+  casadi_copy(casadi_c0, 4, w00);
+  /* #14: @10 = @5[1:5] */
+  for (rr=w10, cs=w05+1; cs!=w05+5; cs+=1) *rr++ = *cs;
+  /* #15: @0 = (@0*@10) */
+  for (i=0, rr=w00, cs=w10; i<4; ++i) (*rr++) *= (*cs++);
+  /* #16: @8 = 1e-300 */
+  w08 = 1.0000000000000000e-300;
+  /* #17: @10 = fabs(@0) */
+  for (i=0, rr=w10, cs=w00; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #18: @11 = max(@10) */
+  w11 = casadi_mmax(w10, 4, 1);
+  /* #19: @8 = (@8+@11) */
+  w08 += w11;
+  /* #20: @0 = (@0/@8) */
+  for (i=0, rr=w00; i<4; ++i) (*rr++) /= w08;
+  /* #21: @12 = repmat(@0, 3) */
+  for (i=0;i<3;++i) {
+    casadi_copy(w00, 4, w12+ i*4);
+  }
+  /* #22: @8 = 0 */
+  w08 = 0.;
+  /* #23: @13 = [2, 6, 12] */
+  casadi_copy(casadi_c1, 3, w13);
+  /* #24: @14 = @5[2:5] */
+  for (rr=w14, cs=w05+2; cs!=w05+5; cs+=1) *rr++ = *cs;
+  /* #25: @13 = (@13*@14) */
+  for (i=0, rr=w13, cs=w14; i<3; ++i) (*rr++) *= (*cs++);
+  /* #26: @11 = 1e-300 */
+  w11 = 1.0000000000000000e-300;
+  /* #27: @14 = fabs(@13) */
+  for (i=0, rr=w14, cs=w13; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #28: @15 = max(@14) */
+  w15 = casadi_mmax(w14, 3, 1);
+  /* #29: @11 = (@11+@15) */
+  w11 += w15;
+  /* #30: @13 = (@13/@11) */
+  for (i=0, rr=w13; i<3; ++i) (*rr++) /= w11;
+  /* #31: @16 = repmat(@13, 2) */
+  for (i=0;i<2;++i) {
+    casadi_copy(w13, 3, w16+ i*3);
+  }
+  /* #32: @11 = 0 */
+  w11 = 0.;
+  /* #33: @2 = [6, 24] */
+  casadi_copy(casadi_c2, 2, w02);
+  /* #34: @17 = @5[3:5] */
+  for (rr=w17, cs=w05+3; cs!=w05+5; cs+=1) *rr++ = *cs;
+  /* #35: @2 = (@2*@17) */
+  for (i=0, rr=w02, cs=w17; i<2; ++i) (*rr++) *= (*cs++);
+  /* #36: @15 = 1e-300 */
+  w15 = 1.0000000000000000e-300;
+  /* #37: @17 = fabs(@2) */
+  for (i=0, rr=w17, cs=w02; i<2; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #38: @18 = max(@17) */
+  w18 = casadi_mmax(w17, 2, 1);
+  /* #39: @15 = (@15+@18) */
+  w15 += w18;
+  /* #40: @2 = (@2/@15) */
+  for (i=0, rr=w02; i<2; ++i) (*rr++) /= w15;
+  /* #41: @15 = 0 */
+  w15 = 0.;
+  /* #42: @18 = 1 */
+  w18 = 1.;
+  /* #43: @19 = root_deg1(@2, @15, @18) */
+  arg1[0]=w02;
+  arg1[1]=(&w15);
+  arg1[2]=(&w18);
+  res1[0]=(&w19);
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  /* #44: @15 = 1 */
+  w15 = 1.;
+  /* #45: @13 = vertcat(@11, @19, @15) */
+  rr=w13;
+  *rr++ = w11;
+  *rr++ = w19;
+  *rr++ = w15;
+  /* #46: @2 = @13[:2] */
+  for (rr=w02, cs=w13+0; cs!=w13+2; cs+=1) *rr++ = *cs;
+  /* #47: @2 = @2' */
+  /* #48: @17 = @13[1:3] */
+  for (rr=w17, cs=w13+1; cs!=w13+3; cs+=1) *rr++ = *cs;
+  /* #49: @17 = @17' */
+  /* #50: @20 = map2_root_deg2(@16, @2, @17) */
+  arg1[0]=w16;
+  arg1[1]=w02;
+  arg1[2]=w17;
+  res1[0]=w20;
+  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
+  /* #51: @20 = @20' */
+  /* #52: @11 = 1 */
+  w11 = 1.;
+  /* #53: @0 = vertcat(@8, @20, @11) */
+  rr=w00;
+  *rr++ = w08;
+  for (i=0, cs=w20; i<2; ++i) *rr++ = *cs++;
+  *rr++ = w11;
+  /* #54: @13 = @0[:3] */
+  for (rr=w13, cs=w00+0; cs!=w00+3; cs+=1) *rr++ = *cs;
+  /* #55: @13 = @13' */
+  /* #56: @14 = @0[1:4] */
+  for (rr=w14, cs=w00+1; cs!=w00+4; cs+=1) *rr++ = *cs;
+  /* #57: @14 = @14' */
+  /* #58: @21 = map3_root_deg3(@12, @13, @14) */
+  arg1[0]=w12;
+  arg1[1]=w13;
+  arg1[2]=w14;
+  res1[0]=w21;
+  if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
+  /* #59: @21 = @21' */
+  /* #60: @8 = 1 */
+  w08 = 1.;
+  /* #61: @5 = vertcat(@6, @21, @8) */
+  rr=w05;
+  *rr++ = w06;
+  for (i=0, cs=w21; i<3; ++i) *rr++ = *cs++;
+  *rr++ = w08;
+  /* #62: @0 = @5[:4] */
+  for (rr=w00, cs=w05+0; cs!=w05+4; cs+=1) *rr++ = *cs;
+  /* #63: @0 = @0' */
+  /* #64: @10 = @5[1:5] */
+  for (rr=w10, cs=w05+1; cs!=w05+5; cs+=1) *rr++ = *cs;
+  /* #65: @10 = @10' */
+  /* #66: @22 = map4_root_deg4(@9, @0, @10) */
+  arg1[0]=w09;
+  arg1[1]=w00;
+  arg1[2]=w10;
+  res1[0]=w22;
+  if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
+  /* #67: @22 = @22' */
+  /* #68: @0 = (@4<@22) */
+  for (i=0, rr=w00, cs=w22; i<4; ++i) (*rr++)  = (w04<(*cs++));
+  /* #69: @22 = (@0?@22:0) */
+  for (i=0, rr=w22, cr=w00, cs=w22; i<4; ++i) (*rr++)  = ((*cr++)?cs[i]:0);
+  /* #70: @0 = (!@0) */
+  for (i=0, rr=w00, cs=w00; i<4; ++i) *rr++ = (! *cs++ );
+  /* #71: @4 = 1 */
+  w04 = 1.;
+  /* #72: @0 = (@0?@4:0) */
+  for (i=0, rr=w00, cr=w00; i<4; ++i) (*rr++)  = ((*cr++)?w04:0);
+  /* #73: @22 = (@22+@0) */
+  for (i=0, rr=w22, cs=w00; i<4; ++i) (*rr++) += (*cs++);
+  /* #74: @4 = input[3][0] */
+  w04 = arg[3] ? arg[3][0] : 0;
+  /* #75: @22 = (@22*@4) */
+  for (i=0, rr=w22; i<4; ++i) (*rr++) *= w04;
+  /* #76: @0 = @22' */
+  casadi_copy(w22, 4, w00);
+  /* #77: {@10, @23, @24, @25, @26, @27} = map4_pff_cost(@1, @3, @0) */
+  arg1[0]=w01;
+  arg1[1]=w03;
+  arg1[2]=w00;
+  res1[0]=w10;
+  res1[1]=w23;
+  res1[2]=w24;
+  res1[3]=w25;
+  res1[4]=w26;
+  res1[5]=w27;
+  if (casadi_f36(arg1, res1, iw, w, 0)) return 1;
+  /* #78: @4 = @10[3] */
+  for (rr=(&w04), cs=w10+3; cs!=w10+4; cs+=1) *rr++ = *cs;
+  /* #79: @6 = @10[2] */
+  for (rr=(&w06), cs=w10+2; cs!=w10+3; cs+=1) *rr++ = *cs;
+  /* #80: @8 = @10[1] */
+  for (rr=(&w08), cs=w10+1; cs!=w10+2; cs+=1) *rr++ = *cs;
+  /* #81: @11 = @10[0] */
+  for (rr=(&w11), cs=w10+0; cs!=w10+1; cs+=1) *rr++ = *cs;
+  /* #82: @8 = (@8<@11) */
+  w08  = (w08<w11);
+  /* #83: @19 = @10[1] */
+  for (rr=(&w19), cs=w10+1; cs!=w10+2; cs+=1) *rr++ = *cs;
+  /* #84: @19 = (@8?@19:0) */
+  w19  = (w08?w19:0);
+  /* #85: @15 = (!@8) */
+  w15 = (! w08 );
+  /* #86: @15 = (@15?@11:0) */
+  w15  = (w15?w11:0);
+  /* #87: @19 = (@19+@15) */
+  w19 += w15;
+  /* #88: @6 = (@6<@19) */
+  w06  = (w06<w19);
+  /* #89: @15 = @10[2] */
+  for (rr=(&w15), cs=w10+2; cs!=w10+3; cs+=1) *rr++ = *cs;
+  /* #90: @15 = (@6?@15:0) */
+  w15  = (w06?w15:0);
+  /* #91: @11 = (!@6) */
+  w11 = (! w06 );
+  /* #92: @11 = (@11?@19:0) */
+  w11  = (w11?w19:0);
+  /* #93: @15 = (@15+@11) */
+  w15 += w11;
+  /* #94: @4 = (@4<@15) */
+  w04  = (w04<w15);
+  /* #95: @22 = @22' */
+  /* #96: @15 = @22[3] */
+  for (rr=(&w15), cs=w22+3; cs!=w22+4; cs+=1) *rr++ = *cs;
+  /* #97: @15 = (@4?@15:0) */
+  w15  = (w04?w15:0);
+  /* #98: @11 = (!@4) */
+  w11 = (! w04 );
+  /* #99: @19 = @22[2] */
+  for (rr=(&w19), cs=w22+2; cs!=w22+3; cs+=1) *rr++ = *cs;
+  /* #100: @19 = (@6?@19:0) */
+  w19  = (w06?w19:0);
+  /* #101: @18 = (!@6) */
+  w18 = (! w06 );
+  /* #102: @28 = @22[1] */
+  for (rr=(&w28), cs=w22+1; cs!=w22+2; cs+=1) *rr++ = *cs;
+  /* #103: @28 = (@8?@28:0) */
+  w28  = (w08?w28:0);
+  /* #104: @29 = (!@8) */
+  w29 = (! w08 );
+  /* #105: @30 = @22[0] */
+  for (rr=(&w30), cs=w22+0; cs!=w22+1; cs+=1) *rr++ = *cs;
+  /* #106: @29 = (@29?@30:0) */
+  w29  = (w29?w30:0);
+  /* #107: @28 = (@28+@29) */
+  w28 += w29;
+  /* #108: @18 = (@18?@28:0) */
+  w18  = (w18?w28:0);
+  /* #109: @19 = (@19+@18) */
+  w19 += w18;
+  /* #110: @11 = (@11?@19:0) */
+  w11  = (w11?w19:0);
+  /* #111: @15 = (@15+@11) */
+  w15 += w11;
+  /* #112: output[0][0] = @15 */
+  if (res[0]) res[0][0] = w15;
+  /* #113: @15 = @10[3] */
+  for (rr=(&w15), cs=w10+3; cs!=w10+4; cs+=1) *rr++ = *cs;
+  /* #114: @15 = (@4?@15:0) */
+  w15  = (w04?w15:0);
+  /* #115: @11 = (!@4) */
+  w11 = (! w04 );
+  /* #116: @19 = @10[2] */
+  for (rr=(&w19), cs=w10+2; cs!=w10+3; cs+=1) *rr++ = *cs;
+  /* #117: @19 = (@6?@19:0) */
+  w19  = (w06?w19:0);
+  /* #118: @18 = (!@6) */
+  w18 = (! w06 );
+  /* #119: @28 = @10[1] */
+  for (rr=(&w28), cs=w10+1; cs!=w10+2; cs+=1) *rr++ = *cs;
+  /* #120: @28 = (@8?@28:0) */
+  w28  = (w08?w28:0);
+  /* #121: @29 = (!@8) */
+  w29 = (! w08 );
+  /* #122: @30 = @10[0] */
+  for (rr=(&w30), cs=w10+0; cs!=w10+1; cs+=1) *rr++ = *cs;
+  /* #123: @29 = (@29?@30:0) */
+  w29  = (w29?w30:0);
+  /* #124: @28 = (@28+@29) */
+  w28 += w29;
+  /* #125: @18 = (@18?@28:0) */
+  w18  = (w18?w28:0);
+  /* #126: @19 = (@19+@18) */
+  w19 += w18;
+  /* #127: @11 = (@11?@19:0) */
+  w11  = (w11?w19:0);
+  /* #128: @15 = (@15+@11) */
+  w15 += w11;
+  /* #129: output[1][0] = @15 */
+  if (res[1]) res[1][0] = w15;
+  /* #130: @15 = @23[3] */
+  for (rr=(&w15), cs=w23+3; cs!=w23+4; cs+=1) *rr++ = *cs;
+  /* #131: @15 = (@4?@15:0) */
+  w15  = (w04?w15:0);
+  /* #132: @11 = (!@4) */
+  w11 = (! w04 );
+  /* #133: @19 = @23[2] */
+  for (rr=(&w19), cs=w23+2; cs!=w23+3; cs+=1) *rr++ = *cs;
+  /* #134: @19 = (@6?@19:0) */
+  w19  = (w06?w19:0);
+  /* #135: @18 = (!@6) */
+  w18 = (! w06 );
+  /* #136: @28 = @23[1] */
+  for (rr=(&w28), cs=w23+1; cs!=w23+2; cs+=1) *rr++ = *cs;
+  /* #137: @28 = (@8?@28:0) */
+  w28  = (w08?w28:0);
+  /* #138: @29 = (!@8) */
+  w29 = (! w08 );
+  /* #139: @30 = @23[0] */
+  for (rr=(&w30), cs=w23+0; cs!=w23+1; cs+=1) *rr++ = *cs;
+  /* #140: @29 = (@29?@30:0) */
+  w29  = (w29?w30:0);
+  /* #141: @28 = (@28+@29) */
+  w28 += w29;
+  /* #142: @18 = (@18?@28:0) */
+  w18  = (w18?w28:0);
+  /* #143: @19 = (@19+@18) */
+  w19 += w18;
+  /* #144: @11 = (@11?@19:0) */
+  w11  = (w11?w19:0);
+  /* #145: @15 = (@15+@11) */
+  w15 += w11;
+  /* #146: output[2][0] = @15 */
+  if (res[2]) res[2][0] = w15;
+  /* #147: @15 = @24[3] */
+  for (rr=(&w15), cs=w24+3; cs!=w24+4; cs+=1) *rr++ = *cs;
+  /* #148: @15 = (@4?@15:0) */
+  w15  = (w04?w15:0);
+  /* #149: @11 = (!@4) */
+  w11 = (! w04 );
+  /* #150: @19 = @24[2] */
+  for (rr=(&w19), cs=w24+2; cs!=w24+3; cs+=1) *rr++ = *cs;
+  /* #151: @19 = (@6?@19:0) */
+  w19  = (w06?w19:0);
+  /* #152: @18 = (!@6) */
+  w18 = (! w06 );
+  /* #153: @28 = @24[1] */
+  for (rr=(&w28), cs=w24+1; cs!=w24+2; cs+=1) *rr++ = *cs;
+  /* #154: @28 = (@8?@28:0) */
+  w28  = (w08?w28:0);
+  /* #155: @29 = (!@8) */
+  w29 = (! w08 );
+  /* #156: @30 = @24[0] */
+  for (rr=(&w30), cs=w24+0; cs!=w24+1; cs+=1) *rr++ = *cs;
+  /* #157: @29 = (@29?@30:0) */
+  w29  = (w29?w30:0);
+  /* #158: @28 = (@28+@29) */
+  w28 += w29;
+  /* #159: @18 = (@18?@28:0) */
+  w18  = (w18?w28:0);
+  /* #160: @19 = (@19+@18) */
+  w19 += w18;
+  /* #161: @11 = (@11?@19:0) */
+  w11  = (w11?w19:0);
+  /* #162: @15 = (@15+@11) */
+  w15 += w11;
+  /* #163: output[3][0] = @15 */
+  if (res[3]) res[3][0] = w15;
+  /* #164: @24 = @25[12:16] */
+  for (rr=w24, cs=w25+12; cs!=w25+16; cs+=1) *rr++ = *cs;
+  /* #165: @24 = (@4?@24:0) */
+  for (i=0, rr=w24, cs=w24; i<4; ++i) (*rr++)  = (w04?cs[i]:0);
+  /* #166: @15 = (!@4) */
+  w15 = (! w04 );
+  /* #167: @23 = @25[8:12] */
+  for (rr=w23, cs=w25+8; cs!=w25+12; cs+=1) *rr++ = *cs;
+  /* #168: @23 = (@6?@23:0) */
+  for (i=0, rr=w23, cs=w23; i<4; ++i) (*rr++)  = (w06?cs[i]:0);
+  /* #169: @11 = (!@6) */
+  w11 = (! w06 );
+  /* #170: @10 = @25[4:8] */
+  for (rr=w10, cs=w25+4; cs!=w25+8; cs+=1) *rr++ = *cs;
+  /* #171: @10 = (@8?@10:0) */
+  for (i=0, rr=w10, cs=w10; i<4; ++i) (*rr++)  = (w08?cs[i]:0);
+  /* #172: @19 = (!@8) */
+  w19 = (! w08 );
+  /* #173: @22 = @25[:4] */
+  for (rr=w22, cs=w25+0; cs!=w25+4; cs+=1) *rr++ = *cs;
+  /* #174: @22 = (@19?@22:0) */
+  for (i=0, rr=w22, cs=w22; i<4; ++i) (*rr++)  = (w19?cs[i]:0);
+  /* #175: @10 = (@10+@22) */
+  for (i=0, rr=w10, cs=w22; i<4; ++i) (*rr++) += (*cs++);
+  /* #176: @10 = (@11?@10:0) */
+  for (i=0, rr=w10, cs=w10; i<4; ++i) (*rr++)  = (w11?cs[i]:0);
+  /* #177: @23 = (@23+@10) */
+  for (i=0, rr=w23, cs=w10; i<4; ++i) (*rr++) += (*cs++);
+  /* #178: @23 = (@15?@23:0) */
+  for (i=0, rr=w23, cs=w23; i<4; ++i) (*rr++)  = (w15?cs[i]:0);
+  /* #179: @24 = (@24+@23) */
+  for (i=0, rr=w24, cs=w23; i<4; ++i) (*rr++) += (*cs++);
+  /* #180: output[4][0] = @24 */
+  casadi_copy(w24, 4, res[4]);
+  /* #181: @24 = @26[12:16] */
+  for (rr=w24, cs=w26+12; cs!=w26+16; cs+=1) *rr++ = *cs;
+  /* #182: @24 = (@4?@24:0) */
+  for (i=0, rr=w24, cs=w24; i<4; ++i) (*rr++)  = (w04?cs[i]:0);
+  /* #183: @15 = (!@4) */
+  w15 = (! w04 );
+  /* #184: @23 = @26[8:12] */
+  for (rr=w23, cs=w26+8; cs!=w26+12; cs+=1) *rr++ = *cs;
+  /* #185: @23 = (@6?@23:0) */
+  for (i=0, rr=w23, cs=w23; i<4; ++i) (*rr++)  = (w06?cs[i]:0);
+  /* #186: @11 = (!@6) */
+  w11 = (! w06 );
+  /* #187: @10 = @26[4:8] */
+  for (rr=w10, cs=w26+4; cs!=w26+8; cs+=1) *rr++ = *cs;
+  /* #188: @10 = (@8?@10:0) */
+  for (i=0, rr=w10, cs=w10; i<4; ++i) (*rr++)  = (w08?cs[i]:0);
+  /* #189: @19 = (!@8) */
+  w19 = (! w08 );
+  /* #190: @22 = @26[:4] */
+  for (rr=w22, cs=w26+0; cs!=w26+4; cs+=1) *rr++ = *cs;
+  /* #191: @22 = (@19?@22:0) */
+  for (i=0, rr=w22, cs=w22; i<4; ++i) (*rr++)  = (w19?cs[i]:0);
+  /* #192: @10 = (@10+@22) */
+  for (i=0, rr=w10, cs=w22; i<4; ++i) (*rr++) += (*cs++);
+  /* #193: @10 = (@11?@10:0) */
+  for (i=0, rr=w10, cs=w10; i<4; ++i) (*rr++)  = (w11?cs[i]:0);
+  /* #194: @23 = (@23+@10) */
+  for (i=0, rr=w23, cs=w10; i<4; ++i) (*rr++) += (*cs++);
+  /* #195: @23 = (@15?@23:0) */
+  for (i=0, rr=w23, cs=w23; i<4; ++i) (*rr++)  = (w15?cs[i]:0);
+  /* #196: @24 = (@24+@23) */
+  for (i=0, rr=w24, cs=w23; i<4; ++i) (*rr++) += (*cs++);
+  /* #197: output[5][0] = @24 */
+  casadi_copy(w24, 4, res[5]);
+  /* #198: @15 = @27[3] */
+  for (rr=(&w15), cs=w27+3; cs!=w27+4; cs+=1) *rr++ = *cs;
+  /* #199: @15 = (@4?@15:0) */
+  w15  = (w04?w15:0);
+  /* #200: @4 = (!@4) */
+  w04 = (! w04 );
+  /* #201: @11 = @27[2] */
+  for (rr=(&w11), cs=w27+2; cs!=w27+3; cs+=1) *rr++ = *cs;
+  /* #202: @11 = (@6?@11:0) */
+  w11  = (w06?w11:0);
+  /* #203: @6 = (!@6) */
+  w06 = (! w06 );
+  /* #204: @19 = @27[1] */
+  for (rr=(&w19), cs=w27+1; cs!=w27+2; cs+=1) *rr++ = *cs;
+  /* #205: @19 = (@8?@19:0) */
+  w19  = (w08?w19:0);
+  /* #206: @8 = (!@8) */
+  w08 = (! w08 );
+  /* #207: @18 = @27[0] */
+  for (rr=(&w18), cs=w27+0; cs!=w27+1; cs+=1) *rr++ = *cs;
+  /* #208: @8 = (@8?@18:0) */
+  w08  = (w08?w18:0);
+  /* #209: @19 = (@19+@8) */
+  w19 += w08;
+  /* #210: @6 = (@6?@19:0) */
+  w06  = (w06?w19:0);
+  /* #211: @11 = (@11+@6) */
+  w11 += w06;
+  /* #212: @4 = (@4?@11:0) */
+  w04  = (w04?w11:0);
+  /* #213: @15 = (@15+@4) */
+  w15 += w04;
+  /* #214: output[6][0] = @15 */
+  if (res[6]) res[6][0] = w15;
+  return 0;
+}
+
+/* pff_opt_switch:(i0,i1[4],i2[2],i3[5],i4)->(o0,o1,o2,o3,o4[4],o5[4],o6) */
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  switch (arg[0] ? casadi_to_int(*arg[0]) : 0) {
+    case 0:
+    if (casadi_f31(arg+1, res, iw, w, 0)) return 1;
+    break;
+    case 1:
+    if (casadi_f32(arg+1, res, iw, w, 0)) return 1;
+    break;
+    case 2:
+    if (casadi_f33(arg+1, res, iw, w, 0)) return 1;
+    break;
+    default:
+    if (casadi_f35(arg+1, res, iw, w, 0)) return 1;
+    break;
+  }
+  return 0;
+}
+
+/* pff_opt:(x0[4],target[2])->(tf,cost,running,penalty,lam[4],xf[4],dcost) */
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real **res1=res+7, *rr, *w00=w+189, *w01=w+193, w02, w03, w04, *w05=w+195, *w06=w+203, *w07=w+207, *w08=w+215, *w09=w+219;
+  casadi_real *w10=w+227, *w11=w+231, *w12=w+255, *w13=w+267, *w14=w+273, w15, w16, w17, w18, w19, w20, w21;
+  casadi_real w22, w23, w24, w25, w26, w27, w28, w29, w30, *w31=w+279, *w32=w+281, *w33=w+283;
+  casadi_real *w34=w+285, *w35=w+290, *w37=w+295, *w38=w+300, *w39=w+305, *w40=w+309, *w41=w+313, *w42=w+317, *w44=w+320, *w45=w+323, *w46=w+326, *w48=w+329;
+  casadi_real *w49=w+331, *w50=w+335, w51, w52;
+  const casadi_real **arg1=arg+2, *cr, *cs, *wr36, *wr43, *wr47;
   /* #0: @0 = input[0][0] */
   casadi_copy(arg[0], 4, w00);
   /* #1: @1 = input[1][0] */
@@ -14031,695 +14939,719 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (i=0;i<2;++i) {
     casadi_copy(w01, 2, w08+ i*2);
   }
-  /* #9: @9 = repmat(@0, 11) */
-  for (i=0;i<11;++i) {
+  /* #9: @9 = repmat(@0, 2) */
+  for (i=0;i<2;++i) {
     casadi_copy(w00, 4, w09+ i*4);
   }
-  /* #10: @10 = repmat(@1, 11) */
-  for (i=0;i<11;++i) {
+  /* #10: @10 = repmat(@1, 2) */
+  for (i=0;i<2;++i) {
     casadi_copy(w01, 2, w10+ i*2);
   }
-  /* #11: @11 = [[0.0001, 0.001, 0.01, 0.1, 1, 10, 100, 1000, 10000, 100000, 1e+06]] */
-  wr11 = casadi_c4;
-  /* #12: {@12, NULL, NULL, NULL, NULL, NULL} = map11_pff_cost(@9, @10, @11) */
+  /* #11: @11 = repmat(@0, 6) */
+  for (i=0;i<6;++i) {
+    casadi_copy(w00, 4, w11+ i*4);
+  }
+  /* #12: @12 = repmat(@1, 6) */
+  for (i=0;i<6;++i) {
+    casadi_copy(w01, 2, w12+ i*2);
+  }
+  /* #13: @13 = [[0.0001, 0.01, 1, 100, 10000, 1e+06]] */
+  casadi_copy(casadi_c3, 6, w13);
+  /* #14: {@14, NULL, NULL, NULL, NULL, NULL} = map6_pff_cost(@11, @12, @13) */
+  arg1[0]=w11;
+  arg1[1]=w12;
+  arg1[2]=w13;
+  res1[0]=w14;
+  res1[1]=0;
+  res1[2]=0;
+  res1[3]=0;
+  res1[4]=0;
+  res1[5]=0;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  /* #15: @15 = @14[5] */
+  for (rr=(&w15), cs=w14+5; cs!=w14+6; cs+=1) *rr++ = *cs;
+  /* #16: @16 = @14[4] */
+  for (rr=(&w16), cs=w14+4; cs!=w14+5; cs+=1) *rr++ = *cs;
+  /* #17: @17 = @14[3] */
+  for (rr=(&w17), cs=w14+3; cs!=w14+4; cs+=1) *rr++ = *cs;
+  /* #18: @18 = @14[2] */
+  for (rr=(&w18), cs=w14+2; cs!=w14+3; cs+=1) *rr++ = *cs;
+  /* #19: @19 = @14[1] */
+  for (rr=(&w19), cs=w14+1; cs!=w14+2; cs+=1) *rr++ = *cs;
+  /* #20: @20 = @14[0] */
+  for (rr=(&w20), cs=w14+0; cs!=w14+1; cs+=1) *rr++ = *cs;
+  /* #21: @19 = (@19<@20) */
+  w19  = (w19<w20);
+  /* #22: @21 = @14[1] */
+  for (rr=(&w21), cs=w14+1; cs!=w14+2; cs+=1) *rr++ = *cs;
+  /* #23: @21 = (@19?@21:0) */
+  w21  = (w19?w21:0);
+  /* #24: @22 = (!@19) */
+  w22 = (! w19 );
+  /* #25: @22 = (@22?@20:0) */
+  w22  = (w22?w20:0);
+  /* #26: @21 = (@21+@22) */
+  w21 += w22;
+  /* #27: @18 = (@18<@21) */
+  w18  = (w18<w21);
+  /* #28: @22 = @14[2] */
+  for (rr=(&w22), cs=w14+2; cs!=w14+3; cs+=1) *rr++ = *cs;
+  /* #29: @22 = (@18?@22:0) */
+  w22  = (w18?w22:0);
+  /* #30: @20 = (!@18) */
+  w20 = (! w18 );
+  /* #31: @20 = (@20?@21:0) */
+  w20  = (w20?w21:0);
+  /* #32: @22 = (@22+@20) */
+  w22 += w20;
+  /* #33: @17 = (@17<@22) */
+  w17  = (w17<w22);
+  /* #34: @20 = @14[3] */
+  for (rr=(&w20), cs=w14+3; cs!=w14+4; cs+=1) *rr++ = *cs;
+  /* #35: @20 = (@17?@20:0) */
+  w20  = (w17?w20:0);
+  /* #36: @21 = (!@17) */
+  w21 = (! w17 );
+  /* #37: @21 = (@21?@22:0) */
+  w21  = (w21?w22:0);
+  /* #38: @20 = (@20+@21) */
+  w20 += w21;
+  /* #39: @16 = (@16<@20) */
+  w16  = (w16<w20);
+  /* #40: @21 = @14[4] */
+  for (rr=(&w21), cs=w14+4; cs!=w14+5; cs+=1) *rr++ = *cs;
+  /* #41: @21 = (@16?@21:0) */
+  w21  = (w16?w21:0);
+  /* #42: @22 = (!@16) */
+  w22 = (! w16 );
+  /* #43: @22 = (@22?@20:0) */
+  w22  = (w22?w20:0);
+  /* #44: @21 = (@21+@22) */
+  w21 += w22;
+  /* #45: @15 = (@15<@21) */
+  w15  = (w15<w21);
+  /* #46: @21 = 1000000 */
+  w21 = 1000000.;
+  /* #47: @21 = (@15?@21:0) */
+  w21  = (w15?w21:0);
+  /* #48: @22 = (!@15) */
+  w22 = (! w15 );
+  /* #49: @20 = 10000 */
+  w20 = 10000.;
+  /* #50: @20 = (@16?@20:0) */
+  w20  = (w16?w20:0);
+  /* #51: @23 = (!@16) */
+  w23 = (! w16 );
+  /* #52: @24 = 100 */
+  w24 = 100.;
+  /* #53: @24 = (@17?@24:0) */
+  w24  = (w17?w24:0);
+  /* #54: @25 = (!@17) */
+  w25 = (! w17 );
+  /* #55: @26 = 1 */
+  w26 = 1.;
+  /* #56: @26 = (@18?@26:0) */
+  w26  = (w18?w26:0);
+  /* #57: @27 = (!@18) */
+  w27 = (! w18 );
+  /* #58: @28 = 0.01 */
+  w28 = 1.0000000000000000e-02;
+  /* #59: @28 = (@19?@28:0) */
+  w28  = (w19?w28:0);
+  /* #60: @29 = (!@19) */
+  w29 = (! w19 );
+  /* #61: @30 = 0.0001 */
+  w30 = 1.0000000000000000e-04;
+  /* #62: @29 = (@29?@30:0) */
+  w29  = (w29?w30:0);
+  /* #63: @28 = (@28+@29) */
+  w28 += w29;
+  /* #64: @27 = (@27?@28:0) */
+  w27  = (w27?w28:0);
+  /* #65: @26 = (@26+@27) */
+  w26 += w27;
+  /* #66: @25 = (@25?@26:0) */
+  w25  = (w25?w26:0);
+  /* #67: @24 = (@24+@25) */
+  w24 += w25;
+  /* #68: @23 = (@23?@24:0) */
+  w23  = (w23?w24:0);
+  /* #69: @20 = (@20+@23) */
+  w20 += w23;
+  /* #70: @22 = (@22?@20:0) */
+  w22  = (w22?w20:0);
+  /* #71: @21 = (@21+@22) */
+  w21 += w22;
+  /* #72: @22 = 10 */
+  w22 = 10.;
+  /* #73: @22 = (@21/@22) */
+  w22  = (w21/w22);
+  /* #74: @20 = 10 */
+  w20 = 10.;
+  /* #75: @20 = (@20*@21) */
+  w20 *= w21;
+  /* #76: @31 = horzcat(@22, @20) */
+  rr=w31;
+  *rr++ = w22;
+  *rr++ = w20;
+  /* #77: {@32, NULL, NULL, NULL, NULL, NULL} = map2_pff_cost(@9, @10, @31) */
   arg1[0]=w09;
   arg1[1]=w10;
-  arg1[2]=wr11;
-  res1[0]=w12;
+  arg1[2]=w31;
+  res1[0]=w32;
   res1[1]=0;
   res1[2]=0;
   res1[3]=0;
   res1[4]=0;
   res1[5]=0;
-  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
-  /* #13: @13 = @12[10] */
-  for (rr=(&w13), cs=w12+10; cs!=w12+11; cs+=1) *rr++ = *cs;
-  /* #14: @14 = @12[9] */
-  for (rr=(&w14), cs=w12+9; cs!=w12+10; cs+=1) *rr++ = *cs;
-  /* #15: @15 = @12[8] */
-  for (rr=(&w15), cs=w12+8; cs!=w12+9; cs+=1) *rr++ = *cs;
-  /* #16: @16 = @12[7] */
-  for (rr=(&w16), cs=w12+7; cs!=w12+8; cs+=1) *rr++ = *cs;
-  /* #17: @17 = @12[6] */
-  for (rr=(&w17), cs=w12+6; cs!=w12+7; cs+=1) *rr++ = *cs;
-  /* #18: @18 = @12[5] */
-  for (rr=(&w18), cs=w12+5; cs!=w12+6; cs+=1) *rr++ = *cs;
-  /* #19: @19 = @12[4] */
-  for (rr=(&w19), cs=w12+4; cs!=w12+5; cs+=1) *rr++ = *cs;
-  /* #20: @20 = @12[3] */
-  for (rr=(&w20), cs=w12+3; cs!=w12+4; cs+=1) *rr++ = *cs;
-  /* #21: @21 = @12[2] */
-  for (rr=(&w21), cs=w12+2; cs!=w12+3; cs+=1) *rr++ = *cs;
-  /* #22: @22 = @12[1] */
-  for (rr=(&w22), cs=w12+1; cs!=w12+2; cs+=1) *rr++ = *cs;
-  /* #23: @23 = @12[0] */
-  for (rr=(&w23), cs=w12+0; cs!=w12+1; cs+=1) *rr++ = *cs;
-  /* #24: @22 = (@22<@23) */
-  w22  = (w22<w23);
-  /* #25: @24 = @12[1] */
-  for (rr=(&w24), cs=w12+1; cs!=w12+2; cs+=1) *rr++ = *cs;
-  /* #26: @24 = (@22?@24:0) */
-  w24  = (w22?w24:0);
-  /* #27: @25 = (!@22) */
-  w25 = (! w22 );
-  /* #28: @25 = (@25?@23:0) */
-  w25  = (w25?w23:0);
-  /* #29: @24 = (@24+@25) */
-  w24 += w25;
-  /* #30: @21 = (@21<@24) */
-  w21  = (w21<w24);
-  /* #31: @25 = @12[2] */
-  for (rr=(&w25), cs=w12+2; cs!=w12+3; cs+=1) *rr++ = *cs;
-  /* #32: @25 = (@21?@25:0) */
-  w25  = (w21?w25:0);
-  /* #33: @23 = (!@21) */
-  w23 = (! w21 );
-  /* #34: @23 = (@23?@24:0) */
-  w23  = (w23?w24:0);
-  /* #35: @25 = (@25+@23) */
-  w25 += w23;
-  /* #36: @20 = (@20<@25) */
-  w20  = (w20<w25);
-  /* #37: @23 = @12[3] */
-  for (rr=(&w23), cs=w12+3; cs!=w12+4; cs+=1) *rr++ = *cs;
-  /* #38: @23 = (@20?@23:0) */
-  w23  = (w20?w23:0);
-  /* #39: @24 = (!@20) */
-  w24 = (! w20 );
-  /* #40: @24 = (@24?@25:0) */
-  w24  = (w24?w25:0);
-  /* #41: @23 = (@23+@24) */
-  w23 += w24;
-  /* #42: @19 = (@19<@23) */
-  w19  = (w19<w23);
-  /* #43: @24 = @12[4] */
-  for (rr=(&w24), cs=w12+4; cs!=w12+5; cs+=1) *rr++ = *cs;
-  /* #44: @24 = (@19?@24:0) */
-  w24  = (w19?w24:0);
-  /* #45: @25 = (!@19) */
-  w25 = (! w19 );
-  /* #46: @25 = (@25?@23:0) */
-  w25  = (w25?w23:0);
-  /* #47: @24 = (@24+@25) */
-  w24 += w25;
-  /* #48: @18 = (@18<@24) */
-  w18  = (w18<w24);
-  /* #49: @25 = @12[5] */
-  for (rr=(&w25), cs=w12+5; cs!=w12+6; cs+=1) *rr++ = *cs;
-  /* #50: @25 = (@18?@25:0) */
-  w25  = (w18?w25:0);
-  /* #51: @23 = (!@18) */
-  w23 = (! w18 );
-  /* #52: @23 = (@23?@24:0) */
-  w23  = (w23?w24:0);
-  /* #53: @25 = (@25+@23) */
-  w25 += w23;
-  /* #54: @17 = (@17<@25) */
-  w17  = (w17<w25);
-  /* #55: @23 = @12[6] */
-  for (rr=(&w23), cs=w12+6; cs!=w12+7; cs+=1) *rr++ = *cs;
-  /* #56: @23 = (@17?@23:0) */
-  w23  = (w17?w23:0);
-  /* #57: @24 = (!@17) */
-  w24 = (! w17 );
-  /* #58: @24 = (@24?@25:0) */
-  w24  = (w24?w25:0);
-  /* #59: @23 = (@23+@24) */
-  w23 += w24;
-  /* #60: @16 = (@16<@23) */
-  w16  = (w16<w23);
-  /* #61: @24 = @12[7] */
-  for (rr=(&w24), cs=w12+7; cs!=w12+8; cs+=1) *rr++ = *cs;
-  /* #62: @24 = (@16?@24:0) */
-  w24  = (w16?w24:0);
-  /* #63: @25 = (!@16) */
-  w25 = (! w16 );
-  /* #64: @25 = (@25?@23:0) */
-  w25  = (w25?w23:0);
-  /* #65: @24 = (@24+@25) */
-  w24 += w25;
-  /* #66: @15 = (@15<@24) */
-  w15  = (w15<w24);
-  /* #67: @25 = @12[8] */
-  for (rr=(&w25), cs=w12+8; cs!=w12+9; cs+=1) *rr++ = *cs;
-  /* #68: @25 = (@15?@25:0) */
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  /* #78: @23 = @32[1] */
+  for (rr=(&w23), cs=w32+1; cs!=w32+2; cs+=1) *rr++ = *cs;
+  /* #79: @24 = @32[0] */
+  for (rr=(&w24), cs=w32+0; cs!=w32+1; cs+=1) *rr++ = *cs;
+  /* #80: @25 = @14[5] */
+  for (rr=(&w25), cs=w14+5; cs!=w14+6; cs+=1) *rr++ = *cs;
+  /* #81: @25 = (@15?@25:0) */
   w25  = (w15?w25:0);
-  /* #69: @23 = (!@15) */
-  w23 = (! w15 );
-  /* #70: @23 = (@23?@24:0) */
-  w23  = (w23?w24:0);
-  /* #71: @25 = (@25+@23) */
-  w25 += w23;
-  /* #72: @14 = (@14<@25) */
-  w14  = (w14<w25);
-  /* #73: @23 = @12[9] */
-  for (rr=(&w23), cs=w12+9; cs!=w12+10; cs+=1) *rr++ = *cs;
-  /* #74: @23 = (@14?@23:0) */
-  w23  = (w14?w23:0);
-  /* #75: @24 = (!@14) */
-  w24 = (! w14 );
-  /* #76: @24 = (@24?@25:0) */
-  w24  = (w24?w25:0);
-  /* #77: @23 = (@23+@24) */
-  w23 += w24;
-  /* #78: @13 = (@13<@23) */
-  w13  = (w13<w23);
-  /* #79: @23 = 1000000 */
-  w23 = 1000000.;
-  /* #80: @23 = (@13?@23:0) */
-  w23  = (w13?w23:0);
-  /* #81: @24 = (!@13) */
-  w24 = (! w13 );
-  /* #82: @25 = 100000 */
-  w25 = 100000.;
-  /* #83: @25 = (@14?@25:0) */
-  w25  = (w14?w25:0);
-  /* #84: @26 = (!@14) */
-  w26 = (! w14 );
-  /* #85: @27 = 10000 */
-  w27 = 10000.;
-  /* #86: @27 = (@15?@27:0) */
-  w27  = (w15?w27:0);
-  /* #87: @28 = (!@15) */
-  w28 = (! w15 );
-  /* #88: @29 = 1000 */
-  w29 = 1000.;
-  /* #89: @29 = (@16?@29:0) */
-  w29  = (w16?w29:0);
-  /* #90: @30 = (!@16) */
-  w30 = (! w16 );
-  /* #91: @31 = 100 */
-  w31 = 100.;
-  /* #92: @31 = (@17?@31:0) */
-  w31  = (w17?w31:0);
-  /* #93: @32 = (!@17) */
-  w32 = (! w17 );
-  /* #94: @33 = 10 */
-  w33 = 10.;
-  /* #95: @33 = (@18?@33:0) */
-  w33  = (w18?w33:0);
-  /* #96: @34 = (!@18) */
-  w34 = (! w18 );
-  /* #97: @35 = 1 */
-  w35 = 1.;
-  /* #98: @35 = (@19?@35:0) */
-  w35  = (w19?w35:0);
-  /* #99: @36 = (!@19) */
-  w36 = (! w19 );
-  /* #100: @37 = 0.1 */
-  w37 = 1.0000000000000001e-01;
-  /* #101: @37 = (@20?@37:0) */
-  w37  = (w20?w37:0);
-  /* #102: @38 = (!@20) */
-  w38 = (! w20 );
-  /* #103: @39 = 0.01 */
-  w39 = 1.0000000000000000e-02;
-  /* #104: @39 = (@21?@39:0) */
-  w39  = (w21?w39:0);
-  /* #105: @40 = (!@21) */
-  w40 = (! w21 );
-  /* #106: @41 = 0.001 */
-  w41 = 1.0000000000000000e-03;
-  /* #107: @41 = (@22?@41:0) */
-  w41  = (w22?w41:0);
-  /* #108: @42 = (!@22) */
-  w42 = (! w22 );
-  /* #109: @43 = 0.0001 */
-  w43 = 1.0000000000000000e-04;
-  /* #110: @42 = (@42?@43:0) */
-  w42  = (w42?w43:0);
-  /* #111: @41 = (@41+@42) */
-  w41 += w42;
-  /* #112: @40 = (@40?@41:0) */
-  w40  = (w40?w41:0);
-  /* #113: @39 = (@39+@40) */
-  w39 += w40;
-  /* #114: @38 = (@38?@39:0) */
-  w38  = (w38?w39:0);
-  /* #115: @37 = (@37+@38) */
-  w37 += w38;
-  /* #116: @36 = (@36?@37:0) */
-  w36  = (w36?w37:0);
-  /* #117: @35 = (@35+@36) */
-  w35 += w36;
-  /* #118: @34 = (@34?@35:0) */
-  w34  = (w34?w35:0);
-  /* #119: @33 = (@33+@34) */
-  w33 += w34;
-  /* #120: @32 = (@32?@33:0) */
-  w32  = (w32?w33:0);
-  /* #121: @31 = (@31+@32) */
-  w31 += w32;
-  /* #122: @30 = (@30?@31:0) */
-  w30  = (w30?w31:0);
-  /* #123: @29 = (@29+@30) */
-  w29 += w30;
-  /* #124: @28 = (@28?@29:0) */
-  w28  = (w28?w29:0);
-  /* #125: @27 = (@27+@28) */
-  w27 += w28;
-  /* #126: @26 = (@26?@27:0) */
-  w26  = (w26?w27:0);
-  /* #127: @25 = (@25+@26) */
-  w25 += w26;
-  /* #128: @24 = (@24?@25:0) */
-  w24  = (w24?w25:0);
-  /* #129: @23 = (@23+@24) */
-  w23 += w24;
-  /* #130: @24 = 3.16228 */
-  w24 = 3.1622776601683795e+00;
-  /* #131: @24 = (@23/@24) */
-  w24  = (w23/w24);
-  /* #132: @25 = 3.16228 */
-  w25 = 3.1622776601683795e+00;
-  /* #133: @25 = (@25*@23) */
-  w25 *= w23;
-  /* #134: @44 = horzcat(@24, @25) */
-  rr=w44;
-  *rr++ = w24;
-  *rr++ = w25;
-  /* #135: {@45, NULL, NULL, NULL, NULL, NULL} = map2_pff_cost(@7, @8, @44) */
+  /* #82: @15 = (!@15) */
+  w15 = (! w15 );
+  /* #83: @26 = @14[4] */
+  for (rr=(&w26), cs=w14+4; cs!=w14+5; cs+=1) *rr++ = *cs;
+  /* #84: @26 = (@16?@26:0) */
+  w26  = (w16?w26:0);
+  /* #85: @16 = (!@16) */
+  w16 = (! w16 );
+  /* #86: @27 = @14[3] */
+  for (rr=(&w27), cs=w14+3; cs!=w14+4; cs+=1) *rr++ = *cs;
+  /* #87: @27 = (@17?@27:0) */
+  w27  = (w17?w27:0);
+  /* #88: @17 = (!@17) */
+  w17 = (! w17 );
+  /* #89: @28 = @14[2] */
+  for (rr=(&w28), cs=w14+2; cs!=w14+3; cs+=1) *rr++ = *cs;
+  /* #90: @28 = (@18?@28:0) */
+  w28  = (w18?w28:0);
+  /* #91: @18 = (!@18) */
+  w18 = (! w18 );
+  /* #92: @29 = @14[1] */
+  for (rr=(&w29), cs=w14+1; cs!=w14+2; cs+=1) *rr++ = *cs;
+  /* #93: @29 = (@19?@29:0) */
+  w29  = (w19?w29:0);
+  /* #94: @19 = (!@19) */
+  w19 = (! w19 );
+  /* #95: @30 = @14[0] */
+  for (rr=(&w30), cs=w14+0; cs!=w14+1; cs+=1) *rr++ = *cs;
+  /* #96: @19 = (@19?@30:0) */
+  w19  = (w19?w30:0);
+  /* #97: @29 = (@29+@19) */
+  w29 += w19;
+  /* #98: @18 = (@18?@29:0) */
+  w18  = (w18?w29:0);
+  /* #99: @28 = (@28+@18) */
+  w28 += w18;
+  /* #100: @17 = (@17?@28:0) */
+  w17  = (w17?w28:0);
+  /* #101: @27 = (@27+@17) */
+  w27 += w17;
+  /* #102: @16 = (@16?@27:0) */
+  w16  = (w16?w27:0);
+  /* #103: @26 = (@26+@16) */
+  w26 += w16;
+  /* #104: @15 = (@15?@26:0) */
+  w15  = (w15?w26:0);
+  /* #105: @25 = (@25+@15) */
+  w25 += w15;
+  /* #106: @24 = (@24<@25) */
+  w24  = (w24<w25);
+  /* #107: @15 = @32[0] */
+  for (rr=(&w15), cs=w32+0; cs!=w32+1; cs+=1) *rr++ = *cs;
+  /* #108: @15 = (@24?@15:0) */
+  w15  = (w24?w15:0);
+  /* #109: @26 = (!@24) */
+  w26 = (! w24 );
+  /* #110: @26 = (@26?@25:0) */
+  w26  = (w26?w25:0);
+  /* #111: @15 = (@15+@26) */
+  w15 += w26;
+  /* #112: @23 = (@23<@15) */
+  w23  = (w23<w15);
+  /* #113: @20 = (@23?@20:0) */
+  w20  = (w23?w20:0);
+  /* #114: @15 = (!@23) */
+  w15 = (! w23 );
+  /* #115: @22 = (@24?@22:0) */
+  w22  = (w24?w22:0);
+  /* #116: @26 = (!@24) */
+  w26 = (! w24 );
+  /* #117: @26 = (@26?@21:0) */
+  w26  = (w26?w21:0);
+  /* #118: @22 = (@22+@26) */
+  w22 += w26;
+  /* #119: @15 = (@15?@22:0) */
+  w15  = (w15?w22:0);
+  /* #120: @20 = (@20+@15) */
+  w20 += w15;
+  /* #121: @15 = 3.16228 */
+  w15 = 3.1622776601683795e+00;
+  /* #122: @15 = (@20/@15) */
+  w15  = (w20/w15);
+  /* #123: @22 = 3.16228 */
+  w22 = 3.1622776601683795e+00;
+  /* #124: @22 = (@22*@20) */
+  w22 *= w20;
+  /* #125: @31 = horzcat(@15, @22) */
+  rr=w31;
+  *rr++ = w15;
+  *rr++ = w22;
+  /* #126: {@33, NULL, NULL, NULL, NULL, NULL} = map2_pff_cost(@7, @8, @31) */
   arg1[0]=w07;
   arg1[1]=w08;
-  arg1[2]=w44;
-  res1[0]=w45;
+  arg1[2]=w31;
+  res1[0]=w33;
   res1[1]=0;
   res1[2]=0;
   res1[3]=0;
   res1[4]=0;
   res1[5]=0;
-  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
-  /* #136: @26 = @45[1] */
-  for (rr=(&w26), cs=w45+1; cs!=w45+2; cs+=1) *rr++ = *cs;
-  /* #137: @27 = @45[0] */
-  for (rr=(&w27), cs=w45+0; cs!=w45+1; cs+=1) *rr++ = *cs;
-  /* #138: @28 = @12[10] */
-  for (rr=(&w28), cs=w12+10; cs!=w12+11; cs+=1) *rr++ = *cs;
-  /* #139: @28 = (@13?@28:0) */
-  w28  = (w13?w28:0);
-  /* #140: @13 = (!@13) */
-  w13 = (! w13 );
-  /* #141: @29 = @12[9] */
-  for (rr=(&w29), cs=w12+9; cs!=w12+10; cs+=1) *rr++ = *cs;
-  /* #142: @29 = (@14?@29:0) */
-  w29  = (w14?w29:0);
-  /* #143: @14 = (!@14) */
-  w14 = (! w14 );
-  /* #144: @30 = @12[8] */
-  for (rr=(&w30), cs=w12+8; cs!=w12+9; cs+=1) *rr++ = *cs;
-  /* #145: @30 = (@15?@30:0) */
-  w30  = (w15?w30:0);
-  /* #146: @15 = (!@15) */
-  w15 = (! w15 );
-  /* #147: @31 = @12[7] */
-  for (rr=(&w31), cs=w12+7; cs!=w12+8; cs+=1) *rr++ = *cs;
-  /* #148: @31 = (@16?@31:0) */
-  w31  = (w16?w31:0);
-  /* #149: @16 = (!@16) */
-  w16 = (! w16 );
-  /* #150: @32 = @12[6] */
-  for (rr=(&w32), cs=w12+6; cs!=w12+7; cs+=1) *rr++ = *cs;
-  /* #151: @32 = (@17?@32:0) */
-  w32  = (w17?w32:0);
-  /* #152: @17 = (!@17) */
-  w17 = (! w17 );
-  /* #153: @33 = @12[5] */
-  for (rr=(&w33), cs=w12+5; cs!=w12+6; cs+=1) *rr++ = *cs;
-  /* #154: @33 = (@18?@33:0) */
-  w33  = (w18?w33:0);
-  /* #155: @18 = (!@18) */
-  w18 = (! w18 );
-  /* #156: @34 = @12[4] */
-  for (rr=(&w34), cs=w12+4; cs!=w12+5; cs+=1) *rr++ = *cs;
-  /* #157: @34 = (@19?@34:0) */
-  w34  = (w19?w34:0);
-  /* #158: @19 = (!@19) */
-  w19 = (! w19 );
-  /* #159: @35 = @12[3] */
-  for (rr=(&w35), cs=w12+3; cs!=w12+4; cs+=1) *rr++ = *cs;
-  /* #160: @35 = (@20?@35:0) */
-  w35  = (w20?w35:0);
-  /* #161: @20 = (!@20) */
-  w20 = (! w20 );
-  /* #162: @36 = @12[2] */
-  for (rr=(&w36), cs=w12+2; cs!=w12+3; cs+=1) *rr++ = *cs;
-  /* #163: @36 = (@21?@36:0) */
-  w36  = (w21?w36:0);
-  /* #164: @21 = (!@21) */
-  w21 = (! w21 );
-  /* #165: @37 = @12[1] */
-  for (rr=(&w37), cs=w12+1; cs!=w12+2; cs+=1) *rr++ = *cs;
-  /* #166: @37 = (@22?@37:0) */
-  w37  = (w22?w37:0);
-  /* #167: @22 = (!@22) */
-  w22 = (! w22 );
-  /* #168: @38 = @12[0] */
-  for (rr=(&w38), cs=w12+0; cs!=w12+1; cs+=1) *rr++ = *cs;
-  /* #169: @22 = (@22?@38:0) */
-  w22  = (w22?w38:0);
-  /* #170: @37 = (@37+@22) */
-  w37 += w22;
-  /* #171: @21 = (@21?@37:0) */
-  w21  = (w21?w37:0);
-  /* #172: @36 = (@36+@21) */
-  w36 += w21;
-  /* #173: @20 = (@20?@36:0) */
-  w20  = (w20?w36:0);
-  /* #174: @35 = (@35+@20) */
-  w35 += w20;
-  /* #175: @19 = (@19?@35:0) */
-  w19  = (w19?w35:0);
-  /* #176: @34 = (@34+@19) */
-  w34 += w19;
-  /* #177: @18 = (@18?@34:0) */
-  w18  = (w18?w34:0);
-  /* #178: @33 = (@33+@18) */
-  w33 += w18;
-  /* #179: @17 = (@17?@33:0) */
-  w17  = (w17?w33:0);
-  /* #180: @32 = (@32+@17) */
-  w32 += w17;
-  /* #181: @16 = (@16?@32:0) */
-  w16  = (w16?w32:0);
-  /* #182: @31 = (@31+@16) */
-  w31 += w16;
-  /* #183: @15 = (@15?@31:0) */
-  w15  = (w15?w31:0);
-  /* #184: @30 = (@30+@15) */
-  w30 += w15;
-  /* #185: @14 = (@14?@30:0) */
-  w14  = (w14?w30:0);
-  /* #186: @29 = (@29+@14) */
-  w29 += w14;
-  /* #187: @13 = (@13?@29:0) */
-  w13  = (w13?w29:0);
-  /* #188: @28 = (@28+@13) */
-  w28 += w13;
-  /* #189: @27 = (@27<@28) */
-  w27  = (w27<w28);
-  /* #190: @13 = @45[0] */
-  for (rr=(&w13), cs=w45+0; cs!=w45+1; cs+=1) *rr++ = *cs;
-  /* #191: @13 = (@27?@13:0) */
-  w13  = (w27?w13:0);
-  /* #192: @29 = (!@27) */
-  w29 = (! w27 );
-  /* #193: @29 = (@29?@28:0) */
-  w29  = (w29?w28:0);
-  /* #194: @13 = (@13+@29) */
-  w13 += w29;
-  /* #195: @26 = (@26<@13) */
-  w26  = (w26<w13);
-  /* #196: @25 = (@26?@25:0) */
-  w25  = (w26?w25:0);
-  /* #197: @13 = (!@26) */
-  w13 = (! w26 );
-  /* #198: @24 = (@27?@24:0) */
-  w24  = (w27?w24:0);
-  /* #199: @29 = (!@27) */
-  w29 = (! w27 );
-  /* #200: @29 = (@29?@23:0) */
-  w29  = (w29?w23:0);
-  /* #201: @24 = (@24+@29) */
-  w24 += w29;
-  /* #202: @13 = (@13?@24:0) */
-  w13  = (w13?w24:0);
-  /* #203: @25 = (@25+@13) */
-  w25 += w13;
-  /* #204: @13 = 1.77828 */
-  w13 = 1.7782794100389228e+00;
-  /* #205: @13 = (@25/@13) */
-  w13  = (w25/w13);
-  /* #206: @24 = 1.77828 */
-  w24 = 1.7782794100389228e+00;
-  /* #207: @24 = (@24*@25) */
-  w24 *= w25;
-  /* #208: @44 = horzcat(@13, @24) */
-  rr=w44;
-  *rr++ = w13;
-  *rr++ = w24;
-  /* #209: {@46, NULL, NULL, NULL, NULL, NULL} = map2_pff_cost(@5, @6, @44) */
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  /* #127: @26 = @33[1] */
+  for (rr=(&w26), cs=w33+1; cs!=w33+2; cs+=1) *rr++ = *cs;
+  /* #128: @21 = @33[0] */
+  for (rr=(&w21), cs=w33+0; cs!=w33+1; cs+=1) *rr++ = *cs;
+  /* #129: @16 = @32[1] */
+  for (rr=(&w16), cs=w32+1; cs!=w32+2; cs+=1) *rr++ = *cs;
+  /* #130: @16 = (@23?@16:0) */
+  w16  = (w23?w16:0);
+  /* #131: @23 = (!@23) */
+  w23 = (! w23 );
+  /* #132: @27 = @32[0] */
+  for (rr=(&w27), cs=w32+0; cs!=w32+1; cs+=1) *rr++ = *cs;
+  /* #133: @27 = (@24?@27:0) */
+  w27  = (w24?w27:0);
+  /* #134: @24 = (!@24) */
+  w24 = (! w24 );
+  /* #135: @24 = (@24?@25:0) */
+  w24  = (w24?w25:0);
+  /* #136: @27 = (@27+@24) */
+  w27 += w24;
+  /* #137: @23 = (@23?@27:0) */
+  w23  = (w23?w27:0);
+  /* #138: @16 = (@16+@23) */
+  w16 += w23;
+  /* #139: @21 = (@21<@16) */
+  w21  = (w21<w16);
+  /* #140: @23 = @33[0] */
+  for (rr=(&w23), cs=w33+0; cs!=w33+1; cs+=1) *rr++ = *cs;
+  /* #141: @23 = (@21?@23:0) */
+  w23  = (w21?w23:0);
+  /* #142: @27 = (!@21) */
+  w27 = (! w21 );
+  /* #143: @27 = (@27?@16:0) */
+  w27  = (w27?w16:0);
+  /* #144: @23 = (@23+@27) */
+  w23 += w27;
+  /* #145: @26 = (@26<@23) */
+  w26  = (w26<w23);
+  /* #146: @22 = (@26?@22:0) */
+  w22  = (w26?w22:0);
+  /* #147: @23 = (!@26) */
+  w23 = (! w26 );
+  /* #148: @15 = (@21?@15:0) */
+  w15  = (w21?w15:0);
+  /* #149: @27 = (!@21) */
+  w27 = (! w21 );
+  /* #150: @27 = (@27?@20:0) */
+  w27  = (w27?w20:0);
+  /* #151: @15 = (@15+@27) */
+  w15 += w27;
+  /* #152: @23 = (@23?@15:0) */
+  w23  = (w23?w15:0);
+  /* #153: @22 = (@22+@23) */
+  w22 += w23;
+  /* #154: @23 = 1.77828 */
+  w23 = 1.7782794100389228e+00;
+  /* #155: @23 = (@22/@23) */
+  w23  = (w22/w23);
+  /* #156: @15 = 1.77828 */
+  w15 = 1.7782794100389228e+00;
+  /* #157: @15 = (@15*@22) */
+  w15 *= w22;
+  /* #158: @32 = horzcat(@23, @15) */
+  rr=w32;
+  *rr++ = w23;
+  *rr++ = w15;
+  /* #159: {@31, NULL, NULL, NULL, NULL, NULL} = map2_pff_cost(@5, @6, @32) */
   arg1[0]=w05;
   arg1[1]=w06;
-  arg1[2]=w44;
-  res1[0]=w46;
+  arg1[2]=w32;
+  res1[0]=w31;
   res1[1]=0;
   res1[2]=0;
   res1[3]=0;
   res1[4]=0;
   res1[5]=0;
-  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
-  /* #210: @29 = @46[1] */
-  for (rr=(&w29), cs=w46+1; cs!=w46+2; cs+=1) *rr++ = *cs;
-  /* #211: @23 = @46[0] */
-  for (rr=(&w23), cs=w46+0; cs!=w46+1; cs+=1) *rr++ = *cs;
-  /* #212: @14 = @45[1] */
-  for (rr=(&w14), cs=w45+1; cs!=w45+2; cs+=1) *rr++ = *cs;
-  /* #213: @14 = (@26?@14:0) */
-  w14  = (w26?w14:0);
-  /* #214: @26 = (!@26) */
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  /* #160: @27 = @31[1] */
+  for (rr=(&w27), cs=w31+1; cs!=w31+2; cs+=1) *rr++ = *cs;
+  /* #161: @20 = @31[0] */
+  for (rr=(&w20), cs=w31+0; cs!=w31+1; cs+=1) *rr++ = *cs;
+  /* #162: @24 = @33[1] */
+  for (rr=(&w24), cs=w33+1; cs!=w33+2; cs+=1) *rr++ = *cs;
+  /* #163: @24 = (@26?@24:0) */
+  w24  = (w26?w24:0);
+  /* #164: @26 = (!@26) */
   w26 = (! w26 );
-  /* #215: @30 = @45[0] */
-  for (rr=(&w30), cs=w45+0; cs!=w45+1; cs+=1) *rr++ = *cs;
-  /* #216: @30 = (@27?@30:0) */
-  w30  = (w27?w30:0);
-  /* #217: @27 = (!@27) */
-  w27 = (! w27 );
-  /* #218: @27 = (@27?@28:0) */
-  w27  = (w27?w28:0);
-  /* #219: @30 = (@30+@27) */
-  w30 += w27;
-  /* #220: @26 = (@26?@30:0) */
-  w26  = (w26?w30:0);
-  /* #221: @14 = (@14+@26) */
-  w14 += w26;
-  /* #222: @23 = (@23<@14) */
-  w23  = (w23<w14);
-  /* #223: @26 = @46[0] */
-  for (rr=(&w26), cs=w46+0; cs!=w46+1; cs+=1) *rr++ = *cs;
-  /* #224: @26 = (@23?@26:0) */
-  w26  = (w23?w26:0);
-  /* #225: @30 = (!@23) */
-  w30 = (! w23 );
-  /* #226: @30 = (@30?@14:0) */
-  w30  = (w30?w14:0);
-  /* #227: @26 = (@26+@30) */
-  w26 += w30;
-  /* #228: @29 = (@29<@26) */
-  w29  = (w29<w26);
-  /* #229: @24 = (@29?@24:0) */
-  w24  = (w29?w24:0);
-  /* #230: @26 = (!@29) */
-  w26 = (! w29 );
-  /* #231: @13 = (@23?@13:0) */
-  w13  = (w23?w13:0);
-  /* #232: @30 = (!@23) */
-  w30 = (! w23 );
-  /* #233: @30 = (@30?@25:0) */
-  w30  = (w30?w25:0);
-  /* #234: @13 = (@13+@30) */
-  w13 += w30;
-  /* #235: @26 = (@26?@13:0) */
-  w26  = (w26?w13:0);
-  /* #236: @24 = (@24+@26) */
+  /* #165: @25 = @33[0] */
+  for (rr=(&w25), cs=w33+0; cs!=w33+1; cs+=1) *rr++ = *cs;
+  /* #166: @25 = (@21?@25:0) */
+  w25  = (w21?w25:0);
+  /* #167: @21 = (!@21) */
+  w21 = (! w21 );
+  /* #168: @21 = (@21?@16:0) */
+  w21  = (w21?w16:0);
+  /* #169: @25 = (@25+@21) */
+  w25 += w21;
+  /* #170: @26 = (@26?@25:0) */
+  w26  = (w26?w25:0);
+  /* #171: @24 = (@24+@26) */
   w24 += w26;
-  /* #237: {@26, @13, @30, @6, @8, @25} = pff_cost(@0, @1, @24) */
+  /* #172: @20 = (@20<@24) */
+  w20  = (w20<w24);
+  /* #173: @26 = @31[0] */
+  for (rr=(&w26), cs=w31+0; cs!=w31+1; cs+=1) *rr++ = *cs;
+  /* #174: @26 = (@20?@26:0) */
+  w26  = (w20?w26:0);
+  /* #175: @25 = (!@20) */
+  w25 = (! w20 );
+  /* #176: @25 = (@25?@24:0) */
+  w25  = (w25?w24:0);
+  /* #177: @26 = (@26+@25) */
+  w26 += w25;
+  /* #178: @27 = (@27<@26) */
+  w27  = (w27<w26);
+  /* #179: @15 = (@27?@15:0) */
+  w15  = (w27?w15:0);
+  /* #180: @26 = (!@27) */
+  w26 = (! w27 );
+  /* #181: @23 = (@20?@23:0) */
+  w23  = (w20?w23:0);
+  /* #182: @25 = (!@20) */
+  w25 = (! w20 );
+  /* #183: @25 = (@25?@22:0) */
+  w25  = (w25?w22:0);
+  /* #184: @23 = (@23+@25) */
+  w23 += w25;
+  /* #185: @26 = (@26?@23:0) */
+  w26  = (w26?w23:0);
+  /* #186: @15 = (@15+@26) */
+  w15 += w26;
+  /* #187: {@26, @23, @25, @6, @8, @22} = pff_cost(@0, @1, @15) */
   arg1[0]=w00;
   arg1[1]=w01;
-  arg1[2]=(&w24);
+  arg1[2]=(&w15);
   res1[0]=(&w26);
-  res1[1]=(&w13);
-  res1[2]=(&w30);
+  res1[1]=(&w23);
+  res1[2]=(&w25);
   res1[3]=w06;
   res1[4]=w08;
-  res1[5]=(&w25);
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
-  /* #238: @47 = repmat(@0, 4) */
-  for (i=0;i<4;++i) {
-    casadi_copy(w00, 4, w47+ i*4);
-  }
-  /* #239: @5 = repmat(@1, 4) */
-  for (i=0;i<4;++i) {
-    casadi_copy(w01, 2, w05+ i*2);
-  }
-  /* #240: @27 = 1e-12 */
-  w27 = 9.9999999999999998e-13;
-  /* #241: @48 = pff_coeffs(@0, @1) */
+  res1[5]=(&w22);
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  /* #188: @21 = 3 */
+  w21 = 3.;
+  /* #189: @16 = 0 */
+  w16 = 0.;
+  /* #190: @10 = ones(1x4) */
+  casadi_fill(w10, 4, 1.);
+  /* #191: @34 = zeros(5x1) */
+  casadi_clear(w34, 5);
+  /* #192: @35 = zeros(5x1) */
+  casadi_clear(w35, 5);
+  /* #193: @36 = 
+  [[1, 0, 0, 0, 0], 
+   [1, 0.25, 0, 0, 0], 
+   [1, 0.5, 0.166667, 0, 0], 
+   [1, 0.75, 0.5, 0.25, 0], 
+   [1, 1, 1, 1, 1]] */
+  wr36 = casadi_c4;
+  /* #194: @37 = pff_coeffs(@0, @1) */
   arg1[0]=w00;
   arg1[1]=w01;
-  res1[0]=w48;
-  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
-  /* #242: @28 = @46[1] */
-  for (rr=(&w28), cs=w46+1; cs!=w46+2; cs+=1) *rr++ = *cs;
-  /* #243: @28 = (@29?@28:0) */
-  w28  = (w29?w28:0);
-  /* #244: @29 = (!@29) */
-  w29 = (! w29 );
-  /* #245: @15 = @46[0] */
-  for (rr=(&w15), cs=w46+0; cs!=w46+1; cs+=1) *rr++ = *cs;
-  /* #246: @15 = (@23?@15:0) */
-  w15  = (w23?w15:0);
-  /* #247: @23 = (!@23) */
-  w23 = (! w23 );
-  /* #248: @23 = (@23?@14:0) */
-  w23  = (w23?w14:0);
-  /* #249: @15 = (@15+@23) */
-  w15 += w23;
-  /* #250: @29 = (@29?@15:0) */
-  w29  = (w29?w15:0);
-  /* #251: @28 = (@28+@29) */
-  w28 += w29;
-  /* #252: @49 = [0, 1, 2, 3, 4] */
-  casadi_copy(casadi_c5, 5, w49);
-  /* #253: @49 = pow(@28,@49) */
-  for (i=0, rr=w49, cs=w49; i<5; ++i) (*rr++)  = pow(w28,(*cs++));
-  /* #254: @48 = (@48*@49) */
-  for (i=0, rr=w48, cs=w49; i<5; ++i) (*rr++) *= (*cs++);
-  /* #255: @29 = 1e-300 */
-  w29 = 1.0000000000000000e-300;
-  /* #256: @49 = fabs(@48) */
-  for (i=0, rr=w49, cs=w48; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
-  /* #257: @15 = max(@49) */
-  w15 = casadi_mmax(w49, 5, 1);
-  /* #258: @29 = (@29+@15) */
-  w29 += w15;
-  /* #259: @48 = (@48/@29) */
-  for (i=0, rr=w48; i<5; ++i) (*rr++) /= w29;
-  /* #260: @29 = descartes_count(@48) */
-  arg1[0]=w48;
-  res1[0]=(&w29);
-  if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
-  /* #261: @15 = 1 */
-  w15 = 1.;
-  /* #262: @29 = (@29<=@15) */
-  w29  = (w29<=w15);
-  /* #263: @29 = (!@29) */
-  w29 = (! w29 );
-  /* #264: @15 = 1 */
-  w15 = 1.;
-  /* #265: @29 = (@29?@15:0) */
-  w29  = (w29?w15:0);
-  /* #266: @50 = roots_switch(@29, @48) */
-  arg1[0]=(&w29);
-  arg1[1]=w48;
-  res1[0]=w50;
-  if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
-  /* #267: @51 = (@27<@50) */
-  for (i=0, rr=w51, cs=w50; i<4; ++i) (*rr++)  = (w27<(*cs++));
-  /* #268: @50 = (@51?@50:0) */
-  for (i=0, rr=w50, cr=w51, cs=w50; i<4; ++i) (*rr++)  = ((*cr++)?cs[i]:0);
-  /* #269: @51 = (!@51) */
-  for (i=0, rr=w51, cs=w51; i<4; ++i) *rr++ = (! *cs++ );
-  /* #270: @27 = 1 */
+  res1[0]=w37;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  /* #195: @17 = @31[1] */
+  for (rr=(&w17), cs=w31+1; cs!=w31+2; cs+=1) *rr++ = *cs;
+  /* #196: @17 = (@27?@17:0) */
+  w17  = (w27?w17:0);
+  /* #197: @27 = (!@27) */
+  w27 = (! w27 );
+  /* #198: @28 = @31[0] */
+  for (rr=(&w28), cs=w31+0; cs!=w31+1; cs+=1) *rr++ = *cs;
+  /* #199: @28 = (@20?@28:0) */
+  w28  = (w20?w28:0);
+  /* #200: @20 = (!@20) */
+  w20 = (! w20 );
+  /* #201: @20 = (@20?@24:0) */
+  w20  = (w20?w24:0);
+  /* #202: @28 = (@28+@20) */
+  w28 += w20;
+  /* #203: @27 = (@27?@28:0) */
+  w27  = (w27?w28:0);
+  /* #204: @17 = (@17+@27) */
+  w17 += w27;
+  /* #205: @38 = [0, 1, 2, 3, 4] */
+  casadi_copy(casadi_c5, 5, w38);
+  /* #206: @38 = pow(@17,@38) */
+  for (i=0, rr=w38, cs=w38; i<5; ++i) (*rr++)  = pow(w17,(*cs++));
+  /* #207: @37 = (@37*@38) */
+  for (i=0, rr=w37, cs=w38; i<5; ++i) (*rr++) *= (*cs++);
+  /* #208: @27 = 1e-300 */
+  w27 = 1.0000000000000000e-300;
+  /* #209: @38 = fabs(@37) */
+  for (i=0, rr=w38, cs=w37; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #210: @28 = max(@38) */
+  w28 = casadi_mmax(w38, 5, 1);
+  /* #211: @27 = (@27+@28) */
+  w27 += w28;
+  /* #212: @37 = (@37/@27) */
+  for (i=0, rr=w37; i<5; ++i) (*rr++) /= w27;
+  /* #213: @27 = 1e-300 */
+  w27 = 1.0000000000000000e-300;
+  /* #214: @38 = fabs(@37) */
+  for (i=0, rr=w38, cs=w37; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #215: @28 = max(@38) */
+  w28 = casadi_mmax(w38, 5, 1);
+  /* #216: @27 = (@27+@28) */
+  w27 += w28;
+  /* #217: @38 = (@37/@27) */
+  for (i=0, rr=w38, cr=w37; i<5; ++i) (*rr++)  = ((*cr++)/w27);
+  /* #218: @35 = mac(@36,@38,@35) */
+  casadi_mtimes_dense(wr36, 5, 5, w38, 1, w35, 0);
+  /* #219: @34 = (@34<=@35) */
+  for (i=0, rr=w34, cr=w34, cs=w35; i<5; ++i) (*rr++)  = ((*cr++)<=(*cs++));
+  /* #220: @39 = @34[1:5] */
+  for (rr=w39, cs=w34+1; cs!=w34+5; cs+=1) *rr++ = *cs;
+  /* #221: @40 = @34[:4] */
+  for (rr=w40, cs=w34+0; cs!=w34+4; cs+=1) *rr++ = *cs;
+  /* #222: @39 = (@39-@40) */
+  for (i=0, rr=w39, cs=w40; i<4; ++i) (*rr++) -= (*cs++);
+  /* #223: @39 = fabs(@39) */
+  for (i=0, rr=w39, cs=w39; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #224: @34 = fabs(@35) */
+  for (i=0, rr=w34, cs=w35; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #225: @27 = 1e-12 */
+  w27 = 9.9999999999999998e-13;
+  /* #226: @35 = fabs(@35) */
+  for (i=0, rr=w35, cs=w35; i<5; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #227: @28 = max(@35) */
+  w28 = casadi_mmax(w35, 5, 1);
+  /* #228: @27 = (@27*@28) */
+  w27 *= w28;
+  /* #229: @34 = (@34<=@27) */
+  for (i=0, rr=w34, cr=w34; i<5; ++i) (*rr++)  = ((*cr++)<=w27);
+  /* #230: @40 = @34[1:5] */
+  for (rr=w40, cs=w34+1; cs!=w34+5; cs+=1) *rr++ = *cs;
+  /* #231: @41 = @34[:4] */
+  for (rr=w41, cs=w34+0; cs!=w34+4; cs+=1) *rr++ = *cs;
+  /* #232: @40 = fmax(@40,@41) */
+  for (i=0, rr=w40, cr=w40, cs=w41; i<4; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #233: @39 = fmax(@39,@40) */
+  for (i=0, rr=w39, cr=w39, cs=w40; i<4; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #234: @16 = mac(@10,@39,@16) */
+  casadi_mtimes_dense(w10, 1, 4, w39, 1, (&w16), 0);
+  /* #235: @27 = 1 */
   w27 = 1.;
-  /* #271: @51 = (@51?@27:0) */
-  for (i=0, rr=w51, cr=w51; i<4; ++i) (*rr++)  = ((*cr++)?w27:0);
-  /* #272: @50 = (@50+@51) */
-  for (i=0, rr=w50, cs=w51; i<4; ++i) (*rr++) += (*cs++);
-  /* #273: @50 = (@50*@28) */
-  for (i=0, rr=w50; i<4; ++i) (*rr++) *= w28;
-  /* #274: @51 = @50' */
-  casadi_copy(w50, 4, w51);
-  /* #275: {@52, @53, @54, @55, @56, @57} = map4_pff_cost(@47, @5, @51) */
-  arg1[0]=w47;
-  arg1[1]=w05;
-  arg1[2]=w51;
-  res1[0]=w52;
-  res1[1]=w53;
-  res1[2]=w54;
-  res1[3]=w55;
-  res1[4]=w56;
-  res1[5]=w57;
-  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
-  /* #276: @28 = @52[3] */
-  for (rr=(&w28), cs=w52+3; cs!=w52+4; cs+=1) *rr++ = *cs;
-  /* #277: @27 = @52[2] */
-  for (rr=(&w27), cs=w52+2; cs!=w52+3; cs+=1) *rr++ = *cs;
-  /* #278: @29 = @52[1] */
-  for (rr=(&w29), cs=w52+1; cs!=w52+2; cs+=1) *rr++ = *cs;
-  /* #279: @15 = @52[0] */
-  for (rr=(&w15), cs=w52+0; cs!=w52+1; cs+=1) *rr++ = *cs;
-  /* #280: @29 = (@29<@15) */
-  w29  = (w29<w15);
-  /* #281: @23 = @52[1] */
-  for (rr=(&w23), cs=w52+1; cs!=w52+2; cs+=1) *rr++ = *cs;
-  /* #282: @23 = (@29?@23:0) */
-  w23  = (w29?w23:0);
-  /* #283: @14 = (!@29) */
-  w14 = (! w29 );
-  /* #284: @14 = (@14?@15:0) */
-  w14  = (w14?w15:0);
-  /* #285: @23 = (@23+@14) */
-  w23 += w14;
-  /* #286: @27 = (@27<@23) */
-  w27  = (w27<w23);
-  /* #287: @14 = @52[2] */
-  for (rr=(&w14), cs=w52+2; cs!=w52+3; cs+=1) *rr++ = *cs;
-  /* #288: @14 = (@27?@14:0) */
-  w14  = (w27?w14:0);
-  /* #289: @15 = (!@27) */
-  w15 = (! w27 );
-  /* #290: @15 = (@15?@23:0) */
-  w15  = (w15?w23:0);
-  /* #291: @14 = (@14+@15) */
-  w14 += w15;
-  /* #292: @28 = (@28<@14) */
-  w28  = (w28<w14);
-  /* #293: @15 = @52[3] */
-  for (rr=(&w15), cs=w52+3; cs!=w52+4; cs+=1) *rr++ = *cs;
-  /* #294: @15 = (@28?@15:0) */
-  w15  = (w28?w15:0);
-  /* #295: @23 = (!@28) */
-  w23 = (! w28 );
-  /* #296: @23 = (@23?@14:0) */
-  w23  = (w23?w14:0);
-  /* #297: @15 = (@15+@23) */
-  w15 += w23;
-  /* #298: @15 = (@26<@15) */
-  w15  = (w26<w15);
-  /* #299: @24 = (@15?@24:0) */
-  w24  = (w15?w24:0);
-  /* #300: @23 = (!@15) */
-  w23 = (! w15 );
-  /* #301: @50 = @50' */
-  /* #302: @14 = @50[3] */
-  for (rr=(&w14), cs=w50+3; cs!=w50+4; cs+=1) *rr++ = *cs;
-  /* #303: @14 = (@28?@14:0) */
-  w14  = (w28?w14:0);
-  /* #304: @31 = (!@28) */
-  w31 = (! w28 );
-  /* #305: @16 = @50[2] */
-  for (rr=(&w16), cs=w50+2; cs!=w50+3; cs+=1) *rr++ = *cs;
-  /* #306: @16 = (@27?@16:0) */
-  w16  = (w27?w16:0);
-  /* #307: @32 = (!@27) */
-  w32 = (! w27 );
-  /* #308: @17 = @50[1] */
-  for (rr=(&w17), cs=w50+1; cs!=w50+2; cs+=1) *rr++ = *cs;
-  /* #309: @17 = (@29?@17:0) */
-  w17  = (w29?w17:0);
-  /* #310: @33 = (!@29) */
-  w33 = (! w29 );
-  /* #311: @18 = @50[0] */
-  for (rr=(&w18), cs=w50+0; cs!=w50+1; cs+=1) *rr++ = *cs;
-  /* #312: @33 = (@33?@18:0) */
-  w33  = (w33?w18:0);
-  /* #313: @17 = (@17+@33) */
-  w17 += w33;
-  /* #314: @32 = (@32?@17:0) */
-  w32  = (w32?w17:0);
-  /* #315: @16 = (@16+@32) */
-  w16 += w32;
-  /* #316: @31 = (@31?@16:0) */
-  w31  = (w31?w16:0);
-  /* #317: @14 = (@14+@31) */
-  w14 += w31;
-  /* #318: @23 = (@23?@14:0) */
-  w23  = (w23?w14:0);
-  /* #319: @24 = (@24+@23) */
-  w24 += w23;
-  /* #320: @4 = (@4*@24) */
-  w04 *= w24;
-  /* #321: {NULL, NULL, NULL, NULL, NULL, @23} = pff_cost(@0, @1, @4) */
+  /* #236: @16 = (@16<=@27) */
+  w16  = (w16<=w27);
+  /* #237: @16 = (!@16) */
+  w16 = (! w16 );
+  /* #238: @27 = 0 */
+  w27 = 0.;
+  /* #239: @42 = ones(1x3) */
+  casadi_fill(w42, 3, 1.);
+  /* #240: @10 = zeros(4x1) */
+  casadi_clear(w10, 4);
+  /* #241: @39 = zeros(4x1) */
+  casadi_clear(w39, 4);
+  /* #242: @43 = 
+  [[1, 0, 0, 0], 
+   [1, 0.333333, 0, 0], 
+   [1, 0.666667, 0.333333, 0], 
+   [1, 1, 1, 1]] */
+  wr43 = casadi_c6;
+  /* #243: @40 = [1, 2, 3, 4] */
+  casadi_copy(casadi_c0, 4, w40);
+  /* #244: @41 = @37[1:5] */
+  for (rr=w41, cs=w37+1; cs!=w37+5; cs+=1) *rr++ = *cs;
+  /* #245: @40 = (@40*@41) */
+  for (i=0, rr=w40, cs=w41; i<4; ++i) (*rr++) *= (*cs++);
+  /* #246: @28 = 1e-300 */
+  w28 = 1.0000000000000000e-300;
+  /* #247: @41 = fabs(@40) */
+  for (i=0, rr=w41, cs=w40; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #248: @20 = max(@41) */
+  w20 = casadi_mmax(w41, 4, 1);
+  /* #249: @28 = (@28+@20) */
+  w28 += w20;
+  /* #250: @40 = (@40/@28) */
+  for (i=0, rr=w40; i<4; ++i) (*rr++) /= w28;
+  /* #251: @39 = mac(@43,@40,@39) */
+  casadi_mtimes_dense(wr43, 4, 4, w40, 1, w39, 0);
+  /* #252: @10 = (@10<=@39) */
+  for (i=0, rr=w10, cr=w10, cs=w39; i<4; ++i) (*rr++)  = ((*cr++)<=(*cs++));
+  /* #253: @44 = @10[1:4] */
+  for (rr=w44, cs=w10+1; cs!=w10+4; cs+=1) *rr++ = *cs;
+  /* #254: @45 = @10[:3] */
+  for (rr=w45, cs=w10+0; cs!=w10+3; cs+=1) *rr++ = *cs;
+  /* #255: @44 = (@44-@45) */
+  for (i=0, rr=w44, cs=w45; i<3; ++i) (*rr++) -= (*cs++);
+  /* #256: @44 = fabs(@44) */
+  for (i=0, rr=w44, cs=w44; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #257: @10 = fabs(@39) */
+  for (i=0, rr=w10, cs=w39; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #258: @28 = 1e-12 */
+  w28 = 9.9999999999999998e-13;
+  /* #259: @39 = fabs(@39) */
+  for (i=0, rr=w39, cs=w39; i<4; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #260: @20 = max(@39) */
+  w20 = casadi_mmax(w39, 4, 1);
+  /* #261: @28 = (@28*@20) */
+  w28 *= w20;
+  /* #262: @10 = (@10<=@28) */
+  for (i=0, rr=w10, cr=w10; i<4; ++i) (*rr++)  = ((*cr++)<=w28);
+  /* #263: @45 = @10[1:4] */
+  for (rr=w45, cs=w10+1; cs!=w10+4; cs+=1) *rr++ = *cs;
+  /* #264: @46 = @10[:3] */
+  for (rr=w46, cs=w10+0; cs!=w10+3; cs+=1) *rr++ = *cs;
+  /* #265: @45 = fmax(@45,@46) */
+  for (i=0, rr=w45, cr=w45, cs=w46; i<3; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #266: @44 = fmax(@44,@45) */
+  for (i=0, rr=w44, cr=w44, cs=w45; i<3; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #267: @27 = mac(@42,@44,@27) */
+  casadi_mtimes_dense(w42, 1, 3, w44, 1, (&w27), 0);
+  /* #268: @28 = 1 */
+  w28 = 1.;
+  /* #269: @27 = (@27<=@28) */
+  w27  = (w27<=w28);
+  /* #270: @28 = 1 */
+  w28 = 1.;
+  /* #271: @28 = (@27?@28:0) */
+  w28  = (w27?w28:0);
+  /* #272: @27 = (!@27) */
+  w27 = (! w27 );
+  /* #273: @20 = 0 */
+  w20 = 0.;
+  /* #274: @31 = ones(1x2) */
+  casadi_fill(w31, 2, 1.);
+  /* #275: @42 = zeros(3x1) */
+  casadi_clear(w42, 3);
+  /* #276: @44 = zeros(3x1) */
+  casadi_clear(w44, 3);
+  /* #277: @47 = 
+  [[1, 0, 0], 
+   [1, 0.5, 0], 
+   [1, 1, 1]] */
+  wr47 = casadi_c7;
+  /* #278: @45 = [2, 6, 12] */
+  casadi_copy(casadi_c1, 3, w45);
+  /* #279: @46 = @37[2:5] */
+  for (rr=w46, cs=w37+2; cs!=w37+5; cs+=1) *rr++ = *cs;
+  /* #280: @45 = (@45*@46) */
+  for (i=0, rr=w45, cs=w46; i<3; ++i) (*rr++) *= (*cs++);
+  /* #281: @24 = 1e-300 */
+  w24 = 1.0000000000000000e-300;
+  /* #282: @46 = fabs(@45) */
+  for (i=0, rr=w46, cs=w45; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #283: @18 = max(@46) */
+  w18 = casadi_mmax(w46, 3, 1);
+  /* #284: @24 = (@24+@18) */
+  w24 += w18;
+  /* #285: @45 = (@45/@24) */
+  for (i=0, rr=w45; i<3; ++i) (*rr++) /= w24;
+  /* #286: @44 = mac(@47,@45,@44) */
+  casadi_mtimes_dense(wr47, 3, 3, w45, 1, w44, 0);
+  /* #287: @42 = (@42<=@44) */
+  for (i=0, rr=w42, cr=w42, cs=w44; i<3; ++i) (*rr++)  = ((*cr++)<=(*cs++));
+  /* #288: @33 = @42[1:3] */
+  for (rr=w33, cs=w42+1; cs!=w42+3; cs+=1) *rr++ = *cs;
+  /* #289: @32 = @42[:2] */
+  for (rr=w32, cs=w42+0; cs!=w42+2; cs+=1) *rr++ = *cs;
+  /* #290: @33 = (@33-@32) */
+  for (i=0, rr=w33, cs=w32; i<2; ++i) (*rr++) -= (*cs++);
+  /* #291: @33 = fabs(@33) */
+  for (i=0, rr=w33, cs=w33; i<2; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #292: @42 = fabs(@44) */
+  for (i=0, rr=w42, cs=w44; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #293: @24 = 1e-12 */
+  w24 = 9.9999999999999998e-13;
+  /* #294: @44 = fabs(@44) */
+  for (i=0, rr=w44, cs=w44; i<3; ++i) *rr++ = casadi_fabs( *cs++ );
+  /* #295: @18 = max(@44) */
+  w18 = casadi_mmax(w44, 3, 1);
+  /* #296: @24 = (@24*@18) */
+  w24 *= w18;
+  /* #297: @42 = (@42<=@24) */
+  for (i=0, rr=w42, cr=w42; i<3; ++i) (*rr++)  = ((*cr++)<=w24);
+  /* #298: @32 = @42[1:3] */
+  for (rr=w32, cs=w42+1; cs!=w42+3; cs+=1) *rr++ = *cs;
+  /* #299: @48 = @42[:2] */
+  for (rr=w48, cs=w42+0; cs!=w42+2; cs+=1) *rr++ = *cs;
+  /* #300: @32 = fmax(@32,@48) */
+  for (i=0, rr=w32, cr=w32, cs=w48; i<2; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #301: @33 = fmax(@33,@32) */
+  for (i=0, rr=w33, cr=w33, cs=w32; i<2; ++i) (*rr++)  = casadi_fmax((*cr++),(*cs++));
+  /* #302: @20 = mac(@31,@33,@20) */
+  casadi_mtimes_dense(w31, 1, 2, w33, 1, (&w20), 0);
+  /* #303: @24 = 1 */
+  w24 = 1.;
+  /* #304: @20 = (@20<=@24) */
+  w20  = (w20<=w24);
+  /* #305: @24 = 2 */
+  w24 = 2.;
+  /* #306: @24 = (@20?@24:0) */
+  w24  = (w20?w24:0);
+  /* #307: @20 = (!@20) */
+  w20 = (! w20 );
+  /* #308: @18 = 3 */
+  w18 = 3.;
+  /* #309: @20 = (@20?@18:0) */
+  w20  = (w20?w18:0);
+  /* #310: @24 = (@24+@20) */
+  w24 += w20;
+  /* #311: @27 = (@27?@24:0) */
+  w27  = (w27?w24:0);
+  /* #312: @28 = (@28+@27) */
+  w28 += w27;
+  /* #313: @16 = (@16?@28:0) */
+  w16  = (w16?w28:0);
+  /* #314: @21 = fmin(@21,@16) */
+  w21  = casadi_fmin(w21,w16);
+  /* #315: {@16, @28, @27, @24, @10, @39, @20} = pff_opt_switch(@21, @0, @1, @37, @17) */
+  arg1[0]=(&w21);
+  arg1[1]=w00;
+  arg1[2]=w01;
+  arg1[3]=w37;
+  arg1[4]=(&w17);
+  res1[0]=(&w16);
+  res1[1]=(&w28);
+  res1[2]=(&w27);
+  res1[3]=(&w24);
+  res1[4]=w10;
+  res1[5]=w39;
+  res1[6]=(&w20);
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  /* #316: @21 = (@26<@28) */
+  w21  = (w26<w28);
+  /* #317: @15 = (@21?@15:0) */
+  w15  = (w21?w15:0);
+  /* #318: @17 = (!@21) */
+  w17 = (! w21 );
+  /* #319: @17 = (@17?@16:0) */
+  w17  = (w17?w16:0);
+  /* #320: @15 = (@15+@17) */
+  w15 += w17;
+  /* #321: @4 = (@4*@15) */
+  w04 *= w15;
+  /* #322: {NULL, NULL, NULL, NULL, NULL, @17} = pff_cost(@0, @1, @4) */
   arg1[0]=w00;
   arg1[1]=w01;
   arg1[2]=(&w04);
@@ -14728,457 +15660,265 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=0;
   res1[3]=0;
   res1[4]=0;
-  res1[5]=(&w23);
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
-  /* #322: @14 = (@4-@24) */
-  w14  = (w04-w24);
-  /* #323: @14 = (@23*@14) */
-  w14  = (w23*w14);
-  /* #324: @25 = (@15?@25:0) */
-  w25  = (w15?w25:0);
-  /* #325: @31 = (!@15) */
-  w31 = (! w15 );
-  /* #326: @16 = @57[3] */
-  for (rr=(&w16), cs=w57+3; cs!=w57+4; cs+=1) *rr++ = *cs;
-  /* #327: @16 = (@28?@16:0) */
-  w16  = (w28?w16:0);
-  /* #328: @32 = (!@28) */
-  w32 = (! w28 );
-  /* #329: @17 = @57[2] */
-  for (rr=(&w17), cs=w57+2; cs!=w57+3; cs+=1) *rr++ = *cs;
-  /* #330: @17 = (@27?@17:0) */
-  w17  = (w27?w17:0);
-  /* #331: @33 = (!@27) */
-  w33 = (! w27 );
-  /* #332: @18 = @57[1] */
-  for (rr=(&w18), cs=w57+1; cs!=w57+2; cs+=1) *rr++ = *cs;
-  /* #333: @18 = (@29?@18:0) */
-  w18  = (w29?w18:0);
-  /* #334: @34 = (!@29) */
-  w34 = (! w29 );
-  /* #335: @19 = @57[0] */
-  for (rr=(&w19), cs=w57+0; cs!=w57+1; cs+=1) *rr++ = *cs;
-  /* #336: @34 = (@34?@19:0) */
-  w34  = (w34?w19:0);
-  /* #337: @18 = (@18+@34) */
-  w18 += w34;
-  /* #338: @33 = (@33?@18:0) */
-  w33  = (w33?w18:0);
-  /* #339: @17 = (@17+@33) */
-  w17 += w33;
-  /* #340: @32 = (@32?@17:0) */
-  w32  = (w32?w17:0);
-  /* #341: @16 = (@16+@32) */
-  w16 += w32;
-  /* #342: @31 = (@31?@16:0) */
-  w31  = (w31?w16:0);
-  /* #343: @25 = (@25+@31) */
-  w25 += w31;
-  /* #344: @31 = (@23-@25) */
-  w31  = (w23-w25);
-  /* #345: @14 = (@14/@31) */
-  w14 /= w31;
-  /* #346: @14 = (@4-@14) */
-  w14  = (w04-w14);
-  /* #347: @3 = (@3<@14) */
-  w03  = (w03<w14);
-  /* #348: @31 = (2.*@24) */
-  w31 = (2.* w24 );
-  /* #349: @31 = (@14<@31) */
-  w31  = (w14<w31);
-  /* #350: @3 = (@3&&@31) */
-  w03  = (w03&&w31);
-  /* #351: @14 = (@3?@14:0) */
-  w14  = (w03?w14:0);
-  /* #352: @3 = (!@3) */
+  res1[5]=(&w17);
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  /* #323: @16 = (@4-@15) */
+  w16  = (w04-w15);
+  /* #324: @16 = (@17*@16) */
+  w16  = (w17*w16);
+  /* #325: @22 = (@21?@22:0) */
+  w22  = (w21?w22:0);
+  /* #326: @18 = (!@21) */
+  w18 = (! w21 );
+  /* #327: @18 = (@18?@20:0) */
+  w18  = (w18?w20:0);
+  /* #328: @22 = (@22+@18) */
+  w22 += w18;
+  /* #329: @18 = (@17-@22) */
+  w18  = (w17-w22);
+  /* #330: @16 = (@16/@18) */
+  w16 /= w18;
+  /* #331: @16 = (@4-@16) */
+  w16  = (w04-w16);
+  /* #332: @3 = (@3<@16) */
+  w03  = (w03<w16);
+  /* #333: @18 = (2.*@15) */
+  w18 = (2.* w15 );
+  /* #334: @18 = (@16<@18) */
+  w18  = (w16<w18);
+  /* #335: @3 = (@3&&@18) */
+  w03  = (w03&&w18);
+  /* #336: @16 = (@3?@16:0) */
+  w16  = (w03?w16:0);
+  /* #337: @3 = (!@3) */
   w03 = (! w03 );
-  /* #353: @3 = (@3?@24:0) */
-  w03  = (w03?w24:0);
-  /* #354: @14 = (@14+@3) */
-  w14 += w03;
-  /* #355: {@3, @31, @16, @57, @50, @32} = pff_cost(@0, @1, @14) */
+  /* #338: @3 = (@3?@15:0) */
+  w03  = (w03?w15:0);
+  /* #339: @16 = (@16+@3) */
+  w16 += w03;
+  /* #340: {@3, @18, @20, @40, @41, @29} = pff_cost(@0, @1, @16) */
   arg1[0]=w00;
   arg1[1]=w01;
-  arg1[2]=(&w14);
+  arg1[2]=(&w16);
   res1[0]=(&w03);
-  res1[1]=(&w31);
-  res1[2]=(&w16);
-  res1[3]=w57;
-  res1[4]=w50;
-  res1[5]=(&w32);
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
-  /* #356: @17 = (@14-@4) */
-  w17  = (w14-w04);
-  /* #357: @17 = (@32*@17) */
-  w17  = (w32*w17);
-  /* #358: @23 = (@32-@23) */
-  w23  = (w32-w23);
-  /* #359: @17 = (@17/@23) */
-  w17 /= w23;
-  /* #360: @17 = (@14-@17) */
-  w17  = (w14-w17);
-  /* #361: @2 = (@2<@17) */
-  w02  = (w02<w17);
-  /* #362: @23 = (2.*@4) */
-  w23 = (2.* w04 );
-  /* #363: @23 = (@17<@23) */
-  w23  = (w17<w23);
-  /* #364: @2 = (@2&&@23) */
-  w02  = (w02&&w23);
-  /* #365: @17 = (@2?@17:0) */
-  w17  = (w02?w17:0);
-  /* #366: @2 = (!@2) */
+  res1[1]=(&w18);
+  res1[2]=(&w20);
+  res1[3]=w40;
+  res1[4]=w41;
+  res1[5]=(&w29);
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  /* #341: @19 = (@16-@4) */
+  w19  = (w16-w04);
+  /* #342: @19 = (@29*@19) */
+  w19  = (w29*w19);
+  /* #343: @17 = (@29-@17) */
+  w17  = (w29-w17);
+  /* #344: @19 = (@19/@17) */
+  w19 /= w17;
+  /* #345: @19 = (@16-@19) */
+  w19  = (w16-w19);
+  /* #346: @2 = (@2<@19) */
+  w02  = (w02<w19);
+  /* #347: @17 = (2.*@4) */
+  w17 = (2.* w04 );
+  /* #348: @17 = (@19<@17) */
+  w17  = (w19<w17);
+  /* #349: @2 = (@2&&@17) */
+  w02  = (w02&&w17);
+  /* #350: @19 = (@2?@19:0) */
+  w19  = (w02?w19:0);
+  /* #351: @2 = (!@2) */
   w02 = (! w02 );
-  /* #367: @2 = (@2?@4:0) */
+  /* #352: @2 = (@2?@4:0) */
   w02  = (w02?w04:0);
-  /* #368: @17 = (@17+@2) */
-  w17 += w02;
-  /* #369: {@2, @4, @23, @51, @58, @33} = pff_cost(@0, @1, @17) */
+  /* #353: @19 = (@19+@2) */
+  w19 += w02;
+  /* #354: {@2, @4, @17, @49, @50, @30} = pff_cost(@0, @1, @19) */
   arg1[0]=w00;
   arg1[1]=w01;
-  arg1[2]=(&w17);
+  arg1[2]=(&w19);
   res1[0]=(&w02);
   res1[1]=(&w04);
-  res1[2]=(&w23);
-  res1[3]=w51;
-  res1[4]=w58;
-  res1[5]=(&w33);
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
-  /* #370: @26 = (@15?@26:0) */
-  w26  = (w15?w26:0);
-  /* #371: @18 = (!@15) */
-  w18 = (! w15 );
-  /* #372: @34 = @52[3] */
-  for (rr=(&w34), cs=w52+3; cs!=w52+4; cs+=1) *rr++ = *cs;
-  /* #373: @34 = (@28?@34:0) */
-  w34  = (w28?w34:0);
-  /* #374: @19 = (!@28) */
+  res1[2]=(&w17);
+  res1[3]=w49;
+  res1[4]=w50;
+  res1[5]=(&w30);
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  /* #355: @26 = (@21?@26:0) */
+  w26  = (w21?w26:0);
+  /* #356: @51 = (!@21) */
+  w51 = (! w21 );
+  /* #357: @51 = (@51?@28:0) */
+  w51  = (w51?w28:0);
+  /* #358: @26 = (@26+@51) */
+  w26 += w51;
+  /* #359: @51 = (@3<@26) */
+  w51  = (w03<w26);
+  /* #360: @3 = (@51?@3:0) */
+  w03  = (w51?w03:0);
+  /* #361: @28 = (!@51) */
+  w28 = (! w51 );
+  /* #362: @28 = (@28?@26:0) */
+  w28  = (w28?w26:0);
+  /* #363: @3 = (@3+@28) */
+  w03 += w28;
+  /* #364: @28 = (@2<@3) */
+  w28  = (w02<w03);
+  /* #365: @19 = (@28?@19:0) */
+  w19  = (w28?w19:0);
+  /* #366: @26 = (!@28) */
+  w26 = (! w28 );
+  /* #367: @16 = (@51?@16:0) */
+  w16  = (w51?w16:0);
+  /* #368: @52 = (!@51) */
+  w52 = (! w51 );
+  /* #369: @52 = (@52?@15:0) */
+  w52  = (w52?w15:0);
+  /* #370: @16 = (@16+@52) */
+  w16 += w52;
+  /* #371: @26 = (@26?@16:0) */
+  w26  = (w26?w16:0);
+  /* #372: @19 = (@19+@26) */
+  w19 += w26;
+  /* #373: output[0][0] = @19 */
+  if (res[0]) res[0][0] = w19;
+  /* #374: @2 = (@28?@2:0) */
+  w02  = (w28?w02:0);
+  /* #375: @19 = (!@28) */
   w19 = (! w28 );
-  /* #375: @35 = @52[2] */
-  for (rr=(&w35), cs=w52+2; cs!=w52+3; cs+=1) *rr++ = *cs;
-  /* #376: @35 = (@27?@35:0) */
-  w35  = (w27?w35:0);
-  /* #377: @20 = (!@27) */
-  w20 = (! w27 );
-  /* #378: @36 = @52[1] */
-  for (rr=(&w36), cs=w52+1; cs!=w52+2; cs+=1) *rr++ = *cs;
-  /* #379: @36 = (@29?@36:0) */
-  w36  = (w29?w36:0);
-  /* #380: @21 = (!@29) */
-  w21 = (! w29 );
-  /* #381: @37 = @52[0] */
-  for (rr=(&w37), cs=w52+0; cs!=w52+1; cs+=1) *rr++ = *cs;
-  /* #382: @21 = (@21?@37:0) */
-  w21  = (w21?w37:0);
-  /* #383: @36 = (@36+@21) */
-  w36 += w21;
-  /* #384: @20 = (@20?@36:0) */
-  w20  = (w20?w36:0);
-  /* #385: @35 = (@35+@20) */
-  w35 += w20;
-  /* #386: @19 = (@19?@35:0) */
-  w19  = (w19?w35:0);
-  /* #387: @34 = (@34+@19) */
-  w34 += w19;
-  /* #388: @18 = (@18?@34:0) */
-  w18  = (w18?w34:0);
-  /* #389: @26 = (@26+@18) */
-  w26 += w18;
-  /* #390: @18 = (@3<@26) */
-  w18  = (w03<w26);
-  /* #391: @3 = (@18?@3:0) */
-  w03  = (w18?w03:0);
-  /* #392: @34 = (!@18) */
-  w34 = (! w18 );
-  /* #393: @34 = (@34?@26:0) */
-  w34  = (w34?w26:0);
-  /* #394: @3 = (@3+@34) */
-  w03 += w34;
-  /* #395: @34 = (@2<@3) */
-  w34  = (w02<w03);
-  /* #396: @17 = (@34?@17:0) */
-  w17  = (w34?w17:0);
-  /* #397: @26 = (!@34) */
-  w26 = (! w34 );
-  /* #398: @14 = (@18?@14:0) */
-  w14  = (w18?w14:0);
-  /* #399: @19 = (!@18) */
-  w19 = (! w18 );
-  /* #400: @19 = (@19?@24:0) */
-  w19  = (w19?w24:0);
-  /* #401: @14 = (@14+@19) */
-  w14 += w19;
-  /* #402: @26 = (@26?@14:0) */
-  w26  = (w26?w14:0);
-  /* #403: @17 = (@17+@26) */
-  w17 += w26;
-  /* #404: output[0][0] = @17 */
-  if (res[0]) res[0][0] = w17;
-  /* #405: @2 = (@34?@2:0) */
-  w02  = (w34?w02:0);
-  /* #406: @17 = (!@34) */
-  w17 = (! w34 );
-  /* #407: @17 = (@17?@3:0) */
-  w17  = (w17?w03:0);
-  /* #408: @2 = (@2+@17) */
-  w02 += w17;
-  /* #409: output[1][0] = @2 */
+  /* #376: @19 = (@19?@3:0) */
+  w19  = (w19?w03:0);
+  /* #377: @2 = (@2+@19) */
+  w02 += w19;
+  /* #378: output[1][0] = @2 */
   if (res[1]) res[1][0] = w02;
-  /* #410: @4 = (@34?@4:0) */
-  w04  = (w34?w04:0);
-  /* #411: @2 = (!@34) */
-  w02 = (! w34 );
-  /* #412: @31 = (@18?@31:0) */
-  w31  = (w18?w31:0);
-  /* #413: @17 = (!@18) */
-  w17 = (! w18 );
-  /* #414: @13 = (@15?@13:0) */
-  w13  = (w15?w13:0);
-  /* #415: @3 = (!@15) */
-  w03 = (! w15 );
-  /* #416: @26 = @53[3] */
-  for (rr=(&w26), cs=w53+3; cs!=w53+4; cs+=1) *rr++ = *cs;
-  /* #417: @26 = (@28?@26:0) */
-  w26  = (w28?w26:0);
-  /* #418: @14 = (!@28) */
-  w14 = (! w28 );
-  /* #419: @19 = @53[2] */
-  for (rr=(&w19), cs=w53+2; cs!=w53+3; cs+=1) *rr++ = *cs;
-  /* #420: @19 = (@27?@19:0) */
-  w19  = (w27?w19:0);
-  /* #421: @24 = (!@27) */
-  w24 = (! w27 );
-  /* #422: @35 = @53[1] */
-  for (rr=(&w35), cs=w53+1; cs!=w53+2; cs+=1) *rr++ = *cs;
-  /* #423: @35 = (@29?@35:0) */
-  w35  = (w29?w35:0);
-  /* #424: @20 = (!@29) */
-  w20 = (! w29 );
-  /* #425: @36 = @53[0] */
-  for (rr=(&w36), cs=w53+0; cs!=w53+1; cs+=1) *rr++ = *cs;
-  /* #426: @20 = (@20?@36:0) */
-  w20  = (w20?w36:0);
-  /* #427: @35 = (@35+@20) */
-  w35 += w20;
-  /* #428: @24 = (@24?@35:0) */
-  w24  = (w24?w35:0);
-  /* #429: @19 = (@19+@24) */
-  w19 += w24;
-  /* #430: @14 = (@14?@19:0) */
-  w14  = (w14?w19:0);
-  /* #431: @26 = (@26+@14) */
-  w26 += w14;
-  /* #432: @3 = (@3?@26:0) */
-  w03  = (w03?w26:0);
-  /* #433: @13 = (@13+@3) */
-  w13 += w03;
-  /* #434: @17 = (@17?@13:0) */
-  w17  = (w17?w13:0);
-  /* #435: @31 = (@31+@17) */
-  w31 += w17;
-  /* #436: @2 = (@2?@31:0) */
-  w02  = (w02?w31:0);
-  /* #437: @4 = (@4+@2) */
-  w04 += w02;
-  /* #438: output[2][0] = @4 */
-  if (res[2]) res[2][0] = w04;
-  /* #439: @23 = (@34?@23:0) */
-  w23  = (w34?w23:0);
-  /* #440: @4 = (!@34) */
-  w04 = (! w34 );
-  /* #441: @16 = (@18?@16:0) */
-  w16  = (w18?w16:0);
-  /* #442: @2 = (!@18) */
-  w02 = (! w18 );
-  /* #443: @30 = (@15?@30:0) */
-  w30  = (w15?w30:0);
-  /* #444: @31 = (!@15) */
-  w31 = (! w15 );
-  /* #445: @17 = @54[3] */
-  for (rr=(&w17), cs=w54+3; cs!=w54+4; cs+=1) *rr++ = *cs;
-  /* #446: @17 = (@28?@17:0) */
-  w17  = (w28?w17:0);
-  /* #447: @13 = (!@28) */
-  w13 = (! w28 );
-  /* #448: @3 = @54[2] */
-  for (rr=(&w03), cs=w54+2; cs!=w54+3; cs+=1) *rr++ = *cs;
-  /* #449: @3 = (@27?@3:0) */
-  w03  = (w27?w03:0);
-  /* #450: @26 = (!@27) */
-  w26 = (! w27 );
-  /* #451: @14 = @54[1] */
-  for (rr=(&w14), cs=w54+1; cs!=w54+2; cs+=1) *rr++ = *cs;
-  /* #452: @14 = (@29?@14:0) */
-  w14  = (w29?w14:0);
-  /* #453: @19 = (!@29) */
-  w19 = (! w29 );
-  /* #454: @24 = @54[0] */
-  for (rr=(&w24), cs=w54+0; cs!=w54+1; cs+=1) *rr++ = *cs;
-  /* #455: @19 = (@19?@24:0) */
-  w19  = (w19?w24:0);
-  /* #456: @14 = (@14+@19) */
-  w14 += w19;
-  /* #457: @26 = (@26?@14:0) */
-  w26  = (w26?w14:0);
-  /* #458: @3 = (@3+@26) */
-  w03 += w26;
-  /* #459: @13 = (@13?@3:0) */
-  w13  = (w13?w03:0);
-  /* #460: @17 = (@17+@13) */
-  w17 += w13;
-  /* #461: @31 = (@31?@17:0) */
-  w31  = (w31?w17:0);
-  /* #462: @30 = (@30+@31) */
-  w30 += w31;
-  /* #463: @2 = (@2?@30:0) */
-  w02  = (w02?w30:0);
-  /* #464: @16 = (@16+@2) */
-  w16 += w02;
-  /* #465: @4 = (@4?@16:0) */
-  w04  = (w04?w16:0);
-  /* #466: @23 = (@23+@4) */
-  w23 += w04;
-  /* #467: output[3][0] = @23 */
-  if (res[3]) res[3][0] = w23;
-  /* #468: @51 = (@34?@51:0) */
-  for (i=0, rr=w51, cs=w51; i<4; ++i) (*rr++)  = (w34?cs[i]:0);
-  /* #469: @23 = (!@34) */
-  w23 = (! w34 );
-  /* #470: @57 = (@18?@57:0) */
-  for (i=0, rr=w57, cs=w57; i<4; ++i) (*rr++)  = (w18?cs[i]:0);
-  /* #471: @4 = (!@18) */
-  w04 = (! w18 );
-  /* #472: @6 = (@15?@6:0) */
-  for (i=0, rr=w06, cs=w06; i<4; ++i) (*rr++)  = (w15?cs[i]:0);
-  /* #473: @16 = (!@15) */
-  w16 = (! w15 );
-  /* #474: @54 = @55[12:16] */
-  for (rr=w54, cs=w55+12; cs!=w55+16; cs+=1) *rr++ = *cs;
-  /* #475: @54 = (@28?@54:0) */
-  for (i=0, rr=w54, cs=w54; i<4; ++i) (*rr++)  = (w28?cs[i]:0);
-  /* #476: @2 = (!@28) */
+  /* #379: @4 = (@28?@4:0) */
+  w04  = (w28?w04:0);
+  /* #380: @2 = (!@28) */
   w02 = (! w28 );
-  /* #477: @53 = @55[8:12] */
-  for (rr=w53, cs=w55+8; cs!=w55+12; cs+=1) *rr++ = *cs;
-  /* #478: @53 = (@27?@53:0) */
-  for (i=0, rr=w53, cs=w53; i<4; ++i) (*rr++)  = (w27?cs[i]:0);
-  /* #479: @30 = (!@27) */
-  w30 = (! w27 );
-  /* #480: @52 = @55[4:8] */
-  for (rr=w52, cs=w55+4; cs!=w55+8; cs+=1) *rr++ = *cs;
-  /* #481: @52 = (@29?@52:0) */
-  for (i=0, rr=w52, cs=w52; i<4; ++i) (*rr++)  = (w29?cs[i]:0);
-  /* #482: @31 = (!@29) */
-  w31 = (! w29 );
-  /* #483: @0 = @55[:4] */
-  for (rr=w00, cs=w55+0; cs!=w55+4; cs+=1) *rr++ = *cs;
-  /* #484: @0 = (@31?@0:0) */
-  for (i=0, rr=w00, cs=w00; i<4; ++i) (*rr++)  = (w31?cs[i]:0);
-  /* #485: @52 = (@52+@0) */
-  for (i=0, rr=w52, cs=w00; i<4; ++i) (*rr++) += (*cs++);
-  /* #486: @52 = (@30?@52:0) */
-  for (i=0, rr=w52, cs=w52; i<4; ++i) (*rr++)  = (w30?cs[i]:0);
-  /* #487: @53 = (@53+@52) */
-  for (i=0, rr=w53, cs=w52; i<4; ++i) (*rr++) += (*cs++);
-  /* #488: @53 = (@2?@53:0) */
-  for (i=0, rr=w53, cs=w53; i<4; ++i) (*rr++)  = (w02?cs[i]:0);
-  /* #489: @54 = (@54+@53) */
-  for (i=0, rr=w54, cs=w53; i<4; ++i) (*rr++) += (*cs++);
-  /* #490: @54 = (@16?@54:0) */
-  for (i=0, rr=w54, cs=w54; i<4; ++i) (*rr++)  = (w16?cs[i]:0);
-  /* #491: @6 = (@6+@54) */
-  for (i=0, rr=w06, cs=w54; i<4; ++i) (*rr++) += (*cs++);
-  /* #492: @6 = (@4?@6:0) */
+  /* #381: @18 = (@51?@18:0) */
+  w18  = (w51?w18:0);
+  /* #382: @19 = (!@51) */
+  w19 = (! w51 );
+  /* #383: @23 = (@21?@23:0) */
+  w23  = (w21?w23:0);
+  /* #384: @3 = (!@21) */
+  w03 = (! w21 );
+  /* #385: @3 = (@3?@27:0) */
+  w03  = (w03?w27:0);
+  /* #386: @23 = (@23+@3) */
+  w23 += w03;
+  /* #387: @19 = (@19?@23:0) */
+  w19  = (w19?w23:0);
+  /* #388: @18 = (@18+@19) */
+  w18 += w19;
+  /* #389: @2 = (@2?@18:0) */
+  w02  = (w02?w18:0);
+  /* #390: @4 = (@4+@2) */
+  w04 += w02;
+  /* #391: output[2][0] = @4 */
+  if (res[2]) res[2][0] = w04;
+  /* #392: @17 = (@28?@17:0) */
+  w17  = (w28?w17:0);
+  /* #393: @4 = (!@28) */
+  w04 = (! w28 );
+  /* #394: @20 = (@51?@20:0) */
+  w20  = (w51?w20:0);
+  /* #395: @2 = (!@51) */
+  w02 = (! w51 );
+  /* #396: @25 = (@21?@25:0) */
+  w25  = (w21?w25:0);
+  /* #397: @18 = (!@21) */
+  w18 = (! w21 );
+  /* #398: @18 = (@18?@24:0) */
+  w18  = (w18?w24:0);
+  /* #399: @25 = (@25+@18) */
+  w25 += w18;
+  /* #400: @2 = (@2?@25:0) */
+  w02  = (w02?w25:0);
+  /* #401: @20 = (@20+@2) */
+  w20 += w02;
+  /* #402: @4 = (@4?@20:0) */
+  w04  = (w04?w20:0);
+  /* #403: @17 = (@17+@4) */
+  w17 += w04;
+  /* #404: output[3][0] = @17 */
+  if (res[3]) res[3][0] = w17;
+  /* #405: @49 = (@28?@49:0) */
+  for (i=0, rr=w49, cs=w49; i<4; ++i) (*rr++)  = (w28?cs[i]:0);
+  /* #406: @17 = (!@28) */
+  w17 = (! w28 );
+  /* #407: @40 = (@51?@40:0) */
+  for (i=0, rr=w40, cs=w40; i<4; ++i) (*rr++)  = (w51?cs[i]:0);
+  /* #408: @4 = (!@51) */
+  w04 = (! w51 );
+  /* #409: @6 = (@21?@6:0) */
+  for (i=0, rr=w06, cs=w06; i<4; ++i) (*rr++)  = (w21?cs[i]:0);
+  /* #410: @20 = (!@21) */
+  w20 = (! w21 );
+  /* #411: @10 = (@20?@10:0) */
+  for (i=0, rr=w10, cs=w10; i<4; ++i) (*rr++)  = (w20?cs[i]:0);
+  /* #412: @6 = (@6+@10) */
+  for (i=0, rr=w06, cs=w10; i<4; ++i) (*rr++) += (*cs++);
+  /* #413: @6 = (@4?@6:0) */
   for (i=0, rr=w06, cs=w06; i<4; ++i) (*rr++)  = (w04?cs[i]:0);
-  /* #493: @57 = (@57+@6) */
-  for (i=0, rr=w57, cs=w06; i<4; ++i) (*rr++) += (*cs++);
-  /* #494: @57 = (@23?@57:0) */
-  for (i=0, rr=w57, cs=w57; i<4; ++i) (*rr++)  = (w23?cs[i]:0);
-  /* #495: @51 = (@51+@57) */
-  for (i=0, rr=w51, cs=w57; i<4; ++i) (*rr++) += (*cs++);
-  /* #496: output[4][0] = @51 */
-  casadi_copy(w51, 4, res[4]);
-  /* #497: @58 = (@34?@58:0) */
-  for (i=0, rr=w58, cs=w58; i<4; ++i) (*rr++)  = (w34?cs[i]:0);
-  /* #498: @23 = (!@34) */
-  w23 = (! w34 );
-  /* #499: @50 = (@18?@50:0) */
-  for (i=0, rr=w50, cs=w50; i<4; ++i) (*rr++)  = (w18?cs[i]:0);
-  /* #500: @4 = (!@18) */
-  w04 = (! w18 );
-  /* #501: @8 = (@15?@8:0) */
-  for (i=0, rr=w08, cs=w08; i<4; ++i) (*rr++)  = (w15?cs[i]:0);
-  /* #502: @15 = (!@15) */
-  w15 = (! w15 );
-  /* #503: @51 = @56[12:16] */
-  for (rr=w51, cs=w56+12; cs!=w56+16; cs+=1) *rr++ = *cs;
-  /* #504: @51 = (@28?@51:0) */
-  for (i=0, rr=w51, cs=w51; i<4; ++i) (*rr++)  = (w28?cs[i]:0);
-  /* #505: @28 = (!@28) */
-  w28 = (! w28 );
-  /* #506: @57 = @56[8:12] */
-  for (rr=w57, cs=w56+8; cs!=w56+12; cs+=1) *rr++ = *cs;
-  /* #507: @57 = (@27?@57:0) */
-  for (i=0, rr=w57, cs=w57; i<4; ++i) (*rr++)  = (w27?cs[i]:0);
-  /* #508: @27 = (!@27) */
-  w27 = (! w27 );
-  /* #509: @6 = @56[4:8] */
-  for (rr=w06, cs=w56+4; cs!=w56+8; cs+=1) *rr++ = *cs;
-  /* #510: @6 = (@29?@6:0) */
-  for (i=0, rr=w06, cs=w06; i<4; ++i) (*rr++)  = (w29?cs[i]:0);
-  /* #511: @29 = (!@29) */
-  w29 = (! w29 );
-  /* #512: @54 = @56[:4] */
-  for (rr=w54, cs=w56+0; cs!=w56+4; cs+=1) *rr++ = *cs;
-  /* #513: @54 = (@29?@54:0) */
-  for (i=0, rr=w54, cs=w54; i<4; ++i) (*rr++)  = (w29?cs[i]:0);
-  /* #514: @6 = (@6+@54) */
-  for (i=0, rr=w06, cs=w54; i<4; ++i) (*rr++) += (*cs++);
-  /* #515: @6 = (@27?@6:0) */
-  for (i=0, rr=w06, cs=w06; i<4; ++i) (*rr++)  = (w27?cs[i]:0);
-  /* #516: @57 = (@57+@6) */
-  for (i=0, rr=w57, cs=w06; i<4; ++i) (*rr++) += (*cs++);
-  /* #517: @57 = (@28?@57:0) */
-  for (i=0, rr=w57, cs=w57; i<4; ++i) (*rr++)  = (w28?cs[i]:0);
-  /* #518: @51 = (@51+@57) */
-  for (i=0, rr=w51, cs=w57; i<4; ++i) (*rr++) += (*cs++);
-  /* #519: @51 = (@15?@51:0) */
-  for (i=0, rr=w51, cs=w51; i<4; ++i) (*rr++)  = (w15?cs[i]:0);
-  /* #520: @8 = (@8+@51) */
-  for (i=0, rr=w08, cs=w51; i<4; ++i) (*rr++) += (*cs++);
-  /* #521: @8 = (@4?@8:0) */
+  /* #414: @40 = (@40+@6) */
+  for (i=0, rr=w40, cs=w06; i<4; ++i) (*rr++) += (*cs++);
+  /* #415: @40 = (@17?@40:0) */
+  for (i=0, rr=w40, cs=w40; i<4; ++i) (*rr++)  = (w17?cs[i]:0);
+  /* #416: @49 = (@49+@40) */
+  for (i=0, rr=w49, cs=w40; i<4; ++i) (*rr++) += (*cs++);
+  /* #417: output[4][0] = @49 */
+  casadi_copy(w49, 4, res[4]);
+  /* #418: @50 = (@28?@50:0) */
+  for (i=0, rr=w50, cs=w50; i<4; ++i) (*rr++)  = (w28?cs[i]:0);
+  /* #419: @17 = (!@28) */
+  w17 = (! w28 );
+  /* #420: @41 = (@51?@41:0) */
+  for (i=0, rr=w41, cs=w41; i<4; ++i) (*rr++)  = (w51?cs[i]:0);
+  /* #421: @4 = (!@51) */
+  w04 = (! w51 );
+  /* #422: @8 = (@21?@8:0) */
+  for (i=0, rr=w08, cs=w08; i<4; ++i) (*rr++)  = (w21?cs[i]:0);
+  /* #423: @21 = (!@21) */
+  w21 = (! w21 );
+  /* #424: @39 = (@21?@39:0) */
+  for (i=0, rr=w39, cs=w39; i<4; ++i) (*rr++)  = (w21?cs[i]:0);
+  /* #425: @8 = (@8+@39) */
+  for (i=0, rr=w08, cs=w39; i<4; ++i) (*rr++) += (*cs++);
+  /* #426: @8 = (@4?@8:0) */
   for (i=0, rr=w08, cs=w08; i<4; ++i) (*rr++)  = (w04?cs[i]:0);
-  /* #522: @50 = (@50+@8) */
-  for (i=0, rr=w50, cs=w08; i<4; ++i) (*rr++) += (*cs++);
-  /* #523: @50 = (@23?@50:0) */
-  for (i=0, rr=w50, cs=w50; i<4; ++i) (*rr++)  = (w23?cs[i]:0);
-  /* #524: @58 = (@58+@50) */
-  for (i=0, rr=w58, cs=w50; i<4; ++i) (*rr++) += (*cs++);
-  /* #525: output[5][0] = @58 */
-  casadi_copy(w58, 4, res[5]);
-  /* #526: @33 = (@34?@33:0) */
-  w33  = (w34?w33:0);
-  /* #527: @34 = (!@34) */
-  w34 = (! w34 );
-  /* #528: @32 = (@18?@32:0) */
-  w32  = (w18?w32:0);
-  /* #529: @18 = (!@18) */
-  w18 = (! w18 );
-  /* #530: @18 = (@18?@25:0) */
-  w18  = (w18?w25:0);
-  /* #531: @32 = (@32+@18) */
-  w32 += w18;
-  /* #532: @34 = (@34?@32:0) */
-  w34  = (w34?w32:0);
-  /* #533: @33 = (@33+@34) */
-  w33 += w34;
-  /* #534: output[6][0] = @33 */
-  if (res[6]) res[6][0] = w33;
+  /* #427: @41 = (@41+@8) */
+  for (i=0, rr=w41, cs=w08; i<4; ++i) (*rr++) += (*cs++);
+  /* #428: @41 = (@17?@41:0) */
+  for (i=0, rr=w41, cs=w41; i<4; ++i) (*rr++)  = (w17?cs[i]:0);
+  /* #429: @50 = (@50+@41) */
+  for (i=0, rr=w50, cs=w41; i<4; ++i) (*rr++) += (*cs++);
+  /* #430: output[5][0] = @50 */
+  casadi_copy(w50, 4, res[5]);
+  /* #431: @30 = (@28?@30:0) */
+  w30  = (w28?w30:0);
+  /* #432: @28 = (!@28) */
+  w28 = (! w28 );
+  /* #433: @29 = (@51?@29:0) */
+  w29  = (w51?w29:0);
+  /* #434: @51 = (!@51) */
+  w51 = (! w51 );
+  /* #435: @51 = (@51?@22:0) */
+  w51  = (w51?w22:0);
+  /* #436: @29 = (@29+@51) */
+  w29 += w51;
+  /* #437: @28 = (@28?@29:0) */
+  w28  = (w28?w29:0);
+  /* #438: @30 = (@30+@28) */
+  w30 += w28;
+  /* #439: output[6][0] = @30 */
+  if (res[6]) res[6][0] = w30;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int pff_opt(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int pff_opt_checkout(void) {
@@ -15247,23 +15987,23 @@ CASADI_SYMBOL_EXPORT const casadi_int* pff_opt_sparsity_out(casadi_int i) {
 }
 
 CASADI_SYMBOL_EXPORT int pff_opt_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 11;
-  if (sz_res) *sz_res = 19;
+  if (sz_arg) *sz_arg = 17;
+  if (sz_res) *sz_res = 33;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 316;
+  if (sz_w) *sz_w = 339;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int pff_opt_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 19*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 33*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 316*sizeof(casadi_real);
+  if (sz_w) *sz_w = 339*sizeof(casadi_real);
   return 0;
 }
 
 /* traj:(x0[4],lam[4],tf,s)->(x[4],u[2]) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   a00=arg[0]? arg[0][0] : 0;
   a01=arg[3]? arg[3][0] : 0;
@@ -15333,7 +16073,7 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int traj(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f34(arg, res, iw, w, mem);
+  return casadi_f37(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int traj_checkout(void) {
@@ -15412,7 +16152,7 @@ CASADI_SYMBOL_EXPORT int traj_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
 }
 
 /* poly:(x0[4],lam[4],tf)->(Cx[4x4],Cu[2x2]) */
-static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[0]? arg[0][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -15483,7 +16223,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int poly(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f35(arg, res, iw, w, mem);
+  return casadi_f38(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int poly_checkout(void) {
@@ -15583,11 +16323,11 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_cost(casadi_int K, const casadi_real** i
 }
 
 CASADI_SYMBOL_EXPORT int kr_batch_fixed_opt(casadi_int K, const casadi_real** in, casadi_real** out) {
-  const casadi_real* arg[12]; casadi_real* res[20];
-  static casadi_int iw[1]; static casadi_real w[418];
+  const casadi_real* arg[18]; casadi_real* res[34];
+  static casadi_int iw[1]; static casadi_real w[457];
   casadi_int k; int i;
-  for (i = 0; i < 12; ++i) arg[i] = 0;
-  for (i = 0; i < 20; ++i) res[i] = 0;
+  for (i = 0; i < 18; ++i) arg[i] = 0;
+  for (i = 0; i < 34; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
     arg[0] = in[0] + k * 4;
     arg[1] = in[1] + k * 4;
@@ -15625,11 +16365,11 @@ CASADI_SYMBOL_EXPORT int kr_batch_pff_cost(casadi_int K, const casadi_real** in,
 }
 
 CASADI_SYMBOL_EXPORT int kr_batch_pff_opt(casadi_int K, const casadi_real** in, casadi_real** out) {
-  const casadi_real* arg[12]; casadi_real* res[20];
-  static casadi_int iw[1]; static casadi_real w[362];
+  const casadi_real* arg[18]; casadi_real* res[34];
+  static casadi_int iw[1]; static casadi_real w[411];
   casadi_int k; int i;
-  for (i = 0; i < 12; ++i) arg[i] = 0;
-  for (i = 0; i < 20; ++i) res[i] = 0;
+  for (i = 0; i < 18; ++i) arg[i] = 0;
+  for (i = 0; i < 34; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
     arg[0] = in[0] + k * 4;
     arg[1] = in[1] + k * 2;
