@@ -265,8 +265,8 @@ class Planner:
         keep = tree.cost[cand] > tree.cost[i] if self.prune else np.ones(len(cand), bool)
         keep[j] = False
         if self.prune and self.bound_rewire is not None and keep.any():
-            sel = np.flatnonzero(keep)
-            ok = self.bound_rewire.can_matter(np.repeat(state[None, :], len(sel), 0), x0[sel],
+            sel = keep.nonzero()[0]
+            ok = self.bound_rewire.can_matter(state, x0[sel],
                                               tree.cost[cand[sel]] - tree.cost[i])
             self.counts["bound_pruned"] += int(len(sel) - ok.sum())
             keep[sel[~ok]] = False
@@ -309,10 +309,9 @@ class Planner:
                                         b, q_best, e_best)
         if first is None:
             return found
-        rest = np.ones(k, dtype=bool)
+        rest = c0 < best
         rest[first] = False
-        rest &= c0 < best
-        rest = np.flatnonzero(rest)
+        rest = rest.nonzero()[0]
         if len(rest) and self.prune and self.bound_parent is not None and best < math.inf:
             tg = xnew[self.parent_rows]
             keep = self.bound_parent.can_matter(x0[rest], tg, best - c0[rest])
@@ -354,7 +353,8 @@ class Planner:
         rows = k + (1 if fixed_goal else 0)
         b = None
         if rows:
-            targets = np.vstack([x_others, goal.state[None, :]]) if fixed_goal else x_others
+            targets = np.concatenate((x_others, goal.state[None, :])) if fixed_goal \
+                else x_others
             x0 = np.repeat(xnew[None, :], rows, axis=0)
             if self.delayed:
                 dg = math.sqrt(float(np.sum((znew - goal.z) ** 2)))
@@ -368,7 +368,7 @@ class Planner:
         elif k:
             cost_i = tree.cost[i]
             newc = cost_i + b.cost[:k]
-            better = np.flatnonzero(newc < tree.cost[others])
+            better = (newc < tree.cost[others]).nonzero()[0]
             if len(better):
                 for q in better[np.argsort(newc[better], kind="stable")].tolist():
                     node = int(others[q])

@@ -126,6 +126,21 @@ class CostBound:
                     return
         self._a = a
         self._g1inv = np.linalg.inv(gm.sum(axis=0))          # G(1)^-1
+        self._fast_setup()
+
+    def _fast_setup(self):
+        """Constants of the fused homogeneous bound (`_lower_homogeneous`): with
+        u = t / s on [0, 1], f(u) = s u + sum_{k,l} Z_k^T G(1)^-1 Z_l u^(k+l), where
+        Z_k = s^(k - a) * (coefficient k of delta); with G(1)^-1 = L L^T and Y_k = L^T Z_k
+        the products Y_k[i] Y_l[i] map linearly onto the Bernstein coefficients."""
+        D, r = self._d, self._r
+        self._negax = -self._ax_flat                                          # (n, D*r)
+        self._negcc = (-self._cc).reshape(-1)                                 # (D*r,)
+        self._expo = (np.arange(D)[:, None] - self._a[None, :]).reshape(-1)   # (D*r,)
+        self._lbig = np.kron(np.eye(D), np.linalg.cholesky(self._g1inv))      # Z -> Y
+        self._sbr = np.repeat(self._scatter @ self._bern, r, axis=0)          # (D*D*r, nb)
+        self._b1 = self._bern[1].copy()                                       # the s u term
+        self._sel0 = np.eye(r, D * r)                                         # target -> Z_0
 
     @classmethod
     def for_model(cls, model, rows):
@@ -160,11 +175,41 @@ class CostBound:
         """Bernstein coefficients of the polynomial E(t) on the pieces of [0, s]."""
         return (E * np.power.outer(s, self._pow_f)) @ self._bern
 
+    def _lower_homogeneous(self, x0, target, s):
+        """`lower` for chains of integrators, fused (about a dozen numpy calls): equal to
+        the general path up to rounding (the SAFETY margin covers it)."""
+        D, r = self._d, self._r
+        K = s.shape[0]
+        if x0.ndim == 1:                      # one start for all (Rewire)
+            Z = target @ self._sel0
+            Z += x0 @ self._negax + self._negcc
+        elif target.ndim == 1:                # one target for all (ChooseParent)
+            c = self._negcc.copy()
+            c[:r] += target
+            Z = x0 @ self._negax
+            Z += c
+        else:
+            Z = x0 @ self._negax
+            Z += self._negcc
+            Z[:, :r] += target
+        Z *= s[:, None] ** self._expo
+        Y = Z @ self._lbig
+        B = (Y.reshape(K, D, 1, r) * Y.reshape(K, 1, D, r)).reshape(K, -1) @ self._sbr
+        B += s[:, None] * self._b1
+        return B.min(axis=1)
+
     def lower(self, x0, target, s) -> np.ndarray:
         """Lower bounds (K,) of the edge costs from x0 (K, n) to target (K, len(rows)),
         valid wherever the cost is below s (K,), s > 0: the least Bernstein coefficient of
-        t + delta^T G(s)^-1 delta over 2^SUBDIVIDE equal pieces of [0, s]."""
+        t + delta^T G(s)^-1 delta over 2^SUBDIVIDE equal pieces of [0, s]. x0 may be one
+        state (n,) shared by all, or target one row (len(rows),) shared by all."""
         s = np.asarray(s, dtype=float)
+        x0 = np.asarray(x0, dtype=float)
+        target = np.asarray(target, dtype=float)
+        if x0.ndim == 1 and (target.ndim == 1 or self._a is None):
+            x0 = np.broadcast_to(x0, (len(s), x0.shape[0]))
+        if self._a is not None:
+            return self._lower_homogeneous(x0, target, s)
         E = self._energy(self._delta(x0, target, len(s)), s)
         E[:, 1] += 1.0
         return self._bern_on(E, s).min(axis=1)
