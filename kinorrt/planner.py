@@ -104,6 +104,9 @@ class Planner:
         self.parent_kind = "fixed" if self.full else self.pff_kind
         self.sampled = np.asarray(model.sampled, dtype=np.int64)
         self.d = len(self.sampled)
+        # the sampled part as a basic slice (a view, no copy) when it is a prefix
+        self._zsel = slice(0, self.d) if np.array_equal(self.sampled, np.arange(self.d)) \
+            else self.sampled
         if getattr(model, "n", problem.n) != problem.n:
             raise ProblemError("model", f"the model has {model.n} states, the problem "
                                         f"{problem.n} (start {list(problem.start)})")
@@ -202,10 +205,10 @@ class Planner:
 
     # ---------------------------------------------------------------- one iteration
     def _iterate(self):
-        tree, sampled, step = self.tree, self.sampled, self.step
+        tree, step, zsel = self.tree, self.step, self._zsel
         self.iterations += 1
         xr = self.sampler.sample()
-        zr = xr[sampled] if self.full else xr
+        zr = xr[zsel] if self.full else xr
         radius = self._radius()
         cand = None
         if radius <= step:
@@ -214,18 +217,18 @@ class Planner:
             # sample as it is, and Near(z_new) is that same set.
             near = self.index.within(zr, radius)
             if len(near):
-                cand = np.asarray(near, dtype=np.int64)
-                x0 = tree.states[cand]
-                d2 = np.sum((x0[:, sampled] - zr) ** 2, axis=1)
-                xnew, znew = xr, zr
                 if self.point_sel is not None and \
-                        not self.world.point_free(znew[self.point_sel]):
+                        not self.world.point_free(zr[self.point_sel]):
                     self.counts["samples_rejected"] += 1
                     return
-                dist = np.sqrt(d2)
+                cand = near if near.dtype == np.int64 else near.astype(np.int64)
+                x0 = tree.states[cand]
+                t = x0[:, zsel] - zr
+                dist = np.sqrt((t * t).sum(axis=1))
+                xnew, znew = xr, zr
         if cand is None:
             inear = self.index.nearest(zr)
-            zn = tree.states[inear][sampled]
+            zn = tree.states[inear][zsel]
             if self.full:
                 xnew, znew = shrink(tree.states[inear], xr, zn, zr, step)
             else:
@@ -237,11 +240,13 @@ class Planner:
             near = np.asarray(self.index.within(znew, radius), dtype=np.int64)
             cand = near if np.any(near == inear) else np.append(near, inear)
             x0 = tree.states[cand]
-            dist = np.sqrt(np.sum((x0[:, sampled] - znew) ** 2, axis=1))
+            t = x0[:, zsel] - znew
+            dist = np.sqrt((t * t).sum(axis=1))
+        c0 = tree.cost[cand]       # unchanged until the rewires below (i is not in cand)
         if self.nlp is not None and self.nlp.every:
             found = self.nlp.choose_parent(cand, x0, xnew, self._parent_batch(x0, xnew, dist))
         else:
-            found = self._choose_parent(cand, x0, xnew, dist)
+            found = self._choose_parent(cand, x0, xnew, dist, c0)
         if found is None:
             self.counts["no_parent"] += 1
             return
@@ -262,12 +267,12 @@ class Planner:
             raise RuntimeError(f"NearestIndex returned id {id_} for tree node {i}")
         # Rewire candidates: an edge cost is positive, so only nodes dearer than the new
         # one can improve (exact pruning, no steering spent on the others)
-        keep = tree.cost[cand] > tree.cost[i] if self.prune else np.ones(len(cand), bool)
+        ci = tree.cost[i]
+        keep = c0 > ci if self.prune else np.ones(len(cand), bool)
         keep[j] = False
         if self.prune and self.bound_rewire is not None and keep.any():
             sel = keep.nonzero()[0]
-            ok = self.bound_rewire.can_matter(state, x0[sel],
-                                              tree.cost[cand[sel]] - tree.cost[i])
+            ok = self.bound_rewire.can_matter(state, x0[sel], c0[sel] - ci)
             self.counts["bound_pruned"] += int(len(sel) - ok.sum())
             keep[sel[~ok]] = False
         self._rewire_and_goal(i, state, znew, cand[keep], x0[keep], dist[keep])
@@ -275,7 +280,7 @@ class Planner:
             from kinorrt.planner_update import delayed_update
             delayed_update(self)
 
-    def _choose_parent(self, cand, x0, xnew, dist):
+    def _choose_parent(self, cand, x0, xnew, dist, c0):
         """ChooseParent over all candidates: the valid edge of least cost-to-come + edge
         cost. Returns (candidate index, batch, row in batch, NLP edge or None) or None.
 
@@ -283,8 +288,8 @@ class Planner:
         next to a second call), the STAGE1 candidates of least cost-to-come + sampled distance are
         steered first; the best valid one gives an upper bound U, and only the remaining
         candidates with cost-to-come < U (edge costs are positive) are steered in a second
-        batch. The result is the same parent as steering all of them at once."""
-        c0 = self.tree.cost[cand]
+        batch. The result is the same parent as steering all of them at once. c0: the
+        candidates' costs-to-come."""
         k = len(cand)
         if self.prune and k > STAGE1 and not self.delayed:
             first = np.argpartition(c0 + dist, STAGE1 - 1)[:STAGE1]
@@ -292,7 +297,8 @@ class Planner:
         else:
             first = None
         if first is not None:
-            x1, b = x0[first], self._parent_batch(x0[first], xnew, dist[first])
+            x1 = x0[first]
+            b = self._parent_batch(x1, xnew, dist[first])
             tot = (c0[first] + b.cost).tolist()
         else:
             x1, b = x0, self._parent_batch(x0, xnew, dist)
@@ -313,7 +319,7 @@ class Planner:
         rest[first] = False
         rest = rest.nonzero()[0]
         if len(rest) and self.prune and self.bound_parent is not None and best < math.inf:
-            tg = xnew[self.parent_rows]
+            tg = xnew[self.parent_rows] if self.full else xnew   # Kino: xnew is z_new
             keep = self.bound_parent.can_matter(x0[rest], tg, best - c0[rest])
             self.counts["bound_pruned"] += int(len(rest) - keep.sum())
             rest = rest[keep]
