@@ -53,6 +53,20 @@ def _subdivided(T: np.ndarray, levels: int) -> np.ndarray:
     return np.concatenate([T @ m for m in mats], axis=1)
 
 
+# OpenBLAS starts threads above 65536 * 4 multiply-adds per product; for these short,
+# frequent products the start-up costs far more than the work (and on a loaded machine
+# it stalls), so products are split into row blocks below that.
+_MM_LIMIT = 1 << 17
+
+
+def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b (2-D), in row blocks of at most _MM_LIMIT multiply-adds each."""
+    step = max(1, _MM_LIMIT // max(1, a.shape[1] * b.shape[1]))
+    if a.shape[0] <= step:
+        return a @ b
+    return np.concatenate([a[i:i + step] @ b for i in range(0, a.shape[0], step)])
+
+
 class CostBound:
     """Lower bounds of ``min_{0 < t <= s} c(t)`` for batches of edges of one model.
 
@@ -131,16 +145,20 @@ class CostBound:
     def _fast_setup(self):
         """Constants of the fused homogeneous bound (`_lower_homogeneous`): with
         u = t / s on [0, 1], f(u) = s u + sum_{k,l} Z_k^T G(1)^-1 Z_l u^(k+l), where
-        Z_k = s^(k - a) * (coefficient k of delta); with G(1)^-1 = L L^T and Y_k = L^T Z_k
-        the products Y_k[i] Y_l[i] map linearly onto the Bernstein coefficients."""
-        D, r = self._d, self._r
+        Z_k = s^(k - a) * (coefficient k of delta), maps linearly onto the Bernstein
+        coefficients of the pieces."""
+        D = self._d
         self._negax = -self._ax_flat                                          # (n, D*r)
         self._negcc = (-self._cc).reshape(-1)                                 # (D*r,)
         self._expo = (np.arange(D)[:, None] - self._a[None, :]).reshape(-1)   # (D*r,)
-        self._lbig = np.kron(np.eye(D), np.linalg.cholesky(self._g1inv))      # Z -> Y
-        self._sbr = np.repeat(self._scatter @ self._bern, r, axis=0)          # (D*D*r, nb)
+        self._sb = self._scatter @ self._bern                                 # (D*D, nb)
         self._b1 = self._bern[1].copy()                                       # the s u term
-        self._sel0 = np.eye(r, D * r)                                         # target -> Z_0
+        # few coefficients (double integrators): one product of the elementwise
+        # Y_k[i] Y_l[i] (Y_k = L^T Z_k, G(1)^-1 = L L^T) is faster than Z G^-1 Z^T
+        self._outer = D * self._r <= 8
+        if self._outer:
+            self._lbig = np.kron(np.eye(D), np.linalg.cholesky(self._g1inv))
+            self._sbr = np.repeat(self._sb, self._r, axis=0)                  # (D*D*r, nb)
 
     @classmethod
     def for_model(cls, model, rows):
@@ -181,20 +199,28 @@ class CostBound:
         D, r = self._d, self._r
         K = s.shape[0]
         if x0.ndim == 1:                      # one start for all (Rewire)
-            Z = target @ self._sel0
-            Z += x0 @ self._negax + self._negcc
+            Z = np.empty((K, D * r))
+            Z[:] = x0 @ self._negax + self._negcc
+            Z[:, :r] += target
         elif target.ndim == 1:                # one target for all (ChooseParent)
             c = self._negcc.copy()
             c[:r] += target
-            Z = x0 @ self._negax
+            Z = _mm(x0, self._negax)
             Z += c
         else:
-            Z = x0 @ self._negax
+            Z = _mm(x0, self._negax)
             Z += self._negcc
             Z[:, :r] += target
         Z *= s[:, None] ** self._expo
-        Y = Z @ self._lbig
-        B = (Y.reshape(K, D, 1, r) * Y.reshape(K, 1, D, r)).reshape(K, -1) @ self._sbr
+        if self._outer:
+            Y = _mm(Z, self._lbig)
+            B = _mm((Y.reshape(K, D, 1, r) * Y.reshape(K, 1, D, r)).reshape(K, -1),
+                    self._sbr)
+        else:
+            Zr = Z.reshape(K * D, r)
+            W = _mm(Zr, self._g1inv).reshape(K, D, r)
+            Q = Zr.reshape(K, D, r) @ W.transpose(0, 2, 1)                    # (K, D, D)
+            B = _mm(Q.reshape(K, D * D), self._sb)
         B += s[:, None] * self._b1
         return B.min(axis=1)
 
