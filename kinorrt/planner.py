@@ -270,12 +270,13 @@ class Planner:
         ci = tree.cost[i]
         keep = c0 > ci if self.prune else np.ones(len(cand), bool)
         keep[j] = False
-        if self.prune and self.bound_rewire is not None and keep.any():
-            sel = keep.nonzero()[0]
+        sel = keep.nonzero()[0]        # ascending, as the boolean selection
+        if self.prune and self.bound_rewire is not None and len(sel):
             ok = self.bound_rewire.can_matter(state, x0[sel], c0[sel] - ci)
-            self.counts["bound_pruned"] += int(len(sel) - ok.sum())
-            keep[sel[~ok]] = False
-        self._rewire_and_goal(i, state, znew, cand[keep], x0[keep], dist[keep])
+            self.counts["bound_pruned"] += len(sel) - int(np.count_nonzero(ok))
+            sel = sel[ok]
+        self._rewire_and_goal(i, state, znew, cand[sel], x0[sel],
+                              dist[sel] if self.delayed else None, c0[sel])
         if self.delayed and tree.n % self.settings.update_every == 0:
             from kinorrt.planner_update import delayed_update
             delayed_update(self)
@@ -321,7 +322,7 @@ class Planner:
         if len(rest) and self.prune and self.bound_parent is not None and best < math.inf:
             tg = xnew[self.parent_rows] if self.full else xnew   # Kino: xnew is z_new
             keep = self.bound_parent.can_matter(x0[rest], tg, best - c0[rest])
-            self.counts["bound_pruned"] += int(len(rest) - keep.sum())
+            self.counts["bound_pruned"] += len(rest) - int(np.count_nonzero(keep))
             rest = rest[keep]
         if len(rest) == 0:
             return found
@@ -352,7 +353,10 @@ class Planner:
                                np.maximum(dist / self.settings.avg_speed, MIN_TF))
         return self._steer(self.parent_kind, x0, target)
 
-    def _rewire_and_goal(self, i, xnew, znew, others, x_others, dist):
+    def _rewire_and_goal(self, i, xnew, znew, others, x_others, dist, c_others=None):
+        """Rewire ``others`` (their states ``x_others``, sampled distances ``dist`` to
+        z_new -- used by the delayed variants -- and current costs ``c_others``, looked up
+        when None) through the new node i, then connect i to the goal."""
         tree, goal = self.tree, self.goal
         k = len(others)
         fixed_goal = not goal.region or not goal.in_region(xnew)
@@ -374,7 +378,7 @@ class Planner:
         elif k:
             cost_i = tree.cost[i]
             newc = cost_i + b.cost[:k]
-            better = (newc < tree.cost[others]).nonzero()[0]
+            better = (newc < (tree.cost[others] if c_others is None else c_others)).nonzero()[0]
             if len(better):
                 for q in better[np.argsort(newc[better], kind="stable")].tolist():
                     node = int(others[q])

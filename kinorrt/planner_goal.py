@@ -40,6 +40,8 @@ class GoalEdges:
         sampled = np.asarray(model.sampled)
         # nodes can land inside the region only if it has volume in the sampled subspace
         self.region = bool(np.all(self.tol[sampled] > 0))
+        self._state_list, self._tol_list = self.state.tolist(), self.tol.tolist()
+        self._free_state = self.state[self.free]
         self.best_cost = math.inf
         self.best_node = -1
         self.checks = 0
@@ -58,14 +60,16 @@ class GoalEdges:
         self.cap = cap
 
     def in_region(self, x) -> bool:
-        return bool(np.all(np.abs(x - self.state) <= self.tol))
+        """|x - goal| <= tolerance componentwise (plain floats: x is a short vector)."""
+        xs = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+        return all(abs(a - g) <= t for a, g, t in zip(xs, self._state_list, self._tol_list))
 
     def pick(self, pff, kp: int, fixed, k: int):
         """Choose row kp of the PFF batch if its free state is within tolerance, else row k
         of the fixed batch. Returns (cost, penalty, tf, lam, xf, kind)."""
         if pff is not None and math.isfinite(pff.cost[kp]):
             xf = pff.xf[kp]
-            if self.free_unbounded or np.all(np.abs(xf[self.free] - self.state[self.free])
+            if self.free_unbounded or np.all(np.abs(xf[self.free] - self._free_state)
                                              <= self.free_tol):
                 return (float(pff.running[kp]), float(pff.penalty[kp]), float(pff.tf[kp]),
                         pff.lam[kp], xf, KIND_CODE[self.pff_kind])
@@ -112,7 +116,7 @@ class GoalEdges:
         if len(nodes) == 1:
             return self.offer_one(int(nodes[0]))
         tot = self.p.tree.cost[nodes] + self.cost[nodes]
-        sel = np.flatnonzero(tot < self.best_cost)
+        sel = (tot < self.best_cost).nonzero()[0]
         if len(sel) == 0:
             return
         for k in sel[np.argsort(tot[sel], kind="stable")].tolist():
