@@ -72,6 +72,15 @@ SPEED_MARGIN = 1.5     # sampled checks: bound on the centre speed = 1.5 x the s
 STAGE1 = 16            # ChooseParent candidates steered before the cost bound prunes the rest
 
 
+def _ascending(a: np.ndarray) -> tuple[list, list]:
+    """(a as a list, its row order by increasing value, ties by row): the order of
+    ``sorted(range(len(a)), key=...)``, by a stable numpy sort for long NaN-free rows."""
+    v = a.tolist()
+    if len(v) > 32 and not np.isnan(a).any():
+        return v, np.argsort(a, kind="stable").tolist()
+    return v, sorted(range(len(v)), key=v.__getitem__)
+
+
 def make_planner(name: str, model, problem, rng: np.random.Generator, checker=None,
                  settings: PlannerSettings | None = None, index=None, nlp=None,
                  nlp_mode: str = "accepted"):
@@ -300,12 +309,12 @@ class Planner:
         if first is not None:
             x1 = x0[first]
             b = self._parent_batch(x1, xnew, dist[first])
-            tot = (c0[first] + b.cost).tolist()
+            tot, order = _ascending(c0[first] + b.cost)
         else:
             x1, b = x0, self._parent_batch(x0, xnew, dist)
-            tot = (c0 + b.cost).tolist()
+            tot, order = _ascending(c0 + b.cost)
         best, q_best, e_best = math.inf, -1, None
-        for q in sorted(range(len(tot)), key=tot.__getitem__):
+        for q in order:
             if not tot[q] < math.inf:
                 break
             ok, e = self._parent_ok(x1[q], xnew, b, q)
@@ -327,8 +336,8 @@ class Planner:
         if len(rest) == 0:
             return found
         b2 = self._parent_batch(x0[rest], xnew, dist[rest])
-        tot2 = (c0[rest] + b2.cost).tolist()
-        for q in sorted(range(len(tot2)), key=tot2.__getitem__):
+        tot2, order = _ascending(c0[rest] + b2.cost)
+        for q in order:
             if not tot2[q] < best:
                 break
             ok, e = self._parent_ok(x0[rest[q]], xnew, b2, q)

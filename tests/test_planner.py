@@ -431,3 +431,41 @@ def test_drag_model_uses_dense_sampled_checks(di2d):
     for e in res.path:
         X = model.trajectory(e.x0, e.lam, e.tf, np.linspace(0.0, e.tf, 2000))[0]
         assert problem.world.points_free(X[:, [0, 1]]).all()
+
+
+@pytest.mark.parametrize("model_name", ["double_integrator_2d", "quadrotor_10d"])
+def test_fused_cost_bound_matches_the_general_path(model_name):
+    """The fused homogeneous bound (chains of integrators) equals the general one (per
+    candidate Gramian solve) up to rounding, for a shared start, a shared target and
+    per-candidate rows; large batches (row-blocked products) included."""
+    import copy
+
+    from kinorrt.planner_bound import CostBound
+    from kinorrt.steering import load_model
+    m = load_model(model_name)
+    rng = np.random.default_rng(5)
+    n, d = m.n, len(m.sampled)
+    for rows in (m.sampled, np.arange(n)):
+        cb = CostBound.for_model(m, rows)
+        assert cb._a is not None
+        general = copy.copy(cb)
+        general._a = None
+        for K in (1, 7, 3000):
+            x0, x1 = rng.uniform(-1, 1, (K, n)), rng.uniform(-1, 1, (K, n))
+            x0[:, :d], x1[:, :d] = rng.uniform(0, 3, (K, d)), rng.uniform(0, 3, (K, d))
+            tg = x1[:, rows]
+            s = rng.uniform(0.5, 20.0, K)
+            for a, t in ((x0, tg), (x0[0], tg), (x0, tg[0])):
+                want = general.lower(np.broadcast_to(a, (K, n)), np.broadcast_to(t, tg.shape), s)
+                got = cb.lower(a, t, s)
+                np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())
+
+
+def test_goal_region_on_floats():
+    from kinorrt.planner_goal import GoalEdges
+    goal = Goal(state=np.array([1.0, 2.0, 0.0]), tolerance=np.array([0.5, 0.5, np.inf]))
+    planner = SimpleNamespace(tree=SimpleNamespace(cap=4))
+    g = GoalEdges(planner, goal, SingleIntegrator(), "pff", "pff")
+    assert g.in_region(np.array([1.5, 1.5, 7.0])) and g.in_region([1.0, 2.0, -1e9])
+    assert not g.in_region(np.array([1.5000001, 2.0, 0.0]))
+    assert not g.in_region(np.array([np.nan, 2.0, 0.0]))
