@@ -1,0 +1,1 @@
+"""Generated steering artifacts of the bundled models (data; written by `kinorrt codegen`)."""
