@@ -126,7 +126,8 @@ def test_crashes_are_recorded_not_swallowed(tmp_path, monkeypatch):
 
     def boom(spec):
         raise RuntimeError("steering exploded")
-    monkeypatch.setattr(cmp, "load_run_problem", boom)
+    from kinorrt import campaign_run
+    monkeypatch.setattr(campaign_run, "load_run_problem", boom)   # where run_planner looks
     s = run_campaign(c, run_fn=cmp.run_planner, db_path=str(tmp_path / "c.db"), progress=False)
     assert s.crashed == 2 and "steering exploded" in s.first_error
     with sqlite3.connect(tmp_path / "c.db") as conn:
