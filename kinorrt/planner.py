@@ -58,6 +58,8 @@ import numpy as np
 
 from kinorrt.errors import ProblemError
 from kinorrt.planner_bound import CostBound
+from kinorrt.planner_connect import (  # noqa: F401 - MIN_TF, STAGE1 re-exported
+    MIN_TF, STAGE1, choose_parent, parent_batch, rewire_and_goal)
 from kinorrt.planner_goal import GoalEdges
 from kinorrt.planner_result import build_result
 from kinorrt.result import Result, Status
@@ -65,20 +67,9 @@ from kinorrt.sampling import Sampler, shrink
 from kinorrt.settings import PLANNERS, Budget, PlannerSettings
 from kinorrt.tree import KIND_CODE, Tree
 
-MIN_TF = 1e-6          # floor of the heuristic arrival time (coincident points)
 SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
 PROGRESS_EVERY = 100   # iterations between progress(...) calls
 SPEED_MARGIN = 1.5     # sampled checks: bound on the centre speed = 1.5 x the sampled maximum
-STAGE1 = 16            # ChooseParent candidates steered before the cost bound prunes the rest
-
-
-def _ascending(a: np.ndarray) -> tuple[list, list]:
-    """(a as a list, its row order by increasing value, ties by row): the order of
-    ``sorted(range(len(a)), key=...)``, by a stable numpy sort for long NaN-free rows."""
-    v = a.tolist()
-    if len(v) > 32 and not np.isnan(a).any():
-        return v, np.argsort(a, kind="stable").tolist()
-    return v, sorted(range(len(v)), key=v.__getitem__)
 
 
 def make_planner(name: str, model, problem, rng: np.random.Generator, checker=None,
@@ -253,9 +244,9 @@ class Planner:
             dist = np.sqrt((t * t).sum(axis=1))
         c0 = tree.cost[cand]       # unchanged until the rewires below (i is not in cand)
         if self.nlp is not None and self.nlp.every:
-            found = self.nlp.choose_parent(cand, x0, xnew, self._parent_batch(x0, xnew, dist))
+            found = self.nlp.choose_parent(cand, x0, xnew, parent_batch(self, x0, xnew, dist))
         else:
-            found = self._choose_parent(cand, x0, xnew, dist, c0)
+            found = choose_parent(self, cand, x0, xnew, dist, c0)
         if found is None:
             self.counts["no_parent"] += 1
             return
@@ -284,138 +275,11 @@ class Planner:
             ok = self.bound_rewire.can_matter(state, x0[sel], c0[sel] - ci)
             self.counts["bound_pruned"] += len(sel) - int(np.count_nonzero(ok))
             sel = sel[ok]
-        self._rewire_and_goal(i, state, znew, cand[sel], x0[sel],
+        rewire_and_goal(self, i, state, znew, cand[sel], x0[sel],
                               dist[sel] if self.delayed else None, c0[sel])
         if self.delayed and tree.n % self.settings.update_every == 0:
             from kinorrt.planner_update import delayed_update
             delayed_update(self)
-
-    def _choose_parent(self, cand, x0, xnew, dist, c0):
-        """ChooseParent over all candidates: the valid edge of least cost-to-come + edge
-        cost. Returns (candidate index, batch, row in batch, NLP edge or None) or None.
-
-        With pruning (not for the delayed variants, whose fixed-time evaluations are cheap
-        next to a second call), the STAGE1 candidates of least cost-to-come + sampled distance are
-        steered first; the best valid one gives an upper bound U, and only the remaining
-        candidates with cost-to-come < U (edge costs are positive) are steered in a second
-        batch. The result is the same parent as steering all of them at once. c0: the
-        candidates' costs-to-come."""
-        k = len(cand)
-        if self.prune and k > STAGE1 and not self.delayed:
-            first = np.argpartition(c0 + dist, STAGE1 - 1)[:STAGE1]
-            first.sort()
-        else:
-            first = None
-        if first is not None:
-            x1 = x0[first]
-            b = self._parent_batch(x1, xnew, dist[first])
-            tot, order = _ascending(c0[first] + b.cost)
-        else:
-            x1, b = x0, self._parent_batch(x0, xnew, dist)
-            tot, order = _ascending(c0 + b.cost)
-        best, q_best, e_best = math.inf, -1, None
-        for q in order:
-            if not tot[q] < math.inf:
-                break
-            ok, e = self._parent_ok(x1[q], xnew, b, q)
-            if ok:
-                best, q_best, e_best = tot[q], q, e
-                break
-        found = None if q_best < 0 else (int(first[q_best]) if first is not None else q_best,
-                                        b, q_best, e_best)
-        if first is None:
-            return found
-        rest = c0 < best
-        rest[first] = False
-        rest = rest.nonzero()[0]
-        if len(rest) and self.prune and self.bound_parent is not None and best < math.inf:
-            tg = xnew[self.parent_rows] if self.full else xnew   # Kino: xnew is z_new
-            keep = self.bound_parent.can_matter(x0[rest], tg, best - c0[rest])
-            self.counts["bound_pruned"] += len(rest) - int(np.count_nonzero(keep))
-            rest = rest[keep]
-        if len(rest) == 0:
-            return found
-        b2 = self._parent_batch(x0[rest], xnew, dist[rest])
-        tot2, order = _ascending(c0[rest] + b2.cost)
-        for q in order:
-            if not tot2[q] < best:
-                break
-            ok, e = self._parent_ok(x0[rest[q]], xnew, b2, q)
-            if ok:
-                return int(rest[q]), b2, q, e
-        return found
-
-    def _parent_ok(self, x0, xnew, b, q):
-        """(valid, NLP edge or None) of row q of a ChooseParent batch: the closed-form check,
-        then with NLP mode "accepted" the edge solved on f and checked."""
-        if not self._valid(x0, b.lam[q], b.tf[q]):
-            return False, None
-        if self.nlp is None:
-            return True, None
-        e = self.nlp.accept(self.parent_kind, x0, xnew, float(b.tf[q]), b.lam[q])
-        return e is not None, e
-
-    def _parent_batch(self, x0, xnew, dist):
-        target = np.repeat(xnew[None, :], len(x0), axis=0)
-        if self.delayed:
-            return self._steer(self.parent_kind, x0, target,
-                               np.maximum(dist / self.settings.avg_speed, MIN_TF))
-        return self._steer(self.parent_kind, x0, target)
-
-    def _rewire_and_goal(self, i, xnew, znew, others, x_others, dist, c_others=None):
-        """Rewire ``others`` (their states ``x_others``, sampled distances ``dist`` to
-        z_new -- used by the delayed variants -- and current costs ``c_others``, looked up
-        when None) through the new node i, then connect i to the goal."""
-        tree, goal = self.tree, self.goal
-        k = len(others)
-        fixed_goal = not goal.region or not goal.in_region(xnew)
-        rows = k + (1 if fixed_goal else 0)
-        b = None
-        if rows:
-            targets = np.concatenate((x_others, goal.state[None, :])) if fixed_goal \
-                else x_others
-            x0 = np.repeat(xnew[None, :], rows, axis=0)
-            if self.delayed:
-                dg = math.sqrt(float(np.sum((znew - goal.z) ** 2)))
-                tf = np.maximum(np.append(dist, dg) / self.settings.avg_speed if fixed_goal
-                                else dist / self.settings.avg_speed, MIN_TF)
-                b = self._steer("fixed", x0, targets, tf)
-            else:
-                b = self._steer("fixed", x0, targets)
-        if k and self.nlp is not None:
-            self.nlp.rewire(i, xnew, others, x_others, b, k)
-        elif k:
-            cost_i = tree.cost[i]
-            newc = cost_i + b.cost[:k]
-            better = (newc < (tree.cost[others] if c_others is None else c_others)).nonzero()[0]
-            if len(better):
-                for q in better[np.argsort(newc[better], kind="stable")].tolist():
-                    node = int(others[q])
-                    c = float(b.cost[q])
-                    if not (c > 0 and cost_i + c < tree.cost[node]):
-                        continue   # an earlier rewire in this loop already lowered it
-                    if self._valid(xnew, b.lam[q], b.tf[q]):
-                        sub = tree.set_edge(node, i, float(b.running[q]), float(b.tf[q]),
-                                            b.lam[q], 0, 0.0, not self.delayed)
-                        self.counts["rewires"] += 1
-                        goal.offer(sub)
-        # goal connection of the new node
-        if not fixed_goal:
-            goal.set_reached(i)
-        else:
-            pff = None
-            if goal.mode == "pff":
-                if self.delayed:
-                    dg = math.sqrt(float(np.sum((znew - goal.z) ** 2)))
-                    pff = self._steer(self.pff_kind, xnew, goal.z,
-                                      np.array([max(dg / self.settings.avg_speed, MIN_TF)]))
-                else:
-                    pff = self._steer(self.pff_kind, xnew, goal.z)
-            edge = goal.pick(pff, 0, b, k)
-            goal.set(i, edge, not self.delayed)
-            if self.nlp is not None and self.nlp.every:
-                self.nlp.goal_added(i)
-        goal.offer_one(i)
 
     def _valid_goal(self, i: int) -> bool:
         """Validity of node i's goal edge (with NLP: its edge on f, `NlpEdges.goal_valid`)."""
@@ -490,7 +354,7 @@ class Planner:
     def _connect_root(self):
         """The start itself may already reach the goal."""
         x = self.tree.states[0]
-        self._rewire_and_goal(0, x, x[self.sampled], np.zeros(0, dtype=np.int64),
+        rewire_and_goal(self, 0, x, x[self.sampled], np.zeros(0, dtype=np.int64),
                               np.zeros((0, len(x))), np.zeros(0))
 
     def _result(self, status: Status) -> Result:
