@@ -51,7 +51,6 @@ values make sense. Unknown keys anywhere are rejected with the list of known one
 """
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,12 +60,14 @@ import numpy as np
 import yaml
 
 from kinorrt.errors import KinorrtError, ProblemError
+from kinorrt.problem_parse import (  # field-level helpers; also kinorrt.problem.<name>
+    BOUND_KEYS, _model_bounds, _obstacle, _position, _sampling, build_world, number, table,
+    vector)
 from kinorrt.settings import PlannerSettings
 
 BUNDLED_DIR = Path(__file__).parent / "problems"
 TOP_KEYS = {"name", "description", "model", "robot_radius", "start", "position", "domain",
             "obstacles", "goal", "sampling", "bounds", "planner"}
-BOUND_KEYS = ("state_lower", "state_upper", "input_lower", "input_upper")
 
 
 def _frozen(a, shape_len: int | None, field: str, dtype=float) -> np.ndarray:
@@ -168,44 +169,7 @@ class Problem:
         return int(self.input_lower.shape[0])
 
 
-# ---------------------------------------------------------------- parsing helpers
-
-def number(value, field: str, allow_inf: bool = False) -> float:
-    """One number from a file: int/float, or "inf"/"-inf" when allow_inf. No bools, no NaN."""
-    if isinstance(value, str) and allow_inf and value.strip().lower() in ("inf", "+inf", "-inf"):
-        return float(value)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        form = "a number or 'inf'/'-inf'" if allow_inf else "a number"
-        raise ProblemError(field, f"expected {form}, got {value!r}")
-    v = float(value)
-    if math.isnan(v) or (math.isinf(v) and not allow_inf):
-        raise ProblemError(field, f"expected a finite number, got {value!r}")
-    return v
-
-
-def vector(raw, field: str, size: int | None = None, allow_inf: bool = False) -> np.ndarray:
-    """A list of numbers of the given length (any length when size is None)."""
-    if not isinstance(raw, (list, tuple)) or (size is not None and len(raw) != size):
-        what = f"a list of {size} numbers" if size is not None else "a list of numbers"
-        raise ProblemError(field, f"expected {what}, got {raw!r}")
-    return np.array([number(v, f"{field}[{i}]", allow_inf) for i, v in enumerate(raw)])
-
-
-def table(raw, field: str, known: set[str], required: tuple[str, ...] = (),
-          prefix: str | None = None) -> dict:
-    """A dict with only known keys and all required ones (named prefix.key; prefix defaults
-    to field, "" names them bare)."""
-    if not isinstance(raw, dict):
-        raise ProblemError(field, f"expected a table, got {raw!r}")
-    unknown = set(raw) - known
-    if unknown:
-        raise ProblemError(field, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
-    for key in required:
-        if key not in raw:
-            prefix = field if prefix is None else prefix
-            raise ProblemError(f"{prefix}.{key}" if prefix else key, "required key is missing")
-    return raw
-
+# ---------------------------------------------------------------- parsing
 
 def _load_model(name: str):
     from kinorrt.steering import load_model   # lazy: the steering runtime is optional here
@@ -222,67 +186,6 @@ def model_info_for(name: str, model_info=None):
         raise ProblemError("model", f"cannot load model {name!r}: {exc}") from None
 
 
-def _model_bounds(info, n: int, m: int) -> dict:
-    given = getattr(info, "bounds", None) or {}
-    out = {}
-    for key in BOUND_KEYS:
-        size = n if key.startswith("state") else m
-        default = -math.inf if key.endswith("lower") else math.inf
-        out[key] = np.asarray(given.get(key, np.full(size, default)), float)
-    return out
-
-
-def build_world(lower, upper, obstacles, robot_radius: float):
-    """A geometry World (imported lazily so problem parsing stays light)."""
-    from kinorrt.geometry import World
-    return World(lower, upper, obstacles=tuple(obstacles), robot_radius=robot_radius)
-
-
-def _obstacle(raw, field: str, d: int):
-    from kinorrt.geometry import Box, Sphere
-    kind = raw.get("type") if isinstance(raw, dict) else None
-    if kind == "sphere":
-        raw = table(raw, field, {"type", "center", "centre", "radius"}, ("radius",))
-        key = "center" if "center" in raw else "centre"
-        if key not in raw:
-            raise ProblemError(f"{field}.center", "required key is missing")
-        r = number(raw["radius"], f"{field}.radius")
-        if r <= 0:
-            raise ProblemError(f"{field}.radius", f"expected a positive number, got {r}")
-        return Sphere(vector(raw[key], f"{field}.{key}", d), r)
-    if kind == "box":
-        raw = table(raw, field, {"type", "lo", "hi", "center", "centre", "size"})
-        if "lo" in raw or "hi" in raw:
-            lo, hi = (vector(raw.get(k), f"{field}.{k}", d) for k in ("lo", "hi"))
-        else:
-            key = "center" if "center" in raw else "centre"
-            c = vector(raw.get(key), f"{field}.{key}", d)
-            size = vector(raw.get("size"), f"{field}.size", d)
-            lo, hi = c - size / 2, c + size / 2
-        if np.any(lo >= hi):
-            raise ProblemError(field, f"expected lo < hi in every axis, got {lo} / {hi}")
-        return Box(lo, hi)
-    raise ProblemError(f"{field}.type", f"expected 'sphere' or 'box', got {kind!r}")
-
-
-def _position(raw, d: int, names: tuple[str, ...]) -> np.ndarray:
-    if raw is None:
-        return np.arange(d)
-    if not isinstance(raw, list) or len(raw) != d:
-        raise ProblemError("position", f"expected {d} state indices or names (one per domain "
-                                       f"axis), got {raw!r}")
-    out = []
-    for item in raw:
-        if isinstance(item, str) and item in names:
-            out.append(names.index(item))
-        elif isinstance(item, int) and not isinstance(item, bool) and 0 <= item < len(names):
-            out.append(item)
-        else:
-            raise ProblemError("position", f"{item!r} is not a state name ({', '.join(names)}) "
-                                           f"or an index in 0..{len(names) - 1}")
-    return np.array(out, int)
-
-
 def _goal(raw, n: int, position: np.ndarray) -> Goal:
     raw = table(raw, "goal", {"state", "tolerance"}, ("state",))
     state = vector(raw["state"], "goal.state", n)
@@ -295,31 +198,6 @@ def _goal(raw, n: int, position: np.ndarray) -> Goal:
     if np.any(tol < 0):
         raise ProblemError("goal.tolerance", f"expected numbers >= 0 or 'inf', got {tol_raw!r}")
     return Goal(state, tol)
-
-
-def _sampling(raw, n: int, position, lower, upper, state_lo, state_hi, names) -> tuple:
-    raw = table(raw if raw is not None else {}, "sampling", {"lower", "upper"})
-    rest = np.setdiff1d(np.arange(n), position)
-    out = []
-    for key, dom, bound in (("lower", lower, state_lo), ("upper", upper, state_hi)):
-        vals = np.array(bound, float)
-        vals[position] = dom
-        if key in raw:
-            size = len(raw[key]) if isinstance(raw[key], list) else -1
-            if size == n:
-                vals = vector(raw[key], f"sampling.{key}", n)
-            elif size == len(rest):
-                vals[rest] = vector(raw[key], f"sampling.{key}", len(rest))
-            else:
-                raise ProblemError(f"sampling.{key}", f"expected {n} numbers (every state) or "
-                                   f"{len(rest)} (the non-position components "
-                                   f"{[names[i] for i in rest]}), got {raw[key]!r}")
-        bad = [names[i] for i in range(n) if not math.isfinite(vals[i])]
-        if bad:
-            raise ProblemError(f"sampling.{key}", f"required (finite) for {bad}: give "
-                               f"{len(rest)} numbers for {[names[i] for i in rest]}")
-        out.append(vals)
-    return tuple(out)
 
 
 def check_endpoints(world, position, start, goal: Goal, state_lo, state_hi, names,
