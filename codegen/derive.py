@@ -73,10 +73,6 @@ def dm(M: sp.Matrix) -> DomainMatrix:
     return DomainMatrix.from_Matrix(sp.Matrix(M)).convert_to(RING)
 
 
-def to_sympy(M: DomainMatrix) -> sp.Matrix:
-    return M.to_Matrix()
-
-
 def _map(M: DomainMatrix, fn) -> DomainMatrix:
     rows, cols = M.shape
     flat = M.to_list()

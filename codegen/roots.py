@@ -128,20 +128,27 @@ def iterations(d: int, degree: int) -> int:
     return INNER_ITER if d >= degree - NEAR_LEVELS else DEEP_ITER
 
 
+def _descend(b: ca.MX, degree: int, pts: ca.MX, top_order: int) -> ca.MX:
+    """Bracketed solves from derivative order top_order down to q itself: the sorted points
+    pts (0, the roots of the level above, 1) bracket each level's roots. Returns the roots
+    of q (pts without its ends when there is no level to solve)."""
+    roots = pts[1:-1]
+    for order in range(top_order, -1, -1):
+        d = degree - order
+        q = _derivative_coeffs(b, order, degree)
+        nb = pts.numel() - 1
+        fn = bracket_root_function(d, iterations(d, degree))
+        roots = fn.map(nb)(ca.repmat(q, 1, nb), pts[:-1].T, pts[1:].T).T
+        pts = ca.vertcat(0, roots, 1)
+    return roots
+
+
 def polynomial_roots(b: ca.MX, degree: int) -> ca.MX:
     """All real roots in [0, 1] of sum_k b_k s^k via the derivative cascade.
 
     Returns a column of `degree` points; a bracket without a root contributes its left end,
     so every returned point is a valid candidate and every root is among them."""
-    pts = ca.vertcat(0, 1)
-    roots = None
-    for d in range(1, degree + 1):
-        q = _derivative_coeffs(b, degree - d, degree)
-        fn = bracket_root_function(d, iterations(d, degree))
-        a_, b_ = pts[:-1].T, pts[1:].T     # d brackets from d + 1 sorted points
-        roots = fn.map(d)(ca.repmat(q, 1, d), a_, b_).T
-        pts = ca.vertcat(0, roots, 1)
-    return roots
+    return _descend(b, degree, ca.vertcat(0, 1), degree - 1)
 
 
 SINGLE_ITER = 40   # safeguarded Newton steps when [0, 1] holds at most one root
@@ -181,15 +188,7 @@ def cascade_from(b: ca.MX, degree: int, start: int) -> ca.MX:
     (start + 1 candidates; start = degree - 1 is the full derivative cascade)."""
     q = _derivative_coeffs(b, start, degree)
     pts = ca.vertcat(0, single_root_function(degree - start)(q), 1)
-    roots = pts[1:-1]
-    for order in range(start - 1, -1, -1):
-        d = degree - order
-        q = _derivative_coeffs(b, order, degree)
-        nb = pts.numel() - 1
-        fn = bracket_root_function(d, iterations(d, degree))
-        roots = fn.map(nb)(ca.repmat(q, 1, nb), pts[:-1].T, pts[1:].T).T
-        pts = ca.vertcat(0, roots, 1)
-    return roots
+    return _descend(b, degree, pts, start - 1)
 
 
 def _branch(name, cost_fn, n_x0, n_target, degree, start) -> ca.Function:

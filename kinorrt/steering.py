@@ -49,6 +49,14 @@ class _Compiled:
         self._ptr = {k: ctypes.c_void_p * k for k in range(1, 9)}
         self._stage = {}
 
+    def _out_pointers(self, buf, widths, K):
+        """Pointers to the per-output blocks (K * width doubles each) of one buffer."""
+        offs, acc = [], 0
+        for w in widths:
+            offs.append(buf.ctypes.data + acc * buf.itemsize)
+            acc += K * w
+        return self._ptr[len(widths)](*offs)
+
     def _staging(self, name, K, inputs):
         """Persistent input/output buffers and pointer arrays for small K (no per-call
         pointer building: ctypes attribute access dominates tiny calls)."""
@@ -59,11 +67,7 @@ class _Compiled:
             widths = self.widths[name]
             buf = np.empty(K * sum(widths))
             pin = self._ptr[len(ins)](*[a.ctypes.data for a in ins])
-            offs, acc = [], 0
-            for w in widths:
-                offs.append(buf.ctypes.data + acc * buf.itemsize)
-                acc += K * w
-            pout = self._ptr[len(widths)](*offs)
+            pout = self._out_pointers(buf, widths, K)
             st = self._stage[key] = (ins, buf, pin, pout, widths)
         return st
 
@@ -79,11 +83,7 @@ class _Compiled:
             widths = self.widths[name]
             buf = np.empty(K * sum(widths))
             pin = self._ptr[len(inputs)](*[a.ctypes.data for a in inputs])
-            offs, acc, base = [], 0, buf.ctypes.data
-            for w in widths:
-                offs.append(base + acc * buf.itemsize)
-                acc += K * w
-            if self.fns[name](K, pin, self._ptr[len(widths)](*offs)):
+            if self.fns[name](K, pin, self._out_pointers(buf, widths, K)):
                 raise RuntimeError(f"generated function {name} failed")
         outs, off = [], 0
         for w in widths:   # scalar outputs as (K,) views, others as (K, w)
