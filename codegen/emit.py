@@ -24,6 +24,7 @@ from codegen import roots
 from codegen.derive import (RING, S_, T, Derivation, coefficient_matrices, entry_rational,
                             exp_nilpotent)
 from codegen.spec import LinearModel
+from codegen.translate import to_casadi
 
 
 @dataclass(frozen=True)
@@ -36,35 +37,6 @@ class Emitted:
 
 def fl(v) -> float:
     return float(sp.Rational(v)) if not isinstance(v, float) else v
-
-
-def to_casadi(expr, env: dict):
-    """SymPy expression (rationals, symbols in env, +, *, **, exp) -> CasADi SX."""
-    expr = sp.sympify(expr)
-    if expr.is_Number:
-        return ca.SX(float(expr))
-    if expr.is_Symbol:
-        return env[expr]
-    args = [to_casadi(a, env) for a in expr.args]
-    if expr.is_Add:
-        out = args[0]
-        for a in args[1:]:
-            out = out + a
-        return out
-    if expr.is_Mul:
-        out = args[0]
-        for a in args[1:]:
-            out = out * a
-        return out
-    if expr.is_Pow:
-        base, ex = expr.args
-        if ex.is_Integer:
-            k = int(ex)
-            return args[0] ** k if k >= 0 else 1 / args[0] ** (-k)
-        return ca.power(args[0], args[1])
-    if isinstance(expr, sp.exp):
-        return ca.exp(args[0])
-    raise TypeError(f"cannot emit {type(expr).__name__} in {expr}")
 
 
 def poly_sx(coeffs, x):

@@ -20,11 +20,12 @@ import copy
 import hashlib
 import json
 import math
-from fractions import Fraction
 
 import casadi as ca
 import sympy as sp
 
+from codegen.spec import parse_exact
+from codegen.translate import UnsupportedFunction, to_casadi
 from kinorrt.errors import SpecError
 
 NONLINEAR_KEYS = {"f", "x_op", "u_op", "intervals", "substeps"}
@@ -34,32 +35,6 @@ JSON_FILE = "nlp.json"
 FORMAT = 1
 DEFAULT_INTERVALS = 30
 DEFAULT_SUBSTEPS = 2
-
-_CASADI_FUNCS = {
-    sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.exp: ca.exp, sp.log: ca.log,
-    sp.asin: ca.asin, sp.acos: ca.acos, sp.atan: ca.atan, sp.sinh: ca.sinh, sp.cosh: ca.cosh,
-    sp.tanh: ca.tanh, sp.Abs: ca.fabs, sp.sign: ca.sign, sp.atan2: ca.atan2,
-}
-
-
-def _exact(value, field: str, env: dict) -> sp.Expr:
-    """A spec number or expression string -> exact SymPy expression over `env`."""
-    if isinstance(value, bool):
-        raise SpecError(field, f"expected a number or expression string, got {value!r}")
-    if isinstance(value, int):
-        return sp.Integer(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise SpecError(field, f"expected a finite number, got {value!r}")
-        frac = Fraction(repr(value))
-        return sp.Rational(frac.numerator, frac.denominator)
-    if isinstance(value, str):
-        try:
-            return sp.sympify(value, locals=dict(env), rational=True)
-        except (sp.SympifyError, SyntaxError, TypeError) as exc:
-            raise SpecError(field, f"cannot parse expression {value!r}: {exc}") from None
-    raise SpecError(field, f"expected a number or expression string, got {type(value).__name__}")
-
 
 def _names(raw: dict, key: str) -> list[str]:
     names = raw.get(key)
@@ -83,7 +58,7 @@ def _model(raw: dict):
     state, inputs = _names(raw, "state"), _names(raw, "input")
     constants = {}
     for name, value in (raw.get("constants") or {}).items():
-        constants[name] = _exact(value, f"constants.{name}", {})
+        constants[name] = parse_exact(value, f"constants.{name}", {})
         if constants[name].free_symbols:
             raise SpecError(f"constants.{name}", f"expected a number, got {value!r}")
     clash = sorted(set(constants) & set(state + inputs))
@@ -98,7 +73,7 @@ def _model(raw: dict):
             raise SpecError(f"nonlinear.{key}", f"expected a list of {size} entries (one per "
                                                 f"{'state' if size == n else 'input'}), "
                                                 f"got {table[key]!r}")
-    f = sp.Matrix([_exact(e, f"nonlinear.f[{i}]", env) for i, e in enumerate(table["f"])])
+    f = sp.Matrix([parse_exact(e, f"nonlinear.f[{i}]", env) for i, e in enumerate(table["f"])])
     allowed = set(xs + us)
     for i, e in enumerate(f):
         extra = e.free_symbols - allowed
@@ -108,7 +83,8 @@ def _model(raw: dict):
                                                  "state, input or [constants] names")
     ops = []
     for key in ("x_op", "u_op"):
-        vals = [_exact(v, f"nonlinear.{key}[{i}]", constants) for i, v in enumerate(table[key])]
+        vals = [parse_exact(v, f"nonlinear.{key}[{i}]", constants)
+                for i, v in enumerate(table[key])]
         for i, v in enumerate(vals):
             if v.free_symbols or not v.is_real:
                 raise SpecError(f"nonlinear.{key}[{i}]", f"expected a real number, got "
@@ -145,14 +121,14 @@ def linearize(raw_spec: dict) -> dict:
     Idempotent: A, B, c already in the spec must equal the derived ones (else SpecError)."""
     A, B, c = jacobians(raw_spec)
     derived = {"A": A, "B": B, "c": c}
-    constants = {k: _exact(v, f"constants.{k}", {})
+    constants = {k: parse_exact(v, f"constants.{k}", {})
                  for k, v in (raw_spec.get("constants") or {}).items()}
     for key in (k for k in DERIVED_KEYS if k in raw_spec):
         M = derived[key]
         given = raw_spec[key] if key != "c" else [[v] for v in raw_spec[key]] \
             if isinstance(raw_spec[key], list) else raw_spec[key]
         try:
-            same = sp.Matrix([[_exact(v, key, constants) for v in row] for row in given]) == M
+            same = sp.Matrix([[parse_exact(v, key, constants) for v in row] for row in given]) == M
         except (TypeError, ValueError, SpecError):
             same = False
         if not same:
@@ -169,36 +145,11 @@ def linearize(raw_spec: dict) -> dict:
 
 
 def _to_casadi(expr: sp.Expr, env: dict):
-    """Translate a SymPy expression to CasADi SX over the symbols in `env`."""
-    if expr.is_Symbol:
-        return env[expr]
-    if expr.is_Number or expr.is_NumberSymbol:
-        return ca.SX(float(expr))
-    args = [_to_casadi(a, env) for a in expr.args]
-    if expr.is_Add:
-        out = args[0]
-        for a in args[1:]:
-            out = out + a
-        return out
-    if expr.is_Mul:
-        out = args[0]
-        for a in args[1:]:
-            out = out * a
-        return out
-    if expr.is_Pow:
-        base, power = expr.args
-        if power == sp.Rational(1, 2):
-            return ca.sqrt(args[0])
-        if power.is_Integer:
-            return ca.constpow(args[0], ca.SX(int(power))) if int(power) >= 0 \
-                else 1 / ca.constpow(args[0], ca.SX(-int(power)))
-        return args[0] ** args[1]
-    func = _CASADI_FUNCS.get(expr.func)
-    if func is None:
-        raise SpecError("nonlinear.f", f"function {expr.func.__name__} has no CasADi "
-                                       f"translation; supported: "
-                                       f"{sorted(k.__name__ for k in _CASADI_FUNCS)}")
-    return func(*args)
+    """The generator's translator, with the spec field named in its error."""
+    try:
+        return to_casadi(expr, env)
+    except UnsupportedFunction as exc:
+        raise SpecError("nonlinear.f", str(exc)) from None
 
 
 def casadi_dynamics(raw_spec: dict) -> ca.Function:

@@ -69,7 +69,9 @@ class LinearModel:
         return (self.A ** self.n).is_zero_matrix
 
 
-def _number(value, field: str, constants: dict) -> sp.Rational | sp.Expr:
+def parse_exact(value, field: str, env: dict) -> sp.Expr:
+    """A spec number or expression string -> exact SymPy value (floats as the decimal they
+    print as); expression strings may use the names in env."""
     if isinstance(value, bool):
         raise SpecError(field, f"expected a number or expression string, got {value!r}")
     if isinstance(value, int):
@@ -81,18 +83,25 @@ def _number(value, field: str, constants: dict) -> sp.Rational | sp.Expr:
         return sp.Rational(f.numerator, f.denominator)
     if isinstance(value, str):
         try:
-            expr = sp.sympify(value, locals=dict(constants), rational=True)
+            return sp.sympify(value, locals=dict(env), rational=True)
         except (sp.SympifyError, SyntaxError, TypeError) as exc:
             raise SpecError(field, f"cannot parse expression {value!r}: {exc}") from None
-        if expr.free_symbols:
-            names = ", ".join(sorted(str(s) for s in expr.free_symbols))
-            raise SpecError(field, f"expression {value!r} uses undefined constant(s) {names}; "
-                                   "define them in [constants]")
-        expr = sp.nsimplify(expr, rational=True) if not expr.is_Rational else expr
-        if not expr.is_real:
-            raise SpecError(field, f"expression {value!r} is not a real number")
-        return expr
     raise SpecError(field, f"expected a number or expression string, got {type(value).__name__}")
+
+
+def _number(value, field: str, constants: dict) -> sp.Rational | sp.Expr:
+    """parse_exact, then the value must be a real constant (no free symbols)."""
+    expr = parse_exact(value, field, constants)
+    if not isinstance(value, str):
+        return expr
+    if expr.free_symbols:
+        names = ", ".join(sorted(str(s) for s in expr.free_symbols))
+        raise SpecError(field, f"expression {value!r} uses undefined constant(s) {names}; "
+                               "define them in [constants]")
+    expr = sp.nsimplify(expr, rational=True) if not expr.is_Rational else expr
+    if not expr.is_real:
+        raise SpecError(field, f"expression {value!r} is not a real number")
+    return expr
 
 
 def _matrix(raw, field: str, rows: int | None, cols: int | None, constants) -> sp.Matrix:
