@@ -240,6 +240,16 @@ def summary_table(groups) -> list[str]:
     return lines
 
 
+def _style(ax, xlabel: str, title: str) -> None:
+    """Log-x best-cost axes as every report figure draws them."""
+    ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("best cost")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+
 def _band(ax, x, runs_values, label, style="-"):
     q25, q50, q75 = quantiles(runs_values, axis=0)
     line, = ax.plot(x, np.where(np.isfinite(q50), q50, np.nan), style, label=label)
@@ -287,12 +297,7 @@ def figures(groups, out_dir: str) -> list[str]:
                     _band(ax, ts, [r.cost_at_time(ts) for r in g[p]],
                           f"{LABELS.get(p, p)} (n={len(g[p])})",
                           "--" if p.endswith("delayed") else "-")
-                ax.set_xscale("log")
-                ax.set_xlabel("time (s)")
-                ax.set_ylabel("best cost")
-                ax.set_title(f"{problem}, {budget}: median, IQR over seeds", fontsize=9)
-                ax.legend(fontsize=8)
-                ax.grid(alpha=0.3)
+                _style(ax, "time (s)", f"{problem}, {budget}: median, IQR over seeds")
             save(fig, f"{name}_{tag}.png")
         fig, ax = plt.subplots(figsize=(5.5, 4))
         nmax = int(max(r.nodes[-1] for rs in g.values() for r in rs))
@@ -303,12 +308,7 @@ def figures(groups, out_dir: str) -> list[str]:
             keep = (np.isfinite(vals) | np.isinf(vals)).all(0)
             _band(ax, ns[keep], vals[:, keep], LABELS.get(p, p),
                   "--" if p.endswith("delayed") else "-")
-        ax.set_xscale("log")
-        ax.set_xlabel("nodes")
-        ax.set_ylabel("best cost")
-        ax.set_title(f"{problem}, {budget}: cost vs nodes", fontsize=9)
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3)
+        _style(ax, "nodes", f"{problem}, {budget}: cost vs nodes")
         save(fig, f"cost_nodes_{tag}.png")
     return written
 
