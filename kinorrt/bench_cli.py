@@ -1,6 +1,6 @@
 """`kinorrt bench TARGET ...`: micro-benchmarks and benchmark campaigns.
 
-TARGET is ``steer``, ``nlp`` or ``planner`` (the modules kinorrt.bench_steer, bench_nlp,
+TARGET is ``steer``, ``nlp``, ``planner``, ``geometry`` or ``refine`` (the modules kinorrt.bench_steer, bench_nlp,
 bench_planner, each with its own options), ``report`` (figures and tables from a campaign
 database, kinorrt.campaign_report), or a campaign file (TOML, see kinorrt.campaign)::
 
@@ -16,12 +16,12 @@ import importlib
 
 MODULES = {"steer": "kinorrt.bench_steer", "nlp": "kinorrt.bench_nlp",
            "planner": "kinorrt.bench_planner", "report": "kinorrt.campaign_report",
-           "geometry": "kinorrt.bench_geometry"}
+           "geometry": "kinorrt.bench_geometry", "refine": "kinorrt.bench_refine"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = __doc__.splitlines()[0]
-    parser.add_argument("target", help="steer | nlp | planner | geometry | report | CAMPAIGN.toml")
+    parser.add_argument("target", help="steer | nlp | planner | geometry | refine | report | CAMPAIGN.toml")
     parser.add_argument("rest", nargs=argparse.REMAINDER,
                         help="options of the target (see `kinorrt bench TARGET --help`)")
 

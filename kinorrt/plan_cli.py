@@ -16,6 +16,8 @@ import time
 
 import numpy as np
 
+from kinorrt.errors import ProblemError
+
 from kinorrt.settings import PLANNERS, Budget
 
 DEFAULT_NODES = 2000
@@ -73,6 +75,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="solve tree edges on the model's nonlinear dynamics (its generated "
                              "nlp.json): 'accepted' only the edges about to be accepted, "
                              "'every' every candidate edge (default off: closed form only)")
+    parser.add_argument("--refine", action="store_true",
+                        help="optimise the solution within its route afterwards (kinorrt.refine; "
+                             "nilpotent models, closed-form edges); the JSON gets a 'refined' key")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
 
@@ -168,6 +173,12 @@ def run(args) -> int:
     model = model_info_for(problem.model)      # the steering model (ProblemError if unknown)
     rng = np.random.default_rng(args.seed)
     nlp_mode = getattr(args, "nlp", "off")
+    refining = getattr(args, "refine", False)
+    if refining and nlp_mode != "off":
+        raise ProblemError("--refine", "refinement needs closed-form edges; drop --nlp")
+    if refining and not getattr(model, "nilpotent", False):
+        raise ProblemError("--refine", f"model {problem.model!r}: refinement needs a nilpotent "
+                                       "A (polynomial edges)")
     if nlp_mode == "off":
         planner = _make_planner(args.planner, model, problem, rng)
     else:
@@ -185,9 +196,17 @@ def run(args) -> int:
         result = planner.solve(budget)
     if not args.quiet:
         print(summary(problem, result))
+    refined = None
+    if refining and result.solved:
+        from kinorrt.refine import refine
+        refined = refine(result.path, model, problem)
+        if not args.quiet:
+            print(f"refined within its route: cost {refined.cost:.4f} (planner "
+                  f"{result.cost:.4f}), duration {refined.duration:.3f} s, "
+                  + ("valid" if refined.valid else f"INVALID ({refined.status}), not used"))
     if args.out:
         from kinorrt.trajectory_io import write_trajectory
-        write_trajectory(args.out, result, model, problem)
+        write_trajectory(args.out, result, model, problem, refined=refined)
         if not args.quiet:
             print(f"wrote {args.out}")
     if args.plot:

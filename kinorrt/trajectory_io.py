@@ -20,7 +20,10 @@ JSON format (keys sorted; ``null`` stands for an infinite cost, i.e. no solution
                   "t": [..T],         # global time, strictly increasing, spacing <= dt_max
                   "x": [[..n], ..T],  # state at t
                   "u": [[..m], ..T],  # input at t (at an edge junction: the earlier edge's)
-                  "edge": [..T]}      # index of the edge each sample belongs to
+                  "edge": [..T]},     # index of the edge each sample belongs to
+      "refined": {...}    # only with `kinorrt plan --refine` (kinorrt.refine): "cost",
+                          # "duration", "h" (interval), "knots" [[..n], ..N+1], "controls"
+                          # [[..m], ..N] (zero-order hold), "samples" {"t", "x", "u"}
     }
 
 Each edge is sampled at ``ceil(tf / dt_max) + 1`` evenly spaced times with
@@ -133,9 +136,17 @@ def write_json_atomic(path: str | Path, data) -> None:
 
 
 def write_trajectory(path: str | Path, result, model, problem=None,
-                     dt_max: float = DT_MAX) -> dict:
-    """Write the trajectory JSON of result to path (atomically); returns the dict written."""
+                     dt_max: float = DT_MAX, refined=None) -> dict:
+    """Write the trajectory JSON of result to path (atomically); returns the dict written.
+    refined: a valid `kinorrt.refine.Refined` adds the ``refined`` key."""
     data = trajectory_dict(result, model, problem, dt_max)
+    if refined is not None and refined.valid:
+        s = refined.samples(model, dt_max)
+        data["refined"] = {"cost": float(refined.cost), "duration": float(refined.duration),
+                           "h": float(refined.h), "knots": _list(refined.X),
+                           "controls": _list(refined.U),
+                           "samples": {"t": _list(s["t"]), "x": _list(s["x"]),
+                                       "u": _list(s["u"])}}
     write_json_atomic(path, data)
     return data
 

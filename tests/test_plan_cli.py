@@ -161,3 +161,24 @@ def test_progress_bar_reads_planner_calls():
     it_bar({"iterations": 4, "nodes": 2, "best_cost": math.inf})
     assert it_bar.bar.n == 4
     it_bar.close()
+
+
+def test_refine_flag(tmp_path, capsys):
+    """--refine adds a valid refined trajectory to the JSON; it is refused (exit 2, before
+    planning) with --nlp and for a model whose edges are not polynomials."""
+    out = tmp_path / "r.json"
+    assert main(["plan", "di2d", "--nodes", "400", "--seed", "1", "--refine", "--quiet",
+                 "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    ref = data["refined"]
+    assert ref["cost"] <= data["cost"]
+    assert len(ref["knots"]) == len(ref["controls"]) + 1
+    assert np.diff(ref["samples"]["t"]).max() <= 0.01 + 1e-12
+    assert main(["plan", "di2d", "--refine", "--nlp", "accepted"]) == 2
+    assert "--refine" in capsys.readouterr().err
+    drag = tmp_path / "drag.toml"
+    drag.write_text(kp.resolve("di2d").read_text().replace(
+        '"double_integrator_2d"', '"double_integrator_drag_2d"'))
+    assert main(["plan", str(drag), "--refine", "--out", str(tmp_path / "d.json")]) == 2
+    assert "nilpotent" in capsys.readouterr().err
+    assert not (tmp_path / "d.json").exists()

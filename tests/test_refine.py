@@ -1,0 +1,122 @@
+"""Route refinement (kinorrt.refine): every returned trajectory is checked independently
+(scipy integration of the controls, dense obstacle sampling, quadrature cost), the
+transcription converges to the closed-form optimum where there are no obstacles, and bad
+input is refused with the field named."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import quad, solve_ivp
+
+from kinorrt import refine as rf
+from kinorrt.bench_refine import load_routes
+from kinorrt.errors import ProblemError
+from kinorrt.planner import make_planner
+from kinorrt.problem import load_problem, parse_problem
+from kinorrt.settings import Budget
+from kinorrt.steering import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+ONE_CIRCLE = {"name": "one_circle", "model": "double_integrator_2d", "start": [1, 1, 0, 0],
+              "robot_radius": 0.1, "domain": {"lower": [0, 0], "upper": [10, 10]},
+              "obstacles": [{"type": "sphere", "center": [5, 5], "radius": 2}],
+              "goal": {"state": [9, 9, 0, 0], "tolerance": 0.1},
+              "sampling": {"lower": [-2, -2], "upper": [2, 2]}}
+EMPTY = dict(ONE_CIRCLE, name="empty", obstacles=[], goal={"state": [9, 6, 0, 0],
+                                                           "tolerance": 0})
+
+
+@pytest.fixture(scope="module")
+def di():
+    return load_model("double_integrator_2d")
+
+
+def independent_check(model, problem, r: rf.Refined):
+    """Integrate the zero-order-hold controls with scipy from the start: knots within 1e-6,
+    obstacles and the domain on a dense grid, the goal, and the cost by quadrature."""
+    A, B, c, R = (np.asarray(v, float) for v in (model.A, model.B, model.c, model.R))
+    x = np.asarray(problem.start, float)
+    world, pos = problem.world, np.asarray(problem.position)
+    energy = 0.0
+    for k, u in enumerate(r.U):
+        sol = solve_ivp(lambda t, y: A @ y + B @ u + c, (0, r.h), x, method="DOP853",
+                        rtol=1e-12, atol=1e-12, dense_output=True)
+        x = sol.y[:, -1]
+        assert np.abs(x - r.X[k + 1]).max() < 1e-6, k
+        dense = sol.sol(np.linspace(0, r.h, 41)).T[:, pos]
+        for ob in world.obstacles:
+            clear = np.linalg.norm(dense - ob.center, axis=1) - ob.radius - world.robot_radius
+            assert (clear >= -world.tol).all(), k
+        assert ((dense >= world.lower - world.tol) & (dense <= world.upper + world.tol)).all()
+        energy += quad(lambda t: u @ R @ u, 0, r.h)[0]
+    assert problem.goal.contains(np.where(problem.goal.tolerance == 0, problem.goal.state, x))
+    assert np.abs(x - problem.goal.state)[problem.goal.tolerance == 0].max() < 1e-6
+    assert abs(r.duration + energy - r.cost) <= 1e-6 * r.cost
+
+
+def test_refined_planner_path_is_valid_and_cheaper(di):
+    problem = parse_problem(ONE_CIRCLE)
+    res = make_planner("kino", di, problem, np.random.default_rng(3)).solve(Budget(nodes=300))
+    assert res.solved
+    r = rf.refine(res.path, di, problem)
+    assert r.valid and r.cost < res.cost
+    independent_check(di, problem, r)
+
+
+def test_route_optimum_converges_to_closed_form_without_obstacles(di):
+    """No obstacles: the optimum of the transcription is the steering optimum from above
+    (zero-order hold is a restriction), and close to it."""
+    problem = parse_problem(EMPTY)
+    exact = di.steer("fixed", problem.start, problem.goal.state).cost[0]
+    costs = []
+    for n in (20, 80):
+        r = rf.optimise_route([[5, 3]], di, problem, intervals=n)
+        assert r.valid
+        independent_check(di, problem, r)
+        costs.append(r.cost)
+    assert exact <= costs[1] <= costs[0]
+    assert costs[1] - exact < 2e-3 * exact
+
+
+def test_verify_rejects_a_trajectory_through_an_obstacle(di):
+    problem = parse_problem(ONE_CIRCLE)
+    n = 40
+    h = 0.3
+    X = np.zeros((n + 1, 4))
+    X[:, :2] = np.linspace([1, 1], [9, 9], n + 1)     # straight through the circle
+    X[:, 2:] = 8 / (n * h)
+    X[0, 2:] = X[-1, 2:] = 0
+    valid, _ = rf.verify(di, problem, X, np.zeros((n, 2)), h)
+    assert not valid
+
+
+def test_interval_poly_matches_integration(di):
+    rng = np.random.default_rng(0)
+    x, u, h = rng.normal(size=4), rng.normal(size=2), 0.7
+    Cx, Cu = rf.interval_poly(di, x, u)
+    sol = solve_ivp(lambda t, y: di.A @ y + di.B @ u, (0, h), x, rtol=1e-12, atol=1e-12)
+    assert np.allclose(Cx @ h ** np.arange(Cx.shape[1]), sol.y[:, -1], atol=1e-9)
+    assert np.array_equal(Cu[:, 0], u)
+
+
+def test_bundled_routes_file_parses():
+    problem, routes = load_routes(ROOT / "campaigns" / "di2d_routes.toml")
+    assert problem == "di2d" and len(routes) >= 8
+
+
+def test_bad_input_names_the_field(di, tmp_path):
+    problem = load_problem("di2d")
+    with pytest.raises(ProblemError, match="via"):
+        rf.optimise_route([[1, 2, 3]], di, problem)
+    with pytest.raises(ProblemError, match="path"):
+        rf.refine([], di, problem)
+    drag = load_model("double_integrator_drag_2d")
+    with pytest.raises(ProblemError, match="nilpotent"):
+        rf.optimise_route([[5, 5]], drag, problem)
+    bad = tmp_path / "routes.toml"
+    bad.write_text('problem = "di2d"\n[[route]]\nname = "x"\n')
+    with pytest.raises(ProblemError, match=r"route\[0\]"):
+        load_routes(bad)
+    bad.write_text("not toml = = ")
+    with pytest.raises(ProblemError, match="routes"):
+        load_routes(bad)
