@@ -14,6 +14,8 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from kinorrt.cli_types import positive_int
+
 MODULES = {"steer": "kinorrt.bench_steer", "nlp": "kinorrt.bench_nlp",
            "planner": "kinorrt.bench_planner", "report": "kinorrt.campaign_report",
            "geometry": "kinorrt.bench_geometry", "refine": "kinorrt.bench_refine"}
@@ -27,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def campaign_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--workers", type=int, default=None,
+    parser.add_argument("--workers", type=positive_int, default=None,
                         help="parallel runs (default: the campaign's, else the CPU count)")
     parser.add_argument("--executor", choices=("local", "inline", "dask"), default=None,
                         help="local processes (default), this process, or Dask distributed")

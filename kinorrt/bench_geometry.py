@@ -19,18 +19,20 @@ from pathlib import Path
 
 import numpy as np
 
+from kinorrt.cli_types import int_list, nonnegative_int, positive_int
+
 SIZES = (1000, 10000, 100000)
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--old", default=None, help="folder with older geometry.py and "
                         "nearest.py to time side by side")
-    parser.add_argument("--edges", type=int, default=2000, help="edges per problem")
-    parser.add_argument("--queries", type=int, default=2000, help="queries per size")
-    parser.add_argument("--sizes", default=",".join(map(str, SIZES)),
+    parser.add_argument("--edges", type=positive_int, default=2000, help="edges per problem")
+    parser.add_argument("--queries", type=positive_int, default=2000, help="queries per size")
+    parser.add_argument("--sizes", type=int_list, default=list(SIZES),
                         help="NearestIndex sizes (default 1000,10000,100000)")
-    parser.add_argument("--repeats", type=int, default=3, help="repeats per call (median)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=positive_int, default=3, help="repeats per call (median)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
 
 
 def _load(path: Path, name: str):
@@ -130,7 +132,7 @@ def run(args) -> int:
             if sel.any():
                 _row(f"  {label} edges", {k: t[sel] for k, t in times.items()})
         _row("  mean over edges", {k: np.array([t.mean()]) for k, t in times.items()})
-    for n in map(int, args.sizes.split(",")):
+    for n in args.sizes:
         P = rng.uniform(0.0, 20.0, (n, 2))
         Q = list(rng.uniform(0.0, 20.0, (args.queries, 2)))
         r = min(3.0, 20.0 * (np.log(n) / n) ** 0.5)

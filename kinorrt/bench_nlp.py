@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kinorrt.cli_types import nonnegative_int, positive_float, positive_int
 from kinorrt.nlp import (NlpSettings, NlpSteer, accept_edge, closed_form_guess,
                          end_state_error, load_nlp)
 
@@ -32,23 +33,23 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = __doc__.splitlines()[0]
-    parser.add_argument("--pairs", type=int, default=20, help="random pairs per kind (20)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the pairs (0)")
+    parser.add_argument("--pairs", type=positive_int, default=20, help="random pairs per kind (20)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the pairs (0)")
     parser.add_argument("--models", nargs="+", default=["di", "quadrotor"],
                         choices=["di", "quadrotor"], help="models to run (both)")
     parser.add_argument("--quad", default=str(ROOT / "generated" / "quadrotor_nonlinear"),
                         help="folder with the nonlinear quadrotor's nlp.json / nlp_f.casadi")
-    parser.add_argument("--intervals", type=int, default=None,
+    parser.add_argument("--intervals", type=positive_int, default=None,
                         help="override the shooting intervals N")
-    parser.add_argument("--plan", type=int, default=0, metavar="SEEDS",
+    parser.add_argument("--plan", type=nonnegative_int, default=0, metavar="SEEDS",
                         help="also plan the 'quadrotor_nonlinear' problem (Kino-RRT*) for SEEDS "
                              "seeds with NLP modes off, accepted and every")
     parser.add_argument("--modes", nargs="+", default=["off", "accepted", "every"],
                         choices=["off", "accepted", "every"], help="--plan: NLP modes (all)")
     budget = parser.add_mutually_exclusive_group()
-    budget.add_argument("--nodes", type=int, default=None,
+    budget.add_argument("--nodes", type=positive_int, default=None,
                         help="--plan: node budget per run (default 300 unless --time)")
-    budget.add_argument("--time", type=float, default=None, metavar="S",
+    budget.add_argument("--time", type=positive_float, default=None, metavar="S",
                         help="--plan: wall-clock budget per run")
     parser.add_argument("--repair", action="store_true",
                         help="--plan: also re-solve the closed-form paths edge by edge on f")

@@ -9,7 +9,6 @@ the best known cost of the problem.
 """
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
 import tomllib
@@ -17,33 +16,18 @@ from pathlib import Path
 
 import numpy as np
 
+from kinorrt.cli_types import choice_list, positive_int
 from kinorrt.errors import ProblemError
-
-
-def _csv(text: str) -> list[str]:
-    items = [t.strip() for t in text.split(",") if t.strip()]
-    if not items:
-        raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}")
-    return items
-
-
-def _count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        v = 0
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
+from kinorrt.settings import PLANNERS
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--problem", default="di2d", help="bundled problem or file (di2d)")
-    parser.add_argument("--planners", type=_csv, default=["kino", "kinodynamic"],
+    parser.add_argument("--planners", type=choice_list(PLANNERS), default=["kino", "kinodynamic"],
                         help="comma-separated planners (default kino,kinodynamic)")
-    parser.add_argument("--nodes", type=_count, default=4000, help="node budget (4000)")
-    parser.add_argument("--seeds", type=_count, default=10, help="seeds 0..N-1 (10)")
-    parser.add_argument("--intervals", type=_count, default=120,
+    parser.add_argument("--nodes", type=positive_int, default=4000, help="node budget (4000)")
+    parser.add_argument("--seeds", type=positive_int, default=10, help="seeds 0..N-1 (10)")
+    parser.add_argument("--intervals", type=positive_int, default=120,
                         help="zero-order-hold intervals of the transcription (120)")
     parser.add_argument("--routes", default=None,
                         help="a routes file: optimise its polylines instead of planning")

@@ -16,41 +16,12 @@ import time
 
 import numpy as np
 
+from kinorrt.cli_types import nonnegative_int, positive_float, positive_int
 from kinorrt.errors import ProblemError
 
 from kinorrt.settings import PLANNERS, Budget
 
 DEFAULT_NODES = 2000
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
-
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return v
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -61,14 +32,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--planner", choices=PLANNERS, default="kino",
                         help="planner (default kino = Kino-RRT*)")
     budget = parser.add_mutually_exclusive_group()
-    budget.add_argument("--nodes", type=_positive_int,
+    budget.add_argument("--nodes", type=positive_int,
                         help=f"stop at this tree size (default {DEFAULT_NODES})")
-    budget.add_argument("--iterations", type=_positive_int, help="stop after N iterations")
-    budget.add_argument("--time", type=_positive_float, metavar="S",
+    budget.add_argument("--iterations", type=positive_int, help="stop after N iterations")
+    budget.add_argument("--time", type=positive_float, metavar="S",
                         help="stop after S wall-clock seconds")
-    parser.add_argument("--target-cost", type=_positive_float, metavar="C",
+    parser.add_argument("--target-cost", type=positive_float, metavar="C",
                         help="stop as soon as a solution costs at most C")
-    parser.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     parser.add_argument("--out", metavar="TRAJ.json", help="write the trajectory JSON here")
     parser.add_argument("--plot", metavar="OUT.png", help="write a plot here")
     parser.add_argument("--nlp", choices=("off", "accepted", "every"), default="off",

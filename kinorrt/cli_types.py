@@ -1,0 +1,56 @@
+"""argparse types shared by the command line: a bad flag value exits 2 with a message that
+names the flag and the expected form (argparse adds the flag's name), never a traceback."""
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def _number(text: str, cast, expected: str, ok):
+    try:
+        v = cast(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+    if not ok(v):
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    return _number(text, int, "a positive integer", lambda v: v >= 1)
+
+
+def nonnegative_int(text: str) -> int:
+    return _number(text, int, "an integer >= 0", lambda v: v >= 0)
+
+
+def positive_float(text: str) -> float:
+    return _number(text, float, "a positive number", lambda v: v > 0 and math.isfinite(v))
+
+
+def int_list(text: str) -> list[int]:
+    """Comma-separated positive integers, e.g. 1000,10000."""
+    try:
+        return [positive_int(t) for t in _items(text)]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated positive integers, got {text!r}") from None
+
+
+def _items(text: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}")
+    return items
+
+
+def choice_list(choices):
+    """Type of a comma-separated list whose items are all in choices."""
+    def parse(text: str) -> list[str]:
+        items = _items(text)
+        bad = [t for t in items if t not in choices]
+        if bad:
+            raise argparse.ArgumentTypeError(f"unknown {bad}; expected a comma-separated list "
+                                             f"of {', '.join(choices)}")
+        return items
+    return parse
