@@ -313,6 +313,13 @@ def figures(groups, out_dir: str) -> list[str]:
     return written
 
 
+def grow_in_stages(planner, counts) -> list:
+    """Grow one planner's tree to each node count in turn (solve continues the same tree)
+    and return the Result of every stage: the trees of one run as they were."""
+    from kinorrt.settings import Budget
+    return [planner.solve(Budget(nodes=int(k))) for k in sorted(set(counts))]
+
+
 def tree_snapshots(db_path: str, out_dir: str, campaign=None) -> list[str]:
     """Figures 3, 4, 10, 11: re-run seed 0 of kinodynamic / kino with a node budget and draw
     the tree at the first solution and the paper's node counts. campaign: a Campaign, else
@@ -348,12 +355,14 @@ def tree_snapshots(db_path: str, out_dir: str, campaign=None) -> list[str]:
                            planner, seed, tuple(budget.items()))
             problem = load_run_problem(spec)
             model = load_model(problem.model)
-            result = make_planner(planner, model, problem,
-                                  np.random.default_rng(seed)).solve(Budget(**budget))
-            first = next((n for _, n, c in result.history if math.isfinite(c)), None)
+            first_run = make_planner(planner, model, problem,
+                                     np.random.default_rng(seed)).solve(Budget(**budget))
+            first = next((n for _, n, c in first_run.history if math.isfinite(c)), None)
             counts = ([first] if first else []) + [r[0] for r in rows[1:]]
+            stages = grow_in_stages(make_planner(planner, model, problem,
+                                                 np.random.default_rng(seed)), counts)
             path = os.path.join(out_dir, f"trees_{entry.label}_{planner}.png")
-            plot_tree_snapshots(path, result, problem, counts=counts, model=model,
+            plot_tree_snapshots(path, stages, problem, model=model,
                                 title=f"{entry.label}: {LABELS[planner]}, seed {seed} "
                                       f"(paper: {', '.join(str(r[0]) for r in rows)} nodes)")
             written.append(path)

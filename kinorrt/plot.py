@@ -69,6 +69,17 @@ def _draw_tree(ax, states, parents, problem, axes, count: int | None = None) -> 
     ax.plot(P[:, i], P[:, j], ".", ms=1.5, color="tab:blue", alpha=0.6)
 
 
+def _draw_path(ax, result, samples, problem, axes) -> None:
+    """The best path (dense samples) and its knots."""
+    if samples is None or not len(samples["t"]):
+        return
+    i, j = axes
+    X = samples["x"][:, problem.position]
+    ax.plot(X[:, i], X[:, j], "-", color="tab:orange", lw=2.0, label="best path", zorder=4)
+    ends = np.array([np.asarray(e.x1, float)[problem.position] for e in result.path])
+    ax.plot(ends[:, i], ends[:, j], "o", color="tab:orange", ms=3, zorder=4)
+
+
 def _draw_ends(ax, problem, axes) -> None:
     i, j = axes
     s = problem.start[problem.position]
@@ -105,12 +116,7 @@ def result_figure(result, model, problem, title: str | None = None, tree: bool =
         _draw_world(ax, problem.world, (i, j))
         if tree:
             _draw_tree(ax, result.tree_states, result.tree_parents, problem, (i, j))
-        if samples is not None and len(samples["t"]):
-            X = samples["x"][:, problem.position]
-            ax.plot(X[:, i], X[:, j], "-", color="tab:orange", lw=2.0, label="best path",
-                    zorder=4)
-            ends = np.array([np.asarray(e.x1, float)[problem.position] for e in result.path])
-            ax.plot(ends[:, i], ends[:, j], "o", color="tab:orange", ms=3, zorder=4)
+        _draw_path(ax, result, samples, problem, (i, j))
         _draw_ends(ax, problem, (i, j))
         ax.set_xlabel(names[i])
         ax.set_ylabel(names[j])
@@ -124,31 +130,34 @@ def result_figure(result, model, problem, title: str | None = None, tree: bool =
     return fig
 
 
-def plot_tree_snapshots(path_png: str | Path, result, problem, counts=(100, 500, 2000),
-                        model=None, title: str | None = None) -> Path:
-    """Save the tree at several node counts side by side (see snapshots_figure)."""
-    return _save(snapshots_figure(result, problem, counts, model, title), path_png, 110)
+def plot_tree_snapshots(path_png: str | Path, stages, problem, model=None,
+                        title: str | None = None) -> Path:
+    """Save the trees of several stages of one run side by side (see snapshots_figure)."""
+    return _save(snapshots_figure(stages, problem, model, title), path_png, 110)
 
 
-def snapshots_figure(result, problem, counts=(100, 500, 2000), model=None,
-                     title: str | None = None) -> Figure:
-    """The tree at several node counts: the first k nodes with their final parents (edges
-    whose parent was added later are left out), in the first projection."""
-    if result.tree_states is None or result.tree_parents is None:
-        raise ValueError("plot_tree_snapshots: the result holds no tree (tree_states)")
-    total = len(result.tree_states)
-    counts = sorted({min(int(c), total) for c in counts if int(c) > 0})
-    fig = Figure(figsize=(4.5 * len(counts), 4.8))
-    axs = fig.subplots(1, len(counts), squeeze=False)
+def snapshots_figure(stages, problem, model=None, title: str | None = None) -> Figure:
+    """Each stage (a `Result` of the same planner grown further, e.g. by
+    `kinorrt.campaign_report.grow_in_stages`) drawn as it was then: its whole tree and its
+    best path, in the first projection. model is needed to draw the paths."""
+    stages = list(stages)
+    if not stages or any(r.tree_states is None or r.tree_parents is None for r in stages):
+        raise ValueError("plot_tree_snapshots: expected results that hold their tree "
+                         "(tree_states)")
+    fig = Figure(figsize=(4.5 * len(stages), 4.8))
+    axs = fig.subplots(1, len(stages), squeeze=False)
     names = _axis_names(problem, model)
     view = _views(len(problem.position))[0]
-    for ax, k in zip(axs[0], counts):
+    for ax, r in zip(axs[0], stages):
         _draw_world(ax, problem.world, view)
-        _draw_tree(ax, result.tree_states, result.tree_parents, problem, view, count=k)
+        _draw_tree(ax, r.tree_states, r.tree_parents, problem, view)
+        if model is not None and r.path:
+            _draw_path(ax, r, sample_path(r.path, model), problem, view)
         _draw_ends(ax, problem, view)
-        ax.set_title(f"{k} nodes")
+        cost = f"cost {r.cost:.2f}" if np.isfinite(r.cost) else "no solution"
+        ax.set_title(f"{r.nodes} nodes, {cost}")
         ax.set_xlabel(names[view[0]])
         ax.set_ylabel(names[view[1]])
-    fig.suptitle(title or f"{problem.name}: {result.planner} tree")
+    fig.suptitle(title or f"{problem.name}: {stages[0].planner} tree")
     fig.tight_layout()
     return fig

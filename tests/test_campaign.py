@@ -278,3 +278,29 @@ def test_tree_snapshots_rerun_the_first_seed(tmp_path, monkeypatch):
     out = rep.tree_snapshots("unused.db", str(tmp_path), campaign=c)
     assert [Path(p).name for p in out] == ["trees_di2d_kinodynamic.png", "trees_di2d_kino.png"]
     assert all(Path(p).stat().st_size > 10_000 for p in out)
+
+
+def test_grow_in_stages_gives_the_states_of_one_run():
+    """Stages of a staged run are the tree as one uninterrupted run had it: the last stage
+    equals a single run to the same size, and every earlier stage is a prefix of it."""
+    import numpy as np
+
+    from kinorrt import campaign_report as rep
+    from kinorrt.planner import make_planner
+    from kinorrt.problem import load_problem
+    from kinorrt.settings import Budget
+    from kinorrt.steering import load_model
+    problem = load_problem("di2d")
+    model = load_model(problem.model)
+    for name in ("kino", "kinodynamic"):
+        stages = rep.grow_in_stages(make_planner(name, model, problem,
+                                                 np.random.default_rng(4)), [150, 60, 300])
+        assert [s.nodes for s in stages] == [60, 150, 300]
+        one = make_planner(name, model, problem, np.random.default_rng(4)).solve(
+            Budget(nodes=300))
+        np.testing.assert_array_equal(stages[-1].tree_states, one.tree_states)
+        np.testing.assert_array_equal(stages[-1].tree_parents, one.tree_parents)
+        assert stages[-1].cost == one.cost
+        for s in stages[:-1]:
+            np.testing.assert_array_equal(s.tree_states, one.tree_states[:s.nodes])
+        assert [s.cost for s in stages] == sorted((s.cost for s in stages), reverse=True)

@@ -82,11 +82,18 @@ def test_no_solution_and_snapshots(tmp_path):
     fig = result_figure(result, model, problem)
     assert not [ln for ln in fig.axes[0].lines if ln.get_label() == "best path"]
     assert "none" in fig._suptitle.get_text()
-    fig = snapshots_figure(result, problem, counts=(50, 100, 5000))
-    assert [ax.get_title() for ax in fig.axes] == ["50 nodes", "100 nodes", "300 nodes"]
+    small = Result(Status.TIMEOUT, "kino", 0, np.inf, [], 50, 50, 0.1,
+                   tree_states=result.tree_states[:50], tree_parents=parents[:50])
+    solved = path_result(problem, [[2, 2], [18, 18]], tree_n=300)
+    fig = snapshots_figure([small, result, solved], problem, model=model)
+    assert [ax.get_title() for ax in fig.axes] == ["50 nodes, no solution",
+                                                   "300 nodes, no solution",
+                                                   f"300 nodes, cost {solved.cost:.2f}"]
     segs = [len([c for c in ax.collections if isinstance(c, LineCollection)][0].get_segments())
             for ax in fig.axes]
-    assert segs == [48, 98, 299]                  # an edge shows once its parent exists
-    assert plot_tree_snapshots(tmp_path / "s.png", result, problem).is_file()
-    with pytest.raises(ValueError, match="no tree"):
-        snapshots_figure(SimpleNamespace(tree_states=None, tree_parents=None), problem)
+    assert segs == [48, 299, 299]     # whole trees (node 10 of the 50-node cut has no parent)
+    paths = [[ln for ln in ax.lines if ln.get_label() == "best path"] for ax in fig.axes]
+    assert [len(p) for p in paths] == [0, 0, 1]   # the best path of the stage that has one
+    assert plot_tree_snapshots(tmp_path / "s.png", [small, result], problem).is_file()
+    with pytest.raises(ValueError, match="hold their tree"):
+        snapshots_figure([SimpleNamespace(tree_states=None, tree_parents=None)], problem)
