@@ -27,7 +27,7 @@ DEFAULT_NODES = 2000
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The `plan` subcommand's arguments."""
     parser.add_argument("problem", help="problem file (.toml / .yaml, Dynobench YAML) or a "
-                                        "bundled name: di2d, di3d, quadrotor, "
+                                        "bundled name: di2d, di3d, quadrotor, quadrotor_code, "
                                         "quadrotor_nonlinear")
     parser.add_argument("--planner", choices=PLANNERS, default="kino",
                         help="planner (default kino = Kino-RRT*)")
