@@ -20,11 +20,21 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from codegen import roots
+from codegen import roots, search
 from codegen.derive import (RING, S_, T, Derivation, coefficient_matrices, entry_rational,
                             exp_nilpotent)
 from codegen.spec import LinearModel
 from codegen.translate import to_casadi
+
+
+@dataclass(frozen=True)
+class CostFunctions:
+    """SX functions of one kind, all (x0, target, tf) -> ...: ``full`` every output,
+    ``cost`` the cost alone (the cheapest form: searches evaluate it most), ``value``
+    (cost, dc/dt) for polishing."""
+    full: ca.Function
+    cost: ca.Function
+    value: ca.Function
 
 
 @dataclass(frozen=True)
@@ -53,27 +63,43 @@ def matrix_sx(M: sp.Matrix, env) -> ca.SX:
 
 
 def rational_matrix_sx(rm, t) -> ca.SX:
-    """A RationalMatrix evaluated entrywise (each entry cancelled on its own)."""
+    """A RationalMatrix evaluated entrywise (each entry cancelled on its own). Divisions are
+    shared: one reciprocal per distinct denominator, and monomial denominators c t^k as
+    powers of 1/t."""
     rows, cols = rm.num.shape
     flat = rm.num.to_list()
     out = ca.SX(rows, cols)
+    recip, powers = {}, [ca.SX(1), 1 / t]
     for i in range(rows):
         for j in range(cols):
             if flat[i][j] != RING.zero:
                 num, den = entry_rational(flat[i][j], rm.den)
-                out[i, j] = poly_sx(num, t) / poly_sx(den, t)
+                nz = [k for k, v in enumerate(den) if v != 0]
+                if len(nz) == 1:
+                    k = nz[0]
+                    while len(powers) <= k:
+                        powers.append(powers[-1] * powers[1])
+                    inv = powers[k] * (1 / fl(den[k])) if fl(den[k]) != 1 else powers[k]
+                else:
+                    key = tuple(den)
+                    if key not in recip:
+                        recip[key] = 1 / poly_sx(den, t)
+                    inv = recip[key]
+                out[i, j] = poly_sx(num, t) * inv
     return out
 
 
 def quad_forms_sx(mats: list[sp.Matrix], w) -> ca.SX:
-    """[w^T M_k w for k] with symmetric rational M_k."""
-    out = []
+    """[w^T M_k w for k] with symmetric rational M_k (the products w_i w_j shared)."""
+    out, prods = [], {}
     for M in mats:
         acc = ca.SX(0)
         for i in range(M.shape[0]):
             for j in range(i, M.shape[1]):
                 if M[i, j] != 0:
-                    acc = acc + (fl(M[i, j]) * (1 if i == j else 2)) * w[i] * w[j]
+                    if (i, j) not in prods:
+                        prods[i, j] = w[i] * w[j]
+                    acc = acc + (fl(M[i, j]) * (1 if i == j else 2)) * prods[i, j]
         out.append(acc)
     return ca.vertcat(*out)
 
@@ -99,30 +125,36 @@ class _Model:
         return [("fixed", None), ("pff", ca.DM.zeros(self.n - self.n1, self.n - self.n1))] + \
             ([("pffs", self.S)] if self.S is not None else [])
 
-    def pff_outputs(self, x0, xc, lam1, x2f, S, Gp_fn, t):
-        """Assemble (cost, running, penalty, lam, xf) from the PFF solution (permuted)."""
+    def pff_outputs(self, x0, xc, lam1, x2f, S, Gp_fn, t, rhs):
+        """(cost, running, penalty, lam, xf) from the PFF solution (permuted), and the cost
+        in its cheap form t + 1/2 lam^T rhs (from G D [lam1; x2f] = 2 (rhs - [0; x2f]),
+        D = blockdiag(I, S), M [lam1; x2f] = rhs)."""
         lamp = ca.vertcat(lam1, ca.mtimes(S, x2f))
         running = t + 0.25 * ca.dot(lamp, ca.mtimes(Gp_fn, lamp))
         penalty = 0.5 * ca.dot(x2f, ca.mtimes(S, x2f))
         inv = np.argsort(self.perm)
         lam = lamp[list(inv)]
         xf = ca.vertcat(xc, x2f)[list(inv)]
-        return [running + penalty, running, penalty, lam, xf]
+        return [running + penalty, running, penalty, lam, xf], t + 0.5 * ca.dot(lamp, rhs)
 
 
-def _cost_function(kind, mdl: _Model, body) -> ca.Function:
+def _cost_function(kind, mdl: _Model, body) -> CostFunctions:
+    """body(x0, target, t) -> ((cost, running, penalty, lam, xf), cheap cost)."""
     x0 = ca.SX.sym("x0", mdl.n)
     xt = ca.SX.sym("target", mdl.n if kind == "fixed" else mdl.n1)
     t = ca.SX.sym("tf")
-    outs = body(x0, xt, t)
+    outs, cheap = body(x0, xt, t)
     lam, xf = outs[3], outs[4]
     # dc/dt in closed form from the numeric costate (Webb's formula; H(tf) for PFF): used to
     # polish the root of the expanded polynomial, which loses accuracy when coasting
     dcost = 1 + ca.dot(lam, ca.mtimes(mdl.A, xf) + mdl.c) \
         - 0.25 * ca.dot(lam, ca.mtimes(mdl.BRB, lam))
     outs = [ca.densify(ca.SX(o)) for o in outs] + [dcost]
-    return ca.Function(f"{kind}_cost", [x0, xt, t], outs, ["x0", "target", "tf"],
-                       ["cost", "running", "penalty", "lam", "xf", "dcost"])
+    args, opts = [x0, xt, t], {"cse": True}
+    full = ca.Function(f"{kind}_cost", args, outs, ["x0", "target", "tf"],
+                       ["cost", "running", "penalty", "lam", "xf", "dcost"], opts)
+    return CostFunctions(full, ca.Function(f"{kind}_cost_only", args, [cheap], opts),
+                         ca.Function(f"{kind}_value", args, [cheap, dcost], opts))
 
 
 def emit_polynomial(der: Derivation) -> Emitted:
@@ -146,20 +178,21 @@ def emit_polynomial(der: Derivation) -> Emitted:
                 delta = xt - xbar
                 d = ca.mtimes(rational_matrix_sx(der.gram_inv, t), delta)
                 cost = t + ca.dot(delta, d)
-                return [cost, cost, ca.SX(0), -2 * d, xt]
+                return [cost, cost, ca.SX(0), -2 * d, xt], cost
             xbp = xbar[perm]
             rhs = ca.vertcat(xbp[:mdl.n1] - xt, xbp[mdl.n1:])
             sol = ca.mtimes(rational_matrix_sx(der.pff_inv[kind], t), rhs)
             gp = gram[perm, perm]
-            return mdl.pff_outputs(x0, xt, sol[:mdl.n1], sol[mdl.n1:], S, gp, t)
-        cost_fn = _cost_function(kind, mdl, body)
+            return mdl.pff_outputs(x0, xt, sol[:mdl.n1], sol[mdl.n1:], S, gp, t, rhs)
+        cfs = _cost_function(kind, mdl, body)
+        cost_fn = cfs.full
         x0, xt = cost_fn.sx_in(0), cost_fn.sx_in(1)
         w = ca.vertcat(x0, xt, 1)
         coeff_fn = ca.Function(f"{kind}_coeffs", [x0, xt],
                                [quad_forms_sx(coefficient_matrices(forms.stationarity), w)])
         fns[f"{kind}_cost"] = cost_fn
         fns[f"{kind}_opt"] = roots.optimal_time_polynomial(
-            f"{kind}_opt", cost_fn, coeff_fn, forms.degree, mdl.n, xt.numel())
+            f"{kind}_opt", cfs, coeff_fn, forms.degree, mdl.n, xt.numel())
         degrees[kind] = forms.degree
     fns["traj"] = _traj_function(mdl, lambda s: blocks(s), lambda t: blocks(t)[0])
     fns["poly"], poly_degrees = _poly_function(der, mdl)
@@ -272,26 +305,28 @@ def emit_exponential(model: LinearModel) -> Emitted:
                 cost = t + ca.dot(delta, d)
                 dc = 1 - 2 * ca.dot(ca.mtimes(mdl.A, xt) + mdl.c, d) \
                     - ca.dot(d, ca.mtimes(mdl.BRB, d))
-                return [cost, cost, ca.SX(0), -2 * d, xt], dc
+                return ([cost, cost, ca.SX(0), -2 * d, xt], cost), dc
             gp = gram_t[perm, perm]
             n1 = mdl.n1
             blk = ca.diagcat(ca.DM.eye(n1), S)
             M = 0.5 * ca.mtimes(gp, blk) + ca.diagcat(ca.DM.zeros(n1, n1),
                                                        ca.DM.eye(mdl.n - n1))
             xbp = xbar[perm]
-            sol = ca.solve(M, ca.vertcat(xbp[:n1] - xt, xbp[n1:]))
-            outs = mdl.pff_outputs(x0, xt, sol[:n1], sol[n1:], S, gp, t)
+            rhs = ca.vertcat(xbp[:n1] - xt, xbp[n1:])
+            sol = ca.solve(M, rhs)
+            outs, cheap = mdl.pff_outputs(x0, xt, sol[:n1], sol[n1:], S, gp, t, rhs)
             lam, xf = outs[3], outs[4]
             h = 1 + ca.dot(lam, ca.mtimes(mdl.A, xf) + mdl.c) \
                 - 0.25 * ca.dot(lam, ca.mtimes(mdl.BRB, lam))
-            return outs, h
-        cost_fn = _cost_function(kind, mdl, lambda x0, xt, t, f=solve: f(x0, xt, t)[0])
+            return (outs, cheap), h
+        cfs = _cost_function(kind, mdl, lambda x0, xt, t, f=solve: f(x0, xt, t)[0])
+        cost_fn = cfs.full
         x0, xt, t = cost_fn.sx_in(0), cost_fn.sx_in(1), cost_fn.sx_in(2)
-        outs, dc = solve(x0, xt, t)
+        (outs, _), dc = solve(x0, xt, t)
         dcost_fn = ca.Function(f"{kind}_dcost", [x0, xt, t], [outs[0], dc])
         _check_derivative(kind, dcost_fn, mdl)
         fns[f"{kind}_cost"] = cost_fn
-        fns[f"{kind}_opt"] = roots.optimal_time_search(f"{kind}_opt", cost_fn, dcost_fn,
+        fns[f"{kind}_opt"] = search.optimal_time_search(f"{kind}_opt", cfs, dcost_fn,
                                                        mdl.n, xt.numel())
         degrees[kind] = 0
     phi_of = lambda t: blocks(t)[0]

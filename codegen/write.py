@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -60,6 +61,15 @@ def _batch_wrapper(name: str, fn: ca.Function) -> str:
     return "\n".join(lines)
 
 
+_HELPER = re.compile(r"^((?:casadi_real|casadi_int|void|int) casadi_[a-z0-9_]+\()", re.M)
+
+
+def _static_helpers(text: str) -> str:
+    """CasADi emits its helpers (casadi_fabs, casadi_sq, ...) with external linkage; in a
+    -fPIC shared object gcc may then not inline them. Make them static."""
+    return _HELPER.sub(r"static \1", text)
+
+
 def emit_c(model_name: str, emitted: Emitted) -> str:
     """CasADi C code of all functions plus the batch loops, as one text."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -69,7 +79,7 @@ def emit_c(model_name: str, emitted: Emitted) -> str:
         for _, fn in _ordered(emitted.functions):
             cg.add(fn)
         cg.generate(tmp + os.sep)
-        text = Path(tmp, fname).read_text()
+        text = _static_helpers(Path(tmp, fname).read_text())
     wrappers = "\n".join(_batch_wrapper(k, fn) for k, fn in _ordered(emitted.functions))
     head = "/* kinorrt batch loops: evaluate K candidates, inputs/outputs contiguous per " \
            "candidate. Static work arrays: not reentrant. */\n"

@@ -2,7 +2,9 @@
 and batched (K = 32 and 1000), against the numeric scipy route on the same pairs.
 
 Times are process CPU time (time.process_time), medians over repeats: on a shared machine
-they are far steadier than wall time."""
+they are far steadier than wall time. The numeric route runs with one BLAS thread
+(threadpoolctl): idle OpenBLAS threads spinning on a small machine otherwise add process time
+at random; its figure is the median over passes of the per-pair mean."""
 from __future__ import annotations
 
 import time
@@ -41,6 +43,22 @@ def _median_time(fn, repeats):
     return float(np.median(times))
 
 
+NUMERIC_PASSES = 3
+
+
+def _numeric_time(num, kind, x0, xt, passes):
+    """Median over passes of the CPU time per pair of the numeric route (one BLAS thread),
+    and its results of the last pass."""
+    from threadpoolctl import threadpool_limits
+    times = []
+    with threadpool_limits(limits=1, user_api="blas"):
+        for _ in range(passes):
+            t0 = time.process_time()
+            ref = [num.steer(kind, x0[i], xt[i]) for i in range(len(x0))]
+            times.append((time.process_time() - t0) / len(x0))
+    return float(np.median(times)), ref
+
+
 def run(args) -> int:
     from kinorrt.numeric_steer import NumericSteer
     from kinorrt.steering import load_model
@@ -60,9 +78,7 @@ def run(args) -> int:
                                         for i in range(0, 1024, 32)], args.repeats) / 1024
             k1000 = _median_time(lambda: model.steer(kind, x0, xt), args.repeats) / 1024
             P = args.numeric_pairs
-            t0 = time.process_time()
-            ref = [num.steer(kind, x0[i], xt[i]) for i in range(P)]
-            numeric = (time.process_time() - t0) / P
+            numeric, ref = _numeric_time(num, kind, x0[:P], xt[:P], NUMERIC_PASSES)
             gen = model.steer(kind, x0[:P], xt[:P]).cost
             worse = sum(g > r[1] * (1 + 1e-9) for g, r in zip(gen, ref))
             print(f"{name:28s} {kind:5s} {single * 1e6:9.2f} {k32 * 1e6:8.2f} "
