@@ -23,7 +23,8 @@ class NumericSteer:
         n, mdl = self.model.n, self.model
         E = linalg.expm(self.M * t)
         phi = E[:n, :n]
-        G = E[:n, n:2 * n] @ phi.T
+        with np.errstate(over="ignore", invalid="ignore"):   # e^{-A^T t} overflows at large t
+            G = E[:n, n:2 * n] @ phi.T
         xbar = phi @ x0 + E[:n, 2 * n]
         if kind == "fixed":
             d = target - xbar
