@@ -11,15 +11,18 @@ import time
 
 import numpy as np
 
+from kinorrt.cli_types import nonnegative_int, positive_int
+
 DEFAULT_MODELS = ("double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
                   "double_integrator_drag_2d")
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--models", nargs="+", default=list(DEFAULT_MODELS))
-    parser.add_argument("--repeats", type=int, default=7, help="timing repeats (median)")
-    parser.add_argument("--numeric-pairs", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=positive_int, default=7,
+                        help="timing repeats (median)")
+    parser.add_argument("--numeric-pairs", type=positive_int, default=10)
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
 
 
 def _pairs(model, kind, K, rng):

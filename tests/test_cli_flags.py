@@ -8,6 +8,8 @@ BAD = [
     (["plan", "di2d", "--seed", "-3"], "--seed"),
     (["plan", "di2d", "--nodes", "0"], "--nodes"),
     (["plan", "di2d", "--time", "nan"], "--time"),
+    (["bench", "steer", "--repeats", "0"], "--repeats"),
+    (["bench", "steer", "--numeric-pairs", "x"], "--numeric-pairs"),
     (["bench", "geometry", "--sizes", "1,x"], "--sizes"),
     (["bench", "geometry", "--repeats", "0"], "--repeats"),
     (["bench", "nlp", "--pairs", "0"], "--pairs"),
