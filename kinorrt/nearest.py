@@ -3,7 +3,8 @@ plus a brute-force buffer.
 
 Points live in one growing coordinate-major array ``(dim, capacity)`` in insertion order (ids
 0..N-1), so a brute-force scan is a few contiguous vector operations. Up to ``brute_max``
-points nothing else is kept: a query is one scan. Beyond that the points are covered by a
+points (default 8192: in 2-D and 3-D such a scan costs less than a tree query and merging
+its answer) nothing else is kept: a query is one scan. Beyond that the points are covered by a
 big ``cKDTree`` over ``[0, a)``, possibly a small one over ``[a, b)``, and an unindexed
 buffer ``[b, N)`` scanned by brute force. Without a small tree the buffer grows to
 ``brute_max`` points; then either the big tree is rebuilt over everything (when the points
@@ -37,7 +38,7 @@ class NearestIndex:
     """
 
     def __init__(self, dim: int, buffer_size: int = 1024, fraction: float = 1 / 64,
-                 brute_max: int = 2048):
+                 brute_max: int = 8192):
         if int(dim) != dim or dim < 1:
             raise ValueError(f"dim: expected a positive integer, got {dim!r}")
         if buffer_size < 1 or not 0 < fraction <= 1 or brute_max < 0:
@@ -189,12 +190,13 @@ class NearestIndex:
         q = self._query(q)
         if not r >= 0:
             raise ValueError(f"r: expected r >= 0, got {r}")
-        res = self._ball(q, r) if self._trees else None
+        if not self._trees:                             # one scan, ascending already
+            return np.flatnonzero(self._d2(q, 0, self._n) <= r * r)
+        res = self._ball(q, r)
         if self._n > self._b:
             hit = np.flatnonzero(self._d2(q, self._b, self._n) <= r * r)
             if hit.size:
-                if self._b:
-                    hit += self._b
+                hit += self._b
                 res = hit if res is None else np.concatenate([res, hit])
         if res is None:
             return np.empty(0, dtype=np.intp)

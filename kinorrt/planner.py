@@ -29,13 +29,18 @@ valid -- a superset of the paper's "nearest edge must be valid"); Rewire with on
 fixed-steering call from the new node to the other candidates (the fixed goal edge rides in
 the same batch); a rewired node's whole subtree gets its cost shifted (`Tree.set_edge`).
 
-Exact pruning (``prune``, on by default; the tree is the same as without it, tested):
-ChooseParent steers the STAGE1 most promising candidates first; the best valid one bounds
-the winner's cost U, and of the rest only those whose certified lower bound
-(`kinorrt.planner_bound.CostBound`: edge cost >= 0, Gramian monotonicity, Bernstein bound)
-can beat U are steered, in a second batch. Rewire steers only near nodes j whose bound
-allows cost(new) + edge < cost(j). The delayed variants skip the bound (their fixed-time
-evaluations cost less than it) and the staging.
+Exact pruning (``prune``, on by default; the tree is the same as without it, tested): for
+chains of integrators (`kinorrt.planner_exact.ExactCost`: "can this edge cost less than a
+slack?" decided by the sign of a polynomial on (0, slack)), ChooseParent orders the
+candidates by cost-to-come + an estimated edge cost and steers them in batches of CHUNK
+(doubling) until one is valid; its total U leaves only the candidates that can beat it,
+steered in one more batch.
+Other nilpotent models use the relaxed bound `kinorrt.planner_bound.CostBound` (edge cost
+>= 0, Gramian monotonicity, Bernstein bound): the STAGE1 most promising candidates are
+steered first, then those whose bound can beat U. Rewire steers only near nodes j whose
+test allows cost(new) + edge < cost(j). Up to SMALL candidates are steered untested (a
+batch that small costs less than the test). The delayed variants skip the tests (their
+fixed-time evaluations cost less) and the staging.
 
 Edges are checked exactly with ``checker.poly_valid(*model.poly(x0, lam, tf), tf)`` for
 nilpotent models, else by dense sampling of `model.trajectory` every SAMPLED_DT seconds
@@ -58,8 +63,9 @@ import numpy as np
 
 from kinorrt.errors import ProblemError
 from kinorrt.planner_bound import CostBound
+from kinorrt.planner_exact import ExactCost
 from kinorrt.planner_connect import (  # noqa: F401 - MIN_TF, STAGE1 re-exported
-    MIN_TF, STAGE1, choose_parent, parent_batch, rewire_and_goal)
+    MIN_TF, SMALL, STAGE1, choose_parent, parent_batch, rewire_and_goal)
 from kinorrt.planner_goal import GoalEdges
 from kinorrt.planner_result import build_result
 from kinorrt.result import Result, Status
@@ -133,8 +139,11 @@ class Planner:
         if self.delayed:        # fixed-time evaluations are cheaper than the bound
             self.bound_parent = self.bound_rewire = None
         else:
-            self.bound_parent = CostBound.for_model(model, self.parent_rows)
-            self.bound_rewire = CostBound.for_model(model, np.arange(model.n))
+            self.bound_parent = ExactCost.for_model(model, self.parent_rows) or \
+                CostBound.for_model(model, self.parent_rows)
+            self.bound_rewire = ExactCost.for_model(model, np.arange(model.n)) or \
+                CostBound.for_model(model, np.arange(model.n))
+        self._exact_parent = isinstance(self.bound_parent, ExactCost)
         self.tree = Tree(problem.start, capacity=1024)
         self.sampler = Sampler(problem.sample_lower, problem.sample_upper, self.sampled,
                                problem.goal.state, rng, full=self.full, goal_bias=s.goal_bias)
@@ -150,6 +159,7 @@ class Planner:
             self.nlp = NlpEdges(self, nlp, nlp_mode)
             if self.nlp.every:   # closed-form bounds do not bound costs on f
                 self.bound_parent = self.bound_rewire = None
+                self._exact_parent = False
         self.history: list[tuple[float, int, float]] = []
         self.iterations = 0
         self.elapsed = 0.0
@@ -223,8 +233,6 @@ class Planner:
                     return
                 cand = near if near.dtype == np.int64 else near.astype(np.int64)
                 x0 = tree.states[cand]
-                t = x0[:, zsel] - zr
-                dist = np.sqrt((t * t).sum(axis=1))
                 xnew, znew = xr, zr
         if cand is None:
             inear = self.index.nearest(zr)
@@ -240,6 +248,8 @@ class Planner:
             near = np.asarray(self.index.within(znew, radius), dtype=np.int64)
             cand = near if np.any(near == inear) else np.append(near, inear)
             x0 = tree.states[cand]
+        dist = None            # sampled distances: for the heuristic times and the staging
+        if self.delayed or not (self.prune and self._exact_parent):
             t = x0[:, zsel] - znew
             dist = np.sqrt((t * t).sum(axis=1))
         c0 = tree.cost[cand]       # unchanged until the rewires below (i is not in cand)
@@ -271,7 +281,7 @@ class Planner:
         keep = c0 > ci if self.prune else np.ones(len(cand), bool)
         keep[j] = False
         sel = keep.nonzero()[0]        # ascending, as the boolean selection
-        if self.prune and self.bound_rewire is not None and len(sel):
+        if self.prune and self.bound_rewire is not None and len(sel) > SMALL:
             ok = self.bound_rewire.can_matter(state, x0[sel], c0[sel] - ci)
             self.counts["bound_pruned"] += len(sel) - int(np.count_nonzero(ok))
             sel = sel[ok]

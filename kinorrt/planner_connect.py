@@ -1,8 +1,9 @@
 """ChooseParent and Rewire of one planner iteration (see `kinorrt.planner`).
 
 Functions of a `kinorrt.planner.Planner` (its steering, checks, counters, tree and goal):
-`choose_parent` (the valid candidate edge of least cost-to-come + edge cost, staged and
-pruned by the certified cost bound), `parent_batch` (the candidates' steering batch) and
+`choose_parent` (the valid candidate edge of least cost-to-come + edge cost: with the exact
+test of `kinorrt.planner_exact` in estimated order, in growing batches, else staged and pruned
+by the certified cost bound), `parent_batch` (the candidates' steering batch) and
 `rewire_and_goal` (rewire near nodes through the new node, then connect it to the goal).
 """
 from __future__ import annotations
@@ -11,8 +12,12 @@ import math
 
 import numpy as np
 
+from kinorrt.planner_exact import ExactCost
+
 MIN_TF = 1e-6          # floor of the heuristic arrival time (coincident points)
 STAGE1 = 16            # ChooseParent candidates steered before the cost bound prunes the rest
+CHUNK = 3              # ... with the exact test: the first batch steered (then doubling)
+SMALL = 4              # ... and at most this many candidates are steered at once, untested
 
 
 def _ascending(a: np.ndarray) -> tuple[list, list]:
@@ -28,13 +33,16 @@ def choose_parent(planner, cand, x0, xnew, dist, c0):
     """ChooseParent over all candidates: the valid edge of least cost-to-come + edge
     cost. Returns (candidate index, batch, row in batch, NLP edge or None) or None.
 
-    With pruning (not for the delayed variants, whose fixed-time evaluations are cheap
+    With pruning and an `ExactCost` (chains of integrators), `_choose_exact`. Else with
+    pruning (not for the delayed variants, whose fixed-time evaluations are cheap
     next to a second call), the STAGE1 candidates of least cost-to-come + sampled distance are
     steered first; the best valid one gives an upper bound U, and only the remaining
     candidates with cost-to-come < U (edge costs are positive) are steered in a second
     batch. The result is the same parent as steering all of them at once. c0: the
     candidates' costs-to-come."""
     k = len(cand)
+    if planner.prune and isinstance(planner.bound_parent, ExactCost) and k > SMALL:
+        return _choose_exact(planner, x0, xnew, c0)
     if planner.prune and k > STAGE1 and not planner.delayed:
         first = np.argpartition(c0 + dist, STAGE1 - 1)[:STAGE1]
         first.sort()
@@ -78,6 +86,52 @@ def choose_parent(planner, cand, x0, xnew, dist, c0):
         if ok:
             return int(rest[q]), b2, q, e
     return found
+
+
+def _choose_exact(planner, x0, xnew, c0):
+    """`choose_parent` with the exact cost test (`kinorrt.planner_exact`): candidates in
+    increasing cost-to-come + estimated edge cost, steered in batches of CHUNK, 2 CHUNK,
+    4 CHUNK, ... until one is valid; its total U leaves only the candidates whose exact
+    test allows an edge cost below U - cost-to-come, steered in one more batch."""
+    ex = planner.bound_parent
+    h = ex.h(x0, xnew[planner.parent_rows] if planner.full else xnew)
+    order = np.argsort(c0 + ex.estimate(h), kind="stable")
+    k = len(order)
+    best, found, pos, size = math.inf, None, 0, CHUNK
+    while found is None and pos < k:
+        rows = order[pos:pos + size]
+        pos += size
+        size *= 2                # many invalid edges (full-state samples): larger batches
+        found = _first_valid(planner, rows, x0, xnew, c0, best)
+    if found is None or pos >= k:
+        return found if found is None else found[:4]
+    best = found[4]
+    rest = order[pos:]
+    rest = rest[c0[rest] < best]
+    if len(rest):
+        keep = ex.can_matter_h(h[:, rest], best - c0[rest])
+        planner.counts["bound_pruned"] += len(rest) - int(np.count_nonzero(keep))
+        rest = rest[keep]
+    if len(rest):
+        rest.sort()
+        better = _first_valid(planner, rest, x0, xnew, c0, best)
+        if better is not None:
+            return better[:4]
+    return found[:4]
+
+
+def _first_valid(planner, rows, x0, xnew, c0, best):
+    """Steer the candidates ``rows``; the valid one of least total below ``best``, as
+    (candidate index, batch, row, NLP edge, total), or None."""
+    b = parent_batch(planner, x0[rows], xnew, None)       # never delayed here
+    tot, order = _ascending(c0[rows] + b.cost)
+    for q in order:
+        if not tot[q] < best:
+            break
+        ok, e = _parent_ok(planner, x0[rows[q]], xnew, b, q)
+        if ok:
+            return int(rows[q]), b, q, e, tot[q]
+    return None
 
 
 def _parent_ok(planner, x0, xnew, b, q):

@@ -45,6 +45,21 @@ def test_ties_on_integer_grid():
             check_all(idx, G[: n + 1], rng, Q, k=9, r=2.0)   # r hits points exactly at r
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_default_scans_below_brute_max_and_matches_brute_force(dim):
+    """The default index scans (no tree) up to brute_max points, then builds trees; both
+    answer like brute force, ties (integer grid) included."""
+    rng = np.random.default_rng(11)
+    idx = NearestIndex(dim)
+    G = rng.integers(0, 12, (idx.brute_max + 300, dim)).astype(float)
+    for n, p in enumerate(G):
+        idx.add(p)
+        if n in (0, 5, 1000, idx.brute_max - 1, idx.brute_max + 299):
+            assert bool(idx._trees) == (n >= idx.brute_max)
+            Q = rng.integers(0, 12, (4, dim)) + rng.choice([0.0, 0.5], (4, dim))
+            check_all(idx, G[: n + 1], rng, Q, k=9, r=2.0)
+
+
 def test_nearest_tie_prefers_lower_id_across_levels():
     idx = NearestIndex(2, buffer_size=4, brute_max=0)
     for _ in range(30):

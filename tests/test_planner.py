@@ -351,6 +351,18 @@ def test_di2d_pruning_is_exact(di2d, name):
     assert b.counts["bound_pruned"] > 0 and a.counts["bound_pruned"] == 0
 
 
+def test_quadrotor_pruning_is_exact(quad):
+    """The same with the terminal penalty (PFF "pffs": the test leaves the penalty out)."""
+    full = real_planner("kino", quad, 2)
+    full.prune = False
+    pruned = real_planner("kino", quad, 2)
+    a, b = full.solve(Budget(nodes=150)), pruned.solve(Budget(nodes=150))
+    np.testing.assert_array_equal(a.tree_parents, b.tree_parents)
+    np.testing.assert_allclose(full.tree.cost[:a.nodes], pruned.tree.cost[:b.nodes],
+                               rtol=1e-12)
+    assert a.cost == b.cost and b.counts["candidates"] < a.counts["candidates"]
+
+
 def test_fake_pruning_is_exact():
     full = fake_planner("kino", 9)
     full.prune = False
