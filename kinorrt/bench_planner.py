@@ -20,6 +20,10 @@ import time
 
 import numpy as np
 
+from kinorrt.cli_types import (choice_list, csv_list, int_list, positive_float,
+                               positive_int)
+from kinorrt.settings import PLANNERS
+
 PAPER = {("di2d", "kinodynamic"): (4000, 8.17, 25.72), ("di2d", "kino"): (4000, 7.64, 16.42),
          ("quadrotor", "kinodynamic"): (2000, 6.18, 24.61),
          ("quadrotor", "kino"): (2000, 11.35, 15.52)}
@@ -28,18 +32,18 @@ SCALE_GAMMA = 20.0
 
 
 def add_arguments(parser):
-    parser.add_argument("--problems", default="di2d,quadrotor",
+    parser.add_argument("--problems", type=csv_list, default=["di2d", "quadrotor"],
                         help="comma-separated bundled problems (default di2d,quadrotor)")
-    parser.add_argument("--planners", default="kino,kinodynamic,kino-delayed,"
-                        "kinodynamic-delayed", help="comma-separated planners")
-    parser.add_argument("--nodes", type=int, default=None,
+    parser.add_argument("--planners", type=choice_list(PLANNERS), default=list(PLANNERS),
+                        help="comma-separated planners (default all four)")
+    parser.add_argument("--nodes", type=positive_int, default=None,
                         help="node budget (default 4000 for di2d/di3d, 2000 for quadrotor)")
-    parser.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
+    parser.add_argument("--seeds", type=positive_int, default=10, help="seeds 0..N-1 (default 10)")
     parser.add_argument("--scale", action="store_true", help="also run the scale test")
     parser.add_argument("--scale-only", action="store_true", help="only the scale test")
-    parser.add_argument("--scale-sizes", default="1000,10000,100000",
+    parser.add_argument("--scale-sizes", type=int_list, default=[1000, 10000, 100000],
                         help="tree sizes of the scale test (default 1000,10000,100000)")
-    parser.add_argument("--gamma", type=float, default=SCALE_GAMMA,
+    parser.add_argument("--gamma", type=positive_float, default=SCALE_GAMMA,
                         help="gamma of the shrinking radius in the scale test (default "
                              f"{SCALE_GAMMA}: below the constant radius 3 from 1,000 nodes "
                              "on, so the whole range is in the log n / n regime; the "
@@ -147,8 +151,7 @@ def scale(sizes, gamma=None, seed=0, out=print):
 
 
 def run(args) -> int:
-    problems = [p for p in args.problems.split(",") if p]
-    planners = [p for p in args.planners.split(",") if p]
+    problems, planners = args.problems, args.planners
     if not args.scale_only:
         print(f"{'problem':<10} {'planner':<20} {'nodes':>6} {'wall(s)':>9} {'cpu(s)':>8} "
               f"{'best cost':>10} "
@@ -156,5 +159,5 @@ def run(args) -> int:
         quality(problems, planners, args.seeds, args.nodes)
     if args.scale or args.scale_only:
         print(f"scale test: kino on di2d, shrinking radius, gamma {args.gamma}")
-        scale([int(s) for s in args.scale_sizes.split(",") if s], args.gamma)
+        scale(args.scale_sizes, args.gamma)
     return 0

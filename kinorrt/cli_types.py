@@ -44,6 +44,11 @@ def _items(text: str) -> list[str]:
     return items
 
 
+def csv_list(text: str) -> list[str]:
+    """A non-empty comma-separated list of names."""
+    return _items(text)
+
+
 def choice_list(choices):
     """Type of a comma-separated list whose items are all in choices."""
     def parse(text: str) -> list[str]:
