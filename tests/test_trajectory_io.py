@@ -113,3 +113,20 @@ def test_read_rejects_other_files(tmp_path):
     bad.write_text("{not json")
     with pytest.raises(ProblemError, match="cannot read"):
         read_trajectory(bad)
+
+
+def test_written_file_gets_the_umask_mode(tmp_path):
+    """Atomic writing goes through mkstemp (mode 0600); the file must end up like one
+    written with open(): 0666 & ~umask."""
+    import os
+
+    from kinorrt.trajectory_io import write_json_atomic
+    old = os.umask(0o022)
+    try:
+        write_json_atomic(tmp_path / "a.json", {"x": 1})
+        assert (tmp_path / "a.json").stat().st_mode & 0o777 == 0o644
+        os.umask(0o077)
+        write_json_atomic(tmp_path / "b.json", {"x": 1})
+        assert (tmp_path / "b.json").stat().st_mode & 0o777 == 0o600
+    finally:
+        os.umask(old)
