@@ -194,8 +194,7 @@ def _plan(args, nlp: NlpSteer) -> None:
 
 def _repair(args, nlp, model, problem, res) -> None:
     from kinorrt.geometry import EdgeChecker
-    checker = EdgeChecker(problem.world, problem.position, problem.state_lower,
-                          problem.state_upper, problem.input_lower, problem.input_upper)
+    checker = EdgeChecker.for_problem(problem)
     before = (nlp.stats.solves, nlp.stats.seconds)
     ok, cost, _ = repair_path(nlp, model, res.path, checker, problem.position,
                               keep_states=not args.chain)

@@ -297,6 +297,14 @@ class EdgeChecker:
             self._ulo_t, self._uhi_t = self._ulo[:, 0].tolist(), self._uhi[:, 0].tolist()
         self.counts = dict.fromkeys(_COUNTERS, 0)
 
+    @classmethod
+    def for_problem(cls, problem) -> "EdgeChecker":
+        """The checker of a `kinorrt.problem.Problem`: its world, position indices and state
+        and input bounds."""
+        return cls(problem.world, problem.position, state_lower=problem.state_lower,
+                   state_upper=problem.state_upper, input_lower=problem.input_lower,
+                   input_upper=problem.input_upper)
+
     def _load(self, k1: int):
         self._mats[k1] = m = (np.arange(k1, dtype=float), poly.edge_mats(k1 - 1)["S"][8])
         return m

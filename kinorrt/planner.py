@@ -118,11 +118,7 @@ class Planner:
                                         f"{problem.n} (start {list(problem.start)})")
         if checker is None:
             from kinorrt.geometry import EdgeChecker
-            checker = EdgeChecker(problem.world, problem.position,
-                                  state_lower=problem.state_lower,
-                                  state_upper=problem.state_upper,
-                                  input_lower=problem.input_lower,
-                                  input_upper=problem.input_upper)
+            checker = EdgeChecker.for_problem(problem)
         if index is None:
             from kinorrt.nearest import NearestIndex
             index = NearestIndex(self.d)

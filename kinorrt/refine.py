@@ -112,14 +112,6 @@ def _discretise(model, h):
     return Ad, ca.mtimes(Gd, ca.DM(B)), ca.mtimes(Gd, ca.DM(c))
 
 
-def edge_checker(problem):
-    """The planner's exact edge checker for the problem's world and bounds."""
-    from kinorrt.geometry import EdgeChecker
-    return EdgeChecker(problem.world, problem.position, state_lower=problem.state_lower,
-                       state_upper=problem.state_upper, input_lower=problem.input_lower,
-                       input_upper=problem.input_upper)
-
-
 def _box_face(p, lo, hi):
     """(axis, side) of the face of box [lo, hi] that separates point p most (side +1: p
     above hi, -1: p below lo)."""
@@ -201,7 +193,8 @@ def verify(model, problem, X, U, h, checker=None) -> tuple[bool, float]:
     """(valid, cost) of a zero-order-hold trajectory: every interval checked exactly by the
     planner's edge checker, the knots consistent with the dynamics (1e-6), X[-1] in the goal
     region (its exact components within GOAL_EXACT)."""
-    checker = checker or edge_checker(problem)
+    from kinorrt.geometry import EdgeChecker
+    checker = checker or EdgeChecker.for_problem(problem)
     goal = problem.goal
     miss = np.abs(X[-1] - goal.state) - np.where(goal.tolerance == 0, GOAL_EXACT,
                                                   goal.tolerance)
