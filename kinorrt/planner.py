@@ -139,7 +139,6 @@ class Planner:
                 CostBound.for_model(model, self.parent_rows)
             self.bound_rewire = ExactCost.for_model(model, np.arange(model.n)) or \
                 CostBound.for_model(model, np.arange(model.n))
-        self._exact_parent = isinstance(self.bound_parent, ExactCost)
         self.tree = Tree(problem.start, capacity=1024)
         self.sampler = Sampler(problem.sample_lower, problem.sample_upper, self.sampled,
                                problem.goal.state, rng, full=self.full, goal_bias=s.goal_bias)
@@ -155,13 +154,17 @@ class Planner:
             self.nlp = NlpEdges(self, nlp, nlp_mode)
             if self.nlp.every:   # closed-form bounds do not bound costs on f
                 self.bound_parent = self.bound_rewire = None
-                self._exact_parent = False
         self.history: list[tuple[float, int, float]] = []
         self.iterations = 0
         self.elapsed = 0.0
         self._t0 = None
         self._status = None
         self._started = False
+
+    @property
+    def exact_parent(self) -> bool:
+        """ChooseParent uses the exact cost test (`kinorrt.planner_exact`)."""
+        return self.prune and isinstance(self.bound_parent, ExactCost)
 
     # ---------------------------------------------------------------- primitives
     def _steer(self, kind, x0, target, tf=None):
@@ -245,7 +248,7 @@ class Planner:
             cand = near if np.any(near == inear) else np.append(near, inear)
             x0 = tree.states[cand]
         dist = None            # sampled distances: for the heuristic times and the staging
-        if self.delayed or not (self.prune and self._exact_parent):
+        if self.delayed or not self.exact_parent:
             t = x0[:, zsel] - znew
             dist = np.sqrt((t * t).sum(axis=1))
         c0 = tree.cost[cand]       # unchanged until the rewires below (i is not in cand)

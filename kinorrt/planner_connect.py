@@ -12,8 +12,6 @@ import math
 
 import numpy as np
 
-from kinorrt.planner_exact import ExactCost
-
 MIN_TF = 1e-6          # floor of the heuristic arrival time (coincident points)
 STAGE1 = 16            # ChooseParent candidates steered before the cost bound prunes the rest
 CHUNK = 3              # ... with the exact test: the first batch steered (then doubling)
@@ -41,7 +39,7 @@ def choose_parent(planner, cand, x0, xnew, dist, c0):
     batch. The result is the same parent as steering all of them at once. c0: the
     candidates' costs-to-come."""
     k = len(cand)
-    if planner.prune and isinstance(planner.bound_parent, ExactCost) and k > SMALL:
+    if planner.exact_parent and k > SMALL:
         return _choose_exact(planner, x0, xnew, c0)
     if planner.prune and k > STAGE1 and not planner.delayed:
         first = np.argpartition(c0 + dist, STAGE1 - 1)[:STAGE1]
