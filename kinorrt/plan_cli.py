@@ -18,7 +18,6 @@ import numpy as np
 
 from kinorrt.cli_types import nonnegative_int, positive_float, positive_int
 from kinorrt.errors import ProblemError
-
 from kinorrt.settings import PLANNERS, Budget
 
 DEFAULT_NODES = 2000
@@ -147,9 +146,9 @@ def run(args) -> int:
     refining = getattr(args, "refine", False)
     if refining and nlp_mode != "off":
         raise ProblemError("--refine", "refinement needs closed-form edges; drop --nlp")
-    if refining and not getattr(model, "nilpotent", False):
-        raise ProblemError("--refine", f"model {problem.model!r}: refinement needs a nilpotent "
-                                       "A (polynomial edges)")
+    if refining:
+        from kinorrt.refine import nilpotency
+        nilpotency(model)                  # ProblemError before planning, not after
     if nlp_mode == "off":
         planner = _make_planner(args.planner, model, problem, rng)
     else:

@@ -59,20 +59,18 @@ class Refined:
         """Dense samples t (T,), x (T, n), u (T, m), exact between the knots."""
         per = max(1, int(math.ceil(self.h / dt_max - 1e-9)))
         s = np.arange(per) * (self.h / per)
-        ts, xs, us = [], [], []
-        for k in range(self.U.shape[0]):
-            Cx, _ = interval_poly(model, self.X[k], self.U[k])
-            xs.append(np.stack([np.polyval(c[::-1], s) for c in Cx], axis=1))
-            us.append(np.repeat(self.U[k][None], per, axis=0))
-            ts.append(k * self.h + s)
-        ts.append([self.duration])
-        xs.append(self.X[-1:])
-        us.append(self.U[-1:])
-        return {"t": np.concatenate(ts), "x": np.vstack(xs), "u": np.vstack(us)}
+        N = self.U.shape[0]
+        Cx, _ = interval_polys(model, self.X[:-1], self.U)          # (N, n, q+1)
+        x = np.einsum("kij,sj->ksi", Cx, s[:, None] ** np.arange(Cx.shape[2]))
+        t = (np.arange(N)[:, None] * self.h + s).reshape(-1)
+        return {"t": np.append(t, self.duration),
+                "x": np.vstack([x.reshape(N * per, -1), self.X[-1:]]),
+                "u": np.vstack([np.repeat(self.U, per, axis=0), self.U[-1:]])}
 
 
-def _nilpotency(model) -> int:
-    """q with A^q = 0 (ProblemError for a model whose A is not nilpotent)."""
+def nilpotency(model) -> int:
+    """q with A^q = 0; ProblemError for a model whose A is not nilpotent (refinement needs
+    polynomial edges)."""
     A = np.asarray(model.A, float)
     P = np.eye(A.shape[0])
     for q in range(1, A.shape[0] + 1):
@@ -83,25 +81,32 @@ def _nilpotency(model) -> int:
                                 "(polynomial edges)")
 
 
-def interval_poly(model, x, u):
-    """Coefficients (ascending powers of s) of the state (n, q+1) and control (m, 1) of one
-    zero-order-hold interval from state x under constant control u."""
+def interval_polys(model, X, U):
+    """Coefficients (ascending powers of s) of K zero-order-hold intervals from the states
+    X (K, n) under the constant controls U (K, m): state (K, n, q+1), control (K, m, 1)."""
     A = np.asarray(model.A, float)
-    q = _nilpotency(model)
-    drive = np.asarray(model.B, float) @ np.asarray(u, float) + np.asarray(model.c, float)
-    cols, Ax, Ad = [np.asarray(x, float)], np.asarray(x, float), drive
+    q = nilpotency(model)
+    X, U = np.asarray(X, float), np.asarray(U, float)
+    drive = U @ np.asarray(model.B, float).T + np.asarray(model.c, float)
+    cols, Ax, Ad = [X], X, drive
     for j in range(1, q + 1):
-        Ax = A @ Ax
+        Ax = Ax @ A.T
         cols.append((Ax + Ad) / math.factorial(j))
-        Ad = A @ Ad
-    return np.stack(cols, axis=1), np.asarray(u, float).reshape(-1, 1)
+        Ad = Ad @ A.T
+    return np.stack(cols, axis=2), U[:, :, None]
+
+
+def interval_poly(model, x, u):
+    """`interval_polys` of one interval: state (n, q+1), control (m, 1)."""
+    Cx, Cu = interval_polys(model, np.asarray(x, float)[None], np.asarray(u, float)[None])
+    return Cx[0], Cu[0]
 
 
 def _discretise(model, h):
     """Exact Ad(h), Bd(h), cd(h) as CasADi expressions of the symbol h."""
     import casadi as ca
     A, B, c = (np.asarray(v, float) for v in (model.A, model.B, model.c))
-    n, q = A.shape[0], _nilpotency(model)
+    n, q = A.shape[0], nilpotency(model)
     Ad, Gd = ca.DM.eye(n), ca.DM.zeros(n, n)       # Gd = int_0^h e^{Ar} dr
     P = np.eye(n)
     for j in range(q + 1):
@@ -200,11 +205,11 @@ def verify(model, problem, X, U, h, checker=None) -> tuple[bool, float]:
                                                   goal.tolerance)
     ok = bool(np.allclose(X[0], problem.start, atol=1e-9, rtol=0)) and bool(np.all(miss <= 0))
     R = np.asarray(model.R, float)
+    Cx, Cu = interval_polys(model, X[:-1], U)
+    ends = Cx @ (h ** np.arange(Cx.shape[2]))
+    ok = ok and bool(np.allclose(ends, X[1:], atol=1e-6, rtol=1e-9))
     for k in range(U.shape[0]):
-        Cx, Cu = interval_poly(model, X[k], U[k])
-        end = Cx @ (h ** np.arange(Cx.shape[1]))
-        ok = ok and bool(np.allclose(end, X[k + 1], atol=1e-6, rtol=1e-9)) and \
-            checker.poly_valid(Cx, Cu, h)
+        ok = ok and checker.poly_valid(Cx[k], Cu[k], h)
     cost = h * U.shape[0] + h * float(np.einsum("ki,ij,kj->", U, R, U))
     return ok, cost
 
@@ -226,7 +231,7 @@ def refine(path, model, problem, intervals: int = INTERVALS, checker=None) -> Re
         raise ProblemError("path", "expected a solution path with at least one edge")
     if any(getattr(e, "dense", None) is not None for e in path):
         raise ProblemError("path", "refinement needs closed-form edges (no NLP edges)")
-    _nilpotency(model)
+    nilpotency(model)
     T = float(sum(e.tf for e in path))
     ends = np.cumsum([0.0] + [float(e.tf) for e in path])
     tk = np.linspace(0.0, T, intervals + 1)
@@ -253,7 +258,7 @@ def optimise_route(via, model, problem, intervals: int = INTERVALS, speed: float
     if via.ndim != 2 or via.shape[1] != pos.shape[0]:
         raise ProblemError("via", f"expected a list of points with {pos.shape[0]} "
                                   f"coordinates each, got shape {via.shape}")
-    _nilpotency(model)
+    nilpotency(model)
     pts = np.vstack([problem.start[pos], via, problem.goal.state[pos]])
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     arc = np.concatenate([[0.0], np.cumsum(seg)])
