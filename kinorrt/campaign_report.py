@@ -320,6 +320,17 @@ def grow_in_stages(planner, counts) -> list:
     return [planner.solve(Budget(nodes=int(k))) for k in sorted(set(counts))]
 
 
+def first_solution(planner, limit: int):
+    """Grow the planner's tree one node at a time until it has a solution (at most limit
+    nodes): that stage's Result, or None. The planner can then keep growing."""
+    from kinorrt.settings import Budget
+    for n in range(planner.tree.n + 1, limit + 1):
+        stage = planner.solve(Budget(nodes=n))
+        if stage.solved:
+            return stage
+    return None
+
+
 def tree_snapshots(db_path: str, out_dir: str, campaign=None) -> list[str]:
     """Figures 3, 4, 10, 11: re-run seed 0 of kinodynamic / kino with a node budget and draw
     the tree at the first solution and the paper's node counts. campaign: a Campaign, else
@@ -331,7 +342,6 @@ def tree_snapshots(db_path: str, out_dir: str, campaign=None) -> list[str]:
     from kinorrt.campaign import RunSpec, load_run_problem, parse_campaign
     from kinorrt.planner import make_planner
     from kinorrt.plot import plot_tree_snapshots
-    from kinorrt.settings import Budget
     from kinorrt.steering import load_model
     if campaign is None:
         conn = sqlite3.connect(db_path)
@@ -355,12 +365,10 @@ def tree_snapshots(db_path: str, out_dir: str, campaign=None) -> list[str]:
                            planner, seed, tuple(budget.items()))
             problem = load_run_problem(spec)
             model = load_model(problem.model)
-            first_run = make_planner(planner, model, problem,
-                                     np.random.default_rng(seed)).solve(Budget(**budget))
-            first = next((n for _, n, c in first_run.history if math.isfinite(c)), None)
-            counts = ([first] if first else []) + [r[0] for r in rows[1:]]
-            stages = grow_in_stages(make_planner(planner, model, problem,
-                                                 np.random.default_rng(seed)), counts)
+            grower = make_planner(planner, model, problem, np.random.default_rng(seed))
+            first = first_solution(grower, budget["nodes"])
+            stages = ([first] if first else []) + grow_in_stages(
+                grower, [r[0] for r in rows[1:] if not first or r[0] > first.nodes])
             path = os.path.join(out_dir, f"trees_{entry.label}_{planner}.png")
             plot_tree_snapshots(path, stages, problem, model=model,
                                 title=f"{entry.label}: {LABELS[planner]}, seed {seed} "

@@ -304,3 +304,11 @@ def test_grow_in_stages_gives_the_states_of_one_run():
         for s in stages[:-1]:
             np.testing.assert_array_equal(s.tree_states, one.tree_states[:s.nodes])
         assert [s.cost for s in stages] == sorted((s.cost for s in stages), reverse=True)
+        # the first solution found one node at a time is the one of the uninterrupted run
+        grower = make_planner(name, model, problem, np.random.default_rng(4))
+        first = rep.first_solution(grower, 300)
+        n_first = next(n for _, n, c in one.history if np.isfinite(c))
+        assert first.solved and first.nodes == n_first
+        np.testing.assert_array_equal(first.tree_states, one.tree_states[:n_first])
+        last = rep.grow_in_stages(grower, [300])[-1]
+        np.testing.assert_array_equal(last.tree_parents, one.tree_parents)
