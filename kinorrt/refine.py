@@ -148,6 +148,7 @@ def _solve(model, problem, X0, U0, T0, margin):
         guess += [X0[k + 1], 0.5 * (X0[k] + X0[k + 1])]
     slo, shi = np.asarray(problem.state_lower, float), np.asarray(problem.state_upper, float)
     dlo, dhi = world.lower, world.upper
+    bounded = np.flatnonzero(np.isfinite(slo) | np.isfinite(shi))
     for x, xg in zip(pts, guess):
         p = x[list(pos)]
         for c, r in zip(world._sc, world._sr):
@@ -157,8 +158,7 @@ def _solve(model, problem, X0, U0, T0, margin):
             face = hi[axis] + r + margin if side > 0 else lo[axis] - r - margin
             opti.subject_to(side * (p[axis] - face) >= 0)
         opti.subject_to(opti.bounded(dlo, p, dhi))
-        fin = np.isfinite(slo) | np.isfinite(shi)
-        for i in np.flatnonzero(fin):
+        for i in bounded:
             if np.isfinite(slo[i]):
                 opti.subject_to(x[int(i)] >= slo[i])
             if np.isfinite(shi[i]):
@@ -215,6 +215,8 @@ def verify(model, problem, X, U, h, checker=None) -> tuple[bool, float]:
 
 
 def _from_guess(model, problem, X0, U0, T0, checker=None) -> Refined:
+    from kinorrt.geometry import EdgeChecker
+    checker = checker or EdgeChecker.for_problem(problem)     # one for every margin
     last = None
     for margin in MARGINS:
         X, U, h, status = _solve(model, problem, X0, U0, T0, margin)
