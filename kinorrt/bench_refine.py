@@ -18,6 +18,7 @@ import numpy as np
 
 from kinorrt.cli_types import choice_list, positive_int
 from kinorrt.errors import ProblemError
+from kinorrt.problem_parse import table
 from kinorrt.settings import PLANNERS
 
 
@@ -39,16 +40,13 @@ def load_routes(path) -> tuple[str, list[tuple[str, list]]]:
         raw = tomllib.loads(Path(path).read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ProblemError("routes", f"cannot read {path}: {exc}") from None
-    unknown = set(raw) - {"problem", "route"}
-    if unknown:
-        raise ProblemError("routes", f"unknown keys {sorted(unknown)}; known: problem, route")
-    routes = raw.get("route")
+    table(raw, "routes", {"problem", "route"}, ("route",), prefix="")
+    routes = raw["route"]
     if not isinstance(routes, list) or not routes:
         raise ProblemError("route", "expected one or more [[route]] tables with name and via")
     out = []
     for i, r in enumerate(routes):
-        if not isinstance(r, dict) or set(r) != {"name", "via"}:
-            raise ProblemError(f"route[{i}]", f"expected keys name and via, got {r!r}")
+        r = table(r, f"route[{i}]", {"name", "via"}, ("name", "via"))
         out.append((str(r["name"]), r["via"]))
     return str(raw.get("problem", "di2d")), out
 
