@@ -31,28 +31,24 @@ def positive_float(text: str) -> float:
 def int_list(text: str) -> list[int]:
     """Comma-separated positive integers, e.g. 1000,10000."""
     try:
-        return [positive_int(t) for t in _items(text)]
+        return [positive_int(t) for t in csv_list(text)]
     except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(
             f"expected comma-separated positive integers, got {text!r}") from None
 
 
-def _items(text: str) -> list[str]:
+def csv_list(text: str) -> list[str]:
+    """A non-empty comma-separated list of names."""
     items = [t.strip() for t in text.split(",") if t.strip()]
     if not items:
         raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}")
     return items
 
 
-def csv_list(text: str) -> list[str]:
-    """A non-empty comma-separated list of names."""
-    return _items(text)
-
-
 def choice_list(choices):
     """Type of a comma-separated list whose items are all in choices."""
     def parse(text: str) -> list[str]:
-        items = _items(text)
+        items = csv_list(text)
         bad = [t for t in items if t not in choices]
         if bad:
             raise argparse.ArgumentTypeError(f"unknown {bad}; expected a comma-separated list "
