@@ -64,7 +64,7 @@ def _routes(args, out) -> int:
         try:
             r = optimise_route(via, model, problem, args.intervals)
         except ProblemError as exc:
-            raise ProblemError(f"route {name!r}.{exc.field}", str(exc)) from None
+            raise ProblemError(f"route {name!r}.{exc.field}", exc.detail) from None
         rows.append((r.cost if r.valid else np.inf, name, r, time.perf_counter() - t))
     out(f"# {pname}: {len(rows)} routes, {args.intervals} intervals; valid optima, "
         "cheapest first")

@@ -10,7 +10,7 @@ class SpecError(KinorrtError, ValueError):
     """A model spec is malformed or describes an unusable model."""
 
     def __init__(self, field: str, message: str):
-        self.field = field
+        self.field, self.detail = field, message
         super().__init__(f"{field}: {message}")
 
 
@@ -26,5 +26,5 @@ class ProblemError(KinorrtError, ValueError):
     """A problem file is malformed or inconsistent with its model."""
 
     def __init__(self, field: str, message: str):
-        self.field = field
+        self.field, self.detail = field, message
         super().__init__(f"{field}: {message}")

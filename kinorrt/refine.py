@@ -256,10 +256,13 @@ def optimise_route(via, model, problem, intervals: int = INTERVALS, speed: float
     guess); the optimum keeps the polyline's side of every box, and usually of every
     sphere."""
     pos = np.asarray(problem.position, int)
-    via = np.asarray(via, float)
-    if via.ndim != 2 or via.shape[1] != pos.shape[0]:
-        raise ProblemError("via", f"expected a list of points with {pos.shape[0]} "
-                                  f"coordinates each, got shape {via.shape}")
+    expected = f"expected a list of points with {pos.shape[0]} coordinates each"
+    try:
+        via = np.asarray(via, float)
+    except (TypeError, ValueError):
+        raise ProblemError("via", f"{expected}, got {via!r}") from None
+    if via.ndim != 2 or via.shape[1] != pos.shape[0] or not np.isfinite(via).all():
+        raise ProblemError("via", f"{expected} (finite numbers), got {via.tolist()!r}")
     nilpotency(model)
     pts = np.vstack([problem.start[pos], via, problem.goal.state[pos]])
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)

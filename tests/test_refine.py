@@ -3,13 +3,14 @@
 transcription converges to the closed-form optimum where there are no obstacles, and bad
 input is refused with the field named."""
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
 from kinorrt import refine as rf
-from kinorrt.bench_refine import load_routes
+from kinorrt.bench_refine import load_routes, run
 from kinorrt.errors import ProblemError
 from kinorrt.planner import make_planner
 from kinorrt.problem import load_problem, parse_problem
@@ -108,6 +109,9 @@ def test_bad_input_names_the_field(di, tmp_path):
     problem = load_problem("di2d")
     with pytest.raises(ProblemError, match="via"):
         rf.optimise_route([[1, 2, 3]], di, problem)
+    for via in ([["a", 2]], [[1, 2], [3]], [[1, float("nan")]]):
+        with pytest.raises(ProblemError, match="via: expected a list of points"):
+            rf.optimise_route(via, di, problem)
     with pytest.raises(ProblemError, match="path"):
         rf.refine([], di, problem)
     drag = load_model("double_integrator_drag_2d")
@@ -117,6 +121,9 @@ def test_bad_input_names_the_field(di, tmp_path):
     bad.write_text('problem = "di2d"\n[[route]]\nname = "x"\n')
     with pytest.raises(ProblemError, match=r"route\[0\]"):
         load_routes(bad)
+    bad.write_text('problem = "di2d"\n[[route]]\nname = "x"\nvia = [["a", 2]]\n')
+    with pytest.raises(ProblemError, match=r"^route 'x'\.via: expected"):
+        run(SimpleNamespace(routes=str(bad), intervals=20))
     bad.write_text("not toml = = ")
     with pytest.raises(ProblemError, match="routes"):
         load_routes(bad)
