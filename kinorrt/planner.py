@@ -123,6 +123,8 @@ class Planner:
             from kinorrt.nearest import NearestIndex
             index = NearestIndex(self.d)
         self.checker, self.index, self.world = checker, index, problem.world
+        from kinorrt.kernels import EdgeKernel
+        self.edge_kernel = EdgeKernel.for_planner(checker, model)
         pos = [int(p) for p in problem.position]
         where = {int(k): j for j, k in enumerate(self.sampled)}
         # positions inside the sampled part: CollisionPoint(z_new) (paper line 6)
@@ -179,6 +181,13 @@ class Planner:
     def _valid(self, x0, lam, tf) -> bool:
         """Collision and bound check of the edge from x0 with costate lam, duration tf."""
         self.counts["collision_checks"] += 1
+        ek = self.edge_kernel
+        if ek is not None:
+            ok = ek.valid(x0, lam, tf)
+            if ok is not None:
+                if not ok:
+                    self.counts["edges_rejected"] += 1
+                return ok
         if self.nilpotent:
             cx, cu = self.model.poly(x0, lam, tf)
             ok = self.checker.poly_valid(cx, cu, tf)

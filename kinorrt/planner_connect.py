@@ -107,7 +107,7 @@ def _choose_exact(planner, x0, xnew, c0):
     rest = order[pos:]
     rest = rest[c0[rest] < best]
     if len(rest):
-        keep = ex.can_matter_h(h[:, rest], best - c0[rest])
+        keep = ex.can_matter_h(h, best - c0[rest], rest)
         planner.counts["bound_pruned"] += len(rest) - int(np.count_nonzero(keep))
         rest = rest[keep]
     if len(rest):

@@ -19,7 +19,8 @@ cost lies within a hair of the slack, or whose P grazes zero, are kept needlessl
 With a terminal penalty (PFF "pffs") the penalty-free Schur form is a lower bound of the cost,
 so the same test is exact in the penalty-free part and safe (never prunes a winner).
 `estimate` gives a cheap upper estimate of each edge's optimal cost (c on a time grid), used
-to order ChooseParent candidates. Batched numpy over the candidates of one node.
+to order ChooseParent candidates. Batched over the candidates of one node: in C
+(`kinorrt.kernels.ExactKernel`) when the kernels are available, else in numpy.
 """
 from __future__ import annotations
 
@@ -91,6 +92,8 @@ class ExactCost:
         self._bern1 = _bernstein(N).T.copy()
         self._vgrid = (GRID[None, :] ** (np.arange(N + 1) - self.b2)[:, None]).T.copy()
         self._pow = (np.arange(N + 1) - self.b2)[:, None].astype(float)
+        from kinorrt.kernels import ExactKernel
+        self._kernel = ExactKernel.for_cost(self)
 
     @classmethod
     def for_model(cls, model, rows):
@@ -106,6 +109,8 @@ class ExactCost:
         """Coefficients (N + 1, K) of h(t) = t^(2b) c(t) = t^(2b+1) + Z^T G(1)^-1 Z (ascending
         powers of t; one column per edge). x0 is (K, n) or one state (n,); target (K, r) or
         one row (r,)."""
+        if self._kernel is not None:
+            return self._kernel.h(x0, target)
         if x0.ndim == 1:                 # one start for all (Rewire)
             W = _mmc(self._TT, target.T)
             W += (x0 @ self._M + self._const)[:, None]
@@ -127,9 +132,14 @@ class ExactCost:
         return self.can_matter_h(self.h(np.asarray(x0, dtype=float),
                                         np.asarray(target, dtype=float)), s)
 
-    def can_matter_h(self, h, s) -> np.ndarray:
-        """`can_matter` from the coefficients `h` (N + 1, K). Many edges are settled by the
-        Bernstein coefficients on all of [0, 1]; the others are subdivided."""
+    def can_matter_h(self, h, s, rows=None) -> np.ndarray:
+        """`can_matter` from the coefficients `h` (N + 1, K) (or its columns ``rows``). Many
+        edges are settled by the Bernstein coefficients on all of [0, 1]; the others are
+        subdivided."""
+        if self._kernel is not None:
+            return self._kernel.keep(h, rows, s, SAFETY)
+        if rows is not None:
+            h = h[:, rows]
         s = s * (1.0 + SAFETY) + 1e-12
         P = s ** self._pow                             # h(s u) / s^(2b) - s u^(2b)
         P *= h
@@ -144,4 +154,6 @@ class ExactCost:
 
     def estimate(self, h) -> np.ndarray:
         """Upper estimates (K,) of the optimal costs: the least cost on the time GRID."""
+        if self._kernel is not None:
+            return self._kernel.estimate(h)
         return _mmc(self._vgrid, h).min(axis=0)

@@ -1,0 +1,257 @@
+/* Hot loops of the planner in C (loaded by kinorrt/kernels.py through ctypes).
+ *
+ * kr_edge: the certified fast path of EdgeChecker.poly_valid for one polynomial edge. It
+ *   calls the model's generated kr_batch_poly, scales the coefficients to tau = s / tf,
+ *   and decides with 8-piece Bernstein coefficients only: returns 1 (valid: every bounded
+ *   row's hull inside its bounds, every obstacle cleared by its hull), 0 (a value of the
+ *   curve at tau = j / 8 lies strictly inside an obstacle: a real collision), or -1
+ *   (undecided, a bound touched, or bad input: the Python checker decides).
+ * kr_exact_h / kr_exact_keep / kr_exact_est: ExactCost.h, can_matter_h and estimate
+ *   (kinorrt/planner_exact.py) for a batch of edges.
+ * All matrices are row-major doubles, laid out as the Python side documents.
+ */
+#include <math.h>
+
+typedef int (*batch_fn)(long long, const double **, double **);
+
+typedef struct {
+    long long n, m, k1, ku1;          /* states, inputs, coefficients of x(s) and u(s) */
+    long long nrows, nurows, d;       /* bounded state rows (positions first), input rows */
+    long long ns, nb;                 /* spheres, boxes */
+    const long long *rows, *urows;
+    const double *lo, *hi, *ulo, *uhi;
+    const double *sc, *sr2;           /* (ns, d), (ns,) */
+    const double *glo, *ghi, *blo, *bhi, *br;   /* (nb, d) grown boxes, boxes, (nb,) */
+    const double *S8, *S8u;           /* (k1, 8 k1), (ku1, 8 ku1) power -> 8 pieces */
+    const double *S2;                 /* (2 k1 - 1, 8 (2 k1 - 1)) the same for degree 2k */
+} EdgeParams;
+
+#define KMAX 16                       /* coefficients per row (checked by the caller) */
+#define RMAX 64                       /* bounded rows */
+
+/* hull of row a (k1 coefficients) on 8 pieces: W (8 k1), min, max; 0 if not finite */
+static int hull8(const double *a, const double *S, long long k1, double *W,
+                 double *mn, double *mx) {
+    long long q, k, w = 8 * k1;
+    double lo = INFINITY, hi = -INFINITY;
+    for (q = 0; q < w; q++) {
+        double v = 0.0;
+        for (k = 0; k < k1; k++) v += a[k] * S[k * w + q];
+        W[q] = v;
+        if (v < lo) lo = v;
+        if (v > hi) hi = v;
+    }
+    *mn = lo; *mx = hi;
+    return isfinite(lo) && isfinite(hi);
+}
+
+int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *lam,
+            double tf) {
+    double cx[KMAX * RMAX], cu[KMAX * RMAX], A[RMAX][KMAX], W[RMAX][8 * KMAX];
+    double hmin[RMAX], hmax[RMAX], pw[KMAX], tfa = tf;
+    const double *in[3] = {x0, lam, &tfa};
+    double *out[2] = {cx, cu};
+    long long n = p->n, k1 = p->k1, d = p->d, r, k, j, q, i;
+    if (!(tf >= 0.0 && tf < INFINITY) || k1 > KMAX || p->ku1 > KMAX || p->nrows > RMAX ||
+        n * k1 > KMAX * RMAX || p->m * p->ku1 > KMAX * RMAX || p->nurows > RMAX)
+        return -1;
+    if (poly(1, in, out)) return -1;
+    pw[0] = 1.0;
+    for (k = 1; k < KMAX; k++) pw[k] = pow(tf, (double)k);
+    for (r = 0; r < p->nrows; r++) {                   /* state rows: hull inside bounds */
+        for (k = 0; k < k1; k++) A[r][k] = cx[k * n + p->rows[r]] * pw[k];
+        if (!hull8(A[r], p->S8, k1, W[r], &hmin[r], &hmax[r])) return -1;
+        if (!(p->lo[r] <= hmin[r] && hmax[r] <= p->hi[r])) return -1;
+    }
+    if (p->nurows) {                                   /* input rows */
+        double Wu[8 * KMAX], au[KMAX], a, b;
+        for (r = 0; r < p->nurows; r++) {
+            for (k = 0; k < p->ku1; k++) au[k] = cu[k * p->m + p->urows[r]] * pw[k];
+            if (!hull8(au, p->S8u, p->ku1, Wu, &a, &b)) return -1;
+            if (!(p->ulo[r] <= a && b <= p->uhi[r])) return -1;
+        }
+    }
+    int open = 0;
+    for (j = 0; j < p->ns; j++) {                      /* spheres */
+        const double *c = p->sc + j * d;
+        double e = 0.0, r2 = p->sr2[j];
+        for (i = 0; i < d; i++) {
+            if (c[i] < hmin[i]) e += (hmin[i] - c[i]) * (hmin[i] - c[i]);
+            else if (c[i] > hmax[i]) e += (c[i] - hmax[i]) * (c[i] - hmax[i]);
+        }
+        if (!(e < r2)) continue;                       /* the hull box clears it */
+        for (q = 0; q <= 8; q++) {                     /* values at tau = q / 8 */
+            double e2 = 0.0;
+            for (i = 0; i < d; i++) {
+                double v = (q < 8 ? W[i][q * k1] : W[i][8 * k1 - 1]) - c[i];
+                e2 += v * v;
+            }
+            if (e2 < r2) return 0;
+        }
+        /* f = |p - c|^2 - r^2 in the power basis, then on 8 pieces */
+        long long k2 = 2 * k1 - 1, w = 8 * k2;
+        double f[2 * KMAX], fmin = INFINITY, endmin = INFINITY;
+        for (k = 0; k < k2; k++) f[k] = 0.0;
+        for (i = 0; i < d; i++) {
+            double pc[KMAX];
+            for (k = 0; k < k1; k++) pc[k] = A[i][k];
+            pc[0] -= c[i];
+            for (k = 0; k < k1; k++)
+                for (q = 0; q < k1; q++) f[k + q] += pc[k] * pc[q];
+        }
+        f[0] -= r2;
+        for (q = 0; q < w; q++) {
+            double v = 0.0;
+            for (k = 0; k < k2; k++) v += f[k] * p->S2[k * w + q];
+            if (v < fmin) fmin = v;
+            if ((q % k2 == 0 || q == w - 1) && v < endmin) endmin = v;
+        }
+        if (endmin < 0.0) return 0;
+        if (!(fmin >= 0.0)) open = 1;
+    }
+    for (j = 0; j < p->nb; j++) {                      /* boxes */
+        const double *gl = p->glo + j * d, *gh = p->ghi + j * d;
+        const double *bl = p->blo + j * d, *bh = p->bhi + j * d;
+        int ov = 1;
+        for (i = 0; i < d; i++)
+            if (!(hmax[i] > gl[i] && hmin[i] < gh[i])) { ov = 0; break; }
+        if (!ov) continue;
+        for (q = 0; q <= 8; q++) {                     /* values at tau = q / 8 */
+            double d2 = 0.0, gmax = -INFINITY;
+            for (i = 0; i < d; i++) {
+                double x = q < 8 ? W[i][q * k1] : W[i][8 * k1 - 1];
+                double g = bl[i] - x > x - bh[i] ? bl[i] - x : x - bh[i];
+                if (g > 0.0) d2 += g * g;
+                if (g > gmax) gmax = g;
+            }
+            if ((d2 > 0.0 ? sqrt(d2) : gmax) < p->br[j]) return 0;
+        }
+        for (q = 0; q < 8 && !open; q++) {             /* piece hulls against the grown box */
+            int hit = 1;
+            for (i = 0; i < d; i++) {
+                double a = INFINITY, b = -INFINITY;
+                for (k = 0; k < k1; k++) {
+                    double v = W[i][q * k1 + k];
+                    if (v < a) a = v;
+                    if (v > b) b = v;
+                }
+                if (!(b > gl[i] && a < gh[i])) { hit = 0; break; }
+            }
+            if (hit) open = 1;
+        }
+    }
+    return open ? -1 : 1;
+}
+
+/* ---------------------------------------------------------------- exact cost test */
+/* h is stored by columns: h[m * K + k] is coefficient m of edge k (as ExactCost.h). Loops run
+ * over blocks of BLK edges innermost, so the compiler vectorises them. */
+
+typedef struct {
+    long long n, r, E, N, b2, pieces, grid;
+    const double *M;      /* (n, E r): x0 -> W */
+    const double *T;      /* (r, E r): target -> W */
+    const double *cst;    /* (E r,) */
+    const double *bern1;  /* (N + 1, N + 1): P -> Bernstein on [0, 1] */
+    const double *bern;   /* (pieces (N + 1), N + 1): P -> Bernstein on the pieces */
+    const double *vgrid;  /* (grid, N + 1): h -> c at the GRID times */
+} ExactParams;
+
+#define WMAX 256
+#define HMAX 64
+#define BLK 64
+
+/* h (N + 1, K) of the edges x0[k * sx] -> tg[k * st] (a stride 0 repeats one row) */
+void kr_exact_h(const ExactParams *p, long long K, const double *x0, long long sx,
+                const double *tg, long long st, double *h) {
+    long long n = p->n, r = p->r, E = p->E, N1 = p->N + 1, er = E * r, k, a, l, e, f, i, m;
+    double W[WMAX], hk[HMAX];
+    for (k = 0; k < K; k++) {
+        const double *x = x0 + k * sx, *t = tg + k * st;
+        for (l = 0; l < er; l++) W[l] = p->cst[l];
+        for (a = 0; a < n; a++) {
+            double xa = x[a];
+            for (l = 0; l < er; l++) W[l] += xa * p->M[a * er + l];
+        }
+        for (a = 0; a < r; a++) {
+            double ta = t[a];
+            for (l = 0; l < er; l++) W[l] += ta * p->T[a * er + l];
+        }
+        for (m = 0; m < N1; m++) hk[m] = 0.0;
+        for (e = 0; e < E; e++)
+            for (f = 0; f < E; f++) {
+                double s = 0.0;
+                for (i = 0; i < r; i++) s += W[e * r + i] * W[f * r + i];
+                hk[e + f] += s;
+            }
+        hk[p->b2 + 1] += 1.0;
+        for (m = 0; m < N1; m++) h[m * K + k] = hk[m];
+    }
+}
+
+/* est[k]: the least value of c at the GRID times of edge k */
+void kr_exact_est(const ExactParams *p, long long K, const double *h, double *est) {
+    long long N1 = p->N + 1, k0, kk, g, m;
+    for (k0 = 0; k0 < K; k0 += BLK) {
+        long long nb = K - k0 < BLK ? K - k0 : BLK;
+        double best[BLK], acc[BLK];
+        for (kk = 0; kk < nb; kk++) best[kk] = INFINITY;
+        for (g = 0; g < p->grid; g++) {
+            const double *vg = p->vgrid + g * N1;
+            for (kk = 0; kk < nb; kk++) acc[kk] = 0.0;
+            for (m = 0; m < N1; m++) {
+                const double c = vg[m], *hm = h + m * K + k0;
+                for (kk = 0; kk < nb; kk++) acc[kk] += c * hm[kk];
+            }
+            for (kk = 0; kk < nb; kk++) best[kk] = acc[kk] < best[kk] ? acc[kk] : best[kk];
+        }
+        for (kk = 0; kk < nb; kk++) est[k0 + kk] = best[kk];
+    }
+}
+
+/* keep[k] = 1 unless the Bernstein coefficients of P_k on [0, 1], or on every piece, are all
+ * >= 0, where P_k(u) = h_k(s u) / s^b2 - s u^b2 at the slack s = slack[k] (1 + safety) +
+ * 1e-12. Edge k is column rows[k] of h (Kh columns; rows NULL: column k). */
+void kr_exact_keep(const ExactParams *p, long long K, const double *h, long long Kh,
+                   const long long *rows, const double *slack, double safety,
+                   unsigned char *keep) {
+    long long N1 = p->N + 1, b2 = p->b2, k0, kk, m, q, j;
+    double P[HMAX][BLK], acc[BLK];
+    unsigned char neg[BLK];
+    for (k0 = 0; k0 < K; k0 += BLK) {
+        long long nb = K - k0 < BLK ? K - k0 : BLK;
+        for (kk = 0; kk < nb; kk++) {               /* P_m = s^(m - b2) h_m */
+            long long col = rows ? rows[k0 + kk] : k0 + kk;
+            double s = slack[k0 + kk] * (1.0 + safety) + 1e-12, pw = 1.0;
+            for (j = 0; j < b2; j++) pw /= s;
+            for (m = 0; m < N1; m++) {
+                P[m][kk] = h[m * Kh + col] * pw;
+                pw *= s;
+            }
+            P[b2][kk] -= s;
+            neg[kk] = 0;
+        }
+        for (q = 0; q < N1; q++) {                  /* Bernstein on [0, 1] */
+            const double *b = p->bern1 + q * N1;
+            for (kk = 0; kk < nb; kk++) acc[kk] = 0.0;
+            for (m = 0; m < N1; m++) {
+                const double c = b[m];
+                for (kk = 0; kk < nb; kk++) acc[kk] += c * P[m][kk];
+            }
+            for (kk = 0; kk < nb; kk++) neg[kk] |= !(acc[kk] >= 0.0);
+        }
+        for (kk = 0; kk < nb; kk++) {               /* the others on the pieces */
+            if (neg[kk]) {
+                int any = 0;
+                for (q = 0; q < p->pieces * N1 && !any; q++) {
+                    const double *b = p->bern + q * N1;
+                    double v = 0.0;
+                    for (m = 0; m < N1; m++) v += b[m] * P[m][kk];
+                    any = !(v >= 0.0);
+                }
+                neg[kk] = (unsigned char)any;
+            }
+            keep[k0 + kk] = neg[kk];
+        }
+    }
+}

@@ -1,0 +1,201 @@
+"""Compiled fast paths of the planner's hot loops (``kernels.c``, loaded through ctypes).
+
+`EdgeKernel` decides most polynomial edges in one call: it runs the model's generated
+``kr_batch_poly`` and the 8-piece Bernstein certificates of `kinorrt.geometry.EdgeChecker`
+(hull inside the bounds, hull clear of every obstacle, or a value of the curve inside an
+obstacle). What it leaves undecided goes to ``EdgeChecker.poly_valid``. `ExactKernel`
+computes `kinorrt.planner_exact.ExactCost`'s h, estimate and sign test for a batch.
+
+``kernels.c`` is compiled on first use into the artifact cache (`kinorrt.artifacts.build`).
+Without a C compiler, with the model's serialized backend, or with ``KINORRT_KERNELS=0`` the
+kernels are unavailable (``None``) and the numpy paths run: same decisions, slower.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from kinorrt import artifacts
+from kinorrt import polynomial as poly
+
+_P = ctypes.POINTER
+_D = _P(ctypes.c_double)
+_L = _P(ctypes.c_longlong)
+_ll = ctypes.c_longlong
+SOURCE = Path(__file__).with_name("kernels.c")
+KMAX, RMAX, WMAX, HMAX = 16, 64, 256, 64      # the array limits of kernels.c
+
+
+class _EdgeParams(ctypes.Structure):
+    _fields_ = [(k, _ll) for k in ("n", "m", "k1", "ku1", "nrows", "nurows", "d", "ns", "nb")] \
+        + [("rows", _L), ("urows", _L)] \
+        + [(k, _D) for k in ("lo", "hi", "ulo", "uhi", "sc", "sr2", "glo", "ghi", "blo",
+                             "bhi", "br", "S8", "S8u", "S2")]
+
+
+class _ExactParams(ctypes.Structure):
+    _fields_ = [(k, _ll) for k in ("n", "r", "E", "N", "b2", "pieces", "grid")] \
+        + [(k, _D) for k in ("M", "T", "cst", "bern1", "bern", "vgrid")]
+
+
+def enabled() -> bool:
+    """Whether the kernels may be used (``KINORRT_KERNELS=0`` turns them off)."""
+    return os.environ.get("KINORRT_KERNELS", "1") != "0"
+
+
+@lru_cache(maxsize=None)
+def _library():
+    cc = artifacts.compiler()
+    if cc is None:
+        return None
+    lib = ctypes.CDLL(str(artifacts.build(SOURCE, cc)))
+    vp = ctypes.c_void_p
+    lib.kr_edge.argtypes = [vp, vp, vp, vp, ctypes.c_double]
+    lib.kr_edge.restype = ctypes.c_int
+    lib.kr_exact_h.argtypes = [vp, _ll, vp, _ll, vp, _ll, vp]
+    lib.kr_exact_est.argtypes = [vp, _ll, vp, vp]
+    lib.kr_exact_keep.argtypes = [vp, _ll, vp, _ll, vp, vp, ctypes.c_double, vp]
+    for f in (lib.kr_exact_h, lib.kr_exact_est, lib.kr_exact_keep):
+        f.restype = None
+    return lib
+
+
+def _arr(a, dtype=float) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(a, dtype=dtype))
+
+
+class _Pinned:
+    """Keeps the arrays a ctypes structure points into alive."""
+
+    def __init__(self):
+        self.keep: list = []
+
+    def ptr(self, a, dtype=float):
+        a = _arr(a, dtype)
+        if a.size == 0:
+            a = np.zeros(1, dtype=dtype)
+        self.keep.append(a)
+        return a.ctypes.data_as(_L if dtype is np.int64 else _D)
+
+
+class EdgeKernel:
+    """``valid(x0, lam, tf)`` -> True / False / None (undecided) for one edge of ``model``
+    against ``checker``; `for_planner` gives None when it does not apply."""
+
+    def __init__(self, lib, checker, model):
+        self._lib, self._checker = lib, checker
+        n, m = model.n, model.m
+        dx, du = model.poly_degrees
+        k1, ku1 = dx + 1, du + 1
+        ob = checker._obstacles
+        pin = _Pinned()
+        S8 = poly.edge_mats(dx)["S"][8]
+        S8u = poly.edge_mats(du)["S"][8]
+        S2 = poly._pieces(2 * dx, 8)
+        d = checker.world.dim
+        self._p = p = _EdgeParams(
+            n=n, m=m, k1=k1, ku1=ku1, nrows=len(checker._rows), nurows=len(checker._urows),
+            d=d, ns=len(ob._sr2), nb=len(ob._br),
+            rows=pin.ptr(checker._rows, np.int64), urows=pin.ptr(checker._urows, np.int64),
+            lo=pin.ptr(checker._lo_t), hi=pin.ptr(checker._hi_t),
+            ulo=pin.ptr(getattr(checker, "_ulo_t", [])), uhi=pin.ptr(getattr(checker, "_uhi_t", [])),
+            sc=pin.ptr(ob._sc.reshape(-1)), sr2=pin.ptr(ob._sr2),
+            glo=pin.ptr(ob._glo.reshape(-1)), ghi=pin.ptr(ob._ghi.reshape(-1)),
+            blo=pin.ptr(ob._blo.reshape(-1)), bhi=pin.ptr(ob._bhi.reshape(-1)),
+            br=pin.ptr(ob._br), S8=pin.ptr(S8), S8u=pin.ptr(S8u), S2=pin.ptr(S2))
+        self._pin = pin
+        self._pp = ctypes.addressof(p)
+        self._poly = ctypes.cast(model._call.lib.kr_batch_poly, ctypes.c_void_p).value
+        self._x0, self._lam = np.empty(n), np.empty(n)
+        self._a0, self._al = self._x0.ctypes.data, self._lam.ctypes.data
+        self._fn = lib.kr_edge
+
+    @classmethod
+    def for_planner(cls, checker, model):
+        """The kernel for a nilpotent compiled ``model``, or None (no compiler, serialized
+        backend, kernels off, or sizes beyond the C limits)."""
+        if not enabled() or not getattr(model, "nilpotent", False):
+            return None
+        call = getattr(model, "_call", None)
+        if call is None or not hasattr(getattr(call, "lib", None), "kr_batch_poly"):
+            return None
+        dx, du = model.poly_degrees
+        if max(dx, du) + 1 > KMAX or 2 * dx + 1 > 2 * KMAX or len(checker._rows) > RMAX or \
+                len(checker._urows) > RMAX or model.n * (dx + 1) > KMAX * RMAX or \
+                model.m * (du + 1) > KMAX * RMAX or \
+                checker.world.dim > len(checker._rows):
+            return None
+        lib = _library()
+        return None if lib is None else cls(lib, checker, model)
+
+    def valid(self, x0, lam, tf):
+        """True (valid), False (collides with an obstacle) or None (undecided)."""
+        self._x0[:] = x0
+        self._lam[:] = lam
+        r = self._fn(self._poly, self._pp, self._a0, self._al, tf)
+        if r < 0:
+            return None
+        c = self._checker.counts
+        c["checks"] += 1
+        if r == 0:
+            c["rejected_obstacle"] += 1
+            return False
+        return True
+
+
+class ExactKernel:
+    """`kinorrt.planner_exact.ExactCost`'s h, estimate and can_matter_h in C."""
+
+    def __init__(self, lib, ex):
+        N1 = ex.N + 1
+        pin = _Pinned()
+        self._p = _ExactParams(
+            n=ex._M.shape[0], r=ex.r, E=ex.E, N=ex.N, b2=ex.b2,
+            pieces=ex._bern.shape[0] // N1, grid=ex._vgrid.shape[0],
+            M=pin.ptr(ex._M), T=pin.ptr(ex._T), cst=pin.ptr(ex._const),
+            bern1=pin.ptr(ex._bern1), bern=pin.ptr(ex._bern), vgrid=pin.ptr(ex._vgrid))
+        self._pin, self._pp = pin, ctypes.addressof(self._p)
+        self._lib, self.N1 = lib, N1
+
+    @classmethod
+    def for_cost(cls, ex):
+        if ex is None or not enabled() or ex.E * ex.r > WMAX or ex.N + 1 > HMAX:
+            return None
+        lib = _library()
+        return None if lib is None else cls(lib, ex)
+
+    def h(self, x0, target) -> np.ndarray:
+        """h (N + 1, K), as ``ExactCost.h``."""
+        x0 = _arr(x0)
+        target = _arr(target)
+        K = len(x0) if x0.ndim == 2 else len(target)
+        out = np.empty((self.N1, K))
+        self._lib.kr_exact_h(self._pp, K, x0.ctypes.data, x0.shape[1] if x0.ndim == 2 else 0,
+                             target.ctypes.data, target.shape[1] if target.ndim == 2 else 0,
+                             out.ctypes.data)
+        return out
+
+    def estimate(self, h) -> np.ndarray:
+        h = _arr(h)
+        out = np.empty(h.shape[1])
+        self._lib.kr_exact_est(self._pp, h.shape[1], h.ctypes.data, out.ctypes.data)
+        return out
+
+    def keep(self, h, rows, slack, safety) -> np.ndarray:
+        """Boolean mask over the columns ``rows`` of h (None: all): edges that may beat
+        the slack (`kinorrt.planner_exact.ExactCost.can_matter_h`)."""
+        h = _arr(h)
+        slack = _arr(slack)
+        K = len(slack)
+        out = np.empty(K, dtype=np.uint8)
+        rp = None
+        if rows is not None:
+            rows = _arr(rows, np.int64)
+            rp = rows.ctypes.data
+        self._lib.kr_exact_keep(self._pp, K, h.ctypes.data, h.shape[1], rp, slack.ctypes.data,
+                                safety, out.ctypes.data)
+        return out.view(bool)

@@ -1,0 +1,125 @@
+"""The compiled fast paths (`kinorrt.kernels`) against the numpy paths they shortcut."""
+import numpy as np
+import pytest
+
+from kinorrt import kernels
+from kinorrt.geometry import Box, EdgeChecker, Sphere, World
+from kinorrt.planner_exact import ExactCost
+from kinorrt.steering import load_model
+
+pytestmark = pytest.mark.skipif(kernels._library() is None, reason="no C compiler")
+
+
+def _world(rng, d, hi):
+    obs = [Sphere(rng.uniform(0.1 * hi, 0.9 * hi, d), rng.uniform(0.05, 0.2) * hi[0])
+           for _ in range(3)]
+    for _ in range(3):
+        lo = rng.uniform(0, 0.8 * hi, d)
+        obs.append(Box(lo, lo + rng.uniform(0.05, 0.3, d) * hi))
+    return World(np.zeros(d), hi, obs, robot_radius=float(rng.choice([0.0, 0.2])))
+
+
+def _edges(m, kind, K, rng, hi):
+    """Steered edges between random states in [0, hi] (positions) and [-0.5, 0.5] (the
+    rest), 15% of the domain apart."""
+    d = len(hi)
+    x0, x1 = rng.uniform(-0.5, 0.5, (K, m.n)), rng.uniform(-0.5, 0.5, (K, m.n))
+    x0[:, :d] = rng.uniform(0, hi, (K, d))
+    x1[:, :d] = np.clip(x0[:, :d] + rng.normal(0, 0.15, (K, d)) * hi, 0, hi)
+    b = m.steer(kind, x0, x1 if kind == "fixed" else x1[:, m.sampled])
+    return x0, b
+
+
+@pytest.mark.parametrize("model_name,hi", [("double_integrator_2d", [20.0, 20.0]),
+                                           ("quadrotor_10d", [20.0, 10.0, 10.0])])
+@pytest.mark.parametrize("bounds", [False, True])
+def test_edge_kernel_agrees_with_poly_valid(model_name, hi, bounds):
+    """Over random worlds (spheres and boxes, with and without a robot radius) and, with
+    ``bounds``, state and input bounds: every edge the kernel decides gets the verdict of
+    `EdgeChecker.poly_valid`, and it decides most of them, valid and invalid."""
+    m = load_model(model_name)
+    hi = np.array(hi)
+    rng = np.random.default_rng(5)
+    decided = {True: 0, False: 0}
+    total = 0
+    for trial in range(4):
+        world = _world(rng, len(hi), hi)
+        kw = {}
+        if bounds:
+            kw = dict(state_lower=np.full(m.n, -3.0), state_upper=np.full(m.n, 3.0),
+                      input_lower=np.full(m.m, -15.0), input_upper=np.full(m.m, 15.0))
+            kw["state_lower"][:len(hi)], kw["state_upper"][:len(hi)] = -np.inf, np.inf
+        ch = EdgeChecker(world, np.arange(len(hi)), **kw)
+        ek = kernels.EdgeKernel.for_planner(ch, m)
+        assert ek is not None
+        for kind in m.kinds:
+            x0, b = _edges(m, kind, 150, rng, hi)
+            for i in range(len(x0)):
+                cx, cu = m.poly(x0[i], b.lam[i], b.tf[i])
+                ref = ch.poly_valid(cx, cu, b.tf[i])
+                got = ek.valid(x0[i], b.lam[i], b.tf[i])
+                total += 1
+                if got is not None:
+                    assert got is ref, (kind, i)
+                    decided[ref] += 1
+    assert decided[True] > 0.2 * total and decided[False] > 0.05 * total
+
+
+def test_edge_kernel_counts_like_the_checker():
+    m = load_model("double_integrator_2d")
+    ch = EdgeChecker(World(np.zeros(2), np.full(2, 20.0), [Sphere(np.array([5.0, 5.0]), 1.0)]),
+                     np.arange(2))
+    ek = kernels.EdgeKernel.for_planner(ch, m)
+    b = m.steer("fixed", np.array([[2.0, 2.0, 0, 0], [2.0, 2.0, 0, 0]]),
+                np.array([[8.0, 8.0, 0, 0], [2.0, 8.0, 0, 0]]))
+    assert ek.valid(np.array([2.0, 2.0, 0, 0]), b.lam[0], b.tf[0]) is False
+    assert ek.valid(np.array([2.0, 2.0, 0, 0]), b.lam[1], b.tf[1]) is True
+    assert ch.counts["checks"] == 2 and ch.counts["rejected_obstacle"] == 1
+
+
+@pytest.mark.parametrize("model_name", ["double_integrator_2d", "double_integrator_3d",
+                                        "quadrotor_10d"])
+def test_exact_kernel_matches_numpy(model_name, monkeypatch):
+    """h, estimate and the sign test in C equal the numpy forms (h and the estimate to
+    rounding; the verdicts exactly), for one shared start, one shared target, and pairs."""
+    m = load_model(model_name)
+    rng = np.random.default_rng(11)
+    for kind in m.kinds:
+        rows = np.arange(m.n) if kind == "fixed" else m.sampled
+        fast = ExactCost.for_model(m, rows)
+        monkeypatch.setenv("KINORRT_KERNELS", "0")
+        slow = ExactCost.for_model(m, rows)
+        monkeypatch.delenv("KINORRT_KERNELS")
+        assert fast._kernel is not None and slow._kernel is None
+        K = 300
+        x0 = rng.uniform(-2, 2, (K, m.n))
+        tg = rng.uniform(-2, 2, (K, len(rows)))
+        opt = m.steer(kind, x0, tg).cost
+        s = opt * rng.uniform(0.5, 2.0, K)
+        for a, t in ((x0, tg), (x0[0], tg), (x0, tg[0])):
+            hf, hs = fast.h(a, t), slow.h(a, t)
+            np.testing.assert_allclose(hf, hs, rtol=1e-11, atol=1e-11 * np.abs(hs).max())
+            np.testing.assert_allclose(fast.estimate(hf), slow.estimate(hs), rtol=1e-11)
+            np.testing.assert_array_equal(fast.can_matter_h(hf, s), slow.can_matter_h(hs, s))
+            sub = rng.permutation(K)[:100]
+            np.testing.assert_array_equal(fast.can_matter_h(hf, s[sub], sub),
+                                          slow.can_matter_h(hs, s[sub], sub))
+
+
+def test_kernels_off_gives_the_same_tree(monkeypatch):
+    """KINORRT_KERNELS=0 (numpy paths) grows the same tree as the compiled paths."""
+    from kinorrt.planner import make_planner
+    from kinorrt.problem import load_problem
+    from kinorrt.settings import Budget
+    problem = load_problem("di2d")
+    m = load_model(problem.model)
+    trees = []
+    for flag in ("1", "0"):
+        monkeypatch.setenv("KINORRT_KERNELS", flag)
+        p = make_planner("kino", m, problem, np.random.default_rng(4))
+        assert (p.edge_kernel is None) == (flag == "0")
+        r = p.solve(Budget(nodes=600))
+        trees.append((p.tree.states[:p.tree.n].copy(), p.tree.parent[:p.tree.n].copy(), r.cost))
+    np.testing.assert_array_equal(trees[0][1], trees[1][1])
+    np.testing.assert_allclose(trees[0][0], trees[1][0], rtol=0, atol=1e-12)
+    assert trees[0][2] == pytest.approx(trees[1][2], rel=1e-12)
