@@ -61,6 +61,8 @@ def _library():
     lib.kr_exact_keep.argtypes = [vp, _ll, vp, _ll, vp, vp, ctypes.c_double, vp]
     for f in (lib.kr_exact_h, lib.kr_exact_est, lib.kr_exact_keep):
         f.restype = None
+    lib.kr_choose.argtypes = [vp, _ll, vp, vp, vp, _ll, ctypes.c_double, vp, vp]
+    lib.kr_choose.restype = ctypes.c_longlong
     return lib
 
 
@@ -199,3 +201,108 @@ class ExactKernel:
         self._lib.kr_exact_keep(self._pp, K, h.ctypes.data, h.shape[1], rp, slack.ctypes.data,
                                 safety, out.ctypes.data)
         return out.view(bool)
+
+
+class _ChooseParams(ctypes.Structure):
+    _fields_ = [("ex", ctypes.c_void_p), ("ep", ctypes.c_void_p), ("steer", ctypes.c_void_p),
+                ("poly", ctypes.c_void_p), ("undecided", ctypes.c_void_p),
+                ("n", _ll), ("tw", _ll), ("nout", _ll), ("widths", _L)]
+
+
+_EDGE_CB = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_longlong, _D, ctypes.c_double)
+STEER_OUTPUTS = ("tf", "cost", "running", "penalty", "lam", "xf")
+
+
+class ChooseKernel:
+    """`kinorrt.planner_connect._choose_exact` in one C call (``kr_choose``): the exact
+    test, the estimate order, the growing steering batches (the model's compiled
+    ``kr_batch_<kind>_opt``) and the edge checks (`EdgeKernel`, with
+    ``EdgeChecker.poly_valid`` called back for undecided edges). Same parent, same counts."""
+
+    def __init__(self, lib, planner, exact: ExactKernel, edge: EdgeKernel):
+        model, kind = planner.model, planner.parent_kind
+        self._planner, self._lib = planner, lib
+        name = f"{kind}_opt"
+        call = model._call
+        widths = call.widths[name]
+        self._width = sum(widths)
+        self.n = n = model.n
+        self._tw = n if kind == "fixed" else len(model.sampled)
+        self._widths = np.array(widths, dtype=np.int64)
+        self._error = None
+        self._x0 = None
+        self._cb = _EDGE_CB(self._undecided)
+        self._p = _ChooseParams(
+            ex=exact._pp, ep=edge._pp,
+            steer=ctypes.cast(getattr(call.lib, f"kr_batch_{name}"), ctypes.c_void_p).value,
+            poly=edge._poly, undecided=ctypes.cast(self._cb, ctypes.c_void_p).value,
+            n=n, tw=self._tw, nout=len(widths),
+            widths=self._widths.ctypes.data_as(_L))
+        self._keep = (exact, edge)
+        self._pp = ctypes.addressof(self._p)
+        self._out = np.empty(self._width + 1)
+        self._counts = np.zeros(7, dtype=np.int64)
+        self._fn = lib.kr_choose
+
+    @classmethod
+    def for_planner(cls, planner):
+        """The kernel of a planner whose ChooseParent uses the exact test on compiled
+        steering with an `EdgeKernel`, and no NLP edges; else None."""
+        ex = planner.bound_parent
+        ek = planner.edge_kernel
+        if ek is None or planner.nlp is not None or planner.delayed or \
+                getattr(ex, "_kernel", None) is None:
+            return None
+        sig = planner.model.manifest["functions"].get(f"{planner.parent_kind}_opt")
+        if sig is None or tuple(o[0] for o in sig["outputs"][:6]) != STEER_OUTPUTS or \
+                len(sig["outputs"]) > 16:
+            return None
+        lib = _library()
+        return None if lib is None else cls(lib, planner, ex._kernel, ek)
+
+    def _undecided(self, row, lam, tf):
+        try:
+            x0 = self._x0[row]
+            lam = np.ctypeslib.as_array(lam, (self.n,)).copy()
+            return int(bool(self._planner._poly_valid(x0, lam, tf)))
+        except BaseException as e:      # re-raised in choose: nothing may escape into C
+            self._error = e
+            return -1
+
+    def choose(self, x0, target, c0):
+        """(candidate index, one-row SteerBatch, 0, None) of the chosen parent, or None."""
+        from kinorrt.steering import SteerBatch
+        x0 = _arr(x0)
+        target = _arr(target)
+        c0 = _arr(c0)
+        self._x0 = x0
+        cnt = self._counts
+        cnt[:] = 0
+        out = self._out
+        from kinorrt.planner_connect import CHUNK
+        from kinorrt.planner_exact import SAFETY
+        j = self._fn(self._pp, len(x0), x0.ctypes.data, target.ctypes.data, c0.ctypes.data,
+                     CHUNK, SAFETY, out.ctypes.data, cnt.ctypes.data)
+        self._x0 = None
+        p = self._planner
+        c = p.counts
+        steer, cand, checks, rej_k, rej_cb, kern, pruned = cnt.tolist()
+        c["steer_calls"] += steer
+        c["candidates"] += cand
+        c["collision_checks"] += checks
+        c["edges_rejected"] += rej_k + rej_cb
+        c["bound_pruned"] += pruned
+        cc = p.checker.counts
+        cc["checks"] += kern
+        cc["rejected_obstacle"] += rej_k
+        if j == -2:
+            err, self._error = self._error, None
+            raise err if err is not None else RuntimeError("kr_choose: a generated function "
+                                                           "failed")
+        if j < 0:
+            return None
+        n = self.n
+        o = out.copy()
+        b = SteerBatch(o[0:1], o[1:2], o[2:3], o[3:4], o[4:4 + n].reshape(1, n),
+                       o[4 + n:4 + 2 * n].reshape(1, n))
+        return int(j), b, 0, None

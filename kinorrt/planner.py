@@ -156,6 +156,8 @@ class Planner:
             self.nlp = NlpEdges(self, nlp, nlp_mode)
             if self.nlp.every:   # closed-form bounds do not bound costs on f
                 self.bound_parent = self.bound_rewire = None
+        from kinorrt.kernels import ChooseKernel
+        self.choose_kernel = ChooseKernel.for_planner(self)
         self.history: list[tuple[float, int, float]] = []
         self.iterations = 0
         self.elapsed = 0.0
@@ -189,8 +191,7 @@ class Planner:
                     self.counts["edges_rejected"] += 1
                 return ok
         if self.nilpotent:
-            cx, cu = self.model.poly(x0, lam, tf)
-            ok = self.checker.poly_valid(cx, cu, tf)
+            ok = self._poly_valid(x0, lam, tf)
         else:
             t = np.linspace(0.0, tf, max(2, int(math.ceil(tf / SAMPLED_DT)) + 1))
             x, u = self.model.trajectory(x0, lam, tf, t)
@@ -198,6 +199,11 @@ class Planner:
         if not ok:
             self.counts["edges_rejected"] += 1
         return bool(ok)
+
+    def _poly_valid(self, x0, lam, tf) -> bool:
+        """`EdgeChecker.poly_valid` of the polynomial edge (nilpotent models)."""
+        cx, cu = self.model.poly(x0, lam, tf)
+        return self.checker.poly_valid(cx, cu, tf)
 
     def _speed(self, x, u, t) -> float:
         """Largest speed of the robot centre at the samples, from the dynamics

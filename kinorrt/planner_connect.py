@@ -40,6 +40,9 @@ def choose_parent(planner, cand, x0, xnew, dist, c0):
     candidates' costs-to-come."""
     k = len(cand)
     if planner.exact_parent and k > SMALL:
+        if planner.choose_kernel is not None:
+            return planner.choose_kernel.choose(
+                x0, xnew[planner.parent_rows] if planner.full else xnew, c0)
         return _choose_exact(planner, x0, xnew, c0)
     if planner.prune and k > STAGE1 and not planner.delayed:
         first = np.argpartition(c0 + dist, STAGE1 - 1)[:STAGE1]

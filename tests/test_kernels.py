@@ -106,20 +106,59 @@ def test_exact_kernel_matches_numpy(model_name, monkeypatch):
                                           slow.can_matter_h(hs, s[sub], sub))
 
 
-def test_kernels_off_gives_the_same_tree(monkeypatch):
-    """KINORRT_KERNELS=0 (numpy paths) grows the same tree as the compiled paths."""
+@pytest.mark.parametrize("problem_name,planner_name", [("di2d", "kino"),
+                                                       ("di2d", "kinodynamic"),
+                                                       ("quadrotor", "kino")])
+def test_kernels_off_gives_the_same_tree(problem_name, planner_name, monkeypatch):
+    """KINORRT_KERNELS=0 (numpy paths) grows the same tree, with the same counts, as the
+    compiled paths."""
+    from kinorrt.planner import make_planner
+    from kinorrt.problem import load_problem
+    from kinorrt.settings import Budget
+    problem = load_problem(problem_name)
+    m = load_model(problem.model)
+    runs = []
+    for flag in ("1", "0"):
+        monkeypatch.setenv("KINORRT_KERNELS", flag)
+        p = make_planner(planner_name, m, problem, np.random.default_rng(4))
+        assert (p.edge_kernel is None) == (flag == "0")
+        assert (p.choose_kernel is None) == (flag == "0")
+        r = p.solve(Budget(nodes=500))
+        runs.append((p.tree.states[:p.tree.n].copy(), p.tree.parent[:p.tree.n].copy(), r.cost,
+                     dict(p.counts), dict(p.checker.counts)))
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=0, atol=1e-12)
+    assert runs[0][2] == pytest.approx(runs[1][2], rel=1e-12)
+    assert runs[0][3] == runs[1][3] and runs[0][4] == runs[1][4]
+
+
+def test_choose_kernel_calls_back_for_undecided_edges_and_reraises(monkeypatch):
+    """Tight velocity bounds leave many edges to `EdgeChecker.poly_valid` (called back from
+    C, counted once); an error raised there reaches the caller."""
     from kinorrt.planner import make_planner
     from kinorrt.problem import load_problem
     from kinorrt.settings import Budget
     problem = load_problem("di2d")
     m = load_model(problem.model)
-    trees = []
+    lo, hi = np.array([-np.inf, -np.inf, -0.7, -0.7]), np.array([np.inf, np.inf, 0.7, 0.7])
+    checks = []
     for flag in ("1", "0"):
         monkeypatch.setenv("KINORRT_KERNELS", flag)
-        p = make_planner("kino", m, problem, np.random.default_rng(4))
-        assert (p.edge_kernel is None) == (flag == "0")
-        r = p.solve(Budget(nodes=600))
-        trees.append((p.tree.states[:p.tree.n].copy(), p.tree.parent[:p.tree.n].copy(), r.cost))
-    np.testing.assert_array_equal(trees[0][1], trees[1][1])
-    np.testing.assert_allclose(trees[0][0], trees[1][0], rtol=0, atol=1e-12)
-    assert trees[0][2] == pytest.approx(trees[1][2], rel=1e-12)
+        ch = EdgeChecker(problem.world, problem.position, state_lower=lo, state_upper=hi)
+        p = make_planner("kino", m, problem, np.random.default_rng(2), checker=ch)
+        p.solve(Budget(nodes=150))
+        checks.append((p.tree.parent[:p.tree.n].copy(), dict(p.counts), dict(ch.counts)))
+    np.testing.assert_array_equal(checks[0][0], checks[1][0])
+    assert checks[0][1:] == checks[1][1:]
+    assert checks[0][2]["rejected_state_bound"] > 0
+    monkeypatch.setenv("KINORRT_KERNELS", "1")
+    ch = EdgeChecker(problem.world, problem.position, state_lower=lo, state_upper=hi)
+    p = make_planner("kino", m, problem, np.random.default_rng(2), checker=ch)
+
+    def boom(*a):
+        raise RuntimeError("boom")
+    from types import SimpleNamespace       # only the call back from C fails
+    p.choose_kernel._planner = SimpleNamespace(_poly_valid=boom, counts=p.counts, checker=ch)
+    with pytest.raises(RuntimeError, match="boom") as info:
+        p.solve(Budget(nodes=150))
+    assert any(e.name == "choose" for e in info.traceback)
