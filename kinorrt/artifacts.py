@@ -91,10 +91,12 @@ def cache_dir() -> Path:
     return Path(base) / "kinorrt"
 
 
-def build(c_file: Path, cc: str) -> Path:
-    """Compile c_file into the cache (once per content hash); return the shared object."""
+def build(c_file: Path, cc: str, extra: tuple = ()) -> Path:
+    """Compile c_file into the cache (once per content hash, with CFLAGS + ``extra``);
+    return the shared object."""
     text = c_file.read_bytes()
-    key = hashlib.sha256(text + " ".join(CFLAGS).encode()).hexdigest()[:24]
+    flags = (*CFLAGS, *extra)
+    key = hashlib.sha256(text + " ".join(flags).encode()).hexdigest()[:24]
     out_dir = cache_dir() / key
     lib = out_dir / (c_file.stem + ".so")
     if lib.is_file():
@@ -103,7 +105,7 @@ def build(c_file: Path, cc: str) -> Path:
     fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".build-", suffix=".so")
     os.close(fd)
     try:
-        proc = subprocess.run([cc, *CFLAGS, "-o", tmp, str(c_file), "-lm"],
+        proc = subprocess.run([cc, *flags, "-o", tmp, str(c_file), "-lm"],
                               capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             raise BuildError(f"compiling {c_file} failed (exit {proc.returncode}):\n"

@@ -410,3 +410,20 @@ long long kr_choose(const ChooseParams *cp, long long K, const double *x0, const
     free(keep);
     return found;
 }
+
+/* ---------------------------------------------------------------- radius query */
+/* ids j in [lo, hi) (ascending) with |X[:, j] - q|^2 <= r2; X is (dim, cap) row-major.
+ * The squared distance is summed in the order of NearestIndex._d2. Returns the count. */
+long long kr_within(const double *X, long long cap, long long dim, long long lo, long long hi,
+                    const double *q, double r2, long long *out) {
+    long long j, i, c = 0;
+    for (j = lo; j < hi; j++) {
+        double t = X[j] - q[0], d2 = t * t;
+        for (i = 1; i < dim; i++) {
+            t = X[i * cap + j] - q[i];
+            d2 += t * t;
+        }
+        if (d2 <= r2) out[c++] = j;
+    }
+    return c;
+}

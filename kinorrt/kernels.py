@@ -52,7 +52,8 @@ def _library():
     cc = artifacts.compiler()
     if cc is None:
         return None
-    lib = ctypes.CDLL(str(artifacts.build(SOURCE, cc)))
+    # no fused multiply-adds: the kernels round like the numpy paths they replace
+    lib = ctypes.CDLL(str(artifacts.build(SOURCE, cc, ("-ffp-contract=off",))))
     vp = ctypes.c_void_p
     lib.kr_edge.argtypes = [vp, vp, vp, vp, ctypes.c_double]
     lib.kr_edge.restype = ctypes.c_int
@@ -63,6 +64,8 @@ def _library():
         f.restype = None
     lib.kr_choose.argtypes = [vp, _ll, vp, vp, vp, _ll, ctypes.c_double, vp, vp]
     lib.kr_choose.restype = ctypes.c_longlong
+    lib.kr_within.argtypes = [vp, _ll, _ll, _ll, _ll, vp, ctypes.c_double, vp]
+    lib.kr_within.restype = ctypes.c_longlong
     return lib
 
 
@@ -201,6 +204,27 @@ class ExactKernel:
         self._lib.kr_exact_keep(self._pp, K, h.ctypes.data, h.shape[1], rp, slack.ctypes.data,
                                 safety, out.ctypes.data)
         return out.view(bool)
+
+
+def within_scan():
+    """``scan(X, lo, hi, q, r2) -> ids`` in C (ids ascending in [lo, hi) with squared
+    distance <= r2, X a C-contiguous (dim, cap) array), or None without the kernels."""
+    lib = _library() if enabled() else None
+    if lib is None:
+        return None
+    fn = lib.kr_within
+    buf = [np.empty(1024, dtype=np.int64)]
+
+    def scan(X, lo, hi, q, r2):
+        if buf[0].shape[0] < hi - lo:
+            buf[0] = np.empty(2 * (hi - lo), dtype=np.int64)
+        out = buf[0]
+        if not q.flags.c_contiguous:
+            q = np.ascontiguousarray(q)
+        c = fn(X.ctypes.data, X.shape[1], X.shape[0], lo, hi, q.ctypes.data, r2,
+               out.ctypes.data)
+        return out[:c].copy()
+    return scan
 
 
 class _ChooseParams(ctypes.Structure):

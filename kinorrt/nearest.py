@@ -51,6 +51,8 @@ class NearestIndex:
         self._trees: list[tuple[int, cKDTree]] = []      # (first id, tree) for big, small
         self._b = 0                                      # first id in the buffer
         self._guess = np.inf                             # radius guess for nearest()
+        from kinorrt.kernels import within_scan
+        self._scan = within_scan()                       # C scan for within(), or None
 
     def __len__(self) -> int:
         return self._n
@@ -191,12 +193,16 @@ class NearestIndex:
         if not r >= 0:
             raise ValueError(f"r: expected r >= 0, got {r}")
         if not self._trees:                             # one scan, ascending already
+            if self._scan is not None:
+                return self._scan(self._X, 0, self._n, q, r * r)
             return np.flatnonzero(self._d2(q, 0, self._n) <= r * r)
         res = self._ball(q, r)
         if self._n > self._b:
-            hit = np.flatnonzero(self._d2(q, self._b, self._n) <= r * r)
+            if self._scan is not None:
+                hit = self._scan(self._X, self._b, self._n, q, r * r)
+            else:
+                hit = np.flatnonzero(self._d2(q, self._b, self._n) <= r * r) + self._b
             if hit.size:
-                hit += self._b
                 res = hit if res is None else np.concatenate([res, hit])
         if res is None:
             return np.empty(0, dtype=np.intp)
