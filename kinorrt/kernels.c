@@ -427,3 +427,31 @@ long long kr_within(const double *X, long long cap, long long dim, long long lo,
     }
     return c;
 }
+
+/* ---------------------------------------------------------------- Rewire candidates */
+/* The rows k of x0 (K, n) with c0[k] > ci and k != j (nodes dearer than the new node);
+ * when more than `small` remain, only those whose edge from `start` the exact test lets
+ * cost less than c0[k] - ci. Their indices (ascending) go to sel; returns the count and
+ * adds the exact test's prunes to *pruned. */
+long long kr_rewire_select(const ExactParams *ex, long long K, const double *x0,
+                           const double *start, const double *c0, double ci, long long j,
+                           long long small, double safety, long long *sel, long long *pruned) {
+    long long n = ex->n, m = 0, k, kept = 0, N1 = ex->N + 1;
+    for (k = 0; k < K; k++)
+        if (c0[k] > ci && k != j) sel[m++] = k;
+    if (m <= small) return m;
+    double *tg = malloc(sizeof(double) * (size_t)(m * n + m * N1 + m));
+    double *h = tg + m * n, *slack = h + m * N1;
+    unsigned char *keep = malloc((size_t)m);
+    for (k = 0; k < m; k++) {
+        memcpy(tg + k * n, x0 + sel[k] * n, sizeof(double) * (size_t)n);
+        slack[k] = c0[sel[k]] - ci;
+    }
+    kr_exact_h(ex, m, start, 0, tg, n, h);
+    kr_exact_keep(ex, m, h, m, NULL, slack, safety, keep);
+    for (k = 0; k < m; k++) if (keep[k]) sel[kept++] = sel[k];
+    *pruned += m - kept;
+    free(tg);
+    free(keep);
+    return kept;
+}

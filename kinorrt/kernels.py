@@ -64,6 +64,9 @@ def _library():
         f.restype = None
     lib.kr_choose.argtypes = [vp, _ll, vp, vp, vp, _ll, ctypes.c_double, vp, vp]
     lib.kr_choose.restype = ctypes.c_longlong
+    lib.kr_rewire_select.argtypes = [vp, _ll, vp, vp, vp, ctypes.c_double, _ll, _ll,
+                                     ctypes.c_double, vp, vp]
+    lib.kr_rewire_select.restype = ctypes.c_longlong
     lib.kr_within.argtypes = [vp, _ll, _ll, _ll, _ll, vp, ctypes.c_double, vp]
     lib.kr_within.restype = ctypes.c_longlong
     return lib
@@ -165,6 +168,7 @@ class ExactKernel:
             bern1=pin.ptr(ex._bern1), bern=pin.ptr(ex._bern), vgrid=pin.ptr(ex._vgrid))
         self._pin, self._pp = pin, ctypes.addressof(self._p)
         self._lib, self.N1 = lib, N1
+        self._pruned = np.zeros(1, dtype=np.int64)
 
     @classmethod
     def for_cost(cls, ex):
@@ -189,6 +193,20 @@ class ExactKernel:
         out = np.empty(h.shape[1])
         self._lib.kr_exact_est(self._pp, h.shape[1], h.ctypes.data, out.ctypes.data)
         return out
+
+    def rewire_select(self, x0, start, c0, ci, j, small, safety):
+        """(indices, pruned): the rows k of x0 (K, n) with c0[k] > ci, k != j, and, when
+        more than ``small`` remain, whose edge from ``start`` the exact test lets cost less
+        than c0[k] - ci (the Rewire candidates of `kinorrt.planner.Planner._iterate`)."""
+        x0, start, c0 = _arr(x0), _arr(start), _arr(c0)
+        K = len(c0)
+        sel = np.empty(K, dtype=np.int64)
+        pr = self._pruned
+        pr[0] = 0
+        m = self._lib.kr_rewire_select(self._pp, K, x0.ctypes.data, start.ctypes.data,
+                                       c0.ctypes.data, ci, j, small, safety, sel.ctypes.data,
+                                       pr.ctypes.data)
+        return sel[:m], int(pr[0])
 
     def keep(self, h, rows, slack, safety) -> np.ndarray:
         """Boolean mask over the columns ``rows`` of h (None: all): edges that may beat

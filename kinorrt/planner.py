@@ -63,7 +63,7 @@ import numpy as np
 
 from kinorrt.errors import ProblemError
 from kinorrt.planner_bound import CostBound
-from kinorrt.planner_exact import ExactCost
+from kinorrt.planner_exact import SAFETY, ExactCost
 from kinorrt.planner_connect import (  # noqa: F401 - MIN_TF, STAGE1 re-exported
     MIN_TF, SMALL, STAGE1, choose_parent, parent_batch, rewire_and_goal)
 from kinorrt.planner_goal import GoalEdges
@@ -158,6 +158,9 @@ class Planner:
                 self.bound_parent = self.bound_rewire = None
         from kinorrt.kernels import ChooseKernel
         self.choose_kernel = ChooseKernel.for_planner(self)
+        # Rewire's candidate selection in C (`ExactKernel.rewire_select`), with the exact test
+        self._rewire_kernel = getattr(self.bound_rewire, "_kernel", None) \
+            if isinstance(self.bound_rewire, ExactCost) else None
         self.history: list[tuple[float, int, float]] = []
         self.iterations = 0
         self.elapsed = 0.0
@@ -292,13 +295,18 @@ class Planner:
         # Rewire candidates: an edge cost is positive, so only nodes dearer than the new
         # one can improve (exact pruning, no steering spent on the others)
         ci = tree.cost[i]
-        keep = c0 > ci if self.prune else np.ones(len(cand), bool)
-        keep[j] = False
-        sel = keep.nonzero()[0]        # ascending, as the boolean selection
-        if self.prune and self.bound_rewire is not None and len(sel) > SMALL:
-            ok = self.bound_rewire.can_matter(state, x0[sel], c0[sel] - ci)
-            self.counts["bound_pruned"] += len(sel) - int(np.count_nonzero(ok))
-            sel = sel[ok]
+        rk = self._rewire_kernel
+        if rk is not None and self.prune:
+            sel, pruned = rk.rewire_select(x0, state, c0, float(ci), j, SMALL, SAFETY)
+            self.counts["bound_pruned"] += pruned
+        else:
+            keep = c0 > ci if self.prune else np.ones(len(cand), bool)
+            keep[j] = False
+            sel = keep.nonzero()[0]        # ascending, as the boolean selection
+            if self.prune and self.bound_rewire is not None and len(sel) > SMALL:
+                ok = self.bound_rewire.can_matter(state, x0[sel], c0[sel] - ci)
+                self.counts["bound_pruned"] += len(sel) - int(np.count_nonzero(ok))
+                sel = sel[ok]
         rewire_and_goal(self, i, state, znew, cand[sel], x0[sel],
                               dist[sel] if self.delayed else None, c0[sel])
         if self.delayed and tree.n % self.settings.update_every == 0:
