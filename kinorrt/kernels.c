@@ -11,6 +11,8 @@
  * All matrices are row-major doubles, laid out as the Python side documents.
  */
 #include <math.h>
+#include <stdlib.h>
+#include <string.h>
 
 typedef int (*batch_fn)(long long, const double **, double **);
 
@@ -155,6 +157,8 @@ typedef struct {
     const double *bern1;  /* (N + 1, N + 1): P -> Bernstein on [0, 1] */
     const double *bern;   /* (pieces (N + 1), N + 1): P -> Bernstein on the pieces */
     const double *vgrid;  /* (grid, N + 1): h -> c at the GRID times */
+    long long ncoarse, reach;
+    const long long *coarse;  /* the GRID indices tried first, ascending */
 } ExactParams;
 
 #define WMAX 256
@@ -164,48 +168,71 @@ typedef struct {
 /* h (N + 1, K) of the edges x0[k * sx] -> tg[k * st] (a stride 0 repeats one row) */
 void kr_exact_h(const ExactParams *p, long long K, const double *x0, long long sx,
                 const double *tg, long long st, double *h) {
-    long long n = p->n, r = p->r, E = p->E, N1 = p->N + 1, er = E * r, k, a, l, e, f, i, m;
-    double W[WMAX], hk[HMAX];
-    for (k = 0; k < K; k++) {
-        const double *x = x0 + k * sx, *t = tg + k * st;
-        for (l = 0; l < er; l++) W[l] = p->cst[l];
-        for (a = 0; a < n; a++) {
-            double xa = x[a];
-            for (l = 0; l < er; l++) W[l] += xa * p->M[a * er + l];
-        }
-        for (a = 0; a < r; a++) {
-            double ta = t[a];
-            for (l = 0; l < er; l++) W[l] += ta * p->T[a * er + l];
-        }
-        for (m = 0; m < N1; m++) hk[m] = 0.0;
-        for (e = 0; e < E; e++)
-            for (f = 0; f < E; f++) {
-                double s = 0.0;
-                for (i = 0; i < r; i++) s += W[e * r + i] * W[f * r + i];
-                hk[e + f] += s;
-            }
-        hk[p->b2 + 1] += 1.0;
-        for (m = 0; m < N1; m++) h[m * K + k] = hk[m];
-    }
-}
-
-/* est[k]: the least value of c at the GRID times of edge k */
-void kr_exact_est(const ExactParams *p, long long K, const double *h, double *est) {
-    long long N1 = p->N + 1, k0, kk, g, m;
+    long long n = p->n, r = p->r, E = p->E, N1 = p->N + 1, er = E * r, k0, kk, a, l, e, f, i, m;
+    double (*X)[BLK] = malloc(sizeof(double) * BLK * (size_t)(n + r + er + N1));
+    double (*W)[BLK] = X + n + r, (*H)[BLK] = W + er;
     for (k0 = 0; k0 < K; k0 += BLK) {
         long long nb = K - k0 < BLK ? K - k0 : BLK;
+        for (kk = 0; kk < nb; kk++) {               /* start and target by columns */
+            const double *x = x0 + (k0 + kk) * sx, *t = tg + (k0 + kk) * st;
+            for (a = 0; a < n; a++) X[a][kk] = x[a];
+            for (a = 0; a < r; a++) X[n + a][kk] = t[a];
+        }
+        for (l = 0; l < er; l++) {
+            double *w = W[l];
+            for (kk = 0; kk < nb; kk++) w[kk] = p->cst[l];
+            for (a = 0; a < n + r; a++) {
+                const double c = a < n ? p->M[a * er + l] : p->T[(a - n) * er + l];
+                const double *xa = X[a];
+                if (c != 0.0) for (kk = 0; kk < nb; kk++) w[kk] += c * xa[kk];
+            }
+        }
+        for (m = 0; m < N1; m++) for (kk = 0; kk < nb; kk++) H[m][kk] = 0.0;
+        for (e = 0; e < E; e++)
+            for (f = 0; f < E; f++)
+                for (i = 0; i < r; i++) {
+                    const double *we = W[e * r + i], *wf = W[f * r + i];
+                    double *hm = H[e + f];
+                    for (kk = 0; kk < nb; kk++) hm[kk] += we[kk] * wf[kk];
+                }
+        for (kk = 0; kk < nb; kk++) H[p->b2 + 1][kk] += 1.0;
+        for (m = 0; m < N1; m++)
+            for (kk = 0; kk < nb; kk++) h[m * K + k0 + kk] = H[m][kk];
+    }
+    free(X);
+}
+
+/* est[k]: the least value of c at the coarse GRID times of edge k and at the GRID times
+ * within `reach` indices of the best of them */
+void kr_exact_est(const ExactParams *p, long long K, const double *h, double *est) {
+    long long N1 = p->N + 1, k0, kk, g, m, c, d;
+    for (k0 = 0; k0 < K; k0 += BLK) {
+        long long nb = K - k0 < BLK ? K - k0 : BLK, arg[BLK];
         double best[BLK], acc[BLK];
-        for (kk = 0; kk < nb; kk++) best[kk] = INFINITY;
-        for (g = 0; g < p->grid; g++) {
+        for (kk = 0; kk < nb; kk++) { best[kk] = INFINITY; arg[kk] = p->coarse[0]; }
+        for (c = 0; c < p->ncoarse; c++) {
+            g = p->coarse[c];
             const double *vg = p->vgrid + g * N1;
             for (kk = 0; kk < nb; kk++) acc[kk] = 0.0;
             for (m = 0; m < N1; m++) {
-                const double c = vg[m], *hm = h + m * K + k0;
-                for (kk = 0; kk < nb; kk++) acc[kk] += c * hm[kk];
+                const double v = vg[m], *hm = h + m * K + k0;
+                for (kk = 0; kk < nb; kk++) acc[kk] += v * hm[kk];
             }
-            for (kk = 0; kk < nb; kk++) best[kk] = acc[kk] < best[kk] ? acc[kk] : best[kk];
+            for (kk = 0; kk < nb; kk++)
+                if (acc[kk] < best[kk]) { best[kk] = acc[kk]; arg[kk] = g; }
         }
-        for (kk = 0; kk < nb; kk++) est[k0 + kk] = best[kk];
+        for (kk = 0; kk < nb; kk++) {
+            double b = best[kk];
+            for (d = -p->reach; d <= p->reach; d++) {
+                g = arg[kk] + d;
+                if (g < 0 || g >= p->grid) continue;
+                const double *vg = p->vgrid + g * N1;
+                double v = 0.0;
+                for (m = 0; m < N1; m++) v += vg[m] * h[m * K + k0 + kk];
+                if (v < b) b = v;
+            }
+            est[k0 + kk] = b;
+        }
     }
 }
 
@@ -220,17 +247,20 @@ void kr_exact_keep(const ExactParams *p, long long K, const double *h, long long
     unsigned char neg[BLK];
     for (k0 = 0; k0 < K; k0 += BLK) {
         long long nb = K - k0 < BLK ? K - k0 : BLK;
+        double sv[BLK], pw[BLK];
         for (kk = 0; kk < nb; kk++) {               /* P_m = s^(m - b2) h_m */
-            long long col = rows ? rows[k0 + kk] : k0 + kk;
-            double s = slack[k0 + kk] * (1.0 + safety) + 1e-12, pw = 1.0;
-            for (j = 0; j < b2; j++) pw /= s;
-            for (m = 0; m < N1; m++) {
-                P[m][kk] = h[m * Kh + col] * pw;
-                pw *= s;
-            }
-            P[b2][kk] -= s;
+            sv[kk] = slack[k0 + kk] * (1.0 + safety) + 1e-12;
+            pw[kk] = 1.0;
             neg[kk] = 0;
         }
+        for (j = 0; j < b2; j++) for (kk = 0; kk < nb; kk++) pw[kk] *= sv[kk];
+        for (kk = 0; kk < nb; kk++) pw[kk] = 1.0 / pw[kk];
+        for (m = 0; m < N1; m++) {
+            if (rows) for (kk = 0; kk < nb; kk++) P[m][kk] = h[m * Kh + rows[k0 + kk]] * pw[kk];
+            else for (kk = 0; kk < nb; kk++) P[m][kk] = h[m * Kh + k0 + kk] * pw[kk];
+            for (kk = 0; kk < nb; kk++) pw[kk] *= sv[kk];
+        }
+        for (kk = 0; kk < nb; kk++) P[b2][kk] -= sv[kk];
         for (q = 0; q < N1; q++) {                  /* Bernstein on [0, 1] */
             const double *b = p->bern1 + q * N1;
             for (kk = 0; kk < nb; kk++) acc[kk] = 0.0;
@@ -257,9 +287,6 @@ void kr_exact_keep(const ExactParams *p, long long K, const double *h, long long
 }
 
 /* ---------------------------------------------------------------- ChooseParent */
-#include <stdlib.h>
-#include <string.h>
-
 typedef int (*edge_cb)(long long row, const double *lam, double tf);
 
 /* a < b with NaN above everything (the order of numpy's sort) */
@@ -416,14 +443,17 @@ long long kr_choose(const ChooseParams *cp, long long K, const double *x0, const
  * The squared distance is summed in the order of NearestIndex._d2. Returns the count. */
 long long kr_within(const double *X, long long cap, long long dim, long long lo, long long hi,
                     const double *q, double r2, long long *out) {
-    long long j, i, c = 0;
-    for (j = lo; j < hi; j++) {
-        double t = X[j] - q[0], d2 = t * t;
+    long long j0, jj, i, c = 0;
+    double d2[BLK];
+    for (j0 = lo; j0 < hi; j0 += BLK) {
+        long long nb = hi - j0 < BLK ? hi - j0 : BLK;
+        const double *x = X + j0, q0 = q[0];
+        for (jj = 0; jj < nb; jj++) { double t = x[jj] - q0; d2[jj] = t * t; }
         for (i = 1; i < dim; i++) {
-            t = X[i * cap + j] - q[i];
-            d2 += t * t;
+            const double *xi = X + i * cap + j0, qi = q[i];
+            for (jj = 0; jj < nb; jj++) { double t = xi[jj] - qi; d2[jj] += t * t; }
         }
-        if (d2 <= r2) out[c++] = j;
+        for (jj = 0; jj < nb; jj++) { out[c] = j0 + jj; c += d2[jj] <= r2; }
     }
     return c;
 }

@@ -39,7 +39,8 @@ class _EdgeParams(ctypes.Structure):
 
 class _ExactParams(ctypes.Structure):
     _fields_ = [(k, _ll) for k in ("n", "r", "E", "N", "b2", "pieces", "grid")] \
-        + [(k, _D) for k in ("M", "T", "cst", "bern1", "bern", "vgrid")]
+        + [(k, _D) for k in ("M", "T", "cst", "bern1", "bern", "vgrid")] \
+        + [("ncoarse", _ll), ("reach", _ll), ("coarse", _L)]
 
 
 def enabled() -> bool:
@@ -159,13 +160,15 @@ class ExactKernel:
     """`kinorrt.planner_exact.ExactCost`'s h, estimate and can_matter_h in C."""
 
     def __init__(self, lib, ex):
+        from kinorrt.planner_exact import COARSE, REACH
         N1 = ex.N + 1
         pin = _Pinned()
         self._p = _ExactParams(
             n=ex._M.shape[0], r=ex.r, E=ex.E, N=ex.N, b2=ex.b2,
             pieces=ex._bern.shape[0] // N1, grid=ex._vgrid.shape[0],
             M=pin.ptr(ex._M), T=pin.ptr(ex._T), cst=pin.ptr(ex._const),
-            bern1=pin.ptr(ex._bern1), bern=pin.ptr(ex._bern), vgrid=pin.ptr(ex._vgrid))
+            bern1=pin.ptr(ex._bern1), bern=pin.ptr(ex._bern), vgrid=pin.ptr(ex._vgrid),
+            ncoarse=len(COARSE), reach=REACH, coarse=pin.ptr(COARSE, np.int64))
         self._pin, self._pp = pin, ctypes.addressof(self._p)
         self._lib, self.N1 = lib, N1
         self._pruned = np.zeros(1, dtype=np.int64)

@@ -31,7 +31,9 @@ from kinorrt.planner_bound import _MM_LIMIT, CostBound, _bernstein, _subdivided
 SAFETY = 1e-6          # relative widening of the slack (plus 1e-12 absolute)
 PIECES = 4             # Bernstein coefficients on 2^4 equal pieces of [0, 1]
 TWO_STAGE = 64         # above this many edges, the one-piece test goes first
-GRID = np.geomspace(0.02, 50.0, 40)   # arrival times of `estimate`
+GRID = np.geomspace(0.02, 50.0, 40)   # arrival times of `estimate`: every 4th first
+COARSE = np.array(list(range(0, len(GRID), 4)) + [len(GRID) - 1])
+REACH = 3                             # ... then those within 3 of the best of them
 
 
 def _mmc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -153,7 +155,12 @@ class ExactCost:
         return keep
 
     def estimate(self, h) -> np.ndarray:
-        """Upper estimates (K,) of the optimal costs: the least cost on the time GRID."""
+        """Upper estimates (K,) of the optimal costs: the least cost at the COARSE times of
+        the GRID and at the GRID times within REACH of the best of them."""
         if self._kernel is not None:
             return self._kernel.estimate(h)
-        return _mmc(self._vgrid, h).min(axis=0)
+        V = _mmc(self._vgrid[COARSE], h)                     # (coarse, K)
+        near = COARSE[V.argmin(axis=0)][:, None] + np.arange(-REACH, REACH + 1)
+        near = np.clip(near, 0, len(GRID) - 1)               # (K, 2 REACH + 1)
+        fine = np.einsum("kjm,mk->kj", self._vgrid[near], h)
+        return np.minimum(V.min(axis=0), fine.min(axis=1))
