@@ -292,20 +292,40 @@ typedef int (*edge_cb)(long long row, const double *lam, double tf);
 /* a < b with NaN above everything (the order of numpy's sort) */
 static int before(double a, double b) { return a < b || (b != b && a == a); }
 
-/* stable sort of idx[0..k) by key[idx] (merge sort; tmp holds k entries) */
-static void stable_sort(long long *idx, long long k, const double *key, long long *tmp) {
+/* entry i before entry j in the order (key, index): numpy's stable sort of 0..k-1 */
+static int first(const double *key, long long i, long long j) {
+    return before(key[i], key[j]) || (!before(key[j], key[i]) && i < j);
+}
+
+/* sort idx[0..k) in the order (key, index) (merge sort; tmp holds k entries) */
+static void sort_by_key(long long *idx, long long k, const double *key, long long *tmp) {
     long long w, i;
     for (w = 1; w < k; w *= 2) {
         for (i = 0; i < k; i += 2 * w) {
             long long a = i, am = i + w < k ? i + w : k, b = am, bm = i + 2 * w < k ? i + 2 * w : k,
                       o = i;
-            while (a < am && b < bm) tmp[o++] = before(key[idx[b]], key[idx[a]]) ? idx[b++] : idx[a++];
+            while (a < am && b < bm) tmp[o++] = first(key, idx[b], idx[a]) ? idx[b++] : idx[a++];
             while (a < am) tmp[o++] = idx[a++];
             while (b < bm) tmp[o++] = idx[b++];
         }
         memcpy(idx, tmp, (size_t)k * sizeof(long long));
     }
 }
+
+/* bring the m entries of idx[pos..k) first in the order (key, index) to idx[pos..pos+m),
+ * in that order (selection: m passes; the rest stays in some order) */
+static void select_first(long long *idx, long long pos, long long m, long long k,
+                         const double *key) {
+    long long i, j;
+    for (i = pos; i < pos + m && i < k; i++) {
+        long long b = i, t;
+        for (j = i + 1; j < k; j++)
+            if (first(key, idx[j], idx[b])) b = j;
+        t = idx[i]; idx[i] = idx[b]; idx[b] = t;
+    }
+}
+
+#define SELECT_MAX 24      /* candidates ordered by selection before one full sort */
 
 typedef struct {
     const ExactParams *ex;
@@ -344,7 +364,7 @@ static long long first_valid(const ChooseParams *cp, const long long *rows, long
     if (cp->steer(m, in, outs)) { free(xin); free(ord); return -2; }
     const double *tf = outs[0], *cost = outs[1], *lam = outs[4];
     for (i = 0; i < m; i++) { tot[i] = c0[rows[i]] + cost[i]; ord[i] = i; }
-    stable_sort(ord, m, tot, ord + m);
+    sort_by_key(ord, m, tot, ord + m);
     for (i = 0; i < m; i++) {
         q = ord[i];
         if (!(tot[q] < *best)) break;
@@ -401,9 +421,15 @@ long long kr_choose(const ChooseParams *cp, long long K, const double *x0, const
     kr_exact_h(ex, K, x0, cp->n, tg, 0, h);
     kr_exact_est(ex, K, h, est);
     for (i = 0; i < K; i++) { key[i] = c0[i] + est[i]; order[i] = i; }
-    stable_sort(order, K, key, tmp);
+    int sorted = 0;                /* only the batches steered need to be in order */
     while (found == -1 && pos < K) {
         long long m = K - pos < size ? K - pos : size;
+        if (!sorted && pos + m > SELECT_MAX) {
+            sort_by_key(order + pos, K - pos, key, tmp);
+            sorted = 1;
+        } else if (!sorted) {
+            select_first(order, pos, m, K, key);
+        }
         found = first_valid(cp, order + pos, m, x0, tg, c0, &best, out, counts);
         pos += size;
         size *= 2;

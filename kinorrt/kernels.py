@@ -287,6 +287,10 @@ class ChooseKernel:
         self._pp = ctypes.addressof(self._p)
         self._out = np.empty(self._width + 1)
         self._counts = np.zeros(7, dtype=np.int64)
+        self._out_ptr, self._counts_ptr = self._out.ctypes.data, self._counts.ctypes.data
+        from kinorrt.planner_connect import CHUNK
+        from kinorrt.planner_exact import SAFETY
+        self._chunk, self._safety = CHUNK, SAFETY
         self._fn = lib.kr_choose
 
     @classmethod
@@ -314,40 +318,48 @@ class ChooseKernel:
             self._error = e
             return -1
 
-    def choose(self, x0, target, c0):
-        """(candidate index, one-row SteerBatch, 0, None) of the chosen parent, or None."""
-        from kinorrt.steering import SteerBatch
-        x0 = _arr(x0)
-        target = _arr(target)
-        c0 = _arr(c0)
-        self._x0 = x0
-        cnt = self._counts
-        cnt[:] = 0
-        out = self._out
-        from kinorrt.planner_connect import CHUNK
-        from kinorrt.planner_exact import SAFETY
-        j = self._fn(self._pp, len(x0), x0.ctypes.data, target.ctypes.data, c0.ctypes.data,
-                     CHUNK, SAFETY, out.ctypes.data, cnt.ctypes.data)
-        self._x0 = None
-        p = self._planner
-        c = p.counts
-        steer, cand, checks, rej_k, rej_cb, kern, pruned = cnt.tolist()
+    def flush(self):
+        """Add the counts gathered in C since the last flush to the planner's and checker's."""
+        steer, cand, checks, rej_k, rej_cb, kern, pruned = self._counts.tolist()
+        self._counts[:] = 0
+        c = self._planner.counts
         c["steer_calls"] += steer
         c["candidates"] += cand
         c["collision_checks"] += checks
         c["edges_rejected"] += rej_k + rej_cb
         c["bound_pruned"] += pruned
-        cc = p.checker.counts
+        cc = self._planner.checker.counts
         cc["checks"] += kern
         cc["rejected_obstacle"] += rej_k
-        if j == -2:
-            err, self._error = self._error, None
-            raise err if err is not None else RuntimeError("kr_choose: a generated function "
-                                                           "failed")
+
+    def choose(self, x0, target, c0):
+        """(candidate index, the chosen edge as a one-row batch, 0, None), or None. The
+        counts gather in C until `flush`."""
+        if not x0.flags.c_contiguous:
+            x0 = np.ascontiguousarray(x0)
+        if not target.flags.c_contiguous:
+            target = np.ascontiguousarray(target)
+        if not c0.flags.c_contiguous:
+            c0 = np.ascontiguousarray(c0)
+        self._x0 = x0
+        j = self._fn(self._pp, len(x0), x0.ctypes.data, target.ctypes.data, c0.ctypes.data,
+                     self._chunk, self._safety, self._out_ptr, self._counts_ptr)
+        self._x0 = None
         if j < 0:
+            if j == -2:
+                self.flush()
+                err, self._error = self._error, None
+                raise err if err is not None else RuntimeError(
+                    "kr_choose: a generated function failed")
             return None
-        n = self.n
-        o = out.copy()
-        b = SteerBatch(o[0:1], o[1:2], o[2:3], o[3:4], o[4:4 + n].reshape(1, n),
-                       o[4 + n:4 + 2 * n].reshape(1, n))
-        return int(j), b, 0, None
+        return int(j), _Row(self._out.copy(), self.n), 0, None
+
+
+class _Row:
+    """The chosen edge of `ChooseKernel.choose`, with the fields of a one-row
+    `kinorrt.steering.SteerBatch` (tf, cost, running, penalty, lam, xf)."""
+    __slots__ = ("tf", "cost", "running", "penalty", "lam", "xf")
+
+    def __init__(self, o, n):
+        self.tf, self.cost, self.running, self.penalty = o[0:1], o[1:2], o[2:3], o[3:4]
+        self.lam, self.xf = o[4:4 + n].reshape(1, n), o[4 + n:4 + 2 * n].reshape(1, n)

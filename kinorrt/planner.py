@@ -375,6 +375,8 @@ class Planner:
         if self.delayed:
             from kinorrt.planner_update import delayed_update
             delayed_update(self)
+        if self.choose_kernel is not None:
+            self.choose_kernel.flush()
         if progress is not None:
             progress(self.iterations, tree.n, goal.best_cost)
         self.elapsed += time.perf_counter() - t0
