@@ -511,3 +511,33 @@ long long kr_rewire_select(const ExactParams *ex, long long K, const double *x0,
     free(keep);
     return kept;
 }
+
+/* Rewire of a new node in one call: the candidates of kr_rewire_select (cp->ex is the
+ * fixed-steering ExactParams), then one fixed-steering batch (cp->steer) from start to
+ * those rows of x0 and, when goal is not NULL, to the goal (the last row). Output o of row
+ * q goes to res[off_o + q * widths[o]], off_o = cap * (widths[0] + ... + widths[o-1]), for
+ * cap >= K + 1 rows. Returns the number of candidates (their indices in sel), or -2 if the
+ * steering failed. counts: as kr_choose's. */
+long long kr_rewire(const ChooseParams *cp, long long K, const double *x0, const double *start,
+                    const double *c0, double ci, long long j, long long small, double safety,
+                    const double *goal, long long *sel, double *res, long long cap,
+                    long long *counts) {
+    long long n = cp->n, m, rows, k, o, off = 0;
+    m = kr_rewire_select(cp->ex, K, x0, start, c0, ci, j, small, safety, sel,
+                         counts + C_PRUNED);
+    rows = m + (goal != NULL);
+    if (!rows) return 0;
+    double *xin = malloc(sizeof(double) * (size_t)(2 * rows * n));
+    double *tin = xin + rows * n, *outs[16];
+    const double *in[2] = {xin, tin};
+    for (k = 0; k < rows; k++) {
+        memcpy(xin + k * n, start, sizeof(double) * (size_t)n);
+        memcpy(tin + k * n, k < m ? x0 + sel[k] * n : goal, sizeof(double) * (size_t)n);
+    }
+    for (o = 0; o < cp->nout && o < 16; o++) { outs[o] = res + off; off += cap * cp->widths[o]; }
+    counts[C_STEER] += 1;
+    counts[C_CAND] += rows;
+    k = cp->steer(rows, in, outs);
+    free(xin);
+    return k ? -2 : m;
+}

@@ -68,6 +68,9 @@ def _library():
     lib.kr_rewire_select.argtypes = [vp, _ll, vp, vp, vp, ctypes.c_double, _ll, _ll,
                                      ctypes.c_double, vp, vp]
     lib.kr_rewire_select.restype = ctypes.c_longlong
+    lib.kr_rewire.argtypes = [vp, _ll, vp, vp, vp, ctypes.c_double, _ll, _ll, ctypes.c_double,
+                              vp, vp, vp, _ll, vp]
+    lib.kr_rewire.restype = ctypes.c_longlong
     lib.kr_within.argtypes = [vp, _ll, _ll, _ll, _ll, vp, ctypes.c_double, vp]
     lib.kr_within.restype = ctypes.c_longlong
     return lib
@@ -171,7 +174,6 @@ class ExactKernel:
             ncoarse=len(COARSE), reach=REACH, coarse=pin.ptr(COARSE, np.int64))
         self._pin, self._pp = pin, ctypes.addressof(self._p)
         self._lib, self.N1 = lib, N1
-        self._pruned = np.zeros(1, dtype=np.int64)
 
     @classmethod
     def for_cost(cls, ex):
@@ -196,20 +198,6 @@ class ExactKernel:
         out = np.empty(h.shape[1])
         self._lib.kr_exact_est(self._pp, h.shape[1], h.ctypes.data, out.ctypes.data)
         return out
-
-    def rewire_select(self, x0, start, c0, ci, j, small, safety):
-        """(indices, pruned): the rows k of x0 (K, n) with c0[k] > ci, k != j, and, when
-        more than ``small`` remain, whose edge from ``start`` the exact test lets cost less
-        than c0[k] - ci (the Rewire candidates of `kinorrt.planner.Planner._iterate`)."""
-        x0, start, c0 = _arr(x0), _arr(start), _arr(c0)
-        K = len(c0)
-        sel = np.empty(K, dtype=np.int64)
-        pr = self._pruned
-        pr[0] = 0
-        m = self._lib.kr_rewire_select(self._pp, K, x0.ctypes.data, start.ctypes.data,
-                                       c0.ctypes.data, ci, j, small, safety, sel.ctypes.data,
-                                       pr.ctypes.data)
-        return sel[:m], int(pr[0])
 
     def keep(self, h, rows, slack, safety) -> np.ndarray:
         """Boolean mask over the columns ``rows`` of h (None: all): edges that may beat
@@ -363,3 +351,104 @@ class _Row:
     def __init__(self, o, n):
         self.tf, self.cost, self.running, self.penalty = o[0:1], o[1:2], o[2:3], o[3:4]
         self.lam, self.xf = o[4:4 + n].reshape(1, n), o[4 + n:4 + 2 * n].reshape(1, n)
+
+
+class RewireKernel:
+    """Rewire's candidate selection (nodes dearer than the new one, then the exact test)
+    and its fixed-steering batch (goal row last) in one C call (``kr_rewire``)."""
+
+    def __init__(self, lib, planner, exact: ExactKernel):
+        model = planner.model
+        call = model._call
+        widths = call.widths["fixed_opt"]
+        self._planner, self.n = planner, model.n
+        self._widths = np.array(widths, dtype=np.int64)
+        self._p = _ChooseParams(
+            ex=exact._pp, ep=None,
+            steer=ctypes.cast(call.lib.kr_batch_fixed_opt, ctypes.c_void_p).value,
+            poly=None, undecided=None, n=model.n, tw=model.n, nout=len(widths),
+            widths=self._widths.ctypes.data_as(_L))
+        self._keep = exact
+        self._pp = ctypes.addressof(self._p)
+        self._counts = np.zeros(7, dtype=np.int64)
+        self._counts_ptr = self._counts.ctypes.data
+        self._cap = 0
+        self._grow(256)
+        self._fn = lib.kr_rewire
+
+    def _grow(self, cap):
+        self._cap = cap
+        self._res = np.empty(cap * int(self._widths.sum()))
+        self._sel = np.empty(cap, dtype=np.int64)
+        self._res_ptr, self._sel_ptr = self._res.ctypes.data, self._sel.ctypes.data
+        offs = np.concatenate([[0], np.cumsum(self._widths[:6]) * cap]).tolist()
+        self._offs = offs
+
+    @classmethod
+    def for_planner(cls, planner):
+        """The kernel of a non-delayed planner whose Rewire uses the exact test on compiled
+        fixed steering, or None."""
+        ex = planner.bound_rewire
+        kern = getattr(ex, "_kernel", None)
+        if kern is None or planner.delayed or planner.nlp is not None:
+            return None
+        call = getattr(planner.model, "_call", None)
+        if not hasattr(getattr(call, "lib", None), "kr_batch_fixed_opt"):
+            return None
+        sig = planner.model.manifest["functions"].get("fixed_opt")
+        if sig is None or \
+                tuple(o[0] for o in sig["outputs"][:6]) != STEER_OUTPUTS or \
+                len(sig["outputs"]) > 16:
+            return None
+        lib = _library()
+        return None if lib is None else cls(lib, planner, kern)
+
+    def flush(self):
+        steer, cand, _, _, _, _, pruned = self._counts.tolist()
+        self._counts[:] = 0
+        c = self._planner.counts
+        c["steer_calls"] += steer
+        c["candidates"] += cand
+        c["bound_pruned"] += pruned
+
+    def rewire(self, x0, start, c0, ci, j, small, safety, goal):
+        """(indices of the Rewire candidates among the rows of x0, their fixed-steering
+        batch from ``start`` with the goal's row last when ``goal`` is not None, or None
+        when there are no rows)."""
+        K = len(c0)
+        if K + 1 > self._cap:
+            self._grow(2 * (K + 1))
+        if not x0.flags.c_contiguous:
+            x0 = np.ascontiguousarray(x0)
+        if not c0.flags.c_contiguous:
+            c0 = np.ascontiguousarray(c0)
+        if not start.flags.c_contiguous:
+            start = np.ascontiguousarray(start)
+        m = self._fn(self._pp, K, x0.ctypes.data, start.ctypes.data, c0.ctypes.data, ci, j,
+                     small, safety, None if goal is None else goal.ctypes.data, self._sel_ptr,
+                     self._res_ptr, self._cap, self._counts_ptr)
+        if m == -2:
+            self.flush()
+            raise RuntimeError("kr_rewire: the generated fixed steering failed")
+        sel = self._sel[:m].copy()
+        rows = m + (goal is not None)
+        if not rows:
+            return sel, None
+        r, o, n = self._res, self._offs, self.n
+        b = _Batch(r[o[0]:o[0] + rows].copy(), r[o[1]:o[1] + rows].copy(),
+                   r[o[2]:o[2] + rows].copy(), r[o[3]:o[3] + rows].copy(),
+                   r[o[4]:o[4] + rows * n].reshape(rows, n).copy(),
+                   r[o[5]:o[5] + rows * n].reshape(rows, n).copy())
+        return sel, b
+
+
+class _Batch:
+    """Steering results of K rows, with the fields of `kinorrt.steering.SteerBatch`."""
+    __slots__ = ("tf", "cost", "running", "penalty", "lam", "xf")
+
+    def __init__(self, tf, cost, running, penalty, lam, xf):
+        self.tf, self.cost, self.running, self.penalty, self.lam, self.xf = \
+            tf, cost, running, penalty, lam, xf
+
+    def __len__(self) -> int:
+        return self.tf.shape[0]

@@ -156,10 +156,9 @@ class Planner:
             self.nlp = NlpEdges(self, nlp, nlp_mode)
             if self.nlp.every:   # closed-form bounds do not bound costs on f
                 self.bound_parent = self.bound_rewire = None
-        from kinorrt.kernels import ChooseKernel
+        from kinorrt.kernels import ChooseKernel, RewireKernel
         self.choose_kernel = ChooseKernel.for_planner(self)
-        # Rewire's candidate selection in C (`ExactKernel.rewire_select`), with the exact test
-        self._rewire_kernel = getattr(self.bound_rewire, "_kernel", None) \
+        self.rewire_kernel = RewireKernel.for_planner(self) \
             if isinstance(self.bound_rewire, ExactCost) else None
         self.history: list[tuple[float, int, float]] = []
         self.iterations = 0
@@ -295,18 +294,22 @@ class Planner:
         # Rewire candidates: an edge cost is positive, so only nodes dearer than the new
         # one can improve (exact pruning, no steering spent on the others)
         ci = tree.cost[i]
-        rk = self._rewire_kernel
+        rk = self.rewire_kernel
         if rk is not None and self.prune:
-            sel, pruned = rk.rewire_select(x0, state, c0, float(ci), j, SMALL, SAFETY)
-            self.counts["bound_pruned"] += pruned
-        else:
-            keep = c0 > ci if self.prune else np.ones(len(cand), bool)
-            keep[j] = False
-            sel = keep.nonzero()[0]        # ascending, as the boolean selection
-            if self.prune and self.bound_rewire is not None and len(sel) > SMALL:
-                ok = self.bound_rewire.can_matter(state, x0[sel], c0[sel] - ci)
-                self.counts["bound_pruned"] += len(sel) - int(np.count_nonzero(ok))
-                sel = sel[ok]
+            goal = self.goal
+            fixed_goal = not goal.region or not goal.in_region(state)
+            sel, b = rk.rewire(x0, state, c0, float(ci), j, SMALL, SAFETY,
+                               goal.state if fixed_goal else None)
+            rewire_and_goal(self, i, state, znew, cand[sel], x0[sel], None, c0[sel],
+                            batch=(b, fixed_goal))
+            return                         # (never delayed)
+        keep = c0 > ci if self.prune else np.ones(len(cand), bool)
+        keep[j] = False
+        sel = keep.nonzero()[0]        # ascending, as the boolean selection
+        if self.prune and self.bound_rewire is not None and len(sel) > SMALL:
+            ok = self.bound_rewire.can_matter(state, x0[sel], c0[sel] - ci)
+            self.counts["bound_pruned"] += len(sel) - int(np.count_nonzero(ok))
+            sel = sel[ok]
         rewire_and_goal(self, i, state, znew, cand[sel], x0[sel],
                               dist[sel] if self.delayed else None, c0[sel])
         if self.delayed and tree.n % self.settings.update_every == 0:
@@ -375,8 +378,9 @@ class Planner:
         if self.delayed:
             from kinorrt.planner_update import delayed_update
             delayed_update(self)
-        if self.choose_kernel is not None:
-            self.choose_kernel.flush()
+        for k in (self.choose_kernel, self.rewire_kernel):
+            if k is not None:
+                k.flush()
         if progress is not None:
             progress(self.iterations, tree.n, goal.best_cost)
         self.elapsed += time.perf_counter() - t0

@@ -156,15 +156,22 @@ def parent_batch(planner, x0, xnew, dist):
     return planner._steer(planner.parent_kind, x0, target)
 
 
-def rewire_and_goal(planner, i, xnew, znew, others, x_others, dist, c_others=None):
+def rewire_and_goal(planner, i, xnew, znew, others, x_others, dist, c_others=None,
+                    batch=None):
     """Rewire ``others`` (their states ``x_others``, sampled distances ``dist`` to
     z_new -- used by the delayed variants -- and current costs ``c_others``, looked up
-    when None) through the new node i, then connect i to the goal."""
+    when None) through the new node i, then connect i to the goal. ``batch``: (the fixed
+    steering from i to others and the goal, whether the goal row is there), already
+    computed (`kinorrt.kernels.RewireKernel`)."""
     tree, goal = planner.tree, planner.goal
     k = len(others)
-    fixed_goal = not goal.region or not goal.in_region(xnew)
-    rows = k + (1 if fixed_goal else 0)
-    b = None
+    if batch is not None:
+        b, fixed_goal = batch
+        rows = 0
+    else:
+        fixed_goal = not goal.region or not goal.in_region(xnew)
+        rows = k + (1 if fixed_goal else 0)
+        b = None
     if rows:
         targets = np.concatenate((x_others, goal.state[None, :])) if fixed_goal \
             else x_others

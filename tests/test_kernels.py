@@ -123,6 +123,7 @@ def test_kernels_off_gives_the_same_tree(problem_name, planner_name, monkeypatch
         p = make_planner(planner_name, m, problem, np.random.default_rng(4))
         assert (p.edge_kernel is None) == (flag == "0")
         assert (p.choose_kernel is None) == (flag == "0")
+        assert (p.rewire_kernel is None) == (flag == "0")
         r = p.solve(Budget(nodes=500))
         runs.append((p.tree.states[:p.tree.n].copy(), p.tree.parent[:p.tree.n].copy(), r.cost,
                      dict(p.counts), dict(p.checker.counts)))
