@@ -25,9 +25,14 @@ from kinorrt.cli_types import (choice_list, csv_list, int_list, positive_float,
 from kinorrt.settings import PLANNERS
 
 PAPER = {("di2d", "kinodynamic"): (4000, 8.17, 25.72), ("di2d", "kino"): (4000, 7.64, 16.42),
+         ("di2d_region", "kinodynamic"): (4000, 8.17, 25.72),
+         ("di2d_region", "kino"): (4000, 7.64, 16.42),
          ("quadrotor", "kinodynamic"): (2000, 6.18, 24.61),
-         ("quadrotor", "kino"): (2000, 11.35, 15.52)}
-DEFAULT_NODES = {"di2d": 4000, "di3d": 4000, "quadrotor": 2000}
+         ("quadrotor", "kino"): (2000, 11.35, 15.52),
+         ("quadrotor_code", "kinodynamic"): (2000, 6.18, 24.61),
+         ("quadrotor_code", "kino"): (2000, 11.35, 15.52)}
+DEFAULT_NODES = {"di2d": 4000, "di2d_region": 4000, "di3d": 4000, "quadrotor": 2000,
+                 "quadrotor_code": 2000}
 SCALE_GAMMA = 20.0
 
 

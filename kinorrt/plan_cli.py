@@ -26,7 +26,7 @@ DEFAULT_NODES = 2000
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The `plan` subcommand's arguments."""
     parser.add_argument("problem", help="problem file (.toml / .yaml, Dynobench YAML) or a "
-                                        "bundled name: di2d, di3d, quadrotor, quadrotor_code, "
+                                        "bundled name: di2d, di2d_region, di3d, quadrotor, quadrotor_code, "
                                         "quadrotor_nonlinear")
     parser.add_argument("--planner", choices=PLANNERS, default="kino",
                         help="planner (default kino = Kino-RRT*)")

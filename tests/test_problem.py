@@ -70,6 +70,16 @@ def test_bundled_di2d_matches_paper():
     assert np.all(np.isinf(p.state_upper)) and p.m == 2 and p.n == 4
 
 
+def test_bundled_di2d_region_differs_only_in_the_goal():
+    """di2d_region is di2d with the velocity left free at the goal."""
+    a, b = load_problem("di2d", model_info=DI2), load_problem("di2d_region", model_info=DI2)
+    np.testing.assert_array_equal(b.goal.tolerance, [0.1, 0.1, math.inf, math.inf])
+    np.testing.assert_array_equal(a.goal.state, b.goal.state)
+    assert a.world == b.world and a.planner == b.planner
+    for f in ("start", "sample_lower", "sample_upper", "state_lower", "state_upper"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+
+
 def test_bundled_di3d_and_quadrotor():
     p = load_problem("di3d", model_info=fake_model(6, 3, 3))
     centers = sorted(tuple(o.center.tolist()) for o in p.world.obstacles)
@@ -197,7 +207,7 @@ def test_model_path_resolved_relative_to_file(tmp_path):
     assert Path(p.model) == (tmp_path / "gen" / "my_model").resolve()
 
 
-@pytest.mark.parametrize("name", ["di2d", "di3d", "quadrotor"])
+@pytest.mark.parametrize("name", ["di2d", "di2d_region", "di3d", "quadrotor", "quadrotor_code"])
 def test_bundled_problems_fit_real_models(name):
     steering = pytest.importorskip("kinorrt.steering")
     p = load_problem(name)                       # dimensions checked against the real model
