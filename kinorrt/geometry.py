@@ -12,7 +12,7 @@ domain size (obstacles, domain) or to the bound's magnitude (state and input bou
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import inf, sqrt
+from math import inf
 
 import numpy as np
 

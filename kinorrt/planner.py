@@ -156,7 +156,7 @@ class Planner:
             self.nlp = NlpEdges(self, nlp, nlp_mode)
             if self.nlp.every:   # closed-form bounds do not bound costs on f
                 self.bound_parent = self.bound_rewire = None
-        from kinorrt.kernels import ChooseKernel, RewireKernel
+        from kinorrt.planner_kernels import ChooseKernel, RewireKernel
         self.choose_kernel = ChooseKernel.for_planner(self)
         self.rewire_kernel = RewireKernel.for_planner(self) \
             if isinstance(self.bound_rewire, ExactCost) else None

@@ -162,7 +162,7 @@ def rewire_and_goal(planner, i, xnew, znew, others, x_others, dist, c_others=Non
     z_new -- used by the delayed variants -- and current costs ``c_others``, looked up
     when None) through the new node i, then connect i to the goal. ``batch``: (the fixed
     steering from i to others and the goal, whether the goal row is there), already
-    computed (`kinorrt.kernels.RewireKernel`)."""
+    computed (`kinorrt.planner_kernels.RewireKernel`)."""
     tree, goal = planner.tree, planner.goal
     k = len(others)
     if batch is not None:

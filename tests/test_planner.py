@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from kinorrt.geometry import EdgeChecker, Sphere, World
+from kinorrt.geometry import Sphere, World
 from kinorrt.planner import make_planner
 from kinorrt.problem import Goal, Problem
 from kinorrt.result import Status
