@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import warnings
 from functools import lru_cache
 from pathlib import Path
 
@@ -23,6 +24,7 @@ import numpy as np
 
 from kinorrt import artifacts
 from kinorrt import polynomial as poly
+from kinorrt.errors import BuildError
 
 _P = ctypes.POINTER
 _D = _P(ctypes.c_double)
@@ -52,11 +54,16 @@ def enabled() -> bool:
 
 @lru_cache(maxsize=None)
 def _library():
+    """The compiled kernels, or None (no compiler; a failed build warns once)."""
     cc = artifacts.compiler()
     if cc is None:
         return None
-    # no fused multiply-adds: the kernels round like the numpy paths they replace
-    lib = ctypes.CDLL(str(artifacts.build(SOURCE, cc, ("-ffp-contract=off",))))
+    try:      # no fused multiply-adds: the kernels round like the numpy paths they replace
+        lib = ctypes.CDLL(str(artifacts.build(SOURCE, cc, ("-ffp-contract=off",))))
+    except (BuildError, OSError) as e:
+        warnings.warn(f"kinorrt kernels unavailable, using the numpy paths: {e}",
+                      RuntimeWarning, stacklevel=2)
+        return None
     vp = ctypes.c_void_p
     lib.kr_edge.argtypes = [vp, vp, vp, vp, ctypes.c_double]
     lib.kr_edge.restype = ctypes.c_int

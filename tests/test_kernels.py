@@ -7,7 +7,7 @@ from kinorrt.geometry import Box, EdgeChecker, Sphere, World
 from kinorrt.planner_exact import ExactCost
 from kinorrt.steering import load_model
 
-pytestmark = pytest.mark.skipif(kernels._library() is None, reason="no C compiler")
+pytestmark = pytest.mark.skipif(kernels.artifacts.compiler() is None, reason="no C compiler")
 
 
 def _world(rng, d, hi):
@@ -163,3 +163,21 @@ def test_choose_kernel_calls_back_for_undecided_edges_and_reraises(monkeypatch):
     with pytest.raises(RuntimeError, match="boom") as info:
         p.solve(Budget(nodes=150))
     assert any(e.name == "choose" for e in info.traceback)
+
+
+def test_a_failed_build_falls_back_with_a_warning(monkeypatch):
+    """A compiler that fails leaves the numpy paths, with one warning naming the error."""
+    from kinorrt import artifacts
+    from kinorrt.errors import BuildError
+
+    def broken(*a, **k):
+        raise BuildError("compiling kernels.c failed (exit 1): boom")
+    kernels._library.cache_clear()
+    monkeypatch.setattr(artifacts, "build", broken)
+    try:
+        with pytest.warns(RuntimeWarning, match="numpy paths.*boom"):
+            assert kernels._library() is None
+        m = load_model("double_integrator_2d")
+        assert ExactCost.for_model(m, m.sampled)._kernel is None
+    finally:
+        kernels._library.cache_clear()
