@@ -4,8 +4,9 @@
  *   calls the model's generated kr_batch_poly, scales the coefficients to tau = s / tf,
  *   and decides with 8-piece Bernstein coefficients only: returns 1 (valid: every bounded
  *   row's hull inside its bounds, every obstacle cleared by its hull), 0 (a value of the
- *   curve at tau = j / 8 lies strictly inside an obstacle: a real collision), or -1
- *   (undecided, a bound touched, or bad input: the Python checker decides).
+ *   curve at tau = j / 8 lies strictly inside an obstacle: a real collision), 2, 3 or 4 (a
+ *   value at tau = j / 8 leaves the domain, a state bound or an input bound: the cause
+ *   poly_valid records), or -1 (undecided or bad input: the Python checker decides).
  * kr_exact_h / kr_exact_keep / kr_exact_est: ExactCost.h, can_matter_h and estimate
  *   (kinorrt/planner_exact.py) for a batch of edges.
  * All matrices are row-major doubles, laid out as the Python side documents.
@@ -26,6 +27,7 @@ typedef struct {
     const double *glo, *ghi, *blo, *bhi, *br;   /* (nb, d) grown boxes, boxes, (nb,) */
     const double *S8, *S8u;           /* (k1, 8 k1), (ku1, 8 ku1) power -> 8 pieces */
     const double *S2;                 /* (2 k1 - 1, 8 (2 k1 - 1)) the same for degree 2k */
+    const unsigned char *dom_only;    /* (d,): position row bounded by the domain alone */
 } EdgeParams;
 
 #define KMAX 16                       /* coefficients per row (checked by the caller) */
@@ -47,6 +49,18 @@ static int hull8(const double *a, const double *S, long long k1, double *W,
     return isfinite(lo) && isfinite(hi);
 }
 
+/* whether a value of the row at tau = q / 8 (8-piece coefficients W) lies outside [lo, hi] */
+static int leaves(const double *W, long long k1, double lo, double hi) {
+    long long q;
+    for (q = 0; q <= 8; q++) {
+        double v = q < 8 ? W[q * k1] : W[8 * k1 - 1];
+        if (v < lo || v > hi) return 1;
+    }
+    return 0;
+}
+
+enum { KR_OBSTACLE = 0, KR_VALID = 1, KR_DOMAIN = 2, KR_STATE = 3, KR_INPUT = 4 };
+
 int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *lam,
             double tf) {
     double cx[KMAX * RMAX], cu[KMAX * RMAX], A[RMAX][KMAX], W[RMAX][8 * KMAX];
@@ -60,17 +74,29 @@ int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *
     if (poly(1, in, out)) return -1;
     pw[0] = 1.0;
     for (k = 1; k < KMAX; k++) pw[k] = pow(tf, (double)k);
+    int bad = 0;
     for (r = 0; r < p->nrows; r++) {                   /* state rows: hull inside bounds */
         for (k = 0; k < k1; k++) A[r][k] = cx[k * n + p->rows[r]] * pw[k];
         if (!hull8(A[r], p->S8, k1, W[r], &hmin[r], &hmax[r])) return -1;
-        if (!(p->lo[r] <= hmin[r] && hmax[r] <= p->hi[r])) return -1;
+        if (!(p->lo[r] <= hmin[r] && hmax[r] <= p->hi[r])) bad = 1;
+    }
+    if (bad) {      /* the first row with a value outside (EdgeChecker.poly_valid's cause) */
+        for (r = 0; r < p->nrows; r++)
+            if (leaves(W[r], k1, p->lo[r], p->hi[r]))
+                return r >= d ? KR_STATE : p->dom_only[r] ? KR_DOMAIN : -1;
+        return -1;
     }
     if (p->nurows) {                                   /* input rows */
-        double Wu[8 * KMAX], au[KMAX], a, b;
+        double Wu[RMAX][8 * KMAX], au[KMAX], a, b;
         for (r = 0; r < p->nurows; r++) {
             for (k = 0; k < p->ku1; k++) au[k] = cu[k * p->m + p->urows[r]] * pw[k];
-            if (!hull8(au, p->S8u, p->ku1, Wu, &a, &b)) return -1;
-            if (!(p->ulo[r] <= a && b <= p->uhi[r])) return -1;
+            if (!hull8(au, p->S8u, p->ku1, Wu[r], &a, &b)) return -1;
+            if (!(p->ulo[r] <= a && b <= p->uhi[r])) bad = 1;
+        }
+        if (bad) {
+            for (r = 0; r < p->nurows; r++)
+                if (leaves(Wu[r], p->ku1, p->ulo[r], p->uhi[r])) return KR_INPUT;
+            return -1;
         }
     }
     int open = 0;
@@ -339,7 +365,8 @@ typedef struct {
 
 /* counts: steer calls, candidates steered, edges checked, rejected by the kernel's obstacle
  * test, rejected by the callback, kernel-decided checks, pruned by the exact test */
-enum { C_STEER, C_CAND, C_CHECK, C_REJ_KERNEL, C_REJ_CB, C_KERNEL, C_PRUNED, C_N };
+enum { C_STEER, C_CAND, C_CHECK, C_REJ_KERNEL, C_REJ_CB, C_KERNEL, C_PRUNED, C_REJ_DOMAIN,
+       C_REJ_STATE, C_REJ_INPUT, C_N };
 
 /* Steer the candidates rows[0..m) (x0 rows) to tg; the valid one of least total
  * c0 + cost below *best: its row in x0, its outputs copied to out, *best set; or -1. */
@@ -374,7 +401,11 @@ static long long first_valid(const ChooseParams *cp, const long long *rows, long
         ok = kr_edge(cp->poly, cp->ep, x0 + rows[q] * n, l, tf[q]);
         if (ok >= 0) {
             counts[C_KERNEL] += 1;
-            if (!ok) counts[C_REJ_KERNEL] += 1;
+            if (ok == KR_OBSTACLE) counts[C_REJ_KERNEL] += 1;
+            else if (ok == KR_DOMAIN) counts[C_REJ_DOMAIN] += 1;
+            else if (ok == KR_STATE) counts[C_REJ_STATE] += 1;
+            else if (ok == KR_INPUT) counts[C_REJ_INPUT] += 1;
+            ok = ok == KR_VALID;
         } else {
             ok = cp->undecided(rows[q], l, tf[q]);
             if (ok < 0) { free(xin); free(ord); return -2; }

@@ -32,13 +32,16 @@ _L = _P(ctypes.c_longlong)
 _ll = ctypes.c_longlong
 SOURCE = Path(__file__).with_name("kernels.c")
 KMAX, RMAX, WMAX, HMAX = 16, 64, 256, 64      # the array limits of kernels.c
+CAUSES = {0: "rejected_obstacle", 2: "rejected_domain", 3: "rejected_state_bound",
+          4: "rejected_input_bound"}                # kr_edge's verdicts -> checker counts
 
 
 class _EdgeParams(ctypes.Structure):
     _fields_ = [(k, _ll) for k in ("n", "m", "k1", "ku1", "nrows", "nurows", "d", "ns", "nb")] \
         + [("rows", _L), ("urows", _L)] \
         + [(k, _D) for k in ("lo", "hi", "ulo", "uhi", "sc", "sr2", "glo", "ghi", "blo",
-                             "bhi", "br", "S8", "S8u", "S2")]
+                             "bhi", "br", "S8", "S8u", "S2")] \
+        + [("dom_only", _P(ctypes.c_ubyte))]
 
 
 class _ExactParams(ctypes.Structure):
@@ -100,7 +103,8 @@ class _Pinned:
         if a.size == 0:
             a = np.zeros(1, dtype=dtype)
         self.keep.append(a)
-        return a.ctypes.data_as(_L if dtype is np.int64 else _D)
+        ct = {np.int64: _L, np.uint8: _P(ctypes.c_ubyte)}.get(dtype, _D)
+        return a.ctypes.data_as(ct)
 
 
 class EdgeKernel:
@@ -127,7 +131,8 @@ class EdgeKernel:
             sc=pin.ptr(ob._sc.reshape(-1)), sr2=pin.ptr(ob._sr2),
             glo=pin.ptr(ob._glo.reshape(-1)), ghi=pin.ptr(ob._ghi.reshape(-1)),
             blo=pin.ptr(ob._blo.reshape(-1)), bhi=pin.ptr(ob._bhi.reshape(-1)),
-            br=pin.ptr(ob._br), S8=pin.ptr(S8), S8u=pin.ptr(S8u), S2=pin.ptr(S2))
+            br=pin.ptr(ob._br), S8=pin.ptr(S8), S8u=pin.ptr(S8u), S2=pin.ptr(S2),
+            dom_only=pin.ptr(checker._dom_only, np.uint8))
         self._pin = pin
         self._pp = ctypes.addressof(p)
         self._poly = ctypes.cast(model._call.lib.kr_batch_poly, ctypes.c_void_p).value
@@ -154,7 +159,8 @@ class EdgeKernel:
         return None if lib is None else cls(lib, checker, model)
 
     def valid(self, x0, lam, tf):
-        """True (valid), False (collides with an obstacle) or None (undecided)."""
+        """True (valid), False (an obstacle or a bound; counted as `EdgeChecker.poly_valid`
+        counts it) or None (undecided)."""
         self._x0[:] = x0
         self._lam[:] = lam
         r = self._fn(self._poly, self._pp, self._a0, self._al, tf)
@@ -162,10 +168,10 @@ class EdgeKernel:
             return None
         c = self._checker.counts
         c["checks"] += 1
-        if r == 0:
-            c["rejected_obstacle"] += 1
-            return False
-        return True
+        if r == 1:
+            return True
+        c[CAUSES[r]] += 1
+        return False
 
 
 class ExactKernel:

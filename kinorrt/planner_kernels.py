@@ -25,6 +25,7 @@ class _ChooseParams(ctypes.Structure):
 
 _EDGE_CB = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_longlong, _D, ctypes.c_double)
 STEER_OUTPUTS = ("tf", "cost", "running", "penalty", "lam", "xf")
+N_COUNTS = 10          # the counts of kr_choose and kr_rewire (the C_* enum of kernels.c)
 
 
 class ChooseKernel:
@@ -55,7 +56,7 @@ class ChooseKernel:
         self._keep = (exact, edge)
         self._pp = ctypes.addressof(self._p)
         self._out = np.empty(self._width + 1)
-        self._counts = np.zeros(7, dtype=np.int64)
+        self._counts = np.zeros(N_COUNTS, dtype=np.int64)
         self._out_ptr, self._counts_ptr = self._out.ctypes.data, self._counts.ctypes.data
         from kinorrt.planner_connect import CHUNK
         from kinorrt.planner_exact import SAFETY
@@ -89,17 +90,21 @@ class ChooseKernel:
 
     def flush(self):
         """Add the counts gathered in C since the last flush to the planner's and checker's."""
-        steer, cand, checks, rej_k, rej_cb, kern, pruned = self._counts.tolist()
+        steer, cand, checks, rej_k, rej_cb, kern, pruned, dom, state, inp = \
+            self._counts.tolist()
         self._counts[:] = 0
         c = self._planner.counts
         c["steer_calls"] += steer
         c["candidates"] += cand
         c["collision_checks"] += checks
-        c["edges_rejected"] += rej_k + rej_cb
+        c["edges_rejected"] += rej_k + rej_cb + dom + state + inp
         c["bound_pruned"] += pruned
         cc = self._planner.checker.counts
         cc["checks"] += kern
         cc["rejected_obstacle"] += rej_k
+        cc["rejected_domain"] += dom
+        cc["rejected_state_bound"] += state
+        cc["rejected_input_bound"] += inp
 
     def choose(self, x0, target, c0):
         """(candidate index, the chosen edge as a one-row batch, 0, None), or None. The
@@ -151,7 +156,7 @@ class RewireKernel:
             widths=self._widths.ctypes.data_as(_L))
         self._keep = exact
         self._pp = ctypes.addressof(self._p)
-        self._counts = np.zeros(7, dtype=np.int64)
+        self._counts = np.zeros(N_COUNTS, dtype=np.int64)
         self._counts_ptr = self._counts.ctypes.data
         self._cap = 0
         self._grow(256)
@@ -185,7 +190,7 @@ class RewireKernel:
         return None if lib is None else cls(lib, planner, kern)
 
     def flush(self):
-        steer, cand, _, _, _, _, pruned = self._counts.tolist()
+        steer, cand, pruned = self._counts[[0, 1, 6]].tolist()
         self._counts[:] = 0
         c = self._planner.counts
         c["steer_calls"] += steer

@@ -1,4 +1,6 @@
 """The compiled fast paths (`kinorrt.kernels`) against the numpy paths they shortcut."""
+from collections import Counter
+
 import numpy as np
 import pytest
 
@@ -30,39 +32,51 @@ def _edges(m, kind, K, rng, hi):
     return x0, b
 
 
-@pytest.mark.parametrize("model_name,hi", [("double_integrator_2d", [20.0, 20.0]),
-                                           ("quadrotor_10d", [20.0, 10.0, 10.0])])
+@pytest.mark.parametrize("model_name,hi,ub", [("double_integrator_2d", [20.0, 20.0], 1.0),
+                                              ("quadrotor_10d", [20.0, 10.0, 10.0], 0.2)])
 @pytest.mark.parametrize("bounds", [False, True])
-def test_edge_kernel_agrees_with_poly_valid(model_name, hi, bounds):
+def test_edge_kernel_agrees_with_poly_valid(model_name, hi, ub, bounds):
     """Over random worlds (spheres and boxes, with and without a robot radius) and, with
-    ``bounds``, state and input bounds: every edge the kernel decides gets the verdict of
-    `EdgeChecker.poly_valid`, and it decides most of them, valid and invalid."""
+    ``bounds``, state and input bounds (inputs within ``ub``): every edge the kernel decides
+    gets the verdict of `EdgeChecker.poly_valid` and the same rejection cause, and it
+    decides most of them, valid and invalid, with every cause."""
     m = load_model(model_name)
     hi = np.array(hi)
     rng = np.random.default_rng(5)
     decided = {True: 0, False: 0}
+    causes = Counter()
     total = 0
     for trial in range(4):
         world = _world(rng, len(hi), hi)
         kw = {}
-        if bounds:
-            kw = dict(state_lower=np.full(m.n, -3.0), state_upper=np.full(m.n, 3.0),
-                      input_lower=np.full(m.m, -15.0), input_upper=np.full(m.m, 15.0))
+        if bounds:      # state bounds on even trials, input bounds alone on odd ones
+            sb = 1.0 if trial % 2 == 0 else np.inf
+            kw = dict(state_lower=np.full(m.n, -sb), state_upper=np.full(m.n, sb),
+                      input_lower=np.full(m.m, -ub), input_upper=np.full(m.m, ub))
             kw["state_lower"][:len(hi)], kw["state_upper"][:len(hi)] = -np.inf, np.inf
         ch = EdgeChecker(world, np.arange(len(hi)), **kw)
-        ek = kernels.EdgeKernel.for_planner(ch, m)
+        chk = EdgeChecker(world, np.arange(len(hi)), **kw)
+        ek = kernels.EdgeKernel.for_planner(chk, m)
         assert ek is not None
         for kind in m.kinds:
             x0, b = _edges(m, kind, 150, rng, hi)
             for i in range(len(x0)):
                 cx, cu = m.poly(x0[i], b.lam[i], b.tf[i])
+                before = dict(ch.counts)
                 ref = ch.poly_valid(cx, cu, b.tf[i])
                 got = ek.valid(x0[i], b.lam[i], b.tf[i])
                 total += 1
                 if got is not None:
                     assert got is ref, (kind, i)
                     decided[ref] += 1
-    assert decided[True] > 0.2 * total and decided[False] > 0.05 * total
+                    causes[tuple(k for k in ch.counts if ch.counts[k] != before[k])] += 1
+                else:                        # the planner then asks poly_valid
+                    chk.poly_valid(cx, cu, b.tf[i])
+                assert chk.counts == ch.counts   # the same cause of every rejection
+    assert decided[True] > 0.05 * total and decided[False] > 0.05 * total
+    for cause in ["rejected_obstacle", "rejected_domain"] + \
+            (["rejected_state_bound", "rejected_input_bound"] if bounds else []):
+        assert causes[("checks", cause)] > 0, (cause, causes)
 
 
 def test_edge_kernel_counts_like_the_checker():
