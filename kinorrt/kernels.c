@@ -360,36 +360,45 @@ typedef struct {
     edge_cb undecided;
     long long n, tw, nout;
     const long long *widths;       /* widths of the steering outputs: tf, cost, running,
-                                      penalty, lam (n), xf (n), ... */
+                                      penalty, lam (n), xf (n), ... (<kind>_opt) or cost,
+                                      running, penalty, lam, xf, ... (<kind>_cost) */
+    long long at;                  /* 1: steer is <kind>_cost, at given arrival times */
 } ChooseParams;
+
+/* one chosen edge: tf, cost, running, penalty, lam (n), xf (n) */
+#define ROW_WIDTH(n) (4 + 2 * (n))
 
 /* counts: steer calls, candidates steered, edges checked, rejected by the kernel's obstacle
  * test, rejected by the callback, kernel-decided checks, pruned by the exact test */
 enum { C_STEER, C_CAND, C_CHECK, C_REJ_KERNEL, C_REJ_CB, C_KERNEL, C_PRUNED, C_REJ_DOMAIN,
        C_REJ_STATE, C_REJ_INPUT, C_N };
 
-/* Steer the candidates rows[0..m) (x0 rows) to tg; the valid one of least total
- * c0 + cost below *best: its row in x0, its outputs copied to out, *best set; or -1. */
+/* Steer the candidates rows[0..m) (x0 rows) to tg (at the arrival times tfs[rows] when
+ * cp->at); the valid one of least total c0 + cost below *best: its row in x0, its edge
+ * (ROW_WIDTH) copied to out, *best set; or -1 (-2 if a called function failed). */
 static long long first_valid(const ChooseParams *cp, const long long *rows, long long m,
-                             const double *x0, const double *tg, const double *c0,
-                             double *best, double *out, long long *counts) {
+                             const double *x0, const double *tg, const double *tfs,
+                             const double *c0, double *best, double *out, long long *counts) {
     long long n = cp->n, tw = cp->tw, i, q, o, width = 0, found = -1;
     for (o = 0; o < cp->nout; o++) width += cp->widths[o];
-    double *xin = malloc(sizeof(double) * (size_t)(m * (n + tw) + m * width + m));
+    double *xin = malloc(sizeof(double) * (size_t)(m * (n + tw) + m * width + 2 * m));
     long long *ord = malloc(sizeof(long long) * (size_t)(2 * m));
-    double *tin = xin + m * n, *res = tin + m * tw, *tot = res + m * width;
-    const double *in[2] = {xin, tin};
+    if (!xin || !ord) { free(xin); free(ord); return -2; }
+    double *tin = xin + m * n, *res = tin + m * tw, *tot = res + m * width, *tfin = tot + m;
+    const double *in[3] = {xin, tin, tfin};
     double *outs[16];
     long long off = 0;
     for (o = 0; o < cp->nout && o < 16; o++) { outs[o] = res + off; off += m * cp->widths[o]; }
     for (i = 0; i < m; i++) {
         memcpy(xin + i * n, x0 + rows[i] * n, sizeof(double) * (size_t)n);
         memcpy(tin + i * tw, tg, sizeof(double) * (size_t)tw);
+        if (cp->at) tfin[i] = tfs[rows[i]];
     }
     counts[C_STEER] += 1;
     counts[C_CAND] += m;
     if (cp->steer(m, in, outs)) { free(xin); free(ord); return -2; }
-    const double *tf = outs[0], *cost = outs[1], *lam = outs[4];
+    const long long a = cp->at ? -1 : 0;        /* outs index of tf (-1: the input) */
+    const double *tf = cp->at ? tfin : outs[0], *cost = outs[a + 1], *lam = outs[a + 4];
     for (i = 0; i < m; i++) { tot[i] = c0[rows[i]] + cost[i]; ord[i] = i; }
     sort_by_key(ord, m, tot, ord + m);
     for (i = 0; i < m; i++) {
@@ -414,11 +423,12 @@ static long long first_valid(const ChooseParams *cp, const long long *rows, long
         if (ok) {
             *best = tot[q];
             found = rows[q];
-            for (o = 0; o < cp->nout && o < 16; o++) {
-                long long w = cp->widths[o];
-                memcpy(out, outs[o] + q * w, sizeof(double) * (size_t)w);
-                out += w;
-            }
+            out[0] = tf[q];
+            out[1] = cost[q];
+            out[2] = outs[a + 2][q];
+            out[3] = outs[a + 3][q];
+            memcpy(out + 4, lam + q * n, sizeof(double) * (size_t)n);
+            memcpy(out + 4 + n, outs[a + 5] + q * n, sizeof(double) * (size_t)n);
             break;
         }
     }
@@ -441,8 +451,8 @@ long long kr_choose(const ChooseParams *cp, long long K, const double *x0, const
                     const double *c0, long long chunk, double safety, double *out,
                     long long *counts) {
     const ExactParams *ex = cp->ex;
-    long long N1 = ex->N + 1, i, pos = 0, size = chunk, found = -1, nr = 0, o, width = 0;
-    for (o = 0; o < cp->nout; o++) width += cp->widths[o];
+    long long N1 = ex->N + 1, i, pos = 0, size = chunk, found = -1, nr = 0,
+              width = ROW_WIDTH(cp->n);
     double *h = malloc(sizeof(double) * (size_t)(K * N1 + 3 * K));
     double *key = h + K * N1, *slack = key + K, *est = slack + K;
     long long *order = malloc(sizeof(long long) * (size_t)(3 * K));
@@ -461,7 +471,7 @@ long long kr_choose(const ChooseParams *cp, long long K, const double *x0, const
         } else if (!sorted) {
             select_first(order, pos, m, K, key);
         }
-        found = first_valid(cp, order + pos, m, x0, tg, c0, &best, out, counts);
+        found = first_valid(cp, order + pos, m, x0, tg, NULL, c0, &best, out, counts);
         pos += size;
         size *= 2;
     }
@@ -479,7 +489,7 @@ long long kr_choose(const ChooseParams *cp, long long K, const double *x0, const
             double *out2 = malloc(sizeof(double) * (size_t)width), b2 = best;
             long long better;
             qsort(rest, (size_t)nr, sizeof(long long), by_index);   /* rest.sort() */
-            better = first_valid(cp, rest, nr, x0, tg, c0, &b2, out2, counts);
+            better = first_valid(cp, rest, nr, x0, tg, NULL, c0, &b2, out2, counts);
             if (better >= 0) {
                 memcpy(out, out2, sizeof(double) * (size_t)width);
                 found = better;
@@ -564,6 +574,56 @@ long long kr_rewire(const ChooseParams *cp, long long K, const double *x0, const
     for (k = 0; k < rows; k++) {
         memcpy(xin + k * n, start, sizeof(double) * (size_t)n);
         memcpy(tin + k * n, k < m ? x0 + sel[k] * n : goal, sizeof(double) * (size_t)n);
+    }
+    for (o = 0; o < cp->nout && o < 16; o++) { outs[o] = res + off; off += cap * cp->widths[o]; }
+    counts[C_STEER] += 1;
+    counts[C_CAND] += rows;
+    k = cp->steer(rows, in, outs);
+    free(xin);
+    return k ? -2 : m;
+}
+
+/* ---------------------------------------------------------------- delayed variants */
+/* ChooseParent of the delayed variants: every candidate x0 (K, n) steered to tg at its
+ * heuristic arrival time tf[k] (cp->steer is <kind>_cost, cp->at = 1), then checked in
+ * increasing c0 + cost until one is valid. Returns its row (edge and total in out, as
+ * kr_choose), -1 for none, -2 on a failure. */
+long long kr_choose_at(const ChooseParams *cp, long long K, const double *x0, const double *tg,
+                       const double *c0, const double *tf, double *out, long long *counts) {
+    long long *rows = malloc(sizeof(long long) * (size_t)(K + 1)), i, found;
+    double best = INFINITY;
+    if (!rows) return -2;
+    for (i = 0; i < K; i++) rows[i] = i;
+    found = K ? first_valid(cp, rows, K, x0, tg, tf, c0, &best, out, counts) : -1;
+    if (found >= 0) out[ROW_WIDTH(cp->n)] = best;
+    free(rows);
+    return found;
+}
+
+/* Rewire of the delayed variants: the rows k of x0 (K, n) with c0[k] > ci and k != j,
+ * steered from start at the arrival times max(dist[k] / speed, min_tf) (cp->steer is
+ * fixed_cost), and the goal (last row, when goal is not NULL) at max(goal_dist / speed,
+ * min_tf). Output o of row q to res[off_o + q * widths[o]] as kr_rewire, the arrival times
+ * to tf_out. Returns the number of candidates (indices in sel), or -2. */
+long long kr_rewire_at(const ChooseParams *cp, long long K, const double *x0,
+                       const double *start, const double *c0, double ci, long long j,
+                       const double *dist, double speed, double min_tf, const double *goal,
+                       double goal_dist, long long *sel, double *res, long long cap,
+                       double *tf_out, long long *counts) {
+    long long n = cp->n, m = 0, rows, k, o, off = 0;
+    for (k = 0; k < K; k++)
+        if (c0[k] > ci && k != j) sel[m++] = k;
+    rows = m + (goal != NULL);
+    if (!rows) return 0;
+    double *xin = malloc(sizeof(double) * (size_t)(2 * rows * n));
+    if (!xin) return -2;
+    double *tin = xin + rows * n, *outs[16];
+    const double *in[3] = {xin, tin, tf_out};
+    for (k = 0; k < rows; k++) {
+        double t = (k < m ? dist[sel[k]] : goal_dist) / speed;
+        memcpy(xin + k * n, start, sizeof(double) * (size_t)n);
+        memcpy(tin + k * n, k < m ? x0 + sel[k] * n : goal, sizeof(double) * (size_t)n);
+        tf_out[k] = (t != t || t > min_tf) ? t : min_tf;    /* np.maximum(t, min_tf) */
     }
     for (o = 0; o < cp->nout && o < 16; o++) { outs[o] = res + off; off += cap * cp->widths[o]; }
     counts[C_STEER] += 1;

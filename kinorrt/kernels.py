@@ -83,6 +83,12 @@ def _library():
     lib.kr_rewire.argtypes = [vp, _ll, vp, vp, vp, ctypes.c_double, _ll, _ll, ctypes.c_double,
                               vp, vp, vp, _ll, vp]
     lib.kr_rewire.restype = ctypes.c_longlong
+    dbl = ctypes.c_double
+    lib.kr_choose_at.argtypes = [vp, _ll, vp, vp, vp, vp, vp, vp]
+    lib.kr_choose_at.restype = ctypes.c_longlong
+    lib.kr_rewire_at.argtypes = [vp, _ll, vp, vp, vp, dbl, _ll, vp, dbl, dbl, vp, dbl, vp, vp,
+                                 _ll, vp, vp]
+    lib.kr_rewire_at.restype = ctypes.c_longlong
     lib.kr_within.argtypes = [vp, _ll, _ll, _ll, _ll, vp, ctypes.c_double, vp]
     lib.kr_within.restype = ctypes.c_longlong
     return lib

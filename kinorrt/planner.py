@@ -64,7 +64,7 @@ import numpy as np
 from kinorrt.errors import ProblemError
 from kinorrt.planner_bound import CostBound
 from kinorrt.planner_exact import SAFETY, ExactCost
-from kinorrt.planner_connect import (  # noqa: F401 - MIN_TF, STAGE1 re-exported
+from kinorrt.planner_connect import (  # noqa: F401 - STAGE1 re-exported
     MIN_TF, SMALL, STAGE1, choose_parent, parent_batch, rewire_and_goal)
 from kinorrt.planner_goal import GoalEdges
 from kinorrt.planner_result import build_result
@@ -158,8 +158,7 @@ class Planner:
                 self.bound_parent = self.bound_rewire = None
         from kinorrt.planner_kernels import ChooseKernel, RewireKernel
         self.choose_kernel = ChooseKernel.for_planner(self)
-        self.rewire_kernel = RewireKernel.for_planner(self) \
-            if isinstance(self.bound_rewire, ExactCost) else None
+        self.rewire_kernel = RewireKernel.for_planner(self)
         self.history: list[tuple[float, int, float]] = []
         self.iterations = 0
         self.elapsed = 0.0
@@ -295,23 +294,29 @@ class Planner:
         # one can improve (exact pruning, no steering spent on the others)
         ci = tree.cost[i]
         rk = self.rewire_kernel
-        if rk is not None and self.prune:
+        if rk is not None and self.prune:      # selection and steering in C
             goal = self.goal
             fixed_goal = not goal.region or not goal.in_region(state)
-            sel, b = rk.rewire(x0, state, c0, float(ci), j, SMALL, SAFETY,
-                               goal.state if fixed_goal else None)
+            gs = goal.state if fixed_goal else None
+            if self.delayed:
+                dg = math.sqrt(float(np.sum((znew - goal.z) ** 2)))
+                sel, b = rk.rewire(x0, state, c0, float(ci), j, gs, dist=dist,
+                                   speed=self.settings.avg_speed, min_tf=MIN_TF, goal_dist=dg)
+            else:
+                sel, b = rk.rewire(x0, state, c0, float(ci), j, gs, small=SMALL,
+                                   safety=SAFETY)
             rewire_and_goal(self, i, state, znew, cand[sel], x0[sel], None, c0[sel],
                             batch=(b, fixed_goal))
-            return                         # (never delayed)
-        keep = c0 > ci if self.prune else np.ones(len(cand), bool)
-        keep[j] = False
-        sel = keep.nonzero()[0]        # ascending, as the boolean selection
-        if self.prune and self.bound_rewire is not None and len(sel) > SMALL:
-            ok = self.bound_rewire.can_matter(state, x0[sel], c0[sel] - ci)
-            self.counts["bound_pruned"] += len(sel) - int(np.count_nonzero(ok))
-            sel = sel[ok]
-        rewire_and_goal(self, i, state, znew, cand[sel], x0[sel],
-                              dist[sel] if self.delayed else None, c0[sel])
+        else:
+            keep = c0 > ci if self.prune else np.ones(len(cand), bool)
+            keep[j] = False
+            sel = keep.nonzero()[0]        # ascending, as the boolean selection
+            if self.prune and self.bound_rewire is not None and len(sel) > SMALL:
+                ok = self.bound_rewire.can_matter(state, x0[sel], c0[sel] - ci)
+                self.counts["bound_pruned"] += len(sel) - int(np.count_nonzero(ok))
+                sel = sel[ok]
+            rewire_and_goal(self, i, state, znew, cand[sel], x0[sel],
+                            dist[sel] if self.delayed else None, c0[sel])
         if self.delayed and tree.n % self.settings.update_every == 0:
             from kinorrt.planner_update import delayed_update
             delayed_update(self)

@@ -39,6 +39,9 @@ def choose_parent(planner, cand, x0, xnew, dist, c0):
     batch. The result is the same parent as steering all of them at once. c0: the
     candidates' costs-to-come."""
     k = len(cand)
+    if planner.delayed and planner.choose_kernel is not None:
+        return planner.choose_kernel.choose(
+            x0, xnew, c0, np.maximum(dist / planner.settings.avg_speed, MIN_TF))
     if planner.exact_parent and k > SMALL:
         if planner.choose_kernel is not None:
             return planner.choose_kernel.choose(

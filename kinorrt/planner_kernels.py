@@ -14,30 +14,48 @@ import ctypes
 
 import numpy as np
 
-from kinorrt.kernels import _L, _D, _ll, EdgeKernel, ExactKernel, _library
+from kinorrt.kernels import _L, _D, _ll, EdgeKernel, ExactKernel, _library, enabled
 
 
 class _ChooseParams(ctypes.Structure):
     _fields_ = [("ex", ctypes.c_void_p), ("ep", ctypes.c_void_p), ("steer", ctypes.c_void_p),
                 ("poly", ctypes.c_void_p), ("undecided", ctypes.c_void_p),
-                ("n", _ll), ("tw", _ll), ("nout", _ll), ("widths", _L)]
+                ("n", _ll), ("tw", _ll), ("nout", _ll), ("widths", _L), ("at", _ll)]
 
 
 _EDGE_CB = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_longlong, _D, ctypes.c_double)
-STEER_OUTPUTS = ("tf", "cost", "running", "penalty", "lam", "xf")
+STEER_OUTPUTS = ("tf", "cost", "running", "penalty", "lam", "xf")    # <kind>_opt
+COST_OUTPUTS = STEER_OUTPUTS[1:]                                        # <kind>_cost
 N_COUNTS = 10          # the counts of kr_choose and kr_rewire (the C_* enum of kernels.c)
 
 
-class ChooseKernel:
-    """`kinorrt.planner_connect._choose_exact` in one C call (``kr_choose``): the exact
-    test, the estimate order, the growing steering batches (the model's compiled
-    ``kr_batch_<kind>_opt``) and the edge checks (`EdgeKernel`, with
-    ``EdgeChecker.poly_valid`` called back for undecided edges). Same parent, same counts."""
+def _batch_fn(planner, name: str, outputs: tuple):
+    """Address of the model's compiled ``kr_batch_<name>`` when its outputs begin with
+    ``outputs`` (at most 16 outputs), else None."""
+    call = getattr(planner.model, "_call", None)
+    f = getattr(getattr(call, "lib", None), f"kr_batch_{name}", None)
+    if f is None:
+        return None
+    sig = planner.model.manifest["functions"].get(name)
+    if sig is None or tuple(o[0] for o in sig["outputs"][:len(outputs)]) != outputs or \
+            len(sig["outputs"]) > 16:
+        return None
+    return ctypes.cast(f, ctypes.c_void_p).value
 
-    def __init__(self, lib, planner, exact: ExactKernel, edge: EdgeKernel):
+
+class ChooseKernel:
+    """ChooseParent in one C call. Non-delayed (``kr_choose``):
+    `kinorrt.planner_connect._choose_exact`'s exact test, estimate order and growing
+    steering batches (the model's compiled ``kr_batch_<kind>_opt``); delayed
+    (``kr_choose_at``): every candidate at its heuristic arrival time (``<kind>_cost``), in
+    increasing total. Edges are checked by `EdgeKernel`, with ``EdgeChecker.poly_valid``
+    called back for undecided ones. Same parent, same counts as the numpy path."""
+
+    def __init__(self, lib, planner, exact: ExactKernel | None, edge: EdgeKernel, steer: int):
         model, kind = planner.model, planner.parent_kind
         self._planner, self._lib = planner, lib
-        name = f"{kind}_opt"
+        self.delayed = exact is None
+        name = f"{kind}_cost" if self.delayed else f"{kind}_opt"
         call = model._call
         widths = call.widths[name]
         self._width = sum(widths)
@@ -48,36 +66,39 @@ class ChooseKernel:
         self._x0 = None
         self._cb = _EDGE_CB(self._undecided)
         self._p = _ChooseParams(
-            ex=exact._pp, ep=edge._pp,
-            steer=ctypes.cast(getattr(call.lib, f"kr_batch_{name}"), ctypes.c_void_p).value,
+            ex=None if exact is None else exact._pp, ep=edge._pp, steer=steer,
             poly=edge._poly, undecided=ctypes.cast(self._cb, ctypes.c_void_p).value,
             n=n, tw=self._tw, nout=len(widths),
-            widths=self._widths.ctypes.data_as(_L))
+            widths=self._widths.ctypes.data_as(_L), at=int(self.delayed))
         self._keep = (exact, edge)
         self._pp = ctypes.addressof(self._p)
-        self._out = np.empty(self._width + 1)
+        self._out = np.empty(4 + 2 * n + 1)           # the edge (ROW_WIDTH) and its total
         self._counts = np.zeros(N_COUNTS, dtype=np.int64)
         self._out_ptr, self._counts_ptr = self._out.ctypes.data, self._counts.ctypes.data
         from kinorrt.planner_connect import CHUNK
         from kinorrt.planner_exact import SAFETY
         self._chunk, self._safety = CHUNK, SAFETY
-        self._fn = lib.kr_choose
+        self._fn = lib.kr_choose_at if self.delayed else lib.kr_choose
 
     @classmethod
     def for_planner(cls, planner):
-        """The kernel of a planner whose ChooseParent uses the exact test on compiled
-        steering with an `EdgeKernel`, and no NLP edges; else None."""
-        ex = planner.bound_parent
+        """The kernel of a planner with an `EdgeKernel`, no NLP edges and compiled
+        steering whose ChooseParent uses the exact test (non-delayed) or the heuristic
+        arrival times (delayed); else None."""
         ek = planner.edge_kernel
-        if ek is None or planner.nlp is not None or planner.delayed or \
-                getattr(ex, "_kernel", None) is None:
+        if ek is None or planner.nlp is not None:
             return None
-        sig = planner.model.manifest["functions"].get(f"{planner.parent_kind}_opt")
-        if sig is None or tuple(o[0] for o in sig["outputs"][:6]) != STEER_OUTPUTS or \
-                len(sig["outputs"]) > 16:
-            return None
-        lib = _library()
-        return None if lib is None else cls(lib, planner, ex._kernel, ek)
+        kind = planner.parent_kind
+        if planner.delayed:
+            exact = None
+            steer = _batch_fn(planner, f"{kind}_cost", COST_OUTPUTS)
+        else:
+            exact = getattr(planner.bound_parent, "_kernel", None)
+            steer = _batch_fn(planner, f"{kind}_opt", STEER_OUTPUTS)
+            if exact is None:
+                return None
+        lib = _library() if steer is not None else None
+        return None if lib is None else cls(lib, planner, exact, ek, steer)
 
     def _undecided(self, row, lam, tf):
         try:
@@ -106,9 +127,10 @@ class ChooseKernel:
         cc["rejected_state_bound"] += state
         cc["rejected_input_bound"] += inp
 
-    def choose(self, x0, target, c0):
-        """(candidate index, the chosen edge as a one-row batch, 0, None), or None. The
-        counts gather in C until `flush`."""
+    def choose(self, x0, target, c0, tf=None):
+        """(candidate index, the chosen edge as a one-row batch, 0, None), or None; the
+        delayed kernel takes the candidates' arrival times ``tf``. The counts gather in C
+        until `flush`."""
         if not x0.flags.c_contiguous:
             x0 = np.ascontiguousarray(x0)
         if not target.flags.c_contiguous:
@@ -116,15 +138,21 @@ class ChooseKernel:
         if not c0.flags.c_contiguous:
             c0 = np.ascontiguousarray(c0)
         self._x0 = x0
-        j = self._fn(self._pp, len(x0), x0.ctypes.data, target.ctypes.data, c0.ctypes.data,
-                     self._chunk, self._safety, self._out_ptr, self._counts_ptr)
+        if self.delayed:
+            tf = np.ascontiguousarray(tf, dtype=float)
+            j = self._fn(self._pp, len(x0), x0.ctypes.data, target.ctypes.data,
+                         c0.ctypes.data, tf.ctypes.data, self._out_ptr, self._counts_ptr)
+        else:
+            j = self._fn(self._pp, len(x0), x0.ctypes.data, target.ctypes.data,
+                         c0.ctypes.data, self._chunk, self._safety, self._out_ptr,
+                         self._counts_ptr)
         self._x0 = None
         if j < 0:
             if j == -2:
                 self.flush()
                 err, self._error = self._error, None
                 raise err if err is not None else RuntimeError(
-                    "kr_choose: a generated function failed")
+                    "ChooseKernel: a generated steering function failed")
             return None
         return int(j), _Row(self._out.copy(), self.n), 0, None
 
@@ -140,54 +168,54 @@ class _Row:
 
 
 class RewireKernel:
-    """Rewire's candidate selection (nodes dearer than the new one, then the exact test)
-    and its fixed-steering batch (goal row last) in one C call (``kr_rewire``)."""
+    """Rewire's candidates (nodes dearer than the new one; non-delayed: then the exact
+    test) and their fixed-steering batch from the new node, goal row last, in one C call:
+    ``kr_rewire`` (optimal arrival times, ``fixed_opt``) or, delayed, ``kr_rewire_at``
+    (heuristic arrival times, ``fixed_cost``)."""
 
-    def __init__(self, lib, planner, exact: ExactKernel):
+    def __init__(self, lib, planner, exact: ExactKernel | None, steer: int):
         model = planner.model
-        call = model._call
-        widths = call.widths["fixed_opt"]
+        self.delayed = exact is None
+        widths = model._call.widths["fixed_cost" if self.delayed else "fixed_opt"]
         self._planner, self.n = planner, model.n
         self._widths = np.array(widths, dtype=np.int64)
         self._p = _ChooseParams(
-            ex=exact._pp, ep=None,
-            steer=ctypes.cast(call.lib.kr_batch_fixed_opt, ctypes.c_void_p).value,
-            poly=None, undecided=None, n=model.n, tw=model.n, nout=len(widths),
-            widths=self._widths.ctypes.data_as(_L))
+            ex=None if exact is None else exact._pp, ep=None, steer=steer, poly=None,
+            undecided=None, n=model.n, tw=model.n, nout=len(widths),
+            widths=self._widths.ctypes.data_as(_L), at=int(self.delayed))
         self._keep = exact
         self._pp = ctypes.addressof(self._p)
         self._counts = np.zeros(N_COUNTS, dtype=np.int64)
         self._counts_ptr = self._counts.ctypes.data
         self._cap = 0
         self._grow(256)
-        self._fn = lib.kr_rewire
+        self._fn = lib.kr_rewire_at if self.delayed else lib.kr_rewire
 
     def _grow(self, cap):
         self._cap = cap
         self._res = np.empty(cap * int(self._widths.sum()))
         self._sel = np.empty(cap, dtype=np.int64)
+        self._tf = np.empty(cap)
         self._res_ptr, self._sel_ptr = self._res.ctypes.data, self._sel.ctypes.data
-        offs = np.concatenate([[0], np.cumsum(self._widths[:6]) * cap]).tolist()
-        self._offs = offs
+        self._tf_ptr = self._tf.ctypes.data
+        self._offs = np.concatenate([[0], np.cumsum(self._widths[:6]) * cap]).tolist()
 
     @classmethod
     def for_planner(cls, planner):
-        """The kernel of a non-delayed planner whose Rewire uses the exact test on compiled
-        fixed steering, or None."""
-        ex = planner.bound_rewire
-        kern = getattr(ex, "_kernel", None)
-        if kern is None or planner.delayed or planner.nlp is not None:
+        """The kernel of a planner without NLP edges on compiled fixed steering whose
+        Rewire uses the exact test (non-delayed) or the heuristic times (delayed), or None."""
+        if planner.nlp is not None or not enabled():
             return None
-        call = getattr(planner.model, "_call", None)
-        if not hasattr(getattr(call, "lib", None), "kr_batch_fixed_opt"):
-            return None
-        sig = planner.model.manifest["functions"].get("fixed_opt")
-        if sig is None or \
-                tuple(o[0] for o in sig["outputs"][:6]) != STEER_OUTPUTS or \
-                len(sig["outputs"]) > 16:
-            return None
-        lib = _library()
-        return None if lib is None else cls(lib, planner, kern)
+        if planner.delayed:
+            exact = None
+            steer = _batch_fn(planner, "fixed_cost", COST_OUTPUTS)
+        else:
+            exact = getattr(planner.bound_rewire, "_kernel", None)
+            steer = _batch_fn(planner, "fixed_opt", STEER_OUTPUTS)
+            if exact is None:
+                return None
+        lib = _library() if steer is not None else None
+        return None if lib is None else cls(lib, planner, exact, steer)
 
     def flush(self):
         steer, cand, pruned = self._counts[[0, 1, 6]].tolist()
@@ -197,10 +225,12 @@ class RewireKernel:
         c["candidates"] += cand
         c["bound_pruned"] += pruned
 
-    def rewire(self, x0, start, c0, ci, j, small, safety, goal):
+    def rewire(self, x0, start, c0, ci, j, goal, small=0, safety=0.0, dist=None, speed=1.0,
+               min_tf=0.0, goal_dist=0.0):
         """(indices of the Rewire candidates among the rows of x0, their fixed-steering
         batch from ``start`` with the goal's row last when ``goal`` is not None, or None
-        when there are no rows)."""
+        when there are no rows). Non-delayed: ``small``, ``safety`` as the exact test's;
+        delayed: arrival times max(dist / speed, min_tf), the goal's from ``goal_dist``."""
         K = len(c0)
         if K + 1 > self._cap:
             self._grow(2 * (K + 1))
@@ -210,20 +240,30 @@ class RewireKernel:
             c0 = np.ascontiguousarray(c0)
         if not start.flags.c_contiguous:
             start = np.ascontiguousarray(start)
-        m = self._fn(self._pp, K, x0.ctypes.data, start.ctypes.data, c0.ctypes.data, ci, j,
-                     small, safety, None if goal is None else goal.ctypes.data, self._sel_ptr,
-                     self._res_ptr, self._cap, self._counts_ptr)
+        g = None if goal is None else goal.ctypes.data
+        if self.delayed:
+            dist = np.ascontiguousarray(dist, dtype=float)
+            m = self._fn(self._pp, K, x0.ctypes.data, start.ctypes.data, c0.ctypes.data, ci,
+                         j, dist.ctypes.data, speed, min_tf, g, goal_dist, self._sel_ptr,
+                         self._res_ptr, self._cap, self._tf_ptr, self._counts_ptr)
+        else:
+            m = self._fn(self._pp, K, x0.ctypes.data, start.ctypes.data, c0.ctypes.data, ci,
+                         j, small, safety, g, self._sel_ptr, self._res_ptr, self._cap,
+                         self._counts_ptr)
         if m == -2:
             self.flush()
-            raise RuntimeError("kr_rewire: the generated fixed steering failed")
+            raise RuntimeError("RewireKernel: the generated fixed steering failed")
         sel = self._sel[:m].copy()
         rows = m + (goal is not None)
         if not rows:
             return sel, None
         r, o, n = self._res, self._offs, self.n
-        b = _Batch(r[o[0]:o[0] + rows].copy(), r[o[1]:o[1] + rows].copy(),
-                   r[o[2]:o[2] + rows].copy(), r[o[3]:o[3] + rows].copy(),
-                   r[o[4]:o[4] + rows * n].reshape(rows, n).copy(),
+        if self.delayed:      # fixed_cost: cost, running, penalty, lam, xf, ...
+            tf, o = self._tf[:rows].copy(), [None] + o
+        else:
+            tf = r[o[0]:o[0] + rows].copy()
+        b = _Batch(tf, r[o[1]:o[1] + rows].copy(), r[o[2]:o[2] + rows].copy(),
+                   r[o[3]:o[3] + rows].copy(), r[o[4]:o[4] + rows * n].reshape(rows, n).copy(),
                    r[o[5]:o[5] + rows * n].reshape(rows, n).copy())
         return sel, b
 

@@ -120,9 +120,10 @@ def test_exact_kernel_matches_numpy(model_name, monkeypatch):
                                           slow.can_matter_h(hs, s[sub], sub))
 
 
-@pytest.mark.parametrize("problem_name,planner_name", [("di2d", "kino"),
-                                                       ("di2d", "kinodynamic"),
-                                                       ("quadrotor", "kino")])
+@pytest.mark.parametrize("problem_name,planner_name", [
+    ("di2d", "kino"), ("di2d", "kinodynamic"), ("di2d", "kino-delayed"),
+    ("di2d", "kinodynamic-delayed"), ("di2d_region", "kino"), ("quadrotor", "kino"),
+    ("quadrotor", "kino-delayed")])
 def test_kernels_off_gives_the_same_tree(problem_name, planner_name, monkeypatch):
     """KINORRT_KERNELS=0 (numpy paths) grows the same tree, with the same counts, as the
     compiled paths."""
