@@ -9,7 +9,13 @@
  *   poly_valid records), or -1 (undecided or bad input: the Python checker decides).
  * kr_exact_h / kr_exact_keep / kr_exact_est: ExactCost.h, can_matter_h and estimate
  *   (kinorrt/planner_exact.py) for a batch of edges.
- * All matrices are row-major doubles, laid out as the Python side documents.
+ * kr_choose / kr_choose_at: ChooseParent (exact test; delayed: heuristic arrival times),
+ *   steering through the model's kr_batch_* and checking edges with kr_edge.
+ * kr_rewire / kr_rewire_at: Rewire's candidates and their fixed-steering batch.
+ * kr_within: NearestIndex's brute-force radius scan.
+ * Each replaces a numpy path of the same result (kinorrt/kernels.py,
+ * kinorrt/planner_kernels.py, tests/test_kernels.py). All matrices are row-major doubles,
+ * laid out as the Python side documents.
  */
 #include <math.h>
 #include <stdlib.h>
@@ -33,20 +39,22 @@ typedef struct {
 #define KMAX 16                       /* coefficients per row (checked by the caller) */
 #define RMAX 64                       /* bounded rows */
 
-/* hull of row a (k1 coefficients) on 8 pieces: W (8 k1), min, max; 0 if not finite */
+/* hull of row a (k1 coefficients) on 8 pieces: W (8 k1), min, max; 0 if a value is not
+ * finite (NaN or infinite: the Python checker raises its error) */
 static int hull8(const double *a, const double *S, long long k1, double *W,
                  double *mn, double *mx) {
     long long q, k, w = 8 * k1;
-    double lo = INFINITY, hi = -INFINITY;
+    double lo = INFINITY, hi = -INFINITY, all = 0.0;
     for (q = 0; q < w; q++) {
         double v = 0.0;
         for (k = 0; k < k1; k++) v += a[k] * S[k * w + q];
         W[q] = v;
+        all += v - v;                  /* NaN once any v is NaN or infinite */
         if (v < lo) lo = v;
         if (v > hi) hi = v;
     }
     *mn = lo; *mx = hi;
-    return isfinite(lo) && isfinite(hi);
+    return all == 0.0;
 }
 
 /* whether a value of the row at tau = q / 8 (8-piece coefficients W) lies outside [lo, hi] */

@@ -196,3 +196,16 @@ def test_a_failed_build_falls_back_with_a_warning(monkeypatch):
         assert ExactCost.for_model(m, m.sampled)._kernel is None
     finally:
         kernels._library.cache_clear()
+
+
+def test_edge_kernel_leaves_non_finite_edges_to_the_checker():
+    """A NaN or infinite state gives no verdict in C, so poly_valid raises its error."""
+    m = load_model("double_integrator_2d")
+    ch = EdgeChecker(World(np.zeros(2), np.full(2, 20.0), [Sphere(np.array([5.0, 5.0]), 1.0)]),
+                     np.arange(2))
+    ek = kernels.EdgeKernel.for_planner(ch, m)
+    lam = np.array([0.1, -0.2, 0.3, 0.1])
+    for bad in (np.nan, np.inf):
+        assert ek.valid(np.array([2.0, bad, 0.0, 0.0]), lam, 1.0) is None
+        assert ek.valid(np.array([2.0, 2.0, 0.0, 0.0]), lam * bad, 1.0) is None
+    assert ek.valid(np.array([2.0, 2.0, 0.0, 0.0]), lam, np.nan) is None
