@@ -1,11 +1,12 @@
 """ChooseParent and Rewire of `kinorrt.planner` in single C calls (``kernels.c``).
 
 `ChooseKernel` runs `kinorrt.planner_connect._choose_exact` (exact test, estimate order,
-growing steering batches, edge checks) in ``kr_choose``; `RewireKernel` runs Rewire's
-candidate selection and its fixed-steering batch in ``kr_rewire``. Both call the model's
-compiled ``kr_batch_*`` functions directly, gather their counts in C (`flush` adds them to the
-planner's), and exist only where the numpy path they replace would run the exact test on
-compiled steering (see `kinorrt.kernels`). The trees and counts equal the numpy path's
+growing steering batches, edge checks) in ``kr_choose``, or for the delayed variants
+`choose_parent`'s heuristic-time batch in ``kr_choose_at``; `RewireKernel` runs Rewire's
+candidate selection and its fixed-steering batch in ``kr_rewire`` / ``kr_rewire_at``. Both
+call the model's compiled ``kr_batch_*`` functions directly, gather their counts in C (`flush`
+adds them to the planner's), and exist only for compiled steering without NLP edges, where
+the kernels are enabled (see `kinorrt.kernels`). The trees and counts equal the numpy path's
 (tests/test_kernels.py).
 """
 from __future__ import annotations
