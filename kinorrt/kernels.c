@@ -561,24 +561,20 @@ long long kr_rewire_select(const ExactParams *ex, long long K, const double *x0,
     return kept;
 }
 
-/* Rewire of a new node in one call: the candidates of kr_rewire_select (cp->ex is the
- * fixed-steering ExactParams), then one fixed-steering batch (cp->steer) from start to
- * those rows of x0 and, when goal is not NULL, to the goal (the last row). Output o of row
- * q goes to res[off_o + q * widths[o]], off_o = cap * (widths[0] + ... + widths[o-1]), for
- * cap >= K + 1 rows. Returns the number of candidates (their indices in sel), or -2 if the
- * steering failed. counts: as kr_choose's. */
-long long kr_rewire(const ChooseParams *cp, long long K, const double *x0, const double *start,
-                    const double *c0, double ci, long long j, long long small, double safety,
-                    const double *goal, long long *sel, double *res, long long cap,
-                    long long *counts) {
-    long long n = cp->n, m, rows, k, o, off = 0;
-    m = kr_rewire_select(cp->ex, K, x0, start, c0, ci, j, small, safety, sel,
-                         counts + C_PRUNED);
-    rows = m + (goal != NULL);
+/* One fixed-steering batch (cp->steer) from start to the rows sel[0..m) of x0 and, when
+ * goal is not NULL, to the goal (the last row), at the arrival times tf when cp->at. Output
+ * o of row q goes to res[off_o + q * widths[o]], off_o = cap * (widths[0] + ... +
+ * widths[o-1]). Returns m, or -2 if the steering failed. */
+static long long rewire_batch(const ChooseParams *cp, const double *x0, const double *start,
+                              const long long *sel, long long m, const double *goal,
+                              const double *tf, double *res, long long cap,
+                              long long *counts) {
+    long long n = cp->n, rows = m + (goal != NULL), k, o, off = 0;
     if (!rows) return 0;
     double *xin = malloc(sizeof(double) * (size_t)(2 * rows * n));
+    if (!xin) return -2;
     double *tin = xin + rows * n, *outs[16];
-    const double *in[2] = {xin, tin};
+    const double *in[3] = {xin, tin, tf};
     for (k = 0; k < rows; k++) {
         memcpy(xin + k * n, start, sizeof(double) * (size_t)n);
         memcpy(tin + k * n, k < m ? x0 + sel[k] * n : goal, sizeof(double) * (size_t)n);
@@ -589,6 +585,19 @@ long long kr_rewire(const ChooseParams *cp, long long K, const double *x0, const
     k = cp->steer(rows, in, outs);
     free(xin);
     return k ? -2 : m;
+}
+
+/* Rewire of a new node in one call: the candidates of kr_rewire_select (cp->ex is the
+ * fixed-steering ExactParams), then their rewire_batch (fixed_opt) with the goal row last
+ * when goal is not NULL, for cap >= K + 1 rows. Returns the number of candidates (their
+ * indices in sel), or -2. counts: as kr_choose's. */
+long long kr_rewire(const ChooseParams *cp, long long K, const double *x0, const double *start,
+                    const double *c0, double ci, long long j, long long small, double safety,
+                    const double *goal, long long *sel, double *res, long long cap,
+                    long long *counts) {
+    long long m = kr_rewire_select(cp->ex, K, x0, start, c0, ci, j, small, safety, sel,
+                                   counts + C_PRUNED);
+    return rewire_batch(cp, x0, start, sel, m, goal, NULL, res, cap, counts);
 }
 
 /* ---------------------------------------------------------------- delayed variants */
@@ -618,25 +627,12 @@ long long kr_rewire_at(const ChooseParams *cp, long long K, const double *x0,
                        const double *dist, double speed, double min_tf, const double *goal,
                        double goal_dist, long long *sel, double *res, long long cap,
                        double *tf_out, long long *counts) {
-    long long n = cp->n, m = 0, rows, k, o, off = 0;
+    long long m = 0, k;
     for (k = 0; k < K; k++)
         if (c0[k] > ci && k != j) sel[m++] = k;
-    rows = m + (goal != NULL);
-    if (!rows) return 0;
-    double *xin = malloc(sizeof(double) * (size_t)(2 * rows * n));
-    if (!xin) return -2;
-    double *tin = xin + rows * n, *outs[16];
-    const double *in[3] = {xin, tin, tf_out};
-    for (k = 0; k < rows; k++) {
+    for (k = 0; k < m + (goal != NULL); k++) {
         double t = (k < m ? dist[sel[k]] : goal_dist) / speed;
-        memcpy(xin + k * n, start, sizeof(double) * (size_t)n);
-        memcpy(tin + k * n, k < m ? x0 + sel[k] * n : goal, sizeof(double) * (size_t)n);
         tf_out[k] = (t != t || t > min_tf) ? t : min_tf;    /* np.maximum(t, min_tf) */
     }
-    for (o = 0; o < cp->nout && o < 16; o++) { outs[o] = res + off; off += cap * cp->widths[o]; }
-    counts[C_STEER] += 1;
-    counts[C_CAND] += rows;
-    k = cp->steer(rows, in, outs);
-    free(xin);
-    return k ? -2 : m;
+    return rewire_batch(cp, x0, start, sel, m, goal, tf_out, res, cap, counts);
 }

@@ -30,6 +30,11 @@ COST_OUTPUTS = STEER_OUTPUTS[1:]                                        # <kind>
 N_COUNTS = 10          # the counts of kr_choose and kr_rewire (the C_* enum of kernels.c)
 
 
+def _c(a: np.ndarray) -> np.ndarray:
+    """``a`` itself when C-contiguous (the common case: no copy), else a contiguous copy."""
+    return a if a.flags.c_contiguous else np.ascontiguousarray(a)
+
+
 def _batch_fn(planner, name: str, outputs: tuple):
     """Address of the model's compiled ``kr_batch_<name>`` when its outputs begin with
     ``outputs`` (at most 16 outputs), else None."""
@@ -132,12 +137,7 @@ class ChooseKernel:
         """(candidate index, the chosen edge as a one-row batch, 0, None), or None; the
         delayed kernel takes the candidates' arrival times ``tf``. The counts gather in C
         until `flush`."""
-        if not x0.flags.c_contiguous:
-            x0 = np.ascontiguousarray(x0)
-        if not target.flags.c_contiguous:
-            target = np.ascontiguousarray(target)
-        if not c0.flags.c_contiguous:
-            c0 = np.ascontiguousarray(c0)
+        x0, target, c0 = _c(x0), _c(target), _c(c0)
         self._x0 = x0
         if self.delayed:
             tf = np.ascontiguousarray(tf, dtype=float)
@@ -235,12 +235,7 @@ class RewireKernel:
         K = len(c0)
         if K + 1 > self._cap:
             self._grow(2 * (K + 1))
-        if not x0.flags.c_contiguous:
-            x0 = np.ascontiguousarray(x0)
-        if not c0.flags.c_contiguous:
-            c0 = np.ascontiguousarray(c0)
-        if not start.flags.c_contiguous:
-            start = np.ascontiguousarray(start)
+        x0, c0, start = _c(x0), _c(c0), _c(start)
         g = None if goal is None else goal.ctypes.data
         if self.delayed:
             dist = np.ascontiguousarray(dist, dtype=float)
