@@ -148,9 +148,12 @@ class EdgeKernel:
 
     @classmethod
     def for_planner(cls, checker, model):
-        """The kernel for a nilpotent compiled ``model``, or None (no compiler, serialized
+        """The kernel for a nilpotent compiled ``model`` and a plain `EdgeChecker` (not a
+        subclass, whose checks the kernel would bypass), or None (no compiler, serialized
         backend, kernels off, or sizes beyond the C limits)."""
-        if not enabled() or not getattr(model, "nilpotent", False):
+        from kinorrt.geometry import EdgeChecker
+        if not enabled() or not getattr(model, "nilpotent", False) or \
+                type(checker) is not EdgeChecker:     # a subclass may decide differently
             return None
         call = getattr(model, "_call", None)
         if call is None or not hasattr(getattr(call, "lib", None), "kr_batch_poly"):

@@ -209,3 +209,21 @@ def test_edge_kernel_leaves_non_finite_edges_to_the_checker():
         assert ek.valid(np.array([2.0, bad, 0.0, 0.0]), lam, 1.0) is None
         assert ek.valid(np.array([2.0, 2.0, 0.0, 0.0]), lam * bad, 1.0) is None
     assert ek.valid(np.array([2.0, 2.0, 0.0, 0.0]), lam, np.nan) is None
+
+
+def test_a_checker_subclass_keeps_its_own_checks():
+    """The kernels never bypass an EdgeChecker subclass: its poly_valid decides every edge."""
+    from kinorrt.planner import make_planner
+    from kinorrt.problem import load_problem
+    from kinorrt.settings import Budget
+
+    class NoEdges(EdgeChecker):
+        def poly_valid(self, Cx, Cu, tf):
+            return False
+    problem = load_problem("di2d")
+    ch = NoEdges(problem.world, problem.position)
+    p = make_planner("kino", load_model(problem.model), problem, np.random.default_rng(0),
+                     checker=ch)
+    assert p.edge_kernel is None and p.choose_kernel is None
+    r = p.solve(Budget(iterations=50))
+    assert p.tree.n == 1 and r.status.name == "TIMEOUT"
