@@ -15,6 +15,8 @@ array bytes per node.
 """
 from __future__ import annotations
 
+import contextlib
+import os
 import statistics
 import time
 
@@ -44,6 +46,10 @@ def add_arguments(parser):
     parser.add_argument("--nodes", type=positive_int, default=None,
                         help="node budget (default 4000 for di2d/di3d, 2000 for quadrotor)")
     parser.add_argument("--seeds", type=positive_int, default=10, help="seeds 0..N-1 (default 10)")
+    parser.add_argument("--numpy", action="store_true",
+                        help="also run every seed on the numpy paths (KINORRT_KERNELS=0): "
+                             "their time, the speed-up of the compiled kernels, and whether "
+                             "the results are identical")
     parser.add_argument("--scale", action="store_true", help="also run the scale test")
     parser.add_argument("--scale-only", action="store_true", help="only the scale test")
     parser.add_argument("--scale-sizes", type=int_list, default=[1000, 10000, 100000],
@@ -72,7 +78,31 @@ def _one(name, model, problem, seed, nodes, settings=None):
     return time.perf_counter() - t, time.process_time() - c, res
 
 
-def quality(problems, planners, seeds, nodes=None, out=print):
+@contextlib.contextmanager
+def _numpy_paths():
+    """Planners made inside use the numpy paths (`kinorrt.kernels`: KINORRT_KERNELS=0)."""
+    old = os.environ.get("KINORRT_KERNELS")
+    os.environ["KINORRT_KERNELS"] = "0"
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["KINORRT_KERNELS"]
+        else:
+            os.environ["KINORRT_KERNELS"] = old
+
+
+def _same(a, b) -> bool:
+    """The same tree (parents, states, costs), best cost and counts."""
+    return a.cost == b.cost and a.counts == b.counts and a.nodes == b.nodes and \
+        np.array_equal(a.tree_parents, b.tree_parents) and \
+        np.array_equal(a.tree_states, b.tree_states)
+
+
+def quality(problems, planners, seeds, nodes=None, out=print, numpy_too=False):
+    """The quality table; with ``numpy_too`` each run is repeated on the numpy paths, and
+    their median wall time, the speed-up and whether every run gave the same result are
+    printed under each row."""
     rows = []
     for pname in problems:
         problem, model = _load(pname)
@@ -82,8 +112,14 @@ def quality(problems, planners, seeds, nodes=None, out=print):
             + (f", S = {np.diag(model.S).tolist()}" if model.S is not None else ""))
         for name in planners:
             walls, cpus, costs, solved, steer, checks = [], [], [], 0, [], []
+            slow, same = [], 0
             for seed in range(seeds):
                 wall, cpu, res = _one(name, model, problem, seed, n)
+                if numpy_too:
+                    with _numpy_paths():
+                        w0, _, res0 = _one(name, model, problem, seed, n)
+                    slow.append(w0)
+                    same += _same(res, res0)
                 walls.append(wall)
                 cpus.append(cpu)
                 costs.append(res.cost)
@@ -98,6 +134,11 @@ def quality(problems, planners, seeds, nodes=None, out=print):
                          f"{paper[1]:.2f} s / {paper[2]:.2f}" if paper and paper[0] == n
                          else "-"))
             out(_fmt_row(rows[-1]))
+            if numpy_too:
+                w0 = statistics.median(slow)
+                out(f"{'':<10} {'  numpy paths':<20} {'':>6} {w0:>9.3f}   "
+                    f"{w0 / rows[-1][3]:.2f}x slower; same tree, cost and counts in "
+                    f"{same}/{seeds} runs")
     return rows
 
 
@@ -161,7 +202,7 @@ def run(args) -> int:
         print(f"{'problem':<10} {'planner':<20} {'nodes':>6} {'wall(s)':>9} {'cpu(s)':>8} "
               f"{'best cost':>10} "
               f"{'solved':>7} {'steer/n':>8} {'check/n':>8}   paper (time / cost)")
-        quality(problems, planners, args.seeds, args.nodes)
+        quality(problems, planners, args.seeds, args.nodes, numpy_too=args.numpy)
     if args.scale or args.scale_only:
         print(f"scale test: kino on di2d, shrinking radius, gamma {args.gamma}")
         scale(args.scale_sizes, args.gamma)

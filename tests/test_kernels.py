@@ -9,7 +9,8 @@ from kinorrt.geometry import Box, EdgeChecker, Sphere, World
 from kinorrt.planner_exact import ExactCost
 from kinorrt.steering import load_model
 
-pytestmark = pytest.mark.skipif(kernels.artifacts.compiler() is None, reason="no C compiler")
+pytestmark = pytest.mark.skipif(kernels.artifacts.compiler() is None or not kernels.enabled(),
+                                reason="no C compiler, or KINORRT_KERNELS=0")
 
 
 def _world(rng, d, hi):
@@ -227,3 +228,18 @@ def test_a_checker_subclass_keeps_its_own_checks():
     assert p.edge_kernel is None and p.choose_kernel is None
     r = p.solve(Budget(iterations=50))
     assert p.tree.n == 1 and r.status.name == "TIMEOUT"
+
+
+def test_bench_planner_numpy_comparison_reports_identical_runs():
+    """`kinorrt bench planner --numpy`: every run repeated on the numpy paths gives the same
+    tree, cost and counts, and the table says so."""
+    import os
+
+    from kinorrt.bench_planner import quality
+    before = os.environ.get("KINORRT_KERNELS")
+    lines = []
+    rows = quality(["di2d"], ["kino", "kinodynamic-delayed"], 2, nodes=150,
+                   out=lines.append, numpy_too=True)
+    assert len(rows) == 2
+    assert sum("same tree, cost and counts in 2/2 runs" in s for s in lines) == 2
+    assert os.environ.get("KINORRT_KERNELS") == before          # restored
