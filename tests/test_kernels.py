@@ -149,6 +149,29 @@ def test_kernels_off_gives_the_same_tree(problem_name, planner_name, monkeypatch
     assert runs[0][3] == runs[1][3] and runs[0][4] == runs[1][4]
 
 
+@pytest.mark.parametrize("planner_name", ["kino-delayed", "kinodynamic-delayed", "kino"])
+def test_kernels_on_a_non_nilpotent_model(planner_name, monkeypatch):
+    """The drag model (edges sampled, no edge kernel): the delayed variants' Rewire kernel
+    still applies and grows the same tree as the numpy path."""
+    from dataclasses import replace
+
+    from kinorrt.planner import make_planner
+    from kinorrt.problem import load_problem
+    from kinorrt.settings import Budget
+    problem = replace(load_problem("di2d"), model="double_integrator_drag_2d")
+    m = load_model(problem.model)
+    runs = []
+    for flag in ("1", "0"):
+        monkeypatch.setenv("KINORRT_KERNELS", flag)
+        p = make_planner(planner_name, m, problem, np.random.default_rng(3))
+        assert p.edge_kernel is None and p.choose_kernel is None
+        assert (p.rewire_kernel is not None) == (flag == "1" and p.delayed)
+        r = p.solve(Budget(nodes=120))
+        runs.append((p.tree.parent[:p.tree.n].copy(), r.cost, dict(p.counts)))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    assert runs[0][1:] == runs[1][1:]
+
+
 def test_choose_kernel_calls_back_for_undecided_edges_and_reraises(monkeypatch):
     """Tight velocity bounds leave many edges to `EdgeChecker.poly_valid` (called back from
     C, counted once); an error raised there reaches the caller."""
