@@ -24,6 +24,7 @@ import numpy as np
 
 from kinorrt import artifacts
 from kinorrt import polynomial as poly
+from kinorrt.bernstein import pieces
 from kinorrt.errors import BuildError
 
 _P = ctypes.POINTER
@@ -126,7 +127,7 @@ class EdgeKernel:
         pin = _Pinned()
         S8 = poly.edge_mats(dx)["S"][8]
         S8u = poly.edge_mats(du)["S"][8]
-        S2 = poly._pieces(2 * dx, 8)
+        S2 = pieces(2 * dx, 8)
         d = checker.world.dim
         self._p = p = _EdgeParams(
             n=n, m=m, k1=k1, ku1=ku1, nrows=len(checker._rows), nurows=len(checker._urows),

@@ -23,48 +23,10 @@ import math
 
 import numpy as np
 
+from kinorrt.bernstein import bernstein, mm, subdivided
+
 SAFETY = 1e-6          # relative margin: prune only when the bound clears the slack by it
 SUBDIVIDE = 3          # Bernstein bound over 2^3 equal pieces of the time window
-
-
-def _bernstein(deg: int) -> np.ndarray:
-    """Matrix T with bernstein = power_coeffs @ T on [0, 1] (ascending power basis)."""
-    T = np.zeros((deg + 1, deg + 1))
-    for j in range(deg + 1):
-        for k in range(j, deg + 1):
-            T[j, k] = math.comb(k, j) / math.comb(deg, j)
-    return T
-
-
-def _subdivided(T: np.ndarray, levels: int) -> np.ndarray:
-    """Extend the power->Bernstein matrix T (N+1, N+1) to the Bernstein coefficients of
-    the 2^levels equal pieces of [0, 1] (de Casteljau halving), side by side."""
-    N = T.shape[0] - 1
-    left = np.zeros((N + 1, N + 1))       # bernstein on [0, 1/2] from bernstein on [0, 1]
-    right = np.zeros((N + 1, N + 1))
-    for j in range(N + 1):
-        for i in range(j + 1):
-            left[i, j] = math.comb(j, i) / 2.0 ** j
-        for i in range(j, N + 1):
-            right[i, j] = math.comb(N - j, i - j) / 2.0 ** (N - j)
-    mats = [np.eye(N + 1)]
-    for _ in range(levels):
-        mats = [m @ h for m in mats for h in (left, right)]
-    return np.concatenate([T @ m for m in mats], axis=1)
-
-
-# OpenBLAS starts threads above 65536 * 4 multiply-adds per product; for these short,
-# frequent products the start-up costs far more than the work (and on a loaded machine
-# it stalls), so products are split into row blocks below that.
-_MM_LIMIT = 1 << 17
-
-
-def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a @ b (2-D), in row blocks of at most _MM_LIMIT multiply-adds each."""
-    step = max(1, _MM_LIMIT // max(1, a.shape[1] * b.shape[1]))
-    if a.shape[0] <= step:
-        return a @ b
-    return np.concatenate([a[i:i + step] @ b for i in range(0, a.shape[0], step)])
 
 
 class CostBound:
@@ -113,7 +75,7 @@ class CostBound:
         nf = max(2 * deg, 1) + 1                      # coefficients of f (at least t^0, t^1)
         self._scatter = np.zeros((D * D, nf))
         self._scatter[:, :2 * deg + 1] = scatter
-        self._bern = _subdivided(_bernstein(nf - 1), SUBDIVIDE)
+        self._bern = subdivided(bernstein(nf - 1), SUBDIVIDE)
         self._pow_f = np.arange(nf)
         self._pow_g = np.arange(2 * P)
         self._r, self._d = len(r), D
@@ -205,22 +167,22 @@ class CostBound:
         elif target.ndim == 1:                # one target for all (ChooseParent)
             c = self._negcc.copy()
             c[:r] += target
-            Z = _mm(x0, self._negax)
+            Z = mm(x0, self._negax)
             Z += c
         else:
-            Z = _mm(x0, self._negax)
+            Z = mm(x0, self._negax)
             Z += self._negcc
             Z[:, :r] += target
         Z *= s[:, None] ** self._expo
         if self._outer:
-            Y = _mm(Z, self._lbig)
-            B = _mm((Y.reshape(K, D, 1, r) * Y.reshape(K, 1, D, r)).reshape(K, -1),
+            Y = mm(Z, self._lbig)
+            B = mm((Y.reshape(K, D, 1, r) * Y.reshape(K, 1, D, r)).reshape(K, -1),
                     self._sbr)
         else:
             Zr = Z.reshape(K * D, r)
-            W = _mm(Zr, self._g1inv).reshape(K, D, r)
+            W = mm(Zr, self._g1inv).reshape(K, D, r)
             Q = Zr.reshape(K, D, r) @ W.transpose(0, 2, 1)                    # (K, D, D)
-            B = _mm(Q.reshape(K, D * D), self._sb)
+            B = mm(Q.reshape(K, D * D), self._sb)
         B += s[:, None] * self._b1
         return B.min(axis=1)
 

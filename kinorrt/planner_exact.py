@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinorrt.planner_bound import _MM_LIMIT, CostBound, _bernstein, _subdivided
+from kinorrt.bernstein import bernstein, mmc, subdivided
+from kinorrt.planner_bound import CostBound
 
 SAFETY = 1e-6          # relative widening of the slack (plus 1e-12 absolute)
 PIECES = 4             # Bernstein coefficients on 2^4 equal pieces of [0, 1]
@@ -34,15 +35,6 @@ TWO_STAGE = 64         # above this many edges, the one-piece test goes first
 GRID = np.geomspace(0.02, 50.0, 40)   # arrival times of `estimate`: every 4th first
 COARSE = np.array(list(range(0, len(GRID), 4)) + [len(GRID) - 1])
 REACH = 3                             # ... then those within 3 of the best of them
-
-
-def _mmc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a @ b in column blocks of b of at most _MM_LIMIT multiply-adds each (no OpenBLAS
-    threads; see `kinorrt.planner_bound._mm`)."""
-    step = max(1, _MM_LIMIT // max(1, a.shape[0] * a.shape[1]))
-    if b.shape[1] <= step:
-        return a @ b
-    return np.concatenate([a @ b[:, i:i + step] for i in range(0, b.shape[1], step)], axis=1)
 
 
 class ExactCost:
@@ -90,8 +82,8 @@ class ExactCost:
             for f in range(E):
                 sc[e, f, :, e + f] = 1.0
         self._scq = sc.reshape(E * E * r, N + 1).T.copy()       # (N + 1, E E r)
-        self._bern = _subdivided(_bernstein(N), PIECES).T.copy()  # (pieces (N + 1), N + 1)
-        self._bern1 = _bernstein(N).T.copy()
+        self._bern = subdivided(bernstein(N), PIECES).T.copy()  # (pieces (N + 1), N + 1)
+        self._bern1 = bernstein(N).T.copy()
         self._vgrid = (GRID[None, :] ** (np.arange(N + 1) - self.b2)[:, None]).T.copy()
         self._pow = (np.arange(N + 1) - self.b2)[:, None].astype(float)
         from kinorrt.kernels import ExactKernel
@@ -114,18 +106,18 @@ class ExactCost:
         if self._kernel is not None:
             return self._kernel.h(x0, target)
         if x0.ndim == 1:                 # one start for all (Rewire)
-            W = _mmc(self._TT, target.T)
+            W = mmc(self._TT, target.T)
             W += (x0 @ self._M + self._const)[:, None]
         else:
-            W = _mmc(self._MT, x0.T)
+            W = mmc(self._MT, x0.T)
             if target.ndim == 1:         # one target for all (ChooseParent)
                 W += (target @ self._T + self._const)[:, None]
             else:
-                W += _mmc(self._TT, target.T)
+                W += mmc(self._TT, target.T)
                 W += self._const[:, None]
         E, r, K = self.E, self.r, W.shape[1]
         prod = W.reshape(E, 1, r, K) * W.reshape(1, E, r, K)
-        h = _mmc(self._scq, prod.reshape(E * E * r, K))
+        h = mmc(self._scq, prod.reshape(E * E * r, K))
         h[self.b2 + 1] += 1.0
         return h
 
@@ -147,11 +139,11 @@ class ExactCost:
         P *= h
         P[self.b2] -= s
         if P.shape[1] <= TWO_STAGE:
-            return ~(_mmc(self._bern, P).min(axis=0) >= 0.0)
+            return ~(mmc(self._bern, P).min(axis=0) >= 0.0)
         keep = ~((self._bern1 @ P).min(axis=0) >= 0.0)
         idx = keep.nonzero()[0]
         if len(idx):
-            keep[idx] = ~(_mmc(self._bern, P[:, idx]).min(axis=0) >= 0.0)
+            keep[idx] = ~(mmc(self._bern, P[:, idx]).min(axis=0) >= 0.0)
         return keep
 
     def estimate(self, h) -> np.ndarray:
@@ -159,7 +151,7 @@ class ExactCost:
         the GRID and at the GRID times within REACH of the best of them."""
         if self._kernel is not None:
             return self._kernel.estimate(h)
-        V = _mmc(self._vgrid[COARSE], h)                     # (coarse, K)
+        V = mmc(self._vgrid[COARSE], h)                     # (coarse, K)
         near = COARSE[V.argmin(axis=0)][:, None] + np.arange(-REACH, REACH + 1)
         near = np.clip(near, 0, len(GRID) - 1)               # (K, 2 REACH + 1)
         fine = np.einsum("kjm,mk->kj", self._vgrid[near], h)

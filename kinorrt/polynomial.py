@@ -10,33 +10,15 @@ undecided reaches `real_roots` (companion eigenvalues, batched into one call).
 from __future__ import annotations
 
 from functools import lru_cache
-from math import comb, inf, sqrt
+from math import inf, sqrt
 
 import numpy as np
 
+from kinorrt.bernstein import bernstein, pieces
 from kinorrt.errors import ProblemError
 
 PIECES = (8, 64)          # subdivision levels: coarse pieces, then fine pieces if needed
 PY_OBSTACLES = 32         # hull tests loop in plain Python up to this many obstacles
-
-
-def _bern(n: int) -> np.ndarray:
-    """Power -> Bernstein coefficients on [0, 1] for degree n (b = a @ T)."""
-    return np.array([[comb(j, i) / comb(n, i) if i <= j else 0.0 for j in range(n + 1)]
-                     for i in range(n + 1)])
-
-
-def _pieces(n: int, L: int) -> np.ndarray:
-    """Power coefficients on [0, 1] -> Bernstein coefficients on each of the L pieces
-    [j / L, (j + 1) / L], as one (n+1, L (n+1)) matrix; block j holds piece j."""
-    T = _bern(n)
-    blocks = []
-    for j in range(L):
-        a, h = j / L, 1.0 / L          # tau = a + h u: power coefficients in u (exact)
-        Q = np.array([[comb(i, m) * a ** (i - m) * h ** m if m <= i else 0.0
-                       for m in range(n + 1)] for i in range(n + 1)])
-        blocks.append(Q @ T)
-    return np.hstack(blocks)
 
 
 @lru_cache(maxsize=None)
@@ -45,13 +27,13 @@ def edge_mats(k: int):
     Bernstein on L pieces for L in PIECES; ``sq[L]``, ``lin[L]`` taking P^T P flattened and
     c^T P (P: (d, k+1) power rows) to the piecewise degree-2k Bernstein coefficients of
     |p|^2 and -2 c.p; ``V8`` the power basis (k+1, 9) at tau = j / 8 (0..8)."""
-    T = _bern(k)
-    S = {L: _pieces(k, L) for L in PIECES}
+    T = bernstein(k)
+    S = {L: pieces(k, L) for L in PIECES}
     sq_map = np.zeros(((k + 1) ** 2, 2 * k + 1))
     sq_map[np.arange((k + 1) ** 2), (np.arange(k + 1)[:, None] + np.arange(k + 1)).ravel()] = 1
     sq, lin = {}, {}
     for L in PIECES:
-        S2 = _pieces(2 * k, L)
+        S2 = pieces(2 * k, L)
         sq[L], lin[L] = sq_map @ S2, -2.0 * S2[: k + 1]
     V8 = np.linspace(0.0, 1.0, 9)[None, :] ** np.arange(k + 1)[:, None]
     out = dict(T=T, S=S, sq=sq, lin=lin, V8=V8)
@@ -151,7 +133,7 @@ def box_hit(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, r: float) -> bool:
     groups: dict = {}
     for j, key in enumerate(map(tuple, keys.T)):
         groups.setdefault(key, []).append(j)
-    for key, pieces in groups.items():
+    for key, members in groups.items():
         g = np.zeros(2 * k1 - 1)
         g[0] = -r * r
         for i, side in enumerate(key):
@@ -159,7 +141,7 @@ def box_hit(A: np.ndarray, lo: np.ndarray, hi: np.ndarray, r: float) -> bool:
                 q = F[i] if side > 0 else F[d + i]
                 g += np.convolve(q, q)
         crit = critical_points(g)
-        for j in pieces:
+        for j in members:
             c = crit[(crit >= t[j]) & (crit <= t[j + 1])]
             if polyval(g, np.concatenate([c, t[j:j + 2]])).min() < 0:
                 return True
