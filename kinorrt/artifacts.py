@@ -94,21 +94,34 @@ def cache_dir() -> Path:
 def build(c_file: Path, cc: str, extra: tuple = ()) -> Path:
     """Compile c_file into the cache (once per content hash, with CFLAGS + ``extra``);
     return the shared object."""
-    text = c_file.read_bytes()
+    return build_text(c_file.stem, c_file.read_bytes(), cc, extra, source=c_file)
+
+
+def build_text(name: str, text: bytes, cc: str, extra: tuple = (),
+               source: Path | None = None) -> Path:
+    """Compile the C ``text`` (read from ``source``, else written to the cache as
+    ``<name>.c``) into ``<cache>/<hash of text and flags>/<name>.so``, once; atomically, so
+    two processes may build at once. Returns the shared object."""
     flags = (*CFLAGS, *extra)
     key = hashlib.sha256(text + " ".join(flags).encode()).hexdigest()[:24]
     out_dir = cache_dir() / key
-    lib = out_dir / (c_file.stem + ".so")
+    lib = out_dir / (name + ".so")
     if lib.is_file():
         return lib
     out_dir.mkdir(parents=True, exist_ok=True)
+    if source is None:
+        source = out_dir / (name + ".c")
+        fd, tmp_c = tempfile.mkstemp(dir=out_dir, prefix=".src-", suffix=".c")
+        with os.fdopen(fd, "wb") as f:
+            f.write(text)
+        os.replace(tmp_c, source)
     fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".build-", suffix=".so")
     os.close(fd)
     try:
-        proc = subprocess.run([cc, *flags, "-o", tmp, str(c_file), "-lm"],
+        proc = subprocess.run([cc, *flags, "-o", tmp, str(source), "-lm"],
                               capture_output=True, text=True, check=False)
         if proc.returncode != 0:
-            raise BuildError(f"compiling {c_file} failed (exit {proc.returncode}):\n"
+            raise BuildError(f"compiling {source} failed (exit {proc.returncode}):\n"
                              f"{proc.stderr.strip()}")
         os.replace(tmp, lib)
     finally:

@@ -1,4 +1,4 @@
-"""Compiled fast paths of the planner's hot loops (``kernels.c``, loaded through ctypes).
+"""Compiled fast paths of the planner's hot loops (``kinorrt/csrc/*.c``, through ctypes).
 
 `EdgeKernel` decides most polynomial edges in one call: it runs the model's generated
 ``kr_batch_poly`` and the 8-piece Bernstein certificates of `kinorrt.geometry.EdgeChecker`
@@ -8,7 +8,8 @@ computes `kinorrt.planner_exact.ExactCost`'s h, estimate and sign test for a bat
 `within_scan` is `kinorrt.nearest.NearestIndex`'s brute-force radius scan. ChooseParent and
 Rewire in one call each are in `kinorrt.planner_kernels`.
 
-``kernels.c`` is compiled on first use into the artifact cache (`kinorrt.artifacts.build`).
+The C files of ``kinorrt/csrc`` are compiled on first use, as one unit, into the artifact
+cache (`kinorrt.artifacts.build_text`).
 Without a C compiler, with the model's serialized backend, or with ``KINORRT_KERNELS=0`` the
 kernels are unavailable (``None``) and the numpy paths run: same decisions, slower.
 """
@@ -31,8 +32,10 @@ _P = ctypes.POINTER
 _D = _P(ctypes.c_double)
 _L = _P(ctypes.c_longlong)
 _ll = ctypes.c_longlong
-SOURCE = Path(__file__).with_name("kernels.c")
-KMAX, RMAX, WMAX, HMAX = 16, 64, 256, 64      # the array limits of kernels.c
+# the C files, compiled in this order as one translation unit (each uses the ones before)
+SOURCES = tuple(Path(__file__).with_name("csrc") / f
+                for f in ("edge.c", "exact.c", "choose.c", "rewire.c", "scan.c"))
+KMAX, RMAX, WMAX, HMAX = 16, 64, 256, 64      # the array limits of csrc/edge.c, exact.c
 CAUSES = {0: "rejected_obstacle", 2: "rejected_domain", 3: "rejected_state_bound",
           4: "rejected_input_bound"}                # kr_edge's verdicts -> checker counts
 
@@ -62,8 +65,10 @@ def _library():
     cc = artifacts.compiler()
     if cc is None:
         return None
+    text = b"".join(f.read_bytes() for f in SOURCES)
     try:      # no fused multiply-adds: the kernels round like the numpy paths they replace
-        lib = ctypes.CDLL(str(artifacts.build(SOURCE, cc, ("-ffp-contract=off",))))
+        lib = ctypes.CDLL(str(artifacts.build_text("kernels", text, cc,
+                                                   ("-ffp-contract=off",))))
     except (BuildError, OSError) as e:
         warnings.warn(f"kinorrt kernels unavailable, using the numpy paths: {e}",
                       RuntimeWarning, stacklevel=2)
@@ -134,7 +139,8 @@ class EdgeKernel:
             d=d, ns=len(ob._sr2), nb=len(ob._br),
             rows=pin.ptr(checker._rows, np.int64), urows=pin.ptr(checker._urows, np.int64),
             lo=pin.ptr(checker._lo_t), hi=pin.ptr(checker._hi_t),
-            ulo=pin.ptr(getattr(checker, "_ulo_t", [])), uhi=pin.ptr(getattr(checker, "_uhi_t", [])),
+            ulo=pin.ptr(getattr(checker, "_ulo_t", [])),
+            uhi=pin.ptr(getattr(checker, "_uhi_t", [])),
             sc=pin.ptr(ob._sc.reshape(-1)), sr2=pin.ptr(ob._sr2),
             glo=pin.ptr(ob._glo.reshape(-1)), ghi=pin.ptr(ob._ghi.reshape(-1)),
             blo=pin.ptr(ob._blo.reshape(-1)), bhi=pin.ptr(ob._bhi.reshape(-1)),

@@ -1,4 +1,5 @@
-"""ChooseParent and Rewire of `kinorrt.planner` in single C calls (``kernels.c``).
+"""ChooseParent and Rewire of `kinorrt.planner` in single C calls (``csrc/choose.c``,
+``csrc/rewire.c``).
 
 `ChooseKernel` runs `kinorrt.planner_connect._choose_exact` (exact test, estimate order,
 growing steering batches, edge checks) in ``kr_choose``, or for the delayed variants
@@ -27,7 +28,7 @@ class _ChooseParams(ctypes.Structure):
 _EDGE_CB = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_longlong, _D, ctypes.c_double)
 STEER_OUTPUTS = ("tf", "cost", "running", "penalty", "lam", "xf")    # <kind>_opt
 COST_OUTPUTS = STEER_OUTPUTS[1:]                                        # <kind>_cost
-N_COUNTS = 10          # the counts of kr_choose and kr_rewire (the C_* enum of kernels.c)
+N_COUNTS = 10          # the counts of kr_choose and kr_rewire (the C_* enum of csrc/choose.c)
 
 
 def _c(a: np.ndarray) -> np.ndarray:

@@ -212,7 +212,7 @@ def test_a_failed_build_falls_back_with_a_warning(monkeypatch):
     def broken(*a, **k):
         raise BuildError("compiling kernels.c failed (exit 1): boom")
     kernels._library.cache_clear()
-    monkeypatch.setattr(artifacts, "build", broken)
+    monkeypatch.setattr(artifacts, "build_text", broken)
     try:
         with pytest.warns(RuntimeWarning, match="numpy paths.*boom"):
             assert kernels._library() is None
@@ -306,3 +306,21 @@ def test_kernels_off_same_tree_on_random_worlds(trial, monkeypatch):
         np.testing.assert_array_equal(runs[0][0], runs[1][0])
         np.testing.assert_array_equal(runs[0][1], runs[1][1])
         assert runs[0][2:] == runs[1][2:], name
+
+
+def test_build_text_caches_by_content_and_reports_compiler_errors(tmp_path, monkeypatch):
+    """`artifacts.build_text` (how the kernels are built): the source is written beside the
+    shared object, a second build of the same text reuses it, other text builds anew, and a
+    compiler error is a BuildError with the compiler's message."""
+    from kinorrt import artifacts
+    from kinorrt.errors import BuildError
+    monkeypatch.setenv("KINORRT_CACHE", str(tmp_path))
+    cc = artifacts.compiler()
+    lib = artifacts.build_text("k", b"int kr_one(void) { return 1; }\n", cc)
+    assert lib.is_file() and lib.with_suffix(".c").read_bytes().startswith(b"int kr_one")
+    mtime = lib.stat().st_mtime_ns
+    assert artifacts.build_text("k", b"int kr_one(void) { return 1; }\n", cc) == lib
+    assert lib.stat().st_mtime_ns == mtime
+    assert artifacts.build_text("k", b"int kr_two(void) { return 2; }\n", cc) != lib
+    with pytest.raises(BuildError, match="(?s)compiling .*k.c failed.*error"):
+        artifacts.build_text("k", b"int kr_bad( {\n", cc)
