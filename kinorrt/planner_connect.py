@@ -81,15 +81,8 @@ def choose_parent(planner, cand, x0, xnew, dist, c0):
         rest = rest[keep]
     if len(rest) == 0:
         return found
-    b2 = parent_batch(planner, x0[rest], xnew, dist[rest])
-    tot2, order = _ascending(c0[rest] + b2.cost)
-    for q in order:
-        if not tot2[q] < best:
-            break
-        ok, e = _parent_ok(planner, x0[rest[q]], xnew, b2, q)
-        if ok:
-            return int(rest[q]), b2, q, e
-    return found
+    better = _first_valid(planner, rest, x0, xnew, c0, best)   # staged: never delayed
+    return found if better is None else better[:4]
 
 
 def _choose_exact(planner, x0, xnew, c0):
