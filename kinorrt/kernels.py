@@ -83,9 +83,6 @@ def _library():
         f.restype = None
     lib.kr_choose.argtypes = [vp, _ll, vp, vp, vp, _ll, ctypes.c_double, vp, vp]
     lib.kr_choose.restype = ctypes.c_longlong
-    lib.kr_rewire_select.argtypes = [vp, _ll, vp, vp, vp, ctypes.c_double, _ll, _ll,
-                                     ctypes.c_double, vp, vp]
-    lib.kr_rewire_select.restype = ctypes.c_longlong
     lib.kr_rewire.argtypes = [vp, _ll, vp, vp, vp, ctypes.c_double, _ll, _ll, ctypes.c_double,
                               vp, vp, vp, _ll, vp]
     lib.kr_rewire.restype = ctypes.c_longlong
@@ -101,6 +98,10 @@ def _library():
 
 
 def _arr(a, dtype=float) -> np.ndarray:
+    """``a`` as a C-contiguous array of ``dtype``: itself when it already is one (no copy,
+    the common case on the hot paths)."""
+    if type(a) is np.ndarray and a.dtype == dtype and a.flags.c_contiguous:
+        return a
     return np.ascontiguousarray(np.asarray(a, dtype=dtype))
 
 
@@ -259,8 +260,7 @@ def within_scan():
         if buf[0].shape[0] < hi - lo:
             buf[0] = np.empty(2 * (hi - lo), dtype=np.int64)
         out = buf[0]
-        if not q.flags.c_contiguous:
-            q = np.ascontiguousarray(q)
+        q = _arr(q)
         c = fn(X.ctypes.data, X.shape[1], X.shape[0], lo, hi, q.ctypes.data, r2,
                out.ctypes.data)
         return out[:c].copy()

@@ -16,7 +16,7 @@ import ctypes
 
 import numpy as np
 
-from kinorrt.kernels import _L, _D, _ll, EdgeKernel, ExactKernel, _library, enabled
+from kinorrt.kernels import _D, _L, EdgeKernel, ExactKernel, _arr, _library, _ll, enabled
 
 
 class _ChooseParams(ctypes.Structure):
@@ -29,11 +29,6 @@ _EDGE_CB = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_longlong, _D, ctypes.c_double
 STEER_OUTPUTS = ("tf", "cost", "running", "penalty", "lam", "xf")    # <kind>_opt
 COST_OUTPUTS = STEER_OUTPUTS[1:]                                        # <kind>_cost
 N_COUNTS = 10          # the counts of kr_choose and kr_rewire (the C_* enum of csrc/choose.c)
-
-
-def _c(a: np.ndarray) -> np.ndarray:
-    """``a`` itself when C-contiguous (the common case: no copy), else a contiguous copy."""
-    return a if a.flags.c_contiguous else np.ascontiguousarray(a)
 
 
 def _batch_fn(planner, name: str, outputs: tuple):
@@ -65,7 +60,6 @@ class ChooseKernel:
         name = f"{kind}_cost" if self.delayed else f"{kind}_opt"
         call = model._call
         widths = call.widths[name]
-        self._width = sum(widths)
         self.n = n = model.n
         self._tw = n if kind == "fixed" else len(model.sampled)
         self._widths = np.array(widths, dtype=np.int64)
@@ -138,10 +132,10 @@ class ChooseKernel:
         """(candidate index, the chosen edge as a one-row batch, 0, None), or None; the
         delayed kernel takes the candidates' arrival times ``tf``. The counts gather in C
         until `flush`."""
-        x0, target, c0 = _c(x0), _c(target), _c(c0)
+        x0, target, c0 = _arr(x0), _arr(target), _arr(c0)
         self._x0 = x0
         if self.delayed:
-            tf = np.ascontiguousarray(tf, dtype=float)
+            tf = _arr(tf)
             j = self._fn(self._pp, len(x0), x0.ctypes.data, target.ctypes.data,
                          c0.ctypes.data, tf.ctypes.data, self._out_ptr, self._counts_ptr)
         else:
@@ -236,10 +230,10 @@ class RewireKernel:
         K = len(c0)
         if K + 1 > self._cap:
             self._grow(2 * (K + 1))
-        x0, c0, start = _c(x0), _c(c0), _c(start)
+        x0, c0, start = _arr(x0), _arr(c0), _arr(start)
         g = None if goal is None else goal.ctypes.data
         if self.delayed:
-            dist = np.ascontiguousarray(dist, dtype=float)
+            dist = _arr(dist)
             m = self._fn(self._pp, K, x0.ctypes.data, start.ctypes.data, c0.ctypes.data, ci,
                          j, dist.ctypes.data, speed, min_tf, g, goal_dist, self._sel_ptr,
                          self._res_ptr, self._cap, self._tf_ptr, self._counts_ptr)

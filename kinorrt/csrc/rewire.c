@@ -7,7 +7,7 @@
  * when more than `small` remain, only those whose edge from `start` the exact test lets
  * cost less than c0[k] - ci. Their indices (ascending) go to sel; returns the count and
  * adds the exact test's prunes to *pruned. */
-long long kr_rewire_select(const ExactParams *ex, long long K, const double *x0,
+static long long kr_rewire_select(const ExactParams *ex, long long K, const double *x0,
                            const double *start, const double *c0, double ci, long long j,
                            long long small, double safety, long long *sel, long long *pruned) {
     long long n = ex->n, m = 0, k, kept = 0, N1 = ex->N + 1;
