@@ -296,12 +296,12 @@ class Planner:
         rk = self.rewire_kernel
         if rk is not None and self.prune:      # selection and steering in C
             goal = self.goal
-            fixed_goal = not goal.region or not goal.in_region(state)
+            fixed_goal = goal.needs_edge(state)
             gs = goal.state if fixed_goal else None
             if self.delayed:
-                dg = math.sqrt(float(np.sum((znew - goal.z) ** 2)))
                 sel, b = rk.rewire(x0, state, c0, float(ci), j, gs, dist=dist,
-                                   speed=self.settings.avg_speed, min_tf=MIN_TF, goal_dist=dg)
+                                   speed=self.settings.avg_speed, min_tf=MIN_TF,
+                                   goal_dist=goal.distance(znew))
             else:
                 sel, b = rk.rewire(x0, state, c0, float(ci), j, gs, small=SMALL,
                                    safety=SAFETY)

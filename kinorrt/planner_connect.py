@@ -161,11 +161,12 @@ def rewire_and_goal(planner, i, xnew, znew, others, x_others, dist, c_others=Non
     computed (`kinorrt.planner_kernels.RewireKernel`)."""
     tree, goal = planner.tree, planner.goal
     k = len(others)
+    dg = goal.distance(znew) if planner.delayed else None
     if batch is not None:
         b, fixed_goal = batch
         rows = 0
     else:
-        fixed_goal = not goal.region or not goal.in_region(xnew)
+        fixed_goal = goal.needs_edge(xnew)
         rows = k + (1 if fixed_goal else 0)
         b = None
     if rows:
@@ -173,7 +174,6 @@ def rewire_and_goal(planner, i, xnew, znew, others, x_others, dist, c_others=Non
             else x_others
         x0 = np.repeat(xnew[None, :], rows, axis=0)
         if planner.delayed:
-            dg = math.sqrt(float(np.sum((znew - goal.z) ** 2)))
             tf = np.maximum(np.append(dist, dg) / planner.settings.avg_speed if fixed_goal
                             else dist / planner.settings.avg_speed, MIN_TF)
             b = planner._steer("fixed", x0, targets, tf)
@@ -203,7 +203,6 @@ def rewire_and_goal(planner, i, xnew, znew, others, x_others, dist, c_others=Non
         pff = None
         if goal.mode == "pff":
             if planner.delayed:
-                dg = math.sqrt(float(np.sum((znew - goal.z) ** 2)))
                 pff = planner._steer(planner.pff_kind, xnew, goal.z,
                                      np.array([max(dg / planner.settings.avg_speed, MIN_TF)]))
             else:

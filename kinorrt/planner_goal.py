@@ -64,6 +64,15 @@ class GoalEdges:
         xs = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
         return all(abs(a - g) <= t for a, g, t in zip(xs, self._state_list, self._tol_list))
 
+    def needs_edge(self, x) -> bool:
+        """Whether a node at x needs an edge to the goal (it does not lie in the region)."""
+        return not self.region or not self.in_region(x)
+
+    def distance(self, z) -> float:
+        """Euclidean distance from a sampled part z to the goal's (over avg_speed: the
+        delayed variants' heuristic arrival time of a goal edge)."""
+        return math.sqrt(float(np.sum((z - self.z) ** 2)))
+
     def pick(self, pff, kp: int, fixed, k: int):
         """Choose row kp of the PFF batch if its free state is within tolerance, else row k
         of the fixed batch. Returns (cost, penalty, tf, lam, xf, kind)."""
