@@ -35,7 +35,7 @@ _ll = ctypes.c_longlong
 # the C files, compiled in this order as one translation unit (each uses the ones before)
 SOURCES = tuple(Path(__file__).with_name("csrc") / f
                 for f in ("edge.c", "exact.c", "choose.c", "rewire.c", "scan.c"))
-KMAX, RMAX, WMAX, HMAX = 16, 64, 256, 64      # the array limits of csrc/edge.c, exact.c
+KMAX, RMAX, HMAX = 16, 64, 64          # the array limits of csrc/edge.c and exact.c
 CAUSES = {0: "rejected_obstacle", 2: "rejected_domain", 3: "rejected_state_bound",
           4: "rejected_input_bound"}                # kr_edge's verdicts -> checker counts
 
@@ -167,10 +167,9 @@ class EdgeKernel:
         if call is None or not hasattr(getattr(call, "lib", None), "kr_batch_poly"):
             return None
         dx, du = model.poly_degrees
-        if max(dx, du) + 1 > KMAX or 2 * dx + 1 > 2 * KMAX or len(checker._rows) > RMAX or \
+        if max(dx, du) + 1 > KMAX or len(checker._rows) > RMAX or \
                 len(checker._urows) > RMAX or model.n * (dx + 1) > KMAX * RMAX or \
-                model.m * (du + 1) > KMAX * RMAX or \
-                checker.world.dim > len(checker._rows):
+                model.m * (du + 1) > KMAX * RMAX:
             return None
         lib = _library()
         return None if lib is None else cls(lib, checker, model)
@@ -209,7 +208,7 @@ class ExactKernel:
 
     @classmethod
     def for_cost(cls, ex):
-        if ex is None or not enabled() or ex.E * ex.r > WMAX or ex.N + 1 > HMAX:
+        if ex is None or not enabled() or ex.N + 1 > HMAX:
             return None
         lib = _library()
         return None if lib is None else cls(lib, ex)

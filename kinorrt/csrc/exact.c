@@ -18,7 +18,6 @@ typedef struct {
     const long long *coarse;  /* the GRID indices tried first, ascending */
 } ExactParams;
 
-#define WMAX 256
 #define HMAX 64
 #define BLK 64
 
