@@ -17,6 +17,8 @@ import ctypes
 import numpy as np
 
 from kinorrt.kernels import _D, _L, EdgeKernel, ExactKernel, _arr, _library, _ll, enabled
+from kinorrt.planner_connect import CHUNK
+from kinorrt.planner_exact import SAFETY
 
 
 class _ChooseParams(ctypes.Structure):
@@ -43,6 +45,39 @@ def _batch_fn(planner, name: str, outputs: tuple):
             len(sig["outputs"]) > 16:
         return None
     return ctypes.cast(f, ctypes.c_void_p).value
+
+
+def _parts(planner, kind: str, bound):
+    """(exact kernel, steering address) of a kernel for ``kind``: delayed, no exact kernel
+    and ``kr_batch_<kind>_cost``; else ``bound``'s exact kernel and ``kr_batch_<kind>_opt``.
+    None when something is missing."""
+    if planner.delayed:
+        exact, steer = None, _batch_fn(planner, f"{kind}_cost", COST_OUTPUTS)
+    else:
+        exact = getattr(bound, "_kernel", None)
+        if exact is None:
+            return None
+        steer = _batch_fn(planner, f"{kind}_opt", STEER_OUTPUTS)
+    return None if steer is None else (exact, steer)
+
+
+def _flush(counts: np.ndarray, planner) -> None:
+    """Add the counts a kernel gathered in C (the C_* enum of csrc/choose.c) to the
+    planner's and its checker's, and zero them."""
+    steer, cand, checks, rej_k, rej_cb, kern, pruned, dom, state, inp = counts.tolist()
+    counts[:] = 0
+    c = planner.counts
+    c["steer_calls"] += steer
+    c["candidates"] += cand
+    c["collision_checks"] += checks
+    c["edges_rejected"] += rej_k + rej_cb + dom + state + inp
+    c["bound_pruned"] += pruned
+    cc = planner.checker.counts
+    cc["checks"] += kern
+    cc["rejected_obstacle"] += rej_k
+    cc["rejected_domain"] += dom
+    cc["rejected_state_bound"] += state
+    cc["rejected_input_bound"] += inp
 
 
 class ChooseKernel:
@@ -76,8 +111,6 @@ class ChooseKernel:
         self._out = np.empty(4 + 2 * n + 1)           # the edge (ROW_WIDTH) and its total
         self._counts = np.zeros(N_COUNTS, dtype=np.int64)
         self._out_ptr, self._counts_ptr = self._out.ctypes.data, self._counts.ctypes.data
-        from kinorrt.planner_connect import CHUNK
-        from kinorrt.planner_exact import SAFETY
         self._chunk, self._safety = CHUNK, SAFETY
         self._fn = lib.kr_choose_at if self.delayed else lib.kr_choose
 
@@ -89,17 +122,9 @@ class ChooseKernel:
         ek = planner.edge_kernel
         if ek is None or planner.nlp is not None:
             return None
-        kind = planner.parent_kind
-        if planner.delayed:
-            exact = None
-            steer = _batch_fn(planner, f"{kind}_cost", COST_OUTPUTS)
-        else:
-            exact = getattr(planner.bound_parent, "_kernel", None)
-            steer = _batch_fn(planner, f"{kind}_opt", STEER_OUTPUTS)
-            if exact is None:
-                return None
-        lib = _library() if steer is not None else None
-        return None if lib is None else cls(lib, planner, exact, ek, steer)
+        parts = _parts(planner, planner.parent_kind, planner.bound_parent)
+        lib = _library() if parts is not None else None
+        return None if lib is None else cls(lib, planner, parts[0], ek, parts[1])
 
     def _undecided(self, row, lam, tf):
         try:
@@ -112,21 +137,7 @@ class ChooseKernel:
 
     def flush(self):
         """Add the counts gathered in C since the last flush to the planner's and checker's."""
-        steer, cand, checks, rej_k, rej_cb, kern, pruned, dom, state, inp = \
-            self._counts.tolist()
-        self._counts[:] = 0
-        c = self._planner.counts
-        c["steer_calls"] += steer
-        c["candidates"] += cand
-        c["collision_checks"] += checks
-        c["edges_rejected"] += rej_k + rej_cb + dom + state + inp
-        c["bound_pruned"] += pruned
-        cc = self._planner.checker.counts
-        cc["checks"] += kern
-        cc["rejected_obstacle"] += rej_k
-        cc["rejected_domain"] += dom
-        cc["rejected_state_bound"] += state
-        cc["rejected_input_bound"] += inp
+        _flush(self._counts, self._planner)
 
     def choose(self, x0, target, c0, tf=None):
         """(candidate index, the chosen edge as a one-row batch, 0, None), or None; the
@@ -150,17 +161,9 @@ class ChooseKernel:
                 raise err if err is not None else RuntimeError(
                     "ChooseKernel: a generated steering function failed")
             return None
-        return int(j), _Row(self._out.copy(), self.n), 0, None
-
-
-class _Row:
-    """The chosen edge of `ChooseKernel.choose`, with the fields of a one-row
-    `kinorrt.steering.SteerBatch` (tf, cost, running, penalty, lam, xf)."""
-    __slots__ = ("tf", "cost", "running", "penalty", "lam", "xf")
-
-    def __init__(self, o, n):
-        self.tf, self.cost, self.running, self.penalty = o[0:1], o[1:2], o[2:3], o[3:4]
-        self.lam, self.xf = o[4:4 + n].reshape(1, n), o[4 + n:4 + 2 * n].reshape(1, n)
+        o, n = self._out.copy(), self.n            # the chosen edge as a one-row batch
+        return int(j), _Batch(o[0:1], o[1:2], o[2:3], o[3:4], o[4:4 + n].reshape(1, n),
+                              o[4 + n:4 + 2 * n].reshape(1, n)), 0, None
 
 
 class RewireKernel:
@@ -202,24 +205,13 @@ class RewireKernel:
         Rewire uses the exact test (non-delayed) or the heuristic times (delayed), or None."""
         if planner.nlp is not None or not enabled():
             return None
-        if planner.delayed:
-            exact = None
-            steer = _batch_fn(planner, "fixed_cost", COST_OUTPUTS)
-        else:
-            exact = getattr(planner.bound_rewire, "_kernel", None)
-            steer = _batch_fn(planner, "fixed_opt", STEER_OUTPUTS)
-            if exact is None:
-                return None
-        lib = _library() if steer is not None else None
-        return None if lib is None else cls(lib, planner, exact, steer)
+        parts = _parts(planner, "fixed", planner.bound_rewire)
+        lib = _library() if parts is not None else None
+        return None if lib is None else cls(lib, planner, *parts)
 
     def flush(self):
-        steer, cand, pruned = self._counts[[0, 1, 6]].tolist()
-        self._counts[:] = 0
-        c = self._planner.counts
-        c["steer_calls"] += steer
-        c["candidates"] += cand
-        c["bound_pruned"] += pruned
+        """Add the counts gathered in C since the last flush to the planner's."""
+        _flush(self._counts, self._planner)
 
     def rewire(self, x0, start, c0, ci, j, goal, small=0, safety=0.0, dist=None, speed=1.0,
                min_tf=0.0, goal_dist=0.0):
