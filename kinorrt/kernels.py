@@ -79,7 +79,8 @@ def _library():
     lib.kr_exact_h.argtypes = [vp, _ll, vp, _ll, vp, _ll, vp]
     lib.kr_exact_est.argtypes = [vp, _ll, vp, vp]
     lib.kr_exact_keep.argtypes = [vp, _ll, vp, _ll, vp, vp, ctypes.c_double, vp]
-    for f in (lib.kr_exact_h, lib.kr_exact_est, lib.kr_exact_keep):
+    lib.kr_exact_h.restype = ctypes.c_int
+    for f in (lib.kr_exact_est, lib.kr_exact_keep):
         f.restype = None
     lib.kr_choose.argtypes = [vp, _ll, vp, vp, vp, _ll, ctypes.c_double, vp, vp]
     lib.kr_choose.restype = ctypes.c_longlong
@@ -219,9 +220,10 @@ class ExactKernel:
         target = _arr(target)
         K = len(x0) if x0.ndim == 2 else len(target)
         out = np.empty((self.N1, K))
-        self._lib.kr_exact_h(self._pp, K, x0.ctypes.data, x0.shape[1] if x0.ndim == 2 else 0,
-                             target.ctypes.data, target.shape[1] if target.ndim == 2 else 0,
-                             out.ctypes.data)
+        if self._lib.kr_exact_h(self._pp, K, x0.ctypes.data,
+                                x0.shape[1] if x0.ndim == 2 else 0, target.ctypes.data,
+                                target.shape[1] if target.ndim == 2 else 0, out.ctypes.data):
+            raise MemoryError("kr_exact_h: out of memory")
         return out
 
     def estimate(self, h) -> np.ndarray:

@@ -159,7 +159,7 @@ class ChooseKernel:
                 self.flush()
                 err, self._error = self._error, None
                 raise err if err is not None else RuntimeError(
-                    "ChooseKernel: a generated steering function failed")
+                    "ChooseKernel: a generated steering function failed (or memory ran out)")
             return None
         o, n = self._out.copy(), self.n            # the chosen edge as a one-row batch
         return int(j), _Batch(o[0:1], o[1:2], o[2:3], o[3:4], o[4:4 + n].reshape(1, n),
@@ -235,7 +235,8 @@ class RewireKernel:
                          self._counts_ptr)
         if m == -2:
             self.flush()
-            raise RuntimeError("RewireKernel: the generated fixed steering failed")
+            raise RuntimeError("RewireKernel: the generated fixed steering failed (or memory "
+                               "ran out)")
         sel = self._sel[:m].copy()
         rows = m + (goal is not None)
         if not rows:

@@ -136,7 +136,8 @@ static int by_index(const void *a, const void *b) {
  * x0 (K, n) to the target tg (tw,), costs-to-come c0; candidates in increasing c0 +
  * estimate steered in batches of chunk, 2 chunk, ... until one is valid; the rest that the
  * exact test lets beat it steered in one more batch. Returns the chosen row (its steering
- * outputs in out, then its total), -1 for none, -2 on a failure of a called function. */
+ * outputs in out, then its total), -1 for none, -2 on a failure of a called function or
+ * of memory. */
 long long kr_choose(const ChooseParams *cp, long long K, const double *x0, const double *tg,
                     const double *c0, long long chunk, double safety, double *out,
                     long long *counts) {
@@ -149,7 +150,12 @@ long long kr_choose(const ChooseParams *cp, long long K, const double *x0, const
     long long *tmp = order + K, *rest = tmp + K;
     unsigned char *keep = malloc((size_t)K + 1);
     double best = INFINITY;
-    kr_exact_h(ex, K, x0, cp->n, tg, 0, h);
+    if (!h || !order || !keep || kr_exact_h(ex, K, x0, cp->n, tg, 0, h)) {
+        free(h);
+        free(order);
+        free(keep);
+        return -2;
+    }
     kr_exact_est(ex, K, h, est);
     for (i = 0; i < K; i++) { key[i] = c0[i] + est[i]; order[i] = i; }
     int sorted = 0;                /* only the batches steered need to be in order */
@@ -175,17 +181,11 @@ long long kr_choose(const ChooseParams *cp, long long K, const double *x0, const
             counts[C_PRUNED] += nr - kept;
             nr = kept;
         }
-        if (nr) {
-            double *out2 = malloc(sizeof(double) * (size_t)width), b2 = best;
+        if (nr) {          /* first_valid writes out and best only when it finds a better */
             long long better;
             qsort(rest, (size_t)nr, sizeof(long long), by_index);   /* rest.sort() */
-            better = first_valid(cp, rest, nr, x0, tg, NULL, c0, &b2, out2, counts);
-            if (better >= 0) {
-                memcpy(out, out2, sizeof(double) * (size_t)width);
-                found = better;
-                best = b2;
-            } else if (better == -2) found = -2;
-            free(out2);
+            better = first_valid(cp, rest, nr, x0, tg, NULL, c0, &best, out, counts);
+            if (better != -1) found = better;
         }
     }
     if (found >= 0) out[width] = best;

@@ -21,11 +21,13 @@ typedef struct {
 #define HMAX 64
 #define BLK 64
 
-/* h (N + 1, K) of the edges x0[k * sx] -> tg[k * st] (a stride 0 repeats one row) */
-void kr_exact_h(const ExactParams *p, long long K, const double *x0, long long sx,
-                const double *tg, long long st, double *h) {
+/* h (N + 1, K) of the edges x0[k * sx] -> tg[k * st] (a stride 0 repeats one row).
+ * Returns 0, or -1 when out of memory. */
+int kr_exact_h(const ExactParams *p, long long K, const double *x0, long long sx,
+               const double *tg, long long st, double *h) {
     long long n = p->n, r = p->r, E = p->E, N1 = p->N + 1, er = E * r, k0, kk, a, l, e, f, i, m;
     double (*X)[BLK] = malloc(sizeof(double) * BLK * (size_t)(n + r + er + N1));
+    if (!X) return -1;
     double (*W)[BLK] = X + n + r, (*H)[BLK] = W + er;
     for (k0 = 0; k0 < K; k0 += BLK) {
         long long nb = K - k0 < BLK ? K - k0 : BLK;
@@ -56,6 +58,7 @@ void kr_exact_h(const ExactParams *p, long long K, const double *x0, long long s
             for (kk = 0; kk < nb; kk++) h[m * K + k0 + kk] = H[m][kk];
     }
     free(X);
+    return 0;
 }
 
 /* est[k]: the least value of c at the coarse GRID times of edge k and at the GRID times

@@ -5,8 +5,8 @@
 /* ---------------------------------------------------------------- Rewire candidates */
 /* The rows k of x0 (K, n) with c0[k] > ci and k != j (nodes dearer than the new node);
  * when more than `small` remain, only those whose edge from `start` the exact test lets
- * cost less than c0[k] - ci. Their indices (ascending) go to sel; returns the count and
- * adds the exact test's prunes to *pruned. */
+ * cost less than c0[k] - ci. Their indices (ascending) go to sel; returns the count (-2
+ * when out of memory) and adds the exact test's prunes to *pruned. */
 static long long kr_rewire_select(const ExactParams *ex, long long K, const double *x0,
                            const double *start, const double *c0, double ci, long long j,
                            long long small, double safety, long long *sel, long long *pruned) {
@@ -15,13 +15,22 @@ static long long kr_rewire_select(const ExactParams *ex, long long K, const doub
         if (c0[k] > ci && k != j) sel[m++] = k;
     if (m <= small) return m;
     double *tg = malloc(sizeof(double) * (size_t)(m * n + m * N1 + m));
-    double *h = tg + m * n, *slack = h + m * N1;
     unsigned char *keep = malloc((size_t)m);
+    if (!tg || !keep) {
+        free(tg);
+        free(keep);
+        return -2;
+    }
+    double *h = tg + m * n, *slack = h + m * N1;
     for (k = 0; k < m; k++) {
         memcpy(tg + k * n, x0 + sel[k] * n, sizeof(double) * (size_t)n);
         slack[k] = c0[sel[k]] - ci;
     }
-    kr_exact_h(ex, m, start, 0, tg, n, h);
+    if (kr_exact_h(ex, m, start, 0, tg, n, h)) {
+        free(tg);
+        free(keep);
+        return -2;
+    }
     kr_exact_keep(ex, m, h, m, NULL, slack, safety, keep);
     for (k = 0; k < m; k++) if (keep[k]) sel[kept++] = sel[k];
     *pruned += m - kept;
@@ -66,7 +75,7 @@ long long kr_rewire(const ChooseParams *cp, long long K, const double *x0, const
                     long long *counts) {
     long long m = kr_rewire_select(cp->ex, K, x0, start, c0, ci, j, small, safety, sel,
                                    counts + C_PRUNED);
-    return rewire_batch(cp, x0, start, sel, m, goal, NULL, res, cap, counts);
+    return m < 0 ? m : rewire_batch(cp, x0, start, sel, m, goal, NULL, res, cap, counts);
 }
 
 /* Rewire of the delayed variants: the rows k of x0 (K, n) with c0[k] > ci and k != j,
