@@ -33,6 +33,32 @@ def _edges(m, kind, K, rng, hi):
     return x0, b
 
 
+def _both_ways(monkeypatch, make, budget):
+    """Grow the planner ``make(flag)`` builds with the kernels (flag "1") and on the numpy
+    paths ("0"); assert the same tree (parents and states), best cost and counts (planner
+    and checker). Returns the two planners."""
+    from kinorrt.settings import Budget
+    runs = []
+    for flag in ("1", "0"):
+        monkeypatch.setenv("KINORRT_KERNELS", flag)
+        p = make(flag)
+        runs.append((p, p.solve(Budget(**budget))))
+    (a, ra), (b, rb) = runs
+    np.testing.assert_array_equal(a.tree.parent[:a.tree.n], b.tree.parent[:b.tree.n])
+    np.testing.assert_array_equal(a.tree.states[:a.tree.n], b.tree.states[:b.tree.n])
+    assert ra.cost == rb.cost
+    assert a.counts == b.counts and a.checker.counts == b.checker.counts
+    return a, b
+
+
+def _one_sphere_kernel():
+    """di2d's model, a checker of one sphere at (5, 5) in [0, 20]^2, and its EdgeKernel."""
+    m = load_model("double_integrator_2d")
+    ch = EdgeChecker(World(np.zeros(2), np.full(2, 20.0), [Sphere(np.array([5.0, 5.0]), 1.0)]),
+                     np.arange(2))
+    return m, ch, kernels.EdgeKernel.for_planner(ch, m)
+
+
 @pytest.mark.parametrize("model_name,hi,ub", [("double_integrator_2d", [20.0, 20.0], 1.0),
                                               ("quadrotor_10d", [20.0, 10.0, 10.0], 0.2)])
 @pytest.mark.parametrize("bounds", [False, True])
@@ -81,10 +107,7 @@ def test_edge_kernel_agrees_with_poly_valid(model_name, hi, ub, bounds):
 
 
 def test_edge_kernel_counts_like_the_checker():
-    m = load_model("double_integrator_2d")
-    ch = EdgeChecker(World(np.zeros(2), np.full(2, 20.0), [Sphere(np.array([5.0, 5.0]), 1.0)]),
-                     np.arange(2))
-    ek = kernels.EdgeKernel.for_planner(ch, m)
+    m, ch, ek = _one_sphere_kernel()
     b = m.steer("fixed", np.array([[2.0, 2.0, 0, 0], [2.0, 2.0, 0, 0]]),
                 np.array([[8.0, 8.0, 0, 0], [2.0, 8.0, 0, 0]]))
     assert ek.valid(np.array([2.0, 2.0, 0, 0]), b.lam[0], b.tf[0]) is False
@@ -130,23 +153,15 @@ def test_kernels_off_gives_the_same_tree(problem_name, planner_name, monkeypatch
     compiled paths."""
     from kinorrt.planner import make_planner
     from kinorrt.problem import load_problem
-    from kinorrt.settings import Budget
     problem = load_problem(problem_name)
     m = load_model(problem.model)
-    runs = []
-    for flag in ("1", "0"):
-        monkeypatch.setenv("KINORRT_KERNELS", flag)
+
+    def make(flag):
         p = make_planner(planner_name, m, problem, np.random.default_rng(4))
-        assert (p.edge_kernel is None) == (flag == "0")
-        assert (p.choose_kernel is None) == (flag == "0")
-        assert (p.rewire_kernel is None) == (flag == "0")
-        r = p.solve(Budget(nodes=500))
-        runs.append((p.tree.states[:p.tree.n].copy(), p.tree.parent[:p.tree.n].copy(), r.cost,
-                     dict(p.counts), dict(p.checker.counts)))
-    np.testing.assert_array_equal(runs[0][1], runs[1][1])
-    np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=0, atol=1e-12)
-    assert runs[0][2] == pytest.approx(runs[1][2], rel=1e-12)
-    assert runs[0][3] == runs[1][3] and runs[0][4] == runs[1][4]
+        for k in (p.edge_kernel, p.choose_kernel, p.rewire_kernel):
+            assert (k is None) == (flag == "0")
+        return p
+    _both_ways(monkeypatch, make, dict(nodes=500))
 
 
 @pytest.mark.parametrize("planner_name", ["kino-delayed", "kinodynamic-delayed", "kino"])
@@ -157,19 +172,15 @@ def test_kernels_on_a_non_nilpotent_model(planner_name, monkeypatch):
 
     from kinorrt.planner import make_planner
     from kinorrt.problem import load_problem
-    from kinorrt.settings import Budget
     problem = replace(load_problem("di2d"), model="double_integrator_drag_2d")
     m = load_model(problem.model)
-    runs = []
-    for flag in ("1", "0"):
-        monkeypatch.setenv("KINORRT_KERNELS", flag)
+
+    def make(flag):
         p = make_planner(planner_name, m, problem, np.random.default_rng(3))
         assert p.edge_kernel is None and p.choose_kernel is None
         assert (p.rewire_kernel is not None) == (flag == "1" and p.delayed)
-        r = p.solve(Budget(nodes=120))
-        runs.append((p.tree.parent[:p.tree.n].copy(), r.cost, dict(p.counts)))
-    np.testing.assert_array_equal(runs[0][0], runs[1][0])
-    assert runs[0][1:] == runs[1][1:]
+        return p
+    _both_ways(monkeypatch, make, dict(nodes=120))
 
 
 def test_choose_kernel_calls_back_for_undecided_edges_and_reraises(monkeypatch):
@@ -181,19 +192,15 @@ def test_choose_kernel_calls_back_for_undecided_edges_and_reraises(monkeypatch):
     problem = load_problem("di2d")
     m = load_model(problem.model)
     lo, hi = np.array([-np.inf, -np.inf, -0.7, -0.7]), np.array([np.inf, np.inf, 0.7, 0.7])
-    checks = []
-    for flag in ("1", "0"):
-        monkeypatch.setenv("KINORRT_KERNELS", flag)
+
+    def make(flag="1"):
         ch = EdgeChecker(problem.world, problem.position, state_lower=lo, state_upper=hi)
-        p = make_planner("kino", m, problem, np.random.default_rng(2), checker=ch)
-        p.solve(Budget(nodes=150))
-        checks.append((p.tree.parent[:p.tree.n].copy(), dict(p.counts), dict(ch.counts)))
-    np.testing.assert_array_equal(checks[0][0], checks[1][0])
-    assert checks[0][1:] == checks[1][1:]
-    assert checks[0][2]["rejected_state_bound"] > 0
+        return make_planner("kino", m, problem, np.random.default_rng(2), checker=ch)
+    a, _ = _both_ways(monkeypatch, make, dict(nodes=150))
+    assert a.checker.counts["rejected_state_bound"] > 0
     monkeypatch.setenv("KINORRT_KERNELS", "1")
-    ch = EdgeChecker(problem.world, problem.position, state_lower=lo, state_upper=hi)
-    p = make_planner("kino", m, problem, np.random.default_rng(2), checker=ch)
+    p = make()
+    ch = p.checker
 
     def boom(*a):
         raise RuntimeError("boom")
@@ -224,10 +231,7 @@ def test_a_failed_build_falls_back_with_a_warning(monkeypatch):
 
 def test_edge_kernel_leaves_non_finite_edges_to_the_checker():
     """A NaN or infinite state gives no verdict in C, so poly_valid raises its error."""
-    m = load_model("double_integrator_2d")
-    ch = EdgeChecker(World(np.zeros(2), np.full(2, 20.0), [Sphere(np.array([5.0, 5.0]), 1.0)]),
-                     np.arange(2))
-    ek = kernels.EdgeKernel.for_planner(ch, m)
+    m, ch, ek = _one_sphere_kernel()
     lam = np.array([0.1, -0.2, 0.3, 0.1])
     for bad in (np.nan, np.inf):
         assert ek.valid(np.array([2.0, bad, 0.0, 0.0]), lam, 1.0) is None
@@ -277,7 +281,6 @@ def test_kernels_off_same_tree_on_random_worlds(trial, monkeypatch):
 
     from kinorrt.planner import make_planner
     from kinorrt.problem import load_problem
-    from kinorrt.settings import Budget
     base = load_problem("di2d")
     m = load_model(base.model)
     rng = np.random.default_rng(200 + trial)
@@ -295,17 +298,10 @@ def test_kernels_off_same_tree_on_random_worlds(trial, monkeypatch):
         kw.update(input_lower=[-ub, -ub], input_upper=[ub, ub])
     problem = replace(base, world=world)
     for name in ("kino", "kinodynamic", "kino-delayed", "kinodynamic-delayed"):
-        runs = []
-        for flag in ("1", "0"):
-            monkeypatch.setenv("KINORRT_KERNELS", flag)
+        def make(flag):
             ch = EdgeChecker(world, base.position, **kw)
-            p = make_planner(name, m, problem, np.random.default_rng(trial), checker=ch)
-            r = p.solve(Budget(nodes=200, iterations=2000))
-            runs.append((p.tree.parent[:p.tree.n].copy(), p.tree.states[:p.tree.n].copy(),
-                         r.cost, dict(p.counts), dict(ch.counts)))
-        np.testing.assert_array_equal(runs[0][0], runs[1][0])
-        np.testing.assert_array_equal(runs[0][1], runs[1][1])
-        assert runs[0][2:] == runs[1][2:], name
+            return make_planner(name, m, problem, np.random.default_rng(trial), checker=ch)
+        _both_ways(monkeypatch, make, dict(nodes=200, iterations=2000))
 
 
 def test_build_text_caches_by_content_and_reports_compiler_errors(tmp_path, monkeypatch):
