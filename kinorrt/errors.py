@@ -18,6 +18,10 @@ class ArtifactError(KinorrtError, RuntimeError):
     """A generated artifact is missing, stale or altered."""
 
 
+class ConfigError(KinorrtError, ValueError):
+    """An environment setting (``KINORRT_*``) has a value kinorrt cannot use."""
+
+
 class BuildError(KinorrtError, RuntimeError):
     """Compiling generated C failed; carries the compiler's stderr."""
 

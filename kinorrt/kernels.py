@@ -26,7 +26,7 @@ import numpy as np
 from kinorrt import artifacts
 from kinorrt import polynomial as poly
 from kinorrt.bernstein import pieces
-from kinorrt.errors import BuildError
+from kinorrt.errors import BuildError, ConfigError
 
 _P = ctypes.POINTER
 _D = _P(ctypes.c_double)
@@ -54,9 +54,19 @@ class _ExactParams(ctypes.Structure):
         + [("ncoarse", _ll), ("reach", _ll), ("coarse", _L)]
 
 
+_SWITCH = {"": True, "1": True, "on": True, "true": True, "yes": True,
+           "0": False, "off": False, "false": False, "no": False}
+
+
 def enabled() -> bool:
-    """Whether the kernels may be used (``KINORRT_KERNELS=0`` turns them off)."""
-    return os.environ.get("KINORRT_KERNELS", "1") != "0"
+    """Whether the kernels may be used: ``KINORRT_KERNELS`` unset, empty or 1 / on / true /
+    yes; 0 / off / false / no turns them off; any other value is a ConfigError."""
+    value = os.environ.get("KINORRT_KERNELS", "")
+    on = _SWITCH.get(value.strip().lower())
+    if on is None:
+        raise ConfigError(f"KINORRT_KERNELS: expected 1/on/true/yes or 0/off/false/no, "
+                          f"got {value!r}")
+    return on
 
 
 @lru_cache(maxsize=None)

@@ -320,3 +320,24 @@ def test_build_text_caches_by_content_and_reports_compiler_errors(tmp_path, monk
     assert artifacts.build_text("k", b"int kr_two(void) { return 2; }\n", cc) != lib
     with pytest.raises(BuildError, match="(?s)compiling .*k.c failed.*error"):
         artifacts.build_text("k", b"int kr_bad( {\n", cc)
+
+
+def test_the_kernels_switch_accepts_on_off_words_and_rejects_others(monkeypatch, tmp_path,
+                                                                    capsys):
+    """KINORRT_KERNELS: 0/off/false/no and 1/on/true/yes (any case); another value is a
+    ConfigError naming the variable, which the CLI reports with exit code 2 before any
+    output file is touched."""
+    from kinorrt.cli import main
+    from kinorrt.errors import ConfigError
+    for value, on in (("0", False), ("OFF", False), ("no", False), ("false", False),
+                      ("1", True), ("On", True), ("yes", True), ("", True)):
+        monkeypatch.setenv("KINORRT_KERNELS", value)
+        assert kernels.enabled() is on
+    monkeypatch.setenv("KINORRT_KERNELS", "maybe")
+    with pytest.raises(ConfigError, match="KINORRT_KERNELS: expected .* got 'maybe'"):
+        kernels.enabled()
+    out = tmp_path / "t.json"
+    out.write_text("keep me")
+    assert main(["plan", "di2d", "--nodes", "20", "--out", str(out)]) == 2
+    assert "KINORRT_KERNELS" in capsys.readouterr().err
+    assert out.read_text() == "keep me"
