@@ -21,7 +21,7 @@ def run(args) -> int:
         model, folder = generate(spec, args.out)
         msg = f"{model.name}: n={model.n} m={model.m} -> {folder}/ ({time.perf_counter() - t0:.2f} s)"
         if not args.no_compile:
-            from kinorrt.steering import load_model
+            from kinorrt.steering.model import load_model
             loaded = load_model(folder)
             msg += f", backend {loaded.backend}"
         print(msg)

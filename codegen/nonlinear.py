@@ -11,7 +11,7 @@ A spec may replace `A`, `B`, `c` by a `[nonlinear]` table::
 
 `linearize(raw)` fills in `A`, `B`, `c` (exact where SymPy can keep them exact) so the linear
 pipeline runs unchanged; `nlp_artifacts(raw)` returns the files the runtime NLP
-(`kinorrt.nlp.load_nlp`) reads: a serialized CasADi `f(x, u) -> xdot` and a JSON description.
+(`kinorrt.nlp.solver.load_nlp`) reads: a serialized CasADi `f(x, u) -> xdot` and a JSON description.
 Numbers follow `codegen.spec`: floats are the exact decimal they print as (9.81 is 981/100).
 """
 from __future__ import annotations

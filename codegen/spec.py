@@ -30,7 +30,7 @@ from pathlib import Path
 
 import sympy as sp
 
-from kinorrt.artifacts import normalized_hash
+from kinorrt.steering.artifacts import normalized_hash
 from kinorrt.errors import SpecError
 
 KNOWN_KEYS = {"name", "description", "state", "input", "A", "B", "c", "R", "S", "sampled",

@@ -21,7 +21,7 @@ class Status(enum.Enum):
 @dataclass(frozen=True)
 class DenseTrajectory:
     """An edge known at its nodes, e.g. an NLP solution on nonlinear dynamics
-    (`kinorrt.nlp.NlpEdge`): times t (K,) from 0 to tf, states X (K, n), their derivatives dX
+    (`kinorrt.nlp.solver.NlpEdge`): times t (K,) from 0 to tf, states X (K, n), their derivatives dX
     (K, n) = f(X, U), inputs U (K, m). Between the nodes the state is the cubic Hermite
     interpolant (error O(h^4)) and the input is linear (the NLP's piecewise-linear control)."""
     t: np.ndarray

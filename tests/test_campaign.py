@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from kinorrt import campaign as cmp
-from kinorrt.campaign import (CampaignError, expand, load_campaign, parse_campaign,
+from kinorrt.bench import campaign as cmp
+from kinorrt.bench.campaign import (CampaignError, expand, load_campaign, parse_campaign,
                               progress_rows, run_campaign, synthetic_run)
-from kinorrt.cli import main
-from kinorrt.executors import ExecutorError, make_executor
+from kinorrt.cli.main import main
+from kinorrt.bench.executors import ExecutorError, make_executor
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = {"planners": ["kino", "kinodynamic"], "seeds": {"start": 0, "count": 3},
@@ -126,7 +126,7 @@ def test_crashes_are_recorded_not_swallowed(tmp_path, monkeypatch):
 
     def boom(spec):
         raise RuntimeError("steering exploded")
-    from kinorrt import campaign_run
+    from kinorrt.bench import run as campaign_run
     monkeypatch.setattr(campaign_run, "load_run_problem", boom)   # where run_planner looks
     s = run_campaign(c, run_fn=cmp.run_planner, db_path=str(tmp_path / "c.db"), progress=False)
     assert s.crashed == 2 and "steering exploded" in s.first_error
@@ -179,10 +179,10 @@ def test_cli_runs_a_campaign_dry(tmp_path, capsys):
 
 def test_cli_dispatches_micro_benchmarks(monkeypatch):
     seen = {}
-    mod = types.ModuleType("kinorrt.bench_steer")
+    mod = types.ModuleType("kinorrt.bench.steer")
     mod.add_arguments = lambda p: p.add_argument("--pairs", type=int, default=1)
     mod.run = lambda args: seen.setdefault("pairs", args.pairs) and 0
-    monkeypatch.setitem(sys.modules, "kinorrt.bench_steer", mod)
+    monkeypatch.setitem(sys.modules, "kinorrt.bench.steer", mod)
     assert main(["bench", "steer", "--pairs", "7"]) == 0
     assert seen == {"pairs": 7}
     assert main(["bench", "missing.toml"]) == 2
@@ -204,7 +204,7 @@ def test_dask_local_cluster(tmp_path):
 
 
 def test_report_tables_ratios_and_figures(tmp_path):
-    from kinorrt import campaign_report as rep
+    from kinorrt.bench import report as rep
     c = camp(planners=["kinodynamic", "kino", "kinodynamic-delayed", "kino-delayed"],
              seeds=[0, 1, 2, 3], budgets=[{"nodes": 4000}],
              options={"executor": "inline", "progress_interval": 0.0,
@@ -239,7 +239,7 @@ def test_report_tables_ratios_and_figures(tmp_path):
 
 
 def test_quantiles_are_inf_safe():
-    from kinorrt.campaign_report import quantiles
+    from kinorrt.bench.report import quantiles
     q25, q50, q75 = quantiles([1.0, 2.0, float("inf"), float("inf")])
     assert (q25, q50, q75) == (1.0, 2.0, float("inf"))
     assert quantiles([[1.0, float("inf")], [3.0, float("inf")]], axis=0)[1].tolist() == \
@@ -271,7 +271,7 @@ def test_tiny_campaign_with_the_real_planner(tmp_path):
 
 
 def test_tree_snapshots_rerun_the_first_seed(tmp_path, monkeypatch):
-    from kinorrt import campaign_report as rep
+    from kinorrt.bench import report as rep
     monkeypatch.setattr(rep, "PAPER", {"di2d": {p: [(0, 0, 0), (40, 0, 0), (80, 0, 0)]
                                                 for p in ("kinodynamic", "kino")}})
     c = camp(seeds=[5], budgets=[{"nodes": 80}])
@@ -285,11 +285,11 @@ def test_grow_in_stages_gives_the_states_of_one_run():
     equals a single run to the same size, and every earlier stage is a prefix of it."""
     import numpy as np
 
-    from kinorrt import campaign_report as rep
-    from kinorrt.planner import make_planner
-    from kinorrt.problem import load_problem
+    from kinorrt.bench import report as rep
+    from kinorrt.planners.core import make_planner
+    from kinorrt.problem.load import load_problem
     from kinorrt.settings import Budget
-    from kinorrt.steering import load_model
+    from kinorrt.steering.model import load_model
     problem = load_problem("di2d")
     model = load_model(problem.model)
     for name in ("kino", "kinodynamic"):

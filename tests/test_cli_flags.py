@@ -2,7 +2,7 @@
 traceback or an empty run."""
 import pytest
 
-from kinorrt.cli import main
+from kinorrt.cli.main import main
 
 BAD = [
     (["plan", "di2d", "--seed", "-3"], "--seed"),

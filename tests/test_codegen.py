@@ -94,7 +94,7 @@ def test_regeneration_is_byte_identical(name):
 
 
 def test_altered_artifact_is_refused(tmp_path):
-    from kinorrt.steering import Model
+    from kinorrt.steering.model import Model
     model, folder = generate(REPO / "models" / "double_integrator_2d.toml", tmp_path / "di")
     Model(folder)  # loads
     c_file = folder / "double_integrator_2d.c"
@@ -117,7 +117,7 @@ def test_serialized_fallback_matches_compiled():
 def test_kinorrt_import_loads_no_sympy():
     code = ("import sys, kinorrt; m = kinorrt.load_model('double_integrator_2d'); "
             "m.steer('fixed', [0, 0, 0, 0], [1, 1, 0, 0]); "
-            "import kinorrt.planner, kinorrt.problem, kinorrt.geometry; "
+            "import kinorrt.planners.core, kinorrt.problem.load, kinorrt.world.geometry; "
             "bad = [k for k in sys.modules if k.split('.')[0] in ('sympy', 'codegen')]; "
             "print(bad); sys.exit(1 if bad else 0)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -129,7 +129,7 @@ def test_codegen_cli_bad_spec_exit_code(tmp_path):
     spec = tmp_path / "m.toml"
     spec.write_text('name = "x"\nstate = ["p"]\ninput = ["a"]\nA = [[0]]\nB = [[0]]\n'
                     'R = [[1]]\nsampled = ["p"]\nfree = []\n')
-    proc = subprocess.run([sys.executable, "-m", "kinorrt.cli", "codegen", str(spec),
+    proc = subprocess.run([sys.executable, "-m", "kinorrt.cli.main", "codegen", str(spec),
                            "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert proc.returncode == 2
     assert "not controllable" in proc.stderr and "Traceback" not in proc.stderr
@@ -137,7 +137,8 @@ def test_codegen_cli_bad_spec_exit_code(tmp_path):
 
 
 def test_no_compiler_falls_back_to_serialized_with_one_warning(monkeypatch, tmp_path):
-    from kinorrt import artifacts, steering
+    from kinorrt.steering import artifacts
+    from kinorrt.steering import model as steering
     monkeypatch.setattr(artifacts, "compiler", lambda: None)
     monkeypatch.setitem(steering._WARNED, "no_compiler", False)
     _, folder = generate(REPO / "models" / "double_integrator_2d.toml", tmp_path / "di")
@@ -153,7 +154,7 @@ def test_no_compiler_falls_back_to_serialized_with_one_warning(monkeypatch, tmp_
 
 
 def test_build_failure_carries_compiler_stderr(tmp_path):
-    from kinorrt import artifacts
+    from kinorrt.steering import artifacts
     from kinorrt.errors import BuildError
     bad = tmp_path / "broken.c"
     bad.write_text("int f( {\n")

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from kinorrt import polynomial as poly
+from kinorrt.world import polynomial as poly
 from kinorrt.errors import ProblemError
-from kinorrt.geometry import Box, EdgeChecker, Sphere, World, sample_step
+from kinorrt.world.geometry import Box, EdgeChecker, Sphere, World, sample_step
 
 INF = np.inf
 
@@ -327,7 +327,7 @@ def exact_reference(ch, Cx, Cu, tf):
     """Verdict of the plain exact algorithm (no Bernstein prefilters, no samples): exact
     range of every bounded row, exact minimum of |p - c|^2 - r^2 per sphere, `box_hit`
     per box (the decisions poly_valid must reproduce)."""
-    from kinorrt.geometry import REL_TOL
+    from kinorrt.world.geometry import REL_TOL
     w = ch.world
     A = np.asarray(Cx, float) * tf ** np.arange(np.shape(Cx)[1])
 
@@ -487,9 +487,9 @@ def test_real_edges_of_bundled_models():
     """Edges of the generated di2d and quadrotor models (steer + poly) on the bundled
     problems: poly_valid agrees with the plain exact algorithm and never accepts an edge
     whose dense samples collide."""
-    from kinorrt.bench_geometry import _edges
-    from kinorrt.problem import load_problem
-    from kinorrt.steering import load_model
+    from kinorrt.bench.geometry import _edges
+    from kinorrt.problem.load import load_problem
+    from kinorrt.steering.model import load_model
     rng = np.random.default_rng(0)
     for name in ("di2d", "quadrotor"):
         problem = load_problem(name)

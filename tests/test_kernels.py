@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from kinorrt import kernels
-from kinorrt.geometry import Box, EdgeChecker, Sphere, World
-from kinorrt.planner_exact import ExactCost
-from kinorrt.steering import load_model
+from kinorrt.world.geometry import Box, EdgeChecker, Sphere, World
+from kinorrt.planners.exact import ExactCost
+from kinorrt.steering.model import load_model
 
 pytestmark = pytest.mark.skipif(kernels.artifacts.compiler() is None or not kernels.enabled(),
                                 reason="no C compiler, or KINORRT_KERNELS=0")
@@ -151,8 +151,8 @@ def test_exact_kernel_matches_numpy(model_name, monkeypatch):
 def test_kernels_off_gives_the_same_tree(problem_name, planner_name, monkeypatch):
     """KINORRT_KERNELS=0 (numpy paths) grows the same tree, with the same counts, as the
     compiled paths."""
-    from kinorrt.planner import make_planner
-    from kinorrt.problem import load_problem
+    from kinorrt.planners.core import make_planner
+    from kinorrt.problem.load import load_problem
     problem = load_problem(problem_name)
     m = load_model(problem.model)
 
@@ -170,8 +170,8 @@ def test_kernels_on_a_non_nilpotent_model(planner_name, monkeypatch):
     still applies and grows the same tree as the numpy path."""
     from dataclasses import replace
 
-    from kinorrt.planner import make_planner
-    from kinorrt.problem import load_problem
+    from kinorrt.planners.core import make_planner
+    from kinorrt.problem.load import load_problem
     problem = replace(load_problem("di2d"), model="double_integrator_drag_2d")
     m = load_model(problem.model)
 
@@ -186,8 +186,8 @@ def test_kernels_on_a_non_nilpotent_model(planner_name, monkeypatch):
 def test_choose_kernel_calls_back_for_undecided_edges_and_reraises(monkeypatch):
     """Tight velocity bounds leave many edges to `EdgeChecker.poly_valid` (called back from
     C, counted once); an error raised there reaches the caller."""
-    from kinorrt.planner import make_planner
-    from kinorrt.problem import load_problem
+    from kinorrt.planners.core import make_planner
+    from kinorrt.problem.load import load_problem
     from kinorrt.settings import Budget
     problem = load_problem("di2d")
     m = load_model(problem.model)
@@ -213,7 +213,7 @@ def test_choose_kernel_calls_back_for_undecided_edges_and_reraises(monkeypatch):
 
 def test_a_failed_build_falls_back_with_a_warning(monkeypatch):
     """A compiler that fails leaves the numpy paths, with one warning naming the error."""
-    from kinorrt import artifacts
+    from kinorrt.steering import artifacts
     from kinorrt.errors import BuildError
 
     def broken(*a, **k):
@@ -241,8 +241,8 @@ def test_edge_kernel_leaves_non_finite_edges_to_the_checker():
 
 def test_a_checker_subclass_keeps_its_own_checks():
     """The kernels never bypass an EdgeChecker subclass: its poly_valid decides every edge."""
-    from kinorrt.planner import make_planner
-    from kinorrt.problem import load_problem
+    from kinorrt.planners.core import make_planner
+    from kinorrt.problem.load import load_problem
     from kinorrt.settings import Budget
 
     class NoEdges(EdgeChecker):
@@ -262,7 +262,7 @@ def test_bench_planner_numpy_comparison_reports_identical_runs():
     tree, cost and counts, and the table says so."""
     import os
 
-    from kinorrt.bench_planner import quality
+    from kinorrt.bench.planner import quality
     before = os.environ.get("KINORRT_KERNELS")
     lines = []
     rows = quality(["di2d"], ["kino", "kinodynamic-delayed"], 2, nodes=150,
@@ -279,8 +279,8 @@ def test_kernels_off_same_tree_on_random_worlds(trial, monkeypatch):
     kernels (a wider sweep of 160 runs gave no difference either)."""
     from dataclasses import replace
 
-    from kinorrt.planner import make_planner
-    from kinorrt.problem import load_problem
+    from kinorrt.planners.core import make_planner
+    from kinorrt.problem.load import load_problem
     base = load_problem("di2d")
     m = load_model(base.model)
     rng = np.random.default_rng(200 + trial)
@@ -308,7 +308,7 @@ def test_build_text_caches_by_content_and_reports_compiler_errors(tmp_path, monk
     """`artifacts.build_text` (how the kernels are built): the source is written beside the
     shared object, a second build of the same text reuses it, other text builds anew, and a
     compiler error is a BuildError with the compiler's message."""
-    from kinorrt import artifacts
+    from kinorrt.steering import artifacts
     from kinorrt.errors import BuildError
     monkeypatch.setenv("KINORRT_CACHE", str(tmp_path))
     cc = artifacts.compiler()
@@ -327,7 +327,7 @@ def test_the_kernels_switch_accepts_on_off_words_and_rejects_others(monkeypatch,
     """KINORRT_KERNELS: 0/off/false/no and 1/on/true/yes (any case); another value is a
     ConfigError naming the variable, which the CLI reports with exit code 2 before any
     output file is touched."""
-    from kinorrt.cli import main
+    from kinorrt.cli.main import main
     from kinorrt.errors import ConfigError
     for value, on in (("0", False), ("OFF", False), ("no", False), ("false", False),
                       ("1", True), ("On", True), ("yes", True), ("", True)):

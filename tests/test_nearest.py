@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from kinorrt.nearest import NearestIndex
+from kinorrt.world.nearest import NearestIndex
 
 
 def brute_d(P, q):

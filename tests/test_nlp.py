@@ -1,4 +1,4 @@
-"""NLP steering (kinorrt.nlp) and nonlinear specs (codegen.nonlinear).
+"""NLP steering (kinorrt.nlp.solver) and nonlinear specs (codegen.nonlinear).
 
 The closed-form reference is computed here, independently of the generator: Gramian by the
 Van Loan block exponential (checked against quadrature), optimal tf by a dense grid over t plus
@@ -21,7 +21,7 @@ from scipy.optimize import minimize_scalar
 from codegen import nonlinear as nl
 from codegen.spec import load_spec, parse_spec
 from kinorrt.errors import ArtifactError, SpecError
-from kinorrt.nlp import (NlpGuess, NlpSettings, NlpSteer, accept_edge, closed_form_guess,
+from kinorrt.nlp.solver import (NlpGuess, NlpSettings, NlpSteer, accept_edge, closed_form_guess,
                          dense_states, load_nlp, verify_edge)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -184,7 +184,7 @@ def test_verify_detects_wrong_controls(di):
 
 
 class _FakeClosedForm:
-    """Duck-typed kinorrt.steering Model replaying a known edge (steer + trajectory)."""
+    """Duck-typed kinorrt.steering.model Model replaying a known edge (steer + trajectory)."""
 
     def __init__(self, edge):
         self.edge = edge
@@ -279,7 +279,7 @@ def test_artifacts_are_deterministic_across_processes():
 
 
 def test_runtime_does_not_import_sympy_or_codegen():
-    code = "import sys, kinorrt.nlp; print(any(m.split('.')[0] in ('sympy', 'codegen') " \
+    code = "import sys, kinorrt.nlp.solver; print(any(m.split('.')[0] in ('sympy', 'codegen') " \
            "for m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=ROOT)
@@ -342,7 +342,7 @@ def test_quadrotor_edges_reach_their_end_state(quad_folder):
 
 def test_bench_nlp_runs(quad_folder, capsys):
     import argparse
-    from kinorrt import bench_nlp
+    from kinorrt.bench import nlp as bench_nlp
     parser = argparse.ArgumentParser()
     bench_nlp.add_arguments(parser)
     assert bench_nlp.run(parser.parse_args(["--pairs", "2", "--quad", str(quad_folder)])) == 0
@@ -353,7 +353,7 @@ def test_bench_nlp_runs(quad_folder, capsys):
 def test_bench_nlp_plan_runs(quad_folder, capsys):
     """`kinorrt bench nlp --plan`: the nonlinear quadrotor planned in each mode (tiny budget)."""
     import argparse
-    from kinorrt import bench_nlp
+    from kinorrt.bench import nlp as bench_nlp
     parser = argparse.ArgumentParser()
     bench_nlp.add_arguments(parser)
     args = parser.parse_args(["--models", "quadrotor", "--pairs", "1", "--quad", str(quad_folder),

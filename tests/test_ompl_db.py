@@ -5,8 +5,8 @@ import sqlite3
 
 import pytest
 
-from kinorrt.campaign import RunRecord, RunSpec, parse_campaign, run_campaign, synthetic_run
-from kinorrt.ompl_db import (EXPERIMENT_COLUMNS, STATUS_NAMES, BenchmarkDB, column_name,
+from kinorrt.bench.campaign import RunRecord, RunSpec, parse_campaign, run_campaign, synthetic_run
+from kinorrt.bench.ompl_db import (EXPERIMENT_COLUMNS, STATUS_NAMES, BenchmarkDB, column_name,
                              export_csv)
 
 CAMPAIGN = {

@@ -6,9 +6,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from kinorrt import ompl_peer
+from kinorrt.bench import ompl_peer
 from kinorrt.errors import KinorrtError
-from kinorrt.problem import load_problem
+from kinorrt.problem.load import load_problem
 from kinorrt.result import Status
 from kinorrt.settings import Budget
 
@@ -128,7 +128,7 @@ def test_ompl_rrt_on_dynobench_respects_bounds():
 def test_ompl_peer_in_a_campaign(tmp_path):
     import sqlite3
 
-    from kinorrt.campaign import parse_campaign, run_campaign
+    from kinorrt.bench.campaign import parse_campaign, run_campaign
     c = parse_campaign({"planners": ["ompl-rrt"], "seeds": [0], "problems": ["di2d"],
                         "budgets": [{"time": 1.5}],
                         "options": {"executor": "inline", "progress_interval": 0.25}})

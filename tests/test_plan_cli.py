@@ -8,9 +8,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import kinorrt.plan_cli as plan_cli
-import kinorrt.problem as kp
-from kinorrt.cli import main
+import kinorrt.cli.plan as plan_cli
+import kinorrt.problem.load as kp
+from kinorrt.cli.main import main
 from kinorrt.result import Edge, Result, Status
 from kinorrt.settings import Budget
 
@@ -136,7 +136,7 @@ def test_progress_support_is_inspected(fake_backend, monkeypatch, capsys):
 
 
 def test_end_to_end_dynobench(tmp_path, capsys):
-    pytest.importorskip("kinorrt.nearest")       # the real planner stack
+    pytest.importorskip("kinorrt.world.nearest")       # the real planner stack
     problem = Path(__file__).parents[2] / "shared/problems/dynobench/integrator2_2d_v0_park.yaml"
     out = tmp_path / "park.json"
     code = main(["plan", str(problem), "--nodes", "200", "--seed", "1", "--out", str(out)])

@@ -7,9 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from kinorrt.geometry import Sphere, World
-from kinorrt.planner import make_planner
-from kinorrt.problem import Goal, Problem
+from kinorrt.world.geometry import Sphere, World
+from kinorrt.planners.core import make_planner
+from kinorrt.problem.load import Goal, Problem
 from kinorrt.result import Status
 from kinorrt.settings import PLANNERS, Budget, PlannerSettings
 
@@ -251,16 +251,16 @@ def test_fake_shrinking_radius_and_bad_args():
 
 @pytest.fixture(scope="module")
 def di2d():
-    from kinorrt.problem import load_problem
-    from kinorrt.steering import load_model
+    from kinorrt.problem.load import load_problem
+    from kinorrt.steering.model import load_model
     problem = load_problem("di2d")
     return problem, load_model(problem.model)
 
 
 @pytest.fixture(scope="module")
 def quad():
-    from kinorrt.problem import load_problem
-    from kinorrt.steering import load_model
+    from kinorrt.problem.load import load_problem
+    from kinorrt.steering.model import load_model
     problem = load_problem("quadrotor")
     return problem, load_model(problem.model)
 
@@ -398,8 +398,8 @@ def test_quadrotor_invariants(quad, name):
 def test_cost_bound_is_below_every_cost_up_to_the_slack(model_name):
     """CostBound.lower <= min over t in (0, s] of the generated cost at t, and never prunes
     an edge whose optimal cost is below the slack."""
-    from kinorrt.planner_bound import CostBound
-    from kinorrt.steering import load_model
+    from kinorrt.planners.bound import CostBound
+    from kinorrt.steering.model import load_model
     m = load_model(model_name)
     rng = np.random.default_rng(2)
     n, d, K = m.n, len(m.sampled), 60
@@ -427,7 +427,7 @@ def test_drag_model_uses_dense_sampled_checks(di2d):
     collision free when re-sampled finer."""
     from dataclasses import replace
 
-    from kinorrt.steering import load_model
+    from kinorrt.steering.model import load_model
     problem = replace(di2d[0], model="double_integrator_drag_2d")
     model = load_model(problem.model)
     assert not model.nilpotent
@@ -452,8 +452,8 @@ def test_fused_cost_bound_matches_the_general_path(model_name):
     per-candidate rows; large batches (row-blocked products) included."""
     import copy
 
-    from kinorrt.planner_bound import CostBound
-    from kinorrt.steering import load_model
+    from kinorrt.planners.bound import CostBound
+    from kinorrt.steering.model import load_model
     m = load_model(model_name)
     rng = np.random.default_rng(5)
     n, d = m.n, len(m.sampled)
@@ -474,7 +474,7 @@ def test_fused_cost_bound_matches_the_general_path(model_name):
 
 
 def test_goal_region_on_floats():
-    from kinorrt.planner_goal import GoalEdges
+    from kinorrt.planners.goal import GoalEdges
     goal = Goal(state=np.array([1.0, 2.0, 0.0]), tolerance=np.array([0.5, 0.5, np.inf]))
     planner = SimpleNamespace(tree=SimpleNamespace(cap=4))
     g = GoalEdges(planner, goal, SingleIntegrator(), "pff", "pff")

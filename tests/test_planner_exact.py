@@ -1,10 +1,10 @@
-"""The exact cost test of `kinorrt.planner_exact` against the generated steering."""
+"""The exact cost test of `kinorrt.planners.exact` against the generated steering."""
 import numpy as np
 import pytest
 
-from kinorrt.planner_bound import CostBound
-from kinorrt.planner_exact import ExactCost
-from kinorrt.steering import load_model
+from kinorrt.planners.bound import CostBound
+from kinorrt.planners.exact import ExactCost
+from kinorrt.steering.model import load_model
 
 
 def _pairs(m, kind, K, rng):

@@ -1,4 +1,4 @@
-"""Planner NLP modes on the nonlinear quadrotor (kinorrt.planner_nlp).
+"""Planner NLP modes on the nonlinear quadrotor (kinorrt.planners.nlp).
 
 The reference dynamics are written out here in numpy from models/quadrotor_nonlinear.toml,
 independently of the generated CasADi function; every path edge is integrated from its start
@@ -14,11 +14,11 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from kinorrt.errors import ProblemError
-from kinorrt.nlp import NlpSettings, NlpSteer, load_nlp
-from kinorrt.planner import make_planner
-from kinorrt.problem import parse_problem
+from kinorrt.nlp.solver import NlpSettings, NlpSteer, load_nlp
+from kinorrt.planners.core import make_planner
+from kinorrt.problem.load import parse_problem
 from kinorrt.settings import Budget
-from kinorrt.steering import load_model
+from kinorrt.steering.model import load_model
 
 Z7 = [0.0] * 7
 SMALL = {"name": "quad_nl_small", "model": "quadrotor_nonlinear", "start": [1, 1, 1] + Z7,
@@ -42,7 +42,7 @@ def f_ref(x, u):
 
 @pytest.fixture(scope="module")
 def nlp_steer():
-    from kinorrt.artifacts import locate
+    from kinorrt.steering.artifacts import locate
     return load_nlp(locate("quadrotor_nonlinear"))
 
 
@@ -87,7 +87,7 @@ def _check_path(result, problem):
 
 
 def _checker(problem):
-    from kinorrt.geometry import EdgeChecker
+    from kinorrt.world.geometry import EdgeChecker
     return EdgeChecker(problem.world, problem.position, problem.state_lower,
                        problem.state_upper, problem.input_lower, problem.input_upper)
 
@@ -112,7 +112,7 @@ def test_nlp_mode_paths_are_exact_for_f(nlp_steer, mode, seed):
 def test_every_mode_picks_the_cheapest_valid_parent_on_f(nlp_steer):
     """Mode "every": of the candidates solved in a ChooseParent, none that converged and
     passes the checks has a lower cost-to-come + NLP cost than the chosen one."""
-    from kinorrt.nlp import EdgeCheck, check_edge
+    from kinorrt.nlp.solver import EdgeCheck, check_edge
     problem, model = _problem_and_model()
     planner = make_planner("kino", model, problem, np.random.default_rng(3), nlp=nlp_steer,
                            nlp_mode="every")
@@ -181,7 +181,7 @@ def test_injected_ipopt_failures_are_rejected_not_raised(nlp_steer, monkeypatch)
 
 
 def test_ipopt_iteration_limit_fails_every_edge_without_crashing():
-    from kinorrt.artifacts import locate
+    from kinorrt.steering.artifacts import locate
     problem, model = _problem_and_model()
     one = load_nlp(locate("quadrotor_nonlinear"), NlpSettings(intervals=30, substeps=4,
                                                               max_iter=1))
@@ -214,7 +214,7 @@ def test_bad_nlp_arguments(nlp_steer):
 
 
 def test_trajectory_file_uses_the_dense_nlp_samples(nlp_steer, tmp_path):
-    from kinorrt.trajectory_io import read_trajectory, write_trajectory
+    from kinorrt.io.trajectory import read_trajectory, write_trajectory
     problem, model = _problem_and_model()
     res = make_planner("kino", model, problem, np.random.default_rng(0), nlp=nlp_steer).solve(
         Budget(iterations=ITERATIONS))
@@ -233,7 +233,7 @@ def test_trajectory_file_uses_the_dense_nlp_samples(nlp_steer, tmp_path):
 
 
 def test_plan_cli_nlp_flag(tmp_path, capsys):
-    from kinorrt.cli import main
+    from kinorrt.cli.main import main
     path = tmp_path / "small.toml"
     path.write_text(_toml(SMALL))
     rc = main(["plan", str(path), "--nlp", "accepted", "--iterations", str(ITERATIONS),

@@ -6,8 +6,8 @@ import pytest
 from matplotlib.collections import LineCollection
 from matplotlib.patches import Circle, Rectangle
 
-from kinorrt.plot import plot_result, plot_tree_snapshots, result_figure, snapshots_figure
-from kinorrt.problem import load_problem
+from kinorrt.io.plot import plot_result, plot_tree_snapshots, result_figure, snapshots_figure
+from kinorrt.problem.load import load_problem
 from kinorrt.result import Edge, Result, Status
 
 

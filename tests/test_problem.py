@@ -7,10 +7,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import kinorrt.problem as kp
-from kinorrt.dynobench import load_dynobench
+import kinorrt.problem.load as kp
+from kinorrt.problem.dynobench import load_dynobench
 from kinorrt.errors import ArtifactError, ProblemError
-from kinorrt.problem import Goal, load_problem
+from kinorrt.problem.load import Goal, load_problem
 
 DYNOBENCH = Path(__file__).parents[2] / "shared" / "problems" / "dynobench"
 INSTANCES = ["integrator2_2d_v0_empty.yaml", "integrator2_2d_v0_park.yaml",
@@ -209,7 +209,7 @@ def test_model_path_resolved_relative_to_file(tmp_path):
 
 @pytest.mark.parametrize("name", ["di2d", "di2d_region", "di3d", "quadrotor", "quadrotor_code"])
 def test_bundled_problems_fit_real_models(name):
-    steering = pytest.importorskip("kinorrt.steering")
+    steering = pytest.importorskip("kinorrt.steering.model")
     p = load_problem(name)                       # dimensions checked against the real model
     model = steering.load_model(p.model)
     assert (p.n, p.m) == (model.n, model.m)
@@ -259,7 +259,7 @@ def test_dynobench_bad_instances(tmp_path):
 
 
 def test_problem_built_in_code_is_validated():
-    from kinorrt.geometry import World
+    from kinorrt.world.geometry import World
     from kinorrt.settings import PlannerSettings
     world = World([0, 0], [1, 1])
     kw = dict(name="c", model="double_integrator_2d", world=world, start=[0.5, 0.5, 0, 0],

@@ -1,4 +1,4 @@
-"""Route refinement (kinorrt.refine): every returned trajectory is checked independently
+"""Route refinement (kinorrt.nlp.refine): every returned trajectory is checked independently
 (scipy integration of the controls, dense obstacle sampling, quadrature cost), the
 transcription converges to the closed-form optimum where there are no obstacles, and bad
 input is refused with the field named."""
@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from kinorrt import refine as rf
-from kinorrt.bench_refine import load_routes, run
+from kinorrt.nlp import refine as rf
+from kinorrt.bench.refine import load_routes, run
 from kinorrt.errors import ProblemError
-from kinorrt.planner import make_planner
-from kinorrt.problem import load_problem, parse_problem
+from kinorrt.planners.core import make_planner
+from kinorrt.problem.load import load_problem, parse_problem
 from kinorrt.settings import Budget
-from kinorrt.steering import load_model
+from kinorrt.steering.model import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 ONE_CIRCLE = {"name": "one_circle", "model": "double_integrator_2d", "start": [1, 1, 0, 0],

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-import kinorrt.trajectory_io as tio
+import kinorrt.io.trajectory as tio
 from kinorrt.errors import ProblemError
 from kinorrt.result import Edge, Result, Status
-from kinorrt.trajectory_io import read_trajectory, write_trajectory
+from kinorrt.io.trajectory import read_trajectory, write_trajectory
 
 
 class FakeModel:
@@ -120,7 +120,7 @@ def test_written_file_gets_the_umask_mode(tmp_path):
     written with open(): 0666 & ~umask."""
     import os
 
-    from kinorrt.trajectory_io import write_json_atomic
+    from kinorrt.io.trajectory import write_json_atomic
     old = os.umask(0o022)
     try:
         write_json_atomic(tmp_path / "a.json", {"x": 1})

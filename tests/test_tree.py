@@ -3,7 +3,7 @@ brute-force recomputation from parent pointers."""
 import numpy as np
 import pytest
 
-from kinorrt.tree import Tree
+from kinorrt.planners.tree import Tree
 
 
 def brute_costs(tree):

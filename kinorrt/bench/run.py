@@ -1,0 +1,240 @@
+"""Campaign runs: one RunSpec in, one RunRecord out.
+
+The run functions a campaign dispatches to (see kinorrt.bench.campaign): `run_planner` (a kinorrt
+planner, or an OMPL peer for ``ompl-*``) and `synthetic_run` (a deterministic stand-in for
+tests and ``kinorrt bench --dry-run``), plus what they share: loading a run's problem,
+progress sampling and rows, and turning a Result into a RunRecord. A run function must be a
+picklable top-level function.
+"""
+from __future__ import annotations
+
+import math
+import resource
+import time
+import traceback
+from dataclasses import dataclass, field, fields, replace
+from functools import lru_cache
+from typing import Any
+
+from kinorrt.settings import Budget
+
+PEER_PLANNERS = ("ompl-sst", "ompl-rrt")
+
+
+def budget_label(budget: tuple[tuple[str, Any], ...]) -> str:
+    return ",".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in budget)
+
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run: everything a worker needs (picklable, plain values)."""
+    campaign: str
+    problem: str                      # label
+    ref: str                          # bundled name or absolute path
+    model: str | None
+    settings: tuple[tuple[str, Any], ...]
+    planner: str
+    seed: int
+    budget: tuple[tuple[str, Any], ...]
+    progress_interval: float = 0.5
+
+    @property
+    def budget_label(self) -> str:
+        return budget_label(self.budget)
+
+    @property
+    def key(self) -> str:
+        return f"{self.problem}/{self.planner}/{self.seed}/{self.budget_label}"
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What a run reports (plain values). progress: (time, best_cost, nodes, iterations)
+    rows, best_cost inf before the first solution, None where unknown."""
+    status: int
+    solved: bool
+    time: float
+    best_cost: float = math.inf
+    cost: float = math.inf
+    time_cost: float = math.inf
+    approximate: bool = False
+    memory: float | None = None
+    graph_states: int | None = None
+    iterations: int | None = None
+    solution_duration: float | None = None
+    solution_segments: int | None = None
+    counters: dict[str, int | float] = field(default_factory=dict)
+    progress: tuple[tuple, ...] = ()
+    error: str | None = None
+    settings: dict[str, Any] = field(default_factory=dict)
+    problem_info: dict[str, Any] = field(default_factory=dict)
+
+
+def peak_memory_mb() -> float:
+    """Peak resident memory of this process so far (MB; Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def progress_rows(history, elapsed: float, nodes: int, iterations: int | None,
+                  interval: float, samples=()) -> tuple[tuple, ...]:
+    """Progress rows (time, best cost, nodes, iterations) of one run.
+
+    history: Result.history, (t, nodes, best cost) at every improvement (exact rows);
+    samples: (t, best cost, nodes, iterations) taken by the planner's progress callback
+    (exact rows). Without samples, rows every `interval` seconds are derived: best cost as a
+    step function, nodes interpolated linearly between recorded events. Plus t = 0 (the root
+    alone) and the end. Times are unique (PRIMARY KEY (runid, time))."""
+    events = sorted((float(t), int(n), float(c)) for t, n, c in history)
+    ts = [0.0] + [t for t, _, _ in events] + [float(elapsed)]
+    ns = [1] + [n for _, n, _ in events] + [int(nodes)]
+    rows: dict[float, tuple] = {0.0: (0.0, math.inf, 1, None)}
+    best = math.inf
+    for t, n, c in events:
+        best = min(best, c)
+        rows[t] = (t, best, n, None)
+    for t, c, n, it in samples:
+        t = float(t)
+        if t not in rows and t < elapsed:
+            rows[t] = (t, float(c), int(n), it)
+    if interval > 0 and not samples:
+        import numpy as np
+        k = 1
+        while k * interval < elapsed:
+            t = round(k * interval, 9)
+            if t not in rows:
+                c = min((ec for et, _, ec in events if et <= t), default=math.inf)
+                rows[t] = (t, c, int(round(float(np.interp(t, ts, ns)))), None)
+            k += 1
+    final = min([c for _, _, c in events], default=math.inf)
+    rows[float(elapsed)] = (float(elapsed), final, int(nodes), iterations)
+    return tuple(rows[t] for t in sorted(rows))
+
+
+def record_from_result(result, spec: RunSpec, problem=None, settings: dict | None = None,
+                       samples=()) -> RunRecord:
+    """A RunRecord from a kinorrt.result.Result (or the OMPL peer's equivalent)."""
+    from kinorrt.result import Status
+    counts = dict(result.counts)
+    duration = counts.pop("solution_duration", None)
+    if duration is None and result.path:
+        duration = result.duration
+    best_cost = counts.pop("best_cost", result.cost)
+    info = {}
+    if problem is not None:
+        info = {"model": problem.model, "state_dim": problem.n, "control_dim": problem.m,
+                "num_obstacles": len(getattr(problem.world, "obstacles", ()))}
+    solved = result.status is Status.EXACT
+    return RunRecord(
+        status=int(result.status.value), solved=solved, time=float(result.elapsed),
+        best_cost=float(best_cost), cost=float(result.cost),
+        time_cost=float(duration) if solved and duration is not None else math.inf,
+        approximate=result.status is Status.APPROXIMATE, memory=peak_memory_mb(),
+        graph_states=int(result.nodes), iterations=int(result.iterations),
+        solution_duration=duration, solution_segments=counts.pop("solution_segments",
+                                                                 len(result.path)),
+        counters={k: v for k, v in sorted(counts.items()) if isinstance(v, (int, float))},
+        progress=progress_rows(result.history, result.elapsed, result.nodes, result.iterations,
+                               spec.progress_interval, samples),
+        settings=settings or {}, problem_info=info)
+
+
+@lru_cache(maxsize=8)
+def _model(name: str):
+    from kinorrt.steering.model import load_model
+    return load_model(name)
+
+
+def load_run_problem(spec: RunSpec):
+    """The spec's problem with its model override and planner settings applied."""
+    from kinorrt.problem.load import load_problem
+    problem = load_problem(spec.ref)
+    if spec.model:
+        problem = replace(problem, model=spec.model)
+    if spec.settings:
+        problem = replace(problem, planner=replace(problem.planner, **dict(spec.settings)))
+    return problem
+
+
+def crash_record(spec: RunSpec, started: float) -> RunRecord:
+    from kinorrt.result import Status
+    return RunRecord(status=Status.CRASH.value, solved=False, time=time.perf_counter() - started,
+                     memory=peak_memory_mb(), error=traceback.format_exc(limit=8))
+
+
+class ProgressSampler:
+    """The planner's progress(iterations, nodes, best_cost) callback: keeps one sample per
+    `interval` seconds (every call when 0) as (t, best_cost, nodes, iterations)."""
+
+    def __init__(self, interval: float):
+        self.interval = interval
+        self.t0 = time.perf_counter()
+        self.next = 0.0
+        self.samples: list[tuple] = []
+
+    def __call__(self, iterations: int, nodes: int, best_cost: float) -> None:
+        t = time.perf_counter() - self.t0
+        if t >= self.next:
+            self.samples.append((t, float(best_cost), int(nodes), int(iterations)))
+            self.next = t + self.interval
+
+
+def run_planner(spec: RunSpec) -> RunRecord:
+    """The default run function: a kinorrt planner, or an OMPL peer (ompl-*) on the problem.
+    An exception becomes a CRASH record carrying its traceback (never swallowed silently:
+    the campaign counts and reports crashes)."""
+    started = time.perf_counter()
+    try:
+        problem = load_run_problem(spec)
+        settings = {f.name: getattr(problem.planner, f.name) for f in fields(problem.planner)}
+        settings["budget"] = spec.budget_label
+        if spec.model:
+            settings["model"] = spec.model
+        samples = ()
+        if spec.planner in PEER_PLANNERS:
+            from kinorrt.bench import ompl_peer
+            result = ompl_peer.solve(spec.planner, problem, _model(problem.model),
+                                     Budget(**dict(spec.budget)), spec.seed,
+                                     spec.progress_interval)
+            settings.update(ompl_peer.settings_of(spec.planner))
+        else:
+            import numpy as np
+            from kinorrt.planners.core import make_planner
+            planner = make_planner(spec.planner, _model(problem.model), problem,
+                                   np.random.default_rng(spec.seed))
+            sampler = ProgressSampler(spec.progress_interval)
+            result = planner.solve(Budget(**dict(spec.budget)), progress=sampler)
+            samples = sampler.samples
+        return record_from_result(result, spec, problem, settings, samples)
+    except Exception:  # noqa: BLE001 - recorded as a CRASH run with its traceback
+        return crash_record(spec, started)
+
+
+def synthetic_run(spec: RunSpec) -> RunRecord:
+    """A deterministic stand-in run (no planner): cost decays with nodes, seeded noise.
+    For tests and `kinorrt bench --dry-run` (checks a campaign's wiring end to end)."""
+    import numpy as np
+    from kinorrt.result import Result, Status
+    rng = np.random.default_rng([spec.seed, sum(map(ord, spec.planner + spec.problem))])
+    b = dict(spec.budget)
+    nodes = int(b.get("nodes") or b.get("iterations") or 200)
+    rate = 20000.0 * (2.0 if "delayed" in spec.planner else 1.0)
+    elapsed = min(nodes / rate, b.get("time", math.inf))
+    nodes = max(2, int(elapsed * rate))
+    floor = 16.0 if spec.planner.startswith("kino") and "kinodynamic" not in spec.planner \
+        else 25.0
+    first = int(rng.integers(20, 60))
+    history = []
+    for n in range(first, nodes + 1, max(1, (nodes - first) // 8 or 1)):
+        history.append((n / rate, n, floor * (1 + 3.0 * (first / n)) + rng.uniform(0, 0.1)))
+    status = Status.EXACT if history else Status.TIMEOUT
+    cost = min((c for _, _, c in history), default=math.inf)
+    res = Result(status=status, planner=spec.planner, seed=spec.seed, cost=cost, path=[],
+                 nodes=nodes, iterations=nodes + int(rng.integers(0, 10)), elapsed=elapsed,
+                 history=history, counts={"steer_calls": 3 * nodes, "rewires": nodes // 10,
+                                          "solution_duration": cost / 2.0,
+                                          "solution_segments": 7})
+    info = {"model": spec.model or "synthetic", "state_dim": 4, "control_dim": 2,
+            "num_obstacles": 5}
+    rec = record_from_result(res, spec, None, {"synthetic": True, "budget": spec.budget_label})
+    return replace(rec, problem_info=info)

@@ -1,0 +1,1 @@
+"""The `kinorrt` command: dispatch (`main`), `plan`, `bench`, and shared flag types (`types`)."""

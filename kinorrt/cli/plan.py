@@ -1,0 +1,187 @@
+"""`kinorrt plan PROBLEM`: plan a problem file (or bundled name, or Dynobench YAML), print a
+summary, optionally write the trajectory JSON and a plot.
+
+Exit codes: 0 a solution was found, 1 no solution within the budget, 2 bad input.
+
+Progress: if the planner's ``solve`` accepts a ``progress`` parameter, it is passed a
+callable, which the planner calls now and then as ``progress(iterations, nodes, best_cost)``
+(as kinorrt.planners.core does; keywords of those names, or one dict/object having them, work too).
+"""
+from __future__ import annotations
+
+import argparse
+import inspect
+import math
+import time
+
+import numpy as np
+
+from kinorrt.cli.types import nonnegative_int, positive_float, positive_int
+from kinorrt.errors import ProblemError
+from kinorrt.settings import PLANNERS, Budget
+
+DEFAULT_NODES = 2000
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The `plan` subcommand's arguments."""
+    parser.add_argument("problem", help="problem file (.toml / .yaml, Dynobench YAML) or a "
+                                        "bundled name: di2d, di2d_region, di3d, quadrotor, quadrotor_code, "
+                                        "quadrotor_nonlinear")
+    parser.add_argument("--planner", choices=PLANNERS, default="kino",
+                        help="planner (default kino = Kino-RRT*)")
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--nodes", type=positive_int,
+                        help=f"stop at this tree size (default {DEFAULT_NODES})")
+    budget.add_argument("--iterations", type=positive_int, help="stop after N iterations")
+    budget.add_argument("--time", type=positive_float, metavar="S",
+                        help="stop after S wall-clock seconds")
+    parser.add_argument("--target-cost", type=positive_float, metavar="C",
+                        help="stop as soon as a solution costs at most C")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
+    parser.add_argument("--out", metavar="TRAJ.json", help="write the trajectory JSON here")
+    parser.add_argument("--plot", metavar="OUT.png", help="write a plot here")
+    parser.add_argument("--nlp", choices=("off", "accepted", "every"), default="off",
+                        help="solve tree edges on the model's nonlinear dynamics (its generated "
+                             "nlp.json): 'accepted' only the edges about to be accepted, "
+                             "'every' every candidate edge (default off: closed form only)")
+    parser.add_argument("--refine", action="store_true",
+                        help="optimise the solution within its route afterwards (kinorrt.nlp.refine; "
+                             "nilpotent models, closed-form edges); the JSON gets a 'refined' key")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+
+
+def budget_from_args(args) -> Budget:
+    """The Budget of the flags; --nodes DEFAULT_NODES unless a budget flag is given."""
+    nodes = args.nodes
+    if nodes is None and args.iterations is None and args.time is None:
+        nodes = DEFAULT_NODES
+    return Budget(iterations=args.iterations, nodes=nodes, time=args.time,
+                  target_cost=args.target_cost)
+
+
+class ProgressBar:
+    """A tqdm bar driven by the planner's progress callback (iterations, nodes, best_cost)."""
+
+    def __init__(self, budget: Budget, enabled: bool = True):
+        from tqdm import tqdm
+        if budget.nodes is not None:
+            self.key, total, unit = "nodes", budget.nodes, "node"
+        elif budget.iterations is not None:
+            self.key, total, unit = "iterations", budget.iterations, "it"
+        elif budget.time is not None:
+            self.key, total, unit = "time", budget.time, "s"
+        else:
+            self.key, total, unit = "nodes", None, "node"
+        self.t0 = time.monotonic()
+        self.bar = tqdm(total=total, unit=unit, disable=None if enabled else True,
+                        leave=False, dynamic_ncols=True)
+
+    def __call__(self, *args, **kwargs):
+        keys = ("iterations", "nodes", "best_cost")
+        if len(args) == 1 and isinstance(args[0], dict):
+            info = dict(args[0])
+        elif len(args) == 1 and hasattr(args[0], "nodes"):
+            info = {k: getattr(args[0], k, None) for k in keys}
+        else:
+            info = dict(zip(keys, args))
+        info.update(kwargs)
+        cost = info.get("best_cost", info.get("cost"))
+        if self.key == "time":
+            value = time.monotonic() - self.t0
+        else:
+            value = info.get(self.key)
+        if value is not None:
+            self.bar.n = min(value, self.bar.total) if self.bar.total else value
+        if cost is not None:
+            self.bar.set_postfix_str(f"cost {cost:.3g}" if math.isfinite(cost) else "no path",
+                                     refresh=False)
+        self.bar.refresh()
+
+    def close(self):
+        self.bar.close()
+
+
+def accepts_progress(solve) -> bool:
+    """Whether solve() takes a `progress` keyword."""
+    try:
+        params = inspect.signature(solve).parameters
+    except (TypeError, ValueError):
+        return False
+    return "progress" in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
+
+
+def _make_planner(name, model, problem, rng, **nlp):
+    from kinorrt.planners.core import make_planner
+    return make_planner(name, model, problem, rng, **nlp)
+
+
+def summary(problem, result) -> str:
+    """The few lines printed after planning."""
+    cost = f"{result.cost:.4g}" if math.isfinite(result.cost) else "none"
+    dur = f"{result.duration:.4g} s" if result.path else "-"
+    return (f"{problem.name} [{problem.model}] planner {result.planner}, seed {result.seed}\n"
+            f"status {result.status.name}  cost {cost}  duration {dur}  nodes {result.nodes}"
+            f"  iterations {result.iterations}  time {result.elapsed:.3g} s" + _nlp_line(result))
+
+
+def _nlp_line(result) -> str:
+    c = result.counts
+    if "nlp_solves" not in c:
+        return ""
+    per = 1e3 * c["nlp_seconds"] / c["nlp_solves"] if c["nlp_solves"] else 0.0
+    return (f"\nnlp: {c['nlp_solves']} solves ({per:.1f} ms each), {c['nlp_failures']} failed, "
+            f"{c['nlp_rejected']} edges rejected ({c['nlp_invalid']} invalid, "
+            f"{c['nlp_unverified']} unverified)")
+
+
+def run(args) -> int:
+    """Plan, report, write outputs; 0 solved, 1 no solution (KinorrtError -> 2 in cli)."""
+    from kinorrt.problem.load import load_problem, model_info_for
+    budget = budget_from_args(args)
+    problem = load_problem(args.problem)
+    model = model_info_for(problem.model)      # the steering model (ProblemError if unknown)
+    rng = np.random.default_rng(args.seed)
+    nlp_mode = getattr(args, "nlp", "off")
+    refining = getattr(args, "refine", False)
+    if refining and nlp_mode != "off":
+        raise ProblemError("--refine", "refinement needs closed-form edges; drop --nlp")
+    if refining:
+        from kinorrt.nlp.refine import nilpotency
+        nilpotency(model)                  # ProblemError before planning, not after
+    if nlp_mode == "off":
+        planner = _make_planner(args.planner, model, problem, rng)
+    else:
+        from kinorrt.steering.artifacts import locate
+        from kinorrt.nlp.solver import load_nlp
+        nlp = load_nlp(locate(problem.model))
+        planner = _make_planner(args.planner, model, problem, rng, nlp=nlp, nlp_mode=nlp_mode)
+    if not args.quiet and accepts_progress(planner.solve):
+        bar = ProgressBar(budget)
+        try:
+            result = planner.solve(budget, progress=bar)
+        finally:
+            bar.close()
+    else:
+        result = planner.solve(budget)
+    if not args.quiet:
+        print(summary(problem, result))
+    refined = None
+    if refining and result.solved:
+        from kinorrt.nlp.refine import refine
+        refined = refine(result.path, model, problem)
+        if not args.quiet:
+            print(f"refined within its route: cost {refined.cost:.4f} (planner "
+                  f"{result.cost:.4f}), duration {refined.duration:.3f} s, "
+                  + ("valid" if refined.valid else f"INVALID ({refined.status}), not used"))
+    if args.out:
+        from kinorrt.io.trajectory import write_trajectory
+        write_trajectory(args.out, result, model, problem, refined=refined)
+        if not args.quiet:
+            print(f"wrote {args.out}")
+    if args.plot:
+        from kinorrt.io.plot import plot_result
+        plot_result(args.plot, result, model, problem)
+        if not args.quiet:
+            print(f"wrote {args.plot}")
+    return 0 if result.solved else 1

@@ -1,0 +1,1 @@
+"""Outputs: trajectory files (`trajectory`) and plots (`plot`)."""

@@ -1,0 +1,275 @@
+"""Local optimisation of a solution within its route, verified like a tree edge.
+
+RRT* returns a path of closed-form edges through knots it sampled; the best trajectory through
+the same gaps between obstacles is usually cheaper. `refine` finds it, `optimise_route` does
+the same from a drawn polyline (to compare routes that the planner did not find).
+
+Method (direct transcription, nilpotent A only):
+
+* N zero-order-hold intervals of one length h = T / N, T free. With A^q = 0 the
+  discretisation is exact: ``x_{k+1} = Ad(h) x_k + Bd(h) (u_k) + cd(h)``, ``Ad = sum_j A^j
+  h^j / j!``, ``Bd = sum_j A^j h^(j+1) / (j+1)! B`` (polynomials in h), and the cost
+  ``T + h sum_k u_k^T R u_k`` is the problem's cost of that control, exactly.
+* Constraints at every knot and interval midpoint (the midpoint state is exact too): spheres
+  as squared distance >= (inflated radius + margin)^2; a box by the one face that separates
+  the initial guess there (linear, keeps the route's side); domain and state bounds; input
+  bounds on u_k (exact, u is constant per interval); the start; the goal region.
+* ipopt solves it from the given path (or polyline).
+* Verification: every interval is a polynomial edge ``x(s), u(s)`` and is checked by the
+  planner's `EdgeChecker.poly_valid`, exactly (obstacles, domain, bounds); the goal region
+  and the cost are recomputed. When an interval fails, the margin grows tenfold and ipopt
+  runs again (MAX_TRIES); a result is returned with ``valid`` False rather than hidden if
+  no margin works, and `refine` keeps the planner's path unless the refined one is valid
+  and cheaper.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from kinorrt.errors import ProblemError
+
+INTERVALS = 120
+MARGINS = (1e-4, 1e-3, 1e-2, 5e-2)     # obstacle margins tried in turn
+MAX_ITER = 3000
+GOAL_EXACT = 1e-9                       # exact goal components: reached within this
+
+
+@dataclass(frozen=True)
+class Refined:
+    """A zero-order-hold trajectory: knots X (N+1, n), controls U (N, m), interval h.
+
+    cost = T + h sum u^T R u (the planner's cost); valid: every interval passed the exact
+    edge check and X[-1] lies in the goal region; status: ipopt's return status."""
+    X: np.ndarray
+    U: np.ndarray
+    h: float
+    cost: float
+    valid: bool
+    margin: float
+    status: str
+
+    @property
+    def duration(self) -> float:
+        return self.h * self.U.shape[0]
+
+    def samples(self, model, dt_max: float = 0.01) -> dict:
+        """Dense samples t (T,), x (T, n), u (T, m), exact between the knots."""
+        per = max(1, int(math.ceil(self.h / dt_max - 1e-9)))
+        s = np.arange(per) * (self.h / per)
+        N = self.U.shape[0]
+        Cx, _ = interval_polys(model, self.X[:-1], self.U)          # (N, n, q+1)
+        x = np.einsum("kij,sj->ksi", Cx, s[:, None] ** np.arange(Cx.shape[2]))
+        t = (np.arange(N)[:, None] * self.h + s).reshape(-1)
+        return {"t": np.append(t, self.duration),
+                "x": np.vstack([x.reshape(N * per, -1), self.X[-1:]]),
+                "u": np.vstack([np.repeat(self.U, per, axis=0), self.U[-1:]])}
+
+
+def nilpotency(model) -> int:
+    """q with A^q = 0; ProblemError for a model whose A is not nilpotent (refinement needs
+    polynomial edges)."""
+    A = np.asarray(model.A, float)
+    P = np.eye(A.shape[0])
+    for q in range(1, A.shape[0] + 1):
+        P = P @ A
+        if not P.any():
+            return q
+    raise ProblemError("model", f"{model.name}: refinement needs a nilpotent A "
+                                "(polynomial edges)")
+
+
+def interval_polys(model, X, U):
+    """Coefficients (ascending powers of s) of K zero-order-hold intervals from the states
+    X (K, n) under the constant controls U (K, m): state (K, n, q+1), control (K, m, 1)."""
+    A = np.asarray(model.A, float)
+    q = nilpotency(model)
+    X, U = np.asarray(X, float), np.asarray(U, float)
+    drive = U @ np.asarray(model.B, float).T + np.asarray(model.c, float)
+    cols, Ax, Ad = [X], X, drive
+    for j in range(1, q + 1):
+        Ax = Ax @ A.T
+        cols.append((Ax + Ad) / math.factorial(j))
+        Ad = Ad @ A.T
+    return np.stack(cols, axis=2), U[:, :, None]
+
+
+def interval_poly(model, x, u):
+    """`interval_polys` of one interval: state (n, q+1), control (m, 1)."""
+    Cx, Cu = interval_polys(model, np.asarray(x, float)[None], np.asarray(u, float)[None])
+    return Cx[0], Cu[0]
+
+
+def _discretise(model, h):
+    """Exact Ad(h), Bd(h), cd(h) as CasADi expressions of the symbol h."""
+    import casadi as ca
+    A, B, c = (np.asarray(v, float) for v in (model.A, model.B, model.c))
+    n, q = A.shape[0], nilpotency(model)
+    Ad, Gd = ca.DM.eye(n), ca.DM.zeros(n, n)       # Gd = int_0^h e^{Ar} dr
+    P = np.eye(n)
+    for j in range(q + 1):
+        if j:
+            Ad = Ad + ca.DM(P) * h ** j / math.factorial(j)
+        Gd = Gd + ca.DM(P) * h ** (j + 1) / math.factorial(j + 1)
+        P = P @ A
+    return Ad, ca.mtimes(Gd, ca.DM(B)), ca.mtimes(Gd, ca.DM(c))
+
+
+def _box_face(p, lo, hi):
+    """(axis, side) of the face of box [lo, hi] that separates point p most (side +1: p
+    above hi, -1: p below lo)."""
+    g = np.concatenate([lo - p, p - hi])
+    i = int(np.argmax(g))
+    d = lo.shape[0]
+    return (i - d, 1) if i >= d else (i, -1)
+
+
+def _solve(model, problem, X0, U0, T0, margin):
+    """One ipopt solve from the guess (X0, U0, T0); returns (X, U, h, status)."""
+    import casadi as ca
+    world, pos = problem.world, np.asarray(problem.position, int)
+    N, n = U0.shape[0], model.n
+    opti = ca.Opti()
+    X, U, T = opti.variable(n, N + 1), opti.variable(model.m, N), opti.variable()
+    h = T / N
+    Ad, Bd, cd = _discretise(model, h)
+    Ah, Bh, ch = _discretise(model, h / 2)
+    R = ca.DM(np.asarray(model.R, float))
+    energy = sum(ca.bilin(R, U[:, k], U[:, k]) for k in range(N))
+    opti.minimize(T + h * energy)
+    opti.subject_to(X[:, 0] == ca.DM(problem.start))
+    pts, guess = [], []
+    for k in range(N):
+        opti.subject_to(X[:, k + 1] == ca.mtimes(Ad, X[:, k]) + ca.mtimes(Bd, U[:, k]) + cd)
+        mid = ca.mtimes(Ah, X[:, k]) + ca.mtimes(Bh, U[:, k]) + ch
+        pts += [X[:, k + 1], mid]
+        guess += [X0[k + 1], 0.5 * (X0[k] + X0[k + 1])]
+    slo, shi = np.asarray(problem.state_lower, float), np.asarray(problem.state_upper, float)
+    dlo, dhi = world.lower, world.upper
+    bounded = np.flatnonzero(np.isfinite(slo) | np.isfinite(shi))
+    for x, xg in zip(pts, guess):
+        p = x[list(pos)]
+        for c, r in zip(world._sc, world._sr):
+            opti.subject_to(ca.sumsqr(p - ca.DM(c)) >= (r + margin) ** 2)
+        for lo, hi, r in zip(world._blo, world._bhi, world._br):
+            axis, side = _box_face(xg[pos], lo, hi)
+            face = hi[axis] + r + margin if side > 0 else lo[axis] - r - margin
+            opti.subject_to(side * (p[axis] - face) >= 0)
+        opti.subject_to(opti.bounded(dlo, p, dhi))
+        for i in bounded:
+            if np.isfinite(slo[i]):
+                opti.subject_to(x[int(i)] >= slo[i])
+            if np.isfinite(shi[i]):
+                opti.subject_to(x[int(i)] <= shi[i])
+    ulo, uhi = np.asarray(problem.input_lower, float), np.asarray(problem.input_upper, float)
+    for j in range(model.m):
+        if np.isfinite(ulo[j]):
+            opti.subject_to(U[j, :] >= ulo[j])
+        if np.isfinite(uhi[j]):
+            opti.subject_to(U[j, :] <= uhi[j])
+    g, tol = problem.goal.state, problem.goal.tolerance
+    for i in range(n):
+        if tol[i] == 0:
+            opti.subject_to(X[i, N] == g[i])
+        elif np.isfinite(tol[i]):     # shrunk so that ipopt's feasibility tolerance stays in
+            inner = tol[i] - 1e-6 * max(1.0, tol[i])
+            opti.subject_to(opti.bounded(g[i] - inner, X[i, N], g[i] + inner))
+    opti.subject_to(T >= 1e-3)
+    opti.set_initial(X, X0.T)
+    opti.set_initial(U, U0.T)
+    opti.set_initial(T, T0)
+    opti.solver("ipopt", {"print_time": False},
+                {"print_level": 0, "sb": "yes", "max_iter": MAX_ITER, "tol": 1e-10,
+                 "acceptable_tol": 1e-8, "constr_viol_tol": 1e-10})
+    try:
+        sol = opti.solve()
+        status = "Solve_Succeeded"
+    except RuntimeError:
+        sol = opti.debug
+        status = str(opti.stats().get("return_status", "failed"))
+    Xs, Us = np.atleast_2d(sol.value(X)).reshape(n, N + 1).T, \
+        np.atleast_2d(sol.value(U)).reshape(model.m, N).T
+    return Xs, Us, float(sol.value(T)) / N, status
+
+
+def verify(model, problem, X, U, h, checker=None) -> tuple[bool, float]:
+    """(valid, cost) of a zero-order-hold trajectory: every interval checked exactly by the
+    planner's edge checker, the knots consistent with the dynamics (1e-6), X[-1] in the goal
+    region (its exact components within GOAL_EXACT)."""
+    from kinorrt.world.geometry import EdgeChecker
+    checker = checker or EdgeChecker.for_problem(problem)
+    goal = problem.goal
+    miss = np.abs(X[-1] - goal.state) - np.where(goal.tolerance == 0, GOAL_EXACT,
+                                                  goal.tolerance)
+    ok = bool(np.allclose(X[0], problem.start, atol=1e-9, rtol=0)) and bool(np.all(miss <= 0))
+    R = np.asarray(model.R, float)
+    Cx, Cu = interval_polys(model, X[:-1], U)
+    ends = Cx @ (h ** np.arange(Cx.shape[2]))
+    ok = ok and bool(np.allclose(ends, X[1:], atol=1e-6, rtol=1e-9))
+    for k in range(U.shape[0]):
+        ok = ok and checker.poly_valid(Cx[k], Cu[k], h)
+    cost = h * U.shape[0] + h * float(np.einsum("ki,ij,kj->", U, R, U))
+    return ok, cost
+
+
+def _from_guess(model, problem, X0, U0, T0, checker=None) -> Refined:
+    from kinorrt.world.geometry import EdgeChecker
+    checker = checker or EdgeChecker.for_problem(problem)     # one for every margin
+    last = None
+    for margin in MARGINS:
+        X, U, h, status = _solve(model, problem, X0, U0, T0, margin)
+        valid, cost = verify(model, problem, X, U, h, checker)
+        last = Refined(X, U, h, cost, valid, margin, status)
+        if valid:
+            return last
+    return last
+
+
+def refine(path, model, problem, intervals: int = INTERVALS, checker=None) -> Refined:
+    """Optimise a planner path (a list of closed-form `Edge`s) within its route."""
+    if not path:
+        raise ProblemError("path", "expected a solution path with at least one edge")
+    if any(getattr(e, "dense", None) is not None for e in path):
+        raise ProblemError("path", "refinement needs closed-form edges (no NLP edges)")
+    nilpotency(model)
+    T = float(sum(e.tf for e in path))
+    ends = np.cumsum([0.0] + [float(e.tf) for e in path])
+    tk = np.linspace(0.0, T, intervals + 1)
+    tm = 0.5 * (tk[:-1] + tk[1:])
+    X0, U0 = np.empty((intervals + 1, model.n)), np.empty((intervals, model.m))
+    for t_all, out, col in ((tk, X0, 0), (tm, U0, 1)):
+        edge = np.clip(np.searchsorted(ends, t_all, side="right") - 1, 0, len(path) - 1)
+        for k, e in enumerate(path):
+            sel = edge == k
+            if sel.any():
+                x, u = model.trajectory(np.asarray(e.x0, float), np.asarray(e.lam, float),
+                                        float(e.tf), np.clip(t_all[sel] - ends[k], 0, e.tf))
+                out[sel] = (x, u)[col]
+    return _from_guess(model, problem, X0, U0, T, checker)
+
+
+def optimise_route(via, model, problem, intervals: int = INTERVALS, speed: float = 1.5,
+                   checker=None) -> Refined:
+    """Optimise from a polyline start -> via points -> goal, travelled at ``speed`` (the
+    guess); the optimum keeps the polyline's side of every box, and usually of every
+    sphere."""
+    pos = np.asarray(problem.position, int)
+    expected = f"expected a list of points with {pos.shape[0]} coordinates each"
+    try:
+        via = np.asarray(via, float)
+    except (TypeError, ValueError):
+        raise ProblemError("via", f"{expected}, got {via!r}") from None
+    if via.ndim != 2 or via.shape[1] != pos.shape[0] or not np.isfinite(via).all():
+        raise ProblemError("via", f"{expected} (finite numbers), got {via.tolist()!r}")
+    nilpotency(model)
+    pts = np.vstack([problem.start[pos], via, problem.goal.state[pos]])
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    T = float(arc[-1] / speed)
+    s = np.linspace(0.0, arc[-1], intervals + 1)
+    X0 = np.tile(np.asarray(problem.start, float), (intervals + 1, 1))
+    X0[-1] = problem.goal.state
+    X0[:, pos] = np.stack([np.interp(s, arc, pts[:, i]) for i in range(pos.shape[0])], 1)
+    return _from_guess(model, problem, X0, np.zeros((intervals, model.m)), T, checker)

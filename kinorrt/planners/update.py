@@ -1,0 +1,76 @@
+"""The delayed, intermittent arrival-time update (paper section IV-A, "KinoD-RRT*").
+
+Every edge grown at the heuristic arrival time (``tree.optimal[i]`` false) is re-solved at
+its optimal arrival time with fixed-final-state steering from the parent's state to the
+child's CURRENT full state, so no node state moves and the children's edges stay exact.
+The new edge replaces the old one when it is cheaper and passes the collision and bound
+check; otherwise the old edge is kept (the paper: "if the updated edge is in-collision, we
+will use the original edge"). Either way the edge is marked as solved, so each edge is
+re-solved once. Costs are then recomputed root-first for the whole tree, and the goal edges
+grown at the heuristic time are re-solved the same way (PFF goal edges keep the goal rule:
+PFF when its free state is within tolerance, else fixed). Costs only decrease, so the best
+solution never gets worse.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from kinorrt.planners.goal import UNKNOWN, VALID
+
+
+def delayed_update(planner) -> None:
+    tree, goal, counts = planner.tree, planner.goal, planner.counts
+    n = tree.n
+    idx = np.flatnonzero(~tree.optimal[1:n]) + 1
+    gidx = np.flatnonzero(~goal.opt[:n] & np.isfinite(goal.cost[:n]))
+    if len(idx) == 0 and len(gidx) == 0:
+        return
+    counts["updates"] += 1
+    if len(idx):
+        par = tree.parent[idx]
+        b = planner._steer("fixed", tree.states[par], tree.states[idx])
+        better = np.flatnonzero(np.isfinite(b.cost) & (b.cost < tree.edge_cost[idx]))
+        for q in better.tolist():
+            node = int(idx[q])
+            if planner._valid(tree.states[par[q]], b.lam[q], b.tf[q]):
+                tree.edge_cost[node] = b.running[q]
+                tree.tf[node] = b.tf[q]
+                tree.lam[node] = b.lam[q]
+                tree.kind[node] = 0
+                tree.penalty[node] = 0.0
+                counts["update_replaced"] += 1
+            else:
+                counts["update_kept"] += 1
+        tree.optimal[idx] = True
+        tree.propagate()
+    if len(gidx):
+        _update_goal_edges(planner, gidx)
+    goal.recompute()
+
+
+def _update_goal_edges(planner, gidx: np.ndarray) -> None:
+    tree, goal = planner.tree, planner.goal
+    x0 = tree.states[gidx]
+    k = len(gidx)
+    fixed = planner._steer("fixed", x0, np.repeat(goal.state[None, :], k, axis=0))
+    pff = planner._steer(planner.pff_kind, x0, np.repeat(goal.z[None, :], k, axis=0)) \
+        if goal.mode == "pff" else None
+    for q in range(k):
+        i = int(gidx[q])
+        edge = goal.pick(pff, q, fixed, q)
+        if not (edge[0] < goal.cost[i] and math.isfinite(edge[0])):
+            goal.opt[i] = True
+            continue
+        if i == goal.best_node:
+            # never lose the current solution: switch only to a checked, valid edge
+            old = (goal.cost[i], goal.pen[i], goal.tf[i], goal.lam[i].copy(),
+                   goal.xf[i].copy(), int(goal.kind[i]))
+            goal.set(i, edge, True)
+            if not goal._validate(i):
+                goal.set(i, old, True)
+                goal.status[i] = VALID
+        else:
+            goal.set(i, edge, True)
+            goal.status[i] = UNKNOWN

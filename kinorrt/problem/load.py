@@ -1,0 +1,308 @@
+"""Planning problems: frozen, validated `Goal` / `Problem` and `load_problem`.
+
+Problem file format (TOML, or the same keys in YAML; a YAML file with top-level
+``environment`` and ``robots`` keys is read as a Dynobench instance, see
+`kinorrt.problem.dynobench`)::
+
+    name = "di2d"                     # optional, default: the file's stem
+    description = "..."               # optional free text
+    model = "double_integrator_2d"    # bundled model name, or a path to a generated model
+                                      # folder (relative paths: relative to this file)
+    robot_radius = 0.1                # optional, default 0: obstacles are inflated by it
+    start = [2, 2, 0, 0]              # full start state, n numbers
+    position = [0, 1]                 # optional: state indices (or names) of the d position
+                                      # coordinates, default the first d
+
+    [domain]                          # box for the robot centre, d = len(lower)
+    lower = [0, 0]
+    upper = [20, 20]
+
+    [[obstacles]]                     # any number; d-dimensional
+    type = "sphere"                   # a circle in 2-D
+    center = [6, 6]                   # ("centre" is accepted too)
+    radius = 3
+    [[obstacles]]
+    type = "box"
+    lo = [6, 0]                       # corners ...
+    hi = [8, 5]
+    # ... or:  center = [7, 2.5]  size = [2, 5]   (full edge lengths)
+
+    [goal]
+    state = [18, 18, 0, 0]            # n numbers
+    tolerance = 0.1                   # a scalar: on the position components, the others exact;
+                                      # or a list of n: 0 = exact, "inf" = free component
+
+    [sampling]                        # uniform sampling box of the full state
+    lower = [-2, -2]                  # all n components, or only the n - d non-position ones
+    upper = [2, 2]                    # (position components default to the domain; a missing
+                                      #  table defaults to finite state bounds)
+
+    [bounds]                          # optional; each given vector replaces the model's
+    state_lower = [...]               # n numbers, "-inf"/"inf" for unbounded
+    state_upper = [...]
+    input_lower = [...]               # m numbers
+    input_upper = [...]
+
+    [planner]                         # -> PlannerSettings.from_dict (step, radius, gamma, ...)
+    step = 4
+
+Numbers may be written as integers, floats or the strings "inf" / "-inf" where unbounded
+values make sense. Unknown keys anywhere are rejected with the list of known ones.
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from kinorrt.errors import KinorrtError, ProblemError
+from kinorrt.problem.parse import (  # field-level helpers; also kinorrt.problem.load.<name>
+    BOUND_KEYS, _model_bounds, _obstacle, _position, _sampling, build_world, number, table,
+    vector)
+from kinorrt.settings import PlannerSettings
+
+BUNDLED_DIR = Path(__file__).parent / "bundled"
+TOP_KEYS = {"name", "description", "model", "robot_radius", "start", "position", "domain",
+            "obstacles", "goal", "sampling", "bounds", "planner"}
+
+
+def _frozen(a, shape_len: int | None, field: str, dtype=float) -> np.ndarray:
+    arr = np.array(a, dtype=dtype)
+    if arr.ndim != 1 or (shape_len is not None and arr.shape[0] != shape_len):
+        want = f"({shape_len},)" if shape_len is not None else "a vector"
+        raise ProblemError(field, f"expected shape {want}, got {arr.shape}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Goal:
+    """Goal region: |x_i - state_i| <= tolerance_i (0 = exact, inf = free component)."""
+    state: np.ndarray
+    tolerance: np.ndarray
+
+    def __post_init__(self):
+        state = _frozen(self.state, None, "goal.state")
+        tol = _frozen(self.tolerance, state.shape[0], "goal.tolerance")
+        if not np.all(np.isfinite(state)):
+            raise ProblemError("goal.state", "expected finite numbers")
+        if np.any(np.isnan(tol)) or np.any(tol < 0):
+            raise ProblemError("goal.tolerance", f"expected numbers >= 0 or 'inf', got {tol}")
+        object.__setattr__(self, "state", state)
+        object.__setattr__(self, "tolerance", tol)
+
+    @property
+    def free(self) -> np.ndarray:
+        """Indices of the free (unconstrained) goal components."""
+        return np.flatnonzero(np.isinf(self.tolerance))
+
+    def contains(self, x) -> bool:
+        """Whether the full state x lies in the goal region."""
+        d = np.abs(np.asarray(x, float) - self.state)
+        return bool(np.all((d <= self.tolerance) | np.isinf(self.tolerance)))
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """A validated planning problem (arrays are read-only).
+
+    world: a `kinorrt.world.geometry.World`; position: state indices of the world's d coordinates;
+    sample_lower/upper: full-state sampling box; state/input bounds may hold +-inf;
+    source: where it was read from (file path, or "" when built in code)."""
+    name: str
+    model: str
+    world: Any
+    start: np.ndarray
+    goal: Goal
+    sample_lower: np.ndarray
+    sample_upper: np.ndarray
+    position: np.ndarray
+    planner: PlannerSettings
+    state_lower: np.ndarray
+    state_upper: np.ndarray
+    input_lower: np.ndarray
+    input_upper: np.ndarray
+    source: str = ""
+
+    def __post_init__(self):
+        start = _frozen(self.start, None, "start")
+        n = start.shape[0]
+        if not isinstance(self.goal, Goal):
+            raise ProblemError("goal", f"expected a Goal, got {type(self.goal).__name__}")
+        if self.goal.state.shape[0] != n:
+            raise ProblemError("goal.state", f"expected {n} numbers (the start has {n}), got "
+                                             f"{self.goal.state.shape[0]}")
+        for f in ("sample_lower", "sample_upper", "state_lower", "state_upper"):
+            object.__setattr__(self, f, _frozen(getattr(self, f), n, f))
+        object.__setattr__(self, "input_lower", _frozen(self.input_lower, None, "input_lower"))
+        object.__setattr__(self, "input_upper", _frozen(self.input_upper,
+                                                        self.input_lower.shape[0], "input_upper"))
+        pos = _frozen(self.position, getattr(self.world, "dim", None), "position", dtype=int)
+        if len(set(pos.tolist())) != len(pos) or np.any(pos < 0) or np.any(pos >= n):
+            raise ProblemError("position", f"expected distinct indices in 0..{n - 1}, got "
+                                           f"{pos.tolist()}")
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "position", pos)
+        if not np.all(np.isfinite(start)):
+            raise ProblemError("start", "expected finite numbers")
+        if not (np.all(np.isfinite(self.sample_lower)) and np.all(np.isfinite(self.sample_upper))
+                and np.all(self.sample_lower <= self.sample_upper)):
+            raise ProblemError("sampling", "expected finite lower <= upper for every component, "
+                                           f"got {self.sample_lower} / {self.sample_upper}")
+        for lo, hi in (("state_lower", "state_upper"), ("input_lower", "input_upper")):
+            if np.any(getattr(self, lo) > getattr(self, hi)) or \
+                    np.any(np.isnan(getattr(self, lo))) or np.any(np.isnan(getattr(self, hi))):
+                raise ProblemError(f"bounds.{lo}", f"lower bound exceeds upper bound {hi}")
+        if not isinstance(self.planner, PlannerSettings):
+            raise ProblemError("planner", "expected PlannerSettings")
+
+    @property
+    def n(self) -> int:
+        return int(self.start.shape[0])
+
+    @property
+    def m(self) -> int:
+        return int(self.input_lower.shape[0])
+
+
+# ---------------------------------------------------------------- parsing
+
+def _load_model(name: str):
+    from kinorrt.steering.model import load_model   # lazy: the steering runtime is optional here
+    return load_model(name)
+
+
+def model_info_for(name: str, model_info=None):
+    """The model's description (.n, .m, .sampled, .free, .state_names, optional .bounds)."""
+    if model_info is not None:
+        return model_info
+    try:
+        return _load_model(name)
+    except (KinorrtError, FileNotFoundError, KeyError, ValueError) as exc:
+        raise ProblemError("model", f"cannot load model {name!r}: {exc}") from None
+
+
+def _goal(raw, n: int, position: np.ndarray) -> Goal:
+    raw = table(raw, "goal", {"state", "tolerance"}, ("state",))
+    state = vector(raw["state"], "goal.state", n)
+    tol_raw = raw.get("tolerance", 0.0)
+    if isinstance(tol_raw, list):
+        tol = vector(tol_raw, "goal.tolerance", n, allow_inf=True)
+    else:
+        tol = np.zeros(n)
+        tol[position] = number(tol_raw, "goal.tolerance", allow_inf=True)
+    if np.any(tol < 0):
+        raise ProblemError("goal.tolerance", f"expected numbers >= 0 or 'inf', got {tol_raw!r}")
+    return Goal(state, tol)
+
+
+def check_endpoints(world, position, start, goal: Goal, state_lo, state_hi, names,
+                    fields=("start", "goal.state")) -> None:
+    """Start and goal inside the domain, collision-free, and within the state bounds."""
+    lower, upper = np.asarray(world.lower, float), np.asarray(world.upper, float)
+    for field, x in zip(fields, (start, goal.state)):
+        p = x[position]
+        if np.any(p < lower) or np.any(p > upper):
+            raise ProblemError(field, f"position {p.tolist()} is outside the domain "
+                                      f"[{lower.tolist()}, {upper.tolist()}]")
+        if not world.point_free(p):
+            raise ProblemError(field, f"position {p.tolist()} is in collision with an obstacle "
+                                      f"(robot radius {world.robot_radius})")
+        out = [names[i] for i in range(len(x)) if not state_lo[i] <= x[i] <= state_hi[i]]
+        if out:
+            raise ProblemError(field, f"component(s) {out} outside the state bounds")
+
+
+def parse_problem(raw: dict, source: str = "", model_info=None, base: Path | None = None
+                  ) -> Problem:
+    """A Problem from a parsed problem file (dict); see the module docstring for the format."""
+    raw = table(raw, "problem", TOP_KEYS, ("model", "domain", "start", "goal"), prefix="")
+    model = raw["model"]
+    if not isinstance(model, str) or not model:
+        raise ProblemError("model", f"expected a model name or folder path, got {model!r}")
+    if base is not None and ("/" in model or model.startswith(".")):
+        model = str((base / model).resolve())
+    info = model_info_for(model, model_info)
+    n, m, names = int(info.n), int(info.m), tuple(info.state_names)
+
+    dom = table(raw["domain"], "domain", {"lower", "upper"}, ("lower", "upper"))
+    lower = vector(dom["lower"], "domain.lower")
+    d = len(lower)
+    upper = vector(dom["upper"], "domain.upper", d)
+    if d == 0 or d > n or np.any(lower >= upper):
+        raise ProblemError("domain", f"expected 1..{n} axes with lower < upper, got "
+                                     f"{lower.tolist()} / {upper.tolist()}")
+    position = _position(raw.get("position"), d, names)
+    radius = number(raw.get("robot_radius", 0.0), "robot_radius")
+    if radius < 0:
+        raise ProblemError("robot_radius", f"expected a number >= 0, got {radius}")
+    obs_raw = raw.get("obstacles", [])
+    if not isinstance(obs_raw, list):
+        raise ProblemError("obstacles", "expected a list of [[obstacles]] tables")
+    obstacles = [_obstacle(o, f"obstacles[{i}]", d) for i, o in enumerate(obs_raw)]
+    world = build_world(lower, upper, obstacles, radius)
+
+    start = vector(raw["start"], "start", n)
+    goal = _goal(raw["goal"], n, position)
+    bounds = _model_bounds(info, n, m)
+    given = table(raw.get("bounds", {}), "bounds", set(BOUND_KEYS))
+    for key, value in given.items():
+        bounds[key] = vector(value, f"bounds.{key}", n if key.startswith("state") else m, True)
+    s_lo, s_hi = _sampling(raw.get("sampling"), n, position, lower, upper,
+                           bounds["state_lower"], bounds["state_upper"], names)
+    if not isinstance(raw.get("planner", {}), dict):
+        raise ProblemError("planner", f"expected a table, got {raw['planner']!r}")
+    planner = PlannerSettings.from_dict(raw.get("planner", {}))
+    check_endpoints(world, position, start, goal, bounds["state_lower"], bounds["state_upper"],
+                    names)
+    name = raw.get("name", Path(source).stem if source else "problem")
+    if not isinstance(name, str):
+        raise ProblemError("name", f"expected a string, got {name!r}")
+    return Problem(name=name, model=model, world=world, start=start, goal=goal,
+                   sample_lower=s_lo, sample_upper=s_hi, position=position, planner=planner,
+                   source=source, **bounds)
+
+
+def bundled_problems() -> list[str]:
+    """Names of the problems shipped in kinorrt/problem/bundled/."""
+    return sorted(p.stem for p in BUNDLED_DIR.glob("*.toml"))
+
+
+def resolve(path_or_name: str | Path) -> Path:
+    """A problem file path: an existing path, or a bundled name such as "di2d"."""
+    path = Path(path_or_name)
+    if path.is_file():
+        return path
+    if path.suffix == "" and len(path.parts) == 1 and (BUNDLED_DIR / f"{path}.toml").is_file():
+        return BUNDLED_DIR / f"{path}.toml"
+    raise ProblemError("problem", f"no file {str(path_or_name)!r} and no bundled problem of that "
+                                  f"name; bundled: {bundled_problems()}")
+
+
+def load_problem(path_or_name: str | Path, model_info=None) -> Problem:
+    """Read a problem file (TOML or YAML; Dynobench YAML is detected) or a bundled name.
+
+    model_info: object with .n, .m, .sampled, .free, .state_names (and optional .bounds)
+    standing in for the model; None loads it with kinorrt.steering.model.load_model."""
+    path = resolve(path_or_name)
+    try:
+        text = path.read_text()
+        if path.suffix.lower() in (".yaml", ".yml"):
+            raw = yaml.safe_load(text)
+        else:
+            raw = tomllib.loads(text)
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, yaml.YAMLError) as exc:
+        raise ProblemError("problem", f"cannot read {path}: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ProblemError("problem", f"expected a table of keys in {path}, got {type(raw)}")
+    if "dynamics" in raw and "environment" not in raw:
+        raise ProblemError("problem", f"{path} is a Dynobench robot model file, not a problem; "
+                                      "expected an instance with 'environment' and 'robots'")
+    if "environment" in raw and "robots" in raw:
+        from kinorrt.problem.dynobench import parse_dynobench
+        return parse_dynobench(raw, source=str(path), model_info=model_info)
+    return parse_problem(raw, source=str(path), model_info=model_info, base=path.parent)

@@ -1,0 +1,136 @@
+"""Parsing helpers of problem files (see `kinorrt.problem.load` for the format).
+
+Values checked one by one with a `ProblemError` naming the field: numbers (with "inf" where
+allowed), vectors, tables with known and required keys; then the pieces built from them:
+obstacles, the position indices, the sampling box, the model's default bounds and the world.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from kinorrt.errors import ProblemError
+
+BOUND_KEYS = ("state_lower", "state_upper", "input_lower", "input_upper")
+
+
+def number(value, field: str, allow_inf: bool = False) -> float:
+    """One number from a file: int/float, or "inf"/"-inf" when allow_inf. No bools, no NaN."""
+    if isinstance(value, str) and allow_inf and value.strip().lower() in ("inf", "+inf", "-inf"):
+        return float(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        form = "a number or 'inf'/'-inf'" if allow_inf else "a number"
+        raise ProblemError(field, f"expected {form}, got {value!r}")
+    v = float(value)
+    if math.isnan(v) or (math.isinf(v) and not allow_inf):
+        raise ProblemError(field, f"expected a finite number, got {value!r}")
+    return v
+
+
+def vector(raw, field: str, size: int | None = None, allow_inf: bool = False) -> np.ndarray:
+    """A list of numbers of the given length (any length when size is None)."""
+    if not isinstance(raw, (list, tuple)) or (size is not None and len(raw) != size):
+        what = f"a list of {size} numbers" if size is not None else "a list of numbers"
+        raise ProblemError(field, f"expected {what}, got {raw!r}")
+    return np.array([number(v, f"{field}[{i}]", allow_inf) for i, v in enumerate(raw)])
+
+
+def table(raw, field: str, known: set[str], required: tuple[str, ...] = (),
+          prefix: str | None = None) -> dict:
+    """A dict with only known keys and all required ones (named prefix.key; prefix defaults
+    to field, "" names them bare)."""
+    if not isinstance(raw, dict):
+        raise ProblemError(field, f"expected a table, got {raw!r}")
+    unknown = set(raw) - known
+    if unknown:
+        raise ProblemError(field, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+    for key in required:
+        if key not in raw:
+            prefix = field if prefix is None else prefix
+            raise ProblemError(f"{prefix}.{key}" if prefix else key, "required key is missing")
+    return raw
+
+def _model_bounds(info, n: int, m: int) -> dict:
+    given = getattr(info, "bounds", None) or {}
+    out = {}
+    for key in BOUND_KEYS:
+        size = n if key.startswith("state") else m
+        default = -math.inf if key.endswith("lower") else math.inf
+        out[key] = np.asarray(given.get(key, np.full(size, default)), float)
+    return out
+
+
+def build_world(lower, upper, obstacles, robot_radius: float):
+    """A geometry World (imported lazily so problem parsing stays light)."""
+    from kinorrt.world.geometry import World
+    return World(lower, upper, obstacles=tuple(obstacles), robot_radius=robot_radius)
+
+
+def _obstacle(raw, field: str, d: int):
+    from kinorrt.world.geometry import Box, Sphere
+    kind = raw.get("type") if isinstance(raw, dict) else None
+    if kind == "sphere":
+        raw = table(raw, field, {"type", "center", "centre", "radius"}, ("radius",))
+        key = "center" if "center" in raw else "centre"
+        if key not in raw:
+            raise ProblemError(f"{field}.center", "required key is missing")
+        r = number(raw["radius"], f"{field}.radius")
+        if r <= 0:
+            raise ProblemError(f"{field}.radius", f"expected a positive number, got {r}")
+        return Sphere(vector(raw[key], f"{field}.{key}", d), r)
+    if kind == "box":
+        raw = table(raw, field, {"type", "lo", "hi", "center", "centre", "size"})
+        if "lo" in raw or "hi" in raw:
+            lo, hi = (vector(raw.get(k), f"{field}.{k}", d) for k in ("lo", "hi"))
+        else:
+            key = "center" if "center" in raw else "centre"
+            c = vector(raw.get(key), f"{field}.{key}", d)
+            size = vector(raw.get("size"), f"{field}.size", d)
+            lo, hi = c - size / 2, c + size / 2
+        if np.any(lo >= hi):
+            raise ProblemError(field, f"expected lo < hi in every axis, got {lo} / {hi}")
+        return Box(lo, hi)
+    raise ProblemError(f"{field}.type", f"expected 'sphere' or 'box', got {kind!r}")
+
+
+def _position(raw, d: int, names: tuple[str, ...]) -> np.ndarray:
+    if raw is None:
+        return np.arange(d)
+    if not isinstance(raw, list) or len(raw) != d:
+        raise ProblemError("position", f"expected {d} state indices or names (one per domain "
+                                       f"axis), got {raw!r}")
+    out = []
+    for item in raw:
+        if isinstance(item, str) and item in names:
+            out.append(names.index(item))
+        elif isinstance(item, int) and not isinstance(item, bool) and 0 <= item < len(names):
+            out.append(item)
+        else:
+            raise ProblemError("position", f"{item!r} is not a state name ({', '.join(names)}) "
+                                           f"or an index in 0..{len(names) - 1}")
+    return np.array(out, int)
+
+def _sampling(raw, n: int, position, lower, upper, state_lo, state_hi, names) -> tuple:
+    raw = table(raw if raw is not None else {}, "sampling", {"lower", "upper"})
+    rest = np.setdiff1d(np.arange(n), position)
+    out = []
+    for key, dom, bound in (("lower", lower, state_lo), ("upper", upper, state_hi)):
+        vals = np.array(bound, float)
+        vals[position] = dom
+        if key in raw:
+            size = len(raw[key]) if isinstance(raw[key], list) else -1
+            if size == n:
+                vals = vector(raw[key], f"sampling.{key}", n)
+            elif size == len(rest):
+                vals[rest] = vector(raw[key], f"sampling.{key}", len(rest))
+            else:
+                raise ProblemError(f"sampling.{key}", f"expected {n} numbers (every state) or "
+                                   f"{len(rest)} (the non-position components "
+                                   f"{[names[i] for i in rest]}), got {raw[key]!r}")
+        bad = [names[i] for i in range(n) if not math.isfinite(vals[i])]
+        if bad:
+            raise ProblemError(f"sampling.{key}", f"required (finite) for {bad}: give "
+                               f"{len(rest)} numbers for {[names[i] for i in rest]}")
+        out.append(vals)
+    return tuple(out)

@@ -1,0 +1,231 @@
+"""Loaded steering of a generated model: batched calls into the compiled closed forms.
+
+``load_model(name)`` verifies the artifact (see `kinorrt.steering.artifacts`), compiles its C on first
+use and calls the ``kr_batch_*`` loops through ctypes (a few microseconds per call). Without a
+C compiler it falls back, with one warning, to the serialized CasADi functions (same numbers,
+slower). No sympy is imported.
+"""
+from __future__ import annotations
+
+import ctypes
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from kinorrt.steering import artifacts
+from kinorrt.errors import ArtifactError
+
+_WARNED = {"no_compiler": False}
+
+
+@dataclass(frozen=True)
+class SteerBatch:
+    """Results for K candidates (see docs/ARCHITECTURE.md)."""
+    tf: np.ndarray
+    cost: np.ndarray
+    running: np.ndarray
+    penalty: np.ndarray
+    lam: np.ndarray
+    xf: np.ndarray
+
+    def __len__(self) -> int:
+        return self.tf.shape[0]
+
+
+class _Compiled:
+    """ctypes calls of the kr_batch_* loops; one output buffer per call, sliced per output."""
+
+    def __init__(self, lib_path: Path, signatures: dict):
+        self.lib = ctypes.CDLL(str(lib_path))
+        self.fns, self.sig, self.widths = {}, signatures, {}
+        for name in signatures:
+            f = getattr(self.lib, f"kr_batch_{name}")
+            f.argtypes = [ctypes.c_longlong, ctypes.c_void_p, ctypes.c_void_p]
+            f.restype = ctypes.c_int
+            self.fns[name] = f
+            self.widths[name] = [r * c for _, r, c in signatures[name]["outputs"]]
+        self._ptr = {k: ctypes.c_void_p * k for k in range(1, 9)}
+        self._stage = {}
+
+    def _out_pointers(self, buf, widths, K):
+        """Pointers to the per-output blocks (K * width doubles each) of one buffer."""
+        offs, acc = [], 0
+        for w in widths:
+            offs.append(buf.ctypes.data + acc * buf.itemsize)
+            acc += K * w
+        return self._ptr[len(widths)](*offs)
+
+    def _staging(self, name, K, inputs):
+        """Persistent input/output buffers and pointer arrays for small K (no per-call
+        pointer building: ctypes attribute access dominates tiny calls)."""
+        key = (name, K)
+        st = self._stage.get(key)
+        if st is None:
+            ins = [np.empty((K, a.shape[1])) for a in inputs]
+            widths = self.widths[name]
+            buf = np.empty(K * sum(widths))
+            pin = self._ptr[len(ins)](*[a.ctypes.data for a in ins])
+            pout = self._out_pointers(buf, widths, K)
+            st = self._stage[key] = (ins, buf, pin, pout, widths)
+        return st
+
+    def __call__(self, name, K, inputs):
+        if K <= 64:
+            ins, buf, pin, pout, widths = self._staging(name, K, inputs)
+            for dst, src in zip(ins, inputs):
+                dst[...] = src
+            if self.fns[name](K, pin, pout):
+                raise RuntimeError(f"generated function {name} failed")
+            buf = buf.copy()
+        else:
+            widths = self.widths[name]
+            buf = np.empty(K * sum(widths))
+            pin = self._ptr[len(inputs)](*[a.ctypes.data for a in inputs])
+            if self.fns[name](K, pin, self._out_pointers(buf, widths, K)):
+                raise RuntimeError(f"generated function {name} failed")
+        outs, off = [], 0
+        for w in widths:   # scalar outputs as (K,) views, others as (K, w)
+            outs.append(buf[off:off + K] if w == 1 else buf[off:off + K * w].reshape(K, w))
+            off += K * w
+        return outs
+
+
+class _Serialized:
+    def __init__(self, path: Path, signatures: dict):
+        import casadi as ca
+        des = ca.StringDeserializer(path.read_text())
+        names = des.unpack()
+        self.fns = {n: des.unpack() for n in names}
+        self.maps, self.sig = {}, signatures
+
+    def __call__(self, name, K, inputs):
+        key = (name, K)
+        if key not in self.maps:
+            self.maps[key] = self.fns[name].map(K) if K > 1 else self.fns[name]
+        res = self.maps[key](*[a.T for a in inputs])
+        res = res if isinstance(res, tuple) else (res,)
+        outs = []
+        for r, (_, rows, cols) in zip(res, self.sig[name]["outputs"]):
+            # map(K) concatenates outputs horizontally: (rows, K * cols); per candidate the
+            # C layout is column-major (cols, rows)
+            arr = np.asarray(r, dtype=float).reshape(rows, K, cols)
+            flat = np.ascontiguousarray(arr.transpose(1, 2, 0).reshape(K, rows * cols))
+            outs.append(flat[:, 0] if rows * cols == 1 else flat)
+        return outs
+
+
+class Model:
+    """A generated model with its steering functions (API in docs/ARCHITECTURE.md)."""
+
+    def __init__(self, folder: Path, backend: str = "auto"):
+        self.folder = folder
+        self.manifest = doc = artifacts.verify(folder)
+        f = doc["model"]
+        self.name, self.n, self.m = f["name"], f["n"], f["m"]
+        self.state_names, self.input_names = tuple(f["state"]), tuple(f["input"])
+        self.sampled = np.array(f["sampled"], dtype=int)
+        self.free = np.array(f["free"], dtype=int)
+        self.A, self.B = np.array(f["A"]), np.array(f["B"])
+        self.c, self.R = np.array(f["c"]), np.array(f["R"])
+        self.S = np.array(f["S"]) if f["S"] is not None else None
+        self.nilpotent = bool(f["nilpotent"])
+        self.kinds = tuple(f["kinds"])
+        self.degrees = dict(f["degrees"])
+        self.poly_degrees = tuple(f["poly_degrees"])
+        self.bounds = {k: np.array(v, dtype=float) for k, v in f["bounds"].items()}
+        sig = doc["functions"]
+        cc = artifacts.compiler() if backend in ("auto", "compiled") else None
+        if cc is not None:
+            self._call = _Compiled(artifacts.build(folder / f"{self.name}.c", cc), sig)
+            self.backend = "compiled"
+        else:
+            if backend == "compiled":
+                raise ArtifactError("backend 'compiled' requested but no C compiler was found")
+            if backend == "auto" and not _WARNED["no_compiler"]:
+                warnings.warn("no C compiler found ($CC, cc, gcc): using the serialized CasADi "
+                              "functions, which are slower", RuntimeWarning, stacklevel=2)
+                _WARNED["no_compiler"] = True
+            self._call = _Serialized(folder / f"{self.name}.casadi", sig)
+            self.backend = "serialized"
+
+    def __repr__(self):
+        return f"Model({self.name!r}, n={self.n}, m={self.m}, kinds={self.kinds}, " \
+               f"backend={self.backend!r})"
+
+    @staticmethod
+    def _rows(a, width: int, what: str) -> np.ndarray:
+        if type(a) is not np.ndarray or a.dtype != np.float64 or not a.flags.c_contiguous:
+            a = np.ascontiguousarray(a, dtype=float)
+        if a.ndim == 1:
+            a = a.reshape(1, -1)
+        if a.ndim != 2 or a.shape[1] != width:
+            raise ValueError(f"{what}: expected {width} columns, got shape {a.shape}")
+        return a
+
+    def _target_width(self, kind: str) -> int:
+        if kind not in self.kinds:
+            raise ValueError(f"steering kind {kind!r} not in {self.kinds}")
+        return self.n if kind == "fixed" else len(self.sampled)
+
+    def steer(self, kind: str, x0, target) -> SteerBatch:
+        """Optimal arrival time (global over tf > 0), cost, costate and final state."""
+        x0 = self._rows(x0, self.n, "x0")
+        tg = self._rows(target, self._target_width(kind), "target")
+        if x0.shape[0] != tg.shape[0]:
+            x0, tg = np.broadcast_arrays(x0, tg)
+            x0, tg = np.ascontiguousarray(x0), np.ascontiguousarray(tg)
+        tf, cost, run, pen, lam, xf, _ = self._call(f"{kind}_opt", tg.shape[0], [x0, tg])
+        return SteerBatch(tf, cost, run, pen, lam, xf)
+
+    def cost_at(self, kind: str, x0, target, tf) -> SteerBatch:
+        """Cost and costate at given arrival times tf (K,)."""
+        x0 = self._rows(x0, self.n, "x0")
+        tg = self._rows(target, self._target_width(kind), "target")
+        K = max(x0.shape[0], tg.shape[0])
+        tf = np.asarray(tf, dtype=float).reshape(-1)
+        if tf.shape[0] != K:
+            tf = np.broadcast_to(tf, K)
+        tf = np.ascontiguousarray(tf)
+        if x0.shape[0] != K:
+            x0 = np.ascontiguousarray(np.broadcast_to(x0, (K, self.n)))
+        if tg.shape[0] != K:
+            tg = np.ascontiguousarray(np.broadcast_to(tg, (K, tg.shape[1])))
+        cost, run, pen, lam, xf, _ = self._call(f"{kind}_cost", K, [x0, tg, tf.reshape(K, 1)])
+        return SteerBatch(tf.copy(), cost, run, pen, lam, xf)
+
+    def trajectory(self, x0, lam, tf: float, t) -> tuple[np.ndarray, np.ndarray]:
+        """State (T, n) and control (T, m) of one edge at times t in [0, tf]."""
+        t = np.ascontiguousarray(np.asarray(t, dtype=float).reshape(-1, 1))
+        K = t.shape[0]
+        x0 = np.ascontiguousarray(np.broadcast_to(np.asarray(x0, float), (K, self.n)))
+        lam = np.ascontiguousarray(np.broadcast_to(np.asarray(lam, float), (K, self.n)))
+        tfa = np.full((K, 1), float(tf))
+        x, u = self._call("traj", K, [x0, lam, tfa, t])
+        return x.reshape(K, self.n), u.reshape(K, self.m)
+
+    def poly(self, x0, lam, tf: float) -> tuple[np.ndarray, np.ndarray]:
+        """Coefficients (ascending powers of s) of x(s) (n, dx+1) and u(s) (m, du+1)."""
+        if not self.nilpotent:
+            raise ValueError(f"{self.name}: A is not nilpotent, edges are not polynomials; "
+                             "use trajectory()")
+        x0 = np.ascontiguousarray(np.asarray(x0, float).reshape(1, self.n))
+        lam = np.ascontiguousarray(np.asarray(lam, float).reshape(1, self.n))
+        cx, cu = self._call("poly", 1, [x0, lam, np.array([[float(tf)]])])
+        dx, du = self.poly_degrees
+        return cx.reshape(dx + 1, self.n).T, cu.reshape(du + 1, self.m).T
+
+
+_CACHE: dict = {}
+
+
+def load_model(name_or_path, backend: str = "auto") -> Model:
+    """Load (and on first use compile) a generated model; cached per folder and backend."""
+    if backend not in ("auto", "compiled", "serialized"):
+        raise ValueError(f"backend: expected 'auto', 'compiled' or 'serialized', got {backend!r}")
+    folder = artifacts.locate(name_or_path).resolve()
+    key = (folder, backend)
+    if key not in _CACHE:
+        _CACHE[key] = Model(folder, backend)
+    return _CACHE[key]

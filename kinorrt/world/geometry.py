@@ -1,0 +1,407 @@
+"""The world (domain box, obstacles, robot radius) and edge validity checking.
+
+Polynomial edges (nilpotent models) are decided exactly (`kinorrt.world.polynomial`): one matrix
+product gives the Bernstein coefficients of the curve on 8 pieces of [0, tf], whose hulls
+accept (per row for bounds; per obstacle, after a plain-float test of the curve's hull box)
+and whose end values, real points of the curve, reject. What is left is subdivided into 64
+pieces, and only what is still undecided (grazing, tangency) falls back to polynomial
+extrema or face crossings: companion-matrix roots, batched into one eigenvalue call.
+``World.point_free`` tests a single point on plain floats. Touching an obstacle or a bound is allowed up to a tolerance of ``REL_TOL`` relative to the
+domain size (obstacles, domain) or to the bound's magnitude (state and input bounds).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import inf
+
+import numpy as np
+
+from kinorrt.world import polynomial as poly
+from kinorrt.errors import ProblemError
+
+REL_TOL = 1e-9
+
+
+def _vector(field: str, value, dim: int | None = None, finite: bool = True) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ProblemError(field, f"expected an array of numbers, got {value!r}") from None
+    if a.ndim != 1:
+        raise ProblemError(field, f"expected a 1-D array, got shape {a.shape}")
+    if dim is not None and a.shape[0] != dim:
+        raise ProblemError(field, f"expected length {dim}, got {a.shape[0]}")
+    if np.isnan(a).any() or (finite and not np.isfinite(a).all()):
+        raise ProblemError(field, f"expected {'finite ' if finite else ''}numbers, got {a}")
+    a.setflags(write=False)
+    return a
+
+
+def _radius(field: str, value) -> float:
+    try:
+        r = float(value)
+    except (TypeError, ValueError):
+        r = np.nan
+    if not (np.isfinite(r) and r >= 0):
+        raise ProblemError(field, f"expected a finite number >= 0, got {value!r}")
+    return r
+
+
+def _arrays_equal(a, b) -> bool:
+    return type(a) is type(b) and all(
+        np.array_equal(getattr(a, f), getattr(b, f)) for f in a.__dataclass_fields__)
+
+
+@dataclass(frozen=True, eq=False)
+class Box:
+    """Axis-aligned box obstacle ``[lo, hi]`` (lo <= hi componentwise)."""
+    lo: np.ndarray
+    hi: np.ndarray
+
+    def __post_init__(self):
+        lo = _vector("box.lo", self.lo)
+        hi = _vector("box.hi", self.hi, lo.shape[0])
+        if (lo > hi).any():
+            raise ProblemError("box", f"expected lo <= hi, got lo={lo}, hi={hi}")
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+
+    @property
+    def dim(self) -> int:
+        return self.lo.shape[0]
+
+    __eq__ = _arrays_equal
+
+
+@dataclass(frozen=True, eq=False)
+class Sphere:
+    """Ball obstacle (a circle in 2-D) with ``radius >= 0``."""
+    center: np.ndarray
+    radius: float
+
+    def __post_init__(self):
+        object.__setattr__(self, "center", _vector("sphere.center", self.center))
+        object.__setattr__(self, "radius", _radius("sphere.radius", self.radius))
+
+    @property
+    def dim(self) -> int:
+        return self.center.shape[0]
+
+    __eq__ = _arrays_equal
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """Domain box for the robot centre plus obstacles inflated by ``robot_radius``.
+
+    Inflation is exact (the Minkowski sum): a sphere grows to radius ``radius + r``, a box
+    becomes a rounded box (points within distance ``r`` of the box). A point collides if its
+    distance to an obstacle is below the inflated radius minus ``tol``; it is in the domain
+    if it lies in ``[lower - tol, upper + tol]``; ``tol = REL_TOL * max(1, domain size)``.
+    """
+    lower: np.ndarray
+    upper: np.ndarray
+    obstacles: tuple = ()
+    robot_radius: float = 0.0
+
+    def __post_init__(self):
+        lower = _vector("world.lower", self.lower)
+        d = lower.shape[0]
+        upper = _vector("world.upper", self.upper, d)
+        if d == 0 or (lower > upper).any():
+            raise ProblemError("world", f"expected lower <= upper, got {lower}, {upper}")
+        rr = _radius("world.robot_radius", self.robot_radius)
+        obstacles = tuple(self.obstacles)
+        for i, ob in enumerate(obstacles):
+            if not isinstance(ob, (Box, Sphere)):
+                raise ProblemError(f"world.obstacles[{i}]",
+                                   f"expected a Box or Sphere, got {type(ob).__name__}")
+            if ob.dim != d:
+                raise ProblemError(f"world.obstacles[{i}]",
+                                   f"expected dimension {d}, got {ob.dim}")
+        tol = REL_TOL * max(1.0, float((upper - lower).max()))
+        sph = [o for o in obstacles if isinstance(o, Sphere)]
+        box = [o for o in obstacles if isinstance(o, Box)]
+        # Touching is allowed up to tol: spheres shrink by tol; boxes lose tol from the
+        # rounding radius, or from their sides when the robot radius is below tol.
+        shrink = max(tol - rr, 0.0)
+        derived = dict(
+            lower=lower, upper=upper, obstacles=obstacles, robot_radius=rr, tol=tol,
+            _sc=np.array([o.center for o in sph]).reshape(-1, d),
+            _sr=np.array([o.radius + rr - tol for o in sph]),
+            _blo=np.array([o.lo for o in box]).reshape(-1, d) + shrink,
+            _bhi=np.array([o.hi for o in box]).reshape(-1, d) - shrink,
+            _br=np.full(len(box), max(rr - tol, 0.0)))
+        # plain-float copies for point_free (a single point is cheaper without numpy)
+        derived.update(
+            _dom=tuple(zip((lower - tol).tolist(), (upper + tol).tolist())),
+            _sph=tuple((c, max(r, 0.0) ** 2) for c, r in zip(derived["_sc"].tolist(),
+                                                             derived["_sr"].tolist())),
+            _box=tuple(zip(derived["_blo"].tolist(), derived["_bhi"].tolist(),
+                           derived["_br"].tolist())))
+        for k, v in derived.items():
+            object.__setattr__(self, k, v)
+
+    @property
+    def dim(self) -> int:
+        return self.lower.shape[0]
+
+    def __eq__(self, other):
+        return (type(other) is World and np.array_equal(self.lower, other.lower)
+                and np.array_equal(self.upper, other.upper)
+                and self.obstacles == other.obstacles
+                and self.robot_radius == other.robot_radius)
+
+    def point_free(self, p) -> bool:
+        """True if the robot centred at ``p`` (d,) is in the domain and collision free
+        (the same tests as `points_free`, on plain floats)."""
+        if len(self._sph) + len(self._box) > poly.PY_OBSTACLES:
+            return bool(self.points_free(np.asarray(p, dtype=float).reshape(1, -1))[0])
+        try:
+            v = (p if type(p) is np.ndarray else np.asarray(p, dtype=float)).ravel().tolist()
+        except (TypeError, ValueError):
+            raise ProblemError("points", f"expected {self.dim} numbers, got {p!r}") from None
+        if len(v) != len(self._dom):
+            raise ProblemError("points", f"expected shape (K, {self.dim}), got (1, {len(v)})")
+        for x, (lo, hi) in zip(v, self._dom):
+            if not lo <= x <= hi:                                     # NaN fails too
+                return False
+        for c, r2 in self._sph:
+            s = 0.0
+            for x, cx in zip(v, c):
+                s += (x - cx) * (x - cx)
+            if s < r2:
+                return False
+        for lo, hi, r in self._box:
+            if poly.box_point_hit(v, lo, hi, r):
+                return False
+        return True
+
+    def points_free(self, P, margin=0.0) -> np.ndarray:
+        """Vectorised ``point_free`` over rows of ``P`` (K, d); obstacles and the domain
+        boundary are inflated by ``margin`` (scalar or (K,)) when it is given."""
+        P = np.asarray(P, dtype=float)
+        if P.ndim != 2 or P.shape[1] != self.dim:
+            raise ProblemError("points", f"expected shape (K, {self.dim}), got {P.shape}")
+        m = np.broadcast_to(np.asarray(margin, dtype=float), P.shape[:1])[:, None]
+        ok = ((P >= self.lower + m - self.tol) & (P <= self.upper - m + self.tol)).all(1)
+        return ok & ~self._hits(P, m)
+
+    def _hits(self, P, m) -> np.ndarray:
+        hit = np.zeros(P.shape[0], dtype=bool)
+        if self._sr.size:
+            diff = P[:, None, :] - self._sc[None]
+            rad = np.maximum(self._sr[None] + m, 0.0)
+            hit |= (np.einsum("ksd,ksd->ks", diff, diff) < rad * rad).any(1)
+        if self._br.size:
+            g = np.maximum(self._blo[None] - P[:, None, :], P[:, None, :] - self._bhi[None])
+            out = np.maximum(g, 0.0)
+            d2 = np.einsum("kbd,kbd->kb", out, out)
+            sd = np.where(d2 > 0, np.sqrt(d2), g.max(-1))
+            hit |= (sd < self._br[None] + m).any(1)
+        return hit
+
+
+def sample_step(max_speed: float, clearance: float) -> float:
+    """Largest sampling step for which ``sampled_valid`` inflates obstacles by at most
+    ``clearance`` (the centre is within ``max_speed * dt / 2`` of a sample)."""
+    if not (max_speed > 0 and clearance > 0):
+        raise ProblemError("sample_step", f"expected positive values, got {max_speed}, "
+                           f"{clearance}")
+    return 2.0 * clearance / max_speed
+
+
+# ---------------------------------------------------------------- edge checking
+
+_COUNTERS = ("checks", "rejected_obstacle", "rejected_domain", "rejected_state_bound",
+             "rejected_input_bound", "exact_solves")
+
+
+def _tol(v: np.ndarray, side: int) -> np.ndarray:
+    """Bound ``v`` relaxed by REL_TOL relative to its magnitude (infinite stays infinite)."""
+    v = np.asarray(v, dtype=float)
+    return v + side * REL_TOL * np.maximum(1.0, np.abs(np.where(np.isfinite(v), v, 0.0)))
+
+
+def _bounds(kind: str, lower, upper):
+    if lower is None and upper is None:
+        return None, None
+    if lower is None or upper is None:
+        raise ProblemError(f"{kind}_bounds", "expected both lower and upper, or neither")
+    lo = _vector(f"{kind}_lower", lower, finite=False)
+    hi = _vector(f"{kind}_upper", upper, lo.shape[0], finite=False)
+    if (lo > hi).any():
+        raise ProblemError(f"{kind}_bounds", f"expected lower <= upper, got {lo}, {hi}")
+    return lo, hi
+
+
+class EdgeChecker:
+    """Validity of edges against a world and state/input bounds (``+-inf`` = unbounded).
+
+    ``position`` holds the state indices of the robot centre's d coordinates. ``counts``
+    records checks, rejections by cause, and ``exact_solves`` (polynomials or obstacles the
+    Bernstein prefilters left undecided, decided by root finding).
+    """
+
+    def __init__(self, world: World, position, state_lower=None, state_upper=None,
+                 input_lower=None, input_upper=None):
+        if not isinstance(world, World):
+            raise ProblemError("world", f"expected a World, got {type(world).__name__}")
+        pos = np.asarray(position)
+        d = world.dim
+        if (pos.ndim != 1 or pos.shape[0] != d or pos.dtype.kind not in "iu"
+                or (pos < 0).any() or np.unique(pos).size != d):
+            raise ProblemError("position", f"expected {d} distinct state indices, "
+                               f"got {position!r}")
+        self.world, self.position = world, pos.astype(int)
+        self._pmax = int(pos.max())
+        slo, shi = _bounds("state", state_lower, state_upper)
+        ulo, uhi = _bounds("input", input_lower, input_upper)
+        self.n = None if slo is None else slo.shape[0]
+        if self.n is not None and self._pmax >= self.n:
+            raise ProblemError("position", f"index {self._pmax} out of range for {self.n} "
+                               "states")
+        self.state_lower, self.state_upper = slo, shi
+        if slo is not None:
+            self._slo, self._shi = _tol(slo, -1), _tol(shi, 1)
+        self.input_lower, self.input_upper = ulo, uhi
+        # Rows checked on every edge: the positions first (domain and state bounds merged),
+        # then the other state rows with a finite bound. Bounds include the tolerance.
+        self._dlo, self._dhi = world.lower - world.tol, world.upper + world.tol
+        lo, hi, rows = self._dlo.copy(), self._dhi.copy(), list(self.position)
+        if slo is not None:
+            lo = np.maximum(lo, _tol(slo[self.position], -1))
+            hi = np.minimum(hi, _tol(shi[self.position], 1))
+            extra = [i for i in range(self.n) if i not in rows
+                     and (np.isfinite(slo[i]) or np.isfinite(shi[i]))]
+            rows += extra
+            lo = np.concatenate([lo, _tol(slo[extra], -1)])
+            hi = np.concatenate([hi, _tol(shi[extra], 1)])
+        self._rows = np.array(rows)
+        self._urows = np.array([], dtype=int)
+        if ulo is not None:
+            self._urows = np.flatnonzero(np.isfinite(ulo) | np.isfinite(uhi))
+            self._ulo = _tol(ulo[self._urows], -1)[:, None]
+            self._uhi = _tol(uhi[self._urows], 1)[:, None]
+        keep = (world._br > 0) | (world._blo <= world._bhi).all(1)    # boxes one can enter
+        self._obstacles = poly.CurveObstacles(world._sc[world._sr > 0],
+                                              world._sr[world._sr > 0], world._blo[keep],
+                                              world._bhi[keep], world._br[keep])
+        self._mats: dict = {}                # k + 1 -> (0..k as floats, 8-piece matrix)
+        self._nrows = len(rows)
+        self._prefix = bool(np.array_equal(self._rows, np.arange(len(rows))))  # Cx[:R]
+        # positions whose merged bound is the domain's: leaving it is a domain rejection
+        self._dom_only = (lo[:d] == self._dlo) & (hi[:d] == self._dhi)
+        self._lo_t, self._hi_t = lo.tolist(), hi.tolist()
+        if ulo is not None:
+            self._ulo_t, self._uhi_t = self._ulo[:, 0].tolist(), self._uhi[:, 0].tolist()
+        self.counts = dict.fromkeys(_COUNTERS, 0)
+
+    @classmethod
+    def for_problem(cls, problem) -> "EdgeChecker":
+        """The checker of a `kinorrt.problem.load.Problem`: its world, position indices and state
+        and input bounds."""
+        return cls(problem.world, problem.position, state_lower=problem.state_lower,
+                   state_upper=problem.state_upper, input_lower=problem.input_lower,
+                   input_upper=problem.input_upper)
+
+    def _load(self, k1: int):
+        self._mats[k1] = m = (np.arange(k1, dtype=float), poly.edge_mats(k1 - 1)["S"][8])
+        return m
+
+    def _reject(self, cause: str) -> bool:
+        self.counts[cause] += 1
+        return False
+
+    def poly_valid(self, Cx, Cu, tf) -> bool:
+        """Exact validity of the polynomial edge ``x_i(s) = sum_k Cx[i, k] s**k`` with
+        control ``u_j(s) = sum_k Cu[j, k] s**k`` for s in [0, tf]: domain, obstacles, state
+        and input bounds. ``Cu`` may be None when there are no input bounds. Each test is
+        decided by the cheapest certificate that applies (see the module docstring)."""
+        self.counts["checks"] += 1
+        Cx = np.asarray(Cx, dtype=float)
+        tf = float(tf)
+        if not (0.0 <= tf < inf):
+            raise ProblemError("tf", f"expected a finite duration >= 0, got {tf}")
+        if Cx.ndim != 2 or Cx.shape[0] <= self._pmax or (
+                self.n is not None and Cx.shape[0] != self.n):
+            raise ProblemError("Cx", f"expected shape ({self.n or 'n'}, k+1), got {Cx.shape}")
+        k1 = Cx.shape[1]
+        ar, S8 = self._mats.get(k1) or self._load(k1)
+        A = (Cx[: self._nrows] if self._prefix else Cx[self._rows]) * tf ** ar  # in tau
+        W = A @ S8                                               # 8-piece Bernstein
+        hmin, hmax = W.min(1).tolist(), W.max(1).tolist()       # hull of each row
+        for a, b, lo, hi in zip(hmin, hmax, self._lo_t, self._hi_t):
+            if not (lo <= a and b <= hi):                       # NaN fails too
+                i = self._leaving_row(A, W, self._lo_t, self._hi_t, hmin, hmax)
+                if i >= 0:
+                    return self._reject(self._bound_cause(A, i))
+                break
+        if self._urows.size:
+            Cu = np.asarray(Cu, dtype=float)
+            if Cu.ndim != 2 or Cu.shape[0] != self.input_lower.shape[0]:
+                raise ProblemError("Cu", f"expected shape ({self.input_lower.shape[0]}, "
+                                   f"j+1), got {Cu.shape}")
+            ar, S8 = self._mats.get(Cu.shape[1]) or self._load(Cu.shape[1])
+            Au = Cu[self._urows] * tf ** ar
+            Wu = Au @ S8
+            umin, umax = Wu.min(1).tolist(), Wu.max(1).tolist()
+            if not all(lo <= a and b <= hi for a, b, lo, hi in
+                       zip(umin, umax, self._ulo_t, self._uhi_t)):
+                if self._leaving_row(Au, Wu, self._ulo_t, self._uhi_t, umin, umax) >= 0:
+                    return self._reject("rejected_input_bound")
+        d = self.world.dim
+        hit, solved = self._obstacles.hit(A[:d], W[:d], hmin[:d], hmax[:d])
+        self.counts["exact_solves"] += solved
+        return self._reject("rejected_obstacle") if hit else True
+
+    def _leaving_row(self, A, W, lo, hi, hmin, hmax) -> int:
+        i, solved = poly.leaving_row(A, W, lo, hi, hmin, hmax)
+        self.counts["exact_solves"] += solved
+        return i
+
+    def _bound_cause(self, A, i: int) -> str:
+        if i >= self.world.dim:
+            return "rejected_state_bound"
+        if self._dom_only[i]:
+            return "rejected_domain"
+        vmin, vmax = poly.range01(A[i])
+        out = vmin < self._dlo[i] or vmax > self._dhi[i]
+        return "rejected_domain" if out else "rejected_state_bound"
+
+    def sampled_valid(self, t, X, U=None, max_speed=0.0) -> bool:
+        """Conservative validity of an edge known only at samples ``X`` (T, n) (and inputs
+        ``U`` (T, m)) at non-decreasing times ``t`` (T,).
+
+        ``max_speed`` must bound the centre's speed on the edge. A point at time s in
+        [t_k, t_k+1] lies within ``max_speed * dt_k / 2`` of the nearer sample, so each
+        sample is checked against obstacles and the domain boundary inflated by that
+        margin (the larger of its two adjacent intervals): no collision between samples
+        can be missed. State and input bounds are checked at the samples only.
+        """
+        self.counts["checks"] += 1
+        t, X = np.asarray(t, dtype=float), np.asarray(X, dtype=float)
+        if t.ndim != 1 or X.ndim != 2 or X.shape[0] != t.shape[0] or t.size == 0 or (
+                X.shape[1] <= self._pmax or (self.n is not None and X.shape[1] != self.n)):
+            raise ProblemError("samples", f"expected t (T,) and X (T, n), got {t.shape}, "
+                               f"{X.shape}")
+        dt = np.diff(t)
+        if (dt < 0).any() or not np.isfinite(X).all() or not (0 <= max_speed < np.inf):
+            raise ProblemError("samples", "expected non-decreasing times, finite states and"
+                               f" a finite max_speed >= 0, got max_speed={max_speed}")
+        gaps = np.concatenate([[0.0], dt, [0.0]])
+        m = 0.5 * max_speed * np.maximum(gaps[:-1], gaps[1:])[:, None]
+        P = X[:, self.position]
+        w = self.world
+        if not ((P >= w.lower + m - w.tol) & (P <= w.upper - m + w.tol)).all():
+            return self._reject("rejected_domain")
+        if self.state_lower is not None and not (
+                (X >= self._slo) & (X <= self._shi)).all():
+            return self._reject("rejected_state_bound")
+        if self._urows.size and U is not None:
+            Uc = np.asarray(U, dtype=float)[:, self._urows]
+            if not ((Uc >= self._ulo[:, 0]) & (Uc <= self._uhi[:, 0])).all():
+                return self._reject("rejected_input_bound")
+        if w._hits(P, m).any():
+            return self._reject("rejected_obstacle")
+        return True
