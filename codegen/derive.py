@@ -25,14 +25,11 @@ from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
 from codegen.spec import LinearModel
+from kinorrt.errors import DerivationError  # noqa: F401 - re-exported: codegen.derive.DerivationError
 
 T = sp.Symbol("t", positive=True)
 S_ = sp.Symbol("s", nonnegative=True)
 RING = QQ[T]
-
-
-class DerivationError(RuntimeError):
-    """A symbolic identity failed: the derivation (or the model) is wrong."""
 
 
 @dataclass(frozen=True)

@@ -32,3 +32,32 @@ class ProblemError(KinorrtError, ValueError):
     def __init__(self, field: str, message: str):
         self.field, self.detail = field, message
         super().__init__(f"{field}: {message}")
+
+
+class _FieldError(KinorrtError, ValueError):
+    """A bad value of one named field (an argument, a setting, a flag)."""
+
+    def __init__(self, field: str, message: str):
+        self.field, self.detail = field, message
+        super().__init__(f"{field}: {message}")
+
+
+class SettingsError(_FieldError):
+    """Planner settings or a budget are out of range (``step``, ``radius``, ``nodes``, ...)."""
+
+
+class UsageError(_FieldError):
+    """An API function was called with arguments it cannot use (a wrong shape, kind, name)."""
+
+
+class DerivationError(KinorrtError, RuntimeError):
+    """The generator could not derive a model's closed forms (an identity check failed, or
+    the model cannot be evaluated in double precision)."""
+
+
+class CampaignError(_FieldError):
+    """A campaign file is malformed."""
+
+
+class OutputError(_FieldError):
+    """An output path (trajectory, plot, database, cache) cannot be written."""

@@ -46,18 +46,10 @@ from kinorrt.bench.run import (  # noqa: F401 - re-exported: the old import path
     PEER_PLANNERS, ProgressSampler, RunRecord, RunSpec, budget_label, crash_record,
     load_run_problem, peak_memory_mb, progress_rows, record_from_result, run_planner,
     synthetic_run)
-from kinorrt.errors import KinorrtError
+from kinorrt.errors import CampaignError  # noqa: F401 - re-exported
 from kinorrt.settings import PLANNERS, Budget
 
 EXECUTORS = ("local", "inline", "dask")
-
-
-class CampaignError(KinorrtError, ValueError):
-    """A campaign file is malformed, or a campaign cannot run."""
-
-    def __init__(self, field_: str, message: str):
-        self.field = field_
-        super().__init__(f"{field_}: {message}")
 
 
 def _table(raw, where: str, known: set[str], required: tuple[str, ...] = ()) -> dict:

@@ -12,7 +12,7 @@ from codegen.pipeline import generate, generate_files
 from codegen.spec import load_spec, parse_spec
 from kinorrt.errors import ArtifactError, SpecError
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 BUNDLED = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
            "double_integrator_drag_2d", "quadrotor_nonlinear", "quadrotor_10d_code"]
 

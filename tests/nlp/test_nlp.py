@@ -24,7 +24,7 @@ from kinorrt.errors import ArtifactError, SpecError
 from kinorrt.nlp.solver import (NlpGuess, NlpSettings, NlpSteer, accept_edge, closed_form_guess,
                          dense_states, load_nlp, verify_edge)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 QUAD_NL = ROOT / "models" / "quadrotor_nonlinear.toml"
 QUAD_LIN = ROOT / "models" / "quadrotor_10d.toml"
 

@@ -92,7 +92,7 @@ needs_ompl = pytest.mark.skipif(importlib.util.find_spec("ompl") is None,
                                        "pip install -e '.[ompl]' (ompl==1.7.0)")
 
 
-DYNOBENCH = Path(__file__).resolve().parents[2] / "shared" / "problems" / "dynobench"
+DYNOBENCH = Path(__file__).resolve().parents[3] / "shared" / "problems" / "dynobench"
 
 
 @needs_ompl

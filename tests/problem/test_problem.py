@@ -12,7 +12,7 @@ from kinorrt.problem.dynobench import load_dynobench
 from kinorrt.errors import ArtifactError, ProblemError
 from kinorrt.problem.load import Goal, load_problem
 
-DYNOBENCH = Path(__file__).parents[2] / "shared" / "problems" / "dynobench"
+DYNOBENCH = Path(__file__).parents[3] / "shared" / "problems" / "dynobench"
 INSTANCES = ["integrator2_2d_v0_empty.yaml", "integrator2_2d_v0_park.yaml",
              "dbcbs_forest.yaml"]
 

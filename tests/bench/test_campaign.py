@@ -13,7 +13,7 @@ from kinorrt.bench.campaign import (CampaignError, expand, load_campaign, parse_
 from kinorrt.cli.main import main
 from kinorrt.bench.executors import ExecutorError, make_executor
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BASE = {"planners": ["kino", "kinodynamic"], "seeds": {"start": 0, "count": 3},
         "problems": ["di2d"], "budgets": [{"nodes": 100}],
         "options": {"executor": "inline", "progress_interval": 0.0}}

@@ -17,7 +17,7 @@ from kinorrt.problem.load import load_problem, parse_problem
 from kinorrt.settings import Budget
 from kinorrt.steering.model import load_model
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ONE_CIRCLE = {"name": "one_circle", "model": "double_integrator_2d", "start": [1, 1, 0, 0],
               "robot_radius": 0.1, "domain": {"lower": [0, 0], "upper": [10, 10]},
               "obstacles": [{"type": "sphere", "center": [5, 5], "radius": 2}],

@@ -137,7 +137,7 @@ def test_progress_support_is_inspected(fake_backend, monkeypatch, capsys):
 
 def test_end_to_end_dynobench(tmp_path, capsys):
     pytest.importorskip("kinorrt.world.nearest")       # the real planner stack
-    problem = Path(__file__).parents[2] / "shared/problems/dynobench/integrator2_2d_v0_park.yaml"
+    problem = Path(__file__).parents[3] / "shared/problems/dynobench/integrator2_2d_v0_park.yaml"
     out = tmp_path / "park.json"
     code = main(["plan", str(problem), "--nodes", "200", "--seed", "1", "--out", str(out)])
     data = json.loads(out.read_text())
