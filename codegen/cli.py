@@ -3,6 +3,10 @@ from __future__ import annotations
 
 import time
 
+from codegen.pipeline import generate
+from kinorrt.errors import SpecError
+from kinorrt.steering.model import load_model
+
 
 def add_arguments(parser) -> None:
     parser.add_argument("spec", nargs="+", help="model spec TOML file(s)")
@@ -12,8 +16,6 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from codegen.pipeline import generate
-    from kinorrt.errors import SpecError
     if args.out and len(args.spec) > 1:
         raise SpecError("--out", "give one spec when --out is set")
     for spec in args.spec:
@@ -21,7 +23,6 @@ def run(args) -> int:
         model, folder = generate(spec, args.out)
         msg = f"{model.name}: n={model.n} m={model.m} -> {folder}/ ({time.perf_counter() - t0:.2f} s)"
         if not args.no_compile:
-            from kinorrt.steering.model import load_model
             loaded = load_model(folder)
             msg += f", backend {loaded.backend}"
         print(msg)

@@ -25,7 +25,7 @@ from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
 from codegen.spec import LinearModel
-from kinorrt.errors import DerivationError  # noqa: F401 - re-exported: codegen.derive.DerivationError
+from kinorrt.errors import DerivationError, UsageError  # noqa: F401 - DerivationError re-exported
 
 T = sp.Symbol("t", positive=True)
 S_ = sp.Symbol("s", nonnegative=True)
@@ -152,7 +152,8 @@ def _stationarity(kind: str, nw: int, cost_num, cost_den, check_num) -> Forms:
 def derive(model: LinearModel) -> Derivation:
     """Derive all closed forms of a model with nilpotent A."""
     if not model.nilpotent:
-        raise ValueError("derive() needs a nilpotent A; use derive_exp() otherwise")
+        raise UsageError("model", "derive() needs a nilpotent A; other models go through "
+                                    "codegen.emit.emit_exponential")
     n, A, B, c = model.n, model.A, model.B, model.c
     r = sp.Symbol("r", positive=True)
     BRB = B * model.R.inv() * B.T

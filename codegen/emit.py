@@ -25,6 +25,7 @@ from codegen.derive import (RING, S_, T, Derivation, coefficient_matrices, entry
                             exp_nilpotent)
 from codegen.spec import LinearModel
 from codegen.translate import to_casadi
+from kinorrt.errors import DerivationError
 
 
 @dataclass(frozen=True)
@@ -337,7 +338,6 @@ def emit_exponential(model: LinearModel) -> Emitted:
 def _check_derivative(kind, dcost_fn, mdl: _Model, points: int = 6):
     """Numeric identity check for exponential models: the closed-form dc/dt (Webb's formula,
     or H for PFF) must match a central difference of the cost."""
-    from codegen.derive import DerivationError
     rng = np.random.default_rng(0)
     for _ in range(points):
         x0 = rng.normal(size=mdl.n)

@@ -24,9 +24,10 @@ import math
 import casadi as ca
 import sympy as sp
 
-from codegen.spec import parse_exact
+from codegen.exact import parse_exact
 from codegen.translate import UnsupportedFunction, to_casadi
 from kinorrt.errors import SpecError
+from kinorrt.steering.artifacts import normalized_hash
 
 NONLINEAR_KEYS = {"f", "x_op", "u_op", "intervals", "substeps"}
 DERIVED_KEYS = ("A", "B", "c")
@@ -149,7 +150,7 @@ def _to_casadi(expr: sp.Expr, env: dict):
     try:
         return to_casadi(expr, env)
     except UnsupportedFunction as exc:
-        raise SpecError("nonlinear.f", str(exc)) from None
+        raise SpecError("nonlinear.f", exc.detail) from None
 
 
 def casadi_dynamics(raw_spec: dict) -> ca.Function:
@@ -173,10 +174,9 @@ def _bound(values) -> list | None:
     return [v if math.isfinite(v) else None for v in values]
 
 
-def nlp_artifacts(raw_spec: dict) -> dict[str, str]:
-    """Files for generated/<name>/: the serialized f and a JSON description (deterministic)."""
-    from codegen.spec import normalized_hash, parse_spec   # lazy: spec.py imports this module
-    model = parse_spec(linearize(raw_spec))
+def nlp_artifacts(raw_spec: dict, model) -> dict[str, str]:
+    """Files for generated/<name>/: the serialized f and a JSON description (deterministic);
+    model is the spec's `codegen.spec.LinearModel` (``parse_spec(raw_spec)``)."""
     table = raw_spec["nonlinear"]
     _, _, _, x_op, u_op = _model(raw_spec)
     text = casadi_dynamics(raw_spec).serialize()

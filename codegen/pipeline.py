@@ -7,6 +7,7 @@ from pathlib import Path
 
 from codegen.derive import derive
 from codegen.emit import Emitted, emit_exponential, emit_polynomial
+from codegen.nonlinear import nlp_artifacts
 from codegen.spec import LinearModel, load_spec
 from codegen.write import render, write_atomic
 
@@ -20,8 +21,7 @@ def generate_files(spec_path: str | Path) -> tuple[LinearModel, dict[str, str]]:
     model = load_spec(spec_path)
     extra = None
     if model.nonlinear is not None:
-        from codegen.nonlinear import nlp_artifacts
-        extra = nlp_artifacts(tomllib.loads(spec_path.read_text()))
+        extra = nlp_artifacts(tomllib.loads(spec_path.read_text()), model)
     return model, render(model, emit(model), spec_path.read_text(), extra)
 
 

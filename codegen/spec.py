@@ -22,16 +22,16 @@ they print as, so ``9.81`` is ``981/100``)::
 """
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass
-from fractions import Fraction
 from pathlib import Path
 
 import sympy as sp
 
-from kinorrt.steering.artifacts import normalized_hash
+from codegen.exact import parse_exact
+from codegen.nonlinear import linearize
 from kinorrt.errors import SpecError
+from kinorrt.steering.artifacts import normalized_hash
 
 KNOWN_KEYS = {"name", "description", "state", "input", "A", "B", "c", "R", "S", "sampled",
               "free", "constants", "bounds", "nonlinear"}
@@ -67,26 +67,6 @@ class LinearModel:
     @property
     def nilpotent(self) -> bool:
         return (self.A ** self.n).is_zero_matrix
-
-
-def parse_exact(value, field: str, env: dict) -> sp.Expr:
-    """A spec number or expression string -> exact SymPy value (floats as the decimal they
-    print as); expression strings may use the names in env."""
-    if isinstance(value, bool):
-        raise SpecError(field, f"expected a number or expression string, got {value!r}")
-    if isinstance(value, int):
-        return sp.Integer(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise SpecError(field, f"expected a finite number, got {value!r}")
-        f = Fraction(repr(value))
-        return sp.Rational(f.numerator, f.denominator)
-    if isinstance(value, str):
-        try:
-            return sp.sympify(value, locals=dict(env), rational=True)
-        except (sp.SympifyError, SyntaxError, TypeError) as exc:
-            raise SpecError(field, f"cannot parse expression {value!r}: {exc}") from None
-    raise SpecError(field, f"expected a number or expression string, got {type(value).__name__}")
 
 
 def _number(value, field: str, constants: dict) -> sp.Rational | sp.Expr:
@@ -188,8 +168,7 @@ def parse_spec(raw: dict) -> LinearModel:
         raise SpecError("spec", f"unknown key(s) {sorted(unknown)}; known: {sorted(KNOWN_KEYS)}")
     hashed = raw
     if "nonlinear" in raw:
-        from codegen.nonlinear import linearize   # fills A, B, c; lazy (no import cycle)
-        raw = linearize(raw)
+        raw = linearize(raw)                       # fills A, B, c
     for key in ("name", "state", "input", "A", "B", "R", "sampled", "free"):
         if key not in raw:
             raise SpecError(key, "required key is missing")

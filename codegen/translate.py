@@ -5,6 +5,8 @@ from __future__ import annotations
 import casadi as ca
 import sympy as sp
 
+from kinorrt.errors import SpecError
+
 FUNCTIONS = {
     sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.exp: ca.exp, sp.log: ca.log,
     sp.asin: ca.asin, sp.acos: ca.acos, sp.atan: ca.atan, sp.sinh: ca.sinh, sp.cosh: ca.cosh,
@@ -12,7 +14,7 @@ FUNCTIONS = {
 }
 
 
-class UnsupportedFunction(TypeError):
+class UnsupportedFunction(SpecError, TypeError):
     """The expression uses a function with no CasADi counterpart in FUNCTIONS."""
 
 
@@ -40,6 +42,6 @@ def to_casadi(expr, env: dict):
     func = FUNCTIONS.get(expr.func)
     if func is None:
         raise UnsupportedFunction(
-            f"function {expr.func.__name__} has no CasADi translation; supported: "
+            "expression", f"function {expr.func.__name__} has no CasADi translation; supported: "
             f"{sorted(k.__name__ for k in FUNCTIONS)}")
     return func(*args)

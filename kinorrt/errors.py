@@ -61,3 +61,12 @@ class CampaignError(_FieldError):
 
 class OutputError(_FieldError):
     """An output path (trajectory, plot, database, cache) cannot be written."""
+
+
+class GeometryError(_FieldError):
+    """A world, obstacle, bound box or edge given to `kinorrt.world` is malformed (a wrong
+    shape, a non-finite number, lower above upper)."""
+
+
+class TrajectoryError(_FieldError):
+    """A trajectory file cannot be read, or is not a kinorrt trajectory of a known version."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from kinorrt.errors import ProblemError
+from kinorrt.errors import SettingsError
 
 PLANNERS = ("kino", "kinodynamic", "kino-delayed", "kinodynamic-delayed")
 
@@ -34,23 +34,23 @@ class PlannerSettings:
             v = getattr(self, f)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0 \
                     or not math.isfinite(v):
-                raise ProblemError(f"planner.{f}", f"expected a positive number, got {v!r}")
+                raise SettingsError(f"planner.{f}", f"expected a positive number, got {v!r}")
         if not (isinstance(self.goal_bias, (int, float)) and 0 <= self.goal_bias < 1):
-            raise ProblemError("planner.goal_bias", f"expected a number in [0, 1), got "
+            raise SettingsError("planner.goal_bias", f"expected a number in [0, 1), got "
                                                     f"{self.goal_bias!r}")
         if not isinstance(self.update_every, int) or isinstance(self.update_every, bool) \
                 or self.update_every < 1:
-            raise ProblemError("planner.update_every", f"expected a positive integer, got "
+            raise SettingsError("planner.update_every", f"expected a positive integer, got "
                                                        f"{self.update_every!r}")
         if not isinstance(self.shrinking_radius, bool):
-            raise ProblemError("planner.shrinking_radius", "expected true or false")
+            raise SettingsError("planner.shrinking_radius", "expected true or false")
 
     @classmethod
     def from_dict(cls, raw: dict, field: str = "planner") -> "PlannerSettings":
         known = {f.name for f in fields(cls)}
         unknown = set(raw) - known
         if unknown:
-            raise ProblemError(field, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+            raise SettingsError(field, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
         return cls(**raw)
 
 
@@ -69,10 +69,11 @@ class Budget:
 
     def __post_init__(self):
         if all(v is None for v in (self.iterations, self.nodes, self.time, self.target_cost)):
-            raise ValueError("Budget: give at least one of iterations, nodes, time, target_cost")
+            raise SettingsError("Budget", "give at least one of iterations, nodes, time, "
+                                          "target_cost")
         for f in ("iterations", "nodes"):
             v = getattr(self, f)
             if v is not None and (not isinstance(v, int) or v < 1):
-                raise ValueError(f"Budget.{f}: expected a positive integer, got {v!r}")
+                raise SettingsError(f"Budget.{f}", f"expected a positive integer, got {v!r}")
         if self.time is not None and not self.time > 0:
-            raise ValueError(f"Budget.time: expected positive seconds, got {self.time!r}")
+            raise SettingsError("Budget.time", f"expected positive seconds, got {self.time!r}")

@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from kinorrt.errors import KinorrtError
+from kinorrt.errors import KinorrtError, UsageError
 
 DEFAULT_ACCEL = 2.0          # per-axis |a| when the problem leaves inputs unbounded
 PROPAGATION_STEP = 0.1       # s (Dynobench integrates at dt = 0.1 too)
@@ -38,7 +38,11 @@ SST_RADII = (0.05, 0.025)    # selection / pruning radius, x largest domain edge
 NAMES = {"ompl-sst": "SST", "ompl-rrt": "RRT"}
 
 
-class OmplUnavailable(KinorrtError, RuntimeError):
+class OmplError(KinorrtError, RuntimeError):
+    """An OMPL peer could not plan: its child process failed."""
+
+
+class OmplUnavailable(OmplError):
     """The ompl package is missing or unusable."""
 
 
@@ -60,15 +64,15 @@ def double_integrator_axes(problem, model) -> np.ndarray:
     for i in pos:
         js = np.flatnonzero(A[i])
         if len(js) != 1 or A[i, js[0]] != 1.0:
-            raise KinorrtError(f"ompl peers plan double integrators only; {model.name} row {i}"
-                               f" of A is {A[i].tolist()}")
+            raise UsageError("model", f"ompl peers plan double integrators only; {model.name} "
+                                      f"row {i} of A is {A[i].tolist()}")
         vel.append(int(js[0]))
     vel = np.array(vel)
     if not (m == len(pos) and n == 2 * m and np.allclose(A[vel], 0)
             and np.allclose(B[vel], np.eye(m)) and np.allclose(B[pos], 0)
             and np.allclose(np.asarray(getattr(model, "c", np.zeros(n)), float), 0)):
-        raise KinorrtError(f"ompl peers plan double integrators only (xdot = [v, u]); "
-                           f"{getattr(model, 'name', 'model')} is not one")
+        raise UsageError("model", "ompl peers plan double integrators only (xdot = [v, u]); "
+                                  f"{getattr(model, 'name', 'model')} is not one")
     return vel
 
 
@@ -237,9 +241,9 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
     goal_threshold: radius of OMPL's goal ball (state-space distance to the goal state) as a
     fraction of the largest domain edge: random controls never hit a goal state exactly."""
     if planner not in NAMES:
-        raise KinorrtError(f"unknown OMPL peer {planner!r}; known: {sorted(NAMES)}")
+        raise UsageError("planner", f"unknown OMPL peer {planner!r}; known: {sorted(NAMES)}")
     if budget.time is None:
-        raise KinorrtError("OMPL peers stop on time only: give the budget a time")
+        raise UsageError("budget", "OMPL peers stop on time only: give the budget a time")
     vel = double_integrator_axes(problem, model)
     payload = pickle.dumps((planner, problem, np.asarray(model.R, float), vel,
                             float(budget.time), int(seed), float(progress_interval),
@@ -251,7 +255,7 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
         if "No module named 'ompl'" in err:
             raise OmplUnavailable("the OMPL peers need the optional extra: "
                                   "pip install 'kinorrt[ompl]' (ompl==1.7.0)")
-        raise KinorrtError(f"OMPL child process failed (exit {proc.returncode}): {err}")
+        raise OmplError(f"OMPL child process failed (exit {proc.returncode}): {err}")
     return pickle.loads(proc.stdout)
 
 

@@ -17,9 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from kinorrt.cli.types import choice_list, positive_int
-from kinorrt.errors import ProblemError
+from kinorrt.errors import ProblemError, UsageError
+from kinorrt.nlp.refine import optimise_route, refine
+from kinorrt.planners import make_planner
+from kinorrt.problem.load import load_problem
 from kinorrt.problem.parse import table
-from kinorrt.settings import PLANNERS
+from kinorrt.settings import PLANNERS, Budget
+from kinorrt.steering.model import load_model
 
 
 def add_arguments(parser) -> None:
@@ -52,9 +56,6 @@ def load_routes(path) -> tuple[str, list[tuple[str, list]]]:
 
 
 def _routes(args, out) -> int:
-    from kinorrt.problem.load import load_problem
-    from kinorrt.nlp.refine import optimise_route
-    from kinorrt.steering.model import load_model
     pname, routes = load_routes(args.routes)
     problem = load_problem(pname)
     model = load_model(problem.model)
@@ -63,7 +64,7 @@ def _routes(args, out) -> int:
         t = time.perf_counter()
         try:
             r = optimise_route(via, model, problem, args.intervals)
-        except ProblemError as exc:
+        except UsageError as exc:      # a bad via list: the routes file's field
             raise ProblemError(f"route {name!r}.{exc.field}", exc.detail) from None
         rows.append((r.cost if r.valid else np.inf, name, r, time.perf_counter() - t))
     out(f"# {pname}: {len(rows)} routes, {args.intervals} intervals; valid optima, "
@@ -77,11 +78,6 @@ def _routes(args, out) -> int:
 def run(args, out=print) -> int:
     if args.routes:
         return _routes(args, out)
-    from kinorrt.planners.core import make_planner
-    from kinorrt.problem.load import load_problem
-    from kinorrt.nlp.refine import refine
-    from kinorrt.settings import Budget
-    from kinorrt.steering.model import load_model
     problem = load_problem(args.problem)
     model = load_model(problem.model)
     out(f"# {problem.name}: {args.nodes} nodes, seeds 0..{args.seeds - 1}, "

@@ -17,8 +17,12 @@ import time
 import numpy as np
 
 from kinorrt.cli.types import nonnegative_int, positive_float, positive_int
-from kinorrt.errors import ProblemError
+from kinorrt.errors import UsageError
+from kinorrt.io.trajectory import write_trajectory
+from kinorrt.planners import make_planner
+from kinorrt.problem.load import load_problem, model_info_for
 from kinorrt.settings import PLANNERS, Budget
+from kinorrt.steering.artifacts import locate
 
 DEFAULT_NODES = 2000
 
@@ -112,7 +116,6 @@ def accepts_progress(solve) -> bool:
 
 
 def _make_planner(name, model, problem, rng, **nlp):
-    from kinorrt.planners.core import make_planner
     return make_planner(name, model, problem, rng, **nlp)
 
 
@@ -136,8 +139,8 @@ def _nlp_line(result) -> str:
 
 
 def run(args) -> int:
-    """Plan, report, write outputs; 0 solved, 1 no solution (KinorrtError -> 2 in cli)."""
-    from kinorrt.problem.load import load_problem, model_info_for
+    """Plan, report, write outputs; 0 solved, 1 no solution (KinorrtError -> 2 in cli).
+    The NLP modules (casadi) and the plot (matplotlib) are imported only when a flag asks."""
     budget = budget_from_args(args)
     problem = load_problem(args.problem)
     model = model_info_for(problem.model)      # the steering model (ProblemError if unknown)
@@ -145,14 +148,13 @@ def run(args) -> int:
     nlp_mode = getattr(args, "nlp", "off")
     refining = getattr(args, "refine", False)
     if refining and nlp_mode != "off":
-        raise ProblemError("--refine", "refinement needs closed-form edges; drop --nlp")
+        raise UsageError("--refine", "refinement needs closed-form edges; drop --nlp")
     if refining:
         from kinorrt.nlp.refine import nilpotency
-        nilpotency(model)                  # ProblemError before planning, not after
+        nilpotency(model)                  # UsageError before planning, not after
     if nlp_mode == "off":
         planner = _make_planner(args.planner, model, problem, rng)
     else:
-        from kinorrt.steering.artifacts import locate
         from kinorrt.nlp.solver import load_nlp
         nlp = load_nlp(locate(problem.model))
         planner = _make_planner(args.planner, model, problem, rng, nlp=nlp, nlp_mode=nlp_mode)
@@ -175,7 +177,6 @@ def run(args) -> int:
                   f"{result.cost:.4f}), duration {refined.duration:.3f} s, "
                   + ("valid" if refined.valid else f"INVALID ({refined.status}), not used"))
     if args.out:
-        from kinorrt.io.trajectory import write_trajectory
         write_trajectory(args.out, result, model, problem, refined=refined)
         if not args.quiet:
             print(f"wrote {args.out}")

@@ -14,6 +14,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
+from kinorrt.errors import UsageError
 from kinorrt.io.trajectory import sample_path
 
 OBSTACLE = dict(facecolor="0.55", edgecolor="0.3", alpha=0.8)
@@ -21,7 +22,7 @@ OBSTACLE = dict(facecolor="0.55", edgecolor="0.3", alpha=0.8)
 
 def _views(d: int) -> list[tuple[int, int]]:
     if d < 2:
-        raise ValueError(f"plot: expected a 2-D or 3-D domain, got {d}-D")
+        raise UsageError("plot", f"expected a 2-D or 3-D domain, got {d}-D")
     return [(0, 1)] if d == 2 else [(0, 1), (0, 2)]
 
 
@@ -142,8 +143,8 @@ def snapshots_figure(stages, problem, model=None, title: str | None = None) -> F
     best path, in the first projection. model is needed to draw the paths."""
     stages = list(stages)
     if not stages or any(r.tree_states is None or r.tree_parents is None for r in stages):
-        raise ValueError("plot_tree_snapshots: expected results that hold their tree "
-                         "(tree_states)")
+        raise UsageError("plot_tree_snapshots", "expected results that hold their tree "
+                                                "(tree_states)")
     fig = Figure(figsize=(4.5 * len(stages), 4.8))
     axs = fig.subplots(1, len(stages), squeeze=False)
     names = _axis_names(problem, model)

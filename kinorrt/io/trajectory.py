@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinorrt.errors import ProblemError
+from kinorrt.errors import TrajectoryError, UsageError
 
 FORMAT = "kinorrt-trajectory"
 VERSION = 1
@@ -73,8 +73,8 @@ def sample_path(path, model, dt_max: float = DT_MAX) -> dict:
             x, u = model.trajectory(np.asarray(e.x0, float), np.asarray(e.lam, float), tf, t)
         x, u = np.atleast_2d(np.asarray(x, float)), np.atleast_2d(np.asarray(u, float))
         if x.shape[0] != count or u.shape[0] != count:
-            raise ValueError(f"model.trajectory returned {x.shape[0]} / {u.shape[0]} rows for "
-                             f"{count} times")
+            raise UsageError("model", f"model.trajectory returned {x.shape[0]} / {u.shape[0]} rows "
+                                     f"for {count} times")
         cut = 1 if k > 0 else 0
         ts.append(t0 + t[cut:])
         xs.append(x[cut:])
@@ -165,11 +165,11 @@ def read_trajectory(path: str | Path) -> dict:
     try:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        raise ProblemError("trajectory", f"cannot read {path}: {exc}") from None
+        raise TrajectoryError("trajectory", f"cannot read {path}: {exc}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise ProblemError("trajectory", f"{path}: expected a {FORMAT!r} file")
+        raise TrajectoryError("trajectory", f"{path}: expected a {FORMAT!r} file")
     if data.get("version") != VERSION:
-        raise ProblemError("trajectory", f"{path}: expected version {VERSION}, got "
+        raise TrajectoryError("trajectory", f"{path}: expected version {VERSION}, got "
                                          f"{data.get('version')!r}")
     inf = math.inf
     data["cost"] = inf if data["cost"] is None else data["cost"]

@@ -27,9 +27,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
-from kinorrt.errors import ProblemError
+from kinorrt.errors import UsageError
+from kinorrt.world.geometry import EdgeChecker
 
 INTERVALS = 120
 MARGINS = (1e-4, 1e-3, 1e-2, 5e-2)     # obstacle margins tried in turn
@@ -69,7 +71,7 @@ class Refined:
 
 
 def nilpotency(model) -> int:
-    """q with A^q = 0; ProblemError for a model whose A is not nilpotent (refinement needs
+    """q with A^q = 0; UsageError for a model whose A is not nilpotent (refinement needs
     polynomial edges)."""
     A = np.asarray(model.A, float)
     P = np.eye(A.shape[0])
@@ -77,7 +79,7 @@ def nilpotency(model) -> int:
         P = P @ A
         if not P.any():
             return q
-    raise ProblemError("model", f"{model.name}: refinement needs a nilpotent A "
+    raise UsageError("model", f"{model.name}: refinement needs a nilpotent A "
                                 "(polynomial edges)")
 
 
@@ -104,7 +106,6 @@ def interval_poly(model, x, u):
 
 def _discretise(model, h):
     """Exact Ad(h), Bd(h), cd(h) as CasADi expressions of the symbol h."""
-    import casadi as ca
     A, B, c = (np.asarray(v, float) for v in (model.A, model.B, model.c))
     n, q = A.shape[0], nilpotency(model)
     Ad, Gd = ca.DM.eye(n), ca.DM.zeros(n, n)       # Gd = int_0^h e^{Ar} dr
@@ -128,7 +129,6 @@ def _box_face(p, lo, hi):
 
 def _solve(model, problem, X0, U0, T0, margin):
     """One ipopt solve from the guess (X0, U0, T0); returns (X, U, h, status)."""
-    import casadi as ca
     world, pos = problem.world, np.asarray(problem.position, int)
     N, n = U0.shape[0], model.n
     opti = ca.Opti()
@@ -198,7 +198,6 @@ def verify(model, problem, X, U, h, checker=None) -> tuple[bool, float]:
     """(valid, cost) of a zero-order-hold trajectory: every interval checked exactly by the
     planner's edge checker, the knots consistent with the dynamics (1e-6), X[-1] in the goal
     region (its exact components within GOAL_EXACT)."""
-    from kinorrt.world.geometry import EdgeChecker
     checker = checker or EdgeChecker.for_problem(problem)
     goal = problem.goal
     miss = np.abs(X[-1] - goal.state) - np.where(goal.tolerance == 0, GOAL_EXACT,
@@ -215,7 +214,6 @@ def verify(model, problem, X, U, h, checker=None) -> tuple[bool, float]:
 
 
 def _from_guess(model, problem, X0, U0, T0, checker=None) -> Refined:
-    from kinorrt.world.geometry import EdgeChecker
     checker = checker or EdgeChecker.for_problem(problem)     # one for every margin
     last = None
     for margin in MARGINS:
@@ -230,9 +228,9 @@ def _from_guess(model, problem, X0, U0, T0, checker=None) -> Refined:
 def refine(path, model, problem, intervals: int = INTERVALS, checker=None) -> Refined:
     """Optimise a planner path (a list of closed-form `Edge`s) within its route."""
     if not path:
-        raise ProblemError("path", "expected a solution path with at least one edge")
+        raise UsageError("path", "expected a solution path with at least one edge")
     if any(getattr(e, "dense", None) is not None for e in path):
-        raise ProblemError("path", "refinement needs closed-form edges (no NLP edges)")
+        raise UsageError("path", "refinement needs closed-form edges (no NLP edges)")
     nilpotency(model)
     T = float(sum(e.tf for e in path))
     ends = np.cumsum([0.0] + [float(e.tf) for e in path])
@@ -260,9 +258,9 @@ def optimise_route(via, model, problem, intervals: int = INTERVALS, speed: float
     try:
         via = np.asarray(via, float)
     except (TypeError, ValueError):
-        raise ProblemError("via", f"{expected}, got {via!r}") from None
+        raise UsageError("via", f"{expected}, got {via!r}") from None
     if via.ndim != 2 or via.shape[1] != pos.shape[0] or not np.isfinite(via).all():
-        raise ProblemError("via", f"{expected} (finite numbers), got {via.tolist()!r}")
+        raise UsageError("via", f"{expected} (finite numbers), got {via.tolist()!r}")
     nilpotency(model)
     pts = np.vstack([problem.start[pos], via, problem.goal.state[pos]])
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)

@@ -36,7 +36,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from kinorrt.errors import ArtifactError
+from kinorrt.errors import ArtifactError, SettingsError, UsageError
+from kinorrt.nlp.edge import NlpEdge, NlpGuess  # noqa: F401 - also kinorrt.nlp.solver.<name>
 from kinorrt.nlp.verify import (  # noqa: F401 - re-exported: the old import paths
     EdgeCheck, Verification, _Evaluator, accept_edge, check_edge, closed_form_guess,
     dense_states, dense_trajectory, end_state_error, verify_edge)
@@ -71,56 +72,14 @@ class NlpSettings:
         for name in ("intervals", "substeps", "max_iter"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"NlpSettings.{name}: expected a positive integer, got {v!r}")
+                raise SettingsError(f"NlpSettings.{name}", f"expected a positive integer, got {v!r}")
         for name in ("tf_min", "tf_max", "tol"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not (0 < v < math.inf):
-                raise ValueError(f"NlpSettings.{name}: expected a positive number, got {v!r}")
+                raise SettingsError(f"NlpSettings.{name}", f"expected a positive number, got {v!r}")
         if not self.tf_min < (self.tf_guess or self.tf_max) <= self.tf_max:
-            raise ValueError(f"NlpSettings: expected tf_min < tf_guess (if given) <= tf_max, "
-                             f"got {self.tf_min}, {self.tf_guess}, {self.tf_max}")
-
-
-@dataclass(frozen=True)
-class NlpGuess:
-    """Initial guess: tf and states X (T, n), controls U (T, m) sampled at times t (T,) in
-    [0, tf] (None: the solver grid linspace(0, tf, N + 1)). Resampled linearly onto the grid."""
-    tf: float
-    X: np.ndarray
-    U: np.ndarray
-    t: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class NlpEdge:
-    """Result of one NLP solve.
-
-    cost = running + penalty; running = tf + control energy. t (N+1,) the grid, X (N+1, n)
-    node states, U (N+1, m) node controls of the piecewise-linear control (see `control`).
-    status is ipopt's return status (or the error text); iterations and seconds of this solve.
-    """
-    success: bool
-    status: str
-    kind: str
-    tf: float
-    cost: float
-    running: float
-    penalty: float
-    t: np.ndarray
-    X: np.ndarray
-    U: np.ndarray
-    iterations: int
-    seconds: float
-
-    @property
-    def xf(self) -> np.ndarray:
-        return self.X[-1]
-
-    def control(self, t) -> np.ndarray:
-        """u at times t (T,) -> (T, m), linear between the nodes."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        return np.stack([np.interp(t, self.t, self.U[:, j]) for j in range(self.U.shape[1])],
-                        axis=1)
+            raise SettingsError("NlpSettings", "expected tf_min < tf_guess (if given) <= "
+                                f"tf_max, got {self.tf_min}, {self.tf_guess}, {self.tf_max}")
 
 
 @dataclass
@@ -141,7 +100,7 @@ def _vector(v, size: int | None, name: str, default: float) -> np.ndarray:
         return np.full(size, default)
     a = np.asarray([default if x is None else x for x in v], dtype=float).ravel()
     if size is not None and a.shape != (size,):
-        raise ValueError(f"{name}: expected {size} values, got shape {a.shape}")
+        raise UsageError(name, f"expected {size} values, got shape {a.shape}")
     return a
 
 
@@ -152,15 +111,15 @@ class NlpSteer:
                  input_lower=None, input_upper=None, state_lower=None, state_upper=None,
                  settings: NlpSettings | None = None, name: str = ""):
         if f.n_in() != 2 or f.size1_in(0) != n or f.size1_in(1) != m or f.size1_out(0) != n:
-            raise ValueError(f"f: expected f(x[{n}], u[{m}]) -> xdot[{n}], got {f}")
+            raise UsageError("f", f"expected f(x[{n}], u[{m}]) -> xdot[{n}], got {f}")
         self.f = f if f.is_a("SXFunction") else f.expand()
         self.n, self.m, self.name = n, m, name
         self.R = np.asarray(R, dtype=float).reshape(m, m)
         self.sampled = np.asarray(sampled, dtype=int).ravel()
         self.free = np.asarray(free, dtype=int).ravel()
         if sorted(self.sampled.tolist() + self.free.tolist()) != list(range(n)):
-            raise ValueError(f"sampled {self.sampled.tolist()} and free {self.free.tolist()} "
-                             f"must cover 0..{n - 1} exactly once")
+            raise UsageError("sampled, free", f"{self.sampled.tolist()} and "
+                             f"{self.free.tolist()} must cover 0..{n - 1} exactly once")
         self.S = None if S is None else np.asarray(S, dtype=float).reshape(len(self.free),
                                                                           len(self.free))
         self.input_lower = _vector(input_lower, m, "input_lower", -math.inf)
@@ -170,7 +129,7 @@ class NlpSteer:
         for lo, hi, what in ((self.input_lower, self.input_upper, "input"),
                              (self.state_lower, self.state_upper, "state")):
             if np.any(lo > hi):
-                raise ValueError(f"{what}_lower exceeds {what}_upper: {lo} > {hi}")
+                raise UsageError(f"{what}_lower", f"exceeds {what}_upper: {lo} > {hi}")
         self.settings = settings or NlpSettings()
         self.kinds = ("fixed", "pff") + (("pffs",) if self.S is not None else ())
         self.stats = NlpStats()
@@ -235,7 +194,7 @@ class NlpSteer:
 
     def _solver(self, kind: str) -> ca.Function:
         if kind not in self.kinds:
-            raise ValueError(f"kind: expected one of {self.kinds}, got {kind!r}")
+            raise UsageError("kind", f"expected one of {self.kinds}, got {kind!r}")
         if kind not in self._solvers:
             self._solvers[kind] = self._build(kind)
         return self._solvers[kind]
@@ -264,8 +223,8 @@ class NlpSteer:
             t = getattr(warm, "t", None)
             X, U = np.asarray(warm.X, dtype=float), np.asarray(warm.U, dtype=float)
             if t is None and (X.shape[0] != len(grid) or U.shape[0] != len(grid)):
-                raise ValueError(f"warm: X and U must have N + 1 = {len(grid)} rows without t, "
-                                 f"got {X.shape} and {U.shape}")
+                raise UsageError("warm", f"X and U must have N + 1 = {len(grid)} rows without "
+                                 f"t, got {X.shape} and {U.shape}")
             if t is not None:
                 t = np.asarray(t, dtype=float) * (tf / float(t[-1]) if t[-1] > 0 else 1.0)
                 X = np.stack([np.interp(grid, t, X[:, i]) for i in range(self.n)], axis=1)
@@ -276,7 +235,7 @@ class NlpSteer:
 
     def solve(self, kind: str, x0, target, warm: NlpGuess | NlpEdge | None = None) -> NlpEdge:
         """Solve one edge. Solver failures give success=False with ipopt's status, never raise;
-        malformed arguments raise ValueError."""
+        malformed arguments raise UsageError."""
         solver = self._solver(kind)
         x0 = _vector(x0, self.n, "x0", 0.0)
         target = _vector(target, self.n if kind == "fixed" else len(self.sampled), "target", 0.0)

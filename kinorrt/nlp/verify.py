@@ -17,10 +17,11 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicHermiteSpline
 
+from kinorrt.nlp.edge import NlpEdge, NlpGuess
 from kinorrt.result import DenseTrajectory
 
-if TYPE_CHECKING:
-    from kinorrt.nlp.solver import NlpEdge, NlpGuess, NlpSteer
+if TYPE_CHECKING:       # type only: kinorrt.nlp.solver imports this module
+    from kinorrt.nlp.solver import NlpSteer
 
 
 class Verification(NamedTuple):
@@ -31,7 +32,6 @@ class Verification(NamedTuple):
 def closed_form_guess(model, nlp: NlpSteer, kind: str, x0, target) -> NlpGuess | None:
     """Warm start from the closed form of the linearization (a kinorrt.steering.model Model): its
     optimal tf and x(t), u(t) on the NLP grid; None when the closed form has no finite tf."""
-    from kinorrt.nlp.solver import NlpGuess   # at call time: kinorrt.nlp.solver imports this module
     b = model.steer(kind, x0, target)
     tf = float(b.tf[0])
     if not (math.isfinite(tf) and tf > 0):

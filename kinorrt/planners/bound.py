@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from kinorrt.errors import UsageError
 from kinorrt.world.bernstein import bernstein, mm, subdivided
 
 SAFETY = 1e-6          # relative margin: prune only when the bound clears the slack by it
@@ -43,7 +44,7 @@ class CostBound:
         while np.any(powers[-1]) and len(powers) <= n:
             powers.append(powers[-1] @ A)
         if np.any(powers[-1]):
-            raise ValueError("CostBound: A is not nilpotent")
+            raise UsageError("CostBound", "expected a nilpotent A")
         P = len(powers) - 1                          # Phi(t) = sum_{k<P} A^k t^k / k!
         self.rows = np.asarray(rows, dtype=np.int64)
         r = self.rows

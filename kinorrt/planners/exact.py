@@ -26,8 +26,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinorrt.world.bernstein import bernstein, mmc, subdivided
+from kinorrt.errors import UsageError
+from kinorrt.kernels import ExactKernel
 from kinorrt.planners.bound import CostBound
+from kinorrt.world.bernstein import bernstein, mmc, subdivided
 
 SAFETY = 1e-6          # relative widening of the slack (plus 1e-12 absolute)
 PIECES = 4             # Bernstein coefficients on 2^4 equal pieces of [0, 1]
@@ -43,12 +45,13 @@ class ExactCost:
     def __init__(self, cb: CostBound):
         a = cb._a
         if a is None:
-            raise ValueError("ExactCost: not a chain of integrators")
+            raise UsageError("ExactCost", "expected a chain of integrators")
         b = float(a.max())
         shift = b - a
         if np.any(np.abs(2 * a - np.round(2 * a)) > 1e-12) or \
                 np.any(np.abs(shift - np.round(shift)) > 1e-12):
-            raise ValueError("ExactCost: exponents are not half-integers of one parity")
+            raise UsageError("ExactCost", "expected exponents that are half-integers of one "
+                                          "parity")
         shift = np.round(shift).astype(int)
         self.b2 = int(round(2 * b))                    # the power 2b
         ax, cc = cb._ax, cb._cc                        # (D, r, n), (D, r)
@@ -86,7 +89,6 @@ class ExactCost:
         self._bern1 = bernstein(N).T.copy()
         self._vgrid = (GRID[None, :] ** (np.arange(N + 1) - self.b2)[:, None]).T.copy()
         self._pow = (np.arange(N + 1) - self.b2)[:, None].astype(float)
-        from kinorrt.kernels import ExactKernel
         self._kernel = ExactKernel.for_cost(self)
 
     @classmethod

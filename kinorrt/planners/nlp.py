@@ -4,7 +4,7 @@ The steering model of a planner is then the closed form of the LINEARIZATION of 
 ``quadrotor_nonlinear``, the paper's 10-D model); `kinorrt.nlp.solver.NlpSteer` solves the same
 two-point boundary value problem on f itself. Every NLP solve is warm-started from the closed
 form of the edge (its tf and x(t), u(t) on the NLP grid; cold when the closed form has no
-finite tf), and an NLP edge enters the tree only if `kinorrt.nlp.solver.check_edge` passes: ipopt
+finite tf), and an NLP edge enters the tree only if `kinorrt.nlp.verify.check_edge` passes: ipopt
 converged, scipy (DOP853) under f reproduces the node states within ``tol`` (1e-4), and the
 dense Hermite samples (every ``dt`` = 0.01 s) pass the collision and bound check. The tree
 then stores the NLP's running cost, arrival time and (for PFF) its free end state, and
@@ -37,8 +37,10 @@ import math
 
 import numpy as np
 
-from kinorrt.errors import ProblemError
-from kinorrt.nlp.solver import EdgeCheck, NlpGuess, check_edge, dense_trajectory
+from kinorrt.errors import UsageError
+from kinorrt.nlp.edge import NlpGuess
+from kinorrt.nlp.verify import EdgeCheck, check_edge, dense_trajectory
+from kinorrt.planners.goal import INVALID, UNKNOWN
 from kinorrt.planners.tree import KINDS
 
 MODES = ("accepted", "every")
@@ -51,20 +53,20 @@ class NlpEdges:
 
     def __init__(self, planner, nlp, mode: str, tol: float = TOL, dt: float = DT):
         if mode not in MODES:
-            raise ProblemError("nlp_mode", f"expected one of {MODES}, got {mode!r}")
+            raise UsageError("nlp_mode", f"expected one of {MODES}, got {mode!r}")
         model = planner.model
         if planner.delayed:
-            raise ProblemError("nlp", f"planner {planner.name!r} has no NLP mode; use 'kino' "
+            raise UsageError("nlp", f"planner {planner.name!r} has no NLP mode; use 'kino' "
                                      "or 'kinodynamic'")
         if (nlp.n, nlp.m) != (model.n, model.m) or \
                 list(nlp.sampled) != list(model.sampled) or list(nlp.free) != list(model.free):
-            raise ProblemError("nlp", f"expected an NlpSteer with n={model.n}, m={model.m}, "
+            raise UsageError("nlp", f"expected an NlpSteer with n={model.n}, m={model.m}, "
                                       f"sampled {list(model.sampled)}, free "
                                       f"{list(model.free)}; got n={nlp.n}, m={nlp.m}, sampled "
                                       f"{list(nlp.sampled)}, free {list(nlp.free)}")
         missing = {planner.parent_kind, planner.pff_kind, "fixed"} - set(nlp.kinds)
         if missing:
-            raise ProblemError("nlp", f"the NlpSteer lacks kind(s) {sorted(missing)}; it has "
+            raise UsageError("nlp", f"the NlpSteer lacks kind(s) {sorted(missing)}; it has "
                                       f"{list(nlp.kinds)}")
         self.p, self.nlp, self.mode = planner, nlp, mode
         self.every = mode == "every"
@@ -209,7 +211,6 @@ class NlpEdges:
 
     def goal_added(self, i: int):
         """Mode "every": node i's new goal edge is solved on f now (its cost is the NLP's)."""
-        from kinorrt.planners.goal import INVALID, UNKNOWN
         g = self.p.goal
         if g.status[i] == UNKNOWN and g.kind[i] >= 0 and self.goal_edge(i) is None:
             g.cost[i], g.status[i] = math.inf, INVALID

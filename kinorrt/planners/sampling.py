@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from kinorrt.errors import UsageError
+
 
 class Sampler:
     """Uniform (goal-biased) samples from a box, drawn from an injected numpy Generator.
@@ -35,8 +37,8 @@ class Sampler:
             self.lower, self.upper = lower[sampled].copy(), upper[sampled].copy()
             self.goal = np.asarray(goal_state, dtype=float)[sampled].copy()
         if not (np.all(np.isfinite(self.lower)) and np.all(np.isfinite(self.upper))):
-            raise ValueError(f"Sampler: expected a finite sampling box, got {self.lower} / "
-                             f"{self.upper}")
+            raise UsageError("Sampler", f"expected a finite sampling box, got {self.lower} / "
+                                          f"{self.upper}")
         self.rng = rng
         self.goal_bias = float(goal_bias)
         self._width = self.upper - self.lower

@@ -27,8 +27,9 @@ import numpy as np
 import yaml
 
 from kinorrt.errors import ProblemError
-from kinorrt.problem.load import (Goal, Problem, build_world, check_endpoints, model_info_for,
-                             table, vector)
+from kinorrt.problem.core import Goal, Problem, check_endpoints, model_info_for
+from kinorrt.problem.parse import build_world, table, vector
+from kinorrt.world.geometry import Box
 from kinorrt.settings import PlannerSettings
 
 MODEL = "double_integrator_2d"
@@ -85,7 +86,6 @@ def parse_dynobench(raw: dict, source: str = "", model_info=None, robot: int = 0
     if (n, m) != (4, 2):
         raise ProblemError("model", f"expected a 2-D double integrator (n=4, m=2), got "
                                     f"n={n}, m={m}")
-    from kinorrt.world.geometry import Box
     obstacles = []
     for i, o in enumerate(env.get("obstacles") or []):
         field = f"environment.obstacles[{i}]"

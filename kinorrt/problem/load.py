@@ -52,14 +52,15 @@ values make sense. Unknown keys anywhere are rejected with the list of known one
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import yaml
 
-from kinorrt.errors import KinorrtError, ProblemError
+from kinorrt.errors import ProblemError, SettingsError
+from kinorrt.problem.core import (  # noqa: F401 - also kinorrt.problem.load.<name>
+    Goal, Problem, check_endpoints, model_info_for)
+from kinorrt.problem.dynobench import parse_dynobench
 from kinorrt.problem.parse import (  # field-level helpers; also kinorrt.problem.load.<name>
     BOUND_KEYS, _model_bounds, _obstacle, _position, _sampling, build_world, number, table,
     vector)
@@ -70,121 +71,7 @@ TOP_KEYS = {"name", "description", "model", "robot_radius", "start", "position",
             "obstacles", "goal", "sampling", "bounds", "planner"}
 
 
-def _frozen(a, shape_len: int | None, field: str, dtype=float) -> np.ndarray:
-    arr = np.array(a, dtype=dtype)
-    if arr.ndim != 1 or (shape_len is not None and arr.shape[0] != shape_len):
-        want = f"({shape_len},)" if shape_len is not None else "a vector"
-        raise ProblemError(field, f"expected shape {want}, got {arr.shape}")
-    arr.setflags(write=False)
-    return arr
-
-
-@dataclass(frozen=True, eq=False)
-class Goal:
-    """Goal region: |x_i - state_i| <= tolerance_i (0 = exact, inf = free component)."""
-    state: np.ndarray
-    tolerance: np.ndarray
-
-    def __post_init__(self):
-        state = _frozen(self.state, None, "goal.state")
-        tol = _frozen(self.tolerance, state.shape[0], "goal.tolerance")
-        if not np.all(np.isfinite(state)):
-            raise ProblemError("goal.state", "expected finite numbers")
-        if np.any(np.isnan(tol)) or np.any(tol < 0):
-            raise ProblemError("goal.tolerance", f"expected numbers >= 0 or 'inf', got {tol}")
-        object.__setattr__(self, "state", state)
-        object.__setattr__(self, "tolerance", tol)
-
-    @property
-    def free(self) -> np.ndarray:
-        """Indices of the free (unconstrained) goal components."""
-        return np.flatnonzero(np.isinf(self.tolerance))
-
-    def contains(self, x) -> bool:
-        """Whether the full state x lies in the goal region."""
-        d = np.abs(np.asarray(x, float) - self.state)
-        return bool(np.all((d <= self.tolerance) | np.isinf(self.tolerance)))
-
-
-@dataclass(frozen=True, eq=False)
-class Problem:
-    """A validated planning problem (arrays are read-only).
-
-    world: a `kinorrt.world.geometry.World`; position: state indices of the world's d coordinates;
-    sample_lower/upper: full-state sampling box; state/input bounds may hold +-inf;
-    source: where it was read from (file path, or "" when built in code)."""
-    name: str
-    model: str
-    world: Any
-    start: np.ndarray
-    goal: Goal
-    sample_lower: np.ndarray
-    sample_upper: np.ndarray
-    position: np.ndarray
-    planner: PlannerSettings
-    state_lower: np.ndarray
-    state_upper: np.ndarray
-    input_lower: np.ndarray
-    input_upper: np.ndarray
-    source: str = ""
-
-    def __post_init__(self):
-        start = _frozen(self.start, None, "start")
-        n = start.shape[0]
-        if not isinstance(self.goal, Goal):
-            raise ProblemError("goal", f"expected a Goal, got {type(self.goal).__name__}")
-        if self.goal.state.shape[0] != n:
-            raise ProblemError("goal.state", f"expected {n} numbers (the start has {n}), got "
-                                             f"{self.goal.state.shape[0]}")
-        for f in ("sample_lower", "sample_upper", "state_lower", "state_upper"):
-            object.__setattr__(self, f, _frozen(getattr(self, f), n, f))
-        object.__setattr__(self, "input_lower", _frozen(self.input_lower, None, "input_lower"))
-        object.__setattr__(self, "input_upper", _frozen(self.input_upper,
-                                                        self.input_lower.shape[0], "input_upper"))
-        pos = _frozen(self.position, getattr(self.world, "dim", None), "position", dtype=int)
-        if len(set(pos.tolist())) != len(pos) or np.any(pos < 0) or np.any(pos >= n):
-            raise ProblemError("position", f"expected distinct indices in 0..{n - 1}, got "
-                                           f"{pos.tolist()}")
-        object.__setattr__(self, "start", start)
-        object.__setattr__(self, "position", pos)
-        if not np.all(np.isfinite(start)):
-            raise ProblemError("start", "expected finite numbers")
-        if not (np.all(np.isfinite(self.sample_lower)) and np.all(np.isfinite(self.sample_upper))
-                and np.all(self.sample_lower <= self.sample_upper)):
-            raise ProblemError("sampling", "expected finite lower <= upper for every component, "
-                                           f"got {self.sample_lower} / {self.sample_upper}")
-        for lo, hi in (("state_lower", "state_upper"), ("input_lower", "input_upper")):
-            if np.any(getattr(self, lo) > getattr(self, hi)) or \
-                    np.any(np.isnan(getattr(self, lo))) or np.any(np.isnan(getattr(self, hi))):
-                raise ProblemError(f"bounds.{lo}", f"lower bound exceeds upper bound {hi}")
-        if not isinstance(self.planner, PlannerSettings):
-            raise ProblemError("planner", "expected PlannerSettings")
-
-    @property
-    def n(self) -> int:
-        return int(self.start.shape[0])
-
-    @property
-    def m(self) -> int:
-        return int(self.input_lower.shape[0])
-
-
 # ---------------------------------------------------------------- parsing
-
-def _load_model(name: str):
-    from kinorrt.steering.model import load_model   # lazy: the steering runtime is optional here
-    return load_model(name)
-
-
-def model_info_for(name: str, model_info=None):
-    """The model's description (.n, .m, .sampled, .free, .state_names, optional .bounds)."""
-    if model_info is not None:
-        return model_info
-    try:
-        return _load_model(name)
-    except (KinorrtError, FileNotFoundError, KeyError, ValueError) as exc:
-        raise ProblemError("model", f"cannot load model {name!r}: {exc}") from None
-
 
 def _goal(raw, n: int, position: np.ndarray) -> Goal:
     raw = table(raw, "goal", {"state", "tolerance"}, ("state",))
@@ -198,23 +85,6 @@ def _goal(raw, n: int, position: np.ndarray) -> Goal:
     if np.any(tol < 0):
         raise ProblemError("goal.tolerance", f"expected numbers >= 0 or 'inf', got {tol_raw!r}")
     return Goal(state, tol)
-
-
-def check_endpoints(world, position, start, goal: Goal, state_lo, state_hi, names,
-                    fields=("start", "goal.state")) -> None:
-    """Start and goal inside the domain, collision-free, and within the state bounds."""
-    lower, upper = np.asarray(world.lower, float), np.asarray(world.upper, float)
-    for field, x in zip(fields, (start, goal.state)):
-        p = x[position]
-        if np.any(p < lower) or np.any(p > upper):
-            raise ProblemError(field, f"position {p.tolist()} is outside the domain "
-                                      f"[{lower.tolist()}, {upper.tolist()}]")
-        if not world.point_free(p):
-            raise ProblemError(field, f"position {p.tolist()} is in collision with an obstacle "
-                                      f"(robot radius {world.robot_radius})")
-        out = [names[i] for i in range(len(x)) if not state_lo[i] <= x[i] <= state_hi[i]]
-        if out:
-            raise ProblemError(field, f"component(s) {out} outside the state bounds")
 
 
 def parse_problem(raw: dict, source: str = "", model_info=None, base: Path | None = None
@@ -256,7 +126,10 @@ def parse_problem(raw: dict, source: str = "", model_info=None, base: Path | Non
                            bounds["state_lower"], bounds["state_upper"], names)
     if not isinstance(raw.get("planner", {}), dict):
         raise ProblemError("planner", f"expected a table, got {raw['planner']!r}")
-    planner = PlannerSettings.from_dict(raw.get("planner", {}))
+    try:        # a problem file's [planner] table: its errors are the file's
+        planner = PlannerSettings.from_dict(raw.get("planner", {}))
+    except SettingsError as exc:
+        raise ProblemError(exc.field, exc.detail) from None
     check_endpoints(world, position, start, goal, bounds["state_lower"], bounds["state_upper"],
                     names)
     name = raw.get("name", Path(source).stem if source else "problem")
@@ -303,6 +176,5 @@ def load_problem(path_or_name: str | Path, model_info=None) -> Problem:
         raise ProblemError("problem", f"{path} is a Dynobench robot model file, not a problem; "
                                       "expected an instance with 'environment' and 'robots'")
     if "environment" in raw and "robots" in raw:
-        from kinorrt.problem.dynobench import parse_dynobench
         return parse_dynobench(raw, source=str(path), model_info=model_info)
     return parse_problem(raw, source=str(path), model_info=model_info, base=path.parent)

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from kinorrt.errors import ProblemError
+from kinorrt.world.geometry import Box, Sphere, World
 
 BOUND_KEYS = ("state_lower", "state_upper", "input_lower", "input_upper")
 
@@ -62,13 +63,11 @@ def _model_bounds(info, n: int, m: int) -> dict:
 
 
 def build_world(lower, upper, obstacles, robot_radius: float):
-    """A geometry World (imported lazily so problem parsing stays light)."""
-    from kinorrt.world.geometry import World
+    """The problem's `kinorrt.world.geometry.World`."""
     return World(lower, upper, obstacles=tuple(obstacles), robot_radius=robot_radius)
 
 
 def _obstacle(raw, field: str, d: int):
-    from kinorrt.world.geometry import Box, Sphere
     kind = raw.get("type") if isinstance(raw, dict) else None
     if kind == "sphere":
         raw = table(raw, field, {"type", "center", "centre", "radius"}, ("radius",))

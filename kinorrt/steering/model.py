@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from kinorrt.steering import artifacts
-from kinorrt.errors import ArtifactError
+from kinorrt.errors import ArtifactError, UsageError
 
 _WARNED = {"no_compiler": False}
 
@@ -77,14 +77,14 @@ class _Compiled:
             for dst, src in zip(ins, inputs):
                 dst[...] = src
             if self.fns[name](K, pin, pout):
-                raise RuntimeError(f"generated function {name} failed")
+                raise ArtifactError(f"generated function {name} failed (returned nonzero)")
             buf = buf.copy()
         else:
             widths = self.widths[name]
             buf = np.empty(K * sum(widths))
             pin = self._ptr[len(inputs)](*[a.ctypes.data for a in inputs])
             if self.fns[name](K, pin, self._out_pointers(buf, widths, K)):
-                raise RuntimeError(f"generated function {name} failed")
+                raise ArtifactError(f"generated function {name} failed (returned nonzero)")
         outs, off = [], 0
         for w in widths:   # scalar outputs as (K,) views, others as (K, w)
             outs.append(buf[off:off + K] if w == 1 else buf[off:off + K * w].reshape(K, w))
@@ -161,12 +161,12 @@ class Model:
         if a.ndim == 1:
             a = a.reshape(1, -1)
         if a.ndim != 2 or a.shape[1] != width:
-            raise ValueError(f"{what}: expected {width} columns, got shape {a.shape}")
+            raise UsageError(what, f"expected {width} columns, got shape {a.shape}")
         return a
 
     def _target_width(self, kind: str) -> int:
         if kind not in self.kinds:
-            raise ValueError(f"steering kind {kind!r} not in {self.kinds}")
+            raise UsageError("kind", f"expected one of {self.kinds}, got {kind!r}")
         return self.n if kind == "fixed" else len(self.sampled)
 
     def steer(self, kind: str, x0, target) -> SteerBatch:
@@ -208,8 +208,8 @@ class Model:
     def poly(self, x0, lam, tf: float) -> tuple[np.ndarray, np.ndarray]:
         """Coefficients (ascending powers of s) of x(s) (n, dx+1) and u(s) (m, du+1)."""
         if not self.nilpotent:
-            raise ValueError(f"{self.name}: A is not nilpotent, edges are not polynomials; "
-                             "use trajectory()")
+            raise UsageError("poly", f"{self.name}: A is not nilpotent, edges are not "
+                                     "polynomials; use trajectory()")
         x0 = np.ascontiguousarray(np.asarray(x0, float).reshape(1, self.n))
         lam = np.ascontiguousarray(np.asarray(lam, float).reshape(1, self.n))
         cx, cu = self._call("poly", 1, [x0, lam, np.array([[float(tf)]])])
@@ -223,7 +223,7 @@ _CACHE: dict = {}
 def load_model(name_or_path, backend: str = "auto") -> Model:
     """Load (and on first use compile) a generated model; cached per folder and backend."""
     if backend not in ("auto", "compiled", "serialized"):
-        raise ValueError(f"backend: expected 'auto', 'compiled' or 'serialized', got {backend!r}")
+        raise UsageError("backend", f"expected 'auto', 'compiled' or 'serialized', got {backend!r}")
     folder = artifacts.locate(name_or_path).resolve()
     key = (folder, backend)
     if key not in _CACHE:

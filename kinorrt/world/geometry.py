@@ -17,7 +17,7 @@ from math import inf
 import numpy as np
 
 from kinorrt.world import polynomial as poly
-from kinorrt.errors import ProblemError
+from kinorrt.errors import GeometryError
 
 REL_TOL = 1e-9
 
@@ -26,13 +26,13 @@ def _vector(field: str, value, dim: int | None = None, finite: bool = True) -> n
     try:
         a = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise ProblemError(field, f"expected an array of numbers, got {value!r}") from None
+        raise GeometryError(field, f"expected an array of numbers, got {value!r}") from None
     if a.ndim != 1:
-        raise ProblemError(field, f"expected a 1-D array, got shape {a.shape}")
+        raise GeometryError(field, f"expected a 1-D array, got shape {a.shape}")
     if dim is not None and a.shape[0] != dim:
-        raise ProblemError(field, f"expected length {dim}, got {a.shape[0]}")
+        raise GeometryError(field, f"expected length {dim}, got {a.shape[0]}")
     if np.isnan(a).any() or (finite and not np.isfinite(a).all()):
-        raise ProblemError(field, f"expected {'finite ' if finite else ''}numbers, got {a}")
+        raise GeometryError(field, f"expected {'finite ' if finite else ''}numbers, got {a}")
     a.setflags(write=False)
     return a
 
@@ -43,7 +43,7 @@ def _radius(field: str, value) -> float:
     except (TypeError, ValueError):
         r = np.nan
     if not (np.isfinite(r) and r >= 0):
-        raise ProblemError(field, f"expected a finite number >= 0, got {value!r}")
+        raise GeometryError(field, f"expected a finite number >= 0, got {value!r}")
     return r
 
 
@@ -62,7 +62,7 @@ class Box:
         lo = _vector("box.lo", self.lo)
         hi = _vector("box.hi", self.hi, lo.shape[0])
         if (lo > hi).any():
-            raise ProblemError("box", f"expected lo <= hi, got lo={lo}, hi={hi}")
+            raise GeometryError("box", f"expected lo <= hi, got lo={lo}, hi={hi}")
         object.__setattr__(self, "lo", lo)
         object.__setattr__(self, "hi", hi)
 
@@ -109,15 +109,15 @@ class World:
         d = lower.shape[0]
         upper = _vector("world.upper", self.upper, d)
         if d == 0 or (lower > upper).any():
-            raise ProblemError("world", f"expected lower <= upper, got {lower}, {upper}")
+            raise GeometryError("world", f"expected lower <= upper, got {lower}, {upper}")
         rr = _radius("world.robot_radius", self.robot_radius)
         obstacles = tuple(self.obstacles)
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, (Box, Sphere)):
-                raise ProblemError(f"world.obstacles[{i}]",
+                raise GeometryError(f"world.obstacles[{i}]",
                                    f"expected a Box or Sphere, got {type(ob).__name__}")
             if ob.dim != d:
-                raise ProblemError(f"world.obstacles[{i}]",
+                raise GeometryError(f"world.obstacles[{i}]",
                                    f"expected dimension {d}, got {ob.dim}")
         tol = REL_TOL * max(1.0, float((upper - lower).max()))
         sph = [o for o in obstacles if isinstance(o, Sphere)]
@@ -160,9 +160,9 @@ class World:
         try:
             v = (p if type(p) is np.ndarray else np.asarray(p, dtype=float)).ravel().tolist()
         except (TypeError, ValueError):
-            raise ProblemError("points", f"expected {self.dim} numbers, got {p!r}") from None
+            raise GeometryError("points", f"expected {self.dim} numbers, got {p!r}") from None
         if len(v) != len(self._dom):
-            raise ProblemError("points", f"expected shape (K, {self.dim}), got (1, {len(v)})")
+            raise GeometryError("points", f"expected shape (K, {self.dim}), got (1, {len(v)})")
         for x, (lo, hi) in zip(v, self._dom):
             if not lo <= x <= hi:                                     # NaN fails too
                 return False
@@ -182,7 +182,7 @@ class World:
         boundary are inflated by ``margin`` (scalar or (K,)) when it is given."""
         P = np.asarray(P, dtype=float)
         if P.ndim != 2 or P.shape[1] != self.dim:
-            raise ProblemError("points", f"expected shape (K, {self.dim}), got {P.shape}")
+            raise GeometryError("points", f"expected shape (K, {self.dim}), got {P.shape}")
         m = np.broadcast_to(np.asarray(margin, dtype=float), P.shape[:1])[:, None]
         ok = ((P >= self.lower + m - self.tol) & (P <= self.upper - m + self.tol)).all(1)
         return ok & ~self._hits(P, m)
@@ -206,7 +206,7 @@ def sample_step(max_speed: float, clearance: float) -> float:
     """Largest sampling step for which ``sampled_valid`` inflates obstacles by at most
     ``clearance`` (the centre is within ``max_speed * dt / 2`` of a sample)."""
     if not (max_speed > 0 and clearance > 0):
-        raise ProblemError("sample_step", f"expected positive values, got {max_speed}, "
+        raise GeometryError("sample_step", f"expected positive values, got {max_speed}, "
                            f"{clearance}")
     return 2.0 * clearance / max_speed
 
@@ -227,11 +227,11 @@ def _bounds(kind: str, lower, upper):
     if lower is None and upper is None:
         return None, None
     if lower is None or upper is None:
-        raise ProblemError(f"{kind}_bounds", "expected both lower and upper, or neither")
+        raise GeometryError(f"{kind}_bounds", "expected both lower and upper, or neither")
     lo = _vector(f"{kind}_lower", lower, finite=False)
     hi = _vector(f"{kind}_upper", upper, lo.shape[0], finite=False)
     if (lo > hi).any():
-        raise ProblemError(f"{kind}_bounds", f"expected lower <= upper, got {lo}, {hi}")
+        raise GeometryError(f"{kind}_bounds", f"expected lower <= upper, got {lo}, {hi}")
     return lo, hi
 
 
@@ -246,12 +246,12 @@ class EdgeChecker:
     def __init__(self, world: World, position, state_lower=None, state_upper=None,
                  input_lower=None, input_upper=None):
         if not isinstance(world, World):
-            raise ProblemError("world", f"expected a World, got {type(world).__name__}")
+            raise GeometryError("world", f"expected a World, got {type(world).__name__}")
         pos = np.asarray(position)
         d = world.dim
         if (pos.ndim != 1 or pos.shape[0] != d or pos.dtype.kind not in "iu"
                 or (pos < 0).any() or np.unique(pos).size != d):
-            raise ProblemError("position", f"expected {d} distinct state indices, "
+            raise GeometryError("position", f"expected {d} distinct state indices, "
                                f"got {position!r}")
         self.world, self.position = world, pos.astype(int)
         self._pmax = int(pos.max())
@@ -259,7 +259,7 @@ class EdgeChecker:
         ulo, uhi = _bounds("input", input_lower, input_upper)
         self.n = None if slo is None else slo.shape[0]
         if self.n is not None and self._pmax >= self.n:
-            raise ProblemError("position", f"index {self._pmax} out of range for {self.n} "
+            raise GeometryError("position", f"index {self._pmax} out of range for {self.n} "
                                "states")
         self.state_lower, self.state_upper = slo, shi
         if slo is not None:
@@ -322,10 +322,10 @@ class EdgeChecker:
         Cx = np.asarray(Cx, dtype=float)
         tf = float(tf)
         if not (0.0 <= tf < inf):
-            raise ProblemError("tf", f"expected a finite duration >= 0, got {tf}")
+            raise GeometryError("tf", f"expected a finite duration >= 0, got {tf}")
         if Cx.ndim != 2 or Cx.shape[0] <= self._pmax or (
                 self.n is not None and Cx.shape[0] != self.n):
-            raise ProblemError("Cx", f"expected shape ({self.n or 'n'}, k+1), got {Cx.shape}")
+            raise GeometryError("Cx", f"expected shape ({self.n or 'n'}, k+1), got {Cx.shape}")
         k1 = Cx.shape[1]
         ar, S8 = self._mats.get(k1) or self._load(k1)
         A = (Cx[: self._nrows] if self._prefix else Cx[self._rows]) * tf ** ar  # in tau
@@ -340,7 +340,7 @@ class EdgeChecker:
         if self._urows.size:
             Cu = np.asarray(Cu, dtype=float)
             if Cu.ndim != 2 or Cu.shape[0] != self.input_lower.shape[0]:
-                raise ProblemError("Cu", f"expected shape ({self.input_lower.shape[0]}, "
+                raise GeometryError("Cu", f"expected shape ({self.input_lower.shape[0]}, "
                                    f"j+1), got {Cu.shape}")
             ar, S8 = self._mats.get(Cu.shape[1]) or self._load(Cu.shape[1])
             Au = Cu[self._urows] * tf ** ar
@@ -383,11 +383,11 @@ class EdgeChecker:
         t, X = np.asarray(t, dtype=float), np.asarray(X, dtype=float)
         if t.ndim != 1 or X.ndim != 2 or X.shape[0] != t.shape[0] or t.size == 0 or (
                 X.shape[1] <= self._pmax or (self.n is not None and X.shape[1] != self.n)):
-            raise ProblemError("samples", f"expected t (T,) and X (T, n), got {t.shape}, "
+            raise GeometryError("samples", f"expected t (T,) and X (T, n), got {t.shape}, "
                                f"{X.shape}")
         dt = np.diff(t)
         if (dt < 0).any() or not np.isfinite(X).all() or not (0 <= max_speed < np.inf):
-            raise ProblemError("samples", "expected non-decreasing times, finite states and"
+            raise GeometryError("samples", "expected non-decreasing times, finite states and"
                                f" a finite max_speed >= 0, got max_speed={max_speed}")
         gaps = np.concatenate([[0.0], dt, [0.0]])
         m = 0.5 * max_speed * np.maximum(gaps[:-1], gaps[1:])[:, None]

@@ -27,6 +27,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from kinorrt.errors import UsageError
+from kinorrt.kernels import within_scan
+
 _INFLATE = 1.0 + 1e-9      # radius queries used as candidate filters are widened by this
 _SURE = 1.0 + 5e-10       # ... and certify every point within this factor of the radius
 
@@ -40,10 +43,10 @@ class NearestIndex:
     def __init__(self, dim: int, buffer_size: int = 1024, fraction: float = 1 / 64,
                  brute_max: int = 8192):
         if int(dim) != dim or dim < 1:
-            raise ValueError(f"dim: expected a positive integer, got {dim!r}")
+            raise UsageError("dim", f"expected a positive integer, got {dim!r}")
         if buffer_size < 1 or not 0 < fraction <= 1 or brute_max < 0:
-            raise ValueError(f"expected buffer_size >= 1, 0 < fraction <= 1 and brute_max >= 0"
-                             f", got {buffer_size}, {fraction}, {brute_max}")
+            raise UsageError("buffer_size, fraction, brute_max", "expected buffer_size >= 1, "
+                             f"0 < fraction <= 1 and brute_max >= 0, got {buffer_size}, {fraction}, {brute_max}")
         self.dim, self.buffer_size, self.fraction = int(dim), int(buffer_size), fraction
         self.brute_max = int(brute_max)
         self._X = np.empty((self.dim, 64))
@@ -51,7 +54,6 @@ class NearestIndex:
         self._trees: list[tuple[int, cKDTree]] = []      # (first id, tree) for big, small
         self._b = 0                                      # first id in the buffer
         self._guess = np.inf                             # radius guess for nearest()
-        from kinorrt.kernels import within_scan
         self._scan = within_scan()                       # C scan for within(), or None
 
     def __len__(self) -> int:
@@ -68,7 +70,7 @@ class NearestIndex:
         """Insert point ``p`` (dim,) and return its id."""
         p = np.asarray(p, dtype=float)
         if p.shape != (self.dim,) or not np.isfinite(p).all():
-            raise ValueError(f"point: expected {self.dim} finite numbers, got {p!r}")
+            raise UsageError("point", f"expected {self.dim} finite numbers, got {p!r}")
         n = self._n
         if n == self._X.shape[1]:
             grown = np.empty((self.dim, 2 * n))
@@ -95,9 +97,9 @@ class NearestIndex:
     def _query(self, q) -> np.ndarray:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.dim,):
-            raise ValueError(f"query: expected shape ({self.dim},), got {q.shape}")
+            raise UsageError("query", f"expected shape ({self.dim},), got {q.shape}")
         if self._n == 0:
-            raise LookupError("query on an empty NearestIndex")
+            raise UsageError("query", "the NearestIndex is empty: add a point first")
         return q
 
     def _d2(self, q, lo: int, hi: int) -> np.ndarray:
@@ -171,7 +173,7 @@ class NearestIndex:
         """Ids of the ``min(k, N)`` points nearest to ``q``, nearest first."""
         q = self._query(q)
         if k < 1:
-            raise ValueError(f"k: expected k >= 1, got {k}")
+            raise UsageError("k", f"expected k >= 1, got {k}")
         ids = [np.arange(self._b, self._n)]
         for start, tree in self._trees:
             _, i = tree.query(q, k=min(k, tree.n))
@@ -191,7 +193,7 @@ class NearestIndex:
         """Ids (ascending) of all points at distance <= ``r`` from ``q``."""
         q = self._query(q)
         if not r >= 0:
-            raise ValueError(f"r: expected r >= 0, got {r}")
+            raise UsageError("r", f"expected r >= 0, got {r}")
         if not self._trees:                             # one scan, ascending already
             if self._scan is not None:
                 return self._scan(self._X, 0, self._n, q, r * r)

@@ -15,7 +15,7 @@ from math import inf, sqrt
 import numpy as np
 
 from kinorrt.world.bernstein import bernstein, pieces
-from kinorrt.errors import ProblemError
+from kinorrt.errors import GeometryError
 
 PIECES = (8, 64)          # subdivision levels: coarse pieces, then fine pieces if needed
 PY_OBSTACLES = 32         # hull tests loop in plain Python up to this many obstacles
@@ -186,7 +186,7 @@ def leaving_row(A: np.ndarray, W: np.ndarray, lo, hi, hmin, hmax) -> tuple[int, 
     for i, (v, l, h, a, b) in enumerate(zip(sample_rows(W, k1), lo, hi, hmin, hmax)):
         t = sum(v)                  # not finite if a coefficient is not (inf * 0 = NaN)
         if t - t != 0.0:
-            raise ProblemError("edge", f"expected finite coefficients, got {A}")
+            raise GeometryError("edge", f"expected finite coefficients, got {A}")
         if min(v) < l or max(v) > h:
             return i, 0
         if not (l <= a and b <= h):

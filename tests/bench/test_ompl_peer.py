@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from kinorrt.bench import ompl_peer
-from kinorrt.errors import KinorrtError
+from kinorrt.errors import UsageError
 from kinorrt.problem.load import load_problem
 from kinorrt.result import Status
 from kinorrt.settings import Budget
@@ -38,7 +38,7 @@ def test_axes_and_limits(di2d):
     drag = di_model()
     drag.A = drag.A.copy()
     drag.A[2, 2] = -0.5
-    with pytest.raises(KinorrtError, match="double integrators only"):
+    with pytest.raises(UsageError, match="double integrators only"):
         ompl_peer.double_integrator_axes(di2d, drag)
 
 
@@ -81,9 +81,9 @@ def test_velocity_overshoot_is_flagged(di2d):
 
 
 def test_time_budget_required(di2d):
-    with pytest.raises(KinorrtError, match="time only"):
+    with pytest.raises(UsageError, match="time only"):
         ompl_peer.solve("ompl-sst", di2d, di_model(), Budget(nodes=10), 0)
-    with pytest.raises(KinorrtError, match="unknown OMPL peer"):
+    with pytest.raises(UsageError, match="unknown OMPL peer"):
         ompl_peer.solve("ompl-kpiece", di2d, di_model(), Budget(time=1.0), 0)
 
 

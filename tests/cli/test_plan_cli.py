@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import kinorrt.cli.plan as plan_cli
+import kinorrt.problem.core
 import kinorrt.problem.load as kp
 from kinorrt.cli.main import main
 from kinorrt.result import Edge, Result, Status
@@ -53,7 +54,7 @@ class FakePlanner:
 @pytest.fixture
 def fake_backend(monkeypatch):
     FakePlanner.made.clear()
-    monkeypatch.setattr(kp, "_load_model", lambda name: LineModel())
+    monkeypatch.setattr(kinorrt.problem.core, "_load_model", lambda name: LineModel())
     monkeypatch.setattr(plan_cli, "_make_planner", FakePlanner)
     return FakePlanner.made
 
@@ -93,7 +94,7 @@ def test_problem_errors_exit_2_naming_field(tmp_path, capsys, fake_backend):
 def test_unknown_model_exit_2(tmp_path, capsys, monkeypatch):
     def missing(name):
         raise kp.ProblemError("model", f"no model {name!r}")   # any KinorrtError is wrapped
-    monkeypatch.setattr(kp, "_load_model", missing)
+    monkeypatch.setattr(kinorrt.problem.core, "_load_model", missing)
     assert main(["plan", "di2d"]) == 2
     assert "error: model: cannot load model 'double_integrator_2d'" in capsys.readouterr().err
 

@@ -6,6 +6,7 @@ import pytest
 from matplotlib.collections import LineCollection
 from matplotlib.patches import Circle, Rectangle
 
+from kinorrt.errors import UsageError
 from kinorrt.io.plot import plot_result, plot_tree_snapshots, result_figure, snapshots_figure
 from kinorrt.problem.load import load_problem
 from kinorrt.result import Edge, Result, Status
@@ -95,5 +96,5 @@ def test_no_solution_and_snapshots(tmp_path):
     paths = [[ln for ln in ax.lines if ln.get_label() == "best path"] for ax in fig.axes]
     assert [len(p) for p in paths] == [0, 0, 1]   # the best path of the stage that has one
     assert plot_tree_snapshots(tmp_path / "s.png", [small, result], problem).is_file()
-    with pytest.raises(ValueError, match="hold their tree"):
+    with pytest.raises(UsageError, match="hold their tree"):
         snapshots_figure([SimpleNamespace(tree_states=None, tree_parents=None)], problem)

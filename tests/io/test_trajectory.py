@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import kinorrt.io.trajectory as tio
-from kinorrt.errors import ProblemError
+from kinorrt.errors import TrajectoryError
 from kinorrt.result import Edge, Result, Status
 from kinorrt.io.trajectory import read_trajectory, write_trajectory
 
@@ -108,10 +108,10 @@ def test_atomic_write_keeps_old_file(tmp_path, monkeypatch):
 def test_read_rejects_other_files(tmp_path):
     bad = tmp_path / "x.json"
     bad.write_text('{"format": "something"}')
-    with pytest.raises(ProblemError, match="kinorrt-trajectory"):
+    with pytest.raises(TrajectoryError, match="kinorrt-trajectory"):
         read_trajectory(bad)
     bad.write_text("{not json")
-    with pytest.raises(ProblemError, match="cannot read"):
+    with pytest.raises(TrajectoryError, match="cannot read"):
         read_trajectory(bad)
 
 

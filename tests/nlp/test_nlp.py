@@ -20,7 +20,7 @@ from scipy.optimize import minimize_scalar
 
 from codegen import nonlinear as nl
 from codegen.spec import load_spec, parse_spec
-from kinorrt.errors import ArtifactError, SpecError
+from kinorrt.errors import ArtifactError, SettingsError, SpecError, UsageError
 from kinorrt.nlp.solver import (NlpGuess, NlpSettings, NlpSteer, accept_edge, closed_form_guess,
                          dense_states, load_nlp, verify_edge)
 
@@ -163,15 +163,15 @@ def test_failures_are_reported_not_raised():
 
 
 def test_bad_arguments_raise():
-    with pytest.raises(ValueError, match="input_lower exceeds"):
+    with pytest.raises(UsageError, match="input_lower: exceeds"):
         NlpSteer.linear(A_DI, B_DI, R=np.eye(2), sampled=SAMPLED, free=FREE,
                         input_lower=[1, 1], input_upper=[0, 0])
     s = NlpSteer.linear(A_DI, B_DI, R=np.eye(2), sampled=SAMPLED, free=FREE)
-    with pytest.raises(ValueError, match="kind"):
+    with pytest.raises(UsageError, match="kind"):
         s.solve("pffs", np.zeros(4), np.ones(2))       # no S
-    with pytest.raises(ValueError, match="target"):
+    with pytest.raises(UsageError, match="target"):
         s.solve("fixed", np.zeros(4), np.ones(2))
-    with pytest.raises(ValueError, match="intervals"):
+    with pytest.raises(SettingsError, match="intervals"):
         NlpSettings(intervals=0)
 
 
@@ -268,10 +268,12 @@ def test_bad_nonlinear_specs(change, match):
 
 
 def test_artifacts_are_deterministic_across_processes():
-    files = nl.nlp_artifacts(_raw(QUAD_NL))
+    raw = _raw(QUAD_NL)
+    files = nl.nlp_artifacts(raw, parse_spec(raw))
     digest = hashlib.sha256("".join(files[k] for k in sorted(files)).encode()).hexdigest()
     code = ("import hashlib, tomllib; from codegen import nonlinear as nl; "
-            f"f = nl.nlp_artifacts(tomllib.loads(open({str(QUAD_NL)!r}).read())); "
+            "from codegen.spec import parse_spec; "
+            f"r = tomllib.loads(open({str(QUAD_NL)!r}).read()); f = nl.nlp_artifacts(r, parse_spec(r)); "
             "print(hashlib.sha256(''.join(f[k] for k in sorted(f)).encode()).hexdigest())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=ROOT)
@@ -290,7 +292,8 @@ def test_runtime_does_not_import_sympy_or_codegen():
 def quad_folder(tmp_path_factory):
     folder = tmp_path_factory.mktemp("gen") / "quadrotor_nonlinear"
     folder.mkdir()
-    for name, text in nl.nlp_artifacts(_raw(QUAD_NL)).items():
+    raw = _raw(QUAD_NL)
+    for name, text in nl.nlp_artifacts(raw, parse_spec(raw)).items():
         (folder / name).write_text(text)
     return folder
 

@@ -11,7 +11,7 @@ from scipy.integrate import quad, solve_ivp
 
 from kinorrt.nlp import refine as rf
 from kinorrt.bench.refine import load_routes, run
-from kinorrt.errors import ProblemError
+from kinorrt.errors import ProblemError, UsageError
 from kinorrt.planners.core import make_planner
 from kinorrt.problem.load import load_problem, parse_problem
 from kinorrt.settings import Budget
@@ -107,15 +107,15 @@ def test_bundled_routes_file_parses():
 
 def test_bad_input_names_the_field(di, tmp_path):
     problem = load_problem("di2d")
-    with pytest.raises(ProblemError, match="via"):
+    with pytest.raises(UsageError, match="via"):
         rf.optimise_route([[1, 2, 3]], di, problem)
     for via in ([["a", 2]], [[1, 2], [3]], [[1, float("nan")]]):
-        with pytest.raises(ProblemError, match="via: expected a list of points"):
+        with pytest.raises(UsageError, match="via: expected a list of points"):
             rf.optimise_route(via, di, problem)
-    with pytest.raises(ProblemError, match="path"):
+    with pytest.raises(UsageError, match="path"):
         rf.refine([], di, problem)
     drag = load_model("double_integrator_drag_2d")
-    with pytest.raises(ProblemError, match="nilpotent"):
+    with pytest.raises(UsageError, match="nilpotent"):
         rf.optimise_route([[5, 5]], drag, problem)
     bad = tmp_path / "routes.toml"
     bad.write_text('problem = "di2d"\n[[route]]\nname = "x"\n')

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from kinorrt.errors import ProblemError
+from kinorrt.errors import UsageError
 from kinorrt.nlp.solver import NlpSettings, NlpSteer, load_nlp
 from kinorrt.planners.core import make_planner
 from kinorrt.problem.load import parse_problem
@@ -203,13 +203,13 @@ def test_kinodynamic_nlp_mode_keeps_invariants(nlp_steer):
 def test_bad_nlp_arguments(nlp_steer):
     problem, model = _problem_and_model()
     rng = np.random.default_rng(0)
-    with pytest.raises(ProblemError, match="no NLP mode"):
+    with pytest.raises(UsageError, match="no NLP mode"):
         make_planner("kino-delayed", model, problem, rng, nlp=nlp_steer)
-    with pytest.raises(ProblemError, match="nlp_mode: expected one of"):
+    with pytest.raises(UsageError, match="nlp_mode: expected one of"):
         make_planner("kino", model, problem, rng, nlp=nlp_steer, nlp_mode="sometimes")
     di = NlpSteer.linear(np.zeros((4, 4)), np.vstack([np.zeros((2, 2)), np.eye(2)]),
                          R=np.eye(2), sampled=[0, 1], free=[2, 3])
-    with pytest.raises(ProblemError, match="expected an NlpSteer with n=10"):
+    with pytest.raises(UsageError, match="expected an NlpSteer with n=10"):
         make_planner("kino", model, problem, rng, nlp=di)
 
 

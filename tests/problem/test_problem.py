@@ -7,6 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+import kinorrt.problem.core
 import kinorrt.problem.load as kp
 from kinorrt.problem.dynobench import load_dynobench
 from kinorrt.errors import ArtifactError, ProblemError
@@ -188,7 +189,7 @@ def test_missing_required_and_dimension_mismatch(tmp_path):
 def test_unknown_model_and_unknown_problem(tmp_path, monkeypatch):
     def no_model(name):
         raise ArtifactError(f"no generated model {name!r}")
-    monkeypatch.setattr(kp, "_load_model", no_model)
+    monkeypatch.setattr(kinorrt.problem.core, "_load_model", no_model)
     with pytest.raises(ProblemError, match="cannot load model 'nope'") as exc:
         load_problem(write(tmp_path, BASE.replace("double_integrator_2d", "nope")))
     assert exc.value.field == "model"

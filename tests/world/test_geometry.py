@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from kinorrt.world import polynomial as poly
-from kinorrt.errors import ProblemError
+from kinorrt.errors import GeometryError
 from kinorrt.world.geometry import Box, EdgeChecker, Sphere, World, sample_step
 
 INF = np.inf
@@ -82,49 +82,49 @@ def random_edge(rng, world, degree, n_extra=1):
 # ---------------------------------------------------------------- validation
 
 def test_bad_inputs_raise_problem_error():
-    with pytest.raises(ProblemError, match="lo <= hi"):
+    with pytest.raises(GeometryError, match="lo <= hi"):
         Box([0, 2], [1, 1])
-    with pytest.raises(ProblemError, match="length 2"):
+    with pytest.raises(GeometryError, match="length 2"):
         Box([0, 0], [1, 1, 1])
-    with pytest.raises(ProblemError, match="radius"):
+    with pytest.raises(GeometryError, match="radius"):
         Sphere([0, 0], -1.0)
-    with pytest.raises(ProblemError, match="finite"):
+    with pytest.raises(GeometryError, match="finite"):
         Sphere([0, np.nan], 1.0)
-    with pytest.raises(ProblemError, match=r"obstacles\[1\].*dimension 2, got 3"):
+    with pytest.raises(GeometryError, match=r"obstacles\[1\].*dimension 2, got 3"):
         World([0, 0], [1, 1], [Sphere([0, 0], 1), Sphere([0, 0, 0], 1)])
-    with pytest.raises(ProblemError, match="lower <= upper"):
+    with pytest.raises(GeometryError, match="lower <= upper"):
         World([0, 2], [1, 1])
-    with pytest.raises(ProblemError, match="robot_radius"):
+    with pytest.raises(GeometryError, match="robot_radius"):
         World([0, 0], [1, 1], robot_radius=-0.1)
-    with pytest.raises(ProblemError, match="Box or Sphere"):
+    with pytest.raises(GeometryError, match="Box or Sphere"):
         World([0, 0], [1, 1], ["wall"])
     w = World([0, 0], [1, 1])
-    with pytest.raises(ProblemError, match="position"):
+    with pytest.raises(GeometryError, match="position"):
         EdgeChecker(w, [0])
-    with pytest.raises(ProblemError, match="position"):
+    with pytest.raises(GeometryError, match="position"):
         EdgeChecker(w, [0, 0])
-    with pytest.raises(ProblemError, match="out of range"):
+    with pytest.raises(GeometryError, match="out of range"):
         EdgeChecker(w, [0, 5], [0] * 4, [1] * 4)
-    with pytest.raises(ProblemError, match="state_upper: expected length 4"):
+    with pytest.raises(GeometryError, match="state_upper: expected length 4"):
         EdgeChecker(w, [0, 1], [0] * 4, [1] * 3)
-    with pytest.raises(ProblemError, match="state_bounds: expected lower <= upper"):
+    with pytest.raises(GeometryError, match="state_bounds: expected lower <= upper"):
         EdgeChecker(w, [0, 1], [0, 0, 2, 0], [1] * 4)
-    with pytest.raises(ProblemError, match="input_bounds: expected both"):
+    with pytest.raises(GeometryError, match="input_bounds: expected both"):
         EdgeChecker(w, [0, 1], input_lower=[0])
     ch = EdgeChecker(w, [0, 1], [-INF] * 4, [INF] * 4, [-1], [1])
-    with pytest.raises(ProblemError, match="tf"):
+    with pytest.raises(GeometryError, match="tf"):
         ch.poly_valid(np.zeros((4, 2)), np.zeros((1, 1)), -1.0)
-    with pytest.raises(ProblemError, match="Cx"):
+    with pytest.raises(GeometryError, match="Cx"):
         ch.poly_valid(np.zeros((3, 2)), np.zeros((1, 1)), 1.0)
-    with pytest.raises(ProblemError, match="Cu"):
+    with pytest.raises(GeometryError, match="Cu"):
         ch.poly_valid(np.full((4, 2), 0.5), np.zeros((2, 1)), 1.0)
-    with pytest.raises(ProblemError, match="finite coefficients"):
+    with pytest.raises(GeometryError, match="finite coefficients"):
         ch.poly_valid(np.full((4, 2), np.nan), np.zeros((1, 1)), 1.0)
-    with pytest.raises(ProblemError, match="non-decreasing"):
+    with pytest.raises(GeometryError, match="non-decreasing"):
         ch.sampled_valid([0, 2, 1], np.full((3, 4), 0.5), None, 1.0)
-    with pytest.raises(ProblemError, match="samples"):
+    with pytest.raises(GeometryError, match="samples"):
         ch.sampled_valid([0, 1], np.full((3, 4), 0.5), None, 1.0)
-    with pytest.raises(ProblemError, match="positive"):
+    with pytest.raises(GeometryError, match="positive"):
         sample_step(0.0, 0.1)
 
 
@@ -449,7 +449,7 @@ def test_point_free_matches_points_free():
         P = np.vstack([P, on, world.lower, world.upper, [np.full(d, np.nan)]])
         np.testing.assert_array_equal([world.point_free(p) for p in P], world.points_free(P))
         assert [world.point_free(list(p)) for p in P[:20]] == list(world.points_free(P[:20]))
-    with pytest.raises(ProblemError, match="shape"):
+    with pytest.raises(GeometryError, match="shape"):
         world.point_free([1.0] * (d + 1))
 
 

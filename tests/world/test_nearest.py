@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from kinorrt.errors import UsageError
 from kinorrt.world.nearest import NearestIndex
 
 
@@ -72,23 +73,23 @@ def test_nearest_tie_prefers_lower_id_across_levels():
 
 def test_extend_points_view_and_errors():
     idx = NearestIndex(3)
-    with pytest.raises(LookupError, match="empty"):
+    with pytest.raises(UsageError, match="empty"):
         idx.nearest([0, 0, 0])
     ids = idx.extend(np.eye(3))
     np.testing.assert_array_equal(ids, [0, 1, 2])
     with pytest.raises(ValueError):
         idx.points[0, 0] = 5.0
-    with pytest.raises(ValueError, match="expected 3 finite"):
+    with pytest.raises(UsageError, match="expected 3 finite"):
         idx.add([1.0, np.nan, 0.0])
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(UsageError, match="shape"):
         idx.nearest([0.0, 0.0])
-    with pytest.raises(ValueError, match="k >= 1"):
+    with pytest.raises(UsageError, match="k >= 1"):
         idx.knearest([0, 0, 0], 0)
-    with pytest.raises(ValueError, match="r >= 0"):
+    with pytest.raises(UsageError, match="r >= 0"):
         idx.within([0, 0, 0], -1.0)
-    with pytest.raises(ValueError, match="dim"):
+    with pytest.raises(UsageError, match="dim"):
         NearestIndex(0)
-    with pytest.raises(ValueError, match="brute_max"):
+    with pytest.raises(UsageError, match="brute_max"):
         NearestIndex(2, brute_max=-1)
     assert idx.within([9, 9, 9], 0.1).size == 0
 
