@@ -42,12 +42,17 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable
 
+from tqdm import tqdm
+
+from kinorrt.bench.executors import make_executor
+from kinorrt.bench.ompl_db import BenchmarkDB, export_csv
 from kinorrt.bench.run import (  # noqa: F401 - re-exported: the old import paths
     PEER_PLANNERS, ProgressSampler, RunRecord, RunSpec, budget_label, crash_record,
     load_run_problem, peak_memory_mb, progress_rows, record_from_result, run_planner,
     synthetic_run)
 from kinorrt.errors import CampaignError  # noqa: F401 - re-exported
-from kinorrt.settings import PLANNERS, Budget
+from kinorrt.result import Status
+from kinorrt.settings import PLANNERS, Budget, PlannerSettings
 
 EXECUTORS = ("local", "inline", "dask")
 
@@ -173,7 +178,6 @@ def _problem(raw, i: int, base: Path) -> ProblemEntry:
     if model is not None and (not isinstance(model, str) or not model):
         raise CampaignError(f"{where}.model", f"expected a model name, got {model!r}")
     settings = raw.get("planner", {})
-    from kinorrt.settings import PlannerSettings
     _table(settings, f"{where}.planner", {f.name for f in fields(PlannerSettings)})
     budgets = raw.get("budgets", [])
     if not isinstance(budgets, list):
@@ -257,11 +261,6 @@ def run_campaign(campaign: Campaign, *, run_fn: Callable[[RunSpec], RunRecord] =
                  progress: bool = True) -> Summary:
     """Run every run not yet in the database; the parent process is the only DB writer.
     retry_crashed (with resume): runs recorded as CRASH are deleted and run again."""
-    from tqdm import tqdm
-
-    from kinorrt.bench.executors import make_executor
-    from kinorrt.bench.ompl_db import BenchmarkDB, export_csv
-    from kinorrt.result import Status
     db_path = db_path or campaign.db_path
     csv_path = csv_path or (str(Path(db_path).with_suffix(".csv")) if db_path !=
                             campaign.db_path else campaign.csv_path)

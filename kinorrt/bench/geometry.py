@@ -19,7 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from kinorrt.cli.types import int_list, nonnegative_int, positive_int
+from kinorrt.flags import int_list, nonnegative_int, positive_int
+from kinorrt.problem.load import load_problem
+from kinorrt.steering.model import load_model
+from kinorrt.world import geometry, nearest
 
 SIZES = (1000, 10000, 100000)
 
@@ -100,10 +103,6 @@ def _row(label, times, extra=""):
 
 
 def run(args) -> int:
-    from kinorrt.world import geometry
-    from kinorrt.world import nearest
-    from kinorrt.problem.load import load_problem
-    from kinorrt.steering.model import load_model
     impls = {"new": (geometry, nearest)}
     if args.old:
         d = Path(args.old)

@@ -24,9 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from kinorrt.cli.types import nonnegative_int, positive_float, positive_int
+from kinorrt.flags import nonnegative_int, positive_float, positive_int
 from kinorrt.nlp.solver import (NlpSettings, NlpSteer, accept_edge, closed_form_guess,
                          end_state_error, load_nlp)
+from kinorrt.planners import make_planner
+from kinorrt.problem.load import load_problem
+from kinorrt.settings import Budget
+from kinorrt.steering.model import load_model
+from kinorrt.world.geometry import EdgeChecker
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -61,7 +66,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _linear_model(name: str):
     """The closed form of a bundled linear model, or None when it does not load or run."""
     try:
-        from kinorrt.steering.model import load_model
         model = load_model(name)
         model.steer("pff", np.zeros(model.n), np.ones(len(model.sampled)))
         return model
@@ -143,10 +147,6 @@ def path_miss(nlp: NlpSteer, model, path) -> float:
 
 
 def _plan(args, nlp: NlpSteer) -> None:
-    from kinorrt.planners.core import make_planner
-    from kinorrt.problem.load import load_problem
-    from kinorrt.settings import Budget
-    from kinorrt.steering.model import load_model
     problem = load_problem("quadrotor_nonlinear")
     model = load_model(problem.model)          # closed form of the linearization about hover
     budget = Budget(time=args.time) if args.time else Budget(nodes=args.nodes or 300)
@@ -193,7 +193,6 @@ def _plan(args, nlp: NlpSteer) -> None:
 
 
 def _repair(args, nlp, model, problem, res) -> None:
-    from kinorrt.world.geometry import EdgeChecker
     checker = EdgeChecker.for_problem(problem)
     before = (nlp.stats.solves, nlp.stats.seconds)
     ok, cost, _ = repair_path(nlp, model, res.path, checker, problem.position,

@@ -25,10 +25,12 @@ import pickle
 import subprocess
 import sys
 import time
+import traceback
 
 import numpy as np
 
 from kinorrt.errors import KinorrtError, UsageError
+from kinorrt.result import Result, Status
 
 DEFAULT_ACCEL = 2.0          # per-axis |a| when the problem leaves inputs unbounded
 PROPAGATION_STEP = 0.1       # s (Dynobench integrates at dt = 0.1 too)
@@ -139,7 +141,6 @@ def _solve_here(planner: str, problem, R, vel, time_budget: float, seed: int,
     from ompl import control as oc
     from ompl import util as ou
 
-    from kinorrt.result import Result, Status
     ou.setLogLevel(ou.LOG_ERROR)
     ou.RNG.setSeed(int(seed) + 1)          # OMPL rejects seed 0
     pos, vel = np.asarray(problem.position), np.asarray(vel)
@@ -264,7 +265,6 @@ def _child() -> None:
     try:
         out = pickle.dumps(_solve_here(*args))
     except BaseException as exc:  # noqa: BLE001 - reported to the parent on stderr
-        import traceback
         sys.stderr.write(f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}")
         sys.stderr.flush()
         os._exit(1)

@@ -19,12 +19,16 @@ import contextlib
 import os
 import statistics
 import time
+from dataclasses import replace
 
 import numpy as np
 
-from kinorrt.cli.types import (choice_list, csv_list, int_list, positive_float,
+from kinorrt.flags import (choice_list, csv_list, int_list, positive_float,
                                positive_int)
-from kinorrt.settings import PLANNERS
+from kinorrt.planners import make_planner
+from kinorrt.problem.load import load_problem
+from kinorrt.settings import PLANNERS, Budget
+from kinorrt.steering.model import load_model
 
 PAPER = {("di2d", "kinodynamic"): (4000, 8.17, 25.72), ("di2d", "kino"): (4000, 7.64, 16.42),
          ("di2d_region", "kinodynamic"): (4000, 8.17, 25.72),
@@ -62,15 +66,11 @@ def add_arguments(parser):
 
 
 def _load(problem_name):
-    from kinorrt.problem.load import load_problem
-    from kinorrt.steering.model import load_model
     problem = load_problem(problem_name)
     return problem, load_model(problem.model)
 
 
 def _one(name, model, problem, seed, nodes, settings=None):
-    from kinorrt.planners.core import make_planner
-    from kinorrt.settings import Budget
     planner = make_planner(name, model, problem, np.random.default_rng(seed),
                            settings=settings)
     t, c = time.perf_counter(), time.process_time()
@@ -159,10 +159,7 @@ def _rss_bytes() -> int:
 
 
 def scale(sizes, gamma=None, seed=0, out=print):
-    from dataclasses import replace
 
-    from kinorrt.planners.core import make_planner
-    from kinorrt.settings import Budget
     problem, model = _load("di2d")
     settings = replace(problem.planner, shrinking_radius=True,
                        **({"gamma": gamma} if gamma else {}))

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinorrt.cli.types import choice_list, positive_int
+from kinorrt.flags import choice_list, positive_int
 from kinorrt.errors import ProblemError, UsageError
 from kinorrt.nlp.refine import optimise_route, refine
 from kinorrt.planners import make_planner

@@ -23,12 +23,18 @@ import argparse
 import math
 import os
 import sqlite3
+import tomllib
 from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 
+from kinorrt.bench.campaign import RunSpec, load_run_problem, parse_campaign
 from kinorrt.bench.ompl_db import iter_runs, read_progress
+from kinorrt.errors import CampaignError
+from kinorrt.planners import make_planner
+from kinorrt.settings import Budget
+from kinorrt.steering.model import load_model
 
 # DESIGN.md section 4 (MATLAB, i5-8250U): problem -> planner -> [(nodes, time s, best cost)];
 # the first row of each is the first solution.
@@ -316,14 +322,12 @@ def figures(groups, out_dir: str) -> list[str]:
 def grow_in_stages(planner, counts) -> list:
     """Grow one planner's tree to each node count in turn (solve continues the same tree)
     and return the Result of every stage: the trees of one run as they were."""
-    from kinorrt.settings import Budget
     return [planner.solve(Budget(nodes=int(k))) for k in sorted(set(counts))]
 
 
 def first_solution(planner, limit: int):
     """Grow the planner's tree one node at a time until it has a solution (at most limit
     nodes): that stage's Result, or None. The planner can then keep growing."""
-    from kinorrt.settings import Budget
     for n in range(planner.tree.n + 1, limit + 1):
         stage = planner.solve(Budget(nodes=n))
         if stage.solved:
@@ -335,14 +339,7 @@ def tree_snapshots(db_path: str, out_dir: str, campaign=None) -> list[str]:
     """Figures 3, 4, 10, 11: re-run seed 0 of kinodynamic / kino with a node budget and draw
     the tree at the first solution and the paper's node counts. campaign: a Campaign, else
     the one stored in experiments.setup (problem names resolve from the current directory)."""
-    import tomllib
-
-    import numpy as np
-
-    from kinorrt.bench.campaign import RunSpec, load_run_problem, parse_campaign
-    from kinorrt.planners.core import make_planner
-    from kinorrt.io.plot import plot_tree_snapshots
-    from kinorrt.steering.model import load_model
+    from kinorrt.io.plot import plot_tree_snapshots     # matplotlib: only the figures need it
     if campaign is None:
         conn = sqlite3.connect(db_path)
         try:
@@ -424,7 +421,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinorrt.bench.campaign import CampaignError
     if not os.path.isfile(args.db):
         raise CampaignError("db", f"no database {args.db!r}")
     out = args.out or os.path.splitext(args.db)[0] + "_report"

@@ -16,7 +16,14 @@ from dataclasses import dataclass, field, fields, replace
 from functools import lru_cache
 from typing import Any
 
+import numpy as np
+
+from kinorrt.bench import ompl_peer
+from kinorrt.planners import make_planner
+from kinorrt.problem.load import load_problem
+from kinorrt.result import Result, Status
 from kinorrt.settings import Budget
+from kinorrt.steering.model import load_model
 
 PEER_PLANNERS = ("ompl-sst", "ompl-rrt")
 
@@ -98,7 +105,6 @@ def progress_rows(history, elapsed: float, nodes: int, iterations: int | None,
         if t not in rows and t < elapsed:
             rows[t] = (t, float(c), int(n), it)
     if interval > 0 and not samples:
-        import numpy as np
         k = 1
         while k * interval < elapsed:
             t = round(k * interval, 9)
@@ -114,7 +120,6 @@ def progress_rows(history, elapsed: float, nodes: int, iterations: int | None,
 def record_from_result(result, spec: RunSpec, problem=None, settings: dict | None = None,
                        samples=()) -> RunRecord:
     """A RunRecord from a kinorrt.result.Result (or the OMPL peer's equivalent)."""
-    from kinorrt.result import Status
     counts = dict(result.counts)
     duration = counts.pop("solution_duration", None)
     if duration is None and result.path:
@@ -141,13 +146,11 @@ def record_from_result(result, spec: RunSpec, problem=None, settings: dict | Non
 
 @lru_cache(maxsize=8)
 def _model(name: str):
-    from kinorrt.steering.model import load_model
     return load_model(name)
 
 
 def load_run_problem(spec: RunSpec):
     """The spec's problem with its model override and planner settings applied."""
-    from kinorrt.problem.load import load_problem
     problem = load_problem(spec.ref)
     if spec.model:
         problem = replace(problem, model=spec.model)
@@ -157,7 +160,6 @@ def load_run_problem(spec: RunSpec):
 
 
 def crash_record(spec: RunSpec, started: float) -> RunRecord:
-    from kinorrt.result import Status
     return RunRecord(status=Status.CRASH.value, solved=False, time=time.perf_counter() - started,
                      memory=peak_memory_mb(), error=traceback.format_exc(limit=8))
 
@@ -192,14 +194,11 @@ def run_planner(spec: RunSpec) -> RunRecord:
             settings["model"] = spec.model
         samples = ()
         if spec.planner in PEER_PLANNERS:
-            from kinorrt.bench import ompl_peer
             result = ompl_peer.solve(spec.planner, problem, _model(problem.model),
                                      Budget(**dict(spec.budget)), spec.seed,
                                      spec.progress_interval)
             settings.update(ompl_peer.settings_of(spec.planner))
         else:
-            import numpy as np
-            from kinorrt.planners.core import make_planner
             planner = make_planner(spec.planner, _model(problem.model), problem,
                                    np.random.default_rng(spec.seed))
             sampler = ProgressSampler(spec.progress_interval)
@@ -213,8 +212,6 @@ def run_planner(spec: RunSpec) -> RunRecord:
 def synthetic_run(spec: RunSpec) -> RunRecord:
     """A deterministic stand-in run (no planner): cost decays with nodes, seeded noise.
     For tests and `kinorrt bench --dry-run` (checks a campaign's wiring end to end)."""
-    import numpy as np
-    from kinorrt.result import Result, Status
     rng = np.random.default_rng([spec.seed, sum(map(ord, spec.planner + spec.problem))])
     b = dict(spec.budget)
     nodes = int(b.get("nodes") or b.get("iterations") or 200)

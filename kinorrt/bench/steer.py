@@ -10,8 +10,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
-from kinorrt.cli.types import nonnegative_int, positive_int
+from kinorrt.flags import nonnegative_int, positive_int
+from kinorrt.steering.model import load_model
+from kinorrt.steering.numeric import NumericSteer
 
 DEFAULT_MODELS = ("double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
                   "double_integrator_drag_2d")
@@ -52,7 +55,6 @@ NUMERIC_PASSES = 3
 def _numeric_time(num, kind, x0, xt, passes):
     """Median over passes of the CPU time per pair of the numeric route (one BLAS thread),
     and its results of the last pass."""
-    from threadpoolctl import threadpool_limits
     times = []
     with threadpool_limits(limits=1, user_api="blas"):
         for _ in range(passes):
@@ -63,8 +65,6 @@ def _numeric_time(num, kind, x0, xt, passes):
 
 
 def run(args) -> int:
-    from kinorrt.steering.numeric import NumericSteer
-    from kinorrt.steering.model import load_model
     rng = np.random.default_rng(args.seed)
     head = f"{'model':28s} {'kind':5s} {'single':>9s} {'K=32':>8s} {'K=1024':>8s} " \
            f"{'numeric':>10s} {'ratio':>8s}  (us per candidate, median of {args.repeats})"

@@ -1,1 +1,2 @@
-"""The `kinorrt` command: dispatch (`main`), `plan`, `bench`, and shared flag types (`types`)."""
+"""The `kinorrt` command: dispatch (`main`), `plan` and `bench`; flag types are in
+`kinorrt.flags`."""

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-from kinorrt.cli.types import positive_int
+from kinorrt.flags import positive_int
 
 MODULES = {"steer": "kinorrt.bench.steer", "nlp": "kinorrt.bench.nlp",
            "planner": "kinorrt.bench.planner", "report": "kinorrt.bench.report",

@@ -15,8 +15,9 @@ import math
 import time
 
 import numpy as np
+from tqdm import tqdm
 
-from kinorrt.cli.types import nonnegative_int, positive_float, positive_int
+from kinorrt.flags import nonnegative_int, positive_float, positive_int
 from kinorrt.errors import UsageError
 from kinorrt.io.trajectory import write_trajectory
 from kinorrt.planners import make_planner
@@ -68,7 +69,6 @@ class ProgressBar:
     """A tqdm bar driven by the planner's progress callback (iterations, nodes, best_cost)."""
 
     def __init__(self, budget: Budget, enabled: bool = True):
-        from tqdm import tqdm
         if budget.nodes is not None:
             self.key, total, unit = "nodes", budget.nodes, "node"
         elif budget.iterations is not None:

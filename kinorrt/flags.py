@@ -1,5 +1,7 @@
-"""argparse types shared by the command line: a bad flag value exits 2 with a message that
-names the flag and the expected form (argparse adds the flag's name), never a traceback."""
+"""argparse types shared by the command line (`kinorrt.cli`) and the benchmarks' own options
+(`kinorrt.bench`): a bad flag value exits 2 with a message that names the flag and the expected
+form (argparse adds the flag's name), never a traceback. At the top level so that both may
+import it without `kinorrt.bench` reaching up into `kinorrt.cli`."""
 from __future__ import annotations
 
 import argparse
