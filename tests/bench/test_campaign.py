@@ -280,18 +280,15 @@ def test_tree_snapshots_rerun_the_first_seed(tmp_path, monkeypatch):
     assert all(Path(p).stat().st_size > 10_000 for p in out)
 
 
-def test_grow_in_stages_gives_the_states_of_one_run():
+def test_grow_in_stages_gives_the_states_of_one_run(di2d):
     """Stages of a staged run are the tree as one uninterrupted run had it: the last stage
     equals a single run to the same size, and every earlier stage is a prefix of it."""
     import numpy as np
 
     from kinorrt.bench import report as rep
     from kinorrt.planners.core import make_planner
-    from kinorrt.problem.load import load_problem
     from kinorrt.settings import Budget
-    from kinorrt.steering.model import load_model
-    problem = load_problem("di2d")
-    model = load_model(problem.model)
+    problem, model = di2d
     for name in ("kino", "kinodynamic"):
         stages = rep.grow_in_stages(make_planner(name, model, problem,
                                                  np.random.default_rng(4)), [150, 60, 300])

@@ -13,7 +13,7 @@ from kinorrt.nlp import refine as rf
 from kinorrt.bench.refine import load_routes, run
 from kinorrt.errors import ProblemError, UsageError
 from kinorrt.planners.core import make_planner
-from kinorrt.problem.load import load_problem, parse_problem
+from kinorrt.problem.load import parse_problem
 from kinorrt.settings import Budget
 from kinorrt.steering.model import load_model
 
@@ -25,11 +25,6 @@ ONE_CIRCLE = {"name": "one_circle", "model": "double_integrator_2d", "start": [1
               "sampling": {"lower": [-2, -2], "upper": [2, 2]}}
 EMPTY = dict(ONE_CIRCLE, name="empty", obstacles=[], goal={"state": [9, 6, 0, 0],
                                                            "tolerance": 0})
-
-
-@pytest.fixture(scope="module")
-def di():
-    return load_model("double_integrator_2d")
 
 
 def independent_check(model, problem, r: rf.Refined):
@@ -55,31 +50,32 @@ def independent_check(model, problem, r: rf.Refined):
     assert abs(r.duration + energy - r.cost) <= 1e-6 * r.cost
 
 
-def test_refined_planner_path_is_valid_and_cheaper(di):
+def test_refined_planner_path_is_valid_and_cheaper(di_model):
     problem = parse_problem(ONE_CIRCLE)
-    res = make_planner("kino", di, problem, np.random.default_rng(3)).solve(Budget(nodes=300))
+    res = make_planner("kino", di_model, problem,
+                       np.random.default_rng(3)).solve(Budget(nodes=300))
     assert res.solved
-    r = rf.refine(res.path, di, problem)
+    r = rf.refine(res.path, di_model, problem)
     assert r.valid and r.cost < res.cost
-    independent_check(di, problem, r)
+    independent_check(di_model, problem, r)
 
 
-def test_route_optimum_converges_to_closed_form_without_obstacles(di):
+def test_route_optimum_converges_to_closed_form_without_obstacles(di_model):
     """No obstacles: the optimum of the transcription is the steering optimum from above
     (zero-order hold is a restriction), and close to it."""
     problem = parse_problem(EMPTY)
-    exact = di.steer("fixed", problem.start, problem.goal.state).cost[0]
+    exact = di_model.steer("fixed", problem.start, problem.goal.state).cost[0]
     costs = []
     for n in (20, 80):
-        r = rf.optimise_route([[5, 3]], di, problem, intervals=n)
+        r = rf.optimise_route([[5, 3]], di_model, problem, intervals=n)
         assert r.valid
-        independent_check(di, problem, r)
+        independent_check(di_model, problem, r)
         costs.append(r.cost)
     assert exact <= costs[1] <= costs[0]
     assert costs[1] - exact < 2e-3 * exact
 
 
-def test_verify_rejects_a_trajectory_through_an_obstacle(di):
+def test_verify_rejects_a_trajectory_through_an_obstacle(di_model):
     problem = parse_problem(ONE_CIRCLE)
     n = 40
     h = 0.3
@@ -87,15 +83,16 @@ def test_verify_rejects_a_trajectory_through_an_obstacle(di):
     X[:, :2] = np.linspace([1, 1], [9, 9], n + 1)     # straight through the circle
     X[:, 2:] = 8 / (n * h)
     X[0, 2:] = X[-1, 2:] = 0
-    valid, _ = rf.verify(di, problem, X, np.zeros((n, 2)), h)
+    valid, _ = rf.verify(di_model, problem, X, np.zeros((n, 2)), h)
     assert not valid
 
 
-def test_interval_poly_matches_integration(di):
+def test_interval_poly_matches_integration(di_model):
     rng = np.random.default_rng(0)
     x, u, h = rng.normal(size=4), rng.normal(size=2), 0.7
-    Cx, Cu = rf.interval_poly(di, x, u)
-    sol = solve_ivp(lambda t, y: di.A @ y + di.B @ u, (0, h), x, rtol=1e-12, atol=1e-12)
+    Cx, Cu = rf.interval_poly(di_model, x, u)
+    sol = solve_ivp(lambda t, y: di_model.A @ y + di_model.B @ u, (0, h), x, rtol=1e-12,
+                    atol=1e-12)
     assert np.allclose(Cx @ h ** np.arange(Cx.shape[1]), sol.y[:, -1], atol=1e-9)
     assert np.array_equal(Cu[:, 0], u)
 
@@ -105,15 +102,15 @@ def test_bundled_routes_file_parses():
     assert problem == "di2d" and len(routes) >= 8
 
 
-def test_bad_input_names_the_field(di, tmp_path):
-    problem = load_problem("di2d")
+def test_bad_input_names_the_field(di2d, tmp_path):
+    problem, di_model = di2d
     with pytest.raises(UsageError, match="via"):
-        rf.optimise_route([[1, 2, 3]], di, problem)
+        rf.optimise_route([[1, 2, 3]], di_model, problem)
     for via in ([["a", 2]], [[1, 2], [3]], [[1, float("nan")]]):
         with pytest.raises(UsageError, match="via: expected a list of points"):
-            rf.optimise_route(via, di, problem)
+            rf.optimise_route(via, di_model, problem)
     with pytest.raises(UsageError, match="path"):
-        rf.refine([], di, problem)
+        rf.refine([], di_model, problem)
     drag = load_model("double_integrator_drag_2d")
     with pytest.raises(UsageError, match="nilpotent"):
         rf.optimise_route([[5, 5]], drag, problem)

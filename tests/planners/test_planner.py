@@ -249,21 +249,7 @@ def test_fake_shrinking_radius_and_bad_args():
 
 # ---------------------------------------------------------------- real steering and geometry
 
-@pytest.fixture(scope="module")
-def di2d():
-    from kinorrt.problem.load import load_problem
-    from kinorrt.steering.model import load_model
-    problem = load_problem("di2d")
-    return problem, load_model(problem.model)
-
-
-@pytest.fixture(scope="module")
-def quad():
-    from kinorrt.problem.load import load_problem
-    from kinorrt.steering.model import load_model
-    problem = load_problem("quadrotor")
-    return problem, load_model(problem.model)
-
+# di2d and quad: (problem, model) session fixtures of tests/conftest.py
 
 def real_planner(name, setup, seed, **settings):
     from dataclasses import replace

@@ -483,18 +483,16 @@ def test_polynomial_tools():
                                                      for a, b in zip(lo, hi))
 
 
-def test_real_edges_of_bundled_models():
+def test_real_edges_of_bundled_models(bundled):
     """Edges of the generated di2d and quadrotor models (steer + poly) on the bundled
     problems: poly_valid agrees with the plain exact algorithm and never accepts an edge
     whose dense samples collide."""
     from kinorrt.bench.geometry import _edges
-    from kinorrt.problem.load import load_problem
-    from kinorrt.steering.model import load_model
     rng = np.random.default_rng(0)
     for name in ("di2d", "quadrotor"):
-        problem = load_problem(name)
+        problem, model = bundled(name)
         ch = EdgeChecker(problem.world, problem.position)
-        edges = _edges(problem, load_model(problem.model), 150, rng)
+        edges = _edges(problem, model, 150, rng)
         verdicts = [ch.poly_valid(cx, cu, tf) for cx, cu, tf in edges]
         assert 0 < sum(verdicts) < len(edges)
         for (cx, cu, tf), ok in zip(edges, verdicts):
