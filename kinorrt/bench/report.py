@@ -3,7 +3,7 @@
 - cost vs time: median and interquartile band over seeds, per problem and planner (the
   paper's Figures 5 and 9: Kinodynamic RRT* vs Kino-RRT*; Figures 8 and 12: each planner vs
   its delayed variant), and cost vs nodes;
-- a table against the paper's numbers (DESIGN.md section 4: nodes, time, best cost);
+- a table against the paper's numbers (Zheng & Tsiotras, section V: nodes, time, best cost);
 - the headline ratios: how much sooner Kino-RRT* reaches the cost Kinodynamic RRT* has at its
   last checkpoint (4000 nodes DI, 2000 quadrotor; paper: over 50x on the DI), and how much
   faster per node the delayed variants grow (paper: 3x DI, 2x quadrotor);
@@ -36,7 +36,7 @@ from kinorrt.planners import make_planner
 from kinorrt.settings import Budget
 from kinorrt.steering.model import load_model
 
-# DESIGN.md section 4 (MATLAB, i5-8250U): problem -> planner -> [(nodes, time s, best cost)];
+# Zheng & Tsiotras, section V (MATLAB, i5-8250U): problem -> planner -> [(nodes, time s, best cost)];
 # the first row of each is the first solution.
 PAPER = {
     "di2d": {"kinodynamic": [(94, 0.053, 86.76), (400, 0.22, 47.56), (2000, 2.38, 27.99),

@@ -1,8 +1,9 @@
 """`kinorrt bench TARGET ...`: micro-benchmarks and benchmark campaigns.
 
-TARGET is ``steer``, ``nlp``, ``planner``, ``geometry`` or ``refine`` (the modules kinorrt.bench.steer, bench_nlp,
-bench_planner, each with its own options), ``report`` (figures and tables from a campaign
-database, kinorrt.bench.report), or a campaign file (TOML, see kinorrt.bench.campaign)::
+TARGET is ``steer``, ``nlp``, ``planner``, ``geometry`` or ``refine`` (the modules
+kinorrt.bench.<target>, each with its own options), ``report`` (figures and tables from a
+campaign database, kinorrt.bench.report), or a campaign file (TOML, see
+kinorrt.bench.campaign)::
 
     kinorrt bench campaigns/paper.toml --workers 2 --resume
     kinorrt bench campaigns/paper.toml --executor dask --address tcp://scheduler:8786

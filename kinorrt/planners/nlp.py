@@ -22,7 +22,7 @@ mode "every": every candidate edge is solved on f and ranked by its NLP cost; th
 form only orders the solves and warm-starts them. Pruning is exact for f: an NLP edge costs
 at least tf_min > 0, so a ChooseParent candidate with cost-to-come + tf_min >= the best
 valid total so far, and a rewire target with slack <= tf_min, is not solved. The
-closed-form cost bounds (`planner_bound`) do not bound costs on f and are not used. Goal
+closed-form cost bounds (`kinorrt.planners.bound`) do not bound costs on f and are not used. Goal
 edges are solved on f when the node is added (one solve per node), checked lazily.
 
 Counts (in ``planner.counts``): nlp_solves, nlp_failures (ipopt did not converge),

@@ -63,7 +63,8 @@ def test_numbers_are_exact_rationals():
 
 
 def test_degrees_match_the_feasibility_study():
-    """DESIGN.md: DI stationarity degree 4, quadrotor 8 (fixed and PFF), 14 with penalty."""
+    """Stationarity degrees after cancelling (README, "What is derived"): DI 4, quadrotor 8
+    (fixed and PFF), 14 with the penalty."""
     di = derive(load_spec(REPO / "models" / "double_integrator_2d.toml"))
     quad = derive(load_spec(REPO / "models" / "quadrotor_10d.toml"))
     assert {k: f.degree for k, f in di.forms.items()} == {"fixed": 4, "pff": 4}
