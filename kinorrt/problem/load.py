@@ -1,4 +1,5 @@
-"""Planning problems: frozen, validated `Goal` / `Problem` and `load_problem`.
+"""Planning problem files: `load_problem` (a file or a bundled name) and `parse_problem`; the
+frozen, validated `Goal` / `Problem` they return are in `kinorrt.problem.core`.
 
 Problem file format (TOML, or the same keys in YAML; a YAML file with top-level
 ``environment`` and ``robots`` keys is read as a Dynobench instance, see
