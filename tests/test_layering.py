@@ -47,12 +47,6 @@ LAZY = {
 
 # Known violations, owned by other engineers (issue 12); the integrator empties this.
 KNOWN = {
-    # h-cboundary: kernels/ reads world.geometry and planners.exact internals; to be replaced
-    # by plain parameter structs that EdgeChecker and ExactCost export.
-    ("kinorrt.kernels", "kinorrt.world.geometry"),
-    ("kinorrt.kernels", "kinorrt.world.polynomial"),
-    ("kinorrt.kernels", "kinorrt.world.bernstein"),
-    ("kinorrt.kernels", "kinorrt.planners.exact"),
     # h-parts: planners/core.py wires its parts inside functions (being split into parts).
     ("kinorrt.planners.core", "kinorrt.world.geometry"),
     ("kinorrt.planners.core", "kinorrt.world.nearest"),

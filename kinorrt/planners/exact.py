@@ -20,14 +20,15 @@ With a terminal penalty (PFF "pffs") the penalty-free Schur form is a lower boun
 so the same test is exact in the penalty-free part and safe (never prunes a winner).
 `estimate` gives a cheap upper estimate of each edge's optimal cost (c on a time grid), used
 to order ChooseParent candidates. Batched over the candidates of one node: in C
-(`kinorrt.kernels.ExactKernel`) when the kernels are available, else in numpy.
+(`kinorrt.kernels.ExactKernel`, on the arrays `ExactCost.kernel_params` exports) when the kernels
+are available, else in numpy.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from kinorrt.errors import UsageError
-from kinorrt.kernels import ExactKernel
+from kinorrt.kernels import ExactArrays, ExactKernel
 from kinorrt.planners.bound import CostBound
 from kinorrt.world.bernstein import bernstein, mmc, subdivided
 
@@ -89,7 +90,14 @@ class ExactCost:
         self._bern1 = bernstein(N).T.copy()
         self._vgrid = (GRID[None, :] ** (np.arange(N + 1) - self.b2)[:, None]).T.copy()
         self._pow = (np.arange(N + 1) - self.b2)[:, None].astype(float)
-        self._kernel = ExactKernel.for_cost(self)
+        self.kernel = ExactKernel.for_params(self.kernel_params())
+
+    def kernel_params(self) -> ExactArrays:
+        """What `kinorrt.kernels.ExactKernel` needs to compute `h`, `estimate` and
+        `can_matter_h` as they are computed here."""
+        return ExactArrays(r=self.r, E=self.E, N=self.N, b2=self.b2, M=self._M, T=self._T,
+                           cst=self._const, bern1=self._bern1, bern=self._bern,
+                           vgrid=self._vgrid, coarse=COARSE, reach=REACH)
 
     @classmethod
     def for_model(cls, model, rows):
@@ -105,8 +113,8 @@ class ExactCost:
         """Coefficients (N + 1, K) of h(t) = t^(2b) c(t) = t^(2b+1) + Z^T G(1)^-1 Z (ascending
         powers of t; one column per edge). x0 is (K, n) or one state (n,); target (K, r) or
         one row (r,)."""
-        if self._kernel is not None:
-            return self._kernel.h(x0, target)
+        if self.kernel is not None:
+            return self.kernel.h(x0, target)
         if x0.ndim == 1:                 # one start for all (Rewire)
             W = mmc(self._TT, target.T)
             W += (x0 @ self._M + self._const)[:, None]
@@ -132,8 +140,8 @@ class ExactCost:
         """`can_matter` from the coefficients `h` (N + 1, K) (or its columns ``rows``). Many
         edges are settled by the Bernstein coefficients on all of [0, 1]; the others are
         subdivided."""
-        if self._kernel is not None:
-            return self._kernel.keep(h, rows, s, SAFETY)
+        if self.kernel is not None:
+            return self.kernel.keep(h, rows, s, SAFETY)
         if rows is not None:
             h = h[:, rows]
         s = s * (1.0 + SAFETY) + 1e-12
@@ -151,8 +159,8 @@ class ExactCost:
     def estimate(self, h) -> np.ndarray:
         """Upper estimates (K,) of the optimal costs: the least cost at the COARSE times of
         the GRID and at the GRID times within REACH of the best of them."""
-        if self._kernel is not None:
-            return self._kernel.estimate(h)
+        if self.kernel is not None:
+            return self.kernel.estimate(h)
         V = mmc(self._vgrid[COARSE], h)                     # (coarse, K)
         near = COARSE[V.argmin(axis=0)][:, None] + np.arange(-REACH, REACH + 1)
         near = np.clip(near, 0, len(GRID) - 1)               # (K, 2 REACH + 1)

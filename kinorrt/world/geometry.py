@@ -17,7 +17,9 @@ from math import inf
 import numpy as np
 
 from kinorrt.world import polynomial as poly
+from kinorrt.world.bernstein import pieces
 from kinorrt.errors import GeometryError
+from kinorrt.kernels import EdgeArrays
 
 REL_TOL = 1e-9
 
@@ -304,6 +306,21 @@ class EdgeChecker:
         return cls(problem.world, problem.position, state_lower=problem.state_lower,
                    state_upper=problem.state_upper, input_lower=problem.input_lower,
                    input_upper=problem.input_upper)
+
+    def kernel_params(self, dx: int, du: int) -> EdgeArrays | None:
+        """What `kinorrt.kernels.EdgeKernel` needs to decide edges as `poly_valid` does, for
+        states of degree ``dx`` and inputs of degree ``du``; None for a subclass (its checks
+        may differ, so the kernel must not bypass them)."""
+        if type(self) is not EdgeChecker:
+            return None
+        ob = self._obstacles
+        return EdgeArrays(
+            d=self.world.dim, rows=self._rows, lo=np.array(self._lo_t),
+            hi=np.array(self._hi_t), dom_only=self._dom_only, urows=self._urows,
+            ulo=np.array(getattr(self, "_ulo_t", [])), uhi=np.array(getattr(self, "_uhi_t", [])),
+            sc=ob.centres, sr2=ob.radii2, blo=ob.lower, bhi=ob.upper, br=ob.rounding,
+            glo=ob.grown_lower, ghi=ob.grown_upper, S8=poly.edge_mats(dx)["S"][8],
+            S8u=poly.edge_mats(du)["S"][8], S2=pieces(2 * dx, 8))
 
     def _load(self, k1: int):
         self._mats[k1] = m = (np.arange(k1, dtype=float), poly.edge_mats(k1 - 1)["S"][8])

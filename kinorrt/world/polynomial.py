@@ -299,6 +299,41 @@ class CurveObstacles:
         self._box = list(zip(blo.tolist(), bhi.tolist(), br.tolist()))
         self._grown = list(zip(self._glo[:, 0].tolist(), self._ghi[:, 0].tolist()))
 
+    @property
+    def centres(self) -> np.ndarray:
+        """(S, d) sphere centres."""
+        return self._sc
+
+    @property
+    def radii2(self) -> np.ndarray:
+        """(S,) squared sphere radii."""
+        return self._sr2
+
+    @property
+    def lower(self) -> np.ndarray:
+        """(B, d) lower corners of the boxes."""
+        return self._blo
+
+    @property
+    def upper(self) -> np.ndarray:
+        """(B, d) upper corners of the boxes."""
+        return self._bhi
+
+    @property
+    def rounding(self) -> np.ndarray:
+        """(B,) rounding radii of the boxes."""
+        return self._br
+
+    @property
+    def grown_lower(self) -> np.ndarray:
+        """(B, d) lower corners of the boxes grown by their rounding radii."""
+        return self._glo[:, 0]
+
+    @property
+    def grown_upper(self) -> np.ndarray:
+        """(B, d) upper corners of the grown boxes."""
+        return self._ghi[:, 0]
+
     def hit(self, P, W, hmin, hmax) -> tuple[bool, int]:
         """Whether the curve ``P`` (d, k+1) in tau, with 8-piece Bernstein coefficients
         ``W`` (d, 8 (k+1)) and hull box [hmin, hmax] (lists), collides; and the number of

@@ -4,12 +4,18 @@ from collections import Counter
 import numpy as np
 import pytest
 
+import ast
+import ctypes
+from pathlib import Path
+
 from kinorrt import kernels
+from kinorrt.kernels import build, layout
+from kinorrt.steering import artifacts
 from kinorrt.world.geometry import Box, EdgeChecker, Sphere, World
 from kinorrt.planners.exact import ExactCost
 from kinorrt.steering.model import load_model
 
-pytestmark = pytest.mark.skipif(kernels.artifacts.compiler() is None or not kernels.enabled(),
+pytestmark = pytest.mark.skipif(artifacts.compiler() is None or not kernels.enabled(),
                                 reason="no C compiler, or KINORRT_KERNELS=0")
 
 
@@ -128,7 +134,7 @@ def test_exact_kernel_matches_numpy(model_name, monkeypatch):
         monkeypatch.setenv("KINORRT_KERNELS", "0")
         slow = ExactCost.for_model(m, rows)
         monkeypatch.delenv("KINORRT_KERNELS")
-        assert fast._kernel is not None and slow._kernel is None
+        assert fast.kernel is not None and slow.kernel is None
         K = 300
         x0 = rng.uniform(-2, 2, (K, m.n))
         tg = rng.uniform(-2, 2, (K, len(rows)))
@@ -218,15 +224,98 @@ def test_a_failed_build_falls_back_with_a_warning(monkeypatch):
 
     def broken(*a, **k):
         raise BuildError("compiling kernels.c failed (exit 1): boom")
-    kernels._library.cache_clear()
+    kernels.library.cache_clear()
     monkeypatch.setattr(artifacts, "build_text", broken)
     try:
         with pytest.warns(RuntimeWarning, match="numpy paths.*boom"):
-            assert kernels._library() is None
+            assert kernels.library() is None
         m = load_model("double_integrator_2d")
-        assert ExactCost.for_model(m, m.sampled)._kernel is None
+        assert ExactCost.for_model(m, m.sampled).kernel is None
     finally:
-        kernels._library.cache_clear()
+        kernels.library.cache_clear()
+
+
+def test_the_library_agrees_with_the_python_declarations():
+    """The loaded library's layout table names every struct field and constant that
+    kinorrt.kernels.layout declares, with the same sizes, offsets and values, and the
+    header declares every function layout.py does, with the same signature."""
+    lib = kernels.library()
+    assert lib is not None
+    assert layout.table(lib) == layout.expected()
+    assert "ChooseParams.widths" in layout.expected() and layout.expected()["C_N"] == 10
+    assert set(layout.prototypes(build.HEADER.read_text())) == set(layout.FUNCTIONS)
+    assert layout.mismatches(lib, build.HEADER.read_text()) == []
+
+
+class _Reordered(ctypes.Structure):       # ExactParams with ncoarse and reach swapped
+    _fields_ = [(k, ctypes.c_longlong) for k in ("n", "r", "E", "N", "b2", "pieces", "grid")] \
+        + [(k, ctypes.POINTER(ctypes.c_double)) for k in ("M", "T", "cst", "bern1", "bern",
+                                                          "vgrid")] \
+        + [("reach", ctypes.c_longlong), ("ncoarse", ctypes.c_longlong),
+           ("coarse", ctypes.POINTER(ctypes.c_longlong))]
+
+
+@pytest.mark.parametrize("change, named", [
+    (lambda mp: mp.setitem(layout.STRUCTS, "ExactParams", _Reordered), "ExactParams.ncoarse"),
+    (lambda mp: mp.setattr(layout, "COUNTS", ("C_CAND", "C_STEER") + layout.COUNTS[2:]),
+     "C_CAND"),
+    (lambda mp: mp.setattr(layout, "COUNTS", layout.COUNTS[:-1]), "C_N"),
+    (lambda mp: mp.setattr(layout, "KMAX", 32), "KMAX"),
+    (lambda mp: mp.setitem(layout.FUNCTIONS, "kr_within",
+                           (ctypes.c_longlong, layout.FUNCTIONS["kr_within"][1][:-1])),
+     "kr_within"),
+], ids=["field-offset", "count-order", "count-number", "constant", "signature"])
+def test_a_header_python_mismatch_falls_back_with_one_warning(monkeypatch, change, named):
+    """A Python declaration that differs from csrc/kernels.h (a field, the count enum, a
+    constant, a function signature) is found when the library loads: the kernels are
+    unavailable, with one warning naming the difference, and the numpy paths run."""
+    import warnings
+    change(monkeypatch)
+    kernels.library.cache_clear()
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            assert kernels.library() is None
+            assert kernels.library() is None            # cached: no second warning
+            m = load_model("double_integrator_2d")
+            assert ExactCost.for_model(m, m.sampled).kernel is None
+        assert len(caught) == 1 and issubclass(caught[0].category, RuntimeWarning)
+        assert "kernels.h and kinorrt/kernels/layout.py disagree" in str(caught[0].message)
+        assert named in str(caught[0].message)
+    finally:
+        monkeypatch.undo()
+        kernels.library.cache_clear()
+    assert kernels.library() is not None
+
+
+def test_the_c_files_see_only_the_header_and_the_unit_starts_with_it():
+    """Each .c file includes kernels.h and nothing else; the unit is the header, then the
+    files, their includes replaced by #line markers."""
+    for f in build.SOURCES:
+        includes = [ln.strip() for ln in f.read_text().splitlines()
+                    if ln.lstrip().startswith("#include")]
+        assert includes == ['#include "kernels.h"'], f.name
+    text = build.unit_text().decode()
+    assert text.startswith('#line 1 "kernels.h"') and "#include \"kernels.h\"" not in text
+    assert text.index('#line 1 "scan.c"') > text.index('#line 1 "edge.c"')
+
+
+def test_the_kernels_package_imports_only_the_layers_below():
+    """kinorrt.kernels imports kinorrt.errors, kinorrt.settings, kinorrt.steering and
+    itself, never kinorrt.world or kinorrt.planners (whose objects export its inputs)."""
+    allowed = ("kinorrt.kernels", "kinorrt.errors", "kinorrt.settings", "kinorrt.steering")
+    for f in Path(kernels.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [f"kinorrt.{a.name}" for a in node.names] \
+                    if node.module == "kinorrt" else [node.module or ""]
+            else:
+                continue
+            for name in names:
+                if name.split(".")[0] == "kinorrt":
+                    assert name.startswith(allowed), f"{f.name} imports {name}"
 
 
 def test_edge_kernel_leaves_non_finite_edges_to_the_checker():

@@ -1,10 +1,6 @@
-/* Part of the planner's C kernels: kinorrt/kernels/__init__.py compiles the files of kinorrt/kernels/csrc in
- * the order of its SOURCES as one translation unit, so each sees the definitions of the
- * files before it. */
+#include "kernels.h"
 
 /* ---------------------------------------------------------------- ChooseParent */
-typedef int (*edge_cb)(long long row, const double *lam, double tf);
-
 /* a < b with NaN above everything (the order of numpy's sort) */
 static int before(double a, double b) { return a < b || (b != b && a == a); }
 
@@ -43,26 +39,6 @@ static void select_first(long long *idx, long long pos, long long m, long long k
 
 #define SELECT_MAX 24      /* candidates ordered by selection before one full sort */
 
-typedef struct {
-    const ExactParams *ex;
-    const EdgeParams *ep;
-    batch_fn steer, poly;
-    edge_cb undecided;
-    long long n, tw, nout;
-    const long long *widths;       /* widths of the steering outputs: tf, cost, running,
-                                      penalty, lam (n), xf (n), ... (<kind>_opt) or cost,
-                                      running, penalty, lam, xf, ... (<kind>_cost) */
-    long long at;                  /* 1: steer is <kind>_cost, at given arrival times */
-} ChooseParams;
-
-/* one chosen edge: tf, cost, running, penalty, lam (n), xf (n) */
-#define ROW_WIDTH(n) (4 + 2 * (n))
-
-/* counts: steer calls, candidates steered, edges checked, rejected by the kernel's obstacle
- * test, rejected by the callback, kernel-decided checks, pruned by the exact test */
-enum { C_STEER, C_CAND, C_CHECK, C_REJ_KERNEL, C_REJ_CB, C_KERNEL, C_PRUNED, C_REJ_DOMAIN,
-       C_REJ_STATE, C_REJ_INPUT, C_N };
-
 /* Steer the candidates rows[0..m) (x0 rows) to tg (at the arrival times tfs[rows] when
  * cp->at); the valid one of least total c0 + cost below *best: its row in x0, its edge
  * (ROW_WIDTH) copied to out, *best set; or -1 (-2 if a called function failed). */
@@ -76,9 +52,9 @@ static long long first_valid(const ChooseParams *cp, const long long *rows, long
     if (!xin || !ord) { free(xin); free(ord); return -2; }
     double *tin = xin + m * n, *res = tin + m * tw, *tot = res + m * width, *tfin = tot + m;
     const double *in[3] = {xin, tin, tfin};
-    double *outs[16];
+    double *outs[NOUT_MAX];
     long long off = 0;
-    for (o = 0; o < cp->nout && o < 16; o++) { outs[o] = res + off; off += m * cp->widths[o]; }
+    for (o = 0; o < cp->nout && o < NOUT_MAX; o++) { outs[o] = res + off; off += m * cp->widths[o]; }
     for (i = 0; i < m; i++) {
         memcpy(xin + i * n, x0 + rows[i] * n, sizeof(double) * (size_t)n);
         memcpy(tin + i * tw, tg, sizeof(double) * (size_t)tw);

@@ -1,44 +1,12 @@
-/* Hot loops of the planner in C (loaded by kinorrt/kernels/__init__.py through ctypes); this file,
- * the first of kinorrt/kernels/csrc, holds the includes, the edge check and the overview.
- *
- * kr_edge: the certified fast path of EdgeChecker.poly_valid for one polynomial edge. It
+/* kr_edge: the certified fast path of EdgeChecker.poly_valid for one polynomial edge. It
  *   calls the model's generated kr_batch_poly, scales the coefficients to tau = s / tf,
- *   and decides with 8-piece Bernstein coefficients only: returns 1 (valid: every bounded
- *   row's hull inside its bounds, every obstacle cleared by its hull), 0 (a value of the
- *   curve at tau = j / 8 lies strictly inside an obstacle: a real collision), 2, 3 or 4 (a
- *   value at tau = j / 8 leaves the domain, a state bound or an input bound: the cause
- *   poly_valid records), or -1 (undecided or bad input: the Python checker decides).
- * kr_exact_h / kr_exact_keep / kr_exact_est: ExactCost.h, can_matter_h and estimate
- *   (kinorrt/planners/exact.py) for a batch of edges.
- * kr_choose / kr_choose_at: ChooseParent (exact test; delayed: heuristic arrival times),
- *   steering through the model's kr_batch_* and checking edges with kr_edge.
- * kr_rewire / kr_rewire_at: Rewire's candidates and their fixed-steering batch.
- * kr_within: NearestIndex's brute-force radius scan.
- * Each replaces a numpy path of the same result (kinorrt/kernels/__init__.py,
- * kinorrt/planners/kernels.py, tests/test_kernels.py). All matrices are row-major doubles,
- * laid out as the Python side documents.
- */
-#include <math.h>
-#include <stdlib.h>
-#include <string.h>
-
-typedef int (*batch_fn)(long long, const double **, double **);
-
-typedef struct {
-    long long n, m, k1, ku1;          /* states, inputs, coefficients of x(s) and u(s) */
-    long long nrows, nurows, d;       /* bounded state rows (positions first), input rows */
-    long long ns, nb;                 /* spheres, boxes */
-    const long long *rows, *urows;
-    const double *lo, *hi, *ulo, *uhi;
-    const double *sc, *sr2;           /* (ns, d), (ns,) */
-    const double *glo, *ghi, *blo, *bhi, *br;   /* (nb, d) grown boxes, boxes, (nb,) */
-    const double *S8, *S8u;           /* (k1, 8 k1), (ku1, 8 ku1) power -> 8 pieces */
-    const double *S2;                 /* (2 k1 - 1, 8 (2 k1 - 1)) the same for degree 2k */
-    const unsigned char *dom_only;    /* (d,): position row bounded by the domain alone */
-} EdgeParams;
-
-#define KMAX 16                       /* coefficients per row (checked by the caller) */
-#define RMAX 64                       /* bounded rows */
+ *   and decides with 8-piece Bernstein coefficients only: returns KR_VALID (every bounded
+ *   row's hull inside its bounds, every obstacle cleared by its hull), KR_OBSTACLE (a value
+ *   of the curve at tau = j / 8 lies strictly inside an obstacle: a real collision),
+ *   KR_DOMAIN, KR_STATE or KR_INPUT (a value at tau = j / 8 leaves the domain, a state bound
+ *   or an input bound: the cause poly_valid records), or -1 (undecided or bad input: the
+ *   Python checker decides). */
+#include "kernels.h"
 
 /* hull of row a (k1 coefficients) on 8 pieces: W (8 k1), min, max; 0 if a value is not
  * finite (NaN or infinite: the Python checker raises its error) */
@@ -67,8 +35,6 @@ static int leaves(const double *W, long long k1, double lo, double hi) {
     }
     return 0;
 }
-
-enum { KR_OBSTACLE = 0, KR_VALID = 1, KR_DOMAIN = 2, KR_STATE = 3, KR_INPUT = 4 };
 
 int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *lam,
             double tf) {

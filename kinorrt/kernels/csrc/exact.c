@@ -1,25 +1,8 @@
-/* Part of the planner's C kernels: kinorrt/kernels/__init__.py compiles the files of kinorrt/kernels/csrc in
- * the order of its SOURCES as one translation unit, so each sees the definitions of the
- * files before it. */
+#include "kernels.h"
 
 /* ---------------------------------------------------------------- exact cost test */
 /* h is stored by columns: h[m * K + k] is coefficient m of edge k (as ExactCost.h). Loops run
  * over blocks of BLK edges innermost, so the compiler vectorises them. */
-
-typedef struct {
-    long long n, r, E, N, b2, pieces, grid;
-    const double *M;      /* (n, E r): x0 -> W */
-    const double *T;      /* (r, E r): target -> W */
-    const double *cst;    /* (E r,) */
-    const double *bern1;  /* (N + 1, N + 1): P -> Bernstein on [0, 1] */
-    const double *bern;   /* (pieces (N + 1), N + 1): P -> Bernstein on the pieces */
-    const double *vgrid;  /* (grid, N + 1): h -> c at the GRID times */
-    long long ncoarse, reach;
-    const long long *coarse;  /* the GRID indices tried first, ascending */
-} ExactParams;
-
-#define HMAX 64
-#define BLK 64
 
 /* h (N + 1, K) of the edges x0[k * sx] -> tg[k * st] (a stride 0 repeats one row).
  * Returns 0, or -1 when out of memory. */

@@ -1,6 +1,4 @@
-/* Part of the planner's C kernels: kinorrt/kernels/__init__.py compiles the files of kinorrt/kernels/csrc in
- * the order of its SOURCES as one translation unit, so each sees the definitions of the
- * files before it. */
+#include "kernels.h"
 
 /* ---------------------------------------------------------------- Rewire candidates */
 /* The rows k of x0 (K, n) with c0[k] > ci and k != j (nodes dearer than the new node);
@@ -51,13 +49,13 @@ static long long rewire_batch(const ChooseParams *cp, const double *x0, const do
     if (!rows) return 0;
     double *xin = malloc(sizeof(double) * (size_t)(2 * rows * n));
     if (!xin) return -2;
-    double *tin = xin + rows * n, *outs[16];
+    double *tin = xin + rows * n, *outs[NOUT_MAX];
     const double *in[3] = {xin, tin, tf};
     for (k = 0; k < rows; k++) {
         memcpy(xin + k * n, start, sizeof(double) * (size_t)n);
         memcpy(tin + k * n, k < m ? x0 + sel[k] * n : goal, sizeof(double) * (size_t)n);
     }
-    for (o = 0; o < cp->nout && o < 16; o++) { outs[o] = res + off; off += cap * cp->widths[o]; }
+    for (o = 0; o < cp->nout && o < NOUT_MAX; o++) { outs[o] = res + off; off += cap * cp->widths[o]; }
     counts[C_STEER] += 1;
     counts[C_CAND] += rows;
     k = cp->steer(rows, in, outs);

@@ -1,6 +1,4 @@
-/* Part of the planner's C kernels: kinorrt/kernels/__init__.py compiles the files of kinorrt/kernels/csrc in
- * the order of its SOURCES as one translation unit, so each sees the definitions of the
- * files before it. */
+#include "kernels.h"
 
 /* ---------------------------------------------------------------- radius query */
 /* ids j in [lo, hi) (ascending) with |X[:, j] - q|^2 <= r2; X is (dim, cap) row-major.

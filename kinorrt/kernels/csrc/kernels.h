@@ -1,0 +1,124 @@
+/* The C boundary of kinorrt's kernels: every struct, constant, count and exported function
+ * that Python (kinorrt/kernels/layout.py, through ctypes) sees. The unit is this header
+ * followed by edge.c, exact.c, choose.c, rewire.c, scan.c and layout.c
+ * (kinorrt/kernels/build.py), each of which includes only this header. The library's
+ * kr_layout (layout.c) reports sizeof / offsetof of every field below and the value of
+ * every constant, and Python refuses a library whose layout differs from its declarations
+ * (the numpy paths run instead). All matrices are row-major doubles.
+ *
+ * kr_edge: the certified fast path of EdgeChecker.poly_valid for one polynomial edge (edge.c).
+ * kr_exact_h / kr_exact_keep / kr_exact_est: ExactCost.h, can_matter_h and estimate
+ *   (kinorrt/planners/exact.py) for a batch of edges (exact.c).
+ * kr_choose / kr_choose_at: ChooseParent (exact test; delayed: heuristic arrival times),
+ *   steering through the model's kr_batch_* and checking edges with kr_edge (choose.c).
+ * kr_rewire / kr_rewire_at: Rewire's candidates and their fixed-steering batch (rewire.c).
+ * kr_within: NearestIndex's brute-force radius scan (scan.c).
+ * Each replaces a numpy path of the same result (tests/kernels/test_kernels.py).
+ */
+#ifndef KINORRT_KERNELS_H
+#define KINORRT_KERNELS_H
+
+#include <math.h>
+#include <stddef.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define KMAX 16                       /* coefficients per row of an edge (checked by Python) */
+#define RMAX 64                       /* bounded rows of an edge */
+#define HMAX 64                       /* coefficients of ExactCost's h */
+#define BLK 64                        /* edges per block of the vectorised loops */
+#define NOUT_MAX 16                   /* outputs of a steering function */
+
+/* the model's generated kr_batch_<name>(K, inputs, outputs); nonzero on failure */
+typedef int (*batch_fn)(long long, const double **, double **);
+/* the Python checker's verdict on an edge kr_edge left undecided: 1 valid, 0 not, -1 error */
+typedef int (*edge_cb)(long long row, const double *lam, double tf);
+
+/* EdgeChecker.kernel_params (kinorrt/world/geometry.py) for a model's degrees */
+typedef struct {
+    long long n, m, k1, ku1;          /* states, inputs, coefficients of x(s) and u(s) */
+    long long nrows, nurows, d;       /* bounded state rows (positions first), input rows */
+    long long ns, nb;                 /* spheres, boxes */
+    const long long *rows, *urows;
+    const double *lo, *hi, *ulo, *uhi;
+    const double *sc, *sr2;           /* (ns, d), (ns,) */
+    const double *glo, *ghi, *blo, *bhi, *br;   /* (nb, d) grown boxes, boxes, (nb,) */
+    const double *S8, *S8u;           /* (k1, 8 k1), (ku1, 8 ku1) power -> 8 pieces */
+    const double *S2;                 /* (2 k1 - 1, 8 (2 k1 - 1)) the same for degree 2k */
+    const unsigned char *dom_only;    /* (d,): position row bounded by the domain alone */
+} EdgeParams;
+
+/* ExactCost.kernel_params (kinorrt/planners/exact.py). h is stored by columns:
+ * h[m * K + k] is coefficient m of edge k (as ExactCost.h). */
+typedef struct {
+    long long n, r, E, N, b2, pieces, grid;
+    const double *M;      /* (n, E r): x0 -> W */
+    const double *T;      /* (r, E r): target -> W */
+    const double *cst;    /* (E r,) */
+    const double *bern1;  /* (N + 1, N + 1): P -> Bernstein on [0, 1] */
+    const double *bern;   /* (pieces (N + 1), N + 1): P -> Bernstein on the pieces */
+    const double *vgrid;  /* (grid, N + 1): h -> c at the GRID times */
+    long long ncoarse, reach;
+    const long long *coarse;  /* the GRID indices tried first, ascending */
+} ExactParams;
+
+/* one ChooseParent or Rewire kernel: its exact test, edge check and steering function */
+typedef struct {
+    const ExactParams *ex;         /* NULL for the delayed variants */
+    const EdgeParams *ep;          /* NULL for Rewire */
+    batch_fn steer, poly;
+    edge_cb undecided;
+    long long n, tw, nout;         /* states, target width, steering outputs */
+    const long long *widths;       /* widths of the steering outputs: tf, cost, running,
+                                      penalty, lam (n), xf (n), ... (<kind>_opt) or cost,
+                                      running, penalty, lam, xf, ... (<kind>_cost) */
+    long long at;                  /* 1: steer is <kind>_cost, at given arrival times */
+} ChooseParams;
+
+/* one chosen edge: tf, cost, running, penalty, lam (n), xf (n) */
+#define ROW_WIDTH(n) (4 + 2 * (n))
+
+/* kr_edge's verdicts */
+enum { KR_OBSTACLE = 0, KR_VALID = 1, KR_DOMAIN = 2, KR_STATE = 3, KR_INPUT = 4 };
+
+/* the counts kr_choose* and kr_rewire* add to: steer calls, candidates steered, edges
+ * checked, rejected by kr_edge's obstacle test, rejected by the callback, checks kr_edge
+ * decided, pruned by the exact test, rejected by kr_edge for the domain, a state bound, an
+ * input bound; C_N of them */
+enum { C_STEER, C_CAND, C_CHECK, C_REJ_KERNEL, C_REJ_CB, C_KERNEL, C_PRUNED, C_REJ_DOMAIN,
+       C_REJ_STATE, C_REJ_INPUT, C_N };
+
+/* one entry of the layout table: "Struct" -> sizeof, "Struct.field" -> offsetof,
+ * "CONSTANT" -> its value; the table ends with a NULL name */
+typedef struct {
+    const char *name;
+    long long value;
+} kr_entry;
+
+const kr_entry *kr_layout(void);
+int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *lam,
+            double tf);
+int kr_exact_h(const ExactParams *p, long long K, const double *x0, long long sx,
+               const double *tg, long long st, double *h);
+void kr_exact_est(const ExactParams *p, long long K, const double *h, double *est);
+void kr_exact_keep(const ExactParams *p, long long K, const double *h, long long Kh,
+                   const long long *rows, const double *slack, double safety,
+                   unsigned char *keep);
+long long kr_choose(const ChooseParams *cp, long long K, const double *x0, const double *tg,
+                    const double *c0, long long chunk, double safety, double *out,
+                    long long *counts);
+long long kr_choose_at(const ChooseParams *cp, long long K, const double *x0, const double *tg,
+                       const double *c0, const double *tf, double *out, long long *counts);
+long long kr_rewire(const ChooseParams *cp, long long K, const double *x0, const double *start,
+                    const double *c0, double ci, long long j, long long small, double safety,
+                    const double *goal, long long *sel, double *res, long long cap,
+                    long long *counts);
+long long kr_rewire_at(const ChooseParams *cp, long long K, const double *x0,
+                       const double *start, const double *c0, double ci, long long j,
+                       const double *dist, double speed, double min_tf, const double *goal,
+                       double goal_dist, long long *sel, double *res, long long cap,
+                       double *tf_out, long long *counts);
+long long kr_within(const double *X, long long cap, long long dim, long long lo, long long hi,
+                    const double *q, double r2, long long *out);
+
+#endif

@@ -1,0 +1,37 @@
+#include "kernels.h"
+
+/* ---------------------------------------------------------------- layout table */
+/* kr_layout: sizeof and offsetof of every field of kernels.h's structs and the value of its
+ * constants and counts, which kinorrt/kernels/build.py compares with the Python declarations
+ * (kinorrt/kernels/layout.py) before it uses the library. */
+#define SIZE(S) {#S, (long long)sizeof(S)}
+#define AT(S, f) {#S "." #f, (long long)offsetof(S, f)}
+#define VALUE(c) {#c, (long long)(c)}
+
+static const kr_entry LAYOUT[] = {
+    SIZE(EdgeParams), AT(EdgeParams, n), AT(EdgeParams, m), AT(EdgeParams, k1),
+    AT(EdgeParams, ku1), AT(EdgeParams, nrows), AT(EdgeParams, nurows), AT(EdgeParams, d),
+    AT(EdgeParams, ns), AT(EdgeParams, nb), AT(EdgeParams, rows), AT(EdgeParams, urows),
+    AT(EdgeParams, lo), AT(EdgeParams, hi), AT(EdgeParams, ulo), AT(EdgeParams, uhi),
+    AT(EdgeParams, sc), AT(EdgeParams, sr2), AT(EdgeParams, glo), AT(EdgeParams, ghi),
+    AT(EdgeParams, blo), AT(EdgeParams, bhi), AT(EdgeParams, br), AT(EdgeParams, S8),
+    AT(EdgeParams, S8u), AT(EdgeParams, S2), AT(EdgeParams, dom_only),
+    SIZE(ExactParams), AT(ExactParams, n), AT(ExactParams, r), AT(ExactParams, E),
+    AT(ExactParams, N), AT(ExactParams, b2), AT(ExactParams, pieces), AT(ExactParams, grid),
+    AT(ExactParams, M), AT(ExactParams, T), AT(ExactParams, cst), AT(ExactParams, bern1),
+    AT(ExactParams, bern), AT(ExactParams, vgrid), AT(ExactParams, ncoarse),
+    AT(ExactParams, reach), AT(ExactParams, coarse),
+    SIZE(ChooseParams), AT(ChooseParams, ex), AT(ChooseParams, ep), AT(ChooseParams, steer),
+    AT(ChooseParams, poly), AT(ChooseParams, undecided), AT(ChooseParams, n),
+    AT(ChooseParams, tw), AT(ChooseParams, nout), AT(ChooseParams, widths),
+    AT(ChooseParams, at),
+    SIZE(kr_entry), AT(kr_entry, name), AT(kr_entry, value),
+    VALUE(KMAX), VALUE(RMAX), VALUE(HMAX), VALUE(NOUT_MAX), VALUE(ROW_WIDTH(0)),
+    VALUE(KR_OBSTACLE), VALUE(KR_VALID), VALUE(KR_DOMAIN), VALUE(KR_STATE), VALUE(KR_INPUT),
+    VALUE(C_STEER), VALUE(C_CAND), VALUE(C_CHECK), VALUE(C_REJ_KERNEL), VALUE(C_REJ_CB),
+    VALUE(C_KERNEL), VALUE(C_PRUNED), VALUE(C_REJ_DOMAIN), VALUE(C_REJ_STATE),
+    VALUE(C_REJ_INPUT), VALUE(C_N),
+    {NULL, 0}
+};
+
+const kr_entry *kr_layout(void) { return LAYOUT; }
