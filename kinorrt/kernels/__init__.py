@@ -17,9 +17,9 @@ kernels are unavailable (``None``) and the numpy paths run: same decisions, slow
 """
 from kinorrt.kernels.build import enabled, library
 from kinorrt.kernels.choose import ChooseCall, Counts, RewireCall
-from kinorrt.kernels.edge import EdgeArrays, EdgeKernel, batch_function
+from kinorrt.kernels.edge import EdgeArrays, EdgeKernel
 from kinorrt.kernels.exact import ExactArrays, ExactKernel
 from kinorrt.kernels.scan import within_scan
 
 __all__ = ["ChooseCall", "Counts", "EdgeArrays", "EdgeKernel", "ExactArrays", "ExactKernel",
-           "RewireCall", "batch_function", "enabled", "library", "within_scan"]
+           "RewireCall", "enabled", "library", "within_scan"]

@@ -50,14 +50,6 @@ class EdgeArrays:
     S2: np.ndarray               # (2 dx + 1, 8 (2 dx + 1)) the same for degree 2 dx
 
 
-def batch_function(model, name: str) -> int | None:
-    """Address of ``model``'s compiled ``kr_batch_<name>``, or None (serialized backend, or
-    no such function)."""
-    call = getattr(model, "_call", None)
-    f = getattr(getattr(call, "lib", None), f"kr_batch_{name}", None)
-    return None if f is None else ctypes.cast(f, ctypes.c_void_p).value
-
-
 class EdgeKernel:
     """``valid(x0, lam, tf)`` -> True / False / None (undecided) for one edge of ``model``
     against ``checker``; `for_planner` gives None when it does not apply. ``address`` is
@@ -93,7 +85,8 @@ class EdgeKernel:
         if not enabled() or not getattr(model, "nilpotent", False):
             return None
         export = getattr(checker, "kernel_params", None)
-        poly = batch_function(model, "poly")
+        batch = getattr(model, "batch_function", None)
+        poly = None if batch is None else batch("poly")
         if export is None or poly is None:
             return None
         dx, du = model.poly_degrees
@@ -104,7 +97,7 @@ class EdgeKernel:
         if arrays is None or len(arrays.rows) > R or len(arrays.urows) > R:
             return None
         lib = library()
-        return None if lib is None else cls(lib, checker, arrays, model.n, model.m, poly)
+        return None if lib is None else cls(lib, checker, arrays, model.n, model.m, poly[0])
 
     def valid(self, x0, lam, tf):
         """True (valid), False (an obstacle or a bound; counted as `EdgeChecker.poly_valid`

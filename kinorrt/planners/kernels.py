@@ -14,8 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinorrt.kernels import ChooseCall, EdgeKernel, ExactKernel, RewireCall, batch_function, \
-    enabled, library
+from kinorrt.kernels import ChooseCall, EdgeKernel, ExactKernel, RewireCall, enabled, library
 from kinorrt.kernels.layout import NOUT_MAX
 from kinorrt.planners.connect import CHUNK
 from kinorrt.planners.exact import SAFETY
@@ -36,14 +35,14 @@ CHECKER_COUNTS = {"C_KERNEL": "checks", "C_REJ_KERNEL": "rejected_obstacle",
 def _batch_fn(planner, name: str, outputs: tuple):
     """(address, output widths) of the model's compiled ``kr_batch_<name>`` when its
     outputs begin with ``outputs`` (at most NOUT_MAX outputs), else None."""
-    address = batch_function(planner.model, name)
-    if address is None:
+    found = planner.model.batch_function(name)
+    if found is None:
         return None
-    sig = planner.model.manifest["functions"].get(name)
-    if sig is None or tuple(o[0] for o in sig["outputs"][:len(outputs)]) != outputs or \
+    sig = planner.model.manifest["functions"][name]
+    if tuple(o[0] for o in sig["outputs"][:len(outputs)]) != outputs or \
             len(sig["outputs"]) > NOUT_MAX:
         return None
-    return address, planner.model._call.widths[name]
+    return found
 
 
 def _parts(planner, kind: str, bound):

@@ -216,6 +216,15 @@ class Model:
         dx, du = self.poly_degrees
         return cx.reshape(dx + 1, self.n).T, cu.reshape(du + 1, self.m).T
 
+    def batch_function(self, name: str) -> tuple[int, list[int]] | None:
+        """(address, output widths per row) of the compiled ``kr_batch_<name>`` loop, for C
+        code that calls it directly (`kinorrt.kernels`), or None (serialized backend, or no
+        such function)."""
+        if self.backend != "compiled" or name not in self._call.fns:
+            return None
+        return ctypes.cast(self._call.fns[name], ctypes.c_void_p).value, \
+            list(self._call.widths[name])
+
 
 _CACHE: dict = {}
 
