@@ -313,14 +313,14 @@ class EdgeChecker:
         may differ, so the kernel must not bypass them)."""
         if type(self) is not EdgeChecker:
             return None
-        ob = self._obstacles
+        bounded = self.input_lower is not None
         return EdgeArrays(
             d=self.world.dim, rows=self._rows, lo=np.array(self._lo_t),
             hi=np.array(self._hi_t), dom_only=self._dom_only, urows=self._urows,
-            ulo=np.array(getattr(self, "_ulo_t", [])), uhi=np.array(getattr(self, "_uhi_t", [])),
-            sc=ob.centres, sr2=ob.radii2, blo=ob.lower, bhi=ob.upper, br=ob.rounding,
-            glo=ob.grown_lower, ghi=ob.grown_upper, S8=poly.edge_mats(dx)["S"][8],
-            S8u=poly.edge_mats(du)["S"][8], S2=pieces(2 * dx, 8))
+            ulo=self._ulo[:, 0] if bounded else np.zeros(0),
+            uhi=self._uhi[:, 0] if bounded else np.zeros(0), S8=poly.edge_mats(dx)["S"][8],
+            S8u=poly.edge_mats(du)["S"][8], S2=pieces(2 * dx, 8),
+            **self._obstacles.kernel_arrays())
 
     def _load(self, k1: int):
         self._mats[k1] = m = (np.arange(k1, dtype=float), poly.edge_mats(k1 - 1)["S"][8])

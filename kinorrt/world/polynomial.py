@@ -299,40 +299,12 @@ class CurveObstacles:
         self._box = list(zip(blo.tolist(), bhi.tolist(), br.tolist()))
         self._grown = list(zip(self._glo[:, 0].tolist(), self._ghi[:, 0].tolist()))
 
-    @property
-    def centres(self) -> np.ndarray:
-        """(S, d) sphere centres."""
-        return self._sc
-
-    @property
-    def radii2(self) -> np.ndarray:
-        """(S,) squared sphere radii."""
-        return self._sr2
-
-    @property
-    def lower(self) -> np.ndarray:
-        """(B, d) lower corners of the boxes."""
-        return self._blo
-
-    @property
-    def upper(self) -> np.ndarray:
-        """(B, d) upper corners of the boxes."""
-        return self._bhi
-
-    @property
-    def rounding(self) -> np.ndarray:
-        """(B,) rounding radii of the boxes."""
-        return self._br
-
-    @property
-    def grown_lower(self) -> np.ndarray:
-        """(B, d) lower corners of the boxes grown by their rounding radii."""
-        return self._glo[:, 0]
-
-    @property
-    def grown_upper(self) -> np.ndarray:
-        """(B, d) upper corners of the grown boxes."""
-        return self._ghi[:, 0]
+    def kernel_arrays(self) -> dict:
+        """The obstacles as fields of `kinorrt.kernels.EdgeArrays`: sphere centres ``sc``
+        and squared radii ``sr2``, boxes ``blo``, ``bhi`` (B, d) with rounding radii ``br``,
+        and the boxes grown by them, ``glo``, ``ghi``."""
+        return dict(sc=self._sc, sr2=self._sr2, blo=self._blo, bhi=self._bhi, br=self._br,
+                    glo=self._glo[:, 0], ghi=self._ghi[:, 0])
 
     def hit(self, P, W, hmin, hmax) -> tuple[bool, int]:
         """Whether the curve ``P`` (d, k+1) in tau, with 8-piece Bernstein coefficients

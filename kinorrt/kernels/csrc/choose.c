@@ -54,7 +54,10 @@ static long long first_valid(const ChooseParams *cp, const long long *rows, long
     const double *in[3] = {xin, tin, tfin};
     double *outs[NOUT_MAX];
     long long off = 0;
-    for (o = 0; o < cp->nout && o < NOUT_MAX; o++) { outs[o] = res + off; off += m * cp->widths[o]; }
+    for (o = 0; o < cp->nout && o < NOUT_MAX; o++) {
+        outs[o] = res + off;
+        off += m * cp->widths[o];
+    }
     for (i = 0; i < m; i++) {
         memcpy(xin + i * n, x0 + rows[i] * n, sizeof(double) * (size_t)n);
         memcpy(tin + i * tw, tg, sizeof(double) * (size_t)tw);

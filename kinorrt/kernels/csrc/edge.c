@@ -89,7 +89,7 @@ int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *
                 double v = (q < 8 ? W[i][q * k1] : W[i][8 * k1 - 1]) - c[i];
                 e2 += v * v;
             }
-            if (e2 < r2) return 0;
+            if (e2 < r2) return KR_OBSTACLE;
         }
         /* f = |p - c|^2 - r^2 in the power basis, then on 8 pieces */
         long long k2 = 2 * k1 - 1, w = 8 * k2;
@@ -109,7 +109,7 @@ int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *
             if (v < fmin) fmin = v;
             if ((q % k2 == 0 || q == w - 1) && v < endmin) endmin = v;
         }
-        if (endmin < 0.0) return 0;
+        if (endmin < 0.0) return KR_OBSTACLE;
         if (!(fmin >= 0.0)) open = 1;
     }
     for (j = 0; j < p->nb; j++) {                      /* boxes */
@@ -127,7 +127,7 @@ int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *
                 if (g > 0.0) d2 += g * g;
                 if (g > gmax) gmax = g;
             }
-            if ((d2 > 0.0 ? sqrt(d2) : gmax) < p->br[j]) return 0;
+            if ((d2 > 0.0 ? sqrt(d2) : gmax) < p->br[j]) return KR_OBSTACLE;
         }
         for (q = 0; q < 8 && !open; q++) {             /* piece hulls against the grown box */
             int hit = 1;
@@ -143,5 +143,5 @@ int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *
             if (hit) open = 1;
         }
     }
-    return open ? -1 : 1;
+    return open ? -1 : KR_VALID;
 }

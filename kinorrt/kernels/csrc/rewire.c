@@ -55,7 +55,10 @@ static long long rewire_batch(const ChooseParams *cp, const double *x0, const do
         memcpy(xin + k * n, start, sizeof(double) * (size_t)n);
         memcpy(tin + k * n, k < m ? x0 + sel[k] * n : goal, sizeof(double) * (size_t)n);
     }
-    for (o = 0; o < cp->nout && o < NOUT_MAX; o++) { outs[o] = res + off; off += cap * cp->widths[o]; }
+    for (o = 0; o < cp->nout && o < NOUT_MAX; o++) {
+        outs[o] = res + off;
+        off += cap * cp->widths[o];
+    }
     counts[C_STEER] += 1;
     counts[C_CAND] += rows;
     k = cp->steer(rows, in, outs);
