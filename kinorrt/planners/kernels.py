@@ -35,7 +35,8 @@ CHECKER_COUNTS = {"C_KERNEL": "checks", "C_REJ_KERNEL": "rejected_obstacle",
 def _batch_fn(planner, name: str, outputs: tuple):
     """(address, output widths) of the model's compiled ``kr_batch_<name>`` when its
     outputs begin with ``outputs`` (at most NOUT_MAX outputs), else None."""
-    found = planner.model.batch_function(name)
+    batch = getattr(planner.model, "batch_function", None)     # not every model compiles
+    found = None if batch is None else batch(name)
     if found is None:
         return None
     sig = planner.model.manifest["functions"][name]
