@@ -176,8 +176,8 @@ def scale(sizes, gamma=None, seed=0, out=print):
         dt = time.perf_counter() - t
         per = dt / (hi - lo)
         cand = (planner.counts["candidates"] - steer0) / (hi - lo)
-        rows.append((n, per * 1e6, planner._radius(), cand, res.cost))
-        out(f"  n = {n:>7}: {per * 1e6:8.1f} us/node   radius {planner._radius():.3f}   "
+        rows.append((n, per * 1e6, planner.near_radius(), cand, res.cost))
+        out(f"  n = {n:>7}: {per * 1e6:8.1f} us/node   radius {planner.near_radius():.3f}   "
             f"{cand:6.1f} steered candidates/node   best cost {res.cost:.2f}")
     n = planner.tree.n
     rss = (_rss_bytes() - rss0) / n

@@ -1,10 +1,28 @@
-"""ChooseParent and Rewire of one planner iteration (see `kinorrt.planners.core`).
+"""ChooseParent and Rewire of one planner iteration (see `kinorrt.planners.core`), as parts.
 
-Functions of a `kinorrt.planners.core.Planner` (its steering, checks, counters, tree and goal):
-`choose_parent` (the valid candidate edge of least cost-to-come + edge cost: with the exact
-test of `kinorrt.planners.exact` in estimated order, in growing batches, else staged and pruned
-by the certified cost bound), `parent_batch` (the candidates' steering batch) and
-`rewire_and_goal` (rewire near nodes through the new node, then connect it to the goal).
+ChooseParent (`kinorrt.planners.parts.ChooseParent`): the valid candidate edge of least
+cost-to-come + edge cost --
+
+* `PlainChoose` -- every candidate steered in one batch (at the arrival policy's times),
+  checked in increasing total until one is valid;
+* `StagedChoose` -- the STAGE1 candidates of least cost-to-come + sampled distance first;
+  the best valid one gives an upper bound U and only the remaining candidates with
+  cost-to-come < U (edge costs are positive) whose certified bound
+  (`kinorrt.planners.bound.CostBound`) can beat U are steered in a second batch;
+* `ExactChoose` -- chains of integrators (`kinorrt.planners.exact.ExactCost`): candidates in
+  increasing cost-to-come + estimated edge cost, steered in batches of CHUNK (doubling) until
+  one is valid; its total U leaves only the candidates whose exact test allows an edge cost
+  below U - cost-to-come, steered in one more batch (in C with `ChooseKernel`);
+* `KernelChooseAt` -- the delayed variants' heuristic-time batch in C.
+
+All give the parent of `PlainChoose`. Up to SMALL candidates are steered untested (a batch
+that small costs less than the test).
+
+Rewire (`kinorrt.planners.parts.RewireSelect`, then `Connect`): the near nodes that the new
+node could make cheaper (`PrunedRewire`: dearer than the new node, then the cost test;
+`AllRewire`: all; `KernelRewire`: selection and steering in C) get one batched fixed-steering
+call from the new node, the fixed goal edge riding in the same batch; `Connect` re-parents
+them through the edge solver and connects the new node to the goal.
 """
 from __future__ import annotations
 
@@ -12,10 +30,18 @@ import math
 
 import numpy as np
 
-MIN_TF = 1e-6          # floor of the heuristic arrival time (coincident points)
+from kinorrt.planners.arrival import MIN_TF
+from kinorrt.planners.counts import Count
+from kinorrt.planners.exact import SAFETY
+from kinorrt.planners.parts import Candidates, ParentChoice, RewireRows, ScoredChoice
+from kinorrt.steering.protocol import SteerKind
+
 STAGE1 = 16            # ChooseParent candidates steered before the cost bound prunes the rest
 CHUNK = 3              # ... with the exact test: the first batch steered (then doubling)
 SMALL = 4              # ... and at most this many candidates are steered at once, untested
+
+__all__ = ["MIN_TF", "STAGE1", "CHUNK", "SMALL", "PlainChoose", "StagedChoose", "ExactChoose",
+           "KernelChooseAt", "PrunedRewire", "AllRewire", "KernelRewire", "Connect"]
 
 
 def _ascending(a: np.ndarray) -> tuple[list, list]:
@@ -27,188 +53,228 @@ def _ascending(a: np.ndarray) -> tuple[list, list]:
     return v, sorted(range(len(v)), key=v.__getitem__)
 
 
-def choose_parent(planner, cand, x0, xnew, dist, c0):
-    """ChooseParent over all candidates: the valid edge of least cost-to-come + edge
-    cost. Returns (candidate index, batch, row in batch, NLP edge or None) or None.
+class _Steered:
+    """What every ChooseParent needs: the parent kind, the edges that steer and check, the
+    arrival-time policy, the edge solver that accepts an edge, and the counters."""
 
-    With pruning and an `ExactCost` (chains of integrators), `_choose_exact`. Else with
-    pruning (not for the delayed variants, whose fixed-time evaluations are cheap
-    next to a second call), the STAGE1 candidates of least cost-to-come + sampled distance are
-    steered first; the best valid one gives an upper bound U, and only the remaining
-    candidates with cost-to-come < U (edge costs are positive) are steered in a second
-    batch. The result is the same parent as steering all of them at once. c0: the
-    candidates' costs-to-come."""
-    k = len(cand)
-    if planner.delayed and planner.choose_kernel is not None:
-        return planner.choose_kernel.choose(
-            x0, xnew, c0, np.maximum(dist / planner.settings.avg_speed, MIN_TF))
-    if planner.exact_parent and k > SMALL:
-        if planner.choose_kernel is not None:
-            return planner.choose_kernel.choose(
-                x0, xnew[planner.parent_rows] if planner.full else xnew, c0)
-        return _choose_exact(planner, x0, xnew, c0)
-    if planner.prune and k > STAGE1 and not planner.delayed:
-        first = np.argpartition(c0 + dist, STAGE1 - 1)[:STAGE1]
+    def __init__(self, kind: SteerKind, edges, arrival, solver, counts: dict):
+        self.kind, self.edges, self.arrival, self.solver = kind, edges, arrival, solver
+        self.counts = counts
+
+    def batch(self, x0, x, dist):
+        """The steering batch from the candidates x0 to x (at the arrival policy's times)."""
+        target = np.repeat(x[None, :], len(x0), axis=0)
+        return self.arrival.steer(self.edges, self.kind, x0, target, dist)
+
+    def optimal_batch(self, x0, x):
+        return self.edges.steer(self.kind, x0, np.repeat(x[None, :], len(x0), axis=0))
+
+    def first(self, ids, x0, x, b, tot, order, best=math.inf) -> ScoredChoice | None:
+        """The first row in ``order`` below ``best`` whose edge is accepted."""
+        for q in order:
+            if not tot[q] < best:
+                break
+            ok, e = self.solver.accept_parent(self.kind, x0[q], x, b, q)
+            if ok:
+                return ScoredChoice(ParentChoice(int(ids[q]), b, q, e), tot[q])
+        return None
+
+    def first_valid(self, rows, x0, x, c0, best) -> ScoredChoice | None:
+        """Steer the candidates ``rows`` at their optimal times; the accepted one of least
+        total below ``best``."""
+        b = self.optimal_batch(x0[rows], x)
+        tot, order = _ascending(c0[rows] + b.cost)
+        return self.first(rows, x0[rows], x, b, tot, order, best)
+
+    def plain(self, c: Candidates) -> ParentChoice | None:
+        b = self.batch(c.x0, c.x, c.dist)
+        tot, order = _ascending(c.c0 + b.cost)
+        found = self.first(range(len(c.x0)), c.x0, c.x, b, tot, order)
+        return None if found is None else found.choice
+
+
+class PlainChoose(_Steered):
+    needs_dist = True
+
+    def choose(self, c: Candidates) -> ParentChoice | None:
+        return self.plain(c)
+
+
+class StagedChoose(_Steered):
+    needs_dist = True
+
+    def __init__(self, kind, edges, arrival, solver, counts, bound, target):
+        super().__init__(kind, edges, arrival, solver, counts)
+        self.bound, self.target = bound, target
+
+    def choose(self, c: Candidates) -> ParentChoice | None:
+        if len(c.ids) <= STAGE1:
+            return self.plain(c)
+        x0, c0 = c.x0, c.c0
+        first = np.argpartition(c0 + c.dist, STAGE1 - 1)[:STAGE1]
         first.sort()
-    else:
-        first = None
-    if first is not None:
         x1 = x0[first]
-        b = parent_batch(planner, x1, xnew, dist[first])
+        b = self.optimal_batch(x1, c.x)
         tot, order = _ascending(c0[first] + b.cost)
-    else:
-        x1, b = x0, parent_batch(planner, x0, xnew, dist)
-        tot, order = _ascending(c0 + b.cost)
-    best, q_best, e_best = math.inf, -1, None
-    for q in order:
-        if not tot[q] < math.inf:
-            break
-        ok, e = _parent_ok(planner, x1[q], xnew, b, q)
-        if ok:
-            best, q_best, e_best = tot[q], q, e
-            break
-    found = None if q_best < 0 else (int(first[q_best]) if first is not None else q_best,
-                                    b, q_best, e_best)
-    if first is None:
-        return found
-    rest = c0 < best
-    rest[first] = False
-    rest = rest.nonzero()[0]
-    if len(rest) and planner.prune and planner.bound_parent is not None and best < math.inf:
-        tg = xnew[planner.parent_rows] if planner.full else xnew   # Kino: xnew is z_new
-        keep = planner.bound_parent.can_matter(x0[rest], tg, best - c0[rest])
-        planner.counts["bound_pruned"] += len(rest) - int(np.count_nonzero(keep))
-        rest = rest[keep]
-    if len(rest) == 0:
-        return found
-    better = _first_valid(planner, rest, x0, xnew, c0, best)   # staged: never delayed
-    return found if better is None else better[:4]
+        found = self.first(first, x1, c.x, b, tot, order)
+        best = math.inf if found is None else found.total
+        rest = c0 < best
+        rest[first] = False
+        rest = rest.nonzero()[0]
+        if len(rest) and self.bound is not None and best < math.inf:
+            keep = self.bound.can_matter(x0[rest], self.target(c.x), best - c0[rest])
+            self.counts[Count.BOUND_PRUNED] += len(rest) - int(np.count_nonzero(keep))
+            rest = rest[keep]
+        if len(rest):
+            better = self.first_valid(rest, x0, c.x, c0, best)
+            if better is not None:
+                return better.choice
+        return None if found is None else found.choice
 
 
-def _choose_exact(planner, x0, xnew, c0):
-    """`choose_parent` with the exact cost test (`kinorrt.planners.exact`): candidates in
-    increasing cost-to-come + estimated edge cost, steered in batches of CHUNK, 2 CHUNK,
-    4 CHUNK, ... until one is valid; its total U leaves only the candidates whose exact
-    test allows an edge cost below U - cost-to-come, steered in one more batch."""
-    ex = planner.bound_parent
-    h = ex.h(x0, xnew[planner.parent_rows] if planner.full else xnew)
-    order = np.argsort(c0 + ex.estimate(h), kind="stable")
-    k = len(order)
-    best, found, pos, size = math.inf, None, 0, CHUNK
-    while found is None and pos < k:
-        rows = order[pos:pos + size]
-        pos += size
-        size *= 2                # many invalid edges (full-state samples): larger batches
-        found = _first_valid(planner, rows, x0, xnew, c0, best)
-    if found is None or pos >= k:
-        return found if found is None else found[:4]
-    best = found[4]
-    rest = order[pos:]
-    rest = rest[c0[rest] < best]
-    if len(rest):
-        keep = ex.can_matter_h(h, best - c0[rest], rest)
-        planner.counts["bound_pruned"] += len(rest) - int(np.count_nonzero(keep))
-        rest = rest[keep]
-    if len(rest):
-        rest.sort()
-        better = _first_valid(planner, rest, x0, xnew, c0, best)
-        if better is not None:
-            return better[:4]
-    return found[:4]
+class ExactChoose(_Steered):
+    needs_dist = False
+
+    def __init__(self, kind, edges, arrival, solver, counts, exact, target, kernel=None):
+        super().__init__(kind, edges, arrival, solver, counts)
+        self.exact, self.target, self.kernel = exact, target, kernel
+
+    def choose(self, c: Candidates) -> ParentChoice | None:
+        if len(c.ids) <= SMALL:
+            return self.plain(c)
+        if self.kernel is not None:
+            return _chosen(self.kernel.choose(c.x0, self.target(c.x), c.c0))
+        x0, c0, x = c.x0, c.c0, c.x
+        ex = self.exact
+        h = ex.h(x0, self.target(x))
+        order = np.argsort(c0 + ex.estimate(h), kind="stable")
+        k = len(order)
+        found, pos, size = None, 0, CHUNK
+        while found is None and pos < k:
+            rows = order[pos:pos + size]
+            pos += size
+            size *= 2                # many invalid edges (full-state samples): larger batches
+            found = self.first_valid(rows, x0, x, c0, math.inf)
+        if found is None or pos >= k:
+            return None if found is None else found.choice
+        best = found.total
+        rest = order[pos:]
+        rest = rest[c0[rest] < best]
+        if len(rest):
+            keep = ex.can_matter_h(h, best - c0[rest], rest)
+            self.counts[Count.BOUND_PRUNED] += len(rest) - int(np.count_nonzero(keep))
+            rest = rest[keep]
+        if len(rest):
+            rest.sort()
+            better = self.first_valid(rest, x0, x, c0, best)
+            if better is not None:
+                return better.choice
+        return found.choice
 
 
-def _first_valid(planner, rows, x0, xnew, c0, best):
-    """Steer the candidates ``rows``; the valid one of least total below ``best``, as
-    (candidate index, batch, row, NLP edge, total), or None."""
-    b = parent_batch(planner, x0[rows], xnew, None)       # never delayed here
-    tot, order = _ascending(c0[rows] + b.cost)
-    for q in order:
-        if not tot[q] < best:
-            break
-        ok, e = _parent_ok(planner, x0[rows[q]], xnew, b, q)
-        if ok:
-            return int(rows[q]), b, q, e, tot[q]
-    return None
+class KernelChooseAt:
+    """The delayed variants' ChooseParent in C: every candidate at its heuristic time."""
+    needs_dist = True
+
+    def __init__(self, kernel, arrival):
+        self.kernel, self.arrival = kernel, arrival
+
+    def choose(self, c: Candidates) -> ParentChoice | None:
+        return _chosen(self.kernel.choose(c.x0, c.x, c.c0, self.arrival.times(c.dist)))
 
 
-def _parent_ok(planner, x0, xnew, b, q):
-    """(valid, NLP edge or None) of row q of a ChooseParent batch: the closed-form check,
-    then with NLP mode "accepted" the edge solved on f and checked."""
-    if not planner._valid(x0, b.lam[q], b.tf[q]):
-        return False, None
-    if planner.nlp is None:
-        return True, None
-    e = planner.nlp.accept(planner.parent_kind, x0, xnew, float(b.tf[q]), b.lam[q])
-    return e is not None, e
+def _chosen(found) -> ParentChoice | None:
+    """A kernel's (index, batch, row, None) as a `ParentChoice`."""
+    return None if found is None else ParentChoice(*found)
 
 
-def parent_batch(planner, x0, xnew, dist):
-    """The steering batch of ChooseParent from the candidates x0 to xnew (delayed
-    variants: at the heuristic arrival times dist / avg_speed)."""
-    target = np.repeat(xnew[None, :], len(x0), axis=0)
-    if planner.delayed:
-        return planner._steer(planner.parent_kind, x0, target,
-                              np.maximum(dist / planner.settings.avg_speed, MIN_TF))
-    return planner._steer(planner.parent_kind, x0, target)
+# ---------------------------------------------------------------- Rewire
+class AllRewire:
+    """Every candidate but the parent (no pruning)."""
+
+    def select(self, c: Candidates, j: int, state, ci: float, goal) -> RewireRows:
+        keep = np.ones(len(c.ids), bool)
+        keep[j] = False
+        return RewireRows(keep.nonzero()[0])
 
 
-def rewire_and_goal(planner, i, xnew, znew, others, x_others, dist, c_others=None,
-                    batch=None):
-    """Rewire ``others`` (their states ``x_others``, sampled distances ``dist`` to
-    z_new -- used by the delayed variants -- and current costs ``c_others``, looked up
-    when None) through the new node i, then connect i to the goal. ``batch``: (the fixed
-    steering from i to others and the goal, whether the goal row is there), already
-    computed (`kinorrt.planners.kernels.RewireKernel`)."""
-    tree, goal = planner.tree, planner.goal
-    k = len(others)
-    dg = goal.distance(znew) if planner.delayed else None
-    if batch is not None:
-        b, fixed_goal = batch
-        rows = 0
-    else:
-        fixed_goal = goal.needs_edge(xnew)
-        rows = k + (1 if fixed_goal else 0)
-        b = None
-    if rows:
-        targets = np.concatenate((x_others, goal.state[None, :])) if fixed_goal \
-            else x_others
-        x0 = np.repeat(xnew[None, :], rows, axis=0)
-        if planner.delayed:
-            tf = np.maximum(np.append(dist, dg) / planner.settings.avg_speed if fixed_goal
-                            else dist / planner.settings.avg_speed, MIN_TF)
-            b = planner._steer("fixed", x0, targets, tf)
+class PrunedRewire:
+    """Candidates dearer than the new node (an edge cost is positive), then the cost test
+    ``bound.can_matter`` when there are more than SMALL of them."""
+
+    def __init__(self, bound, counts: dict):
+        self.bound, self.counts = bound, counts
+
+    def select(self, c: Candidates, j: int, state, ci: float, goal) -> RewireRows:
+        keep = c.c0 > ci
+        keep[j] = False
+        sel = keep.nonzero()[0]        # ascending, as the boolean selection
+        if self.bound is not None and len(sel) > SMALL:
+            ok = self.bound.can_matter(state, c.x0[sel], c.c0[sel] - ci)
+            self.counts[Count.BOUND_PRUNED] += len(sel) - int(np.count_nonzero(ok))
+            sel = sel[ok]
+        return RewireRows(sel)
+
+
+class KernelRewire:
+    """`PrunedRewire`'s selection and the fixed-steering batch (goal row last) in one C call
+    (`kinorrt.planners.kernels.RewireKernel`): optimal times with the exact test, or the
+    heuristic times (delayed)."""
+
+    def __init__(self, kernel, arrival):
+        self.kernel, self.arrival = kernel, arrival
+
+    def select(self, c: Candidates, j: int, state, ci: float, goal) -> RewireRows:
+        fixed_goal = goal.needs_edge(state)
+        gs = goal.state if fixed_goal else None
+        a = self.arrival
+        if a.optimal:
+            sel, b = self.kernel.rewire(c.x0, state, c.c0, ci, j, gs, small=SMALL,
+                                        safety=SAFETY)
         else:
-            b = planner._steer("fixed", x0, targets)
-    if k and planner.nlp is not None:
-        planner.nlp.rewire(i, xnew, others, x_others, b, k)
-    elif k:
-        cost_i = tree.cost[i]
-        newc = cost_i + b.cost[:k]
-        better = (newc < (tree.cost[others] if c_others is None else c_others)).nonzero()[0]
-        if len(better):
-            for q in better[np.argsort(newc[better], kind="stable")].tolist():
-                node = int(others[q])
-                c = float(b.cost[q])
-                if not (c > 0 and cost_i + c < tree.cost[node]):
-                    continue   # an earlier rewire in this loop already lowered it
-                if planner._valid(xnew, b.lam[q], b.tf[q]):
-                    sub = tree.set_edge(node, i, float(b.running[q]), float(b.tf[q]),
-                                        b.lam[q], 0, 0.0, not planner.delayed)
-                    planner.counts["rewires"] += 1
-                    goal.offer(sub)
-    # goal connection of the new node
-    if not fixed_goal:
-        goal.set_reached(i)
-    else:
-        pff = None
-        if goal.mode == "pff":
-            if planner.delayed:
-                pff = planner._steer(planner.pff_kind, xnew, goal.z,
-                                     np.array([max(dg / planner.settings.avg_speed, MIN_TF)]))
-            else:
-                pff = planner._steer(planner.pff_kind, xnew, goal.z)
-        edge = goal.pick(pff, 0, b, k)
-        goal.set(i, edge, not planner.delayed)
-        if planner.nlp is not None and planner.nlp.every:
-            planner.nlp.goal_added(i)
-    goal.offer_one(i)
+            sel, b = self.kernel.rewire(c.x0, state, c.c0, ci, j, gs, dist=c.dist,
+                                        speed=a.speed, min_tf=MIN_TF,
+                                        goal_dist=goal.distance(c.z))
+        return RewireRows(sel, b, fixed_goal, True)
+
+
+class Connect:
+    """Rewire the selected near nodes through the new node, then connect it to the goal."""
+
+    def __init__(self, tree, goal, edges, solver, arrival, pff_kind: SteerKind):
+        self.tree, self.goal, self.edges, self.solver = tree, goal, edges, solver
+        self.arrival, self.pff_kind = arrival, pff_kind
+
+    def __call__(self, i, x, z, others, x_others, dist, c_others=None, rows=None):
+        """Rewire ``others`` (their states ``x_others``, sampled distances ``dist`` to z --
+        used by heuristic arrival times -- and current costs ``c_others``, looked up when
+        None) through the new node i at x, then connect i to the goal. ``rows``: a
+        `RewireRows` whose batch is already computed (`KernelRewire`)."""
+        goal, arrival, edges = self.goal, self.arrival, self.edges
+        k = len(others)
+        dg = None if arrival.optimal else goal.distance(z)
+        if rows is not None and rows.steered:
+            b, fixed_goal = rows.batch, rows.goal_row
+        else:
+            fixed_goal = goal.needs_edge(x)
+            b = None
+            if k + fixed_goal:
+                targets = np.concatenate((x_others, goal.state[None, :])) if fixed_goal \
+                    else x_others
+                x0 = np.repeat(x[None, :], k + fixed_goal, axis=0)
+                b = arrival.steer(edges, SteerKind.FIXED, x0, targets,
+                                  None if dg is None else
+                                  (np.append(dist, dg) if fixed_goal else dist))
+        if k:
+            self.solver.rewire(goal, i, x, others, x_others, b, k, c_others, arrival.optimal)
+        # goal connection of the new node
+        if not fixed_goal:
+            goal.set_reached(i)
+        else:
+            pff = None
+            if goal.mode == SteerKind.PFF:
+                pff = arrival.steer(edges, self.pff_kind, x, goal.z,
+                                    None if dg is None else np.array([dg]))
+            goal.set(i, goal.pick(pff, 0, b, k), arrival.optimal)
+            self.solver.goal_added(goal, i)
+        goal.offer_one(i)

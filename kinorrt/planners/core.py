@@ -19,6 +19,11 @@
   old edge stays. Costs are then propagated to all descendants. Goal edges are re-solved
   the same way.
 
+The variants are sets of parts (`kinorrt.planners.parts`), assembled from `VARIANTS` and
+the model's cost tests: a `SampleSpace`, an `ArrivalTime` policy, a ChooseParent and a
+Rewire selection (`kinorrt.planners.connect`) and an edge solver (closed form,
+`kinorrt.planners.edges`, or NLP, `kinorrt.planners.nlp`); `Planner` is the one loop.
+
 Per iteration: sample; Nearest (Euclidean, sampled subspace, `NearestIndex`); Shrink to
 ``step``; point check of the new sampled part; Near within ``radius`` (or the shrinking
 ``min(radius, gamma (log n / n)^(1/d))``), plus the nearest node (one `within` query serves
@@ -29,7 +34,8 @@ valid -- a superset of the paper's "nearest edge must be valid"); Rewire with on
 fixed-steering call from the new node to the other candidates (the fixed goal edge rides in
 the same batch); a rewired node's whole subtree gets its cost shifted (`Tree.set_edge`).
 
-Exact pruning (``prune``, on by default; the tree is the same as without it, tested): for
+Exact pruning (``prune``, on by default; setting it re-assembles the parts; the tree is the
+same as without it, tested): for
 chains of integrators (`kinorrt.planners.exact.ExactCost`: "can this edge cost less than a
 slack?" decided by the sign of a polynomial on (0, slack)), ChooseParent orders the
 candidates by cost-to-come + an estimated edge cost and steers them in batches of CHUNK
@@ -42,11 +48,7 @@ test allows cost(new) + edge < cost(j). Up to SMALL candidates are steered untes
 batch that small costs less than the test). The delayed variants skip the tests (their
 fixed-time evaluations cost less) and the staging.
 
-Edges are checked exactly with ``checker.poly_valid(*model.poly(x0, lam, tf), tf)`` for
-nilpotent models, else by dense sampling of `model.trajectory` every SAMPLED_DT seconds
-(``checker.sampled_valid``, which inflates obstacles by speed x half the step; the speed
-bound is SPEED_MARGIN times the largest centre speed at the samples -- a heuristic bound,
-not a proof, for smooth edges sampled this densely).
+Edges are checked by the edge solver (`kinorrt.planners.edges`).
 `solve` may be called again to continue growing the same tree; budgets on iterations and
 time count per call, the node budget is the tree size.
 
@@ -58,24 +60,45 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
-from kinorrt.errors import ProblemError
+from kinorrt.errors import ProblemError, UsageError
+from kinorrt.kernels import EdgeKernel
+from kinorrt.planners.arrival import HeuristicArrival, OptimalArrival
 from kinorrt.planners.bound import CostBound
-from kinorrt.planners.exact import SAFETY, ExactCost
-from kinorrt.planners.connect import (  # noqa: F401 - STAGE1 re-exported
-    MIN_TF, SMALL, STAGE1, choose_parent, parent_batch, rewire_and_goal)
+from kinorrt.planners.connect import (  # noqa: F401 - STAGE1, SMALL, MIN_TF re-exported
+    MIN_TF, SMALL, STAGE1, AllRewire, Connect, ExactChoose, KernelChooseAt, KernelRewire,
+    PlainChoose, PrunedRewire, StagedChoose)
+from kinorrt.planners.counts import Count, new_counts
+from kinorrt.planners.edges import ClosedFormEdges
+from kinorrt.planners.exact import ExactCost
 from kinorrt.planners.goal import GoalEdges
+from kinorrt.planners.kernels import ChooseKernel, RewireKernel
+from kinorrt.planners.nlp import NlpChoose, NlpEdges
+from kinorrt.planners.parts import Candidates, RewireRows
 from kinorrt.planners.result import build_result
+from kinorrt.planners.sampling import FullSpace, Sampler, SubspaceSpace
+from kinorrt.planners.tree import Tree
+from kinorrt.planners.update import DelayedUpdate
 from kinorrt.result import Result, Status
-from kinorrt.planners.sampling import Sampler, shrink
 from kinorrt.settings import PLANNERS, Budget, PlannerSettings
-from kinorrt.planners.tree import KIND_CODE, Tree
+from kinorrt.steering.protocol import SteerKind, check_steering
+from kinorrt.world.geometry import EdgeChecker
+from kinorrt.world.nearest import NearestIndex
 
-SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
 PROGRESS_EVERY = 100   # iterations between progress(...) calls
-SPEED_MARGIN = 1.5     # sampled checks: bound on the centre speed = 1.5 x the sampled maximum
+
+
+class Variant(NamedTuple):
+    """A planner name's parts: its sample space and its arrival-time policy."""
+    full_state: bool       # FullSpace (else SubspaceSpace)
+    delayed: bool          # HeuristicArrival with the delayed update (else OptimalArrival)
+
+
+VARIANTS = {"kino": Variant(False, False), "kinodynamic": Variant(True, False),
+            "kino-delayed": Variant(False, True), "kinodynamic-delayed": Variant(True, True)}
 
 
 def make_planner(name: str, model, problem, rng: np.random.Generator, checker=None,
@@ -83,12 +106,13 @@ def make_planner(name: str, model, problem, rng: np.random.Generator, checker=No
                  nlp_mode: str = "accepted"):
     """A planner ``name`` (one of `kinorrt.settings.PLANNERS`) for ``problem``.
 
-    checker: an `EdgeChecker` (built from the problem's world and bounds when None);
-    settings: overrides ``problem.planner``; index: a `NearestIndex`-like object over the
-    sampled subspace (a fresh `kinorrt.world.nearest.NearestIndex` when None); nlp: None (edges
-    are the closed form's) or a `kinorrt.nlp.solver.NlpSteer` on the nonlinear dynamics, used per
+    model: a `kinorrt.steering.protocol.ClosedFormSteering`; checker: an `EdgeChecker`
+    (built from the problem's world and bounds when None); settings: overrides
+    ``problem.planner``; index: a `NearestIndex`-like object over the sampled subspace (a
+    fresh `kinorrt.world.nearest.NearestIndex` when None); nlp: None (edges are the closed
+    form's) or a `kinorrt.nlp.solver.NlpSteer` on the nonlinear dynamics, used per
     ``nlp_mode`` "accepted" or "every" (`kinorrt.planners.nlp`; not for delayed planners)."""
-    if name not in PLANNERS:
+    if name not in PLANNERS or name not in VARIANTS:
         raise ValueError(f"make_planner: unknown planner {name!r}; known: {list(PLANNERS)}")
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"make_planner: expected a numpy.random.Generator, got "
@@ -97,68 +121,83 @@ def make_planner(name: str, model, problem, rng: np.random.Generator, checker=No
 
 
 class Planner:
-    """One of the four RRT* variants over a generated steering model (see module doc)."""
+    """The tree-growing loop over a variant's parts (see the module doc).
+
+    Read by the compiled kernels (`kinorrt.planners.kernels`): ``model``, ``counts``,
+    ``checker``, ``edge_kernel``, ``nlp``, ``parent_kind``, ``bound_parent``,
+    ``bound_rewire``, ``delayed``, ``_poly_valid``."""
 
     def __init__(self, name, model, problem, rng, checker=None, settings=None, index=None,
                  nlp=None, nlp_mode="accepted"):
+        variant = VARIANTS[name]
+        check_steering(model)
+        if model.n != problem.n:
+            raise ProblemError("model", f"the model has {model.n} states, the problem "
+                                        f"{problem.n} (start {list(problem.start)})")
+        if nlp is not None and variant.delayed:
+            raise UsageError("nlp", f"planner {name!r} has no NLP mode; use 'kino' or "
+                                    "'kinodynamic'")
         self.name = name
         self.model, self.problem, self.rng = model, problem, rng
         self.settings = s = settings if settings is not None else problem.planner
-        self.full = name.startswith("kinodynamic")
-        self.delayed = name.endswith("-delayed")
-        self.pff_kind = "pffs" if "pffs" in model.kinds else "pff"
-        self.parent_kind = "fixed" if self.full else self.pff_kind
+        self.pff_kind = SteerKind.pff_of(model.kinds)
         self.sampled = np.asarray(model.sampled, dtype=np.int64)
         self.d = len(self.sampled)
         # the sampled part as a basic slice (a view, no copy) when it is a prefix
         self._zsel = slice(0, self.d) if np.array_equal(self.sampled, np.arange(self.d)) \
             else self.sampled
-        if getattr(model, "n", problem.n) != problem.n:
-            raise ProblemError("model", f"the model has {model.n} states, the problem "
-                                        f"{problem.n} (start {list(problem.start)})")
-        if checker is None:
-            from kinorrt.world.geometry import EdgeChecker
-            checker = EdgeChecker.for_problem(problem)
-        if index is None:
-            from kinorrt.world.nearest import NearestIndex
-            index = NearestIndex(self.d)
-        self.checker, self.index, self.world = checker, index, problem.world
-        from kinorrt.kernels import EdgeKernel
-        self.edge_kernel = EdgeKernel.for_planner(checker, model)
+        self.checker = checker if checker is not None else EdgeChecker.for_problem(problem)
+        self.index = index if index is not None else NearestIndex(self.d)
+        self.world = problem.world
         pos = [int(p) for p in problem.position]
         where = {int(k): j for j, k in enumerate(self.sampled)}
         # positions inside the sampled part: CollisionPoint(z_new) (paper line 6)
         self.point_sel = np.array([where[p] for p in pos]) if all(p in where for p in pos) \
             else None
-        self.nilpotent = bool(getattr(model, "nilpotent", True))
         self.step, self.radius = float(s.step), float(s.radius)
-        self.prune = True
-        self.parent_rows = np.arange(model.n) if self.full else self.sampled
-        if self.delayed:        # fixed-time evaluations are cheaper than the bound
-            self.bound_parent = self.bound_rewire = None
+        self.tree = tree = Tree(problem.start, capacity=1024)
+        self.counts = new_counts(nlp is not None)
+        self.edge_kernel = EdgeKernel.for_planner(self.checker, model)
+        self.edges = edges = ClosedFormEdges(model, self.checker, problem.position,
+                                             self.counts, tree, self.edge_kernel)
+        sampler = Sampler(problem.sample_lower, problem.sample_upper, self.sampled,
+                          problem.goal.state, rng, full=variant.full_state,
+                          goal_bias=s.goal_bias)
+        self.space = FullSpace(sampler, self.sampled, model.n) if variant.full_state \
+            else SubspaceSpace(sampler, self.sampled, self.pff_kind)
+        self.sampler = sampler
+        self.parent_kind = self.space.parent_kind
+        self.nlp = None
+        self.solver = edges
+        if nlp is not None:
+            self.nlp = self.solver = NlpEdges(nlp, nlp_mode, model, edges, self.counts,
+                                              problem.position, self.parent_kind,
+                                              self.pff_kind)
+        tol = np.asarray(problem.goal.tolerance, dtype=float)
+        mode = SteerKind.FIXED if variant.full_state or \
+            np.all(tol[np.asarray(model.free)] == 0) else SteerKind.PFF
+        self.goal = GoalEdges(tree, problem.goal, model, mode, self.pff_kind, self.solver,
+                              self._improved)
+        if variant.delayed:
+            self.arrival = HeuristicArrival(s.avg_speed, s.update_every, DelayedUpdate(
+                tree, self.goal, edges, self.counts, self.pff_kind))
         else:
-            self.bound_parent = ExactCost.for_model(model, self.parent_rows) or \
-                CostBound.for_model(model, self.parent_rows)
+            self.arrival = OptimalArrival()
+        self.delayed = not self.arrival.optimal
+        self.bound_parent = self.bound_rewire = None
+        # fixed-time evaluations are cheaper than the bound; costs on f are not bounded
+        if self.arrival.uses_bounds and not (self.nlp is not None and self.nlp.every):
+            rows = self.space.parent_rows
+            self.bound_parent = ExactCost.for_model(model, rows) or \
+                CostBound.for_model(model, rows)
             self.bound_rewire = ExactCost.for_model(model, np.arange(model.n)) or \
                 CostBound.for_model(model, np.arange(model.n))
-        self.tree = Tree(problem.start, capacity=1024)
-        self.sampler = Sampler(problem.sample_lower, problem.sample_upper, self.sampled,
-                               problem.goal.state, rng, full=self.full, goal_bias=s.goal_bias)
-        tol = np.asarray(problem.goal.tolerance, dtype=float)
-        mode = "fixed" if self.full or np.all(tol[np.asarray(model.free)] == 0) else "pff"
-        self.goal = GoalEdges(self, problem.goal, model, mode, self.pff_kind)
-        self.counts = dict(steer_calls=0, candidates=0, collision_checks=0, edges_rejected=0,
-                           rewires=0, bound_pruned=0, samples_rejected=0, no_parent=0, updates=0,
-                           update_replaced=0, update_kept=0, goal_checks=0)
-        self.nlp = None
-        if nlp is not None:
-            from kinorrt.planners.nlp import NlpEdges
-            self.nlp = NlpEdges(self, nlp, nlp_mode)
-            if self.nlp.every:   # closed-form bounds do not bound costs on f
-                self.bound_parent = self.bound_rewire = None
-        from kinorrt.planners.kernels import ChooseKernel, RewireKernel
         self.choose_kernel = ChooseKernel.for_planner(self)
         self.rewire_kernel = RewireKernel.for_planner(self)
+        self.connect = Connect(tree, self.goal, edges, self.solver, self.arrival,
+                               self.pff_kind)
+        self._prune = True
+        self._assemble()
         self.history: list[tuple[float, int, float]] = []
         self.iterations = 0
         self.elapsed = 0.0
@@ -166,58 +205,53 @@ class Planner:
         self._status = None
         self._started = False
 
+    def _assemble(self) -> None:
+        """The ChooseParent and Rewire parts for the current ``prune``."""
+        kind, edges, arrival, solver, counts = (self.parent_kind, self.edges, self.arrival,
+                                                self.solver, self.counts)
+        ck, rk, prune = self.choose_kernel, self.rewire_kernel, self._prune
+        target = self.space.parent_target
+        if self.nlp is not None and self.nlp.every:
+            self.chooser = NlpChoose(self.nlp, edges, kind)
+        elif not arrival.optimal and ck is not None:
+            self.chooser = KernelChooseAt(ck, arrival)
+        elif prune and isinstance(self.bound_parent, ExactCost):
+            self.chooser = ExactChoose(kind, edges, arrival, solver, counts, self.bound_parent,
+                                       target, ck)
+        elif prune and arrival.optimal:
+            self.chooser = StagedChoose(kind, edges, arrival, solver, counts,
+                                        self.bound_parent, target)
+        else:
+            self.chooser = PlainChoose(kind, edges, arrival, solver, counts)
+        if prune and rk is not None:
+            self.rewirer = KernelRewire(rk, arrival)
+        elif prune:
+            self.rewirer = PrunedRewire(self.bound_rewire, counts)
+        else:
+            self.rewirer = AllRewire()
+        self._needs_dist = self.chooser.needs_dist or not arrival.optimal
+
+    @property
+    def prune(self) -> bool:
+        """Whether ChooseParent and Rewire prune with the cost tests (same tree either way)."""
+        return self._prune
+
+    @prune.setter
+    def prune(self, on: bool) -> None:
+        self._prune = bool(on)
+        self._assemble()
+
     @property
     def exact_parent(self) -> bool:
         """ChooseParent uses the exact cost test (`kinorrt.planners.exact`)."""
-        return self.prune and isinstance(self.bound_parent, ExactCost)
-
-    # ---------------------------------------------------------------- primitives
-    def _steer(self, kind, x0, target, tf=None):
-        """Batched steering; with ``tf`` (delayed variants) at those arrival times."""
-        c = self.counts
-        c["steer_calls"] += 1
-        c["candidates"] += len(x0)
-        if tf is None:
-            return self.model.steer(kind, x0, target)
-        return self.model.cost_at(kind, x0, target, tf)
-
-    def _valid(self, x0, lam, tf) -> bool:
-        """Collision and bound check of the edge from x0 with costate lam, duration tf."""
-        self.counts["collision_checks"] += 1
-        ek = self.edge_kernel
-        if ek is not None:
-            ok = ek.valid(x0, lam, tf)
-            if ok is not None:
-                if not ok:
-                    self.counts["edges_rejected"] += 1
-                return ok
-        if self.nilpotent:
-            ok = self._poly_valid(x0, lam, tf)
-        else:
-            t = np.linspace(0.0, tf, max(2, int(math.ceil(tf / SAMPLED_DT)) + 1))
-            x, u = self.model.trajectory(x0, lam, tf, t)
-            ok = self.checker.sampled_valid(t, x, u, SPEED_MARGIN * self._speed(x, u, t))
-        if not ok:
-            self.counts["edges_rejected"] += 1
-        return bool(ok)
+        return isinstance(self.chooser, ExactChoose)
 
     def _poly_valid(self, x0, lam, tf) -> bool:
-        """`EdgeChecker.poly_valid` of the polynomial edge (nilpotent models)."""
-        cx, cu = self.model.poly(x0, lam, tf)
-        return self.checker.poly_valid(cx, cu, tf)
+        """For the kernels' callback: `ClosedFormEdges.poly_valid`."""
+        return self.edges.poly_valid(x0, lam, tf)
 
-    def _speed(self, x, u, t) -> float:
-        """Largest speed of the robot centre at the samples, from the dynamics
-        (p' = A_p x + B_p u + c_p) when the model has A, B, c, else from secants."""
-        pos = np.asarray(self.problem.position)
-        m = self.model
-        if all(hasattr(m, k) for k in ("A", "B", "c")):
-            pdot = x @ m.A[pos].T + u @ m.B[pos].T + m.c[pos]
-        else:
-            pdot = np.diff(x[:, pos], axis=0) / np.diff(t)[:, None]
-        return float(np.max(np.linalg.norm(pdot, axis=1))) if len(pdot) else 0.0
-
-    def _radius(self) -> float:
+    def near_radius(self) -> float:
+        """The Near radius at the current tree size."""
         s = self.settings
         n = self.tree.n
         if not s.shrinking_radius or n < 2:
@@ -230,11 +264,10 @@ class Planner:
 
     # ---------------------------------------------------------------- one iteration
     def _iterate(self):
-        tree, step, zsel = self.tree, self.step, self._zsel
+        tree, step, zsel, space = self.tree, self.step, self._zsel, self.space
         self.iterations += 1
-        xr = self.sampler.sample()
-        zr = xr[zsel] if self.full else xr
-        radius = self._radius()
+        xr, zr = space.sample()
+        radius = self.near_radius()
         cand = None
         if radius <= step:
             # One index query in the common case: if some node lies within the Near radius
@@ -244,89 +277,46 @@ class Planner:
             if len(near):
                 if self.point_sel is not None and \
                         not self.world.point_free(zr[self.point_sel]):
-                    self.counts["samples_rejected"] += 1
+                    self.counts[Count.SAMPLES_REJECTED] += 1
                     return
                 cand = near if near.dtype == np.int64 else near.astype(np.int64)
                 x0 = tree.states[cand]
                 xnew, znew = xr, zr
         if cand is None:
             inear = self.index.nearest(zr)
-            zn = tree.states[inear][zsel]
-            if self.full:
-                xnew, znew = shrink(tree.states[inear], xr, zn, zr, step)
-            else:
-                xnew = znew = shrink(zn, zr, zn, zr, step)[1]
+            xn = tree.states[inear]
+            xnew, znew = space.extend(xn, xr, xn[zsel], zr, step)
             if self.point_sel is not None and \
                     not self.world.point_free(znew[self.point_sel]):
-                self.counts["samples_rejected"] += 1
+                self.counts[Count.SAMPLES_REJECTED] += 1
                 return
             near = np.asarray(self.index.within(znew, radius), dtype=np.int64)
             cand = near if np.any(near == inear) else np.append(near, inear)
             x0 = tree.states[cand]
         dist = None            # sampled distances: for the heuristic times and the staging
-        if self.delayed or not self.exact_parent:
+        if self._needs_dist:
             t = x0[:, zsel] - znew
             dist = np.sqrt((t * t).sum(axis=1))
         c0 = tree.cost[cand]       # unchanged until the rewires below (i is not in cand)
-        if self.nlp is not None and self.nlp.every:
-            found = self.nlp.choose_parent(cand, x0, xnew, parent_batch(self, x0, xnew, dist))
-        else:
-            found = choose_parent(self, cand, x0, xnew, dist, c0)
+        c = Candidates(cand, x0, c0, xnew, znew, dist)
+        found = self.chooser.choose(c)
         if found is None:
-            self.counts["no_parent"] += 1
+            self.counts[Count.NO_PARENT] += 1
             return
-        j, b, q, e = found
-        if e is None:
-            state = xnew if self.full else b.xf[q]
-            i = tree.add(state, int(cand[j]), float(b.running[q]), float(b.tf[q]), b.lam[q],
-                         KIND_CODE[self.parent_kind], float(b.penalty[q]), not self.delayed)
-        else:               # the edge solved on f
-            state = self.nlp.node_state(e, self.parent_kind, xnew)
-            i = tree.add(state, int(cand[j]), float(e.running), float(e.tf), b.lam[q],
-                         KIND_CODE[self.parent_kind], float(e.penalty), True)
-            self.nlp.tree[i] = e
-        if self.goal.cap < tree.cap:
-            self.goal._alloc(i, tree.cap)
+        j = found.index
+        i = self.solver.add_node(space.node_state(xnew, found.batch, found.row), found,
+                                 int(cand[j]), self.parent_kind, xnew, self.arrival.optimal)
+        state = tree.states[i]
+        self.goal.grow(tree.cap)
         id_ = self.index.add(znew)
         if id_ != i:
             raise RuntimeError(f"NearestIndex returned id {id_} for tree node {i}")
-        # Rewire candidates: an edge cost is positive, so only nodes dearer than the new
-        # one can improve (exact pruning, no steering spent on the others)
-        ci = tree.cost[i]
-        rk = self.rewire_kernel
-        if rk is not None and self.prune:      # selection and steering in C
-            goal = self.goal
-            fixed_goal = goal.needs_edge(state)
-            gs = goal.state if fixed_goal else None
-            if self.delayed:
-                sel, b = rk.rewire(x0, state, c0, float(ci), j, gs, dist=dist,
-                                   speed=self.settings.avg_speed, min_tf=MIN_TF,
-                                   goal_dist=goal.distance(znew))
-            else:
-                sel, b = rk.rewire(x0, state, c0, float(ci), j, gs, small=SMALL,
-                                   safety=SAFETY)
-            rewire_and_goal(self, i, state, znew, cand[sel], x0[sel], None, c0[sel],
-                            batch=(b, fixed_goal))
-        else:
-            keep = c0 > ci if self.prune else np.ones(len(cand), bool)
-            keep[j] = False
-            sel = keep.nonzero()[0]        # ascending, as the boolean selection
-            if self.prune and self.bound_rewire is not None and len(sel) > SMALL:
-                ok = self.bound_rewire.can_matter(state, x0[sel], c0[sel] - ci)
-                self.counts["bound_pruned"] += len(sel) - int(np.count_nonzero(ok))
-                sel = sel[ok]
-            rewire_and_goal(self, i, state, znew, cand[sel], x0[sel],
-                            dist[sel] if self.delayed else None, c0[sel])
-        if self.delayed and tree.n % self.settings.update_every == 0:
-            from kinorrt.planners.update import delayed_update
-            delayed_update(self)
-
-    def _valid_goal(self, i: int) -> bool:
-        """Validity of node i's goal edge (with NLP: its edge on f, `NlpEdges.goal_valid`)."""
-        if self.nlp is not None:
-            return self.nlp.goal_valid(i)
-        g = self.goal
-        return self._valid(self.tree.states[i], g.lam[i], g.tf[i])
+        rows = self.rewirer.select(c, j, state, float(tree.cost[i]), self.goal)
+        sel = rows.sel
+        self.connect(i, state, znew, cand[sel], x0[sel],
+                     None if dist is None or self.arrival.optimal else dist[sel], c0[sel],
+                     rows)
+        self.arrival.grown(tree.n)
 
     # ---------------------------------------------------------------- solve
     def _check_endpoints(self) -> Status | None:
@@ -360,7 +350,7 @@ class Planner:
         if self._status is not None:
             self.elapsed += time.perf_counter() - t0
             self._t0 = None
-            return self._result(self._status)
+            return build_result(self, self._status)
         it_limit = budget.iterations
         node_limit = budget.nodes
         deadline = t0 + budget.time if budget.time is not None else math.inf
@@ -380,9 +370,7 @@ class Planner:
             it += 1
             if progress is not None and it % PROGRESS_EVERY == 0:
                 progress(self.iterations, tree.n, goal.best_cost)
-        if self.delayed:
-            from kinorrt.planners.update import delayed_update
-            delayed_update(self)
+        self.arrival.finish()
         for k in (self.choose_kernel, self.rewire_kernel):
             if k is not None:
                 k.flush()
@@ -392,13 +380,10 @@ class Planner:
         self._t0 = None
         self.history.append((self.elapsed, tree.n, goal.best_cost))
         status = Status.EXACT if goal.best_node >= 0 else Status.TIMEOUT
-        return self._result(status)
+        return build_result(self, status)
 
     def _connect_root(self):
         """The start itself may already reach the goal."""
         x = self.tree.states[0]
-        rewire_and_goal(self, 0, x, x[self.sampled], np.zeros(0, dtype=np.int64),
-                              np.zeros((0, len(x))), np.zeros(0))
-
-    def _result(self, status: Status) -> Result:
-        return build_result(self, status)
+        self.connect(0, x, x[self.sampled], np.zeros(0, dtype=np.int64), np.zeros((0, len(x))),
+                     np.zeros(0), None, RewireRows(np.zeros(0, dtype=np.int64)))

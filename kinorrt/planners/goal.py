@@ -6,8 +6,8 @@ a rewire or a delayed update lowers the node's cost). The best solution is
 ``min_i cost[i] + goal_cost[i]`` over nodes with a valid goal edge; node costs only ever
 decrease, so `offer` on the nodes whose cost changed keeps it exact.
 
-Goal rule (``mode``): "fixed" -- fixed-final-state steering to the goal state (the goal's
-free-able components all have tolerance 0, or the planner is Kinodynamic RRT*); "pff" --
+Goal rule (``mode``, a `SteerKind`): FIXED -- fixed-final-state steering to the goal state (the goal's
+free-able components all have tolerance 0, or the planner is Kinodynamic RRT*); PFF --
 PFF steering to the goal's sampled part, accepted when the reached free state lies within
 the goal tolerance (always, for infinite tolerances), else the fixed edge to the goal state.
 A node that already lies in the goal region is a solution with no extra edge (kind -1).
@@ -18,17 +18,24 @@ import math
 
 import numpy as np
 
-from kinorrt.planners.tree import KIND_CODE
+from kinorrt.planners.parts import GoalEdge
+from kinorrt.steering.protocol import SteerKind
 
 UNKNOWN, VALID, INVALID = 0, 1, -1
 NO_EDGE = -1
 
 
 class GoalEdges:
-    """Per-node goal edges in preallocated arrays, grown with the tree."""
+    """Per-node goal edges in preallocated arrays, grown with the tree.
 
-    def __init__(self, planner, goal, model, mode: str, pff_kind: str):
-        self.p = planner
+    Collaborators: the planner's ``tree`` (costs-to-come), the edge ``solver`` that checks a
+    goal edge (``solver.goal_valid(goal, i)``; with NLP edges it may replace the edge's
+    cost) and ``on_improved()``, called when the best solution improves."""
+
+    def __init__(self, tree, goal, model, mode: SteerKind, pff_kind: SteerKind, solver=None,
+                 on_improved=None):
+        self.tree, self.solver = tree, solver
+        self.on_improved = on_improved if on_improved is not None else _nothing
         self.state = np.asarray(goal.state, dtype=float)
         self.tol = np.asarray(goal.tolerance, dtype=float)
         self.z = self.state[np.asarray(model.sampled)]
@@ -45,7 +52,12 @@ class GoalEdges:
         self.best_cost = math.inf
         self.best_node = -1
         self.checks = 0
-        self._alloc(0, planner.tree.cap)
+        self._alloc(0, tree.cap)
+
+    def grow(self, cap: int) -> None:
+        """Room for ``cap`` nodes (the tree's capacity), keeping the current rows."""
+        if self.cap < cap:
+            self._alloc(min(self.tree.n, self.cap), cap)
 
     def _alloc(self, n: int, cap: int):
         dim = self.state.shape[0]
@@ -75,17 +87,17 @@ class GoalEdges:
 
     def pick(self, pff, kp: int, fixed, k: int):
         """Choose row kp of the PFF batch if its free state is within tolerance, else row k
-        of the fixed batch. Returns (cost, penalty, tf, lam, xf, kind)."""
+        of the fixed batch, as a `GoalEdge`."""
         if pff is not None and math.isfinite(pff.cost[kp]):
             xf = pff.xf[kp]
             if self.free_unbounded or np.all(np.abs(xf[self.free] - self._free_state)
                                              <= self.free_tol):
-                return (float(pff.running[kp]), float(pff.penalty[kp]), float(pff.tf[kp]),
-                        pff.lam[kp], xf, KIND_CODE[self.pff_kind])
-        return (float(fixed.running[k]), 0.0, float(fixed.tf[k]), fixed.lam[k], self.state,
-                0)
+                return GoalEdge(float(pff.running[kp]), float(pff.penalty[kp]),
+                                float(pff.tf[kp]), pff.lam[kp], xf, self.pff_kind.code)
+        return GoalEdge(float(fixed.running[k]), 0.0, float(fixed.tf[k]), fixed.lam[k],
+                        self.state, SteerKind.FIXED.code)
 
-    def set(self, i: int, edge, optimal: bool):
+    def set(self, i: int, edge: GoalEdge, optimal: bool):
         if i >= self.cap:
             self._alloc(i, max(2 * self.cap, i + 1))
         cost, pen, tf, lam, xf, kind = edge
@@ -103,41 +115,47 @@ class GoalEdges:
         self.cost[i], self.pen[i], self.tf[i], self.kind[i] = 0.0, 0.0, 0.0, NO_EDGE
         self.status[i], self.opt[i] = VALID, True
 
-    def _validate(self, i: int) -> bool:
+    def validate(self, i: int) -> bool:
+        """Whether node i's goal edge is valid (checked once, on first use)."""
         st = self.status[i]
         if st == UNKNOWN:
             self.checks += 1
-            ok = self.p._valid_goal(i)     # with NLP, may replace the edge's cost
+            ok = self.solver.goal_valid(self, i)     # with NLP, may replace the edge's cost
             self.status[i] = st = VALID if ok else INVALID
         return st == VALID
 
     def offer_one(self, i: int):
         """Node i just got its goal edge, or its cost dropped."""
-        tot = self.p.tree.cost[i] + self.cost[i]
-        if tot < self.best_cost and self._validate(i):
-            tot = self.p.tree.cost[i] + self.cost[i]
+        cost = self.tree.cost
+        tot = cost[i] + self.cost[i]
+        if tot < self.best_cost and self.validate(i):
+            tot = cost[i] + self.cost[i]
             if tot < self.best_cost:
                 self.best_cost, self.best_node = float(tot), int(i)
-                self.p._improved()
+                self.on_improved()
 
     def offer(self, nodes: np.ndarray):
         """Nodes whose cost dropped: the best may now pass through one of them."""
         if len(nodes) == 1:
             return self.offer_one(int(nodes[0]))
-        tot = self.p.tree.cost[nodes] + self.cost[nodes]
+        tot = self.tree.cost[nodes] + self.cost[nodes]
         sel = (tot < self.best_cost).nonzero()[0]
         if len(sel) == 0:
             return
         for k in sel[np.argsort(tot[sel], kind="stable")].tolist():
             i = int(nodes[k])
-            if self._validate(i):
-                t = float(self.p.tree.cost[i] + self.cost[i])   # NLP may have changed it
+            if self.validate(i):
+                t = float(self.tree.cost[i] + self.cost[i])   # NLP may have changed it
                 if t < self.best_cost:
                     self.best_cost, self.best_node = t, i
-                    self.p._improved()
+                    self.on_improved()
                     return
 
     def recompute(self):
         """Rescan every node (after a delayed update changed many costs)."""
-        n = self.p.tree.n
+        n = self.tree.n
         self.offer(np.arange(n, dtype=np.int64))
+
+
+def _nothing() -> None:
+    pass

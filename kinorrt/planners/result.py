@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 from kinorrt.result import Edge, Result, Status
-from kinorrt.planners.tree import KINDS
+from kinorrt.steering.protocol import SteerKind
 
 
 def build_result(planner, status: Status) -> Result:
@@ -16,17 +16,17 @@ def build_result(planner, status: Status) -> Result:
     if status is Status.EXACT:
         b = goal.best_node
         nodes = tree.path(b)
-        nlp = getattr(planner, "nlp", None)
+        nlp = planner.nlp
         for p, c in zip(nodes[:-1], nodes[1:]):
             path.append(Edge(x0=tree.states[p].copy(), x1=tree.states[c].copy(),
                              tf=float(tree.tf[c]), cost=float(tree.edge_cost[c]),
-                             lam=tree.lam[c].copy(), kind=KINDS[tree.kind[c]],
+                             lam=tree.lam[c].copy(), kind=SteerKind.of_code(tree.kind[c]),
                              penalty=float(tree.penalty[c]),
                              dense=None if nlp is None else nlp.dense(nlp.tree.get(c))))
         if goal.kind[b] >= 0:
             path.append(Edge(x0=tree.states[b].copy(), x1=goal.xf[b].copy(),
                              tf=float(goal.tf[b]), cost=float(goal.cost[b]),
-                             lam=goal.lam[b].copy(), kind=KINDS[goal.kind[b]],
+                             lam=goal.lam[b].copy(), kind=SteerKind.of_code(goal.kind[b]),
                              penalty=float(goal.pen[b]),
                              dense=None if nlp is None else nlp.dense(nlp.goal.get(b))))
         cost = float(tree.cost[b] + goal.cost[b])

@@ -7,6 +7,10 @@ goal's (sampled part of the) state instead. Shrink works in the sampled subspace
 farther than ``step`` from the nearest node is moved onto the segment towards it, at
 distance ``step`` (the paper's Shrink). For full-state samples the same fraction is applied
 along the full-state segment, so the non-sampled components are interpolated too.
+
+The two sample spaces (`kinorrt.planners.parts.SampleSpace`): `SubspaceSpace` (Kino-RRT*:
+samples of the sampled part, parent edges by PFF steering that fix the new node's free state)
+and `FullSpace` (Kinodynamic RRT*: full-state samples, fixed parent edges).
 """
 from __future__ import annotations
 
@@ -15,6 +19,7 @@ import math
 import numpy as np
 
 from kinorrt.errors import UsageError
+from kinorrt.steering.protocol import SteerKind
 
 
 class Sampler:
@@ -69,3 +74,60 @@ def shrink(x_near, x_rand, sampled_near, sampled_rand, step: float):
     if x_rand is sampled_rand:
         return z, z
     return x_near + f * (x_rand - x_near), z
+
+
+class SubspaceSpace:
+    """Kino-RRT*: samples ``z`` of the sampled part (``x`` is ``z``); parent edges steer with
+    ``parent_kind`` (PFF, "pffs" with a terminal penalty) to z, and the new node's full state
+    is the edge's end state."""
+    full = False
+
+    def __init__(self, sampler: Sampler, sampled, pff_kind: SteerKind):
+        self.sampler = sampler
+        self.parent_kind = pff_kind
+        self.parent_rows = np.asarray(sampled, dtype=np.int64)
+
+    def sample(self):
+        z = self.sampler.sample()
+        return z, z
+
+    def extend(self, x_near, xr, z_near, zr, step):
+        z = shrink(z_near, zr, z_near, zr, step)[1]
+        return z, z
+
+    def parent_target(self, x):
+        return x
+
+    def node_state(self, x, b, q):
+        return b.xf[q]
+
+
+class FullSpace:
+    """Kinodynamic RRT*: full-state samples; fixed parent edges to the sample itself."""
+    full = True
+    parent_kind = SteerKind.FIXED
+
+    def __init__(self, sampler: Sampler, sampled, n: int):
+        self.sampler = sampler
+        self._zsel = _selector(sampled)
+        self.parent_rows = np.arange(n)
+
+    def sample(self):
+        x = self.sampler.sample()
+        return x, x[self._zsel]
+
+    def extend(self, x_near, xr, z_near, zr, step):
+        return shrink(x_near, xr, z_near, zr, step)
+
+    def parent_target(self, x):
+        return x[self.parent_rows]
+
+    def node_state(self, x, b, q):
+        return x
+
+
+def _selector(sampled):
+    """The sampled components as a basic slice (a view, no copy) when they are a prefix."""
+    sampled = np.asarray(sampled, dtype=np.int64)
+    d = len(sampled)
+    return slice(0, d) if np.array_equal(sampled, np.arange(d)) else sampled

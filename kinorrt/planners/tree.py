@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-KINDS = ("fixed", "pff", "pffs")
-KIND_CODE = {k: i for i, k in enumerate(KINDS)}
+from kinorrt.steering.protocol import SteerKind
+
+KINDS = tuple(SteerKind)       # ``kind[i]`` is the code of the edge's `SteerKind`
 
 
 class Tree:

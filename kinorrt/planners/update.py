@@ -17,60 +17,69 @@ import math
 
 import numpy as np
 
+from kinorrt.planners.counts import Count
 from kinorrt.planners.goal import UNKNOWN, VALID
+from kinorrt.planners.parts import GoalEdge
+from kinorrt.steering.protocol import SteerKind
 
 
-def delayed_update(planner) -> None:
-    tree, goal, counts = planner.tree, planner.goal, planner.counts
-    n = tree.n
-    idx = np.flatnonzero(~tree.optimal[1:n]) + 1
-    gidx = np.flatnonzero(~goal.opt[:n] & np.isfinite(goal.cost[:n]))
-    if len(idx) == 0 and len(gidx) == 0:
-        return
-    counts["updates"] += 1
-    if len(idx):
-        par = tree.parent[idx]
-        b = planner._steer("fixed", tree.states[par], tree.states[idx])
-        better = np.flatnonzero(np.isfinite(b.cost) & (b.cost < tree.edge_cost[idx]))
-        for q in better.tolist():
-            node = int(idx[q])
-            if planner._valid(tree.states[par[q]], b.lam[q], b.tf[q]):
-                tree.edge_cost[node] = b.running[q]
-                tree.tf[node] = b.tf[q]
-                tree.lam[node] = b.lam[q]
-                tree.kind[node] = 0
-                tree.penalty[node] = 0.0
-                counts["update_replaced"] += 1
+class DelayedUpdate:
+    """The update of one planner's tree and goal edges, through its closed-form edges."""
+
+    def __init__(self, tree, goal, edges, counts: dict, pff_kind: SteerKind):
+        self.tree, self.goal, self.edges, self.counts = tree, goal, edges, counts
+        self.pff_kind = pff_kind
+
+    def run(self) -> None:
+        tree, goal, counts, edges = self.tree, self.goal, self.counts, self.edges
+        n = tree.n
+        idx = np.flatnonzero(~tree.optimal[1:n]) + 1
+        gidx = np.flatnonzero(~goal.opt[:n] & np.isfinite(goal.cost[:n]))
+        if len(idx) == 0 and len(gidx) == 0:
+            return
+        counts[Count.UPDATES] += 1
+        if len(idx):
+            par = tree.parent[idx]
+            b = edges.steer(SteerKind.FIXED, tree.states[par], tree.states[idx])
+            better = np.flatnonzero(np.isfinite(b.cost) & (b.cost < tree.edge_cost[idx]))
+            for q in better.tolist():
+                node = int(idx[q])
+                if edges.valid(tree.states[par[q]], b.lam[q], b.tf[q]):
+                    tree.edge_cost[node] = b.running[q]
+                    tree.tf[node] = b.tf[q]
+                    tree.lam[node] = b.lam[q]
+                    tree.kind[node] = 0
+                    tree.penalty[node] = 0.0
+                    counts[Count.UPDATE_REPLACED] += 1
+                else:
+                    counts[Count.UPDATE_KEPT] += 1
+            tree.optimal[idx] = True
+            tree.propagate()
+        if len(gidx):
+            self._goal_edges(gidx)
+        goal.recompute()
+
+    def _goal_edges(self, gidx: np.ndarray) -> None:
+        tree, goal, edges = self.tree, self.goal, self.edges
+        x0 = tree.states[gidx]
+        k = len(gidx)
+        fixed = edges.steer(SteerKind.FIXED, x0, np.repeat(goal.state[None, :], k, axis=0))
+        pff = edges.steer(self.pff_kind, x0, np.repeat(goal.z[None, :], k, axis=0)) \
+            if goal.mode == "pff" else None
+        for q in range(k):
+            i = int(gidx[q])
+            edge = goal.pick(pff, q, fixed, q)
+            if not (edge.cost < goal.cost[i] and math.isfinite(edge.cost)):
+                goal.opt[i] = True
+                continue
+            if i == goal.best_node:
+                # never lose the current solution: switch only to a checked, valid edge
+                old = GoalEdge(goal.cost[i], goal.pen[i], goal.tf[i], goal.lam[i].copy(),
+                               goal.xf[i].copy(), int(goal.kind[i]))
+                goal.set(i, edge, True)
+                if not goal.validate(i):
+                    goal.set(i, old, True)
+                    goal.status[i] = VALID
             else:
-                counts["update_kept"] += 1
-        tree.optimal[idx] = True
-        tree.propagate()
-    if len(gidx):
-        _update_goal_edges(planner, gidx)
-    goal.recompute()
-
-
-def _update_goal_edges(planner, gidx: np.ndarray) -> None:
-    tree, goal = planner.tree, planner.goal
-    x0 = tree.states[gidx]
-    k = len(gidx)
-    fixed = planner._steer("fixed", x0, np.repeat(goal.state[None, :], k, axis=0))
-    pff = planner._steer(planner.pff_kind, x0, np.repeat(goal.z[None, :], k, axis=0)) \
-        if goal.mode == "pff" else None
-    for q in range(k):
-        i = int(gidx[q])
-        edge = goal.pick(pff, q, fixed, q)
-        if not (edge[0] < goal.cost[i] and math.isfinite(edge[0])):
-            goal.opt[i] = True
-            continue
-        if i == goal.best_node:
-            # never lose the current solution: switch only to a checked, valid edge
-            old = (goal.cost[i], goal.pen[i], goal.tf[i], goal.lam[i].copy(),
-                   goal.xf[i].copy(), int(goal.kind[i]))
-            goal.set(i, edge, True)
-            if not goal._validate(i):
-                goal.set(i, old, True)
-                goal.status[i] = VALID
-        else:
-            goal.set(i, edge, True)
-            goal.status[i] = UNKNOWN
+                goal.set(i, edge, True)
+                goal.status[i] = UNKNOWN

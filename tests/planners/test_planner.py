@@ -9,9 +9,11 @@ import pytest
 
 from kinorrt.world.geometry import Sphere, World
 from kinorrt.planners.core import make_planner
+from kinorrt.planners.goal import GoalEdges
 from kinorrt.problem.load import Goal, Problem
 from kinorrt.result import Status
 from kinorrt.settings import PLANNERS, Budget, PlannerSettings
+from kinorrt.steering.protocol import SteerKind
 
 
 # ---------------------------------------------------------------- test doubles
@@ -233,7 +235,7 @@ def test_fake_non_nilpotent_uses_sampled_checks():
 def test_fake_shrinking_radius_and_bad_args():
     p = fake_planner("kino", 0, shrinking_radius=True, gamma=5.0)
     p.solve(Budget(nodes=200))
-    assert p._radius() < 2.0
+    assert p.near_radius() < 2.0
     with pytest.raises(ValueError, match="unknown planner"):
         make_planner("rrt", SingleIntegrator(), fake_problem(), np.random.default_rng(0))
     with pytest.raises(TypeError, match="Generator"):
@@ -460,10 +462,8 @@ def test_fused_cost_bound_matches_the_general_path(model_name):
 
 
 def test_goal_region_on_floats():
-    from kinorrt.planners.goal import GoalEdges
     goal = Goal(state=np.array([1.0, 2.0, 0.0]), tolerance=np.array([0.5, 0.5, np.inf]))
-    planner = SimpleNamespace(tree=SimpleNamespace(cap=4))
-    g = GoalEdges(planner, goal, SingleIntegrator(), "pff", "pff")
+    g = GoalEdges(SimpleNamespace(cap=4), goal, SingleIntegrator(), SteerKind.PFF, SteerKind.PFF)
     assert g.in_region(np.array([1.5, 1.5, 7.0])) and g.in_region([1.0, 2.0, -1e9])
     assert not g.in_region(np.array([1.5000001, 2.0, 0.0]))
     assert not g.in_region(np.array([np.nan, 2.0, 0.0]))

@@ -1,0 +1,60 @@
+"""Arrival-time policies of new edges (`kinorrt.planners.parts.ArrivalTime`).
+
+* `OptimalArrival` -- every edge is steered at its optimal arrival time (global over tf > 0);
+  the ChooseParent and Rewire cost tests apply.
+* `HeuristicArrival` -- the paper's delayed variants (section IV-A): edges are grown at the
+  heuristic arrival time ``tf = max(|dz| / avg_speed, MIN_TF)`` (distance in the sampled
+  subspace, `model.cost_at`, no root finding) and marked not optimal; every ``update_every``
+  nodes, and once at the end of `solve`, `kinorrt.planners.update.DelayedUpdate` re-solves
+  them at their optimal times. Fixed-time evaluations cost less than the cost tests, so
+  those are not used (``uses_bounds`` False).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+MIN_TF = 1e-6          # floor of the heuristic arrival time (coincident points)
+
+
+class OptimalArrival:
+    optimal = True
+    uses_bounds = True
+
+    def steer(self, edges, kind, x0, target, dist):
+        return edges.steer(kind, x0, target)
+
+    def times(self, dist):
+        return None
+
+    def grown(self, n: int) -> None:
+        pass
+
+    def finish(self) -> None:
+        pass
+
+
+class HeuristicArrival:
+    optimal = False
+    uses_bounds = False
+
+    def __init__(self, avg_speed: float, update_every: int, update):
+        self.speed = float(avg_speed)
+        self.every = int(update_every)
+        self.update = update
+
+    def times(self, dist):
+        """The heuristic arrival times of edges spanning sampled distances ``dist``."""
+        return np.maximum(dist / self.speed, MIN_TF)
+
+    def time(self, dist: float) -> float:
+        return max(dist / self.speed, MIN_TF)
+
+    def steer(self, edges, kind, x0, target, dist):
+        return edges.steer_at(kind, x0, target, self.times(dist))
+
+    def grown(self, n: int) -> None:
+        if n % self.every == 0:
+            self.update.run()
+
+    def finish(self) -> None:
+        self.update.run()

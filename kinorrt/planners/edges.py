@@ -1,0 +1,120 @@
+"""The closed-form edge solver: batched steering, the edge check, and how accepted edges
+enter the tree (`kinorrt.planners.parts.EdgeSolver`).
+
+Edges are checked exactly with ``checker.poly_valid(*model.poly(x0, lam, tf), tf)`` for
+nilpotent models (through `kinorrt.kernels.EdgeKernel` when it is enabled), else by dense
+sampling of `model.trajectory` every SAMPLED_DT seconds (``checker.sampled_valid``, which
+inflates obstacles by speed x half the step; the speed bound is SPEED_MARGIN times the
+largest centre speed at the samples -- a heuristic bound, not a proof, for smooth edges
+sampled this densely).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from kinorrt.planners.counts import Count
+from kinorrt.planners.parts import ParentChoice
+from kinorrt.steering.protocol import SteerKind
+
+SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
+SPEED_MARGIN = 1.5     # sampled checks: bound on the centre speed = 1.5 x the sampled maximum
+
+
+class ClosedFormEdges:
+    """Steering and edge checks on a `ClosedFormSteering` model, counted in ``counts``;
+    accepted edges are the closed form's."""
+
+    def __init__(self, model, checker, position, counts: dict, tree, edge_kernel=None):
+        self.model, self.checker, self.counts, self.tree = model, checker, counts, tree
+        self.position = np.asarray(position)
+        self.edge_kernel = edge_kernel
+        self.nilpotent = bool(model.nilpotent)
+
+    # ---------------------------------------------------------------- steering
+    def steer(self, kind, x0, target):
+        """Batched steering at the optimal arrival times."""
+        c = self.counts
+        c[Count.STEER_CALLS] += 1
+        c[Count.CANDIDATES] += len(x0)
+        return self.model.steer(kind, x0, target)
+
+    def steer_at(self, kind, x0, target, tf):
+        """Batched steering at the arrival times ``tf``."""
+        c = self.counts
+        c[Count.STEER_CALLS] += 1
+        c[Count.CANDIDATES] += len(x0)
+        return self.model.cost_at(kind, x0, target, tf)
+
+    # ---------------------------------------------------------------- checks
+    def valid(self, x0, lam, tf) -> bool:
+        """Collision and bound check of the edge from x0 with costate lam, duration tf."""
+        c = self.counts
+        c[Count.COLLISION_CHECKS] += 1
+        ek = self.edge_kernel
+        if ek is not None:
+            ok = ek.valid(x0, lam, tf)
+            if ok is not None:
+                if not ok:
+                    c[Count.EDGES_REJECTED] += 1
+                return ok
+        if self.nilpotent:
+            ok = self.poly_valid(x0, lam, tf)
+        else:
+            t = np.linspace(0.0, tf, max(2, int(math.ceil(tf / SAMPLED_DT)) + 1))
+            x, u = self.model.trajectory(x0, lam, tf, t)
+            ok = self.checker.sampled_valid(t, x, u, SPEED_MARGIN * self.speed(x, u, t))
+        if not ok:
+            c[Count.EDGES_REJECTED] += 1
+        return bool(ok)
+
+    def poly_valid(self, x0, lam, tf) -> bool:
+        """`EdgeChecker.poly_valid` of the polynomial edge (nilpotent models)."""
+        cx, cu = self.model.poly(x0, lam, tf)
+        return self.checker.poly_valid(cx, cu, tf)
+
+    def speed(self, x, u, t) -> float:
+        """Largest speed of the robot centre at the samples, from the dynamics
+        (p' = A_p x + B_p u + c_p)."""
+        pos = self.position
+        m = self.model
+        pdot = x @ m.A[pos].T + u @ m.B[pos].T + m.c[pos]
+        return float(np.max(np.linalg.norm(pdot, axis=1))) if len(pdot) else 0.0
+
+    # ---------------------------------------------------------------- EdgeSolver
+    def accept_parent(self, kind, x0, x, b, q):
+        """(valid, None): row q of a ChooseParent batch passes the edge check."""
+        return self.valid(x0, b.lam[q], b.tf[q]), None
+
+    def add_node(self, state, choice: ParentChoice, parent: int, kind: SteerKind,
+                 x, optimal: bool) -> int:
+        b, q = choice.batch, choice.row
+        return self.tree.add(state, parent, float(b.running[q]), float(b.tf[q]), b.lam[q],
+                             kind.code, float(b.penalty[q]), optimal)
+
+    def rewire(self, goal, i, x, others, x_others, b, k, c_others, optimal: bool):
+        """Re-parent the nodes ``others`` (costs ``c_others``, looked up when None) to node i
+        where the fixed edge (rows 0..k-1 of b) is cheaper and valid, cheapest first."""
+        tree = self.tree
+        cost_i = tree.cost[i]
+        newc = cost_i + b.cost[:k]
+        better = (newc < (tree.cost[others] if c_others is None else c_others)).nonzero()[0]
+        if not len(better):
+            return
+        for q in better[np.argsort(newc[better], kind="stable")].tolist():
+            node = int(others[q])
+            c = float(b.cost[q])
+            if not (c > 0 and cost_i + c < tree.cost[node]):
+                continue   # an earlier rewire in this loop already lowered it
+            if self.valid(x, b.lam[q], b.tf[q]):
+                sub = tree.set_edge(node, i, float(b.running[q]), float(b.tf[q]), b.lam[q],
+                                    0, 0.0, optimal)
+                self.counts[Count.REWIRES] += 1
+                goal.offer(sub)
+
+    def goal_valid(self, goal, i: int) -> bool:
+        return self.valid(self.tree.states[i], goal.lam[i], goal.tf[i])
+
+    def goal_added(self, goal, i: int) -> None:
+        """Nothing to do: closed-form goal edges are checked lazily."""
