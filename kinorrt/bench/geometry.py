@@ -22,6 +22,7 @@ import numpy as np
 from kinorrt.flags import int_list, nonnegative_int, positive_int
 from kinorrt.problem.load import load_problem
 from kinorrt.steering.model import load_model
+from kinorrt.steering.protocol import SteerKind
 from kinorrt.world import geometry, nearest
 
 SIZES = (1000, 10000, 100000)
@@ -74,7 +75,7 @@ def _edges(problem, model, count, rng):
     delta = x1[:, pos] - x0[:, pos]
     far = np.linalg.norm(delta, axis=1, keepdims=True) / step
     x1[:, pos] = x0[:, pos] + delta / np.maximum(far, 1.0) * rng.uniform(0.2, 1.0, (count, 1))
-    b = model.steer("fixed", x0, x1)
+    b = model.steer(SteerKind.FIXED, x0, x1)
     edges = []
     for i in range(count):
         if np.isfinite(b.tf[i]) and b.tf[i] > 0:

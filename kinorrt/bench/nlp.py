@@ -31,6 +31,7 @@ from kinorrt.planners import make_planner
 from kinorrt.problem.load import load_problem
 from kinorrt.settings import Budget
 from kinorrt.steering.model import load_model
+from kinorrt.steering.protocol import SteerKind
 from kinorrt.world.geometry import EdgeChecker
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -67,7 +68,7 @@ def _linear_model(name: str):
     """The closed form of a bundled linear model, or None when it does not load or run."""
     try:
         model = load_model(name)
-        model.steer("pff", np.zeros(model.n), np.ones(len(model.sampled)))
+        model.steer(SteerKind.PFF, np.zeros(model.n), np.ones(len(model.sampled)))
         return model
     except Exception as exc:   # noqa: BLE001 - the bench just runs cold without it
         print(f"  (no closed-form warm start: {name}: {exc})")
@@ -91,7 +92,7 @@ def _quad_pairs(rng, count):
 
 def _measure(nlp: NlpSteer, model, kind: str, pairs) -> dict:
     rows = {"cold": [], "warm": []}
-    targets = [x1 if kind == "fixed" else x1[nlp.sampled] for _, x1 in pairs]
+    targets = [x1 if kind == SteerKind.FIXED else x1[nlp.sampled] for _, x1 in pairs]
     nlp.solve(kind, pairs[0][0], targets[0])        # builds the solver: not timed
     worst = 0.0
     for (x0, _), target in zip(pairs, targets):
@@ -121,8 +122,8 @@ def repair_path(nlp: NlpSteer, model, path, checker, position, keep_states=True)
     Returns (all edges accepted, running cost of the NLP path, NLP seconds)."""
     x, cost, seconds = np.asarray(path[0].x0, dtype=float), 0.0, 0.0
     for edge in path:
-        kind = "fixed" if keep_states else edge.kind
-        target = edge.x1 if kind == "fixed" else edge.x1[nlp.sampled]
+        kind = SteerKind.FIXED if keep_states else edge.kind
+        target = edge.x1 if kind == SteerKind.FIXED else edge.x1[nlp.sampled]
         e = accept_edge(nlp, model, kind, x, target, checker, position)
         seconds = nlp.stats.seconds
         if e is None:

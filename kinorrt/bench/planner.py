@@ -26,6 +26,7 @@ import numpy as np
 from kinorrt.flags import (choice_list, csv_list, int_list, positive_float,
                                positive_int)
 from kinorrt.planners import make_planner
+from kinorrt.planners.counts import Count
 from kinorrt.problem.load import load_problem
 from kinorrt.settings import PLANNERS, Budget
 from kinorrt.steering.model import load_model
@@ -124,8 +125,8 @@ def quality(problems, planners, seeds, nodes=None, out=print, numpy_too=False):
                 cpus.append(cpu)
                 costs.append(res.cost)
                 solved += res.solved
-                steer.append(res.counts["steer_calls"] / res.nodes)
-                checks.append(res.counts["collision_checks"] / res.nodes)
+                steer.append(res.counts[Count.STEER_CALLS] / res.nodes)
+                checks.append(res.counts[Count.COLLISION_CHECKS] / res.nodes)
             paper = PAPER.get((pname, name))
             rows.append((pname, name, n, statistics.median(walls), statistics.median(cpus),
                          statistics.median(costs),
@@ -171,11 +172,11 @@ def scale(sizes, gamma=None, seed=0, out=print):
         lo, hi = int(0.9 * n), int(1.1 * n)
         planner.solve(Budget(nodes=lo))
         t = time.perf_counter()
-        steer0 = planner.counts["candidates"]
+        steer0 = planner.counts[Count.CANDIDATES]
         res = planner.solve(Budget(nodes=hi))
         dt = time.perf_counter() - t
         per = dt / (hi - lo)
-        cand = (planner.counts["candidates"] - steer0) / (hi - lo)
+        cand = (planner.counts[Count.CANDIDATES] - steer0) / (hi - lo)
         rows.append((n, per * 1e6, planner.near_radius(), cand, res.cost))
         out(f"  n = {n:>7}: {per * 1e6:8.1f} us/node   radius {planner.near_radius():.3f}   "
             f"{cand:6.1f} steered candidates/node   best cost {res.cost:.2f}")

@@ -15,6 +15,7 @@ from threadpoolctl import threadpool_limits
 from kinorrt.flags import nonnegative_int, positive_int
 from kinorrt.steering.model import load_model
 from kinorrt.steering.numeric import NumericSteer
+from kinorrt.steering.protocol import SteerKind
 
 DEFAULT_MODELS = ("double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
                   "double_integrator_drag_2d")
@@ -36,7 +37,7 @@ def _pairs(model, kind, K, rng):
     x1 = rng.uniform(-1, 1, (K, model.n))
     x0[:, samp] = rng.uniform(0, 20, (K, len(samp)))
     x1[:, samp] = x0[:, samp] + rng.uniform(-4, 4, (K, len(samp)))
-    return x0, (x1 if kind == "fixed" else x1[:, samp])
+    return x0, (x1 if kind == SteerKind.FIXED else x1[:, samp])
 
 
 def _median_time(fn, repeats):

@@ -41,6 +41,7 @@ from kinorrt.nlp.edge import NlpEdge, NlpGuess  # noqa: F401 - also kinorrt.nlp.
 from kinorrt.nlp.verify import (  # noqa: F401 - re-exported: the old import paths
     EdgeCheck, Verification, _Evaluator, accept_edge, check_edge, closed_form_guess,
     dense_states, dense_trajectory, end_state_error, verify_edge)
+from kinorrt.steering.protocol import SteerKind
 
 
 F_FILE = "nlp_f.casadi"
@@ -131,7 +132,8 @@ class NlpSteer:
             if np.any(lo > hi):
                 raise UsageError(f"{what}_lower", f"exceeds {what}_upper: {lo} > {hi}")
         self.settings = settings or NlpSettings()
-        self.kinds = ("fixed", "pff") + (("pffs",) if self.S is not None else ())
+        self.kinds = (SteerKind.FIXED, SteerKind.PFF) + ((SteerKind.PFFS,) if self.S is not None
+                                                             else ())
         self.stats = NlpStats()
         self._solvers: dict[str, ca.Function] = {}
 
@@ -169,7 +171,7 @@ class NlpSteer:
         tf = ca.SX.sym("tf")
         X, U = ca.SX.sym("X", n, N + 1), ca.SX.sym("U", m, N + 1)
         x0 = ca.SX.sym("x0", n)
-        target = ca.SX.sym("target", n if kind == "fixed" else len(self.sampled))
+        target = ca.SX.sym("target", n if kind == SteerKind.FIXED else len(self.sampled))
         h = tf / N
         step, R = self._step(), ca.DM(self.R)
         g = [X[:, 0] - x0]
@@ -179,9 +181,9 @@ class NlpSteer:
             a, b = U[:, k], U[:, k + 1]
             energy += ca.bilin(R, a, a) + ca.bilin(R, a, b) + ca.bilin(R, b, b)
         xN = X[:, N]
-        g.append(xN - target if kind == "fixed" else xN[self.sampled.tolist()] - target)
+        g.append(xN - target if kind == SteerKind.FIXED else xN[self.sampled.tolist()] - target)
         J = tf + h / 3 * energy
-        if kind == "pffs":
+        if kind == SteerKind.PFFS:
             x2 = xN[self.free.tolist()]
             J += 0.5 * ca.bilin(ca.DM(self.S), x2, x2)
         nlp = {"x": ca.vertcat(tf, ca.vec(X), ca.vec(U)), "p": ca.vertcat(x0, target),
@@ -210,8 +212,8 @@ class NlpSteer:
     def _initial(self, kind, x0, target, warm) -> np.ndarray:
         """Decision vector [tf, vec(X), vec(U)] from a warm start or a straight line."""
         if warm is None:
-            xf = target.copy() if kind == "fixed" else x0.copy()
-            if kind != "fixed":
+            xf = target.copy() if kind == SteerKind.FIXED else x0.copy()
+            if kind != SteerKind.FIXED:
                 xf[self.sampled] = target
             tf = self.settings.tf_guess or 1.0 + float(np.linalg.norm(
                 xf[self.sampled] - x0[self.sampled]))
@@ -238,7 +240,8 @@ class NlpSteer:
         malformed arguments raise UsageError."""
         solver = self._solver(kind)
         x0 = _vector(x0, self.n, "x0", 0.0)
-        target = _vector(target, self.n if kind == "fixed" else len(self.sampled), "target", 0.0)
+        width = self.n if kind == SteerKind.FIXED else len(self.sampled)
+        target = _vector(target, width, "target", 0.0)
         w0 = self._initial(kind, x0, target, warm)
         lbx, ubx = self._bounds()
         p = np.concatenate([x0, target])
@@ -263,7 +266,7 @@ class NlpSteer:
         quad = lambda p, q: np.einsum("ki,ij,kj->k", p, self.R, q)  # noqa: E731
         running = tf + h / 3 * float(np.sum(quad(a, a) + quad(a, b) + quad(b, b)))
         penalty = 0.0
-        if kind == "pffs":
+        if kind == SteerKind.PFFS:
             x2 = X[-1, self.free]
             penalty = 0.5 * float(x2 @ self.S @ x2)
         success = status == SUCCESS_STATUS and bool(np.all(np.isfinite(w)))

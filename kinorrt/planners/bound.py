@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from kinorrt.errors import UsageError
+from kinorrt.steering.protocol import ClosedFormSteering
 from kinorrt.world.bernstein import bernstein, mm, subdivided
 
 SAFETY = 1e-6          # relative margin: prune only when the bound clears the slack by it
@@ -124,12 +125,12 @@ class CostBound:
             self._sbr = np.repeat(self._sb, self._r, axis=0)                  # (D*D*r, nb)
 
     @classmethod
-    def for_model(cls, model, rows):
-        if not getattr(model, "nilpotent", False) or not all(
-                hasattr(model, k) for k in ("A", "B", "R")):
+    def for_model(cls, model: ClosedFormSteering, rows):
+        """The bound of a nilpotent closed-form model's edges to ``rows``, or None."""
+        if not model.nilpotent:
             return None
         try:
-            return cls(model.A, model.B, model.R, getattr(model, "c", None), rows)
+            return cls(model.A, model.B, model.R, model.c, rows)
         except (ValueError, np.linalg.LinAlgError):
             return None
 

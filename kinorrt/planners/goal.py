@@ -6,11 +6,12 @@ a rewire or a delayed update lowers the node's cost). The best solution is
 ``min_i cost[i] + goal_cost[i]`` over nodes with a valid goal edge; node costs only ever
 decrease, so `offer` on the nodes whose cost changed keeps it exact.
 
-Goal rule (``mode``, a `SteerKind`): FIXED -- fixed-final-state steering to the goal state (the goal's
-free-able components all have tolerance 0, or the planner is Kinodynamic RRT*); PFF --
-PFF steering to the goal's sampled part, accepted when the reached free state lies within
-the goal tolerance (always, for infinite tolerances), else the fixed edge to the goal state.
-A node that already lies in the goal region is a solution with no extra edge (kind -1).
+Goal rule (``mode``, a `SteerKind`): FIXED -- fixed-final-state steering to the goal state
+(the goal's free-able components all have tolerance 0, or the planner is Kinodynamic RRT*);
+PFF -- PFF steering to the goal's sampled part, accepted when the reached free state lies
+within the goal tolerance (always, for infinite tolerances), else the fixed edge to the goal
+state. A node that already lies in the goal region is a solution with no extra edge (kind
+-1).
 """
 from __future__ import annotations
 

@@ -21,15 +21,15 @@ not necessarily the best on f.
 mode "every": every candidate edge is solved on f and ranked by its NLP cost; the closed
 form only orders the solves and warm-starts them. Pruning is exact for f: an NLP edge costs
 at least tf_min > 0, so a ChooseParent candidate with cost-to-come + tf_min >= the best
-valid total so far, and a rewire target with slack <= tf_min, is not solved. The
-closed-form cost bounds (`kinorrt.planners.bound`) do not bound costs on f and are not used. Goal
-edges are solved on f when the node is added (one solve per node), checked lazily.
+valid total so far, and a rewire target with slack <= tf_min, is not solved. The closed-form
+cost bounds (`kinorrt.planners.bound`) do not bound costs on f and are not used. Goal edges
+are solved on f when the node is added (one solve per node), checked lazily.
 
-Counts (`kinorrt.planners.counts.Count`, in ``planner.counts``): nlp_solves, nlp_failures (ipopt did not converge),
-nlp_unverified, nlp_invalid (collision or bounds on dense samples), nlp_rejected (edges
-dropped for any of these three reasons), nlp_not_better (a converged edge that does not
-improve: rewires, goal tolerance), nlp_cold (no closed-form warm start), nlp_seconds,
-nlp_iterations. The delayed planners have no NLP mode.
+Counts (`kinorrt.planners.counts.Count`, in ``planner.counts``): nlp_solves, nlp_failures
+(ipopt did not converge), nlp_unverified, nlp_invalid (collision or bounds on dense
+samples), nlp_rejected (edges dropped for any of these three reasons), nlp_not_better (a
+converged edge that does not improve: rewires, goal tolerance), nlp_cold (no closed-form
+warm start), nlp_seconds, nlp_iterations. The delayed planners have no NLP mode.
 """
 from __future__ import annotations
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 
+from kinorrt.planners.counts import Count
 from kinorrt.result import Edge, Result, Status
 from kinorrt.steering.protocol import SteerKind
 
@@ -31,7 +32,7 @@ def build_result(planner, status: Status) -> Result:
                              dense=None if nlp is None else nlp.dense(nlp.goal.get(b))))
         cost = float(tree.cost[b] + goal.cost[b])
     counts = dict(planner.counts)
-    counts["goal_checks"] = goal.checks
+    counts[Count.GOAL_CHECKS] = goal.checks
     for k, v in getattr(planner.checker, "counts", {}).items():
         counts[f"checker_{k}"] = v
     n = tree.n

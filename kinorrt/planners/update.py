@@ -65,7 +65,7 @@ class DelayedUpdate:
         k = len(gidx)
         fixed = edges.steer(SteerKind.FIXED, x0, np.repeat(goal.state[None, :], k, axis=0))
         pff = edges.steer(self.pff_kind, x0, np.repeat(goal.z[None, :], k, axis=0)) \
-            if goal.mode == "pff" else None
+            if goal.mode == SteerKind.PFF else None
         for q in range(k):
             i = int(gidx[q])
             edge = goal.pick(pff, q, fixed, q)

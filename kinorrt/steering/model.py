@@ -16,6 +16,8 @@ import numpy as np
 
 from kinorrt.steering import artifacts
 from kinorrt.errors import ArtifactError, UsageError
+from kinorrt.errors import ArtifactError
+from kinorrt.steering.protocol import SteerKind
 
 _WARNED = {"no_compiler": False}
 
@@ -167,7 +169,7 @@ class Model:
     def _target_width(self, kind: str) -> int:
         if kind not in self.kinds:
             raise UsageError("kind", f"expected one of {self.kinds}, got {kind!r}")
-        return self.n if kind == "fixed" else len(self.sampled)
+        return self.n if kind == SteerKind.FIXED else len(self.sampled)
 
     def steer(self, kind: str, x0, target) -> SteerBatch:
         """Optimal arrival time (global over tf > 0), cost, costate and final state."""

@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import linalg, optimize
 
+from kinorrt.steering.protocol import SteerKind
+
 
 class NumericSteer:
     def __init__(self, model):
@@ -26,12 +28,12 @@ class NumericSteer:
         with np.errstate(over="ignore", invalid="ignore"):   # e^{-A^T t} overflows at large t
             G = E[:n, n:2 * n] @ phi.T
         xbar = phi @ x0 + E[:n, 2 * n]
-        if kind == "fixed":
+        if kind == SteerKind.FIXED:
             d = target - xbar
             return t + d @ np.linalg.solve(G, d)
         W = np.linalg.inv(G)
         i1, i2 = mdl.sampled, mdl.free
-        S = mdl.S if (kind == "pffs" and mdl.S is not None) else np.zeros((len(i2),) * 2)
+        S = mdl.S if (kind == SteerKind.PFFS and mdl.S is not None) else np.zeros((len(i2),) * 2)
         e1 = target - xbar[i1]
         x2 = np.linalg.solve(2 * W[np.ix_(i2, i2)] + S,
                              2 * W[np.ix_(i2, i2)] @ xbar[i2] - 2 * W[np.ix_(i2, i1)] @ e1)

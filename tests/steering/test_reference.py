@@ -3,6 +3,11 @@ import numpy as np
 import pytest
 
 import kinorrt
+from kinorrt.errors import ProblemError
+from kinorrt.nlp.solver import load_nlp
+from kinorrt.steering.artifacts import locate
+from kinorrt.steering.model import load_model
+from kinorrt.steering.protocol import ClosedFormSteering, SteerKind, Steering, check_steering
 from reference import NumericModel
 from regimes import REGIMES, pairs
 
@@ -82,3 +87,21 @@ def check_global(name, kind, regime, count, seed):
 @pytest.mark.parametrize("regime", REGIMES)
 def test_global_optimum_sweep_10000(name, kind, regime):
     check_global(name, kind, regime, 10000, seed=2026)
+
+
+def test_model_and_nlp_steering_satisfy_the_steering_protocol():
+    """The generated Model is a ClosedFormSteering and the NLP steering a Steering; the
+    kinds are SteerKind values; a model lacking protocol attributes is a typed error."""
+    m = load_model("double_integrator_2d")
+    assert isinstance(m, ClosedFormSteering) and isinstance(m, Steering)
+    assert [SteerKind(k) for k in m.kinds] == [SteerKind.FIXED, SteerKind.PFF]
+    nlp = load_nlp(locate("quadrotor_nonlinear"))
+    assert isinstance(nlp, Steering) and not isinstance(nlp, ClosedFormSteering)
+    assert SteerKind.PFFS in nlp.kinds and f"{SteerKind.PFFS}_opt" == "pffs_opt"
+    assert [SteerKind.of_code(k.code) for k in SteerKind] == list(SteerKind)
+
+    class Half:
+        n, m, sampled, free, kinds, R = 2, 1, [0], [1], ("fixed",), [[1.0]]
+    with pytest.raises(ProblemError, match="lacks A, B, c, nilpotent, steer"):
+        check_steering(Half())
+    check_steering(Half(), closed_form=False)
