@@ -6,7 +6,8 @@ from dataclasses import dataclass, fields
 
 from kinorrt.errors import SettingsError
 
-PLANNERS = ("kino", "kinodynamic", "kino-delayed", "kinodynamic-delayed")
+PAPER_PLANNERS = ("kino", "kinodynamic", "kino-delayed", "kinodynamic-delayed")
+PLANNERS = PAPER_PLANNERS + ("kino-informed",)     # the converging planner (issue 14)
 
 
 @dataclass(frozen=True)

@@ -53,13 +53,6 @@ KNOWN = {
     ("kinorrt.kernels", "kinorrt.world.polynomial"),
     ("kinorrt.kernels", "kinorrt.world.bernstein"),
     ("kinorrt.kernels", "kinorrt.planners.exact"),
-    # h-parts: planners/core.py wires its parts inside functions (being split into parts).
-    ("kinorrt.planners.core", "kinorrt.world.geometry"),
-    ("kinorrt.planners.core", "kinorrt.world.nearest"),
-    ("kinorrt.planners.core", "kinorrt.kernels"),
-    ("kinorrt.planners.core", "kinorrt.planners.nlp"),
-    ("kinorrt.planners.core", "kinorrt.planners.kernels"),
-    ("kinorrt.planners.core", "kinorrt.planners.update"),
 }
 
 

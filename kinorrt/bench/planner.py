@@ -28,7 +28,7 @@ from kinorrt.flags import (choice_list, csv_list, int_list, positive_float,
 from kinorrt.planners import make_planner
 from kinorrt.planners.counts import Count
 from kinorrt.problem.load import load_problem
-from kinorrt.settings import PLANNERS, Budget
+from kinorrt.settings import PAPER_PLANNERS, PLANNERS, Budget
 from kinorrt.steering.model import load_model
 
 PAPER = {("di2d", "kinodynamic"): (4000, 8.17, 25.72), ("di2d", "kino"): (4000, 7.64, 16.42),
@@ -46,8 +46,8 @@ SCALE_GAMMA = 20.0
 def add_arguments(parser):
     parser.add_argument("--problems", type=csv_list, default=["di2d", "quadrotor"],
                         help="comma-separated bundled problems (default di2d,quadrotor)")
-    parser.add_argument("--planners", type=choice_list(PLANNERS), default=list(PLANNERS),
-                        help="comma-separated planners (default all four)")
+    parser.add_argument("--planners", type=choice_list(PLANNERS), default=list(PAPER_PLANNERS),
+                        help="comma-separated planners (default the paper's four)")
     parser.add_argument("--nodes", type=positive_int, default=None,
                         help="node budget (default 4000 for di2d/di3d, 2000 for quadrotor)")
     parser.add_argument("--seeds", type=positive_int, default=10, help="seeds 0..N-1 (default 10)")

@@ -24,6 +24,7 @@ Method (direct transcription, nilpotent A only):
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -127,7 +128,7 @@ def _box_face(p, lo, hi):
     return (i - d, 1) if i >= d else (i, -1)
 
 
-def _solve(model, problem, X0, U0, T0, margin):
+def _solve(model, problem, X0, U0, T0, margin, max_iter=MAX_ITER):
     """One ipopt solve from the guess (X0, U0, T0); returns (X, U, h, status)."""
     world, pos = problem.world, np.asarray(problem.position, int)
     N, n = U0.shape[0], model.n
@@ -181,7 +182,7 @@ def _solve(model, problem, X0, U0, T0, margin):
     opti.set_initial(U, U0.T)
     opti.set_initial(T, T0)
     opti.solver("ipopt", {"print_time": False},
-                {"print_level": 0, "sb": "yes", "max_iter": MAX_ITER, "tol": 1e-10,
+                {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": 1e-10,
                  "acceptable_tol": 1e-8, "constr_viol_tol": 1e-10})
     try:
         sol = opti.solve()
@@ -213,11 +214,12 @@ def verify(model, problem, X, U, h, checker=None) -> tuple[bool, float]:
     return ok, cost
 
 
-def _from_guess(model, problem, X0, U0, T0, checker=None) -> Refined:
+def _from_guess(model, problem, X0, U0, T0, checker=None, margins=MARGINS,
+                max_iter=MAX_ITER) -> Refined:
     checker = checker or EdgeChecker.for_problem(problem)     # one for every margin
     last = None
-    for margin in MARGINS:
-        X, U, h, status = _solve(model, problem, X0, U0, T0, margin)
+    for margin in margins:
+        X, U, h, status = _solve(model, problem, X0, U0, T0, margin, max_iter)
         valid, cost = verify(model, problem, X, U, h, checker)
         last = Refined(X, U, h, cost, valid, margin, status)
         if valid:
@@ -225,13 +227,23 @@ def _from_guess(model, problem, X0, U0, T0, checker=None) -> Refined:
     return last
 
 
-def refine(path, model, problem, intervals: int = INTERVALS, checker=None) -> Refined:
-    """Optimise a planner path (a list of closed-form `Edge`s) within its route."""
+def refine(path, model, problem, intervals: int = INTERVALS, checker=None,
+           margins=MARGINS, max_iter: int = MAX_ITER) -> Refined:
+    """Optimise a planner path (a list of closed-form `Edge`s) within its route; the
+    obstacle ``margins`` are tried in turn until the result verifies (ipopt stops after
+    ``max_iter`` iterations; the result is verified either way)."""
     if not path:
         raise UsageError("path", "expected a solution path with at least one edge")
     if any(getattr(e, "dense", None) is not None for e in path):
         raise UsageError("path", "refinement needs closed-form edges (no NLP edges)")
     nilpotency(model)
+    X0, U0, T = path_guess(path, model, intervals)
+    return _from_guess(model, problem, X0, U0, T, checker, margins, max_iter)
+
+
+def path_guess(path, model, intervals: int):
+    """(X0, U0, T): a path of closed-form edges sampled at the knots (states) and the
+    interval midpoints (controls) of ``intervals`` equal intervals of its duration T."""
     T = float(sum(e.tf for e in path))
     ends = np.cumsum([0.0] + [float(e.tf) for e in path])
     tk = np.linspace(0.0, T, intervals + 1)
@@ -245,7 +257,7 @@ def refine(path, model, problem, intervals: int = INTERVALS, checker=None) -> Re
                 x, u = model.trajectory(np.asarray(e.x0, float), np.asarray(e.lam, float),
                                         float(e.tf), np.clip(t_all[sel] - ends[k], 0, e.tf))
                 out[sel] = (x, u)[col]
-    return _from_guess(model, problem, X0, U0, T, checker)
+    return X0, U0, T
 
 
 def optimise_route(via, model, problem, intervals: int = INTERVALS, speed: float = 1.5,
@@ -271,3 +283,126 @@ def optimise_route(via, model, problem, intervals: int = INTERVALS, speed: float
     X0[-1] = problem.goal.state
     X0[:, pos] = np.stack([np.interp(s, arc, pts[:, i]) for i in range(pos.shape[0])], 1)
     return _from_guess(model, problem, X0, np.zeros((intervals, model.m)), T, checker)
+
+
+_ROUTES: dict = {}
+
+
+class RouteNlp:
+    """The transcription of `refine` built once for a model, a problem and an interval
+    count (the anytime planner refines many routes of one problem): the obstacle margin and
+    the box face kept per knot and midpoint (`_box_face` of the guess) are parameters, the
+    guess is the initial point, and each refinement is one call. Same constraints, cost and
+    verification as `refine`."""
+
+    def __init__(self, model, problem, intervals: int = INTERVALS, max_iter: int = MAX_ITER):
+        nilpotency(model)
+        self.model, self.problem, self.N = model, problem, int(intervals)
+        world, pos = problem.world, np.asarray(problem.position, int)
+        self.pos, self.world = pos, world
+        N, n, d = self.N, model.n, len(pos)
+        opti = ca.Opti()
+        X, U, T = opti.variable(n, N + 1), opti.variable(model.m, N), opti.variable()
+        margin = opti.parameter()
+        nb = len(world._blo)
+        faces = opti.parameter(d + 1, max(1, 2 * N * nb))     # per point and box: normal, offset
+        h = T / N
+        Ad, Bd, cd = _discretise(model, h)
+        Ah, Bh, ch = _discretise(model, h / 2)
+        R = ca.DM(np.asarray(model.R, float))
+        opti.minimize(T + h * sum(ca.bilin(R, U[:, k], U[:, k]) for k in range(N)))
+        opti.subject_to(X[:, 0] == ca.DM(problem.start))
+        pts = []
+        for k in range(N):
+            opti.subject_to(X[:, k + 1] == ca.mtimes(Ad, X[:, k]) + ca.mtimes(Bd, U[:, k]) + cd)
+            pts += [X[:, k + 1], ca.mtimes(Ah, X[:, k]) + ca.mtimes(Bh, U[:, k]) + ch]
+        slo, shi = np.asarray(problem.state_lower, float), np.asarray(problem.state_upper, float)
+        bounded = np.flatnonzero(np.isfinite(slo) | np.isfinite(shi))
+        for q, x in enumerate(pts):
+            p = x[list(pos)]
+            for c, r in zip(world._sc, world._sr):
+                opti.subject_to(ca.sumsqr(p - ca.DM(c)) >= (r + margin) ** 2)
+            for b in range(nb):
+                f = faces[:, q * nb + b]
+                opti.subject_to(ca.dot(f[:d], p) - f[d] >= 0)
+            opti.subject_to(opti.bounded(world.lower, p, world.upper))
+            for i in bounded:
+                if np.isfinite(slo[i]):
+                    opti.subject_to(x[int(i)] >= slo[i])
+                if np.isfinite(shi[i]):
+                    opti.subject_to(x[int(i)] <= shi[i])
+        ulo, uhi = np.asarray(problem.input_lower, float), np.asarray(problem.input_upper, float)
+        for j in range(model.m):
+            if np.isfinite(ulo[j]):
+                opti.subject_to(U[j, :] >= ulo[j])
+            if np.isfinite(uhi[j]):
+                opti.subject_to(U[j, :] <= uhi[j])
+        g, tol = problem.goal.state, problem.goal.tolerance
+        for i in range(n):
+            if tol[i] == 0:
+                opti.subject_to(X[i, N] == g[i])
+            elif np.isfinite(tol[i]):
+                inner = tol[i] - 1e-6 * max(1.0, tol[i])
+                opti.subject_to(opti.bounded(g[i] - inner, X[i, N], g[i] + inner))
+        opti.subject_to(T >= 1e-3)
+        opti.solver("ipopt", {"print_time": False},
+                    {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": 1e-10,
+                     "acceptable_tol": 1e-8, "constr_viol_tol": 1e-10})
+        self._fn = opti.to_function("route", [X, U, T, margin, faces], [X, U, T])
+        self._nb, self._d = nb, d
+
+    @classmethod
+    def cached(cls, model, problem, intervals: int = INTERVALS,
+               max_iter: int = MAX_ITER) -> "RouteNlp":
+        """One transcription per model, problem content and size in this process (built
+        functions are reused like `kinorrt.steering.model.load_model`'s models)."""
+        w = problem.world
+        parts = [np.asarray(v, float).tobytes() for v in (
+            problem.start, problem.goal.state, problem.goal.tolerance, problem.state_lower,
+            problem.state_upper, problem.input_lower, problem.input_upper, problem.position,
+            w.lower, w.upper, w._sc, w._sr, w._blo, w._bhi, w._br, model.A, model.B, model.c,
+            model.R)]
+        key = (model.name, int(intervals), int(max_iter), hashlib.sha256(b"".join(parts))
+               .hexdigest())
+        if key not in _ROUTES:
+            _ROUTES[key] = cls(model, problem, intervals, max_iter)
+        return _ROUTES[key]
+
+    def _faces(self, X0) -> np.ndarray:
+        """Per knot and midpoint of the guess, per box: the separating face as normal, offset
+        (the inflated face of `_solve`, margin added as in `_solve`)."""
+        world, pos, nb, d, N = self.world, self.pos, self._nb, self._d, self.N
+        out = np.zeros((d + 1, max(1, 2 * N * nb)))
+        for k in range(N):
+            for j, xg in enumerate((X0[k + 1], 0.5 * (X0[k] + X0[k + 1]))):
+                for b, (lo, hi, r) in enumerate(zip(world._blo, world._bhi, world._br)):
+                    axis, side = _box_face(xg[pos], lo, hi)
+                    col = (2 * k + j) * nb + b
+                    out[axis, col] = side
+                    out[d, col] = side * (hi[axis] + r if side > 0 else lo[axis] - r)
+        return out
+
+    def solve(self, X0, U0, T0, margin: float):
+        """(X, U, h) from the guess, at ``margin``."""
+        faces = self._faces(X0)
+        if self._nb:        # the margin widens every face outwards, as in `_solve`
+            faces = faces.copy()
+            faces[-1] += margin
+        X, U, T = self._fn(X0.T, U0.T, T0, margin, faces)
+        n, m, N = self.model.n, self.model.m, self.N
+        return np.array(X).T.reshape(N + 1, n), np.array(U).T.reshape(N, m), float(T) / N
+
+    def refine(self, path, checker=None, margins=MARGINS) -> Refined:
+        """`refine` of a planner path with this prebuilt transcription."""
+        if not path:
+            raise UsageError("path", "expected a solution path with at least one edge")
+        X0, U0, T0 = path_guess(path, self.model, self.N)
+        checker = checker or EdgeChecker.for_problem(self.problem)
+        last = None
+        for margin in margins:
+            X, U, h = self.solve(X0, U0, T0, margin)
+            valid, cost = verify(self.model, self.problem, X, U, h, checker)
+            last = Refined(X, U, h, cost, valid, margin, "route_nlp")
+            if valid:
+                return last
+        return last

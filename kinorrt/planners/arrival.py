@@ -7,13 +7,34 @@
   subspace, `model.cost_at`, no root finding) and marked not optimal; every ``update_every``
   nodes, and once at the end of `solve`, `kinorrt.planners.update.DelayedUpdate` re-solves
   them at their optimal times. Fixed-time evaluations cost less than the cost tests, so
-  those are not used (``uses_bounds`` False).
+  those are not used (``uses_bounds`` False). Under speed bounds the heuristic speed is
+  lowered by `bounded_speed` (issue 14: with |v| <= 1 and avg_speed 1.5 nearly every
+  heuristic edge broke the bound and the tree never left the root).
 """
 from __future__ import annotations
 
 import numpy as np
 
 MIN_TF = 1e-6          # floor of the heuristic arrival time (coincident points)
+PEAK = 1.5             # peak / mean speed of the rest-to-rest minimum-energy edge (cubic)
+
+
+def bounded_speed(avg_speed: float, A, position, state_lower, state_upper) -> float:
+    """The heuristic mean speed under state bounds: ``avg_speed``, lowered to
+    ``vmax / PEAK`` where vmax is the smallest bound on a velocity component (a component
+    whose value drives a position's rate through A): a minimum-energy edge between states at
+    rest peaks at PEAK times its mean speed, so at the heuristic time
+    ``|dz| / speed`` it keeps |v| <= vmax. Unbounded velocities: ``avg_speed`` unchanged."""
+    A = np.asarray(A, float)
+    lo, hi = np.asarray(state_lower, float), np.asarray(state_upper, float)
+    vmax = np.inf
+    for p in np.asarray(position, int):
+        for k in np.flatnonzero(A[p]):
+            if k != p:
+                vmax = min(vmax, -lo[k], hi[k])
+    if not (np.isfinite(vmax) and vmax > 0):
+        return float(avg_speed)
+    return min(float(avg_speed), float(vmax) / PEAK)
 
 
 class OptimalArrival:

@@ -40,6 +40,8 @@ STAGE1 = 16            # ChooseParent candidates steered before the cost bound p
 CHUNK = 3              # ... with the exact test: the first batch steered (then doubling)
 SMALL = 4              # ... and at most this many candidates are steered at once, untested
 
+_FIXED, _PFF = SteerKind.FIXED, SteerKind.PFF     # bound once: Enum lookups are slow
+
 __all__ = ["MIN_TF", "STAGE1", "CHUNK", "SMALL", "PlainChoose", "StagedChoose", "ExactChoose",
            "KernelChooseAt", "PrunedRewire", "AllRewire", "KernelRewire", "Connect"]
 
@@ -262,7 +264,7 @@ class Connect:
                 targets = np.concatenate((x_others, goal.state[None, :])) if fixed_goal \
                     else x_others
                 x0 = np.repeat(x[None, :], k + fixed_goal, axis=0)
-                b = arrival.steer(edges, SteerKind.FIXED, x0, targets,
+                b = arrival.steer(edges, _FIXED, x0, targets,
                                   None if dg is None else
                                   (np.append(dist, dg) if fixed_goal else dist))
         if k:
@@ -272,7 +274,7 @@ class Connect:
             goal.set_reached(i)
         else:
             pff = None
-            if goal.mode == SteerKind.PFF:
+            if goal.mode is _PFF:
                 pff = arrival.steer(edges, self.pff_kind, x, goal.z,
                                     None if dg is None else np.array([dg]))
             goal.set(i, goal.pick(pff, 0, b, k), arrival.optimal)

@@ -1,4 +1,4 @@
-"""The four planners of `kinorrt.settings.PLANNERS`, one `solve(budget) -> Result` interface.
+"""The planners of `kinorrt.settings.PLANNERS`, one `solve(budget) -> Result` interface.
 
 * ``kinodynamic`` -- Kinodynamic RRT* (Webb and van den Berg): full-state samples,
   fixed-final-state free-final-time steering for ChooseParent, Rewire and the goal.
@@ -17,7 +17,12 @@
   would move the child's free state and invalidate its children's edges); the new edge
   replaces the old one only if it is cheaper and valid (collision and bounds), else the
   old edge stays. Costs are then propagated to all descendants. Goal edges are re-solved
-  the same way.
+  the same way. Under velocity bounds the heuristic speed is lowered to what the bound
+  allows (`kinorrt.planners.arrival.bounded_speed`).
+* ``kino-informed`` -- the converging anytime planner (issue 14): Kino-RRT* with informed
+  sampling and branch and bound on admissible cost bounds, refinement of each improved
+  solution within its route fed back into the tree, and a rewiring radius above the
+  Karaman-Frazzoli threshold (`kinorrt.planners.informed`).
 
 The variants are sets of parts (`kinorrt.planners.parts`), assembled from `VARIANTS` and
 the model's cost tests: a `SampleSpace`, an `ArrivalTime` policy, a ChooseParent and a
@@ -66,7 +71,7 @@ import numpy as np
 
 from kinorrt.errors import ProblemError, UsageError
 from kinorrt.kernels import EdgeKernel
-from kinorrt.planners.arrival import HeuristicArrival, OptimalArrival
+from kinorrt.planners.arrival import HeuristicArrival, OptimalArrival, bounded_speed
 from kinorrt.planners.bound import CostBound
 from kinorrt.planners.connect import (  # noqa: F401 - STAGE1, SMALL, MIN_TF re-exported
     MIN_TF, SMALL, STAGE1, AllRewire, Connect, ExactChoose, KernelChooseAt, KernelRewire,
@@ -75,6 +80,8 @@ from kinorrt.planners.counts import Count, new_counts
 from kinorrt.planners.edges import ClosedFormEdges
 from kinorrt.planners.exact import ExactCost
 from kinorrt.planners.goal import GoalEdges
+from kinorrt.planners.informed import (BoundedChoose, CostBounds, InformedSpace,
+                                       KaramanFrazzoliRadius, NodeBounds, RouteRefine)
 from kinorrt.planners.kernels import ChooseKernel, RewireKernel
 from kinorrt.planners.nlp import NlpChoose, NlpEdges
 from kinorrt.planners.parts import Candidates, RewireRows
@@ -92,13 +99,16 @@ PROGRESS_EVERY = 100   # iterations between progress(...) calls
 
 
 class Variant(NamedTuple):
-    """A planner name's parts: its sample space and its arrival-time policy."""
+    """A planner name's parts: its sample space and its arrival-time policy, and whether it
+    is the converging planner (`kinorrt.planners.informed`)."""
     full_state: bool       # FullSpace (else SubspaceSpace)
     delayed: bool          # HeuristicArrival with the delayed update (else OptimalArrival)
+    informed: bool = False  # informed sampling, branch and bound, refinement, KF radius
 
 
 VARIANTS = {"kino": Variant(False, False), "kinodynamic": Variant(True, False),
-            "kino-delayed": Variant(False, True), "kinodynamic-delayed": Variant(True, True)}
+            "kino-delayed": Variant(False, True), "kinodynamic-delayed": Variant(True, True),
+            "kino-informed": Variant(False, False, True)}
 
 
 def make_planner(name: str, model, problem, rng: np.random.Generator, checker=None,
@@ -134,7 +144,7 @@ class Planner:
         if model.n != problem.n:
             raise ProblemError("model", f"the model has {model.n} states, the problem "
                                         f"{problem.n} (start {list(problem.start)})")
-        if nlp is not None and variant.delayed:
+        if nlp is not None and (variant.delayed or variant.informed):
             raise UsageError("nlp", f"planner {name!r} has no NLP mode; use 'kino' or "
                                     "'kinodynamic'")
         self.name = name
@@ -156,17 +166,15 @@ class Planner:
             else None
         self.step, self.radius = float(s.step), float(s.radius)
         self.tree = tree = Tree(problem.start, capacity=1024)
-        self.counts = new_counts(nlp is not None)
+        self.counts = new_counts(nlp is not None, variant.informed)
         self.edge_kernel = EdgeKernel.for_planner(self.checker, model)
         self.edges = edges = ClosedFormEdges(model, self.checker, problem.position,
                                              self.counts, tree, self.edge_kernel)
         sampler = Sampler(problem.sample_lower, problem.sample_upper, self.sampled,
                           problem.goal.state, rng, full=variant.full_state,
                           goal_bias=s.goal_bias)
-        self.space = FullSpace(sampler, self.sampled, model.n) if variant.full_state \
-            else SubspaceSpace(sampler, self.sampled, self.pff_kind)
         self.sampler = sampler
-        self.parent_kind = self.space.parent_kind
+        self.parent_kind = SteerKind.FIXED if variant.full_state else self.pff_kind
         self.nlp = None
         self.solver = edges
         if nlp is not None:
@@ -178,8 +186,20 @@ class Planner:
             np.all(tol[np.asarray(model.free)] == 0) else SteerKind.PFF
         self.goal = GoalEdges(tree, problem.goal, model, mode, self.pff_kind, self.solver,
                               self._improved)
+        self.anytime = self.radius_policy = None
+        if variant.full_state:
+            self.space = FullSpace(sampler, self.sampled, model.n)
+        elif variant.informed:
+            bounds = CostBounds(model, edges, problem.start, problem.goal)
+            self.space = InformedSpace(sampler, self.sampled, self.pff_kind, bounds, self.goal,
+                                       self.counts)
+            self.radius_policy = KaramanFrazzoliRadius(sampler.lower, sampler.upper, s.step)
+        else:
+            self.space = SubspaceSpace(sampler, self.sampled, self.pff_kind)
         if variant.delayed:
-            self.arrival = HeuristicArrival(s.avg_speed, s.update_every, DelayedUpdate(
+            speed = bounded_speed(s.avg_speed, model.A, problem.position, problem.state_lower,
+                                  problem.state_upper)
+            self.arrival = HeuristicArrival(speed, s.update_every, DelayedUpdate(
                 tree, self.goal, edges, self.counts, self.pff_kind))
         else:
             self.arrival = OptimalArrival()
@@ -196,6 +216,11 @@ class Planner:
         self.rewire_kernel = RewireKernel.for_planner(self)
         self.connect = Connect(tree, self.goal, edges, self.solver, self.arrival,
                                self.pff_kind)
+        if variant.informed:
+            self.anytime = RouteRefine(model, problem, self.checker, tree, self.goal, edges,
+                                       self.index, self.connect,
+                                       NodeBounds(self.space.bounds, tree, self.sampled),
+                                       self.counts, self.sampled)
         self._prune = True
         self._assemble()
         self.history: list[tuple[float, int, float]] = []
@@ -229,6 +254,9 @@ class Planner:
             self.rewirer = PrunedRewire(self.bound_rewire, counts)
         else:
             self.rewirer = AllRewire()
+        self._base_chooser = self.chooser
+        if self.anytime is not None:
+            self.chooser = BoundedChoose(self.chooser, self.anytime.nodes, self.goal, counts)
         self._needs_dist = self.chooser.needs_dist or not arrival.optimal
 
     @property
@@ -244,7 +272,7 @@ class Planner:
     @property
     def exact_parent(self) -> bool:
         """ChooseParent uses the exact cost test (`kinorrt.planners.exact`)."""
-        return isinstance(self.chooser, ExactChoose)
+        return isinstance(self._base_chooser, ExactChoose)
 
     def _poly_valid(self, x0, lam, tf) -> bool:
         """For the kernels' callback: `ClosedFormEdges.poly_valid`."""
@@ -254,6 +282,8 @@ class Planner:
         """The Near radius at the current tree size."""
         s = self.settings
         n = self.tree.n
+        if self.radius_policy is not None:
+            return self.radius_policy(n)
         if not s.shrinking_radius or n < 2:
             return self.radius
         return min(self.radius, s.gamma * (math.log(n) / n) ** (1.0 / self.d))
@@ -311,12 +341,17 @@ class Planner:
         id_ = self.index.add(znew)
         if id_ != i:
             raise RuntimeError(f"NearestIndex returned id {id_} for tree node {i}")
+        anytime = self.anytime
+        if anytime is not None:
+            anytime.added(i, znew)
         rows = self.rewirer.select(c, j, state, float(tree.cost[i]), self.goal)
         sel = rows.sel
         self.connect(i, state, znew, cand[sel], x0[sel],
                      None if dist is None or self.arrival.optimal else dist[sel], c0[sel],
                      rows)
         self.arrival.grown(tree.n)
+        if anytime is not None:
+            anytime.iteration_end()
 
     # ---------------------------------------------------------------- solve
     def _check_endpoints(self) -> Status | None:
@@ -356,6 +391,8 @@ class Planner:
         deadline = t0 + budget.time if budget.time is not None else math.inf
         target = budget.target_cost if budget.target_cost is not None else -math.inf
         tree, goal = self.tree, self.goal
+        if self.anytime is not None:
+            self.anytime.deadline = deadline
         it = 0
         while True:
             if it_limit is not None and it >= it_limit:

@@ -1,18 +1,18 @@
 """The planners' counters, declared once.
 
 `Count` names every counter a planner keeps in ``planner.counts`` (and so in
-``Result.counts``): a `str` enum, so ``counts[Count.REWIRES]`` and ``counts["rewires"]`` are
-the same entry and the dict's keys stay plain strings. `new_counts` makes the dict of a
+``Result.counts``): a namespace of plain string constants (``Count.REWIRES == "rewires"``;
+not an `enum.Enum`, whose member lookup costs about 0.2 us in Python 3.11, several times per
+iteration of the hot loop), with the groups `PLANNER_COUNTS`, `NLP_COUNTS` and
+`ANYTIME_COUNTS` listing every name once. `new_counts` makes the dict of a
 planner (the NLP counters only with NLP edges). The compiled kernels gather their own counts
 in C (the C_* enum of ``kinorrt/kernels/csrc``); `kinorrt.planners.kernels` adds them to
 these names.
 """
 from __future__ import annotations
 
-from enum import Enum
 
-
-class Count(str, Enum):
+class Count:
     STEER_CALLS = "steer_calls"            # batched steering calls
     CANDIDATES = "candidates"              # rows steered in them
     COLLISION_CHECKS = "collision_checks"  # edge checks (collision and bounds)
@@ -35,19 +35,25 @@ class Count(str, Enum):
     NLP_COLD = "nlp_cold"                  # solved without a closed-form warm start
     NLP_ITERATIONS = "nlp_iterations"
     NLP_SECONDS = "nlp_seconds"            # float
+    # the converging planner (`kinorrt.planners.informed`)
+    INFORMED_REJECTED = "informed_rejected"  # samples outside the informed set
+    INFORMED_EXHAUSTED = "informed_exhausted"  # draws that found no informed sample
+    BNB_PRUNED = "bnb_pruned"              # parent candidates cut by branch and bound
+    REFINE_RUNS = "refine_runs"            # route refinements of improved solutions
+    REFINE_KEPT = "refine_kept"            # ... valid and cheaper
+    REFINE_NODES = "refine_nodes"          # refined states fed back into the tree
+    REFINE_SECONDS = "refine_seconds"      # float
 
-    __str__ = str.__str__
-    __format__ = str.__format__
+
+_ALL = tuple(v for k, v in vars(Count).items() if k.isupper())
+PLANNER_COUNTS = _ALL[:_ALL.index(Count.NLP_SOLVES)]
+NLP_COUNTS = _ALL[_ALL.index(Count.NLP_SOLVES):_ALL.index(Count.INFORMED_REJECTED)]
+ANYTIME_COUNTS = _ALL[_ALL.index(Count.INFORMED_REJECTED):]
+FLOAT_COUNTS = (Count.NLP_SECONDS, Count.REFINE_SECONDS)
 
 
-PLANNER_COUNTS = tuple(c for c in Count if not c.value.startswith("nlp_"))
-NLP_COUNTS = tuple(c for c in Count if c.value.startswith("nlp_"))
-
-
-def new_counts(nlp: bool = False) -> dict[str, int | float]:
-    """Zeroed counters of a planner, keyed by the plain names."""
-    counts: dict[str, int | float] = {c.value: 0 for c in PLANNER_COUNTS}
-    if nlp:
-        counts.update({c.value: 0 for c in NLP_COUNTS})
-        counts[Count.NLP_SECONDS.value] = 0.0
-    return counts
+def new_counts(nlp: bool = False, anytime: bool = False) -> dict[str, int | float]:
+    """Zeroed counters of a planner, keyed by the plain names: the planner's, then the NLP
+    edges' (``nlp``) and the converging planner's (``anytime``)."""
+    groups = PLANNER_COUNTS + (NLP_COUNTS if nlp else ()) + (ANYTIME_COUNTS if anytime else ())
+    return {c: 0.0 if c in FLOAT_COUNTS else 0 for c in groups}

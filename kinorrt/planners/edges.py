@@ -16,7 +16,7 @@ import numpy as np
 
 from kinorrt.planners.counts import Count
 from kinorrt.planners.parts import ParentChoice
-from kinorrt.steering.protocol import SteerKind
+from kinorrt.steering.protocol import KIND_CODE, SteerKind
 
 SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
 SPEED_MARGIN = 1.5     # sampled checks: bound on the centre speed = 1.5 x the sampled maximum
@@ -91,7 +91,7 @@ class ClosedFormEdges:
                  x, optimal: bool) -> int:
         b, q = choice.batch, choice.row
         return self.tree.add(state, parent, float(b.running[q]), float(b.tf[q]), b.lam[q],
-                             kind.code, float(b.penalty[q]), optimal)
+                             KIND_CODE[kind], float(b.penalty[q]), optimal)
 
     def rewire(self, goal, i, x, others, x_others, b, k, c_others, optimal: bool):
         """Re-parent the nodes ``others`` (costs ``c_others``, looked up when None) to node i

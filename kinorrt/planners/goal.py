@@ -43,6 +43,7 @@ class GoalEdges:
         self.free = np.asarray(model.free, dtype=np.int64)
         self.mode = mode
         self.pff_kind = pff_kind
+        self._pff_code, self._fixed_code = pff_kind.code, SteerKind.FIXED.code
         self.free_tol = self.tol[self.free]
         self.free_unbounded = bool(np.all(np.isinf(self.free_tol)))
         sampled = np.asarray(model.sampled)
@@ -94,9 +95,9 @@ class GoalEdges:
             if self.free_unbounded or np.all(np.abs(xf[self.free] - self._free_state)
                                              <= self.free_tol):
                 return GoalEdge(float(pff.running[kp]), float(pff.penalty[kp]),
-                                float(pff.tf[kp]), pff.lam[kp], xf, self.pff_kind.code)
+                                float(pff.tf[kp]), pff.lam[kp], xf, self._pff_code)
         return GoalEdge(float(fixed.running[k]), 0.0, float(fixed.tf[k]), fixed.lam[k],
-                        self.state, SteerKind.FIXED.code)
+                        self.state, self._fixed_code)
 
     def set(self, i: int, edge: GoalEdge, optimal: bool):
         if i >= self.cap:

@@ -8,6 +8,28 @@ from kinorrt.result import Edge, Result, Status
 from kinorrt.steering.protocol import SteerKind
 
 
+def solution_path(tree, goal, nlp=None) -> list[Edge]:
+    """The best solution as Edges: the tree edges from the root to ``goal.best_node``, then
+    its goal edge (none when the node lies in the goal region); ``nlp``: the planner's
+    `kinorrt.planners.nlp.NlpEdges`, whose dense edges are attached."""
+    b = goal.best_node
+    path: list[Edge] = []
+    nodes = tree.path(b)
+    for p, c in zip(nodes[:-1], nodes[1:]):
+        path.append(Edge(x0=tree.states[p].copy(), x1=tree.states[c].copy(),
+                         tf=float(tree.tf[c]), cost=float(tree.edge_cost[c]),
+                         lam=tree.lam[c].copy(), kind=SteerKind.of_code(tree.kind[c]),
+                         penalty=float(tree.penalty[c]),
+                         dense=None if nlp is None else nlp.dense(nlp.tree.get(c))))
+    if goal.kind[b] >= 0:
+        path.append(Edge(x0=tree.states[b].copy(), x1=goal.xf[b].copy(),
+                         tf=float(goal.tf[b]), cost=float(goal.cost[b]),
+                         lam=goal.lam[b].copy(), kind=SteerKind.of_code(goal.kind[b]),
+                         penalty=float(goal.pen[b]),
+                         dense=None if nlp is None else nlp.dense(nlp.goal.get(b))))
+    return path
+
+
 def build_result(planner, status: Status) -> Result:
     """The Result of a planner: the best path as Edges (tree edges, then the goal edge),
     cost, counts, history and the tree arrays."""
@@ -15,21 +37,8 @@ def build_result(planner, status: Status) -> Result:
     path: list[Edge] = []
     cost = math.inf
     if status is Status.EXACT:
+        path = solution_path(tree, goal, planner.nlp)
         b = goal.best_node
-        nodes = tree.path(b)
-        nlp = planner.nlp
-        for p, c in zip(nodes[:-1], nodes[1:]):
-            path.append(Edge(x0=tree.states[p].copy(), x1=tree.states[c].copy(),
-                             tf=float(tree.tf[c]), cost=float(tree.edge_cost[c]),
-                             lam=tree.lam[c].copy(), kind=SteerKind.of_code(tree.kind[c]),
-                             penalty=float(tree.penalty[c]),
-                             dense=None if nlp is None else nlp.dense(nlp.tree.get(c))))
-        if goal.kind[b] >= 0:
-            path.append(Edge(x0=tree.states[b].copy(), x1=goal.xf[b].copy(),
-                             tf=float(goal.tf[b]), cost=float(goal.cost[b]),
-                             lam=goal.lam[b].copy(), kind=SteerKind.of_code(goal.kind[b]),
-                             penalty=float(goal.pen[b]),
-                             dense=None if nlp is None else nlp.dense(nlp.goal.get(b))))
         cost = float(tree.cost[b] + goal.cost[b])
     counts = dict(planner.counts)
     counts[Count.GOAL_CHECKS] = goal.checks

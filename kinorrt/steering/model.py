@@ -133,7 +133,12 @@ class Model:
         self.c, self.R = np.array(f["c"]), np.array(f["R"])
         self.S = np.array(f["S"]) if f["S"] is not None else None
         self.nilpotent = bool(f["nilpotent"])
-        self.kinds = tuple(f["kinds"])
+        self.kinds = tuple(SteerKind(k) for k in f["kinds"])
+        # per kind: the target width and the generated functions' names (no formatting per call)
+        self._widths = {k: self.n if k is SteerKind.FIXED else len(self.sampled)
+                        for k in self.kinds}
+        self._opt = {k: f"{k}_opt" for k in self.kinds}
+        self._cost = {k: f"{k}_cost" for k in self.kinds}
         self.degrees = dict(f["degrees"])
         self.poly_degrees = tuple(f["poly_degrees"])
         self.bounds = {k: np.array(v, dtype=float) for k, v in f["bounds"].items()}
@@ -153,7 +158,8 @@ class Model:
             self.backend = "serialized"
 
     def __repr__(self):
-        return f"Model({self.name!r}, n={self.n}, m={self.m}, kinds={self.kinds}, " \
+        kinds = tuple(map(str, self.kinds))
+        return f"Model({self.name!r}, n={self.n}, m={self.m}, kinds={kinds}, " \
                f"backend={self.backend!r})"
 
     @staticmethod
@@ -167,9 +173,10 @@ class Model:
         return a
 
     def _target_width(self, kind: str) -> int:
-        if kind not in self.kinds:
+        w = self._widths.get(kind)
+        if w is None:
             raise UsageError("kind", f"expected one of {self.kinds}, got {kind!r}")
-        return self.n if kind == SteerKind.FIXED else len(self.sampled)
+        return w
 
     def steer(self, kind: str, x0, target) -> SteerBatch:
         """Optimal arrival time (global over tf > 0), cost, costate and final state."""
@@ -178,7 +185,7 @@ class Model:
         if x0.shape[0] != tg.shape[0]:
             x0, tg = np.broadcast_arrays(x0, tg)
             x0, tg = np.ascontiguousarray(x0), np.ascontiguousarray(tg)
-        tf, cost, run, pen, lam, xf, _ = self._call(f"{kind}_opt", tg.shape[0], [x0, tg])
+        tf, cost, run, pen, lam, xf, _ = self._call(self._opt[kind], tg.shape[0], [x0, tg])
         return SteerBatch(tf, cost, run, pen, lam, xf)
 
     def cost_at(self, kind: str, x0, target, tf) -> SteerBatch:
@@ -194,7 +201,7 @@ class Model:
             x0 = np.ascontiguousarray(np.broadcast_to(x0, (K, self.n)))
         if tg.shape[0] != K:
             tg = np.ascontiguousarray(np.broadcast_to(tg, (K, tg.shape[1])))
-        cost, run, pen, lam, xf, _ = self._call(f"{kind}_cost", K, [x0, tg, tf.reshape(K, 1)])
+        cost, run, pen, lam, xf, _ = self._call(self._cost[kind], K, [x0, tg, tf.reshape(K, 1)])
         return SteerBatch(tf.copy(), cost, run, pen, lam, xf)
 
     def trajectory(self, x0, lam, tf: float, t) -> tuple[np.ndarray, np.ndarray]:

@@ -57,6 +57,7 @@ class SteerKind(str, Enum):
 
 _BY_CODE = tuple(SteerKind)
 _CODE = {k: i for i, k in enumerate(_BY_CODE)}
+KIND_CODE = _CODE      # SteerKind (or its value) -> tree code, for the hot paths
 
 
 @runtime_checkable

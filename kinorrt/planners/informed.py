@@ -1,0 +1,338 @@
+"""Parts of the converging anytime planner ``kino-informed`` (Kino-RRT* plus four parts).
+
+* **Admissible cost bounds** (`CostBounds`). Solution costs are running costs
+  ``tf + int u^T R u``, and the closed form is the unconstrained optimum, so for a state whose
+  sampled part is z:
+  ``lb_come(z) = PFF(start -> z)`` (penalty-free "pff": the optimum over the free final
+  state and tf) bounds any cost-to-come from below; ``lb_go(z)`` bounds any cost-to-go from
+  (z, any free state) to the goal region from below. For linear models that are
+  time-reversible (c = 0 and a diagonal D = +-1 with ``D A D = -A``, ``D B = B S``,
+  ``S R S = R``: chains of integrators) and separable (every chain of coupled components
+  holds at most one sampled component), reversing time turns the cost-to-go into a PFF cost
+  from the goal: ``lb_go(z) = PFF(D g -> D clamp(z, goal box))``, exact when the goal's
+  non-sampled components are exact and their drift leaves the sampled part in place (a goal
+  at rest); when every non-sampled goal component is free, ``lb_go = 0`` (the infimum:
+  coast in). Otherwise ``lb_go = 0`` (still admissible).
+* **Informed sampling** (`InformedSpace`): once a solution of cost c* exists, samples of the
+  sampled subspace are drawn uniformly from the box and kept only when
+  ``lb_come(z) + lb_go(z) < c*`` (a superset of the points through which a cheaper solution
+  can pass), in batches of DRAWS, at most TRIES batches (then the last draw is used).
+* **Branch and bound** (`BoundedChoose`): a ChooseParent candidate j with
+  ``cost(j) + lb_go(z_j) >= c*`` cannot lead to a cheaper solution and is not steered.
+  Rewire targets are not cut (a rewire lowers their cost).
+* **Route refinement** (`RouteRefine`): each improved solution (by IMPROVED below the last
+  refined one, at most once per REGROW growth of the tree) is optimised within its route by
+  `kinorrt.nlp.refine.RouteNlp` (the direct transcription of `kinorrt.nlp.refine.refine`,
+  built once per planner, verified exactly like a tree edge); when valid and cheaper, its knots are
+  fed back into the tree as a chain of closed-form fixed edges from the root (each checked
+  like any edge; each costs at most the refined segment it spans, being the unconstrained
+  optimum between the same states), every chain node connected to the goal. So the tree
+  holds the refined solution's cost or better and keeps growing from it.
+* **Radius** (`KaramanFrazzoliRadius`): ``r(n) = min(step, gamma (log n / n)^(1/d))`` with
+  ``gamma = GAMMA_FACTOR * 2 (1 + 1/d)^(1/d) (mu / zeta_d)^(1/d)``, d the sampled dimension,
+  mu the measure of the sampling box of the sampled subspace (>= the free space's) and
+  zeta_d the unit d-ball's volume: Karaman and Frazzoli's (2011) threshold for asymptotic
+  optimality of RRT*, with a 10% margin.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from kinorrt.errors import UsageError
+from kinorrt.nlp.refine import MARGINS, RouteNlp, nilpotency
+from kinorrt.planners.counts import Count
+from kinorrt.planners.parts import Candidates, RewireRows
+from kinorrt.planners.result import solution_path
+from kinorrt.planners.sampling import SubspaceSpace
+from kinorrt.steering.protocol import SteerKind
+
+GAMMA_FACTOR = 1.1     # gamma above the Karaman-Frazzoli threshold
+DRAWS = 16             # informed samples drawn per batch
+TRIES = 8              # ... batches before the last draw is used anyway
+REGROW = 1.5           # refine again only after the tree grew this much
+IMPROVED = 0.01        # ... and the best cost fell by this fraction below the last refined
+INTERVALS = 15         # refinement intervals per order of the chains of integrators
+REFINE_FROM = 200      # the first refinement waits for a tree this large
+MAX_ITER = 100         # ipopt iterations per refinement (verified either way)
+SEGMENTS = 12          # chain edges fed back per refined route (halved where invalid)
+
+
+def unit_ball_volume(d: int) -> float:
+    return math.pi ** (d / 2) / math.gamma(d / 2 + 1)
+
+
+def kf_gamma(measure: float, d: int, factor: float = GAMMA_FACTOR) -> float:
+    """``factor`` times Karaman and Frazzoli's RRT* threshold
+    ``2 (1 + 1/d)^(1/d) (measure / zeta_d)^(1/d)``."""
+    return factor * 2.0 * (1.0 + 1.0 / d) ** (1.0 / d) * \
+        (measure / unit_ball_volume(d)) ** (1.0 / d)
+
+
+class KaramanFrazzoliRadius:
+    """``r(n) = min(cap, gamma (log n / n)^(1/d))`` (see the module doc)."""
+
+    def __init__(self, lower, upper, cap: float):
+        width = np.asarray(upper, float) - np.asarray(lower, float)
+        self.d = len(width)
+        self.measure = float(np.prod(width))
+        self.gamma = kf_gamma(self.measure, self.d)
+        self.cap = float(cap)
+
+    def __call__(self, n: int) -> float:
+        if n < 2:
+            return self.cap
+        return min(self.cap, self.gamma * (math.log(n) / n) ** (1.0 / self.d))
+
+
+def _reversal(model):
+    """(D, S): the state and input sign flips that reverse time, or None."""
+    A, B, R, c = (np.asarray(v, float) for v in (model.A, model.B, model.R, model.c))
+    n = A.shape[0]
+    if np.any(c != 0) or np.any(np.diag(A) != 0):
+        return None
+    D = np.zeros(n)
+    for root in list(model.sampled) + list(range(n)):
+        if D[root]:
+            continue
+        D[root], stack = 1.0, [root]
+        while stack:
+            i = stack.pop()
+            for j in np.flatnonzero((A[i] != 0) | (A[:, i] != 0)):
+                if not D[j]:
+                    D[j] = -D[i]
+                    stack.append(j)
+    if not np.array_equal(D[:, None] * A * D[None, :], -A):
+        return None
+    S = np.ones(B.shape[1])
+    for k in range(B.shape[1]):
+        rows = np.flatnonzero(B[:, k])
+        if len(rows):
+            if not np.all(D[rows] == D[rows[0]]):
+                return None
+            S[k] = D[rows[0]]
+    if not np.array_equal(S[:, None] * R * S[None, :], R):
+        return None
+    return D, S
+
+
+def _separable(model) -> bool:
+    """Every group of coupled components (through A, a shared input, or R) holds at most
+    one sampled component."""
+    A, B, R = (np.asarray(v, float) for v in (model.A, model.B, model.R))
+    n = A.shape[0]
+    link = (A != 0) | (A.T != 0)
+    inputs = (B != 0).astype(float)
+    link |= (inputs @ ((R != 0).astype(float)) @ inputs.T) > 0
+    group = -np.ones(n, dtype=int)
+    for root in range(n):
+        if group[root] >= 0:
+            continue
+        group[root], stack = root, [root]
+        while stack:
+            i = stack.pop()
+            for j in np.flatnonzero(link[i]):
+                if group[j] < 0:
+                    group[j] = root
+                    stack.append(j)
+    g = group[np.asarray(model.sampled)]
+    return len(set(g.tolist())) == len(g)
+
+
+class CostBounds:
+    """Admissible lower bounds of the cost-to-come and cost-to-go of a sampled point (see
+    the module doc); steering through ``edges`` (counted)."""
+
+    def __init__(self, model, edges, start, goal):
+        if SteerKind.PFF not in model.kinds:
+            raise UsageError("model", f"kino-informed needs the penalty-free PFF kind; "
+                                        f"the model has {list(model.kinds)}")
+        self.edges = edges
+        self.start = np.asarray(start, float)
+        sampled = np.asarray(model.sampled)
+        free = np.asarray(model.free)
+        state, tol = np.asarray(goal.state, float), np.asarray(goal.tolerance, float)
+        self.lo, self.hi = (state - tol)[sampled], (state + tol)[sampled]
+        self.mode = "zero"
+        rev = _reversal(model)
+        if np.all(np.isinf(tol[free])):
+            self.mode = "zero"             # the infimum: coast into the goal
+        elif rev is not None and _separable(model) and np.all(tol[free] == 0):
+            D = rev[0]
+            Ak, drift = np.eye(model.n), True
+            for _ in range(model.n):
+                Ak = Ak @ np.asarray(model.A, float)
+                drift &= bool(np.allclose((Ak @ (D * state))[sampled], 0.0))
+            if drift:
+                self.mode = "reversed"
+                self.from_goal = D * state
+                self.d_sampled = D[sampled]
+                self.sampled = sampled
+
+    def come(self, Z) -> np.ndarray:
+        Z = np.atleast_2d(Z)
+        return self.edges.steer(SteerKind.PFF, np.repeat(self.start[None], len(Z), 0), Z).cost
+
+    def go(self, Z) -> np.ndarray:
+        Z = np.atleast_2d(Z)
+        if self.mode == "zero":
+            return np.zeros(len(Z))
+        x0 = np.repeat(self.from_goal[None], len(Z), 0)      # D g, at the nearest goal point
+        x0[:, self.sampled] = self.d_sampled * np.clip(Z, self.lo, self.hi)
+        return self.edges.steer(SteerKind.PFF, x0, self.d_sampled * Z).cost
+
+
+class NodeBounds:
+    """``lb_go`` of every tree node's sampled part, grown with the tree."""
+
+    def __init__(self, bounds: CostBounds, tree, sampled):
+        self.bounds, self.tree = bounds, tree
+        self.go = np.zeros(tree.cap)
+        self.go[0] = float(bounds.go(tree.states[0][np.asarray(sampled)])[0])
+
+    def added(self, i: int, z) -> None:
+        if i >= len(self.go):
+            grown = np.zeros(max(2 * len(self.go), i + 1))
+            grown[:len(self.go)] = self.go
+            self.go = grown
+        self.go[i] = float(self.bounds.go(z)[0])
+
+
+class InformedSpace(SubspaceSpace):
+    """Kino-RRT*'s sampled subspace, sampled in the informed set once a solution exists."""
+
+    def __init__(self, sampler, sampled, pff_kind, bounds: CostBounds, goal, counts: dict):
+        super().__init__(sampler, sampled, pff_kind)
+        self.bounds, self.goal, self.counts = bounds, goal, counts
+
+    def sample(self):
+        best = self.goal.best_cost
+        if not math.isfinite(best):
+            return super().sample()
+        s = self.sampler
+        for _ in range(TRIES):
+            Z = s.lower + s._width * s.rng.random((DRAWS, s.dim))
+            ok = (self.bounds.come(Z) + self.bounds.go(Z)) < best
+            if ok.any():
+                q = int(np.argmax(ok))
+                self.counts[Count.INFORMED_REJECTED] += q
+                return Z[q], Z[q]
+            self.counts[Count.INFORMED_REJECTED] += DRAWS
+        self.counts[Count.INFORMED_EXHAUSTED] += 1
+        return Z[0], Z[0]
+
+
+class BoundedChoose:
+    """Branch and bound in front of a ChooseParent: candidates j with
+    ``cost(j) + lb_go(z_j) >= c*`` are not offered to ``inner``."""
+
+    def __init__(self, inner, nodes: NodeBounds, goal, counts: dict):
+        self.inner, self.nodes, self.goal, self.counts = inner, nodes, goal, counts
+        self.needs_dist = inner.needs_dist
+
+    def choose(self, c: Candidates):
+        best = self.goal.best_cost
+        if not math.isfinite(best):
+            return self.inner.choose(c)
+        keep = c.c0 + self.nodes.go[c.ids] < best
+        if keep.all():
+            return self.inner.choose(c)
+        idx = keep.nonzero()[0]
+        self.counts[Count.BNB_PRUNED] += len(c.ids) - len(idx)
+        if not len(idx):
+            return None
+        found = self.inner.choose(Candidates(c.ids[idx], c.x0[idx], c.c0[idx], c.x, c.z,
+                                             None if c.dist is None else c.dist[idx]))
+        return None if found is None else found._replace(index=int(idx[found.index]))
+
+
+class RouteRefine:
+    """Refine improved solutions within their routes and feed the refined knots back into
+    the tree (see the module doc)."""
+
+    def __init__(self, model, problem, checker, tree, goal, edges, index, connect,
+                 nodes: NodeBounds, counts: dict, sampled, intervals: int | None = None):
+        self.model, self.problem, self.checker = model, problem, checker
+        self.tree, self.goal, self.edges, self.index = tree, goal, edges, index
+        self.connect, self.nodes, self.counts = connect, nodes, counts
+        self.sampled = np.asarray(sampled, dtype=np.int64)
+        self.enabled = bool(model.nilpotent)     # the transcription is exact for nilpotent A
+        self.intervals = int(intervals) if intervals is not None else \
+            INTERVALS * nilpotency(model) if self.enabled else 0
+        self.refined_at = math.inf      # the best cost last refined
+        self.next_n = REFINE_FROM
+        self.margin = 0                 # the first margin tried: the last one that worked
+        self.nlp = None                 # the prebuilt transcription, on first use
+        self.deadline = math.inf        # of the current solve (time budgets): no refinement
+        self.last_seconds = 0.0         # that would likely overrun it
+
+    def added(self, i: int, z) -> None:
+        self.nodes.added(i, z)
+
+    def iteration_end(self) -> None:
+        goal, tree = self.goal, self.tree
+        if not self.enabled or goal.best_node < 0 or tree.n < self.next_n or \
+                not goal.best_cost < self.refined_at * (1.0 - IMPROVED):
+            return
+        t0 = time.perf_counter()
+        if t0 + self.last_seconds > self.deadline:
+            return
+        c = self.counts
+        c[Count.REFINE_RUNS] += 1
+        best = goal.best_cost
+        if self.nlp is None:
+            self.nlp = RouteNlp.cached(self.model, self.problem, self.intervals, MAX_ITER)
+        r = self.nlp.refine(solution_path(tree, goal), self.checker, MARGINS[self.margin:])
+        if r.valid:
+            self.margin = MARGINS.index(r.margin)
+        if r.valid and r.cost < best:
+            c[Count.REFINE_KEPT] += 1
+            self._feed(r.X, r.h)
+        self.refined_at = goal.best_cost
+        self.next_n = int(math.ceil(tree.n * REGROW))
+        self.last_seconds = time.perf_counter() - t0
+        c[Count.REFINE_SECONDS] += self.last_seconds
+
+    def _edge(self, xa, xb, duration):
+        """A valid closed-form fixed edge from xa to xb (optimal time, else at the refined
+        segment's duration), or None."""
+        edges = self.edges
+        for tf in (None, duration):
+            b = edges.steer(SteerKind.FIXED, xa, xb) if tf is None else \
+                edges.steer_at(SteerKind.FIXED, xa, xb, np.array([tf]))
+            if math.isfinite(b.cost[0]) and b.cost[0] > 0 and b.tf[0] > 0 and \
+                    edges.valid(xa, b.lam[0], b.tf[0]):
+                return b
+        return None
+
+    def _feed(self, X, h: float) -> None:
+        """Add the knots X[k] as a chain of fixed edges from the root, SEGMENTS of them
+        (halved where an edge is invalid; the chain stops where one knot interval is)."""
+        tree, goal = self.tree, self.goal
+        N = len(X) - 1
+        stride = max(1, N // SEGMENTS)
+        prev, k = 0, 0
+        empty = np.zeros(0, dtype=np.int64)
+        while k < N:
+            s = min(stride, N - k)
+            while True:
+                xb = np.ascontiguousarray(X[k + s])
+                b = self._edge(tree.states[prev], xb, s * h)
+                if b is not None or s == 1:
+                    break
+                s //= 2
+            if b is None:
+                return
+            i = tree.add(xb, prev, float(b.running[0]), float(b.tf[0]), b.lam[0],
+                         SteerKind.FIXED.code, 0.0, True)
+            goal.grow(tree.cap)
+            z = xb[self.sampled]
+            if self.index.add(z) != i:
+                raise RuntimeError(f"NearestIndex out of step with tree node {i}")
+            self.nodes.added(i, z)
+            self.counts[Count.REFINE_NODES] += 1
+            self.connect(i, tree.states[i], z, empty, np.zeros((0, tree.dim)), np.zeros(0),
+                         None, RewireRows(empty))
+            prev, k = i, k + s

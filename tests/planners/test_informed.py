@@ -1,0 +1,171 @@
+"""The converging planner ``kino-informed`` (kinorrt.planners.informed): admissible cost
+bounds, informed sampling, branch and bound, route refinement fed back into the tree, the
+Karaman-Frazzoli radius; and the delayed variants under velocity bounds (issue 14 item 5)."""
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from kinorrt.planners.core import make_planner
+from kinorrt.planners.informed import (KaramanFrazzoliRadius, _reversal, _separable,
+                                       kf_gamma, unit_ball_volume)
+from kinorrt.problem.load import load_problem
+from kinorrt.settings import Budget
+from kinorrt.steering.model import load_model
+from kinorrt.steering.protocol import SteerKind
+from kinorrt.world.geometry import EdgeChecker
+
+
+@pytest.fixture(scope="module")
+def di2d():
+    problem = load_problem("di2d")
+    return problem, load_model(problem.model)
+
+
+@pytest.fixture(scope="module")
+def region():
+    problem = load_problem("di2d_region")
+    return problem, load_model(problem.model)
+
+
+def _planner(setup, seed, name="kino-informed"):
+    problem, model = setup
+    return make_planner(name, model, problem, np.random.default_rng(seed))
+
+
+def _check_tree(planner, last_best):
+    tree, goal = planner.tree, planner.goal
+    assert tree.max_cost_error() < 1e-9
+    assert np.all(tree.edge_cost[1:tree.n] > 0)
+    assert goal.best_cost <= last_best
+    if goal.best_node >= 0:
+        b = goal.best_node
+        assert goal.best_cost == pytest.approx(tree.cost[b] + goal.cost[b], rel=1e-12)
+    return goal.best_cost
+
+
+def _check_solution(res, problem, model):
+    """Edges chain from the start to the goal region, costs add up, and every edge passes a
+    fresh exact edge check (obstacles, domain, bounds)."""
+    assert res.solved and np.allclose(res.path[0].x0, problem.start)
+    for a, b in zip(res.path[:-1], res.path[1:]):
+        np.testing.assert_allclose(a.x1, b.x0, atol=1e-12)
+    assert problem.goal.contains(res.path[-1].x1)
+    assert res.cost == pytest.approx(sum(e.cost for e in res.path), rel=1e-9)
+    checker = EdgeChecker.for_problem(problem)
+    for e in res.path:
+        assert e.tf > 0 and e.cost >= e.tf
+        cx, cu = model.poly(e.x0, e.lam, e.tf)
+        assert checker.poly_valid(cx, cu, e.tf)
+        x1 = model.trajectory(e.x0, e.lam, e.tf, np.array([e.tf]))[0][0]
+        np.testing.assert_allclose(x1, e.x1, atol=1e-6 * max(1.0, np.abs(e.x1).max()))
+
+
+@pytest.mark.parametrize("setup", ["di2d", "region"])
+def test_invariants_through_refinements(setup, request):
+    """Tree costs consistent and the best cost never increasing after every iteration,
+    including the iterations that refine a solution and feed its knots into the tree."""
+    planner = _planner(request.getfixturevalue(setup), 1)
+    best = math.inf
+    while planner.tree.n < 420:
+        planner.solve(Budget(iterations=5))
+        best = _check_tree(planner, best)
+    planner.tree.check_structure()
+    c = planner.counts
+    assert c["refine_runs"] >= 1 and c["refine_kept"] >= 1 and c["refine_nodes"] > 0
+    assert c["bnb_pruned"] > 0
+    res = planner.solve(Budget(iterations=1))
+    costs = [h[2] for h in res.history]
+    assert all(b <= a for a, b in zip(costs, costs[1:]))
+
+
+def test_same_seed_same_tree(di2d):
+    a = _planner(di2d, 4).solve(Budget(nodes=400))
+    b = _planner(di2d, 4).solve(Budget(nodes=400))
+    assert a.cost == b.cost and a.iterations == b.iterations and a.counts == {
+        **b.counts, "refine_seconds": a.counts["refine_seconds"]}
+    np.testing.assert_array_equal(a.tree_states, b.tree_states)
+    np.testing.assert_array_equal(a.tree_parents, b.tree_parents)
+
+
+@pytest.mark.parametrize("setup", ["di2d", "region"])
+def test_returned_trajectories_are_valid_and_cheaper_than_kino(setup, request):
+    s = request.getfixturevalue(setup)
+    res = _planner(s, 2).solve(Budget(nodes=600))
+    _check_solution(res, *s)
+    assert res.counts["refine_kept"] >= 1
+    base = _planner(s, 2, "kino").solve(Budget(nodes=600))
+    assert res.cost < base.cost
+
+
+def test_cost_bounds_are_admissible(di2d):
+    """lb_come(z) <= the cost of any edge from the start to a state with sampled part z,
+    lb_go(z) <= the cost from any such state to the goal state (which lies in the goal
+    region): random free components, 2,000 per point."""
+    problem, model = di2d
+    b = _planner(di2d, 0).space.bounds
+    assert b.mode == "reversed"
+    rng = np.random.default_rng(3)
+    Z = rng.uniform(0, 20, (12, 2))
+    come, go = b.come(Z), b.go(Z)
+    assert np.all(go > 0) and np.all(come > 0)
+    for q in range(len(Z)):
+        X = np.zeros((2000, model.n))
+        X[:, model.sampled] = Z[q]
+        X[:, model.free] = rng.normal(0, 2, (2000, len(model.free)))
+        to_goal = model.steer(SteerKind.FIXED, X, np.repeat(problem.goal.state[None], 2000, 0))
+        from_start = model.steer(SteerKind.FIXED, np.repeat(problem.start[None], 2000, 0), X)
+        assert go[q] <= to_goal.cost.min() + 1e-9
+        assert come[q] <= from_start.cost.min() + 1e-9
+
+
+def test_region_with_free_velocity_has_the_zero_bound(region):
+    b = _planner(region, 0).space.bounds
+    assert b.mode == "zero" and np.all(b.go(np.array([[1.0, 1.0], [18, 18]])) == 0)
+
+
+def test_time_reversal_and_separability():
+    m = load_model("double_integrator_2d")
+    D, S = _reversal(m)
+    np.testing.assert_array_equal(D, [1, 1, -1, -1])
+    assert _separable(m)
+    assert _separable(load_model("quadrotor_10d")) and _reversal(load_model("quadrotor_10d"))
+    assert _reversal(load_model("double_integrator_drag_2d")) is None
+
+
+def test_karaman_frazzoli_radius(di2d):
+    """gamma = 1.1 * 2 (1 + 1/d)^(1/d) (mu / zeta_d)^(1/d) over the sampled box."""
+    problem, model = di2d
+    r = _planner(di2d, 0).radius_policy
+    assert r.d == 2 and r.measure == 400.0
+    want = 1.1 * 2 * math.sqrt(1.5) * math.sqrt(400 / math.pi)
+    assert r.gamma == pytest.approx(want) == pytest.approx(kf_gamma(400.0, 2))
+    assert unit_ball_volume(3) == pytest.approx(4 / 3 * math.pi)
+    assert r(1) == r.cap == problem.planner.step
+    n = 100000
+    assert r(n) == pytest.approx(want * (math.log(n) / n) ** 0.5)
+    assert KaramanFrazzoliRadius([0, 0], [20, 20], 4.0)(2000) < 4.0
+
+
+def test_no_nlp_mode(di2d):
+    problem, model = di2d
+    with pytest.raises(ValueError, match="no NLP mode"):
+        make_planner("kino-informed", model, problem, np.random.default_rng(0), nlp=object())
+
+
+@pytest.mark.parametrize("name", ["kino-delayed", "kinodynamic-delayed"])
+def test_delayed_variants_grow_under_velocity_bounds(di2d, name):
+    """|v| <= 1: the heuristic arrival time follows the bound (`bounded_speed`), so the
+    delayed variants leave the root and solve (before: every edge broke the bound)."""
+    problem, model = di2d
+    inf = np.inf
+    bounded = replace(problem, state_lower=np.array([-inf, -inf, -1.0, -1.0]),
+                      state_upper=np.array([inf, inf, 1.0, 1.0]))
+    planner = make_planner(name, model, bounded, np.random.default_rng(0))
+    assert planner.arrival.speed == pytest.approx(1.0 / 1.5)
+    res = planner.solve(Budget(iterations=1500))
+    assert res.nodes > 100 and res.solved
+    _check_solution(res, bounded, model)
+    free = make_planner(name, model, problem, np.random.default_rng(0))
+    assert free.arrival.speed == problem.planner.avg_speed
