@@ -43,6 +43,10 @@ LAZY = {
     ("kinorrt.cli.bench", "kinorrt.bench.campaign"): "lazy CLI dispatch: a campaign file",
     ("kinorrt.result", "scipy.interpolate"): "DenseTrajectory.states only (0.3-0.8 s import)",
     ("kinorrt.steering.model", "casadi"): "the serialized backend only",
+    ("kinorrt.planners.core", "kinorrt.planners.nlp"): "NLP edges only (scipy.integrate and "
+                                                       "scipy.interpolate: 0.3-0.8 s import)",
+    ("kinorrt.planners.informed", "kinorrt.nlp.refine"): "casadi (1.5 s import), on the first "
+                                                         "refinement of kino-informed only",
 }
 
 # Known violations, owned by other engineers (issue 12); the integrator empties this.

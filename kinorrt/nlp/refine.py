@@ -349,6 +349,7 @@ class RouteNlp:
                     {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": 1e-10,
                      "acceptable_tol": 1e-8, "constr_viol_tol": 1e-10})
         self._fn = opti.to_function("route", [X, U, T, margin, faces], [X, U, T])
+        self.margins = MARGINS
         self._nb, self._d = nb, d
 
     @classmethod

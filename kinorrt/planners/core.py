@@ -83,7 +83,6 @@ from kinorrt.planners.goal import GoalEdges
 from kinorrt.planners.informed import (BoundedChoose, CostBounds, InformedSpace,
                                        KaramanFrazzoliRadius, NodeBounds, RouteRefine)
 from kinorrt.planners.kernels import ChooseKernel, RewireKernel
-from kinorrt.planners.nlp import NlpChoose, NlpEdges
 from kinorrt.planners.parts import Candidates, RewireRows
 from kinorrt.planners.result import build_result
 from kinorrt.planners.sampling import FullSpace, Sampler, SubspaceSpace
@@ -178,6 +177,7 @@ class Planner:
         self.nlp = None
         self.solver = edges
         if nlp is not None:
+            from kinorrt.planners.nlp import NlpEdges    # LAZY: scipy.integrate, .interpolate
             self.nlp = self.solver = NlpEdges(nlp, nlp_mode, model, edges, self.counts,
                                               problem.position, self.parent_kind,
                                               self.pff_kind)
@@ -237,6 +237,7 @@ class Planner:
         ck, rk, prune = self.choose_kernel, self.rewire_kernel, self._prune
         target = self.space.parent_target
         if self.nlp is not None and self.nlp.every:
+            from kinorrt.planners.nlp import NlpChoose   # LAZY: as NlpEdges
             self.chooser = NlpChoose(self.nlp, edges, kind)
         elif not arrival.optimal and ck is not None:
             self.chooser = KernelChooseAt(ck, arrival)

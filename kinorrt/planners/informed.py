@@ -42,7 +42,6 @@ import time
 import numpy as np
 
 from kinorrt.errors import UsageError
-from kinorrt.nlp.refine import MARGINS, RouteNlp, nilpotency
 from kinorrt.planners.counts import Count
 from kinorrt.planners.parts import Candidates, RewireRows
 from kinorrt.planners.result import solution_path
@@ -200,6 +199,15 @@ class NodeBounds:
         self.go[i] = float(self.bounds.go(z)[0])
 
 
+def _nilpotency(model) -> int:
+    """q with A^q = 0 (the model is nilpotent)."""
+    A = np.asarray(model.A, float)
+    P, q = A, 1
+    while P.any():
+        P, q = P @ A, q + 1
+    return q
+
+
 class InformedSpace(SubspaceSpace):
     """Kino-RRT*'s sampled subspace, sampled in the informed set once a solution exists."""
 
@@ -260,7 +268,7 @@ class RouteRefine:
         self.sampled = np.asarray(sampled, dtype=np.int64)
         self.enabled = bool(model.nilpotent)     # the transcription is exact for nilpotent A
         self.intervals = int(intervals) if intervals is not None else \
-            INTERVALS * nilpotency(model) if self.enabled else 0
+            INTERVALS * _nilpotency(model) if self.enabled else 0
         self.refined_at = math.inf      # the best cost last refined
         self.next_n = REFINE_FROM
         self.margin = 0                 # the first margin tried: the last one that worked
@@ -283,10 +291,12 @@ class RouteRefine:
         c[Count.REFINE_RUNS] += 1
         best = goal.best_cost
         if self.nlp is None:
+            from kinorrt.nlp.refine import RouteNlp     # LAZY: casadi, on the first refinement
             self.nlp = RouteNlp.cached(self.model, self.problem, self.intervals, MAX_ITER)
-        r = self.nlp.refine(solution_path(tree, goal), self.checker, MARGINS[self.margin:])
+        margins = self.nlp.margins
+        r = self.nlp.refine(solution_path(tree, goal), self.checker, margins[self.margin:])
         if r.valid:
-            self.margin = MARGINS.index(r.margin)
+            self.margin = margins.index(r.margin)
         if r.valid and r.cost < best:
             c[Count.REFINE_KEPT] += 1
             self._feed(r.X, r.h)
