@@ -26,8 +26,9 @@ import numpy as np
 from kinorrt.flags import (choice_list, csv_list, int_list, positive_float,
                                positive_int)
 from kinorrt.planners import make_planner
+from kinorrt.planners.counts import Count
 from kinorrt.problem.load import load_problem
-from kinorrt.settings import PLANNERS, Budget
+from kinorrt.settings import PAPER_PLANNERS, PLANNERS, Budget
 from kinorrt.steering.model import load_model
 
 PAPER = {("di2d", "kinodynamic"): (4000, 8.17, 25.72), ("di2d", "kino"): (4000, 7.64, 16.42),
@@ -45,8 +46,8 @@ SCALE_GAMMA = 20.0
 def add_arguments(parser):
     parser.add_argument("--problems", type=csv_list, default=["di2d", "quadrotor"],
                         help="comma-separated bundled problems (default di2d,quadrotor)")
-    parser.add_argument("--planners", type=choice_list(PLANNERS), default=list(PLANNERS),
-                        help="comma-separated planners (default all four)")
+    parser.add_argument("--planners", type=choice_list(PLANNERS), default=list(PAPER_PLANNERS),
+                        help="comma-separated planners (default the paper's four)")
     parser.add_argument("--nodes", type=positive_int, default=None,
                         help="node budget (default 4000 for di2d/di3d, 2000 for quadrotor)")
     parser.add_argument("--seeds", type=positive_int, default=10, help="seeds 0..N-1 (default 10)")
@@ -124,8 +125,8 @@ def quality(problems, planners, seeds, nodes=None, out=print, numpy_too=False):
                 cpus.append(cpu)
                 costs.append(res.cost)
                 solved += res.solved
-                steer.append(res.counts["steer_calls"] / res.nodes)
-                checks.append(res.counts["collision_checks"] / res.nodes)
+                steer.append(res.counts[Count.STEER_CALLS] / res.nodes)
+                checks.append(res.counts[Count.COLLISION_CHECKS] / res.nodes)
             paper = PAPER.get((pname, name))
             rows.append((pname, name, n, statistics.median(walls), statistics.median(cpus),
                          statistics.median(costs),
@@ -171,13 +172,13 @@ def scale(sizes, gamma=None, seed=0, out=print):
         lo, hi = int(0.9 * n), int(1.1 * n)
         planner.solve(Budget(nodes=lo))
         t = time.perf_counter()
-        steer0 = planner.counts["candidates"]
+        steer0 = planner.counts[Count.CANDIDATES]
         res = planner.solve(Budget(nodes=hi))
         dt = time.perf_counter() - t
         per = dt / (hi - lo)
-        cand = (planner.counts["candidates"] - steer0) / (hi - lo)
-        rows.append((n, per * 1e6, planner._radius(), cand, res.cost))
-        out(f"  n = {n:>7}: {per * 1e6:8.1f} us/node   radius {planner._radius():.3f}   "
+        cand = (planner.counts[Count.CANDIDATES] - steer0) / (hi - lo)
+        rows.append((n, per * 1e6, planner.near_radius(), cand, res.cost))
+        out(f"  n = {n:>7}: {per * 1e6:8.1f} us/node   radius {planner.near_radius():.3f}   "
             f"{cand:6.1f} steered candidates/node   best cost {res.cost:.2f}")
     n = planner.tree.n
     rss = (_rss_bytes() - rss0) / n
