@@ -193,7 +193,7 @@ class Planner:
             bounds = CostBounds(model, edges, problem.start, problem.goal)
             self.space = InformedSpace(sampler, self.sampled, self.pff_kind, bounds, self.goal,
                                        self.counts)
-            self.radius_policy = KaramanFrazzoliRadius(sampler.lower, sampler.upper, s.step)
+            self.radius_policy = KaramanFrazzoliRadius(sampler.lower, sampler.upper, s.radius)
         else:
             self.space = SubspaceSpace(sampler, self.sampled, self.pff_kind)
         if variant.delayed:
@@ -394,6 +394,8 @@ class Planner:
         tree, goal = self.tree, self.goal
         if self.anytime is not None:
             self.anytime.deadline = deadline
+            if not self.anytime.started:
+                self.anytime.started = t0
         it = 0
         while True:
             if it_limit is not None and it >= it_limit:

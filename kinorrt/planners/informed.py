@@ -23,12 +23,15 @@
 * **Route refinement** (`RouteRefine`): each improved solution (by IMPROVED below the last
   refined one, at most once per REGROW growth of the tree) is optimised within its route by
   `kinorrt.nlp.refine.RouteNlp` (the direct transcription of `kinorrt.nlp.refine.refine`,
-  built once per planner, verified exactly like a tree edge); when valid and cheaper, its knots are
+  built once per process, verified exactly like a tree edge; at most TRIES_PER_ROUTE obstacle
+  margins per refinement; with a time budget, at most SHARE of the time and none that would
+  likely overrun the deadline); when valid and cheaper, its knots are
   fed back into the tree as a chain of closed-form fixed edges from the root (each checked
   like any edge; each costs at most the refined segment it spans, being the unconstrained
   optimum between the same states), every chain node connected to the goal. So the tree
   holds the refined solution's cost or better and keeps growing from it.
-* **Radius** (`KaramanFrazzoliRadius`): ``r(n) = min(step, gamma (log n / n)^(1/d))`` with
+* **Radius** (`KaramanFrazzoliRadius`): ``r(n) = min(eta, gamma (log n / n)^(1/d))`` (eta the
+  problem's constant Near radius: Karaman and Frazzoli allow any fixed cap) with
   ``gamma = GAMMA_FACTOR * 2 (1 + 1/d)^(1/d) (mu / zeta_d)^(1/d)``, d the sampled dimension,
   mu the measure of the sampling box of the sampled subspace (>= the free space's) and
   zeta_d the unit d-ball's volume: Karaman and Frazzoli's (2011) threshold for asymptotic
@@ -56,6 +59,8 @@ IMPROVED = 0.01        # ... and the best cost fell by this fraction below the l
 INTERVALS = 15         # refinement intervals per order of the chains of integrators
 REFINE_FROM = 200      # the first refinement waits for a tree this large
 MAX_ITER = 100         # ipopt iterations per refinement (verified either way)
+TRIES_PER_ROUTE = 4    # margins tried per refinement, from the last one that worked
+SHARE = 0.5            # time budgets: refinement takes at most this share of the solve time
 SEGMENTS = 12          # chain edges fed back per refined route (halved where invalid)
 
 
@@ -274,7 +279,8 @@ class RouteRefine:
         self.margin = 0                 # the first margin tried: the last one that worked
         self.nlp = None                 # the prebuilt transcription, on first use
         self.deadline = math.inf        # of the current solve (time budgets): no refinement
-        self.last_seconds = 0.0         # that would likely overrun it
+        self.last_seconds = 0.0         # that would likely overrun it, nor more than SHARE
+        self.started = 0.0              # of the time since the planner's first solve
 
     def added(self, i: int, z) -> None:
         self.nodes.added(i, z)
@@ -285,7 +291,9 @@ class RouteRefine:
                 not goal.best_cost < self.refined_at * (1.0 - IMPROVED):
             return
         t0 = time.perf_counter()
-        if t0 + self.last_seconds > self.deadline:
+        if math.isfinite(self.deadline) and (
+                t0 + self.last_seconds > self.deadline or
+                self.counts[Count.REFINE_SECONDS] > SHARE * (t0 - self.started)):
             return
         c = self.counts
         c[Count.REFINE_RUNS] += 1
@@ -294,9 +302,12 @@ class RouteRefine:
             from kinorrt.nlp.refine import RouteNlp     # LAZY: casadi, on the first refinement
             self.nlp = RouteNlp.cached(self.model, self.problem, self.intervals, MAX_ITER)
         margins = self.nlp.margins
-        r = self.nlp.refine(solution_path(tree, goal), self.checker, margins[self.margin:])
+        r = self.nlp.refine(solution_path(tree, goal), self.checker,
+                            margins[self.margin:self.margin + TRIES_PER_ROUTE])
         if r.valid:
             self.margin = margins.index(r.margin)
+        else:          # the next refinement starts from the largest margin tried
+            self.margin = min(self.margin + TRIES_PER_ROUTE - 1, len(margins) - 1)
         if r.valid and r.cost < best:
             c[Count.REFINE_KEPT] += 1
             self._feed(r.X, r.h)

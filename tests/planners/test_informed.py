@@ -142,10 +142,10 @@ def test_karaman_frazzoli_radius(di2d):
     want = 1.1 * 2 * math.sqrt(1.5) * math.sqrt(400 / math.pi)
     assert r.gamma == pytest.approx(want) == pytest.approx(kf_gamma(400.0, 2))
     assert unit_ball_volume(3) == pytest.approx(4 / 3 * math.pi)
-    assert r(1) == r.cap == problem.planner.step
+    assert r(1) == r.cap == problem.planner.radius
     n = 100000
     assert r(n) == pytest.approx(want * (math.log(n) / n) ** 0.5)
-    assert KaramanFrazzoliRadius([0, 0], [20, 20], 4.0)(2000) < 4.0
+    assert KaramanFrazzoliRadius([0, 0], [20, 20], 4.0)(4000) < 4.0
 
 
 def test_no_nlp_mode(di2d):
