@@ -219,7 +219,8 @@ class Planner:
         if variant.informed:
             self.anytime = RouteRefine(model, problem, self.checker, tree, self.goal, edges,
                                        self.index, self.connect,
-                                       NodeBounds(self.space.bounds, tree, self.sampled),
+                                       NodeBounds(self.space.bounds, tree, self.sampled,
+                                                  self.space),
                                        self.counts, self.sampled)
         self._prune = True
         self._assemble()

@@ -17,6 +17,7 @@
   sampled subspace are drawn uniformly from the box and kept only when
   ``lb_come(z) + lb_go(z) < c*`` (a superset of the points through which a cheaper solution
   can pass), in batches of DRAWS, at most TRIES batches (then the last draw is used).
+  A node's ``lb_go`` is the one its sample was kept with, when Shrink left the sample as is.
 * **Branch and bound** (`BoundedChoose`): a ChooseParent candidate j with
   ``cost(j) + lb_go(z_j) >= c*`` cannot lead to a cheaper solution and is not steered.
   Rewire targets are not cut (a rewire lowers their cost).
@@ -52,8 +53,8 @@ from kinorrt.planners.sampling import SubspaceSpace
 from kinorrt.steering.protocol import SteerKind
 
 GAMMA_FACTOR = 1.1     # gamma above the Karaman-Frazzoli threshold
-DRAWS = 16             # informed samples drawn per batch
-TRIES = 8              # ... batches before the last draw is used anyway
+DRAWS = 4              # informed samples drawn per batch
+TRIES = 32             # ... batches before the last draw is used anyway
 REGROW = 1.5           # refine again only after the tree grew this much
 IMPROVED = 0.01        # ... and the best cost fell by this fraction below the last refined
 INTERVALS = 15         # refinement intervals per order of the chains of integrators
@@ -191,8 +192,8 @@ class CostBounds:
 class NodeBounds:
     """``lb_go`` of every tree node's sampled part, grown with the tree."""
 
-    def __init__(self, bounds: CostBounds, tree, sampled):
-        self.bounds, self.tree = bounds, tree
+    def __init__(self, bounds: CostBounds, tree, sampled, space=None):
+        self.bounds, self.tree, self.space = bounds, tree, space
         self.go = np.zeros(tree.cap)
         self.go[0] = float(bounds.go(tree.states[0][np.asarray(sampled)])[0])
 
@@ -201,7 +202,11 @@ class NodeBounds:
             grown = np.zeros(max(2 * len(self.go), i + 1))
             grown[:len(self.go)] = self.go
             self.go = grown
-        self.go[i] = float(self.bounds.go(z)[0])
+        space = self.space
+        if space is not None and z is space.last_z:      # the sample itself: known already
+            self.go[i] = space.last_go
+        else:
+            self.go[i] = float(self.bounds.go(z)[0])
 
 
 def _nilpotency(model) -> int:
@@ -219,6 +224,7 @@ class InformedSpace(SubspaceSpace):
     def __init__(self, sampler, sampled, pff_kind, bounds: CostBounds, goal, counts: dict):
         super().__init__(sampler, sampled, pff_kind)
         self.bounds, self.goal, self.counts = bounds, goal, counts
+        self.last_z, self.last_go = None, 0.0     # the last informed sample and its lb_go
 
     def sample(self):
         best = self.goal.best_cost
@@ -227,13 +233,17 @@ class InformedSpace(SubspaceSpace):
         s = self.sampler
         for _ in range(TRIES):
             Z = s.lower + s._width * s.rng.random((DRAWS, s.dim))
-            ok = (self.bounds.come(Z) + self.bounds.go(Z)) < best
+            go = self.bounds.go(Z)
+            ok = (self.bounds.come(Z) + go) < best
             if ok.any():
                 q = int(np.argmax(ok))
                 self.counts[Count.INFORMED_REJECTED] += q
-                return Z[q], Z[q]
+                z = Z[q]
+                self.last_z, self.last_go = z, float(go[q])
+                return z, z
             self.counts[Count.INFORMED_REJECTED] += DRAWS
         self.counts[Count.INFORMED_EXHAUSTED] += 1
+        self.last_z, self.last_go = Z[0], float(go[0])
         return Z[0], Z[0]
 
 
