@@ -94,6 +94,16 @@ def test_bundled_di3d_and_quadrotor():
     assert q.goal.tolerance[3:].max() == 0 and q.planner.step == 4
 
 
+def test_bundled_rect_world_has_velocity_and_input_bounds():
+    p = load_problem("di2d_rect_bounded", model_info=fake_model(4, 2, 2))
+    assert len(p.world.obstacles) == 6 and all(hasattr(o, "lo") for o in p.world.obstacles)
+    np.testing.assert_array_equal(p.state_upper[2:], [1.5, 1.5])
+    np.testing.assert_array_equal(p.state_lower[2:], [-1.5, -1.5])
+    np.testing.assert_array_equal(p.input_upper, [1.5, 1.5])
+    assert np.isinf(p.state_upper[:2]).all() and p.goal.tolerance[2:].max() == 0
+    assert not p.world.point_free([10, 7]) and p.world.point_free([15, 7])   # the gap
+
+
 def test_problem_is_frozen_and_read_only():
     p = load_problem("di2d", model_info=DI2)
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -208,7 +218,8 @@ def test_model_path_resolved_relative_to_file(tmp_path):
     assert Path(p.model) == (tmp_path / "gen" / "my_model").resolve()
 
 
-@pytest.mark.parametrize("name", ["di2d", "di2d_region", "di3d", "quadrotor", "quadrotor_code"])
+@pytest.mark.parametrize("name", ["di2d", "di2d_region", "di2d_rect_bounded", "di3d", "quadrotor",
+                                  "quadrotor_code"])
 def test_bundled_problems_fit_real_models(name):
     steering = pytest.importorskip("kinorrt.steering.model")
     p = load_problem(name)                       # dimensions checked against the real model
