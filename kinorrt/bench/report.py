@@ -52,7 +52,9 @@ PAPER_CLAIMS = {"di2d": {"sooner": 50.0, "delayed": 3.0}, "quadrotor": {"sooner"
                                                                          "delayed": 2.0}}
 LABELS = {"kinodynamic": "Kinodynamic RRT*", "kino": "Kino-RRT*",
           "kinodynamic-delayed": "Kinodynamic RRT* with delay", "kino-delayed": "KinoD-RRT*",
-          "ompl-sst": "OMPL control SST", "ompl-rrt": "OMPL control RRT"}
+          "ompl-sst": "OMPL control SST (Python bindings)",
+          "ompl-rrt": "OMPL control RRT (Python bindings)",
+          "ompl-cpp-sst": "OMPL control SST (C++)", "ompl-cpp-rrt": "OMPL control RRT (C++)"}
 PREFIXES = ("control_", "geometric_")
 
 
@@ -235,7 +237,11 @@ def summary_table(groups) -> list[str]:
                        else math.inf for r in runs])
         tc = median([r.row["time_cost"] for r in solved if r.row.get("time_cost") is not None])
         clipped = "-"
-        if "correct_solution" in runs[0].row and planner.startswith("ompl"):
+        if planner.startswith("ompl-cpp"):     # clipped candidates are dropped, not scored
+            bad = sum(int(r.row.get("solutions_clipped") or 0) for r in runs)
+            seen = sum(int(r.row.get("solutions_checked") or 0) for r in runs)
+            clipped = f"{bad}/{seen} candidates dropped"
+        elif "correct_solution" in runs[0].row and planner.startswith("ompl"):
             clipped = f"{sum(1 for r in solved if r.row.get('correct_solution') == 0)}/" \
                       f"{len(solved)}"
         lines.append(f"| {problem} | {budget} | {LABELS.get(planner, planner)} | "
@@ -243,6 +249,29 @@ def summary_table(groups) -> list[str]:
                      f"{_fmt(q[2], 4)}] | {_fmt(tc, 4)} | "
                      f"{_fmt(median([r.row['time'] for r in runs]))} | "
                      f"{_fmt(median([r.row['graph_states'] or 0 for r in runs]), 7)} | {clipped} |")
+    return lines
+
+
+ANYTIME_TIMES = (0.1, 0.3, 1.0, 3.0, 10.0, 30.0)
+
+
+def anytime_table(groups, times=ANYTIME_TIMES) -> list[str]:
+    """Best cost at fixed wall-clock times (median [IQR] over seeds; a seed without a solution
+    by then counts as inf), with the seeds solved by then, for every problem and planner."""
+    tmax = max((r.t[-1] for runs in groups.values() for r in runs), default=0.0)
+    ts = [t for t in times if t <= tmax * 1.05] or [tmax]
+    head = "| problem | planner | " + " | ".join(f"{t:g} s" for t in ts) + " |"
+    lines = [head, "|---|---|" + "---|" * len(ts)]
+    for (problem, budget, planner), runs in sorted(groups.items()):
+        cells = []
+        for t in ts:
+            vals = [float(r.cost_at_time(t)) for r in runs]
+            solved = sum(math.isfinite(v) for v in vals)
+            q = quantiles(vals)
+            cells.append(f"{_fmt(q[1], 4)} [{_fmt(q[0], 4)}, {_fmt(q[2], 4)}] ({solved}/"
+                         f"{len(runs)})" if solved else f"- (0/{len(runs)})")
+        lines.append(f"| {problem} | {LABELS.get(planner, planner)} | " + " | ".join(cells)
+                     + " |")
     return lines
 
 
@@ -305,6 +334,16 @@ def figures(groups, out_dir: str) -> list[str]:
                           "--" if p.endswith("delayed") else "-")
                 _style(ax, "time (s)", f"{problem}, {budget}: median, IQR over seeds")
             save(fig, f"{name}_{tag}.png")
+        if any(p.startswith("ompl-cpp") for p in g):
+            fig, ax = plt.subplots(figsize=(6, 4.2))
+            ts = time_grid(list(g.values()))
+            ax.set_xscale("log")
+            for p in sorted(g):
+                _band(ax, ts, [r.cost_at_time(ts) for r in g[p]],
+                      f"{LABELS.get(p, p)} (n={len(g[p])})",
+                      "--" if p.startswith("ompl") else "-")
+            _style(ax, "time (s, log)", f"{problem}, {budget}: median, IQR")
+            save(fig, f"anytime_{tag}.png")
         fig, ax = plt.subplots(figsize=(5.5, 4))
         nmax = int(max(r.nodes[-1] for rs in g.values() for r in rs))
         ns = np.unique(np.geomspace(1, max(nmax, 2), 300).astype(int))
@@ -398,6 +437,7 @@ def report(db_path: str, out_dir: str, plots: bool = True, command: str = "",
     md += ["", "## Headline ratios", ""] + (headline(groups) or ["(needs kino and "
                                                                  "kinodynamic runs)"])
     md += ["", "## All planners", ""] + summary_table(groups)
+    md += ["", "## Best cost against time (median [IQR] (solved))", ""] + anytime_table(groups)
     if plots and runs:
         md += ["", "## Figures", ""]
         for path in figures(groups, out_dir):

@@ -1,7 +1,8 @@
 """Campaign runs: one RunSpec in, one RunRecord out.
 
 The run functions a campaign dispatches to (see kinorrt.bench.campaign): `run_planner` (a kinorrt
-planner, or an OMPL peer for ``ompl-*``) and `synthetic_run` (a deterministic stand-in for
+planner, or an OMPL peer for ``ompl-*``: ``ompl-cpp-*`` in C++, ``ompl-sst`` / ``ompl-rrt``
+through the Python bindings) and `synthetic_run` (a deterministic stand-in for
 tests and ``kinorrt bench --dry-run``), plus what they share: loading a run's problem,
 progress sampling and rows, and turning a Result into a RunRecord. A run function must be a
 picklable top-level function.
@@ -18,14 +19,16 @@ from typing import Any
 
 import numpy as np
 
-from kinorrt.bench import ompl_peer
+from kinorrt.bench import ompl_cpp, ompl_peer
 from kinorrt.planners import make_planner
 from kinorrt.problem.load import load_problem
 from kinorrt.result import Result, Status
 from kinorrt.settings import Budget
 from kinorrt.steering.model import load_model
 
-PEER_PLANNERS = ("ompl-sst", "ompl-rrt")
+PYTHON_PEERS = ("ompl-sst", "ompl-rrt")            # OMPL through its Python bindings
+CPP_PEERS = ("ompl-cpp-sst", "ompl-cpp-rrt")       # OMPL 1.5 in C++ (kinorrt.bench.ompl_cpp)
+PEER_PLANNERS = PYTHON_PEERS + CPP_PEERS
 
 
 def budget_label(budget: tuple[tuple[str, Any], ...]) -> str:
@@ -193,7 +196,12 @@ def run_planner(spec: RunSpec) -> RunRecord:
         if spec.model:
             settings["model"] = spec.model
         samples = ()
-        if spec.planner in PEER_PLANNERS:
+        if spec.planner in CPP_PEERS:
+            result = ompl_cpp.solve(spec.planner, problem, _model(problem.model),
+                                    Budget(**dict(spec.budget)), spec.seed,
+                                    spec.progress_interval)
+            settings.update(ompl_cpp.settings_of(spec.planner, problem))
+        elif spec.planner in PYTHON_PEERS:
             result = ompl_peer.solve(spec.planner, problem, _model(problem.model),
                                      Budget(**dict(spec.budget)), spec.seed,
                                      spec.progress_interval)
