@@ -7,9 +7,9 @@ where the compiler, the headers or the library are missing, `build` raises `Ompl
 naming what to install. One solve = one child process of that binary: the problem goes in as
 "key values" lines on stdin (`problem_text`), every improved solution comes out as a JSON line
 with OMPL's states, controls and durations, and each is re-propagated exactly and re-checked
-densely by `kinorrt.bench.ompl_peer.evaluate` (the Python peers' evaluator). A solution counts
-only if that check passes (no clipped segment, bounds respected): the best cost and the
-progress history are over those.
+densely by `kinorrt.bench.ompl_peer.evaluate` (the Python peers' evaluator) and exactly by the
+planners' own edge checker (`exact_invalid_segments`). A solution counts only if both pass
+(no clipped segment, bounds respected): the best cost and the progress history are over those.
 
 Differences from the Python-binding peers (`ompl-sst`, `ompl-rrt`, kept as they are):
 propagator, validity checker and goal in C++; the objective is our cost (time + control energy,
@@ -37,6 +37,7 @@ import numpy as np
 from kinorrt.bench.ompl_peer import double_integrator_axes, evaluate, limits
 from kinorrt.errors import BuildError, KinorrtError
 from kinorrt.steering.artifacts import cache_dir
+from kinorrt.world.geometry import EdgeChecker
 
 SOURCE = Path(__file__).parent / "cppsrc" / "ompl_peer.cpp"
 INCLUDE = Path("/usr/include/ompl-1.5")
@@ -51,7 +52,12 @@ GOAL_BIAS = 0.05
 # `python -m kinorrt.bench.ompl_cpp --sweep` (docs/benchmarks.md, "C++ OMPL peers"); problems
 # not listed use DEFAULT_RADII.
 DEFAULT_RADII = (0.05, 0.025)
-SST_RADII: dict[str, tuple[float, float]] = {}
+# Sweep of 17 December 2026: 3 seeds x 3 s per pair, pairs (0.01, 0.005) ... (0.2, 0.1), best
+# median final cost (a seed without a solution counts as inf).
+SST_RADII: dict[str, tuple[float, float]] = {
+    "di2d": (0.05, 0.025), "di2d_region": (0.1, 0.05), "di2d_rect_bounded": (0.1, 0.05),
+    "Integrator2_2d_v0-empty": (0.2, 0.1), "Integrator2_2d_v0-park": (0.2, 0.1),
+    "dbcbs_forest": (0.1, 0.05)}
 
 
 class OmplCppUnavailable(KinorrtError, RuntimeError):
@@ -166,6 +172,23 @@ def settings_of(planner: str, problem=None) -> dict:
     return s
 
 
+def exact_invalid_segments(problem, checker, start, controls, durations, pos, vel) -> int:
+    """Segments of a piecewise-constant-control path (re-propagated from ``start``) that the
+    planners' own exact edge checker (`kinorrt.world.geometry.EdgeChecker`, polynomial
+    certificates: domain, obstacles, state and input bounds) rejects."""
+    x = np.asarray(start, float).copy()
+    n = x.shape[0]
+    bad = 0
+    for u, d in zip(controls, durations):
+        u, d = np.asarray(u, float), float(d)
+        Cx = np.zeros((n, 3))
+        Cx[pos, 0], Cx[pos, 1], Cx[pos, 2] = x[pos], x[vel], 0.5 * u
+        Cx[vel, 0], Cx[vel, 1] = x[vel], u
+        bad += not checker.poly_valid(Cx, u[:, None], d)
+        x = Cx @ np.array([1.0, d, d * d])
+    return bad
+
+
 def solve(planner: str, problem, model, budget, seed: int, progress_interval: float = 0.25,
           goal_threshold: float = GOAL_THRESHOLD, sst_radii: tuple[float, float] | None = None,
           timeout_margin: float = 60.0):
@@ -196,6 +219,7 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
                            f"{proc.stdout[-500:]!r}")
     improved = [e for e in events if e["event"] == "improved"]
     resolution = 0.002 * float(np.max(problem.world.upper - problem.world.lower))
+    checker = EdgeChecker.for_problem(problem)
     best, best_eval, history = math.inf, None, []
     clipped = checked = 0
     for e in events:
@@ -203,8 +227,10 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
             continue
         ev = evaluate(problem, R, e["states"], e["controls"], e["durations"], pos, vel,
                       resolution)
+        ev["exact_invalid_segments"] = exact_invalid_segments(
+            problem, checker, e["states"][0], e["controls"], e["durations"], pos, vel)
         checked += 1
-        if not ev["correct_solution"]:
+        if not ev["correct_solution"] or ev["exact_invalid_segments"]:
             clipped += 1
             continue
         if ev["cost"] < best:
