@@ -21,8 +21,8 @@ the solve:
 
 Every run has a node budget and a time cap; a run that hits the cap reports the nodes it
 reached (the delayed variants can stall under state bounds: issue 14). Printed per problem,
-route and planner: median wall and CPU seconds per node (CPU time is the steadier figure on a
-shared machine), median best cost, solved runs, then per pair the speed-up per node
+route and planner: median wall and CPU milliseconds per node (CPU with its IQR) (CPU time is the steadier figure on a
+shared machine), median best cost with its IQR, solved runs, runs that hit the cap, then per pair the speed-up per node
 (non-delayed CPU time per node / delayed) next to the paper's figure and the cost ratio.
 """
 from __future__ import annotations
@@ -119,7 +119,7 @@ def _measure(problems, routes, seeds, numeric_seeds, nodes, numeric_nodes, cap, 
     from kinorrt.steering.model import load_model
     rows = []
     out(f"{'problem':<18} {'route':<9} {'planner':<20} {'nodes':>6} {'wall ms/node':>12} "
-        f"{'cpu ms/node':>11} {'best cost':>10} {'solved':>7} {'capped':>6}")
+        f"{'cpu ms/node [IQR]':>24} {'best cost [IQR]':>26} {'solved':>7} {'capped':>6}")
     for pname in problems:
         problem = load_problem(pname)
         base = load_model(problem.model)
@@ -149,8 +149,10 @@ def _measure(problems, routes, seeds, numeric_seeds, nodes, numeric_nodes, cap, 
                     rows.append(row)
                     stats[name] = row
                     out(f"{pname:<18} {route:<9} {name:<20} {row['reached']:>6g} "
-                        f"{1e3 * row['wall']:>12.3f} {1e3 * row['cpu']:>11.3f} "
-                        f"{row['cost']:>10.3f} {solved:>4}/{k:<2} {capped:>6}")
+                        f"{1e3 * row['wall']:>12.3f} {1e3 * row['cpu']:>8.3f} "
+                        f"[{1e3 * row['cpu_iqr'][0]:.3f}, {1e3 * row['cpu_iqr'][1]:.3f}]"
+                        f"{'':>2} {row['cost']:>8.3f} [{row['cost_iqr'][0]:.3f}, "
+                        f"{row['cost_iqr'][1]:.3f}] {solved:>4}/{k:<2} {capped:>6}")
             paper = PAPER.get(base.name)
             for a, b in PAIRS:
                 ra, rb = stats[a], stats[b]

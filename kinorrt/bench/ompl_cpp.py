@@ -52,12 +52,12 @@ GOAL_BIAS = 0.05
 # `python -m kinorrt.bench.ompl_cpp --sweep` (docs/benchmarks.md, "C++ OMPL peers"); problems
 # not listed use DEFAULT_RADII.
 DEFAULT_RADII = (0.05, 0.025)
-# Sweep of 17 December 2026: 3 seeds x 3 s per pair, pairs (0.01, 0.005) ... (0.2, 0.1), best
-# median final cost (a seed without a solution counts as inf).
+# Sweep of 17 December 2026: 3 seeds x 3 s per pair, pairs (0.01, 0.005) ... (0.2, 0.1); the
+# pair solving most seeds, then the lowest median final cost (docs/benchmarks.md).
 SST_RADII: dict[str, tuple[float, float]] = {
-    "di2d": (0.05, 0.025), "di2d_region": (0.1, 0.05), "di2d_rect_bounded": (0.1, 0.05),
-    "Integrator2_2d_v0-empty": (0.2, 0.1), "Integrator2_2d_v0-park": (0.2, 0.1),
-    "dbcbs_forest": (0.1, 0.05)}
+    "di2d": (0.05, 0.025), "di2d_region": (0.1, 0.05), "di2d_rect_bounded": (0.05, 0.025),
+    "Integrator2_2d_v0-empty": (0.05, 0.025), "Integrator2_2d_v0-park": (0.2, 0.1),
+    "dbcbs_forest": (0.05, 0.025)}
 
 
 class OmplCppUnavailable(KinorrtError, RuntimeError):
@@ -258,8 +258,8 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
 def sweep(problems=("di2d", "di2d_region", "di2d_rect_bounded"), seeds=(0, 1, 2),
           time_budget: float = 3.0,
           grid=((0.01, 0.005), (0.025, 0.0125), (0.05, 0.025), (0.1, 0.05), (0.2, 0.1))) -> dict:
-    """Median final cost of C++ SST per problem and radius pair; prints a table and returns
-    {problem: best pair}."""
+    """Final cost of C++ SST per problem and radius pair over seeds; prints a table and
+    returns {problem: the pair solving most seeds, then with the lowest median cost}."""
     from kinorrt.problem.load import load_problem
     from kinorrt.settings import Budget
     from kinorrt.steering.model import load_model
@@ -267,7 +267,7 @@ def sweep(problems=("di2d", "di2d_region", "di2d_rect_bounded"), seeds=(0, 1, 2)
     for name in problems:
         problem = load_problem(name)
         model = load_model(problem.model)
-        best = (math.inf, None)
+        best = ((0, -math.inf), None)
         for pair in grid:
             costs = [solve("ompl-cpp-sst", problem, model, Budget(time=time_budget), s,
                            sst_radii=pair).cost for s in seeds]
@@ -276,10 +276,11 @@ def sweep(problems=("di2d", "di2d_region", "di2d_rect_bounded"), seeds=(0, 1, 2)
             print(f"{problem.name:24s} selection {pair[0]:<6g} pruning {pair[1]:<7g} "
                   f"median {med:8.3f}  solved {solved}/{len(seeds)}  costs "
                   f"{[round(c, 3) for c in costs]}", flush=True)
-            if med < best[0]:
-                best = (med, pair)
+            if (solved, -med) > best[0]:                 # most solved, then lowest median
+                best = ((solved, -med), pair)
         out[problem.name] = best[1]
-        print(f"{problem.name:24s} best {best[1]} (median {best[0]:.3f})", flush=True)
+        print(f"{problem.name:24s} best {best[1]} (solved {best[0][0]}/{len(seeds)}, median "
+              f"{-best[0][1]:.3f})", flush=True)
     return out
 
 

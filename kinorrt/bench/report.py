@@ -355,6 +355,26 @@ def figures(groups, out_dir: str) -> list[str]:
                   "--" if p.endswith("delayed") else "-")
         _style(ax, "nodes", f"{problem}, {budget}: cost vs nodes")
         save(fig, f"cost_nodes_{tag}.png")
+    panels = [(k, g) for k, g in sorted(by_problem.items())
+              if any(p.startswith("ompl-cpp") for p in g)]
+    if len(panels) > 1:                      # every problem side by side, shared legend
+        cols = min(3, len(panels))
+        rows = -(-len(panels) // cols)
+        fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 3.8 * rows), squeeze=False)
+        for ax, ((problem, budget), g) in zip(axes.flat, panels):
+            ts = time_grid(list(g.values()))
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            for p in sorted(g):
+                _band(ax, ts, [r.cost_at_time(ts) for r in g[p]], LABELS.get(p, p),
+                      "--" if p.startswith("ompl") else "-")
+            _style(ax, "time (s, log)", f"{problem}, {budget}")
+            ax.set_ylabel("best cost (log)")
+            if ax is not axes.flat[0] and ax.get_legend():
+                ax.get_legend().remove()
+        for ax in list(axes.flat)[len(panels):]:
+            ax.set_visible(False)
+        save(fig, "anytime_panels.png")
     return written
 
 
