@@ -31,9 +31,13 @@ import statistics
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
-from kinorrt.cli.types import choice_list, csv_list, positive_float, positive_int
-from kinorrt.steering.model import SteerBatch
+from kinorrt.flags import choice_list, csv_list, positive_float, positive_int
+from kinorrt.planners import make_planner
+from kinorrt.problem.load import load_problem
+from kinorrt.settings import Budget
+from kinorrt.steering.model import SteerBatch, load_model
 from kinorrt.steering.numeric import NumericSteer
 
 PAIRS = (("kino", "kino-delayed"), ("kinodynamic", "kinodynamic-delayed"))
@@ -97,8 +101,6 @@ def add_arguments(parser):
 
 
 def _run(name, model, problem, seed, nodes, cap):
-    from kinorrt.planners.core import make_planner
-    from kinorrt.settings import Budget
     planner = make_planner(name, model, problem, np.random.default_rng(seed))
     t, c = time.perf_counter(), time.process_time()
     res = planner.solve(Budget(nodes=nodes, time=cap))
@@ -108,15 +110,12 @@ def _run(name, model, problem, seed, nodes, cap):
 def measure(problems, routes, seeds, numeric_seeds, nodes=None, numeric_nodes=None,
             cap=60.0, out=print) -> list[dict]:
     """Run every problem x route x planner and print the table and the pair ratios."""
-    from threadpoolctl import threadpool_limits
     with threadpool_limits(limits=1, user_api="blas"):    # idle BLAS threads add CPU time
         return _measure(problems, routes, seeds, numeric_seeds, nodes, numeric_nodes, cap,
                         out)
 
 
 def _measure(problems, routes, seeds, numeric_seeds, nodes, numeric_nodes, cap, out):
-    from kinorrt.problem.load import load_problem
-    from kinorrt.steering.model import load_model
     rows = []
     out(f"{'problem':<18} {'route':<9} {'planner':<20} {'nodes':>6} {'wall ms/node':>12} "
         f"{'cpu ms/node [IQR]':>24} {'best cost [IQR]':>26} {'solved':>7} {'capped':>6}")

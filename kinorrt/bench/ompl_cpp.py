@@ -21,6 +21,7 @@ exact velocity); the SST radii come from a small sweep per problem (`SST_RADII`,
 """
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import math
@@ -34,9 +35,13 @@ from pathlib import Path
 
 import numpy as np
 
-from kinorrt.bench.ompl_peer import double_integrator_axes, evaluate, limits
-from kinorrt.errors import BuildError, KinorrtError
+from kinorrt.bench.ompl_peer import OmplError, double_integrator_axes, evaluate, limits
+from kinorrt.errors import BuildError, UsageError
+from kinorrt.problem.load import load_problem
+from kinorrt.result import Result, Status
+from kinorrt.settings import Budget
 from kinorrt.steering.artifacts import cache_dir
+from kinorrt.steering.model import load_model
 from kinorrt.world.geometry import EdgeChecker
 
 SOURCE = Path(__file__).parent / "cppsrc" / "ompl_peer.cpp"
@@ -60,7 +65,7 @@ SST_RADII: dict[str, tuple[float, float]] = {
     "dbcbs_forest": (0.05, 0.025)}
 
 
-class OmplCppUnavailable(KinorrtError, RuntimeError):
+class OmplCppUnavailable(OmplError):
     """The C++ compiler, OMPL's headers or its library are missing."""
 
 
@@ -194,11 +199,10 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
           timeout_margin: float = 60.0):
     """Plan with the C++ peer for `budget.time` seconds; returns a kinorrt Result whose cost,
     history and counts come from our evaluator."""
-    from kinorrt.result import Result, Status
     if planner not in NAMES:
-        raise KinorrtError(f"unknown C++ OMPL peer {planner!r}; known: {sorted(NAMES)}")
+        raise UsageError("planner", f"unknown C++ OMPL peer {planner!r}; known: {sorted(NAMES)}")
     if budget.time is None:
-        raise KinorrtError("OMPL peers stop on time only: give the budget a time")
+        raise UsageError("budget", "OMPL peers stop on time only: give the budget a time")
     vel = double_integrator_axes(problem, model)
     pos = np.asarray(problem.position)
     R = np.asarray(model.R, float)
@@ -210,12 +214,12 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
     proc = subprocess.run([str(exe)], input=text, capture_output=True, text=True,
                           timeout=budget.time + timeout_margin)
     if proc.returncode != 0:
-        raise KinorrtError(f"C++ OMPL peer failed (exit {proc.returncode}): "
+        raise OmplError(f"C++ OMPL peer failed (exit {proc.returncode}): "
                            f"{proc.stderr.strip()[-2000:]}")
     events = [json.loads(line) for line in proc.stdout.splitlines() if line.strip()]
     done = next((e for e in events if e["event"] == "done"), None)
     if done is None:
-        raise KinorrtError(f"C++ OMPL peer ended without its 'done' line: "
+        raise OmplError(f"C++ OMPL peer ended without its 'done' line: "
                            f"{proc.stdout[-500:]!r}")
     improved = [e for e in events if e["event"] == "improved"]
     resolution = 0.002 * float(np.max(problem.world.upper - problem.world.lower))
@@ -260,9 +264,6 @@ def sweep(problems=("di2d", "di2d_region", "di2d_rect_bounded"), seeds=(0, 1, 2)
           grid=((0.01, 0.005), (0.025, 0.0125), (0.05, 0.025), (0.1, 0.05), (0.2, 0.1))) -> dict:
     """Final cost of C++ SST per problem and radius pair over seeds; prints a table and
     returns {problem: the pair solving most seeds, then with the lowest median cost}."""
-    from kinorrt.problem.load import load_problem
-    from kinorrt.settings import Budget
-    from kinorrt.steering.model import load_model
     out = {}
     for name in problems:
         problem = load_problem(name)
@@ -285,7 +286,6 @@ def sweep(problems=("di2d", "di2d_region", "di2d_rect_bounded"), seeds=(0, 1, 2)
 
 
 def main(argv=None) -> int:
-    import argparse
     ap = argparse.ArgumentParser(prog="python -m kinorrt.bench.ompl_cpp",
                                  description="Build the C++ OMPL peer; --sweep tunes SST radii")
     ap.add_argument("--sweep", action="store_true")
