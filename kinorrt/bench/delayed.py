@@ -21,9 +21,10 @@ the solve:
 
 Every run has a node budget and a time cap; a run that hits the cap reports the nodes it
 reached (the delayed variants can stall under state bounds: issue 14). Printed per problem,
-route and planner: median wall and CPU milliseconds per node (CPU with its IQR) (CPU time is the steadier figure on a
-shared machine), median best cost with its IQR, solved runs, runs that hit the cap, then per pair the speed-up per node
-(non-delayed CPU time per node / delayed) next to the paper's figure and the cost ratio.
+route and planner: median wall and CPU milliseconds per node (CPU with its IQR: the steadier
+figure on a shared machine), median best cost with its IQR, solved runs, runs that hit the
+cap; then per pair the speed-up per node (non-delayed CPU time per node / delayed) next to
+the paper's figure, and the cost ratio.
 """
 from __future__ import annotations
 

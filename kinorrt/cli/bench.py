@@ -25,8 +25,8 @@ MODULES = {"steer": "kinorrt.bench.steer", "nlp": "kinorrt.bench.nlp",
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = __doc__.splitlines()[0]
-    parser.add_argument("target", help="steer | nlp | planner | geometry | refine | delayed | report | "
-                             "CAMPAIGN.toml")
+    parser.add_argument("target", help="steer | nlp | planner | geometry | refine | delayed | "
+                                       "report | CAMPAIGN.toml")
     parser.add_argument("rest", nargs=argparse.REMAINDER,
                         help="options of the target (see `kinorrt bench TARGET --help`)")
 

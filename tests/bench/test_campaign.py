@@ -235,7 +235,8 @@ def test_report_tables_ratios_and_figures(tmp_path):
     assert any(p.startswith("cost_nodes_di2d") for p in pngs)
     assert "## Against the paper" in text and (tmp_path / "out" / "report.md").is_file()
     assert main(["bench", "report", db, "--out", str(tmp_path / "o2"), "--no-plots"]) == 0
-    assert (tmp_path / "o2" / "report.md").read_text().count("| di2d |") == 8 + 4 + 4  # paper, all, anytime
+    rows = (tmp_path / "o2" / "report.md").read_text().count("| di2d |")
+    assert rows == 8 + 4 + 4                    # paper table, all planners, cost at times
 
 
 def test_quantiles_are_inf_safe():
