@@ -51,8 +51,6 @@ class NumericRoute:
     """A model whose steering goes through `kinorrt.steering.numeric` (see the module doc);
     everything else is the wrapped model's."""
 
-    _call = None          # no compiled batch functions: the planner's C kernels stay off
-
     def __init__(self, model):
         self._model = model
         self._numeric = NumericSteer(model)
@@ -60,6 +58,12 @@ class NumericRoute:
 
     def __getattr__(self, name):
         return getattr(self._model, name)
+
+    def batch_function(self, name: str):
+        """Only the compiled edge polynomial (`poly`): without the steering batches the
+        planner's ChooseParent / Rewire kernels stay off and steering goes through `steer`
+        and `cost_at` below; the edge-check kernel stays on."""
+        return self._model.batch_function(name) if name == "poly" else None
 
     @staticmethod
     def _pairs(x0, target):

@@ -4,6 +4,9 @@ import pytest
 
 from kinorrt.bench import delayed
 from kinorrt.cli.main import main
+from kinorrt.planners import make_planner
+from kinorrt.problem.load import load_problem
+from kinorrt.settings import Budget
 from kinorrt.steering.model import load_model
 
 
@@ -25,7 +28,20 @@ def test_numeric_route_matches_the_closed_form(di2d_model):
     ref = di2d_model.cost_at("fixed", x0, np.column_stack([target, np.zeros((6, 2))]), 2.5)
     np.testing.assert_allclose(at.cost, ref.cost)
     assert route.numeric_calls == 12
-    assert route._call is None and route.n == 4          # kernels off, the rest delegated
+    assert route.n == 4 and route.nilpotent              # the rest is delegated
+    assert route.batch_function("pff_opt") is None and route.batch_function("fixed_cost") is None
+    assert route.batch_function("poly") == di2d_model.batch_function("poly")
+
+
+def test_numeric_route_keeps_the_steering_kernels_off(di2d_model):
+    problem = load_problem("di2d")
+    route = delayed.NumericRoute(di2d_model)
+    for name in ("kino", "kino-delayed"):
+        p = make_planner(name, route, problem, np.random.default_rng(0))
+        assert p.choose_kernel is None and p.rewire_kernel is None
+        calls = route.numeric_calls
+        p.solve(Budget(nodes=6))
+        assert route.numeric_calls > calls                 # steering went through the route
 
 
 def test_bench_delayed_prints_both_routes(capsys):
