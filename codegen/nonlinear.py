@@ -3,7 +3,7 @@
 A spec may replace `A`, `B`, `c` by a `[nonlinear]` table::
 
     [nonlinear]
-    f = ["vx", "(g + uf/m)*cos(rx)*sin(ry)", ...]   # n SymPy strings over state, input, constants
+    f = ["vx", "(g + uf/m)*cos(rx)*sin(ry)", ...]   # n expressions over state, input, constants
     x_op = [0, 0, ...]                               # operating point, n numbers or expressions
     u_op = [0, 0, 0]                                 # m numbers or expressions
     intervals = 30                                   # optional: NLP shooting intervals N
@@ -24,7 +24,7 @@ import math
 import casadi as ca
 import sympy as sp
 
-from codegen.exact import parse_exact
+from codegen.exact import parse_constants, parse_exact
 from codegen.translate import UnsupportedFunction, to_casadi
 from kinorrt.errors import SpecError
 from kinorrt.steering.artifacts import normalized_hash
@@ -57,14 +57,7 @@ def _model(raw: dict):
         if key not in table:
             raise SpecError(f"nonlinear.{key}", "required key is missing")
     state, inputs = _names(raw, "state"), _names(raw, "input")
-    constants = {}
-    for name, value in (raw.get("constants") or {}).items():
-        constants[name] = parse_exact(value, f"constants.{name}", {})
-        if constants[name].free_symbols:
-            raise SpecError(f"constants.{name}", f"expected a number, got {value!r}")
-    clash = sorted(set(constants) & set(state + inputs))
-    if clash:
-        raise SpecError("constants", f"{clash} are also state or input names")
+    constants = parse_constants(raw.get("constants"), tuple(state + inputs))
     xs = tuple(sp.Symbol(s, real=True) for s in state)
     us = tuple(sp.Symbol(s, real=True) for s in inputs)
     env = {**{s.name: s for s in xs + us}, **constants}
@@ -122,8 +115,7 @@ def linearize(raw_spec: dict) -> dict:
     Idempotent: A, B, c already in the spec must equal the derived ones (else SpecError)."""
     A, B, c = jacobians(raw_spec)
     derived = {"A": A, "B": B, "c": c}
-    constants = {k: parse_exact(v, f"constants.{k}", {})
-                 for k, v in (raw_spec.get("constants") or {}).items()}
+    constants = parse_constants(raw_spec.get("constants"))
     for key in (k for k in DERIVED_KEYS if k in raw_spec):
         M = derived[key]
         given = raw_spec[key] if key != "c" else [[v] for v in raw_spec[key]] \

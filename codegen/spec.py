@@ -1,8 +1,9 @@
 """Stage 1 of the generator: a TOML model spec -> a validated, exact `LinearModel`.
 
-Spec format (all matrices as lists of rows; entries are numbers or strings of SymPy
-expressions over the `[constants]` table, e.g. ``"l/J"``; floats are read as the exact decimal
-they print as, so ``9.81`` is ``981/100``)::
+Spec format (all matrices as lists of rows; entries are numbers or expression strings over
+the `[constants]` table, e.g. ``"l/J"``, parsed by the whitelist of `codegen.expr` (numbers,
+names, ``+ - * / **``, parentheses, sin cos tan exp log sqrt abs ...; nothing is executed);
+floats are read as the exact decimal they print as, so ``9.81`` is ``981/100``)::
 
     name = "double_integrator_2d"
     state = ["px", "py", "vx", "vy"]     # state names, n of them
@@ -14,8 +15,8 @@ they print as, so ``9.81`` is ``981/100``)::
     S = [[...]]                          # optional, free-part size, symmetric PSD
     sampled = ["px", "py"]               # x1: names or indices
     free = ["vx", "vy"]                  # x2: the rest, each state exactly once
-    [constants]                          # optional named numbers
-    g = 9.81
+    [constants]                          # optional named numbers or expressions
+    g = 9.81                             # a constant may use others: k = "l/J" (no cycles)
     [bounds]                             # optional, for the planner
     state_lower = [..]; state_upper = [..]; input_lower = [..]; input_upper = [..]
     # use "-inf"/"inf" for an unbounded component
@@ -28,7 +29,8 @@ from pathlib import Path
 
 import sympy as sp
 
-from codegen.exact import parse_exact
+from codegen.exact import number as _number
+from codegen.exact import parse_constants, parse_exact  # noqa: F401 - re-exported
 from codegen.nonlinear import linearize
 from kinorrt.errors import SpecError
 from kinorrt.steering.artifacts import normalized_hash
@@ -67,21 +69,6 @@ class LinearModel:
     @property
     def nilpotent(self) -> bool:
         return (self.A ** self.n).is_zero_matrix
-
-
-def _number(value, field: str, constants: dict) -> sp.Rational | sp.Expr:
-    """parse_exact, then the value must be a real constant (no free symbols)."""
-    expr = parse_exact(value, field, constants)
-    if not isinstance(value, str):
-        return expr
-    if expr.free_symbols:
-        names = ", ".join(sorted(str(s) for s in expr.free_symbols))
-        raise SpecError(field, f"expression {value!r} uses undefined constant(s) {names}; "
-                               "define them in [constants]")
-    expr = sp.nsimplify(expr, rational=True) if not expr.is_Rational else expr
-    if not expr.is_real:
-        raise SpecError(field, f"expression {value!r} is not a real number")
-    return expr
 
 
 def _matrix(raw, field: str, rows: int | None, cols: int | None, constants) -> sp.Matrix:
@@ -175,12 +162,9 @@ def parse_spec(raw: dict) -> LinearModel:
     name = raw["name"]
     if not isinstance(name, str) or not name.isidentifier():
         raise SpecError("name", f"expected an identifier (letters, digits, _), got {name!r}")
-    constants = {}
-    for cname, cval in (raw.get("constants") or {}).items():
-        constants[sp.Symbol(cname)] = _number(cval, f"constants.{cname}", {})
-    constants = {str(k): v for k, v in constants.items()}
     state = _names(raw["state"], "state")
     inputs = _names(raw["input"], "input")
+    constants = parse_constants(raw.get("constants"), state + inputs)
     n, m = len(state), len(inputs)
     A = _matrix(raw["A"], "A", n, n, constants)
     B = _matrix(raw["B"], "B", n, m, constants)
