@@ -10,14 +10,17 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
 from kinorrt.errors import UsageError
+from kinorrt.io.paths import atomic_file, check_output_file
 from kinorrt.io.trajectory import sample_path
 
 OBSTACLE = dict(facecolor="0.55", edgecolor="0.3", alpha=0.8)
+FORMATS = tuple(sorted(FigureCanvasAgg.get_supported_filetypes()))   # png, pdf, svg, ...
 
 
 def _views(d: int) -> list[tuple[int, int]]:
@@ -89,10 +92,16 @@ def _draw_ends(ax, problem, axes) -> None:
     ax.plot(g[i], g[j], "*", color="tab:red", ms=11, label="goal", zorder=5)
 
 
+def check_plot_path(path, field: str = "--plot") -> Path:
+    """OutputError unless path has a format matplotlib writes and its folder is writable."""
+    return check_output_file(path, field, FORMATS)
+
+
 def _save(fig: Figure, path_png, dpi: int) -> Path:
-    path_png = Path(path_png)
-    path_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path_png, dpi=dpi)
+    """Atomically: a kill mid-write leaves the previous file (or none), never a part."""
+    path_png = check_plot_path(path_png, "plot")
+    with atomic_file(path_png, "wb") as fh:
+        fig.savefig(fh, format=path_png.suffix.lower().lstrip("."), dpi=dpi)
     return path_png
 
 

@@ -36,13 +36,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from kinorrt.errors import TrajectoryError, UsageError
+from kinorrt.io.paths import atomic_file
 
 FORMAT = "kinorrt-trajectory"
 VERSION = 1
@@ -118,28 +117,11 @@ def trajectory_dict(result, model, problem=None, dt_max: float = DT_MAX) -> dict
     }
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def write_json_atomic(path: str | Path, data) -> None:
     """Write JSON to a temporary file beside path, then os.replace it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())     # mkstemp makes 0600; a plain file gets 0666 & ~umask
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, sort_keys=True, allow_nan=False)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(path, "w") as fh:
+        json.dump(data, fh, sort_keys=True, allow_nan=False)
+        fh.write("\n")
 
 
 def write_trajectory(path: str | Path, result, model, problem=None,
