@@ -4,7 +4,8 @@ from __future__ import annotations
 import time
 
 from codegen.pipeline import generate
-from kinorrt.errors import SpecError
+from kinorrt.errors import OutputError, UsageError
+from kinorrt.io.paths import check_output_dir
 from kinorrt.steering.model import load_model
 
 
@@ -17,11 +18,19 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     if args.out and len(args.spec) > 1:
-        raise SpecError("--out", "give one spec when --out is set")
+        raise UsageError("--out", "give one spec when --out is set")
+    if args.out:
+        check_output_dir(args.out, "--out")      # before the (possibly long) derivation
     for spec in args.spec:
         t0 = time.perf_counter()
-        model, folder = generate(spec, args.out)
-        msg = f"{model.name}: n={model.n} m={model.m} -> {folder}/ ({time.perf_counter() - t0:.2f} s)"
+        try:
+            model, folder = generate(spec, args.out)
+        except OSError as exc:
+            raise OutputError("--out" if args.out else "generated/",
+                              f"cannot write the artifact: {exc.strerror or exc} "
+                              f"({exc.filename or ''})") from None
+        msg = f"{model.name}: n={model.n} m={model.m} -> {folder}/ " \
+              f"({time.perf_counter() - t0:.2f} s)"
         if not args.no_compile:
             loaded = load_model(folder)
             msg += f", backend {loaded.backend}"

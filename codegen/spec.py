@@ -23,6 +23,7 @@ floats are read as the exact decimal they print as, so ``9.81`` is ``981/100``):
 """
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -114,6 +115,18 @@ def _indices(raw, field: str, names: tuple[str, ...]) -> tuple[int, ...]:
     return tuple(out)
 
 
+def _bound(v, field: str) -> float:
+    """A bound: a number, or the string "inf" / "-inf" (never NaN)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+        raise SpecError(field, f"expected a number or 'inf'/'-inf', got {v!r}")
+    if isinstance(v, str) and v.strip().lower() not in ("inf", "-inf", "+inf"):
+        raise SpecError(field, f"expected a number or 'inf'/'-inf', got {v!r}")
+    out = float(v)
+    if math.isnan(out):
+        raise SpecError(field, f"expected a number or 'inf'/'-inf', got {v!r}")
+    return out
+
+
 def _bounds(raw, n: int, m: int) -> dict:
     if not isinstance(raw, dict):
         raise SpecError("bounds", f"expected a table, got {raw!r}")
@@ -125,11 +138,7 @@ def _bounds(raw, n: int, m: int) -> dict:
         size = n if key.startswith("state") else m
         if not isinstance(value, list) or len(value) != size:
             raise SpecError(f"bounds.{key}", f"expected a list of {size} numbers, got {value!r}")
-        try:
-            out[key] = tuple(float(v) for v in value)
-        except (TypeError, ValueError):
-            raise SpecError(f"bounds.{key}", f"expected numbers or 'inf'/'-inf', got {value!r}") \
-                from None
+        out[key] = tuple(_bound(v, f"bounds.{key}[{i}]") for i, v in enumerate(value))
     for lo, hi in (("state_lower", "state_upper"), ("input_lower", "input_upper")):
         if lo in out and hi in out and any(a > b for a, b in zip(out[lo], out[hi])):
             raise SpecError(f"bounds.{lo}", f"lower bound exceeds upper bound in {hi}")
@@ -191,6 +200,10 @@ def parse_spec(raw: dict) -> LinearModel:
     if rank < n:
         raise SpecError("A, B", f"(A, B) is not controllable: the controllability matrix has "
                                 f"rank {rank}, expected {n}")
+    if not free:
+        raise SpecError("free", "expected at least one free state component (the steering "
+                                "needs a free part; a model whose state is all sampled is not "
+                                "supported)")
     bounds = _bounds(raw.get("bounds", {}), n, m)
     return LinearModel(name=name, description=str(raw.get("description", "")), state=state,
                        input=inputs, A=A, B=B, c=c, R=R, S=S, sampled=sampled, free=free,
@@ -201,10 +214,16 @@ def parse_spec(raw: dict) -> LinearModel:
 def load_spec(path: str | Path) -> LinearModel:
     """Read and validate a TOML spec file."""
     path = Path(path)
+    if path.is_dir():
+        raise SpecError("spec", f"{path} is a folder; expected a TOML spec file")
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise SpecError("spec", f"file not found: {path}") from None
+    except UnicodeDecodeError:
+        raise SpecError("spec", f"{path} is not a text (UTF-8) TOML file") from None
+    except OSError as exc:
+        raise SpecError("spec", f"cannot read {path}: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SpecError("spec", f"{path} is not valid TOML: {exc}") from None
     return parse_spec(raw)
