@@ -26,6 +26,10 @@ class BuildError(KinorrtError, RuntimeError):
     """Compiling generated C failed; carries the compiler's stderr."""
 
 
+class CacheError(BuildError):
+    """The compile cache (``KINORRT_CACHE``) cannot be used: not a folder, not writable."""
+
+
 class ProblemError(KinorrtError, ValueError):
     """A problem file is malformed or inconsistent with its model."""
 

@@ -1,7 +1,8 @@
 """`kinorrt plan PROBLEM`: plan a problem file (or bundled name, or Dynobench YAML), print a
 summary, optionally write the trajectory JSON and a plot.
 
-Exit codes: 0 a solution was found, 1 no solution within the budget, 2 bad input.
+Exit codes: 0 a solution was found, 1 no solution within the budget, 2 bad input (output
+paths are checked before planning), 3 internal error (see kinorrt.cli.main).
 
 Progress: if the planner's ``solve`` accepts a ``progress`` parameter, it is passed a
 callable, which the planner calls now and then as ``progress(iterations, nodes, best_cost)``
@@ -19,6 +20,7 @@ from tqdm import tqdm
 
 from kinorrt.flags import nonnegative_int, positive_float, positive_int
 from kinorrt.errors import UsageError
+from kinorrt.io.paths import check_output_file
 from kinorrt.io.trajectory import write_trajectory
 from kinorrt.planners import make_planner
 from kinorrt.problem.load import load_problem, model_info_for
@@ -138,9 +140,19 @@ def _nlp_line(result) -> str:
             f"{c['nlp_unverified']} unverified)")
 
 
+def check_outputs(args) -> None:
+    """OutputError now, before planning, if --out or --plot cannot be written."""
+    if getattr(args, "out", None):
+        check_output_file(args.out, "--out")
+    if getattr(args, "plot", None):
+        from kinorrt.io.plot import check_plot_path
+        check_plot_path(args.plot, "--plot")
+
+
 def run(args) -> int:
     """Plan, report, write outputs; 0 solved, 1 no solution (KinorrtError -> 2 in cli).
     The NLP modules (casadi) and the plot (matplotlib) are imported only when a flag asks."""
+    check_outputs(args)
     budget = budget_from_args(args)
     problem = load_problem(args.problem)
     model = model_info_for(problem.model)      # the steering model (ProblemError if unknown)

@@ -3,11 +3,14 @@
 The C of a model is compiled on first load with the system compiler (``$CC``, else ``cc`` or
 ``gcc``) into a per-user cache keyed by the content hash of the C text and the flags
 (``$KINORRT_CACHE``, else ``$XDG_CACHE_HOME/kinorrt``, else ``~/.cache/kinorrt``). The shared
-object is written under a temporary name and moved into place atomically, so two processes
-may build at once.
+object is built under the cache folder's file lock (concurrent first loads compile once),
+written under a temporary name and moved into place atomically, and its sha256 is recorded
+beside it; a library is verified against that hash before every load.
 """
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -15,9 +18,12 @@ import shutil
 import subprocess
 import tempfile
 import tomllib
+import warnings
+from fractions import Fraction
 from pathlib import Path
 
-from kinorrt.errors import ArtifactError, BuildError
+from kinorrt.errors import ArtifactError, BuildError, CacheError
+from kinorrt.steering import specvalues
 
 REPO = Path(__file__).resolve().parents[2]
 GENERATED = REPO / "generated"
@@ -65,16 +71,48 @@ def verify(folder: Path) -> dict:
         if hashlib.sha256(path.read_bytes()).hexdigest() != digest:
             raise ArtifactError(f"{path} was altered since generation (hash mismatch); "
                                 f"regenerate with `{regen}`")
-    spec_hash = normalized_hash(tomllib.loads((folder / "spec.toml").read_text()))
+    spec = tomllib.loads((folder / "spec.toml").read_text())
+    spec_hash = normalized_hash(spec)
     if spec_hash != doc["spec_hash"]:
         raise ArtifactError(f"{folder}/spec.toml does not match the manifest; regenerate "
                             f"with `{regen}`")
+    _verify_model_entry(folder, doc, spec, regen)
     source = MODELS / f"{doc['model']['name']}.toml"
     if folder.resolve().parent == GENERATED.resolve() and source.is_file():
         if normalized_hash(tomllib.loads(source.read_text())) != spec_hash:
             raise ArtifactError(f"{folder} is stale: {source} changed since generation; "
                                 f"regenerate with `{regen}`")
     return doc
+
+
+def _verify_model_entry(folder: Path, doc: dict, spec: dict, regen: str) -> None:
+    """The manifest's ``model`` entry is not covered by the file hashes, so check what the
+    runtime uses against its hashed sources: the spec.toml (A, B, c, R, S, bounds, names,
+    sampled/free, nilpotent; `kinorrt.steering.specvalues`), nlp.json for the A, B, c of a
+    nonlinear spec, and the manifest's own function table for ``kinds``."""
+    model = doc.get("model")
+    if not isinstance(model, dict):
+        raise ArtifactError(f"{folder}/manifest.json has no model entry; regenerate with "
+                            f"`{regen}`")
+    try:
+        facts = specvalues.model_facts(spec)
+        if "nonlinear" in spec and "nlp.json" in doc["files"]:
+            nlp = json.loads((folder / "nlp.json").read_text())
+            facts.update({k: nlp[k] for k in ("A", "B", "c")})
+    except (specvalues.SpecValueError, KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ArtifactError(f"{folder}/spec.toml cannot be checked against the manifest "
+                            f"({exc}); regenerate with `{regen}`") from None
+    facts["kinds"] = [k[:-4] for k in doc.get("functions", {}) if k.endswith("_opt")]
+    exact = all(isinstance(v, (int, Fraction)) for row in facts["A"] for v in row) or \
+        "nonlinear" in spec
+    if exact and specvalues.nilpotent(facts["A"]) is not None:
+        facts["nilpotent"] = specvalues.nilpotent(facts["A"])
+    for key, want in facts.items():
+        if key not in model or not specvalues.same(model[key], want) and \
+                not (key == "kinds" and sorted(model[key]) == sorted(want)):
+            raise ArtifactError(f"{folder}/manifest.json: model.{key} does not follow from "
+                                f"the hashed spec.toml (altered manifest); regenerate with "
+                                f"`{regen}`")
 
 
 def compiler() -> str | None:
@@ -91,6 +129,52 @@ def cache_dir() -> Path:
     return Path(base) / "kinorrt"
 
 
+def _file_hash(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def library_ok(lib: Path) -> bool:
+    """Whether a cached shared object is intact: its sha256 equals the one recorded beside it
+    (``<name>.so.sha256``) when it was built. A truncated or overwritten library would crash
+    the process in ctypes.CDLL (SIGBUS, SIGSEGV), so it is never loaded unverified."""
+    try:
+        recorded = lib.with_name(lib.name + ".sha256").read_text().strip()
+        return lib.is_file() and _file_hash(lib) == recorded
+    except OSError:
+        return False
+
+
+def _cache_folder(key: str) -> Path:
+    """``<cache>/<key>``, created; CacheError (naming KINORRT_CACHE) if it cannot be."""
+    root = cache_dir()
+    out_dir = root / key
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=out_dir, prefix=".probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise CacheError(f"KINORRT_CACHE: the compile cache {root} is not a writable folder "
+                         f"({exc.strerror or exc}); set KINORRT_CACHE to a writable folder") \
+            from None
+    return out_dir
+
+
+@contextlib.contextmanager
+def _locked(folder: Path):
+    """An exclusive fcntl lock of ``folder/.lock``: concurrent first loads compile once."""
+    with open(folder / ".lock", "a+b") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
 def build(c_file: Path, cc: str, extra: tuple = ()) -> Path:
     """Compile c_file into the cache (once per content hash, with CFLAGS + ``extra``);
     return the shared object."""
@@ -100,30 +184,53 @@ def build(c_file: Path, cc: str, extra: tuple = ()) -> Path:
 def build_text(name: str, text: bytes, cc: str, extra: tuple = (),
                source: Path | None = None) -> Path:
     """Compile the C ``text`` (read from ``source``, else written to the cache as
-    ``<name>.c``) into ``<cache>/<hash of text and flags>/<name>.so``, once; atomically, so
-    two processes may build at once. Returns the shared object."""
+    ``<name>.c``) into ``<cache>/<hash of text and flags>/<name>.so``, once, and return it
+    verified (`library_ok`). The build holds the cache folder's lock (a second process waits,
+    then finds the library built) and writes through a temporary name and os.replace, then
+    records the hash. A cached library that fails its hash is rebuilt, with one warning."""
     flags = (*CFLAGS, *extra)
     key = hashlib.sha256(text + " ".join(flags).encode()).hexdigest()[:24]
-    out_dir = cache_dir() / key
-    lib = out_dir / (name + ".so")
-    if lib.is_file():
+    lib = cache_dir() / key / (name + ".so")
+    if library_ok(lib):
         return lib
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if source is None:
-        source = out_dir / (name + ".c")
-        fd, tmp_c = tempfile.mkstemp(dir=out_dir, prefix=".src-", suffix=".c")
-        with os.fdopen(fd, "wb") as f:
-            f.write(text)
-        os.replace(tmp_c, source)
-    fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".build-", suffix=".so")
-    os.close(fd)
-    try:
-        proc = subprocess.run([cc, *flags, "-o", tmp, str(source), "-lm"],
-                              capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            raise BuildError(f"compiling {source} failed (exit {proc.returncode}):\n"
-                             f"{proc.stderr.strip()}")
-        os.replace(tmp, lib)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    out_dir = _cache_folder(key)
+    with _locked(out_dir):
+        if library_ok(lib):                    # built by another process meanwhile
+            return lib
+        if lib.with_name(lib.name + ".sha256").exists() and lib not in _WARNED_CORRUPT:
+            _WARNED_CORRUPT.add(lib)
+            warnings.warn(f"cached library {lib} does not match its recorded hash (corrupted "
+                          "or altered); rebuilding it", RuntimeWarning, stacklevel=3)
+        if source is None:
+            source = out_dir / (name + ".c")
+            _write_atomic(source, text)
+        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".build-", suffix=".so")
+        os.close(fd)
+        try:
+            proc = subprocess.run([cc, *flags, "-o", tmp, str(source), "-lm"],
+                                  capture_output=True, text=True, check=False)
+            if proc.returncode != 0:
+                raise BuildError(f"compiling {source} failed (exit {proc.returncode}):\n"
+                                 f"{proc.stderr.strip()}")
+            digest = _file_hash(Path(tmp))
+            os.replace(tmp, lib)
+            _write_atomic(lib.with_name(lib.name + ".sha256"), (digest + "\n").encode())
+        finally:
+            Path(tmp).unlink(missing_ok=True)
+    if not library_ok(lib):
+        raise BuildError(f"{lib} changed while it was being built; check the cache folder")
     return lib
+
+
+_WARNED_CORRUPT: set = set()
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

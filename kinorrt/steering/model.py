@@ -15,11 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from kinorrt.steering import artifacts
-from kinorrt.errors import ArtifactError, UsageError
-from kinorrt.errors import ArtifactError
+from kinorrt.errors import ArtifactError, CacheError, UsageError
 from kinorrt.steering.protocol import SteerKind
 
-_WARNED = {"no_compiler": False}
+_WARNED = {"no_compiler": False, "cache": False}
 
 
 @dataclass(frozen=True)
@@ -144,13 +143,24 @@ class Model:
         self.bounds = {k: np.array(v, dtype=float) for k, v in f["bounds"].items()}
         sig = doc["functions"]
         cc = artifacts.compiler() if backend in ("auto", "compiled") else None
+        lib = None
         if cc is not None:
-            self._call = _Compiled(artifacts.build(folder / f"{self.name}.c", cc), sig)
+            try:
+                lib = artifacts.build(folder / f"{self.name}.c", cc)
+            except CacheError as exc:
+                if backend == "compiled":
+                    raise
+                if not _WARNED["cache"]:
+                    warnings.warn(f"{exc}; using the serialized CasADi functions, which are "
+                                  "slower", RuntimeWarning, stacklevel=2)
+                    _WARNED["cache"] = True
+        if lib is not None:
+            self._call = _Compiled(lib, sig)
             self.backend = "compiled"
         else:
             if backend == "compiled":
                 raise ArtifactError("backend 'compiled' requested but no C compiler was found")
-            if backend == "auto" and not _WARNED["no_compiler"]:
+            if backend == "auto" and cc is None and not _WARNED["no_compiler"]:
                 warnings.warn("no C compiler found ($CC, cc, gcc): using the serialized CasADi "
                               "functions, which are slower", RuntimeWarning, stacklevel=2)
                 _WARNED["no_compiler"] = True
