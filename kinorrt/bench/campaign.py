@@ -50,7 +50,8 @@ from kinorrt.bench.run import (  # noqa: F401 - re-exported: the old import path
     PEER_PLANNERS, ProgressSampler, RunRecord, RunSpec, budget_label, crash_record,
     load_run_problem, peak_memory_mb, progress_rows, record_from_result, run_planner,
     synthetic_run)
-from kinorrt.errors import CampaignError  # noqa: F401 - re-exported
+from kinorrt.errors import CampaignError, KinorrtError  # noqa: F401 - re-exported
+from kinorrt.io.paths import check_output_file
 from kinorrt.result import Status
 from kinorrt.settings import PLANNERS, Budget, PlannerSettings
 
@@ -260,7 +261,8 @@ def run_campaign(campaign: Campaign, *, run_fn: Callable[[RunSpec], RunRecord] =
                  db_path: str | None = None, csv_path: str | None = None,
                  progress: bool = True) -> Summary:
     """Run every run not yet in the database; the parent process is the only DB writer.
-    retry_crashed (with resume): runs recorded as CRASH are deleted and run again."""
+    retry_crashed (with resume): runs recorded as CRASH are deleted and run again. The CSV is
+    exported at the end, also after an interruption (Ctrl-C, SIGTERM)."""
     db_path = db_path or campaign.db_path
     csv_path = csv_path or (str(Path(db_path).with_suffix(".csv")) if db_path !=
                             campaign.db_path else campaign.csv_path)
@@ -272,7 +274,34 @@ def run_campaign(campaign: Campaign, *, run_fn: Callable[[RunSpec], RunRecord] =
             if os.path.exists(db_path + suffix):
                 os.remove(db_path + suffix)
     specs = expand(campaign)
+    if run_fn is run_planner:
+        check_problems(campaign)            # a bad problem is exit 2 now, not N crashed runs
+    check_output_file(csv_path, "csv")
     started = time.perf_counter()
+    try:
+        return _run(campaign, specs, run_fn, executor, workers, address, retry_crashed,
+                    db_path, progress, started)
+    finally:     # interrupted too: the CSV holds every run the database has
+        if os.path.exists(db_path):
+            export_csv(db_path, csv_path)
+
+
+def check_problems(campaign: Campaign) -> None:
+    """Load every problem of the campaign once (with its model override), before any run:
+    a problem that cannot be planned (a start in collision, a bad file) is a CampaignError
+    naming the entry."""
+    for i, p in enumerate(campaign.problems):
+        spec = RunSpec(campaign.name, p.label, p.ref, p.model, p.settings,
+                       campaign.planners[0], 0, (), 0.0)
+        try:
+            load_run_problem(spec)
+        except KinorrtError as exc:
+            raise CampaignError(f"problems[{i}]", f"{p.label} ({p.ref}) cannot be planned: "
+                                                  f"{exc}") from None
+
+
+def _run(campaign, specs, run_fn, executor, workers, address, retry_crashed, db_path,
+         progress, started) -> Summary:
     with BenchmarkDB(db_path, planner_prefix=campaign.options.planner_prefix) as db:
         if retry_crashed:
             db.delete_crashed()
@@ -300,5 +329,4 @@ def run_campaign(campaign: Campaign, *, run_fn: Callable[[RunSpec], RunRecord] =
         finally:
             bar.close()
             summary.wall = time.perf_counter() - started
-    export_csv(db_path, csv_path)
     return summary

@@ -4,7 +4,8 @@
 ``imap_unordered(fn, items)`` yielding ``(item, fn(item))`` as runs finish:
 
 - ``local``: ``concurrent.futures.ProcessPoolExecutor`` (spawned processes: no inherited
-  threads or locks, the same start method on every platform);
+  threads or locks, the same start method on every platform; each worker exits when the
+  campaign process dies, `watch_parent`);
 - ``inline``: this process, one run after another (debugging, profiling, tiny tests);
 - ``dask``: Dask distributed (optional extra ``cluster``): ``Client(address)`` for an existing
   scheduler, or a ``LocalCluster`` of ``workers`` single-threaded worker processes.
@@ -16,6 +17,9 @@ the results already yielded have been consumed, so a campaign keeps every finish
 from __future__ import annotations
 
 import multiprocessing
+import os
+import threading
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Iterable, Iterator
 
@@ -24,6 +28,22 @@ from kinorrt.errors import KinorrtError
 
 class ExecutorError(KinorrtError, RuntimeError):
     """A run could not be executed (worker died, cluster unreachable, ...)."""
+
+
+PARENT_POLL = 0.5     # seconds between a worker's checks that its parent is alive
+
+
+def _exit_when_orphaned(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL)
+    os._exit(1)          # the campaign process died (even by SIGKILL): stop, unflushed
+
+
+def watch_parent(parent: int) -> None:
+    """Worker initializer: a daemon thread ends the worker when its parent process is gone
+    (then the pool's resource tracker, whose last users were the workers, exits too)."""
+    threading.Thread(target=_exit_when_orphaned, args=(parent,), daemon=True,
+                     name="kinorrt-parent-watch").start()
 
 
 class InlineExecutor:
@@ -51,7 +71,8 @@ class LocalExecutor:
 
     def __enter__(self):
         self.pool = ProcessPoolExecutor(max_workers=self.workers,
-                                        mp_context=multiprocessing.get_context("spawn"))
+                                        mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=watch_parent, initargs=(os.getpid(),))
         return self
 
     def __exit__(self, exc_type, *exc):

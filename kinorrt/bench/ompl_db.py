@@ -30,6 +30,8 @@ import time
 from typing import TYPE_CHECKING, Any, Iterable
 
 from kinorrt import __version__
+from kinorrt.errors import OutputError
+from kinorrt.io.paths import check_output_file
 
 if TYPE_CHECKING:  # pragma: no cover
     from kinorrt.bench.campaign import RunRecord, RunSpec
@@ -106,16 +108,24 @@ class BenchmarkDB:
         self.path = os.fspath(path)
         self.planner_prefix = planner_prefix
         parent = os.path.dirname(os.path.abspath(self.path))
-        os.makedirs(parent, exist_ok=True)
-        self.conn = sqlite3.connect(self.path, timeout=30.0)
-        self.conn.execute("PRAGMA journal_mode=WAL")
-        self.conn.execute("PRAGMA foreign_keys=ON")
-        with self.conn:
-            self.conn.executescript(_SCHEMA)
-            self.conn.executemany(
-                "INSERT OR IGNORE INTO enums (name, value, description) VALUES ('status', ?, ?)",
-                list(enumerate(STATUS_NAMES)))
-        self._run_cols = {r[1] for r in self.conn.execute("PRAGMA table_info(runs)")}
+        self.conn = None
+        try:
+            os.makedirs(parent, exist_ok=True)
+            self.conn = sqlite3.connect(self.path, timeout=30.0)
+            self.conn.execute("PRAGMA journal_mode=WAL")
+            self.conn.execute("PRAGMA foreign_keys=ON")
+            with self.conn:
+                self.conn.executescript(_SCHEMA)
+                self.conn.executemany(
+                    "INSERT OR IGNORE INTO enums (name, value, description) "
+                    "VALUES ('status', ?, ?)", list(enumerate(STATUS_NAMES)))
+            self._run_cols = {r[1] for r in self.conn.execute("PRAGMA table_info(runs)")}
+        except (OSError, sqlite3.Error) as exc:
+            if self.conn is not None:
+                self.conn.close()
+            raise OutputError("db", f"cannot use {self.path} as the campaign database: "
+                                    f"{getattr(exc, 'strerror', None) or exc} (expected a "
+                                    "writable SQLite file, or a new path)") from None
         self._experiments: dict[tuple, int] = {}
         self._planners: dict[tuple, int] = {}
 
@@ -223,6 +233,7 @@ CSV_FIXED = ("campaign", "problem", "model", "budget", "planner", "seed", "statu
 def export_csv(db_path: str | os.PathLike, csv_path: str | os.PathLike) -> int:
     """One row per run (tidy: one observation per row, one variable per column), counters
     after the fixed columns. Returns the number of rows written."""
+    check_output_file(csv_path, "csv")
     conn = sqlite3.connect(os.fspath(db_path))
     try:
         known = {n for n, _ in RUN_COLUMNS} | {"id", "experimentid", "plannerid"}

@@ -30,16 +30,17 @@ def _probe(folder: Path, field: str, what: str) -> None:
     Path(tmp).unlink(missing_ok=True)
 
 
-def check_output_dir(path, field: str) -> Path:
+def check_output_dir(path, field: str, target=None) -> Path:
     """An output folder that exists or can be created: not a file, not under a file, writable.
-    Nothing is created."""
+    Nothing is created. `target`: the file to be written there (for the message)."""
     path = Path(path)
+    what = str(target if target is not None else path)
     if path.exists() and not path.is_dir():
-        raise OutputError(field, f"expected a folder, but {path} is a file")
+        raise OutputError(field, f"cannot write {what}: {path} is a file, not a folder")
     base = _existing_ancestor(path.absolute())
     if not base.is_dir():
-        raise OutputError(field, f"cannot create {path}: {base} is a file, not a folder")
-    _probe(base, field, str(path))
+        raise OutputError(field, f"cannot write {what}: {base} is a file, not a folder")
+    _probe(base, field, what)
     return path
 
 
@@ -55,7 +56,7 @@ def check_output_file(path, field: str, suffixes: tuple[str, ...] | None = None)
                                  f"{', '.join('.' + s for s in suffixes)}")
     if path.is_dir():
         raise OutputError(field, f"expected a file, but {path} is a folder")
-    check_output_dir(path.parent if str(path.parent) else Path("."), field)
+    check_output_dir(path.parent, field, path)
     return path
 
 
