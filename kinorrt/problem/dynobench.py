@@ -11,6 +11,9 @@ Format (see /work/shared/problems/dynobench/SOURCES.md)::
     robots:                             # robots[robot] is planned (default the first)
       - {type: integrator2_2d_v0, start: [x, y, vx, vy], goal: [x, y, vx, vy]}
 
+The robot ``type`` is required and must be one of `ROBOT_TYPES` (else a ProblemError naming
+the supported types).
+
 Robot: a sphere of radius 0.1 with per-axis |v| <= 0.5 (state bounds) and |a| <= 2.0 (input
 bounds), planned with the `double_integrator_2d` model. A Dynobench model file
 ``model_<robot type>.yaml`` next to the instance (keys radius, max_vel, max_acc), when present,
@@ -33,6 +36,9 @@ from kinorrt.world.geometry import Box
 from kinorrt.settings import PlannerSettings
 
 MODEL = "double_integrator_2d"
+# Dynobench robot type -> the kinorrt model that plans it: the one table of supported types
+ROBOT_TYPES = {"integrator2_2d_v0": MODEL,       # Dynobench
+               "double_integrator_0": MODEL}     # db-CBS's name of the same robot
 ROBOT_RADIUS = 0.1
 MAX_VEL = 0.5
 MAX_ACC = 2.0
@@ -46,6 +52,14 @@ def planner_settings(lower, upper, max_vel: float = MAX_VEL) -> PlannerSettings:
                            gamma=round(3.0 * size, 9), avg_speed=round(0.5 * float(max_vel), 9))
 
 
+def robot_type(value, field: str) -> str:
+    """The kinorrt model of a Dynobench robot type; ProblemError naming the supported ones."""
+    if not isinstance(value, str) or value not in ROBOT_TYPES:
+        raise ProblemError(field, f"unsupported robot type {value!r}; supported: "
+                                  f"{', '.join(sorted(ROBOT_TYPES))}")
+    return ROBOT_TYPES[value]
+
+
 def _robot_params(source: str, robot_type) -> tuple[float, float, float]:
     """radius, max_vel, max_acc: defaults, or a sibling model_<type>.yaml."""
     if not source or not isinstance(robot_type, str):
@@ -53,8 +67,11 @@ def _robot_params(source: str, robot_type) -> tuple[float, float, float]:
     path = Path(source).parent / f"model_{robot_type}.yaml"
     if not path.is_file():
         return ROBOT_RADIUS, MAX_VEL, MAX_ACC
-    raw = yaml.safe_load(path.read_text()) or {}
     field = path.name
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise ProblemError(field, f"cannot read {path}: {exc}") from None
     if not isinstance(raw, dict):
         raise ProblemError(field, "expected a mapping with radius, max_vel, max_acc")
     vals = []
@@ -78,7 +95,9 @@ def parse_dynobench(raw: dict, source: str = "", model_info=None, robot: int = 0
     robots = raw["robots"]
     if not isinstance(robots, list) or not 0 <= robot < len(robots):
         raise ProblemError("robots", f"expected a list with a robot {robot}, got {robots!r}")
-    rob = table(robots[robot], f"robots[{robot}]", {"type", "start", "goal"}, ("start", "goal"))
+    rob = table(robots[robot], f"robots[{robot}]", {"type", "start", "goal"},
+                ("type", "start", "goal"))
+    robot_type(rob["type"], f"robots[{robot}].type")
     radius, max_vel, max_acc = _robot_params(source, rob.get("type"))
 
     info = model_info_for(MODEL, model_info)
@@ -87,6 +106,9 @@ def parse_dynobench(raw: dict, source: str = "", model_info=None, robot: int = 0
         raise ProblemError("model", f"expected a 2-D double integrator (n=4, m=2), got "
                                     f"n={n}, m={m}")
     obstacles = []
+    if not isinstance(env.get("obstacles") or [], list):
+        raise ProblemError("environment.obstacles", f"expected a list of obstacles, got "
+                                                    f"{env['obstacles']!r}")
     for i, o in enumerate(env.get("obstacles") or []):
         field = f"environment.obstacles[{i}]"
         o = table(o, field, {"type", "center", "size"}, ("type", "center", "size"))
@@ -122,7 +144,7 @@ def load_dynobench(path: str | Path, model_info=None, robot: int = 0) -> Problem
     path = Path(path)
     try:
         raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise ProblemError("problem", f"cannot parse {path}: {exc}") from None
     if not isinstance(raw, dict) or "environment" not in raw or "robots" not in raw:
         raise ProblemError("problem", f"{path} is not a Dynobench instance: expected top-level "

@@ -68,6 +68,7 @@ from kinorrt.problem.parse import (  # field-level helpers; also kinorrt.problem
 from kinorrt.settings import PlannerSettings
 
 BUNDLED_DIR = Path(__file__).parent / "bundled"
+MAX_COORD = 1e12        # |domain coordinates|: beyond this, squared distances lose all precision
 TOP_KEYS = {"name", "description", "model", "robot_radius", "start", "position", "domain",
             "obstacles", "goal", "sampling", "bounds", "planner"}
 
@@ -107,6 +108,14 @@ def parse_problem(raw: dict, source: str = "", model_info=None, base: Path | Non
     if d == 0 or d > n or np.any(lower >= upper):
         raise ProblemError("domain", f"expected 1..{n} axes with lower < upper, got "
                                      f"{lower.tolist()} / {upper.tolist()}")
+    if np.max(np.abs(np.r_[lower, upper])) > MAX_COORD or not np.all(np.isfinite(upper - lower)):
+        raise ProblemError("domain", f"expected coordinates within +-{MAX_COORD:g}, got "
+                                     f"{lower.tolist()} / {upper.tolist()}")
+    sampled = getattr(info, "sampled", None)
+    if raw.get("position") is None and sampled is not None and d != len(sampled):
+        raise ProblemError("domain", f"expected {len(sampled)} axes (one per sampled state "
+                                     f"component {[names[i] for i in sampled]}), got {d}; or "
+                                     "name the axes' state components in `position`")
     position = _position(raw.get("position"), d, names)
     radius = number(raw.get("robot_radius", 0.0), "robot_radius")
     if radius < 0:

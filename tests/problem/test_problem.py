@@ -182,7 +182,7 @@ def test_missing_required_and_dimension_mismatch(tmp_path):
         load_text(tmp_path, BASE.replace("start = [2, 2, 0, 0]\n", ""))
     assert exc.value.field == "start"
     with pytest.raises(ProblemError, match="list of 6 numbers") as exc:
-        load_text(tmp_path, BASE, model=fake_model(6, 3, 3))
+        load_text(tmp_path, BASE, model=fake_model(6, 3, 2))
     assert exc.value.field == "start"
 
 
