@@ -30,6 +30,10 @@ def positive_float(text: str) -> float:
     return _number(text, float, "a positive number", lambda v: v > 0 and math.isfinite(v))
 
 
+def nonnegative_float(text: str) -> float:
+    return _number(text, float, "a number >= 0", lambda v: v >= 0 and math.isfinite(v))
+
+
 def int_list(text: str) -> list[int]:
     """Comma-separated positive integers, e.g. 1000,10000."""
     try:

@@ -80,6 +80,9 @@ class Result:
     tree_states: np.ndarray | None = None
     tree_parents: np.ndarray | None = None
     counts: dict[str, int | float] = field(default_factory=dict)
+    stopped_by: str = ""            # the limit that ended solve(): iterations, nodes, time,
+    #                                 target_cost, stall, time_cap (kinorrt.planners.termination)
+    stop_detail: str = ""           # a sentence on it (stall: the dominant rejection cause)
 
     @property
     def solved(self) -> bool:

@@ -55,6 +55,10 @@ class PlannerSettings:
         return cls(**raw)
 
 
+DEFAULT_STALL = 5000          # iterations without a new node that end a solve
+DEFAULT_TIME_CAP = 3600.0     # seconds: the wall-clock cap of a solve unless lifted
+
+
 @dataclass(frozen=True)
 class Budget:
     """When solve() stops: the first limit reached. At least one must be given.
@@ -62,11 +66,19 @@ class Budget:
     iterations: sampling iterations; nodes: tree size; time: wall seconds;
     target_cost: stop as soon as a solution of at most this cost is found.
     Iteration and node budgets are deterministic for a given seed; time is not.
+
+    Two guards make every solve end even when its budget cannot be reached (a tree stuck at
+    its root never reaches a node budget): stall, stop after this many consecutive
+    iterations without a new node (None: never); time_cap, a wall-clock cap in seconds
+    (None: none). `Result.stopped_by` says which limit ended the run
+    (`kinorrt.planners.termination`).
     """
     iterations: int | None = None
     nodes: int | None = None
     time: float | None = None
     target_cost: float | None = None
+    stall: int | None = DEFAULT_STALL
+    time_cap: float | None = DEFAULT_TIME_CAP
 
     def __post_init__(self):
         if all(v is None for v in (self.iterations, self.nodes, self.time, self.target_cost)):
@@ -78,3 +90,11 @@ class Budget:
                 raise SettingsError(f"Budget.{f}", f"expected a positive integer, got {v!r}")
         if self.time is not None and not self.time > 0:
             raise SettingsError("Budget.time", f"expected positive seconds, got {self.time!r}")
+        if self.stall is not None and (not isinstance(self.stall, int)
+                                       or isinstance(self.stall, bool) or self.stall < 1):
+            raise SettingsError("Budget.stall", f"expected a positive integer or None, got "
+                                                f"{self.stall!r}")
+        if self.time_cap is not None and not (isinstance(self.time_cap, (int, float))
+                                              and self.time_cap > 0):
+            raise SettingsError("Budget.time_cap", f"expected positive seconds or None, got "
+                                                   f"{self.time_cap!r}")

@@ -279,11 +279,14 @@ def run_campaign(campaign: Campaign, *, run_fn: Callable[[RunSpec], RunRecord] =
     check_output_file(csv_path, "csv")
     started = time.perf_counter()
     try:
-        return _run(campaign, specs, run_fn, executor, workers, address, retry_crashed,
-                    db_path, progress, started)
-    finally:     # interrupted too: the CSV holds every run the database has
+        summary = _run(campaign, specs, run_fn, executor, workers, address, retry_crashed,
+                       db_path, progress, started)
+    except (KeyboardInterrupt, SystemExit):   # interrupted: the CSV holds the runs so far
         if os.path.exists(db_path):
             export_csv(db_path, csv_path)
+        raise
+    export_csv(db_path, csv_path)
+    return summary
 
 
 def check_problems(campaign: Campaign) -> None:

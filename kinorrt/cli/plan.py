@@ -18,13 +18,13 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from kinorrt.flags import nonnegative_int, positive_float, positive_int
+from kinorrt.flags import nonnegative_float, nonnegative_int, positive_float, positive_int
 from kinorrt.errors import UsageError
 from kinorrt.io.paths import check_output_file
 from kinorrt.io.trajectory import write_trajectory
 from kinorrt.planners import make_planner
 from kinorrt.problem.load import load_problem, model_info_for
-from kinorrt.settings import PLANNERS, Budget
+from kinorrt.settings import DEFAULT_STALL, DEFAULT_TIME_CAP, PLANNERS, Budget
 from kinorrt.steering.artifacts import locate
 
 DEFAULT_NODES = 2000
@@ -45,6 +45,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stop after S wall-clock seconds")
     parser.add_argument("--target-cost", type=positive_float, metavar="C",
                         help="stop as soon as a solution costs at most C")
+    parser.add_argument("--stall", type=nonnegative_int, default=DEFAULT_STALL, metavar="N",
+                        help=f"stop after N iterations without a new node, naming the "
+                             f"dominant rejection cause (default {DEFAULT_STALL}; 0: never)")
+    parser.add_argument("--time-cap", type=nonnegative_float, default=DEFAULT_TIME_CAP,
+                        metavar="S", help=f"wall-clock cap in seconds when no --time is given "
+                                          f"(default {DEFAULT_TIME_CAP:g}; 0: none)")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     parser.add_argument("--out", metavar="TRAJ.json", help="write the trajectory JSON here")
     parser.add_argument("--plot", metavar="OUT.png", help="write a plot here")
@@ -63,8 +69,10 @@ def budget_from_args(args) -> Budget:
     nodes = args.nodes
     if nodes is None and args.iterations is None and args.time is None:
         nodes = DEFAULT_NODES
+    stall = getattr(args, "stall", DEFAULT_STALL)
+    cap = getattr(args, "time_cap", DEFAULT_TIME_CAP)
     return Budget(iterations=args.iterations, nodes=nodes, time=args.time,
-                  target_cost=args.target_cost)
+                  target_cost=args.target_cost, stall=stall or None, time_cap=cap or None)
 
 
 class ProgressBar:
@@ -127,7 +135,9 @@ def summary(problem, result) -> str:
     dur = f"{result.duration:.4g} s" if result.path else "-"
     return (f"{problem.name} [{problem.model}] planner {result.planner}, seed {result.seed}\n"
             f"status {result.status.name}  cost {cost}  duration {dur}  nodes {result.nodes}"
-            f"  iterations {result.iterations}  time {result.elapsed:.3g} s" + _nlp_line(result))
+            f"  iterations {result.iterations}  time {result.elapsed:.3g} s" + _nlp_line(result)
+            + (f"\nended by {result.stopped_by}: {result.stop_detail}"
+               if getattr(result, "stopped_by", "") else ""))
 
 
 def _nlp_line(result) -> str:

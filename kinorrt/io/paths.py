@@ -47,9 +47,9 @@ def check_output_dir(path, field: str, target=None) -> Path:
 def check_output_file(path, field: str, suffixes: tuple[str, ...] | None = None) -> Path:
     """An output file path that can be written: an allowed extension, not a folder, its
     folder creatable and writable. Nothing is created."""
+    if not Path(path).name or os.fspath(path).endswith(os.sep):
+        raise OutputError(field, f"expected a file path, got the folder {os.fspath(path)!r}")
     path = Path(path)
-    if not path.name or str(path).endswith(os.sep):
-        raise OutputError(field, f"expected a file path, got the folder {str(path)!r}")
     if suffixes is not None and path.suffix.lower().lstrip(".") not in suffixes:
         raise OutputError(field, f"unsupported file extension {path.suffix or '(none)'!r} in "
                                  f"{str(path)!r}; expected one of "

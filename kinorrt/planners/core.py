@@ -90,6 +90,7 @@ from kinorrt.planners.tree import Tree
 from kinorrt.planners.update import DelayedUpdate
 from kinorrt.result import Result, Status
 from kinorrt.settings import PLANNERS, Budget, PlannerSettings
+from kinorrt.planners.termination import Termination
 from kinorrt.steering.protocol import SteerKind, check_steering
 from kinorrt.world.geometry import EdgeChecker
 from kinorrt.world.nearest import NearestIndex
@@ -388,25 +389,15 @@ class Planner:
             self.elapsed += time.perf_counter() - t0
             self._t0 = None
             return build_result(self, self._status)
-        it_limit = budget.iterations
-        node_limit = budget.nodes
-        deadline = t0 + budget.time if budget.time is not None else math.inf
-        target = budget.target_cost if budget.target_cost is not None else -math.inf
+        term = Termination(budget, self, t0)
+        deadline = min(term.deadline, term.cap)
         tree, goal = self.tree, self.goal
         if self.anytime is not None:
             self.anytime.deadline = deadline
             if not self.anytime.started:
                 self.anytime.started = t0
         it = 0
-        while True:
-            if it_limit is not None and it >= it_limit:
-                break
-            if node_limit is not None and tree.n >= node_limit:
-                break
-            if goal.best_cost <= target:
-                break
-            if time.perf_counter() >= deadline:
-                break
+        while not term.check(it):
             self._iterate()
             it += 1
             if progress is not None and it % PROGRESS_EVERY == 0:
@@ -421,7 +412,7 @@ class Planner:
         self._t0 = None
         self.history.append((self.elapsed, tree.n, goal.best_cost))
         status = Status.EXACT if goal.best_node >= 0 else Status.TIMEOUT
-        return build_result(self, status)
+        return term.annotate(build_result(self, status))
 
     def _connect_root(self):
         """The start itself may already reach the goal."""

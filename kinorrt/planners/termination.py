@@ -1,0 +1,111 @@
+"""When a solve ends, and why: the budget's limits plus two guards every solve can reach.
+
+A node budget alone may never be reached (a tree whose every candidate edge is rejected stays
+at its root), so besides ``iterations``, ``nodes``, ``time`` and ``target_cost`` a solve also
+stops after ``Budget.stall`` consecutive iterations without a new node (naming the rejection
+cause that grew most meanwhile) and at the wall-clock cap ``Budget.time_cap`` (which does
+not apply when the budget has its own ``time``). `Termination.check` is called once per
+iteration by the solve loop; `Termination.annotate` writes ``stopped_by`` and
+``stop_detail`` into the Result.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+from kinorrt.settings import Budget
+
+# rejection counters (planner counts, and the edge checker's with a "checker_" prefix) and
+# how a message names them
+CAUSES = {
+    "checker_rejected_obstacle": "edge in collision",
+    "checker_rejected_domain": "edge leaves the domain",
+    "checker_rejected_state_bound": "edge violates the state bounds",
+    "checker_rejected_input_bound": "edge violates the input bounds",
+    "samples_rejected": "sample rejected (in collision or out of bounds)",
+    "no_parent": "no feasible parent in reach",
+    "bound_pruned": "candidate pruned by the cost bound",
+    "edges_rejected": "edge rejected",
+    "informed_rejected": "sample outside the informed set",
+}
+REASONS = {
+    "iterations": "the iteration budget",
+    "nodes": "the node budget",
+    "time": "the time budget",
+    "target_cost": "the target cost was reached",
+    "stall": "no progress",
+    "time_cap": "the wall-clock cap (Budget.time_cap; lift it with a time budget or "
+                "--time-cap)",
+}
+
+
+def rejection_counts(planner) -> dict[str, float]:
+    """The rejection counters of a planner now (planner counts and its checker's)."""
+    out = {k: planner.counts.get(k, 0) for k in CAUSES if not k.startswith("checker_")}
+    for k, v in getattr(getattr(planner, "checker", None), "counts", {}).items():
+        if f"checker_{k}" in CAUSES:
+            out[f"checker_{k}"] = v
+    return out
+
+
+class Termination:
+    """The limits of one solve() call, started at perf_counter time t0."""
+
+    def __init__(self, budget: Budget, planner, t0: float):
+        self.planner = planner
+        self.it_limit, self.node_limit = budget.iterations, budget.nodes
+        self.deadline = t0 + budget.time if budget.time is not None else math.inf
+        self.cap = t0 + budget.time_cap if budget.time_cap is not None and budget.time is None \
+            else math.inf
+        self.target = budget.target_cost if budget.target_cost is not None else -math.inf
+        self.stall = budget.stall
+        self.reason = ""
+        self._nodes, self._since = planner.tree.n, 0
+        self._counts = rejection_counts(planner)
+
+    def check(self, it: int) -> bool:
+        """Whether the solve stops before iteration it (0-based count of this call's)."""
+        p = self.planner
+        n = p.tree.n
+        if n != self._nodes:
+            self._nodes, self._since = n, it
+            if self.stall is not None:
+                self._counts = rejection_counts(p)
+        if self.it_limit is not None and it >= self.it_limit:
+            self.reason = "iterations"
+        elif self.node_limit is not None and n >= self.node_limit:
+            self.reason = "nodes"
+        elif p.goal.best_cost <= self.target:
+            self.reason = "target_cost"
+        elif self.stall is not None and it - self._since >= self.stall:
+            self.reason = "stall"
+        else:
+            now = time.perf_counter()
+            if now >= self.deadline:
+                self.reason = "time"
+            elif now >= self.cap:
+                self.reason = "time_cap"
+        return bool(self.reason)
+
+    def detail(self) -> str:
+        """A sentence on what ended the run (for stall: the dominant rejection cause)."""
+        if self.reason != "stall":
+            return REASONS.get(self.reason, self.reason)
+        now = rejection_counts(self.planner)
+        grown = {k: now.get(k, 0) - self._counts.get(k, 0) for k in now}
+        if any(grown[k] > 0 for k in grown if k.startswith("checker_")):
+            grown.pop("edges_rejected", None)       # the sum of the checker's causes
+        top = sorted((k for k in grown if grown[k] > 0), key=lambda k: (-grown[k], k))[:3]
+        text = f"no progress: {self.stall} iterations without a new node"
+        if top:
+            text += f"; dominant rejection cause: {CAUSES[top[0]]} ({top[0]} " \
+                    f"{int(grown[top[0]])})"
+            if len(top) > 1:
+                text += ", then " + ", ".join(f"{CAUSES[k]} ({k} {int(grown[k])})"
+                                              for k in top[1:])
+        return text
+
+    def annotate(self, result):
+        """The Result with stopped_by / stop_detail filled in."""
+        return dataclasses.replace(result, stopped_by=self.reason, stop_detail=self.detail())
