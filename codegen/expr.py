@@ -13,6 +13,7 @@ and a small denominator) and the bit size of every exact intermediate number.
 from __future__ import annotations
 
 import ast
+import warnings
 from fractions import Fraction
 
 import sympy as sp
@@ -118,7 +119,9 @@ def _parse(text: str, field: str) -> ast.Expression:
     if "^" in text:
         raise _err(field, text, "'^' is not a power; write '**'")
     try:
-        tree = ast.parse(text.strip(), mode="eval")
+        with warnings.catch_warnings():     # "1if x" and the like: a SyntaxWarning
+            warnings.simplefilter("ignore")
+            tree = ast.parse(text.strip(), mode="eval")
     except (SyntaxError, ValueError, RecursionError, MemoryError) as exc:
         msg = getattr(exc, "msg", None) or type(exc).__name__
         raise _err(field, text, f"not an expression ({msg})") from None

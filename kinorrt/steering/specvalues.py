@@ -11,6 +11,7 @@ for the subset that reaches numbers; anything it cannot evaluate is an ArtifactE
 from __future__ import annotations
 
 import ast
+import warnings
 import math
 from fractions import Fraction
 
@@ -51,7 +52,9 @@ def evaluate(value, names: dict) -> Fraction | float:
         raise SpecValueError(f"{value!r} is not a number or expression")
     text = value.strip()
     try:
-        tree = ast.parse(text, mode="eval")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            tree = ast.parse(text, mode="eval")
     except (SyntaxError, ValueError, RecursionError, MemoryError):
         raise SpecValueError(f"{value!r} is not an expression") from None
 
