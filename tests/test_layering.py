@@ -28,7 +28,7 @@ LAYERS = ("steering", "kernels", "world", "problem", "nlp", "planners", "io", "b
 TOP_LEVEL = {"kinorrt.errors", "kinorrt.settings", "kinorrt.result", "kinorrt.flags"}
 FACADE = "kinorrt"      # kinorrt/__init__.py re-exports the errors and steering.model
 CODEGEN_MAY_USE = {"kinorrt.errors", "kinorrt.steering.artifacts"}
-CODEGEN_CLI_MAY_USE = CODEGEN_MAY_USE | {"kinorrt.steering.model"}
+CODEGEN_CLI_MAY_USE = CODEGEN_MAY_USE | {"kinorrt.steering.model", "kinorrt.io.paths"}
 
 # imports allowed inside functions: (importing module, imported module) -> why
 LAZY = {

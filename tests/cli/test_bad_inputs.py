@@ -437,7 +437,7 @@ FLAGS = [
     flag_case("plot-under-file", ["plan", "di2d", "--plot", "{tmp}/f/p.png", "--quiet"], 2,
               "OutputError", "--plot", {"f": "x"}),
     flag_case("refine-with-nlp", ["plan", "di2d", "--refine", "--nlp", "accepted", "--quiet"],
-              2, "ProblemError", "--refine"),
+              2, "UsageError", "--refine"),
     flag_case("kernels-env", ["plan", "di2d", "--nodes", "5", "--quiet"], 2, "ConfigError",
               "KINORRT_KERNELS", env={"KINORRT_KERNELS": "maybe"}),
     flag_case("bench-unknown-flag", ["bench", "steer", "--colour"], 2, "argparse", "--colour"),
