@@ -14,6 +14,7 @@ import fcntl
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -77,6 +78,7 @@ def verify(folder: Path) -> dict:
         raise ArtifactError(f"{folder}/spec.toml does not match the manifest; regenerate "
                             f"with `{regen}`")
     _verify_model_entry(folder, doc, spec, regen)
+    _verify_signatures(folder, doc, regen)
     source = MODELS / f"{doc['model']['name']}.toml"
     if folder.resolve().parent == GENERATED.resolve() and source.is_file():
         if normalized_hash(tomllib.loads(source.read_text())) != spec_hash:
@@ -105,14 +107,47 @@ def _verify_model_entry(folder: Path, doc: dict, spec: dict, regen: str) -> None
     facts["kinds"] = [k[:-4] for k in doc.get("functions", {}) if k.endswith("_opt")]
     exact = all(isinstance(v, (int, Fraction)) for row in facts["A"] for v in row) or \
         "nonlinear" in spec
-    if exact and specvalues.nilpotent(facts["A"]) is not None:
-        facts["nilpotent"] = specvalues.nilpotent(facts["A"])
+    nilpotent = specvalues.nilpotent(facts["A"]) if exact else None
+    if nilpotent is not None:
+        facts["nilpotent"] = nilpotent
     for key, want in facts.items():
         if key not in model or not specvalues.same(model[key], want) and \
                 not (key == "kinds" and sorted(model[key]) == sorted(want)):
             raise ArtifactError(f"{folder}/manifest.json: model.{key} does not follow from "
                                 f"the hashed spec.toml (altered manifest); regenerate with "
                                 f"`{regen}`")
+
+
+_BATCH = re.compile(r"int kr_batch_(\w+)\(casadi_int K, const casadi_real\*\* in, "
+                    r"casadi_real\*\* out\) \{(.*?)\n\}", re.S)
+_STRIDE = re.compile(r"(arg|res)\[(\d+)\] = (?:in|out)\[\d+\] \+ k \* (\d+);")
+
+
+def _verify_signatures(folder: Path, doc: dict, regen: str) -> None:
+    """The manifest's function table sizes the buffers handed to the compiled batch loops, so
+    it must match the strides of the (hashed) C: else the C would write past a buffer."""
+    c_file = folder / f"{doc['model']['name']}.c"
+    if f"{c_file.name}" not in doc.get("files", {}):
+        return
+    strides = {}
+    text = c_file.read_text()
+    head = text.rfind("/* kinorrt batch loops")     # the loops follow the CasADi code
+    for name, body in _BATCH.findall(text[head:] if head >= 0 else text):
+        got = {"arg": {}, "res": {}}
+        for kind, i, w in _STRIDE.findall(body):
+            got[kind][int(i)] = int(w)
+        strides[name] = ([got["arg"][i] for i in sorted(got["arg"])],
+                         [got["res"][i] for i in sorted(got["res"])])
+    try:
+        table = {name: ([r * c for _, r, c in sig["inputs"]], [r * c for _, r, c in
+                                                               sig["outputs"]])
+                 for name, sig in doc["functions"].items()}
+    except (KeyError, TypeError, ValueError, AttributeError):
+        table = None
+    if table != strides:
+        raise ArtifactError(f"{folder}/manifest.json: the function table does not match the "
+                            f"batch loops of {c_file.name} (altered manifest); regenerate with "
+                            f"`{regen}`")
 
 
 def compiler() -> str | None:

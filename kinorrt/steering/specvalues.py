@@ -139,11 +139,23 @@ def _bound(v) -> float:
 
 
 def _nilpotent(A) -> bool:
+    """A ** n == 0, exactly, with sparse rows (the models' A are mostly zeros)."""
     n = len(A)
-    P = [[Fraction(int(i == j)) for j in range(n)] for i in range(n)]
-    for _ in range(n):
-        P = [[sum(P[i][k] * A[k][j] for k in range(n)) for j in range(n)] for i in range(n)]
-    return all(v == 0 for row in P for v in row)
+    rows = [{j: v for j, v in enumerate(row) if v != 0} for row in A]
+    P = rows
+    for _ in range(n - 1):
+        P = [_row_times(r, rows) for r in P]
+        if not any(P):
+            return True
+    return not any(P)
+
+
+def _row_times(row: dict, rows: list) -> dict:
+    out: dict = {}
+    for k, a in row.items():
+        for j, b in rows[k].items():
+            out[j] = out.get(j, 0) + a * b
+    return {j: v for j, v in out.items() if v != 0}
 
 
 def model_facts(spec: dict) -> dict:

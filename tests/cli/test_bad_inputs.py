@@ -10,6 +10,7 @@ must contain. `VERDICTS` tallies the outcomes for the report (see test_corpus_si
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 from collections import Counter
@@ -480,6 +481,10 @@ ARTIFACT_EDITS = {
     "manifest-sampled": (tamper_manifest(["model", "sampled"], [0]), "model.sampled"),
     "manifest-nilpotent": (tamper_manifest(["model", "nilpotent"], False), "model.nilpotent"),
     "manifest-kinds": (tamper_manifest(["model", "kinds"], ["fixed"]), "model.kinds"),
+    "manifest-function-width": (tamper_manifest(["functions", "fixed_opt", "outputs"],
+                                                [["tf", 1, 1]] * 7), "function table"),
+    "manifest-function-missing": (tamper_manifest(["functions", "traj"], None),
+                                  "function table"),
     "manifest-no-model": (tamper_manifest(["model"], None), "model"),
     "manifest-format": (tamper_manifest(["format"], 99), "format"),
     "manifest-spec-hash": (tamper_manifest(["spec_hash"], "0" * 64), "spec.toml"),
@@ -611,3 +616,13 @@ def test_corpus_size():
     kinds = Counter(c.id.split("-")[0] for c in CASES)
     assert len(CASES) >= 150, len(CASES)
     assert {"spec", "problem", "dynobench", "flag", "artifact", "campaign"} <= set(kinds)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _verdicts_report():
+    """With KINORRT_CORPUS_REPORT=1 (and pytest -s): print the tally of (exit code, error)."""
+    yield
+    if os.environ.get("KINORRT_CORPUS_REPORT"):
+        print(f"\ncorpus: {sum(VERDICTS.values())} cases")
+        for (code, kind), count in sorted(VERDICTS.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+            print(f"  exit {code} {kind}: {count}")

@@ -255,10 +255,10 @@ def test_linearize_offset_operating_point_has_drift():
      "differs from the Jacobian"),
     ({"nonlinear": [1]}, "nonlinear: expected a table"),
     ({"nonlinear": {"f": ["w", "u"], "x_op": [0, 0], "u_op": [0], "bogus": 1}}, "bogus"),
-    ({"nonlinear": {"f": ["w", "q*u"], "x_op": [0, 0], "u_op": [0]}}, "undefined name"),
+    ({"nonlinear": {"f": ["w", "q*u"], "x_op": [0, 0], "u_op": [0]}}, "undefined constant or name"),
     ({"nonlinear": {"f": ["w"], "x_op": [0, 0], "u_op": [0]}}, "expected a list of 2"),
     ({"nonlinear": {"f": ["w", "u"], "x_op": [0, 0]}}, "u_op: required"),
-    ({"nonlinear": {"f": ["w", "erf(u)"], "x_op": [0, 0], "u_op": [0]}}, "no CasADi"),
+    ({"nonlinear": {"f": ["w", "erf(u)"], "x_op": [0, 0], "u_op": [0]}}, "erf.*not an allowed function"),
 ])
 def test_bad_nonlinear_specs(change, match):
     raw = {"name": "p", "state": ["th", "w"], "input": ["u"], "R": [[1]], "sampled": ["th"],
