@@ -626,3 +626,29 @@ def _verdicts_report():
         print(f"\ncorpus: {sum(VERDICTS.values())} cases")
         for (code, kind), count in sorted(VERDICTS.items(), key=lambda kv: (kv[0][0], kv[0][1])):
             print(f"  exit {code} {kind}: {count}")
+
+
+def test_internal_error_is_exit_3_one_line_traceback_only_with_debug(monkeypatch, capsys):
+    import kinorrt.cli.plan as plan
+
+    def broken(args):
+        raise RuntimeError("boom\nsecond line")
+    monkeypatch.setattr(plan, "run", broken)
+    monkeypatch.delenv("KINORRT_DEBUG", raising=False)
+    assert main(["plan", "di2d"]) == 3
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.strip().count("\n") == 0
+    assert "internal error: RuntimeError: boom" in err and "--debug" in err
+    for argv in (["--debug", "plan", "di2d"], ["plan", "di2d", "--debug"]):
+        assert main(argv) == 3
+        assert "Traceback" in capsys.readouterr().err
+    monkeypatch.setenv("KINORRT_DEBUG", "1")
+    assert main(["plan", "di2d"]) == 3
+    assert "Traceback" in capsys.readouterr().err
+
+
+def test_bad_input_has_no_traceback_without_debug(monkeypatch, capsys, tmp_path):
+    monkeypatch.delenv("KINORRT_DEBUG", raising=False)
+    assert main(["plan", "di2d", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.startswith("kinorrt plan: error: --out:")
