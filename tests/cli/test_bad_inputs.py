@@ -13,6 +13,7 @@ import json
 import os
 import re
 import shutil
+import warnings
 from collections import Counter
 from dataclasses import dataclass, field as dc_field
 from pathlib import Path
@@ -20,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from kinorrt.cli.main import main
+from kinorrt.steering import model as steering_model
 
 REPO = Path(__file__).resolve().parents[2]
 DI2D_MODEL = REPO / "generated" / "double_integrator_2d"
@@ -510,6 +512,18 @@ ARTIFACTS.append(Case("artifact-model-folder-missing", {"p.toml": PROBLEM.replac
     'model = "double_integrator_2d"', 'model = "{tmp}/nothing"')},
     ["plan", "{tmp}/p.toml", "--quiet"], 2, "ProblemError", "not found"))
 
+# ---------------------------------------------------------------------------- caches
+# an unusable compile cache is not fatal: the serialized functions run, with one warning
+# naming KINORRT_CACHE (exit 0); a fresh copy of the model forces a first load
+ARTIFACT_EDITS["copy"] = (lambda folder: None, "")
+CACHES = [Case(f"cache-{id_}", {"p.toml": PROBLEM.replace('model = "double_integrator_2d"',
+                                                           'model = "{tmp}/model"'), "f": "x"},
+               ["plan", "{tmp}/p.toml", "--nodes", "15", "--quiet"], 0, "", "KINORRT_CACHE",
+               {"KINORRT_CACHE": where}, setup="copy")
+          for id_, where in (("a-file", "{tmp}/f"), ("under-a-file", "{tmp}/f/cache"),
+                             ("under-proc", "/proc/kinorrt-cache"),
+                             ("under-sys", "/sys/kinorrt-cache"))]
+
 # ---------------------------------------------------------------------------- campaigns
 CAMPAIGN = """name = "c"
 planners = ["kino"]
@@ -561,7 +575,7 @@ CAMPAIGNS = [
          "campaign"),
 ]
 
-CASES = SPECS + PROBLEMS + DYNOBENCH + FLAGS + ARTIFACTS + CAMPAIGNS
+CASES = SPECS + PROBLEMS + DYNOBENCH + FLAGS + ARTIFACTS + CACHES + CAMPAIGNS
 
 
 def _materialize(case: Case, tmp: Path) -> list[str]:
@@ -585,19 +599,28 @@ _ERROR_LINE = re.compile(r"^(?:[\w.]+\.)?(\w+Error): (.*)$", re.M)
 def test_bad_input(case, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("KINORRT_DEBUG", "1")
     for k, v in case.env.items():
-        monkeypatch.setenv(k, v)
+        monkeypatch.setenv(k, v.replace("{tmp}", str(tmp_path)))
     argv = _materialize(case, tmp_path)
-    try:
-        code = main(argv)
-    except SystemExit as exc:          # argparse refuses the flag before main's handlers
-        code = exc.code
-        kind = "argparse"
-    else:
-        kind = None
+    monkeypatch.setitem(steering_model._WARNED, "cache", False)   # one warning per process
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            code = main(argv)
+        except SystemExit as exc:          # argparse refuses the flag before main's handlers
+            code = exc.code
+            kind = "argparse"
+        else:
+            kind = None
     err = capsys.readouterr().err
-    VERDICTS[(code, kind or (_ERROR_LINE.findall(err) or [("none", "")])[-1][0])] += 1
+    warned = "\n".join(str(w.message) for w in caught)
+    found = _ERROR_LINE.findall(err)
+    VERDICTS[(code, kind or (found[-1][0] if found else "warning" if warned else "none"))] += 1
     assert code == case.code, err
     assert "internal error" not in err, err
+    if case.code == 0:                     # a fallback: it worked, and said so once
+        assert case.field in warned and "serialized" in warned, warned
+        assert "Traceback" not in err
+        return
     if case.error == "argparse":
         assert kind == "argparse" and "error:" in err, err
     else:
