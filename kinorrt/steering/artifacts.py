@@ -23,7 +23,7 @@ import warnings
 from fractions import Fraction
 from pathlib import Path
 
-from kinorrt.errors import ArtifactError, BuildError, CacheError
+from kinorrt.errors import ArtifactError, BuildError, CacheError, KinorrtError
 from kinorrt.steering import specvalues
 
 REPO = Path(__file__).resolve().parents[2]
@@ -55,7 +55,18 @@ def locate(name_or_path: str | os.PathLike) -> Path:
 
 
 def verify(folder: Path) -> dict:
-    """Read the manifest and refuse an altered or stale artifact."""
+    """Read the manifest and refuse an altered or stale artifact (ArtifactError, also for a
+    manifest whose structure is not the generator's)."""
+    try:
+        return _verify(folder)
+    except KinorrtError:
+        raise
+    except (KeyError, TypeError, AttributeError, ValueError, OSError) as exc:
+        raise ArtifactError(f"{folder}/manifest.json is malformed ({type(exc).__name__}: "
+                            f"{exc}); regenerate the model with `kinorrt codegen`") from None
+
+
+def _verify(folder: Path) -> dict:
     try:
         doc = json.loads((folder / "manifest.json").read_text())
     except (OSError, json.JSONDecodeError) as exc:
@@ -105,9 +116,10 @@ def _verify_model_entry(folder: Path, doc: dict, spec: dict, regen: str) -> None
         raise ArtifactError(f"{folder}/spec.toml cannot be checked against the manifest "
                             f"({exc}); regenerate with `{regen}`") from None
     facts["kinds"] = [k[:-4] for k in doc.get("functions", {}) if k.endswith("_opt")]
-    exact = all(isinstance(v, (int, Fraction)) for row in facts["A"] for v in row) or \
-        "nonlinear" in spec
-    nilpotent = specvalues.nilpotent(facts["A"]) if exact else None
+    A = facts.get("A")
+    exact = A is not None and (all(isinstance(v, (int, Fraction)) for row in A for v in row)
+                               or "nonlinear" in spec)
+    nilpotent = specvalues.nilpotent(A) if exact else None
     if nilpotent is not None:
         facts["nilpotent"] = nilpotent
     for key, want in facts.items():
