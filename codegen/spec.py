@@ -1,8 +1,9 @@
 """Stage 1 of the generator: a TOML model spec -> a validated, exact `LinearModel`.
 
-Spec format (all matrices as lists of rows; entries are numbers or strings of SymPy
-expressions over the `[constants]` table, e.g. ``"l/J"``; floats are read as the exact decimal
-they print as, so ``9.81`` is ``981/100``)::
+Spec format (all matrices as lists of rows; entries are numbers or expression strings over
+the `[constants]` table, e.g. ``"l/J"``, parsed by the whitelist of `codegen.expr` (numbers,
+names, ``+ - * / **``, parentheses, sin cos tan exp log sqrt abs ...; nothing is executed);
+floats are read as the exact decimal they print as, so ``9.81`` is ``981/100``)::
 
     name = "double_integrator_2d"
     state = ["px", "py", "vx", "vy"]     # state names, n of them
@@ -14,21 +15,23 @@ they print as, so ``9.81`` is ``981/100``)::
     S = [[...]]                          # optional, free-part size, symmetric PSD
     sampled = ["px", "py"]               # x1: names or indices
     free = ["vx", "vy"]                  # x2: the rest, each state exactly once
-    [constants]                          # optional named numbers
-    g = 9.81
+    [constants]                          # optional named numbers or expressions
+    g = 9.81                             # a constant may use others: k = "l/J" (no cycles)
     [bounds]                             # optional, for the planner
     state_lower = [..]; state_upper = [..]; input_lower = [..]; input_upper = [..]
     # use "-inf"/"inf" for an unbounded component
 """
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import sympy as sp
 
-from codegen.exact import parse_exact
+from codegen.exact import number as _number
+from codegen.exact import parse_constants, parse_exact  # noqa: F401 - re-exported
 from codegen.nonlinear import linearize
 from kinorrt.errors import SpecError
 from kinorrt.steering.artifacts import normalized_hash
@@ -67,21 +70,6 @@ class LinearModel:
     @property
     def nilpotent(self) -> bool:
         return (self.A ** self.n).is_zero_matrix
-
-
-def _number(value, field: str, constants: dict) -> sp.Rational | sp.Expr:
-    """parse_exact, then the value must be a real constant (no free symbols)."""
-    expr = parse_exact(value, field, constants)
-    if not isinstance(value, str):
-        return expr
-    if expr.free_symbols:
-        names = ", ".join(sorted(str(s) for s in expr.free_symbols))
-        raise SpecError(field, f"expression {value!r} uses undefined constant(s) {names}; "
-                               "define them in [constants]")
-    expr = sp.nsimplify(expr, rational=True) if not expr.is_Rational else expr
-    if not expr.is_real:
-        raise SpecError(field, f"expression {value!r} is not a real number")
-    return expr
 
 
 def _matrix(raw, field: str, rows: int | None, cols: int | None, constants) -> sp.Matrix:
@@ -127,6 +115,18 @@ def _indices(raw, field: str, names: tuple[str, ...]) -> tuple[int, ...]:
     return tuple(out)
 
 
+def _bound(v, field: str) -> float:
+    """A bound: a number, or the string "inf" / "-inf" (never NaN)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+        raise SpecError(field, f"expected a number or 'inf'/'-inf', got {v!r}")
+    if isinstance(v, str) and v.strip().lower() not in ("inf", "-inf", "+inf"):
+        raise SpecError(field, f"expected a number or 'inf'/'-inf', got {v!r}")
+    out = float(v)
+    if math.isnan(out):
+        raise SpecError(field, f"expected a number or 'inf'/'-inf', got {v!r}")
+    return out
+
+
 def _bounds(raw, n: int, m: int) -> dict:
     if not isinstance(raw, dict):
         raise SpecError("bounds", f"expected a table, got {raw!r}")
@@ -138,11 +138,7 @@ def _bounds(raw, n: int, m: int) -> dict:
         size = n if key.startswith("state") else m
         if not isinstance(value, list) or len(value) != size:
             raise SpecError(f"bounds.{key}", f"expected a list of {size} numbers, got {value!r}")
-        try:
-            out[key] = tuple(float(v) for v in value)
-        except (TypeError, ValueError):
-            raise SpecError(f"bounds.{key}", f"expected numbers or 'inf'/'-inf', got {value!r}") \
-                from None
+        out[key] = tuple(_bound(v, f"bounds.{key}[{i}]") for i, v in enumerate(value))
     for lo, hi in (("state_lower", "state_upper"), ("input_lower", "input_upper")):
         if lo in out and hi in out and any(a > b for a, b in zip(out[lo], out[hi])):
             raise SpecError(f"bounds.{lo}", f"lower bound exceeds upper bound in {hi}")
@@ -175,12 +171,9 @@ def parse_spec(raw: dict) -> LinearModel:
     name = raw["name"]
     if not isinstance(name, str) or not name.isidentifier():
         raise SpecError("name", f"expected an identifier (letters, digits, _), got {name!r}")
-    constants = {}
-    for cname, cval in (raw.get("constants") or {}).items():
-        constants[sp.Symbol(cname)] = _number(cval, f"constants.{cname}", {})
-    constants = {str(k): v for k, v in constants.items()}
     state = _names(raw["state"], "state")
     inputs = _names(raw["input"], "input")
+    constants = parse_constants(raw.get("constants"), state + inputs)
     n, m = len(state), len(inputs)
     A = _matrix(raw["A"], "A", n, n, constants)
     B = _matrix(raw["B"], "B", n, m, constants)
@@ -207,6 +200,10 @@ def parse_spec(raw: dict) -> LinearModel:
     if rank < n:
         raise SpecError("A, B", f"(A, B) is not controllable: the controllability matrix has "
                                 f"rank {rank}, expected {n}")
+    if not free:
+        raise SpecError("free", "expected at least one free state component (the steering "
+                                "needs a free part; a model whose state is all sampled is not "
+                                "supported)")
     bounds = _bounds(raw.get("bounds", {}), n, m)
     return LinearModel(name=name, description=str(raw.get("description", "")), state=state,
                        input=inputs, A=A, B=B, c=c, R=R, S=S, sampled=sampled, free=free,
@@ -217,10 +214,16 @@ def parse_spec(raw: dict) -> LinearModel:
 def load_spec(path: str | Path) -> LinearModel:
     """Read and validate a TOML spec file."""
     path = Path(path)
+    if path.is_dir():
+        raise SpecError("spec", f"{path} is a folder; expected a TOML spec file")
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise SpecError("spec", f"file not found: {path}") from None
+    except UnicodeDecodeError:
+        raise SpecError("spec", f"{path} is not a text (UTF-8) TOML file") from None
+    except OSError as exc:
+        raise SpecError("spec", f"cannot read {path}: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SpecError("spec", f"{path} is not valid TOML: {exc}") from None
     return parse_spec(raw)
