@@ -7,7 +7,8 @@ Campaign file (TOML)::
     seeds = {start = 0, count = 10}   # or an explicit list: seeds = [0, 1, 2]
 
     [[problems]]
-    problem = "di2d"                  # bundled name, or a path (relative to this file)
+    problem = "di2d"                  # bundled name ("dynobench/<stem>" too), or a path
+                                      # (relative to this file)
     label = "di2d"                    # optional, default: the problem's stem; must be unique
     model = "quadrotor_10d_code"      # optional: plan with another model of the same shape
     planner = {goal_bias = 0.05}      # optional PlannerSettings overrides
@@ -53,6 +54,7 @@ from kinorrt.bench.run import (  # noqa: F401 - re-exported: the old import path
 from kinorrt.errors import CampaignError  # noqa: F401 - re-exported
 from kinorrt.result import Status
 from kinorrt.settings import PLANNERS, Budget, PlannerSettings
+from kinorrt.problem.load import bundled_path
 
 EXECUTORS = ("local", "inline", "dask")
 
@@ -170,7 +172,7 @@ def _problem(raw, i: int, base: Path) -> ProblemEntry:
         ref = str((base / ref).resolve())
     elif Path(ref).is_file():
         ref = str(Path(ref).resolve())
-    elif "/" in ref or "." in Path(ref).name:
+    elif bundled_path(ref) is None and ("/" in ref or "." in Path(ref).name):
         raise CampaignError(f"{where}.problem", f"no file {ref!r} (relative to {base} or the "
                                                 f"current directory)")
     label = raw.get("label", Path(ref).stem)

@@ -18,7 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from kinorrt.flags import nonnegative_int, positive_float, positive_int
-from kinorrt.errors import UsageError
+from kinorrt.errors import ProblemError, UsageError
 from kinorrt.io.trajectory import write_trajectory
 from kinorrt.planners import make_planner
 from kinorrt.problem.load import load_problem, model_info_for
@@ -35,16 +35,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                         "quadrotor_nonlinear")
     parser.add_argument("--planner", choices=PLANNERS, default="kino",
                         help="planner (default kino = Kino-RRT*)")
-    budget = parser.add_mutually_exclusive_group()
-    budget.add_argument("--nodes", type=positive_int,
-                        help=f"stop at this tree size (default {DEFAULT_NODES})")
-    budget.add_argument("--iterations", type=positive_int, help="stop after N iterations")
+    budget = parser.add_argument_group("budget (combined: planning stops at whichever comes "
+                                       f"first; default --nodes {DEFAULT_NODES})")
+    budget.add_argument("--nodes", type=positive_int, metavar="N",
+                        help="stop at this tree size")
+    budget.add_argument("--iterations", type=positive_int, metavar="N",
+                        help="stop after N iterations")
     budget.add_argument("--time", type=positive_float, metavar="S",
                         help="stop after S wall-clock seconds")
     parser.add_argument("--target-cost", type=positive_float, metavar="C",
                         help="stop as soon as a solution costs at most C")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
+    parser.add_argument("--robot", type=nonnegative_int, metavar="K",
+                        help="plan robots[K] of a multi-robot Dynobench / db-CBS file (default 0)")
     parser.add_argument("--out", metavar="TRAJ.json", help="write the trajectory JSON here")
+    parser.add_argument("--dynobench-out", metavar="RESULT.yaml",
+                        help="write Dynobench's result format here (states and actions at its "
+                             "dt, Euler-consistent; cost = time); Dynobench problems only")
     parser.add_argument("--plot", metavar="OUT.png", help="write a plot here")
     parser.add_argument("--nlp", choices=("off", "accepted", "every"), default="off",
                         help="solve tree edges on the model's nonlinear dynamics (its generated "
@@ -138,11 +145,34 @@ def _nlp_line(result) -> str:
             f"{c['nlp_unverified']} unverified)")
 
 
+def _dynobench_robot(args, problem, robot):
+    """(type name, RobotType) of the Dynobench robot planned, or None for other problems;
+    says which robot of a multi-robot file is planned. --dynobench-out needs one."""
+    from kinorrt.problem.dynobench import read_instance, robot_of
+    src = problem.source
+    try:
+        is_instance = src.lower().endswith((".yaml", ".yml")) and bool(read_instance(src))
+    except ProblemError:
+        is_instance = False
+    if not is_instance:
+        if getattr(args, "dynobench_out", None):
+            raise UsageError("--dynobench-out", "expected a Dynobench problem (YAML with "
+                                                "'environment' and 'robots')")
+        return None
+    name, rt, count = robot_of(src, robot or 0)
+    if count > 1 and not args.quiet:
+        print(f"{problem.name}: planning robots[{robot or 0}] ({name}) of {count} robots "
+              "(--robot K plans another)")
+    return name, rt
+
+
 def run(args) -> int:
     """Plan, report, write outputs; 0 solved, 1 no solution (KinorrtError -> 2 in cli).
     The NLP modules (casadi) and the plot (matplotlib) are imported only when a flag asks."""
     budget = budget_from_args(args)
-    problem = load_problem(args.problem)
+    robot = getattr(args, "robot", None)
+    problem = load_problem(args.problem, robot=robot)
+    dyno = _dynobench_robot(args, problem, robot)
     model = model_info_for(problem.model)      # the steering model (ProblemError if unknown)
     rng = np.random.default_rng(args.seed)
     nlp_mode = getattr(args, "nlp", "off")
@@ -180,6 +210,14 @@ def run(args) -> int:
         write_trajectory(args.out, result, model, problem, refined=refined)
         if not args.quiet:
             print(f"wrote {args.out}")
+    if getattr(args, "dynobench_out", None) and result.solved:
+        from kinorrt.io.dynobench import write_dynobench
+        data = write_dynobench(args.dynobench_out, result, model, problem, dyno[1])
+        if not args.quiet:
+            info = data["info"]
+            print(f"wrote {args.dynobench_out}: {data['num_actions']} actions at dt "
+                  f"{info['dt']:g} s, cost {data['cost']:.4g} s, feasible {data['feasible']} "
+                  f"(max deviation from the plan {info['max_position_deviation']:.3g})")
     if args.plot:
         from kinorrt.io.plot import plot_result
         plot_result(args.plot, result, model, problem)

@@ -142,8 +142,21 @@ def parse_problem(raw: dict, source: str = "", model_info=None, base: Path | Non
 
 
 def bundled_problems() -> list[str]:
-    """Names of the problems shipped in kinorrt/problem/bundled/."""
-    return sorted(p.stem for p in BUNDLED_DIR.glob("*.toml"))
+    """Names of the problems shipped in kinorrt/problem/bundled/: the TOML files' stems and
+    ``dynobench/<stem>`` for the Dynobench / db-CBS instances in bundled/dynobench/."""
+    return sorted([p.stem for p in BUNDLED_DIR.glob("*.toml")]
+                  + [f"dynobench/{p.stem}" for p in (BUNDLED_DIR / "dynobench").glob("*.yaml")
+                     if not p.stem.startswith("model_")])
+
+
+def bundled_path(name: str | Path) -> Path | None:
+    """The file of a bundled problem name ("di2d", "dynobench/integrator2_2d_v0_park"), or
+    None when name is not one."""
+    if str(name) in bundled_problems():
+        for suffix in (".toml", ".yaml"):
+            if (BUNDLED_DIR / f"{name}{suffix}").is_file():
+                return BUNDLED_DIR / f"{name}{suffix}"
+    return None
 
 
 def resolve(path_or_name: str | Path) -> Path:
@@ -151,17 +164,21 @@ def resolve(path_or_name: str | Path) -> Path:
     path = Path(path_or_name)
     if path.is_file():
         return path
-    if path.suffix == "" and len(path.parts) == 1 and (BUNDLED_DIR / f"{path}.toml").is_file():
-        return BUNDLED_DIR / f"{path}.toml"
+    found = bundled_path(path_or_name)
+    if found is not None:
+        return found
     raise ProblemError("problem", f"no file {str(path_or_name)!r} and no bundled problem of that "
                                   f"name; bundled: {bundled_problems()}")
 
 
-def load_problem(path_or_name: str | Path, model_info=None) -> Problem:
+def load_problem(path_or_name: str | Path, model_info=None, robot: int | None = None
+                 ) -> Problem:
     """Read a problem file (TOML or YAML; Dynobench YAML is detected) or a bundled name.
 
     model_info: object with .n, .m, .sampled, .free, .state_names (and optional .bounds)
-    standing in for the model; None loads it with kinorrt.steering.model.load_model."""
+    standing in for the model; None loads it with kinorrt.steering.model.load_model.
+    robot: the robot a multi-robot Dynobench instance plans (default 0); refused for
+    other problem files."""
     path = resolve(path_or_name)
     try:
         text = path.read_text()
@@ -177,5 +194,9 @@ def load_problem(path_or_name: str | Path, model_info=None) -> Problem:
         raise ProblemError("problem", f"{path} is a Dynobench robot model file, not a problem; "
                                       "expected an instance with 'environment' and 'robots'")
     if "environment" in raw and "robots" in raw:
-        return parse_dynobench(raw, source=str(path), model_info=model_info)
+        return parse_dynobench(raw, source=str(path), model_info=model_info,
+                               robot=0 if robot is None else robot)
+    if robot is not None:
+        raise ProblemError("--robot", f"{path} is not a Dynobench instance; --robot selects a "
+                                      "robot of a multi-robot Dynobench file")
     return parse_problem(raw, source=str(path), model_info=model_info, base=path.parent)

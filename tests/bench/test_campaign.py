@@ -62,9 +62,7 @@ def test_bad_campaigns_name_the_field(over, match):
 
 
 def test_bundled_campaigns_parse():
-    names = ["tiny", "paper"]
-    if (ROOT.parent / "shared" / "problems" / "dynobench").is_dir():   # CI: shared/ beside
-        names.append("dynobench")
+    names = ["tiny", "paper", "dynobench"]
     for name in names:
         c = load_campaign(ROOT / "campaigns" / f"{name}.toml")
         assert c.name == name and expand(c)

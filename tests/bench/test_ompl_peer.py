@@ -8,7 +8,7 @@ import pytest
 
 from kinorrt.bench import ompl_peer
 from kinorrt.errors import UsageError
-from kinorrt.problem.load import load_problem
+from kinorrt.problem.load import BUNDLED_DIR, load_problem
 from kinorrt.result import Status
 from kinorrt.settings import Budget
 
@@ -92,7 +92,7 @@ needs_ompl = pytest.mark.skipif(importlib.util.find_spec("ompl") is None,
                                        "pip install -e '.[ompl]' (ompl==1.7.0)")
 
 
-DYNOBENCH = Path(__file__).resolve().parents[3] / "shared" / "problems" / "dynobench"
+DYNOBENCH = BUNDLED_DIR / "dynobench"
 
 
 @needs_ompl
@@ -113,7 +113,6 @@ def test_ompl_planners_solve_di2d(di2d, planner):
 
 
 @needs_ompl
-@pytest.mark.skipif(not DYNOBENCH.is_dir(), reason="shared/problems/dynobench not beside repo")
 def test_ompl_rrt_on_dynobench_respects_bounds():
     p = load_problem(DYNOBENCH / "integrator2_2d_v0_empty.yaml", model_info=di_model())
     r = ompl_peer.solve("ompl-rrt", p, di_model(), Budget(time=2.0), seed=1,

@@ -60,7 +60,6 @@ def fake_backend(monkeypatch):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["di2d", "--nodes", "10", "--time", "2"], "not allowed with"),
     (["di2d", "--nodes", "0"], "positive integer"),
     (["di2d", "--iterations", "many"], "positive integer"),
     (["di2d", "--time", "-1"], "positive number"),
@@ -125,6 +124,11 @@ def test_run_no_solution_quiet(tmp_path, capsys, fake_backend, monkeypatch):
     assert capsys.readouterr().out == ""
 
 
+def test_budgets_combine_whichever_first(fake_backend, capsys):
+    assert main(["plan", "di2d", "--nodes", "10", "--time", "2", "--quiet"]) == 0
+    assert fake_backend[0].calls[0][0] == Budget(nodes=10, time=2.0)
+
+
 def test_progress_support_is_inspected(fake_backend, monkeypatch, capsys):
     class NoProgress(FakePlanner):
         def solve(self, budget):                 # an older planner without the parameter
@@ -138,9 +142,9 @@ def test_progress_support_is_inspected(fake_backend, monkeypatch, capsys):
 
 def test_end_to_end_dynobench(tmp_path, capsys):
     pytest.importorskip("kinorrt.world.nearest")       # the real planner stack
-    problem = Path(__file__).parents[3] / "shared/problems/dynobench/integrator2_2d_v0_park.yaml"
+    problem = "dynobench/integrator2_2d_v0_park"                  # bundled
     out = tmp_path / "park.json"
-    code = main(["plan", str(problem), "--nodes", "200", "--seed", "1", "--out", str(out)])
+    code = main(["plan", problem, "--nodes", "200", "--seed", "1", "--out", str(out)])
     data = json.loads(out.read_text())
     assert code == (0 if data["solved"] else 1) and data["nodes"] == 200 and data["seed"] == 1
     if data["solved"]:

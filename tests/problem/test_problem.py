@@ -13,7 +13,7 @@ from kinorrt.problem.dynobench import load_dynobench
 from kinorrt.errors import ArtifactError, ProblemError
 from kinorrt.problem.load import Goal, load_problem
 
-DYNOBENCH = Path(__file__).parents[3] / "shared" / "problems" / "dynobench"
+DYNOBENCH = kp.BUNDLED_DIR / "dynobench"         # bundled copies (SOURCES.md there)
 INSTANCES = ["integrator2_2d_v0_empty.yaml", "integrator2_2d_v0_park.yaml",
              "dbcbs_forest.yaml"]
 
@@ -238,7 +238,7 @@ def test_dynobench_contents():
     np.testing.assert_allclose(park.world.obstacles[0].hi, [0.95, 0.325])
     np.testing.assert_array_equal(park.goal.state, [1.9, 0.2, 0, 0])
     forest = load_problem(DYNOBENCH / "dbcbs_forest.yaml", model_info=DI2)
-    assert forest.name == "dbcbs_forest" and len(forest.world.obstacles) == 9
+    assert forest.name == "dbcbs_forest.robot0" and len(forest.world.obstacles) == 9
     np.testing.assert_array_equal(forest.start, [0, -1, 0, 0])     # robots[0]
     other = load_dynobench(DYNOBENCH / "dbcbs_forest.yaml", model_info=DI2, robot=2)
     np.testing.assert_array_equal(other.start, [-0.5, 2, 0, 0])

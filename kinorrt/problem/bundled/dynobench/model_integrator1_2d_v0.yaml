@@ -1,0 +1,2 @@
+dynamics: "integrator1_2d"
+# use default parameters

@@ -1,0 +1,2 @@
+dynamics: "integrator2_3d"
+# use default parameters
