@@ -3,18 +3,30 @@
 
 Tables (see ``shared/ompl_benchmark_db.md``):
 
-- ``experiments``: the 12 standard columns first, then problem parameters (columns 13..).
-  One experiment = one problem under one budget, as in OMPL (one time limit per experiment).
+- ``experiments``: OMPL's 12 standard columns (``timelimit`` and ``memorylimit`` numeric, 0
+  meaning none: a node or iteration budget has no time limit), then, as Planner Arena reads
+  columns 13.. as parameters to filter the experiments of one name by, only the parameters
+  that vary between experiments of the same name (added when the campaign closes; none in
+  a campaign, whose experiment names are unique). One experiment = one problem under one
+  budget, as in OMPL (one time limit per experiment).
+- ``kinorrt_experiments``: our description of each experiment (campaign, problem, model,
+  budget, node/iteration limits, dimensions, obstacle count), keyed by experiment id.
 - ``plannerConfigs``: planner name (optionally prefixed, e.g. ``control_kino``), settings as
   JSON text.
 - ``runs``: id, experimentid, plannerid, then OMPL's run properties (time, memory, status,
   solved, ...), our own (cost, time_cost, seed, ...) and one column per planner counter,
   added on first sight (``ALTER TABLE``), like OMPL's per-planner properties.
-- ``progress``: (runid, time) primary key, best_cost, iterations, nodes.
+- ``progress``: (runid, time) primary key, best_cost, iterations, nodes: one row every
+  ``progress_interval`` seconds, like OMPL's ``timeBetweenUpdates`` (see
+  `kinorrt.bench.run.progress_rows`).
 - ``enums``: the status enum, values 0..9 in ``ompl::base::PlannerStatus`` order.
 
-One writer: only the parent process of a campaign opens the database for writing (WAL mode,
-one transaction per run), so an interrupted campaign keeps every finished run.
+``runs.status`` is declared ``ENUM`` as OMPL's parser declares it (its values index the
+``enums`` rows); ``runs.memory`` is the run's own peak resident memory (MB).
+
+One writer: only the parent process of a campaign opens the database for writing (WAL mode
+while it runs, one transaction per run, so an interrupted campaign keeps every finished run);
+`close` returns it to DELETE journal mode, so a read-only copy opens without its -wal file.
 """
 from __future__ import annotations
 
@@ -43,12 +55,12 @@ EXPERIMENT_COLUMNS = (  # the 12 standard columns, in OMPL's order
     ("totaltime", "REAL"), ("timelimit", "REAL"), ("memorylimit", "REAL"),
     ("runcount", "INTEGER"), ("version", "VARCHAR(128)"), ("hostname", "VARCHAR(1024)"),
     ("cpuinfo", "TEXT"), ("date", "DATETIME"), ("seed", "VARCHAR(24)"), ("setup", "TEXT"))
-EXPERIMENT_PARAMETERS = (  # problem parameters: columns 13.. (Planner Arena's problem menu)
+EXPERIMENT_PARAMETERS = (  # kinorrt_experiments; promoted to experiments columns when varying
     ("campaign", "TEXT"), ("problem", "TEXT"), ("model", "TEXT"), ("budget", "TEXT"),
     ("node_limit", "INTEGER"), ("iteration_limit", "INTEGER"), ("state_dim", "INTEGER"),
     ("control_dim", "INTEGER"), ("num_obstacles", "INTEGER"))
 RUN_COLUMNS = (  # after id, experimentid, plannerid
-    ("time", "REAL"), ("memory", "REAL"), ("status", "INTEGER"), ("solved", "BOOLEAN"),
+    ("time", "REAL"), ("memory", "REAL"), ("status", "ENUM"), ("solved", "BOOLEAN"),
     ("approximate_solution", "BOOLEAN"), ("best_cost", "REAL"), ("cost", "REAL"),
     ("time_cost", "REAL"), ("solution_duration", "REAL"), ("solution_segments", "INTEGER"),
     ("graph_states", "INTEGER"), ("iterations", "INTEGER"), ("seed", "INTEGER"),
@@ -56,8 +68,10 @@ RUN_COLUMNS = (  # after id, experimentid, plannerid
 PROGRESS_COLUMNS = (("best_cost", "REAL"), ("iterations", "INTEGER"), ("nodes", "INTEGER"))
 
 _SCHEMA = f"""
-CREATE TABLE IF NOT EXISTS experiments ({', '.join(f'{n} {t}' for n, t in
-                                                   EXPERIMENT_COLUMNS + EXPERIMENT_PARAMETERS)});
+CREATE TABLE IF NOT EXISTS experiments ({', '.join(f'{n} {t}' for n, t in EXPERIMENT_COLUMNS)});
+CREATE TABLE IF NOT EXISTS kinorrt_experiments (experimentid INTEGER PRIMARY KEY,
+  {', '.join(f'{n} {t}' for n, t in EXPERIMENT_PARAMETERS)},
+  FOREIGN KEY (experimentid) REFERENCES experiments(id) ON DELETE CASCADE);
 CREATE TABLE IF NOT EXISTS plannerConfigs (id INTEGER PRIMARY KEY AUTOINCREMENT,
   name VARCHAR(512) NOT NULL, settings TEXT);
 CREATE TABLE IF NOT EXISTS enums (name VARCHAR(512), value INTEGER, description TEXT,
@@ -120,7 +134,33 @@ class BenchmarkDB:
         self._planners: dict[tuple, int] = {}
 
     def close(self):
-        self.conn.close()
+        """Promote varying parameters, leave WAL for DELETE journal mode, close."""
+        try:
+            with self.conn:
+                self.promote_varying_parameters()
+            self.conn.execute("PRAGMA journal_mode=DELETE")
+        finally:
+            self.conn.close()
+
+    def promote_varying_parameters(self) -> list[str]:
+        """Copy into ``experiments`` (columns 13..) the parameters whose value differs
+        between experiments of the same name: Planner Arena offers them as filters of that
+        problem. Returns the promoted column names."""
+        have = {r[1] for r in self.conn.execute("PRAGMA table_info(experiments)")}
+        promoted = []
+        for col, kind in EXPERIMENT_PARAMETERS:
+            varies = self.conn.execute(
+                f"SELECT 1 FROM experiments e JOIN kinorrt_experiments k ON k.experimentid = e.id "
+                f"GROUP BY e.name HAVING COUNT(DISTINCT k.{col}) > 1 OR "
+                f"(COUNT(DISTINCT k.{col}) = 1 AND SUM(k.{col} IS NULL) > 0) LIMIT 1").fetchone()
+            if varies is None:
+                continue
+            if col not in have:
+                self.conn.execute(f"ALTER TABLE experiments ADD COLUMN {col} {kind}")
+            self.conn.execute(f"UPDATE experiments SET {col} = (SELECT k.{col} FROM "
+                              f"kinorrt_experiments k WHERE k.experimentid = experiments.id)")
+            promoted.append(col)
+        return promoted
 
     def __enter__(self):
         return self
@@ -142,23 +182,25 @@ class BenchmarkDB:
         key = (spec.campaign, spec.problem, spec.budget_label)
         if key in self._experiments:
             return self._experiments[key]
-        row = self.conn.execute("SELECT id FROM experiments WHERE campaign=? AND problem=? AND "
-                                "budget=?", key).fetchone()
+        row = self.conn.execute("SELECT experimentid FROM kinorrt_experiments WHERE campaign=? "
+                                "AND problem=? AND budget=?", key).fetchone()
         if row is None:
             budget = dict(spec.budget)
             info = record.problem_info
             cur = self.conn.execute(
                 "INSERT INTO experiments (name, totaltime, timelimit, memorylimit, runcount, "
-                "version, hostname, cpuinfo, date, seed, setup, campaign, problem, model, budget,"
-                " node_limit, iteration_limit, state_dim, control_dim, num_obstacles) "
-                "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
-                (f"{spec.problem} {spec.budget_label}", 0.0, budget.get("time"), None, runcount,
-                 f"kinorrt {__version__}", socket.gethostname(), _cpuinfo(),
-                 time.strftime("%Y-%m-%d %H:%M:%S"), seeds[:24], setup, spec.campaign,
-                 spec.problem, info.get("model"), spec.budget_label, budget.get("nodes"),
-                 budget.get("iterations"), info.get("state_dim"), info.get("control_dim"),
-                 info.get("num_obstacles")))
+                "version, hostname, cpuinfo, date, seed, setup) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                (f"{spec.problem} {spec.budget_label}", 0.0, float(budget.get("time") or 0.0),
+                 0.0, runcount, f"kinorrt {__version__}", socket.gethostname(), _cpuinfo(),
+                 time.strftime("%Y-%m-%d %H:%M:%S"), seeds[:24], setup))
             eid = cur.lastrowid
+            self.conn.execute(
+                "INSERT INTO kinorrt_experiments (experimentid, campaign, problem, model, budget,"
+                " node_limit, iteration_limit, state_dim, control_dim, num_obstacles) "
+                "VALUES (?,?,?,?,?,?,?,?,?,?)",
+                (eid, spec.campaign, spec.problem, info.get("model"), spec.budget_label,
+                 budget.get("nodes"), budget.get("iterations"), info.get("state_dim"),
+                 info.get("control_dim"), info.get("num_obstacles")))
         else:
             eid = row[0]
         self._experiments[key] = eid
@@ -228,14 +270,14 @@ def export_csv(db_path: str | os.PathLike, csv_path: str | os.PathLike) -> int:
         known = {n for n, _ in RUN_COLUMNS} | {"id", "experimentid", "plannerid"}
         counters = [r[1] for r in conn.execute("PRAGMA table_info(runs)") if r[1] not in known]
         rows = conn.execute(
-            "SELECT e.campaign, e.problem, e.model, e.budget, p.name, r.seed, r.status, "
+            "SELECT k.campaign, k.problem, k.model, k.budget, p.name, r.seed, r.status, "
             "en.description, r.solved, r.cost, r.best_cost, r.time_cost, r.time, r.memory, "
             "r.graph_states, r.iterations, r.solution_duration, r.solution_segments, r.error"
             + "".join(f", r.{c}" for c in counters) +
-            " FROM runs r JOIN experiments e ON r.experimentid = e.id "
+            " FROM runs r JOIN kinorrt_experiments k ON r.experimentid = k.experimentid "
             "JOIN plannerConfigs p ON r.plannerid = p.id "
             "LEFT JOIN enums en ON en.name = 'status' AND en.value = r.status "
-            "ORDER BY e.problem, e.budget, p.name, r.seed").fetchall()
+            "ORDER BY k.problem, k.budget, p.name, r.seed").fetchall()
     finally:
         conn.close()
     parent = os.path.dirname(os.path.abspath(os.fspath(csv_path)))
@@ -260,7 +302,8 @@ def iter_runs(conn: sqlite3.Connection) -> Iterable[sqlite3.Row]:
     """Every run joined with its experiment and planner (sqlite3.Row objects)."""
     conn.row_factory = sqlite3.Row
     return conn.execute(
-        "SELECT r.*, e.problem AS problem, e.budget AS budget, e.model AS model, "
-        "e.node_limit AS node_limit, e.timelimit AS timelimit, p.name AS planner "
+        "SELECT r.*, k.problem AS problem, k.budget AS budget, k.model AS model, "
+        "k.node_limit AS node_limit, NULLIF(e.timelimit, 0) AS timelimit, p.name AS planner "
         "FROM runs r JOIN experiments e ON r.experimentid = e.id "
+        "JOIN kinorrt_experiments k ON k.experimentid = e.id "
         "JOIN plannerConfigs p ON r.plannerid = p.id ORDER BY r.id")

@@ -31,6 +31,7 @@ import numpy as np
 
 from kinorrt.errors import KinorrtError, UsageError
 from kinorrt.result import Result, Status
+from kinorrt.bench.memory import peak_memory_mb
 
 DEFAULT_ACCEL = 2.0          # per-axis |a| when the problem leaves inputs unbounded
 PROPAGATION_STEP = 0.1       # s (Dynobench integrates at dt = 0.1 too)
@@ -263,7 +264,9 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
 def _child() -> None:
     args = pickle.loads(sys.stdin.buffer.read())
     try:
-        out = pickle.dumps(_solve_here(*args))
+        result = _solve_here(*args)
+        result.counts["peak_memory_mb"] = peak_memory_mb()    # this child's own peak (runs.memory)
+        out = pickle.dumps(result)
     except BaseException as exc:  # noqa: BLE001 - reported to the parent on stderr
         sys.stderr.write(f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}")
         sys.stderr.flush()

@@ -9,7 +9,6 @@ picklable top-level function.
 from __future__ import annotations
 
 import math
-import resource
 import time
 import traceback
 from dataclasses import dataclass, field, fields, replace
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from kinorrt.bench import ompl_peer
+from kinorrt.bench.memory import peak_memory_mb, reset_peak_memory  # noqa: F401 - re-exported
 from kinorrt.planners import make_planner
 from kinorrt.problem.load import load_problem
 from kinorrt.result import Result, Status
@@ -78,43 +78,56 @@ class RunRecord:
     problem_info: dict[str, Any] = field(default_factory=dict)
 
 
-def peak_memory_mb() -> float:
-    """Peak resident memory of this process so far (MB; Linux reports KiB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
 def progress_rows(history, elapsed: float, nodes: int, iterations: int | None,
                   interval: float, samples=()) -> tuple[tuple, ...]:
     """Progress rows (time, best cost, nodes, iterations) of one run.
 
-    history: Result.history, (t, nodes, best cost) at every improvement (exact rows);
-    samples: (t, best cost, nodes, iterations) taken by the planner's progress callback
-    (exact rows). Without samples, rows every `interval` seconds are derived: best cost as a
-    step function, nodes interpolated linearly between recorded events. Plus t = 0 (the root
-    alone) and the end. Times are unique (PRIMARY KEY (runid, time))."""
+    interval > 0: one row at every t = k * interval <= elapsed (k = 0, 1, ...), like OMPL's
+    progress thread with ``timeBetweenUpdates``, so Planner Arena and
+    ``ompl_benchmark_statistics.py`` see one measurement per run in every time bin; a run
+    shorter than one interval also gets a row at its end. The best cost at t is exact (the
+    step function of history, (t, nodes, best cost) at every improvement); nodes and
+    iterations are those of the last callback sample (t, best cost, nodes, iterations) at or
+    before t, else nodes interpolated linearly between recorded events and iterations NULL.
+    interval = 0: a row at every improvement and sample, plus t = 0 and the end.
+    Times are unique (PRIMARY KEY (runid, time))."""
     events = sorted((float(t), int(n), float(c)) for t, n, c in history)
     ts = [0.0] + [t for t, _, _ in events] + [float(elapsed)]
     ns = [1] + [n for _, n, _ in events] + [int(nodes)]
-    rows: dict[float, tuple] = {0.0: (0.0, math.inf, 1, None)}
-    best = math.inf
-    for t, n, c in events:
-        best = min(best, c)
-        rows[t] = (t, best, n, None)
-    for t, c, n, it in samples:
-        t = float(t)
-        if t not in rows and t < elapsed:
-            rows[t] = (t, float(c), int(n), it)
-    if interval > 0 and not samples:
-        k = 1
-        while k * interval < elapsed:
-            t = round(k * interval, 9)
-            if t not in rows:
-                c = min((ec for et, _, ec in events if et <= t), default=math.inf)
-                rows[t] = (t, c, int(round(float(np.interp(t, ts, ns)))), None)
-            k += 1
-    final = min([c for _, _, c in events], default=math.inf)
-    rows[float(elapsed)] = (float(elapsed), final, int(nodes), iterations)
-    return tuple(rows[t] for t in sorted(rows))
+    samples = sorted((float(t), float(c), int(n), it) for t, c, n, it in samples)
+
+    def best_at(t):
+        return min((c for et, _, c in events if et <= t), default=math.inf)
+
+    if interval <= 0:
+        rows: dict[float, tuple] = {0.0: (0.0, math.inf, 1, None)}
+        best = math.inf
+        for t, n, c in events:
+            best = min(best, c)
+            rows[t] = (t, best, n, None)
+        for t, c, n, it in samples:
+            if t not in rows and t < elapsed:
+                rows[t] = (t, min(c, best_at(t)), n, it)
+        rows[float(elapsed)] = (float(elapsed), best_at(math.inf), int(nodes), iterations)
+        return tuple(rows[t] for t in sorted(rows))
+    grid = [0.0]
+    k = 1
+    while k * interval <= elapsed + 1e-12:
+        grid.append(round(k * interval, 9))
+        k += 1
+    out = []
+    for t in grid:
+        before = [s for s in samples if s[0] <= t]
+        if t == 0.0:
+            n, it = 1, None
+        elif before:
+            n, it = before[-1][2], before[-1][3]
+        else:
+            n, it = int(round(float(np.interp(t, ts, ns)))), None
+        out.append((t, best_at(t), n, it))
+    if len(grid) == 1 and elapsed > 0:
+        out.append((float(elapsed), best_at(math.inf), int(nodes), iterations))
+    return tuple(out)
 
 
 def record_from_result(result, spec: RunSpec, problem=None, settings: dict | None = None,
@@ -125,6 +138,7 @@ def record_from_result(result, spec: RunSpec, problem=None, settings: dict | Non
     if duration is None and result.path:
         duration = result.duration
     best_cost = counts.pop("best_cost", result.cost)
+    memory = counts.pop("peak_memory_mb", None)      # an OMPL peer's child process reports its own
     info = {}
     if problem is not None:
         info = {"model": problem.model, "state_dim": problem.n, "control_dim": problem.m,
@@ -134,7 +148,8 @@ def record_from_result(result, spec: RunSpec, problem=None, settings: dict | Non
         status=int(result.status.value), solved=solved, time=float(result.elapsed),
         best_cost=float(best_cost), cost=float(result.cost),
         time_cost=float(duration) if solved and duration is not None else math.inf,
-        approximate=result.status is Status.APPROXIMATE, memory=peak_memory_mb(),
+        approximate=result.status is Status.APPROXIMATE,
+        memory=peak_memory_mb() if memory is None else float(memory),
         graph_states=int(result.nodes), iterations=int(result.iterations),
         solution_duration=duration, solution_segments=counts.pop("solution_segments",
                                                                  len(result.path)),
@@ -186,10 +201,10 @@ def run_planner(spec: RunSpec) -> RunRecord:
     An exception becomes a CRASH record carrying its traceback (never swallowed silently:
     the campaign counts and reports crashes)."""
     started = time.perf_counter()
+    reset_peak_memory()
     try:
         problem = load_run_problem(spec)
         settings = {f.name: getattr(problem.planner, f.name) for f in fields(problem.planner)}
-        settings["budget"] = spec.budget_label
         if spec.model:
             settings["model"] = spec.model
         samples = ()
@@ -197,7 +212,7 @@ def run_planner(spec: RunSpec) -> RunRecord:
             result = ompl_peer.solve(spec.planner, problem, _model(problem.model),
                                      Budget(**dict(spec.budget)), spec.seed,
                                      spec.progress_interval)
-            settings.update(ompl_peer.settings_of(spec.planner))
+            settings = ompl_peer.settings_of(spec.planner)     # its own settings only
         else:
             planner = make_planner(spec.planner, _model(problem.model), problem,
                                    np.random.default_rng(spec.seed))
@@ -233,5 +248,5 @@ def synthetic_run(spec: RunSpec) -> RunRecord:
                                           "solution_segments": 7})
     info = {"model": spec.model or "synthetic", "state_dim": 4, "control_dim": 2,
             "num_obstacles": 5}
-    rec = record_from_result(res, spec, None, {"synthetic": True, "budget": spec.budget_label})
+    rec = record_from_result(res, spec, None, {"synthetic": True})
     return replace(rec, problem_info=info)

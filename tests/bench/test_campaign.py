@@ -153,13 +153,21 @@ def test_executor_errors(tmp_path):
             list(ex.imap_unordered(int, ["not a number"]))
 
 
-def test_progress_rows_resample():
+def test_progress_rows_on_a_regular_grid():
     rows = progress_rows([(0.1, 10, 9.0), (0.3, 30, 7.0)], elapsed=0.45, nodes=45,
                          iterations=50, interval=0.2)
-    assert [r[0] for r in rows] == [0.0, 0.1, 0.2, 0.3, 0.4, 0.45]
-    assert [r[1] for r in rows] == [float("inf"), 9.0, 9.0, 7.0, 7.0, 7.0]
-    assert [r[2] for r in rows] == [1, 10, 20, 30, 40, 45]
-    assert rows[-1][3] == 50 and all(r[3] is None for r in rows[:-1])
+    assert [r[0] for r in rows] == [0.0, 0.2, 0.4]          # k * interval, like OMPL's thread
+    assert [r[1] for r in rows] == [float("inf"), 9.0, 7.0]  # exact step function of history
+    assert [r[2] for r in rows] == [1, 20, 40]               # interpolated between events
+    assert all(r[3] is None for r in rows)
+    sampled = progress_rows([(0.1, 10, 9.0)], elapsed=0.5, nodes=50, iterations=60,
+                            interval=0.2, samples=[(0.05, 9.5, 5, 6), (0.21, 9.0, 21, 25)])
+    assert [(r[0], r[2], r[3]) for r in sampled] == [(0.0, 1, None), (0.2, 5, 6), (0.4, 21, 25)]
+    short = progress_rows([(0.01, 3, 4.0)], elapsed=0.03, nodes=5, iterations=7, interval=0.2)
+    assert short == ((0.0, float("inf"), 1, None), (0.03, 4.0, 5, 7))   # shorter than a step
+    every = progress_rows([(0.1, 10, 9.0), (0.3, 30, 7.0)], elapsed=0.45, nodes=45,
+                          iterations=50, interval=0)
+    assert [r[0] for r in every] == [0.0, 0.1, 0.3, 0.45] and every[-1][2:] == (45, 50)
 
 
 def test_cli_runs_a_campaign_dry(tmp_path, capsys):
@@ -261,11 +269,20 @@ def test_tiny_campaign_with_the_real_planner(tmp_path):
         assert nodes == 60 and its >= 59 and seed in (0, 1)      # the node budget
         if solved:
             assert 0 < dur < cost == best
-    assert all('"step": 4.0' in t for (t,) in settings)
+    assert all('"step": 4.0' in t and "budget" not in t for (t,) in settings)
     ends = {}
     for rid, n, _ in prog:
         ends[rid] = n
-    assert set(ends.values()) == {60}
+    assert ends and all(1 <= n <= 60 for n in ends.values())
+    with sqlite3.connect(db) as conn:
+        times = conn.execute("SELECT r.id, r.time, GROUP_CONCAT(p.time) FROM runs r JOIN "
+                             "progress p ON p.runid = r.id GROUP BY r.id").fetchall()
+        memory = [m for (m,) in conn.execute("SELECT memory FROM runs")]
+        mode = conn.execute("PRAGMA journal_mode").fetchone()[0]
+    for _, elapsed, ts in times:                         # the progress_interval grid (a run
+        ts = [float(t) for t in ts.split(",")]           # shorter than a step: 0 and its end)
+        assert ts == [round(0.05 * k, 9) for k in range(len(ts))] or ts == pytest.approx([0, elapsed])
+    assert mode == "delete" and all(0 < m < 4096 for m in memory)
 
 
 def test_tree_snapshots_rerun_the_first_seed(tmp_path, monkeypatch):

@@ -40,14 +40,15 @@ def test_tables_and_standard_columns(db):
     tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
     assert {"experiments", "plannerConfigs", "runs", "progress", "enums"} <= tables
     exp = cols(conn, "experiments")
-    assert [n for n, _ in exp[:12]] == [n for n, _ in EXPERIMENT_COLUMNS]
-    assert ("problem", "TEXT") in exp[12:] and ("node_limit", "INTEGER") in exp[12:]
+    assert [n for n, _ in exp] == [n for n, _ in EXPERIMENT_COLUMNS]   # no parameter varies
+    ours = dict(cols(conn, "kinorrt_experiments"))
+    assert ours["problem"] == "TEXT" and ours["node_limit"] == "INTEGER"
     assert cols(conn, "plannerConfigs") == [("id", "INTEGER"), ("name", "VARCHAR(512)"),
                                             ("settings", "TEXT")]
     runs = cols(conn, "runs")
     assert [n for n, _ in runs[:3]] == ["id", "experimentid", "plannerid"]
     types = dict(runs)
-    for name, kind in (("time", "REAL"), ("memory", "REAL"), ("status", "INTEGER"),
+    for name, kind in (("time", "REAL"), ("memory", "REAL"), ("status", "ENUM"),
                        ("solved", "BOOLEAN"), ("best_cost", "REAL"), ("cost", "REAL"),
                        ("graph_states", "INTEGER"), ("iterations", "INTEGER"),
                        ("seed", "INTEGER"), ("steer_calls", "INTEGER"), ("rewires", "INTEGER")):
@@ -66,24 +67,25 @@ def test_enums_and_rows(db):
     assert rows == list(enumerate(STATUS_NAMES))
     assert rows[6] == (6, "Exact solution") and rows[4] == (4, "Timeout")
     # 2 problems x 2 budgets = 4 experiments; 3 seeds each
-    exps = conn.execute("SELECT name, timelimit, runcount, version, seed, setup, node_limit "
-                        "FROM experiments ORDER BY id").fetchall()
+    exps = conn.execute("SELECT name, timelimit, runcount, version, seed, setup, node_limit, "
+                        "memorylimit FROM experiments e JOIN kinorrt_experiments k ON "
+                        "k.experimentid = e.id ORDER BY id").fetchall()
     assert len(exps) == 4
     assert {e[2] for e in exps} == {3} and all(e[3].startswith("kinorrt ") for e in exps)
     assert {e[4] for e in exps} == {"3..5"} and {e[5] for e in exps} == {"# campaign text"}
-    assert sorted((e[1], e[6]) for e in exps if e[1] is None) == [(None, 300)] * 2
-    assert sorted((e[1], e[6]) for e in exps if e[1] is not None) == [(0.01, None)] * 2
+    assert sorted((e[1], e[6]) for e in exps if e[1] == 0) == [(0.0, 300)] * 2  # 0: no limit
+    assert sorted((e[1], e[6]) for e in exps if e[1] != 0) == [(0.01, None)] * 2
+    assert {e[7] for e in exps} == {0.0}                       # memorylimit: 0 = unlimited
     names = [r[0] for r in conn.execute("SELECT name FROM plannerConfigs ORDER BY name")]
-    assert names == ["control_kino", "control_kino", "control_kinodynamic-delayed",
-                     "control_kinodynamic-delayed"]   # one config per budget (settings differ)
+    assert names == ["control_kino", "control_kinodynamic-delayed"]   # budget is not a setting
     n, solved, statuses = conn.execute("SELECT COUNT(*), SUM(solved), "
                                        "GROUP_CONCAT(DISTINCT status) FROM runs").fetchone()
     assert (n, solved, statuses) == (24, 24, "6")
     keys = {r[0] for r in conn.execute("SELECT run_key FROM runs")}
     assert "di-a/kino/3/nodes=300" in keys and "di-b/kinodynamic-delayed/5/time=0.01" in keys
     # a node budget gives exactly that many tree states in the synthetic run
-    g = conn.execute("SELECT DISTINCT r.graph_states FROM runs r JOIN experiments e ON "
-                     "r.experimentid = e.id WHERE e.node_limit = 300").fetchall()
+    g = conn.execute("SELECT DISTINCT r.graph_states FROM runs r JOIN kinorrt_experiments k ON "
+                     "r.experimentid = k.experimentid WHERE k.node_limit = 300").fetchall()
     assert g == [(300,)]
 
 
@@ -95,14 +97,15 @@ def test_progress_ordered_and_consistent(db):
                             "runid=? ORDER BY time", (rid,)).fetchall()
         times = [p[0] for p in prog]
         assert times == sorted(set(times)) and times[0] == 0.0
-        assert times[-1] == pytest.approx(t)
+        grid = [round(k * 0.002, 9) for k in range(len(times))]
+        assert times == grid or (len(times) == 2 and times[1] == pytest.approx(t))
+        assert times[-1] <= t + 1e-9
         costs = [p[1] for p in prog if p[1] is not None]
-        assert costs and all(a >= b for a, b in zip(costs, costs[1:]))   # never increases
-        assert costs[-1] == pytest.approx(final_cost)
+        assert all(a >= b for a, b in zip(costs, costs[1:]))   # never increases
+        assert not costs or costs[-1] >= final_cost - 1e-12
         assert prog[0][1] is None                # no solution at t = 0: NULL, not inf
         ns = [p[2] for p in prog]
-        assert ns == sorted(ns) and ns[-1] == nodes
-        assert prog[-1][3] is not None           # iterations known at the end
+        assert ns == sorted(ns) and ns[-1] <= nodes
 
 
 def test_primary_key_and_duplicate_samples(tmp_path):
@@ -123,7 +126,10 @@ def test_primary_key_and_duplicate_samples(tmp_path):
         row = db.conn.execute("SELECT steer_calls, clip_fraction, typeof(clip_fraction) "
                               "FROM runs").fetchone()
         assert row == (7, 0.25, "real")
-        assert db.conn.execute("PRAGMA journal_mode").fetchone() == ("wal",)
+        assert db.conn.execute("PRAGMA journal_mode").fetchone() == ("wal",)   # while it runs
+    with sqlite3.connect(tmp_path / "pk.db") as conn:
+        assert conn.execute("PRAGMA journal_mode").fetchone() == ("delete",)  # once closed
+    assert not (tmp_path / "pk.db-wal").exists()
     assert column_name("solution length") == "solution_length"
     assert column_name("3d") == "p_3d"
 
