@@ -19,8 +19,10 @@ from tqdm import tqdm
 
 from kinorrt.flags import nonnegative_int, positive_float, positive_int
 from kinorrt.errors import ProblemError, UsageError
+from kinorrt.io.dynobench import write_dynobench
 from kinorrt.io.trajectory import write_trajectory
 from kinorrt.planners import make_planner
+from kinorrt.problem.dynobench import read_instance, robot_of
 from kinorrt.problem.load import load_problem, model_info_for
 from kinorrt.settings import PLANNERS, Budget
 from kinorrt.steering.artifacts import locate
@@ -48,7 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     parser.add_argument("--robot", type=nonnegative_int, metavar="K",
                         help="plan robots[K] of a multi-robot Dynobench / db-CBS file (default 0)")
-    parser.add_argument("--out", metavar="TRAJ.json", help="write the trajectory JSON here")
+    parser.add_argument("--out", metavar="TRAJ", help="write the trajectory here: .json, .csv "
+                                                      "or .npz by the extension")
     parser.add_argument("--dynobench-out", metavar="RESULT.yaml",
                         help="write Dynobench's result format here (states and actions at its "
                              "dt, Euler-consistent; cost = time); Dynobench problems only")
@@ -148,7 +151,6 @@ def _nlp_line(result) -> str:
 def _dynobench_robot(args, problem, robot):
     """(type name, RobotType) of the Dynobench robot planned, or None for other problems;
     says which robot of a multi-robot file is planned. --dynobench-out needs one."""
-    from kinorrt.problem.dynobench import read_instance, robot_of
     src = problem.source
     try:
         is_instance = src.lower().endswith((".yaml", ".yml")) and bool(read_instance(src))
@@ -207,11 +209,10 @@ def run(args) -> int:
                   f"{result.cost:.4f}), duration {refined.duration:.3f} s, "
                   + ("valid" if refined.valid else f"INVALID ({refined.status}), not used"))
     if args.out:
-        write_trajectory(args.out, result, model, problem, refined=refined)
+        write_trajectory(args.out, result, model, problem, refined=refined, budget=budget)
         if not args.quiet:
             print(f"wrote {args.out}")
     if getattr(args, "dynobench_out", None) and result.solved:
-        from kinorrt.io.dynobench import write_dynobench
         data = write_dynobench(args.dynobench_out, result, model, problem, dyno[1])
         if not args.quiet:
             info = data["info"]

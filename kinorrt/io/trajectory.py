@@ -17,9 +17,9 @@ JSON format (keys sorted; ``null`` stands for an infinite cost, i.e. no solution
                  "lam": [..n], "penalty": 0.0, "t0": 0.0,     # t0: edge start time
                  "dense": false}, ...],     # true: solved on nonlinear f, see below
       "samples": {"dt_max": 0.01,
-                  "t": [..T],         # global time, strictly increasing, spacing <= dt_max
+                  "t": [..T],         # global time, non-decreasing, spacing <= dt_max
                   "x": [[..n], ..T],  # state at t
-                  "u": [[..m], ..T],  # input at t (at an edge junction: the earlier edge's)
+                  "u": [[..m], ..T],  # input at t
                   "edge": [..T]},     # index of the edge each sample belongs to
       "refined": {...}    # only with `kinorrt plan --refine` (kinorrt.nlp.refine): "cost",
                           # "duration", "h" (interval), "knots" [[..n], ..N+1], "controls"
@@ -29,19 +29,37 @@ JSON format (keys sorted; ``null`` stands for an infinite cost, i.e. no solution
 Each edge is sampled at ``ceil(tf / dt_max) + 1`` evenly spaced times with
 ``model.trajectory(x0, lam, tf, t)``, or, for an edge solved on nonlinear dynamics (its
 ``dense`` trajectory, planner NLP modes; edge key ``"dense": true``), with
-``dense.states(t)`` / ``dense.inputs(t)``; the first sample of every edge after the first is
-dropped (it repeats the previous edge's last state).
+``dense.states(t)`` / ``dense.inputs(t)``.
+
+Junctions: at the time where one edge ends and the next begins there are TWO samples at the
+same time, the ending edge's last (its state and its final control, the left limit) and the
+next edge's first (the same state, up to rounding, and its initial control, the right limit);
+likewise at every knot of a refined zero-order-hold trajectory (the control of the interval
+that ends, then of the one that starts). So interpolating u linearly between samples
+reproduces the piecewise control exactly at the junctions (a consumer that wants one sample
+per time keeps the second of each pair: the right-continuous control).
+
+CSV and .npz (`write_trajectory` by the path's extension): the samples as columns
+``t, edge, <state names>, <input names>`` (the refined trajectory's as ``refined_*`` arrays in
+the .npz, a second file ``<stem>.refined.csv`` beside a CSV), and the same ``meta`` dict as the
+JSON (kinorrt version, model artifact hash, problem hash, budget, planner settings, seed,
+status, cost) in the CSV's ``#`` header lines (one JSON object) and the .npz's ``meta`` entry.
 """
 from __future__ import annotations
 
+import csv
+import hashlib
+import io
 import json
 import math
 import os
 import tempfile
+from dataclasses import asdict, fields, is_dataclass
 from pathlib import Path
 
 import numpy as np
 
+from kinorrt import __version__
 from kinorrt.errors import TrajectoryError, UsageError
 
 FORMAT = "kinorrt-trajectory"
@@ -75,11 +93,10 @@ def sample_path(path, model, dt_max: float = DT_MAX) -> dict:
         if x.shape[0] != count or u.shape[0] != count:
             raise UsageError("model", f"model.trajectory returned {x.shape[0]} / {u.shape[0]} rows "
                                      f"for {count} times")
-        cut = 1 if k > 0 else 0
-        ts.append(t0 + t[cut:])
-        xs.append(x[cut:])
-        us.append(u[cut:])
-        es.append(np.full(count - cut, k))
+        ts.append(t0 + t)                 # junctions: two samples, left and right control
+        xs.append(x)
+        us.append(u)
+        es.append(np.full(count, k))
         t0 += tf
     if not ts:
         return {"t": np.zeros(0), "x": np.zeros((0, 0)), "u": np.zeros((0, 0)),
@@ -88,7 +105,45 @@ def sample_path(path, model, dt_max: float = DT_MAX) -> dict:
             "edge": np.concatenate(es)}
 
 
-def trajectory_dict(result, model, problem=None, dt_max: float = DT_MAX) -> dict:
+def _sha256(path) -> str | None:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except (OSError, TypeError):
+        return None
+
+
+def _plain(v):
+    if isinstance(v, float):
+        return _num(v)
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    return v
+
+
+def metadata(result, model, problem=None, budget=None) -> dict:
+    """What reproduces a trajectory: kinorrt version, model artifact hash (sha256 of its
+    manifest.json), problem hash (sha256 of the problem file, None for one built in code),
+    budget, planner settings, planner, seed."""
+    folder = getattr(model, "folder", None)
+    settings = getattr(problem, "planner", None)
+    if is_dataclass(settings):
+        settings = {f.name: _plain(getattr(settings, f.name)) for f in fields(settings)}
+    if is_dataclass(budget):
+        budget = {k: _plain(v) for k, v in asdict(budget).items() if v is not None}
+    return {"kinorrt_version": __version__,
+            "model": getattr(problem, "model", None) or getattr(model, "name", None),
+            "model_artifact_sha256": _sha256(Path(folder) / "manifest.json") if folder else None,
+            "problem": getattr(problem, "name", None),
+            "problem_source": str(getattr(problem, "source", "") or "") or None,
+            "problem_sha256": _sha256(getattr(problem, "source", "")) if getattr(
+                problem, "source", "") else None,
+            "budget": budget, "planner_settings": settings,
+            "planner": result.planner, "seed": result.seed}
+
+
+def trajectory_dict(result, model, problem=None, dt_max: float = DT_MAX, budget=None) -> dict:
     """The JSON-ready dict of a Result (see the module docstring)."""
     edges, t0 = [], 0.0
     for e in result.path:
@@ -100,6 +155,7 @@ def trajectory_dict(result, model, problem=None, dt_max: float = DT_MAX) -> dict
     s = sample_path(result.path, model, dt_max)
     return {
         "format": FORMAT, "version": VERSION,
+        "meta": metadata(result, model, problem, budget),
         "problem": getattr(problem, "name", None),
         "model": getattr(problem, "model", None) or getattr(model, "name", None),
         "state_names": list(getattr(model, "state_names", []) or []),
@@ -142,11 +198,53 @@ def write_json_atomic(path: str | Path, data) -> None:
         raise
 
 
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        os.fchmod(fd, 0o666 & ~_umask())
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _csv_text(meta: dict, names: list[str], columns: list[np.ndarray]) -> str:
+    buf = io.StringIO()
+    buf.write(f"# {FORMAT} {VERSION} {json.dumps(meta, sort_keys=True)}\n")
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(names)
+    for row in zip(*columns):
+        w.writerow([repr(float(v)) if isinstance(v, (float, np.floating)) else v for v in row])
+    return buf.getvalue()
+
+
+def _columns(data: dict, samples: dict, with_edge: bool = True):
+    names = (["t"] + (["edge"] if with_edge else []) + list(data["state_names"])
+             + list(data["input_names"]))
+    t = np.asarray(samples["t"], float)
+    x = np.asarray(samples["x"], float).reshape(len(t), -1)
+    u = np.asarray(samples["u"], float).reshape(len(t), -1)
+    cols = [t] + ([np.asarray(samples["edge"], int)] if with_edge else [])
+    cols += [x[:, i] for i in range(x.shape[1])] + [u[:, j] for j in range(u.shape[1])]
+    return names, cols
+
+
 def write_trajectory(path: str | Path, result, model, problem=None,
-                     dt_max: float = DT_MAX, refined=None) -> dict:
-    """Write the trajectory JSON of result to path (atomically); returns the dict written.
-    refined: a valid `kinorrt.nlp.refine.Refined` adds the ``refined`` key."""
-    data = trajectory_dict(result, model, problem, dt_max)
+                     dt_max: float = DT_MAX, refined=None, budget=None) -> dict:
+    """Write the trajectory of result to path (atomically); returns the dict (JSON form).
+
+    The format follows the extension: ``.json`` (the default for others), ``.csv`` (the
+    samples as columns, the metadata in a ``#`` header; a valid refined trajectory goes to
+    ``<stem>.refined.csv`` beside it) or ``.npz`` (arrays t, edge, x, u, state_names,
+    input_names, meta (JSON text), and refined_t/x/u/knots/controls). refined: a valid
+    `kinorrt.nlp.refine.Refined` adds the ``refined`` key; budget: the `Budget` planned with,
+    recorded in ``meta``."""
+    data = trajectory_dict(result, model, problem, dt_max, budget)
     if refined is not None and refined.valid:
         s = refined.samples(model, dt_max)
         data["refined"] = {"cost": float(refined.cost), "duration": float(refined.duration),
@@ -154,7 +252,38 @@ def write_trajectory(path: str | Path, result, model, problem=None,
                            "controls": _list(refined.U),
                            "samples": {"t": _list(s["t"]), "x": _list(s["x"]),
                                        "u": _list(s["u"])}}
-    write_json_atomic(path, data)
+    path = Path(path)
+    suffix = path.suffix.lower()
+    meta = {**data["meta"], "status": data["status"], "cost": data["cost"]}
+    if suffix == ".csv":
+        names, cols = _columns(data, data["samples"])
+        _atomic_bytes(path, _csv_text(meta, names, cols).encode())
+        if "refined" in data:
+            names, cols = _columns(data, data["refined"]["samples"], with_edge=False)
+            _atomic_bytes(path.with_name(f"{path.stem}.refined.csv"),
+                          _csv_text(meta, names, cols).encode())
+    elif suffix == ".npz":
+        s = data["samples"]
+        n, m = len(data["state_names"]), len(data["input_names"])
+        arrays = {"t": np.asarray(s["t"], float),
+                  "edge": np.asarray(s["edge"], int),
+                  "x": np.asarray(s["x"], float).reshape(-1, n),
+                  "u": np.asarray(s["u"], float).reshape(-1, m),
+                  "state_names": np.array(data["state_names"], dtype=str),
+                  "input_names": np.array(data["input_names"], dtype=str),
+                  "meta": np.array(json.dumps(meta, sort_keys=True))}
+        if "refined" in data:
+            r = data["refined"]
+            arrays.update(refined_t=np.asarray(r["samples"]["t"], float),
+                          refined_x=np.asarray(r["samples"]["x"], float),
+                          refined_u=np.asarray(r["samples"]["u"], float),
+                          refined_knots=np.asarray(r["knots"], float),
+                          refined_controls=np.asarray(r["controls"], float))
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        _atomic_bytes(path, buf.getvalue())
+    else:
+        write_json_atomic(path, data)
     return data
 
 

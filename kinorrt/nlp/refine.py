@@ -59,16 +59,19 @@ class Refined:
         return self.h * self.U.shape[0]
 
     def samples(self, model, dt_max: float = 0.01) -> dict:
-        """Dense samples t (T,), x (T, n), u (T, m), exact between the knots."""
+        """Dense samples t (T,), x (T, n), u (T, m), exact between the knots. Every interior
+        knot appears twice at the same time: with the control of the interval it ends
+        (left) and then with the one it starts (right), so linear interpolation of u
+        reproduces the zero-order hold."""
         per = max(1, int(math.ceil(self.h / dt_max - 1e-9)))
-        s = np.arange(per) * (self.h / per)
+        s = np.arange(per + 1) * (self.h / per)                    # both ends of an interval
         N = self.U.shape[0]
         Cx, _ = interval_polys(model, self.X[:-1], self.U)          # (N, n, q+1)
         x = np.einsum("kij,sj->ksi", Cx, s[:, None] ** np.arange(Cx.shape[2]))
+        x[:, -1] = self.X[1:]                                       # the knots themselves
         t = (np.arange(N)[:, None] * self.h + s).reshape(-1)
-        return {"t": np.append(t, self.duration),
-                "x": np.vstack([x.reshape(N * per, -1), self.X[-1:]]),
-                "u": np.vstack([np.repeat(self.U, per, axis=0), self.U[-1:]])}
+        return {"t": t, "x": x.reshape(N * (per + 1), -1),
+                "u": np.repeat(self.U, per + 1, axis=0)}
 
 
 def nilpotency(model) -> int:

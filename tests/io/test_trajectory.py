@@ -69,12 +69,14 @@ def test_samples_dense_and_continuous(tmp_path):
     t, x, u = s["t"], s["x"], s["u"]
     assert t[0] == 0 and t[-1] == pytest.approx(0.623)
     gaps = np.diff(t)
-    assert gaps.max() <= 0.01 + 1e-12 and gaps.min() > 0
+    assert gaps.max() <= 0.01 + 1e-12 and gaps.min() >= 0
+    assert np.count_nonzero(gaps == 0) == 1                # the junction: left and right
     assert x.shape == (len(t), 4) and u.shape == (len(t), 2)
     # each edge sampled over its whole [0, tf]: 51 and 14 points (ceil(tf/0.01) + 1)
     assert [c[:2] for c in model.calls] == [(0.5, 51), (0.123, 14)]
     np.testing.assert_allclose(x[-1], [0.5 - 0.123, 1.0, 0.0, 0.123])
-    k = np.searchsorted(t, 0.5)                # junction: the first edge's last sample
+    k = np.searchsorted(t, 0.5)                # junction: the first edge's last sample, then
+                                               # the second's first at the same time
     np.testing.assert_allclose(x[k], [0.5, 1.0, 0, 0])
     assert s["edge"][k] == 0 and s["edge"][k + 1] == 1
     np.testing.assert_allclose(u[k], [0.5, -0.5])
@@ -130,3 +132,85 @@ def test_written_file_gets_the_umask_mode(tmp_path):
         assert (tmp_path / "b.json").stat().st_mode & 0o777 == 0o600
     finally:
         os.umask(old)
+
+
+def test_junctions_carry_left_and_right_controls(tmp_path):
+    """Two samples at each junction: linear interpolation of u then reproduces the piecewise
+    control (FakeModel's u(t) = [t, -t] restarts at 0 on every edge)."""
+    s = tio.sample_path(make_result().path, FakeModel())
+    t, u, e = s["t"], s["u"], s["edge"]
+    assert np.all(np.diff(t) >= 0)
+    k = np.flatnonzero(np.diff(t) == 0)
+    assert k.tolist() == [50] and t[50] == 0.5 and (e[50], e[51]) == (0, 1)
+    np.testing.assert_allclose(u[50], [0.5, -0.5])          # left: the ending edge's
+    np.testing.assert_allclose(u[51], [0.0, 0.0])           # right: the next edge's
+    tq = np.linspace(0.4999, 0.5001, 5)
+    want = np.where(tq < 0.5, tq, tq - 0.5)                 # the true control, first axis
+    got = np.interp(tq, t, u[:, 0])
+    assert np.abs(got[tq != 0.5] - want[tq != 0.5]).max() < 1e-9
+
+
+def test_csv_and_npz_exports_with_metadata(tmp_path):
+    from kinorrt.settings import Budget
+    model = FakeModel()
+    res = make_result()
+    js = write_trajectory(tmp_path / "t.json", res, model, FakeProblem(),
+                          budget=Budget(nodes=50, time=2.0))
+    write_trajectory(tmp_path / "t.csv", res, model, FakeProblem(), budget=Budget(nodes=50))
+    write_trajectory(tmp_path / "t.npz", res, model, FakeProblem(), budget=Budget(nodes=50))
+    meta = js["meta"]
+    assert meta["kinorrt_version"] == tio.__version__ and meta["budget"] == {"nodes": 50,
+                                                                             "time": 2.0}
+    assert meta["planner"] == "kino" and meta["seed"] == 7
+    lines = (tmp_path / "t.csv").read_text().splitlines()
+    assert lines[0].startswith("# kinorrt-trajectory 1 {")
+    head = json.loads(lines[0].split(" ", 3)[3])
+    assert head["budget"] == {"nodes": 50} and head["status"] == "EXACT" and head["cost"] == 2.2
+    assert lines[1] == "t,edge,px,py,vx,vy,ax,ay"
+    rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[2:]])
+    s = tio.sample_path(res.path, model)
+    np.testing.assert_array_equal(rows[:, 0], s["t"])
+    np.testing.assert_array_equal(rows[:, 2:6], s["x"])
+    np.testing.assert_array_equal(rows[:, 6:], s["u"])
+    z = np.load(tmp_path / "t.npz")
+    np.testing.assert_array_equal(z["x"], s["x"]) and np.testing.assert_array_equal(z["t"], s["t"])
+    assert z["state_names"].tolist() == ["px", "py", "vx", "vy"]
+    assert json.loads(str(z["meta"]))["seed"] == 7
+
+
+def test_metadata_hashes_the_model_and_problem(tmp_path):
+    kinorrt = pytest.importorskip("kinorrt.steering.model")
+    from kinorrt.problem.load import load_problem
+    import hashlib
+    model, problem = kinorrt.load_model("double_integrator_2d"), load_problem("di2d")
+    meta = tio.metadata(make_result(), model, problem)
+    assert meta["model_artifact_sha256"] == hashlib.sha256(
+        (model.folder / "manifest.json").read_bytes()).hexdigest()
+    assert meta["problem_sha256"] == hashlib.sha256(
+        open(problem.source, "rb").read()).hexdigest()
+    assert meta["planner_settings"]["step"] == problem.planner.step
+
+
+def test_refined_knots_carry_left_and_right_controls():
+    steering = pytest.importorskip("kinorrt.steering.model")
+    from kinorrt.nlp.refine import Refined, interval_polys
+    model = steering.load_model("double_integrator_2d")
+    U = np.array([[1.0, 0.0], [-1.0, 0.5], [0.0, -0.5]])
+    h, X = 0.25, [np.zeros(4)]
+    for u in U:                                     # exact propagation of each interval
+        Cx, _ = interval_polys(model, X[-1][None], u[None])
+        X.append(Cx[0] @ h ** np.arange(Cx.shape[2]))
+    r = Refined(np.array(X), U, h, 0.0, True, 0.0, "ok")
+    s = r.samples(model, dt_max=0.1)
+    t, u = s["t"], s["u"]
+    knots = np.flatnonzero(np.diff(t) == 0)
+    assert len(knots) == 2 and np.allclose(t[knots], [0.25, 0.5])
+    for k, i in enumerate(knots):
+        np.testing.assert_array_equal(u[i], U[k])
+        np.testing.assert_array_equal(u[i + 1], U[k + 1])
+        np.testing.assert_array_equal(s["x"][i], s["x"][i + 1])
+    tq = np.linspace(0, 0.75, 301)
+    want = U[np.minimum((tq / h).astype(int), 2)]
+    off = np.abs(tq / h - np.round(tq / h)) > 1e-9                  # away from the knots
+    got = np.stack([np.interp(tq, t, u[:, j]) for j in range(2)], 1)
+    assert np.abs(got[off] - want[off]).max() < 1e-12
