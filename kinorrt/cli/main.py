@@ -7,9 +7,28 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
+from kinorrt import __version__
 from kinorrt.errors import KinorrtError
+
+DESCRIPTION = ("Optimal kinodynamic motion planning (Kino-RRT*, Kinodynamic RRT*) with "
+               "generated closed-form steering.")
+EPILOG = "Exit codes: 0 success, 1 no solution within the budget, 2 bad input."
+
+
+def setup_logging(verbose: int) -> None:
+    """kinorrt's log lines on stderr: the first-use compile messages always (logger
+    kinorrt.build), everything at INFO with -v, DEBUG with -vv."""
+    log = logging.getLogger("kinorrt")
+    if not any(getattr(h, "_kinorrt", False) for h in log.handlers):
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("kinorrt: %(message)s"))
+        handler._kinorrt = True
+        log.addHandler(handler)
+    log.setLevel(logging.DEBUG if verbose > 1 else logging.INFO if verbose else logging.WARNING)
+    logging.getLogger("kinorrt.build").setLevel(logging.DEBUG if verbose > 1 else logging.INFO)
 
 # subcommand -> (module, help); each module has add_arguments(parser) and run(args) -> int
 SUBCOMMANDS = {
@@ -20,14 +39,21 @@ SUBCOMMANDS = {
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="kinorrt", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(prog="kinorrt", description=DESCRIPTION, epilog=EPILOG)
+    parser.add_argument("--version", action="version", version=f"kinorrt {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="log what happens (-vv: debug)")
+    verbose = argparse.ArgumentParser(add_help=False)
+    verbose.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                         help="log what happens (-vv: debug)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     modules = {}
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
     for name, (module, help_) in SUBCOMMANDS.items():
-        p = sub.add_parser(name, help=help_)
+        p = sub.add_parser(name, help=help_, description=help_[0].upper() + help_[1:] + ".",
+                           epilog=EPILOG, parents=[verbose])
         try:
-            mod = importlib.import_module(module) if name == (argv or sys.argv[1:] + [""])[0] \
-                else None
+            mod = importlib.import_module(module) if words[:1] == [name] else None
         except ModuleNotFoundError as exc:
             print(f"kinorrt {name}: unavailable ({exc})", file=sys.stderr)
             return 2
@@ -35,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
             mod.add_arguments(p)
             modules[name] = mod
     args = parser.parse_args(argv)
+    setup_logging(args.verbose)
     try:
         return int(modules[args.command].run(args) or 0)
     except KinorrtError as exc:

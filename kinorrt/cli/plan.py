@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import logging
 import math
 import time
 
@@ -28,6 +29,7 @@ from kinorrt.settings import PLANNERS, Budget
 from kinorrt.steering.artifacts import locate
 
 DEFAULT_NODES = 2000
+LOG = logging.getLogger("kinorrt.plan")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -175,6 +177,9 @@ def run(args) -> int:
     robot = getattr(args, "robot", None)
     problem = load_problem(args.problem, robot=robot)
     dyno = _dynobench_robot(args, problem, robot)
+    LOG.info("problem %s from %s: model %s, %d obstacles, budget %s", problem.name,
+             problem.source or "code", problem.model, len(problem.world.obstacles), budget)
+    LOG.info("planner %s settings %s", args.planner, problem.planner)
     model = model_info_for(problem.model)      # the steering model (ProblemError if unknown)
     rng = np.random.default_rng(args.seed)
     nlp_mode = getattr(args, "nlp", "off")

@@ -11,13 +11,17 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import logging
 import shutil
 import subprocess
 import tempfile
+import time
 import tomllib
 from pathlib import Path
 
 from kinorrt.errors import ArtifactError, BuildError
+
+BUILD_LOG = logging.getLogger("kinorrt.build")   # first-use compile messages (kinorrt CLI shows them)
 
 REPO = Path(__file__).resolve().parents[2]
 GENERATED = REPO / "generated"
@@ -118,12 +122,15 @@ def build_text(name: str, text: bytes, cc: str, extra: tuple = (),
     fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".build-", suffix=".so")
     os.close(fd)
     try:
+        BUILD_LOG.info("compiling %s (first use, cached in %s) ...", name, out_dir)
+        t0 = time.perf_counter()
         proc = subprocess.run([cc, *flags, "-o", tmp, str(source), "-lm"],
                               capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             raise BuildError(f"compiling {source} failed (exit {proc.returncode}):\n"
                              f"{proc.stderr.strip()}")
         os.replace(tmp, lib)
+        BUILD_LOG.info("compiled %s in %.1f s", name, time.perf_counter() - t0)
     finally:
         Path(tmp).unlink(missing_ok=True)
     return lib
