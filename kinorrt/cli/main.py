@@ -28,7 +28,8 @@ def setup_logging(verbose: int) -> None:
         handler._kinorrt = True
         log.addHandler(handler)
     log.setLevel(logging.DEBUG if verbose > 1 else logging.INFO if verbose else logging.WARNING)
-    logging.getLogger("kinorrt.build").setLevel(logging.DEBUG if verbose > 1 else logging.INFO)
+    for name in ("kinorrt.build", "kinorrt.problem"):    # compile lines, scaled defaults
+        logging.getLogger(name).setLevel(logging.DEBUG if verbose > 1 else logging.INFO)
 
 # subcommand -> (module, help); each module has add_arguments(parser) and run(args) -> int
 SUBCOMMANDS = {

@@ -137,7 +137,33 @@ def summary(problem, result) -> str:
     dur = f"{result.duration:.4g} s" if result.path else "-"
     return (f"{problem.name} [{problem.model}] planner {result.planner}, seed {result.seed}\n"
             f"status {result.status.name}  cost {cost}  duration {dur}  nodes {result.nodes}"
-            f"  iterations {result.iterations}  time {result.elapsed:.3g} s" + _nlp_line(result))
+            f"  iterations {result.iterations}  time {result.elapsed:.3g} s" + _nlp_line(result)
+            + failure_summary(result))
+
+
+CAUSES = (("checker_rejected_input_bound", "input bounds"),
+          ("checker_rejected_state_bound", "state bounds"),
+          ("checker_rejected_obstacle", "obstacles"),
+          ("checker_rejected_domain", "leaving the domain"))
+
+
+def failure_summary(result) -> str:
+    """Why no solution was found: the edge-check rejections by cause, largest first (empty
+    when solved or when nothing was counted)."""
+    if result.solved:
+        return ""
+    c = result.counts
+    causes = sorted(((int(c.get(k, 0)), name) for k, name in CAUSES if c.get(k, 0)),
+                    reverse=True)
+    if not causes:
+        return ""
+    total = sum(n for n, _ in causes)
+    parts = ", ".join(f"{name} {n} ({100 * n / total:.0f}%)" for n, name in causes)
+    line = f"\nno solution: {total} edge checks rejected, by {parts}"
+    if causes[0][0] == total and causes[0][1].endswith("bounds"):
+        line += (f"; every rejected edge broke the {causes[0][1]}: the bounds may be "
+                 "unreachable at this model's optimal speed (its R)")
+    return line
 
 
 def _nlp_line(result) -> str:

@@ -45,13 +45,15 @@ Problem file format (TOML, or the same keys in YAML; a YAML file with top-level
     input_upper = [...]
 
     [planner]                         # -> PlannerSettings.from_dict (step, radius, gamma, ...)
-    step = 4
+    step = 4                          # step, radius, gamma not given: 0.2 L, 0.15 L, 3 L for
+                                      # the largest domain edge L (the paper's 4, 3, 60 at 20)
 
 Numbers may be written as integers, floats or the strings "inf" / "-inf" where unbounded
 values make sense. Unknown keys anywhere are rejected with the list of known ones.
 """
 from __future__ import annotations
 
+import logging
 import tomllib
 from pathlib import Path
 
@@ -68,6 +70,7 @@ from kinorrt.problem.parse import (  # field-level helpers; also kinorrt.problem
 from kinorrt.settings import PlannerSettings
 
 BUNDLED_DIR = Path(__file__).parent / "bundled"
+LOG = logging.getLogger("kinorrt.problem")
 TOP_KEYS = {"name", "description", "model", "robot_radius", "start", "position", "domain",
             "obstacles", "goal", "sampling", "bounds", "planner"}
 
@@ -86,6 +89,24 @@ def _goal(raw, n: int, position: np.ndarray) -> Goal:
     if np.any(tol < 0):
         raise ProblemError("goal.tolerance", f"expected numbers >= 0 or 'inf', got {tol_raw!r}")
     return Goal(state, tol)
+
+
+def scaled_defaults(lower, upper, given: dict, source: str = "") -> dict:
+    """step, radius and gamma that a problem does not give, scaled to its domain: the
+    paper's 4, 3 and 60 belong to a 20-wide domain, so 0.2 L, 0.15 L and 3 L for the largest
+    domain edge L (the same numbers for the bundled 20-wide problems). Says so (logger
+    kinorrt.problem, shown by the CLI) when they differ from the unscaled defaults."""
+    size = float(np.max(np.asarray(upper, float) - np.asarray(lower, float)))
+    scaled = {"step": round(0.2 * size, 9), "radius": round(0.15 * size, 9),
+              "gamma": round(3.0 * size, 9)}
+    out = {k: v for k, v in scaled.items() if k not in given}
+    default = PlannerSettings()
+    changed = {k: v for k, v in out.items() if v != getattr(default, k)}
+    if changed:
+        LOG.info("%s: planner %s not given: scaled to the domain (largest edge %g): %s",
+                 Path(source).name if source else "problem", "/".join(changed), size,
+                 ", ".join(f"{k} {v:g}" for k, v in changed.items()))
+    return out
 
 
 def parse_problem(raw: dict, source: str = "", model_info=None, base: Path | None = None
@@ -127,8 +148,10 @@ def parse_problem(raw: dict, source: str = "", model_info=None, base: Path | Non
                            bounds["state_lower"], bounds["state_upper"], names)
     if not isinstance(raw.get("planner", {}), dict):
         raise ProblemError("planner", f"expected a table, got {raw['planner']!r}")
+    given = raw.get("planner", {})
     try:        # a problem file's [planner] table: its errors are the file's
-        planner = PlannerSettings.from_dict(raw.get("planner", {}))
+        planner = PlannerSettings.from_dict({**scaled_defaults(lower, upper, given, source),
+                                             **given})
     except SettingsError as exc:
         raise ProblemError(exc.field, exc.detail) from None
     check_endpoints(world, position, start, goal, bounds["state_lower"], bounds["state_upper"],

@@ -52,3 +52,16 @@ def test_first_use_compile_message(tmp_path, monkeypatch, caplog):
     assert again == lib and len(lines) == 2
     assert lines[0] == f"compiling twice (first use, cached in {lib.parent}) ..."
     assert lines[1].startswith("compiled twice in ") and lines[1].endswith(" s")
+
+
+def test_failure_summary_names_the_dominant_cause():
+    from kinorrt.cli.plan import failure_summary
+    from kinorrt.result import Result, Status
+    r = Result(Status.TIMEOUT, "kino", 0, float("inf"), [], 1, 300, 0.1,
+               counts={"checker_rejected_input_bound": 290, "checker_rejected_obstacle": 10})
+    line = failure_summary(r)
+    assert "300 edge checks rejected, by input bounds 290 (97%), obstacles 10 (3%)" in line
+    only = Result(Status.TIMEOUT, "kino", 0, float("inf"), [], 1, 300, 0.1,
+                  counts={"checker_rejected_input_bound": 301})
+    assert "every rejected edge broke the input bounds" in failure_summary(only)
+    assert failure_summary(Result(Status.TIMEOUT, "kino", 0, float("inf"), [], 1, 3, 0.1)) == ""
