@@ -57,7 +57,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dynobench-out", metavar="RESULT.yaml",
                         help="write Dynobench's result format here (states and actions at its "
                              "dt, Euler-consistent; cost = time); Dynobench problems only")
-    parser.add_argument("--plot", metavar="OUT.png", help="write a plot here")
+    parser.add_argument("--plot", metavar="OUT.png", help="write a plot here (2-D, 3-D problems)")
+    parser.add_argument("--plot-time", metavar="OUT.png",
+                        help="write the states and inputs against time here")
+    parser.add_argument("--plot-3d", metavar="OUT.png",
+                        help="write a 3-D view of the path here (3-D problems)")
     parser.add_argument("--nlp", choices=("off", "accepted", "every"), default="off",
                         help="solve tree edges on the model's nonlinear dynamics (its generated "
                              "nlp.json): 'accepted' only the edges about to be accepted, "
@@ -203,6 +207,12 @@ def run(args) -> int:
     robot = getattr(args, "robot", None)
     problem = load_problem(args.problem, robot=robot)
     dyno = _dynobench_robot(args, problem, robot)
+    d = len(problem.position)
+    if getattr(args, "plot", None) and d not in (2, 3):
+        raise UsageError("--plot", f"expected a 2-D or 3-D problem, got {d}-D (--plot-time "
+                                   "draws any)")
+    if getattr(args, "plot_3d", None) and d != 3:
+        raise UsageError("--plot-3d", f"expected a 3-D problem, got {d}-D")
     LOG.info("problem %s from %s: model %s, %d obstacles, budget %s", problem.name,
              problem.source or "code", problem.model, len(problem.world.obstacles), budget)
     LOG.info("planner %s settings %s", args.planner, problem.planner)
@@ -255,4 +265,11 @@ def run(args) -> int:
         plot_result(args.plot, result, model, problem)
         if not args.quiet:
             print(f"wrote {args.plot}")
+    for flag, name in (("plot_time", "plot_time"), ("plot_3d", "plot_path3d")):
+        out = getattr(args, flag, None)
+        if out and result.solved:
+            from kinorrt.io import plot_time
+            getattr(plot_time, name)(out, result, model, problem)
+            if not args.quiet:
+                print(f"wrote {out}")
     return 0 if result.solved else 1
