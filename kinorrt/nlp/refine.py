@@ -180,6 +180,10 @@ def _solve(model, problem, X0, U0, T0, margin, max_iter=MAX_ITER):
         elif np.isfinite(tol[i]):     # shrunk so that ipopt's feasibility tolerance stays in
             inner = tol[i] - 1e-6 * max(1.0, tol[i])
             opti.subject_to(opti.bounded(g[i] - inner, X[i, N], g[i] + inner))
+    r = float(getattr(problem.goal, "radius", 0.0))
+    if r > 0:                          # the goal ball, shrunk like the box tolerances
+        inner = r - 1e-6 * max(1.0, r)
+        opti.subject_to(sum((X[i, N] - g[i]) ** 2 for i in problem.goal.ball) <= inner ** 2)
     opti.subject_to(T >= 1e-3)
     opti.set_initial(X, X0.T)
     opti.set_initial(U, U0.T)
@@ -207,6 +211,9 @@ def verify(model, problem, X, U, h, checker=None) -> tuple[bool, float]:
     miss = np.abs(X[-1] - goal.state) - np.where(goal.tolerance == 0, GOAL_EXACT,
                                                   goal.tolerance)
     ok = bool(np.allclose(X[0], problem.start, atol=1e-9, rtol=0)) and bool(np.all(miss <= 0))
+    if getattr(goal, "radius", 0.0) > 0:
+        b = list(goal.ball)
+        ok = ok and float(np.linalg.norm(X[-1][b] - goal.state[b])) <= goal.radius
     R = np.asarray(model.R, float)
     Cx, Cu = interval_polys(model, X[:-1], U)
     ends = Cx @ (h ** np.arange(Cx.shape[2]))

@@ -50,6 +50,8 @@ class GoalEdges:
         # nodes can land inside the region only if it has volume in the sampled subspace
         self.region = bool(np.all(self.tol[sampled] > 0))
         self._state_list, self._tol_list = self.state.tolist(), self.tol.tolist()
+        self._ball = [(i, self._state_list[i]) for i in getattr(goal, "ball", ())]
+        self._r2 = float(getattr(goal, "radius", 0.0)) ** 2
         self._free_state = self.state[self.free]
         self.best_cost = math.inf
         self.best_node = -1
@@ -74,9 +76,11 @@ class GoalEdges:
         self.cap = cap
 
     def in_region(self, x) -> bool:
-        """|x - goal| <= tolerance componentwise (plain floats: x is a short vector)."""
+        """|x - goal| <= tolerance componentwise and inside the goal ball when there is one
+        (plain floats: x is a short vector)."""
         xs = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
-        return all(abs(a - g) <= t for a, g, t in zip(xs, self._state_list, self._tol_list))
+        return all(abs(a - g) <= t for a, g, t in zip(xs, self._state_list, self._tol_list)) \
+            and (not self._ball or sum((xs[i] - g) ** 2 for i, g in self._ball) <= self._r2)
 
     def needs_edge(self, x) -> bool:
         """Whether a node at x needs an edge to the goal (it does not lie in the region)."""

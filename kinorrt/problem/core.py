@@ -3,6 +3,7 @@ files (`kinorrt.problem.load`, `kinorrt.problem.dynobench`) share: the model's d
 (`model_info_for`) and the start / goal checks (`check_endpoints`)."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,9 +25,13 @@ def _frozen(a, shape_len: int | None, field: str, dtype=float) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Goal:
-    """Goal region: |x_i - state_i| <= tolerance_i (0 = exact, inf = free component)."""
+    """Goal region: |x_i - state_i| <= tolerance_i (0 = exact, inf = free component), and,
+    with radius > 0, the Euclidean ball ||x[ball] - state[ball]|| <= radius on the position
+    components `ball` (whose tolerances are then the radius: the ball's bounding box)."""
     state: np.ndarray
     tolerance: np.ndarray
+    radius: float = 0.0
+    ball: tuple = ()
 
     def __post_init__(self):
         state = _frozen(self.state, None, "goal.state")
@@ -35,8 +40,20 @@ class Goal:
             raise ProblemError("goal.state", "expected finite numbers")
         if np.any(np.isnan(tol)) or np.any(tol < 0):
             raise ProblemError("goal.tolerance", f"expected numbers >= 0 or 'inf', got {tol}")
+        r = float(self.radius)
+        if not (math.isfinite(r) and r >= 0):
+            raise ProblemError("goal.radius", f"expected a finite number >= 0, got {self.radius!r}")
+        ball = tuple(int(i) for i in self.ball)
+        if r > 0 and (not ball or any(not 0 <= i < state.shape[0] for i in ball)):
+            raise ProblemError("goal.radius", "expected the position components of the ball")
+        if r > 0:
+            tol = tol.copy()
+            tol[list(ball)] = r
+            tol.setflags(write=False)
         object.__setattr__(self, "state", state)
         object.__setattr__(self, "tolerance", tol)
+        object.__setattr__(self, "radius", r)
+        object.__setattr__(self, "ball", ball if r > 0 else ())
 
     @property
     def free(self) -> np.ndarray:
@@ -45,8 +62,13 @@ class Goal:
 
     def contains(self, x) -> bool:
         """Whether the full state x lies in the goal region."""
-        d = np.abs(np.asarray(x, float) - self.state)
-        return bool(np.all((d <= self.tolerance) | np.isinf(self.tolerance)))
+        x = np.asarray(x, float)
+        d = np.abs(x - self.state)
+        inside = bool(np.all((d <= self.tolerance) | np.isinf(self.tolerance)))
+        if inside and self.radius > 0:
+            b = list(self.ball)
+            inside = float(np.linalg.norm(x[b] - self.state[b])) <= self.radius
+        return inside
 
 
 @dataclass(frozen=True, eq=False)

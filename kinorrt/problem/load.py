@@ -32,6 +32,8 @@ Problem file format (TOML, or the same keys in YAML; a YAML file with top-level
     state = [18, 18, 0, 0]            # n numbers
     tolerance = 0.1                   # a scalar: on the position components, the others exact;
                                       # or a list of n: 0 = exact, "inf" = free component
+    # radius = 0.5                    # instead of a scalar tolerance: a Euclidean ball on the
+                                      # position (with a list tolerance for the others)
 
     [sampling]                        # uniform sampling box of the full state
     lower = [-2, -2]                  # all n components, or only the n - d non-position ones
@@ -78,7 +80,7 @@ TOP_KEYS = {"name", "description", "model", "robot_radius", "start", "position",
 # ---------------------------------------------------------------- parsing
 
 def _goal(raw, n: int, position: np.ndarray) -> Goal:
-    raw = table(raw, "goal", {"state", "tolerance"}, ("state",))
+    raw = table(raw, "goal", {"state", "tolerance", "radius"}, ("state",))
     state = vector(raw["state"], "goal.state", n)
     tol_raw = raw.get("tolerance", 0.0)
     if isinstance(tol_raw, list):
@@ -88,6 +90,14 @@ def _goal(raw, n: int, position: np.ndarray) -> Goal:
         tol[position] = number(tol_raw, "goal.tolerance", allow_inf=True)
     if np.any(tol < 0):
         raise ProblemError("goal.tolerance", f"expected numbers >= 0 or 'inf', got {tol_raw!r}")
+    if "radius" in raw:
+        r = number(raw["radius"], "goal.radius")
+        if not r > 0:
+            raise ProblemError("goal.radius", f"expected a positive number, got {r}")
+        if "tolerance" in raw and not isinstance(tol_raw, list):
+            raise ProblemError("goal", "give the position's tolerance as goal.radius (a ball) "
+                                       "or as a scalar goal.tolerance (a box), not both")
+        return Goal(state, tol, radius=r, ball=tuple(int(i) for i in position))
     return Goal(state, tol)
 
 
