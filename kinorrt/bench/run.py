@@ -82,13 +82,16 @@ def progress_rows(history, elapsed: float, nodes: int, iterations: int | None,
                   interval: float, samples=()) -> tuple[tuple, ...]:
     """Progress rows (time, best cost, nodes, iterations) of one run.
 
-    interval > 0: one row at every t = k * interval <= elapsed (k = 0, 1, ...), like OMPL's
-    progress thread with ``timeBetweenUpdates``, so Planner Arena and
-    ``ompl_benchmark_statistics.py`` see one measurement per run in every time bin; a run
-    shorter than one interval also gets a row at its end. The best cost at t is exact (the
-    step function of history, (t, nodes, best cost) at every improvement); nodes and
-    iterations are those of the last callback sample (t, best cost, nodes, iterations) at or
-    before t, else nodes interpolated linearly between recorded events and iterations NULL.
+    interval > 0: one row per run in every time bin [k interval, (k + 1) interval), like
+    OMPL's progress thread with ``timeBetweenUpdates``, so Planner Arena and
+    ``ompl_benchmark_statistics.py`` see one measurement per run per bin: t = 0 (the root),
+    then the planner's callback samples (t, best cost, nodes, iterations), the first one in
+    each later bin at its measured time (as OMPL's thread measures at its own times; exact
+    grid times tied across runs make Planner Arena's loess smoothing singular). Without
+    samples (a peer, a synthetic run): rows at t = k * interval, nodes interpolated linearly
+    between recorded events, iterations NULL. A run shorter than one interval also gets a
+    row at its end. The best cost at a row's time is exact (the step function of history,
+    (t, nodes, best cost) at every improvement).
     interval = 0: a row at every improvement and sample, plus t = 0 and the end.
     Times are unique (PRIMARY KEY (runid, time))."""
     events = sorted((float(t), int(n), float(c)) for t, n, c in history)
@@ -110,22 +113,21 @@ def progress_rows(history, elapsed: float, nodes: int, iterations: int | None,
                 rows[t] = (t, min(c, best_at(t)), n, it)
         rows[float(elapsed)] = (float(elapsed), best_at(math.inf), int(nodes), iterations)
         return tuple(rows[t] for t in sorted(rows))
-    grid = [0.0]
-    k = 1
-    while k * interval <= elapsed + 1e-12:
-        grid.append(round(k * interval, 9))
-        k += 1
-    out = []
-    for t in grid:
-        before = [s for s in samples if s[0] <= t]
-        if t == 0.0:
-            n, it = 1, None
-        elif before:
-            n, it = before[-1][2], before[-1][3]
-        else:
-            n, it = int(round(float(np.interp(t, ts, ns)))), None
-        out.append((t, best_at(t), n, it))
-    if len(grid) == 1 and elapsed > 0:
+    out = [(0.0, best_at(0.0), 1, None)]
+    if samples:
+        seen = {0}
+        for t, c, n, it in samples:
+            b = int(math.floor(t / interval))
+            if b not in seen and 0 < t <= elapsed:
+                seen.add(b)
+                out.append((t, min(c, best_at(t)), n, it))
+    else:
+        k = 1
+        while k * interval <= elapsed + 1e-12:
+            t = round(k * interval, 9)
+            out.append((t, best_at(t), int(round(float(np.interp(t, ts, ns)))), None))
+            k += 1
+    if len(out) == 1 and elapsed > 0:
         out.append((float(elapsed), best_at(math.inf), int(nodes), iterations))
     return tuple(out)
 
@@ -180,8 +182,9 @@ def crash_record(spec: RunSpec, started: float) -> RunRecord:
 
 
 class ProgressSampler:
-    """The planner's progress(iterations, nodes, best_cost) callback: keeps one sample per
-    `interval` seconds (every call when 0) as (t, best_cost, nodes, iterations)."""
+    """The planner's progress(iterations, nodes, best_cost) callback: keeps the first call in
+    each `interval`-second bin [k interval, (k + 1) interval) (every call when 0) as
+    (t, best_cost, nodes, iterations)."""
 
     def __init__(self, interval: float):
         self.interval = interval
@@ -193,7 +196,8 @@ class ProgressSampler:
         t = time.perf_counter() - self.t0
         if t >= self.next:
             self.samples.append((t, float(best_cost), int(nodes), int(iterations)))
-            self.next = t + self.interval
+            self.next = (math.floor(t / self.interval) + 1) * self.interval \
+                if self.interval > 0 else t
 
 
 def run_planner(spec: RunSpec) -> RunRecord:

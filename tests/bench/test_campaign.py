@@ -161,8 +161,10 @@ def test_progress_rows_on_a_regular_grid():
     assert [r[2] for r in rows] == [1, 20, 40]               # interpolated between events
     assert all(r[3] is None for r in rows)
     sampled = progress_rows([(0.1, 10, 9.0)], elapsed=0.5, nodes=50, iterations=60,
-                            interval=0.2, samples=[(0.05, 9.5, 5, 6), (0.21, 9.0, 21, 25)])
-    assert [(r[0], r[2], r[3]) for r in sampled] == [(0.0, 1, None), (0.2, 5, 6), (0.4, 21, 25)]
+                            interval=0.2, samples=[(0.05, 9.5, 5, 6), (0.21, 9.0, 21, 25),
+                                                   (0.23, 9.0, 23, 27), (0.41, 9.0, 41, 45)])
+    assert [r[:4] for r in sampled] == [(0.0, float("inf"), 1, None), (0.21, 9.0, 21, 25),
+                                        (0.41, 9.0, 41, 45)]   # the first in each bin
     short = progress_rows([(0.01, 3, 4.0)], elapsed=0.03, nodes=5, iterations=7, interval=0.2)
     assert short == ((0.0, float("inf"), 1, None), (0.03, 4.0, 5, 7))   # shorter than a step
     every = progress_rows([(0.1, 10, 9.0), (0.3, 30, 7.0)], elapsed=0.45, nodes=45,
@@ -279,9 +281,10 @@ def test_tiny_campaign_with_the_real_planner(tmp_path):
                              "progress p ON p.runid = r.id GROUP BY r.id").fetchall()
         memory = [m for (m,) in conn.execute("SELECT memory FROM runs")]
         mode = conn.execute("PRAGMA journal_mode").fetchone()[0]
-    for _, elapsed, ts in times:                         # the progress_interval grid (a run
-        ts = [float(t) for t in ts.split(",")]           # shorter than a step: 0 and its end)
-        assert ts == [round(0.05 * k, 9) for k in range(len(ts))] or ts == pytest.approx([0, elapsed])
+    for _, elapsed, ts in times:                   # one row per 0.05 s bin (a run shorter
+        ts = sorted(float(t) for t in ts.split(","))   # than a bin: 0 and its end)
+        bins = [int(t // 0.05) for t in ts]
+        assert ts[0] == 0 and (bins == sorted(set(bins)) or ts == pytest.approx([0, elapsed]))
     assert mode == "delete" and all(0 < m < 4096 for m in memory)
 
 
