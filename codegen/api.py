@@ -21,6 +21,7 @@ import numpy as np
 
 from codegen.pipeline import generate
 from kinorrt.errors import SpecError
+from kinorrt.steering.model import load_model
 
 BOUND_KEYS = ("state_lower", "state_upper", "input_lower", "input_upper")
 
@@ -136,7 +137,6 @@ def generate_model(name: str, A, B, R, *, sampled, free=None, c=None, S=None, st
         path.write_text(text)
         _, folder = generate(path, out)
     if compile:
-        from kinorrt.steering.model import load_model
         load_model(folder)
     return Path(folder)
 

@@ -4,7 +4,8 @@
   < steering < kernels < world < problem < nlp < planners < io < bench < cli. Inside one
   package any order is allowed (no cycles, below).
 - The generator (`codegen`) may import only `kinorrt.errors` and `kinorrt.steering.artifacts`
-  (and its command, `codegen.cli`, the loader `kinorrt.steering.model`, to compile what it
+  (and its command, `codegen.cli`, and its array API, `codegen.api`, the loader
+  `kinorrt.steering.model`, to compile what it
   wrote); the runtime never imports `codegen` or sympy.
 - No import cycles between modules (imports at module top and inside functions; imports
   under ``if TYPE_CHECKING:`` do not run and are left out of the cycle check).
@@ -38,6 +39,7 @@ LAZY = {
     ("kinorrt.bench.report", "matplotlib.pyplot"): "plotting only, after matplotlib.use",
     ("kinorrt.bench.report", "kinorrt.io.plot"): "plotting only (matplotlib)",
     ("kinorrt.cli.plan", "kinorrt.io.plot"): "--plot only (matplotlib)",
+    ("kinorrt.cli.plan", "kinorrt.io.plot_time"): "--plot-time / --plot-3d only (matplotlib)",
     ("kinorrt.cli.plan", "kinorrt.nlp.refine"): "--refine only (casadi)",
     ("kinorrt.cli.plan", "kinorrt.nlp.solver"): "--nlp only (casadi)",
     ("kinorrt.cli.bench", "kinorrt.bench.campaign"): "lazy CLI dispatch: a campaign file",
@@ -167,7 +169,7 @@ def test_codegen_uses_only_the_artifact_side_of_the_runtime():
     for mod, imports in IMPORTS.items():
         if not mod.startswith("codegen"):
             continue
-        allowed = CODEGEN_CLI_MAY_USE if mod == "codegen.cli" else CODEGEN_MAY_USE
+        allowed = CODEGEN_CLI_MAY_USE if mod in ("codegen.cli", "codegen.api") else CODEGEN_MAY_USE
         for target, _, _, line in imports:
             dep = _ours(target)
             if dep is not None and dep.startswith("kinorrt") and dep not in allowed:
