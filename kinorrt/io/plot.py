@@ -3,7 +3,7 @@
 2-D problems get one axes; 3-D problems get xy and xz projections side by side. Figures are
 built with `matplotlib.figure.Figure` and saved through the Agg canvas: no display, no pyplot
 state, and the global backend is left alone. Obstacles are drawn at their true size, with the
-robot-radius inflation as a dashed outline.
+robot-radius inflation as a dashed outline (boxes: rounded, as the edge checker sees them).
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle, Rectangle
+from matplotlib.patches import Circle, FancyBboxPatch, Rectangle
 
 from kinorrt.errors import UsageError
 from kinorrt.io.trajectory import sample_path
@@ -40,10 +40,10 @@ def _draw_world(ax, world, axes: tuple[int, int]) -> None:
         else:
             a, b = np.asarray(ob.lo, float), np.asarray(ob.hi, float)
             ax.add_patch(Rectangle((a[i], a[j]), b[i] - a[i], b[j] - a[j], **OBSTACLE))
-            if r > 0:
-                ax.add_patch(Rectangle((a[i] - r, a[j] - r), b[i] - a[i] + 2 * r,
-                                       b[j] - a[j] + 2 * r, fill=False, ls="--", ec="0.4",
-                                       lw=0.7))
+            if r > 0:       # the Minkowski sum the checker uses: a box with rounded corners
+                ax.add_patch(FancyBboxPatch((a[i], a[j]), b[i] - a[i], b[j] - a[j],
+                                            boxstyle=f"round,pad={r},rounding_size={r}",
+                                            fill=False, ls="--", ec="0.4", lw=0.7))
     ax.set_xlim(lo[i], hi[i])
     ax.set_ylim(lo[j], hi[j])
     ax.set_aspect("equal")

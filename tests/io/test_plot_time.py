@@ -37,3 +37,17 @@ def test_time_figure_and_3d_view(tmp_path):
     flat = load_problem("di2d")
     with pytest.raises(UsageError, match="--plot-3d: expected a 3-D problem"):
         plot_time.path3d_figure(result, model, flat)
+
+
+def test_inflated_boxes_are_drawn_rounded():
+    from matplotlib.patches import FancyBboxPatch, Rectangle
+    from kinorrt.io.plot import result_figure
+    from kinorrt.problem.load import load_problem
+    problem = load_problem("dynobench/integrator2_2d_v0_park")       # radius 0.1, two boxes
+    model = steering.load_model(problem.model)
+    empty = Result(Status.TIMEOUT, "kino", 0, float("inf"), [], 1, 1, 0.0)
+    ax = result_figure(empty, model, problem).axes[0]
+    rounded = [p for p in ax.patches if isinstance(p, FancyBboxPatch)]
+    assert len(rounded) == 2 and sum(isinstance(p, Rectangle) for p in ax.patches) == 2
+    style = rounded[0].get_boxstyle()
+    assert style.pad == pytest.approx(0.1) and style.rounding_size == pytest.approx(0.1)
