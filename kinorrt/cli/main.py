@@ -9,13 +9,34 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import signal
 import sys
 import threading
 import traceback
 
+from kinorrt import __version__
 from kinorrt.errors import KinorrtError
+
+DESCRIPTION = ("Optimal kinodynamic motion planning (Kino-RRT*, Kinodynamic RRT*) with "
+               "generated closed-form steering.")
+EPILOG = ("Exit codes: 0 success, 1 no solution within the budget, 2 bad input, 3 internal "
+          "error (traceback with --debug or KINORRT_DEBUG=1), 130 interrupted, 143 terminated.")
+
+
+def setup_logging(verbose: int) -> None:
+    """kinorrt's log lines on stderr: the first-use compile messages always (logger
+    kinorrt.build), everything at INFO with -v, DEBUG with -vv."""
+    log = logging.getLogger("kinorrt")
+    if not any(getattr(h, "_kinorrt", False) for h in log.handlers):
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("kinorrt: %(message)s"))
+        handler._kinorrt = True
+        log.addHandler(handler)
+    log.setLevel(logging.DEBUG if verbose > 1 else logging.INFO if verbose else logging.WARNING)
+    for name in ("kinorrt.build", "kinorrt.problem"):    # compile lines, scaled defaults
+        logging.getLogger(name).setLevel(logging.DEBUG if verbose > 1 else logging.INFO)
 
 # subcommand -> (module, help); each module has add_arguments(parser) and run(args) -> int
 SUBCOMMANDS = {
@@ -43,16 +64,23 @@ def _command(argv: list[str]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="kinorrt", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="kinorrt", description=DESCRIPTION, epilog=EPILOG)
+    parser.add_argument("--version", action="version", version=f"kinorrt {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="log what happens (-vv: debug)")
     parser.add_argument("--debug", action="store_true",
                         help=f"show tracebacks of internal errors (or set {DEBUG_ENV}=1)")
-    sub = parser.add_subparsers(dest="command", required=True)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                        help="log what happens (-vv: debug)")
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show tracebacks of internal errors")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     modules = {}
     wanted = _command(argv)
     for name, (module, help_) in SUBCOMMANDS.items():
-        p = sub.add_parser(name, help=help_)
-        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                       help="show tracebacks of internal errors")
+        p = sub.add_parser(name, help=help_, description=help_[0].upper() + help_[1:] + ".",
+                           epilog=EPILOG, parents=[common])
         try:
             mod = importlib.import_module(module) if name == wanted else None
         except ModuleNotFoundError as exc:
@@ -62,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
             mod.add_arguments(p)
             modules[name] = mod
     args = parser.parse_args(argv)
+    setup_logging(args.verbose)
     debug = args.debug or _debug_env()
     previous = signal.signal(signal.SIGTERM, _terminate) \
         if threading.current_thread() is threading.main_thread() and \

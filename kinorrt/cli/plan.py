@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import logging
 import math
 import time
 
@@ -19,15 +20,18 @@ import numpy as np
 from tqdm import tqdm
 
 from kinorrt.flags import nonnegative_float, nonnegative_int, positive_float, positive_int
-from kinorrt.errors import UsageError
+from kinorrt.errors import ProblemError, UsageError
+from kinorrt.io.dynobench import write_dynobench
 from kinorrt.io.paths import check_output_file
 from kinorrt.io.trajectory import write_trajectory
 from kinorrt.planners import make_planner
+from kinorrt.problem.dynobench import read_instance, robot_of
 from kinorrt.problem.load import load_problem, model_info_for
 from kinorrt.settings import DEFAULT_STALL, DEFAULT_TIME_CAP, PLANNERS, Budget
 from kinorrt.steering.artifacts import locate
 
 DEFAULT_NODES = 2000
+LOG = logging.getLogger("kinorrt.plan")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,10 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                         "quadrotor_nonlinear")
     parser.add_argument("--planner", choices=PLANNERS, default="kino",
                         help="planner (default kino = Kino-RRT*)")
-    budget = parser.add_mutually_exclusive_group()
-    budget.add_argument("--nodes", type=positive_int,
-                        help=f"stop at this tree size (default {DEFAULT_NODES})")
-    budget.add_argument("--iterations", type=positive_int, help="stop after N iterations")
+    budget = parser.add_argument_group("budget (combined: planning stops at whichever comes "
+                                       f"first; default --nodes {DEFAULT_NODES})")
+    budget.add_argument("--nodes", type=positive_int, metavar="N",
+                        help="stop at this tree size")
+    budget.add_argument("--iterations", type=positive_int, metavar="N",
+                        help="stop after N iterations")
     budget.add_argument("--time", type=positive_float, metavar="S",
                         help="stop after S wall-clock seconds")
     parser.add_argument("--target-cost", type=positive_float, metavar="C",
@@ -52,8 +58,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="S", help=f"wall-clock cap in seconds when no --time is given "
                                           f"(default {DEFAULT_TIME_CAP:g}; 0: none)")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
-    parser.add_argument("--out", metavar="TRAJ.json", help="write the trajectory JSON here")
-    parser.add_argument("--plot", metavar="OUT.png", help="write a plot here")
+    parser.add_argument("--robot", type=nonnegative_int, metavar="K",
+                        help="plan robots[K] of a multi-robot Dynobench / db-CBS file (default 0)")
+    parser.add_argument("--out", metavar="TRAJ", help="write the trajectory here: .json, .csv "
+                                                      "or .npz by the extension")
+    parser.add_argument("--dynobench-out", metavar="RESULT.yaml",
+                        help="write Dynobench's result format here (states and actions at its "
+                             "dt, Euler-consistent; cost = time); Dynobench problems only")
+    parser.add_argument("--plot", metavar="OUT.png", help="write a plot here (2-D, 3-D problems)")
+    parser.add_argument("--plot-time", metavar="OUT.png",
+                        help="write the states and inputs against time here")
+    parser.add_argument("--plot-3d", metavar="OUT.png",
+                        help="write a 3-D view of the path here (3-D problems)")
     parser.add_argument("--nlp", choices=("off", "accepted", "every"), default="off",
                         help="solve tree edges on the model's nonlinear dynamics (its generated "
                              "nlp.json): 'accepted' only the edges about to be accepted, "
@@ -137,7 +153,33 @@ def summary(problem, result) -> str:
             f"status {result.status.name}  cost {cost}  duration {dur}  nodes {result.nodes}"
             f"  iterations {result.iterations}  time {result.elapsed:.3g} s" + _nlp_line(result)
             + (f"\nended by {result.stopped_by}: {result.stop_detail}"
-               if getattr(result, "stopped_by", "") else ""))
+               if getattr(result, "stopped_by", "") else "")
+            + failure_summary(result))
+
+
+CAUSES = (("checker_rejected_input_bound", "input bounds"),
+          ("checker_rejected_state_bound", "state bounds"),
+          ("checker_rejected_obstacle", "obstacles"),
+          ("checker_rejected_domain", "leaving the domain"))
+
+
+def failure_summary(result) -> str:
+    """Why no solution was found: the edge-check rejections by cause, largest first (empty
+    when solved or when nothing was counted)."""
+    if result.solved:
+        return ""
+    c = result.counts
+    causes = sorted(((int(c.get(k, 0)), name) for k, name in CAUSES if c.get(k, 0)),
+                    reverse=True)
+    if not causes:
+        return ""
+    total = sum(n for n, _ in causes)
+    parts = ", ".join(f"{name} {n} ({100 * n / total:.0f}%)" for n, name in causes)
+    line = f"\nno solution: {total} edge checks rejected, by {parts}"
+    if causes[0][0] == total and causes[0][1].endswith("bounds"):
+        line += (f"; every rejected edge broke the {causes[0][1]}: the bounds may be "
+                 "unreachable at this model's optimal speed (its R)")
+    return line
 
 
 def _nlp_line(result) -> str:
@@ -159,12 +201,43 @@ def check_outputs(args) -> None:
         check_plot_path(args.plot, "--plot")
 
 
+def _dynobench_robot(args, problem, robot):
+    """(type name, RobotType) of the Dynobench robot planned, or None for other problems;
+    says which robot of a multi-robot file is planned. --dynobench-out needs one."""
+    src = problem.source
+    try:
+        is_instance = src.lower().endswith((".yaml", ".yml")) and bool(read_instance(src))
+    except ProblemError:
+        is_instance = False
+    if not is_instance:
+        if getattr(args, "dynobench_out", None):
+            raise UsageError("--dynobench-out", "expected a Dynobench problem (YAML with "
+                                                "'environment' and 'robots')")
+        return None
+    name, rt, count = robot_of(src, robot or 0)
+    if count > 1 and not args.quiet:
+        print(f"{problem.name}: planning robots[{robot or 0}] ({name}) of {count} robots "
+              "(--robot K plans another)")
+    return name, rt
+
+
 def run(args) -> int:
     """Plan, report, write outputs; 0 solved, 1 no solution (KinorrtError -> 2 in cli).
     The NLP modules (casadi) and the plot (matplotlib) are imported only when a flag asks."""
     check_outputs(args)
     budget = budget_from_args(args)
-    problem = load_problem(args.problem)
+    robot = getattr(args, "robot", None)
+    problem = load_problem(args.problem, robot=robot)
+    dyno = _dynobench_robot(args, problem, robot)
+    d = len(problem.position)
+    if getattr(args, "plot", None) and d not in (2, 3):
+        raise UsageError("--plot", f"expected a 2-D or 3-D problem, got {d}-D (--plot-time "
+                                   "draws any)")
+    if getattr(args, "plot_3d", None) and d != 3:
+        raise UsageError("--plot-3d", f"expected a 3-D problem, got {d}-D")
+    LOG.info("problem %s from %s: model %s, %d obstacles, budget %s", problem.name,
+             problem.source or "code", problem.model, len(problem.world.obstacles), budget)
+    LOG.info("planner %s settings %s", args.planner, problem.planner)
     model = model_info_for(problem.model)      # the steering model (ProblemError if unknown)
     rng = np.random.default_rng(args.seed)
     nlp_mode = getattr(args, "nlp", "off")
@@ -199,12 +272,26 @@ def run(args) -> int:
                   f"{result.cost:.4f}), duration {refined.duration:.3f} s, "
                   + ("valid" if refined.valid else f"INVALID ({refined.status}), not used"))
     if args.out:
-        write_trajectory(args.out, result, model, problem, refined=refined)
+        write_trajectory(args.out, result, model, problem, refined=refined, budget=budget)
         if not args.quiet:
             print(f"wrote {args.out}")
+    if getattr(args, "dynobench_out", None) and result.solved:
+        data = write_dynobench(args.dynobench_out, result, model, problem, dyno[1])
+        if not args.quiet:
+            info = data["info"]
+            print(f"wrote {args.dynobench_out}: {data['num_actions']} actions at dt "
+                  f"{info['dt']:g} s, cost {data['cost']:.4g} s, feasible {data['feasible']} "
+                  f"(max deviation from the plan {info['max_position_deviation']:.3g})")
     if args.plot:
         from kinorrt.io.plot import plot_result
         plot_result(args.plot, result, model, problem)
         if not args.quiet:
             print(f"wrote {args.plot}")
+    for flag, name in (("plot_time", "plot_time"), ("plot_3d", "plot_path3d")):
+        out = getattr(args, flag, None)
+        if out and result.solved:
+            from kinorrt.io import plot_time
+            getattr(plot_time, name)(out, result, model, problem)
+            if not args.quiet:
+                print(f"wrote {out}")
     return 0 if result.solved else 1

@@ -32,6 +32,8 @@ Problem file format (TOML, or the same keys in YAML; a YAML file with top-level
     state = [18, 18, 0, 0]            # n numbers
     tolerance = 0.1                   # a scalar: on the position components, the others exact;
                                       # or a list of n: 0 = exact, "inf" = free component
+    # radius = 0.5                    # instead of a scalar tolerance: a Euclidean ball on the
+                                      # position (with a list tolerance for the others)
 
     [sampling]                        # uniform sampling box of the full state
     lower = [-2, -2]                  # all n components, or only the n - d non-position ones
@@ -45,13 +47,15 @@ Problem file format (TOML, or the same keys in YAML; a YAML file with top-level
     input_upper = [...]
 
     [planner]                         # -> PlannerSettings.from_dict (step, radius, gamma, ...)
-    step = 4
+    step = 4                          # step, radius, gamma not given: 0.2 L, 0.15 L, 3 L for
+                                      # the largest domain edge L (the paper's 4, 3, 60 at 20)
 
 Numbers may be written as integers, floats or the strings "inf" / "-inf" where unbounded
 values make sense. Unknown keys anywhere are rejected with the list of known ones.
 """
 from __future__ import annotations
 
+import logging
 import tomllib
 from pathlib import Path
 
@@ -69,6 +73,7 @@ from kinorrt.settings import PlannerSettings
 
 BUNDLED_DIR = Path(__file__).parent / "bundled"
 MAX_COORD = 1e12        # |domain coordinates|: beyond this, squared distances lose all precision
+LOG = logging.getLogger("kinorrt.problem")
 TOP_KEYS = {"name", "description", "model", "robot_radius", "start", "position", "domain",
             "obstacles", "goal", "sampling", "bounds", "planner"}
 
@@ -76,7 +81,7 @@ TOP_KEYS = {"name", "description", "model", "robot_radius", "start", "position",
 # ---------------------------------------------------------------- parsing
 
 def _goal(raw, n: int, position: np.ndarray) -> Goal:
-    raw = table(raw, "goal", {"state", "tolerance"}, ("state",))
+    raw = table(raw, "goal", {"state", "tolerance", "radius"}, ("state",))
     state = vector(raw["state"], "goal.state", n)
     tol_raw = raw.get("tolerance", 0.0)
     if isinstance(tol_raw, list):
@@ -86,7 +91,33 @@ def _goal(raw, n: int, position: np.ndarray) -> Goal:
         tol[position] = number(tol_raw, "goal.tolerance", allow_inf=True)
     if np.any(tol < 0):
         raise ProblemError("goal.tolerance", f"expected numbers >= 0 or 'inf', got {tol_raw!r}")
+    if "radius" in raw:
+        r = number(raw["radius"], "goal.radius")
+        if not r > 0:
+            raise ProblemError("goal.radius", f"expected a positive number, got {r}")
+        if "tolerance" in raw and not isinstance(tol_raw, list):
+            raise ProblemError("goal", "give the position's tolerance as goal.radius (a ball) "
+                                       "or as a scalar goal.tolerance (a box), not both")
+        return Goal(state, tol, radius=r, ball=tuple(int(i) for i in position))
     return Goal(state, tol)
+
+
+def scaled_defaults(lower, upper, given: dict, source: str = "") -> dict:
+    """step, radius and gamma that a problem does not give, scaled to its domain: the
+    paper's 4, 3 and 60 belong to a 20-wide domain, so 0.2 L, 0.15 L and 3 L for the largest
+    domain edge L (the same numbers for the bundled 20-wide problems). Says so (logger
+    kinorrt.problem, shown by the CLI) when they differ from the unscaled defaults."""
+    size = float(np.max(np.asarray(upper, float) - np.asarray(lower, float)))
+    scaled = {"step": round(0.2 * size, 9), "radius": round(0.15 * size, 9),
+              "gamma": round(3.0 * size, 9)}
+    out = {k: v for k, v in scaled.items() if k not in given}
+    default = PlannerSettings()
+    changed = {k: v for k, v in out.items() if v != getattr(default, k)}
+    if changed:
+        LOG.info("%s: planner %s not given: scaled to the domain (largest edge %g): %s",
+                 Path(source).name if source else "problem", "/".join(changed), size,
+                 ", ".join(f"{k} {v:g}" for k, v in changed.items()))
+    return out
 
 
 def parse_problem(raw: dict, source: str = "", model_info=None, base: Path | None = None
@@ -136,8 +167,10 @@ def parse_problem(raw: dict, source: str = "", model_info=None, base: Path | Non
                            bounds["state_lower"], bounds["state_upper"], names)
     if not isinstance(raw.get("planner", {}), dict):
         raise ProblemError("planner", f"expected a table, got {raw['planner']!r}")
+    given = raw.get("planner", {})
     try:        # a problem file's [planner] table: its errors are the file's
-        planner = PlannerSettings.from_dict(raw.get("planner", {}))
+        planner = PlannerSettings.from_dict({**scaled_defaults(lower, upper, given, source),
+                                             **given})
     except SettingsError as exc:
         raise ProblemError(exc.field, exc.detail) from None
     check_endpoints(world, position, start, goal, bounds["state_lower"], bounds["state_upper"],
@@ -151,8 +184,21 @@ def parse_problem(raw: dict, source: str = "", model_info=None, base: Path | Non
 
 
 def bundled_problems() -> list[str]:
-    """Names of the problems shipped in kinorrt/problem/bundled/."""
-    return sorted(p.stem for p in BUNDLED_DIR.glob("*.toml"))
+    """Names of the problems shipped in kinorrt/problem/bundled/: the TOML files' stems and
+    ``dynobench/<stem>`` for the Dynobench / db-CBS instances in bundled/dynobench/."""
+    return sorted([p.stem for p in BUNDLED_DIR.glob("*.toml")]
+                  + [f"dynobench/{p.stem}" for p in (BUNDLED_DIR / "dynobench").glob("*.yaml")
+                     if not p.stem.startswith("model_")])
+
+
+def bundled_path(name: str | Path) -> Path | None:
+    """The file of a bundled problem name ("di2d", "dynobench/integrator2_2d_v0_park"), or
+    None when name is not one."""
+    if str(name) in bundled_problems():
+        for suffix in (".toml", ".yaml"):
+            if (BUNDLED_DIR / f"{name}{suffix}").is_file():
+                return BUNDLED_DIR / f"{name}{suffix}"
+    return None
 
 
 def resolve(path_or_name: str | Path) -> Path:
@@ -160,17 +206,21 @@ def resolve(path_or_name: str | Path) -> Path:
     path = Path(path_or_name)
     if path.is_file():
         return path
-    if path.suffix == "" and len(path.parts) == 1 and (BUNDLED_DIR / f"{path}.toml").is_file():
-        return BUNDLED_DIR / f"{path}.toml"
+    found = bundled_path(path_or_name)
+    if found is not None:
+        return found
     raise ProblemError("problem", f"no file {str(path_or_name)!r} and no bundled problem of that "
                                   f"name; bundled: {bundled_problems()}")
 
 
-def load_problem(path_or_name: str | Path, model_info=None) -> Problem:
+def load_problem(path_or_name: str | Path, model_info=None, robot: int | None = None
+                 ) -> Problem:
     """Read a problem file (TOML or YAML; Dynobench YAML is detected) or a bundled name.
 
     model_info: object with .n, .m, .sampled, .free, .state_names (and optional .bounds)
-    standing in for the model; None loads it with kinorrt.steering.model.load_model."""
+    standing in for the model; None loads it with kinorrt.steering.model.load_model.
+    robot: the robot a multi-robot Dynobench instance plans (default 0); refused for
+    other problem files."""
     path = resolve(path_or_name)
     try:
         text = path.read_text()
@@ -186,5 +236,9 @@ def load_problem(path_or_name: str | Path, model_info=None) -> Problem:
         raise ProblemError("problem", f"{path} is a Dynobench robot model file, not a problem; "
                                       "expected an instance with 'environment' and 'robots'")
     if "environment" in raw and "robots" in raw:
-        return parse_dynobench(raw, source=str(path), model_info=model_info)
+        return parse_dynobench(raw, source=str(path), model_info=model_info,
+                               robot=0 if robot is None else robot)
+    if robot is not None:
+        raise ProblemError("--robot", f"{path} is not a Dynobench instance; --robot selects a "
+                                      "robot of a multi-robot Dynobench file")
     return parse_problem(raw, source=str(path), model_info=model_info, base=path.parent)

@@ -14,10 +14,12 @@ import fcntl
 import hashlib
 import json
 import os
+import logging
 import re
 import shutil
 import subprocess
 import tempfile
+import time
 import tomllib
 import warnings
 from fractions import Fraction
@@ -25,6 +27,8 @@ from pathlib import Path
 
 from kinorrt.errors import ArtifactError, BuildError, CacheError, KinorrtError
 from kinorrt.steering import specvalues
+
+BUILD_LOG = logging.getLogger("kinorrt.build")   # first-use compile messages (kinorrt CLI shows them)
 
 REPO = Path(__file__).resolve().parents[2]
 GENERATED = REPO / "generated"
@@ -254,6 +258,8 @@ def build_text(name: str, text: bytes, cc: str, extra: tuple = (),
         fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".build-", suffix=".so")
         os.close(fd)
         try:
+            BUILD_LOG.info("compiling %s (first use, cached in %s) ...", name, out_dir)
+            t0 = time.perf_counter()
             proc = subprocess.run([cc, *flags, "-o", tmp, str(source), "-lm"],
                                   capture_output=True, text=True, check=False)
             if proc.returncode != 0:
@@ -262,6 +268,7 @@ def build_text(name: str, text: bytes, cc: str, extra: tuple = (),
             digest = _file_hash(Path(tmp))
             os.replace(tmp, lib)
             _write_atomic(lib.with_name(lib.name + ".sha256"), (digest + "\n").encode())
+            BUILD_LOG.info("compiled %s in %.1f s", name, time.perf_counter() - t0)
         finally:
             Path(tmp).unlink(missing_ok=True)
     if not library_ok(lib):
