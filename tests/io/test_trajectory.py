@@ -161,7 +161,7 @@ def test_csv_and_npz_exports_with_metadata(tmp_path):
     meta = js["meta"]
     assert meta["kinorrt_version"] == tio.__version__
     assert {k: meta["budget"][k] for k in ("nodes", "time")} == {"nodes": 50, "time": 2.0}
-    assert meta["budget"]["stall"] == Budget().stall    # the termination limits are recorded too
+    assert meta["budget"]["stall"] == Budget(nodes=1).stall    # the termination limits too
     assert meta["planner"] == "kino" and meta["seed"] == 7
     lines = (tmp_path / "t.csv").read_text().splitlines()
     assert lines[0].startswith("# kinorrt-trajectory 1 {")
