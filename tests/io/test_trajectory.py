@@ -166,7 +166,8 @@ def test_csv_and_npz_exports_with_metadata(tmp_path):
     lines = (tmp_path / "t.csv").read_text().splitlines()
     assert lines[0].startswith("# kinorrt-trajectory 1 {")
     head = json.loads(lines[0].split(" ", 3)[3])
-    assert head["budget"] == {"nodes": 50} and head["status"] == "EXACT" and head["cost"] == 2.2
+    assert head["budget"]["nodes"] == 50 and "time" not in head["budget"]
+    assert head["status"] == "EXACT" and head["cost"] == 2.2
     assert lines[1] == "t,edge,px,py,vx,vy,ax,ay"
     rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[2:]])
     s = tio.sample_path(res.path, model)
