@@ -153,7 +153,7 @@ def derive(model: LinearModel) -> Derivation:
     """Derive all closed forms of a model with nilpotent A."""
     if not model.nilpotent:
         raise UsageError("model", "derive() needs a nilpotent A; other models go through "
-                                    "codegen.emit.emit_exponential")
+                                    "codegen.expo.emit_modal")
     n, A, B, c = model.n, model.A, model.B, model.c
     r = sp.Symbol("r", positive=True)
     BRB = B * model.R.inv() * B.T

@@ -13,14 +13,13 @@ The fixed-final-state costate is lam = -2 G(tf)^-1 (x1 - xbar(tf)).
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 import sympy as sp
 
-from codegen import roots, search
+from codegen import roots
 from codegen.derive import (RING, S_, T, Derivation, coefficient_matrices, entry_rational,
                             exp_nilpotent)
 from codegen.spec import LinearModel
@@ -44,6 +43,8 @@ class Emitted:
     functions: dict
     degrees: dict           # kind -> polynomial degree of the stationarity condition (or 0)
     poly_degrees: tuple     # (degree of x(s), degree of u(s)) for nilpotent models, else ()
+    searches: dict = field(default_factory=dict)  # kind -> codegen.walk parameters (non-
+    # nilpotent models: <kind>_opt is the C walk over <kind>_probe, not a CasADi function)
 
 
 def fl(v) -> float:
@@ -244,109 +245,3 @@ def _poly_function(der: Derivation, mdl: _Model):
                                              ca.densify(ca.horzcat(*ucols))],
                      ["x0", "lam", "tf"], ["Cx", "Cu"])
     return fn, (dx - 1, len(ucols) - 1)
-
-
-# ----------------------------------------------------------------------------- non-nilpotent
-
-SERIES_TERMS = 24
-
-
-def _series_blocks(model: LinearModel):
-    """Taylor coefficients of e^{At}, int e^{At} and G(t): accurate for ||A|| t < 1."""
-    A = np.array(model.A.evalf(), dtype=float)
-    BRB = np.array((model.B * model.R.inv() * model.B.T).evalf(), dtype=float)
-    n = A.shape[0]
-    powers = [np.eye(n)]
-    for _ in range(SERIES_TERMS + 1):
-        powers.append(powers[-1] @ A)
-    phi = [powers[k] / math.factorial(k) for k in range(SERIES_TERMS)]
-    gam = [np.zeros((n, n))] + [powers[k - 1] / math.factorial(k)
-                                for k in range(1, SERIES_TERMS)]
-    # d/dt G = e^{At} BRB e^{A^T t} = sum_k t^k / k! sum_i C(k,i) A^i BRB A^T^(k-i)
-    gram = [np.zeros((n, n))]
-    for k in range(SERIES_TERMS - 1):
-        Mk = sum(math.comb(k, i) * powers[i] @ BRB @ powers[k - i].T for i in range(k + 1))
-        gram.append(Mk / math.factorial(k + 1))
-    return phi, gam, gram
-
-
-def emit_exponential(model: LinearModel) -> Emitted:
-    """All functions of a model whose A is not nilpotent (closed forms with exponentials)."""
-    mdl = _Model(model)
-    r = sp.Symbol("r", positive=True)
-    phi_r = sp.simplify((model.A * r).exp())
-    phi = phi_r.subs(r, T)
-    gamma = sp.simplify(phi_r.applyfunc(lambda e: sp.integrate(e, (r, 0, T))))
-    BRB = model.B * model.R.inv() * model.B.T
-    gram = sp.simplify((phi_r * BRB * phi_r.T).applyfunc(lambda e: sp.integrate(e, (r, 0, T))))
-    ser = _series_blocks(model)
-    t_switch = 1.0 / max(1.0, float(np.abs(np.array(model.A.evalf(), dtype=float)).sum(1).max()))
-
-    def blocks(t):
-        env = {T: t}
-        closed = [matrix_sx(M, env) for M in (phi, gamma, gram)]
-        out = []
-        for C, coeffs in zip(closed, ser):
-            acc = ca.SX.zeros(mdl.n, mdl.n)
-            for k in range(len(coeffs) - 1, -1, -1):
-                acc = acc * t + ca.DM(coeffs[k])
-            out.append(ca.if_else(t < t_switch, acc, C))
-        return out
-
-    fns, degrees = {}, {}
-    perm = mdl.perm
-    for kind, S in mdl.kinds():
-        def solve(x0, xt, t, kind=kind, S=S):
-            """(cost outputs, dc/dt) at t, by numeric linear solves of G or M."""
-            phi_t, gam_t, gram_t = blocks(t)
-            xbar = ca.mtimes(phi_t, x0) + ca.mtimes(gam_t, mdl.c)
-            if kind == "fixed":
-                delta = xt - xbar
-                d = ca.solve(gram_t, delta)
-                cost = t + ca.dot(delta, d)
-                dc = 1 - 2 * ca.dot(ca.mtimes(mdl.A, xt) + mdl.c, d) \
-                    - ca.dot(d, ca.mtimes(mdl.BRB, d))
-                return ([cost, cost, ca.SX(0), -2 * d, xt], cost), dc
-            gp = gram_t[perm, perm]
-            n1 = mdl.n1
-            blk = ca.diagcat(ca.DM.eye(n1), S)
-            M = 0.5 * ca.mtimes(gp, blk) + ca.diagcat(ca.DM.zeros(n1, n1),
-                                                       ca.DM.eye(mdl.n - n1))
-            xbp = xbar[perm]
-            rhs = ca.vertcat(xbp[:n1] - xt, xbp[n1:])
-            sol = ca.solve(M, rhs)
-            outs, cheap = mdl.pff_outputs(x0, xt, sol[:n1], sol[n1:], S, gp, t, rhs)
-            lam, xf = outs[3], outs[4]
-            h = 1 + ca.dot(lam, ca.mtimes(mdl.A, xf) + mdl.c) \
-                - 0.25 * ca.dot(lam, ca.mtimes(mdl.BRB, lam))
-            return (outs, cheap), h
-        cfs = _cost_function(kind, mdl, lambda x0, xt, t, f=solve: f(x0, xt, t)[0])
-        cost_fn = cfs.full
-        x0, xt, t = cost_fn.sx_in(0), cost_fn.sx_in(1), cost_fn.sx_in(2)
-        (outs, _), dc = solve(x0, xt, t)
-        dcost_fn = ca.Function(f"{kind}_dcost", [x0, xt, t], [outs[0], dc])
-        _check_derivative(kind, dcost_fn, mdl)
-        fns[f"{kind}_cost"] = cost_fn
-        fns[f"{kind}_opt"] = search.optimal_time_search(f"{kind}_opt", cfs, dcost_fn,
-                                                       mdl.n, xt.numel())
-        degrees[kind] = 0
-    phi_of = lambda t: blocks(t)[0]
-    fns["traj"] = _traj_function(mdl, blocks, phi_of)
-    return Emitted(functions=fns, degrees=degrees, poly_degrees=())
-
-
-def _check_derivative(kind, dcost_fn, mdl: _Model, points: int = 6):
-    """Numeric identity check for exponential models: the closed-form dc/dt (Webb's formula,
-    or H for PFF) must match a central difference of the cost."""
-    rng = np.random.default_rng(0)
-    for _ in range(points):
-        x0 = rng.normal(size=mdl.n)
-        xt = rng.normal(size=dcost_fn.size1_in(1))
-        t = float(rng.uniform(0.3, 3.0))
-        h = 1e-5 * t
-        cp, cm = float(dcost_fn(x0, xt, t + h)[0]), float(dcost_fn(x0, xt, t - h)[0])
-        fd = (cp - cm) / (2 * h)
-        dc = float(dcost_fn(x0, xt, t)[1])
-        if abs(fd - dc) > 1e-5 * max(1.0, abs(fd)):
-            raise DerivationError(f"{kind}: dc/dt identity failed at t={t:.3g}: closed form "
-                                  f"{dc:.10g}, finite difference {fd:.10g}")

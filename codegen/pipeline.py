@@ -6,14 +6,15 @@ import tomllib
 from pathlib import Path
 
 from codegen.derive import derive
-from codegen.emit import Emitted, emit_exponential, emit_polynomial
+from codegen.emit import Emitted, emit_polynomial
+from codegen.expo import emit_modal
 from codegen.nonlinear import nlp_artifacts
 from codegen.spec import LinearModel, load_spec
 from codegen.write import render, write_atomic
 
 
 def emit(model: LinearModel) -> Emitted:
-    return emit_polynomial(derive(model)) if model.nilpotent else emit_exponential(model)
+    return emit_polynomial(derive(model)) if model.nilpotent else emit_modal(model)
 
 
 def generate_files(spec_path: str | Path) -> tuple[LinearModel, dict[str, str]]:

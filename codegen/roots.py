@@ -34,7 +34,7 @@ closed-form dc/dt (kept only if cheaper; the expanded polynomial loses accuracy 
 coasting), then one full evaluation (cost, running, penalty, costate, final state) directly
 from the closed form (t + delta^T G^-1 delta, not the expanded polynomial).
 
-Other A (exponentials, no polynomial): see codegen.search.
+Other A (exponentials, no polynomial): see codegen.walk.
 """
 from __future__ import annotations
 

@@ -21,6 +21,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
+from codegen import walk
 from codegen.emit import Emitted
 from codegen.spec import LinearModel
 
@@ -81,6 +82,11 @@ def emit_c(model_name: str, emitted: Emitted) -> str:
         cg.generate(tmp + os.sep)
         text = _static_helpers(Path(tmp, fname).read_text())
     wrappers = "\n".join(_batch_wrapper(k, fn) for k, fn in _ordered(emitted.functions))
+    wrappers += "".join(walk.c_text(kind, emitted.functions[f"{kind}_probe"],
+                                    emitted.functions[f"{kind}_cost"], params,
+                                    emitted.functions[f"{kind}_cost"].size1_in(0),
+                                    emitted.functions[f"{kind}_cost"].size1_in(1))
+                        for kind, params in sorted(emitted.searches.items()))
     head = "/* kinorrt batch loops: evaluate K candidates, inputs/outputs contiguous per " \
            "candidate. Static work arrays: not reentrant. */\n"
     close = text.rfind("#ifdef __cplusplus")
@@ -109,9 +115,16 @@ def manifest(model: LinearModel, emitted: Emitted, files: dict[str, str]) -> str
         "nilpotent": model.nilpotent, "A": _matrix(model.A), "B": _matrix(model.B),
         "c": [float(v) for v in model.c], "R": _matrix(model.R), "S": _matrix(model.S),
         "bounds": {k: list(v) for k, v in sorted(model.bounds.items())},
-        "kinds": [k[:-4] for k, _ in _ordered(emitted.functions) if k.endswith("_opt")],
+        "kinds": [k[:-4] for k, _ in _ordered(emitted.functions) if k.endswith("_opt")]
+        + [k[:-5] for k, _ in _ordered(emitted.functions)
+           if k.endswith("_cost") and k[:-5] in emitted.searches],
         "degrees": emitted.degrees, "poly_degrees": list(emitted.poly_degrees),
     }
+    if emitted.searches:
+        facts["walk"] = {k: v for k, v in sorted(emitted.searches.items())}
+    functions = {k: signature(fn) for k, fn in _ordered(emitted.functions)}
+    for kind in emitted.searches:
+        functions[f"{kind}_opt"] = walk.signature(kind, emitted.functions[f"{kind}_cost"])
     doc = {
         "format": FORMAT_VERSION,
         "generator": "kinorrt codegen",
@@ -119,7 +132,7 @@ def manifest(model: LinearModel, emitted: Emitted, files: dict[str, str]) -> str
         "spec_hash": model.spec_hash,
         "versions": {"casadi": ca.__version__, "sympy": sp.__version__},
         "model": facts,
-        "functions": {k: signature(fn) for k, fn in _ordered(emitted.functions)},
+        "functions": dict(sorted(functions.items())),
         "files": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(files.items())},
     }
     return json.dumps(doc, indent=1, sort_keys=True) + "\n"

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinorrt.steering import artifacts
+from kinorrt.steering import artifacts, walk
 from kinorrt.errors import ArtifactError, CacheError, UsageError
 from kinorrt.steering.protocol import SteerKind
 
@@ -94,14 +94,26 @@ class _Compiled:
 
 
 class _Serialized:
-    def __init__(self, path: Path, signatures: dict):
+    def __init__(self, path: Path, signatures: dict, walks: dict | None = None):
         import casadi as ca
         des = ca.StringDeserializer(path.read_text())
         names = des.unpack()
         self.fns = {n: des.unpack() for n in names}
-        self.maps, self.sig = {}, signatures
+        self.maps, self.sig, self.walks = {}, signatures, walks or {}
+
+    def _walk(self, kind, K, inputs):
+        """<kind>_opt of a non-nilpotent model: the Python walk, then <kind>_cost."""
+        probe, params = self.fns[f"{kind}_probe"], self.walks[kind]
+        x0, xt = inputs
+        tf = np.empty((K, 1))
+        for k in range(K):
+            f = lambda t: tuple(float(v) for v in probe(x0[k], xt[k], t))
+            tf[k, 0] = walk.walk(f, x0[k], xt[k], params)
+        return [tf[:, 0]] + self(f"{kind}_cost", K, [x0, xt, tf])
 
     def __call__(self, name, K, inputs):
+        if name not in self.fns and name.endswith("_opt") and name[:-4] in self.walks:
+            return self._walk(name[:-4], K, inputs)
         key = (name, K)
         if key not in self.maps:
             self.maps[key] = self.fns[name].map(K) if K > 1 else self.fns[name]
@@ -164,7 +176,7 @@ class Model:
                 warnings.warn("no C compiler found ($CC, cc, gcc): using the serialized CasADi "
                               "functions, which are slower", RuntimeWarning, stacklevel=2)
                 _WARNED["no_compiler"] = True
-            self._call = _Serialized(folder / f"{self.name}.casadi", sig)
+            self._call = _Serialized(folder / f"{self.name}.casadi", sig, f.get("walk"))
             self.backend = "serialized"
 
     def __repr__(self):

@@ -1,0 +1,150 @@
+"""Stage 3 for models whose A is not nilpotent: CasADi functions over the modal evaluation.
+
+Same function names and signatures as the nilpotent path (`codegen.emit`):
+``<kind>_cost(x0, target, tf) -> (cost, running, penalty, lam, xf, dcost)``,
+``<kind>_opt(x0, target) -> (tf, cost, running, penalty, lam, xf, dcost)``,
+``traj(x0, lam, tf, s) -> (x, u)``. The blocks e^{At}, drift and Gramian come from
+`codegen.modal` (modal split, unstable part in reversed time, PSD addition rule, tables);
+the algebra is SX (Jacobi-scaled Cholesky, never a general inverse) and the table lookups
+MX. The arrival-time search is `codegen.search`.
+
+Costs, in the scaled modal coordinates of `codegen.modal` (z = V^-1 x, D = diag(I, Du)):
+  fixed:  dt = D z1 - F z0 - gs, k = Gs^-1 dt, c = t + dt^T k, costate
+          lam = -2 V^-T D^T k (bounded: D^T decays on the unstable part);
+  PFF:    z1 = V^-1 P^T [xc; x2] is affine in x2, dt = a + M x2; x2 minimises
+          |L^-1 (a + M x2)|^2 + 1/2 x2^T S x2 (Gs = L L^T), normal equations of size n2.
+dc/dt is Webb's formula (fixed) or H(tf) (PFF) from the costate, as in the nilpotent path.
+
+traj: x(s) = V D(s)^-1 [F(s) z0 + gs(s) - 1/2 Gs(s) p], p = [Fs(tf-s)^T lz_s;
+Du(tf)^-T lz_u], lz = V^T lam. It grows with the unstable modes like any forward
+propagation of a costate: relative error about eps kappa(V) e^{2 mu tf} (mu the largest
+unstable rate); the planner checks that x(tf) reproduces the edge's final state.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from codegen import modal, walk
+from codegen.emit import CostFunctions, Emitted, _Model
+from codegen.spec import LinearModel
+
+
+class _Modal:
+    def __init__(self, model: LinearModel):
+        self.mdl = _Model(model)
+        A, BRB, c = (np.array(v, dtype=float) for v in (self.mdl.A, self.mdl.BRB, self.mdl.c))
+        self.split = modal.build(A, BRB, c)
+        self.assemble = modal.assemble_function(self.split)
+        self.unstable = self.split.nu > 0
+
+    def block_symbols(self):
+        n = self.split.n
+        return (ca.SX.sym("Fx", n, n), ca.SX.sym("Dx", n, n), ca.SX.sym("Gx", n, n),
+                ca.SX.sym("gx", n))
+
+    def D(self, Dx, v):
+        """Dx v (v itself without unstable modes: Dx = I exactly)."""
+        return ca.mtimes(Dx, v) if self.unstable else v
+
+
+def _kind_sx(kind, md: _Modal, S):
+    """SX (x0, target, tf, Fx, Dx, Gx, gx) -> (cost, running, penalty, lam, xf, dcost)."""
+    mdl = md.mdl
+    n, n1 = mdl.n, mdl.n1
+    x0 = ca.SX.sym("x0", n)
+    xt = ca.SX.sym("target", n if kind == "fixed" else n1)
+    t = ca.SX.sym("tf")
+    Fx, Dx, Gx, gx = md.block_symbols()
+    free_part = ca.mtimes(Fx, x0) + gx
+    L, s = modal.chol_scaled(Gx)
+    if kind == "fixed":
+        y = modal.whiten(L, s, md.D(Dx, xt) - free_part)
+        k = modal.unwhiten(L, s, y)
+        cost = t + ca.dot(y, y)
+        running, penalty, xf = cost, ca.SX(0), xt
+    else:
+        perm = mdl.perm
+        samp, free = perm[:n1], perm[n1:]
+        Dfull = Dx if md.unstable else ca.SX.eye(n)
+        a = ca.mtimes(Dfull[:, samp], xt) - free_part
+        at, Mt = modal.whiten(L, s, a), modal.whiten(L, s, Dfull[:, free])
+        N = ca.mtimes(Mt.T, Mt) + 0.5 * S
+        LN, sN = modal.chol_scaled(N)
+        x2 = modal.unwhiten(LN, sN, modal.whiten(LN, sN, -ca.mtimes(Mt.T, at)))
+        r = at + ca.mtimes(Mt, x2)
+        k = modal.unwhiten(L, s, r)
+        running = t + ca.dot(r, r)
+        penalty = 0.5 * ca.dot(x2, ca.mtimes(S, x2))
+        cost = running + penalty
+        inv = np.argsort(perm)
+        xf = ca.vertcat(xt, x2)[list(inv)]
+    lam = -2 * (ca.mtimes(Dx.T, k) if md.unstable else k)
+    dcost = 1 + ca.dot(lam, ca.mtimes(mdl.A, xf) + mdl.c) \
+        - 0.25 * ca.dot(lam, ca.mtimes(mdl.BRB, lam))
+    # curvature bound of the walk (codegen.walk): c'' >= -1/2 (A^T d)^T G (A^T d) for the
+    # fixed final state, d = G^-1 delta; in the scaled coordinates (Dx commutes with A)
+    # that is -1/2 (A^T k)^T Gx (A^T k)
+    atk = ca.mtimes(mdl.A.T, k)
+    curv = 0.5 * ca.dot(atk, ca.mtimes(Gx, atk))
+    outs = [cost, running, penalty, lam, xf, dcost, curv]
+    return ca.Function(f"{kind}_sx", [x0, xt, t, Fx, Dx, Gx, gx],
+                       [ca.densify(ca.SX(o)) for o in outs], {"cse": True})
+
+
+def _kind_functions(kind, md: _Modal, S) -> CostFunctions:
+    """MX (x0, target, tf) functions: full, cost only, (cost, dc/dt)."""
+    sx = _kind_sx(kind, md, S)
+    mdl = md.mdl
+    x0 = ca.MX.sym("x0", mdl.n)
+    xt = ca.MX.sym("target", mdl.n if kind == "fixed" else mdl.n1)
+    t = ca.MX.sym("tf")
+    outs = sx(x0, xt, t, *modal.blocks_mx(md.split, t, md.assemble))
+    args = [x0, xt, t]
+    full = ca.Function(f"{kind}_cost", args, list(outs[:6]), ["x0", "target", "tf"],
+                       ["cost", "running", "penalty", "lam", "xf", "dcost"])
+    probe = ca.Function(f"{kind}_probe", args, [outs[0], outs[5], outs[6]],
+                        ["x0", "target", "tf"], ["cost", "dcost", "curv"])
+    return CostFunctions(full, ca.Function(f"{kind}_cost_only", args, [outs[0]]), probe)
+
+
+def _traj_function(md: _Modal) -> ca.Function:
+    mdl, sp = md.mdl, md.split
+    x0, lam = ca.SX.sym("x0", mdl.n), ca.SX.sym("lam", mdl.n)
+    bs, bq = md.block_symbols(), md.block_symbols()     # at s and at sigma = tf - s
+    Fx_s, Dx_s, Gx_s, gx_s = bs
+    Fx_q, Dx_q, _, _ = bq
+    if md.unstable:
+        # x(s) = Dx(s)^-1 [Fx(s) x0 + gx(s) - 1/2 Gx(s) Fx(sig)^T Dx(tf)^-T lam]
+        p = ca.mtimes(Fx_q.T, ca.solve(ca.mtimes(Dx_s, Dx_q).T, lam))
+        inner = ca.mtimes(Fx_s, x0) + gx_s - 0.5 * ca.mtimes(Gx_s, p)
+        x = ca.solve(Dx_s, inner)
+        back = ca.mtimes(Fx_q.T, ca.solve(Dx_q.T, lam))       # e^{A^T sig} lam
+    else:
+        back = ca.mtimes(Fx_q.T, lam)
+        x = ca.mtimes(Fx_s, x0) + gx_s - 0.5 * ca.mtimes(Gx_s, back)
+    u = -0.5 * ca.mtimes(mdl.RinvBT, back)
+    inner_fn = ca.Function("traj_sx", [x0, lam, *bs, *bq], [ca.densify(x), ca.densify(u)],
+                           {"cse": True})
+    X0, LAM = ca.MX.sym("x0", mdl.n), ca.MX.sym("lam", mdl.n)
+    TF, S = ca.MX.sym("tf"), ca.MX.sym("s")
+    out = inner_fn(X0, LAM, *modal.blocks_mx(sp, S, md.assemble),
+                   *modal.blocks_mx(sp, TF - S, md.assemble))
+    return ca.Function("traj", [X0, LAM, TF, S], list(out), ["x0", "lam", "tf", "s"],
+                       ["x", "u"])
+
+
+def emit_modal(model: LinearModel) -> Emitted:
+    """All functions of a model whose A is not nilpotent."""
+    md = _Modal(model)
+    fns, degrees = {}, {}
+    params = walk.parameters(md.split, np.array(md.mdl.A, dtype=float))
+    searches = {}
+    for kind, S in md.mdl.kinds():
+        cfs = _kind_functions(kind, md, S)
+        fns[f"{kind}_cost"] = cfs.full
+        fns[f"{kind}_probe"] = cfs.value
+        searches[kind] = params
+        degrees[kind] = 0
+    fns["traj"] = _traj_function(md)
+    return Emitted(functions=fns, degrees=degrees, poly_degrees=(), searches=searches)
