@@ -45,6 +45,7 @@ class Emitted:
     poly_degrees: tuple     # (degree of x(s), degree of u(s)) for nilpotent models, else ()
     searches: dict = field(default_factory=dict)  # kind -> codegen.walk parameters (non-
     # nilpotent models: <kind>_opt is the C walk over <kind>_probe, not a CasADi function)
+    unstable_rate: float = 0.0   # largest real part of an eigenvalue of A (traj's growth)
 
 
 def fl(v) -> float:

@@ -147,4 +147,6 @@ def emit_modal(model: LinearModel) -> Emitted:
         searches[kind] = params
         degrees[kind] = 0
     fns["traj"] = _traj_function(md)
-    return Emitted(functions=fns, degrees=degrees, poly_degrees=(), searches=searches)
+    rate = float(max(0.0, np.max(np.linalg.eigvals(np.array(md.mdl.A, dtype=float)).real)))
+    return Emitted(functions=fns, degrees=degrees, poly_degrees=(), searches=searches,
+                   unstable_rate=rate if md.unstable else 0.0)

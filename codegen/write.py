@@ -122,6 +122,7 @@ def manifest(model: LinearModel, emitted: Emitted, files: dict[str, str]) -> str
     }
     if emitted.searches:
         facts["walk"] = {k: v for k, v in sorted(emitted.searches.items())}
+        facts["unstable_rate"] = emitted.unstable_rate
     functions = {k: signature(fn) for k, fn in _ordered(emitted.functions)}
     for kind in emitted.searches:
         functions[f"{kind}_opt"] = walk.signature(kind, emitted.functions[f"{kind}_cost"])

@@ -1,5 +1,14 @@
 """Independent numeric steering for tests: scipy expm / quadrature Gramians and brute-force
-minimisation over tf. Shares no code with codegen/ or the generated functions."""
+minimisation over tf. Shares no code with codegen/ or the generated functions.
+
+Sound for any A: without eigenvalues of positive real part, Van Loan on a short step plus
+doubling G(2h) = G(h) + Phi(h) G(h) Phi(h)^T (only PSD terms). With unstable modes, the
+spectral projector of the matrix sign function (Newton iteration, not a Schur form) splits
+the state into z = [z_s; z_u]; the unstable part is carried in reversed time,
+Gs = D G_z D^T with D = diag(I, e^{-Au t}), by the doubling
+Gs(2h) = F Gs F^T + D Gs D^T (F = diag(e^{As h}, I)), so nothing grows exponentially and
+the cost is t + e^T Gs^-1 e with e = D z1 - F z0 - gs. The search grid adds a uniform grid
+(1/32 of the shortest period) to the log grid for oscillating models."""
 from __future__ import annotations
 
 import numpy as np
@@ -22,13 +31,17 @@ class NumericModel:
     def blocks(self, t):
         """Phi, drift and Gramian at times t (array): one Van Loan expm at t / 2^k <= 1/4,
         then k doublings G(2h) = G(h) + Phi(h) G(h) Phi(h)^T (stable also with damping)."""
-        n = self.n
+        return self._doubling(self.A, self.BRB, self.c, t)
+
+    @staticmethod
+    def _doubling(A, BRB, c, t):
+        n = A.shape[0]
         t = np.atleast_1d(np.asarray(t, float))
         k = np.maximum(0, np.ceil(np.log2(np.maximum(t, 1e-300) / 0.25))).astype(int)
         h = t / 2.0 ** k
         M = np.zeros((2 * n + 1, 2 * n + 1))
-        M[:n, :n], M[:n, n:2 * n], M[n:2 * n, n:2 * n] = self.A, self.BRB, -self.A.T
-        M[:n, 2 * n] = self.c
+        M[:n, :n], M[:n, n:2 * n], M[n:2 * n, n:2 * n] = A, BRB, -A.T
+        M[:n, 2 * n] = c
         E = linalg.expm(h[:, None, None] * M[None])
         phi = E[:, :n, :n]
         gram = E[:, :n, n:2 * n] @ np.swapaxes(phi, 1, 2)
@@ -41,54 +54,132 @@ class NumericModel:
             phi[sel] = P @ P
         return phi, drift, gram
 
+    def _sign_split(self):
+        """(V, ns) from the spectral projector of sign(A - sigma I), or None without
+        unstable modes (sigma: half the smallest positive real part of an eigenvalue)."""
+        if hasattr(self, "_split"):
+            return self._split
+        ev = np.linalg.eigvals(self.A)
+        pos = ev.real[ev.real > 1e-9 * max(1.0, np.abs(self.A).max())]
+        if pos.size == 0:
+            self._split = None
+            return None
+        n = self.n
+        S = self.A - 0.5 * pos.min() * np.eye(n)
+        for _ in range(100):
+            Si = np.linalg.inv(S)
+            mu = np.abs(np.linalg.det(Si)) ** (1.0 / n) if _ < 20 else 1.0
+            Sn = 0.5 * (mu * S + Si / mu)
+            if np.abs(Sn - S).max() <= 1e-14 * np.abs(Sn).max():
+                S = Sn
+                break
+            S = Sn
+        Pu = 0.5 * (np.eye(n) + S)
+        nu = pos.size
+        Us = np.linalg.svd(np.eye(n) - Pu)[0][:, :n - nu]
+        Uu = np.linalg.svd(Pu)[0][:, :nu]
+        V = np.hstack([Us, Uu])
+        self._split = (V, n - nu)
+        return self._split
+
+    def scaled_blocks(self, t):
+        """(Fx, Dx, gx, Gx) at times t with cost t + e^T Gx^-1 e, e = Dx x1 - Fx x0 - gx."""
+        t = np.atleast_1d(np.asarray(t, float))
+        split = self._sign_split()
+        n = self.n
+        if split is None:
+            phi, drift, gram = self.blocks(t)
+            return phi, np.broadcast_to(np.eye(n), phi.shape), drift, gram
+        V, ns = split
+        Vi = np.linalg.inv(V)
+        Az = Vi @ self.A @ V
+        Az[:ns, ns:] = 0
+        Az[ns:, :ns] = 0
+        Qz, cz = Vi @ self.BRB @ Vi.T, Vi @ self.c
+        k = np.maximum(0, np.ceil(np.log2(np.maximum(t, 1e-300) * max(1.0, np.abs(Az).max())
+                                          / 0.25))).astype(int)
+        h = t / 2.0 ** k
+        M = np.zeros((2 * n + 1, 2 * n + 1))
+        M[:n, :n], M[:n, n:2 * n], M[n:2 * n, n:2 * n] = Az, Qz, -Az.T
+        M[:n, 2 * n] = cz
+        E = linalg.expm(h[:, None, None] * M[None])
+        ez = E[:, :n, :n]
+        Gz = E[:, :n, n:2 * n] @ np.swapaxes(ez, 1, 2)
+        gz = E[:, :n, 2 * n]
+        D = np.broadcast_to(np.eye(n), ez.shape).copy()
+        F = np.broadcast_to(np.eye(n), ez.shape).copy()
+        D[:, ns:, ns:] = linalg.expm(-h[:, None, None] * Az[None, ns:, ns:])
+        F[:, :ns, :ns] = ez[:, :ns, :ns]
+        Gs = D @ Gz @ np.swapaxes(D, 1, 2)
+        gs = np.einsum("tij,tj->ti", D, gz)
+        for j in range(int(k.max()) if len(k) else 0):
+            sel = k > j
+            Fj, Dj, G, g = F[sel], D[sel], Gs[sel], gs[sel]
+            Gs[sel] = Fj @ G @ np.swapaxes(Fj, 1, 2) + Dj @ G @ np.swapaxes(Dj, 1, 2)
+            gs[sel] = np.einsum("tij,tj->ti", Fj, g) + np.einsum("tij,tj->ti", Dj, g)
+            F[sel], D[sel] = Fj @ Fj, Dj @ Dj
+        Fx, Dx = V @ F @ Vi, V @ D @ Vi
+        return Fx, Dx, np.einsum("ij,tj->ti", V, gs), V @ Gs @ V.T
+
+    def search_grid(self, t_hi, log=3000, per_period=32, cap=40000):
+        """Log grid over [1e-5, 1e5] plus, for oscillating A, a uniform grid of step
+        period / per_period up to t_hi (at most cap points)."""
+        grid = np.geomspace(1e-5, 1e5, log)
+        w = np.abs(np.linalg.eigvals(self.A).imag).max()
+        if w > 0:
+            step = 2 * np.pi / w / per_period
+            m = int(min(cap, np.ceil(t_hi / step)))
+            grid = np.union1d(grid, np.linspace(t_hi / m, t_hi, m))
+        return grid
+
     def gram_quad(self, t):
         f = lambda s: (linalg.expm(self.A * (t - s)) @ self.BRB @ linalg.expm(self.A.T * (t - s)))
         return integrate.quad_vec(f, 0.0, t, epsabs=1e-13, epsrel=1e-12)[0]
 
     def costs(self, kind, x0, target, t):
         """Costs (K, len(t)) of K pairs at every t; PFF minimises exactly over x2."""
-        phi, drift, gram, W, ok = self._grid(t)
+        Fx, Dx, gx, W, ok = self._grid(t)
         out = np.full((x0.shape[0], len(t)), np.inf)
         tt = t[ok]
-        xbar = np.einsum("tij,kj->kti", phi, x0) + drift[None]
+        free = np.einsum("tij,kj->kti", Fx, x0) + gx[None]
         if kind == "fixed":
-            delta = target[:, None, :] - xbar
-            out[:, ok] = tt[None] + np.einsum("kti,tij,ktj->kt", delta, W, delta, optimize=True)
-            return out
+            e = np.einsum("tij,kj->kti", Dx, target) - free
+            out[:, ok] = tt[None] + np.einsum("kti,tij,ktj->kt", e, W, e, optimize=True)
+            return np.where(out >= t[None], out, np.inf)    # below t: rounding (c >= t)
         cols = np.flatnonzero(ok)
         for j in range(len(tt)):
-            out[:, cols[j]] = self._pff_costs_vec(kind, xbar[:, j], target, tt[j], W[j])
-        return out
+            out[:, cols[j]] = self._pff_costs_vec(kind, free[:, j], Dx[j], target, tt[j], W[j])
+        return np.where(out >= t[None], out, np.inf)        # below t: rounding (c >= t)
 
     def _grid(self, t):
         """Blocks and inverse Gramians at times t, cached for the last grid used."""
         key = (t.shape, float(t[0]), float(t[-1]), float(t.sum()))
         if getattr(self, "_key", None) != key:
-            phi, drift, gram = self.blocks(t)
-            ok = np.linalg.cond(gram) < 1e15          # numerically singular at tiny t: skip
-            self._cache = (phi[ok], drift[ok], gram[ok], np.linalg.inv(gram[ok]), ok)
+            Fx, Dx, gx, gram = self.scaled_blocks(t)
+            s = 1 / np.sqrt(np.einsum("tii->ti", gram))
+            scaled = gram * s[:, :, None] * s[:, None, :]
+            ok = np.linalg.cond(scaled) < 1e12          # numerically singular at tiny t: skip
+            W = np.linalg.inv(scaled[ok]) * s[ok][:, :, None] * s[ok][:, None, :]
+            self._cache = (Fx[ok], Dx[ok], gx[ok], W, ok)
             self._key = key
         return self._cache
 
-    def _pff_costs_vec(self, kind, xbar, target, t, W):
-        """min over x2 of t + e^T W e + 1/2 x2^T S x2, e = [xc; x2] - xbar, W = G^-1."""
+    def _pff_costs_vec(self, kind, free, Dx, target, t, W):
+        """min over x2 of t + e^T W e + 1/2 x2^T S x2, e = Dx [xc; x2] - free, W = Gx^-1."""
         i1, i2 = self.sampled, self.free
         S = self.S if (kind == "pffs" and self.S is not None) else np.zeros((len(i2), len(i2)))
-        W22, W21 = W[np.ix_(i2, i2)], W[np.ix_(i2, i1)]
-        e1 = target - xbar[:, i1]
-        # stationarity: 2 W22 (x2 - xbar2) + 2 W21 e1 + S x2 = 0
-        H = 2 * W22 + S
-        rhs = 2 * (W22 @ xbar[:, i2].T).T - 2 * (W21 @ e1.T).T
-        x2 = np.linalg.solve(H, rhs.T).T
-        e = np.empty_like(xbar)
-        e[:, i1], e[:, i2] = e1, x2 - xbar[:, i2]
+        a = (Dx[:, i1] @ target.T).T - free            # (K, n)
+        M = Dx[:, i2]
+        H = 2 * M.T @ W @ M + S
+        x2 = np.linalg.solve(H, -2 * (M.T @ W @ a.T)).T
+        e = a + (M @ x2.T).T
         return t + np.einsum("ki,ij,kj->k", e, W, e) + 0.5 * np.einsum("ki,ij,kj->k", x2, S, x2)
 
     def pff_free_state(self, kind, x0, target, t):
         """x2(tf) by a numeric minimisation over x2 (scipy.optimize), for cross-checks."""
-        phi, drift, gram = (b[0] for b in self.blocks([t]))
-        xbar = phi @ x0 + drift
-        W = np.linalg.inv(gram)
+        Fx, Dx, gx, Gx = (b[0] for b in self.scaled_blocks([t]))
+        xbar = np.linalg.solve(Dx, Fx @ x0 + gx)       # e = Dx (x - xbar)
+        W = Dx.T @ np.linalg.inv(Gx) @ Dx
         S = self.S if (kind == "pffs" and self.S is not None) else np.zeros((len(self.free),) * 2)
 
         i1, i2 = self.sampled, self.free
@@ -111,7 +202,7 @@ class NumericModel:
 
     def brute_force(self, kind, x0, target, grid=None, refine=3):
         """Global min over tf per pair: dense log grid, then Brent around the best minima."""
-        grid = np.geomspace(1e-5, 1e5, 3000) if grid is None else grid
+        grid = self.search_grid(1e3) if grid is None else grid
         C = self.costs(kind, x0, target, grid)
         best_t, best_c = np.empty(len(x0)), np.empty(len(x0))
         for k in range(len(x0)):

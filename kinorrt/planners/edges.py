@@ -4,9 +4,10 @@ enter the tree (`kinorrt.planners.parts.EdgeSolver`).
 Edges are checked exactly with ``checker.poly_valid(*model.poly(x0, lam, tf), tf)`` for
 nilpotent models (through `kinorrt.kernels.EdgeKernel` when it is enabled), else by dense
 sampling of `model.trajectory` every SAMPLED_DT seconds (``checker.sampled_valid``, which
-inflates obstacles by speed x half the step; the speed bound is SPEED_MARGIN times the
-largest centre speed at the samples -- a heuristic bound, not a proof, for smooth edges
-sampled this densely).
+inflates obstacles by speed x half the step; the speed bound is proven by
+`kinorrt.world.geometry.linear_speed_bound` from the state-costate system, so an accepted
+edge is valid; SPEED_MARGIN times the sampled maximum, a heuristic, only for a model
+without R). Edges the model refuses to propagate (NaN: unstable growth) are rejected.
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import numpy as np
 from kinorrt.planners.counts import Count
 from kinorrt.planners.parts import ParentChoice
 from kinorrt.steering.protocol import KIND_CODE, SteerKind
+from kinorrt.world.geometry import linear_speed_bound
 
 SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
 SPEED_MARGIN = 1.5     # sampled checks: bound on the centre speed = 1.5 x the sampled maximum
@@ -64,7 +66,9 @@ class ClosedFormEdges:
         else:
             t = np.linspace(0.0, tf, max(2, int(math.ceil(tf / SAMPLED_DT)) + 1))
             x, u = self.model.trajectory(x0, lam, tf, t)
-            ok = self.checker.sampled_valid(t, x, u, SPEED_MARGIN * self.speed(x, u, t))
+            # NaN: the model refuses an edge it cannot propagate accurately (unstable modes)
+            ok = bool(np.isfinite(x).all()) and self.checker.sampled_valid(
+                t, x, u, self.speed_bound(x, u, t, lam, tf))
         if not ok:
             c[Count.EDGES_REJECTED] += 1
         return bool(ok)
@@ -73,6 +77,17 @@ class ClosedFormEdges:
         """`EdgeChecker.poly_valid` of the polynomial edge (nilpotent models)."""
         cx, cu = self.model.poly(x0, lam, tf)
         return self.checker.poly_valid(cx, cu, tf)
+
+    def speed_bound(self, x, u, t, lam, tf) -> float:
+        """Proven bound of the centre speed within half a step of each sample
+        (`kinorrt.world.geometry.linear_speed_bound`, from the state-costate system); the
+        heuristic SPEED_MARGIN times the sampled maximum for a model without R."""
+        m = self.model
+        if hasattr(m, "R"):
+            BRB = m.B @ np.linalg.solve(m.R, m.B.T)
+            return linear_speed_bound(m.A, BRB, m.c, t, x, np.asarray(lam, float), tf,
+                                      np.asarray(self.position))
+        return SPEED_MARGIN * self.speed(x, u, t)
 
     def speed(self, x, u, t) -> float:
         """Largest speed of the robot centre at the samples, from the dynamics

@@ -19,6 +19,7 @@ from kinorrt.errors import ArtifactError, CacheError, UsageError
 from kinorrt.steering.protocol import SteerKind
 
 _WARNED = {"no_compiler": False, "cache": False}
+TRAJ_GROWTH = 16.0   # ln(1e-9 / eps): largest 2 mu tf for which trajectory() is returned
 
 
 @dataclass(frozen=True)
@@ -153,6 +154,7 @@ class Model:
         self.degrees = dict(f["degrees"])
         self.poly_degrees = tuple(f["poly_degrees"])
         self.bounds = {k: np.array(v, dtype=float) for k, v in f["bounds"].items()}
+        self.unstable_rate = float(f.get("unstable_rate", 0.0))
         sig = doc["functions"]
         cc = artifacts.compiler() if backend in ("auto", "compiled") else None
         lib = None
@@ -227,9 +229,15 @@ class Model:
         return SteerBatch(tf.copy(), cost, run, pen, lam, xf)
 
     def trajectory(self, x0, lam, tf: float, t) -> tuple[np.ndarray, np.ndarray]:
-        """State (T, n) and control (T, m) of one edge at times t in [0, tf]."""
+        """State (T, n) and control (T, m) of one edge at times t in [0, tf].
+
+        With unstable modes (rate mu) the edge is propagated forward from its costate, which
+        amplifies rounding by about e^{2 mu tf}: beyond TRAJ_GROWTH (relative error ~1e-9)
+        the states are NaN, and every edge check rejects such an edge."""
         t = np.ascontiguousarray(np.asarray(t, dtype=float).reshape(-1, 1))
         K = t.shape[0]
+        if 2.0 * self.unstable_rate * float(tf) > TRAJ_GROWTH:
+            return np.full((K, self.n), np.nan), np.full((K, self.m), np.nan)
         x0 = np.ascontiguousarray(np.broadcast_to(np.asarray(x0, float), (K, self.n)))
         lam = np.ascontiguousarray(np.broadcast_to(np.asarray(lam, float), (K, self.n)))
         tfa = np.full((K, 1), float(tf))
