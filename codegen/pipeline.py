@@ -5,6 +5,7 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
+from codegen.conditioning import check
 from codegen.derive import derive
 from codegen.emit import Emitted, emit_polynomial
 from codegen.expo import emit_modal
@@ -20,6 +21,7 @@ def emit(model: LinearModel) -> Emitted:
 def generate_files(spec_path: str | Path) -> tuple[LinearModel, dict[str, str]]:
     spec_path = Path(spec_path)
     model = load_spec(spec_path)
+    check(model)
     extra = None
     if model.nonlinear is not None:
         extra = nlp_artifacts(tomllib.loads(spec_path.read_text()), model)

@@ -1,0 +1,92 @@
+"""Stage 1b of the generator: refuse specs that cannot be evaluated in double precision.
+
+`codegen.spec` checks that a spec is well formed (exactly); this module checks that its
+numbers leave the compiled closed forms something to work with in IEEE doubles, and raises
+a `SpecError` naming the field otherwise (so no NaN or singular solve reaches a planner):
+
+  * every entry of A, B, c, R, S is zero or of magnitude in [TINY, HUGE] (products of two of
+    them must neither underflow nor overflow: a B entry of 1e-300 makes B R^-1 B^T zero);
+  * R's condition number is at most R_COND (R^-1 is formed);
+  * the nonzero entries of B R^-1 B^T lie in [TINY, HUGE] (R = 1e300 gives NaN costs);
+  * the Gramian at the model's own time scale t_ref = 1 / max(1, |A|_1), Jacobi-scaled,
+    has a condition number at most GRAM_COND (otherwise the controllability is numerically
+    lost and every cost is rounding);
+  * for A not nilpotent (codegen.modal): the modal split's eigenvector condition is at most
+    SPLIT_COND, and the tables' range t_max = BASE^LEVELS STEP / |A_z|_1 is at least T_RANGE
+    (a stiff |A| leaves too short a search range).
+"""
+from __future__ import annotations
+
+import numpy as np
+import sympy as sp
+from scipy import linalg
+
+from codegen import modal
+from codegen.spec import LinearModel
+from kinorrt.errors import SpecError
+
+TINY, HUGE = 1e-100, 1e100
+R_COND = 1e10
+GRAM_COND = 1e12
+SPLIT_COND = 1e8
+T_RANGE = 1e3
+
+
+def _floats(M: sp.Matrix, field: str) -> np.ndarray:
+    out = np.zeros(M.shape)
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            v = M[i, j]
+            f = float(v)
+            where = f"{field}[{i}][{j}]" if M.shape[1] > 1 or field != "c" else f"{field}[{i}]"
+            if v != 0 and not (TINY <= abs(f) <= HUGE):
+                raise SpecError(where, f"{f:.3g} cannot be evaluated in double precision: "
+                                       f"expected 0 or a magnitude in [{TINY:g}, {HUGE:g}] "
+                                       "(rescale the model's units)")
+            out[i, j] = f
+    return out
+
+
+def check(model: LinearModel) -> None:
+    """Raise SpecError (naming the field) when the model cannot be evaluated in doubles."""
+    A = _floats(model.A, "A")
+    B = _floats(model.B, "B")
+    _floats(model.c, "c")
+    R = _floats(model.R, "R")
+    if model.S is not None:
+        _floats(model.S, "S")
+    cond = np.linalg.cond(R)
+    if not cond <= R_COND:
+        raise SpecError("R", f"condition number {cond:.3g} exceeds {R_COND:g}: R^-1 is formed "
+                             "in double precision (rescale the inputs)")
+    BRB = B @ np.linalg.solve(R, B.T)
+    nz = np.abs(BRB[np.abs(BRB) > 0])
+    if nz.size == 0 or nz.min() < TINY or nz.max() > HUGE:
+        lo, hi = (nz.min(), nz.max()) if nz.size else (0.0, 0.0)
+        raise SpecError("B, R", f"B R^-1 B^T has entries of magnitude {lo:.3g} to {hi:.3g}: "
+                                f"expected [{TINY:g}, {HUGE:g}] (rescale R or the inputs)")
+    n = A.shape[0]
+    t_ref = 1.0 / max(1.0, float(np.abs(A).sum(0).max()))
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n], M[:n, n:], M[n:, n:] = A, BRB, -A.T
+    E = linalg.expm(M * t_ref)
+    G = E[:n, n:] @ E[:n, :n].T
+    G = (G + G.T) / 2
+    d = np.sqrt(np.abs(np.diag(G)))
+    gc = np.inf if (d == 0).any() else np.linalg.cond(G / d[:, None] / d[None, :])
+    if not gc <= GRAM_COND:
+        raise SpecError("A, B", f"the Gramian at t = {t_ref:.3g} has (scaled) condition number "
+                                f"{gc:.3g} > {GRAM_COND:g}: the model is controllable exactly "
+                                "but not in double precision (tiny couplings?)")
+    if not model.nilpotent:
+        V, _, _ = modal.modal_split(A)
+        kv = np.linalg.cond(V)
+        if not kv <= SPLIT_COND:
+            raise SpecError("A", f"the stable/unstable eigenvectors are nearly dependent "
+                                 f"(condition {kv:.3g} > {SPLIT_COND:g}): the modal split of "
+                                 "codegen.modal would lose the unstable part")
+        t_max = modal.BASE ** modal.LEVELS * modal.STEP / max(1.0, float(np.abs(A).sum(0).max()))
+        if t_max < T_RANGE:
+            raise SpecError("A", f"|A|_1 = {np.abs(A).sum(0).max():.3g} is too stiff: the "
+                                 f"arrival-time search would cover only t < {t_max:.3g} "
+                                 f"(expected >= {T_RANGE:g}; rescale time)")
