@@ -18,7 +18,8 @@ from kinorrt.steering.numeric import NumericSteer
 from kinorrt.steering.protocol import SteerKind
 
 DEFAULT_MODELS = ("double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
-                  "double_integrator_drag_2d")
+                  "double_integrator_drag_2d", "cartpole_upright", "spring_mass_2d",
+                  "clohessy_wiltshire")
 
 
 def add_arguments(parser) -> None:
