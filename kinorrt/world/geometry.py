@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from math import inf
 
 import numpy as np
+from scipy.linalg import expm
 
 from kinorrt.world import polynomial as poly
 from kinorrt.world.bernstein import pieces
@@ -422,3 +423,43 @@ class EdgeChecker:
         if w._hits(P, m).any():
             return self._reject("rejected_obstacle")
         return True
+
+
+# ---------------------------------------------------------------- linear edges between samples
+
+def linear_speed_bound(A, BRB, c, t, X, lam, tf, position=None) -> float:
+    """A proven bound on |x'(s)| over [t_0, t_-1] for an optimal edge of x' = A x + B u + c
+    (u = -1/2 R^-1 B^T mu, mu(s) = e^{A^T (tf - s)} lam), from its samples X at times t.
+
+    w = [x'; alpha mu'] obeys w' = H w with H = [[A, -BRB / (2 alpha)], [0, -A^T]], so within
+    d/2 of a sample (d the largest step: `EdgeChecker.sampled_valid` measures from the nearer
+    sample) |P x'(s)| <= |P x'(t_k)| + (e^{|H|_2 d / 2} - 1) |w(t_k)| for the rows P of
+    ``position`` (all states when None); the largest value over the samples bounds the centre's
+    speed there, which is what `EdgeChecker.sampled_valid` needs to be exact: an
+    accepted edge is valid, a valid edge may be rejected near tangency. alpha balances the
+    two blocks (|BRB| / (2 alpha) = max(1, |A|)); any alpha > 0 gives a valid bound. The
+    costate at the samples is propagated backward from lam with e^{A^T d} per interval
+    (uniform t) -- the same rounding as the trajectory itself."""
+    A, BRB, c = np.asarray(A, float), np.asarray(BRB, float), np.asarray(c, float)
+    t, X = np.asarray(t, float), np.asarray(X, float)
+    n = A.shape[0]
+    na = max(1.0, float(np.linalg.norm(A, 2)))
+    alpha = max(float(np.linalg.norm(BRB, 2)), 1e-300) / (2 * na)
+    H = np.block([[A, -BRB / (2 * alpha)], [np.zeros((n, n)), -A.T]])
+    dt = np.diff(t)
+    if dt.size and np.ptp(dt) > 1e-9 * max(dt.max(), 1e-300):
+        mus = np.array([expm(A.T * (tf - s)) @ lam for s in t])
+    else:
+        mus = np.empty((t.size, n))
+        mus[-1] = expm(A.T * (tf - t[-1])) @ lam
+        if t.size > 1:
+            step = expm(A.T * dt[0])
+            for k in range(t.size - 2, -1, -1):
+                mus[k] = step @ mus[k + 1]
+    xdot = X @ A.T - 0.5 * mus @ BRB.T + c
+    mudot = -mus @ A
+    w = np.sqrt((xdot ** 2).sum(1) + alpha ** 2 * (mudot ** 2).sum(1))
+    d = float(dt.max()) if dt.size else 0.0
+    rows = xdot if position is None else xdot[:, np.asarray(position)]
+    grow = float(np.expm1(np.linalg.norm(H, 2) * d / 2))
+    return float(np.max(np.sqrt((rows ** 2).sum(1)) + grow * w))
