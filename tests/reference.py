@@ -176,27 +176,24 @@ class NumericModel:
         return t + np.einsum("ki,ij,kj->k", e, W, e) + 0.5 * np.einsum("ki,ij,kj->k", x2, S, x2)
 
     def pff_free_state(self, kind, x0, target, t):
-        """x2(tf) by a numeric minimisation over x2 (scipy.optimize), for cross-checks."""
+        """x2(tf) by a numeric minimisation over x2 (scipy.optimize), for cross-checks.
+        In the scaled form: e = Dx x - (Fx x0 + gx) = a + M x2, cost e^T Gx^-1 e."""
         Fx, Dx, gx, Gx = (b[0] for b in self.scaled_blocks([t]))
-        xbar = np.linalg.solve(Dx, Fx @ x0 + gx)       # e = Dx (x - xbar)
-        W = Dx.T @ np.linalg.inv(Gx) @ Dx
+        W = np.linalg.inv(Gx)
         S = self.S if (kind == "pffs" and self.S is not None) else np.zeros((len(self.free),) * 2)
-
         i1, i2 = self.sampled, self.free
-
-        def full(x2):
-            x = np.empty(self.n)
-            x[i1], x[i2] = target, x2
-            return x - xbar
+        a = Dx[:, i1] @ target - (Fx @ x0 + gx)
+        M = Dx[:, i2]
 
         def J(x2):
-            e = full(x2)
+            e = a + M @ x2
             return e @ W @ e + 0.5 * x2 @ S @ x2
 
         def grad(x2):
-            return 2 * (W @ full(x2))[i2] + S @ x2
-        hess = 2 * W[np.ix_(i2, i2)] + S
-        res = optimize.minimize(J, xbar[i2], jac=grad, hess=lambda x2: hess,
+            return 2 * M.T @ (W @ (a + M @ x2)) + S @ x2
+        hess = 2 * M.T @ W @ M + S
+        start = np.linalg.lstsq(M, -a, rcond=None)[0]
+        res = optimize.minimize(J, start, jac=grad, hess=lambda x2: hess,
                                 method="trust-exact", options={"gtol": 1e-10})
         return res.x, t + res.fun
 
