@@ -15,7 +15,8 @@ from kinorrt.errors import ArtifactError, SpecError
 REPO = Path(__file__).resolve().parents[2]
 BUNDLED = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
            "double_integrator_drag_2d", "quadrotor_nonlinear", "quadrotor_10d_code",
-           "single_integrator_2d"]
+           "single_integrator_2d", "cartpole_upright", "spring_mass_2d",
+           "clohessy_wiltshire"]
 
 
 def base_spec(**over):
