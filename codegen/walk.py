@@ -148,19 +148,20 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
 }}
 
 CASADI_SYMBOL_EXPORT int kr_batch_{k}_opt(casadi_int K, const casadi_real** in, casadi_real** out) {{
-  const casadi_real* arg[{cs[0] + 1}]; casadi_real* res[{cs[1] + 1}];
+  const casadi_real* arg[{cs[0] + 1}]; casadi_real* res[{cs[1] + 2}];
   casadi_int k; int i;
   casadi_real t;
   for (i = 0; i < {cs[0] + 1}; ++i) arg[i] = 0;
-  for (i = 0; i < {cs[1] + 1}; ++i) res[i] = 0;
+  for (i = 0; i < {cs[1] + 2}; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {{
-    const casadi_real* x0 = in[0] + k * {n};
-    const casadi_real* xt = in[1] + k * {n_target};
-    t = kr_{k}_walk(x0, xt);
-    out[0][k] = t;
-    arg[0] = x0; arg[1] = xt; arg[2] = &t;
-{chr(10).join(f"    res[{j}] = out[{j + 1}] + k * {w};" for j, w in enumerate(widths))}
-    if ({k}_cost(arg, res, kr_{k}_iw, kr_{k}_w, 0)) return 1;
+    arg[0] = in[0] + k * {n};
+    arg[1] = in[1] + k * {n_target};
+    res[0] = out[0] + k * 1;
+{chr(10).join(f"    res[{j + 1}] = out[{j + 1}] + k * {w};" for j, w in enumerate(widths))}
+    t = kr_{k}_walk(arg[0], arg[1]);
+    *res[0] = t;
+    arg[2] = &t;
+    if ({k}_cost(arg, res + 1, kr_{k}_iw, kr_{k}_w, 0)) return 1;
   }}
   return 0;
 }}
