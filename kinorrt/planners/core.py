@@ -390,10 +390,10 @@ class Planner:
             self._t0 = None
             return build_result(self, self._status)
         term = Termination(budget, self, t0)
-        deadline = min(term.deadline, term.cap)
         tree, goal = self.tree, self.goal
         if self.anytime is not None:
-            self.anytime.deadline = deadline
+            # time budgets only: refinement under node / iteration budgets stays deterministic
+            self.anytime.deadline = term.deadline
             if not self.anytime.started:
                 self.anytime.started = t0
         it = 0

@@ -41,6 +41,7 @@ class Count:
     BNB_PRUNED = "bnb_pruned"              # parent candidates cut by branch and bound
     REFINE_RUNS = "refine_runs"            # route refinements of improved solutions
     REFINE_KEPT = "refine_kept"            # ... valid and cheaper
+    REFINE_OTHER = "refine_other"          # refinements of another route than the best's
     REFINE_NODES = "refine_nodes"          # refined states fed back into the tree
     REFINE_SECONDS = "refine_seconds"      # float
 

@@ -47,6 +47,7 @@ import numpy as np
 
 from kinorrt.errors import UsageError
 from kinorrt.planners.counts import Count
+from kinorrt.planners.goal import INVALID
 from kinorrt.planners.parts import Candidates, RewireRows
 from kinorrt.planners.result import solution_path
 from kinorrt.planners.sampling import SubspaceSpace
@@ -63,6 +64,9 @@ MAX_ITER = 100         # ipopt iterations per refinement (verified either way)
 TRIES_PER_ROUTE = 4    # margins tried per refinement, from the last one that worked
 SHARE = 0.5            # time budgets: refinement takes at most this share of the solve time
 SEGMENTS = 12          # chain edges fed back per refined route (halved where invalid)
+OTHER = 1.5            # other routes refined: total cost below this times the best ...
+DEVIATE = 0.1          # ... straying from the best path by this share of the diagonal
+OTHER_SCAN = 512       # ... among this many cheapest goal-connected nodes (validated)
 
 
 def unit_ball_volume(d: int) -> float:
@@ -209,6 +213,18 @@ class NodeBounds:
             self.go[i] = float(self.bounds.go(z)[0])
 
 
+def _to_polyline(P, line) -> np.ndarray:
+    """Distance of every point P[k] to the polyline through ``line``'s points."""
+    if len(line) == 1:
+        return np.linalg.norm(P - line[0], axis=1)
+    a, b = line[:-1], line[1:]
+    ab = b - a
+    L = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    t = np.clip(np.einsum("kij,ij->ki", P[:, None] - a[None], ab) / L, 0.0, 1.0)
+    near = a[None] + t[..., None] * ab[None]
+    return np.sqrt(np.min(np.sum((P[:, None] - near) ** 2, axis=2), axis=1))
+
+
 def _nilpotency(model) -> int:
     """q with A^q = 0 (the model is nilpotent)."""
     A = np.asarray(model.A, float)
@@ -286,7 +302,11 @@ class RouteRefine:
             INTERVALS * _nilpotency(model) if self.enabled else 0
         self.refined_at = math.inf      # the best cost last refined
         self.next_n = REFINE_FROM
+        self.next_other = REFINE_FROM   # ... and of another route than the best's
         self.margin = 0                 # the first margin tried: the last one that worked
+        self.tried = []                 # other routes refined: (sampled points, cost)
+        self.diagonal = float(np.linalg.norm(np.asarray(problem.world.upper, float) -
+                                             np.asarray(problem.world.lower, float)))
         self.nlp = None                 # the prebuilt transcription, on first use
         self.deadline = math.inf        # of the current solve (time budgets): no refinement
         self.last_seconds = 0.0         # that would likely overrun it, nor more than SHARE
@@ -297,22 +317,30 @@ class RouteRefine:
 
     def iteration_end(self) -> None:
         goal, tree = self.goal, self.tree
-        if not self.enabled or goal.best_node < 0 or tree.n < self.next_n or \
-                not goal.best_cost < self.refined_at * (1.0 - IMPROVED):
+        if not self.enabled or goal.best_node < 0 or tree.n < self.next_n:
+            return
+        improved = goal.best_cost < self.refined_at * (1.0 - IMPROVED)
+        if not improved and tree.n < self.next_other:
             return
         t0 = time.perf_counter()
         if math.isfinite(self.deadline) and (
                 t0 + self.last_seconds > self.deadline or
                 self.counts[Count.REFINE_SECONDS] > SHARE * (t0 - self.started)):
             return
+        node = goal.best_node if improved else self._other()
+        if node is None:
+            self.next_other = int(math.ceil(tree.n * REGROW))
+            return
         c = self.counts
         c[Count.REFINE_RUNS] += 1
+        if not improved:
+            c[Count.REFINE_OTHER] += 1
         best = goal.best_cost
         if self.nlp is None:
             from kinorrt.nlp.refine import RouteNlp     # LAZY: casadi, on the first refinement
             self.nlp = RouteNlp.cached(self.model, self.problem, self.intervals, MAX_ITER)
         margins = self.nlp.margins
-        r = self.nlp.refine(solution_path(tree, goal), self.checker,
+        r = self.nlp.refine(solution_path(tree, goal, node=node), self.checker,
                             margins[self.margin:self.margin + TRIES_PER_ROUTE])
         if r.valid:
             self.margin = margins.index(r.margin)
@@ -321,10 +349,47 @@ class RouteRefine:
         if r.valid and r.cost < best:
             c[Count.REFINE_KEPT] += 1
             self._feed(r.X, r.h)
-        self.refined_at = goal.best_cost
-        self.next_n = int(math.ceil(tree.n * REGROW))
+        if improved:
+            self.refined_at = goal.best_cost
+        self.next_n = self.next_other = int(math.ceil(tree.n * REGROW))
         self.last_seconds = time.perf_counter() - t0
         c[Count.REFINE_SECONDS] += self.last_seconds
+
+    def _other(self):
+        """The cheapest solution through another route than the best's, not refined yet at
+        (nearly) its cost, or None: a node with a valid goal edge and a total cost below OTHER
+        times the best, whose path strays from the best path's polyline (in the sampled
+        subspace) by more than DEVIATE times the sampling box's diagonal, and from every
+        other route refined so far unless it got IMPROVED cheaper. Keeps the search from
+        settling into the best route's local optimum when another route's optimum is lower
+        (di2d_region)."""
+        tree, goal = self.tree, self.goal
+        n, best = tree.n, goal.best_cost
+        tot = tree.cost[:n] + goal.cost[:n]
+        cand = np.flatnonzero((goal.status[:n] != INVALID) & (tot < OTHER * best))
+        if not len(cand):
+            return None
+        Z = tree.states[:n][:, self.sampled]
+        line = Z[tree.path(goal.best_node)]
+        far = DEVIATE * self.diagonal
+        dev = _to_polyline(Z, line)          # per node; a path's deviation: max over it
+        worst, cur = dev[cand].copy(), tree.parent[cand]
+        live = cur >= 0
+        while live.any():
+            worst[live] = np.maximum(worst[live], dev[cur[live]])
+            cur[live] = tree.parent[cur[live]]
+            live = cur >= 0
+        cand = cand[worst > far]
+        for i in cand[np.argsort(tot[cand], kind="stable")][:OTHER_SCAN].tolist():
+            route = Z[tree.path(i)]
+            if any(tot[i] >= c * (1.0 - IMPROVED) and
+                   _to_polyline(route, old).max() <= far for old, c in self.tried):
+                continue
+            if not goal.validate(i):
+                continue
+            self.tried.append((route, float(tot[i])))
+            return i
+        return None
 
     def _edge(self, xa, xb, duration):
         """A valid closed-form fixed edge from xa to xb (optimal time, else at the refined

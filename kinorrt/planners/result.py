@@ -8,11 +8,12 @@ from kinorrt.result import Edge, Result, Status
 from kinorrt.steering.protocol import SteerKind
 
 
-def solution_path(tree, goal, nlp=None) -> list[Edge]:
-    """The best solution as Edges: the tree edges from the root to ``goal.best_node``, then
-    its goal edge (none when the node lies in the goal region); ``nlp``: the planner's
-    `kinorrt.planners.nlp.NlpEdges`, whose dense edges are attached."""
-    b = goal.best_node
+def solution_path(tree, goal, nlp=None, node: int | None = None) -> list[Edge]:
+    """The best solution as Edges: the tree edges from the root to ``goal.best_node`` (or
+    ``node``, a node with a valid goal edge), then its goal edge (none when the node lies in
+    the goal region); ``nlp``: the planner's `kinorrt.planners.nlp.NlpEdges`, whose dense
+    edges are attached."""
+    b = goal.best_node if node is None else int(node)
     path: list[Edge] = []
     nodes = tree.path(b)
     for p, c in zip(nodes[:-1], nodes[1:]):

@@ -9,7 +9,7 @@ import pytest
 
 from kinorrt.planners.core import make_planner
 from kinorrt.planners.informed import (KaramanFrazzoliRadius, _reversal, _separable,
-                                       kf_gamma, unit_ball_volume)
+                                       _to_polyline, kf_gamma, unit_ball_volume)
 from kinorrt.problem.load import load_problem
 from kinorrt.settings import Budget
 from kinorrt.steering.model import load_model
@@ -132,6 +132,30 @@ def test_time_reversal_and_separability():
     assert _separable(m)
     assert _separable(load_model("quadrotor_10d")) and _reversal(load_model("quadrotor_10d"))
     assert _reversal(load_model("double_integrator_drag_2d")) is None
+
+
+def test_distance_to_polyline():
+    line = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    P = np.array([[1.0, 1.0], [-1.0, 0.0], [3.0, 3.0], [1.0, 0.0], [2.5, 1.0]])
+    np.testing.assert_allclose(_to_polyline(P, line),
+                               [1.0, 1.0, math.sqrt(2.0), 0.0, 0.5], atol=1e-15)
+    np.testing.assert_allclose(_to_polyline(P[:2], line[:1]), [math.sqrt(2.0), 1.0])
+
+
+def test_other_routes_are_refined_too(region):
+    """di2d_region seed 1: the first refined route has a local optimum of 15.57; refining the
+    cheapest solution through another route (another side of the obstacles) reaches the
+    lower one, and the tree then holds it."""
+    problem, model = region
+    planner = _planner(region, 1)
+    res = planner.solve(Budget(nodes=3000))
+    assert res.counts["refine_other"] >= 1
+    assert res.counts["refine_kept"] >= 2
+    assert res.cost < 14.0
+    _check_tree(planner, math.inf)
+    _check_solution(res, problem, model)
+    routes = planner.anytime.tried
+    assert all(cost >= res.cost for _, cost in routes)
 
 
 def test_karaman_frazzoli_radius(di2d):
