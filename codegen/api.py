@@ -1,12 +1,12 @@
 """Generate a model from arrays, without writing a spec file by hand.
 
-    from codegen.api import generate_model, from_statespace
+    from kinorrt.codegen.api import generate_model, from_statespace
     folder = generate_model("my_di", A, B, R, sampled=[0, 1], out="generated/my_di")
     model = kinorrt.load_model(folder)
 
 `generate_model` writes the spec TOML that the arrays stand for (state and input names,
 A, B, c, R, S, the partition, bounds) into the output folder's `spec.toml` through the
-ordinary pipeline (`codegen.pipeline.generate`: validate, derive, emit, write), so the result
+ordinary pipeline (`kinorrt.codegen.pipeline.generate`: validate, derive, emit, write), so the result
 is the same artifact `kinorrt codegen` makes from that TOML. Numbers are read exactly as the
 decimals they print as (``0.1`` is ``1/10``), like spec files. `from_statespace` takes a
 python-control ``StateSpace`` (continuous time; its A and B, its state and input labels).
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.pipeline import generate
+from kinorrt.codegen.pipeline import generate
 from kinorrt.errors import SpecError
 from kinorrt.steering.model import load_model
 

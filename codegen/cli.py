@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import time
 
-from codegen.pipeline import generate
+from kinorrt.codegen.pipeline import generate
 from kinorrt.errors import OutputError, UsageError
 from kinorrt.io.paths import check_output_dir
 from kinorrt.steering.model import load_model

@@ -1,6 +1,6 @@
 """Stage 1b of the generator: refuse specs that cannot be evaluated in double precision.
 
-`codegen.spec` checks that a spec is well formed (exactly); this module checks that its
+`kinorrt.codegen.spec` checks that a spec is well formed (exactly); this module checks that its
 numbers leave the compiled closed forms something to work with in IEEE doubles, and raises
 a `SpecError` naming the field otherwise (so no NaN or singular solve reaches a planner):
 
@@ -11,7 +11,7 @@ a `SpecError` naming the field otherwise (so no NaN or singular solve reaches a 
   * the Gramian at the model's own time scale t_ref = 1 / max(1, |A|_1), Jacobi-scaled,
     has a condition number at most GRAM_COND (otherwise the controllability is numerically
     lost and every cost is rounding);
-  * for A not nilpotent (codegen.modal): the modal split's eigenvector condition is at most
+  * for A not nilpotent (kinorrt.codegen.modal): the modal split's eigenvector condition is at most
     SPLIT_COND, and the tables' range t_max = BASE^LEVELS STEP / |A_z|_1 is at least T_RANGE
     (a stiff |A| leaves too short a search range).
 """
@@ -21,8 +21,8 @@ import numpy as np
 import sympy as sp
 from scipy import linalg
 
-from codegen import modal
-from codegen.spec import LinearModel
+from kinorrt.codegen import modal
+from kinorrt.codegen.spec import LinearModel
 from kinorrt.errors import SpecError
 
 TINY, HUGE = 1e-100, 1e100
@@ -84,7 +84,7 @@ def check(model: LinearModel) -> None:
         if not kv <= SPLIT_COND:
             raise SpecError("A", f"the stable/unstable eigenvectors are nearly dependent "
                                  f"(condition {kv:.3g} > {SPLIT_COND:g}): the modal split of "
-                                 "codegen.modal would lose the unstable part")
+                                 "kinorrt.codegen.modal would lose the unstable part")
         t_max = modal.BASE ** modal.LEVELS * modal.STEP / max(1.0, float(np.abs(A).sum(0).max()))
         if t_max < T_RANGE:
             raise SpecError("A", f"|A|_1 = {np.abs(A).sum(0).max():.3g} is too stiff: the "

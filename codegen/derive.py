@@ -8,7 +8,7 @@ inverted fraction-free (``inv_den``), never through a dense symbolic adjugate.
 For nilpotent ``A`` everything is polynomial and the optimal arrival time is a root of a
 polynomial whose coefficients are quadratic forms in ``w``. For other ``A`` the generator
 emits closed-form ``e^{At}``, ``G(t)`` with exponentials and evaluates the stationarity
-condition numerically (see `codegen.emit`).
+condition numerically (see `kinorrt.codegen.emit`).
 
 Identities checked here (a `DerivationError` is raised when one fails):
   * Webb and van den Berg's ``dc/dt = 1 - 2 (A x1 + c)^T d - d^T B R^-1 B^T d`` equals the
@@ -24,7 +24,7 @@ import sympy as sp
 from sympy import QQ
 from sympy.polys.matrices import DomainMatrix
 
-from codegen.spec import LinearModel
+from kinorrt.codegen.spec import LinearModel
 from kinorrt.errors import DerivationError, UsageError  # noqa: F401 - DerivationError re-exported
 
 T = sp.Symbol("t", positive=True)
@@ -153,7 +153,7 @@ def derive(model: LinearModel) -> Derivation:
     """Derive all closed forms of a model with nilpotent A."""
     if not model.nilpotent:
         raise UsageError("model", "derive() needs a nilpotent A; other models go through "
-                                    "codegen.expo.emit_modal")
+                                    "kinorrt.codegen.expo.emit_modal")
     n, A, B, c = model.n, model.A, model.B, model.c
     r = sp.Symbol("r", positive=True)
     BRB = B * model.R.inv() * B.T

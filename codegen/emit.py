@@ -19,11 +19,11 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from codegen import roots
-from codegen.derive import (RING, S_, T, Derivation, coefficient_matrices, entry_rational,
+from kinorrt.codegen import roots
+from kinorrt.codegen.derive import (RING, S_, T, Derivation, coefficient_matrices, entry_rational,
                             exp_nilpotent)
-from codegen.spec import LinearModel
-from codegen.translate import to_casadi
+from kinorrt.codegen.spec import LinearModel
+from kinorrt.codegen.translate import to_casadi
 from kinorrt.errors import DerivationError
 
 
@@ -43,7 +43,7 @@ class Emitted:
     functions: dict
     degrees: dict           # kind -> polynomial degree of the stationarity condition (or 0)
     poly_degrees: tuple     # (degree of x(s), degree of u(s)) for nilpotent models, else ()
-    searches: dict = field(default_factory=dict)  # kind -> codegen.walk parameters (non-
+    searches: dict = field(default_factory=dict)  # kind -> kinorrt.codegen.walk parameters (non-
     # nilpotent models: <kind>_opt is the C walk over <kind>_probe, not a CasADi function)
     unstable_rate: float = 0.0   # largest real part of an eigenvalue of A (traj's growth)
 

@@ -1,19 +1,19 @@
 """Spec numbers: a number or an expression string of a spec -> an exact SymPy value (shared
-by `codegen.spec` and `codegen.nonlinear`). Expression strings go through the whitelist of
-`codegen.expr` (never sympify: it executes code); constants may use other constants."""
+by `kinorrt.codegen.spec` and `kinorrt.codegen.nonlinear`). Expression strings go through the whitelist of
+`kinorrt.codegen.expr` (never sympify: it executes code); constants may use other constants."""
 from __future__ import annotations
 
 import math
 
 import sympy as sp
 
-from codegen.expr import exact_float, names_in, parse_expression
+from kinorrt.codegen.expr import exact_float, names_in, parse_expression
 from kinorrt.errors import SpecError
 
 
 def parse_exact(value, field: str, env: dict) -> sp.Expr:
     """A spec number or expression string -> exact SymPy value (floats as the decimal they
-    print as); expression strings may use the names in env (see `codegen.expr`: a whitelist,
+    print as); expression strings may use the names in env (see `kinorrt.codegen.expr`: a whitelist,
     no code is ever executed)."""
     if isinstance(value, bool):
         raise SpecError(field, f"expected a number or expression string, got {value!r}")

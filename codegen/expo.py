@@ -1,14 +1,14 @@
 """Stage 3 for models whose A is not nilpotent: CasADi functions over the modal evaluation.
 
-Same function names and signatures as the nilpotent path (`codegen.emit`):
+Same function names and signatures as the nilpotent path (`kinorrt.codegen.emit`):
 ``<kind>_cost(x0, target, tf) -> (cost, running, penalty, lam, xf, dcost)``,
 ``<kind>_opt(x0, target) -> (tf, cost, running, penalty, lam, xf, dcost)``,
 ``traj(x0, lam, tf, s) -> (x, u)``. The blocks e^{At}, drift and Gramian come from
-`codegen.modal` (modal split, unstable part in reversed time, PSD addition rule, tables);
+`kinorrt.codegen.modal` (modal split, unstable part in reversed time, PSD addition rule, tables);
 the algebra is SX (Jacobi-scaled Cholesky, never a general inverse) and the table lookups
-MX. The arrival-time search is `codegen.search`.
+MX. The arrival-time search is `kinorrt.codegen.search`.
 
-Costs, in the scaled modal coordinates of `codegen.modal` (z = V^-1 x, D = diag(I, Du)):
+Costs, in the scaled modal coordinates of `kinorrt.codegen.modal` (z = V^-1 x, D = diag(I, Du)):
   fixed:  dt = D z1 - F z0 - gs, k = Gs^-1 dt, c = t + dt^T k, costate
           lam = -2 V^-T D^T k (bounded: D^T decays on the unstable part);
   PFF:    z1 = V^-1 P^T [xc; x2] is affine in x2, dt = a + M x2; x2 minimises
@@ -25,9 +25,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from codegen import modal, walk
-from codegen.emit import CostFunctions, Emitted, _Model
-from codegen.spec import LinearModel
+from kinorrt.codegen import modal, walk
+from kinorrt.codegen.emit import CostFunctions, Emitted, _Model
+from kinorrt.codegen.spec import LinearModel
 
 
 class _Modal:
@@ -82,7 +82,7 @@ def _kind_sx(kind, md: _Modal, S):
     lam = -2 * (ca.mtimes(Dx.T, k) if md.unstable else k)
     dcost = 1 + ca.dot(lam, ca.mtimes(mdl.A, xf) + mdl.c) \
         - 0.25 * ca.dot(lam, ca.mtimes(mdl.BRB, lam))
-    # curvature bound of the walk (codegen.walk): c'' >= -1/2 (A^T d)^T G (A^T d) for the
+    # curvature bound of the walk (kinorrt.codegen.walk): c'' >= -1/2 (A^T d)^T G (A^T d) for the
     # fixed final state, d = G^-1 delta; in the scaled coordinates (Dx commutes with A)
     # that is -1/2 (A^T k)^T Gx (A^T k)
     atk = ca.mtimes(mdl.A.T, k)

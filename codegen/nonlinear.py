@@ -12,7 +12,7 @@ A spec may replace `A`, `B`, `c` by a `[nonlinear]` table::
 `linearize(raw)` fills in `A`, `B`, `c` (exact where SymPy can keep them exact) so the linear
 pipeline runs unchanged; `nlp_artifacts(raw)` returns the files the runtime NLP
 (`kinorrt.nlp.solver.load_nlp`) reads: a serialized CasADi `f(x, u) -> xdot` and a JSON description.
-Numbers follow `codegen.spec`: floats are the exact decimal they print as (9.81 is 981/100).
+Numbers follow `kinorrt.codegen.spec`: floats are the exact decimal they print as (9.81 is 981/100).
 """
 from __future__ import annotations
 
@@ -24,8 +24,8 @@ import math
 import casadi as ca
 import sympy as sp
 
-from codegen.exact import parse_constants, parse_exact
-from codegen.translate import UnsupportedFunction, to_casadi
+from kinorrt.codegen.exact import parse_constants, parse_exact
+from kinorrt.codegen.translate import UnsupportedFunction, to_casadi
 from kinorrt.errors import SpecError
 from kinorrt.steering.artifacts import normalized_hash
 
@@ -168,7 +168,7 @@ def _bound(values) -> list | None:
 
 def nlp_artifacts(raw_spec: dict, model) -> dict[str, str]:
     """Files for generated/<name>/: the serialized f and a JSON description (deterministic);
-    model is the spec's `codegen.spec.LinearModel` (``parse_spec(raw_spec)``)."""
+    model is the spec's `kinorrt.codegen.spec.LinearModel` (``parse_spec(raw_spec)``)."""
     table = raw_spec["nonlinear"]
     _, _, _, x_op, u_op = _model(raw_spec)
     text = casadi_dynamics(raw_spec).serialize()

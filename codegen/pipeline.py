@@ -5,13 +5,13 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
-from codegen.conditioning import check
-from codegen.derive import derive
-from codegen.emit import Emitted, emit_polynomial
-from codegen.expo import emit_modal
-from codegen.nonlinear import nlp_artifacts
-from codegen.spec import LinearModel, load_spec
-from codegen.write import render, write_atomic
+from kinorrt.codegen.conditioning import check
+from kinorrt.codegen.derive import derive
+from kinorrt.codegen.emit import Emitted, emit_polynomial
+from kinorrt.codegen.expo import emit_modal
+from kinorrt.codegen.nonlinear import nlp_artifacts
+from kinorrt.codegen.spec import LinearModel, load_spec
+from kinorrt.codegen.write import render, write_atomic
 
 
 def emit(model: LinearModel) -> Emitted:

@@ -9,7 +9,7 @@ Nilpotent A (polynomial stationarity condition p(t) of degree n). With s = t / T
 polynomial q(s) = p(T s) is normalised (max |b_k| = 1) and its real roots in [0, 1] are
 isolated in two tiers, chosen at run time (only the chosen branch runs):
 
-* Certified pieces (codegen.pieces). The Bernstein coefficients of q on the four pieces
+* Certified pieces (kinorrt.codegen.pieces). The Bernstein coefficients of q on the four pieces
   [0, 1/20], [1/20, 1/5], [1/5, 1/2], [1/2, 1] come from exact rational matrices; a
   coefficient within its rounding bound counts as a sign change on both sides, so rounding
   can only raise the counts. When every piece has at most one sign change, every root is
@@ -34,7 +34,7 @@ closed-form dc/dt (kept only if cheaper; the expanded polynomial loses accuracy 
 coasting), then one full evaluation (cost, running, penalty, costate, final state) directly
 from the closed form (t + delta^T G^-1 delta, not the expanded polynomial).
 
-Other A (exponentials, no polynomial): see codegen.walk.
+Other A (exponentials, no polynomial): see kinorrt.codegen.walk.
 """
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from codegen import pieces
+from kinorrt.codegen import pieces
 
 BOUND_GRID = tuple(10.0 ** k for k in range(-4, 7, 2))   # t0 candidates for the upper bound
 INNER_ITER = 10     # safeguarded Newton steps per bracket on derivative levels

@@ -1,7 +1,7 @@
 """Stage 1 of the generator: a TOML model spec -> a validated, exact `LinearModel`.
 
 Spec format (all matrices as lists of rows; entries are numbers or expression strings over
-the `[constants]` table, e.g. ``"l/J"``, parsed by the whitelist of `codegen.expr` (numbers,
+the `[constants]` table, e.g. ``"l/J"``, parsed by the whitelist of `kinorrt.codegen.expr` (numbers,
 names, ``+ - * / **``, parentheses, sin cos tan exp log sqrt abs ...; nothing is executed);
 floats are read as the exact decimal they print as, so ``9.81`` is ``981/100``)::
 
@@ -30,9 +30,9 @@ from pathlib import Path
 
 import sympy as sp
 
-from codegen.exact import number as _number
-from codegen.exact import parse_constants, parse_exact  # noqa: F401 - re-exported
-from codegen.nonlinear import linearize
+from kinorrt.codegen.exact import number as _number
+from kinorrt.codegen.exact import parse_constants, parse_exact  # noqa: F401 - re-exported
+from kinorrt.codegen.nonlinear import linearize
 from kinorrt.errors import SpecError
 from kinorrt.steering.artifacts import normalized_hash
 
@@ -56,7 +56,7 @@ class LinearModel:
     sampled: tuple[int, ...]
     free: tuple[int, ...]
     bounds: dict          # name -> tuple of floats (inf allowed), only keys given
-    nonlinear: dict | None  # raw [nonlinear] table, interpreted by codegen.nonlinear
+    nonlinear: dict | None  # raw [nonlinear] table, interpreted by kinorrt.codegen.nonlinear
     spec_hash: str
 
     @property

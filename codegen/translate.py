@@ -1,5 +1,5 @@
 """SymPy expressions -> CasADi SX: the one translator of the generator (closed forms in
-`codegen.emit`, nonlinear dynamics in `codegen.nonlinear`)."""
+`kinorrt.codegen.emit`, nonlinear dynamics in `kinorrt.codegen.nonlinear`)."""
 from __future__ import annotations
 
 import casadi as ca

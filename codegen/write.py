@@ -21,9 +21,9 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from codegen import walk
-from codegen.emit import Emitted
-from codegen.spec import LinearModel
+from kinorrt.codegen import walk
+from kinorrt.codegen.emit import Emitted
+from kinorrt.codegen.spec import LinearModel
 
 FORMAT_VERSION = 1
 ORDER = ("fixed_cost", "fixed_opt", "pff_cost", "pff_opt", "pffs_cost", "pffs_opt", "traj",

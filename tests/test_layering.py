@@ -3,10 +3,10 @@
 - Packages import downwards only: the top-level vocabulary (errors, settings, result, flags)
   < steering < kernels < world < problem < nlp < planners < io < bench < cli. Inside one
   package any order is allowed (no cycles, below).
-- The generator (`codegen`) may import only `kinorrt.errors` and `kinorrt.steering.artifacts`
-  (and its command, `codegen.cli`, and its array API, `codegen.api`, the loader
+- The generator (`kinorrt.codegen`) may import only `kinorrt.errors` and `kinorrt.steering.artifacts`
+  (and its command, `kinorrt.codegen.cli`, and its array API, `kinorrt.codegen.api`, the loader
   `kinorrt.steering.model`, to compile what it
-  wrote); the runtime never imports `codegen` or sympy.
+  wrote); the runtime never imports `kinorrt.codegen` or sympy.
 - No import cycles between modules (imports at module top and inside functions; imports
   under ``if TYPE_CHECKING:`` do not run and are left out of the cycle check).
 - Imports inside functions only where `LAZY` names the reason: optional extras and the lazy
@@ -62,8 +62,19 @@ def _modules() -> dict[str, Path]:
             parts = f.relative_to(ROOT).with_suffix("").parts
             if parts[-1] == "__init__":
                 parts = parts[:-1]
-            out[".".join(parts)] = f
+            out[".".join(("kinorrt",) + parts if pkg == "codegen" else parts)] = f
     return out
+
+
+GEN = "kinorrt.codegen"      # the generator, installed as a subpackage; not a runtime layer
+
+
+def _gen(module: str) -> bool:
+    return module == GEN or module.startswith(GEN + ".")
+
+
+def _runtime(module: str) -> bool:
+    return module.split(".")[0] == "kinorrt" and not _gen(module)
 
 
 MODULES = _modules()
@@ -142,20 +153,20 @@ def _package(module: str) -> str:
 
 
 def test_every_runtime_module_has_a_layer():
-    missing = [m for m in MODULES if m.startswith("kinorrt") and _rank(m) is None]
+    missing = [m for m in MODULES if _runtime(m) and _rank(m) is None]
     assert not missing, f"modules outside the layers of docs/ARCHITECTURE.md: {missing}"
 
 
 def test_packages_import_downwards_only():
     bad = []
     for mod, imports in IMPORTS.items():
-        if not mod.startswith("kinorrt") or mod == FACADE:
+        if not _runtime(mod) or mod == FACADE:
             continue
         for target, _, _, line in imports:
             dep = _ours(target)
             if dep is None or (mod, dep) in KNOWN:
                 continue
-            if dep.startswith("codegen"):
+            if _gen(dep):
                 bad.append(f"{mod}:{line} imports the generator {dep}")
                 continue
             same = _package(mod) == _package(dep) and _rank(mod) != 0
@@ -167,19 +178,19 @@ def test_packages_import_downwards_only():
 def test_codegen_uses_only_the_artifact_side_of_the_runtime():
     bad = []
     for mod, imports in IMPORTS.items():
-        if not mod.startswith("codegen"):
+        if not _gen(mod):
             continue
-        allowed = CODEGEN_CLI_MAY_USE if mod in ("codegen.cli", "codegen.api") else CODEGEN_MAY_USE
+        allowed = CODEGEN_CLI_MAY_USE if mod in (GEN + ".cli", GEN + ".api") else CODEGEN_MAY_USE
         for target, _, _, line in imports:
             dep = _ours(target)
-            if dep is not None and dep.startswith("kinorrt") and dep not in allowed:
+            if dep is not None and _runtime(dep) and dep not in allowed:
                 bad.append(f"{mod}:{line} imports {dep}")
     assert not bad, "codegen may use only " + str(sorted(CODEGEN_MAY_USE)) + ":\n" + \
         "\n".join(bad)
 
 
 def test_runtime_never_names_sympy():
-    bad = [f"{mod}:{line}" for mod, imports in IMPORTS.items() if mod.startswith("kinorrt")
+    bad = [f"{mod}:{line}" for mod, imports in IMPORTS.items() if _runtime(mod)
            for target, _, _, line in imports if target.split(".")[0] == "sympy"]
     assert not bad
 
@@ -244,10 +255,11 @@ def test_checker_sees_a_planted_violation(tmp_path, monkeypatch):
 
 def test_importing_the_runtime_loads_no_generator():
     """Every kinorrt module imported in a fresh process: neither sympy nor codegen loads."""
-    runtime = sorted(m for m in MODULES if m.startswith("kinorrt"))
+    runtime = sorted(m for m in MODULES if _runtime(m))
     code = ("import importlib, sys\n"
             f"for m in {runtime!r}:\n    importlib.import_module(m)\n"
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('sympy', 'codegen')))")
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'sympy' "
+            "or m.startswith('kinorrt.codegen')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, check=True)
     assert out.stdout.strip() == "[]", out.stdout

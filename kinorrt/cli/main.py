@@ -40,7 +40,7 @@ def setup_logging(verbose: int) -> None:
 
 # subcommand -> (module, help); each module has add_arguments(parser) and run(args) -> int
 SUBCOMMANDS = {
-    "codegen": ("codegen.cli", "generate closed-form steering for a model spec"),
+    "codegen": ("kinorrt.codegen.cli", "generate closed-form steering for a model spec"),
     "plan": ("kinorrt.cli.plan", "plan a problem and write the trajectory / plot"),
     "bench": ("kinorrt.cli.bench", "benchmarks: 'steer', 'nlp', or a campaign file"),
 }

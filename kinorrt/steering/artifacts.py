@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import hashlib
+import importlib.util
 import json
 import os
 import logging
@@ -31,7 +32,18 @@ from kinorrt.steering import specvalues
 BUILD_LOG = logging.getLogger("kinorrt.build")   # first-use compile messages (kinorrt CLI shows them)
 
 REPO = Path(__file__).resolve().parents[2]
-GENERATED = REPO / "generated"
+
+
+def _generated_dir() -> Path:
+    """The bundled artifacts: the installed package ``kinorrt.generated`` (the repository's
+    ``generated/``, mapped by pyproject's package-dir), else ``generated/`` beside the source."""
+    spec = importlib.util.find_spec("kinorrt.generated")
+    if spec is not None and spec.submodule_search_locations:
+        return Path(next(iter(spec.submodule_search_locations)))
+    return REPO / "generated"
+
+
+GENERATED = _generated_dir()
 MODELS = REPO / "models"
 CFLAGS = ("-O3", "-shared", "-fPIC")
 FORMAT_VERSION = 1

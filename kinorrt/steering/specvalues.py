@@ -5,7 +5,7 @@ which the planner's bounds, costs and ``--refine`` use but which no file hash co
 Spec entries are numbers or expression strings over ``[constants]``; they are evaluated here
 by a small whitelist over `ast` (numbers, names, ``+ - * / **``, unary minus, parentheses and
 the functions of `FUNCTIONS`), exactly as `fractions.Fraction` where the expression is
-rational, else in double precision. This mirrors `codegen.expr` (which builds SymPy values)
+rational, else in double precision. This mirrors `kinorrt.codegen.expr` (which builds SymPy values)
 for the subset that reaches numbers; anything it cannot evaluate is an ArtifactError.
 """
 from __future__ import annotations
@@ -105,7 +105,7 @@ def evaluate(value, names: dict) -> Fraction | float:
 
 
 def constants(raw) -> dict:
-    """The [constants] table, each constant after the ones it uses (as codegen.spec does)."""
+    """The [constants] table, each constant after the ones it uses (as kinorrt.codegen.spec does)."""
     raw = dict(raw or {})
     done: dict = {}
     for _ in range(len(raw) + 1):

@@ -13,8 +13,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from codegen.expr import parse_expression
-from codegen.spec import LinearModel, load_spec, parse_spec
+from kinorrt.codegen.expr import parse_expression
+from kinorrt.codegen.spec import LinearModel, load_spec, parse_spec
 from kinorrt.errors import KinorrtError
 from kinorrt.problem.dynobench import parse_dynobench
 from kinorrt.problem.load import Problem, parse_problem

@@ -1,11 +1,11 @@
-"""codegen.api: a model from numpy arrays or a python-control StateSpace, through the
+"""kinorrt.codegen.api: a model from numpy arrays or a python-control StateSpace, through the
 ordinary pipeline, equals the one generated from the hand-written spec."""
 import numpy as np
 import pytest
 
 import kinorrt
-from codegen.api import from_statespace, generate_model, spec_text
-from codegen.spec import load_spec
+from kinorrt.codegen.api import from_statespace, generate_model, spec_text
+from kinorrt.codegen.spec import load_spec
 from kinorrt.errors import SpecError
 
 A = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]], float)

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen.derive import derive
-from codegen.pipeline import generate, generate_files
-from codegen.spec import load_spec, parse_spec
+from kinorrt.codegen.derive import derive
+from kinorrt.codegen.pipeline import generate, generate_files
+from kinorrt.codegen.spec import load_spec, parse_spec
 from kinorrt.errors import ArtifactError, SpecError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -75,7 +75,7 @@ def test_degrees_match_the_feasibility_study():
 
 def test_identity_check_fails_loudly(monkeypatch):
     """Corrupting the Webb formula input must raise, proving the check is live."""
-    import codegen.derive as d
+    import kinorrt.codegen.derive as d
     real = d._stationarity
 
     def broken(kind, nw, cost_num, cost_den, check_num):

@@ -1,9 +1,9 @@
-"""codegen.conditioning: specs that cannot be evaluated in doubles are refused by field."""
+"""kinorrt.codegen.conditioning: specs that cannot be evaluated in doubles are refused by field."""
 import pytest
 
-from codegen.conditioning import check
-from codegen.pipeline import generate_files
-from codegen.spec import parse_spec
+from kinorrt.codegen.conditioning import check
+from kinorrt.codegen.pipeline import generate_files
+from kinorrt.codegen.spec import parse_spec
 from kinorrt.errors import SpecError
 
 

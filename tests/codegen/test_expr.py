@@ -4,10 +4,10 @@ from __future__ import annotations
 import sympy as sp
 import pytest
 
-from codegen.exact import parse_constants
-from codegen.expr import parse_expression
-from codegen.nonlinear import jacobians
-from codegen.spec import parse_spec
+from kinorrt.codegen.exact import parse_constants
+from kinorrt.codegen.expr import parse_expression
+from kinorrt.codegen.nonlinear import jacobians
+from kinorrt.codegen.spec import parse_spec
 from kinorrt.errors import SpecError
 
 

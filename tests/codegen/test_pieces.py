@@ -5,7 +5,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codegen import pieces, roots
+from kinorrt.codegen import pieces, roots
 
 
 def bernstein_value(beta, u):

@@ -1,4 +1,4 @@
-"""NLP steering (kinorrt.nlp.solver) and nonlinear specs (codegen.nonlinear).
+"""NLP steering (kinorrt.nlp.solver) and nonlinear specs (kinorrt.codegen.nonlinear).
 
 The closed-form reference is computed here, independently of the generator: Gramian by the
 Van Loan block exponential (checked against quadrature), optimal tf by a dense grid over t plus
@@ -18,8 +18,8 @@ from scipy.integrate import quad_vec
 from scipy.linalg import expm
 from scipy.optimize import minimize_scalar
 
-from codegen import nonlinear as nl
-from codegen.spec import load_spec, parse_spec
+from kinorrt.codegen import nonlinear as nl
+from kinorrt.codegen.spec import load_spec, parse_spec
 from kinorrt.errors import ArtifactError, SettingsError, SpecError, UsageError
 from kinorrt.nlp.solver import (NlpGuess, NlpSettings, NlpSteer, accept_edge, closed_form_guess,
                          dense_states, load_nlp, verify_edge)
@@ -271,8 +271,8 @@ def test_artifacts_are_deterministic_across_processes():
     raw = _raw(QUAD_NL)
     files = nl.nlp_artifacts(raw, parse_spec(raw))
     digest = hashlib.sha256("".join(files[k] for k in sorted(files)).encode()).hexdigest()
-    code = ("import hashlib, tomllib; from codegen import nonlinear as nl; "
-            "from codegen.spec import parse_spec; "
+    code = ("import hashlib, tomllib; from kinorrt.codegen import nonlinear as nl; "
+            "from kinorrt.codegen.spec import parse_spec; "
             f"r = tomllib.loads(open({str(QUAD_NL)!r}).read()); f = nl.nlp_artifacts(r, parse_spec(r)); "
             "print(hashlib.sha256(''.join(f[k] for k in sorted(f)).encode()).hexdigest())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
