@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import ctypes
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from kinorrt.kernels import layout
 from kinorrt.kernels.build import Pinned, enabled, library
+from kinorrt.steering.protocol import CompiledSteering
 
 # kr_edge's verdicts -> the checker's counts (as EdgeChecker.poly_valid records them)
 CAUSES = {layout.VERDICTS["KR_OBSTACLE"]: "rejected_obstacle",
@@ -50,6 +52,15 @@ class EdgeArrays:
     S2: np.ndarray               # (2 dx + 1, 8 (2 dx + 1)) the same for degree 2 dx
 
 
+@runtime_checkable
+class EdgeExport(Protocol):
+    """A checker whose arrays the kernel can check against (`kinorrt.world.geometry.EdgeChecker`):
+    ``kernel_params(dx, du)`` is its `EdgeArrays` for edges of these polynomial degrees, or
+    None when the kernel would bypass its checks."""
+
+    def kernel_params(self, dx: int, du: int) -> "EdgeArrays | None": ...
+
+
 class EdgeKernel:
     """``valid(x0, lam, tf)`` -> True / False / None (undecided) for one edge of ``model``
     against ``checker``; `for_planner` gives None when it does not apply. ``address`` is
@@ -82,18 +93,17 @@ class EdgeKernel:
         `EdgeArrays` (``kernel_params``; a plain `EdgeChecker`, not a subclass, whose checks
         the kernel would bypass), or None (no compiler, serialized backend, kernels off,
         or sizes beyond the C limits)."""
-        if not enabled() or not getattr(model, "nilpotent", False):
+        if not enabled() or not isinstance(model, CompiledSteering) or not model.nilpotent \
+                or not isinstance(checker, EdgeExport):
             return None
-        export = getattr(checker, "kernel_params", None)
-        batch = getattr(model, "batch_function", None)
-        poly = None if batch is None else batch("poly")
-        if export is None or poly is None:
+        poly = model.batch_function("poly")
+        if poly is None:
             return None
         dx, du = model.poly_degrees
         K, R = layout.KMAX, layout.RMAX
         if max(dx, du) + 1 > K or model.n * (dx + 1) > K * R or model.m * (du + 1) > K * R:
             return None
-        arrays = export(dx, du)
+        arrays = checker.kernel_params(dx, du)
         if arrays is None or len(arrays.rows) > R or len(arrays.urows) > R:
             return None
         lib = library()

@@ -20,6 +20,7 @@ all candidates of a node; the planner result is unchanged (tested against no pru
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,6 +30,16 @@ from kinorrt.world.bernstein import bernstein, mm, subdivided
 
 SAFETY = 1e-6          # relative margin: prune only when the bound clears the slack by it
 SUBDIVIDE = 3          # Bernstein bound over 2^3 equal pieces of the time window
+
+
+class IntegratorChain(NamedTuple):
+    """A chain of integrators' cost in homogeneous form (`CostBound.chain`): on the bounded
+    rows, ``G(s) = T G(1) T`` with ``T = diag(s^a)``, and ``delta(t) = x1 - sum_k t^k
+    (ax[k] x0 + cc[k])``."""
+    a: np.ndarray          # (r,) half-integer exponents
+    ax: np.ndarray         # (D, r, n)
+    cc: np.ndarray         # (D, r)
+    g1inv: np.ndarray      # (r, r) G(1)^-1
 
 
 class CostBound:
@@ -123,6 +134,14 @@ class CostBound:
         if self._outer:
             self._lbig = np.kron(np.eye(D), np.linalg.cholesky(self._g1inv))
             self._sbr = np.repeat(self._sb, self._r, axis=0)                  # (D*D*r, nb)
+
+    @property
+    def chain(self) -> "IntegratorChain | None":
+        """The homogeneous form of a chain of integrators (`_homogeneous`), which
+        `kinorrt.planners.exact.ExactCost` builds on, or None for other models."""
+        if self._a is None:
+            return None
+        return IntegratorChain(self._a, self._ax, self._cc, self._g1inv)
 
     @classmethod
     def for_model(cls, model: ClosedFormSteering, rows):

@@ -69,7 +69,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from kinorrt.errors import ProblemError, UsageError
+from kinorrt.errors import UsageError
 from kinorrt.kernels import EdgeKernel
 from kinorrt.planners.arrival import HeuristicArrival, OptimalArrival, bounded_speed
 from kinorrt.planners.bound import CostBound
@@ -123,27 +123,27 @@ def make_planner(name: str, model, problem, rng: np.random.Generator, checker=No
     form's) or a `kinorrt.nlp.solver.NlpSteer` on the nonlinear dynamics, used per
     ``nlp_mode`` "accepted" or "every" (`kinorrt.planners.nlp`; not for delayed planners)."""
     if name not in PLANNERS or name not in VARIANTS:
-        raise ValueError(f"make_planner: unknown planner {name!r}; known: {list(PLANNERS)}")
+        raise UsageError("planner", f"unknown planner {name!r}; known: {list(PLANNERS)}")
     if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"make_planner: expected a numpy.random.Generator, got "
-                        f"{type(rng).__name__}")
+        raise UsageError("rng", f"expected a numpy.random.Generator, got "
+                                f"{type(rng).__name__}")
     return Planner(name, model, problem, rng, checker, settings, index, nlp, nlp_mode)
 
 
 class Planner:
-    """The tree-growing loop over a variant's parts (see the module doc).
-
-    Read by the compiled kernels (`kinorrt.planners.kernels`): ``model``, ``counts``,
-    ``checker``, ``edge_kernel``, ``nlp``, ``parent_kind``, ``bound_parent``,
-    ``bound_rewire``, ``delayed``, ``_poly_valid``."""
+    """The tree-growing loop over a variant's parts (see the module doc). The compiled
+    kernels (`kinorrt.planners.kernels`) are built from explicit parts: the model, the
+    parent kind, the bounds, the closed-form edge solver ``edges`` (its ``poly_valid`` for
+    the edges the C leaves undecided), the `EdgeKernel` and the count tables."""
 
     def __init__(self, name, model, problem, rng, checker=None, settings=None, index=None,
                  nlp=None, nlp_mode="accepted"):
         variant = VARIANTS[name]
         check_steering(model)
         if model.n != problem.n:
-            raise ProblemError("model", f"the model has {model.n} states, the problem "
-                                        f"{problem.n} (start {list(problem.start)})")
+            raise UsageError("model", f"the model has {model.n} states, the problem "
+                                      f"{problem.n} (start {list(problem.start)}); load the "
+                                      "problem's model (problem.model)")
         if nlp is not None and (variant.delayed or variant.informed):
             raise UsageError("nlp", f"planner {name!r} has no NLP mode; use 'kino' or "
                                     "'kinodynamic'")
@@ -213,8 +213,14 @@ class Planner:
                 CostBound.for_model(model, rows)
             self.bound_rewire = ExactCost.for_model(model, np.arange(model.n)) or \
                 CostBound.for_model(model, np.arange(model.n))
-        self.choose_kernel = ChooseKernel.for_planner(self)
-        self.rewire_kernel = RewireKernel.for_planner(self)
+        self.choose_kernel = self.rewire_kernel = None
+        if self.nlp is None:
+            checker_counts = self.checker.counts
+            self.choose_kernel = ChooseKernel.build(model, self.parent_kind, self.bound_parent,
+                                                    self.delayed, edges, self.edge_kernel,
+                                                    self.counts, checker_counts)
+            self.rewire_kernel = RewireKernel.build(model, self.bound_rewire, self.delayed,
+                                                    self.counts, checker_counts)
         self.connect = Connect(tree, self.goal, edges, self.solver, self.arrival,
                                self.pff_kind)
         if variant.informed:
@@ -276,10 +282,6 @@ class Planner:
     def exact_parent(self) -> bool:
         """ChooseParent uses the exact cost test (`kinorrt.planners.exact`)."""
         return isinstance(self._base_chooser, ExactChoose)
-
-    def _poly_valid(self, x0, lam, tf) -> bool:
-        """For the kernels' callback: `ClosedFormEdges.poly_valid`."""
-        return self.edges.poly_valid(x0, lam, tf)
 
     def near_radius(self) -> float:
         """The Near radius at the current tree size."""
@@ -343,7 +345,9 @@ class Planner:
         self.goal.grow(tree.cap)
         id_ = self.index.add(znew)
         if id_ != i:
-            raise RuntimeError(f"NearestIndex returned id {id_} for tree node {i}")
+            raise UsageError("index", f"returned id {id_} for tree node {i}; expected a "
+                                      "NearestIndex-like object numbering its points 0, 1, "
+                                      "2, ... in the order they are added")
         anytime = self.anytime
         if anytime is not None:
             anytime.added(i, znew)
@@ -374,8 +378,8 @@ class Planner:
         """Grow the tree until the first budget limit; ``progress(iterations, nodes,
         best_cost)`` is called every few iterations when given."""
         if not isinstance(budget, Budget):
-            raise TypeError(f"solve: expected a kinorrt.settings.Budget, got "
-                            f"{type(budget).__name__}")
+            raise UsageError("budget", f"expected a kinorrt.settings.Budget, got "
+                                       f"{type(budget).__name__}")
         self._t0 = t0 = time.perf_counter()
         if not self._started:
             self._started = True
@@ -383,7 +387,9 @@ class Planner:
             if self._status is None:
                 i = self.index.add(self.tree.states[0][self.sampled])
                 if i != 0:
-                    raise RuntimeError(f"NearestIndex returned id {i} for the root")
+                    raise UsageError("index", f"returned id {i} for the root; expected an "
+                                              "empty NearestIndex-like object (ids 0, 1, 2, "
+                                              "... in insertion order)")
                 self._connect_root()
         if self._status is not None:
             self.elapsed += time.perf_counter() - t0

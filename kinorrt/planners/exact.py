@@ -44,9 +44,10 @@ class ExactCost:
     """Polynomial form of the steering cost of one model (kind) on its bounded rows."""
 
     def __init__(self, cb: CostBound):
-        a = cb._a
-        if a is None:
+        chain = cb.chain
+        if chain is None:
             raise UsageError("ExactCost", "expected a chain of integrators")
+        a = chain.a
         b = float(a.max())
         shift = b - a
         if np.any(np.abs(2 * a - np.round(2 * a)) > 1e-12) or \
@@ -55,7 +56,7 @@ class ExactCost:
                                           "parity")
         shift = np.round(shift).astype(int)
         self.b2 = int(round(2 * b))                    # the power 2b
-        ax, cc = cb._ax, cb._cc                        # (D, r, n), (D, r)
+        ax, cc = chain.ax, chain.cc                    # (D, r, n), (D, r)
         D, r, n = ax.shape
         nz = np.array([[np.any(ax[k, i]) or cc[k, i] != 0 or k == 0 for i in range(r)]
                        for k in range(D)])
@@ -68,7 +69,7 @@ class ExactCost:
                 if nz[k, i]:
                     M[:, k + shift[i], i] = -ax[k, i]
                     const[k + shift[i], i] = -cc[k, i]
-        L = np.linalg.cholesky(cb._g1inv)              # G(1)^-1 = L L^T
+        L = np.linalg.cholesky(chain.g1inv)            # G(1)^-1 = L L^T
         Lbig = np.kron(np.eye(E), L)
         self._M = M.reshape(n, E * r) @ Lbig           # W = Z L per level, fused
         self._const = const.reshape(-1) @ Lbig
@@ -102,7 +103,7 @@ class ExactCost:
     @classmethod
     def for_model(cls, model, rows):
         cb = CostBound.for_model(model, rows)
-        if cb is None or cb._a is None:
+        if cb is None or cb.chain is None:
             return None
         try:
             return cls(cb)

@@ -248,7 +248,7 @@ class InformedSpace(SubspaceSpace):
             return super().sample()
         s = self.sampler
         for _ in range(TRIES):
-            Z = s.lower + s._width * s.rng.random((DRAWS, s.dim))
+            Z = s.lower + s.width * s.rng.random((DRAWS, s.dim))
             go = self.bounds.go(Z)
             ok = (self.bounds.come(Z) + go) < best
             if ok.any():

@@ -46,7 +46,7 @@ class Sampler:
                                           f"{self.upper}")
         self.rng = rng
         self.goal_bias = float(goal_bias)
-        self._width = self.upper - self.lower
+        self.width = self.upper - self.lower
 
     @property
     def dim(self) -> int:
@@ -55,7 +55,7 @@ class Sampler:
     def sample(self) -> np.ndarray:
         if self.goal_bias > 0.0 and self.rng.random() < self.goal_bias:
             return self.goal.copy()
-        return self.lower + self._width * self.rng.random(self.lower.shape[0])
+        return self.lower + self.width * self.rng.random(self.lower.shape[0])
 
 
 def shrink(x_near, x_rand, sampled_near, sampled_rand, step: float):

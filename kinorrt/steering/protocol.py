@@ -2,7 +2,8 @@
 `Steering` protocol (dimensions, the sampled/free split, the kinds, the control weight R)
 that the generated closed form (`kinorrt.steering.model.Model`) and the NLP steering
 (`kinorrt.nlp.solver.NlpSteer`) both satisfy, and `ClosedFormSteering`, the batched calls
-the planners make on a closed form.
+the planners make on a closed form, and `CompiledSteering`, a closed form whose batch loops
+the C kernels can call.
 
 The planners read these attributes directly (no ``getattr``/``hasattr`` probing):
 `check_steering` verifies them once, when a planner is made, and raises a typed error naming
@@ -90,6 +91,19 @@ class ClosedFormSteering(Steering, Protocol):
     def trajectory(self, x0, lam, tf: float, t) -> tuple[np.ndarray, np.ndarray]: ...
 
     def poly(self, x0, lam, tf: float) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@runtime_checkable
+class CompiledSteering(ClosedFormSteering, Protocol):
+    """A closed form with compiled batch loops (the generated `Model` on its ctypes backend,
+    or a route that hands on some of them): ``batch_function(name)`` is the address and
+    output widths of ``kr_batch_<name>``, or None when that loop is not compiled;
+    ``manifest["functions"][name]`` its signature. The C kernels (`kinorrt.kernels`,
+    `kinorrt.planners.kernels`) run only on such a route."""
+    manifest: dict
+    poly_degrees: tuple
+
+    def batch_function(self, name: str) -> tuple[int, list[int]] | None: ...
 
 
 _STEERING_FIELDS = ("n", "m", "sampled", "free", "kinds", "R")

@@ -206,12 +206,11 @@ def test_choose_kernel_calls_back_for_undecided_edges_and_reraises(monkeypatch):
     assert a.checker.counts["rejected_state_bound"] > 0
     monkeypatch.setenv("KINORRT_KERNELS", "1")
     p = make()
-    ch = p.checker
 
     def boom(*a):
         raise RuntimeError("boom")
     from types import SimpleNamespace       # only the call back from C fails
-    p.choose_kernel._planner = SimpleNamespace(_poly_valid=boom, counts=p.counts, checker=ch)
+    p.choose_kernel.edges = SimpleNamespace(poly_valid=boom)
     with pytest.raises(RuntimeError, match="boom") as info:
         p.solve(Budget(nodes=150))
     assert any(e.name == "choose" for e in info.traceback)

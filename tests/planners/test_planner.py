@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from kinorrt.world.geometry import Sphere, World
+from kinorrt.world.nearest import NearestIndex
 from kinorrt.planners.core import make_planner
 from kinorrt.planners.goal import GoalEdges
 from kinorrt.problem.load import Goal, Problem
@@ -236,17 +237,24 @@ def test_fake_shrinking_radius_and_bad_args():
     p = fake_planner("kino", 0, shrinking_radius=True, gamma=5.0)
     p.solve(Budget(nodes=200))
     assert p.near_radius() < 2.0
-    with pytest.raises(ValueError, match="unknown planner"):
+    from kinorrt.errors import UsageError
+    with pytest.raises(UsageError, match="^planner: unknown planner 'rrt'"):
         make_planner("rrt", SingleIntegrator(), fake_problem(), np.random.default_rng(0))
-    with pytest.raises(TypeError, match="Generator"):
+    with pytest.raises(UsageError, match="^rng: .*Generator, got int"):
         make_planner("kino", SingleIntegrator(), fake_problem(), 0)
-    with pytest.raises(TypeError, match="Budget"):
+    with pytest.raises(UsageError, match="^budget: .*Budget, got int"):
         fake_planner("kino", 0).solve(10)
-    from kinorrt.errors import ProblemError
     four = SingleIntegrator()
     four.n = 4
-    with pytest.raises(ProblemError, match="4 states"):
+    with pytest.raises(UsageError, match="^model: .*4 states"):
         make_planner("kino", four, fake_problem(), np.random.default_rng(0))
+
+    class Shifted(NearestIndex):            # ids out of step with the tree's nodes
+        def add(self, z):
+            return super().add(z) + 1
+    with pytest.raises(UsageError, match="^index: returned id 1 for the root"):
+        make_planner("kino", SingleIntegrator(), fake_problem(), np.random.default_rng(0),
+                     index=Shifted(2)).solve(Budget(nodes=10))
 
 
 # ---------------------------------------------------------------- real steering and geometry
