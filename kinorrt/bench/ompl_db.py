@@ -14,7 +14,8 @@ Tables (see ``shared/ompl_benchmark_db.md``):
 - ``plannerConfigs``: planner name (optionally prefixed, e.g. ``control_kino``), settings as
   JSON text.
 - ``runs``: id, experimentid, plannerid, then OMPL's run properties (time, memory, status,
-  solved, ...), our own (cost, time_cost, seed, ...) and one column per planner counter,
+  solved, ...), our own (cost, time_cost, seed, stopped_by: the limit that ended the run,
+  ...) and one column per planner counter,
   added on first sight (``ALTER TABLE``), like OMPL's per-planner properties.
 - ``progress``: (runid, time) primary key, best_cost, iterations, nodes: one row every
   ``progress_interval`` seconds, like OMPL's ``timeBetweenUpdates`` (see
@@ -66,7 +67,7 @@ RUN_COLUMNS = (  # after id, experimentid, plannerid
     ("approximate_solution", "BOOLEAN"), ("best_cost", "REAL"), ("cost", "REAL"),
     ("time_cost", "REAL"), ("solution_duration", "REAL"), ("solution_segments", "INTEGER"),
     ("graph_states", "INTEGER"), ("iterations", "INTEGER"), ("seed", "INTEGER"),
-    ("run_key", "TEXT UNIQUE"), ("error", "TEXT"))
+    ("run_key", "TEXT UNIQUE"), ("error", "TEXT"), ("stopped_by", "TEXT"))
 PROGRESS_COLUMNS = (("best_cost", "REAL"), ("iterations", "INTEGER"), ("nodes", "INTEGER"))
 
 _SCHEMA = f"""
@@ -134,6 +135,10 @@ class BenchmarkDB:
                     "INSERT OR IGNORE INTO enums (name, value, description) "
                     "VALUES ('status', ?, ?)", list(enumerate(STATUS_NAMES)))
             self._run_cols = {r[1] for r in self.conn.execute("PRAGMA table_info(runs)")}
+            if "stopped_by" not in self._run_cols:     # a database from before the column
+                with self.conn:
+                    self.conn.execute("ALTER TABLE runs ADD COLUMN stopped_by TEXT")
+                self._run_cols.add("stopped_by")
         except (OSError, sqlite3.Error) as exc:
             if self.conn is not None:
                 self.conn.close()
@@ -252,7 +257,7 @@ class BenchmarkDB:
                     int(record.approximate), _num(record.best_cost), _num(record.cost),
                     _num(record.time_cost), _num(record.solution_duration),
                     record.solution_segments, record.graph_states, record.iterations,
-                    spec.seed, spec.key, record.error]
+                    spec.seed, spec.key, record.error, record.stopped_by]
             vals += [v if isinstance(v, (bool, int)) else _num(v) for v in extra.values()]
             rid = self.conn.execute(
                 f"INSERT INTO runs ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})",
@@ -269,7 +274,8 @@ class BenchmarkDB:
 
 CSV_FIXED = ("campaign", "problem", "model", "budget", "planner", "seed", "status",
              "status_name", "solved", "cost", "best_cost", "time_cost", "time", "memory",
-             "graph_states", "iterations", "solution_duration", "solution_segments", "error")
+             "graph_states", "iterations", "solution_duration", "solution_segments", "error",
+             "stopped_by")
 
 
 def export_csv(db_path: str | os.PathLike, csv_path: str | os.PathLike) -> int:
@@ -279,11 +285,14 @@ def export_csv(db_path: str | os.PathLike, csv_path: str | os.PathLike) -> int:
     conn = sqlite3.connect(os.fspath(db_path))
     try:
         known = {n for n, _ in RUN_COLUMNS} | {"id", "experimentid", "plannerid"}
-        counters = [r[1] for r in conn.execute("PRAGMA table_info(runs)") if r[1] not in known]
+        cols = [r[1] for r in conn.execute("PRAGMA table_info(runs)")]
+        counters = [c for c in cols if c not in known]
+        stopped = "r.stopped_by" if "stopped_by" in cols else "NULL"   # older databases
         rows = conn.execute(
             "SELECT k.campaign, k.problem, k.model, k.budget, p.name, r.seed, r.status, "
             "en.description, r.solved, r.cost, r.best_cost, r.time_cost, r.time, r.memory, "
-            "r.graph_states, r.iterations, r.solution_duration, r.solution_segments, r.error"
+            "r.graph_states, r.iterations, r.solution_duration, r.solution_segments, r.error, "
+            + stopped
             + "".join(f", r.{c}" for c in counters) +
             " FROM runs r JOIN kinorrt_experiments k ON r.experimentid = k.experimentid "
             "JOIN plannerConfigs p ON r.plannerid = p.id "

@@ -77,6 +77,7 @@ class RunRecord:
     counters: dict[str, int | float] = field(default_factory=dict)
     progress: tuple[tuple, ...] = ()
     error: str | None = None
+    stopped_by: str | None = None       # Result.stopped_by: the limit that ended the run
     settings: dict[str, Any] = field(default_factory=dict)
     problem_info: dict[str, Any] = field(default_factory=dict)
 
@@ -161,7 +162,7 @@ def record_from_result(result, spec: RunSpec, problem=None, settings: dict | Non
         counters={k: v for k, v in sorted(counts.items()) if isinstance(v, (int, float))},
         progress=progress_rows(result.history, result.elapsed, result.nodes, result.iterations,
                                spec.progress_interval, samples),
-        settings=settings or {}, problem_info=info)
+        stopped_by=result.stopped_by or None, settings=settings or {}, problem_info=info)
 
 
 @lru_cache(maxsize=8)

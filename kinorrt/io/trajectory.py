@@ -12,6 +12,8 @@ JSON format (keys sorted; ``null`` stands for an infinite cost, i.e. no solution
       "planner": "kino", "seed": 0,
       "nodes": 2000, "iterations": 2450, "elapsed": 2.1,
       "counts": {"steer_calls": ...},
+      "stopped_by": {"reason": "nodes", "detail": "..."} | null,  # what ended solve()
+                          # (kinorrt.planners.termination); null: it never ran (bad start)
       "history": [[elapsed_s, nodes, best_cost | null], ...],
       "edges": [{"x0": [..n], "x1": [..n], "tf": 1.2, "cost": 3.4, "kind": "pff",
                  "lam": [..n], "penalty": 0.0, "t0": 0.0,     # t0: edge start time
@@ -168,6 +170,8 @@ def trajectory_dict(result, model, problem=None, dt_max: float = DT_MAX, budget=
         "counts": {k: (v if isinstance(v, int) else _num(v))
                    for k, v in sorted(result.counts.items())},
         "history": [[float(t), int(nn), _num(c)] for t, nn, c in result.history],
+        "stopped_by": {"reason": result.stopped_by, "detail": result.stop_detail}
+        if result.stopped_by else None,
         "edges": edges,
         "samples": {"dt_max": dt_max, "t": _list(s["t"]), "x": _list(s["x"]),
                     "u": _list(s["u"]), "edge": np.asarray(s["edge"], int).tolist()},

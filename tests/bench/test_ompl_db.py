@@ -145,3 +145,32 @@ def test_csv_is_tidy(db, tmp_path):
     assert {r["status_name"] for r in rows} == {"Exact solution"}
     assert len({(r["problem"], r["planner"], r["seed"], r["budget"]) for r in rows}) == 24
     assert path.with_suffix(".csv").is_file()        # run_campaign wrote one beside the DB
+
+
+def test_stopped_by_column_and_csv(tmp_path):
+    """Real runs record the limit that ended them (Result.stopped_by) in runs.stopped_by and
+    the CSV; a database from before the column gets it when opened again."""
+    c = parse_campaign({"name": "stop", "planners": ["kino"], "seeds": [0],
+                        "problems": [{"problem": "di2d"}],
+                        "budgets": [{"nodes": 40}, {"iterations": 30}],
+                        "options": {"executor": "inline"}}, text="")
+    path = tmp_path / "stop.db"
+    s = run_campaign(c, db_path=str(path), progress=False)
+    assert (s.total, s.done, s.crashed) == (2, 2, 0)
+    conn = sqlite3.connect(path)
+    got = dict(conn.execute("SELECT e.budget, r.stopped_by FROM runs r "
+                            "JOIN experiments e ON r.experimentid = e.id").fetchall())
+    assert sorted(got.values()) == ["iterations", "nodes"]
+    assert ("stopped_by", "TEXT") in cols(conn, "runs")
+    out = tmp_path / "stop.csv"
+    assert export_csv(path, out) == 2
+    with open(out, newline="") as f:
+        assert sorted(r["stopped_by"] for r in csv.DictReader(f)) == ["iterations", "nodes"]
+    with conn:
+        conn.execute("ALTER TABLE runs DROP COLUMN stopped_by")   # an older database
+    assert export_csv(path, out) == 2                               # exports it, empty
+    with open(out, newline="") as f:
+        assert [r["stopped_by"] for r in csv.DictReader(f)] == ["", ""]
+    BenchmarkDB(str(path)).close()
+    assert "stopped_by" in dict(cols(conn, "runs"))
+    conn.close()

@@ -82,6 +82,20 @@ def test_samples_dense_and_continuous(tmp_path):
     np.testing.assert_allclose(u[k], [0.5, -0.5])
 
 
+def test_stopped_by(tmp_path):
+    """What ended solve() (Result.stopped_by / stop_detail) is one key; null when unset."""
+    import dataclasses
+    out = tmp_path / "stop.json"
+    res = dataclasses.replace(make_result(), stopped_by="stall",
+                              stop_detail="no new node in 500 iterations (obstacles)")
+    write_trajectory(out, res, FakeModel(), FakeProblem())
+    assert json.loads(out.read_text())["stopped_by"] == {
+        "reason": "stall", "detail": "no new node in 500 iterations (obstacles)"}
+    assert read_trajectory(out)["stopped_by"]["reason"] == "stall"
+    write_trajectory(out, make_result(), FakeModel(), FakeProblem())
+    assert json.loads(out.read_text())["stopped_by"] is None
+
+
 def test_no_solution_round_trip(tmp_path):
     out = tmp_path / "none.json"
     write_trajectory(out, make_result(solved=False), FakeModel(), FakeProblem())
