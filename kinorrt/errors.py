@@ -6,12 +6,6 @@ class KinorrtError(Exception):
     """Base of all kinorrt errors."""
 
 
-class SpecError(KinorrtError, ValueError):
-    """A model spec is malformed or describes an unusable model."""
-
-    def __init__(self, field: str, message: str):
-        self.field, self.detail = field, message
-        super().__init__(f"{field}: {message}")
 
 
 class ArtifactError(KinorrtError, RuntimeError):
@@ -30,20 +24,21 @@ class CacheError(BuildError):
     """The compile cache (``KINORRT_CACHE``) cannot be used: not a folder, not writable."""
 
 
-class ProblemError(KinorrtError, ValueError):
-    """A problem file is malformed or inconsistent with its model."""
-
-    def __init__(self, field: str, message: str):
-        self.field, self.detail = field, message
-        super().__init__(f"{field}: {message}")
-
-
 class _FieldError(KinorrtError, ValueError):
-    """A bad value of one named field (an argument, a setting, a flag)."""
+    """A bad value of one named field (a spec or problem entry, an argument, a setting, a
+    flag): ``field`` names it, ``detail`` says what was expected and what was given."""
 
     def __init__(self, field: str, message: str):
         self.field, self.detail = field, message
         super().__init__(f"{field}: {message}")
+
+
+class SpecError(_FieldError):
+    """A model spec is malformed or describes an unusable model."""
+
+
+class ProblemError(_FieldError):
+    """A problem file is malformed or inconsistent with its model."""
 
 
 class SettingsError(_FieldError):

@@ -131,6 +131,39 @@ def _box_face(p, lo, hi):
     return (i - d, 1) if i >= d else (i, -1)
 
 
+def _state_bounds(opti, x, bounded, slo, shi) -> None:
+    """The finite state bounds ``slo``/``shi`` of the components ``bounded`` on the point x."""
+    for i in bounded:
+        if np.isfinite(slo[i]):
+            opti.subject_to(x[int(i)] >= slo[i])
+        if np.isfinite(shi[i]):
+            opti.subject_to(x[int(i)] <= shi[i])
+
+
+def _inputs_and_goal(opti, X, U, T, model, problem) -> None:
+    """The finite input bounds on every interval, the goal region at the last knot (box
+    tolerances and the goal ball) and a positive duration T."""
+    N = U.shape[1]
+    ulo, uhi = np.asarray(problem.input_lower, float), np.asarray(problem.input_upper, float)
+    for j in range(model.m):
+        if np.isfinite(ulo[j]):
+            opti.subject_to(U[j, :] >= ulo[j])
+        if np.isfinite(uhi[j]):
+            opti.subject_to(U[j, :] <= uhi[j])
+    g, tol = problem.goal.state, problem.goal.tolerance
+    for i in range(model.n):
+        if tol[i] == 0:
+            opti.subject_to(X[i, N] == g[i])
+        elif np.isfinite(tol[i]):     # shrunk so that ipopt's feasibility tolerance stays in
+            inner = tol[i] - 1e-6 * max(1.0, tol[i])
+            opti.subject_to(opti.bounded(g[i] - inner, X[i, N], g[i] + inner))
+    r = float(getattr(problem.goal, "radius", 0.0))
+    if r > 0:                          # the goal ball, shrunk like the box tolerances
+        inner = r - 1e-6 * max(1.0, r)
+        opti.subject_to(sum((X[i, N] - g[i]) ** 2 for i in problem.goal.ball) <= inner ** 2)
+    opti.subject_to(T >= 1e-3)
+
+
 def _solve(model, problem, X0, U0, T0, margin, max_iter=MAX_ITER):
     """One ipopt solve from the guess (X0, U0, T0); returns (X, U, h, status)."""
     world, pos = problem.world, np.asarray(problem.position, int)
@@ -162,29 +195,8 @@ def _solve(model, problem, X0, U0, T0, margin, max_iter=MAX_ITER):
             face = hi[axis] + r + margin if side > 0 else lo[axis] - r - margin
             opti.subject_to(side * (p[axis] - face) >= 0)
         opti.subject_to(opti.bounded(dlo, p, dhi))
-        for i in bounded:
-            if np.isfinite(slo[i]):
-                opti.subject_to(x[int(i)] >= slo[i])
-            if np.isfinite(shi[i]):
-                opti.subject_to(x[int(i)] <= shi[i])
-    ulo, uhi = np.asarray(problem.input_lower, float), np.asarray(problem.input_upper, float)
-    for j in range(model.m):
-        if np.isfinite(ulo[j]):
-            opti.subject_to(U[j, :] >= ulo[j])
-        if np.isfinite(uhi[j]):
-            opti.subject_to(U[j, :] <= uhi[j])
-    g, tol = problem.goal.state, problem.goal.tolerance
-    for i in range(n):
-        if tol[i] == 0:
-            opti.subject_to(X[i, N] == g[i])
-        elif np.isfinite(tol[i]):     # shrunk so that ipopt's feasibility tolerance stays in
-            inner = tol[i] - 1e-6 * max(1.0, tol[i])
-            opti.subject_to(opti.bounded(g[i] - inner, X[i, N], g[i] + inner))
-    r = float(getattr(problem.goal, "radius", 0.0))
-    if r > 0:                          # the goal ball, shrunk like the box tolerances
-        inner = r - 1e-6 * max(1.0, r)
-        opti.subject_to(sum((X[i, N] - g[i]) ** 2 for i in problem.goal.ball) <= inner ** 2)
-    opti.subject_to(T >= 1e-3)
+        _state_bounds(opti, x, bounded, slo, shi)
+    _inputs_and_goal(opti, X, U, T, model, problem)
     opti.set_initial(X, X0.T)
     opti.set_initial(U, U0.T)
     opti.set_initial(T, T0)
@@ -336,25 +348,8 @@ class RouteNlp:
                 f = faces[:, q * nb + b]
                 opti.subject_to(ca.dot(f[:d], p) - f[d] >= 0)
             opti.subject_to(opti.bounded(world.lower, p, world.upper))
-            for i in bounded:
-                if np.isfinite(slo[i]):
-                    opti.subject_to(x[int(i)] >= slo[i])
-                if np.isfinite(shi[i]):
-                    opti.subject_to(x[int(i)] <= shi[i])
-        ulo, uhi = np.asarray(problem.input_lower, float), np.asarray(problem.input_upper, float)
-        for j in range(model.m):
-            if np.isfinite(ulo[j]):
-                opti.subject_to(U[j, :] >= ulo[j])
-            if np.isfinite(uhi[j]):
-                opti.subject_to(U[j, :] <= uhi[j])
-        g, tol = problem.goal.state, problem.goal.tolerance
-        for i in range(n):
-            if tol[i] == 0:
-                opti.subject_to(X[i, N] == g[i])
-            elif np.isfinite(tol[i]):
-                inner = tol[i] - 1e-6 * max(1.0, tol[i])
-                opti.subject_to(opti.bounded(g[i] - inner, X[i, N], g[i] + inner))
-        opti.subject_to(T >= 1e-3)
+            _state_bounds(opti, x, bounded, slo, shi)
+        _inputs_and_goal(opti, X, U, T, model, problem)
         opti.solver("ipopt", {"print_time": False},
                     {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": 1e-10,
                      "acceptable_tol": 1e-8, "constr_viol_tol": 1e-10})
