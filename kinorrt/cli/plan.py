@@ -153,7 +153,7 @@ def summary(problem, result) -> str:
             f"status {result.status.name}  cost {cost}  duration {dur}  nodes {result.nodes}"
             f"  iterations {result.iterations}  time {result.elapsed:.3g} s" + _nlp_line(result)
             + (f"\nended by {result.stopped_by}: {result.stop_detail}"
-               if getattr(result, "stopped_by", "") else "")
+               if result.stopped_by else "")
             + failure_summary(result))
 
 

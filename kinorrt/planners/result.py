@@ -43,7 +43,7 @@ def build_result(planner, status: Status) -> Result:
         cost = float(tree.cost[b] + goal.cost[b])
     counts = dict(planner.counts)
     counts[Count.GOAL_CHECKS] = goal.checks
-    for k, v in getattr(planner.checker, "counts", {}).items():
+    for k, v in planner.checker.counts.items():
         counts[f"checker_{k}"] = v
     n = tree.n
     return Result(status=status, planner=planner.name, seed=_seed_of(planner.rng), cost=cost,

@@ -43,7 +43,7 @@ REASONS = {
 def rejection_counts(planner) -> dict[str, float]:
     """The rejection counters of a planner now (planner counts and its checker's)."""
     out = {k: planner.counts.get(k, 0) for k in CAUSES if not k.startswith("checker_")}
-    for k, v in getattr(getattr(planner, "checker", None), "counts", {}).items():
+    for k, v in planner.checker.counts.items():
         if f"checker_{k}" in CAUSES:
             out[f"checker_{k}"] = v
     return out
