@@ -7,12 +7,36 @@ models are stateless between calls, so sharing them cannot couple tests); `di2d`
 are the two most used, `di_model` the 2-D double integrator alone."""
 from __future__ import annotations
 
+import sqlite3
 from functools import lru_cache
 
 import pytest
 
+from kinorrt.bench.campaign import parse_campaign, run_campaign
 from kinorrt.problem.load import load_problem
 from kinorrt.steering.model import load_model
+
+
+@pytest.fixture()
+def one_campaign_run(tmp_path):
+    """run(planner, seconds, interval): one inline campaign run of ``planner`` on di2d with
+    a time budget, checked done and not crashed; returns the database's connection (rows as
+    sqlite3.Row), closed after the test."""
+    conns = []
+
+    def run(planner: str, seconds: float, interval: float) -> sqlite3.Connection:
+        c = parse_campaign({"planners": [planner], "seeds": [0], "problems": ["di2d"],
+                            "budgets": [{"time": seconds}],
+                            "options": {"executor": "inline", "progress_interval": interval}})
+        s = run_campaign(c, db_path=str(tmp_path / "o.db"), progress=False)
+        assert (s.done, s.crashed) == (1, 0), s.first_error
+        conn = sqlite3.connect(tmp_path / "o.db")
+        conn.row_factory = sqlite3.Row
+        conns.append(conn)
+        return conn
+    yield run
+    for conn in conns:
+        conn.close()
 
 
 @pytest.fixture(scope="session")

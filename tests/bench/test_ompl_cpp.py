@@ -2,7 +2,6 @@
 libompl-dev and g++ are installed, SST and RRT planning di2d and the bounded rectangle world
 with solutions that pass an independent check."""
 import math
-import sqlite3
 
 import numpy as np
 import pytest
@@ -130,18 +129,10 @@ def test_cpp_sst_respects_bounds_in_the_rect_world():
 
 
 @needs_cpp
-def test_cpp_peer_in_a_campaign(tmp_path):
-    from kinorrt.bench.campaign import parse_campaign, run_campaign
-    c = parse_campaign({"planners": ["ompl-cpp-rrt"], "seeds": [0], "problems": ["di2d"],
-                        "budgets": [{"time": 3.0}],
-                        "options": {"executor": "inline", "progress_interval": 0.1}})
-    s = run_campaign(c, db_path=str(tmp_path / "o.db"), progress=False)
-    assert (s.done, s.crashed) == (1, 0), s.first_error
-    conn = sqlite3.connect(tmp_path / "o.db")
-    conn.row_factory = sqlite3.Row
+def test_cpp_peer_in_a_campaign(one_campaign_run):
+    conn = one_campaign_run("ompl-cpp-rrt", 3.0, 0.1)
     r = conn.execute("SELECT * FROM runs").fetchone()
     assert r["status"] == 6 and r["solved"] == 1 and r["cost"] > r["time_cost"] > 0
     assert r["exact_invalid_segments"] == 0 and r["solutions_checked"] >= 1
     cfg = conn.execute("SELECT name, settings FROM plannerConfigs").fetchone()
     assert cfg["name"] == "ompl-cpp-rrt" and "C++ RRT (OMPL 1.5)" in cfg["settings"]
-    conn.close()

@@ -124,21 +124,11 @@ def test_ompl_rrt_on_dynobench_respects_bounds():
 
 
 @needs_ompl
-def test_ompl_peer_in_a_campaign(tmp_path):
-    import sqlite3
-
-    from kinorrt.bench.campaign import parse_campaign, run_campaign
-    c = parse_campaign({"planners": ["ompl-rrt"], "seeds": [0], "problems": ["di2d"],
-                        "budgets": [{"time": 1.5}],
-                        "options": {"executor": "inline", "progress_interval": 0.25}})
-    s = run_campaign(c, db_path=str(tmp_path / "o.db"), progress=False)
-    assert (s.done, s.crashed) == (1, 0), s.first_error
-    conn = sqlite3.connect(tmp_path / "o.db")
-    conn.row_factory = sqlite3.Row
+def test_ompl_peer_in_a_campaign(one_campaign_run):
+    conn = one_campaign_run("ompl-rrt", 1.5, 0.25)
     r = conn.execute("SELECT * FROM runs").fetchone()
     assert r["status"] == 6 and r["solved"] == 1 and r["cost"] > r["time_cost"] > 0
     assert r["clipped_segments"] >= 0 and r["correct_solution"] in (0, 1)
     assert r["ompl_cost"] > 0 and r["graph_states"] > 1
     cfg = conn.execute("SELECT name, settings FROM plannerConfigs").fetchone()
     assert cfg["name"] == "ompl-rrt" and '"ompl_planner": "RRT"' in cfg["settings"]
-    conn.close()
