@@ -158,9 +158,9 @@ def test_stopped_by_column_and_csv(tmp_path):
     s = run_campaign(c, db_path=str(path), progress=False)
     assert (s.total, s.done, s.crashed) == (2, 2, 0)
     conn = sqlite3.connect(path)
-    got = dict(conn.execute("SELECT e.budget, r.stopped_by FROM runs r "
-                            "JOIN experiments e ON r.experimentid = e.id").fetchall())
-    assert sorted(got.values()) == ["iterations", "nodes"]
+    got = dict(conn.execute("SELECT k.budget, r.stopped_by FROM runs r JOIN "
+                            "kinorrt_experiments k ON r.experimentid = k.experimentid"))
+    assert got == {"nodes=40": "nodes", "iterations=30": "iterations"}
     assert ("stopped_by", "TEXT") in cols(conn, "runs")
     out = tmp_path / "stop.csv"
     assert export_csv(path, out) == 2
