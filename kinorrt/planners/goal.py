@@ -50,8 +50,8 @@ class GoalEdges:
         # nodes can land inside the region only if it has volume in the sampled subspace
         self.region = bool(np.all(self.tol[sampled] > 0))
         self._state_list, self._tol_list = self.state.tolist(), self.tol.tolist()
-        self._ball = [(i, self._state_list[i]) for i in getattr(goal, "ball", ())]
-        self._r2 = float(getattr(goal, "radius", 0.0)) ** 2
+        self._ball = [(i, self._state_list[i]) for i in goal.ball]
+        self._r2 = float(goal.radius) ** 2
         self._free_state = self.state[self.free]
         self.best_cost = math.inf
         self.best_node = -1

@@ -455,7 +455,7 @@ def test_fused_cost_bound_matches_the_general_path(model_name):
     n, d = m.n, len(m.sampled)
     for rows in (m.sampled, np.arange(n)):
         cb = CostBound.for_model(m, rows)
-        assert cb._a is not None
+        assert cb.chain is not None
         general = copy.copy(cb)
         general._a = None
         for K in (1, 7, 3000):
