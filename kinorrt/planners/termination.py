@@ -40,6 +40,12 @@ REASONS = {
 }
 
 
+# The stall's rejection causes are counted from this many iterations after the last new node
+# (reading the counters at every new node cost 5% of a solve): the dominant cause over the
+# rest of the stall window.
+SNAPSHOT_AFTER = 64
+
+
 def rejection_counts(planner) -> dict[str, float]:
     """The rejection counters of a planner now (planner counts and its checker's)."""
     out = {k: planner.counts.get(k, 0) for k in CAUSES if not k.startswith("checker_")}
@@ -69,9 +75,10 @@ class Termination:
         p = self.planner
         n = p.tree.n
         if n != self._nodes:
-            self._nodes, self._since = n, it
-            if self.stall is not None:
-                self._counts = rejection_counts(p)
+            self._nodes, self._since, self._counts = n, it, None
+        if self._counts is None and self.stall is not None \
+                and it - self._since >= min(SNAPSHOT_AFTER, self.stall // 2):
+            self._counts = rejection_counts(p)   # baseline of the stall's rejection causes
         if self.it_limit is not None and it >= self.it_limit:
             self.reason = "iterations"
         elif self.node_limit is not None and n >= self.node_limit:
@@ -93,7 +100,8 @@ class Termination:
         if self.reason != "stall":
             return REASONS.get(self.reason, self.reason)
         now = rejection_counts(self.planner)
-        grown = {k: now.get(k, 0) - self._counts.get(k, 0) for k in now}
+        base = self._counts or {}
+        grown = {k: now.get(k, 0) - base.get(k, 0) for k in now}
         if any(grown[k] > 0 for k in grown if k.startswith("checker_")):
             grown.pop("edges_rejected", None)       # the sum of the checker's causes
         top = sorted((k for k in grown if grown[k] > 0), key=lambda k: (-grown[k], k))[:3]
