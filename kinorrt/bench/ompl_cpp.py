@@ -26,7 +26,6 @@ import hashlib
 import json
 import math
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -40,7 +39,7 @@ from kinorrt.errors import BuildError, UsageError
 from kinorrt.problem.load import load_problem
 from kinorrt.result import Result, Status
 from kinorrt.settings import Budget
-from kinorrt.steering.artifacts import cache_dir
+from kinorrt.steering.artifacts import cache_dir, find_tool
 from kinorrt.steering.model import load_model
 from kinorrt.world.geometry import EdgeChecker
 
@@ -70,10 +69,8 @@ class OmplCppUnavailable(OmplError):
 
 
 def compiler() -> str | None:
-    for cand in (os.environ.get("CXX"), "g++", "c++"):
-        if cand and shutil.which(cand):
-            return shutil.which(cand)
-    return None
+    """The C++ compiler: $CXX, g++ or c++."""
+    return find_tool("CXX", "g++", "c++")
 
 
 def build() -> Path:

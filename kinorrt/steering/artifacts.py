@@ -178,11 +178,18 @@ def _verify_signatures(folder: Path, doc: dict, regen: str) -> None:
                             f"`{regen}`")
 
 
-def compiler() -> str | None:
-    for cand in (os.environ.get("CC"), "cc", "gcc"):
+def find_tool(env: str, *names: str) -> str | None:
+    """The path of the program named by environment variable ``env``, else of the first of
+    ``names`` on PATH (None when there is none)."""
+    for cand in (os.environ.get(env), *names):
         if cand and shutil.which(cand):
             return shutil.which(cand)
     return None
+
+
+def compiler() -> str | None:
+    """The C compiler: $CC, cc or gcc."""
+    return find_tool("CC", "cc", "gcc")
 
 
 def cache_dir() -> Path:
