@@ -11,6 +11,7 @@ import ctypes
 
 import numpy as np
 
+from kinorrt.errors import ArtifactError
 from kinorrt.kernels import layout
 from kinorrt.kernels.build import arr
 from kinorrt.kernels.edge import EdgeKernel
@@ -91,7 +92,7 @@ class ChooseCall:
         if j < 0:
             if j == FAILED:
                 err, self._error = self._error, None
-                raise err if err is not None else RuntimeError(
+                raise err if err is not None else ArtifactError(
                     "ChooseParent kernel: a generated steering function failed (or memory "
                     "ran out)")
             return None
@@ -147,7 +148,7 @@ class RewireCall:
                          j, small, safety, g, self._sel_ptr, self._res_ptr, self._cap,
                          self.counts.ptr)
         if m == FAILED:
-            raise RuntimeError("Rewire kernel: the generated fixed steering failed (or memory "
+            raise ArtifactError("Rewire kernel: the generated fixed steering failed (or memory "
                                "ran out)")
         sel = self._sel[:m].copy()
         rows = m + (goal is not None)

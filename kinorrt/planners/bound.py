@@ -19,6 +19,7 @@ all candidates of a node; the planner result is unchanged (tested against no pru
 """
 from __future__ import annotations
 
+import copy
 import math
 from typing import NamedTuple
 
@@ -142,6 +143,13 @@ class CostBound:
         if self._a is None:
             return None
         return IntegratorChain(self._a, self._ax, self._cc, self._g1inv)
+
+    def general(self) -> "CostBound":
+        """A copy that always takes the general path (a Gramian solve per candidate), even
+        for a chain of integrators: the reference the fused bound is tested against."""
+        out = copy.copy(self)
+        out._a = None
+        return out
 
     @classmethod
     def for_model(cls, model: ClosedFormSteering, rows):

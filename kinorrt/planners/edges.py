@@ -6,8 +6,7 @@ nilpotent models (through `kinorrt.kernels.EdgeKernel` when it is enabled), else
 sampling of `model.trajectory` every SAMPLED_DT seconds (``checker.sampled_valid``, which
 inflates obstacles by speed x half the step; the speed bound is proven by
 `kinorrt.world.geometry.linear_speed_bound` from the state-costate system, so an accepted
-edge is valid; SPEED_MARGIN times the sampled maximum, a heuristic, only for a model
-without R). Edges the model refuses to propagate (NaN: unstable growth) are rejected.
+edge is valid). Edges the model refuses to propagate (NaN: unstable growth) are rejected.
 """
 from __future__ import annotations
 
@@ -21,7 +20,6 @@ from kinorrt.steering.protocol import KIND_CODE, SteerKind
 from kinorrt.world.geometry import linear_speed_bound
 
 SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
-SPEED_MARGIN = 1.5     # sampled checks: bound on the centre speed = 1.5 x the sampled maximum
 
 
 class ClosedFormEdges:
@@ -33,6 +31,7 @@ class ClosedFormEdges:
         self.position = np.asarray(position)
         self.edge_kernel = edge_kernel
         self.nilpotent = bool(model.nilpotent)
+        self._brb = None       # B R^-1 B^T of the speed bound (non-nilpotent models)
 
     # ---------------------------------------------------------------- steering
     def steer(self, kind, x0, target):
@@ -80,22 +79,12 @@ class ClosedFormEdges:
 
     def speed_bound(self, x, u, t, lam, tf) -> float:
         """Proven bound of the centre speed within half a step of each sample
-        (`kinorrt.world.geometry.linear_speed_bound`, from the state-costate system); the
-        heuristic SPEED_MARGIN times the sampled maximum for a model without R."""
+        (`kinorrt.world.geometry.linear_speed_bound`, from the state-costate system)."""
         m = self.model
-        if hasattr(m, "R"):
-            BRB = m.B @ np.linalg.solve(m.R, m.B.T)
-            return linear_speed_bound(m.A, BRB, m.c, t, x, np.asarray(lam, float), tf,
-                                      np.asarray(self.position))
-        return SPEED_MARGIN * self.speed(x, u, t)
-
-    def speed(self, x, u, t) -> float:
-        """Largest speed of the robot centre at the samples, from the dynamics
-        (p' = A_p x + B_p u + c_p)."""
-        pos = self.position
-        m = self.model
-        pdot = x @ m.A[pos].T + u @ m.B[pos].T + m.c[pos]
-        return float(np.max(np.linalg.norm(pdot, axis=1))) if len(pdot) else 0.0
+        if self._brb is None:
+            self._brb = m.B @ np.linalg.solve(m.R, m.B.T)
+        return linear_speed_bound(m.A, self._brb, m.c, t, x, np.asarray(lam, float), tf,
+                                  self.position)
 
     # ---------------------------------------------------------------- EdgeSolver
     def accept_parent(self, kind, x0, x, b, q):

@@ -426,7 +426,8 @@ class RouteRefine:
             goal.grow(tree.cap)
             z = xb[self.sampled]
             if self.index.add(z) != i:
-                raise RuntimeError(f"NearestIndex out of step with tree node {i}")
+                raise UsageError("index", f"out of step with tree node {i}: expected a "
+                                          "NearestIndex numbering its points in order")
             self.nodes.added(i, z)
             self.counts[Count.REFINE_NODES] += 1
             self.connect(i, tree.states[i], z, empty, np.zeros((0, tree.dim)), np.zeros(0),

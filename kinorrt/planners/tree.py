@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from kinorrt.errors import UsageError
 from kinorrt.steering.protocol import SteerKind
 
 KINDS = tuple(SteerKind)       # ``kind[i]`` is the code of the edge's `SteerKind`
@@ -171,7 +172,8 @@ class Tree:
             out.append(int(i))
             i = self.parent[i]
             if len(out) > self.n:
-                raise RuntimeError("tree has a cycle")
+                raise UsageError("parent", f"node {out[0]}'s parents form a cycle: expected "
+                                           "a tree (set_edge to a descendant?)")
         return out[::-1]
 
     def max_cost_error(self) -> float:

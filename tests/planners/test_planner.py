@@ -446,8 +446,6 @@ def test_fused_cost_bound_matches_the_general_path(model_name):
     """The fused homogeneous bound (chains of integrators) equals the general one (per
     candidate Gramian solve) up to rounding, for a shared start, a shared target and
     per-candidate rows; large batches (row-blocked products) included."""
-    import copy
-
     from kinorrt.planners.bound import CostBound
     from kinorrt.steering.model import load_model
     m = load_model(model_name)
@@ -456,8 +454,8 @@ def test_fused_cost_bound_matches_the_general_path(model_name):
     for rows in (m.sampled, np.arange(n)):
         cb = CostBound.for_model(m, rows)
         assert cb.chain is not None
-        general = copy.copy(cb)
-        general._a = None
+        general = cb.general()
+        assert general.chain is None
         for K in (1, 7, 3000):
             x0, x1 = rng.uniform(-1, 1, (K, n)), rng.uniform(-1, 1, (K, n))
             x0[:, :d], x1[:, :d] = rng.uniform(0, 3, (K, d)), rng.uniform(0, 3, (K, d))
