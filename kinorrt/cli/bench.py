@@ -1,9 +1,9 @@
 """`kinorrt bench TARGET ...`: micro-benchmarks and benchmark campaigns.
 
-TARGET is ``steer``, ``nlp``, ``planner``, ``geometry``, ``refine`` or ``delayed`` (the
-modules kinorrt.bench.<target>, each with its own options), ``report`` (figures and tables
-from a campaign database, kinorrt.bench.report), or a campaign file (TOML, see
-kinorrt.bench.campaign)::
+TARGET is ``steer``, ``nlp``, ``planner``, ``geometry``, ``refine``, ``delayed`` or
+``fingerprint`` (the modules kinorrt.bench.<target>, each with its own options), ``report``
+(figures and tables from a campaign database, kinorrt.bench.report), or a campaign file
+(TOML, see kinorrt.bench.campaign)::
 
     kinorrt bench campaigns/paper.toml --workers 2 --resume
     kinorrt bench campaigns/paper.toml --executor dask --address tcp://scheduler:8786
@@ -20,13 +20,13 @@ from kinorrt.flags import positive_int
 MODULES = {"steer": "kinorrt.bench.steer", "nlp": "kinorrt.bench.nlp",
            "planner": "kinorrt.bench.planner", "report": "kinorrt.bench.report",
            "geometry": "kinorrt.bench.geometry", "refine": "kinorrt.bench.refine",
-           "delayed": "kinorrt.bench.delayed"}
+           "delayed": "kinorrt.bench.delayed", "fingerprint": "kinorrt.bench.fingerprint"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = __doc__.splitlines()[0]
     parser.add_argument("target", help="steer | nlp | planner | geometry | refine | delayed | "
-                                       "report | CAMPAIGN.toml")
+                                       "fingerprint | report | CAMPAIGN.toml")
     parser.add_argument("rest", nargs=argparse.REMAINDER,
                         help="options of the target (see `kinorrt bench TARGET --help`)")
 
