@@ -16,6 +16,7 @@ from kinorrt.kernels import layout
 from kinorrt.kernels.build import arr
 from kinorrt.kernels.edge import EdgeKernel
 from kinorrt.kernels.exact import ExactKernel
+from kinorrt.steering.carray import address
 
 _EDGE_CB = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_longlong, layout._D, ctypes.c_double)
 FAILED = -2                 # a kernel's result when a called function or memory failed
@@ -83,11 +84,11 @@ class ChooseCall:
         self._x0 = x0
         if self.delayed:
             tf = arr(tf)
-            j = self._fn(self._pp, len(x0), x0.ctypes.data, target.ctypes.data,
-                         c0.ctypes.data, tf.ctypes.data, self._out_ptr, self.counts.ptr)
+            j = self._fn(self._pp, len(x0), address(x0), address(target), address(c0),
+                         address(tf), self._out_ptr, self.counts.ptr)
         else:
-            j = self._fn(self._pp, len(x0), x0.ctypes.data, target.ctypes.data,
-                         c0.ctypes.data, chunk, safety, self._out_ptr, self.counts.ptr)
+            j = self._fn(self._pp, len(x0), address(x0), address(target), address(c0),
+                         chunk, safety, self._out_ptr, self.counts.ptr)
         self._x0 = None
         if j < 0:
             if j == FAILED:
@@ -137,14 +138,14 @@ class RewireCall:
         if K + 1 > self._cap:
             self._grow(2 * (K + 1))
         x0, c0, start = arr(x0), arr(c0), arr(start)
-        g = None if goal is None else goal.ctypes.data
+        g = None if goal is None else address(goal)
         if self.delayed:
             dist = arr(dist)
-            m = self._fn(self._pp, K, x0.ctypes.data, start.ctypes.data, c0.ctypes.data, ci,
-                         j, dist.ctypes.data, speed, min_tf, g, goal_dist, self._sel_ptr,
+            m = self._fn(self._pp, K, address(x0), address(start), address(c0), ci,
+                         j, address(dist), speed, min_tf, g, goal_dist, self._sel_ptr,
                          self._res_ptr, self._cap, self._tf_ptr, self.counts.ptr)
         else:
-            m = self._fn(self._pp, K, x0.ctypes.data, start.ctypes.data, c0.ctypes.data, ci,
+            m = self._fn(self._pp, K, address(x0), address(start), address(c0), ci,
                          j, small, safety, g, self._sel_ptr, self._res_ptr, self._cap,
                          self.counts.ptr)
         if m == FAILED:

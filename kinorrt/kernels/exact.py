@@ -10,6 +10,7 @@ import numpy as np
 
 from kinorrt.kernels import layout
 from kinorrt.kernels.build import Pinned, arr, enabled, library
+from kinorrt.steering.carray import address
 
 
 @dataclass(frozen=True)
@@ -62,16 +63,16 @@ class ExactKernel:
         target = arr(target)
         K = len(x0) if x0.ndim == 2 else len(target)
         out = np.empty((self.N1, K))
-        if self._lib.kr_exact_h(self.address, K, x0.ctypes.data,
-                                x0.shape[1] if x0.ndim == 2 else 0, target.ctypes.data,
-                                target.shape[1] if target.ndim == 2 else 0, out.ctypes.data):
+        if self._lib.kr_exact_h(self.address, K, address(x0),
+                                x0.shape[1] if x0.ndim == 2 else 0, address(target),
+                                target.shape[1] if target.ndim == 2 else 0, address(out)):
             raise MemoryError("kr_exact_h: out of memory")
         return out
 
     def estimate(self, h) -> np.ndarray:
         h = arr(h)
         out = np.empty(h.shape[1])
-        self._lib.kr_exact_est(self.address, h.shape[1], h.ctypes.data, out.ctypes.data)
+        self._lib.kr_exact_est(self.address, h.shape[1], address(h), address(out))
         return out
 
     def keep(self, h, rows, slack, safety) -> np.ndarray:
@@ -84,7 +85,7 @@ class ExactKernel:
         rp = None
         if rows is not None:
             rows = arr(rows, np.int64)
-            rp = rows.ctypes.data
-        self._lib.kr_exact_keep(self.address, K, h.ctypes.data, h.shape[1], rp,
-                                slack.ctypes.data, safety, out.ctypes.data)
+            rp = address(rows)
+        self._lib.kr_exact_keep(self.address, K, address(h), h.shape[1], rp,
+                                address(slack), safety, address(out))
         return out.view(bool)

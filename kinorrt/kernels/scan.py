@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from kinorrt.kernels.build import arr, enabled, library
+from kinorrt.steering.carray import address
 
 
 def within_scan():
@@ -14,14 +15,14 @@ def within_scan():
     if lib is None:
         return None
     fn = lib.kr_within
-    buf = [np.empty(1024, dtype=np.int64)]
+    first = np.empty(1024, dtype=np.int64)
+    buf = [first, address(first)]
 
     def scan(X, lo, hi, q, r2):
         if buf[0].shape[0] < hi - lo:
-            buf[0] = np.empty(2 * (hi - lo), dtype=np.int64)
-        out = buf[0]
+            grown = np.empty(2 * (hi - lo), dtype=np.int64)
+            buf[:] = grown, address(grown)
         q = arr(q)
-        c = fn(X.ctypes.data, X.shape[1], X.shape[0], lo, hi, q.ctypes.data, r2,
-               out.ctypes.data)
-        return out[:c].copy()
+        c = fn(address(X), X.shape[1], X.shape[0], lo, hi, address(q), r2, buf[1])
+        return buf[0][:c].copy()
     return scan

@@ -40,6 +40,7 @@ def bounded_speed(avg_speed: float, A, position, state_lower, state_upper) -> fl
 class OptimalArrival:
     optimal = True
     uses_bounds = True
+    on_growth = False
 
     def steer(self, edges, kind, x0, target, dist):
         return edges.steer(kind, x0, target)
@@ -57,6 +58,7 @@ class OptimalArrival:
 class HeuristicArrival:
     optimal = False
     uses_bounds = False
+    on_growth = True
 
     def __init__(self, avg_speed: float, update_every: int, update):
         self.speed = float(avg_speed)

@@ -205,6 +205,7 @@ class Planner:
         else:
             self.arrival = OptimalArrival()
         self.delayed = not self.arrival.optimal
+        self._on_growth = self.arrival.on_growth
         self.bound_parent = self.bound_rewire = None
         # fixed-time evaluations are cheaper than the bound; costs on f are not bounded
         if self.arrival.uses_bounds and not (self.nlp is not None and self.nlp.every):
@@ -342,7 +343,8 @@ class Planner:
         i = self.solver.add_node(space.node_state(xnew, found.batch, found.row), found,
                                  int(cand[j]), self.parent_kind, xnew, self.arrival.optimal)
         state = tree.states[i]
-        self.goal.grow(tree.cap)
+        if self.goal.cap < tree.cap:
+            self.goal.grow(tree.cap)
         id_ = self.index.add(znew)
         if id_ != i:
             raise UsageError("index", f"returned id {id_} for tree node {i}; expected a "
@@ -356,7 +358,8 @@ class Planner:
         self.connect(i, state, znew, cand[sel], x0[sel],
                      None if dist is None or self.arrival.optimal else dist[sel], c0[sel],
                      rows)
-        self.arrival.grown(tree.n)
+        if self._on_growth:
+            self.arrival.grown(tree.n)
         if anytime is not None:
             anytime.iteration_end()
 

@@ -89,6 +89,7 @@ class SampleSpace(Protocol):
 class ArrivalTime(Protocol):
     optimal: bool
     uses_bounds: bool
+    on_growth: bool          # whether `grown` does anything (the loop skips the call if not)
 
     def steer(self, edges, kind: str, x0, target, dist): ...
 

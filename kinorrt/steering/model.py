@@ -16,6 +16,7 @@ import numpy as np
 
 from kinorrt.steering import artifacts, walk
 from kinorrt.errors import ArtifactError, CacheError, UsageError
+from kinorrt.steering.carray import address
 from kinorrt.steering.protocol import SteerKind
 
 _WARNED = {"no_compiler": False, "cache": False}
@@ -55,7 +56,7 @@ class _Compiled:
         """Pointers to the per-output blocks (K * width doubles each) of one buffer."""
         offs, acc = [], 0
         for w in widths:
-            offs.append(buf.ctypes.data + acc * buf.itemsize)
+            offs.append(address(buf) + acc * buf.itemsize)
             acc += K * w
         return self._ptr[len(widths)](*offs)
 
@@ -84,7 +85,7 @@ class _Compiled:
         else:
             widths = self.widths[name]
             buf = np.empty(K * sum(widths))
-            pin = self._ptr[len(inputs)](*[a.ctypes.data for a in inputs])
+            pin = self._ptr[len(inputs)](*[address(a) for a in inputs])
             if self.fns[name](K, pin, self._out_pointers(buf, widths, K)):
                 raise ArtifactError(f"generated function {name} failed (returned nonzero)")
         outs, off = [], 0
