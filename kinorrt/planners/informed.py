@@ -57,8 +57,11 @@ GAMMA_FACTOR = 1.1     # gamma above the Karaman-Frazzoli threshold
 DRAWS = 4              # informed samples drawn per batch
 TRIES = 32             # ... batches before the last draw is used anyway
 REGROW = 1.5           # refine again only after the tree grew this much
+OTHER_REGROW = 1.25    # ... and another route than the best's
 IMPROVED = 0.01        # ... and the best cost fell by this fraction below the last refined
-INTERVALS = 15         # refinement intervals per order of the chains of integrators
+INTERVALS = 15         # refinement intervals per order of the chains of integrators ...
+BOX_INTERVALS = 30     # ... in worlds of boxes only (one plane per box and interval: finer
+MAX_INTERVALS = 60     # intervals round corners closer); at most this many
 REFINE_FROM = 200      # the first refinement waits for a tree this large
 MAX_ITER = 100         # ipopt iterations per refinement (verified either way)
 TRIES_PER_ROUTE = 4    # margins tried per refinement, from the last one that worked
@@ -298,11 +301,13 @@ class RouteRefine:
         self.connect, self.nodes, self.counts = connect, nodes, counts
         self.sampled = np.asarray(sampled, dtype=np.int64)
         self.enabled = bool(model.nilpotent)     # the transcription is exact for nilpotent A
+        per = BOX_INTERVALS if len(problem.world._sc) == 0 else INTERVALS
         self.intervals = int(intervals) if intervals is not None else \
-            INTERVALS * _nilpotency(model) if self.enabled else 0
+            min(MAX_INTERVALS, per * _nilpotency(model)) if self.enabled else 0
         self.refined_at = math.inf      # the best cost last refined
         self.next_n = REFINE_FROM
         self.next_other = REFINE_FROM   # ... and of another route than the best's
+        self.again = False              # refine the best route again at once (box planes)
         self.margin = 0                 # the first margin tried: the last one that worked
         self.tried = []                 # other routes refined: (sampled points, cost)
         self.diagonal = float(np.linalg.norm(np.asarray(problem.world.upper, float) -
@@ -317,9 +322,9 @@ class RouteRefine:
 
     def iteration_end(self) -> None:
         goal, tree = self.goal, self.tree
-        if not self.enabled or goal.best_node < 0 or tree.n < self.next_n:
+        if not self.enabled or goal.best_node < 0 or (tree.n < self.next_n and not self.again):
             return
-        improved = goal.best_cost < self.refined_at * (1.0 - IMPROVED)
+        improved = self.again or goal.best_cost < self.refined_at * (1.0 - IMPROVED)
         if not improved and tree.n < self.next_other:
             return
         t0 = time.perf_counter()
@@ -329,7 +334,7 @@ class RouteRefine:
             return
         node = goal.best_node if improved else self._other()
         if node is None:
-            self.next_other = int(math.ceil(tree.n * REGROW))
+            self.next_other = int(math.ceil(tree.n * OTHER_REGROW))
             return
         c = self.counts
         c[Count.REFINE_RUNS] += 1
@@ -346,12 +351,16 @@ class RouteRefine:
             self.margin = margins.index(r.margin)
         else:          # the next refinement starts from the largest margin tried
             self.margin = min(self.margin + TRIES_PER_ROUTE - 1, len(margins) - 1)
+        self.again = False
         if r.valid and r.cost < best:
             c[Count.REFINE_KEPT] += 1
             self._feed(r.X, r.h)
+            # box planes chosen from the refined route itself may let it round corners closer
+            self.again = self.nlp.boxes and r.cost < best * (1.0 - IMPROVED)
         if improved:
             self.refined_at = goal.best_cost
-        self.next_n = self.next_other = int(math.ceil(tree.n * REGROW))
+        self.next_n = int(math.ceil(tree.n * REGROW))
+        self.next_other = int(math.ceil(tree.n * OTHER_REGROW))
         self.last_seconds = time.perf_counter() - t0
         c[Count.REFINE_SECONDS] += self.last_seconds
 
@@ -405,9 +414,14 @@ class RouteRefine:
 
     def _feed(self, X, h: float) -> None:
         """Add the knots X[k] as a chain of fixed edges from the root, SEGMENTS of them
-        (halved where an edge is invalid; the chain stops where one knot interval is)."""
+        (halved where an edge is invalid; the chain stops where one knot interval is). The
+        last knot's exact goal components (verified within GOAL_EXACT) are set to the goal's,
+        so that the chain's last node lies in the goal region (its edge is checked as any)."""
         tree, goal = self.tree, self.goal
         N = len(X) - 1
+        exact = np.asarray(self.problem.goal.tolerance) == 0
+        X = np.array(X, dtype=float)
+        X[-1, exact] = np.asarray(self.problem.goal.state, float)[exact]
         stride = max(1, N // SEGMENTS)
         prev, k = 0, 0
         empty = np.zeros(0, dtype=np.int64)

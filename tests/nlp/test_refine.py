@@ -41,7 +41,11 @@ def independent_check(model, problem, r: rf.Refined):
         assert np.abs(x - r.X[k + 1]).max() < 1e-6, k
         dense = sol.sol(np.linspace(0, r.h, 41)).T[:, pos]
         for ob in world.obstacles:
-            clear = np.linalg.norm(dense - ob.center, axis=1) - ob.radius - world.robot_radius
+            if hasattr(ob, "center"):
+                clear = np.linalg.norm(dense - ob.center, axis=1) - ob.radius
+            else:
+                clear = np.linalg.norm(dense - np.clip(dense, ob.lo, ob.hi), axis=1)
+            clear = clear - world.robot_radius
             assert (clear >= -world.tol).all(), k
         assert ((dense >= world.lower - world.tol) & (dense <= world.upper + world.tol)).all()
         energy += quad(lambda t: u @ R @ u, 0, r.h)[0]
@@ -124,3 +128,49 @@ def test_bad_input_names_the_field(di2d, tmp_path):
     bad.write_text("not toml = = ")
     with pytest.raises(ProblemError, match="routes"):
         load_routes(bad)
+
+
+def test_bernstein_certificates_bound_the_polynomials():
+    """The Bernstein coefficients of a piece of [0, 1] (and of a product) have the
+    polynomial's end values at their ends and enclose its values (convex hull)."""
+    rng = np.random.default_rng(0)
+    for q in (1, 2, 4):
+        a, b = rng.normal(size=q + 1), rng.normal(size=q + 1)
+        for t0, t1 in ((0.0, 1.0), (0.0, 0.5), (0.5, 1.0), (0.2, 0.7)):
+            M = rf.bernstein_matrix(q, t0, t1)
+            ca_, cb = M @ a, M @ b
+            t = np.linspace(t0, t1, 201)
+            pa, pb = np.polyval(a[::-1], t), np.polyval(b[::-1], t)
+            assert ca_[0] == pytest.approx(pa[0]) and ca_[-1] == pytest.approx(pa[-1])
+            assert ca_.min() - 1e-12 <= pa.min() and pa.max() <= ca_.max() + 1e-12
+            prod = np.einsum("kij,i,j->k", rf.product_weights(q), ca_, cb)
+            assert prod[0] == pytest.approx(pa[0] * pb[0])
+            assert prod.min() - 1e-12 <= (pa * pb).min() and \
+                (pa * pb).max() <= prod.max() + 1e-12
+    n = rf.plane_normals(3)
+    assert n.shape == (26, 3) and np.allclose(np.linalg.norm(n, axis=1), 1)
+
+
+@pytest.mark.parametrize("name, intervals", [("di2d_rect_bounded", 30), ("di2d", 30)])
+def test_route_nlp_certifies_every_interval(name, intervals):
+    """RouteNlp's constraints certify every interval (boxes by a half-plane per interval,
+    rounding corners; spheres by Bernstein coefficients of the squared distance), so the
+    refinement verifies at the first margin where sampled constraints cut corners; the
+    result passes the independent check and is cheaper than the planner's path."""
+    from kinorrt.problem.load import load_problem
+    problem = load_problem(name)
+    model = load_model(problem.model)
+    res = make_planner("kino", model, problem, np.random.default_rng(0)).solve(
+        Budget(nodes=1500))
+    assert res.solved
+    nlp = rf.RouteNlp(model, problem, intervals, 200)
+    r = nlp.refine(res.path)
+    assert r.valid and r.margin == nlp.margins[0] and r.cost < 0.95 * res.cost
+    X0, U0, T0, G = nlp.guess(res.path)
+    assert G.shape == (intervals, 5, 2)
+    np.testing.assert_allclose(G[:, 0], X0[:-1, :2], atol=1e-9)
+    if name == "di2d_rect_bounded":
+        assert np.all(np.abs(r.X[:, 2:]) <= 1.5 + 1e-9) and np.all(np.abs(r.U) <= 1.5 + 1e-9)
+        polished = nlp.refine(res.path, polish=2)
+        assert polished.valid and polished.cost <= r.cost
+    independent_check(model, problem, r)
