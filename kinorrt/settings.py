@@ -21,6 +21,9 @@ class PlannerSettings:
     goal_bias: probability of sampling the goal's sampled part instead of a uniform sample.
     avg_speed: the delayed variants' heuristic arrival time is distance / avg_speed.
     update_every: the delayed variants re-solve every edge at its optimal time every N nodes.
+    fallback: the delayed variants steer the ChooseParent candidates at their optimal arrival
+        times when none is valid at the heuristic times (an edge too fast for a state or
+        input bound); off by default (the paper's variants).
     """
     step: float = 4.0
     radius: float = 3.0
@@ -29,6 +32,7 @@ class PlannerSettings:
     goal_bias: float = 0.0
     avg_speed: float = 1.0
     update_every: int = 500
+    fallback: bool = False
 
     def __post_init__(self):
         for f in ("step", "radius", "gamma", "avg_speed"):
@@ -43,8 +47,9 @@ class PlannerSettings:
                 or self.update_every < 1:
             raise SettingsError("planner.update_every", f"expected a positive integer, got "
                                                        f"{self.update_every!r}")
-        if not isinstance(self.shrinking_radius, bool):
-            raise SettingsError("planner.shrinking_radius", "expected true or false")
+        for f in ("shrinking_radius", "fallback"):
+            if not isinstance(getattr(self, f), bool):
+                raise SettingsError(f"planner.{f}", "expected true or false")
 
     @classmethod
     def from_dict(cls, raw: dict, field: str = "planner") -> "PlannerSettings":

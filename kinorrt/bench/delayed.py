@@ -24,12 +24,15 @@ reached (the delayed variants can stall under state bounds: issue 14). Printed p
 route and planner: median wall and CPU milliseconds per node (CPU with its IQR: the steadier
 figure on a shared machine), median best cost with its IQR, solved runs, runs that hit the
 cap; then per pair the speed-up per node (non-delayed CPU time per node / delayed) next to
-the paper's figure, and the cost ratio.
+the paper's figure, and the cost ratio. ``--fallback`` also runs each delayed variant with
+``PlannerSettings.fallback`` (ChooseParent at the optimal times when no candidate is valid at
+the heuristic times), labelled ``+fallback``.
 """
 from __future__ import annotations
 
 import statistics
 import time
+from dataclasses import replace
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -103,26 +106,38 @@ def add_arguments(parser):
                         help="node budget of the numeric route (default 300)")
     parser.add_argument("--cap", type=positive_float, default=60.0,
                         help="time cap per run in seconds (default 60)")
+    parser.add_argument("--fallback", action="store_true",
+                        help="also run the delayed variants with the optimal-time fallback")
+
+
+FALLBACK = "+fallback"
 
 
 def _run(name, model, problem, seed, nodes, cap):
-    planner = make_planner(name, model, problem, np.random.default_rng(seed))
+    settings = None
+    if name.endswith(FALLBACK):
+        name = name[:-len(FALLBACK)]
+        settings = replace(problem.planner, fallback=True)
+    planner = make_planner(name, model, problem, np.random.default_rng(seed),
+                           settings=settings)
     t, c = time.perf_counter(), time.process_time()
     res = planner.solve(Budget(nodes=nodes, time=cap))
     return time.perf_counter() - t, time.process_time() - c, res
 
 
 def measure(problems, routes, seeds, numeric_seeds, nodes=None, numeric_nodes=None,
-            cap=60.0, out=print) -> list[dict]:
+            cap=60.0, out=print, fallback=False) -> list[dict]:
     """Run every problem x route x planner and print the table and the pair ratios."""
+    pairs = PAIRS + (tuple((a, b + FALLBACK) for a, b in PAIRS) if fallback else ())
     with threadpool_limits(limits=1, user_api="blas"):    # idle BLAS threads add CPU time
         return _measure(problems, routes, seeds, numeric_seeds, nodes, numeric_nodes, cap,
-                        out)
+                        out, pairs)
 
 
-def _measure(problems, routes, seeds, numeric_seeds, nodes, numeric_nodes, cap, out):
+def _measure(problems, routes, seeds, numeric_seeds, nodes, numeric_nodes, cap, out,
+             pairs=PAIRS):
     rows = []
-    out(f"{'problem':<18} {'route':<9} {'planner':<20} {'nodes':>6} {'wall ms/node':>12} "
+    out(f"{'problem':<18} {'route':<9} {'planner':<28} {'nodes':>6} {'wall ms/node':>12} "
         f"{'cpu ms/node [IQR]':>24} {'best cost [IQR]':>26} {'solved':>7} {'capped':>6}")
     for pname in problems:
         problem = load_problem(pname)
@@ -134,8 +149,10 @@ def _measure(problems, routes, seeds, numeric_seeds, nodes, numeric_nodes, cap, 
             model = NumericRoute(base) if route == "numeric" else base
             _run("kino", model, problem, 999, 20, cap)                  # warm-up
             stats = {}
-            for a, b in PAIRS:
+            for a, b in pairs:
                 for name in (a, b):
+                    if name in stats:
+                        continue
                     walls, cpus, costs, reached, solved, capped = [], [], [], [], 0, 0
                     for seed in range(k):
                         wall, cpu, res = _run(name, model, problem, seed, n, cap)
@@ -152,13 +169,13 @@ def _measure(problems, routes, seeds, numeric_seeds, nodes, numeric_nodes, cap, 
                                capped=capped, cpu_iqr=_iqr(cpus), cost_iqr=_iqr(costs))
                     rows.append(row)
                     stats[name] = row
-                    out(f"{pname:<18} {route:<9} {name:<20} {row['reached']:>6g} "
+                    out(f"{pname:<18} {route:<9} {name:<28} {row['reached']:>6g} "
                         f"{1e3 * row['wall']:>12.3f} {1e3 * row['cpu']:>8.3f} "
                         f"[{1e3 * row['cpu_iqr'][0]:.3f}, {1e3 * row['cpu_iqr'][1]:.3f}]"
                         f"{'':>2} {row['cost']:>8.3f} [{row['cost_iqr'][0]:.3f}, "
                         f"{row['cost_iqr'][1]:.3f}] {solved:>4}/{k:<2} {capped:>6}")
             paper = PAPER.get(base.name)
-            for a, b in PAIRS:
+            for a, b in pairs:
                 ra, rb = stats[a], stats[b]
                 out(f"  {pname} {route}: {b} per node {ra['cpu'] / rb['cpu']:.2f}x as fast as "
                     f"{a} (CPU; wall {ra['wall'] / rb['wall']:.2f}x), cost {rb['cost']:.3f} vs "
@@ -174,5 +191,5 @@ def _iqr(values):
 
 def run(args) -> int:
     measure(args.problems, args.routes, args.seeds, args.numeric_seeds, args.nodes,
-            args.numeric_nodes, args.cap)
+            args.numeric_nodes, args.cap, fallback=args.fallback)
     return 0

@@ -480,7 +480,7 @@ class RouteNlp:
                                   own[:, None]], axis=1)                 # (N, C+1, d)
             support = np.maximum(nrm * lo, nrm * hi).sum(axis=2) + r     # (N, C+1)
             sep = np.einsum("kcd,kpd->kcp", nrm, G).min(axis=2) - support
-            best = np.argmax(sep, axis=1)
+            best = np.where(sep[:, -1] >= 0, sep.shape[1] - 1, np.argmax(sep, axis=1))
             out[:d, b * N:(b + 1) * N] = nrm[np.arange(N), best].T
             out[d, b * N:(b + 1) * N] = support[np.arange(N), best]
         return out

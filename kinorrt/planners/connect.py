@@ -42,7 +42,8 @@ SMALL = 4              # ... and at most this many candidates are steered at onc
 
 _FIXED, _PFF = SteerKind.FIXED, SteerKind.PFF     # bound once: Enum lookups are slow
 
-__all__ = ["MIN_TF", "STAGE1", "CHUNK", "SMALL", "PlainChoose", "StagedChoose", "ExactChoose",
+__all__ = ["MIN_TF", "STAGE1", "CHUNK", "SMALL", "PlainChoose", "FallbackChoose", "StagedChoose",
+           "ExactChoose",
            "KernelChooseAt", "PrunedRewire", "AllRewire", "KernelRewire", "Connect"]
 
 
@@ -100,6 +101,26 @@ class PlainChoose(_Steered):
 
     def choose(self, c: Candidates) -> ParentChoice | None:
         return self.plain(c)
+
+
+class FallbackChoose:
+    """A delayed variant's ChooseParent with the optional fallback
+    (``PlannerSettings.fallback``): when ``inner`` finds no valid candidate at the heuristic
+    arrival times (an edge that breaks a state or input bound there, say), ``optimal``
+    steers them at their optimal arrival times. The edge is still marked for the delayed
+    update (which re-solves it at the same optimal time and keeps it)."""
+
+    def __init__(self, inner, optimal, counts: dict):
+        self.inner, self.optimal, self.counts = inner, optimal, counts
+        self.needs_dist = inner.needs_dist or optimal.needs_dist
+
+    def choose(self, c: Candidates) -> ParentChoice | None:
+        found = self.inner.choose(c)
+        if found is None:
+            found = self.optimal.choose(c)
+            if found is not None:
+                self.counts[Count.FALLBACK_PARENTS] += 1
+        return found
 
 
 class StagedChoose(_Steered):

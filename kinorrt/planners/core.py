@@ -18,7 +18,9 @@
   replaces the old one only if it is cheaper and valid (collision and bounds), else the
   old edge stays. Costs are then propagated to all descendants. Goal edges are re-solved
   the same way. Under velocity bounds the heuristic speed is lowered to what the bound
-  allows (`kinorrt.planners.arrival.bounded_speed`).
+  allows (`kinorrt.planners.arrival.bounded_speed`); with ``fallback`` set (off by
+  default), ChooseParent steers the candidates at their optimal times when none is valid at
+  the heuristic times (`kinorrt.planners.connect.FallbackChoose`).
 * ``kino-informed`` -- the converging anytime planner (issue 14): Kino-RRT* with informed
   sampling and branch and bound on admissible cost bounds, refinement of each improved
   solution within its route fed back into the tree, and a rewiring radius above the
@@ -74,8 +76,8 @@ from kinorrt.kernels import EdgeKernel
 from kinorrt.planners.arrival import HeuristicArrival, OptimalArrival, bounded_speed
 from kinorrt.planners.bound import CostBound
 from kinorrt.planners.connect import (  # noqa: F401 - STAGE1, SMALL, MIN_TF re-exported
-    MIN_TF, SMALL, STAGE1, AllRewire, Connect, ExactChoose, KernelChooseAt, KernelRewire,
-    PlainChoose, PrunedRewire, StagedChoose)
+    MIN_TF, SMALL, STAGE1, AllRewire, Connect, ExactChoose, FallbackChoose, KernelChooseAt,
+    KernelRewire, PlainChoose, PrunedRewire, StagedChoose)
 from kinorrt.planners.counts import Count, new_counts
 from kinorrt.planners.edges import ClosedFormEdges
 from kinorrt.planners.exact import ExactCost
@@ -166,7 +168,8 @@ class Planner:
             else None
         self.step, self.radius = float(s.step), float(s.radius)
         self.tree = tree = Tree(problem.start, capacity=1024)
-        self.counts = new_counts(nlp is not None, variant.informed)
+        self.counts = new_counts(nlp is not None, variant.informed,
+                                 variant.delayed and s.fallback)
         self.edge_kernel = EdgeKernel.for_planner(self.checker, model)
         self.edges = edges = ClosedFormEdges(model, self.checker, problem.position,
                                              self.counts, tree, self.edge_kernel)
@@ -258,6 +261,9 @@ class Planner:
                                         self.bound_parent, target)
         else:
             self.chooser = PlainChoose(kind, edges, arrival, solver, counts)
+        if not arrival.optimal and self.settings.fallback:
+            self.chooser = FallbackChoose(self.chooser, PlainChoose(
+                kind, edges, OptimalArrival(), solver, counts), counts)
         if prune and rk is not None:
             self.rewirer = KernelRewire(rk, arrival)
         elif prune:

@@ -44,17 +44,22 @@ class Count:
     REFINE_OTHER = "refine_other"          # refinements of another route than the best's
     REFINE_NODES = "refine_nodes"          # refined states fed back into the tree
     REFINE_SECONDS = "refine_seconds"      # float
+    # the delayed variants' optional fallback (``PlannerSettings.fallback``)
+    FALLBACK_PARENTS = "fallback_parents"  # parents found at optimal times, none at heuristic
 
 
 _ALL = tuple(v for k, v in vars(Count).items() if k.isupper())
 PLANNER_COUNTS = _ALL[:_ALL.index(Count.NLP_SOLVES)]
 NLP_COUNTS = _ALL[_ALL.index(Count.NLP_SOLVES):_ALL.index(Count.INFORMED_REJECTED)]
-ANYTIME_COUNTS = _ALL[_ALL.index(Count.INFORMED_REJECTED):]
+ANYTIME_COUNTS = _ALL[_ALL.index(Count.INFORMED_REJECTED):_ALL.index(Count.REFINE_SECONDS) + 1]
+FALLBACK_COUNTS = (Count.FALLBACK_PARENTS,)
 FLOAT_COUNTS = (Count.NLP_SECONDS, Count.REFINE_SECONDS)
 
 
-def new_counts(nlp: bool = False, anytime: bool = False) -> dict[str, int | float]:
+def new_counts(nlp: bool = False, anytime: bool = False,
+               fallback: bool = False) -> dict[str, int | float]:
     """Zeroed counters of a planner, keyed by the plain names: the planner's, then the NLP
-    edges' (``nlp``) and the converging planner's (``anytime``)."""
-    groups = PLANNER_COUNTS + (NLP_COUNTS if nlp else ()) + (ANYTIME_COUNTS if anytime else ())
+    edges' (``nlp``), the converging planner's (``anytime``) and the delayed fallback's."""
+    groups = PLANNER_COUNTS + (NLP_COUNTS if nlp else ()) + \
+        (ANYTIME_COUNTS if anytime else ()) + (FALLBACK_COUNTS if fallback else ())
     return {c: 0.0 if c in FLOAT_COUNTS else 0 for c in groups}

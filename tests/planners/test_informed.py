@@ -193,3 +193,27 @@ def test_delayed_variants_grow_under_velocity_bounds(di2d, name):
     _check_solution(res, bounded, model)
     free = make_planner(name, model, problem, np.random.default_rng(0))
     assert free.arrival.speed == problem.planner.avg_speed
+
+
+def test_delayed_fallback_to_optimal_times():
+    """``fallback``: where no candidate is valid at the heuristic arrival times (the |v| and
+    |u| bounds of the rectangle world), ChooseParent steers them at their optimal times; the
+    tree stays valid and needs fewer iterations. Off (the default), the planner is the
+    paper's variant: no fallback counter, and the same tree as before."""
+    problem = load_problem("di2d_rect_bounded")
+    model = load_model(problem.model)
+    runs = {}
+    for fb in (False, True):
+        p = make_planner("kino-delayed", model, problem, np.random.default_rng(0),
+                         settings=replace(problem.planner, fallback=fb))
+        runs[fb] = (p, p.solve(Budget(nodes=600)))
+    (off, res_off), (on, res_on) = runs[False], runs[True]
+    assert "fallback_parents" not in off.counts and on.counts["fallback_parents"] > 0
+    assert on.counts["no_parent"] < off.counts["no_parent"]
+    assert on.iterations < off.iterations
+    for p, res in runs.values():
+        assert p.tree.max_cost_error() < 1e-9
+        if res.solved:
+            _check_solution(res, problem, model)
+    assert not make_planner("kino-delayed", model, problem,
+                            np.random.default_rng(0)).settings.fallback
