@@ -59,6 +59,9 @@ def add_arguments(parser):
     parser.add_argument("--scale-only", action="store_true", help="only the scale test")
     parser.add_argument("--scale-sizes", type=int_list, default=[1000, 10000, 100000],
                         help="tree sizes of the scale test (default 1000,10000,100000)")
+    parser.add_argument("--scale-planner", choices=("kino", "kino-informed"), default="kino",
+                        help="planner of the scale test (default kino; kino-informed uses "
+                             "its Karaman-Frazzoli radius, not --gamma)")
     parser.add_argument("--gamma", type=positive_float, default=SCALE_GAMMA,
                         help="gamma of the shrinking radius in the scale test (default "
                              f"{SCALE_GAMMA}: below the constant radius 3 from 1,000 nodes "
@@ -159,27 +162,33 @@ def _rss_bytes() -> int:
     return 0
 
 
-def scale(sizes, gamma=None, seed=0, out=print):
-
+def scale(sizes, gamma=None, seed=0, out=print, planner_name="kino"):
+    """The scale test of ``planner_name`` on di2d: ``kino`` with the shrinking radius of
+    ``gamma``; ``kino-informed`` with its own Karaman-Frazzoli radius (``gamma`` unused).
+    Per size: marginal wall and CPU time per node, the radius, steered candidates per node,
+    the best cost, and the cumulative CPU time from the start."""
     problem, model = _load("di2d")
-    settings = replace(problem.planner, shrinking_radius=True,
-                       **({"gamma": gamma} if gamma else {}))
-    planner = make_planner("kino", model, problem, np.random.default_rng(seed),
+    settings = problem.planner if planner_name == "kino-informed" else \
+        replace(problem.planner, shrinking_radius=True, **({"gamma": gamma} if gamma else {}))
+    planner = make_planner(planner_name, model, problem, np.random.default_rng(seed),
                            settings=settings)
     rss0 = _rss_bytes()
     rows = []
+    c_start = time.process_time()
     for n in sorted(sizes):
         lo, hi = int(0.9 * n), int(1.1 * n)
         planner.solve(Budget(nodes=lo))
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         steer0 = planner.counts[Count.CANDIDATES]
         res = planner.solve(Budget(nodes=hi))
-        dt = time.perf_counter() - t
+        dt, dc = time.perf_counter() - t, time.process_time() - c
         per = dt / (hi - lo)
         cand = (planner.counts[Count.CANDIDATES] - steer0) / (hi - lo)
         rows.append((n, per * 1e6, planner.near_radius(), cand, res.cost))
-        out(f"  n = {n:>7}: {per * 1e6:8.1f} us/node   radius {planner.near_radius():.3f}   "
-            f"{cand:6.1f} steered candidates/node   best cost {res.cost:.2f}")
+        out(f"  n = {n:>7}: {per * 1e6:8.1f} us/node ({dc / (hi - lo) * 1e6:.1f} CPU)   "
+            f"radius {planner.near_radius():.3f}   {cand:6.1f} steered candidates/node   "
+            f"best cost {res.cost:.4f}   {time.process_time() - c_start:.1f} CPU-s from the "
+            f"start")
     n = planner.tree.n
     rss = (_rss_bytes() - rss0) / n
     g = planner.goal
@@ -202,6 +211,8 @@ def run(args) -> int:
               f"{'solved':>7} {'steer/n':>8} {'check/n':>8}   paper (time / cost)")
         quality(problems, planners, args.seeds, args.nodes, numpy_too=args.numpy)
     if args.scale or args.scale_only:
-        print(f"scale test: kino on di2d, shrinking radius, gamma {args.gamma}")
-        scale(args.scale_sizes, args.gamma)
+        name = args.scale_planner
+        print(f"scale test: {name} on di2d, " + ("Karaman-Frazzoli radius" if
+              name == "kino-informed" else f"shrinking radius, gamma {args.gamma}"))
+        scale(args.scale_sizes, args.gamma, planner_name=name)
     return 0

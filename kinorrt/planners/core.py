@@ -195,8 +195,10 @@ class Planner:
             self.space = FullSpace(sampler, self.sampled, model.n)
         elif variant.informed:
             bounds = CostBounds(model, edges, problem.start, problem.goal)
+            free = None if self.point_sel is None else \
+                (lambda Z, w=self.world, sel=self.point_sel: w.points_free(Z[:, sel]))
             self.space = InformedSpace(sampler, self.sampled, self.pff_kind, bounds, self.goal,
-                                       self.counts)
+                                       self.counts, free)
             self.radius_policy = KaramanFrazzoliRadius(sampler.lower, sampler.upper, s.radius)
         else:
             self.space = SubspaceSpace(sampler, self.sampled, self.pff_kind)

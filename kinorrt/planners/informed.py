@@ -14,9 +14,11 @@
   at rest); when every non-sampled goal component is free, ``lb_go = 0`` (the infimum:
   coast in). Otherwise ``lb_go = 0`` (still admissible).
 * **Informed sampling** (`InformedSpace`): once a solution of cost c* exists, samples of the
-  sampled subspace are drawn uniformly from the box and kept only when
-  ``lb_come(z) + lb_go(z) < c*`` (a superset of the points through which a cheaper solution
-  can pass), in batches of DRAWS, at most TRIES batches (then the last draw is used).
+  sampled subspace are drawn uniformly from the box and kept only when their positions are
+  free and ``lb_come(z) + lb_go(z) < c*`` (a superset of the points through which a cheaper
+  solution can pass), in batches of DRAWS (both bounds in one steering call each), kept
+  samples buffered and re-tested against the current c* when taken; at most TRIES batches
+  (then a plain draw is used).
   A node's ``lb_go`` is the one its sample was kept with, when Shrink left the sample as is.
 * **Branch and bound** (`BoundedChoose`): a ChooseParent candidate j with
   ``cost(j) + lb_go(z_j) >= c*`` cannot lead to a cheaper solution and is not steered.
@@ -54,8 +56,8 @@ from kinorrt.planners.sampling import SubspaceSpace
 from kinorrt.steering.protocol import SteerKind
 
 GAMMA_FACTOR = 1.1     # gamma above the Karaman-Frazzoli threshold
-DRAWS = 4              # informed samples drawn per batch
-TRIES = 32             # ... batches before the last draw is used anyway
+DRAWS = 64             # informed samples drawn per batch
+TRIES = 8              # ... batches before a plain draw is used anyway
 REGROW = 1.5           # refine again only after the tree grew this much
 OTHER_REGROW = 1.25    # ... and another route than the best's
 IMPROVED = 0.01        # ... and the best cost fell by this fraction below the last refined
@@ -238,31 +240,61 @@ def _nilpotency(model) -> int:
 
 
 class InformedSpace(SubspaceSpace):
-    """Kino-RRT*'s sampled subspace, sampled in the informed set once a solution exists."""
+    """Kino-RRT*'s sampled subspace, sampled in the free informed set once a solution
+    exists: uniform draws from the box in batches of DRAWS, kept when free (``free``: the
+    world's point test of the positions among the sampled components, or None) and when
+    ``lb_come + lb_go < c*``, with both bounds in one steering call per batch; kept samples
+    wait in a buffer and are re-tested against the current c* (it only falls) when taken.
+    After TRIES batches with none kept, the last draw is used anyway."""
 
-    def __init__(self, sampler, sampled, pff_kind, bounds: CostBounds, goal, counts: dict):
+    def __init__(self, sampler, sampled, pff_kind, bounds: CostBounds, goal, counts: dict,
+                 free=None):
         super().__init__(sampler, sampled, pff_kind)
-        self.bounds, self.goal, self.counts = bounds, goal, counts
+        self.bounds, self.goal, self.counts, self.free = bounds, goal, counts, free
         self.last_z, self.last_go = None, 0.0     # the last informed sample and its lb_go
+        self._Z = np.zeros((0, sampler.dim))      # kept samples, their lb sums and lb_go
+        self._lb, self._go = np.zeros(0), np.zeros(0)
+        self._next = 0
+
+    def _take(self, best):
+        Z, lb, k = self._Z, self._lb, self._next
+        while k < len(Z):
+            if lb[k] < best:
+                self._next = k + 1
+                z = Z[k]                    # one object: NodeBounds knows it by identity
+                self.last_z, self.last_go = z, float(self._go[k])
+                return z
+            self.counts[Count.INFORMED_REJECTED] += 1
+            k += 1
+        self._next = k
+        return None
 
     def sample(self):
         best = self.goal.best_cost
         if not math.isfinite(best):
             return super().sample()
+        z = self._take(best)
+        if z is not None:
+            return z, z
         s = self.sampler
         for _ in range(TRIES):
             Z = s.lower + s.width * s.rng.random((DRAWS, s.dim))
-            go = self.bounds.go(Z)
-            ok = (self.bounds.come(Z) + go) < best
-            if ok.any():
-                q = int(np.argmax(ok))
-                self.counts[Count.INFORMED_REJECTED] += q
-                z = Z[q]
-                self.last_z, self.last_go = z, float(go[q])
-                return z, z
-            self.counts[Count.INFORMED_REJECTED] += DRAWS
+            if self.free is not None:
+                ok = self.free(Z)
+                self.counts[Count.SAMPLES_REJECTED] += DRAWS - int(np.count_nonzero(ok))
+                Z = Z[ok]
+            if len(Z):
+                go = self.bounds.go(Z)
+                lb = self.bounds.come(Z) + go
+                keep = lb < best
+                self.counts[Count.INFORMED_REJECTED] += len(Z) - int(np.count_nonzero(keep))
+                self._Z, self._lb, self._go, self._next = Z[keep], lb[keep], go[keep], 0
+                z = self._take(best)
+                if z is not None:
+                    return z, z
         self.counts[Count.INFORMED_EXHAUSTED] += 1
-        self.last_z, self.last_go = Z[0], float(go[0])
+        Z = s.lower + s.width * s.rng.random((1, s.dim))
+        self.last_z, self.last_go = Z[0], float(self.bounds.go(Z)[0])
         return Z[0], Z[0]
 
 

@@ -143,13 +143,13 @@ def test_distance_to_polyline():
 
 
 def test_other_routes_are_refined_too(region):
-    """di2d_region seed 1: the first refined route has a local optimum of 15.57; refining the
-    cheapest solution through another route (another side of the obstacles) reaches the
-    lower one, and the tree then holds it."""
+    """di2d_region seed 5: besides the best route, the cheapest solutions through other
+    routes (other sides of the obstacles) are refined; none of them is kept at a cost
+    below the best, which reaches the best known 13.49."""
     problem, model = region
-    planner = _planner(region, 1)
+    planner = _planner(region, 5)
     res = planner.solve(Budget(nodes=3000))
-    assert res.counts["refine_other"] >= 1
+    assert res.counts["refine_other"] >= 3
     assert res.counts["refine_kept"] >= 2
     assert res.cost < 14.0
     _check_tree(planner, math.inf)
