@@ -5,7 +5,10 @@ within its route (`kinorrt.nlp.refine.refine`); prints the planner cost, the ref
 valid, exactly checked results count) and the ratio. ``--routes FILE``: optimise each
 hand-drawn polyline of a routes file (see ``campaigns/di2d_routes.toml``) with
 `kinorrt.nlp.refine.optimise_route` and print the optima, cheapest first: the lowest of them is
-the best known cost of the problem.
+the best known cost of the problem. ``--certified``: the anytime planner's certified
+transcription (`kinorrt.nlp.refine.RouteNlp`: every interval's constraints certify it; box
+planes per interval) with ``--polish`` re-solves from its own result, instead of `refine`'s
+sampled constraints.
 """
 from __future__ import annotations
 
@@ -18,7 +21,7 @@ import numpy as np
 
 from kinorrt.flags import choice_list, positive_int
 from kinorrt.errors import ProblemError, UsageError
-from kinorrt.nlp.refine import optimise_route, refine
+from kinorrt.nlp.refine import RouteNlp, optimise_route, refine
 from kinorrt.planners import make_planner
 from kinorrt.problem.load import load_problem
 from kinorrt.problem.parse import table
@@ -36,6 +39,11 @@ def add_arguments(parser) -> None:
                         help="zero-order-hold intervals of the transcription (120)")
     parser.add_argument("--routes", default=None,
                         help="a routes file: optimise its polylines instead of planning")
+    parser.add_argument("--certified", action="store_true",
+                        help="the certified transcription of kino-informed (RouteNlp)")
+    parser.add_argument("--polish", type=int, default=10,
+                        help="with --certified: re-solves from the result with its own box "
+                             "planes, kept while valid and cheaper (10)")
 
 
 def load_routes(path) -> tuple[str, list[tuple[str, list]]]:
@@ -80,8 +88,11 @@ def run(args, out=print) -> int:
         return _routes(args, out)
     problem = load_problem(args.problem)
     model = load_model(problem.model)
+    certified = getattr(args, "certified", False)
+    nlp = RouteNlp(model, problem, args.intervals, 1000) if certified else None
     out(f"# {problem.name}: {args.nodes} nodes, seeds 0..{args.seeds - 1}, "
-        f"{args.intervals} intervals")
+        f"{args.intervals} intervals" + (f", certified, polish {args.polish}" if certified
+                                         else ""))
     out(f"{'planner':<20} {'seed':>4} {'planned':>10} {'refined':>10} {'ratio':>7}")
     for name in args.planners:
         planned, refined = [], []
@@ -91,7 +102,8 @@ def run(args, out=print) -> int:
             if not res.solved:
                 out(f"{name:<20} {seed:>4} {'-':>10}")
                 continue
-            r = refine(res.path, model, problem, args.intervals)
+            r = nlp.refine(res.path, polish=args.polish) if certified else \
+                refine(res.path, model, problem, args.intervals)
             best = min(res.cost, r.cost) if r.valid else res.cost
             planned.append(res.cost)
             refined.append(best)

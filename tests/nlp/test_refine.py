@@ -174,3 +174,15 @@ def test_route_nlp_certifies_every_interval(name, intervals):
         polished = nlp.refine(res.path, polish=2)
         assert polished.valid and polished.cost <= r.cost
     independent_check(model, problem, r)
+
+
+def test_bench_refine_certified():
+    """`kinorrt bench refine --certified`: the planner's path refined by RouteNlp (valid,
+    cheaper) on the rectangle world."""
+    lines = []
+    args = SimpleNamespace(routes=None, problem="di2d_rect_bounded", planners=["kino"],
+                           nodes=800, seeds=1, intervals=30, certified=True, polish=1)
+    assert run(args, out=lines.append) == 0
+    assert "certified, polish 1" in lines[0]
+    planned, refined, ratio = (float(v) for v in lines[2].split()[2:5])
+    assert "invalid" not in lines[2] and refined < 0.95 * planned
