@@ -43,6 +43,15 @@ def int_list(text: str) -> list[int]:
             f"expected comma-separated positive integers, got {text!r}") from None
 
 
+def float_list(text: str) -> list[float]:
+    """Comma-separated positive numbers, e.g. 1,3,10."""
+    try:
+        return [positive_float(t) for t in csv_list(text)]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated positive numbers, got {text!r}") from None
+
+
 def csv_list(text: str) -> list[str]:
     """A non-empty comma-separated list of names."""
     items = [t.strip() for t in text.split(",") if t.strip()]

@@ -7,6 +7,12 @@ may be shared: CPU time is the steadier figure), median best cost,
 solved runs, median steer calls and collision checks per node. The paper's figures
 (MATLAB, i5-8250U) are printed beside them.
 
+Anytime cost against CPU time (``--cpu-marks 1,3,10``): each planner grown in chunks of
+CHUNK iterations (iteration budgets: no time gating, deterministic for a seed) until its
+process CPU time passes each mark; prints the median [IQR] best cost at every mark, the
+nodes, and the wall / CPU ratio the runs got (on a shared machine a wall-clock budget is
+worth a fraction of a core; CPU time is the steadier figure).
+
 Scale test (``--scale``): Kino-RRT* on di2d with the shrinking radius; one run grown to the
 largest size, timing windows [0.9 n, 1.1 n] around each size n, so "time per node" is the
 marginal cost of a node when the tree has about n nodes. Memory per node: growth of the
@@ -23,8 +29,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from kinorrt.flags import (choice_list, csv_list, int_list, positive_float,
-                               positive_int)
+from kinorrt.flags import (choice_list, csv_list, float_list, int_list, positive_float,
+                           positive_int)
 from kinorrt.planners import make_planner
 from kinorrt.planners.counts import Count
 from kinorrt.problem.load import load_problem
@@ -55,6 +61,10 @@ def add_arguments(parser):
                         help="also run every seed on the numpy paths (KINORRT_KERNELS=0): "
                              "their time, the speed-up of the compiled kernels, and whether "
                              "the results are identical")
+    parser.add_argument("--cpu-marks", type=float_list, default=None,
+                        help="instead of the quality table: best cost at these process CPU "
+                             "times in seconds (e.g. 1,3,10), planners grown in chunks of "
+                             f"{CHUNK} iterations")
     parser.add_argument("--scale", action="store_true", help="also run the scale test")
     parser.add_argument("--scale-only", action="store_true", help="only the scale test")
     parser.add_argument("--scale-sizes", type=int_list, default=[1000, 10000, 100000],
@@ -146,6 +156,38 @@ def quality(problems, planners, seeds, nodes=None, out=print, numpy_too=False):
     return rows
 
 
+CHUNK = 100
+
+
+def cpu_anytime(problems, planners, seeds, marks, out=print):
+    """Best cost at process-CPU-time ``marks`` (seconds), median [IQR] over ``seeds``."""
+    marks = sorted(marks)
+    out(f"{'problem':<18} {'planner':<14} " + " ".join(f"{f'{m:g} CPU-s':>24}" for m in marks)
+        + f" {'nodes':>7} {'wall/CPU':>8}")
+    rows = {}
+    for pname in problems:
+        problem, model = _load(pname)
+        for name in planners:
+            costs, nodes, ratio = [[] for _ in marks], [], []
+            for seed in range(seeds):
+                planner = make_planner(name, model, problem, np.random.default_rng(seed))
+                c0, w0 = time.process_time(), time.perf_counter()
+                for k, mark in enumerate(marks):
+                    while time.process_time() - c0 < mark:
+                        planner.solve(Budget(iterations=CHUNK))
+                    costs[k].append(planner.goal.best_cost)
+                nodes.append(planner.tree.n)
+                ratio.append((time.perf_counter() - w0) / max(time.process_time() - c0, 1e-9))
+            rows[(pname, name)] = costs
+            cells = []
+            for cs in costs:
+                q = np.quantile(np.asarray(cs), [0.25, 0.5, 0.75], method="inverted_cdf")
+                cells.append(f"{q[1]:.4g} [{q[0]:.4g}, {q[2]:.4g}]")
+            out(f"{pname:<18} {name:<14} " + " ".join(f"{c:>24}" for c in cells) +
+                f" {statistics.median(nodes):>7g} {statistics.median(ratio):>8.2f}")
+    return rows
+
+
 def _fmt_row(r):
     return (f"{r[0]:<10} {r[1]:<20} {r[2]:>6} {r[3]:>9.3f} {r[4]:>8.3f} {r[5]:>10.2f} "
             f"{r[6]:>7} {r[7]:>8.2f} {r[8]:>8.2f}   {r[9]}")
@@ -205,7 +247,9 @@ def scale(sizes, gamma=None, seed=0, out=print, planner_name="kino"):
 
 def run(args) -> int:
     problems, planners = args.problems, args.planners
-    if not args.scale_only:
+    if getattr(args, "cpu_marks", None):
+        cpu_anytime(problems, planners, args.seeds, args.cpu_marks)
+    elif not args.scale_only:
         print(f"{'problem':<10} {'planner':<20} {'nodes':>6} {'wall(s)':>9} {'cpu(s)':>8} "
               f"{'best cost':>10} "
               f"{'solved':>7} {'steer/n':>8} {'check/n':>8}   paper (time / cost)")

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from math import comb
 from dataclasses import dataclass
 
 import casadi as ca
@@ -316,7 +317,6 @@ def bernstein_matrix(q: int, t0: float = 0.0, t1: float = 1.0) -> np.ndarray:
     """M (q+1, q+1): the Bernstein coefficients of degree q on the piece [t0, t1] of
     [0, 1] of the polynomial with ascending power coefficients a (in tau in [0, 1]) are
     ``M @ a``."""
-    from math import comb
     P = np.zeros((q + 1, q + 1))              # a' = P a: powers of sigma, tau = t0 + w sigma
     w = t1 - t0
     for j in range(q + 1):
@@ -330,7 +330,6 @@ def bernstein_matrix(q: int, t0: float = 0.0, t1: float = 1.0) -> np.ndarray:
 def product_weights(q: int) -> np.ndarray:
     """W (2q+1, q+1, q+1): the Bernstein coefficients of degree 2q of a product of two
     degree-q polynomials with Bernstein coefficients b, c are ``sum_ij W[k, i, j] b_i c_j``."""
-    from math import comb
     W = np.zeros((2 * q + 1, q + 1, q + 1))
     for i in range(q + 1):
         for j in range(q + 1):

@@ -243,6 +243,7 @@ class Planner:
         self._t0 = None
         self._status = None
         self._started = False
+        self._report = False      # a new best since the last progress call: report it now
 
     def _assemble(self) -> None:
         """The ChooseParent and Rewire parts for the current ``prune``."""
@@ -305,6 +306,7 @@ class Planner:
     def _improved(self):
         now = self.elapsed + (time.perf_counter() - self._t0 if self._t0 else 0.0)
         self.history.append((now, self.tree.n, self.goal.best_cost))
+        self._report = True
 
     # ---------------------------------------------------------------- one iteration
     def _iterate(self):
@@ -387,7 +389,8 @@ class Planner:
 
     def solve(self, budget: Budget, progress=None) -> Result:
         """Grow the tree until the first budget limit; ``progress(iterations, nodes,
-        best_cost)`` is called every few iterations when given."""
+        best_cost)`` is called every PROGRESS_EVERY iterations and after each new best, when
+        given."""
         if not isinstance(budget, Budget):
             raise UsageError("budget", f"expected a kinorrt.settings.Budget, got "
                                        f"{type(budget).__name__}")
@@ -417,7 +420,8 @@ class Planner:
         while not term.check(it):
             self._iterate()
             it += 1
-            if progress is not None and it % PROGRESS_EVERY == 0:
+            if progress is not None and (it % PROGRESS_EVERY == 0 or self._report):
+                self._report = False
                 progress(self.iterations, tree.n, goal.best_cost)
         self.arrival.finish()
         for k in (self.choose_kernel, self.rewire_kernel):

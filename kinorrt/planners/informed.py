@@ -344,17 +344,26 @@ class RouteRefine:
         self.tried = []                 # other routes refined: (sampled points, cost)
         self.diagonal = float(np.linalg.norm(np.asarray(problem.world.upper, float) -
                                              np.asarray(problem.world.lower, float)))
-        self.nlp = None                 # the prebuilt transcription, on first use
+        self.nlp = None                 # the prebuilt transcription
         self.deadline = math.inf        # of the current solve (time budgets): no refinement
         self.last_seconds = 0.0         # that would likely overrun it, nor more than SHARE
         self.started = 0.0              # of the time since the planner's first solve
+        self.seen = math.inf            # the best cost at the last iteration_end
+        if self.enabled:                # built with the planner (setup, like the steering)
+            from kinorrt.nlp.refine import RouteNlp     # LAZY: casadi, kino-informed only
+            self.nlp = RouteNlp.cached(model, problem, self.intervals, MAX_ITER)
 
     def added(self, i: int, z) -> None:
         self.nodes.added(i, z)
 
     def iteration_end(self) -> None:
         goal, tree = self.goal, self.tree
-        if not self.enabled or goal.best_node < 0 or (tree.n < self.next_n and not self.again):
+        if not self.enabled or goal.best_node < 0:
+            return
+        if goal.best_cost != self.seen:     # a new best: reported (progress) before refining
+            self.seen = goal.best_cost
+            return
+        if tree.n < self.next_n and not self.again:
             return
         improved = self.again or goal.best_cost < self.refined_at * (1.0 - IMPROVED)
         if not improved and tree.n < self.next_other:
@@ -373,9 +382,6 @@ class RouteRefine:
         if not improved:
             c[Count.REFINE_OTHER] += 1
         best = goal.best_cost
-        if self.nlp is None:
-            from kinorrt.nlp.refine import RouteNlp     # LAZY: casadi, on the first refinement
-            self.nlp = RouteNlp.cached(self.model, self.problem, self.intervals, MAX_ITER)
         margins = self.nlp.margins
         r = self.nlp.refine(solution_path(tree, goal, node=node), self.checker,
                             margins[self.margin:self.margin + TRIES_PER_ROUTE])
@@ -395,6 +401,7 @@ class RouteRefine:
         self.next_other = int(math.ceil(tree.n * OTHER_REGROW))
         self.last_seconds = time.perf_counter() - t0
         c[Count.REFINE_SECONDS] += self.last_seconds
+        self.seen = goal.best_cost
 
     def _other(self):
         """The cheapest solution through another route than the best's, not refined yet at

@@ -1,0 +1,24 @@
+"""`kinorrt bench planner --cpu-marks`: best cost at process-CPU-time marks, and the list
+flag it parses."""
+import argparse
+
+import pytest
+
+from kinorrt.bench.planner import cpu_anytime
+from kinorrt.flags import float_list
+
+
+def test_cpu_marks_give_non_increasing_costs():
+    lines = []
+    rows = cpu_anytime(["di2d"], ["kino"], 2, [0.1, 0.05], out=lines.append)
+    early, late = rows[("di2d", "kino")]        # marks sorted: 0.05 then 0.1 CPU-s
+    assert len(early) == len(late) == 2
+    assert all(b <= a for a, b in zip(early, late))
+    assert "0.05 CPU-s" in lines[0] and lines[1].startswith("di2d")
+
+
+def test_float_list():
+    assert float_list("1, 3,10") == [1.0, 3.0, 10.0]
+    for bad in ("1,-3", "a", ","):
+        with pytest.raises(argparse.ArgumentTypeError, match="expected"):
+            float_list(bad)
