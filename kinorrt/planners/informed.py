@@ -24,15 +24,19 @@
   ``cost(j) + lb_go(z_j) >= c*`` cannot lead to a cheaper solution and is not steered.
   Rewire targets are not cut (a rewire lowers their cost).
 * **Route refinement** (`RouteRefine`): each improved solution (by IMPROVED below the last
-  refined one, at most once per REGROW growth of the tree) is optimised within its route by
-  `kinorrt.nlp.refine.RouteNlp` (the direct transcription of `kinorrt.nlp.refine.refine`,
-  built once per process, verified exactly like a tree edge; at most TRIES_PER_ROUTE obstacle
-  margins per refinement; with a time budget, at most SHARE of the time and none that would
-  likely overrun the deadline); when valid and cheaper, its knots are
-  fed back into the tree as a chain of closed-form fixed edges from the root (each checked
-  like any edge; each costs at most the refined segment it spans, being the unconstrained
-  optimum between the same states), every chain node connected to the goal. So the tree
-  holds the refined solution's cost or better and keeps growing from it.
+  refined one, at most once per REGROW growth of the tree; a new best is left one iteration
+  so that the progress callback reports it first) is optimised within its route by
+  `kinorrt.nlp.refine.RouteNlp` (a direct transcription whose constraints certify every
+  interval, built once per process and problem when the planner is made, verified exactly
+  like a tree edge; INTERVALS per integrator order, BOX_INTERVALS in box-only worlds, at most
+  MAX_INTERVALS; at most TRIES_PER_ROUTE obstacle margins per refinement; with a time budget,
+  at most SHARE of the time and none that would likely overrun the deadline); when valid and
+  cheaper, its knots are fed back into the tree as a chain of closed-form fixed edges from
+  the root (each checked like any edge; each costs at most the refined segment it spans,
+  being the unconstrained optimum between the same states; the last knot's exact goal
+  components set to the goal's), every chain node connected to the goal. So the tree holds
+  the refined solution's cost or better and keeps growing from it. In a box world a kept
+  refinement is refined again at once (the box planes re-chosen from the refined route).
 * **Radius** (`KaramanFrazzoliRadius`): ``r(n) = min(eta, gamma (log n / n)^(1/d))`` (eta the
   problem's constant Near radius: Karaman and Frazzoli allow any fixed cap) with
   ``gamma = GAMMA_FACTOR * 2 (1 + 1/d)^(1/d) (mu / zeta_d)^(1/d)``, d the sampled dimension,
