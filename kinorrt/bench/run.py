@@ -188,7 +188,9 @@ def crash_record(spec: RunSpec, started: float) -> RunRecord:
 class ProgressSampler:
     """The planner's progress(iterations, nodes, best_cost) callback: keeps the first call in
     each `interval`-second bin [k interval, (k + 1) interval) (every call when 0) as
-    (t, best_cost, nodes, iterations)."""
+    (t, best_cost, nodes, iterations), replaced by a later call in the same bin that reports
+    a lower best cost (the planner calls back after each new best: a long step after it, a
+    refinement, must not hide it until the next bin)."""
 
     def __init__(self, interval: float):
         self.interval = interval
@@ -202,6 +204,8 @@ class ProgressSampler:
             self.samples.append((t, float(best_cost), int(nodes), int(iterations)))
             self.next = (math.floor(t / self.interval) + 1) * self.interval \
                 if self.interval > 0 else t
+        elif self.samples and best_cost < self.samples[-1][1]:
+            self.samples[-1] = (t, float(best_cost), int(nodes), int(iterations))
 
 
 def run_planner(spec: RunSpec) -> RunRecord:

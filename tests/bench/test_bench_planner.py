@@ -22,3 +22,14 @@ def test_float_list():
     for bad in ("1,-3", "a", ","):
         with pytest.raises(argparse.ArgumentTypeError, match="expected"):
             float_list(bad)
+
+
+def test_progress_sampler_keeps_a_new_best_within_its_bin():
+    """One sample per bin: the first call, replaced by a later one in the bin with a lower
+    best cost (a new best must not wait for the next bin)."""
+    from kinorrt.bench.run import ProgressSampler
+    s = ProgressSampler(3600.0)                  # every call lands in the first bin
+    s(1, 1, float("inf"))
+    s(2, 2, 5.0)
+    s(3, 3, 6.0)                                 # not lower: kept out
+    assert len(s.samples) == 1 and s.samples[0][1:] == (5.0, 2, 2)
