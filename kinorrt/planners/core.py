@@ -18,7 +18,9 @@
   replaces the old one only if it is cheaper and valid (collision and bounds), else the
   old edge stays. Costs are then propagated to all descendants. Goal edges are re-solved
   the same way. Under velocity bounds the heuristic speed is lowered to what the bound
-  allows (`kinorrt.planners.arrival.bounded_speed`).
+  allows (`kinorrt.planners.arrival.bounded_speed`); with ``fallback`` set (off by
+  default), ChooseParent steers the candidates at their optimal times when none is valid at
+  the heuristic times (`kinorrt.planners.connect.FallbackChoose`).
 * ``kino-informed`` -- the converging anytime planner (issue 14): Kino-RRT* with informed
   sampling and branch and bound on admissible cost bounds, refinement of each improved
   solution within its route fed back into the tree, and a rewiring radius above the
@@ -74,8 +76,8 @@ from kinorrt.kernels import EdgeKernel
 from kinorrt.planners.arrival import HeuristicArrival, OptimalArrival, bounded_speed
 from kinorrt.planners.bound import CostBound
 from kinorrt.planners.connect import (  # noqa: F401 - STAGE1, SMALL, MIN_TF re-exported
-    MIN_TF, SMALL, STAGE1, AllRewire, Connect, ExactChoose, KernelChooseAt, KernelRewire,
-    PlainChoose, PrunedRewire, StagedChoose)
+    MIN_TF, SMALL, STAGE1, AllRewire, Connect, ExactChoose, FallbackChoose, KernelChooseAt,
+    KernelRewire, PlainChoose, PrunedRewire, StagedChoose)
 from kinorrt.planners.counts import Count, new_counts
 from kinorrt.planners.edges import ClosedFormEdges
 from kinorrt.planners.exact import ExactCost
@@ -166,7 +168,8 @@ class Planner:
             else None
         self.step, self.radius = float(s.step), float(s.radius)
         self.tree = tree = Tree(problem.start, capacity=1024)
-        self.counts = new_counts(nlp is not None, variant.informed)
+        self.counts = new_counts(nlp is not None, variant.informed,
+                                 variant.delayed and s.fallback)
         self.edge_kernel = EdgeKernel.for_planner(self.checker, model)
         self.edges = edges = ClosedFormEdges(model, self.checker, problem.position,
                                              self.counts, tree, self.edge_kernel)
@@ -192,8 +195,10 @@ class Planner:
             self.space = FullSpace(sampler, self.sampled, model.n)
         elif variant.informed:
             bounds = CostBounds(model, edges, problem.start, problem.goal)
+            free = None if self.point_sel is None else \
+                (lambda Z, w=self.world, sel=self.point_sel: w.points_free(Z[:, sel]))
             self.space = InformedSpace(sampler, self.sampled, self.pff_kind, bounds, self.goal,
-                                       self.counts)
+                                       self.counts, free)
             self.radius_policy = KaramanFrazzoliRadius(sampler.lower, sampler.upper, s.radius)
         else:
             self.space = SubspaceSpace(sampler, self.sampled, self.pff_kind)
@@ -238,6 +243,7 @@ class Planner:
         self._t0 = None
         self._status = None
         self._started = False
+        self._report = False      # a new best since the last progress call: report it now
 
     def _assemble(self) -> None:
         """The ChooseParent and Rewire parts for the current ``prune``."""
@@ -258,6 +264,9 @@ class Planner:
                                         self.bound_parent, target)
         else:
             self.chooser = PlainChoose(kind, edges, arrival, solver, counts)
+        if not arrival.optimal and self.settings.fallback:
+            self.chooser = FallbackChoose(self.chooser, PlainChoose(
+                kind, edges, OptimalArrival(), solver, counts), counts)
         if prune and rk is not None:
             self.rewirer = KernelRewire(rk, arrival)
         elif prune:
@@ -297,6 +306,7 @@ class Planner:
     def _improved(self):
         now = self.elapsed + (time.perf_counter() - self._t0 if self._t0 else 0.0)
         self.history.append((now, self.tree.n, self.goal.best_cost))
+        self._report = True
 
     # ---------------------------------------------------------------- one iteration
     def _iterate(self):
@@ -379,7 +389,8 @@ class Planner:
 
     def solve(self, budget: Budget, progress=None) -> Result:
         """Grow the tree until the first budget limit; ``progress(iterations, nodes,
-        best_cost)`` is called every few iterations when given."""
+        best_cost)`` is called every PROGRESS_EVERY iterations and after each new best, when
+        given."""
         if not isinstance(budget, Budget):
             raise UsageError("budget", f"expected a kinorrt.settings.Budget, got "
                                        f"{type(budget).__name__}")
@@ -409,7 +420,8 @@ class Planner:
         while not term.check(it):
             self._iterate()
             it += 1
-            if progress is not None and it % PROGRESS_EVERY == 0:
+            if progress is not None and (it % PROGRESS_EVERY == 0 or self._report):
+                self._report = False
                 progress(self.iterations, tree.n, goal.best_cost)
         self.arrival.finish()
         for k in (self.choose_kernel, self.rewire_kernel):

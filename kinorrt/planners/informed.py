@@ -14,23 +14,29 @@
   at rest); when every non-sampled goal component is free, ``lb_go = 0`` (the infimum:
   coast in). Otherwise ``lb_go = 0`` (still admissible).
 * **Informed sampling** (`InformedSpace`): once a solution of cost c* exists, samples of the
-  sampled subspace are drawn uniformly from the box and kept only when
-  ``lb_come(z) + lb_go(z) < c*`` (a superset of the points through which a cheaper solution
-  can pass), in batches of DRAWS, at most TRIES batches (then the last draw is used).
+  sampled subspace are drawn uniformly from the box and kept only when their positions are
+  free and ``lb_come(z) + lb_go(z) < c*`` (a superset of the points through which a cheaper
+  solution can pass), in batches of DRAWS (both bounds in one steering call each), kept
+  samples buffered and re-tested against the current c* when taken; at most TRIES batches
+  (then a plain draw is used).
   A node's ``lb_go`` is the one its sample was kept with, when Shrink left the sample as is.
 * **Branch and bound** (`BoundedChoose`): a ChooseParent candidate j with
   ``cost(j) + lb_go(z_j) >= c*`` cannot lead to a cheaper solution and is not steered.
   Rewire targets are not cut (a rewire lowers their cost).
 * **Route refinement** (`RouteRefine`): each improved solution (by IMPROVED below the last
-  refined one, at most once per REGROW growth of the tree) is optimised within its route by
-  `kinorrt.nlp.refine.RouteNlp` (the direct transcription of `kinorrt.nlp.refine.refine`,
-  built once per process, verified exactly like a tree edge; at most TRIES_PER_ROUTE obstacle
-  margins per refinement; with a time budget, at most SHARE of the time and none that would
-  likely overrun the deadline); when valid and cheaper, its knots are
-  fed back into the tree as a chain of closed-form fixed edges from the root (each checked
-  like any edge; each costs at most the refined segment it spans, being the unconstrained
-  optimum between the same states), every chain node connected to the goal. So the tree
-  holds the refined solution's cost or better and keeps growing from it.
+  refined one, at most once per REGROW growth of the tree; a new best is left one iteration
+  so that the progress callback reports it first) is optimised within its route by
+  `kinorrt.nlp.refine.RouteNlp` (a direct transcription whose constraints certify every
+  interval, built once per process and problem when the planner is made, verified exactly
+  like a tree edge; INTERVALS per integrator order, BOX_INTERVALS in box-only worlds, at most
+  MAX_INTERVALS; at most TRIES_PER_ROUTE obstacle margins per refinement; with a time budget,
+  at most SHARE of the time and none that would likely overrun the deadline); when valid and
+  cheaper, its knots are fed back into the tree as a chain of closed-form fixed edges from
+  the root (each checked like any edge; each costs at most the refined segment it spans,
+  being the unconstrained optimum between the same states; the last knot's exact goal
+  components set to the goal's), every chain node connected to the goal. So the tree holds
+  the refined solution's cost or better and keeps growing from it. In a box world a kept
+  refinement is refined again at once (the box planes re-chosen from the refined route).
 * **Radius** (`KaramanFrazzoliRadius`): ``r(n) = min(eta, gamma (log n / n)^(1/d))`` (eta the
   problem's constant Near radius: Karaman and Frazzoli allow any fixed cap) with
   ``gamma = GAMMA_FACTOR * 2 (1 + 1/d)^(1/d) (mu / zeta_d)^(1/d)``, d the sampled dimension,
@@ -54,11 +60,14 @@ from kinorrt.planners.sampling import SubspaceSpace
 from kinorrt.steering.protocol import SteerKind
 
 GAMMA_FACTOR = 1.1     # gamma above the Karaman-Frazzoli threshold
-DRAWS = 4              # informed samples drawn per batch
-TRIES = 32             # ... batches before the last draw is used anyway
+DRAWS = 64             # informed samples drawn per batch
+TRIES = 8              # ... batches before a plain draw is used anyway
 REGROW = 1.5           # refine again only after the tree grew this much
+OTHER_REGROW = 1.25    # ... and another route than the best's
 IMPROVED = 0.01        # ... and the best cost fell by this fraction below the last refined
-INTERVALS = 15         # refinement intervals per order of the chains of integrators
+INTERVALS = 15         # refinement intervals per order of the chains of integrators ...
+BOX_INTERVALS = 30     # ... in worlds of boxes only (one plane per box and interval: finer
+MAX_INTERVALS = 60     # intervals round corners closer); at most this many
 REFINE_FROM = 200      # the first refinement waits for a tree this large
 MAX_ITER = 100         # ipopt iterations per refinement (verified either way)
 TRIES_PER_ROUTE = 4    # margins tried per refinement, from the last one that worked
@@ -235,31 +244,61 @@ def _nilpotency(model) -> int:
 
 
 class InformedSpace(SubspaceSpace):
-    """Kino-RRT*'s sampled subspace, sampled in the informed set once a solution exists."""
+    """Kino-RRT*'s sampled subspace, sampled in the free informed set once a solution
+    exists: uniform draws from the box in batches of DRAWS, kept when free (``free``: the
+    world's point test of the positions among the sampled components, or None) and when
+    ``lb_come + lb_go < c*``, with both bounds in one steering call per batch; kept samples
+    wait in a buffer and are re-tested against the current c* (it only falls) when taken.
+    After TRIES batches with none kept, the last draw is used anyway."""
 
-    def __init__(self, sampler, sampled, pff_kind, bounds: CostBounds, goal, counts: dict):
+    def __init__(self, sampler, sampled, pff_kind, bounds: CostBounds, goal, counts: dict,
+                 free=None):
         super().__init__(sampler, sampled, pff_kind)
-        self.bounds, self.goal, self.counts = bounds, goal, counts
+        self.bounds, self.goal, self.counts, self.free = bounds, goal, counts, free
         self.last_z, self.last_go = None, 0.0     # the last informed sample and its lb_go
+        self._Z = np.zeros((0, sampler.dim))      # kept samples, their lb sums and lb_go
+        self._lb, self._go = np.zeros(0), np.zeros(0)
+        self._next = 0
+
+    def _take(self, best):
+        Z, lb, k = self._Z, self._lb, self._next
+        while k < len(Z):
+            if lb[k] < best:
+                self._next = k + 1
+                z = Z[k]                    # one object: NodeBounds knows it by identity
+                self.last_z, self.last_go = z, float(self._go[k])
+                return z
+            self.counts[Count.INFORMED_REJECTED] += 1
+            k += 1
+        self._next = k
+        return None
 
     def sample(self):
         best = self.goal.best_cost
         if not math.isfinite(best):
             return super().sample()
+        z = self._take(best)
+        if z is not None:
+            return z, z
         s = self.sampler
         for _ in range(TRIES):
             Z = s.lower + s.width * s.rng.random((DRAWS, s.dim))
-            go = self.bounds.go(Z)
-            ok = (self.bounds.come(Z) + go) < best
-            if ok.any():
-                q = int(np.argmax(ok))
-                self.counts[Count.INFORMED_REJECTED] += q
-                z = Z[q]
-                self.last_z, self.last_go = z, float(go[q])
-                return z, z
-            self.counts[Count.INFORMED_REJECTED] += DRAWS
+            if self.free is not None:
+                ok = self.free(Z)
+                self.counts[Count.SAMPLES_REJECTED] += DRAWS - int(np.count_nonzero(ok))
+                Z = Z[ok]
+            if len(Z):
+                go = self.bounds.go(Z)
+                lb = self.bounds.come(Z) + go
+                keep = lb < best
+                self.counts[Count.INFORMED_REJECTED] += len(Z) - int(np.count_nonzero(keep))
+                self._Z, self._lb, self._go, self._next = Z[keep], lb[keep], go[keep], 0
+                z = self._take(best)
+                if z is not None:
+                    return z, z
         self.counts[Count.INFORMED_EXHAUSTED] += 1
-        self.last_z, self.last_go = Z[0], float(go[0])
+        Z = s.lower + s.width * s.rng.random((1, s.dim))
+        self.last_z, self.last_go = Z[0], float(self.bounds.go(Z)[0])
         return Z[0], Z[0]
 
 
@@ -298,28 +337,39 @@ class RouteRefine:
         self.connect, self.nodes, self.counts = connect, nodes, counts
         self.sampled = np.asarray(sampled, dtype=np.int64)
         self.enabled = bool(model.nilpotent)     # the transcription is exact for nilpotent A
+        per = BOX_INTERVALS if len(problem.world._sc) == 0 else INTERVALS
         self.intervals = int(intervals) if intervals is not None else \
-            INTERVALS * _nilpotency(model) if self.enabled else 0
+            min(MAX_INTERVALS, per * _nilpotency(model)) if self.enabled else 0
         self.refined_at = math.inf      # the best cost last refined
         self.next_n = REFINE_FROM
         self.next_other = REFINE_FROM   # ... and of another route than the best's
+        self.again = False              # refine the best route again at once (box planes)
         self.margin = 0                 # the first margin tried: the last one that worked
         self.tried = []                 # other routes refined: (sampled points, cost)
         self.diagonal = float(np.linalg.norm(np.asarray(problem.world.upper, float) -
                                              np.asarray(problem.world.lower, float)))
-        self.nlp = None                 # the prebuilt transcription, on first use
+        self.nlp = None                 # the prebuilt transcription
         self.deadline = math.inf        # of the current solve (time budgets): no refinement
         self.last_seconds = 0.0         # that would likely overrun it, nor more than SHARE
         self.started = 0.0              # of the time since the planner's first solve
+        self.seen = math.inf            # the best cost at the last iteration_end
+        if self.enabled:                # built with the planner (setup, like the steering)
+            from kinorrt.nlp.refine import RouteNlp     # LAZY: casadi, kino-informed only
+            self.nlp = RouteNlp.cached(model, problem, self.intervals, MAX_ITER)
 
     def added(self, i: int, z) -> None:
         self.nodes.added(i, z)
 
     def iteration_end(self) -> None:
         goal, tree = self.goal, self.tree
-        if not self.enabled or goal.best_node < 0 or tree.n < self.next_n:
+        if not self.enabled or goal.best_node < 0:
             return
-        improved = goal.best_cost < self.refined_at * (1.0 - IMPROVED)
+        if goal.best_cost != self.seen:     # a new best: reported (progress) before refining
+            self.seen = goal.best_cost
+            return
+        if tree.n < self.next_n and not self.again:
+            return
+        improved = self.again or goal.best_cost < self.refined_at * (1.0 - IMPROVED)
         if not improved and tree.n < self.next_other:
             return
         t0 = time.perf_counter()
@@ -329,16 +379,13 @@ class RouteRefine:
             return
         node = goal.best_node if improved else self._other()
         if node is None:
-            self.next_other = int(math.ceil(tree.n * REGROW))
+            self.next_other = int(math.ceil(tree.n * OTHER_REGROW))
             return
         c = self.counts
         c[Count.REFINE_RUNS] += 1
         if not improved:
             c[Count.REFINE_OTHER] += 1
         best = goal.best_cost
-        if self.nlp is None:
-            from kinorrt.nlp.refine import RouteNlp     # LAZY: casadi, on the first refinement
-            self.nlp = RouteNlp.cached(self.model, self.problem, self.intervals, MAX_ITER)
         margins = self.nlp.margins
         r = self.nlp.refine(solution_path(tree, goal, node=node), self.checker,
                             margins[self.margin:self.margin + TRIES_PER_ROUTE])
@@ -346,14 +393,19 @@ class RouteRefine:
             self.margin = margins.index(r.margin)
         else:          # the next refinement starts from the largest margin tried
             self.margin = min(self.margin + TRIES_PER_ROUTE - 1, len(margins) - 1)
+        self.again = False
         if r.valid and r.cost < best:
             c[Count.REFINE_KEPT] += 1
             self._feed(r.X, r.h)
+            # box planes chosen from the refined route itself may let it round corners closer
+            self.again = self.nlp.boxes and r.cost < best * (1.0 - IMPROVED)
         if improved:
             self.refined_at = goal.best_cost
-        self.next_n = self.next_other = int(math.ceil(tree.n * REGROW))
+        self.next_n = int(math.ceil(tree.n * REGROW))
+        self.next_other = int(math.ceil(tree.n * OTHER_REGROW))
         self.last_seconds = time.perf_counter() - t0
         c[Count.REFINE_SECONDS] += self.last_seconds
+        self.seen = goal.best_cost
 
     def _other(self):
         """The cheapest solution through another route than the best's, not refined yet at
@@ -405,9 +457,14 @@ class RouteRefine:
 
     def _feed(self, X, h: float) -> None:
         """Add the knots X[k] as a chain of fixed edges from the root, SEGMENTS of them
-        (halved where an edge is invalid; the chain stops where one knot interval is)."""
+        (halved where an edge is invalid; the chain stops where one knot interval is). The
+        last knot's exact goal components (verified within GOAL_EXACT) are set to the goal's,
+        so that the chain's last node lies in the goal region (its edge is checked as any)."""
         tree, goal = self.tree, self.goal
         N = len(X) - 1
+        exact = np.asarray(self.problem.goal.tolerance) == 0
+        X = np.array(X, dtype=float)
+        X[-1, exact] = np.asarray(self.problem.goal.state, float)[exact]
         stride = max(1, N // SEGMENTS)
         prev, k = 0, 0
         empty = np.zeros(0, dtype=np.int64)
