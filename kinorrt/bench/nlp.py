@@ -7,13 +7,17 @@ loads; generated/double_integrator_2d and generated/quadrotor_10d). The first so
 kind, which builds the solver, is not timed. Medians of wall and process CPU time per solve,
 ipopt iterations, failures (success False) and successful edges that fail `verify_edge`.
 
-``--plan SEEDS``: the bundled ``quadrotor_nonlinear`` problem planned by Kino-RRT* over seeds
-0..SEEDS-1 in three modes -- ``off`` (closed form of the linearization only, for reference:
+``--plan SEEDS``: the bundled ``quadrotor_nonlinear`` problem (or ``--problem
+cartpole_nonlinear``: the nonlinear cart-pole, whose linearization about upright is unstable)
+planned by Kino-RRT* over seeds 0..SEEDS-1 in three modes -- ``off`` (closed form of the linearization only, for reference:
 its edges are not trajectories of f), ``accepted`` and ``every`` (`kinorrt.planners.nlp`) --
 with a node budget (``--nodes``) or a time budget (``--time``). Per mode: success rate,
 median cost and wall time, median NLP solves per run, total failures and rejected edges, ms
 per NLP solve, and the worst end-state miss of the returned path edges integrated under f by
-scipy (closed-form controls for ``off``, the NLP's for the others). ``--repair`` also
+scipy (closed-form controls for ``off``, the NLP's for the others): over each whole edge from
+its start ("miss on f"; an unstable model amplifies the integrator's and the NLP's own
+rounding there by up to e^{mu tf}) and interval by interval from the NLP's node states
+("node miss", the discretisation error; NLP edges only). ``--repair`` also
 re-solves the ``off`` paths edge by edge on f (`repair_path`, the earlier report).
 """
 from __future__ import annotations
@@ -30,6 +34,7 @@ from kinorrt.nlp.solver import (NlpSettings, NlpSteer, accept_edge, closed_form_
 from kinorrt.planners import make_planner
 from kinorrt.problem.load import load_problem
 from kinorrt.settings import Budget
+from kinorrt.steering.artifacts import locate
 from kinorrt.steering.model import load_model
 from kinorrt.steering.protocol import SteerKind
 from kinorrt.world.geometry import EdgeChecker
@@ -50,6 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plan", type=nonnegative_int, default=0, metavar="SEEDS",
                         help="also plan the 'quadrotor_nonlinear' problem (Kino-RRT*) for SEEDS "
                              "seeds with NLP modes off, accepted and every")
+    parser.add_argument("--problem", default="quadrotor_nonlinear",
+                        choices=["quadrotor_nonlinear", "cartpole_nonlinear"],
+                        help="--plan: the bundled nonlinear problem (quadrotor_nonlinear)")
     parser.add_argument("--modes", nargs="+", default=["off", "accepted", "every"],
                         choices=["off", "accepted", "every"], help="--plan: NLP modes (all)")
     budget = parser.add_mutually_exclusive_group()
@@ -147,15 +155,34 @@ def path_miss(nlp: NlpSteer, model, path) -> float:
     return worst
 
 
+def node_miss(nlp: NlpSteer, path) -> float:
+    """Worst |x(t_{k+1}) - X_{k+1}|_inf over the NLP path edges, x integrated under f from
+    the node state X_k over one interval with the edge's control (nan without NLP edges)."""
+    worst = float("nan")
+    for e in path:
+        d = e.dense
+        if d is None:
+            continue
+        for k in range(len(d.t) - 1):
+            def control(t, d=d):
+                return d.inputs([t])[0]
+            shifted = lambda t, c=control, t0=d.t[k]: c(t + t0)   # noqa: E731
+            err = end_state_error(nlp.f, d.X[k], d.X[k + 1], d.t[k + 1] - d.t[k], shifted)
+            worst = err if not worst >= err else worst
+    return worst
+
+
 def _plan(args, nlp: NlpSteer) -> None:
-    problem = load_problem("quadrotor_nonlinear")
-    model = load_model(problem.model)          # closed form of the linearization about hover
+    problem = load_problem(args.problem)
+    model = load_model(problem.model)          # closed form of the linearization
+    if args.problem != "quadrotor_nonlinear":
+        nlp = load_nlp(locate(problem.model))
     budget = Budget(time=args.time) if args.time else Budget(nodes=args.nodes or 300)
     what = f"{args.time:g} s" if args.time else f"{budget.nodes} nodes"
-    print(f"\nquadrotor_nonlinear problem, kino, {what} per run, seeds 0..{args.plan - 1}")
+    print(f"\n{args.problem} problem, kino, {what} per run, seeds 0..{args.plan - 1}")
     print(f"{'mode':9s} {'seed':>4s} {'status':7s} {'cost':>8s} {'time s':>7s} {'nodes':>5s} "
           f"{'iters':>5s} {'solves':>6s} {'fail':>4s} {'rej':>4s} {'ms/solve':>8s} "
-          f"{'miss on f':>9s}")
+          f"{'miss on f':>9s} {'node miss':>9s}")
     rows = {m: [] for m in args.modes}
     for mode in args.modes:
         for seed in range(args.plan):
@@ -168,19 +195,21 @@ def _plan(args, nlp: NlpSteer) -> None:
             c = res.counts
             solves, secs = c.get("nlp_solves", 0), c.get("nlp_seconds", 0.0)
             miss = path_miss(nlp, model, res.path) if res.solved else float("nan")
+            nmiss = node_miss(nlp, res.path) if res.solved else float("nan")
             row = dict(solved=res.solved, cost=res.cost, wall=wall, nodes=res.nodes,
                        solves=solves, secs=secs, fail=c.get("nlp_failures", 0),
-                       rej=c.get("nlp_rejected", 0), miss=miss)
+                       rej=c.get("nlp_rejected", 0), miss=miss, nmiss=nmiss)
             rows[mode].append(row)
             ms = f"{1e3 * secs / solves:8.1f}" if solves else f"{'-':>8s}"
             print(f"{mode:9s} {seed:4d} {'EXACT' if res.solved else 'TIMEOUT':7s} "
                   f"{res.cost:8.3f} {wall:7.2f} {res.nodes:5d} {res.iterations:5d} "
-                  f"{solves:6d} {row['fail']:4d} {row['rej']:4d} {ms} {miss:9.1e}", flush=True)
+                  f"{solves:6d} {row['fail']:4d} {row['rej']:4d} {ms} {miss:9.1e} {nmiss:9.1e}",
+                  flush=True)
             if args.repair and mode == "off" and res.solved:
                 _repair(args, nlp, model, problem, res)
     print(f"\n{'mode':9s} {'success':>7s} {'med cost':>8s} {'med time s':>10s} "
           f"{'med solves':>10s} {'failures':>8s} {'rejected':>8s} {'ms/solve':>8s} "
-          f"{'max miss on f':>13s}")
+          f"{'max miss on f':>13s} {'max node miss':>13s}")
     for mode, r in rows.items():
         ok = [x for x in r if x["solved"]]
         solves = sum(x["solves"] for x in r)
@@ -190,7 +219,8 @@ def _plan(args, nlp: NlpSteer) -> None:
               f"{float(np.median([x['wall'] for x in r])):10.2f} "
               f"{float(np.median([x['solves'] for x in r])):10.0f} "
               f"{sum(x['fail'] for x in r):8d} {sum(x['rej'] for x in r):8d} {ms} "
-              f"{max((x['miss'] for x in ok), default=float('nan')):13.1e}")
+              f"{max((x['miss'] for x in ok), default=float('nan')):13.1e} "
+              f"{max((x['nmiss'] for x in ok), default=float('nan')):13.1e}")
 
 
 def _repair(args, nlp, model, problem, res) -> None:
@@ -232,6 +262,8 @@ def run(args: argparse.Namespace) -> int:
         pairs = list(_quad_pairs(rng, args.pairs))
         for kind in nlp.kinds:
             _report("quadrotor_nl", kind, _measure(nlp, model, kind, pairs))
-        if args.plan:
+        if args.plan and args.problem == "quadrotor_nonlinear":
             _plan(args, nlp)
+    if args.plan and args.problem != "quadrotor_nonlinear":
+        _plan(args, None)
     return 0

@@ -16,7 +16,7 @@ REPO = Path(__file__).resolve().parents[2]
 BUNDLED = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
            "double_integrator_drag_2d", "quadrotor_nonlinear", "quadrotor_10d_code",
            "single_integrator_2d", "cartpole_upright", "spring_mass_2d",
-           "clohessy_wiltshire"]
+           "clohessy_wiltshire", "cartpole_nonlinear"]
 
 
 def base_spec(**over):
