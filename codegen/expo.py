@@ -18,7 +18,23 @@ dc/dt is Webb's formula (fixed) or H(tf) (PFF) from the costate, as in the nilpo
 traj: x(s) = V D(s)^-1 [F(s) z0 + gs(s) - 1/2 Gs(s) p], p = [Fs(tf-s)^T lz_s;
 Du(tf)^-T lz_u], lz = V^T lam. It grows with the unstable modes like any forward
 propagation of a costate: relative error about eps kappa(V) e^{2 mu tf} (mu the largest
-unstable rate); the planner checks that x(tf) reproduces the edge's final state.
+unstable rate), so with unstable modes the runtime uses traj_ends instead.
+
+traj_ends(x0, x1, tf, s) -> (x, u, mu) (models with unstable modes only): the edge from both
+ends, nothing propagated in a growing direction. Its costate is recomputed from the end
+states as the bounded pair p = -2 k (k as in the fixed cost at tf, z coordinates):
+p_s = lambda_s(tf), p_u = lambda_u(0). With sigma = tf - s, the costate at s is
+lambda(s) = [Fs(sigma)^T p_s; Du(s)^T p_u] (both factors decay), u = -1/2 R^-1 Bz^T lambda,
+and the stable part runs forward from x0, the unstable part backward from x1:
+
+    z_s(s) = Fs(s) z0_s + gs_s(s) - 1/2 [Gs(s) (Fs(sigma)^T p_s; p_u)]_s
+    z_u(s) = Du(sigma) z1_u - gs_u(sigma) + 1/2 [Gs(sigma) (p_s; Du(s)^T p_u)]_u
+
+(the variation-of-constants integrals of each part against the costate, in the tables'
+bounded quantities: Gs_su(s) = Gz_su(s) Du(s)^T, Gs_uu(sigma) is the Gramian of -Au). At s =
+tf it is x1 up to the Cholesky solve of k (z_u(tf) = z1_u exactly), at s = 0 it is x0; the
+relative error is about eps kappa(V) cond(Gs) at any tf, not e^{2 mu tf}. For a PFF edge x1
+is its full final state: the PFF optimum is the fixed-final-state optimum to that state.
 """
 from __future__ import annotations
 
@@ -134,6 +150,45 @@ def _traj_function(md: _Modal) -> ca.Function:
                        ["x", "u"])
 
 
+def _traj_ends_function(md: _Modal) -> ca.Function:
+    """traj_ends (see the module docstring): SX algebra over the blocks at tf, s, tf - s."""
+    mdl, sp = md.mdl, md.split
+    n, ns = sp.n, sp.ns
+    V, Vi = ca.DM(sp.V), ca.DM(sp.Vinv)
+    x0, x1, t = ca.SX.sym("x0", n), ca.SX.sym("x1", n), ca.SX.sym("tf")
+    bt, bs, bq = md.block_symbols(), md.block_symbols(), md.block_symbols()
+    Fx_t, Dx_t, Gx_t, gx_t = bt
+    L, sc = modal.chol_scaled(Gx_t)
+    kx = modal.unwhiten(L, sc, modal.whiten(L, sc, ca.mtimes(Dx_t, x1) - ca.mtimes(Fx_t, x0)
+                                                - gx_t))
+    p = -2 * ca.mtimes(V.T, kx)                       # z coordinates: -2 k_z = -2 V^T k_x
+    ps, pu = p[:ns], p[ns:]
+
+    def z_blocks(b):
+        Fx, Dx, Gx, gx = b
+        return (ca.mtimes([Vi, Fx, V]), ca.mtimes([Vi, Dx, V]), ca.mtimes([Vi, Gx, Vi.T]),
+                ca.mtimes(Vi, gx))
+    F_s, D_s, G_s, g_s = z_blocks(bs)                   # at s
+    F_q, D_q, G_q, g_q = z_blocks(bq)                   # at sigma = tf - s
+    z0, z1 = ca.mtimes(Vi, x0), ca.mtimes(Vi, x1)
+    lam_s = ca.mtimes(F_q[:ns, :ns].T, ps)              # costate at s, stable part
+    lam_u = ca.mtimes(D_s[ns:, ns:].T, pu)              # and unstable part
+    zs = ca.mtimes(F_s[:ns, :ns], z0[:ns]) + g_s[:ns] \
+        - 0.5 * ca.mtimes(G_s[:ns, :], ca.vertcat(lam_s, pu))
+    zu = ca.mtimes(D_q[ns:, ns:], z1[ns:]) - g_q[ns:] \
+        + 0.5 * ca.mtimes(G_q[ns:, :], ca.vertcat(ps, lam_u))
+    x = ca.mtimes(V, ca.vertcat(zs, zu))
+    mu = ca.mtimes(Vi.T, ca.vertcat(lam_s, lam_u))     # x-coordinate costate at s
+    u = -0.5 * ca.mtimes(mdl.RinvBT, mu)
+    inner = ca.Function("traj_ends_sx", [x0, x1, t, *bt, *bs, *bq],
+                        [ca.densify(x), ca.densify(u), ca.densify(mu)], {"cse": True})
+    X0, X1, TF, S = ca.MX.sym("x0", n), ca.MX.sym("x1", n), ca.MX.sym("tf"), ca.MX.sym("s")
+    out = inner(X0, X1, TF, *modal.blocks_mx(sp, TF, md.assemble),
+                *modal.blocks_mx(sp, S, md.assemble), *modal.blocks_mx(sp, TF - S, md.assemble))
+    return ca.Function("traj_ends", [X0, X1, TF, S], list(out), ["x0", "x1", "tf", "s"],
+                       ["x", "u", "mu"])
+
+
 def emit_modal(model: LinearModel) -> Emitted:
     """All functions of a model whose A is not nilpotent."""
     md = _Modal(model)
@@ -147,6 +202,8 @@ def emit_modal(model: LinearModel) -> Emitted:
         searches[kind] = params
         degrees[kind] = 0
     fns["traj"] = _traj_function(md)
+    if md.unstable:
+        fns["traj_ends"] = _traj_ends_function(md)
     rate = float(max(0.0, np.max(np.linalg.eigvals(np.array(md.mdl.A, dtype=float)).real)))
     return Emitted(functions=fns, degrees=degrees, poly_degrees=(), searches=searches,
                    unstable_rate=rate if md.unstable else 0.0)

@@ -150,7 +150,7 @@ def path_miss(nlp: NlpSteer, model, path) -> float:
                 return d.inputs([t])[0]
         else:
             def control(t, e=e):
-                return model.trajectory(e.x0, e.lam, e.tf, np.array([t]))[1][0]
+                return model.trajectory(e.x0, e.lam, e.tf, np.array([t]), x1=e.x1)[1][0]
         worst = max(worst, end_state_error(nlp.f, e.x0, e.x1, e.tf, control))
     return worst
 

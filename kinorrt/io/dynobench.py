@@ -60,7 +60,7 @@ def path_states(path, model, t) -> np.ndarray:
                 x = dense.states(local)
             else:
                 x, _ = model.trajectory(np.asarray(e.x0, float), np.asarray(e.lam, float), tf,
-                                        local)
+                                        local, x1=np.asarray(e.x1, float))
             out[done:upto] = np.atleast_2d(np.asarray(x, float))
             done = upto
         t0 += tf

@@ -90,7 +90,8 @@ def sample_path(path, model, dt_max: float = DT_MAX) -> dict:
         if dense is not None:
             x, u = dense.states(t), dense.inputs(t)
         else:
-            x, u = model.trajectory(np.asarray(e.x0, float), np.asarray(e.lam, float), tf, t)
+            x, u = model.trajectory(np.asarray(e.x0, float), np.asarray(e.lam, float), tf, t,
+                                    x1=np.asarray(e.x1, float))
         x, u = np.atleast_2d(np.asarray(x, float)), np.atleast_2d(np.asarray(u, float))
         if x.shape[0] != count or u.shape[0] != count:
             raise UsageError("model", f"model.trajectory returned {x.shape[0]} / {u.shape[0]} rows "

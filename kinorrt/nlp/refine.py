@@ -278,7 +278,8 @@ def path_guess(path, model, intervals: int):
             sel = edge == k
             if sel.any():
                 x, u = model.trajectory(np.asarray(e.x0, float), np.asarray(e.lam, float),
-                                        float(e.tf), np.clip(t_all[sel] - ends[k], 0, e.tf))
+                                        float(e.tf), np.clip(t_all[sel] - ends[k], 0, e.tf),
+                                        x1=np.asarray(e.x1, float))
                 out[sel] = (x, u)[col]
     return X0, U0, T
 

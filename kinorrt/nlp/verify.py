@@ -36,7 +36,7 @@ def closed_form_guess(model, nlp: NlpSteer, kind: str, x0, target) -> NlpGuess |
     tf = float(b.tf[0])
     if not (math.isfinite(tf) and tf > 0):
         return None
-    X, U = model.trajectory(x0, b.lam[0], tf, nlp.grid(tf))
+    X, U = model.trajectory(x0, b.lam[0], tf, nlp.grid(tf), x1=b.xf[0])
     return NlpGuess(tf, X, U)
 
 

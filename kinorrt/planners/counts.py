@@ -25,6 +25,7 @@ class Count:
     UPDATE_REPLACED = "update_replaced"    # ... edges replaced by the optimal-time edge
     UPDATE_KEPT = "update_kept"            # ... optimal-time edges invalid, old one kept
     GOAL_CHECKS = "goal_checks"            # goal edges checked
+    NAN_COSTS = "nan_costs"                # steered rows whose cost is NaN (rejected)
     # NLP edges (`kinorrt.planners.nlp`)
     NLP_SOLVES = "nlp_solves"
     NLP_FAILURES = "nlp_failures"          # ipopt did not converge

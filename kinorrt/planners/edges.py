@@ -6,7 +6,9 @@ nilpotent models (through `kinorrt.kernels.EdgeKernel` when it is enabled), else
 sampling of `model.trajectory` every SAMPLED_DT seconds (``checker.sampled_valid``, which
 inflates obstacles by speed x half the step; the speed bound is proven by
 `kinorrt.world.geometry.linear_speed_bound` from the state-costate system, so an accepted
-edge is valid). Edges the model refuses to propagate (NaN: unstable growth) are rejected.
+edge is valid). A model with unstable modes (``two_sided``) is evaluated from both ends of
+the edge (`Model.trajectory_ends`, given the edge's full final state x1), its costate too;
+without x1, edges the model refuses to propagate (NaN: unstable growth) are rejected.
 """
 from __future__ import annotations
 
@@ -22,6 +24,14 @@ from kinorrt.world.geometry import linear_speed_bound
 SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
 
 
+def count_nan(b, counts: dict):
+    """b, with its NaN costs counted in counts[Count.NAN_COSTS]."""
+    nan = int(np.count_nonzero(np.isnan(b.cost)))
+    if nan:
+        counts[Count.NAN_COSTS] += nan
+    return b
+
+
 class ClosedFormEdges:
     """Steering and edge checks on a `ClosedFormSteering` model, counted in ``counts``;
     accepted edges are the closed form's."""
@@ -32,25 +42,31 @@ class ClosedFormEdges:
         self.edge_kernel = edge_kernel
         self.nilpotent = bool(model.nilpotent)
         self._brb = None       # B R^-1 B^T of the speed bound (non-nilpotent models)
+        self.two_sided = bool(getattr(model, "two_sided", False))   # fakes lack it
 
     # ---------------------------------------------------------------- steering
+    # A NaN cost (a spec the generator's conditioning checks let through, or states far
+    # outside the model's scale) is never accepted: every comparison with it is false and
+    # the sorts put it last (numpy and kernels/csrc/choose.c alike). It is counted here
+    # (Count.NAN_COSTS; in C as C_NAN, and after the Rewire kernel's batches).
     def steer(self, kind, x0, target):
         """Batched steering at the optimal arrival times."""
         c = self.counts
         c[Count.STEER_CALLS] += 1
         c[Count.CANDIDATES] += len(x0)
-        return self.model.steer(kind, x0, target)
+        return count_nan(self.model.steer(kind, x0, target), c)
 
     def steer_at(self, kind, x0, target, tf):
         """Batched steering at the arrival times ``tf``."""
         c = self.counts
         c[Count.STEER_CALLS] += 1
         c[Count.CANDIDATES] += len(x0)
-        return self.model.cost_at(kind, x0, target, tf)
+        return count_nan(self.model.cost_at(kind, x0, target, tf), c)
 
     # ---------------------------------------------------------------- checks
-    def valid(self, x0, lam, tf) -> bool:
-        """Collision and bound check of the edge from x0 with costate lam, duration tf."""
+    def valid(self, x0, lam, tf, x1=None) -> bool:
+        """Collision and bound check of the edge from x0 with costate lam, duration tf
+        (x1: its full final state, which a two-sided model evaluates the edge from)."""
         c = self.counts
         c[Count.COLLISION_CHECKS] += 1
         ek = self.edge_kernel
@@ -64,10 +80,14 @@ class ClosedFormEdges:
             ok = self.poly_valid(x0, lam, tf)
         else:
             t = np.linspace(0.0, tf, max(2, int(math.ceil(tf / SAMPLED_DT)) + 1))
-            x, u = self.model.trajectory(x0, lam, tf, t)
+            mus = None
+            if x1 is not None and self.two_sided:
+                x, u, mus = self.model.trajectory_ends(x0, x1, tf, t)
+            else:
+                x, u = self.model.trajectory(x0, lam, tf, t)
             # NaN: the model refuses an edge it cannot propagate accurately (unstable modes)
             ok = bool(np.isfinite(x).all()) and self.checker.sampled_valid(
-                t, x, u, self.speed_bound(x, u, t, lam, tf))
+                t, x, u, self.speed_bound(x, u, t, lam, tf, mus))
         if not ok:
             c[Count.EDGES_REJECTED] += 1
         return bool(ok)
@@ -77,19 +97,19 @@ class ClosedFormEdges:
         cx, cu = self.model.poly(x0, lam, tf)
         return self.checker.poly_valid(cx, cu, tf)
 
-    def speed_bound(self, x, u, t, lam, tf) -> float:
+    def speed_bound(self, x, u, t, lam, tf, mus=None) -> float:
         """Proven bound of the centre speed within half a step of each sample
         (`kinorrt.world.geometry.linear_speed_bound`, from the state-costate system)."""
         m = self.model
         if self._brb is None:
             self._brb = m.B @ np.linalg.solve(m.R, m.B.T)
         return linear_speed_bound(m.A, self._brb, m.c, t, x, np.asarray(lam, float), tf,
-                                  self.position)
+                                  self.position, mus)
 
     # ---------------------------------------------------------------- EdgeSolver
     def accept_parent(self, kind, x0, x, b, q):
         """(valid, None): row q of a ChooseParent batch passes the edge check."""
-        return self.valid(x0, b.lam[q], b.tf[q]), None
+        return self.valid(x0, b.lam[q], b.tf[q], b.xf[q]), None
 
     def add_node(self, state, choice: ParentChoice, parent: int, kind: SteerKind,
                  x, optimal: bool) -> int:
@@ -111,14 +131,14 @@ class ClosedFormEdges:
             c = float(b.cost[q])
             if not (c > 0 and cost_i + c < tree.cost[node]):
                 continue   # an earlier rewire in this loop already lowered it
-            if self.valid(x, b.lam[q], b.tf[q]):
+            if self.valid(x, b.lam[q], b.tf[q], b.xf[q]):
                 sub = tree.set_edge(node, i, float(b.running[q]), float(b.tf[q]), b.lam[q],
                                     0, 0.0, optimal)
                 self.counts[Count.REWIRES] += 1
                 goal.offer(sub)
 
     def goal_valid(self, goal, i: int) -> bool:
-        return self.valid(self.tree.states[i], goal.lam[i], goal.tf[i])
+        return self.valid(self.tree.states[i], goal.lam[i], goal.tf[i], goal.xf[i])
 
     def goal_added(self, goal, i: int) -> None:
         """Nothing to do: closed-form goal edges are checked lazily."""

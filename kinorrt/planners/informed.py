@@ -451,7 +451,7 @@ class RouteRefine:
             b = edges.steer(SteerKind.FIXED, xa, xb) if tf is None else \
                 edges.steer_at(SteerKind.FIXED, xa, xb, np.array([tf]))
             if math.isfinite(b.cost[0]) and b.cost[0] > 0 and b.tf[0] > 0 and \
-                    edges.valid(xa, b.lam[0], b.tf[0]):
+                    edges.valid(xa, b.lam[0], b.tf[0], b.xf[0]):
                 return b
         return None
 

@@ -84,17 +84,18 @@ class NlpEdges:
         self.goal: dict[int, object] = {}       # node -> NlpEdge of its goal edge
 
     # ---------------------------------------------------------------- solve and check
-    def _guess(self, x0, tf, lam) -> NlpGuess | None:
+    def _guess(self, x0, tf, lam, xf=None) -> NlpGuess | None:
         tf = float(tf)
         if not (math.isfinite(tf) and tf > 0 and np.all(np.isfinite(lam))):
             return None
-        X, U = self.model.trajectory(x0, lam, tf, self.nlp.grid(tf))
+        X, U = self.model.trajectory(x0, lam, tf, self.nlp.grid(tf), x1=xf)
         return NlpGuess(tf, np.asarray(X, float), np.asarray(U, float))
 
-    def solve(self, kind: str, x0, target, tf, lam):
-        """The NLP edge from x0 to target, warm-started from the closed form (tf, lam)."""
+    def solve(self, kind: str, x0, target, tf, lam, xf=None):
+        """The NLP edge from x0 to target, warm-started from the closed form (tf, lam; xf
+        its full final state)."""
         c = self.counts
-        guess = self._guess(x0, tf, lam)
+        guess = self._guess(x0, tf, lam, xf)
         c[Count.NLP_COLD] += guess is None
         e = self.nlp.solve(kind, x0, target, warm=guess)
         c[Count.NLP_SOLVES] += 1
@@ -116,9 +117,9 @@ class NlpEdges:
             c[Count.NLP_REJECTED] += 1
         return False
 
-    def accept(self, kind: str, x0, target, tf, lam):
+    def accept(self, kind: str, x0, target, tf, lam, xf=None):
         """Solve and check; the edge, or None when it is rejected."""
-        e = self.solve(kind, x0, target, tf, lam)
+        e = self.solve(kind, x0, target, tf, lam, xf=xf)
         return e if e.success and self.check(e) else None
 
     def node_state(self, e, kind: str, target) -> np.ndarray:
@@ -138,9 +139,9 @@ class NlpEdges:
     def accept_parent(self, kind, x0, x, b, q):
         """(valid, NlpEdge or None) of row q of a ChooseParent batch: the closed-form check,
         then the edge solved on f and checked (mode "accepted")."""
-        if not self.edges.valid(x0, b.lam[q], b.tf[q]):
+        if not self.edges.valid(x0, b.lam[q], b.tf[q], b.xf[q]):
             return False, None
-        e = self.accept(kind, x0, x, float(b.tf[q]), b.lam[q])
+        e = self.accept(kind, x0, x, float(b.tf[q]), b.lam[q], b.xf[q])
         return e is not None, e
 
     def add_node(self, state, choice: ParentChoice, parent: int, kind: SteerKind, x,
@@ -163,7 +164,7 @@ class NlpEdges:
         for q in order.tolist():
             if c0[q] + self.tf_min >= best:
                 continue
-            e = self.solve(self.parent_kind, x0[q], xnew, b.tf[q], b.lam[q])
+            e = self.solve(self.parent_kind, x0[q], xnew, b.tf[q], b.lam[q], xf=b.xf[q])
             if not e.success:
                 continue
             tot = c0[q] + e.cost
@@ -191,9 +192,10 @@ class NlpEdges:
                 continue
             if not self.every:
                 c = float(b.cost[q])
-                if not (c > 0 and c < slack) or not self.edges.valid(xnew, b.lam[q], b.tf[q]):
+                if not (c > 0 and c < slack) or \
+                        not self.edges.valid(xnew, b.lam[q], b.tf[q], b.xf[q]):
                     continue
-            e = self.solve(SteerKind.FIXED, xnew, x_others[q], b.tf[q], b.lam[q])
+            e = self.solve(SteerKind.FIXED, xnew, x_others[q], b.tf[q], b.lam[q], xf=b.xf[q])
             if not e.success:
                 continue
             if not e.running < slack:
@@ -214,7 +216,7 @@ class NlpEdges:
         kind = SteerKind.of_code(g.kind[i])
         x0 = self.graph.states[i]
         e = self.solve(kind, x0, g.state if kind == SteerKind.FIXED else g.z, g.tf[i],
-                       g.lam[i])
+                       g.lam[i], xf=g.xf[i])
         if not e.success:
             return None
         if kind == SteerKind.FIXED:
@@ -241,7 +243,7 @@ class NlpEdges:
         if self.every:
             e = self.goal.get(i)
         else:
-            if not self.edges.valid(self.graph.states[i], g.lam[i], g.tf[i]):
+            if not self.edges.valid(self.graph.states[i], g.lam[i], g.tf[i], g.xf[i]):
                 return False
             e = self.goal_edge(g, i)
         return e is not None and self.check(e)

@@ -44,7 +44,7 @@ class DelayedUpdate:
             better = np.flatnonzero(np.isfinite(b.cost) & (b.cost < tree.edge_cost[idx]))
             for q in better.tolist():
                 node = int(idx[q])
-                if edges.valid(tree.states[par[q]], b.lam[q], b.tf[q]):
+                if edges.valid(tree.states[par[q]], b.lam[q], b.tf[q], b.xf[q]):
                     tree.edge_cost[node] = b.running[q]
                     tree.tf[node] = b.tf[q]
                     tree.lam[node] = b.lam[q]

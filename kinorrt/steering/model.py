@@ -157,6 +157,8 @@ class Model:
         self.bounds = {k: np.array(v, dtype=float) for k, v in f["bounds"].items()}
         self.unstable_rate = float(f.get("unstable_rate", 0.0))
         sig = doc["functions"]
+        # models with unstable modes: the edge from both ends (codegen/expo.py traj_ends)
+        self.two_sided = "traj_ends" in sig
         cc = artifacts.compiler() if backend in ("auto", "compiled") else None
         lib = None
         if cc is not None:
@@ -229,12 +231,18 @@ class Model:
         cost, run, pen, lam, xf, _ = self._call(self._cost[kind], K, [x0, tg, tf.reshape(K, 1)])
         return SteerBatch(tf.copy(), cost, run, pen, lam, xf)
 
-    def trajectory(self, x0, lam, tf: float, t) -> tuple[np.ndarray, np.ndarray]:
+    def trajectory(self, x0, lam, tf: float, t, x1=None) -> tuple[np.ndarray, np.ndarray]:
         """State (T, n) and control (T, m) of one edge at times t in [0, tf].
 
-        With unstable modes (rate mu) the edge is propagated forward from its costate, which
-        amplifies rounding by about e^{2 mu tf}: beyond TRAJ_GROWTH (relative error ~1e-9)
-        the states are NaN, and every edge check rejects such an edge."""
+        x1: the edge's full final state (for a PFF edge its xf). A model with unstable modes
+        (``two_sided``) given x1 evaluates the edge from both ends (`trajectory_ends`: stable
+        part forward from x0, unstable part backward from x1; relative error ~eps cond(G)
+        at any tf). Without x1 (or without unstable modes) the edge is propagated forward
+        from its costate lam, which with unstable modes (rate mu) amplifies rounding by about
+        e^{2 mu tf}: beyond TRAJ_GROWTH (relative error ~1e-9) the states are NaN, and every
+        edge check rejects such an edge."""
+        if x1 is not None and self.two_sided:
+            return self.trajectory_ends(x0, x1, tf, t)[:2]
         t = np.ascontiguousarray(np.asarray(t, dtype=float).reshape(-1, 1))
         K = t.shape[0]
         if 2.0 * self.unstable_rate * float(tf) > TRAJ_GROWTH:
@@ -244,6 +252,20 @@ class Model:
         tfa = np.full((K, 1), float(tf))
         x, u = self._call("traj", K, [x0, lam, tfa, t])
         return x.reshape(K, self.n), u.reshape(K, self.m)
+
+    def trajectory_ends(self, x0, x1, tf: float, t):
+        """State (T, n), control (T, m) and costate (T, n) at times t of the optimal edge from
+        x0 to the full state x1 in time tf, evaluated from both ends (models with unstable
+        modes, ``two_sided``; codegen/expo.py ``traj_ends``)."""
+        if not self.two_sided:
+            raise UsageError("x1", f"{self.name}: no two-sided trajectory (A has no unstable "
+                                   "modes); use trajectory(x0, lam, tf, t)")
+        t = np.ascontiguousarray(np.asarray(t, dtype=float).reshape(-1, 1))
+        K = t.shape[0]
+        x0 = np.ascontiguousarray(np.broadcast_to(np.asarray(x0, float), (K, self.n)))
+        x1 = np.ascontiguousarray(np.broadcast_to(np.asarray(x1, float), (K, self.n)))
+        x, u, mu = self._call("traj_ends", K, [x0, x1, np.full((K, 1), float(tf)), t])
+        return x.reshape(K, self.n), u.reshape(K, self.m), mu.reshape(K, self.n)
 
     def poly(self, x0, lam, tf: float) -> tuple[np.ndarray, np.ndarray]:
         """Coefficients (ascending powers of s) of x(s) (n, dx+1) and u(s) (m, du+1)."""

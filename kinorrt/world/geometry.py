@@ -427,7 +427,7 @@ class EdgeChecker:
 
 # ---------------------------------------------------------------- linear edges between samples
 
-def linear_speed_bound(A, BRB, c, t, X, lam, tf, position=None) -> float:
+def linear_speed_bound(A, BRB, c, t, X, lam, tf, position=None, mus=None) -> float:
     """A proven bound on |x'(s)| over [t_0, t_-1] for an optimal edge of x' = A x + B u + c
     (u = -1/2 R^-1 B^T mu, mu(s) = e^{A^T (tf - s)} lam), from its samples X at times t.
 
@@ -439,7 +439,8 @@ def linear_speed_bound(A, BRB, c, t, X, lam, tf, position=None) -> float:
     accepted edge is valid, a valid edge may be rejected near tangency. alpha balances the
     two blocks (|BRB| / (2 alpha) = max(1, |A|)); any alpha > 0 gives a valid bound. The
     costate at the samples is propagated backward from lam with e^{A^T d} per interval
-    (uniform t) -- the same rounding as the trajectory itself."""
+    (uniform t) -- the same rounding as the trajectory itself -- unless the costates at the
+    samples are given (mus (T, n): a two-sided evaluation, `Model.trajectory_ends`)."""
     A, BRB, c = np.asarray(A, float), np.asarray(BRB, float), np.asarray(c, float)
     t, X = np.asarray(t, float), np.asarray(X, float)
     n = A.shape[0]
@@ -447,7 +448,9 @@ def linear_speed_bound(A, BRB, c, t, X, lam, tf, position=None) -> float:
     alpha = max(float(np.linalg.norm(BRB, 2)), 1e-300) / (2 * na)
     H = np.block([[A, -BRB / (2 * alpha)], [np.zeros((n, n)), -A.T]])
     dt = np.diff(t)
-    if dt.size and np.ptp(dt) > 1e-9 * max(dt.max(), 1e-300):
+    if mus is not None:
+        mus = np.asarray(mus, float)
+    elif dt.size and np.ptp(dt) > 1e-9 * max(dt.max(), 1e-300):
         mus = np.array([expm(A.T * (tf - s)) @ lam for s in t])
     else:
         mus = np.empty((t.size, n))

@@ -24,7 +24,7 @@ class LineModel:
     input_names = ["ax", "ay"]
     bounds = {}
 
-    def trajectory(self, x0, lam, tf, t):
+    def trajectory(self, x0, lam, tf, t, x1=None):
         return x0 + (t / tf)[:, None] * lam, np.zeros((len(t), 2))
 
 

@@ -20,7 +20,7 @@ class LineModel:
         self.state_names = [f"p{i}" for i in range(d)] + [f"v{i}" for i in range(n - d)]
         self.bounds = {}
 
-    def trajectory(self, x0, lam, tf, t):
+    def trajectory(self, x0, lam, tf, t, x1=None):
         s = (t / tf)[:, None]
         return x0 + s * lam, np.zeros((len(t), self.m))
 

@@ -20,7 +20,7 @@ class FakeModel:
     def __init__(self):
         self.calls = []
 
-    def trajectory(self, x0, lam, tf, t):
+    def trajectory(self, x0, lam, tf, t, x1=None):
         self.calls.append((tf, len(t), float(t[0]), float(t[-1])))
         return x0 + t[:, None] * lam[None, :], np.stack([t, -t], axis=1)
 

@@ -190,9 +190,10 @@ class _FakeClosedForm:
         self.edge = edge
 
     def steer(self, kind, x0, target):
-        return type("B", (), {"tf": np.array([self.edge.tf]), "lam": np.zeros((1, 4))})
+        return type("B", (), {"tf": np.array([self.edge.tf]), "lam": np.zeros((1, 4)),
+                              "xf": self.edge.X[-1:].copy()})
 
-    def trajectory(self, x0, lam, tf, t):
+    def trajectory(self, x0, lam, tf, t, x1=None):
         e = self.edge
         return dense_states(lambda x, u: A_DI @ x + B_DI @ u, e, t), e.control(t)
 

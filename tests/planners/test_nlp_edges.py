@@ -119,8 +119,8 @@ def test_every_mode_picks_the_cheapest_valid_parent_on_f(nlp_steer):
     side, solve, choose = planner.nlp, planner.nlp.solve, planner.nlp.choose_parent
     seen, compared = [], []
 
-    def spy_solve(kind, x0, target, tf, lam):
-        e = solve(kind, x0, target, tf, lam)
+    def spy_solve(kind, x0, target, tf, lam, xf=None):
+        e = solve(kind, x0, target, tf, lam, xf=xf)
         seen.append((np.asarray(x0).copy(), e))
         return e
 

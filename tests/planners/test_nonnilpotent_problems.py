@@ -1,6 +1,6 @@
 """The bundled non-nilpotent problems planned end to end; every returned edge checked by an
-independent integrator (scipy solve_ivp from the start, quadrature cost, dense obstacle
-sampling)."""
+independent integrator (scipy solve_ivp from the start of each stretch, quadrature cost,
+dense obstacle sampling)."""
 import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
@@ -27,15 +27,24 @@ def test_problem_solved_and_independently_valid(name, nodes, seed):
         x = np.array(e.x0, float)
 
         def u_of(s, e=e):
-            return model.trajectory(e.x0, e.lam, e.tf, np.array([s]))[1][0]
-        sol = solve_ivp(lambda s, y: A @ y + B @ u_of(s) + c, (0.0, e.tf), x,
-                        rtol=1e-11, atol=1e-11)
-        np.testing.assert_allclose(sol.y[:, -1], e.x1, atol=1e-6 * max(1.0, np.abs(e.x1).max()))
+            return model.trajectory(e.x0, e.lam, e.tf, np.array([s]), x1=e.x1)[1][0]
+        # segment by segment (|A| h <= 1/2) from the edge's own states, first from x0, the
+        # last one to x1: integrating an unstable edge whole would amplify the integrator's
+        # 1e-11 by e^{4.65 tf}; this checks every stretch of (x, u) against the dynamics
+        steps = max(1, int(np.ceil(e.tf * 2 * np.abs(np.linalg.eigvals(A)).max())))
+        knots = np.linspace(0.0, e.tf, steps + 1)
+        X = model.trajectory(e.x0, e.lam, e.tf, knots, x1=e.x1)[0]
+        X[0], X[-1] = e.x0, e.x1
+        for k in range(steps):
+            sol = solve_ivp(lambda s, y: A @ y + B @ u_of(s) + c, (knots[k], knots[k + 1]),
+                            X[k], rtol=1e-11, atol=1e-11)
+            np.testing.assert_allclose(sol.y[:, -1], X[k + 1],
+                                       atol=1e-6 * max(1.0, np.abs(X[k + 1]).max()))
         x = np.array(e.x1, float)
         energy = quad(lambda s: float(u_of(s) @ R @ u_of(s)), 0.0, e.tf, limit=400,
                       epsabs=1e-12, epsrel=1e-10)[0]
         assert e.tf + energy == pytest.approx(e.cost, rel=1e-6)
         ts = np.linspace(0.0, e.tf, 2000)
-        P = model.trajectory(e.x0, e.lam, e.tf, ts)[0][:, np.asarray(problem.position)]
+        P = model.trajectory(e.x0, e.lam, e.tf, ts, x1=e.x1)[0][:, np.asarray(problem.position)]
         assert problem.world.points_free(P).all()
     assert np.all(np.abs(x - problem.goal.state) <= problem.goal.tolerance + 1e-6)

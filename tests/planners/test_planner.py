@@ -56,7 +56,7 @@ class SingleIntegrator:
         u = -0.5 * np.asarray(lam, float)
         return np.stack([np.asarray(x0, float), u], axis=1), u[:, None]
 
-    def trajectory(self, x0, lam, tf, t):
+    def trajectory(self, x0, lam, tf, t, x1=None):
         u = -0.5 * np.asarray(lam, float)
         t = np.asarray(t, float)
         return x0[None, :] + t[:, None] * u[None, :], np.repeat(u[None, :], len(t), 0)

@@ -1,0 +1,90 @@
+"""Edges of models with unstable modes evaluated from both ends (codegen/expo.py traj_ends,
+`Model.trajectory_ends`): exact at the ends at any e^{mu tf}, and equal to an independent
+solution of the two-point boundary value problem (scipy solve_bvp on the state-costate
+system, which is well posed for an unstable A) and to the closed loop integrated with
+scipy (each stretch from the edge's own state under its control)."""
+import numpy as np
+import pytest
+from scipy.integrate import solve_bvp, solve_ivp
+
+import kinorrt
+from kinorrt.errors import UsageError
+
+MU = 4.65     # cartpole_upright's unstable rate
+
+
+@pytest.fixture(scope="module")
+def cartpole():
+    return kinorrt.load_model("cartpole_upright")
+
+
+def hamiltonian_bvp(model, x0, x1, tf):
+    """x' = A x - 1/2 BRB lam + c, lam' = -A^T lam, x(0) = x0, x(tf) = x1 (scipy only)."""
+    A, c, n = model.A, model.c, model.n
+    BRB = model.B @ np.linalg.solve(model.R, model.B.T)
+    H = np.block([[A, -0.5 * BRB], [np.zeros((n, n)), -A.T]])
+    fun = lambda t, y: H @ y + np.concatenate([c, np.zeros(n)])[:, None]  # noqa: E731
+    bc = lambda ya, yb: np.concatenate([ya[:n] - x0, yb[:n] - x1])          # noqa: E731
+    t = np.linspace(0.0, tf, 200)
+    sol = solve_bvp(fun, bc, t, np.zeros((2 * n, t.size)), tol=1e-8, max_nodes=100000)
+    assert sol.success, sol.message
+    return sol
+
+
+@pytest.mark.parametrize("kind,tf", [("fixed", 0.7), ("fixed", 3.0), ("fixed", 6.0),
+                                     ("pff", 4.0)])
+def test_long_unstable_edges_reproduce_both_ends_and_the_bvp(cartpole, kind, tf):
+    m = cartpole
+    assert m.two_sided and 2 * MU * tf > 6
+    rng = np.random.default_rng(int(tf * 10))
+    x0 = rng.uniform(-1, 1, 4) * [2, 0.3, 1, 1]
+    x1 = rng.uniform(-1, 1, 4) * [2, 0.3, 1, 1]
+    target = x1 if kind == "fixed" else x1[m.sampled]
+    b = m.cost_at(kind, x0, target, [tf])
+    xf = b.xf[0]
+    ts = np.linspace(0.0, tf, 61)
+    x, u, mu = m.trajectory_ends(x0, xf, tf, ts)
+    scale = max(1.0, np.abs(xf).max())
+    assert np.abs(x[-1] - xf).max() <= 1e-9 * scale
+    assert np.abs(x[0] - x0).max() <= 1e-9 * max(1.0, np.abs(x0).max())
+    np.testing.assert_allclose(m.trajectory(x0, b.lam[0], tf, ts, x1=xf)[0], x, rtol=0, atol=0)
+    ref = hamiltonian_bvp(m, x0, xf, tf)
+    Y = ref.sol(ts)
+    np.testing.assert_allclose(x, Y[:4].T, atol=1e-8 * scale)
+    lam_scale = max(1.0, np.abs(Y[4:]).max())
+    np.testing.assert_allclose(mu, Y[4:].T, atol=1e-8 * lam_scale)
+    np.testing.assert_allclose(u[:, 0], -0.5 * (np.linalg.solve(m.R, m.B.T) @ Y[4:])[0],
+                               atol=1e-8 * lam_scale)
+    # the closed loop: each stretch of |A| h <= 1/2 from the edge's state under its control
+    A, B, c = m.A, m.B, m.c
+    uf = lambda s: m.trajectory_ends(x0, xf, tf, [s])[1][0]               # noqa: E731
+    knots = np.linspace(0.0, tf, int(np.ceil(tf * 2 * MU)) + 1)
+    X = m.trajectory_ends(x0, xf, tf, knots)[0]
+    for k in range(len(knots) - 1):
+        sol = solve_ivp(lambda s, y: A @ y + B @ uf(s) + c, (knots[k], knots[k + 1]), X[k],
+                        rtol=1e-12, atol=1e-12)
+        assert np.abs(sol.y[:, -1] - X[k + 1]).max() <= 1e-8 * scale
+
+
+def test_forward_route_loses_what_the_two_sided_keeps(cartpole):
+    """The costate route (traj from x0, lam) amplifies rounding by e^{2 mu tf}: at tf = 4
+    (e^37) it misses x1 by orders of magnitude; the two-sided route does not."""
+    m = cartpole
+    x0, x1 = np.array([-1.0, 0.1, 0.0, 0.0]), np.array([1.0, -0.1, 0.2, 0.0])
+    tf = 4.0
+    b = m.cost_at("fixed", x0, x1, [tf])
+    fwd = m._call("traj", 1, [x0[None], b.lam, np.array([[tf]]), np.array([[tf]])])[0][0]
+    ends = m.trajectory_ends(x0, x1, tf, [tf])[0][0]
+    assert np.abs(ends - x1).max() < 1e-12 and not np.abs(fwd - x1).max() < 1e-3
+    assert np.isnan(m.trajectory(x0, b.lam[0], tf, [tf])[0]).all()   # no x1: refused
+
+
+def test_models_without_unstable_modes_have_one_route():
+    m = kinorrt.load_model("spring_mass_2d")
+    assert not m.two_sided
+    with pytest.raises(UsageError, match="no unstable"):
+        m.trajectory_ends(np.zeros(4), np.ones(4), 1.0, [0.5])
+    x0, x1 = np.zeros(4), np.array([1.0, 0.5, 0.0, 0.0])
+    b = m.steer("fixed", x0, x1)
+    np.testing.assert_array_equal(m.trajectory(x0, b.lam[0], b.tf[0], [0.3], x1=x1)[0],
+                                  m.trajectory(x0, b.lam[0], b.tf[0], [0.3])[0])
