@@ -54,7 +54,7 @@ ROW_WIDTH0 = 4                  # a chosen edge: tf, cost, running, penalty, lam
 VERDICTS = {"KR_OBSTACLE": 0, "KR_VALID": 1, "KR_DOMAIN": 2, "KR_STATE": 3, "KR_INPUT": 4}
 # the counts of kr_choose* and kr_rewire*, in the order of their enum (C_N of them)
 COUNTS = ("C_STEER", "C_CAND", "C_CHECK", "C_REJ_KERNEL", "C_REJ_CB", "C_KERNEL", "C_PRUNED",
-          "C_REJ_DOMAIN", "C_REJ_STATE", "C_REJ_INPUT")
+          "C_REJ_DOMAIN", "C_REJ_STATE", "C_REJ_INPUT", "C_NAN")
 
 # name -> (restype, argtypes), as declared in kernels.h
 FUNCTIONS = {

@@ -19,6 +19,7 @@ import numpy as np
 from kinorrt.kernels import ChooseCall, EdgeKernel, ExactKernel, RewireCall, enabled, library
 from kinorrt.kernels.layout import NOUT_MAX
 from kinorrt.planners.connect import CHUNK
+from kinorrt.planners.counts import Count
 from kinorrt.planners.exact import SAFETY, ExactCost
 from kinorrt.steering.protocol import CompiledSteering, SteerKind
 
@@ -29,7 +30,7 @@ PLANNER_COUNTS = {"C_STEER": ("steer_calls",), "C_CAND": ("candidates",),
                   "C_CHECK": ("collision_checks",), "C_REJ_KERNEL": ("edges_rejected",),
                   "C_REJ_CB": ("edges_rejected",), "C_REJ_DOMAIN": ("edges_rejected",),
                   "C_REJ_STATE": ("edges_rejected",), "C_REJ_INPUT": ("edges_rejected",),
-                  "C_PRUNED": ("bound_pruned",), "C_KERNEL": ()}
+                  "C_PRUNED": ("bound_pruned",), "C_KERNEL": (), "C_NAN": ("nan_costs",)}
 CHECKER_COUNTS = {"C_KERNEL": "checks", "C_REJ_KERNEL": "rejected_obstacle",
                   "C_REJ_DOMAIN": "rejected_domain", "C_REJ_STATE": "rejected_state_bound",
                   "C_REJ_INPUT": "rejected_input_bound"}
@@ -171,7 +172,13 @@ class RewireKernel:
         except BaseException:
             self.flush()
             raise
-        return sel, None if out is None else _Batch(*out)
+        if out is None:
+            return sel, None
+        b = _Batch(*out)
+        nan = int(np.count_nonzero(np.isnan(b.cost)))
+        if nan:
+            self.counts[Count.NAN_COSTS] += nan
+        return sel, b
 
 
 class _Batch:

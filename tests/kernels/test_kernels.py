@@ -241,7 +241,7 @@ def test_the_library_agrees_with_the_python_declarations():
     lib = kernels.library()
     assert lib is not None
     assert layout.table(lib) == layout.expected()
-    assert "ChooseParams.widths" in layout.expected() and layout.expected()["C_N"] == 10
+    assert "ChooseParams.widths" in layout.expected() and layout.expected()["C_N"] == 11
     assert set(layout.prototypes(build.HEADER.read_text())) == set(layout.FUNCTIONS)
     assert layout.mismatches(lib, build.HEADER.read_text()) == []
 

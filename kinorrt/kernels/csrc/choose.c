@@ -68,7 +68,11 @@ static long long first_valid(const ChooseParams *cp, const long long *rows, long
     if (cp->steer(m, in, outs)) { free(xin); free(ord); return -2; }
     const long long a = cp->at ? -1 : 0;        /* outs index of tf (-1: the input) */
     const double *tf = cp->at ? tfin : outs[0], *cost = outs[a + 1], *lam = outs[a + 4];
-    for (i = 0; i < m; i++) { tot[i] = c0[rows[i]] + cost[i]; ord[i] = i; }
+    for (i = 0; i < m; i++) {
+        tot[i] = c0[rows[i]] + cost[i];
+        ord[i] = i;
+        if (cost[i] != cost[i]) counts[C_NAN] += 1;   /* sorted last, never accepted */
+    }
     sort_by_key(ord, m, tot, ord + m);
     for (i = 0; i < m; i++) {
         q = ord[i];

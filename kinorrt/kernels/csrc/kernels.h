@@ -84,9 +84,9 @@ enum { KR_OBSTACLE = 0, KR_VALID = 1, KR_DOMAIN = 2, KR_STATE = 3, KR_INPUT = 4 
 /* the counts kr_choose* and kr_rewire* add to: steer calls, candidates steered, edges
  * checked, rejected by kr_edge's obstacle test, rejected by the callback, checks kr_edge
  * decided, pruned by the exact test, rejected by kr_edge for the domain, a state bound, an
- * input bound; C_N of them */
+ * input bound, candidates with a NaN cost (never accepted); C_N of them */
 enum { C_STEER, C_CAND, C_CHECK, C_REJ_KERNEL, C_REJ_CB, C_KERNEL, C_PRUNED, C_REJ_DOMAIN,
-       C_REJ_STATE, C_REJ_INPUT, C_N };
+       C_REJ_STATE, C_REJ_INPUT, C_NAN, C_N };
 
 /* one entry of the layout table: "Struct" -> sizeof, "Struct.field" -> offsetof,
  * "CONSTANT" -> its value; the table ends with a NULL name */
