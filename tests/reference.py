@@ -1,8 +1,9 @@
 """Independent numeric steering for tests: scipy expm / quadrature Gramians and brute-force
 minimisation over tf. Shares no code with codegen/ or the generated functions.
 
-Sound for any A: without eigenvalues of positive real part, Van Loan on a short step plus
-doubling G(2h) = G(h) + Phi(h) G(h) Phi(h)^T (only PSD terms). With unstable modes, the
+Sound for any A and any scaling of B R^-1 B^T and c (both enter Van Loan's block matrix
+normalised; the Gramian and drift are linear in them): without eigenvalues of positive real
+part, Van Loan on a short step (|A| h <= 1/4) plus doubling G(2h) = G(h) + Phi(h) G(h) Phi(h)^T (only PSD terms). With unstable modes, the
 spectral projector of the matrix sign function (Newton iteration, not a Schur form) splits
 the state into z = [z_s; z_u]; the unstable part is carried in reversed time,
 Gs = D G_z D^T with D = diag(I, e^{-Au t}), by the doubling
@@ -13,6 +14,20 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import integrate, linalg, optimize
+
+
+def _van_loan(A, Q, c, h):
+    """expm(h [[A, Q/qs, c/cs], [0, -A^T, 0], [0, 0, 0]]) for the steps h, and (qs, cs): the
+    Gramian and the drift are linear in Q and c, so both enter normalised (an expm of a block
+    matrix whose off-diagonal block is 1e44 times its diagonal is not accurate: scipy's
+    returned a wrong e^{Ah} there) and the caller multiplies the blocks back."""
+    n = A.shape[0]
+    qs = float(np.abs(Q).max()) or 1.0
+    cs = float(np.abs(c).max()) or 1.0
+    M = np.zeros((2 * n + 1, 2 * n + 1))
+    M[:n, :n], M[:n, n:2 * n], M[n:2 * n, n:2 * n] = A, Q / qs, -A.T
+    M[:n, 2 * n] = c / cs
+    return linalg.expm(h[:, None, None] * M[None]), qs, cs
 
 
 class NumericModel:
@@ -29,23 +44,21 @@ class NumericModel:
         return cls(model.A, model.B, model.c, model.R, model.sampled, model.free, model.S)
 
     def blocks(self, t):
-        """Phi, drift and Gramian at times t (array): one Van Loan expm at t / 2^k <= 1/4,
-        then k doublings G(2h) = G(h) + Phi(h) G(h) Phi(h)^T (stable also with damping)."""
+        """Phi, drift and Gramian at times t (array): one Van Loan expm at h = t / 2^k with
+        |A| h <= 1/4, then k doublings G(2h) = G(h) + Phi(h) G(h) Phi(h)^T (stable also with damping)."""
         return self._doubling(self.A, self.BRB, self.c, t)
 
     @staticmethod
     def _doubling(A, BRB, c, t):
         n = A.shape[0]
         t = np.atleast_1d(np.asarray(t, float))
-        k = np.maximum(0, np.ceil(np.log2(np.maximum(t, 1e-300) / 0.25))).astype(int)
+        scale = max(1.0, float(np.abs(A).max()))
+        k = np.maximum(0, np.ceil(np.log2(np.maximum(t, 1e-300) * scale / 0.25))).astype(int)
         h = t / 2.0 ** k
-        M = np.zeros((2 * n + 1, 2 * n + 1))
-        M[:n, :n], M[:n, n:2 * n], M[n:2 * n, n:2 * n] = A, BRB, -A.T
-        M[:n, 2 * n] = c
-        E = linalg.expm(h[:, None, None] * M[None])
+        E, qs, cs = _van_loan(A, BRB, c, h)
         phi = E[:, :n, :n]
-        gram = E[:, :n, n:2 * n] @ np.swapaxes(phi, 1, 2)
-        drift = E[:, :n, 2 * n]
+        gram = E[:, :n, n:2 * n] @ np.swapaxes(phi, 1, 2) * qs
+        drift = E[:, :n, 2 * n] * cs
         for j in range(int(k.max()) if len(k) else 0):
             sel = k > j
             P, G, d = phi[sel], gram[sel], drift[sel]
@@ -99,13 +112,10 @@ class NumericModel:
         k = np.maximum(0, np.ceil(np.log2(np.maximum(t, 1e-300) * max(1.0, np.abs(Az).max())
                                           / 0.25))).astype(int)
         h = t / 2.0 ** k
-        M = np.zeros((2 * n + 1, 2 * n + 1))
-        M[:n, :n], M[:n, n:2 * n], M[n:2 * n, n:2 * n] = Az, Qz, -Az.T
-        M[:n, 2 * n] = cz
-        E = linalg.expm(h[:, None, None] * M[None])
+        E, qs, cs = _van_loan(Az, Qz, cz, h)
         ez = E[:, :n, :n]
-        Gz = E[:, :n, n:2 * n] @ np.swapaxes(ez, 1, 2)
-        gz = E[:, :n, 2 * n]
+        Gz = E[:, :n, n:2 * n] @ np.swapaxes(ez, 1, 2) * qs
+        gz = E[:, :n, 2 * n] * cs
         D = np.broadcast_to(np.eye(n), ez.shape).copy()
         F = np.broadcast_to(np.eye(n), ez.shape).copy()
         D[:, ns:, ns:] = linalg.expm(-h[:, None, None] * Az[None, ns:, ns:])
