@@ -13,7 +13,16 @@ a `SpecError` naming the field otherwise (so no NaN or singular solve reaches a 
     lost and every cost is rounding);
   * for A not nilpotent (kinorrt.codegen.modal): the modal split's eigenvector condition is at most
     SPLIT_COND, and the tables' range t_max = BASE^LEVELS STEP / |A_z|_1 is at least T_RANGE
-    (a stiff |A| leaves too short a search range).
+    (a stiff |A| leaves too short a search range);
+  * the time scale of the model's units, t_unit: the shortest t at which moving any one state
+    component by one unit costs at most t in control energy (max_i [G(t)^-1]_ii <= t), lies
+    in [T_UNIT_LO, T_UNIT_HI]. The arrival-time searches resolve t from about 1e-16
+    (codegen/roots.py: S_MIN times the smallest bound) to T_RANGE and beyond; t_unit in
+    range leaves eight decades of move sizes on each side. Outside it the optimal times of
+    moves in the spec's units fall outside what the search resolves (B = R = 1e30 with
+    A = 1e30: t_unit ~ 1e-37, steering returned 5e-14) or the costs are astronomically large
+    (A = 1e-90: t_unit ~ 1e45, costs ~1e155): refused, naming "B, R" (rescale the state,
+    input or time units).
 """
 from __future__ import annotations
 
@@ -30,6 +39,8 @@ R_COND = 1e10
 GRAM_COND = 1e12
 SPLIT_COND = 1e8
 T_RANGE = 1e3
+T_UNIT_LO, T_UNIT_HI = 1e-8, 1e4
+UNIT_GRID = np.geomspace(1e-12, 1e8, 81)     # where t_unit is looked for (4 per decade)
 
 
 def _floats(M: sp.Matrix, field: str) -> np.ndarray:
@@ -45,6 +56,44 @@ def _floats(M: sp.Matrix, field: str) -> np.ndarray:
                                        "(rescale the model's units)")
             out[i, j] = f
     return out
+
+
+def gramians(A: np.ndarray, BRB: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """G(t) (len(t), n, n) in doubles: Van Loan at a short step h = t / 2^k (|A| h <= 1/4,
+    B R^-1 B^T normalised: G is linear in it), then k doublings G(2h) = G(h) + e^{Ah} G(h)
+    e^{A^T h} (only PSD terms; may overflow to inf with unstable modes at large t)."""
+    n = A.shape[0]
+    q = float(np.abs(BRB).max())
+    k = np.maximum(0, np.ceil(np.log2(t * max(1.0, float(np.abs(A).max())) / 0.25))).astype(int)
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n], M[:n, n:], M[n:, n:] = A, BRB / q, -A.T
+    out = np.empty((len(t), n, n))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for j, (tj, kj) in enumerate(zip(t, k)):
+            E = linalg.expm(M * (tj / 2.0 ** kj))
+            P, G = E[:n, :n], E[:n, n:] @ E[:n, :n].T * q
+            for _ in range(kj):
+                G, P = G + P @ G @ P.T, P @ P
+            out[j] = (G + G.T) / 2
+    return out
+
+
+def unit_time(A: np.ndarray, BRB: np.ndarray) -> float:
+    """t_unit (module docstring) on UNIT_GRID: inf when no grid time qualifies, the grid's
+    first time when every one does."""
+    for t, G in zip(UNIT_GRID, gramians(A, BRB, UNIT_GRID)):
+        if not np.isfinite(G).all():
+            return float(t)                  # grown past doubles: every move is cheap
+        d = np.sqrt(np.abs(np.diag(G)))
+        if (d == 0).any():
+            continue
+        Gs = G / d[:, None] / d[None, :]
+        if not np.linalg.cond(Gs) <= GRAM_COND:
+            continue
+        energy = np.diag(np.linalg.inv(Gs)) / d ** 2
+        if energy.max() <= t:
+            return float(t)
+    return float("inf")
 
 
 def check(model: LinearModel) -> None:
@@ -90,3 +139,10 @@ def check(model: LinearModel) -> None:
             raise SpecError("A", f"|A|_1 = {np.abs(A).sum(0).max():.3g} is too stiff: the "
                                  f"arrival-time search would cover only t < {t_max:.3g} "
                                  f"(expected >= {T_RANGE:g}; rescale time)")
+    tu = unit_time(A, BRB)
+    if not T_UNIT_LO <= tu <= T_UNIT_HI:
+        raise SpecError("B, R", f"a one-unit move of the state takes its cost in control energy "
+                                f"only at t ~ {tu:.3g}, outside [{T_UNIT_LO:g}, {T_UNIT_HI:g}]: "
+                                "the optimal arrival times of moves in these units fall outside "
+                                "what the search resolves (rescale the state, input or time "
+                                "units)")

@@ -44,6 +44,7 @@ import numpy as np
 from kinorrt.codegen import modal, walk
 from kinorrt.codegen.emit import CostFunctions, Emitted, _Model
 from kinorrt.codegen.spec import LinearModel
+from kinorrt.errors import DerivationError
 
 
 class _Modal:
@@ -189,6 +190,75 @@ def _traj_ends_function(md: _Modal) -> ca.Function:
                        ["x", "u", "mu"])
 
 
+CHECK_POINTS = 5      # identity checks at this many times, geometric over the model's range
+CHECK_STEP = 1e-3     # relative step of the Richardson difference
+
+
+def check_times(A: np.ndarray, mu: float) -> np.ndarray:
+    """From 0.3 / max(1, |A|_1) to max(10 / max(1, |A|_1), 20 / mu) (mu: the largest unstable
+    rate, 0 without unstable modes; 2 mu t = 40 there: e^{40} growth that only the modal
+    split keeps bounded)."""
+    scale = 1.0 / max(1.0, float(np.abs(A).sum(0).max()))
+    hi = max(10.0 * scale, 20.0 / mu if mu > 0 else 0.0)
+    return np.geomspace(0.3 * scale, hi, CHECK_POINTS)
+
+
+def _richardson(f, t, h):
+    """f'(t) by the 4-point central rule (error O(h^4))."""
+    return (8 * (f(t + h) - f(t - h)) - (f(t + 2 * h) - f(t - 2 * h))) / (12 * h)
+
+
+def identity_checks(md: _Modal, fns: dict) -> None:
+    """Generation-time identities of the emitted functions (DerivationError when one fails):
+    dc/dt of every kind (Webb's formula / H(tf), from the costate) equals the derivative of
+    its cost (4-point Richardson difference), and traj_ends reproduces both end states, at
+    seeded pairs and the times of `check_times`. Tolerances from the conditioning: the
+    costs' relative rounding is at most eps_c = (LEVELS + 2) n eps kappa(V) cond(Gs), cond(Gs)
+    the Jacobi-scaled condition number at that time (modal.py's accuracy bound), so the
+    difference may err by eps_c |c| / h (+ its truncation, estimated at 2h), the derivative by
+    eps_c (1 + |c'|) more, and
+    traj_ends by eps_c |x| (each with a factor 10)."""
+    sp, n = md.split, md.split.n
+    rng = np.random.default_rng(20261217)
+    A = np.array(md.mdl.A, dtype=float)
+    mu = float(np.max(np.linalg.eigvals(A).real)) if md.unstable else 0.0
+    times = check_times(A, mu)
+    tt = ca.MX.sym("t")
+    t_blocks = ca.Function("check_blocks", [tt], modal.blocks_mx(sp, tt, md.assemble))
+    eps = np.finfo(float).eps
+    for kind, _ in md.mdl.kinds():
+        full = fns[f"{kind}_cost"]
+        for t in times.tolist():
+            G = np.array(t_blocks(t)[2], dtype=float)
+            d = np.sqrt(np.abs(np.diag(G)))
+            cond = float(np.linalg.cond(G / d[:, None] / d[None, :]))
+            eps_c = (modal.LEVELS + 2) * n * eps * sp.kappa_v * cond
+            x0 = rng.standard_normal(n)
+            xt = rng.standard_normal(n if kind == "fixed" else len(md.mdl.perm[:md.mdl.n1]))
+            cost = lambda tau: float(full(x0, xt, tau)[0])      # noqa: E731
+            h = CHECK_STEP * t
+            fd, fd2 = (_richardson(cost, t, h * k) for k in (1, 2))
+            out = full(x0, xt, t)
+            c, dc = float(out[0]), float(out[5])
+            # rounding (conditioning) + truncation (estimated by the same rule at 2h: its
+            # error is 16 times the one at h)
+            tol = 10 * eps_c * (abs(c) / h + 1 + abs(dc)) + 2 * abs(fd2 - fd) \
+                + 1e-12 * (1 + abs(dc))
+            if not abs(dc - fd) <= tol:
+                raise DerivationError(f"{kind}: the dc/dt identity failed at t = {t:.3g}: "
+                                      f"closed form {dc:.10g}, derivative of the cost "
+                                      f"{fd:.10g} (tolerance {tol:.3g} from kappa(V) = "
+                                      f"{sp.kappa_v:.3g}, cond(Gs) = {cond:.3g})")
+            if kind == "fixed" and "traj_ends" in fns:
+                ts = np.array([0.0, t])
+                X = np.array(fns["traj_ends"].map(2)(np.tile(x0[:, None], 2),
+                                                     np.tile(xt[:, None], 2), t, ts.reshape(1, 2))[0])
+                err = max(np.abs(X[:, 0] - x0).max(), np.abs(X[:, 1] - xt).max())
+                if not err <= 10 * eps_c * (1 + max(np.abs(x0).max(), np.abs(xt).max())):
+                    raise DerivationError(f"traj_ends: misses the end states by {err:.3g} at "
+                                          f"t = {t:.3g} (cond(Gs) = {cond:.3g})")
+
+
 def emit_modal(model: LinearModel) -> Emitted:
     """All functions of a model whose A is not nilpotent."""
     md = _Modal(model)
@@ -204,6 +274,7 @@ def emit_modal(model: LinearModel) -> Emitted:
     fns["traj"] = _traj_function(md)
     if md.unstable:
         fns["traj_ends"] = _traj_ends_function(md)
+    identity_checks(md, fns)
     rate = float(max(0.0, np.max(np.linalg.eigvals(np.array(md.mdl.A, dtype=float)).real)))
     return Emitted(functions=fns, degrees=degrees, poly_degrees=(), searches=searches,
                    unstable_rate=rate if md.unstable else 0.0)

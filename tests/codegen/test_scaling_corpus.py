@@ -1,6 +1,8 @@
 """A bad-input corpus of badly scaled specs (hypothesis): every spec is either refused by
 `kinorrt.codegen.conditioning` with a SpecError naming a spec field, or generated, and then
-its costs agree with the independent reference (tests/reference.py) and are never NaN."""
+its costs agree with the independent reference (tests/reference.py) and are never NaN, and its
+optimal arrival times are finite, priced as the reference prices them, and no dearer than the
+reference's best on a log grid around the units' time scale."""
 from __future__ import annotations
 
 import math
@@ -13,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from kinorrt.codegen.conditioning import check
+from kinorrt.codegen.conditioning import check, unit_time
 from kinorrt.codegen.pipeline import generate
 from kinorrt.codegen.spec import parse_spec
 from kinorrt.errors import SpecError
@@ -83,6 +85,17 @@ def refused_or_right(raw, tmp: Path) -> str:
         assert not np.isnan(got).any(), (raw, t, got)
         fin = np.isfinite(want)
         np.testing.assert_allclose(got[fin], want[fin], rtol=1e-6)
+    # the optimal arrival time: finite, c >= t, the reference's cost there, and no grid
+    # time of the reference (log grid around the units' time scale) cheaper
+    b = m.steer("fixed", x0, x1)
+    assert np.isfinite(b.cost).all() and np.isfinite(b.tf).all() and (b.tf > 0).all(), b
+    assert (b.cost >= b.tf * (1 - 1e-9)).all()
+    at = np.array([ref.costs("fixed", x0[k:k + 1], x1[k:k + 1], b.tf[k:k + 1])[0, 0]
+                   for k in range(3)])
+    np.testing.assert_allclose(b.cost, at, rtol=1e-6)
+    tu = unit_time(m.A, m.B @ np.linalg.solve(m.R, m.B.T))
+    grid = tu * np.geomspace(1e-4, 1e4, 400)
+    assert (b.cost <= ref.costs("fixed", x0, x1, grid).min(axis=1) * (1 + 1e-6)).all()
     return "generated"
 
 
