@@ -8,7 +8,8 @@ spectral projector of the matrix sign function (Newton iteration, not a Schur fo
 the state into z = [z_s; z_u]; the unstable part is carried in reversed time,
 Gs = D G_z D^T with D = diag(I, e^{-Au t}), by the doubling
 Gs(2h) = F Gs F^T + D Gs D^T (F = diag(e^{As h}, I)), so nothing grows exponentially and
-the cost is t + e^T Gs^-1 e with e = D z1 - F z0 - gs. The search grid adds a uniform grid
+the cost is t + e^T Gs^-1 e with e = D z1 - F z0 - gs (for mu t <= 1 the plain blocks, which
+keep the Gramian's t^k grading). The search grid adds a uniform grid
 (1/32 of the shortest period) to the log grid for oscillating models."""
 from __future__ import annotations
 
@@ -129,7 +130,16 @@ class NumericModel:
             gs[sel] = np.einsum("tij,tj->ti", Fj, g) + np.einsum("tij,tj->ti", Dj, g)
             F[sel], D[sel] = Fj @ Fj, Dj @ Dj
         Fx, Dx = V @ F @ Vi, V @ D @ Vi
-        return Fx, Dx, np.einsum("ij,tj->ti", V, gs), V @ Gs @ V.T
+        gx, Gx = np.einsum("ij,tj->ti", V, gs), V @ Gs @ V.T
+        # short times (mu t <= 1: nothing has grown): the plain x-coordinate blocks. The
+        # modal ones lose the Gramian's t^k grading there (z = V^-1 x mixes t and t^3
+        # entries: relative error eps / t^2, 2e-6 at t = 1e-5 against 60-digit arithmetic)
+        mu = float(np.linalg.eigvals(self.A).real.max())
+        short = t * mu <= 1.0
+        if short.any():
+            phi, drift, gram = self.blocks(t[short])
+            Fx[short], Dx[short], gx[short], Gx[short] = phi, np.eye(n), drift, gram
+        return Fx, Dx, gx, Gx
 
     def search_grid(self, t_hi, log=3000, per_period=32, cap=40000):
         """Log grid over [1e-5, 1e5] plus, for oscillating A, a uniform grid of step
