@@ -217,7 +217,7 @@ def identity_checks(md: _Modal, fns: dict) -> None:
     the Jacobi-scaled condition number at that time (modal.py's accuracy bound), so the
     difference may err by eps_c |c| / h (+ its truncation, estimated at 2h), the derivative by
     eps_c (1 + |c'|) more, and
-    traj_ends by eps_c |x| (each with a factor 10)."""
+    traj_ends by eps_c max(|x0|, |x1|, |free motion|) (each with a factor 10)."""
     sp, n = md.split, md.split.n
     rng = np.random.default_rng(20261217)
     A = np.array(md.mdl.A, dtype=float)
@@ -254,7 +254,11 @@ def identity_checks(md: _Modal, fns: dict) -> None:
                 X = np.array(fns["traj_ends"].map(2)(np.tile(x0[:, None], 2),
                                                      np.tile(xt[:, None], 2), t, ts.reshape(1, 2))[0])
                 err = max(np.abs(X[:, 0] - x0).max(), np.abs(X[:, 1] - xt).max())
-                if not err <= 10 * eps_c * (1 + max(np.abs(x0).max(), np.abs(xt).max())):
+                # the states, and the free motion (a drift c of 1e9 moves it far from both)
+                size = max(np.abs(x0).max(), np.abs(xt).max(),
+                           float(np.abs(np.array(t_blocks(t)[3], dtype=float)).max()),
+                           float(np.abs(np.array(t_blocks(t)[0], dtype=float) @ x0).max()))
+                if not err <= 10 * eps_c * (1 + size):
                     raise DerivationError(f"traj_ends: misses the end states by {err:.3g} at "
                                           f"t = {t:.3g} (cond(Gs) = {cond:.3g})")
 
