@@ -1,18 +1,34 @@
 """Independent numeric steering for tests: scipy expm / quadrature Gramians and brute-force
 minimisation over tf. Shares no code with codegen/ or the generated functions.
 
-Sound for any A: without eigenvalues of positive real part, Van Loan on a short step plus
-doubling G(2h) = G(h) + Phi(h) G(h) Phi(h)^T (only PSD terms). With unstable modes, the
+Sound for any A and any scaling of B R^-1 B^T and c (both enter Van Loan's block matrix
+normalised; the Gramian and drift are linear in them): without eigenvalues of positive real
+part, Van Loan on a short step (|A| h <= 1/4) plus doubling G(2h) = G(h) + Phi(h) G(h) Phi(h)^T (only PSD terms). With unstable modes, the
 spectral projector of the matrix sign function (Newton iteration, not a Schur form) splits
 the state into z = [z_s; z_u]; the unstable part is carried in reversed time,
 Gs = D G_z D^T with D = diag(I, e^{-Au t}), by the doubling
 Gs(2h) = F Gs F^T + D Gs D^T (F = diag(e^{As h}, I)), so nothing grows exponentially and
-the cost is t + e^T Gs^-1 e with e = D z1 - F z0 - gs. The search grid adds a uniform grid
+the cost is t + e^T Gs^-1 e with e = D z1 - F z0 - gs (for mu t <= 1 the plain blocks, which
+keep the Gramian's t^k grading). The search grid adds a uniform grid
 (1/32 of the shortest period) to the log grid for oscillating models."""
 from __future__ import annotations
 
 import numpy as np
 from scipy import integrate, linalg, optimize
+
+
+def _van_loan(A, Q, c, h):
+    """expm(h [[A, Q/qs, c/cs], [0, -A^T, 0], [0, 0, 0]]) for the steps h, and (qs, cs): the
+    Gramian and the drift are linear in Q and c, so both enter normalised (an expm of a block
+    matrix whose off-diagonal block is 1e44 times its diagonal is not accurate: scipy's
+    returned a wrong e^{Ah} there) and the caller multiplies the blocks back."""
+    n = A.shape[0]
+    qs = float(np.abs(Q).max()) or 1.0
+    cs = float(np.abs(c).max()) or 1.0
+    M = np.zeros((2 * n + 1, 2 * n + 1))
+    M[:n, :n], M[:n, n:2 * n], M[n:2 * n, n:2 * n] = A, Q / qs, -A.T
+    M[:n, 2 * n] = c / cs
+    return linalg.expm(h[:, None, None] * M[None]), qs, cs
 
 
 class NumericModel:
@@ -29,23 +45,21 @@ class NumericModel:
         return cls(model.A, model.B, model.c, model.R, model.sampled, model.free, model.S)
 
     def blocks(self, t):
-        """Phi, drift and Gramian at times t (array): one Van Loan expm at t / 2^k <= 1/4,
-        then k doublings G(2h) = G(h) + Phi(h) G(h) Phi(h)^T (stable also with damping)."""
+        """Phi, drift and Gramian at times t (array): one Van Loan expm at h = t / 2^k with
+        |A| h <= 1/4, then k doublings G(2h) = G(h) + Phi(h) G(h) Phi(h)^T (stable also with damping)."""
         return self._doubling(self.A, self.BRB, self.c, t)
 
     @staticmethod
     def _doubling(A, BRB, c, t):
         n = A.shape[0]
         t = np.atleast_1d(np.asarray(t, float))
-        k = np.maximum(0, np.ceil(np.log2(np.maximum(t, 1e-300) / 0.25))).astype(int)
+        scale = max(1.0, float(np.abs(A).max()))
+        k = np.maximum(0, np.ceil(np.log2(np.maximum(t, 1e-300) * scale / 0.25))).astype(int)
         h = t / 2.0 ** k
-        M = np.zeros((2 * n + 1, 2 * n + 1))
-        M[:n, :n], M[:n, n:2 * n], M[n:2 * n, n:2 * n] = A, BRB, -A.T
-        M[:n, 2 * n] = c
-        E = linalg.expm(h[:, None, None] * M[None])
+        E, qs, cs = _van_loan(A, BRB, c, h)
         phi = E[:, :n, :n]
-        gram = E[:, :n, n:2 * n] @ np.swapaxes(phi, 1, 2)
-        drift = E[:, :n, 2 * n]
+        gram = E[:, :n, n:2 * n] @ np.swapaxes(phi, 1, 2) * qs
+        drift = E[:, :n, 2 * n] * cs
         for j in range(int(k.max()) if len(k) else 0):
             sel = k > j
             P, G, d = phi[sel], gram[sel], drift[sel]
@@ -99,13 +113,10 @@ class NumericModel:
         k = np.maximum(0, np.ceil(np.log2(np.maximum(t, 1e-300) * max(1.0, np.abs(Az).max())
                                           / 0.25))).astype(int)
         h = t / 2.0 ** k
-        M = np.zeros((2 * n + 1, 2 * n + 1))
-        M[:n, :n], M[:n, n:2 * n], M[n:2 * n, n:2 * n] = Az, Qz, -Az.T
-        M[:n, 2 * n] = cz
-        E = linalg.expm(h[:, None, None] * M[None])
+        E, qs, cs = _van_loan(Az, Qz, cz, h)
         ez = E[:, :n, :n]
-        Gz = E[:, :n, n:2 * n] @ np.swapaxes(ez, 1, 2)
-        gz = E[:, :n, 2 * n]
+        Gz = E[:, :n, n:2 * n] @ np.swapaxes(ez, 1, 2) * qs
+        gz = E[:, :n, 2 * n] * cs
         D = np.broadcast_to(np.eye(n), ez.shape).copy()
         F = np.broadcast_to(np.eye(n), ez.shape).copy()
         D[:, ns:, ns:] = linalg.expm(-h[:, None, None] * Az[None, ns:, ns:])
@@ -119,7 +130,16 @@ class NumericModel:
             gs[sel] = np.einsum("tij,tj->ti", Fj, g) + np.einsum("tij,tj->ti", Dj, g)
             F[sel], D[sel] = Fj @ Fj, Dj @ Dj
         Fx, Dx = V @ F @ Vi, V @ D @ Vi
-        return Fx, Dx, np.einsum("ij,tj->ti", V, gs), V @ Gs @ V.T
+        gx, Gx = np.einsum("ij,tj->ti", V, gs), V @ Gs @ V.T
+        # short times (mu t <= 1: nothing has grown): the plain x-coordinate blocks. The
+        # modal ones lose the Gramian's t^k grading there (z = V^-1 x mixes t and t^3
+        # entries: relative error eps / t^2, 2e-6 at t = 1e-5 against 60-digit arithmetic)
+        mu = float(np.linalg.eigvals(self.A).real.max())
+        short = t * mu <= 1.0
+        if short.any():
+            phi, drift, gram = self.blocks(t[short])
+            Fx[short], Dx[short], gx[short], Gx[short] = phi, np.eye(n), drift, gram
+        return Fx, Dx, gx, Gx
 
     def search_grid(self, t_hi, log=3000, per_period=32, cap=40000):
         """Log grid over [1e-5, 1e5] plus, for oscillating A, a uniform grid of step
