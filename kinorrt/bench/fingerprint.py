@@ -5,7 +5,8 @@ For each planner, bundled problem, node budget and seed it grows a tree with
 ``make_planner(name, load_model(problem.model), problem, default_rng(seed))`` and
 ``solve(Budget(nodes=N))`` and hashes (SHA-256, first 16 hex digits) the tree's arrays (states,
 costates, costs, edge costs, arrival times, penalties, parents, steering kinds, optimal flags),
-the planner's counters and the result's status and cost. ``--out FILE`` writes the hashes as
+the planner's nonzero counters (a counter added later that stays zero changes nothing) and the
+result's status and cost. ``--out FILE`` writes the hashes as
 JSON; ``--compare FILE`` reads such a file and reports every case that differs (exit code 1).
 Hashes are exact: the same code on another machine (another libm or BLAS) may differ, so
 compare runs of one machine. The default cases are the ones issue 12's redesign was checked on
@@ -47,7 +48,8 @@ def fingerprint(planner, result) -> str:
     h = hashlib.sha256()
     for k in _ARRAYS:
         h.update(np.ascontiguousarray(getattr(t, k)[:t.n]).tobytes())
-    h.update(json.dumps(dict(sorted(planner.counts.items())), default=str).encode())
+    counts = {k: v for k, v in sorted(planner.counts.items()) if v}   # a new, idle counter
+    h.update(json.dumps(counts, default=str).encode())                # is no change
     h.update(repr((result.status, result.cost)).encode())
     return h.hexdigest()[:16]
 
