@@ -86,8 +86,8 @@ def _edges(problem, model, count, rng):
 
 def _checker(geometry, problem):
     w = problem.world
-    obs = [geometry.Sphere(o.center, o.radius) if hasattr(o, "center")
-           else geometry.Box(o.lo, o.hi) for o in w.obstacles]
+    obs = [geometry.Sphere(o.center, o.radius) if hasattr(o, "radius")
+           else geometry.Box(o.lo, o.hi) if hasattr(o, "lo") else o for o in w.obstacles]
     world = geometry.World(w.lower, w.upper, obs, w.robot_radius)
     return world, geometry.EdgeChecker(world, problem.position, problem.state_lower,
                                        problem.state_upper, problem.input_lower,

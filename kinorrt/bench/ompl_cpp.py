@@ -155,10 +155,12 @@ def problem_text(planner: str, problem, R, vel, time_budget: float, seed: int, s
              f"selection_radius {sel * L!r}", f"pruning_radius {prune * L!r}",
              f"goal_bias {GOAL_BIAS!r}", f"time {float(time_budget)!r}",
              f"seed {int(seed) + 1}", f"slice {float(slice_)!r}"]
-    for c, r in zip(w._sc, w._sr):
+    for c, r in zip(w.sphere_centers, w.sphere_radii):
         lines.append(f"sphere {_fmt(c)} {max(float(r), 0.0)!r}")
-    for lo, hi, r in zip(w._blo, w._bhi, w._br):
+    for lo, hi, r in zip(w.box_lower, w.box_upper, w.box_radii):
         lines.append(f"box {_fmt(lo)} {_fmt(hi)} {float(r)!r}")
+    for h in w.polytopes:               # faces, then rows of d + 1: unit normal, offset
+        lines.append(f"polytope {len(h.b)} {_fmt(np.hstack([h.A, h.b[:, None]]))}")
     return "\n".join(lines) + "\n"
 
 

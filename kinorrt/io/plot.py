@@ -3,7 +3,9 @@
 2-D problems get one axes; 3-D problems get xy and xz projections side by side. Figures are
 built with `matplotlib.figure.Figure` and saved through the Agg canvas: no display, no pyplot
 state, and the global backend is left alone. Obstacles are drawn at their true size, with the
-robot-radius inflation as a dashed outline (boxes: rounded, as the edge checker sees them).
+robot-radius inflation as a dashed outline (boxes: rounded, as the edge checker sees them;
+polygons and polytopes: their faces moved out by the radius, as it checks them). In 3-D
+projections a polytope is drawn as its shadow.
 """
 from __future__ import annotations
 
@@ -13,11 +15,12 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle, FancyBboxPatch, Rectangle
+from matplotlib.patches import Circle, FancyBboxPatch, Polygon, Rectangle
 
 from kinorrt.errors import UsageError
 from kinorrt.io.paths import atomic_file, check_output_file
 from kinorrt.io.trajectory import sample_path
+from kinorrt.world.polytope import Polytope, outline
 
 OBSTACLE = dict(facecolor="0.55", edgecolor="0.3", alpha=0.8)
 FORMATS = tuple(sorted(FigureCanvasAgg.get_supported_filetypes()))   # png, pdf, svg, ...
@@ -34,7 +37,13 @@ def _draw_world(ax, world, axes: tuple[int, int]) -> None:
     lo, hi = np.asarray(world.lower, float), np.asarray(world.upper, float)
     r = float(getattr(world, "robot_radius", 0.0))
     for ob in getattr(world, "obstacles", ()):
-        if hasattr(ob, "radius"):
+        if isinstance(ob, Polytope):
+            ax.add_patch(Polygon(outline(ob.vertices, i, j), closed=True, **OBSTACLE))
+            if r > 0:       # the half-spaces moved out by r: what the checker uses
+                grown = ob.checked(r).vertices
+                ax.add_patch(Polygon(outline(grown, i, j), closed=True, fill=False, ls="--",
+                                     ec="0.4", lw=0.7))
+        elif hasattr(ob, "radius"):
             c = np.asarray(ob.center, float)
             ax.add_patch(Circle((c[i], c[j]), ob.radius, **OBSTACLE))
             if r > 0:

@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 
 from kinorrt.errors import UsageError
 from kinorrt.io.trajectory import sample_path
+from kinorrt.world.polytope import Polytope, edges
 
 
 def _save(fig: Figure, path, dpi: int = 120) -> Path:
@@ -72,7 +73,10 @@ def path3d_figure(result, model, problem, title: str = "") -> Figure:
     fig = Figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
     for ob in problem.world.obstacles:
-        if hasattr(ob, "radius"):
+        if isinstance(ob, Polytope):
+            for seg in edges(ob.A, ob.b, ob.vertices):
+                ax.plot(*seg.T, color="0.35", lw=0.9)
+        elif hasattr(ob, "radius"):
             u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 18), np.linspace(0, np.pi, 10))
             c, r = np.asarray(ob.center, float), float(ob.radius)
             ax.plot_wireframe(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),

@@ -47,6 +47,11 @@ class EdgeArrays:
     br: np.ndarray               # (B,) their rounding radii
     glo: np.ndarray              # (B, d) the boxes grown by br
     ghi: np.ndarray
+    pa: np.ndarray               # (F, d) polytope faces' unit normals, all polytopes stacked
+    pb: np.ndarray               # (F,): a . p < b on every face of one polytope: inside
+    pstart: np.ndarray           # (P + 1,) polytope j owns faces pstart[j]:pstart[j + 1]
+    plo: np.ndarray              # (P, d) their bounding boxes
+    phi: np.ndarray
     S8: np.ndarray               # (dx + 1, 8 (dx + 1)) power -> Bernstein on 8 pieces
     S8u: np.ndarray              # (du + 1, 8 (du + 1))
     S2: np.ndarray               # (2 dx + 1, 8 (2 dx + 1)) the same for degree 2 dx
@@ -72,14 +77,16 @@ class EdgeKernel:
         pin = Pinned()
         self._p = p = layout.EdgeParams(
             n=n, m=m, k1=a.S8.shape[0], ku1=a.S8u.shape[0], nrows=len(a.rows),
-            nurows=len(a.urows), d=a.d, ns=len(a.sr2), nb=len(a.br),
+            nurows=len(a.urows), d=a.d, ns=len(a.sr2), nb=len(a.br), np=len(a.plo),
             rows=pin.ptr(a.rows, np.int64), urows=pin.ptr(a.urows, np.int64),
             lo=pin.ptr(a.lo), hi=pin.ptr(a.hi), ulo=pin.ptr(a.ulo), uhi=pin.ptr(a.uhi),
             sc=pin.ptr(a.sc.reshape(-1)), sr2=pin.ptr(a.sr2),
             glo=pin.ptr(a.glo.reshape(-1)), ghi=pin.ptr(a.ghi.reshape(-1)),
             blo=pin.ptr(a.blo.reshape(-1)), bhi=pin.ptr(a.bhi.reshape(-1)),
             br=pin.ptr(a.br), S8=pin.ptr(a.S8), S8u=pin.ptr(a.S8u), S2=pin.ptr(a.S2),
-            dom_only=pin.ptr(a.dom_only, np.uint8))
+            dom_only=pin.ptr(a.dom_only, np.uint8), pstart=pin.ptr(a.pstart, np.int64),
+            pa=pin.ptr(a.pa.reshape(-1)), pb=pin.ptr(a.pb), plo=pin.ptr(a.plo.reshape(-1)),
+            phi=pin.ptr(a.phi.reshape(-1)))
         self._pin = pin
         self.address = ctypes.addressof(p)
         self.poly = poly

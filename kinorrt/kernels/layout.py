@@ -22,11 +22,13 @@ _dbl = ctypes.c_double
 
 class EdgeParams(ctypes.Structure):
     """kr_edge's parameters (`kinorrt.kernels.edge.EdgeArrays` as pointers)."""
-    _fields_ = [(k, _ll) for k in ("n", "m", "k1", "ku1", "nrows", "nurows", "d", "ns", "nb")] \
+    _fields_ = [(k, _ll) for k in ("n", "m", "k1", "ku1", "nrows", "nurows", "d", "ns", "nb",
+                                   "np")] \
         + [("rows", _L), ("urows", _L)] \
         + [(k, _D) for k in ("lo", "hi", "ulo", "uhi", "sc", "sr2", "glo", "ghi", "blo",
                              "bhi", "br", "S8", "S8u", "S2")] \
-        + [("dom_only", _P(ctypes.c_ubyte))]
+        + [("dom_only", _P(ctypes.c_ubyte)), ("pstart", _L)] \
+        + [(k, _D) for k in ("pa", "pb", "plo", "phi")]
 
 
 class ExactParams(ctypes.Structure):

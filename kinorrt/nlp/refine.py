@@ -11,8 +11,9 @@ Method (direct transcription, nilpotent A only):
   h^j / j!``, ``Bd = sum_j A^j h^(j+1) / (j+1)! B`` (polynomials in h), and the cost
   ``T + h sum_k u_k^T R u_k`` is the problem's cost of that control, exactly.
 * Constraints at every knot and interval midpoint (the midpoint state is exact too): spheres
-  as squared distance >= (inflated radius + margin)^2; a box by the one face that separates
-  the initial guess there (linear, keeps the route's side); domain and state bounds; input
+  as squared distance >= (inflated radius + margin)^2; a box or a polytope by the one face
+  that separates the initial guess there (linear, keeps the route's side; a guess point
+  inside gets the face nearest to leaving); domain and state bounds; input
   bounds on u_k (exact, u is constant per interval); the start; the goal region.
 * ipopt solves it from the given path (or polyline).
 * Verification: every interval is a polynomial edge ``x(s), u(s)`` and is checked by the
@@ -132,6 +133,12 @@ def _box_face(p, lo, hi):
     return (i - d, 1) if i >= d else (i, -1)
 
 
+def _polytope_face(p, hs) -> int:
+    """The face of the checked polytope ``hs`` (`kinorrt.world.polytope.Halfspaces`) that
+    separates point p most (the largest a_i . p - b_i)."""
+    return int(np.argmax(hs.A @ p - hs.b))
+
+
 def _state_bounds(opti, x, bounded, slo, shi) -> None:
     """The finite state bounds ``slo``/``shi`` of the components ``bounded`` on the point x."""
     for i in bounded:
@@ -189,12 +196,15 @@ def _solve(model, problem, X0, U0, T0, margin, max_iter=MAX_ITER):
     bounded = np.flatnonzero(np.isfinite(slo) | np.isfinite(shi))
     for x, xg in zip(pts, guess):
         p = x[list(pos)]
-        for c, r in zip(world._sc, world._sr):
+        for c, r in zip(world.sphere_centers, world.sphere_radii):
             opti.subject_to(ca.sumsqr(p - ca.DM(c)) >= (r + margin) ** 2)
-        for lo, hi, r in zip(world._blo, world._bhi, world._br):
+        for lo, hi, r in zip(world.box_lower, world.box_upper, world.box_radii):
             axis, side = _box_face(xg[pos], lo, hi)
             face = hi[axis] + r + margin if side > 0 else lo[axis] - r - margin
             opti.subject_to(side * (p[axis] - face) >= 0)
+        for hs in world.polytopes:
+            i = _polytope_face(xg[pos], hs)
+            opti.subject_to(ca.dot(ca.DM(hs.A[i]), p) - hs.b[i] >= margin)
         opti.subject_to(opti.bounded(dlo, p, dhi))
         _state_bounds(opti, x, bounded, slo, shi)
     _inputs_and_goal(opti, X, U, T, model, problem)
@@ -361,6 +371,9 @@ class RouteNlp:
       the box chosen per interval from the guess (the one that separates the guess's points
       there most: `plane_normals`), so the route keeps its side of every box and rounds
       corners without cutting them;
+    * polytopes (faces moved out by the robot radius): every coefficient of the position
+      beyond one face, ``a_i . p >= b_i + margin``, the face chosen per interval from the
+      guess (the one that separates its points there most);
     * spheres: on each of SPLIT sub-pieces of an interval, the Bernstein coefficients of
       degree 2q of ``|p(s) - c|^2`` (`product_weights`) at least ``(r + margin)^2``.
 
@@ -378,8 +391,9 @@ class RouteNlp:
         opti = ca.Opti()
         X, U, T = opti.variable(n, N + 1), opti.variable(m, N), opti.variable()
         margin = opti.parameter()
-        nb, ns = len(world._blo), len(world._sc)
-        planes = opti.parameter(d + 1, max(1, N * nb))   # per box and interval: normal, offset
+        nb = len(world.box_lower) + len(world.polytopes)       # planar: boxes, polytopes
+        ns = len(world.sphere_centers)
+        planes = opti.parameter(d + 1, max(1, N * nb))   # per obstacle and interval: normal, offset
         h = T / N
         Ad, Bd, cd = _discretise(model, h)
         R = ca.DM(R_ := np.asarray(model.R, float))
@@ -417,7 +431,7 @@ class RouteNlp:
             for s in range(SPLIT):
                 S = bernstein_matrix(q, s / SPLIT, (s + 1) / SPLIT) @ np.linalg.inv(M)
                 Q = [sum(S[i, j] * P[j] for j in range(q + 1) if S[i, j]) for i in range(q + 1)]
-                for cen, r in zip(world._sc, world._sr):
+                for cen, r in zip(world.sphere_centers, world.sphere_radii):
                     D = [Qi - ca.repmat(ca.DM(cen), 1, N) for Qi in Q]
                     dots = {(i, j): ca.sum1(D[i] * D[j]) for i in range(q + 1)
                             for j in range(i, q + 1)}
@@ -455,8 +469,9 @@ class RouteNlp:
         parts = [np.asarray(v, float).tobytes() for v in (
             problem.start, problem.goal.state, problem.goal.tolerance, problem.state_lower,
             problem.state_upper, problem.input_lower, problem.input_upper, problem.position,
-            w.lower, w.upper, w._sc, w._sr, w._blo, w._bhi, w._br, model.A, model.B, model.c,
-            model.R)]
+            w.lower, w.upper, w.sphere_centers, w.sphere_radii, w.box_lower, w.box_upper,
+            w.box_radii, *[v for h in w.polytopes for v in (h.A, h.b)], model.A, model.B,
+            model.c, model.R)]
         key = (model.name, int(intervals), int(max_iter), hashlib.sha256(b"".join(parts))
                .hexdigest())
         if key not in _ROUTES:
@@ -466,11 +481,18 @@ class RouteNlp:
     def planes(self, G) -> np.ndarray:
         """Per box and interval, the half-plane (unit normal, offset = the inflated box's
         support) that separates the points G[k] (N, K, d) of interval k most, among
-        `plane_normals` and the direction from the box to the point of G[k] nearest to it."""
+        `plane_normals` and the direction from the box to the point of G[k] nearest to it;
+        per polytope and interval, the face (of the checked polytope) that does."""
         world, d, N = self.world, self._d, self.N
         fixed = self._normals                                     # (C, d)
         out = np.zeros((d + 1, max(1, N * self._nb)))
-        for b, (lo, hi, r) in enumerate(zip(world._blo, world._bhi, world._br)):
+        boxes = list(zip(world.box_lower, world.box_upper, world.box_radii))
+        for b, hs in enumerate(world.polytopes, len(boxes)):    # a face of the polytope
+            sep = np.einsum("fd,kpd->kfp", hs.A, G).min(axis=2) - hs.b     # (N, F)
+            best = np.argmax(sep, axis=1)
+            out[:d, b * N:(b + 1) * N] = hs.A[best].T
+            out[d, b * N:(b + 1) * N] = hs.b[best]
+        for b, (lo, hi, r) in enumerate(boxes):
             gap = G - np.clip(G, lo, hi)                                 # (N, K, d)
             dist = np.linalg.norm(gap, axis=2)
             near = gap[np.arange(N), np.argmax(-dist, axis=1)]            # (N, d)

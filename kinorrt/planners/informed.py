@@ -337,7 +337,7 @@ class RouteRefine:
         self.connect, self.nodes, self.counts = connect, nodes, counts
         self.sampled = np.asarray(sampled, dtype=np.int64)
         self.enabled = bool(model.nilpotent)     # the transcription is exact for nilpotent A
-        per = BOX_INTERVALS if len(problem.world._sc) == 0 else INTERVALS
+        per = BOX_INTERVALS if len(problem.world.sphere_centers) == 0 else INTERVALS
         self.intervals = int(intervals) if intervals is not None else \
             min(MAX_INTERVALS, per * _nilpotency(model)) if self.enabled else 0
         self.refined_at = math.inf      # the best cost last refined

@@ -10,6 +10,7 @@ Problem file format (TOML, or the same keys in YAML; a YAML file with top-level
     model = "double_integrator_2d"    # bundled model name, or a path to a generated model
                                       # folder (relative paths: relative to this file)
     robot_radius = 0.1                # optional, default 0: obstacles are inflated by it
+                                      # (polygons/polytopes: their faces move out by it)
     start = [2, 2, 0, 0]              # full start state, n numbers
     position = [0, 1]                 # optional: state indices (or names) of the d position
                                       # coordinates, default the first d
@@ -27,6 +28,14 @@ Problem file format (TOML, or the same keys in YAML; a YAML file with top-level
     lo = [6, 0]                       # corners ...
     hi = [8, 5]
     # ... or:  center = [7, 2.5]  size = [2, 5]   (full edge lengths)
+    [[obstacles]]
+    type = "polygon"                  # 2-D: a convex polygon, vertices in order (either way)
+    vertices = [[4, 4], [8, 4], [6, 8]]
+    [[obstacles]]
+    type = "polytope"                 # any d: a bounded convex polytope A p <= b ...
+    A = [[1, 0], [-1, 0], [0, 1], [0, -1]]
+    b = [2, -1, 2, -1]
+    # ... or:  vertices = [[...], ...]  (points in convex position; their hull)
 
     [goal]
     state = [18, 18, 0, 0]            # n numbers

@@ -10,8 +10,9 @@ import math
 
 import numpy as np
 
-from kinorrt.errors import ProblemError
+from kinorrt.errors import GeometryError, ProblemError
 from kinorrt.world.geometry import Box, Sphere, World
+from kinorrt.world.polytope import Polytope
 
 BOUND_KEYS = ("state_lower", "state_upper", "input_lower", "input_upper")
 
@@ -90,7 +91,44 @@ def _obstacle(raw, field: str, d: int):
         if np.any(lo >= hi):
             raise ProblemError(field, f"expected lo < hi in every axis, got {lo} / {hi}")
         return Box(lo, hi)
-    raise ProblemError(f"{field}.type", f"expected 'sphere' or 'box', got {kind!r}")
+    if kind in ("polygon", "polytope"):
+        return _polytope(raw, field, d, kind)
+    raise ProblemError(f"{field}.type", "expected 'sphere', 'box', 'polygon' or 'polytope', "
+                       f"got {kind!r}")
+
+
+def _rows(raw, field: str, cols: int) -> list:
+    """A non-empty list of lists of ``cols`` numbers."""
+    if not isinstance(raw, list) or not raw:
+        raise ProblemError(field, f"expected a list of points (lists of {cols} numbers), got "
+                           f"{raw!r}")
+    return [vector(r, f"{field}[{i}]", cols).tolist() for i, r in enumerate(raw)]
+
+
+def _polytope(raw, field: str, d: int, kind: str) -> Polytope:
+    """A polygon (2-D, ``vertices`` in order around it) or a polytope (``vertices`` in convex
+    position, or half-spaces ``A`` (rows of d numbers) and ``b``: A p <= b)."""
+    if kind == "polygon":
+        raw = table(raw, field, {"type", "vertices"}, ("vertices",))
+        if d != 2:
+            raise ProblemError(f"{field}.type", f"expected 'polytope' in a {d}-D domain "
+                               "(a polygon is 2-D)")
+    else:
+        raw = table(raw, field, {"type", "vertices", "A", "b"})
+        given = [k for k in ("vertices", "A") if k in raw]
+        if len(given) != 1 or ("A" in raw) != ("b" in raw):
+            raise ProblemError(field, "expected either vertices = [[...], ...] or half-spaces "
+                               f"A = [[...], ...] with b = [...], got keys {sorted(raw)}")
+    try:
+        if "vertices" in raw:
+            return Polytope.from_vertices(_rows(raw["vertices"], f"{field}.vertices", d),
+                                          f"{field}.vertices")
+        A = _rows(raw["A"], f"{field}.A", d)
+        return Polytope(A, vector(raw["b"], f"{field}.b", len(A)))
+    except GeometryError as e:
+        where = e.field.replace("polytope", field, 1) if e.field.startswith("polytope") \
+            else e.field
+        raise ProblemError(where, e.detail) from None
 
 
 def _position(raw, d: int, names: tuple[str, ...]) -> np.ndarray:

@@ -18,7 +18,9 @@ import numpy as np
 from scipy.linalg import expm
 
 from kinorrt.world import polynomial as poly
+from kinorrt.world.obstacles import CurveObstacles
 from kinorrt.world.bernstein import pieces
+from kinorrt.world.polytope import Polytope, depth
 from kinorrt.errors import GeometryError
 from kinorrt.kernels import EdgeArrays
 
@@ -97,10 +99,17 @@ class Sphere:
 class World:
     """Domain box for the robot centre plus obstacles inflated by ``robot_radius``.
 
-    Inflation is exact (the Minkowski sum): a sphere grows to radius ``radius + r``, a box
-    becomes a rounded box (points within distance ``r`` of the box). A point collides if its
-    distance to an obstacle is below the inflated radius minus ``tol``; it is in the domain
-    if it lies in ``[lower - tol, upper + tol]``; ``tol = REL_TOL * max(1, domain size)``.
+    Spheres and boxes are inflated exactly (the Minkowski sum): a sphere grows to radius
+    ``radius + r``, a box becomes a rounded box (points within distance ``r`` of the box). A
+    point collides if its distance to one of them is below the inflated radius minus ``tol``;
+    it is in the domain if it lies in ``[lower - tol, upper + tol]``; ``tol = REL_TOL *
+    max(1, domain size)``. A polytope's faces move out by ``r - tol`` (a conservative
+    superset of its Minkowski sum near corners, see `kinorrt.world.polytope`).
+
+    The obstacles as checked are plain attributes: ``sphere_centers`` (S, d) and
+    ``sphere_radii`` (S,); ``box_lower``, ``box_upper`` (B, d) and their rounding radii
+    ``box_radii`` (B,); ``polytopes``, a tuple of `kinorrt.world.polytope.Halfspaces`
+    (collision where A p < b). Tolerance and robot radius are already applied.
     """
     lower: np.ndarray
     upper: np.ndarray
@@ -116,9 +125,9 @@ class World:
         rr = _radius("world.robot_radius", self.robot_radius)
         obstacles = tuple(self.obstacles)
         for i, ob in enumerate(obstacles):
-            if not isinstance(ob, (Box, Sphere)):
+            if not isinstance(ob, (Box, Sphere, Polytope)):
                 raise GeometryError(f"world.obstacles[{i}]",
-                                   f"expected a Box or Sphere, got {type(ob).__name__}")
+                                   f"expected a Box, Sphere or Polytope, got {type(ob).__name__}")
             if ob.dim != d:
                 raise GeometryError(f"world.obstacles[{i}]",
                                    f"expected dimension {d}, got {ob.dim}")
@@ -126,22 +135,26 @@ class World:
         sph = [o for o in obstacles if isinstance(o, Sphere)]
         box = [o for o in obstacles if isinstance(o, Box)]
         # Touching is allowed up to tol: spheres shrink by tol; boxes lose tol from the
-        # rounding radius, or from their sides when the robot radius is below tol.
+        # rounding radius, or from their sides when the robot radius is below tol;
+        # polytopes move their faces out by the robot radius minus tol.
         shrink = max(tol - rr, 0.0)
+        polys = [o.checked(rr - tol) for o in obstacles if isinstance(o, Polytope)]
         derived = dict(
             lower=lower, upper=upper, obstacles=obstacles, robot_radius=rr, tol=tol,
-            _sc=np.array([o.center for o in sph]).reshape(-1, d),
-            _sr=np.array([o.radius + rr - tol for o in sph]),
-            _blo=np.array([o.lo for o in box]).reshape(-1, d) + shrink,
-            _bhi=np.array([o.hi for o in box]).reshape(-1, d) - shrink,
-            _br=np.full(len(box), max(rr - tol, 0.0)))
+            sphere_centers=np.array([o.center for o in sph]).reshape(-1, d),
+            sphere_radii=np.array([o.radius + rr - tol for o in sph]),
+            box_lower=np.array([o.lo for o in box]).reshape(-1, d) + shrink,
+            box_upper=np.array([o.hi for o in box]).reshape(-1, d) - shrink,
+            box_radii=np.full(len(box), max(rr - tol, 0.0)),
+            polytopes=tuple(h for h in polys if h is not None))
         # plain-float copies for point_free (a single point is cheaper without numpy)
         derived.update(
             _dom=tuple(zip((lower - tol).tolist(), (upper + tol).tolist())),
-            _sph=tuple((c, max(r, 0.0) ** 2) for c, r in zip(derived["_sc"].tolist(),
-                                                             derived["_sr"].tolist())),
-            _box=tuple(zip(derived["_blo"].tolist(), derived["_bhi"].tolist(),
-                           derived["_br"].tolist())))
+            _sph=tuple((c, max(r, 0.0) ** 2) for c, r in zip(
+                derived["sphere_centers"].tolist(), derived["sphere_radii"].tolist())),
+            _box=tuple(zip(derived["box_lower"].tolist(), derived["box_upper"].tolist(),
+                           derived["box_radii"].tolist())),
+            _poly=tuple((h.A.tolist(), h.b.tolist()) for h in derived["polytopes"]))
         for k, v in derived.items():
             object.__setattr__(self, k, v)
 
@@ -158,7 +171,7 @@ class World:
     def point_free(self, p) -> bool:
         """True if the robot centred at ``p`` (d,) is in the domain and collision free
         (the same tests as `points_free`, on plain floats)."""
-        if len(self._sph) + len(self._box) > poly.PY_OBSTACLES:
+        if len(self._sph) + len(self._box) + len(self._poly) > poly.PY_OBSTACLES:
             return bool(self.points_free(np.asarray(p, dtype=float).reshape(1, -1))[0])
         try:
             v = (p if type(p) is np.ndarray else np.asarray(p, dtype=float)).ravel().tolist()
@@ -178,6 +191,9 @@ class World:
         for lo, hi, r in self._box:
             if poly.box_point_hit(v, lo, hi, r):
                 return False
+        for A, b in self._poly:
+            if all(sum(a * x for a, x in zip(row, v)) < c for row, c in zip(A, b)):
+                return False
         return True
 
     def points_free(self, P, margin=0.0) -> np.ndarray:
@@ -192,16 +208,19 @@ class World:
 
     def _hits(self, P, m) -> np.ndarray:
         hit = np.zeros(P.shape[0], dtype=bool)
-        if self._sr.size:
-            diff = P[:, None, :] - self._sc[None]
-            rad = np.maximum(self._sr[None] + m, 0.0)
+        if self.sphere_radii.size:
+            diff = P[:, None, :] - self.sphere_centers[None]
+            rad = np.maximum(self.sphere_radii[None] + m, 0.0)
             hit |= (np.einsum("ksd,ksd->ks", diff, diff) < rad * rad).any(1)
-        if self._br.size:
-            g = np.maximum(self._blo[None] - P[:, None, :], P[:, None, :] - self._bhi[None])
+        if self.box_radii.size:
+            g = np.maximum(self.box_lower[None] - P[:, None, :],
+                           P[:, None, :] - self.box_upper[None])
             out = np.maximum(g, 0.0)
             d2 = np.einsum("kbd,kbd->kb", out, out)
             sd = np.where(d2 > 0, np.sqrt(d2), g.max(-1))
-            hit |= (sd < self._br[None] + m).any(1)
+            hit |= (sd < self.box_radii[None] + m).any(1)
+        for h in self.polytopes:         # depth is 1-Lipschitz: a margin m covers a ball
+            hit |= depth(P, h.A, h.b) < m[:, 0]
         return hit
 
 
@@ -286,10 +305,12 @@ class EdgeChecker:
             self._urows = np.flatnonzero(np.isfinite(ulo) | np.isfinite(uhi))
             self._ulo = _tol(ulo[self._urows], -1)[:, None]
             self._uhi = _tol(uhi[self._urows], 1)[:, None]
-        keep = (world._br > 0) | (world._blo <= world._bhi).all(1)    # boxes one can enter
-        self._obstacles = poly.CurveObstacles(world._sc[world._sr > 0],
-                                              world._sr[world._sr > 0], world._blo[keep],
-                                              world._bhi[keep], world._br[keep])
+        w = world
+        keep = (w.box_radii > 0) | (w.box_lower <= w.box_upper).all(1)   # boxes one can enter
+        sr = w.sphere_radii > 0
+        self._obstacles = CurveObstacles(w.sphere_centers[sr], w.sphere_radii[sr],
+                                              w.box_lower[keep], w.box_upper[keep],
+                                              w.box_radii[keep], w.polytopes)
         self._mats: dict = {}                # k + 1 -> (0..k as floats, 8-piece matrix)
         self._nrows = len(rows)
         self._prefix = bool(np.array_equal(self._rows, np.arange(len(rows))))  # Cx[:R]

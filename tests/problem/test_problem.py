@@ -164,7 +164,7 @@ def test_model_bounds_used_and_overridden(tmp_path):
     (("upper = [20, 20]", "upper = [20, nan]"), "domain.upper[1]", "finite"),
     (("lower = [-2, -2]\n", ""), "sampling.lower", "required.*s0"),
     (("lower = [-2, -2]\n", "lower = [-2, -2, 0]\n"), "sampling.lower", "4 numbers"),
-    (('type = "sphere"', 'type = "cone"'), "obstacles[0].type", "'sphere' or 'box'"),
+    (('type = "sphere"', 'type = "cone"'), "obstacles[0].type", "'sphere', 'box', 'polygon' or 'polytope'"),
     (("radius = 3", "radius = 3\nheight = 2"), "obstacles[0]", "unknown key.*height"),
     (("radius = 3", "radius = -3"), "obstacles[0].radius", "positive"),
     (("center = [10, 10]", "center = [10, 10, 1]"), "obstacles[0].center", "2 numbers"),

@@ -96,7 +96,7 @@ def test_bad_inputs_raise_problem_error():
         World([0, 2], [1, 1])
     with pytest.raises(GeometryError, match="robot_radius"):
         World([0, 0], [1, 1], robot_radius=-0.1)
-    with pytest.raises(GeometryError, match="Box or Sphere"):
+    with pytest.raises(GeometryError, match="Box, Sphere or Polytope"):
         World([0, 0], [1, 1], ["wall"])
     w = World([0, 0], [1, 1])
     with pytest.raises(GeometryError, match="position"):

@@ -14,7 +14,8 @@
 // (which OMPL 1.5's control SST calls with the two end states of an edge) is exactly the
 // edge's time + control energy. The propagator integrates the double integrator exactly under
 // piecewise-constant acceleration and adds the edge cost. Validity: domain, velocity bounds,
-// inflated spheres and rounded boxes with the same formulas as kinorrt.world.geometry.World.
+// inflated spheres, rounded boxes and polytopes (a.p < b on every face: inside) with the same
+// formulas as kinorrt.world.geometry.World.
 // Goal: kinorrt's goal region (free components ignored) grown by a ball of radius
 // goal_threshold in the constrained components.
 #include <ompl/base/Goal.h>
@@ -96,6 +97,8 @@ struct World {
     Vec sr2;                    // squared inflated radii
     std::vector<Vec> blo, bhi;  // boxes
     Vec br;                     // rounding radii
+    std::vector<std::vector<Vec>> pa;   // polytopes: unit normals per face
+    std::vector<Vec> pb;                // and offsets
     bool free(const double *p) const {
         for (int j = 0; j < d; ++j)
             if (!(lo[j] <= p[j] && p[j] <= hi[j])) return false;
@@ -112,6 +115,15 @@ struct World {
                 gmax = std::max(gmax, g);
             }
             if ((d2 > 0.0 ? std::sqrt(d2) : gmax) < br[k]) return false;
+        }
+        for (size_t k = 0; k < pa.size(); ++k) {
+            bool inside = true;
+            for (size_t f = 0; f < pa[k].size() && inside; ++f) {
+                double v = -pb[k][f];
+                for (int j = 0; j < d; ++j) v += pa[k][f][j] * p[j];
+                inside = v < 0.0;
+            }
+            if (inside) return false;
         }
         return true;
     }
@@ -183,6 +195,20 @@ int main() {
             w.blo.emplace_back(b.begin() + k, b.begin() + k + d);
             w.bhi.emplace_back(b.begin() + k + d, b.begin() + k + 2 * d);
             w.br.push_back(b[k + 2 * d]);
+        }
+    }
+    if (in.has("polytope")) {        // per polytope: face count F, then F rows of d + 1
+        const Vec &q = in.get("polytope");
+        for (size_t k = 0; k < q.size();) {
+            const size_t F = static_cast<size_t>(q[k++]);
+            std::vector<Vec> A;
+            Vec b;
+            for (size_t f = 0; f < F; ++f, k += d + 1) {
+                A.emplace_back(q.begin() + k, q.begin() + k + d);
+                b.push_back(q[k + d]);
+            }
+            w.pa.push_back(A);
+            w.pb.push_back(b);
         }
     }
     ompl::msg::setLogLevel(ompl::msg::LOG_ERROR);

@@ -1,7 +1,8 @@
 /* kr_edge: the certified fast path of EdgeChecker.poly_valid for one polynomial edge. It
  *   calls the model's generated kr_batch_poly, scales the coefficients to tau = s / tf,
  *   and decides with 8-piece Bernstein coefficients only: returns KR_VALID (every bounded
- *   row's hull inside its bounds, every obstacle cleared by its hull), KR_OBSTACLE (a value
+ *   row's hull inside its bounds, every obstacle cleared by its hull; a polytope cleared on
+ *   each piece by one face whose coefficients are all >= 0), KR_OBSTACLE (a value
  *   of the curve at tau = j / 8 lies strictly inside an obstacle: a real collision),
  *   KR_DOMAIN, KR_STATE or KR_INPUT (a value at tau = j / 8 leaves the domain, a state bound
  *   or an input bound: the cause poly_valid records), or -1 (undecided or bad input: the
@@ -141,6 +142,37 @@ int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *
                 if (!(b > gl[i] && a < gh[i])) { hit = 0; break; }
             }
             if (hit) open = 1;
+        }
+    }
+    for (j = 0; j < p->np; j++) {                      /* polytopes: a.p < b on all faces */
+        const double *pl = p->plo + j * d, *ph = p->phi + j * d;
+        long long f0 = p->pstart[j], f1 = p->pstart[j + 1], f;
+        int ov = 1;
+        for (i = 0; i < d; i++)
+            if (!(hmax[i] > pl[i] && hmin[i] < ph[i])) { ov = 0; break; }
+        if (!ov) continue;                             /* the hull box clears it */
+        for (q = 0; q <= 8; q++) {                     /* values at tau = q / 8 */
+            double g = -INFINITY;
+            for (f = f0; f < f1; f++) {
+                double v = -p->pb[f];
+                for (i = 0; i < d; i++)
+                    v += p->pa[f * d + i] * (q < 8 ? W[i][q * k1] : W[i][8 * k1 - 1]);
+                if (v > g) g = v;
+            }
+            if (g < 0.0) return KR_OBSTACLE;
+        }
+        for (q = 0; q < 8 && !open; q++) {             /* a face clear on each piece */
+            int clear = 0;
+            for (f = f0; f < f1 && !clear; f++) {
+                double mn = INFINITY;
+                for (k = 0; k < k1; k++) {
+                    double v = -p->pb[f];
+                    for (i = 0; i < d; i++) v += p->pa[f * d + i] * W[i][q * k1 + k];
+                    if (v < mn) mn = v;
+                }
+                if (mn >= 0.0) clear = 1;
+            }
+            if (!clear) open = 1;
         }
     }
     return open ? -1 : KR_VALID;

@@ -38,7 +38,7 @@ typedef int (*edge_cb)(long long row, const double *lam, double tf);
 typedef struct {
     long long n, m, k1, ku1;          /* states, inputs, coefficients of x(s) and u(s) */
     long long nrows, nurows, d;       /* bounded state rows (positions first), input rows */
-    long long ns, nb;                 /* spheres, boxes */
+    long long ns, nb, np;             /* spheres, boxes, polytopes */
     const long long *rows, *urows;
     const double *lo, *hi, *ulo, *uhi;
     const double *sc, *sr2;           /* (ns, d), (ns,) */
@@ -46,6 +46,9 @@ typedef struct {
     const double *S8, *S8u;           /* (k1, 8 k1), (ku1, 8 ku1) power -> 8 pieces */
     const double *S2;                 /* (2 k1 - 1, 8 (2 k1 - 1)) the same for degree 2k */
     const unsigned char *dom_only;    /* (d,): position row bounded by the domain alone */
+    const long long *pstart;          /* (np + 1,): polytope j owns faces pstart[j]..[j+1] */
+    const double *pa, *pb;            /* (faces, d) unit normals, (faces,): a.p < b inside */
+    const double *plo, *phi;          /* (np, d) the polytopes' bounding boxes */
 } EdgeParams;
 
 /* ExactCost.kernel_params (kinorrt/planners/exact.py). h is stored by columns:
