@@ -69,3 +69,22 @@ class GeometryError(_FieldError):
 
 class TrajectoryError(_FieldError):
     """A trajectory file cannot be read, or is not a kinorrt trajectory of a known version."""
+
+
+def checked_table(raw, field: str, known, required=(), error: type = ProblemError,
+                  prefix: str | None = None) -> dict:
+    """``raw`` if it is a dict with only ``known`` keys and every ``required`` one, else an
+    ``error`` (a field error class: ProblemError, CampaignError, SettingsError, ...) naming
+    ``field`` (unknown keys, with the known ones) or ``prefix.key`` (a missing key; prefix
+    defaults to field, "" names the key bare). Problem files, campaign files and planner
+    settings all check their tables with it."""
+    if not isinstance(raw, dict):
+        raise error(field, f"expected a table, got {raw!r}")
+    unknown = set(raw) - set(known)
+    if unknown:
+        raise error(field, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+    for key in required:
+        if key not in raw:
+            prefix = field if prefix is None else prefix
+            raise error(f"{prefix}.{key}" if prefix else key, "required key is missing")
+    return raw

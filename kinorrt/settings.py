@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from kinorrt.errors import SettingsError
+from kinorrt.errors import SettingsError, checked_table
 
 PAPER_PLANNERS = ("kino", "kinodynamic", "kino-delayed", "kinodynamic-delayed")
 PLANNERS = PAPER_PLANNERS + ("kino-informed",)     # the converging planner (issue 14)
@@ -53,11 +53,8 @@ class PlannerSettings:
 
     @classmethod
     def from_dict(cls, raw: dict, field: str = "planner") -> "PlannerSettings":
-        known = {f.name for f in fields(cls)}
-        unknown = set(raw) - known
-        if unknown:
-            raise SettingsError(field, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
-        return cls(**raw)
+        return cls(**checked_table(raw, field, {f.name for f in fields(cls)},
+                                   error=SettingsError))
 
 
 DEFAULT_STALL = 5000          # iterations without a new node that end a solve

@@ -51,7 +51,7 @@ from kinorrt.bench.run import (  # noqa: F401 - re-exported: the old import path
     PEER_PLANNERS, ProgressSampler, RunRecord, RunSpec, budget_label, crash_record,
     load_run_problem, peak_memory_mb, progress_rows, record_from_result, run_planner,
     synthetic_run)
-from kinorrt.errors import CampaignError, KinorrtError  # noqa: F401 - re-exported
+from kinorrt.errors import CampaignError, KinorrtError, checked_table  # noqa: F401
 from kinorrt.io.paths import check_output_file
 from kinorrt.result import Status
 from kinorrt.settings import PLANNERS, Budget, PlannerSettings
@@ -61,15 +61,8 @@ EXECUTORS = ("local", "inline", "dask")
 
 
 def _table(raw, where: str, known: set[str], required: tuple[str, ...] = ()) -> dict:
-    if not isinstance(raw, dict):
-        raise CampaignError(where, f"expected a table, got {type(raw).__name__}")
-    unknown = set(raw) - known
-    if unknown:
-        raise CampaignError(where, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
-    for k in required:
-        if k not in raw:
-            raise CampaignError(where, f"missing required key {k!r}")
-    return raw
+    """`kinorrt.errors.checked_table` raising CampaignError."""
+    return checked_table(raw, where, known, required, CampaignError)
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from kinorrt.errors import GeometryError, ProblemError
+from kinorrt.errors import GeometryError, ProblemError, checked_table
 from kinorrt.world.geometry import Box, Sphere, World
 from kinorrt.world.polytope import Polytope
 
@@ -41,17 +41,9 @@ def vector(raw, field: str, size: int | None = None, allow_inf: bool = False) ->
 def table(raw, field: str, known: set[str], required: tuple[str, ...] = (),
           prefix: str | None = None) -> dict:
     """A dict with only known keys and all required ones (named prefix.key; prefix defaults
-    to field, "" names them bare)."""
-    if not isinstance(raw, dict):
-        raise ProblemError(field, f"expected a table, got {raw!r}")
-    unknown = set(raw) - known
-    if unknown:
-        raise ProblemError(field, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
-    for key in required:
-        if key not in raw:
-            prefix = field if prefix is None else prefix
-            raise ProblemError(f"{prefix}.{key}" if prefix else key, "required key is missing")
-    return raw
+    to field, "" names them bare): `kinorrt.errors.checked_table` raising ProblemError."""
+    return checked_table(raw, field, known, required, ProblemError, prefix)
+
 
 def _model_bounds(info, n: int, m: int) -> dict:
     given = getattr(info, "bounds", None) or {}

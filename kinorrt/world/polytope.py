@@ -126,9 +126,14 @@ class Polytope:
     def dim(self) -> int:
         return self.A.shape[1]
 
+    def _rows(self) -> np.ndarray:
+        M = np.hstack([self.A, self.b[:, None]]) + 0.0               # -0.0 -> 0.0
+        return M[np.lexsort(M.T[::-1])]
+
     def __eq__(self, other):
+        """The same half-spaces, in any order."""
         return (type(other) is Polytope and self.A.shape == other.A.shape
-                and np.array_equal(self.A, other.A) and np.array_equal(self.b, other.b))
+                and np.array_equal(self._rows(), other._rows()))
 
     @classmethod
     def from_vertices(cls, vertices, field: str = "polytope.vertices") -> "Polytope":

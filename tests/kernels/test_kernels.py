@@ -112,6 +112,54 @@ def test_edge_kernel_agrees_with_poly_valid(model_name, hi, ub, bounds):
         assert causes[("checks", cause)] > 0, (cause, causes)
 
 
+@pytest.mark.parametrize("model_name,d", [("double_integrator_2d", 2),
+                                          ("double_integrator_3d", 3)])
+def test_edge_kernel_decides_polytopes_as_poly_valid(model_name, d):
+    """Worlds of random polytopes (with a sphere and a box, robot radius 0 or 0.2): every edge
+    the kernel decides gets poly_valid's verdict and cause; it decides most of them, rejects
+    some for a polytope itself, and leaves none it should not (the numpy path agrees)."""
+    from scipy.spatial import ConvexHull
+
+    from kinorrt.world.polytope import Polytope
+    m = load_model(model_name)
+    hi = np.full(d, 20.0)
+    rng = np.random.default_rng(11)
+    decided = {True: 0, False: 0}
+    total = by_polytope = 0
+    for trial in range(4):
+        obs = []
+        for _ in range(4):
+            pts = rng.uniform(2, 18, d) + rng.normal(0, 2.0, (10, d))
+            eq = ConvexHull(pts).equations
+            obs.append(Polytope(eq[:, :d], -eq[:, d]))
+        only = World(np.zeros(d), hi, obs, robot_radius=0.2 * (trial % 2))
+        world = only if trial < 2 else World(np.zeros(d), hi, obs + [
+            Sphere(rng.uniform(2, 18, d), 1.5), Box(np.full(d, 9.0), np.full(d, 11.0))],
+            robot_radius=0.2 * (trial % 2))
+        ch, chk = EdgeChecker(world, np.arange(d)), EdgeChecker(world, np.arange(d))
+        ek = kernels.EdgeKernel.for_planner(chk, m)
+        assert ek is not None
+        seen = 0
+        for kind in m.kinds:
+            x0, b = _edges(m, kind, 150, rng, hi)
+            for i in range(len(x0)):
+                cx, cu = m.poly(x0[i], b.lam[i], b.tf[i])
+                ref = ch.poly_valid(cx, cu, b.tf[i])
+                got = ek.valid(x0[i], b.lam[i], b.tf[i])
+                total += 1
+                if got is not None:
+                    assert got is ref, (trial, kind, i)
+                    decided[ref] += 1
+                    by_polytope += world is only and chk.counts["rejected_obstacle"] > seen
+                    seen = chk.counts["rejected_obstacle"]
+                else:
+                    chk.poly_valid(cx, cu, b.tf[i])
+                    seen = chk.counts["rejected_obstacle"]
+                assert chk.counts == ch.counts
+    assert decided[True] > 0.2 * total and decided[False] > 0.1 * total, (decided, total)
+    assert by_polytope > 0
+
+
 def test_edge_kernel_counts_like_the_checker():
     m, ch, ek = _one_sphere_kernel()
     b = m.steer("fixed", np.array([[2.0, 2.0, 0, 0], [2.0, 2.0, 0, 0]]),
