@@ -182,11 +182,13 @@ def emit_polynomial(der: Derivation) -> Emitted:
                 d = ca.mtimes(rational_matrix_sx(der.gram_inv, t), delta)
                 cost = t + ca.dot(delta, d)
                 return [cost, cost, ca.SX(0), -2 * d, xt], cost
-            xbp = xbar[perm]
-            rhs = ca.vertcat(xbp[:mdl.n1] - xt, xbp[mdl.n1:])
+            # row slices as (rows, 0): a plain slice of a 1 x 1 matrix is a row (1 x 0 when
+            # empty), which breaks the sizes of a one-state model with no free part
+            xbp = xbar[perm, 0]
+            rhs = ca.vertcat(xbp[:mdl.n1, 0] - xt, xbp[mdl.n1:, 0])
             sol = ca.mtimes(rational_matrix_sx(der.pff_inv[kind], t), rhs)
             gp = gram[perm, perm]
-            return mdl.pff_outputs(x0, xt, sol[:mdl.n1], sol[mdl.n1:], S, gp, t, rhs)
+            return mdl.pff_outputs(x0, xt, sol[:mdl.n1, 0], sol[mdl.n1:, 0], S, gp, t, rhs)
         cfs = _cost_function(kind, mdl, body)
         cost_fn = cfs.full
         x0, xt = cost_fn.sx_in(0), cost_fn.sx_in(1)

@@ -200,9 +200,6 @@ def parse_spec(raw: dict) -> LinearModel:
     if rank < n:
         raise SpecError("A, B", f"(A, B) is not controllable: the controllability matrix has "
                                 f"rank {rank}, expected {n}")
-    if not free and n == 1:
-        raise SpecError("free", "expected at least one free state component in a one-state "
-                                "model (an all-sampled model needs n >= 2 here)")
     bounds = _bounds(raw.get("bounds", {}), n, m)
     return LinearModel(name=name, description=str(raw.get("description", "")), state=state,
                        input=inputs, A=A, B=B, c=c, R=R, S=S, sampled=sampled, free=free,

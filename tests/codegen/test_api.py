@@ -61,3 +61,31 @@ def test_bad_arrays_name_the_field(tmp_path):
         spec_text("x", A, B, R, sampled=[0, 1], bounds={"speed": [1]})
     assert 'state_upper = ["inf", 1.5' in spec_text(
         "x", A, B, R, sampled=[0, 1], bounds={"state_upper": [np.inf, 1.5, 1, 1]})
+
+
+def test_a_one_state_model_with_no_free_part_is_generated_and_planned(tmp_path):
+    """x' = u, every state sampled (free = []): generated (the emitter's slices keep their
+    sizes for n = 1), compiled, and planned on a 1-D domain. The optimum of one edge over
+    a distance D is tf = D, cost 2 D (cost tf + D^2 / tf), so the best path costs at least
+    2 (D - tolerance); its edges join up and it ends in the goal region."""
+    from kinorrt.planners.core import make_planner
+    from kinorrt.problem.load import parse_problem
+    from kinorrt.settings import Budget
+    folder = generate_model("si1", [[0.0]], [[1.0]], [[1.0]], sampled=[0], free=[],
+                            state=["p"], input=["v"], out=tmp_path / "si1")
+    model = kinorrt.load_model(folder)
+    assert model.n == 1 and list(model.sampled) == [0]
+    b = model.steer("pff", np.array([[1.0]]), np.array([[4.0]]))
+    assert b.tf[0] == pytest.approx(3.0, rel=1e-9) and b.cost[0] == pytest.approx(6.0)
+    problem = parse_problem({"name": "line", "model": str(folder), "start": [1.0],
+                             "domain": {"lower": [0.0], "upper": [10.0]},
+                             "obstacles": [], "goal": {"state": [9.0], "tolerance": 0.1}})
+    res = make_planner("kino", model, problem, np.random.default_rng(0)).solve(
+        Budget(nodes=200))
+    assert res.solved
+    assert 2 * (8 - 0.1) - 1e-9 <= res.cost <= 16.5
+    x = problem.start
+    for e in res.path:
+        np.testing.assert_allclose(e.x0, x, atol=1e-9)
+        x = e.x1
+    assert abs(x[0] - 9.0) <= 0.1 + 1e-9
