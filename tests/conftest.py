@@ -39,6 +39,27 @@ def one_campaign_run(tmp_path):
         conn.close()
 
 
+@pytest.fixture
+def measured_progress():
+    """check(conn, interval) -> rows: the progress rows of the database's one run are
+    measured like OMPL's timeBetweenUpdates rows: t = 0, then at most one per interval
+    bin, at times of the peer's own clock (not all on the exact grid), nodes never
+    decreasing, iterations NULL, none after the run's end."""
+    def check(conn, interval: float):
+        end = conn.execute("SELECT time FROM runs").fetchone()[0]
+        rows = conn.execute("SELECT time, nodes, iterations FROM progress ORDER BY time"
+                            ).fetchall()
+        times = [r[0] for r in rows]
+        assert times[0] == 0.0 and len(times) >= 2, rows
+        bins = [int(t // interval) for t in times[1:]]
+        assert len(bins) == len(set(bins)), times
+        assert any(abs(t / interval - round(t / interval)) > 1e-6 for t in times[1:]), times
+        assert all(a <= b for a, b in zip([r[1] for r in rows], [r[1] for r in rows][1:]))
+        assert all(r[2] is None for r in rows[1:]) and times[-1] <= end + 1e-9
+        return rows
+    return check
+
+
 @pytest.fixture(scope="session")
 def bundled():
     """name -> (Problem, Model) of a bundled problem, loaded once per session."""

@@ -195,9 +195,12 @@ def exact_invalid_segments(problem, checker, start, controls, durations, pos, ve
 
 def solve(planner: str, problem, model, budget, seed: int, progress_interval: float = 0.25,
           goal_threshold: float = GOAL_THRESHOLD, sst_radii: tuple[float, float] | None = None,
-          timeout_margin: float = 60.0):
+          timeout_margin: float = 60.0, progress=None):
     """Plan with the C++ peer for `budget.time` seconds; returns a kinorrt Result whose cost,
-    history and counts come from our evaluator."""
+    history and counts come from our evaluator. ``progress(t, iterations, nodes, best_cost)``
+    (e.g. `kinorrt.bench.run.ProgressSampler.at`) gets the peer's progress events: its
+    graph size at the end of each solve slice, t measured by its own clock (iterations
+    None; the best cost inf, the rows take it from the evaluated history)."""
     if planner not in NAMES:
         raise UsageError("planner", f"unknown C++ OMPL peer {planner!r}; known: {sorted(NAMES)}")
     if budget.time is None:
@@ -242,6 +245,10 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
                      max(1.0, abs(e["cost"])) and i["t"] <= e["t"]), default=e["t"])
             best, best_eval = ev["cost"], dict(ev, ompl_cost=float(e["cost"]))
             history.append((float(t), None, best))
+    if progress is not None:
+        for e in events:
+            if e["event"] == "progress":
+                progress(float(e["t"]), None, int(e["nodes"]), math.inf)
     nodes = int(done["nodes"])
     elapsed = float(done["t"])
     # nodes at each improvement unknown: spread linearly in time (progress rows interpolate)

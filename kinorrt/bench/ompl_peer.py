@@ -199,7 +199,7 @@ def _solve_here(planner: str, problem, R, vel, time_budget: float, seed: int,
     resolution = 0.002 * L
     slice_ = interval if interval > 0 else time_budget / 20
     slice_ = max(0.05, min(slice_, time_budget))
-    best, best_eval, history = math.inf, None, []
+    best, best_eval, history, samples = math.inf, None, [], []
     t0 = time.perf_counter()
     nodes = 1
     status = Status.TIMEOUT
@@ -211,6 +211,7 @@ def _solve_here(planner: str, problem, R, vel, time_budget: float, seed: int,
         pd = ob.PlannerData(si)
         p.getPlannerData(pd)
         nodes = int(pd.numVertices())
+        samples.append((time.perf_counter() - t0, nodes))       # measured, once per slice
         if ss.haveExactSolutionPath():
             path = ss.getSolutionPath()
             k = path.getControlCount()
@@ -233,12 +234,15 @@ def _solve_here(planner: str, problem, R, vel, time_budget: float, seed: int,
         counts["solution_duration"] = counts.pop("time_cost")
         counts["solution_segments"] = counts.pop("segments")
     return Result(status=status, planner=planner, seed=seed, cost=best, path=[], nodes=nodes,
-                  iterations=nodes, elapsed=elapsed, history=history, counts=counts)
+                  iterations=nodes, elapsed=elapsed, history=history, counts=counts), samples
 
 
 def solve(planner: str, problem, model, budget, seed: int, progress_interval: float = 0.5,
-          goal_threshold: float = GOAL_THRESHOLD, timeout_margin: float = 60.0):
+          goal_threshold: float = GOAL_THRESHOLD, timeout_margin: float = 60.0, progress=None):
     """Plan with OMPL in a child process for `budget.time` seconds; returns a kinorrt Result.
+    ``progress(t, iterations, nodes, best_cost)`` gets the graph size at the end of each
+    solve slice, t measured in the child (iterations None, best cost inf: the rows take it
+    from the evaluated history), as `kinorrt.bench.ompl_cpp.solve`.
 
     goal_threshold: radius of OMPL's goal ball (state-space distance to the goal state) as a
     fraction of the largest domain edge: random controls never hit a goal state exactly."""
@@ -258,15 +262,19 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
             raise OmplUnavailable("the OMPL peers need the optional extra: "
                                   "pip install 'kinorrt[ompl]' (ompl==1.7.0)")
         raise OmplError(f"OMPL child process failed (exit {proc.returncode}): {err}")
-    return pickle.loads(proc.stdout)
+    result, samples = pickle.loads(proc.stdout)
+    if progress is not None:
+        for t, nodes in samples:
+            progress(t, None, nodes, math.inf)
+    return result
 
 
 def _child() -> None:
     args = pickle.loads(sys.stdin.buffer.read())
     try:
-        result = _solve_here(*args)
+        result, samples = _solve_here(*args)
         result.counts["peak_memory_mb"] = peak_memory_mb()    # this child's own peak (runs.memory)
-        out = pickle.dumps(result)
+        out = pickle.dumps((result, samples))
     except BaseException as exc:  # noqa: BLE001 - reported to the parent on stderr
         sys.stderr.write(f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}")
         sys.stderr.flush()

@@ -91,9 +91,11 @@ def progress_rows(history, elapsed: float, nodes: int, iterations: int | None,
     ``ompl_benchmark_statistics.py`` see one measurement per run per bin: t = 0 (the root),
     then the planner's callback samples (t, best cost, nodes, iterations), the first one in
     each later bin at its measured time (as OMPL's thread measures at its own times; exact
-    grid times tied across runs make Planner Arena's loess smoothing singular). Without
-    samples (a peer, a synthetic run): rows at t = k * interval, nodes interpolated linearly
-    between recorded events, iterations NULL. A run shorter than one interval also gets a
+    grid times tied across runs make Planner Arena's loess smoothing singular). OMPL peers
+    give samples too, measured by their own clock at the end of each solve slice (one
+    slice per interval; iterations NULL). Without samples (a synthetic run): rows at
+    t = k * interval, nodes interpolated linearly between recorded events, iterations
+    NULL. A run shorter than one interval also gets a
     row at its end. The best cost at a row's time is exact (the step function of history,
     (t, nodes, best cost) at every improvement).
     interval = 0: a row at every improvement and sample, plus t = 0 and the end.
@@ -188,9 +190,11 @@ def crash_record(spec: RunSpec, started: float) -> RunRecord:
 class ProgressSampler:
     """The planner's progress(iterations, nodes, best_cost) callback: keeps the first call in
     each `interval`-second bin [k interval, (k + 1) interval) (every call when 0) as
-    (t, best_cost, nodes, iterations), replaced by a later call in the same bin that reports
-    a lower best cost (the planner calls back after each new best: a long step after it, a
-    refinement, must not hide it until the next bin)."""
+    (t, best_cost, nodes, iterations), t measured at the call, replaced by a later call in
+    the same bin that reports a lower best cost (the planner calls back after each new best:
+    a long step after it, a refinement, must not hide it until the next bin). `at` records a
+    sample measured elsewhere (an OMPL peer's own clock, seconds since its planning started)
+    by the same rule."""
 
     def __init__(self, interval: float):
         self.interval = interval
@@ -199,13 +203,17 @@ class ProgressSampler:
         self.samples: list[tuple] = []
 
     def __call__(self, iterations: int, nodes: int, best_cost: float) -> None:
-        t = time.perf_counter() - self.t0
+        self.at(time.perf_counter() - self.t0, iterations, nodes, best_cost)
+
+    def at(self, t: float, iterations, nodes: int, best_cost: float) -> None:
         if t >= self.next:
-            self.samples.append((t, float(best_cost), int(nodes), int(iterations)))
+            self.samples.append((float(t), float(best_cost), int(nodes),
+                                 None if iterations is None else int(iterations)))
             self.next = (math.floor(t / self.interval) + 1) * self.interval \
                 if self.interval > 0 else t
         elif self.samples and best_cost < self.samples[-1][1]:
-            self.samples[-1] = (t, float(best_cost), int(nodes), int(iterations))
+            self.samples[-1] = (float(t), float(best_cost), int(nodes),
+                                None if iterations is None else int(iterations))
 
 
 def run_planner(spec: RunSpec) -> RunRecord:
@@ -219,24 +227,22 @@ def run_planner(spec: RunSpec) -> RunRecord:
         settings = {f.name: getattr(problem.planner, f.name) for f in fields(problem.planner)}
         if spec.model:
             settings["model"] = spec.model
-        samples = ()
-        if spec.planner in CPP_PEERS:
+        sampler = ProgressSampler(spec.progress_interval)
+        if spec.planner in CPP_PEERS:        # peers: samples measured by their own clocks
             result = ompl_cpp.solve(spec.planner, problem, _model(problem.model),
                                     Budget(**dict(spec.budget)), spec.seed,
-                                    spec.progress_interval)
+                                    spec.progress_interval, progress=sampler.at)
             settings.update(ompl_cpp.settings_of(spec.planner, problem))
         elif spec.planner in PYTHON_PEERS:
             result = ompl_peer.solve(spec.planner, problem, _model(problem.model),
                                      Budget(**dict(spec.budget)), spec.seed,
-                                     spec.progress_interval)
+                                     spec.progress_interval, progress=sampler.at)
             settings = ompl_peer.settings_of(spec.planner)     # its own settings only
         else:
             planner = make_planner(spec.planner, _model(problem.model), problem,
                                    np.random.default_rng(spec.seed))
-            sampler = ProgressSampler(spec.progress_interval)
             result = planner.solve(Budget(**dict(spec.budget)), progress=sampler)
-            samples = sampler.samples
-        return record_from_result(result, spec, problem, settings, samples)
+        return record_from_result(result, spec, problem, settings, sampler.samples)
     except Exception:  # noqa: BLE001 - recorded as a CRASH run with its traceback
         return crash_record(spec, started)
 

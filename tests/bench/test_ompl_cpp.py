@@ -121,6 +121,13 @@ def test_cpp_peer_plans_di2d_and_passes_the_check(di2d, planner, monkeypatch):
 
 
 @needs_cpp
+def test_cpp_sst_progress_rows_are_measured(one_campaign_run, measured_progress):
+    """SST's progress rows: one per 0.1 s slice, at the peer's measured slice ends."""
+    rows = measured_progress(one_campaign_run("ompl-cpp-sst", 1.0, 0.1), 0.1)
+    assert len(rows) >= 5
+
+
+@needs_cpp
 def test_cpp_sst_respects_bounds_in_the_rect_world():
     rect = load_problem("di2d_rect_bounded")
     r = ompl_cpp.solve("ompl-cpp-sst", rect, load_model(rect.model), Budget(time=3.0), seed=1)
@@ -129,8 +136,9 @@ def test_cpp_sst_respects_bounds_in_the_rect_world():
 
 
 @needs_cpp
-def test_cpp_peer_in_a_campaign(one_campaign_run):
+def test_cpp_peer_in_a_campaign(one_campaign_run, measured_progress):
     conn = one_campaign_run("ompl-cpp-rrt", 3.0, 0.1)
+    measured_progress(conn, 0.1)
     r = conn.execute("SELECT * FROM runs").fetchone()
     assert r["status"] == 6 and r["solved"] == 1 and r["cost"] > r["time_cost"] > 0
     assert r["exact_invalid_segments"] == 0 and r["solutions_checked"] >= 1

@@ -124,8 +124,9 @@ def test_ompl_rrt_on_dynobench_respects_bounds():
 
 
 @needs_ompl
-def test_ompl_peer_in_a_campaign(one_campaign_run):
+def test_ompl_peer_in_a_campaign(one_campaign_run, measured_progress):
     conn = one_campaign_run("ompl-rrt", 1.5, 0.25)
+    measured_progress(conn, 0.25)
     r = conn.execute("SELECT * FROM runs").fetchone()
     assert r["status"] == 6 and r["solved"] == 1 and r["cost"] > r["time_cost"] > 0
     assert r["clipped_segments"] >= 0 and r["correct_solution"] in (0, 1)

@@ -5,6 +5,7 @@
 // below and ompl_cpp.problem_text); the answer goes out on stdout as JSON lines:
 //   {"event":"improved","t":s,"cost":c}            SST's intermediate-solution callback
 //   {"event":"solution","t":s,"exact":1,"cost":c,"states":[[..]],"controls":[[..]],"durations":[..]}
+//   {"event":"progress","t":s,"nodes":n}                 after each solve slice (one per slice)
 //   {"event":"done","t":s,"nodes":n,"solved":0|1}
 // t is seconds since planning started. Python re-scores every solution with its own evaluator.
 //
@@ -311,8 +312,17 @@ int main() {
         double left = budget - since();
         if (left <= 1e-3) break;
         ss.getProblemDefinition()->clearSolutionPaths();
-        planner->solve(ob::timedPlannerTerminationCondition(sst ? std::min(slice, left) : left));
+        // both planners run in slices (a planner keeps its tree between solve calls), so
+        // the progress rows are measured at the end of each slice, as OMPL's own
+        // timeBetweenUpdates thread measures them
+        planner->solve(ob::timedPlannerTerminationCondition(std::min(slice, left)));
         const double t = since();
+        {
+            ob::PlannerData pd(si);
+            planner->getPlannerData(pd);
+            std::cout << "{\"event\":\"progress\",\"t\":" << t << ",\"nodes\":"
+                      << pd.numVertices() << "}\n";
+        }
         auto pdef = ss.getProblemDefinition();
         if (pdef->hasExactSolution()) {
             auto &path = *pdef->getSolutionPath()->as<oc::PathControl>();
