@@ -98,3 +98,31 @@ def test_no_solution_and_snapshots(tmp_path):
     assert plot_tree_snapshots(tmp_path / "s.png", [small, result], problem).is_file()
     with pytest.raises(UsageError, match="hold their tree"):
         snapshots_figure([SimpleNamespace(tree_states=None, tree_parents=None)], problem)
+
+
+def test_polygons_and_polytopes_are_drawn_as_checked(tmp_path):
+    """2-D: each polygon filled at its true size plus the dashed polygon the checker uses
+    (faces moved out by the robot radius: every outline vertex within the grown faces and on
+    one of them); 3-D: each polytope's shadow in both projections."""
+    from matplotlib.patches import Polygon
+    from kinorrt.io import plot_time
+    model = LineModel(4, 2)
+    problem = load_problem("di2d_polygons", model_info=model)
+    ax = result_figure(path_result(problem, [[2, 2], [18, 18]]), model, problem).axes[0]
+    polys = [p for p in ax.patches if isinstance(p, Polygon)]
+    filled, dashed = [p for p in polys if p.get_fill()], [p for p in polys if not p.get_fill()]
+    assert len(filled) == len(dashed) == 5
+    for ob, out in zip(problem.world.obstacles, dashed):
+        V = out.get_xy()[:-1]
+        slack = V @ ob.A.T - ob.b                           # distances to the true faces
+        assert (slack <= 0.1 + 1e-9).all() and np.isclose(slack.max(1), 0.1).all()
+    model3 = LineModel(6, 3)
+    problem3 = load_problem("di3d_polytope", model_info=model3)
+    res3 = path_result(problem3, [[2, 18, 2], [18, 2, 18]])
+    for axis in result_figure(res3, model3, problem3).axes:
+        assert sum(isinstance(p, Polygon) for p in axis.patches) == 3   # no radius: no outline
+    from kinorrt.steering.model import load_model
+    empty = Result(Status.TIMEOUT, "kino", 0, float("inf"), [], 1, 1, 0.0)
+    ax3 = plot_time.path3d_figure(empty, load_model(problem3.model), problem3).axes[0]
+    assert len(ax3.lines) == 12 + 6 + 12          # octahedron, tetrahedron, slab edges
+    assert plot_result(tmp_path / "poly.png", res3, model3, problem3).is_file()
