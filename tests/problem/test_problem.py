@@ -187,6 +187,47 @@ def test_bad_problem_names_field(tmp_path, edit, field, message):
     assert exc.value.field == field
 
 
+@pytest.mark.parametrize("obstacle, field, message", [
+    ('type = "polygon"\nvertices = [[4, 4], [6, 8], [8, 4], [7, 7]]', "obstacles[1].vertices",
+     "convex polygon.*turns the other way at vertex"),
+    ('type = "polygon"\nvertices = [[4, 4], [6, 4], [8, 4], [6, 6]]', "obstacles[1].vertices",
+     "collinear"),
+    ('type = "polygon"\nvertices = [[4, 4, 0], [6, 4, 0], [6, 6, 0]]',
+     "obstacles[1].vertices[0]", "2 numbers"),
+    ('type = "polygon"\nvertices = [[4, 4], [6, 4]]', "obstacles[1].vertices",
+     "at least 3 vertices"),
+    ('type = "polygon"\nA = [[1, 0]]', "obstacles[1]", "unknown key.*'A'"),
+    ('type = "polytope"\nA = [[1, 0], [0, 1]]\nb = [5, 5]', "obstacles[1]", "bounded"),
+    ('type = "polytope"\nA = [[1, 0], [-1, 0], [0, 1], [0, -1]]\nb = [5, -6, 5, -4]',
+     "obstacles[1]", "non-empty interior.*empty"),
+    ('type = "polytope"\nA = [[1, 0], [-1, 0], [0, 1], [0, -1]]\nb = [5, -5, 5, -4]',
+     "obstacles[1]", "non-empty interior.*flat"),
+    ('type = "polytope"\nA = [[1, 0], [-1, 0]]\nb = [5]', "obstacles[1].b", "2 numbers"),
+    ('type = "polytope"\nA = [[1, 0, 0]]\nb = [5]', "obstacles[1].A[0]", "2 numbers"),
+    ('type = "polytope"\nA = [[1, 0]]', "obstacles[1]", "either vertices.*or half-spaces"),
+    ('type = "polytope"\nvertices = [[4, 4], [6, 4], [6, 6]]\nb = [1]', "obstacles[1]",
+     "either vertices"),
+])
+def test_bad_polygons_and_polytopes_name_the_field(tmp_path, obstacle, field, message):
+    with pytest.raises(ProblemError, match=message) as exc:
+        load_text(tmp_path, BASE + "\n[[obstacles]]\n" + obstacle + "\n")
+    assert exc.value.field == field
+
+
+def test_polygons_and_polytopes_load_and_block_the_start(tmp_path):
+    tri = '[[obstacles]]\ntype = "polygon"\nvertices = [[1, 1], [4, 1], [2.5, 4]]\n'
+    with pytest.raises(ProblemError, match="collision") as exc:
+        load_text(tmp_path, BASE + "\n" + tri)
+    assert exc.value.field == "start"
+    box = ('[[obstacles]]\ntype = "polytope"\nA = [[1, 0], [-1, 0], [0, 1], [0, -1]]\n'
+           'b = [16, -14, 6, -4]\n')
+    p = load_text(tmp_path, BASE + "\n" + box)
+    ob, (h,) = p.world.obstacles[1], p.world.polytopes        # as given, as checked (+0.1)
+    assert sorted(map(tuple, np.round(ob.vertices, 6))) == [(14, 4), (14, 6), (16, 4), (16, 6)]
+    np.testing.assert_allclose(h.lo, [13.9, 3.9], atol=1e-7)
+    assert not p.world.point_free([15, 5]) and p.world.point_free([13.85, 5])
+
+
 def test_missing_required_and_dimension_mismatch(tmp_path):
     with pytest.raises(ProblemError) as exc:
         load_text(tmp_path, BASE.replace("start = [2, 2, 0, 0]\n", ""))
