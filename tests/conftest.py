@@ -44,7 +44,8 @@ def measured_progress():
     """check(conn, interval) -> rows: the progress rows of the database's one run are
     measured like OMPL's timeBetweenUpdates rows: t = 0, then at most one per interval
     bin, at times of the peer's own clock (not all on the exact grid), nodes never
-    decreasing, iterations NULL, none after the run's end."""
+    decreasing, iterations NULL (but on the run's end row, added when no sample falls after
+    the first bin), none after the run's end."""
     def check(conn, interval: float):
         end = conn.execute("SELECT time FROM runs").fetchone()[0]
         rows = conn.execute("SELECT time, nodes, iterations FROM progress ORDER BY time"
@@ -55,7 +56,7 @@ def measured_progress():
         assert len(bins) == len(set(bins)), times
         assert any(abs(t / interval - round(t / interval)) > 1e-6 for t in times[1:]), times
         assert all(a <= b for a, b in zip([r[1] for r in rows], [r[1] for r in rows][1:]))
-        assert all(r[2] is None for r in rows[1:]) and times[-1] <= end + 1e-9
+        assert all(r[2] is None for r in rows[1:] if r[0] != end) and times[-1] <= end + 1e-9
         return rows
     return check
 

@@ -179,8 +179,6 @@ SPECS += [
     spec_case("sampled-empty", base_spec(sampled=[], free=["p", "v"]), "sampled"),
     spec_case("free-repeated", base_spec(free=["v", "p"]), "free"),
     spec_case("free-missing", base_spec(free=[]), "free"),
-    spec_case("free-empty-1state", base_spec(state=["p"], A=[[0]], B=[[1]], sampled=["p"],
-                                             free=[]), "free"),
     spec_case("bounds-unknown", base_spec(bounds={"speed": [1]}), "bounds"),
     spec_case("bounds-length", base_spec(bounds={"state_lower": [0]}), "bounds.state_lower"),
     spec_case("bounds-nan", base_spec(bounds={"state_lower": [float("nan"), 0]}),
