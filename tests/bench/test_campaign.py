@@ -328,3 +328,23 @@ def test_grow_in_stages_gives_the_states_of_one_run(di2d):
         np.testing.assert_array_equal(first.tree_states, one.tree_states[:n_first])
         last = rep.grow_in_stages(grower, [300])[-1]
         np.testing.assert_array_equal(last.tree_parents, one.tree_parents)
+
+
+def test_campaign_problem_and_settings_tables_share_one_checker():
+    """Unknown and missing keys read the same in campaign files, problem files and planner
+    settings (one helper, kinorrt.errors.checked_table), each with its own error class."""
+    from kinorrt.errors import ProblemError, SettingsError
+    from kinorrt.problem.parse import table
+    from kinorrt.settings import PlannerSettings
+    with pytest.raises(CampaignError, match=r"^seeds: unknown key\(s\) \['x'\]; known: "
+                                            r"\['count', 'start'\]$"):
+        cmp._table({"count": 1, "x": 2}, "seeds", {"start", "count"}, ("count",))
+    with pytest.raises(CampaignError, match=r"^seeds\.count: required key is missing$"):
+        cmp._table({}, "seeds", {"start", "count"}, ("count",))
+    with pytest.raises(ProblemError, match=r"^goal\.state: required key is missing$"):
+        table({}, "goal", {"state"}, ("state",))
+    with pytest.raises(SettingsError, match=r"^planner: unknown key\(s\) \['stepp'\]"):
+        PlannerSettings.from_dict({"stepp": 1})
+    with pytest.raises(CampaignError, match="expected a table"):
+        parse_campaign({"planners": ["kino"], "seeds": [0], "problems": ["di2d"],
+                        "budgets": [{"nodes": 10}], "options": 3})
