@@ -10,8 +10,9 @@ import math
 
 import numpy as np
 
-from kinorrt.errors import ProblemError
+from kinorrt.errors import GeometryError, ProblemError, checked_table
 from kinorrt.world.geometry import Box, Sphere, World
+from kinorrt.world.polytope import Polytope
 
 BOUND_KEYS = ("state_lower", "state_upper", "input_lower", "input_upper")
 
@@ -40,17 +41,9 @@ def vector(raw, field: str, size: int | None = None, allow_inf: bool = False) ->
 def table(raw, field: str, known: set[str], required: tuple[str, ...] = (),
           prefix: str | None = None) -> dict:
     """A dict with only known keys and all required ones (named prefix.key; prefix defaults
-    to field, "" names them bare)."""
-    if not isinstance(raw, dict):
-        raise ProblemError(field, f"expected a table, got {raw!r}")
-    unknown = set(raw) - known
-    if unknown:
-        raise ProblemError(field, f"unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
-    for key in required:
-        if key not in raw:
-            prefix = field if prefix is None else prefix
-            raise ProblemError(f"{prefix}.{key}" if prefix else key, "required key is missing")
-    return raw
+    to field, "" names them bare): `kinorrt.errors.checked_table` raising ProblemError."""
+    return checked_table(raw, field, known, required, ProblemError, prefix)
+
 
 def _model_bounds(info, n: int, m: int) -> dict:
     given = getattr(info, "bounds", None) or {}
@@ -90,7 +83,44 @@ def _obstacle(raw, field: str, d: int):
         if np.any(lo >= hi):
             raise ProblemError(field, f"expected lo < hi in every axis, got {lo} / {hi}")
         return Box(lo, hi)
-    raise ProblemError(f"{field}.type", f"expected 'sphere' or 'box', got {kind!r}")
+    if kind in ("polygon", "polytope"):
+        return _polytope(raw, field, d, kind)
+    raise ProblemError(f"{field}.type", "expected 'sphere', 'box', 'polygon' or 'polytope', "
+                       f"got {kind!r}")
+
+
+def _rows(raw, field: str, cols: int) -> list:
+    """A non-empty list of lists of ``cols`` numbers."""
+    if not isinstance(raw, list) or not raw:
+        raise ProblemError(field, f"expected a list of points (lists of {cols} numbers), got "
+                           f"{raw!r}")
+    return [vector(r, f"{field}[{i}]", cols).tolist() for i, r in enumerate(raw)]
+
+
+def _polytope(raw, field: str, d: int, kind: str) -> Polytope:
+    """A polygon (2-D, ``vertices`` in order around it) or a polytope (``vertices`` in convex
+    position, or half-spaces ``A`` (rows of d numbers) and ``b``: A p <= b)."""
+    if kind == "polygon":
+        raw = table(raw, field, {"type", "vertices"}, ("vertices",))
+        if d != 2:
+            raise ProblemError(f"{field}.type", f"expected 'polytope' in a {d}-D domain "
+                               "(a polygon is 2-D)")
+    else:
+        raw = table(raw, field, {"type", "vertices", "A", "b"})
+        given = [k for k in ("vertices", "A") if k in raw]
+        if len(given) != 1 or ("A" in raw) != ("b" in raw):
+            raise ProblemError(field, "expected either vertices = [[...], ...] or half-spaces "
+                               f"A = [[...], ...] with b = [...], got keys {sorted(raw)}")
+    try:
+        if "vertices" in raw:
+            return Polytope.from_vertices(_rows(raw["vertices"], f"{field}.vertices", d),
+                                          f"{field}.vertices")
+        A = _rows(raw["A"], f"{field}.A", d)
+        return Polytope(A, vector(raw["b"], f"{field}.b", len(A)))
+    except GeometryError as e:
+        where = e.field.replace("polytope", field, 1) if e.field.startswith("polytope") \
+            else e.field
+        raise ProblemError(where, e.detail) from None
 
 
 def _position(raw, d: int, names: tuple[str, ...]) -> np.ndarray:

@@ -5,6 +5,7 @@
 // below and ompl_cpp.problem_text); the answer goes out on stdout as JSON lines:
 //   {"event":"improved","t":s,"cost":c}            SST's intermediate-solution callback
 //   {"event":"solution","t":s,"exact":1,"cost":c,"states":[[..]],"controls":[[..]],"durations":[..]}
+//   {"event":"progress","t":s,"nodes":n}                 after each solve slice (one per slice)
 //   {"event":"done","t":s,"nodes":n,"solved":0|1}
 // t is seconds since planning started. Python re-scores every solution with its own evaluator.
 //
@@ -14,7 +15,8 @@
 // (which OMPL 1.5's control SST calls with the two end states of an edge) is exactly the
 // edge's time + control energy. The propagator integrates the double integrator exactly under
 // piecewise-constant acceleration and adds the edge cost. Validity: domain, velocity bounds,
-// inflated spheres and rounded boxes with the same formulas as kinorrt.world.geometry.World.
+// inflated spheres, rounded boxes and polytopes (a.p < b on every face: inside) with the same
+// formulas as kinorrt.world.geometry.World.
 // Goal: kinorrt's goal region (free components ignored) grown by a ball of radius
 // goal_threshold in the constrained components.
 #include <ompl/base/Goal.h>
@@ -96,6 +98,8 @@ struct World {
     Vec sr2;                    // squared inflated radii
     std::vector<Vec> blo, bhi;  // boxes
     Vec br;                     // rounding radii
+    std::vector<std::vector<Vec>> pa;   // polytopes: unit normals per face
+    std::vector<Vec> pb;                // and offsets
     bool free(const double *p) const {
         for (int j = 0; j < d; ++j)
             if (!(lo[j] <= p[j] && p[j] <= hi[j])) return false;
@@ -112,6 +116,15 @@ struct World {
                 gmax = std::max(gmax, g);
             }
             if ((d2 > 0.0 ? std::sqrt(d2) : gmax) < br[k]) return false;
+        }
+        for (size_t k = 0; k < pa.size(); ++k) {
+            bool inside = true;
+            for (size_t f = 0; f < pa[k].size() && inside; ++f) {
+                double v = -pb[k][f];
+                for (int j = 0; j < d; ++j) v += pa[k][f][j] * p[j];
+                inside = v < 0.0;
+            }
+            if (inside) return false;
         }
         return true;
     }
@@ -183,6 +196,20 @@ int main() {
             w.blo.emplace_back(b.begin() + k, b.begin() + k + d);
             w.bhi.emplace_back(b.begin() + k + d, b.begin() + k + 2 * d);
             w.br.push_back(b[k + 2 * d]);
+        }
+    }
+    if (in.has("polytope")) {        // per polytope: face count F, then F rows of d + 1
+        const Vec &q = in.get("polytope");
+        for (size_t k = 0; k < q.size();) {
+            const size_t F = static_cast<size_t>(q[k++]);
+            std::vector<Vec> A;
+            Vec b;
+            for (size_t f = 0; f < F; ++f, k += d + 1) {
+                A.emplace_back(q.begin() + k, q.begin() + k + d);
+                b.push_back(q[k + d]);
+            }
+            w.pa.push_back(A);
+            w.pb.push_back(b);
         }
     }
     ompl::msg::setLogLevel(ompl::msg::LOG_ERROR);
@@ -285,8 +312,17 @@ int main() {
         double left = budget - since();
         if (left <= 1e-3) break;
         ss.getProblemDefinition()->clearSolutionPaths();
-        planner->solve(ob::timedPlannerTerminationCondition(sst ? std::min(slice, left) : left));
+        // both planners run in slices (a planner keeps its tree between solve calls), so
+        // the progress rows are measured at the end of each slice, as OMPL's own
+        // timeBetweenUpdates thread measures them
+        planner->solve(ob::timedPlannerTerminationCondition(std::min(slice, left)));
         const double t = since();
+        {
+            ob::PlannerData pd(si);
+            planner->getPlannerData(pd);
+            std::cout << "{\"event\":\"progress\",\"t\":" << t << ",\"nodes\":"
+                      << pd.numVertices() << "}\n";
+        }
         auto pdef = ss.getProblemDefinition();
         if (pdef->hasExactSolution()) {
             auto &path = *pdef->getSolutionPath()->as<oc::PathControl>();
