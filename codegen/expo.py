@@ -66,7 +66,8 @@ class _Modal:
 
 
 def _kind_sx(kind, md: _Modal, S):
-    """SX (x0, target, tf, Fx, Dx, Gx, gx) -> (cost, running, penalty, lam, xf, dcost)."""
+    """SX (x0, target, tf, Fx, Dx, Gx, gx) -> (cost, running, penalty, lam, xf, dcost), and
+    the probe of the walk -> (cost, dcost, p0), computing only what it returns."""
     mdl = md.mdl
     n, n1 = mdl.n, mdl.n1
     x0 = ca.SX.sym("x0", n)
@@ -99,29 +100,38 @@ def _kind_sx(kind, md: _Modal, S):
     lam = -2 * (ca.mtimes(Dx.T, k) if md.unstable else k)
     dcost = 1 + ca.dot(lam, ca.mtimes(mdl.A, xf) + mdl.c) \
         - 0.25 * ca.dot(lam, ca.mtimes(mdl.BRB, lam))
-    # curvature bound of the walk (kinorrt.codegen.walk): c'' >= -1/2 (A^T d)^T G (A^T d) for the
-    # fixed final state, d = G^-1 delta; in the scaled coordinates (Dx commutes with A)
-    # that is -1/2 (A^T k)^T Gx (A^T k)
-    atk = ca.mtimes(mdl.A.T, k)
-    curv = 0.5 * ca.dot(atk, ca.mtimes(Gx, atk))
-    outs = [cost, running, penalty, lam, xf, dcost, curv]
-    return ca.Function(f"{kind}_sx", [x0, xt, t, Fx, Dx, Gx, gx],
-                       [ca.densify(ca.SX(o)) for o in outs], {"cse": True})
+    # the walk's anchor data (kinorrt.codegen.walk): the costate at the start of the edge,
+    # p0 = e^{A^T t} d with d = -lam / 2 = Dx^T k; e^{A^T t} Dx^T = Fx^T (both bounded)
+    p0 = ca.mtimes(Fx.T, k)
+    if md.unstable:
+        # the adaptive walk's curvature estimate (kinorrt.codegen.walk, models with unstable
+        # modes): c'' >= -1/2 (A^T d)^T G (A^T d) for the fixed final state, in the scaled
+        # coordinates -1/2 (A^T k)^T Gx (A^T k)
+        atk = ca.mtimes(mdl.A.T, k)
+        p0 = 0.5 * ca.dot(atk, ca.mtimes(Gx, atk))
+    full = [cost, running, penalty, lam, xf, dcost]
+    sx_full = ca.Function(f"{kind}_sx", [x0, xt, t, Fx, Dx, Gx, gx],
+                          [ca.densify(ca.SX(o)) for o in full], {"cse": True})
+    sx_probe = ca.Function(f"{kind}_probe_sx", [x0, xt, t, Fx, Dx, Gx, gx],
+                           [ca.densify(ca.SX(o)) for o in (cost, dcost, p0)], {"cse": True})
+    return sx_full, sx_probe
 
 
 def _kind_functions(kind, md: _Modal, S) -> CostFunctions:
     """MX (x0, target, tf) functions: full, cost only, (cost, dc/dt)."""
-    sx = _kind_sx(kind, md, S)
+    sx, sx_probe = _kind_sx(kind, md, S)
     mdl = md.mdl
     x0 = ca.MX.sym("x0", mdl.n)
     xt = ca.MX.sym("target", mdl.n if kind == "fixed" else mdl.n1)
     t = ca.MX.sym("tf")
-    outs = sx(x0, xt, t, *modal.blocks_mx(md.split, t, md.assemble))
+    blocks = modal.blocks_mx(md.split, t, md.assemble)
+    outs = sx(x0, xt, t, *blocks)
+    pouts = sx_probe(x0, xt, t, *blocks)
     args = [x0, xt, t]
-    full = ca.Function(f"{kind}_cost", args, list(outs[:6]), ["x0", "target", "tf"],
+    full = ca.Function(f"{kind}_cost", args, list(outs), ["x0", "target", "tf"],
                        ["cost", "running", "penalty", "lam", "xf", "dcost"])
-    probe = ca.Function(f"{kind}_probe", args, [outs[0], outs[5], outs[6]],
-                        ["x0", "target", "tf"], ["cost", "dcost", "curv"])
+    probe = ca.Function(f"{kind}_probe", args, list(pouts), ["x0", "target", "tf"],
+                        ["cost", "dcost", "curv" if md.unstable else "p0"])
     return CostFunctions(full, ca.Function(f"{kind}_cost_only", args, [outs[0]]), probe)
 
 
@@ -267,7 +277,8 @@ def emit_modal(model: LinearModel) -> Emitted:
     """All functions of a model whose A is not nilpotent."""
     md = _Modal(model)
     fns, degrees = {}, {}
-    params = walk.parameters(md.split, np.array(md.mdl.A, dtype=float))
+    params = walk.parameters(md.split, *(np.array(v, dtype=float).reshape(md.mdl.n, -1)
+                                         for v in (md.mdl.A, md.mdl.BRB, md.mdl.c)))
     searches = {}
     for kind, S in md.mdl.kinds():
         cfs = _kind_functions(kind, md, S)

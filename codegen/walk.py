@@ -1,38 +1,404 @@
-"""Arrival-time search for models whose A is not nilpotent: an adaptive walk over (0, T].
+"""Certified arrival-time search for models whose A is not nilpotent: branch and bound over
+(0, T] on a rigorous lower bound of the cost.
 
-No polynomial exists, so the minima of c(t) are found by walking t upwards with a step that
-c'(t) cannot change sign within, as far as the local curvature bound says:
+No polynomial exists, so the global minimum of J(t) over t > 0 is found by covering (0, T]
+with cells, each proven to hold no cost below the best found times (1 - EPS_REL).
 
-  * bound: T = c(t0) for the best t0 of a factor-10 grid (refined by 10^(+-1/2), 10^(+-1/4));
-    every minimum lies in (0, T] since c(t) >= t, and T shrinks to the best cost found so
-    far as the walk goes (the walk stops at min(best cost, t_max));
-  * start at t = S_MIN T; step d = min(RATIO t, H_MAX, max(SAFE |c'| / K, floor)),
-    floor = min(MIN_REL t, FLOOR_FRACTION H_MAX),
-    where K = 1/2 (A^T d)^T G (A^T d) >= -c''(t) for the fixed-final-state cost
-    (c'' = 2 v^T G^-1 v + 2 d^T A v with v = A x1 + c + BRB d, and Cauchy-Schwarz; for PFF the
-    same expression at the PFF optimum is used), and H_MAX = H_FRACTION / max|eig(A)| resolves
-    the model's fastest frequency (16 steps per period of an oscillating mode; real rates
-    are resolved by the geometric RATIO, their transients decaying on the scale of t);
-  * K is also raised to the slope |c'(b) - c'(a)| / d observed on the last step (for PFF the
-    fixed-state bound does not bound -J'': J'' = c_tt minus a PSD correction);
-  * a cell where c' goes from negative to non-negative holds a local minimum: it is refined
-    (Illinois false position, at most FALSI steps, to a bracket of relative width TOL);
-  * every probed point is a candidate, the cheapest wins.
+The bound (one probe certifies a neighbourhood of its point, on both sides)
+--------------------------------------------------------------------------
+Write the energy of the fixed-final-state cost in its dual form,
+E(t) = delta^T G(t)^-1 delta = max_lam [2 lam^T delta(t) - lam^T G(t) lam], delta(t) = x1 -
+xbar(t). Fix lam = d = G(b)^-1 delta(b), the costate of the probe at b. Then for EVERY s > 0
 
-What is proven and what is not: K bounds -c'' at the probed points exactly; between them the
-bound is assumed to hold with the factor SAFE of margin (not a proof: K is not bounded over
-the cell). The step therefore adapts to narrow (coasting) minima and to oscillation, and the
-10,000-pair sweeps of tests/steering check the result against an independent reference.
-The number of steps grows with T / H_MAX (all minima of an oscillating model are visited):
-MAX_STEPS caps it (the best point so far is returned).
+    J(s) >= L_b(s) = J(b) + int_b^s rho(r) dr,
+    rho(r) = 1 - 2 q(r)^T v0 - q(r)^T B R^-1 B^T q(r),  q(r) = e^{A^T (r - b)} p0,
+
+with p0 = e^{A^T b} d (the costate at the start of the edge), v0 = A x0 + c: expand
+2 d^T delta(s) and d^T G(s) d about b (G(s) = G(b) + int_b^s e^{Ar} BRB e^{A^T r} dr and
+xbar'(r) = e^{Ar} v0, exactly). L_b is tight at b with L_b'(b) = rho(b) = J'(b) (the
+Hamiltonian, constant along the edge), so it is second-order accurate. For PFF the same holds
+for the minimum over the free final state: the PFF costate has d_2 = 0, so 2 d^T delta(s)
+does not depend on x2 (with a terminal penalty S the x2-part of the dual, 2 d_2^T x2 +
+1/2 x2^T S x2, is a constant minimised at b): J_pff(s) >= L_b(s) with the PFF costate.
+
+On s = b + sigma, |sigma| <= h, Taylor's theorem with the remainder bounded by
+N(h) = sup_{|tau| <= h} ||e^{A tau}||_2 gives, with P = |A^T^2 p0|, Q = |A^T p0|, |p0|, |v0|,
+beta = ||B R^-1 B^T||_2:
+
+    L_b(b + sigma) >= J(b) + J'(b) sigma + rho'(b) sigma^2 / 2 - M |sigma|^3 / 6,
+    rho'(b) = -2 (A^T p0)^T (v0 + BRB p0),
+    M = 2 N (P |v0| + N beta (P |p0| + Q^2)) >= sup |rho''|,
+
+and two first-order bounds from rho <= 1 - 2 q^T v0 (left of b) and
+rho >= 1 - 2 |q| |v0| - beta |q|^2 (right of b):
+L_b(b - sigma) >= J(b) - sigma (1 + 2 N |p0| |v0|), L_b(b + sigma) >= J(b) + sigma
+(1 - 2 N |p0| |v0| - N^2 beta |p0|^2). The first one makes the tiny-t ramp (J huge) one cell.
+A probe whose values are not finite (the Gramian numerically singular at tiny t: its scaled
+condition number only grows as t decreases) ends the search below it; the tests' reference
+skips such t the same way.
+The reach of an anchor on each side is the largest sigma with max(cubic, linear) above
+thr = best (1 - EPS_REL): the cubic's first root on its monotone pieces (bisection), tried
+for N at the table levels h = 2^k downwards from the needed reach.
+
+N(h) is tabulated at generation time (`growth_table`) on h = 2^k: the norms of e^{A tau}
+sampled at step D <= 1 / (16 |A|_2) for |tau| <= H_DENSE, times e^{|A|_2 D} (the norm grows
+by at most that factor between samples) and a margin; beyond H_DENSE by the modal growth
+e^{alpha (h - H)} ((1 + h) / (1 + H))^(m - 1) (alpha the largest |Re eig|, m the largest Jordan
+block), times 2 (a model-based bound, not a sampled one).
+
+The search
+----------
+A stack of uncovered intervals, initially (0, min(J(t_seed), t_cap)] around the seed probe.
+An interval is clipped to t < best (J(t) >= t, so nothing beyond can be cheaper), dropped when
+narrower than WIDTH_REL of its end (rounding level), else probed at an anchor: the
+geometric mean when it spans more than a factor 4 (the floor GEO_FLOOR of its top for
+intervals from 0), the secant root of J' between its neighbouring anchors when J' goes from
+negative to positive (a minimum inside: the anchor lands on it and its quadratic term then
+certifies both sides), else the midpoint. The anchor's reach removes a cell around it; what
+is left of the interval is pushed, the left part searched first (J(t) >= t favours the
+early minima, and a low best found early prunes the rest).
+
+What is proven: every t in (0, t_cap) not within WIDTH_REL of a probed point has
+J(t) >= best (1 - EPS_REL) in exact arithmetic on the probe's values (J, J' and p0 as
+computed carry their rounding, eps times the Gramian's scaled condition number, and N is a
+generation-time float bound), unless the search stopped at MAX_PROBES or STACK (then the best
+point so far is returned; neither is reached in the tests' regimes). The returned tf is the
+cheapest probed point: its cost is within EPS_REL of the global minimum over (0, t_cap).
+
+Models with unstable modes (real Re eig > 0: the cart-pole) keep the adaptive walk of the
+previous version (`adaptive_parameters`, `adaptive_c_text`; NOT certified): the dual bound
+with the final costate fixed falls off like e^{2 mu sigma} there (the Gramian grows at that
+rate), so its reach is about 1 / mu and the search does not finish. The certified search for
+them needs the bound in the scaled frame of `kinorrt.codegen.modal` (lam(s) = D(s)^T k, the
+unstable part of the costate held at the start of the edge); not done. The adaptive walk:
+start at S_MIN T (T from a factor-10 grid), step min(RATIO t, H_MAX, SAFE |c'| / K) with the
+curvature estimate K = 1/2 (A^T k)^T Gx (A^T k) (raised to the slope seen on the last step),
+refine each sign change of c' by Illinois false position; between probes K is assumed to hold
+with margin SAFE, which is not a proof.
 
 The walk runs in C (``kr_batch_<kind>_opt``, emitted here around the CasADi-generated
-``<kind>_probe`` and ``<kind>_cost``) and, for the serialized fallback, as the same loop in
-Python (`kinorrt.steering.walk`), with the parameters recorded in the manifest.
+``<kind>_probe`` and ``<kind>_cost``) and, for the serialized fallback, as the same algorithm
+in Python (`kinorrt.steering.walk`), with the parameters recorded in the manifest.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import scipy.linalg as sl
+
+EPS_REL = 1e-8           # certified: no cost below best (1 - EPS_REL)
+WIDTH_REL = 1e-13        # intervals narrower than this (relative) are rounding level
+GEO_FLOOR = 1e-6         # geometric anchor of (0, hi]: hi sqrt(GEO_FLOOR)
+CLAMP = 0.02             # secant anchors at least this fraction of the width inside
+T_SEED = 1.0
+MAX_PROBES = 20_000
+STACK = 512
+KMIN, NT = -40, 72       # growth table levels h = 2^(k + KMIN), k < NT
+H_DENSE_NORM = 512.0     # sampled growth up to H_DENSE = this / |A|_2
+SAMPLES_PER_UNIT = 16.0  # sampling step D = 1 / (this |A|_2)
+MARGIN = 1.0 + 1e-6
+
+
+def _jordan_size(A: np.ndarray) -> int:
+    """Largest Jordan block (numerically: the index of each eigenvalue cluster)."""
+    n = A.shape[0]
+    ev = np.linalg.eigvals(A)
+    scale = max(1.0, float(np.abs(A).max()))
+    tol = 1e-7 * scale
+    best, seen = 1, []
+    for lam in ev:
+        if any(abs(lam - s) <= 1e-6 * scale for s in seen):
+            continue
+        seen.append(lam)
+        M = A - lam * np.eye(n)
+        P = np.eye(n, dtype=complex)
+        ranks = []
+        for _ in range(n + 1):
+            s = np.linalg.svd(P, compute_uv=False)
+            ranks.append(int(np.sum(s > tol * max(1.0, s[0]))))
+            if len(ranks) >= 2 and ranks[-1] == ranks[-2]:
+                break
+            P = P @ M
+        best = max(best, len(ranks) - 2)
+    return max(best, 1)
+
+
+def growth_table(A: np.ndarray, t_cap: float) -> list:
+    """N(h_k) >= sup_{|tau| <= h_k} ||e^{A tau}||_2 at h_k = 2^(k + KMIN) (see the module
+    docstring); inf where no bound is given."""
+    n = A.shape[0]
+    na = max(float(np.linalg.norm(A, 2)), 1e-12)
+    step = 1.0 / (SAMPLES_PER_UNIT * na)
+    h_dense = min(H_DENSE_NORM / na, t_cap)
+    m = int(math.ceil(h_dense / step))
+    grow = math.exp(na * step) * MARGIN
+    fwd, bwd = sl.expm(A * step), sl.expm(-A * step)
+    P, Q = np.eye(n), np.eye(n)
+    run = np.empty(m + 1)       # run[j] = max over |tau| <= j step of the sampled norms
+    run[0] = 1.0
+    for j in range(1, m + 1):
+        P, Q = P @ fwd, Q @ bwd
+        run[j] = max(run[j - 1], np.linalg.norm(P, 2), np.linalg.norm(Q, 2))
+    ev = np.linalg.eigvals(A)
+    alpha = float(np.max(np.abs(ev.real)))
+    msize = _jordan_size(A)
+    out = []
+    for k in range(NT):
+        h = math.ldexp(1.0, k + KMIN)
+        if h <= h_dense:
+            j = min(m, int(math.ceil(h / step)))
+            out.append(float(run[j] * grow))
+        else:
+            e = alpha * (h - h_dense) + (msize - 1) * math.log((1 + h) / (1 + h_dense))
+            v = 2.0 * run[m] * grow * math.exp(e) if e < 700 else math.inf
+            out.append(float(v) if v < 1e300 else math.inf)
+    return out
+
+
+def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray) -> dict:
+    if split.nu > 0:
+        return adaptive_parameters(split, A)
+    t_cap = split.t_max * 0.999
+    return {"method": "certified", "n": int(A.shape[0]), "A": A.tolist(), "BRB": BRB.tolist(),
+            "c": [float(v) for v in np.asarray(c).reshape(-1)],
+            "brb_norm": float(np.linalg.norm(BRB, 2)) * MARGIN,
+            "ntab": growth_table(A, t_cap), "kmin": KMIN,
+            "eps_rel": EPS_REL, "width_rel": WIDTH_REL, "geo_floor": GEO_FLOOR,
+            "clamp": CLAMP, "t_seed": T_SEED, "max_probes": MAX_PROBES, "stack": STACK,
+            "t_cap": t_cap}
+
+
+def _c_double(v: float) -> str:
+    if math.isinf(v):
+        return "HUGE_VAL"
+    return repr(float(v))
+
+
+def _c_matvec(name: str, M, vec: str, out: str, n: int, transpose: bool = False) -> str:
+    """Unrolled out = M vec (or M^T vec) with the constant entries of M (zeros skipped)."""
+    lines = []
+    for i in range(n):
+        terms = []
+        for j in range(n):
+            v = M[j][i] if transpose else M[i][j]
+            if v != 0:
+                terms.append(f"{_c_double(v)} * {vec}[{j}]")
+        lines.append(f"  {out}[{i}] = {' + '.join(terms) if terms else '0'};")
+    return "\n".join(lines)
+
+
+def c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) -> str:
+    """C of ``kr_batch_<kind>_opt`` (K candidates) around the generated probe and cost: the
+    same algorithm as `kinorrt.steering.walk.walk`."""
+    if params.get("method") == "adaptive":
+        return adaptive_c_text(kind, probe, cost, params, n, n_target)
+    p = params
+    ps = [int(probe.sz_arg()), int(probe.sz_res()), int(probe.sz_iw()), int(probe.sz_w())]
+    cs = [int(cost.sz_arg()), int(cost.sz_res()), int(cost.sz_iw()), int(cost.sz_w())]
+    widths = [int(cost.nnz_out(j)) for j in range(cost.n_out())]
+    ntab = ", ".join(_c_double(v) for v in p["ntab"])
+    A, BRB, cvec = p["A"], p["BRB"], p["c"]
+    k = kind
+    v0 = "\n".join(f"  v0[{i}] = " + " + ".join(
+        [f"{_c_double(A[i][j])} * x0[{j}]" for j in range(n) if A[i][j] != 0]
+        + [_c_double(cvec[i])]) + ";" for i in range(n))
+    return f"""
+/* kinorrt certified walk of {k}: see codegen/walk.py (same algorithm as
+   kinorrt/steering/walk.py). */
+static casadi_int kr_{k}_iw[{max(ps[2], cs[2]) + 1}];
+static casadi_real kr_{k}_w[{max(ps[3], cs[3]) + 1}];
+static const casadi_real kr_{k}_ntab[{len(p["ntab"])}] = {{{ntab}}};
+
+typedef struct {{ casadi_real b, J, g, r1, n0, n1, n2; }} kr_{k}_anchor;
+typedef struct {{ casadi_real lo, hi, tl, gl, tr, gr; }} kr_{k}_cell;
+
+static void kr_{k}_probe(const casadi_real* x0, const casadi_real* xt, casadi_real t,
+                         casadi_real* J, casadi_real* g, casadi_real* p0) {{
+  const casadi_real* arg[{ps[0] + 1}]; casadi_real* res[{ps[1] + 1}]; int i;
+  for (i = 0; i < {ps[0] + 1}; ++i) arg[i] = 0;
+  for (i = 0; i < {ps[1] + 1}; ++i) res[i] = 0;
+  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = J; res[1] = g; res[2] = p0;
+  if ({k}_probe(arg, res, kr_{k}_iw, kr_{k}_w, 0)) {{ *J = HUGE_VAL; *g = 0; }}
+  if (!(*J == *J)) *J = HUGE_VAL;
+}}
+
+static casadi_real kr_{k}_norm(const casadi_real* v) {{
+  casadi_real s = 0; int i;
+  for (i = 0; i < {n}; ++i) s += v[i] * v[i];
+  return sqrt(s);
+}}
+
+static int kr_{k}_level(casadi_real h) {{
+  int e, k; casadi_real m;
+  if (!(h > 0)) return 0;
+  m = frexp(h, &e);
+  k = (m == 0.5 ? e - 1 : e) - ({p["kmin"]});
+  if (k < 0) k = 0;
+  if (k > {len(p["ntab"]) - 1}) k = {len(p["ntab"]) - 1};
+  return k;
+}}
+
+static casadi_real kr_{k}_cubic(casadi_real a0, casadi_real a1, casadi_real a2, casadi_real a3,
+                                casadi_real x) {{
+  return a0 + x * (a1 + x * (a2 - x * a3));
+}}
+
+/* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
+static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
+                                      casadi_real a3, casadi_real h) {{
+  casadi_real ends[3], lo = 0, hi, mid, x, disc, r; int ne = 0, i, j;
+  if (a3 > 0) {{
+    disc = a2 * a2 + 3.0 * a3 * a1;
+    if (disc > 0) {{
+      r = sqrt(disc);
+      x = (a2 - r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+      x = (a2 + r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+    }}
+  }} else if (a2 != 0) {{
+    x = -a1 / (2.0 * a2); if (0 < x && x < h) ends[ne++] = x;
+  }}
+  ends[ne++] = h;
+  for (i = 0; i < ne; ++i) {{
+    if (!(kr_{k}_cubic(a0, a1, a2, a3, ends[i]) > 0)) {{
+      hi = ends[i];
+      for (j = 0; j < 48; ++j) {{
+        mid = 0.5 * (lo + hi);
+        if (kr_{k}_cubic(a0, a1, a2, a3, mid) > 0) lo = mid; else hi = mid;
+      }}
+      return lo;
+    }}
+    lo = ends[i];
+  }}
+  return h;
+}}
+
+static casadi_real kr_{k}_reach(const kr_{k}_anchor* a, int side, casadi_real need,
+                                casadi_real thr, casadi_real nv0) {{
+  const casadi_real brb = {_c_double(p["brb_norm"])};
+  casadi_real a0, best = 0, h, N, M, r, slope, rl;
+  int k, first = 1;
+  if (!(need > 0)) return 0;
+  a0 = a->J - thr;
+  if (!(a0 > 0 && isfinite(a->J) && isfinite(a->g) && isfinite(a->r1))) return 0;
+  for (k = kr_{k}_level(need); k >= 0; --k) {{
+    h = ldexp(1.0, k + ({p["kmin"]}));
+    if (h > need) h = need;
+    if (!first && h <= best) break;
+    first = 0;
+    N = kr_{k}_ntab[k];
+    if (isfinite(N)) {{
+      M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
+      r = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
+      if (side < 0) slope = 1.0 + 2.0 * N * a->n0 * nv0;
+      else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
+      rl = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
+      if (rl > r) r = rl;
+      if (r > best) best = r;
+      if (r >= need) return need;
+    }}
+  }}
+  return best;
+}}
+
+typedef struct {{
+  const casadi_real *x0, *xt; casadi_real v0[{n}], nv0, best, bt; long long probes;
+  kr_{k}_cell stack[{int(p["stack"])}]; int top;
+}} kr_{k}_state;
+
+static void kr_{k}_anchor_at(kr_{k}_state* s, casadi_real t, kr_{k}_anchor* a) {{
+  casadi_real p0[{n}], Ap[{n}], A2p[{n}], Bp[{n}], dot = 0; int i;
+  kr_{k}_probe(s->x0, s->xt, t, &a->J, &a->g, p0);
+  ++s->probes;
+  if (a->J < s->best) {{ s->best = a->J; s->bt = t; }}
+{_c_matvec("A", A, "p0", "Ap", n, transpose=True)}
+{_c_matvec("A", A, "Ap", "A2p", n, transpose=True)}
+{_c_matvec("BRB", BRB, "p0", "Bp", n)}
+  for (i = 0; i < {n}; ++i) dot += Ap[i] * (s->v0[i] + Bp[i]);
+  a->b = t; a->r1 = -2.0 * dot;
+  a->n0 = kr_{k}_norm(p0); a->n1 = kr_{k}_norm(Ap); a->n2 = kr_{k}_norm(A2p);
+}}
+
+static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo,
+                         casadi_real hi, casadi_real tl, casadi_real gl, casadi_real tr,
+                         casadi_real gr) {{
+  casadi_real thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
+  casadi_real rl, rr;
+  kr_{k}_cell L, R;
+  int hasl, hasr;
+  if (isfinite(a->J) && isfinite(a->g) && isfinite(a->r1) && isfinite(a->n0) && isfinite(a->n1)
+      && isfinite(a->n2)) {{
+    rl = kr_{k}_reach(a, -1, a->b - lo, thr, s->nv0);
+    rr = kr_{k}_reach(a, 1, hi - a->b, thr, s->nv0);
+  }} else {{                 /* not evaluable here: nor below (see the module docstring) */
+    rl = a->b - lo; rr = 0;
+  }}
+  L.lo = lo; L.hi = a->b - rl; L.tl = tl; L.gl = gl; L.tr = a->b; L.gr = a->g;
+  R.lo = a->b + rr; R.hi = hi; R.tl = a->b; R.gl = a->g; R.tr = tr; R.gr = gr;
+  hasl = a->b - rl > lo; hasr = a->b + rr < hi;
+  /* the left part is searched first (pushed last): J(t) >= t favours early minima */
+  if (hasr && s->top < {int(p["stack"])}) s->stack[s->top++] = R;
+  if (hasl && s->top < {int(p["stack"])}) s->stack[s->top++] = L;
+}}
+
+static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
+  static kr_{k}_state st;
+  kr_{k}_state* s = &st;
+  const casadi_real cap = {_c_double(p["t_cap"])};
+  kr_{k}_anchor a; kr_{k}_cell c;
+  casadi_real b, w, t0 = {_c_double(p["t_seed"])};
+  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->probes = 0; s->top = 0;
+  {{
+    casadi_real* v0 = s->v0;
+{v0}
+  }}
+  s->nv0 = kr_{k}_norm(s->v0);
+  kr_{k}_anchor_at(s, t0 < cap ? t0 : cap, &a);
+  kr_{k}_split(s, &a, 0.0, s->best < cap ? s->best : cap, 0.0, NAN, HUGE_VAL, NAN);
+  while (s->top > 0 && s->probes < {int(p["max_probes"])}LL && s->top < {int(p["stack"])}) {{
+    c = s->stack[--s->top];
+    if (c.hi > s->best) c.hi = s->best;
+    if (c.hi > cap) c.hi = cap;
+    if (!(c.hi - c.lo > {_c_double(p["width_rel"])} * c.hi)) continue;
+    if (c.lo <= 0 || c.hi > 4.0 * c.lo) {{
+      b = c.lo > c.hi * {_c_double(p["geo_floor"])} ? c.lo : c.hi * {_c_double(p["geo_floor"])};
+      b = sqrt(b * c.hi);
+    }} else if (c.gl < 0 && 0 < c.gr) {{
+      b = c.tl - c.gl * (c.tr - c.tl) / (c.gr - c.gl);
+      w = c.hi - c.lo;
+      if (b < c.lo + {_c_double(p["clamp"])} * w) b = c.lo + {_c_double(p["clamp"])} * w;
+      if (b > c.hi - {_c_double(p["clamp"])} * w) b = c.hi - {_c_double(p["clamp"])} * w;
+    }} else {{
+      b = 0.5 * (c.lo + c.hi);
+    }}
+    kr_{k}_anchor_at(s, b, &a);
+    kr_{k}_split(s, &a, c.lo, c.hi, c.tl, c.gl, c.tr, c.gr);
+  }}
+  return s->bt;
+}}
+
+CASADI_SYMBOL_EXPORT int kr_batch_{k}_opt(casadi_int K, const casadi_real** in, casadi_real** out) {{
+  const casadi_real* arg[{cs[0] + 1}]; casadi_real* res[{cs[1] + 2}];
+  casadi_int k; int i;
+  casadi_real t;
+  for (i = 0; i < {cs[0] + 1}; ++i) arg[i] = 0;
+  for (i = 0; i < {cs[1] + 2}; ++i) res[i] = 0;
+  for (k = 0; k < K; ++k) {{
+    arg[0] = in[0] + k * {n};
+    arg[1] = in[1] + k * {n_target};
+    res[0] = out[0] + k * 1;
+{chr(10).join(f"    res[{j + 1}] = out[{j + 1}] + k * {w};" for j, w in enumerate(widths))}
+    t = kr_{k}_walk(arg[0], arg[1]);
+    *res[0] = t;
+    arg[2] = &t;
+    if ({k}_cost(arg, res + 1, kr_{k}_iw, kr_{k}_w, 0)) return 1;
+  }}
+  return 0;
+}}
+"""
+
+
+# ------------------------------------------------------------------ models with unstable modes
 
 S_MIN = 1e-9
 RATIO = 0.25
@@ -46,20 +412,16 @@ MAX_STEPS = 300_000
 BOUND_GRID = tuple(10.0 ** k for k in range(-4, 7))
 
 
-def parameters(split, A: np.ndarray) -> dict:
+def adaptive_parameters(split, A: np.ndarray) -> dict:
     freq = float(np.max(np.abs(np.linalg.eigvals(A).imag)))
     h_max = H_FRACTION / freq if freq > 0 else split.t_max
-    return {"s_min": S_MIN, "ratio": RATIO, "safe": SAFE, "min_rel": MIN_REL,
+    return {"method": "adaptive", "s_min": S_MIN, "ratio": RATIO, "safe": SAFE, "min_rel": MIN_REL,
             "h_floor": FLOOR_FRACTION * h_max, "h_max": h_max, "falsi": FALSI, "tol": TOL, "max_steps": MAX_STEPS,
             "t_cap": split.t_max * 0.999, "bound_grid": list(BOUND_GRID)}
 
 
-def _c_double(v: float) -> str:
-    return repr(float(v))
-
-
-def c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) -> str:
-    """C of ``kr_batch_<kind>_opt`` (K candidates) around the generated probe and cost."""
+def adaptive_c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) -> str:
+    """C of the adaptive walk (models with unstable modes; see the module docstring)."""
     p = params
     ps = [int(probe.sz_arg()), int(probe.sz_res()), int(probe.sz_iw()), int(probe.sz_w())]
     cs = [int(cost.sz_arg()), int(cost.sz_res()), int(cost.sz_iw()), int(cost.sz_w())]

@@ -109,8 +109,10 @@ class _Serialized:
         x0, xt = inputs
         tf = np.empty((K, 1))
         for k in range(K):
-            f = lambda t: tuple(float(v) for v in probe(x0[k], xt[k], t))
-            tf[k, 0] = walk.walk(f, x0[k], xt[k], params)
+            def f(t, k=k):
+                J, g, p0 = probe(x0[k], xt[k], t)
+                return float(J), float(g), np.asarray(p0, dtype=float).reshape(-1)
+            tf[k, 0] = walk.walk(f, x0[k], params)
         return [tf[:, 0]] + self(f"{kind}_cost", K, [x0, xt, tf])
 
     def __call__(self, name, K, inputs):

@@ -1,20 +1,166 @@
-"""The arrival-time walk of non-nilpotent models in Python, for the serialized fallback.
+"""The certified arrival-time search of non-nilpotent models in Python, for the serialized
+fallback.
 
-The same loop as the generated C ``kr_batch_<kind>_opt`` (see codegen/walk.py for the method
-and what it proves), over the serialized ``<kind>_probe`` and ``<kind>_cost`` functions; the
-parameters come from the artifact's manifest. Slow (one CasADi call per probe): the compiled
-route is the one to use."""
+The same algorithm, step for step, as the generated C ``kr_batch_<kind>_opt`` (see
+codegen/walk.py for the method and what it proves), over the serialized ``<kind>_probe``
+function (cost, dcost, p0); the parameters come from the artifact's manifest. Slow (one
+CasADi call per probe): the compiled route is the one to use."""
 from __future__ import annotations
 
 import math
 
+import numpy as np
 
-def walk(probe, x0, xt, p: dict) -> float:
-    """Best arrival time found for one pair; probe(t) -> (cost, dcost, curv)."""
+
+def _norm(v) -> float:
+    return math.sqrt(sum(x * x for x in v))
+
+
+def _level(h: float, kmin: int, nt: int) -> int:
+    """Smallest k with 2^(k + kmin) >= h (clamped to the table)."""
+    if not h > 0:
+        return 0
+    m, e = math.frexp(h)          # h = m 2^e, 0.5 <= m < 1
+    k = (e - 1 if m == 0.5 else e) - kmin
+    return min(max(k, 0), nt - 1)
+
+
+def _cubic_reach(a0, a1, a2, a3, h):
+    """Largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0);
+    monotone pieces between the critical points, bisection inside the first that ends
+    non-positive."""
+    f = lambda x: a0 + x * (a1 + x * (a2 - x * a3))
+    ends = []
+    if a3 > 0:
+        disc = a2 * a2 + 3.0 * a3 * a1
+        if disc > 0:
+            r = math.sqrt(disc)
+            for x in ((a2 - r) / (3.0 * a3), (a2 + r) / (3.0 * a3)):
+                if 0 < x < h:
+                    ends.append(x)
+    elif a2 != 0:
+        x = -a1 / (2.0 * a2)
+        if 0 < x < h:
+            ends.append(x)
+    ends.append(h)
+    lo = 0.0
+    for e in ends:
+        if not f(e) > 0:
+            hi = e
+            for _ in range(48):
+                mid = 0.5 * (lo + hi)
+                if f(mid) > 0:
+                    lo = mid
+                else:
+                    hi = mid
+            return lo
+        lo = e
+    return h
+
+
+def _reach(anc, side, need, thr, p, nv0):
+    """Largest s <= need such that the anchor's lower bound of the cost stays above thr on
+    [b, b + s] (side +1) or [b - s, b] (side -1)."""
+    b, J, g, r1, n0, n1, n2 = anc
+    if not need > 0:
+        return 0.0
+    a0 = J - thr
+    if not (a0 > 0 and math.isfinite(J) and math.isfinite(g) and math.isfinite(r1)):
+        return 0.0
+    ntab, kmin, nt, brb = p["ntab"], p["kmin"], len(p["ntab"]), p["brb_norm"]
+    best = 0.0
+    k = _level(need, kmin, nt)
+    first = True
+    while k >= 0:
+        h = min(math.ldexp(1.0, k + kmin), need)
+        if not first and h <= best:
+            break
+        first = False
+        N = ntab[k]
+        if math.isfinite(N):
+            M = 2.0 * N * (n2 * nv0 + N * brb * (n2 * n0 + n1 * n1))
+            r = _cubic_reach(a0, side * g, 0.5 * r1, M / 6.0, h)
+            if side < 0:
+                slope = 1.0 + 2.0 * N * n0 * nv0
+            else:
+                slope = -(1.0 - 2.0 * N * n0 * nv0 - N * N * brb * n0 * n0)
+            rl = h if slope <= 0 else min(h, a0 / slope)
+            r = max(r, rl)
+            if r > best:
+                best = r
+            if r >= need:
+                return need
+        k -= 1
+    return best
+
+
+def walk(probe, x0, p: dict) -> float:
+    """Best arrival time for one pair; probe(t) -> (cost, dcost, p0) (the certified search)
+    or (cost, dcost, curv) (the adaptive walk of models with unstable modes)."""
+    if p.get("method") == "adaptive":
+        return _adaptive(probe, p)
+    n = p["n"]
+    A, BRB, c = np.asarray(p["A"]), np.asarray(p["BRB"]), np.asarray(p["c"])
+    v0 = A @ np.asarray(x0, float) + c
+    nv0 = _norm(v0)
+    eps, cap = p["eps_rel"], p["t_cap"]
+    state = {"best": math.inf, "bt": p["t_seed"], "probes": 0}
+
+    def anchor(t):
+        J, g, p0 = probe(t)
+        state["probes"] += 1
+        if not J == J:
+            J = math.inf
+        if J < state["best"]:
+            state["best"], state["bt"] = J, t
+        p0 = np.asarray(p0, float).reshape(n)
+        Ap = A.T @ p0
+        A2p = A.T @ Ap
+        r1 = -2.0 * float(Ap @ (v0 + BRB @ p0))
+        return (t, J, g, r1, _norm(p0), _norm(Ap), _norm(A2p))
+
+    a = anchor(min(p["t_seed"], cap))
+    stack = []
+
+    def split(anc, lo, hi, tl, gl, tr, gr):
+        b, g = anc[0], anc[2]
+        thr = state["best"] * (1.0 - eps)
+        if all(math.isfinite(v) for v in anc[1:]):
+            rl = _reach(anc, -1, b - lo, thr, p, nv0)
+            rr = _reach(anc, +1, hi - b, thr, p, nv0)
+        else:                      # not evaluable here: nor below (see codegen/walk.py)
+            rl, rr = b - lo, 0.0
+        left = (lo, b - rl, tl, gl, b, g) if b - rl > lo else None
+        right = (b + rr, hi, b, g, tr, gr) if b + rr < hi else None
+        # the left part is searched first (pushed last)
+        for item in (right, left):
+            if item is not None:
+                stack.append(item)
+    split(a, 0.0, min(state["best"], cap), 0.0, math.nan, math.inf, math.nan)
+    while stack and state["probes"] < p["max_probes"] and len(stack) < p["stack"]:
+        lo, hi, tl, gl, tr, gr = stack.pop()
+        hi = min(hi, state["best"], cap)
+        if not hi - lo > p["width_rel"] * hi:
+            continue
+        if lo <= 0 or hi > 4.0 * lo:
+            b = math.sqrt(max(lo, hi * p["geo_floor"]) * hi)
+        elif gl < 0 < gr:
+            b = tl - gl * (tr - tl) / (gr - gl)
+            w = hi - lo
+            b = min(max(b, lo + p["clamp"] * w), hi - p["clamp"] * w)
+        else:
+            b = 0.5 * (lo + hi)
+        split(anchor(b), lo, hi, tl, gl, tr, gr)
+    return state["bt"]
+
+
+def _adaptive(probe, p: dict) -> float:
+    """The adaptive walk (models with unstable modes); probe(t) -> (cost, dcost, curv)."""
     cap, hmax = p["t_cap"], p["h_max"]
 
     def value(t):
         c, g, K = probe(t)
+        K = float(np.asarray(K, dtype=float).reshape(-1)[0])
         return (c if c == c else math.inf), g, K
     best, bt = math.inf, 1.0
     for g0 in p["bound_grid"]:
