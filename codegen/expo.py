@@ -109,11 +109,31 @@ def _kind_sx(kind, md: _Modal, S):
         # coordinates -1/2 (A^T k)^T Gx (A^T k)
         atk = ca.mtimes(mdl.A.T, k)
         p0 = 0.5 * ca.dot(atk, ca.mtimes(Gx, atk))
+        probe_outs = (cost, dcost, p0)
+    else:
+        # second-order anchor data: the costate correction e (lam(s) = d + (s - b) e, free
+        # components zero for PFF) maximising the dual's quadratic term, e = G^-1 w1 with
+        # w1 = delta' - G' d = -Fx (A x0 + c + BRB p0); p1 = Fx^T e, gamma = w1^T e
+        w1 = -ca.mtimes(Fx, ca.mtimes(mdl.A, x0) + mdl.c + ca.mtimes(mdl.BRB, p0))
+        if kind == "fixed":
+            yw = modal.whiten(L, s, w1)
+            ev = modal.unwhiten(L, s, yw)
+        elif S is None or not np.any(np.array(S)):
+            samp = mdl.perm[:n1]
+            Ls, ss = modal.chol_scaled(Gx[samp, samp])
+            yw = modal.whiten(Ls, ss, w1[samp])
+            es = modal.unwhiten(Ls, ss, yw)
+            ev = ca.SX.zeros(n, 1)
+            for i, j in enumerate(samp):
+                ev[j] = es[i]
+        else:                 # terminal penalty: first-order data only (e = 0)
+            yw, ev = ca.SX.zeros(1, 1), ca.SX.zeros(n, 1)
+        probe_outs = (cost, dcost, p0, ca.mtimes(Fx.T, ev), ca.dot(yw, yw))
     full = [cost, running, penalty, lam, xf, dcost]
     sx_full = ca.Function(f"{kind}_sx", [x0, xt, t, Fx, Dx, Gx, gx],
                           [ca.densify(ca.SX(o)) for o in full], {"cse": True})
     sx_probe = ca.Function(f"{kind}_probe_sx", [x0, xt, t, Fx, Dx, Gx, gx],
-                           [ca.densify(ca.SX(o)) for o in (cost, dcost, p0)], {"cse": True})
+                           [ca.densify(ca.SX(o)) for o in probe_outs], {"cse": True})
     return sx_full, sx_probe
 
 
@@ -131,7 +151,8 @@ def _kind_functions(kind, md: _Modal, S) -> CostFunctions:
     full = ca.Function(f"{kind}_cost", args, list(outs), ["x0", "target", "tf"],
                        ["cost", "running", "penalty", "lam", "xf", "dcost"])
     probe = ca.Function(f"{kind}_probe", args, list(pouts), ["x0", "target", "tf"],
-                        ["cost", "dcost", "curv" if md.unstable else "p0"])
+                        ["cost", "dcost", "curv"] if md.unstable else
+                        ["cost", "dcost", "p0", "p1", "gamma"])
     return CostFunctions(full, ca.Function(f"{kind}_cost_only", args, [outs[0]]), probe)
 
 

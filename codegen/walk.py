@@ -210,15 +210,17 @@ static casadi_int kr_{k}_iw[{max(ps[2], cs[2]) + 1}];
 static casadi_real kr_{k}_w[{max(ps[3], cs[3]) + 1}];
 static const casadi_real kr_{k}_ntab[{len(p["ntab"])}] = {{{ntab}}};
 
-typedef struct {{ casadi_real b, J, g, r1, n0, n1, n2; }} kr_{k}_anchor;
+typedef struct {{ casadi_real b, J, g, r1, n0, n1, n2, gam, m0, m1; }} kr_{k}_anchor;
 typedef struct {{ casadi_real lo, hi, tl, gl, tr, gr; }} kr_{k}_cell;
 
 static void kr_{k}_probe(const casadi_real* x0, const casadi_real* xt, casadi_real t,
-                         casadi_real* J, casadi_real* g, casadi_real* p0) {{
+                         casadi_real* J, casadi_real* g, casadi_real* p0, casadi_real* p1,
+                         casadi_real* gam) {{
   const casadi_real* arg[{ps[0] + 1}]; casadi_real* res[{ps[1] + 1}]; int i;
   for (i = 0; i < {ps[0] + 1}; ++i) arg[i] = 0;
   for (i = 0; i < {ps[1] + 1}; ++i) res[i] = 0;
-  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = J; res[1] = g; res[2] = p0;
+  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = J; res[1] = g; res[2] = p0; res[3] = p1;
+  res[4] = gam;
   if ({k}_probe(arg, res, kr_{k}_iw, kr_{k}_w, 0)) {{ *J = HUGE_VAL; *g = 0; }}
   if (!(*J == *J)) *J = HUGE_VAL;
 }}
@@ -262,7 +264,7 @@ static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_rea
   for (i = 0; i < ne; ++i) {{
     if (!(kr_{k}_cubic(a0, a1, a2, a3, ends[i]) > 0)) {{
       hi = ends[i];
-      for (j = 0; j < 48; ++j) {{
+      for (j = 0; j < 16; ++j) {{
         mid = 0.5 * (lo + hi);
         if (kr_{k}_cubic(a0, a1, a2, a3, mid) > 0) lo = mid; else hi = mid;
       }}
@@ -276,12 +278,13 @@ static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_rea
 static casadi_real kr_{k}_reach(const kr_{k}_anchor* a, int side, casadi_real need,
                                 casadi_real thr, casadi_real nv0) {{
   const casadi_real brb = {_c_double(p["brb_norm"])};
-  casadi_real a0, best = 0, h, N, M, r, slope, rl;
+  casadi_real a0, best = 0, h, N, M, r, slope, rl, Mz, a3, r2;
   int k, first = 1;
   if (!(need > 0)) return 0;
   a0 = a->J - thr;
   if (!(a0 > 0 && isfinite(a->J) && isfinite(a->g) && isfinite(a->r1))) return 0;
-  for (k = kr_{k}_level(need); k >= 0; --k) {{
+  for (k = kr_{k}_level(need); k >= 0;
+       k = best > 0 && kr_{k}_level(best) + 1 < k - 1 ? kr_{k}_level(best) + 1 : k - 1) {{
     h = ldexp(1.0, k + ({p["kmin"]}));
     if (h > need) h = need;
     if (!first && h <= best) break;
@@ -290,6 +293,10 @@ static casadi_real kr_{k}_reach(const kr_{k}_anchor* a, int side, casadi_real ne
     if (isfinite(N)) {{
       M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
       r = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
+      Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
+      a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
+      r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
+      if (r2 > r) r = r2;
       if (side < 0) slope = 1.0 + 2.0 * N * a->n0 * nv0;
       else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
       rl = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
@@ -307,16 +314,18 @@ typedef struct {{
 }} kr_{k}_state;
 
 static void kr_{k}_anchor_at(kr_{k}_state* s, casadi_real t, kr_{k}_anchor* a) {{
-  casadi_real p0[{n}], Ap[{n}], A2p[{n}], Bp[{n}], dot = 0; int i;
-  kr_{k}_probe(s->x0, s->xt, t, &a->J, &a->g, p0);
+  casadi_real p0[{n}], p1[{n}], Ap[{n}], A2p[{n}], Bp[{n}], Ap1[{n}], dot = 0; int i;
+  kr_{k}_probe(s->x0, s->xt, t, &a->J, &a->g, p0, p1, &a->gam);
   ++s->probes;
   if (a->J < s->best) {{ s->best = a->J; s->bt = t; }}
 {_c_matvec("A", A, "p0", "Ap", n, transpose=True)}
 {_c_matvec("A", A, "Ap", "A2p", n, transpose=True)}
 {_c_matvec("BRB", BRB, "p0", "Bp", n)}
+{_c_matvec("A", A, "p1", "Ap1", n, transpose=True)}
   for (i = 0; i < {n}; ++i) dot += Ap[i] * (s->v0[i] + Bp[i]);
   a->b = t; a->r1 = -2.0 * dot;
   a->n0 = kr_{k}_norm(p0); a->n1 = kr_{k}_norm(Ap); a->n2 = kr_{k}_norm(A2p);
+  a->m0 = kr_{k}_norm(p1); a->m1 = kr_{k}_norm(Ap1);
 }}
 
 static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo,
@@ -327,7 +336,7 @@ static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo
   kr_{k}_cell L, R;
   int hasl, hasr;
   if (isfinite(a->J) && isfinite(a->g) && isfinite(a->r1) && isfinite(a->n0) && isfinite(a->n1)
-      && isfinite(a->n2)) {{
+      && isfinite(a->n2) && isfinite(a->gam) && isfinite(a->m0) && isfinite(a->m1)) {{
     rl = kr_{k}_reach(a, -1, a->b - lo, thr, s->nv0);
     rr = kr_{k}_reach(a, 1, hi - a->b, thr, s->nv0);
   }} else {{                 /* not evaluable here: nor below (see the module docstring) */

@@ -110,8 +110,9 @@ class _Serialized:
         tf = np.empty((K, 1))
         for k in range(K):
             def f(t, k=k):
-                J, g, p0 = probe(x0[k], xt[k], t)
-                return float(J), float(g), np.asarray(p0, dtype=float).reshape(-1)
+                J, g, *rest = probe(x0[k], xt[k], t)
+                return (float(J), float(g), *(np.asarray(v, dtype=float).reshape(-1)
+                                              for v in rest))
             tf[k, 0] = walk.walk(f, x0[k], params)
         return [tf[:, 0]] + self(f"{kind}_cost", K, [x0, xt, tf])
 

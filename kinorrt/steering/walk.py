@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+BISECT = 16     # bisection steps of a reach (codegen/walk.py emits the same count)
+
 
 def _norm(v) -> float:
     return math.sqrt(sum(x * x for x in v))
@@ -47,7 +49,7 @@ def _cubic_reach(a0, a1, a2, a3, h):
     for e in ends:
         if not f(e) > 0:
             hi = e
-            for _ in range(48):
+            for _ in range(BISECT):
                 mid = 0.5 * (lo + hi)
                 if f(mid) > 0:
                     lo = mid
@@ -61,7 +63,7 @@ def _cubic_reach(a0, a1, a2, a3, h):
 def _reach(anc, side, need, thr, p, nv0):
     """Largest s <= need such that the anchor's lower bound of the cost stays above thr on
     [b, b + s] (side +1) or [b - s, b] (side -1)."""
-    b, J, g, r1, n0, n1, n2 = anc
+    b, J, g, r1, n0, n1, n2, gam, m0, m1 = anc
     if not need > 0:
         return 0.0
     a0 = J - thr
@@ -80,6 +82,9 @@ def _reach(anc, side, need, thr, p, nv0):
         if math.isfinite(N):
             M = 2.0 * N * (n2 * nv0 + N * brb * (n2 * n0 + n1 * n1))
             r = _cubic_reach(a0, side * g, 0.5 * r1, M / 6.0, h)
+            Mz = N * m1 * (nv0 + brb * N * n0) + N * N * brb * m0 * n1
+            a3 = M / 6.0 + Mz + (brb * N * N * m0 * m0 if side > 0 else 0.0)
+            r = max(r, _cubic_reach(a0, side * g, 0.5 * r1 + gam, a3, h))
             if side < 0:
                 slope = 1.0 + 2.0 * N * n0 * nv0
             else:
@@ -90,12 +95,14 @@ def _reach(anc, side, need, thr, p, nv0):
                 best = r
             if r >= need:
                 return need
-        k -= 1
+        # levels between this one and the reach found cannot give more than the level above it
+        k = min(k - 1, _level(best, kmin, nt) + 1) if best > 0 else k - 1
     return best
 
 
 def walk(probe, x0, p: dict) -> float:
-    """Best arrival time for one pair; probe(t) -> (cost, dcost, p0) (the certified search)
+    """Best arrival time for one pair; probe(t) -> (cost, dcost, p0, p1, gamma) (the certified
+    search)
     or (cost, dcost, curv) (the adaptive walk of models with unstable modes)."""
     if p.get("method") == "adaptive":
         return _adaptive(probe, p)
@@ -107,17 +114,19 @@ def walk(probe, x0, p: dict) -> float:
     state = {"best": math.inf, "bt": p["t_seed"], "probes": 0}
 
     def anchor(t):
-        J, g, p0 = probe(t)
+        J, g, p0, p1, gam = probe(t)
         state["probes"] += 1
         if not J == J:
             J = math.inf
         if J < state["best"]:
             state["best"], state["bt"] = J, t
         p0 = np.asarray(p0, float).reshape(n)
+        p1 = np.asarray(p1, float).reshape(n)
         Ap = A.T @ p0
         A2p = A.T @ Ap
         r1 = -2.0 * float(Ap @ (v0 + BRB @ p0))
-        return (t, J, g, r1, _norm(p0), _norm(Ap), _norm(A2p))
+        return (t, J, g, r1, _norm(p0), _norm(Ap), _norm(A2p), float(np.asarray(gam).flat[0]),
+                _norm(p1), _norm(A.T @ p1))
 
     a = anchor(min(p["t_seed"], cap))
     stack = []

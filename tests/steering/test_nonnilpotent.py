@@ -105,3 +105,56 @@ def test_trajectory_reaches_the_target(name):
             sol = solve_ivp(f, (0, tf), np.append(x0[i], 0.0), rtol=1e-10, atol=1e-10)
             assert np.allclose(sol.y[:-1, -1], b.xf[i], rtol=1e-6, atol=1e-6)
             assert abs(sol.y[-1, -1] - b.running[i]) <= 1e-6 * b.running[i]
+
+
+CERTIFIED = ["spring_mass_2d", "clohessy_wiltshire", "double_integrator_drag_2d"]
+
+
+@pytest.mark.parametrize("name", CERTIFIED)
+def test_certified_reach_is_above_threshold_by_the_reference(name):
+    """What the certified search proves, checked against the independent reference: around
+    an anchor b, every t within the reach the walk computes (kinorrt.steering.walk._reach)
+    has reference cost >= the threshold it was computed for, on a dense grid."""
+    from kinorrt.steering import walk as walk_mod
+    model = kinorrt.load_model(name, backend="serialized")
+    ref = NumericModel.of(model)
+    rng = np.random.default_rng(21)
+    for kind in model.kinds:
+        p = model.manifest["model"]["walk"][kind]
+        assert p["method"] == "certified"
+        probe = model._call.fns[f"{kind}_probe"]
+        x0, tg = pairs(model, kind, "nominal", 2, rng)
+        A, BRB, c = (np.asarray(p[k]) for k in ("A", "BRB", "c"))
+        for i in range(2):
+            v0 = A @ x0[i] + c
+            for b in (0.05, 3.0, 11.0):
+                J, g, p0, p1, gam = (np.asarray(v, float).reshape(-1)
+                                     for v in probe(x0[i], tg[i], b))
+                Ap = A.T @ p0
+                anc = (b, float(J[0]), float(g[0]), float(-2 * Ap @ (v0 + BRB @ p0)),
+                       np.linalg.norm(p0), np.linalg.norm(Ap), np.linalg.norm(A.T @ Ap),
+                       float(gam[0]), np.linalg.norm(p1), np.linalg.norm(A.T @ p1))
+                for frac in (0.999, 0.9):       # thresholds below J(b)
+                    thr = anc[1] * frac
+                    rl = walk_mod._reach(anc, -1, b, thr, p, np.linalg.norm(v0))
+                    rr = walk_mod._reach(anc, 1, 4 * b, thr, p, np.linalg.norm(v0))
+                    assert rl > 0 and rr > 0
+                    ts = np.linspace(b - rl, b + rr, 151)
+                    ts = ts[ts > 1e-3 * b]
+                    want = ref.costs(kind, x0[i:i + 1], tg[i:i + 1], ts)[0]
+                    ok = np.isfinite(want)
+                    assert np.all(want[ok] >= thr * (1 - 1e-9)), (kind, b, frac)
+
+
+@pytest.mark.parametrize("name", ["spring_mass_2d", "double_integrator_drag_2d"])
+def test_serialized_certified_search_matches_compiled(name):
+    """The Python twin of the certified search (kinorrt.steering.walk) returns the compiled
+    search's arrival time (same algorithm, same probes up to rounding)."""
+    comp = kinorrt.load_model(name)
+    ser = kinorrt.load_model(name, backend="serialized")
+    rng = np.random.default_rng(8)
+    for kind in comp.kinds:
+        x0, tg = pairs(comp, kind, "nearby", 1, rng)
+        a, b = comp.steer(kind, x0, tg), ser.steer(kind, x0, tg)
+        assert np.allclose(a.cost, b.cost, rtol=1e-9)
+        assert np.allclose(a.tf, b.tf, rtol=1e-6)

@@ -14,9 +14,11 @@ from regimes import REGIMES, pairs
 MODELS = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
           "double_integrator_drag_2d", "cartpole_upright", "spring_mass_2d",
           "clohessy_wiltshire"]
-# Known gaps of the non-nilpotent walk (codegen/walk.py), in the regime with positions and
-# velocities scaled by 1e3: an oscillating model's walk needs T / H_MAX ~ 4e5 steps and hits
-# MAX_STEPS; the cart-pole's cost there (~4e9) is flat to 1e-5 beyond the tables' t_max.
+# Known gaps of the non-nilpotent search (codegen/walk.py), in the regime with positions and
+# velocities scaled by 1e3: the oscillating model's cost (~3e4) has ~1e4 local minima below
+# T, more than the certified search's MAX_PROBES covers (it stops, uncertified, with the best
+# point so far); the cart-pole's cost there (~4e9) is flat to 1e-5 beyond the tables' t_max
+# (and the cart-pole keeps the adaptive walk, not certified).
 GAPS = {("spring_mass_2d", "fixed", "scaled_1e3"), ("spring_mass_2d", "pff", "scaled_1e3"),
         ("cartpole_upright", "fixed", "scaled_1e3")}
 SLOW_DEFAULT = {("clohessy_wiltshire", "scaled_1e3"), ("spring_mass_2d", "scaled_1e3")}
