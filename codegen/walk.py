@@ -29,7 +29,23 @@ beta = ||B R^-1 B^T||_2:
     rho'(b) = -2 (A^T p0)^T (v0 + BRB p0),
     M = 2 N (P |v0| + N beta (P |p0| + Q^2)) >= sup |rho''|,
 
-and two first-order bounds from rho <= 1 - 2 q^T v0 (left of b) and
+Second order: the dual holds for any lam per s, so take lam(s) = d + (s - b) e (e_2 = 0 for
+PFF, e = 0 with a terminal penalty). With z(r) = e^{A^T (r - b)} p1, p1 = e^{A^T b} e,
+gamma = e^T G(b) e,
+
+    J(b + sigma) >= L_b(b + sigma) - 2 sigma int_b^{b+sigma} z^T (v0 + BRB q) dr
+                    - sigma^2 gamma - sigma^2 int_b^{b+sigma} z^T BRB z dr,
+
+exactly (delta(s) - G(s) d = -int_b^s e^{Ar} (v0 + BRB e^{A^T r} d) dr vanishes at b). The
+probe returns the e that maximises the sigma^2 term, e = G^-1 w1 with w1 = delta' - G' d =
+-e^{Ab} (v0 + BRB p0) (for PFF: e_1 = G_11^-1 w1_1), where z(0)^T (v0 + BRB p0) = -gamma,
+so the quadratic coefficient becomes rho'(b) / 2 + gamma (= J''(b) / 2 for the fixed final
+state): an anchor at a minimum then certifies a neighbourhood of the minimum's own scale
+instead of sqrt(EPS_REL). Its cubic remainder adds Mz = N |A^T p1| (|v0| + beta N |p0|) +
+N^2 beta |p1| |A^T p0| (>= sup |d/dr z^T (v0 + BRB q)|) and, right of b, beta N^2 |p1|^2
+(the last integral is >= 0 left of b). The reach takes the larger of the two cubics.
+
+And two first-order bounds from rho <= 1 - 2 q^T v0 (left of b) and
 rho >= 1 - 2 |q| |v0| - beta |q|^2 (right of b):
 L_b(b - sigma) >= J(b) - sigma (1 + 2 N |p0| |v0|), L_b(b + sigma) >= J(b) + sigma
 (1 - 2 N |p0| |v0| - N^2 beta |p0|^2). The first one makes the tiny-t ramp (J huge) one cell.
@@ -37,8 +53,9 @@ A probe whose values are not finite (the Gramian numerically singular at tiny t:
 condition number only grows as t decreases) ends the search below it; the tests' reference
 skips such t the same way.
 The reach of an anchor on each side is the largest sigma with max(cubic, linear) above
-thr = best (1 - EPS_REL): the cubic's first root on its monotone pieces (bisection), tried
-for N at the table levels h = 2^k downwards from the needed reach.
+thr = best (1 - EPS_REL): the cubics' first root on their monotone pieces (16 bisection
+steps, keeping the lower end), tried for N at the table level of the needed reach, then at
+the level just above the reach found and downwards while a level can still give more.
 
 N(h) is tabulated at generation time (`growth_table`) on h = 2^k: the norms of e^{A tau}
 sampled at step D <= 1 / (16 |A|_2) for |tau| <= H_DENSE, times e^{|A|_2 D} (the norm grows
