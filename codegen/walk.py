@@ -81,6 +81,8 @@ computed carry their rounding, eps times the Gramian's scaled condition number, 
 generation-time float bound), unless the search stopped at MAX_PROBES or STACK (then the best
 point so far is returned; neither is reached in the tests' regimes). The returned tf is the
 cheapest probed point: its cost is within EPS_REL of the global minimum over (0, t_cap).
+At the end, up to POLISH secant steps on J' from the cheapest point (each probe a candidate,
+so the cost only decreases) make tf the stationary point, not only EPS_REL-close in cost.
 
 Models with unstable modes (real Re eig > 0: the cart-pole) keep the adaptive walk of the
 previous version (`adaptive_parameters`, `adaptive_c_text`; NOT certified): the dual bound
@@ -115,6 +117,7 @@ KMIN, NT = -40, 72       # growth table levels h = 2^(k + KMIN), k < NT
 H_DENSE_NORM = 512.0     # sampled growth up to H_DENSE = this / |A|_2
 SAMPLES_PER_UNIT = 16.0  # sampling step D = 1 / (this |A|_2)
 MARGIN = 1.0 + 1e-6
+POLISH = 4               # secant steps on J' from the best point at the end
 
 
 def _jordan_size(A: np.ndarray) -> int:
@@ -326,7 +329,7 @@ static casadi_real kr_{k}_reach(const kr_{k}_anchor* a, int side, casadi_real ne
 }}
 
 typedef struct {{
-  const casadi_real *x0, *xt; casadi_real v0[{n}], nv0, best, bt; long long probes;
+  const casadi_real *x0, *xt; casadi_real v0[{n}], nv0, best, bt, bg; long long probes;
   kr_{k}_cell stack[{int(p["stack"])}]; int top;
 }} kr_{k}_state;
 
@@ -334,7 +337,7 @@ static void kr_{k}_anchor_at(kr_{k}_state* s, casadi_real t, kr_{k}_anchor* a) {
   casadi_real p0[{n}], p1[{n}], Ap[{n}], A2p[{n}], Bp[{n}], Ap1[{n}], dot = 0; int i;
   kr_{k}_probe(s->x0, s->xt, t, &a->J, &a->g, p0, p1, &a->gam);
   ++s->probes;
-  if (a->J < s->best) {{ s->best = a->J; s->bt = t; }}
+  if (a->J < s->best) {{ s->best = a->J; s->bt = t; s->bg = a->g; }}
 {_c_matvec("A", A, "p0", "Ap", n, transpose=True)}
 {_c_matvec("A", A, "Ap", "A2p", n, transpose=True)}
 {_c_matvec("BRB", BRB, "p0", "Bp", n)}
@@ -373,7 +376,8 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
   const casadi_real cap = {_c_double(p["t_cap"])};
   kr_{k}_anchor a; kr_{k}_cell c;
   casadi_real b, w, t0 = {_c_double(p["t_seed"])};
-  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->probes = 0; s->top = 0;
+  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->bg = 0; s->probes = 0;
+  s->top = 0;
   {{
     casadi_real* v0 = s->v0;
 {v0}
@@ -399,6 +403,22 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
     }}
     kr_{k}_anchor_at(s, b, &a);
     kr_{k}_split(s, &a, c.lo, c.hi, c.tl, c.gl, c.tr, c.gr);
+  }}
+  /* polish: secant steps on J' from the best point (each probe is a candidate) */
+  {{
+    casadi_real t = s->bt, g = s->bg, t2, g2, tn; int i;
+    if (isfinite(s->best) && isfinite(g) && g != 0) {{
+      t2 = t * (1.0 + 1e-7);
+      kr_{k}_anchor_at(s, t2, &a); g2 = a.g;
+      for (i = 0; i < {POLISH}; ++i) {{
+        if (!(isfinite(g2) && g2 != g)) break;
+        tn = t2 - g2 * (t2 - t) / (g2 - g);
+        if (!(0 < tn && tn < cap && fabs(tn - t2) <= 1e-3 * t2)) break;
+        t = t2; g = g2; t2 = tn;
+        kr_{k}_anchor_at(s, t2, &a); g2 = a.g;
+        if (fabs(t2 - t) <= 1e-13 * t2) break;
+      }}
+    }}
   }}
   return s->bt;
 }}

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 BISECT = 16     # bisection steps of a reach (codegen/walk.py emits the same count)
+POLISH = 4      # secant steps of the final polish (the same in codegen/walk.py)
 
 
 def _norm(v) -> float:
@@ -111,7 +112,7 @@ def walk(probe, x0, p: dict) -> float:
     v0 = A @ np.asarray(x0, float) + c
     nv0 = _norm(v0)
     eps, cap = p["eps_rel"], p["t_cap"]
-    state = {"best": math.inf, "bt": p["t_seed"], "probes": 0}
+    state = {"best": math.inf, "bt": p["t_seed"], "bg": 0.0, "probes": 0}
 
     def anchor(t):
         J, g, p0, p1, gam = probe(t)
@@ -119,7 +120,7 @@ def walk(probe, x0, p: dict) -> float:
         if not J == J:
             J = math.inf
         if J < state["best"]:
-            state["best"], state["bt"] = J, t
+            state["best"], state["bt"], state["bg"] = J, t, g
         p0 = np.asarray(p0, float).reshape(n)
         p1 = np.asarray(p1, float).reshape(n)
         Ap = A.T @ p0
@@ -160,6 +161,23 @@ def walk(probe, x0, p: dict) -> float:
         else:
             b = 0.5 * (lo + hi)
         split(anchor(b), lo, hi, tl, gl, tr, gr)
+    # polish: secant steps on J' from the best point (the cost only decreases: each probe is
+    # a candidate), so tf is the stationary point, not only within EPS_REL in cost
+    t, g = state["bt"], state["bg"]
+    if math.isfinite(state["best"]) and math.isfinite(g) and g != 0:
+        t2 = t * (1.0 + 1e-7)
+        g2 = anchor(t2)[2]
+        for _ in range(POLISH):
+            if not (math.isfinite(g2) and g2 != g):
+                break
+            tn = t2 - g2 * (t2 - t) / (g2 - g)
+            if not (0 < tn < cap and abs(tn - t2) <= 1e-3 * t2):
+                break
+            t, g = t2, g2
+            t2 = tn
+            g2 = anchor(t2)[2]
+            if abs(t2 - t) <= 1e-13 * t2:
+                break
     return state["bt"]
 
 
