@@ -38,6 +38,7 @@ extern "C" {
 #define casadi_copy CASADI_PREFIX(copy)
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f10 CASADI_PREFIX(f10)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -45,6 +46,7 @@ extern "C" {
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
+#define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
@@ -3480,11 +3482,11 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* fixed_sx:(i0[4],i1[4],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2,o3[4],o4[4],o5,o6) */
+/* fixed_sx:(i0[4],i1[4],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2,o3[4],o4[4],o5) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28;
+  casadi_real a24, a25;
   a00=arg[2]? arg[2][0] : 0;
   a01=arg[1]? arg[1][0] : 0;
   a02=arg[3]? arg[3][0] : 0;
@@ -3580,71 +3582,71 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a21=(a21/a13);
   a22=(a21*a12);
   a17=(a17-a22);
-  a22=(a18/a19);
-  a22=(a22/a19);
-  a23=casadi_sq(a20);
-  a22=(a22-a23);
-  a23=casadi_sq(a21);
-  a22=(a22-a23);
-  a22=casadi_fmax(a22,a09);
-  a22=sqrt(a22);
-  a17=(a17/a22);
-  a23=casadi_sq(a17);
-  a10=(a10+a23);
-  a23=arg[1]? arg[1][3] : 0;
-  a24=arg[3]? arg[3][3] : 0;
-  a24=(a24*a03);
+  a18=(a18/a19);
+  a18=(a18/a19);
+  a22=casadi_sq(a20);
+  a18=(a18-a22);
+  a22=casadi_sq(a21);
+  a18=(a18-a22);
+  a18=casadi_fmax(a18,a09);
+  a18=sqrt(a18);
+  a17=(a17/a18);
+  a22=casadi_sq(a17);
+  a10=(a10+a22);
+  a22=arg[1]? arg[1][3] : 0;
+  a23=arg[3]? arg[3][3] : 0;
+  a23=(a23*a03);
   a03=arg[3]? arg[3][7] : 0;
   a03=(a03*a05);
-  a24=(a24+a03);
+  a23=(a23+a03);
   a03=arg[3]? arg[3][11] : 0;
   a03=(a03*a06);
-  a24=(a24+a03);
+  a23=(a23+a03);
   a03=arg[3]? arg[3][15] : 0;
   a03=(a03*a07);
-  a24=(a24+a03);
+  a23=(a23+a03);
   a03=arg[6]? arg[6][3] : 0;
-  a24=(a24+a03);
-  a24=(a23-a24);
+  a23=(a23+a03);
+  a23=(a22-a23);
   a03=arg[5]? arg[5][15] : 0;
   a07=sqrt(a03);
-  a24=(a24/a07);
+  a23=(a23/a07);
   a06=arg[5]? arg[5][3] : 0;
   a06=(a06/a07);
   a06=(a06/a08);
   a06=(a06/a04);
   a05=(a06*a02);
-  a24=(a24-a05);
+  a23=(a23-a05);
   a05=arg[5]? arg[5][7] : 0;
   a05=(a05/a07);
   a05=(a05/a14);
-  a25=(a06*a15);
-  a05=(a05-a25);
+  a24=(a06*a15);
+  a05=(a05-a24);
   a05=(a05/a13);
-  a25=(a05*a12);
+  a24=(a05*a12);
+  a23=(a23-a24);
+  a24=arg[5]? arg[5][11] : 0;
+  a24=(a24/a07);
+  a24=(a24/a19);
+  a25=(a06*a20);
   a24=(a24-a25);
-  a25=arg[5]? arg[5][11] : 0;
-  a26=(a25/a07);
-  a26=(a26/a19);
-  a27=(a06*a20);
-  a26=(a26-a27);
-  a27=(a05*a21);
-  a26=(a26-a27);
-  a26=(a26/a22);
-  a27=(a26*a17);
-  a24=(a24-a27);
-  a27=(a03/a07);
-  a27=(a27/a07);
-  a28=casadi_sq(a06);
-  a27=(a27-a28);
-  a28=casadi_sq(a05);
-  a27=(a27-a28);
-  a28=casadi_sq(a26);
-  a27=(a27-a28);
-  a27=casadi_fmax(a27,a09);
-  a27=sqrt(a27);
-  a24=(a24/a27);
-  a09=casadi_sq(a24);
+  a25=(a05*a21);
+  a24=(a24-a25);
+  a24=(a24/a18);
+  a25=(a24*a17);
+  a23=(a23-a25);
+  a03=(a03/a07);
+  a03=(a03/a07);
+  a25=casadi_sq(a06);
+  a03=(a03-a25);
+  a25=casadi_sq(a05);
+  a03=(a03-a25);
+  a25=casadi_sq(a24);
+  a03=(a03-a25);
+  a03=casadi_fmax(a03,a09);
+  a03=sqrt(a03);
+  a23=(a23/a03);
+  a09=casadi_sq(a23);
   a10=(a10+a09);
   a00=(a00+a10);
   if (res[0]!=0) res[0][0]=a00;
@@ -3652,74 +3654,57 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=0.;
   if (res[2]!=0) res[2][0]=a00;
   a00=-2.;
-  a24=(a24/a27);
-  a26=(a26*a24);
-  a17=(a17-a26);
-  a17=(a17/a22);
+  a23=(a23/a03);
+  a24=(a24*a23);
+  a17=(a17-a24);
+  a17=(a17/a18);
   a21=(a21*a17);
   a12=(a12-a21);
-  a05=(a05*a24);
+  a05=(a05*a23);
   a12=(a12-a05);
   a12=(a12/a13);
   a15=(a15*a12);
   a02=(a02-a15);
   a20=(a20*a17);
   a02=(a02-a20);
-  a06=(a06*a24);
+  a06=(a06*a23);
   a02=(a02-a06);
   a02=(a02/a04);
   a02=(a02/a08);
-  a08=(a00*a02);
-  if (res[3]!=0) res[3][0]=a08;
+  a02=(a00*a02);
+  if (res[3]!=0) res[3][0]=a02;
   a12=(a12/a14);
-  a14=(a00*a12);
-  if (res[3]!=0) res[3][1]=a14;
+  a12=(a00*a12);
+  if (res[3]!=0) res[3][1]=a12;
   a17=(a17/a19);
-  a19=(a00*a17);
-  if (res[3]!=0) res[3][2]=a19;
-  a24=(a24/a07);
-  a00=(a00*a24);
+  a17=(a00*a17);
+  if (res[3]!=0) res[3][2]=a17;
+  a23=(a23/a07);
+  a00=(a00*a23);
   if (res[3]!=0) res[3][3]=a00;
   if (res[4]!=0) res[4][0]=a01;
   if (res[4]!=0) res[4][1]=a11;
   if (res[4]!=0) res[4][2]=a16;
-  if (res[4]!=0) res[4][3]=a23;
+  if (res[4]!=0) res[4][3]=a22;
   a11=1.;
-  a08=(a08*a16);
-  a14=(a14*a23);
-  a08=(a08+a14);
-  a14=-5.0000000000000000e-01;
-  a16=(a14*a16);
-  a16=(a19*a16);
-  a08=(a08+a16);
-  a23=(a14*a23);
-  a23=(a00*a23);
-  a08=(a08+a23);
-  a11=(a11+a08);
-  a08=2.5000000000000000e-01;
-  a19=casadi_sq(a19);
+  a02=(a02*a16);
+  a12=(a12*a22);
+  a02=(a02+a12);
+  a12=-5.0000000000000000e-01;
+  a16=(a12*a16);
+  a16=(a17*a16);
+  a02=(a02+a16);
+  a12=(a12*a22);
+  a12=(a00*a12);
+  a02=(a02+a12);
+  a11=(a11+a02);
+  a02=2.5000000000000000e-01;
+  a17=casadi_sq(a17);
   a00=casadi_sq(a00);
-  a19=(a19+a00);
-  a08=(a08*a19);
-  a11=(a11-a08);
+  a17=(a17+a00);
+  a02=(a02*a17);
+  a11=(a11-a02);
   if (res[5]!=0) res[5][0]=a11;
-  a11=5.0000000000000000e-01;
-  a17=(a14*a17);
-  a02=(a02+a17);
-  a18=(a18*a02);
-  a17=arg[5]? arg[5][14] : 0;
-  a14=(a14*a24);
-  a12=(a12+a14);
-  a17=(a17*a12);
-  a18=(a18+a17);
-  a18=(a02*a18);
-  a25=(a25*a02);
-  a03=(a03*a12);
-  a25=(a25+a03);
-  a12=(a12*a25);
-  a18=(a18+a12);
-  a11=(a11*a18);
-  if (res[6]!=0) res[6][0]=a11;
   return 0;
 }
 
@@ -3871,7 +3856,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=w16;
   res1[3]=w17;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  /* #66: {@3, @4, @5, @18, @19, @8, NULL} = fixed_sx(@0, @1, @2, @14, @15, @16, @17) */
+  /* #66: {@3, @4, @5, @18, @19, @8} = fixed_sx(@0, @1, @2, @14, @15, @16, @17) */
   arg1[0]=w00;
   arg1[1]=w01;
   arg1[2]=(&w02);
@@ -3885,7 +3870,6 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[3]=w18;
   res1[4]=w19;
   res1[5]=(&w08);
-  res1[6]=0;
   if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
   /* #67: output[0][0] = @3 */
   if (res[0]) res[0][0] = w03;
@@ -3973,7 +3957,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* fixed_cost_sparsity_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT int fixed_cost_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10;
-  if (sz_res) *sz_res = 13;
+  if (sz_res) *sz_res = 12;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 486;
   return 0;
@@ -3981,18 +3965,17 @@ CASADI_SYMBOL_EXPORT int fixed_cost_work(casadi_int *sz_arg, casadi_int* sz_res,
 
 CASADI_SYMBOL_EXPORT int fixed_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 13*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 486*sizeof(casadi_real);
   return 0;
 }
 
-/* pff_sx:(i0[4],i1[2],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2,o3[4],o4[4],o5,o6) */
+/* pff_sx:(i0[4],i1[2],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2,o3[4],o4[4],o5) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
-  casadi_real a36;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33;
   a00=arg[2]? arg[2][0] : 0;
   a01=arg[1]? arg[1][0] : 0;
   a02=arg[3]? arg[3][0] : 0;
@@ -4059,144 +4042,144 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a16=arg[5]? arg[5][10] : 0;
   a17=sqrt(a16);
   a18=(1./a17);
-  a19=(a16/a17);
+  a16=(a16/a17);
+  a16=(a16/a17);
+  a19=arg[5]? arg[5][2] : 0;
   a19=(a19/a17);
-  a20=arg[5]? arg[5][2] : 0;
+  a19=(a19/a08);
+  a19=(a19/a04);
+  a20=casadi_sq(a19);
+  a16=(a16-a20);
+  a20=arg[5]? arg[5][6] : 0;
   a20=(a20/a17);
-  a20=(a20/a08);
-  a20=(a20/a04);
+  a20=(a20/a14);
+  a21=(a19*a15);
+  a20=(a20-a21);
+  a20=(a20/a13);
   a21=casadi_sq(a20);
-  a19=(a19-a21);
-  a21=arg[5]? arg[5][6] : 0;
+  a16=(a16-a21);
+  a16=casadi_fmax(a16,a09);
+  a16=sqrt(a16);
+  a18=(a18/a16);
+  a21=arg[3]? arg[3][2] : 0;
+  a21=(a21*a03);
+  a22=arg[3]? arg[3][6] : 0;
+  a22=(a22*a05);
+  a21=(a21+a22);
+  a22=arg[3]? arg[3][10] : 0;
+  a22=(a22*a06);
+  a21=(a21+a22);
+  a22=arg[3]? arg[3][14] : 0;
+  a22=(a22*a07);
+  a21=(a21+a22);
+  a22=arg[6]? arg[6][2] : 0;
+  a21=(a21+a22);
   a21=(a21/a17);
-  a21=(a21/a14);
-  a22=(a20*a15);
-  a21=(a21-a22);
-  a21=(a21/a13);
-  a22=casadi_sq(a21);
-  a19=(a19-a22);
-  a19=casadi_fmax(a19,a09);
-  a19=sqrt(a19);
-  a18=(a18/a19);
-  a22=arg[3]? arg[3][2] : 0;
-  a22=(a22*a03);
-  a23=arg[3]? arg[3][6] : 0;
-  a23=(a23*a05);
-  a22=(a22+a23);
-  a23=arg[3]? arg[3][10] : 0;
-  a23=(a23*a06);
-  a22=(a22+a23);
-  a23=arg[3]? arg[3][14] : 0;
-  a23=(a23*a07);
-  a22=(a22+a23);
-  a23=arg[6]? arg[6][2] : 0;
-  a22=(a22+a23);
-  a22=(a22/a17);
-  a23=(a20*a02);
-  a22=(a22+a23);
-  a23=(a21*a12);
-  a22=(a22+a23);
-  a22=(a22/a19);
-  a23=(a18*a22);
-  a24=arg[5]? arg[5][11] : 0;
-  a25=arg[5]? arg[5][15] : 0;
-  a26=sqrt(a25);
-  a27=(a24/a26);
-  a27=(a27/a17);
-  a28=arg[5]? arg[5][3] : 0;
-  a28=(a28/a26);
-  a28=(a28/a08);
-  a28=(a28/a04);
-  a29=(a28*a20);
-  a27=(a27-a29);
-  a29=arg[5]? arg[5][7] : 0;
-  a29=(a29/a26);
-  a29=(a29/a14);
-  a30=(a28*a15);
-  a29=(a29-a30);
-  a29=(a29/a13);
-  a30=(a29*a21);
-  a27=(a27-a30);
-  a27=(a27/a19);
-  a30=(a27*a18);
-  a31=(a25/a26);
-  a31=(a31/a26);
-  a32=casadi_sq(a28);
-  a31=(a31-a32);
-  a32=casadi_sq(a29);
-  a31=(a31-a32);
-  a32=casadi_sq(a27);
-  a31=(a31-a32);
-  a31=casadi_fmax(a31,a09);
-  a31=sqrt(a31);
-  a30=(a30/a31);
-  a32=(a27*a22);
-  a33=arg[3]? arg[3][3] : 0;
-  a33=(a33*a03);
+  a22=(a19*a02);
+  a21=(a21+a22);
+  a22=(a20*a12);
+  a21=(a21+a22);
+  a21=(a21/a16);
+  a22=(a18*a21);
+  a23=arg[5]? arg[5][11] : 0;
+  a24=arg[5]? arg[5][15] : 0;
+  a25=sqrt(a24);
+  a23=(a23/a25);
+  a23=(a23/a17);
+  a26=arg[5]? arg[5][3] : 0;
+  a26=(a26/a25);
+  a26=(a26/a08);
+  a26=(a26/a04);
+  a27=(a26*a19);
+  a23=(a23-a27);
+  a27=arg[5]? arg[5][7] : 0;
+  a27=(a27/a25);
+  a27=(a27/a14);
+  a28=(a26*a15);
+  a27=(a27-a28);
+  a27=(a27/a13);
+  a28=(a27*a20);
+  a23=(a23-a28);
+  a23=(a23/a16);
+  a28=(a23*a18);
+  a24=(a24/a25);
+  a24=(a24/a25);
+  a29=casadi_sq(a26);
+  a24=(a24-a29);
+  a29=casadi_sq(a27);
+  a24=(a24-a29);
+  a29=casadi_sq(a23);
+  a24=(a24-a29);
+  a24=casadi_fmax(a24,a09);
+  a24=sqrt(a24);
+  a28=(a28/a24);
+  a29=(a23*a21);
+  a30=arg[3]? arg[3][3] : 0;
+  a30=(a30*a03);
   a03=arg[3]? arg[3][7] : 0;
   a03=(a03*a05);
-  a33=(a33+a03);
+  a30=(a30+a03);
   a03=arg[3]? arg[3][11] : 0;
   a03=(a03*a06);
-  a33=(a33+a03);
+  a30=(a30+a03);
   a03=arg[3]? arg[3][15] : 0;
   a03=(a03*a07);
-  a33=(a33+a03);
+  a30=(a30+a03);
   a03=arg[6]? arg[6][3] : 0;
-  a33=(a33+a03);
-  a33=(a33/a26);
-  a03=(a28*a02);
-  a33=(a33+a03);
-  a03=(a29*a12);
-  a33=(a33+a03);
-  a32=(a32-a33);
-  a32=(a32/a31);
-  a33=(a30*a32);
-  a23=(a23+a33);
-  a33=casadi_sq(a18);
-  a03=casadi_sq(a30);
-  a33=(a33+a03);
-  a03=sqrt(a33);
-  a23=(a23/a03);
-  a33=(a33/a03);
-  a33=(a33/a03);
-  a33=casadi_fmax(a33,a09);
-  a33=sqrt(a33);
-  a23=(a23/a33);
-  a07=(1./a26);
-  a07=(a07/a31);
-  a06=(a07*a30);
+  a30=(a30+a03);
+  a30=(a30/a25);
+  a03=(a26*a02);
+  a30=(a30+a03);
+  a03=(a27*a12);
+  a30=(a30+a03);
+  a29=(a29-a30);
+  a29=(a29/a24);
+  a30=(a28*a29);
+  a22=(a22+a30);
+  a30=casadi_sq(a18);
+  a03=casadi_sq(a28);
+  a30=(a30+a03);
+  a03=sqrt(a30);
+  a22=(a22/a03);
+  a30=(a30/a03);
+  a30=(a30/a03);
+  a30=casadi_fmax(a30,a09);
+  a30=sqrt(a30);
+  a22=(a22/a30);
+  a07=(1./a25);
+  a07=(a07/a24);
+  a06=(a07*a28);
   a05=casadi_fabs(a07);
   a06=(a06/a05);
   a06=(a06/a03);
-  a06=(a06/a33);
-  a34=(a06*a23);
-  a35=(a07*a32);
-  a35=(a35/a05);
-  a34=(a34-a35);
-  a35=casadi_sq(a07);
-  a35=(a35/a05);
-  a35=(a35/a05);
-  a36=casadi_sq(a06);
-  a35=(a35-a36);
-  a35=casadi_fmax(a35,a09);
-  a35=sqrt(a35);
-  a34=(a34/a35);
-  a34=(a34/a35);
-  a06=(a06*a34);
-  a23=(a23+a06);
-  a23=(a23/a33);
-  a23=(a23/a03);
-  a18=(a18*a23);
-  a18=(a18-a22);
-  a22=casadi_sq(a18);
-  a10=(a10+a22);
-  a34=(a34/a05);
-  a07=(a07*a34);
-  a30=(a30*a23);
-  a07=(a07-a30);
-  a32=(a32+a07);
-  a07=casadi_sq(a32);
+  a06=(a06/a30);
+  a31=(a06*a22);
+  a32=(a07*a29);
+  a32=(a32/a05);
+  a31=(a31-a32);
+  a32=casadi_sq(a07);
+  a32=(a32/a05);
+  a32=(a32/a05);
+  a33=casadi_sq(a06);
+  a32=(a32-a33);
+  a32=casadi_fmax(a32,a09);
+  a32=sqrt(a32);
+  a31=(a31/a32);
+  a31=(a31/a32);
+  a06=(a06*a31);
+  a22=(a22+a06);
+  a22=(a22/a30);
+  a22=(a22/a03);
+  a18=(a18*a22);
+  a18=(a18-a21);
+  a21=casadi_sq(a18);
+  a10=(a10+a21);
+  a31=(a31/a05);
+  a07=(a07*a31);
+  a28=(a28*a22);
+  a07=(a07-a28);
+  a29=(a29+a07);
+  a07=casadi_sq(a29);
   a10=(a10+a07);
   a00=(a00+a10);
   if (res[0]!=0) res[0][0]=a00;
@@ -4204,74 +4187,57 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a00=0.;
   if (res[2]!=0) res[2][0]=a00;
   a00=-2.;
-  a32=(a32/a31);
-  a27=(a27*a32);
-  a18=(a18-a27);
-  a18=(a18/a19);
-  a21=(a21*a18);
-  a12=(a12-a21);
-  a29=(a29*a32);
-  a12=(a12-a29);
+  a29=(a29/a24);
+  a23=(a23*a29);
+  a18=(a18-a23);
+  a18=(a18/a16);
+  a20=(a20*a18);
+  a12=(a12-a20);
+  a27=(a27*a29);
+  a12=(a12-a27);
   a12=(a12/a13);
   a15=(a15*a12);
   a02=(a02-a15);
-  a20=(a20*a18);
-  a02=(a02-a20);
-  a28=(a28*a32);
-  a02=(a02-a28);
+  a19=(a19*a18);
+  a02=(a02-a19);
+  a26=(a26*a29);
+  a02=(a02-a26);
   a02=(a02/a04);
   a02=(a02/a08);
-  a08=(a00*a02);
-  if (res[3]!=0) res[3][0]=a08;
+  a02=(a00*a02);
+  if (res[3]!=0) res[3][0]=a02;
   a12=(a12/a14);
-  a14=(a00*a12);
-  if (res[3]!=0) res[3][1]=a14;
+  a12=(a00*a12);
+  if (res[3]!=0) res[3][1]=a12;
   a18=(a18/a17);
-  a17=(a00*a18);
-  if (res[3]!=0) res[3][2]=a17;
-  a32=(a32/a26);
-  a00=(a00*a32);
+  a18=(a00*a18);
+  if (res[3]!=0) res[3][2]=a18;
+  a29=(a29/a25);
+  a00=(a00*a29);
   if (res[3]!=0) res[3][3]=a00;
   if (res[4]!=0) res[4][0]=a01;
   if (res[4]!=0) res[4][1]=a11;
-  if (res[4]!=0) res[4][2]=a23;
-  if (res[4]!=0) res[4][3]=a34;
+  if (res[4]!=0) res[4][2]=a22;
+  if (res[4]!=0) res[4][3]=a31;
   a11=1.;
-  a08=(a08*a23);
-  a14=(a14*a34);
-  a08=(a08+a14);
-  a14=-5.0000000000000000e-01;
-  a23=(a14*a23);
-  a23=(a17*a23);
-  a08=(a08+a23);
-  a34=(a14*a34);
-  a34=(a00*a34);
-  a08=(a08+a34);
-  a11=(a11+a08);
-  a08=2.5000000000000000e-01;
-  a17=casadi_sq(a17);
+  a02=(a02*a22);
+  a12=(a12*a31);
+  a02=(a02+a12);
+  a12=-5.0000000000000000e-01;
+  a22=(a12*a22);
+  a22=(a18*a22);
+  a02=(a02+a22);
+  a12=(a12*a31);
+  a12=(a00*a12);
+  a02=(a02+a12);
+  a11=(a11+a02);
+  a02=2.5000000000000000e-01;
+  a18=casadi_sq(a18);
   a00=casadi_sq(a00);
-  a17=(a17+a00);
-  a08=(a08*a17);
-  a11=(a11-a08);
+  a18=(a18+a00);
+  a02=(a02*a18);
+  a11=(a11-a02);
   if (res[5]!=0) res[5][0]=a11;
-  a11=5.0000000000000000e-01;
-  a18=(a14*a18);
-  a02=(a02+a18);
-  a16=(a16*a02);
-  a18=arg[5]? arg[5][14] : 0;
-  a14=(a14*a32);
-  a12=(a12+a14);
-  a18=(a18*a12);
-  a16=(a16+a18);
-  a16=(a02*a16);
-  a24=(a24*a02);
-  a25=(a25*a12);
-  a24=(a24+a25);
-  a12=(a12*a24);
-  a16=(a16+a12);
-  a11=(a11*a16);
-  if (res[6]!=0) res[6][0]=a11;
   return 0;
 }
 
@@ -4423,7 +4389,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=w16;
   res1[3]=w17;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  /* #66: {@3, @4, @5, @18, @19, @8, NULL} = pff_sx(@0, @1, @2, @14, @15, @16, @17) */
+  /* #66: {@3, @4, @5, @18, @19, @8} = pff_sx(@0, @1, @2, @14, @15, @16, @17) */
   arg1[0]=w00;
   arg1[1]=w01;
   arg1[2]=(&w02);
@@ -4437,7 +4403,6 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[3]=w18;
   res1[4]=w19;
   res1[5]=(&w08);
-  res1[6]=0;
   if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
   /* #67: output[0][0] = @3 */
   if (res[0]) res[0][0] = w03;
@@ -4525,7 +4490,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* pff_cost_sparsity_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT int pff_cost_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10;
-  if (sz_res) *sz_res = 13;
+  if (sz_res) *sz_res = 12;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 484;
   return 0;
@@ -4533,7 +4498,7 @@ CASADI_SYMBOL_EXPORT int pff_cost_work(casadi_int *sz_arg, casadi_int* sz_res, c
 
 CASADI_SYMBOL_EXPORT int pff_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 13*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 484*sizeof(casadi_real);
   return 0;
@@ -5101,11 +5066,371 @@ CASADI_SYMBOL_EXPORT int traj_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-/* fixed_probe:(x0[4],target[4],tf)->(cost,dcost,curv) */
+/* fixed_probe_sx:(i0[4],i1[4],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2[4],o3[4],o4) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42;
+  a00=arg[2]? arg[2][0] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=arg[3]? arg[3][0] : 0;
+  a03=arg[0]? arg[0][0] : 0;
+  a04=(a02*a03);
+  a05=arg[3]? arg[3][4] : 0;
+  a06=arg[0]? arg[0][1] : 0;
+  a07=(a05*a06);
+  a04=(a04+a07);
+  a07=arg[3]? arg[3][8] : 0;
+  a08=arg[0]? arg[0][2] : 0;
+  a09=(a07*a08);
+  a04=(a04+a09);
+  a09=arg[3]? arg[3][12] : 0;
+  a10=arg[0]? arg[0][3] : 0;
+  a11=(a09*a10);
+  a04=(a04+a11);
+  a11=arg[6]? arg[6][0] : 0;
+  a04=(a04+a11);
+  a01=(a01-a04);
+  a04=arg[5]? arg[5][0] : 0;
+  a11=sqrt(a04);
+  a01=(a01/a11);
+  a04=(a04/a11);
+  a04=(a04/a11);
+  a12=1.0000000000000000e-300;
+  a04=casadi_fmax(a04,a12);
+  a04=sqrt(a04);
+  a01=(a01/a04);
+  a13=casadi_sq(a01);
+  a14=arg[1]? arg[1][1] : 0;
+  a15=arg[3]? arg[3][1] : 0;
+  a16=(a15*a03);
+  a17=arg[3]? arg[3][5] : 0;
+  a18=(a17*a06);
+  a16=(a16+a18);
+  a18=arg[3]? arg[3][9] : 0;
+  a19=(a18*a08);
+  a16=(a16+a19);
+  a19=arg[3]? arg[3][13] : 0;
+  a20=(a19*a10);
+  a16=(a16+a20);
+  a20=arg[6]? arg[6][1] : 0;
+  a16=(a16+a20);
+  a14=(a14-a16);
+  a16=arg[5]? arg[5][5] : 0;
+  a20=sqrt(a16);
+  a14=(a14/a20);
+  a21=arg[5]? arg[5][1] : 0;
+  a21=(a21/a20);
+  a21=(a21/a11);
+  a21=(a21/a04);
+  a22=(a21*a01);
+  a14=(a14-a22);
+  a16=(a16/a20);
+  a16=(a16/a20);
+  a22=casadi_sq(a21);
+  a16=(a16-a22);
+  a16=casadi_fmax(a16,a12);
+  a16=sqrt(a16);
+  a14=(a14/a16);
+  a22=casadi_sq(a14);
+  a13=(a13+a22);
+  a22=arg[1]? arg[1][2] : 0;
+  a23=arg[3]? arg[3][2] : 0;
+  a24=(a23*a03);
+  a25=arg[3]? arg[3][6] : 0;
+  a26=(a25*a06);
+  a24=(a24+a26);
+  a26=arg[3]? arg[3][10] : 0;
+  a27=(a26*a08);
+  a24=(a24+a27);
+  a27=arg[3]? arg[3][14] : 0;
+  a28=(a27*a10);
+  a24=(a24+a28);
+  a28=arg[6]? arg[6][2] : 0;
+  a24=(a24+a28);
+  a24=(a22-a24);
+  a28=arg[5]? arg[5][10] : 0;
+  a29=sqrt(a28);
+  a24=(a24/a29);
+  a30=arg[5]? arg[5][2] : 0;
+  a30=(a30/a29);
+  a30=(a30/a11);
+  a30=(a30/a04);
+  a31=(a30*a01);
+  a24=(a24-a31);
+  a31=arg[5]? arg[5][6] : 0;
+  a31=(a31/a29);
+  a31=(a31/a20);
+  a32=(a30*a21);
+  a31=(a31-a32);
+  a31=(a31/a16);
+  a32=(a31*a14);
+  a24=(a24-a32);
+  a28=(a28/a29);
+  a28=(a28/a29);
+  a32=casadi_sq(a30);
+  a28=(a28-a32);
+  a32=casadi_sq(a31);
+  a28=(a28-a32);
+  a28=casadi_fmax(a28,a12);
+  a28=sqrt(a28);
+  a24=(a24/a28);
+  a32=casadi_sq(a24);
+  a13=(a13+a32);
+  a32=arg[1]? arg[1][3] : 0;
+  a33=arg[3]? arg[3][3] : 0;
+  a03=(a33*a03);
+  a34=arg[3]? arg[3][7] : 0;
+  a06=(a34*a06);
+  a03=(a03+a06);
+  a06=arg[3]? arg[3][11] : 0;
+  a35=(a06*a08);
+  a03=(a03+a35);
+  a35=arg[3]? arg[3][15] : 0;
+  a36=(a35*a10);
+  a03=(a03+a36);
+  a36=arg[6]? arg[6][3] : 0;
+  a03=(a03+a36);
+  a03=(a32-a03);
+  a36=arg[5]? arg[5][15] : 0;
+  a37=sqrt(a36);
+  a03=(a03/a37);
+  a38=arg[5]? arg[5][3] : 0;
+  a38=(a38/a37);
+  a38=(a38/a11);
+  a38=(a38/a04);
+  a39=(a38*a01);
+  a03=(a03-a39);
+  a39=arg[5]? arg[5][7] : 0;
+  a39=(a39/a37);
+  a39=(a39/a20);
+  a40=(a38*a21);
+  a39=(a39-a40);
+  a39=(a39/a16);
+  a40=(a39*a14);
+  a03=(a03-a40);
+  a40=arg[5]? arg[5][11] : 0;
+  a40=(a40/a37);
+  a40=(a40/a29);
+  a41=(a38*a30);
+  a40=(a40-a41);
+  a41=(a39*a31);
+  a40=(a40-a41);
+  a40=(a40/a28);
+  a41=(a40*a24);
+  a03=(a03-a41);
+  a36=(a36/a37);
+  a36=(a36/a37);
+  a41=casadi_sq(a38);
+  a36=(a36-a41);
+  a41=casadi_sq(a39);
+  a36=(a36-a41);
+  a41=casadi_sq(a40);
+  a36=(a36-a41);
+  a36=casadi_fmax(a36,a12);
+  a36=sqrt(a36);
+  a03=(a03/a36);
+  a12=casadi_sq(a03);
+  a13=(a13+a12);
+  a00=(a00+a13);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=1.;
+  a13=-2.;
+  a03=(a03/a36);
+  a12=(a40*a03);
+  a24=(a24-a12);
+  a24=(a24/a28);
+  a12=(a31*a24);
+  a14=(a14-a12);
+  a12=(a39*a03);
+  a14=(a14-a12);
+  a14=(a14/a16);
+  a12=(a21*a14);
+  a01=(a01-a12);
+  a12=(a30*a24);
+  a01=(a01-a12);
+  a12=(a38*a03);
+  a01=(a01-a12);
+  a01=(a01/a04);
+  a01=(a01/a11);
+  a12=(a13*a01);
+  a12=(a12*a22);
+  a14=(a14/a20);
+  a41=(a13*a14);
+  a41=(a41*a32);
+  a12=(a12+a41);
+  a24=(a24/a29);
+  a41=(a13*a24);
+  a42=-5.0000000000000000e-01;
+  a22=(a42*a22);
+  a22=(a41*a22);
+  a12=(a12+a22);
+  a03=(a03/a37);
+  a13=(a13*a03);
+  a32=(a42*a32);
+  a32=(a13*a32);
+  a12=(a12+a32);
+  a00=(a00+a12);
+  a12=2.5000000000000000e-01;
+  a41=casadi_sq(a41);
+  a13=casadi_sq(a13);
+  a41=(a41+a13);
+  a12=(a12*a41);
+  a00=(a00-a12);
+  if (res[1]!=0) res[1][0]=a00;
+  a00=(a02*a01);
+  a12=(a15*a14);
+  a00=(a00+a12);
+  a12=(a23*a24);
+  a00=(a00+a12);
+  a12=(a33*a03);
+  a00=(a00+a12);
+  if (res[2]!=0) res[2][0]=a00;
+  a00=(a05*a01);
+  a12=(a17*a14);
+  a00=(a00+a12);
+  a12=(a25*a24);
+  a00=(a00+a12);
+  a12=(a34*a03);
+  a00=(a00+a12);
+  if (res[2]!=0) res[2][1]=a00;
+  a00=(a07*a01);
+  a12=(a18*a14);
+  a00=(a00+a12);
+  a12=(a26*a24);
+  a00=(a00+a12);
+  a12=(a06*a03);
+  a00=(a00+a12);
+  if (res[2]!=0) res[2][2]=a00;
+  a01=(a09*a01);
+  a14=(a19*a14);
+  a01=(a01+a14);
+  a24=(a27*a24);
+  a01=(a01+a24);
+  a03=(a35*a03);
+  a01=(a01+a03);
+  if (res[2]!=0) res[2][3]=a01;
+  a03=(a02*a08);
+  a24=(a05*a10);
+  a03=(a03+a24);
+  a24=(a42*a08);
+  a24=(a24+a00);
+  a00=(a07*a24);
+  a03=(a03+a00);
+  a42=(a42*a10);
+  a42=(a42+a01);
+  a01=(a09*a42);
+  a03=(a03+a01);
+  a03=(a03/a11);
+  a03=(a03/a04);
+  a01=(a21*a03);
+  a00=(a15*a08);
+  a14=(a17*a10);
+  a00=(a00+a14);
+  a14=(a18*a24);
+  a00=(a00+a14);
+  a14=(a19*a42);
+  a00=(a00+a14);
+  a00=(a00/a20);
+  a01=(a01-a00);
+  a01=(a01/a16);
+  a00=(a30*a03);
+  a14=(a23*a08);
+  a12=(a25*a10);
+  a14=(a14+a12);
+  a12=(a26*a24);
+  a14=(a14+a12);
+  a12=(a27*a42);
+  a14=(a14+a12);
+  a14=(a14/a29);
+  a00=(a00-a14);
+  a14=(a31*a01);
+  a00=(a00-a14);
+  a00=(a00/a28);
+  a14=(a38*a03);
+  a08=(a33*a08);
+  a10=(a34*a10);
+  a08=(a08+a10);
+  a24=(a06*a24);
+  a08=(a08+a24);
+  a42=(a35*a42);
+  a08=(a08+a42);
+  a08=(a08/a37);
+  a14=(a14-a08);
+  a08=(a39*a01);
+  a14=(a14-a08);
+  a08=(a40*a00);
+  a14=(a14-a08);
+  a14=(a14/a36);
+  a36=(a14/a36);
+  a40=(a40*a36);
+  a40=(a00-a40);
+  a40=(a40/a28);
+  a31=(a31*a40);
+  a31=(a01-a31);
+  a39=(a39*a36);
+  a31=(a31-a39);
+  a31=(a31/a16);
+  a20=(a31/a20);
+  a15=(a15*a20);
+  a21=(a21*a31);
+  a21=(a03+a21);
+  a30=(a30*a40);
+  a21=(a21+a30);
+  a38=(a38*a36);
+  a21=(a21+a38);
+  a21=(a21/a04);
+  a21=(a21/a11);
+  a02=(a02*a21);
+  a15=(a15-a02);
+  a40=(a40/a29);
+  a23=(a23*a40);
+  a15=(a15+a23);
+  a36=(a36/a37);
+  a33=(a33*a36);
+  a15=(a15+a33);
+  if (res[3]!=0) res[3][0]=a15;
+  a17=(a17*a20);
+  a05=(a05*a21);
+  a17=(a17-a05);
+  a25=(a25*a40);
+  a17=(a17+a25);
+  a34=(a34*a36);
+  a17=(a17+a34);
+  if (res[3]!=0) res[3][1]=a17;
+  a18=(a18*a20);
+  a07=(a07*a21);
+  a18=(a18-a07);
+  a26=(a26*a40);
+  a18=(a18+a26);
+  a06=(a06*a36);
+  a18=(a18+a06);
+  if (res[3]!=0) res[3][2]=a18;
+  a19=(a19*a20);
+  a09=(a09*a21);
+  a19=(a19-a09);
+  a27=(a27*a40);
+  a19=(a19+a27);
+  a35=(a35*a36);
+  a19=(a19+a35);
+  if (res[3]!=0) res[3][3]=a19;
+  a03=casadi_sq(a03);
+  a01=casadi_sq(a01);
+  a03=(a03+a01);
+  a00=casadi_sq(a00);
+  a03=(a03+a00);
+  a14=casadi_sq(a14);
+  a03=(a03+a14);
+  if (res[4]!=0) res[4][0]=a03;
+  return 0;
+}
+
+/* fixed_probe:(x0[4],target[4],tf)->(cost,dcost,p0[4],p1[4],gamma) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+3, *rr, *w00=w+106, *w01=w+110, w02, w03, w04, w05, *w07=w+114, w08, *w09=w+166, *w10=w+218;
-  casadi_real *w11=w+270, *w12=w+322, *w13=w+374, *w14=w+426, *w15=w+442, *w16=w+458, *w17=w+474;
+  casadi_real **res1=res+5, *rr, *w00=w+106, *w01=w+110, w02, w03, w04, w05, *w07=w+114, w08, *w09=w+166, *w10=w+218;
+  casadi_real *w11=w+270, *w12=w+322, *w13=w+374, *w14=w+426, *w15=w+442, *w16=w+458, *w17=w+474, *w18=w+478, *w19=w+482;
   const casadi_real **arg1=arg+3, *cr, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   casadi_copy(arg[0], 4, w00);
@@ -5249,7 +5574,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=w16;
   res1[3]=w17;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  /* #66: {@3, NULL, NULL, NULL, NULL, @4, @5} = fixed_sx(@0, @1, @2, @14, @15, @16, @17) */
+  /* #66: {@3, @4, @18, @19, @5} = fixed_probe_sx(@0, @1, @2, @14, @15, @16, @17) */
   arg1[0]=w00;
   arg1[1]=w01;
   arg1[2]=(&w02);
@@ -5258,19 +5583,21 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=w16;
   arg1[6]=w17;
   res1[0]=(&w03);
-  res1[1]=0;
-  res1[2]=0;
-  res1[3]=0;
-  res1[4]=0;
-  res1[5]=(&w04);
-  res1[6]=(&w05);
-  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  res1[1]=(&w04);
+  res1[2]=w18;
+  res1[3]=w19;
+  res1[4]=(&w05);
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #67: output[0][0] = @3 */
   if (res[0]) res[0][0] = w03;
   /* #68: output[1][0] = @4 */
   if (res[1]) res[1][0] = w04;
-  /* #69: output[2][0] = @5 */
-  if (res[2]) res[2][0] = w05;
+  /* #69: output[2][0] = @18 */
+  casadi_copy(w18, 4, res[2]);
+  /* #70: output[3][0] = @19 */
+  casadi_copy(w19, 4, res[3]);
+  /* #71: output[4][0] = @5 */
+  if (res[4]) res[4][0] = w05;
   return 0;
 }
 
@@ -5293,7 +5620,7 @@ CASADI_SYMBOL_EXPORT void fixed_probe_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int fixed_probe_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int fixed_probe_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int fixed_probe_n_out(void) { return 5;}
 
 CASADI_SYMBOL_EXPORT casadi_real fixed_probe_default_in(casadi_int i) {
   switch (i) {
@@ -5314,7 +5641,9 @@ CASADI_SYMBOL_EXPORT const char* fixed_probe_name_out(casadi_int i) {
   switch (i) {
     case 0: return "cost";
     case 1: return "dcost";
-    case 2: return "curv";
+    case 2: return "p0";
+    case 3: return "p1";
+    case 4: return "gamma";
     default: return 0;
   }
 }
@@ -5332,7 +5661,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* fixed_probe_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s1;
-    case 2: return casadi_s1;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
     default: return 0;
   }
 }
@@ -5341,7 +5672,7 @@ CASADI_SYMBOL_EXPORT int fixed_probe_work(casadi_int *sz_arg, casadi_int* sz_res
   if (sz_arg) *sz_arg = 10;
   if (sz_res) *sz_res = 10;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 478;
+  if (sz_w) *sz_w = 486;
   return 0;
 }
 
@@ -5349,15 +5680,358 @@ CASADI_SYMBOL_EXPORT int fixed_probe_work_bytes(casadi_int *sz_arg, casadi_int* 
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 10*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 478*sizeof(casadi_real);
+  if (sz_w) *sz_w = 486*sizeof(casadi_real);
   return 0;
 }
 
-/* pff_probe:(x0[4],target[2],tf)->(cost,dcost,curv) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* pff_probe_sx:(i0[4],i1[2],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2[4],o3[4],o4) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49;
+  a00=arg[2]? arg[2][0] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=arg[3]? arg[3][0] : 0;
+  a03=arg[0]? arg[0][0] : 0;
+  a04=(a02*a03);
+  a05=arg[3]? arg[3][4] : 0;
+  a06=arg[0]? arg[0][1] : 0;
+  a07=(a05*a06);
+  a04=(a04+a07);
+  a07=arg[3]? arg[3][8] : 0;
+  a08=arg[0]? arg[0][2] : 0;
+  a09=(a07*a08);
+  a04=(a04+a09);
+  a09=arg[3]? arg[3][12] : 0;
+  a10=arg[0]? arg[0][3] : 0;
+  a11=(a09*a10);
+  a04=(a04+a11);
+  a11=arg[6]? arg[6][0] : 0;
+  a04=(a04+a11);
+  a01=(a01-a04);
+  a04=arg[5]? arg[5][0] : 0;
+  a11=sqrt(a04);
+  a01=(a01/a11);
+  a04=(a04/a11);
+  a04=(a04/a11);
+  a12=1.0000000000000000e-300;
+  a04=casadi_fmax(a04,a12);
+  a04=sqrt(a04);
+  a01=(a01/a04);
+  a13=casadi_sq(a01);
+  a14=arg[1]? arg[1][1] : 0;
+  a15=arg[3]? arg[3][1] : 0;
+  a16=(a15*a03);
+  a17=arg[3]? arg[3][5] : 0;
+  a18=(a17*a06);
+  a16=(a16+a18);
+  a18=arg[3]? arg[3][9] : 0;
+  a19=(a18*a08);
+  a16=(a16+a19);
+  a19=arg[3]? arg[3][13] : 0;
+  a20=(a19*a10);
+  a16=(a16+a20);
+  a20=arg[6]? arg[6][1] : 0;
+  a16=(a16+a20);
+  a14=(a14-a16);
+  a16=arg[5]? arg[5][5] : 0;
+  a20=sqrt(a16);
+  a14=(a14/a20);
+  a21=arg[5]? arg[5][1] : 0;
+  a21=(a21/a20);
+  a21=(a21/a11);
+  a21=(a21/a04);
+  a22=(a21*a01);
+  a14=(a14-a22);
+  a16=(a16/a20);
+  a16=(a16/a20);
+  a22=casadi_sq(a21);
+  a16=(a16-a22);
+  a16=casadi_fmax(a16,a12);
+  a16=sqrt(a16);
+  a14=(a14/a16);
+  a22=casadi_sq(a14);
+  a13=(a13+a22);
+  a22=arg[5]? arg[5][10] : 0;
+  a23=sqrt(a22);
+  a24=(1./a23);
+  a22=(a22/a23);
+  a22=(a22/a23);
+  a25=arg[5]? arg[5][2] : 0;
+  a25=(a25/a23);
+  a25=(a25/a11);
+  a25=(a25/a04);
+  a26=casadi_sq(a25);
+  a22=(a22-a26);
+  a26=arg[5]? arg[5][6] : 0;
+  a26=(a26/a23);
+  a26=(a26/a20);
+  a27=(a25*a21);
+  a26=(a26-a27);
+  a26=(a26/a16);
+  a27=casadi_sq(a26);
+  a22=(a22-a27);
+  a22=casadi_fmax(a22,a12);
+  a22=sqrt(a22);
+  a24=(a24/a22);
+  a27=arg[3]? arg[3][2] : 0;
+  a28=(a27*a03);
+  a29=arg[3]? arg[3][6] : 0;
+  a30=(a29*a06);
+  a28=(a28+a30);
+  a30=arg[3]? arg[3][10] : 0;
+  a31=(a30*a08);
+  a28=(a28+a31);
+  a31=arg[3]? arg[3][14] : 0;
+  a32=(a31*a10);
+  a28=(a28+a32);
+  a32=arg[6]? arg[6][2] : 0;
+  a28=(a28+a32);
+  a28=(a28/a23);
+  a32=(a25*a01);
+  a28=(a28+a32);
+  a32=(a26*a14);
+  a28=(a28+a32);
+  a28=(a28/a22);
+  a32=(a24*a28);
+  a33=arg[5]? arg[5][11] : 0;
+  a34=arg[5]? arg[5][15] : 0;
+  a35=sqrt(a34);
+  a33=(a33/a35);
+  a33=(a33/a23);
+  a36=arg[5]? arg[5][3] : 0;
+  a36=(a36/a35);
+  a36=(a36/a11);
+  a36=(a36/a04);
+  a37=(a36*a25);
+  a33=(a33-a37);
+  a37=arg[5]? arg[5][7] : 0;
+  a37=(a37/a35);
+  a37=(a37/a20);
+  a38=(a36*a21);
+  a37=(a37-a38);
+  a37=(a37/a16);
+  a38=(a37*a26);
+  a33=(a33-a38);
+  a33=(a33/a22);
+  a38=(a33*a24);
+  a34=(a34/a35);
+  a34=(a34/a35);
+  a39=casadi_sq(a36);
+  a34=(a34-a39);
+  a39=casadi_sq(a37);
+  a34=(a34-a39);
+  a39=casadi_sq(a33);
+  a34=(a34-a39);
+  a34=casadi_fmax(a34,a12);
+  a34=sqrt(a34);
+  a38=(a38/a34);
+  a39=(a33*a28);
+  a40=arg[3]? arg[3][3] : 0;
+  a03=(a40*a03);
+  a41=arg[3]? arg[3][7] : 0;
+  a06=(a41*a06);
+  a03=(a03+a06);
+  a06=arg[3]? arg[3][11] : 0;
+  a42=(a06*a08);
+  a03=(a03+a42);
+  a42=arg[3]? arg[3][15] : 0;
+  a43=(a42*a10);
+  a03=(a03+a43);
+  a43=arg[6]? arg[6][3] : 0;
+  a03=(a03+a43);
+  a03=(a03/a35);
+  a43=(a36*a01);
+  a03=(a03+a43);
+  a43=(a37*a14);
+  a03=(a03+a43);
+  a39=(a39-a03);
+  a39=(a39/a34);
+  a03=(a38*a39);
+  a32=(a32+a03);
+  a03=casadi_sq(a24);
+  a43=casadi_sq(a38);
+  a03=(a03+a43);
+  a43=sqrt(a03);
+  a32=(a32/a43);
+  a03=(a03/a43);
+  a03=(a03/a43);
+  a03=casadi_fmax(a03,a12);
+  a03=sqrt(a03);
+  a32=(a32/a03);
+  a44=(1./a35);
+  a44=(a44/a34);
+  a45=(a44*a38);
+  a46=casadi_fabs(a44);
+  a45=(a45/a46);
+  a45=(a45/a43);
+  a45=(a45/a03);
+  a47=(a45*a32);
+  a48=(a44*a39);
+  a48=(a48/a46);
+  a47=(a47-a48);
+  a48=casadi_sq(a44);
+  a48=(a48/a46);
+  a48=(a48/a46);
+  a49=casadi_sq(a45);
+  a48=(a48-a49);
+  a48=casadi_fmax(a48,a12);
+  a48=sqrt(a48);
+  a47=(a47/a48);
+  a47=(a47/a48);
+  a45=(a45*a47);
+  a32=(a32+a45);
+  a32=(a32/a03);
+  a32=(a32/a43);
+  a24=(a24*a32);
+  a24=(a24-a28);
+  a28=casadi_sq(a24);
+  a13=(a13+a28);
+  a47=(a47/a46);
+  a44=(a44*a47);
+  a38=(a38*a32);
+  a44=(a44-a38);
+  a39=(a39+a44);
+  a44=casadi_sq(a39);
+  a13=(a13+a44);
+  a00=(a00+a13);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=1.;
+  a13=-2.;
+  a39=(a39/a34);
+  a33=(a33*a39);
+  a24=(a24-a33);
+  a24=(a24/a22);
+  a26=(a26*a24);
+  a14=(a14-a26);
+  a37=(a37*a39);
+  a14=(a14-a37);
+  a14=(a14/a16);
+  a37=(a21*a14);
+  a01=(a01-a37);
+  a25=(a25*a24);
+  a01=(a01-a25);
+  a36=(a36*a39);
+  a01=(a01-a36);
+  a01=(a01/a04);
+  a01=(a01/a11);
+  a36=(a13*a01);
+  a36=(a36*a32);
+  a14=(a14/a20);
+  a25=(a13*a14);
+  a25=(a25*a47);
+  a36=(a36+a25);
+  a24=(a24/a23);
+  a23=(a13*a24);
+  a25=-5.0000000000000000e-01;
+  a32=(a25*a32);
+  a32=(a23*a32);
+  a36=(a36+a32);
+  a39=(a39/a35);
+  a13=(a13*a39);
+  a47=(a25*a47);
+  a47=(a13*a47);
+  a36=(a36+a47);
+  a00=(a00+a36);
+  a36=2.5000000000000000e-01;
+  a23=casadi_sq(a23);
+  a13=casadi_sq(a13);
+  a23=(a23+a13);
+  a36=(a36*a23);
+  a00=(a00-a36);
+  if (res[1]!=0) res[1][0]=a00;
+  a00=(a02*a01);
+  a36=(a15*a14);
+  a00=(a00+a36);
+  a27=(a27*a24);
+  a00=(a00+a27);
+  a40=(a40*a39);
+  a00=(a00+a40);
+  if (res[2]!=0) res[2][0]=a00;
+  a00=(a05*a01);
+  a40=(a17*a14);
+  a00=(a00+a40);
+  a29=(a29*a24);
+  a00=(a00+a29);
+  a41=(a41*a39);
+  a00=(a00+a41);
+  if (res[2]!=0) res[2][1]=a00;
+  a00=(a07*a01);
+  a41=(a18*a14);
+  a00=(a00+a41);
+  a30=(a30*a24);
+  a00=(a00+a30);
+  a06=(a06*a39);
+  a00=(a00+a06);
+  if (res[2]!=0) res[2][2]=a00;
+  a01=(a09*a01);
+  a14=(a19*a14);
+  a01=(a01+a14);
+  a31=(a31*a24);
+  a01=(a01+a31);
+  a42=(a42*a39);
+  a01=(a01+a42);
+  if (res[2]!=0) res[2][3]=a01;
+  a42=(a02*a08);
+  a39=(a05*a10);
+  a42=(a42+a39);
+  a39=(a25*a08);
+  a39=(a39+a00);
+  a00=(a07*a39);
+  a42=(a42+a00);
+  a25=(a25*a10);
+  a25=(a25+a01);
+  a01=(a09*a25);
+  a42=(a42+a01);
+  a42=(a42/a11);
+  a42=(a42/a04);
+  a01=(a21*a42);
+  a08=(a15*a08);
+  a10=(a17*a10);
+  a08=(a08+a10);
+  a39=(a18*a39);
+  a08=(a08+a39);
+  a25=(a19*a25);
+  a08=(a08+a25);
+  a08=(a08/a20);
+  a01=(a01-a08);
+  a01=(a01/a16);
+  a16=(a01/a16);
+  a20=(a16/a20);
+  a15=(a15*a20);
+  a21=(a21*a16);
+  a21=(a42+a21);
+  a21=(a21/a04);
+  a21=(a21/a11);
+  a02=(a02*a21);
+  a15=(a15-a02);
+  if (res[3]!=0) res[3][0]=a15;
+  a17=(a17*a20);
+  a05=(a05*a21);
+  a17=(a17-a05);
+  if (res[3]!=0) res[3][1]=a17;
+  a18=(a18*a20);
+  a07=(a07*a21);
+  a18=(a18-a07);
+  if (res[3]!=0) res[3][2]=a18;
+  a19=(a19*a20);
+  a09=(a09*a21);
+  a19=(a19-a09);
+  if (res[3]!=0) res[3][3]=a19;
+  a42=casadi_sq(a42);
+  a01=casadi_sq(a01);
+  a42=(a42+a01);
+  if (res[4]!=0) res[4][0]=a42;
+  return 0;
+}
+
+/* pff_probe:(x0[4],target[2],tf)->(cost,dcost,p0[4],p1[4],gamma) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+3, *rr, *w00=w+106, *w01=w+110, w02, w03, w04, w05, *w07=w+112, w08, *w09=w+164, *w10=w+216;
-  casadi_real *w11=w+268, *w12=w+320, *w13=w+372, *w14=w+424, *w15=w+440, *w16=w+456, *w17=w+472;
+  casadi_real **res1=res+5, *rr, *w00=w+106, *w01=w+110, w02, w03, w04, w05, *w07=w+112, w08, *w09=w+164, *w10=w+216;
+  casadi_real *w11=w+268, *w12=w+320, *w13=w+372, *w14=w+424, *w15=w+440, *w16=w+456, *w17=w+472, *w18=w+476, *w19=w+480;
   const casadi_real **arg1=arg+3, *cr, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   casadi_copy(arg[0], 4, w00);
@@ -5501,7 +6175,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=w16;
   res1[3]=w17;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  /* #66: {@3, NULL, NULL, NULL, NULL, @4, @5} = pff_sx(@0, @1, @2, @14, @15, @16, @17) */
+  /* #66: {@3, @4, @18, @19, @5} = pff_probe_sx(@0, @1, @2, @14, @15, @16, @17) */
   arg1[0]=w00;
   arg1[1]=w01;
   arg1[2]=(&w02);
@@ -5510,24 +6184,26 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=w16;
   arg1[6]=w17;
   res1[0]=(&w03);
-  res1[1]=0;
-  res1[2]=0;
-  res1[3]=0;
-  res1[4]=0;
-  res1[5]=(&w04);
-  res1[6]=(&w05);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  res1[1]=(&w04);
+  res1[2]=w18;
+  res1[3]=w19;
+  res1[4]=(&w05);
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #67: output[0][0] = @3 */
   if (res[0]) res[0][0] = w03;
   /* #68: output[1][0] = @4 */
   if (res[1]) res[1][0] = w04;
-  /* #69: output[2][0] = @5 */
-  if (res[2]) res[2][0] = w05;
+  /* #69: output[2][0] = @18 */
+  casadi_copy(w18, 4, res[2]);
+  /* #70: output[3][0] = @19 */
+  casadi_copy(w19, 4, res[3]);
+  /* #71: output[4][0] = @5 */
+  if (res[4]) res[4][0] = w05;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int pff_probe(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int pff_probe_checkout(void) {
@@ -5545,7 +6221,7 @@ CASADI_SYMBOL_EXPORT void pff_probe_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int pff_probe_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int pff_probe_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int pff_probe_n_out(void) { return 5;}
 
 CASADI_SYMBOL_EXPORT casadi_real pff_probe_default_in(casadi_int i) {
   switch (i) {
@@ -5566,7 +6242,9 @@ CASADI_SYMBOL_EXPORT const char* pff_probe_name_out(casadi_int i) {
   switch (i) {
     case 0: return "cost";
     case 1: return "dcost";
-    case 2: return "curv";
+    case 2: return "p0";
+    case 3: return "p1";
+    case 4: return "gamma";
     default: return 0;
   }
 }
@@ -5584,7 +6262,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* pff_probe_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s1;
-    case 2: return casadi_s1;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
     default: return 0;
   }
 }
@@ -5593,7 +6273,7 @@ CASADI_SYMBOL_EXPORT int pff_probe_work(casadi_int *sz_arg, casadi_int* sz_res, 
   if (sz_arg) *sz_arg = 10;
   if (sz_res) *sz_res = 10;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 476;
+  if (sz_w) *sz_w = 484;
   return 0;
 }
 
@@ -5601,18 +6281,18 @@ CASADI_SYMBOL_EXPORT int pff_probe_work_bytes(casadi_int *sz_arg, casadi_int* sz
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 10*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 476*sizeof(casadi_real);
+  if (sz_w) *sz_w = 484*sizeof(casadi_real);
   return 0;
 }
 
 
 /* kinorrt batch loops: evaluate K candidates, inputs/outputs contiguous per candidate. Static work arrays: not reentrant. */
 CASADI_SYMBOL_EXPORT int kr_batch_fixed_cost(casadi_int K, const casadi_real** in, casadi_real** out) {
-  const casadi_real* arg[11]; casadi_real* res[14];
+  const casadi_real* arg[11]; casadi_real* res[13];
   static casadi_int iw[1]; static casadi_real w[2156];
   casadi_int k; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
-  for (i = 0; i < 14; ++i) res[i] = 0;
+  for (i = 0; i < 13; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
     arg[0] = in[0] + k * 4;
     arg[1] = in[1] + k * 4;
@@ -5629,11 +6309,11 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_cost(casadi_int K, const casadi_real** i
 }
 
 CASADI_SYMBOL_EXPORT int kr_batch_pff_cost(casadi_int K, const casadi_real** in, casadi_real** out) {
-  const casadi_real* arg[11]; casadi_real* res[14];
+  const casadi_real* arg[11]; casadi_real* res[13];
   static casadi_int iw[1]; static casadi_real w[2154];
   casadi_int k; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
-  for (i = 0; i < 14; ++i) res[i] = 0;
+  for (i = 0; i < 13; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
     arg[0] = in[0] + k * 4;
     arg[1] = in[1] + k * 2;
@@ -5669,7 +6349,7 @@ CASADI_SYMBOL_EXPORT int kr_batch_traj(casadi_int K, const casadi_real** in, cas
 
 CASADI_SYMBOL_EXPORT int kr_batch_fixed_probe(casadi_int K, const casadi_real** in, casadi_real** out) {
   const casadi_real* arg[11]; casadi_real* res[11];
-  static casadi_int iw[1]; static casadi_real w[2148];
+  static casadi_int iw[1]; static casadi_real w[2156];
   casadi_int k; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
   for (i = 0; i < 11; ++i) res[i] = 0;
@@ -5679,7 +6359,9 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_probe(casadi_int K, const casadi_real** 
     arg[2] = in[2] + k * 1;
     res[0] = out[0] + k * 1;
     res[1] = out[1] + k * 1;
-    res[2] = out[2] + k * 1;
+    res[2] = out[2] + k * 4;
+    res[3] = out[3] + k * 4;
+    res[4] = out[4] + k * 1;
     if (fixed_probe(arg, res, iw, w, 0)) return 1;
   }
   return 0;
@@ -5687,7 +6369,7 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_probe(casadi_int K, const casadi_real** 
 
 CASADI_SYMBOL_EXPORT int kr_batch_pff_probe(casadi_int K, const casadi_real** in, casadi_real** out) {
   const casadi_real* arg[11]; casadi_real* res[11];
-  static casadi_int iw[1]; static casadi_real w[2146];
+  static casadi_int iw[1]; static casadi_real w[2154];
   casadi_int k; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
   for (i = 0; i < 11; ++i) res[i] = 0;
@@ -5697,98 +6379,234 @@ CASADI_SYMBOL_EXPORT int kr_batch_pff_probe(casadi_int K, const casadi_real** in
     arg[2] = in[2] + k * 1;
     res[0] = out[0] + k * 1;
     res[1] = out[1] + k * 1;
-    res[2] = out[2] + k * 1;
+    res[2] = out[2] + k * 4;
+    res[3] = out[3] + k * 4;
+    res[4] = out[4] + k * 1;
     if (pff_probe(arg, res, iw, w, 0)) return 1;
   }
   return 0;
 }
 
-/* kinorrt walk of fixed: see codegen/walk.py (same loop as kinorrt/steering/walk.py). */
+/* kinorrt certified walk of fixed: see codegen/walk.py (same algorithm as
+   kinorrt/steering/walk.py). */
 static casadi_int kr_fixed_iw[1];
 static casadi_real kr_fixed_w[2156];
+static const casadi_real kr_fixed_ntab[72] = {1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.165231003306629, 1.2190450838164828, 1.333923885036534, 1.5946629547316342, 2.3528875789825894, 4.7790001750399576, 15.959522258656225, 131.3413575078041, 7250.685172744445, 21489107.921906445, 188655342991401.3, 1.4952347356269105e+28, 9.392688367918275e+55, 7.195255240657493e+111, 1.0875107827495803e+223, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL};
+
+typedef struct { casadi_real b, J, g, r1, n0, n1, n2, gam, m0, m1; } kr_fixed_anchor;
+typedef struct { casadi_real lo, hi, tl, gl, tr, gr; } kr_fixed_cell;
 
 static void kr_fixed_probe(const casadi_real* x0, const casadi_real* xt, casadi_real t,
-                         casadi_real* c, casadi_real* g, casadi_real* K) {
+                         casadi_real* J, casadi_real* g, casadi_real* p0, casadi_real* p1,
+                         casadi_real* gam) {
   const casadi_real* arg[11]; casadi_real* res[11]; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
   for (i = 0; i < 11; ++i) res[i] = 0;
-  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = c; res[1] = g; res[2] = K;
-  if (fixed_probe(arg, res, kr_fixed_iw, kr_fixed_w, 0)) { *c = HUGE_VAL; *g = 0; *K = 0; }
-  if (!(*c == *c)) *c = HUGE_VAL;
+  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = J; res[1] = g; res[2] = p0; res[3] = p1;
+  res[4] = gam;
+  if (fixed_probe(arg, res, kr_fixed_iw, kr_fixed_w, 0)) { *J = HUGE_VAL; *g = 0; }
+  if (!(*J == *J)) *J = HUGE_VAL;
 }
 
-static casadi_real kr_fixed_cost_at(const casadi_real* x0, const casadi_real* xt, casadi_real t) {
-  casadi_real c, g, K;
-  kr_fixed_probe(x0, xt, t, &c, &g, &K);
-  return c;
+static casadi_real kr_fixed_norm(const casadi_real* v) {
+  casadi_real s = 0; int i;
+  for (i = 0; i < 4; ++i) s += v[i] * v[i];
+  return sqrt(s);
+}
+
+static int kr_fixed_level(casadi_real h) {
+  int e, k; casadi_real m;
+  if (!(h > 0)) return 0;
+  m = frexp(h, &e);
+  k = (m == 0.5 ? e - 1 : e) - (-40);
+  if (k < 0) k = 0;
+  if (k > 71) k = 71;
+  return k;
+}
+
+static casadi_real kr_fixed_cubic(casadi_real a0, casadi_real a1, casadi_real a2, casadi_real a3,
+                                casadi_real x) {
+  return a0 + x * (a1 + x * (a2 - x * a3));
+}
+
+/* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
+static casadi_real kr_fixed_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
+                                      casadi_real a3, casadi_real h) {
+  casadi_real ends[3], lo = 0, hi, mid, x, disc, r; int ne = 0, i, j;
+  if (a3 > 0) {
+    disc = a2 * a2 + 3.0 * a3 * a1;
+    if (disc > 0) {
+      r = sqrt(disc);
+      x = (a2 - r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+      x = (a2 + r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+    }
+  } else if (a2 != 0) {
+    x = -a1 / (2.0 * a2); if (0 < x && x < h) ends[ne++] = x;
+  }
+  ends[ne++] = h;
+  for (i = 0; i < ne; ++i) {
+    if (!(kr_fixed_cubic(a0, a1, a2, a3, ends[i]) > 0)) {
+      hi = ends[i];
+      for (j = 0; j < 16; ++j) {
+        mid = 0.5 * (lo + hi);
+        if (kr_fixed_cubic(a0, a1, a2, a3, mid) > 0) lo = mid; else hi = mid;
+      }
+      return lo;
+    }
+    lo = ends[i];
+  }
+  return h;
+}
+
+static casadi_real kr_fixed_reach(const kr_fixed_anchor* a, int side, casadi_real need,
+                                casadi_real thr, casadi_real nv0) {
+  const casadi_real brb = 1.000001;
+  casadi_real a0, best = 0, h, N, M, r, slope, rl, Mz, a3, r2;
+  int k, first = 1;
+  if (!(need > 0)) return 0;
+  a0 = a->J - thr;
+  if (!(a0 > 0 && isfinite(a->J) && isfinite(a->g) && isfinite(a->r1))) return 0;
+  for (k = kr_fixed_level(need); k >= 0;
+       k = best > 0 && kr_fixed_level(best) + 1 < k - 1 ? kr_fixed_level(best) + 1 : k - 1) {
+    h = ldexp(1.0, k + (-40));
+    if (h > need) h = need;
+    if (!first && h <= best) break;
+    first = 0;
+    N = kr_fixed_ntab[k];
+    if (isfinite(N)) {
+      M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
+      r = kr_fixed_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
+      Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
+      a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
+      r2 = kr_fixed_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
+      if (r2 > r) r = r2;
+      if (side < 0) slope = 1.0 + 2.0 * N * a->n0 * nv0;
+      else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
+      rl = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
+      if (rl > r) r = rl;
+      if (r > best) best = r;
+      if (r >= need) return need;
+    }
+  }
+  return best;
+}
+
+typedef struct {
+  const casadi_real *x0, *xt; casadi_real v0[4], nv0, best, bt, bg; long long probes;
+  kr_fixed_cell stack[512]; int top;
+} kr_fixed_state;
+
+static void kr_fixed_anchor_at(kr_fixed_state* s, casadi_real t, kr_fixed_anchor* a) {
+  casadi_real p0[4], p1[4], Ap[4], A2p[4], Bp[4], Ap1[4], dot = 0; int i;
+  kr_fixed_probe(s->x0, s->xt, t, &a->J, &a->g, p0, p1, &a->gam);
+  ++s->probes;
+  if (a->J < s->best) { s->best = a->J; s->bt = t; s->bg = a->g; }
+  Ap[0] = 0;
+  Ap[1] = 0;
+  Ap[2] = 1.0 * p0[0] + -0.5 * p0[2];
+  Ap[3] = 1.0 * p0[1] + -0.5 * p0[3];
+  A2p[0] = 0;
+  A2p[1] = 0;
+  A2p[2] = 1.0 * Ap[0] + -0.5 * Ap[2];
+  A2p[3] = 1.0 * Ap[1] + -0.5 * Ap[3];
+  Bp[0] = 0;
+  Bp[1] = 0;
+  Bp[2] = 1.0 * p0[2];
+  Bp[3] = 1.0 * p0[3];
+  Ap1[0] = 0;
+  Ap1[1] = 0;
+  Ap1[2] = 1.0 * p1[0] + -0.5 * p1[2];
+  Ap1[3] = 1.0 * p1[1] + -0.5 * p1[3];
+  for (i = 0; i < 4; ++i) dot += Ap[i] * (s->v0[i] + Bp[i]);
+  a->b = t; a->r1 = -2.0 * dot;
+  a->n0 = kr_fixed_norm(p0); a->n1 = kr_fixed_norm(Ap); a->n2 = kr_fixed_norm(A2p);
+  a->m0 = kr_fixed_norm(p1); a->m1 = kr_fixed_norm(Ap1);
+}
+
+static void kr_fixed_split(kr_fixed_state* s, const kr_fixed_anchor* a, casadi_real lo,
+                         casadi_real hi, casadi_real tl, casadi_real gl, casadi_real tr,
+                         casadi_real gr) {
+  casadi_real thr = s->best * (1.0 - 1e-08);
+  casadi_real rl, rr;
+  kr_fixed_cell L, R;
+  int hasl, hasr;
+  if (isfinite(a->J) && isfinite(a->g) && isfinite(a->r1) && isfinite(a->n0) && isfinite(a->n1)
+      && isfinite(a->n2) && isfinite(a->gam) && isfinite(a->m0) && isfinite(a->m1)) {
+    rl = kr_fixed_reach(a, -1, a->b - lo, thr, s->nv0);
+    rr = kr_fixed_reach(a, 1, hi - a->b, thr, s->nv0);
+  } else {                 /* not evaluable here: nor below (see the module docstring) */
+    rl = a->b - lo; rr = 0;
+  }
+  L.lo = lo; L.hi = a->b - rl; L.tl = tl; L.gl = gl; L.tr = a->b; L.gr = a->g;
+  R.lo = a->b + rr; R.hi = hi; R.tl = a->b; R.gl = a->g; R.tr = tr; R.gr = gr;
+  hasl = a->b - rl > lo; hasr = a->b + rr < hi;
+  /* the left part is searched first (pushed last): J(t) >= t favours early minima */
+  if (hasr && s->top < 512) s->stack[s->top++] = R;
+  if (hasl && s->top < 512) s->stack[s->top++] = L;
 }
 
 static casadi_real kr_fixed_walk(const casadi_real* x0, const casadi_real* xt) {
-  static const casadi_real grid[] = {0.0001, 0.001, 0.01, 0.1, 1.0, 10.0, 100.0, 1000.0, 10000.0, 100000.0, 1000000.0};
-  const casadi_real cap = 5586812.927999999, hmax = 5592405.333333333;
-  casadi_real best = HUGE_VAL, bt = 1, t, c, g, K, tn, cn, gn, Kn, tend, d, f, ts[2];
-  long long steps = 0; int i, j;
-  for (i = 0; i < (int)(sizeof(grid) / sizeof(grid[0])); ++i) {
-    t = grid[i] < cap ? grid[i] : cap;
-    c = kr_fixed_cost_at(x0, xt, t);
-    if (c < best) { best = c; bt = t; }
+  static kr_fixed_state st;
+  kr_fixed_state* s = &st;
+  const casadi_real cap = 5586812.927999999;
+  kr_fixed_anchor a; kr_fixed_cell c;
+  casadi_real b, w, t0 = 1.0;
+  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->bg = 0; s->probes = 0;
+  s->top = 0;
+  {
+    casadi_real* v0 = s->v0;
+  v0[0] = 1.0 * x0[2] + 0.0;
+  v0[1] = 1.0 * x0[3] + 0.0;
+  v0[2] = -0.5 * x0[2] + 0.0;
+  v0[3] = -0.5 * x0[3] + 0.0;
   }
-  for (j = 0; j < 2; ++j) {
-    f = j == 0 ? 3.1622776601683795 : 1.7782794100389228;
-    ts[0] = bt / f; ts[1] = bt * f < cap ? bt * f : cap;
-    for (i = 0; i < 2; ++i) {
-      c = kr_fixed_cost_at(x0, xt, ts[i]);
-      if (c < best) { best = c; bt = ts[i]; }
+  s->nv0 = kr_fixed_norm(s->v0);
+  kr_fixed_anchor_at(s, t0 < cap ? t0 : cap, &a);
+  kr_fixed_split(s, &a, 0.0, s->best < cap ? s->best : cap, 0.0, NAN, HUGE_VAL, NAN);
+  while (s->top > 0 && s->probes < 20000LL && s->top < 512) {
+    c = s->stack[--s->top];
+    if (c.hi > s->best) c.hi = s->best;
+    if (c.hi > cap) c.hi = cap;
+    if (!(c.hi - c.lo > 1e-13 * c.hi)) continue;
+    if (c.lo <= 0 || c.hi > 4.0 * c.lo) {
+      b = c.lo > c.hi * 1e-06 ? c.lo : c.hi * 1e-06;
+      b = sqrt(b * c.hi);
+    } else if (c.gl < 0 && 0 < c.gr) {
+      b = c.tl - c.gl * (c.tr - c.tl) / (c.gr - c.gl);
+      w = c.hi - c.lo;
+      if (b < c.lo + 0.02 * w) b = c.lo + 0.02 * w;
+      if (b > c.hi - 0.02 * w) b = c.hi - 0.02 * w;
+    } else {
+      b = 0.5 * (c.lo + c.hi);
     }
+    kr_fixed_anchor_at(s, b, &a);
+    kr_fixed_split(s, &a, c.lo, c.hi, c.tl, c.gl, c.tr, c.gr);
   }
-  tend = best < cap ? best : cap;
-  t = 1e-09 * tend;
-  kr_fixed_probe(x0, xt, t, &c, &g, &K);
-  if (c < best) { best = c; bt = t; }
-  while (t < tend && steps < 300000LL) {
-    d = 0.25 * t;
-    if (d > hmax) d = hmax;
-    if (K > 0) {
-      casadi_real dk = 0.5 * fabs(g) / K;
-      casadi_real lo = 0.02 * t;
-      if (lo > 1398101.3333333333) lo = 1398101.3333333333;
-      if (dk < lo) dk = lo;
-      if (dk < d) d = dk;
-    }
-    tn = t + d < tend ? t + d : tend;
-    kr_fixed_probe(x0, xt, tn, &cn, &gn, &Kn);
-    if (cn < best) { best = cn; bt = tn; }
-    if (g < 0 && gn >= 0) {
-      {
-        /* Illinois false position on [t, tn] */
-        casadi_real a = t, b = tn, fa = g, fb = gn, x, cx, gx, Kx;
-        int side = 0;
-        for (i = 0; i < 60; ++i) {
-          x = (a * fb - b * fa) / (fb - fa);
-          if (!(x > a && x < b)) x = 0.5 * (a + b);
-          kr_fixed_probe(x0, xt, x, &cx, &gx, &Kx);
-          if (cx < best) { best = cx; bt = x; }
-          if (gx < 0) { a = x; fa = gx; if (side == -1) fb *= 0.5; side = -1; }
-          else { b = x; fb = gx; if (side == 1) fa *= 0.5; side = 1; }
-          if (b - a <= 1e-11 * b) break;
-        }
+  /* polish: secant steps on J' from the best point (each probe is a candidate) */
+  {
+    casadi_real t = s->bt, g = s->bg, t2, g2, tn; int i;
+    if (isfinite(s->best) && isfinite(g) && g != 0) {
+      t2 = t * (1.0 + 1e-7);
+      kr_fixed_anchor_at(s, t2, &a); g2 = a.g;
+      for (i = 0; i < 4; ++i) {
+        if (!(isfinite(g2) && g2 != g)) break;
+        tn = t2 - g2 * (t2 - t) / (g2 - g);
+        if (!(0 < tn && tn < cap && fabs(tn - t2) <= 1e-3 * t2)) break;
+        t = t2; g = g2; t2 = tn;
+        kr_fixed_anchor_at(s, t2, &a); g2 = a.g;
+        if (fabs(t2 - t) <= 1e-13 * t2) break;
       }
     }
-    /* K: the curvature bound at tn, or the observed |dg/dt| of the step if larger */
-    f = fabs(gn - g) / (tn - t);
-    t = tn; c = cn; g = gn; K = Kn > f ? Kn : f;
-    if (best < tend) tend = best;
-    ++steps;
   }
-  return bt;
+  return s->bt;
 }
 
 CASADI_SYMBOL_EXPORT int kr_batch_fixed_opt(casadi_int K, const casadi_real** in, casadi_real** out) {
-  const casadi_real* arg[11]; casadi_real* res[15];
+  const casadi_real* arg[11]; casadi_real* res[14];
   casadi_int k; int i;
   casadi_real t;
   for (i = 0; i < 11; ++i) arg[i] = 0;
-  for (i = 0; i < 15; ++i) res[i] = 0;
+  for (i = 0; i < 14; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
     arg[0] = in[0] + k * 4;
     arg[1] = in[1] + k * 4;
@@ -5807,92 +6625,226 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_opt(casadi_int K, const casadi_real** in
   return 0;
 }
 
-/* kinorrt walk of pff: see codegen/walk.py (same loop as kinorrt/steering/walk.py). */
+/* kinorrt certified walk of pff: see codegen/walk.py (same algorithm as
+   kinorrt/steering/walk.py). */
 static casadi_int kr_pff_iw[1];
 static casadi_real kr_pff_w[2154];
+static const casadi_real kr_pff_ntab[72] = {1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.165231003306629, 1.2190450838164828, 1.333923885036534, 1.5946629547316342, 2.3528875789825894, 4.7790001750399576, 15.959522258656225, 131.3413575078041, 7250.685172744445, 21489107.921906445, 188655342991401.3, 1.4952347356269105e+28, 9.392688367918275e+55, 7.195255240657493e+111, 1.0875107827495803e+223, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL};
+
+typedef struct { casadi_real b, J, g, r1, n0, n1, n2, gam, m0, m1; } kr_pff_anchor;
+typedef struct { casadi_real lo, hi, tl, gl, tr, gr; } kr_pff_cell;
 
 static void kr_pff_probe(const casadi_real* x0, const casadi_real* xt, casadi_real t,
-                         casadi_real* c, casadi_real* g, casadi_real* K) {
+                         casadi_real* J, casadi_real* g, casadi_real* p0, casadi_real* p1,
+                         casadi_real* gam) {
   const casadi_real* arg[11]; casadi_real* res[11]; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
   for (i = 0; i < 11; ++i) res[i] = 0;
-  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = c; res[1] = g; res[2] = K;
-  if (pff_probe(arg, res, kr_pff_iw, kr_pff_w, 0)) { *c = HUGE_VAL; *g = 0; *K = 0; }
-  if (!(*c == *c)) *c = HUGE_VAL;
+  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = J; res[1] = g; res[2] = p0; res[3] = p1;
+  res[4] = gam;
+  if (pff_probe(arg, res, kr_pff_iw, kr_pff_w, 0)) { *J = HUGE_VAL; *g = 0; }
+  if (!(*J == *J)) *J = HUGE_VAL;
 }
 
-static casadi_real kr_pff_cost_at(const casadi_real* x0, const casadi_real* xt, casadi_real t) {
-  casadi_real c, g, K;
-  kr_pff_probe(x0, xt, t, &c, &g, &K);
-  return c;
+static casadi_real kr_pff_norm(const casadi_real* v) {
+  casadi_real s = 0; int i;
+  for (i = 0; i < 4; ++i) s += v[i] * v[i];
+  return sqrt(s);
+}
+
+static int kr_pff_level(casadi_real h) {
+  int e, k; casadi_real m;
+  if (!(h > 0)) return 0;
+  m = frexp(h, &e);
+  k = (m == 0.5 ? e - 1 : e) - (-40);
+  if (k < 0) k = 0;
+  if (k > 71) k = 71;
+  return k;
+}
+
+static casadi_real kr_pff_cubic(casadi_real a0, casadi_real a1, casadi_real a2, casadi_real a3,
+                                casadi_real x) {
+  return a0 + x * (a1 + x * (a2 - x * a3));
+}
+
+/* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
+static casadi_real kr_pff_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
+                                      casadi_real a3, casadi_real h) {
+  casadi_real ends[3], lo = 0, hi, mid, x, disc, r; int ne = 0, i, j;
+  if (a3 > 0) {
+    disc = a2 * a2 + 3.0 * a3 * a1;
+    if (disc > 0) {
+      r = sqrt(disc);
+      x = (a2 - r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+      x = (a2 + r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+    }
+  } else if (a2 != 0) {
+    x = -a1 / (2.0 * a2); if (0 < x && x < h) ends[ne++] = x;
+  }
+  ends[ne++] = h;
+  for (i = 0; i < ne; ++i) {
+    if (!(kr_pff_cubic(a0, a1, a2, a3, ends[i]) > 0)) {
+      hi = ends[i];
+      for (j = 0; j < 16; ++j) {
+        mid = 0.5 * (lo + hi);
+        if (kr_pff_cubic(a0, a1, a2, a3, mid) > 0) lo = mid; else hi = mid;
+      }
+      return lo;
+    }
+    lo = ends[i];
+  }
+  return h;
+}
+
+static casadi_real kr_pff_reach(const kr_pff_anchor* a, int side, casadi_real need,
+                                casadi_real thr, casadi_real nv0) {
+  const casadi_real brb = 1.000001;
+  casadi_real a0, best = 0, h, N, M, r, slope, rl, Mz, a3, r2;
+  int k, first = 1;
+  if (!(need > 0)) return 0;
+  a0 = a->J - thr;
+  if (!(a0 > 0 && isfinite(a->J) && isfinite(a->g) && isfinite(a->r1))) return 0;
+  for (k = kr_pff_level(need); k >= 0;
+       k = best > 0 && kr_pff_level(best) + 1 < k - 1 ? kr_pff_level(best) + 1 : k - 1) {
+    h = ldexp(1.0, k + (-40));
+    if (h > need) h = need;
+    if (!first && h <= best) break;
+    first = 0;
+    N = kr_pff_ntab[k];
+    if (isfinite(N)) {
+      M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
+      r = kr_pff_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
+      Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
+      a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
+      r2 = kr_pff_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
+      if (r2 > r) r = r2;
+      if (side < 0) slope = 1.0 + 2.0 * N * a->n0 * nv0;
+      else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
+      rl = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
+      if (rl > r) r = rl;
+      if (r > best) best = r;
+      if (r >= need) return need;
+    }
+  }
+  return best;
+}
+
+typedef struct {
+  const casadi_real *x0, *xt; casadi_real v0[4], nv0, best, bt, bg; long long probes;
+  kr_pff_cell stack[512]; int top;
+} kr_pff_state;
+
+static void kr_pff_anchor_at(kr_pff_state* s, casadi_real t, kr_pff_anchor* a) {
+  casadi_real p0[4], p1[4], Ap[4], A2p[4], Bp[4], Ap1[4], dot = 0; int i;
+  kr_pff_probe(s->x0, s->xt, t, &a->J, &a->g, p0, p1, &a->gam);
+  ++s->probes;
+  if (a->J < s->best) { s->best = a->J; s->bt = t; s->bg = a->g; }
+  Ap[0] = 0;
+  Ap[1] = 0;
+  Ap[2] = 1.0 * p0[0] + -0.5 * p0[2];
+  Ap[3] = 1.0 * p0[1] + -0.5 * p0[3];
+  A2p[0] = 0;
+  A2p[1] = 0;
+  A2p[2] = 1.0 * Ap[0] + -0.5 * Ap[2];
+  A2p[3] = 1.0 * Ap[1] + -0.5 * Ap[3];
+  Bp[0] = 0;
+  Bp[1] = 0;
+  Bp[2] = 1.0 * p0[2];
+  Bp[3] = 1.0 * p0[3];
+  Ap1[0] = 0;
+  Ap1[1] = 0;
+  Ap1[2] = 1.0 * p1[0] + -0.5 * p1[2];
+  Ap1[3] = 1.0 * p1[1] + -0.5 * p1[3];
+  for (i = 0; i < 4; ++i) dot += Ap[i] * (s->v0[i] + Bp[i]);
+  a->b = t; a->r1 = -2.0 * dot;
+  a->n0 = kr_pff_norm(p0); a->n1 = kr_pff_norm(Ap); a->n2 = kr_pff_norm(A2p);
+  a->m0 = kr_pff_norm(p1); a->m1 = kr_pff_norm(Ap1);
+}
+
+static void kr_pff_split(kr_pff_state* s, const kr_pff_anchor* a, casadi_real lo,
+                         casadi_real hi, casadi_real tl, casadi_real gl, casadi_real tr,
+                         casadi_real gr) {
+  casadi_real thr = s->best * (1.0 - 1e-08);
+  casadi_real rl, rr;
+  kr_pff_cell L, R;
+  int hasl, hasr;
+  if (isfinite(a->J) && isfinite(a->g) && isfinite(a->r1) && isfinite(a->n0) && isfinite(a->n1)
+      && isfinite(a->n2) && isfinite(a->gam) && isfinite(a->m0) && isfinite(a->m1)) {
+    rl = kr_pff_reach(a, -1, a->b - lo, thr, s->nv0);
+    rr = kr_pff_reach(a, 1, hi - a->b, thr, s->nv0);
+  } else {                 /* not evaluable here: nor below (see the module docstring) */
+    rl = a->b - lo; rr = 0;
+  }
+  L.lo = lo; L.hi = a->b - rl; L.tl = tl; L.gl = gl; L.tr = a->b; L.gr = a->g;
+  R.lo = a->b + rr; R.hi = hi; R.tl = a->b; R.gl = a->g; R.tr = tr; R.gr = gr;
+  hasl = a->b - rl > lo; hasr = a->b + rr < hi;
+  /* the left part is searched first (pushed last): J(t) >= t favours early minima */
+  if (hasr && s->top < 512) s->stack[s->top++] = R;
+  if (hasl && s->top < 512) s->stack[s->top++] = L;
 }
 
 static casadi_real kr_pff_walk(const casadi_real* x0, const casadi_real* xt) {
-  static const casadi_real grid[] = {0.0001, 0.001, 0.01, 0.1, 1.0, 10.0, 100.0, 1000.0, 10000.0, 100000.0, 1000000.0};
-  const casadi_real cap = 5586812.927999999, hmax = 5592405.333333333;
-  casadi_real best = HUGE_VAL, bt = 1, t, c, g, K, tn, cn, gn, Kn, tend, d, f, ts[2];
-  long long steps = 0; int i, j;
-  for (i = 0; i < (int)(sizeof(grid) / sizeof(grid[0])); ++i) {
-    t = grid[i] < cap ? grid[i] : cap;
-    c = kr_pff_cost_at(x0, xt, t);
-    if (c < best) { best = c; bt = t; }
+  static kr_pff_state st;
+  kr_pff_state* s = &st;
+  const casadi_real cap = 5586812.927999999;
+  kr_pff_anchor a; kr_pff_cell c;
+  casadi_real b, w, t0 = 1.0;
+  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->bg = 0; s->probes = 0;
+  s->top = 0;
+  {
+    casadi_real* v0 = s->v0;
+  v0[0] = 1.0 * x0[2] + 0.0;
+  v0[1] = 1.0 * x0[3] + 0.0;
+  v0[2] = -0.5 * x0[2] + 0.0;
+  v0[3] = -0.5 * x0[3] + 0.0;
   }
-  for (j = 0; j < 2; ++j) {
-    f = j == 0 ? 3.1622776601683795 : 1.7782794100389228;
-    ts[0] = bt / f; ts[1] = bt * f < cap ? bt * f : cap;
-    for (i = 0; i < 2; ++i) {
-      c = kr_pff_cost_at(x0, xt, ts[i]);
-      if (c < best) { best = c; bt = ts[i]; }
+  s->nv0 = kr_pff_norm(s->v0);
+  kr_pff_anchor_at(s, t0 < cap ? t0 : cap, &a);
+  kr_pff_split(s, &a, 0.0, s->best < cap ? s->best : cap, 0.0, NAN, HUGE_VAL, NAN);
+  while (s->top > 0 && s->probes < 20000LL && s->top < 512) {
+    c = s->stack[--s->top];
+    if (c.hi > s->best) c.hi = s->best;
+    if (c.hi > cap) c.hi = cap;
+    if (!(c.hi - c.lo > 1e-13 * c.hi)) continue;
+    if (c.lo <= 0 || c.hi > 4.0 * c.lo) {
+      b = c.lo > c.hi * 1e-06 ? c.lo : c.hi * 1e-06;
+      b = sqrt(b * c.hi);
+    } else if (c.gl < 0 && 0 < c.gr) {
+      b = c.tl - c.gl * (c.tr - c.tl) / (c.gr - c.gl);
+      w = c.hi - c.lo;
+      if (b < c.lo + 0.02 * w) b = c.lo + 0.02 * w;
+      if (b > c.hi - 0.02 * w) b = c.hi - 0.02 * w;
+    } else {
+      b = 0.5 * (c.lo + c.hi);
     }
+    kr_pff_anchor_at(s, b, &a);
+    kr_pff_split(s, &a, c.lo, c.hi, c.tl, c.gl, c.tr, c.gr);
   }
-  tend = best < cap ? best : cap;
-  t = 1e-09 * tend;
-  kr_pff_probe(x0, xt, t, &c, &g, &K);
-  if (c < best) { best = c; bt = t; }
-  while (t < tend && steps < 300000LL) {
-    d = 0.25 * t;
-    if (d > hmax) d = hmax;
-    if (K > 0) {
-      casadi_real dk = 0.5 * fabs(g) / K;
-      casadi_real lo = 0.02 * t;
-      if (lo > 1398101.3333333333) lo = 1398101.3333333333;
-      if (dk < lo) dk = lo;
-      if (dk < d) d = dk;
-    }
-    tn = t + d < tend ? t + d : tend;
-    kr_pff_probe(x0, xt, tn, &cn, &gn, &Kn);
-    if (cn < best) { best = cn; bt = tn; }
-    if (g < 0 && gn >= 0) {
-      {
-        /* Illinois false position on [t, tn] */
-        casadi_real a = t, b = tn, fa = g, fb = gn, x, cx, gx, Kx;
-        int side = 0;
-        for (i = 0; i < 60; ++i) {
-          x = (a * fb - b * fa) / (fb - fa);
-          if (!(x > a && x < b)) x = 0.5 * (a + b);
-          kr_pff_probe(x0, xt, x, &cx, &gx, &Kx);
-          if (cx < best) { best = cx; bt = x; }
-          if (gx < 0) { a = x; fa = gx; if (side == -1) fb *= 0.5; side = -1; }
-          else { b = x; fb = gx; if (side == 1) fa *= 0.5; side = 1; }
-          if (b - a <= 1e-11 * b) break;
-        }
+  /* polish: secant steps on J' from the best point (each probe is a candidate) */
+  {
+    casadi_real t = s->bt, g = s->bg, t2, g2, tn; int i;
+    if (isfinite(s->best) && isfinite(g) && g != 0) {
+      t2 = t * (1.0 + 1e-7);
+      kr_pff_anchor_at(s, t2, &a); g2 = a.g;
+      for (i = 0; i < 4; ++i) {
+        if (!(isfinite(g2) && g2 != g)) break;
+        tn = t2 - g2 * (t2 - t) / (g2 - g);
+        if (!(0 < tn && tn < cap && fabs(tn - t2) <= 1e-3 * t2)) break;
+        t = t2; g = g2; t2 = tn;
+        kr_pff_anchor_at(s, t2, &a); g2 = a.g;
+        if (fabs(t2 - t) <= 1e-13 * t2) break;
       }
     }
-    /* K: the curvature bound at tn, or the observed |dg/dt| of the step if larger */
-    f = fabs(gn - g) / (tn - t);
-    t = tn; c = cn; g = gn; K = Kn > f ? Kn : f;
-    if (best < tend) tend = best;
-    ++steps;
   }
-  return bt;
+  return s->bt;
 }
 
 CASADI_SYMBOL_EXPORT int kr_batch_pff_opt(casadi_int K, const casadi_real** in, casadi_real** out) {
-  const casadi_real* arg[11]; casadi_real* res[15];
+  const casadi_real* arg[11]; casadi_real* res[14];
   casadi_int k; int i;
   casadi_real t;
   for (i = 0; i < 11; ++i) arg[i] = 0;
-  for (i = 0; i < 15; ++i) res[i] = 0;
+  for (i = 0; i < 14; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
     arg[0] = in[0] + k * 4;
     arg[1] = in[1] + k * 2;

@@ -38,6 +38,7 @@ extern "C" {
 #define casadi_copy CASADI_PREFIX(copy)
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f10 CASADI_PREFIX(f10)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -45,6 +46,7 @@ extern "C" {
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
+#define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
@@ -3463,11 +3465,11 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* fixed_sx:(i0[4],i1[4],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2,o3[4],o4[4],o5,o6) */
+/* fixed_sx:(i0[4],i1[4],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2,o3[4],o4[4],o5) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a24, a25;
   a00=arg[2]? arg[2][0] : 0;
   a01=arg[1]? arg[1][0] : 0;
   a02=arg[3]? arg[3][0] : 0;
@@ -3491,247 +3493,201 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a04=arg[5]? arg[5][0] : 0;
   a08=sqrt(a04);
   a02=(a02/a08);
-  a09=(a04/a08);
-  a09=(a09/a08);
-  a10=1.0000000000000000e-300;
-  a09=casadi_fmax(a09,a10);
-  a09=sqrt(a09);
-  a02=(a02/a09);
-  a11=casadi_sq(a02);
-  a12=arg[1]? arg[1][1] : 0;
-  a13=arg[3]? arg[3][1] : 0;
-  a13=(a13*a03);
-  a14=arg[3]? arg[3][5] : 0;
-  a14=(a14*a05);
-  a13=(a13+a14);
-  a14=arg[3]? arg[3][9] : 0;
-  a14=(a14*a06);
-  a13=(a13+a14);
-  a14=arg[3]? arg[3][13] : 0;
-  a14=(a14*a07);
-  a13=(a13+a14);
-  a14=arg[6]? arg[6][1] : 0;
-  a13=(a13+a14);
-  a13=(a12-a13);
-  a14=arg[5]? arg[5][5] : 0;
-  a15=sqrt(a14);
-  a13=(a13/a15);
-  a16=arg[5]? arg[5][1] : 0;
-  a17=(a16/a15);
-  a17=(a17/a08);
-  a17=(a17/a09);
-  a18=(a17*a02);
-  a13=(a13-a18);
-  a18=(a14/a15);
-  a18=(a18/a15);
-  a19=casadi_sq(a17);
-  a18=(a18-a19);
-  a18=casadi_fmax(a18,a10);
+  a04=(a04/a08);
+  a04=(a04/a08);
+  a09=1.0000000000000000e-300;
+  a04=casadi_fmax(a04,a09);
+  a04=sqrt(a04);
+  a02=(a02/a04);
+  a10=casadi_sq(a02);
+  a11=arg[1]? arg[1][1] : 0;
+  a12=arg[3]? arg[3][1] : 0;
+  a12=(a12*a03);
+  a13=arg[3]? arg[3][5] : 0;
+  a13=(a13*a05);
+  a12=(a12+a13);
+  a13=arg[3]? arg[3][9] : 0;
+  a13=(a13*a06);
+  a12=(a12+a13);
+  a13=arg[3]? arg[3][13] : 0;
+  a13=(a13*a07);
+  a12=(a12+a13);
+  a13=arg[6]? arg[6][1] : 0;
+  a12=(a12+a13);
+  a12=(a11-a12);
+  a13=arg[5]? arg[5][5] : 0;
+  a14=sqrt(a13);
+  a12=(a12/a14);
+  a15=arg[5]? arg[5][1] : 0;
+  a15=(a15/a14);
+  a15=(a15/a08);
+  a15=(a15/a04);
+  a16=(a15*a02);
+  a12=(a12-a16);
+  a13=(a13/a14);
+  a13=(a13/a14);
+  a16=casadi_sq(a15);
+  a13=(a13-a16);
+  a13=casadi_fmax(a13,a09);
+  a13=sqrt(a13);
+  a12=(a12/a13);
+  a16=casadi_sq(a12);
+  a10=(a10+a16);
+  a16=arg[1]? arg[1][2] : 0;
+  a17=arg[3]? arg[3][2] : 0;
+  a17=(a17*a03);
+  a18=arg[3]? arg[3][6] : 0;
+  a18=(a18*a05);
+  a17=(a17+a18);
+  a18=arg[3]? arg[3][10] : 0;
+  a18=(a18*a06);
+  a17=(a17+a18);
+  a18=arg[3]? arg[3][14] : 0;
+  a18=(a18*a07);
+  a17=(a17+a18);
+  a18=arg[6]? arg[6][2] : 0;
+  a17=(a17+a18);
+  a17=(a16-a17);
+  a18=arg[5]? arg[5][10] : 0;
+  a19=sqrt(a18);
+  a17=(a17/a19);
+  a20=arg[5]? arg[5][2] : 0;
+  a20=(a20/a19);
+  a20=(a20/a08);
+  a20=(a20/a04);
+  a21=(a20*a02);
+  a17=(a17-a21);
+  a21=arg[5]? arg[5][6] : 0;
+  a21=(a21/a19);
+  a21=(a21/a14);
+  a22=(a20*a15);
+  a21=(a21-a22);
+  a21=(a21/a13);
+  a22=(a21*a12);
+  a17=(a17-a22);
+  a18=(a18/a19);
+  a18=(a18/a19);
+  a22=casadi_sq(a20);
+  a18=(a18-a22);
+  a22=casadi_sq(a21);
+  a18=(a18-a22);
+  a18=casadi_fmax(a18,a09);
   a18=sqrt(a18);
-  a13=(a13/a18);
-  a19=casadi_sq(a13);
-  a11=(a11+a19);
-  a19=arg[1]? arg[1][2] : 0;
-  a20=arg[3]? arg[3][2] : 0;
-  a20=(a20*a03);
-  a21=arg[3]? arg[3][6] : 0;
-  a21=(a21*a05);
-  a20=(a20+a21);
-  a21=arg[3]? arg[3][10] : 0;
-  a21=(a21*a06);
-  a20=(a20+a21);
-  a21=arg[3]? arg[3][14] : 0;
-  a21=(a21*a07);
-  a20=(a20+a21);
-  a21=arg[6]? arg[6][2] : 0;
-  a20=(a20+a21);
-  a20=(a19-a20);
-  a21=arg[5]? arg[5][10] : 0;
-  a22=sqrt(a21);
-  a20=(a20/a22);
-  a23=arg[5]? arg[5][2] : 0;
-  a24=(a23/a22);
-  a24=(a24/a08);
-  a24=(a24/a09);
-  a25=(a24*a02);
-  a20=(a20-a25);
-  a25=arg[5]? arg[5][6] : 0;
-  a26=(a25/a22);
-  a26=(a26/a15);
-  a27=(a24*a17);
-  a26=(a26-a27);
-  a26=(a26/a18);
-  a27=(a26*a13);
-  a20=(a20-a27);
-  a27=(a21/a22);
-  a27=(a27/a22);
-  a28=casadi_sq(a24);
-  a27=(a27-a28);
-  a28=casadi_sq(a26);
-  a27=(a27-a28);
-  a27=casadi_fmax(a27,a10);
-  a27=sqrt(a27);
-  a20=(a20/a27);
-  a28=casadi_sq(a20);
-  a11=(a11+a28);
-  a28=arg[1]? arg[1][3] : 0;
-  a29=arg[3]? arg[3][3] : 0;
-  a29=(a29*a03);
+  a17=(a17/a18);
+  a22=casadi_sq(a17);
+  a10=(a10+a22);
+  a22=arg[1]? arg[1][3] : 0;
+  a23=arg[3]? arg[3][3] : 0;
+  a23=(a23*a03);
   a03=arg[3]? arg[3][7] : 0;
   a03=(a03*a05);
-  a29=(a29+a03);
+  a23=(a23+a03);
   a03=arg[3]? arg[3][11] : 0;
   a03=(a03*a06);
-  a29=(a29+a03);
+  a23=(a23+a03);
   a03=arg[3]? arg[3][15] : 0;
   a03=(a03*a07);
-  a29=(a29+a03);
+  a23=(a23+a03);
   a03=arg[6]? arg[6][3] : 0;
-  a29=(a29+a03);
-  a29=(a28-a29);
+  a23=(a23+a03);
+  a23=(a22-a23);
   a03=arg[5]? arg[5][15] : 0;
   a07=sqrt(a03);
-  a29=(a29/a07);
+  a23=(a23/a07);
   a06=arg[5]? arg[5][3] : 0;
-  a05=(a06/a07);
-  a05=(a05/a08);
-  a05=(a05/a09);
-  a30=(a05*a02);
-  a29=(a29-a30);
-  a30=arg[5]? arg[5][7] : 0;
-  a31=(a30/a07);
-  a31=(a31/a15);
-  a32=(a05*a17);
-  a31=(a31-a32);
-  a31=(a31/a18);
-  a32=(a31*a13);
-  a29=(a29-a32);
-  a32=arg[5]? arg[5][11] : 0;
-  a33=(a32/a07);
-  a33=(a33/a22);
-  a34=(a05*a24);
-  a33=(a33-a34);
-  a34=(a31*a26);
-  a33=(a33-a34);
-  a33=(a33/a27);
-  a34=(a33*a20);
-  a29=(a29-a34);
-  a34=(a03/a07);
-  a34=(a34/a07);
-  a35=casadi_sq(a05);
-  a34=(a34-a35);
-  a35=casadi_sq(a31);
-  a34=(a34-a35);
-  a35=casadi_sq(a33);
-  a34=(a34-a35);
-  a34=casadi_fmax(a34,a10);
-  a34=sqrt(a34);
-  a29=(a29/a34);
-  a10=casadi_sq(a29);
-  a11=(a11+a10);
-  a00=(a00+a11);
+  a06=(a06/a07);
+  a06=(a06/a08);
+  a06=(a06/a04);
+  a05=(a06*a02);
+  a23=(a23-a05);
+  a05=arg[5]? arg[5][7] : 0;
+  a05=(a05/a07);
+  a05=(a05/a14);
+  a24=(a06*a15);
+  a05=(a05-a24);
+  a05=(a05/a13);
+  a24=(a05*a12);
+  a23=(a23-a24);
+  a24=arg[5]? arg[5][11] : 0;
+  a24=(a24/a07);
+  a24=(a24/a19);
+  a25=(a06*a20);
+  a24=(a24-a25);
+  a25=(a05*a21);
+  a24=(a24-a25);
+  a24=(a24/a18);
+  a25=(a24*a17);
+  a23=(a23-a25);
+  a03=(a03/a07);
+  a03=(a03/a07);
+  a25=casadi_sq(a06);
+  a03=(a03-a25);
+  a25=casadi_sq(a05);
+  a03=(a03-a25);
+  a25=casadi_sq(a24);
+  a03=(a03-a25);
+  a03=casadi_fmax(a03,a09);
+  a03=sqrt(a03);
+  a23=(a23/a03);
+  a09=casadi_sq(a23);
+  a10=(a10+a09);
+  a00=(a00+a10);
   if (res[0]!=0) res[0][0]=a00;
   if (res[1]!=0) res[1][0]=a00;
   a00=0.;
   if (res[2]!=0) res[2][0]=a00;
   a00=-2.;
-  a29=(a29/a34);
-  a33=(a33*a29);
-  a20=(a20-a33);
-  a20=(a20/a27);
-  a26=(a26*a20);
-  a13=(a13-a26);
-  a31=(a31*a29);
-  a13=(a13-a31);
-  a13=(a13/a18);
-  a17=(a17*a13);
-  a02=(a02-a17);
-  a24=(a24*a20);
-  a02=(a02-a24);
-  a05=(a05*a29);
-  a02=(a02-a05);
-  a02=(a02/a09);
+  a23=(a23/a03);
+  a24=(a24*a23);
+  a17=(a17-a24);
+  a17=(a17/a18);
+  a21=(a21*a17);
+  a12=(a12-a21);
+  a05=(a05*a23);
+  a12=(a12-a05);
+  a12=(a12/a13);
+  a15=(a15*a12);
+  a02=(a02-a15);
+  a20=(a20*a17);
+  a02=(a02-a20);
+  a06=(a06*a23);
+  a02=(a02-a06);
+  a02=(a02/a04);
   a02=(a02/a08);
-  a08=(a00*a02);
-  if (res[3]!=0) res[3][0]=a08;
-  a13=(a13/a15);
-  a15=(a00*a13);
-  if (res[3]!=0) res[3][1]=a15;
-  a20=(a20/a22);
-  a22=(a00*a20);
-  if (res[3]!=0) res[3][2]=a22;
-  a29=(a29/a07);
-  a00=(a00*a29);
+  a02=(a00*a02);
+  if (res[3]!=0) res[3][0]=a02;
+  a12=(a12/a14);
+  a12=(a00*a12);
+  if (res[3]!=0) res[3][1]=a12;
+  a17=(a17/a19);
+  a17=(a00*a17);
+  if (res[3]!=0) res[3][2]=a17;
+  a23=(a23/a07);
+  a00=(a00*a23);
   if (res[3]!=0) res[3][3]=a00;
   if (res[4]!=0) res[4][0]=a01;
-  if (res[4]!=0) res[4][1]=a12;
-  if (res[4]!=0) res[4][2]=a19;
-  if (res[4]!=0) res[4][3]=a28;
-  a07=1.;
-  a08=(a08*a19);
-  a15=(a15*a28);
-  a08=(a08+a15);
-  a15=-4.;
-  a01=(a15*a01);
-  a01=(a22*a01);
-  a08=(a08+a01);
-  a12=(a15*a12);
+  if (res[4]!=0) res[4][1]=a11;
+  if (res[4]!=0) res[4][2]=a16;
+  if (res[4]!=0) res[4][3]=a22;
+  a23=1.;
+  a02=(a02*a16);
+  a12=(a12*a22);
+  a02=(a02+a12);
+  a12=-4.;
+  a01=(a12*a01);
+  a01=(a17*a01);
+  a02=(a02+a01);
+  a12=(a12*a11);
   a12=(a00*a12);
-  a08=(a08+a12);
-  a07=(a07+a08);
-  a08=2.5000000000000000e-01;
-  a22=casadi_sq(a22);
+  a02=(a02+a12);
+  a23=(a23+a02);
+  a02=2.5000000000000000e-01;
+  a17=casadi_sq(a17);
   a00=casadi_sq(a00);
-  a22=(a22+a00);
-  a08=(a08*a22);
-  a07=(a07-a08);
-  if (res[5]!=0) res[5][0]=a07;
-  a07=5.0000000000000000e-01;
-  a20=(a15*a20);
-  a04=(a04*a20);
-  a08=arg[5]? arg[5][4] : 0;
-  a15=(a15*a29);
-  a08=(a08*a15);
-  a04=(a04+a08);
-  a08=arg[5]? arg[5][8] : 0;
-  a08=(a08*a02);
-  a04=(a04+a08);
-  a08=arg[5]? arg[5][12] : 0;
-  a08=(a08*a13);
-  a04=(a04+a08);
-  a04=(a20*a04);
-  a16=(a16*a20);
-  a14=(a14*a15);
-  a16=(a16+a14);
-  a14=arg[5]? arg[5][9] : 0;
-  a14=(a14*a02);
-  a16=(a16+a14);
-  a14=arg[5]? arg[5][13] : 0;
-  a14=(a14*a13);
-  a16=(a16+a14);
-  a16=(a15*a16);
-  a04=(a04+a16);
-  a23=(a23*a20);
-  a25=(a25*a15);
-  a23=(a23+a25);
-  a21=(a21*a02);
-  a23=(a23+a21);
-  a21=arg[5]? arg[5][14] : 0;
-  a21=(a21*a13);
-  a23=(a23+a21);
-  a23=(a02*a23);
-  a04=(a04+a23);
-  a06=(a06*a20);
-  a30=(a30*a15);
-  a06=(a06+a30);
-  a32=(a32*a02);
-  a06=(a06+a32);
-  a03=(a03*a13);
-  a06=(a06+a03);
-  a13=(a13*a06);
-  a04=(a04+a13);
-  a07=(a07*a04);
-  if (res[6]!=0) res[6][0]=a07;
+  a17=(a17+a00);
+  a02=(a02*a17);
+  a23=(a23-a02);
+  if (res[5]!=0) res[5][0]=a23;
   return 0;
 }
 
@@ -3883,7 +3839,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=w16;
   res1[3]=w17;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  /* #66: {@3, @4, @5, @18, @19, @8, NULL} = fixed_sx(@0, @1, @2, @14, @15, @16, @17) */
+  /* #66: {@3, @4, @5, @18, @19, @8} = fixed_sx(@0, @1, @2, @14, @15, @16, @17) */
   arg1[0]=w00;
   arg1[1]=w01;
   arg1[2]=(&w02);
@@ -3897,7 +3853,6 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[3]=w18;
   res1[4]=w19;
   res1[5]=(&w08);
-  res1[6]=0;
   if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
   /* #67: output[0][0] = @3 */
   if (res[0]) res[0][0] = w03;
@@ -3985,7 +3940,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* fixed_cost_sparsity_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT int fixed_cost_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10;
-  if (sz_res) *sz_res = 13;
+  if (sz_res) *sz_res = 12;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 486;
   return 0;
@@ -3993,18 +3948,17 @@ CASADI_SYMBOL_EXPORT int fixed_cost_work(casadi_int *sz_arg, casadi_int* sz_res,
 
 CASADI_SYMBOL_EXPORT int fixed_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 13*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 486*sizeof(casadi_real);
   return 0;
 }
 
-/* pff_sx:(i0[4],i1[2],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2,o3[4],o4[4],o5,o6) */
+/* pff_sx:(i0[4],i1[2],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2,o3[4],o4[4],o5) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
-  casadi_real a36, a37, a38, a39, a40, a41, a42, a43;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33;
   a00=arg[2]? arg[2][0] : 0;
   a01=arg[1]? arg[1][0] : 0;
   a02=arg[3]? arg[3][0] : 0;
@@ -4028,291 +3982,245 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a04=arg[5]? arg[5][0] : 0;
   a08=sqrt(a04);
   a02=(a02/a08);
-  a09=(a04/a08);
-  a09=(a09/a08);
-  a10=1.0000000000000000e-300;
-  a09=casadi_fmax(a09,a10);
-  a09=sqrt(a09);
-  a02=(a02/a09);
-  a11=casadi_sq(a02);
-  a12=arg[1]? arg[1][1] : 0;
-  a13=arg[3]? arg[3][1] : 0;
-  a13=(a13*a03);
-  a14=arg[3]? arg[3][5] : 0;
-  a14=(a14*a05);
-  a13=(a13+a14);
-  a14=arg[3]? arg[3][9] : 0;
-  a14=(a14*a06);
-  a13=(a13+a14);
-  a14=arg[3]? arg[3][13] : 0;
-  a14=(a14*a07);
-  a13=(a13+a14);
-  a14=arg[6]? arg[6][1] : 0;
-  a13=(a13+a14);
-  a13=(a12-a13);
-  a14=arg[5]? arg[5][5] : 0;
-  a15=sqrt(a14);
-  a13=(a13/a15);
-  a16=arg[5]? arg[5][1] : 0;
-  a17=(a16/a15);
-  a17=(a17/a08);
-  a17=(a17/a09);
-  a18=(a17*a02);
-  a13=(a13-a18);
-  a18=(a14/a15);
-  a18=(a18/a15);
-  a19=casadi_sq(a17);
-  a18=(a18-a19);
-  a18=casadi_fmax(a18,a10);
-  a18=sqrt(a18);
-  a13=(a13/a18);
-  a19=casadi_sq(a13);
-  a11=(a11+a19);
-  a19=arg[5]? arg[5][10] : 0;
-  a20=sqrt(a19);
-  a21=(1./a20);
-  a22=(a19/a20);
-  a22=(a22/a20);
-  a23=arg[5]? arg[5][2] : 0;
-  a24=(a23/a20);
-  a24=(a24/a08);
-  a24=(a24/a09);
-  a25=casadi_sq(a24);
-  a22=(a22-a25);
-  a25=arg[5]? arg[5][6] : 0;
-  a26=(a25/a20);
-  a26=(a26/a15);
-  a27=(a24*a17);
-  a26=(a26-a27);
-  a26=(a26/a18);
-  a27=casadi_sq(a26);
-  a22=(a22-a27);
-  a22=casadi_fmax(a22,a10);
-  a22=sqrt(a22);
-  a21=(a21/a22);
-  a27=arg[3]? arg[3][2] : 0;
-  a27=(a27*a03);
-  a28=arg[3]? arg[3][6] : 0;
-  a28=(a28*a05);
-  a27=(a27+a28);
-  a28=arg[3]? arg[3][10] : 0;
-  a28=(a28*a06);
-  a27=(a27+a28);
-  a28=arg[3]? arg[3][14] : 0;
-  a28=(a28*a07);
-  a27=(a27+a28);
-  a28=arg[6]? arg[6][2] : 0;
-  a27=(a27+a28);
-  a27=(a27/a20);
-  a28=(a24*a02);
-  a27=(a27+a28);
-  a28=(a26*a13);
-  a27=(a27+a28);
-  a27=(a27/a22);
-  a28=(a21*a27);
-  a29=arg[5]? arg[5][11] : 0;
-  a30=arg[5]? arg[5][15] : 0;
-  a31=sqrt(a30);
-  a32=(a29/a31);
-  a32=(a32/a20);
-  a33=arg[5]? arg[5][3] : 0;
-  a34=(a33/a31);
-  a34=(a34/a08);
-  a34=(a34/a09);
-  a35=(a34*a24);
-  a32=(a32-a35);
-  a35=arg[5]? arg[5][7] : 0;
-  a36=(a35/a31);
-  a36=(a36/a15);
-  a37=(a34*a17);
-  a36=(a36-a37);
-  a36=(a36/a18);
-  a37=(a36*a26);
-  a32=(a32-a37);
-  a32=(a32/a22);
-  a37=(a32*a21);
-  a38=(a30/a31);
-  a38=(a38/a31);
-  a39=casadi_sq(a34);
-  a38=(a38-a39);
-  a39=casadi_sq(a36);
-  a38=(a38-a39);
-  a39=casadi_sq(a32);
-  a38=(a38-a39);
-  a38=casadi_fmax(a38,a10);
-  a38=sqrt(a38);
-  a37=(a37/a38);
-  a39=(a32*a27);
-  a40=arg[3]? arg[3][3] : 0;
-  a40=(a40*a03);
+  a04=(a04/a08);
+  a04=(a04/a08);
+  a09=1.0000000000000000e-300;
+  a04=casadi_fmax(a04,a09);
+  a04=sqrt(a04);
+  a02=(a02/a04);
+  a10=casadi_sq(a02);
+  a11=arg[1]? arg[1][1] : 0;
+  a12=arg[3]? arg[3][1] : 0;
+  a12=(a12*a03);
+  a13=arg[3]? arg[3][5] : 0;
+  a13=(a13*a05);
+  a12=(a12+a13);
+  a13=arg[3]? arg[3][9] : 0;
+  a13=(a13*a06);
+  a12=(a12+a13);
+  a13=arg[3]? arg[3][13] : 0;
+  a13=(a13*a07);
+  a12=(a12+a13);
+  a13=arg[6]? arg[6][1] : 0;
+  a12=(a12+a13);
+  a12=(a11-a12);
+  a13=arg[5]? arg[5][5] : 0;
+  a14=sqrt(a13);
+  a12=(a12/a14);
+  a15=arg[5]? arg[5][1] : 0;
+  a15=(a15/a14);
+  a15=(a15/a08);
+  a15=(a15/a04);
+  a16=(a15*a02);
+  a12=(a12-a16);
+  a13=(a13/a14);
+  a13=(a13/a14);
+  a16=casadi_sq(a15);
+  a13=(a13-a16);
+  a13=casadi_fmax(a13,a09);
+  a13=sqrt(a13);
+  a12=(a12/a13);
+  a16=casadi_sq(a12);
+  a10=(a10+a16);
+  a16=arg[5]? arg[5][10] : 0;
+  a17=sqrt(a16);
+  a18=(1./a17);
+  a16=(a16/a17);
+  a16=(a16/a17);
+  a19=arg[5]? arg[5][2] : 0;
+  a19=(a19/a17);
+  a19=(a19/a08);
+  a19=(a19/a04);
+  a20=casadi_sq(a19);
+  a16=(a16-a20);
+  a20=arg[5]? arg[5][6] : 0;
+  a20=(a20/a17);
+  a20=(a20/a14);
+  a21=(a19*a15);
+  a20=(a20-a21);
+  a20=(a20/a13);
+  a21=casadi_sq(a20);
+  a16=(a16-a21);
+  a16=casadi_fmax(a16,a09);
+  a16=sqrt(a16);
+  a18=(a18/a16);
+  a21=arg[3]? arg[3][2] : 0;
+  a21=(a21*a03);
+  a22=arg[3]? arg[3][6] : 0;
+  a22=(a22*a05);
+  a21=(a21+a22);
+  a22=arg[3]? arg[3][10] : 0;
+  a22=(a22*a06);
+  a21=(a21+a22);
+  a22=arg[3]? arg[3][14] : 0;
+  a22=(a22*a07);
+  a21=(a21+a22);
+  a22=arg[6]? arg[6][2] : 0;
+  a21=(a21+a22);
+  a21=(a21/a17);
+  a22=(a19*a02);
+  a21=(a21+a22);
+  a22=(a20*a12);
+  a21=(a21+a22);
+  a21=(a21/a16);
+  a22=(a18*a21);
+  a23=arg[5]? arg[5][11] : 0;
+  a24=arg[5]? arg[5][15] : 0;
+  a25=sqrt(a24);
+  a23=(a23/a25);
+  a23=(a23/a17);
+  a26=arg[5]? arg[5][3] : 0;
+  a26=(a26/a25);
+  a26=(a26/a08);
+  a26=(a26/a04);
+  a27=(a26*a19);
+  a23=(a23-a27);
+  a27=arg[5]? arg[5][7] : 0;
+  a27=(a27/a25);
+  a27=(a27/a14);
+  a28=(a26*a15);
+  a27=(a27-a28);
+  a27=(a27/a13);
+  a28=(a27*a20);
+  a23=(a23-a28);
+  a23=(a23/a16);
+  a28=(a23*a18);
+  a24=(a24/a25);
+  a24=(a24/a25);
+  a29=casadi_sq(a26);
+  a24=(a24-a29);
+  a29=casadi_sq(a27);
+  a24=(a24-a29);
+  a29=casadi_sq(a23);
+  a24=(a24-a29);
+  a24=casadi_fmax(a24,a09);
+  a24=sqrt(a24);
+  a28=(a28/a24);
+  a29=(a23*a21);
+  a30=arg[3]? arg[3][3] : 0;
+  a30=(a30*a03);
   a03=arg[3]? arg[3][7] : 0;
   a03=(a03*a05);
-  a40=(a40+a03);
+  a30=(a30+a03);
   a03=arg[3]? arg[3][11] : 0;
   a03=(a03*a06);
-  a40=(a40+a03);
+  a30=(a30+a03);
   a03=arg[3]? arg[3][15] : 0;
   a03=(a03*a07);
-  a40=(a40+a03);
+  a30=(a30+a03);
   a03=arg[6]? arg[6][3] : 0;
-  a40=(a40+a03);
-  a40=(a40/a31);
-  a03=(a34*a02);
-  a40=(a40+a03);
-  a03=(a36*a13);
-  a40=(a40+a03);
-  a39=(a39-a40);
-  a39=(a39/a38);
-  a40=(a37*a39);
-  a28=(a28+a40);
-  a40=casadi_sq(a21);
-  a03=casadi_sq(a37);
-  a40=(a40+a03);
-  a03=sqrt(a40);
-  a28=(a28/a03);
-  a40=(a40/a03);
-  a40=(a40/a03);
-  a40=casadi_fmax(a40,a10);
-  a40=sqrt(a40);
-  a28=(a28/a40);
-  a07=(1./a31);
-  a07=(a07/a38);
-  a06=(a07*a37);
+  a30=(a30+a03);
+  a30=(a30/a25);
+  a03=(a26*a02);
+  a30=(a30+a03);
+  a03=(a27*a12);
+  a30=(a30+a03);
+  a29=(a29-a30);
+  a29=(a29/a24);
+  a30=(a28*a29);
+  a22=(a22+a30);
+  a30=casadi_sq(a18);
+  a03=casadi_sq(a28);
+  a30=(a30+a03);
+  a03=sqrt(a30);
+  a22=(a22/a03);
+  a30=(a30/a03);
+  a30=(a30/a03);
+  a30=casadi_fmax(a30,a09);
+  a30=sqrt(a30);
+  a22=(a22/a30);
+  a07=(1./a25);
+  a07=(a07/a24);
+  a06=(a07*a28);
   a05=casadi_fabs(a07);
   a06=(a06/a05);
   a06=(a06/a03);
-  a06=(a06/a40);
-  a41=(a06*a28);
-  a42=(a07*a39);
-  a42=(a42/a05);
-  a41=(a41-a42);
-  a42=casadi_sq(a07);
-  a42=(a42/a05);
-  a42=(a42/a05);
-  a43=casadi_sq(a06);
-  a42=(a42-a43);
-  a42=casadi_fmax(a42,a10);
-  a42=sqrt(a42);
-  a41=(a41/a42);
-  a41=(a41/a42);
-  a06=(a06*a41);
-  a28=(a28+a06);
-  a28=(a28/a40);
-  a28=(a28/a03);
-  a21=(a21*a28);
-  a21=(a21-a27);
-  a27=casadi_sq(a21);
-  a11=(a11+a27);
-  a41=(a41/a05);
-  a07=(a07*a41);
-  a37=(a37*a28);
-  a07=(a07-a37);
-  a39=(a39+a07);
-  a07=casadi_sq(a39);
-  a11=(a11+a07);
-  a00=(a00+a11);
+  a06=(a06/a30);
+  a31=(a06*a22);
+  a32=(a07*a29);
+  a32=(a32/a05);
+  a31=(a31-a32);
+  a32=casadi_sq(a07);
+  a32=(a32/a05);
+  a32=(a32/a05);
+  a33=casadi_sq(a06);
+  a32=(a32-a33);
+  a32=casadi_fmax(a32,a09);
+  a32=sqrt(a32);
+  a31=(a31/a32);
+  a31=(a31/a32);
+  a06=(a06*a31);
+  a22=(a22+a06);
+  a22=(a22/a30);
+  a22=(a22/a03);
+  a18=(a18*a22);
+  a18=(a18-a21);
+  a21=casadi_sq(a18);
+  a10=(a10+a21);
+  a31=(a31/a05);
+  a07=(a07*a31);
+  a28=(a28*a22);
+  a07=(a07-a28);
+  a29=(a29+a07);
+  a07=casadi_sq(a29);
+  a10=(a10+a07);
+  a00=(a00+a10);
   if (res[0]!=0) res[0][0]=a00;
   if (res[1]!=0) res[1][0]=a00;
   a00=0.;
   if (res[2]!=0) res[2][0]=a00;
   a00=-2.;
-  a39=(a39/a38);
-  a32=(a32*a39);
-  a21=(a21-a32);
-  a21=(a21/a22);
-  a26=(a26*a21);
-  a13=(a13-a26);
-  a36=(a36*a39);
-  a13=(a13-a36);
-  a13=(a13/a18);
-  a17=(a17*a13);
-  a02=(a02-a17);
-  a24=(a24*a21);
-  a02=(a02-a24);
-  a34=(a34*a39);
-  a02=(a02-a34);
-  a02=(a02/a09);
+  a29=(a29/a24);
+  a23=(a23*a29);
+  a18=(a18-a23);
+  a18=(a18/a16);
+  a20=(a20*a18);
+  a12=(a12-a20);
+  a27=(a27*a29);
+  a12=(a12-a27);
+  a12=(a12/a13);
+  a15=(a15*a12);
+  a02=(a02-a15);
+  a19=(a19*a18);
+  a02=(a02-a19);
+  a26=(a26*a29);
+  a02=(a02-a26);
+  a02=(a02/a04);
   a02=(a02/a08);
-  a08=(a00*a02);
-  if (res[3]!=0) res[3][0]=a08;
-  a13=(a13/a15);
-  a15=(a00*a13);
-  if (res[3]!=0) res[3][1]=a15;
-  a21=(a21/a20);
-  a20=(a00*a21);
-  if (res[3]!=0) res[3][2]=a20;
-  a39=(a39/a31);
-  a00=(a00*a39);
+  a02=(a00*a02);
+  if (res[3]!=0) res[3][0]=a02;
+  a12=(a12/a14);
+  a12=(a00*a12);
+  if (res[3]!=0) res[3][1]=a12;
+  a18=(a18/a17);
+  a18=(a00*a18);
+  if (res[3]!=0) res[3][2]=a18;
+  a29=(a29/a25);
+  a00=(a00*a29);
   if (res[3]!=0) res[3][3]=a00;
   if (res[4]!=0) res[4][0]=a01;
-  if (res[4]!=0) res[4][1]=a12;
-  if (res[4]!=0) res[4][2]=a28;
-  if (res[4]!=0) res[4][3]=a41;
-  a31=1.;
-  a08=(a08*a28);
-  a15=(a15*a41);
-  a08=(a08+a15);
-  a15=-4.;
-  a01=(a15*a01);
-  a01=(a20*a01);
-  a08=(a08+a01);
-  a12=(a15*a12);
+  if (res[4]!=0) res[4][1]=a11;
+  if (res[4]!=0) res[4][2]=a22;
+  if (res[4]!=0) res[4][3]=a31;
+  a29=1.;
+  a02=(a02*a22);
+  a12=(a12*a31);
+  a02=(a02+a12);
+  a12=-4.;
+  a01=(a12*a01);
+  a01=(a18*a01);
+  a02=(a02+a01);
+  a12=(a12*a11);
   a12=(a00*a12);
-  a08=(a08+a12);
-  a31=(a31+a08);
-  a08=2.5000000000000000e-01;
-  a20=casadi_sq(a20);
+  a02=(a02+a12);
+  a29=(a29+a02);
+  a02=2.5000000000000000e-01;
+  a18=casadi_sq(a18);
   a00=casadi_sq(a00);
-  a20=(a20+a00);
-  a08=(a08*a20);
-  a31=(a31-a08);
-  if (res[5]!=0) res[5][0]=a31;
-  a31=5.0000000000000000e-01;
-  a21=(a15*a21);
-  a04=(a04*a21);
-  a08=arg[5]? arg[5][4] : 0;
-  a15=(a15*a39);
-  a08=(a08*a15);
-  a04=(a04+a08);
-  a08=arg[5]? arg[5][8] : 0;
-  a08=(a08*a02);
-  a04=(a04+a08);
-  a08=arg[5]? arg[5][12] : 0;
-  a08=(a08*a13);
-  a04=(a04+a08);
-  a04=(a21*a04);
-  a16=(a16*a21);
-  a14=(a14*a15);
-  a16=(a16+a14);
-  a14=arg[5]? arg[5][9] : 0;
-  a14=(a14*a02);
-  a16=(a16+a14);
-  a14=arg[5]? arg[5][13] : 0;
-  a14=(a14*a13);
-  a16=(a16+a14);
-  a16=(a15*a16);
-  a04=(a04+a16);
-  a23=(a23*a21);
-  a25=(a25*a15);
-  a23=(a23+a25);
-  a19=(a19*a02);
-  a23=(a23+a19);
-  a19=arg[5]? arg[5][14] : 0;
-  a19=(a19*a13);
-  a23=(a23+a19);
-  a23=(a02*a23);
-  a04=(a04+a23);
-  a33=(a33*a21);
-  a35=(a35*a15);
-  a33=(a33+a35);
-  a29=(a29*a02);
-  a33=(a33+a29);
-  a30=(a30*a13);
-  a33=(a33+a30);
-  a13=(a13*a33);
-  a04=(a04+a13);
-  a31=(a31*a04);
-  if (res[6]!=0) res[6][0]=a31;
+  a18=(a18+a00);
+  a02=(a02*a18);
+  a29=(a29-a02);
+  if (res[5]!=0) res[5][0]=a29;
   return 0;
 }
 
@@ -4464,7 +4372,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=w16;
   res1[3]=w17;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  /* #66: {@3, @4, @5, @18, @19, @8, NULL} = pff_sx(@0, @1, @2, @14, @15, @16, @17) */
+  /* #66: {@3, @4, @5, @18, @19, @8} = pff_sx(@0, @1, @2, @14, @15, @16, @17) */
   arg1[0]=w00;
   arg1[1]=w01;
   arg1[2]=(&w02);
@@ -4478,7 +4386,6 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[3]=w18;
   res1[4]=w19;
   res1[5]=(&w08);
-  res1[6]=0;
   if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
   /* #67: output[0][0] = @3 */
   if (res[0]) res[0][0] = w03;
@@ -4566,7 +4473,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* pff_cost_sparsity_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT int pff_cost_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10;
-  if (sz_res) *sz_res = 13;
+  if (sz_res) *sz_res = 12;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 484;
   return 0;
@@ -4574,7 +4481,7 @@ CASADI_SYMBOL_EXPORT int pff_cost_work(casadi_int *sz_arg, casadi_int* sz_res, c
 
 CASADI_SYMBOL_EXPORT int pff_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 13*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 484*sizeof(casadi_real);
   return 0;
@@ -5142,11 +5049,371 @@ CASADI_SYMBOL_EXPORT int traj_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-/* fixed_probe:(x0[4],target[4],tf)->(cost,dcost,curv) */
+/* fixed_probe_sx:(i0[4],i1[4],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2[4],o3[4],o4) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45;
+  a00=arg[2]? arg[2][0] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=arg[3]? arg[3][0] : 0;
+  a03=arg[0]? arg[0][0] : 0;
+  a04=(a02*a03);
+  a05=arg[3]? arg[3][4] : 0;
+  a06=arg[0]? arg[0][1] : 0;
+  a07=(a05*a06);
+  a04=(a04+a07);
+  a07=arg[3]? arg[3][8] : 0;
+  a08=arg[0]? arg[0][2] : 0;
+  a09=(a07*a08);
+  a04=(a04+a09);
+  a09=arg[3]? arg[3][12] : 0;
+  a10=arg[0]? arg[0][3] : 0;
+  a11=(a09*a10);
+  a04=(a04+a11);
+  a11=arg[6]? arg[6][0] : 0;
+  a04=(a04+a11);
+  a04=(a01-a04);
+  a11=arg[5]? arg[5][0] : 0;
+  a12=sqrt(a11);
+  a04=(a04/a12);
+  a11=(a11/a12);
+  a11=(a11/a12);
+  a13=1.0000000000000000e-300;
+  a11=casadi_fmax(a11,a13);
+  a11=sqrt(a11);
+  a04=(a04/a11);
+  a14=casadi_sq(a04);
+  a15=arg[1]? arg[1][1] : 0;
+  a16=arg[3]? arg[3][1] : 0;
+  a17=(a16*a03);
+  a18=arg[3]? arg[3][5] : 0;
+  a19=(a18*a06);
+  a17=(a17+a19);
+  a19=arg[3]? arg[3][9] : 0;
+  a20=(a19*a08);
+  a17=(a17+a20);
+  a20=arg[3]? arg[3][13] : 0;
+  a21=(a20*a10);
+  a17=(a17+a21);
+  a21=arg[6]? arg[6][1] : 0;
+  a17=(a17+a21);
+  a17=(a15-a17);
+  a21=arg[5]? arg[5][5] : 0;
+  a22=sqrt(a21);
+  a17=(a17/a22);
+  a23=arg[5]? arg[5][1] : 0;
+  a23=(a23/a22);
+  a23=(a23/a12);
+  a23=(a23/a11);
+  a24=(a23*a04);
+  a17=(a17-a24);
+  a21=(a21/a22);
+  a21=(a21/a22);
+  a24=casadi_sq(a23);
+  a21=(a21-a24);
+  a21=casadi_fmax(a21,a13);
+  a21=sqrt(a21);
+  a17=(a17/a21);
+  a24=casadi_sq(a17);
+  a14=(a14+a24);
+  a24=arg[1]? arg[1][2] : 0;
+  a25=arg[3]? arg[3][2] : 0;
+  a26=(a25*a03);
+  a27=arg[3]? arg[3][6] : 0;
+  a28=(a27*a06);
+  a26=(a26+a28);
+  a28=arg[3]? arg[3][10] : 0;
+  a29=(a28*a08);
+  a26=(a26+a29);
+  a29=arg[3]? arg[3][14] : 0;
+  a30=(a29*a10);
+  a26=(a26+a30);
+  a30=arg[6]? arg[6][2] : 0;
+  a26=(a26+a30);
+  a26=(a24-a26);
+  a30=arg[5]? arg[5][10] : 0;
+  a31=sqrt(a30);
+  a26=(a26/a31);
+  a32=arg[5]? arg[5][2] : 0;
+  a32=(a32/a31);
+  a32=(a32/a12);
+  a32=(a32/a11);
+  a33=(a32*a04);
+  a26=(a26-a33);
+  a33=arg[5]? arg[5][6] : 0;
+  a33=(a33/a31);
+  a33=(a33/a22);
+  a34=(a32*a23);
+  a33=(a33-a34);
+  a33=(a33/a21);
+  a34=(a33*a17);
+  a26=(a26-a34);
+  a30=(a30/a31);
+  a30=(a30/a31);
+  a34=casadi_sq(a32);
+  a30=(a30-a34);
+  a34=casadi_sq(a33);
+  a30=(a30-a34);
+  a30=casadi_fmax(a30,a13);
+  a30=sqrt(a30);
+  a26=(a26/a30);
+  a34=casadi_sq(a26);
+  a14=(a14+a34);
+  a34=arg[1]? arg[1][3] : 0;
+  a35=arg[3]? arg[3][3] : 0;
+  a36=(a35*a03);
+  a37=arg[3]? arg[3][7] : 0;
+  a38=(a37*a06);
+  a36=(a36+a38);
+  a38=arg[3]? arg[3][11] : 0;
+  a39=(a38*a08);
+  a36=(a36+a39);
+  a39=arg[3]? arg[3][15] : 0;
+  a40=(a39*a10);
+  a36=(a36+a40);
+  a40=arg[6]? arg[6][3] : 0;
+  a36=(a36+a40);
+  a36=(a34-a36);
+  a40=arg[5]? arg[5][15] : 0;
+  a41=sqrt(a40);
+  a36=(a36/a41);
+  a42=arg[5]? arg[5][3] : 0;
+  a42=(a42/a41);
+  a42=(a42/a12);
+  a42=(a42/a11);
+  a43=(a42*a04);
+  a36=(a36-a43);
+  a43=arg[5]? arg[5][7] : 0;
+  a43=(a43/a41);
+  a43=(a43/a22);
+  a44=(a42*a23);
+  a43=(a43-a44);
+  a43=(a43/a21);
+  a44=(a43*a17);
+  a36=(a36-a44);
+  a44=arg[5]? arg[5][11] : 0;
+  a44=(a44/a41);
+  a44=(a44/a31);
+  a45=(a42*a32);
+  a44=(a44-a45);
+  a45=(a43*a33);
+  a44=(a44-a45);
+  a44=(a44/a30);
+  a45=(a44*a26);
+  a36=(a36-a45);
+  a40=(a40/a41);
+  a40=(a40/a41);
+  a45=casadi_sq(a42);
+  a40=(a40-a45);
+  a45=casadi_sq(a43);
+  a40=(a40-a45);
+  a45=casadi_sq(a44);
+  a40=(a40-a45);
+  a40=casadi_fmax(a40,a13);
+  a40=sqrt(a40);
+  a36=(a36/a40);
+  a13=casadi_sq(a36);
+  a14=(a14+a13);
+  a00=(a00+a14);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=1.;
+  a14=-2.;
+  a36=(a36/a40);
+  a13=(a44*a36);
+  a26=(a26-a13);
+  a26=(a26/a30);
+  a13=(a33*a26);
+  a17=(a17-a13);
+  a13=(a43*a36);
+  a17=(a17-a13);
+  a17=(a17/a21);
+  a13=(a23*a17);
+  a04=(a04-a13);
+  a13=(a32*a26);
+  a04=(a04-a13);
+  a13=(a42*a36);
+  a04=(a04-a13);
+  a04=(a04/a11);
+  a04=(a04/a12);
+  a13=(a14*a04);
+  a13=(a13*a24);
+  a17=(a17/a22);
+  a24=(a14*a17);
+  a24=(a24*a34);
+  a13=(a13+a24);
+  a26=(a26/a31);
+  a24=(a14*a26);
+  a34=-4.;
+  a01=(a34*a01);
+  a01=(a24*a01);
+  a13=(a13+a01);
+  a36=(a36/a41);
+  a14=(a14*a36);
+  a15=(a34*a15);
+  a15=(a14*a15);
+  a13=(a13+a15);
+  a00=(a00+a13);
+  a13=2.5000000000000000e-01;
+  a24=casadi_sq(a24);
+  a14=casadi_sq(a14);
+  a24=(a24+a14);
+  a13=(a13*a24);
+  a00=(a00-a13);
+  if (res[1]!=0) res[1][0]=a00;
+  a00=(a02*a04);
+  a13=(a16*a17);
+  a00=(a00+a13);
+  a13=(a25*a26);
+  a00=(a00+a13);
+  a13=(a35*a36);
+  a00=(a00+a13);
+  if (res[2]!=0) res[2][0]=a00;
+  a00=(a05*a04);
+  a13=(a18*a17);
+  a00=(a00+a13);
+  a13=(a27*a26);
+  a00=(a00+a13);
+  a13=(a37*a36);
+  a00=(a00+a13);
+  if (res[2]!=0) res[2][1]=a00;
+  a00=(a07*a04);
+  a13=(a19*a17);
+  a00=(a00+a13);
+  a13=(a28*a26);
+  a00=(a00+a13);
+  a13=(a38*a36);
+  a00=(a00+a13);
+  if (res[2]!=0) res[2][2]=a00;
+  a04=(a09*a04);
+  a17=(a20*a17);
+  a04=(a04+a17);
+  a26=(a29*a26);
+  a04=(a04+a26);
+  a36=(a39*a36);
+  a04=(a04+a36);
+  if (res[2]!=0) res[2][3]=a04;
+  a36=(a02*a08);
+  a26=(a05*a10);
+  a36=(a36+a26);
+  a03=(a34*a03);
+  a03=(a03+a00);
+  a00=(a07*a03);
+  a36=(a36+a00);
+  a34=(a34*a06);
+  a34=(a34+a04);
+  a04=(a09*a34);
+  a36=(a36+a04);
+  a36=(a36/a12);
+  a36=(a36/a11);
+  a04=(a23*a36);
+  a06=(a16*a08);
+  a00=(a18*a10);
+  a06=(a06+a00);
+  a00=(a19*a03);
+  a06=(a06+a00);
+  a00=(a20*a34);
+  a06=(a06+a00);
+  a06=(a06/a22);
+  a04=(a04-a06);
+  a04=(a04/a21);
+  a06=(a32*a36);
+  a00=(a25*a08);
+  a26=(a27*a10);
+  a00=(a00+a26);
+  a26=(a28*a03);
+  a00=(a00+a26);
+  a26=(a29*a34);
+  a00=(a00+a26);
+  a00=(a00/a31);
+  a06=(a06-a00);
+  a00=(a33*a04);
+  a06=(a06-a00);
+  a06=(a06/a30);
+  a00=(a42*a36);
+  a08=(a35*a08);
+  a10=(a37*a10);
+  a08=(a08+a10);
+  a03=(a38*a03);
+  a08=(a08+a03);
+  a34=(a39*a34);
+  a08=(a08+a34);
+  a08=(a08/a41);
+  a00=(a00-a08);
+  a08=(a43*a04);
+  a00=(a00-a08);
+  a08=(a44*a06);
+  a00=(a00-a08);
+  a00=(a00/a40);
+  a40=(a00/a40);
+  a44=(a44*a40);
+  a44=(a06-a44);
+  a44=(a44/a30);
+  a33=(a33*a44);
+  a33=(a04-a33);
+  a43=(a43*a40);
+  a33=(a33-a43);
+  a33=(a33/a21);
+  a22=(a33/a22);
+  a16=(a16*a22);
+  a23=(a23*a33);
+  a23=(a36+a23);
+  a32=(a32*a44);
+  a23=(a23+a32);
+  a42=(a42*a40);
+  a23=(a23+a42);
+  a23=(a23/a11);
+  a23=(a23/a12);
+  a02=(a02*a23);
+  a16=(a16-a02);
+  a44=(a44/a31);
+  a25=(a25*a44);
+  a16=(a16+a25);
+  a40=(a40/a41);
+  a35=(a35*a40);
+  a16=(a16+a35);
+  if (res[3]!=0) res[3][0]=a16;
+  a18=(a18*a22);
+  a05=(a05*a23);
+  a18=(a18-a05);
+  a27=(a27*a44);
+  a18=(a18+a27);
+  a37=(a37*a40);
+  a18=(a18+a37);
+  if (res[3]!=0) res[3][1]=a18;
+  a19=(a19*a22);
+  a07=(a07*a23);
+  a19=(a19-a07);
+  a28=(a28*a44);
+  a19=(a19+a28);
+  a38=(a38*a40);
+  a19=(a19+a38);
+  if (res[3]!=0) res[3][2]=a19;
+  a20=(a20*a22);
+  a09=(a09*a23);
+  a20=(a20-a09);
+  a29=(a29*a44);
+  a20=(a20+a29);
+  a39=(a39*a40);
+  a20=(a20+a39);
+  if (res[3]!=0) res[3][3]=a20;
+  a36=casadi_sq(a36);
+  a04=casadi_sq(a04);
+  a36=(a36+a04);
+  a06=casadi_sq(a06);
+  a36=(a36+a06);
+  a00=casadi_sq(a00);
+  a36=(a36+a00);
+  if (res[4]!=0) res[4][0]=a36;
+  return 0;
+}
+
+/* fixed_probe:(x0[4],target[4],tf)->(cost,dcost,p0[4],p1[4],gamma) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+3, *rr, *w00=w+106, *w01=w+110, w02, w03, w04, w05, *w07=w+114, w08, *w09=w+166, *w10=w+218;
-  casadi_real *w11=w+270, *w12=w+322, *w13=w+374, *w14=w+426, *w15=w+442, *w16=w+458, *w17=w+474;
+  casadi_real **res1=res+5, *rr, *w00=w+106, *w01=w+110, w02, w03, w04, w05, *w07=w+114, w08, *w09=w+166, *w10=w+218;
+  casadi_real *w11=w+270, *w12=w+322, *w13=w+374, *w14=w+426, *w15=w+442, *w16=w+458, *w17=w+474, *w18=w+478, *w19=w+482;
   const casadi_real **arg1=arg+3, *cr, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   casadi_copy(arg[0], 4, w00);
@@ -5290,7 +5557,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=w16;
   res1[3]=w17;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  /* #66: {@3, NULL, NULL, NULL, NULL, @4, @5} = fixed_sx(@0, @1, @2, @14, @15, @16, @17) */
+  /* #66: {@3, @4, @18, @19, @5} = fixed_probe_sx(@0, @1, @2, @14, @15, @16, @17) */
   arg1[0]=w00;
   arg1[1]=w01;
   arg1[2]=(&w02);
@@ -5299,19 +5566,21 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=w16;
   arg1[6]=w17;
   res1[0]=(&w03);
-  res1[1]=0;
-  res1[2]=0;
-  res1[3]=0;
-  res1[4]=0;
-  res1[5]=(&w04);
-  res1[6]=(&w05);
-  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  res1[1]=(&w04);
+  res1[2]=w18;
+  res1[3]=w19;
+  res1[4]=(&w05);
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   /* #67: output[0][0] = @3 */
   if (res[0]) res[0][0] = w03;
   /* #68: output[1][0] = @4 */
   if (res[1]) res[1][0] = w04;
-  /* #69: output[2][0] = @5 */
-  if (res[2]) res[2][0] = w05;
+  /* #69: output[2][0] = @18 */
+  casadi_copy(w18, 4, res[2]);
+  /* #70: output[3][0] = @19 */
+  casadi_copy(w19, 4, res[3]);
+  /* #71: output[4][0] = @5 */
+  if (res[4]) res[4][0] = w05;
   return 0;
 }
 
@@ -5334,7 +5603,7 @@ CASADI_SYMBOL_EXPORT void fixed_probe_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int fixed_probe_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int fixed_probe_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int fixed_probe_n_out(void) { return 5;}
 
 CASADI_SYMBOL_EXPORT casadi_real fixed_probe_default_in(casadi_int i) {
   switch (i) {
@@ -5355,7 +5624,9 @@ CASADI_SYMBOL_EXPORT const char* fixed_probe_name_out(casadi_int i) {
   switch (i) {
     case 0: return "cost";
     case 1: return "dcost";
-    case 2: return "curv";
+    case 2: return "p0";
+    case 3: return "p1";
+    case 4: return "gamma";
     default: return 0;
   }
 }
@@ -5373,7 +5644,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* fixed_probe_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s1;
-    case 2: return casadi_s1;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
     default: return 0;
   }
 }
@@ -5382,7 +5655,7 @@ CASADI_SYMBOL_EXPORT int fixed_probe_work(casadi_int *sz_arg, casadi_int* sz_res
   if (sz_arg) *sz_arg = 10;
   if (sz_res) *sz_res = 10;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 478;
+  if (sz_w) *sz_w = 486;
   return 0;
 }
 
@@ -5390,15 +5663,358 @@ CASADI_SYMBOL_EXPORT int fixed_probe_work_bytes(casadi_int *sz_arg, casadi_int* 
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 10*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 478*sizeof(casadi_real);
+  if (sz_w) *sz_w = 486*sizeof(casadi_real);
   return 0;
 }
 
-/* pff_probe:(x0[4],target[2],tf)->(cost,dcost,curv) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* pff_probe_sx:(i0[4],i1[2],i2,i3[4x4],i4[4x4],i5[4x4],i6[4])->(o0,o1,o2[4],o3[4],o4) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53;
+  a00=arg[2]? arg[2][0] : 0;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=arg[3]? arg[3][0] : 0;
+  a03=arg[0]? arg[0][0] : 0;
+  a04=(a02*a03);
+  a05=arg[3]? arg[3][4] : 0;
+  a06=arg[0]? arg[0][1] : 0;
+  a07=(a05*a06);
+  a04=(a04+a07);
+  a07=arg[3]? arg[3][8] : 0;
+  a08=arg[0]? arg[0][2] : 0;
+  a09=(a07*a08);
+  a04=(a04+a09);
+  a09=arg[3]? arg[3][12] : 0;
+  a10=arg[0]? arg[0][3] : 0;
+  a11=(a09*a10);
+  a04=(a04+a11);
+  a11=arg[6]? arg[6][0] : 0;
+  a04=(a04+a11);
+  a04=(a01-a04);
+  a11=arg[5]? arg[5][0] : 0;
+  a12=sqrt(a11);
+  a04=(a04/a12);
+  a11=(a11/a12);
+  a11=(a11/a12);
+  a13=1.0000000000000000e-300;
+  a11=casadi_fmax(a11,a13);
+  a11=sqrt(a11);
+  a04=(a04/a11);
+  a14=casadi_sq(a04);
+  a15=arg[1]? arg[1][1] : 0;
+  a16=arg[3]? arg[3][1] : 0;
+  a17=(a16*a03);
+  a18=arg[3]? arg[3][5] : 0;
+  a19=(a18*a06);
+  a17=(a17+a19);
+  a19=arg[3]? arg[3][9] : 0;
+  a20=(a19*a08);
+  a17=(a17+a20);
+  a20=arg[3]? arg[3][13] : 0;
+  a21=(a20*a10);
+  a17=(a17+a21);
+  a21=arg[6]? arg[6][1] : 0;
+  a17=(a17+a21);
+  a17=(a15-a17);
+  a21=arg[5]? arg[5][5] : 0;
+  a22=sqrt(a21);
+  a17=(a17/a22);
+  a23=arg[5]? arg[5][1] : 0;
+  a23=(a23/a22);
+  a23=(a23/a12);
+  a23=(a23/a11);
+  a24=(a23*a04);
+  a17=(a17-a24);
+  a21=(a21/a22);
+  a21=(a21/a22);
+  a24=casadi_sq(a23);
+  a21=(a21-a24);
+  a21=casadi_fmax(a21,a13);
+  a21=sqrt(a21);
+  a17=(a17/a21);
+  a24=casadi_sq(a17);
+  a14=(a14+a24);
+  a24=arg[5]? arg[5][10] : 0;
+  a25=sqrt(a24);
+  a26=(1./a25);
+  a24=(a24/a25);
+  a24=(a24/a25);
+  a27=arg[5]? arg[5][2] : 0;
+  a27=(a27/a25);
+  a27=(a27/a12);
+  a27=(a27/a11);
+  a28=casadi_sq(a27);
+  a24=(a24-a28);
+  a28=arg[5]? arg[5][6] : 0;
+  a28=(a28/a25);
+  a28=(a28/a22);
+  a29=(a27*a23);
+  a28=(a28-a29);
+  a28=(a28/a21);
+  a29=casadi_sq(a28);
+  a24=(a24-a29);
+  a24=casadi_fmax(a24,a13);
+  a24=sqrt(a24);
+  a26=(a26/a24);
+  a29=arg[3]? arg[3][2] : 0;
+  a30=(a29*a03);
+  a31=arg[3]? arg[3][6] : 0;
+  a32=(a31*a06);
+  a30=(a30+a32);
+  a32=arg[3]? arg[3][10] : 0;
+  a33=(a32*a08);
+  a30=(a30+a33);
+  a33=arg[3]? arg[3][14] : 0;
+  a34=(a33*a10);
+  a30=(a30+a34);
+  a34=arg[6]? arg[6][2] : 0;
+  a30=(a30+a34);
+  a30=(a30/a25);
+  a34=(a27*a04);
+  a30=(a30+a34);
+  a34=(a28*a17);
+  a30=(a30+a34);
+  a30=(a30/a24);
+  a34=(a26*a30);
+  a35=arg[5]? arg[5][11] : 0;
+  a36=arg[5]? arg[5][15] : 0;
+  a37=sqrt(a36);
+  a35=(a35/a37);
+  a35=(a35/a25);
+  a38=arg[5]? arg[5][3] : 0;
+  a38=(a38/a37);
+  a38=(a38/a12);
+  a38=(a38/a11);
+  a39=(a38*a27);
+  a35=(a35-a39);
+  a39=arg[5]? arg[5][7] : 0;
+  a39=(a39/a37);
+  a39=(a39/a22);
+  a40=(a38*a23);
+  a39=(a39-a40);
+  a39=(a39/a21);
+  a40=(a39*a28);
+  a35=(a35-a40);
+  a35=(a35/a24);
+  a40=(a35*a26);
+  a36=(a36/a37);
+  a36=(a36/a37);
+  a41=casadi_sq(a38);
+  a36=(a36-a41);
+  a41=casadi_sq(a39);
+  a36=(a36-a41);
+  a41=casadi_sq(a35);
+  a36=(a36-a41);
+  a36=casadi_fmax(a36,a13);
+  a36=sqrt(a36);
+  a40=(a40/a36);
+  a41=(a35*a30);
+  a42=arg[3]? arg[3][3] : 0;
+  a43=(a42*a03);
+  a44=arg[3]? arg[3][7] : 0;
+  a45=(a44*a06);
+  a43=(a43+a45);
+  a45=arg[3]? arg[3][11] : 0;
+  a46=(a45*a08);
+  a43=(a43+a46);
+  a46=arg[3]? arg[3][15] : 0;
+  a47=(a46*a10);
+  a43=(a43+a47);
+  a47=arg[6]? arg[6][3] : 0;
+  a43=(a43+a47);
+  a43=(a43/a37);
+  a47=(a38*a04);
+  a43=(a43+a47);
+  a47=(a39*a17);
+  a43=(a43+a47);
+  a41=(a41-a43);
+  a41=(a41/a36);
+  a43=(a40*a41);
+  a34=(a34+a43);
+  a43=casadi_sq(a26);
+  a47=casadi_sq(a40);
+  a43=(a43+a47);
+  a47=sqrt(a43);
+  a34=(a34/a47);
+  a43=(a43/a47);
+  a43=(a43/a47);
+  a43=casadi_fmax(a43,a13);
+  a43=sqrt(a43);
+  a34=(a34/a43);
+  a48=(1./a37);
+  a48=(a48/a36);
+  a49=(a48*a40);
+  a50=casadi_fabs(a48);
+  a49=(a49/a50);
+  a49=(a49/a47);
+  a49=(a49/a43);
+  a51=(a49*a34);
+  a52=(a48*a41);
+  a52=(a52/a50);
+  a51=(a51-a52);
+  a52=casadi_sq(a48);
+  a52=(a52/a50);
+  a52=(a52/a50);
+  a53=casadi_sq(a49);
+  a52=(a52-a53);
+  a52=casadi_fmax(a52,a13);
+  a52=sqrt(a52);
+  a51=(a51/a52);
+  a51=(a51/a52);
+  a49=(a49*a51);
+  a34=(a34+a49);
+  a34=(a34/a43);
+  a34=(a34/a47);
+  a26=(a26*a34);
+  a26=(a26-a30);
+  a30=casadi_sq(a26);
+  a14=(a14+a30);
+  a51=(a51/a50);
+  a48=(a48*a51);
+  a40=(a40*a34);
+  a48=(a48-a40);
+  a41=(a41+a48);
+  a48=casadi_sq(a41);
+  a14=(a14+a48);
+  a00=(a00+a14);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=1.;
+  a14=-2.;
+  a41=(a41/a36);
+  a35=(a35*a41);
+  a26=(a26-a35);
+  a26=(a26/a24);
+  a28=(a28*a26);
+  a17=(a17-a28);
+  a39=(a39*a41);
+  a17=(a17-a39);
+  a17=(a17/a21);
+  a39=(a23*a17);
+  a04=(a04-a39);
+  a27=(a27*a26);
+  a04=(a04-a27);
+  a38=(a38*a41);
+  a04=(a04-a38);
+  a04=(a04/a11);
+  a04=(a04/a12);
+  a38=(a14*a04);
+  a38=(a38*a34);
+  a17=(a17/a22);
+  a34=(a14*a17);
+  a34=(a34*a51);
+  a38=(a38+a34);
+  a26=(a26/a25);
+  a25=(a14*a26);
+  a34=-4.;
+  a01=(a34*a01);
+  a01=(a25*a01);
+  a38=(a38+a01);
+  a41=(a41/a37);
+  a14=(a14*a41);
+  a15=(a34*a15);
+  a15=(a14*a15);
+  a38=(a38+a15);
+  a00=(a00+a38);
+  a38=2.5000000000000000e-01;
+  a25=casadi_sq(a25);
+  a14=casadi_sq(a14);
+  a25=(a25+a14);
+  a38=(a38*a25);
+  a00=(a00-a38);
+  if (res[1]!=0) res[1][0]=a00;
+  a00=(a02*a04);
+  a38=(a16*a17);
+  a00=(a00+a38);
+  a29=(a29*a26);
+  a00=(a00+a29);
+  a42=(a42*a41);
+  a00=(a00+a42);
+  if (res[2]!=0) res[2][0]=a00;
+  a00=(a05*a04);
+  a42=(a18*a17);
+  a00=(a00+a42);
+  a31=(a31*a26);
+  a00=(a00+a31);
+  a44=(a44*a41);
+  a00=(a00+a44);
+  if (res[2]!=0) res[2][1]=a00;
+  a00=(a07*a04);
+  a44=(a19*a17);
+  a00=(a00+a44);
+  a32=(a32*a26);
+  a00=(a00+a32);
+  a45=(a45*a41);
+  a00=(a00+a45);
+  if (res[2]!=0) res[2][2]=a00;
+  a04=(a09*a04);
+  a17=(a20*a17);
+  a04=(a04+a17);
+  a33=(a33*a26);
+  a04=(a04+a33);
+  a46=(a46*a41);
+  a04=(a04+a46);
+  if (res[2]!=0) res[2][3]=a04;
+  a46=(a02*a08);
+  a41=(a05*a10);
+  a46=(a46+a41);
+  a03=(a34*a03);
+  a03=(a03+a00);
+  a00=(a07*a03);
+  a46=(a46+a00);
+  a34=(a34*a06);
+  a34=(a34+a04);
+  a04=(a09*a34);
+  a46=(a46+a04);
+  a46=(a46/a12);
+  a46=(a46/a11);
+  a04=(a23*a46);
+  a08=(a16*a08);
+  a10=(a18*a10);
+  a08=(a08+a10);
+  a03=(a19*a03);
+  a08=(a08+a03);
+  a34=(a20*a34);
+  a08=(a08+a34);
+  a08=(a08/a22);
+  a04=(a04-a08);
+  a04=(a04/a21);
+  a21=(a04/a21);
+  a22=(a21/a22);
+  a16=(a16*a22);
+  a23=(a23*a21);
+  a23=(a46+a23);
+  a23=(a23/a11);
+  a23=(a23/a12);
+  a02=(a02*a23);
+  a16=(a16-a02);
+  if (res[3]!=0) res[3][0]=a16;
+  a18=(a18*a22);
+  a05=(a05*a23);
+  a18=(a18-a05);
+  if (res[3]!=0) res[3][1]=a18;
+  a19=(a19*a22);
+  a07=(a07*a23);
+  a19=(a19-a07);
+  if (res[3]!=0) res[3][2]=a19;
+  a20=(a20*a22);
+  a09=(a09*a23);
+  a20=(a20-a09);
+  if (res[3]!=0) res[3][3]=a20;
+  a46=casadi_sq(a46);
+  a04=casadi_sq(a04);
+  a46=(a46+a04);
+  if (res[4]!=0) res[4][0]=a46;
+  return 0;
+}
+
+/* pff_probe:(x0[4],target[2],tf)->(cost,dcost,p0[4],p1[4],gamma) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+3, *rr, *w00=w+106, *w01=w+110, w02, w03, w04, w05, *w07=w+112, w08, *w09=w+164, *w10=w+216;
-  casadi_real *w11=w+268, *w12=w+320, *w13=w+372, *w14=w+424, *w15=w+440, *w16=w+456, *w17=w+472;
+  casadi_real **res1=res+5, *rr, *w00=w+106, *w01=w+110, w02, w03, w04, w05, *w07=w+112, w08, *w09=w+164, *w10=w+216;
+  casadi_real *w11=w+268, *w12=w+320, *w13=w+372, *w14=w+424, *w15=w+440, *w16=w+456, *w17=w+472, *w18=w+476, *w19=w+480;
   const casadi_real **arg1=arg+3, *cr, *wr06, *wr07;
   /* #0: @0 = input[0][0] */
   casadi_copy(arg[0], 4, w00);
@@ -5542,7 +6158,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=w16;
   res1[3]=w17;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  /* #66: {@3, NULL, NULL, NULL, NULL, @4, @5} = pff_sx(@0, @1, @2, @14, @15, @16, @17) */
+  /* #66: {@3, @4, @18, @19, @5} = pff_probe_sx(@0, @1, @2, @14, @15, @16, @17) */
   arg1[0]=w00;
   arg1[1]=w01;
   arg1[2]=(&w02);
@@ -5551,24 +6167,26 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=w16;
   arg1[6]=w17;
   res1[0]=(&w03);
-  res1[1]=0;
-  res1[2]=0;
-  res1[3]=0;
-  res1[4]=0;
-  res1[5]=(&w04);
-  res1[6]=(&w05);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  res1[1]=(&w04);
+  res1[2]=w18;
+  res1[3]=w19;
+  res1[4]=(&w05);
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   /* #67: output[0][0] = @3 */
   if (res[0]) res[0][0] = w03;
   /* #68: output[1][0] = @4 */
   if (res[1]) res[1][0] = w04;
-  /* #69: output[2][0] = @5 */
-  if (res[2]) res[2][0] = w05;
+  /* #69: output[2][0] = @18 */
+  casadi_copy(w18, 4, res[2]);
+  /* #70: output[3][0] = @19 */
+  casadi_copy(w19, 4, res[3]);
+  /* #71: output[4][0] = @5 */
+  if (res[4]) res[4][0] = w05;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int pff_probe(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int pff_probe_checkout(void) {
@@ -5586,7 +6204,7 @@ CASADI_SYMBOL_EXPORT void pff_probe_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int pff_probe_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int pff_probe_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int pff_probe_n_out(void) { return 5;}
 
 CASADI_SYMBOL_EXPORT casadi_real pff_probe_default_in(casadi_int i) {
   switch (i) {
@@ -5607,7 +6225,9 @@ CASADI_SYMBOL_EXPORT const char* pff_probe_name_out(casadi_int i) {
   switch (i) {
     case 0: return "cost";
     case 1: return "dcost";
-    case 2: return "curv";
+    case 2: return "p0";
+    case 3: return "p1";
+    case 4: return "gamma";
     default: return 0;
   }
 }
@@ -5625,7 +6245,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* pff_probe_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s1;
-    case 2: return casadi_s1;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    case 4: return casadi_s1;
     default: return 0;
   }
 }
@@ -5634,7 +6256,7 @@ CASADI_SYMBOL_EXPORT int pff_probe_work(casadi_int *sz_arg, casadi_int* sz_res, 
   if (sz_arg) *sz_arg = 10;
   if (sz_res) *sz_res = 10;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 476;
+  if (sz_w) *sz_w = 484;
   return 0;
 }
 
@@ -5642,18 +6264,18 @@ CASADI_SYMBOL_EXPORT int pff_probe_work_bytes(casadi_int *sz_arg, casadi_int* sz
   if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 10*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 476*sizeof(casadi_real);
+  if (sz_w) *sz_w = 484*sizeof(casadi_real);
   return 0;
 }
 
 
 /* kinorrt batch loops: evaluate K candidates, inputs/outputs contiguous per candidate. Static work arrays: not reentrant. */
 CASADI_SYMBOL_EXPORT int kr_batch_fixed_cost(casadi_int K, const casadi_real** in, casadi_real** out) {
-  const casadi_real* arg[11]; casadi_real* res[14];
+  const casadi_real* arg[11]; casadi_real* res[13];
   static casadi_int iw[1]; static casadi_real w[2156];
   casadi_int k; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
-  for (i = 0; i < 14; ++i) res[i] = 0;
+  for (i = 0; i < 13; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
     arg[0] = in[0] + k * 4;
     arg[1] = in[1] + k * 4;
@@ -5670,11 +6292,11 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_cost(casadi_int K, const casadi_real** i
 }
 
 CASADI_SYMBOL_EXPORT int kr_batch_pff_cost(casadi_int K, const casadi_real** in, casadi_real** out) {
-  const casadi_real* arg[11]; casadi_real* res[14];
+  const casadi_real* arg[11]; casadi_real* res[13];
   static casadi_int iw[1]; static casadi_real w[2154];
   casadi_int k; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
-  for (i = 0; i < 14; ++i) res[i] = 0;
+  for (i = 0; i < 13; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
     arg[0] = in[0] + k * 4;
     arg[1] = in[1] + k * 2;
@@ -5710,7 +6332,7 @@ CASADI_SYMBOL_EXPORT int kr_batch_traj(casadi_int K, const casadi_real** in, cas
 
 CASADI_SYMBOL_EXPORT int kr_batch_fixed_probe(casadi_int K, const casadi_real** in, casadi_real** out) {
   const casadi_real* arg[11]; casadi_real* res[11];
-  static casadi_int iw[1]; static casadi_real w[2148];
+  static casadi_int iw[1]; static casadi_real w[2156];
   casadi_int k; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
   for (i = 0; i < 11; ++i) res[i] = 0;
@@ -5720,7 +6342,9 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_probe(casadi_int K, const casadi_real** 
     arg[2] = in[2] + k * 1;
     res[0] = out[0] + k * 1;
     res[1] = out[1] + k * 1;
-    res[2] = out[2] + k * 1;
+    res[2] = out[2] + k * 4;
+    res[3] = out[3] + k * 4;
+    res[4] = out[4] + k * 1;
     if (fixed_probe(arg, res, iw, w, 0)) return 1;
   }
   return 0;
@@ -5728,7 +6352,7 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_probe(casadi_int K, const casadi_real** 
 
 CASADI_SYMBOL_EXPORT int kr_batch_pff_probe(casadi_int K, const casadi_real** in, casadi_real** out) {
   const casadi_real* arg[11]; casadi_real* res[11];
-  static casadi_int iw[1]; static casadi_real w[2146];
+  static casadi_int iw[1]; static casadi_real w[2154];
   casadi_int k; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
   for (i = 0; i < 11; ++i) res[i] = 0;
@@ -5738,98 +6362,234 @@ CASADI_SYMBOL_EXPORT int kr_batch_pff_probe(casadi_int K, const casadi_real** in
     arg[2] = in[2] + k * 1;
     res[0] = out[0] + k * 1;
     res[1] = out[1] + k * 1;
-    res[2] = out[2] + k * 1;
+    res[2] = out[2] + k * 4;
+    res[3] = out[3] + k * 4;
+    res[4] = out[4] + k * 1;
     if (pff_probe(arg, res, iw, w, 0)) return 1;
   }
   return 0;
 }
 
-/* kinorrt walk of fixed: see codegen/walk.py (same loop as kinorrt/steering/walk.py). */
+/* kinorrt certified walk of fixed: see codegen/walk.py (same algorithm as
+   kinorrt/steering/walk.py). */
 static casadi_int kr_fixed_iw[1];
 static casadi_real kr_fixed_w[2156];
+static const casadi_real kr_fixed_ntab[72] = {1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.1155285992750708, 1.168675812346648, 1.2801859925906118, 1.5139784556172247, 1.9305657986723248, 2.128947086336454, 2.128947086336454, 2.128965203639402, 2.128978536739841, 2.1289908500204224, 2.1289908500204224, 2.128991000259314, 2.128991046679959, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918};
+
+typedef struct { casadi_real b, J, g, r1, n0, n1, n2, gam, m0, m1; } kr_fixed_anchor;
+typedef struct { casadi_real lo, hi, tl, gl, tr, gr; } kr_fixed_cell;
 
 static void kr_fixed_probe(const casadi_real* x0, const casadi_real* xt, casadi_real t,
-                         casadi_real* c, casadi_real* g, casadi_real* K) {
+                         casadi_real* J, casadi_real* g, casadi_real* p0, casadi_real* p1,
+                         casadi_real* gam) {
   const casadi_real* arg[11]; casadi_real* res[11]; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
   for (i = 0; i < 11; ++i) res[i] = 0;
-  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = c; res[1] = g; res[2] = K;
-  if (fixed_probe(arg, res, kr_fixed_iw, kr_fixed_w, 0)) { *c = HUGE_VAL; *g = 0; *K = 0; }
-  if (!(*c == *c)) *c = HUGE_VAL;
+  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = J; res[1] = g; res[2] = p0; res[3] = p1;
+  res[4] = gam;
+  if (fixed_probe(arg, res, kr_fixed_iw, kr_fixed_w, 0)) { *J = HUGE_VAL; *g = 0; }
+  if (!(*J == *J)) *J = HUGE_VAL;
 }
 
-static casadi_real kr_fixed_cost_at(const casadi_real* x0, const casadi_real* xt, casadi_real t) {
-  casadi_real c, g, K;
-  kr_fixed_probe(x0, xt, t, &c, &g, &K);
-  return c;
+static casadi_real kr_fixed_norm(const casadi_real* v) {
+  casadi_real s = 0; int i;
+  for (i = 0; i < 4; ++i) s += v[i] * v[i];
+  return sqrt(s);
+}
+
+static int kr_fixed_level(casadi_real h) {
+  int e, k; casadi_real m;
+  if (!(h > 0)) return 0;
+  m = frexp(h, &e);
+  k = (m == 0.5 ? e - 1 : e) - (-40);
+  if (k < 0) k = 0;
+  if (k > 71) k = 71;
+  return k;
+}
+
+static casadi_real kr_fixed_cubic(casadi_real a0, casadi_real a1, casadi_real a2, casadi_real a3,
+                                casadi_real x) {
+  return a0 + x * (a1 + x * (a2 - x * a3));
+}
+
+/* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
+static casadi_real kr_fixed_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
+                                      casadi_real a3, casadi_real h) {
+  casadi_real ends[3], lo = 0, hi, mid, x, disc, r; int ne = 0, i, j;
+  if (a3 > 0) {
+    disc = a2 * a2 + 3.0 * a3 * a1;
+    if (disc > 0) {
+      r = sqrt(disc);
+      x = (a2 - r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+      x = (a2 + r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+    }
+  } else if (a2 != 0) {
+    x = -a1 / (2.0 * a2); if (0 < x && x < h) ends[ne++] = x;
+  }
+  ends[ne++] = h;
+  for (i = 0; i < ne; ++i) {
+    if (!(kr_fixed_cubic(a0, a1, a2, a3, ends[i]) > 0)) {
+      hi = ends[i];
+      for (j = 0; j < 16; ++j) {
+        mid = 0.5 * (lo + hi);
+        if (kr_fixed_cubic(a0, a1, a2, a3, mid) > 0) lo = mid; else hi = mid;
+      }
+      return lo;
+    }
+    lo = ends[i];
+  }
+  return h;
+}
+
+static casadi_real kr_fixed_reach(const kr_fixed_anchor* a, int side, casadi_real need,
+                                casadi_real thr, casadi_real nv0) {
+  const casadi_real brb = 1.000001;
+  casadi_real a0, best = 0, h, N, M, r, slope, rl, Mz, a3, r2;
+  int k, first = 1;
+  if (!(need > 0)) return 0;
+  a0 = a->J - thr;
+  if (!(a0 > 0 && isfinite(a->J) && isfinite(a->g) && isfinite(a->r1))) return 0;
+  for (k = kr_fixed_level(need); k >= 0;
+       k = best > 0 && kr_fixed_level(best) + 1 < k - 1 ? kr_fixed_level(best) + 1 : k - 1) {
+    h = ldexp(1.0, k + (-40));
+    if (h > need) h = need;
+    if (!first && h <= best) break;
+    first = 0;
+    N = kr_fixed_ntab[k];
+    if (isfinite(N)) {
+      M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
+      r = kr_fixed_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
+      Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
+      a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
+      r2 = kr_fixed_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
+      if (r2 > r) r = r2;
+      if (side < 0) slope = 1.0 + 2.0 * N * a->n0 * nv0;
+      else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
+      rl = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
+      if (rl > r) r = rl;
+      if (r > best) best = r;
+      if (r >= need) return need;
+    }
+  }
+  return best;
+}
+
+typedef struct {
+  const casadi_real *x0, *xt; casadi_real v0[4], nv0, best, bt, bg; long long probes;
+  kr_fixed_cell stack[512]; int top;
+} kr_fixed_state;
+
+static void kr_fixed_anchor_at(kr_fixed_state* s, casadi_real t, kr_fixed_anchor* a) {
+  casadi_real p0[4], p1[4], Ap[4], A2p[4], Bp[4], Ap1[4], dot = 0; int i;
+  kr_fixed_probe(s->x0, s->xt, t, &a->J, &a->g, p0, p1, &a->gam);
+  ++s->probes;
+  if (a->J < s->best) { s->best = a->J; s->bt = t; s->bg = a->g; }
+  Ap[0] = -4.0 * p0[2];
+  Ap[1] = -4.0 * p0[3];
+  Ap[2] = 1.0 * p0[0];
+  Ap[3] = 1.0 * p0[1];
+  A2p[0] = -4.0 * Ap[2];
+  A2p[1] = -4.0 * Ap[3];
+  A2p[2] = 1.0 * Ap[0];
+  A2p[3] = 1.0 * Ap[1];
+  Bp[0] = 0;
+  Bp[1] = 0;
+  Bp[2] = 1.0 * p0[2];
+  Bp[3] = 1.0 * p0[3];
+  Ap1[0] = -4.0 * p1[2];
+  Ap1[1] = -4.0 * p1[3];
+  Ap1[2] = 1.0 * p1[0];
+  Ap1[3] = 1.0 * p1[1];
+  for (i = 0; i < 4; ++i) dot += Ap[i] * (s->v0[i] + Bp[i]);
+  a->b = t; a->r1 = -2.0 * dot;
+  a->n0 = kr_fixed_norm(p0); a->n1 = kr_fixed_norm(Ap); a->n2 = kr_fixed_norm(A2p);
+  a->m0 = kr_fixed_norm(p1); a->m1 = kr_fixed_norm(Ap1);
+}
+
+static void kr_fixed_split(kr_fixed_state* s, const kr_fixed_anchor* a, casadi_real lo,
+                         casadi_real hi, casadi_real tl, casadi_real gl, casadi_real tr,
+                         casadi_real gr) {
+  casadi_real thr = s->best * (1.0 - 1e-08);
+  casadi_real rl, rr;
+  kr_fixed_cell L, R;
+  int hasl, hasr;
+  if (isfinite(a->J) && isfinite(a->g) && isfinite(a->r1) && isfinite(a->n0) && isfinite(a->n1)
+      && isfinite(a->n2) && isfinite(a->gam) && isfinite(a->m0) && isfinite(a->m1)) {
+    rl = kr_fixed_reach(a, -1, a->b - lo, thr, s->nv0);
+    rr = kr_fixed_reach(a, 1, hi - a->b, thr, s->nv0);
+  } else {                 /* not evaluable here: nor below (see the module docstring) */
+    rl = a->b - lo; rr = 0;
+  }
+  L.lo = lo; L.hi = a->b - rl; L.tl = tl; L.gl = gl; L.tr = a->b; L.gr = a->g;
+  R.lo = a->b + rr; R.hi = hi; R.tl = a->b; R.gl = a->g; R.tr = tr; R.gr = gr;
+  hasl = a->b - rl > lo; hasr = a->b + rr < hi;
+  /* the left part is searched first (pushed last): J(t) >= t favours early minima */
+  if (hasr && s->top < 512) s->stack[s->top++] = R;
+  if (hasl && s->top < 512) s->stack[s->top++] = L;
 }
 
 static casadi_real kr_fixed_walk(const casadi_real* x0, const casadi_real* xt) {
-  static const casadi_real grid[] = {0.0001, 0.001, 0.01, 0.1, 1.0, 10.0, 100.0, 1000.0, 10000.0, 100000.0, 1000000.0};
-  const casadi_real cap = 2095054.848, hmax = 0.19999999999999996;
-  casadi_real best = HUGE_VAL, bt = 1, t, c, g, K, tn, cn, gn, Kn, tend, d, f, ts[2];
-  long long steps = 0; int i, j;
-  for (i = 0; i < (int)(sizeof(grid) / sizeof(grid[0])); ++i) {
-    t = grid[i] < cap ? grid[i] : cap;
-    c = kr_fixed_cost_at(x0, xt, t);
-    if (c < best) { best = c; bt = t; }
+  static kr_fixed_state st;
+  kr_fixed_state* s = &st;
+  const casadi_real cap = 2095054.848;
+  kr_fixed_anchor a; kr_fixed_cell c;
+  casadi_real b, w, t0 = 1.0;
+  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->bg = 0; s->probes = 0;
+  s->top = 0;
+  {
+    casadi_real* v0 = s->v0;
+  v0[0] = 1.0 * x0[2] + 0.0;
+  v0[1] = 1.0 * x0[3] + 0.0;
+  v0[2] = -4.0 * x0[0] + 0.0;
+  v0[3] = -4.0 * x0[1] + 0.0;
   }
-  for (j = 0; j < 2; ++j) {
-    f = j == 0 ? 3.1622776601683795 : 1.7782794100389228;
-    ts[0] = bt / f; ts[1] = bt * f < cap ? bt * f : cap;
-    for (i = 0; i < 2; ++i) {
-      c = kr_fixed_cost_at(x0, xt, ts[i]);
-      if (c < best) { best = c; bt = ts[i]; }
+  s->nv0 = kr_fixed_norm(s->v0);
+  kr_fixed_anchor_at(s, t0 < cap ? t0 : cap, &a);
+  kr_fixed_split(s, &a, 0.0, s->best < cap ? s->best : cap, 0.0, NAN, HUGE_VAL, NAN);
+  while (s->top > 0 && s->probes < 20000LL && s->top < 512) {
+    c = s->stack[--s->top];
+    if (c.hi > s->best) c.hi = s->best;
+    if (c.hi > cap) c.hi = cap;
+    if (!(c.hi - c.lo > 1e-13 * c.hi)) continue;
+    if (c.lo <= 0 || c.hi > 4.0 * c.lo) {
+      b = c.lo > c.hi * 1e-06 ? c.lo : c.hi * 1e-06;
+      b = sqrt(b * c.hi);
+    } else if (c.gl < 0 && 0 < c.gr) {
+      b = c.tl - c.gl * (c.tr - c.tl) / (c.gr - c.gl);
+      w = c.hi - c.lo;
+      if (b < c.lo + 0.02 * w) b = c.lo + 0.02 * w;
+      if (b > c.hi - 0.02 * w) b = c.hi - 0.02 * w;
+    } else {
+      b = 0.5 * (c.lo + c.hi);
     }
+    kr_fixed_anchor_at(s, b, &a);
+    kr_fixed_split(s, &a, c.lo, c.hi, c.tl, c.gl, c.tr, c.gr);
   }
-  tend = best < cap ? best : cap;
-  t = 1e-09 * tend;
-  kr_fixed_probe(x0, xt, t, &c, &g, &K);
-  if (c < best) { best = c; bt = t; }
-  while (t < tend && steps < 300000LL) {
-    d = 0.25 * t;
-    if (d > hmax) d = hmax;
-    if (K > 0) {
-      casadi_real dk = 0.5 * fabs(g) / K;
-      casadi_real lo = 0.02 * t;
-      if (lo > 0.04999999999999999) lo = 0.04999999999999999;
-      if (dk < lo) dk = lo;
-      if (dk < d) d = dk;
-    }
-    tn = t + d < tend ? t + d : tend;
-    kr_fixed_probe(x0, xt, tn, &cn, &gn, &Kn);
-    if (cn < best) { best = cn; bt = tn; }
-    if (g < 0 && gn >= 0) {
-      {
-        /* Illinois false position on [t, tn] */
-        casadi_real a = t, b = tn, fa = g, fb = gn, x, cx, gx, Kx;
-        int side = 0;
-        for (i = 0; i < 60; ++i) {
-          x = (a * fb - b * fa) / (fb - fa);
-          if (!(x > a && x < b)) x = 0.5 * (a + b);
-          kr_fixed_probe(x0, xt, x, &cx, &gx, &Kx);
-          if (cx < best) { best = cx; bt = x; }
-          if (gx < 0) { a = x; fa = gx; if (side == -1) fb *= 0.5; side = -1; }
-          else { b = x; fb = gx; if (side == 1) fa *= 0.5; side = 1; }
-          if (b - a <= 1e-11 * b) break;
-        }
+  /* polish: secant steps on J' from the best point (each probe is a candidate) */
+  {
+    casadi_real t = s->bt, g = s->bg, t2, g2, tn; int i;
+    if (isfinite(s->best) && isfinite(g) && g != 0) {
+      t2 = t * (1.0 + 1e-7);
+      kr_fixed_anchor_at(s, t2, &a); g2 = a.g;
+      for (i = 0; i < 4; ++i) {
+        if (!(isfinite(g2) && g2 != g)) break;
+        tn = t2 - g2 * (t2 - t) / (g2 - g);
+        if (!(0 < tn && tn < cap && fabs(tn - t2) <= 1e-3 * t2)) break;
+        t = t2; g = g2; t2 = tn;
+        kr_fixed_anchor_at(s, t2, &a); g2 = a.g;
+        if (fabs(t2 - t) <= 1e-13 * t2) break;
       }
     }
-    /* K: the curvature bound at tn, or the observed |dg/dt| of the step if larger */
-    f = fabs(gn - g) / (tn - t);
-    t = tn; c = cn; g = gn; K = Kn > f ? Kn : f;
-    if (best < tend) tend = best;
-    ++steps;
   }
-  return bt;
+  return s->bt;
 }
 
 CASADI_SYMBOL_EXPORT int kr_batch_fixed_opt(casadi_int K, const casadi_real** in, casadi_real** out) {
-  const casadi_real* arg[11]; casadi_real* res[15];
+  const casadi_real* arg[11]; casadi_real* res[14];
   casadi_int k; int i;
   casadi_real t;
   for (i = 0; i < 11; ++i) arg[i] = 0;
-  for (i = 0; i < 15; ++i) res[i] = 0;
+  for (i = 0; i < 14; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
     arg[0] = in[0] + k * 4;
     arg[1] = in[1] + k * 4;
@@ -5848,92 +6608,226 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_opt(casadi_int K, const casadi_real** in
   return 0;
 }
 
-/* kinorrt walk of pff: see codegen/walk.py (same loop as kinorrt/steering/walk.py). */
+/* kinorrt certified walk of pff: see codegen/walk.py (same algorithm as
+   kinorrt/steering/walk.py). */
 static casadi_int kr_pff_iw[1];
 static casadi_real kr_pff_w[2154];
+static const casadi_real kr_pff_ntab[72] = {1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.089732813865078, 1.1155285992750708, 1.168675812346648, 1.2801859925906118, 1.5139784556172247, 1.9305657986723248, 2.128947086336454, 2.128947086336454, 2.128965203639402, 2.128978536739841, 2.1289908500204224, 2.1289908500204224, 2.128991000259314, 2.128991046679959, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918, 4.257982093359918};
+
+typedef struct { casadi_real b, J, g, r1, n0, n1, n2, gam, m0, m1; } kr_pff_anchor;
+typedef struct { casadi_real lo, hi, tl, gl, tr, gr; } kr_pff_cell;
 
 static void kr_pff_probe(const casadi_real* x0, const casadi_real* xt, casadi_real t,
-                         casadi_real* c, casadi_real* g, casadi_real* K) {
+                         casadi_real* J, casadi_real* g, casadi_real* p0, casadi_real* p1,
+                         casadi_real* gam) {
   const casadi_real* arg[11]; casadi_real* res[11]; int i;
   for (i = 0; i < 11; ++i) arg[i] = 0;
   for (i = 0; i < 11; ++i) res[i] = 0;
-  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = c; res[1] = g; res[2] = K;
-  if (pff_probe(arg, res, kr_pff_iw, kr_pff_w, 0)) { *c = HUGE_VAL; *g = 0; *K = 0; }
-  if (!(*c == *c)) *c = HUGE_VAL;
+  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = J; res[1] = g; res[2] = p0; res[3] = p1;
+  res[4] = gam;
+  if (pff_probe(arg, res, kr_pff_iw, kr_pff_w, 0)) { *J = HUGE_VAL; *g = 0; }
+  if (!(*J == *J)) *J = HUGE_VAL;
 }
 
-static casadi_real kr_pff_cost_at(const casadi_real* x0, const casadi_real* xt, casadi_real t) {
-  casadi_real c, g, K;
-  kr_pff_probe(x0, xt, t, &c, &g, &K);
-  return c;
+static casadi_real kr_pff_norm(const casadi_real* v) {
+  casadi_real s = 0; int i;
+  for (i = 0; i < 4; ++i) s += v[i] * v[i];
+  return sqrt(s);
+}
+
+static int kr_pff_level(casadi_real h) {
+  int e, k; casadi_real m;
+  if (!(h > 0)) return 0;
+  m = frexp(h, &e);
+  k = (m == 0.5 ? e - 1 : e) - (-40);
+  if (k < 0) k = 0;
+  if (k > 71) k = 71;
+  return k;
+}
+
+static casadi_real kr_pff_cubic(casadi_real a0, casadi_real a1, casadi_real a2, casadi_real a3,
+                                casadi_real x) {
+  return a0 + x * (a1 + x * (a2 - x * a3));
+}
+
+/* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
+static casadi_real kr_pff_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
+                                      casadi_real a3, casadi_real h) {
+  casadi_real ends[3], lo = 0, hi, mid, x, disc, r; int ne = 0, i, j;
+  if (a3 > 0) {
+    disc = a2 * a2 + 3.0 * a3 * a1;
+    if (disc > 0) {
+      r = sqrt(disc);
+      x = (a2 - r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+      x = (a2 + r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+    }
+  } else if (a2 != 0) {
+    x = -a1 / (2.0 * a2); if (0 < x && x < h) ends[ne++] = x;
+  }
+  ends[ne++] = h;
+  for (i = 0; i < ne; ++i) {
+    if (!(kr_pff_cubic(a0, a1, a2, a3, ends[i]) > 0)) {
+      hi = ends[i];
+      for (j = 0; j < 16; ++j) {
+        mid = 0.5 * (lo + hi);
+        if (kr_pff_cubic(a0, a1, a2, a3, mid) > 0) lo = mid; else hi = mid;
+      }
+      return lo;
+    }
+    lo = ends[i];
+  }
+  return h;
+}
+
+static casadi_real kr_pff_reach(const kr_pff_anchor* a, int side, casadi_real need,
+                                casadi_real thr, casadi_real nv0) {
+  const casadi_real brb = 1.000001;
+  casadi_real a0, best = 0, h, N, M, r, slope, rl, Mz, a3, r2;
+  int k, first = 1;
+  if (!(need > 0)) return 0;
+  a0 = a->J - thr;
+  if (!(a0 > 0 && isfinite(a->J) && isfinite(a->g) && isfinite(a->r1))) return 0;
+  for (k = kr_pff_level(need); k >= 0;
+       k = best > 0 && kr_pff_level(best) + 1 < k - 1 ? kr_pff_level(best) + 1 : k - 1) {
+    h = ldexp(1.0, k + (-40));
+    if (h > need) h = need;
+    if (!first && h <= best) break;
+    first = 0;
+    N = kr_pff_ntab[k];
+    if (isfinite(N)) {
+      M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
+      r = kr_pff_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
+      Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
+      a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
+      r2 = kr_pff_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
+      if (r2 > r) r = r2;
+      if (side < 0) slope = 1.0 + 2.0 * N * a->n0 * nv0;
+      else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
+      rl = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
+      if (rl > r) r = rl;
+      if (r > best) best = r;
+      if (r >= need) return need;
+    }
+  }
+  return best;
+}
+
+typedef struct {
+  const casadi_real *x0, *xt; casadi_real v0[4], nv0, best, bt, bg; long long probes;
+  kr_pff_cell stack[512]; int top;
+} kr_pff_state;
+
+static void kr_pff_anchor_at(kr_pff_state* s, casadi_real t, kr_pff_anchor* a) {
+  casadi_real p0[4], p1[4], Ap[4], A2p[4], Bp[4], Ap1[4], dot = 0; int i;
+  kr_pff_probe(s->x0, s->xt, t, &a->J, &a->g, p0, p1, &a->gam);
+  ++s->probes;
+  if (a->J < s->best) { s->best = a->J; s->bt = t; s->bg = a->g; }
+  Ap[0] = -4.0 * p0[2];
+  Ap[1] = -4.0 * p0[3];
+  Ap[2] = 1.0 * p0[0];
+  Ap[3] = 1.0 * p0[1];
+  A2p[0] = -4.0 * Ap[2];
+  A2p[1] = -4.0 * Ap[3];
+  A2p[2] = 1.0 * Ap[0];
+  A2p[3] = 1.0 * Ap[1];
+  Bp[0] = 0;
+  Bp[1] = 0;
+  Bp[2] = 1.0 * p0[2];
+  Bp[3] = 1.0 * p0[3];
+  Ap1[0] = -4.0 * p1[2];
+  Ap1[1] = -4.0 * p1[3];
+  Ap1[2] = 1.0 * p1[0];
+  Ap1[3] = 1.0 * p1[1];
+  for (i = 0; i < 4; ++i) dot += Ap[i] * (s->v0[i] + Bp[i]);
+  a->b = t; a->r1 = -2.0 * dot;
+  a->n0 = kr_pff_norm(p0); a->n1 = kr_pff_norm(Ap); a->n2 = kr_pff_norm(A2p);
+  a->m0 = kr_pff_norm(p1); a->m1 = kr_pff_norm(Ap1);
+}
+
+static void kr_pff_split(kr_pff_state* s, const kr_pff_anchor* a, casadi_real lo,
+                         casadi_real hi, casadi_real tl, casadi_real gl, casadi_real tr,
+                         casadi_real gr) {
+  casadi_real thr = s->best * (1.0 - 1e-08);
+  casadi_real rl, rr;
+  kr_pff_cell L, R;
+  int hasl, hasr;
+  if (isfinite(a->J) && isfinite(a->g) && isfinite(a->r1) && isfinite(a->n0) && isfinite(a->n1)
+      && isfinite(a->n2) && isfinite(a->gam) && isfinite(a->m0) && isfinite(a->m1)) {
+    rl = kr_pff_reach(a, -1, a->b - lo, thr, s->nv0);
+    rr = kr_pff_reach(a, 1, hi - a->b, thr, s->nv0);
+  } else {                 /* not evaluable here: nor below (see the module docstring) */
+    rl = a->b - lo; rr = 0;
+  }
+  L.lo = lo; L.hi = a->b - rl; L.tl = tl; L.gl = gl; L.tr = a->b; L.gr = a->g;
+  R.lo = a->b + rr; R.hi = hi; R.tl = a->b; R.gl = a->g; R.tr = tr; R.gr = gr;
+  hasl = a->b - rl > lo; hasr = a->b + rr < hi;
+  /* the left part is searched first (pushed last): J(t) >= t favours early minima */
+  if (hasr && s->top < 512) s->stack[s->top++] = R;
+  if (hasl && s->top < 512) s->stack[s->top++] = L;
 }
 
 static casadi_real kr_pff_walk(const casadi_real* x0, const casadi_real* xt) {
-  static const casadi_real grid[] = {0.0001, 0.001, 0.01, 0.1, 1.0, 10.0, 100.0, 1000.0, 10000.0, 100000.0, 1000000.0};
-  const casadi_real cap = 2095054.848, hmax = 0.19999999999999996;
-  casadi_real best = HUGE_VAL, bt = 1, t, c, g, K, tn, cn, gn, Kn, tend, d, f, ts[2];
-  long long steps = 0; int i, j;
-  for (i = 0; i < (int)(sizeof(grid) / sizeof(grid[0])); ++i) {
-    t = grid[i] < cap ? grid[i] : cap;
-    c = kr_pff_cost_at(x0, xt, t);
-    if (c < best) { best = c; bt = t; }
+  static kr_pff_state st;
+  kr_pff_state* s = &st;
+  const casadi_real cap = 2095054.848;
+  kr_pff_anchor a; kr_pff_cell c;
+  casadi_real b, w, t0 = 1.0;
+  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->bg = 0; s->probes = 0;
+  s->top = 0;
+  {
+    casadi_real* v0 = s->v0;
+  v0[0] = 1.0 * x0[2] + 0.0;
+  v0[1] = 1.0 * x0[3] + 0.0;
+  v0[2] = -4.0 * x0[0] + 0.0;
+  v0[3] = -4.0 * x0[1] + 0.0;
   }
-  for (j = 0; j < 2; ++j) {
-    f = j == 0 ? 3.1622776601683795 : 1.7782794100389228;
-    ts[0] = bt / f; ts[1] = bt * f < cap ? bt * f : cap;
-    for (i = 0; i < 2; ++i) {
-      c = kr_pff_cost_at(x0, xt, ts[i]);
-      if (c < best) { best = c; bt = ts[i]; }
+  s->nv0 = kr_pff_norm(s->v0);
+  kr_pff_anchor_at(s, t0 < cap ? t0 : cap, &a);
+  kr_pff_split(s, &a, 0.0, s->best < cap ? s->best : cap, 0.0, NAN, HUGE_VAL, NAN);
+  while (s->top > 0 && s->probes < 20000LL && s->top < 512) {
+    c = s->stack[--s->top];
+    if (c.hi > s->best) c.hi = s->best;
+    if (c.hi > cap) c.hi = cap;
+    if (!(c.hi - c.lo > 1e-13 * c.hi)) continue;
+    if (c.lo <= 0 || c.hi > 4.0 * c.lo) {
+      b = c.lo > c.hi * 1e-06 ? c.lo : c.hi * 1e-06;
+      b = sqrt(b * c.hi);
+    } else if (c.gl < 0 && 0 < c.gr) {
+      b = c.tl - c.gl * (c.tr - c.tl) / (c.gr - c.gl);
+      w = c.hi - c.lo;
+      if (b < c.lo + 0.02 * w) b = c.lo + 0.02 * w;
+      if (b > c.hi - 0.02 * w) b = c.hi - 0.02 * w;
+    } else {
+      b = 0.5 * (c.lo + c.hi);
     }
+    kr_pff_anchor_at(s, b, &a);
+    kr_pff_split(s, &a, c.lo, c.hi, c.tl, c.gl, c.tr, c.gr);
   }
-  tend = best < cap ? best : cap;
-  t = 1e-09 * tend;
-  kr_pff_probe(x0, xt, t, &c, &g, &K);
-  if (c < best) { best = c; bt = t; }
-  while (t < tend && steps < 300000LL) {
-    d = 0.25 * t;
-    if (d > hmax) d = hmax;
-    if (K > 0) {
-      casadi_real dk = 0.5 * fabs(g) / K;
-      casadi_real lo = 0.02 * t;
-      if (lo > 0.04999999999999999) lo = 0.04999999999999999;
-      if (dk < lo) dk = lo;
-      if (dk < d) d = dk;
-    }
-    tn = t + d < tend ? t + d : tend;
-    kr_pff_probe(x0, xt, tn, &cn, &gn, &Kn);
-    if (cn < best) { best = cn; bt = tn; }
-    if (g < 0 && gn >= 0) {
-      {
-        /* Illinois false position on [t, tn] */
-        casadi_real a = t, b = tn, fa = g, fb = gn, x, cx, gx, Kx;
-        int side = 0;
-        for (i = 0; i < 60; ++i) {
-          x = (a * fb - b * fa) / (fb - fa);
-          if (!(x > a && x < b)) x = 0.5 * (a + b);
-          kr_pff_probe(x0, xt, x, &cx, &gx, &Kx);
-          if (cx < best) { best = cx; bt = x; }
-          if (gx < 0) { a = x; fa = gx; if (side == -1) fb *= 0.5; side = -1; }
-          else { b = x; fb = gx; if (side == 1) fa *= 0.5; side = 1; }
-          if (b - a <= 1e-11 * b) break;
-        }
+  /* polish: secant steps on J' from the best point (each probe is a candidate) */
+  {
+    casadi_real t = s->bt, g = s->bg, t2, g2, tn; int i;
+    if (isfinite(s->best) && isfinite(g) && g != 0) {
+      t2 = t * (1.0 + 1e-7);
+      kr_pff_anchor_at(s, t2, &a); g2 = a.g;
+      for (i = 0; i < 4; ++i) {
+        if (!(isfinite(g2) && g2 != g)) break;
+        tn = t2 - g2 * (t2 - t) / (g2 - g);
+        if (!(0 < tn && tn < cap && fabs(tn - t2) <= 1e-3 * t2)) break;
+        t = t2; g = g2; t2 = tn;
+        kr_pff_anchor_at(s, t2, &a); g2 = a.g;
+        if (fabs(t2 - t) <= 1e-13 * t2) break;
       }
     }
-    /* K: the curvature bound at tn, or the observed |dg/dt| of the step if larger */
-    f = fabs(gn - g) / (tn - t);
-    t = tn; c = cn; g = gn; K = Kn > f ? Kn : f;
-    if (best < tend) tend = best;
-    ++steps;
   }
-  return bt;
+  return s->bt;
 }
 
 CASADI_SYMBOL_EXPORT int kr_batch_pff_opt(casadi_int K, const casadi_real** in, casadi_real** out) {
-  const casadi_real* arg[11]; casadi_real* res[15];
+  const casadi_real* arg[11]; casadi_real* res[14];
   casadi_int k; int i;
   casadi_real t;
   for (i = 0; i < 11; ++i) arg[i] = 0;
-  for (i = 0; i < 15; ++i) res[i] = 0;
+  for (i = 0; i < 14; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
     arg[0] = in[0] + k * 4;
     arg[1] = in[1] + k * 2;
