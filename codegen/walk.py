@@ -208,6 +208,30 @@ def _c_matvec(name: str, M, vec: str, out: str, n: int, transpose: bool = False)
     return "\n".join(lines)
 
 
+def _batch_c(k: str, cs: list, n: int, n_target: int, widths: list) -> str:
+    """C of ``kr_batch_<k>_opt``: for each of K candidates the search ``kr_<k>_walk`` (either
+    method), then ``<k>_cost`` at the time it found."""
+    return f"""CASADI_SYMBOL_EXPORT int kr_batch_{k}_opt(casadi_int K, const casadi_real** in, casadi_real** out) {{
+  const casadi_real* arg[{cs[0] + 1}]; casadi_real* res[{cs[1] + 2}];
+  casadi_int k; int i;
+  casadi_real t;
+  for (i = 0; i < {cs[0] + 1}; ++i) arg[i] = 0;
+  for (i = 0; i < {cs[1] + 2}; ++i) res[i] = 0;
+  for (k = 0; k < K; ++k) {{
+    arg[0] = in[0] + k * {n};
+    arg[1] = in[1] + k * {n_target};
+    res[0] = out[0] + k * 1;
+{chr(10).join(f"    res[{j + 1}] = out[{j + 1}] + k * {w};" for j, w in enumerate(widths))}
+    t = kr_{k}_walk(arg[0], arg[1]);
+    *res[0] = t;
+    arg[2] = &t;
+    if ({k}_cost(arg, res + 1, kr_{k}_iw, kr_{k}_w, 0)) return 1;
+  }}
+  return 0;
+}}
+"""
+
+
 def c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) -> str:
     """C of ``kr_batch_<kind>_opt`` (K candidates) around the generated probe and cost: the
     same algorithm as `kinorrt.steering.walk.walk`."""
@@ -423,25 +447,7 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
   return s->bt;
 }}
 
-CASADI_SYMBOL_EXPORT int kr_batch_{k}_opt(casadi_int K, const casadi_real** in, casadi_real** out) {{
-  const casadi_real* arg[{cs[0] + 1}]; casadi_real* res[{cs[1] + 2}];
-  casadi_int k; int i;
-  casadi_real t;
-  for (i = 0; i < {cs[0] + 1}; ++i) arg[i] = 0;
-  for (i = 0; i < {cs[1] + 2}; ++i) res[i] = 0;
-  for (k = 0; k < K; ++k) {{
-    arg[0] = in[0] + k * {n};
-    arg[1] = in[1] + k * {n_target};
-    res[0] = out[0] + k * 1;
-{chr(10).join(f"    res[{j + 1}] = out[{j + 1}] + k * {w};" for j, w in enumerate(widths))}
-    t = kr_{k}_walk(arg[0], arg[1]);
-    *res[0] = t;
-    arg[2] = &t;
-    if ({k}_cost(arg, res + 1, kr_{k}_iw, kr_{k}_w, 0)) return 1;
-  }}
-  return 0;
-}}
-"""
+{_batch_c(k, cs, n, n_target, widths)}"""
 
 
 # ------------------------------------------------------------------ models with unstable modes
@@ -555,25 +561,7 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
   return bt;
 }}
 
-CASADI_SYMBOL_EXPORT int kr_batch_{k}_opt(casadi_int K, const casadi_real** in, casadi_real** out) {{
-  const casadi_real* arg[{cs[0] + 1}]; casadi_real* res[{cs[1] + 2}];
-  casadi_int k; int i;
-  casadi_real t;
-  for (i = 0; i < {cs[0] + 1}; ++i) arg[i] = 0;
-  for (i = 0; i < {cs[1] + 2}; ++i) res[i] = 0;
-  for (k = 0; k < K; ++k) {{
-    arg[0] = in[0] + k * {n};
-    arg[1] = in[1] + k * {n_target};
-    res[0] = out[0] + k * 1;
-{chr(10).join(f"    res[{j + 1}] = out[{j + 1}] + k * {w};" for j, w in enumerate(widths))}
-    t = kr_{k}_walk(arg[0], arg[1]);
-    *res[0] = t;
-    arg[2] = &t;
-    if ({k}_cost(arg, res + 1, kr_{k}_iw, kr_{k}_w, 0)) return 1;
-  }}
-  return 0;
-}}
-"""
+{_batch_c(k, cs, n, n_target, widths)}"""
 
 
 def signature(kind: str, cost) -> dict:
