@@ -274,6 +274,21 @@ def refine(path, model, problem, intervals: int = INTERVALS, checker=None,
     return _from_guess(model, problem, X0, U0, T, checker, margins, max_iter)
 
 
+def resample(model, X, U, h, intervals: int):
+    """(X0, U0, T) of `path_guess` for a zero-order-hold trajectory (X, U, h): its states
+    at the knots and its controls at the midpoints of ``intervals`` equal intervals."""
+    N = U.shape[0]
+    T = h * N
+    Cx, _ = interval_polys(model, X[:-1], U)
+    tk = np.linspace(0.0, T, intervals + 1)
+    k = np.clip((tk / h).astype(int), 0, N - 1)
+    s = tk - k * h
+    X0 = np.einsum("kij,kj->ki", Cx[k], s[:, None] ** np.arange(Cx.shape[2]))
+    X0[0], X0[-1] = X[0], X[-1]
+    tm = 0.5 * (tk[:-1] + tk[1:])
+    return X0, U[np.clip((tm / h).astype(int), 0, N - 1)], T
+
+
 def path_guess(path, model, intervals: int):
     """(X0, U0, T): a path of closed-form edges sampled at the knots (states) and the
     interval midpoints (controls) of ``intervals`` equal intervals of its duration T."""
@@ -379,9 +394,20 @@ class RouteNlp:
 
     The planes are parameters (chosen per guess), the margin is one, the guess is the
     initial point; one refinement is one call (ipopt, SX-expanded). The result is verified
-    exactly like a tree edge either way (`verify`)."""
+    exactly like a tree edge either way (`verify`).
 
-    def __init__(self, model, problem, intervals: int = INTERVALS, max_iter: int = MAX_ITER):
+    With ``free_planes`` the boxes' planes are variables too, started at the guess's
+    choice: per box and interval (n, o) with ``|n| <= 1``, ``n . v + r <= o`` at the box's
+    corners v (so the rounded box lies below: its support is at most ``max n . v + r|n|``)
+    and ``n . p >= o + margin`` on the coefficients. The planes then turn with the route as
+    it moves (fixed planes hold each interval to the side of the box its guess was on, so
+    a route whose timing shifts along the boxes can only creep, a little per re-solve:
+    quadrotor_code seed 0, 12.82 after one solve, 11.57 after ten). Bilinear, so about 4x
+    the time per ipopt iteration: used coarse, as a scout whose solution is the guess of a
+    fixed-plane refinement (`refine`'s ``scout``)."""
+
+    def __init__(self, model, problem, intervals: int = INTERVALS, max_iter: int = MAX_ITER,
+                 free_planes: bool = False):
         q = nilpotency(model)
         self.model, self.problem, self.N, self.q = model, problem, int(intervals), q
         world, pos = problem.world, np.asarray(problem.position, int)
@@ -422,8 +448,23 @@ class RouteNlp:
         for a, i in enumerate(pos):
             self._bound(opti, X[int(i), 1:], world.lower[a], world.upper[a])
         P = [b[list(pos), :] for b in bern]                    # (d, N) each
+        nbox = len(world.box_lower)
+        self.free_planes = bool(free_planes) and nbox > 0
+        if self.free_planes:      # the boxes' planes are variables, started at `planes`
+            free = opti.variable(d + 1, N * nbox)
+            corners = np.array(np.meshgrid(*[[0.0, 1.0]] * d, indexing="ij")).reshape(d, -1).T
+            for k, (lo, hi, r) in enumerate(zip(world.box_lower, world.box_upper,
+                                                world.box_radii)):
+                cols = slice(k * N, (k + 1) * N)
+                nrm, off = free[:d, cols], free[d, cols]
+                V = ca.DM(lo + corners * (hi - lo))                       # (2^d, d)
+                # |n| <= 1 and n . v + r <= off at every corner: the rounded box is below
+                opti.subject_to(ca.vec(ca.mtimes(V, nrm) + r - ca.repmat(off, V.shape[0], 1))
+                                <= 0)
+                opti.subject_to(ca.sum1(nrm * nrm) <= 1)
         for k in range(nb):
-            nrm, off = planes[:d, k * N:(k + 1) * N], planes[d, k * N:(k + 1) * N]
+            src = free if self.free_planes and k < nbox else planes
+            nrm, off = src[:d, k * N:(k + 1) * N], src[d, k * N:(k + 1) * N]
             for Pi in P:             # the knots too: each interval has its own plane
                 opti.subject_to(ca.sum1(nrm * Pi) - off >= margin)
         if ns:
@@ -446,7 +487,11 @@ class RouteNlp:
         opti.solver("ipopt", {"print_time": False, "expand": True},
                     {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": 1e-10,
                      "acceptable_tol": 1e-8, "constr_viol_tol": 1e-10})
-        self._fn = opti.to_function("route", [X, U, T, margin, planes], [X, U, T])
+        if self.free_planes:
+            self._fn = opti.to_function("route", [X, U, T, margin, planes, free],
+                                        [X, U, T])
+        else:
+            self._fn = opti.to_function("route", [X, U, T, margin, planes], [X, U, T])
         self.margins = ROUTE_MARGINS
         self._nb, self._d = nb, d
         self.boxes = nb > 0
@@ -462,7 +507,7 @@ class RouteNlp:
 
     @classmethod
     def cached(cls, model, problem, intervals: int = INTERVALS,
-               max_iter: int = MAX_ITER) -> "RouteNlp":
+               max_iter: int = MAX_ITER, free_planes: bool = False) -> "RouteNlp":
         """One transcription per model, problem content and size in this process (built
         functions are reused like `kinorrt.steering.model.load_model`'s models)."""
         w = problem.world
@@ -472,10 +517,10 @@ class RouteNlp:
             w.lower, w.upper, w.sphere_centers, w.sphere_radii, w.box_lower, w.box_upper,
             w.box_radii, *[v for h in w.polytopes for v in (h.A, h.b)], model.A, model.B,
             model.c, model.R)]
-        key = (model.name, int(intervals), int(max_iter), hashlib.sha256(b"".join(parts))
-               .hexdigest())
+        key = (model.name, int(intervals), int(max_iter), bool(free_planes),
+               hashlib.sha256(b"".join(parts)).hexdigest())
         if key not in _ROUTES:
-            _ROUTES[key] = cls(model, problem, intervals, max_iter)
+            _ROUTES[key] = cls(model, problem, intervals, max_iter, free_planes)
         return _ROUTES[key]
 
     def planes(self, G) -> np.ndarray:
@@ -520,7 +565,12 @@ class RouteNlp:
         if G is None:
             P0 = X0[:, self.pos]
             G = np.stack([P0[:-1], 0.5 * (P0[:-1] + P0[1:]), P0[1:]], axis=1)
-        X, U, T = self._fn(X0.T, U0.T, T0, margin, self.planes(G))
+        planes = self.planes(G)
+        if self.free_planes:         # the boxes' planes start where `planes` puts them
+            X, U, T = self._fn(X0.T, U0.T, T0, margin, planes,
+                               planes[:, :self.N * len(self.world.box_lower)])
+        else:
+            X, U, T = self._fn(X0.T, U0.T, T0, margin, planes)
         n, m, N = self.model.n, self.model.m, self.N
         return np.array(X).T.reshape(N + 1, n), np.array(U).T.reshape(N, m), float(T) / N
 
@@ -532,20 +582,39 @@ class RouteNlp:
         idx = np.arange(self.N)[:, None] * fine + np.arange(fine + 1)[None]
         return X0, U0, T0, Xf[idx]
 
-    def refine(self, path, checker=None, margins=None, polish: int = 0) -> Refined:
+    def guess_of(self, X, U, h, fine: int = 4):
+        """`guess` of a zero-order-hold trajectory (X, U, h) with any interval count
+        (`resample`)."""
+        X0, U0, T0 = resample(self.model, X, U, h, self.N)
+        Xf = resample(self.model, X, U, h, self.N * fine)[0][:, self.pos]
+        idx = np.arange(self.N)[:, None] * fine + np.arange(fine + 1)[None]
+        return X0, U0, T0, Xf[idx]
+
+    def refine(self, path, checker=None, margins=None, polish: int = 0,
+               scout: "RouteNlp | None" = None) -> Refined:
         """`refine` of a planner path with this prebuilt transcription: the first margin
         whose result verifies, then up to ``polish`` re-solves from it with the box planes
-        chosen from it (kept while valid and cheaper)."""
+        chosen from it (kept while valid and cheaper). With ``scout`` (a coarser RouteNlp
+        with ``free_planes``), the guess is the scout's solution from the path (valid or
+        not, it only places the route; this transcription certifies the result)."""
         if not path:
             raise UsageError("path", "expected a solution path with at least one edge")
-        X0, U0, T0, G = self.guess(path)
         checker = checker or EdgeChecker.for_problem(self.problem)
+        guesses = [self.guess(path)]
+        if scout is not None:
+            X0, U0, T0, G = scout.guess(path)
+            Xs, Us, hs = scout.solve(X0, U0, T0, self.margins[0], G)
+            if np.all(np.isfinite(Xs)) and np.all(np.isfinite(Us)) and hs > 0:
+                guesses.insert(0, self.guess_of(Xs, Us, hs))   # the path's if none verifies
         last = None
-        for margin in (self.margins if margins is None else margins):
-            X, U, h = self.solve(X0, U0, T0, margin, G)
-            valid, cost = verify(self.model, self.problem, X, U, h, checker)
-            last = Refined(X, U, h, cost, valid, margin, "route_nlp")
-            if valid:
+        for X0, U0, T0, G in guesses:
+            for margin in (self.margins if margins is None else margins):
+                X, U, h = self.solve(X0, U0, T0, margin, G)
+                valid, cost = verify(self.model, self.problem, X, U, h, checker)
+                last = Refined(X, U, h, cost, valid, margin, "route_nlp")
+                if valid:
+                    break
+            if last.valid:
                 break
         for _ in range(polish if last.valid and self._nb else 0):
             # the box planes again, from the refined trajectory itself (sequential)

@@ -37,6 +37,13 @@
   components set to the goal's), every chain node connected to the goal. So the tree holds
   the refined solution's cost or better and keeps growing from it. In a box world a kept
   refinement is refined again at once (the box planes re-chosen from the refined route).
+  In a world with boxes each refinement but those re-runs starts from a **scout**: the
+  same transcription, coarser (SCOUT_INTERVALS, at most SCOUT_ITER ipopt iterations), with
+  the box planes as variables (`RouteNlp`'s ``free_planes``), whose solution (verified or
+  not) is the fixed-plane refinement's guess, the path's guess used if none verifies. With
+  fixed planes a route whose timing shifts along the walls only creeps, a little per
+  re-solve; the scout lets it move (quadrotor_code: 10.88-11.08 from the first solution's
+  route in one scouted refinement of ~0.3 CPU-s, where the fixed planes gave 13.7-16.3).
 * **Radius** (`KaramanFrazzoliRadius`): ``r(n) = min(eta, gamma (log n / n)^(1/d))`` (eta the
   problem's constant Near radius: Karaman and Frazzoli allow any fixed cap) with
   ``gamma = GAMMA_FACTOR * 2 (1 + 1/d)^(1/d) (mu / zeta_d)^(1/d)``, d the sampled dimension,
@@ -76,6 +83,8 @@ SEGMENTS = 12          # chain edges fed back per refined route (halved where in
 OTHER = 1.5            # other routes refined: total cost below this times the best ...
 DEVIATE = 0.1          # ... straying from the best path by this share of the diagonal
 OTHER_SCAN = 512       # ... among this many cheapest goal-connected nodes (validated)
+SCOUT_INTERVALS = 30   # box worlds: the free-plane scout's intervals ...
+SCOUT_ITER = 50        # ... and ipopt iterations (its solution is only the guess)
 
 
 def unit_ball_volume(d: int) -> float:
@@ -349,6 +358,7 @@ class RouteRefine:
         self.diagonal = float(np.linalg.norm(np.asarray(problem.world.upper, float) -
                                              np.asarray(problem.world.lower, float)))
         self.nlp = None                 # the prebuilt transcription
+        self.scout = None               # ... and its free-plane scout (box worlds)
         self.deadline = math.inf        # of the current solve (time budgets): no refinement
         self.last_seconds = 0.0         # that would likely overrun it, nor more than SHARE
         self.started = 0.0              # of the time since the planner's first solve
@@ -356,6 +366,9 @@ class RouteRefine:
         if self.enabled:                # built with the planner (setup, like the steering)
             from kinorrt.nlp.refine import RouteNlp     # LAZY: casadi, kino-informed only
             self.nlp = RouteNlp.cached(model, problem, self.intervals, MAX_ITER)
+            if len(problem.world.box_lower) and intervals is None:
+                self.scout = RouteNlp.cached(model, problem, SCOUT_INTERVALS, SCOUT_ITER,
+                                             free_planes=True)
 
     def added(self, i: int, z) -> None:
         self.nodes.added(i, z)
@@ -388,7 +401,8 @@ class RouteRefine:
         best = goal.best_cost
         margins = self.nlp.margins
         r = self.nlp.refine(solution_path(tree, goal, node=node), self.checker,
-                            margins[self.margin:self.margin + TRIES_PER_ROUTE])
+                            margins[self.margin:self.margin + TRIES_PER_ROUTE],
+                            scout=None if self.again else self.scout)
         if r.valid:
             self.margin = margins.index(r.margin)
         else:          # the next refinement starts from the largest margin tried

@@ -186,3 +186,49 @@ def test_bench_refine_certified():
     assert "certified, polish 1" in lines[0]
     planned, refined, ratio = (float(v) for v in lines[2].split()[2:5])
     assert "invalid" not in lines[2] and refined < 0.95 * planned
+
+
+def test_resample_is_exact_on_the_trajectory():
+    """`resample` of a zero-order-hold trajectory gives its own states at the new knots
+    (the interval polynomials) and its controls at the new midpoints."""
+    model = load_model("double_integrator_2d")
+    rng = np.random.default_rng(3)
+    N, h = 7, 0.4
+    U = rng.normal(size=(N, 2))
+    X = np.zeros((N + 1, 4))
+    for k in range(N):
+        Cx, _ = rf.interval_poly(model, X[k], U[k])
+        X[k + 1] = Cx @ h ** np.arange(Cx.shape[1])
+    X0, U0, T = rf.resample(model, X, U, h, 2 * N)
+    assert T == pytest.approx(N * h)
+    np.testing.assert_allclose(X0[::2], X, atol=1e-12)
+    np.testing.assert_array_equal(U0[::2], U)
+    np.testing.assert_array_equal(U0[1::2], U)
+    Cx, _ = rf.interval_poly(model, X[2], U[2])
+    np.testing.assert_allclose(X0[5], Cx @ (h / 2) ** np.arange(Cx.shape[1]), atol=1e-12)
+
+
+def test_free_plane_scout_moves_the_route():
+    """The free-plane scout's solution (planes turning with the route) is a guess from which
+    the fixed-plane transcription certifies a cheaper route than from the planner's path on
+    the quadrotor's walls; the scout's own solution, when it verifies, is certified too
+    (every plane separates the rounded box from the coefficients)."""
+    from kinorrt.problem.load import load_problem
+    problem = load_problem("quadrotor_code")
+    model = load_model(problem.model)
+    res = make_planner("kino", model, problem, np.random.default_rng(0)).solve(
+        Budget(nodes=300))
+    assert res.solved
+    fixed = rf.RouteNlp(model, problem, 30, 100)
+    scout = rf.RouteNlp(model, problem, 20, 60, free_planes=True)
+    assert scout.free_planes and not fixed.free_planes
+    plain = fixed.refine(res.path)
+    scouted = fixed.refine(res.path, scout=scout)
+    assert plain.valid and scouted.valid and scouted.cost < 0.95 * plain.cost
+    independent_check(model, problem, scouted)
+    X0, U0, T0, G = scout.guess(res.path)
+    X, U, h = scout.solve(X0, U0, T0, scout.margins[0], G)
+    ok, cost = rf.verify(model, problem, X, U, h)
+    assert cost < plain.cost
+    if ok:
+        independent_check(model, problem, rf.Refined(X, U, h, cost, ok, 1e-6, "scout"))
