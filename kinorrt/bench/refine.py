@@ -8,7 +8,7 @@ hand-drawn polyline of a routes file (see ``campaigns/di2d_routes.toml``) with
 the best known cost of the problem. ``--certified``: the anytime planner's certified
 transcription (`kinorrt.nlp.refine.RouteNlp`: every interval's constraints certify it; box
 planes per interval) with ``--polish`` re-solves from its own result, instead of `refine`'s
-sampled constraints.
+sampled constraints; ``--scout K``: its guess from a free-plane scout at K intervals.
 """
 from __future__ import annotations
 
@@ -44,6 +44,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--polish", type=int, default=10,
                         help="with --certified: re-solves from the result with its own box "
                              "planes, kept while valid and cheaper (10)")
+    parser.add_argument("--scout", type=int, default=0, metavar="INTERVALS",
+                        help="with --certified, in worlds with boxes: first a free-plane "
+                             "scout at INTERVALS intervals (RouteNlp free_planes, up to "
+                             "1000 ipopt iterations) whose solution is the guess (0: none)")
 
 
 def load_routes(path) -> tuple[str, list[tuple[str, list]]]:
@@ -90,9 +94,13 @@ def run(args, out=print) -> int:
     model = load_model(problem.model)
     certified = getattr(args, "certified", False)
     nlp = RouteNlp(model, problem, args.intervals, 1000) if certified else None
+    k = getattr(args, "scout", 0)
+    scout = RouteNlp(model, problem, k, 1000, free_planes=True) if certified and k and \
+        len(problem.world.box_lower) else None
     out(f"# {problem.name}: {args.nodes} nodes, seeds 0..{args.seeds - 1}, "
         f"{args.intervals} intervals" + (f", certified, polish {args.polish}" if certified
-                                         else ""))
+                                         else "") +
+        (f", scout {k} intervals" if scout is not None else ""))
     out(f"{'planner':<20} {'seed':>4} {'planned':>10} {'refined':>10} {'ratio':>7}")
     for name in args.planners:
         planned, refined = [], []
@@ -102,7 +110,7 @@ def run(args, out=print) -> int:
             if not res.solved:
                 out(f"{name:<20} {seed:>4} {'-':>10}")
                 continue
-            r = nlp.refine(res.path, polish=args.polish) if certified else \
+            r = nlp.refine(res.path, polish=args.polish, scout=scout) if certified else \
                 refine(res.path, model, problem, args.intervals)
             best = min(res.cost, r.cost) if r.valid else res.cost
             planned.append(res.cost)

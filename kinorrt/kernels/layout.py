@@ -72,6 +72,11 @@ FUNCTIONS = {
     "kr_rewire_at": (_ll, [_vp, _ll, _vp, _vp, _vp, _dbl, _ll, _vp, _dbl, _dbl, _vp, _dbl,
                            _vp, _vp, _ll, _vp, _vp]),
     "kr_within": (_ll, [_vp, _ll, _ll, _ll, _ll, _vp, _dbl, _vp]),
+    "kr_grid_build": (_ll, [_vp, _ll, _ll, _ll, _vp, _vp, _vp, _vp, _vp, _vp, _vp]),
+    "kr_grid_insert": (_ll, [_vp, _vp, _vp, _ll, _ll, _ll, _ll, _vp, _vp]),
+    "kr_grid_within": (_ll, [_vp, _vp, _vp, _vp, _vp, _vp, _ll, _ll, _vp, _vp, _vp, _dbl,
+                             _dbl, _vp]),
+    "kr_grid_nearest": (_ll, [_vp, _vp, _vp, _vp, _vp, _vp, _ll, _ll, _vp, _vp, _vp, _vp]),
 }
 
 

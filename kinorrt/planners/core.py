@@ -82,8 +82,9 @@ from kinorrt.planners.counts import Count, new_counts
 from kinorrt.planners.edges import ClosedFormEdges
 from kinorrt.planners.exact import ExactCost
 from kinorrt.planners.goal import GoalEdges
-from kinorrt.planners.informed import (BoundedChoose, CostBounds, InformedSpace,
-                                       KaramanFrazzoliRadius, NodeBounds, RouteRefine)
+from kinorrt.planners.informed import (BoundedChoose, BoundedRewire, CostBounds,
+                                       InformedSpace, KaramanFrazzoliRadius, NodeBounds,
+                                       RouteRefine)
 from kinorrt.planners.kernels import ChooseKernel, RewireKernel
 from kinorrt.planners.parts import Candidates, RewireRows
 from kinorrt.planners.result import build_result
@@ -95,6 +96,7 @@ from kinorrt.settings import PLANNERS, Budget, PlannerSettings
 from kinorrt.planners.termination import Termination
 from kinorrt.steering.protocol import SteerKind, check_steering
 from kinorrt.world.geometry import EdgeChecker
+from kinorrt.world.grid import make_index
 from kinorrt.world.nearest import NearestIndex
 
 PROGRESS_EVERY = 100   # iterations between progress(...) calls
@@ -159,7 +161,11 @@ class Planner:
         self._zsel = slice(0, self.d) if np.array_equal(self.sampled, np.arange(self.d)) \
             else self.sampled
         self.checker = checker if checker is not None else EdgeChecker.for_problem(problem)
-        self.index = index if index is not None else NearestIndex(self.d)
+        if index is None:      # the converging planner: a grid (its radius shrinks)
+            index = make_index(self.d, np.asarray(problem.sample_lower)[self.sampled],
+                               np.asarray(problem.sample_upper)[self.sampled]) \
+                if variant.informed else NearestIndex(self.d)
+        self.index = index
         self.world = problem.world
         pos = [int(p) for p in problem.position]
         where = {int(k): j for j, k in enumerate(self.sampled)}
@@ -199,7 +205,8 @@ class Planner:
                 (lambda Z, w=self.world, sel=self.point_sel: w.points_free(Z[:, sel]))
             self.space = InformedSpace(sampler, self.sampled, self.pff_kind, bounds, self.goal,
                                        self.counts, free)
-            self.radius_policy = KaramanFrazzoliRadius(sampler.lower, sampler.upper, s.radius)
+            self.radius_policy = KaramanFrazzoliRadius(sampler.lower, sampler.upper, s.radius,
+                                                       self.space.informed_share)
         else:
             self.space = SubspaceSpace(sampler, self.sampled, self.pff_kind)
         if variant.delayed:
@@ -274,8 +281,11 @@ class Planner:
         else:
             self.rewirer = AllRewire()
         self._base_chooser = self.chooser
+        self._hopeless = None
         if self.anytime is not None:
             self.chooser = BoundedChoose(self.chooser, self.anytime.nodes, self.goal, counts)
+            self._hopeless = self.chooser.hopeless
+            self.rewirer = BoundedRewire(self.rewirer, self.anytime.nodes, self.goal, counts)
         self._needs_dist = self.chooser.needs_dist or not arrival.optimal
 
     @property
@@ -321,11 +331,14 @@ class Planner:
             # sample as it is, and Near(z_new) is that same set.
             near = self.index.within(zr, radius)
             if len(near):
-                if self.point_sel is not None and \
+                if self.point_sel is not None and zr is not space.free_z and \
                         not self.world.point_free(zr[self.point_sel]):
                     self.counts[Count.SAMPLES_REJECTED] += 1
                     return
                 cand = near if near.dtype == np.int64 else near.astype(np.int64)
+                if self._hopeless is not None and self._hopeless(cand, tree.cost):
+                    self.counts[Count.NO_PARENT] += 1
+                    return
                 x0 = tree.states[cand]
                 xnew, znew = xr, zr
         if cand is None:
@@ -338,6 +351,9 @@ class Planner:
                 return
             near = np.asarray(self.index.within(znew, radius), dtype=np.int64)
             cand = near if np.any(near == inear) else np.append(near, inear)
+            if self._hopeless is not None and self._hopeless(cand, tree.cost):
+                self.counts[Count.NO_PARENT] += 1
+                return
             x0 = tree.states[cand]
         dist = None            # sampled distances: for the heuristic times and the staging
         if self._needs_dist:

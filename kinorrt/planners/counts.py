@@ -40,6 +40,7 @@ class Count:
     INFORMED_REJECTED = "informed_rejected"  # samples outside the informed set
     INFORMED_EXHAUSTED = "informed_exhausted"  # draws that found no informed sample
     BNB_PRUNED = "bnb_pruned"              # parent candidates cut by branch and bound
+    BNB_REWIRE = "bnb_rewire"              # rewire targets cut by branch and bound
     REFINE_RUNS = "refine_runs"            # route refinements of improved solutions
     REFINE_KEPT = "refine_kept"            # ... valid and cheaper
     REFINE_OTHER = "refine_other"          # refinements of another route than the best's

@@ -22,7 +22,9 @@
   A node's ``lb_go`` is the one its sample was kept with, when Shrink left the sample as is.
 * **Branch and bound** (`BoundedChoose`): a ChooseParent candidate j with
   ``cost(j) + lb_go(z_j) >= c*`` cannot lead to a cheaper solution and is not steered.
-  Rewire targets are not cut (a rewire lowers their cost).
+  Rewire targets j with ``cost(new) + lb_go(z_j) >= c*`` are not steered either
+  (`BoundedRewire`): rewired through the new node they would still be cut as parents,
+  and neither they nor their subtrees could carry a cheaper solution.
 * **Route refinement** (`RouteRefine`): each improved solution (by IMPROVED below the last
   refined one, at most once per REGROW growth of the tree; a new best is left one iteration
   so that the progress callback reports it first) is optimised within its route by
@@ -83,6 +85,7 @@ SEGMENTS = 12          # chain edges fed back per refined route (halved where in
 OTHER = 1.5            # other routes refined: total cost below this times the best ...
 DEVIATE = 0.1          # ... straying from the best path by this share of the diagonal
 OTHER_SCAN = 512       # ... among this many cheapest goal-connected nodes (validated)
+SHARE_DRAWS = 256      # informed draws before their share sets the radius's measure
 SCOUT_INTERVALS = 30   # box worlds: the free-plane scout's intervals ...
 SCOUT_ITER = 50        # ... and ipopt iterations (its solution is only the guess)
 
@@ -99,19 +102,29 @@ def kf_gamma(measure: float, d: int, factor: float = GAMMA_FACTOR) -> float:
 
 
 class KaramanFrazzoliRadius:
-    """``r(n) = min(cap, gamma (log n / n)^(1/d))`` (see the module doc)."""
+    """``r(n) = min(cap, gamma (log n / n)^(1/d))`` (see the module doc); with ``fraction``
+    (a callable: an upper bound of the share of the box that is free and informed, in
+    (0, 1]) gamma is that of the measure ``fraction() * box``."""
 
-    def __init__(self, lower, upper, cap: float):
+    def __init__(self, lower, upper, cap: float, fraction=None):
         width = np.asarray(upper, float) - np.asarray(lower, float)
         self.d = len(width)
         self.measure = float(np.prod(width))
         self.gamma = kf_gamma(self.measure, self.d)
         self.cap = float(cap)
+        self.fraction = fraction
+        self._f, self._g = 1.0, self.gamma      # the last fraction and its gamma
 
     def __call__(self, n: int) -> float:
         if n < 2:
             return self.cap
-        return min(self.cap, self.gamma * (math.log(n) / n) ** (1.0 / self.d))
+        gamma = self.gamma
+        if self.fraction is not None:
+            f = self.fraction()
+            if f != self._f:
+                self._f, self._g = f, self.gamma * f ** (1.0 / self.d)
+            gamma = self._g
+        return min(self.cap, gamma * (math.log(n) / n) ** (1.0 / self.d))
 
 
 def _reversal(model):
@@ -265,9 +278,24 @@ class InformedSpace(SubspaceSpace):
         super().__init__(sampler, sampled, pff_kind)
         self.bounds, self.goal, self.counts, self.free = bounds, goal, counts, free
         self.last_z, self.last_go = None, 0.0     # the last informed sample and its lb_go
+        self.free_z = None                        # ... when its positions are free
         self._Z = np.zeros((0, sampler.dim))      # kept samples, their lb sums and lb_go
         self._lb, self._go = np.zeros(0), np.zeros(0)
         self._next = 0
+        self._at = math.inf                       # the best cost the counts below are for
+        self._drawn = self._kept = 0              # box draws and those free and informed
+        self._share = 1.0                         # the share estimated for a higher best
+
+    def informed_share(self) -> float:
+        """An upper bound of the share of the sampling box that is free and informed
+        (``lb_come + lb_go < c*``): ``(k + 3 sqrt(k) + 3) / n`` of the n draws at the
+        current c* of which k were kept (about three standard deviations above the
+        estimate), once n >= SHARE_DRAWS; until then the share of the previous c* (an upper
+        bound: the informed set only shrinks as c* falls); 1 before any solution."""
+        if self._drawn < SHARE_DRAWS:
+            return self._share
+        k = self._kept
+        return min(self._share, (k + 3.0 * math.sqrt(k) + 3.0) / self._drawn)
 
     def _take(self, best):
         Z, lb, k = self._Z, self._lb, self._next
@@ -276,6 +304,8 @@ class InformedSpace(SubspaceSpace):
                 self._next = k + 1
                 z = Z[k]                    # one object: NodeBounds knows it by identity
                 self.last_z, self.last_go = z, float(self._go[k])
+                if self.free is not None:   # its positions were tested in the batch
+                    self.free_z = z
                 return z
             self.counts[Count.INFORMED_REJECTED] += 1
             k += 1
@@ -290,8 +320,13 @@ class InformedSpace(SubspaceSpace):
         if z is not None:
             return z, z
         s = self.sampler
+        if best != self._at:
+            if self._drawn >= SHARE_DRAWS:
+                self._share = self.informed_share()
+            self._at, self._drawn, self._kept = best, 0, 0
         for _ in range(TRIES):
             Z = s.lower + s.width * s.rng.random((DRAWS, s.dim))
+            self._drawn += DRAWS
             if self.free is not None:
                 ok = self.free(Z)
                 self.counts[Count.SAMPLES_REJECTED] += DRAWS - int(np.count_nonzero(ok))
@@ -300,6 +335,7 @@ class InformedSpace(SubspaceSpace):
                 go = self.bounds.go(Z)
                 lb = self.bounds.come(Z) + go
                 keep = lb < best
+                self._kept += int(np.count_nonzero(keep))
                 self.counts[Count.INFORMED_REJECTED] += len(Z) - int(np.count_nonzero(keep))
                 self._Z, self._lb, self._go, self._next = Z[keep], lb[keep], go[keep], 0
                 z = self._take(best)
@@ -319,6 +355,15 @@ class BoundedChoose:
         self.inner, self.nodes, self.goal, self.counts = inner, nodes, goal, counts
         self.needs_dist = inner.needs_dist
 
+    def hopeless(self, ids, cost) -> bool:
+        """Whether every candidate of ``ids`` (``cost``: the tree's costs) is cut (counted):
+        the iteration can add no node, before its states are gathered."""
+        best = self.goal.best_cost
+        if best == math.inf or (cost[ids] + self.nodes.go[ids] < best).any():
+            return False
+        self.counts[Count.BNB_PRUNED] += len(ids)
+        return True
+
     def choose(self, c: Candidates):
         best = self.goal.best_cost
         if not math.isfinite(best):
@@ -333,6 +378,33 @@ class BoundedChoose:
         found = self.inner.choose(Candidates(c.ids[idx], c.x0[idx], c.c0[idx], c.x, c.z,
                                              None if c.dist is None else c.dist[idx]))
         return None if found is None else found._replace(index=int(idx[found.index]))
+
+
+class BoundedRewire:
+    """Branch and bound in front of a Rewire selection: near nodes j with
+    ``cost(new) + lb_go(z_j) >= c*`` are not offered to ``inner``. Exact for the solution
+    cost: through the new node j would cost at least cost(new), and every solution through
+    j or its subtree at least ``cost(j) + lb_go(z_j) >= c*`` (``lb_go(z_j)`` bounds any path
+    from j to the goal, through its children too); c* only falls, and such a j is cut as a
+    parent (`BoundedChoose`) with or without the rewire."""
+
+    def __init__(self, inner, nodes: NodeBounds, goal, counts: dict):
+        self.inner, self.nodes, self.goal, self.counts = inner, nodes, goal, counts
+
+    def select(self, c: Candidates, j: int, state, ci: float, goal) -> RewireRows:
+        best = self.goal.best_cost
+        if not math.isfinite(best):
+            return self.inner.select(c, j, state, ci, goal)
+        keep = ci + self.nodes.go[c.ids] < best
+        keep[j] = True                       # the parent: the inner selection leaves it out
+        if keep.all():
+            return self.inner.select(c, j, state, ci, goal)
+        idx = keep.nonzero()[0]
+        self.counts[Count.BNB_REWIRE] += len(c.ids) - len(idx)
+        rows = self.inner.select(Candidates(c.ids[idx], c.x0[idx], c.c0[idx], c.x, c.z,
+                                            None if c.dist is None else c.dist[idx]),
+                                 int(np.searchsorted(idx, j)), state, ci, goal)
+        return rows._replace(sel=idx[rows.sel])
 
 
 class RouteRefine:

@@ -81,6 +81,7 @@ class SubspaceSpace:
     ``parent_kind`` (PFF, "pffs" with a terminal penalty) to z, and the new node's full state
     is the edge's end state."""
     full = False
+    free_z = None      # a sample whose positions are known free (InformedSpace), or None
 
     def __init__(self, sampler: Sampler, sampled, pff_kind: SteerKind):
         self.sampler = sampler
@@ -106,6 +107,7 @@ class FullSpace:
     """Kinodynamic RRT*: full-state samples; fixed parent edges to the sample itself."""
     full = True
     parent_kind = SteerKind.FIXED
+    free_z = None
 
     def __init__(self, sampler: Sampler, sampled, n: int):
         self.sampler = sampler

@@ -1,6 +1,6 @@
 /* The C boundary of kinorrt's kernels: every struct, constant, count and exported function
  * that Python (kinorrt/kernels/layout.py, through ctypes) sees. The unit is this header
- * followed by edge.c, exact.c, choose.c, rewire.c, scan.c and layout.c
+ * followed by edge.c, exact.c, choose.c, rewire.c, scan.c, grid.c and layout.c
  * (kinorrt/kernels/build.py), each of which includes only this header. The library's
  * kr_layout (layout.c) reports sizeof / offsetof of every field below and the value of
  * every constant, and Python refuses a library whose layout differs from its declarations
@@ -13,6 +13,8 @@
  *   steering through the model's kr_batch_* and checking edges with kr_edge (choose.c).
  * kr_rewire / kr_rewire_at: Rewire's candidates and their fixed-steering batch (rewire.c).
  * kr_within: NearestIndex's brute-force radius scan (scan.c).
+ * kr_grid_build / kr_grid_insert / kr_grid_within / kr_grid_nearest: GridIndex's uniform
+ *   grid (grid.c).
  * Each replaces a numpy path of the same result (tests/kernels/test_kernels.py).
  */
 #ifndef KINORRT_KERNELS_H
@@ -123,5 +125,19 @@ long long kr_rewire_at(const ChooseParams *cp, long long K, const double *x0,
                        double *tf_out, long long *counts);
 long long kr_within(const double *X, long long cap, long long dim, long long lo, long long hi,
                     const double *q, double r2, long long *out);
+long long kr_grid_build(const double *X, long long cap, long long dim, long long n,
+                        const double *g, const long long *nc, long long *start,
+                        long long *sid, double *sxy, long long *head, long long *tmp);
+long long kr_grid_insert(long long *head, long long *next, const double *X, long long cap,
+                         long long dim, long long lo, long long hi, const double *g,
+                         const long long *nc);
+long long kr_grid_within(const long long *start, const long long *sid, const double *sxy,
+                         const long long *head, const long long *next, const double *X,
+                         long long cap, long long dim, const double *g, const long long *nc,
+                         const double *q, double r, double r2, long long *out);
+long long kr_grid_nearest(const long long *start, const long long *sid, const double *sxy,
+                          const long long *head, const long long *next, const double *X,
+                          long long cap, long long dim, const double *g, const long long *nc,
+                          const double *q, double *d2_out);
 
 #endif

@@ -1,0 +1,88 @@
+"""GridIndex (the converging planner's uniform grid in C) against brute force: radius and
+nearest queries on random data with a shrinking radius (grid rebuilds, points stored by cell
+and in lists), ties on integer grids, points and queries outside the box, and the fallback
+of make_index."""
+import numpy as np
+import pytest
+
+from kinorrt.errors import UsageError
+from kinorrt.kernels import enabled, library
+from kinorrt.world import grid as gmod
+from kinorrt.world.nearest import NearestIndex
+
+pytestmark = pytest.mark.skipif(not enabled() or library() is None,
+                                reason="no C compiler, or KINORRT_KERNELS=0")
+
+
+def brute(P, q):
+    return ((P - q) ** 2).sum(1)
+
+
+def check(idx, P, q, r):
+    d2 = brute(P, q)
+    np.testing.assert_array_equal(idx.within(q, r), np.flatnonzero(d2 <= r * r))
+    assert idx.nearest(q) == int(np.lexsort((np.arange(len(P)), d2))[0])
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_random_shrinking_radius_against_brute_force(dim):
+    rng = np.random.default_rng(dim)
+    lo, hi = np.zeros(dim), np.array([20.0, 10.0, 5.0][:dim])
+    idx = gmod.make_index(dim, lo, hi)
+    assert isinstance(idx, gmod.GridIndex)
+    P = rng.uniform(lo - 1, hi + 1, (3000, dim))       # some points beyond the box
+    P[200:210] = P[150]                                # duplicates
+    sides = set()
+    for n in range(len(P)):
+        assert idx.add(P[n]) == n
+        if n % 37 == 0 or n < 50:
+            r = 1.5 * (np.log(n + 2) / (n + 2)) ** (1.0 / dim)
+            for q in (rng.uniform(lo, hi), rng.uniform(lo - 3, hi + 3), P[n // 2]):
+                check(idx, P[: n + 1], q, r)
+            sides.add(idx.side)
+    assert len(sides) >= 2 and idx._m < len(P)        # rebuilt, with points in the lists
+    np.testing.assert_array_equal(idx.points, P)
+    got = idx.knearest(P[7], 4)
+    np.testing.assert_array_equal(brute(P, P[7])[got], np.sort(brute(P, P[7]))[:4])
+
+
+def test_ties_on_an_integer_grid_go_to_the_lower_id():
+    idx = gmod.make_index(2, [0, 0], [10, 10])
+    rng = np.random.default_rng(5)
+    P = rng.integers(0, 11, (800, 2)).astype(float)
+    for p in P:
+        idx.add(p)
+    idx.within(np.array([5.0, 5.0]), 0.7)             # cells of 0.35
+    for q in rng.integers(0, 11, (60, 2)) + rng.choice([0.0, 0.5], (60, 2)):
+        check(idx, P, q.astype(float), 1.0)
+        check(idx, P, q.astype(float), 0.0)
+
+
+def test_same_answers_as_nearest_index():
+    rng = np.random.default_rng(11)
+    a, b = gmod.make_index(2, [0, 0], [20, 20]), NearestIndex(2, brute_max=100)
+    for n, p in enumerate(rng.uniform(0, 20, (2500, 2))):
+        assert a.add(p) == b.add(p) == n
+        if n % 50 == 0:
+            q, r = rng.uniform(0, 20, 2), 3.0 * (np.log(n + 2) / (n + 2)) ** 0.5
+            np.testing.assert_array_equal(a.within(q, r), b.within(q, r))
+            assert a.nearest(q) == b.nearest(q)
+
+
+def test_make_index_falls_back_and_bad_input_is_refused(monkeypatch):
+    assert isinstance(gmod.make_index(4, np.zeros(4), np.ones(4)), NearestIndex)
+    assert isinstance(gmod.make_index(2, [0, 0], [0, 1]), NearestIndex)
+    monkeypatch.setenv("KINORRT_KERNELS", "0")
+    assert isinstance(gmod.make_index(2, [0, 0], [1, 1]), NearestIndex)
+    monkeypatch.delenv("KINORRT_KERNELS")
+    idx = gmod.make_index(2, [0, 0], [1, 1])
+    with pytest.raises(UsageError, match="empty"):
+        idx.nearest(np.zeros(2))
+    with pytest.raises(UsageError, match="2 finite numbers"):
+        idx.add([0.0, np.nan])
+    idx.add([0.5, 0.5])
+    with pytest.raises(UsageError, match="r >= 0"):
+        idx.within(np.zeros(2), -1.0)
+    with pytest.raises(UsageError, match=r"shape \(2,\)"):
+        idx.within(np.zeros(3), 1.0)
+    np.testing.assert_array_equal(idx.within(np.zeros(2), np.inf), [0])
