@@ -49,9 +49,15 @@
 * **Radius** (`KaramanFrazzoliRadius`): ``r(n) = min(eta, gamma (log n / n)^(1/d))`` (eta the
   problem's constant Near radius: Karaman and Frazzoli allow any fixed cap) with
   ``gamma = GAMMA_FACTOR * 2 (1 + 1/d)^(1/d) (mu / zeta_d)^(1/d)``, d the sampled dimension,
-  mu the measure of the sampling box of the sampled subspace (>= the free space's) and
   zeta_d the unit d-ball's volume: Karaman and Frazzoli's (2011) threshold for asymptotic
-  optimality of RRT*, with a 10% margin.
+  optimality of RRT*, with a 10% margin. mu is the measure of the space the samples are
+  drawn from: the sampling box of the sampled subspace (>= the free space's) until a
+  solution exists, then the free informed set, as in Gammell et al.'s Informed RRT* (2014),
+  whose radius uses the informed subset's measure: ``mu = share * box``, share an upper
+  bound of the fraction of the box's draws that are free and informed
+  (`InformedSpace.informed_share`: about three standard deviations above the count of the
+  draws at the current c*, never above the share at a higher c*). On di2d share is about
+  0.52 from the first solution on, so r is 0.72x the box's.
 """
 from __future__ import annotations
 

@@ -217,3 +217,29 @@ def test_delayed_fallback_to_optimal_times():
             _check_solution(res, problem, model)
     assert not make_planner("kino-delayed", model, problem,
                             np.random.default_rng(0)).settings.fallback
+
+
+def test_radius_from_the_informed_share_and_rewire_bound(di2d):
+    """Once a solution exists the Karaman-Frazzoli measure is the informed share of the box
+    (an upper bound of the free informed fraction, checked against fresh draws), the share
+    never rises, and rewire targets that cannot carry a cheaper solution are cut."""
+    from kinorrt.planners.counts import Count
+    problem, model = di2d
+    p = _planner(di2d, 1)
+    assert p.space.informed_share() == 1.0
+    shares = []
+    for _ in range(6):
+        p.solve(Budget(iterations=400))
+        shares.append(p.space.informed_share())
+    assert math.isfinite(p.goal.best_cost) and 0 < shares[-1] < 1
+    assert all(a >= b for a, b in zip(shares, shares[1:]))
+    rp, n = p.radius_policy, p.tree.n
+    want = min(rp.cap, rp.gamma * shares[-1] ** 0.5 * (math.log(n) / n) ** 0.5)
+    assert p.near_radius() == pytest.approx(want)
+    rng = np.random.default_rng(9)
+    s = p.sampler
+    Z = s.lower + s.width * rng.random((4000, 2))
+    bounds = p.space.bounds
+    ok = problem.world.points_free(Z) & (bounds.come(Z) + bounds.go(Z) < p.goal.best_cost)
+    assert ok.mean() <= shares[-1] <= 1.5 * ok.mean() + 0.05
+    assert p.counts[Count.BNB_REWIRE] > 0 and p.tree.max_cost_error() < 1e-9
