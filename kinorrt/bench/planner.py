@@ -13,9 +13,11 @@ process CPU time passes each mark; prints the median [IQR] best cost at every ma
 nodes, and the wall / CPU ratio the runs got (on a shared machine a wall-clock budget is
 worth a fraction of a core; CPU time is the steadier figure).
 
-Scale test (``--scale``): Kino-RRT* on di2d with the shrinking radius; one run grown to the
+Scale test (``--scale``): Kino-RRT* on di2d (``--scale-problem``) with the shrinking radius
+(``--scale-planner kino-informed``: its Karaman-Frazzoli radius); one run grown to the
 largest size, timing windows [0.9 n, 1.1 n] around each size n, so "time per node" is the
-marginal cost of a node when the tree has about n nodes. Memory per node: growth of the
+marginal cost of a node when the tree has about n nodes; the CPU time from the start to n
+nodes. Memory per node: growth of the
 process's resident set (VmRSS) over the run divided by the node count, and the tree's own
 array bytes per node.
 """
@@ -69,6 +71,8 @@ def add_arguments(parser):
     parser.add_argument("--scale-only", action="store_true", help="only the scale test")
     parser.add_argument("--scale-sizes", type=int_list, default=[1000, 10000, 100000],
                         help="tree sizes of the scale test (default 1000,10000,100000)")
+    parser.add_argument("--scale-problem", default="di2d",
+                        help="bundled problem of the scale test (default di2d)")
     parser.add_argument("--scale-planner", choices=("kino", "kino-informed"), default="kino",
                         help="planner of the scale test (default kino; kino-informed uses "
                              "its Karaman-Frazzoli radius, not --gamma)")
@@ -204,12 +208,13 @@ def _rss_bytes() -> int:
     return 0
 
 
-def scale(sizes, gamma=None, seed=0, out=print, planner_name="kino"):
-    """The scale test of ``planner_name`` on di2d: ``kino`` with the shrinking radius of
-    ``gamma``; ``kino-informed`` with its own Karaman-Frazzoli radius (``gamma`` unused).
-    Per size: marginal wall and CPU time per node, the radius, steered candidates per node,
-    the best cost, and the cumulative CPU time from the start."""
-    problem, model = _load("di2d")
+def scale(sizes, gamma=None, seed=0, out=print, planner_name="kino", problem_name="di2d"):
+    """The scale test of ``planner_name`` on ``problem_name``: ``kino`` with the shrinking
+    radius of ``gamma``; ``kino-informed`` with its own Karaman-Frazzoli radius (``gamma``
+    unused). Per size n: marginal wall and CPU time per node over [0.9 n, 1.1 n], the
+    radius, steered candidates per node, the best cost, and the CPU time from the start to
+    n nodes."""
+    problem, model = _load(problem_name)
     settings = problem.planner if planner_name == "kino-informed" else \
         replace(problem.planner, shrinking_radius=True, **({"gamma": gamma} if gamma else {}))
     planner = make_planner(planner_name, model, problem, np.random.default_rng(seed),
@@ -222,15 +227,17 @@ def scale(sizes, gamma=None, seed=0, out=print, planner_name="kino"):
         planner.solve(Budget(nodes=lo))
         t, c = time.perf_counter(), time.process_time()
         steer0 = planner.counts[Count.CANDIDATES]
+        planner.solve(Budget(nodes=n))
+        at_n = time.process_time() - c_start
         res = planner.solve(Budget(nodes=hi))
         dt, dc = time.perf_counter() - t, time.process_time() - c
         per = dt / (hi - lo)
         cand = (planner.counts[Count.CANDIDATES] - steer0) / (hi - lo)
-        rows.append((n, per * 1e6, planner.near_radius(), cand, res.cost))
+        rows.append((n, per * 1e6, planner.near_radius(), cand, res.cost, dc / (hi - lo) * 1e6,
+                     at_n))
         out(f"  n = {n:>7}: {per * 1e6:8.1f} us/node ({dc / (hi - lo) * 1e6:.1f} CPU)   "
             f"radius {planner.near_radius():.3f}   {cand:6.1f} steered candidates/node   "
-            f"best cost {res.cost:.4f}   {time.process_time() - c_start:.1f} CPU-s from the "
-            f"start")
+            f"best cost {res.cost:.4f}   {at_n:.1f} CPU-s from the start to n")
     n = planner.tree.n
     rss = (_rss_bytes() - rss0) / n
     g = planner.goal
@@ -256,7 +263,8 @@ def run(args) -> int:
         quality(problems, planners, args.seeds, args.nodes, numpy_too=args.numpy)
     if args.scale or args.scale_only:
         name = args.scale_planner
-        print(f"scale test: {name} on di2d, " + ("Karaman-Frazzoli radius" if
+        pname = getattr(args, "scale_problem", "di2d")
+        print(f"scale test: {name} on {pname}, " + ("Karaman-Frazzoli radius" if
               name == "kino-informed" else f"shrinking radius, gamma {args.gamma}"))
-        scale(args.scale_sizes, args.gamma, planner_name=name)
+        scale(args.scale_sizes, args.gamma, planner_name=name, problem_name=pname)
     return 0

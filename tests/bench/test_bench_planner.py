@@ -33,3 +33,16 @@ def test_progress_sampler_keeps_a_new_best_within_its_bin():
     s(2, 2, 5.0)
     s(3, 3, 6.0)                                 # not lower: kept out
     assert len(s.samples) == 1 and s.samples[0][1:] == (5.0, 2, 2)
+
+
+def test_scale_rows_and_the_cpu_time_to_n():
+    """`scale` of the converging planner: one row per size (marginal us/node, radius,
+    candidates, best cost, CPU us/node, CPU-s from the start to n), the CPU time growing
+    with n, and a memory figure."""
+    from kinorrt.bench.planner import scale
+    lines = []
+    rows, rss = scale([200, 400], planner_name="kino-informed", out=lines.append)
+    assert [r[0] for r in rows] == [200, 400]
+    assert all(r[1] > 0 and r[5] > 0 and r[2] > 0 for r in rows)
+    assert 0 < rows[0][6] < rows[1][6]
+    assert "CPU-s from the start to n" in lines[0] and "B/node" in lines[-2]
