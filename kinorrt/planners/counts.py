@@ -45,6 +45,7 @@ class Count:
     REFINE_KEPT = "refine_kept"            # ... valid and cheaper
     REFINE_OTHER = "refine_other"          # refinements of another route than the best's
     REFINE_NODES = "refine_nodes"          # refined states fed back into the tree
+    REFINE_FINER = "refine_finer"          # finer transcriptions taken up
     REFINE_SECONDS = "refine_seconds"      # float
     # the delayed variants' optional fallback (``PlannerSettings.fallback``)
     FALLBACK_PARENTS = "fallback_parents"  # parents found at optimal times, none at heuristic

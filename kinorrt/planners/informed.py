@@ -46,6 +46,14 @@
   fixed planes a route whose timing shifts along the walls only creeps, a little per
   re-solve; the scout lets it move (quadrotor_code: 10.88-11.08 from the first solution's
   route in one scouted refinement of ~0.3 CPU-s, where the fixed planes gave 13.7-16.3).
+* **Finer routes as the tree grows**: at FINER_FROM nodes, and then at every FINER_GROWTH
+  x growth, the transcription's intervals grow FINER x (at most MAX_FINE) and the best
+  route is refined at once at the new resolution (from its path, no scout), the finer one
+  used from then on. A zero-order hold of N intervals is a restriction of the continuous
+  problem, so the refined cost falls with N (di2d: 17.1650 / 17.1626 / 17.1620 at 60 /
+  120 / 240 intervals from the same route; the rectangle world 32.45 / 32.30 / 32.24), and
+  with it the tree's: the cost keeps improving with n once the tree holds the coarse
+  route optimum.
 * **Radius** (`KaramanFrazzoliRadius`): ``r(n) = min(eta, gamma (log n / n)^(1/d))`` (eta the
   problem's constant Near radius: Karaman and Frazzoli allow any fixed cap) with
   ``gamma = GAMMA_FACTOR * 2 (1 + 1/d)^(1/d) (mu / zeta_d)^(1/d)``, d the sampled dimension,
@@ -91,6 +99,10 @@ SEGMENTS = 12          # chain edges fed back per refined route (halved where in
 OTHER = 1.5            # other routes refined: total cost below this times the best ...
 DEVIATE = 0.1          # ... straying from the best path by this share of the diagonal
 OTHER_SCAN = 512       # ... among this many cheapest goal-connected nodes (validated)
+FINER_FROM = 16000     # the first finer transcription (FINER x the intervals, at most
+FINER = 4              # MAX_FINE) waits for a tree this large, each next one for
+FINER_GROWTH = 8       # FINER_GROWTH x the tree
+MAX_FINE = 240
 SHARE_DRAWS = 256      # informed draws before their share sets the radius's measure
 SCOUT_INTERVALS = 30   # box worlds: the free-plane scout's intervals ...
 SCOUT_ITER = 50        # ... and ipopt iterations (its solution is only the guess)
@@ -437,6 +449,8 @@ class RouteRefine:
                                              np.asarray(problem.world.lower, float)))
         self.nlp = None                 # the prebuilt transcription
         self.scout = None               # ... and its free-plane scout (box worlds)
+        self.next_finer = FINER_FROM if intervals is None and self.enabled and \
+            self.intervals < MAX_FINE else math.inf     # the next finer transcription
         self.deadline = math.inf        # of the current solve (time budgets): no refinement
         self.last_seconds = 0.0         # that would likely overrun it, nor more than SHARE
         self.started = 0.0              # of the time since the planner's first solve
@@ -460,7 +474,8 @@ class RouteRefine:
             return
         if tree.n < self.next_n and not self.again:
             return
-        improved = self.again or goal.best_cost < self.refined_at * (1.0 - IMPROVED)
+        finer = tree.n >= self.next_finer and not self.again
+        improved = finer or self.again or goal.best_cost < self.refined_at * (1.0 - IMPROVED)
         if not improved and tree.n < self.next_other:
             return
         t0 = time.perf_counter()
@@ -468,6 +483,13 @@ class RouteRefine:
                 t0 + self.last_seconds > self.deadline or
                 self.counts[Count.REFINE_SECONDS] > SHARE * (t0 - self.started)):
             return
+        if finer:              # the transcription's resolution grows with the tree
+            from kinorrt.nlp.refine import RouteNlp     # LAZY: as in __init__
+            self.intervals = min(MAX_FINE, FINER * self.intervals)
+            self.nlp = RouteNlp.cached(self.model, self.problem, self.intervals, MAX_ITER)
+            self.next_finer = math.inf if self.intervals >= MAX_FINE else \
+                int(math.ceil(tree.n * FINER_GROWTH))
+            self.counts[Count.REFINE_FINER] += 1
         node = goal.best_node if improved else self._other()
         if node is None:
             self.next_other = int(math.ceil(tree.n * OTHER_REGROW))
@@ -480,7 +502,7 @@ class RouteRefine:
         margins = self.nlp.margins
         r = self.nlp.refine(solution_path(tree, goal, node=node), self.checker,
                             margins[self.margin:self.margin + TRIES_PER_ROUTE],
-                            scout=None if self.again else self.scout)
+                            scout=None if self.again or finer else self.scout)
         if r.valid:
             self.margin = margins.index(r.margin)
         else:          # the next refinement starts from the largest margin tried

@@ -107,7 +107,15 @@ long long kr_grid_within(const long long *start, const long long *sid, const dou
         }
         if (a < 0) break;
     }
-    if (m > 1) qsort(out, (size_t)m, sizeof(long long), grid_cmp);
+    if (m > 64) qsort(out, (size_t)m, sizeof(long long), grid_cmp);
+    else {                              /* insertion sort: cells come nearly in order */
+        long long i, j;
+        for (i = 1; i < m; i++) {
+            long long v = out[i];
+            for (j = i; j > 0 && out[j - 1] > v; j--) out[j] = out[j - 1];
+            out[j] = v;
+        }
+    }
     return m;
 }
 
