@@ -44,13 +44,21 @@ class ChooseParams(ctypes.Structure):
                 ("n", _ll), ("tw", _ll), ("nout", _ll), ("widths", _L), ("at", _ll)]
 
 
+class GridParams(ctypes.Structure):
+    """kr_grid_*'s grid and query (`kinorrt.world.grid.GridIndex` sets every field)."""
+    _fields_ = [(k, _vp) for k in ("start", "sid", "head", "next", "nc", "sxy", "X", "g",
+                                   "sa", "sb", "q")] \
+        + [(k, _dbl) for k in ("r", "r2", "limit")] \
+        + [("cap", _ll), ("dim", _ll), ("out", _vp), ("hope", _vp)]
+
+
 class Entry(ctypes.Structure):
     """One row of ``kr_layout``'s table."""
     _fields_ = [("name", ctypes.c_char_p), ("value", _ll)]
 
 
 STRUCTS = {"EdgeParams": EdgeParams, "ExactParams": ExactParams,
-           "ChooseParams": ChooseParams, "kr_entry": Entry}
+           "ChooseParams": ChooseParams, "kr_entry": Entry, "GridParams": GridParams}
 KMAX, RMAX, HMAX, NOUT_MAX = 16, 64, 64, 16     # array limits of the C side
 ROW_WIDTH0 = 4                  # a chosen edge: tf, cost, running, penalty, lam (n), xf (n)
 VERDICTS = {"KR_OBSTACLE": 0, "KR_VALID": 1, "KR_DOMAIN": 2, "KR_STATE": 3, "KR_INPUT": 4}
@@ -72,11 +80,10 @@ FUNCTIONS = {
     "kr_rewire_at": (_ll, [_vp, _ll, _vp, _vp, _vp, _dbl, _ll, _vp, _dbl, _dbl, _vp, _dbl,
                            _vp, _vp, _ll, _vp, _vp]),
     "kr_within": (_ll, [_vp, _ll, _ll, _ll, _ll, _vp, _dbl, _vp]),
-    "kr_grid_build": (_ll, [_vp, _ll, _ll, _ll, _vp, _vp, _vp, _vp, _vp, _vp, _vp]),
-    "kr_grid_insert": (_ll, [_vp, _vp, _vp, _ll, _ll, _ll, _ll, _vp, _vp]),
-    "kr_grid_within": (_ll, [_vp, _vp, _vp, _vp, _vp, _vp, _ll, _ll, _vp, _vp, _vp, _dbl,
-                             _dbl, _vp]),
-    "kr_grid_nearest": (_ll, [_vp, _vp, _vp, _vp, _vp, _vp, _ll, _ll, _vp, _vp, _vp, _vp]),
+    "kr_grid_build": (_ll, [_vp, _ll, _vp]),
+    "kr_grid_insert": (_ll, [_vp, _ll, _ll]),
+    "kr_grid_within": (_ll, [_vp]),
+    "kr_grid_nearest": (_ll, [_vp, _vp]),
 }
 
 

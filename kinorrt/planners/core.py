@@ -281,8 +281,9 @@ class Planner:
         else:
             self.rewirer = AllRewire()
         self._base_chooser = self.chooser
-        self._hopeless = None
+        self._hopeless = self._scored = None
         if self.anytime is not None:
+            self._scored = getattr(self.index, "within_scored", None)
             self.chooser = BoundedChoose(self.chooser, self.anytime.nodes, self.goal, counts)
             self._hopeless = self.chooser.hopeless
             self.rewirer = BoundedRewire(self.rewirer, self.anytime.nodes, self.goal, counts)
@@ -329,14 +330,24 @@ class Planner:
             # One index query in the common case: if some node lies within the Near radius
             # of the sample, the nearest node is the closest of them, Shrink leaves the
             # sample as it is, and Near(z_new) is that same set.
-            near = self.index.within(zr, radius)
+            scored = self._scored is not None and self.goal.best_cost < math.inf
+            if scored:         # the grid counts the candidates branch and bound leaves
+                near, hope = self._scored(zr, radius, tree.cost, self.anytime.nodes.go,
+                                          self.goal.best_cost)
+            else:
+                near = self.index.within(zr, radius)
             if len(near):
                 if self.point_sel is not None and zr is not space.free_z and \
                         not self.world.point_free(zr[self.point_sel]):
                     self.counts[Count.SAMPLES_REJECTED] += 1
                     return
                 cand = near if near.dtype == np.int64 else near.astype(np.int64)
-                if self._hopeless is not None and self._hopeless(cand, tree.cost):
+                if scored and not hope:
+                    self.counts[Count.BNB_PRUNED] += len(cand)
+                    self.counts[Count.NO_PARENT] += 1
+                    return
+                if not scored and self._hopeless is not None and \
+                        self._hopeless(cand, tree.cost):
                     self.counts[Count.NO_PARENT] += 1
                     return
                 x0 = tree.states[cand]

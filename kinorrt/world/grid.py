@@ -8,8 +8,9 @@ overhead and the conversion of their lists); here one C call (``kr_grid_within``
 ``kinorrt/kernels/csrc/grid.c``) walks the cells of q +- r (4-10 us). The points live in
 one coordinate-major array in insertion order (ids 0..N-1) as in NearestIndex. The grid
 stores them by cell (a counting sort: ids and coordinates contiguous per cell, so a cell is
-one sequential read), and the points added since in per-cell linked lists; it is rebuilt
-when those outnumber the stored ones, and when a radius query asks for r below the cell
+one sequential read), and the points added since in per-cell linked lists (read at random:
+at 30k points in 2-D, lists as long as the stored part made a query 3x slower); it is
+rebuilt when those reach 1 / LIST_SHARE of the stored ones, and when a radius query asks for r below the cell
 side (then with side r / 2, so a query scans at most (2 r + 2 side)^d, 2-3x the ball's
 box; the converging planner's radius halves only when the tree grows about 4-8x), with at
 most ``max(START_CELLS^d, CELLS_PER_POINT N)`` cells. Coordinates are binned into the box
@@ -23,12 +24,14 @@ dimensions, a box of positive widths) and a NearestIndex otherwise.
 """
 from __future__ import annotations
 
+import ctypes
 import math
 
 import numpy as np
 
 from kinorrt.errors import UsageError
 from kinorrt.kernels import enabled, library
+from kinorrt.kernels.layout import GridParams
 from kinorrt.steering.carray import address
 from kinorrt.world.nearest import NearestIndex
 
@@ -36,6 +39,8 @@ MAX_DIM = 3           # GridIndex up to this dimension (cells per query grow as 
 MAX_CELLS = 1 << 22   # cells of a grid at most (8 bytes each)
 START_CELLS = 64      # cells along the widest axis before the first radius query
 CELLS_PER_POINT = 4   # a finer grid waits for more points
+LIST_SHARE = 16       # points in the per-cell lists before a rebuild: 1 / LIST_SHARE of
+LIST_MIN = 512        # the stored ones, at least LIST_MIN (rebuilds: O(N) each)
 
 
 def make_index(dim: int, lower, upper):
@@ -62,13 +67,16 @@ class GridIndex:
         self.lower = np.ascontiguousarray(lower, dtype=float)
         self.width = np.ascontiguousarray(upper, dtype=float) - self.lower
         self._lib = lib
+        self._p = GridParams()                 # every array below, as pointers
+        self._pp = ctypes.addressof(self._p)
         self._X = np.empty((self.dim, 1024))
         self._next = np.empty(1024, dtype=np.int64)
         self._out = np.empty(1024, dtype=np.int64)
         self._d2 = np.empty(1)
+        self._dp = address(self._d2)
+        self._hope = np.zeros(1, dtype=np.int64)
         self._n = 0
         self._m = 0                    # points stored by cell at the last build
-        self._q = np.empty(self.dim)
         self._retry = 0
         self._grid(float(self.width.max()) / START_CELLS)
 
@@ -107,25 +115,21 @@ class GridIndex:
         self._start = np.empty(k + 1, dtype=np.int64)
         self._sid = np.empty(max(n, 1), dtype=np.int64)
         self._sxy = np.empty((max(n, 1), self.dim))
-        self._lib.kr_grid_build(address(self._X), self._X.shape[1], self.dim, n,
-                                address(self._g), address(self._nc), address(self._start),
-                                address(self._sid), address(self._sxy), address(self._head),
-                                address(self._out))
+        self._params()
+        self._lib.kr_grid_build(self._pp, n, address(self._out))
         self._m = n
-        self._ptrs()
 
-    def _ptrs(self) -> None:
-        self._hp, self._np, self._xp = address(self._head), address(self._next), \
-            address(self._X)
-        self._gp, self._ncp, self._op = address(self._g), address(self._nc), \
-            address(self._out)
-        self._qp, self._dp = address(self._q), address(self._d2)
-        self._sp, self._ip, self._xyp = address(self._start), address(self._sid), \
-            address(self._sxy)
+    def _params(self) -> None:
+        """The pointers and sizes of `GridParams`, after any array was replaced."""
+        p = self._p
+        for name in ("start", "sid", "head", "next", "nc", "sxy", "X", "g", "out", "hope"):
+            setattr(p, name, address(getattr(self, "_" + name)))
+        p.cap, p.dim = self._X.shape[1], self.dim
 
     def add(self, p) -> int:
         """Insert point ``p`` (dim,) and return its id; the points are stored by cell again
-        once those added since the last build outnumber the stored ones (and 1024)."""
+        once those added since the last build reach 1 / LIST_SHARE of the stored ones (and
+        LIST_MIN): list entries are read at random, stored ones in sequence."""
         p = np.asarray(p, dtype=float)
         if p.shape != (self.dim,) or not np.isfinite(p).all():
             raise UsageError("point", f"expected {self.dim} finite numbers, got {p!r}")
@@ -136,56 +140,74 @@ class GridIndex:
             self._X = X
             self._next = np.concatenate([self._next, np.empty(n, dtype=np.int64)])
             self._out = np.empty(2 * n, dtype=np.int64)
-            self._ptrs()
+            self._params()
         self._X[:, n] = p
         self._n = n + 1
-        if n - self._m >= max(1024, self._m):
+        if n - self._m >= max(LIST_MIN, self._m // LIST_SHARE):
             self._grid(self._side)
         else:
-            self._lib.kr_grid_insert(self._hp, self._np, self._xp, self._X.shape[1],
-                                     self.dim, n, n + 1, self._gp, self._ncp)
+            self._lib.kr_grid_insert(self._pp, n, n + 1)
         return n
 
     def extend(self, P) -> np.ndarray:
         """Insert the rows of ``P`` (K, dim); return their ids."""
         return np.array([self.add(p) for p in np.asarray(P, dtype=float)], dtype=int)
 
-    def _query(self, q) -> None:
-        q = np.asarray(q, dtype=float)
-        if q.shape != (self.dim,):
-            raise UsageError("query", f"expected shape ({self.dim},), got {q.shape}")
+    def _query(self, q) -> np.ndarray:
+        """q as the query point of `GridParams` (a C-contiguous float copy unless it is
+        one; the caller keeps it alive over the call)."""
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self.dim,)
+                and q.flags.c_contiguous):
+            q = np.ascontiguousarray(q, dtype=float)
+            if q.shape != (self.dim,):
+                raise UsageError("query", f"expected shape ({self.dim},), got {q.shape}")
         if self._n == 0:
             raise UsageError("query", "the GridIndex is empty: add a point first")
-        self._q[:] = q
+        self._p.q = address(q)
+        return q
+
+    def _radius(self, r: float) -> None:
+        if 0 < r < self._side and self._n >= self._retry:
+            self._grid(0.5 * r)
+        p = self._p
+        p.r, p.r2 = r, r * r
 
     def within(self, q, r: float) -> np.ndarray:
         """Ids (ascending) of all points at distance <= ``r`` from ``q``. A radius below
         the cell side rebuilds the grid with cells of half the radius (a query then scans
         about (2 r + 2 side)^d, at most 3^d times the ball's box)."""
-        self._query(q)
         if not r >= 0:
             raise UsageError("r", f"expected r >= 0, got {r}")
+        q = self._query(q)
         if not math.isfinite(r):
             return np.arange(self._n, dtype=np.int64)
-        if 0 < r < self._side and self._n >= self._retry:
-            self._grid(0.5 * r)
-        m = self._lib.kr_grid_within(self._sp, self._ip, self._xyp, self._hp, self._np,
-                                     self._xp, self._X.shape[1], self.dim, self._gp,
-                                     self._ncp, self._qp, r, r * r, self._op)
-        return self._out[:m].copy()
+        self._radius(r)
+        p = self._p
+        p.sa = p.sb = None
+        return self._out[:self._lib.kr_grid_within(self._pp)].copy()
+
+    def within_scored(self, q, r: float, a, b, limit: float):
+        """(`within`, h): h the number of those ids with ``a[id] + b[id] < limit`` (a, b:
+        C-contiguous float arrays indexed by id); when h is 0 the ids are not sorted."""
+        if not 0 <= r < math.inf:
+            raise UsageError("r", f"expected 0 <= r < inf, got {r}")
+        q = self._query(q)
+        self._radius(r)
+        p = self._p
+        p.sa, p.sb, p.limit = address(a), address(b), limit
+        m = self._lib.kr_grid_within(self._pp)
+        return self._out[:m].copy(), int(self._hope[0])
 
     def nearest(self, q) -> int:
         """Id of the point nearest to ``q``."""
-        self._query(q)
-        return int(self._lib.kr_grid_nearest(self._sp, self._ip, self._xyp, self._hp,
-                                             self._np, self._xp, self._X.shape[1], self.dim,
-                                             self._gp, self._ncp, self._qp, self._dp))
+        q = self._query(q)
+        return int(self._lib.kr_grid_nearest(self._pp, self._dp))
 
     def knearest(self, q, k: int) -> np.ndarray:
         """Ids of the ``min(k, N)`` points nearest to ``q``, nearest first (a scan)."""
         self._query(q)
         if k < 1:
             raise UsageError("k", f"expected k >= 1, got {k}")
-        D = self._X[:, : self._n] - self._q[:, None]
+        D = self._X[:, : self._n] - np.asarray(q, float)[:, None]
         d2 = (D * D).sum(0)
         return np.lexsort((np.arange(self._n), d2))[:k].astype(int)

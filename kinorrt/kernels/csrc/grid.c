@@ -27,11 +27,13 @@ static long long grid_cell(const double *g, const long long *nc, long long dim,
 }
 
 /* the stored part: ids [0, n) by cell into start (ncells + 1), sid (n), sxy (n, dim); the
- * lists head (ncells) emptied */
-long long kr_grid_build(const double *X, long long cap, long long dim, long long n,
-                        const double *g, const long long *nc, long long *start,
-                        long long *sid, double *sxy, long long *head, long long *tmp) {
-    long long a, c, j, ncells = 1;
+ * lists head (ncells) emptied; tmp: n scratch entries */
+long long kr_grid_build(GridParams *gp, long long n, long long *tmp) {
+    const double *X = gp->X, *g = gp->g;
+    const long long *nc = gp->nc;
+    long long a, c, j, ncells = 1, dim = gp->dim, cap = gp->cap;
+    long long *start = gp->start, *sid = gp->sid, *head = gp->head;
+    double *sxy = gp->sxy;
     for (a = 0; a < dim; a++) ncells *= nc[a];
     for (c = 0; c <= ncells; c++) start[c] = 0;
     for (j = 0; j < n; j++) {
@@ -50,21 +52,14 @@ long long kr_grid_build(const double *X, long long cap, long long dim, long long
 }
 
 /* add the ids [lo, hi) to the lists */
-long long kr_grid_insert(long long *head, long long *next, const double *X, long long cap,
-                         long long dim, long long lo, long long hi, const double *g,
-                         const long long *nc) {
+long long kr_grid_insert(GridParams *gp, long long lo, long long hi) {
     long long j;
     for (j = lo; j < hi; j++) {
-        long long cell = grid_cell(g, nc, dim, X, cap, j);
-        next[j] = head[cell];
-        head[cell] = j;
+        long long cell = grid_cell(gp->g, gp->nc, gp->dim, gp->X, gp->cap, j);
+        gp->next[j] = gp->head[cell];
+        gp->head[cell] = j;
     }
     return hi - lo;
-}
-
-static int grid_cmp(const void *a, const void *b) {
-    long long x = *(const long long *)a, y = *(const long long *)b;
-    return (x > y) - (x < y);
 }
 
 static double grid_d2row(const double *p, long long dim, const double *q) {
@@ -82,11 +77,17 @@ static double grid_d2col(const double *X, long long cap, long long dim, long lon
     return d2;
 }
 
-/* ids (ascending) with squared distance <= r2 from q, r >= sqrt(r2) the cell range */
-long long kr_grid_within(const long long *start, const long long *sid, const double *sxy,
-                         const long long *head, const long long *next, const double *X,
-                         long long cap, long long dim, const double *g, const long long *nc,
-                         const double *q, double r, double r2, long long *out) {
+/* ids (ascending, in out) with squared distance <= r2 from q (r >= sqrt(r2) the cell
+ * range); returns their count. With scores sa and sb (not NULL):
+ * *hope = how many of them have sa[id] + sb[id] < limit, and when none has, the ids are
+ * left unsorted (the caller drops them). */
+long long kr_grid_within(const GridParams *gp) {
+    const long long *start = gp->start, *sid = gp->sid, *head = gp->head, *next = gp->next,
+                    *nc = gp->nc;
+    const double *sxy = gp->sxy, *X = gp->X, *g = gp->g, *q = gp->q, *sa = gp->sa,
+                 *sb = gp->sb;
+    long long cap = gp->cap, dim = gp->dim, *out = gp->out;
+    double r = gp->r, r2 = gp->r2, limit = gp->limit;
     long long lo[KMAX], hi[KMAX], c[KMAX], a, m = 0;
     if (dim > KMAX) return -1;
     for (a = 0; a < dim; a++) {
@@ -107,13 +108,22 @@ long long kr_grid_within(const long long *start, const long long *sid, const dou
         }
         if (a < 0) break;
     }
-    if (m > 64) qsort(out, (size_t)m, sizeof(long long), grid_cmp);
-    else {                              /* insertion sort: cells come nearly in order */
-        long long i, j;
-        for (i = 1; i < m; i++) {
-            long long v = out[i];
-            for (j = i; j > 0 && out[j - 1] > v; j--) out[j] = out[j - 1];
-            out[j] = v;
+    if (sa != NULL && sb != NULL) {
+        long long i, h = 0;
+        for (i = 0; i < m; i++) h += sa[out[i]] + sb[out[i]] < limit;
+        *gp->hope = h;
+        if (!h) return m;
+    }
+    {                                   /* shell sort (Ciura's gaps), in place */
+        static const long long gaps[] = {701, 301, 132, 57, 23, 10, 4, 1};
+        long long gi, i, j;
+        for (gi = 0; gi < 8; gi++) {
+            long long h = gaps[gi];
+            for (i = h; i < m; i++) {
+                long long v = out[i];
+                for (j = i; j >= h && out[j - h] > v; j -= h) out[j] = out[j - h];
+                out[j] = v;
+            }
         }
     }
     return m;
@@ -124,10 +134,11 @@ long long kr_grid_within(const long long *start, const long long *sid, const dou
  * box their points are farther than (k - 1) side from q (points binned by clamping lie
  * beyond the box, farther still), so the search stops before shell k once (k - 1) side
  * exceeds the best distance. A q outside the box scans every cell. */
-long long kr_grid_nearest(const long long *start, const long long *sid, const double *sxy,
-                          const long long *head, const long long *next, const double *X,
-                          long long cap, long long dim, const double *g, const long long *nc,
-                          const double *q, double *d2_out) {
+long long kr_grid_nearest(const GridParams *gp, double *d2_out) {
+    const long long *start = gp->start, *sid = gp->sid, *head = gp->head, *next = gp->next,
+                    *nc = gp->nc;
+    const double *sxy = gp->sxy, *X = gp->X, *g = gp->g, *q = gp->q;
+    long long cap = gp->cap, dim = gp->dim;
     long long cq[KMAX], lo[KMAX], hi[KMAX], c[KMAX], a, k, kmax = 0, best = -1;
     double best_d2 = INFINITY, side = g[2 * dim];
     int inside = 1;

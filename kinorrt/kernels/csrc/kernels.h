@@ -100,6 +100,20 @@ typedef struct {
     long long value;
 } kr_entry;
 
+/* GridIndex's grid (grid.c; kinorrt/world/grid.py sets every field): the points stored by
+ * cell (start, sid, sxy), the lists (head, next), the binning (g, nc), the points X (dim,
+ * cap), the query point q with its radius r (r2 = r * r), the scores sa, sb (or NULL) and
+ * their limit, and the outputs. */
+typedef struct {
+    long long *start, *sid, *head, *next;
+    const long long *nc;
+    double *sxy;
+    const double *X, *g, *sa, *sb, *q;
+    double r, r2, limit;
+    long long cap, dim;
+    long long *out, *hope;
+} GridParams;
+
 const kr_entry *kr_layout(void);
 int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *lam,
             double tf);
@@ -125,19 +139,9 @@ long long kr_rewire_at(const ChooseParams *cp, long long K, const double *x0,
                        double *tf_out, long long *counts);
 long long kr_within(const double *X, long long cap, long long dim, long long lo, long long hi,
                     const double *q, double r2, long long *out);
-long long kr_grid_build(const double *X, long long cap, long long dim, long long n,
-                        const double *g, const long long *nc, long long *start,
-                        long long *sid, double *sxy, long long *head, long long *tmp);
-long long kr_grid_insert(long long *head, long long *next, const double *X, long long cap,
-                         long long dim, long long lo, long long hi, const double *g,
-                         const long long *nc);
-long long kr_grid_within(const long long *start, const long long *sid, const double *sxy,
-                         const long long *head, const long long *next, const double *X,
-                         long long cap, long long dim, const double *g, const long long *nc,
-                         const double *q, double r, double r2, long long *out);
-long long kr_grid_nearest(const long long *start, const long long *sid, const double *sxy,
-                          const long long *head, const long long *next, const double *X,
-                          long long cap, long long dim, const double *g, const long long *nc,
-                          const double *q, double *d2_out);
+long long kr_grid_build(GridParams *gp, long long n, long long *tmp);
+long long kr_grid_insert(GridParams *gp, long long lo, long long hi);
+long long kr_grid_within(const GridParams *gp);
+long long kr_grid_nearest(const GridParams *gp, double *d2_out);
 
 #endif
