@@ -186,7 +186,7 @@ def cpu_anytime(problems, planners, seeds, marks, out=print):
             cells = []
             for cs in costs:
                 q = np.quantile(np.asarray(cs), [0.25, 0.5, 0.75], method="inverted_cdf")
-                cells.append(f"{q[1]:.4g} [{q[0]:.4g}, {q[2]:.4g}]")
+                cells.append(f"{q[1]:.5g} [{q[0]:.5g}, {q[2]:.5g}]")
             out(f"{pname:<18} {name:<14} " + " ".join(f"{c:>24}" for c in cells) +
                 f" {statistics.median(nodes):>7g} {statistics.median(ratio):>8.2f}")
     return rows
