@@ -103,6 +103,7 @@ FINER_FROM = 16000     # the first finer transcription (FINER x the intervals, a
 FINER = 4              # MAX_FINE) waits for a tree this large, each next one for
 FINER_GROWTH = 8       # FINER_GROWTH x the tree
 MAX_FINE = 240
+POLYLINE_ROWS = 4096   # points per block of the distances to a route
 SHARE_DRAWS = 256      # informed draws before their share sets the radius's measure
 SCOUT_INTERVALS = 30   # box worlds: the free-plane scout's intervals ...
 SCOUT_ITER = 50        # ... and ipopt iterations (its solution is only the guess)
@@ -262,10 +263,14 @@ class NodeBounds:
             self.go[i] = float(self.bounds.go(z)[0])
 
 
-def _to_polyline(P, line) -> np.ndarray:
-    """Distance of every point P[k] to the polyline through ``line``'s points."""
+def _to_polyline(P, line, rows: int = POLYLINE_ROWS) -> np.ndarray:
+    """Distance of every point P[k] to the polyline through ``line``'s points (in blocks of
+    ``rows`` points: the temporaries are (rows, segments, d))."""
     if len(line) == 1:
         return np.linalg.norm(P - line[0], axis=1)
+    if len(P) > rows:
+        return np.concatenate([_to_polyline(P[k:k + rows], line, rows)
+                               for k in range(0, len(P), rows)])
     a, b = line[:-1], line[1:]
     ab = b - a
     L = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
