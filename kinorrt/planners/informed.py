@@ -133,6 +133,7 @@ class KaramanFrazzoliRadius:
         self.cap = float(cap)
         self.fraction = fraction
         self._f, self._g = 1.0, self.gamma      # the last fraction and its gamma
+        self._n, self._r = -1, self.cap         # the last n and its radius
 
     def __call__(self, n: int) -> float:
         if n < 2:
@@ -142,8 +143,11 @@ class KaramanFrazzoliRadius:
             f = self.fraction()
             if f != self._f:
                 self._f, self._g = f, self.gamma * f ** (1.0 / self.d)
+                self._n = -1
             gamma = self._g
-        return min(self.cap, gamma * (math.log(n) / n) ** (1.0 / self.d))
+        if n != self._n:             # the same n (an iteration that added no node): cached
+            self._n, self._r = n, min(self.cap, gamma * (math.log(n) / n) ** (1.0 / self.d))
+        return self._r
 
 
 def _reversal(model):
@@ -308,6 +312,7 @@ class InformedSpace(SubspaceSpace):
         self._at = math.inf                       # the best cost the counts below are for
         self._drawn = self._kept = 0              # box draws and those free and informed
         self._share = 1.0                         # the share estimated for a higher best
+        self._share_at, self._share_now = -1, 1.0  # the last estimate, at that many draws
 
     def informed_share(self) -> float:
         """An upper bound of the share of the sampling box that is free and informed
@@ -317,8 +322,11 @@ class InformedSpace(SubspaceSpace):
         bound: the informed set only shrinks as c* falls); 1 before any solution."""
         if self._drawn < SHARE_DRAWS:
             return self._share
-        k = self._kept
-        return min(self._share, (k + 3.0 * math.sqrt(k) + 3.0) / self._drawn)
+        if self._drawn != self._share_at:
+            k = self._kept
+            self._share_at = self._drawn
+            self._share_now = min(self._share, (k + 3.0 * math.sqrt(k) + 3.0) / self._drawn)
+        return self._share_now
 
     def _take(self, best):
         Z, lb, k = self._Z, self._lb, self._next
@@ -346,7 +354,7 @@ class InformedSpace(SubspaceSpace):
         if best != self._at:
             if self._drawn >= SHARE_DRAWS:
                 self._share = self.informed_share()
-            self._at, self._drawn, self._kept = best, 0, 0
+            self._at, self._drawn, self._kept, self._share_at = best, 0, 0, -1
         for _ in range(TRIES):
             Z = s.lower + s.width * s.rng.random((DRAWS, s.dim))
             self._drawn += DRAWS
