@@ -22,9 +22,10 @@
   A node's ``lb_go`` is the one its sample was kept with, when Shrink left the sample as is.
 * **Branch and bound** (`BoundedChoose`): a ChooseParent candidate j with
   ``cost(j) + lb_go(z_j) >= c*`` cannot lead to a cheaper solution and is not steered.
-  Rewire targets j with ``cost(new) + lb_go(z_j) >= c*`` are not steered either
-  (`BoundedRewire`): rewired through the new node they would still be cut as parents,
-  and neither they nor their subtrees could carry a cheaper solution.
+  Rewire targets j are steered only if the edge can make them both cheaper and
+  promising, ``cost(new) + edge + lb_go(z_j) < c*`` (`BoundedRewire`): otherwise they would
+  still be cut as parents, and neither they nor their subtrees could carry a cheaper
+  solution.
 * **Route refinement** (`RouteRefine`): each improved solution (by IMPROVED below the last
   refined one, at most once per REGROW growth of the tree; a new best is left one iteration
   so that the progress callback reports it first) is optimised within its route by
@@ -412,12 +413,15 @@ class BoundedChoose:
 
 
 class BoundedRewire:
-    """Branch and bound in front of a Rewire selection: near nodes j with
-    ``cost(new) + lb_go(z_j) >= c*`` are not offered to ``inner``. Exact for the solution
-    cost: through the new node j would cost at least cost(new), and every solution through
-    j or its subtree at least ``cost(j) + lb_go(z_j) >= c*`` (``lb_go(z_j)`` bounds any path
-    from j to the goal, through its children too); c* only falls, and such a j is cut as a
-    parent (`BoundedChoose`) with or without the rewire."""
+    """Branch and bound in front of a Rewire selection: near node j is offered to ``inner``
+    with the cost ``min(cost(j), c* - lb_go(z_j))`` in place of cost(j), so that it is
+    selected (and steered) only if the edge from the new node can make j both cheaper and
+    promising: ``cost(new) + edge < cost(j)`` and ``cost(new) + edge + lb_go(z_j) < c*``
+    (those with ``cost(new) + lb_go(z_j) >= c*`` are not offered at all). The rewire itself
+    compares with cost(j) (`Connect`). Exact for the solution cost: every solution through j
+    or its subtree costs at least ``cost(j) + lb_go(z_j)`` (``lb_go(z_j)`` bounds any path
+    from j to the goal, through its children too), so a j left at or above c* could carry
+    none; c* only falls, and such a j is cut as a parent (`BoundedChoose`) either way."""
 
     def __init__(self, inner, nodes: NodeBounds, goal, counts: dict):
         self.inner, self.nodes, self.goal, self.counts = inner, nodes, goal, counts
@@ -426,13 +430,13 @@ class BoundedRewire:
         best = self.goal.best_cost
         if not math.isfinite(best):
             return self.inner.select(c, j, state, ci, goal)
-        keep = ci + self.nodes.go[c.ids] < best
+        cap = best - self.nodes.go[c.ids]
+        keep = ci < cap
         keep[j] = True                       # the parent: the inner selection leaves it out
-        if keep.all():
-            return self.inner.select(c, j, state, ci, goal)
         idx = keep.nonzero()[0]
         self.counts[Count.BNB_REWIRE] += len(c.ids) - len(idx)
-        rows = self.inner.select(Candidates(c.ids[idx], c.x0[idx], c.c0[idx], c.x, c.z,
+        rows = self.inner.select(Candidates(c.ids[idx], c.x0[idx],
+                                            np.minimum(c.c0[idx], cap[idx]), c.x, c.z,
                                             None if c.dist is None else c.dist[idx]),
                                  int(np.searchsorted(idx, j)), state, ci, goal)
         return rows._replace(sel=idx[rows.sel])
