@@ -86,3 +86,23 @@ def test_make_index_falls_back_and_bad_input_is_refused(monkeypatch):
     with pytest.raises(UsageError, match=r"shape \(2,\)"):
         idx.within(np.zeros(3), 1.0)
     np.testing.assert_array_equal(idx.within(np.zeros(2), np.inf), [0])
+
+
+def test_within_scored_counts_the_scores_below_the_limit():
+    """within_scored: the ids of within (sorted when any score is below the limit) and the
+    number with a[id] + b[id] < limit."""
+    rng = np.random.default_rng(2)
+    idx = gmod.make_index(2, [0, 0], [10, 10])
+    P = rng.uniform(0, 10, (3000, 2))
+    for p in P:
+        idx.add(p)
+    a, b = rng.uniform(0, 1, 4000), rng.uniform(0, 1, 4000)
+    for q in rng.uniform(0, 10, (50, 2)):
+        ids = np.flatnonzero(brute(P, q) <= 0.5 ** 2)
+        for limit in (0.0, 0.8, 3.0):
+            got, h = idx.within_scored(q, 0.5, a, b, limit)
+            assert h == int(np.count_nonzero(a[ids] + b[ids] < limit))
+            np.testing.assert_array_equal(np.sort(got), ids)
+            if h:
+                np.testing.assert_array_equal(got, ids)
+        np.testing.assert_array_equal(idx.within(q, 0.5), ids)     # no scores left behind
