@@ -10,10 +10,10 @@ one coordinate-major array in insertion order (ids 0..N-1) as in NearestIndex. T
 stores them by cell (a counting sort: ids and coordinates contiguous per cell, so a cell is
 one sequential read), and the points added since in per-cell linked lists (read at random:
 at 30k points in 2-D, lists as long as the stored part made a query 3x slower); it is
-rebuilt when those reach 1 / LIST_SHARE of the stored ones, and when a radius query asks for r below the cell
-side (then with side r / 2, so a query scans at most (2 r + 2 side)^d, 2-3x the ball's
-box; the converging planner's radius halves only when the tree grows about 4-8x), with at
-most ``max(START_CELLS^d, CELLS_PER_POINT N)`` cells. Coordinates are binned into the box
+rebuilt when those reach 1 / LIST_SHARE of the stored ones, and when a radius query asks
+for r below the cell side (then with side r / 2, so a query scans at most
+(2 r + 2 side)^d, 2-3x the ball's box; the converging planner's radius halves only when
+the tree grows about 4-8x), with at most ``max(START_CELLS^d, CELLS_PER_POINT N)`` cells. Coordinates are binned into the box
 given at construction (the sampling box), points outside it into the boundary cells.
 Same answers as NearestIndex: within is exact (squared distances summed in
 NearestIndex._d2's order, compared with r * r), ids ascending; nearest breaks ties towards
