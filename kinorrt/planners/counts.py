@@ -40,10 +40,12 @@ class Count:
     INFORMED_REJECTED = "informed_rejected"  # samples outside the informed set
     INFORMED_EXHAUSTED = "informed_exhausted"  # draws that found no informed sample
     BNB_PRUNED = "bnb_pruned"              # parent candidates cut by branch and bound
+    BNB_REWIRE = "bnb_rewire"              # rewire targets cut by branch and bound
     REFINE_RUNS = "refine_runs"            # route refinements of improved solutions
     REFINE_KEPT = "refine_kept"            # ... valid and cheaper
     REFINE_OTHER = "refine_other"          # refinements of another route than the best's
     REFINE_NODES = "refine_nodes"          # refined states fed back into the tree
+    REFINE_FINER = "refine_finer"          # finer transcriptions taken up
     REFINE_SECONDS = "refine_seconds"      # float
     # the delayed variants' optional fallback (``PlannerSettings.fallback``)
     FALLBACK_PARENTS = "fallback_parents"  # parents found at optimal times, none at heuristic

@@ -22,7 +22,10 @@
   A node's ``lb_go`` is the one its sample was kept with, when Shrink left the sample as is.
 * **Branch and bound** (`BoundedChoose`): a ChooseParent candidate j with
   ``cost(j) + lb_go(z_j) >= c*`` cannot lead to a cheaper solution and is not steered.
-  Rewire targets are not cut (a rewire lowers their cost).
+  Rewire targets j are steered only if the edge can make them both cheaper and
+  promising, ``cost(new) + edge + lb_go(z_j) < c*`` (`BoundedRewire`): otherwise they would
+  still be cut as parents, and neither they nor their subtrees could carry a cheaper
+  solution.
 * **Route refinement** (`RouteRefine`): each improved solution (by IMPROVED below the last
   refined one, at most once per REGROW growth of the tree; a new best is left one iteration
   so that the progress callback reports it first) is optimised within its route by
@@ -37,12 +40,33 @@
   components set to the goal's), every chain node connected to the goal. So the tree holds
   the refined solution's cost or better and keeps growing from it. In a box world a kept
   refinement is refined again at once (the box planes re-chosen from the refined route).
+  In a world with boxes each refinement but those re-runs starts from a **scout**: the
+  same transcription, coarser (SCOUT_INTERVALS, at most SCOUT_ITER ipopt iterations), with
+  the box planes as variables (`RouteNlp`'s ``free_planes``), whose solution (verified or
+  not) is the fixed-plane refinement's guess, the path's guess used if none verifies. With
+  fixed planes a route whose timing shifts along the walls only creeps, a little per
+  re-solve; the scout lets it move (quadrotor_code: 10.88-11.08 from the first solution's
+  route in one scouted refinement of ~0.3 CPU-s, where the fixed planes gave 13.7-16.3).
+* **Finer routes as the tree grows**: at FINER_FROM nodes, and then at every FINER_GROWTH
+  x growth, the transcription's intervals grow FINER x (at most MAX_FINE) and the best
+  route is refined at once at the new resolution (from its path, no scout), the finer one
+  used from then on. A zero-order hold of N intervals is a restriction of the continuous
+  problem, so the refined cost falls with N (di2d: 17.1650 / 17.1626 / 17.1620 at 60 /
+  120 / 240 intervals from the same route; the rectangle world 32.45 / 32.30 / 32.24), and
+  with it the tree's: the cost keeps improving with n once the tree holds the coarse
+  route optimum.
 * **Radius** (`KaramanFrazzoliRadius`): ``r(n) = min(eta, gamma (log n / n)^(1/d))`` (eta the
   problem's constant Near radius: Karaman and Frazzoli allow any fixed cap) with
   ``gamma = GAMMA_FACTOR * 2 (1 + 1/d)^(1/d) (mu / zeta_d)^(1/d)``, d the sampled dimension,
-  mu the measure of the sampling box of the sampled subspace (>= the free space's) and
   zeta_d the unit d-ball's volume: Karaman and Frazzoli's (2011) threshold for asymptotic
-  optimality of RRT*, with a 10% margin.
+  optimality of RRT*, with a 10% margin. mu is the measure of the space the samples are
+  drawn from: the sampling box of the sampled subspace (>= the free space's) until a
+  solution exists, then the free informed set, as in Gammell et al.'s Informed RRT* (2014),
+  whose radius uses the informed subset's measure: ``mu = share * box``, share an upper
+  bound of the fraction of the box's draws that are free and informed
+  (`InformedSpace.informed_share`: about three standard deviations above the count of the
+  draws at the current c*, never above the share at a higher c*). On di2d share is about
+  0.52 from the first solution on, so r is 0.72x the box's.
 """
 from __future__ import annotations
 
@@ -76,6 +100,14 @@ SEGMENTS = 12          # chain edges fed back per refined route (halved where in
 OTHER = 1.5            # other routes refined: total cost below this times the best ...
 DEVIATE = 0.1          # ... straying from the best path by this share of the diagonal
 OTHER_SCAN = 512       # ... among this many cheapest goal-connected nodes (validated)
+FINER_FROM = 16000     # the first finer transcription (FINER x the intervals, at most
+FINER = 4              # MAX_FINE) waits for a tree this large, each next one for
+FINER_GROWTH = 8       # FINER_GROWTH x the tree
+MAX_FINE = 240
+POLYLINE_ROWS = 4096   # points per block of the distances to a route
+SHARE_DRAWS = 256      # informed draws before their share sets the radius's measure
+SCOUT_INTERVALS = 30   # box worlds: the free-plane scout's intervals ...
+SCOUT_ITER = 50        # ... and ipopt iterations (its solution is only the guess)
 
 
 def unit_ball_volume(d: int) -> float:
@@ -90,19 +122,33 @@ def kf_gamma(measure: float, d: int, factor: float = GAMMA_FACTOR) -> float:
 
 
 class KaramanFrazzoliRadius:
-    """``r(n) = min(cap, gamma (log n / n)^(1/d))`` (see the module doc)."""
+    """``r(n) = min(cap, gamma (log n / n)^(1/d))`` (see the module doc); with ``fraction``
+    (a callable: an upper bound of the share of the box that is free and informed, in
+    (0, 1]) gamma is that of the measure ``fraction() * box``."""
 
-    def __init__(self, lower, upper, cap: float):
+    def __init__(self, lower, upper, cap: float, fraction=None):
         width = np.asarray(upper, float) - np.asarray(lower, float)
         self.d = len(width)
         self.measure = float(np.prod(width))
         self.gamma = kf_gamma(self.measure, self.d)
         self.cap = float(cap)
+        self.fraction = fraction
+        self._f, self._g = 1.0, self.gamma      # the last fraction and its gamma
+        self._n, self._r = -1, self.cap         # the last n and its radius
 
     def __call__(self, n: int) -> float:
         if n < 2:
             return self.cap
-        return min(self.cap, self.gamma * (math.log(n) / n) ** (1.0 / self.d))
+        gamma = self.gamma
+        if self.fraction is not None:
+            f = self.fraction()
+            if f != self._f:
+                self._f, self._g = f, self.gamma * f ** (1.0 / self.d)
+                self._n = -1
+            gamma = self._g
+        if n != self._n:             # the same n (an iteration that added no node): cached
+            self._n, self._r = n, min(self.cap, gamma * (math.log(n) / n) ** (1.0 / self.d))
+        return self._r
 
 
 def _reversal(model):
@@ -222,10 +268,14 @@ class NodeBounds:
             self.go[i] = float(self.bounds.go(z)[0])
 
 
-def _to_polyline(P, line) -> np.ndarray:
-    """Distance of every point P[k] to the polyline through ``line``'s points."""
+def _to_polyline(P, line, rows: int = POLYLINE_ROWS) -> np.ndarray:
+    """Distance of every point P[k] to the polyline through ``line``'s points (in blocks of
+    ``rows`` points: the temporaries are (rows, segments, d))."""
     if len(line) == 1:
         return np.linalg.norm(P - line[0], axis=1)
+    if len(P) > rows:
+        return np.concatenate([_to_polyline(P[k:k + rows], line, rows)
+                               for k in range(0, len(P), rows)])
     a, b = line[:-1], line[1:]
     ab = b - a
     L = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
@@ -256,9 +306,28 @@ class InformedSpace(SubspaceSpace):
         super().__init__(sampler, sampled, pff_kind)
         self.bounds, self.goal, self.counts, self.free = bounds, goal, counts, free
         self.last_z, self.last_go = None, 0.0     # the last informed sample and its lb_go
+        self.free_z = None                        # ... when its positions are free
         self._Z = np.zeros((0, sampler.dim))      # kept samples, their lb sums and lb_go
         self._lb, self._go = np.zeros(0), np.zeros(0)
         self._next = 0
+        self._at = math.inf                       # the best cost the counts below are for
+        self._drawn = self._kept = 0              # box draws and those free and informed
+        self._share = 1.0                         # the share estimated for a higher best
+        self._share_at, self._share_now = -1, 1.0  # the last estimate, at that many draws
+
+    def informed_share(self) -> float:
+        """An upper bound of the share of the sampling box that is free and informed
+        (``lb_come + lb_go < c*``): ``(k + 3 sqrt(k) + 3) / n`` of the n draws at the
+        current c* of which k were kept (about three standard deviations above the
+        estimate), once n >= SHARE_DRAWS; until then the share of the previous c* (an upper
+        bound: the informed set only shrinks as c* falls); 1 before any solution."""
+        if self._drawn < SHARE_DRAWS:
+            return self._share
+        if self._drawn != self._share_at:
+            k = self._kept
+            self._share_at = self._drawn
+            self._share_now = min(self._share, (k + 3.0 * math.sqrt(k) + 3.0) / self._drawn)
+        return self._share_now
 
     def _take(self, best):
         Z, lb, k = self._Z, self._lb, self._next
@@ -267,6 +336,8 @@ class InformedSpace(SubspaceSpace):
                 self._next = k + 1
                 z = Z[k]                    # one object: NodeBounds knows it by identity
                 self.last_z, self.last_go = z, float(self._go[k])
+                if self.free is not None:   # its positions were tested in the batch
+                    self.free_z = z
                 return z
             self.counts[Count.INFORMED_REJECTED] += 1
             k += 1
@@ -281,8 +352,13 @@ class InformedSpace(SubspaceSpace):
         if z is not None:
             return z, z
         s = self.sampler
+        if best != self._at:
+            if self._drawn >= SHARE_DRAWS:
+                self._share = self.informed_share()
+            self._at, self._drawn, self._kept, self._share_at = best, 0, 0, -1
         for _ in range(TRIES):
             Z = s.lower + s.width * s.rng.random((DRAWS, s.dim))
+            self._drawn += DRAWS
             if self.free is not None:
                 ok = self.free(Z)
                 self.counts[Count.SAMPLES_REJECTED] += DRAWS - int(np.count_nonzero(ok))
@@ -291,6 +367,7 @@ class InformedSpace(SubspaceSpace):
                 go = self.bounds.go(Z)
                 lb = self.bounds.come(Z) + go
                 keep = lb < best
+                self._kept += int(np.count_nonzero(keep))
                 self.counts[Count.INFORMED_REJECTED] += len(Z) - int(np.count_nonzero(keep))
                 self._Z, self._lb, self._go, self._next = Z[keep], lb[keep], go[keep], 0
                 z = self._take(best)
@@ -310,6 +387,15 @@ class BoundedChoose:
         self.inner, self.nodes, self.goal, self.counts = inner, nodes, goal, counts
         self.needs_dist = inner.needs_dist
 
+    def hopeless(self, ids, cost) -> bool:
+        """Whether every candidate of ``ids`` (``cost``: the tree's costs) is cut (counted):
+        the iteration can add no node, before its states are gathered."""
+        best = self.goal.best_cost
+        if best == math.inf or (cost[ids] + self.nodes.go[ids] < best).any():
+            return False
+        self.counts[Count.BNB_PRUNED] += len(ids)
+        return True
+
     def choose(self, c: Candidates):
         best = self.goal.best_cost
         if not math.isfinite(best):
@@ -324,6 +410,36 @@ class BoundedChoose:
         found = self.inner.choose(Candidates(c.ids[idx], c.x0[idx], c.c0[idx], c.x, c.z,
                                              None if c.dist is None else c.dist[idx]))
         return None if found is None else found._replace(index=int(idx[found.index]))
+
+
+class BoundedRewire:
+    """Branch and bound in front of a Rewire selection: near node j is offered to ``inner``
+    with the cost ``min(cost(j), c* - lb_go(z_j))`` in place of cost(j), so that it is
+    selected (and steered) only if the edge from the new node can make j both cheaper and
+    promising: ``cost(new) + edge < cost(j)`` and ``cost(new) + edge + lb_go(z_j) < c*``
+    (those with ``cost(new) + lb_go(z_j) >= c*`` are not offered at all). The rewire itself
+    compares with cost(j) (`Connect`). Exact for the solution cost: every solution through j
+    or its subtree costs at least ``cost(j) + lb_go(z_j)`` (``lb_go(z_j)`` bounds any path
+    from j to the goal, through its children too), so a j left at or above c* could carry
+    none; c* only falls, and such a j is cut as a parent (`BoundedChoose`) either way."""
+
+    def __init__(self, inner, nodes: NodeBounds, goal, counts: dict):
+        self.inner, self.nodes, self.goal, self.counts = inner, nodes, goal, counts
+
+    def select(self, c: Candidates, j: int, state, ci: float, goal) -> RewireRows:
+        best = self.goal.best_cost
+        if not math.isfinite(best):
+            return self.inner.select(c, j, state, ci, goal)
+        cap = best - self.nodes.go[c.ids]
+        keep = ci < cap
+        keep[j] = True                       # the parent: the inner selection leaves it out
+        idx = keep.nonzero()[0]
+        self.counts[Count.BNB_REWIRE] += len(c.ids) - len(idx)
+        rows = self.inner.select(Candidates(c.ids[idx], c.x0[idx],
+                                            np.minimum(c.c0[idx], cap[idx]), c.x, c.z,
+                                            None if c.dist is None else c.dist[idx]),
+                                 int(np.searchsorted(idx, j)), state, ci, goal)
+        return rows._replace(sel=idx[rows.sel])
 
 
 class RouteRefine:
@@ -349,6 +465,9 @@ class RouteRefine:
         self.diagonal = float(np.linalg.norm(np.asarray(problem.world.upper, float) -
                                              np.asarray(problem.world.lower, float)))
         self.nlp = None                 # the prebuilt transcription
+        self.scout = None               # ... and its free-plane scout (box worlds)
+        self.next_finer = FINER_FROM if intervals is None and self.enabled and \
+            self.intervals < MAX_FINE else math.inf     # the next finer transcription
         self.deadline = math.inf        # of the current solve (time budgets): no refinement
         self.last_seconds = 0.0         # that would likely overrun it, nor more than SHARE
         self.started = 0.0              # of the time since the planner's first solve
@@ -356,6 +475,9 @@ class RouteRefine:
         if self.enabled:                # built with the planner (setup, like the steering)
             from kinorrt.nlp.refine import RouteNlp     # LAZY: casadi, kino-informed only
             self.nlp = RouteNlp.cached(model, problem, self.intervals, MAX_ITER)
+            if len(problem.world.box_lower) and intervals is None:
+                self.scout = RouteNlp.cached(model, problem, SCOUT_INTERVALS, SCOUT_ITER,
+                                             free_planes=True)
 
     def added(self, i: int, z) -> None:
         self.nodes.added(i, z)
@@ -369,7 +491,8 @@ class RouteRefine:
             return
         if tree.n < self.next_n and not self.again:
             return
-        improved = self.again or goal.best_cost < self.refined_at * (1.0 - IMPROVED)
+        finer = tree.n >= self.next_finer and not self.again
+        improved = finer or self.again or goal.best_cost < self.refined_at * (1.0 - IMPROVED)
         if not improved and tree.n < self.next_other:
             return
         t0 = time.perf_counter()
@@ -377,6 +500,13 @@ class RouteRefine:
                 t0 + self.last_seconds > self.deadline or
                 self.counts[Count.REFINE_SECONDS] > SHARE * (t0 - self.started)):
             return
+        if finer:              # the transcription's resolution grows with the tree
+            from kinorrt.nlp.refine import RouteNlp     # LAZY: as in __init__
+            self.intervals = min(MAX_FINE, FINER * self.intervals)
+            self.nlp = RouteNlp.cached(self.model, self.problem, self.intervals, MAX_ITER)
+            self.next_finer = math.inf if self.intervals >= MAX_FINE else \
+                int(math.ceil(tree.n * FINER_GROWTH))
+            self.counts[Count.REFINE_FINER] += 1
         node = goal.best_node if improved else self._other()
         if node is None:
             self.next_other = int(math.ceil(tree.n * OTHER_REGROW))
@@ -388,7 +518,8 @@ class RouteRefine:
         best = goal.best_cost
         margins = self.nlp.margins
         r = self.nlp.refine(solution_path(tree, goal, node=node), self.checker,
-                            margins[self.margin:self.margin + TRIES_PER_ROUTE])
+                            margins[self.margin:self.margin + TRIES_PER_ROUTE],
+                            scout=None if self.again or finer else self.scout)
         if r.valid:
             self.margin = margins.index(r.margin)
         else:          # the next refinement starts from the largest margin tried
