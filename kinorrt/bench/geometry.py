@@ -6,6 +6,13 @@ in the di2d domain, 1k to 100k, radius of the shrinking-radius scale test) and
 (circles) and quadrotor (boxes) problems, steered with the generated ``steer('fixed')`` and
 expanded with ``poly``. Prints median (and mean, for edges) microseconds per call.
 
+Edges of the bundled non-nilpotent problems (spring_mass, cartpole, cw_rendezvous; the same
+kind of random pairs) are timed through the planner's check, `ClosedFormEdges.sampled_valid`
+(`kinorrt.world.linear.CertifiedSampling`: trajectory, margins, refinement), side by side
+with the uniform dense sampling it replaced (every DENSE_DT seconds, one global
+`linear_speed_bound`, `EdgeChecker.sampled_valid`); both accept only valid edges, the
+counts of differing verdicts say how often one of them rejected a valid edge.
+
 ``--old DIR`` times a copy of older ``geometry.py`` / ``nearest.py`` in DIR side by side on
 the same inputs (in the same process, interleaved) and checks that the edge verdicts agree.
 The machine may be shared: compare the ratios, not the absolute numbers.
@@ -20,18 +27,25 @@ from pathlib import Path
 import numpy as np
 
 from kinorrt.flags import int_list, nonnegative_int, positive_int
+from kinorrt.planners.counts import new_counts
+from kinorrt.planners.edges import ClosedFormEdges
 from kinorrt.problem.load import load_problem
 from kinorrt.steering.model import load_model
 from kinorrt.steering.protocol import SteerKind
 from kinorrt.world import geometry, nearest
+from kinorrt.world.linear import linear_speed_bound
 
 SIZES = (1000, 10000, 100000)
+LINEAR = ("spring_mass", "cartpole", "cw_rendezvous")
+DENSE_DT = 0.01        # the step of the dense sampling the certified check replaced
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--old", default=None, help="folder with older geometry.py and "
                         "nearest.py to time side by side")
     parser.add_argument("--edges", type=positive_int, default=2000, help="edges per problem")
+    parser.add_argument("--linear-edges", type=positive_int, default=200,
+                        help="edges per non-nilpotent problem (0.2-20 ms each, dense)")
     parser.add_argument("--queries", type=positive_int, default=2000, help="queries per size")
     parser.add_argument("--sizes", type=int_list, default=list(SIZES),
                         help="NearestIndex sizes (default 1000,10000,100000)")
@@ -59,9 +73,9 @@ def _per_call(fn, items, repeats):
     return np.median(out, axis=1)
 
 
-def _edges(problem, model, count, rng):
+def _steered(problem, model, count, rng):
     """Real edges between random states of the problem (positions free, other states in
-    the sampling box), targets within the planner's radius: (Cx, Cu, tf) triples."""
+    the sampling box), targets within the planner's radius: (x0, lam, tf, xf) rows."""
     lo, hi = np.asarray(problem.sample_lower), np.asarray(problem.sample_upper)
     pos = np.asarray(problem.position)
     states = []
@@ -76,12 +90,50 @@ def _edges(problem, model, count, rng):
     far = np.linalg.norm(delta, axis=1, keepdims=True) / step
     x1[:, pos] = x0[:, pos] + delta / np.maximum(far, 1.0) * rng.uniform(0.2, 1.0, (count, 1))
     b = model.steer(SteerKind.FIXED, x0, x1)
-    edges = []
-    for i in range(count):
-        if np.isfinite(b.tf[i]) and b.tf[i] > 0:
-            cx, cu = model.poly(x0[i], b.lam[i], b.tf[i])
-            edges.append((cx, cu, float(b.tf[i])))
-    return edges
+    return [(x0[i], b.lam[i], float(b.tf[i]), b.xf[i]) for i in range(count)
+            if np.isfinite(b.tf[i]) and b.tf[i] > 0]
+
+
+def _edges(problem, model, count, rng):
+    """`_steered` edges as (Cx, Cu, tf) triples (nilpotent models)."""
+    return [(*model.poly(x0, lam, tf), tf) for x0, lam, tf, _ in
+            _steered(problem, model, count, rng)]
+
+
+def _dense_valid(edges, model, checker):
+    """The uniform dense sampling the certified check replaced (module docstring)."""
+    BRB = model.B @ np.linalg.solve(model.R, model.B.T)
+
+    def valid(e):
+        x0, lam, tf, xf = e
+        t = np.linspace(0.0, tf, max(2, int(np.ceil(tf / DENSE_DT)) + 1))
+        if model.two_sided:
+            x, u, mus = model.trajectory_ends(x0, xf, tf, t)
+        else:
+            (x, u), mus = model.trajectory(x0, lam, tf, t), None
+        if not np.isfinite(x).all():
+            return False
+        v = linear_speed_bound(model.A, BRB, model.c, t, x, lam, tf, checker.position, mus)
+        return checker.sampled_valid(t, x, u, v)
+    return valid
+
+
+def _linear_rows(args, rng) -> None:
+    for pname in LINEAR:
+        problem = load_problem(pname)
+        model = load_model(problem.model)
+        edges = _steered(problem, model, args.linear_edges, rng)
+        checker = geometry.EdgeChecker.for_problem(problem)
+        solver = ClosedFormEdges(model, checker, problem.position, new_counts(), None)
+        fns = {"dense": _dense_valid(edges, model, checker),
+               "certified": lambda e: solver.sampled_valid(e[0], e[1], e[2], e[3])}
+        verdicts = {k: np.array([f(e) for e in edges]) for k, f in fns.items()}
+        times = {k: _per_call(f, edges, args.repeats) for k, f in fns.items()}
+        d, c = verdicts["dense"], verdicts["certified"]
+        _row(f"{pname} linear ({len(edges)} edges)", times,
+             f"  valid {c.mean():.0%}; only dense {int((d & ~c).sum())}, only certified "
+             f"{int((c & ~d).sum())}; median tf {np.median([e[2] for e in edges]):.3g}")
+        _row("  mean over edges", {k: np.array([t.mean()]) for k, t in times.items()})
 
 
 def _checker(geometry, problem):
@@ -133,6 +185,7 @@ def run(args) -> int:
             if sel.any():
                 _row(f"  {label} edges", {k: t[sel] for k, t in times.items()})
         _row("  mean over edges", {k: np.array([t.mean()]) for k, t in times.items()})
+    _linear_rows(args, rng)
     for n in args.sizes:
         P = rng.uniform(0.0, 20.0, (n, 2))
         Q = list(rng.uniform(0.0, 20.0, (args.queries, 2)))

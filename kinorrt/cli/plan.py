@@ -160,7 +160,9 @@ def summary(problem, result) -> str:
 CAUSES = (("checker_rejected_input_bound", "input bounds"),
           ("checker_rejected_state_bound", "state bounds"),
           ("checker_rejected_obstacle", "obstacles"),
-          ("checker_rejected_domain", "leaving the domain"))
+          ("checker_rejected_domain", "leaving the domain"),
+          ("checker_rejected_unresolved", "undecided near an obstacle or bound"),
+          ("checker_rejected_unevaluable", "edges the model cannot evaluate"))
 
 
 def failure_summary(result) -> str:

@@ -2,26 +2,22 @@
 enter the tree (`kinorrt.planners.parts.EdgeSolver`).
 
 Edges are checked exactly with ``checker.poly_valid(*model.poly(x0, lam, tf), tf)`` for
-nilpotent models (through `kinorrt.kernels.EdgeKernel` when it is enabled), else by dense
-sampling of `model.trajectory` every SAMPLED_DT seconds (``checker.sampled_valid``, which
-inflates obstacles by speed x half the step; the speed bound is proven by
-`kinorrt.world.geometry.linear_speed_bound` from the state-costate system, so an accepted
-edge is valid). A model with unstable modes (``two_sided``) is evaluated from both ends of
-the edge (`Model.trajectory_ends`, given the edge's full final state x1), its costate too;
-without x1, edges the model refuses to propagate (NaN: unstable growth) are rejected.
+nilpotent models (through `kinorrt.kernels.EdgeKernel` when it is enabled), else by
+`kinorrt.world.linear.CertifiedSampling`: samples of `model.trajectory` on a coarse grid,
+each covering a neighbourhood whose margins are proven from the state-costate system, halved
+where a margin touches an obstacle or a bound, so an accepted edge is valid. A model with
+unstable modes (``two_sided``) is evaluated from both ends of the edge
+(`Model.trajectory_ends`, given the edge's full final state x1), its costate too; without
+x1, edges the model refuses to propagate (NaN: unstable growth) are rejected.
 """
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
 from kinorrt.planners.counts import Count
 from kinorrt.planners.parts import ParentChoice
 from kinorrt.steering.protocol import KIND_CODE, SteerKind
-from kinorrt.world.geometry import linear_speed_bound
-
-SAMPLED_DT = 0.01      # time step of the dense-sampling fallback (non-nilpotent models)
+from kinorrt.world.linear import CertifiedSampling
 
 
 def count_nan(b, counts: dict):
@@ -41,7 +37,7 @@ class ClosedFormEdges:
         self.position = np.asarray(position)
         self.edge_kernel = edge_kernel
         self.nilpotent = bool(model.nilpotent)
-        self._brb = None       # B R^-1 B^T of the speed bound (non-nilpotent models)
+        self._sampling = None   # CertifiedSampling of a non-nilpotent model, on first use
         self.two_sided = bool(getattr(model, "two_sided", False))   # fakes lack it
 
     # ---------------------------------------------------------------- steering
@@ -79,15 +75,7 @@ class ClosedFormEdges:
         if self.nilpotent:
             ok = self.poly_valid(x0, lam, tf)
         else:
-            t = np.linspace(0.0, tf, max(2, int(math.ceil(tf / SAMPLED_DT)) + 1))
-            mus = None
-            if x1 is not None and self.two_sided:
-                x, u, mus = self.model.trajectory_ends(x0, x1, tf, t)
-            else:
-                x, u = self.model.trajectory(x0, lam, tf, t)
-            # NaN: the model refuses an edge it cannot propagate accurately (unstable modes)
-            ok = bool(np.isfinite(x).all()) and self.checker.sampled_valid(
-                t, x, u, self.speed_bound(x, u, t, lam, tf, mus))
+            ok = self.sampled_valid(x0, lam, tf, x1)
         if not ok:
             c[Count.EDGES_REJECTED] += 1
         return bool(ok)
@@ -97,14 +85,19 @@ class ClosedFormEdges:
         cx, cu = self.model.poly(x0, lam, tf)
         return self.checker.poly_valid(cx, cu, tf)
 
-    def speed_bound(self, x, u, t, lam, tf, mus=None) -> float:
-        """Proven bound of the centre speed within half a step of each sample
-        (`kinorrt.world.geometry.linear_speed_bound`, from the state-costate system)."""
+    def sampled_valid(self, x0, lam, tf, x1=None) -> bool:
+        """`CertifiedSampling.valid` of the edge (non-nilpotent models); NaN states (the
+        model refuses an edge it cannot propagate accurately: unstable modes) reject it."""
         m = self.model
-        if self._brb is None:
-            self._brb = m.B @ np.linalg.solve(m.R, m.B.T)
-        return linear_speed_bound(m.A, self._brb, m.c, t, x, np.asarray(lam, float), tf,
-                                  self.position, mus)
+        if self._sampling is None:
+            self._sampling = CertifiedSampling(m.A, m.B, m.R, m.c)
+        if x1 is not None and self.two_sided:
+            def evaluate(t):
+                return m.trajectory_ends(x0, x1, tf, t)
+        else:
+            def evaluate(t):
+                return (*m.trajectory(x0, lam, tf, t), None)
+        return self._sampling.valid(self.checker, tf, lam, evaluate)
 
     # ---------------------------------------------------------------- EdgeSolver
     def accept_parent(self, kind, x0, x, b, q):

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from math import inf
 
 import numpy as np
-from scipy.linalg import expm
 
 from kinorrt.world import polynomial as poly
 from kinorrt.world.obstacles import CurveObstacles
@@ -236,7 +235,8 @@ def sample_step(max_speed: float, clearance: float) -> float:
 # ---------------------------------------------------------------- edge checking
 
 _COUNTERS = ("checks", "rejected_obstacle", "rejected_domain", "rejected_state_bound",
-             "rejected_input_bound", "exact_solves")
+             "rejected_input_bound", "rejected_unresolved", "rejected_unevaluable",
+             "exact_solves")
 
 
 def _tol(v: np.ndarray, side: int) -> np.ndarray:
@@ -352,6 +352,16 @@ class EdgeChecker:
         self.counts[cause] += 1
         return False
 
+    def _verdict_reject(self, cause: str) -> None:
+        self.counts[cause] += 1
+
+    def rejected(self, cause: str) -> bool:
+        """False, counted under ``cause`` (one of the checker's ``counts``): a rejection
+        decided outside the checker (`kinorrt.world.linear`)."""
+        if cause not in self.counts:
+            raise GeometryError("cause", f"expected one of {sorted(self.counts)}, got {cause!r}")
+        return self._reject(cause)
+
     def poly_valid(self, Cx, Cu, tf) -> bool:
         """Exact validity of the polynomial edge ``x_i(s) = sum_k Cx[i, k] s**k`` with
         control ``u_j(s) = sum_k Cu[j, k] s**k`` for s in [0, tf]: domain, obstacles, state
@@ -445,45 +455,30 @@ class EdgeChecker:
             return self._reject("rejected_obstacle")
         return True
 
-
-# ---------------------------------------------------------------- linear edges between samples
-
-def linear_speed_bound(A, BRB, c, t, X, lam, tf, position=None, mus=None) -> float:
-    """A proven bound on |x'(s)| over [t_0, t_-1] for an optimal edge of x' = A x + B u + c
-    (u = -1/2 R^-1 B^T mu, mu(s) = e^{A^T (tf - s)} lam), from its samples X at times t.
-
-    w = [x'; alpha mu'] obeys w' = H w with H = [[A, -BRB / (2 alpha)], [0, -A^T]], so within
-    d/2 of a sample (d the largest step: `EdgeChecker.sampled_valid` measures from the nearer
-    sample) |P x'(s)| <= |P x'(t_k)| + (e^{|H|_2 d / 2} - 1) |w(t_k)| for the rows P of
-    ``position`` (all states when None); the largest value over the samples bounds the centre's
-    speed there, which is what `EdgeChecker.sampled_valid` needs to be exact: an
-    accepted edge is valid, a valid edge may be rejected near tangency. alpha balances the
-    two blocks (|BRB| / (2 alpha) = max(1, |A|)); any alpha > 0 gives a valid bound. The
-    costate at the samples is propagated backward from lam with e^{A^T d} per interval
-    (uniform t) -- the same rounding as the trajectory itself -- unless the costates at the
-    samples are given (mus (T, n): a two-sided evaluation, `Model.trajectory_ends`)."""
-    A, BRB, c = np.asarray(A, float), np.asarray(BRB, float), np.asarray(c, float)
-    t, X = np.asarray(t, float), np.asarray(X, float)
-    n = A.shape[0]
-    na = max(1.0, float(np.linalg.norm(A, 2)))
-    alpha = max(float(np.linalg.norm(BRB, 2)), 1e-300) / (2 * na)
-    H = np.block([[A, -BRB / (2 * alpha)], [np.zeros((n, n)), -A.T]])
-    dt = np.diff(t)
-    if mus is not None:
-        mus = np.asarray(mus, float)
-    elif dt.size and np.ptp(dt) > 1e-9 * max(dt.max(), 1e-300):
-        mus = np.array([expm(A.T * (tf - s)) @ lam for s in t])
-    else:
-        mus = np.empty((t.size, n))
-        mus[-1] = expm(A.T * (tf - t[-1])) @ lam
-        if t.size > 1:
-            step = expm(A.T * dt[0])
-            for k in range(t.size - 2, -1, -1):
-                mus[k] = step @ mus[k + 1]
-    xdot = X @ A.T - 0.5 * mus @ BRB.T + c
-    mudot = -mus @ A
-    w = np.sqrt((xdot ** 2).sum(1) + alpha ** 2 * (mudot ** 2).sum(1))
-    d = float(dt.max()) if dt.size else 0.0
-    rows = xdot if position is None else xdot[:, np.asarray(position)]
-    grow = float(np.expm1(np.linalg.norm(H, 2) * d / 2))
-    return float(np.max(np.sqrt((rows ** 2).sum(1)) + grow * w))
+    def sample_verdict(self, X, U, mpos, mstate, minput):
+        """Samples X (T, n), U (T, m) of an edge, each standing for its neighbourhood, whose
+        points lie within ``mpos`` (T,) of the sample's position, within ``mstate`` (T, n) of
+        its states and ``minput`` (T, m) of its inputs (`kinorrt.world.linear`): None when a
+        sample itself is invalid (the rejection is counted by cause), else a bool mask (T,)
+        of the samples whose neighbourhood is not proven valid."""
+        P = X[:, self.position]
+        w = self.world
+        m = np.asarray(mpos, dtype=float)[:, None]
+        und = ~((P >= w.lower + m - w.tol) & (P <= w.upper - m + w.tol)).all(1)
+        if und.any() and not ((P >= self._dlo) & (P <= self._dhi)).all():
+            return self._verdict_reject("rejected_domain")
+        if self.state_lower is not None:
+            if not ((X >= self._slo) & (X <= self._shi)).all():
+                return self._verdict_reject("rejected_state_bound")
+            und |= ~((X - mstate >= self._slo) & (X + mstate <= self._shi)).all(1)
+        if self._urows.size:
+            Uc, mu = U[:, self._urows], minput[:, self._urows]
+            if not ((Uc >= self._ulo[:, 0]) & (Uc <= self._uhi[:, 0])).all():
+                return self._verdict_reject("rejected_input_bound")
+            und |= ~((Uc - mu >= self._ulo[:, 0]) & (Uc + mu <= self._uhi[:, 0])).all(1)
+        hit = w._hits(P, m)
+        if hit.any():
+            if w._hits(P[hit], np.zeros((int(hit.sum()), 1))).any():
+                return self._verdict_reject("rejected_obstacle")
+            und |= hit
+        return und

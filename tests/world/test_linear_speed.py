@@ -2,7 +2,7 @@
 import numpy as np
 
 import kinorrt
-from kinorrt.world.geometry import linear_speed_bound
+from kinorrt.world.linear import linear_speed_bound
 from regimes import pairs
 
 

@@ -1,0 +1,197 @@
+"""Certified validity of edges of linear models that are not polynomials (A not nilpotent).
+
+An optimal edge of ``x' = A x + B u + c`` has the control ``u = -1/2 R^-1 B^T mu`` with the
+costate ``mu(s) = e^{A^T (tf - s)} lam``. Its velocity and the costate's rate, ``w = [x';
+mu']``, obey the linear system ``w' = H w``, ``H = [[A, -BRB / 2], [0, -A^T]]`` (BRB =
+B R^-1 B^T). With ``H = D Hb D^-1`` balanced (`scipy.linalg.matrix_balance`, D diagonal,
+powers of 2: a cart-pole's |H|_2 = 34 becomes |Hb|_2 = 6.6) and z = D^-1 w,
+``|z(s) - z(t_k)| <= (e^{h |s - t_k|} - 1) |z(t_k)|`` with h = |Hb|_2, so within a radius rho
+of a sample t_k
+
+    |x_i(s) - x_i(t_k)| <= |x_i'(t_k)| rho + D_ii |z(t_k)| g(rho),  g(rho) = (e^{h rho} - 1 - h rho) / h
+
+(the position rows: their Euclidean norm, and the largest D_ii), and ``|u_j(s) - u_j(t_k)|
+<= |row_j(R^-1 B^T)| / 2 (|mu'(t_k)| rho + max_mu D_ii |z(t_k)| g(rho))``.
+
+`CertifiedSampling.valid` samples the edge on a coarse uniform grid (COARSE intervals), each
+sample covering its neighbourhood of radius rho = half a step (more intervals where h rho
+would exceed 1, `CertifiedSampling.intervals`), and tests every sample against
+obstacles, domain, state and input bounds inflated by those margins
+(`kinorrt.world.geometry.EdgeChecker.sample_verdict`). A sample that is itself invalid rejects
+the edge; one whose inflated test fails is replaced by SPLIT samples of a quarter of its
+radius (one compiled trajectory call per level for all of them), up to LEVELS splits or MAX_SAMPLES
+samples, after which the edge is rejected. So an accepted edge is valid (every point of [0, tf]
+lies in a certified neighbourhood), and a valid edge may be rejected only near tangency,
+where the finest neighbourhood still overlaps an obstacle or a bound. Evaluation rounding is
+the trajectory's own (the bounds use its samples); the costates at the samples come from
+the model (two-sided evaluation, `Model.trajectory_ends`) or from lam with e^{A^T dt} (`expm`:
+one stacked Taylor scaling-and-squaring per level and edge, about 20 us where
+`scipy.linalg.expm` takes 40-600 us on these small matrices; powers by doubling).
+
+`linear_speed_bound` is the single global bound of the older uniform sampling
+(`EdgeChecker.sampled_valid`'s ``max_speed``), kept for callers that sample themselves.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import matrix_balance
+
+COARSE = 16            # intervals of the first grid, at least
+HRHO = 1.0             # ... and at most this h rho per sample
+SPLIT = 4              # children of a sample whose neighbourhood is undecided
+LEVELS = 6             # splits of a sample's radius before an edge is rejected (4^-6)
+MAX_SAMPLES = 20000    # samples per edge over all levels before it is rejected
+
+
+_OFFSETS = (2.0 * np.arange(SPLIT) + 1.0 - SPLIT) / SPLIT      # children's centres / rho
+TAYLOR = 14            # degree of expm's Taylor polynomial at |M|_inf <= 1/2: error < 3e-17
+
+
+def expm(M: np.ndarray) -> np.ndarray:
+    """e^M of a matrix or a stack (..., n, n): scaling to |M / 2^s|_inf <= 1/2, the Taylor
+    polynomial of degree TAYLOR (Horner), s squarings (the rounding of scipy's scaling and
+    squaring; for the small matrices of one model, in a few stacked numpy products)."""
+    M = np.asarray(M, dtype=float)
+    norm = float(np.abs(M).sum(-1).max()) if M.size else 0.0
+    if not np.isfinite(norm):
+        return np.full(M.shape, np.nan)
+    s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    X = M * (1.0 / 2.0 ** s)
+    eye = np.eye(M.shape[-1])
+    E = eye + X * (1.0 / TAYLOR)
+    for k in range(TAYLOR - 1, 0, -1):
+        E = X @ E
+        E *= 1.0 / k
+        E += eye
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
+def _g(h: float, rho: float) -> float:
+    """An upper bound of (e^{h rho} - 1 - h rho) / h (no cancellation for small h rho)."""
+    x = h * rho
+    if x < 0.1:
+        return 0.5 * h * rho * rho * float(np.exp(x))   # sum_{k>=2} x^k / k! <= x^2/2 e^x
+    return float((np.expm1(x) - x) / h)
+
+
+class CertifiedSampling:
+    """Per model constants of the certified check (module docstring): A, B, R, c as arrays."""
+
+    def __init__(self, A, B, R, c):
+        A, B = np.asarray(A, float), np.asarray(B, float)
+        self.A, self.B, self.c = A, B, np.asarray(c, float)
+        RB = np.linalg.solve(np.asarray(R, float), B.T)          # R^-1 B^T (m, n)
+        n = A.shape[0]
+        self.AT = np.ascontiguousarray(A.T)
+        H = np.block([[A, -0.5 * (B @ RB)], [np.zeros((n, n)), -A.T]])
+        Hb, (d, _) = matrix_balance(H, permute=False, separate=True)   # Hb = D^-1 H D
+        self.h = max(float(np.linalg.norm(Hb, 2)), 1e-300)
+        self.d, self.dx, self.dmu = d, d[:n], float(d[n:].max())
+        self.urow = 0.5 * np.linalg.norm(RB, axis=1)             # |row_j(R^-1 B^T)| / 2
+
+    def intervals(self, tf: float) -> int:
+        """Intervals of the first grid: COARSE, more where h rho would exceed HRHO (the
+        margins' second-order term grows like e^{h rho})."""
+        return max(COARSE, int(np.ceil(0.5 * self.h * tf / HRHO)))
+
+    def costates(self, lam, tf: float, t: np.ndarray) -> np.ndarray:
+        """mu at the uniform grid t (ending at tf): e^{A^T (tf - t_k)} lam, the powers of
+        e^{A^T dt} by doubling (log2 len(t) products)."""
+        T = t.size
+        out = np.asarray(lam, float).reshape(1, -1)
+        if T == 1:
+            return out
+        P = expm(self.AT * (t[1] - t[0]))
+        while out.shape[0] < T:               # rows j: e^{A^T j dt} lam
+            out = np.concatenate([out, out @ P.T])
+            P = P @ P
+        return out[:T][::-1]
+
+    def margins(self, X, U, mus, rho: float, position):
+        """(position (T,), state (T, n), input (T, m)) margins of samples of radius rho."""
+        xdot = X @ self.A.T + U @ self.B.T + self.c
+        mudot = mus @ self.A                              # -(mu') as rows: only norms used
+        z = np.sqrt(((xdot / self.dx) ** 2).sum(1) + ((mudot / self.d[self.dx.size:]) ** 2).sum(1))
+        gz = _g(self.h, rho) * z                          # int_0^rho |z(s) - z_k| ds bound
+        pos = np.sqrt((xdot[:, position] ** 2).sum(1)) * rho + self.dx[position].max() * gz
+        state = np.abs(xdot) * rho + self.dx[None, :] * gz[:, None]
+        dmu = np.sqrt((mudot ** 2).sum(1)) * rho + self.dmu * gz
+        return pos, state, self.urow[None, :] * dmu[:, None]
+
+    def valid(self, checker, tf: float, lam, evaluate) -> bool:
+        """Certified validity of the edge of duration tf with costate lam at tf for
+        ``checker`` (an `EdgeChecker`): ``evaluate(t)`` returns the states (T, n), controls
+        (T, m) and costates (T, n) or None at times t (T,). Counts one check."""
+        checker.counts["checks"] += 1
+        tf = float(tf)
+        N = self.intervals(tf)
+        t = np.linspace(0.0, tf, N + 1)
+        rho = 0.5 * tf / N
+        X, U, mus = evaluate(t)
+        if mus is None:
+            mus = self.costates(lam, tf, t)
+        total = t.size
+        pos = checker.position
+        for level in range(LEVELS + 1):
+            if not (np.isfinite(X).all() and np.isfinite(U).all() and np.isfinite(mus).all()):
+                return checker.rejected("rejected_unevaluable")
+            undecided = checker.sample_verdict(X, U, *self.margins(X, U, mus, rho, pos))
+            if undecided is None:
+                return False                       # a sample itself is invalid (counted)
+            if not undecided.any():
+                return True
+            total += SPLIT * int(undecided.sum())
+            if level == LEVELS or total > MAX_SAMPLES:
+                return checker.rejected("rejected_unresolved")
+            # SPLIT children of radius rho / SPLIT tile each undecided neighbourhood
+            off = rho * _OFFSETS
+            tc = t[undecided][:, None] + off[None, :]
+            keep = (tc >= 0.0) & (tc <= tf)
+            t = tc[keep]
+            X, U, mus_new = evaluate(t)
+            if mus_new is None:                    # mu(t_k + o) = e^{-A^T o} mu(t_k)
+                E = expm(self.AT[None] * -off[:, None, None])        # (SPLIT, n, n)
+                mus_new = np.einsum("jab,kb->kja", E, mus[undecided])[keep]
+            mus = mus_new
+            rho = rho / SPLIT
+        return checker.rejected("rejected_unresolved")   # pragma: no cover (loop returns)
+
+
+def linear_speed_bound(A, BRB, c, t, X, lam, tf, position=None, mus=None) -> float:
+    """A proven bound on |x'(s)| over [t_0, t_-1] for an optimal edge of x' = A x + B u + c
+    (u = -1/2 R^-1 B^T mu, mu(s) = e^{A^T (tf - s)} lam), from its samples X at times t.
+
+    Within d/2 of a sample (d the largest step: `EdgeChecker.sampled_valid` measures from the
+    nearer sample) |P x'(s)| <= |P x'(t_k)| + (e^{|H|_2 d / 2} - 1) |w(t_k)| for the rows P of
+    ``position`` (all states when None; w and H as in the module docstring); the largest value
+    over the samples bounds the centre's speed there, which is what
+    `EdgeChecker.sampled_valid` needs to be exact. The costate at the samples is propagated
+    backward from lam with e^{A^T d} per interval (uniform t) unless the costates at the
+    samples are given (mus (T, n): a two-sided evaluation, `Model.trajectory_ends`)."""
+    A, BRB, c = np.asarray(A, float), np.asarray(BRB, float), np.asarray(c, float)
+    t, X = np.asarray(t, float), np.asarray(X, float)
+    n = A.shape[0]
+    na = max(1.0, float(np.linalg.norm(A, 2)))
+    alpha = max(float(np.linalg.norm(BRB, 2)), 1e-300) / (2 * na)
+    H = np.block([[A, -BRB / (2 * alpha)], [np.zeros((n, n)), -A.T]])
+    dt = np.diff(t)
+    if mus is not None:
+        mus = np.asarray(mus, float)
+    elif dt.size and np.ptp(dt) > 1e-9 * max(dt.max(), 1e-300):
+        mus = np.array([expm(A.T * (tf - s)) @ lam for s in t])
+    else:
+        mus = np.empty((t.size, n))
+        mus[-1] = expm(A.T * (tf - t[-1])) @ lam
+        if t.size > 1:
+            step = expm(A.T * dt[0])
+            for k in range(t.size - 2, -1, -1):
+                mus[k] = step @ mus[k + 1]
+    xdot = X @ A.T - 0.5 * mus @ BRB.T + c
+    mudot = -mus @ A
+    w = np.sqrt((xdot ** 2).sum(1) + alpha ** 2 * (mudot ** 2).sum(1))
+    d = float(dt.max()) if dt.size else 0.0
+    rows = xdot if position is None else xdot[:, np.asarray(position)]
+    grow = float(np.expm1(np.linalg.norm(H, 2) * d / 2))
+    return float(np.max(np.sqrt((rows ** 2).sum(1)) + grow * w))
