@@ -16,7 +16,7 @@ import numpy as np
 
 from kinorrt.planners.counts import Count
 from kinorrt.planners.parts import ParentChoice
-from kinorrt.steering.protocol import KIND_CODE, SteerKind
+from kinorrt.steering.protocol import KIND_CODE, SteerKind, two_sided
 from kinorrt.world.linear import CertifiedSampling
 
 
@@ -38,7 +38,7 @@ class ClosedFormEdges:
         self.edge_kernel = edge_kernel
         self.nilpotent = bool(model.nilpotent)
         self._sampling = None   # CertifiedSampling of a non-nilpotent model, on first use
-        self.two_sided = bool(getattr(model, "two_sided", False))   # fakes lack it
+        self.two_sided = two_sided(model)
 
     # ---------------------------------------------------------------- steering
     # A NaN cost (a spec the generator's conditioning checks let through, or states far

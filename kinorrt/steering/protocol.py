@@ -78,7 +78,12 @@ class Steering(Protocol):
 class ClosedFormSteering(Steering, Protocol):
     """A closed-form route (the generated `Model`, or a test double): linear dynamics
     ``x' = A x + B u + c`` (``nilpotent`` when A is, then edges are polynomials), batched
-    optimal-time steering, steering at given arrival times, and edge evaluation."""
+    optimal-time steering, steering at given arrival times, and edge evaluation.
+
+    Optional (`CLOSED_FORM_DEFAULTS`; read through `two_sided`, a route without it is not
+    refused): ``two_sided`` (default False), True when the route evaluates an edge from both
+    ends, ``trajectory_ends(x0, x1, tf, t) -> (x, u, mu)`` (models with unstable modes: the
+    edge checks then use it with the edge's final state)."""
     A: np.ndarray
     B: np.ndarray
     c: np.ndarray
@@ -111,9 +116,19 @@ _CLOSED_FORM_FIELDS = _STEERING_FIELDS + ("A", "B", "c", "nilpotent", "steer", "
                                           "trajectory", "poly")
 
 
+CLOSED_FORM_DEFAULTS = {"two_sided": False}   # optional fields and the value of a route without
+
+
+def two_sided(model) -> bool:
+    """Whether a `ClosedFormSteering` evaluates edges from both ends (its ``two_sided``;
+    False for a route that does not declare it)."""
+    return bool(getattr(model, "two_sided", CLOSED_FORM_DEFAULTS["two_sided"]))
+
+
 def check_steering(model, closed_form: bool = True, what: str = "model") -> None:
     """Raise a `ProblemError` naming the attributes ``model`` lacks to be a
-    `ClosedFormSteering` (``closed_form``) or a `Steering`."""
+    `ClosedFormSteering` (``closed_form``) or a `Steering` (a two-sided route without
+    ``trajectory_ends`` too)."""
     need = _CLOSED_FORM_FIELDS if closed_form else _STEERING_FIELDS
     missing = [k for k in need if not hasattr(model, k)]
     if missing:
@@ -121,6 +136,10 @@ def check_steering(model, closed_form: bool = True, what: str = "model") -> None
         raise ProblemError(what, f"expected a {proto} (kinorrt.steering.protocol) with "
                                  f"{', '.join(need)}; {type(model).__name__} lacks "
                                  f"{', '.join(missing)}")
+    if closed_form and two_sided(model) and not callable(getattr(model, "trajectory_ends", None)):
+        raise ProblemError(f"{what}.two_sided", f"{type(model).__name__} declares two_sided "
+                                                "= True: expected a method trajectory_ends(x0, "
+                                                "x1, tf, t) -> (x, u, mu)")
 
 
 def same_split(a: Steering, b: Steering) -> bool:

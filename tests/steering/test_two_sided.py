@@ -88,3 +88,25 @@ def test_models_without_unstable_modes_have_one_route():
     b = m.steer("fixed", x0, x1)
     np.testing.assert_array_equal(m.trajectory(x0, b.lam[0], b.tf[0], [0.3], x1=x1)[0],
                                   m.trajectory(x0, b.lam[0], b.tf[0], [0.3])[0])
+
+
+def test_two_sided_is_an_optional_protocol_field(cartpole):
+    """`protocol.two_sided`: the model's flag, False for a route without one (not refused);
+    a route declaring it without trajectory_ends is a ProblemError naming the field."""
+    from kinorrt.errors import ProblemError
+    from kinorrt.steering.protocol import CLOSED_FORM_DEFAULTS, check_steering, two_sided
+    assert two_sided(cartpole) and not two_sided(kinorrt.load_model("spring_mass_2d"))
+    assert CLOSED_FORM_DEFAULTS == {"two_sided": False}
+
+    class Route:                        # a user-written closed form without the flag
+        n, m, sampled, free, kinds, R = 2, 1, [0], [1], ("fixed",), [[1.0]]
+        A = B = c = nilpotent = steer = cost_at = trajectory = poly = None
+    check_steering(Route())
+    assert two_sided(Route()) is False
+
+    class Claims(Route):
+        two_sided = True
+    with pytest.raises(ProblemError, match=r"model\.two_sided: .*trajectory_ends"):
+        check_steering(Claims())
+    Claims.trajectory_ends = lambda self, x0, x1, tf, t: None
+    check_steering(Claims())
