@@ -10,7 +10,10 @@ a `SpecError` naming the field otherwise (so no NaN or singular solve reaches a 
   * the nonzero entries of B R^-1 B^T lie in [TINY, HUGE] (R = 1e300 gives NaN costs);
   * the Gramian at the model's own time scale t_ref = 1 / max(1, |A|_1), Jacobi-scaled,
     has a condition number at most GRAM_COND (otherwise the controllability is numerically
-    lost and every cost is rounding);
+    lost and every cost is rounding), and so has the Gramian at SMALL_MOVE t_unit (below),
+    where small moves have their optimal times: a nearly uncontrollable pair (two lags
+    -d, -1.001 d driven alike, R = 1e-23: well conditioned at t_ref = 0.5, singular in
+    doubles at the 1e-4 its moves take) is refused there, naming "A, B";
   * for A not nilpotent (kinorrt.codegen.modal): the modal split's eigenvector condition is at most
     SPLIT_COND, and the tables' range t_max = BASE^LEVELS STEP / |A_z|_1 is at least T_RANGE
     (a stiff |A| leaves too short a search range);
@@ -37,6 +40,7 @@ from kinorrt.errors import SpecError
 TINY, HUGE = 1e-100, 1e100
 R_COND = 1e10
 GRAM_COND = 1e12
+SMALL_MOVE = 1e-2      # below t_unit: the time scale of small moves, checked like t_ref
 SPLIT_COND = 1e8
 T_RANGE = 1e3
 T_UNIT_LO, T_UNIT_HI = 1e-8, 1e4
@@ -78,10 +82,15 @@ def gramians(A: np.ndarray, BRB: np.ndarray, t: np.ndarray) -> np.ndarray:
     return out
 
 
-def unit_time(A: np.ndarray, BRB: np.ndarray) -> float:
+def _scaled_cond(G: np.ndarray) -> float:
+    d = np.sqrt(np.abs(np.diag(G)))
+    return float("inf") if (d == 0).any() else float(np.linalg.cond(G / d[:, None] / d[None, :]))
+
+
+def unit_time(A: np.ndarray, BRB: np.ndarray, grams=None) -> float:
     """t_unit (module docstring) on UNIT_GRID: inf when no grid time qualifies, the grid's
-    first time when every one does."""
-    for t, G in zip(UNIT_GRID, gramians(A, BRB, UNIT_GRID)):
+    first time when every one does. ``grams``: `gramians` on UNIT_GRID, when computed."""
+    for t, G in zip(UNIT_GRID, gramians(A, BRB, UNIT_GRID) if grams is None else grams):
         if not np.isfinite(G).all():
             return float(t)                  # grown past doubles: every move is cheap
         d = np.sqrt(np.abs(np.diag(G)))
@@ -94,6 +103,17 @@ def unit_time(A: np.ndarray, BRB: np.ndarray) -> float:
         if energy.max() <= t:
             return float(t)
     return float("inf")
+
+
+def small_move_condition(grams, t_unit: float) -> tuple[float, float]:
+    """(t_small, cond): the grid time SMALL_MOVE below t_unit, where small moves (SMALL_MOVE
+    units: a 1e-3 move of a chain of integrators takes about 1e-2 of t_unit) have their
+    optimal times, and the Gramian's scaled condition there (inf: singular)."""
+    t_small = t_unit * SMALL_MOVE
+    j = int(np.searchsorted(UNIT_GRID, t_small * (1 - 1e-12)))
+    j = min(j, UNIT_GRID.size - 1)
+    G = grams[j]
+    return float(UNIT_GRID[j]), (_scaled_cond(G) if np.isfinite(G).all() else 0.0)
 
 
 def check(model: LinearModel) -> None:
@@ -139,7 +159,19 @@ def check(model: LinearModel) -> None:
             raise SpecError("A", f"|A|_1 = {np.abs(A).sum(0).max():.3g} is too stiff: the "
                                  f"arrival-time search would cover only t < {t_max:.3g} "
                                  f"(expected >= {T_RANGE:g}; rescale time)")
-    tu = unit_time(A, BRB)
+    grams = gramians(A, BRB, UNIT_GRID)
+    tu = unit_time(A, BRB, grams)
+    if np.isfinite(tu):
+        ts, sc = small_move_condition(grams, tu)
+        if not sc <= GRAM_COND:
+            raise SpecError("A, B", f"the Gramian at t = {ts:.3g} (where moves {SMALL_MOVE:g} "
+                                    f"of a state unit have their optimal times; one unit: t ~ "
+                                    f"{tu:.3g}) has scaled condition number {sc:.3g} > "
+                                    f"{GRAM_COND:g}: the model is controllable exactly but "
+                                    "nearly uncontrollable at the time scale R sets (inputs "
+                                    "acting alike on coupled states?); rescale R, the inputs "
+                                    "or time so that moves take longer, or separate the "
+                                    "inputs' directions")
     if not T_UNIT_LO <= tu <= T_UNIT_HI:
         raise SpecError("B, R", f"a one-unit move of the state takes its cost in control energy "
                                 f"only at t ~ {tu:.3g}, outside [{T_UNIT_LO:g}, {T_UNIT_HI:g}]: "

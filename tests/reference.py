@@ -171,6 +171,23 @@ class NumericModel:
             out[:, cols[j]] = self._pff_costs_vec(kind, free[:, j], Dx[j], target, tt[j], W[j])
         return np.where(out >= t[None], out, np.inf)        # below t: rounding (c >= t)
 
+    def costs_at(self, kind, x0, target, t):
+        """Costs (K,) of K pairs, pair k at its own time t[k] (blocks for all times at once,
+        the same formulas as `costs`)."""
+        t = np.asarray(t, float)
+        Fx, Dx, gx, W, ok = self._grid(t)
+        out = np.full(t.shape[0], np.inf)
+        idx = np.flatnonzero(ok)
+        free = np.einsum("kij,kj->ki", Fx, x0[idx]) + gx
+        if kind == "fixed":
+            e = np.einsum("kij,kj->ki", Dx, target[idx]) - free
+            out[idx] = t[idx] + np.einsum("ki,kij,kj->k", e, W, e)
+        else:
+            for j, k in enumerate(idx):
+                out[k] = self._pff_costs_vec(kind, free[j:j + 1], Dx[j], target[k:k + 1],
+                                             t[k], W[j])[0]
+        return np.where(out >= t, out, np.inf)              # below t: rounding (c >= t)
+
     def _grid(self, t):
         """Blocks and inverse Gramians at times t, cached for the last grid used."""
         key = (t.shape, float(t[0]), float(t[-1]), float(t.sum()))

@@ -213,17 +213,28 @@ class Model:
         x0 = self._rows(x0, self.n, "x0")
         tg = self._rows(target, self._target_width(kind), "target")
         if x0.shape[0] != tg.shape[0]:
+            if 1 not in (x0.shape[0], tg.shape[0]):
+                raise UsageError("target", f"expected 1 or {x0.shape[0]} rows (x0 and target "
+                                           f"broadcast), got {tg.shape[0]}")
             x0, tg = np.broadcast_arrays(x0, tg)
             x0, tg = np.ascontiguousarray(x0), np.ascontiguousarray(tg)
         tf, cost, run, pen, lam, xf, _ = self._call(self._opt[kind], tg.shape[0], [x0, tg])
         return SteerBatch(tf, cost, run, pen, lam, xf)
 
     def cost_at(self, kind: str, x0, target, tf) -> SteerBatch:
-        """Cost and costate at given arrival times tf (K,)."""
+        """Cost and costate at given arrival times tf (K,); one row of x0, target or tf is
+        broadcast against the others (one pair at many times, or many pairs at one time)."""
         x0 = self._rows(x0, self.n, "x0")
         tg = self._rows(target, self._target_width(kind), "target")
-        K = max(x0.shape[0], tg.shape[0])
-        tf = np.asarray(tf, dtype=float).reshape(-1)
+        try:
+            tf = np.asarray(tf, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise UsageError("tf", f"expected arrival times (K,), got {tf!r}") from None
+        K = max(x0.shape[0], tg.shape[0], tf.shape[0])
+        for what, k in (("x0", x0.shape[0]), ("target", tg.shape[0]), ("tf", tf.shape[0])):
+            if k not in (1, K):
+                raise UsageError(what, f"expected 1 or {K} rows (x0, target and tf broadcast "
+                                       f"against each other), got {k}")
         if tf.shape[0] != K:
             tf = np.broadcast_to(tf, K)
         tf = np.ascontiguousarray(tf)

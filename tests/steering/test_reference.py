@@ -10,6 +10,7 @@ from kinorrt.steering.model import load_model
 from kinorrt.steering.protocol import ClosedFormSteering, SteerKind, Steering, check_steering
 from reference import NumericModel
 from regimes import REGIMES, pairs
+import sweep
 
 MODELS = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
           "double_integrator_drag_2d", "cartpole_upright", "spring_mass_2d",
@@ -69,29 +70,14 @@ def test_global_optimum_sample(name, kind, regime):
 
 
 def check_global(name, kind, regime, count, seed):
-    model = kinorrt.load_model(name)
-    ref = NumericModel.of(model)
-    rng = np.random.default_rng(seed)
-    x0, tg = pairs(model, kind, regime, count, rng)
-    got = model.steer(kind, x0, tg)
-    # the returned cost is the true cost at the returned tf
-    for i in range(min(count, 50)):
-        c = ref.costs(kind, x0[i:i + 1], tg[i:i + 1], got.tf[i:i + 1])[0, 0]
-        assert abs(c - got.cost[i]) <= 1e-7 * abs(c) + 1e-12, (i, c, got.cost[i])
-    # dense grid first (plus a uniform one for oscillating A); Brent refinement only where
-    # the grid beats the generated cost
-    grid = ref.search_grid(float(np.max(got.cost)) * 1.01)
-    best = np.empty(count)
-    for lo in range(0, count, 500):
-        best[lo:lo + 500] = ref.costs(kind, x0[lo:lo + 500], tg[lo:lo + 500], grid).min(1)
-    suspect = np.flatnonzero(got.cost > best)
-    if suspect.size:
-        _, refined = ref.brute_force(kind, x0[suspect], tg[suspect], grid=grid)
-        best[suspect] = np.minimum(best[suspect], refined)
-    wrong = np.flatnonzero(got.cost > best * (1 + 1e-6) + 1e-12)
+    """`sweep.run` (tests/sweep.py) of ``count`` pairs: no wrong minimum, and the returned
+    cost is the reference's cost at the returned tf (first 50 pairs)."""
+    s = sweep.run(name, kind, regime, count, seed, cost_pairs=50)
+    assert s.cost_err <= sweep.COST_REL, s.cost_err
+    wrong = s.wrong
     assert wrong.size == 0, f"{wrong.size} wrong minima, e.g. pair {wrong[:3]}: " \
-                            f"{got.cost[wrong[:3]]} vs {best[wrong[:3]]}"
-    return got, best
+                            f"{s.got.cost[wrong[:3]]} vs {s.best[wrong[:3]]}"
+    return s.got, s.best
 
 
 @pytest.mark.slow

@@ -110,3 +110,21 @@ def test_two_sided_is_an_optional_protocol_field(cartpole):
         check_steering(Claims())
     Claims.trajectory_ends = lambda self, x0, x1, tf, t: None
     check_steering(Claims())
+
+
+def test_cost_at_broadcasts_one_row_and_refuses_mismatched_rows():
+    """One pair at many arrival times (a user's cost curve), many pairs at one time; rows
+    that cannot broadcast are a UsageError naming the argument, not a numpy traceback."""
+    m = kinorrt.load_model("double_integrator_drag_2d")
+    x0, x1 = np.array([[10.0, 10, 0, 0]]), np.array([[11.0, 10, 0, 0]])
+    ts = np.array([0.5, 1.0, 2.0, 4.0])
+    curve = m.cost_at("fixed", x0, x1, ts)
+    each = [m.cost_at("fixed", x0, x1, [t]).cost[0] for t in ts]
+    np.testing.assert_array_equal(curve.cost, each)
+    assert m.cost_at("fixed", np.repeat(x0, 3, 0), x1, 2.0).cost.shape == (3,)
+    with pytest.raises(UsageError, match="x0: expected 1 or 3 rows"):
+        m.cost_at("fixed", np.zeros((2, 4)), np.zeros((3, 4)), 1.0)
+    with pytest.raises(UsageError, match="tf: expected arrival times"):
+        m.cost_at("fixed", x0, x1, "soon")
+    with pytest.raises(UsageError, match="target: expected 1 or 2 rows"):
+        m.steer("fixed", np.zeros((2, 4)), np.zeros((3, 4)))

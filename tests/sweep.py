@@ -1,0 +1,124 @@
+"""The global-optimum sweep: N random pairs per regime (tests/regimes.py) steered by a generated
+model and checked against the independent reference (tests/reference.py).
+
+For each pair: the generated cost at the returned tf against the reference's cost there
+(relative error), and the generated cost against the reference's best over its search grid
+(a dense log grid, plus a uniform one for oscillating A, then Brent around the best grid
+minima where the grid beats the generated cost). A wrong minimum is a generated cost above
+the reference's best by more than 1e-6 relative; the cost error allows 1e-12 absolute. `tests/steering/test_reference.py` asserts
+zero of them (`check_global`); run as a script it prints the counts and times:
+
+    python tests/sweep.py --pairs 10000 double_integrator_drag_2d spring_mass_2d
+    python tests/sweep.py --pairs 1000 --regimes nominal,nearby --kinds fixed clohessy_wiltshire
+
+one row per model, kind and regime: pairs, wrong minima, max relative cost error, the
+steering's time (us per pair, batched) and the reference's (s). Exit status 1 when a wrong
+minimum or a cost error above 1e-7 was found.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import kinorrt  # noqa: E402
+from reference import NumericModel  # noqa: E402
+from regimes import REGIMES, pairs  # noqa: E402
+
+WRONG_REL = 1e-6          # a generated cost this far above the reference's best is wrong
+COST_REL = 1e-7           # ... and this far from the reference's cost at its own tf
+CHUNK = 500
+
+
+@dataclass
+class Sweep:
+    name: str
+    kind: str
+    regime: str
+    pairs: int
+    wrong: np.ndarray            # indices of wrong minima
+    cost_err: float              # max relative error of the cost at the returned tf
+    cost_checked: int            # pairs whose cost at tf was checked
+    steer_s: float               # the generated steering's wall time (batched)
+    ref_s: float                 # the reference's
+    got: object = None           # SteerBatch
+    best: np.ndarray = None      # the reference's best costs
+
+    def row(self) -> str:
+        return (f"{self.name:28s} {self.kind:5s} {self.regime:12s} {self.pairs:6d} "
+                f"{self.wrong.size:6d} {self.cost_err:10.2e} "
+                f"{self.steer_s / self.pairs * 1e6:9.2f} {self.ref_s:8.1f}")
+
+
+HEADER = (f"{'model':28s} {'kind':5s} {'regime':12s} {'pairs':>6s} {'wrong':>6s} "
+          f"{'max cost err':>10s} {'us/pair':>9s} {'ref s':>8s}")
+
+
+def run(name, kind, regime, count, seed, cost_pairs=None) -> Sweep:
+    """The sweep of one model, kind and regime (module docstring); the cost at the returned
+    tf is checked on the first ``cost_pairs`` pairs (all when None)."""
+    model = kinorrt.load_model(name)
+    ref = NumericModel.of(model)
+    rng = np.random.default_rng(seed)
+    x0, tg = pairs(model, kind, regime, count, rng)
+    t = time.perf_counter()
+    got = model.steer(kind, x0, tg)
+    steer_s = time.perf_counter() - t
+    t = time.perf_counter()
+    k = count if cost_pairs is None else min(count, cost_pairs)
+    err = 0.0
+    for lo in range(0, k, CHUNK):
+        hi = min(k, lo + CHUNK)
+        c = ref.costs_at(kind, x0[lo:hi], tg[lo:hi], got.tf[lo:hi])
+        with np.errstate(invalid="ignore"):
+            e = np.maximum(np.abs(c - got.cost[lo:hi]) - 1e-12, 0.0) / np.abs(c)
+        e = np.where(np.isfinite(c), e, np.inf)
+        err = max(err, float(np.nanmax(np.where(np.isnan(e), np.inf, e))))
+    grid = ref.search_grid(float(np.nanmax(got.cost)) * 1.01 if np.isfinite(
+        np.nanmax(got.cost)) else 1e3)
+    best = np.empty(count)
+    for lo in range(0, count, CHUNK):
+        best[lo:lo + CHUNK] = ref.costs(kind, x0[lo:lo + CHUNK], tg[lo:lo + CHUNK], grid).min(1)
+    suspect = np.flatnonzero(~(got.cost <= best))
+    if suspect.size:
+        _, refined = ref.brute_force(kind, x0[suspect], tg[suspect], grid=grid)
+        best[suspect] = np.minimum(best[suspect], refined)
+    wrong = np.flatnonzero(~(got.cost <= best * (1 + WRONG_REL) + 1e-12))
+    return Sweep(name, kind, regime, count, wrong, err, k, steer_s, time.perf_counter() - t,
+                 got, best)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python tests/sweep.py", description=__doc__.split("\n")[0])
+    p.add_argument("models", nargs="+", help="generated model names (or folders)")
+    p.add_argument("--pairs", type=int, default=10000)
+    p.add_argument("--seed", type=int, default=2026)
+    p.add_argument("--kinds", default=None, help="comma-separated (default: the model's)")
+    p.add_argument("--regimes", default=",".join(REGIMES), help="comma-separated")
+    p.add_argument("--cost-pairs", type=int, default=None,
+                   help="pairs whose cost at tf is checked (default all)")
+    a = p.parse_args(argv)
+    regimes = a.regimes.split(",")
+    for r in regimes:
+        if r not in REGIMES:
+            p.error(f"--regimes: expected some of {','.join(REGIMES)}, got {r!r}")
+    bad = 0
+    print(HEADER, flush=True)
+    for name in a.models:
+        model = kinorrt.load_model(name)
+        kinds = a.kinds.split(",") if a.kinds else [str(k) for k in model.kinds]
+        for kind in kinds:
+            for regime in regimes:
+                s = run(name, kind, regime, a.pairs, a.seed, a.cost_pairs)
+                print(s.row(), flush=True)
+                bad += s.wrong.size > 0 or not s.cost_err <= COST_REL
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
