@@ -83,8 +83,14 @@ def gramians(A: np.ndarray, BRB: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def _scaled_cond(G: np.ndarray) -> float:
+    """The Jacobi-scaled condition number of a Gramian; inf when it is singular or not finite."""
     d = np.sqrt(np.abs(np.diag(G)))
-    return float("inf") if (d == 0).any() else float(np.linalg.cond(G / d[:, None] / d[None, :]))
+    if (d == 0).any() or not np.isfinite(G).all():
+        return float("inf")
+    try:
+        return float(np.linalg.cond(G / d[:, None] / d[None, :]))
+    except np.linalg.LinAlgError:
+        return float("inf")
 
 
 def unit_time(A: np.ndarray, BRB: np.ndarray, grams=None) -> float:
@@ -97,7 +103,7 @@ def unit_time(A: np.ndarray, BRB: np.ndarray, grams=None) -> float:
         if (d == 0).any():
             continue
         Gs = G / d[:, None] / d[None, :]
-        if not np.linalg.cond(Gs) <= GRAM_COND:
+        if not _scaled_cond(G) <= GRAM_COND:
             continue
         energy = np.diag(np.linalg.inv(Gs)) / d ** 2
         if energy.max() <= t:
@@ -134,15 +140,8 @@ def check(model: LinearModel) -> None:
         lo, hi = (nz.min(), nz.max()) if nz.size else (0.0, 0.0)
         raise SpecError("B, R", f"B R^-1 B^T has entries of magnitude {lo:.3g} to {hi:.3g}: "
                                 f"expected [{TINY:g}, {HUGE:g}] (rescale R or the inputs)")
-    n = A.shape[0]
     t_ref = 1.0 / max(1.0, float(np.abs(A).sum(0).max()))
-    M = np.zeros((2 * n, 2 * n))
-    M[:n, :n], M[:n, n:], M[n:, n:] = A, BRB, -A.T
-    E = linalg.expm(M * t_ref)
-    G = E[:n, n:] @ E[:n, :n].T
-    G = (G + G.T) / 2
-    d = np.sqrt(np.abs(np.diag(G)))
-    gc = np.inf if (d == 0).any() else np.linalg.cond(G / d[:, None] / d[None, :])
+    gc = _scaled_cond(gramians(A, BRB, np.array([t_ref]))[0])
     if not gc <= GRAM_COND:
         raise SpecError("A, B", f"the Gramian at t = {t_ref:.3g} has (scaled) condition number "
                                 f"{gc:.3g} > {GRAM_COND:g}: the model is controllable exactly "

@@ -234,6 +234,12 @@ def check_times(A: np.ndarray, mu: float) -> np.ndarray:
     return np.geomspace(0.3 * scale, hi, CHECK_POINTS)
 
 
+def _scaled_cond(G: np.ndarray) -> float:
+    """The Jacobi-scaled condition number of a Gramian (inf when a diagonal entry is 0)."""
+    d = np.sqrt(np.abs(np.diag(G)))
+    return float("inf") if (d == 0).any() else float(np.linalg.cond(G / d[:, None] / d[None, :]))
+
+
 def _richardson(f, t, h):
     """f'(t) by the 4-point central rule (error O(h^4))."""
     return (8 * (f(t + h) - f(t - h)) - (f(t + 2 * h) - f(t - 2 * h))) / (12 * h)
@@ -245,7 +251,10 @@ def identity_checks(md: _Modal, fns: dict) -> None:
     its cost (4-point Richardson difference), and traj_ends reproduces both end states, at
     seeded pairs and the times of `check_times`. Tolerances from the conditioning: the
     costs' relative rounding is at most eps_c = (LEVELS + 2) n eps kappa(V) cond(Gs), cond(Gs)
-    the Jacobi-scaled condition number at that time (modal.py's accuracy bound), so the
+    the Jacobi-scaled condition number at that time (modal.py's accuracy bound) of the modal
+    Gramian or of its image V Gs V^T in the state coordinates, whichever is larger (the modal
+    one can be diagonal, cond 1, while the states mix its graded entries: a pendulum's
+    traj_ends missed its end states by 1.6e-13, 250 eps, at cond(Gs) = 1), so the
     difference may err by eps_c |c| / h (+ its truncation, estimated at 2h), the derivative by
     eps_c (1 + |c'|) more, and
     traj_ends by eps_c max(|x0|, |x1|, |free motion|) (each with a factor 10)."""
@@ -261,8 +270,7 @@ def identity_checks(md: _Modal, fns: dict) -> None:
         full = fns[f"{kind}_cost"]
         for t in times.tolist():
             G = np.array(t_blocks(t)[2], dtype=float)
-            d = np.sqrt(np.abs(np.diag(G)))
-            cond = float(np.linalg.cond(G / d[:, None] / d[None, :]))
+            cond = max(_scaled_cond(G), _scaled_cond(sp.V @ G @ sp.V.T))
             eps_c = (modal.LEVELS + 2) * n * eps * sp.kappa_v * cond
             x0 = rng.standard_normal(n)
             xt = rng.standard_normal(n if kind == "fixed" else len(md.mdl.perm[:md.mdl.n1]))

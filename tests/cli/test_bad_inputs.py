@@ -168,6 +168,8 @@ SPECS += [
     spec_case("uncontrollable", base_spec(B=[[1], [0]]), "A, B"),
     spec_case("nearly-uncontrollable", base_spec(A=[[-1, 1e-52], [0, -1.001]], B=[[1], [1]],
                                                  R=[[1e-23]]), "A, B: the Gramian at t"),
+    spec_case("coupled-huge-B", base_spec(A=[[-8.52, 8.52], [0, -8.52852]], B=[[1e28], [1e28]],
+                                          R=[[8.52]]), "A, B: the Gramian at t"),   # was SVD
     spec_case("R-negative", base_spec(R=[[-1]]), "R"),
     spec_case("R-shape", base_spec(R=[[1, 2]]), "R"),
     spec_case("R-zero", base_spec(R=[[0]]), "R"),

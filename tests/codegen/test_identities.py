@@ -46,3 +46,30 @@ def test_a_wrong_traj_ends_fails_the_check(emitted):
     bad = dict(fns, traj_ends=_perturbed(fns["traj_ends"], 0, 1 + 1e-9))
     with pytest.raises(DerivationError, match="traj_ends: misses the end states"):
         expo.identity_checks(md, bad)
+
+
+@pytest.mark.parametrize("A,B,R", [([[0, 0.152], [0.1, 0]], [[0], [0.1]], [[5.95]]),
+                                   ([[0, 1], [400, 0]], [[0], [1]], [[1]])])
+def test_unstable_models_do_not_fail_the_checks_by_rounding(A, B, R, tmp_path):
+    """Found by the long scaling corpus and a new user's fast pendulum (rate 20): traj_ends
+    missed its end states by 1.6e-13 (250 eps) where the modal Gramian is diagonal (cond 1)
+    and the tolerance ignored the state coordinates' conditioning. Generated, the costs are
+    the independent reference's."""
+    import sys
+    from pathlib import Path
+    from kinorrt.codegen.pipeline import generate
+    from kinorrt.steering.model import Model
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from reference import NumericModel
+    spec = tmp_path / "u.toml"
+    spec.write_text(f'name = "u"\nstate = ["p", "v"]\ninput = ["a"]\nA = {A}\nB = {B}\n'
+                    f'R = {R}\nsampled = ["p"]\nfree = ["v"]\n')
+    _, folder = generate(spec, tmp_path / "u")
+    m = Model(folder, backend="serialized")
+    ref = NumericModel.of(m)
+    rng = np.random.default_rng(0)
+    x0, x1 = rng.uniform(-1, 1, (3, 2)), rng.uniform(-1, 1, (3, 2))
+    for t in (0.01, 0.3, 2.0):
+        got = m.cost_at("fixed", x0, x1, t).cost
+        want = ref.costs_at("fixed", x0, x1, np.full(3, t))
+        np.testing.assert_allclose(got, want, rtol=1e-8)
