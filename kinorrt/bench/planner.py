@@ -5,7 +5,10 @@ Quality table: for each problem (default di2d to 4000 nodes, quadrotor to 2000 n
 planner, ``--seeds`` runs with node budgets; prints median wall and CPU time (the machine
 may be shared: CPU time is the steadier figure), median best cost,
 solved runs, median steer calls and collision checks per node. The paper's figures
-(MATLAB, i5-8250U) are printed beside them.
+(MATLAB, i5-8250U) are printed beside them. ``--problems issue10`` runs the non-nilpotent
+problems of issue 10 (cartpole: unstable; spring_mass: oscillating; cw_rendezvous: mixed
+modes with secular drift); ``--nlp accepted`` plans with NLP edges on the nonlinear model
+where the problem has one (cartpole_nonlinear).
 
 Anytime cost against CPU time (``--cpu-marks 1,3,10``): each planner grown in chunks of
 CHUNK iterations (iteration budgets: no time gating, deterministic for a seed) until its
@@ -35,6 +38,8 @@ from kinorrt.planners import make_planner
 from kinorrt.planners.counts import Count
 from kinorrt.problem.load import load_problem
 from kinorrt.settings import PAPER_PLANNERS, PLANNERS, Budget
+from kinorrt.nlp.solver import load_nlp
+from kinorrt.steering.artifacts import locate
 from kinorrt.steering.model import load_model
 
 PAPER = {("di2d", "kinodynamic"): (4000, 8.17, 25.72), ("di2d", "kino"): (4000, 7.64, 16.42),
@@ -45,13 +50,21 @@ PAPER = {("di2d", "kinodynamic"): (4000, 8.17, 25.72), ("di2d", "kino"): (4000, 
          ("quadrotor_code", "kinodynamic"): (2000, 6.18, 24.61),
          ("quadrotor_code", "kino"): (2000, 11.35, 15.52)}
 DEFAULT_NODES = {"di2d": 4000, "di2d_region": 4000, "di3d": 4000, "quadrotor": 2000,
-                 "quadrotor_code": 2000}
+                 "quadrotor_code": 2000,
+                 # issue 10's non-nilpotent problems (unstable, oscillating, mixed modes)
+                 "cartpole": 1000, "spring_mass": 1000, "cw_rendezvous": 1000,
+                 "cartpole_nonlinear": 300}
+ISSUE10 = ("cartpole", "spring_mass", "cw_rendezvous")   # --problems issue10
 SCALE_GAMMA = 20.0
 
 
 def add_arguments(parser):
     parser.add_argument("--problems", type=csv_list, default=["di2d", "quadrotor"],
-                        help="comma-separated bundled problems (default di2d,quadrotor)")
+                        help="comma-separated bundled problems (default di2d,quadrotor; "
+                             "'issue10': cartpole,spring_mass,cw_rendezvous)")
+    parser.add_argument("--nlp", choices=("off", "accepted", "every"), default="off",
+                        help="NLP edges on the nonlinear model (problems whose model has "
+                             "one, e.g. cartpole_nonlinear), as kinorrt plan --nlp")
     parser.add_argument("--planners", type=choice_list(PLANNERS), default=list(PAPER_PLANNERS),
                         help="comma-separated planners (default the paper's four)")
     parser.add_argument("--nodes", type=positive_int, default=None,
@@ -84,9 +97,16 @@ def _load(problem_name):
     return problem, load_model(problem.model)
 
 
-def _one(name, model, problem, seed, nodes, settings=None):
+def _nlp(problem, mode: str) -> dict:
+    """make_planner's NLP arguments for ``--nlp mode`` (none for 'off')."""
+    if mode == "off":
+        return {}
+    return {"nlp": load_nlp(locate(problem.model)), "nlp_mode": mode}
+
+
+def _one(name, model, problem, seed, nodes, settings=None, nlp=None):
     planner = make_planner(name, model, problem, np.random.default_rng(seed),
-                           settings=settings)
+                           settings=settings, **(nlp or {}))
     t, c = time.perf_counter(), time.process_time()
     res = planner.solve(Budget(nodes=nodes))
     return time.perf_counter() - t, time.process_time() - c, res
@@ -113,22 +133,24 @@ def _same(a, b) -> bool:
         np.array_equal(a.tree_states, b.tree_states)
 
 
-def quality(problems, planners, seeds, nodes=None, out=print, numpy_too=False):
+def quality(problems, planners, seeds, nodes=None, out=print, numpy_too=False, nlp="off"):
     """The quality table; with ``numpy_too`` each run is repeated on the numpy paths, and
     their median wall time, the speed-up and whether every run gave the same result are
-    printed under each row."""
+    printed under each row; ``nlp``: NLP edges ('accepted', 'every') on the problems whose
+    model has a nonlinear f."""
     rows = []
     for pname in problems:
         problem, model = _load(pname)
         n = nodes or DEFAULT_NODES.get(pname, 2000)
-        _one(planners[0], model, problem, 999, 50)          # warm-up (compiled functions)
+        edges = _nlp(problem, nlp)
+        _one(planners[0], model, problem, 999, 50, nlp=edges)   # warm-up (compiled functions)
         out(f"# {pname}: model {model.name}, R = {np.diag(model.R).tolist()}"
             + (f", S = {np.diag(model.S).tolist()}" if model.S is not None else ""))
         for name in planners:
             walls, cpus, costs, solved, steer, checks = [], [], [], 0, [], []
             slow, same = [], 0
             for seed in range(seeds):
-                wall, cpu, res = _one(name, model, problem, seed, n)
+                wall, cpu, res = _one(name, model, problem, seed, n, nlp=edges)
                 if numpy_too:
                     with _numpy_paths():
                         w0, _, res0 = _one(name, model, problem, seed, n)
@@ -141,7 +163,7 @@ def quality(problems, planners, seeds, nodes=None, out=print, numpy_too=False):
                 steer.append(res.counts[Count.STEER_CALLS] / res.nodes)
                 checks.append(res.counts[Count.COLLISION_CHECKS] / res.nodes)
             paper = PAPER.get((pname, name))
-            rows.append((pname, name, n, statistics.median(walls), statistics.median(cpus),
+            rows.append((pname, name + (f" nlp-{nlp}" if edges else ""), n, statistics.median(walls), statistics.median(cpus),
                          statistics.median(costs),
                          f"{solved}/{seeds}", statistics.median(steer),
                          statistics.median(checks),
@@ -189,7 +211,7 @@ def cpu_anytime(problems, planners, seeds, marks, out=print):
 
 
 def _fmt_row(r):
-    return (f"{r[0]:<10} {r[1]:<20} {r[2]:>6} {r[3]:>9.3f} {r[4]:>8.3f} {r[5]:>10.2f} "
+    return (f"{r[0]:<18} {r[1]:<20} {r[2]:>6} {r[3]:>9.3f} {r[4]:>8.3f} {r[5]:>10.2f} "
             f"{r[6]:>7} {r[7]:>8.2f} {r[8]:>8.2f}   {r[9]}")
 
 
@@ -246,14 +268,16 @@ def scale(sizes, gamma=None, seed=0, out=print, planner_name="kino"):
 
 
 def run(args) -> int:
-    problems, planners = args.problems, args.planners
+    problems = [q for p in args.problems for q in (ISSUE10 if p == "issue10" else (p,))]
+    planners = args.planners
     if getattr(args, "cpu_marks", None):
         cpu_anytime(problems, planners, args.seeds, args.cpu_marks)
     elif not args.scale_only:
-        print(f"{'problem':<10} {'planner':<20} {'nodes':>6} {'wall(s)':>9} {'cpu(s)':>8} "
+        print(f"{'problem':<18} {'planner':<20} {'nodes':>6} {'wall(s)':>9} {'cpu(s)':>8} "
               f"{'best cost':>10} "
               f"{'solved':>7} {'steer/n':>8} {'check/n':>8}   paper (time / cost)")
-        quality(problems, planners, args.seeds, args.nodes, numpy_too=args.numpy)
+        quality(problems, planners, args.seeds, args.nodes, numpy_too=args.numpy,
+                nlp=getattr(args, "nlp", "off"))
     if args.scale or args.scale_only:
         name = args.scale_planner
         print(f"scale test: {name} on di2d, " + ("Karaman-Frazzoli radius" if

@@ -348,3 +348,11 @@ def test_campaign_problem_and_settings_tables_share_one_checker():
     with pytest.raises(CampaignError, match="expected a table"):
         parse_campaign({"planners": ["kino"], "seeds": [0], "problems": ["di2d"],
                         "budgets": [{"nodes": 10}], "options": 3})
+
+
+def test_issue10_campaign_lists_the_non_nilpotent_problems():
+    """campaigns/issue10.toml loads, its problems exist, and it expands to 3 x 2 x 5 runs."""
+    c = load_campaign(ROOT / "campaigns" / "issue10.toml")
+    cmp.check_problems(c)
+    assert [p.label for p in c.problems] == ["cartpole", "spring_mass", "cw_rendezvous"]
+    assert len(expand(c)) == 3 * 2 * 5
