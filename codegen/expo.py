@@ -257,7 +257,7 @@ def identity_checks(md: _Modal, fns: dict) -> None:
     traj_ends missed its end states by 1.6e-13, 250 eps, at cond(Gs) = 1), so the
     difference may err by eps_c |c| / h (+ its truncation, estimated at 2h), the derivative by
     eps_c (1 + |c'|) more, and
-    traj_ends by eps_c max(|x0|, |x1|, |free motion|) (each with a factor 10)."""
+    traj_ends by eps_c max(|x0|, |x1|, |free motion|) (with a factor 10, traj_ends 50)."""
     sp, n = md.split, md.split.n
     rng = np.random.default_rng(20261217)
     A = np.array(md.mdl.A, dtype=float)
@@ -297,7 +297,10 @@ def identity_checks(md: _Modal, fns: dict) -> None:
                 size = max(np.abs(x0).max(), np.abs(xt).max(),
                            float(np.abs(np.array(t_blocks(t)[3], dtype=float)).max()),
                            float(np.abs(np.array(t_blocks(t)[0], dtype=float) @ x0).max()))
-                if not err <= 10 * eps_c * (1 + size):
+                # factor 50, not 10: the end states combine the tables at s and tf - s
+                # and a Cholesky solve, each within eps_c (an unstable model with B = 1e-21
+                # missed by 1.35e-13 = 1.2 x 10 eps_c at t = 162 by rounding alone)
+                if not err <= 50 * eps_c * (1 + size):
                     raise DerivationError(f"traj_ends: misses the end states by {err:.3g} at "
                                           f"t = {t:.3g} (cond(Gs) = {cond:.3g})")
 

@@ -109,12 +109,6 @@ def test_badly_scaled_specs_are_refused_by_field_or_right(tmp_path_factory, case
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "open (found by this corpus, 150 examples): the nearly uncontrollable 'coupled' family "
-    "(eigenvalues -d, -1.001 d, equal B columns) with R <= 1e-23 passes the conditioning checks "
-    "at t_ref, but steering picks tf ~ 1e-6 where the reference's Gramian is singular in "
-    "doubles (cond >= 1e12: it prices inf) and, with A's coupling 1e-52, the reference's SVD "
-    "fails; the conditioning checks should cover the Gramian down to the optimal times"))
 @settings(max_examples=150, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture,
                                  HealthCheck.too_slow])
