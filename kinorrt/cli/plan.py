@@ -26,7 +26,7 @@ from kinorrt.io.paths import check_output_file
 from kinorrt.io.trajectory import write_trajectory
 from kinorrt.planners import make_planner
 from kinorrt.problem.dynobench import read_instance, robot_of
-from kinorrt.problem.load import load_problem, model_info_for
+from kinorrt.problem.load import bundled_problems, load_problem, model_info_for
 from kinorrt.settings import DEFAULT_STALL, DEFAULT_TIME_CAP, PLANNERS, Budget
 from kinorrt.steering.artifacts import locate
 
@@ -36,9 +36,9 @@ LOG = logging.getLogger("kinorrt.plan")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The `plan` subcommand's arguments."""
+    names = [n for n in bundled_problems() if not n.startswith("dynobench/")]
     parser.add_argument("problem", help="problem file (.toml / .yaml, Dynobench YAML) or a "
-                                        "bundled name: di2d, di2d_region, di3d, quadrotor, quadrotor_code, "
-                                        "quadrotor_nonlinear")
+                                        f"bundled name: {', '.join(names)}, dynobench/<stem>")
     parser.add_argument("--planner", choices=PLANNERS, default="kino",
                         help="planner (default kino = Kino-RRT*)")
     budget = parser.add_argument_group("budget (combined: planning stops at whichever comes "

@@ -49,7 +49,8 @@ TAYLOR = 14            # degree of expm's Taylor polynomial at |M|_inf <= 1/2: e
 
 def expm(M: np.ndarray) -> np.ndarray:
     """e^M of a matrix or a stack (..., n, n): scaling to |M / 2^s|_inf <= 1/2, the Taylor
-    polynomial of degree TAYLOR (Horner), s squarings (the rounding of scipy's scaling and
+    polynomial of the lowest degree (at most TAYLOR) whose remainder is below 2^-56 (Horner),
+    s squarings (the rounding of scipy's scaling and
     squaring; for the small matrices of one model, in a few stacked numpy products)."""
     M = np.asarray(M, dtype=float)
     norm = float(np.abs(M).sum(-1).max()) if M.size else 0.0
@@ -57,9 +58,15 @@ def expm(M: np.ndarray) -> np.ndarray:
         return np.full(M.shape, np.nan)
     s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
     X = M * (1.0 / 2.0 ** s)
+    # the lowest degree whose remainder x^(m+1) / (m+1)! e^x (x = |X|) is below 2^-56
+    x, term, m = norm / 2.0 ** s, 1.0, 0
+    while m < TAYLOR and term * x * 1.65 > 2.0 ** -56:
+        m += 1
+        term *= x / m
+    m = max(m, 1)
     eye = np.eye(M.shape[-1])
-    E = eye + X * (1.0 / TAYLOR)
-    for k in range(TAYLOR - 1, 0, -1):
+    E = eye + X * (1.0 / m)
+    for k in range(m - 1, 0, -1):
         E = X @ E
         E *= 1.0 / k
         E += eye
@@ -89,6 +96,8 @@ class CertifiedSampling:
         Hb, (d, _) = matrix_balance(H, permute=False, separate=True)   # Hb = D^-1 H D
         self.h = max(float(np.linalg.norm(Hb, 2)), 1e-300)
         self.d, self.dx, self.dmu = d, d[:n], float(d[n:].max())
+        self.dinv = 1.0 / d
+        self._dpos: dict = {}
         self.urow = 0.5 * np.linalg.norm(RB, axis=1)             # |row_j(R^-1 B^T)| / 2
 
     def intervals(self, tf: float) -> int:
@@ -109,16 +118,31 @@ class CertifiedSampling:
             P = P @ P
         return out[:T][::-1]
 
-    def margins(self, X, U, mus, rho: float, position):
-        """(position (T,), state (T, n), input (T, m)) margins of samples of radius rho."""
+    def margins(self, X, U, mus, rho: float, position, state: bool = True,
+                inputs: bool = True):
+        """(position (T,), state (T, n), input (T, m)) margins of samples of radius rho; the
+        state and input margins are None unless asked for (``state``, ``inputs``)."""
         xdot = X @ self.A.T + U @ self.B.T + self.c
         mudot = mus @ self.A                              # -(mu') as rows: only norms used
-        z = np.sqrt(((xdot / self.dx) ** 2).sum(1) + ((mudot / self.d[self.dx.size:]) ** 2).sum(1))
+        w = np.concatenate([xdot, mudot], axis=1) * self.dinv
+        z = np.sqrt(np.einsum("ij,ij->i", w, w))
         gz = _g(self.h, rho) * z                          # int_0^rho |z(s) - z_k| ds bound
-        pos = np.sqrt((xdot[:, position] ** 2).sum(1)) * rho + self.dx[position].max() * gz
-        state = np.abs(xdot) * rho + self.dx[None, :] * gz[:, None]
-        dmu = np.sqrt((mudot ** 2).sum(1)) * rho + self.dmu * gz
-        return pos, state, self.urow[None, :] * dmu[:, None]
+        xp = xdot[:, position]
+        pos = np.sqrt(np.einsum("ij,ij->i", xp, xp)) * rho + self.dpos(position) * gz
+        st = np.abs(xdot) * rho + self.dx[None, :] * gz[:, None] if state else None
+        inp = None
+        if inputs:
+            dmu = np.sqrt(np.einsum("ij,ij->i", mudot, mudot)) * rho + self.dmu * gz
+            inp = self.urow[None, :] * dmu[:, None]
+        return pos, st, inp
+
+    def dpos(self, position) -> float:
+        """The largest scaling D_ii of the position rows."""
+        key = tuple(np.asarray(position).tolist())
+        v = self._dpos.get(key)
+        if v is None:
+            v = self._dpos[key] = float(self.dx[list(key)].max())
+        return v
 
     def valid(self, checker, tf: float, lam, evaluate) -> bool:
         """Certified validity of the edge of duration tf with costate lam at tf for
@@ -134,10 +158,11 @@ class CertifiedSampling:
             mus = self.costates(lam, tf, t)
         total = t.size
         pos = checker.position
+        need = (checker.state_lower is not None, checker.input_lower is not None)
         for level in range(LEVELS + 1):
             if not (np.isfinite(X).all() and np.isfinite(U).all() and np.isfinite(mus).all()):
                 return checker.rejected("rejected_unevaluable")
-            undecided = checker.sample_verdict(X, U, *self.margins(X, U, mus, rho, pos))
+            undecided = checker.sample_verdict(X, U, *self.margins(X, U, mus, rho, pos, *need))
             if undecided is None:
                 return False                       # a sample itself is invalid (counted)
             if not undecided.any():
