@@ -115,3 +115,15 @@ def test_accepted_edges_are_valid_and_clear_edges_accepted(name):
             assert ok, (i, tf)
     assert accepted > 0
     assert checker.counts["checks"] == K
+
+
+def test_bench_geometry_times_the_non_nilpotent_problems(capsys):
+    """`kinorrt bench geometry`'s rows for the non-nilpotent problems: certified and dense
+    sampling side by side on the same edges."""
+    from types import SimpleNamespace
+    from kinorrt.bench import geometry as bench
+    bench._linear_rows(SimpleNamespace(linear_edges=6, repeats=1), np.random.default_rng(0))
+    out = capsys.readouterr().out
+    for name in PROBLEMS:
+        assert f"{name} linear (" in out
+    assert out.count("dense") >= 6 and "certified" in out
