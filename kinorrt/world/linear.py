@@ -41,8 +41,6 @@ HRHO = 1.0             # ... and at most this h rho per sample
 SPLIT = 4              # children of a sample whose neighbourhood is undecided
 LEVELS = 6             # splits of a sample's radius before an edge is rejected (4^-6)
 MAX_SAMPLES = 20000    # samples per edge over all levels before it is rejected
-
-
 _OFFSETS = (2.0 * np.arange(SPLIT) + 1.0 - SPLIT) / SPLIT      # children's centres / rho
 TAYLOR = 14            # degree of expm's Taylor polynomial at |M|_inf <= 1/2: error < 3e-17
 
@@ -50,8 +48,8 @@ TAYLOR = 14            # degree of expm's Taylor polynomial at |M|_inf <= 1/2: e
 def expm(M: np.ndarray) -> np.ndarray:
     """e^M of a matrix or a stack (..., n, n): scaling to |M / 2^s|_inf <= 1/2, the Taylor
     polynomial of the lowest degree (at most TAYLOR) whose remainder is below 2^-56 (Horner),
-    s squarings (the rounding of scipy's scaling and
-    squaring; for the small matrices of one model, in a few stacked numpy products)."""
+    s squarings: the rounding of scipy's scaling and squaring, for the small matrices of one
+    model in a few stacked numpy products."""
     M = np.asarray(M, dtype=float)
     norm = float(np.abs(M).sum(-1).max()) if M.size else 0.0
     if not np.isfinite(norm):
