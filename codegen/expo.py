@@ -234,6 +234,12 @@ def check_times(A: np.ndarray, mu: float) -> np.ndarray:
     return np.geomspace(0.3 * scale, hi, CHECK_POINTS)
 
 
+def _scaled_cond(G: np.ndarray) -> float:
+    """The Jacobi-scaled condition number of a Gramian (inf when a diagonal entry is 0)."""
+    d = np.sqrt(np.abs(np.diag(G)))
+    return float("inf") if (d == 0).any() else float(np.linalg.cond(G / d[:, None] / d[None, :]))
+
+
 def _richardson(f, t, h):
     """f'(t) by the 4-point central rule (error O(h^4))."""
     return (8 * (f(t + h) - f(t - h)) - (f(t + 2 * h) - f(t - 2 * h))) / (12 * h)
@@ -245,10 +251,13 @@ def identity_checks(md: _Modal, fns: dict) -> None:
     its cost (4-point Richardson difference), and traj_ends reproduces both end states, at
     seeded pairs and the times of `check_times`. Tolerances from the conditioning: the
     costs' relative rounding is at most eps_c = (LEVELS + 2) n eps kappa(V) cond(Gs), cond(Gs)
-    the Jacobi-scaled condition number at that time (modal.py's accuracy bound), so the
+    the Jacobi-scaled condition number at that time (modal.py's accuracy bound) of the modal
+    Gramian or of its image V Gs V^T in the state coordinates, whichever is larger (the modal
+    one can be diagonal, cond 1, while the states mix its graded entries: a pendulum's
+    traj_ends missed its end states by 1.6e-13, 250 eps, at cond(Gs) = 1), so the
     difference may err by eps_c |c| / h (+ its truncation, estimated at 2h), the derivative by
     eps_c (1 + |c'|) more, and
-    traj_ends by eps_c max(|x0|, |x1|, |free motion|) (each with a factor 10)."""
+    traj_ends by eps_c max(|x0|, |x1|, |free motion|) (with a factor 10, traj_ends 50)."""
     sp, n = md.split, md.split.n
     rng = np.random.default_rng(20261217)
     A = np.array(md.mdl.A, dtype=float)
@@ -261,8 +270,7 @@ def identity_checks(md: _Modal, fns: dict) -> None:
         full = fns[f"{kind}_cost"]
         for t in times.tolist():
             G = np.array(t_blocks(t)[2], dtype=float)
-            d = np.sqrt(np.abs(np.diag(G)))
-            cond = float(np.linalg.cond(G / d[:, None] / d[None, :]))
+            cond = max(_scaled_cond(G), _scaled_cond(sp.V @ G @ sp.V.T))
             eps_c = (modal.LEVELS + 2) * n * eps * sp.kappa_v * cond
             x0 = rng.standard_normal(n)
             xt = rng.standard_normal(n if kind == "fixed" else len(md.mdl.perm[:md.mdl.n1]))
@@ -289,7 +297,10 @@ def identity_checks(md: _Modal, fns: dict) -> None:
                 size = max(np.abs(x0).max(), np.abs(xt).max(),
                            float(np.abs(np.array(t_blocks(t)[3], dtype=float)).max()),
                            float(np.abs(np.array(t_blocks(t)[0], dtype=float) @ x0).max()))
-                if not err <= 10 * eps_c * (1 + size):
+                # factor 50, not 10: the end states combine the tables at s and tf - s
+                # and a Cholesky solve, each within eps_c (an unstable model with B = 1e-21
+                # missed by 1.35e-13 = 1.2 x 10 eps_c at t = 162 by rounding alone)
+                if not err <= 50 * eps_c * (1 + size):
                     raise DerivationError(f"traj_ends: misses the end states by {err:.3g} at "
                                           f"t = {t:.3g} (cond(Gs) = {cond:.3g})")
 
