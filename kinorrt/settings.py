@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import time as _time
 from dataclasses import dataclass, fields
 
 from kinorrt.errors import SettingsError, checked_table
@@ -59,15 +60,23 @@ class PlannerSettings:
 
 DEFAULT_STALL = 5000          # iterations without a new node that end a solve
 DEFAULT_TIME_CAP = 3600.0     # seconds: the wall-clock cap of a solve unless lifted
+# Budget.clock: what a time budget, the elapsed time and the progress / history times count.
+# "wall": time.perf_counter; "cpu": the process's CPU time (time.process_time, all its
+# threads; CLOCK_PROCESS_CPUTIME_ID in the C++ OMPL peers), which on a shared, loaded machine
+# gives every planner the same amount of computation whatever else runs.
+CLOCKS = {"wall": _time.perf_counter, "cpu": _time.process_time}
 
 
 @dataclass(frozen=True)
 class Budget:
     """When solve() stops: the first limit reached. At least one must be given.
 
-    iterations: sampling iterations; nodes: tree size; time: wall seconds;
+    iterations: sampling iterations; nodes: tree size; time: seconds of `clock`;
     target_cost: stop as soon as a solution of at most this cost is found.
     Iteration and node budgets are deterministic for a given seed; time is not.
+    clock: "wall" (default) or "cpu" (process CPU time, see CLOCKS): what ``time``, the
+    Result's elapsed and history times and the campaigns' progress times count. The stall
+    and time_cap guards are unaffected (time_cap stays wall-clock).
 
     Two guards make every solve end even when its budget cannot be reached (a tree stuck at
     its root never reaches a node budget): stall, stop after this many consecutive
@@ -81,8 +90,12 @@ class Budget:
     target_cost: float | None = None
     stall: int | None = DEFAULT_STALL
     time_cap: float | None = DEFAULT_TIME_CAP
+    clock: str = "wall"
 
     def __post_init__(self):
+        if not isinstance(self.clock, str) or self.clock not in CLOCKS:
+            raise SettingsError("Budget.clock", f"expected one of {sorted(CLOCKS)}, got "
+                                                f"{self.clock!r}")
         if all(v is None for v in (self.iterations, self.nodes, self.time, self.target_cost)):
             raise SettingsError("Budget", "give at least one of iterations, nodes, time, "
                                           "target_cost")
@@ -100,3 +113,8 @@ class Budget:
                                               and self.time_cap > 0):
             raise SettingsError("Budget.time_cap", f"expected positive seconds or None, got "
                                                    f"{self.time_cap!r}")
+
+    @property
+    def now(self):
+        """The clock function of `clock` (seconds, arbitrary origin)."""
+        return CLOCKS[self.clock]

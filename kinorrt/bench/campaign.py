@@ -27,6 +27,9 @@ Campaign file (TOML)::
     csv = "bench-results/paper.csv"   # default: the db path with .csv
     progress_interval = 0.5           # s between progress samples (0: improvements only)
     planner_prefix = "control_"       # prefix of plannerConfigs names (Planner Arena style)
+    order = "seed"                    # run order: "seed" (seed-major: an early stop leaves
+                                      # whole seeds done) or "problem" (problem-major: whole
+                                      # problems done, every seed)
 
 A run = load problem + model, make_planner(name, model, problem, rng(seed)),
 solve(budget), record. Runs are keyed by problem/planner/seed/budget in the database, so
@@ -58,6 +61,7 @@ from kinorrt.settings import PLANNERS, Budget, PlannerSettings
 from kinorrt.problem.load import bundled_path
 
 EXECUTORS = ("local", "inline", "dask")
+ORDERS = ("seed", "problem")
 
 
 def _table(raw, where: str, known: set[str], required: tuple[str, ...] = ()) -> dict:
@@ -86,8 +90,12 @@ class Options:
     csv: str = ""
     progress_interval: float = 0.5
     planner_prefix: str = ""
+    order: str = "seed"
 
     def __post_init__(self):
+        if self.order not in ORDERS:
+            raise CampaignError("options.order", f"expected one of {ORDERS}, got "
+                                                 f"{self.order!r}")
         if self.workers is not None and (not isinstance(self.workers, int) or self.workers < 1):
             raise CampaignError("options.workers", f"expected a positive integer, got "
                                                    f"{self.workers!r}")
@@ -233,10 +241,15 @@ def load_campaign(path: str | os.PathLike) -> Campaign:
 
 
 def expand(campaign: Campaign) -> list[RunSpec]:
-    """All runs, seed-major, so an early stop leaves whole seeds done."""
-    return [RunSpec(campaign.name, p.label, p.ref, p.model, p.settings, planner, seed, b,
-                    float(campaign.options.progress_interval))
-            for seed in campaign.seeds for p in campaign.problems
+    """All runs, seed-major (an early stop leaves whole seeds done) or, with options.order =
+    "problem", problem-major (an early stop leaves whole problems done)."""
+    def spec(p, seed, b, planner):
+        return RunSpec(campaign.name, p.label, p.ref, p.model, p.settings, planner, seed, b,
+                       float(campaign.options.progress_interval))
+    if campaign.options.order == "problem":
+        return [spec(p, seed, b, planner) for p in campaign.problems for seed in campaign.seeds
+                for b in (p.budgets or campaign.budgets) for planner in campaign.planners]
+    return [spec(p, seed, b, planner) for seed in campaign.seeds for p in campaign.problems
             for b in (p.budgets or campaign.budgets) for planner in campaign.planners]
 
 @dataclass

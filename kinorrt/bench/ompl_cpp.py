@@ -34,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kinorrt.bench.ompl_peer import OmplError, double_integrator_axes, evaluate, limits
+from kinorrt.bench.ompl_peer import (CPU_TIMEOUT_FACTOR, OmplError, double_integrator_axes,
+                                     evaluate, limits)
 from kinorrt.errors import BuildError, UsageError
 from kinorrt.problem.load import load_problem
 from kinorrt.result import Result, Status
@@ -135,7 +136,7 @@ def _fmt(values) -> str:
 
 def problem_text(planner: str, problem, R, vel, time_budget: float, seed: int, slice_: float,
                  goal_threshold: float = GOAL_THRESHOLD,
-                 sst_radii: tuple[float, float] | None = None) -> str:
+                 sst_radii: tuple[float, float] | None = None, clock: str = "wall") -> str:
     """The binary's input: one "key values" line per field (see cppsrc/ompl_peer.cpp)."""
     pos = np.asarray(problem.position)
     vmax, amax = limits(problem, vel)
@@ -154,7 +155,8 @@ def problem_text(planner: str, problem, R, vel, time_budget: float, seed: int, s
              f"control_steps {round(CONTROL_TIME[0] / step)} {round(CONTROL_TIME[1] / step)}",
              f"selection_radius {sel * L!r}", f"pruning_radius {prune * L!r}",
              f"goal_bias {GOAL_BIAS!r}", f"time {float(time_budget)!r}",
-             f"seed {int(seed) + 1}", f"slice {float(slice_)!r}"]
+             f"seed {int(seed) + 1}", f"slice {float(slice_)!r}",
+             f"clock_cpu {int(clock == 'cpu')}"]
     for c, r in zip(w.sphere_centers, w.sphere_radii):
         lines.append(f"sphere {_fmt(c)} {max(float(r), 0.0)!r}")
     for lo, hi, r in zip(w.box_lower, w.box_upper, w.box_radii):
@@ -200,7 +202,9 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
     history and counts come from our evaluator. ``progress(t, iterations, nodes, best_cost)``
     (e.g. `kinorrt.bench.run.ProgressSampler.at`) gets the peer's progress events: its
     graph size at the end of each solve slice, t measured by its own clock (iterations
-    None; the best cost inf, the rows take it from the evaluated history)."""
+    None; the best cost inf, the rows take it from the evaluated history). The budget's
+    ``clock`` ("cpu": the peer process's CPU time, CLOCK_PROCESS_CPUTIME_ID) is the peer's
+    clock for its time budget and every time it reports."""
     if planner not in NAMES:
         raise UsageError("planner", f"unknown C++ OMPL peer {planner!r}; known: {sorted(NAMES)}")
     if budget.time is None:
@@ -210,11 +214,14 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
     R = np.asarray(model.R, float)
     exe = build()
     slice_ = max(0.02, progress_interval if progress_interval > 0 else budget.time / 20)
+    clock = budget.clock
     text = problem_text(planner, problem, R, vel, budget.time, seed, slice_, goal_threshold,
-                        sst_radii)
+                        sst_radii, clock)
     started = time.perf_counter()
+    # a CPU-time budget may take several times as long on a loaded machine
+    timeout = budget.time * (CPU_TIMEOUT_FACTOR if clock == "cpu" else 1.0) + timeout_margin
     proc = subprocess.run([str(exe)], input=text, capture_output=True, text=True,
-                          timeout=budget.time + timeout_margin)
+                          timeout=timeout)
     if proc.returncode != 0:
         raise OmplError(f"C++ OMPL peer failed (exit {proc.returncode}): "
                            f"{proc.stderr.strip()[-2000:]}")
@@ -255,7 +262,9 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
     history = [(t, max(1, int(round(nodes * t / elapsed))) if elapsed > 0 else nodes, c)
                for t, _, c in history]
     counts = {"graph_motions": nodes, "solutions_checked": checked,
-              "solutions_clipped": clipped, "wall_with_process": time.perf_counter() - started}
+              "solutions_clipped": clipped, "wall_with_process": time.perf_counter() - started,
+              "peer_wall_seconds": float(done.get("wall", math.nan)),
+              "peer_cpu_seconds": float(done.get("cpu", math.nan))}
     if best_eval is not None:
         counts.update({k: v for k, v in best_eval.items() if k != "cost"})
         counts["solution_duration"] = counts.pop("time_cost")

@@ -24,7 +24,6 @@ import os
 import pickle
 import subprocess
 import sys
-import time
 import traceback
 
 import numpy as np
@@ -32,6 +31,7 @@ import numpy as np
 from kinorrt.errors import KinorrtError, UsageError
 from kinorrt.result import Result, Status
 from kinorrt.bench.memory import peak_memory_mb
+from kinorrt.settings import CLOCKS
 
 DEFAULT_ACCEL = 2.0          # per-axis |a| when the problem leaves inputs unbounded
 PROPAGATION_STEP = 0.1       # s (Dynobench integrates at dt = 0.1 too)
@@ -39,6 +39,7 @@ CONTROL_STEPS = (1, 10)      # min / max propagation steps per control
 GOAL_THRESHOLD = 0.05       # x largest domain edge: OMPL's goal ball (state-space distance)
 SST_RADII = (0.05, 0.025)    # selection / pruning radius, x largest domain edge
 NAMES = {"ompl-sst": "SST", "ompl-rrt": "RRT"}
+CPU_TIMEOUT_FACTOR = 20.0     # a CPU-time budget's child may take this many times as long
 
 
 class OmplError(KinorrtError, RuntimeError):
@@ -136,8 +137,11 @@ def evaluate(problem, R, states, controls, durations, pos, vel, resolution: floa
 
 
 def _solve_here(planner: str, problem, R, vel, time_budget: float, seed: int,
-                interval: float, goal_threshold: float):
-    """Plan in this process (imports ompl); returns a kinorrt Result."""
+                interval: float, goal_threshold: float, clock: str = "wall"):
+    """Plan in this process (imports ompl); returns a kinorrt Result. clock: the time
+    budget's and every reported time's clock (`kinorrt.settings.CLOCKS`; "cpu": this
+    process's CPU time; OMPL's solve(seconds) slices are wall time, each at most the CPU
+    time left, so the budget is never overrun)."""
     from ompl import base as ob
     from ompl import control as oc
     from ompl import util as ou
@@ -200,18 +204,19 @@ def _solve_here(planner: str, problem, R, vel, time_budget: float, seed: int,
     slice_ = interval if interval > 0 else time_budget / 20
     slice_ = max(0.05, min(slice_, time_budget))
     best, best_eval, history, samples = math.inf, None, [], []
-    t0 = time.perf_counter()
+    now = CLOCKS[clock]
+    t0 = now()
     nodes = 1
     status = Status.TIMEOUT
     while True:
-        left = time_budget - (time.perf_counter() - t0)
+        left = time_budget - (now() - t0)
         if left <= 1e-3:
             break
         ss.solve(min(slice_, left))
         pd = ob.PlannerData(si)
         p.getPlannerData(pd)
         nodes = int(pd.numVertices())
-        samples.append((time.perf_counter() - t0, nodes))       # measured, once per slice
+        samples.append((now() - t0, nodes))       # measured, once per slice
         if ss.haveExactSolutionPath():
             path = ss.getSolutionPath()
             k = path.getControlCount()
@@ -223,11 +228,11 @@ def _solve_here(planner: str, problem, R, vel, time_budget: float, seed: int,
             ev["ompl_cost"] = float(np.linalg.norm(np.diff(states, axis=0), axis=1).sum())
             if ev["cost"] < best:
                 best, best_eval = ev["cost"], ev
-                history.append((time.perf_counter() - t0, nodes, best))
+                history.append((now() - t0, nodes, best))
             status = Status.EXACT
             if planner == "ompl-rrt":        # not an optimizing planner: first solution
                 break
-    elapsed = time.perf_counter() - t0
+    elapsed = now() - t0
     counts = {"graph_motions": nodes}
     if best_eval is not None:
         counts.update({k: v for k, v in best_eval.items() if k not in ("cost",)})
@@ -253,9 +258,10 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
     vel = double_integrator_axes(problem, model)
     payload = pickle.dumps((planner, problem, np.asarray(model.R, float), vel,
                             float(budget.time), int(seed), float(progress_interval),
-                            float(goal_threshold)))
+                            float(goal_threshold), budget.clock))
+    factor = CPU_TIMEOUT_FACTOR if budget.clock == "cpu" else 1.0     # loaded machine
     proc = subprocess.run([sys.executable, "-m", "kinorrt.bench.ompl_peer"], input=payload,
-                          capture_output=True, timeout=budget.time + timeout_margin)
+                          capture_output=True, timeout=budget.time * factor + timeout_margin)
     if proc.returncode != 0 or not proc.stdout:
         err = proc.stderr.decode(errors="replace")[-2000:]
         if "No module named 'ompl'" in err:

@@ -194,16 +194,18 @@ class ProgressSampler:
     the same bin that reports a lower best cost (the planner calls back after each new best:
     a long step after it, a refinement, must not hide it until the next bin). `at` records a
     sample measured elsewhere (an OMPL peer's own clock, seconds since its planning started)
-    by the same rule."""
+    by the same rule. ``clock``: the run's `kinorrt.settings.Budget.now` (wall or process CPU
+    time), so the samples' times count what the planner's time budget counts."""
 
-    def __init__(self, interval: float):
+    def __init__(self, interval: float, clock=time.perf_counter):
         self.interval = interval
-        self.t0 = time.perf_counter()
+        self.clock = clock
+        self.t0 = clock()
         self.next = 0.0
         self.samples: list[tuple] = []
 
     def __call__(self, iterations: int, nodes: int, best_cost: float) -> None:
-        self.at(time.perf_counter() - self.t0, iterations, nodes, best_cost)
+        self.at(self.clock() - self.t0, iterations, nodes, best_cost)
 
     def at(self, t: float, iterations, nodes: int, best_cost: float) -> None:
         if t >= self.next:
@@ -227,21 +229,27 @@ def run_planner(spec: RunSpec) -> RunRecord:
         settings = {f.name: getattr(problem.planner, f.name) for f in fields(problem.planner)}
         if spec.model:
             settings["model"] = spec.model
-        sampler = ProgressSampler(spec.progress_interval)
+        budget = Budget(**dict(spec.budget))
+        sampler = ProgressSampler(spec.progress_interval, budget.now)
+        wall, cpu = time.perf_counter(), time.process_time()
         if spec.planner in CPP_PEERS:        # peers: samples measured by their own clocks
-            result = ompl_cpp.solve(spec.planner, problem, _model(problem.model),
-                                    Budget(**dict(spec.budget)), spec.seed,
-                                    spec.progress_interval, progress=sampler.at)
+            result = ompl_cpp.solve(spec.planner, problem, _model(problem.model), budget,
+                                    spec.seed, spec.progress_interval, progress=sampler.at)
             settings.update(ompl_cpp.settings_of(spec.planner, problem))
         elif spec.planner in PYTHON_PEERS:
-            result = ompl_peer.solve(spec.planner, problem, _model(problem.model),
-                                     Budget(**dict(spec.budget)), spec.seed,
-                                     spec.progress_interval, progress=sampler.at)
+            result = ompl_peer.solve(spec.planner, problem, _model(problem.model), budget,
+                                     spec.seed, spec.progress_interval, progress=sampler.at)
             settings = ompl_peer.settings_of(spec.planner)     # its own settings only
         else:
             planner = make_planner(spec.planner, _model(problem.model), problem,
                                    np.random.default_rng(spec.seed))
-            result = planner.solve(Budget(**dict(spec.budget)), progress=sampler)
+            result = planner.solve(budget, progress=sampler)
+        # what the run took on both clocks (the C++ peers' CPU time is their child's: in
+        # its counters), whatever clock its budget counted
+        result = replace(result, counts={**result.counts,
+                                         "run_wall_seconds": time.perf_counter() - wall,
+                                         "run_cpu_seconds": time.process_time() - cpu})
+        settings["clock"] = budget.clock
         return record_from_result(result, spec, problem, settings, sampler.samples)
     except Exception:  # noqa: BLE001 - recorded as a CRASH run with its traceback
         return crash_record(spec, started)

@@ -248,6 +248,7 @@ class Planner:
         self.iterations = 0
         self.elapsed = 0.0
         self._t0 = None
+        self._clock = time.perf_counter      # the current solve's Budget.now
         self._status = None
         self._started = False
         self._report = False      # a new best since the last progress call: report it now
@@ -315,7 +316,7 @@ class Planner:
         return min(self.radius, s.gamma * (math.log(n) / n) ** (1.0 / self.d))
 
     def _improved(self):
-        now = self.elapsed + (time.perf_counter() - self._t0 if self._t0 else 0.0)
+        now = self.elapsed + (self._clock() - self._t0 if self._t0 is not None else 0.0)
         self.history.append((now, self.tree.n, self.goal.best_cost))
         self._report = True
 
@@ -421,7 +422,8 @@ class Planner:
         if not isinstance(budget, Budget):
             raise UsageError("budget", f"expected a kinorrt.settings.Budget, got "
                                        f"{type(budget).__name__}")
-        self._t0 = t0 = time.perf_counter()
+        self._clock = clock = budget.now        # wall or process CPU time (Budget.clock)
+        self._t0 = t0 = clock()
         if not self._started:
             self._started = True
             self._status = self._check_endpoints()
@@ -433,7 +435,7 @@ class Planner:
                                               "... in insertion order)")
                 self._connect_root()
         if self._status is not None:
-            self.elapsed += time.perf_counter() - t0
+            self.elapsed += clock() - t0
             self._t0 = None
             return build_result(self, self._status)
         term = Termination(budget, self, t0)
@@ -441,6 +443,7 @@ class Planner:
         if self.anytime is not None:
             # time budgets only: refinement under node / iteration budgets stays deterministic
             self.anytime.deadline = term.deadline
+            self.anytime.clock = clock
             if not self.anytime.started:
                 self.anytime.started = t0
         it = 0
@@ -456,7 +459,7 @@ class Planner:
                 k.flush()
         if progress is not None:
             progress(self.iterations, tree.n, goal.best_cost)
-        self.elapsed += time.perf_counter() - t0
+        self.elapsed += clock() - t0
         self._t0 = None
         self.history.append((self.elapsed, tree.n, goal.best_cost))
         status = Status.EXACT if goal.best_node >= 0 else Status.TIMEOUT

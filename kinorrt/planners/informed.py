@@ -471,6 +471,7 @@ class RouteRefine:
         self.deadline = math.inf        # of the current solve (time budgets): no refinement
         self.last_seconds = 0.0         # that would likely overrun it, nor more than SHARE
         self.started = 0.0              # of the time since the planner's first solve
+        self.clock = time.perf_counter  # the solve's clock (Budget.now), set by the planner
         self.seen = math.inf            # the best cost at the last iteration_end
         if self.enabled:                # built with the planner (setup, like the steering)
             from kinorrt.nlp.refine import RouteNlp     # LAZY: casadi, kino-informed only
@@ -495,7 +496,7 @@ class RouteRefine:
         improved = finer or self.again or goal.best_cost < self.refined_at * (1.0 - IMPROVED)
         if not improved and tree.n < self.next_other:
             return
-        t0 = time.perf_counter()
+        t0 = self.clock()
         if math.isfinite(self.deadline) and (
                 t0 + self.last_seconds > self.deadline or
                 self.counts[Count.REFINE_SECONDS] > SHARE * (t0 - self.started)):
@@ -534,7 +535,7 @@ class RouteRefine:
             self.refined_at = goal.best_cost
         self.next_n = int(math.ceil(tree.n * REGROW))
         self.next_other = int(math.ceil(tree.n * OTHER_REGROW))
-        self.last_seconds = time.perf_counter() - t0
+        self.last_seconds = self.clock() - t0
         c[Count.REFINE_SECONDS] += self.last_seconds
         self.seen = goal.best_cost
 

@@ -56,14 +56,16 @@ def rejection_counts(planner) -> dict[str, float]:
 
 
 class Termination:
-    """The limits of one solve() call, started at perf_counter time t0."""
+    """The limits of one solve() call, started at time t0 of the budget's clock
+    (`Budget.now`); the time cap is wall-clock whatever the clock."""
 
     def __init__(self, budget: Budget, planner, t0: float):
         self.planner = planner
         self.it_limit, self.node_limit = budget.iterations, budget.nodes
+        self.now = budget.now
         self.deadline = t0 + budget.time if budget.time is not None else math.inf
-        self.cap = t0 + budget.time_cap if budget.time_cap is not None and budget.time is None \
-            else math.inf
+        self.cap = time.perf_counter() + budget.time_cap \
+            if budget.time_cap is not None and budget.time is None else math.inf
         self.target = budget.target_cost if budget.target_cost is not None else -math.inf
         self.stall = budget.stall
         self.reason = ""
@@ -88,10 +90,9 @@ class Termination:
         elif self.stall is not None and it - self._since >= self.stall:
             self.reason = "stall"
         else:
-            now = time.perf_counter()
-            if now >= self.deadline:
+            if self.now() >= self.deadline:
                 self.reason = "time"
-            elif now >= self.cap:
+            elif time.perf_counter() >= self.cap:
                 self.reason = "time_cap"
         return bool(self.reason)
 

@@ -41,6 +41,17 @@ def test_expand_is_the_cross_product():
     assert c.seeds == (0, 1, 2) and c.seeds_label == "0..2"
 
 
+def test_problem_major_order_and_a_cpu_clock_budget():
+    c = camp(problems=["di2d", {"problem": "di2d", "label": "di2d-b"}],
+             budgets=[{"time": 2, "clock": "cpu"}], options={"order": "problem"})
+    specs = expand(c)
+    assert [s.problem for s in specs] == ["di2d"] * 6 + ["di2d-b"] * 6
+    assert [s.seed for s in specs[:6]] == [0, 0, 1, 1, 2, 2]
+    assert specs[0].key == "di2d/kino/0/clock=cpu,time=2"
+    assert {s.problem for s in expand(camp(problems=["di2d", {"problem": "di2d", "label": "b"}])
+                                      )[:4]} == {"di2d", "b"}            # seed-major default
+
+
 @pytest.mark.parametrize("over, match", [
     ({"planners": ["rrt"]}, r"planners: expected a non-empty list"),
     ({"seeds": [1, 1]}, r"seeds: duplicate"),
@@ -54,6 +65,8 @@ def test_expand_is_the_cross_product():
     ({"planners": ["ompl-sst"], "budgets": [{"nodes": 5}]}, r"stop on time only"),
     ({"options": {"workers": 0}}, r"options\.workers"),
     ({"options": {"executor": "ray"}}, r"options\.executor: expected one of"),
+    ({"options": {"order": "planner"}}, r"options\.order: expected one of"),
+    ({"budgets": [{"time": 1, "clock": "gpu"}]}, r"budgets\[0\]: Budget\.clock: expected"),
     ({"colour": 1}, r"campaign: unknown key\(s\) \['colour'\]"),
 ])
 def test_bad_campaigns_name_the_field(over, match):

@@ -52,6 +52,26 @@ def test_problem_text_carries_world_bounds_and_goal(di2d):
     assert [float(v) for v in t["vmax"][0]] == [1.5, 1.5]
 
 
+def test_problem_text_names_the_clock(di2d):
+    vel = np.array([2, 3])
+    for clock, flag in (("wall", "0"), ("cpu", "1")):
+        t = parse(ompl_cpp.problem_text("ompl-cpp-sst", di2d, np.eye(2), vel, 2.0, 0, 0.25,
+                                        clock=clock))
+        assert t["clock_cpu"] == [[flag]]
+
+
+@needs_cpp
+def test_cpp_peer_on_a_cpu_time_budget(di2d):
+    """clock "cpu": the peer stops on its own process CPU time and reports times on it."""
+    r = ompl_cpp.solve("ompl-cpp-sst", di2d, load_model(di2d.model),
+                       Budget(time=0.6, clock="cpu"), seed=1, progress_interval=0.2)
+    c = r.counts
+    assert 0.6 <= c["peer_cpu_seconds"] <= 0.6 + 0.5
+    assert r.elapsed <= c["peer_cpu_seconds"] + 1e-6 and r.elapsed >= 0.6
+    assert c["peer_wall_seconds"] >= c["peer_cpu_seconds"] - 0.05
+    assert all(t <= r.elapsed for t, _, _ in r.history)
+
+
 def test_exact_check_rejects_a_segment_through_an_obstacle(di2d):
     checker = EdgeChecker.for_problem(di2d)
     pos, vel = np.array([0, 1]), np.array([2, 3])

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ import pytest
 from kinorrt.errors import SettingsError
 from kinorrt.planners import make_planner
 from kinorrt.problem.load import load_problem, model_info_for
+from kinorrt import settings as settings_module
 from kinorrt.settings import DEFAULT_STALL, DEFAULT_TIME_CAP, Budget
 
 
@@ -60,3 +62,30 @@ def test_defaults_and_validation():
     for bad in ({"stall": 0}, {"stall": True}, {"time_cap": -1}, {"time_cap": "1"}):
         with pytest.raises(SettingsError):
             Budget(nodes=10, **bad)
+
+
+def test_a_cpu_clock_budget_counts_the_budget_clock_everywhere(di2d, monkeypatch):
+    """Budget(clock="cpu"): the time limit, elapsed and the history times all read the
+    budget's clock (here a fake one that advances 1 ms per reading), the time cap stays wall."""
+    problem, model = di2d
+    ticks = iter(range(10**9))
+    monkeypatch.setitem(settings_module.CLOCKS, "cpu", lambda: next(ticks) * 1e-3)
+    r = make_planner("kino", model, problem, np.random.default_rng(0)).solve(
+        Budget(time=0.5, clock="cpu"))
+    assert r.stopped_by == "time"
+    assert r.elapsed == pytest.approx(0.5, abs=2e-3)       # ~500 readings, whatever the wall
+    assert all(0 <= t <= r.elapsed for t, _, _ in r.history)
+    assert r.iterations < 500
+    with pytest.raises(SettingsError, match="Budget.clock"):
+        Budget(time=1.0, clock="gpu")
+    with pytest.raises(SettingsError, match="Budget.clock"):
+        Budget(time=1.0, clock=["cpu"])
+
+
+def test_a_cpu_clock_budget_stops_on_process_time(di2d):
+    problem, model = di2d
+    c0 = time.process_time()
+    r = make_planner("kino", model, problem, np.random.default_rng(0)).solve(
+        Budget(time=0.3, clock="cpu"))
+    used = time.process_time() - c0
+    assert r.stopped_by == "time" and 0.3 <= r.elapsed <= used + 1e-6

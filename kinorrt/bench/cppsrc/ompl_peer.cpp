@@ -6,8 +6,10 @@
 //   {"event":"improved","t":s,"cost":c}            SST's intermediate-solution callback
 //   {"event":"solution","t":s,"exact":1,"cost":c,"states":[[..]],"controls":[[..]],"durations":[..]}
 //   {"event":"progress","t":s,"nodes":n}                 after each solve slice (one per slice)
-//   {"event":"done","t":s,"nodes":n,"solved":0|1}
-// t is seconds since planning started. Python re-scores every solution with its own evaluator.
+//   {"event":"done","t":s,"nodes":n,"solved":0|1,"wall":s,"cpu":s}
+// t is seconds since planning started, of the budget's clock: process CPU time with the
+// input line "clock_cpu 1", else wall time; done also gives both
+// clocks' planning seconds. Python re-scores every solution with its own evaluator.
 //
 // Setup. State = [positions (d), velocities (d), accumulated cost] in a RealVectorStateSpace
 // whose distance ignores the last component: the accumulated cost J = sum d (1 + u'Ru)
@@ -32,6 +34,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <ctime>
 #include <cstdio>
 #include <iostream>
 #include <limits>
@@ -297,9 +300,21 @@ int main() {
     ss.setPlanner(planner);
     ss.setup();
 
-    using clock = std::chrono::steady_clock;
-    const auto t0 = clock::now();
-    auto since = [&] { return std::chrono::duration<double>(clock::now() - t0).count(); };
+    // the clock of the time budget and of every t: this process's CPU time (clock_cpu 1,
+    // CLOCK_PROCESS_CPUTIME_ID: a fair budget on a loaded machine) or steady wall time
+    const bool cpu_clock = in.has("clock_cpu") && in.num("clock_cpu") != 0.0;
+    auto wall_now = [] {
+        return std::chrono::duration<double>(
+            std::chrono::steady_clock::now().time_since_epoch()).count();
+    };
+    auto cpu_now = [] {
+        timespec ts;
+        clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+        return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+    };
+    auto now = [&] { return cpu_clock ? cpu_now() : wall_now(); };
+    const double t0 = now(), wall0 = wall_now(), cpu0 = cpu_now();
+    auto since = [&] { return now() - t0; };
     ss.getProblemDefinition()->setIntermediateSolutionCallback(
         [&](const ob::Planner *, const std::vector<const ob::State *> &, const ob::Cost c) {
             std::cout << "{\"event\":\"improved\",\"t\":" << since() << ",\"cost\":" << c.value()
@@ -315,7 +330,8 @@ int main() {
         // both planners run in slices (a planner keeps its tree between solve calls), so
         // the progress rows are measured at the end of each slice, as OMPL's own
         // timeBetweenUpdates thread measures them
-        planner->solve(ob::timedPlannerTerminationCondition(std::min(slice, left)));
+        const double slice_end = since() + std::min(slice, left);
+        planner->solve(ob::PlannerTerminationCondition([&] { return since() >= slice_end; }));
         const double t = since();
         {
             ob::PlannerData pd(si);
@@ -353,7 +369,8 @@ int main() {
     ob::PlannerData pd(si);
     planner->getPlannerData(pd);
     std::cout << "{\"event\":\"done\",\"t\":" << since() << ",\"nodes\":" << pd.numVertices()
-              << ",\"solved\":" << (solved ? 1 : 0) << "}\n";
+              << ",\"solved\":" << (solved ? 1 : 0) << ",\"wall\":" << wall_now() - wall0
+              << ",\"cpu\":" << cpu_now() - cpu0 << "}\n";
     std::cout.flush();
     return 0;
 }
