@@ -19,7 +19,8 @@ the solve:
   compiled steering), edge checks stay compiled. Both routes run with one BLAS thread
   (threadpoolctl), as `kinorrt bench steer` does.
 
-Every run has a node budget and a time cap; a run that hits the cap reports the nodes it
+Every run has a node budget and a time cap (process CPU seconds, `Budget.clock`: the same
+work whatever the machine's load); a run that hits the cap reports the nodes it
 reached (the delayed variants can stall under state bounds: issue 14). Printed per problem,
 route and planner: median wall and CPU milliseconds per node (CPU with its IQR: the steadier
 figure on a shared machine), median best cost with its IQR, solved runs, runs that hit the
@@ -105,7 +106,7 @@ def add_arguments(parser):
     parser.add_argument("--numeric-nodes", type=positive_int, default=None,
                         help="node budget of the numeric route (default 300)")
     parser.add_argument("--cap", type=positive_float, default=60.0,
-                        help="time cap per run in seconds (default 60)")
+                        help="time cap per run in CPU seconds (default 60)")
     parser.add_argument("--fallback", action="store_true",
                         help="also run the delayed variants with the optimal-time fallback")
 
@@ -121,7 +122,7 @@ def _run(name, model, problem, seed, nodes, cap):
     planner = make_planner(name, model, problem, np.random.default_rng(seed),
                            settings=settings)
     t, c = time.perf_counter(), time.process_time()
-    res = planner.solve(Budget(nodes=nodes, time=cap))
+    res = planner.solve(Budget(nodes=nodes, time=cap, clock="cpu"))   # cap: CPU seconds
     return time.perf_counter() - t, time.process_time() - c, res
 
 

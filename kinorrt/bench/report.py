@@ -54,7 +54,8 @@ LABELS = {"kinodynamic": "Kinodynamic RRT*", "kino": "Kino-RRT*",
           "kinodynamic-delayed": "Kinodynamic RRT* with delay", "kino-delayed": "KinoD-RRT*",
           "ompl-sst": "OMPL control SST (Python bindings)",
           "ompl-rrt": "OMPL control RRT (Python bindings)",
-          "ompl-cpp-sst": "OMPL control SST (C++)", "ompl-cpp-rrt": "OMPL control RRT (C++)"}
+          "ompl-cpp-sst": "OMPL control SST (C++)", "ompl-cpp-rrt": "OMPL control RRT (C++)",
+          "kino-informed": "Kino-RRT* converging (kino-informed)"}
 PREFIXES = ("control_", "geometric_")
 
 
@@ -255,13 +256,20 @@ def summary_table(groups) -> list[str]:
 ANYTIME_TIMES = (0.1, 0.3, 1.0, 3.0, 10.0, 30.0)
 
 
+def time_label(budget: str) -> str:
+    """What a group's times count: CPU seconds for a budget on the CPU clock
+    (``clock=cpu`` in its label, `kinorrt.settings.Budget.clock`), else wall seconds."""
+    return "CPU time (s)" if "clock=cpu" in budget.split(",") else "time (s)"
+
+
 def anytime_table(groups, times=ANYTIME_TIMES) -> list[str]:
-    """Best cost at fixed wall-clock times (median [IQR] over seeds; a seed without a solution
-    by then counts as inf), with the seeds solved by then, for every problem and planner."""
+    """Best cost at fixed times of the runs' clock (wall, or CPU for budgets with clock=cpu:
+    the budget column says; median [IQR] over seeds; a seed without a solution by then counts
+    as inf), with the seeds solved by then, for every problem and planner."""
     tmax = max((r.t[-1] for runs in groups.values() for r in runs), default=0.0)
     ts = [t for t in times if t <= tmax * 1.05] or [tmax]
-    head = "| problem | planner | " + " | ".join(f"{t:g} s" for t in ts) + " |"
-    lines = [head, "|---|---|" + "---|" * len(ts)]
+    head = "| problem | budget | planner | " + " | ".join(f"{t:g} s" for t in ts) + " |"
+    lines = [head, "|---|---|---|" + "---|" * len(ts)]
     for (problem, budget, planner), runs in sorted(groups.items()):
         cells = []
         for t in ts:
@@ -270,8 +278,8 @@ def anytime_table(groups, times=ANYTIME_TIMES) -> list[str]:
             q = quantiles(vals)
             cells.append(f"{_fmt(q[1], 4)} [{_fmt(q[0], 4)}, {_fmt(q[2], 4)}] ({solved}/"
                          f"{len(runs)})" if solved else f"- (0/{len(runs)})")
-        lines.append(f"| {problem} | {LABELS.get(planner, planner)} | " + " | ".join(cells)
-                     + " |")
+        lines.append(f"| {problem} | {budget} | {LABELS.get(planner, planner)} | "
+                     + " | ".join(cells) + " |")
     return lines
 
 
@@ -332,7 +340,7 @@ def figures(groups, out_dir: str) -> list[str]:
                     _band(ax, ts, [r.cost_at_time(ts) for r in g[p]],
                           f"{LABELS.get(p, p)} (n={len(g[p])})",
                           "--" if p.endswith("delayed") else "-")
-                _style(ax, "time (s)", f"{problem}, {budget}: median, IQR over seeds")
+                _style(ax, time_label(budget), f"{problem}, {budget}: median, IQR over seeds")
             save(fig, f"{name}_{tag}.png")
         if any(p.startswith("ompl-cpp") for p in g):
             fig, ax = plt.subplots(figsize=(6, 4.2))
@@ -342,7 +350,7 @@ def figures(groups, out_dir: str) -> list[str]:
                 _band(ax, ts, [r.cost_at_time(ts) for r in g[p]],
                       f"{LABELS.get(p, p)} (n={len(g[p])})",
                       "--" if p.startswith("ompl") else "-")
-            _style(ax, "time (s, log)", f"{problem}, {budget}: median, IQR")
+            _style(ax, time_label(budget)[:-1] + ", log)", f"{problem}, {budget}: median, IQR")
             save(fig, f"anytime_{tag}.png")
         fig, ax = plt.subplots(figsize=(5.5, 4))
         nmax = int(max(r.nodes[-1] for rs in g.values() for r in rs))
@@ -368,7 +376,7 @@ def figures(groups, out_dir: str) -> list[str]:
             for p in sorted(g):
                 _band(ax, ts, [r.cost_at_time(ts) for r in g[p]], LABELS.get(p, p),
                       "--" if p.startswith("ompl") else "-")
-            _style(ax, "time (s, log)", f"{problem}, {budget}")
+            _style(ax, time_label(budget)[:-1] + ", log)", f"{problem}, {budget}")
             ax.set_ylabel("best cost (log)")
             if ax is not axes.flat[0] and ax.get_legend():
                 ax.get_legend().remove()

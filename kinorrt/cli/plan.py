@@ -48,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     budget.add_argument("--iterations", type=positive_int, metavar="N",
                         help="stop after N iterations")
     budget.add_argument("--time", type=positive_float, metavar="S",
-                        help="stop after S wall-clock seconds")
+                        help="stop after S seconds (of --clock)")
     parser.add_argument("--target-cost", type=positive_float, metavar="C",
                         help="stop as soon as a solution costs at most C")
     parser.add_argument("--stall", type=nonnegative_int, default=DEFAULT_STALL, metavar="N",
@@ -57,6 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--time-cap", type=nonnegative_float, default=DEFAULT_TIME_CAP,
                         metavar="S", help=f"wall-clock cap in seconds when no --time is given "
                                           f"(default {DEFAULT_TIME_CAP:g}; 0: none)")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="what --time and the reported times count: wall-clock or this "
+                             "process's CPU seconds (fair on a loaded machine; default wall)")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     parser.add_argument("--robot", type=nonnegative_int, metavar="K",
                         help="plan robots[K] of a multi-robot Dynobench / db-CBS file (default 0)")
@@ -88,7 +91,8 @@ def budget_from_args(args) -> Budget:
     stall = getattr(args, "stall", DEFAULT_STALL)
     cap = getattr(args, "time_cap", DEFAULT_TIME_CAP)
     return Budget(iterations=args.iterations, nodes=nodes, time=args.time,
-                  target_cost=args.target_cost, stall=stall or None, time_cap=cap or None)
+                  target_cost=args.target_cost, stall=stall or None, time_cap=cap or None,
+                  clock=getattr(args, "clock", "wall"))
 
 
 class ProgressBar:

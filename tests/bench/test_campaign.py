@@ -260,6 +260,20 @@ def test_report_tables_ratios_and_figures(tmp_path):
     assert rows == 8 + 4 + 4                    # paper table, all planners, cost at times
 
 
+def test_report_names_the_cpu_clock(tmp_path):
+    from kinorrt.bench import report as rep
+    assert rep.time_label("clock=cpu,time=30") == "CPU time (s)"
+    assert rep.time_label("time=30") == "time (s)"
+    c = camp(planners=["kino", "kino-informed"], seeds=[0, 1],
+             budgets=[{"time": 2.0, "clock": "cpu"}])
+    db = str(tmp_path / "cpu.db")
+    run_campaign(c, run_fn=synthetic_run, db_path=db, progress=False)
+    table = rep.anytime_table(rep.group(rep.load(db)))
+    assert table[0].startswith("| problem | budget | planner |")
+    assert any("| di2d | clock=cpu,time=2 | Kino-RRT* converging (kino-informed) |" in ln
+               for ln in table)
+
+
 def test_quantiles_are_inf_safe():
     from kinorrt.bench.report import quantiles
     q25, q50, q75 = quantiles([1.0, 2.0, float("inf"), float("inf")])
