@@ -18,6 +18,15 @@ enough that the robot moves at most half its radius between validity checks; the
 is ours grown by `GOAL_THRESHOLD` x the largest domain edge (random controls never hit an
 exact velocity); the SST radii come from a small sweep per problem (`SST_RADII`, rerun with
 ``python -m kinorrt.bench.ompl_cpp --sweep``).
+
+Timing: one ``solve()`` call runs the whole budget (as an OMPL user calls it); SST's improved
+solutions are written the moment SST has them (OMPL 1.5's control SST has no
+intermediate-solution callback: the termination condition, evaluated before each iteration,
+reads SST's best cost and path through a subclass), the tree's size every
+``progress_interval`` seconds (O(1)); the time of that output is taken off the peer's clock.
+(Before: solve slices with ``getPlannerData`` after each, which on 30 s runs cost SST a third
+of its motions and timed improvements at slice ends.) With ``Budget.clock == "cpu"`` the
+peer's clock is its process CPU time (CLOCK_PROCESS_CPUTIME_ID).
 """
 from __future__ import annotations
 
@@ -201,7 +210,7 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
     """Plan with the C++ peer for `budget.time` seconds; returns a kinorrt Result whose cost,
     history and counts come from our evaluator. ``progress(t, iterations, nodes, best_cost)``
     (e.g. `kinorrt.bench.run.ProgressSampler.at`) gets the peer's progress events: its
-    graph size at the end of each solve slice, t measured by its own clock (iterations
+    graph size every ``progress_interval`` seconds, t measured by its own clock (iterations
     None; the best cost inf, the rows take it from the evaluated history). The budget's
     ``clock`` ("cpu": the peer process's CPU time, CLOCK_PROCESS_CPUTIME_ID) is the peer's
     clock for its time budget and every time it reports."""
@@ -264,7 +273,8 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
     counts = {"graph_motions": nodes, "solutions_checked": checked,
               "solutions_clipped": clipped, "wall_with_process": time.perf_counter() - started,
               "peer_wall_seconds": float(done.get("wall", math.nan)),
-              "peer_cpu_seconds": float(done.get("cpu", math.nan))}
+              "peer_cpu_seconds": float(done.get("cpu", math.nan)),
+              "peer_paused_seconds": float(done.get("paused", 0.0))}
     if best_eval is not None:
         counts.update({k: v for k, v in best_eval.items() if k != "cost"})
         counts["solution_duration"] = counts.pop("time_cost")
@@ -276,17 +286,20 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
 
 def sweep(problems=("di2d", "di2d_region", "di2d_rect_bounded"), seeds=(0, 1, 2),
           time_budget: float = 3.0,
-          grid=((0.01, 0.005), (0.025, 0.0125), (0.05, 0.025), (0.1, 0.05), (0.2, 0.1))) -> dict:
-    """Final cost of C++ SST per problem and radius pair over seeds; prints a table and
-    returns {problem: the pair solving most seeds, then with the lowest median cost}."""
+          grid=((0.01, 0.005), (0.025, 0.0125), (0.05, 0.025), (0.1, 0.05), (0.2, 0.1)),
+          clock: str = "cpu") -> dict:
+    """Final cost of C++ SST per problem and radius pair over seeds, each run `time_budget`
+    seconds of `clock` (default the peer's CPU time: the same work whatever the load); prints
+    a table and returns {problem: the pair solving most seeds, then with the lowest median
+    cost}."""
     out = {}
     for name in problems:
         problem = load_problem(name)
         model = load_model(problem.model)
         best = ((0, -math.inf), None)
         for pair in grid:
-            costs = [solve("ompl-cpp-sst", problem, model, Budget(time=time_budget), s,
-                           sst_radii=pair).cost for s in seeds]
+            costs = [solve("ompl-cpp-sst", problem, model, Budget(time=time_budget, clock=clock),
+                           s, sst_radii=pair).cost for s in seeds]
             med = float(np.median(costs))
             solved = sum(math.isfinite(c) for c in costs)
             print(f"{problem.name:24s} selection {pair[0]:<6g} pruning {pair[1]:<7g} "
@@ -307,6 +320,8 @@ def main(argv=None) -> int:
     ap.add_argument("--problems", default="di2d,di2d_region,di2d_rect_bounded")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--time", type=float, default=3.0)
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="cpu",
+                    help="what --time counts (default cpu: the peer's process CPU time)")
     a = ap.parse_args(argv)
     try:
         print(build())
@@ -314,7 +329,7 @@ def main(argv=None) -> int:
         print(f"skipped: {exc}", file=sys.stderr)
         return 1
     if a.sweep:
-        sweep(tuple(a.problems.split(",")), tuple(range(a.seeds)), a.time)
+        sweep(tuple(a.problems.split(",")), tuple(range(a.seeds)), a.time, clock=a.clock)
     return 0
 
 

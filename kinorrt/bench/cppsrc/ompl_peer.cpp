@@ -3,13 +3,15 @@
 //
 // Protocol: the problem comes in on stdin as lines "key v1 v2 ..." (numbers; see read_input
 // below and ompl_cpp.problem_text); the answer goes out on stdout as JSON lines:
-//   {"event":"improved","t":s,"cost":c}            SST's intermediate-solution callback
+//   {"event":"improved","t":s,"cost":c}            SST found a cheaper solution
 //   {"event":"solution","t":s,"exact":1,"cost":c,"states":[[..]],"controls":[[..]],"durations":[..]}
-//   {"event":"progress","t":s,"nodes":n}                 after each solve slice (one per slice)
-//   {"event":"done","t":s,"nodes":n,"solved":0|1,"wall":s,"cpu":s}
+//        (SST: each improved solution as soon as found; RRT: its solution at the end)
+//   {"event":"progress","t":s,"nodes":n}    every `slice` seconds: the tree's size
+//   {"event":"done","t":s,"nodes":n,"solved":0|1,"wall":s,"cpu":s,"paused":s}
 // t is seconds since planning started, of the budget's clock: process CPU time with the
-// input line "clock_cpu 1", else wall time; done also gives both
-// clocks' planning seconds. Python re-scores every solution with its own evaluator.
+// input line "clock_cpu 1", else wall time, less the time of this output
+// ("paused"); done also gives both clocks' seconds of the whole solve. One solve() call
+// runs the whole budget. Python re-scores every solution with its own evaluator.
 //
 // Setup. State = [positions (d), velocities (d), accumulated cost] in a RealVectorStateSpace
 // whose distance ignores the last component: the accumulated cost J = sum d (1 + u'Ru)
@@ -174,6 +176,47 @@ static void print_vec(std::ostream &o, const double *x, size_t n) {
     o << "]";
 }
 
+// OMPL's planners with read access to what they keep protected: the tree's size (O(1), for
+// the progress rows) and SST's best solution (its cost; states goal first, the control and
+// steps of each segment), updated together when SST finds a cheaper solution.
+class PeerSST : public oc::SST {
+public:
+    using oc::SST::SST;
+    std::size_t motions() const { return nn_ ? nn_->size() : 0; }
+    const std::vector<ob::State *> &best_states() const { return prevSolution_; }
+    const std::vector<oc::Control *> &best_controls() const { return prevSolutionControls_; }
+    const std::vector<unsigned> &best_steps() const { return prevSolutionSteps_; }
+    double best_cost() const { return prevSolutionCost_.value(); }   // inf: none yet
+};
+
+class PeerRRT : public oc::RRT {
+public:
+    using oc::RRT::RRT;
+    std::size_t motions() const { return nn_ ? nn_->size() : 0; }
+};
+
+// One solution: states start first, one control and duration per segment.
+static void print_solution(std::ostream &o, double t, double cost,
+                           const std::vector<const double *> &states,
+                           const std::vector<const double *> &controls, const Vec &durations,
+                           int n, int d) {
+    o << "{\"event\":\"solution\",\"t\":" << t << ",\"exact\":1,\"cost\":" << cost
+      << ",\"states\":[";
+    for (size_t i = 0; i < states.size(); ++i) {
+        if (i) o << ",";
+        print_vec(o, states[i], n);
+    }
+    o << "],\"controls\":[";
+    for (size_t i = 0; i < controls.size(); ++i) {
+        if (i) o << ",";
+        print_vec(o, controls[i], d);
+    }
+    o << "],\"durations\":[";
+    for (size_t i = 0; i < durations.size(); ++i) o << (i ? "," : "") << durations[i];
+    o << "]}\n";
+    o.flush();
+}
+
 int main() {
     std::ios::sync_with_stdio(false);
     std::cout.precision(17);
@@ -283,22 +326,26 @@ int main() {
 
     const bool sst = in.planner == "sst";
     ob::PlannerPtr planner;
+    std::shared_ptr<PeerSST> psst;
+    std::shared_ptr<PeerRRT> prrt;
     if (sst) {
-        auto p = std::make_shared<oc::SST>(si);
-        p->setSelectionRadius(in.num("selection_radius"));
-        p->setPruningRadius(in.num("pruning_radius"));
-        p->setGoalBias(in.num("goal_bias"));
-        planner = p;
+        psst = std::make_shared<PeerSST>(si);
+        psst->setSelectionRadius(in.num("selection_radius"));
+        psst->setPruningRadius(in.num("pruning_radius"));
+        psst->setGoalBias(in.num("goal_bias"));
+        planner = psst;
     } else if (in.planner == "rrt") {
-        auto p = std::make_shared<oc::RRT>(si);
-        p->setGoalBias(in.num("goal_bias"));
-        planner = p;
+        prrt = std::make_shared<PeerRRT>(si);
+        prrt->setGoalBias(in.num("goal_bias"));
+        planner = prrt;
     } else {
         std::cerr << "peer: planner must be sst or rrt, got '" << in.planner << "'\n";
         return 2;
     }
     ss.setPlanner(planner);
     ss.setup();
+    auto motions = [&] { return sst ? psst->motions() : prrt->motions(); };
+    const double dt = in.num("step");
 
     // the clock of the time budget and of every t: this process's CPU time (clock_cpu 1,
     // CLOCK_PROCESS_CPUTIME_ID: a fair budget on a loaded machine) or steady wall time
@@ -314,63 +361,74 @@ int main() {
     };
     auto now = [&] { return cpu_clock ? cpu_now() : wall_now(); };
     const double t0 = now(), wall0 = wall_now(), cpu0 = cpu_now();
-    auto since = [&] { return now() - t0; };
-    ss.getProblemDefinition()->setIntermediateSolutionCallback(
-        [&](const ob::Planner *, const std::vector<const ob::State *> &, const ob::Cost c) {
-            std::cout << "{\"event\":\"improved\",\"t\":" << since() << ",\"cost\":" << c.value()
-                      << "}\n";
-        });
-    const double budget = in.num("time"), slice = in.num("slice");
-    double best = std::numeric_limits<double>::infinity();
+    // the benchmark's own output (progress rows, solutions) is not planning: its time is
+    // taken off the clock
+    double paused = 0.0;
+    auto since = [&] { return now() - t0 - paused; };
     bool solved = false;
-    while (true) {
-        double left = budget - since();
-        if (left <= 1e-3) break;
-        ss.getProblemDefinition()->clearSolutionPaths();
-        // both planners run in slices (a planner keeps its tree between solve calls), so
-        // the progress rows are measured at the end of each slice, as OMPL's own
-        // timeBetweenUpdates thread measures them
-        const double slice_end = since() + std::min(slice, left);
-        planner->solve(ob::PlannerTerminationCondition([&] { return since() >= slice_end; }));
-        const double t = since();
-        {
-            ob::PlannerData pd(si);
-            planner->getPlannerData(pd);
-            std::cout << "{\"event\":\"progress\",\"t\":" << t << ",\"nodes\":"
-                      << pd.numVertices() << "}\n";
-        }
-        auto pdef = ss.getProblemDefinition();
-        if (pdef->hasExactSolution()) {
-            auto &path = *pdef->getSolutionPath()->as<oc::PathControl>();
-            const size_t k = path.getControlCount();
-            const double *last = path.getState(k)->as<ob::RealVectorStateSpace::StateType>()->values;
-            if (last[n] < best) {
-                best = last[n];
-                solved = true;
-                std::cout << "{\"event\":\"solution\",\"t\":" << t << ",\"exact\":1,\"cost\":"
-                          << last[n] << ",\"states\":[";
-                for (size_t i = 0; i <= k; ++i) {
-                    if (i) std::cout << ",";
-                    print_vec(std::cout, path.getState(i)->as<ob::RealVectorStateSpace::StateType>()->values, n);
-                }
-                std::cout << "],\"controls\":[";
-                for (size_t i = 0; i < k; ++i) {
-                    if (i) std::cout << ",";
-                    print_vec(std::cout, path.getControl(i)->as<oc::RealVectorControlSpace::ControlType>()->values, d);
-                }
-                std::cout << "],\"durations\":[";
-                for (size_t i = 0; i < k; ++i) std::cout << (i ? "," : "") << path.getControlDuration(i);
-                std::cout << "]}\n";
-                std::cout.flush();
+    // SST: every improved solution, written as soon as SST has it (OMPL 1.5's control SST has
+    // no intermediate-solution callback: the termination condition, evaluated before every
+    // iteration, reads SST's best cost and path)
+    double emitted = std::numeric_limits<double>::infinity();
+    auto emit_best = [&](double t) {
+        const auto &S = psst->best_states();        // goal first
+        const auto &U = psst->best_controls();
+        const auto &K = psst->best_steps();
+        std::vector<const double *> states, controls;
+        Vec durations;
+        for (size_t i = S.size(); i-- > 0;) {
+            states.push_back(S[i]->as<ob::RealVectorStateSpace::StateType>()->values);
+            if (i >= 1) {
+                controls.push_back(U[i - 1]->as<oc::RealVectorControlSpace::ControlType>()->values);
+                durations.push_back(K[i - 1] * dt);
             }
-            if (!sst) break;                 // control RRT: the first solution
         }
+        std::cout << "{\"event\":\"improved\",\"t\":" << t << ",\"cost\":" << emitted << "}\n";
+        print_solution(std::cout, t, emitted, states, controls, durations, n, d);
+        solved = true;
+    };
+    // one solve for the whole budget (as an OMPL user calls it); the termination condition
+    // also writes a progress row (the tree's size) every `slice` seconds
+    const double budget = in.num("time"), slice = in.num("slice");
+    double next_row = slice;
+    planner->solve(ob::PlannerTerminationCondition([&] {
+        const double t = since();
+        if (sst && psst->best_cost() < emitted) {
+            const double b0 = now();
+            emitted = psst->best_cost();
+            emit_best(t);
+            paused += now() - b0;
+        }
+        if (t >= next_row) {
+            const double b0 = now();
+            std::cout << "{\"event\":\"progress\",\"t\":" << t << ",\"nodes\":" << motions()
+                      << "}\n";
+            next_row = (std::floor(t / slice) + 1.0) * slice;
+            paused += now() - b0;
+        }
+        return t >= budget;
+    }));
+    const double t_end = since();
+    std::cout << "{\"event\":\"progress\",\"t\":" << t_end << ",\"nodes\":" << motions()
+              << "}\n";
+    auto pdef = ss.getProblemDefinition();
+    if (!sst && pdef->hasExactSolution()) {      // control RRT: its first solution ends it
+        auto &path = *pdef->getSolutionPath()->as<oc::PathControl>();
+        const size_t k = path.getControlCount();
+        std::vector<const double *> states, controls;
+        Vec durations;
+        for (size_t i = 0; i <= k; ++i)
+            states.push_back(path.getState(i)->as<ob::RealVectorStateSpace::StateType>()->values);
+        for (size_t i = 0; i < k; ++i) {
+            controls.push_back(path.getControl(i)->as<oc::RealVectorControlSpace::ControlType>()->values);
+            durations.push_back(path.getControlDuration(i));
+        }
+        print_solution(std::cout, t_end, states.back()[n], states, controls, durations, n, d);
+        solved = true;
     }
-    ob::PlannerData pd(si);
-    planner->getPlannerData(pd);
-    std::cout << "{\"event\":\"done\",\"t\":" << since() << ",\"nodes\":" << pd.numVertices()
+    std::cout << "{\"event\":\"done\",\"t\":" << t_end << ",\"nodes\":" << motions()
               << ",\"solved\":" << (solved ? 1 : 0) << ",\"wall\":" << wall_now() - wall0
-              << ",\"cpu\":" << cpu_now() - cpu0 << "}\n";
+              << ",\"cpu\":" << cpu_now() - cpu0 << ",\"paused\":" << paused << "}\n";
     std::cout.flush();
     return 0;
 }
