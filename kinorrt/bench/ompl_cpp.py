@@ -212,7 +212,8 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
     history and counts come from our evaluator. ``progress(t, iterations, nodes, best_cost)``
     (e.g. `kinorrt.bench.run.ProgressSampler.at`) gets the peer's progress events: its
     graph size every ``progress_interval`` seconds, t measured by its own clock (iterations
-    None; the best cost inf, the rows take it from the evaluated history). The budget's
+    None; the best cost the verified one by then, so that the sample at the run's end, in the
+    same bin as the one before it, carries the final cost). The budget's
     ``clock`` ("cpu": the peer process's CPU time, CLOCK_PROCESS_CPUTIME_ID) is the peer's
     clock for its time budget and every time it reports."""
     if planner not in NAMES:
@@ -262,10 +263,12 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
                      max(1.0, abs(e["cost"])) and i["t"] <= e["t"]), default=e["t"])
             best, best_eval = ev["cost"], dict(ev, ompl_cost=float(e["cost"]))
             history.append((float(t), None, best))
-    if progress is not None:
-        for e in events:
+    if progress is not None:         # with the verified best cost by then: a sample later in
+        for e in events:             # the same bin with a lower cost replaces the bin's first
             if e["event"] == "progress":
-                progress(float(e["t"]), None, int(e["nodes"]), math.inf)
+                t = float(e["t"])
+                progress(t, None, int(e["nodes"]),
+                         min((c for ht, _, c in history if ht <= t), default=math.inf))
     nodes = int(done["nodes"])
     elapsed = float(done["t"])
     # nodes at each improvement unknown: spread linearly in time (progress rows interpolate)

@@ -269,9 +269,10 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
                                   "pip install 'kinorrt[ompl]' (ompl==1.7.0)")
         raise OmplError(f"OMPL child process failed (exit {proc.returncode}): {err}")
     result, samples = pickle.loads(proc.stdout)
-    if progress is not None:
+    if progress is not None:         # with the best cost by then (as kinorrt.bench.ompl_cpp)
         for t, nodes in samples:
-            progress(t, None, nodes, math.inf)
+            progress(t, None, nodes, min((c for ht, _, c in result.history if ht <= t),
+                                         default=math.inf))
     return result
 
 

@@ -162,5 +162,8 @@ def test_cpp_peer_in_a_campaign(one_campaign_run, measured_progress):
     r = conn.execute("SELECT * FROM runs").fetchone()
     assert r["status"] == 6 and r["solved"] == 1 and r["cost"] > r["time_cost"] > 0
     assert r["exact_invalid_segments"] == 0 and r["solutions_checked"] >= 1
+    # the run's last progress row carries its final cost (RRT ends in the bin of its last sample)
+    last = conn.execute("SELECT best_cost FROM progress ORDER BY time DESC").fetchone()
+    assert last[0] == pytest.approx(r["best_cost"])
     cfg = conn.execute("SELECT name, settings FROM plannerConfigs").fetchone()
     assert cfg["name"] == "ompl-cpp-rrt" and "C++ RRT (OMPL 1.5)" in cfg["settings"]
