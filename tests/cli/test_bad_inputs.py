@@ -416,6 +416,8 @@ FLAGS = [
     flag_case("stall-negative", ["plan", "di2d", "--stall", "-1"], 2, "argparse", "--stall"),
     flag_case("time-cap-negative", ["plan", "di2d", "--time-cap", "-3"], 2, "argparse",
               "--time-cap"),
+    flag_case("clock-unknown", ["plan", "di2d", "--time", "1", "--clock", "gpu"], 2, "argparse",
+              "--clock"),
     flag_case("time-not-a-number", ["plan", "di2d", "--nodes", "5", "--time", "soon"], 2,
               "argparse", "--time"),
     flag_case("unknown-flag", ["plan", "di2d", "--colour", "red"], 2, "argparse", "--colour"),

@@ -127,6 +127,8 @@ def test_run_no_solution_quiet(tmp_path, capsys, fake_backend, monkeypatch):
 def test_budgets_combine_whichever_first(fake_backend, capsys):
     assert main(["plan", "di2d", "--nodes", "10", "--time", "2", "--quiet"]) == 0
     assert fake_backend[0].calls[0][0] == Budget(nodes=10, time=2.0)
+    assert main(["plan", "di2d", "--time", "2", "--clock", "cpu", "--quiet"]) == 0
+    assert fake_backend[1].calls[0][0] == Budget(time=2.0, clock="cpu")
 
 
 def test_progress_support_is_inspected(fake_backend, monkeypatch, capsys):
