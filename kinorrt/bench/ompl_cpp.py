@@ -18,6 +18,15 @@ enough that the robot moves at most half its radius between validity checks; the
 is ours grown by `GOAL_THRESHOLD` x the largest domain edge (random controls never hit an
 exact velocity); the SST radii come from a small sweep per problem (`SST_RADII`, rerun with
 ``python -m kinorrt.bench.ompl_cpp --sweep``).
+
+Timing: one ``solve()`` call runs the whole budget (as an OMPL user calls it); SST's improved
+solutions are written the moment SST has them (OMPL 1.5's control SST has no
+intermediate-solution callback: the termination condition, evaluated before each iteration,
+reads SST's best cost and path through a subclass), the tree's size every
+``progress_interval`` seconds (O(1)); the time of that output is taken off the peer's clock.
+(Before: solve slices with ``getPlannerData`` after each, which on 30 s runs cost SST a third
+of its motions and timed improvements at slice ends.) With ``Budget.clock == "cpu"`` the
+peer's clock is its process CPU time (CLOCK_PROCESS_CPUTIME_ID).
 """
 from __future__ import annotations
 
@@ -34,7 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kinorrt.bench.ompl_peer import OmplError, double_integrator_axes, evaluate, limits
+from kinorrt.bench.ompl_peer import (CPU_TIMEOUT_FACTOR, OmplError, double_integrator_axes,
+                                     evaluate, limits)
 from kinorrt.errors import BuildError, UsageError
 from kinorrt.problem.load import load_problem
 from kinorrt.result import Result, Status
@@ -57,9 +67,10 @@ GOAL_BIAS = 0.05
 # not listed use DEFAULT_RADII.
 DEFAULT_RADII = (0.05, 0.025)
 # Sweep of 17 December 2026: 3 seeds x 3 s per pair, pairs (0.01, 0.005) ... (0.2, 0.1); the
-# pair solving most seeds, then the lowest median final cost (docs/benchmarks.md).
+# pair solving most seeds, then the lowest median final cost (docs/benchmarks.md). Redone for
+# the one-solve peer on CPU time (3 seeds x 10 CPU-s): di2d_rect_bounded, di2d_region.
 SST_RADII: dict[str, tuple[float, float]] = {
-    "di2d": (0.05, 0.025), "di2d_region": (0.1, 0.05), "di2d_rect_bounded": (0.05, 0.025),
+    "di2d": (0.05, 0.025), "di2d_region": (0.1, 0.05), "di2d_rect_bounded": (0.1, 0.05),
     "Integrator2_2d_v0-empty": (0.05, 0.025), "Integrator2_2d_v0-park": (0.2, 0.1),
     "dbcbs_forest": (0.05, 0.025)}
 
@@ -135,7 +146,7 @@ def _fmt(values) -> str:
 
 def problem_text(planner: str, problem, R, vel, time_budget: float, seed: int, slice_: float,
                  goal_threshold: float = GOAL_THRESHOLD,
-                 sst_radii: tuple[float, float] | None = None) -> str:
+                 sst_radii: tuple[float, float] | None = None, clock: str = "wall") -> str:
     """The binary's input: one "key values" line per field (see cppsrc/ompl_peer.cpp)."""
     pos = np.asarray(problem.position)
     vmax, amax = limits(problem, vel)
@@ -154,7 +165,8 @@ def problem_text(planner: str, problem, R, vel, time_budget: float, seed: int, s
              f"control_steps {round(CONTROL_TIME[0] / step)} {round(CONTROL_TIME[1] / step)}",
              f"selection_radius {sel * L!r}", f"pruning_radius {prune * L!r}",
              f"goal_bias {GOAL_BIAS!r}", f"time {float(time_budget)!r}",
-             f"seed {int(seed) + 1}", f"slice {float(slice_)!r}"]
+             f"seed {int(seed) + 1}", f"slice {float(slice_)!r}",
+             f"clock_cpu {int(clock == 'cpu')}"]
     for c, r in zip(w.sphere_centers, w.sphere_radii):
         lines.append(f"sphere {_fmt(c)} {max(float(r), 0.0)!r}")
     for lo, hi, r in zip(w.box_lower, w.box_upper, w.box_radii):
@@ -199,8 +211,11 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
     """Plan with the C++ peer for `budget.time` seconds; returns a kinorrt Result whose cost,
     history and counts come from our evaluator. ``progress(t, iterations, nodes, best_cost)``
     (e.g. `kinorrt.bench.run.ProgressSampler.at`) gets the peer's progress events: its
-    graph size at the end of each solve slice, t measured by its own clock (iterations
-    None; the best cost inf, the rows take it from the evaluated history)."""
+    graph size every ``progress_interval`` seconds, t measured by its own clock (iterations
+    None; the best cost the verified one by then, so that the sample at the run's end, in the
+    same bin as the one before it, carries the final cost). The budget's
+    ``clock`` ("cpu": the peer process's CPU time, CLOCK_PROCESS_CPUTIME_ID) is the peer's
+    clock for its time budget and every time it reports."""
     if planner not in NAMES:
         raise UsageError("planner", f"unknown C++ OMPL peer {planner!r}; known: {sorted(NAMES)}")
     if budget.time is None:
@@ -210,11 +225,14 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
     R = np.asarray(model.R, float)
     exe = build()
     slice_ = max(0.02, progress_interval if progress_interval > 0 else budget.time / 20)
+    clock = budget.clock
     text = problem_text(planner, problem, R, vel, budget.time, seed, slice_, goal_threshold,
-                        sst_radii)
+                        sst_radii, clock)
     started = time.perf_counter()
+    # a CPU-time budget may take several times as long on a loaded machine
+    timeout = budget.time * (CPU_TIMEOUT_FACTOR if clock == "cpu" else 1.0) + timeout_margin
     proc = subprocess.run([str(exe)], input=text, capture_output=True, text=True,
-                          timeout=budget.time + timeout_margin)
+                          timeout=timeout)
     if proc.returncode != 0:
         raise OmplError(f"C++ OMPL peer failed (exit {proc.returncode}): "
                            f"{proc.stderr.strip()[-2000:]}")
@@ -245,17 +263,22 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
                      max(1.0, abs(e["cost"])) and i["t"] <= e["t"]), default=e["t"])
             best, best_eval = ev["cost"], dict(ev, ompl_cost=float(e["cost"]))
             history.append((float(t), None, best))
-    if progress is not None:
-        for e in events:
+    if progress is not None:         # with the verified best cost by then: a sample later in
+        for e in events:             # the same bin with a lower cost replaces the bin's first
             if e["event"] == "progress":
-                progress(float(e["t"]), None, int(e["nodes"]), math.inf)
+                t = float(e["t"])
+                progress(t, None, int(e["nodes"]),
+                         min((c for ht, _, c in history if ht <= t), default=math.inf))
     nodes = int(done["nodes"])
     elapsed = float(done["t"])
     # nodes at each improvement unknown: spread linearly in time (progress rows interpolate)
     history = [(t, max(1, int(round(nodes * t / elapsed))) if elapsed > 0 else nodes, c)
                for t, _, c in history]
     counts = {"graph_motions": nodes, "solutions_checked": checked,
-              "solutions_clipped": clipped, "wall_with_process": time.perf_counter() - started}
+              "solutions_clipped": clipped, "wall_with_process": time.perf_counter() - started,
+              "peer_wall_seconds": float(done.get("wall", math.nan)),
+              "peer_cpu_seconds": float(done.get("cpu", math.nan)),
+              "peer_paused_seconds": float(done.get("paused", 0.0))}
     if best_eval is not None:
         counts.update({k: v for k, v in best_eval.items() if k != "cost"})
         counts["solution_duration"] = counts.pop("time_cost")
@@ -267,17 +290,20 @@ def solve(planner: str, problem, model, budget, seed: int, progress_interval: fl
 
 def sweep(problems=("di2d", "di2d_region", "di2d_rect_bounded"), seeds=(0, 1, 2),
           time_budget: float = 3.0,
-          grid=((0.01, 0.005), (0.025, 0.0125), (0.05, 0.025), (0.1, 0.05), (0.2, 0.1))) -> dict:
-    """Final cost of C++ SST per problem and radius pair over seeds; prints a table and
-    returns {problem: the pair solving most seeds, then with the lowest median cost}."""
+          grid=((0.01, 0.005), (0.025, 0.0125), (0.05, 0.025), (0.1, 0.05), (0.2, 0.1)),
+          clock: str = "cpu") -> dict:
+    """Final cost of C++ SST per problem and radius pair over seeds, each run `time_budget`
+    seconds of `clock` (default the peer's CPU time: the same work whatever the load); prints
+    a table and returns {problem: the pair solving most seeds, then with the lowest median
+    cost}."""
     out = {}
     for name in problems:
         problem = load_problem(name)
         model = load_model(problem.model)
         best = ((0, -math.inf), None)
         for pair in grid:
-            costs = [solve("ompl-cpp-sst", problem, model, Budget(time=time_budget), s,
-                           sst_radii=pair).cost for s in seeds]
+            costs = [solve("ompl-cpp-sst", problem, model, Budget(time=time_budget, clock=clock),
+                           s, sst_radii=pair).cost for s in seeds]
             med = float(np.median(costs))
             solved = sum(math.isfinite(c) for c in costs)
             print(f"{problem.name:24s} selection {pair[0]:<6g} pruning {pair[1]:<7g} "
@@ -298,6 +324,8 @@ def main(argv=None) -> int:
     ap.add_argument("--problems", default="di2d,di2d_region,di2d_rect_bounded")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--time", type=float, default=3.0)
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="cpu",
+                    help="what --time counts (default cpu: the peer's process CPU time)")
     a = ap.parse_args(argv)
     try:
         print(build())
@@ -305,7 +333,7 @@ def main(argv=None) -> int:
         print(f"skipped: {exc}", file=sys.stderr)
         return 1
     if a.sweep:
-        sweep(tuple(a.problems.split(",")), tuple(range(a.seeds)), a.time)
+        sweep(tuple(a.problems.split(",")), tuple(range(a.seeds)), a.time, clock=a.clock)
     return 0
 
 

@@ -41,6 +41,17 @@ def test_expand_is_the_cross_product():
     assert c.seeds == (0, 1, 2) and c.seeds_label == "0..2"
 
 
+def test_problem_major_order_and_a_cpu_clock_budget():
+    c = camp(problems=["di2d", {"problem": "di2d", "label": "di2d-b"}],
+             budgets=[{"time": 2, "clock": "cpu"}], options={"order": "problem"})
+    specs = expand(c)
+    assert [s.problem for s in specs] == ["di2d"] * 6 + ["di2d-b"] * 6
+    assert [s.seed for s in specs[:6]] == [0, 0, 1, 1, 2, 2]
+    assert specs[0].key == "di2d/kino/0/clock=cpu,time=2"
+    assert {s.problem for s in expand(camp(problems=["di2d", {"problem": "di2d", "label": "b"}])
+                                      )[:4]} == {"di2d", "b"}            # seed-major default
+
+
 @pytest.mark.parametrize("over, match", [
     ({"planners": ["rrt"]}, r"planners: expected a non-empty list"),
     ({"seeds": [1, 1]}, r"seeds: duplicate"),
@@ -54,6 +65,8 @@ def test_expand_is_the_cross_product():
     ({"planners": ["ompl-sst"], "budgets": [{"nodes": 5}]}, r"stop on time only"),
     ({"options": {"workers": 0}}, r"options\.workers"),
     ({"options": {"executor": "ray"}}, r"options\.executor: expected one of"),
+    ({"options": {"order": "planner"}}, r"options\.order: expected one of"),
+    ({"budgets": [{"time": 1, "clock": "gpu"}]}, r"budgets\[0\]: Budget\.clock: expected"),
     ({"colour": 1}, r"campaign: unknown key\(s\) \['colour'\]"),
 ])
 def test_bad_campaigns_name_the_field(over, match):
@@ -245,6 +258,20 @@ def test_report_tables_ratios_and_figures(tmp_path):
     assert main(["bench", "report", db, "--out", str(tmp_path / "o2"), "--no-plots"]) == 0
     rows = (tmp_path / "o2" / "report.md").read_text().count("| di2d |")
     assert rows == 8 + 4 + 4                    # paper table, all planners, cost at times
+
+
+def test_report_names_the_cpu_clock(tmp_path):
+    from kinorrt.bench import report as rep
+    assert rep.time_label("clock=cpu,time=30") == "CPU time (s)"
+    assert rep.time_label("time=30") == "time (s)"
+    c = camp(planners=["kino", "kino-informed"], seeds=[0, 1],
+             budgets=[{"time": 2.0, "clock": "cpu"}])
+    db = str(tmp_path / "cpu.db")
+    run_campaign(c, run_fn=synthetic_run, db_path=db, progress=False)
+    table = rep.anytime_table(rep.group(rep.load(db)))
+    assert table[0].startswith("| problem | budget | planner |")
+    assert any("| di2d | clock=cpu,time=2 | Kino-RRT* converging (kino-informed) |" in ln
+               for ln in table)
 
 
 def test_quantiles_are_inf_safe():
