@@ -309,14 +309,22 @@ def emit_modal(model: LinearModel) -> Emitted:
     """All functions of a model whose A is not nilpotent."""
     md = _Modal(model)
     fns, degrees = {}, {}
-    params = walk.parameters(md.split, *(np.array(v, dtype=float).reshape(md.mdl.n, -1)
-                                         for v in (md.mdl.A, md.mdl.BRB, md.mdl.c)))
+    mats = [np.array(v, dtype=float).reshape(md.mdl.n, -1)
+            for v in (md.mdl.A, md.mdl.BRB, md.mdl.c)]
     searches = {}
     for kind, S in md.mdl.kinds():
         cfs = _kind_functions(kind, md, S)
         fns[f"{kind}_cost"] = cfs.full
         fns[f"{kind}_probe"] = cfs.value
-        searches[kind] = params
+        # the table probe's rows: all for the fixed final state, the sampled ones for PFF
+        # (none with a terminal penalty: its probe carries first-order data only)
+        if kind == "fixed":
+            rows = list(range(md.mdl.n))
+        elif S is None or not np.any(np.array(S)):
+            rows = list(md.mdl.perm[:md.mdl.n1])
+        else:
+            rows = None
+        searches[kind] = walk.parameters(md.split, *mats, kind, rows)
         degrees[kind] = 0
     fns["traj"] = _traj_function(md)
     if md.unstable:

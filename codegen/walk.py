@@ -113,11 +113,18 @@ CLAMP = 0.02             # secant anchors at least this fraction of the width in
 T_SEED = 1.0
 MAX_PROBES = 20_000
 STACK = 512
+FALSI_REACH = 12         # Illinois steps of a reach (the lower end, f > 0, is returned)
+REACH_TOL = 1e-2         # ... until the bracket is this narrow (relative)
+DEFER = 128              # cells deferred to the exact phase (more: searched at once)
 KMIN, NT = -40, 72       # growth table levels h = 2^(k + KMIN), k < NT
 H_DENSE_NORM = 512.0     # sampled growth up to H_DENSE = this / |A|_2
 SAMPLES_PER_UNIT = 16.0  # sampling step D = 1 / (this |A|_2)
 MARGIN = 1.0 + 1e-6
 POLISH = 4               # secant steps on J' from the best point at the end
+TAB_STEP = 0.5           # table probes: uniform step h = this / |A|_2
+TAB_RATIO = 1.25         # geometric part of the grid: ratio
+TAB_GEO = 36             # geometric points below t_u = h / (TAB_RATIO - 1)
+TAB_UNIFORM = 320        # uniform points above t_u
 
 
 def _jordan_size(A: np.ndarray) -> int:
@@ -176,17 +183,72 @@ def growth_table(A: np.ndarray, t_cap: float) -> list:
     return out
 
 
-def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray) -> dict:
+def time_grid(A: np.ndarray, t_cap: float) -> dict:
+    """The table's time grid (see the module docstring): J0 + 1 geometric points t0 r^j up to
+    t_u = TAB_RATIO_SPAN h, then NU uniform points of step h = TAB_STEP / |A|_2."""
+    na = max(float(np.linalg.norm(A, 2)), 1e-12)
+    h = TAB_STEP / na
+    t_u = h / (TAB_RATIO - 1.0)
+    t0 = t_u * TAB_RATIO ** (-TAB_GEO)
+    geo = [t_u * TAB_RATIO ** (j - TAB_GEO) for j in range(TAB_GEO)] + [t_u]
+    uni = [t_u + j * h for j in range(1, TAB_UNIFORM + 1)]
+    grid = [t for t in geo + uni if t < t_cap]
+    return {"t0": t0, "t_u": t_u, "h": h, "ratio": TAB_RATIO, "j0": TAB_GEO, "grid": grid}
+
+
+def probe_tables(split, kind: str, rows: list, grid: list) -> list:
+    """Per grid time, the model-only data of a table probe (see the module docstring), packed
+    [F_r (nr x n, row-major), g_r (nr), W_r (nr x nr, row-major)]: the rows r of e^{At} and of
+    the drift integral (all rows for the fixed final state, the sampled ones for PFF) and
+    W_r = (G_rr)^-1, from the modal blocks (`kinorrt.codegen.modal`, extended-precision tables)
+    inverted by the Jacobi-scaled Cholesky factor."""
+    import casadi as ca
+
+    from kinorrt.codegen import modal
+    tt = ca.MX.sym("t")
+    fn = ca.Function("walk_blocks", [tt],
+                     modal.blocks_mx(split, tt, modal.assemble_function(split))).map(len(grid))
+    Fx, _, Gx, gx = (np.asarray(v, dtype=float) for v in fn(ca.DM(grid).T))
+    n = split.n
+    rows = list(rows)
+    out = []
+    for j in range(len(grid)):
+        F = Fx[:, j * n:(j + 1) * n]
+        G = Gx[:, j * n:(j + 1) * n]
+        G = 0.5 * (G + G.T)
+        Gr = G[np.ix_(rows, rows)]
+        s = 1.0 / np.sqrt(np.diag(Gr))
+        L = np.linalg.cholesky(Gr * s[:, None] * s[None, :])
+        Li = sl.solve_triangular(L, np.eye(len(rows)), lower=True)
+        W = (Li.T @ Li) * s[:, None] * s[None, :]
+        W = 0.5 * (W + W.T)
+        out.append([float(v) for v in np.concatenate([F[rows, :].reshape(-1),
+                                                      gx[rows, j], W.reshape(-1)])])
+    return out
+
+
+def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str = "fixed",
+               rows=None) -> dict:
+    """The walk parameters of one kind; rows: the rows of the table probe (the sampled
+    components for PFF, all for the fixed final state; no table for a kind with a terminal
+    penalty, whose probe carries first-order data only)."""
     if split.nu > 0:
         return adaptive_parameters(split, A)
     t_cap = split.t_max * 0.999
-    return {"method": "certified", "n": int(A.shape[0]), "A": A.tolist(), "BRB": BRB.tolist(),
-            "c": [float(v) for v in np.asarray(c).reshape(-1)],
-            "brb_norm": float(np.linalg.norm(BRB, 2)) * MARGIN,
-            "ntab": growth_table(A, t_cap), "kmin": KMIN,
-            "eps_rel": EPS_REL, "width_rel": WIDTH_REL, "geo_floor": GEO_FLOOR,
-            "clamp": CLAMP, "t_seed": T_SEED, "max_probes": MAX_PROBES, "stack": STACK,
-            "t_cap": t_cap}
+    n = int(A.shape[0])
+    out = {"method": "certified", "n": n, "A": A.tolist(), "BRB": BRB.tolist(),
+           "c": [float(v) for v in np.asarray(c).reshape(-1)],
+           "brb_norm": float(np.linalg.norm(BRB, 2)) * MARGIN,
+           "ntab": growth_table(A, t_cap), "kmin": KMIN,
+           "eps_rel": EPS_REL, "width_rel": WIDTH_REL, "geo_floor": GEO_FLOOR,
+           "clamp": CLAMP, "t_seed": T_SEED, "max_probes": MAX_PROBES, "stack": STACK,
+           "defer": DEFER, "t_cap": t_cap}
+    if rows is not None:
+        tg = time_grid(A, t_cap)
+        tg["rows"] = [int(r) for r in rows]
+        tg["table"] = probe_tables(split, kind, rows, tg["grid"])
+        out["tab"] = tg
+    return out
 
 
 def _c_double(v: float) -> str:
@@ -208,6 +270,91 @@ def _c_matvec(name: str, M, vec: str, out: str, n: int, transpose: bool = False)
     return "\n".join(lines)
 
 
+def _table_c(k: str, p: dict, n: int) -> str:
+    """C of the table probe ``kr_<k>_tprobe`` and the grid lookup ``kr_<k>_snap`` (a snap that
+    never finds a grid point when the kind has no table)."""
+    tab = p.get("tab")
+    if tab is None:
+        return f"""static const casadi_real kr_{k}_tg[1] = {{0}};
+static int kr_{k}_snap(casadi_real lo, casadi_real hi, casadi_real b) {{ return -1; }}
+static void kr_{k}_tprobe(kr_{k}_state* s, int j, casadi_real* J, casadi_real* g,
+                          casadi_real* p0, casadi_real* p1, casadi_real* gam) {{}}
+"""
+    nr, ng = len(tab["rows"]), len(tab["grid"])
+    width = nr * n + nr + nr * nr
+    grid = ", ".join(_c_double(t) for t in tab["grid"])
+    data = ",\n".join(", ".join(_c_double(v) for v in row) for row in tab["table"])
+    BRB = p["BRB"]
+    return f"""static const casadi_real kr_{k}_tg[{ng}] = {{{grid}}};
+/* per grid time: F_r ({nr} x {n}), g_r ({nr}), W_r ({nr} x {nr}), row-major */
+static const casadi_real kr_{k}_tab[{ng * width}] = {{
+{data}}};
+
+/* the grid point nearest b (clamped to the grid) strictly inside (lo, hi), or -1 */
+static int kr_{k}_snap(casadi_real lo, casadi_real hi, casadi_real b) {{
+  casadi_real u; int j;
+  if (b > kr_{k}_tg[{ng - 1}]) b = kr_{k}_tg[{ng - 1}];
+  if (!(b >= kr_{k}_tg[0])) b = kr_{k}_tg[0];
+  if (b <= {_c_double(tab["t_u"])}) u = log(b / {_c_double(tab["t0"])}) / log({_c_double(tab["ratio"])});
+  else u = {tab["j0"]} + (b - {_c_double(tab["t_u"])}) / {_c_double(tab["h"])};
+  j = (int)floor(u + 0.5);
+  if (j < 0) j = 0;
+  if (j > {ng - 1}) j = {ng - 1};
+  if (kr_{k}_tg[j] <= lo) ++j; else if (kr_{k}_tg[j] >= hi) --j;
+  if (j < 0 || j > {ng - 1} || !(lo < kr_{k}_tg[j] && kr_{k}_tg[j] < hi)) return -1;
+  return j;
+}}
+
+/* the probe at grid time j from the table (see the module docstring) */
+static void kr_{k}_tprobe(kr_{k}_state* s, int j, casadi_real* J, casadi_real* g,
+                          casadi_real* p0, casadi_real* p1, casadi_real* gam) {{
+  const casadi_real* F = kr_{k}_tab + j * {width};
+  const casadi_real* gg = F + {nr * n};
+  const casadi_real* W = gg + {nr};
+  const casadi_real *x0 = s->x0, *xt = s->xt, *v0 = s->v0;
+  casadi_real a[{nr}], kk[{nr}], w1[{nr}], e[{nr}], Bp[{n}], q[{n}], acc, Jv, gv, gm;
+  int i, l;
+  for (i = 0; i < {nr}; ++i) {{
+    acc = xt[i] - gg[i];
+    for (l = 0; l < {n}; ++l) acc -= F[i * {n} + l] * x0[l];
+    a[i] = acc;
+  }}
+  Jv = 0;
+  for (i = 0; i < {nr}; ++i) {{
+    acc = 0;
+    for (l = 0; l < {nr}; ++l) acc += W[i * {nr} + l] * a[l];
+    kk[i] = acc; Jv += a[i] * acc;
+  }}
+  for (l = 0; l < {n}; ++l) {{
+    acc = 0;
+    for (i = 0; i < {nr}; ++i) acc += F[i * {n} + l] * kk[i];
+    p0[l] = acc;
+  }}
+{_c_matvec("BRB", BRB, "p0", "Bp", n)}
+  gv = 1.0;
+  for (l = 0; l < {n}; ++l) {{ gv -= p0[l] * (2.0 * v0[l] + Bp[l]); q[l] = v0[l] + Bp[l]; }}
+  for (i = 0; i < {nr}; ++i) {{
+    acc = 0;
+    for (l = 0; l < {n}; ++l) acc -= F[i * {n} + l] * q[l];
+    w1[i] = acc;
+  }}
+  gm = 0;
+  for (i = 0; i < {nr}; ++i) {{
+    acc = 0;
+    for (l = 0; l < {nr}; ++l) acc += W[i * {nr} + l] * w1[l];
+    e[i] = acc; gm += w1[i] * acc;
+  }}
+  for (l = 0; l < {n}; ++l) {{
+    acc = 0;
+    for (i = 0; i < {nr}; ++i) acc += F[i * {n} + l] * e[i];
+    p1[l] = acc;
+  }}
+  Jv += kr_{k}_tg[j];
+  *J = Jv == Jv ? Jv : HUGE_VAL; *g = gv; *gam = gm;
+}}
+"""
+
+
 def _batch_c(k: str, cs: list, n: int, n_target: int, widths: list) -> str:
     """C of ``kr_batch_<k>_opt``: for each of K candidates the search ``kr_<k>_walk`` (either
     method), then ``<k>_cost`` at the time it found."""
@@ -226,6 +373,7 @@ def _batch_c(k: str, cs: list, n: int, n_target: int, widths: list) -> str:
     *res[0] = t;
     arg[2] = &t;
     if ({k}_cost(arg, res + 1, kr_{k}_iw, kr_{k}_w, 0)) return 1;
+    if (kr_{k}_uncertified) {{ *res[1] = NAN; *res[2] = NAN; }}
   }}
   return 0;
 }}
@@ -255,7 +403,6 @@ static casadi_real kr_{k}_w[{max(ps[3], cs[3]) + 1}];
 static const casadi_real kr_{k}_ntab[{len(p["ntab"])}] = {{{ntab}}};
 
 typedef struct {{ casadi_real b, J, g, r1, n0, n1, n2, gam, m0, m1; }} kr_{k}_anchor;
-typedef struct {{ casadi_real lo, hi, tl, gl, tr, gr; }} kr_{k}_cell;
 
 static void kr_{k}_probe(const casadi_real* x0, const casadi_real* xt, casadi_real t,
                          casadi_real* J, casadi_real* g, casadi_real* p0, casadi_real* p1,
@@ -293,7 +440,7 @@ static casadi_real kr_{k}_cubic(casadi_real a0, casadi_real a1, casadi_real a2, 
 /* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
 static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
                                       casadi_real a3, casadi_real h) {{
-  casadi_real ends[3], lo = 0, hi, mid, x, disc, r; int ne = 0, i, j;
+  casadi_real ends[3], lo = 0, hi, mid, x, disc, r, fl, fh, fm; int ne = 0, i, j, side = 0;
   if (a3 > 0) {{
     disc = a2 * a2 + 3.0 * a3 * a1;
     if (disc > 0) {{
@@ -306,11 +453,19 @@ static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_rea
   }}
   ends[ne++] = h;
   for (i = 0; i < ne; ++i) {{
-    if (!(kr_{k}_cubic(a0, a1, a2, a3, ends[i]) > 0)) {{
+    fh = kr_{k}_cubic(a0, a1, a2, a3, ends[i]);
+    if (!(fh > 0)) {{
+      /* Illinois false position on the monotone piece [lo, hi]: lo keeps f > 0 */
       hi = ends[i];
-      for (j = 0; j < 16; ++j) {{
-        mid = 0.5 * (lo + hi);
-        if (kr_{k}_cubic(a0, a1, a2, a3, mid) > 0) lo = mid; else hi = mid;
+      fl = kr_{k}_cubic(a0, a1, a2, a3, lo);
+      if (!(fh == fh)) fh = -1.0;
+      for (j = 0; j < {FALSI_REACH}; ++j) {{
+        if (hi - lo <= {_c_double(REACH_TOL)} * hi) break;
+        mid = (lo * fh - hi * fl) / (fh - fl);
+        if (!(mid > lo && mid < hi)) mid = 0.5 * (lo + hi);
+        fm = kr_{k}_cubic(a0, a1, a2, a3, mid);
+        if (fm > 0) {{ lo = mid; fl = fm; if (side == 1) fh *= 0.5; side = 1; }}
+        else {{ hi = mid; fh = fm == fm ? fm : -1.0; if (side == -1) fl *= 0.5; side = -1; }}
       }}
       return lo;
     }}
@@ -322,7 +477,7 @@ static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_rea
 static casadi_real kr_{k}_reach(const kr_{k}_anchor* a, int side, casadi_real need,
                                 casadi_real thr, casadi_real nv0) {{
   const casadi_real brb = {_c_double(p["brb_norm"])};
-  casadi_real a0, best = 0, h, N, M, r, slope, rl, Mz, a3, r2;
+  casadi_real a0, best = 0, h, N, M, r, slope, Mz, a3, r2;
   int k, first = 1;
   if (!(need > 0)) return 0;
   a0 = a->J - thr;
@@ -335,16 +490,23 @@ static casadi_real kr_{k}_reach(const kr_{k}_anchor* a, int side, casadi_real ne
     first = 0;
     N = kr_{k}_ntab[k];
     if (isfinite(N)) {{
-      M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
-      r = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
-      Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
-      a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
-      r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
-      if (r2 > r) r = r2;
+      /* the largest of the three reaches: the linear one, the second-order cubic, the
+         first-order cubic (skipped when its cubic is already non-positive at the reach
+         found: its first root is then below it) */
       if (side < 0) slope = 1.0 + 2.0 * N * a->n0 * nv0;
       else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
-      rl = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
-      if (rl > r) r = rl;
+      r = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
+      M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
+      if (r < h) {{
+        Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
+        a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
+        r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
+        if (r2 > r) r = r2;
+      }}
+      if (r < h && kr_{k}_cubic(a0, side * a->g, 0.5 * a->r1, M / 6.0, r) > 0) {{
+        r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
+        if (r2 > r) r = r2;
+      }}
       if (r > best) best = r;
       if (r >= need) return need;
     }}
@@ -352,16 +514,18 @@ static casadi_real kr_{k}_reach(const kr_{k}_anchor* a, int side, casadi_real ne
   return best;
 }}
 
-typedef struct {{
-  const casadi_real *x0, *xt; casadi_real v0[{n}], nv0, best, bt, bg; long long probes;
-  kr_{k}_cell stack[{int(p["stack"])}]; int top;
-}} kr_{k}_state;
+typedef struct {{ casadi_real lo, hi; kr_{k}_anchor L, R; }} kr_{k}_cell;
 
-static void kr_{k}_anchor_at(kr_{k}_state* s, casadi_real t, kr_{k}_anchor* a) {{
-  casadi_real p0[{n}], p1[{n}], Ap[{n}], A2p[{n}], Bp[{n}], Ap1[{n}], dot = 0; int i;
-  kr_{k}_probe(s->x0, s->xt, t, &a->J, &a->g, p0, p1, &a->gam);
+typedef struct {{
+  const casadi_real *x0, *xt; casadi_real v0[{n}], nv0, best, bt, bg, bc; long long probes;
+  kr_{k}_cell stack[{int(p["stack"])}], def[{int(p['defer'])}]; int top, dropped, ndef;
+}} kr_{k}_state;
+{_table_c(k, p, n)}
+static void kr_{k}_anchor_from(kr_{k}_state* s, casadi_real t, const casadi_real* p0,
+                               const casadi_real* p1, kr_{k}_anchor* a) {{
+  casadi_real Ap[{n}], A2p[{n}], Bp[{n}], Ap1[{n}], dot = 0; int i, nb = a->J < s->best;
   ++s->probes;
-  if (a->J < s->best) {{ s->best = a->J; s->bt = t; s->bg = a->g; }}
+  if (nb) {{ s->best = a->J; s->bt = t; s->bg = a->g; }}
 {_c_matvec("A", A, "p0", "Ap", n, transpose=True)}
 {_c_matvec("A", A, "Ap", "A2p", n, transpose=True)}
 {_c_matvec("BRB", BRB, "p0", "Bp", n)}
@@ -370,77 +534,177 @@ static void kr_{k}_anchor_at(kr_{k}_state* s, casadi_real t, kr_{k}_anchor* a) {
   a->b = t; a->r1 = -2.0 * dot;
   a->n0 = kr_{k}_norm(p0); a->n1 = kr_{k}_norm(Ap); a->n2 = kr_{k}_norm(A2p);
   a->m0 = kr_{k}_norm(p1); a->m1 = kr_{k}_norm(Ap1);
+  if (nb) s->bc = a->r1 + 2.0 * a->gam;
+}}
+
+static void kr_{k}_anchor_at(kr_{k}_state* s, casadi_real t, kr_{k}_anchor* a) {{
+  casadi_real p0[{n}], p1[{n}];
+  kr_{k}_probe(s->x0, s->xt, t, &a->J, &a->g, p0, p1, &a->gam);
+  kr_{k}_anchor_from(s, t, p0, p1, a);
+}}
+
+/* an anchor at b: at the nearest table time inside (lo, hi) when there is one (a table
+   probe), else the exact probe at b */
+static void kr_{k}_anchor_near(kr_{k}_state* s, casadi_real lo, casadi_real hi, casadi_real b,
+                               kr_{k}_anchor* a) {{
+  casadi_real p0[{n}], p1[{n}];
+  int j = kr_{k}_snap(lo, hi, b);
+  if (j < 0) {{ kr_{k}_anchor_at(s, b, a); return; }}
+  kr_{k}_tprobe(s, j, &a->J, &a->g, p0, p1, &a->gam);
+  kr_{k}_anchor_from(s, kr_{k}_tg[j], p0, p1, a);
+}}
+
+static int kr_{k}_ok(const kr_{k}_anchor* a) {{
+  return isfinite(a->J) && isfinite(a->g) && isfinite(a->r1) && isfinite(a->n0)
+    && isfinite(a->n1) && isfinite(a->n2) && isfinite(a->gam) && isfinite(a->m0)
+    && isfinite(a->m1);
+}}
+
+static void kr_{k}_push(kr_{k}_state* s, casadi_real lo, casadi_real hi,
+                        const kr_{k}_anchor* L, const kr_{k}_anchor* R) {{
+  kr_{k}_cell* c;
+  if (s->top >= {int(p["stack"])}) {{ s->dropped = 1; return; }}
+  c = &s->stack[s->top++];
+  c->lo = lo; c->hi = hi; c->L = *L; c->R = *R;
 }}
 
 static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo,
-                         casadi_real hi, casadi_real tl, casadi_real gl, casadi_real tr,
-                         casadi_real gr) {{
+                         casadi_real hi, const kr_{k}_anchor* L, const kr_{k}_anchor* R) {{
   casadi_real thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
   casadi_real rl, rr;
-  kr_{k}_cell L, R;
-  int hasl, hasr;
-  if (isfinite(a->J) && isfinite(a->g) && isfinite(a->r1) && isfinite(a->n0) && isfinite(a->n1)
-      && isfinite(a->n2) && isfinite(a->gam) && isfinite(a->m0) && isfinite(a->m1)) {{
+  if (kr_{k}_ok(a)) {{
     rl = kr_{k}_reach(a, -1, a->b - lo, thr, s->nv0);
     rr = kr_{k}_reach(a, 1, hi - a->b, thr, s->nv0);
   }} else {{                 /* not evaluable here: nor below (see the module docstring) */
     rl = a->b - lo; rr = 0;
   }}
-  L.lo = lo; L.hi = a->b - rl; L.tl = tl; L.gl = gl; L.tr = a->b; L.gr = a->g;
-  R.lo = a->b + rr; R.hi = hi; R.tl = a->b; R.gl = a->g; R.tr = tr; R.gr = gr;
-  hasl = a->b - rl > lo; hasr = a->b + rr < hi;
   /* the left part is searched first (pushed last): J(t) >= t favours early minima */
-  if (hasr && s->top < {int(p["stack"])}) s->stack[s->top++] = R;
-  if (hasl && s->top < {int(p["stack"])}) s->stack[s->top++] = L;
+  if (a->b + rr < hi) kr_{k}_push(s, a->b + rr, hi, a, R);
+  if (a->b - rl > lo) kr_{k}_push(s, lo, a->b - rl, L, a);
 }}
 
-static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
-  static kr_{k}_state st;
-  kr_{k}_state* s = &st;
+static int kr_{k}_uncertified;
+
+/* the order of the deferred cells: the parabola's minimum from the anchors' J and J' when
+   J' changes sign (a minimum inside), else the smaller J (only an order: no bound) */
+static casadi_real kr_{k}_key(const kr_{k}_cell* c) {{
+  casadi_real cv, k1, k2;
+  if (c->L.g < 0 && 0 < c->R.g && isfinite(c->L.J) && isfinite(c->R.J)) {{
+    cv = (c->R.g - c->L.g) / (c->R.b - c->L.b);
+    k1 = c->L.J - c->L.g * c->L.g / (2.0 * cv);
+    k2 = c->R.J - c->R.g * c->R.g / (2.0 * cv);
+    return k1 < k2 ? k1 : k2;
+  }}
+  return fmin(c->L.J, c->R.J);
+}}
+
+/* the branch and bound over the stack; phase 1 defers the cells without a table time
+   inside (see the module docstring) */
+static void kr_{k}_run(kr_{k}_state* s, int phase) {{
   const casadi_real cap = {_c_double(p["t_cap"])};
   kr_{k}_anchor a; kr_{k}_cell c;
-  casadi_real b, w, t0 = {_c_double(p["t_seed"])};
-  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->bg = 0; s->probes = 0;
-  s->top = 0;
-  {{
-    casadi_real* v0 = s->v0;
-{v0}
-  }}
-  s->nv0 = kr_{k}_norm(s->v0);
-  kr_{k}_anchor_at(s, t0 < cap ? t0 : cap, &a);
-  kr_{k}_split(s, &a, 0.0, s->best < cap ? s->best : cap, 0.0, NAN, HUGE_VAL, NAN);
-  while (s->top > 0 && s->probes < {int(p["max_probes"])}LL && s->top < {int(p["stack"])}) {{
+  casadi_real b, w, tl, gl, tr, gr;
+  int j;
+  while (s->top > 0 && s->probes < {int(p["max_probes"])}LL) {{
     c = s->stack[--s->top];
     if (c.hi > s->best) c.hi = s->best;
     if (c.hi > cap) c.hi = cap;
     if (!(c.hi - c.lo > {_c_double(p["width_rel"])} * c.hi)) continue;
+    tl = c.L.b; gl = c.L.g; tr = c.R.b; gr = c.R.g;
     if (c.lo <= 0 || c.hi > 4.0 * c.lo) {{
       b = c.lo > c.hi * {_c_double(p["geo_floor"])} ? c.lo : c.hi * {_c_double(p["geo_floor"])};
       b = sqrt(b * c.hi);
-    }} else if (c.gl < 0 && 0 < c.gr) {{
-      b = c.tl - c.gl * (c.tr - c.tl) / (c.gr - c.gl);
+    }} else if (gl < 0 && 0 < gr) {{
+      /* a minimum inside: Newton from the anchor of smaller |J'| (curvature J'' = r1 +
+         2 gamma, the fixed final state's), else the secant */
+      const kr_{k}_anchor* an = -gl < gr ? &c.L : &c.R;
+      casadi_real cv = an->r1 + 2.0 * an->gam;
+      if (cv > 0 && isfinite(cv)) b = an->b - an->g / cv;
+      else b = tl - gl * (tr - tl) / (gr - gl);
       w = c.hi - c.lo;
       if (b < c.lo + {_c_double(p["clamp"])} * w) b = c.lo + {_c_double(p["clamp"])} * w;
       if (b > c.hi - {_c_double(p["clamp"])} * w) b = c.hi - {_c_double(p["clamp"])} * w;
     }} else {{
       b = 0.5 * (c.lo + c.hi);
     }}
-    kr_{k}_anchor_at(s, b, &a);
-    kr_{k}_split(s, &a, c.lo, c.hi, c.tl, c.gl, c.tr, c.gr);
+    j = kr_{k}_snap(c.lo, c.hi, b);
+    if (j >= 0) {{
+      casadi_real p0[{n}], p1[{n}];
+      kr_{k}_tprobe(s, j, &a.J, &a.g, p0, p1, &a.gam);
+      kr_{k}_anchor_from(s, kr_{k}_tg[j], p0, p1, &a);
+    }} else if (phase == 1 && s->ndef < {int(p['defer'])}) {{
+      s->def[s->ndef++] = c;
+      continue;
+    }} else {{
+      kr_{k}_anchor_at(s, b, &a);
+    }}
+    kr_{k}_split(s, &a, c.lo, c.hi, &c.L, &c.R);
   }}
-  /* polish: secant steps on J' from the best point (each probe is a candidate) */
+}}
+
+static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
+  static kr_{k}_state st;
+  kr_{k}_state* s = &st;
+  const casadi_real cap = {_c_double(p["t_cap"])};
+  kr_{k}_anchor a, none, noner;
+  kr_{k}_cell c;
+  casadi_real t0 = {_c_double(p["t_seed"])}, thr, lo, hi, r, key, kbest;
+  int i, ib;
+  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->bg = 0; s->bc = NAN;
+  s->probes = 0; s->top = 0; s->dropped = 0; s->ndef = 0;
   {{
-    casadi_real t = s->bt, g = s->bg, t2, g2, tn; int i;
-    if (isfinite(s->best) && isfinite(g) && g != 0) {{
-      t2 = t * (1.0 + 1e-7);
-      kr_{k}_anchor_at(s, t2, &a); g2 = a.g;
+    casadi_real* v0 = s->v0;
+{v0}
+  }}
+  s->nv0 = kr_{k}_norm(s->v0);
+  /* no neighbour: at 0 on the left, at infinity on the right */
+  none.b = 0; none.J = NAN; none.g = NAN; none.r1 = NAN; none.n0 = NAN; none.n1 = NAN;
+  none.n2 = NAN; none.gam = NAN; none.m0 = NAN; none.m1 = NAN;
+  noner = none; noner.b = HUGE_VAL;
+  kr_{k}_anchor_near(s, 0.0, cap, t0 < cap ? t0 : cap, &a);
+  kr_{k}_split(s, &a, 0.0, s->best < cap ? s->best : cap, &none, &noner);
+  kr_{k}_run(s, 1);
+  /* phase 2: the deferred cells, the most promising first, each narrowed by its two anchors
+     at the current best, then searched with exact probes */
+  while (s->ndef > 0 && s->top == 0 && s->probes < {int(p["max_probes"])}LL) {{
+    ib = 0; kbest = HUGE_VAL;
+    for (i = 0; i < s->ndef; ++i) {{
+      key = kr_{k}_key(&s->def[i]);
+      if (key < kbest) {{ kbest = key; ib = i; }}
+    }}
+    c = s->def[ib]; s->def[ib] = s->def[--s->ndef];
+    thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
+    lo = c.lo; hi = c.hi;
+    if (hi > s->best) hi = s->best;
+    if (kr_{k}_ok(&c.L)) {{
+      r = kr_{k}_reach(&c.L, 1, hi - c.L.b, thr, s->nv0);
+      if (c.L.b + r > lo) lo = c.L.b + r;
+    }}
+    if (kr_{k}_ok(&c.R)) {{
+      r = kr_{k}_reach(&c.R, -1, c.R.b - lo, thr, s->nv0);
+      if (c.R.b - r < hi) hi = c.R.b - r;
+    }}
+    if (hi > lo) {{
+      kr_{k}_push(s, lo, hi, &c.L, &c.R);
+      kr_{k}_run(s, 2);
+    }}
+  }}
+  /* not certified: an interval left unsearched (the probe limit) or dropped (the stack) */
+  kr_{k}_uncertified = s->top > 0 || s->ndef > 0 || s->dropped;
+  /* polish: Newton (the best anchor's curvature), then secant steps on J' from the best
+     point (each probe is a candidate, so the cost only decreases), until the step is below
+     1e-12 t: tf is the stationary point, not only within EPS_REL in cost */
+  {{
+    casadi_real t = s->bt, g = s->bg, t2, g2, tn, cv = s->bc; int i;
+    if (isfinite(s->best) && isfinite(g) && g != 0 && cv > 0 && isfinite(cv)) {{
+      t2 = t - g / cv;
       for (i = 0; i < {POLISH}; ++i) {{
+        if (!(0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t)) break;
+        if (fabs(t2 - t) <= 1e-12 * t) break;
+        kr_{k}_anchor_at(s, t2, &a); g2 = a.g;
         if (!(isfinite(g2) && g2 != g)) break;
         tn = t2 - g2 * (t2 - t) / (g2 - g);
-        if (!(0 < tn && tn < cap && fabs(tn - t2) <= 1e-3 * t2)) break;
         t = t2; g = g2; t2 = tn;
-        kr_{k}_anchor_at(s, t2, &a); g2 = a.g;
-        if (fabs(t2 - t) <= 1e-13 * t2) break;
       }}
     }}
   }}
@@ -500,6 +764,8 @@ static casadi_real kr_{k}_cost_at(const casadi_real* x0, const casadi_real* xt, 
   kr_{k}_probe(x0, xt, t, &c, &g, &K);
   return c;
 }}
+
+static const int kr_{k}_uncertified = 0;   /* (the adaptive walk never knows: see walk.py) */
 
 static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
   static const casadi_real grid[] = {{{grid}}};

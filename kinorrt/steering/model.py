@@ -108,13 +108,18 @@ class _Serialized:
         probe, params = self.fns[f"{kind}_probe"], self.walks[kind]
         x0, xt = inputs
         tf = np.empty((K, 1))
+        certified = np.ones(K, bool)
         for k in range(K):
             def f(t, k=k):
                 J, g, *rest = probe(x0[k], xt[k], t)
                 return (float(J), float(g), *(np.asarray(v, dtype=float).reshape(-1)
                                               for v in rest))
-            tf[k, 0] = walk.walk(f, x0[k], params)
-        return [tf[:, 0]] + self(f"{kind}_cost", K, [x0, xt, tf])
+            tf[k, 0], certified[k] = walk.walk(f, x0[k], params, xt[k])
+        outs = self(f"{kind}_cost", K, [x0, xt, tf])
+        # not certified (a search limit reached): NaN cost, never accepted (as in C)
+        outs[0] = np.where(certified, outs[0], np.nan)
+        outs[1] = np.where(certified, outs[1], np.nan)
+        return [tf[:, 0]] + outs
 
     def __call__(self, name, K, inputs):
         if name not in self.fns and name.endswith("_opt") and name[:-4] in self.walks:

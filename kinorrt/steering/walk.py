@@ -3,15 +3,18 @@ fallback.
 
 The same algorithm, step for step, as the generated C ``kr_batch_<kind>_opt`` (see
 codegen/walk.py for the method and what it proves), over the serialized ``<kind>_probe``
-function (cost, dcost, p0); the parameters come from the artifact's manifest. Slow (one
-CasADi call per probe): the compiled route is the one to use."""
+function (cost, dcost, p0, p1, gamma) and the table probes; the parameters and tables come
+from the artifact's manifest. A candidate whose search is not certified (a limit reached)
+gets a NaN cost, as in C. Slow (one CasADi call per exact probe): the compiled route is the
+one to use."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-BISECT = 16     # bisection steps of a reach (codegen/walk.py emits the same count)
+FALSI_REACH = 12   # Illinois steps of a reach (codegen/walk.py emits the same count)
+REACH_TOL = 1e-2   # ... until the bracket is this narrow (relative; the same in C)
 POLISH = 4      # secant steps of the final polish (the same in codegen/walk.py)
 
 
@@ -30,8 +33,8 @@ def _level(h: float, kmin: int, nt: int) -> int:
 
 def _cubic_reach(a0, a1, a2, a3, h):
     """Largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0);
-    monotone pieces between the critical points, bisection inside the first that ends
-    non-positive."""
+    monotone pieces between the critical points, Illinois false position inside the first
+    that ends non-positive (its lower end keeps f > 0: f is monotone on the piece)."""
     f = lambda x: a0 + x * (a1 + x * (a2 - x * a3))
     ends = []
     if a3 > 0:
@@ -48,14 +51,29 @@ def _cubic_reach(a0, a1, a2, a3, h):
     ends.append(h)
     lo = 0.0
     for e in ends:
-        if not f(e) > 0:
-            hi = e
-            for _ in range(BISECT):
-                mid = 0.5 * (lo + hi)
-                if f(mid) > 0:
-                    lo = mid
+        fh = f(e)
+        if not fh > 0:
+            # Illinois false position on the monotone piece [lo, hi]: lo keeps f > 0
+            hi, fl, side = e, f(lo), 0
+            if not fh == fh:
+                fh = -1.0
+            for _ in range(FALSI_REACH):
+                if hi - lo <= REACH_TOL * hi:
+                    break
+                mid = (lo * fh - hi * fl) / (fh - fl)
+                if not lo < mid < hi:
+                    mid = 0.5 * (lo + hi)
+                fm = f(mid)
+                if fm > 0:
+                    lo, fl = mid, fm
+                    if side == 1:
+                        fh *= 0.5
+                    side = 1
                 else:
-                    hi = mid
+                    hi, fh = mid, (fm if fm == fm else -1.0)
+                    if side == -1:
+                        fl *= 0.5
+                    side = -1
             return lo
         lo = e
     return h
@@ -81,17 +99,22 @@ def _reach(anc, side, need, thr, p, nv0):
         first = False
         N = ntab[k]
         if math.isfinite(N):
-            M = 2.0 * N * (n2 * nv0 + N * brb * (n2 * n0 + n1 * n1))
-            r = _cubic_reach(a0, side * g, 0.5 * r1, M / 6.0, h)
-            Mz = N * m1 * (nv0 + brb * N * n0) + N * N * brb * m0 * n1
-            a3 = M / 6.0 + Mz + (brb * N * N * m0 * m0 if side > 0 else 0.0)
-            r = max(r, _cubic_reach(a0, side * g, 0.5 * r1 + gam, a3, h))
+            # the largest of the three reaches: the linear one, the second-order cubic, the
+            # first-order cubic (skipped when its cubic is already non-positive at the
+            # reach found: its first root is then below it)
             if side < 0:
                 slope = 1.0 + 2.0 * N * n0 * nv0
             else:
                 slope = -(1.0 - 2.0 * N * n0 * nv0 - N * N * brb * n0 * n0)
-            rl = h if slope <= 0 else min(h, a0 / slope)
-            r = max(r, rl)
+            r = h if slope <= 0 else min(h, a0 / slope)
+            M = 2.0 * N * (n2 * nv0 + N * brb * (n2 * n0 + n1 * n1))
+            if r < h:
+                Mz = N * m1 * (nv0 + brb * N * n0) + N * N * brb * m0 * n1
+                a3 = M / 6.0 + Mz + (brb * N * N * m0 * m0 if side > 0 else 0.0)
+                r = max(r, _cubic_reach(a0, side * g, 0.5 * r1 + gam, a3, h))
+            a1, a2, a3 = side * g, 0.5 * r1, M / 6.0
+            if r < h and a0 + r * (a1 + r * (a2 - r * a3)) > 0:
+                r = max(r, _cubic_reach(a0, a1, a2, a3, h))
             if r > best:
                 best = r
             if r >= need:
@@ -101,84 +124,211 @@ def _reach(anc, side, need, thr, p, nv0):
     return best
 
 
-def walk(probe, x0, p: dict) -> float:
-    """Best arrival time for one pair; probe(t) -> (cost, dcost, p0, p1, gamma) (the certified
-    search)
-    or (cost, dcost, curv) (the adaptive walk of models with unstable modes)."""
+class _Table:
+    """The table probe and the grid lookup of the generated C (``kr_<kind>_tprobe``,
+    ``kr_<kind>_snap``; codegen/walk.py)."""
+
+    def __init__(self, tab: dict, n: int):
+        self.grid = tab["grid"]
+        self.ng = len(self.grid)
+        nr = len(tab["rows"])
+        T = np.asarray(tab["table"], dtype=float)
+        self.F = T[:, :nr * n].reshape(self.ng, nr, n)
+        self.g = T[:, nr * n:nr * n + nr]
+        self.W = T[:, nr * n + nr:].reshape(self.ng, nr, nr)
+        self.t0, self.t_u, self.h = tab["t0"], tab["t_u"], tab["h"]
+        self.ratio, self.j0 = tab["ratio"], tab["j0"]
+
+    def snap(self, lo: float, hi: float, b: float) -> int:
+        """The grid point nearest b (clamped to the grid) strictly inside (lo, hi), or -1."""
+        grid, ng = self.grid, self.ng
+        if b > grid[-1]:
+            b = grid[-1]
+        if not b >= grid[0]:
+            b = grid[0]
+        if b <= self.t_u:
+            u = math.log(b / self.t0) / math.log(self.ratio)
+        else:
+            u = self.j0 + (b - self.t_u) / self.h
+        j = min(max(int(math.floor(u + 0.5)), 0), ng - 1)
+        if grid[j] <= lo:
+            j += 1
+        elif grid[j] >= hi:
+            j -= 1
+        if j < 0 or j > ng - 1 or not (lo < grid[j] < hi):
+            return -1
+        return j
+
+    def probe(self, j: int, x0, xt, v0, BRB):
+        """(cost, dcost, p0, p1, gamma) at grid time j (the same data as the exact probe)."""
+        F, W = self.F[j], self.W[j]
+        a = xt - self.g[j] - F @ x0
+        k = W @ a
+        J = float(self.grid[j] + a @ k)
+        p0 = F.T @ k
+        Bp = BRB @ p0
+        g = 1.0 - float(p0 @ (2.0 * v0 + Bp))
+        w1 = -(F @ (v0 + Bp))
+        e = W @ w1
+        return (J if J == J else math.inf), g, p0, F.T @ e, float(w1 @ e)
+
+
+def _key(cell) -> float:
+    """The order of the deferred cells (as kr_<kind>_key in C): the parabola's minimum from
+    the anchors' J and J' when J' changes sign, else the smaller J (only an order)."""
+    _, _, L, R = cell
+    if L[2] < 0 < R[2] and math.isfinite(L[1]) and math.isfinite(R[1]):
+        cv = (R[2] - L[2]) / (R[0] - L[0])
+        return min(L[1] - L[2] * L[2] / (2.0 * cv), R[1] - R[2] * R[2] / (2.0 * cv))
+    vals = [v for v in (L[1], R[1]) if v == v]
+    return min(vals) if vals else math.nan
+
+
+def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
+    """(best arrival time, certified) for one pair; probe(t) -> (cost, dcost, p0, p1, gamma)
+    (the certified search) or (cost, dcost, curv) (the adaptive walk of models with unstable
+    modes, never certified: it returns True, see codegen/walk.py). xt: the target, for the
+    table probes."""
     if p.get("method") == "adaptive":
-        return _adaptive(probe, p)
+        return _adaptive(probe, p), True
     n = p["n"]
     A, BRB, c = np.asarray(p["A"]), np.asarray(p["BRB"]), np.asarray(p["c"])
-    v0 = A @ np.asarray(x0, float) + c
+    x0 = np.asarray(x0, float).reshape(n)
+    v0 = A @ x0 + c
     nv0 = _norm(v0)
     eps, cap = p["eps_rel"], p["t_cap"]
-    state = {"best": math.inf, "bt": p["t_seed"], "bg": 0.0, "probes": 0}
+    state = {"best": math.inf, "bt": p["t_seed"], "bg": 0.0, "bc": math.nan, "probes": 0,
+             "dropped": False}
+    tab = _Table(p["tab"], n) if p.get("tab") is not None and xt is not None else None
+    if tab is not None:
+        xt = np.asarray(xt, float).reshape(-1)
 
-    def anchor(t):
-        J, g, p0, p1, gam = probe(t)
+    def from_data(t, J, g, p0, p1, gam):
         state["probes"] += 1
         if not J == J:
             J = math.inf
-        if J < state["best"]:
-            state["best"], state["bt"], state["bg"] = J, t, g
         p0 = np.asarray(p0, float).reshape(n)
         p1 = np.asarray(p1, float).reshape(n)
         Ap = A.T @ p0
         A2p = A.T @ Ap
         r1 = -2.0 * float(Ap @ (v0 + BRB @ p0))
-        return (t, J, g, r1, _norm(p0), _norm(Ap), _norm(A2p), float(np.asarray(gam).flat[0]),
-                _norm(p1), _norm(A.T @ p1))
+        gam = float(np.asarray(gam).flat[0])
+        if J < state["best"]:
+            state["best"], state["bt"], state["bg"] = J, t, g
+            state["bc"] = r1 + 2.0 * gam
+        return (t, J, g, r1, _norm(p0), _norm(Ap), _norm(A2p), gam, _norm(p1), _norm(A.T @ p1))
 
-    a = anchor(min(p["t_seed"], cap))
-    stack = []
+    def anchor(t):
+        return from_data(t, *probe(t))
 
-    def split(anc, lo, hi, tl, gl, tr, gr):
-        b, g = anc[0], anc[2]
+    def anchor_near(lo, hi, b):
+        j = tab.snap(lo, hi, b) if tab is not None else -1
+        if j < 0:
+            return anchor(b)
+        return from_data(tab.grid[j], *tab.probe(j, x0, xt, v0, BRB))
+
+    a = anchor_near(0.0, cap, min(p["t_seed"], cap))
+    stack, deferred = [], []
+    defer = p.get("defer", 0)
+    ok = lambda anc: all(math.isfinite(v) for v in anc[1:])     # noqa: E731
+
+    def push(item):
+        if len(stack) < p["stack"]:
+            stack.append(item)
+        else:
+            state["dropped"] = True
+
+    def split(anc, lo, hi, L, R):
+        b = anc[0]
         thr = state["best"] * (1.0 - eps)
-        if all(math.isfinite(v) for v in anc[1:]):
+        if ok(anc):
             rl = _reach(anc, -1, b - lo, thr, p, nv0)
             rr = _reach(anc, +1, hi - b, thr, p, nv0)
         else:                      # not evaluable here: nor below (see codegen/walk.py)
             rl, rr = b - lo, 0.0
-        left = (lo, b - rl, tl, gl, b, g) if b - rl > lo else None
-        right = (b + rr, hi, b, g, tr, gr) if b + rr < hi else None
         # the left part is searched first (pushed last)
-        for item in (right, left):
-            if item is not None:
-                stack.append(item)
-    split(a, 0.0, min(state["best"], cap), 0.0, math.nan, math.inf, math.nan)
-    while stack and state["probes"] < p["max_probes"] and len(stack) < p["stack"]:
-        lo, hi, tl, gl, tr, gr = stack.pop()
-        hi = min(hi, state["best"], cap)
-        if not hi - lo > p["width_rel"] * hi:
-            continue
-        if lo <= 0 or hi > 4.0 * lo:
-            b = math.sqrt(max(lo, hi * p["geo_floor"]) * hi)
-        elif gl < 0 < gr:
-            b = tl - gl * (tr - tl) / (gr - gl)
-            w = hi - lo
-            b = min(max(b, lo + p["clamp"] * w), hi - p["clamp"] * w)
-        else:
-            b = 0.5 * (lo + hi)
-        split(anchor(b), lo, hi, tl, gl, tr, gr)
-    # polish: secant steps on J' from the best point (the cost only decreases: each probe is
-    # a candidate), so tf is the stationary point, not only within EPS_REL in cost
-    t, g = state["bt"], state["bg"]
-    if math.isfinite(state["best"]) and math.isfinite(g) and g != 0:
-        t2 = t * (1.0 + 1e-7)
-        g2 = anchor(t2)[2]
+        if b + rr < hi:
+            push((b + rr, hi, anc, R))
+        if b - rl > lo:
+            push((lo, b - rl, L, anc))
+
+    def run(phase):
+        while stack and state["probes"] < p["max_probes"]:
+            lo, hi, L, R = stack.pop()
+            hi = min(hi, state["best"], cap)
+            if not hi - lo > p["width_rel"] * hi:
+                continue
+            tl, gl, tr, gr = L[0], L[2], R[0], R[2]
+            if lo <= 0 or hi > 4.0 * lo:
+                b = math.sqrt(max(lo, hi * p["geo_floor"]) * hi)
+            elif gl < 0 < gr:
+                # a minimum inside: Newton from the anchor of smaller |J'| (curvature
+                # J'' = r1 + 2 gamma, the fixed final state's), else the secant
+                an = L if -gl < gr else R
+                cv = an[3] + 2.0 * an[7]
+                if cv > 0 and math.isfinite(cv):
+                    b = an[0] - an[2] / cv
+                else:
+                    b = tl - gl * (tr - tl) / (gr - gl)
+                w = hi - lo
+                b = min(max(b, lo + p["clamp"] * w), hi - p["clamp"] * w)
+            else:
+                b = 0.5 * (lo + hi)
+            j = tab.snap(lo, hi, b) if tab is not None else -1
+            if j >= 0:
+                anc = from_data(tab.grid[j], *tab.probe(j, x0, xt, v0, BRB))
+            elif phase == 1 and len(deferred) < defer:
+                deferred.append((lo, hi, L, R))
+                continue
+            else:
+                anc = anchor(b)
+            split(anc, lo, hi, L, R)
+
+    nan = math.nan
+    none_l = (0.0, nan, nan, nan, nan, nan, nan, nan, nan, nan)
+    none_r = (math.inf,) + none_l[1:]
+    split(a, 0.0, min(state["best"], cap), none_l, none_r)
+    run(1)
+    # phase 2: the deferred cells, the most promising first, each narrowed by its two
+    # anchors at the current best, then searched with exact probes
+    while deferred and not stack and state["probes"] < p["max_probes"]:
+        ib, kbest = 0, math.inf
+        for i, d in enumerate(deferred):
+            key = _key(d)
+            if key < kbest:
+                ib, kbest = i, key
+        lo, hi, L, R = deferred[ib]
+        deferred[ib] = deferred[-1]
+        deferred.pop()
+        thr = state["best"] * (1.0 - eps)
+        hi = min(hi, state["best"])
+        if ok(L):
+            lo = max(lo, L[0] + _reach(L, +1, hi - L[0], thr, p, nv0))
+        if ok(R):
+            hi = min(hi, R[0] - _reach(R, -1, R[0] - lo, thr, p, nv0))
+        if hi > lo:
+            push((lo, hi, L, R))
+            run(2)
+    # not certified: an interval left unsearched (the probe limit) or dropped (the stack)
+    certified = not stack and not deferred and not state["dropped"]
+    # polish: Newton (the best anchor's curvature), then secant steps on J' from the best
+    # point (each probe is a candidate, so the cost only decreases), until the step is below
+    # 1e-12 t: tf is the stationary point, not only within EPS_REL in cost
+    t, g, cv = state["bt"], state["bg"], state["bc"]
+    if math.isfinite(state["best"]) and math.isfinite(g) and g != 0 and cv > 0 \
+            and math.isfinite(cv):
+        t2 = t - g / cv
         for _ in range(POLISH):
+            if not (0 < t2 < cap and abs(t2 - t) <= 1e-3 * t):
+                break
+            if abs(t2 - t) <= 1e-12 * t:
+                break
+            g2 = anchor(t2)[2]
             if not (math.isfinite(g2) and g2 != g):
                 break
             tn = t2 - g2 * (t2 - t) / (g2 - g)
-            if not (0 < tn < cap and abs(tn - t2) <= 1e-3 * t2):
-                break
-            t, g = t2, g2
-            t2 = tn
-            g2 = anchor(t2)[2]
-            if abs(t2 - t) <= 1e-13 * t2:
-                break
-    return state["bt"]
+            t, g, t2 = t2, g2, tn
+    return state["bt"], certified
 
 
 def _adaptive(probe, p: dict) -> float:
