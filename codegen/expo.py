@@ -103,7 +103,7 @@ def _kind_sx(kind, md: _Modal, S):
     # the walk's anchor data (kinorrt.codegen.walk): the costate at the start of the edge,
     # p0 = e^{A^T t} d with d = -lam / 2 = Dx^T k; e^{A^T t} Dx^T = Fx^T (both bounded)
     p0 = ca.mtimes(Fx.T, k)
-    if md.unstable:
+    if md.unstable and not walk.CERTIFY_UNSTABLE:
         # the adaptive walk's curvature estimate (kinorrt.codegen.walk, models with unstable
         # modes): c'' >= -1/2 (A^T d)^T G (A^T d) for the fixed final state, in the scaled
         # coordinates -1/2 (A^T k)^T Gx (A^T k)
@@ -116,8 +116,12 @@ def _kind_sx(kind, md: _Modal, S):
         # w1 = delta' - G' d = -Fx (A x0 + c + BRB p0); p1 = Fx^T e, gamma = w1^T e
         w1 = -ca.mtimes(Fx, ca.mtimes(mdl.A, x0) + mdl.c + ca.mtimes(mdl.BRB, p0))
         if kind == "fixed":
+            # with unstable modes the same in the scaled frame: G^-1 w1 = Dx^T Gx^-1 Dx w1,
+            # Dx e^{Ab} = Fx, so e^{A^T b} e = Fx^T Gx^-1 (Dx w1) and gamma = |L^-1 Dx w1|^2
             yw = modal.whiten(L, s, w1)
             ev = modal.unwhiten(L, s, yw)
+        elif md.unstable:     # PFF with unstable modes: first-order data only (e = 0)
+            yw, ev = ca.SX.zeros(1, 1), ca.SX.zeros(n, 1)
         elif S is None or not np.any(np.array(S)):
             samp = mdl.perm[:n1]
             Ls, ss = modal.chol_scaled(Gx[samp, samp])
@@ -151,7 +155,8 @@ def _kind_functions(kind, md: _Modal, S) -> CostFunctions:
     full = ca.Function(f"{kind}_cost", args, list(outs), ["x0", "target", "tf"],
                        ["cost", "running", "penalty", "lam", "xf", "dcost"])
     probe = ca.Function(f"{kind}_probe", args, list(pouts), ["x0", "target", "tf"],
-                        ["cost", "dcost", "curv"] if md.unstable else
+                        ["cost", "dcost", "curv"] if md.unstable and not walk.CERTIFY_UNSTABLE
+                        else
                         ["cost", "dcost", "p0", "p1", "gamma"])
     return CostFunctions(full, ca.Function(f"{kind}_cost_only", args, [outs[0]]), probe)
 
@@ -318,7 +323,9 @@ def emit_modal(model: LinearModel) -> Emitted:
         fns[f"{kind}_probe"] = cfs.value
         # the table probe's rows: all for the fixed final state, the sampled ones for PFF
         # (none with a terminal penalty: its probe carries first-order data only)
-        if kind == "fixed":
+        if md.unstable:
+            rows = None       # (the table probe is written for D = I)
+        elif kind == "fixed":
             rows = list(range(md.mdl.n))
         elif S is None or not np.any(np.array(S)):
             rows = list(md.mdl.perm[:md.mdl.n1])

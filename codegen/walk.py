@@ -63,31 +63,85 @@ by at most that factor between samples) and a margin; beyond H_DENSE by the moda
 e^{alpha (h - H)} ((1 + h) / (1 + H))^(m - 1) (alpha the largest |Re eig|, m the largest Jordan
 block), times 2 (a model-based bound, not a sampled one).
 
+Table probes
+------------
+Every t-dependence of a probe is through model-only data: with r = x1_r - F_r(t) x0 - g_r(t)
+(the rows r of e^{At} and of the drift integral: all rows for the fixed final state, the
+sampled ones for PFF, whose minimum over the free final state is t + r^T (G_rr)^-1 r by the
+Schur complement), the probe is
+
+    J = t + r^T W_r r,  W_r = (G_rr(t))^-1,  k = W_r r,  p0 = F_r^T k,
+    J' = 1 - p0^T (2 v0 + BRB p0)   (the Hamiltonian at the start of the edge),
+    w1 = -F_r (v0 + BRB p0),  e = W_r w1,  p1 = F_r^T e,  gamma = w1^T e,
+
+the same numbers as the exact CasADi probe (up to rounding). F_r, g_r and W_r are tabulated
+at generation (`time_grid`, `probe_tables`: from the modal blocks of `kinorrt.codegen.modal`,
+extended-precision tables, W_r by the Jacobi-scaled Cholesky factor) on a grid of TAB_GEO
+geometric points (ratio TAB_RATIO) up to t_u = h / (TAB_RATIO - 1), then TAB_UNIFORM
+uniform points of step h = TAB_STEP / |A|_2; a table probe costs a few small matvecs
+(~0.1 us) against ~0.7 us for the exact one. An anchor of the search is the table probe at
+the grid time nearest the anchor it would take (clamped to the grid) when one lies strictly
+inside the interval: the bound above holds at any anchor, so the certificate is unchanged.
+Not for models with unstable modes (the table probe is written for D = I) nor for a kind
+with a terminal penalty (its probe carries first-order data only).
+
 The search
 ----------
-A stack of uncovered intervals, initially (0, min(J(t_seed), t_cap)] around the seed probe.
-An interval is clipped to t < best (J(t) >= t, so nothing beyond can be cheaper), dropped when
-narrower than WIDTH_REL of its end (rounding level), else probed at an anchor: the
-geometric mean when it spans more than a factor 4 (the floor GEO_FLOOR of its top for
-intervals from 0), the secant root of J' between its neighbouring anchors when J' goes from
-negative to positive (a minimum inside: the anchor lands on it and its quadratic term then
-certifies both sides), else the midpoint. The anchor's reach removes a cell around it; what
-is left of the interval is pushed, the left part searched first (J(t) >= t favours the
-early minima, and a low best found early prunes the rest).
+A stack of uncovered intervals, initially (0, min(J(t_seed), t_cap)] around the seed probe;
+before it, a prescan of the cost at every PRESCAN-th uniform grid time below the best
+gives an early incumbent (no bound from it: only the threshold, J(t) >= t clips the range
+and a low threshold lengthens every reach). An interval is clipped to t < best (J(t) >= t,
+so nothing beyond can be cheaper), dropped when narrower than WIDTH_REL of its end
+(rounding level), else probed at an anchor: the geometric mean when it spans more than a
+factor 4 (the floor GEO_FLOOR of its top for intervals from 0), when J' goes from negative
+to positive between its neighbouring anchors (a minimum inside) the Newton step from the
+anchor of smaller |J'| (curvature J'' = rho'(b) + 2 gamma) or else the secant root of J',
+(the anchor lands on the minimum and its quadratic term then certifies both sides), else the
+midpoint. The anchor's reach removes a cell around it; what is left of the interval is
+pushed, the left part searched first (J(t) >= t favours the early minima, and a low best
+found early prunes the rest). The reach: the largest of the linear, the first-order cubic
+and the second-order cubic reaches, each cubic's first root by Illinois false position on
+its monotone piece from the quadratic part's root and a Newton step (the lower end, where
+the cubic is positive, is returned: a shorter reach is always sound), at REACH_LEVELS levels
+of the growth table at most.
+
+Two phases: while the table has a grid time inside an interval its anchor is a table probe;
+an interval without one is deferred (up to DEFER of them). When the stack is empty, the
+deferred intervals are taken the most promising first (the parabola's minimum from their two
+anchors' J and J'), each narrowed by its two anchors' reaches at the now lower best, and
+searched with exact probes: most of them are then empty, only the cells around the minima
+near the best need exact probes.
 
 What is proven: every t in (0, t_cap) not within WIDTH_REL of a probed point has
 J(t) >= best (1 - EPS_REL) in exact arithmetic on the probe's values (J, J' and p0 as
 computed carry their rounding, eps times the Gramian's scaled condition number, and N is a
-generation-time float bound), unless the search stopped at MAX_PROBES or STACK (then the best
-point so far is returned; neither is reached in the tests' regimes). The returned tf is the
+generation-time float bound). A search that stops at MAX_PROBES, or drops an interval at
+STACK, is not certified: ``kr_batch_<kind>_opt`` returns its best point with a NaN cost (and
+running cost), which the planners never accept and count (Count.NAN_COSTS), instead of an
+unproven minimum; no regime of the tests reaches the limits (the oscillating model with
+states scaled by 1e3, ~1e4 local minima below T, takes ~1e5 probes). The returned tf is the
 cheapest probed point: its cost is within EPS_REL of the global minimum over (0, t_cap).
-At the end, up to POLISH secant steps on J' from the cheapest point (each probe a candidate,
-so the cost only decreases) make tf the stationary point, not only EPS_REL-close in cost.
+At the end, a Newton step from the cheapest point (its curvature) and up to POLISH secant
+steps on J' (each probe a candidate, so the cost only decreases; stopped when the step is
+below 1e-12 t) make tf the stationary point, not only EPS_REL-close in cost.
+
+Where the time goes (``kinorrt bench steer``, 4-state oscillating model, ~20 us per
+candidate): ~50 table anchors (each a table probe, its anchor data and two reaches; the
+reaches' cubic roots are the largest part), ~5 exact probes (the cells around the best
+minima and the polish) and the final exact cost. The Taylor-remainder cubics are the
+limit: the exact dual bound, L_b(b + sigma) = J(b) + sigma - gamma sigma^2 - 2 P^T Psi(sigma)
+v0 - P^T Gamma(sigma) P (P = p0 + sigma p1, Psi and Gamma the integrals of e^{A tau} and of
+the Gramian's integrand over (0, sigma), model-only), reaches 2-3 times further on the
+oscillating model; bounding it between tabulated offsets is the next step.
 
 Models with unstable modes (real Re eig > 0: the cart-pole) keep the adaptive walk of the
 previous version (`adaptive_parameters`, `adaptive_c_text`; NOT certified): the dual bound
 with the final costate fixed falls off like e^{2 mu sigma} there (the Gramian grows at that
-rate), so its reach is about 1 / mu and the search does not finish. The certified search for
+rate), so its reach is about 1 / mu and the search does not finish (CERTIFY_UNSTABLE = True
+generates the certified search for them all the same: its second-order data carry over in
+the scaled frame, e^{A^T b} G^-1 w1 = Fx^T Gx^-1 (Dx w1), first order for PFF; the
+cart-pole then takes ~0.3 s per candidate and half the candidates reach MAX_PROBES; the
+tests use it on small unstable models). The certified search for
 them needs the bound in the scaled frame of `kinorrt.codegen.modal` (lam(s) = D(s)^T k, the
 unstable part of the costate held at the start of the edge); not done. The adaptive walk:
 start at S_MIN T (T from a factor-10 grid), step min(RATIO t, H_MAX, SAFE |c'| / K) with the
@@ -111,20 +165,24 @@ WIDTH_REL = 1e-13        # intervals narrower than this (relative) are rounding 
 GEO_FLOOR = 1e-6         # geometric anchor of (0, hi]: hi sqrt(GEO_FLOOR)
 CLAMP = 0.02             # secant anchors at least this fraction of the width inside
 T_SEED = 1.0
-MAX_PROBES = 20_000
+MAX_PROBES = 400_000
 STACK = 512
 FALSI_REACH = 12         # Illinois steps of a reach (the lower end, f > 0, is returned)
-REACH_TOL = 1e-2         # ... until the bracket is this narrow (relative)
+REACH_TOL = 5e-2         # ... until the bracket is this narrow (relative)
+REACH_FTOL = 0.05        # ... or the bound at the lower end within this fraction of a0
+REACH_LEVELS = 3         # growth-table levels tried per reach
+CERTIFY_UNSTABLE = False  # models with unstable modes: the adaptive walk (see above)
+PRESCAN = 8              # the prescan's stride over the grid (see the module docstring)
 DEFER = 128              # cells deferred to the exact phase (more: searched at once)
 KMIN, NT = -40, 72       # growth table levels h = 2^(k + KMIN), k < NT
 H_DENSE_NORM = 512.0     # sampled growth up to H_DENSE = this / |A|_2
 SAMPLES_PER_UNIT = 16.0  # sampling step D = 1 / (this |A|_2)
 MARGIN = 1.0 + 1e-6
 POLISH = 4               # secant steps on J' from the best point at the end
-TAB_STEP = 0.5           # table probes: uniform step h = this / |A|_2
-TAB_RATIO = 1.25         # geometric part of the grid: ratio
-TAB_GEO = 36             # geometric points below t_u = h / (TAB_RATIO - 1)
-TAB_UNIFORM = 320        # uniform points above t_u
+TAB_STEP = 0.25         # table probes: uniform step h = this / |A|_2
+TAB_RATIO = 1.1         # geometric part of the grid: ratio
+TAB_GEO = 90             # geometric points below t_u = h / (TAB_RATIO - 1)
+TAB_UNIFORM = 640        # uniform points above t_u
 
 
 def _jordan_size(A: np.ndarray) -> int:
@@ -232,7 +290,7 @@ def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str =
     """The walk parameters of one kind; rows: the rows of the table probe (the sampled
     components for PFF, all for the fixed final state; no table for a kind with a terminal
     penalty, whose probe carries first-order data only)."""
-    if split.nu > 0:
+    if split.nu > 0 and not CERTIFY_UNSTABLE:
         return adaptive_parameters(split, A)
     t_cap = split.t_max * 0.999
     n = int(A.shape[0])
@@ -246,6 +304,7 @@ def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str =
     if rows is not None:
         tg = time_grid(A, t_cap)
         tg["rows"] = [int(r) for r in rows]
+        tg["prescan"] = PRESCAN
         tg["table"] = probe_tables(split, kind, rows, tg["grid"])
         out["tab"] = tg
     return out
@@ -279,6 +338,7 @@ def _table_c(k: str, p: dict, n: int) -> str:
 static int kr_{k}_snap(casadi_real lo, casadi_real hi, casadi_real b) {{ return -1; }}
 static void kr_{k}_tprobe(kr_{k}_state* s, int j, casadi_real* J, casadi_real* g,
                           casadi_real* p0, casadi_real* p1, casadi_real* gam) {{}}
+static void kr_{k}_prescan(kr_{k}_state* s) {{}}
 """
     nr, ng = len(tab["rows"]), len(tab["grid"])
     width = nr * n + nr + nr * nr
@@ -303,6 +363,42 @@ static int kr_{k}_snap(casadi_real lo, casadi_real hi, casadi_real b) {{
   if (kr_{k}_tg[j] <= lo) ++j; else if (kr_{k}_tg[j] >= hi) --j;
   if (j < 0 || j > {ng - 1} || !(lo < kr_{k}_tg[j] && kr_{k}_tg[j] < hi)) return -1;
   return j;
+}}
+
+/* the prescan: the cost (and dc/dt) at every PRESCAN-th grid time from t_u up to the best
+   so far, an early incumbent for the branch and bound (no bound from it) */
+static void kr_{k}_prescan(kr_{k}_state* s) {{
+  const casadi_real *x0 = s->x0, *xt = s->xt, *v0 = s->v0;
+  casadi_real a[{nr}], p0[{n}], Bp[{n}], acc, Jv, gv;
+  int i, l, j;
+  for (j = {tab["j0"]}; j < {ng} && kr_{k}_tg[j] < s->best; j += {PRESCAN}) {{
+    const casadi_real* F = kr_{k}_tab + j * {width};
+    const casadi_real* gg = F + {nr * n};
+    const casadi_real* W = gg + {nr};
+    for (i = 0; i < {nr}; ++i) {{
+      acc = xt[i] - gg[i];
+      for (l = 0; l < {n}; ++l) acc -= F[i * {n} + l] * x0[l];
+      a[i] = acc;
+    }}
+    Jv = kr_{k}_tg[j];
+    for (i = 0; i < {nr}; ++i) {{
+      acc = 0;
+      for (l = 0; l < {nr}; ++l) acc += W[i * {nr} + l] * a[l];
+      Jv += a[i] * acc; p0[i] = acc;
+    }}
+    ++s->probes;
+    if (!(Jv < s->best)) continue;
+    for (l = 0; l < {nr}; ++l) a[l] = p0[l];
+    for (l = 0; l < {n}; ++l) {{
+      acc = 0;
+      for (i = 0; i < {nr}; ++i) acc += F[i * {n} + l] * a[i];
+      p0[l] = acc;
+    }}
+{_c_matvec("BRB", BRB, "p0", "Bp", n)}
+    gv = 1.0;
+    for (l = 0; l < {n}; ++l) gv -= p0[l] * (2.0 * v0[l] + Bp[l]);
+    s->best = Jv; s->bt = kr_{k}_tg[j]; s->bg = gv; s->bc = NAN;
+  }}
 }}
 
 /* the probe at grid time j from the table (see the module docstring) */
@@ -390,6 +486,7 @@ def c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) -> str:
     cs = [int(cost.sz_arg()), int(cost.sz_res()), int(cost.sz_iw()), int(cost.sz_w())]
     widths = [int(cost.nnz_out(j)) for j in range(cost.n_out())]
     ntab = ", ".join(_c_double(v) for v in p["ntab"])
+    htab = ", ".join(_c_double(math.ldexp(1.0, j + p["kmin"])) for j in range(len(p["ntab"])))
     A, BRB, cvec = p["A"], p["BRB"], p["c"]
     k = kind
     v0 = "\n".join(f"  v0[{i}] = " + " + ".join(
@@ -401,6 +498,7 @@ def c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) -> str:
 static casadi_int kr_{k}_iw[{max(ps[2], cs[2]) + 1}];
 static casadi_real kr_{k}_w[{max(ps[3], cs[3]) + 1}];
 static const casadi_real kr_{k}_ntab[{len(p["ntab"])}] = {{{ntab}}};
+static const casadi_real kr_{k}_htab[{len(p["ntab"])}] = {{{htab}}};   /* 2^(k + kmin) */
 
 typedef struct {{ casadi_real b, J, g, r1, n0, n1, n2, gam, m0, m1; }} kr_{k}_anchor;
 
@@ -440,7 +538,8 @@ static casadi_real kr_{k}_cubic(casadi_real a0, casadi_real a1, casadi_real a2, 
 /* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
 static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
                                       casadi_real a3, casadi_real h) {{
-  casadi_real ends[3], lo = 0, hi, mid, x, disc, r, fl, fh, fm; int ne = 0, i, j, side = 0;
+  casadi_real ends[3], lo = 0, hi, mid, x, disc, r, fl, fh, fm;
+  int ne = 0, i, j, side = 0;
   if (a3 > 0) {{
     disc = a2 * a2 + 3.0 * a3 * a1;
     if (disc > 0) {{
@@ -459,8 +558,23 @@ static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_rea
       hi = ends[i];
       fl = kr_{k}_cubic(a0, a1, a2, a3, lo);
       if (!(fh == fh)) fh = -1.0;
+      /* a first point from the balance of a0 with each term (false position alone moves
+         slowly from a bracket whose ends differ by orders of magnitude) */
+      /* the quadratic part's first root (above the cubic's: the cubic term is negative),
+         then a Newton step of the cubic from the upper end */
+      disc = a1 * a1 - 4.0 * a0 * a2;
+      r = disc >= 0 ? -a1 + sqrt(disc) : 0.0;
+      x = r > 0 ? 2.0 * a0 / r : hi;
+      for (j = 0; j < 2; ++j) {{
+        if (lo < x && x < hi) {{
+          fm = kr_{k}_cubic(a0, a1, a2, a3, x);
+          if (fm > 0) {{ lo = x; fl = fm; }} else {{ hi = x; fh = fm == fm ? fm : -1.0; }}
+        }}
+        r = a1 + hi * (2.0 * a2 - 3.0 * a3 * hi);
+        x = r < 0 ? hi - fh / r : 0.5 * (lo + hi);
+      }}
       for (j = 0; j < {FALSI_REACH}; ++j) {{
-        if (hi - lo <= {_c_double(REACH_TOL)} * hi) break;
+        if (hi - lo <= {_c_double(REACH_TOL)} * hi || fl <= {_c_double(REACH_FTOL)} * a0) break;
         mid = (lo * fh - hi * fl) / (fh - fl);
         if (!(mid > lo && mid < hi)) mid = 0.5 * (lo + hi);
         fm = kr_{k}_cubic(a0, a1, a2, a3, mid);
@@ -478,33 +592,34 @@ static casadi_real kr_{k}_reach(const kr_{k}_anchor* a, int side, casadi_real ne
                                 casadi_real thr, casadi_real nv0) {{
   const casadi_real brb = {_c_double(p["brb_norm"])};
   casadi_real a0, best = 0, h, N, M, r, slope, Mz, a3, r2;
-  int k, first = 1;
+  int k, first = 1, tries = 0;
   if (!(need > 0)) return 0;
   a0 = a->J - thr;
   if (!(a0 > 0 && isfinite(a->J) && isfinite(a->g) && isfinite(a->r1))) return 0;
   for (k = kr_{k}_level(need); k >= 0;
        k = best > 0 && kr_{k}_level(best) + 1 < k - 1 ? kr_{k}_level(best) + 1 : k - 1) {{
-    h = ldexp(1.0, k + ({p["kmin"]}));
+    h = kr_{k}_htab[k];
     if (h > need) h = need;
     if (!first && h <= best) break;
+    if (++tries > {REACH_LEVELS}) break;
     first = 0;
     N = kr_{k}_ntab[k];
     if (isfinite(N)) {{
-      /* the largest of the three reaches: the linear one, the second-order cubic, the
-         first-order cubic (skipped when its cubic is already non-positive at the reach
+      /* the largest of the three reaches: the linear one, the first-order cubic, the
+         second-order cubic (skipped when its cubic is already non-positive at the reach
          found: its first root is then below it) */
       if (side < 0) slope = 1.0 + 2.0 * N * a->n0 * nv0;
       else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
       r = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
       M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
       if (r < h) {{
-        Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
-        a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
-        r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
+        r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
         if (r2 > r) r = r2;
       }}
-      if (r < h && kr_{k}_cubic(a0, side * a->g, 0.5 * a->r1, M / 6.0, r) > 0) {{
-        r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
+      Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
+      a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
+      if (r < h && kr_{k}_cubic(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, r) > 0) {{
+        r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
         if (r2 > r) r = r2;
       }}
       if (r > best) best = r;
@@ -662,6 +777,7 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
   none.n2 = NAN; none.gam = NAN; none.m0 = NAN; none.m1 = NAN;
   noner = none; noner.b = HUGE_VAL;
   kr_{k}_anchor_near(s, 0.0, cap, t0 < cap ? t0 : cap, &a);
+  kr_{k}_prescan(s);
   kr_{k}_split(s, &a, 0.0, s->best < cap ? s->best : cap, &none, &noner);
   kr_{k}_run(s, 1);
   /* phase 2: the deferred cells, the most promising first, each narrowed by its two anchors

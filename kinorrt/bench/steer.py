@@ -86,7 +86,10 @@ def run(args) -> int:
             numeric, ref = _numeric_time(num, kind, x0[:P], xt[:P], NUMERIC_PASSES)
             gen = model.steer(kind, x0[:P], xt[:P]).cost
             worse = sum(g > r[1] * (1 + 1e-9) for g, r in zip(gen, ref))
+            # searches that could not certify their minimum (NaN cost: codegen/walk.py)
+            flagged = int(np.isnan(model.steer(kind, x0, xt).cost).sum())
             print(f"{name:28s} {kind:5s} {single * 1e6:9.2f} {k32 * 1e6:8.2f} "
                   f"{k1000 * 1e6:8.2f} {numeric * 1e6:10.0f} {numeric / k1000:7.0f}x"
-                  + (f"  (generated worse than numeric on {worse}/{P})" if worse else ""))
+                  + (f"  (generated worse than numeric on {worse}/{P})" if worse else "")
+                  + (f"  ({flagged}/1024 uncertified)" if flagged else ""))
     return 0

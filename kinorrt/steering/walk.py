@@ -14,7 +14,9 @@ import math
 import numpy as np
 
 FALSI_REACH = 12   # Illinois steps of a reach (codegen/walk.py emits the same count)
-REACH_TOL = 1e-2   # ... until the bracket is this narrow (relative; the same in C)
+REACH_TOL = 5e-2   # ... until the bracket is this narrow (relative; the same in C)
+REACH_FTOL = 0.05  # ... or the bound at the lower end within this fraction of a0 (as C)
+REACH_LEVELS = 3   # growth-table levels tried per reach (the same in C)
 POLISH = 4      # secant steps of the final polish (the same in codegen/walk.py)
 
 
@@ -57,8 +59,23 @@ def _cubic_reach(a0, a1, a2, a3, h):
             hi, fl, side = e, f(lo), 0
             if not fh == fh:
                 fh = -1.0
+            # first points (false position alone moves slowly from a bracket whose ends
+            # differ by orders of magnitude): the quadratic part's first root (above the
+            # cubic's: the cubic term is negative), then a Newton step from the upper end
+            disc = a1 * a1 - 4.0 * a0 * a2
+            r = -a1 + math.sqrt(disc) if disc >= 0 else 0.0
+            x = 2.0 * a0 / r if r > 0 else hi
+            for _ in range(2):
+                if lo < x < hi:
+                    fm = f(x)
+                    if fm > 0:
+                        lo, fl = x, fm
+                    else:
+                        hi, fh = x, (fm if fm == fm else -1.0)
+                r = a1 + hi * (2.0 * a2 - 3.0 * a3 * hi)
+                x = hi - fh / r if r < 0 else 0.5 * (lo + hi)
             for _ in range(FALSI_REACH):
-                if hi - lo <= REACH_TOL * hi:
+                if hi - lo <= REACH_TOL * hi or fl <= REACH_FTOL * a0:
                     break
                 mid = (lo * fh - hi * fl) / (fh - fl)
                 if not lo < mid < hi:
@@ -91,16 +108,19 @@ def _reach(anc, side, need, thr, p, nv0):
     ntab, kmin, nt, brb = p["ntab"], p["kmin"], len(p["ntab"]), p["brb_norm"]
     best = 0.0
     k = _level(need, kmin, nt)
-    first = True
+    first, tries = True, 0
     while k >= 0:
         h = min(math.ldexp(1.0, k + kmin), need)
         if not first and h <= best:
             break
+        tries += 1
+        if tries > REACH_LEVELS:
+            break
         first = False
         N = ntab[k]
         if math.isfinite(N):
-            # the largest of the three reaches: the linear one, the second-order cubic, the
-            # first-order cubic (skipped when its cubic is already non-positive at the
+            # the largest of the three reaches: the linear one, the first-order cubic, the
+            # second-order cubic (skipped when its cubic is already non-positive at the
             # reach found: its first root is then below it)
             if side < 0:
                 slope = 1.0 + 2.0 * N * n0 * nv0
@@ -109,10 +129,10 @@ def _reach(anc, side, need, thr, p, nv0):
             r = h if slope <= 0 else min(h, a0 / slope)
             M = 2.0 * N * (n2 * nv0 + N * brb * (n2 * n0 + n1 * n1))
             if r < h:
-                Mz = N * m1 * (nv0 + brb * N * n0) + N * N * brb * m0 * n1
-                a3 = M / 6.0 + Mz + (brb * N * N * m0 * m0 if side > 0 else 0.0)
-                r = max(r, _cubic_reach(a0, side * g, 0.5 * r1 + gam, a3, h))
-            a1, a2, a3 = side * g, 0.5 * r1, M / 6.0
+                r = max(r, _cubic_reach(a0, side * g, 0.5 * r1, M / 6.0, h))
+            Mz = N * m1 * (nv0 + brb * N * n0) + N * N * brb * m0 * n1
+            a1, a2 = side * g, 0.5 * r1 + gam
+            a3 = M / 6.0 + Mz + (brb * N * N * m0 * m0 if side > 0 else 0.0)
             if r < h and a0 + r * (a1 + r * (a2 - r * a3)) > 0:
                 r = max(r, _cubic_reach(a0, a1, a2, a3, h))
             if r > best:
@@ -228,6 +248,19 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
         return from_data(tab.grid[j], *tab.probe(j, x0, xt, v0, BRB))
 
     a = anchor_near(0.0, cap, min(p["t_seed"], cap))
+    if tab is not None:            # the prescan: an early incumbent (no bound from it)
+        j = p["tab"]["j0"]
+        while j < tab.ng and tab.grid[j] < state["best"]:
+            F, W = tab.F[j], tab.W[j]
+            r = xt - tab.g[j] - F @ x0
+            J = float(tab.grid[j] + r @ (W @ r))
+            state["probes"] += 1
+            if J < state["best"]:
+                p0 = F.T @ (W @ r)
+                g = 1.0 - float(p0 @ (2.0 * v0 + BRB @ p0))
+                state["best"], state["bt"], state["bg"], state["bc"] = J, tab.grid[j], g, \
+                    math.nan
+            j += p["tab"]["prescan"]
     stack, deferred = [], []
     defer = p.get("defer", 0)
     ok = lambda anc: all(math.isfinite(v) for v in anc[1:])     # noqa: E731
