@@ -41,8 +41,9 @@ class ClosedFormEdges:
         self.two_sided = two_sided(model)
 
     # ---------------------------------------------------------------- steering
-    # A NaN cost (a spec the generator's conditioning checks let through, or states far
-    # outside the model's scale) is never accepted: every comparison with it is false and
+    # A NaN cost (a spec the generator's conditioning checks let through, states far
+    # outside the model's scale, or a non-nilpotent tf search stopped by its limits before
+    # it could certify its minimum: codegen/walk.py) is never accepted: every comparison with it is false and
     # the sorts put it last (numpy and kernels/csrc/choose.c alike). It is counted here
     # (Count.NAN_COSTS; in C as C_NAN, and after the Rewire kernel's batches).
     def steer(self, kind, x0, target):
