@@ -102,8 +102,10 @@ pushed, the left part searched first (J(t) >= t favours the early minima, and a 
 found early prunes the rest). The reach: the largest of the linear, the first-order cubic
 and the second-order cubic reaches, each cubic's first root by Illinois false position on
 its monotone piece from the quadratic part's root and a Newton step (the lower end, where
-the cubic is positive, is returned: a shorter reach is always sound), at REACH_LEVELS levels
-of the growth table at most.
+the cubic is positive, is returned: a shorter reach is always sound), for N at the growth
+table's level of the second-order quadratic's first root (both cubics' roots lie below it),
+and at the level of the distance to the interval's end when that saturates (the linear
+bound may reach further); more levels lengthen few reaches and cost more than they save.
 
 Two phases: while the table has a grid time inside an interval its anchor is a table probe;
 an interval without one is deferred (up to DEFER of them). When the stack is empty, the
@@ -125,10 +127,11 @@ At the end, a Newton step from the cheapest point (its curvature) and up to POLI
 steps on J' (each probe a candidate, so the cost only decreases; stopped when the step is
 below 1e-12 t) make tf the stationary point, not only EPS_REL-close in cost.
 
-Where the time goes (``kinorrt bench steer``, 4-state oscillating model, ~20 us per
-candidate): ~50 table anchors (each a table probe, its anchor data and two reaches; the
-reaches' cubic roots are the largest part), ~5 exact probes (the cells around the best
-minima and the polish) and the final exact cost. The Taylor-remainder cubics are the
+Where the time goes (``kinorrt bench steer``, 4-state oscillating model, ~15 us per
+candidate): ~50 table anchors (each a table probe, ~10% of the time, its anchor data and two
+reaches, ~35%: the cubics' roots), ~5 exact probes (~20%: the cells around the best minima
+and the polish, ~0.7 us each) and the final exact cost. A grid twice as fine saves ~8% for
+twice the table. The Taylor-remainder cubics are the
 limit: the exact dual bound, L_b(b + sigma) = J(b) + sigma - gamma sigma^2 - 2 P^T Psi(sigma)
 v0 - P^T Gamma(sigma) P (P = p0 + sigma p1, Psi and Gamma the integrals of e^{A tau} and of
 the Gramian's integrand over (0, sigma), model-only), reaches 2-3 times further on the
@@ -168,9 +171,8 @@ T_SEED = 1.0
 MAX_PROBES = 400_000
 STACK = 512
 FALSI_REACH = 12         # Illinois steps of a reach (the lower end, f > 0, is returned)
-REACH_TOL = 5e-2         # ... until the bracket is this narrow (relative)
-REACH_FTOL = 0.05        # ... or the bound at the lower end within this fraction of a0
-REACH_LEVELS = 3         # growth-table levels tried per reach
+REACH_TOL = 1e-1         # ... until the bracket is this narrow (relative)
+REACH_FTOL = 0.1         # ... or the bound at the lower end within this fraction of a0
 CERTIFY_UNSTABLE = False  # models with unstable modes: the adaptive walk (see above)
 PRESCAN = 8              # the prescan's stride over the grid (see the module docstring)
 DEFER = 128              # cells deferred to the exact phase (more: searched at once)
@@ -588,45 +590,58 @@ static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_rea
   return h;
 }}
 
+/* the reach with N at one growth-table level k (at most min(2^k, need)) */
+static casadi_real kr_{k}_reach_at(const kr_{k}_anchor* a, int side, casadi_real need,
+                                   casadi_real a0, casadi_real nv0, int k) {{
+  const casadi_real brb = {_c_double(p["brb_norm"])};
+  casadi_real h, N, M, r, slope, Mz, a3, r2;
+  h = kr_{k}_htab[k];
+  if (h > need) h = need;
+  N = kr_{k}_ntab[k];
+  if (!isfinite(N)) return 0;
+  /* the largest of the three reaches: the linear one, the first-order cubic, the
+     second-order cubic (skipped when its cubic is already non-positive at the reach
+     found: its first root is then below it) */
+  if (side < 0) slope = 1.0 + 2.0 * N * a->n0 * nv0;
+  else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
+  r = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
+  M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
+  if (r < h) {{
+    r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
+    if (r2 > r) r = r2;
+  }}
+  Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
+  a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
+  if (r < h && kr_{k}_cubic(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, r) > 0) {{
+    r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
+    if (r2 > r) r = r2;
+  }}
+  return r;
+}}
+
+/* the reach of an anchor on one side, at most need: N at the level of the second-order
+   quadratic's first root (both cubics' roots are below it), and at the level of need
+   when that saturates (the linear bound may reach further) */
 static casadi_real kr_{k}_reach(const kr_{k}_anchor* a, int side, casadi_real need,
                                 casadi_real thr, casadi_real nv0) {{
-  const casadi_real brb = {_c_double(p["brb_norm"])};
-  casadi_real a0, best = 0, h, N, M, r, slope, Mz, a3, r2;
-  int k, first = 1, tries = 0;
+  casadi_real a0, a1, a2, disc, d, rq, r, r2;
+  int kn, k1;
   if (!(need > 0)) return 0;
   a0 = a->J - thr;
   if (!(a0 > 0 && isfinite(a->J) && isfinite(a->g) && isfinite(a->r1))) return 0;
-  for (k = kr_{k}_level(need); k >= 0;
-       k = best > 0 && kr_{k}_level(best) + 1 < k - 1 ? kr_{k}_level(best) + 1 : k - 1) {{
-    h = kr_{k}_htab[k];
-    if (h > need) h = need;
-    if (!first && h <= best) break;
-    if (++tries > {REACH_LEVELS}) break;
-    first = 0;
-    N = kr_{k}_ntab[k];
-    if (isfinite(N)) {{
-      /* the largest of the three reaches: the linear one, the first-order cubic, the
-         second-order cubic (skipped when its cubic is already non-positive at the reach
-         found: its first root is then below it) */
-      if (side < 0) slope = 1.0 + 2.0 * N * a->n0 * nv0;
-      else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
-      r = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
-      M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
-      if (r < h) {{
-        r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
-        if (r2 > r) r = r2;
-      }}
-      Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
-      a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
-      if (r < h && kr_{k}_cubic(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, r) > 0) {{
-        r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
-        if (r2 > r) r = r2;
-      }}
-      if (r > best) best = r;
-      if (r >= need) return need;
-    }}
+  a1 = side * a->g; a2 = 0.5 * a->r1 + a->gam;
+  disc = a1 * a1 - 4.0 * a0 * a2;
+  d = disc >= 0 ? -a1 + sqrt(disc) : 0.0;
+  rq = d > 0 ? 2.0 * a0 / d : HUGE_VAL;
+  kn = kr_{k}_level(need);
+  k1 = rq < need ? kr_{k}_level(rq) : kn;
+  r = kr_{k}_reach_at(a, side, need, a0, nv0, k1);
+  if (r >= need) return need;
+  if (k1 < kn && r >= kr_{k}_htab[k1]) {{
+    r2 = kr_{k}_reach_at(a, side, need, a0, nv0, kn);
+    if (r2 > r) r = r2;
   }}
-  return best;
+  return r < need ? r : need;
 }}
 
 typedef struct {{ casadi_real lo, hi; kr_{k}_anchor L, R; }} kr_{k}_cell;

@@ -14,9 +14,8 @@ import math
 import numpy as np
 
 FALSI_REACH = 12   # Illinois steps of a reach (codegen/walk.py emits the same count)
-REACH_TOL = 5e-2   # ... until the bracket is this narrow (relative; the same in C)
-REACH_FTOL = 0.05  # ... or the bound at the lower end within this fraction of a0 (as C)
-REACH_LEVELS = 3   # growth-table levels tried per reach (the same in C)
+REACH_TOL = 1e-1   # ... until the bracket is this narrow (relative; the same in C)
+REACH_FTOL = 0.1   # ... or the bound at the lower end within this fraction of a0 (as C)
 POLISH = 4      # secant steps of the final polish (the same in codegen/walk.py)
 
 
@@ -96,52 +95,56 @@ def _cubic_reach(a0, a1, a2, a3, h):
     return h
 
 
+def _reach_at(anc, side, need, a0, p, nv0, k):
+    """The reach with N at one growth-table level k (at most min(2^k, need))."""
+    b, J, g, r1, n0, n1, n2, gam, m0, m1 = anc
+    brb = p["brb_norm"]
+    h = min(math.ldexp(1.0, k + p["kmin"]), need)
+    N = p["ntab"][k]
+    if not math.isfinite(N):
+        return 0.0
+    # the largest of the three reaches: the linear one, the first-order cubic, the
+    # second-order cubic (skipped when its cubic is already non-positive at the reach found:
+    # its first root is then below it)
+    if side < 0:
+        slope = 1.0 + 2.0 * N * n0 * nv0
+    else:
+        slope = -(1.0 - 2.0 * N * n0 * nv0 - N * N * brb * n0 * n0)
+    r = h if slope <= 0 else min(h, a0 / slope)
+    M = 2.0 * N * (n2 * nv0 + N * brb * (n2 * n0 + n1 * n1))
+    if r < h:
+        r = max(r, _cubic_reach(a0, side * g, 0.5 * r1, M / 6.0, h))
+    Mz = N * m1 * (nv0 + brb * N * n0) + N * N * brb * m0 * n1
+    a1, a2 = side * g, 0.5 * r1 + gam
+    a3 = M / 6.0 + Mz + (brb * N * N * m0 * m0 if side > 0 else 0.0)
+    if r < h and a0 + r * (a1 + r * (a2 - r * a3)) > 0:
+        r = max(r, _cubic_reach(a0, a1, a2, a3, h))
+    return r
+
+
 def _reach(anc, side, need, thr, p, nv0):
     """Largest s <= need such that the anchor's lower bound of the cost stays above thr on
-    [b, b + s] (side +1) or [b - s, b] (side -1)."""
+    [b, b + s] (side +1) or [b - s, b] (side -1): N at the level of the second-order
+    quadratic's first root, and at the level of need when that saturates (as in C)."""
     b, J, g, r1, n0, n1, n2, gam, m0, m1 = anc
     if not need > 0:
         return 0.0
     a0 = J - thr
     if not (a0 > 0 and math.isfinite(J) and math.isfinite(g) and math.isfinite(r1)):
         return 0.0
-    ntab, kmin, nt, brb = p["ntab"], p["kmin"], len(p["ntab"]), p["brb_norm"]
-    best = 0.0
-    k = _level(need, kmin, nt)
-    first, tries = True, 0
-    while k >= 0:
-        h = min(math.ldexp(1.0, k + kmin), need)
-        if not first and h <= best:
-            break
-        tries += 1
-        if tries > REACH_LEVELS:
-            break
-        first = False
-        N = ntab[k]
-        if math.isfinite(N):
-            # the largest of the three reaches: the linear one, the first-order cubic, the
-            # second-order cubic (skipped when its cubic is already non-positive at the
-            # reach found: its first root is then below it)
-            if side < 0:
-                slope = 1.0 + 2.0 * N * n0 * nv0
-            else:
-                slope = -(1.0 - 2.0 * N * n0 * nv0 - N * N * brb * n0 * n0)
-            r = h if slope <= 0 else min(h, a0 / slope)
-            M = 2.0 * N * (n2 * nv0 + N * brb * (n2 * n0 + n1 * n1))
-            if r < h:
-                r = max(r, _cubic_reach(a0, side * g, 0.5 * r1, M / 6.0, h))
-            Mz = N * m1 * (nv0 + brb * N * n0) + N * N * brb * m0 * n1
-            a1, a2 = side * g, 0.5 * r1 + gam
-            a3 = M / 6.0 + Mz + (brb * N * N * m0 * m0 if side > 0 else 0.0)
-            if r < h and a0 + r * (a1 + r * (a2 - r * a3)) > 0:
-                r = max(r, _cubic_reach(a0, a1, a2, a3, h))
-            if r > best:
-                best = r
-            if r >= need:
-                return need
-        # levels between this one and the reach found cannot give more than the level above it
-        k = min(k - 1, _level(best, kmin, nt) + 1) if best > 0 else k - 1
-    return best
+    kmin, nt = p["kmin"], len(p["ntab"])
+    a1, a2 = side * g, 0.5 * r1 + gam
+    disc = a1 * a1 - 4.0 * a0 * a2
+    d = -a1 + math.sqrt(disc) if disc >= 0 else 0.0
+    rq = 2.0 * a0 / d if d > 0 else math.inf
+    kn = _level(need, kmin, nt)
+    k1 = _level(rq, kmin, nt) if rq < need else kn
+    r = _reach_at(anc, side, need, a0, p, nv0, k1)
+    if r >= need:
+        return need
+    if k1 < kn and r >= math.ldexp(1.0, k1 + kmin):
+        r = max(r, _reach_at(anc, side, need, a0, p, nv0, kn))
+    return min(r, need)
 
 
 class _Table:
