@@ -160,8 +160,11 @@ from __future__ import annotations
 
 import math
 
+import casadi as ca
 import numpy as np
 import scipy.linalg as sl
+
+from kinorrt.codegen import modal
 
 EPS_REL = 1e-8           # certified: no cost below best (1 - EPS_REL)
 WIDTH_REL = 1e-13        # intervals narrower than this (relative) are rounding level
@@ -262,9 +265,6 @@ def probe_tables(split, kind: str, rows: list, grid: list) -> list:
     the drift integral (all rows for the fixed final state, the sampled ones for PFF) and
     W_r = (G_rr)^-1, from the modal blocks (`kinorrt.codegen.modal`, extended-precision tables)
     inverted by the Jacobi-scaled Cholesky factor."""
-    import casadi as ca
-
-    from kinorrt.codegen import modal
     tt = ca.MX.sym("t")
     fn = ca.Function("walk_blocks", [tt],
                      modal.blocks_mx(split, tt, modal.assemble_function(split))).map(len(grid))
