@@ -115,9 +115,12 @@ searched with exact probes: most of them are then empty, only the cells around t
 near the best need exact probes.
 
 What is proven: every t in (0, t_cap) not within WIDTH_REL of a probed point has
-J(t) >= best (1 - EPS_REL) in exact arithmetic on the probe's values (J, J' and p0 as
-computed carry their rounding, eps times the Gramian's scaled condition number, and N is a
-generation-time float bound). A search that stops at MAX_PROBES, or drops an interval at
+J(t) >= best (1 - EPS_REL) in exact arithmetic on the probe's values, up to a relative
+error PROBE_REL in p0 and p1 that the bound allows for (|A^T p0|, |A^T^2 p0|, |A^T p1| are
+raised by PROBE_REL |A| |p0| ..., rho'(b) and J'(b) lowered by what that error can change
+in them: a costate whose A^T p0 vanishes by rounding at a long time would otherwise make M
+zero, and a reach over e^{|Re eig| sigma} growth of 1e30 unbounded; J itself carries eps times
+the Gramian's scaled condition number, and N is a generation-time float bound). A search that stops at MAX_PROBES, or drops an interval at
 STACK, is not certified: ``kr_batch_<kind>_opt`` returns its best point with a NaN cost (and
 running cost), which the planners never accept and count (Count.NAN_COSTS), instead of an
 unproven minimum; no regime of the tests reaches the limits (the oscillating model with
@@ -177,6 +180,7 @@ FALSI_REACH = 12         # Illinois steps of a reach (the lower end, f > 0, is r
 REACH_TOL = 1e-1         # ... until the bracket is this narrow (relative)
 REACH_FTOL = 0.1         # ... or the bound at the lower end within this fraction of a0
 CERTIFY_UNSTABLE = False  # models with unstable modes: the adaptive walk (see above)
+PROBE_REL = 1e-10        # the probes' relative rounding in p0, p1 the bound allows for
 PRESCAN = 8              # the prescan's stride over the grid (see the module docstring)
 DEFER = 128              # cells deferred to the exact phase (more: searched at once)
 KMIN, NT = -40, 72       # growth table levels h = 2^(k + KMIN), k < NT
@@ -302,7 +306,8 @@ def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str =
            "ntab": growth_table(A, t_cap), "kmin": KMIN,
            "eps_rel": EPS_REL, "width_rel": WIDTH_REL, "geo_floor": GEO_FLOOR,
            "clamp": CLAMP, "t_seed": T_SEED, "max_probes": MAX_PROBES, "stack": STACK,
-           "defer": DEFER, "t_cap": t_cap}
+           "defer": DEFER, "t_cap": t_cap, "probe_rel": PROBE_REL,
+           "a_norm": float(np.linalg.norm(A, 2)) * MARGIN}
     if rows is not None:
         tg = time_grid(A, t_cap)
         tg["rows"] = [int(r) for r in rows]
@@ -594,7 +599,7 @@ static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_rea
 static casadi_real kr_{k}_reach_at(const kr_{k}_anchor* a, int side, casadi_real need,
                                    casadi_real a0, casadi_real nv0, int k) {{
   const casadi_real brb = {_c_double(p["brb_norm"])};
-  casadi_real h, N, M, r, slope, Mz, a3, r2;
+  casadi_real h, N, M, r, slope, Mz, a1, a3, r2;
   h = kr_{k}_htab[k];
   if (h > need) h = need;
   N = kr_{k}_ntab[k];
@@ -606,14 +611,16 @@ static casadi_real kr_{k}_reach_at(const kr_{k}_anchor* a, int side, casadi_real
   else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
   r = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
   M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
+  /* J'(b) lowered by its rounding (PROBE_REL in p0) */
+  a1 = side * a->g - {_c_double(p["probe_rel"])} * a->n0 * (2.0 * nv0 + brb * a->n0);
   if (r < h) {{
-    r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1, M / 6.0, h);
+    r2 = kr_{k}_cubic_reach(a0, a1, 0.5 * a->r1, M / 6.0, h);
     if (r2 > r) r = r2;
   }}
   Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
   a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
-  if (r < h && kr_{k}_cubic(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, r) > 0) {{
-    r2 = kr_{k}_cubic_reach(a0, side * a->g, 0.5 * a->r1 + a->gam, a3, h);
+  if (r < h && kr_{k}_cubic(a0, a1, 0.5 * a->r1 + a->gam, a3, r) > 0) {{
+    r2 = kr_{k}_cubic_reach(a0, a1, 0.5 * a->r1 + a->gam, a3, h);
     if (r2 > r) r = r2;
   }}
   return r;
@@ -661,9 +668,16 @@ static void kr_{k}_anchor_from(kr_{k}_state* s, casadi_real t, const casadi_real
 {_c_matvec("BRB", BRB, "p0", "Bp", n)}
 {_c_matvec("A", A, "p1", "Ap1", n, transpose=True)}
   for (i = 0; i < {n}; ++i) dot += Ap[i] * (s->v0[i] + Bp[i]);
-  a->b = t; a->r1 = -2.0 * dot;
-  a->n0 = kr_{k}_norm(p0); a->n1 = kr_{k}_norm(Ap); a->n2 = kr_{k}_norm(A2p);
-  a->m0 = kr_{k}_norm(p1); a->m1 = kr_{k}_norm(Ap1);
+  a->b = t;
+  a->n0 = kr_{k}_norm(p0); a->m0 = kr_{k}_norm(p1);
+  /* the probe's rounding (relative PROBE_REL in p0, p1): the norms of A^T p0, A^T^2 p0,
+     A^T p1 raised and rho'(b) lowered by what that error can make of them (a vanishing
+     A^T p0 times the growth N of a long reach is otherwise taken at face value) */
+  a->n1 = kr_{k}_norm(Ap) + {_c_double(p["probe_rel"] * p["a_norm"])} * a->n0;
+  a->n2 = kr_{k}_norm(A2p) + {_c_double(p["probe_rel"] * p["a_norm"] ** 2)} * a->n0;
+  a->m1 = kr_{k}_norm(Ap1) + {_c_double(p["probe_rel"] * p["a_norm"])} * a->m0;
+  a->r1 = -2.0 * dot - {_c_double(2.0 * p["probe_rel"] * p["a_norm"])} * a->n0
+    * (s->nv0 + {_c_double(p["brb_norm"])} * a->n0);
   if (nb) s->bc = a->r1 + 2.0 * a->gam;
 }}
 

@@ -112,10 +112,12 @@ def _reach_at(anc, side, need, a0, p, nv0, k):
         slope = -(1.0 - 2.0 * N * n0 * nv0 - N * N * brb * n0 * n0)
     r = h if slope <= 0 else min(h, a0 / slope)
     M = 2.0 * N * (n2 * nv0 + N * brb * (n2 * n0 + n1 * n1))
+    # J'(b) lowered by its rounding (probe_rel in p0)
+    a1 = side * g - p.get("probe_rel", 0.0) * n0 * (2.0 * nv0 + brb * n0)
     if r < h:
-        r = max(r, _cubic_reach(a0, side * g, 0.5 * r1, M / 6.0, h))
+        r = max(r, _cubic_reach(a0, a1, 0.5 * r1, M / 6.0, h))
     Mz = N * m1 * (nv0 + brb * N * n0) + N * N * brb * m0 * n1
-    a1, a2 = side * g, 0.5 * r1 + gam
+    a2 = 0.5 * r1 + gam
     a3 = M / 6.0 + Mz + (brb * N * N * m0 * m0 if side > 0 else 0.0)
     if r < h and a0 + r * (a1 + r * (a2 - r * a3)) > 0:
         r = max(r, _cubic_reach(a0, a1, a2, a3, h))
@@ -220,6 +222,7 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
     v0 = A @ x0 + c
     nv0 = _norm(v0)
     eps, cap = p["eps_rel"], p["t_cap"]
+    pr, na, brb = p.get("probe_rel", 0.0), p.get("a_norm", 0.0), p["brb_norm"]
     state = {"best": math.inf, "bt": p["t_seed"], "bg": 0.0, "bc": math.nan, "probes": 0,
              "dropped": False}
     tab = _Table(p["tab"], n) if p.get("tab") is not None and xt is not None else None
@@ -234,12 +237,15 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
         p1 = np.asarray(p1, float).reshape(n)
         Ap = A.T @ p0
         A2p = A.T @ Ap
-        r1 = -2.0 * float(Ap @ (v0 + BRB @ p0))
+        n0, m0 = _norm(p0), _norm(p1)
+        # the probe's rounding (relative probe_rel in p0, p1; codegen/walk.py)
+        r1 = -2.0 * float(Ap @ (v0 + BRB @ p0)) - 2.0 * pr * na * n0 * (nv0 + brb * n0)
         gam = float(np.asarray(gam).flat[0])
         if J < state["best"]:
             state["best"], state["bt"], state["bg"] = J, t, g
             state["bc"] = r1 + 2.0 * gam
-        return (t, J, g, r1, _norm(p0), _norm(Ap), _norm(A2p), gam, _norm(p1), _norm(A.T @ p1))
+        return (t, J, g, r1, n0, _norm(Ap) + pr * na * n0, _norm(A2p) + pr * na * na * n0,
+                gam, m0, _norm(A.T @ p1) + pr * na * m0)
 
     def anchor(t):
         return from_data(t, *probe(t))
