@@ -11481,6 +11481,8 @@ static casadi_real kr_fixed_cost_at(const casadi_real* x0, const casadi_real* xt
   return c;
 }
 
+static const int kr_fixed_uncertified = 0;   /* (the adaptive walk never knows: see walk.py) */
+
 static casadi_real kr_fixed_walk(const casadi_real* x0, const casadi_real* xt) {
   static const casadi_real grid[] = {0.0001, 0.001, 0.01, 0.1, 1.0, 10.0, 100.0, 1000.0, 10000.0, 100000.0, 1000000.0};
   const casadi_real cap = 1727139.487704119, hmax = 1728868.3560601792;
@@ -11561,6 +11563,7 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_opt(casadi_int K, const casadi_real** in
     *res[0] = t;
     arg[2] = &t;
     if (fixed_cost(arg, res + 1, kr_fixed_iw, kr_fixed_w, 0)) return 1;
+    if (kr_fixed_uncertified) { *res[1] = NAN; *res[2] = NAN; }
   }
   return 0;
 }
@@ -11584,6 +11587,8 @@ static casadi_real kr_pff_cost_at(const casadi_real* x0, const casadi_real* xt, 
   kr_pff_probe(x0, xt, t, &c, &g, &K);
   return c;
 }
+
+static const int kr_pff_uncertified = 0;   /* (the adaptive walk never knows: see walk.py) */
 
 static casadi_real kr_pff_walk(const casadi_real* x0, const casadi_real* xt) {
   static const casadi_real grid[] = {0.0001, 0.001, 0.01, 0.1, 1.0, 10.0, 100.0, 1000.0, 10000.0, 100000.0, 1000000.0};
@@ -11665,6 +11670,7 @@ CASADI_SYMBOL_EXPORT int kr_batch_pff_opt(casadi_int K, const casadi_real** in, 
     *res[0] = t;
     arg[2] = &t;
     if (pff_cost(arg, res + 1, kr_pff_iw, kr_pff_w, 0)) return 1;
+    if (kr_pff_uncertified) { *res[1] = NAN; *res[2] = NAN; }
   }
   return 0;
 }

@@ -15,13 +15,11 @@ import sweep
 MODELS = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
           "double_integrator_drag_2d", "cartpole_upright", "spring_mass_2d",
           "clohessy_wiltshire"]
-# Known gaps of the non-nilpotent search (codegen/walk.py), in the regime with positions and
-# velocities scaled by 1e3: the oscillating model's cost (~3e4) has ~1e4 local minima below
-# T, more than the certified search's MAX_PROBES covers (it stops, uncertified, with the best
-# point so far); the cart-pole's cost there (~4e9) is flat to 1e-5 beyond the tables' t_max
-# (and the cart-pole keeps the adaptive walk, not certified).
-GAPS = {("spring_mass_2d", "fixed", "scaled_1e3"), ("spring_mass_2d", "pff", "scaled_1e3"),
-        ("cartpole_upright", "fixed", "scaled_1e3")}
+# Known gap of the non-nilpotent search (codegen/walk.py): the cart-pole keeps the adaptive
+# walk, not certified; in the regime with positions and velocities scaled by 1e3 its cost
+# (~4e9) is flat to 1e-5 beyond the tables' t_max and the walk misses the minimum. (The
+# oscillating model there, ~1e4 local minima below T, is certified within MAX_PROBES.)
+GAPS = {("cartpole_upright", "fixed", "scaled_1e3")}
 SLOW_DEFAULT = {("clohessy_wiltshire", "scaled_1e3"), ("spring_mass_2d", "scaled_1e3")}
 
 
@@ -73,6 +71,9 @@ def check_global(name, kind, regime, count, seed):
     """`sweep.run` (tests/sweep.py) of ``count`` pairs: no wrong minimum, and the returned
     cost is the reference's cost at the returned tf (first 50 pairs)."""
     s = sweep.run(name, kind, regime, count, seed, cost_pairs=50)
+    # a search that cannot certify its minimum within its limits flags it (NaN cost: a
+    # rejected candidate), never returns it silently; none of the regimes here reaches them
+    assert not np.isnan(s.got.cost).any(), f"{np.isnan(s.got.cost).sum()} uncertified"
     assert s.cost_err <= sweep.COST_REL, s.cost_err
     wrong = s.wrong
     assert wrong.size == 0, f"{wrong.size} wrong minima, e.g. pair {wrong[:3]}: " \
