@@ -132,3 +132,18 @@ def test_reference_is_independent_of_the_table():
         got = tab.probe(j, x0[i], tg[i], A @ x0[i] + c, BRB)[0]
         want = ref.costs("pff", x0[i:i + 1], tg[i:i + 1], np.array([tab.grid[j]]))[0, 0]
         assert abs(got - want) <= 1e-9 * want
+
+
+def test_rounding_of_a_vanishing_costate_does_not_certify_a_long_reach():
+    """Regression: at the table's last time the drag model's costate p0 lies (to rounding) in
+    the null space of A^T, so the remainder M computed from it was 0 and that anchor
+    'certified' 140 time units to its left, over e^{0.5 s} growth; the bound now allows for
+    the probe's rounding (codegen/walk.py PROBE_REL) and the three pairs of the 1000-pair
+    sweep it broke get the reference's minimum."""
+    model = kinorrt.load_model("double_integrator_drag_2d")
+    ref = NumericModel.of(model)
+    x0, tg = pairs(model, "fixed", "scaled_1e3", 1000, np.random.default_rng(2026))
+    sel = [14, 174, 329]
+    got = model.steer("fixed", x0[sel], tg[sel])
+    _, best = ref.brute_force("fixed", x0[sel], tg[sel])
+    assert np.all(got.cost <= best * (1 + 1e-6)), (got.cost, best)
