@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import kinorrt  # noqa: E402
@@ -103,6 +104,7 @@ def main(argv=None) -> int:
     p.add_argument("--cost-pairs", type=int, default=None,
                    help="pairs whose cost at tf is checked (default all)")
     a = p.parse_args(argv)
+    threadpool_limits(limits=1, user_api="blas")   # small stacked matrices: 25x less CPU
     regimes = a.regimes.split(",")
     for r in regimes:
         if r not in REGIMES:
