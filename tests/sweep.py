@@ -62,7 +62,14 @@ HEADER = (f"{'model':28s} {'kind':5s} {'regime':12s} {'pairs':>6s} {'wrong':>6s}
 
 def run(name, kind, regime, count, seed, cost_pairs=None) -> Sweep:
     """The sweep of one model, kind and regime (module docstring); the cost at the returned
-    tf is checked on the first ``cost_pairs`` pairs (all when None)."""
+    tf is checked on the first ``cost_pairs`` pairs (all when None). BLAS runs on one thread
+    meanwhile: the reference's stacked small expms took 25x the CPU time with OpenBLAS's
+    threads spinning on this 2-core machine."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run(name, kind, regime, count, seed, cost_pairs)
+
+
+def _run(name, kind, regime, count, seed, cost_pairs):
     model = kinorrt.load_model(name)
     ref = NumericModel.of(model)
     rng = np.random.default_rng(seed)
@@ -104,7 +111,6 @@ def main(argv=None) -> int:
     p.add_argument("--cost-pairs", type=int, default=None,
                    help="pairs whose cost at tf is checked (default all)")
     a = p.parse_args(argv)
-    threadpool_limits(limits=1, user_api="blas")   # small stacked matrices: 25x less CPU
     regimes = a.regimes.split(",")
     for r in regimes:
         if r not in REGIMES:
