@@ -1,11 +1,14 @@
 """Generator: spec validation, symbolic identities, determinism, artifact checks, imports."""
+import hashlib
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.ndimage import maximum_filter1d
 
 from kinorrt.codegen.derive import derive
 from kinorrt.codegen.pipeline import generate, generate_files
@@ -85,15 +88,68 @@ def test_identity_check_fails_loudly(monkeypatch):
         d.derive(load_spec(REPO / "models" / "double_integrator_2d.toml"))
 
 
+FLOAT = re.compile(r"(?<![\w.])[-+]?(?:\d+\.\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?"
+                   r"|\d+[eE][-+]?\d+)(?![\w.])")          # not inside a word or a hash
+ROUNDING = 1e-12      # relative to the literal's neighbourhood (WINDOW literals each side)
+WINDOW = 16
+
+
+def same_up_to_rounding(a: str, b: str) -> bool:
+    """The texts are equal except for float literals that agree to ROUNDING times the
+    largest magnitude among their WINDOW neighbours each side. The model-only tables of the
+    non-nilpotent search come from expm / Cholesky / norm computations whose last bits depend
+    on the OpenBLAS build and its threads (seen: numpy's wheel of 24 December 2026 against
+    17 December's on the 6-state Clohessy-Wiltshire tables: 1e-17 of a row's scale, entries
+    of 1e-9 that are rounding remainders next to 6e7 ones); the search's bounds carry margins
+    far above that."""
+    if a == b:
+        return True
+    if FLOAT.split(a) != FLOAT.split(b):
+        return False
+    x, y = (np.array(FLOAT.findall(t), float) for t in (a, b))
+    if not (np.array_equal(np.isfinite(x), np.isfinite(y)) and np.all(x[~np.isfinite(x)] == y[~np.isfinite(y)])):
+        return False
+    m = np.maximum(np.abs(np.where(np.isfinite(x), x, 0)), np.abs(np.where(np.isfinite(y), y, 0)))
+    scale = maximum_filter1d(m, 2 * WINDOW + 1, mode="nearest")
+    d = np.abs(np.where(np.isfinite(x), x - y, 0.0))
+    return bool(np.all(d <= ROUNDING * scale) and np.array_equal(x == 0, y == 0))
+
+
 @pytest.mark.parametrize("name", BUNDLED)
-def test_regeneration_is_byte_identical(name):
+def test_regeneration_reproduces_the_artifact(name):
+    """Regenerating a bundled spec writes its committed artifact: byte for byte, or, where a
+    BLAS build rounded differently, equal up to the last bits of its float literals
+    (`same_up_to_rounding`) with the manifest's file hashes those of the texts written."""
     _, files = generate_files(REPO / "models" / f"{name}.toml")
     folder = REPO / "generated" / name
-    for fname, content in files.items():
-        assert (folder / fname).read_text() == content, f"{name}/{fname} differs: regenerate"
     manifest = json.loads(files["manifest.json"])
+    committed = json.loads((folder / "manifest.json").read_text())
+    for fname, content in files.items():
+        if fname == "manifest.json":
+            continue
+        old = (folder / fname).read_text()
+        assert old == content or same_up_to_rounding(old, content), \
+            f"{name}/{fname} differs: regenerate"
+        assert committed["files"][fname] == hashlib.sha256(old.encode()).hexdigest()
+    rest = {k: v for k, v in manifest.items() if k != "files"}
+    rest_old = {k: v for k, v in committed.items() if k != "files"}
+    assert set(manifest["files"]) == set(committed["files"])
+    assert same_up_to_rounding(json.dumps(rest_old, sort_keys=True),
+                               json.dumps(rest, sort_keys=True)), f"{name}/manifest.json differs"
     assert "/" not in manifest["regenerate"].split()[-1].rsplit("models/", 1)[0]
     assert str(REPO) not in files["manifest.json"]
+
+
+def test_rounding_tolerance_is_not_a_loophole():
+    """`same_up_to_rounding` accepts last-bit float changes only: a changed digit, a sign,
+    a zero made nonzero, an extra term or a changed word is a difference."""
+    a = "double t[3] = {1.1437211104999392, 0.0, -2.5e-07}; /* kr_probe */"
+    assert same_up_to_rounding(a, a.replace("1.1437211104999392", "1.143721110499939"))
+    for b in (a.replace("1.1437211104999392", "1.1437211105999392"),
+              a.replace("-2.5e-07", "2.5e-07"), a.replace("0.0", "1e-300"),
+              a.replace("};", ", 1.0};"), a.replace("kr_probe", "kr_probf"),
+              a + " 33e58600a1", a.replace("0.0", "0.1")):
+        assert not same_up_to_rounding(a, b), b
 
 
 def test_altered_artifact_is_refused(tmp_path):
