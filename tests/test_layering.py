@@ -47,8 +47,8 @@ LAZY = {
     ("kinorrt.steering.model", "casadi"): "the serialized backend only",
     ("kinorrt.planners.core", "kinorrt.planners.nlp"): "NLP edges only (scipy.integrate and "
                                                        "scipy.interpolate: 0.3-0.8 s import)",
-    ("kinorrt.planners.informed", "kinorrt.nlp.refine"): "casadi (1.5 s import), only when a "
-                                                         "kino-informed planner is made",
+    ("kinorrt.planners.refinement", "kinorrt.nlp.route"): "casadi (1.5 s import), only when a "
+                                                            "kino-informed planner is made",
 }
 
 # Known violations, owned by other engineers (issue 12); the integrator empties this.
