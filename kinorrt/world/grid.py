@@ -1,6 +1,6 @@
-"""`GridIndex`: a uniform-grid nearest-neighbour index in C for low-dimensional sampled
-subspaces whose query radius shrinks as the tree grows (the converging planner's
-Karaman-Frazzoli radius).
+"""`GridIndex`: a uniform-grid nearest-neighbour index in C (with a numpy twin) for
+low-dimensional sampled subspaces whose query radius shrinks as the tree grows (the
+converging planner's Karaman-Frazzoli radius).
 
 `kinorrt.world.nearest.NearestIndex` answers a radius query with up to two ``cKDTree`` calls
 and a scan (20-35 us per call at 10k-100k points in 2-D, most of it the trees' per-call
@@ -19,12 +19,21 @@ Same answers as NearestIndex: within is exact (squared distances summed in
 NearestIndex._d2's order, compared with r * r), ids ascending; nearest breaks ties towards
 the lower id.
 
-`make_index` returns a GridIndex where it applies (the kernels built, 1 to MAX_DIM
-dimensions, a box of positive widths) and a NearestIndex otherwise.
+The numpy twin (without the kernels: no compiler, ``KINORRT_KERNELS=0``) keeps the same
+cells, stored the same way (a stable sort by cell), and scans the points added since the last
+build as one block instead of per-cell lists; its radius query reads each run of cells that
+is contiguous along the last axis as one slice, and its nearest query asks radius queries of
+doubling radius until one finds a point (then every point nearer was seen). Same answers as
+the C, in the same order (within: ascending ids; within_scored: sorted even when no score
+is below the limit).
+
+`make_index` returns a GridIndex where it applies (1 to MAX_DIM dimensions, a box of
+positive widths; the C kernel when built, else the numpy twin) and a NearestIndex otherwise.
 """
 from __future__ import annotations
 
 import ctypes
+import itertools
 import math
 
 import numpy as np
@@ -44,25 +53,23 @@ LIST_MIN = 512        # the stored ones, at least LIST_MIN (rebuilds: O(N) each)
 
 
 def make_index(dim: int, lower, upper):
-    """A `GridIndex` over the box [lower, upper] when the kernels are available and
-    ``dim <= MAX_DIM``, else a `kinorrt.world.nearest.NearestIndex`."""
+    """A `GridIndex` over the box [lower, upper] when ``dim <= MAX_DIM`` (in C when the
+    kernels are available, else its numpy twin), else a
+    `kinorrt.world.nearest.NearestIndex`."""
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-    lib = library() if enabled() else None
-    if lib is None or not 1 <= dim <= MAX_DIM or lower.shape != (dim,) or \
+    if not 1 <= dim <= MAX_DIM or lower.shape != (dim,) or \
             upper.shape != (dim,) or not np.all(np.isfinite(upper - lower)) or \
             not np.all(upper > lower):
         return NearestIndex(dim)
-    return GridIndex(dim, lower, upper, lib)
+    return GridIndex(dim, lower, upper, library() if enabled() else None)
 
 
 class GridIndex:
     """Insert points of dimension ``dim``; query nearest and radius neighbours (see the
-    module doc). Distances are Euclidean; ties towards the lower id."""
+    module doc). Distances are Euclidean; ties towards the lower id. ``lib``: the kernels'
+    library (`kinorrt.kernels.library`), or None for the numpy twin."""
 
     def __init__(self, dim: int, lower, upper, lib=None):
-        lib = lib if lib is not None else library()
-        if lib is None:
-            raise UsageError("lib", "GridIndex needs the compiled kernels; use make_index")
         self.dim = int(dim)
         self.lower = np.ascontiguousarray(lower, dtype=float)
         self.width = np.ascontiguousarray(upper, dtype=float) - self.lower
@@ -116,8 +123,92 @@ class GridIndex:
         self._sid = np.empty(max(n, 1), dtype=np.int64)
         self._sxy = np.empty((max(n, 1), self.dim))
         self._params()
-        self._lib.kr_grid_build(self._pp, n, address(self._out))
+        if self._lib is not None:
+            self._lib.kr_grid_build(self._pp, n, address(self._out))
+        else:
+            self._np_build(n)
         self._m = n
+
+    def _np_bins(self, P) -> np.ndarray:
+        """The cell of every row of P (K, dim), binned as kr_grid_build bins (clamped to
+        the first / last cell along each axis, NaN to the first)."""
+        g, nc, d = self._g, self._nc, self.dim
+        cell = np.zeros(len(P), dtype=np.int64)
+        for a in range(d):
+            f = np.floor((P[:, a] - g[a]) * g[d + a])
+            f = np.minimum(np.where(f >= 0.0, f, 0.0), float(nc[a] - 1))
+            cell = cell * nc[a] + f.astype(np.int64)
+        return cell
+
+    def _np_build(self, n: int) -> None:
+        """kr_grid_build in numpy: ids [0, n) by cell (ascending within a cell)."""
+        cell = self._np_bins(self._X[:, :n].T)
+        order = np.argsort(cell, kind="stable")
+        self._sid[:n] = order
+        self._sxy[:n] = self._X[:, order].T
+        self._start[:] = np.searchsorted(cell[order], np.arange(len(self._start)))
+
+    def _np_bin(self, a: int, x: float) -> int:
+        """grid_bin of the C: the cell of coordinate x along axis a (clamped, NaN to 0)."""
+        g, top = self._g, int(self._nc[a]) - 1
+        v = (x - g[a]) * g[self.dim + a]
+        if not v >= 0.0:
+            return 0
+        return top if v >= top else int(v)
+
+    def _np_within(self, q, r2: float, r: float) -> np.ndarray:
+        """kr_grid_within in numpy: the ids (ascending) within sqrt(r2) <= r of q."""
+        d, nc = self.dim, self._nc
+        lo = [self._np_bin(a, q[a] - r) for a in range(d)]
+        hi = [self._np_bin(a, q[a] + r) for a in range(d)]
+        ids = []
+        for lead in itertools.product(*[range(lo[a], hi[a] + 1) for a in range(d - 1)]):
+            base = 0
+            for a, c in enumerate(lead):
+                base = base * nc[a] + c
+            base *= nc[d - 1]
+            k0, k1 = self._start[base + lo[-1]], self._start[base + hi[-1] + 1]
+            if k1 > k0:
+                ids.append(self._sid[k0:k1][self._d2_rows(self._sxy[k0:k1], q) <= r2])
+        if self._n > self._m:
+            X, m, n = self._X, self._m, self._n
+            t = X[0, m:n] - q[0]
+            d2 = t * t
+            for a in range(1, d):
+                t = X[a, m:n] - q[a]
+                d2 += t * t
+            ids.append(np.flatnonzero(d2 <= r2) + m)
+        if not ids:
+            return np.zeros(0, dtype=np.int64)
+        out = np.concatenate(ids)
+        out.sort()
+        return out
+
+    def _d2_rows(self, P, q) -> np.ndarray:
+        """Squared distances of the rows of P to q, summed in the order of the C."""
+        t = P[:, 0] - q[0]
+        d2 = t * t
+        for a in range(1, self.dim):
+            t = P[:, a] - q[a]
+            d2 += t * t
+        return d2
+
+    def _np_nearest(self, q) -> int:
+        """kr_grid_nearest in numpy: radius queries of doubling radius from one cell side
+        until one finds a point (every point nearer than the nearest found lies within
+        that radius); once the radius's cells cover the whole grid, a scan of all points."""
+        r, d, nc = self._side, self.dim, self._nc
+        while True:
+            if all(self._np_bin(a, q[a] - r) == 0 and self._np_bin(a, q[a] + r) == nc[a] - 1
+                   for a in range(d)):
+                ids = np.arange(self._n)
+                break
+            ids = self._np_within(q, r * r, r)
+            if len(ids):
+                break
+            r *= 2.0
+        P = self._X[:, ids].T
+        return int(ids[int(np.argmin(self._d2_rows(P, q)))])
 
     def _params(self) -> None:
         """The pointers and sizes of `GridParams`, after any array was replaced."""
@@ -145,7 +236,7 @@ class GridIndex:
         self._n = n + 1
         if n - self._m >= max(LIST_MIN, self._m // LIST_SHARE):
             self._grid(self._side)
-        else:
+        elif self._lib is not None:
             self._lib.kr_grid_insert(self._pp, n, n + 1)
         return n
 
@@ -182,6 +273,8 @@ class GridIndex:
         if not math.isfinite(r):
             return np.arange(self._n, dtype=np.int64)
         self._radius(r)
+        if self._lib is None:
+            return self._np_within(q, r * r, r)
         p = self._p
         p.sa = p.sb = None
         return self._out[:self._lib.kr_grid_within(self._pp)].copy()
@@ -193,6 +286,9 @@ class GridIndex:
             raise UsageError("r", f"expected 0 <= r < inf, got {r}")
         q = self._query(q)
         self._radius(r)
+        if self._lib is None:
+            ids = self._np_within(q, r * r, r)
+            return ids, int(np.count_nonzero(a[ids] + b[ids] < limit))
         p = self._p
         p.sa, p.sb, p.limit = address(a), address(b), limit
         m = self._lib.kr_grid_within(self._pp)
@@ -201,6 +297,8 @@ class GridIndex:
     def nearest(self, q) -> int:
         """Id of the point nearest to ``q``."""
         q = self._query(q)
+        if self._lib is None:
+            return self._np_nearest(q)
         return int(self._lib.kr_grid_nearest(self._pp, self._dp))
 
     def knearest(self, q, k: int) -> np.ndarray:

@@ -1,4 +1,5 @@
 """The compiled fast paths (`kinorrt.kernels`) against the numpy paths they shortcut."""
+import math
 from collections import Counter
 
 import numpy as np
@@ -216,6 +217,40 @@ def test_kernels_off_gives_the_same_tree(problem_name, planner_name, monkeypatch
             assert (k is None) == (flag == "0")
         return p
     _both_ways(monkeypatch, make, dict(nodes=500))
+
+
+@pytest.mark.parametrize("problem_name,seed,nodes", [
+    ("di2d", 0, 700), ("di2d_region", 1, 700),
+    ("di2d_rect_bounded", 3, 1500), ("quadrotor_code", 2, 250)])
+def test_kernels_off_gives_the_same_converging_planner(problem_name, seed, nodes,
+                                                        monkeypatch):
+    """kino-informed with KINORRT_KERNELS=0 (the grid's numpy twin, the numpy ChooseParent,
+    Rewire and edge checks) grows the same tree, to the same cost, with the same counts
+    (refinements included; their CPU seconds aside), as with the kernels."""
+    from kinorrt.planners.core import make_planner
+    from kinorrt.planners.counts import Count
+    from kinorrt.problem.load import load_problem
+    from kinorrt.settings import Budget
+    from kinorrt.world.grid import GridIndex
+    problem = load_problem(problem_name)
+    m = load_model(problem.model)
+    runs = []
+    for flag in ("1", "0"):
+        monkeypatch.setenv("KINORRT_KERNELS", flag)
+        p = make_planner("kino-informed", m, problem, np.random.default_rng(seed))
+        assert isinstance(p.index, GridIndex) and (p.index._lib is None) == (flag == "0")
+        assert (p.choose_kernel is None) == (flag == "0")
+        runs.append((p, p.solve(Budget(nodes=nodes))))
+    (a, ra), (b, rb) = runs
+    assert a.tree.n == b.tree.n == nodes
+    np.testing.assert_array_equal(a.tree.parent[:a.tree.n], b.tree.parent[:b.tree.n])
+    np.testing.assert_array_equal(a.tree.states[:a.tree.n], b.tree.states[:b.tree.n])
+    np.testing.assert_array_equal(a.tree.cost[:a.tree.n], b.tree.cost[:b.tree.n])
+    assert ra.cost == rb.cost < math.inf
+    counts = [{k: v for k, v in p.counts.items() if k != Count.REFINE_SECONDS}
+              for p in (a, b)]
+    assert counts[0] == counts[1] and a.checker.counts == b.checker.counts
+    assert counts[0][Count.REFINE_KEPT] >= 1 and counts[0][Count.BNB_PRUNED] > 0
 
 
 @pytest.mark.parametrize("planner_name", ["kino-delayed", "kinodynamic-delayed", "kino"])
