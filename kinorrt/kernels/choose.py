@@ -117,6 +117,7 @@ class RewireCall:
         self._cap = 0
         self._grow(256)
         self._fn = lib.kr_rewire_at if self.delayed else lib.kr_rewire
+        self._goal, self._goal_ptr = None, None   # the last goal state and its address
 
     def _grow(self, cap):
         self._cap = cap
@@ -138,7 +139,13 @@ class RewireCall:
         if K + 1 > self._cap:
             self._grow(2 * (K + 1))
         x0, c0, start = arr(x0), arr(c0), arr(start)
-        g = None if goal is None else address(goal)
+        if goal is None:
+            g = None
+        elif goal is self._goal:     # the same array (the planner's goal state, read-only:
+            g = self._goal_ptr       # its address through the slow route), held here
+        else:
+            self._goal, self._goal_ptr = goal, address(goal)
+            g = self._goal_ptr
         if self.delayed:
             dist = arr(dist)
             m = self._fn(self._pp, K, address(x0), address(start), address(c0), ci,

@@ -326,7 +326,7 @@ class Planner:
         self.iterations += 1
         xr, zr = space.sample()
         radius = self.near_radius()
-        cand = None
+        cand = near = None
         if radius <= step:
             # One index query in the common case: if some node lies within the Near radius
             # of the sample, the nearest node is the closest of them, Shrink leaves the
@@ -357,12 +357,16 @@ class Planner:
             inear = self.index.nearest(zr)
             xn = tree.states[inear]
             xnew, znew = space.extend(xn, xr, xn[zsel], zr, step)
-            if self.point_sel is not None and \
+            if self.point_sel is not None and znew is not space.free_z and \
                     not self.world.point_free(znew[self.point_sel]):
                 self.counts[Count.SAMPLES_REJECTED] += 1
                 return
-            near = np.asarray(self.index.within(znew, radius), dtype=np.int64)
-            cand = near if np.any(near == inear) else np.append(near, inear)
+            if near is not None and znew is zr:
+                # Shrink left the sample as it is: Near(z_new) is the empty set found above
+                cand = np.array([inear], dtype=np.int64)
+            else:
+                near = np.asarray(self.index.within(znew, radius), dtype=np.int64)
+                cand = near if np.any(near == inear) else np.append(near, inear)
             if self._hopeless is not None and self._hopeless(cand, tree.cost):
                 self.counts[Count.NO_PARENT] += 1
                 return

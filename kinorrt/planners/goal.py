@@ -79,8 +79,10 @@ class GoalEdges:
         """|x - goal| <= tolerance componentwise and inside the goal ball when there is one
         (plain floats: x is a short vector)."""
         xs = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
-        return all(abs(a - g) <= t for a, g, t in zip(xs, self._state_list, self._tol_list)) \
-            and (not self._ball or sum((xs[i] - g) ** 2 for i, g in self._ball) <= self._r2)
+        for a, g, t in zip(xs, self._state_list, self._tol_list):
+            if not abs(a - g) <= t:
+                return False
+        return not self._ball or sum((xs[i] - g) ** 2 for i, g in self._ball) <= self._r2
 
     def needs_edge(self, x) -> bool:
         """Whether a node at x needs an edge to the goal (it does not lie in the region)."""

@@ -26,7 +26,7 @@ import numpy as np
 from kinorrt.planners.admissible import (  # noqa: F401 - re-exported
     CostBounds, NodeBounds, _reversal, _separable)
 from kinorrt.planners.counts import Count
-from kinorrt.planners.parts import Candidates, RewireRows
+from kinorrt.planners.parts import Candidates, ParentChoice, RewireRows
 from kinorrt.planners.radius import (  # noqa: F401 - re-exported
     GAMMA_FACTOR, KaramanFrazzoliRadius, kf_gamma, unit_ball_volume)
 from kinorrt.planners.refinement import (  # noqa: F401 - re-exported
@@ -154,7 +154,9 @@ class BoundedChoose:
             return None
         found = self.inner.choose(Candidates(c.ids[idx], c.x0[idx], c.c0[idx], c.x, c.z,
                                              None if c.dist is None else c.dist[idx]))
-        return None if found is None else found._replace(index=int(idx[found.index]))
+        if found is None:
+            return None
+        return ParentChoice(int(idx[found.index]), found.batch, found.row, found.nlp_edge)
 
 
 class BoundedRewire:
@@ -176,12 +178,12 @@ class BoundedRewire:
         if not math.isfinite(best):
             return self.inner.select(c, j, state, ci, goal)
         cap = best - self.nodes.go[c.ids]
-        keep = ci < cap
+        keep = cap > ci
         keep[j] = True                       # the parent: the inner selection leaves it out
         idx = keep.nonzero()[0]
-        self.counts[Count.BNB_REWIRE] += len(c.ids) - len(idx)
-        rows = self.inner.select(Candidates(c.ids[idx], c.x0[idx],
-                                            np.minimum(c.c0[idx], cap[idx]), c.x, c.z,
+        self.counts[Count.BNB_REWIRE] += len(keep) - len(idx)
+        np.minimum(cap, c.c0, out=cap)
+        rows = self.inner.select(Candidates(c.ids[idx], c.x0[idx], cap[idx], c.x, c.z,
                                             None if c.dist is None else c.dist[idx]),
-                                 int(np.searchsorted(idx, j)), state, ci, goal)
-        return rows._replace(sel=idx[rows.sel])
+                                 int(idx.searchsorted(j)), state, ci, goal)
+        return RewireRows(idx[rows.sel], rows.batch, rows.goal_row, rows.steered)

@@ -82,6 +82,7 @@ class GridIndex:
         self._d2 = np.empty(1)
         self._dp = address(self._d2)
         self._hope = np.zeros(1, dtype=np.int64)
+        self._sa = self._sb = None     # the score arrays of the last within_scored
         self._n = 0
         self._m = 0                    # points stored by cell at the last build
         self._retry = 0
@@ -222,7 +223,8 @@ class GridIndex:
         once those added since the last build reach 1 / LIST_SHARE of the stored ones (and
         LIST_MIN): list entries are read at random, stored ones in sequence."""
         p = np.asarray(p, dtype=float)
-        if p.shape != (self.dim,) or not np.isfinite(p).all():
+        # a finite sum has finite terms; a non-finite one (overflow aside) has not
+        if p.shape != (self.dim,) or not (math.isfinite(p.sum()) or np.isfinite(p).all()):
             raise UsageError("point", f"expected {self.dim} finite numbers, got {p!r}")
         n = self._n
         if n == self._X.shape[1]:
@@ -277,6 +279,7 @@ class GridIndex:
             return self._np_within(q, r * r, r)
         p = self._p
         p.sa = p.sb = None
+        self._sa = self._sb = None
         return self._out[:self._lib.kr_grid_within(self._pp)].copy()
 
     def within_scored(self, q, r: float, a, b, limit: float):
@@ -290,7 +293,10 @@ class GridIndex:
             ids = self._np_within(q, r * r, r)
             return ids, int(np.count_nonzero(a[ids] + b[ids] < limit))
         p = self._p
-        p.sa, p.sb, p.limit = address(a), address(b), limit
+        if a is not self._sa or b is not self._sb:     # held here: their addresses stay
+            self._sa, self._sb = a, b
+            p.sa, p.sb = address(a), address(b)
+        p.limit = limit
         m = self._lib.kr_grid_within(self._pp)
         return self._out[:m].copy(), int(self._hope[0])
 
