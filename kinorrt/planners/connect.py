@@ -224,6 +224,7 @@ class AllRewire:
 class PrunedRewire:
     """Candidates dearer than the new node (an edge cost is positive), then the cost test
     ``bound.can_matter`` when there are more than SMALL of them."""
+    dearer_only = True     # selects only among the rows with c0 > ci (`BoundedRewire`)
 
     def __init__(self, bound, counts: dict):
         self.bound, self.counts = bound, counts
@@ -243,6 +244,7 @@ class KernelRewire:
     """`PrunedRewire`'s selection and the fixed-steering batch (goal row last) in one C call
     (`kinorrt.planners.kernels.RewireKernel`): optimal times with the exact test, or the
     heuristic times (delayed)."""
+    dearer_only = True     # as PrunedRewire's (kr_rewire_select)
 
     def __init__(self, kernel, arrival):
         self.kernel, self.arrival = kernel, arrival

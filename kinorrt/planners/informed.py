@@ -172,12 +172,22 @@ class BoundedRewire:
 
     def __init__(self, inner, nodes: NodeBounds, goal, counts: dict):
         self.inner, self.nodes, self.goal, self.counts = inner, nodes, goal, counts
+        self.dearer = bool(getattr(inner, "dearer_only", False))
 
     def select(self, c: Candidates, j: int, state, ci: float, goal) -> RewireRows:
         best = self.goal.best_cost
         if not math.isfinite(best):
             return self.inner.select(c, j, state, ci, goal)
         cap = best - self.nodes.go[c.ids]
+        if self.dearer:
+            # the inner selection keeps only rows with c0 > ci (and not j): with c0 lowered
+            # to cap there, the cut rows (cap <= ci) drop out in it, with the same selection
+            # and order among the others as from their subset
+            cut = len(cap) - int(np.count_nonzero(cap > ci)) - (not cap[j] > ci)
+            self.counts[Count.BNB_REWIRE] += cut
+            np.minimum(cap, c.c0, out=cap)
+            return self.inner.select(Candidates(c.ids, c.x0, cap, c.x, c.z, c.dist), j,
+                                     state, ci, goal)
         keep = cap > ci
         keep[j] = True                       # the parent: the inner selection leaves it out
         idx = keep.nonzero()[0]

@@ -89,11 +89,10 @@ class Termination:
             self.reason = "target_cost"
         elif self.stall is not None and it - self._since >= self.stall:
             self.reason = "stall"
-        else:
-            if self.now() >= self.deadline:
-                self.reason = "time"
-            elif time.perf_counter() >= self.cap:
-                self.reason = "time_cap"
+        elif self.deadline < math.inf and self.now() >= self.deadline:
+            self.reason = "time"
+        elif self.cap < math.inf and time.perf_counter() >= self.cap:
+            self.reason = "time_cap"
         return bool(self.reason)
 
     def detail(self) -> str:

@@ -223,8 +223,7 @@ class GridIndex:
         once those added since the last build reach 1 / LIST_SHARE of the stored ones (and
         LIST_MIN): list entries are read at random, stored ones in sequence."""
         p = np.asarray(p, dtype=float)
-        # a finite sum has finite terms; a non-finite one (overflow aside) has not
-        if p.shape != (self.dim,) or not (math.isfinite(p.sum()) or np.isfinite(p).all()):
+        if p.shape != (self.dim,) or not all(map(math.isfinite, p.tolist())):
             raise UsageError("point", f"expected {self.dim} finite numbers, got {p!r}")
         n = self._n
         if n == self._X.shape[1]:
