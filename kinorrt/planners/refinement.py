@@ -64,6 +64,7 @@ FINER = 4              # MAX_FINE) waits for a tree this large, each next one fo
 FINER_GROWTH = 8       # FINER_GROWTH x the tree
 MAX_FINE = 240
 POLYLINE_ROWS = 4096   # points per block of the distances to a route
+TRIED_POINTS = 31      # knots of a refined route kept for the distances to it
 SCOUT_INTERVALS = 30   # box worlds: the free-plane scout's intervals ...
 SCOUT_ITER = 50        # ... and ipopt iterations (its solution is only the guess)
 
@@ -112,7 +113,8 @@ class RouteRefine:
         self.next_other = REFINE_FROM   # ... and of another route than the best's
         self.again = False              # refine the best route again at once (box planes)
         self.margin = 0                 # the first margin tried: the last one that worked
-        self.tried = []                 # other routes refined: (sampled points, cost)
+        self.tried = []                 # routes refined: [[path, refined path], cost, optimum]
+        self._dev = ((), np.zeros(0))   # the best path and its nodes' distances to it
         self.diagonal = float(np.linalg.norm(np.asarray(problem.world.upper, float) -
                                              np.asarray(problem.world.lower, float)))
         self.nlp = None                 # the prebuilt transcription
@@ -169,9 +171,17 @@ class RouteRefine:
             c[Count.REFINE_OTHER] += 1
         best = goal.best_cost
         margins = self.nlp.margins
+        if improved:           # the best route, remembered as tried like the others
+            route = tree.states[tree.path(node)][:, self.sampled]
+            self.tried.append([[route], best, math.inf])
         r = self.nlp.refine(solution_path(tree, goal, node=node), self.checker,
                             margins[self.margin:self.margin + TRIES_PER_ROUTE],
                             scout=None if self.again or finer else self.scout)
+        if r.valid:            # the optimum found within the route just tried, and its path
+            X = np.asarray(r.X)[:, self.sampled]
+            self.tried[-1][0].append(X[np.unique(np.linspace(0, len(X) - 1, TRIED_POINTS)
+                                                 .round().astype(int))])
+            self.tried[-1][2] = min(self.tried[-1][2], float(r.cost))
         if r.valid:
             self.margin = margins.index(r.margin)
         else:          # the next refinement starts from the largest margin tried
@@ -195,7 +205,8 @@ class RouteRefine:
         (nearly) its cost, or None: a node with a valid goal edge and a total cost below OTHER
         times the best, whose path strays from the best path's polyline (in the sampled
         subspace) by more than DEVIATE times the sampling box's diagonal, and from every
-        other route refined so far unless it got IMPROVED cheaper. Keeps the search from
+        route refined so far (the best's too) unless it got IMPROVED cheaper and the optimum
+        its refinement found there is below the best. Keeps the search from
         settling into the best route's local optimum when another route's optimum is lower
         (di2d_region)."""
         tree, goal = self.tree, self.goal
@@ -205,9 +216,9 @@ class RouteRefine:
         if not len(cand):
             return None
         Z = tree.states[:n][:, self.sampled]
-        line = Z[tree.path(goal.best_node)]
+        path = tree.path(goal.best_node)
         far = DEVIATE * self.diagonal
-        dev = _to_polyline(Z, line)          # per node; a path's deviation: max over it
+        dev = self._deviation(Z, path)       # per node; a path's deviation: max over it
         worst, cur = dev[cand].copy(), tree.parent[cand]
         live = cur >= 0
         while live.any():
@@ -215,16 +226,46 @@ class RouteRefine:
             cur[live] = tree.parent[cur[live]]
             live = cur >= 0
         cand = cand[worst > far]
-        for i in cand[np.argsort(tot[cand], kind="stable")][:OTHER_SCAN].tolist():
-            route = Z[tree.path(i)]
-            if any(tot[i] >= c * (1.0 - IMPROVED) and
-                   _to_polyline(route, old).max() <= far for old, c in self.tried):
-                continue
+        C = cand[np.argsort(tot[cand], kind="stable")][:OTHER_SCAN]
+        if not len(C):
+            return None
+        # the nodes of every path of C (pairs: candidate k, node), each node's distance to a
+        # tried route computed once; a path's distance: the max over its nodes
+        ks, nodes, k, cur = [np.arange(len(C))], [C], np.arange(len(C)), tree.parent[C]
+        live = cur >= 0
+        while live.any():
+            k, cur = k[live], cur[live]
+            ks.append(k)
+            nodes.append(cur)
+            cur = tree.parent[cur]
+            live = cur >= 0
+        ks = np.concatenate(ks)
+        U, inv = np.unique(np.concatenate(nodes), return_inverse=True)
+        skip = np.zeros(len(C), dtype=bool)
+        for olds, c, opt in self.tried:
+            scal = (tot[C] >= c * (1.0 - IMPROVED)) | (opt >= best)
+            for old in olds if scal.any() else ():
+                m = np.full(len(C), -np.inf)
+                np.maximum.at(m, ks, _to_polyline(Z[U], old)[inv])
+                skip |= scal & (m <= far)
+        for i in C[~skip].tolist():
             if not goal.validate(i):
                 continue
-            self.tried.append((route, float(tot[i])))
+            self.tried.append([[Z[tree.path(i)]], float(tot[i]), math.inf])
             return i
         return None
+
+    def _deviation(self, Z, path) -> np.ndarray:
+        """Distance of every node (sampled points Z) to the polyline of the nodes ``path``;
+        kept for the nodes seen while the path stays the same (node states do not change),
+        so only the nodes added since are measured."""
+        key, (old_key, dev) = tuple(path), self._dev
+        if key != old_key:
+            dev = np.zeros(0)
+        if len(dev) < len(Z):
+            dev = np.concatenate([dev, _to_polyline(Z[len(dev):], Z[path])])
+        self._dev = (key, dev)
+        return dev
 
     def _edge(self, xa, xb, duration):
         """A valid closed-form fixed edge from xa to xb (optimal time, else at the refined
