@@ -155,7 +155,23 @@ def test_other_routes_are_refined_too(region):
     _check_tree(planner, math.inf)
     _check_solution(res, problem, model)
     routes = planner.anytime.tried
-    assert all(cost >= res.cost for _, cost in routes)
+    assert all(cost >= res.cost and opt >= res.cost for _, cost, opt in routes)
+
+
+def test_a_route_is_not_refined_again_above_its_optimum(di2d):
+    """di2d seed 0: the first solution's route (refined to 22.245) is left once a cheaper
+    route is the best; before, it was refined four more times, to the same optimum, each
+    time the tree's path through it got 1% cheaper. Every refined route keeps its path and
+    its refined path (the knots the tree is fed)."""
+    planner = _planner(di2d, 0)
+    res = planner.solve(Budget(nodes=3000))
+    assert res.counts["refine_other"] == 1 and res.cost < 17.2
+    tried = planner.anytime.tried
+    assert len(tried) == res.counts["refine_runs"]
+    optima = sorted(round(opt, 3) for _, _, opt in tried)
+    assert optima.count(22.245) == 1
+    for paths, cost, opt in tried:
+        assert paths[0].shape[1] == 2 and (len(paths) == 2) == math.isfinite(opt)
 
 
 def test_karaman_frazzoli_radius(di2d):
