@@ -284,7 +284,7 @@ class Planner:
         self._base_chooser = self.chooser
         self._hopeless = self._scored = None
         if self.anytime is not None:
-            self._scored = getattr(self.index, "within_scored", None)
+            self._scored = getattr(self.index, "within_hopeful", None)
             self.chooser = BoundedChoose(self.chooser, self.anytime.nodes, self.goal, counts)
             self._hopeless = self.chooser.hopeless
             self.rewirer = BoundedRewire(self.rewirer, self.anytime.nodes, self.goal, counts)
@@ -326,13 +326,13 @@ class Planner:
         self.iterations += 1
         xr, zr = space.sample()
         radius = self.near_radius()
-        cand = near = None
+        cand = near = hope = None    # hope: the positions in cand that branch and bound keeps
         if radius <= step:
             # One index query in the common case: if some node lies within the Near radius
             # of the sample, the nearest node is the closest of them, Shrink leaves the
             # sample as it is, and Near(z_new) is that same set.
             scored = self._scored is not None and self.goal.best_cost < math.inf
-            if scored:         # the grid counts the candidates branch and bound leaves
+            if scored:         # the grid finds the candidates branch and bound leaves
                 near, hope = self._scored(zr, radius, tree.cost, self.anytime.nodes.go,
                                           self.goal.best_cost)
             else:
@@ -343,7 +343,7 @@ class Planner:
                     self.counts[Count.SAMPLES_REJECTED] += 1
                     return
                 cand = near if near.dtype == np.int64 else near.astype(np.int64)
-                if scored and not hope:
+                if scored and not len(hope):
                     self.counts[Count.BNB_PRUNED] += len(cand)
                     self.counts[Count.NO_PARENT] += 1
                     return
@@ -354,6 +354,7 @@ class Planner:
                 x0 = tree.states[cand]
                 xnew, znew = xr, zr
         if cand is None:
+            hope = None
             inear = self.index.nearest(zr)
             xn = tree.states[inear]
             xnew, znew = space.extend(xn, xr, xn[zsel], zr, step)
@@ -377,7 +378,7 @@ class Planner:
             dist = np.sqrt((t * t).sum(axis=1))
         c0 = tree.cost[cand]       # unchanged until the rewires below (i is not in cand)
         c = Candidates(cand, x0, c0, xnew, znew, dist)
-        found = self.chooser.choose(c)
+        found = self.chooser.choose(c) if hope is None else self.chooser.choose_kept(c, hope)
         if found is None:
             self.counts[Count.NO_PARENT] += 1
             return

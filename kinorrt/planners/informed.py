@@ -141,6 +141,18 @@ class BoundedChoose:
         self.counts[Count.BNB_PRUNED] += len(ids)
         return True
 
+    def choose_kept(self, c: Candidates, idx):
+        """`choose` with the positions ``idx`` (ascending) of the candidates it keeps known
+        (`kinorrt.world.grid.GridIndex.within_hopeful`), not empty."""
+        if len(idx) == len(c.ids):
+            return self.inner.choose(c)
+        self.counts[Count.BNB_PRUNED] += len(c.ids) - len(idx)
+        found = self.inner.choose(Candidates(c.ids[idx], c.x0[idx], c.c0[idx], c.x, c.z,
+                                             None if c.dist is None else c.dist[idx]))
+        if found is None:
+            return None
+        return ParentChoice(int(idx[found.index]), found.batch, found.row, found.nlp_edge)
+
     def choose(self, c: Candidates):
         best = self.goal.best_cost
         if not math.isfinite(best):

@@ -79,6 +79,7 @@ class GridIndex:
         self._X = np.empty((self.dim, 1024))
         self._next = np.empty(1024, dtype=np.int64)
         self._out = np.empty(1024, dtype=np.int64)
+        self._pos = np.empty(1024, dtype=np.int64)    # positions in _out (within_hopeful)
         self._d2 = np.empty(1)
         self._dp = address(self._d2)
         self._hope = np.zeros(1, dtype=np.int64)
@@ -214,7 +215,8 @@ class GridIndex:
     def _params(self) -> None:
         """The pointers and sizes of `GridParams`, after any array was replaced."""
         p = self._p
-        for name in ("start", "sid", "head", "next", "nc", "sxy", "X", "g", "out", "hope"):
+        for name in ("start", "sid", "head", "next", "nc", "sxy", "X", "g", "out", "hope",
+                     "pos"):
             setattr(p, name, address(getattr(self, "_" + name)))
         p.cap, p.dim = self._X.shape[1], self.dim
 
@@ -232,6 +234,7 @@ class GridIndex:
             self._X = X
             self._next = np.concatenate([self._next, np.empty(n, dtype=np.int64)])
             self._out = np.empty(2 * n, dtype=np.int64)
+            self._pos = np.empty(2 * n, dtype=np.int64)
             self._params()
         self._X[:, n] = p
         self._n = n + 1
@@ -298,6 +301,16 @@ class GridIndex:
         p.limit = limit
         m = self._lib.kr_grid_within(self._pp)
         return self._out[:m].copy(), int(self._hope[0])
+
+    def within_hopeful(self, q, r: float, a, b, limit: float):
+        """(`within`, pos): pos the positions in those ids (ascending) of the ids with
+        ``a[id] + b[id] < limit`` (a, b as `within_scored`'s); when pos is empty the ids
+        are not sorted."""
+        if self._lib is None:
+            ids, _ = self.within_scored(q, r, a, b, limit)
+            return ids, np.flatnonzero(a[ids] + b[ids] < limit)
+        ids, h = self.within_scored(q, r, a, b, limit)
+        return ids, self._pos[:h].copy()
 
     def nearest(self, q) -> int:
         """Id of the point nearest to ``q``."""

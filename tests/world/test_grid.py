@@ -117,6 +117,12 @@ def test_within_scored_counts_the_scores_below_the_limit(make):
             if h:
                 np.testing.assert_array_equal(got, ids)
         np.testing.assert_array_equal(idx.within(q, 0.5), ids)     # no scores left behind
+        for limit in (0.0, 0.8, 3.0):
+            got, pos = idx.within_hopeful(q, 0.5, a, b, limit)
+            want = np.flatnonzero(a[ids] + b[ids] < limit)
+            np.testing.assert_array_equal(pos, want)
+            if len(pos):
+                np.testing.assert_array_equal(got, ids)
 
 
 @needs_c
@@ -144,5 +150,8 @@ def test_the_numpy_twin_answers_as_the_c(dim):
                 np.testing.assert_array_equal(np.sort(x), y)
                 if hx:
                     np.testing.assert_array_equal(x, y)
+                (x, px), (y, py) = (g.within_hopeful(q, r, s1, s2, 0.9) for g in (a, b))
+                np.testing.assert_array_equal(px, py)
+                assert len(px) == hx
             assert a.side == b.side and a._m == b._m
     assert a._m < len(P)

@@ -80,7 +80,8 @@ static double grid_d2col(const double *X, long long cap, long long dim, long lon
 /* ids (ascending, in out) with squared distance <= r2 from q (r >= sqrt(r2) the cell
  * range); returns their count. With scores sa and sb (not NULL):
  * *hope = how many of them have sa[id] + sb[id] < limit, and when none has, the ids are
- * left unsorted (the caller drops them). */
+ * left unsorted (the caller drops them); otherwise, with pos not NULL, the positions in
+ * out (ascending) of those *hope ids go to pos. */
 long long kr_grid_within(const GridParams *gp) {
     const long long *start = gp->start, *sid = gp->sid, *head = gp->head, *next = gp->next,
                     *nc = gp->nc;
@@ -125,6 +126,11 @@ long long kr_grid_within(const GridParams *gp) {
                 out[j] = v;
             }
         }
+    }
+    if (sa != NULL && sb != NULL && gp->pos != NULL) {
+        long long i, h = 0;
+        for (i = 0; i < m; i++)
+            if (sa[out[i]] + sb[out[i]] < limit) gp->pos[h++] = i;
     }
     return m;
 }

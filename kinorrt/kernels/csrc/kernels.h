@@ -111,7 +111,7 @@ typedef struct {
     const double *X, *g, *sa, *sb, *q;
     double r, r2, limit;
     long long cap, dim;
-    long long *out, *hope;
+    long long *out, *hope, *pos;
 } GridParams;
 
 const kr_entry *kr_layout(void);
