@@ -309,8 +309,21 @@ class GridIndex:
         if self._lib is None:
             ids, _ = self.within_scored(q, r, a, b, limit)
             return ids, np.flatnonzero(a[ids] + b[ids] < limit)
-        ids, h = self.within_scored(q, r, a, b, limit)
-        return ids, self._pos[:h].copy()
+        if not 0 <= r < math.inf:
+            raise UsageError("r", f"expected 0 <= r < inf, got {r}")
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and
+                q.shape == (self.dim,) and q.flags.c_contiguous) or not self._n:
+            q = self._query(q)          # converted, or the errors of a bad query
+        p = self._p
+        p.q = address(q)
+        if r != p.r:
+            self._radius(r)
+        if a is not self._sa or b is not self._sb:
+            self._sa, self._sb = a, b
+            p.sa, p.sb = address(a), address(b)
+        p.limit = limit
+        m = self._lib.kr_grid_within(self._pp)   # as within_scored, one call level less
+        return self._out[:m].copy(), self._pos[:self._hope[0]].copy()
 
     def nearest(self, q) -> int:
         """Id of the point nearest to ``q``."""
