@@ -49,7 +49,8 @@ class GridParams(ctypes.Structure):
     _fields_ = [(k, _vp) for k in ("start", "sid", "head", "next", "nc", "sxy", "X", "g",
                                    "sa", "sb", "q")] \
         + [(k, _dbl) for k in ("r", "r2", "limit")] \
-        + [("cap", _ll), ("dim", _ll), ("out", _vp), ("hope", _vp), ("pos", _vp)]
+        + [("cap", _ll), ("dim", _ll), ("out", _vp), ("hope", _vp), ("pos", _vp),
+           ("nout", _ll)]
 
 
 class Entry(ctypes.Structure):

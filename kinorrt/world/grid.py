@@ -78,8 +78,8 @@ class GridIndex:
         self._pp = ctypes.addressof(self._p)
         self._X = np.empty((self.dim, 1024))
         self._next = np.empty(1024, dtype=np.int64)
-        self._out = np.empty(1024, dtype=np.int64)
-        self._pos = np.empty(1024, dtype=np.int64)    # positions in _out (within_hopeful)
+        self._out = np.empty(1024, dtype=np.int64)    # a query's ids (grown to the largest)
+        self._pos = np.empty(1024, dtype=np.int64)    # ... their positions (within_hopeful)
         self._d2 = np.empty(1)
         self._dp = address(self._d2)
         self._hope = np.zeros(1, dtype=np.int64)
@@ -126,7 +126,8 @@ class GridIndex:
         self._sxy = np.empty((max(n, 1), self.dim))
         self._params()
         if self._lib is not None:
-            self._lib.kr_grid_build(self._pp, n, address(self._out))
+            tmp = np.empty(max(n, 1), dtype=np.int64)      # held over the call
+            self._lib.kr_grid_build(self._pp, n, address(tmp))
         else:
             self._np_build(n)
         self._m = n
@@ -218,7 +219,7 @@ class GridIndex:
         for name in ("start", "sid", "head", "next", "nc", "sxy", "X", "g", "out", "hope",
                      "pos"):
             setattr(p, name, address(getattr(self, "_" + name)))
-        p.cap, p.dim = self._X.shape[1], self.dim
+        p.cap, p.dim, p.nout = self._X.shape[1], self.dim, len(self._out)
 
     def add(self, p) -> int:
         """Insert point ``p`` (dim,) and return its id; the points are stored by cell again
@@ -233,8 +234,6 @@ class GridIndex:
             X[:, :n] = self._X[:, :n]
             self._X = X
             self._next = np.concatenate([self._next, np.empty(n, dtype=np.int64)])
-            self._out = np.empty(2 * n, dtype=np.int64)
-            self._pos = np.empty(2 * n, dtype=np.int64)
             self._params()
         self._X[:, n] = p
         self._n = n + 1
@@ -267,6 +266,16 @@ class GridIndex:
         p = self._p
         p.r, p.r2 = r, r * r
 
+    def _call(self) -> int:
+        """kr_grid_within, again with room for its answer if ``_out`` was too short."""
+        m = self._lib.kr_grid_within(self._pp)
+        if m > len(self._out):
+            self._out = np.empty(2 * m, dtype=np.int64)
+            self._pos = np.empty(2 * m, dtype=np.int64)
+            self._params()
+            m = self._lib.kr_grid_within(self._pp)
+        return m
+
     def within(self, q, r: float) -> np.ndarray:
         """Ids (ascending) of all points at distance <= ``r`` from ``q``. A radius below
         the cell side rebuilds the grid with cells of half the radius (a query then scans
@@ -282,7 +291,8 @@ class GridIndex:
         p = self._p
         p.sa = p.sb = None
         self._sa = self._sb = None
-        return self._out[:self._lib.kr_grid_within(self._pp)].copy()
+        m = self._call()                # may replace _out
+        return self._out[:m].copy()
 
     def within_scored(self, q, r: float, a, b, limit: float):
         """(`within`, h): h the number of those ids with ``a[id] + b[id] < limit`` (a, b:
@@ -299,7 +309,7 @@ class GridIndex:
             self._sa, self._sb = a, b
             p.sa, p.sb = address(a), address(b)
         p.limit = limit
-        m = self._lib.kr_grid_within(self._pp)
+        m = self._call()
         return self._out[:m].copy(), int(self._hope[0])
 
     def within_hopeful(self, q, r: float, a, b, limit: float):
@@ -322,7 +332,7 @@ class GridIndex:
             self._sa, self._sb = a, b
             p.sa, p.sb = address(a), address(b)
         p.limit = limit
-        m = self._lib.kr_grid_within(self._pp)   # as within_scored, one call level less
+        m = self._call()   # as within_scored, one call level less
         return self._out[:m].copy(), self._pos[:self._hope[0]].copy()
 
     def nearest(self, q) -> int:

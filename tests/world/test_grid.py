@@ -51,6 +51,7 @@ def test_random_shrinking_radius_against_brute_force(dim, make):
             sides.add(idx.side)
     assert len(sides) >= 2 and idx._m < len(P)        # rebuilt, with points in the lists
     np.testing.assert_array_equal(idx.points, P)
+    check(idx, P, P[9], 50.0)                     # more ids than the answer's first room
     got = idx.knearest(P[7], 4)
     np.testing.assert_array_equal(brute(P, P[7])[got], np.sort(brute(P, P[7]))[:4])
 
@@ -123,6 +124,10 @@ def test_within_scored_counts_the_scores_below_the_limit(make):
             np.testing.assert_array_equal(pos, want)
             if len(pos):
                 np.testing.assert_array_equal(got, ids)
+    for q in rng.uniform(0, 10, (3, 2)):                 # answers longer than the first room
+        got, pos = idx.within_hopeful(q, 20.0, a, b, 1.0)
+        np.testing.assert_array_equal(got, np.arange(len(P)))
+        np.testing.assert_array_equal(pos, np.flatnonzero(a[:len(P)] + b[:len(P)] < 1.0))
 
 
 @needs_c

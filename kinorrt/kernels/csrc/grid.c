@@ -78,7 +78,8 @@ static double grid_d2col(const double *X, long long cap, long long dim, long lon
 }
 
 /* ids (ascending, in out) with squared distance <= r2 from q (r >= sqrt(r2) the cell
- * range); returns their count. With scores sa and sb (not NULL):
+ * range); returns their count (when it exceeds nout, the room in out and pos, nothing else
+ * is done: the caller grows them and asks again). With scores sa and sb (not NULL):
  * *hope = how many of them have sa[id] + sb[id] < limit, and when none has, the ids are
  * left unsorted (the caller drops them); otherwise, with pos not NULL, the positions in
  * out (ascending) of those *hope ids go to pos. */
@@ -87,7 +88,7 @@ long long kr_grid_within(const GridParams *gp) {
                     *nc = gp->nc;
     const double *sxy = gp->sxy, *X = gp->X, *g = gp->g, *q = gp->q, *sa = gp->sa,
                  *sb = gp->sb;
-    long long cap = gp->cap, dim = gp->dim, *out = gp->out;
+    long long cap = gp->cap, dim = gp->dim, *out = gp->out, nout = gp->nout;
     double r = gp->r, r2 = gp->r2, limit = gp->limit;
     long long lo[KMAX], hi[KMAX], c[KMAX], a, m = 0;
     if (dim > KMAX) return -1;
@@ -100,15 +101,22 @@ long long kr_grid_within(const GridParams *gp) {
         long long cell = 0, j, k;
         for (a = 0; a < dim; a++) cell = cell * nc[a] + c[a];
         for (k = start[cell]; k < start[cell + 1]; k++)
-            if (grid_d2row(sxy + k * dim, dim, q) <= r2) out[m++] = sid[k];
+            if (grid_d2row(sxy + k * dim, dim, q) <= r2) {
+                if (m < nout) out[m] = sid[k];
+                m++;
+            }
         for (j = head[cell]; j >= 0; j = next[j])
-            if (grid_d2col(X, cap, dim, j, q) <= r2) out[m++] = j;
+            if (grid_d2col(X, cap, dim, j, q) <= r2) {
+                if (m < nout) out[m] = j;
+                m++;
+            }
         for (a = dim - 1; a >= 0; a--) {          /* odometer over the cells */
             if (++c[a] <= hi[a]) break;
             c[a] = lo[a];
         }
         if (a < 0) break;
     }
+    if (m > nout) return m;             /* out (and pos) too short: the caller grows them */
     if (sa != NULL && sb != NULL) {
         long long i, h = 0;
         for (i = 0; i < m; i++) h += sa[out[i]] + sb[out[i]] < limit;

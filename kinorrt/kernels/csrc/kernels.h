@@ -112,6 +112,7 @@ typedef struct {
     double r, r2, limit;
     long long cap, dim;
     long long *out, *hope, *pos;
+    long long nout;
 } GridParams;
 
 const kr_entry *kr_layout(void);

@@ -32,7 +32,7 @@ static const kr_entry LAYOUT[] = {
     SIZE(GridParams), AT(GridParams, start), AT(GridParams, sid), AT(GridParams, head),
     AT(GridParams, next), AT(GridParams, nc), AT(GridParams, sxy), AT(GridParams, X),
     AT(GridParams, g), AT(GridParams, sa), AT(GridParams, sb), AT(GridParams, q),
-    AT(GridParams, r), AT(GridParams, r2), AT(GridParams, limit), AT(GridParams, cap), AT(GridParams, dim), AT(GridParams, out), AT(GridParams, hope), AT(GridParams, pos),
+    AT(GridParams, r), AT(GridParams, r2), AT(GridParams, limit), AT(GridParams, cap), AT(GridParams, dim), AT(GridParams, out), AT(GridParams, hope), AT(GridParams, pos), AT(GridParams, nout),
     VALUE(KMAX), VALUE(RMAX), VALUE(HMAX), VALUE(NOUT_MAX), VALUE(ROW_WIDTH(0)),
     VALUE(KR_OBSTACLE), VALUE(KR_VALID), VALUE(KR_DOMAIN), VALUE(KR_STATE), VALUE(KR_INPUT),
     VALUE(C_STEER), VALUE(C_CAND), VALUE(C_CHECK), VALUE(C_REJ_KERNEL), VALUE(C_REJ_CB),
