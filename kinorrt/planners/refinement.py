@@ -1,6 +1,6 @@
 """Route refinement of the converging planner ``kino-informed``, fed back into the tree.
 
-each improved solution (by IMPROVED below the last
+Each improved solution (by IMPROVED below the last
 refined one, at most once per REGROW growth of the tree; a new best is left one iteration
 so that the progress callback reports it first) is optimised within its route by
 `kinorrt.nlp.route.RouteNlp` (a direct transcription whose constraints certify every
@@ -29,6 +29,12 @@ problem, so the refined cost falls with N (di2d: 17.1650 / 17.1626 / 17.1620 at 
 120 / 240 intervals from the same route; the rectangle world 32.45 / 32.30 / 32.24), and
 with it the tree's: the cost keeps improving with n once the tree holds the coarse
 route optimum.
+**Other routes**: every OTHER_REGROW growth of the tree without a refinement, the cheapest
+solution through another route than the best's is refined (`RouteRefine._other`). Every
+refined route is remembered with its path, its refined path and the optimum found; a
+candidate within DEVIATE of one of them is refined again only if the tree's path through
+it got IMPROVED cheaper and that optimum is below the best (a route whose optimum is above
+the best cannot give a cheaper solution however its tree path improves).
 """
 from __future__ import annotations
 
