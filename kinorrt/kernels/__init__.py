@@ -7,6 +7,8 @@ objects whose work they do export what the kernels need.
 - `layout`: the Python declarations of ``kernels.h`` (structs, constants, the count enum,
   function signatures); a library that differs is refused with one warning.
 - `edge`: `EdgeKernel` on the `EdgeArrays` of ``EdgeChecker.kernel_params``.
+- `cert`: `CertKernel` on the `CertArrays` of ``CertifiedSampling.kernel_params``: the
+  certified check of a non-nilpotent model's edge.
 - `exact`: `ExactKernel` on the `ExactArrays` of ``ExactCost.kernel_params``.
 - `choose`: `ChooseCall` and `RewireCall`, ChooseParent and Rewire in one call each
   (the planner's side is `kinorrt.planners.kernels`).
@@ -16,10 +18,11 @@ Without a C compiler, with the model's serialized backend, or with ``KINORRT_KER
 kernels are unavailable (``None``) and the numpy paths run: same decisions, slower.
 """
 from kinorrt.kernels.build import enabled, library
+from kinorrt.kernels.cert import CertArrays, CertKernel
 from kinorrt.kernels.choose import ChooseCall, Counts, RewireCall
 from kinorrt.kernels.edge import EdgeArrays, EdgeKernel
 from kinorrt.kernels.exact import ExactArrays, ExactKernel
 from kinorrt.kernels.scan import within_scan
 
-__all__ = ["ChooseCall", "Counts", "EdgeArrays", "EdgeKernel", "ExactArrays", "ExactKernel",
+__all__ = ["CertArrays", "CertKernel", "ChooseCall", "Counts", "EdgeArrays", "EdgeKernel", "ExactArrays", "ExactKernel",
            "RewireCall", "enabled", "library", "within_scan"]

@@ -31,6 +31,17 @@ class EdgeParams(ctypes.Structure):
         + [(k, _D) for k in ("pa", "pb", "plo", "phi")]
 
 
+class CertParams(ctypes.Structure):
+    """kr_cert's parameters (`kinorrt.kernels.cert.CertArrays` as pointers)."""
+    _fields_ = [(k, _ll) for k in ("n", "m", "d", "ns", "nb", "np", "nurows", "coarse",
+                                   "levels", "max_samples", "taylor")] \
+        + [(k, _dbl) for k in ("hrho", "rate", "traj_growth", "h", "dmu", "dpos", "tol")] \
+        + [(k, _L) for k in ("pos", "urows", "pstart")] \
+        + [(k, _D) for k in ("A", "B", "c", "AT", "Hc", "URB", "dinv", "dx", "urow", "lower",
+                             "upper", "dlo", "dhi", "slo", "shi", "ulo", "uhi", "sc", "sr",
+                             "blo", "bhi", "br", "pa", "pb")]
+
+
 class ExactParams(ctypes.Structure):
     """kr_exact_*'s parameters (`kinorrt.kernels.exact.ExactArrays` as pointers)."""
     _fields_ = [(k, _ll) for k in ("n", "r", "E", "N", "b2", "pieces", "grid")] \
@@ -57,11 +68,13 @@ class Entry(ctypes.Structure):
     _fields_ = [("name", ctypes.c_char_p), ("value", _ll)]
 
 
-STRUCTS = {"EdgeParams": EdgeParams, "ExactParams": ExactParams,
+STRUCTS = {"EdgeParams": EdgeParams, "CertParams": CertParams, "ExactParams": ExactParams,
            "ChooseParams": ChooseParams, "kr_entry": Entry, "GridParams": GridParams}
 KMAX, RMAX, HMAX, NOUT_MAX = 16, 64, 64, 16     # array limits of the C side
+CERT_N, CERT_SPLIT = 16, 4      # kr_cert: largest n, m, d; children of a split sample
 ROW_WIDTH0 = 4                  # a chosen edge: tf, cost, running, penalty, lam (n), xf (n)
-VERDICTS = {"KR_OBSTACLE": 0, "KR_VALID": 1, "KR_DOMAIN": 2, "KR_STATE": 3, "KR_INPUT": 4}
+VERDICTS = {"KR_OBSTACLE": 0, "KR_VALID": 1, "KR_DOMAIN": 2, "KR_STATE": 3, "KR_INPUT": 4,
+            "KR_UNRESOLVED": 5, "KR_UNEVALUABLE": 6}
 # the counts of kr_choose* and kr_rewire*, in the order of their enum (C_N of them)
 COUNTS = ("C_STEER", "C_CAND", "C_CHECK", "C_REJ_KERNEL", "C_REJ_CB", "C_KERNEL", "C_PRUNED",
           "C_REJ_DOMAIN", "C_REJ_STATE", "C_REJ_INPUT", "C_NAN")
@@ -70,6 +83,7 @@ COUNTS = ("C_STEER", "C_CAND", "C_CHECK", "C_REJ_KERNEL", "C_REJ_CB", "C_KERNEL"
 FUNCTIONS = {
     "kr_layout": (_P(Entry), []),
     "kr_edge": (ctypes.c_int, [_vp, _vp, _vp, _vp, _dbl]),
+    "kr_cert": (ctypes.c_int, [_vp, _vp, _vp, _vp, _vp, _dbl, _vp]),
     "kr_exact_h": (ctypes.c_int, [_vp, _ll, _vp, _ll, _vp, _ll, _vp]),
     "kr_exact_est": (None, [_vp, _ll, _vp, _vp]),
     "kr_exact_keep": (None, [_vp, _ll, _vp, _ll, _vp, _vp, _dbl, _vp]),
@@ -95,7 +109,8 @@ def expected() -> dict:
         out[cname] = ctypes.sizeof(cls)
         for f, _ in cls._fields_:
             out[f"{cname}.{f}"] = getattr(cls, f).offset
-    out.update(KMAX=KMAX, RMAX=RMAX, HMAX=HMAX, NOUT_MAX=NOUT_MAX)
+    out.update(KMAX=KMAX, RMAX=RMAX, HMAX=HMAX, NOUT_MAX=NOUT_MAX, CERT_N=CERT_N,
+               CERT_SPLIT=CERT_SPLIT)
     out["ROW_WIDTH(0)"] = ROW_WIDTH0
     out.update(VERDICTS)
     out.update({c: i for i, c in enumerate(COUNTS)})

@@ -3,7 +3,8 @@ enter the tree (`kinorrt.planners.parts.EdgeSolver`).
 
 Edges are checked exactly with ``checker.poly_valid(*model.poly(x0, lam, tf), tf)`` for
 nilpotent models (through `kinorrt.kernels.EdgeKernel` when it is enabled), else by
-`kinorrt.world.linear.CertifiedSampling`: samples of `model.trajectory` on a coarse grid,
+`kinorrt.world.linear.CertifiedSampling` (in C: `kinorrt.kernels.CertKernel`, where the
+kernels are enabled): samples of the edge on a coarse grid,
 each covering a neighbourhood whose margins are proven from the state-costate system, halved
 where a margin touches an obstacle or a bound, so an accepted edge is valid. A model with
 unstable modes (``two_sided``) is evaluated from both ends of the edge
@@ -17,6 +18,7 @@ import numpy as np
 from kinorrt.planners.counts import Count
 from kinorrt.planners.parts import ParentChoice
 from kinorrt.steering.protocol import KIND_CODE, SteerKind, two_sided
+from kinorrt.kernels import CertKernel
 from kinorrt.world.linear import CertifiedSampling
 
 
@@ -38,6 +40,7 @@ class ClosedFormEdges:
         self.edge_kernel = edge_kernel
         self.nilpotent = bool(model.nilpotent)
         self._sampling = None   # CertifiedSampling of a non-nilpotent model, on first use
+        self._cert = None       # ... and its compiled twin (kinorrt.kernels.CertKernel)
         self.two_sided = two_sided(model)
 
     # ---------------------------------------------------------------- steering
@@ -91,14 +94,18 @@ class ClosedFormEdges:
         model refuses an edge it cannot propagate accurately: unstable modes) reject it."""
         m = self.model
         if self._sampling is None:
-            self._sampling = CertifiedSampling(m.A, m.B, m.R, m.c)
+            self._sampling = CertifiedSampling(m.A, m.B, m.R, m.c,
+                                               getattr(m, "unstable_rate", None))
+            self._cert = CertKernel.for_model(self.checker, m, self._sampling)
+        if self._cert is not None:
+            ok = self._cert.valid(x0, lam, tf, x1 if self.two_sided else None)
+            if ok is not None:
+                return ok
+        evaluate = None
         if x1 is not None and self.two_sided:
             def evaluate(t):
                 return m.trajectory_ends(x0, x1, tf, t)
-        else:
-            def evaluate(t):
-                return (*m.trajectory(x0, lam, tf, t), None)
-        return self._sampling.valid(self.checker, tf, lam, evaluate)
+        return self._sampling.valid(self.checker, x0, lam, tf, evaluate)
 
     # ---------------------------------------------------------------- EdgeSolver
     def accept_parent(self, kind, x0, x, b, q):

@@ -145,6 +145,30 @@ class EdgeChecker:
             S8u=poly.edge_mats(du)["S"][8], S2=pieces(2 * dx, 8),
             **self._obstacles.kernel_arrays())
 
+    def sample_params(self) -> dict | None:
+        """What `sample_verdict` tests, as plain arrays for `kinorrt.kernels.CertKernel`
+        (through ``CertifiedSampling.kernel_params``): position indices, the domain with and
+        without its tolerance, state bounds (None: none) and bounded inputs with their
+        tolerance, the obstacles as ``World._hits`` tests them; None for a subclass (its
+        checks may differ, so the kernel must not bypass them)."""
+        if type(self) is not EdgeChecker:
+            return None
+        w = self.world
+        polys = w.polytopes
+        bounded = self._urows.size > 0
+        return dict(
+            pos=self.position, urows=self._urows, tol=float(w.tol),
+            lower=w.lower, upper=w.upper, dlo=self._dlo, dhi=self._dhi,
+            slo=self._slo if self.state_lower is not None else None,
+            shi=self._shi if self.state_lower is not None else None,
+            ulo=self._ulo[:, 0] if bounded else np.zeros(0),
+            uhi=self._uhi[:, 0] if bounded else np.zeros(0),
+            sc=w.sphere_centers, sr=w.sphere_radii, blo=w.box_lower, bhi=w.box_upper,
+            br=w.box_radii,
+            pstart=np.cumsum([0] + [h.A.shape[0] for h in polys]),
+            pa=np.concatenate([h.A for h in polys]) if polys else np.zeros((0, w.dim)),
+            pb=np.concatenate([h.b for h in polys]) if polys else np.zeros(0))
+
     def _load(self, k1: int):
         self._mats[k1] = m = (np.arange(k1, dtype=float), poly.edge_mats(k1 - 1)["S"][8])
         return m

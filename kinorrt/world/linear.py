@@ -23,10 +23,26 @@ radius (one compiled trajectory call per level for all of them), up to LEVELS sp
 samples, after which the edge is rejected. So an accepted edge is valid (every point of [0, tf]
 lies in a certified neighbourhood), and a valid edge may be rejected only near tangency,
 where the finest neighbourhood still overlaps an obstacle or a bound. Evaluation rounding is
-the trajectory's own (the bounds use its samples); the costates at the samples come from
-the model (two-sided evaluation, `Model.trajectory_ends`) or from lam with e^{A^T dt} (`expm`:
-one stacked Taylor scaling-and-squaring per level and edge, about 20 us where
-`scipy.linalg.expm` takes 40-600 us on these small matrices; powers by doubling).
+the samples' own (the bounds use the sampled values).
+
+The samples are evaluated here, not by the model's generated ``traj`` (a few us per time):
+the costates backward from lam, ``mu_k = e^{A^T (tf - t_k)} lam`` (`costates`: powers of
+e^{A^T dt} by doubling; backward is the decaying direction of the costate of a stable mode),
+the states forward from x0 one step at a time, ``x_{k+1} = Phi x_k + Gam mu_k + gam`` with
+``[Phi Gam gam]`` the state rows of ``e^{Hc dt}``, ``Hc = [[A, -BRB / 2, c], [0, -A^T, 0],
+[0, 0, 0]]`` (so nothing is propagated over more than one step in a growing direction but
+the state of an unstable mode, as in any forward evaluation), the controls
+``u = -1/2 R^-1 B^T mu``. A model with unstable modes evaluates its coarse samples from both
+ends instead (``evaluate``: `Model.trajectory_ends`), or, without the final state, refuses an
+edge whose growth 2 mu tf exceeds `TRAJ_GROWTH` (rejected_unevaluable, as
+`Model.trajectory`'s NaN). A split sample's children come from its own state and costate
+over at most its radius, ``y(t_k + o) = e^{Hc o} y(t_k)``. `expm` is one stacked Taylor
+scaling-and-squaring (about 20 us where `scipy.linalg.expm` takes 40-600 us on these small
+matrices).
+
+`kinorrt.kernels.CertKernel` (``csrc/cert.c``) is the compiled twin of `CertifiedSampling.valid`:
+the same evaluation, margins, verdicts and splits in one C call, the same decisions and
+counts (tests/kernels/test_cert.py).
 
 `linear_speed_bound` is the single global bound of the older uniform sampling
 (`EdgeChecker.sampled_valid`'s ``max_speed``), kept for callers that sample themselves.
@@ -36,6 +52,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import matrix_balance
 
+from kinorrt.kernels.cert import CertArrays
+
 COARSE = 16            # intervals of the first grid, at least
 HRHO = 1.0             # ... and at most this h rho per sample
 SPLIT = 4              # children of a sample whose neighbourhood is undecided
@@ -43,6 +61,7 @@ LEVELS = 6             # splits of a sample's radius before an edge is rejected 
 MAX_SAMPLES = 20000    # samples per edge over all levels before it is rejected
 _OFFSETS = (2.0 * np.arange(SPLIT) + 1.0 - SPLIT) / SPLIT      # children's centres / rho
 TAYLOR = 14            # degree of expm's Taylor polynomial at |M|_inf <= 1/2: error < 3e-17
+TRAJ_GROWTH = 16.0     # largest 2 mu tf evaluated forward (kinorrt.steering.model's)
 
 
 def expm(M: np.ndarray) -> np.ndarray:
@@ -82,15 +101,24 @@ def _g(h: float, rho: float) -> float:
 
 
 class CertifiedSampling:
-    """Per model constants of the certified check (module docstring): A, B, R, c as arrays."""
+    """Per model constants of the certified check (module docstring): A, B, R, c as arrays,
+    the model's largest unstable rate (`Model.unstable_rate`; from A when None)."""
 
-    def __init__(self, A, B, R, c):
+    def __init__(self, A, B, R, c, unstable_rate: float | None = None):
         A, B = np.asarray(A, float), np.asarray(B, float)
         self.A, self.B, self.c = A, B, np.asarray(c, float)
         RB = np.linalg.solve(np.asarray(R, float), B.T)          # R^-1 B^T (m, n)
         n = A.shape[0]
+        self.n, self.m = n, B.shape[1]
         self.AT = np.ascontiguousarray(A.T)
+        self.URB = -0.5 * RB                                     # u = URB mu
+        # the largest unstable rate (A's eigenvalues when not given): forward growth e^{rate t}
+        self.rate = float(max(0.0, np.linalg.eigvals(A).real.max()) if unstable_rate is None
+                          else unstable_rate)
         H = np.block([[A, -0.5 * (B @ RB)], [np.zeros((n, n)), -A.T]])
+        self.Hc = np.zeros((2 * n + 1, 2 * n + 1))               # [x; mu; 1]' = Hc [x; mu; 1]
+        self.Hc[:2 * n, :2 * n] = H
+        self.Hc[:n, 2 * n] = self.c
         Hb, (d, _) = matrix_balance(H, permute=False, separate=True)   # Hb = D^-1 H D
         self.h = max(float(np.linalg.norm(Hb, 2)), 1e-300)
         self.d, self.dx, self.dmu = d, d[:n], float(d[n:].max())
@@ -142,18 +170,67 @@ class CertifiedSampling:
             v = self._dpos[key] = float(self.dx[list(key)].max())
         return v
 
-    def valid(self, checker, tf: float, lam, evaluate) -> bool:
-        """Certified validity of the edge of duration tf with costate lam at tf for
-        ``checker`` (an `EdgeChecker`): ``evaluate(t)`` returns the states (T, n), controls
-        (T, m) and costates (T, n) or None at times t (T,). Counts one check."""
+    def states(self, x0, mus: np.ndarray, dt: float) -> np.ndarray:
+        """States (T, n) at the uniform grid of step dt from x0 driven by the costates mus
+        (T, n) at its times: x_{k+1} = Phi x_k + Gam mu_k + gam (module docstring)."""
+        n = self.n
+        E = expm(self.Hc * dt)
+        Phi, Gam, gam = E[:n, :n], E[:n, n:2 * n], E[:n, 2 * n]
+        X = np.empty((mus.shape[0], n))
+        X[0] = x0
+        for k in range(mus.shape[0] - 1):
+            X[k + 1] = Phi @ X[k] + Gam @ mus[k] + gam
+        return X
+
+    def coarse(self, x0, lam, tf: float, N: int, evaluate=None):
+        """Times (N + 1,), states, controls and costates of the first grid, or None for the
+        states when the edge cannot be evaluated forward (growth beyond TRAJ_GROWTH)."""
+        t = np.linspace(0.0, tf, N + 1)
+        if evaluate is not None:
+            return (t, *evaluate(t))
+        if 2.0 * self.rate * tf > TRAJ_GROWTH:
+            return t, None, None, None
+        mus = self.costates(lam, tf, t)
+        X = self.states(np.asarray(x0, float), mus, t[1] - t[0])
+        return t, X, mus @ self.URB.T, mus
+
+    def children(self, X, mus, off: np.ndarray):
+        """States and costates (K, SPLIT, n) at offsets off (SPLIT,) from samples X, mus
+        (K, n): e^{Hc o} [x; mu; 1]."""
+        n = self.n
+        E = expm(self.Hc[None] * off[:, None, None])               # (SPLIT, 2n+1, 2n+1)
+        Xc = np.einsum("jab,kb->kja", E[:, :n, :n], X) \
+            + np.einsum("jab,kb->kja", E[:, :n, n:2 * n], mus) + E[None, :, :n, 2 * n]
+        return Xc, np.einsum("jab,kb->kja", E[:, n:2 * n, n:2 * n], mus)
+
+    def kernel_params(self, checker) -> CertArrays | None:
+        """What `kinorrt.kernels.CertKernel` needs to decide edges as `valid` does for
+        ``checker``: this model's constants and limits and the checker's
+        ``sample_params()``; None when the checker does not export them (a subclass, whose
+        checks the kernel would bypass)."""
+        world = checker.sample_params() if hasattr(checker, "sample_params") else None
+        if world is None:
+            return None
+        ints = dict(n=self.n, m=self.m, d=len(world["pos"]), coarse=COARSE, levels=LEVELS,
+                    max_samples=MAX_SAMPLES, taylor=TAYLOR)
+        floats = dict(hrho=HRHO, rate=self.rate, traj_growth=TRAJ_GROWTH, h=self.h,
+                      dmu=self.dmu, dpos=self.dpos(world["pos"]), tol=world.pop("tol"))
+        arrays = dict(A=self.A, B=self.B, c=self.c, AT=self.AT, Hc=self.Hc, URB=self.URB,
+                      dinv=self.dinv, dx=self.dx, urow=self.urow, **world)
+        return CertArrays(ints, floats, arrays)
+
+    def valid(self, checker, x0, lam, tf: float, evaluate=None) -> bool:
+        """Certified validity of the edge from x0 with costate lam at tf, of duration tf, for
+        ``checker`` (an `EdgeChecker`); ``evaluate(t)``, when given, returns the states (T, n),
+        controls (T, m) and costates (T, n) of the first grid t (T,) (models with unstable
+        modes: from both ends). Counts one check."""
         checker.counts["checks"] += 1
         tf = float(tf)
         N = self.intervals(tf)
-        t = np.linspace(0.0, tf, N + 1)
         rho = 0.5 * tf / N
-        X, U, mus = evaluate(t)
-        if mus is None:
-            mus = self.costates(lam, tf, t)
+        t, X, U, mus = self.coarse(x0, lam, tf, N, evaluate)
+        if X is None:
+            return checker.rejected("rejected_unevaluable")
         total = t.size
         pos = checker.position
         need = (checker.state_lower is not None, checker.input_lower is not None)
@@ -173,11 +250,9 @@ class CertifiedSampling:
             tc = t[undecided][:, None] + off[None, :]
             keep = (tc >= 0.0) & (tc <= tf)
             t = tc[keep]
-            X, U, mus_new = evaluate(t)
-            if mus_new is None:                    # mu(t_k + o) = e^{-A^T o} mu(t_k)
-                E = expm(self.AT[None] * -off[:, None, None])        # (SPLIT, n, n)
-                mus_new = np.einsum("jab,kb->kja", E, mus[undecided])[keep]
-            mus = mus_new
+            Xc, Mc = self.children(X[undecided], mus[undecided], off)
+            X, mus = Xc[keep], Mc[keep]
+            U = mus @ self.URB.T
             rho = rho / SPLIT
         return checker.rejected("rejected_unresolved")   # pragma: no cover (loop returns)
 

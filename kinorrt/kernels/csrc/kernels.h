@@ -1,12 +1,14 @@
 /* The C boundary of kinorrt's kernels: every struct, constant, count and exported function
  * that Python (kinorrt/kernels/layout.py, through ctypes) sees. The unit is this header
- * followed by edge.c, exact.c, choose.c, rewire.c, scan.c, grid.c and layout.c
+ * followed by edge.c, cert.c, exact.c, choose.c, rewire.c, scan.c, grid.c and layout.c
  * (kinorrt/kernels/build.py), each of which includes only this header. The library's
  * kr_layout (layout.c) reports sizeof / offsetof of every field below and the value of
  * every constant, and Python refuses a library whose layout differs from its declarations
  * (the numpy paths run instead). All matrices are row-major doubles.
  *
  * kr_edge: the certified fast path of EdgeChecker.poly_valid for one polynomial edge (edge.c).
+ * kr_cert: CertifiedSampling.valid (kinorrt/world/linear.py) for one edge of a model whose A
+ *   is not nilpotent (cert.c).
  * kr_exact_h / kr_exact_keep / kr_exact_est: ExactCost.h, can_matter_h and estimate
  *   (kinorrt/planners/exact.py) for a batch of edges (exact.c).
  * kr_choose / kr_choose_at: ChooseParent (exact test; delayed: heuristic arrival times),
@@ -30,6 +32,8 @@
 #define HMAX 64                       /* coefficients of ExactCost's h */
 #define BLK 64                        /* edges per block of the vectorised loops */
 #define NOUT_MAX 16                   /* outputs of a steering function */
+#define CERT_N 16                     /* states, inputs, positions of kr_cert's models */
+#define CERT_SPLIT 4                  /* children of a split sample (linear.py's SPLIT) */
 
 /* the model's generated kr_batch_<name>(K, inputs, outputs); nonzero on failure */
 typedef int (*batch_fn)(long long, const double **, double **);
@@ -52,6 +56,28 @@ typedef struct {
     const double *pa, *pb;            /* (faces, d) unit normals, (faces,): a.p < b inside */
     const double *plo, *phi;          /* (np, d) the polytopes' bounding boxes */
 } EdgeParams;
+
+/* CertifiedSampling.kernel_params (kinorrt/world/linear.py): the model's constants, the
+ * twin's limits and the checker's world and bounds (EdgeChecker.sample_params: bounds with
+ * their tolerance, obstacles as World._hits tests them) */
+typedef struct {
+    long long n, m, d, ns, nb, np, nurows;   /* states, inputs, positions, obstacles, inputs
+                                                with a finite bound */
+    long long coarse, levels, max_samples, taylor;
+    double hrho, rate, traj_growth;          /* rate: the largest unstable rate of A */
+    double h, dmu, dpos, tol;                /* |Hb|_2, max D_ii (costate, positions) */
+    const long long *pos, *urows, *pstart;   /* (d,), (nurows,), (np + 1,) */
+    const double *A, *B, *c, *AT;            /* (n, n), (n, m), (n,), A^T */
+    const double *Hc;                        /* (2n+1, 2n+1): [x; mu; 1]' = Hc [x; mu; 1] */
+    const double *URB;                       /* (m, n): u = URB mu */
+    const double *dinv, *dx, *urow;          /* (2n,) 1 / D_ii, (n,) D_ii, (m,) */
+    const double *lower, *upper, *dlo, *dhi; /* (d,) the domain, and with its tolerance */
+    const double *slo, *shi;                 /* (n,) state bounds, NULL: none */
+    const double *ulo, *uhi;                 /* (nurows,) */
+    const double *sc, *sr;                   /* (ns, d), (ns,) spheres */
+    const double *blo, *bhi, *br;            /* (nb, d) boxes, (nb,) rounding radii */
+    const double *pa, *pb;                   /* (faces, d), (faces,): a.p < b inside */
+} CertParams;
 
 /* ExactCost.kernel_params (kinorrt/planners/exact.py). h is stored by columns:
  * h[m * K + k] is coefficient m of edge k (as ExactCost.h). */
@@ -84,7 +110,8 @@ typedef struct {
 #define ROW_WIDTH(n) (4 + 2 * (n))
 
 /* kr_edge's verdicts */
-enum { KR_OBSTACLE = 0, KR_VALID = 1, KR_DOMAIN = 2, KR_STATE = 3, KR_INPUT = 4 };
+enum { KR_OBSTACLE = 0, KR_VALID = 1, KR_DOMAIN = 2, KR_STATE = 3, KR_INPUT = 4,
+       KR_UNRESOLVED = 5, KR_UNEVALUABLE = 6 };
 
 /* the counts kr_choose* and kr_rewire* add to: steer calls, candidates steered, edges
  * checked, rejected by kr_edge's obstacle test, rejected by the callback, checks kr_edge
@@ -117,6 +144,8 @@ typedef struct {
 const kr_entry *kr_layout(void);
 int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *lam,
             double tf);
+int kr_cert(batch_fn ends, const CertParams *p, const double *x0, const double *lam,
+            const double *x1, double tf, long long *samples);
 int kr_exact_h(const ExactParams *p, long long K, const double *x0, long long sx,
                const double *tg, long long st, double *h);
 void kr_exact_est(const ExactParams *p, long long K, const double *h, double *est);
