@@ -32,7 +32,7 @@ class CertArrays:
     """What kr_cert needs (``csrc/kernels.h``'s CertParams, field by field): sizes and
     limits as ints, scalars as floats, the rest as arrays (slo None: no state bounds)."""
     ints: dict          # n, m, d, coarse, levels, max_samples, taylor
-    floats: dict        # hrho, rate, traj_growth, h, dmu, dpos, tol
+    floats: dict        # hrho, rate, traj_growth, anchor_log, h, dmu, dpos, tol
     arrays: dict        # pos, urows, pstart (int); A ... pb (float); slo, shi may be None
 
 

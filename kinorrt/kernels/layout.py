@@ -35,7 +35,8 @@ class CertParams(ctypes.Structure):
     """kr_cert's parameters (`kinorrt.kernels.cert.CertArrays` as pointers)."""
     _fields_ = [(k, _ll) for k in ("n", "m", "d", "ns", "nb", "np", "nurows", "coarse",
                                    "levels", "max_samples", "taylor")] \
-        + [(k, _dbl) for k in ("hrho", "rate", "traj_growth", "h", "dmu", "dpos", "tol")] \
+        + [(k, _dbl) for k in ("hrho", "rate", "traj_growth", "anchor_log", "h", "dmu",
+                               "dpos", "tol")] \
         + [(k, _L) for k in ("pos", "urows", "pstart")] \
         + [(k, _D) for k in ("A", "B", "c", "AT", "Hc", "URB", "dinv", "dx", "urow", "lower",
                              "upper", "dlo", "dhi", "slo", "shi", "ulo", "uhi", "sc", "sr",

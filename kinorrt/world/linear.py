@@ -33,8 +33,10 @@ the states forward from x0 one step at a time, ``x_{k+1} = Phi x_k + Gam mu_k + 
 [0, 0, 0]]`` (so nothing is propagated over more than one step in a growing direction but
 the state of an unstable mode, as in any forward evaluation), the controls
 ``u = -1/2 R^-1 B^T mu``. A model with unstable modes evaluates its coarse samples from both
-ends instead (``evaluate``: `Model.trajectory_ends`), or, without the final state, refuses an
-edge whose growth 2 mu tf exceeds `TRAJ_GROWTH` (rejected_unevaluable, as
+ends instead (``evaluate``: `Model.trajectory_ends`, a few us per time) at anchors every
+2 q + 1 samples (`anchors`), the others by at most q steps of e^{+-Hc dt} from the nearest
+anchor, e^{h q dt} <= 1e3 (relative error about 1e3 eps); without the final state it
+refuses an edge whose growth 2 mu tf exceeds `TRAJ_GROWTH` (rejected_unevaluable, as
 `Model.trajectory`'s NaN). A split sample's children come from its own state and costate
 over at most its radius, ``y(t_k + o) = e^{Hc o} y(t_k)``. `expm` is one stacked Taylor
 scaling-and-squaring (about 20 us where `scipy.linalg.expm` takes 40-600 us on these small
@@ -62,6 +64,7 @@ MAX_SAMPLES = 20000    # samples per edge over all levels before it is rejected
 _OFFSETS = (2.0 * np.arange(SPLIT) + 1.0 - SPLIT) / SPLIT      # children's centres / rho
 TAYLOR = 14            # degree of expm's Taylor polynomial at |M|_inf <= 1/2: error < 3e-17
 TRAJ_GROWTH = 16.0     # largest 2 mu tf evaluated forward (kinorrt.steering.model's)
+ANCHOR_LOG = float(np.log(1e3))   # growth of the steps from a two-sided anchor: e^{h q dt}
 
 
 def expm(M: np.ndarray) -> np.ndarray:
@@ -187,12 +190,44 @@ class CertifiedSampling:
         states when the edge cannot be evaluated forward (growth beyond TRAJ_GROWTH)."""
         t = np.linspace(0.0, tf, N + 1)
         if evaluate is not None:
-            return (t, *evaluate(t))
+            return (t, *self.anchored(t, evaluate))
         if 2.0 * self.rate * tf > TRAJ_GROWTH:
             return t, None, None, None
         mus = self.costates(lam, tf, t)
         X = self.states(np.asarray(x0, float), mus, t[1] - t[0])
         return t, X, mus @ self.URB.T, mus
+
+    def anchors(self, N: int, dt: float) -> np.ndarray:
+        """Indices of the first grid (N + 1 samples of step dt) evaluated from both ends:
+        every 2 q + 1-th and the last, q = floor(ln ANCHOR_GROWTH / (h dt)) steps of e^{Hc dt}
+        (at most ANCHOR_GROWTH growth in the balanced norm) reaching the others."""
+        q = int(np.floor(ANCHOR_LOG / (self.h * dt))) if self.h * dt > 0 else N
+        a = np.arange(0, N + 1, 2 * max(q, 0) + 1)
+        return a if a[-1] == N else np.append(a, N)
+
+    def anchored(self, t: np.ndarray, evaluate):
+        """States, controls and costates at the uniform grid t: ``evaluate`` (from both
+        ends) at the `anchors`, the others from their nearest anchor (the lower one on a
+        tie) by steps of e^{+-Hc dt}."""
+        N, n = t.size - 1, self.n
+        dt = t[1] - t[0]
+        a = self.anchors(N, dt)
+        Xa, Ua, Ma = evaluate(t[a])
+        X, U, M = np.empty((N + 1, n)), np.empty((N + 1, self.m)), np.empty((N + 1, n))
+        X[a], U[a], M[a] = Xa, Ua, Ma
+        if a.size == N + 1:
+            return X, U, M
+        E, Ei = expm(self.Hc * dt), expm(self.Hc * -dt)
+        for lo, hi in zip(a[:-1].tolist(), a[1:].tolist()):
+            mid = lo + (hi - lo) // 2
+            for k in range(lo + 1, mid + 1):              # forward from lo
+                X[k] = E[:n, :n] @ X[k - 1] + E[:n, n:2 * n] @ M[k - 1] + E[:n, 2 * n]
+                M[k] = E[n:2 * n, n:2 * n] @ M[k - 1]
+            for k in range(hi - 1, mid, -1):              # backward from hi
+                X[k] = Ei[:n, :n] @ X[k + 1] + Ei[:n, n:2 * n] @ M[k + 1] + Ei[:n, 2 * n]
+                M[k] = Ei[n:2 * n, n:2 * n] @ M[k + 1]
+            U[lo + 1:hi] = M[lo + 1:hi] @ self.URB.T
+        return X, U, M
 
     def children(self, X, mus, off: np.ndarray):
         """States and costates (K, SPLIT, n) at offsets off (SPLIT,) from samples X, mus
@@ -213,7 +248,8 @@ class CertifiedSampling:
             return None
         ints = dict(n=self.n, m=self.m, d=len(world["pos"]), coarse=COARSE, levels=LEVELS,
                     max_samples=MAX_SAMPLES, taylor=TAYLOR)
-        floats = dict(hrho=HRHO, rate=self.rate, traj_growth=TRAJ_GROWTH, h=self.h,
+        floats = dict(hrho=HRHO, rate=self.rate, traj_growth=TRAJ_GROWTH,
+                      anchor_log=ANCHOR_LOG, h=self.h,
                       dmu=self.dmu, dpos=self.dpos(world["pos"]), tol=world.pop("tol"))
         arrays = dict(A=self.A, B=self.B, c=self.c, AT=self.AT, Hc=self.Hc, URB=self.URB,
                       dinv=self.dinv, dx=self.dx, urow=self.urow, **world)

@@ -8,7 +8,8 @@
  * two-sided evaluation failed: the Python twin decides).
  *
  * Evaluation (linear.py's module docstring): with `ends` (models with unstable modes, given
- * x1) the first grid comes from the model's generated kr_batch_traj_ends; else the costates
+ * x1) the first grid comes from the model's generated kr_batch_traj_ends at anchors and
+ * steps of e^{+-Hc dt} between them; else the costates
  * backward from lam by powers of e^{A^T dt} (doubling), the states forward from x0 one step
  * at a time with the state rows of e^{Hc dt}. A split sample's children are e^{Hc o} applied
  * to its own [x; mu; 1]. expm is the twin's: scaling to |M / 2^s|_inf <= 1/2 (one norm for
@@ -187,26 +188,76 @@ static int coarse(const CertParams *p, const double *x0, const double *lam, doub
     return 1;
 }
 
-/* the first grid from both ends (kr_batch_traj_ends); 0 if it fails */
+/* y_k = E y_from on the state rows and the costate rows of [x; mu; 1] */
+static void ystep(const CertParams *p, const double *E, const double *x, const double *mu,
+                 double *xo, double *mo) {
+    long long n = p->n, q = 2 * n + 1, i, l;
+    for (i = 0; i < n; i++) {
+        double a = 0.0, b = 0.0, s = 0.0;
+        for (l = 0; l < n; l++) a += E[i * q + l] * x[l];
+        for (l = 0; l < n; l++) b += E[i * q + n + l] * mu[l];
+        xo[i] = a + b + E[i * q + 2 * n];
+        for (l = 0; l < n; l++) s += E[(n + i) * q + n + l] * mu[l];
+        mo[i] = s;
+    }
+}
+
+/* the first grid from both ends (kr_batch_traj_ends) at the anchors, every 2 q + 1-th
+ * sample and the last (CertifiedSampling.anchors), the others by steps of e^{+-Hc dt} from
+ * the nearest anchor (CertifiedSampling.anchored); 0 if it fails */
 static int coarse_ends(const CertParams *p, batch_fn ends, const double *x0,
                        const double *x1, double tf, Level *L) {
-    long long n = p->n, m = p->m, K = L->K, k;
-    double *in = malloc(sizeof(double) * (size_t)(K * (2 * n + 1) + 1));
-    double *mu = malloc(sizeof(double) * (size_t)(K * n + 1));
-    if (!in || !mu) { free(in); free(mu); return 0; }
-    double *a = in, *b = in + K * n, *tt = in + 2 * K * n;
-    for (k = 0; k < K; k++) {
-        memcpy(a + k * n, x0, sizeof(double) * n);
-        memcpy(b + k * n, x1, sizeof(double) * n);
-        tt[k] = tf;
+    long long n = p->n, m = p->m, N = L->K - 1, k, j, qn = 2 * n + 1;
+    double dt = L->t[1] - L->t[0];
+    long long qs = p->h * dt > 0.0 ? (long long)floor(p->anchor_log / (p->h * dt)) : N;
+    if (qs < 0) qs = 0;
+    long long stride = 2 * qs + 1, Ka = N / stride + 1;
+    if ((Ka - 1) * stride != N) Ka++;
+    long long *idx = malloc(sizeof(long long) * (size_t)Ka);
+    double *in = malloc(sizeof(double) * (size_t)(Ka * (2 * n + 2) + 1));
+    double *out = malloc(sizeof(double) * (size_t)(Ka * (2 * n + m) + 1));
+    if (!idx || !in || !out) { free(idx); free(in); free(out); return 0; }
+    for (j = 0; j < Ka; j++) idx[j] = j * stride < N ? j * stride : N;
+    double *a = in, *b = in + Ka * n, *tt = in + 2 * Ka * n, *ts = tt + Ka;
+    for (j = 0; j < Ka; j++) {
+        memcpy(a + j * n, x0, sizeof(double) * n);
+        memcpy(b + j * n, x1, sizeof(double) * n);
+        tt[j] = tf;
+        ts[j] = L->t[idx[j]];
     }
-    const double *ins[4] = {a, b, tt, L->t};
-    double *outs[3] = {L->X, L->U, mu};
-    int bad = ends(K, ins, outs);
-    if (!bad) memcpy(L->M, mu, sizeof(double) * K * n);
-    (void)m;
+    const double *ins[4] = {a, b, tt, ts};
+    double *outs[3] = {out, out + Ka * n, out + Ka * (n + m)};
+    int bad = ends(Ka, ins, outs);
+    if (!bad) {
+        for (j = 0; j < Ka; j++) {
+            memcpy(L->X + idx[j] * n, outs[0] + j * n, sizeof(double) * n);
+            memcpy(L->U + idx[j] * m, outs[1] + j * m, sizeof(double) * m);
+            memcpy(L->M + idx[j] * n, outs[2] + j * n, sizeof(double) * n);
+        }
+        if (Ka < N + 1) {
+            double E[CERT_NMAX * CERT_NMAX], Ei[CERT_NMAX * CERT_NMAX];
+            expm(p->Hc, qn, dt, inf_norm(p->Hc, qn, dt), p->taylor, E);
+            expm(p->Hc, qn, -dt, inf_norm(p->Hc, qn, -dt), p->taylor, Ei);
+            for (j = 0; j + 1 < Ka; j++) {
+                long long lo = idx[j], hi = idx[j + 1], mid = lo + (hi - lo) / 2, i2, l;
+                for (k = lo + 1; k <= mid; k++)
+                    ystep(p, E, L->X + (k - 1) * n, L->M + (k - 1) * n, L->X + k * n,
+                         L->M + k * n);
+                for (k = hi - 1; k > mid; k--)
+                    ystep(p, Ei, L->X + (k + 1) * n, L->M + (k + 1) * n, L->X + k * n,
+                         L->M + k * n);
+                for (k = lo + 1; k < hi; k++)
+                    for (i2 = 0; i2 < m; i2++) {
+                        double s2 = 0.0;
+                        for (l = 0; l < n; l++) s2 += L->M[k * n + l] * p->URB[i2 * n + l];
+                        L->U[k * m + i2] = s2;
+                    }
+            }
+        }
+    }
+    free(idx);
     free(in);
-    free(mu);
+    free(out);
     return !bad;
 }
 
@@ -317,7 +368,7 @@ static int all_finite(const Level *L, long long n, long long m) {
 
 int kr_cert(batch_fn ends, const CertParams *p, const double *x0, const double *lam,
             const double *x1, double tf, long long *samples) {
-    long long n = p->n, m = p->m, q = 2 * n + 1, N, k, i, j, total = 0, level;
+    long long n = p->n, m = p->m, q = 2 * n + 1, N, k, j, total = 0, level;
     Level L = {0}, C = {0};
     double *mp = NULL, *ms = NULL, *mi = NULL;
     int r = -1;
@@ -381,17 +432,8 @@ int kr_cert(batch_fn ends, const CertParams *p, const double *x0, const double *
             for (j = 0; j < CERT_SPLIT; j++) {
                 double tc = L.t[k] + off[j];
                 if (!(tc >= 0.0 && tc <= tf)) continue;
-                const double *e = E[j];
                 C.t[c2] = tc;
-                for (i = 0; i < n; i++) {
-                    double a = 0.0, b = 0.0, s = 0.0;
-                    long long l;
-                    for (l = 0; l < n; l++) a += e[i * q + l] * x[l];
-                    for (l = 0; l < n; l++) b += e[i * q + n + l] * mu[l];
-                    C.X[c2 * n + i] = a + b + e[i * q + 2 * n];
-                    for (l = 0; l < n; l++) s += e[(n + i) * q + n + l] * mu[l];
-                    C.M[c2 * n + i] = s;
-                }
+                ystep(p, E[j], x, mu, C.X + c2 * n, C.M + c2 * n);
                 c2++;
             }
         }

@@ -65,6 +65,7 @@ typedef struct {
                                                 with a finite bound */
     long long coarse, levels, max_samples, taylor;
     double hrho, rate, traj_growth;          /* rate: the largest unstable rate of A */
+    double anchor_log;                       /* ln of the growth from a two-sided anchor */
     double h, dmu, dpos, tol;                /* |Hb|_2, max D_ii (costate, positions) */
     const long long *pos, *urows, *pstart;   /* (d,), (nurows,), (np + 1,) */
     const double *A, *B, *c, *AT;            /* (n, n), (n, m), (n,), A^T */

@@ -23,7 +23,7 @@ static const kr_entry LAYOUT[] = {
     AT(CertParams, ns), AT(CertParams, nb), AT(CertParams, np), AT(CertParams, nurows),
     AT(CertParams, coarse), AT(CertParams, levels), AT(CertParams, max_samples),
     AT(CertParams, taylor), AT(CertParams, hrho), AT(CertParams, rate),
-    AT(CertParams, traj_growth), AT(CertParams, h), AT(CertParams, dmu), AT(CertParams, dpos),
+    AT(CertParams, traj_growth), AT(CertParams, anchor_log), AT(CertParams, h), AT(CertParams, dmu), AT(CertParams, dpos),
     AT(CertParams, tol), AT(CertParams, pos), AT(CertParams, urows), AT(CertParams, pstart),
     AT(CertParams, A), AT(CertParams, B), AT(CertParams, c), AT(CertParams, AT),
     AT(CertParams, Hc), AT(CertParams, URB), AT(CertParams, dinv), AT(CertParams, dx),
