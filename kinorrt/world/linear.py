@@ -229,11 +229,17 @@ class CertifiedSampling:
             U[lo + 1:hi] = M[lo + 1:hi] @ self.URB.T
         return X, U, M
 
+    def offsets(self, off: np.ndarray) -> np.ndarray:
+        """e^{Hc o} at the children's offsets ``rho * _OFFSETS`` (-3/4, -1/4, 1/4, 3/4 rho):
+        the inner two by `expm`, the outer two as their cubes."""
+        E = expm(self.Hc[None] * off[1:3, None, None])
+        return np.stack([(E[0] @ E[0]) @ E[0], E[0], E[1], (E[1] @ E[1]) @ E[1]])
+
     def children(self, X, mus, off: np.ndarray):
         """States and costates (K, SPLIT, n) at offsets off (SPLIT,) from samples X, mus
         (K, n): e^{Hc o} [x; mu; 1]."""
         n = self.n
-        E = expm(self.Hc[None] * off[:, None, None])               # (SPLIT, 2n+1, 2n+1)
+        E = self.offsets(off)                                      # (SPLIT, 2n+1, 2n+1)
         Xc = np.einsum("jab,kb->kja", E[:, :n, :n], X) \
             + np.einsum("jab,kb->kja", E[:, :n, n:2 * n], mus) + E[None, :, :n, 2 * n]
         return Xc, np.einsum("jab,kb->kja", E[:, n:2 * n, n:2 * n], mus)

@@ -20,14 +20,18 @@
 
 static const double OFFSETS[CERT_SPLIT] = {-0.75, -0.25, 0.25, 0.75};
 
-/* C = A B, all q x q (row-major); C must not alias A or B */
+/* C = A B, all q x q (row-major); C must not alias A or B. Each C_ij sums A_ik B_kj in
+ * increasing k; exact zeros of A (the block structure of e^{Hc t}) are skipped. */
 static void matmul(const double *A, const double *B, long long q, double *C) {
     long long i, j, k;
+    for (i = 0; i < q * q; i++) C[i] = 0.0;
     for (i = 0; i < q; i++)
-        for (j = 0; j < q; j++) {
-            double s = 0.0;
-            for (k = 0; k < q; k++) s += A[i * q + k] * B[k * q + j];
-            C[i * q + j] = s;
+        for (k = 0; k < q; k++) {
+            double a = A[i * q + k];
+            if (a == 0.0) continue;
+            const double *b = B + k * q;
+            double *c = C + i * q;
+            for (j = 0; j < q; j++) c[j] += a * b[j];
         }
 }
 
@@ -410,13 +414,17 @@ int kr_cert(batch_fn ends, const CertParams *p, const double *x0, const double *
         if (level == p->levels || total > p->max_samples) { r = KR_UNRESOLVED; goto done; }
         /* CERT_SPLIT children of radius rho / CERT_SPLIT tile each undecided neighbourhood */
         double off[CERT_SPLIT], E[CERT_SPLIT][CERT_NMAX * CERT_NMAX];
+        double T2[CERT_NMAX * CERT_NMAX];
         for (j = 0; j < CERT_SPLIT; j++) off[j] = rho * OFFSETS[j];
-        double norm = 0.0;
-        for (j = 0; j < CERT_SPLIT; j++) {
-            double v2 = inf_norm(p->Hc, q, off[j]);
-            if (v2 > norm) norm = v2;
-        }
-        for (j = 0; j < CERT_SPLIT; j++) expm(p->Hc, q, off[j], norm, p->taylor, E[j]);
+        /* CertifiedSampling.offsets: the inner two by expm (one norm), the outer two cubes */
+        double norm = inf_norm(p->Hc, q, off[1]), v2 = inf_norm(p->Hc, q, off[2]);
+        if (v2 > norm) norm = v2;
+        expm(p->Hc, q, off[1], norm, p->taylor, E[1]);
+        expm(p->Hc, q, off[2], norm, p->taylor, E[2]);
+        matmul(E[1], E[1], q, T2);
+        matmul(T2, E[1], q, E[0]);
+        matmul(E[2], E[2], q, T2);
+        matmul(T2, E[2], q, E[3]);
         long long K2 = 0;
         for (k = 0; k < L.K; k++)
             if (L.und[k])
