@@ -29,7 +29,8 @@ The samples are evaluated here, not by the model's generated ``traj`` (a few us 
 the costates backward from lam, ``mu_k = e^{A^T (tf - t_k)} lam`` (`costates`: powers of
 e^{A^T dt} by doubling; backward is the decaying direction of the costate of a stable mode),
 the states forward from x0 one step at a time, ``x_{k+1} = Phi x_k + Gam mu_k + gam`` with
-``[Phi Gam gam]`` the state rows of ``e^{Hc dt}``, ``Hc = [[A, -BRB / 2, c], [0, -A^T, 0],
+``[Phi Gam gam]`` the state rows of ``e^{Hc dt}`` (`states`: a prefix scan; e^{A^T dt} is
+the transpose of its state block), ``Hc = [[A, -BRB / 2, c], [0, -A^T, 0],
 [0, 0, 0]]`` (so nothing is propagated over more than one step in a growing direction but
 the state of an unstable mode, as in any forward evaluation), the controls
 ``u = -1/2 R^-1 B^T mu``. A model with unstable modes evaluates its coarse samples from both
@@ -134,14 +135,15 @@ class CertifiedSampling:
         margins' second-order term grows like e^{h rho})."""
         return max(COARSE, int(np.ceil(0.5 * self.h * tf / HRHO)))
 
-    def costates(self, lam, tf: float, t: np.ndarray) -> np.ndarray:
+    def costates(self, lam, tf: float, t: np.ndarray, P=None) -> np.ndarray:
         """mu at the uniform grid t (ending at tf): e^{A^T (tf - t_k)} lam, the powers of
-        e^{A^T dt} by doubling (log2 len(t) products)."""
+        P = e^{A^T dt} (`expm` when not given) by doubling (log2 len(t) products)."""
         T = t.size
         out = np.asarray(lam, float).reshape(1, -1)
         if T == 1:
             return out
-        P = expm(self.AT * (t[1] - t[0]))
+        if P is None:
+            P = expm(self.AT * (t[1] - t[0]))
         while out.shape[0] < T:               # rows j: e^{A^T j dt} lam
             out = np.concatenate([out, out @ P.T])
             P = P @ P
@@ -173,17 +175,24 @@ class CertifiedSampling:
             v = self._dpos[key] = float(self.dx[list(key)].max())
         return v
 
-    def states(self, x0, mus: np.ndarray, dt: float) -> np.ndarray:
-        """States (T, n) at the uniform grid of step dt from x0 driven by the costates mus
-        (T, n) at its times: x_{k+1} = Phi x_k + Gam mu_k + gam (module docstring)."""
+    def states(self, x0, mus: np.ndarray, E: np.ndarray) -> np.ndarray:
+        """States (T, n) at the uniform grid from x0 driven by the costates mus (T, n) at its
+        times, E = e^{Hc dt}: x_{k+1} = Phi x_k + Gam mu_k + gam (module docstring), as a
+        prefix scan (x_k = sum_j Phi^{k-j} f_j, f_0 = x0, f_j = Gam mu_{j-1} + gam: log2 T
+        rounds of Y_k += Phi^d Y_{k-d})."""
         n = self.n
-        E = expm(self.Hc * dt)
         Phi, Gam, gam = E[:n, :n], E[:n, n:2 * n], E[:n, 2 * n]
-        X = np.empty((mus.shape[0], n))
-        X[0] = x0
-        for k in range(mus.shape[0] - 1):
-            X[k + 1] = Phi @ X[k] + Gam @ mus[k] + gam
-        return X
+        T = mus.shape[0]
+        Y = np.empty((T, n))
+        Y[0] = x0
+        Y[1:] = mus[:-1] @ Gam.T + gam
+        P, d = Phi, 1
+        while d < T:
+            Y[d:] = Y[d:] + Y[:-d] @ P.T
+            d *= 2
+            if d < T:
+                P = P @ P
+        return Y
 
     def coarse(self, x0, lam, tf: float, N: int, evaluate=None):
         """Times (N + 1,), states, controls and costates of the first grid, or None for the
@@ -193,8 +202,10 @@ class CertifiedSampling:
             return (t, *self.anchored(t, evaluate))
         if 2.0 * self.rate * tf > TRAJ_GROWTH:
             return t, None, None, None
-        mus = self.costates(lam, tf, t)
-        X = self.states(np.asarray(x0, float), mus, t[1] - t[0])
+        n = self.n
+        E = expm(self.Hc * (t[1] - t[0]))           # its state block is e^{A dt}
+        mus = self.costates(lam, tf, t, E[:n, :n].T)
+        X = self.states(np.asarray(x0, float), mus, E)
         return t, X, mus @ self.URB.T, mus
 
     def anchors(self, N: int, dt: float) -> np.ndarray:

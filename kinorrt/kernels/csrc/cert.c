@@ -149,17 +149,20 @@ static void controls(const CertParams *p, Level *L) {
         }
 }
 
-/* the first grid evaluated forward (no `ends`): 0 if it would grow beyond traj_growth */
+/* the first grid evaluated forward (no `ends`; CertifiedSampling.coarse): 0 if it would
+ * grow beyond traj_growth */
 static int coarse(const CertParams *p, const double *x0, const double *lam, double tf,
                   Level *L) {
-    long long n = p->n, q = 2 * n + 1, T = L->K, k, i, j, cnt;
+    long long n = p->n, q = 2 * n + 1, T = L->K, k, i, j, cnt, d;
     double dt = L->t[1] - L->t[0];
     double P[CERT_N * CERT_N], Q[CERT_N * CERT_N], E[CERT_NMAX * CERT_NMAX];
     if (2.0 * p->rate * tf > p->traj_growth) return 0;
-    /* rows j of X as scratch: e^{A^T j dt} lam by doubling */
+    expm(p->Hc, q, dt, inf_norm(p->Hc, q, dt), p->taylor, E);
+    for (i = 0; i < n; i++)                            /* e^{A^T dt}: the state block's T */
+        for (j = 0; j < n; j++) P[i * n + j] = E[j * q + i];
+    /* rows j of X as scratch: e^{A^T j dt} lam by doubling (CertifiedSampling.costates) */
     double *rows = L->X;
     for (i = 0; i < n; i++) rows[i] = lam[i];
-    expm(p->AT, n, dt, inf_norm(p->AT, n, dt), p->taylor, P);
     cnt = 1;
     while (cnt < T) {
         for (k = 0; k < cnt && cnt + k < T; k++)
@@ -176,16 +179,34 @@ static int coarse(const CertParams *p, const double *x0, const double *lam, doub
     }
     for (k = 0; k < T; k++)
         for (i = 0; i < n; i++) L->M[k * n + i] = rows[(T - 1 - k) * n + i];
-    expm(p->Hc, q, dt, inf_norm(p->Hc, q, dt), p->taylor, E);
-    for (i = 0; i < n; i++) L->X[i] = x0[i];
-    for (k = 0; k + 1 < T; k++) {
-        const double *x = L->X + k * n, *mu = L->M + k * n;
-        double *y = L->X + (k + 1) * n;
+    /* the states as a prefix scan (CertifiedSampling.states): Y_0 = x0, Y_k = Gam mu_{k-1}
+     * + gam, then Y_k += Phi^d Y_{k-d} for d = 1, 2, 4, ... (k descending: Y_{k-d} old) */
+    double *Y = L->X;
+    for (i = 0; i < n; i++) Y[i] = x0[i];
+    for (k = 1; k < T; k++) {
+        const double *mu = L->M + (k - 1) * n;
         for (i = 0; i < n; i++) {
-            double a = 0.0, b = 0.0;
-            for (j = 0; j < n; j++) a += E[i * q + j] * x[j];
-            for (j = 0; j < n; j++) b += E[i * q + n + j] * mu[j];
-            y[i] = a + b + E[i * q + 2 * n];
+            double s = 0.0;
+            for (j = 0; j < n; j++) s += mu[j] * E[i * q + n + j];
+            Y[k * n + i] = s + E[i * q + 2 * n];
+        }
+    }
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) P[i * n + j] = E[i * q + j];
+    for (d = 1; d < T; d *= 2) {
+        for (k = T - 1; k >= d; k--) {
+            double v[CERT_N];
+            const double *y = Y + (k - d) * n;
+            for (i = 0; i < n; i++) {
+                double s = 0.0;
+                for (j = 0; j < n; j++) s += y[j] * P[i * n + j];
+                v[i] = s;
+            }
+            for (i = 0; i < n; i++) Y[k * n + i] = Y[k * n + i] + v[i];
+        }
+        if (2 * d < T) {
+            matmul(P, P, n, Q);
+            memcpy(P, Q, sizeof(double) * n * n);
         }
     }
     controls(p, L);
