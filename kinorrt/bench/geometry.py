@@ -8,10 +8,12 @@ expanded with ``poly``. Prints median (and mean, for edges) microseconds per cal
 
 Edges of the bundled non-nilpotent problems (spring_mass, cartpole, cw_rendezvous; the same
 kind of random pairs) are timed through the planner's check, `ClosedFormEdges.sampled_valid`
-(`kinorrt.world.linear.CertifiedSampling`: trajectory, margins, refinement), side by side
+(`kinorrt.kernels.CertKernel` where the kernels are enabled, else its numpy twin
+`kinorrt.world.linear.CertifiedSampling`: samples, margins, refinement), side by side
 with the uniform dense sampling it replaced (every DENSE_DT seconds, one global
 `linear_speed_bound`, `EdgeChecker.sampled_valid`); both accept only valid edges, the
-counts of differing verdicts say how often one of them rejected a valid edge.
+counts of differing verdicts say how often one of them rejected a valid edge; then the
+numpy twin against the planner's check (the "twin/certified" ratio; the same verdicts).
 
 ``--old DIR`` times a copy of older ``geometry.py`` / ``nearest.py`` in DIR side by side on
 the same inputs (in the same process, interleaved) and checks that the edge verdicts agree.
@@ -33,7 +35,7 @@ from kinorrt.problem.load import load_problem
 from kinorrt.steering.model import load_model
 from kinorrt.steering.protocol import SteerKind
 from kinorrt.world import geometry, nearest
-from kinorrt.world.linear import linear_speed_bound
+from kinorrt.world.linear import CertifiedSampling, linear_speed_bound
 
 SIZES = (1000, 10000, 100000)
 LINEAR = ("spring_mass", "cartpole", "cw_rendezvous")
@@ -125,15 +127,26 @@ def _linear_rows(args, rng) -> None:
         edges = _steered(problem, model, args.linear_edges, rng)
         checker = geometry.EdgeChecker.for_problem(problem)
         solver = ClosedFormEdges(model, checker, problem.position, new_counts(), None)
+        twin = CertifiedSampling(model.A, model.B, model.R, model.c, model.unstable_rate)
+        tw_checker = geometry.EdgeChecker.for_problem(problem)
+
+        def twin_valid(e):
+            ev = None if not model.two_sided else \
+                (lambda t: model.trajectory_ends(e[0], e[3], e[2], t))
+            return twin.valid(tw_checker, e[0], e[1], e[2], ev)
         fns = {"dense": _dense_valid(edges, model, checker),
-               "certified": lambda e: solver.sampled_valid(e[0], e[1], e[2], e[3])}
+               "certified": lambda e: solver.sampled_valid(e[0], e[1], e[2], e[3]),
+               "twin": twin_valid}
         verdicts = {k: np.array([f(e) for e in edges]) for k, f in fns.items()}
         times = {k: _per_call(f, edges, args.repeats) for k, f in fns.items()}
         d, c = verdicts["dense"], verdicts["certified"]
-        _row(f"{pname} linear ({len(edges)} edges)", times,
+        pair = {k: times[k] for k in ("dense", "certified")}
+        _row(f"{pname} linear ({len(edges)} edges)", pair,
              f"  valid {c.mean():.0%}; only dense {int((d & ~c).sum())}, only certified "
              f"{int((c & ~d).sum())}; median tf {np.median([e[2] for e in edges]):.3g}")
-        _row("  mean over edges", {k: np.array([t.mean()]) for k, t in times.items()})
+        _row("  mean over edges", {k: np.array([t.mean()]) for k, t in pair.items()})
+        _row("  numpy twin / certified", {k: times[k] for k in ("twin", "certified")},
+             f"  verdicts differ on {int((verdicts['twin'] != c).sum())}")
 
 
 def _checker(geometry, problem):

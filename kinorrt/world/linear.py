@@ -228,16 +228,32 @@ class CertifiedSampling:
         X[a], U[a], M[a] = Xa, Ua, Ma
         if a.size == N + 1:
             return X, U, M
+        # every sample from its anchor: e^{+-Hc k dt}, k <= q (the gaps' halves), all at once
+        lo, hi = a[:-1], a[1:]
+        mid = lo + (hi - lo) // 2
+        k = np.arange(N + 1)
+        j = np.searchsorted(hi, k, side="left")              # the gap of sample k
+        j = np.minimum(j, lo.size - 1)
+        fwd = k - lo[j]
+        back = hi[j] - k
+        near_lo = k <= mid[j]
+        steps = np.where(near_lo, fwd, back)
+        rest = ~np.isin(k, a)
+        q = int(steps[rest].max())
         E, Ei = expm(self.Hc * dt), expm(self.Hc * -dt)
-        for lo, hi in zip(a[:-1].tolist(), a[1:].tolist()):
-            mid = lo + (hi - lo) // 2
-            for k in range(lo + 1, mid + 1):              # forward from lo
-                X[k] = E[:n, :n] @ X[k - 1] + E[:n, n:2 * n] @ M[k - 1] + E[:n, 2 * n]
-                M[k] = E[n:2 * n, n:2 * n] @ M[k - 1]
-            for k in range(hi - 1, mid, -1):              # backward from hi
-                X[k] = Ei[:n, :n] @ X[k + 1] + Ei[:n, n:2 * n] @ M[k + 1] + Ei[:n, 2 * n]
-                M[k] = Ei[n:2 * n, n:2 * n] @ M[k + 1]
-            U[lo + 1:hi] = M[lo + 1:hi] @ self.URB.T
+        pw = {1: np.stack([np.eye(2 * n + 1), E]), -1: np.stack([np.eye(2 * n + 1), Ei])}
+        for sign in (1, -1):
+            P = pw[sign]
+            while P.shape[0] <= q:
+                P = np.concatenate([P, P[-1] @ P[1:]])[:q + 1]
+            pw[sign] = P
+        Ya = np.concatenate([Xa, Ma, np.ones((a.size, 1))], axis=1)
+        src = np.where(near_lo, np.searchsorted(a, lo[j]), np.searchsorted(a, hi[j]))
+        for sign, sel in ((1, rest & near_lo), (-1, rest & ~near_lo)):
+            if sel.any():
+                Y = np.einsum("kab,kb->ka", pw[sign][steps[sel]], Ya[src[sel]])
+                X[sel], M[sel] = Y[:, :n], Y[:, n:2 * n]
+        U[rest] = M[rest] @ self.URB.T
         return X, U, M
 
     def offsets(self, off: np.ndarray) -> np.ndarray:
