@@ -127,3 +127,50 @@ def test_bench_geometry_times_the_non_nilpotent_problems(capsys):
     for name in PROBLEMS:
         assert f"{name} linear (" in out
     assert out.count("dense") >= 6 and "certified" in out
+
+
+@pytest.mark.parametrize("name", ["spring_mass_2d", "cartpole_upright", "clohessy_wiltshire",
+                                  "double_integrator_drag_2d"])
+def test_own_evaluation_matches_the_models_trajectory(name):
+    """The samples CertifiedSampling evaluates itself (first grid forward, or from both ends
+    at anchors; a split sample's children) are the model's closed-form trajectory to 1e-10
+    of the edge's magnitude."""
+    model = kinorrt.load_model(name)
+    cs = CertifiedSampling(model.A, model.B, model.R, model.c, model.unstable_rate)
+    rng = np.random.default_rng(4)
+    x0, tg = pairs(model, "fixed", "nearby", 12, rng)
+    b = model.steer("fixed", x0, tg)
+    checked = 0
+    for i in range(12):
+        tf = float(b.tf[i])
+        if not np.isfinite(tf):
+            continue
+        t = np.linspace(0.0, tf, cs.intervals(tf) + 1)
+        if model.two_sided:
+            def ev(s, i=i):
+                return model.trajectory_ends(x0[i], b.xf[i], tf, s)
+            assert cs.anchors(t.size - 1, t[1] - t[0]).size < t.size
+            _, X, U, M = cs.coarse(x0[i], b.lam[i], tf, t.size - 1, ev)
+            Xr, Ur, Mr = ev(t)
+        else:
+            _, X, U, M = cs.coarse(x0[i], b.lam[i], tf, t.size - 1)
+            if X is None:
+                continue
+            Xr, Ur = model.trajectory(x0[i], b.lam[i], tf, t)
+            Mr = cs.costates(b.lam[i], tf, t)
+        scale = max(1.0, np.abs(Xr).max(), np.abs(Mr).max())
+        np.testing.assert_allclose(X, Xr, rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(M, Mr, rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(U, Ur, rtol=0, atol=1e-10 * max(1.0, np.abs(Ur).max()))
+        off = 0.5 * (t[1] - t[0]) * np.array([-0.75, -0.25, 0.25, 0.75])
+        Xc, Mc = cs.children(X, M, off)
+        tc = (t[:, None] + off[None]).ravel()
+        keep = (tc >= 0) & (tc <= tf)
+        if model.two_sided:
+            Xcr = model.trajectory_ends(x0[i], b.xf[i], tf, tc[keep])[0]
+        else:
+            Xcr = model.trajectory(x0[i], b.lam[i], tf, tc[keep])[0]
+        np.testing.assert_allclose(Xc.reshape(-1, model.n)[keep], Xcr, rtol=0,
+                                   atol=1e-10 * scale)
+        checked += 1
+    assert checked >= 6
