@@ -220,3 +220,25 @@ def test_planner_grows_the_same_tree_with_and_without_the_kernel(monkeypatch, pr
     assert a.checker.counts == b.checker.counts and a.checker.counts["checks"] > 40
     if ea is not None:
         assert ea._cert is not None and eb._cert is None
+
+
+def test_kernel_refuses_forward_growth_as_the_twin():
+    """Without the final state an edge of a model with unstable modes is evaluated forward:
+    beyond TRAJ_GROWTH both reject it as unevaluable, below it both decide it alike."""
+    from kinorrt.world.linear import TRAJ_GROWTH
+    model = kinorrt.load_model("cartpole_upright")
+    hi = _hi(model)
+    edges = _edges(model, 40, np.random.default_rng(8), hi)
+    world = World(-hi, hi, [])
+    twin, comp = EdgeChecker(world, np.arange(2)), EdgeChecker(world, np.arange(2))
+    cs = CertifiedSampling(model.A, model.B, model.R, model.c, model.unstable_rate)
+    kernel = CertKernel.for_model(comp, model, cs)
+    long = 0
+    for x0, lam, tf, _ in edges:
+        a, b = cs.valid(twin, x0, lam, tf), kernel.valid(x0, lam, tf, None)
+        assert a == b
+        if 2 * model.unstable_rate * tf > TRAJ_GROWTH:
+            long += 1
+            assert not a
+    assert dict(twin.counts) == dict(comp.counts)
+    assert 0 < twin.counts["rejected_unevaluable"] == long < len(edges)
