@@ -56,7 +56,7 @@ class CertKernel:
         self._pin = pin
         self._address = ctypes.addressof(self._p)
         self._ends = ends
-        self._counts = checker.counts
+        self._checker = checker
         self._samples = ctypes.c_longlong(0)
         self._sp = ctypes.addressof(self._samples)
         n = arrays.ints["n"]
@@ -102,7 +102,7 @@ class CertKernel:
         r = self._fn(ends, self._address, self._a0, self._al, self._a1, tf, self._sp)
         if r < 0:
             return None
-        c = self._counts
+        c = self._checker.counts
         c["checks"] += 1
         if r == VALID:
             return True
