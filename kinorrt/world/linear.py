@@ -228,32 +228,26 @@ class CertifiedSampling:
         X[a], U[a], M[a] = Xa, Ua, Ma
         if a.size == N + 1:
             return X, U, M
-        # every sample from its anchor: e^{+-Hc k dt}, k <= q (the gaps' halves), all at once
-        lo, hi = a[:-1], a[1:]
-        mid = lo + (hi - lo) // 2
-        k = np.arange(N + 1)
-        j = np.searchsorted(hi, k, side="left")              # the gap of sample k
-        j = np.minimum(j, lo.size - 1)
-        fwd = k - lo[j]
-        back = hi[j] - k
-        near_lo = k <= mid[j]
-        steps = np.where(near_lo, fwd, back)
-        rest = ~np.isin(k, a)
-        q = int(steps[rest].max())
-        E, Ei = expm(self.Hc * dt), expm(self.Hc * -dt)
-        pw = {1: np.stack([np.eye(2 * n + 1), E]), -1: np.stack([np.eye(2 * n + 1), Ei])}
-        for sign in (1, -1):
-            P = pw[sign]
-            while P.shape[0] <= q:
-                P = np.concatenate([P, P[-1] @ P[1:]])[:q + 1]
-            pw[sign] = P
+        # sample k of the gap (lo, hi]: k - lo steps forward from lo up to the gap's middle,
+        # else hi - k steps backward from hi; e^{+-Hc j dt} (j <= q) applied all at once
+        gap = np.repeat(np.arange(a.size - 1), np.diff(a))         # the gaps of 1..N
+        k = np.arange(1, N + 1)
+        lo, hi = a[gap], a[gap + 1]
+        inner = k < hi
+        k, gap, lo, hi = k[inner], gap[inner], lo[inner], hi[inner]
+        fwd = k <= lo + (hi - lo) // 2
+        steps = np.where(fwd, k - lo, hi - k)
+        src = np.where(fwd, gap, gap + 1)
+        q = int(steps.max())
         Ya = np.concatenate([Xa, Ma, np.ones((a.size, 1))], axis=1)
-        src = np.where(near_lo, np.searchsorted(a, lo[j]), np.searchsorted(a, hi[j]))
-        for sign, sel in ((1, rest & near_lo), (-1, rest & ~near_lo)):
+        for E, sel in ((expm(self.Hc * dt), fwd), (expm(self.Hc * -dt), ~fwd)):
             if sel.any():
-                Y = np.einsum("kab,kb->ka", pw[sign][steps[sel]], Ya[src[sel]])
-                X[sel], M[sel] = Y[:, :n], Y[:, n:2 * n]
-        U[rest] = M[rest] @ self.URB.T
+                P = np.stack([np.eye(2 * n + 1), E])
+                while P.shape[0] <= q:
+                    P = np.concatenate([P, P[-1] @ P[1:]])
+                Y = np.einsum("kab,kb->ka", P[steps[sel]], Ya[src[sel]])
+                X[k[sel]], M[k[sel]] = Y[:, :n], Y[:, n:2 * n]
+        U[k] = M[k] @ self.URB.T
         return X, U, M
 
     def offsets(self, off: np.ndarray) -> np.ndarray:
