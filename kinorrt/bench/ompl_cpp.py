@@ -68,11 +68,13 @@ GOAL_BIAS = 0.05
 DEFAULT_RADII = (0.05, 0.025)
 # Sweep of 17 December 2026: 3 seeds x 3 s per pair, pairs (0.01, 0.005) ... (0.2, 0.1); the
 # pair solving most seeds, then the lowest median final cost (docs/benchmarks.md). Redone for
-# the one-solve peer on CPU time (3 seeds x 10 CPU-s): di2d_rect_bounded, di2d_region.
+# the one-solve peer on CPU time: di2d_rect_bounded, di2d_region (3 seeds x 10 CPU-s, 17
+# December), di2d (3 x 10 CPU-s) and the Dynobench instances (3 x 5 CPU-s), 24 December.
+# Keys are `Problem.name` (a Dynobench instance's robot is part of it).
 SST_RADII: dict[str, tuple[float, float]] = {
-    "di2d": (0.05, 0.025), "di2d_region": (0.1, 0.05), "di2d_rect_bounded": (0.1, 0.05),
-    "Integrator2_2d_v0-empty": (0.05, 0.025), "Integrator2_2d_v0-park": (0.2, 0.1),
-    "dbcbs_forest": (0.05, 0.025)}
+    "di2d": (0.1, 0.05), "di2d_region": (0.1, 0.05), "di2d_rect_bounded": (0.1, 0.05),
+    "Integrator2_2d_v0-empty": (0.05, 0.025), "Integrator2_2d_v0-park": (0.1, 0.05),
+    "dbcbs_forest.robot0": (0.1, 0.05)}
 
 
 class OmplCppUnavailable(OmplError):

@@ -52,6 +52,20 @@ def test_problem_text_carries_world_bounds_and_goal(di2d):
     assert [float(v) for v in t["vmax"][0]] == [1.5, 1.5]
 
 
+@pytest.mark.parametrize("name", ["di2d", "di2d_region", "di2d_rect_bounded",
+                                  "dynobench/integrator2_2d_v0_empty",
+                                  "dynobench/integrator2_2d_v0_park", "dynobench/dbcbs_forest"])
+def test_swept_radii_are_found_by_problem_name(name):
+    """Every problem of the radius sweep finds its own entry in SST_RADII (keyed by
+    `Problem.name`: a key spelled otherwise silently gave the default radii)."""
+    problem = load_problem(name)
+    assert problem.name in ompl_cpp.SST_RADII
+    assert ompl_cpp.radii(problem) == ompl_cpp.SST_RADII[problem.name]
+    assert set(ompl_cpp.SST_RADII) <= {load_problem(n).name for n in (
+        "di2d", "di2d_region", "di2d_rect_bounded", "dynobench/integrator2_2d_v0_empty",
+        "dynobench/integrator2_2d_v0_park", "dynobench/dbcbs_forest")}
+
+
 def test_problem_text_names_the_clock(di2d):
     vel = np.array([2, 3])
     for clock, flag in (("wall", "0"), ("cpu", "1")):
