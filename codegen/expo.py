@@ -41,7 +41,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from kinorrt.codegen import modal, walk
+from kinorrt.codegen import modal, walk, walk_frame
 from kinorrt.codegen.emit import CostFunctions, Emitted, _Model
 from kinorrt.codegen.spec import LinearModel
 from kinorrt.errors import DerivationError
@@ -141,8 +141,10 @@ def _kind_sx(kind, md: _Modal, S):
     return sx_full, sx_probe
 
 
-def _kind_functions(kind, md: _Modal, S) -> CostFunctions:
-    """MX (x0, target, tf) functions: full, cost only, (cost, dc/dt)."""
+def _kind_functions(kind, md: _Modal, S, fr=None) -> CostFunctions:
+    """MX (x0, target, tf) functions: full, cost only, and the probe of the tf search: (cost,
+    dc/dt, ...), or with the scaled frame fr of a model with unstable modes the model-only
+    row at tf (`kinorrt.codegen.walk_frame`)."""
     sx, sx_probe = _kind_sx(kind, md, S)
     mdl = md.mdl
     x0 = ca.MX.sym("x0", mdl.n)
@@ -150,14 +152,19 @@ def _kind_functions(kind, md: _Modal, S) -> CostFunctions:
     t = ca.MX.sym("tf")
     blocks = modal.blocks_mx(md.split, t, md.assemble)
     outs = sx(x0, xt, t, *blocks)
-    pouts = sx_probe(x0, xt, t, *blocks)
     args = [x0, xt, t]
     full = ca.Function(f"{kind}_cost", args, list(outs), ["x0", "target", "tf"],
                        ["cost", "running", "penalty", "lam", "xf", "dcost"])
-    probe = ca.Function(f"{kind}_probe", args, list(pouts), ["x0", "target", "tf"],
-                        ["cost", "dcost", "curv"] if md.unstable and not walk.CERTIFY_UNSTABLE
-                        else
-                        ["cost", "dcost", "p0", "p1", "gamma"])
+    if fr is not None:
+        # the row at tf (x0 and target unused: the probe's signature)
+        row = walk_frame.row_function(md.split, fr, mdl.BRB)(*blocks)
+        probe = ca.Function(f"{kind}_probe", args, [row], ["x0", "target", "tf"], ["row"])
+    else:
+        pouts = sx_probe(x0, xt, t, *blocks)
+        probe = ca.Function(f"{kind}_probe", args, list(pouts), ["x0", "target", "tf"],
+                            ["cost", "dcost", "curv"] if md.unstable
+                            and not walk.CERTIFY_UNSTABLE else
+                            ["cost", "dcost", "p0", "p1", "gamma"])
     return CostFunctions(full, ca.Function(f"{kind}_cost_only", args, [outs[0]]), probe)
 
 
@@ -318,20 +325,26 @@ def emit_modal(model: LinearModel) -> Emitted:
             for v in (md.mdl.A, md.mdl.BRB, md.mdl.c)]
     searches = {}
     for kind, S in md.mdl.kinds():
-        cfs = _kind_functions(kind, md, S)
-        fns[f"{kind}_cost"] = cfs.full
-        fns[f"{kind}_probe"] = cfs.value
         # the table probe's rows: all for the fixed final state, the sampled ones for PFF
-        # (none with a terminal penalty: its probe carries first-order data only)
-        if md.unstable:
-            rows = None       # (the table probe is written for D = I)
-        elif kind == "fixed":
+        # (none with a terminal penalty: its probe carries first-order data only); with
+        # unstable modes the scaled frame of those rows (`kinorrt.codegen.walk_frame`; none
+        # when they do not see every unstable mode)
+        if kind == "fixed":
             rows = list(range(md.mdl.n))
         elif S is None or not np.any(np.array(S)):
             rows = list(md.mdl.perm[:md.mdl.n1])
         else:
             rows = None
-        searches[kind] = walk.parameters(md.split, *mats, kind, rows)
+        fr = None
+        if md.unstable:
+            if walk.SCALED_FRAME and rows is not None:
+                fr = walk_frame.frame(md.split, rows)
+            if fr is None:
+                rows = None       # (the plain table probe is written for D = I)
+        cfs = _kind_functions(kind, md, S, fr)
+        fns[f"{kind}_cost"] = cfs.full
+        fns[f"{kind}_probe"] = cfs.value
+        searches[kind] = walk.parameters(md.split, *mats, kind, rows, fr)
         degrees[kind] = 0
     fns["traj"] = _traj_function(md)
     if md.unstable:

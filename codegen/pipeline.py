@@ -1,9 +1,16 @@
 """The generator as one call: spec file -> validated model -> derivation -> functions ->
-file texts -> atomic write. Each stage is a pure function of the previous one."""
+file texts -> atomic write. Each stage is a pure function of the previous one.
+
+BLAS runs on one thread while a spec is generated: OpenBLAS splits its sums by thread, so
+the tables' last bits (the 6-state Clohessy-Wiltshire model's) depended on the machine's
+core count, and an artifact generated on one machine was not byte for byte what another
+regenerated."""
 from __future__ import annotations
 
 import tomllib
 from pathlib import Path
+
+from threadpoolctl import threadpool_limits
 
 from kinorrt.codegen.conditioning import check
 from kinorrt.codegen.derive import derive
@@ -19,7 +26,11 @@ def emit(model: LinearModel) -> Emitted:
 
 
 def generate_files(spec_path: str | Path) -> tuple[LinearModel, dict[str, str]]:
-    spec_path = Path(spec_path)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _generate_files(Path(spec_path))
+
+
+def _generate_files(spec_path: Path) -> tuple[LinearModel, dict[str, str]]:
     model = load_spec(spec_path)
     check(model)
     extra = None

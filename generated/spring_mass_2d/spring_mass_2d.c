@@ -7262,6 +7262,34 @@ static const casadi_real kr_fixed_tab[26316] = {
 0.8491571372803064, 0.0, -0.26407014040114174, 0.0, 0.0, 0.8491571372803064, 0.0, -0.26407014040114174, 1.056280561604567, 0.0, 0.8491571372803064, 0.0, 0.0, 1.056280561604567, 0.0, 0.8491571372803064, 0.0, 0.0, 0.0, 0.0, 0.19614451066749541, 0.0, -0.0003390763959565243, 0.0, 0.0, 0.19614451066749541, 0.0, -0.0003390763959565243, -0.0003390763959565243, 0.0, 0.049581303166974636, 0.0, 0.0, -0.0003390763959565243, 0.0, 0.049581303166974636,
 0.9083774794196792, 0.0, -0.20907555744464157, 0.0, 0.0, 0.9083774794196792, 0.0, -0.20907555744464157, 0.8363022297785663, 0.0, 0.9083774794196792, 0.0, 0.0, 0.8363022297785663, 0.0, 0.9083774794196792, 0.0, 0.0, 0.0, 0.0, 0.19600766441543627, 0.0, -0.0002118952731310062, 0.0, 0.0, 0.19600766441543627, 0.0, -0.0002118952731310062, -0.0002118952731310062, 0.0, 0.04946223029950256, 0.0, 0.0, -0.0002118952731310062, 0.0, 0.04946223029950256};
 
+/* out = b0 - b1 - F v (out = -F v without b0), F one table row's F_r */
+static void kr_fixed_fmul(const casadi_real* F, const casadi_real* v, const casadi_real* b0,
+                        const casadi_real* b1, casadi_real* out) {
+  casadi_real acc; int i, l;
+  for (i = 0; i < 4; ++i) {
+    acc = b0 ? b0[i] - b1[i] : 0;
+    for (l = 0; l < 4; ++l) acc -= F[i * 4 + l] * v[l];
+    out[i] = acc;
+  }
+}
+
+/* kk = W a, p = F^T kk; returns a^T kk (the cost's and the costate correction's block) */
+static casadi_real kr_fixed_wft(const casadi_real* F, const casadi_real* W, const casadi_real* a,
+                              casadi_real* kk, casadi_real* p) {
+  casadi_real acc, s = 0; int i, l;
+  for (i = 0; i < 4; ++i) {
+    acc = 0;
+    for (l = 0; l < 4; ++l) acc += W[i * 4 + l] * a[l];
+    kk[i] = acc; s += a[i] * acc;
+  }
+  for (l = 0; l < 4; ++l) {
+    acc = 0;
+    for (i = 0; i < 4; ++i) acc += F[i * 4 + l] * kk[i];
+    p[l] = acc;
+  }
+  return s;
+}
+
 /* the grid point nearest b (clamped to the grid) strictly inside (lo, hi), or -1 */
 static int kr_fixed_snap(casadi_real lo, casadi_real hi, casadi_real b) {
   casadi_real u; int j;
@@ -7287,11 +7315,7 @@ static void kr_fixed_prescan(kr_fixed_state* s) {
     const casadi_real* F = kr_fixed_tab + j * 36;
     const casadi_real* gg = F + 16;
     const casadi_real* W = gg + 4;
-    for (i = 0; i < 4; ++i) {
-      acc = xt[i] - gg[i];
-      for (l = 0; l < 4; ++l) acc -= F[i * 4 + l] * x0[l];
-      a[i] = acc;
-    }
+    kr_fixed_fmul(F, x0, xt, gg, a);
     Jv = kr_fixed_tg[j];
     for (i = 0; i < 4; ++i) {
       acc = 0;
@@ -7323,46 +7347,18 @@ static void kr_fixed_tprobe(kr_fixed_state* s, int j, casadi_real* J, casadi_rea
   const casadi_real* gg = F + 16;
   const casadi_real* W = gg + 4;
   const casadi_real *x0 = s->x0, *xt = s->xt, *v0 = s->v0;
-  casadi_real a[4], kk[4], w1[4], e[4], Bp[4], q[4], acc, Jv, gv, gm;
-  int i, l;
-  for (i = 0; i < 4; ++i) {
-    acc = xt[i] - gg[i];
-    for (l = 0; l < 4; ++l) acc -= F[i * 4 + l] * x0[l];
-    a[i] = acc;
-  }
-  Jv = 0;
-  for (i = 0; i < 4; ++i) {
-    acc = 0;
-    for (l = 0; l < 4; ++l) acc += W[i * 4 + l] * a[l];
-    kk[i] = acc; Jv += a[i] * acc;
-  }
-  for (l = 0; l < 4; ++l) {
-    acc = 0;
-    for (i = 0; i < 4; ++i) acc += F[i * 4 + l] * kk[i];
-    p0[l] = acc;
-  }
+  casadi_real a[4], kk[4], w1[4], e[4], Bp[4], q[4], Jv, gv, gm;
+  int l;
+  kr_fixed_fmul(F, x0, xt, gg, a);
+  Jv = kr_fixed_wft(F, W, a, kk, p0);
   Bp[0] = 0;
   Bp[1] = 0;
   Bp[2] = 1.0 * p0[2];
   Bp[3] = 1.0 * p0[3];
   gv = 1.0;
   for (l = 0; l < 4; ++l) { gv -= p0[l] * (2.0 * v0[l] + Bp[l]); q[l] = v0[l] + Bp[l]; }
-  for (i = 0; i < 4; ++i) {
-    acc = 0;
-    for (l = 0; l < 4; ++l) acc -= F[i * 4 + l] * q[l];
-    w1[i] = acc;
-  }
-  gm = 0;
-  for (i = 0; i < 4; ++i) {
-    acc = 0;
-    for (l = 0; l < 4; ++l) acc += W[i * 4 + l] * w1[l];
-    e[i] = acc; gm += w1[i] * acc;
-  }
-  for (l = 0; l < 4; ++l) {
-    acc = 0;
-    for (i = 0; i < 4; ++i) acc += F[i * 4 + l] * e[i];
-    p1[l] = acc;
-  }
+  kr_fixed_fmul(F, q, 0, 0, w1);
+  gm = kr_fixed_wft(F, W, w1, e, p1);
   Jv += kr_fixed_tg[j];
   *J = Jv == Jv ? Jv : HUGE_VAL; *g = gv; *gam = gm;
 }
@@ -8497,6 +8493,34 @@ static const casadi_real kr_pff_tab[10234] = {
 0.8491571372803064, 0.0, -0.26407014040114174, 0.0, 0.0, 0.8491571372803064, 0.0, -0.26407014040114174, 0.0, 0.0, 0.19614219179334424, 0.0, 0.0, 0.19614219179334424,
 0.9083774794196792, 0.0, -0.20907555744464157, 0.0, 0.0, 0.9083774794196792, 0.0, -0.20907555744464157, 0.0, 0.0, 0.19600675666003375, 0.0, 0.0, 0.19600675666003375};
 
+/* out = b0 - b1 - F v (out = -F v without b0), F one table row's F_r */
+static void kr_pff_fmul(const casadi_real* F, const casadi_real* v, const casadi_real* b0,
+                        const casadi_real* b1, casadi_real* out) {
+  casadi_real acc; int i, l;
+  for (i = 0; i < 2; ++i) {
+    acc = b0 ? b0[i] - b1[i] : 0;
+    for (l = 0; l < 4; ++l) acc -= F[i * 4 + l] * v[l];
+    out[i] = acc;
+  }
+}
+
+/* kk = W a, p = F^T kk; returns a^T kk (the cost's and the costate correction's block) */
+static casadi_real kr_pff_wft(const casadi_real* F, const casadi_real* W, const casadi_real* a,
+                              casadi_real* kk, casadi_real* p) {
+  casadi_real acc, s = 0; int i, l;
+  for (i = 0; i < 2; ++i) {
+    acc = 0;
+    for (l = 0; l < 2; ++l) acc += W[i * 2 + l] * a[l];
+    kk[i] = acc; s += a[i] * acc;
+  }
+  for (l = 0; l < 4; ++l) {
+    acc = 0;
+    for (i = 0; i < 2; ++i) acc += F[i * 4 + l] * kk[i];
+    p[l] = acc;
+  }
+  return s;
+}
+
 /* the grid point nearest b (clamped to the grid) strictly inside (lo, hi), or -1 */
 static int kr_pff_snap(casadi_real lo, casadi_real hi, casadi_real b) {
   casadi_real u; int j;
@@ -8522,11 +8546,7 @@ static void kr_pff_prescan(kr_pff_state* s) {
     const casadi_real* F = kr_pff_tab + j * 14;
     const casadi_real* gg = F + 8;
     const casadi_real* W = gg + 2;
-    for (i = 0; i < 2; ++i) {
-      acc = xt[i] - gg[i];
-      for (l = 0; l < 4; ++l) acc -= F[i * 4 + l] * x0[l];
-      a[i] = acc;
-    }
+    kr_pff_fmul(F, x0, xt, gg, a);
     Jv = kr_pff_tg[j];
     for (i = 0; i < 2; ++i) {
       acc = 0;
@@ -8558,46 +8578,18 @@ static void kr_pff_tprobe(kr_pff_state* s, int j, casadi_real* J, casadi_real* g
   const casadi_real* gg = F + 8;
   const casadi_real* W = gg + 2;
   const casadi_real *x0 = s->x0, *xt = s->xt, *v0 = s->v0;
-  casadi_real a[2], kk[2], w1[2], e[2], Bp[4], q[4], acc, Jv, gv, gm;
-  int i, l;
-  for (i = 0; i < 2; ++i) {
-    acc = xt[i] - gg[i];
-    for (l = 0; l < 4; ++l) acc -= F[i * 4 + l] * x0[l];
-    a[i] = acc;
-  }
-  Jv = 0;
-  for (i = 0; i < 2; ++i) {
-    acc = 0;
-    for (l = 0; l < 2; ++l) acc += W[i * 2 + l] * a[l];
-    kk[i] = acc; Jv += a[i] * acc;
-  }
-  for (l = 0; l < 4; ++l) {
-    acc = 0;
-    for (i = 0; i < 2; ++i) acc += F[i * 4 + l] * kk[i];
-    p0[l] = acc;
-  }
+  casadi_real a[2], kk[2], w1[2], e[2], Bp[4], q[4], Jv, gv, gm;
+  int l;
+  kr_pff_fmul(F, x0, xt, gg, a);
+  Jv = kr_pff_wft(F, W, a, kk, p0);
   Bp[0] = 0;
   Bp[1] = 0;
   Bp[2] = 1.0 * p0[2];
   Bp[3] = 1.0 * p0[3];
   gv = 1.0;
   for (l = 0; l < 4; ++l) { gv -= p0[l] * (2.0 * v0[l] + Bp[l]); q[l] = v0[l] + Bp[l]; }
-  for (i = 0; i < 2; ++i) {
-    acc = 0;
-    for (l = 0; l < 4; ++l) acc -= F[i * 4 + l] * q[l];
-    w1[i] = acc;
-  }
-  gm = 0;
-  for (i = 0; i < 2; ++i) {
-    acc = 0;
-    for (l = 0; l < 2; ++l) acc += W[i * 2 + l] * w1[l];
-    e[i] = acc; gm += w1[i] * acc;
-  }
-  for (l = 0; l < 4; ++l) {
-    acc = 0;
-    for (i = 0; i < 2; ++i) acc += F[i * 4 + l] * e[i];
-    p1[l] = acc;
-  }
+  kr_pff_fmul(F, q, 0, 0, w1);
+  gm = kr_pff_wft(F, W, w1, e, p1);
   Jv += kr_pff_tg[j];
   *J = Jv == Jv ? Jv : HUGE_VAL; *g = gv; *gam = gm;
 }

@@ -111,7 +111,10 @@ class _Serialized:
         certified = np.ones(K, bool)
         for k in range(K):
             def f(t, k=k):
-                J, g, *rest = probe(x0[k], xt[k], t)
+                out = probe(x0[k], xt[k], t)
+                if not isinstance(out, tuple):      # the scaled frame's row (unstable modes)
+                    return (np.asarray(out, dtype=float).reshape(-1),)
+                J, g, *rest = out
                 return (float(J), float(g), *(np.asarray(v, dtype=float).reshape(-1)
                                               for v in rest))
             tf[k, 0], certified[k] = walk.walk(f, x0[k], params, xt[k])

@@ -4,8 +4,10 @@ fallback.
 The same algorithm, step for step, as the generated C ``kr_batch_<kind>_opt`` (see
 codegen/walk.py for the method and what it proves), over the serialized ``<kind>_probe``
 function (cost, dcost, p0, p1, gamma) and the table probes; the parameters and tables come
-from the artifact's manifest. A candidate whose search is not certified (a limit reached)
-gets a NaN cost, as in C. Slow (one CasADi call per exact probe): the compiled route is the
+from the artifact's manifest. With the scaled frame of a model with unstable modes
+(codegen/walk_frame.py, SCALED_FRAME: this twin only, no C yet; `walk_frame` here) the probe
+returns the model-only row at t, the table holds the rows, and the right side adds the frame's
+bound. A candidate whose search is not certified (a limit reached) gets a NaN cost, as in C. Slow (one CasADi call per exact probe): the compiled route is the
 one to use."""
 from __future__ import annotations
 
@@ -13,91 +15,16 @@ import math
 
 import numpy as np
 
-FALSI_REACH = 12   # Illinois steps of a reach (codegen/walk.py emits the same count)
-REACH_TOL = 1e-1   # ... until the bracket is this narrow (relative; the same in C)
-REACH_FTOL = 0.1   # ... or the bound at the lower end within this fraction of a0 (as C)
+from kinorrt.steering.reach import (FALSI_REACH, REACH_FTOL, REACH_TOL,  # noqa: F401
+                                    _cubic_reach, _level, _norm)
+from kinorrt.steering.walk_frame import _FTable, _frame_reach, _reach_frame  # noqa: F401
+
 POLISH = 4      # secant steps of the final polish (the same in codegen/walk.py)
-
-
-def _norm(v) -> float:
-    return math.sqrt(sum(x * x for x in v))
-
-
-def _level(h: float, kmin: int, nt: int) -> int:
-    """Smallest k with 2^(k + kmin) >= h (clamped to the table)."""
-    if not h > 0:
-        return 0
-    m, e = math.frexp(h)          # h = m 2^e, 0.5 <= m < 1
-    k = (e - 1 if m == 0.5 else e) - kmin
-    return min(max(k, 0), nt - 1)
-
-
-def _cubic_reach(a0, a1, a2, a3, h):
-    """Largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0);
-    monotone pieces between the critical points, Illinois false position inside the first
-    that ends non-positive (its lower end keeps f > 0: f is monotone on the piece)."""
-    f = lambda x: a0 + x * (a1 + x * (a2 - x * a3))
-    ends = []
-    if a3 > 0:
-        disc = a2 * a2 + 3.0 * a3 * a1
-        if disc > 0:
-            r = math.sqrt(disc)
-            for x in ((a2 - r) / (3.0 * a3), (a2 + r) / (3.0 * a3)):
-                if 0 < x < h:
-                    ends.append(x)
-    elif a2 != 0:
-        x = -a1 / (2.0 * a2)
-        if 0 < x < h:
-            ends.append(x)
-    ends.append(h)
-    lo = 0.0
-    for e in ends:
-        fh = f(e)
-        if not fh > 0:
-            # Illinois false position on the monotone piece [lo, hi]: lo keeps f > 0
-            hi, fl, side = e, f(lo), 0
-            if not fh == fh:
-                fh = -1.0
-            # first points (false position alone moves slowly from a bracket whose ends
-            # differ by orders of magnitude): the quadratic part's first root (above the
-            # cubic's: the cubic term is negative), then a Newton step from the upper end
-            disc = a1 * a1 - 4.0 * a0 * a2
-            r = -a1 + math.sqrt(disc) if disc >= 0 else 0.0
-            x = 2.0 * a0 / r if r > 0 else hi
-            for _ in range(2):
-                if lo < x < hi:
-                    fm = f(x)
-                    if fm > 0:
-                        lo, fl = x, fm
-                    else:
-                        hi, fh = x, (fm if fm == fm else -1.0)
-                r = a1 + hi * (2.0 * a2 - 3.0 * a3 * hi)
-                x = hi - fh / r if r < 0 else 0.5 * (lo + hi)
-            for _ in range(FALSI_REACH):
-                if hi - lo <= REACH_TOL * hi or fl <= REACH_FTOL * a0:
-                    break
-                mid = (lo * fh - hi * fl) / (fh - fl)
-                if not lo < mid < hi:
-                    mid = 0.5 * (lo + hi)
-                fm = f(mid)
-                if fm > 0:
-                    lo, fl = mid, fm
-                    if side == 1:
-                        fh *= 0.5
-                    side = 1
-                else:
-                    hi, fh = mid, (fm if fm == fm else -1.0)
-                    if side == -1:
-                        fl *= 0.5
-                    side = -1
-            return lo
-        lo = e
-    return h
 
 
 def _reach_at(anc, side, need, a0, p, nv0, k):
     """The reach with N at one growth-table level k (at most min(2^k, need))."""
-    b, J, g, r1, n0, n1, n2, gam, m0, m1 = anc
+    b, J, g, r1, n0, n1, n2, gam, m0, m1 = anc[:10]
     brb = p["brb_norm"]
     h = min(math.ldexp(1.0, k + p["kmin"]), need)
     N = p["ntab"][k]
@@ -113,7 +40,10 @@ def _reach_at(anc, side, need, a0, p, nv0, k):
     r = h if slope <= 0 else min(h, a0 / slope)
     M = 2.0 * N * (n2 * nv0 + N * brb * (n2 * n0 + n1 * n1))
     # J'(b) lowered by its rounding (probe_rel in p0)
-    a1 = side * g - p.get("probe_rel", 0.0) * n0 * (2.0 * nv0 + brb * n0)
+    if "frame" in p:               # (n0 is raised by e0 = anc[-1] in the frame's anchors)
+        a1 = side * g - anc[-1] * (2.0 * nv0 + 2.0 * brb * n0)
+    else:
+        a1 = side * g - p.get("probe_rel", 0.0) * n0 * (2.0 * nv0 + brb * n0)
     if r < h:
         r = max(r, _cubic_reach(a0, a1, 0.5 * r1, M / 6.0, h))
     Mz = N * m1 * (nv0 + brb * N * n0) + N * N * brb * m0 * n1
@@ -123,25 +53,37 @@ def _reach_at(anc, side, need, a0, p, nv0, k):
         r = max(r, _cubic_reach(a0, a1, a2, a3, h))
     return r
 
-
 def _reach(anc, side, need, thr, p, nv0):
     """Largest s <= need such that the anchor's lower bound of the cost stays above thr on
     [b, b + s] (side +1) or [b - s, b] (side -1): N at the level of the second-order
     quadratic's first root, and at the level of need when that saturates (as in C)."""
-    b, J, g, r1, n0, n1, n2, gam, m0, m1 = anc
+    b, J, g, r1, n0, n1, n2, gam, m0, m1 = anc[:10]
     if not need > 0:
         return 0.0
     a0 = J - thr
     if not (a0 > 0 and math.isfinite(J) and math.isfinite(g) and math.isfinite(r1)):
         return 0.0
     kmin, nt = p["kmin"], len(p["ntab"])
+    rf = 0.0
+    if side > 0 and "frame" in p:      # the scaled frame's bound (unstable modes)
+        rf = _frame_reach(anc, need, a0, p)
+        if rf >= need:
+            return need
     a1, a2 = side * g, 0.5 * r1 + gam
     disc = a1 * a1 - 4.0 * a0 * a2
     d = -a1 + math.sqrt(disc) if disc >= 0 else 0.0
     rq = 2.0 * a0 / d if d > 0 else math.inf
     kn = _level(need, kmin, nt)
     k1 = _level(rq, kmin, nt) if rq < need else kn
-    r = _reach_at(anc, side, need, a0, p, nv0, k1)
+    if "frame" in p:
+        # the levels from need's down while a level's h exceeds the reach found (N grows
+        # like e^{mu h} with the unstable modes: the quadratic's level may be far too high)
+        r, k = rf, kn
+        while k >= 0 and min(math.ldexp(1.0, k + kmin), need) > r:
+            r = max(r, _reach_at(anc, side, need, a0, p, nv0, k))
+            k -= 1
+        return min(r, need)
+    r = max(rf, _reach_at(anc, side, need, a0, p, nv0, k1))
     if r >= need:
         return need
     if k1 < kn and r >= math.ldexp(1.0, k1 + kmin):
@@ -153,9 +95,13 @@ class _Table:
     """The table probe and the grid lookup of the generated C (``kr_<kind>_tprobe``,
     ``kr_<kind>_snap``; codegen/walk.py)."""
 
-    def __init__(self, tab: dict, n: int):
+    def __init__(self, tab: dict, n: int, frame: bool = False):
         self.grid = tab["grid"]
         self.ng = len(self.grid)
+        self.t0, self.t_u, self.h = tab["t0"], tab["t_u"], tab["h"]
+        self.ratio, self.j0 = tab["ratio"], tab["j0"]
+        if frame:                  # the rows are read by _FTable
+            return
         nr = len(tab["rows"])
         T = np.asarray(tab["table"], dtype=float)
         self.F = T[:, :nr * n].reshape(self.ng, nr, n)
@@ -197,7 +143,6 @@ class _Table:
         e = W @ w1
         return (J if J == J else math.inf), g, p0, F.T @ e, float(w1 @ e)
 
-
 def _key(cell) -> float:
     """The order of the deferred cells (as kr_<kind>_key in C): the parabola's minimum from
     the anchors' J and J' when J' changes sign, else the smaller J (only an order)."""
@@ -211,9 +156,10 @@ def _key(cell) -> float:
 
 def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
     """(best arrival time, certified) for one pair; probe(t) -> (cost, dcost, p0, p1, gamma)
-    (the certified search) or (cost, dcost, curv) (the adaptive walk of models with unstable
-    modes, never certified: it returns True, see codegen/walk.py). xt: the target, for the
-    table probes."""
+    (the certified search), (row,) (the certified search in the scaled frame: p["frame"]) or
+    (cost, dcost, curv) (the adaptive walk of models with unstable modes, never certified: it
+    returns True, see codegen/walk.py). xt: the target, for the table probes (and every
+    probe of the scaled frame)."""
     if p.get("method") == "adaptive":
         return _adaptive(probe, p), True
     n = p["n"]
@@ -225,11 +171,17 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
     pr, na, brb = p.get("probe_rel", 0.0), p.get("a_norm", 0.0), p["brb_norm"]
     state = {"best": math.inf, "bt": p["t_seed"], "bg": 0.0, "bc": math.nan, "probes": 0,
              "dropped": False}
-    tab = _Table(p["tab"], n) if p.get("tab") is not None and xt is not None else None
-    if tab is not None:
+    ft = _FTable(p) if "frame" in p else None
+    if ft is not None:
+        v0z = ft.Vi @ v0
+        tab = _Table(p["tab"], n, frame=True) if p.get("tab") is not None and xt is not None \
+            else None
+    else:
+        tab = _Table(p["tab"], n) if p.get("tab") is not None and xt is not None else None
+    if xt is not None:
         xt = np.asarray(xt, float).reshape(-1)
 
-    def from_data(t, J, g, p0, p1, gam):
+    def from_data(t, J, g, p0, p1, gam, ext=(), e0=None, e1=None):
         state["probes"] += 1
         if not J == J:
             J = math.inf
@@ -238,35 +190,57 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
         Ap = A.T @ p0
         A2p = A.T @ Ap
         n0, m0 = _norm(p0), _norm(p1)
-        # the probe's rounding (relative probe_rel in p0, p1; codegen/walk.py)
-        r1 = -2.0 * float(Ap @ (v0 + BRB @ p0)) - 2.0 * pr * na * n0 * (nv0 + brb * n0)
+        # the probe's rounding in p0, p1: relative probe_rel (codegen/walk.py), or with the
+        # scaled frame absolute e0, e1 (p0 = Pi^T m, p1 = Pi^T e: the bound holds for the m
+        # and e used, only these products round)
+        if e0 is None:
+            e0, e1 = pr * n0, pr * m0
+            r1 = -2.0 * float(Ap @ (v0 + BRB @ p0)) - 2.0 * pr * na * n0 * (nv0 + brb * n0)
+        else:
+            r1 = -2.0 * float(Ap @ (v0 + BRB @ p0)) - 2.0 * na * e0 * (nv0 + brb * (n0 + e0))
+            ext = tuple(ext) + (e0,)
         gam = float(np.asarray(gam).flat[0])
         if J < state["best"]:
             state["best"], state["bt"], state["bg"] = J, t, g
             state["bc"] = r1 + 2.0 * gam
-        return (t, J, g, r1, n0, _norm(Ap) + pr * na * n0, _norm(A2p) + pr * na * na * n0,
-                gam, m0, _norm(A.T @ p1) + pr * na * m0)
+        if len(ext):               # the scaled frame: norms raised by the rounding
+            n0, m0 = n0 + e0, m0 + e1
+        return (t, J, g, r1, n0, _norm(Ap) + na * e0, _norm(A2p) + na * na * e0, gam, m0,
+                _norm(A.T @ p1) + na * e1) + tuple(ext)
 
     def anchor(t):
+        if ft is not None:
+            row = np.asarray(probe(t)[0], float).reshape(-1)
+            return from_data(t, *ft.probe(row, t, x0, xt, v0, v0z, BRB))
         return from_data(t, *probe(t))
+
+    def tab_anchor(j):
+        if ft is not None:
+            return from_data(tab.grid[j], *ft.probe(ft.rows[j], tab.grid[j], x0, xt, v0, v0z,
+                                                    BRB))
+        return from_data(tab.grid[j], *tab.probe(j, x0, xt, v0, BRB))
 
     def anchor_near(lo, hi, b):
         j = tab.snap(lo, hi, b) if tab is not None else -1
         if j < 0:
             return anchor(b)
-        return from_data(tab.grid[j], *tab.probe(j, x0, xt, v0, BRB))
+        return tab_anchor(j)
 
     a = anchor_near(0.0, cap, min(p["t_seed"], cap))
     if tab is not None:            # the prescan: an early incumbent (no bound from it)
         j = p["tab"]["j0"]
         while j < tab.ng and tab.grid[j] < state["best"]:
-            F, W = tab.F[j], tab.W[j]
-            r = xt - tab.g[j] - F @ x0
-            J = float(tab.grid[j] + r @ (W @ r))
+            if ft is not None:
+                J, g = ft.probe(ft.rows[j], tab.grid[j], x0, xt, v0, v0z, BRB)[:2]
+            else:
+                F, W = tab.F[j], tab.W[j]
+                r = xt - tab.g[j] - F @ x0
+                J = float(tab.grid[j] + r @ (W @ r))
             state["probes"] += 1
             if J < state["best"]:
-                p0 = F.T @ (W @ r)
-                g = 1.0 - float(p0 @ (2.0 * v0 + BRB @ p0))
+                if ft is None:
+                    p0 = F.T @ (W @ r)
+                    g = 1.0 - float(p0 @ (2.0 * v0 + BRB @ p0))
                 state["best"], state["bt"], state["bg"], state["bc"] = J, tab.grid[j], g, \
                     math.nan
             j += p["tab"]["prescan"]
@@ -318,7 +292,7 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
                 b = 0.5 * (lo + hi)
             j = tab.snap(lo, hi, b) if tab is not None else -1
             if j >= 0:
-                anc = from_data(tab.grid[j], *tab.probe(j, x0, xt, v0, BRB))
+                anc = tab_anchor(j)
             elif phase == 1 and len(deferred) < defer:
                 deferred.append((lo, hi, L, R))
                 continue
@@ -327,7 +301,7 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
             split(anc, lo, hi, L, R)
 
     nan = math.nan
-    none_l = (0.0, nan, nan, nan, nan, nan, nan, nan, nan, nan)
+    none_l = (0.0,) + (nan,) * (9 if ft is None else 30)
     none_r = (math.inf,) + none_l[1:]
     split(a, 0.0, min(state["best"], cap), none_l, none_r)
     run(1)
