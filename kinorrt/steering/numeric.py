@@ -42,10 +42,14 @@ class NumericSteer:
         return t + e @ W @ e + 0.5 * x2 @ S @ x2
 
     def _safe(self, kind, x0, target, t):
+        """The cost at t, or inf where it cannot be right: a numerically singular Gramian
+        (tiny t) or a cost below t (J(t) >= t; with damping, e^{-A^T t} in the Van Loan
+        block grows until the Gramian's cancellation gives costs of -1e13 at t = 1000)."""
         try:
-            return self.cost(kind, x0, target, t)
+            c = self.cost(kind, x0, target, t)
         except np.linalg.LinAlgError:      # Gramian numerically singular at tiny t
             return np.inf
+        return c if c >= t else np.inf
 
     def steer(self, kind: str, x0, target, scan: int = 40) -> tuple[float, float]:
         """(tf, cost) by a log scan over [1e-2, 1e3] and Brent around the best point."""
