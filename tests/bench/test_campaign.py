@@ -383,3 +383,13 @@ def test_issue10_campaign_lists_the_non_nilpotent_problems():
     cmp.check_problems(c)
     assert [p.label for p in c.problems] == ["cartpole", "spring_mass", "cw_rendezvous"]
     assert len(expand(c)) == 3 * 2 * 5
+
+
+@pytest.mark.parametrize("path", sorted(p.name for p in (ROOT / "campaigns").glob("*.toml")
+                                        if p.name != "di2d_routes.toml"))   # a refine file
+def test_every_bundled_campaign_loads_and_its_problems_exist(path):
+    """Each committed campaign file parses and names problems that load (their worlds, models
+    and the Dynobench instances), so its documented command runs as written."""
+    c = load_campaign(ROOT / "campaigns" / path)
+    cmp.check_problems(c)
+    assert expand(c)
