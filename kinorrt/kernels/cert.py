@@ -13,18 +13,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinorrt.kernels import layout
+from kinorrt.kernels import edge, layout
 from kinorrt.kernels.build import Pinned, enabled, library
 from kinorrt.steering.protocol import CompiledSteering
 
-# kr_cert's verdicts -> the checker's counts (as CertifiedSampling.valid records them)
-CAUSES = {layout.VERDICTS["KR_OBSTACLE"]: "rejected_obstacle",
-          layout.VERDICTS["KR_DOMAIN"]: "rejected_domain",
-          layout.VERDICTS["KR_STATE"]: "rejected_state_bound",
-          layout.VERDICTS["KR_INPUT"]: "rejected_input_bound",
-          layout.VERDICTS["KR_UNRESOLVED"]: "rejected_unresolved",
+# kr_cert's verdicts -> the checker's counts (as CertifiedSampling.valid records them): kr_edge's
+# and the two only the certified sampling has
+CAUSES = {**edge.CAUSES, layout.VERDICTS["KR_UNRESOLVED"]: "rejected_unresolved",
           layout.VERDICTS["KR_UNEVALUABLE"]: "rejected_unevaluable"}
-VALID = layout.VERDICTS["KR_VALID"]
+VALID = edge.VALID
 
 
 @dataclass(frozen=True)
