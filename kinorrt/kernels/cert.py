@@ -21,7 +21,6 @@ from kinorrt.steering.protocol import CompiledSteering
 # and the two only the certified sampling has
 CAUSES = {**edge.CAUSES, layout.VERDICTS["KR_UNRESOLVED"]: "rejected_unresolved",
           layout.VERDICTS["KR_UNEVALUABLE"]: "rejected_unevaluable"}
-VALID = edge.VALID
 
 
 @dataclass(frozen=True)
@@ -96,12 +95,5 @@ class CertKernel:
         if x1 is not None and self._ends is not None:
             self._x1[:] = x1
             ends = self._ends
-        r = self._fn(ends, self._address, self._a0, self._al, self._a1, tf, self._sp)
-        if r < 0:
-            return None
-        c = self._checker.counts
-        c["checks"] += 1
-        if r == VALID:
-            return True
-        c[CAUSES[r]] += 1
-        return False
+        return edge.verdict(self._fn(ends, self._address, self._a0, self._al, self._a1, tf,
+                                     self._sp), self._checker.counts, CAUSES)

@@ -26,6 +26,18 @@ CAUSES = {layout.VERDICTS["KR_OBSTACLE"]: "rejected_obstacle",
 VALID = layout.VERDICTS["KR_VALID"]
 
 
+def verdict(r: int, counts, causes: dict) -> bool | None:
+    """A kernel's verdict as the checker's answer: None (undecided, r < 0: the caller's twin
+    decides), else counted as a check and True (valid) or False (its cause counted)."""
+    if r < 0:
+        return None
+    counts["checks"] += 1
+    if r == VALID:
+        return True
+    counts[causes[r]] += 1
+    return False
+
+
 @dataclass(frozen=True)
 class EdgeArrays:
     """What kr_edge needs of an edge checker, for states of degree ``dx`` and inputs of
@@ -121,12 +133,5 @@ class EdgeKernel:
         counts it) or None (undecided)."""
         self._x0[:] = x0
         self._lam[:] = lam
-        r = self._fn(self.poly, self.address, self._a0, self._al, tf)
-        if r < 0:
-            return None
-        c = self._checker.counts
-        c["checks"] += 1
-        if r == VALID:
-            return True
-        c[CAUSES[r]] += 1
-        return False
+        return verdict(self._fn(self.poly, self.address, self._a0, self._al, tf),
+                       self._checker.counts, CAUSES)
