@@ -390,6 +390,9 @@ def test_issue10_campaign_lists_the_non_nilpotent_problems():
 def test_every_bundled_campaign_loads_and_its_problems_exist(path):
     """Each committed campaign file parses and names problems that load (their worlds, models
     and the Dynobench instances), so its documented command runs as written."""
+    text = (ROOT / "campaigns" / path).read_text()
+    if "../shared/" in text and not (ROOT.parent / "shared").is_dir():
+        pytest.skip("names ../shared's Dynobench files, absent beside this checkout")
     c = load_campaign(ROOT / "campaigns" / path)
     cmp.check_problems(c)
     assert expand(c)
