@@ -81,6 +81,9 @@ VERDICTS = {"KR_OBSTACLE": 0, "KR_VALID": 1, "KR_DOMAIN": 2, "KR_STATE": 3, "KR_
 COUNTS = ("C_STEER", "C_CAND", "C_CHECK", "C_REJ_KERNEL", "C_REJ_CB", "C_KERNEL", "C_PRUNED",
           "C_REJ_DOMAIN", "C_REJ_STATE", "C_REJ_INPUT", "C_NAN")
 
+# kr_step_choose's outcomes, in the order of their enum
+STEPS = ("STEP_ROOM", "STEP_EMPTY", "STEP_DOOMED", "STEP_SMALL", "STEP_NONE", "STEP_CHOSEN")
+
 # name -> (restype, argtypes), as declared in kernels.h
 FUNCTIONS = {
     "kr_layout": (_P(Entry), []),
@@ -100,6 +103,9 @@ FUNCTIONS = {
     "kr_grid_insert": (_ll, [_vp, _ll, _ll]),
     "kr_grid_within": (_ll, [_vp]),
     "kr_grid_nearest": (_ll, [_vp, _vp]),
+    "kr_step_choose": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _dbl, _vp, _vp, _vp]),
+    "kr_step_rewire": (_ll, [_vp, _ll, _vp, _vp, _vp, _vp, _dbl, _vp, _dbl, _ll, _ll, _dbl,
+                             _vp, _vp, _vp, _ll, _vp, _vp]),
 }
 
 
@@ -117,6 +123,7 @@ def expected() -> dict:
     out.update(VERDICTS)
     out.update({c: i for i, c in enumerate(COUNTS)})
     out["C_N"] = len(COUNTS)
+    out.update({s: i for i, s in enumerate(STEPS)})
     return out
 
 

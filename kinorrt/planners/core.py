@@ -82,6 +82,7 @@ from kinorrt.planners.counts import Count, new_counts
 from kinorrt.planners.edges import ClosedFormEdges
 from kinorrt.planners.exact import ExactCost
 from kinorrt.planners.goal import GoalEdges
+from kinorrt.planners.fused import CHOSEN, FusedStep
 from kinorrt.planners.informed import (BoundedChoose, BoundedRewire, CostBounds,
                                        InformedSpace, KaramanFrazzoliRadius, NodeBounds,
                                        RouteRefine)
@@ -243,6 +244,7 @@ class Planner:
                                                   self.space),
                                        self.counts, self.sampled)
         self._prune = True
+        self._fuse = True
         self._assemble()
         self.history: list[tuple[float, int, float]] = []
         self.iterations = 0
@@ -282,12 +284,14 @@ class Planner:
         else:
             self.rewirer = AllRewire()
         self._base_chooser = self.chooser
-        self._hopeless = self._scored = None
+        self._hopeless = self._scored = self._fused = None
         if self.anytime is not None:
             self._scored = getattr(self.index, "within_hopeful", None)
             self.chooser = BoundedChoose(self.chooser, self.anytime.nodes, self.goal, counts)
             self._hopeless = self.chooser.hopeless
             self.rewirer = BoundedRewire(self.rewirer, self.anytime.nodes, self.goal, counts)
+            if self._fuse:
+                self._fused = FusedStep.build(self)
         self._needs_dist = self.chooser.needs_dist or not arrival.optimal
 
     @property
@@ -298,6 +302,17 @@ class Planner:
     @prune.setter
     def prune(self, on: bool) -> None:
         self._prune = bool(on)
+        self._assemble()
+
+    @property
+    def fused(self) -> bool:
+        """Whether ChooseParent and Rewire run as `kinorrt.planners.fused.FusedStep` (the
+        converging planner with the kernels; same tree either way)."""
+        return self._fused is not None
+
+    @fused.setter
+    def fused(self, on: bool) -> None:
+        self._fuse = bool(on)
         self._assemble()
 
     @property
@@ -331,10 +346,18 @@ class Planner:
             # One index query in the common case: if some node lies within the Near radius
             # of the sample, the nearest node is the closest of them, Shrink leaves the
             # sample as it is, and Near(z_new) is that same set.
-            scored = self._scored is not None and self.goal.best_cost < math.inf
-            if scored:         # the grid finds the candidates branch and bound leaves
-                near, hope = self._scored(zr, radius, tree.cost, self.anytime.nodes.go,
-                                          self.goal.best_cost)
+            best = self.goal.best_cost
+            scored = self._scored is not None and best < math.inf
+            fused = self._fused
+            if scored and fused is not None and (self.point_sel is None or
+                                                 zr is space.free_z):
+                code, near, hope = fused.choose(zr, radius, best)    # (kinorrt.planners.fused)
+                if code == CHOSEN:
+                    return self._grow_fused(zr, near, hope)
+                if near is None:
+                    return      # no candidate left, or none valid (counted)
+            elif scored:       # the grid finds the candidates branch and bound leaves
+                near, hope = self._scored(zr, radius, tree.cost, self.anytime.nodes.go, best)
             else:
                 near = self.index.within(zr, radius)
             if len(near):
@@ -405,6 +428,26 @@ class Planner:
             self.arrival.grown(tree.n)
         if anytime is not None:
             anytime.iteration_end()
+
+    def _grow_fused(self, znew, cand, j):
+        """The rest of an iteration whose parent `FusedStep` chose (at position j of the
+        near ids ``cand``): the same steps as `_iterate`'s, with Rewire in C."""
+        tree, fused = self.tree, self._fused
+        i = fused.add(cand, j, True)
+        state = tree.states[i]
+        if self.goal.cap < tree.cap:
+            self.goal.grow(tree.cap)
+        id_ = self.index.add(znew)
+        if id_ != i:
+            raise UsageError("index", f"returned id {id_} for tree node {i}; expected the "
+                                      "grid to number its points as the tree")
+        anytime = self.anytime
+        anytime.added(i, znew)
+        rows = fused.rewire(cand, j, state, float(tree.cost[i]))
+        others = cand[rows.sel]
+        self.connect(i, state, znew, others, tree.states[others], None, tree.cost[others],
+                     rows)
+        anytime.iteration_end()
 
     # ---------------------------------------------------------------- solve
     def _check_endpoints(self) -> Status | None:

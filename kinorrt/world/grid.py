@@ -335,6 +335,33 @@ class GridIndex:
         m = self._call()   # as within_scored, one call level less
         return self._out[:m].copy(), self._pos[:self._hope[0]].copy()
 
+    def scored_query(self, q, r: float, a, b, limit: float) -> int:
+        """Set up `within_hopeful`'s query in `GridParams` without running it, for a kernel
+        that runs it (``kr_step_choose``); q must be a C-contiguous float array of shape
+        (dim,) kept alive by the caller. Returns the address of the parameters."""
+        if self._lib is None or not self._n:
+            raise UsageError("grid", "scored_query needs the C grid and at least one point")
+        p = self._p
+        p.q = address(q)
+        if r != p.r:
+            self._radius(r)
+        if a is not self._sa or b is not self._sb:
+            self._sa, self._sb = a, b
+            p.sa, p.sb = address(a), address(b)
+        p.limit = limit
+        return self._pp
+
+    def grow_answer(self, m: int) -> None:
+        """Room for an answer of ``m`` ids (after a kernel reported it too short)."""
+        if m > len(self._out):
+            self._out = np.empty(2 * m, dtype=np.int64)
+            self._pos = np.empty(2 * m, dtype=np.int64)
+            self._params()
+
+    def answer(self, m: int, h: int):
+        """The last query's ids and, when ``h``, the positions of the h kept ones (copies)."""
+        return self._out[:m].copy(), self._pos[:h].copy()
+
     def nearest(self, q) -> int:
         """Id of the point nearest to ``q``."""
         q = self._query(q)

@@ -1,6 +1,6 @@
 /* The C boundary of kinorrt's kernels: every struct, constant, count and exported function
  * that Python (kinorrt/kernels/layout.py, through ctypes) sees. The unit is this header
- * followed by edge.c, cert.c, exact.c, choose.c, rewire.c, scan.c, grid.c and layout.c
+ * followed by edge.c, cert.c, exact.c, choose.c, rewire.c, scan.c, grid.c, step.c and layout.c
  * (kinorrt/kernels/build.py), each of which includes only this header. The library's
  * kr_layout (layout.c) reports sizeof / offsetof of every field below and the value of
  * every constant, and Python refuses a library whose layout differs from its declarations
@@ -17,6 +17,9 @@
  * kr_within: NearestIndex's brute-force radius scan (scan.c).
  * kr_grid_build / kr_grid_insert / kr_grid_within / kr_grid_nearest: GridIndex's uniform
  *   grid (grid.c).
+ * kr_step_choose / kr_step_rewire: kino-informed's ChooseParent (grid query, branch and
+ *   bound, kr_choose) and Rewire (branch and bound, kr_rewire) over the tree's arrays
+ *   (step.c).
  * Each replaces a numpy path of the same result (tests/kernels/test_kernels.py).
  */
 #ifndef KINORRT_KERNELS_H
@@ -121,6 +124,10 @@ enum { KR_OBSTACLE = 0, KR_VALID = 1, KR_DOMAIN = 2, KR_STATE = 3, KR_INPUT = 4,
 enum { C_STEER, C_CAND, C_CHECK, C_REJ_KERNEL, C_REJ_CB, C_KERNEL, C_PRUNED, C_REJ_DOMAIN,
        C_REJ_STATE, C_REJ_INPUT, C_NAN, C_N };
 
+/* kr_step_choose's outcomes (step.c) */
+enum { STEP_ROOM = 0, STEP_EMPTY = 1, STEP_DOOMED = 2, STEP_SMALL = 3, STEP_NONE = 4,
+       STEP_CHOSEN = 5 };
+
 /* one entry of the layout table: "Struct" -> sizeof, "Struct.field" -> offsetof,
  * "CONSTANT" -> its value; the table ends with a NULL name */
 typedef struct {
@@ -174,5 +181,13 @@ long long kr_grid_build(GridParams *gp, long long n, long long *tmp);
 long long kr_grid_insert(GridParams *gp, long long lo, long long hi);
 long long kr_grid_within(const GridParams *gp);
 long long kr_grid_nearest(const GridParams *gp, double *d2_out);
+long long kr_step_choose(const GridParams *gp, const ChooseParams *cp, const double *states,
+                         const double *cost, long long small, long long chunk, double safety,
+                         double *out, long long *counts, long long *info);
+long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *ids,
+                         const double *states, const double *cost, const double *go,
+                         double best, const double *start, double ci, long long j,
+                         long long small, double safety, const double *goal, long long *sel,
+                         double *res, long long cap, long long *counts, long long *cut);
 
 #endif

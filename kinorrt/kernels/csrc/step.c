@@ -1,0 +1,74 @@
+#include "kernels.h"
+
+/* ---------------------------------------------------------------- kino-informed's step */
+/* The converging planner's ChooseParent and Rewire with branch and bound, each in one call
+ * over the tree's own arrays (kinorrt/planners/fused.py): the grid query, the gathering of
+ * the candidates' states and costs, and kr_choose / kr_rewire, where Python made a grid
+ * call, fancy-indexed the rows and made a kernel call (same answers, same counts). */
+
+/* Near(q) by the grid with the scores sa = cost, sb = lb_go and limit = c* (gp, set by
+ * GridIndex.scored_query), then kr_choose over the candidates branch and bound keeps
+ * (cost + lb_go < c*), in ascending id, targeting q. states (., n) and cost: the tree's.
+ * info[0] = the number m of near ids (in gp->out, ascending when any is kept), info[1] =
+ * the number h kept (positions in gp->pos), info[2] = the position in out of the chosen
+ * parent (edge and total in out as kr_choose's). Returns STEP_ROOM (out too short: grow
+ * it, ask again), STEP_EMPTY (m = 0), STEP_DOOMED (h = 0), STEP_SMALL (h <= small: the
+ * caller's untested batch), STEP_NONE (no valid edge), STEP_CHOSEN, or -2 (a failure). */
+long long kr_step_choose(const GridParams *gp, const ChooseParams *cp, const double *states,
+                         const double *cost, long long small, long long chunk, double safety,
+                         double *out, long long *counts, long long *info) {
+    long long m = kr_grid_within(gp), h, i, j, n = cp->n;
+    info[0] = m;
+    info[1] = 0;
+    info[2] = -1;
+    if (m < 0 || m > gp->nout) return STEP_ROOM;
+    if (m == 0) return STEP_EMPTY;
+    h = *gp->hope;
+    info[1] = h;
+    if (h == 0) return STEP_DOOMED;
+    if (h <= small) return STEP_SMALL;
+    double *x0 = malloc(sizeof(double) * (size_t)(h * n + h));
+    if (!x0) return -2;
+    double *c0 = x0 + h * n;
+    for (i = 0; i < h; i++) {
+        long long id = gp->out[gp->pos[i]];
+        memcpy(x0 + i * n, states + id * n, sizeof(double) * (size_t)n);
+        c0[i] = cost[id];
+    }
+    j = kr_choose(cp, h, x0, gp->q, c0, chunk, safety, out, counts);
+    free(x0);
+    if (j == -2) return -2;
+    if (j < 0) return STEP_NONE;
+    info[2] = gp->pos[j];
+    return STEP_CHOSEN;
+}
+
+/* Rewire of the new node (state start, cost ci, its parent at position j of ids) over the
+ * K near nodes ids, with branch and bound: node k enters kr_rewire with the cost
+ * min(cost[id], best - go[id]) (numpy's minimum: NaN if either is), so that it is steered
+ * only if the edge can make it both cheaper and promising (BoundedRewire). *cut = the
+ * candidates that bound cuts (cap <= ci, the parent aside). The rest as kr_rewire: the
+ * selected positions in sel, the batch in res (goal row last when goal is not NULL).
+ * Returns their number, or -2. */
+long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *ids,
+                         const double *states, const double *cost, const double *go,
+                         double best, const double *start, double ci, long long j,
+                         long long small, double safety, const double *goal, long long *sel,
+                         double *res, long long cap, long long *counts, long long *cut) {
+    long long n = cp->n, k, above = 0, r;
+    double *x0 = malloc(sizeof(double) * (size_t)(K * n + K + 1));
+    if (!x0) return -2;
+    double *c0 = x0 + K * n;
+    for (k = 0; k < K; k++) {
+        long long id = ids[k];
+        double b = best - go[id], c = cost[id];
+        memcpy(x0 + k * n, states + id * n, sizeof(double) * (size_t)n);
+        above += b > ci;
+        if (k == j && !(b > ci)) above += 1;          /* the parent is not counted cut */
+        c0[k] = (b != b || c != c) ? NAN : (c < b ? c : b);
+    }
+    *cut = K - above;
+    r = kr_rewire(cp, K, x0, start, c0, ci, j, small, safety, goal, sel, res, cap, counts);
+    free(x0);
+    return r;
+}

@@ -1,0 +1,95 @@
+"""kino-informed's ChooseParent and Rewire with branch and bound over the tree's own arrays
+(``csrc/step.c``): `StepCall` runs ``kr_step_choose`` (the grid's scored query, the
+candidates branch and bound keeps gathered in C, ``kr_choose``) and ``kr_step_rewire``
+(the bound's costs ``min(cost, c* - lb_go)`` and the near states gathered in C,
+``kr_rewire``) through the parameters, buffers and counts of a `ChooseCall` and a
+`RewireCall`. The planner's side is `kinorrt.planners.fused`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from kinorrt.errors import ArtifactError
+from kinorrt.kernels import layout
+from kinorrt.kernels.choose import FAILED, ChooseCall, RewireCall
+from kinorrt.steering.carray import address
+
+ROOM, EMPTY, DOOMED, SMALL, NONE, CHOSEN = range(len(layout.STEPS))
+
+
+class StepCall:
+    """``kr_step_choose`` / ``kr_step_rewire`` with the parameters of ``choose`` (a
+    non-delayed `ChooseCall`) and ``rewire`` (a non-delayed `RewireCall`)."""
+
+    def __init__(self, lib, choose: ChooseCall, rewire: RewireCall):
+        if choose.delayed or rewire.delayed:
+            raise ArtifactError("StepCall: the delayed kernels have no step")
+        self.c, self.r = choose, rewire
+        self._choose, self._rewire = lib.kr_step_choose, lib.kr_step_rewire
+        self._info = np.zeros(3, dtype=np.int64)
+        self._cut = np.zeros(1, dtype=np.int64)
+        self._info_ptr, self._cut_ptr = address(self._info), address(self._cut)
+        self._arrays = [None] * 3       # states, cost, go: held with their addresses
+        self._ptrs = [0] * 3
+
+    def _address(self, k: int, a) -> int:
+        if a is not self._arrays[k]:
+            self._arrays[k], self._ptrs[k] = a, address(a)
+        return self._ptrs[k]
+
+    def choose(self, grid_params: int, states, cost, small: int, chunk: int,
+               safety: float, rows):
+        """(outcome, m, h, j): the outcome of ``kr_step_choose`` (ROOM ... CHOSEN), the
+        near ids' count m, the kept count h and the chosen position j (CHOSEN: the edge in
+        ``self.c._out`` as `ChooseCall.choose`'s). ``states`` (C-contiguous, (cap, n)) and
+        ``cost``: the tree's arrays; ``rows[k]``: the state of the k-th kept candidate (for
+        the edges kr_edge leaves undecided)."""
+        c = self.c
+        c._x0 = rows
+        try:
+            code = self._choose(grid_params, c._pp, self._address(0, states),
+                                self._address(1, cost), small, chunk, safety, c._out_ptr,
+                                c.counts.ptr, self._info_ptr)
+        finally:
+            c._x0 = None
+        if code == FAILED:
+            err, c._error = c._error, None
+            raise err if err is not None else ArtifactError(
+                "ChooseParent step kernel: a generated steering function failed (or memory "
+                "ran out)")
+        m, h, j = self._info.tolist()
+        return code, m, h, j
+
+    def rewire(self, ids, states, cost, go, best: float, start, ci: float, j: int, goal,
+               small: int, safety: float):
+        """(positions of the Rewire candidates among ``ids``, their outputs (tf, cost,
+        running, penalty, lam, xf) with the goal's row last when ``goal`` is not None, or
+        None when there are no rows, the candidates branch and bound cut)."""
+        r = self.r
+        K = len(ids)
+        if K + 1 > r._cap:
+            r._grow(2 * (K + 1))
+        if goal is None:
+            g = None
+        elif goal is r._goal:
+            g = r._goal_ptr
+        else:
+            r._goal, r._goal_ptr = goal, address(goal)
+            g = r._goal_ptr
+        m = self._rewire(r._pp, K, address(ids), self._address(0, states),
+                         self._address(1, cost), self._address(2, go), best, address(start),
+                         ci, j, small, safety, g, r._sel_ptr, r._res_ptr, r._cap,
+                         r.counts.ptr, self._cut_ptr)
+        if m == FAILED:
+            raise ArtifactError("Rewire step kernel: the generated fixed steering failed (or "
+                                "memory ran out)")
+        cut = int(self._cut[0])
+        sel = r._sel[:m].copy()
+        rows = m + (goal is not None)
+        if not rows:
+            return sel, None, cut
+        res, o, n = r._res, r._offs, r.n
+        return sel, (res[o[0]:o[0] + rows].copy(), res[o[1]:o[1] + rows].copy(),
+                     res[o[2]:o[2] + rows].copy(), res[o[3]:o[3] + rows].copy(),
+                     res[o[4]:o[4] + rows * n].reshape(rows, n).copy(),
+                     res[o[5]:o[5] + rows * n].reshape(rows, n).copy()), cut

@@ -1,0 +1,127 @@
+"""The converging planner's iteration with fewer Python steps: once a solution exists, Near
+with branch and bound, the gathering of the kept candidates and ChooseParent run in one C
+call (``kr_step_choose``), and Rewire's branch and bound, the gathering of the near states
+and Rewire's selection and steering in another (``kr_step_rewire``; `kinorrt.kernels.step`).
+
+`FusedStep` stands for `kinorrt.world.grid.GridIndex.within_hopeful`, the fancy indexing of
+the tree's states and costs, `kinorrt.planners.informed.BoundedChoose` over
+`kinorrt.planners.connect.ExactChoose`'s kernel and `BoundedRewire` over `KernelRewire`:
+the same candidates in the same order reach the same kernels (``kr_choose``,
+``kr_rewire``), so the tree, the costs and the counts are those of the path it replaces
+(tested). It applies to ``kino-informed`` with the compiled kernels and the C grid; the
+numpy twin is that path itself (``KINORRT_KERNELS=0``, or ``Planner.fused = False``).
+Up to SMALL kept candidates go back to the Python path (its untested batch).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from kinorrt.kernels.step import CHOSEN, DOOMED, EMPTY, NONE, ROOM, SMALL as SMALL_BATCH, \
+    StepCall
+from kinorrt.planners.connect import CHUNK, SMALL, ExactChoose, KernelRewire
+from kinorrt.planners.counts import Count
+from kinorrt.planners.exact import SAFETY
+from kinorrt.planners.informed import BoundedChoose, BoundedRewire, InformedSpace
+from kinorrt.planners.kernels import _Batch
+from kinorrt.planners.parts import RewireRows
+from kinorrt.steering.protocol import KIND_CODE
+
+_EMPTY = np.zeros(0, dtype=np.int64)
+
+
+class FusedStep:
+    """ChooseParent and Rewire of ``kino-informed`` in one C call each (see the module doc);
+    `build` returns None where it does not apply."""
+
+    def __init__(self, call: StepCall, tree, index, goal, nodes, counts: dict, kind, n: int):
+        self.call, self.tree, self.index, self.goal = call, tree, index, goal
+        self.nodes, self.counts, self.n = nodes, counts, n
+        self.kind_code = KIND_CODE[kind]
+        self.out = call.c._out
+        self._rows = _KeptRows(tree, index)
+
+    @classmethod
+    def build(cls, planner) -> "FusedStep | None":
+        """The fused step of ``planner`` (a `kinorrt.planners.core.Planner`) when it is
+        ``kino-informed`` with the ChooseParent and Rewire kernels, the exact test, the C
+        grid and optimal arrival times; else None."""
+        ch, rw, ck, rk = planner.chooser, planner.rewirer, planner.choose_kernel, \
+            planner.rewire_kernel
+        lib = getattr(planner.index, "_lib", None)
+        if not (isinstance(ch, BoundedChoose) and isinstance(ch.inner, ExactChoose) and
+                ch.inner.kernel is ck and ck is not None and not ck.delayed and
+                isinstance(rw, BoundedRewire) and isinstance(rw.inner, KernelRewire) and
+                rw.inner.kernel is rk and rk is not None and not rk.delayed and
+                planner.arrival.optimal and lib is not None and
+                hasattr(planner.index, "scored_query") and
+                isinstance(planner.space, InformedSpace) and planner.nlp is None and
+                planner.solver is planner.edges and ck._chunk == CHUNK and
+                ck._safety == SAFETY):
+            return None
+        return cls(StepCall(lib, ck._call, rk._call), planner.tree, planner.index,
+                   planner.goal, planner.anytime.nodes, planner.counts, planner.parent_kind,
+                   planner.model.n)
+
+    def choose(self, z, radius: float, best: float):
+        """(outcome, near ids, kept positions or the chosen position): DOOMED and NONE
+        (counted: the iteration adds no node), EMPTY (no near node), SMALL (the near ids
+        and the kept positions, for the Python path), CHOSEN (the near ids and the
+        parent's position; the edge in ``self.out``)."""
+        tree, index = self.tree, self.index
+        pp = index.scored_query(z, radius, tree.cost, self.nodes.go, best)
+        while True:
+            code, m, h, j = self.call.choose(pp, tree.states, tree.cost, SMALL, CHUNK, SAFETY,
+                                             self._rows)
+            if code != ROOM:
+                break
+            index.grow_answer(m)
+        counts = self.counts
+        if code == DOOMED:
+            counts[Count.BNB_PRUNED] += m
+            counts[Count.NO_PARENT] += 1
+            return code, None, None
+        if code == EMPTY:
+            return code, _EMPTY, _EMPTY
+        if code == SMALL_BATCH:
+            near, hope = index.answer(m, h)
+            return code, near, hope
+        counts[Count.BNB_PRUNED] += m - h
+        if code == NONE:
+            counts[Count.NO_PARENT] += 1
+            return code, None, None
+        near, _ = index.answer(m, 0)
+        return CHOSEN, near, j
+
+    def add(self, cand, j: int, optimal: bool) -> int:
+        """Add the chosen edge's node under ``cand[j]`` (as `ClosedFormEdges.add_node`)."""
+        o, n = self.out, self.n
+        return self.tree.add(o[4 + n:4 + 2 * n], int(cand[j]), float(o[2]), float(o[0]),
+                             o[4:4 + n], self.kind_code, float(o[3]), optimal)
+
+    def rewire(self, cand, j: int, state, ci: float) -> RewireRows:
+        """`BoundedRewire` over `KernelRewire`'s selection and batch (counted)."""
+        goal, tree = self.goal, self.tree
+        fixed_goal = goal.needs_edge(state)
+        sel, out, cut = self.call.rewire(cand, tree.states, tree.cost, self.nodes.go,
+                                         goal.best_cost, state, ci, j,
+                                         goal.state if fixed_goal else None, SMALL, SAFETY)
+        self.counts[Count.BNB_REWIRE] += cut
+        b = None
+        if out is not None:
+            b = _Batch(*out)
+            nan = int(np.count_nonzero(np.isnan(b.cost)))
+            if nan:
+                self.counts[Count.NAN_COSTS] += nan
+        return RewireRows(sel, b, fixed_goal, True)
+
+
+class _KeptRows:
+    """The states of the kept candidates of the current ``kr_step_choose``, by their row in
+    its batch (k: the k-th kept near id), for the edge checks called back from C."""
+
+    def __init__(self, tree, index):
+        self.tree, self.index = tree, index
+
+    def __getitem__(self, k: int):
+        index = self.index
+        return self.tree.states[int(index._out[index._pos[k]])]
