@@ -82,7 +82,8 @@ COUNTS = ("C_STEER", "C_CAND", "C_CHECK", "C_REJ_KERNEL", "C_REJ_CB", "C_KERNEL"
           "C_REJ_DOMAIN", "C_REJ_STATE", "C_REJ_INPUT", "C_NAN")
 
 # kr_step_choose's outcomes, in the order of their enum
-STEPS = ("STEP_ROOM", "STEP_EMPTY", "STEP_DOOMED", "STEP_SMALL", "STEP_NONE", "STEP_CHOSEN")
+STEPS = ("STEP_ROOM", "STEP_EMPTY", "STEP_DOOMED", "STEP_SMALL", "STEP_NONE", "STEP_CHOSEN",
+         "STEP_SCANNED")
 
 # name -> (restype, argtypes), as declared in kernels.h
 FUNCTIONS = {
@@ -104,6 +105,8 @@ FUNCTIONS = {
     "kr_grid_within": (_ll, [_vp]),
     "kr_grid_nearest": (_ll, [_vp, _vp]),
     "kr_step_choose": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _dbl, _vp, _vp, _vp]),
+    "kr_step_run": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _dbl, _vp, _vp, _vp, _vp, _ll, _ll,
+                          _dbl, _ll, _vp]),
     "kr_step_rewire": (_ll, [_vp, _ll, _vp, _vp, _vp, _vp, _dbl, _vp, _dbl, _ll, _ll, _dbl,
                              _vp, _vp, _vp, _ll, _vp, _vp]),
 }

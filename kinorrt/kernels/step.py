@@ -1,6 +1,7 @@
 """kino-informed's ChooseParent and Rewire with branch and bound over the tree's own arrays
 (``csrc/step.c``): `StepCall` runs ``kr_step_choose`` (the grid's scored query, the
-candidates branch and bound keeps gathered in C, ``kr_choose``) and ``kr_step_rewire``
+candidates branch and bound keeps gathered in C, ``kr_choose``), ``kr_step_run`` (that over
+the informed samples waiting in a buffer, for as long as they add no node) and ``kr_step_rewire``
 (the bound's costs ``min(cost, c* - lb_go)`` and the near states gathered in C,
 ``kr_rewire``) through the parameters, buffers and counts of a `ChooseCall` and a
 `RewireCall`. The planner's side is `kinorrt.planners.fused`.
@@ -14,7 +15,7 @@ from kinorrt.kernels import layout
 from kinorrt.kernels.choose import FAILED, ChooseCall, RewireCall
 from kinorrt.steering.carray import address
 
-ROOM, EMPTY, DOOMED, SMALL, NONE, CHOSEN = range(len(layout.STEPS))
+ROOM, EMPTY, DOOMED, SMALL, NONE, CHOSEN, SCANNED = range(len(layout.STEPS))
 
 
 class StepCall:
@@ -26,7 +27,8 @@ class StepCall:
             raise ArtifactError("StepCall: the delayed kernels have no step")
         self.c, self.r = choose, rewire
         self._choose, self._rewire = lib.kr_step_choose, lib.kr_step_rewire
-        self._info = np.zeros(3, dtype=np.int64)
+        self._run = lib.kr_step_run
+        self._info = np.zeros(9, dtype=np.int64)
         self._cut = np.zeros(1, dtype=np.int64)
         self._info_ptr, self._cut_ptr = address(self._info), address(self._cut)
         self._arrays = [None] * 3       # states, cost, go: held with their addresses
@@ -57,8 +59,29 @@ class StepCall:
             raise err if err is not None else ArtifactError(
                 "ChooseParent step kernel: a generated steering function failed (or memory "
                 "ran out)")
-        m, h, j = self._info.tolist()
+        m, h, j = self._info[:3].tolist()
         return code, m, h, j
+
+    def run(self, grid_params: int, states, cost, small: int, chunk: int, safety: float,
+            rows, Z, lb, start: int, best: float, limit: int):
+        """(outcome, [m, h, j, k, iterations, rejected, idle, cut, none]) of
+        ``kr_step_run`` over the samples ``Z[start:]`` (C-contiguous) with their lower
+        bounds ``lb`` (see ``csrc/step.c``)."""
+        c = self.c
+        c._x0 = rows
+        try:
+            code = self._run(grid_params, c._pp, self._address(0, states),
+                             self._address(1, cost), small, chunk, safety, c._out_ptr,
+                             c.counts.ptr, address(Z), address(lb), start, len(lb), best,
+                             limit, self._info_ptr)
+        finally:
+            c._x0 = None
+        if code == FAILED:
+            err, c._error = c._error, None
+            raise err if err is not None else ArtifactError(
+                "ChooseParent step kernel: a generated steering function failed (or memory "
+                "ran out)")
+        return code, self._info.tolist()
 
     def rewire(self, ids, states, cost, go, best: float, start, ci: float, j: int, goal,
                small: int, safety: float):

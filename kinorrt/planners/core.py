@@ -336,12 +336,37 @@ class Planner:
         self._report = True
 
     # ---------------------------------------------------------------- one iteration
-    def _iterate(self):
-        tree, step, zsel, space = self.tree, self.step, self._zsel, self.space
+    def _iterate(self, limit: int = 1) -> int:
+        """One iteration; with `FusedStep` and informed samples waiting, up to ``limit``
+        (those that add no node change nothing but the counts). Returns how many ran."""
+        fused, space = self._fused, self.space
+        if fused is not None:
+            best = self.goal.best_cost
+            wait = space.waiting() if best < math.inf else None
+            if wait is not None and (self.point_sel is None or space.free is not None):
+                radius = self.near_radius()     # n and the informed share stay as they are
+                if radius <= self.step:
+                    its, found = fused.run(wait, radius, best, limit)
+                    self.iterations += its
+                    if found is not None:
+                        z, code, near, hope = found
+                        if code == CHOSEN:
+                            self._grow_fused(z, near, hope)
+                        else:
+                            self._search(z, z, radius, near, hope)
+                        return its
+                    if its:
+                        return its
         self.iterations += 1
         xr, zr = space.sample()
-        radius = self.near_radius()
-        cand = near = hope = None    # hope: the positions in cand that branch and bound keeps
+        self._search(xr, zr, self.near_radius())
+        return 1
+
+    def _search(self, xr, zr, radius, near=None, hope=None):
+        """The iteration of sample (xr, zr) from Near on (``near``, ``hope``: Near's answer
+        with branch and bound, when `FusedStep.run` gave it)."""
+        tree, step, zsel, space = self.tree, self.step, self._zsel, self.space
+        cand = None                  # hope: the positions in cand that branch and bound keeps
         if radius <= step:
             # One index query in the common case: if some node lies within the Near radius
             # of the sample, the nearest node is the closest of them, Shrink leaves the
@@ -349,8 +374,10 @@ class Planner:
             best = self.goal.best_cost
             scored = self._scored is not None and best < math.inf
             fused = self._fused
-            if scored and fused is not None and (self.point_sel is None or
-                                                 zr is space.free_z):
+            if near is not None:
+                pass           # from FusedStep.run: EMPTY or SMALL
+            elif scored and fused is not None and (self.point_sel is None or
+                                                   zr is space.free_z):
                 code, near, hope = fused.choose(zr, radius, best)    # (kinorrt.planners.fused)
                 if code == CHOSEN:
                     return self._grow_fused(zr, near, hope)
@@ -495,9 +522,10 @@ class Planner:
             if not self.anytime.started:
                 self.anytime.started = t0
         it = 0
+        fused = self._fused is not None
         while not term.check(it):
-            self._iterate()
-            it += 1
+            it += self._iterate(term.free_run(it, PROGRESS_EVERY if progress else 0)
+                                if fused else 1)
             if progress is not None and (it % PROGRESS_EVERY == 0 or self._report):
                 self._report = False
                 progress(self.iterations, tree.n, goal.best_cost)

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinorrt.kernels.step import CHOSEN, DOOMED, EMPTY, NONE, ROOM, SMALL as SMALL_BATCH, \
-    StepCall
+from kinorrt.kernels.step import CHOSEN, DOOMED, EMPTY, NONE, ROOM, SCANNED, \
+    SMALL as SMALL_BATCH, StepCall
 from kinorrt.planners.connect import CHUNK, SMALL, ExactChoose, KernelRewire
 from kinorrt.planners.counts import Count
 from kinorrt.planners.exact import SAFETY
@@ -33,9 +33,11 @@ class FusedStep:
     """ChooseParent and Rewire of ``kino-informed`` in one C call each (see the module doc);
     `build` returns None where it does not apply."""
 
-    def __init__(self, call: StepCall, tree, index, goal, nodes, counts: dict, kind, n: int):
+    def __init__(self, call: StepCall, tree, index, goal, nodes, counts: dict, kind, n: int,
+                 space):
         self.call, self.tree, self.index, self.goal = call, tree, index, goal
         self.nodes, self.counts, self.n = nodes, counts, n
+        self.space = space
         self.kind_code = KIND_CODE[kind]
         self.out = call.c._out
         self._rows = _KeptRows(tree, index)
@@ -60,7 +62,7 @@ class FusedStep:
             return None
         return cls(StepCall(lib, ck._call, rk._call), planner.tree, planner.index,
                    planner.goal, planner.anytime.nodes, planner.counts, planner.parent_kind,
-                   planner.model.n)
+                   planner.model.n, planner.space)
 
     def choose(self, z, radius: float, best: float):
         """(outcome, near ids, kept positions or the chosen position): DOOMED and NONE
@@ -91,6 +93,40 @@ class FusedStep:
             return code, None, None
         near, _ = index.answer(m, 0)
         return CHOSEN, near, j
+
+    def run(self, wait, radius: float, best: float, limit: int):
+        """``kr_step_run`` over the informed samples waiting in ``space``'s buffer, for at
+        most ``limit`` iterations: (iterations run, None) when all of them added no node
+        (counted), else (iterations, (z, outcome, near ids, kept positions or the chosen
+        position)) for the sample z that ended the run with EMPTY, SMALL or CHOSEN (as
+        `choose`'s). ``wait``: `InformedSpace.waiting`'s buffer."""
+        Z, lb, start = wait
+        space = self.space
+        tree, index = self.tree, self.index
+        pp = index.scored_query(Z[start], radius, tree.cost, self.nodes.go, best)
+        while True:
+            code, info = self.call.run(pp, tree.states, tree.cost, SMALL, CHUNK, SAFETY,
+                                       self._rows, Z, lb, start, best, limit)
+            if code != ROOM:
+                break
+            index.grow_answer(info[0])
+        m, h, j, k, its, rejected, idle, cut, none = info
+        counts = self.counts
+        if idle:
+            counts[Count.BNB_PRUNED] += cut
+            counts[Count.NO_PARENT] += idle
+        if code == SCANNED:
+            space.passed(k, rejected)
+            return its, None
+        z = space.took(k, rejected)
+        if code == EMPTY:
+            return its, (z, code, _EMPTY, _EMPTY)
+        if code == SMALL_BATCH:
+            near, hope = index.answer(m, h)
+            return its, (z, code, near, hope)
+        counts[Count.BNB_PRUNED] += m - h       # CHOSEN
+        near, _ = index.answer(m, 0)
+        return its, (z, code, near, j)
 
     def add(self, cand, j: int, optimal: bool) -> int:
         """Add the chosen edge's node under ``cand[j]`` (as `ClosedFormEdges.add_node`)."""

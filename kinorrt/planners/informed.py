@@ -89,6 +89,26 @@ class InformedSpace(SubspaceSpace):
         self._next = k
         return None
 
+    def waiting(self):
+        """(samples, lb sums, index of the next) of the buffer when samples wait in it."""
+        return (self._Z, self._lb, self._next) if self._next < len(self._Z) else None
+
+    def took(self, k: int, rejected: int):
+        """Sample k of the buffer is taken (as `_take` takes it), after ``rejected`` were
+        rejected before it (counted); returns it."""
+        self.counts[Count.INFORMED_REJECTED] += rejected
+        self._next = k + 1
+        z = self._Z[k]
+        self.last_z, self.last_go = z, float(self._go[k])
+        if self.free is not None:
+            self.free_z = z
+        return z
+
+    def passed(self, k: int, rejected: int) -> None:
+        """The samples of the buffer before k were taken or rejected (``rejected``, counted)."""
+        self.counts[Count.INFORMED_REJECTED] += rejected
+        self._next = k
+
     def sample(self):
         best = self.goal.best_cost
         if not math.isfinite(best):

@@ -44,6 +44,8 @@ REASONS = {
 # (reading the counters at every new node cost 5% of a solve): the dominant cause over the
 # rest of the stall window.
 SNAPSHOT_AFTER = 64
+FREE_RUN = 256         # iterations that add no node run without a check at most (free_run)
+TIMED_RUN = 16         # ... under a deadline
 
 
 def rejection_counts(planner) -> dict[str, float]:
@@ -94,6 +96,28 @@ class Termination:
         elif self.cap < math.inf and time.perf_counter() >= self.cap:
             self.reason = "time_cap"
         return bool(self.reason)
+
+    def free_run(self, it: int, every: int = 0) -> int:
+        """How many iterations from it may run with no `check` between them when none of
+        them adds a node (then the tree, the best cost and so every limit but the
+        iteration count, the stall count and the clock stay as they are): up to the
+        iteration limit, the stall limit and its snapshot of the rejection counts, the next
+        multiple of ``every`` (progress reports; 0: none), FREE_RUN, and TIMED_RUN with a
+        deadline (a run overshoots it by at most that many idle iterations)."""
+        run = FREE_RUN
+        if self.it_limit is not None:
+            run = min(run, self.it_limit - it)
+        if self.stall is not None:
+            since = it - self._since if self.planner.tree.n == self._nodes else 0
+            run = min(run, self.stall - since)
+            snap = min(SNAPSHOT_AFTER, self.stall // 2) - since
+            if self._counts is None and snap > 0:
+                run = min(run, snap)
+        if every:
+            run = min(run, every - it % every)
+        if self.deadline < math.inf or self.cap < math.inf:
+            run = min(run, TIMED_RUN)
+        return max(run, 1)
 
     def detail(self) -> str:
         """A sentence on what ended the run (for stall: the dominant rejection cause)."""

@@ -17,7 +17,7 @@
  * kr_within: NearestIndex's brute-force radius scan (scan.c).
  * kr_grid_build / kr_grid_insert / kr_grid_within / kr_grid_nearest: GridIndex's uniform
  *   grid (grid.c).
- * kr_step_choose / kr_step_rewire: kino-informed's ChooseParent (grid query, branch and
+ * kr_step_choose / kr_step_run / kr_step_rewire: kino-informed's ChooseParent (grid query, branch and
  *   bound, kr_choose) and Rewire (branch and bound, kr_rewire) over the tree's arrays
  *   (step.c).
  * Each replaces a numpy path of the same result (tests/kernels/test_kernels.py).
@@ -126,7 +126,7 @@ enum { C_STEER, C_CAND, C_CHECK, C_REJ_KERNEL, C_REJ_CB, C_KERNEL, C_PRUNED, C_R
 
 /* kr_step_choose's outcomes (step.c) */
 enum { STEP_ROOM = 0, STEP_EMPTY = 1, STEP_DOOMED = 2, STEP_SMALL = 3, STEP_NONE = 4,
-       STEP_CHOSEN = 5 };
+       STEP_CHOSEN = 5, STEP_SCANNED = 6 };
 
 /* one entry of the layout table: "Struct" -> sizeof, "Struct.field" -> offsetof,
  * "CONSTANT" -> its value; the table ends with a NULL name */
@@ -184,6 +184,11 @@ long long kr_grid_nearest(const GridParams *gp, double *d2_out);
 long long kr_step_choose(const GridParams *gp, const ChooseParams *cp, const double *states,
                          const double *cost, long long small, long long chunk, double safety,
                          double *out, long long *counts, long long *info);
+long long kr_step_run(GridParams *gp, const ChooseParams *cp, const double *states,
+                      const double *cost, long long small, long long chunk, double safety,
+                      double *out, long long *counts, const double *Z, const double *lb,
+                      long long next, long long end, double best, long long limit,
+                      long long *info);
 long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *ids,
                          const double *states, const double *cost, const double *go,
                          double best, const double *start, double ci, long long j,

@@ -43,6 +43,47 @@ long long kr_step_choose(const GridParams *gp, const ChooseParams *cp, const dou
     return STEP_CHOSEN;
 }
 
+/* kr_step_choose over the informed samples Z[k] (k = next, next + 1, ... < end; rows of
+ * gp->dim) as InformedSpace takes them: a sample with lb[k] >= best is rejected (no
+ * iteration), the others are iterations; those that end DOOMED or NONE add no node and
+ * change nothing the next one reads, so the run goes on, for at most `limit` iterations.
+ * gp->q is left at the last sample queried. info[0..2] as kr_step_choose's for the sample
+ * that ended the run; info[3] = its index k (or, for STEP_SCANNED, the next untaken one),
+ * info[4] = iterations run (that one included; STEP_ROOM: not), info[5] = samples
+ * rejected, info[6] = iterations that ended DOOMED or NONE, info[7] = their branch-and-bound
+ * cuts (m, or m - h), info[8] = those that ended NONE. Returns kr_step_choose's outcome
+ * for that sample, or STEP_SCANNED (the samples or the limit ran out), or -2. */
+long long kr_step_run(GridParams *gp, const ChooseParams *cp, const double *states,
+                      const double *cost, long long small, long long chunk, double safety,
+                      double *out, long long *counts, const double *Z, const double *lb,
+                      long long next, long long end, double best, long long limit,
+                      long long *info) {
+    long long k, it = 0, rej = 0, idle = 0, cut = 0, none = 0, code = STEP_SCANNED;
+    for (k = next; k < end && it < limit; k++) {
+        if (!(lb[k] < best)) { rej++; continue; }
+        gp->q = Z + k * gp->dim;
+        it++;
+        code = kr_step_choose(gp, cp, states, cost, small, chunk, safety, out, counts, info);
+        if (code == STEP_DOOMED) { idle++; cut += info[0]; code = STEP_SCANNED; continue; }
+        if (code == STEP_NONE) {
+            idle++;
+            none++;
+            cut += info[0] - info[1];
+            code = STEP_SCANNED;
+            continue;
+        }
+        if (code == STEP_ROOM) it--;
+        break;
+    }
+    info[3] = k;
+    info[4] = it;
+    info[5] = rej;
+    info[6] = idle;
+    info[7] = cut;
+    info[8] = none;
+    return code;
+}
+
 /* Rewire of the new node (state start, cost ci, its parent at position j of ids) over the
  * K near nodes ids, with branch and bound: node k enters kr_rewire with the cost
  * min(cost[id], best - go[id]) (numpy's minimum: NaN if either is), so that it is steered
