@@ -104,9 +104,9 @@ FUNCTIONS = {
     "kr_grid_insert": (_ll, [_vp, _ll, _ll]),
     "kr_grid_within": (_ll, [_vp]),
     "kr_grid_nearest": (_ll, [_vp, _vp]),
-    "kr_step_choose": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _dbl, _vp, _vp, _vp]),
-    "kr_step_run": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _dbl, _vp, _vp, _vp, _vp, _ll, _ll,
-                          _dbl, _ll, _vp]),
+    "kr_step_choose": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _dbl, _vp, _dbl, _vp, _vp, _vp]),
+    "kr_step_run": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _dbl, _vp, _dbl, _vp, _vp, _vp, _vp,
+                          _ll, _ll, _dbl, _ll, _vp]),
     "kr_step_rewire": (_ll, [_vp, _ll, _vp, _vp, _vp, _vp, _dbl, _vp, _dbl, _ll, _ll, _dbl,
                              _vp, _vp, _vp, _ll, _vp, _vp]),
 }

@@ -19,13 +19,17 @@ ROOM, EMPTY, DOOMED, SMALL, NONE, CHOSEN, SCANNED = range(len(layout.STEPS))
 
 
 class StepCall:
-    """``kr_step_choose`` / ``kr_step_rewire`` with the parameters of ``choose`` (a
-    non-delayed `ChooseCall`) and ``rewire`` (a non-delayed `RewireCall`)."""
+    """``kr_step_choose`` / ``kr_step_run`` / ``kr_step_rewire`` with the parameters of
+    ``choose`` (a non-delayed `ChooseCall`) and ``rewire`` (a non-delayed `RewireCall`);
+    ``sampled``: the sampled components of a state, ``step``: Shrink's step (when no node
+    lies within the radius, the nearest one within step is the one candidate; 0: never)."""
 
-    def __init__(self, lib, choose: ChooseCall, rewire: RewireCall):
+    def __init__(self, lib, choose: ChooseCall, rewire: RewireCall, sampled, step: float):
         if choose.delayed or rewire.delayed:
             raise ArtifactError("StepCall: the delayed kernels have no step")
         self.c, self.r = choose, rewire
+        self._sel = np.array(sampled, dtype=np.int64)    # the sampled components of a state
+        self._sel_ptr, self.step = address(self._sel), float(step)
         self._choose, self._rewire = lib.kr_step_choose, lib.kr_step_rewire
         self._run = lib.kr_step_run
         self._info = np.zeros(9, dtype=np.int64)
@@ -50,8 +54,8 @@ class StepCall:
         c._x0 = rows
         try:
             code = self._choose(grid_params, c._pp, self._address(0, states),
-                                self._address(1, cost), small, chunk, safety, c._out_ptr,
-                                c.counts.ptr, self._info_ptr)
+                                self._address(1, cost), small, chunk, safety, self._sel_ptr,
+                                self.step, c._out_ptr, c.counts.ptr, self._info_ptr)
         finally:
             c._x0 = None
         if code == FAILED:
@@ -71,9 +75,9 @@ class StepCall:
         c._x0 = rows
         try:
             code = self._run(grid_params, c._pp, self._address(0, states),
-                             self._address(1, cost), small, chunk, safety, c._out_ptr,
-                             c.counts.ptr, address(Z), address(lb), start, len(lb), best,
-                             limit, self._info_ptr)
+                             self._address(1, cost), small, chunk, safety, self._sel_ptr,
+                             self.step, c._out_ptr, c.counts.ptr, address(Z), address(lb),
+                             start, len(lb), best, limit, self._info_ptr)
         finally:
             c._x0 = None
         if code == FAILED:

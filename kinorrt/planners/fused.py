@@ -60,7 +60,8 @@ class FusedStep:
                 planner.solver is planner.edges and ck._chunk == CHUNK and
                 ck._safety == SAFETY):
             return None
-        return cls(StepCall(lib, ck._call, rk._call), planner.tree, planner.index,
+        return cls(StepCall(lib, ck._call, rk._call, planner.sampled, planner.step),
+                   planner.tree, planner.index,
                    planner.goal, planner.anytime.nodes, planner.counts, planner.parent_kind,
                    planner.model.n, planner.space)
 

@@ -183,12 +183,13 @@ long long kr_grid_within(const GridParams *gp);
 long long kr_grid_nearest(const GridParams *gp, double *d2_out);
 long long kr_step_choose(const GridParams *gp, const ChooseParams *cp, const double *states,
                          const double *cost, long long small, long long chunk, double safety,
-                         double *out, long long *counts, long long *info);
+                         const long long *sel, double step, double *out, long long *counts,
+                         long long *info);
 long long kr_step_run(GridParams *gp, const ChooseParams *cp, const double *states,
                       const double *cost, long long small, long long chunk, double safety,
-                      double *out, long long *counts, const double *Z, const double *lb,
-                      long long next, long long end, double best, long long limit,
-                      long long *info);
+                      const long long *sel, double step, double *out, long long *counts,
+                      const double *Z, const double *lb, long long next, long long end,
+                      double best, long long limit, long long *info);
 long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *ids,
                          const double *states, const double *cost, const double *go,
                          double best, const double *start, double ci, long long j,

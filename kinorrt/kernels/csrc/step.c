@@ -6,6 +6,40 @@
  * the candidates' states and costs, and kr_choose / kr_rewire, where Python made a grid
  * call, fancy-indexed the rows and made a kernel call (same answers, same counts). */
 
+/* No node within the radius of q: when the nearest node (its sampled part: the components
+ * sel of its state) lies within step of q, Shrink leaves q as it is and the nearest is the
+ * one candidate: branch and bound (its cost + lb_go against the limit: STEP_DOOMED) and
+ * kr_choose of that candidate (STEP_CHOSEN, in gp->out[0], or STEP_NONE); info as
+ * kr_step_choose's with m = h = 1. Otherwise (step <= 0, or a distance too close to step
+ * to compare as numpy would) STEP_EMPTY: the caller's Nearest and Shrink. */
+static long long step_nearest(const GridParams *gp, const ChooseParams *cp,
+                              const double *states, const double *cost, long long chunk,
+                              double safety, const long long *sel, double step, double *out,
+                              long long *counts, long long *info) {
+    long long a, near, j;
+    double d2, s = 0.0, dist;
+    if (!(step > 0.0) || gp->nout < 1) return STEP_EMPTY;
+    near = kr_grid_nearest(gp, &d2);
+    if (near < 0) return STEP_EMPTY;
+    const double *x = states + near * cp->n;
+    for (a = 0; a < gp->dim; a++) {
+        double t = gp->q[a] - x[sel[a]];
+        s += t * t;
+    }
+    dist = sqrt(s);
+    if (!(dist < step * (1.0 - 1e-9))) return STEP_EMPTY;
+    gp->out[0] = near;
+    gp->pos[0] = 0;                     /* the kept one, for the caller's callbacks */
+    info[0] = 1;
+    if (!(gp->sa[near] + gp->sb[near] < gp->limit)) return STEP_DOOMED;
+    info[1] = 1;
+    j = kr_choose(cp, 1, x, gp->q, cost + near, chunk, safety, out, counts);
+    if (j == -2) return -2;
+    if (j < 0) return STEP_NONE;
+    info[2] = 0;
+    return STEP_CHOSEN;
+}
+
 /* Near(q) by the grid with the scores sa = cost, sb = lb_go and limit = c* (gp, set by
  * GridIndex.scored_query), then kr_choose over the candidates branch and bound keeps
  * (cost + lb_go < c*), in ascending id, targeting q. states (., n) and cost: the tree's.
@@ -16,13 +50,15 @@
  * caller's untested batch), STEP_NONE (no valid edge), STEP_CHOSEN, or -2 (a failure). */
 long long kr_step_choose(const GridParams *gp, const ChooseParams *cp, const double *states,
                          const double *cost, long long small, long long chunk, double safety,
-                         double *out, long long *counts, long long *info) {
+                         const long long *sel, double step, double *out, long long *counts,
+                         long long *info) {
     long long m = kr_grid_within(gp), h, i, j, n = cp->n;
     info[0] = m;
     info[1] = 0;
     info[2] = -1;
     if (m < 0 || m > gp->nout) return STEP_ROOM;
-    if (m == 0) return STEP_EMPTY;
+    if (m == 0) return step_nearest(gp, cp, states, cost, chunk, safety, sel, step, out,
+                                    counts, info);
     h = *gp->hope;
     info[1] = h;
     if (h == 0) return STEP_DOOMED;
@@ -55,15 +91,16 @@ long long kr_step_choose(const GridParams *gp, const ChooseParams *cp, const dou
  * for that sample, or STEP_SCANNED (the samples or the limit ran out), or -2. */
 long long kr_step_run(GridParams *gp, const ChooseParams *cp, const double *states,
                       const double *cost, long long small, long long chunk, double safety,
-                      double *out, long long *counts, const double *Z, const double *lb,
-                      long long next, long long end, double best, long long limit,
-                      long long *info) {
+                      const long long *sel, double step, double *out, long long *counts,
+                      const double *Z, const double *lb, long long next, long long end,
+                      double best, long long limit, long long *info) {
     long long k, it = 0, rej = 0, idle = 0, cut = 0, none = 0, code = STEP_SCANNED;
     for (k = next; k < end && it < limit; k++) {
         if (!(lb[k] < best)) { rej++; continue; }
         gp->q = Z + k * gp->dim;
         it++;
-        code = kr_step_choose(gp, cp, states, cost, small, chunk, safety, out, counts, info);
+        code = kr_step_choose(gp, cp, states, cost, small, chunk, safety, sel, step, out,
+                              counts, info);
         if (code == STEP_DOOMED) { idle++; cut += info[0]; code = STEP_SCANNED; continue; }
         if (code == STEP_NONE) {
             idle++;
