@@ -107,7 +107,7 @@ FUNCTIONS = {
     "kr_step_choose": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _dbl, _vp, _dbl, _vp, _vp, _vp]),
     "kr_step_run": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _dbl, _vp, _dbl, _vp, _vp, _vp, _vp,
                           _ll, _ll, _dbl, _ll, _vp]),
-    "kr_step_rewire": (_ll, [_vp, _ll, _vp, _vp, _vp, _vp, _dbl, _vp, _dbl, _ll, _ll, _dbl,
+    "kr_step_rewire": (_ll, [_vp, _ll, _vp, _vp, _vp, _vp, _dbl, _ll, _dbl, _ll, _ll, _dbl,
                              _vp, _vp, _vp, _ll, _vp, _vp]),
 }
 

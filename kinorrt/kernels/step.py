@@ -35,8 +35,8 @@ class StepCall:
         self._info = np.zeros(9, dtype=np.int64)
         self._cut = np.zeros(1, dtype=np.int64)
         self._info_ptr, self._cut_ptr = address(self._info), address(self._cut)
-        self._arrays = [None] * 3       # states, cost, go: held with their addresses
-        self._ptrs = [0] * 3
+        self._arrays = [None] * 5       # states, cost, go, Z, lb: held with their addresses
+        self._ptrs = [0] * 5
 
     def _address(self, k: int, a) -> int:
         if a is not self._arrays[k]:
@@ -76,8 +76,9 @@ class StepCall:
         try:
             code = self._run(grid_params, c._pp, self._address(0, states),
                              self._address(1, cost), small, chunk, safety, self._sel_ptr,
-                             self.step, c._out_ptr, c.counts.ptr, address(Z), address(lb),
-                             start, len(lb), best, limit, self._info_ptr)
+                             self.step, c._out_ptr, c.counts.ptr, self._address(3, Z),
+                             self._address(4, lb), start, len(lb), best, limit,
+                             self._info_ptr)
         finally:
             c._x0 = None
         if code == FAILED:
@@ -87,13 +88,14 @@ class StepCall:
                 "ran out)")
         return code, self._info.tolist()
 
-    def rewire(self, ids, states, cost, go, best: float, start, ci: float, j: int, goal,
-               small: int, safety: float):
-        """(positions of the Rewire candidates among ``ids``, their outputs (tf, cost,
-        running, penalty, lam, xf) with the goal's row last when ``goal`` is not None, or
-        None when there are no rows, the candidates branch and bound cut)."""
+    def rewire(self, K: int, ids_ptr: int, states, cost, go, best: float, i: int, ci: float,
+               j: int, goal, small: int, safety: float):
+        """(ids of the Rewire candidates among the K near ids at ``ids_ptr``, their outputs
+        (tf, cost, running, penalty, lam, xf) with the goal's row last when ``goal`` is not
+        None -- views of the kernel's buffers, valid until its next call -- or None when
+        there are no rows, the candidates branch and bound cut, the rows with a NaN cost);
+        node i is the new node."""
         r = self.r
-        K = len(ids)
         if K + 1 > r._cap:
             r._grow(2 * (K + 1))
         if goal is None:
@@ -103,20 +105,18 @@ class StepCall:
         else:
             r._goal, r._goal_ptr = goal, address(goal)
             g = r._goal_ptr
-        m = self._rewire(r._pp, K, address(ids), self._address(0, states),
-                         self._address(1, cost), self._address(2, go), best, address(start),
-                         ci, j, small, safety, g, r._sel_ptr, r._res_ptr, r._cap,
-                         r.counts.ptr, self._cut_ptr)
+        m = self._rewire(r._pp, K, ids_ptr, self._address(0, states), self._address(1, cost),
+                         self._address(2, go), best, i, ci, j, small, safety, g, r._sel_ptr,
+                         r._res_ptr, r._cap, r.counts.ptr, self._info_ptr)
         if m == FAILED:
             raise ArtifactError("Rewire step kernel: the generated fixed steering failed (or "
                                 "memory ran out)")
-        cut = int(self._cut[0])
+        cut, nan = self._info[:2].tolist()
         sel = r._sel[:m].copy()
         rows = m + (goal is not None)
         if not rows:
-            return sel, None, cut
+            return sel, None, cut, nan
         res, o, n = r._res, r._offs, r.n
-        return sel, (res[o[0]:o[0] + rows].copy(), res[o[1]:o[1] + rows].copy(),
-                     res[o[2]:o[2] + rows].copy(), res[o[3]:o[3] + rows].copy(),
-                     res[o[4]:o[4] + rows * n].reshape(rows, n).copy(),
-                     res[o[5]:o[5] + rows * n].reshape(rows, n).copy()), cut
+        return sel, (res[o[0]:o[0] + rows], res[o[1]:o[1] + rows], res[o[2]:o[2] + rows],
+                     res[o[3]:o[3] + rows], res[o[4]:o[4] + rows * n].reshape(rows, n),
+                     res[o[5]:o[5] + rows * n].reshape(rows, n)), cut, nan

@@ -464,14 +464,13 @@ class Planner:
         state = tree.states[i]
         if self.goal.cap < tree.cap:
             self.goal.grow(tree.cap)
-        id_ = self.index.add(znew)
+        id_ = self.index.add_checked(znew)     # an informed sample: dim finite floats
         if id_ != i:
             raise UsageError("index", f"returned id {id_} for tree node {i}; expected the "
                                       "grid to number its points as the tree")
         anytime = self.anytime
         anytime.added(i, znew)
-        rows = fused.rewire(cand, j, state, float(tree.cost[i]))
-        others = cand[rows.sel]
+        others, rows = fused.rewire(len(cand), j, i, state, float(tree.cost[i]))
         self.connect(i, state, znew, others, tree.states[others], None, tree.cost[others],
                      rows)
         anytime.iteration_end()

@@ -135,21 +135,21 @@ class FusedStep:
         return self.tree.add(o[4 + n:4 + 2 * n], int(cand[j]), float(o[2]), float(o[0]),
                              o[4:4 + n], self.kind_code, float(o[3]), optimal)
 
-    def rewire(self, cand, j: int, state, ci: float) -> RewireRows:
-        """`BoundedRewire` over `KernelRewire`'s selection and batch (counted)."""
+    def rewire(self, K: int, j: int, i: int, state, ci: float):
+        """`BoundedRewire` over `KernelRewire`'s selection and batch (counted) for the new
+        node i over the K near ids of the last query (still in the grid's answer buffer):
+        (ids of the selected nodes, `RewireRows`)."""
         goal, tree = self.goal, self.tree
         fixed_goal = goal.needs_edge(state)
-        sel, out, cut = self.call.rewire(cand, tree.states, tree.cost, self.nodes.go,
-                                         goal.best_cost, state, ci, j,
-                                         goal.state if fixed_goal else None, SMALL, SAFETY)
-        self.counts[Count.BNB_REWIRE] += cut
-        b = None
-        if out is not None:
-            b = _Batch(*out)
-            nan = int(np.count_nonzero(np.isnan(b.cost)))
-            if nan:
-                self.counts[Count.NAN_COSTS] += nan
-        return RewireRows(sel, b, fixed_goal, True)
+        others, out, cut, nan = self.call.rewire(
+            K, self.index.answer_address(), tree.states, tree.cost, self.nodes.go,
+            goal.best_cost, i, ci, j, goal.state if fixed_goal else None, SMALL, SAFETY)
+        counts = self.counts
+        counts[Count.BNB_REWIRE] += cut
+        if nan:
+            counts[Count.NAN_COSTS] += nan
+        return others, RewireRows(None, None if out is None else _Batch(*out), fixed_goal,
+                                  True)
 
 
 class _KeptRows:

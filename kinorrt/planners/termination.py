@@ -73,6 +73,8 @@ class Termination:
         self.reason = ""
         self._nodes, self._since = planner.tree.n, 0
         self._counts = rejection_counts(planner)
+        self._plain = self.it_limit is None and self.stall is None and \
+            self.deadline == math.inf and self.cap == math.inf     # free_run: no limit but n
 
     def check(self, it: int) -> bool:
         """Whether the solve stops before iteration it (0-based count of this call's)."""
@@ -104,6 +106,8 @@ class Termination:
         iteration limit, the stall limit and its snapshot of the rejection counts, the next
         multiple of ``every`` (progress reports; 0: none), FREE_RUN, and TIMED_RUN with a
         deadline (a run overshoots it by at most that many idle iterations)."""
+        if self._plain:
+            return min(FREE_RUN, every - it % every) if every else FREE_RUN
         run = FREE_RUN
         if self.it_limit is not None:
             run = min(run, self.it_limit - it)

@@ -228,6 +228,11 @@ class GridIndex:
         p = np.asarray(p, dtype=float)
         if p.shape != (self.dim,) or not all(map(math.isfinite, p.tolist())):
             raise UsageError("point", f"expected {self.dim} finite numbers, got {p!r}")
+        return self.add_checked(p)
+
+    def add_checked(self, p) -> int:
+        """`add` of a point already known to be ``dim`` finite floats (the planner's own
+        samples)."""
         n = self._n
         if n == self._X.shape[1]:
             X = np.empty((self.dim, 2 * n))
@@ -357,6 +362,11 @@ class GridIndex:
             self._out = np.empty(2 * m, dtype=np.int64)
             self._pos = np.empty(2 * m, dtype=np.int64)
             self._params()
+
+    def answer_address(self) -> int:
+        """The address of the last query's ids (valid until the next query or
+        `grow_answer`; `add` leaves them)."""
+        return self._p.out
 
     def answer(self, m: int, h: int):
         """The last query's ids and, when ``h``, the positions of the h kept ones (copies)."""

@@ -192,8 +192,8 @@ long long kr_step_run(GridParams *gp, const ChooseParams *cp, const double *stat
                       double best, long long limit, long long *info);
 long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *ids,
                          const double *states, const double *cost, const double *go,
-                         double best, const double *start, double ci, long long j,
-                         long long small, double safety, const double *goal, long long *sel,
-                         double *res, long long cap, long long *counts, long long *cut);
+                         double best, long long i, double ci, long long j, long long small,
+                         double safety, const double *goal, long long *sel, double *res,
+                         long long cap, long long *counts, long long *info);
 
 #endif

@@ -121,19 +121,20 @@ long long kr_step_run(GridParams *gp, const ChooseParams *cp, const double *stat
     return code;
 }
 
-/* Rewire of the new node (state start, cost ci, its parent at position j of ids) over the
- * K near nodes ids, with branch and bound: node k enters kr_rewire with the cost
+/* Rewire of the new node i (state states[i], cost ci, its parent at position j of ids)
+ * over the K near nodes ids, with branch and bound: node k enters kr_rewire with the cost
  * min(cost[id], best - go[id]) (numpy's minimum: NaN if either is), so that it is steered
- * only if the edge can make it both cheaper and promising (BoundedRewire). *cut = the
- * candidates that bound cuts (cap <= ci, the parent aside). The rest as kr_rewire: the
- * selected positions in sel, the batch in res (goal row last when goal is not NULL).
- * Returns their number, or -2. */
+ * only if the edge can make it both cheaper and promising (BoundedRewire). info[0] = the
+ * candidates that bound cuts (cap <= ci, the parent aside), info[1] = the batch's rows
+ * with a NaN cost. The rest as kr_rewire: the ids of the selected nodes in sel (ascending
+ * position), the batch in res (goal row last when goal is not NULL). Returns their number,
+ * or -2. */
 long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *ids,
                          const double *states, const double *cost, const double *go,
-                         double best, const double *start, double ci, long long j,
-                         long long small, double safety, const double *goal, long long *sel,
-                         double *res, long long cap, long long *counts, long long *cut) {
-    long long n = cp->n, k, above = 0, r;
+                         double best, long long i, double ci, long long j, long long small,
+                         double safety, const double *goal, long long *sel, double *res,
+                         long long cap, long long *counts, long long *info) {
+    long long n = cp->n, k, above = 0, r, q;
     double *x0 = malloc(sizeof(double) * (size_t)(K * n + K + 1));
     if (!x0) return -2;
     double *c0 = x0 + K * n;
@@ -145,8 +146,16 @@ long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *i
         if (k == j && !(b > ci)) above += 1;          /* the parent is not counted cut */
         c0[k] = (b != b || c != c) ? NAN : (c < b ? c : b);
     }
-    *cut = K - above;
-    r = kr_rewire(cp, K, x0, start, c0, ci, j, small, safety, goal, sel, res, cap, counts);
+    info[0] = K - above;
+    info[1] = 0;
+    r = kr_rewire(cp, K, x0, states + i * n, c0, ci, j, small, safety, goal, sel, res, cap,
+                  counts);
     free(x0);
+    if (r < 0) return r;
+    {
+        const double *cst = res + cap * cp->widths[0];     /* the cost output */
+        for (q = 0; q < r + (goal != NULL); q++) info[1] += cst[q] != cst[q];
+    }
+    for (k = 0; k < r; k++) sel[k] = ids[sel[k]];
     return r;
 }
