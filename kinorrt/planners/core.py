@@ -471,8 +471,9 @@ class Planner:
         anytime = self.anytime
         anytime.added(i, znew)
         others, rows = fused.rewire(len(cand), j, i, state, float(tree.cost[i]))
-        self.connect(i, state, znew, others, tree.states[others], None, tree.cost[others],
-                     rows)
+        # the closed-form solver takes the costs of ``others`` from the tree and needs no
+        # states with the batch given (ClosedFormEdges.rewire)
+        self.connect(i, state, znew, others, None, None, None, rows)
         anytime.iteration_end()
 
     # ---------------------------------------------------------------- solve
