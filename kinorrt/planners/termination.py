@@ -73,8 +73,10 @@ class Termination:
         self.reason = ""
         self._nodes, self._since = planner.tree.n, 0
         self._counts = rejection_counts(planner)
+        # free_run: no limit that idle iterations approach (the wall-clock guard time_cap
+        # may be overshot by one run, a few milliseconds)
         self._plain = self.it_limit is None and self.stall is None and \
-            self.deadline == math.inf and self.cap == math.inf     # free_run: no limit but n
+            self.deadline == math.inf
 
     def check(self, it: int) -> bool:
         """Whether the solve stops before iteration it (0-based count of this call's)."""
@@ -105,7 +107,8 @@ class Termination:
         iteration count, the stall count and the clock stay as they are): up to the
         iteration limit, the stall limit and its snapshot of the rejection counts, the next
         multiple of ``every`` (progress reports; 0: none), FREE_RUN, and TIMED_RUN with a
-        deadline (a run overshoots it by at most that many idle iterations)."""
+        deadline (a run overshoots it by at most that many idle iterations, the wall-clock
+        guard ``time_cap`` by at most one run)."""
         if self._plain:
             return min(FREE_RUN, every - it % every) if every else FREE_RUN
         run = FREE_RUN
@@ -119,7 +122,7 @@ class Termination:
                 run = min(run, snap)
         if every:
             run = min(run, every - it % every)
-        if self.deadline < math.inf or self.cap < math.inf:
+        if self.deadline < math.inf:
             run = min(run, TIMED_RUN)
         return max(run, 1)
 
