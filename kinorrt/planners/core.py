@@ -55,6 +55,11 @@ test allows cost(new) + edge < cost(j). Up to SMALL candidates are steered untes
 batch that small costs less than the test). The delayed variants skip the tests (their
 fixed-time evaluations cost less) and the staging.
 
+``kino-informed`` with the kernels runs ChooseParent (with the grid query and branch and
+bound) and Rewire in one C call each (`kinorrt.planners.fused.FusedStep`; ``Planner.fused``,
+the same tree either way), and the iterations of the informed samples waiting in the buffer
+in one call for as long as they add no node (within `Termination.free_run`).
+
 Edges are checked by the edge solver (`kinorrt.planners.edges`).
 `solve` may be called again to continue growing the same tree; budgets on iterations and
 time count per call, the node budget is the tree size.
@@ -351,7 +356,7 @@ class Planner:
                     if found is not None:
                         z, code, near, hope = found
                         if code == CHOSEN:
-                            self._grow_fused(z, near, hope)
+                            fused.grow(z, near, hope)
                         else:
                             self._search(z, z, radius, near, hope)
                         return its
@@ -380,7 +385,7 @@ class Planner:
                                                    zr is space.free_z):
                 code, near, hope = fused.choose(zr, radius, best)    # (kinorrt.planners.fused)
                 if code == CHOSEN:
-                    return self._grow_fused(zr, near, hope)
+                    return fused.grow(zr, near, hope)
                 if near is None:
                     return      # no candidate left, or none valid (counted)
             elif scored:       # the grid finds the candidates branch and bound leaves
@@ -455,26 +460,6 @@ class Planner:
             self.arrival.grown(tree.n)
         if anytime is not None:
             anytime.iteration_end()
-
-    def _grow_fused(self, znew, cand, j):
-        """The rest of an iteration whose parent `FusedStep` chose (at position j of the
-        near ids ``cand``): the same steps as `_iterate`'s, with Rewire in C."""
-        tree, fused = self.tree, self._fused
-        i = fused.add(cand, j, True)
-        state = tree.states[i]
-        if self.goal.cap < tree.cap:
-            self.goal.grow(tree.cap)
-        id_ = self.index.add_checked(znew)     # an informed sample: dim finite floats
-        if id_ != i:
-            raise UsageError("index", f"returned id {id_} for tree node {i}; expected the "
-                                      "grid to number its points as the tree")
-        anytime = self.anytime
-        anytime.added(i, znew)
-        others, rows = fused.rewire(len(cand), j, i, state, float(tree.cost[i]))
-        # the closed-form solver takes the costs of ``others`` from the tree and needs no
-        # states with the batch given (ClosedFormEdges.rewire)
-        self.connect(i, state, znew, others, None, None, None, rows)
-        anytime.iteration_end()
 
     # ---------------------------------------------------------------- solve
     def _check_endpoints(self) -> Status | None:

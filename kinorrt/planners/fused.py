@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from kinorrt.errors import UsageError
 from kinorrt.kernels.step import CHOSEN, DOOMED, EMPTY, NONE, ROOM, SCANNED, \
     SMALL as SMALL_BATCH, StepCall
 from kinorrt.planners.connect import CHUNK, SMALL, ExactChoose, KernelRewire
@@ -34,10 +35,10 @@ class FusedStep:
     `build` returns None where it does not apply."""
 
     def __init__(self, call: StepCall, tree, index, goal, nodes, counts: dict, kind, n: int,
-                 space):
+                 space, connect, anytime):
         self.call, self.tree, self.index, self.goal = call, tree, index, goal
         self.nodes, self.counts, self.n = nodes, counts, n
-        self.space = space
+        self.space, self.connect, self.anytime = space, connect, anytime
         self.kind_code = KIND_CODE[kind]
         self.out = call.c._out
         self._rows = _KeptRows(tree, index)
@@ -63,7 +64,7 @@ class FusedStep:
         return cls(StepCall(lib, ck._call, rk._call, planner.sampled, planner.step),
                    planner.tree, planner.index,
                    planner.goal, planner.anytime.nodes, planner.counts, planner.parent_kind,
-                   planner.model.n, planner.space)
+                   planner.model.n, planner.space, planner.connect, planner.anytime)
 
     def choose(self, z, radius: float, best: float):
         """(outcome, near ids, kept positions or the chosen position): DOOMED and NONE
@@ -128,6 +129,28 @@ class FusedStep:
         counts[Count.BNB_PRUNED] += m - h       # CHOSEN
         near, _ = index.answer(m, 0)
         return its, (z, code, near, j)
+
+    def grow(self, z, cand, j: int) -> None:
+        """The rest of an iteration whose parent `choose` or `run` chose (at position j of
+        the near ids ``cand``): `kinorrt.planners.core.Planner._search`'s steps after
+        ChooseParent, with Rewire in C."""
+        tree = self.tree
+        i = self.add(cand, j, True)
+        state = tree.states[i]
+        goal = self.goal
+        if goal.cap < tree.cap:
+            goal.grow(tree.cap)
+        id_ = self.index.add_checked(z)        # an informed sample: dim finite floats
+        if id_ != i:
+            raise UsageError("index", f"returned id {id_} for tree node {i}; expected the "
+                                      "grid to number its points as the tree")
+        anytime = self.anytime
+        anytime.added(i, z)
+        others, rows = self.rewire(len(cand), j, i, state, float(tree.cost[i]))
+        # the closed-form solver takes the costs of ``others`` from the tree and needs no
+        # states with the batch given (ClosedFormEdges.rewire)
+        self.connect(i, state, z, others, None, None, None, rows)
+        anytime.iteration_end()
 
     def add(self, cand, j: int, optimal: bool) -> int:
         """Add the chosen edge's node under ``cand[j]`` (as `ClosedFormEdges.add_node`)."""
