@@ -8,6 +8,8 @@ the informed samples waiting in a buffer, for as long as they add no node) and `
 """
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from kinorrt.errors import ArtifactError
@@ -16,6 +18,10 @@ from kinorrt.kernels.choose import FAILED, ChooseCall, RewireCall
 from kinorrt.steering.carray import address
 
 ROOM, EMPTY, DOOMED, SMALL, NONE, CHOSEN, SCANNED = range(len(layout.STEPS))
+
+
+def _dead():
+    return None
 
 
 class StepCall:
@@ -35,12 +41,14 @@ class StepCall:
         self._info = np.zeros(9, dtype=np.int64)
         self._cut = np.zeros(1, dtype=np.int64)
         self._info_ptr, self._cut_ptr = address(self._info), address(self._cut)
-        self._arrays = [None] * 5       # states, cost, go, Z, lb: held with their addresses
+        self._arrays = [_dead] * 5      # states, cost, go, Z, lb (weak) and their addresses
         self._ptrs = [0] * 5
 
     def _address(self, k: int, a) -> int:
-        if a is not self._arrays[k]:
-            self._arrays[k], self._ptrs[k] = a, address(a)
+        """The address of ``a``, kept with a weak reference to it (an array the planner
+        replaced, when it grew, is freed at once, as without the kernels)."""
+        if self._arrays[k]() is not a:
+            self._arrays[k], self._ptrs[k] = weakref.ref(a), address(a)
         return self._ptrs[k]
 
     def choose(self, grid_params: int, states, cost, small: int, chunk: int,
