@@ -25,12 +25,28 @@ EPILOG = ("Exit codes: 0 success, 1 no solution within the budget, 2 bad input, 
           "error (traceback with --debug or KINORRT_DEBUG=1), 130 interrupted, 143 terminated.")
 
 
+class _Stderr(logging.StreamHandler):
+    """A handler on whatever ``sys.stderr`` is when a record is written (main() may run
+    again in the same process with stderr redirected, and the first stream closed)."""
+
+    def __init__(self):
+        logging.Handler.__init__(self)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):           # StreamHandler.setStream; the stream is sys.stderr's
+        pass
+
+
 def setup_logging(verbose: int) -> None:
     """kinorrt's log lines on stderr: the first-use compile messages always (logger
     kinorrt.build), everything at INFO with -v, DEBUG with -vv."""
     log = logging.getLogger("kinorrt")
     if not any(getattr(h, "_kinorrt", False) for h in log.handlers):
-        handler = logging.StreamHandler(sys.stderr)
+        handler = _Stderr()
         handler.setFormatter(logging.Formatter("kinorrt: %(message)s"))
         handler._kinorrt = True
         log.addHandler(handler)

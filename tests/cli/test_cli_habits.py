@@ -65,3 +65,23 @@ def test_failure_summary_names_the_dominant_cause():
                   counts={"checker_rejected_input_bound": 301})
     assert "every rejected edge broke the input bounds" in failure_summary(only)
     assert failure_summary(Result(Status.TIMEOUT, "kino", 0, float("inf"), [], 1, 3, 0.1)) == ""
+
+
+def test_log_lines_go_to_the_current_stderr_after_a_redirect(monkeypatch):
+    """main() run twice in one process, stderr redirected each time and the first stream
+    closed: the second run's log lines reach the second stream (the handler used to keep
+    the first, closed stream: 'Logging error ... I/O operation on closed file')."""
+    import contextlib
+    import io
+    from kinorrt.cli import plan as plan_cli
+
+    def run(args):
+        logging.getLogger("kinorrt.problem").info("a log line")
+        return 0
+    monkeypatch.setattr(plan_cli, "run", run)
+    for _ in range(2):
+        buf = io.StringIO()
+        with contextlib.redirect_stderr(buf):
+            assert main(["plan", "di2d"]) == 0
+        assert buf.getvalue() == "kinorrt: a log line\n"
+        buf.close()
