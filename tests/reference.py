@@ -208,7 +208,14 @@ class NumericModel:
         a = (Dx[:, i1] @ target.T).T - free            # (K, n)
         M = Dx[:, i2]
         H = 2 * M.T @ W @ M + S
-        x2 = np.linalg.solve(H, -2 * (M.T @ W @ a.T)).T
+        try:
+            x2 = np.linalg.solve(H, -2 * (M.T @ W @ a.T)).T
+        except np.linalg.LinAlgError:
+            # the reversed-time factor of an unstable mode has underflowed (e^{-mu t} at
+            # mu t ~ 370: M loses rank); the cost there is >= t, so such t is only skipped,
+            # and `unresolved_t` lets a caller assert its best cost lies below it
+            self.unresolved_t = min(getattr(self, "unresolved_t", np.inf), float(t))
+            return np.full(len(a), np.inf)
         e = a + (M @ x2.T).T
         return t + np.einsum("ki,ij,kj->k", e, W, e) + 0.5 * np.einsum("ki,ij,kj->k", x2, S, x2)
 

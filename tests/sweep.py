@@ -96,6 +96,9 @@ def _run(name, kind, regime, count, seed, cost_pairs):
     if suspect.size:
         _, refined = ref.brute_force(kind, x0[suspect], tg[suspect], grid=grid)
         best[suspect] = np.minimum(best[suspect], refined)
+    # times the reference skipped (cost >= t there) must lie above every best cost
+    assert not (best[np.isfinite(best)] >= getattr(ref, "unresolved_t", np.inf)).any(), \
+        f"the reference skipped t >= {ref.unresolved_t} below a best cost"
     wrong = np.flatnonzero(~(got.cost <= best * (1 + WRONG_REL) + 1e-12))
     return Sweep(name, kind, regime, count, wrong, err, k, steer_s, time.perf_counter() - t,
                  got, best)
