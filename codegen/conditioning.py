@@ -147,6 +147,12 @@ def check(model: LinearModel) -> None:
                                 f"{gc:.3g} > {GRAM_COND:g}: the model is controllable exactly "
                                 "but not in double precision (tiny couplings?)")
     if not model.nilpotent:
+        if not model.free:
+            raise SpecError("free", "expected at least one free state component: the PFF "
+                                    "steering of a model whose A is not nilpotent needs a free "
+                                    "part x2 (with every state sampled, PFF is the fixed-final-"
+                                    "state steering: list the states the planner need not "
+                                    "sample, e.g. the velocities, under free)")
         V, _, _ = modal.modal_split(A)
         kv = np.linalg.cond(V)
         if not kv <= SPLIT_COND:

@@ -92,6 +92,10 @@ BAD_SPECS = {
     "partition-nothing-sampled": (
         BASE.replace('sampled = ["px", "py"]', "sampled = []").replace(
             'free = ["vx", "vy"]', 'free = ["px", "py", "vx", "vy"]'), "sampled", "at least one"),
+    # every state sampled: no x2 for the PFF kinds of a model whose A is not nilpotent
+    "partition-nothing-free": (
+        BASE.replace('sampled = ["px", "py"]', 'sampled = ["px", "py", "vx", "vy"]').replace(
+            'free = ["vx", "vy"]', "free = []"), "free", "at least one free"),
 }
 
 
