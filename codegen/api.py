@@ -26,7 +26,7 @@ from kinorrt.steering.model import load_model
 BOUND_KEYS = ("state_lower", "state_upper", "input_lower", "input_upper")
 
 
-def _num(v, field: str) -> str:
+def _num(v, field: str, allow_inf: bool = False) -> str:
     if isinstance(v, (bool, np.bool_)):
         raise SpecError(field, f"expected a number, got {v!r}")
     if isinstance(v, (int, np.integer)):
@@ -35,10 +35,10 @@ def _num(v, field: str) -> str:
         f = float(v)
     except (TypeError, ValueError):
         raise SpecError(field, f"expected a number, got {v!r}") from None
-    if math.isinf(f):
+    if math.isinf(f) and allow_inf:
         return '"inf"' if f > 0 else '"-inf"'
-    if math.isnan(f):
-        raise SpecError(field, "expected a number, got nan")
+    if not math.isfinite(f):
+        raise SpecError(field, f"expected a finite number, got {f}")
     return repr(f)
 
 
@@ -53,11 +53,11 @@ def _matrix(a, field: str, rows: int | None = None, cols: int | None = None) -> 
                            for row in arr.tolist()) + "]"
 
 
-def _vector(a, field: str, size: int) -> str:
+def _vector(a, field: str, size: int, allow_inf: bool = False) -> str:
     arr = np.asarray(a).reshape(-1) if np.ndim(a) else np.asarray([a])
     if arr.shape != (size,):
         raise SpecError(field, f"expected {size} numbers, got shape {np.shape(a)}")
-    return "[" + ", ".join(_num(v, field) for v in arr.tolist()) + "]"
+    return "[" + ", ".join(_num(v, field, allow_inf) for v in arr.tolist()) + "]"
 
 
 def _names(names, default: str, size: int, field: str) -> list[str]:
@@ -116,7 +116,7 @@ def spec_text(name: str, A, B, R, *, sampled, free=None, c=None, S=None, state=N
         for key in BOUND_KEYS:
             if key in bounds:
                 size = n if key.startswith("state") else m
-                lines.append(f"{key} = {_vector(bounds[key], f'bounds.{key}', size)}")
+                lines.append(f"{key} = {_vector(bounds[key], f'bounds.{key}', size, True)}")
     return "\n".join(lines) + "\n"
 
 

@@ -203,11 +203,32 @@ class Model:
     @staticmethod
     def _rows(a, width: int, what: str) -> np.ndarray:
         if type(a) is not np.ndarray or a.dtype != np.float64 or not a.flags.c_contiguous:
-            a = np.ascontiguousarray(a, dtype=float)
+            try:
+                a = np.ascontiguousarray(a, dtype=float)
+            except (TypeError, ValueError):
+                raise UsageError(what, f"expected rows of {width} numbers, got "
+                                       f"{type(a).__name__} {repr(a)[:60]}") from None
         if a.ndim == 1:
             a = a.reshape(1, -1)
         if a.ndim != 2 or a.shape[1] != width:
             raise UsageError(what, f"expected {width} columns, got shape {a.shape}")
+        if not np.isfinite(a).all():
+            bad = np.argwhere(~np.isfinite(a))[0]
+            raise UsageError(what, f"expected finite numbers, got {a[tuple(bad)]} at row "
+                                   f"{bad[0]}, column {bad[1]}")
+        return a
+
+    def _state(self, v, what: str) -> np.ndarray:
+        """One state (n,) of trajectory(): its shape checked (not its values: the edge
+        checks evaluate edges whose states the steering returned)."""
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise UsageError(what, f"expected {self.n} numbers (one state), got "
+                                   f"{type(v).__name__}") from None
+        if a.shape != (self.n,):
+            raise UsageError(what, f"expected {self.n} numbers (one state), got shape "
+                                   f"{a.shape}")
         return a
 
     def _target_width(self, kind: str) -> int:
@@ -265,6 +286,7 @@ class Model:
         edge check rejects such an edge."""
         if x1 is not None and self.two_sided:
             return self.trajectory_ends(x0, x1, tf, t)[:2]
+        x0, lam = self._state(x0, "x0"), self._state(lam, "lam")
         t = np.ascontiguousarray(np.asarray(t, dtype=float).reshape(-1, 1))
         K = t.shape[0]
         if 2.0 * self.unstable_rate * float(tf) > TRAJ_GROWTH:
@@ -282,6 +304,7 @@ class Model:
         if not self.two_sided:
             raise UsageError("x1", f"{self.name}: no two-sided trajectory (A has no unstable "
                                    "modes); use trajectory(x0, lam, tf, t)")
+        x0, x1 = self._state(x0, "x0"), self._state(x1, "x1")
         t = np.ascontiguousarray(np.asarray(t, dtype=float).reshape(-1, 1))
         K = t.shape[0]
         x0 = np.ascontiguousarray(np.broadcast_to(np.asarray(x0, float), (K, self.n)))
