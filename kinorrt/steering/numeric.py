@@ -1,7 +1,7 @@
 """The plain numpy/scipy steering route, for comparison in `kinorrt bench steer`.
 
 What a user would write without the generator: the Gramian from a Van Loan matrix
-exponential at each trial time, the cost t + delta^T G^-1 delta (PFF: minimised in closed form
+exponential at each trial time (on a short step plus doubling when A is not nilpotent), the cost t + delta^T G^-1 delta (PFF: minimised in closed form
 over the free state), a log-spaced scan over tf and a bounded Brent refinement of the best
 scan point. It is slower by orders of magnitude and, being a scan, can miss narrow minima."""
 from __future__ import annotations
@@ -21,13 +21,31 @@ class NumericSteer:
         self.M[:n, :n], self.M[:n, n:2 * n], self.M[n:2 * n, n:2 * n] = model.A, BRB, -model.A.T
         self.M[:n, 2 * n] = model.c
 
-    def cost(self, kind: str, x0, target, t: float) -> float:
-        n, mdl = self.model.n, self.model
-        E = linalg.expm(self.M * t)
-        phi = E[:n, :n]
+    def blocks(self, t: float):
+        """e^{At}, the Gramian and the drift at t. Nilpotent A: one Van Loan exponential
+        (polynomial blocks). Otherwise Van Loan on a short step h = t / 2^k (|A| h <= 1/4),
+        then k doublings G(2h) = G(h) + Phi(h) G(h) Phi(h)^T: with damping, the single
+        exponential's e^{-A^T t} block grows and G = E12 Phi^T cancels (costs of 39 where
+        the true cost is 1640, at t = 38 with poles -1, -2)."""
+        n = self.model.n
+        k = 0
+        if not self.model.nilpotent:
+            scale = max(1.0, float(np.abs(self.model.A).max()))
+            k = max(0, int(np.ceil(np.log2(max(t, 1e-300) * scale / 0.25))))
+        E = linalg.expm(self.M * (t / 2.0 ** k))
+        phi, drift = E[:n, :n], E[:n, 2 * n]
         with np.errstate(over="ignore", invalid="ignore"):   # e^{-A^T t} overflows at large t
             G = E[:n, n:2 * n] @ phi.T
-        xbar = phi @ x0 + E[:n, 2 * n]
+            for _ in range(k):
+                G = G + phi @ G @ phi.T
+                drift = phi @ drift + drift
+                phi = phi @ phi
+        return phi, G, drift
+
+    def cost(self, kind: str, x0, target, t: float) -> float:
+        n, mdl = self.model.n, self.model
+        phi, G, drift = self.blocks(t)
+        xbar = phi @ x0 + drift
         if kind == SteerKind.FIXED:
             d = target - xbar
             return t + d @ np.linalg.solve(G, d)

@@ -26,3 +26,24 @@ def test_numeric_route_finds_real_costs(name):
         assert cost >= gen.cost[i] * (1 - 1e-9)
         if name == "double_integrator_drag_2d":
             assert cost == pytest.approx(gen.cost[i], rel=1e-6)
+
+
+@pytest.mark.parametrize("user", ["damped4", "spiral4"])
+def test_numeric_route_costs_are_the_reference_costs_on_a_users_model(user_models, user):
+    """A user's stiffer damped model (poles -1, -2, -0.2 +- 2i; tests/user_specs.py) and an
+    unstable spiral: each cost the route returns is the independent reference's cost at its
+    tf, so never below the generated minimum (the single Van Loan exponential once gave 39
+    where the cost is 1640, and `bench steer` reported 'generated worse than numeric on
+    10/10')."""
+    from reference import NumericModel
+    model = load_model(user_models(user).folder)
+    ref = NumericModel.of(model)
+    num = NumericSteer(model)
+    for kind in ("fixed", "pff"):
+        x0, xt = _pairs(model, kind, 5, np.random.default_rng(0))
+        gen = model.steer(kind, x0, xt)
+        for i in range(len(x0)):
+            tf, cost = num.steer(kind, x0[i], xt[i])
+            want = ref.costs_at(kind, x0[i:i + 1], xt[i:i + 1], np.array([tf]))[0]
+            assert cost == pytest.approx(want, rel=1e-6)
+            assert cost >= gen.cost[i] * (1 - 1e-9)
