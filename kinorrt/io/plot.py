@@ -144,7 +144,7 @@ def result_figure(result, model, problem, title: str | None = None, tree: bool =
         cost = f"{result.cost:.2f}" if np.isfinite(result.cost) else "none"
         title = (f"{problem.name}: {result.planner}, {result.nodes} nodes, "
                  f"cost {cost}, {result.status.name}")
-    fig.suptitle(title)
+    fig.suptitle(title, wrap=True)     # a long problem name: two lines, not cut off
     fig.tight_layout()
     return fig
 
@@ -177,6 +177,6 @@ def snapshots_figure(stages, problem, model=None, title: str | None = None) -> F
         ax.set_title(f"{r.nodes} nodes, {cost}")
         ax.set_xlabel(names[view[0]])
         ax.set_ylabel(names[view[1]])
-    fig.suptitle(title or f"{problem.name}: {stages[0].planner} tree")
+    fig.suptitle(title or f"{problem.name}: {stages[0].planner} tree", wrap=True)
     fig.tight_layout()
     return fig

@@ -126,3 +126,22 @@ def test_polygons_and_polytopes_are_drawn_as_checked(tmp_path):
     ax3 = plot_time.path3d_figure(empty, load_model(problem3.model), problem3).axes[0]
     assert len(ax3.lines) == 12 + 6 + 12          # octahedron, tetrahedron, slab edges
     assert plot_result(tmp_path / "poly.png", res3, model3, problem3).is_file()
+
+
+def test_a_long_title_stays_inside_the_figure_above_the_axes():
+    """A user's problem file with a long name: the title wraps (it used to run past both
+    edges of the 6-inch figure, 'amped4_problem: kinodynamic-delayed, ... EXAC')."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    model = LineModel(4, 2)
+    problem = load_problem("di2d", model_info=model)
+    result = path_result(problem, [[2, 2], [10, 3], [18, 18]])
+    title = ("damped_oscillator_with_drift_problem: kinodynamic-delayed, 200 nodes, "
+             "cost 773.82, EXACT")
+    for fig in (result_figure(result, model, problem, title=title),
+                snapshots_figure([result], problem, model, title=title)):
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        box = fig._suptitle.get_window_extent(canvas.get_renderer())
+        assert 0 <= box.x0 and box.x1 <= fig.bbox.x1, (box, fig.bbox)
+        top = max(ax.get_window_extent(canvas.get_renderer()).y1 for ax in fig.axes)
+        assert box.y0 >= top - 1, (box, top)
