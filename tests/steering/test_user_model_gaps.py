@@ -1,0 +1,35 @@
+"""Known gaps found on a user's models (tests/user_specs.py), in files this session's
+hardening does not own (codegen/walk*.py, the certified tf search: h-frame's), kept as
+strict xfails so that a fix shows up as an XPASS to be turned into a plain test."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import kinorrt
+from kinorrt.codegen.pipeline import generate_files
+from user_specs import SPECS
+
+
+@pytest.mark.xfail(strict=True, reason="bug: codegen/walk_tables.py:74 overflows "
+                   "(2.0 * run[m] * grow * math.exp(e) with e < 700) and prints a "
+                   "RuntimeWarning to the user while generating the stable lag chain lag3")
+def test_generating_a_stable_lag_chain_warns_nothing(tmp_path):
+    spec = tmp_path / "lag3.toml"
+    spec.write_text(SPECS["lag3"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        generate_files(spec)
+
+
+@pytest.mark.xfail(strict=True, reason="gap: the certified search of the stable lag chain "
+                   "lag3 stops at its limits (NaN cost, a rejected candidate) for moves of "
+                   "a few hundred units (optimal tf ~ 1e3 - 5e4; 39 of 40 pairs of the "
+                   "sweep's scaled_1e3 regime)")
+def test_lag_chain_steers_long_moves(user_models):
+    model = kinorrt.load_model(user_models("lag3").folder)
+    rng = np.random.default_rng(1)
+    x0, x1 = rng.uniform(-1, 1, (5, 3)) * 300, rng.uniform(-1, 1, (5, 3)) * 300
+    assert not np.isnan(model.steer("fixed", x0, x1).cost).any()
