@@ -146,3 +146,39 @@ def test_cert_kernel_decides_as_its_twin(user_models, name):
                           _edges(model, 12, rng, hi))
             valid, rejected = valid + int(ok.sum()), rejected + int((~ok).sum())
     assert valid >= 5 and rejected >= 5, (valid, rejected)
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=() if n == "spiral4" else
+                                               (pytest.mark.slow,), id=n)
+                                  for n in FAST + SLOW])
+def test_cert_kernel_decides_near_tangent_edges_as_its_twin(user_models, name):
+    """A sphere at clearance delta from an edge's densely evaluated path (delta < 0: the
+    closest sample is inside, the edge must be rejected; delta > 0: either), decided alike
+    by kr_cert and its twin."""
+    from kinorrt import kernels
+    from kinorrt.steering import artifacts
+    from kinorrt.world.geometry import EdgeChecker, Sphere, World
+    if artifacts.compiler() is None or not kernels.enabled():
+        pytest.skip("no C compiler, or KINORRT_KERNELS=0: no kernel to compare")
+    from kernels.test_cert import _compare, _dense, _edges
+    model = kinorrt.load_model(user_models(name).folder)
+    rng = np.random.default_rng(11)
+    d = len(model.sampled)
+    hi = np.full(d, 5.0)
+    tried = 0
+    for e in _edges(model, 8, rng, hi):
+        P = _dense(model, e)[0][:, :d]
+        if not (np.abs(P) < 0.95 * hi).all():
+            continue
+        u = rng.normal(0, 1, d)
+        c = P[len(P) // 2] + u / np.linalg.norm(u) * 0.5
+        dist = np.linalg.norm(P - c, axis=1).min()
+        if dist < 0.1:
+            continue
+        tried += 1
+        for delta in (1e-3, 1e-6, -1e-6, -1e-3):
+            world = World(-hi, hi, [Sphere(c, dist - delta)])
+            ok = _compare(model, lambda: EdgeChecker(world, np.arange(d)), [e])
+            if delta < 0:
+                assert not ok[0], (delta, e[2])
+    assert tried >= 2
