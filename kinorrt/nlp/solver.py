@@ -41,6 +41,7 @@ from kinorrt.nlp.edge import NlpEdge, NlpGuess  # noqa: F401 - also kinorrt.nlp.
 from kinorrt.nlp.verify import (  # noqa: F401 - re-exported: the old import paths
     EdgeCheck, Verification, _Evaluator, accept_edge, check_edge, closed_form_guess,
     dense_states, dense_trajectory, end_state_error, verify_edge)
+from kinorrt.steering.artifacts import regenerate_hint
 from kinorrt.steering.protocol import SteerKind
 
 
@@ -298,7 +299,7 @@ def load_nlp(folder: str | Path, settings: NlpSettings | None = None) -> NlpStee
     """An NlpSteer from generated/<name>/ (nlp.json + nlp_f.casadi). Settings default to the
     discretisation recorded there; a missing or altered file raises ArtifactError."""
     folder = Path(folder)
-    fix = f"regenerate with: kinorrt codegen models/{folder.name}.toml"
+    fix = f"regenerate with: {regenerate_hint(folder)}"
     try:
         info = json.loads((folder / JSON_FILE).read_text())
         text = (folder / info["function"]["file"]).read_text()

@@ -82,13 +82,30 @@ def verify(folder: Path) -> dict:
                             f"{exc}); regenerate the model with `kinorrt codegen`") from None
 
 
+def regenerate_hint(folder: Path, bundled: str | None = None,
+                    spec_hash: str | None = None) -> str:
+    """The command that regenerates ``folder``: the manifest's (``bundled``) for a folder of
+    generated/; elsewhere (a user's folder, or a copy) one that writes that folder, from
+    models/<name>.toml when the repository has it (and, given ``spec_hash``, it is the spec
+    the folder was generated from), else from the user's own spec."""
+    folder = Path(folder)
+    spec = MODELS / f"{folder.name}.toml"
+    if folder.resolve().parent == GENERATED.resolve():
+        return bundled or f"kinorrt codegen models/{folder.name}.toml"
+    if spec.is_file() and (spec_hash is None or
+                           normalized_hash(tomllib.loads(spec.read_text())) == spec_hash):
+        return f"kinorrt codegen models/{folder.name}.toml --out {folder}"
+    return f"kinorrt codegen <the model's spec>.toml --out {folder}"
+
+
 def _verify(folder: Path) -> dict:
     try:
         doc = json.loads((folder / "manifest.json").read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ArtifactError(f"{folder}/manifest.json is unreadable ({exc}); regenerate the "
                             "model with `kinorrt codegen`") from None
-    regen = doc.get("regenerate", "kinorrt codegen <spec>")
+    regen = regenerate_hint(folder, doc.get("regenerate", "kinorrt codegen <spec>"),
+                            doc.get("spec_hash"))
     if doc.get("format") != FORMAT_VERSION:
         raise ArtifactError(f"{folder}: artifact format {doc.get('format')} is not "
                             f"{FORMAT_VERSION}; regenerate with `{regen}`")

@@ -180,6 +180,7 @@ BAD_FLAGS = {
     "plot-3d-on-2d": (["--plot-3d", "{tmp}/p.png"], "--plot-3d", "3-D problem"),
     "robot-not-dynobench": (["--robot", "1"], "--robot", "Dynobench"),
     "nlp-on-linear": (["--nlp", "accepted"], "", "[nonlinear]"),
+    "nlp-on-linear-names-the-folder": (["--nlp", "accepted"], "", "toml --out /"),
     "plot-extension": (["--plot", "{tmp}/p.foo"], "--plot", "extension"),
     "out-folder": (["--out", "{tmp}"], "--out", "folder"),
 }
@@ -206,3 +207,21 @@ def test_bad_flag_is_refused_before_planning(case, user_models, tmp_path, capsys
     assert f"error: {field}" in lines[0] and form in lines[0], err
     assert keep.read_text() == "earlier result"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.json"]
+
+
+def test_an_altered_user_model_names_the_command_that_regenerates_it(user_models, tmp_path,
+                                                                     capsys, monkeypatch):
+    """The regenerate hint of a user's folder names that folder (the manifest's command,
+    ``kinorrt codegen models/<name>.toml``, is the repository's and writes generated/)."""
+    import shutil
+    monkeypatch.delenv("KINORRT_DEBUG", raising=False)
+    um = user_models("spiral4")
+    folder = tmp_path / "mine"
+    shutil.copytree(um.folder, folder)
+    spec = folder / "spec.toml"
+    spec.write_text(spec.read_text().replace("R = [[1,0],[0,1]]", "R = [[2,0],[0,1]]"))
+    problem = tmp_path / "p.toml"
+    problem.write_text(PROBLEM.format(folder=folder))
+    code, err = _run(["plan", str(problem), "--nodes", "20", "--quiet"], capsys)
+    _refused(code, err, "model", "altered since generation")
+    assert f"--out {folder}`" in err and "models/spiral4.toml" not in err, err
