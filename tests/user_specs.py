@@ -298,20 +298,20 @@ input_lower = [-20, -20]
 input_upper = [20, 20]
 """,
     "mixed8": """model = "{folder}"
-start = [-4, -4, -4, -4, 0, 0, 0, 0]
+start = [-3, -3, -3, -3, 0, 0, 0, 0]
 [domain]
-lower = [-5, -5, -5, -5]
-upper = [5, 5, 5, 5]
+lower = [-6, -6, -6, -6]
+upper = [6, 6, 6, 6]
 [[obstacles]]
 type = "sphere"
 center = [0, 0, 0, 0]
 radius = 2
 [goal]
-state = [4, 4, 4, 4, 0, 0, 0, 0]
+state = [3, 3, 3, 3, 0, 0, 0, 0]
 tolerance = 0.5
 [sampling]
-lower = [-2, -2, -2, -2]
-upper = [2, 2, 2, 2]
+lower = [-1, -1, -1, -1]
+upper = [1, 1, 1, 1]
 [bounds]
 input_lower = [-20, -20, -20, -20]
 input_upper = [20, 20, 20, 20]

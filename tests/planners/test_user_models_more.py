@@ -119,8 +119,9 @@ def test_planned_in_a_world_and_independently_valid(user_models, name, planner):
     problem = load_problem(um.problem)
     model = kinorrt.load_model(problem.model)
     assert problem.input_lower is not None and len(problem.world.obstacles) > 0
+    nodes = NODES.get(name, 150)
     res = make_planner(planner, model, problem, np.random.default_rng(1)).solve(
-        Budget(nodes=NODES.get(name, 150)))
+        Budget(nodes=nodes, iterations=20 * nodes))
     check_path(problem, model, res)
     assert res.cost == pytest.approx(sum(e.cost for e in res.path), rel=1e-9)
 
