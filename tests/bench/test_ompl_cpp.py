@@ -164,7 +164,9 @@ def test_cpp_sst_progress_rows_are_measured(one_campaign_run, measured_progress)
 @needs_cpp
 def test_cpp_sst_respects_bounds_in_the_rect_world():
     rect = load_problem("di2d_rect_bounded")
-    r = ompl_cpp.solve("ompl-cpp-sst", rect, load_model(rect.model), Budget(time=3.0), seed=1)
+    # 3 s of the peer's CPU time: under load, 3 s of wall time gave it under 1 CPU-s
+    budget = Budget(time=3.0, clock="cpu")
+    r = ompl_cpp.solve("ompl-cpp-sst", rect, load_model(rect.model), budget, seed=1)
     assert r.status is Status.EXACT
     assert r.counts["clipped_samples"] == 0 and r.counts["exact_invalid_segments"] == 0
 
