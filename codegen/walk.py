@@ -213,6 +213,9 @@ def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str =
         out["frame"]["ntab_s"] = growth_forward(fr["As"], t_cap)
         out["frame"]["ntab_u"] = growth_forward(-fr["Au"], t_cap)
         out["frame"]["cu"] = decay_integral(fr["Au"])
+        # backward growth (the second-order bound left of an anchor): e^{-As tau}, e^{Au tau}
+        out["frame"]["ntab_sb"] = growth_forward(-fr["As"], t_cap)
+        out["frame"]["ntab_ub"] = growth_forward(fr["Au"], t_cap)
         tg = time_grid(A, t_cap)
         tg["rows"] = [int(r) for r in rows]
         tg["prescan"] = PRESCAN

@@ -104,7 +104,7 @@ def frame(split, rows: list):
 
 def row_width(fr) -> int:
     n, nr, ns, nu = fr["n"], fr["nr"], fr["ns"], fr["nu"]
-    return nr * n + nr + 2 * nr * nr + nu * ns + nu * nr + 2 * nu * nu
+    return nr * n + nr + 3 * nr * nr + nu * ns + nu * nr + 2 * nu * nu
 
 
 def _row_np(fr, BRBz, F, D, G, g):
@@ -138,7 +138,8 @@ def _row_np(fr, BRBz, F, D, G, g):
     Z0 = -Au @ Guu - Guu @ Au.T + T @ BRBz @ T.T
     Z0 = 0.5 * (Z0 + Z0.T)
     return np.concatenate([Pi.reshape(-1), phi.reshape(-1), W.reshape(-1), Dr.reshape(-1),
-                           Xt.reshape(-1), YG.reshape(-1), Guu.reshape(-1), Z0.reshape(-1)])
+                           Xt.reshape(-1), YG.reshape(-1), Guu.reshape(-1), Z0.reshape(-1),
+                           Gr.reshape(-1)])
 
 
 def rows_table(split, fr, BRB, grid: list) -> list:
@@ -186,7 +187,7 @@ def row_function(split, fr, BRB) -> ca.Function:
     Z0 = -ca.mtimes(Au, Guu) - ca.mtimes(Guu, Au.T) + ca.mtimes([T, BRBz, T.T])
     Z0 = (Z0 + Z0.T) / 2
     rm = lambda M: ca.reshape(M.T, -1, 1)           # noqa: E731  (row-major)
-    row = ca.vertcat(rm(Pi), phi, rm(W), rm(Dr), rm(Xt), rm(YG), rm(Guu), rm(Z0))
+    row = ca.vertcat(rm(Pi), phi, rm(W), rm(Dr), rm(Xt), rm(YG), rm(Guu), rm(Z0), rm(Gr))
     inner = ca.Function("walk_row_sx", [Fx, Dx, Gx, gx], [ca.densify(row)], {"cse": True})
     return inner
 
@@ -198,7 +199,12 @@ def constants(fr, A, BRB) -> dict:
     BRBz = Vi @ np.asarray(BRB, float) @ Vi.T
     As, Au = fr["As"], fr["Au"]
     nrm = lambda M: float(np.linalg.norm(M, 2)) * MARGIN if M.size else 0.0   # noqa: E731
+    fro = lambda M: float(np.sqrt((M * M).sum())) * MARGIN                    # noqa: E731
+    U, Y = fr["U"], fr["Y"]
     return {"rows": fr["rows"], "ns": fr["ns"], "nu": fr["nu"], "nr": fr["nr"],
             "VT": fr["V"].T.tolist(), "Vinv": Vi.tolist(), "As": As.tolist(),
-            "Au": Au.tolist(), "Y": fr["Y"].tolist(), "a_s": nrm(As), "a_u": nrm(Au),
-            "beta_z": nrm(BRBz), "frame_rel": FRAME_REL}
+            "Au": Au.tolist(), "Y": fr["Y"].tolist(), "U": fr["U"].tolist(), "a_s": nrm(As),
+            "a_u": nrm(Au), "beta_z": nrm(BRBz), "frame_rel": FRAME_REL,
+            # the second-order bound's model-only norms (Frobenius: >= the spectral norms)
+            "nU": fro(U), "nY": fro(Y), "nIUY": fro(np.eye(fr["nr"]) - U @ Y),
+            "nK": fro(U @ Au @ Y), "nUAu": fro(U @ Au), "nVT": fro(fr["V"])}

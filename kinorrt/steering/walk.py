@@ -18,8 +18,10 @@ import numpy as np
 from kinorrt.steering.reach import (FALSI_REACH, REACH_FTOL, REACH_TOL,  # noqa: F401
                                     _cubic_reach, _level, _norm)
 from kinorrt.steering.walk_frame import _FTable, _frame_reach, _reach_frame  # noqa: F401
+from kinorrt.steering.walk_second import NSO, reach_second
 
 POLISH = 4      # secant steps of the final polish (the same in codegen/walk.py)
+SECOND = True   # the scaled frame's second-order bound (walk_second; off: measurements)
 
 
 def _reach_at(anc, side, need, a0, p, nv0, k):
@@ -67,6 +69,10 @@ def _reach(anc, side, need, thr, p, nv0):
     rf = 0.0
     if side > 0 and "frame" in p:      # the scaled frame's bound (unstable modes)
         rf = _frame_reach(anc, need, a0, p)
+        if rf >= need:
+            return need
+    if "frame" in p and SECOND:        # ... and its second-order bound, both sides
+        rf = max(rf, reach_second(anc, side, need, thr, p))
         if rf >= need:
             return need
     a1, a2 = side * g, 0.5 * r1 + gam
@@ -301,7 +307,7 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
             split(anc, lo, hi, L, R)
 
     nan = math.nan
-    none_l = (0.0,) + (nan,) * (9 if ft is None else 30)
+    none_l = (0.0,) + (nan,) * (9 if ft is None else 30 + NSO)
     none_r = (math.inf,) + none_l[1:]
     split(a, 0.0, min(state["best"], cap), none_l, none_r)
     run(1)

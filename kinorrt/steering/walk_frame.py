@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from kinorrt.steering import walk_second
 from kinorrt.steering.reach import _cubic_reach, _level, _norm
 
 
@@ -67,6 +68,10 @@ class _FTable:
         self.Y = np.asarray(fr["Y"]).reshape(self.nu, self.nr)
         self.fr, self.pr, self.brb = fr, p.get("probe_rel", 0.0), p["brb_norm"]
         self.Bz = self.Vi @ np.asarray(p["BRB"]) @ self.Vi.T
+        self.BRB = np.asarray(p["BRB"], float)
+        self.U = np.asarray(fr["U"], float).reshape(self.nr, self.nu)
+        self.V = self.VT.T
+        self.nVT, self.a_s, self.a_u = fr["nVT"], fr["a_s"], fr["a_u"]
         tab = p.get("tab")
         self.rows = np.asarray(tab["table"], float) if tab is not None else None
 
@@ -74,20 +79,25 @@ class _FTable:
         n, nr, ns, nu = self.n, self.nr, self.ns, self.nu
         out, off = [], 0
         for r, c in ((nr, n), (nr, 1), (nr, nr), (nr, nr), (nu, ns), (nu, nr), (nu, nu),
-                     (nu, nu)):
+                     (nu, nu), (nr, nr)):
             out.append(np.asarray(row[off:off + r * c], float).reshape(r, c))
             off += r * c
         out[1] = out[1].reshape(-1)
         return out
 
+    def Q0(self, Pi):
+        """(Pi V)_s: the stable columns of the row's Pi in modal coordinates."""
+        return Pi @ self.V[:, :self.ns]
+
     def probe(self, row, t, x0, xt, v0, v0z, BRB):
-        """(cost, dcost, p0, p1, gamma, the right-side bound's data (20 values), the
-        absolute rounding of p0 and of p1); a row of NaN (tiny t) gives NaN data."""
+        """(cost, dcost, p0, p1, gamma, the right-side bound's data (20 values) and the
+        second-order bound's (walk_second.NSO), the absolute rounding of p0 and of p1); a
+        row of NaN (tiny t) gives NaN data."""
         with np.errstate(all="ignore"):
             return self._probe(row, t, x0, xt, v0, v0z, BRB)
 
     def _probe(self, row, t, x0, xt, v0, v0z, BRB):
-        Pi, phi, W, Dr, Xt, YG, Guu, Z0 = self.unpack(row)
+        Pi, phi, W, Dr, Xt, YG, Guu, Z0, Gr = self.unpack(row)
         ns, pr, fr = self.ns, self.pr, self.fr
         As, Au = self.As, self.Au
         a = Dr @ xt - Pi @ x0 - phi
@@ -145,6 +155,8 @@ class _FTable:
         kauk = _norm(Au.T @ kv) * (1.0 + er)
         ext = (gq, puf0, puf1, ly, npu, nf0, nf1, nw0, aw0, ny0 * (1.0 + er), d1a, d1b, d2a,
                d2b, nkap, z0, x1, xs, x2, kauk)
+        ext += walk_second.anchor_data(self, t, a, m, Pi, W, Xt, YG, Gr, P, yz, v0, ell, kv,
+                                       Pz, er)
         e0 = er * (fro(Pi) * _norm(m) + _norm(P))
         e1 = er * (fro(Pi) * _norm(e) + _norm(p1))
         return (J if J == J else math.inf), g, P, p1, gam, ext, e0, e1
