@@ -72,6 +72,10 @@ class _FTable:
         self.U = np.asarray(fr["U"], float).reshape(self.nr, self.nu)
         self.V = self.VT.T
         self.nVT, self.a_s, self.a_u = fr["nVT"], fr["a_s"], fr["a_u"]
+        self.A = np.asarray(p["A"], float)
+        self.K = self.U @ self.Au @ self.Y
+        self.IUY = np.eye(self.nr) - self.U @ self.Y
+        self.nK = fr["nK"]
         tab = p.get("tab")
         self.rows = np.asarray(tab["table"], float) if tab is not None else None
 
@@ -155,8 +159,8 @@ class _FTable:
         kauk = _norm(Au.T @ kv) * (1.0 + er)
         ext = (gq, puf0, puf1, ly, npu, nf0, nf1, nw0, aw0, ny0 * (1.0 + er), d1a, d1b, d2a,
                d2b, nkap, z0, x1, xs, x2, kauk)
-        ext += walk_second.anchor_data(self, t, a, m, Pi, W, Xt, YG, Gr, P, yz, v0, ell, kv,
-                                       Pz, er)
+        ext += walk_second.anchor_data(self, t, a, m, Pi, W, Xt, YG, Guu, Z0, Gr, P, yz, v0,
+                                       ell, kv, Pz, er)
         e0 = er * (fro(Pi) * _norm(m) + _norm(P))
         e1 = er * (fro(Pi) * _norm(e) + _norm(p1))
         return (J if J == J else math.inf), g, P, p1, gam, ext, e0, e1

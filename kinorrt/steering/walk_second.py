@@ -9,66 +9,96 @@ import numpy as np
 
 from kinorrt.steering.reach import _cubic_reach, _level, _norm
 
-NSO = 29   # values of an anchor's second-order data (anc[30:30 + NSO])
+NSO = 39   # values of an anchor's second-order data (anc[30:30 + NSO])
 
 
 def _fro(M) -> float:
     return float(np.sqrt((M * M).sum()))
 
 
-def anchor_data(ft, t, a, m, Pi, W, Xt, YG, Gr, P, yz, v0, ell, kv, Pz, er):
+def anchor_data(ft, t, a, m, Pi, W, Xt, YG, Guu, Z0, Gr, P, yz, v0, ell, kv, Pz, er):
     """The second-order data of an anchor at t (NSO floats): the dual value at m, its slope
     and curvature with lam = m + sigma e, e = W (w1 + YG^T kappa) (the derivative of the
-    scaled costate; rounding allowances included), the residual's start values and the norms
-    the remainder needs."""
-    ns, As, Au, Y, U = ft.ns, ft.As, ft.Au, ft.Y, ft.U
-    r0 = a - Gr @ m                               # vanishes in exact arithmetic
-    nm, ngr = _norm(m), _fro(Gr)
-    # floating-point error bounds of the dot products (length nr + 2, twice the standard
-    # gamma): r0 componentwise, the dual value at m, t + m^T (a + r0) (<= J), lowered by its
-    gam = 2.0 * (len(m) + 2) * 2.0 ** -53
+    scaled costate), the residual's Taylor coefficients to second order and the norms the
+    remainders need (rounding allowances included)."""
+    ns, As, Au, Y, U, K, Bz = ft.ns, ft.As, ft.Au, ft.Y, ft.U, ft.K, ft.Bz
+    BRB = ft.BRB
+    nr = len(m)
+    gam = 4.0 * (nr + ft.n + 2) * 2.0 ** -53     # dot products' relative error (margin 4)
+    # the residual r = a - Gs_r lam and its derivatives at the anchor (r0 = 0 and r1 = 0 in
+    # exact arithmetic): r' = -K r + f_r, f_r = -Pi y + Gs_r (K^T lam - e)
+    r0 = a - Gr @ m
     am = np.abs(m)
     err_r0 = gam * (np.abs(a) + np.abs(Gr) @ am)
+    # the dual value at m, t + m^T (a + r0) (<= J), lowered by its rounding
     phi0 = float(t + m @ (a + r0)) - gam * (abs(t) + float(am @ (np.abs(a) + np.abs(r0)))) \
         - float(am @ err_r0)
-    om0 = Y @ r0
-    rp0 = r0 - U @ om0
-    er0 = _norm(err_r0)
-    v = -(Pi @ (v0 + ft.BRB @ P)) + YG.T @ kv     # w1 + YG^T kappa
+    y0 = v0 + BRB @ P
+    v = -(Pi @ y0) + YG.T @ kv                    # w1 + YG^T kappa
     e = W @ v
     p1 = Pi.T @ e
-    vg = Gr @ e
-    fr0 = v - vg
-    efr0 = er * (_norm(v) + ngr * _norm(e) + _fro(YG) * _norm(kv))
+    fr0 = v - Gr @ e
+    r1 = fr0 - K @ r0
+    er0 = _norm(err_r0)
+    ngr, npi = _fro(Gr), _fro(Pi)
+    er1 = gam * (_norm(v) + ngr * _norm(e) + npi * _norm(y0)) + ft.nK * er0
+    PiA = Pi @ ft.A
+    dPi = PiA - K @ Pi                            # Pi'
+    q1x = dPi.T @ m + p1                          # q'(0)
+    dG = -K @ Gr - Gr @ K.T + Pi @ BRB @ Pi.T     # Gs_r'
+    km = K.T @ m
+    g0, g1 = e - km, K.T @ e
+    fr1 = -(dPi @ y0 + Pi @ (BRB @ q1x)) - dG @ g0 + Gr @ g1
+    r2 = fr1 - K @ r1
+    nb = _fro(BRB)
+    er2 = gam * (2.0 * ft.nK * npi * _norm(y0) + _fro(PiA) * _norm(y0)
+                 + npi * nb * _norm(q1x) + (2.0 * ft.nK * ngr + npi * npi * nb) * _norm(g0)
+                 + ngr * _norm(g1)) + ft.nK * er1
     P1z = ft.VT @ p1
     Ps0, Ps1, cu, ce = Pz[:ns], P1z[:ns], Pz[ns:], P1z[ns:]
     # slope and curvature of the q-part: H0 = J'(b) there, H1 = -2 q'(0)^T y0 (= J''(b))
-    fro_pi = _fro(Pi)
-    e0 = er * (fro_pi * nm + _norm(P))
-    e1 = er * (fro_pi * _norm(e) + _norm(p1))
-    vz = _norm(v0)
-    H0 = 1.0 - float(P @ (2.0 * v0 + ft.BRB @ P))
-    H0 -= e0 * (2.0 * vz + 2.0 * ft.brb * (_norm(P) + e0))
+    e0 = er * (npi * _norm(m) + _norm(P))
+    e1 = er * (npi * _norm(e) + _norm(p1))
+    H0 = 1.0 - float(P @ (2.0 * v0 + BRB @ P))
+    H0 -= e0 * (2.0 * _norm(v0) + 2.0 * ft.brb * (_norm(P) + e0))
     q1z = np.concatenate([ell + Ps1, ce])
     H1 = -2.0 * float(q1z @ yz)
     nq1, ny = _norm(q1z), _norm(yz)
     evt = ft.nVT
     H1 -= 2.0 * (er * nq1 * ny + evt * (e1 + (ft.a_s + ft.a_u * _fro(Xt)) * e0) * ny
                  + nq1 * ft.fr["beta_z"] * evt * e0)
-    se = e - Y.T @ kv
-    return (phi0, H0, H1, _norm(om0) + _fro(Y) * er0, _norm(rp0) + ft.fr["nIUY"] * er0,
-            _norm(fr0) + efr0, _norm(se) * (1.0 + er), _norm(Y.T @ (Au.T @ ce)) * (1.0 + er),
-            _norm(Ps0), _norm(Ps1), _norm(cu), _norm(ce), _norm(As.T @ Ps0),
-            _norm(As.T @ Ps1), _norm(As.T @ (As.T @ Ps0)), _norm(As.T @ (As.T @ Ps1)),
+    # the residual's polynomial part of 2 int (e - K^T lam)^T r (codegen/walk_frame.py)
+    ng0, ng1 = _norm(g0), _norm(g1)
+    k1 = float(g0 @ r0)
+    k2 = float(g0 @ r1 - g1 @ r0)
+    k3 = float(0.5 * g0 @ r2 - g1 @ r1)
+    k4 = float(g1 @ r2)
+    # ... its rounding: |k1|, |k2|, |k3|, |k4| errors
+    ek = (ng0 * er0, ng0 * er1 + ng1 * er0, 0.5 * ng0 * er2 + ng1 * er1, ng1 * er2)
+    # the remainder's anchor data: the projections of r'' and the cross block's derivative
+    om2 = Y @ r2
+    IUY = ft.IUY
+    PQ0 = IUY @ ft.Q0(Pi)
+    T = np.hstack([Xt, np.eye(ft.nu)])
+    Cx = IUY @ YG.T                               # (I - UY) Gs_r Y^T
+    C1 = -Cx @ Au.T + PQ0 @ (Bz[:ns, :] @ T.T)
+    ge1 = -Au @ (YG @ e) - Guu @ (Au.T @ ce) + T @ (Bz @ P1z)
+    X1 = Xt @ As - Au @ Xt
+    X2 = X1 @ As - Au @ X1
+    wp = IUY.T @ e
+    return (phi0, H0, H1, k1, k2, k3, k4, ek[0], ek[1], ek[2], ek[3],
+            _norm(om2) + _fro(Y) * er2, _norm(wp), _norm(ce), _norm(Au.T @ ce),
+            _norm(kv), _norm(Ps1), _norm(As.T @ Ps0), _norm(As.T @ Ps1),
+            _norm(As.T @ (As.T @ Ps0)), _norm(As.T @ (As.T @ Ps1)), ny,
             _fro(Xt), _fro(Xt @ As), _fro(Xt @ As @ As), _fro(Au @ Xt), _fro(Au @ Au @ Xt),
-            _fro(Au @ Xt @ As), _fro(ft.Q0(Pi)), _fro(ft.Q0(Pi) @ As), ny * (1.0 + er),
-            _fro(YG), _norm(vg) + er * ngr * _norm(e), _norm(kv) * (1.0 + er),
-            _norm(Au.T @ ce) * (1.0 + er))
+            _fro(Au @ Xt @ As), _fro(X1), _fro(X2), _fro(Z0), _fro(PQ0), _fro(PQ0 @ As),
+            _fro(PQ0 @ As @ As), _fro(C1), _norm(ge1), _norm(cu), ng0, ng1)
 
 
 def _coeffs(anc, side, h, p):
-    """(c1, c2, c3) of the bound J(b + side s) >= phi0 + c1 s + c2 s^2 - c3 s^3, 0 <= s <= h,
-    with the growth of the frame at the level of h on that side; None if not bounded."""
+    """(c1, c2, c3) of the bound J(b + side s) >= phi0 + c1 s + c2 s^2 - c3 s^3, 0 <= s <= h
+    (the quartic remainder folded in: s^4 <= h s^3), with the growth of the frame at the
+    level of h on that side; None where the growth is not bounded."""
     fr = p["frame"]
     k = _level(h, p["kmin"], len(fr["ntab_s"]))
     if side > 0:
@@ -77,14 +107,13 @@ def _coeffs(anc, side, h, p):
         Ns, Nu = fr["ntab_sb"][k], fr["ntab_ub"][k]
     if not (math.isfinite(Ns) and math.isfinite(Nu)):
         return None
-    (phi0, H0, H1, nom0, nrp0, nfr0, nse, nyauce, nPs0, nPs1, ncu, nce, nAPs0, nAPs1, nAAPs0,
-     nAAPs1, xt, xta, xtaa, axt, aaxt, axta, q0n, q0a, ny0, ygn, nvg, nkap,
-     nauce) = anc[30:30 + NSO]
-    bz, a_u = fr["beta_z"], fr["a_u"]
-    nU, nY, nIUY, nK, nUAu = (fr[k] for k in ("nU", "nY", "nIUY", "nK", "nUAu"))
+    (phi0, H0, H1, k1, k2, k3, k4, ek1, ek2, ek3, ek4, nom2, nwp, nce, nauce, nkap, nPs1,
+     nAPs0, nAPs1, nAAPs0, nAAPs1, ny0, xt, xta, xtaa, axt, aaxt, axta, x1, x2, z0, pq0, pq0a,
+     pq0aa, nC1, nge1, ncu, ng0, ng1) = anc[30:30 + NSO]
+    bz, a_u, a_s = fr["beta_z"], fr["a_u"], fr["a_s"]
     du = min(1.0 + Nu, h * a_u * Nu)              # ||e^{-Au tau} - I||
     cl = ncu + h * nce                            # |U^T lam|
-    # q_z = [e^{As^T tau} g(tau); U^T lam]: sup |q_z'|, |q_z''|
+    # the q-part: q_z = [e^{As^T tau} g(tau); U^T lam], sup |q_z'|, |q_z''|
     G1 = nPs1 + axt * Nu * cl + xt * du * nce
     G2 = aaxt * Nu * cl + 2.0 * axt * Nu * nce
     AG0 = nAPs0 + h * nAPs1 + xta * du * cl
@@ -94,27 +123,29 @@ def _coeffs(anc, side, h, p):
     Q2 = Ns * (AAG0 + 2.0 * AG1 + G2)
     Y0 = ny0 + bz * h * Q1                        # sup |y_z|
     M = 2.0 * Q2 * Y0 + (2.0 * bz * Q1 * Q1 if side > 0 else 0.0)
-    # the residual r = a - Gs_r lam: |r| <= R0 + R1 s + R2 s^2 / 2
-    Dn = nIUY + nU * Nu * nY                      # sup ||Dr(tau)||
-    S0 = Ns * (q0n + nU * du * xt)                # sup ||(Pi V)_s||
-    S1 = Ns * (nUAu * Nu * xt + q0a + nU * du * xta)
-    Pn = S0 + nU                                  # sup ||Pi V||
-    YP = Nu * Ns * xt + 1.0                       # sup ||Y Pi V||
-    YGs = Dn * Nu * (ygn + h * YP * bz * Pn)      # sup ||Y Gs_r||
+    # the residual's third derivative, projected: omega = Y r (weight |c_e - kappa|) and
+    # (I - UY) r (weight |(I - UY)^T e|)
+    YP = Nu * Ns * xt + 1.0                       # sup |[Xt(s), I]|
     KAP = nkap + h * nauce
+    ZT = 2.0 * bz * Nu * Ns * x1 * YP             # sup |(T Bz T^T)'|
+    ZS = Nu * Nu * (z0 + h * ZT)                  # sup |Guu'|
+    GU2 = 2.0 * a_u * ZS + ZT                     # sup |Guu''|
     PE = Ns * (nPs1 + xt * du * nce) + nce        # sup |(Pi V)^T e|
-    PE2 = PE + YP * du * nce
-    GE = Dn * (nvg + ygn * du * nce) + h * Dn * Pn * bz * PE2
-    F1 = (S1 * Y0 + Pn * bz * Q1) + ((nK + a_u) * YGs * KAP + Pn * bz * YP * KAP
-                                     + YGs * a_u * nce) + (nK * GE + YGs * a_u * nce
-                                                           + Pn * bz * PE)
-    R0 = nU * Nu * nom0 + nrp0
-    R1 = Dn * nfr0
-    R2 = Dn * F1
-    S = nse + h * nyauce                          # sup |e - K^T lam|
-    c1 = side * H0 - 2.0 * S * R0
-    c2 = 0.5 * H1 - S * R1
-    c3 = M / 6.0 + S * R2 / 3.0
+    PE1 = Ns * (xt * Nu * nauce + nAPs1 + xta * du * nce)     # sup |(Pi V)'^T e|
+    HE1 = ZS * nauce + Nu * Ns * x1 * bz * PE + YP * bz * PE1
+    GE2 = a_u * Nu * (nge1 + h * HE1) + HE1       # sup |(YG e)''|
+    F2 = GU2 * KAP + 2.0 * ZS * nauce + (Nu * Ns * (x2 * Y0 + 2.0 * x1 * bz * Q1)
+                                         + YP * bz * Q2) + GE2
+    Mo = a_u * Nu * (nom2 + h * F2) + F2
+    DD1 = Ns * bz * (pq0a * YP + pq0 * Nu * Ns * x1)
+    CS1 = Nu * (nC1 + h * DD1)
+    CS2 = a_u * CS1 + DD1
+    Mp = Ns * (pq0aa * Y0 + 2.0 * pq0a * bz * Q1 + pq0 * bz * Q2) + CS2 * KAP \
+        + 3.0 * CS1 * nauce + Ns * bz * (pq0a * PE + pq0 * PE1)
+    c4 = max(0.0, 0.25 * k4 + ek4) + (nwp * Mp + (nce + KAP) * Mo) / 12.0
+    c1 = side * H0 + 2.0 * side * k1 - 2.0 * ek1
+    c2 = 0.5 * H1 + k2 - ek2
+    c3 = M / 6.0 - side * 2.0 / 3.0 * k3 + 2.0 / 3.0 * ek3 + h * c4
     return c1, c2, c3
 
 
