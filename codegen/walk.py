@@ -148,10 +148,10 @@ the certified search for them all the same: the cart-pole then takes ~0.3 s per 
 half the candidates reach MAX_PROBES; the tests use it on small unstable models).
 SCALED_FRAME = True adds the right-side bound in the scaled constraint frame
 (`kinorrt.codegen.walk_frame`: the unstable part of the costate held at the start of the
-edge, proven there) and its table probes for D != I; it is sound (tests/steering/
-test_walk_frame.py) but exists in the Python twin only, and is still slow on the cart-pole
-(~10^3 exact probes per candidate, mostly within a few percent of the minimum, where the
-fixed-costate bound is the only second-order one): see walk_frame.py for what is left. The
+edge, proven there), its second-order bound on both sides (the curvature J''(b) with a
+rigorous remainder) and its table probes for D != I on a grid that reaches the minima; it is
+sound (tests/steering/test_walk_frame.py, test_walk_second.py) but exists in the Python twin
+only (cart-pole: ~50-160 exact probes per candidate, median): see walk_frame.py. The
 adaptive walk: start at S_MIN T (T from a factor-10 grid), step min(RATIO t, H_MAX,
 SAFE |c'| / K) with the curvature estimate K = 1/2 (A^T k)^T Gx (A^T k) (raised to the slope
 seen on the last step), refine each sign change of c' by Illinois false position; between
@@ -216,7 +216,7 @@ def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str =
         # backward growth (the second-order bound left of an anchor): e^{-As tau}, e^{Au tau}
         out["frame"]["ntab_sb"] = growth_forward(-fr["As"], t_cap)
         out["frame"]["ntab_ub"] = growth_forward(fr["Au"], t_cap)
-        tg = time_grid(A, t_cap)
+        tg = time_grid(A, t_cap, far=True)
         tg["rows"] = [int(r) for r in rows]
         tg["prescan"] = PRESCAN
         tg["table"] = walk_frame.rows_table(split, fr, BRB, tg["grid"])

@@ -1,6 +1,7 @@
 """The scaled constraint frame of the certified tf search for models with unstable modes:
 model-only rows of the probe (table and exact), the frame's constants, and the right-side
-bound it gives (evaluated in `kinorrt.steering.walk`; not emitted in C yet: SCALED_FRAME).
+bound it gives and its second-order bound on both sides (evaluated in `kinorrt.steering.walk`
+and `walk_second`; not emitted in C yet: SCALED_FRAME).
 
 Frame
 -----
@@ -20,7 +21,8 @@ J = t + a^T W a (PFF: the minimum over the free final state, by the Schur comple
 (the scaled costate), p0 = Pi^T m (the costate at the start of the edge), and the
 fixed-costate bound's data of `walk.py` follow with F_r replaced by Pi (w1 = -Pi (v0 + BRB p0),
 e = W w1, p1 = Pi^T e, gamma = w1^T e). A row is packed [Pi (nr x n), phi (nr), W (nr x nr),
-Dr (nr x nr), Xt (nu x ns), YG (nu x nr), Guu (nu x nu), Z0 (nu x nu)], row-major, with
+Dr (nr x nr), Xt (nu x ns), YG (nu x nr), Guu (nu x nu), Z0 (nu x nu), Gs_r (nr x nr)],
+row-major, with
 Xt = Y Pi V_s (= e^{-Au t} Y U_s e^{As t}), YG = Y Gs_r, Guu = Y Gs_r Y^T and its derivative
 Z0 = -Au Guu - Guu Au^T + [Xt, I] BRB_z [Xt, I]^T (BRB_z = V^-1 BRB V^-T). A numerically
 singular Gs_r (tiny t) gives a row of NaN: a probe that is not evaluable.
@@ -59,14 +61,42 @@ magnitudes. What is proven: as in `walk.py` (every t not within WIDTH_REL of a p
 has J(t) >= best (1 - EPS_REL)), with the same caveats (J carries eps times the Gramian's
 scaled condition number; N, cu are generation-time float bounds).
 
-Measured (Python twin, cart-pole, 5 nominal pairs per kind): 0 wrong, certified, but 60 to
-14000 exact probes per candidate: the right reach reaches 100 time units far right of the
-minimum (it was 0.2), but within a few percent of a minimum only the fixed-costate bound is
-second order and its remainder carries |A^T p0|^2 with the large unstable costate (reaches of
-1e-4). Left: the second-order correction in this frame (lam_r = Dr^T (m + sigma e), e =
-W (YG^T kappa + w1), the curvature J''(b) / 2 at the anchor) with its remainder, the same on
-the left side (omega bounded directly, not by its backward-unstable equation), then the C
-emitter (the table rows are already the C layout) and a grid that covers the minima.
+The second-order bound (both sides; `kinorrt.steering.walk_second`)
+--------------------------------------------------------------------
+Take lam(tau) = m + tau e (s = b + tau) with e = W (w1 + YG^T kappa), the derivative of the
+scaled costate m(s) = W(s) a(s) at b. With q = Pi^T lam, y = v0 + BRB q, the residual
+r = a - Gs_r lam (r(b) = 0, and r'(b) = 0 by the choice of e) and H = 1 - 2 q^T v0 - q^T BRB q,
+the dual phi(s) = s + 2 lam^T a - lam^T Gs_r lam <= J(s) has, exactly,
+
+    phi' = H + 2 (e - K^T lam)^T r,   r' = -K r + f_r,   f_r = -Pi y + Gs_r (K^T lam - e),
+
+so phi(b) = J(b), phi'(b) = J'(b) and phi''(b) = H'(b) = -2 q'(b)^T y(b) = J''(b). Bounds:
+(1) the q-part: in z coordinates q_u = U^T lam (linear in tau) and q_s = e^{As^T tau} (P_s(lam)
++ Xs (e^{-Au^T tau} - I) U^T lam), so |q_z'|, |q_z''| on the cell come from the growth of
+e^{As tau} and e^{-Au tau} on that side (right: ntab_s, ntab_u; left: ntab_sb = e^{-As tau},
+ntab_ub = e^{Au tau}) and anchor norms, and H'' >= -2 |q''| |y| - 2 beta |q'|^2 (right; left:
+H'' <= 2 |q''| |y|, the Gramian term has the helpful sign): a cubic remainder. (2) the residual:
+r'' (b) = f_r'(b) from Pi' = Pi A - K Pi and Gs_r' = -K Gs_r - Gs_r K^T + Pi BRB Pi^T (exact at the
+anchor: the cancellations between the large unstable costate's terms are kept), so the
+polynomial part of 2 int (e - K^T lam)^T (r0 + tau r1 + tau^2 / 2 r2) is exact; the rest is
+split (e - K^T lam)^T R = ((I - UY)^T e)^T (I - UY) R + (U^T e - kappa(tau))^T Y R and each
+projection's third derivative is bounded from its own equation (Y r: omega' = -Au omega +
+Guu kappa - [Xt, I] y_z - YG e, with Guu' = Z0 and (YG e)' exact at the anchor; (I - UY) r:
+the cross block C = (I - UY) Gs_r Y^T with C' exact at the anchor): a quartic remainder, folded
+into the cubic (s^4 <= h s^3). The rounding of the anchor data enters as allowances (the dual
+value phi0 = t + m^T (a + r0) lowered by the dot products' error bound, and the probe's
+FRAME_REL). The reach: the cubic's first root, the growth levels scanned from the needed
+reach's down. What is proven: as for the right-side bound above (the tests check the bound
+against the independent reference's cost on dense grids on the cart-pole, an upright
+pendulum, an unstable spiral with drift and a mixed 6-state model; its curvature against
+J''). The table of these models continues beyond the uniform part with geometric points of
+ratio TAB_FAR_RATIO up to TAB_FAR times its end (`walk_tables.time_grid(far=True)`): the
+cart-pole's minima lie at 1-130 s.
+
+Measured (Python twin, cart-pole, 5 nominal pairs per kind, exact probes per candidate,
+median): right-side frame bound only 2277 (fixed) and 1339 (pff); with the second-order
+bound 279 and 79; with the far grid 157 and 48. Left: the C emitter (the table rows are the
+C layout: the row now ends with Gs_r).
 """
 from __future__ import annotations
 

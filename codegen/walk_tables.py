@@ -18,6 +18,8 @@ TAB_STEP = 0.25         # table probes: uniform step h = this / |A|_2
 TAB_RATIO = 1.1         # geometric part of the grid: ratio
 TAB_GEO = 90             # geometric points below t_u = h / (TAB_RATIO - 1)
 TAB_UNIFORM = 640        # uniform points above t_u
+TAB_FAR = 32.0           # models with unstable modes: geometric points from the uniform
+TAB_FAR_RATIO = 1.005    # part's end t_e up to TAB_FAR t_e (the cart-pole's minima: 1-130 s)
 
 
 def _jordan_size(A: np.ndarray) -> int:
@@ -126,9 +128,11 @@ def decay_integral(Au: np.ndarray) -> float:
     return math.inf
 
 
-def time_grid(A: np.ndarray, t_cap: float) -> dict:
+def time_grid(A: np.ndarray, t_cap: float, far: bool = False) -> dict:
     """The table's time grid (see the module docstring): J0 + 1 geometric points t0 r^j up to
-    t_u = TAB_RATIO_SPAN h, then NU uniform points of step h = TAB_STEP / |A|_2."""
+    t_u = TAB_RATIO_SPAN h, then NU uniform points of step h = TAB_STEP / |A|_2; far (the
+    scaled frame of models with unstable modes, whose minima lie far beyond): then geometric
+    points t_e r2^j (r2 = TAB_FAR_RATIO) up to TAB_FAR t_e, from index j1 (t_e's)."""
     na = max(float(np.linalg.norm(A, 2)), 1e-12)
     h = TAB_STEP / na
     t_u = h / (TAB_RATIO - 1.0)
@@ -136,7 +140,13 @@ def time_grid(A: np.ndarray, t_cap: float) -> dict:
     geo = [t_u * TAB_RATIO ** (j - TAB_GEO) for j in range(TAB_GEO)] + [t_u]
     uni = [t_u + j * h for j in range(1, TAB_UNIFORM + 1)]
     grid = [t for t in geo + uni if t < t_cap]
-    return {"t0": t0, "t_u": t_u, "h": h, "ratio": TAB_RATIO, "j0": TAB_GEO, "grid": grid}
+    out = {"t0": t0, "t_u": t_u, "h": h, "ratio": TAB_RATIO, "j0": TAB_GEO, "grid": grid}
+    if far and len(grid) == TAB_GEO + 1 + TAB_UNIFORM:
+        t_e = grid[-1]
+        nfar = int(math.floor(math.log(TAB_FAR) / math.log(TAB_FAR_RATIO)))
+        grid += [t for t in (t_e * TAB_FAR_RATIO ** j for j in range(1, nfar + 1)) if t < t_cap]
+        out.update({"t_e": t_e, "ratio2": TAB_FAR_RATIO, "j1": TAB_GEO + TAB_UNIFORM})
+    return out
 
 
 def probe_tables(split, kind: str, rows: list, grid: list) -> list:

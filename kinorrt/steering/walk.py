@@ -106,6 +106,9 @@ class _Table:
         self.ng = len(self.grid)
         self.t0, self.t_u, self.h = tab["t0"], tab["t_u"], tab["h"]
         self.ratio, self.j0 = tab["ratio"], tab["j0"]
+        # the scaled frame's far part (codegen/walk_tables.py: time_grid(far=True))
+        self.t_e, self.ratio2, self.j1 = tab.get("t_e", math.inf), tab.get("ratio2"), \
+            tab.get("j1")
         if frame:                  # the rows are read by _FTable
             return
         nr = len(tab["rows"])
@@ -125,8 +128,10 @@ class _Table:
             b = grid[0]
         if b <= self.t_u:
             u = math.log(b / self.t0) / math.log(self.ratio)
-        else:
+        elif b <= self.t_e:
             u = self.j0 + (b - self.t_u) / self.h
+        else:
+            u = self.j1 + math.log(b / self.t_e) / math.log(self.ratio2)
         j = min(max(int(math.floor(u + 0.5)), 0), ng - 1)
         if grid[j] <= lo:
             j += 1

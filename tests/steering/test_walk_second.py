@@ -126,3 +126,37 @@ def test_second_order_reach_keeps_the_cost_above_the_threshold(name, kind):
                     assert np.all(truth > thr - 1e-9 * J), (b, frac, side, r)
                     checked += 1
     assert checked > 10
+
+
+def test_the_far_grid_snaps_to_its_nearest_point():
+    """The scaled frame's table continues geometrically beyond the uniform part (the
+    cart-pole's minima lie at 1-130 s): the grid lookup finds the nearest point there."""
+    _, p, _ = frame_search("cartpole_upright", "fixed")
+    tab = walk._Table(p["tab"], p["n"], frame=True)
+    grid = np.asarray(tab.grid)
+    assert grid[-1] > 130.0 and np.all(np.diff(grid) > 0)
+    for b in (8.0, 31.7, 99.9, 130.0, 200.0):
+        j = tab.snap(0.0, 1e9, b)
+        assert j == int(np.argmin(np.abs(grid - b))), (b, j)
+    j = tab.snap(99.0, 99.3, 99.1)          # no grid point strictly inside
+    assert j == -1 or 99.0 < grid[j] < 99.3
+
+
+@pytest.mark.parametrize("name,kind", [("pendulum_up", "pff")] + [
+    pytest.param(*c, marks=pytest.mark.slow) for c in
+    (("pendulum_up", "fixed"), ("mixed6", "fixed"), ("mixed6", "pff"), ("spiral_up", "fixed"))])
+def test_frame_search_finds_the_global_minimum_of_new_models(name, kind):
+    """The certified search with the scaled frame (both bounds) returns the reference's
+    global minimum on unstable models not in the repository."""
+    ref, p, row = frame_search(name, kind)
+    rng = np.random.default_rng(31)
+    x0, tg = random_pairs(ref, kind, 3, rng)
+    for i in range(3):
+        tf, certified = walk.walk(row, x0[i], p, tg[i])
+        assert certified
+        c = ref.costs_at(kind, x0[i:i + 1], tg[i:i + 1], np.array([tf]))[0]
+        grid = ref.search_grid(float(c) * 1.01)
+        best = ref.costs(kind, x0[i:i + 1], tg[i:i + 1], grid).min(1)[0]
+        if not c <= best * (1 + 1e-6):
+            best = min(best, ref.brute_force(kind, x0[i:i + 1], tg[i:i + 1], grid=grid)[1][0])
+        assert c <= best * (1 + 1e-6) + 1e-12, (i, tf, c, best)
