@@ -73,7 +73,8 @@ def growth_table(A: np.ndarray, t_cap: float) -> list:
             out.append(float(run[j] * grow))
         else:
             e = alpha * (h - h_dense) + (msize - 1) * math.log((1 + h) / (1 + h_dense))
-            v = 2.0 * run[m] * grow * math.exp(e) if e < 700 else math.inf
+            # Python floats: a product past the range is inf (no bound), without a warning
+            v = 2.0 * float(run[m]) * grow * math.exp(e) if e < 700 else math.inf
             out.append(float(v) if v < 1e300 else math.inf)
     return out
 
@@ -106,7 +107,8 @@ def growth_forward(At: np.ndarray, t_cap: float) -> list:
             out.append(float(run[min(m, int(math.ceil(h / step)))] * grow))
         else:
             e = alpha * (h - h_dense) + (msize - 1) * math.log((1 + h) / (1 + h_dense))
-            v = 2.0 * run[m] * grow * math.exp(e) if e < 700 else math.inf
+            # Python floats: a product past the range is inf (no bound), without a warning
+            v = 2.0 * float(run[m]) * grow * math.exp(e) if e < 700 else math.inf
             out.append(float(v) if v < 1e300 else math.inf)
     return out
 

@@ -1,6 +1,6 @@
-"""Known gaps found on a user's models (tests/user_specs.py), in files this session's
-hardening does not own (codegen/walk*.py, the certified tf search: h-frame's), kept as
-strict xfails so that a fix shows up as an XPASS to be turned into a plain test."""
+"""Gaps found on a user's models (tests/user_specs.py) in the certified tf search
+(codegen/walk*.py): open ones are strict xfails, so that a fix shows up as an XPASS to be
+turned into a plain test; fixed ones are plain tests."""
 from __future__ import annotations
 
 import warnings
@@ -13,10 +13,9 @@ from kinorrt.codegen.pipeline import generate_files
 from user_specs import SPECS
 
 
-@pytest.mark.xfail(strict=True, reason="bug: codegen/walk_tables.py:74 overflows "
-                   "(2.0 * run[m] * grow * math.exp(e) with e < 700) and prints a "
-                   "RuntimeWarning to the user while generating the stable lag chain lag3")
 def test_generating_a_stable_lag_chain_warns_nothing(tmp_path):
+    """The growth bound beyond the sampled range overflowed in numpy (a RuntimeWarning
+    printed while generating the lag chain, whose backward growth is e^{2 tau})."""
     spec = tmp_path / "lag3.toml"
     spec.write_text(SPECS["lag3"])
     with warnings.catch_warnings():
