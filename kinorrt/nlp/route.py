@@ -202,6 +202,14 @@ class RouteNlp:
             _ROUTES[key] = cls(model, problem, intervals, max_iter, free_planes)
         return _ROUTES[key]
 
+    @staticmethod
+    def forget(nlp) -> None:
+        """Drop ``nlp`` from the process's cache of `cached` (its holders keep it): a
+        planner that moved to a finer transcription frees the coarser one's memory unless
+        another planner holds it; a later `cached` call builds it again."""
+        for key in [k for k, v in _ROUTES.items() if v is nlp]:
+            del _ROUTES[key]
+
     def planes(self, G) -> np.ndarray:
         """Per box and interval, the half-plane (unit normal, offset = the inflated box's
         support) that separates the points G[k] (N, K, d) of interval k most, among

@@ -24,9 +24,11 @@ route in one scouted refinement of ~0.3 CPU-s, where the fixed planes gave 13.7-
 **Finer routes as the tree grows**: at FINER_FROM nodes, and then at every FINER_GROWTH
 x growth, the transcription's intervals grow FINER x (at most MAX_FINE) and the best
 route is refined at once at the new resolution (from its path, no scout), the finer one
-used from then on. A zero-order hold of N intervals is a restriction of the continuous
-problem, so the refined cost falls with N (di2d: 17.1650 / 17.1626 / 17.1620 at 60 /
-120 / 240 intervals from the same route; the rectangle world 32.45 / 32.30 / 32.24), and
+used from then on (the coarse one leaves the process's cache, `RouteNlp.forget`: its
+memory goes to the finer one, a later planner builds it again). A zero-order hold of N
+intervals is a restriction of the continuous problem, so the refined cost falls with N
+(di2d: 17.1650 / 17.1626 / 17.1620 at 60 / 120 / 240 intervals from the same route; the
+rectangle world 32.45 / 32.30 / 32.24), and
 with it the tree's: the cost keeps improving with n once the tree holds the coarse
 route optimum.
 **Other routes**: every OTHER_REGROW growth of the tree without a refinement, the cheapest
@@ -163,6 +165,9 @@ class RouteRefine:
         if finer:              # the transcription's resolution grows with the tree
             from kinorrt.nlp.route import RouteNlp     # LAZY: as in __init__
             self.intervals = min(MAX_FINE, FINER * self.intervals)
+            coarse, self.nlp = self.nlp, None     # no longer used here: its memory (di2d:
+            RouteNlp.forget(coarse)               # ~20 MB at 30 intervals) serves the finer
+            del coarse                            # one unless another planner holds it
             self.nlp = RouteNlp.cached(self.model, self.problem, self.intervals, MAX_ITER)
             self.next_finer = math.inf if self.intervals >= MAX_FINE else \
                 int(math.ceil(tree.n * FINER_GROWTH))

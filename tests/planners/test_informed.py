@@ -259,3 +259,31 @@ def test_radius_from_the_informed_share_and_rewire_bound(di2d):
     ok = problem.world.points_free(Z) & (bounds.come(Z) + bounds.go(Z) < p.goal.best_cost)
     assert ok.mean() <= shares[-1] <= 1.5 * ok.mean() + 0.05
     assert p.counts[Count.BNB_REWIRE] > 0 and p.tree.max_cost_error() < 1e-9
+
+
+def test_the_coarse_transcription_leaves_the_cache_when_the_tree_goes_finer(di2d,
+                                                                           monkeypatch):
+    """Going finer, the planner drops its coarse transcription from the process's cache
+    (its memory serves the finer one); the tree is the one grown with the coarse kept, and
+    a later planner gets a coarse transcription again."""
+    from kinorrt.nlp import route
+
+    def grow():
+        planner = _planner(di2d, 0)
+        coarse = planner.anytime.nlp
+        planner.anytime.next_finer = 1500
+        res = planner.solve(Budget(nodes=2500))
+        assert res.counts["refine_finer"] == 1 and planner.anytime.nlp is not coarse
+        return planner, coarse, res
+
+    planner, coarse, res = grow()
+    cache = list(route._ROUTES.values())
+    assert all(v is not coarse for v in cache) and any(v is planner.anytime.nlp for v in cache)
+    again = _planner(di2d, 0).anytime.nlp
+    assert again is not coarse and again.N == coarse.N
+    monkeypatch.setattr(route.RouteNlp, "forget", staticmethod(lambda nlp: None))
+    kept, _, res_kept = grow()
+    n = planner.tree.n
+    assert kept.tree.n == n and res_kept.cost == res.cost
+    for name in ("states", "cost", "parent", "lam", "tf"):
+        assert np.array_equal(getattr(kept.tree, name)[:n], getattr(planner.tree, name)[:n])
