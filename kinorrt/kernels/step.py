@@ -51,6 +51,15 @@ class StepCall:
             self._arrays[k], self._ptrs[k] = weakref.ref(a), address(a)
         return self._ptrs[k]
 
+    def _choose_failed(self):
+        """Raise what made ``kr_step_choose`` / ``kr_step_run`` fail: the steering's own
+        error when it left one, else an ArtifactError."""
+        c = self.c
+        err, c._error = c._error, None
+        raise err if err is not None else ArtifactError(
+            "ChooseParent step kernel: a generated steering function failed (or memory "
+            "ran out)")
+
     def choose(self, grid_params: int, states, cost, small: int, chunk: int,
                safety: float, rows):
         """(outcome, m, h, j): the outcome of ``kr_step_choose`` (ROOM ... CHOSEN), the
@@ -67,10 +76,7 @@ class StepCall:
         finally:
             c._x0 = None
         if code == FAILED:
-            err, c._error = c._error, None
-            raise err if err is not None else ArtifactError(
-                "ChooseParent step kernel: a generated steering function failed (or memory "
-                "ran out)")
+            self._choose_failed()
         m, h, j = self._info[:3].tolist()
         return code, m, h, j
 
@@ -90,10 +96,7 @@ class StepCall:
         finally:
             c._x0 = None
         if code == FAILED:
-            err, c._error = c._error, None
-            raise err if err is not None else ArtifactError(
-                "ChooseParent step kernel: a generated steering function failed (or memory "
-                "ran out)")
+            self._choose_failed()
         return code, self._info.tolist()
 
     def rewire(self, K: int, ids_ptr: int, states, cost, go, best: float, i: int, ci: float,

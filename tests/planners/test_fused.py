@@ -127,3 +127,18 @@ def test_fused_step_is_off_without_the_kernels(monkeypatch):
     assert not p.fused
     q = make_planner("kino", load_model(problem.model), problem, np.random.default_rng(0))
     assert not q.fused
+
+
+def test_a_failed_step_kernel_raises_the_steering_error_or_an_artifact_error():
+    from kinorrt.errors import ArtifactError
+    problem = load_problem("di2d")
+    p = make_planner("kino-informed", load_model(problem.model), problem,
+                     np.random.default_rng(0))
+    assert p.fused
+    call = p._fused.call
+    call.c._error = ValueError("the steering's own error")
+    with pytest.raises(ValueError, match="own error"):
+        call._choose_failed()
+    assert call.c._error is None        # taken, not left for the next call
+    with pytest.raises(ArtifactError, match="step kernel"):
+        call._choose_failed()
