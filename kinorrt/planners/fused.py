@@ -84,17 +84,11 @@ class FusedStep:
             counts[Count.BNB_PRUNED] += m
             counts[Count.NO_PARENT] += 1
             return code, None, None
-        if code == EMPTY:
-            return code, _EMPTY, _EMPTY
-        if code == SMALL_BATCH:
-            near, hope = index.answer(m, h)
-            return code, near, hope
-        counts[Count.BNB_PRUNED] += m - h
         if code == NONE:
+            counts[Count.BNB_PRUNED] += m - h
             counts[Count.NO_PARENT] += 1
             return code, None, None
-        near, _ = index.answer(m, 0)
-        return CHOSEN, near, j
+        return (code, *self._answer(code, m, h, j))
 
     def run(self, wait, radius: float, best: float, limit: int):
         """``kr_step_run`` over the informed samples waiting in ``space``'s buffer, for at
@@ -121,14 +115,18 @@ class FusedStep:
             space.passed(k, rejected)
             return its, None
         z = space.took(k, rejected)
+        return its, (z, code, *self._answer(code, m, h, j))
+
+    def _answer(self, code, m: int, h: int, j: int):
+        """(near ids, kept positions or the chosen position) of an EMPTY, SMALL or CHOSEN
+        outcome over m near ids, h of them kept (CHOSEN: branch and bound's cut counted)."""
         if code == EMPTY:
-            return its, (z, code, _EMPTY, _EMPTY)
+            return _EMPTY, _EMPTY
         if code == SMALL_BATCH:
-            near, hope = index.answer(m, h)
-            return its, (z, code, near, hope)
-        counts[Count.BNB_PRUNED] += m - h       # CHOSEN
-        near, _ = index.answer(m, 0)
-        return its, (z, code, near, j)
+            return self.index.answer(m, h)
+        self.counts[Count.BNB_PRUNED] += m - h
+        near, _ = self.index.answer(m, 0)
+        return near, j
 
     def grow(self, z, cand, j: int) -> None:
         """The rest of an iteration whose parent `choose` or `run` chose (at position j of
