@@ -1,9 +1,9 @@
 """The plain numpy/scipy steering route, for comparison in `kinorrt bench steer`.
 
 What a user would write without the generator: the Gramian from a Van Loan matrix
-exponential at each trial time (on a short step plus doubling when A is not nilpotent), the cost t + delta^T G^-1 delta (PFF: minimised in closed form
-over the free state), a log-spaced scan over tf and a bounded Brent refinement of the best
-scan point. It is slower by orders of magnitude and, being a scan, can miss narrow minima."""
+exponential at each trial time (on a short step plus doubling when A is not nilpotent), the
+cost t + delta^T G^-1 delta (PFF: minimised in closed form over the free state), a
+log-spaced scan over tf and a bounded Brent refinement of the best scan point. It is slower by orders of magnitude and, being a scan, can miss narrow minima."""
 from __future__ import annotations
 
 import numpy as np
