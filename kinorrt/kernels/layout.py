@@ -65,13 +65,21 @@ class GridParams(ctypes.Structure):
            ("nout", _ll)]
 
 
+class TreeParams(ctypes.Structure):
+    """kr_step_grow's tree (`kinorrt.kernels.step.TreeArrays` sets every field)."""
+    _fields_ = [(k, _vp) for k in ("states", "lam", "cost", "edge_cost", "tf", "penalty",
+                                   "parent", "depth", "first_child", "next_sibling",
+                                   "prev_sibling", "kind", "optimal")] + [("dim", _ll)]
+
+
 class Entry(ctypes.Structure):
     """One row of ``kr_layout``'s table."""
     _fields_ = [("name", ctypes.c_char_p), ("value", _ll)]
 
 
 STRUCTS = {"EdgeParams": EdgeParams, "CertParams": CertParams, "ExactParams": ExactParams,
-           "ChooseParams": ChooseParams, "kr_entry": Entry, "GridParams": GridParams}
+           "ChooseParams": ChooseParams, "kr_entry": Entry, "GridParams": GridParams,
+           "TreeParams": TreeParams}
 KMAX, RMAX, HMAX, NOUT_MAX = 16, 64, 64, 16     # array limits of the C side
 CERT_N, CERT_SPLIT = 16, 4      # kr_cert: largest n, m, d; children of a split sample
 ROW_WIDTH0 = 4                  # a chosen edge: tf, cost, running, penalty, lam (n), xf (n)
@@ -109,6 +117,8 @@ FUNCTIONS = {
                           _ll, _ll, _dbl, _ll, _vp]),
     "kr_step_rewire": (_ll, [_vp, _ll, _vp, _vp, _vp, _vp, _dbl, _ll, _dbl, _ll, _ll, _dbl,
                              _vp, _vp, _vp, _ll, _vp, _vp]),
+    "kr_step_grow": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _ll, _dbl, _vp, _ll, _ll, _dbl,
+                           _ll, _dbl, _vp, _vp, _vp, _ll, _vp, _vp]),
 }
 
 

@@ -3,11 +3,14 @@
 candidates branch and bound keeps gathered in C, ``kr_choose``), ``kr_step_run`` (that over
 the informed samples waiting in a buffer, for as long as they add no node) and ``kr_step_rewire``
 (the bound's costs ``min(cost, c* - lb_go)`` and the near states gathered in C,
-``kr_rewire``) through the parameters, buffers and counts of a `ChooseCall` and a
-`RewireCall`. The planner's side is `kinorrt.planners.fused`.
+``kr_rewire``) and ``kr_step_grow`` (the chosen node added to the tree's arrays through a
+`TreeArrays`, to the grid and to the node bounds, then ``kr_step_rewire``) through the
+parameters, buffers and counts of a `ChooseCall` and a `RewireCall`. The planner's side is
+`kinorrt.planners.fused`.
 """
 from __future__ import annotations
 
+import ctypes
 import weakref
 
 import numpy as np
@@ -15,6 +18,7 @@ import numpy as np
 from kinorrt.errors import ArtifactError
 from kinorrt.kernels import layout
 from kinorrt.kernels.choose import FAILED, ChooseCall, RewireCall
+from kinorrt.kernels.layout import TreeParams
 from kinorrt.steering.carray import address
 
 ROOM, EMPTY, DOOMED, SMALL, NONE, CHOSEN, SCANNED = range(len(layout.STEPS))
@@ -22,6 +26,30 @@ ROOM, EMPTY, DOOMED, SMALL, NONE, CHOSEN, SCANNED = range(len(layout.STEPS))
 
 def _dead():
     return None
+
+
+class TreeArrays:
+    """The `TreeParams` of a `kinorrt.planners.tree.Tree`: the addresses of its node arrays,
+    taken again when they were replaced (``Tree._alloc`` replaces them all together)."""
+
+    FIELDS = tuple(f for f, _ in TreeParams._fields_ if f != "dim")
+
+    def __init__(self, tree):
+        self.tree = tree
+        self._p = TreeParams()
+        self._p.dim = tree.dim
+        self._ptr = ctypes.addressof(self._p)
+        self._states = _dead          # (weak) the states array the addresses are of
+
+    def address(self) -> int:
+        """The address of the parameters, for the tree's current arrays."""
+        t = self.tree
+        if self._states() is not t.states:
+            p = self._p
+            for f in self.FIELDS:
+                setattr(p, f, address(getattr(t, f)))
+            self._states = weakref.ref(t.states)
+        return self._ptr
 
 
 class StepCall:
@@ -37,7 +65,7 @@ class StepCall:
         self._sel = np.array(sampled, dtype=np.int64)    # the sampled components of a state
         self._sel_ptr, self.step = address(self._sel), float(step)
         self._choose, self._rewire = lib.kr_step_choose, lib.kr_step_rewire
-        self._run = lib.kr_step_run
+        self._run, self._grow_fn = lib.kr_step_run, lib.kr_step_grow
         self._info = np.zeros(9, dtype=np.int64)
         self._cut = np.zeros(1, dtype=np.int64)
         self._info_ptr, self._cut_ptr = address(self._info), address(self._cut)
@@ -109,19 +137,44 @@ class StepCall:
         r = self.r
         if K + 1 > r._cap:
             r._grow(2 * (K + 1))
-        if goal is None:
-            g = None
-        elif goal is r._goal:
-            g = r._goal_ptr
-        else:
-            r._goal, r._goal_ptr = goal, address(goal)
-            g = r._goal_ptr
         m = self._rewire(r._pp, K, ids_ptr, self._address(0, states), self._address(1, cost),
-                         self._address(2, go), best, i, ci, j, small, safety, g, r._sel_ptr,
-                         r._res_ptr, r._cap, r.counts.ptr, self._info_ptr)
+                         self._address(2, go), best, i, ci, j, small, safety,
+                         self._goal_address(goal), r._sel_ptr, r._res_ptr, r._cap,
+                         r.counts.ptr, self._info_ptr)
+        return self._rewired(m, goal)
+
+    def grow(self, tree: TreeArrays, grid_params: int, edge_ptr: int, i: int, j: int,
+             kind: int, go_i: float, go, insert: bool, K: int, best: float, goal,
+             small: int, safety: float):
+        """``kr_step_grow``: node i (the tree's next, with room for it in the tree, the
+        grid and ``go``) added under near id j of the last grid query (K ids) with the edge
+        at ``edge_ptr`` (as ``ChooseCall``'s out), its sampled part the query point (listed
+        in its cell when ``insert``), ``go[i] = go_i``; then Rewire as `rewire` (its
+        outputs)."""
+        r = self.r
+        if K + 1 > r._cap:
+            r._grow(2 * (K + 1))
+        m = self._grow_fn(tree.address(), grid_params, r._pp, edge_ptr, i, j, kind, go_i,
+                          self._address(2, go), insert, K, best, small, safety,
+                          self._goal_address(goal), r._sel_ptr, r._res_ptr, r._cap,
+                          r.counts.ptr, self._info_ptr)
+        return self._rewired(m, goal)
+
+    def _goal_address(self, goal):
+        """The address of the goal state (None: no goal row), kept while it is the same."""
+        if goal is None:
+            return None
+        r = self.r
+        if goal is not r._goal:
+            r._goal, r._goal_ptr = goal, address(goal)
+        return r._goal_ptr
+
+    def _rewired(self, m: int, goal):
+        """`rewire`'s outputs after ``kr_step_rewire`` returned m."""
         if m == FAILED:
             raise ArtifactError("Rewire step kernel: the generated fixed steering failed (or "
                                 "memory ran out)")
+        r = self.r
         cut, nan = self._info[:2].tolist()
         sel = r._sel[:m].copy()
         rows = m + (goal is not None)

@@ -130,12 +130,19 @@ class NodeBounds:
         self.go[0] = float(bounds.go(tree.states[0][np.asarray(sampled)])[0])
 
     def added(self, i: int, z) -> None:
+        self.room(i)
+        self.go[i] = self.of(z)
+
+    def room(self, i: int) -> None:
+        """Room for node i's bound in ``go``."""
         if i >= len(self.go):
             grown = np.zeros(max(2 * len(self.go), i + 1))
             grown[:len(self.go)] = self.go
             self.go = grown
+
+    def of(self, z) -> float:
+        """``lb_go`` of the sampled part z of a new node."""
         space = self.space
         if space is not None and z is space.last_z:      # the sample itself: known already
-            self.go[i] = space.last_go
-        else:
-            self.go[i] = float(self.bounds.go(z)[0])
+            return space.last_go
+        return float(self.bounds.go(z)[0])

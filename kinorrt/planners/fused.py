@@ -18,7 +18,7 @@ import numpy as np
 
 from kinorrt.errors import UsageError
 from kinorrt.kernels.step import CHOSEN, DOOMED, EMPTY, NONE, ROOM, SCANNED, \
-    SMALL as SMALL_BATCH, StepCall
+    SMALL as SMALL_BATCH, StepCall, TreeArrays
 from kinorrt.planners.connect import CHUNK, SMALL, ExactChoose, KernelRewire
 from kinorrt.planners.counts import Count
 from kinorrt.planners.exact import SAFETY
@@ -42,6 +42,7 @@ class FusedStep:
         self.kind_code = KIND_CODE[kind]
         self.out = call.c._out
         self._rows = _KeptRows(tree, index)
+        self._tree = TreeArrays(tree)
 
     @classmethod
     def build(cls, planner) -> "FusedStep | None":
@@ -118,59 +119,50 @@ class FusedStep:
         return its, (z, code, *self._answer(code, m, h, j))
 
     def _answer(self, code, m: int, h: int, j: int):
-        """(near ids, kept positions or the chosen position) of an EMPTY, SMALL or CHOSEN
-        outcome over m near ids, h of them kept (CHOSEN: branch and bound's cut counted)."""
+        """(near ids, kept positions) of an EMPTY or SMALL outcome over m near ids, h of
+        them kept; (m, the chosen position) of a CHOSEN one (branch and bound's cut
+        counted; the near ids stay in the grid's answer buffer for `grow`)."""
         if code == EMPTY:
             return _EMPTY, _EMPTY
         if code == SMALL_BATCH:
             return self.index.answer(m, h)
         self.counts[Count.BNB_PRUNED] += m - h
-        near, _ = self.index.answer(m, 0)
-        return near, j
+        return m, j
 
-    def grow(self, z, cand, j: int) -> None:
+    def grow(self, z, K: int, j: int) -> None:
         """The rest of an iteration whose parent `choose` or `run` chose (at position j of
-        the near ids ``cand``): `kinorrt.planners.core.Planner._search`'s steps after
-        ChooseParent, with Rewire in C."""
-        tree = self.tree
-        i = self.add(cand, j, True)
-        state = tree.states[i]
-        goal = self.goal
+        the K near ids of the last grid query; z the sample queried):
+        `kinorrt.planners.core.Planner._search`'s steps after ChooseParent, with the node's
+        addition (the tree, the grid, its ``lb_go``) and Rewire in one C call
+        (``kr_step_grow``; `BoundedRewire` over `KernelRewire`'s selection and batch,
+        counted)."""
+        tree, goal, index, n = self.tree, self.goal, self.index, self.n
+        i = tree.room()
         if goal.cap < tree.cap:
             goal.grow(tree.cap)
-        id_ = self.index.add_checked(z)        # an informed sample: dim finite floats
-        if id_ != i:
-            raise UsageError("index", f"returned id {id_} for tree node {i}; expected the "
-                                      "grid to number its points as the tree")
-        anytime = self.anytime
-        anytime.added(i, z)
-        others, rows = self.rewire(len(cand), j, i, state, float(tree.cost[i]))
-        # the closed-form solver takes the costs of ``others`` from the tree and needs no
-        # states with the batch given (ClosedFormEdges.rewire)
-        self.connect(i, state, z, others, None, None, None, rows)
-        anytime.iteration_end()
-
-    def add(self, cand, j: int, optimal: bool) -> int:
-        """Add the chosen edge's node under ``cand[j]`` (as `ClosedFormEdges.add_node`)."""
-        o, n = self.out, self.n
-        return self.tree.add(o[4 + n:4 + 2 * n], int(cand[j]), float(o[2]), float(o[0]),
-                             o[4:4 + n], self.kind_code, float(o[3]), optimal)
-
-    def rewire(self, K: int, j: int, i: int, state, ci: float):
-        """`BoundedRewire` over `KernelRewire`'s selection and batch (counted) for the new
-        node i over the K near ids of the last query (still in the grid's answer buffer):
-        (ids of the selected nodes, `RewireRows`)."""
-        goal, tree = self.goal, self.tree
-        fixed_goal = goal.needs_edge(state)
-        others, out, cut, nan = self.call.rewire(
-            K, self.index.answer_address(), tree.states, tree.cost, self.nodes.go,
-            goal.best_cost, i, ci, j, goal.state if fixed_goal else None, SMALL, SAFETY)
+        if index._n != i:
+            raise UsageError("index", f"holds {index._n} points for tree node {i}; expected "
+                                      "the grid to number its points as the tree")
+        listed = index.room()
+        nodes = self.nodes
+        nodes.room(i)
+        o = self.out
+        fixed_goal = goal.needs_edge(o[4 + n:4 + 2 * n])
+        others, out, cut, nan = self.call.grow(
+            self._tree, index._pp, self.call.c._out_ptr, i, j, self.kind_code, nodes.of(z),
+            nodes.go, listed, K, goal.best_cost, goal.state if fixed_goal else None, SMALL,
+            SAFETY)
+        tree.n = i + 1
+        index.added(listed)
         counts = self.counts
         counts[Count.BNB_REWIRE] += cut
         if nan:
             counts[Count.NAN_COSTS] += nan
-        return others, RewireRows(None, None if out is None else _Batch(*out), fixed_goal,
-                                  True)
+        # the closed-form solver takes the costs of ``others`` from the tree and needs no
+        # states with the batch given (ClosedFormEdges.rewire)
+        self.connect(i, tree.states[i], z, others, None, None, None,
+                     RewireRows(None, None if out is None else _Batch(*out), fixed_goal, True))
+        self.anytime.iteration_end()
 
 
 class _KeptRows:

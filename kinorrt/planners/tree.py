@@ -66,9 +66,7 @@ class Tree:
     def add(self, state, parent: int, edge_cost: float, tf: float, lam, kind: int = 0,
             penalty: float = 0.0, optimal: bool = True) -> int:
         """Append a leaf under ``parent``; returns its index."""
-        i = self.n
-        if i == self.cap:
-            self._alloc(2 * self.cap)
+        i = self.room()
         self.states[i] = state
         self.lam[i] = lam
         self.parent[i] = parent
@@ -81,6 +79,13 @@ class Tree:
         self.depth[i] = self.depth[parent] + 1
         self._attach(i, parent)
         self.n = i + 1
+        return i
+
+    def room(self) -> int:
+        """Room for the next node (its index, returned): the arrays doubled when full."""
+        i = self.n
+        if i == self.cap:
+            self._alloc(2 * self.cap)
         return i
 
     def _attach(self, c: int, p: int):

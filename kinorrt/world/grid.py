@@ -234,18 +234,32 @@ class GridIndex:
         """`add` of a point already known to be ``dim`` finite floats (the planner's own
         samples)."""
         n = self._n
+        listed = self.room()
+        self._X[:, n] = p
+        if listed and self._lib is not None:
+            self._lib.kr_grid_insert(self._pp, n, n + 1)
+        return self.added(listed)
+
+    def room(self) -> bool:
+        """Room for the next point (id ``len(self)``); whether it goes to its cell's list
+        (else `added` rebuilds the grid)."""
+        n = self._n
         if n == self._X.shape[1]:
             X = np.empty((self.dim, 2 * n))
             X[:, :n] = self._X[:, :n]
             self._X = X
             self._next = np.concatenate([self._next, np.empty(n, dtype=np.int64)])
             self._params()
-        self._X[:, n] = p
+        return n - self._m < max(LIST_MIN, self._m // LIST_SHARE)
+
+    def added(self, listed: bool) -> int:
+        """The next point stored in the column of `room` (and, when ``listed``, put in its
+        cell's list: ``kr_grid_insert``) is added; the grid is rebuilt when not listed.
+        Returns its id."""
+        n = self._n
         self._n = n + 1
-        if n - self._m >= max(LIST_MIN, self._m // LIST_SHARE):
+        if not listed:
             self._grid(self._side)
-        elif self._lib is not None:
-            self._lib.kr_grid_insert(self._pp, n, n + 1)
         return n
 
     def extend(self, P) -> np.ndarray:

@@ -18,8 +18,9 @@
  * kr_grid_build / kr_grid_insert / kr_grid_within / kr_grid_nearest: GridIndex's uniform
  *   grid (grid.c).
  * kr_step_choose / kr_step_run / kr_step_rewire: kino-informed's ChooseParent (grid query, branch and
- *   bound, kr_choose) and Rewire (branch and bound, kr_rewire) over the tree's arrays
- *   (step.c).
+ *   bound, kr_choose) and Rewire (branch and bound, kr_rewire) over the tree's arrays;
+ *   kr_step_grow: the chosen node added to the tree, the grid and the bounds, then
+ *   kr_step_rewire (step.c).
  * Each replaces a numpy path of the same result (tests/kernels/test_kernels.py).
  */
 #ifndef KINORRT_KERNELS_H
@@ -150,6 +151,16 @@ typedef struct {
     long long nout;
 } GridParams;
 
+/* the planner's Tree (kinorrt/planners/tree.py): its node arrays, n = dim states per row
+ * (kinorrt.kernels.step.TreeArrays sets every field) */
+typedef struct {
+    double *states, *lam, *cost, *edge_cost, *tf, *penalty;
+    long long *parent, *depth, *first_child, *next_sibling, *prev_sibling;
+    signed char *kind;
+    unsigned char *optimal;
+    long long dim;
+} TreeParams;
+
 const kr_entry *kr_layout(void);
 int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *lam,
             double tf);
@@ -195,5 +206,10 @@ long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *i
                          double best, long long i, double ci, long long j, long long small,
                          double safety, const double *goal, long long *sel, double *res,
                          long long cap, long long *counts, long long *info);
+long long kr_step_grow(const TreeParams *tp, GridParams *gp, const ChooseParams *cp,
+                       const double *edge, long long i, long long j, long long kind,
+                       double go_i, double *go, long long insert, long long K, double best,
+                       long long small, double safety, const double *goal, long long *sel,
+                       double *res, long long cap, long long *counts, long long *info);
 
 #endif

@@ -159,3 +159,39 @@ long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *i
     for (k = 0; k < r; k++) sel[k] = ids[sel[k]];
     return r;
 }
+
+/* The node that kr_step_choose / kr_step_run chose, added, then Rewired: node i (= the
+ * tree's n, with room for it) gets the edge `edge` (as kr_choose's out: tf, cost, running,
+ * penalty, lam, xf) from its parent gp->out[j] (the near ids of the last query, K of them),
+ * as Tree.add: state xf, cost cost[parent] + running, depth, the parent's child list;
+ * its sampled part, the query point gp->q (Shrink left the sample as it is), becomes point
+ * i of the grid (room for it; with `insert`, in its cell's list, else the caller rebuilds
+ * the grid), and go[i] = go_i (NodeBounds). Then kr_step_rewire of node i over those K
+ * near ids (its outputs and return value). */
+long long kr_step_grow(const TreeParams *tp, GridParams *gp, const ChooseParams *cp,
+                       const double *edge, long long i, long long j, long long kind,
+                       double go_i, double *go, long long insert, long long K, double best,
+                       long long small, double safety, const double *goal, long long *sel,
+                       double *res, long long cap, long long *counts, long long *info) {
+    long long n = tp->dim, a, p = gp->out[j], f;
+    memcpy(tp->states + i * n, edge + 4 + n, sizeof(double) * (size_t)n);
+    memcpy(tp->lam + i * n, edge + 4, sizeof(double) * (size_t)n);
+    tp->parent[i] = p;
+    tp->edge_cost[i] = edge[2];
+    tp->cost[i] = tp->cost[p] + edge[2];
+    tp->tf[i] = edge[0];
+    tp->kind[i] = (signed char)kind;
+    tp->penalty[i] = edge[3];
+    tp->optimal[i] = 1;
+    tp->depth[i] = tp->depth[p] + 1;
+    f = tp->first_child[p];                     /* Tree._attach */
+    tp->next_sibling[i] = f;
+    tp->prev_sibling[i] = -1;
+    if (f >= 0) tp->prev_sibling[f] = i;
+    tp->first_child[p] = i;
+    for (a = 0; a < gp->dim; a++) ((double *)gp->X)[a * gp->cap + i] = gp->q[a];
+    if (insert) kr_grid_insert(gp, i, i + 1);
+    go[i] = go_i;
+    return kr_step_rewire(cp, K, gp->out, tp->states, tp->cost, go, best, i, tp->cost[i], j,
+                          small, safety, goal, sel, res, cap, counts, info);
+}
