@@ -72,6 +72,14 @@ class TreeParams(ctypes.Structure):
                                    "prev_sibling", "kind", "optimal")] + [("dim", _ll)]
 
 
+class GoalParams(ctypes.Structure):
+    """kr_step_grow's goal edges (`kinorrt.kernels.step.GoalArrays` sets every field)."""
+    _fields_ = [(k, _vp) for k in ("state", "tol", "cost", "pen", "tf", "lam", "xf", "kind",
+                                   "status", "opt")] \
+        + [(k, _ll) for k in ("region", "connect", "fixed_code", "no_edge", "unknown", "valid",
+                              "invalid")]
+
+
 class Entry(ctypes.Structure):
     """One row of ``kr_layout``'s table."""
     _fields_ = [("name", ctypes.c_char_p), ("value", _ll)]
@@ -79,7 +87,7 @@ class Entry(ctypes.Structure):
 
 STRUCTS = {"EdgeParams": EdgeParams, "CertParams": CertParams, "ExactParams": ExactParams,
            "ChooseParams": ChooseParams, "kr_entry": Entry, "GridParams": GridParams,
-           "TreeParams": TreeParams}
+           "TreeParams": TreeParams, "GoalParams": GoalParams}
 KMAX, RMAX, HMAX, NOUT_MAX = 16, 64, 64, 16     # array limits of the C side
 CERT_N, CERT_SPLIT = 16, 4      # kr_cert: largest n, m, d; children of a split sample
 ROW_WIDTH0 = 4                  # a chosen edge: tf, cost, running, penalty, lam (n), xf (n)
@@ -117,8 +125,8 @@ FUNCTIONS = {
                           _ll, _ll, _dbl, _ll, _vp]),
     "kr_step_rewire": (_ll, [_vp, _ll, _vp, _vp, _vp, _vp, _dbl, _ll, _dbl, _ll, _ll, _dbl,
                              _vp, _vp, _vp, _ll, _vp, _vp]),
-    "kr_step_grow": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _ll, _dbl, _vp, _ll, _ll, _dbl,
-                           _ll, _dbl, _vp, _vp, _vp, _ll, _vp, _vp]),
+    "kr_step_grow": (_ll, [_vp, _vp, _vp, _vp, _vp, _ll, _ll, _ll, _dbl, _vp, _ll, _ll,
+                           _dbl, _ll, _dbl, _vp, _vp, _ll, _vp, _vp]),
 }
 
 

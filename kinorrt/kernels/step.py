@@ -18,7 +18,7 @@ import numpy as np
 from kinorrt.errors import ArtifactError
 from kinorrt.kernels import layout
 from kinorrt.kernels.choose import FAILED, ChooseCall, RewireCall
-from kinorrt.kernels.layout import TreeParams
+from kinorrt.kernels.layout import GoalParams, TreeParams
 from kinorrt.steering.carray import address
 
 ROOM, EMPTY, DOOMED, SMALL, NONE, CHOSEN, SCANNED = range(len(layout.STEPS))
@@ -49,6 +49,44 @@ class TreeArrays:
             for f in self.FIELDS:
                 setattr(p, f, address(getattr(t, f)))
             self._states = weakref.ref(t.states)
+        return self._ptr
+
+
+class GoalArrays:
+    """The `GoalParams` of a `kinorrt.planners.goal.GoalEdges`: its goal, region rule and
+    codes, and the addresses of its per-node arrays, taken again when they were replaced
+    (``GoalEdges._alloc`` replaces them all together). ``connect``: kr_step_grow sets the
+    new node's goal edge (FIXED mode). A goal ball is left to `GoalEdges.needs_edge`
+    (`region`)."""
+
+    FIELDS = ("cost", "pen", "tf", "lam", "xf", "kind", "status", "opt")
+
+    def __init__(self, goal, connect: bool, codes):
+        self.goal = goal
+        self._p = p = GoalParams()
+        self._state = np.ascontiguousarray(goal.state, dtype=float)
+        self._tol = np.ascontiguousarray(goal.tol, dtype=float)
+        p.state, p.tol = self._state.ctypes.data, self._tol.ctypes.data
+        self.ball = bool(goal._ball)
+        p.region = 1 if goal.region and not self.ball else 0
+        p.connect = int(connect)
+        p.fixed_code, p.no_edge, p.unknown, p.valid, p.invalid = codes
+        self._ptr = ctypes.addressof(p)
+        self._cost = _dead
+
+    def region(self, x) -> None:
+        """With a goal ball: whether a node at x lies in the region, decided here
+        (`GoalEdges.needs_edge`) for the next call."""
+        self._p.region = 0 if self.goal.needs_edge(x) else 2
+
+    def address(self) -> int:
+        """The address of the parameters, for the goal's current arrays."""
+        g = self.goal
+        if self._cost() is not g.cost:
+            p = self._p
+            for f in self.FIELDS:
+                setattr(p, f, address(getattr(g, f)))
+            self._cost = weakref.ref(g.cost)
         return self._ptr
 
 
@@ -143,22 +181,23 @@ class StepCall:
                          r.counts.ptr, self._info_ptr)
         return self._rewired(m, goal)
 
-    def grow(self, tree: TreeArrays, grid_params: int, edge_ptr: int, i: int, j: int,
-             kind: int, go_i: float, go, insert: bool, K: int, best: float, goal,
+    def grow(self, tree: TreeArrays, grid_params: int, goal: GoalArrays, edge_ptr: int,
+             i: int, j: int, kind: int, go_i: float, go, insert: bool, K: int, best: float,
              small: int, safety: float):
         """``kr_step_grow``: node i (the tree's next, with room for it in the tree, the
-        grid and ``go``) added under near id j of the last grid query (K ids) with the edge
-        at ``edge_ptr`` (as ``ChooseCall``'s out), its sampled part the query point (listed
-        in its cell when ``insert``), ``go[i] = go_i``; then Rewire as `rewire` (its
-        outputs)."""
+        grid, the goal edges and ``go``) added under near id j of the last grid query (K
+        ids) with the edge at ``edge_ptr`` (as ``ChooseCall``'s out), its sampled part the
+        query point (listed in its cell when ``insert``), ``go[i] = go_i``; Rewire as
+        `rewire` with the goal row when the node needs a goal edge; the node's goal edge
+        set when ``goal`` connects. (`rewire`'s outputs, whether the goal row is there.)"""
         r = self.r
         if K + 1 > r._cap:
             r._grow(2 * (K + 1))
-        m = self._grow_fn(tree.address(), grid_params, r._pp, edge_ptr, i, j, kind, go_i,
-                          self._address(2, go), insert, K, best, small, safety,
-                          self._goal_address(goal), r._sel_ptr, r._res_ptr, r._cap,
-                          r.counts.ptr, self._info_ptr)
-        return self._rewired(m, goal)
+        m = self._grow_fn(tree.address(), grid_params, r._pp, goal.address(), edge_ptr, i, j,
+                          kind, go_i, self._address(2, go), insert, K, best, small, safety,
+                          r._sel_ptr, r._res_ptr, r._cap, r.counts.ptr, self._info_ptr)
+        needs = bool(self._info[2])
+        return self._rewired(m, needs), needs
 
     def _goal_address(self, goal):
         """The address of the goal state (None: no goal row), kept while it is the same."""
@@ -170,14 +209,15 @@ class StepCall:
         return r._goal_ptr
 
     def _rewired(self, m: int, goal):
-        """`rewire`'s outputs after ``kr_step_rewire`` returned m."""
+        """`rewire`'s outputs after ``kr_step_rewire`` returned m (goal: the goal row is
+        there when not None or False)."""
         if m == FAILED:
             raise ArtifactError("Rewire step kernel: the generated fixed steering failed (or "
                                 "memory ran out)")
         r = self.r
         cut, nan = self._info[:2].tolist()
         sel = r._sel[:m].copy()
-        rows = m + (goal is not None)
+        rows = m + (goal is not None and goal is not False)
         if not rows:
             return sel, None, cut, nan
         res, o, n = r._res, r._offs, r.n

@@ -18,14 +18,16 @@ import numpy as np
 
 from kinorrt.errors import UsageError
 from kinorrt.kernels.step import CHOSEN, DOOMED, EMPTY, NONE, ROOM, SCANNED, \
-    SMALL as SMALL_BATCH, StepCall, TreeArrays
-from kinorrt.planners.connect import CHUNK, SMALL, ExactChoose, KernelRewire
+    SMALL as SMALL_BATCH, GoalArrays, StepCall, TreeArrays
+from kinorrt.planners.connect import CHUNK, SMALL, Connect, ExactChoose, KernelRewire
+from kinorrt.planners.edges import ClosedFormEdges
+from kinorrt.planners.goal import INVALID, NO_EDGE, UNKNOWN, VALID
 from kinorrt.planners.counts import Count
 from kinorrt.planners.exact import SAFETY
 from kinorrt.planners.informed import BoundedChoose, BoundedRewire, InformedSpace
 from kinorrt.planners.kernels import _Batch
 from kinorrt.planners.parts import RewireRows
-from kinorrt.steering.protocol import KIND_CODE
+from kinorrt.steering.protocol import KIND_CODE, SteerKind
 
 _EMPTY = np.zeros(0, dtype=np.int64)
 
@@ -43,6 +45,13 @@ class FusedStep:
         self.out = call.c._out
         self._rows = _KeptRows(tree, index)
         self._tree = TreeArrays(tree)
+        self._edge = call.c._out_ptr
+        # FIXED goal mode and the closed-form solver: Connect's goal edge is set in C
+        self._connect_here = goal.mode is SteerKind.FIXED and type(connect) is Connect and \
+            connect.solver is connect.edges and type(connect.edges) is ClosedFormEdges
+        self.edges = connect.edges
+        self._goal = GoalArrays(goal, self._connect_here, (goal._fixed_code, NO_EDGE,
+                                                           UNKNOWN, VALID, INVALID))
 
     @classmethod
     def build(cls, planner) -> "FusedStep | None":
@@ -133,9 +142,10 @@ class FusedStep:
         """The rest of an iteration whose parent `choose` or `run` chose (at position j of
         the K near ids of the last grid query; z the sample queried):
         `kinorrt.planners.core.Planner._search`'s steps after ChooseParent, with the node's
-        addition (the tree, the grid, its ``lb_go``) and Rewire in one C call
-        (``kr_step_grow``; `BoundedRewire` over `KernelRewire`'s selection and batch,
-        counted)."""
+        addition (the tree, the grid, its ``lb_go``), Rewire's selection and batch
+        (`BoundedRewire` over `KernelRewire`, counted) and, in FIXED goal mode, the node's
+        goal edge in one C call (``kr_step_grow``); then `Connect`'s rewires and the
+        node's offer as the best solution."""
         tree, goal, index, n = self.tree, self.goal, self.index, self.n
         i = tree.room()
         if goal.cap < tree.cap:
@@ -144,24 +154,29 @@ class FusedStep:
             raise UsageError("index", f"holds {index._n} points for tree node {i}; expected "
                                       "the grid to number its points as the tree")
         listed = index.room()
-        nodes = self.nodes
+        nodes, ga = self.nodes, self._goal
         nodes.room(i)
-        o = self.out
-        fixed_goal = goal.needs_edge(o[4 + n:4 + 2 * n])
-        others, out, cut, nan = self.call.grow(
-            self._tree, index._pp, self.call.c._out_ptr, i, j, self.kind_code, nodes.of(z),
-            nodes.go, listed, K, goal.best_cost, goal.state if fixed_goal else None, SMALL,
-            SAFETY)
+        if ga.ball:
+            ga.region(self.out[4 + n:4 + 2 * n])
+        (others, out, cut, nan), fixed_goal = self.call.grow(
+            self._tree, index._pp, ga, self._edge, i, j, self.kind_code, nodes.of(z),
+            nodes.go, listed, K, goal.best_cost, SMALL, SAFETY)
         tree.n = i + 1
         index.added(listed)
         counts = self.counts
         counts[Count.BNB_REWIRE] += cut
         if nan:
             counts[Count.NAN_COSTS] += nan
-        # the closed-form solver takes the costs of ``others`` from the tree and needs no
-        # states with the batch given (ClosedFormEdges.rewire)
-        self.connect(i, tree.states[i], z, others, None, None, None,
-                     RewireRows(None, None if out is None else _Batch(*out), fixed_goal, True))
+        if self._connect_here:
+            k = len(others)
+            if k:      # Connect's rewires (the costs of ``others`` from the tree)
+                self.edges.rewire(goal, i, tree.states[i], others, None, _Batch(*out), k,
+                                  None, True)
+            goal.offer_one(i)
+        else:
+            self.connect(i, tree.states[i], z, others, None, None, None,
+                         RewireRows(None, None if out is None else _Batch(*out), fixed_goal,
+                                    True))
         self.anytime.iteration_end()
 
 

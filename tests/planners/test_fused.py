@@ -142,3 +142,45 @@ def test_a_failed_step_kernel_raises_the_steering_error_or_an_artifact_error():
     assert call.c._error is None        # taken, not left for the next call
     with pytest.raises(ArtifactError, match="step kernel"):
         call._choose_failed()
+
+
+def _same_arrays(a, b):
+    """Every node array of the tree, the goal edges, the node bounds and the grid's points."""
+    _same(a, b)
+    n = a.tree.n
+    for k in a.tree._FLOAT1 + a.tree._INT1 + ("states", "lam", "kind", "optimal"):
+        np.testing.assert_array_equal(getattr(a.tree, k)[:n], getattr(b.tree, k)[:n], k)
+    for k in ("cost", "tf", "pen", "lam", "xf", "kind", "status", "opt"):
+        np.testing.assert_array_equal(getattr(a.goal, k)[:n], getattr(b.goal, k)[:n], k)
+    np.testing.assert_array_equal(a.anytime.nodes.go[:n], b.anytime.nodes.go[:n])
+    assert a.index._n == b.index._n == n
+    np.testing.assert_array_equal(a.index._X[:, :n], b.index._X[:, :n])
+
+
+@pytest.mark.parametrize("name,seed,nodes,radius", [("di2d", 0, 3000, 0.0),
+                                                    ("di2d", 1, 2000, 0.3),
+                                                    ("di2d_region", 1, 2000, 0.4)])
+def test_the_grown_node_and_its_goal_edge_are_those_of_the_python_path(name, seed, nodes,
+                                                                       radius):
+    """kr_step_grow (the node added to the tree, the grid and the bounds, Rewire, the goal
+    edge in FIXED mode): every array equal to the Python path's, for a FIXED goal (di2d),
+    a FIXED goal with a ball (the region decided in Python) and a PFF goal with a ball
+    (di2d_region: the goal edge set in Python, nodes inside the region)."""
+    import dataclasses
+    problem = load_problem(name)
+    if radius:
+        problem = dataclasses.replace(problem, goal=dataclasses.replace(
+            problem.goal, radius=radius, ball=(0, 1)))
+    m = load_model(problem.model)
+    out = []
+    for fuse in (True, False):
+        p = make_planner("kino-informed", m, problem, np.random.default_rng(seed))
+        p.fused = fuse
+        p.solve(Budget(nodes=nodes // 2))
+        p.solve(Budget(nodes=nodes))
+        out.append(p)
+    a, b = out
+    assert a._fused._goal.ball == bool(radius)
+    assert a._fused._connect_here == (name == "di2d")
+    _same_arrays(a, b)
+    assert a.goal.best_cost < math.inf

@@ -161,6 +161,19 @@ typedef struct {
     long long dim;
 } TreeParams;
 
+/* the planner's GoalEdges (kinorrt/planners/goal.py) for kr_step_grow: the goal state and
+ * tolerance (n,), its per-node arrays and codes; region: 0 a node needs a goal edge, 1
+ * unless it lies in the tolerance box, 2 it lies in the region (decided by the caller);
+ * connect: 1 set the node's goal edge (FIXED mode), 0 leave it to the caller
+ * (kinorrt.kernels.step.GoalArrays sets every field) */
+typedef struct {
+    const double *state, *tol;
+    double *cost, *pen, *tf, *lam, *xf;
+    signed char *kind, *status;
+    unsigned char *opt;
+    long long region, connect, fixed_code, no_edge, unknown, valid, invalid;
+} GoalParams;
+
 const kr_entry *kr_layout(void);
 int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *lam,
             double tf);
@@ -207,9 +220,9 @@ long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *i
                          double safety, const double *goal, long long *sel, double *res,
                          long long cap, long long *counts, long long *info);
 long long kr_step_grow(const TreeParams *tp, GridParams *gp, const ChooseParams *cp,
-                       const double *edge, long long i, long long j, long long kind,
-                       double go_i, double *go, long long insert, long long K, double best,
-                       long long small, double safety, const double *goal, long long *sel,
+                       const GoalParams *gl, const double *edge, long long i, long long j,
+                       long long kind, double go_i, double *go, long long insert, long long K,
+                       double best, long long small, double safety, long long *sel,
                        double *res, long long cap, long long *counts, long long *info);
 
 #endif

@@ -160,20 +160,33 @@ long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *i
     return r;
 }
 
-/* The node that kr_step_choose / kr_step_run chose, added, then Rewired: node i (= the
- * tree's n, with room for it) gets the edge `edge` (as kr_choose's out: tf, cost, running,
- * penalty, lam, xf) from its parent gp->out[j] (the near ids of the last query, K of them),
- * as Tree.add: state xf, cost cost[parent] + running, depth, the parent's child list;
- * its sampled part, the query point gp->q (Shrink left the sample as it is), becomes point
- * i of the grid (room for it; with `insert`, in its cell's list, else the caller rebuilds
- * the grid), and go[i] = go_i (NodeBounds). Then kr_step_rewire of node i over those K
- * near ids (its outputs and return value). */
+/* GoalEdges.in_region of x (n,) without a ball: |x - state| <= tol componentwise */
+static int goal_in_region(const GoalParams *gl, const double *x, long long n) {
+    long long a;
+    for (a = 0; a < n; a++)
+        if (!(fabs(x[a] - gl->state[a]) <= gl->tol[a])) return 0;
+    return 1;
+}
+
+/* The node that kr_step_choose / kr_step_run chose, added, Rewired and connected to the
+ * goal: node i (= the tree's n, with room for it) gets the edge `edge` (as kr_choose's
+ * out: tf, cost, running, penalty, lam, xf) from its parent gp->out[j] (the near ids of the
+ * last query, K of them), as Tree.add: state xf, cost cost[parent] + running, depth, the
+ * parent's child list; its sampled part, the query point gp->q (Shrink left the sample as
+ * it is), becomes point i of the grid (room for it; with `insert`, in its cell's list,
+ * else the caller rebuilds the grid), and go[i] = go_i (NodeBounds). Then kr_step_rewire
+ * of node i over those K near ids, with the fixed goal row when the node lies outside the
+ * goal region (GoalEdges.needs_edge), and, with gl->connect, the node's goal edge (row i
+ * of gl's arrays, room for it) as Connect sets it in FIXED mode: GoalEdges.set of the goal
+ * row (GoalEdges.pick of the fixed batch), or set_reached. Returns kr_step_rewire's count of selected nodes
+ * (their ids in sel, the batch in res, goal row last; info[2] = 1 when the goal row is
+ * there), or -2. */
 long long kr_step_grow(const TreeParams *tp, GridParams *gp, const ChooseParams *cp,
-                       const double *edge, long long i, long long j, long long kind,
-                       double go_i, double *go, long long insert, long long K, double best,
-                       long long small, double safety, const double *goal, long long *sel,
+                       const GoalParams *gl, const double *edge, long long i, long long j,
+                       long long kind, double go_i, double *go, long long insert, long long K,
+                       double best, long long small, double safety, long long *sel,
                        double *res, long long cap, long long *counts, long long *info) {
-    long long n = tp->dim, a, p = gp->out[j], f;
+    long long n = tp->dim, a, p = gp->out[j], f, r, needs;
     memcpy(tp->states + i * n, edge + 4 + n, sizeof(double) * (size_t)n);
     memcpy(tp->lam + i * n, edge + 4, sizeof(double) * (size_t)n);
     tp->parent[i] = p;
@@ -192,6 +205,41 @@ long long kr_step_grow(const TreeParams *tp, GridParams *gp, const ChooseParams 
     for (a = 0; a < gp->dim; a++) ((double *)gp->X)[a * gp->cap + i] = gp->q[a];
     if (insert) kr_grid_insert(gp, i, i + 1);
     go[i] = go_i;
-    return kr_step_rewire(cp, K, gp->out, tp->states, tp->cost, go, best, i, tp->cost[i], j,
-                          small, safety, goal, sel, res, cap, counts, info);
+    const double *x = tp->states + i * n;
+    needs = gl->region == 0 || (gl->region == 1 && !goal_in_region(gl, x, n));
+    info[2] = needs;
+    r = kr_step_rewire(cp, K, gp->out, tp->states, tp->cost, go, best, i, tp->cost[i], j,
+                       small, safety, needs ? gl->state : NULL, sel, res, cap, counts, info);
+    if (r < 0 || !gl->connect) return r;
+    if (!needs) {                               /* GoalEdges.set_reached */
+        gl->cost[i] = 0.0;
+        gl->pen[i] = 0.0;
+        gl->tf[i] = 0.0;
+        gl->kind[i] = (signed char)gl->no_edge;
+        gl->status[i] = (signed char)gl->valid;
+        gl->opt[i] = 1;
+        return r;
+    }
+    {                                           /* the goal row r of the batch */
+        long long o = 0, w;
+        double g[6];
+        for (w = 0; w < 4; w++) {               /* tf, cost, running, penalty */
+            g[w] = res[o + r];
+            o += cap * cp->widths[w];
+        }
+        if (!isfinite(g[2]) || !(g[0] > 0.0)) {
+            gl->cost[i] = INFINITY;
+            gl->status[i] = (signed char)gl->invalid;
+            return r;
+        }
+        gl->cost[i] = g[2];
+        gl->pen[i] = 0.0;
+        gl->tf[i] = g[0];
+        memcpy(gl->lam + i * n, res + o + r * n, sizeof(double) * (size_t)n);
+        memcpy(gl->xf + i * n, gl->state, sizeof(double) * (size_t)n);
+        gl->kind[i] = (signed char)gl->fixed_code;
+        gl->status[i] = (signed char)gl->unknown;
+        gl->opt[i] = 1;
+    }
+    return r;
 }
