@@ -80,6 +80,13 @@ class GoalParams(ctypes.Structure):
                               "invalid")]
 
 
+class GrowParams(ctypes.Structure):
+    """kr_step_run's node growth (`kinorrt.kernels.step.GrowArrays` sets every field)."""
+    _fields_ = [(k, _vp) for k in ("tp", "cp", "gl", "gobuf", "go", "res", "sel", "counts",
+                                   "info")] \
+        + [(k, _ll) for k in ("i", "kind", "insert", "small", "cap", "m")] + [("safety", _dbl)]
+
+
 class Entry(ctypes.Structure):
     """One row of ``kr_layout``'s table."""
     _fields_ = [("name", ctypes.c_char_p), ("value", _ll)]
@@ -87,7 +94,8 @@ class Entry(ctypes.Structure):
 
 STRUCTS = {"EdgeParams": EdgeParams, "CertParams": CertParams, "ExactParams": ExactParams,
            "ChooseParams": ChooseParams, "kr_entry": Entry, "GridParams": GridParams,
-           "TreeParams": TreeParams, "GoalParams": GoalParams}
+           "TreeParams": TreeParams, "GoalParams": GoalParams,
+           "GrowParams": GrowParams}
 KMAX, RMAX, HMAX, NOUT_MAX = 16, 64, 64, 16     # array limits of the C side
 CERT_N, CERT_SPLIT = 16, 4      # kr_cert: largest n, m, d; children of a split sample
 ROW_WIDTH0 = 4                  # a chosen edge: tf, cost, running, penalty, lam (n), xf (n)
@@ -99,7 +107,7 @@ COUNTS = ("C_STEER", "C_CAND", "C_CHECK", "C_REJ_KERNEL", "C_REJ_CB", "C_KERNEL"
 
 # kr_step_choose's outcomes, in the order of their enum
 STEPS = ("STEP_ROOM", "STEP_EMPTY", "STEP_DOOMED", "STEP_SMALL", "STEP_NONE", "STEP_CHOSEN",
-         "STEP_SCANNED")
+         "STEP_SCANNED", "STEP_GROWN")
 
 # name -> (restype, argtypes), as declared in kernels.h
 FUNCTIONS = {
@@ -122,7 +130,7 @@ FUNCTIONS = {
     "kr_grid_nearest": (_ll, [_vp, _vp]),
     "kr_step_choose": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _dbl, _vp, _dbl, _vp, _vp, _vp]),
     "kr_step_run": (_ll, [_vp, _vp, _vp, _vp, _ll, _ll, _dbl, _vp, _dbl, _vp, _vp, _vp, _vp,
-                          _ll, _ll, _dbl, _ll, _vp]),
+                          _ll, _ll, _dbl, _ll, _vp, _vp]),
     "kr_step_rewire": (_ll, [_vp, _ll, _vp, _vp, _vp, _vp, _dbl, _ll, _dbl, _ll, _ll, _dbl,
                              _vp, _vp, _vp, _ll, _vp, _vp]),
     "kr_step_grow": (_ll, [_vp, _vp, _vp, _vp, _vp, _ll, _ll, _ll, _dbl, _vp, _ll, _ll,

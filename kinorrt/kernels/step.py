@@ -18,10 +18,10 @@ import numpy as np
 from kinorrt.errors import ArtifactError
 from kinorrt.kernels import layout
 from kinorrt.kernels.choose import FAILED, ChooseCall, RewireCall
-from kinorrt.kernels.layout import GoalParams, TreeParams
+from kinorrt.kernels.layout import GoalParams, GrowParams, TreeParams
 from kinorrt.steering.carray import address
 
-ROOM, EMPTY, DOOMED, SMALL, NONE, CHOSEN, SCANNED = range(len(layout.STEPS))
+ROOM, EMPTY, DOOMED, SMALL, NONE, CHOSEN, SCANNED, GROWN = range(len(layout.STEPS))
 
 
 def _dead():
@@ -90,6 +90,44 @@ class GoalArrays:
         return self._ptr
 
 
+class GrowArrays:
+    """The `GrowParams` with which ``kr_step_run`` grows the node it chose in the same call
+    (`StepCall.run`): the tree, goal and Rewire kernel of ``call``, the parent ``kind``,
+    ``small`` and ``safety`` fixed; node i, insert and the bound arrays per run."""
+
+    def __init__(self, call: "StepCall", tree: TreeArrays, goal: GoalArrays, kind: int,
+                 small: int, safety: float):
+        self.call, self.tree, self.goal = call, tree, goal
+        self._p = p = GrowParams()
+        r = call.r
+        p.cp, p.counts, p.kind, p.small, p.safety = r._pp, r.counts.ptr, kind, small, safety
+        self.info = np.zeros(3, dtype=np.int64)
+        p.info = self.info.ctypes.data
+        self._ptr = ctypes.addressof(p)
+        self._cap = -1
+        self._arrays = [_dead, _dead]       # (weak) gobuf, go
+
+    def address(self, i: int, insert: bool, gobuf, go) -> int:
+        """The parameters for node i (listed in its grid cell when ``insert``), the lb_go
+        of the waiting samples ``gobuf`` and of the nodes ``go`` (room for i)."""
+        p, r = self._p, self.call.r
+        if r._cap != self._cap:
+            self._cap = p.cap = r._cap
+            p.sel, p.res = r._sel_ptr, r._res_ptr
+        if self._arrays[0]() is not gobuf:
+            self._arrays[0], p.gobuf = weakref.ref(gobuf), address(gobuf)
+        if self._arrays[1]() is not go:
+            self._arrays[1], p.go = weakref.ref(go), address(go)
+        p.tp, p.gl = self.tree.address(), self.goal.address()
+        p.i, p.insert = i, insert
+        return self._ptr
+
+    def grown(self):
+        """(`StepCall.rewire`'s outputs, whether the goal row is there) of the node grown."""
+        needs = bool(self.info[2])
+        return self.call._rewired(self._p.m, needs, self.info), needs
+
+
 class StepCall:
     """``kr_step_choose`` / ``kr_step_run`` / ``kr_step_rewire`` with the parameters of
     ``choose`` (a non-delayed `ChooseCall`) and ``rewire`` (a non-delayed `RewireCall`);
@@ -147,10 +185,11 @@ class StepCall:
         return code, m, h, j
 
     def run(self, grid_params: int, states, cost, small: int, chunk: int, safety: float,
-            rows, Z, lb, start: int, best: float, limit: int):
+            rows, Z, lb, start: int, best: float, limit: int, grow=None):
         """(outcome, [m, h, j, k, iterations, rejected, idle, cut, none]) of
         ``kr_step_run`` over the samples ``Z[start:]`` (C-contiguous) with their lower
-        bounds ``lb`` (see ``csrc/step.c``)."""
+        bounds ``lb`` (see ``csrc/step.c``); ``grow``: a `GrowArrays` address (GROWN: the
+        node chosen was grown, `GrowArrays.grown`) or None."""
         c = self.c
         c._x0 = rows
         try:
@@ -158,7 +197,7 @@ class StepCall:
                              self._address(1, cost), small, chunk, safety, self._sel_ptr,
                              self.step, c._out_ptr, c.counts.ptr, self._address(3, Z),
                              self._address(4, lb), start, len(lb), best, limit,
-                             self._info_ptr)
+                             self._info_ptr, grow)
         finally:
             c._x0 = None
         if code == FAILED:
@@ -179,7 +218,7 @@ class StepCall:
                          self._address(2, go), best, i, ci, j, small, safety,
                          self._goal_address(goal), r._sel_ptr, r._res_ptr, r._cap,
                          r.counts.ptr, self._info_ptr)
-        return self._rewired(m, goal)
+        return self._rewired(m, goal, self._info)
 
     def grow(self, tree: TreeArrays, grid_params: int, goal: GoalArrays, edge_ptr: int,
              i: int, j: int, kind: int, go_i: float, go, insert: bool, K: int, best: float,
@@ -197,7 +236,7 @@ class StepCall:
                           kind, go_i, self._address(2, go), insert, K, best, small, safety,
                           r._sel_ptr, r._res_ptr, r._cap, r.counts.ptr, self._info_ptr)
         needs = bool(self._info[2])
-        return self._rewired(m, needs), needs
+        return self._rewired(m, needs, self._info), needs
 
     def _goal_address(self, goal):
         """The address of the goal state (None: no goal row), kept while it is the same."""
@@ -208,14 +247,14 @@ class StepCall:
             r._goal, r._goal_ptr = goal, address(goal)
         return r._goal_ptr
 
-    def _rewired(self, m: int, goal):
-        """`rewire`'s outputs after ``kr_step_rewire`` returned m (goal: the goal row is
-        there when not None or False)."""
+    def _rewired(self, m: int, goal, info):
+        """`rewire`'s outputs after ``kr_step_rewire`` returned m with its ``info`` (goal:
+        the goal row is there when not None or False)."""
         if m == FAILED:
             raise ArtifactError("Rewire step kernel: the generated fixed steering failed (or "
                                 "memory ran out)")
         r = self.r
-        cut, nan = self._info[:2].tolist()
+        cut, nan = info[:2].tolist()
         sel = r._sel[:m].copy()
         rows = m + (goal is not None and goal is not False)
         if not rows:

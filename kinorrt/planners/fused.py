@@ -18,7 +18,7 @@ import numpy as np
 
 from kinorrt.errors import UsageError
 from kinorrt.kernels.step import CHOSEN, DOOMED, EMPTY, NONE, ROOM, SCANNED, \
-    SMALL as SMALL_BATCH, GoalArrays, StepCall, TreeArrays
+    GROWN, SMALL as SMALL_BATCH, GoalArrays, GrowArrays, StepCall, TreeArrays
 from kinorrt.planners.connect import CHUNK, SMALL, Connect, ExactChoose, KernelRewire
 from kinorrt.planners.edges import ClosedFormEdges
 from kinorrt.planners.goal import INVALID, NO_EDGE, UNKNOWN, VALID
@@ -52,6 +52,9 @@ class FusedStep:
         self.edges = connect.edges
         self._goal = GoalArrays(goal, self._connect_here, (goal._fixed_code, NO_EDGE,
                                                            UNKNOWN, VALID, INVALID))
+        # kr_step_run grows the node it chose, unless a goal ball leaves the region to Python
+        self._grow = None if self._goal.ball else \
+            GrowArrays(call, self._tree, self._goal, self.kind_code, SMALL, SAFETY)
 
     @classmethod
     def build(cls, planner) -> "FusedStep | None":
@@ -103,16 +106,20 @@ class FusedStep:
     def run(self, wait, radius: float, best: float, limit: int):
         """``kr_step_run`` over the informed samples waiting in ``space``'s buffer, for at
         most ``limit`` iterations: (iterations run, None) when all of them added no node
-        (counted), else (iterations, (z, outcome, near ids, kept positions or the chosen
-        position)) for the sample z that ended the run with EMPTY, SMALL or CHOSEN (as
-        `choose`'s). ``wait``: `InformedSpace.waiting`'s buffer."""
+        (counted) or when the sample that ended the run was CHOSEN and grown in the same
+        call (the rest of its iteration run here: `_grown`), else (iterations, (z, outcome,
+        near ids, kept positions)) for the sample z that ended the run with EMPTY or SMALL,
+        or (z, CHOSEN, K, j) as `choose`'s. ``wait``: `InformedSpace.waiting`'s buffer."""
         Z, lb, start = wait
         space = self.space
         tree, index = self.tree, self.index
         pp = index.scored_query(Z[start], radius, tree.cost, self.nodes.go, best)
+        i, listed, gw = self._room()
+        if gw is not None:
+            gw = gw.address(i, listed, space._go, self.nodes.go)
         while True:
             code, info = self.call.run(pp, tree.states, tree.cost, SMALL, CHUNK, SAFETY,
-                                       self._rows, Z, lb, start, best, limit)
+                                       self._rows, Z, lb, start, best, limit, gw)
             if code != ROOM:
                 break
             index.grow_answer(info[0])
@@ -125,7 +132,26 @@ class FusedStep:
             space.passed(k, rejected)
             return its, None
         z = space.took(k, rejected)
+        if code == GROWN:
+            counts[Count.BNB_PRUNED] += m - h
+            self._grown(z, i, listed, *self._grow.grown())
+            return its, None
         return its, (z, code, *self._answer(code, m, h, j))
+
+    def _room(self):
+        """Room for the next node i in the tree, the goal edges, the grid and the node
+        bounds: (i, whether the grid lists it, the `GrowArrays` when kr_step_run can grow
+        it, else None)."""
+        tree, goal, index = self.tree, self.goal, self.index
+        i = tree.room()
+        if goal.cap < tree.cap:
+            goal.grow(tree.cap)
+        if index._n != i:
+            raise UsageError("index", f"holds {index._n} points for tree node {i}; expected "
+                                      "the grid to number its points as the tree")
+        listed = index.room()
+        self.nodes.room(i)
+        return i, listed, self._grow
 
     def _answer(self, code, m: int, h: int, j: int):
         """(near ids, kept positions) of an EMPTY or SMALL outcome over m near ids, h of
@@ -146,23 +172,22 @@ class FusedStep:
         (`BoundedRewire` over `KernelRewire`, counted) and, in FIXED goal mode, the node's
         goal edge in one C call (``kr_step_grow``); then `Connect`'s rewires and the
         node's offer as the best solution."""
-        tree, goal, index, n = self.tree, self.goal, self.index, self.n
-        i = tree.room()
-        if goal.cap < tree.cap:
-            goal.grow(tree.cap)
-        if index._n != i:
-            raise UsageError("index", f"holds {index._n} points for tree node {i}; expected "
-                                      "the grid to number its points as the tree")
-        listed = index.room()
-        nodes, ga = self.nodes, self._goal
-        nodes.room(i)
+        i, listed, _ = self._room()
+        nodes, ga, n = self.nodes, self._goal, self.n
         if ga.ball:
             ga.region(self.out[4 + n:4 + 2 * n])
-        (others, out, cut, nan), fixed_goal = self.call.grow(
-            self._tree, index._pp, ga, self._edge, i, j, self.kind_code, nodes.of(z),
-            nodes.go, listed, K, goal.best_cost, SMALL, SAFETY)
+        self._grown(z, i, listed, *self.call.grow(
+            self._tree, self.index._pp, ga, self._edge, i, j, self.kind_code, nodes.of(z),
+            nodes.go, listed, K, self.goal.best_cost, SMALL, SAFETY))
+
+    def _grown(self, z, i: int, listed: bool, rewired, fixed_goal: bool) -> None:
+        """The rest of the iteration of node i, grown by ``kr_step_grow`` (its Rewire
+        outputs ``rewired`` and whether the goal row is there): the counts of the tree and
+        the grid, the counts, `Connect`'s rewires and the node's offer as the best."""
+        others, out, cut, nan = rewired
+        tree, goal = self.tree, self.goal
         tree.n = i + 1
-        index.added(listed)
+        self.index.added(listed)
         counts = self.counts
         counts[Count.BNB_REWIRE] += cut
         if nan:

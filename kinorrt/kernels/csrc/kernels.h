@@ -127,7 +127,7 @@ enum { C_STEER, C_CAND, C_CHECK, C_REJ_KERNEL, C_REJ_CB, C_KERNEL, C_PRUNED, C_R
 
 /* kr_step_choose's outcomes (step.c) */
 enum { STEP_ROOM = 0, STEP_EMPTY = 1, STEP_DOOMED = 2, STEP_SMALL = 3, STEP_NONE = 4,
-       STEP_CHOSEN = 5, STEP_SCANNED = 6 };
+       STEP_CHOSEN = 5, STEP_SCANNED = 6, STEP_GROWN = 7 };
 
 /* one entry of the layout table: "Struct" -> sizeof, "Struct.field" -> offsetof,
  * "CONSTANT" -> its value; the table ends with a NULL name */
@@ -174,6 +174,22 @@ typedef struct {
     long long region, connect, fixed_code, no_edge, unknown, valid, invalid;
 } GoalParams;
 
+/* kr_step_grow's other arguments, for kr_step_run to grow the node it chose in the same
+ * call (kinorrt.kernels.step.GrowArrays): the tree, the Rewire kernel, the goal, the lb_go
+ * of the waiting samples (gobuf) and of the nodes (go), Rewire's outputs (sel, res with
+ * room for cap rows), counts and info (3), node i, the parent kind, insert, small, safety;
+ * m: kr_step_grow's result */
+typedef struct {
+    const TreeParams *tp;
+    const ChooseParams *cp;
+    const GoalParams *gl;
+    const double *gobuf;
+    double *go, *res;
+    long long *sel, *counts, *info;
+    long long i, kind, insert, small, cap, m;
+    double safety;
+} GrowParams;
+
 const kr_entry *kr_layout(void);
 int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *lam,
             double tf);
@@ -213,7 +229,7 @@ long long kr_step_run(GridParams *gp, const ChooseParams *cp, const double *stat
                       const double *cost, long long small, long long chunk, double safety,
                       const long long *sel, double step, double *out, long long *counts,
                       const double *Z, const double *lb, long long next, long long end,
-                      double best, long long limit, long long *info);
+                      double best, long long limit, long long *info, GrowParams *gw);
 long long kr_step_rewire(const ChooseParams *cp, long long K, const long long *ids,
                          const double *states, const double *cost, const double *go,
                          double best, long long i, double ci, long long j, long long small,

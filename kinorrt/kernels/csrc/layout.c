@@ -55,6 +55,11 @@ static const kr_entry LAYOUT[] = {
     AT(GoalParams, kind), AT(GoalParams, status), AT(GoalParams, opt),
     AT(GoalParams, region), AT(GoalParams, connect), AT(GoalParams, fixed_code), AT(GoalParams, no_edge),
     AT(GoalParams, unknown), AT(GoalParams, valid), AT(GoalParams, invalid),
+    SIZE(GrowParams), AT(GrowParams, tp), AT(GrowParams, cp), AT(GrowParams, gl),
+    AT(GrowParams, gobuf), AT(GrowParams, go), AT(GrowParams, res), AT(GrowParams, sel),
+    AT(GrowParams, counts), AT(GrowParams, info), AT(GrowParams, i), AT(GrowParams, kind),
+    AT(GrowParams, insert), AT(GrowParams, small), AT(GrowParams, cap), AT(GrowParams, m),
+    AT(GrowParams, safety),
     VALUE(KMAX), VALUE(RMAX), VALUE(HMAX), VALUE(NOUT_MAX), VALUE(ROW_WIDTH(0)),
     VALUE(CERT_N), VALUE(CERT_SPLIT),
     VALUE(KR_OBSTACLE), VALUE(KR_VALID), VALUE(KR_DOMAIN), VALUE(KR_STATE), VALUE(KR_INPUT),
@@ -63,7 +68,7 @@ static const kr_entry LAYOUT[] = {
     VALUE(C_KERNEL), VALUE(C_PRUNED), VALUE(C_REJ_DOMAIN), VALUE(C_REJ_STATE),
     VALUE(C_REJ_INPUT), VALUE(C_NAN), VALUE(C_N),
     VALUE(STEP_ROOM), VALUE(STEP_EMPTY), VALUE(STEP_DOOMED), VALUE(STEP_SMALL),
-    VALUE(STEP_NONE), VALUE(STEP_CHOSEN), VALUE(STEP_SCANNED),
+    VALUE(STEP_NONE), VALUE(STEP_CHOSEN), VALUE(STEP_SCANNED), VALUE(STEP_GROWN),
     {NULL, 0}
 };
 

@@ -88,12 +88,15 @@ long long kr_step_choose(const GridParams *gp, const ChooseParams *cp, const dou
  * info[4] = iterations run (that one included; STEP_ROOM: not), info[5] = samples
  * rejected, info[6] = iterations that ended DOOMED or NONE, info[7] = their branch-and-bound
  * cuts (m, or m - h), info[8] = those that ended NONE. Returns kr_step_choose's outcome
- * for that sample, or STEP_SCANNED (the samples or the limit ran out), or -2. */
+ * for that sample, or STEP_SCANNED (the samples or the limit ran out), or -2. With gw
+ * (not NULL), a STEP_CHOSEN sample k whose Rewire rows fit in gw->cap is grown at once:
+ * kr_step_grow with gw's arguments and lb_go gw->gobuf[k] (its result in gw->m, its info
+ * in gw->info), STEP_GROWN. */
 long long kr_step_run(GridParams *gp, const ChooseParams *cp, const double *states,
                       const double *cost, long long small, long long chunk, double safety,
                       const long long *sel, double step, double *out, long long *counts,
                       const double *Z, const double *lb, long long next, long long end,
-                      double best, long long limit, long long *info) {
+                      double best, long long limit, long long *info, GrowParams *gw) {
     long long k, it = 0, rej = 0, idle = 0, cut = 0, none = 0, code = STEP_SCANNED;
     for (k = next; k < end && it < limit; k++) {
         if (!(lb[k] < best)) { rej++; continue; }
@@ -118,6 +121,12 @@ long long kr_step_run(GridParams *gp, const ChooseParams *cp, const double *stat
     info[6] = idle;
     info[7] = cut;
     info[8] = none;
+    if (code == STEP_CHOSEN && gw != NULL && info[0] + 1 <= gw->cap) {
+        gw->m = kr_step_grow(gw->tp, gp, gw->cp, gw->gl, out, gw->i, info[2], gw->kind,
+                             gw->gobuf[k], gw->go, gw->insert, info[0], best, gw->small,
+                             gw->safety, gw->sel, gw->res, gw->cap, gw->counts, gw->info);
+        return STEP_GROWN;
+    }
     return code;
 }
 
