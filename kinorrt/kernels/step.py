@@ -1,12 +1,12 @@
 """kino-informed's ChooseParent and Rewire with branch and bound over the tree's own arrays
 (``csrc/step.c``): `StepCall` runs ``kr_step_choose`` (the grid's scored query, the
 candidates branch and bound keeps gathered in C, ``kr_choose``), ``kr_step_run`` (that over
-the informed samples waiting in a buffer, for as long as they add no node) and ``kr_step_rewire``
-(the bound's costs ``min(cost, c* - lb_go)`` and the near states gathered in C,
-``kr_rewire``) and ``kr_step_grow`` (the chosen node added to the tree's arrays through a
-`TreeArrays`, to the grid and to the node bounds, then ``kr_step_rewire``) through the
-parameters, buffers and counts of a `ChooseCall` and a `RewireCall`. The planner's side is
-`kinorrt.planners.fused`.
+the informed samples waiting in a buffer, for as long as they add no node, and the growth of
+the node the last one chose: `GrowArrays`) and ``kr_step_grow`` (the chosen node added to
+the tree's arrays, `TreeArrays`, to the grid and to the node bounds; ``kr_step_rewire``: the
+bound's costs ``min(cost, c* - lb_go)`` and the near states gathered in C, ``kr_rewire``;
+the node's goal edge, `GoalArrays`) through the parameters, buffers and counts of a
+`ChooseCall` and a `RewireCall`. The planner's side is `kinorrt.planners.fused`.
 """
 from __future__ import annotations
 
@@ -22,6 +22,10 @@ from kinorrt.kernels.layout import GoalParams, GrowParams, TreeParams
 from kinorrt.steering.carray import address
 
 ROOM, EMPTY, DOOMED, SMALL, NONE, CHOSEN, SCANNED, GROWN = range(len(layout.STEPS))
+
+
+_NO_IDS = np.zeros(0, dtype=np.int64)
+_NO_IDS.flags.writeable = False
 
 
 def _dead():
@@ -123,13 +127,18 @@ class GrowArrays:
         return self._ptr
 
     def grown(self):
-        """(`StepCall.rewire`'s outputs, whether the goal row is there) of the node grown."""
-        needs = bool(self.info[2])
-        return self.call._rewired(self._p.m, needs, self.info), needs
+        """(`StepCall._rewired`'s outputs, whether the goal row is there) of the node
+        grown."""
+        m = self._p.m
+        if m == FAILED:
+            self.call._rewired(m, False, self.info)      # raises
+        cut, nan, needs = self.info.tolist()
+        return (self.call.r._sel[:m].copy() if m else _NO_IDS, m + needs, cut, nan), \
+            bool(needs)
 
 
 class StepCall:
-    """``kr_step_choose`` / ``kr_step_run`` / ``kr_step_rewire`` with the parameters of
+    """``kr_step_choose`` / ``kr_step_run`` / ``kr_step_grow`` with the parameters of
     ``choose`` (a non-delayed `ChooseCall`) and ``rewire`` (a non-delayed `RewireCall`);
     ``sampled``: the sampled components of a state, ``step``: Shrink's step (when no node
     lies within the radius, the nearest one within step is the one candidate; 0: never)."""
@@ -140,7 +149,7 @@ class StepCall:
         self.c, self.r = choose, rewire
         self._sel = np.array(sampled, dtype=np.int64)    # the sampled components of a state
         self._sel_ptr, self.step = address(self._sel), float(step)
-        self._choose, self._rewire = lib.kr_step_choose, lib.kr_step_rewire
+        self._choose = lib.kr_step_choose
         self._run, self._grow_fn = lib.kr_step_run, lib.kr_step_grow
         self._info = np.zeros(9, dtype=np.int64)
         self._cut = np.zeros(1, dtype=np.int64)
@@ -204,31 +213,17 @@ class StepCall:
             self._choose_failed()
         return code, self._info.tolist()
 
-    def rewire(self, K: int, ids_ptr: int, states, cost, go, best: float, i: int, ci: float,
-               j: int, goal, small: int, safety: float):
-        """(ids of the Rewire candidates among the K near ids at ``ids_ptr``, their outputs
-        (tf, cost, running, penalty, lam, xf) with the goal's row last when ``goal`` is not
-        None -- views of the kernel's buffers, valid until its next call -- or None when
-        there are no rows, the candidates branch and bound cut, the rows with a NaN cost);
-        node i is the new node."""
-        r = self.r
-        if K + 1 > r._cap:
-            r._grow(2 * (K + 1))
-        m = self._rewire(r._pp, K, ids_ptr, self._address(0, states), self._address(1, cost),
-                         self._address(2, go), best, i, ci, j, small, safety,
-                         self._goal_address(goal), r._sel_ptr, r._res_ptr, r._cap,
-                         r.counts.ptr, self._info_ptr)
-        return self._rewired(m, goal, self._info)
-
     def grow(self, tree: TreeArrays, grid_params: int, goal: GoalArrays, edge_ptr: int,
              i: int, j: int, kind: int, go_i: float, go, insert: bool, K: int, best: float,
              small: int, safety: float):
         """``kr_step_grow``: node i (the tree's next, with room for it in the tree, the
         grid, the goal edges and ``go``) added under near id j of the last grid query (K
         ids) with the edge at ``edge_ptr`` (as ``ChooseCall``'s out), its sampled part the
-        query point (listed in its cell when ``insert``), ``go[i] = go_i``; Rewire as
-        `rewire` with the goal row when the node needs a goal edge; the node's goal edge
-        set when ``goal`` connects. (`rewire`'s outputs, whether the goal row is there.)"""
+        query point (listed in its cell when ``insert``), ``go[i] = go_i``; Rewire
+        (``kr_step_rewire``: branch and bound, ``kr_rewire``) with the goal row when the
+        node needs a goal edge; the node's goal edge
+        set when ``goal`` connects. (`_rewired`'s outputs, whether the goal row is
+        there.)"""
         r = self.r
         if K + 1 > r._cap:
             r._grow(2 * (K + 1))
@@ -238,28 +233,21 @@ class StepCall:
         needs = bool(self._info[2])
         return self._rewired(m, needs, self._info), needs
 
-    def _goal_address(self, goal):
-        """The address of the goal state (None: no goal row), kept while it is the same."""
-        if goal is None:
-            return None
-        r = self.r
-        if goal is not r._goal:
-            r._goal, r._goal_ptr = goal, address(goal)
-        return r._goal_ptr
-
-    def _rewired(self, m: int, goal, info):
-        """`rewire`'s outputs after ``kr_step_rewire`` returned m with its ``info`` (goal:
-        the goal row is there when not None or False)."""
+    def _rewired(self, m: int, goal: bool, info):
+        """(ids of the Rewire candidates selected, the number of batch rows -- the goal's
+        last when ``goal`` --, the candidates branch and bound cut, the rows with a NaN
+        cost) after ``kr_step_rewire`` returned m with its ``info``; the rows: `batch`."""
         if m == FAILED:
             raise ArtifactError("Rewire step kernel: the generated fixed steering failed (or "
                                 "memory ran out)")
-        r = self.r
         cut, nan = info[:2].tolist()
-        sel = r._sel[:m].copy()
-        rows = m + (goal is not None and goal is not False)
-        if not rows:
-            return sel, None, cut, nan
+        return self.r._sel[:m].copy() if m else _NO_IDS, m + goal, cut, nan
+
+    def batch(self, rows: int):
+        """The last Rewire batch's ``rows`` rows (tf, cost, running, penalty, lam, xf):
+        views of the kernel's buffers, valid until its next call."""
+        r = self.r
         res, o, n = r._res, r._offs, r.n
-        return sel, (res[o[0]:o[0] + rows], res[o[1]:o[1] + rows], res[o[2]:o[2] + rows],
-                     res[o[3]:o[3] + rows], res[o[4]:o[4] + rows * n].reshape(rows, n),
-                     res[o[5]:o[5] + rows * n].reshape(rows, n)), cut, nan
+        return (res[o[0]:o[0] + rows], res[o[1]:o[1] + rows], res[o[2]:o[2] + rows],
+                res[o[3]:o[3] + rows], res[o[4]:o[4] + rows * n].reshape(rows, n),
+                res[o[5]:o[5] + rows * n].reshape(rows, n))

@@ -113,7 +113,7 @@ class FusedStep:
         Z, lb, start = wait
         space = self.space
         tree, index = self.tree, self.index
-        pp = index.scored_query(Z[start], radius, tree.cost, self.nodes.go, best)
+        pp = index.scored_query(None, radius, tree.cost, self.nodes.go, best)  # q: in C
         i, listed, gw = self._room()
         if gw is not None:
             gw = gw.address(i, listed, space._go, self.nodes.go)
@@ -184,7 +184,7 @@ class FusedStep:
         """The rest of the iteration of node i, grown by ``kr_step_grow`` (its Rewire
         outputs ``rewired`` and whether the goal row is there): the counts of the tree and
         the grid, the counts, `Connect`'s rewires and the node's offer as the best."""
-        others, out, cut, nan = rewired
+        others, rows, cut, nan = rewired
         tree, goal = self.tree, self.goal
         tree.n = i + 1
         self.index.added(listed)
@@ -195,13 +195,13 @@ class FusedStep:
         if self._connect_here:
             k = len(others)
             if k:      # Connect's rewires (the costs of ``others`` from the tree)
-                self.edges.rewire(goal, i, tree.states[i], others, None, _Batch(*out), k,
-                                  None, True)
+                self.edges.rewire(goal, i, tree.states[i], others, None,
+                                  _Batch(*self.call.batch(rows)), k, None, True)
             goal.offer_one(i)
         else:
             self.connect(i, tree.states[i], z, others, None, None, None,
-                         RewireRows(None, None if out is None else _Batch(*out), fixed_goal,
-                                    True))
+                         RewireRows(None, _Batch(*self.call.batch(rows)) if rows else None,
+                                    fixed_goal, True))
         self.anytime.iteration_end()
 
 

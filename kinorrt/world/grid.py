@@ -357,11 +357,13 @@ class GridIndex:
     def scored_query(self, q, r: float, a, b, limit: float) -> int:
         """Set up `within_hopeful`'s query in `GridParams` without running it, for a kernel
         that runs it (``kr_step_choose``); q must be a C-contiguous float array of shape
-        (dim,) kept alive by the caller. Returns the address of the parameters."""
+        (dim,) kept alive by the caller, or None for a kernel that sets the query point
+        itself (``kr_step_run``). Returns the address of the parameters."""
         if self._lib is None or not self._n:
             raise UsageError("grid", "scored_query needs the C grid and at least one point")
         p = self._p
-        p.q = address(q)
+        if q is not None:
+            p.q = address(q)
         if r != p.r:
             self._radius(r)
         if a is not self._sa or b is not self._sb:
