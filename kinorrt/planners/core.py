@@ -378,6 +378,7 @@ class Planner:
         with branch and bound, when `FusedStep.run` gave it)."""
         tree, step, zsel, space = self.tree, self.step, self._zsel, self.space
         cand = None                  # hope: the positions in cand that branch and bound keeps
+        in_grid = False
         if radius <= step:
             # One index query in the common case: if some node lies within the Near radius
             # of the sample, the nearest node is the closest of them, Shrink leaves the
@@ -385,6 +386,7 @@ class Planner:
             best = self.goal.best_cost
             scored = self._scored is not None and best < math.inf
             fused = self._fused
+            in_grid = fused is not None     # Near's ids in the grid's answer, q at zr
             if near is not None:
                 pass           # from FusedStep.run: EMPTY or SMALL
             elif scored and fused is not None and (self.point_sel is None or
@@ -395,6 +397,7 @@ class Planner:
                 if near is None:
                     return      # no candidate left, or none valid (counted)
             elif scored:       # the grid finds the candidates branch and bound leaves
+                in_grid = False
                 near, hope = self._scored(zr, radius, tree.cost, self.anytime.nodes.go, best)
             else:
                 near = self.index.within(zr, radius)
@@ -444,6 +447,9 @@ class Planner:
             self.counts[Count.NO_PARENT] += 1
             return
         j = found.index
+        if hope is not None and in_grid and found.nlp_edge is None:
+            # the SMALL batch's parent (Near from the fused step): the rest as the fused step's
+            return self._fused.grow_from(zr, len(cand), j, found.batch, found.row)
         i = self.solver.add_node(space.node_state(xnew, found.batch, found.row), found,
                                  int(cand[j]), self.parent_kind, xnew, self.arrival.optimal)
         state = tree.states[i]

@@ -180,6 +180,16 @@ class FusedStep:
             self._tree, self.index._pp, ga, self._edge, i, j, self.kind_code, nodes.of(z),
             nodes.go, listed, K, self.goal.best_cost, SMALL, SAFETY))
 
+    def grow_from(self, z, K: int, j: int, b, q: int) -> None:
+        """`grow` of the parent that the Python path chose among the K near ids of the last
+        grid query (the SMALL batch ``b``, its row q at position j): its edge written to
+        the chosen edge's buffer (tf, cost, running, penalty, lam, xf) first."""
+        o, n = self.out, self.n
+        o[0], o[1], o[2], o[3] = b.tf[q], b.cost[q], b.running[q], b.penalty[q]
+        o[4:4 + n] = b.lam[q]
+        o[4 + n:4 + 2 * n] = b.xf[q]
+        self.grow(z, K, j)
+
     def _grown(self, z, i: int, listed: bool, rewired, fixed_goal: bool) -> None:
         """The rest of the iteration of node i, grown by ``kr_step_grow`` (its Rewire
         outputs ``rewired`` and whether the goal row is there): the counts of the tree and
