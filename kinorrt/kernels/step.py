@@ -201,12 +201,16 @@ class StepCall:
         node chosen was grown, `GrowArrays.grown`) or None."""
         c = self.c
         c._x0 = rows
+        arrays = self._arrays
+        if arrays[0]() is not states or arrays[1]() is not cost:
+            self._address(0, states), self._address(1, cost)
+        if arrays[3]() is not Z or arrays[4]() is not lb:
+            self._address(3, Z), self._address(4, lb)
+        ptrs = self._ptrs
         try:
-            code = self._run(grid_params, c._pp, self._address(0, states),
-                             self._address(1, cost), small, chunk, safety, self._sel_ptr,
-                             self.step, c._out_ptr, c.counts.ptr, self._address(3, Z),
-                             self._address(4, lb), start, len(lb), best, limit,
-                             self._info_ptr, grow)
+            code = self._run(grid_params, c._pp, ptrs[0], ptrs[1], small, chunk, safety,
+                             self._sel_ptr, self.step, c._out_ptr, c.counts.ptr, ptrs[3],
+                             ptrs[4], start, len(lb), best, limit, self._info_ptr, grow)
         finally:
             c._x0 = None
         if code == FAILED:

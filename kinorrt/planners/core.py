@@ -290,7 +290,6 @@ class Planner:
             self.rewirer = AllRewire()
         self._base_chooser = self.chooser
         self._hopeless = self._scored = self._fused = None
-        self._radius_key, self._radius_at = None, 0.0     # the fused path's last radius
         if self.anytime is not None:
             self._scored = getattr(self.index, "within_hopeful", None)
             self.chooser = BoundedChoose(self.chooser, self.anytime.nodes, self.goal, counts)
@@ -350,12 +349,7 @@ class Planner:
             best = self.goal.best_cost
             wait = space.waiting() if best < math.inf else None
             if wait is not None and (self.point_sel is None or space.free is not None):
-                # the radius: a function of n and of the informed share, which changes only
-                # with the box draws at the current best (InformedSpace.informed_share)
-                key = (self.tree.n, space._drawn, best)
-                if key != self._radius_key:
-                    self._radius_key, self._radius_at = key, self.near_radius()
-                radius = self._radius_at
+                radius = self.near_radius()     # n and the informed share stay as they are
                 if radius <= self.step:
                     its, found = fused.run(wait, radius, best, limit)
                     self.iterations += its

@@ -113,10 +113,11 @@ class FusedStep:
         Z, lb, start = wait
         space = self.space
         tree, index = self.tree, self.index
-        pp = index.scored_query(None, radius, tree.cost, self.nodes.go, best)  # q: in C
+        nodes = self.nodes
+        pp = index.scored_query(None, radius, tree.cost, nodes.go, best)  # q: set in C
         i, listed, gw = self._room()
         if gw is not None:
-            gw = gw.address(i, listed, space._go, self.nodes.go)
+            gw = gw.address(i, listed, space._go, nodes.go)
         while True:
             code, info = self.call.run(pp, tree.states, tree.cost, SMALL, CHUNK, SAFETY,
                                        self._rows, Z, lb, start, best, limit, gw)
