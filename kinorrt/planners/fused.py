@@ -1,16 +1,22 @@
 """The converging planner's iteration with fewer Python steps: once a solution exists, Near
 with branch and bound, the gathering of the kept candidates and ChooseParent run in one C
-call (``kr_step_choose``), and Rewire's branch and bound, the gathering of the near states
-and Rewire's selection and steering in another (``kr_step_rewire``; `kinorrt.kernels.step`).
+call (``kr_step_choose``), over the informed samples waiting in the buffer for as long as
+their iterations add no node (``kr_step_run``), and the chosen node is grown in the same
+call (``kr_step_grow``: the node added to the tree's arrays, the grid and the node bounds;
+Rewire's branch and bound, the gathering of the near states and Rewire's selection and
+steering, ``kr_step_rewire``; the node's goal edge in FIXED goal mode); `kinorrt.kernels.step`.
 
 `FusedStep` stands for `kinorrt.world.grid.GridIndex.within_hopeful`, the fancy indexing of
 the tree's states and costs, `kinorrt.planners.informed.BoundedChoose` over
-`kinorrt.planners.connect.ExactChoose`'s kernel and `BoundedRewire` over `KernelRewire`:
-the same candidates in the same order reach the same kernels (``kr_choose``,
-``kr_rewire``), so the tree, the costs and the counts are those of the path it replaces
-(tested). It applies to ``kino-informed`` with the compiled kernels and the C grid; the
-numpy twin is that path itself (``KINORRT_KERNELS=0``, or ``Planner.fused = False``).
-Up to SMALL kept candidates go back to the Python path (its untested batch).
+`kinorrt.planners.connect.ExactChoose`'s kernel, `Tree.add`, `GridIndex.add`,
+`NodeBounds.added`, `BoundedRewire` over `KernelRewire` and `Connect`'s goal edge: the same
+candidates in the same order reach the same kernels (``kr_choose``, ``kr_rewire``) and the
+same values the same arrays, so the tree, the costs and the counts are those of the path it
+replaces (tested). It applies to ``kino-informed`` with the compiled kernels and the C grid;
+the numpy twin is that path itself (``KINORRT_KERNELS=0``, or ``Planner.fused = False``).
+Up to SMALL kept candidates go back to the Python path (its untested batch), and the parent
+it chooses is grown by ``kr_step_grow`` (`FusedStep.grow_from`). Connect's rewires (a few
+nodes per hundred iterations) and the offer of the node as the best solution stay in Python.
 """
 from __future__ import annotations
 
