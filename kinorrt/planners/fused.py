@@ -124,12 +124,19 @@ class FusedStep:
         i, listed, gw = self._room()
         if gw is not None:
             gw = gw.address(i, listed, space._go, nodes.go)
+        done = None
         while True:
             code, info = self.call.run(pp, tree.states, tree.cost, SMALL, CHUNK, SAFETY,
                                        self._rows, Z, lb, start, best, limit, gw)
             if code != ROOM:
                 break
+            # the iterations before sample info[3] ran and added no node (their kernel
+            # counts are in): resume at that sample, with their own counts kept
+            done = info[4:] if done is None else [a + b for a, b in zip(done, info[4:])]
+            start, limit = info[3], limit - info[4]
             index.grow_answer(info[0])
+        if done is not None:
+            info[4:] = [a + b for a, b in zip(done, info[4:])]
         m, h, j, k, its, rejected, idle, cut, none = info
         counts = self.counts
         if idle:

@@ -184,3 +184,22 @@ def test_the_grown_node_and_its_goal_edge_are_those_of_the_python_path(name, see
     assert a._fused._connect_here == (name == "di2d")
     _same_arrays(a, b)
     assert a.goal.best_cost < math.inf
+
+
+def test_a_short_answer_buffer_grows_without_counting_twice():
+    """A grid answer buffer too short for a query (ROOM) is grown and the run resumed at
+    that sample: the idle iterations before it are not run, nor counted, twice."""
+    problem = load_problem("di2d")
+    m = load_model(problem.model)
+    out = []
+    for fuse in (True, False):
+        p = make_planner("kino-informed", m, problem, np.random.default_rng(4))
+        p.fused = fuse
+        g = p.index
+        for n in range(500, 3001, 100):            # with a solution: runs of idle samples
+            g._out, g._pos = np.empty(2, dtype=np.int64), np.empty(2, dtype=np.int64)
+            g._params()
+            p.solve(Budget(nodes=n))
+            assert len(g._out) > 2                 # the buffer was grown
+        out.append(p)
+    _same(*out)
