@@ -345,6 +345,8 @@ def emit_modal(model: LinearModel) -> Emitted:
         fns[f"{kind}_cost"] = cfs.full
         fns[f"{kind}_probe"] = cfs.value
         searches[kind] = walk.parameters(md.split, *mats, kind, rows, fr)
+        if fr is not None:    # the scaled frame's anchor and prescan probe (its C calls them)
+            fns.update(walk.frame_functions(searches[kind], kind))
         degrees[kind] = 0
     fns["traj"] = _traj_function(md)
     if md.unstable:

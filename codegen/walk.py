@@ -150,15 +150,18 @@ SCALED_FRAME = True adds the right-side bound in the scaled constraint frame
 (`kinorrt.codegen.walk_frame`: the unstable part of the costate held at the start of the
 edge, proven there), its second-order bound on both sides (the curvature J''(b) with a
 rigorous remainder) and its table probes for D != I on a grid that reaches the minima; it is
-sound (tests/steering/test_walk_frame.py, test_walk_second.py) but exists in the Python twin
-only (cart-pole: ~50-160 exact probes per candidate, median): see walk_frame.py. The
+sound (tests/steering/test_walk_frame.py, test_walk_second.py); its C
+(`kinorrt.codegen.walk_frame_c`, the anchor's values from a row by the generated
+``<kind>_fanchor`` of `walk_frame_anchor`) makes the same decisions as the Python twin
+(tests/steering/test_walk_frame_c.py): see walk_frame.py. The
 adaptive walk: start at S_MIN T (T from a factor-10 grid), step min(RATIO t, H_MAX,
 SAFE |c'| / K) with the curvature estimate K = 1/2 (A^T k)^T Gx (A^T k) (raised to the slope
 seen on the last step), refine each sign change of c' by Illinois false position; between
 probes K is assumed to hold with margin SAFE, which is not a proof.
 
 Modules: this one (parameters, dispatch), `walk_tables` (growth bounds, grid, table data),
-`walk_c` (the certified search's C), `walk_adaptive`, `walk_frame` (the scaled frame).
+`walk_c` (the certified search's C), `walk_adaptive`, `walk_frame` (the scaled frame; its C in
+`walk_frame_c`, its anchor in `walk_frame_anchor`).
 
 The walk runs in C (``kr_batch_<kind>_opt``, emitted here around the CasADi-generated
 ``<kind>_probe`` and ``<kind>_cost``) and, for the serialized fallback, as the same algorithm
@@ -169,6 +172,7 @@ from __future__ import annotations
 import numpy as np
 
 from kinorrt.codegen import walk_frame
+from kinorrt.codegen.walk_frame_c import frame_c_text, frame_functions  # noqa: F401
 from kinorrt.codegen.walk_adaptive import adaptive_c_text, adaptive_parameters  # noqa: F401
 from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, PRESCAN, REACH_FTOL,  # noqa: F401
                                     REACH_TOL, certified_c_text)
@@ -184,8 +188,8 @@ T_SEED = 1.0
 MAX_PROBES = 400_000
 STACK = 512
 CERTIFY_UNSTABLE = False  # models with unstable modes: the adaptive walk (see above)
-SCALED_FRAME = False      # ... or the certified search with the scaled frame's right-side
-#                           bound (codegen/walk_frame.py; Python twin only, not emitted in C)
+SCALED_FRAME = False      # ... or the certified search in the scaled frame (codegen/walk_frame.py,
+#                           its C: walk_frame_c.py)
 PROBE_REL = 1e-10        # the probes' relative rounding in p0, p1 the bound allows for
 DEFER = 128              # cells deferred to the exact phase (more: searched at once)
 
@@ -234,8 +238,7 @@ def c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) -> str:
     """C of ``kr_batch_<kind>_opt`` (K candidates) around the generated probe and cost: the
     same algorithm as `kinorrt.steering.walk.walk`."""
     if "frame" in params:
-        raise NotImplementedError("the scaled frame's search (SCALED_FRAME) has no C emitter "
-                                  "yet: generate with it for the serialized route only")
+        return frame_c_text(kind, probe, cost, params, n, n_target)
     if params.get("method") == "adaptive":
         return adaptive_c_text(kind, probe, cost, params, n, n_target)
     return certified_c_text(kind, probe, cost, params, n, n_target)

@@ -1,7 +1,7 @@
 """The scaled constraint frame of the certified tf search for models with unstable modes:
 model-only rows of the probe (table and exact), the frame's constants, and the right-side
 bound it gives and its second-order bound on both sides (evaluated in `kinorrt.steering.walk`
-and `walk_second`; not emitted in C yet: SCALED_FRAME).
+and `walk_second`; in C by `walk_frame_c`: SCALED_FRAME).
 
 Frame
 -----
@@ -95,8 +95,8 @@ cart-pole's minima lie at 1-130 s.
 
 Measured (Python twin, cart-pole, 5 nominal pairs per kind, exact probes per candidate,
 median): right-side frame bound only 2277 (fixed) and 1339 (pff); with the second-order
-bound 279 and 79; with the far grid 157 and 48. Left: the C emitter (the table rows are the
-C layout: the row now ends with Gs_r).
+bound 279 and 79; with the far grid 157 and 48. The C (`walk_frame_c`) reads the same rows
+(the C layout) and computes an anchor's values with the generated ``<kind>_fanchor``.
 """
 from __future__ import annotations
 

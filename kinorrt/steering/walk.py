@@ -5,7 +5,7 @@ The same algorithm, step for step, as the generated C ``kr_batch_<kind>_opt`` (s
 codegen/walk.py for the method and what it proves), over the serialized ``<kind>_probe``
 function (cost, dcost, p0, p1, gamma) and the table probes; the parameters and tables come
 from the artifact's manifest. With the scaled frame of a model with unstable modes
-(codegen/walk_frame.py, SCALED_FRAME: this twin only, no C yet; `walk_frame` here) the probe
+(codegen/walk_frame.py, SCALED_FRAME; its C: codegen/walk_frame_c.py; `walk_frame` here) the probe
 returns the model-only row at t, the table holds the rows, and the right side adds the frame's
 bound. A candidate whose search is not certified (a limit reached) gets a NaN cost, as in C. Slow (one CasADi call per exact probe): the compiled route is the
 one to use."""

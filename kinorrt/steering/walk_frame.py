@@ -1,5 +1,5 @@
 """The scaled frame of the certified tf search for models with unstable modes, in Python
-(codegen/walk_frame.py for the method and what it proves; SCALED_FRAME, no C yet): the
+(codegen/walk_frame.py for the method and what it proves; SCALED_FRAME; the C: codegen/walk_frame_c.py): the
 probe from a model-only row and the right-side reach."""
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The scaled frame's second-order bound of the certified tf search (models with unstable
 modes; codegen/walk_frame.py has the method and what it proves): the anchor's data from its
 row (the dual value at m, J'(b), J''(b), the residual's Taylor coefficients and the norms of
-the remainders) and the reach on either side. Python twin only (SCALED_FRAME; no C yet)."""
+the remainders) and the reach on either side. The C: codegen/walk_frame_c.py (SCALED_FRAME)."""
 from __future__ import annotations
 
 import math

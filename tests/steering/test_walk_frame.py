@@ -108,13 +108,3 @@ def test_frame_search_finds_the_global_minimum(kind):
         if not c <= best * (1 + 1e-6):
             best = min(best, ref.brute_force(kind, x0[i:i + 1], tg[i:i + 1], grid=grid)[1][0])
         assert c <= best * (1 + 1e-6) + 1e-12, (i, tf, c, best)
-
-
-def test_generating_the_frame_search_in_c_is_refused(monkeypatch, tmp_path):
-    """SCALED_FRAME has no C emitter yet: generating with it stops with a clear error, never
-    an artifact whose compiled route runs another search than its manifest describes."""
-    from kinorrt.codegen.api import generate_model
-    monkeypatch.setattr(cwalk, "SCALED_FRAME", True)
-    with pytest.raises(NotImplementedError, match="no C emitter"):
-        generate_model("rnd_up", [[0, 1], [4, 0]], [[0], [1]], [[1]], sampled=[0],
-                       out=tmp_path / "rnd_up")

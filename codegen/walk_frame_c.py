@@ -1,0 +1,574 @@
+"""C of the certified tf search in the scaled frame (models with unstable modes,
+`kinorrt.codegen.walk_frame`): ``kr_batch_<kind>_opt`` around the CasADi-generated
+``<kind>_probe`` (the model-only row at t), ``<kind>_fanchor`` (an anchor's NA values from a
+row, `kinorrt.codegen.walk_frame_anchor`) and ``<kind>_fcost`` (the prescan's J, J'); the same
+algorithm, step for step, as `kinorrt.steering.walk.walk` with p["frame"] (its reaches:
+`kinorrt.steering.walk_frame._frame_reach`, `walk_second.reach_second`, `walk._reach_at`).
+The table holds the rows (`walk_frame.row_width` values each) on the grid with its far part."""
+from __future__ import annotations
+
+import math
+
+from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, REACH_FTOL, REACH_TOL, _batch_c,
+                                    _c_double, _c_matvec)
+from kinorrt.codegen.walk_frame import row_width
+from kinorrt.codegen.walk_frame_anchor import NA, anchor_function, cost_function
+
+# anchor value indices (kinorrt.steering.walk's anchor tuple)
+B, J, G, R1, N0, N1, N2, GAM, M0, M1 = range(10)
+E0 = NA - 1
+
+
+def _cv(v: float) -> str:
+    """A C double literal (NAN for the rows of a numerically singular Gramian)."""
+    return "NAN" if v != v else _c_double(v)
+
+
+def frame_functions(p: dict, kind: str) -> dict:
+    """The CasADi functions the frame's C calls (built from the search parameters only)."""
+    return {f"{kind}_fanchor": anchor_function(p, kind), f"{kind}_fcost": cost_function(p, kind)}
+
+
+def _sizes(fn) -> list:
+    return [int(fn.sz_arg()), int(fn.sz_res()), int(fn.sz_iw()), int(fn.sz_w())]
+
+
+def _arr(name: str, vals) -> str:
+    return f"static const casadi_real {name}[{len(vals)}] = {{{', '.join(_cv(v) for v in vals)}}};"
+
+
+def _cubic_c(k: str) -> str:
+    """The cubic's value and first root (the same steps as kinorrt.steering.reach)."""
+    return f"""static casadi_real kr_{k}_cubic(casadi_real a0, casadi_real a1, casadi_real a2, casadi_real a3,
+                                casadi_real x) {{
+  return a0 + x * (a1 + x * (a2 - x * a3));
+}}
+
+/* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
+static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
+                                      casadi_real a3, casadi_real h) {{
+  casadi_real ends[3], lo = 0, hi, mid, x, disc, r, fl, fh, fm;
+  int ne = 0, i, j, side = 0;
+  if (a3 > 0) {{
+    disc = a2 * a2 + 3.0 * a3 * a1;
+    if (disc > 0) {{
+      r = sqrt(disc);
+      x = (a2 - r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+      x = (a2 + r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+    }}
+  }} else if (a2 != 0) {{
+    x = -a1 / (2.0 * a2); if (0 < x && x < h) ends[ne++] = x;
+  }}
+  ends[ne++] = h;
+  for (i = 0; i < ne; ++i) {{
+    fh = kr_{k}_cubic(a0, a1, a2, a3, ends[i]);
+    if (!(fh > 0)) {{
+      hi = ends[i];
+      fl = kr_{k}_cubic(a0, a1, a2, a3, lo);
+      if (!(fh == fh)) fh = -1.0;
+      disc = a1 * a1 - 4.0 * a0 * a2;
+      r = disc >= 0 ? -a1 + sqrt(disc) : 0.0;
+      x = r > 0 ? 2.0 * a0 / r : hi;
+      for (j = 0; j < 2; ++j) {{
+        if (lo < x && x < hi) {{
+          fm = kr_{k}_cubic(a0, a1, a2, a3, x);
+          if (fm > 0) {{ lo = x; fl = fm; }} else {{ hi = x; fh = fm == fm ? fm : -1.0; }}
+        }}
+        r = a1 + hi * (2.0 * a2 - 3.0 * a3 * hi);
+        x = r < 0 ? hi - fh / r : 0.5 * (lo + hi);
+      }}
+      for (j = 0; j < {FALSI_REACH}; ++j) {{
+        if (hi - lo <= {_c_double(REACH_TOL)} * hi || fl <= {_c_double(REACH_FTOL)} * a0) break;
+        mid = (lo * fh - hi * fl) / (fh - fl);
+        if (!(mid > lo && mid < hi)) mid = 0.5 * (lo + hi);
+        fm = kr_{k}_cubic(a0, a1, a2, a3, mid);
+        if (fm > 0) {{ lo = mid; fl = fm; if (side == 1) fh *= 0.5; side = 1; }}
+        else {{ hi = mid; fh = fm == fm ? fm : -1.0; if (side == -1) fl *= 0.5; side = -1; }}
+      }}
+      return lo;
+    }}
+    lo = ends[i];
+  }}
+  return h;
+}}
+
+static int kr_{k}_level(casadi_real h) {{
+  int e, k; casadi_real m;
+  if (!(h > 0)) return 0;
+  m = frexp(h, &e);
+  k = (m == 0.5 ? e - 1 : e) - (KR_{k.upper()}_KMIN);
+  if (k < 0) k = 0;
+  if (k > KR_{k.upper()}_NT - 1) k = KR_{k.upper()}_NT - 1;
+  return k;
+}}
+"""
+
+
+def _reach_c(k: str, p: dict) -> str:
+    """The reaches: the frame's right side, the second-order bound (both sides), the
+    fixed-costate bound at one level, and their combination (kinorrt.steering.walk._reach)."""
+    fr = p["frame"]
+    d = _c_double
+    ext = ("gq, puf0, puf1, ly, npu, nf0, nf1, nw0, aw0, ys, d1a, d1b, d2a, d2b, kap, z0, x1, "
+           "xs, x2, kauk").split(", ")
+    so = ("phi0, H0, H1, k1, k2, k3, k4, ek1, ek2, ek3, ek4, nom2, nwp, nce, nauce, nkap, nPs1, "
+          "nAPs0, nAPs1, nAAPs0, nAAPs1, ny0, xt, xta, xtaa, axt, aaxt, axta, x1, x2, z0, pq0, "
+          "pq0a, pq0aa, nC1, nge1, ncu, ng0, ng1").split(", ")
+    assert len(so) == NA - 31
+    ext_c = "\n".join(f"  const casadi_real {v} = a[{10 + i}];" for i, v in enumerate(ext))
+    so_c = "\n".join(f"  const casadi_real {v} = a[{30 + i}];" for i, v in enumerate(so)
+                     if v != "phi0")
+    return f"""/* the scaled frame's right reach at growth level k (kinorrt.steering.walk_frame) */
+static casadi_real kr_{k}_reach_frame(const casadi_real* a, casadi_real need, casadi_real a0,
+                                      int k) {{
+  const casadi_real bz = {d(fr["beta_z"])}, a_u = {d(fr["a_u"])}, cu = {d(fr["cu"])};
+{ext_c}
+  casadi_real h = kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need;
+  casadi_real Ns = kr_{k}_ntab_s[k], Nu = kr_{k}_ntab_u[k];
+  casadi_real Nm, D1, D2, q, cf2, b3, a1, a2, r, r2, c0;
+  if (!(isfinite(Ns) && isfinite(Nu))) return 0;
+  Nm = Ns * Nu;
+  D1 = Ns * (d1a + (1.0 + Nu) * d1b);
+  D2 = Ns * d2a + Nm * d2b;
+  q = 2.0 * bz * Nm * x1 * (1.0 + Nm * xs);
+  cf2 = Nu * Nu * (z0 + h * q) * (a_u * kap + kauk) + q * kap
+    + Nm * x2 * (ys + bz * h * D1) + 2.0 * Nm * x1 * bz * D1 + Nm * xs * bz * D2 + bz * D2;
+  b3 = (D2 * ys + bz * D1 * D1) / 3.0 + npu * cf2 / 3.0;
+  a1 = gq - 2.0 * puf0;
+  a2 = -puf1 - ly;
+  r = kr_{k}_cubic_reach(a0, a1 - 2.0 * npu * Nu * (aw0 + nf0), a2 - 2.0 * npu * Nu * nf1,
+                         b3 + npu * Nu * cf2, h);
+  c0 = a0 - 2.0 * npu * ((1.0 + Nu) * nw0 + cu * nf0);
+  if (c0 > 0) {{
+    r2 = kr_{k}_cubic_reach(c0, a1 - 2.0 * npu * cu * nf1, a2 - npu * cu * cf2, b3, h);
+    if (r2 > r) r = r2;
+  }}
+  return r;
+}}
+
+static casadi_real kr_{k}_frame_reach(const casadi_real* a, casadi_real need, casadi_real a0) {{
+  int k = kr_{k}_level(need);
+  casadi_real r = 0, r2;
+  while (k >= 0 && (kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need) > r) {{
+    r2 = kr_{k}_reach_frame(a, need, a0, k);
+    if (r2 > r) r = r2;
+    --k;
+  }}
+  return r;
+}}
+
+/* (c1, c2, c3) of the second-order bound on [0, h] on one side (kinorrt.steering.
+   walk_second._coeffs); 0 where the growth is not bounded */
+static int kr_{k}_coeffs(const casadi_real* a, int side, casadi_real h, casadi_real* c) {{
+  const casadi_real bz = {d(fr["beta_z"])}, a_u = {d(fr["a_u"])};
+{so_c}
+  int k = kr_{k}_level(h);
+  casadi_real Ns, Nu, du, cl, G1, G2, AG0, AAG0, AG1, Q1, Q2, Y0, M, YP, KAP, ZT, ZS, GU2, PE,
+    PE1, HE1, GE2, F2, Mo, DD1, CS1, CS2, Mp, c4, t4;
+  if (side > 0) {{ Ns = kr_{k}_ntab_s[k]; Nu = kr_{k}_ntab_u[k]; }}
+  else {{ Ns = kr_{k}_ntab_sb[k]; Nu = kr_{k}_ntab_ub[k]; }}
+  if (!(isfinite(Ns) && isfinite(Nu))) return 0;
+  du = h * a_u * Nu; if (1.0 + Nu < du) du = 1.0 + Nu;
+  cl = ncu + h * nce;
+  G1 = nPs1 + axt * Nu * cl + xt * du * nce;
+  G2 = aaxt * Nu * cl + 2.0 * axt * Nu * nce;
+  AG0 = nAPs0 + h * nAPs1 + xta * du * cl;
+  AAG0 = nAAPs0 + h * nAAPs1 + xtaa * du * cl;
+  AG1 = nAPs1 + axta * Nu * cl + xta * du * nce;
+  Q1 = hypot(Ns * (AG0 + G1), nce);
+  Q2 = Ns * (AAG0 + 2.0 * AG1 + G2);
+  Y0 = ny0 + bz * h * Q1;
+  M = 2.0 * Q2 * Y0 + (side > 0 ? 2.0 * bz * Q1 * Q1 : 0.0);
+  YP = Nu * Ns * xt + 1.0;
+  KAP = nkap + h * nauce;
+  ZT = 2.0 * bz * Nu * Ns * x1 * YP;
+  ZS = Nu * Nu * (z0 + h * ZT);
+  GU2 = 2.0 * a_u * ZS + ZT;
+  PE = Ns * (nPs1 + xt * du * nce) + nce;
+  PE1 = Ns * (xt * Nu * nauce + nAPs1 + xta * du * nce);
+  HE1 = ZS * nauce + Nu * Ns * x1 * bz * PE + YP * bz * PE1;
+  GE2 = a_u * Nu * (nge1 + h * HE1) + HE1;
+  F2 = GU2 * KAP + 2.0 * ZS * nauce + (Nu * Ns * (x2 * Y0 + 2.0 * x1 * bz * Q1)
+                                       + YP * bz * Q2) + GE2;
+  Mo = a_u * Nu * (nom2 + h * F2) + F2;
+  DD1 = Ns * bz * (pq0a * YP + pq0 * Nu * Ns * x1);
+  CS1 = Nu * (nC1 + h * DD1);
+  CS2 = a_u * CS1 + DD1;
+  Mp = Ns * (pq0aa * Y0 + 2.0 * pq0a * bz * Q1 + pq0 * bz * Q2) + CS2 * KAP
+    + 3.0 * CS1 * nauce + Ns * bz * (pq0a * PE + pq0 * PE1);
+  t4 = 0.25 * k4 + ek4;
+  c4 = (t4 > 0.0 ? t4 : 0.0) + (nwp * Mp + (nce + KAP) * Mo) / 12.0;
+  c[0] = side * H0 + 2.0 * side * k1 - 2.0 * ek1;
+  c[1] = 0.5 * H1 + k2 - ek2;
+  c[2] = M / 6.0 - side * 2.0 / 3.0 * k3 + 2.0 / 3.0 * ek3 + h * c4;
+  return 1;
+}}
+
+static casadi_real kr_{k}_reach_second(const casadi_real* a, int side, casadi_real need,
+                                       casadi_real thr) {{
+  casadi_real c0 = a[30] - thr, r = 0, r2, h, c[3];
+  int k;
+  if (!(need > 0 && c0 > 0)) return 0;
+  k = kr_{k}_level(need);
+  while (k >= 0) {{
+    h = kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need;
+    if (h <= r) break;
+    if (kr_{k}_coeffs(a, side, h, c) && isfinite(c[0]) && isfinite(c[1]) && isfinite(c[2])) {{
+      r2 = kr_{k}_cubic_reach(c0, c[0], c[1], c[2], h);
+      if (r2 > r) r = r2;
+    }}
+    --k;
+  }}
+  return r;
+}}
+
+/* the fixed-costate bound's reach with N at one growth-table level k (its J'(b) lowered by
+   the frame's absolute rounding e0 of p0) */
+static casadi_real kr_{k}_reach_at(const casadi_real* a, int side, casadi_real need,
+                                   casadi_real a0, casadi_real nv0, int k) {{
+  const casadi_real brb = {d(p["brb_norm"])};
+  casadi_real h, N, M, r, slope, Mz, a1, a2, a3, r2;
+  h = kr_{k}_htab[k];
+  if (h > need) h = need;
+  N = kr_{k}_ntab[k];
+  if (!isfinite(N)) return 0;
+  if (side < 0) slope = 1.0 + 2.0 * N * a[{N0}] * nv0;
+  else slope = -(1.0 - 2.0 * N * a[{N0}] * nv0 - N * N * brb * a[{N0}] * a[{N0}]);
+  r = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
+  M = 2.0 * N * (a[{N2}] * nv0 + N * brb * (a[{N2}] * a[{N0}] + a[{N1}] * a[{N1}]));
+  a1 = side * a[{G}] - a[{E0}] * (2.0 * nv0 + 2.0 * brb * a[{N0}]);
+  if (r < h) {{
+    r2 = kr_{k}_cubic_reach(a0, a1, 0.5 * a[{R1}], M / 6.0, h);
+    if (r2 > r) r = r2;
+  }}
+  Mz = N * a[{M1}] * (nv0 + brb * N * a[{N0}]) + N * N * brb * a[{M0}] * a[{N1}];
+  a2 = 0.5 * a[{R1}] + a[{GAM}];
+  a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a[{M0}] * a[{M0}] : 0.0);
+  if (r < h && kr_{k}_cubic(a0, a1, a2, a3, r) > 0) {{
+    r2 = kr_{k}_cubic_reach(a0, a1, a2, a3, h);
+    if (r2 > r) r = r2;
+  }}
+  return r;
+}}
+
+/* the reach of an anchor on one side, at most need: the frame's right bound, the
+   second-order bound, then the fixed-costate bound at the levels from need's down while a
+   level's h exceeds the reach found */
+static casadi_real kr_{k}_reach(const casadi_real* a, int side, casadi_real need,
+                                casadi_real thr, casadi_real nv0) {{
+  casadi_real a0, rf = 0, r2, r;
+  int k;
+  if (!(need > 0)) return 0;
+  a0 = a[{J}] - thr;
+  if (!(a0 > 0 && isfinite(a[{J}]) && isfinite(a[{G}]) && isfinite(a[{R1}]))) return 0;
+  if (side > 0) {{
+    rf = kr_{k}_frame_reach(a, need, a0);
+    if (rf >= need) return need;
+  }}
+  r2 = kr_{k}_reach_second(a, side, need, thr);
+  if (r2 > rf) rf = r2;
+  if (rf >= need) return need;
+  r = rf; k = kr_{k}_level(need);
+  while (k >= 0 && (kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need) > r) {{
+    r2 = kr_{k}_reach_at(a, side, need, a0, nv0, k);
+    if (r2 > r) r = r2;
+    --k;
+  }}
+  return r < need ? r : need;
+}}
+"""
+
+
+def _table_c(k: str, p: dict) -> str:
+    """The rows, the grid lookup (with its far part) and the prescan."""
+    tab = p["tab"]
+    fr = p["frame"]
+    w = row_width({"n": p["n"], "nr": fr["nr"], "ns": fr["ns"], "nu": fr["nu"]})
+    ng = len(tab["grid"])
+    assert all(len(r) == w for r in tab["table"])
+    grid = ", ".join(_c_double(t) for t in tab["grid"])
+    data = ",\n".join(", ".join(_cv(v) for v in row) for row in tab["table"])
+    if "t_e" in tab:
+        far = (f"  else if (b <= {_c_double(tab['t_e'])}) u = {tab['j0']} + (b - "
+               f"{_c_double(tab['t_u'])}) / {_c_double(tab['h'])};\n"
+               f"  else u = {tab['j1']} + log(b / {_c_double(tab['t_e'])}) / "
+               f"log({_c_double(tab['ratio2'])});")
+    else:
+        far = f"  else u = {tab['j0']} + (b - {_c_double(tab['t_u'])}) / {_c_double(tab['h'])};"
+    return f"""static const casadi_real kr_{k}_tg[{ng}] = {{{grid}}};
+/* per grid time: the model-only row (codegen/walk_frame.py), {w} values */
+static const casadi_real kr_{k}_tab[{ng * w}] = {{
+{data}}};
+
+/* the grid point nearest b (clamped to the grid) strictly inside (lo, hi), or -1 */
+static int kr_{k}_snap(casadi_real lo, casadi_real hi, casadi_real b) {{
+  casadi_real u; int j;
+  if (b > kr_{k}_tg[{ng - 1}]) b = kr_{k}_tg[{ng - 1}];
+  if (!(b >= kr_{k}_tg[0])) b = kr_{k}_tg[0];
+  if (b <= {_c_double(tab["t_u"])}) u = log(b / {_c_double(tab["t0"])}) / log({_c_double(tab["ratio"])});
+{far}
+  j = (int)floor(u + 0.5);
+  if (j < 0) j = 0;
+  if (j > {ng - 1}) j = {ng - 1};
+  if (kr_{k}_tg[j] <= lo) ++j; else if (kr_{k}_tg[j] >= hi) --j;
+  if (j < 0 || j > {ng - 1} || !(lo < kr_{k}_tg[j] && kr_{k}_tg[j] < hi)) return -1;
+  return j;
+}}
+
+/* the prescan: the cost (and dc/dt) at every PRESCAN-th grid time from t_u up to the best
+   so far, an early incumbent (no bound from it) */
+static void kr_{k}_prescan(kr_{k}_state* s) {{
+  casadi_real Jv, gv; int j;
+  for (j = {tab["j0"]}; j < {ng} && kr_{k}_tg[j] < s->best; j += {int(tab["prescan"])}) {{
+    kr_{k}_fcost(s, kr_{k}_tab + j * {w}, kr_{k}_tg[j], &Jv, &gv);
+    ++s->probes;
+    if (Jv < s->best) {{ s->best = Jv; s->bt = kr_{k}_tg[j]; s->bg = gv; s->bc = NAN; }}
+  }}
+}}
+"""
+
+
+def frame_c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) -> str:
+    """C of the scaled frame's certified search ``kr_batch_<kind>_opt`` (see the module
+    docstring)."""
+    p = params
+    k = kind
+    fr = p["frame"]
+    fns = frame_functions(p, kind)
+    fa, fc = fns[f"{k}_fanchor"], fns[f"{k}_fcost"]
+    w = row_width({"n": n, "nr": fr["nr"], "ns": fr["ns"], "nu": fr["nu"]})
+    ps, cs, pa, pc = _sizes(probe), _sizes(cost), _sizes(fa), _sizes(fc)
+    widths = [int(cost.nnz_out(j)) for j in range(cost.n_out())]
+    nt = len(p["ntab"])
+    assert all(len(fr[t]) == nt for t in ("ntab_s", "ntab_u", "ntab_sb", "ntab_ub"))
+    A, cvec = p["A"], p["c"]
+    v0 = "\n".join(f"  v0[{i}] = " + " + ".join(
+        [f"{_c_double(A[i][j])} * x0[{j}]" for j in range(n) if A[i][j] != 0]
+        + [_c_double(cvec[i])]) + ";" for i in range(n))
+    iw = max(ps[2], cs[2], pa[2], pc[2]) + 1
+    wk = max(ps[3], cs[3], pa[3], pc[3]) + 1
+    na = max(ps[0], pa[0], pc[0]) + 1
+    nres = max(ps[1], pa[1], pc[1]) + 1
+    K = k.upper()
+    return f"""
+/* kinorrt certified walk of {k} in the scaled frame: see codegen/walk.py and
+   codegen/walk_frame.py (same algorithm as kinorrt/steering/walk.py with p["frame"]). */
+#define KR_{K}_KMIN ({p["kmin"]})
+#define KR_{K}_NT {nt}
+static casadi_int kr_{k}_iw[{iw}];
+static casadi_real kr_{k}_w[{wk}];
+{_arr(f"kr_{k}_ntab", p["ntab"])}
+{_arr(f"kr_{k}_ntab_s", fr["ntab_s"])}
+{_arr(f"kr_{k}_ntab_u", fr["ntab_u"])}
+{_arr(f"kr_{k}_ntab_sb", fr["ntab_sb"])}
+{_arr(f"kr_{k}_ntab_ub", fr["ntab_ub"])}
+{_arr(f"kr_{k}_htab", [math.ldexp(1.0, j + p["kmin"]) for j in range(nt)])}
+
+/* an anchor: the {NA} values of kinorrt.steering.walk's anchor tuple (b, J, J', ...) */
+typedef struct {{ casadi_real v[{NA}]; }} kr_{k}_anchor;
+typedef struct {{ casadi_real lo, hi; kr_{k}_anchor L, R; }} kr_{k}_cell;
+
+typedef struct {{
+  const casadi_real *x0, *xt; casadi_real v0[{n}], nv0, best, bt, bg, bc; long long probes;
+  kr_{k}_cell stack[{int(p["stack"])}], def[{int(p['defer'])}]; int top, dropped, ndef;
+}} kr_{k}_state;
+
+{_cubic_c(k)}
+{_reach_c(k, p)}
+/* the anchor at t from a row: {k}_fanchor, then the incumbent */
+static void kr_{k}_from_row(kr_{k}_state* s, const casadi_real* row, casadi_real t,
+                            kr_{k}_anchor* a) {{
+  const casadi_real* arg[{na}]; casadi_real* res[{nres}]; int i;
+  for (i = 0; i < {na}; ++i) arg[i] = 0;
+  for (i = 0; i < {nres}; ++i) res[i] = 0;
+  arg[0] = row; arg[1] = s->x0; arg[2] = s->xt; arg[3] = &t; res[0] = a->v;
+  if ({k}_fanchor(arg, res, kr_{k}_iw, kr_{k}_w, 0))
+    for (i = 0; i < {NA}; ++i) a->v[i] = NAN;
+  a->v[{B}] = t;
+  ++s->probes;
+  if (!(a->v[{J}] == a->v[{J}])) a->v[{J}] = HUGE_VAL;
+  if (a->v[{J}] < s->best) {{
+    s->best = a->v[{J}]; s->bt = t; s->bg = a->v[{G}]; s->bc = a->v[{R1}] + 2.0 * a->v[{GAM}];
+  }}
+}}
+
+/* the prescan's probe of a row: J, J' ({k}_fcost) */
+static void kr_{k}_fcost(kr_{k}_state* s, const casadi_real* row, casadi_real t,
+                         casadi_real* Jv, casadi_real* gv) {{
+  const casadi_real* arg[{na}]; casadi_real* res[{nres}]; int i;
+  for (i = 0; i < {na}; ++i) arg[i] = 0;
+  for (i = 0; i < {nres}; ++i) res[i] = 0;
+  arg[0] = row; arg[1] = s->x0; arg[2] = s->xt; arg[3] = &t; res[0] = Jv; res[1] = gv;
+  if ({k}_fcost(arg, res, kr_{k}_iw, kr_{k}_w, 0)) *Jv = NAN;
+  if (!(*Jv == *Jv)) *Jv = HUGE_VAL;
+}}
+
+/* the exact probe: the row at t ({k}_probe), then its anchor */
+static void kr_{k}_anchor_at(kr_{k}_state* s, casadi_real t, kr_{k}_anchor* a) {{
+  casadi_real row[{w}];
+  const casadi_real* arg[{na}]; casadi_real* res[{nres}]; int i;
+  for (i = 0; i < {na}; ++i) arg[i] = 0;
+  for (i = 0; i < {nres}; ++i) res[i] = 0;
+  arg[0] = s->x0; arg[1] = s->xt; arg[2] = &t; res[0] = row;
+  if ({k}_probe(arg, res, kr_{k}_iw, kr_{k}_w, 0))
+    for (i = 0; i < {w}; ++i) row[i] = NAN;
+  kr_{k}_from_row(s, row, t, a);
+}}
+{_table_c(k, p)}
+static void kr_{k}_tanchor(kr_{k}_state* s, int j, kr_{k}_anchor* a) {{
+  kr_{k}_from_row(s, kr_{k}_tab + j * {w}, kr_{k}_tg[j], a);
+}}
+
+static void kr_{k}_anchor_near(kr_{k}_state* s, casadi_real lo, casadi_real hi, casadi_real b,
+                               kr_{k}_anchor* a) {{
+  int j = kr_{k}_snap(lo, hi, b);
+  if (j < 0) kr_{k}_anchor_at(s, b, a);
+  else kr_{k}_tanchor(s, j, a);
+}}
+
+static int kr_{k}_ok(const kr_{k}_anchor* a) {{
+  int i;
+  for (i = 1; i < {NA}; ++i) if (!isfinite(a->v[i])) return 0;
+  return 1;
+}}
+
+static void kr_{k}_push(kr_{k}_state* s, casadi_real lo, casadi_real hi,
+                        const kr_{k}_anchor* L, const kr_{k}_anchor* R) {{
+  kr_{k}_cell* c;
+  if (s->top >= {int(p["stack"])}) {{ s->dropped = 1; return; }}
+  c = &s->stack[s->top++];
+  c->lo = lo; c->hi = hi; c->L = *L; c->R = *R;
+}}
+
+static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo,
+                         casadi_real hi, const kr_{k}_anchor* L, const kr_{k}_anchor* R) {{
+  casadi_real thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
+  casadi_real rl, rr, b = a->v[{B}];
+  if (kr_{k}_ok(a)) {{
+    rl = kr_{k}_reach(a->v, -1, b - lo, thr, s->nv0);
+    rr = kr_{k}_reach(a->v, 1, hi - b, thr, s->nv0);
+  }} else {{                 /* not evaluable here: nor below (see codegen/walk.py) */
+    rl = b - lo; rr = 0;
+  }}
+  if (b + rr < hi) kr_{k}_push(s, b + rr, hi, a, R);
+  if (b - rl > lo) kr_{k}_push(s, lo, b - rl, L, a);
+}}
+
+static int kr_{k}_uncertified;
+
+static casadi_real kr_{k}_key(const kr_{k}_cell* c) {{
+  const casadi_real *L = c->L.v, *R = c->R.v;
+  casadi_real cv, k1, k2;
+  if (L[{G}] < 0 && 0 < R[{G}] && isfinite(L[{J}]) && isfinite(R[{J}])) {{
+    cv = (R[{G}] - L[{G}]) / (R[{B}] - L[{B}]);
+    k1 = L[{J}] - L[{G}] * L[{G}] / (2.0 * cv);
+    k2 = R[{J}] - R[{G}] * R[{G}] / (2.0 * cv);
+    return k1 < k2 ? k1 : k2;
+  }}
+  return fmin(L[{J}], R[{J}]);
+}}
+
+static void kr_{k}_run(kr_{k}_state* s, int phase) {{
+  const casadi_real cap = {_c_double(p["t_cap"])};
+  kr_{k}_anchor a; kr_{k}_cell c;
+  casadi_real b, w, tl, gl, tr, gr;
+  int j;
+  while (s->top > 0 && s->probes < {int(p["max_probes"])}LL) {{
+    c = s->stack[--s->top];
+    if (c.hi > s->best) c.hi = s->best;
+    if (c.hi > cap) c.hi = cap;
+    if (!(c.hi - c.lo > {_c_double(p["width_rel"])} * c.hi)) continue;
+    tl = c.L.v[{B}]; gl = c.L.v[{G}]; tr = c.R.v[{B}]; gr = c.R.v[{G}];
+    if (c.lo <= 0 || c.hi > 4.0 * c.lo) {{
+      b = c.lo > c.hi * {_c_double(p["geo_floor"])} ? c.lo : c.hi * {_c_double(p["geo_floor"])};
+      b = sqrt(b * c.hi);
+    }} else if (gl < 0 && 0 < gr) {{
+      const casadi_real* an = -gl < gr ? c.L.v : c.R.v;
+      casadi_real cv = an[{R1}] + 2.0 * an[{GAM}];
+      if (cv > 0 && isfinite(cv)) b = an[{B}] - an[{G}] / cv;
+      else b = tl - gl * (tr - tl) / (gr - gl);
+      w = c.hi - c.lo;
+      if (b < c.lo + {_c_double(p["clamp"])} * w) b = c.lo + {_c_double(p["clamp"])} * w;
+      if (b > c.hi - {_c_double(p["clamp"])} * w) b = c.hi - {_c_double(p["clamp"])} * w;
+    }} else {{
+      b = 0.5 * (c.lo + c.hi);
+    }}
+    j = kr_{k}_snap(c.lo, c.hi, b);
+    if (j >= 0) {{
+      kr_{k}_tanchor(s, j, &a);
+    }} else if (phase == 1 && s->ndef < {int(p['defer'])}) {{
+      s->def[s->ndef++] = c;
+      continue;
+    }} else {{
+      kr_{k}_anchor_at(s, b, &a);
+    }}
+    kr_{k}_split(s, &a, c.lo, c.hi, &c.L, &c.R);
+  }}
+}}
+
+static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
+  static kr_{k}_state st;
+  kr_{k}_state* s = &st;
+  const casadi_real cap = {_c_double(p["t_cap"])};
+  static kr_{k}_anchor a, none, noner;
+  kr_{k}_cell c;
+  casadi_real t0 = {_c_double(p["t_seed"])}, thr, lo, hi, r, key, kbest;
+  int i, ib;
+  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->bg = 0; s->bc = NAN;
+  s->probes = 0; s->top = 0; s->dropped = 0; s->ndef = 0;
+  {{
+    casadi_real* v0 = s->v0;
+{v0}
+  }}
+  s->nv0 = sqrt({" + ".join(f"s->v0[{i}] * s->v0[{i}]" for i in range(n))});
+  /* no neighbour: at 0 on the left, at infinity on the right */
+  for (i = 0; i < {NA}; ++i) none.v[i] = NAN;
+  none.v[{B}] = 0;
+  noner = none; noner.v[{B}] = HUGE_VAL;
+  kr_{k}_anchor_near(s, 0.0, cap, t0 < cap ? t0 : cap, &a);
+  kr_{k}_prescan(s);
+  kr_{k}_split(s, &a, 0.0, s->best < cap ? s->best : cap, &none, &noner);
+  kr_{k}_run(s, 1);
+  while (s->ndef > 0 && s->top == 0 && s->probes < {int(p["max_probes"])}LL) {{
+    ib = 0; kbest = HUGE_VAL;
+    for (i = 0; i < s->ndef; ++i) {{
+      key = kr_{k}_key(&s->def[i]);
+      if (key < kbest) {{ kbest = key; ib = i; }}
+    }}
+    c = s->def[ib]; s->def[ib] = s->def[--s->ndef];
+    thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
+    lo = c.lo; hi = c.hi;
+    if (hi > s->best) hi = s->best;
+    if (kr_{k}_ok(&c.L)) {{
+      r = kr_{k}_reach(c.L.v, 1, hi - c.L.v[{B}], thr, s->nv0);
+      if (c.L.v[{B}] + r > lo) lo = c.L.v[{B}] + r;
+    }}
+    if (kr_{k}_ok(&c.R)) {{
+      r = kr_{k}_reach(c.R.v, -1, c.R.v[{B}] - lo, thr, s->nv0);
+      if (c.R.v[{B}] - r < hi) hi = c.R.v[{B}] - r;
+    }}
+    if (hi > lo) {{
+      kr_{k}_push(s, lo, hi, &c.L, &c.R);
+      kr_{k}_run(s, 2);
+    }}
+  }}
+  kr_{k}_uncertified = s->top > 0 || s->ndef > 0 || s->dropped;
+  /* polish: Newton (the best anchor's curvature), then secant steps on J' */
+  {{
+    casadi_real t = s->bt, g = s->bg, t2, g2, tn, cv = s->bc; int i;
+    if (isfinite(s->best) && isfinite(g) && g != 0 && cv > 0 && isfinite(cv)) {{
+      t2 = t - g / cv;
+      for (i = 0; i < {POLISH}; ++i) {{
+        if (!(0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t)) break;
+        if (fabs(t2 - t) <= 1e-12 * t) break;
+        kr_{k}_anchor_at(s, t2, &a); g2 = a.v[{G}];
+        if (!(isfinite(g2) && g2 != g)) break;
+        tn = t2 - g2 * (t2 - t) / (g2 - g);
+        t = t2; g = g2; t2 = tn;
+      }}
+    }}
+  }}
+  return s->bt;
+}}
+
+{_batch_c(k, cs, n, n_target, widths)}"""
