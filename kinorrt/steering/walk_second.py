@@ -108,9 +108,12 @@ def _coeffs(anc, side, h, p):
         Ns, Nu = fr["ntab_sb"][k], fr["ntab_ub"][k]
     if not (math.isfinite(Ns) and math.isfinite(Nu)):
         return None
+    # Python floats: a growth past the range is inf (the bound then not finite: skipped), as
+    # in C, without numpy's overflow warning when h or the anchor's values are numpy scalars
+    h = float(h)
     (phi0, H0, H1, k1, k2, k3, k4, ek1, ek2, ek3, ek4, nom2, nwp, nce, nauce, nkap, nPs1,
      nAPs0, nAPs1, nAAPs0, nAAPs1, ny0, xt, xta, xtaa, axt, aaxt, axta, x1, x2, z0, pq0, pq0a,
-     pq0aa, nC1, nge1, ncu, ng0, ng1) = anc[30:30 + NSO]
+     pq0aa, nC1, nge1, ncu, ng0, ng1) = (float(v) for v in anc[30:30 + NSO])
     bz, a_u, a_s = fr["beta_z"], fr["a_u"], fr["a_s"]
     du = min(1.0 + Nu, h * a_u * Nu)              # ||e^{-Au tau} - I||
     cl = ncu + h * nce                            # |U^T lam|

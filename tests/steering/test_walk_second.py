@@ -3,6 +3,7 @@ walk_frame.py) against the independent reference's cost on dense grids, on the c
 and on unstable models not in the repository: the bound never exceeds J, on either side of
 an anchor, at every growth level; its curvature is J''(b)."""
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -160,3 +161,19 @@ def test_frame_search_finds_the_global_minimum_of_new_models(name, kind):
         if not c <= best * (1 + 1e-6):
             best = min(best, ref.brute_force(kind, x0[i:i + 1], tg[i:i + 1], grid=grid)[1][0])
         assert c <= best * (1 + 1e-6) + 1e-12, (i, tf, c, best)
+
+
+def test_second_order_coefficients_overflow_without_a_warning():
+    """A long left cell of the cart-pole: the backward growth e^{Au h} overflows; the
+    coefficients are then not finite (the level is skipped), without numpy's overflow
+    RuntimeWarning when h and the anchor's values are numpy scalars (the reference's times)."""
+    ref, p, row = frame_search("cartpole_upright", "fixed")
+    ft = walk._FTable(p)
+    x0, tg = random_pairs(ref, "fixed", 1, np.random.default_rng(21))
+    b = np.float64(126.78)
+    anc = _anchor(p, ft, row, b, x0[0], np.asarray(tg[0], float))[2]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        c = walk_second._coeffs(anc, -1, np.float64(0.3) * b, p)
+    assert c is None or not all(math.isfinite(v) for v in c)
+    assert all(math.isfinite(v) for v in walk_second._coeffs(anc, -1, 1e-3 * b, p))
