@@ -47,3 +47,27 @@ def test_numeric_route_costs_are_the_reference_costs_on_a_users_model(user_model
             want = ref.costs_at(kind, x0[i:i + 1], xt[i:i + 1], np.array([tf]))[0]
             assert cost == pytest.approx(want, rel=1e-6)
             assert cost >= gen.cost[i] * (1 - 1e-9)
+
+
+@pytest.mark.parametrize("kind", ["fixed", "pff"])
+def test_numeric_route_costs_are_the_reference_costs_on_the_cartpole(kind):
+    """The cart-pole about upright (eigenvalues 0, 0, +-4.65): the route evaluates the cost in
+    the modal split, so its costs are the independent reference's at any t of the scan (the
+    plain formula's Gramian passes condition 1e16 within seconds: costs 2-10 times too low,
+    and `bench steer` reported 'generated worse than numeric on 20/20'), and the minima it
+    returns are never below the generated global minimum."""
+    from reference import NumericModel
+    model = load_model("cartpole_upright")
+    ref = NumericModel.of(model)
+    num = NumericSteer(model)
+    x0, xt = _pairs(model, kind, 4, np.random.default_rng(0))
+    for t in (0.2, 0.5, 3.0, 20.0, 150.0):
+        want = ref.costs_at(kind, x0, xt, np.full(len(x0), t))
+        got = [num.cost(kind, x0[i], xt[i], t) for i in range(len(x0))]
+        np.testing.assert_allclose(got, want, rtol=1e-8)
+    gen = model.steer(kind, x0, xt)
+    for i in range(len(x0)):
+        tf, cost = num.steer(kind, x0[i], xt[i])
+        want = ref.costs_at(kind, x0[i:i + 1], xt[i:i + 1], np.array([tf]))[0]
+        assert cost == pytest.approx(want, rel=1e-8)
+        assert cost >= gen.cost[i] * (1 - 1e-9)
