@@ -388,7 +388,9 @@ static void kr_{k}_from_row(kr_{k}_state* s, const casadi_real* row, casadi_real
   ++s->probes;
   if (!(a->v[{J}] == a->v[{J}])) a->v[{J}] = HUGE_VAL;
   if (a->v[{J}] < s->best) {{
-    s->best = a->v[{J}]; s->bt = t; s->bg = a->v[{G}]; s->bc = a->v[{R1}] + 2.0 * a->v[{GAM}];
+    /* the polish's curvature: J''(b) of either kind (the second-order data's H1; r1 +
+       2 gamma is the fixed final state's, for PFF up to 1e7 times larger) */
+    s->best = a->v[{J}]; s->bt = t; s->bg = a->v[{G}]; s->bc = a->v[32];
   }}
 }}
 

@@ -213,7 +213,10 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
         gam = float(np.asarray(gam).flat[0])
         if J < state["best"]:
             state["best"], state["bt"], state["bg"] = J, t, g
-            state["bc"] = r1 + 2.0 * gam
+            # the polish's curvature: r1 + 2 gamma is the fixed final state's J''; the
+            # scaled frame's second-order data carry J''(b) of either kind (H1, anc[32]):
+            # for PFF r1 + 2 gamma can exceed it by 1e7 and the Newton step stall in g's noise
+            state["bc"] = r1 + 2.0 * gam if ft is None else float(ext[22])
         if len(ext):               # the scaled frame: norms raised by the rounding
             n0, m0 = n0 + e0, m0 + e1
         return (t, J, g, r1, n0, _norm(Ap) + na * e0, _norm(A2p) + na * na * e0, gam, m0,
