@@ -29,7 +29,9 @@ def _reach_at(anc, side, need, a0, p, nv0, k):
     b, J, g, r1, n0, n1, n2, gam, m0, m1 = anc[:10]
     brb = p["brb_norm"]
     h = min(math.ldexp(1.0, k + p["kmin"]), need)
-    N = p["ntab"][k]
+    # the growth bound of that side (ntab_r: forwards, right of b; ntab: backwards, or both
+    # ways when there is no ntab_r)
+    N = p["ntab_r"][k] if side > 0 and "ntab_r" in p else p["ntab"][k]
     if not math.isfinite(N):
         return 0.0
     # the largest of the three reaches: the linear one, the first-order cubic, the
@@ -153,6 +155,31 @@ class _Table:
         w1 = -(F @ (v0 + Bp))
         e = W @ w1
         return (J if J == J else math.inf), g, p0, F.T @ e, float(w1 @ e)
+
+
+def _hermite_root(L, R, b):
+    """The root of the cubic Hermite interpolant of J' between two anchors (their J' and
+    curvatures), by Newton from b; b when it leaves the cell or a curvature is missing."""
+    tl, tr = L[0], R[0]
+    cl, cr = L[3] + 2.0 * L[7], R[3] + 2.0 * R[7]
+    if not (math.isfinite(cl) and math.isfinite(cr) and math.isfinite(tr)):
+        return b
+    h = tr - tl
+    x = b
+    for _ in range(3):
+        u = (x - tl) / h
+        # (the C's operation order, as written in codegen/walk_c.py)
+        H = (2 * u * u * u - 3 * u * u + 1) * L[2] + (u * u * u - 2 * u * u + u) * h * cl \
+            + (-2 * u * u * u + 3 * u * u) * R[2] + (u * u * u - u * u) * h * cr
+        dH = ((6 * u * u - 6 * u) * L[2] + (-6 * u * u + 6 * u) * R[2]) / h \
+            + (3 * u * u - 4 * u + 1) * cl + (3 * u * u - 2 * u) * cr
+        if not dH > 0:
+            return b
+        x -= H / dH
+        if not tl < x < tr:
+            return b
+    return x
+
 
 def _key(cell) -> float:
     """The order of the deferred cells (as kr_<kind>_key in C): the parabola's minimum from
@@ -298,10 +325,14 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
                 cv = an[3] + 2.0 * an[7]
                 if cv > 0 and math.isfinite(cv):
                     b = an[0] - an[2] / cv
+                    cl = p.get("clamp_newton", p["clamp"])
+                    if p.get("hermite"):
+                        b = _hermite_root(L, R, b)
                 else:
                     b = tl - gl * (tr - tl) / (gr - gl)
+                    cl = p["clamp"]
                 w = hi - lo
-                b = min(max(b, lo + p["clamp"] * w), hi - p["clamp"] * w)
+                b = min(max(b, lo + cl * w), hi - cl * w)
             else:
                 b = 0.5 * (lo + hi)
             j = tab.snap(lo, hi, b) if tab is not None else -1
