@@ -36,7 +36,8 @@ def _jordan_size(A: np.ndarray) -> int:
         M = A - lam * np.eye(n)
         P = np.eye(n, dtype=complex)
         ranks = []
-        for _ in range(n + 1):
+        # n + 2 ranks: a block of size n (rank(M^n) = rank(M^(n+1))) is counted as n
+        for _ in range(n + 2):
             s = np.linalg.svd(P, compute_uv=False)
             ranks.append(int(np.sum(s > tol * max(1.0, s[0]))))
             if len(ranks) >= 2 and ranks[-1] == ranks[-2]:

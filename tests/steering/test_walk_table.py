@@ -147,3 +147,21 @@ def test_rounding_of_a_vanishing_costate_does_not_certify_a_long_reach():
     got = model.steer("fixed", x0[sel], tg[sel])
     _, best = ref.brute_force("fixed", x0[sel], tg[sel])
     assert np.all(got.cost <= best * (1 + 1e-6)), (got.cost, best)
+
+
+def test_jordan_size_counts_a_block_as_large_as_the_model():
+    """Regression: the index of an eigenvalue whose Jordan block fills the whole model (a
+    critically damped pair) was counted one short, so the growth bound beyond the sampled
+    range (codegen/walk_tables.py) lacked its polynomial factor and fell below
+    ||e^{A tau}|| there (1090 against 1170 at tau = 1170 for a 2x2 block)."""
+    import scipy.linalg as sl
+    from kinorrt.codegen.walk_tables import KMIN, _jordan_size, growth_table
+    assert _jordan_size(np.array([[0, 1], [0, 0.0]])) == 2
+    assert _jordan_size(np.array([[-1, 1], [0, -1.0]])) == 2
+    assert _jordan_size(np.array([[0, 1, 0], [0, 0, 1], [0, 0, 0.0]])) == 3
+    assert _jordan_size(np.array([[0, 1], [-4, 0.0]])) == 1
+    A = np.array([[0, 1], [0, 0.0]])
+    N = growth_table(A, 1e4)
+    for k in range(49, 53):                        # h = 512 ... 4096, past the sampled range
+        h = 2.0 ** (k + KMIN)
+        assert np.linalg.norm(sl.expm(A * h), 2) <= N[k]
