@@ -379,7 +379,7 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
     if math.isfinite(state["best"]) and math.isfinite(g) and g != 0 and cv > 0 \
             and math.isfinite(cv):
         t2 = t - g / cv
-        for _ in range(POLISH):
+        for _ in range(p.get("polish_probes", POLISH)):
             if not (0 < t2 < cap and abs(t2 - t) <= 1e-3 * t):
                 break
             if abs(t2 - t) <= 1e-12 * t:
@@ -389,6 +389,13 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
                 break
             tn = t2 - g2 * (t2 - t) / (g2 - g)
             t, g, t2 = t2, g2, tn
+        # polish_last: the last point unprobed, taken when its cost is within polish_accept
+        # of the best probed one (in C the final <kind>_cost call decides)
+        if p.get("polish_last") and 0 < t2 < cap and abs(t2 - t) <= 1e-3 * t \
+                and t2 != state["bt"]:
+            best = state["best"]
+            if anchor(t2)[1] <= best * (1.0 + p["polish_accept"]):
+                return t2, certified
     return state["bt"], certified
 
 
