@@ -61,7 +61,12 @@ N(h) is tabulated at generation time (`growth_table`) on h = 2^k: the norms of e
 sampled at step D <= 1 / (16 |A|_2) for |tau| <= H_DENSE, times e^{|A|_2 D} (the norm grows
 by at most that factor between samples) and a margin; beyond H_DENSE by the modal growth
 e^{alpha (h - H)} ((1 + h) / (1 + H))^(m - 1) (alpha the largest |Re eig|, m the largest Jordan
-block), times 2 (a model-based bound, not a sampled one).
+block), times 2 (a model-based bound, not a sampled one). Left of an anchor the costate runs
+backwards (q(r) = e^{A^T (r - b)} p0, r < b) and right of it forwards, so stable and oscillating
+models carry one table per side (`growth_sides`: ntab = sup ||e^{-A tau}||, ntab_r =
+sup ||e^{A tau}||, 0 <= tau <= h): for a stable model the right side's stays bounded where the
+two-sided table grows like e^{|Re eig| h} (the lag chain's reaches collapsed at tf ~ 1e3 and
+its search stopped at MAX_PROBES); models with unstable modes keep the two-sided table.
 
 Table probes
 ------------
@@ -95,7 +100,9 @@ so nothing beyond can be cheaper), dropped when narrower than WIDTH_REL of its e
 (rounding level), else probed at an anchor: the geometric mean when it spans more than a
 factor 4 (the floor GEO_FLOOR of its top for intervals from 0), when J' goes from negative
 to positive between its neighbouring anchors (a minimum inside) the Newton step from the
-anchor of smaller |J'| (curvature J'' = rho'(b) + 2 gamma) or else the secant root of J',
+anchor of smaller |J'| (curvature J'' = rho'(b) + 2 gamma; for stable and oscillating models
+refined to the root of J''s cubic Hermite interpolant from both anchors' J' and J'', and
+clamped CLAMP_NEWTON of the width inside instead of CLAMP) or else the secant root of J',
 (the anchor lands on the minimum and its quadratic term then certifies both sides), else the
 midpoint. The anchor's reach removes a cell around it; what is left of the interval is
 pushed, the left part searched first (J(t) >= t favours the early minima, and a low best
@@ -128,32 +135,43 @@ states scaled by 1e3, ~1e4 local minima below T, takes ~1e5 probes). The returne
 cheapest probed point: its cost is within EPS_REL of the global minimum over (0, t_cap).
 At the end, a Newton step from the cheapest point (its curvature) and up to POLISH secant
 steps on J' (each probe a candidate, so the cost only decreases; stopped when the step is
-below 1e-12 t) make tf the stationary point, not only EPS_REL-close in cost.
+below 1e-12 t) make tf the stationary point, not only EPS_REL-close in cost. Stable and
+oscillating models (polish_last) probe POLISH_PROBES = 0 of these points: the Newton point
+from the cheapest probe is the batch's candidate, kept when the final ``<kind>_cost`` there is
+within POLISH_ACCEPT (1e-12, relative) of the best probed cost, else the best point is (so
+the cost returned is at most 1e-12 above the cheapest probe's; tf is stationary to the Newton
+step's accuracy, ~1e-10 t after the Hermite anchor): the final cost call is that point's
+probe (one to two exact probes fewer per candidate).
 
-Where the time goes (``kinorrt bench steer``, 4-state oscillating model, ~15 us per
-candidate): ~50 table anchors (each a table probe, ~10% of the time, its anchor data and two
-reaches, ~35%: the cubics' roots), ~5 exact probes (~20%: the cells around the best minima
-and the polish, ~0.7 us each) and the final exact cost. A grid twice as fine saves ~8% for
-twice the table. The Taylor-remainder cubics are the
-limit: the exact dual bound, L_b(b + sigma) = J(b) + sigma - gamma sigma^2 - 2 P^T Psi(sigma)
+Where the time goes (perf on ``kr_batch_fixed_opt`` of the 4-state oscillating model, K =
+1024, session 10, ~34 us per candidate on a loaded machine before the Hermite anchors and the
+unprobed polish point): ~53 table anchors and ~120 reach evaluations (the cubics' roots ~27%
+of the time, the table probes ~13%, the anchors' data and the stack ~12%), ~4 exact probes
+(~18%, ~1.5 us each: the cells around the best minima and the polish) and the final exact
+cost (~2%); the rest is Python and BLAS threads. Over (0, 1] (J from 1e11 down) ~11 anchors,
+the rest at ~0.1-0.5 time units each where J is 10-50 times the threshold: the count, not
+the cost per anchor, is what to cut. A grid twice as fine saves ~8% for twice the table. A
+better incumbent does not help (the prescan's stride 1 instead of 8: the same anchors). The
+Taylor-remainder cubics are the limit: the exact dual bound, L_b(b + sigma) = J(b) + sigma - gamma sigma^2 - 2 P^T Psi(sigma)
 v0 - P^T Gamma(sigma) P (P = p0 + sigma p1, Psi and Gamma the integrals of e^{A tau} and of
 the Gramian's integrand over (0, sigma), model-only), reaches 2-3 times further on the
 oscillating model; bounding it between tabulated offsets is the next step.
 
-Models with unstable modes (real Re eig > 0: the cart-pole) keep the adaptive walk of the
-previous version (`kinorrt.codegen.walk_adaptive`; NOT certified): the dual bound with the
-final costate fixed falls off like e^{2 mu sigma} there (the Gramian grows at that rate), so
-its reach is about 1 / mu and the search does not finish (CERTIFY_UNSTABLE = True generates
-the certified search for them all the same: the cart-pole then takes ~0.3 s per candidate and
-half the candidates reach MAX_PROBES; the tests use it on small unstable models).
-SCALED_FRAME = True adds the right-side bound in the scaled constraint frame
-(`kinorrt.codegen.walk_frame`: the unstable part of the costate held at the start of the
-edge, proven there), its second-order bound on both sides (the curvature J''(b) with a
-rigorous remainder) and its table probes for D != I on a grid that reaches the minima; it is
-sound (tests/steering/test_walk_frame.py, test_walk_second.py); its C
-(`kinorrt.codegen.walk_frame_c`, the anchor's values from a row by the generated
-``<kind>_fanchor`` of `walk_frame_anchor`) makes the same decisions as the Python twin
-(tests/steering/test_walk_frame_c.py): see walk_frame.py. The
+Models with unstable modes (real Re eig > 0: the cart-pole) are searched in the scaled
+constraint frame (SCALED_FRAME, `kinorrt.codegen.walk_frame`): the dual bound with the final
+costate fixed falls off like e^{2 mu sigma} there (the Gramian grows at that rate), so its
+reach is about 1 / mu and the plain search does not finish (CERTIFY_UNSTABLE = True with
+SCALED_FRAME = False generates it all the same: the cart-pole then takes ~0.3 s per candidate
+and half the candidates reach MAX_PROBES). The frame adds the right-side bound with the
+unstable part of the costate held at the start of the edge (proven there), its second-order
+bound on both sides (the curvature J''(b) with a rigorous remainder) and its table probes for
+D != I on a grid that reaches the minima; it is sound (tests/steering/test_walk_frame.py,
+test_walk_second.py); its C (`kinorrt.codegen.walk_frame_c`, the anchor's values from a row
+by the generated ``<kind>_fanchor`` of `walk_frame_anchor`) makes the same decisions as the
+Python twin (tests/steering/test_walk_frame_c.py): see walk_frame.py. A kind without a frame
+(the constraint rows do not see every unstable mode: C V_u rank deficient, or a terminal
+penalty) keeps the adaptive walk of the previous version (`kinorrt.codegen.walk_adaptive`;
+NOT certified). The
 adaptive walk: start at S_MIN T (T from a factor-10 grid), step min(RATIO t, H_MAX,
 SAFE |c'| / K) with the curvature estimate K = 1/2 (A^T k)^T Gx (A^T k) (raised to the slope
 seen on the last step), refine each sign change of c' by Illinois false position; between
@@ -177,19 +195,23 @@ from kinorrt.codegen.walk_adaptive import adaptive_c_text, adaptive_parameters  
 from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, PRESCAN, REACH_FTOL,  # noqa: F401
                                     REACH_TOL, certified_c_text)
 from kinorrt.codegen.walk_tables import (KMIN, MARGIN, NT, _jordan_size,  # noqa: F401
-                                         decay_integral, growth_forward, growth_table,
+                                         decay_integral, growth_forward, growth_sides,
+                                         growth_table,
                                          probe_tables, time_grid)
 
 EPS_REL = 1e-8           # certified: no cost below best (1 - EPS_REL)
 WIDTH_REL = 1e-13        # intervals narrower than this (relative) are rounding level
 GEO_FLOOR = 1e-6         # geometric anchor of (0, hi]: hi sqrt(GEO_FLOOR)
 CLAMP = 0.02             # secant anchors at least this fraction of the width inside
+POLISH_PROBES = 0        # stable and oscillating models: the polish's probes, then its last
+POLISH_ACCEPT = 1e-12    # point unprobed, taken when its final cost is within this of the best
+CLAMP_NEWTON = 1e-3      # ... Newton anchors (the curvature known: they land on the minimum)
 T_SEED = 1.0
 MAX_PROBES = 400_000
 STACK = 512
-CERTIFY_UNSTABLE = False  # models with unstable modes: the adaptive walk (see above)
-SCALED_FRAME = False      # ... or the certified search in the scaled frame (codegen/walk_frame.py,
-#                           its C: walk_frame_c.py)
+CERTIFY_UNSTABLE = False  # models with unstable modes and no frame: the adaptive walk
+SCALED_FRAME = True       # ... the certified search in the scaled frame (codegen/walk_frame.py,
+#                           its C: walk_frame_c.py; False: the adaptive walk)
 PROBE_REL = 1e-10        # the probes' relative rounding in p0, p1 the bound allows for
 DEFER = 128              # cells deferred to the exact phase (more: searched at once)
 
@@ -212,6 +234,14 @@ def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str =
            "clamp": CLAMP, "t_seed": T_SEED, "max_probes": MAX_PROBES, "stack": STACK,
            "defer": DEFER, "t_cap": t_cap, "probe_rel": PROBE_REL,
            "a_norm": float(np.linalg.norm(A, 2)) * MARGIN}
+    if fr is None:
+        # stable and oscillating models: one growth table per side (the two-sided one
+        # collapses the right side's reaches at long t, where e^{-A tau} grows)
+        out["ntab"], out["ntab_r"] = growth_sides(A, t_cap)
+        out["clamp_newton"] = CLAMP_NEWTON
+        out["hermite"] = True
+        out["polish_last"], out["polish_probes"] = True, POLISH_PROBES
+        out["polish_accept"] = POLISH_ACCEPT
     if fr is not None:
         out["frame"] = walk_frame.constants(fr, A, BRB)
         out["frame"]["ntab_s"] = growth_forward(fr["As"], t_cap)

@@ -30,6 +30,82 @@ def _c_matvec(name: str, M, vec: str, out: str, n: int, transpose: bool = False)
     return "\n".join(lines)
 
 
+def _ntab_r_c(k: str, p: dict) -> str:
+    """The right side's growth table ``kr_<k>_ntab_r`` (forwards; ``kr_<k>_ntab`` is then the
+    left side's, backwards) when the parameters have one, else nothing."""
+    if "ntab_r" not in p:
+        return ""
+    vals = ", ".join(_c_double(v) for v in p["ntab_r"])
+    return f"static const casadi_real kr_{k}_ntab_r[{len(p['ntab_r'])}] = {{{vals}}};\n"
+
+
+def _newton_anchor_c(k: str, p: dict) -> str:
+    """C of the anchor inside a cell where J' changes sign: Newton from the neighbour of
+    smaller |J'| (else the secant), at least ``clamp`` of the width inside (``clamp_newton``
+    for a Newton anchor, when the parameters have it)."""
+    cl = _c_double(p["clamp"])
+    if "clamp_newton" not in p:
+        return f"""      casadi_real cv = an->r1 + 2.0 * an->gam;
+      if (cv > 0 && isfinite(cv)) b = an->b - an->g / cv;
+      else b = tl - gl * (tr - tl) / (gr - gl);
+      w = c.hi - c.lo;
+      if (b < c.lo + {cl} * w) b = c.lo + {cl} * w;
+      if (b > c.hi - {cl} * w) b = c.hi - {cl} * w;"""
+    herm = f" b = kr_{k}_hermite(&c.L, &c.R, b);" if p.get("hermite") else ""
+    return f"""      casadi_real cv = an->r1 + 2.0 * an->gam, cl = {cl};
+      if (cv > 0 && isfinite(cv)) {{
+        b = an->b - an->g / cv; cl = {_c_double(p["clamp_newton"])};{herm}
+      }}
+      else b = tl - gl * (tr - tl) / (gr - gl);
+      w = c.hi - c.lo;
+      if (b < c.lo + cl * w) b = c.lo + cl * w;
+      if (b > c.hi - cl * w) b = c.hi - cl * w;"""
+
+
+def _hermite_c(k: str, p: dict) -> str:
+    """C of ``kr_<k>_hermite`` (as `kinorrt.steering.walk._hermite_root`): the root of the cubic
+    Hermite interpolant of J' between a cell's two anchors, by Newton from b (b when it leaves
+    the cell); only an anchor's placement, no bound depends on it."""
+    if not p.get("hermite"):
+        return ""
+    return f"""
+static casadi_real kr_{k}_hermite(const kr_{k}_anchor* L, const kr_{k}_anchor* R,
+                                  casadi_real b) {{
+  casadi_real tl = L->b, tr = R->b, cl = L->r1 + 2.0 * L->gam, cr = R->r1 + 2.0 * R->gam;
+  casadi_real h = tr - tl, x = b, u, H, dH;
+  int i;
+  if (!(isfinite(cl) && isfinite(cr) && isfinite(tr))) return b;
+  for (i = 0; i < 3; ++i) {{
+    u = (x - tl) / h;
+    H = (2*u*u*u - 3*u*u + 1) * L->g + (u*u*u - 2*u*u + u) * h * cl
+      + (-2*u*u*u + 3*u*u) * R->g + (u*u*u - u*u) * h * cr;
+    dH = ((6*u*u - 6*u) * L->g + (-6*u*u + 6*u) * R->g) / h + (3*u*u - 4*u + 1) * cl
+      + (3*u*u - 2*u) * cr;
+    if (!(dH > 0)) return b;
+    x -= H / dH;
+    if (!(tl < x && x < tr)) return b;
+  }}
+  return x;
+}}
+"""
+
+
+def _polish_last_c(k: str, p: dict, part: int) -> str:
+    """With ``polish_last`` (stable and oscillating models): the polish's last point is not
+    probed; ``kr_<k>_next`` holds it (NaN: none) and ``kr_<k>_best`` the best probed cost, and
+    the batch takes it when ``<kind>_cost`` there is within ``polish_accept`` of that best
+    (else the best point): the final cost call is that point's probe. part 0: the reset
+    before the polish, 1: the point after it, 2: the declarations."""
+    if not p.get("polish_last"):
+        return ""
+    if part == 2:
+        return f"static casadi_real kr_{k}_next, kr_{k}_best;\n"
+    if part == 0:
+        return f"  kr_{k}_next = NAN; kr_{k}_best = s->best;\n"
+    return (f"      if (0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t && t2 != s->bt) "
+            f"kr_{k}_next = t2;\n")
+
+
 def _table_c(k: str, p: dict, n: int) -> str:
     """C of the table probe ``kr_<k>_tprobe`` and the grid lookup ``kr_<k>_snap`` (a snap that
     never finds a grid point when the kind has no table)."""
@@ -148,13 +224,32 @@ static void kr_{k}_tprobe(kr_{k}_state* s, int j, casadi_real* J, casadi_real* g
 """
 
 
-def _batch_c(k: str, cs: list, n: int, n_target: int, widths: list) -> str:
+def _batch_c(k: str, cs: list, n: int, n_target: int, widths: list,
+             accept: float | None = None) -> str:
     """C of ``kr_batch_<k>_opt``: for each of K candidates the search ``kr_<k>_walk`` (either
-    method), then ``<k>_cost`` at the time it found."""
+    method), then ``<k>_cost`` at the time it found; accept (``polish_last``): first at the
+    polish's unprobed last point ``kr_<k>_next``, kept when its cost is within that fraction
+    of the best probed one."""
+    call = f"""    t = kr_{k}_walk(arg[0], arg[1]);
+    *res[0] = t;
+    arg[2] = &t;
+    if ({k}_cost(arg, res + 1, kr_{k}_iw, kr_{k}_w, 0)) return 1;"""
+    if accept is not None:
+        call = f"""    t = kr_{k}_walk(arg[0], arg[1]);
+    tn = kr_{k}_next;
+    if (tn == tn) {{
+      *res[0] = tn; arg[2] = &tn;
+      if ({k}_cost(arg, res + 1, kr_{k}_iw, kr_{k}_w, 0)) return 1;
+      if (!(*res[1] <= kr_{k}_best * (1.0 + {_c_double(accept)}))) tn = NAN;
+    }}
+    if (!(tn == tn)) {{
+      *res[0] = t; arg[2] = &t;
+      if ({k}_cost(arg, res + 1, kr_{k}_iw, kr_{k}_w, 0)) return 1;
+    }}"""
     return f"""CASADI_SYMBOL_EXPORT int kr_batch_{k}_opt(casadi_int K, const casadi_real** in, casadi_real** out) {{
   const casadi_real* arg[{cs[0] + 1}]; casadi_real* res[{cs[1] + 2}];
   casadi_int k; int i;
-  casadi_real t;
+  casadi_real t{", tn" if accept is not None else ""};
   for (i = 0; i < {cs[0] + 1}; ++i) arg[i] = 0;
   for (i = 0; i < {cs[1] + 2}; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {{
@@ -162,10 +257,7 @@ def _batch_c(k: str, cs: list, n: int, n_target: int, widths: list) -> str:
     arg[1] = in[1] + k * {n_target};
     res[0] = out[0] + k * 1;
 {chr(10).join(f"    res[{j + 1}] = out[{j + 1}] + k * {w};" for j, w in enumerate(widths))}
-    t = kr_{k}_walk(arg[0], arg[1]);
-    *res[0] = t;
-    arg[2] = &t;
-    if ({k}_cost(arg, res + 1, kr_{k}_iw, kr_{k}_w, 0)) return 1;
+{call}
     if (kr_{k}_uncertified) {{ *res[1] = NAN; *res[2] = NAN; }}
   }}
   return 0;
@@ -193,7 +285,7 @@ def certified_c_text(kind: str, probe, cost, params: dict, n: int, n_target: int
 static casadi_int kr_{k}_iw[{max(ps[2], cs[2]) + 1}];
 static casadi_real kr_{k}_w[{max(ps[3], cs[3]) + 1}];
 static const casadi_real kr_{k}_ntab[{len(p["ntab"])}] = {{{ntab}}};
-static const casadi_real kr_{k}_htab[{len(p["ntab"])}] = {{{htab}}};   /* 2^(k + kmin) */
+{_ntab_r_c(k, p)}static const casadi_real kr_{k}_htab[{len(p["ntab"])}] = {{{htab}}};   /* 2^(k + kmin) */
 
 typedef struct {{ casadi_real b, J, g, r1, n0, n1, n2, gam, m0, m1; }} kr_{k}_anchor;
 
@@ -290,7 +382,7 @@ static casadi_real kr_{k}_reach_at(const kr_{k}_anchor* a, int side, casadi_real
   casadi_real h, N, M, r, slope, Mz, a1, a3, r2;
   h = kr_{k}_htab[k];
   if (h > need) h = need;
-  N = kr_{k}_ntab[k];
+  N = {"side > 0 ? kr_" + k + "_ntab_r[k] : " if "ntab_r" in p else ""}kr_{k}_ntab[k];
   if (!isfinite(N)) return 0;
   /* the largest of the three reaches: the linear one, the first-order cubic, the
      second-order cubic (skipped when its cubic is already non-positive at the reach
@@ -416,7 +508,7 @@ static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo
 }}
 
 static int kr_{k}_uncertified;
-
+{_polish_last_c(k, p, 2)}{_hermite_c(k, p)}
 /* the order of the deferred cells: the parabola's minimum from the anchors' J and J' when
    J' changes sign (a minimum inside), else the smaller J (only an order: no bound) */
 static casadi_real kr_{k}_key(const kr_{k}_cell* c) {{
@@ -450,12 +542,7 @@ static void kr_{k}_run(kr_{k}_state* s, int phase) {{
       /* a minimum inside: Newton from the anchor of smaller |J'| (curvature J'' = r1 +
          2 gamma, the fixed final state's), else the secant */
       const kr_{k}_anchor* an = -gl < gr ? &c.L : &c.R;
-      casadi_real cv = an->r1 + 2.0 * an->gam;
-      if (cv > 0 && isfinite(cv)) b = an->b - an->g / cv;
-      else b = tl - gl * (tr - tl) / (gr - gl);
-      w = c.hi - c.lo;
-      if (b < c.lo + {_c_double(p["clamp"])} * w) b = c.lo + {_c_double(p["clamp"])} * w;
-      if (b > c.hi - {_c_double(p["clamp"])} * w) b = c.hi - {_c_double(p["clamp"])} * w;
+{_newton_anchor_c(k, p)}
     }} else {{
       b = 0.5 * (c.lo + c.hi);
     }}
@@ -527,11 +614,11 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
   /* polish: Newton (the best anchor's curvature), then secant steps on J' from the best
      point (each probe is a candidate, so the cost only decreases), until the step is below
      1e-12 t: tf is the stationary point, not only within EPS_REL in cost */
-  {{
+{_polish_last_c(k, p, 0)}  {{
     casadi_real t = s->bt, g = s->bg, t2, g2, tn, cv = s->bc; int i;
     if (isfinite(s->best) && isfinite(g) && g != 0 && cv > 0 && isfinite(cv)) {{
       t2 = t - g / cv;
-      for (i = 0; i < {POLISH}; ++i) {{
+      for (i = 0; i < {p.get("polish_probes", POLISH)}; ++i) {{
         if (!(0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t)) break;
         if (fabs(t2 - t) <= 1e-12 * t) break;
         kr_{k}_anchor_at(s, t2, &a); g2 = a.g;
@@ -539,9 +626,9 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
         tn = t2 - g2 * (t2 - t) / (g2 - g);
         t = t2; g = g2; t2 = tn;
       }}
-    }}
+{_polish_last_c(k, p, 1)}    }}
   }}
   return s->bt;
 }}
 
-{_batch_c(k, cs, n, n_target, widths)}"""
+{_batch_c(k, cs, n, n_target, widths, p.get("polish_accept") if p.get("polish_last") else None)}"""

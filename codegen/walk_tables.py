@@ -114,6 +114,15 @@ def growth_forward(At: np.ndarray, t_cap: float) -> list:
     return out
 
 
+def growth_sides(A: np.ndarray, t_cap: float) -> tuple:
+    """(left, right): N_l(h_k) >= sup_{0 <= tau <= h_k} ||e^{-A tau}||_2 (the bound left of an
+    anchor runs the costate backwards) and N_r(h_k) >= sup_{0 <= tau <= h_k} ||e^{A tau}||_2
+    (right of it, forwards), each as `growth_forward`; their maximum is `growth_table`. For a
+    stable model N_r stays bounded while N_l grows like e^{|Re eig| h}: the right reach, and
+    the search at long arrival times, no longer collapse with the backward growth."""
+    return growth_forward(-A, t_cap), growth_forward(A, t_cap)
+
+
 def decay_integral(Au: np.ndarray) -> float:
     """cu >= int_0^inf ||e^{-Au s}||_2 ds (Au: the unstable block, Re eig > 0): the sampled
     norms (step D = 1 / (16 |Au|)) times e^{|Au| D} over one period S where ||e^{-Au S}|| = r < 1,

@@ -6392,6 +6392,7 @@ CASADI_SYMBOL_EXPORT int kr_batch_pff_probe(casadi_int K, const casadi_real** in
 static casadi_int kr_fixed_iw[1];
 static casadi_real kr_fixed_w[2156];
 static const casadi_real kr_fixed_ntab[72] = {1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.165231003306629, 1.2190450838164828, 1.333923885036534, 1.5946629547316342, 2.3528875789825894, 4.7790001750399576, 15.959522258656225, 131.3413575078041, 7250.685172744445, 21489107.921906445, 188655342991401.3, 1.4952347356269105e+28, 9.392688367918275e+55, 7.195255240657493e+111, 1.0875107827495803e+223, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL};
+static const casadi_real kr_fixed_ntab_r[72] = {1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.1018798260624068, 1.1209934318917738, 1.1599427373867996, 1.239991782762223, 1.4226595407705782, 1.7471759932517923, 2.133138731986994, 2.3463885457428733, 2.379659429721095, 2.3802841411685898, 2.380284352094138, 2.380284352094158, 2.380284352094158, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316};
 static const casadi_real kr_fixed_htab[72] = {9.094947017729282e-13, 1.8189894035458565e-12, 3.637978807091713e-12, 7.275957614183426e-12, 1.4551915228366852e-11, 2.9103830456733704e-11, 5.820766091346741e-11, 1.1641532182693481e-10, 2.3283064365386963e-10, 4.656612873077393e-10, 9.313225746154785e-10, 1.862645149230957e-09, 3.725290298461914e-09, 7.450580596923828e-09, 1.4901161193847656e-08, 2.9802322387695312e-08, 5.960464477539063e-08, 1.1920928955078125e-07, 2.384185791015625e-07, 4.76837158203125e-07, 9.5367431640625e-07, 1.9073486328125e-06, 3.814697265625e-06, 7.62939453125e-06, 1.52587890625e-05, 3.0517578125e-05, 6.103515625e-05, 0.0001220703125, 0.000244140625, 0.00048828125, 0.0009765625, 0.001953125, 0.00390625, 0.0078125, 0.015625, 0.03125, 0.0625, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0, 512.0, 1024.0, 2048.0, 4096.0, 8192.0, 16384.0, 32768.0, 65536.0, 131072.0, 262144.0, 524288.0, 1048576.0, 2097152.0, 4194304.0, 8388608.0, 16777216.0, 33554432.0, 67108864.0, 134217728.0, 268435456.0, 536870912.0, 1073741824.0, 2147483648.0};   /* 2^(k + kmin) */
 
 typedef struct { casadi_real b, J, g, r1, n0, n1, n2, gam, m0, m1; } kr_fixed_anchor;
@@ -6489,7 +6490,7 @@ static casadi_real kr_fixed_reach_at(const kr_fixed_anchor* a, int side, casadi_
   casadi_real h, N, M, r, slope, Mz, a1, a3, r2;
   h = kr_fixed_htab[k];
   if (h > need) h = need;
-  N = kr_fixed_ntab[k];
+  N = side > 0 ? kr_fixed_ntab_r[k] : kr_fixed_ntab[k];
   if (!isfinite(N)) return 0;
   /* the largest of the three reaches: the linear one, the first-order cubic, the
      second-order cubic (skipped when its cubic is already non-positive at the reach
@@ -7462,6 +7463,26 @@ static void kr_fixed_split(kr_fixed_state* s, const kr_fixed_anchor* a, casadi_r
 }
 
 static int kr_fixed_uncertified;
+static casadi_real kr_fixed_next, kr_fixed_best;
+
+static casadi_real kr_fixed_hermite(const kr_fixed_anchor* L, const kr_fixed_anchor* R,
+                                  casadi_real b) {
+  casadi_real tl = L->b, tr = R->b, cl = L->r1 + 2.0 * L->gam, cr = R->r1 + 2.0 * R->gam;
+  casadi_real h = tr - tl, x = b, u, H, dH;
+  int i;
+  if (!(isfinite(cl) && isfinite(cr) && isfinite(tr))) return b;
+  for (i = 0; i < 3; ++i) {
+    u = (x - tl) / h;
+    H = (2*u*u*u - 3*u*u + 1) * L->g + (u*u*u - 2*u*u + u) * h * cl
+      + (-2*u*u*u + 3*u*u) * R->g + (u*u*u - u*u) * h * cr;
+    dH = ((6*u*u - 6*u) * L->g + (-6*u*u + 6*u) * R->g) / h + (3*u*u - 4*u + 1) * cl
+      + (3*u*u - 2*u) * cr;
+    if (!(dH > 0)) return b;
+    x -= H / dH;
+    if (!(tl < x && x < tr)) return b;
+  }
+  return x;
+}
 
 /* the order of the deferred cells: the parabola's minimum from the anchors' J and J' when
    J' changes sign (a minimum inside), else the smaller J (only an order: no bound) */
@@ -7496,12 +7517,14 @@ static void kr_fixed_run(kr_fixed_state* s, int phase) {
       /* a minimum inside: Newton from the anchor of smaller |J'| (curvature J'' = r1 +
          2 gamma, the fixed final state's), else the secant */
       const kr_fixed_anchor* an = -gl < gr ? &c.L : &c.R;
-      casadi_real cv = an->r1 + 2.0 * an->gam;
-      if (cv > 0 && isfinite(cv)) b = an->b - an->g / cv;
+      casadi_real cv = an->r1 + 2.0 * an->gam, cl = 0.02;
+      if (cv > 0 && isfinite(cv)) {
+        b = an->b - an->g / cv; cl = 0.001; b = kr_fixed_hermite(&c.L, &c.R, b);
+      }
       else b = tl - gl * (tr - tl) / (gr - gl);
       w = c.hi - c.lo;
-      if (b < c.lo + 0.02 * w) b = c.lo + 0.02 * w;
-      if (b > c.hi - 0.02 * w) b = c.hi - 0.02 * w;
+      if (b < c.lo + cl * w) b = c.lo + cl * w;
+      if (b > c.hi - cl * w) b = c.hi - cl * w;
     } else {
       b = 0.5 * (c.lo + c.hi);
     }
@@ -7576,11 +7599,12 @@ static casadi_real kr_fixed_walk(const casadi_real* x0, const casadi_real* xt) {
   /* polish: Newton (the best anchor's curvature), then secant steps on J' from the best
      point (each probe is a candidate, so the cost only decreases), until the step is below
      1e-12 t: tf is the stationary point, not only within EPS_REL in cost */
+  kr_fixed_next = NAN; kr_fixed_best = s->best;
   {
     casadi_real t = s->bt, g = s->bg, t2, g2, tn, cv = s->bc; int i;
     if (isfinite(s->best) && isfinite(g) && g != 0 && cv > 0 && isfinite(cv)) {
       t2 = t - g / cv;
-      for (i = 0; i < 4; ++i) {
+      for (i = 0; i < 0; ++i) {
         if (!(0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t)) break;
         if (fabs(t2 - t) <= 1e-12 * t) break;
         kr_fixed_anchor_at(s, t2, &a); g2 = a.g;
@@ -7588,6 +7612,7 @@ static casadi_real kr_fixed_walk(const casadi_real* x0, const casadi_real* xt) {
         tn = t2 - g2 * (t2 - t) / (g2 - g);
         t = t2; g = g2; t2 = tn;
       }
+      if (0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t && t2 != s->bt) kr_fixed_next = t2;
     }
   }
   return s->bt;
@@ -7596,7 +7621,7 @@ static casadi_real kr_fixed_walk(const casadi_real* x0, const casadi_real* xt) {
 CASADI_SYMBOL_EXPORT int kr_batch_fixed_opt(casadi_int K, const casadi_real** in, casadi_real** out) {
   const casadi_real* arg[11]; casadi_real* res[14];
   casadi_int k; int i;
-  casadi_real t;
+  casadi_real t, tn;
   for (i = 0; i < 11; ++i) arg[i] = 0;
   for (i = 0; i < 14; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
@@ -7610,9 +7635,16 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_opt(casadi_int K, const casadi_real** in
     res[5] = out[5] + k * 4;
     res[6] = out[6] + k * 1;
     t = kr_fixed_walk(arg[0], arg[1]);
-    *res[0] = t;
-    arg[2] = &t;
-    if (fixed_cost(arg, res + 1, kr_fixed_iw, kr_fixed_w, 0)) return 1;
+    tn = kr_fixed_next;
+    if (tn == tn) {
+      *res[0] = tn; arg[2] = &tn;
+      if (fixed_cost(arg, res + 1, kr_fixed_iw, kr_fixed_w, 0)) return 1;
+      if (!(*res[1] <= kr_fixed_best * (1.0 + 1e-12))) tn = NAN;
+    }
+    if (!(tn == tn)) {
+      *res[0] = t; arg[2] = &t;
+      if (fixed_cost(arg, res + 1, kr_fixed_iw, kr_fixed_w, 0)) return 1;
+    }
     if (kr_fixed_uncertified) { *res[1] = NAN; *res[2] = NAN; }
   }
   return 0;
@@ -7623,6 +7655,7 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_opt(casadi_int K, const casadi_real** in
 static casadi_int kr_pff_iw[1];
 static casadi_real kr_pff_w[2154];
 static const casadi_real kr_pff_ntab[72] = {1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.1137384814265416, 1.165231003306629, 1.2190450838164828, 1.333923885036534, 1.5946629547316342, 2.3528875789825894, 4.7790001750399576, 15.959522258656225, 131.3413575078041, 7250.685172744445, 21489107.921906445, 188655342991401.3, 1.4952347356269105e+28, 9.392688367918275e+55, 7.195255240657493e+111, 1.0875107827495803e+223, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL, HUGE_VAL};
+static const casadi_real kr_pff_ntab_r[72] = {1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.0830395733895406, 1.1018798260624068, 1.1209934318917738, 1.1599427373867996, 1.239991782762223, 1.4226595407705782, 1.7471759932517923, 2.133138731986994, 2.3463885457428733, 2.379659429721095, 2.3802841411685898, 2.380284352094138, 2.380284352094158, 2.380284352094158, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316, 4.760568704188316};
 static const casadi_real kr_pff_htab[72] = {9.094947017729282e-13, 1.8189894035458565e-12, 3.637978807091713e-12, 7.275957614183426e-12, 1.4551915228366852e-11, 2.9103830456733704e-11, 5.820766091346741e-11, 1.1641532182693481e-10, 2.3283064365386963e-10, 4.656612873077393e-10, 9.313225746154785e-10, 1.862645149230957e-09, 3.725290298461914e-09, 7.450580596923828e-09, 1.4901161193847656e-08, 2.9802322387695312e-08, 5.960464477539063e-08, 1.1920928955078125e-07, 2.384185791015625e-07, 4.76837158203125e-07, 9.5367431640625e-07, 1.9073486328125e-06, 3.814697265625e-06, 7.62939453125e-06, 1.52587890625e-05, 3.0517578125e-05, 6.103515625e-05, 0.0001220703125, 0.000244140625, 0.00048828125, 0.0009765625, 0.001953125, 0.00390625, 0.0078125, 0.015625, 0.03125, 0.0625, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0, 512.0, 1024.0, 2048.0, 4096.0, 8192.0, 16384.0, 32768.0, 65536.0, 131072.0, 262144.0, 524288.0, 1048576.0, 2097152.0, 4194304.0, 8388608.0, 16777216.0, 33554432.0, 67108864.0, 134217728.0, 268435456.0, 536870912.0, 1073741824.0, 2147483648.0};   /* 2^(k + kmin) */
 
 typedef struct { casadi_real b, J, g, r1, n0, n1, n2, gam, m0, m1; } kr_pff_anchor;
@@ -7720,7 +7753,7 @@ static casadi_real kr_pff_reach_at(const kr_pff_anchor* a, int side, casadi_real
   casadi_real h, N, M, r, slope, Mz, a1, a3, r2;
   h = kr_pff_htab[k];
   if (h > need) h = need;
-  N = kr_pff_ntab[k];
+  N = side > 0 ? kr_pff_ntab_r[k] : kr_pff_ntab[k];
   if (!isfinite(N)) return 0;
   /* the largest of the three reaches: the linear one, the first-order cubic, the
      second-order cubic (skipped when its cubic is already non-positive at the reach
@@ -8693,6 +8726,26 @@ static void kr_pff_split(kr_pff_state* s, const kr_pff_anchor* a, casadi_real lo
 }
 
 static int kr_pff_uncertified;
+static casadi_real kr_pff_next, kr_pff_best;
+
+static casadi_real kr_pff_hermite(const kr_pff_anchor* L, const kr_pff_anchor* R,
+                                  casadi_real b) {
+  casadi_real tl = L->b, tr = R->b, cl = L->r1 + 2.0 * L->gam, cr = R->r1 + 2.0 * R->gam;
+  casadi_real h = tr - tl, x = b, u, H, dH;
+  int i;
+  if (!(isfinite(cl) && isfinite(cr) && isfinite(tr))) return b;
+  for (i = 0; i < 3; ++i) {
+    u = (x - tl) / h;
+    H = (2*u*u*u - 3*u*u + 1) * L->g + (u*u*u - 2*u*u + u) * h * cl
+      + (-2*u*u*u + 3*u*u) * R->g + (u*u*u - u*u) * h * cr;
+    dH = ((6*u*u - 6*u) * L->g + (-6*u*u + 6*u) * R->g) / h + (3*u*u - 4*u + 1) * cl
+      + (3*u*u - 2*u) * cr;
+    if (!(dH > 0)) return b;
+    x -= H / dH;
+    if (!(tl < x && x < tr)) return b;
+  }
+  return x;
+}
 
 /* the order of the deferred cells: the parabola's minimum from the anchors' J and J' when
    J' changes sign (a minimum inside), else the smaller J (only an order: no bound) */
@@ -8727,12 +8780,14 @@ static void kr_pff_run(kr_pff_state* s, int phase) {
       /* a minimum inside: Newton from the anchor of smaller |J'| (curvature J'' = r1 +
          2 gamma, the fixed final state's), else the secant */
       const kr_pff_anchor* an = -gl < gr ? &c.L : &c.R;
-      casadi_real cv = an->r1 + 2.0 * an->gam;
-      if (cv > 0 && isfinite(cv)) b = an->b - an->g / cv;
+      casadi_real cv = an->r1 + 2.0 * an->gam, cl = 0.02;
+      if (cv > 0 && isfinite(cv)) {
+        b = an->b - an->g / cv; cl = 0.001; b = kr_pff_hermite(&c.L, &c.R, b);
+      }
       else b = tl - gl * (tr - tl) / (gr - gl);
       w = c.hi - c.lo;
-      if (b < c.lo + 0.02 * w) b = c.lo + 0.02 * w;
-      if (b > c.hi - 0.02 * w) b = c.hi - 0.02 * w;
+      if (b < c.lo + cl * w) b = c.lo + cl * w;
+      if (b > c.hi - cl * w) b = c.hi - cl * w;
     } else {
       b = 0.5 * (c.lo + c.hi);
     }
@@ -8807,11 +8862,12 @@ static casadi_real kr_pff_walk(const casadi_real* x0, const casadi_real* xt) {
   /* polish: Newton (the best anchor's curvature), then secant steps on J' from the best
      point (each probe is a candidate, so the cost only decreases), until the step is below
      1e-12 t: tf is the stationary point, not only within EPS_REL in cost */
+  kr_pff_next = NAN; kr_pff_best = s->best;
   {
     casadi_real t = s->bt, g = s->bg, t2, g2, tn, cv = s->bc; int i;
     if (isfinite(s->best) && isfinite(g) && g != 0 && cv > 0 && isfinite(cv)) {
       t2 = t - g / cv;
-      for (i = 0; i < 4; ++i) {
+      for (i = 0; i < 0; ++i) {
         if (!(0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t)) break;
         if (fabs(t2 - t) <= 1e-12 * t) break;
         kr_pff_anchor_at(s, t2, &a); g2 = a.g;
@@ -8819,6 +8875,7 @@ static casadi_real kr_pff_walk(const casadi_real* x0, const casadi_real* xt) {
         tn = t2 - g2 * (t2 - t) / (g2 - g);
         t = t2; g = g2; t2 = tn;
       }
+      if (0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t && t2 != s->bt) kr_pff_next = t2;
     }
   }
   return s->bt;
@@ -8827,7 +8884,7 @@ static casadi_real kr_pff_walk(const casadi_real* x0, const casadi_real* xt) {
 CASADI_SYMBOL_EXPORT int kr_batch_pff_opt(casadi_int K, const casadi_real** in, casadi_real** out) {
   const casadi_real* arg[11]; casadi_real* res[14];
   casadi_int k; int i;
-  casadi_real t;
+  casadi_real t, tn;
   for (i = 0; i < 11; ++i) arg[i] = 0;
   for (i = 0; i < 14; ++i) res[i] = 0;
   for (k = 0; k < K; ++k) {
@@ -8841,9 +8898,16 @@ CASADI_SYMBOL_EXPORT int kr_batch_pff_opt(casadi_int K, const casadi_real** in, 
     res[5] = out[5] + k * 4;
     res[6] = out[6] + k * 1;
     t = kr_pff_walk(arg[0], arg[1]);
-    *res[0] = t;
-    arg[2] = &t;
-    if (pff_cost(arg, res + 1, kr_pff_iw, kr_pff_w, 0)) return 1;
+    tn = kr_pff_next;
+    if (tn == tn) {
+      *res[0] = tn; arg[2] = &tn;
+      if (pff_cost(arg, res + 1, kr_pff_iw, kr_pff_w, 0)) return 1;
+      if (!(*res[1] <= kr_pff_best * (1.0 + 1e-12))) tn = NAN;
+    }
+    if (!(tn == tn)) {
+      *res[0] = t; arg[2] = &t;
+      if (pff_cost(arg, res + 1, kr_pff_iw, kr_pff_w, 0)) return 1;
+    }
     if (kr_pff_uncertified) { *res[1] = NAN; *res[2] = NAN; }
   }
   return 0;

@@ -1,6 +1,7 @@
-"""The scaled frame's certified search (Python twin, SCALED_FRAME: no C yet) against the
-independent reference: wrong minima, certified searches and exact probes per candidate per
-regime (the same check as tests/sweep.py's global one). Run as a script:
+"""The scaled frame's certified search (Python twin, SCALED_FRAME; the C:
+codegen/walk_frame_c.py) against the independent reference: wrong minima, certified searches
+and exact probes per candidate per regime (the same check as tests/sweep.py's global one).
+Run as a script:
 
     python tests/steering/frame_sweep.py --pairs 25 cartpole_upright
     python tests/steering/frame_sweep.py --pairs 5 --first-order pendulum_up

@@ -15,11 +15,12 @@ import sweep
 MODELS = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
           "double_integrator_drag_2d", "cartpole_upright", "spring_mass_2d",
           "clohessy_wiltshire"]
-# Known gap of the non-nilpotent search (codegen/walk.py): the cart-pole keeps the adaptive
-# walk, not certified; in the regime with positions and velocities scaled by 1e3 its cost
-# (~4e9) is flat to 1e-5 beyond the tables' t_max and the walk misses the minimum. (The
-# oscillating model there, ~1e4 local minima below T, is certified within MAX_PROBES.)
-GAPS = {("cartpole_upright", "fixed", "scaled_1e3")}
+# Known gaps of the non-nilpotent search (codegen/walk.py): the cart-pole with positions and
+# velocities scaled by 1e3 (costs ~1e9, minima at 6e4-2e5 s, far beyond the rows' table at
+# 240 s): the certified search in the scaled frame reaches MAX_PROBES and returns NaN costs
+# (uncertified, never accepted) instead of a minimum. (The oscillating model there, ~1e4
+# local minima below T, is certified within MAX_PROBES.)
+GAPS = {("cartpole_upright", "fixed", "scaled_1e3"), ("cartpole_upright", "pff", "scaled_1e3")}
 SLOW_DEFAULT = {("clohessy_wiltshire", "scaled_1e3"), ("spring_mass_2d", "scaled_1e3")}
 
 

@@ -10,6 +10,7 @@ import pytest
 
 import kinorrt
 from kinorrt.codegen.pipeline import generate_files
+import sweep
 from user_specs import SPECS
 
 
@@ -23,12 +24,30 @@ def test_generating_a_stable_lag_chain_warns_nothing(tmp_path):
         generate_files(spec)
 
 
-@pytest.mark.xfail(strict=True, reason="gap: the certified search of the stable lag chain "
-                   "lag3 stops at its limits (NaN cost, a rejected candidate) for moves of "
-                   "a few hundred units (optimal tf ~ 1e3 - 5e4; 39 of 40 pairs of the "
-                   "sweep's scaled_1e3 regime)")
 def test_lag_chain_steers_long_moves(user_models):
-    model = kinorrt.load_model(user_models("lag3").folder)
+    """Moves of a few hundred units of the stable lag chain (optimal tf ~ 1e2 - 5e3): the
+    search stopped at its limits (a NaN cost, 39 of 40 pairs of the scaled_1e3 regime) while
+    the growth bound N(h) was two-sided (e^{2 h} backwards, even right of an anchor); with one
+    table per side (codegen/walk_tables.py growth_sides) every pair is certified and is the
+    reference's global minimum."""
+    um = user_models("lag3")
+    model = kinorrt.load_model(um.folder)
     rng = np.random.default_rng(1)
     x0, x1 = rng.uniform(-1, 1, (5, 3)) * 300, rng.uniform(-1, 1, (5, 3)) * 300
     assert not np.isnan(model.steer("fixed", x0, x1).cost).any()
+    for kind in model.kinds:
+        s = sweep.run(str(um.folder), kind, "scaled_1e3", 20, seed=5)
+        assert not np.isnan(s.got.cost).any(), (kind, int(np.isnan(s.got.cost).sum()))
+        assert s.cost_err <= 1e-8, (kind, s.cost_err)
+        assert s.wrong.size == 0, (kind, s.got.cost[s.wrong[:3]], s.best[s.wrong[:3]])
+        assert np.median(s.got.tf) > 100.0      # the long moves this is about
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="gap: mixed8's oscillating axes make ~1e3 local minima "
+                   "within 0.1% of the best over tf in [1e3, 2e4] (scaled_1e3); beyond the "
+                   "table grid (t < 78) each anchor is an exact probe and 3 of these 10 pairs "
+                   "reach MAX_PROBES (a NaN cost; 9 of 10 with the two-sided growth table)")
+def test_mixed_chain_steers_long_moves(user_models):
+    s = sweep.run(str(user_models("mixed8").folder), "fixed", "scaled_1e3", 10, seed=5)
+    assert not np.isnan(s.got.cost).any(), int(np.isnan(s.got.cost).sum())

@@ -165,3 +165,27 @@ def test_jordan_size_counts_a_block_as_large_as_the_model():
     for k in range(49, 53):                        # h = 512 ... 4096, past the sampled range
         h = 2.0 ** (k + KMIN)
         assert np.linalg.norm(sl.expm(A * h), 2) <= N[k]
+
+
+@pytest.mark.parametrize("A", [np.array([[0, 1, 0], [0, -1, 0], [0, 1, -2.0]]),      # lag3
+                               np.array([[0, 1], [-4, 0.0]]),                       # oscillator
+                               np.array([[0, 1], [0, 0.0]])])                       # Jordan
+def test_growth_table_per_side_bounds_each_direction(A):
+    """growth_sides (codegen/walk_tables.py): N_l bounds ||e^{-A tau}||, N_r ||e^{A tau}||
+    for 0 <= tau <= h (sampled off the tables' own sampling grid), neither exceeds the
+    two-sided growth_table by more than its sampling margin, and for the stable lag chain
+    N_r stays bounded at long h while N_l grows like e^{2 h} (no bound past h ~ 350)."""
+    import scipy.linalg as sl
+    from kinorrt.codegen.walk_tables import KMIN, growth_sides, growth_table
+    t_cap = 1e4
+    left, right, both = growth_sides(A, t_cap) + (growth_table(A, t_cap),)
+    rng = np.random.default_rng(3)
+    for k in range(30, 52):                        # h = 2^-10 ... 2^11
+        h = 2.0 ** (k + KMIN)
+        for tau in rng.uniform(0, h, 6):
+            assert np.linalg.norm(sl.expm(A * tau), 2) <= right[k]
+            if left[k] < 1e300:
+                assert np.linalg.norm(sl.expm(-A * tau), 2) <= left[k]
+        assert max(left[k], right[k]) <= both[k] * (1 + 1e-9)
+    if A.shape[0] == 3:
+        assert right[51] < 50 and not np.isfinite(left[51])
