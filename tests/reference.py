@@ -259,3 +259,82 @@ class NumericModel:
                 if r.fun < best_c[k]:
                     best_t[k], best_c[k] = r.x, r.fun
         return best_t, best_c
+
+
+def mp_cost(model, kind, x0, target, t, digits=None):
+    """The cost at one t in high-precision arithmetic (mpmath, shares nothing with the
+    float paths above): Van Loan's block exponential expm(t [[A, BRB, c], [0, -A^T, 0],
+    [0, 0, 0]]) with B R^-1 B^T formed from B and R in the working precision, then
+    t + e^T G^-1 e (PFF: the exact minimum over x2). Sound at any t: the working precision
+    covers the Gramian's t^-2n grading at small t and e^{2 |A| t} cancellation at large t
+    (digits = 30 + 2 n log10(1/t) + 2 |A| t / ln 10 unless given)."""
+    return float(mp_solve(model, kind, x0, target, t, digits)[0])
+
+
+def mp_solve(model, kind, x0, target, t, digits=None, dcost=False):
+    """(cost, lam, xf[, dc/dt]) at one t (floats; see `mp_cost`): the costate
+    lam = -2 G^-1 e at tf and the final state; dc/dt by a central difference of relative
+    step 1e-15 in the working precision (its error ~1e-30 relative)."""
+    import mpmath as mp
+    A = np.asarray(model.A, float)
+    n = A.shape[0]
+    if digits is None:
+        digits = 30 + int(2 * n * max(0.0, -np.log10(t))) \
+            + int(2 * np.abs(A).sum(0).max() * t / np.log(10))
+    with mp.workdps(digits + (30 if dcost else 0)):
+        tm = mp.mpf(float(t))
+        c, lam, xf = _mp_at(model, kind, x0, target, tm)
+        out = [float(c), np.array([float(v) for v in lam]), np.array([float(v) for v in xf])]
+        if dcost:
+            h = tm * mp.mpf("1e-15")
+            cp = _mp_at(model, kind, x0, target, tm + h)[0]
+            cm = _mp_at(model, kind, x0, target, tm - h)[0]
+            out.append(float((cp - cm) / (2 * h)))
+        return tuple(out)
+
+
+def _mp_at(model, kind, x0, target, tm):
+    import mpmath as mp
+    A, B, R, c = (np.asarray(v, float) for v in (model.A, model.B, model.R, model.c))
+    n = A.shape[0]
+    Am, Bm, Rm = (mp.matrix(M.tolist()) for M in (A, B, R))
+    BRB = Bm * mp.inverse(Rm) * Bm.T
+    N = 2 * n + 1
+    M = mp.zeros(N, N)
+    for i in range(n):
+        M[i, 2 * n] = mp.mpf(float(c.reshape(-1)[i]))
+        for j in range(n):
+            M[i, j] = Am[i, j]
+            M[i, n + j] = BRB[i, j]
+            M[n + i, n + j] = -Am[j, i]
+    E = mp.expm(M * tm)
+    phi = E[:n, :n]
+    G = E[:n, n:2 * n] * phi.T
+    G = (G + G.T) / 2
+    drift = E[:n, 2 * n]
+    x0m = mp.matrix([float(v) for v in np.asarray(x0, float)])
+    free = phi * x0m + drift
+    W = mp.inverse(G)
+    tg = [float(v) for v in np.asarray(target, float)]
+    if kind == "fixed":
+        e = mp.matrix(tg) - free
+        return tm + (e.T * W * e)[0], -2 * (W * e), mp.matrix(tg)
+    sampled, freeidx = [int(i) for i in model.sampled], [int(i) for i in model.free]
+    S = np.zeros((len(freeidx),) * 2) if (kind != "pffs" or model.S is None) \
+        else np.asarray(model.S, float)
+    Sm = mp.matrix(S.tolist())
+    a = -free
+    for k, i in enumerate(sampled):
+        a[i] += tg[k]
+    Mm = mp.zeros(n, len(freeidx))
+    for k, i in enumerate(freeidx):
+        Mm[i, k] = 1
+    H = Mm.T * W * Mm + Sm / 2
+    x2 = -(mp.inverse(H) * (Mm.T * W * a))
+    e = a + Mm * x2
+    xf = mp.zeros(n, 1)
+    for k, i in enumerate(sampled):
+        xf[i] = tg[k]
+    for k, i in enumerate(freeidx):
+        xf[i] = x2[k]
+    return tm + (e.T * W * e)[0] + (x2.T * Sm * x2)[0] / 2, -2 * (W * e), xf
