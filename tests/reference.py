@@ -267,7 +267,7 @@ def mp_cost(model, kind, x0, target, t, digits=None):
     [0, 0, 0]]) with B R^-1 B^T formed from B and R in the working precision, then
     t + e^T G^-1 e (PFF: the exact minimum over x2). Sound at any t: the working precision
     covers the Gramian's t^-2n grading at small t and e^{2 |A| t} cancellation at large t
-    (digits = 30 + 2 n log10(1/t) + 2 |A| t / ln 10 unless given)."""
+    (digits = 40 + 2 n log10(1/t) + 2 max|Re eig(A)| t / ln 10 unless given)."""
     return float(mp_solve(model, kind, x0, target, t, digits)[0])
 
 
@@ -279,8 +279,9 @@ def mp_solve(model, kind, x0, target, t, digits=None, dcost=False):
     A = np.asarray(model.A, float)
     n = A.shape[0]
     if digits is None:
-        digits = 30 + int(2 * n * max(0.0, -np.log10(t))) \
-            + int(2 * np.abs(A).sum(0).max() * t / np.log(10))
+        # Van Loan's blocks e^{At} and e^{-A^T t} cancel like e^{2 max|Re| t}
+        rate = float(np.abs(np.linalg.eigvals(A).real).max())
+        digits = 40 + int(2 * n * max(0.0, -np.log10(t))) + int(2 * rate * t / np.log(10))
     with mp.workdps(digits + (30 if dcost else 0)):
         tm = mp.mpf(float(t))
         c, lam, xf = _mp_at(model, kind, x0, target, tm)
@@ -338,3 +339,36 @@ def _mp_at(model, kind, x0, target, tm):
     for k, i in enumerate(freeidx):
         xf[i] = x2[k]
     return tm + (e.T * W * e)[0] + (x2.T * Sm * x2)[0] / 2, -2 * (W * e), xf
+
+
+def mp_edge(model, x0, x1, tf, s, digits=None):
+    """The optimal edge's state at time s (float array) in high precision (see `mp_cost`):
+    x(s) = Phi(s) x0 + g(s) + G(s) Phi(tf - s)^T G(tf)^-1 (x1 - Phi(tf) x0 - g(tf))."""
+    import mpmath as mp
+    A = np.asarray(model.A, float)
+    n = A.shape[0]
+    if digits is None:
+        rate = float(np.abs(np.linalg.eigvals(A).real).max())
+        digits = 40 + int(2 * n * max(0.0, -np.log10(tf))) + int(2 * rate * tf / np.log(10))
+    with mp.workdps(digits):
+        def blocks(t):
+            A_, B, R, c = (np.asarray(v, float) for v in (model.A, model.B, model.R, model.c))
+            Am, Bm = mp.matrix(A_.tolist()), mp.matrix(B.tolist())
+            BRB = Bm * mp.inverse(mp.matrix(R.tolist())) * Bm.T
+            M = mp.zeros(2 * n + 1, 2 * n + 1)
+            for i in range(n):
+                M[i, 2 * n] = mp.mpf(float(c.reshape(-1)[i]))
+                for j in range(n):
+                    M[i, j], M[i, n + j], M[n + i, n + j] = Am[i, j], BRB[i, j], -Am[j, i]
+            E = mp.expm(M * t)
+            phi = E[:n, :n]
+            return phi, E[:n, n:2 * n] * phi.T, E[:n, 2 * n]
+        tfm, sm = mp.mpf(float(tf)), mp.mpf(float(s))
+        P_t, G_t, g_t = blocks(tfm)
+        P_s, G_s, g_s = blocks(sm)
+        P_q, _, _ = blocks(tfm - sm)
+        a = mp.matrix([float(v) for v in np.asarray(x0, float)])
+        b = mp.matrix([float(v) for v in np.asarray(x1, float)])
+        k = mp.lu_solve((G_t + G_t.T) / 2, b - P_t * a - g_t)
+        x = P_s * a + g_s + G_s * (P_q.T * k)
+        return np.array([float(v) for v in x])
