@@ -17,7 +17,8 @@ import numpy as np
 
 from kinorrt.steering.reach import (FALSI_REACH, REACH_FTOL, REACH_TOL,  # noqa: F401
                                     _cubic_reach, _level, _norm)
-from kinorrt.steering.walk_frame import _FTable, _frame_reach, _reach_frame  # noqa: F401
+from kinorrt.steering.walk_frame import (_FTable, _frame_left, _frame_reach,  # noqa: F401
+                                         _reach_frame)
 from kinorrt.steering.walk_second import NSO, reach_second
 
 POLISH = 4      # secant steps of the final polish (the same in codegen/walk.py)
@@ -69,8 +70,9 @@ def _reach(anc, side, need, thr, p, nv0):
         return 0.0
     kmin, nt = p["kmin"], len(p["ntab"])
     rf = 0.0
-    if side > 0 and "frame" in p:      # the scaled frame's bound (unstable modes)
-        rf = _frame_reach(anc, need, a0, p)
+    if "frame" in p:                   # the scaled frame's bound (unstable modes)
+        rf = _frame_reach(anc, need, a0, p) if side > 0 else \
+            _frame_left(anc, need, thr, p)
         if rf >= need:
             return need
     if "frame" in p and SECOND:        # ... and its second-order bound, both sides

@@ -7,8 +7,10 @@ import math
 
 import numpy as np
 
-from kinorrt.steering import walk_second
+from kinorrt.steering import walk_left, walk_second
 from kinorrt.steering.reach import _cubic_reach, _level, _norm
+
+LEFT = True   # the left-side bound (walk_left; off: measurements)
 
 
 def _reach_frame(anc, need, a0, p, k):
@@ -54,6 +56,14 @@ def _frame_reach(anc, need, a0, p):
     return r
 
 
+def _frame_left(anc, need, thr, p):
+    """The scaled frame's left reach (walk_left; codegen/walk_frame_left.py), 0 without its
+    constants (artifacts before it)."""
+    if LEFT and "left" in p["frame"]:
+        return walk_left.reach_left(anc, need, thr, p, 30 + walk_second.NSO)
+    return 0.0
+
+
 class _FTable:
     """The scaled-frame rows of models with unstable modes (codegen/walk_frame.py): the
     table (``kr_<kind>_tprobe``) and the exact probe's row, and the anchor data of both the
@@ -76,6 +86,11 @@ class _FTable:
         self.K = self.U @ self.Au @ self.Y
         self.IUY = np.eye(self.nr) - self.U @ self.Y
         self.nK = fr["nK"]
+        # the drift in modal coordinates (the left-side bound's transients)
+        cz = self.Vi @ np.asarray(p["c"], float).reshape(-1)
+        margin = 1.0 + 1e-6
+        self.cz_u = _norm(np.linalg.solve(self.Au, cz[self.ns:])) * margin
+        self.cz_s = _norm(cz[:self.ns]) * margin
         tab = p.get("tab")
         self.rows = np.asarray(tab["table"], float) if tab is not None else None
 
@@ -161,6 +176,8 @@ class _FTable:
                d2b, nkap, z0, x1, xs, x2, kauk)
         ext += walk_second.anchor_data(self, t, a, m, Pi, W, Xt, YG, Guu, Z0, Gr, P, yz, v0,
                                        ell, kv, Pz, er)
+        if "left" in fr:
+            ext += walk_left.anchor_data(self, m, Pi, xt, x0, v0, er)
         e0 = er * (fro(Pi) * _norm(m) + _norm(P))
         e1 = er * (fro(Pi) * _norm(e) + _norm(p1))
         return (J if J == J else math.inf), g, P, p1, gam, ext, e0, e1
