@@ -114,6 +114,12 @@ table's level of the second-order quadratic's first root (both cubics' roots lie
 and at the level of the distance to the interval's end when that saturates (the linear
 bound may reach further); more levels lengthen few reaches and cost more than they save.
 
+The cell trim (stable and oscillating models, CELLS; `walk_cells` has the bound and its
+proof): before its anchor is chosen, each interval taken from the stack loses the spans of
+grid cells at its ends that one table energy per span proves above the threshold (J(t) >=
+t_j + (sqrt(q) - rem)^2 on [t_j, t_m], from G(t) <= G(t_m) and the free response's second-order
+expansion); a trimmed end is a grid time, where a table anchor may then be taken.
+
 Two phases: while the table has a grid time inside an interval its anchor is a table probe;
 an interval without one is deferred (up to DEFER of them). When the stack is empty, the
 deferred intervals are taken the most promising first (the parabola's minimum from their two
@@ -143,7 +149,10 @@ the cost returned is at most 1e-12 above the cheapest probe's; tf is stationary 
 step's accuracy, ~1e-10 t after the Hermite anchor): the final cost call is that point's
 probe (one to two exact probes fewer per candidate).
 
-Where the time goes (perf on ``kr_batch_fixed_opt`` of the 4-state oscillating model, K =
+Where the time goes (session 11, with the cell trim, perf on the same search): the trim's
+table energies and span checks ~45% of the C time (~80 energies per candidate), the anchors'
+reaches and table probes ~15% (~11 anchors, from ~50), the exact probes and the final cost
+~10%. Before it (perf on ``kr_batch_fixed_opt`` of the 4-state oscillating model, K =
 1024, session 10, ~34 us per candidate on a loaded machine before the Hermite anchors and the
 unprobed polish point): ~53 table anchors and ~120 reach evaluations (the cubics' roots ~27%
 of the time, the table probes ~13%, the anchors' data and the stack ~12%), ~4 exact probes
@@ -192,6 +201,7 @@ import numpy as np
 from kinorrt.codegen import walk_frame
 from kinorrt.codegen.walk_frame_c import frame_c_text, frame_functions  # noqa: F401
 from kinorrt.codegen.walk_adaptive import adaptive_c_text, adaptive_parameters  # noqa: F401
+from kinorrt.codegen.walk_cells import cell_table
 from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, PRESCAN, REACH_FTOL,  # noqa: F401
                                     REACH_TOL, certified_c_text)
 from kinorrt.codegen.walk_tables import (KMIN, MARGIN, NT, _jordan_size,  # noqa: F401
@@ -214,6 +224,11 @@ SCALED_FRAME = True       # ... the certified search in the scaled frame (codege
 #                           its C: walk_frame_c.py; False: the adaptive walk)
 PROBE_REL = 1e-10        # the probes' relative rounding in p0, p1 the bound allows for
 DEFER = 128              # cells deferred to the exact phase (more: searched at once)
+CELLS = True             # the cell bound's trim (walk_cells.py; False: measurements)
+CELL_RUN = 2             # ... its upper end stops after a span shorter than this (cells)
+CELL_ROWS = 4            # ... for tables of at most this many rows: a table energy costs
+#                          ~2 nr (n + nr) flops; at 6 (clohessy_wiltshire's fixed final state)
+#                          the trim cost more than the anchors it saved (session 11: 0.75-0.94x)
 
 
 def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str = "fixed",
@@ -260,6 +275,9 @@ def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str =
         tg["rows"] = [int(r) for r in rows]
         tg["prescan"] = PRESCAN
         tg["table"] = probe_tables(split, kind, rows, tg["grid"])
+        if CELLS and len(rows) <= CELL_ROWS:    # the cell bound (walk_cells.py)
+            tg["cells"] = cell_table(tg, n, out["ntab_r"])
+            tg["cell_run"] = CELL_RUN
         out["tab"] = tg
     return out
 

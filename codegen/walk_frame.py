@@ -53,8 +53,10 @@ the anchor's vectors and N_s, N_u), |omega(sigma) - omega0| <= min(sigma N_u, cu
 
 E the bound of |omega - omega0| above (two variants: sigma N_u, a cubic, or cu, which lowers
 the constant term); each variant's cubic's first root (as in `walk.py`) is a reach, the larger
-is taken, and the levels of N are scanned from the needed reach's down. The left side, and
-near a minimum, keep `walk.py`'s fixed-costate bounds (levels scanned the same way, their
+is taken, and the levels of N are scanned from the needed reach's down. Left of an anchor
+the frame's left-side bound (`walk_frame_left`: the same dual, its unstable part's change
+bounded without integrating omega backwards) comes first; both sides, and near a minimum,
+keep `walk.py`'s fixed-costate bounds (levels scanned the same way, their
 rounding allowance absolute: e0 = FRAME_REL (|Pi| |m| + |p0|), since the bound holds for the
 m used and only p0 = Pi^T m, p1 = Pi^T e round); the frame's data carry FRAME_REL times their
 magnitudes. What is proven: as in `walk.py` (every t not within WIDTH_REL of a probed point
@@ -95,7 +97,9 @@ cart-pole's minima lie at 1-130 s.
 
 Measured (Python twin, cart-pole, 5 nominal pairs per kind, exact probes per candidate,
 median): right-side frame bound only 2277 (fixed) and 1339 (pff); with the second-order
-bound 279 and 79; with the far grid 157 and 48. The C (`walk_frame_c`) reads the same rows
+bound 279 and 79; with the far grid 157 and 48; with the left-side bound (12 nominal pairs,
+total) 4170 -> 2453 (fixed) and 3693 -> 1247 (pff), those between the table's end and the
+best cost 1200 -> 156 and 1864 -> 158 (tests/steering/frame_sweep.py). The C (`walk_frame_c`) reads the same rows
 (the C layout) and computes an anchor's values with the generated ``<kind>_fanchor``.
 """
 from __future__ import annotations
@@ -104,7 +108,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sl
 
-from kinorrt.codegen import modal
+from kinorrt.codegen import modal, walk_frame_left
 
 MARGIN = 1.0 + 1e-6
 FRAME_REL = 1e-12   # rounding of the right-side bound's data from the scaled costate m
@@ -237,4 +241,6 @@ def constants(fr, A, BRB) -> dict:
             "a_u": nrm(Au), "beta_z": nrm(BRBz), "frame_rel": FRAME_REL,
             # the second-order bound's model-only norms (Frobenius: >= the spectral norms)
             "nU": fro(U), "nY": fro(Y), "nIUY": fro(np.eye(fr["nr"]) - U @ Y),
-            "nK": fro(U @ Au @ Y), "nUAu": fro(U @ Au), "nVT": fro(fr["V"])}
+            "nK": fro(U @ Au @ Y), "nUAu": fro(U @ Au), "nVT": fro(fr["V"]),
+            # the left-side bound's (codegen/walk_frame_left.py)
+            "left": walk_frame_left.left_constants(fr, BRB)}

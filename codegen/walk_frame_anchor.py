@@ -1,9 +1,10 @@
 """The anchor of the scaled frame's search as a CasADi function (emitted in C beside
 ``<kind>_probe``): from a model-only row (`kinorrt.codegen.walk_frame`), x0, the target and t,
 the NA values of an anchor of `kinorrt.steering.walk` (the fixed-costate bound's data, the
-right-side bound's 20 values, the second-order bound's NSO, the rounding e0 of p0), step for
-step the formulas of the Python twin (`kinorrt.steering.walk_frame._FTable.probe`,
-`walk_second.anchor_data`, `walk.walk`'s from_data), built from the search parameters only
+right-side bound's 20 values, the second-order bound's NSO, the left-side bound's NL, the
+rounding e0 of p0), step for step the formulas of the Python twin
+(`kinorrt.steering.walk_frame._FTable.probe`, `walk_second.anchor_data`,
+`walk_left.anchor_data`, `walk.walk`'s from_data), built from the search parameters only
 (so the generator and the C text derive the same function). A row of NaN gives NaN values."""
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ import numpy as np
 from kinorrt.codegen.walk_frame import row_width
 
 NSO = 39                  # the second-order data (kinorrt.steering.walk_second.NSO)
-NA = 10 + 20 + NSO + 1    # values of an anchor: base, right-side, second-order, e0
+NL = 11                   # the left-side data (kinorrt.steering.walk_left.NL)
+NA = 10 + 20 + NSO + NL + 1   # values of an anchor: base, right-side, second-order, left, e0
 
 
 def _nrm(v) -> ca.SX:
@@ -151,6 +153,7 @@ def _anchor(C, fr, p, row, x0, xt, t):
     ext = [gq, puf0, puf1, ly, npu, nf0, nf1, nw0, aw0, ny0 * (1.0 + er), d1a, d1b, d2a, d2b,
            nkap, z0, x1, xs, x2, kauk]
     ext += _second(C, fr, p, t, a, m, Pi, W, Xt, YG, Guu, Z0, Gr, P, yz, v0, ell, kv, Pz, er)
+    ext += _left(C, fr, m, Pi, xt, x0, v0, er)
     npi = _nrm(Pi)
     e0 = er * (npi * _nrm(m) + _nrm(P))
     e1 = er * (npi * _nrm(e) + _nrm(p1))
@@ -235,3 +238,60 @@ def _second(C, fr, p, t, a, m, Pi, W, Xt, YG, Guu, Z0, Gr, P, yz, v0, ell, kv, P
             _nrm(_mm(Au, Au, Xt)), _nrm(_mm(Au, Xt, As)), _nrm(X1), _nrm(X2), _nrm(Z0),
             _nrm(PQ0), _nrm(_mm(PQ0, As)), _nrm(_mm(PQ0, As, As)), _nrm(C1), _nrm(ge1),
             _nrm(cu), ng0, ng1]
+
+
+def _left(C, fr, m, Pi, xt, x0, v0, er):
+    """walk_left.anchor_data (NL values)."""
+    fl = fr["left"]
+    ns, nu, nr = C["ns"], C["nu"], C["nr"]
+    n0 = fl["n0"]
+    D = ca.DM
+    fro = lambda M: float(np.sqrt((np.asarray(M, float) ** 2).sum()))   # noqa: E731
+    ST = np.asarray(fl["ST"], float).reshape(ns, ns)
+    Si = np.asarray(fl["Si"], float).reshape(ns, ns)
+    A0 = np.asarray(fl["A0"], float).reshape(n0, n0)
+    Q0 = np.asarray(fl["Q0"], float).reshape(nu, n0)
+    Ws = np.asarray(fl["Ws"], float).reshape(ns, nr)
+    U, Y, IUY, V, Vi = C["U"], C["Y"], C["IUY"], C["V"], C["Vi"]
+    cz = Vi @ C["c"].reshape(-1)
+    margin = 1.0 + 1e-6
+    cz_u = float(np.linalg.norm(np.linalg.solve(C["Au"], cz[ns:]))) * margin
+    cz_s = float(np.linalg.norm(cz[:ns])) * margin
+    nm = _nrm(m)
+    cu_v = _mm(D(U.T), m)
+    ecu = er * (fro(U) * nm + _nrm(cu_v))
+    wz = _mm(D(ST @ Ws), m) if ns else ca.SX(0, 1)
+    ew = er * (fro(Ws) * nm * fl["nST"] + _nrm(wz))
+    PQ0 = _mm(D(IUY), Pi, D(V[:, :ns]))
+    dz = _mm(D(ST), _mm(PQ0.T, m)) if ns else ca.SX(0, 1)
+    ed = er * (_nrm(PQ0) * nm * fl["nST"] + _nrm(dz))
+    vz = _mm(D(Vi), v0)
+    vzeta = _mm(D(Si), vz[:ns]) if ns else ca.SX(0, 1)
+    z0s = _mm(D(Vi), x0)[:ns]
+    d0, v0_, vl_ = dz[:n0], vzeta[:n0], vzeta[n0:]
+    w0, wl = wz[:n0], wz[n0:]
+    ad = _mm(D(A0.T), d0) if n0 else ca.SX(0, 1)
+    aad = _mm(D(A0.T), ad) if n0 else ca.SX(0, 1)
+    qc = _mm(D(Q0.T), cu_v) if n0 else ca.SX(0, 1)
+    a_0, nQ0 = fl["a_0"], fl["nQ0"]
+    nv0, nad, naad, nqc = _nrm(v0_), _nrm(ad), _nrm(aad), _nrm(qc)
+    t1, t2 = _dot(d0, v0_), _dot(qc, ad)
+    lin = 1.0 - 2.0 * t1 - 2.0 * t2 + 2.0 * ed * nv0 + 2.0 * (nqc + nQ0 * ecu) * a_0 * ed \
+        + 2.0 * nQ0 * ecu * nad + er * (1.0 + 2.0 * ca.fabs(t1) + 2.0 * ca.fabs(t2)
+                                         + 2.0 * _nrm(d0) * nv0 + 2.0 * nqc * nad)
+    tq = _dot(ad, v0_)
+    quad = tq + a_0 * ed * nv0 + er * (ca.fabs(tq) + nad * nv0)
+    ea2 = a_0 * a_0 * ed
+    nqa2 = (nqc + nQ0 * ecu) * (naad + ea2)
+    nva2 = nv0 * (naad + ea2)
+    nw0, nwl = _nrm(w0) + ew, _nrm(wl) + ew
+    cuN = _nrm(cu_v) + ecu
+    cu, MU, ML = fr["cu"], fl["MU"], fl["ML"]
+    kl = 2.0 * fl["cl"] * _nrm(vl_) * nwl
+    aeu = 4.0 * cuN * (_nrm(_mm(D(Y), xt)) + cz_u + nQ0 * nw0)
+    axe = 4.0 * cuN * _nrm(z0s)
+    acx0 = 4.0 * cuN * cu * (cz_s + fl["b_sl"] * ML * nwl)
+    acxw = 4.0 * cuN * cu * fl["b_s0"] * nw0
+    ael = 4.0 * cuN * cu * fl["b_ul"] * nwl
+    ag = 2.0 * cuN * cuN * MU * cu * fr["beta_z"]
+    return [lin, quad, nqa2, nva2, kl, aeu, axe, acx0, acxw, ael, ag]

@@ -12,7 +12,7 @@ import math
 from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, REACH_FTOL, REACH_TOL, _batch_c,
                                     _c_double, _c_matvec)
 from kinorrt.codegen.walk_frame import row_width
-from kinorrt.codegen.walk_frame_anchor import NA, anchor_function, cost_function
+from kinorrt.codegen.walk_frame_anchor import NA, NSO, anchor_function, cost_function
 
 # anchor value indices (kinorrt.steering.walk's anchor tuple)
 B, J, G, R1, N0, N1, N2, GAM, M0, M1 = range(10)
@@ -108,13 +108,14 @@ def _reach_c(k: str, p: dict) -> str:
     """The reaches: the frame's right side, the second-order bound (both sides), the
     fixed-costate bound at one level, and their combination (kinorrt.steering.walk._reach)."""
     fr = p["frame"]
+    fl = fr["left"]
     d = _c_double
     ext = ("gq, puf0, puf1, ly, npu, nf0, nf1, nw0, aw0, ys, d1a, d1b, d2a, d2b, kap, z0, x1, "
            "xs, x2, kauk").split(", ")
     so = ("phi0, H0, H1, k1, k2, k3, k4, ek1, ek2, ek3, ek4, nom2, nwp, nce, nauce, nkap, nPs1, "
           "nAPs0, nAPs1, nAAPs0, nAAPs1, ny0, xt, xta, xtaa, axt, aaxt, axta, x1, x2, z0, pq0, "
           "pq0a, pq0aa, nC1, nge1, ncu, ng0, ng1").split(", ")
-    assert len(so) == NA - 31
+    assert len(so) == NSO
     ext_c = "\n".join(f"  const casadi_real {v} = a[{10 + i}];" for i, v in enumerate(ext))
     so_c = "\n".join(f"  const casadi_real {v} = a[{30 + i}];" for i, v in enumerate(so)
                      if v != "phi0")
@@ -222,6 +223,55 @@ static casadi_real kr_{k}_reach_second(const casadi_real* a, int side, casadi_re
   return r;
 }}
 
+/* a decreasing envelope of the left-side bound at t: its value at the largest level t_k <= t
+   (v0 below t_0; kinorrt.steering.walk_left._env) */
+static casadi_real kr_{k}_env(const casadi_real* tab, casadi_real t, casadi_real v0) {{
+  int e, j;
+  if (!(t >= kr_{k}_htab[0])) return v0;
+  frexp(t, &e);
+  j = e - 1 - (KR_{k.upper()}_KMIN);
+  if (j > KR_{k.upper()}_NT - 1) j = KR_{k.upper()}_NT - 1;
+  return tab[j];
+}}
+
+/* the left-side bound's reach (kinorrt.steering.walk_left.reach_left, codegen/
+   walk_frame_left.py): the transients C0(b - h), then the cubic, at the levels from need's
+   down while a level's h exceeds the reach found */
+static casadi_real kr_{k}_reach_left(const casadi_real* a, casadi_real need, casadi_real thr) {{
+  const casadi_real MU = {d(fl["MU"])}, ML = {d(fl["ML"])}, XT0 = {d(fl["XT0"])};
+  const casadi_real* v = a + {30 + NSO};
+  casadi_real b = a[0], c0 = a[30] - thr, r = 0, h, t, EU, EL, XE, EU2, EL2, XE2, cx, C0, a0,
+    N0b, a2, a3, r2, N0f;
+  int k;
+  if (!(need > 0 && c0 > 0)) return 0;
+  N0f = kr_{k}_ntab_0f[kr_{k}_level(b)];
+  k = kr_{k}_level(need);
+  while (k >= 0) {{
+    h = kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need;
+    if (h <= r) break;
+    t = b - h; if (t < 0) t = 0;
+    EU = kr_{k}_env(kr_{k}_eu, t, MU); EL = kr_{k}_env(kr_{k}_el, t, ML);
+    XE = kr_{k}_env(kr_{k}_xe, t, XT0);
+    EU2 = kr_{k}_env(kr_{k}_eu, 0.5 * t, MU); EL2 = kr_{k}_env(kr_{k}_el, 0.5 * t, ML);
+    XE2 = kr_{k}_env(kr_{k}_xe, 0.5 * t, XT0);
+    cx = EU2 * XT0 + XE2;
+    C0 = v[4] * EL + v[5] * EU + v[6] * XE + (v[7] + v[8] * N0f) * cx
+      + v[9] * (EU2 * ML + EL2) + v[10] * (EU2 * (2.0 * XT0 + XT0 * XT0) + 2.0 * XE2 + XE2 * XE2);
+    a0 = c0 - C0;
+    N0b = kr_{k}_ntab_0b[k];
+    if (a0 > 0 && isfinite(N0b)) {{
+      a2 = -(v[1] + N0b * v[2]);
+      a3 = N0b * v[3] / 3.0;
+      if (isfinite(a2) && isfinite(a3) && isfinite(v[0])) {{
+        r2 = kr_{k}_cubic_reach(a0, -v[0], a2, a3, h);
+        if (r2 > r) r = r2;
+      }}
+    }}
+    --k;
+  }}
+  return r;
+}}
+
 /* the fixed-costate bound's reach with N at one growth-table level k (its J'(b) lowered by
    the frame's absolute rounding e0 of p0) */
 static casadi_real kr_{k}_reach_at(const casadi_real* a, int side, casadi_real need,
@@ -261,10 +311,9 @@ static casadi_real kr_{k}_reach(const casadi_real* a, int side, casadi_real need
   if (!(need > 0)) return 0;
   a0 = a[{J}] - thr;
   if (!(a0 > 0 && isfinite(a[{J}]) && isfinite(a[{G}]) && isfinite(a[{R1}]))) return 0;
-  if (side > 0) {{
-    rf = kr_{k}_frame_reach(a, need, a0);
-    if (rf >= need) return need;
-  }}
+  if (side > 0) rf = kr_{k}_frame_reach(a, need, a0);
+  else rf = kr_{k}_reach_left(a, need, thr);
+  if (rf >= need) return need;
   r2 = kr_{k}_reach_second(a, side, need, thr);
   if (r2 > rf) rf = r2;
   if (rf >= need) return need;
@@ -363,6 +412,12 @@ static casadi_real kr_{k}_w[{wk}];
 {_arr(f"kr_{k}_ntab_sb", fr["ntab_sb"])}
 {_arr(f"kr_{k}_ntab_ub", fr["ntab_ub"])}
 {_arr(f"kr_{k}_htab", [math.ldexp(1.0, j + p["kmin"]) for j in range(nt)])}
+/* the left-side bound's envelopes (codegen/walk_frame_left.py) */
+{_arr(f"kr_{k}_eu", fr["left"]["eu"])}
+{_arr(f"kr_{k}_el", fr["left"]["el"])}
+{_arr(f"kr_{k}_xe", fr["left"]["xe"])}
+{_arr(f"kr_{k}_ntab_0b", fr["left"]["ntab_0b"])}
+{_arr(f"kr_{k}_ntab_0f", fr["left"]["ntab_0f"])}
 
 /* an anchor: the {NA} values of kinorrt.steering.walk's anchor tuple (b, J, J', ...) */
 typedef struct {{ casadi_real v[{NA}]; }} kr_{k}_anchor;

@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from kinorrt.steering.cells import Cells
 from kinorrt.steering.reach import (FALSI_REACH, REACH_FTOL, REACH_TOL,  # noqa: F401
                                     _cubic_reach, _level, _norm)
 from kinorrt.steering.walk_frame import (_FTable, _frame_left, _frame_reach,  # noqa: F401
@@ -145,6 +146,12 @@ class _Table:
             return -1
         return j
 
+    def energy(self, j: int, x0, xt) -> float:
+        """The energy t_j's table probe has, r^T W_r r (inf when not finite)."""
+        a = xt - self.g[j] - self.F[j] @ x0
+        E = float(a @ (self.W[j] @ a))
+        return E if E == E else math.inf
+
     def probe(self, j: int, x0, xt, v0, BRB):
         """(cost, dcost, p0, p1, gamma) at grid time j (the same data as the exact probe)."""
         F, W = self.F[j], self.W[j]
@@ -194,12 +201,13 @@ def _key(cell) -> float:
     return min(vals) if vals else math.nan
 
 
-def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
+def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float, bool]:
     """(best arrival time, certified) for one pair; probe(t) -> (cost, dcost, p0, p1, gamma)
     (the certified search), (row,) (the certified search in the scaled frame: p["frame"]) or
     (cost, dcost, curv) (the adaptive walk of models with unstable modes, never certified: it
     returns True, see codegen/walk.py). xt: the target, for the table probes (and every
-    probe of the scaled frame)."""
+    probe of the scaled frame). stats: filled with counts (anchors from the table and
+    exact, cell bounds evaluated), for measurements."""
     if p.get("method") == "adaptive":
         return _adaptive(probe, p), True
     n = p["n"]
@@ -220,6 +228,12 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
         tab = _Table(p["tab"], n) if p.get("tab") is not None and xt is not None else None
     if xt is not None:
         xt = np.asarray(xt, float).reshape(-1)
+    stats = {} if stats is None else stats
+    for key in ("tab", "exact", "cells"):
+        stats.setdefault(key, 0)
+    # the cell bound (codegen/walk_cells.py; tables without it: none)
+    cells = Cells(tab, p, x0, xt, v0, stats) \
+        if tab is not None and ft is None and "cells" in p["tab"] else None
 
     def from_data(t, J, g, p0, p1, gam, ext=(), e0=None, e1=None):
         state["probes"] += 1
@@ -252,12 +266,14 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
                 _norm(A.T @ p1) + na * e1) + tuple(ext)
 
     def anchor(t):
+        stats["exact"] += 1
         if ft is not None:
             row = np.asarray(probe(t)[0], float).reshape(-1)
             return from_data(t, *ft.probe(row, t, x0, xt, v0, v0z, BRB))
         return from_data(t, *probe(t))
 
     def tab_anchor(j):
+        stats["tab"] += 1
         if ft is not None:
             return from_data(tab.grid[j], *ft.probe(ft.rows[j], tab.grid[j], x0, xt, v0, v0z,
                                                     BRB))
@@ -317,6 +333,15 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
             hi = min(hi, state["best"], cap)
             if not hi - lo > p["width_rel"] * hi:
                 continue
+            slo, shi = lo, hi               # the snap's interval
+            if cells is not None:
+                lo, hi, mlo, mhi = cells.trim(lo, hi, state["best"] * (1.0 - eps))
+                if not hi - lo > p["width_rel"] * hi:
+                    continue
+                # a trimmed end is a grid time: its table anchor may be taken (it reaches
+                # into the interval from its end; the next trim there moves nothing)
+                slo = math.nextafter(lo, -math.inf) if mlo else lo
+                shi = math.nextafter(hi, math.inf) if mhi else hi
             tl, gl, tr, gr = L[0], L[2], R[0], R[2]
             if lo <= 0 or hi > 4.0 * lo:
                 b = math.sqrt(max(lo, hi * p["geo_floor"]) * hi)
@@ -337,7 +362,7 @@ def walk(probe, x0, p: dict, xt=None) -> tuple[float, bool]:
                 b = min(max(b, lo + cl * w), hi - cl * w)
             else:
                 b = 0.5 * (lo + hi)
-            j = tab.snap(lo, hi, b) if tab is not None else -1
+            j = tab.snap(slo, shi, b) if tab is not None else -1
             if j >= 0:
                 anc = tab_anchor(j)
             elif phase == 1 and len(deferred) < defer:
@@ -459,3 +484,5 @@ def _adaptive(probe, p: dict) -> float:
         tend = min(tend, best)
         steps += 1
     return bt
+
+

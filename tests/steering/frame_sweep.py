@@ -5,6 +5,7 @@ Run as a script:
 
     python tests/steering/frame_sweep.py --pairs 25 cartpole_upright
     python tests/steering/frame_sweep.py --pairs 5 --first-order pendulum_up
+    python tests/steering/frame_sweep.py --pairs 25 --no-left cartpole_upright
 
 (models: a bundled one with unstable modes, or one of frame_models.SPECS)."""
 import argparse
@@ -29,8 +30,12 @@ def main(argv=None):
     ap.add_argument("--kinds", default="fixed,pff")
     ap.add_argument("--first-order", action="store_true",
                     help="without the second-order bound (walk.SECOND = False)")
+    ap.add_argument("--no-left", action="store_true",
+                    help="without the left-side bound (walk_frame.LEFT = False)")
     a = ap.parse_args(argv)
     walk.SECOND = not a.first_order
+    from kinorrt.steering import walk_frame
+    walk_frame.LEFT = not a.no_left
     from regimes import pairs
     import kinorrt
     for kind in a.kinds.split(","):

@@ -17,9 +17,13 @@ MODELS = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
           "clohessy_wiltshire"]
 # Known gaps of the non-nilpotent search (codegen/walk.py): the cart-pole with positions and
 # velocities scaled by 1e3 (costs ~1e9, minima at 6e4-2e5 s, far beyond the rows' table at
-# 240 s): the certified search in the scaled frame reaches MAX_PROBES and returns NaN costs
-# (uncertified, never accepted) instead of a minimum. (The oscillating model there, ~1e4
-# local minima below T, is certified within MAX_PROBES.)
+# 240 s). With the frame's left-side bound (codegen/walk_frame_left.py) the search certifies
+# 4 of 6 fixed pairs of a sample there (the global minimum of the compiled cost on a dense scan, whose cost
+# agrees with kinorrt/steering/numeric.py's modal route to 12 digits) but still reaches
+# MAX_PROBES on the others and on all 6 pff pairs (NaN: uncertified, never accepted); and the
+# reference itself drifts from both there (its doubling: 2e-8 relative at 1e4 s, 3e-5 at
+# 9e4 s, 4e-4 at 2.4e5 s), so its verdicts past 1e4 s are not a check. (The oscillating model
+# there, ~1e4 local minima below T, is certified within MAX_PROBES.)
 GAPS = {("cartpole_upright", "fixed", "scaled_1e3"), ("cartpole_upright", "pff", "scaled_1e3")}
 # ... and, in the 10,000-pair sweep only, one pair (5165 of seed 2026) of the cart-pole's nearby
 # pff regime: targets 2e-4 and 2e-3 from the start, the minimum at tf = 55 s (cost 2354); the

@@ -1,0 +1,97 @@
+"""The cell bound of the certified tf search (`kinorrt.codegen.walk`, stable and oscillating
+models with table probes): a lower bound of the cost on a whole span [t_j, t_m] of the
+table's time grid from the table data at its upper end t_m, no costate and no exact probe.
+
+The bound
+---------
+For t in [t_j, t_m] the Gramian is monotone, G(t) <= G(t_m) (its integrand e^{Ar} BRB e^{A^T r}
+is positive semi-definite), so G_rr(t)^-1 >= W := G_rr(t_m)^-1 and the energy
+E(t) = r(t)^T G_rr(t)^-1 r(t) >= ||r(t)||_W^2 (r: the rows of the table probe, all of them for
+the fixed final state, the sampled ones for PFF, whose minimum over the free final state is
+this Schur complement; J = t + E). The residual moves with the free response only:
+with sigma = t_m - t and v0 = A x0 + c,
+
+    r(t) = r_m + [int_t^{t_m} e^{As} v0 ds]_r = r_m + sigma u + rho,   u = F_r v0,
+    rho = F_r int_{-sigma}^0 (e^{A tau} - I) v0 dtau,  |(e^{A tau} - I) v0| <= |tau| N_l(sigma) |A v0|
+
+(F_r: the rows of e^{A t_m}; N_l(h) >= sup_{0 <= tau <= h} ||e^{-A tau}||, the left growth
+table), so ||rho||_W <= sigma^2 / 2 s2 N_l(D) |A v0| with s2 = ||W^{1/2} F_r||_2; writing
+instead int (e^{As} - e^{A t_m}) v0 ds with ||e^{As}|| <= N_r(t_m) gives s1 N_r(D) in place of
+s2 N_l(D), s1 = ||W^{1/2}||_2 N_r(t_m) (N_r: the right growth table). By the triangle
+inequality in the W-norm, for every t in the span (D = t_m - t_j):
+
+    J(t) >= t_j + max(0, sqrt(q) - rem)^2,
+    q = min_{0 <= sigma <= D} ||r_m + sigma u||_W^2 = min of E + 2 sigma be + sigma^2 ga,
+    rem = D^2 / 2 min(s1 N_r(D), s2 N_l(D)) |A v0|,
+
+E = ||r_m||_W^2, be = u^T W r_m, ga = u^T W u: three numbers per grid time (two residuals
+and two quadratic forms with the table's F_r, g_r, W_r), the minimum of the quadratic in closed
+form. The bound only decreases as the span grows (q, rem and t_j all move one way), so the
+longest span a grid time certifies is found by doubling and bisection over j on these three
+numbers. s1, s2 are tabulated per grid time (`cell_table`; eigenvalues raised by their
+rounding and MARGIN). Rounding: q is lowered by 16 eps (E + 2 D |be| + D^2 |ga|), |A v0| raised
+by 1e-14 |A| |v0|, the bound by PROBE_REL relative; E itself carries a table probe's
+rounding (eps times the Gramian's scaled condition, within EPS_REL as for the anchors).
+
+It follows the cost: on the tiny-t ramp E ~ |d|^2 / t^3 and one grid time certifies the span
+down to where E falls to the threshold (an anchor's dual bound with a fixed costate reaches a
+factor 2^(1/3) at most there); where J is a few times the threshold it certifies several
+cells of the uniform grid at a time, where the anchors' Taylor reaches are 1-5 cells.
+
+Tables of more than CELL_ROWS rows (`kinorrt.codegen.walk`; clohessy_wiltshire's fixed final
+state, 6 rows) carry no cell data: there a table energy costs more than the anchors it saves.
+
+The trim
+--------
+Each interval taken from the stack is first trimmed at its ends (`kinorrt.steering.cells`,
+``kr_<kind>_trim``): the lower end tries the span from its cell up to a grid time a step of
+cells above (the step doubled after each success; a failure ends that side), the upper end
+steps down span by span, each the longest the grid time at its top certifies, until one is
+shorter than CELL_RUN cells. What is left is searched by the anchors as before, a trimmed end
+(a grid time) being a valid place for a table anchor.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from kinorrt.codegen.walk_tables import KMIN, MARGIN
+
+EPS = 2.0 ** -52
+
+
+def _level(h: float, nt: int) -> int:
+    """Smallest k with 2^(k + KMIN) >= h (clamped), as `kinorrt.steering.reach._level`."""
+    m, e = math.frexp(h)
+    k = (e - 1 if m == 0.5 else e) - KMIN
+    return min(max(k, 0), nt - 1)
+
+
+def _lmax(M: np.ndarray) -> float:
+    """An upper bound of the largest eigenvalue of the symmetric M."""
+    M = 0.5 * (M + M.T)
+    lam = float(np.linalg.eigvalsh(M).max())
+    return (max(lam, 0.0) + 4.0 * M.shape[0] * EPS * float(np.abs(M).sum())) * MARGIN
+
+
+def cell_table(tab: dict, n: int, ntab_r: list) -> list:
+    """Per grid time t_m of the table `tab` (`walk_tables.time_grid` with its "rows" and
+    "table"), [s1_m, s2_m]: s1_m >= sqrt(lmax(W_m)) N_r(t_m), s2_m >= sqrt(lmax(F_r^T W_m F_r))
+    (see the module docstring; om of a span [t_j, t_m] is (t_m - t_j) min(s1_m, s2_m
+    N_l(t_m - t_j))); inf where no bound is given."""
+    grid, rows = tab["grid"], tab["rows"]
+    nr = len(rows)
+    T = np.asarray(tab["table"], dtype=float)
+    nt = len(ntab_r)
+    out = []
+    for m in range(len(grid)):
+        F = T[m, :nr * n].reshape(nr, n)
+        W = T[m, nr * n + nr:].reshape(nr, nr)
+        FWF = F.T @ W @ F
+        # its rounding: |F|^T |W| |F| eps (n + nr + 2) as an absolute allowance
+        err = (n + nr + 2) * EPS * float((np.abs(F).T @ np.abs(W) @ np.abs(F)).max()) * n
+        s1 = math.sqrt(_lmax(W)) * ntab_r[_level(grid[m], nt)] * MARGIN
+        s2 = math.sqrt(_lmax(FWF) + err) * MARGIN
+        out.append([float(v) if math.isfinite(v) else math.inf for v in (s1, s2)])
+    return out
