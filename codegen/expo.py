@@ -8,6 +8,19 @@ Same function names and signatures as the nilpotent path (`kinorrt.codegen.emit`
 the algebra is SX (Jacobi-scaled Cholesky, never a general inverse) and the table lookups
 MX. The arrival-time search is `kinorrt.codegen.search`.
 
+Small tf (t < t_s, `kinorrt.codegen.graded`): the costs (``<kind>_cost``, so cost_at and the
+cost ``<kind>_opt`` returns) and traj_ends are evaluated in the controllability-graded
+coordinates w = T^-1 x from plain tables (no reversed time: e^{2 mu t} <= e^4 there), selected
+by a CasADi conditional (one branch runs); without unstable modes the graded tables serve the
+whole range. The search's probes and table rows stay modal (see `_kind_functions`). Fixed:
+dt_w = T^-1 x1 - Fw w0 - gw, k_w = Gw^-1 dt_w, lam = -2 T^-T k_w, and
+dc/dt in w (lam_w^T BRB_w lam_w on the first level only). PFF: the free state x2 = P u in the
+graded free basis (normal equations in u), and the cost and costate from the sampled
+sub-Gramian in its graded basis, G' = P1 G_ss P1^T (its own series below H), so neither the
+normal equations nor the residual cancel; dc/dt takes x_f in w from u (T^-1 x2 would cancel).
+Accuracy: see `kinorrt.codegen.graded` (cost_at within 1e-8 of 60-digit mpmath from tf = 1e-6,
+observed <= 1e-12).
+
 Costs, in the scaled modal coordinates of `kinorrt.codegen.modal` (z = V^-1 x, D = diag(I, Du)):
   fixed:  dt = D z1 - F z0 - gs, k = Gs^-1 dt, c = t + dt^T k, costate
           lam = -2 V^-T D^T k (bounded: D^T decays on the unstable part);
@@ -41,7 +54,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from kinorrt.codegen import modal, walk, walk_frame
+from kinorrt.codegen import graded, modal, walk, walk_frame
 from kinorrt.codegen.emit import CostFunctions, Emitted, _Model
 from kinorrt.codegen.spec import LinearModel
 from kinorrt.errors import DerivationError
@@ -54,6 +67,14 @@ class _Modal:
         self.split = modal.build(A, BRB, c)
         self.assemble = modal.assemble_function(self.split)
         self.unstable = self.split.nu > 0
+        # small tf: the controllability-graded plain tables (`kinorrt.codegen.graded`) for
+        # t < t_s; the modal ones from t_s on (switch) when t_s is below their range
+        self.graded = graded.build(A, np.array(self.mdl.B, dtype=float),
+                                   np.array(self.mdl.model.R, dtype=float), c,
+                                   self.split.t_max, self.mdl.perm[:self.mdl.n1],
+                                   self.mdl.perm[self.mdl.n1:])
+        self.assemble_g = modal.assemble_function(self.graded.split)
+        self.switch = self.graded.t_s < self.split.t_max
 
     def block_symbols(self):
         n = self.split.n
@@ -141,20 +162,115 @@ def _kind_sx(kind, md: _Modal, S):
     return sx_full, sx_probe
 
 
+def _graded_sx(kind, md: _Modal, S):
+    """The full cost function of `_kind_sx` over the graded plain blocks (Fw, Dw = I, Gw, gw) of
+    `kinorrt.codegen.graded` (w = T^-1 x): the whitening, the costate and dc/dt in w, where
+    every block of Gw is accurate relative to its own t^(p+q-1) size; dc/dt's
+    lam^T BRB lam is |B_w^T lam_w|^2 on the first level (exactly structured BRB_w: in x the
+    deep levels' t^-(2k-1) costate would cancel there)."""
+    mdl, gd = md.mdl, md.graded
+    n, n1 = mdl.n, mdl.n1
+    Ti, Aw, BRBw, cw = (ca.DM(v) for v in (gd.Tinv, gd.Aw, gd.BRBw, gd.cw))
+    x0 = ca.SX.sym("x0", n)
+    xt = ca.SX.sym("target", n if kind == "fixed" else n1)
+    t = ca.SX.sym("tf")
+    Fw, Dw, Gw, gw = md.block_symbols()
+    w0 = ca.mtimes(Ti, x0)
+    free_part = ca.mtimes(Fw, w0) + gw
+    L, s = modal.chol_scaled(Gw)
+    if kind == "fixed":
+        y = modal.whiten(L, s, ca.mtimes(Ti, xt) - free_part)
+        k = modal.unwhiten(L, s, y)
+        cost = t + ca.dot(y, y)
+        running, penalty, xf = cost, ca.SX(0), xt
+    else:
+        perm = mdl.perm
+        samp, free = perm[:n1], perm[n1:]
+        # x2 = P u: in u the normal equations are graded (`kinorrt.codegen.graded.free_basis`)
+        P = ca.DM(gd.P)
+        a = ca.mtimes(Ti[:, samp], xt) - free_part
+        at, Mt = modal.whiten(L, s, a), modal.whiten(L, s, ca.DM(gd.MP))
+        N = ca.mtimes(Mt.T, Mt) + 0.5 * ca.mtimes([P.T, S, P])
+        LN, sN = modal.chol_scaled(N)
+        uu = modal.unwhiten(LN, sN, modal.whiten(LN, sN, -ca.mtimes(Mt.T, at)))
+        r = at + ca.mtimes(Mt, uu)
+        x2 = ca.mtimes(P, uu)
+        k = modal.unwhiten(L, s, r)
+        running = t + ca.dot(r, r)
+        penalty = 0.5 * ca.dot(x2, ca.mtimes(S, x2))
+        cost = running + penalty
+        inv = np.argsort(perm)
+        xf = ca.vertcat(xt, x2)[list(inv)]
+        # in w from u, not T^-1 xf: x2 is large along the shallow levels (~t^-(kmax-1)),
+        # its deep-level part small, and T^-1 x2 would cancel the one against the other
+        xf_w = ca.mtimes(Ti[:, samp], xt) + ca.mtimes(ca.DM(gd.MP), uu)
+        if S is None or not np.any(np.array(S)):
+            # the cost and costate from the sampled sub-Gramian in its graded basis
+            # (`kinorrt.codegen.graded`): r above is the small difference of large terms
+            # when the sampled states carry shallow levels (the minimum ~t^-1 where the
+            # whitened target is ~t^-3); Z = O Gw Ks^T by its own series below H
+            Ks, O = ca.DM(gd.Ks), ca.DM(gd.O)
+            Zs = ca.SX(ca.DM(gd.Zser[-1]))
+            for cf in reversed(gd.Zser[:-1]):
+                Zs = Zs * t + ca.DM(cf)
+            Z = ca.if_else(t < gd.split.H, Zs, ca.mtimes([O, Gw, Ks.T]))
+            Gp = (Z[:n1, :] + Z[:n1, :].T) / 2
+            dp = ca.mtimes(ca.DM(gd.P1), xt) - ca.mtimes(Ks, free_part)
+            Lp, sp_ = modal.chol_scaled(Gp)
+            yp = modal.whiten(Lp, sp_, dp)
+            kp = modal.unwhiten(Lp, sp_, yp)
+            running = t + ca.dot(yp, yp)
+            cost = running + penalty
+            k = ca.mtimes(Ks.T, kp)        # G_w^-1 dt_w at the optimum: T^T E_s P1^T kp
+    if kind == "fixed":
+        xf_w = ca.mtimes(Ti, xf)
+    lam_w = -2 * k
+    lam = ca.mtimes(Ti.T, lam_w)
+    dcost = 1 + ca.dot(lam_w, ca.mtimes(Aw, xf_w) + cw) \
+        - 0.25 * ca.dot(lam_w, ca.mtimes(BRBw, lam_w))
+    full = [cost, running, penalty, lam, xf, dcost]
+    return ca.Function(f"{kind}_gsx", [x0, xt, t, Fw, Dw, Gw, gw],
+                       [ca.densify(ca.SX(o)) for o in full], {"cse": True})
+
+
+def _switched(name, md: _Modal, args, t, modal_fn, graded_fn):
+    """MX outputs of graded_fn(args, graded blocks at t) for t < t_s, else of
+    modal_fn(args, modal blocks at t) (a conditional: only one branch runs)."""
+    g_outs = graded_fn(*args, *modal.blocks_mx(md.graded.split, t, md.assemble_g))
+    if not md.switch:
+        return list(g_outs)
+    fg = ca.Function(f"{name}_graded", args, list(g_outs))
+    fm = ca.Function(f"{name}_modal", args,
+                     list(modal_fn(*args, *modal.blocks_mx(md.split, t, md.assemble))))
+    sw = ca.Function.conditional(f"{name}_switch", [fg], fm)
+    out = sw(t >= md.graded.t_s, *args)
+    return [out] if isinstance(out, ca.MX) else list(out)
+
+
 def _kind_functions(kind, md: _Modal, S, fr=None) -> CostFunctions:
     """MX (x0, target, tf) functions: full, cost only, and the probe of the tf search: (cost,
     dc/dt, ...), or with the scaled frame fr of a model with unstable modes the model-only
     row at tf (`kinorrt.codegen.walk_frame`)."""
     sx, sx_probe = _kind_sx(kind, md, S)
+    gsx = _graded_sx(kind, md, S)
     mdl = md.mdl
     x0 = ca.MX.sym("x0", mdl.n)
     xt = ca.MX.sym("target", mdl.n if kind == "fixed" else mdl.n1)
     t = ca.MX.sym("tf")
     blocks = modal.blocks_mx(md.split, t, md.assemble)
-    outs = sx(x0, xt, t, *blocks)
     args = [x0, xt, t]
+    outs = _switched(f"{kind}_cost", md, args, t, sx, gsx)
     full = ca.Function(f"{kind}_cost", args, list(outs), ["x0", "target", "tf"],
                        ["cost", "running", "penalty", "lam", "xf", "dcost"])
+    # the search's probe stays on the modal blocks at every tf (the graded path serves the
+    # costs, `traj_ends` and cost_at only): the scaled frame's row and the fixed-costate
+    # probe hold W = Gs_r^-1 (or p0, p1) as dense values in the mixed x / frame coordinates,
+    # where below t ~ 5e-3 on the cart-pole rounding W entrywise (eps |W|, cond ~ t^-6)
+    # makes J = t + a^T W a garbage whatever Gramian W came from: with W from the graded
+    # blocks the row gave J = -5.9e10 at tf = 1.42e-4 where the cost is +9.7e10 (pair 4332
+    # of the cart-pole's fast pff sweep), an incumbent below every true cost, and the search
+    # returned it. A probe's J must be a true cost (the incumbent) and the bounds' data the
+    # dual's; see `kinorrt.codegen.graded` ("The search").
     if fr is not None:
         # the row at tf (x0 and target unused: the probe's signature)
         row = walk_frame.row_function(md.split, fr, mdl.BRB)(*blocks)
@@ -203,8 +319,9 @@ def _traj_ends_function(md: _Modal) -> ca.Function:
     bt, bs, bq = md.block_symbols(), md.block_symbols(), md.block_symbols()
     Fx_t, Dx_t, Gx_t, gx_t = bt
     L, sc = modal.chol_scaled(Gx_t)
-    kx = modal.unwhiten(L, sc, modal.whiten(L, sc, ca.mtimes(Dx_t, x1) - ca.mtimes(Fx_t, x0)
-                                                - gx_t))
+    kx_modal = ca.Function("traj_ends_k", [x0, x1, t, *bt], [modal.unwhiten(
+        L, sc, modal.whiten(L, sc, ca.mtimes(Dx_t, x1) - ca.mtimes(Fx_t, x0) - gx_t))])
+    kx = ca.SX.sym("k", n)
     p = -2 * ca.mtimes(V.T, kx)                       # z coordinates: -2 k_z = -2 V^T k_x
     ps, pu = p[:ns], p[ns:]
 
@@ -224,13 +341,47 @@ def _traj_ends_function(md: _Modal) -> ca.Function:
     x = ca.mtimes(V, ca.vertcat(zs, zu))
     mu = ca.mtimes(Vi.T, ca.vertcat(lam_s, lam_u))     # x-coordinate costate at s
     u = -0.5 * ca.mtimes(mdl.RinvBT, mu)
-    inner = ca.Function("traj_ends_sx", [x0, x1, t, *bt, *bs, *bq],
+    inner = ca.Function("traj_ends_sx", [x0, x1, kx, *bs, *bq],
                         [ca.densify(x), ca.densify(u), ca.densify(mu)], {"cse": True})
     X0, X1, TF, S = ca.MX.sym("x0", n), ca.MX.sym("x1", n), ca.MX.sym("tf"), ca.MX.sym("s")
-    out = inner(X0, X1, TF, *modal.blocks_mx(sp, TF, md.assemble),
-                *modal.blocks_mx(sp, S, md.assemble), *modal.blocks_mx(sp, TF - S, md.assemble))
+    k_mx = kx_modal(X0, X1, TF, *modal.blocks_mx(sp, TF, md.assemble))
+    out = inner(X0, X1, k_mx, *modal.blocks_mx(sp, S, md.assemble),
+                *modal.blocks_mx(sp, TF - S, md.assemble))
+    if md.switch:
+        # below t_s the plain edge in the graded coordinates (`_traj_ends_graded`)
+        fg = ca.Function("traj_ends_graded", [X0, X1, TF, S], list(_traj_ends_graded(md)(
+            X0, X1, TF, *modal.blocks_mx(md.graded.split, TF, md.assemble_g),
+            *modal.blocks_mx(md.graded.split, S, md.assemble_g),
+            *modal.blocks_mx(md.graded.split, TF - S, md.assemble_g))))
+        fm = ca.Function("traj_ends_modal", [X0, X1, TF, S], list(out))
+        out = ca.Function.conditional("traj_ends_switch", [fg], fm)(TF >= md.graded.t_s,
+                                                                     X0, X1, TF, S)
     return ca.Function("traj_ends", [X0, X1, TF, S], list(out), ["x0", "x1", "tf", "s"],
                        ["x", "u", "mu"])
+
+
+def _traj_ends_graded(md: _Modal) -> ca.Function:
+    """traj_ends for tf < t_s (nothing has grown: e^{2 mu tf} <= e^4): the plain edge in
+    w = T^-1 x (`kinorrt.codegen.graded`), w(s) = Fw(s) w0 + gw(s) + Gw(s) Fw(sigma)^T kw,
+    kw = Gw(tf)^-1 (w1 - Fw(tf) w0 - gw(tf)), costate lam_w(s) = -2 Fw(sigma)^T kw,
+    u = -1/2 R^-1 B_w^T lam_w. Every product is of blocks accurate to their own t^(p+q-1)
+    size, so the states keep eps relative to the edge's largest (the x-coordinate products
+    of the modal path lose eps (|A| t)^-(kmax-1): 0.3 at tf = 1e-5 on the cart-pole)."""
+    gd, mdl, n = md.graded, md.mdl, md.mdl.n
+    Ti, T = ca.DM(gd.Tinv), ca.DM(gd.T)
+    RinvBwT = ca.DM(np.linalg.solve(np.asarray(mdl.model.R, dtype=float), gd.Bw.T))
+    x0, x1, t = ca.SX.sym("x0", n), ca.SX.sym("x1", n), ca.SX.sym("tf")
+    bt, bs, bq = md.block_symbols(), md.block_symbols(), md.block_symbols()
+    w0 = ca.mtimes(Ti, x0)
+    L, sc = modal.chol_scaled(bt[2])
+    kw = modal.unwhiten(L, sc, modal.whiten(L, sc, ca.mtimes(Ti, x1) - ca.mtimes(bt[0], w0)
+                                            - bt[3]))
+    v = ca.mtimes(bq[0].T, kw)
+    w = ca.mtimes(bs[0], w0) + bs[3] + ca.mtimes(bs[2], v)
+    lam_w = -2 * v
+    return ca.Function("traj_ends_gsx", [x0, x1, t, *bt, *bs, *bq],
+                       [ca.densify(ca.mtimes(T, w)), ca.densify(-0.5 * ca.mtimes(RinvBwT, lam_w)),
+                        ca.densify(ca.mtimes(Ti.T, lam_w))], {"cse": True})
 
 
 CHECK_POINTS = 5      # identity checks at this many times, geometric over the model's range

@@ -42,6 +42,13 @@ the modal split, 1 without unstable modes): ~1e-14 for the bundled models. The c
 lose what the Cholesky solve of the Jacobi-scaled Gs loses, eps times its condition number,
 the same as any evaluation of delta^T G^-1 delta. Tested against Van Loan + doubling in
 tests/reference.py to 1e-8 relative (and observed ~1e-13).
+
+Small tf: that condition number grows like (|A| t)^-2(kmax-1) (kmax the largest
+controllability index) when the state coordinates mix the controllability levels, as the
+modal coordinates and a cart-pole's own do (1.8e-4 relative at t = 0.01, NaN below 5e-3).
+Below t_s the emitted functions therefore use `kinorrt.codegen.graded` (a controllability
+staircase and plain tables in its coordinates, built by `build_plain` here); these tables
+serve from t_s on (`kinorrt.codegen.expo`).
 """
 from __future__ import annotations
 
@@ -74,8 +81,9 @@ class Split:
     H: float
     t_max: float
     series: dict        # name -> list of TAYLOR+1 coefficient arrays (ascending powers)
-    tables: np.ndarray  # (LEVELS, BASE, width) packed [Fs, Du, Gs, gs] (column-major)
+    tables: np.ndarray  # (levels, BASE, width) packed [Fs, Du, Gs, gs] (column-major)
     kappa_v: float
+    levels: int = LEVELS
 
     @property
     def width(self) -> int:
@@ -183,24 +191,39 @@ def build(A, BRB, c) -> Split:
     Az = Vinv @ A @ V
     Az[:ns, ns:] = 0.0
     Az[ns:, :ns] = 0.0
+    return _tables(Az, Az.astype(LD), (Vinv @ BRB @ Vinv.T).astype(LD), (Vinv @ c).astype(LD),
+                   ns, V, Vinv, LEVELS)
+
+
+def build_plain(Az, BRBz, cz, levels: int) -> Split:
+    """Tables of a model in given coordinates without a modal split (V = I, D = I; extended
+    precision inputs): the plain e^{At}, drift and Gramian (`kinorrt.codegen.graded`)."""
+    n = Az.shape[0]
+    I = np.eye(n)
+    return _tables(np.asarray(Az, dtype=float), np.asarray(Az, dtype=LD),
+                   np.asarray(BRBz, dtype=LD), np.asarray(cz, dtype=LD).reshape(-1, 1),
+                   n, I, I, levels)
+
+
+def _tables(Az, Az_ld, BRBz, cz, ns, V, Vinv, levels) -> Split:
+    n = Az.shape[0]
     H = STEP / max(1.0, float(np.abs(Az).sum(0).max()))
-    ser = _series(Az.astype(LD), (Vinv @ BRB @ Vinv.T).astype(LD), (Vinv @ c).astype(LD),
-                  ns, TAYLOR, V.astype(LD), Vinv.astype(LD))
+    ser = _series(Az_ld, BRBz, cz, ns, TAYLOR, V.astype(LD), Vinv.astype(LD))
     step = tuple(_eval_series(ser[k], LD(H)) for k in ("Fx", "Dx", "Gx", "gx"))
     ident = (np.eye(n, dtype=LD), np.eye(n, dtype=LD), np.zeros((n, n), dtype=LD),
              np.zeros((n, 1), dtype=LD))
     width = 3 * n * n + n
-    tables = np.zeros((LEVELS, BASE, width))
-    for j in range(LEVELS):
+    tables = np.zeros((levels, BASE, width))
+    for j in range(levels):
         q = ident
         for d in range(BASE):
             tables[j, d] = _pack(q)
             q = combine(q, step)
         step = q                   # BASE^(j+1) H
-    return Split(n=n, ns=ns, nu=nu, V=V, Vinv=Vinv, Az=Az, H=H,
-                 t_max=float(BASE ** LEVELS * H),
+    return Split(n=n, ns=ns, nu=n - ns, V=V, Vinv=Vinv, Az=Az, H=H,
+                 t_max=float(BASE ** levels * H),
                  series={k: [np.asarray(m, dtype=float) for m in v] for k, v in ser.items()},
-                 tables=tables, kappa_v=float(np.linalg.cond(V)))
+                 tables=tables, kappa_v=float(np.linalg.cond(V)), levels=levels)
 
 
 # ----------------------------------------------------------------------------- CasADi side
@@ -229,7 +252,7 @@ def _combine_sx(qa, qb, unstable: bool):
 def assemble_function(sp: Split) -> ca.Function:
     """SX (tau, rows of the LEVELS tables) -> (Fx, Dx, Gx, gx) at tau + sum of the rows."""
     tau = ca.SX.sym("tau")
-    rows = [ca.SX.sym(f"row{j}", sp.width) for j in range(LEVELS)]
+    rows = [ca.SX.sym(f"row{j}", sp.width) for j in range(sp.levels)]
     q = []
     for k in ("Fx", "Dx", "Gx", "gx"):
         coeffs = sp.series[k]
@@ -238,7 +261,7 @@ def assemble_function(sp: Split) -> ca.Function:
             acc = acc * tau + ca.DM(cf)
         q.append(acc)
     q[2] = (q[2] + q[2].T) / 2
-    for j in range(LEVELS):
+    for j in range(sp.levels):
         q = _combine_sx(q, _unpack(rows[j], sp), sp.nu > 0)
     return ca.Function("modal_blocks", [tau] + rows, q, {"cse": True})
 
@@ -250,7 +273,7 @@ def blocks_mx(sp: Split, t: ca.MX, assemble: ca.Function):
     tau = tc - m * sp.H
     rows = []
     rest = m
-    for j in range(LEVELS):
+    for j in range(sp.levels):
         d = ca.fmod(rest, BASE)
         rest = ca.floor(rest / BASE)
         tab = ca.MX(ca.DM(sp.tables[j].reshape(-1)))

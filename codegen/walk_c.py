@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from kinorrt.codegen.walk_cells_c import has_cells as _has_cells
+
 FALSI_REACH = 12         # Illinois steps of a reach (the lower end, f > 0, is returned)
 REACH_TOL = 1e-1         # ... until the bracket is this narrow (relative)
 REACH_FTOL = 0.1         # ... or the bound at the lower end within this fraction of a0
@@ -14,6 +16,8 @@ POLISH = 4               # secant steps on J' from the best point at the end
 def _c_double(v: float) -> str:
     if math.isinf(v):
         return "HUGE_VAL"
+    if v != v:
+        return "NAN"       # a table row that is not evaluable (`walk_tables.probe_tables`)
     return repr(float(v))
 
 
@@ -434,10 +438,10 @@ static casadi_real kr_{k}_reach(const kr_{k}_anchor* a, int side, casadi_real ne
 typedef struct {{ casadi_real lo, hi; kr_{k}_anchor L, R; }} kr_{k}_cell;
 
 typedef struct {{
-  const casadi_real *x0, *xt; casadi_real v0[{n}], nv0, best, bt, bg, bc{", nav0" if _has_cells(p) else ""}; long long probes;
+  const casadi_real *x0, *xt; casadi_real v0[{n}], nv0, best, bt, bg, bc; long long probes;{" kr_cin ci;" if _has_cells(p) else ""}
   kr_{k}_cell stack[{int(p["stack"])}], def[{int(p['defer'])}]; int top, dropped, ndef;
 }} kr_{k}_state;
-{_table_c(k, p, n)}{_cells_c(k, p, n)}
+{_table_c(k, p, n)}{_cells_c(k, p)}
 static void kr_{k}_anchor_from(kr_{k}_state* s, casadi_real t, const casadi_real* p0,
                                const casadi_real* p1, kr_{k}_anchor* a) {{
   casadi_real Ap[{n}], A2p[{n}], Bp[{n}], Ap1[{n}], dot = 0; int i, nb = a->J < s->best;
@@ -576,7 +580,7 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
 {v0}
   }}
   s->nv0 = kr_{k}_norm(s->v0);
-{_nav0_c(k, p, n)}  /* no neighbour: at 0 on the left, at infinity on the right */
+{_cin_c(k, p, n)}  /* no neighbour: at 0 on the left, at infinity on the right */
   none.b = 0; none.J = NAN; none.g = NAN; none.r1 = NAN; none.n0 = NAN; none.n1 = NAN;
   none.n2 = NAN; none.gam = NAN; none.m0 = NAN; none.m1 = NAN;
   noner = none; noner.b = HUGE_VAL;
@@ -634,8 +638,25 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
 {_batch_c(k, cs, n, n_target, widths, p.get("polish_accept") if p.get("polish_last") else None)}"""
 
 
-def _has_cells(p: dict) -> bool:
-    return p.get("tab") is not None and "cells" in p["tab"]
+def _cells_c(k: str, p: dict) -> str:
+    """C of kind k's cell factors ``kr_<k>_cs`` and its table struct ``kr_<k>_ctab`` (after
+    its grid, probe table and growth tables), nothing without cell data."""
+    if not _has_cells(p):
+        return ""
+    tab = p["tab"]
+    nr, ng, n = len(tab["rows"]), len(tab["grid"]), int(p["n"])
+    cs = ", ".join(_c_double(v) for row in tab["cells"] for v in row)
+    ints = ", ".join(str(int(v)) for v in (nr, nr * n + nr + nr * nr, ng - 1, tab["cell_run"],
+                                           p["kmin"], len(p["ntab"]), tab["j0"]))
+    reals = ", ".join(_c_double(v) for v in (tab["t0"], tab["t_u"], math.log(tab["ratio"]),
+                                             tab["h"], 1.0 - p["probe_rel"]))
+    return f"""
+/* the cell bound (codegen/walk_cells.py): per grid time s1_m, s2_m */
+static const casadi_real kr_{k}_cs[{2 * ng}] = {{{cs}}};
+static const kr_ctab kr_{k}_ctab = {{kr_{k}_tg, kr_{k}_tab, kr_{k}_cs, kr_{k}_ntab, kr_{k}_ntab_r,
+  {ints},
+  {reals}}};
+"""
 
 
 def _trim_call_c(k: str, p: dict) -> str:
@@ -644,176 +665,23 @@ def _trim_call_c(k: str, p: dict) -> str:
     if not _has_cells(p):
         return ""
     w = _c_double(p["width_rel"])
-    return f"""    kr_{k}_trim(s, &c.lo, &c.hi, s->best * (1.0 - {_c_double(p["eps_rel"])}), &mlo, &mhi);
+    thr = f's->best * (1.0 - {_c_double(p["eps_rel"])})'
+    return f"""    kr_trim(&kr_{k}_ctab, &s->ci, &c.lo, &c.hi, {thr}, &mlo, &mhi);
     if (!(c.hi - c.lo > {w} * c.hi)) continue;
     slo = mlo ? nextafter(c.lo, -HUGE_VAL) : c.lo;
     shi = mhi ? nextafter(c.hi, HUGE_VAL) : c.hi;
 """
 
 
-def _nav0_c(k: str, p: dict, n: int) -> str:
-    """C of |A v0| raised by its rounding (the cell bound's remainder; nothing without it)."""
+def _cin_c(k: str, p: dict, n: int) -> str:
+    """C of the candidate's ``kr_cin`` with |A v0| raised by its rounding (the cell bound's
+    remainder; nothing without cell data)."""
     if not _has_cells(p):
         return ""
     return f"""  {{
     casadi_real Av[{n}];
 {_c_matvec("A", p["A"], "s->v0", "Av", n)}
-    s->nav0 = kr_{k}_norm(Av) + {_c_double(1e-14 * p["a_norm"])} * s->nv0;
+    s->ci.x0 = x0; s->ci.xt = xt; s->ci.v0 = s->v0;
+    s->ci.nav0 = kr_{k}_norm(Av) + {_c_double(1e-14 * p["a_norm"])} * s->nv0;
   }}
-"""
-
-
-def _cells_c(k: str, p: dict, n: int) -> str:
-    """C of the cell bound's trim ``kr_<k>_trim`` (codegen/walk_cells.py; the same steps as
-    `kinorrt.steering.walk._trim`), nothing when the table has no cell data."""
-    tab = p.get("tab")
-    if tab is None or "cells" not in tab:
-        return ""
-    nr, ng = len(tab["rows"]), len(tab["grid"])
-    width = nr * n + nr + nr * nr
-    cs = ", ".join(_c_double(v) for row in tab["cells"] for v in row)
-    last = ng - 1
-    return f"""
-/* the cell bound (codegen/walk_cells.py): per grid time s1_m, s2_m */
-static const casadi_real kr_{k}_cs[{2 * ng}] = {{{cs}}};
-
-/* largest j with grid[j] <= t (strict: grid[j] < t), -1 when none */
-static int kr_{k}_gidx(casadi_real t, int strict) {{
-  casadi_real u; int j;
-  if (strict ? !(t > kr_{k}_tg[0]) : !(t >= kr_{k}_tg[0])) return -1;
-  if (strict ? t > kr_{k}_tg[{last}] : t >= kr_{k}_tg[{last}]) return {last};
-  if (t <= {_c_double(tab["t_u"])}) u = log(t / {_c_double(tab["t0"])}) / log({_c_double(tab["ratio"])});
-  else u = {tab["j0"]} + (t - {_c_double(tab["t_u"])}) / {_c_double(tab["h"])};
-  j = (int)floor(u);
-  if (j < 0) j = 0;
-  if (j > {last}) j = {last};
-  if (strict) {{
-    while (j > 0 && kr_{k}_tg[j] >= t) --j;
-    while (j < {last} && kr_{k}_tg[j + 1] < t) ++j;
-  }} else {{
-    while (j > 0 && kr_{k}_tg[j] > t) --j;
-    while (j < {last} && kr_{k}_tg[j + 1] <= t) ++j;
-  }}
-  return j;
-}}
-
-/* the cell bound's data at grid time m: ||r||_W^2, u^T W r, u^T W u (u = F_r v0) */
-static void kr_{k}_cdata(const kr_{k}_state* s, int m, casadi_real* dat) {{
-  const casadi_real* F = kr_{k}_tab + m * {width};
-  const casadi_real* gg = F + {nr * n};
-  const casadi_real* W = gg + {nr};
-  const casadi_real *x0 = s->x0, *xt = s->xt, *v0 = s->v0;
-  casadi_real r[{nr}], u[{nr}], ar, au, kr, ku, E = 0, be = 0, ga = 0;
-  int i, l;
-  for (i = 0; i < {nr}; ++i) {{
-    ar = xt[i] - gg[i]; au = 0;
-    for (l = 0; l < {n}; ++l) {{ ar -= F[i * {n} + l] * x0[l]; au += F[i * {n} + l] * v0[l]; }}
-    r[i] = ar; u[i] = au;
-  }}
-  for (i = 0; i < {nr}; ++i) {{
-    kr = 0; ku = 0;
-    for (l = 0; l < {nr}; ++l) {{ kr += W[i * {nr} + l] * r[l]; ku += W[i * {nr} + l] * u[l]; }}
-    E += r[i] * kr; be += u[i] * kr; ga += u[i] * ku;
-  }}
-  dat[0] = E; dat[1] = be; dat[2] = ga;
-  /* the unconstrained minimum of E + 2 sigma be + sigma^2 ga: at sigma = dat[3] > 0 */
-  dat[3] = ga > 0 && be < 0 ? -be / ga : HUGE_VAL;
-  dat[4] = ga > 0 && be < 0 ? E - be * be / ga : E;
-}}
-
-/* smallest k with 2^(k + kmin) >= d > 0 (normal), clamped (kr_<k>_level from the bits) */
-static int kr_{k}_clevel(casadi_real d) {{
-  union {{ double x; unsigned long long u; }} b;
-  int e, k;
-  b.x = d;
-  e = (int)((b.u >> 52) & 0x7ff) - 1023;
-  k = ((b.u & 0xfffffffffffffULL) ? e + 1 : e) - ({p["kmin"]});
-  if (k < 0) k = 0;
-  if (k > {len(p["ntab"]) - 1}) k = {len(p["ntab"]) - 1};
-  return k;
-}}
-
-/* the cell bound of the span [grid[j], grid[m]] above thr, from grid time m's data:
-   t_j + (1 - PROBE_REL) max(0, sqrt(q) - rem)^2 (kinorrt.steering.cells.Cells.bound) */
-static int kr_{k}_ccheck(const kr_{k}_state* s, const casadi_real* dat, int j, int m,
-                         casadi_real thr) {{
-  casadi_real E = dat[0], be = dat[1], ga = dat[2], d, q, z = 0, w1, w2;
-  int k;
-  d = kr_{k}_tg[m] - kr_{k}_tg[j];
-  if (E == E) {{
-    if (dat[3] < d) q = dat[4];
-    else {{ q = E + 2.0 * d * be + d * d * ga; if (E < q) q = E; }}
-    q -= {_c_double(16.0 * 2.0 ** -52)} * (E + 2.0 * d * fabs(be) + d * d * fabs(ga));
-    if (q > 0) {{
-      k = kr_{k}_clevel(d);
-      w1 = kr_{k}_cs[2 * m] * kr_{k}_ntab_r[k]; w2 = kr_{k}_cs[2 * m + 1] * kr_{k}_ntab[k];
-      z = sqrt(q) - 0.5 * d * d * (w1 < w2 ? w1 : w2) * s->nav0;
-      if (!(z > 0)) z = 0;
-    }}
-  }}
-  return kr_{k}_tg[j] + (1.0 - {_c_double(p["probe_rel"])}) * z * z > thr;
-}}
-
-/* the largest D <= dmax with the span [grid[m - D], grid[m]] certified (0: none): doubling
-   up from the hint (the side's last span) while it holds, else bisection below it */
-static int kr_{k}_cback(const kr_{k}_state* s, const casadi_real* dat, int m, int dmax,
-                        int hint, casadi_real thr) {{
-  int d = hint < 1 ? 1 : hint, good, bad, mid;
-  if (d > dmax) d = dmax;
-  if (d < 1) return 0;
-  if (kr_{k}_ccheck(s, dat, m - d, m, thr)) {{
-    good = d; bad = dmax + 1;
-    while (2 * good <= dmax) {{
-      if (!kr_{k}_ccheck(s, dat, m - 2 * good, m, thr)) {{ bad = 2 * good; break; }}
-      good *= 2;
-    }}
-    if (bad == dmax + 1 && good < dmax) {{
-      if (kr_{k}_ccheck(s, dat, m - dmax, m, thr)) return dmax;
-      bad = dmax;
-    }}
-  }} else {{ good = 0; bad = d; }}
-  while (bad - good > 1) {{
-    mid = (good + bad) / 2;
-    if (kr_{k}_ccheck(s, dat, m - mid, m, thr)) good = mid; else bad = mid;
-  }}
-  return good;
-}}
-
-/* the interval without the spans of grid cells at its ends that the cell bound proves
-   above thr: doubling spans on the geometric part, one cell at a time on the uniform part;
-   *mlo, *mhi: that end moved (to a grid time) */
-static void kr_{k}_trim(const kr_{k}_state* s, casadi_real* plo, casadi_real* phi,
-                        casadi_real thr, int* mlo, int* mhi) {{
-  casadi_real lo = *plo, hi = *phi, dat[5];
-  int j, m, top, bot, step, D, jf = {last + 1};
-  *mlo = 0; *mhi = 0;
-  j = kr_{k}_gidx(lo, 0);
-  if (j >= 0 && j < {last}) {{
-    top = kr_{k}_gidx(hi, 1) + 1;
-    if (top > {last}) top = {last};
-    step = 1;
-    while (lo < hi && j < top) {{
-      m = j + step < top ? j + step : top;
-      kr_{k}_cdata(s, m, dat);
-      /* the span [t_j, t_m] (the bound is monotone in j) */
-      if (kr_{k}_ccheck(s, dat, j, m, thr)) {{ lo = kr_{k}_tg[m]; j = m; step *= 2; *mlo = 1; }}
-      else {{ if (step == 1) jf = j; break; }}
-    }}
-  }}
-  m = kr_{k}_gidx(hi, 1) + 1;
-  if (m > 0 && m <= {last}) {{
-    bot = kr_{k}_gidx(lo, 0);
-    if (bot < 0) bot = 0;
-    if (jf <= {last} && jf + 1 > bot) bot = jf + 1;
-    D = 1;
-    while (lo < hi && m > bot) {{
-      kr_{k}_cdata(s, m, dat);
-      D = kr_{k}_cback(s, dat, m, m - bot, D, thr);
-      if (D == 0) break;
-      hi = kr_{k}_tg[m - D]; m -= D; *mhi = 1;
-      if (D < {p["tab"]["cell_run"]}) break;
-    }}
-  }}
-  *plo = lo; *phi = hi;
-}}
 """

@@ -44,7 +44,8 @@ state, 6 rows) carry no cell data: there a table energy costs more than the anch
 The trim
 --------
 Each interval taken from the stack is first trimmed at its ends (`kinorrt.steering.cells`,
-``kr_<kind>_trim``): the lower end tries the span from its cell up to a grid time a step of
+``kr_trim`` in codegen/walk_cells_c.py, one per generated file over each kind's table struct
+``kr_<kind>_ctab``): the lower end tries the span from its cell up to a grid time a step of
 cells above (the step doubled after each success; a failure ends that side), the upper end
 steps down span by span, each the longest the grid time at its top certifies, until one is
 shorter than CELL_RUN cells. What is left is searched by the anchors as before, a trimmed end
@@ -88,6 +89,9 @@ def cell_table(tab: dict, n: int, ntab_r: list) -> list:
     for m in range(len(grid)):
         F = T[m, :nr * n].reshape(nr, n)
         W = T[m, nr * n + nr:].reshape(nr, nr)
+        if not (np.isfinite(F).all() and np.isfinite(W).all()):
+            out.append([math.inf, math.inf])       # a row that is not evaluable: no bound
+            continue
         FWF = F.T @ W @ F
         # its rounding: |F|^T |W| |F| eps (n + nr + 2) as an absolute allowance
         err = (n + nr + 2) * EPS * float((np.abs(F).T @ np.abs(W) @ np.abs(F)).max()) * n

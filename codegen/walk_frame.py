@@ -3,6 +3,11 @@ model-only rows of the probe (table and exact), the frame's constants, and the r
 bound it gives and its second-order bound on both sides (evaluated in `kinorrt.steering.walk`
 and `walk_second`; in C by `walk_frame_c`: SCALED_FRAME).
 
+On the tiny-t ramp (J ~ 1e11-1e19 below 0.1 s on the cart-pole, where the float closed form
+loses accuracy) the search first uses the ramp bound (`walk_frame_ramp`): a lower bound of J
+over whole spans from the anchor's row costate alone, with a Taylor-model Gramian that does
+not rely on the modal tables.
+
 Frame
 -----
 For the constraint rows C (all states for the fixed final state, the sampled ones for PFF)
@@ -108,7 +113,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sl
 
-from kinorrt.codegen import modal, walk_frame_left
+from kinorrt.codegen import modal, walk_frame_left, walk_frame_ramp
 
 MARGIN = 1.0 + 1e-6
 FRAME_REL = 1e-12   # rounding of the right-side bound's data from the scaled costate m
@@ -243,4 +248,6 @@ def constants(fr, A, BRB) -> dict:
             "nU": fro(U), "nY": fro(Y), "nIUY": fro(np.eye(fr["nr"]) - U @ Y),
             "nK": fro(U @ Au @ Y), "nUAu": fro(U @ Au), "nVT": fro(fr["V"]),
             # the left-side bound's (codegen/walk_frame_left.py)
-            "left": walk_frame_left.left_constants(fr, BRB)}
+            "left": walk_frame_left.left_constants(fr, BRB),
+            # the tiny-tf ramp bound's (codegen/walk_frame_ramp.py)
+            "ramp": walk_frame_ramp.ramp_constants(A, fr["rows"])}

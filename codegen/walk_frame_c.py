@@ -13,6 +13,7 @@ from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, REACH_FTOL, REACH_TOL, 
                                     _c_double, _c_matvec)
 from kinorrt.codegen.walk_frame import row_width
 from kinorrt.codegen.walk_frame_anchor import NA, NSO, anchor_function, cost_function
+from kinorrt.codegen.walk_frame_ramp import ramp_c
 
 # anchor value indices (kinorrt.steering.walk's anchor tuple)
 B, J, G, R1, N0, N1, N2, GAM, M0, M1 = range(10)
@@ -119,12 +120,30 @@ def _reach_c(k: str, p: dict) -> str:
     ext_c = "\n".join(f"  const casadi_real {v} = a[{10 + i}];" for i, v in enumerate(ext))
     so_c = "\n".join(f"  const casadi_real {v} = a[{30 + i}];" for i, v in enumerate(so)
                      if v != "phi0")
-    return f"""/* the scaled frame's right reach at growth level k (kinorrt.steering.walk_frame) */
-static casadi_real kr_{k}_reach_frame(const casadi_real* a, casadi_real need, casadi_real a0,
-                                      int k) {{
+    return f"""/* the largest reach (at most need) over the growth levels, fn(ctx, k, h) the reach at level
+   k over h: the levels from need's down while a level's h exceeds the reach found r
+   (kinorrt.steering.reach.scan_levels) */
+typedef casadi_real (*kr_{k}_lvl)(const void* ctx, int k, casadi_real h);
+static casadi_real kr_{k}_scan(casadi_real need, casadi_real r, kr_{k}_lvl fn, const void* ctx) {{
+  int k = kr_{k}_level(need);
+  casadi_real h, r2;
+  while (k >= 0) {{
+    h = kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need;
+    if (h <= r) break;
+    r2 = fn(ctx, k, h);
+    if (r2 > r) r = r2;
+    --k;
+  }}
+  return r;
+}}
+
+/* the scaled frame's right reach at growth level k (kinorrt.steering.walk_frame) */
+typedef struct {{ const casadi_real* a; casadi_real a0; }} kr_{k}_fctx;
+static casadi_real kr_{k}_reach_frame(const void* ctx, int k, casadi_real h) {{
+  const casadi_real* a = ((const kr_{k}_fctx*)ctx)->a;
+  const casadi_real a0 = ((const kr_{k}_fctx*)ctx)->a0;
   const casadi_real bz = {d(fr["beta_z"])}, a_u = {d(fr["a_u"])}, cu = {d(fr["cu"])};
 {ext_c}
-  casadi_real h = kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need;
   casadi_real Ns = kr_{k}_ntab_s[k], Nu = kr_{k}_ntab_u[k];
   casadi_real Nm, D1, D2, q, cf2, b3, a1, a2, r, r2, c0;
   if (!(isfinite(Ns) && isfinite(Nu))) return 0;
@@ -148,14 +167,9 @@ static casadi_real kr_{k}_reach_frame(const casadi_real* a, casadi_real need, ca
 }}
 
 static casadi_real kr_{k}_frame_reach(const casadi_real* a, casadi_real need, casadi_real a0) {{
-  int k = kr_{k}_level(need);
-  casadi_real r = 0, r2;
-  while (k >= 0 && (kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need) > r) {{
-    r2 = kr_{k}_reach_frame(a, need, a0, k);
-    if (r2 > r) r = r2;
-    --k;
-  }}
-  return r;
+  kr_{k}_fctx c;
+  c.a = a; c.a0 = a0;
+  return kr_{k}_scan(need, 0, kr_{k}_reach_frame, &c);
 }}
 
 /* (c1, c2, c3) of the second-order bound on [0, h] on one side (kinorrt.steering.
@@ -205,22 +219,22 @@ static int kr_{k}_coeffs(const casadi_real* a, int side, casadi_real h, casadi_r
   return 1;
 }}
 
+typedef struct {{ const casadi_real* a; int side; casadi_real c0; }} kr_{k}_sctx;
+static casadi_real kr_{k}_second_at(const void* ctx, int k, casadi_real h) {{
+  const kr_{k}_sctx* x = (const kr_{k}_sctx*)ctx;
+  casadi_real c[3];
+  (void)k;
+  if (kr_{k}_coeffs(x->a, x->side, h, c) && isfinite(c[0]) && isfinite(c[1]) && isfinite(c[2]))
+    return kr_{k}_cubic_reach(x->c0, c[0], c[1], c[2], h);
+  return 0;
+}}
+
 static casadi_real kr_{k}_reach_second(const casadi_real* a, int side, casadi_real need,
                                        casadi_real thr) {{
-  casadi_real c0 = a[30] - thr, r = 0, r2, h, c[3];
-  int k;
-  if (!(need > 0 && c0 > 0)) return 0;
-  k = kr_{k}_level(need);
-  while (k >= 0) {{
-    h = kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need;
-    if (h <= r) break;
-    if (kr_{k}_coeffs(a, side, h, c) && isfinite(c[0]) && isfinite(c[1]) && isfinite(c[2])) {{
-      r2 = kr_{k}_cubic_reach(c0, c[0], c[1], c[2], h);
-      if (r2 > r) r = r2;
-    }}
-    --k;
-  }}
-  return r;
+  kr_{k}_sctx x;
+  x.a = a; x.side = side; x.c0 = a[30] - thr;
+  if (!(need > 0 && x.c0 > 0)) return 0;
+  return kr_{k}_scan(need, 0, kr_{k}_second_at, &x);
 }}
 
 /* a decreasing envelope of the left-side bound at t: its value at the largest level t_k <= t
@@ -237,49 +251,49 @@ static casadi_real kr_{k}_env(const casadi_real* tab, casadi_real t, casadi_real
 /* the left-side bound's reach (kinorrt.steering.walk_left.reach_left, codegen/
    walk_frame_left.py): the transients C0(b - h), then the cubic, at the levels from need's
    down while a level's h exceeds the reach found */
-static casadi_real kr_{k}_reach_left(const casadi_real* a, casadi_real need, casadi_real thr) {{
+typedef struct {{ const casadi_real *a, *v; casadi_real b, c0, N0f; }} kr_{k}_lctx;
+static casadi_real kr_{k}_left_at(const void* ctx, int k, casadi_real h) {{
   const casadi_real MU = {d(fl["MU"])}, ML = {d(fl["ML"])}, XT0 = {d(fl["XT0"])};
-  const casadi_real* v = a + {30 + NSO};
-  casadi_real b = a[0], c0 = a[30] - thr, r = 0, h, t, EU, EL, XE, EU2, EL2, XE2, cx, C0, a0,
-    N0b, a2, a3, r2, N0f;
-  int k;
-  if (!(need > 0 && c0 > 0)) return 0;
-  N0f = kr_{k}_ntab_0f[kr_{k}_level(b)];
-  k = kr_{k}_level(need);
-  while (k >= 0) {{
-    h = kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need;
-    if (h <= r) break;
-    t = b - h; if (t < 0) t = 0;
-    EU = kr_{k}_env(kr_{k}_eu, t, MU); EL = kr_{k}_env(kr_{k}_el, t, ML);
-    XE = kr_{k}_env(kr_{k}_xe, t, XT0);
-    EU2 = kr_{k}_env(kr_{k}_eu, 0.5 * t, MU); EL2 = kr_{k}_env(kr_{k}_el, 0.5 * t, ML);
-    XE2 = kr_{k}_env(kr_{k}_xe, 0.5 * t, XT0);
-    cx = EU2 * XT0 + XE2;
-    C0 = v[4] * EL + v[5] * EU + v[6] * XE + (v[7] + v[8] * N0f) * cx
-      + v[9] * (EU2 * ML + EL2) + v[10] * (EU2 * (2.0 * XT0 + XT0 * XT0) + 2.0 * XE2 + XE2 * XE2);
-    a0 = c0 - C0;
-    N0b = kr_{k}_ntab_0b[k];
-    if (a0 > 0 && isfinite(N0b)) {{
-      a2 = -(v[1] + N0b * v[2]);
-      a3 = N0b * v[3] / 3.0;
-      if (isfinite(a2) && isfinite(a3) && isfinite(v[0])) {{
-        r2 = kr_{k}_cubic_reach(a0, -v[0], a2, a3, h);
-        if (r2 > r) r = r2;
-      }}
-    }}
-    --k;
+  const kr_{k}_lctx* x = (const kr_{k}_lctx*)ctx;
+  const casadi_real* v = x->v;
+  casadi_real t, EU, EL, XE, EU2, EL2, XE2, cx, C0, a0, N0b, a2, a3;
+  t = x->b - h; if (t < 0) t = 0;
+  EU = kr_{k}_env(kr_{k}_eu, t, MU); EL = kr_{k}_env(kr_{k}_el, t, ML);
+  XE = kr_{k}_env(kr_{k}_xe, t, XT0);
+  EU2 = kr_{k}_env(kr_{k}_eu, 0.5 * t, MU); EL2 = kr_{k}_env(kr_{k}_el, 0.5 * t, ML);
+  XE2 = kr_{k}_env(kr_{k}_xe, 0.5 * t, XT0);
+  cx = EU2 * XT0 + XE2;
+  C0 = v[4] * EL + v[5] * EU + v[6] * XE + (v[7] + v[8] * x->N0f) * cx
+    + v[9] * (EU2 * ML + EL2) + v[10] * (EU2 * (2.0 * XT0 + XT0 * XT0) + 2.0 * XE2 + XE2 * XE2);
+  a0 = x->c0 - C0;
+  N0b = kr_{k}_ntab_0b[k];
+  if (a0 > 0 && isfinite(N0b)) {{
+    a2 = -(v[1] + N0b * v[2]);
+    a3 = N0b * v[3] / 3.0;
+    if (isfinite(a2) && isfinite(a3) && isfinite(v[0]))
+      return kr_{k}_cubic_reach(a0, -v[0], a2, a3, h);
   }}
-  return r;
+  return 0;
+}}
+
+static casadi_real kr_{k}_reach_left(const casadi_real* a, casadi_real need, casadi_real thr) {{
+  kr_{k}_lctx x;
+  x.a = a; x.v = a + {30 + NSO}; x.b = a[0]; x.c0 = a[30] - thr;
+  if (!(need > 0 && x.c0 > 0)) return 0;
+  x.N0f = kr_{k}_ntab_0f[kr_{k}_level(x.b)];
+  return kr_{k}_scan(need, 0, kr_{k}_left_at, &x);
 }}
 
 /* the fixed-costate bound's reach with N at one growth-table level k (its J'(b) lowered by
    the frame's absolute rounding e0 of p0) */
-static casadi_real kr_{k}_reach_at(const casadi_real* a, int side, casadi_real need,
-                                   casadi_real a0, casadi_real nv0, int k) {{
+typedef struct {{ const casadi_real* a; int side; casadi_real a0, nv0; }} kr_{k}_actx;
+static casadi_real kr_{k}_reach_at(const void* ctx, int k, casadi_real h) {{
   const casadi_real brb = {d(p["brb_norm"])};
-  casadi_real h, N, M, r, slope, Mz, a1, a2, a3, r2;
-  h = kr_{k}_htab[k];
-  if (h > need) h = need;
+  const kr_{k}_actx* x = (const kr_{k}_actx*)ctx;
+  const casadi_real* a = x->a;
+  const int side = x->side;
+  const casadi_real a0 = x->a0, nv0 = x->nv0;
+  casadi_real N, M, r, slope, Mz, a1, a2, a3, r2;
   N = kr_{k}_ntab[k];
   if (!isfinite(N)) return 0;
   if (side < 0) slope = 1.0 + 2.0 * N * a[{N0}] * nv0;
@@ -307,7 +321,7 @@ static casadi_real kr_{k}_reach_at(const casadi_real* a, int side, casadi_real n
 static casadi_real kr_{k}_reach(const casadi_real* a, int side, casadi_real need,
                                 casadi_real thr, casadi_real nv0) {{
   casadi_real a0, rf = 0, r2, r;
-  int k;
+  kr_{k}_actx x;
   if (!(need > 0)) return 0;
   a0 = a[{J}] - thr;
   if (!(a0 > 0 && isfinite(a[{J}]) && isfinite(a[{G}]) && isfinite(a[{R1}]))) return 0;
@@ -317,12 +331,8 @@ static casadi_real kr_{k}_reach(const casadi_real* a, int side, casadi_real need
   r2 = kr_{k}_reach_second(a, side, need, thr);
   if (r2 > rf) rf = r2;
   if (rf >= need) return need;
-  r = rf; k = kr_{k}_level(need);
-  while (k >= 0 && (kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need) > r) {{
-    r2 = kr_{k}_reach_at(a, side, need, a0, nv0, k);
-    if (r2 > r) r = r2;
-    --k;
-  }}
+  x.a = a; x.side = side; x.a0 = a0; x.nv0 = nv0;
+  r = kr_{k}_scan(need, rf, kr_{k}_reach_at, &x);
   return r < need ? r : need;
 }}
 """
@@ -399,6 +409,20 @@ def frame_c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) ->
     na = max(ps[0], pa[0], pc[0]) + 1
     nres = max(ps[1], pa[1], pc[1]) + 1
     K = k.upper()
+    rp = fr.get("ramp")
+    nl = len(rp["rows"]) if rp is not None else 0
+    tmax = _c_double(rp["t_max"]) if rp is not None else "-1.0"
+    # the ramp bound: its row costate after the anchor's NA values (codegen/walk_frame_ramp.py)
+    lam_c = (f"  if (t <= {tmax}) kr_{k}_lam(row, s->x0, s->xt, a->v + {NA});\n"
+             f"  else for (i = 0; i < {nl}; ++i) a->v[{NA} + i] = 0;\n") if rp else ""
+    ramp_split = f"""
+    if (b <= {tmax} && a->v[{J}] > {_c_double(rp["gate"]) if rp else ""} * thr) {{
+      kr_{k}_ramp d;
+      if (kr_{k}_ramp_data(s->x0, s->xt, s->v0, a->v + {NA}, b, &d)) {{
+        rl = kr_{k}_ramp_reach(s->x0, s->v0, &d, b, -1, b - lo, thr);
+        rr = kr_{k}_ramp_reach(s->x0, s->v0, &d, b, 1, hi - b, thr);
+      }}
+    }}""" if rp else ""
     return f"""
 /* kinorrt certified walk of {k} in the scaled frame: see codegen/walk.py and
    codegen/walk_frame.py (same algorithm as kinorrt/steering/walk.py with p["frame"]). */
@@ -420,7 +444,7 @@ static casadi_real kr_{k}_w[{wk}];
 {_arr(f"kr_{k}_ntab_0f", fr["left"]["ntab_0f"])}
 
 /* an anchor: the {NA} values of kinorrt.steering.walk's anchor tuple (b, J, J', ...) */
-typedef struct {{ casadi_real v[{NA}]; }} kr_{k}_anchor;
+typedef struct {{ casadi_real v[{NA + nl}]; }} kr_{k}_anchor;
 typedef struct {{ casadi_real lo, hi; kr_{k}_anchor L, R; }} kr_{k}_cell;
 
 typedef struct {{
@@ -430,6 +454,7 @@ typedef struct {{
 
 {_cubic_c(k)}
 {_reach_c(k, p)}
+{ramp_c(k, p, NA) if rp else ""}
 /* the anchor at t from a row: {k}_fanchor, then the incumbent */
 static void kr_{k}_from_row(kr_{k}_state* s, const casadi_real* row, casadi_real t,
                             kr_{k}_anchor* a) {{
@@ -439,7 +464,7 @@ static void kr_{k}_from_row(kr_{k}_state* s, const casadi_real* row, casadi_real
   arg[0] = row; arg[1] = s->x0; arg[2] = s->xt; arg[3] = &t; res[0] = a->v;
   if ({k}_fanchor(arg, res, kr_{k}_iw, kr_{k}_w, 0))
     for (i = 0; i < {NA}; ++i) a->v[i] = NAN;
-  a->v[{B}] = t;
+{lam_c}  a->v[{B}] = t;
   ++s->probes;
   if (!(a->v[{J}] == a->v[{J}])) a->v[{J}] = HUGE_VAL;
   if (a->v[{J}] < s->best) {{
@@ -500,10 +525,11 @@ static void kr_{k}_push(kr_{k}_state* s, casadi_real lo, casadi_real hi,
 static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo,
                          casadi_real hi, const kr_{k}_anchor* L, const kr_{k}_anchor* R) {{
   casadi_real thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
-  casadi_real rl, rr, b = a->v[{B}];
+  casadi_real rl, rr, r2, b = a->v[{B}];
   if (kr_{k}_ok(a)) {{
-    rl = kr_{k}_reach(a->v, -1, b - lo, thr, s->nv0);
-    rr = kr_{k}_reach(a->v, 1, hi - b, thr, s->nv0);
+    rl = 0; rr = 0;{ramp_split}
+    if (rl < b - lo) {{ r2 = kr_{k}_reach(a->v, -1, b - lo, thr, s->nv0); if (r2 > rl) rl = r2; }}
+    if (rr < hi - b) {{ r2 = kr_{k}_reach(a->v, 1, hi - b, thr, s->nv0); if (r2 > rr) rr = r2; }}
   }} else {{                 /* not evaluable here: nor below (see codegen/walk.py) */
     rl = b - lo; rr = 0;
   }}
@@ -579,7 +605,7 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
   }}
   s->nv0 = sqrt({" + ".join(f"s->v0[{i}] * s->v0[{i}]" for i in range(n))});
   /* no neighbour: at 0 on the left, at infinity on the right */
-  for (i = 0; i < {NA}; ++i) none.v[i] = NAN;
+  for (i = 0; i < {NA + nl}; ++i) none.v[i] = NAN;
   none.v[{B}] = 0;
   noner = none; noner.v[{B}] = HUGE_VAL;
   kr_{k}_anchor_near(s, 0.0, cap, t0 < cap ? t0 : cap, &a);

@@ -180,7 +180,14 @@ def probe_tables(split, kind: str, rows: list, grid: list) -> list:
         G = 0.5 * (G + G.T)
         Gr = G[np.ix_(rows, rows)]
         s = 1.0 / np.sqrt(np.diag(Gr))
-        L = np.linalg.cholesky(Gr * s[:, None] * s[None, :])
+        try:
+            L = np.linalg.cholesky(Gr * s[:, None] * s[None, :])
+        except np.linalg.LinAlgError:
+            # numerically singular (tiny t, coordinates that mix the controllability
+            # levels): a row of NaN, a table probe that is not evaluable, as the exact one
+            # there (`kinorrt.codegen.walk`: it ends the search below it)
+            out.append([math.nan] * (len(rows) * (n + 1 + len(rows))))
+            continue
         Li = sl.solve_triangular(L, np.eye(len(rows)), lower=True)
         W = (Li.T @ Li) * s[:, None] * s[None, :]
         W = 0.5 * (W + W.T)

@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from kinorrt.codegen import walk
+from kinorrt.codegen import walk, walk_cells_c
 from kinorrt.codegen.emit import Emitted
 from kinorrt.codegen.spec import LinearModel
 
@@ -82,6 +82,7 @@ def emit_c(model_name: str, emitted: Emitted) -> str:
         cg.generate(tmp + os.sep)
         text = _static_helpers(Path(tmp, fname).read_text())
     wrappers = "\n".join(_batch_wrapper(k, fn) for k, fn in _ordered(emitted.functions))
+    wrappers += walk_cells_c.shared_c(emitted.searches)
     wrappers += "".join(walk.c_text(kind, emitted.functions[f"{kind}_probe"],
                                     emitted.functions[f"{kind}_cost"], params,
                                     emitted.functions[f"{kind}_cost"].size1_in(0),

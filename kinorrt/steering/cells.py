@@ -1,7 +1,7 @@
 """The cell bound of the certified tf search (stable and oscillating models with table
 probes; codegen/walk_cells.py has the proof): a lower bound of the cost on a span of the
 table's grid from one table energy at its upper end, and the trim of an interval's ends by
-it. The same steps as the generated C ``kr_<kind>_trim`` (codegen/walk_c.py)."""
+it. The same steps as the generated C ``kr_trim`` (codegen/walk_cells_c.py)."""
 from __future__ import annotations
 
 import bisect

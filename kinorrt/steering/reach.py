@@ -83,3 +83,21 @@ def _cubic_reach(a0, a1, a2, a3, h):
             return lo
         lo = e
     return h
+
+
+
+def scan_levels(need: float, kmin: int, nt: int, fn, r: float = 0.0) -> float:
+    """The largest reach (at most need) over the growth levels, fn(k, h) being the reach
+    with the growth table's level k over h = min(2^(k + kmin), need): the levels from need's
+    down while a level's h exceeds the reach found r (a level gives at most its h; N grows
+    with h). (Quarter-octave sublevels from the tables' products, N(a + c) <= N(a) N(c), were
+    measured in session 12: no gain, the frame's growth being polynomial, e.g. the
+    cart-pole's N0b(h) ~ h, where the product is far above the next level's N.)"""
+    k = _level(need, kmin, nt)
+    while k >= 0:
+        h = min(math.ldexp(1.0, k + kmin), need)
+        if h <= r:
+            break
+        r = max(r, fn(k, h))
+        k -= 1
+    return r

@@ -17,20 +17,23 @@ import numpy as np
 
 from kinorrt.steering.cells import Cells
 from kinorrt.steering.reach import (FALSI_REACH, REACH_FTOL, REACH_TOL,  # noqa: F401
-                                    _cubic_reach, _level, _norm)
+                                    _cubic_reach, _level, _norm, scan_levels)
 from kinorrt.steering.walk_frame import (_FTable, _frame_left, _frame_reach,  # noqa: F401
                                          _reach_frame)
+from kinorrt.steering.walk_ramp import Ramp, lam_rows
 from kinorrt.steering.walk_second import NSO, reach_second
 
 POLISH = 4      # secant steps of the final polish (the same in codegen/walk.py)
 SECOND = True   # the scaled frame's second-order bound (walk_second; off: measurements)
+RAMP = True     # the scaled frame's ramp bound (walk_ramp; off: measurements)
 
 
-def _reach_at(anc, side, need, a0, p, nv0, k):
-    """The reach with N at one growth-table level k (at most min(2^k, need))."""
+def _reach_at(anc, side, need, a0, p, nv0, k, h=None):
+    """The reach with N at one growth-table level k (at most h, by default min(2^k, need))."""
     b, J, g, r1, n0, n1, n2, gam, m0, m1 = anc[:10]
     brb = p["brb_norm"]
-    h = min(math.ldexp(1.0, k + p["kmin"]), need)
+    if h is None:
+        h = min(math.ldexp(1.0, k + p["kmin"]), need)
     # the growth bound of that side (ntab_r: forwards, right of b; ntab: backwards, or both
     # ways when there is no ntab_r)
     N = p["ntab_r"][k] if side > 0 and "ntab_r" in p else p["ntab"][k]
@@ -89,10 +92,8 @@ def _reach(anc, side, need, thr, p, nv0):
     if "frame" in p:
         # the levels from need's down while a level's h exceeds the reach found (N grows
         # like e^{mu h} with the unstable modes: the quadratic's level may be far too high)
-        r, k = rf, kn
-        while k >= 0 and min(math.ldexp(1.0, k + kmin), need) > r:
-            r = max(r, _reach_at(anc, side, need, a0, p, nv0, k))
-            k -= 1
+        r = scan_levels(need, kmin, nt,
+                        lambda k, h: _reach_at(anc, side, need, a0, p, nv0, k, h), rf)
         return min(r, need)
     r = max(rf, _reach_at(anc, side, need, a0, p, nv0, k1))
     if r >= need:
@@ -229,13 +230,17 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
     if xt is not None:
         xt = np.asarray(xt, float).reshape(-1)
     stats = {} if stats is None else stats
-    for key in ("tab", "exact", "cells"):
+    for key in ("tab", "exact", "cells", "ramp"):
         stats.setdefault(key, 0)
     # the cell bound (codegen/walk_cells.py; tables without it: none)
     cells = Cells(tab, p, x0, xt, v0, stats) \
         if tab is not None and ft is None and "cells" in p["tab"] else None
+    # the scaled frame's ramp bound (walk_ramp; artifacts without it: none)
+    ramp = Ramp(p, x0, xt, v0) if ft is not None and "ramp" in p["frame"] and RAMP \
+        and xt is not None else None
+    nlam = len(p["frame"]["ramp"]["rows"]) if ramp is not None else 0
 
-    def from_data(t, J, g, p0, p1, gam, ext=(), e0=None, e1=None):
+    def from_data(t, J, g, p0, p1, gam, ext=(), e0=None, e1=None, lam=()):
         state["probes"] += 1
         if not J == J:
             J = math.inf
@@ -252,7 +257,8 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
             r1 = -2.0 * float(Ap @ (v0 + BRB @ p0)) - 2.0 * pr * na * n0 * (nv0 + brb * n0)
         else:
             r1 = -2.0 * float(Ap @ (v0 + BRB @ p0)) - 2.0 * na * e0 * (nv0 + brb * (n0 + e0))
-            ext = tuple(ext) + (e0,)
+            # (the ramp bound's row costate before e0, the anchor's last value)
+            ext = tuple(ext) + tuple(float(v) for v in lam) + (e0,)
         gam = float(np.asarray(gam).flat[0])
         if J < state["best"]:
             state["best"], state["bt"], state["bg"] = J, t, g
@@ -265,18 +271,24 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
         return (t, J, g, r1, n0, _norm(Ap) + na * e0, _norm(A2p) + na * na * e0, gam, m0,
                 _norm(A.T @ p1) + na * e1) + tuple(ext)
 
+    def lam_of(row, t):
+        if ramp is None:
+            return ()
+        return lam_rows(ft, row, x0, xt) if t <= ramp.t_max else np.zeros(nlam)
+
     def anchor(t):
         stats["exact"] += 1
         if ft is not None:
             row = np.asarray(probe(t)[0], float).reshape(-1)
-            return from_data(t, *ft.probe(row, t, x0, xt, v0, v0z, BRB))
+            return from_data(t, *ft.probe(row, t, x0, xt, v0, v0z, BRB), lam=lam_of(row, t))
         return from_data(t, *probe(t))
 
     def tab_anchor(j):
         stats["tab"] += 1
         if ft is not None:
-            return from_data(tab.grid[j], *ft.probe(ft.rows[j], tab.grid[j], x0, xt, v0, v0z,
-                                                    BRB))
+            t = tab.grid[j]
+            return from_data(t, *ft.probe(ft.rows[j], t, x0, xt, v0, v0z, BRB),
+                             lam=lam_of(ft.rows[j], t))
         return from_data(tab.grid[j], *tab.probe(j, x0, xt, v0, BRB))
 
     def anchor_near(lo, hi, b):
@@ -317,8 +329,21 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
         b = anc[0]
         thr = state["best"] * (1.0 - eps)
         if ok(anc):
-            rl = _reach(anc, -1, b - lo, thr, p, nv0)
-            rr = _reach(anc, +1, hi - b, thr, p, nv0)
+            rl = rr = 0.0
+            # the ramp bound first, where it can reach far: J(b) above its gate times the
+            # threshold (it is at most J(b) at b; near a minimum its data cost more than the
+            # little it proves)
+            if ramp is not None and b <= ramp.t_max and anc[1] > ramp.gate * thr:
+                stats["ramp"] += 1
+                i = len(anc) - 1 - nlam
+                d = ramp.data(np.asarray(anc[i:i + nlam], float), b)
+                if d is not None:
+                    rl = ramp.reach(d, b, -1, b - lo, thr)
+                    rr = ramp.reach(d, b, +1, hi - b, thr)
+            if rl < b - lo:
+                rl = max(rl, _reach(anc, -1, b - lo, thr, p, nv0))
+            if rr < hi - b:
+                rr = max(rr, _reach(anc, +1, hi - b, thr, p, nv0))
         else:                      # not evaluable here: nor below (see codegen/walk.py)
             rl, rr = b - lo, 0.0
         # the left part is searched first (pushed last)

@@ -8,17 +8,16 @@ import math
 import numpy as np
 
 from kinorrt.steering import walk_left, walk_second
-from kinorrt.steering.reach import _cubic_reach, _level, _norm
+from kinorrt.steering.reach import _cubic_reach, _norm, scan_levels
 
 LEFT = True   # the left-side bound (walk_left; off: measurements)
 
 
-def _reach_frame(anc, need, a0, p, k):
+def _reach_frame(anc, a0, p, k, h):
     """The right-side reach in the scaled frame (models with unstable modes, codegen/walk.py)
-    with the growth of e^{As tau} and of e^{-Au tau} at level k (at most min(2^k, need)):
+    with the growth of e^{As tau} and of e^{-Au tau} at level k, over h <= 2^k (at most h):
     the larger of its two cubics (the residual's integral bounded with sigma Nu or with cu)."""
     fr = p["frame"]
-    h = min(math.ldexp(1.0, k + p["kmin"]), need)
     Ns, Nu = fr["ntab_s"][k], fr["ntab_u"][k]
     if not (math.isfinite(Ns) and math.isfinite(Nu)):
         return 0.0
@@ -45,15 +44,9 @@ def _reach_frame(anc, need, a0, p, k):
 
 
 def _frame_reach(anc, need, a0, p):
-    """The scaled frame's right reach: N at the level of need, then at the levels below while
-    a level's h exceeds the reach found (a level gives at most its h; N grows with h)."""
-    kmin, nt = p["kmin"], len(p["frame"]["ntab_s"])
-    k = _level(need, kmin, nt)
-    r = 0.0
-    while k >= 0 and min(math.ldexp(1.0, k + kmin), need) > r:
-        r = max(r, _reach_frame(anc, need, a0, p, k))
-        k -= 1
-    return r
+    """The scaled frame's right reach over the growth levels (reach.scan_levels)."""
+    return scan_levels(need, p["kmin"], len(p["frame"]["ntab_s"]),
+                       lambda k, h: _reach_frame(anc, a0, p, k, h))
 
 
 def _frame_left(anc, need, thr, p):

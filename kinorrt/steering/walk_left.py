@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from kinorrt.steering.reach import _cubic_reach, _level, _norm
+from kinorrt.steering.reach import _cubic_reach, _level, _norm, scan_levels
 
 NL = 11   # values of an anchor's left-side data (after the second-order data)
 
@@ -93,9 +93,9 @@ def transients(vals, b, h, p):
 
 
 def reach_left(anc, need, thr, p, off):
-    """The largest s <= need with the left-side bound above thr on [b - s, b]: the growth
-    levels from need's down while a level's h exceeds the reach found (a lower level has a
-    smaller N0b and a later t = b - h, so smaller transients)."""
+    """The largest s <= need with the left-side bound above thr on [b - s, b], over the
+    growth levels (reach.scan_levels; a lower level has a smaller N0b and a later t = b - h,
+    so smaller transients)."""
     b, phi0 = float(anc[0]), float(anc[30])
     vals = anc[off:off + NL]
     c0 = phi0 - thr
@@ -103,19 +103,14 @@ def reach_left(anc, need, thr, p, off):
         return 0.0
     lin, quad, nqa2, nva2 = (float(v) for v in vals[:4])
     fl = p["frame"]["left"]
-    kmin, nt = p["kmin"], len(fl["ntab_0b"])
-    k = _level(need, kmin, nt)
-    r = 0.0
-    while k >= 0:
-        h = min(math.ldexp(1.0, k + kmin), need)
-        if h <= r:
-            break
+
+    def at(k, h):
         a0 = c0 - transients(vals, b, h, p)
         N0b = fl["ntab_0b"][k]
         if a0 > 0 and math.isfinite(N0b):
             a2 = -(quad + N0b * nqa2)
             a3 = N0b * nva2 / 3.0
             if math.isfinite(a2) and math.isfinite(a3) and math.isfinite(lin):
-                r = max(r, _cubic_reach(a0, -lin, a2, a3, h))
-        k -= 1
-    return r
+                return _cubic_reach(a0, -lin, a2, a3, h)
+        return 0.0
+    return scan_levels(need, p["kmin"], len(fl["ntab_0b"]), at)

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from kinorrt.steering.reach import _cubic_reach, _level, _norm
+from kinorrt.steering.reach import _cubic_reach, _level, _norm, scan_levels
 
 NSO = 39   # values of an anchor's second-order data (anc[30:30 + NSO])
 
@@ -155,21 +155,15 @@ def _coeffs(anc, side, h, p):
 
 def reach_second(anc, side, need, thr, p):
     """The largest s <= need with the second-order bound above thr on [b, b + s] (side +1)
-    or [b - s, b] (side -1): the growth levels from need's down while a level's h exceeds
-    the reach found."""
+    or [b - s, b] (side -1), over the growth levels (reach.scan_levels)."""
     phi0 = anc[30]
     c0 = phi0 - thr
     if not (need > 0 and c0 > 0):
         return 0.0
-    kmin, nt = p["kmin"], len(p["frame"]["ntab_s"])
-    k = _level(need, kmin, nt)
-    r = 0.0
-    while k >= 0:
-        h = min(math.ldexp(1.0, k + kmin), need)
-        if h <= r:
-            break
+
+    def at(k, h):
         c = _coeffs(anc, side, h, p)
         if c is not None and all(math.isfinite(v) for v in c):
-            r = max(r, _cubic_reach(c0, c[0], c[1], c[2], h))
-        k -= 1
-    return r
+            return _cubic_reach(c0, c[0], c[1], c[2], h)
+        return 0.0
+    return scan_levels(need, p["kmin"], len(p["frame"]["ntab_s"]), at)

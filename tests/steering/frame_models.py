@@ -13,8 +13,13 @@ ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 
 # an upright pendulum (eigenvalues +-3.13), an unstable spiral with drift (0.3 +- 2i, no
 # stable part), a mixed 6-state model (upright pendulum, damped oscillator, double
-# integrator, two inputs)
+# integrator, two inputs), two upright pendulums with two coupled inputs and off-diagonal R
 SPECS = {
+    "twin_pend": {"name": "twin_pend", "state": ["th1", "th2", "om1", "om2"],
+                  "input": ["u1", "u2"],
+                  "A": [[0, 0, 1, 0], [0, 0, 0, 1], [9.81, 0, 0, 0], [0, 14.7, 0, 0]],
+                  "B": [[0, 0], [0, 0], [1, 0.3], [0.2, 1]], "R": [[1, 0.3], [0.3, 2]],
+                  "sampled": ["th1", "th2"], "free": ["om1", "om2"]},
     "pendulum_up": {"name": "pendulum_up", "state": ["th", "om"], "input": ["u"],
                     "A": [[0, 1], [9.81, 0]], "B": [[0], [1]], "R": [[1]],
                     "sampled": ["th"], "free": ["om"]},

@@ -1,6 +1,7 @@
 """The cell bound of the certified tf search (codegen/walk_cells.py, kinorrt/steering/cells.py,
-``kr_<kind>_trim`` in C): below the independent reference's cost on every span it bounds, and
-the compiled search against the Python twin and the reference on models generated here."""
+``kr_trim`` in C, codegen/walk_cells_c.py): below the independent reference's cost on every
+span it bounds, and the compiled search against the Python twin and the reference on models
+generated here."""
 import numpy as np
 import pytest
 
@@ -80,6 +81,23 @@ def test_cell_trim_removes_anchors():
     assert n_with < 0.5 * n_without, (n_with, n_without)
 
 
+def test_one_trim_per_file():
+    """The emitted C carries one cell trim over a table struct per kind (not one per kind),
+    and no trim where no kind has cell data."""
+    for name in TABLED:
+        model = kinorrt.load_model(name, backend="serialized")
+        text = (model.folder / f"{name}.c").read_text()
+        kinds = [k for k in model.kinds if "cells" in model.manifest["model"]["walk"][k]["tab"]]
+        assert text.count("static void kr_trim(") == 1, name
+        assert "_trim(" not in text.replace("kr_trim(", ""), name
+        for k in kinds:
+            assert f"static const kr_ctab kr_{k}_ctab = " in text
+            assert f"kr_trim(&kr_{k}_ctab, &s->ci," in text
+    text = (kinorrt.load_model("cartpole_upright", backend="serialized").folder
+            / "cartpole_upright.c").read_text()
+    assert "kr_trim" not in text and "kr_ctab" not in text
+
+
 # models no file of the repository has, generated here: damped and oscillating axes with
 # coupling, drift and two inputs (R with off-diagonal terms); an integrator with a damped
 # oscillation and drift
@@ -107,7 +125,7 @@ def user_models(tmp_path_factory):
 @pytest.mark.parametrize("name", sorted(USER))
 def test_cells_on_user_models(user_models, name):
     """On models generated here: the cell data are emitted, the bound is below the
-    reference, the compiled search (kr_<kind>_trim) returns the twin's minima and both the
+    reference, the compiled search (kr_trim) returns the twin's minima and both the
     reference's global minimum."""
     folder = user_models[name]
     comp = kinorrt.load_model(folder)

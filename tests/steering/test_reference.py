@@ -25,12 +25,12 @@ MODELS = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
 # 9e4 s, 4e-4 at 2.4e5 s), so its verdicts past 1e4 s are not a check. (The oscillating model
 # there, ~1e4 local minima below T, is certified within MAX_PROBES.)
 GAPS = {("cartpole_upright", "fixed", "scaled_1e3"), ("cartpole_upright", "pff", "scaled_1e3")}
-# ... and, in the 10,000-pair sweep only, one pair (5165 of seed 2026) of the cart-pole's nearby
-# pff regime: targets 2e-4 and 2e-3 from the start, the minimum at tf = 55 s (cost 2354); the
-# search stops at tf = 1.4e-3, where the closed form is unevaluable (NaN below about 5e-3, the
-# small-tf accuracy of the unstable closed form), and returns NaN (uncertified, never
-# accepted) instead of the minimum. Strict: the sweep is expected to find it.
-SLOW_GAPS = {("cartpole_upright", "pff", "nearby")}
+# Known gaps of the 10,000-pair sweep only (strict xfails): none. (Pair 5165 of seed 2026 of
+# the cart-pole's nearby pff regime, targets 2e-4 and 2e-3 from the start: the search stops at
+# the sharp local minimum at tf = 1.442e-3, cost 400.83, the global one (60-digit mpmath;
+# the reference's float grid skips such t, its best was 2354 at tf = 55 s), where the closed
+# form was NaN until the small-tf closed form of codegen/graded.py.)
+SLOW_GAPS: set = set()
 SLOW_DEFAULT = {("clohessy_wiltshire", "scaled_1e3"), ("spring_mass_2d", "scaled_1e3")}
 
 

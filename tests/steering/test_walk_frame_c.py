@@ -112,7 +112,8 @@ def test_c_frame_search_is_the_twin_s_on_the_cartpole(folders, kind):
 
 
 @pytest.mark.parametrize("name,kind", [("pendulum_up", "fixed"), ("pendulum_up", "pff"),
-                                       ("spiral_up", "fixed"), ("spiral_up", "pff")] + [
+                                       ("spiral_up", "fixed"), ("spiral_up", "pff"),
+                                       ("twin_pend", "fixed"), ("twin_pend", "pff")] + [
     pytest.param("mixed6", k, marks=pytest.mark.slow) for k in ("fixed", "pff")])
 def test_c_frame_search_is_the_twin_s_on_new_models(folders, name, kind):
     """The same on unstable models not in the repository (the spiral's pff has no frame:
