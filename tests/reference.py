@@ -271,17 +271,23 @@ def mp_cost(model, kind, x0, target, t, digits=None):
     return float(mp_solve(model, kind, x0, target, t, digits)[0])
 
 
+def mp_digits(model, t):
+    """The working precision of `mp_cost` at t: 40 digits, plus the Gramian's t^-2n grading
+    at small t, plus the cancellation of Van Loan's blocks e^{At} and e^{-A^T t} (like
+    e^{2 max|Re eig(A)| t}) at large t."""
+    A = np.asarray(model.A, float)
+    rate = float(np.abs(np.linalg.eigvals(A).real).max())
+    return (40 + int(2 * A.shape[0] * max(0.0, -np.log10(t)))
+            + int(2 * rate * t / np.log(10)))
+
+
 def mp_solve(model, kind, x0, target, t, digits=None, dcost=False):
     """(cost, lam, xf[, dc/dt]) at one t (floats; see `mp_cost`): the costate
     lam = -2 G^-1 e at tf and the final state; dc/dt by a central difference of relative
     step 1e-15 in the working precision (its error ~1e-30 relative)."""
     import mpmath as mp
-    A = np.asarray(model.A, float)
-    n = A.shape[0]
     if digits is None:
-        # Van Loan's blocks e^{At} and e^{-A^T t} cancel like e^{2 max|Re| t}
-        rate = float(np.abs(np.linalg.eigvals(A).real).max())
-        digits = 40 + int(2 * n * max(0.0, -np.log10(t))) + int(2 * rate * t / np.log(10))
+        digits = mp_digits(model, t)
     with mp.workdps(digits + (30 if dcost else 0)):
         tm = mp.mpf(float(t))
         c, lam, xf = _mp_at(model, kind, x0, target, tm)

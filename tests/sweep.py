@@ -2,16 +2,20 @@
 model and checked against the independent reference (tests/reference.py).
 
 For each pair: the generated cost at the returned tf against the reference's cost there
-(relative error), and the generated cost against the reference's best over its search grid
-(a dense log grid, plus a uniform one for oscillating A, then Brent around the best grid
-minima where the grid beats the generated cost). A wrong minimum is a generated cost above
-the reference's best by more than 1e-6 relative; the cost error allows 1e-12 absolute. `tests/steering/test_reference.py` asserts
+(relative error; a pair above 1e-7 is re-checked by `mp_cost`, in mpmath, at its tf), and the
+generated cost against the reference's best over its search grid (a dense log grid, plus a
+uniform one for oscillating A, then Brent around the best grid minima where the grid beats the
+generated cost). A wrong minimum is a generated cost above the reference's best by more than
+1e-6 relative, confirmed in mpmath (`confirm`: the float reference is off by a few 1e-6 near
+tiny tf on some models, so a flagged pair is wrong unless the mpmath minimum around each of
+the float's lowest minima is not below the returned cost; pairs cleared that way are counted
+as refuted); the cost error allows 1e-12 absolute. `tests/steering/test_reference.py` asserts
 zero of them (`check_global`); run as a script it prints the counts and times:
 
     python tests/sweep.py --pairs 10000 double_integrator_drag_2d spring_mass_2d
     python tests/sweep.py --pairs 1000 --regimes nominal,nearby --kinds fixed clohessy_wiltshire
 
-one row per model, kind and regime: pairs, wrong minima, max relative cost error, the
+one row per model, kind and regime: pairs, wrong minima, refuted flags, max relative cost error, the
 steering's time (us per pair, batched) and the reference's (s). Exit status 1 when a wrong
 minimum or a cost error above 1e-7 was found.
 """
@@ -24,16 +28,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy import optimize
 from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import kinorrt  # noqa: E402
-from reference import NumericModel  # noqa: E402
+from reference import NumericModel, mp_cost, mp_digits  # noqa: E402
 from regimes import REGIMES, pairs  # noqa: E402
 
 WRONG_REL = 1e-6          # a generated cost this far above the reference's best is wrong
 COST_REL = 1e-7           # ... and this far from the reference's cost at its own tf
 CHUNK = 500
+MP_DIGITS = 400           # beyond this working precision a flagged pair stays wrong
+MP_MINIMA = 5             # the float's lowest local minima re-checked in mpmath per pair
 
 
 @dataclass
@@ -49,14 +56,15 @@ class Sweep:
     ref_s: float                 # the reference's
     got: object = None           # SteerBatch
     best: np.ndarray = None      # the reference's best costs
+    refuted: int = 0             # flagged pairs cleared by mpmath (`confirm`)
 
     def row(self) -> str:
         return (f"{self.name:28s} {self.kind:5s} {self.regime:12s} {self.pairs:6d} "
-                f"{self.wrong.size:6d} {self.cost_err:10.2e} "
+                f"{self.wrong.size:6d} {self.refuted:7d} {self.cost_err:10.2e} "
                 f"{self.steer_s / self.pairs * 1e6:9.2f} {self.ref_s:8.1f}")
 
 
-HEADER = (f"{'model':28s} {'kind':5s} {'regime':12s} {'pairs':>6s} {'wrong':>6s} "
+HEADER = (f"{'model':28s} {'kind':5s} {'regime':12s} {'pairs':>6s} {'wrong':>6s} {'refuted':>7s} "
           f"{'max cost err':>10s} {'us/pair':>9s} {'ref s':>8s}")
 
 
@@ -79,14 +87,17 @@ def _run(name, kind, regime, count, seed, cost_pairs):
     steer_s = time.perf_counter() - t
     t = time.perf_counter()
     k = count if cost_pairs is None else min(count, cost_pairs)
-    err = 0.0
+    err = np.empty(k)
     for lo in range(0, k, CHUNK):
         hi = min(k, lo + CHUNK)
         c = ref.costs_at(kind, x0[lo:hi], tg[lo:hi], got.tf[lo:hi])
-        with np.errstate(invalid="ignore"):
-            e = np.maximum(np.abs(c - got.cost[lo:hi]) - 1e-12, 0.0) / np.abs(c)
-        e = np.where(np.isfinite(c), e, np.inf)
-        err = max(err, float(np.nanmax(np.where(np.isnan(e), np.inf, e))))
+        err[lo:hi] = _rel_err(c, got.cost[lo:hi])
+    for j in np.flatnonzero(~(err <= COST_REL)):     # the float reference's verdict re-checked
+        t_j = got.tf[j]
+        if np.isfinite(t_j) and t_j > 0 and mp_digits(model, t_j) <= MP_DIGITS:
+            err[j] = _rel_err(np.array([mp_cost(model, kind, x0[j], tg[j], t_j)]),
+                              got.cost[j:j + 1])[0]
+    err = float(err.max()) if k else 0.0
     grid = ref.search_grid(float(np.nanmax(got.cost)) * 1.01 if np.isfinite(
         np.nanmax(got.cost)) else 1e3)
     best = np.empty(count)
@@ -99,9 +110,45 @@ def _run(name, kind, regime, count, seed, cost_pairs):
     # times the reference skipped (cost >= t there) must lie above every best cost
     assert not (best[np.isfinite(best)] >= getattr(ref, "unresolved_t", np.inf)).any(), \
         f"the reference skipped t >= {ref.unresolved_t} below a best cost"
-    wrong = np.flatnonzero(~(got.cost <= best * (1 + WRONG_REL) + 1e-12))
+    flagged = np.flatnonzero(~(got.cost <= best * (1 + WRONG_REL) + 1e-12))
+    wrong = np.array([j for j in flagged
+                      if confirm(model, ref, kind, x0[j], tg[j], got.tf[j], got.cost[j], grid)],
+                     dtype=int)
     return Sweep(name, kind, regime, count, wrong, err, k, steer_s, time.perf_counter() - t,
-                 got, best)
+                 got, best, flagged.size - wrong.size)
+
+
+def _rel_err(ref_cost, cost):
+    """Relative errors of ``cost`` against ``ref_cost`` beyond 1e-12 absolute (inf where
+    either is not finite)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e = np.maximum(np.abs(ref_cost - cost) - 1e-12, 0.0) / np.abs(ref_cost)
+    return np.where(np.isfinite(ref_cost) & np.isfinite(e), e, np.inf)
+
+
+def confirm(model, ref, kind, x0, target, tf, cost, grid) -> bool:
+    """Whether a pair the float reference flags is wrong in mpmath: the returned cost is
+    recomputed by `mp_cost` at tf, and the float grid's lowest point and lowest local minima
+    (MP_MINIMA, a superset of those `brute_force` refines) are each minimised by `mp_cost` between its grid neighbours; True when
+    one of those lies more than WRONG_REL below, when tf is not finite, or when a point
+    needs more than MP_DIGITS digits (then it cannot be cleared)."""
+    if not (np.isfinite(tf) and tf > 0):
+        return True
+    c = ref.costs(kind, x0[None], target[None], grid)[0]
+    loc = np.flatnonzero((c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:])) + 1
+    loc = np.union1d(loc[np.argsort(c[loc])][:MP_MINIMA], [int(np.nanargmin(c))])
+    lo_t, hi_t = grid[np.maximum(loc - 1, 0)], grid[np.minimum(loc + 1, len(grid) - 1)]
+    if max(mp_digits(model, tf), mp_digits(model, float(hi_t.max())),
+           mp_digits(model, float(lo_t.min()))) > MP_DIGITS:
+        return True
+    mine = mp_cost(model, kind, x0, target, tf)
+    for lo, hi in zip(lo_t, hi_t):
+        r = optimize.minimize_scalar(lambda t: mp_cost(model, kind, x0, target, t),
+                                     bounds=(lo, hi), method="bounded",
+                                     options={"xatol": 1e-12 * hi})
+        if r.fun * (1 + WRONG_REL) + 1e-12 < mine:
+            return True
+    return False
 
 
 def main(argv=None) -> int:

@@ -120,3 +120,19 @@ def test_model_and_nlp_steering_satisfy_the_steering_protocol():
     with pytest.raises(ProblemError, match="lacks A, B, c, nilpotent, steer"):
         check_steering(Half())
     check_steering(Half(), closed_form=False)
+
+
+def test_sweep_confirm_clears_true_minima_and_keeps_worse_ones():
+    """`sweep.confirm` (the mpmath check of a pair the float reference flags): the reference's
+    own minimum is cleared, a tf twice as long (a cost well above it) stays wrong."""
+    model = kinorrt.load_model("spring_mass_2d")
+    ref = NumericModel.of(model)
+    x0, tg = pairs(model, "fixed", "nominal", 2, np.random.default_rng(3))
+    t_b, c_b = ref.brute_force("fixed", x0, tg)
+    grid = ref.search_grid(float(c_b.max()) * 3)
+    for k in range(2):
+        assert not sweep.confirm(model, ref, "fixed", x0[k], tg[k], t_b[k], c_b[k], grid)
+        t_w = 2 * t_b[k]
+        c_w = ref.costs("fixed", x0[k:k + 1], tg[k:k + 1], np.array([t_w]))[0, 0]
+        assert c_w > c_b[k] * 1.01
+        assert sweep.confirm(model, ref, "fixed", x0[k], tg[k], t_w, c_w, grid)
