@@ -15,7 +15,7 @@ POLISH = 4               # secant steps on J' from the best point at the end
 
 def _c_double(v: float) -> str:
     if math.isinf(v):
-        return "HUGE_VAL"
+        return "HUGE_VAL" if v > 0 else "-HUGE_VAL"
     if v != v:
         return "NAN"       # a table row that is not evaluable (`walk_tables.probe_tables`)
     return repr(float(v))

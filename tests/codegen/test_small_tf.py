@@ -172,3 +172,12 @@ def test_table_rows_not_evaluable_are_nan():
     cells = walk_cells.cell_table(tab, 3, ntab_r)
     assert all(np.isinf(cells[j]).all() for j in np.flatnonzero(bad))
     assert all(np.isfinite(cells[j]).all() for j in np.flatnonzero(~bad)[::50])
+
+
+def test_c_literals_keep_the_sign_of_infinity():
+    """The generated C's table literals: +-inf and NaN stay what they are (a -inf written as
+    HUGE_VAL would flip a lower bound into an upper one)."""
+    from kinorrt.codegen.walk_c import _c_double
+    assert (_c_double(np.inf), _c_double(-np.inf), _c_double(np.nan)) == \
+        ("HUGE_VAL", "-HUGE_VAL", "NAN")
+    assert float(_c_double(-1.5e-300)) == -1.5e-300
