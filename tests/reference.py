@@ -248,7 +248,7 @@ class NumericModel:
         best_t, best_c = np.empty(len(x0)), np.empty(len(x0))
         for k in range(len(x0)):
             c = C[k]
-            loc = np.flatnonzero((c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:])) + 1
+            loc = local_minima(c)
             loc = loc[np.argsort(c[loc])][:refine] if len(loc) else [int(np.argmin(c))]
             best_t[k], best_c[k] = grid[np.argmin(c)], c.min()
             for j in loc:
@@ -259,6 +259,11 @@ class NumericModel:
                 if r.fun < best_c[k]:
                     best_t[k], best_c[k] = r.x, r.fun
         return best_t, best_c
+
+
+def local_minima(c):
+    """Indices of the interior grid points of ``c`` no higher than both neighbours."""
+    return np.flatnonzero((c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:])) + 1
 
 
 def mp_cost(model, kind, x0, target, t, digits=None):

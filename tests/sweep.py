@@ -33,7 +33,7 @@ from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import kinorrt  # noqa: E402
-from reference import NumericModel, mp_cost, mp_digits  # noqa: E402
+from reference import NumericModel, local_minima, mp_cost, mp_digits  # noqa: E402
 from regimes import REGIMES, pairs  # noqa: E402
 
 WRONG_REL = 1e-6          # a generated cost this far above the reference's best is wrong
@@ -135,7 +135,7 @@ def confirm(model, ref, kind, x0, target, tf, cost, grid) -> bool:
     if not (np.isfinite(tf) and tf > 0):
         return True
     c = ref.costs(kind, x0[None], target[None], grid)[0]
-    loc = np.flatnonzero((c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:])) + 1
+    loc = local_minima(c)
     loc = np.union1d(loc[np.argsort(c[loc])][:MP_MINIMA], [int(np.nanargmin(c))])
     lo_t, hi_t = grid[np.maximum(loc - 1, 0)], grid[np.minimum(loc + 1, len(grid) - 1)]
     if max(mp_digits(model, tf), mp_digits(model, float(hi_t.max())),
