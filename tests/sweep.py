@@ -5,7 +5,8 @@ For each pair: the generated cost at the returned tf against the reference's cos
 (relative error; a pair above 1e-7 is re-checked by `mp_cost`, in mpmath, at its tf), and the
 generated cost against the reference's best over its search grid (a dense log grid, plus a
 uniform one for oscillating A, then Brent around the best grid minima where the grid beats the
-generated cost). A wrong minimum is a generated cost above the reference's best by more than
+generated cost; with unstable modes the Riccati ODE of tests/reference_long.py from 50 / mu on,
+where the float doubling drifts). A wrong minimum is a generated cost above the reference's best by more than
 1e-6 relative, confirmed in mpmath (`confirm`: the float reference is off by a few 1e-6 near
 tiny tf on some models, so a flagged pair is wrong unless the mpmath minimum around each of
 the float's lowest minima is not below the returned cost; pairs cleared that way are counted
@@ -33,7 +34,8 @@ from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import kinorrt  # noqa: E402
-from reference import NumericModel, local_minima, mp_cost, mp_digits  # noqa: E402
+from reference import local_minima, mp_cost, mp_digits  # noqa: E402
+from reference_long import reference_for  # noqa: E402
 from regimes import REGIMES, pairs  # noqa: E402
 
 WRONG_REL = 1e-6          # a generated cost this far above the reference's best is wrong
@@ -79,7 +81,7 @@ def run(name, kind, regime, count, seed, cost_pairs=None) -> Sweep:
 
 def _run(name, kind, regime, count, seed, cost_pairs):
     model = kinorrt.load_model(name)
-    ref = NumericModel.of(model)
+    ref = reference_for(model)
     rng = np.random.default_rng(seed)
     x0, tg = pairs(model, kind, regime, count, rng)
     t = time.perf_counter()
