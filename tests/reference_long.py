@@ -40,7 +40,8 @@ from scipy import integrate
 from reference import NumericModel
 
 RTOL = 1e-12
-METHOD = "LSODA"          # with the analytic Jacobian; Radau agrees to 1e-15 vs 1e-12 but is ~15x slower
+METHOD = "BDF"            # stiff throughout (LSODA's switch to Adams stalled past 1e5 s)
+ATOL = 1e-20              # per unit of t (`LongReference._solve`)
 
 
 def default_t0(A):
@@ -129,11 +130,22 @@ class LongReference:
         self._ys.append(self._solve(self._ts[-2], t1, self._ys[-1]))
 
     def _solve(self, ta, tb, y):
-        r = integrate.solve_ivp(self._rhs, (ta, tb), y, method=METHOD, rtol=RTOL, atol=1e-300,
-                                jac=self._jac)
-        if not r.success:
-            raise RuntimeError(f"Riccati reference failed at t = {r.t[-1]}: {r.message}")
-        return r.y[:, -1]
+        """K at tb from K = y at ta: BDF in log time s = ln t (dK/ds = t K', smooth in s
+        once the fast modes have settled), in pieces of at most a decade, with the absolute
+        tolerance ATOL t (J >= t: an error of ATOL t |z|^2 is 1e-11 of J for |z|^2 <= 1e9;
+        a tighter one stalls on entries that have decayed below rounding, like 12 / t^3)."""
+        f = lambda s, v: np.exp(s) * self._rhs(0.0, v)
+        jac = lambda s, v: np.exp(s) * self._jac(0.0, v)
+        a = ta
+        while a < tb:
+            b = min(tb, 10 * a)
+            r = integrate.solve_ivp(f, (np.log(a), np.log(b)), y, method=METHOD, rtol=RTOL,
+                                    atol=ATOL * a, jac=jac)
+            if not r.success:
+                raise RuntimeError(f"Riccati reference failed at t = {np.exp(r.t[-1])}: "
+                                   f"{r.message}")
+            y, a = r.y[:, -1], b
+        return y
 
     def K(self, t):
         """K (flattened) at each t (array, every t >= t0)."""
