@@ -54,7 +54,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from kinorrt.codegen import graded, modal, walk, walk_frame
+from kinorrt.codegen import graded, modal, walk, walk_frame, walk_small
 from kinorrt.codegen.emit import CostFunctions, Emitted, _Model
 from kinorrt.codegen.spec import LinearModel
 from kinorrt.errors import DerivationError
@@ -269,8 +269,9 @@ def _kind_functions(kind, md: _Modal, S, fr=None) -> CostFunctions:
     # makes J = t + a^T W a garbage whatever Gramian W came from: with W from the graded
     # blocks the row gave J = -5.9e10 at tf = 1.42e-4 where the cost is +9.7e10 (pair 4332
     # of the cart-pole's fast pff sweep), an incumbent below every true cost, and the search
-    # returned it. A probe's J must be a true cost (the incumbent) and the bounds' data the
-    # dual's; see `kinorrt.codegen.graded` ("The search").
+    # returned it. A probe's J must be a true cost (the incumbent): below t_s the search
+    # takes J and dJ/dt from this <kind>_cost (`walk_small`, t_graded) and the bounds' other
+    # data from the row; see `kinorrt.codegen.graded` ("The search").
     if fr is not None:
         # the row at tf (x0 and target unused: the probe's signature)
         row = walk_frame.row_function(md.split, fr, mdl.BRB)(*blocks)
@@ -495,7 +496,8 @@ def emit_modal(model: LinearModel) -> Emitted:
         cfs = _kind_functions(kind, md, S, fr)
         fns[f"{kind}_cost"] = cfs.full
         fns[f"{kind}_probe"] = cfs.value
-        searches[kind] = walk.parameters(md.split, *mats, kind, rows, fr)
+        searches[kind] = walk_small.parameters(walk.parameters(md.split, *mats, kind, rows, fr),
+                                               md.graded.t_s if md.switch else None)
         if fr is not None:    # the scaled frame's anchor and prescan probe (its C calls them)
             fns.update(walk.frame_functions(searches[kind], kind))
         degrees[kind] = 0

@@ -49,8 +49,26 @@ cart-pole: at t = 1e-4 the error is 1e12 |a|^2). Patching those rows with W from
 graded blocks (session 11) made the probe's J = t + a^T W a of the cart-pole -5.9e10 at tf =
 1.42e-4, where the cost is +9.7e10 (a true local minimum of the sharp tiny-t ramp): that J
 became the incumbent, below every true cost, and the search returned it (7 wrong minima in
-10,000 fast pff pairs). A sound tiny-t search needs the probe's J and the bounds' data in
-graded form (a factor of W by levels, never the dense W), in the Python twin and the C alike.
+10,000 fast pff pairs).
+
+What the search does below t_s (`kinorrt.codegen.walk_small`, twin
+`kinorrt.steering.walk_small`; the manifest's ``t_graded`` = t_s):
+- an exact probe's J and dJ/dt (the incumbent, the Newton and secant steps) are
+  ``<kind>_cost``'s (this module's closed form, 1e-8 relative: tests/steering/
+  test_walk_small.py against `mp_cost`), the row supplying only the bounds' other data;
+- no table time below t_s is taken (its J is a row's): neither a table anchor nor the
+  prescan;
+- the safety net (every certified search, every t): a final cost more than NET_REL = 1e-6
+  from the incumbent flags the candidate uncertified (NaN cost), so an incumbent that is not
+  a true cost is never returned as certified.
+What is NOT proven below t_s: the bounds (`walk._reach`, the frame's, the ramp's) still read
+the row's dense data (p0, p1, the frame's and the ramp's costate), so a bound there is as
+accurate as the row. The ramp bound (`walk_frame_ramp`) is sound for any lam (the dual;
+its L(b) and q carry rounding allowances), but it is not tight enough to be the only bound
+there: at pair 5165's minimum (t = 1.442e-3, J = 400.8283) its value at the anchor itself is
+400.8256 with the row's lam and 400.8265 with the graded cost's, 4e-6 relative below J,
+where the search needs EPS_REL = 1e-8 (measured; at 1.01 tf it is 2.2 times below J). A
+proven tiny-t bound needs the dual in w, lam_w^T Gw(t_m) lam_w with D(t) lam_w graded.
 
 Accuracy bound: for t < t_s the blocks carry relative errors of about (LEVELS + 2) n eps
 kappa(T) e^{2 mu t} per block (block (p, q) relative to t^(p+q-1)); the cost's relative

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from kinorrt.codegen import walk_small
 from kinorrt.codegen.walk_cells_c import has_cells as _has_cells
 
 FALSI_REACH = 12         # Illinois steps of a reach (the lower end, f > 0, is returned)
@@ -229,11 +230,11 @@ static void kr_{k}_tprobe(kr_{k}_state* s, int j, casadi_real* J, casadi_real* g
 
 
 def _batch_c(k: str, cs: list, n: int, n_target: int, widths: list,
-             accept: float | None = None) -> str:
+             accept: float | None = None, net: str = "") -> str:
     """C of ``kr_batch_<k>_opt``: for each of K candidates the search ``kr_<k>_walk`` (either
     method), then ``<k>_cost`` at the time it found; accept (``polish_last``): first at the
     polish's unprobed last point ``kr_<k>_next``, kept when its cost is within that fraction
-    of the best probed one."""
+    of the best probed one; net: C after the cost call (`walk_small.net_c`, the safety net)."""
     call = f"""    t = kr_{k}_walk(arg[0], arg[1]);
     *res[0] = t;
     arg[2] = &t;
@@ -262,7 +263,7 @@ def _batch_c(k: str, cs: list, n: int, n_target: int, widths: list,
     res[0] = out[0] + k * 1;
 {chr(10).join(f"    res[{j + 1}] = out[{j + 1}] + k * {w};" for j, w in enumerate(widths))}
 {call}
-    if (kr_{k}_uncertified) {{ *res[1] = NAN; *res[2] = NAN; }}
+{net}    if (kr_{k}_uncertified) {{ *res[1] = NAN; *res[2] = NAN; }}
   }}
   return 0;
 }}
@@ -512,7 +513,7 @@ static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo
 }}
 
 static int kr_{k}_uncertified;
-{_polish_last_c(k, p, 2)}{_hermite_c(k, p)}
+{walk_small.decl_c(k)}{_polish_last_c(k, p, 2)}{_hermite_c(k, p)}
 /* the order of the deferred cells: the parabola's minimum from the anchors' J and J' when
    J' changes sign (a minimum inside), else the smaller J (only an order: no bound) */
 static casadi_real kr_{k}_key(const kr_{k}_cell* c) {{
@@ -632,10 +633,11 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
       }}
 {_polish_last_c(k, p, 1)}    }}
   }}
-  return s->bt;
+{walk_small.set_c(k)}  return s->bt;
 }}
 
-{_batch_c(k, cs, n, n_target, widths, p.get("polish_accept") if p.get("polish_last") else None)}"""
+{_batch_c(k, cs, n, n_target, widths, p.get("polish_accept") if p.get("polish_last") else None,
+          walk_small.net_c(k, p))}"""
 
 
 def _cells_c(k: str, p: dict) -> str:

@@ -113,7 +113,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sl
 
-from kinorrt.codegen import modal, walk_frame_left, walk_frame_ramp
+from kinorrt.codegen import modal, walk_frame_left, walk_frame_ramp, walk_frame_tail
 
 MARGIN = 1.0 + 1e-6
 FRAME_REL = 1e-12   # rounding of the right-side bound's data from the scaled costate m
@@ -250,4 +250,6 @@ def constants(fr, A, BRB) -> dict:
             # the left-side bound's (codegen/walk_frame_left.py)
             "left": walk_frame_left.left_constants(fr, BRB),
             # the tiny-tf ramp bound's (codegen/walk_frame_ramp.py)
-            "ramp": walk_frame_ramp.ramp_constants(A, fr["rows"])}
+            "ramp": walk_frame_ramp.ramp_constants(A, fr["rows"]),
+            # the long-tf tail bound's (codegen/walk_frame_tail.py; None: no bound)
+            "tail": walk_frame_tail.tail_constants(fr, BRB)}

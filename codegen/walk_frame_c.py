@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import math
 
+from kinorrt.codegen import walk_small
 from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, REACH_FTOL, REACH_TOL, _batch_c,
                                     _c_double, _c_matvec)
 from kinorrt.codegen.walk_frame import row_width
 from kinorrt.codegen.walk_frame_anchor import NA, NSO, anchor_function, cost_function
 from kinorrt.codegen.walk_frame_ramp import ramp_c
+from kinorrt.codegen.walk_frame_tail import tail_c
 
 # anchor value indices (kinorrt.steering.walk's anchor tuple)
 B, J, G, R1, N0, N1, N2, GAM, M0, M1 = range(10)
@@ -371,7 +373,7 @@ static int kr_{k}_snap(casadi_real lo, casadi_real hi, casadi_real b) {{
   if (j > {ng - 1}) j = {ng - 1};
   if (kr_{k}_tg[j] <= lo) ++j; else if (kr_{k}_tg[j] >= hi) --j;
   if (j < 0 || j > {ng - 1} || !(lo < kr_{k}_tg[j] && kr_{k}_tg[j] < hi)) return -1;
-  return j;
+{walk_small.snap_c(k, p)}  return j;
 }}
 
 /* the prescan: the cost (and dc/dt) at every PRESCAN-th grid time from t_u up to the best
@@ -379,7 +381,7 @@ static int kr_{k}_snap(casadi_real lo, casadi_real hi, casadi_real b) {{
 static void kr_{k}_prescan(kr_{k}_state* s) {{
   casadi_real Jv, gv; int j;
   for (j = {tab["j0"]}; j < {ng} && kr_{k}_tg[j] < s->best; j += {int(tab["prescan"])}) {{
-    kr_{k}_fcost(s, kr_{k}_tab + j * {w}, kr_{k}_tg[j], &Jv, &gv);
+{walk_small.prescan_c(k, p)}    kr_{k}_fcost(s, kr_{k}_tab + j * {w}, kr_{k}_tg[j], &Jv, &gv);
     ++s->probes;
     if (Jv < s->best) {{ s->best = Jv; s->bt = kr_{k}_tg[j]; s->bg = gv; s->bc = NAN; }}
   }}
@@ -415,6 +417,22 @@ def frame_c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) ->
     # the ramp bound: its row costate after the anchor's NA values (codegen/walk_frame_ramp.py)
     lam_c = (f"  if (t <= {tmax}) kr_{k}_lam(row, s->x0, s->xt, a->v + {NA});\n"
              f"  else for (i = 0; i < {nl}; ++i) a->v[{NA} + i] = 0;\n") if rp else ""
+    tl = fr.get("tail")
+    eps = _c_double(p["eps_rel"])
+    # the tail bound (codegen/walk_frame_tail.py): the cut beyond which no t beats thr
+    tail_st = f" casadi_real tlb[{len(tl['theta'])}], tthr, tcut;" if tl else ""
+    tail_init = (f"  kr_{k}_tail_init(x0, xt, s->tlb); s->tthr = NAN; s->tcut = HUGE_VAL;\n"
+                 if tl else "")
+    tail_run = f"""
+    if (kr_{k}_tail(s, s->best * (1.0 - {eps})) < c.hi) c.hi = s->tcut;""" if tl else ""
+    tail_def = """
+    if (kr_{k}_tail(s, thr) < hi) hi = s->tcut;""".replace("{k}", k) if tl else ""
+    tail_fn = f"""{tail_c(k, p, _c_double)}
+static casadi_real kr_{k}_tail(kr_{k}_state* s, casadi_real thr) {{
+  if (thr != s->tthr) {{ s->tcut = kr_{k}_tail_cut(s->tlb, thr); s->tthr = thr; }}
+  return s->tcut;
+}}
+""" if tl else ""
     ramp_split = f"""
     if (b <= {tmax} && a->v[{J}] > {_c_double(rp["gate"]) if rp else ""} * thr) {{
       kr_{k}_ramp d;
@@ -449,21 +467,22 @@ typedef struct {{ casadi_real lo, hi; kr_{k}_anchor L, R; }} kr_{k}_cell;
 
 typedef struct {{
   const casadi_real *x0, *xt; casadi_real v0[{n}], nv0, best, bt, bg, bc; long long probes;
-  kr_{k}_cell stack[{int(p["stack"])}], def[{int(p['defer'])}]; int top, dropped, ndef;
+  kr_{k}_cell stack[{int(p["stack"])}], def[{int(p['defer'])}]; int top, dropped, ndef;{tail_st}
 }} kr_{k}_state;
-
+{tail_fn}
 {_cubic_c(k)}
 {_reach_c(k, p)}
 {ramp_c(k, p, NA) if rp else ""}
 /* the anchor at t from a row: {k}_fanchor, then the incumbent */
 static void kr_{k}_from_row(kr_{k}_state* s, const casadi_real* row, casadi_real t,
-                            kr_{k}_anchor* a) {{
+                            kr_{k}_anchor* a, const casadi_real* jp) {{
   const casadi_real* arg[{na}]; casadi_real* res[{nres}]; int i;
   for (i = 0; i < {na}; ++i) arg[i] = 0;
   for (i = 0; i < {nres}; ++i) res[i] = 0;
   arg[0] = row; arg[1] = s->x0; arg[2] = s->xt; arg[3] = &t; res[0] = a->v;
   if ({k}_fanchor(arg, res, kr_{k}_iw, kr_{k}_w, 0))
     for (i = 0; i < {NA}; ++i) a->v[i] = NAN;
+  if (jp) {{ a->v[{J}] = jp[0]; a->v[{G}] = jp[1]; }}   /* below t_s (walk_small) */
 {lam_c}  a->v[{B}] = t;
   ++s->probes;
   if (!(a->v[{J}] == a->v[{J}])) a->v[{J}] = HUGE_VAL;
@@ -494,11 +513,11 @@ static void kr_{k}_anchor_at(kr_{k}_state* s, casadi_real t, kr_{k}_anchor* a) {
   arg[0] = s->x0; arg[1] = s->xt; arg[2] = &t; res[0] = row;
   if ({k}_probe(arg, res, kr_{k}_iw, kr_{k}_w, 0))
     for (i = 0; i < {w}; ++i) row[i] = NAN;
-  kr_{k}_from_row(s, row, t, a);
+{walk_small.anchor_c(k, p, cs)}  kr_{k}_from_row(s, row, t, a, jp);
 }}
 {_table_c(k, p)}
 static void kr_{k}_tanchor(kr_{k}_state* s, int j, kr_{k}_anchor* a) {{
-  kr_{k}_from_row(s, kr_{k}_tab + j * {w}, kr_{k}_tg[j], a);
+  kr_{k}_from_row(s, kr_{k}_tab + j * {w}, kr_{k}_tg[j], a, 0);
 }}
 
 static void kr_{k}_anchor_near(kr_{k}_state* s, casadi_real lo, casadi_real hi, casadi_real b,
@@ -538,7 +557,7 @@ static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo
 }}
 
 static int kr_{k}_uncertified;
-
+{walk_small.decl_c(k)}
 static casadi_real kr_{k}_key(const kr_{k}_cell* c) {{
   const casadi_real *L = c->L.v, *R = c->R.v;
   casadi_real cv, k1, k2;
@@ -559,7 +578,7 @@ static void kr_{k}_run(kr_{k}_state* s, int phase) {{
   while (s->top > 0 && s->probes < {int(p["max_probes"])}LL) {{
     c = s->stack[--s->top];
     if (c.hi > s->best) c.hi = s->best;
-    if (c.hi > cap) c.hi = cap;
+    if (c.hi > cap) c.hi = cap;{tail_run}
     if (!(c.hi - c.lo > {_c_double(p["width_rel"])} * c.hi)) continue;
     tl = c.L.v[{B}]; gl = c.L.v[{G}]; tr = c.R.v[{B}]; gr = c.R.v[{G}];
     if (c.lo <= 0 || c.hi > 4.0 * c.lo) {{
@@ -604,7 +623,7 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
 {v0}
   }}
   s->nv0 = sqrt({" + ".join(f"s->v0[{i}] * s->v0[{i}]" for i in range(n))});
-  /* no neighbour: at 0 on the left, at infinity on the right */
+{tail_init}  /* no neighbour: at 0 on the left, at infinity on the right */
   for (i = 0; i < {NA + nl}; ++i) none.v[i] = NAN;
   none.v[{B}] = 0;
   noner = none; noner.v[{B}] = HUGE_VAL;
@@ -621,7 +640,7 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
     c = s->def[ib]; s->def[ib] = s->def[--s->ndef];
     thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
     lo = c.lo; hi = c.hi;
-    if (hi > s->best) hi = s->best;
+    if (hi > s->best) hi = s->best;{tail_def}
     if (kr_{k}_ok(&c.L)) {{
       r = kr_{k}_reach(c.L.v, 1, hi - c.L.v[{B}], thr, s->nv0);
       if (c.L.v[{B}] + r > lo) lo = c.L.v[{B}] + r;
@@ -651,7 +670,7 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
       }}
     }}
   }}
-  return s->bt;
+{walk_small.set_c(k)}  return s->bt;
 }}
 
-{_batch_c(k, cs, n, n_target, widths)}"""
+{_batch_c(k, cs, n, n_target, widths, net=walk_small.net_c(k, p))}"""

@@ -11049,6 +11049,7 @@ static void kr_fixed_split(kr_fixed_state* s, const kr_fixed_anchor* a, casadi_r
 }
 
 static int kr_fixed_uncertified;
+static casadi_real kr_fixed_inc;   /* the incumbent J (the safety net) */
 static casadi_real kr_fixed_next, kr_fixed_best;
 
 static casadi_real kr_fixed_hermite(const kr_fixed_anchor* L, const kr_fixed_anchor* R,
@@ -11214,6 +11215,7 @@ static casadi_real kr_fixed_walk(const casadi_real* x0, const casadi_real* xt) {
       if (0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t && t2 != s->bt) kr_fixed_next = t2;
     }
   }
+  kr_fixed_inc = s->best;
   return s->bt;
 }
 
@@ -11244,6 +11246,7 @@ CASADI_SYMBOL_EXPORT int kr_batch_fixed_opt(casadi_int K, const casadi_real** in
       *res[0] = t; arg[2] = &t;
       if (fixed_cost(arg, res + 1, kr_fixed_iw, kr_fixed_w, 0)) return 1;
     }
+    if (!(fabs(*res[1] - kr_fixed_inc) <= 1e-06 * fabs(kr_fixed_inc))) kr_fixed_uncertified = 1;   /* the safety net */
     if (kr_fixed_uncertified) { *res[1] = NAN; *res[2] = NAN; }
   }
   return 0;
@@ -12331,6 +12334,7 @@ static void kr_pff_split(kr_pff_state* s, const kr_pff_anchor* a, casadi_real lo
 }
 
 static int kr_pff_uncertified;
+static casadi_real kr_pff_inc;   /* the incumbent J (the safety net) */
 static casadi_real kr_pff_next, kr_pff_best;
 
 static casadi_real kr_pff_hermite(const kr_pff_anchor* L, const kr_pff_anchor* R,
@@ -12496,6 +12500,7 @@ static casadi_real kr_pff_walk(const casadi_real* x0, const casadi_real* xt) {
       if (0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t && t2 != s->bt) kr_pff_next = t2;
     }
   }
+  kr_pff_inc = s->best;
   return s->bt;
 }
 
@@ -12526,6 +12531,7 @@ CASADI_SYMBOL_EXPORT int kr_batch_pff_opt(casadi_int K, const casadi_real** in, 
       *res[0] = t; arg[2] = &t;
       if (pff_cost(arg, res + 1, kr_pff_iw, kr_pff_w, 0)) return 1;
     }
+    if (!(fabs(*res[1] - kr_pff_inc) <= 1e-06 * fabs(kr_pff_inc))) kr_pff_uncertified = 1;   /* the safety net */
     if (kr_pff_uncertified) { *res[1] = NAN; *res[2] = NAN; }
   }
   return 0;

@@ -18,6 +18,7 @@ from kinorrt.steering import artifacts, walk
 from kinorrt.errors import ArtifactError, CacheError, UsageError
 from kinorrt.steering.carray import address
 from kinorrt.steering.protocol import SteerKind
+from kinorrt.steering.walk_small import net_ok
 
 _WARNED = {"no_compiler": False, "cache": False}
 TRAJ_GROWTH = 16.0   # ln(1e-9 / eps): largest 2 mu tf for which trajectory() is returned
@@ -106,10 +107,16 @@ class _Serialized:
     def _walk(self, kind, K, inputs):
         """<kind>_opt of a non-nilpotent model: the Python walk, then <kind>_cost."""
         probe, params = self.fns[f"{kind}_probe"], self.walks[kind]
+        cost = self.fns[f"{kind}_cost"]
         x0, xt = inputs
         tf = np.empty((K, 1))
         certified = np.ones(K, bool)
+        incumbent = np.full(K, np.nan)
         for k in range(K):
+            def c(t, k=k):
+                out = cost(x0[k], xt[k], t)
+                return float(out[0]), float(out[5])
+
             def f(t, k=k):
                 out = probe(x0[k], xt[k], t)
                 if not isinstance(out, tuple):      # the scaled frame's row (unstable modes)
@@ -117,9 +124,15 @@ class _Serialized:
                 J, g, *rest = out
                 return (float(J), float(g), *(np.asarray(v, dtype=float).reshape(-1)
                                               for v in rest))
-            tf[k, 0], certified[k] = walk.walk(f, x0[k], params, xt[k])
+            st = {}
+            tf[k, 0], certified[k] = walk.walk(f, x0[k], params, xt[k], st, cost=c)
+            incumbent[k] = st.get("incumbent", np.nan)
         outs = self(f"{kind}_cost", K, [x0, xt, tf])
-        # not certified (a search limit reached): NaN cost, never accepted (as in C)
+        # the safety net (walk_small): the final cost differs from the incumbent
+        final = np.atleast_1d(outs[0])
+        for k in np.flatnonzero(~np.isnan(incumbent)):
+            certified[k] &= net_ok(float(final[k]), float(incumbent[k]), params)
+        # not certified (a search limit reached, the net): NaN cost, never accepted (as in C)
         outs[0] = np.where(certified, outs[0], np.nan)
         outs[1] = np.where(certified, outs[1], np.nan)
         return [tf[:, 0]] + outs

@@ -22,10 +22,13 @@ from kinorrt.steering.walk_frame import (_FTable, _frame_left, _frame_reach,  # 
                                          _reach_frame)
 from kinorrt.steering.walk_ramp import Ramp, lam_rows
 from kinorrt.steering.walk_second import NSO, reach_second
+from kinorrt.steering.walk_small import graded_data, snap_ok, t_graded
+from kinorrt.steering.walk_tail import Tail
 
 POLISH = 4      # secant steps of the final polish (the same in codegen/walk.py)
 SECOND = True   # the scaled frame's second-order bound (walk_second; off: measurements)
 RAMP = True     # the scaled frame's ramp bound (walk_ramp; off: measurements)
+TAIL = True     # the scaled frame's long-tf tail bound (walk_tail; off: measurements)
 
 
 def _reach_at(anc, side, need, a0, p, nv0, k, h=None):
@@ -202,13 +205,16 @@ def _key(cell) -> float:
     return min(vals) if vals else math.nan
 
 
-def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float, bool]:
+def walk(probe, x0, p: dict, xt=None, stats: dict | None = None,
+         cost=None) -> tuple[float, bool]:
     """(best arrival time, certified) for one pair; probe(t) -> (cost, dcost, p0, p1, gamma)
     (the certified search), (row,) (the certified search in the scaled frame: p["frame"]) or
     (cost, dcost, curv) (the adaptive walk of models with unstable modes, never certified: it
     returns True, see codegen/walk.py). xt: the target, for the table probes (and every
     probe of the scaled frame). stats: filled with counts (anchors from the table and
-    exact, cell bounds evaluated), for measurements."""
+    exact, cell bounds evaluated), for measurements; stats["incumbent"]: the best probed
+    cost (the safety net's, walk_small). cost(t) -> (J, dJ/dt): the graded closed form, the
+    probe's J below p["t_graded"] (walk_small)."""
     if p.get("method") == "adaptive":
         return _adaptive(probe, p), True
     n = p["n"]
@@ -239,6 +245,10 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
     ramp = Ramp(p, x0, xt, v0) if ft is not None and "ramp" in p["frame"] and RAMP \
         and xt is not None else None
     nlam = len(p["frame"]["ramp"]["rows"]) if ramp is not None else 0
+    tgr = t_graded(p)          # below it: J from the graded cost, no table time (walk_small)
+    # the scaled frame's tail bound (walk_tail; artifacts without it: none)
+    tail = Tail(p, x0, xt) if ft is not None and p["frame"].get("tail") and TAIL \
+        and xt is not None else None
 
     def from_data(t, J, g, p0, p1, gam, ext=(), e0=None, e1=None, lam=()):
         state["probes"] += 1
@@ -280,7 +290,8 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
         stats["exact"] += 1
         if ft is not None:
             row = np.asarray(probe(t)[0], float).reshape(-1)
-            return from_data(t, *ft.probe(row, t, x0, xt, v0, v0z, BRB), lam=lam_of(row, t))
+            return from_data(t, *graded_data(ft.probe(row, t, x0, xt, v0, v0z, BRB), t, tgr,
+                                             cost), lam=lam_of(row, t))
         return from_data(t, *probe(t))
 
     def tab_anchor(j):
@@ -292,7 +303,7 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
         return from_data(tab.grid[j], *tab.probe(j, x0, xt, v0, BRB))
 
     def anchor_near(lo, hi, b):
-        j = tab.snap(lo, hi, b) if tab is not None else -1
+        j = snap_ok(tab, tab.snap(lo, hi, b), tgr) if tab is not None else -1
         if j < 0:
             return anchor(b)
         return tab_anchor(j)
@@ -301,6 +312,9 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
     if tab is not None:            # the prescan: an early incumbent (no bound from it)
         j = p["tab"]["j0"]
         while j < tab.ng and tab.grid[j] < state["best"]:
+            if tab.grid[j] < tgr:
+                j += p["tab"]["prescan"]
+                continue
             if ft is not None:
                 J, g = ft.probe(ft.rows[j], tab.grid[j], x0, xt, v0, v0z, BRB)[:2]
             else:
@@ -356,6 +370,8 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
         while stack and state["probes"] < p["max_probes"]:
             lo, hi, L, R = stack.pop()
             hi = min(hi, state["best"], cap)
+            if tail is not None:
+                hi = min(hi, tail.cut(state["best"] * (1.0 - eps)))
             if not hi - lo > p["width_rel"] * hi:
                 continue
             slo, shi = lo, hi               # the snap's interval
@@ -387,7 +403,7 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
                 b = min(max(b, lo + cl * w), hi - cl * w)
             else:
                 b = 0.5 * (lo + hi)
-            j = tab.snap(slo, shi, b) if tab is not None else -1
+            j = snap_ok(tab, tab.snap(slo, shi, b), tgr) if tab is not None else -1
             if j >= 0:
                 anc = tab_anchor(j)
             elif phase == 1 and len(deferred) < defer:
@@ -415,6 +431,8 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
         deferred.pop()
         thr = state["best"] * (1.0 - eps)
         hi = min(hi, state["best"])
+        if tail is not None:
+            hi = min(hi, tail.cut(thr))
         if ok(L):
             lo = max(lo, L[0] + _reach(L, +1, hi - L[0], thr, p, nv0))
         if ok(R):
@@ -447,7 +465,9 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None) -> tuple[float,
                 and t2 != state["bt"]:
             best = state["best"]
             if anchor(t2)[1] <= best * (1.0 + p["polish_accept"]):
+                stats["incumbent"] = state["best"]
                 return t2, certified
+    stats["incumbent"] = state["best"]
     return state["bt"], certified
 
 
