@@ -26,8 +26,8 @@ equation is contractive forward in tau (the linearised P' is dP Acl + Acl^T dP w
 optimal closed loop), so a stiff solver at rtol 1e-12 integrates it to 1e9 s. K(t0) comes
 from the exact quadratic form at a short t0 in mpmath (`_mp_K`): for `fixed`,
 V = (y - Phi x0 - g)^T G^-1 (y - Phi x0 - g); for PFF the exact minimum over the free final
-state (a Schur complement). Each grid interval is integrated on its own (no dense-output
-interpolation) and K is independent of the pairs, so one integration serves a whole sweep.
+state (a Schur complement). K is independent of the pairs, so one integration (its dense
+output, a piece per decade) serves a whole sweep.
 
 Accuracy (tested against mp_cost, tests/steering/test_reference_long.py): 1e-10 relative on
 the bundled models from t0 to 30 s, and against the float reference where that is sound.
@@ -41,7 +41,7 @@ from reference import NumericModel
 
 RTOL = 1e-12
 METHOD = "BDF"            # stiff throughout (LSODA's switch to Adams stalled past 1e5 s)
-ATOL = 1e-20              # per unit of t (`LongReference._solve`)
+ATOL = 1e-20              # per unit of t (`LongReference._extend`)
 
 
 def default_t0(A):
@@ -112,7 +112,8 @@ class LongReference:
         self.Az, self.Mz = np.zeros((N, N)), np.zeros((N, N))
         self.Az[:n, :n], self.Az[:n, -1] = A, self.c
         self.Mz[:n, :n] = self.M
-        self._ts, self._ys = [self.t0], [_mp_K(model, self.kind, self.t0).ravel()]
+        self._y = _mp_K(model, self.kind, self.t0).ravel()
+        self._pieces, self._ends = [], [self.t0]
 
     def _rhs(self, _t, y):
         K = y.reshape(self.N, self.N)
@@ -124,47 +125,38 @@ class LongReference:
         eye = np.eye(self.N)
         return np.kron(eye, Acl.T) + np.kron(Acl.T, eye)
 
-    def _advance(self, t1):
-        """Integrate from the last stored time to t1 (> it) and store the state there."""
-        self._ts.append(float(t1))
-        self._ys.append(self._solve(self._ts[-2], t1, self._ys[-1]))
-
-    def _solve(self, ta, tb, y):
-        """K at tb from K = y at ta: BDF in log time s = ln t (dK/ds = t K', smooth in s
-        once the fast modes have settled), in pieces of at most a decade, with the absolute
-        tolerance ATOL t (J >= t: an error of ATOL t |z|^2 is 1e-11 of J for |z|^2 <= 1e9;
-        a tighter one stalls on entries that have decayed below rounding, like 12 / t^3)."""
+    def _extend(self, t1):
+        """Integrate on, a decade per piece, until the pieces reach t1: BDF in log time
+        s = ln t (dK/ds = t K', smooth in s once the fast modes have settled) with the
+        absolute tolerance ATOL t (J >= t: an error of ATOL t |z|^2 is 1e-11 of J for
+        |z|^2 <= 1e9; a tighter one stalls on entries that have decayed below rounding, like
+        12 / t^3), each piece keeping its dense output (the BDF interpolant, of the step's
+        order)."""
         f = lambda s, v: np.exp(s) * self._rhs(0.0, v)
         jac = lambda s, v: np.exp(s) * self._jac(0.0, v)
-        a = ta
-        while a < tb:
-            b = min(tb, 10 * a)
-            r = integrate.solve_ivp(f, (np.log(a), np.log(b)), y, method=METHOD, rtol=RTOL,
-                                    atol=ATOL * a, jac=jac)
+        while self._ends[-1] < t1:
+            a = self._ends[-1]
+            b = 10 * a
+            r = integrate.solve_ivp(f, (np.log(a), np.log(b)), self._y, method=METHOD,
+                                    rtol=RTOL, atol=ATOL * a, jac=jac, dense_output=True)
             if not r.success:
                 raise RuntimeError(f"Riccati reference failed at t = {np.exp(r.t[-1])}: "
                                    f"{r.message}")
-            y, a = r.y[:, -1], b
-        return y
+            self._pieces.append(r.sol)
+            self._ends.append(b)
+            self._y = r.y[:, -1]
 
     def K(self, t):
         """K (flattened) at each t (array, every t >= t0)."""
         t = np.atleast_1d(np.asarray(t, float))
         if (t < self.t0).any():
             raise ValueError(f"t below t0 = {self.t0}")
-        out = np.empty((len(t), self._ys[0].size))
-        order = np.argsort(t)
-        for j in order:
-            tj = t[j]
-            if tj > self._ts[-1]:
-                self._advance(tj)
-                out[j] = self._ys[-1]
-                continue
-            k = int(np.searchsorted(self._ts, tj))
-            if self._ts[k] == tj:
-                out[j] = self._ys[k]
-            else:       # between stored times: a short integration of its own
-                out[j] = self._solve(self._ts[k - 1], tj, self._ys[k - 1])
+        self._extend(float(t.max()) if t.size else self.t0)
+        out = np.empty((len(t), self.N * self.N))
+        piece = np.clip(np.searchsorted(self._ends, t, side="left") - 1, 0, None)
+        for k in np.unique(piece):
+            sel = piece == k
+            out[sel] = self._pieces[k](np.log(t[sel])).T
         return out
 
     def costs(self, x0, target, t):
@@ -210,8 +202,12 @@ class HybridReference(NumericModel):
         out = np.empty(len(t))
         if lo.any():
             out[lo] = super().costs_at(kind, x0[lo], target[lo], t[lo])
-        for k in np.flatnonzero(~lo):
-            out[k] = self.long(kind).costs(x0[k], target[k], [t[k]])[0, 0]
+        hi = np.flatnonzero(~lo)
+        if hi.size:
+            z = np.hstack([x0[hi], target[hi], np.ones((hi.size, 1))])
+            L = self.long(kind)
+            K = L.K(t[hi]).reshape(hi.size, L.N, L.N)
+            out[hi] = t[hi] + np.einsum("ki,kij,kj->k", z, K, z)
         return out
 
     def search_grid(self, t_hi, log=3000, per_period=32, cap=40000):
