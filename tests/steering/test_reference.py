@@ -16,14 +16,14 @@ MODELS = ["double_integrator_2d", "double_integrator_3d", "quadrotor_10d",
           "double_integrator_drag_2d", "cartpole_upright", "spring_mass_2d",
           "clohessy_wiltshire"]
 # Known gaps of the non-nilpotent search (codegen/walk.py): the cart-pole with positions and
-# velocities scaled by 1e3 (costs ~1e9, minima at 6e4-2e5 s, far beyond the rows' table at
-# 240 s). With the frame's left-side bound (codegen/walk_frame_left.py) the search certifies
-# 4 of 6 fixed pairs of a sample there (the global minimum of the compiled cost on a dense scan, whose cost
-# agrees with kinorrt/steering/numeric.py's modal route to 12 digits) but still reaches
-# MAX_PROBES on the others and on all 6 pff pairs (NaN: uncertified, never accepted); and the
-# reference itself drifts from both there (its doubling: 2e-8 relative at 1e4 s, 3e-5 at
-# 9e4 s, 4e-4 at 2.4e5 s), so its verdicts past 1e4 s are not a check. (The oscillating model
-# there, ~1e4 local minima below T, is certified within MAX_PROBES.)
+# velocities scaled by 1e3 (costs ~1e8-1e9, minima at 1e4-2e5 s). The reference is sound there
+# now (tests/reference_long.py, the Riccati ODE; the float doubling drifted past 1e4 s), and on
+# 100 pairs (seed 2026) every certified pair is its global minimum, but the search leaves 42
+# fixed and 74 pff pairs uncertified (NaN: never accepted). Fixed: the tail bound
+# (codegen/walk_frame_tail.py) leaves the cart's zero-eigenvalue modes out, so it cuts only
+# from about 4/3 t* on. PFF: 27 reach the search's limits; the other 47 are the safety net's
+# (codegen/walk_small.py): the frame row's J at tf ~ 1e4 s differs from the final cost
+# (within 6e-12 of the reference) by more than 1e-6 relative.
 GAPS = {("cartpole_upright", "fixed", "scaled_1e3"), ("cartpole_upright", "pff", "scaled_1e3")}
 # Known gaps of the 10,000-pair sweep only (strict xfails): none. (Pair 5165 of seed 2026 of
 # the cart-pole's nearby pff regime, targets 2e-4 and 2e-3 from the start: the search stops at
