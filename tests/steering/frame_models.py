@@ -72,3 +72,28 @@ def random_pairs(ref, kind, count, rng):
     x0 = rng.uniform(-1, 1, (count, n)) * scale
     x1 = rng.uniform(-1, 1, (count, n)) * scale
     return x0, (x1 if kind == "fixed" else x1[:, ref.sampled])
+
+
+def flag_search_check(monkeypatch, flag, ref, p, row, kind, x0, tg, ratio):
+    """The twin's search (kinorrt.steering.walk) with the bound switched by ``walk.<flag>``:
+    the same minima with and without it, each certified and the reference's global minimum
+    (dense grid), and with it fewer than ``ratio`` times the exact probes."""
+    from kinorrt.steering import walk
+    exact, tfs = {}, {}
+    for on in (False, True):
+        monkeypatch.setattr(walk, flag, on)
+        exact[on], out = 0, []
+        for i in range(len(x0)):
+            st = {}
+            tf, cert = walk.walk(row, x0[i], p, tg[i], st)
+            assert cert
+            exact[on] += st["exact"]
+            out.append(tf)
+        tfs[on] = np.array(out)
+    np.testing.assert_allclose(tfs[True], tfs[False], rtol=1e-6)
+    assert exact[True] < ratio * exact[False], exact
+    for i in range(len(x0)):
+        c = ref.costs_at(kind, x0[i:i + 1], tg[i:i + 1], tfs[True][i:i + 1])[0]
+        grid = ref.search_grid(float(c) * 1.01)
+        best = ref.costs(kind, x0[i:i + 1], tg[i:i + 1], grid).min(1)[0]
+        assert c <= best * (1 + 1e-6) + 1e-12, (i, c, best)

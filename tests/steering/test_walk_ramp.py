@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 import kinorrt
-from frame_models import SPECS, frame_search, random_pairs
-from kinorrt.steering import walk
+from frame_models import SPECS, flag_search_check, frame_search, random_pairs
 from kinorrt.steering.walk_frame import _FTable
 from kinorrt.steering.walk_ramp import Ramp, lam_rows
 from reference import mp_cost, mp_solve
@@ -119,22 +118,4 @@ def test_ramp_search_minima_and_fewer_probes(kind, monkeypatch):
     x0[:, samp] = rng.uniform(0, 20, (N, len(samp)))
     x1[:, samp] = x0[:, samp] + rng.uniform(-4, 4, (N, len(samp)))
     tg = x1 if kind == "fixed" else x1[:, samp]
-    exact = {}
-    for flag in (False, True):
-        monkeypatch.setattr(walk, "RAMP", flag)
-        out = []
-        exact[flag] = 0
-        for i in range(N):
-            st = {}
-            tf, cert = walk.walk(row, x0[i], p, tg[i], st)
-            assert cert
-            exact[flag] += st["exact"]
-            out.append(tf)
-        exact[flag, "tf"] = np.array(out)
-    np.testing.assert_allclose(exact[True, "tf"], exact[False, "tf"], rtol=1e-6)
-    assert exact[True] < 0.8 * exact[False], exact
-    for i in range(N):
-        c = ref.costs_at(kind, x0[i:i + 1], tg[i:i + 1], exact[True, "tf"][i:i + 1])[0]
-        grid = ref.search_grid(float(c) * 1.01)
-        best = ref.costs(kind, x0[i:i + 1], tg[i:i + 1], grid).min(1)[0]
-        assert c <= best * (1 + 1e-6) + 1e-12, (i, c, best)
+    flag_search_check(monkeypatch, "RAMP", ref, p, row, kind, x0, tg, 0.8)

@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 import kinorrt
-from frame_models import SPECS, frame_search, random_pairs
-from kinorrt.steering import walk
+from frame_models import SPECS, flag_search_check, frame_search, random_pairs
 from kinorrt.steering.walk_tail import Tail
 from reference import mp_cost
 from regimes import pairs
@@ -123,22 +122,4 @@ def test_tail_search_minima_and_fewer_probes(kind, monkeypatch):
     ref, p, row = frame_search("cartpole_upright", kind)
     N = 8
     x0, tg = _bench_pairs(ref, kind, N, 0)
-    exact = {}
-    for flag in (False, True):
-        monkeypatch.setattr(walk, "TAIL", flag)
-        out = []
-        exact[flag] = 0
-        for i in range(N):
-            st = {}
-            tf, cert = walk.walk(row, x0[i], p, tg[i], st)
-            assert cert
-            exact[flag] += st["exact"]
-            out.append(tf)
-        exact[flag, "tf"] = np.array(out)
-    np.testing.assert_allclose(exact[True, "tf"], exact[False, "tf"], rtol=1e-6)
-    assert exact[True] < 0.9 * exact[False], exact
-    for i in range(N):
-        c = ref.costs_at(kind, x0[i:i + 1], tg[i:i + 1], exact[True, "tf"][i:i + 1])[0]
-        grid = ref.search_grid(float(c) * 1.01)
-        best = ref.costs(kind, x0[i:i + 1], tg[i:i + 1], grid).min(1)[0]
-        assert c <= best * (1 + 1e-6) + 1e-12, (i, c, best)
+    flag_search_check(monkeypatch, "TAIL", ref, p, row, kind, x0, tg, 0.9)
