@@ -305,25 +305,32 @@ def mp_solve(model, kind, x0, target, t, digits=None, dcost=False):
         return tuple(out)
 
 
-def _mp_at(model, kind, x0, target, tm):
+def mp_blocks(model, t):
+    """(Phi, G, g) at t in mpmath, in the caller's working precision: Van Loan's block
+    exponential expm(t [[A, BRB, c], [0, -A^T, 0], [0, 0, 0]]), BRB = B R^-1 B^T formed in
+    that precision; G symmetrized. The one mpmath exponential of the references (`_mp_at`,
+    `mp_edge`, reference_long._mp_K)."""
     import mpmath as mp
     A, B, R, c = (np.asarray(v, float) for v in (model.A, model.B, model.R, model.c))
     n = A.shape[0]
-    Am, Bm, Rm = (mp.matrix(M.tolist()) for M in (A, B, R))
-    BRB = Bm * mp.inverse(Rm) * Bm.T
-    N = 2 * n + 1
-    M = mp.zeros(N, N)
+    c = c.reshape(-1)
+    Am, Bm = mp.matrix(A.tolist()), mp.matrix(B.tolist())
+    BRB = Bm * mp.inverse(mp.matrix(R.tolist())) * Bm.T
+    M = mp.zeros(2 * n + 1, 2 * n + 1)
     for i in range(n):
-        M[i, 2 * n] = mp.mpf(float(c.reshape(-1)[i]))
+        M[i, 2 * n] = mp.mpf(float(c[i]))
         for j in range(n):
-            M[i, j] = Am[i, j]
-            M[i, n + j] = BRB[i, j]
-            M[n + i, n + j] = -Am[j, i]
-    E = mp.expm(M * tm)
+            M[i, j], M[i, n + j], M[n + i, n + j] = Am[i, j], BRB[i, j], -Am[j, i]
+    E = mp.expm(M * mp.mpf(t))
     phi = E[:n, :n]
     G = E[:n, n:2 * n] * phi.T
-    G = (G + G.T) / 2
-    drift = E[:n, 2 * n]
+    return phi, (G + G.T) / 2, E[:n, 2 * n]
+
+
+def _mp_at(model, kind, x0, target, tm):
+    import mpmath as mp
+    n = np.asarray(model.A).shape[0]
+    phi, G, drift = mp_blocks(model, tm)
     x0m = mp.matrix([float(v) for v in np.asarray(x0, float)])
     free = phi * x0m + drift
     W = mp.inverse(G)
@@ -362,24 +369,12 @@ def mp_edge(model, x0, x1, tf, s, digits=None):
         rate = float(np.abs(np.linalg.eigvals(A).real).max())
         digits = 40 + int(2 * n * max(0.0, -np.log10(tf))) + int(2 * rate * tf / np.log(10))
     with mp.workdps(digits):
-        def blocks(t):
-            A_, B, R, c = (np.asarray(v, float) for v in (model.A, model.B, model.R, model.c))
-            Am, Bm = mp.matrix(A_.tolist()), mp.matrix(B.tolist())
-            BRB = Bm * mp.inverse(mp.matrix(R.tolist())) * Bm.T
-            M = mp.zeros(2 * n + 1, 2 * n + 1)
-            for i in range(n):
-                M[i, 2 * n] = mp.mpf(float(c.reshape(-1)[i]))
-                for j in range(n):
-                    M[i, j], M[i, n + j], M[n + i, n + j] = Am[i, j], BRB[i, j], -Am[j, i]
-            E = mp.expm(M * t)
-            phi = E[:n, :n]
-            return phi, E[:n, n:2 * n] * phi.T, E[:n, 2 * n]
         tfm, sm = mp.mpf(float(tf)), mp.mpf(float(s))
-        P_t, G_t, g_t = blocks(tfm)
-        P_s, G_s, g_s = blocks(sm)
-        P_q, _, _ = blocks(tfm - sm)
+        P_t, G_t, g_t = mp_blocks(model, tfm)
+        P_s, G_s, g_s = mp_blocks(model, sm)
+        P_q, _, _ = mp_blocks(model, tfm - sm)
         a = mp.matrix([float(v) for v in np.asarray(x0, float)])
         b = mp.matrix([float(v) for v in np.asarray(x1, float)])
-        k = mp.lu_solve((G_t + G_t.T) / 2, b - P_t * a - g_t)
+        k = mp.lu_solve(G_t, b - P_t * a - g_t)
         x = P_s * a + g_s + G_s * (P_q.T * k)
         return np.array([float(v) for v in x])

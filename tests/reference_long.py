@@ -1,9 +1,10 @@
 """A large-tf reference for the steering cost: the value function's Riccati ODE.
 
-Independent of codegen/ and of tests/reference.py's float paths (it shares only the idea of
-a Van Loan exponential, evaluated here in mpmath once, at the start time). Why: the float
-reference's doubling drifts for unstable A past ~1e4 s (2e-8 relative there, 4e-4 at 2.4e5 s)
-and mpmath's cost needs ~2 |mu| t / ln 10 digits (4000 at t = 1e3 on the cart-pole).
+Independent of codegen/ and of tests/reference.py's float paths (it shares with `mp_cost`
+only `reference.mp_blocks`, the mpmath Van Loan exponential, evaluated once, at the start
+time). Why: the float reference's doubling drifts for unstable A past ~1e4 s (2e-8 relative
+there, 4e-4 at 2.4e5 s) and mpmath's cost needs ~2 |mu| t / ln 10 digits (4000 at t = 1e3
+on the cart-pole).
 
 The cost of steering from x0 to a target y in time tf is J = tf + V(x0, tf), V the optimal
 energy plus terminal penalty as a function of the start state and the time to go. V is a
@@ -37,7 +38,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import integrate
 
-from reference import NumericModel
+from reference import NumericModel, mp_blocks
 
 RTOL = 1e-12
 METHOD = "BDF"            # stiff throughout (LSODA's switch to Adams stalled past 1e5 s)
@@ -55,22 +56,11 @@ def default_t0(A):
 def _mp_K(model, kind, t, digits=60):
     """K(t) (float, (2n'+1) square) from the exact form at t in mpmath (Van Loan)."""
     import mpmath as mp
-    A, B, R, c = (np.asarray(v, float) for v in (model.A, model.B, model.R, model.c))
+    A = np.asarray(model.A, float)
     n = A.shape[0]
-    c = c.reshape(-1)
     with mp.workdps(digits + int(2 * float(np.abs(np.linalg.eigvals(A).real).max()) * t)):
-        Am, Bm = mp.matrix(A.tolist()), mp.matrix(B.tolist())
-        BRB = Bm * mp.inverse(mp.matrix(R.tolist())) * Bm.T
-        Mv = mp.zeros(2 * n + 1, 2 * n + 1)
-        for i in range(n):
-            Mv[i, 2 * n] = mp.mpf(float(c[i]))
-            for j in range(n):
-                Mv[i, j], Mv[i, n + j], Mv[n + i, n + j] = Am[i, j], BRB[i, j], -Am[j, i]
-        E = mp.expm(Mv * mp.mpf(t))
-        phi = E[:n, :n]
-        G = E[:n, n:2 * n] * phi.T
-        W = mp.inverse((G + G.T) / 2)
-        g = E[:n, 2 * n]
+        phi, G, g = mp_blocks(model, t)
+        W = mp.inverse(G)
         rows = list(range(n)) if kind == "fixed" else [int(i) for i in model.sampled]
         m = len(rows)
         # e = L z + Mf x2, z = [x0; y; 1], x2 the free final state (PFF)
@@ -100,7 +90,7 @@ class LongReference:
 
     def __init__(self, model, kind, t0=None):
         A, B, R, c = (np.asarray(v, float) for v in (model.A, model.B, model.R, model.c))
-        self.A, self.c = A, c.reshape(-1)
+        self.c = c.reshape(-1)
         self.M = B @ np.linalg.solve(R, B.T)
         self.n = n = A.shape[0]
         self.kind = str(kind)
