@@ -66,6 +66,14 @@ def _numeric_time(num, kind, x0, xt, passes):
     return float(np.median(times)), ref
 
 
+def _margin(model, kind) -> float:
+    """How far (relative) a generated cost may lie above the numeric route's before the bench
+    flags it: 1e-9 for the exact nilpotent path, the certified search's EPS_REL for the
+    non-nilpotent ones (codegen/walk.py: within EPS_REL of the global minimum)."""
+    walk = model.manifest["model"].get("walk") or {}
+    return max(1e-9, float(walk.get(str(kind), {}).get("eps_rel", 0.0)))
+
+
 def run(args) -> int:
     rng = np.random.default_rng(args.seed)
     head = f"{'model':28s} {'kind':5s} {'single':>9s} {'K=32':>8s} {'K=1024':>8s} " \
@@ -85,11 +93,13 @@ def run(args) -> int:
             P = args.numeric_pairs
             numeric, ref = _numeric_time(num, kind, x0[:P], xt[:P], NUMERIC_PASSES)
             gen = model.steer(kind, x0[:P], xt[:P]).cost
-            worse = sum(g > r[1] * (1 + 1e-9) for g, r in zip(gen, ref))
+            margin = _margin(model, kind)
+            worse = sum(g > r[1] * (1 + margin) for g, r in zip(gen, ref))
             # searches that could not certify their minimum (NaN cost: codegen/walk.py)
             flagged = int(np.isnan(model.steer(kind, x0, xt).cost).sum())
             print(f"{name:28s} {kind:5s} {single * 1e6:9.2f} {k32 * 1e6:8.2f} "
                   f"{k1000 * 1e6:8.2f} {numeric * 1e6:10.0f} {numeric / k1000:7.0f}x"
-                  + (f"  (generated worse than numeric on {worse}/{P})" if worse else "")
+                  + (f"  (generated worse than numeric by more than {margin:g} on {worse}/{P})"
+                     if worse else "")
                   + (f"  ({flagged}/1024 uncertified)" if flagged else ""))
     return 0
