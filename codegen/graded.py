@@ -56,8 +56,9 @@ What the search does below t_s (`kinorrt.codegen.walk_small`, twin
 - an exact probe's J and dJ/dt (the incumbent, the Newton and secant steps) are
   ``<kind>_cost``'s (this module's closed form, 1e-8 relative: tests/steering/
   test_walk_small.py against `mp_cost`), the row supplying only the bounds' other data;
-- no table time below t_s is taken (its J is a row's): neither a table anchor nor the
-  prescan;
+- a table anchor below t_s (``tab_graded``) takes J and dJ/dt from ``<kind>_cost`` too, its
+  tabulated row (the same float blocks as the probe's) supplying the bounds' other data;
+  the prescan takes no grid time below t_s (its J is a row's);
 - the safety net (every certified search, every t): a final cost more than NET_REL = 1e-6
   from the incumbent flags the candidate uncertified (NaN cost), so an incumbent that is not
   a true cost is never returned as certified.

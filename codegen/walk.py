@@ -83,7 +83,10 @@ the same numbers as the exact CasADi probe (up to rounding). F_r, g_r and W_r ar
 at generation (`time_grid`, `probe_tables`: from the modal blocks of `kinorrt.codegen.modal`,
 extended-precision tables, W_r by the Jacobi-scaled Cholesky factor) on a grid of TAB_GEO
 geometric points (ratio TAB_RATIO) up to t_u = h / (TAB_RATIO - 1), then TAB_UNIFORM
-uniform points of step h = TAB_STEP / |A|_2; a table probe costs a few small matvecs
+uniform points of step h = TAB_STEP / |A|_2 up to t_e, then geometric points of ratio
+TAB_FAR_RATIO up to TAB_PLAIN_FAR t_e (the search runs up to the incumbent's cost: on
+clohessy_wiltshire's fixed final state beyond t_e for half the benchmark's pairs, where each
+anchor was an exact probe, 3 per candidate); a table probe costs a few small matvecs
 (~0.1 us) against ~0.7 us for the exact one. An anchor of the search is the table probe at
 the grid time nearest the anchor it would take (clamped to the grid) when one lies strictly
 inside the interval: the bound above holds at any anchor, so the certificate is unchanged.
@@ -201,7 +204,7 @@ import numpy as np
 from kinorrt.codegen import walk_frame
 from kinorrt.codegen.walk_frame_c import frame_c_text, frame_functions  # noqa: F401
 from kinorrt.codegen.walk_adaptive import adaptive_c_text, adaptive_parameters  # noqa: F401
-from kinorrt.codegen.walk_cells import cell_table
+from kinorrt.codegen.walk_cells import cell_table, second_pays
 from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, PRESCAN, REACH_FTOL,  # noqa: F401
                                     REACH_TOL, certified_c_text)
 from kinorrt.codegen.walk_tables import (KMIN, MARGIN, NT, _jordan_size,  # noqa: F401
@@ -226,9 +229,10 @@ PROBE_REL = 1e-10        # the probes' relative rounding in p0, p1 the bound all
 DEFER = 128              # cells deferred to the exact phase (more: searched at once)
 CELLS = True             # the cell bound's trim (walk_cells.py; False: measurements)
 CELL_RUN = 2             # ... its upper end stops after a span shorter than this (cells)
-CELL_ROWS = 4            # ... for tables of at most this many rows: a table energy costs
+CELL_ROWS = 6            # ... for tables of at most this many rows: a table energy costs
 #                          ~2 nr (n + nr) flops; at 6 (clohessy_wiltshire's fixed final state)
-#                          the trim cost more than the anchors it saved (session 11: 0.75-0.94x)
+#                          the first-order trim cost more than the anchors it saved (session
+#                          11: 0.75-0.94x), with the second-order remainder it pays
 
 
 def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str = "fixed",
@@ -278,6 +282,7 @@ def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str =
         if CELLS and len(rows) <= CELL_ROWS:    # the cell bound (walk_cells.py)
             tg["cells"] = cell_table(tg, n, out["ntab_r"])
             tg["cell_run"] = CELL_RUN
+            tg["cell_second"] = second_pays(tg, n, np.asarray(A, dtype=float))
         out["tab"] = tg
     return out
 

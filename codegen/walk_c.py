@@ -35,6 +35,15 @@ def _c_matvec(name: str, M, vec: str, out: str, n: int, transpose: bool = False)
     return "\n".join(lines)
 
 
+def _snap_far_c(tab: dict) -> str:
+    """The snap's branch for the grid's geometric part beyond t_e (walk_tables.time_grid;
+    nothing for a grid without one)."""
+    if "t_e" not in tab:
+        return ""
+    return (f'  else if (b > {_c_double(tab["t_e"])}) u = {tab["j1"]} + log(b / '
+            f'{_c_double(tab["t_e"])}) / log({_c_double(tab["ratio2"])});\n')
+
+
 def _ntab_r_c(k: str, p: dict) -> str:
     """The right side's growth table ``kr_<k>_ntab_r`` (forwards; ``kr_<k>_ntab`` is then the
     left side's, backwards) when the parameters have one, else nothing."""
@@ -166,7 +175,7 @@ static int kr_{k}_snap(casadi_real lo, casadi_real hi, casadi_real b) {{
   if (b > kr_{k}_tg[{ng - 1}]) b = kr_{k}_tg[{ng - 1}];
   if (!(b >= kr_{k}_tg[0])) b = kr_{k}_tg[0];
   if (b <= {_c_double(tab["t_u"])}) u = log(b / {_c_double(tab["t0"])}) / log({_c_double(tab["ratio"])});
-  else u = {tab["j0"]} + (b - {_c_double(tab["t_u"])}) / {_c_double(tab["h"])};
+{_snap_far_c(tab)}  else u = {tab["j0"]} + (b - {_c_double(tab["t_u"])}) / {_c_double(tab["h"])};
   j = (int)floor(u + 0.5);
   if (j < 0) j = 0;
   if (j > {ng - 1}) j = {ng - 1};
@@ -330,14 +339,19 @@ static casadi_real kr_{k}_cubic(casadi_real a0, casadi_real a1, casadi_real a2, 
 /* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
 static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
                                       casadi_real a3, casadi_real h) {{
-  casadi_real ends[3], lo = 0, hi, mid, x, disc, r, fl, fh, fm;
+  casadi_real ends[3], lo = 0, hi, mid, x, y, disc, r, fl, fh, fm;
   int ne = 0, i, j, side = 0;
   if (a3 > 0) {{
     disc = a2 * a2 + 3.0 * a3 * a1;
     if (disc > 0) {{
+      /* the critical points (a2 -+ r) / (3 a3) without cancellation: the one of a2's sign
+         directly, the other from their product -a1 / (3 a3) */
       r = sqrt(disc);
-      x = (a2 - r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
-      x = (a2 + r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+      if (a2 >= 0) {{ x = -a1 / (a2 + r); y = (a2 + r) / (3.0 * a3); }}
+      else {{ x = (a2 - r) / (3.0 * a3); y = -a1 / (a2 - r); }}
+      if (y < x) {{ r = x; x = y; y = r; }}
+      if (0 < x && x < h) ends[ne++] = x;
+      if (0 < y && y < h) ends[ne++] = y;
     }}
   }} else if (a2 != 0) {{
     x = -a1 / (2.0 * a2); if (0 < x && x < h) ends[ne++] = x;
@@ -380,35 +394,40 @@ static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_rea
   return h;
 }}
 
-/* the reach with N at one growth-table level k (at most min(2^k, need)) */
+/* max(r, kr_{k}_cubic_reach(...)), without the root when it cannot exceed r: when r >= h, or
+   when the cubic is not positive at r > 0 (its first root is then at most r) */
+static casadi_real kr_{k}_over(casadi_real r, casadi_real a0, casadi_real a1, casadi_real a2,
+                               casadi_real a3, casadi_real h) {{
+  casadi_real s;
+  if (r >= h || (r > 0 && !(kr_{k}_cubic(a0, a1, a2, a3, r) > 0))) return r;
+  s = kr_{k}_cubic_reach(a0, a1, a2, a3, h);
+  return s > r ? s : r;
+}}
+
+/* the reach with N at one growth-table level k (at most min(2^k, need)), or a value <= r0
+   when it cannot exceed the reach r0 found already */
 static casadi_real kr_{k}_reach_at(const kr_{k}_anchor* a, int side, casadi_real need,
-                                   casadi_real a0, casadi_real nv0, int k) {{
+                                   casadi_real a0, casadi_real nv0, int k, casadi_real r0) {{
   const casadi_real brb = {_c_double(p["brb_norm"])};
-  casadi_real h, N, M, r, slope, Mz, a1, a3, r2;
+  casadi_real h, N, M, r, slope, Mz, a1, a3;
   h = kr_{k}_htab[k];
   if (h > need) h = need;
   N = {"side > 0 ? kr_" + k + "_ntab_r[k] : " if "ntab_r" in p else ""}kr_{k}_ntab[k];
   if (!isfinite(N)) return 0;
-  /* the largest of the three reaches: the linear one, the first-order cubic, the
-     second-order cubic (skipped when its cubic is already non-positive at the reach
-     found: its first root is then below it) */
+  /* the largest of the three reaches (and r0): the linear one, the first-order cubic, the
+     second-order cubic (a cubic is skipped when it is already non-positive at the reach
+     found: its first root is then below it; kr_{k}_over) */
   if (side < 0) slope = 1.0 + 2.0 * N * a->n0 * nv0;
   else slope = -(1.0 - 2.0 * N * a->n0 * nv0 - N * N * brb * a->n0 * a->n0);
   r = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
+  if (r0 > r) r = r0;
   M = 2.0 * N * (a->n2 * nv0 + N * brb * (a->n2 * a->n0 + a->n1 * a->n1));
   /* J'(b) lowered by its rounding (PROBE_REL in p0) */
   a1 = side * a->g - {_c_double(p["probe_rel"])} * a->n0 * (2.0 * nv0 + brb * a->n0);
-  if (r < h) {{
-    r2 = kr_{k}_cubic_reach(a0, a1, 0.5 * a->r1, M / 6.0, h);
-    if (r2 > r) r = r2;
-  }}
+  r = kr_{k}_over(r, a0, a1, 0.5 * a->r1, M / 6.0, h);
   Mz = N * a->m1 * (nv0 + brb * N * a->n0) + N * N * brb * a->m0 * a->n1;
   a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a->m0 * a->m0 : 0.0);
-  if (r < h && kr_{k}_cubic(a0, a1, 0.5 * a->r1 + a->gam, a3, r) > 0) {{
-    r2 = kr_{k}_cubic_reach(a0, a1, 0.5 * a->r1 + a->gam, a3, h);
-    if (r2 > r) r = r2;
-  }}
-  return r;
+  return kr_{k}_over(r, a0, a1, 0.5 * a->r1 + a->gam, a3, h);
 }}
 
 /* the reach of an anchor on one side, at most need: N at the level of the second-order
@@ -427,10 +446,10 @@ static casadi_real kr_{k}_reach(const kr_{k}_anchor* a, int side, casadi_real ne
   rq = d > 0 ? 2.0 * a0 / d : HUGE_VAL;
   kn = kr_{k}_level(need);
   k1 = rq < need ? kr_{k}_level(rq) : kn;
-  r = kr_{k}_reach_at(a, side, need, a0, nv0, k1);
+  r = kr_{k}_reach_at(a, side, need, a0, nv0, k1, 0);
   if (r >= need) return need;
   if (k1 < kn && r >= kr_{k}_htab[k1]) {{
-    r2 = kr_{k}_reach_at(a, side, need, a0, nv0, kn);
+    r2 = kr_{k}_reach_at(a, side, need, a0, nv0, kn, r);
     if (r2 > r) r = r2;
   }}
   return r < need ? r : need;
@@ -649,9 +668,12 @@ def _cells_c(k: str, p: dict) -> str:
     nr, ng, n = len(tab["rows"]), len(tab["grid"]), int(p["n"])
     cs = ", ".join(_c_double(v) for row in tab["cells"] for v in row)
     ints = ", ".join(str(int(v)) for v in (nr, nr * n + nr + nr * nr, ng - 1, tab["cell_run"],
-                                           p["kmin"], len(p["ntab"]), tab["j0"]))
+                                           p["kmin"], len(p["ntab"]), tab["j0"],
+                                           tab.get("j1", ng - 1),
+                                           int(bool(tab.get("cell_second", False)))))
+    far = (tab["t_e"], math.log(tab["ratio2"])) if "t_e" in tab else (math.inf, 1.0)
     reals = ", ".join(_c_double(v) for v in (tab["t0"], tab["t_u"], math.log(tab["ratio"]),
-                                             tab["h"], 1.0 - p["probe_rel"]))
+                                             tab["h"], 1.0 - p["probe_rel"], *far))
     return f"""
 /* the cell bound (codegen/walk_cells.py): per grid time s1_m, s2_m */
 static const casadi_real kr_{k}_cs[{2 * ng}] = {{{cs}}};
@@ -681,9 +703,14 @@ def _cin_c(k: str, p: dict, n: int) -> str:
     if not _has_cells(p):
         return ""
     return f"""  {{
-    casadi_real Av[{n}];
+    casadi_real* Av = s->ci.av0;
+    casadi_real A2v[{n}];
 {_c_matvec("A", p["A"], "s->v0", "Av", n)}
+{_c_matvec("A", p["A"], "Av", "A2v", n)}
     s->ci.x0 = x0; s->ci.xt = xt; s->ci.v0 = s->v0;
     s->ci.nav0 = kr_{k}_norm(Av) + {_c_double(1e-14 * p["a_norm"])} * s->nv0;
+    s->ci.na2 = kr_{k}_norm(A2v) + {_c_double(1e-14 * p["a_norm"])} * s->ci.nav0;
+    s->ci.dav0 = {_c_double(1e-14 * p["a_norm"])} * s->nv0;
+    s->ci.du2 = {_c_double(2.0 * n ** 1.5 * 2.0 ** -52)} * s->ci.nav0;
   }}
 """

@@ -33,13 +33,31 @@ rounding and MARGIN). Rounding: q is lowered by 16 eps (E + 2 D |be| + D^2 |ga|)
 by 1e-14 |A| |v0|, the bound by PROBE_REL relative; E itself carries a table probe's
 rounding (eps times the Gramian's scaled condition, within EPS_REL as for the anchors).
 
+The second-order remainder (per kind, `second_pays`: tabulated as "cell_second"). Taylor's
+formula with integral remainder, e^{-As} = I - sA + A^2 int_0^s (s - tau) e^{-A tau} dtau, gives
+the residual's motion exactly to second order,
+
+    r(t_m - sigma) = r_m + sigma u - sigma^2 / 2 u2 + F_r rho3,   u2 = F_r A v0,
+    |rho3| <= sigma^3 / 6 N_l(sigma) |A^2 v0|,
+
+so ||r(t)||_W >= ||r_m + sigma u||_W - sigma^2 / 2 ||u2||_W - sigma^3 / 6 s2 N_l(sigma) |A^2 v0|
+and the span's bound may take z = sqrt(q) - D^2 (||u2||_W / 2 + D / 6 s2 N_l(D) |A^2 v0|) where
+it is larger. ||u2||_W is one more product with the table's F_r and W_r per grid time, raised
+by its rounding: the quadratic form's by 2 (nr + 2) eps sqrt(nr) s1^2 |u2|^2 (|u2|^T |W| |u2| <=
+sqrt(nr) lmax(W) |u2|^2 <= sqrt(nr) s1^2 |u2|^2), A v0's by s2 1e-14 |A| |v0|, u2's own by
+2 n^1.5 eps s1 |A v0|; |A^2 v0| by 1e-14 |A| |A v0|. Where ||W^(1/2) F_r A|| is a small part of
+s2 |A| (clohessy_wiltshire: 0.16; the first-order remainder pays the worst direction of both)
+it lets a grid time certify spans twice as long; on spring_mass_2d (0.5) it cost more than
+it saved, and is not evaluated there.
+
 It follows the cost: on the tiny-t ramp E ~ |d|^2 / t^3 and one grid time certifies the span
 down to where E falls to the threshold (an anchor's dual bound with a fixed costate reaches a
 factor 2^(1/3) at most there); where J is a few times the threshold it certifies several
 cells of the uniform grid at a time, where the anchors' Taylor reaches are 1-5 cells.
 
-Tables of more than CELL_ROWS rows (`kinorrt.codegen.walk`; clohessy_wiltshire's fixed final
-state, 6 rows) carry no cell data: there a table energy costs more than the anchors it saves.
+Tables of more than CELL_ROWS rows (`kinorrt.codegen.walk`) carry no cell data: there a
+table energy costs more than the anchors it saves. clohessy_wiltshire's fixed final state
+(6 rows) has them since the second-order remainder: its anchors per candidate 82 -> 13.
 
 The trim
 --------
@@ -99,3 +117,29 @@ def cell_table(tab: dict, n: int, ntab_r: list) -> list:
         s2 = math.sqrt(_lmax(FWF) + err) * MARGIN
         out.append([float(v) if math.isfinite(v) else math.inf for v in (s1, s2)])
     return out
+
+
+SECOND_RATIO = 0.3       # the second-order remainder where the median of this ratio is below
+
+
+def second_pays(tab: dict, n: int, A: np.ndarray) -> bool:
+    """Whether the second-order remainder is worth its cost (a third table product per
+    grid time): the median over the uniform part's grid times (every 10th) of
+    ||W^(1/2) F_r A||_2 / (s2 ||A||_2), the sigma^2 coefficient the exact term can gain
+    against the first-order one, is below SECOND_RATIO (clohessy_wiltshire: 0.16;
+    spring_mass_2d: 0.5, where its cost exceeded its gain). A choice of speed only: the
+    bound holds either way."""
+    rows, cs = tab["rows"], tab["cells"]
+    nr = len(rows)
+    T = np.asarray(tab["table"], dtype=float)
+    na = float(np.linalg.norm(A, 2))
+    ratios = []
+    for m in range(tab["j0"], len(tab["grid"]), 10):
+        F = T[m, :nr * n].reshape(nr, n)
+        W = T[m, nr * n + nr:].reshape(nr, nr)
+        if not (np.isfinite(F).all() and np.isfinite(W).all() and math.isfinite(cs[m][1])):
+            continue
+        lam, V = np.linalg.eigh(0.5 * (W + W.T))
+        half = (V * np.sqrt(np.maximum(lam, 0.0))) @ V.T
+        ratios.append(float(np.linalg.norm(half @ F @ A, 2)) / (cs[m][1] * na))
+    return bool(ratios) and float(np.median(ratios)) < SECOND_RATIO

@@ -26,12 +26,19 @@ def shared_c(searches: dict) -> str:
    kinorrt.steering.cells.Cells.trim), shared by the kinds over their table struct */
 typedef struct {{
   const casadi_real *tg, *tab, *cs, *ntab, *ntab_r;   /* grid, probe table, s1 s2, growth */
-  int nr, width, last, run, kmin, nlev, j0;           /* rows, row width, ng - 1, cell_run */
-  casadi_real t0, t_u, lratio, h, keep;               /* grid: geometric to t_u, then h;
+  int nr, width, last, run, kmin, nlev, j0, j1, second; /* rows, row width, ng - 1, cell_run;
+                                                         second: the second-order remainder */
+  casadi_real t0, t_u, lratio, h, keep, t_e, lratio2; /* grid: geometric to t_u, then h to
+                                                         t_e (index j1), then geometric;
                                                          keep = 1 - PROBE_REL */
 }} kr_ctab;
 
-typedef struct {{ const casadi_real *x0, *xt, *v0; casadi_real nav0; }} kr_cin;
+/* nav0 = |A v0|, na2 = |A^2 v0| raised by their rounding; av0 = A v0, dav0 and du2 the
+   allowances of u2 = F_r A v0 for A v0's and its own rounding (the second-order remainder) */
+typedef struct {{
+  const casadi_real *x0, *xt, *v0;
+  casadi_real nav0, av0[{n}], na2, dav0, du2;
+}} kr_cin;
 
 /* largest j with grid[j] <= t (strict: grid[j] < t), -1 when none */
 static int kr_gidx(const kr_ctab* T, casadi_real t, int strict) {{
@@ -41,6 +48,7 @@ static int kr_gidx(const kr_ctab* T, casadi_real t, int strict) {{
   if (strict ? !(t > tg[0]) : !(t >= tg[0])) return -1;
   if (strict ? t > tg[last] : t >= tg[last]) return last;
   if (t <= T->t_u) u = log(t / T->t0) / T->lratio;
+  else if (t > T->t_e) u = T->j1 + log(t / T->t_e) / T->lratio2;
   else u = T->j0 + (t - T->t_u) / T->h;
   j = (int)floor(u);
   if (j < 0) j = 0;
@@ -55,24 +63,49 @@ static int kr_gidx(const kr_ctab* T, casadi_real t, int strict) {{
   return j;
 }}
 
-/* the cell bound's data at grid time m: ||r||_W^2, u^T W r, u^T W u (u = F_r v0) */
+/* the cell bound's data at grid time m: ||r||_W^2, u^T W r, u^T W u (u = F_r v0), and
+   ||u2||_W (u2 = F_r A v0) raised by its rounding (kinorrt.steering.cells.Cells._n2) */
 static void kr_cdata(const kr_ctab* T, const kr_cin* in, int m, casadi_real* dat) {{
   const int nr = T->nr;
   const casadi_real* F = T->tab + m * T->width;
   const casadi_real* gg = F + nr * {n};
   const casadi_real* W = gg + nr;
-  const casadi_real *x0 = in->x0, *xt = in->xt, *v0 = in->v0;
-  casadi_real r[{n}], u[{n}], ar, au, kr, ku, E = 0, be = 0, ga = 0;
+  const casadi_real *x0 = in->x0, *xt = in->xt, *v0 = in->v0, *av0 = in->av0;
+  casadi_real r[{n}], u[{n}], w[{n}], ar, au, aw, kr, ku, kw, E = 0, be = 0, ga = 0, g2 = 0,
+              uu = 0, s1;
   int i, l;
-  for (i = 0; i < nr; ++i) {{
-    ar = xt[i] - gg[i]; au = 0;
-    for (l = 0; l < {n}; ++l) {{ ar -= F[i * {n} + l] * x0[l]; au += F[i * {n} + l] * v0[l]; }}
-    r[i] = ar; u[i] = au;
-  }}
-  for (i = 0; i < nr; ++i) {{
-    kr = 0; ku = 0;
-    for (l = 0; l < nr; ++l) {{ kr += W[i * nr + l] * r[l]; ku += W[i * nr + l] * u[l]; }}
-    E += r[i] * kr; be += u[i] * kr; ga += u[i] * ku;
+  if (T->second) {{
+    for (i = 0; i < nr; ++i) {{
+      ar = xt[i] - gg[i]; au = 0; aw = 0;
+      for (l = 0; l < {n}; ++l) {{
+        ar -= F[i * {n} + l] * x0[l]; au += F[i * {n} + l] * v0[l];
+        aw += F[i * {n} + l] * av0[l];
+      }}
+      r[i] = ar; u[i] = au; w[i] = aw; uu += aw * aw;
+    }}
+    for (i = 0; i < nr; ++i) {{
+      kr = 0; ku = 0; kw = 0;
+      for (l = 0; l < nr; ++l) {{
+        kr += W[i * nr + l] * r[l]; ku += W[i * nr + l] * u[l]; kw += W[i * nr + l] * w[l];
+      }}
+      E += r[i] * kr; be += u[i] * kr; ga += u[i] * ku; g2 += w[i] * kw;
+    }}
+    s1 = T->cs[2 * m];
+    if (!(g2 > 0)) g2 = 0;
+    dat[5] = sqrt(g2 + 2.0 * (nr + 2) * {repr(2.0 ** -52)} * sqrt((double)nr) * s1 * s1 * uu)
+             * (1.0 + 1e-12) + T->cs[2 * m + 1] * in->dav0 + in->du2 * s1;
+  }} else {{
+    for (i = 0; i < nr; ++i) {{
+      ar = xt[i] - gg[i]; au = 0;
+      for (l = 0; l < {n}; ++l) {{ ar -= F[i * {n} + l] * x0[l]; au += F[i * {n} + l] * v0[l]; }}
+      r[i] = ar; u[i] = au;
+    }}
+    for (i = 0; i < nr; ++i) {{
+      kr = 0; ku = 0;
+      for (l = 0; l < nr; ++l) {{ kr += W[i * nr + l] * r[l]; ku += W[i * nr + l] * u[l]; }}
+      E += r[i] * kr; be += u[i] * kr; ga += u[i] * ku;
+    }}
+    dat[5] = HUGE_VAL;
   }}
   dat[0] = E; dat[1] = be; dat[2] = ga;
   /* the unconstrained minimum of E + 2 sigma be + sigma^2 ga: at sigma = dat[3] > 0 */
@@ -96,7 +129,7 @@ static int kr_clevel(const kr_ctab* T, casadi_real d) {{
    t_j + (1 - PROBE_REL) max(0, sqrt(q) - rem)^2 (kinorrt.steering.cells.Cells.bound) */
 static int kr_ccheck(const kr_ctab* T, const kr_cin* in, const casadi_real* dat, int j, int m,
                      casadi_real thr) {{
-  casadi_real E = dat[0], be = dat[1], ga = dat[2], d, q, z = 0, w1, w2;
+  casadi_real E = dat[0], be = dat[1], ga = dat[2], d, q, z = 0, w1, w2, sq, z2;
   int k;
   d = T->tg[m] - T->tg[j];
   if (E == E) {{
@@ -109,8 +142,14 @@ static int kr_ccheck(const kr_ctab* T, const kr_cin* in, const casadi_real* dat,
       if (T->tg[j] + T->keep * (q * (1.0 + 1e-15)) <= thr) return 0;
       k = kr_clevel(T, d);
       w1 = T->cs[2 * m] * T->ntab_r[k]; w2 = T->cs[2 * m + 1] * T->ntab[k];
-      z = sqrt(q) - 0.5 * d * d * (w1 < w2 ? w1 : w2) * in->nav0;
+      sq = sqrt(q);
+      z = sq - 0.5 * d * d * (w1 < w2 ? w1 : w2) * in->nav0;
       if (!(z > 0)) z = 0;
+      /* the second-order remainder: the exact sigma^2 term, a cubic remainder */
+      if (T->second) {{
+        z2 = sq - d * d * (0.5 * dat[5] + d / 6.0 * w2 * in->na2);
+        if (z2 > z) z = z2;
+      }}
     }}
   }}
   return T->tg[j] + T->keep * z * z > thr;
@@ -147,7 +186,7 @@ static int kr_cback(const kr_ctab* T, const kr_cin* in, const casadi_real* dat, 
 static void kr_trim(const kr_ctab* T, const kr_cin* in, casadi_real* plo, casadi_real* phi,
                     casadi_real thr, int* mlo, int* mhi) {{
   const int last = T->last;
-  casadi_real lo = *plo, hi = *phi, dat[5];
+  casadi_real lo = *plo, hi = *phi, dat[6];
   int j, m, top, bot, step, D, jf = last + 1, jh;
   *mlo = 0; *mhi = 0;
   j = kr_gidx(T, lo, 0);

@@ -50,14 +50,19 @@ def _cubic_c(k: str) -> str:
 /* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
 static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
                                       casadi_real a3, casadi_real h) {{
-  casadi_real ends[3], lo = 0, hi, mid, x, disc, r, fl, fh, fm;
+  casadi_real ends[3], lo = 0, hi, mid, x, y, disc, r, fl, fh, fm;
   int ne = 0, i, j, side = 0;
   if (a3 > 0) {{
     disc = a2 * a2 + 3.0 * a3 * a1;
     if (disc > 0) {{
+      /* the critical points (a2 -+ r) / (3 a3) without cancellation: the one of a2's sign
+         directly, the other from their product -a1 / (3 a3) */
       r = sqrt(disc);
-      x = (a2 - r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
-      x = (a2 + r) / (3.0 * a3); if (0 < x && x < h) ends[ne++] = x;
+      if (a2 >= 0) {{ x = -a1 / (a2 + r); y = (a2 + r) / (3.0 * a3); }}
+      else {{ x = (a2 - r) / (3.0 * a3); y = -a1 / (a2 - r); }}
+      if (y < x) {{ r = x; x = y; y = r; }}
+      if (0 < x && x < h) ends[ne++] = x;
+      if (0 < y && y < h) ends[ne++] = y;
     }}
   }} else if (a2 != 0) {{
     x = -a1 / (2.0 * a2); if (0 < x && x < h) ends[ne++] = x;
@@ -95,6 +100,16 @@ static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_rea
   return h;
 }}
 
+/* max(r, kr_{k}_cubic_reach(...)), without the root when it cannot exceed r: when r >= h, or
+   when the cubic is not positive at r > 0 (its first root is then at most r) */
+static casadi_real kr_{k}_over(casadi_real r, casadi_real a0, casadi_real a1, casadi_real a2,
+                               casadi_real a3, casadi_real h) {{
+  casadi_real s;
+  if (r >= h || (r > 0 && !(kr_{k}_cubic(a0, a1, a2, a3, r) > 0))) return r;
+  s = kr_{k}_cubic_reach(a0, a1, a2, a3, h);
+  return s > r ? s : r;
+}}
+
 static int kr_{k}_level(casadi_real h) {{
   int e, k; casadi_real m;
   if (!(h > 0)) return 0;
@@ -122,17 +137,19 @@ def _reach_c(k: str, p: dict) -> str:
     ext_c = "\n".join(f"  const casadi_real {v} = a[{10 + i}];" for i, v in enumerate(ext))
     so_c = "\n".join(f"  const casadi_real {v} = a[{30 + i}];" for i, v in enumerate(so)
                      if v != "phi0")
-    return f"""/* the largest reach (at most need) over the growth levels, fn(ctx, k, h) the reach at level
-   k over h: the levels from need's down while a level's h exceeds the reach found r
-   (kinorrt.steering.reach.scan_levels) */
-typedef casadi_real (*kr_{k}_lvl)(const void* ctx, int k, casadi_real h);
+    return f"""/* the largest reach (at most need) over the growth levels, fn(ctx, k, h, r) the
+   reach at level k over h (or a value <= r when it cannot exceed the reach found r, or a
+   negative value when no level from k down reaches further than r): the levels from need's
+   down while a level's h exceeds r (kinorrt.steering.reach.scan_levels) */
+typedef casadi_real (*kr_{k}_lvl)(const void* ctx, int k, casadi_real h, casadi_real r);
 static casadi_real kr_{k}_scan(casadi_real need, casadi_real r, kr_{k}_lvl fn, const void* ctx) {{
   int k = kr_{k}_level(need);
   casadi_real h, r2;
   while (k >= 0) {{
     h = kr_{k}_htab[k] < need ? kr_{k}_htab[k] : need;
     if (h <= r) break;
-    r2 = fn(ctx, k, h);
+    r2 = fn(ctx, k, h, r);
+    if (r2 < 0) break;
     if (r2 > r) r = r2;
     --k;
   }}
@@ -141,13 +158,13 @@ static casadi_real kr_{k}_scan(casadi_real need, casadi_real r, kr_{k}_lvl fn, c
 
 /* the scaled frame's right reach at growth level k (kinorrt.steering.walk_frame) */
 typedef struct {{ const casadi_real* a; casadi_real a0; }} kr_{k}_fctx;
-static casadi_real kr_{k}_reach_frame(const void* ctx, int k, casadi_real h) {{
+static casadi_real kr_{k}_reach_frame(const void* ctx, int k, casadi_real h, casadi_real r0) {{
   const casadi_real* a = ((const kr_{k}_fctx*)ctx)->a;
   const casadi_real a0 = ((const kr_{k}_fctx*)ctx)->a0;
   const casadi_real bz = {d(fr["beta_z"])}, a_u = {d(fr["a_u"])}, cu = {d(fr["cu"])};
 {ext_c}
   casadi_real Ns = kr_{k}_ntab_s[k], Nu = kr_{k}_ntab_u[k];
-  casadi_real Nm, D1, D2, q, cf2, b3, a1, a2, r, r2, c0;
+  casadi_real Nm, D1, D2, q, cf2, b3, a1, a2, r, c0;
   if (!(isfinite(Ns) && isfinite(Nu))) return 0;
   Nm = Ns * Nu;
   D1 = Ns * (d1a + (1.0 + Nu) * d1b);
@@ -158,13 +175,10 @@ static casadi_real kr_{k}_reach_frame(const void* ctx, int k, casadi_real h) {{
   b3 = (D2 * ys + bz * D1 * D1) / 3.0 + npu * cf2 / 3.0;
   a1 = gq - 2.0 * puf0;
   a2 = -puf1 - ly;
-  r = kr_{k}_cubic_reach(a0, a1 - 2.0 * npu * Nu * (aw0 + nf0), a2 - 2.0 * npu * Nu * nf1,
-                         b3 + npu * Nu * cf2, h);
+  r = kr_{k}_over(r0, a0, a1 - 2.0 * npu * Nu * (aw0 + nf0), a2 - 2.0 * npu * Nu * nf1,
+                  b3 + npu * Nu * cf2, h);
   c0 = a0 - 2.0 * npu * ((1.0 + Nu) * nw0 + cu * nf0);
-  if (c0 > 0) {{
-    r2 = kr_{k}_cubic_reach(c0, a1 - 2.0 * npu * cu * nf1, a2 - npu * cu * cf2, b3, h);
-    if (r2 > r) r = r2;
-  }}
+  if (c0 > 0) r = kr_{k}_over(r, c0, a1 - 2.0 * npu * cu * nf1, a2 - npu * cu * cf2, b3, h);
   return r;
 }}
 
@@ -222,21 +236,21 @@ static int kr_{k}_coeffs(const casadi_real* a, int side, casadi_real h, casadi_r
 }}
 
 typedef struct {{ const casadi_real* a; int side; casadi_real c0; }} kr_{k}_sctx;
-static casadi_real kr_{k}_second_at(const void* ctx, int k, casadi_real h) {{
+static casadi_real kr_{k}_second_at(const void* ctx, int k, casadi_real h, casadi_real r) {{
   const kr_{k}_sctx* x = (const kr_{k}_sctx*)ctx;
   casadi_real c[3];
   (void)k;
   if (kr_{k}_coeffs(x->a, x->side, h, c) && isfinite(c[0]) && isfinite(c[1]) && isfinite(c[2]))
-    return kr_{k}_cubic_reach(x->c0, c[0], c[1], c[2], h);
+    return kr_{k}_over(r, x->c0, c[0], c[1], c[2], h);
   return 0;
 }}
 
 static casadi_real kr_{k}_reach_second(const casadi_real* a, int side, casadi_real need,
-                                       casadi_real thr) {{
+                                       casadi_real thr, casadi_real r0) {{
   kr_{k}_sctx x;
   x.a = a; x.side = side; x.c0 = a[30] - thr;
   if (!(need > 0 && x.c0 > 0)) return 0;
-  return kr_{k}_scan(need, 0, kr_{k}_second_at, &x);
+  return kr_{k}_scan(need, r0, kr_{k}_second_at, &x);
 }}
 
 /* a decreasing envelope of the left-side bound at t: its value at the largest level t_k <= t
@@ -252,9 +266,10 @@ static casadi_real kr_{k}_env(const casadi_real* tab, casadi_real t, casadi_real
 
 /* the left-side bound's reach (kinorrt.steering.walk_left.reach_left, codegen/
    walk_frame_left.py): the transients C0(b - h), then the cubic, at the levels from need's
-   down while a level's h exceeds the reach found */
-typedef struct {{ const casadi_real *a, *v; casadi_real b, c0, N0f; }} kr_{k}_lctx;
-static casadi_real kr_{k}_left_at(const void* ctx, int k, casadi_real h) {{
+   down while a level's h exceeds the reach found (the transients are the same at every
+   h <= hb, where b - h stays in b's envelope bin: a0 <= 0 there stops the scan) */
+typedef struct {{ const casadi_real *a, *v; casadi_real b, c0, N0f, hb; }} kr_{k}_lctx;
+static casadi_real kr_{k}_left_at(const void* ctx, int k, casadi_real h, casadi_real r) {{
   const casadi_real MU = {d(fl["MU"])}, ML = {d(fl["ML"])}, XT0 = {d(fl["XT0"])};
   const kr_{k}_lctx* x = (const kr_{k}_lctx*)ctx;
   const casadi_real* v = x->v;
@@ -268,19 +283,23 @@ static casadi_real kr_{k}_left_at(const void* ctx, int k, casadi_real h) {{
   C0 = v[4] * EL + v[5] * EU + v[6] * XE + (v[7] + v[8] * x->N0f) * cx
     + v[9] * (EU2 * ML + EL2) + v[10] * (EU2 * (2.0 * XT0 + XT0 * XT0) + 2.0 * XE2 + XE2 * XE2);
   a0 = x->c0 - C0;
+  if (!(a0 > 0)) return h <= x->hb ? -1.0 : 0.0;
   N0b = kr_{k}_ntab_0b[k];
-  if (a0 > 0 && isfinite(N0b)) {{
+  if (isfinite(N0b)) {{
     a2 = -(v[1] + N0b * v[2]);
     a3 = N0b * v[3] / 3.0;
     if (isfinite(a2) && isfinite(a3) && isfinite(v[0]))
-      return kr_{k}_cubic_reach(a0, -v[0], a2, a3, h);
+      return kr_{k}_over(r, a0, -v[0], a2, a3, h);
   }}
   return 0;
 }}
 
 static casadi_real kr_{k}_reach_left(const casadi_real* a, casadi_real need, casadi_real thr) {{
   kr_{k}_lctx x;
+  int e;
   x.a = a; x.v = a + {30 + NSO}; x.b = a[0]; x.c0 = a[30] - thr;
+  frexp(x.b, &e);
+  x.hb = x.b - ldexp(1.0, e - 1);
   if (!(need > 0 && x.c0 > 0)) return 0;
   x.N0f = kr_{k}_ntab_0f[kr_{k}_level(x.b)];
   return kr_{k}_scan(need, 0, kr_{k}_left_at, &x);
@@ -289,32 +308,26 @@ static casadi_real kr_{k}_reach_left(const casadi_real* a, casadi_real need, cas
 /* the fixed-costate bound's reach with N at one growth-table level k (its J'(b) lowered by
    the frame's absolute rounding e0 of p0) */
 typedef struct {{ const casadi_real* a; int side; casadi_real a0, nv0; }} kr_{k}_actx;
-static casadi_real kr_{k}_reach_at(const void* ctx, int k, casadi_real h) {{
+static casadi_real kr_{k}_reach_at(const void* ctx, int k, casadi_real h, casadi_real r0) {{
   const casadi_real brb = {d(p["brb_norm"])};
   const kr_{k}_actx* x = (const kr_{k}_actx*)ctx;
   const casadi_real* a = x->a;
   const int side = x->side;
   const casadi_real a0 = x->a0, nv0 = x->nv0;
-  casadi_real N, M, r, slope, Mz, a1, a2, a3, r2;
+  casadi_real N, M, r, slope, Mz, a1, a2, a3;
   N = kr_{k}_ntab[k];
   if (!isfinite(N)) return 0;
   if (side < 0) slope = 1.0 + 2.0 * N * a[{N0}] * nv0;
   else slope = -(1.0 - 2.0 * N * a[{N0}] * nv0 - N * N * brb * a[{N0}] * a[{N0}]);
   r = slope <= 0 ? h : (a0 / slope < h ? a0 / slope : h);
+  if (r0 > r) r = r0;
   M = 2.0 * N * (a[{N2}] * nv0 + N * brb * (a[{N2}] * a[{N0}] + a[{N1}] * a[{N1}]));
   a1 = side * a[{G}] - a[{E0}] * (2.0 * nv0 + 2.0 * brb * a[{N0}]);
-  if (r < h) {{
-    r2 = kr_{k}_cubic_reach(a0, a1, 0.5 * a[{R1}], M / 6.0, h);
-    if (r2 > r) r = r2;
-  }}
+  r = kr_{k}_over(r, a0, a1, 0.5 * a[{R1}], M / 6.0, h);
   Mz = N * a[{M1}] * (nv0 + brb * N * a[{N0}]) + N * N * brb * a[{M0}] * a[{N1}];
   a2 = 0.5 * a[{R1}] + a[{GAM}];
   a3 = M / 6.0 + Mz + (side > 0 ? brb * N * N * a[{M0}] * a[{M0}] : 0.0);
-  if (r < h && kr_{k}_cubic(a0, a1, a2, a3, r) > 0) {{
-    r2 = kr_{k}_cubic_reach(a0, a1, a2, a3, h);
-    if (r2 > r) r = r2;
-  }}
-  return r;
+  return kr_{k}_over(r, a0, a1, a2, a3, h);
 }}
 
 /* the reach of an anchor on one side, at most need: the frame's right bound, the
@@ -330,7 +343,7 @@ static casadi_real kr_{k}_reach(const casadi_real* a, int side, casadi_real need
   if (side > 0) rf = kr_{k}_frame_reach(a, need, a0);
   else rf = kr_{k}_reach_left(a, need, thr);
   if (rf >= need) return need;
-  r2 = kr_{k}_reach_second(a, side, need, thr);
+  r2 = kr_{k}_reach_second(a, side, need, thr, rf);
   if (r2 > rf) rf = r2;
   if (rf >= need) return need;
   x.a = a; x.side = side; x.a0 = a0; x.nv0 = nv0;
@@ -421,6 +434,8 @@ def frame_c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) ->
     eps = _c_double(p["eps_rel"])
     # the tail bound (codegen/walk_frame_tail.py): the cut beyond which no t beats thr
     tail_st = f" casadi_real tlb[{len(tl['theta'])}], tthr, tcut;" if tl else ""
+    # a table anchor below t_s: the graded J too (codegen/walk_small.py, tab_graded)
+    tab_jp = walk_small.anchor_c(k, p, f"kr_{k}_tg[j]") if p.get("tab_graded") else "0"
     tail_init = (f"  kr_{k}_tail_init(x0, xt, s->tlb); s->tthr = NAN; s->tcut = HUGE_VAL;\n"
                  if tl else "")
     tail_run = f"""
@@ -472,7 +487,7 @@ typedef struct {{
 {tail_fn}
 {_cubic_c(k)}
 {_reach_c(k, p)}
-{ramp_c(k, p, NA) if rp else ""}
+{ramp_c(k, p, NA) if rp else ""}{walk_small.graded_c(k, p, cs)}
 /* the anchor at t from a row: {k}_fanchor, then the incumbent */
 static void kr_{k}_from_row(kr_{k}_state* s, const casadi_real* row, casadi_real t,
                             kr_{k}_anchor* a, const casadi_real* jp) {{
@@ -506,18 +521,19 @@ static void kr_{k}_fcost(kr_{k}_state* s, const casadi_real* row, casadi_real t,
 
 /* the exact probe: the row at t ({k}_probe), then its anchor */
 static void kr_{k}_anchor_at(kr_{k}_state* s, casadi_real t, kr_{k}_anchor* a) {{
-  casadi_real row[{w}];
+  casadi_real row[{w}], jg[2];
   const casadi_real* arg[{na}]; casadi_real* res[{nres}]; int i;
   for (i = 0; i < {na}; ++i) arg[i] = 0;
   for (i = 0; i < {nres}; ++i) res[i] = 0;
   arg[0] = s->x0; arg[1] = s->xt; arg[2] = &t; res[0] = row;
   if ({k}_probe(arg, res, kr_{k}_iw, kr_{k}_w, 0))
     for (i = 0; i < {w}; ++i) row[i] = NAN;
-{walk_small.anchor_c(k, p, cs)}  kr_{k}_from_row(s, row, t, a, jp);
+  kr_{k}_from_row(s, row, t, a, {walk_small.anchor_c(k, p, "t")});
 }}
 {_table_c(k, p)}
 static void kr_{k}_tanchor(kr_{k}_state* s, int j, kr_{k}_anchor* a) {{
-  kr_{k}_from_row(s, kr_{k}_tab + j * {w}, kr_{k}_tg[j], a, 0);
+  casadi_real jg[2];
+  kr_{k}_from_row(s, kr_{k}_tab + j * {w}, kr_{k}_tg[j], a, {tab_jp});
 }}
 
 static void kr_{k}_anchor_near(kr_{k}_state* s, casadi_real lo, casadi_real hi, casadi_real b,

@@ -20,6 +20,9 @@ TAB_GEO = 90             # geometric points below t_u = h / (TAB_RATIO - 1)
 TAB_UNIFORM = 640        # uniform points above t_u
 TAB_FAR = 32.0           # models with unstable modes: geometric points from the uniform
 TAB_FAR_RATIO = 1.005    # part's end t_e up to TAB_FAR t_e (the cart-pole's minima: 1-130 s)
+TAB_PLAIN_FAR = 3.0      # the other tables: the same geometric part up to this times t_e (the
+#                          search runs to the incumbent's cost, beyond t_e on clohessy_wiltshire's
+#                          fixed final state: there exact probes took the place of table ones)
 
 
 def _jordan_size(A: np.ndarray) -> int:
@@ -142,9 +145,10 @@ def decay_integral(Au: np.ndarray) -> float:
 
 def time_grid(A: np.ndarray, t_cap: float, far: bool = False) -> dict:
     """The table's time grid (see the module docstring): J0 + 1 geometric points t0 r^j up to
-    t_u = TAB_RATIO_SPAN h, then NU uniform points of step h = TAB_STEP / |A|_2; far (the
-    scaled frame of models with unstable modes, whose minima lie far beyond): then geometric
-    points t_e r2^j (r2 = TAB_FAR_RATIO) up to TAB_FAR t_e, from index j1 (t_e's)."""
+    t_u = TAB_RATIO_SPAN h, then NU uniform points of step h = TAB_STEP / |A|_2; then
+    geometric points t_e r2^j (r2 = TAB_FAR_RATIO) from index j1 (t_e's) up to TAB_FAR t_e
+    with far (the scaled frame of models with unstable modes, whose minima lie far beyond),
+    else up to TAB_PLAIN_FAR t_e."""
     na = max(float(np.linalg.norm(A, 2)), 1e-12)
     h = TAB_STEP / na
     t_u = h / (TAB_RATIO - 1.0)
@@ -153,9 +157,10 @@ def time_grid(A: np.ndarray, t_cap: float, far: bool = False) -> dict:
     uni = [t_u + j * h for j in range(1, TAB_UNIFORM + 1)]
     grid = [t for t in geo + uni if t < t_cap]
     out = {"t0": t0, "t_u": t_u, "h": h, "ratio": TAB_RATIO, "j0": TAB_GEO, "grid": grid}
-    if far and len(grid) == TAB_GEO + 1 + TAB_UNIFORM:
+    if len(grid) == TAB_GEO + 1 + TAB_UNIFORM:
         t_e = grid[-1]
-        nfar = int(math.floor(math.log(TAB_FAR) / math.log(TAB_FAR_RATIO)))
+        span = TAB_FAR if far else TAB_PLAIN_FAR
+        nfar = int(math.floor(math.log(span) / math.log(TAB_FAR_RATIO)))
         grid += [t for t in (t_e * TAB_FAR_RATIO ** j for j in range(1, nfar + 1)) if t < t_cap]
         out.update({"t_e": t_e, "ratio2": TAB_FAR_RATIO, "j1": TAB_GEO + TAB_UNIFORM})
     return out

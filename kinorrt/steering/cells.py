@@ -21,16 +21,25 @@ class Cells:
     def __init__(self, tab, p: dict, x0, xt, v0, stats: dict):
         self.tab, self.x0, self.xt, self.v0, self.stats = tab, x0, xt, v0, stats
         self.cs, self.run = p["tab"]["cells"], p["tab"]["cell_run"]
+        self.second = bool(p["tab"].get("cell_second", False))
         self.nl, self.nr, self.kmin = p["ntab"], p["ntab_r"], p["kmin"]
         self.pr = p.get("probe_rel", 0.0)
-        A = np.asarray(p["A"], dtype=float)
+        A, na = np.asarray(p["A"], dtype=float), p["a_norm"]
         # |A v0| raised by its rounding
-        self.nav0 = _norm(A @ v0) + 1e-14 * p["a_norm"] * _norm(v0)
+        self.av0 = A @ v0
+        self.nav0 = _norm(self.av0) + 1e-14 * na * _norm(v0)
+        # the second-order remainder's data: |A^2 v0| raised by its rounding, and the
+        # allowance of u2 = F_r A v0 for the rounding of A v0 (times s2)
+        self.na2 = _norm(A @ self.av0) + 1e-14 * na * self.nav0
+        self.dav0 = 1e-14 * na * _norm(v0)
+        # ... and of u2's own rounding (times s1 >= sqrt(lmax(W)) ||F_r||_2)
+        self.du2 = 2.0 * len(v0) ** 1.5 * EPS * self.nav0
 
     def data(self, m: int) -> tuple:
-        """(E, be, ga, sigma*, q*) at grid time m: E = ||r||_W^2, be = u^T W r, ga = u^T W u
-        (r the residual, u = F_r v0, W = W_r there) and the unconstrained minimum q* of
-        E + 2 sigma be + sigma^2 ga at sigma* (inf: none at sigma > 0)."""
+        """(E, be, ga, sigma*, q*, n2) at grid time m: E = ||r||_W^2, be = u^T W r,
+        ga = u^T W u (r the residual, u = F_r v0, W = W_r there), the unconstrained minimum
+        q* of E + 2 sigma be + sigma^2 ga at sigma* (inf: none at sigma > 0) and n2 >=
+        ||F_r A v0||_W (inf without cell_second)."""
         self.stats["cells"] = self.stats.get("cells", 0) + 1
         tab = self.tab
         F, W = tab.F[m], tab.W[m]
@@ -38,17 +47,29 @@ class Cells:
         u = F @ self.v0
         kr, ku = W @ r, W @ u
         E, be, ga = float(r @ kr), float(u @ kr), float(u @ ku)
+        n2 = self._n2(F, W, m) if self.second else math.inf
         if ga > 0 and be < 0:
-            return E, be, ga, -be / ga, E - be * be / ga
-        return E, be, ga, math.inf, E
+            return E, be, ga, -be / ga, E - be * be / ga, n2
+        return E, be, ga, math.inf, E, n2
+
+    def _n2(self, F, W, m: int) -> float:
+        """||F_r A v0||_W raised by its rounding (an upper bound of the exact one)."""
+        u2 = F @ self.av0
+        g2 = float(u2 @ (W @ u2))
+        s1, s2 = self.cs[m]
+        nr = len(u2)
+        g2 = g2 if g2 > 0 else 0.0
+        err = 2.0 * (nr + 2) * EPS * math.sqrt(nr) * s1 * s1 * float(u2 @ u2)
+        return math.sqrt(g2 + err) * (1.0 + 1e-12) + s2 * self.dav0 + self.du2 * s1
 
     def bound(self, dat: tuple, j: int, m: int) -> float:
         """The lower bound of J on [t_j, t_m] (j < m) from grid time m's data:
         t_j + (1 - PROBE_REL) max(0, sqrt(q) - rem)^2, q = min_{0 <= sigma <= D}
         ||r + sigma u||_W^2 lowered by its rounding, rem = D^2 / 2 min(s1 N_r(D),
-        s2 N_l(D)) |A v0|, D = t_m - t_j."""
+        s2 N_l(D)) |A v0|, D = t_m - t_j; with cell_second also rem = D^2 (||u2||_W / 2 +
+        D / 6 s2 N_l(D) |A^2 v0|) where that is smaller (codegen/walk_cells.py)."""
         grid = self.tab.grid
-        E, be, ga, smin, qmin = dat
+        E, be, ga, smin, qmin, n2 = dat
         d = grid[m] - grid[j]
         z = 0.0
         if E == E:
@@ -57,8 +78,14 @@ class Cells:
             if q > 0:
                 s1, s2 = self.cs[m]
                 k = _level(d, self.kmin, len(self.nl))
-                z = max(0.0, math.sqrt(q) - 0.5 * d * d * min(s1 * self.nr[k],
-                                                              s2 * self.nl[k]) * self.nav0)
+                sq = math.sqrt(q)
+                z = max(0.0, sq - 0.5 * d * d * min(s1 * self.nr[k],
+                                                    s2 * self.nl[k]) * self.nav0)
+                # the second-order remainder: the exact sigma^2 term, a cubic remainder
+                if self.second:
+                    z2 = sq - d * d * (0.5 * n2 + d / 6.0 * s2 * self.nl[k] * self.na2)
+                    if z2 > z:         # (not when NaN: a row without a bound)
+                        z = z2
         return grid[j] + (1.0 - self.pr) * z * z
 
     def _back(self, dat, m: int, dmax: int, hint: int, thr: float) -> int:

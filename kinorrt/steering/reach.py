@@ -31,8 +31,17 @@ def _cubic_reach(a0, a1, a2, a3, h):
     if a3 > 0:
         disc = a2 * a2 + 3.0 * a3 * a1
         if disc > 0:
+            # the critical points (a2 -+ r) / (3 a3) without cancellation: the one of a2's
+            # sign directly, the other from their product -a1 / (3 a3) (with a3 tiny, a2 - r
+            # rounds to 0 where the point is -a1 / (2 a2))
             r = math.sqrt(disc)
-            for x in ((a2 - r) / (3.0 * a3), (a2 + r) / (3.0 * a3)):
+            if a2 >= 0:
+                x, y = -a1 / (a2 + r), (a2 + r) / (3.0 * a3)
+            else:
+                x, y = (a2 - r) / (3.0 * a3), -a1 / (a2 - r)
+            if y < x:
+                x, y = y, x
+            for x in (x, y):
                 if 0 < x < h:
                     ends.append(x)
     elif a2 != 0:
@@ -85,19 +94,32 @@ def _cubic_reach(a0, a1, a2, a3, h):
     return h
 
 
+def _reach_over(r, a0, a1, a2, a3, h):
+    """max(r, _cubic_reach(a0, a1, a2, a3, h)), without the root when it cannot exceed r: when
+    r >= h, or when the cubic is not positive at r > 0 (its first root is then at most r)."""
+    if r >= h or (r > 0 and not a0 + r * (a1 + r * (a2 - r * a3)) > 0):
+        return r
+    s = _cubic_reach(a0, a1, a2, a3, h)
+    return s if s > r else r
+
 
 def scan_levels(need: float, kmin: int, nt: int, fn, r: float = 0.0) -> float:
-    """The largest reach (at most need) over the growth levels, fn(k, h) being the reach
-    with the growth table's level k over h = min(2^(k + kmin), need): the levels from need's
-    down while a level's h exceeds the reach found r (a level gives at most its h; N grows
-    with h). (Quarter-octave sublevels from the tables' products, N(a + c) <= N(a) N(c), were
-    measured in session 12: no gain, the frame's growth being polynomial, e.g. the
-    cart-pole's N0b(h) ~ h, where the product is far above the next level's N.)"""
+    """The largest reach (at most need) over the growth levels, fn(k, h, r) being the reach
+    with the growth table's level k over h = min(2^(k + kmin), need), or any value <= r when
+    it cannot exceed the reach found r, or a negative value when no level from k down reaches
+    further than r: the levels from need's down while a level's h exceeds r (a level gives at
+    most its h; N grows with h). (Quarter-octave sublevels from the tables' products,
+    N(a + c) <= N(a) N(c), were measured in session 12: no gain, the frame's growth being
+    polynomial, e.g. the cart-pole's N0b(h) ~ h, where the product is far above the next
+    level's N.)"""
     k = _level(need, kmin, nt)
     while k >= 0:
         h = min(math.ldexp(1.0, k + kmin), need)
         if h <= r:
             break
-        r = max(r, fn(k, h))
+        v = fn(k, h, r)
+        if v < 0:
+            break
+        r = max(r, v)
         k -= 1
     return r

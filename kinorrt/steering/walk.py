@@ -17,12 +17,13 @@ import numpy as np
 
 from kinorrt.steering.cells import Cells
 from kinorrt.steering.reach import (FALSI_REACH, REACH_FTOL, REACH_TOL,  # noqa: F401
-                                    _cubic_reach, _level, _norm, scan_levels)
+                                    _cubic_reach, _level, _norm, _reach_over,
+                                    scan_levels)
 from kinorrt.steering.walk_frame import (_FTable, _frame_left, _frame_reach,  # noqa: F401
                                          _reach_frame)
 from kinorrt.steering.walk_ramp import Ramp, lam_rows
 from kinorrt.steering.walk_second import NSO, reach_second
-from kinorrt.steering.walk_small import graded_data, snap_ok, t_graded
+from kinorrt.steering.walk_small import graded_data, snap_floor, snap_ok, t_graded
 from kinorrt.steering.walk_tail import Tail
 
 POLISH = 4      # secant steps of the final polish (the same in codegen/walk.py)
@@ -31,8 +32,9 @@ RAMP = True     # the scaled frame's ramp bound (walk_ramp; off: measurements)
 TAIL = True     # the scaled frame's long-tf tail bound (walk_tail; off: measurements)
 
 
-def _reach_at(anc, side, need, a0, p, nv0, k, h=None):
-    """The reach with N at one growth-table level k (at most h, by default min(2^k, need))."""
+def _reach_at(anc, side, need, a0, p, nv0, k, h=None, r0=0.0):
+    """The reach with N at one growth-table level k (at most h, by default min(2^k, need)), or
+    a value <= r0 when it cannot exceed the reach r0 found already."""
     b, J, g, r1, n0, n1, n2, gam, m0, m1 = anc[:10]
     brb = p["brb_norm"]
     if h is None:
@@ -42,28 +44,26 @@ def _reach_at(anc, side, need, a0, p, nv0, k, h=None):
     N = p["ntab_r"][k] if side > 0 and "ntab_r" in p else p["ntab"][k]
     if not math.isfinite(N):
         return 0.0
-    # the largest of the three reaches: the linear one, the first-order cubic, the
-    # second-order cubic (skipped when its cubic is already non-positive at the reach found:
-    # its first root is then below it)
+    # the largest of the three reaches (and r0): the linear one, the first-order cubic, the
+    # second-order cubic (a cubic is skipped when it is already non-positive at the reach
+    # found: its first root is then below it; reach._reach_over)
     if side < 0:
         slope = 1.0 + 2.0 * N * n0 * nv0
     else:
         slope = -(1.0 - 2.0 * N * n0 * nv0 - N * N * brb * n0 * n0)
     r = h if slope <= 0 else min(h, a0 / slope)
+    r = max(r, r0)
     M = 2.0 * N * (n2 * nv0 + N * brb * (n2 * n0 + n1 * n1))
     # J'(b) lowered by its rounding (probe_rel in p0)
     if "frame" in p:               # (n0 is raised by e0 = anc[-1] in the frame's anchors)
         a1 = side * g - anc[-1] * (2.0 * nv0 + 2.0 * brb * n0)
     else:
         a1 = side * g - p.get("probe_rel", 0.0) * n0 * (2.0 * nv0 + brb * n0)
-    if r < h:
-        r = max(r, _cubic_reach(a0, a1, 0.5 * r1, M / 6.0, h))
+    r = _reach_over(r, a0, a1, 0.5 * r1, M / 6.0, h)
     Mz = N * m1 * (nv0 + brb * N * n0) + N * N * brb * m0 * n1
     a2 = 0.5 * r1 + gam
     a3 = M / 6.0 + Mz + (brb * N * N * m0 * m0 if side > 0 else 0.0)
-    if r < h and a0 + r * (a1 + r * (a2 - r * a3)) > 0:
-        r = max(r, _cubic_reach(a0, a1, a2, a3, h))
-    return r
+    return _reach_over(r, a0, a1, a2, a3, h)
 
 def _reach(anc, side, need, thr, p, nv0):
     """Largest s <= need such that the anchor's lower bound of the cost stays above thr on
@@ -83,7 +83,7 @@ def _reach(anc, side, need, thr, p, nv0):
         if rf >= need:
             return need
     if "frame" in p and SECOND:        # ... and its second-order bound, both sides
-        rf = max(rf, reach_second(anc, side, need, thr, p))
+        rf = max(rf, reach_second(anc, side, need, thr, p, rf))
         if rf >= need:
             return need
     a1, a2 = side * g, 0.5 * r1 + gam
@@ -96,13 +96,13 @@ def _reach(anc, side, need, thr, p, nv0):
         # the levels from need's down while a level's h exceeds the reach found (N grows
         # like e^{mu h} with the unstable modes: the quadratic's level may be far too high)
         r = scan_levels(need, kmin, nt,
-                        lambda k, h: _reach_at(anc, side, need, a0, p, nv0, k, h), rf)
+                        lambda k, h, r: _reach_at(anc, side, need, a0, p, nv0, k, h, r), rf)
         return min(r, need)
     r = max(rf, _reach_at(anc, side, need, a0, p, nv0, k1))
     if r >= need:
         return need
     if k1 < kn and r >= math.ldexp(1.0, k1 + kmin):
-        r = max(r, _reach_at(anc, side, need, a0, p, nv0, kn))
+        r = max(r, _reach_at(anc, side, need, a0, p, nv0, kn, r0=r))
     return min(r, need)
 
 
@@ -245,7 +245,10 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None,
     ramp = Ramp(p, x0, xt, v0) if ft is not None and "ramp" in p["frame"] and RAMP \
         and xt is not None else None
     nlam = len(p["frame"]["ramp"]["rows"]) if ramp is not None else 0
-    tgr = t_graded(p)          # below it: J from the graded cost, no table time (walk_small)
+    tgr = t_graded(p)          # below it: J and J' from the graded cost (walk_small)
+    # the snap's floor: table anchors below t_s take J and J' from the graded cost too
+    # (walk_small.snap_floor; without cost none is taken there)
+    tsn = snap_floor(p, cost is not None)
     # the scaled frame's tail bound (walk_tail; artifacts without it: none)
     tail = Tail(p, x0, xt) if ft is not None and p["frame"].get("tail") and TAIL \
         and xt is not None else None
@@ -298,12 +301,12 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None,
         stats["tab"] += 1
         if ft is not None:
             t = tab.grid[j]
-            return from_data(t, *ft.probe(ft.rows[j], t, x0, xt, v0, v0z, BRB),
-                             lam=lam_of(ft.rows[j], t))
+            return from_data(t, *graded_data(ft.probe(ft.rows[j], t, x0, xt, v0, v0z, BRB), t,
+                                             tgr, cost), lam=lam_of(ft.rows[j], t))
         return from_data(tab.grid[j], *tab.probe(j, x0, xt, v0, BRB))
 
     def anchor_near(lo, hi, b):
-        j = snap_ok(tab, tab.snap(lo, hi, b), tgr) if tab is not None else -1
+        j = snap_ok(tab, tab.snap(lo, hi, b), tsn) if tab is not None else -1
         if j < 0:
             return anchor(b)
         return tab_anchor(j)
@@ -403,7 +406,7 @@ def walk(probe, x0, p: dict, xt=None, stats: dict | None = None,
                 b = min(max(b, lo + cl * w), hi - cl * w)
             else:
                 b = 0.5 * (lo + hi)
-            j = snap_ok(tab, tab.snap(slo, shi, b), tgr) if tab is not None else -1
+            j = snap_ok(tab, tab.snap(slo, shi, b), tsn) if tab is not None else -1
             if j >= 0:
                 anc = tab_anchor(j)
             elif phase == 1 and len(deferred) < defer:

@@ -8,15 +8,16 @@ import math
 import numpy as np
 
 from kinorrt.steering import walk_left, walk_second
-from kinorrt.steering.reach import _cubic_reach, _norm, scan_levels
+from kinorrt.steering.reach import _norm, _reach_over, scan_levels
 
 LEFT = True   # the left-side bound (walk_left; off: measurements)
 
 
-def _reach_frame(anc, a0, p, k, h):
+def _reach_frame(anc, a0, p, k, h, r0=0.0):
     """The right-side reach in the scaled frame (models with unstable modes, codegen/walk.py)
     with the growth of e^{As tau} and of e^{-Au tau} at level k, over h <= 2^k (at most h):
-    the larger of its two cubics (the residual's integral bounded with sigma Nu or with cu)."""
+    the larger of its two cubics (the residual's integral bounded with sigma Nu or with cu),
+    or a value <= r0 when neither can exceed the reach r0 found already (reach._reach_over)."""
     fr = p["frame"]
     Ns, Nu = fr["ntab_s"][k], fr["ntab_u"][k]
     if not (math.isfinite(Ns) and math.isfinite(Nu)):
@@ -34,19 +35,19 @@ def _reach_frame(anc, a0, p, k, h):
     a1 = gq - 2.0 * puf0
     a2 = -puf1 - ly
     # |omega(s) - omega0| <= s Nu (|Au omega0| + sup |f|)
-    r = _cubic_reach(a0, a1 - 2.0 * npu * Nu * (aw0 + nf0), a2 - 2.0 * npu * Nu * nf1,
-                     b3 + npu * Nu * cf2, h)
+    r = _reach_over(r0, a0, a1 - 2.0 * npu * Nu * (aw0 + nf0), a2 - 2.0 * npu * Nu * nf1,
+                    b3 + npu * Nu * cf2, h)
     # ... <= (1 + Nu) |omega0| + cu sup |f|
     c0 = a0 - 2.0 * npu * ((1.0 + Nu) * nw0 + cu * nf0)
     if c0 > 0:
-        r = max(r, _cubic_reach(c0, a1 - 2.0 * npu * cu * nf1, a2 - npu * cu * cf2, b3, h))
+        r = _reach_over(r, c0, a1 - 2.0 * npu * cu * nf1, a2 - npu * cu * cf2, b3, h)
     return r
 
 
 def _frame_reach(anc, need, a0, p):
     """The scaled frame's right reach over the growth levels (reach.scan_levels)."""
     return scan_levels(need, p["kmin"], len(p["frame"]["ntab_s"]),
-                       lambda k, h: _reach_frame(anc, a0, p, k, h))
+                       lambda k, h, r: _reach_frame(anc, a0, p, k, h, r))
 
 
 def _frame_left(anc, need, thr, p):

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from kinorrt.steering.reach import _cubic_reach, _level, _norm, scan_levels
+from kinorrt.steering.reach import _level, _norm, _reach_over, scan_levels
 
 NL = 11   # values of an anchor's left-side data (after the second-order data)
 
@@ -95,7 +95,8 @@ def transients(vals, b, h, p):
 def reach_left(anc, need, thr, p, off):
     """The largest s <= need with the left-side bound above thr on [b - s, b], over the
     growth levels (reach.scan_levels; a lower level has a smaller N0b and a later t = b - h,
-    so smaller transients)."""
+    so smaller transients; the transients are the same at every h <= hb, where b - h stays in
+    b's envelope bin: a bound not above thr there is not above it at the lower levels)."""
     b, phi0 = float(anc[0]), float(anc[30])
     vals = anc[off:off + NL]
     c0 = phi0 - thr
@@ -103,14 +104,17 @@ def reach_left(anc, need, thr, p, off):
         return 0.0
     lin, quad, nqa2, nva2 = (float(v) for v in vals[:4])
     fl = p["frame"]["left"]
+    hb = b - math.ldexp(1.0, math.frexp(b)[1] - 1)
 
-    def at(k, h):
+    def at(k, h, r):
         a0 = c0 - transients(vals, b, h, p)
+        if not a0 > 0:
+            return -1.0 if h <= hb else 0.0
         N0b = fl["ntab_0b"][k]
-        if a0 > 0 and math.isfinite(N0b):
+        if math.isfinite(N0b):
             a2 = -(quad + N0b * nqa2)
             a3 = N0b * nva2 / 3.0
             if math.isfinite(a2) and math.isfinite(a3) and math.isfinite(lin):
-                return _cubic_reach(a0, -lin, a2, a3, h)
+                return _reach_over(r, a0, -lin, a2, a3, h)
         return 0.0
     return scan_levels(need, p["kmin"], len(fl["ntab_0b"]), at)

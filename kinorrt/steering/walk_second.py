@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from kinorrt.steering.reach import _cubic_reach, _level, _norm, scan_levels
+from kinorrt.steering.reach import _level, _norm, _reach_over, scan_levels
 
 NSO = 39   # values of an anchor's second-order data (anc[30:30 + NSO])
 
@@ -153,17 +153,18 @@ def _coeffs(anc, side, h, p):
     return c1, c2, c3
 
 
-def reach_second(anc, side, need, thr, p):
+def reach_second(anc, side, need, thr, p, r0=0.0):
     """The largest s <= need with the second-order bound above thr on [b, b + s] (side +1)
-    or [b - s, b] (side -1), over the growth levels (reach.scan_levels)."""
+    or [b - s, b] (side -1), over the growth levels (reach.scan_levels), or a value <= r0
+    when it cannot exceed the reach r0 found already."""
     phi0 = anc[30]
     c0 = phi0 - thr
     if not (need > 0 and c0 > 0):
         return 0.0
 
-    def at(k, h):
+    def at(k, h, r):
         c = _coeffs(anc, side, h, p)
         if c is not None and all(math.isfinite(v) for v in c):
-            return _cubic_reach(c0, c[0], c[1], c[2], h)
+            return _reach_over(r, c0, c[0], c[1], c[2], h)
         return 0.0
-    return scan_levels(need, p["kmin"], len(p["frame"]["ntab_s"]), at)
+    return scan_levels(need, p["kmin"], len(p["frame"]["ntab_s"]), at, r0)

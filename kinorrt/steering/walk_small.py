@@ -10,7 +10,11 @@ manifest's ``t_graded``):
 - an exact probe's J and dJ/dt (the incumbent, the polish's secant) come from the graded
   closed form ``<kind>_cost`` (cost and dcost; 1e-8 relative there, tests/codegen/
   test_small_tf.py), the row only supplies the bounds' data;
-- table anchors and the prescan take no grid time below t_s (their J is a row's).
+- a table anchor below t_s (artifacts with ``tab_graded``) takes J and dJ/dt from the graded
+  closed form too, its row (tabulated at generation time by the same float blocks as the
+  probe's, codegen/walk_frame.rows_table) supplying the bounds' other data: as sound as the
+  exact probe at that time, without the row's evaluation. The prescan takes no grid time
+  below t_s (its J is a row's); artifacts without ``tab_graded`` take no table time there.
 
 The safety net: a candidate whose final ``<kind>_cost`` differs from the search's incumbent J
 (the best probed cost) by more than ``net_rel`` (1e-6) relative is not certified (NaN cost,
@@ -33,6 +37,13 @@ def graded_data(d: tuple, t: float, tg: float, cost) -> tuple:
         return d
     J, g = cost(t)
     return (J if J == J else math.inf, g) + tuple(d[2:])
+
+
+def snap_floor(p: dict, graded: bool) -> float:
+    """The grid times a table anchor may take are those >= this: 0 when the artifact's table
+    anchors take the graded J below t_s (``tab_graded``) and the graded cost is at hand, else
+    t_s."""
+    return 0.0 if graded and p.get("tab_graded") else t_graded(p)
 
 
 def snap_ok(tab, j: int, tg: float) -> int:

@@ -144,3 +144,54 @@ def test_cells_on_user_models(user_models, name):
             assert np.allclose(a.tf, b.tf, rtol=1e-6)
         check_global(folder, kind, "nominal", 5, seed=13)
         check_global(folder, kind, "nearby", 5, seed=14)
+
+
+def _rho(A, F, v0, sigma):
+    """F (Phi(sigma) - sigma I) v0, Phi(sigma) = int_0^sigma e^{-A s} ds (scipy's expm of
+    the block [[-A, I], [0, 0]] sigma; independent of the generated tables' growth data):
+    the residual's motion beyond its linear term over sigma below a grid time."""
+    import scipy.linalg as sl
+    n = len(v0)
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n], M[:n, n:] = -A, np.eye(n)
+    Phi = sl.expm(M * sigma)[:n, n:]
+    return F @ ((Phi - sigma * np.eye(n)) @ v0)
+
+
+@pytest.mark.parametrize("name", ["clohessy_wiltshire", "double_integrator_drag_2d"])
+def test_second_order_remainder(name):
+    """The second-order remainder (kinorrt.steering.cells, cell_second): for grid times t_m
+    and offsets sigma from 1e-4 cells to 4 cells, ||rho(sigma)||_W with
+    rho = r(t_m - sigma) - r_m - sigma u (scipy) is at most sigma^2/2 ||u2||_W +
+    sigma^3/6 s2 N_l(sigma) |A^2 v0|; that bound lowered by 3% fails (at the smallest
+    offsets the sigma^2 term is exact)."""
+    from kinorrt.steering.reach import _level
+    model = kinorrt.load_model(name, backend="serialized")
+    rng = np.random.default_rng(33)
+    for kind in model.kinds:
+        p = model.manifest["model"]["walk"][kind]
+        assert p["tab"]["cell_second"], kind
+        tab = walk._Table(p["tab"], p["n"])
+        A, c = np.asarray(p["A"]), np.asarray(p["c"])
+        x0, tg = _pairs(model, kind, 6, rng)
+        worst = 0.0
+        for i in range(len(x0)):
+            v0 = A @ x0[i] + c
+            cells = Cells(tab, p, x0[i], tg[i], v0, {})
+            for m in rng.integers(1, tab.ng, 12):
+                m = int(m)
+                h = tab.grid[m] - tab.grid[m - 1]
+                n2 = cells.data(m)[5]
+                W = tab.W[m]
+                s2 = p["tab"]["cells"][m][1]
+                for f in (1e-4, 1e-3, 1e-2, 0.1, 1.0, 4.0):
+                    sg = f * h
+                    if sg >= tab.grid[m]:
+                        continue
+                    rho = _rho(A, tab.F[m], v0, sg)
+                    got = float(np.sqrt(max(rho @ W @ rho, 0.0)))
+                    k = _level(sg, p["kmin"], len(p["ntab"]))
+                    rem = sg * sg * (0.5 * n2 + sg / 6.0 * s2 * p["ntab"][k] * cells.na2)
+                    assert got <= rem * (1 + 1e-6), (kind, i, m, f, got, rem)
+                    worst = max(worst, got / rem)
+        assert worst > 0.97, (kind, worst)

@@ -203,7 +203,98 @@ def test_minima_below_ts_sweep(name, kind, user_models):
     smallest 10 of each: about 15 s of mpmath per pair on the cart-pole)."""
     m = kinorrt.load_model(name if name == CP else user_models(name).folder)
     t_s = walk_small.t_graded(m.manifest["model"]["walk"][kind])
+    checked = 0
     for regime in ("fast", "nearby", "scaled_1e-3", "nominal"):
         x0, tg, tf, cost = _tiny_pairs(m, kind, regime, 2000, 17, t_s)
+        if not len(tf):        # none below t_s in this regime (the cart-pole's fixed nearby)
+            continue
         assert _confirm_all(m, kind, x0[:10], tg[:10], tf[:10], cost[:10]) == [], \
             (regime, kind)
+        checked += len(tf[:10])
+    if not checked:            # spiral4's pff: no minimum below t_s in 4 x 2000 pairs
+        pytest.skip(f"{name} {kind}: no minimum below t_s in any regime's 2000 pairs")
+
+
+def _twin_search(m, kind, x0, tg, tab_graded):
+    """The twin's search (the serialized route's functions) of each pair, with or without
+    table anchors below t_s: (tf, exact probes, table anchors)."""
+    fns = m._call.fns
+    p = dict(m.manifest["model"]["walk"][kind])
+    p["tab_graded"] = tab_graded
+    tfs, ex, tb = [], 0, 0
+    for k in range(len(x0)):
+        def f(t, k=k):
+            return (np.asarray(fns[f"{kind}_probe"](x0[k], tg[k], t), float).reshape(-1),)
+
+        def cost(t, k=k):
+            o = fns[f"{kind}_cost"](x0[k], tg[k], t)
+            return float(o[0]), float(o[5])
+        st = {}
+        tf, certified = walk.walk(f, x0[k], p, tg[k], st, cost=cost)
+        assert certified, k
+        tfs.append(tf)
+        ex, tb = ex + st["exact"], tb + st["tab"]
+    return np.array(tfs), ex, tb
+
+
+@pytest.mark.parametrize("kind", ["fixed", "pff"])
+def test_table_anchor_below_ts_takes_the_graded_cost(kind):
+    """A table anchor below t_s (``tab_graded``) carries the graded closed form's J and dJ/dt
+    (mp_cost to 1e-8), exactly the exact probe's at that time, where its row's own J is off."""
+    m = load_model(CP, backend="serialized")
+    p = m.manifest["model"]["walk"][kind]
+    assert p.get("tab_graded") is True
+    t_s = walk_small.t_graded(p)
+    fns, ft = m._call.fns, _FTable(p)
+    A, BRB, c = np.array(p["A"]), np.array(p["BRB"]), np.array(p["c"])
+    grid = np.array(p["tab"]["grid"])
+    x0, tg = _pair_5165()
+    if kind == "fixed":
+        x1 = np.zeros(m.n)
+        x1[m.sampled] = tg
+        x1[m.free] = x0[m.free]
+        tg = x1
+
+    def cost(t):
+        o = fns[f"{kind}_cost"](x0, tg, t)
+        return float(o[0]), float(o[5])
+    v0 = A @ x0 + c
+    js = np.flatnonzero(grid < t_s)
+    assert len(js) > 50, len(js)
+    far = 0
+    for j in js[::25]:
+        t = float(grid[j])
+        tab = walk_small.graded_data(ft.probe(ft.rows[j], t, x0, tg, v0, ft.Vi @ v0, BRB),
+                                     t, t_s, cost)
+        row = np.asarray(fns[f"{kind}_probe"](x0, tg, t), float).reshape(-1)
+        ex = walk_small.graded_data(ft.probe(row, t, x0, tg, v0, ft.Vi @ v0, BRB), t, t_s,
+                                    cost)
+        assert tab[:2] == ex[:2], (t, tab[:2], ex[:2])
+        ref = float(mp_cost(m, kind, x0, tg, t))
+        assert abs(tab[0] - ref) <= TOL * ref, (t, tab[0], ref)
+        own = ft.probe(ft.rows[j], t, x0, tg, v0, ft.Vi @ v0, BRB)[0]
+        far += abs(own - ref) > 1e-6 * ref
+    if kind == "pff":
+        assert far > 0        # the rows' own J is off there: why the graded one is taken
+
+
+@pytest.mark.parametrize("kind", ["fixed", "pff"])
+def test_table_anchors_below_ts_same_minima_fewer_exact_probes(kind):
+    """The cart-pole's pairs whose minimum lies below t_s (and bench-like pairs, pff): the
+    twin's search with table anchors below t_s returns the minima of the search without them
+    (which take exact probes there), certified, with fewer exact probes; the C (compiled)
+    returns the twin's tf and certifies the same pairs."""
+    ms = load_model(CP, backend="serialized")
+    mc = load_model(CP, backend="compiled")
+    t_s = walk_small.t_graded(ms.manifest["model"]["walk"][kind])
+    x0, tg, tf, _ = _tiny_pairs(mc, kind, "scaled_1e-3" if kind == "fixed" else "fast",
+                                200, 11, t_s)
+    x0, tg = x0[:8], tg[:8]
+    assert len(x0) >= 4, len(x0)
+    on, ex_on, _ = _twin_search(ms, kind, x0, tg, True)
+    off, ex_off, _ = _twin_search(ms, kind, x0, tg, False)
+    np.testing.assert_allclose(on, off, rtol=1e-6)
+    assert ex_on < 0.7 * ex_off, (ex_on, ex_off)
+    got = mc.steer(kind, x0, tg)
+    assert np.isfinite(got.cost).all()
+    np.testing.assert_allclose(got.tf, on, rtol=1e-6)
