@@ -75,13 +75,14 @@ def _margin(model, kind) -> float:
 
 
 def run(args) -> int:
-    rng = np.random.default_rng(args.seed)
     head = f"{'model':28s} {'kind':5s} {'single':>9s} {'K=32':>8s} {'K=1024':>8s} " \
            f"{'numeric':>10s} {'ratio':>8s}  (us per candidate, median of {args.repeats})"
     print(head)
     for name in args.models:
         model = load_model(name)
         num = NumericSteer(model)
+        # the same pairs for every folder of a model (an A/B of two artifacts of one model)
+        rng = np.random.default_rng(args.seed)
         for kind in model.kinds:
             x0, xt = _pairs(model, kind, 1024, rng)
             # every figure over the same 1024 pairs: the cost per pair depends on the pair

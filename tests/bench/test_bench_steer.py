@@ -1,4 +1,5 @@
 """kinorrt bench steer: its flag for a generated cost above the numeric route's."""
+from kinorrt.bench import steer
 from kinorrt.bench.steer import _margin
 from kinorrt.cli.main import main
 from kinorrt.steering import load_model
@@ -20,3 +21,17 @@ def test_bench_steer_prints_one_row_per_kind(capsys):
                  "--numeric-pairs", "2"]) == 0
     rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("double")]
     assert len(rows) == 2 and not any("worse" in r or "uncertified" in r for r in rows)
+
+
+def test_bench_steer_times_two_folders_of_one_model_on_the_same_pairs(monkeypatch):
+    """An A/B of two artifacts of one model: each folder gets the same pairs (one rng for all
+    folders gave the second different pairs), so their rows agree but for the timings."""
+    argv = ["bench", "steer", "--models", "double_integrator_2d", "double_integrator_2d",
+            "--repeats", "1", "--numeric-pairs", "1"]
+    seen = []
+    real = steer._pairs
+    monkeypatch.setattr(steer, "_pairs", lambda *a: seen.append(real(*a)) or seen[-1])
+    assert main(argv) == 0
+    assert len(seen) == 4
+    for a, b in zip(seen[:2], seen[2:]):
+        assert all((u == v).all() for u, v in zip(a, b))
