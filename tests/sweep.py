@@ -2,7 +2,9 @@
 model and checked against the independent reference (tests/reference.py).
 
 For each pair: the generated cost at the returned tf against the reference's cost there
-(relative error; a pair above 1e-7 is re-checked by `mp_cost`, in mpmath, at its tf), and the
+(relative error; a pair above 1e-9 is re-checked by `mp_cost`, in mpmath, at its tf: the float
+reference itself is off by up to 1e-7 at the cart-pole's tiny PFF tf, where the generated cost
+agrees with mpmath to 5e-14), and the
 generated cost against the reference's best over its search grid (a dense log grid, plus a
 uniform one for oscillating A, then Brent around the best grid minima where the grid beats the
 generated cost; with unstable modes the Riccati ODE of tests/reference_long.py from 50 / mu on,
@@ -18,7 +20,7 @@ zero of them (`check_global`); run as a script it prints the counts and times:
 
 one row per model, kind and regime: pairs, wrong minima, refuted flags, max relative cost error, the
 steering's time (us per pair, batched) and the reference's (s). Exit status 1 when a wrong
-minimum or a cost error above 1e-7 was found.
+minimum or a cost error above 1e-8 (issue 10's cost_at agreement) was found.
 """
 from __future__ import annotations
 
@@ -39,7 +41,8 @@ from reference_long import reference_for  # noqa: E402
 from regimes import REGIMES, pairs  # noqa: E402
 
 WRONG_REL = 1e-6          # a generated cost this far above the reference's best is wrong
-COST_REL = 1e-7           # ... and this far from the reference's cost at its own tf
+COST_REL = 1e-8           # ... and this far from the reference's cost at its own tf
+RECHECK_REL = 1e-9        # a float reference's error above this is re-checked in mpmath
 CHUNK = 500
 MP_DIGITS = 400           # beyond this working precision a flagged pair stays wrong
 MP_MINIMA = 5             # the float's lowest local minima re-checked in mpmath per pair
@@ -94,7 +97,7 @@ def _run(name, kind, regime, count, seed, cost_pairs):
         hi = min(k, lo + CHUNK)
         c = ref.costs_at(kind, x0[lo:hi], tg[lo:hi], got.tf[lo:hi])
         err[lo:hi] = _rel_err(c, got.cost[lo:hi])
-    for j in np.flatnonzero(~(err <= COST_REL)):     # the float reference's verdict re-checked
+    for j in np.flatnonzero(~(err <= RECHECK_REL)):  # the float reference's verdict re-checked
         t_j = got.tf[j]
         if np.isfinite(t_j) and t_j > 0 and mp_digits(model, t_j) <= MP_DIGITS:
             err[j] = _rel_err(np.array([mp_cost(model, kind, x0[j], tg[j], t_j)]),
