@@ -33,6 +33,18 @@ def _pair_5165():
     return x0[5165], tg[5165]
 
 
+def _pair_5165_target(m, kind):
+    """Pair 5165 with the target of ``kind``: for `fixed`, the sampled target completed by the
+    start's free components."""
+    x0, tg = _pair_5165()
+    if kind == "fixed":
+        x1 = np.zeros(m.n)
+        x1[m.sampled] = tg
+        x1[m.free] = x0[m.free]
+        tg = x1
+    return x0, tg
+
+
 def _tiny_pairs(m, kind, regime, count, seed, t_s):
     """The pairs of a regime whose returned minimum lies below t_s (steered by m), the
     smallest tf first."""
@@ -54,12 +66,7 @@ def test_probe_below_ts_is_the_graded_cost(kind):
     assert 0.1 < t_s < 1.0, t_s
     fns, ft = m._call.fns, _FTable(p)
     A, BRB, c = np.array(p["A"]), np.array(p["BRB"]), np.array(p["c"])
-    x0, tg = _pair_5165()
-    if kind == "fixed":
-        x1 = np.zeros(m.n)
-        x1[m.sampled] = tg
-        x1[m.free] = x0[m.free]
-        tg = x1
+    x0, tg = _pair_5165_target(m, kind)
     rng = np.random.default_rng(3)
     cases = [(x0, tg)] + [(rng.uniform(-1, 1, m.n) * [0.1, 0.1, 20, 20],
                            rng.uniform(-1, 1, len(tg)) * (0.1 if kind == "pff" else 1.0)
@@ -248,12 +255,7 @@ def test_table_anchor_below_ts_takes_the_graded_cost(kind):
     fns, ft = m._call.fns, _FTable(p)
     A, BRB, c = np.array(p["A"]), np.array(p["BRB"]), np.array(p["c"])
     grid = np.array(p["tab"]["grid"])
-    x0, tg = _pair_5165()
-    if kind == "fixed":
-        x1 = np.zeros(m.n)
-        x1[m.sampled] = tg
-        x1[m.free] = x0[m.free]
-        tg = x1
+    x0, tg = _pair_5165_target(m, kind)
 
     def cost(t):
         o = fns[f"{kind}_cost"](x0, tg, t)
