@@ -86,38 +86,60 @@ class _Modal:
         return ca.mtimes(Dx, v) if self.unstable else v
 
 
+def _symbols(kind, mdl):
+    """The SX arguments (x0, target, tf) of one kind's cost."""
+    return (ca.SX.sym("x0", mdl.n), ca.SX.sym("target", mdl.n if kind == "fixed" else mdl.n1),
+            ca.SX.sym("tf"))
+
+
+def _solve(L, s, b):
+    """M^-1 b for M = S^-1 L L^T S^-1 (`modal.chol_scaled`)."""
+    return modal.unwhiten(L, s, modal.whiten(L, s, b))
+
+
+def _fixed_cost(t, L, s, dt):
+    """The fixed final state's cost t + dt^T G^-1 dt and k = G^-1 dt, G = S^-1 L L^T S^-1."""
+    y = modal.whiten(L, s, dt)
+    return t + ca.dot(y, y), modal.unwhiten(L, s, y)
+
+
+def _pff_cost(t, L, s, a, M, Sq):
+    """PFF: u minimising (a + M u)^T G^-1 (a + M u) + 1/2 u^T Sq u (the whitened normal
+    equations, their own Jacobi-scaled Cholesky), the running cost t + that residual's energy
+    and k = G^-1 (a + M u): (u, running, k)."""
+    at, Mt = modal.whiten(L, s, a), modal.whiten(L, s, M)
+    N = ca.mtimes(Mt.T, Mt) + 0.5 * Sq
+    LN, sN = modal.chol_scaled(N)
+    u = _solve(LN, sN, -ca.mtimes(Mt.T, at))
+    r = at + ca.mtimes(Mt, u)
+    return u, t + ca.dot(r, r), modal.unwhiten(L, s, r)
+
+
+def _pff_end(mdl, S, xt, x2, running):
+    """PFF: (penalty 1/2 x2^T S x2, cost, final state) from the sampled target and x2."""
+    penalty = 0.5 * ca.dot(x2, ca.mtimes(S, x2))
+    xf = ca.vertcat(xt, x2)[list(np.argsort(mdl.perm))]
+    return penalty, running + penalty, xf
+
+
 def _kind_sx(kind, md: _Modal, S):
     """SX (x0, target, tf, Fx, Dx, Gx, gx) -> (cost, running, penalty, lam, xf, dcost), and
     the probe of the walk -> (cost, dcost, p0), computing only what it returns."""
     mdl = md.mdl
     n, n1 = mdl.n, mdl.n1
-    x0 = ca.SX.sym("x0", n)
-    xt = ca.SX.sym("target", n if kind == "fixed" else n1)
-    t = ca.SX.sym("tf")
+    x0, xt, t = _symbols(kind, mdl)
     Fx, Dx, Gx, gx = md.block_symbols()
     free_part = ca.mtimes(Fx, x0) + gx
     L, s = modal.chol_scaled(Gx)
     if kind == "fixed":
-        y = modal.whiten(L, s, md.D(Dx, xt) - free_part)
-        k = modal.unwhiten(L, s, y)
-        cost = t + ca.dot(y, y)
+        cost, k = _fixed_cost(t, L, s, md.D(Dx, xt) - free_part)
         running, penalty, xf = cost, ca.SX(0), xt
     else:
-        perm = mdl.perm
-        samp, free = perm[:n1], perm[n1:]
+        samp, free = mdl.perm[:n1], mdl.perm[n1:]
         Dfull = Dx if md.unstable else ca.SX.eye(n)
-        a = ca.mtimes(Dfull[:, samp], xt) - free_part
-        at, Mt = modal.whiten(L, s, a), modal.whiten(L, s, Dfull[:, free])
-        N = ca.mtimes(Mt.T, Mt) + 0.5 * S
-        LN, sN = modal.chol_scaled(N)
-        x2 = modal.unwhiten(LN, sN, modal.whiten(LN, sN, -ca.mtimes(Mt.T, at)))
-        r = at + ca.mtimes(Mt, x2)
-        k = modal.unwhiten(L, s, r)
-        running = t + ca.dot(r, r)
-        penalty = 0.5 * ca.dot(x2, ca.mtimes(S, x2))
-        cost = running + penalty
-        inv = np.argsort(perm)
-        xf = ca.vertcat(xt, x2)[list(inv)]
+        x2, running, k = _pff_cost(t, L, s, ca.mtimes(Dfull[:, samp], xt) - free_part,
+                                   Dfull[:, free], S)
+        penalty, cost, xf = _pff_end(mdl, S, xt, x2, running)
     lam = -2 * (ca.mtimes(Dx.T, k) if md.unstable else k)
     dcost = 1 + ca.dot(lam, ca.mtimes(mdl.A, xf) + mdl.c) \
         - 0.25 * ca.dot(lam, ca.mtimes(mdl.BRB, lam))
@@ -171,36 +193,22 @@ def _graded_sx(kind, md: _Modal, S):
     mdl, gd = md.mdl, md.graded
     n, n1 = mdl.n, mdl.n1
     Ti, Aw, BRBw, cw = (ca.DM(v) for v in (gd.Tinv, gd.Aw, gd.BRBw, gd.cw))
-    x0 = ca.SX.sym("x0", n)
-    xt = ca.SX.sym("target", n if kind == "fixed" else n1)
-    t = ca.SX.sym("tf")
+    x0, xt, t = _symbols(kind, mdl)
     Fw, Dw, Gw, gw = md.block_symbols()
     w0 = ca.mtimes(Ti, x0)
     free_part = ca.mtimes(Fw, w0) + gw
     L, s = modal.chol_scaled(Gw)
     if kind == "fixed":
-        y = modal.whiten(L, s, ca.mtimes(Ti, xt) - free_part)
-        k = modal.unwhiten(L, s, y)
-        cost = t + ca.dot(y, y)
+        cost, k = _fixed_cost(t, L, s, ca.mtimes(Ti, xt) - free_part)
         running, penalty, xf = cost, ca.SX(0), xt
     else:
-        perm = mdl.perm
-        samp, free = perm[:n1], perm[n1:]
+        samp = mdl.perm[:n1]
         # x2 = P u: in u the normal equations are graded (`kinorrt.codegen.graded.free_basis`)
         P = ca.DM(gd.P)
-        a = ca.mtimes(Ti[:, samp], xt) - free_part
-        at, Mt = modal.whiten(L, s, a), modal.whiten(L, s, ca.DM(gd.MP))
-        N = ca.mtimes(Mt.T, Mt) + 0.5 * ca.mtimes([P.T, S, P])
-        LN, sN = modal.chol_scaled(N)
-        uu = modal.unwhiten(LN, sN, modal.whiten(LN, sN, -ca.mtimes(Mt.T, at)))
-        r = at + ca.mtimes(Mt, uu)
+        uu, running, k = _pff_cost(t, L, s, ca.mtimes(Ti[:, samp], xt) - free_part,
+                                   ca.DM(gd.MP), ca.mtimes([P.T, S, P]))
         x2 = ca.mtimes(P, uu)
-        k = modal.unwhiten(L, s, r)
-        running = t + ca.dot(r, r)
-        penalty = 0.5 * ca.dot(x2, ca.mtimes(S, x2))
-        cost = running + penalty
-        inv = np.argsort(perm)
-        xf = ca.vertcat(xt, x2)[list(inv)]
+        penalty, cost, xf = _pff_end(mdl, S, xt, x2, running)
         # in w from u, not T^-1 xf: x2 is large along the shallow levels (~t^-(kmax-1)),
         # its deep-level part small, and T^-1 x2 would cancel the one against the other
         xf_w = ca.mtimes(Ti[:, samp], xt) + ca.mtimes(ca.DM(gd.MP), uu)
@@ -217,9 +225,7 @@ def _graded_sx(kind, md: _Modal, S):
             Gp = (Z[:n1, :] + Z[:n1, :].T) / 2
             dp = ca.mtimes(ca.DM(gd.P1), xt) - ca.mtimes(Ks, free_part)
             Lp, sp_ = modal.chol_scaled(Gp)
-            yp = modal.whiten(Lp, sp_, dp)
-            kp = modal.unwhiten(Lp, sp_, yp)
-            running = t + ca.dot(yp, yp)
+            running, kp = _fixed_cost(t, Lp, sp_, dp)
             cost = running + penalty
             k = ca.mtimes(Ks.T, kp)        # G_w^-1 dt_w at the optimum: T^T E_s P1^T kp
     if kind == "fixed":
@@ -320,8 +326,8 @@ def _traj_ends_function(md: _Modal) -> ca.Function:
     bt, bs, bq = md.block_symbols(), md.block_symbols(), md.block_symbols()
     Fx_t, Dx_t, Gx_t, gx_t = bt
     L, sc = modal.chol_scaled(Gx_t)
-    kx_modal = ca.Function("traj_ends_k", [x0, x1, t, *bt], [modal.unwhiten(
-        L, sc, modal.whiten(L, sc, ca.mtimes(Dx_t, x1) - ca.mtimes(Fx_t, x0) - gx_t))])
+    kx_modal = ca.Function("traj_ends_k", [x0, x1, t, *bt], [_solve(
+        L, sc, ca.mtimes(Dx_t, x1) - ca.mtimes(Fx_t, x0) - gx_t)])
     kx = ca.SX.sym("k", n)
     p = -2 * ca.mtimes(V.T, kx)                       # z coordinates: -2 k_z = -2 V^T k_x
     ps, pu = p[:ns], p[ns:]
@@ -375,8 +381,7 @@ def _traj_ends_graded(md: _Modal) -> ca.Function:
     bt, bs, bq = md.block_symbols(), md.block_symbols(), md.block_symbols()
     w0 = ca.mtimes(Ti, x0)
     L, sc = modal.chol_scaled(bt[2])
-    kw = modal.unwhiten(L, sc, modal.whiten(L, sc, ca.mtimes(Ti, x1) - ca.mtimes(bt[0], w0)
-                                            - bt[3]))
+    kw = _solve(L, sc, ca.mtimes(Ti, x1) - ca.mtimes(bt[0], w0) - bt[3])
     v = ca.mtimes(bq[0].T, kw)
     w = ca.mtimes(bs[0], w0) + bs[3] + ca.mtimes(bs[2], v)
     lam_w = -2 * v
