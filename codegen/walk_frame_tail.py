@@ -97,6 +97,23 @@ def _gss_levels(As, Bss, ts):
     return out
 
 
+def _gramian_limit(M, Q):
+    """(Lc, Lc^-1) with Lc Lc^T = (1 + H_REL) X, X the solution of M X + X M^T = Q (scipy's
+    Lyapunov solver, symmetrised, its residual checked against LYAP_TOL); None when the
+    residual fails or X is not (numerically) positive definite."""
+    X = sl.solve_continuous_lyapunov(M, Q)
+    X = 0.5 * (X + X.T)
+    res = np.linalg.norm(M @ X + X @ M.T - Q, 2)
+    if not res <= LYAP_TOL * (2.0 * np.linalg.norm(M, 2) * np.linalg.norm(X, 2)
+                              + np.linalg.norm(Q, 2)):
+        return None
+    try:
+        Lc = np.linalg.cholesky(X * (1.0 + H_REL))
+    except np.linalg.LinAlgError:
+        return None
+    return Lc, sl.solve_triangular(Lc, np.eye(M.shape[0]), lower=True)
+
+
 def tail_constants(fr, BRB) -> dict | None:
     """The tail bound's tables (manifest and C), None when the unstable block's Gramian
     H_inf is not (numerically) positive definite."""
@@ -105,17 +122,10 @@ def tail_constants(fr, BRB) -> dict | None:
     As, Au = np.asarray(fr["As"], float), np.asarray(fr["Au"], float)
     Bz = Vi @ np.asarray(BRB, float) @ Vi.T
     Buu = 0.5 * (Bz[ns:, ns:] + Bz[ns:, ns:].T)
-    H = sl.solve_continuous_lyapunov(Au, Buu)
-    H = 0.5 * (H + H.T)
-    res = np.linalg.norm(Au @ H + H @ Au.T - Buu, 2)
-    if not res <= LYAP_TOL * (2.0 * np.linalg.norm(Au, 2) * np.linalg.norm(H, 2)
-                              + np.linalg.norm(Buu, 2)):
+    chol = _gramian_limit(Au, Buu)
+    if chol is None:
         return None
-    try:
-        Lc = np.linalg.cholesky(H * (1.0 + H_REL))
-    except np.linalg.LinAlgError:
-        return None
-    Li = sl.solve_triangular(Lc, np.eye(nu), lower=True)
+    Lc, Li = chol
     Ws = np.zeros((nu, ns)) if fr["full"] else np.asarray(fr["Y"]) @ np.asarray(fr["Us"])
     nws = float(np.linalg.norm(Ws, 2)) if ns else 0.0
     nk = int(round(math.log2(TAIL_END / TAIL_T0) * TAIL_PER_OCTAVE))
@@ -173,17 +183,10 @@ def _decaying(fr, Bz, Lc, Li, ts):
     Bs = Bz[:ns, :ns]
     Bdd = Yd @ Bs @ Yd.T
     Bdd = 0.5 * (Bdd + Bdd.T)
-    P = sl.solve_continuous_lyapunov(Ad, -Bdd)
-    P = 0.5 * (P + P.T)
-    res = np.linalg.norm(Ad @ P + P @ Ad.T + Bdd, 2)
-    if not res <= LYAP_TOL * (2.0 * np.linalg.norm(Ad, 2) * np.linalg.norm(P, 2)
-                              + np.linalg.norm(Bdd, 2)):
+    chol = _gramian_limit(Ad, -Bdd)
+    if chol is None:
         return None
-    try:
-        Pc = np.linalg.cholesky(P * (1.0 + H_REL))
-    except np.linalg.LinAlgError:
-        return None
-    Pi = sl.solve_triangular(Pc, np.eye(nd), lower=True)
+    Pc, Pi = chol
     Vi = np.asarray(fr["Vinv"], float)
     Au = np.asarray(fr["Au"], float)
     thd, eps = [], []
