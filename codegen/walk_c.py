@@ -35,6 +35,218 @@ def _c_matvec(name: str, M, vec: str, out: str, n: int, transpose: bool = False)
     return "\n".join(lines)
 
 
+def level_c(k: str, kmin, top) -> str:
+    """C of ``kr_<k>_level``: the growth-table level of a span h (clamped to [0, top])."""
+    return f"""static int kr_{k}_level(casadi_real h) {{
+  int e, k; casadi_real m;
+  if (!(h > 0)) return 0;
+  m = frexp(h, &e);
+  k = (m == 0.5 ? e - 1 : e) - ({kmin});
+  if (k < 0) k = 0;
+  if (k > {top}) k = {top};
+  return k;
+}}
+"""
+
+
+def cubic_c(k: str) -> str:
+    """C of the cubic reach (the same steps as `kinorrt.steering.reach`): ``kr_<k>_cubic``
+    (its value), ``kr_<k>_cubic_reach`` (its first root) and ``kr_<k>_over`` (the reach only
+    where it can exceed one found already); the certified searches' and the scaled frame's."""
+    return f"""static casadi_real kr_{k}_cubic(casadi_real a0, casadi_real a1, casadi_real a2, casadi_real a3,
+                                casadi_real x) {{
+  return a0 + x * (a1 + x * (a2 - x * a3));
+}}
+
+/* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
+static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
+                                      casadi_real a3, casadi_real h) {{
+  casadi_real ends[3], lo = 0, hi, mid, x, y, disc, r, fl, fh, fm;
+  int ne = 0, i, j, side = 0;
+  if (a3 > 0) {{
+    disc = a2 * a2 + 3.0 * a3 * a1;
+    if (disc > 0) {{
+      /* the critical points (a2 -+ r) / (3 a3) without cancellation: the one of a2's sign
+         directly, the other from their product -a1 / (3 a3) */
+      r = sqrt(disc);
+      if (a2 >= 0) {{ x = -a1 / (a2 + r); y = (a2 + r) / (3.0 * a3); }}
+      else {{ x = (a2 - r) / (3.0 * a3); y = -a1 / (a2 - r); }}
+      if (y < x) {{ r = x; x = y; y = r; }}
+      if (0 < x && x < h) ends[ne++] = x;
+      if (0 < y && y < h) ends[ne++] = y;
+    }}
+  }} else if (a2 != 0) {{
+    x = -a1 / (2.0 * a2); if (0 < x && x < h) ends[ne++] = x;
+  }}
+  ends[ne++] = h;
+  for (i = 0; i < ne; ++i) {{
+    fh = kr_{k}_cubic(a0, a1, a2, a3, ends[i]);
+    if (!(fh > 0)) {{
+      /* Illinois false position on the monotone piece [lo, hi]: lo keeps f > 0 */
+      hi = ends[i];
+      fl = kr_{k}_cubic(a0, a1, a2, a3, lo);
+      if (!(fh == fh)) fh = -1.0;
+      /* a first point from the balance of a0 with each term (false position alone moves
+         slowly from a bracket whose ends differ by orders of magnitude) */
+      /* the quadratic part's first root (above the cubic's: the cubic term is negative),
+         then a Newton step of the cubic from the upper end */
+      disc = a1 * a1 - 4.0 * a0 * a2;
+      r = disc >= 0 ? -a1 + sqrt(disc) : 0.0;
+      x = r > 0 ? 2.0 * a0 / r : hi;
+      for (j = 0; j < 2; ++j) {{
+        if (lo < x && x < hi) {{
+          fm = kr_{k}_cubic(a0, a1, a2, a3, x);
+          if (fm > 0) {{ lo = x; fl = fm; }} else {{ hi = x; fh = fm == fm ? fm : -1.0; }}
+        }}
+        r = a1 + hi * (2.0 * a2 - 3.0 * a3 * hi);
+        x = r < 0 ? hi - fh / r : 0.5 * (lo + hi);
+      }}
+      for (j = 0; j < {FALSI_REACH}; ++j) {{
+        if (hi - lo <= {_c_double(REACH_TOL)} * hi || fl <= {_c_double(REACH_FTOL)} * a0) break;
+        mid = (lo * fh - hi * fl) / (fh - fl);
+        if (!(mid > lo && mid < hi)) mid = 0.5 * (lo + hi);
+        fm = kr_{k}_cubic(a0, a1, a2, a3, mid);
+        if (fm > 0) {{ lo = mid; fl = fm; if (side == 1) fh *= 0.5; side = 1; }}
+        else {{ hi = mid; fh = fm == fm ? fm : -1.0; if (side == -1) fl *= 0.5; side = -1; }}
+      }}
+      return lo;
+    }}
+    lo = ends[i];
+  }}
+  return h;
+}}
+
+/* max(r, kr_{k}_cubic_reach(...)), without the root when it cannot exceed r: when r >= h, or
+   when the cubic is not positive at r > 0 (its first root is then at most r) */
+static casadi_real kr_{k}_over(casadi_real r, casadi_real a0, casadi_real a1, casadi_real a2,
+                               casadi_real a3, casadi_real h) {{
+  casadi_real s;
+  if (r >= h || (r > 0 && !(kr_{k}_cubic(a0, a1, a2, a3, r) > 0))) return r;
+  s = kr_{k}_cubic_reach(a0, a1, a2, a3, h);
+  return s > r ? s : r;
+}}
+"""
+
+
+def push_c(k: str, stack: int) -> str:
+    """C of ``kr_<k>_push``: a cell onto the stack (dropped, and the search not certified,
+    when it is full)."""
+    return f"""static void kr_{k}_push(kr_{k}_state* s, casadi_real lo, casadi_real hi,
+                        const kr_{k}_anchor* L, const kr_{k}_anchor* R) {{
+  kr_{k}_cell* c;
+  if (s->top >= {stack}) {{ s->dropped = 1; return; }}
+  c = &s->stack[s->top++];
+  c->lo = lo; c->hi = hi; c->L = *L; c->R = *R;
+}}
+"""
+
+
+def snap_c(k: str, tab: dict, far: str, hook: str = "") -> str:
+    """C of ``kr_<k>_snap``: the grid point nearest b (clamped to the grid) strictly inside
+    (lo, hi), or -1; far: the C lines of the grid index u of b above the log part's end t_u
+    (each ending in a newline), hook: C before a grid point is returned."""
+    ng = len(tab["grid"])
+    return f"""/* the grid point nearest b (clamped to the grid) strictly inside (lo, hi), or -1 */
+static int kr_{k}_snap(casadi_real lo, casadi_real hi, casadi_real b) {{
+  casadi_real u; int j;
+  if (b > kr_{k}_tg[{ng - 1}]) b = kr_{k}_tg[{ng - 1}];
+  if (!(b >= kr_{k}_tg[0])) b = kr_{k}_tg[0];
+  if (b <= {_c_double(tab["t_u"])}) u = log(b / {_c_double(tab["t0"])}) / log({_c_double(tab["ratio"])});
+{far}  j = (int)floor(u + 0.5);
+  if (j < 0) j = 0;
+  if (j > {ng - 1}) j = {ng - 1};
+  if (kr_{k}_tg[j] <= lo) ++j; else if (kr_{k}_tg[j] >= hi) --j;
+  if (j < 0 || j > {ng - 1} || !(lo < kr_{k}_tg[j] && kr_{k}_tg[j] < hi)) return -1;
+{hook}  return j;
+}}
+"""
+
+
+def args_c(na: int, nres: int) -> str:
+    """C declaring a CasADi call's argument and result pointers (and i), zeroed."""
+    return f"""  const casadi_real* arg[{na}]; casadi_real* res[{nres}]; int i;
+  for (i = 0; i < {na}; ++i) arg[i] = 0;
+  for (i = 0; i < {nres}; ++i) res[i] = 0;
+"""
+
+
+def v0_c(A, c, n: int) -> str:
+    """C lines v0 = A x0 + c (A's constant entries, its zeros skipped)."""
+    return "\n".join(f"  v0[{i}] = " + " + ".join(
+        [f"{_c_double(A[i][j])} * x0[{j}]" for j in range(n) if A[i][j] != 0]
+        + [_c_double(c[i])]) + ";" for i in range(n))
+
+
+def key_c(k: str, f, pre: str = "") -> str:
+    """C of ``kr_<k>_key``, the order of the deferred cells: the parabola's minimum from the
+    anchors' J and J' when J' changes sign (a minimum inside), else the smaller J (only an
+    order: no bound); f(side, name): the C of field name (b, J, g) of side L's or R's
+    anchor, pre: C declarations before."""
+    return f"""static casadi_real kr_{k}_key(const kr_{k}_cell* c) {{
+{pre}  casadi_real cv, k1, k2;
+  if ({f("L", "g")} < 0 && 0 < {f("R", "g")} && isfinite({f("L", "J")}) && isfinite({f("R", "J")})) {{
+    cv = ({f("R", "g")} - {f("L", "g")}) / ({f("R", "b")} - {f("L", "b")});
+    k1 = {f("L", "J")} - {f("L", "g")} * {f("L", "g")} / (2.0 * cv);
+    k2 = {f("R", "J")} - {f("R", "g")} * {f("R", "g")} / (2.0 * cv);
+    return k1 < k2 ? k1 : k2;
+  }}
+  return fmin({f("L", "J")}, {f("R", "J")});
+}}
+"""
+
+
+def deferred_c(k: str, p: dict, ref, b, cut: str = "") -> str:
+    """C of the search's phase 2: the deferred cells, the most promising first, each narrowed
+    by its two anchors' reaches at the current best (cut: C that may lower hi first), then
+    searched with exact probes; ref(side), b(side): the C of side L's or R's anchor as
+    kr_<k>_reach takes it, and of its time."""
+    return f"""  while (s->ndef > 0 && s->top == 0 && s->probes < {int(p["max_probes"])}LL) {{
+    ib = 0; kbest = HUGE_VAL;
+    for (i = 0; i < s->ndef; ++i) {{
+      key = kr_{k}_key(&s->def[i]);
+      if (key < kbest) {{ kbest = key; ib = i; }}
+    }}
+    c = s->def[ib]; s->def[ib] = s->def[--s->ndef];
+    thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
+    lo = c.lo; hi = c.hi;
+    if (hi > s->best) hi = s->best;{cut}
+    if (kr_{k}_ok(&c.L)) {{
+      r = kr_{k}_reach({ref("L")}, 1, hi - {b("L")}, thr, s->nv0);
+      if ({b("L")} + r > lo) lo = {b("L")} + r;
+    }}
+    if (kr_{k}_ok(&c.R)) {{
+      r = kr_{k}_reach({ref("R")}, -1, {b("R")} - lo, thr, s->nv0);
+      if ({b("R")} - r < hi) hi = {b("R")} - r;
+    }}
+    if (hi > lo) {{
+      kr_{k}_push(s, lo, hi, &c.L, &c.R);
+      kr_{k}_run(s, 2);
+    }}
+  }}
+"""
+
+
+def polish_c(k: str, count: int, g_of_a: str, after: str = "") -> str:
+    """C of the polish: Newton from the best point (its curvature s->bc), then secant steps
+    on J' (each probe a candidate, so the cost only decreases) until the step is below
+    1e-12 t; g_of_a: the C of the probed anchor a's J', after: C after the steps."""
+    return f"""  {{
+    casadi_real t = s->bt, g = s->bg, t2, g2, tn, cv = s->bc; int i;
+    if (isfinite(s->best) && isfinite(g) && g != 0 && cv > 0 && isfinite(cv)) {{
+      t2 = t - g / cv;
+      for (i = 0; i < {count}; ++i) {{
+        if (!(0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t)) break;
+        if (fabs(t2 - t) <= 1e-12 * t) break;
+        kr_{k}_anchor_at(s, t2, &a); g2 = {g_of_a};
+        if (!(isfinite(g2) && g2 != g)) break;
+        tn = t2 - g2 * (t2 - t) / (g2 - g);
+        t = t2; g = g2; t2 = tn;
+      }}
+{after}    }}
+  }}
+"""
+
+
 def _snap_far_c(tab: dict) -> str:
     """The snap's branch for the grid's geometric part beyond t_e (walk_tables.time_grid;
     nothing for a grid without one)."""
@@ -136,6 +348,8 @@ static void kr_{k}_prescan(kr_{k}_state* s) {{}}
     grid = ", ".join(_c_double(t) for t in tab["grid"])
     data = ",\n".join(", ".join(_c_double(v) for v in row) for row in tab["table"])
     BRB = p["BRB"]
+    far = (_snap_far_c(tab) + f'  else u = {tab["j0"]} + (b - {_c_double(tab["t_u"])}) / '
+           f'{_c_double(tab["h"])};\n')
     return f"""static const casadi_real kr_{k}_tg[{ng}] = {{{grid}}};
 /* per grid time: F_r ({nr} x {n}), g_r ({nr}), W_r ({nr} x {nr}), row-major */
 static const casadi_real kr_{k}_tab[{ng * width}] = {{
@@ -169,21 +383,7 @@ static casadi_real kr_{k}_wft(const casadi_real* F, const casadi_real* W, const 
   return s;
 }}
 
-/* the grid point nearest b (clamped to the grid) strictly inside (lo, hi), or -1 */
-static int kr_{k}_snap(casadi_real lo, casadi_real hi, casadi_real b) {{
-  casadi_real u; int j;
-  if (b > kr_{k}_tg[{ng - 1}]) b = kr_{k}_tg[{ng - 1}];
-  if (!(b >= kr_{k}_tg[0])) b = kr_{k}_tg[0];
-  if (b <= {_c_double(tab["t_u"])}) u = log(b / {_c_double(tab["t0"])}) / log({_c_double(tab["ratio"])});
-{_snap_far_c(tab)}  else u = {tab["j0"]} + (b - {_c_double(tab["t_u"])}) / {_c_double(tab["h"])};
-  j = (int)floor(u + 0.5);
-  if (j < 0) j = 0;
-  if (j > {ng - 1}) j = {ng - 1};
-  if (kr_{k}_tg[j] <= lo) ++j; else if (kr_{k}_tg[j] >= hi) --j;
-  if (j < 0 || j > {ng - 1} || !(lo < kr_{k}_tg[j] && kr_{k}_tg[j] < hi)) return -1;
-  return j;
-}}
-
+{snap_c(k, tab, far)}
 /* the prescan: the cost (and dc/dt) at every PRESCAN-th grid time from t_u up to the best
    so far, an early incumbent for the branch and bound (no bound from it) */
 static void kr_{k}_prescan(kr_{k}_state* s) {{
@@ -290,9 +490,7 @@ def certified_c_text(kind: str, probe, cost, params: dict, n: int, n_target: int
     htab = ", ".join(_c_double(math.ldexp(1.0, j + p["kmin"])) for j in range(len(p["ntab"])))
     A, BRB, cvec = p["A"], p["BRB"], p["c"]
     k = kind
-    v0 = "\n".join(f"  v0[{i}] = " + " + ".join(
-        [f"{_c_double(A[i][j])} * x0[{j}]" for j in range(n) if A[i][j] != 0]
-        + [_c_double(cvec[i])]) + ";" for i in range(n))
+    v0 = v0_c(A, cvec, n)
     return f"""
 /* kinorrt certified walk of {k}: see codegen/walk.py (same algorithm as
    kinorrt/steering/walk.py). */
@@ -306,10 +504,7 @@ typedef struct {{ casadi_real b, J, g, r1, n0, n1, n2, gam, m0, m1; }} kr_{k}_an
 static void kr_{k}_probe(const casadi_real* x0, const casadi_real* xt, casadi_real t,
                          casadi_real* J, casadi_real* g, casadi_real* p0, casadi_real* p1,
                          casadi_real* gam) {{
-  const casadi_real* arg[{ps[0] + 1}]; casadi_real* res[{ps[1] + 1}]; int i;
-  for (i = 0; i < {ps[0] + 1}; ++i) arg[i] = 0;
-  for (i = 0; i < {ps[1] + 1}; ++i) res[i] = 0;
-  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = J; res[1] = g; res[2] = p0; res[3] = p1;
+{args_c(ps[0] + 1, ps[1] + 1)}  arg[0] = x0; arg[1] = xt; arg[2] = &t; res[0] = J; res[1] = g; res[2] = p0; res[3] = p1;
   res[4] = gam;
   if ({k}_probe(arg, res, kr_{k}_iw, kr_{k}_w, 0)) {{ *J = HUGE_VAL; *g = 0; }}
   if (!(*J == *J)) *J = HUGE_VAL;
@@ -321,89 +516,8 @@ static casadi_real kr_{k}_norm(const casadi_real* v) {{
   return sqrt(s);
 }}
 
-static int kr_{k}_level(casadi_real h) {{
-  int e, k; casadi_real m;
-  if (!(h > 0)) return 0;
-  m = frexp(h, &e);
-  k = (m == 0.5 ? e - 1 : e) - ({p["kmin"]});
-  if (k < 0) k = 0;
-  if (k > {len(p["ntab"]) - 1}) k = {len(p["ntab"]) - 1};
-  return k;
-}}
-
-static casadi_real kr_{k}_cubic(casadi_real a0, casadi_real a1, casadi_real a2, casadi_real a3,
-                                casadi_real x) {{
-  return a0 + x * (a1 + x * (a2 - x * a3));
-}}
-
-/* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
-static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
-                                      casadi_real a3, casadi_real h) {{
-  casadi_real ends[3], lo = 0, hi, mid, x, y, disc, r, fl, fh, fm;
-  int ne = 0, i, j, side = 0;
-  if (a3 > 0) {{
-    disc = a2 * a2 + 3.0 * a3 * a1;
-    if (disc > 0) {{
-      /* the critical points (a2 -+ r) / (3 a3) without cancellation: the one of a2's sign
-         directly, the other from their product -a1 / (3 a3) */
-      r = sqrt(disc);
-      if (a2 >= 0) {{ x = -a1 / (a2 + r); y = (a2 + r) / (3.0 * a3); }}
-      else {{ x = (a2 - r) / (3.0 * a3); y = -a1 / (a2 - r); }}
-      if (y < x) {{ r = x; x = y; y = r; }}
-      if (0 < x && x < h) ends[ne++] = x;
-      if (0 < y && y < h) ends[ne++] = y;
-    }}
-  }} else if (a2 != 0) {{
-    x = -a1 / (2.0 * a2); if (0 < x && x < h) ends[ne++] = x;
-  }}
-  ends[ne++] = h;
-  for (i = 0; i < ne; ++i) {{
-    fh = kr_{k}_cubic(a0, a1, a2, a3, ends[i]);
-    if (!(fh > 0)) {{
-      /* Illinois false position on the monotone piece [lo, hi]: lo keeps f > 0 */
-      hi = ends[i];
-      fl = kr_{k}_cubic(a0, a1, a2, a3, lo);
-      if (!(fh == fh)) fh = -1.0;
-      /* a first point from the balance of a0 with each term (false position alone moves
-         slowly from a bracket whose ends differ by orders of magnitude) */
-      /* the quadratic part's first root (above the cubic's: the cubic term is negative),
-         then a Newton step of the cubic from the upper end */
-      disc = a1 * a1 - 4.0 * a0 * a2;
-      r = disc >= 0 ? -a1 + sqrt(disc) : 0.0;
-      x = r > 0 ? 2.0 * a0 / r : hi;
-      for (j = 0; j < 2; ++j) {{
-        if (lo < x && x < hi) {{
-          fm = kr_{k}_cubic(a0, a1, a2, a3, x);
-          if (fm > 0) {{ lo = x; fl = fm; }} else {{ hi = x; fh = fm == fm ? fm : -1.0; }}
-        }}
-        r = a1 + hi * (2.0 * a2 - 3.0 * a3 * hi);
-        x = r < 0 ? hi - fh / r : 0.5 * (lo + hi);
-      }}
-      for (j = 0; j < {FALSI_REACH}; ++j) {{
-        if (hi - lo <= {_c_double(REACH_TOL)} * hi || fl <= {_c_double(REACH_FTOL)} * a0) break;
-        mid = (lo * fh - hi * fl) / (fh - fl);
-        if (!(mid > lo && mid < hi)) mid = 0.5 * (lo + hi);
-        fm = kr_{k}_cubic(a0, a1, a2, a3, mid);
-        if (fm > 0) {{ lo = mid; fl = fm; if (side == 1) fh *= 0.5; side = 1; }}
-        else {{ hi = mid; fh = fm == fm ? fm : -1.0; if (side == -1) fl *= 0.5; side = -1; }}
-      }}
-      return lo;
-    }}
-    lo = ends[i];
-  }}
-  return h;
-}}
-
-/* max(r, kr_{k}_cubic_reach(...)), without the root when it cannot exceed r: when r >= h, or
-   when the cubic is not positive at r > 0 (its first root is then at most r) */
-static casadi_real kr_{k}_over(casadi_real r, casadi_real a0, casadi_real a1, casadi_real a2,
-                               casadi_real a3, casadi_real h) {{
-  casadi_real s;
-  if (r >= h || (r > 0 && !(kr_{k}_cubic(a0, a1, a2, a3, r) > 0))) return r;
-  s = kr_{k}_cubic_reach(a0, a1, a2, a3, h);
-  return s > r ? s : r;
-}}
-
+{level_c(k, p["kmin"], len(p["ntab"]) - 1)}
+{cubic_c(k)}
 /* the reach with N at one growth-table level k (at most min(2^k, need)), or a value <= r0
    when it cannot exceed the reach r0 found already */
 static casadi_real kr_{k}_reach_at(const kr_{k}_anchor* a, int side, casadi_real need,
@@ -508,14 +622,7 @@ static int kr_{k}_ok(const kr_{k}_anchor* a) {{
     && isfinite(a->m1);
 }}
 
-static void kr_{k}_push(kr_{k}_state* s, casadi_real lo, casadi_real hi,
-                        const kr_{k}_anchor* L, const kr_{k}_anchor* R) {{
-  kr_{k}_cell* c;
-  if (s->top >= {int(p["stack"])}) {{ s->dropped = 1; return; }}
-  c = &s->stack[s->top++];
-  c->lo = lo; c->hi = hi; c->L = *L; c->R = *R;
-}}
-
+{push_c(k, int(p["stack"]))}
 static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo,
                          casadi_real hi, const kr_{k}_anchor* L, const kr_{k}_anchor* R) {{
   casadi_real thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
@@ -535,17 +642,7 @@ static int kr_{k}_uncertified;
 {walk_small.decl_c(k)}{_polish_last_c(k, p, 2)}{_hermite_c(k, p)}
 /* the order of the deferred cells: the parabola's minimum from the anchors' J and J' when
    J' changes sign (a minimum inside), else the smaller J (only an order: no bound) */
-static casadi_real kr_{k}_key(const kr_{k}_cell* c) {{
-  casadi_real cv, k1, k2;
-  if (c->L.g < 0 && 0 < c->R.g && isfinite(c->L.J) && isfinite(c->R.J)) {{
-    cv = (c->R.g - c->L.g) / (c->R.b - c->L.b);
-    k1 = c->L.J - c->L.g * c->L.g / (2.0 * cv);
-    k2 = c->R.J - c->R.g * c->R.g / (2.0 * cv);
-    return k1 < k2 ? k1 : k2;
-  }}
-  return fmin(c->L.J, c->R.J);
-}}
-
+{key_c(k, lambda side, name: f"c->{side}.{name}")}
 /* the branch and bound over the stack; phase 1 defers the cells without a table time
    inside (see the module docstring) */
 static void kr_{k}_run(kr_{k}_state* s, int phase) {{
@@ -610,49 +707,12 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
   kr_{k}_run(s, 1);
   /* phase 2: the deferred cells, the most promising first, each narrowed by its two anchors
      at the current best, then searched with exact probes */
-  while (s->ndef > 0 && s->top == 0 && s->probes < {int(p["max_probes"])}LL) {{
-    ib = 0; kbest = HUGE_VAL;
-    for (i = 0; i < s->ndef; ++i) {{
-      key = kr_{k}_key(&s->def[i]);
-      if (key < kbest) {{ kbest = key; ib = i; }}
-    }}
-    c = s->def[ib]; s->def[ib] = s->def[--s->ndef];
-    thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
-    lo = c.lo; hi = c.hi;
-    if (hi > s->best) hi = s->best;
-    if (kr_{k}_ok(&c.L)) {{
-      r = kr_{k}_reach(&c.L, 1, hi - c.L.b, thr, s->nv0);
-      if (c.L.b + r > lo) lo = c.L.b + r;
-    }}
-    if (kr_{k}_ok(&c.R)) {{
-      r = kr_{k}_reach(&c.R, -1, c.R.b - lo, thr, s->nv0);
-      if (c.R.b - r < hi) hi = c.R.b - r;
-    }}
-    if (hi > lo) {{
-      kr_{k}_push(s, lo, hi, &c.L, &c.R);
-      kr_{k}_run(s, 2);
-    }}
-  }}
-  /* not certified: an interval left unsearched (the probe limit) or dropped (the stack) */
+{deferred_c(k, p, lambda side: f"&c.{side}", lambda side: f"c.{side}.b")}  /* not certified: an interval left unsearched (the probe limit) or dropped (the stack) */
   kr_{k}_uncertified = s->top > 0 || s->ndef > 0 || s->dropped;
   /* polish: Newton (the best anchor's curvature), then secant steps on J' from the best
      point (each probe is a candidate, so the cost only decreases), until the step is below
      1e-12 t: tf is the stationary point, not only within EPS_REL in cost */
-{_polish_last_c(k, p, 0)}  {{
-    casadi_real t = s->bt, g = s->bg, t2, g2, tn, cv = s->bc; int i;
-    if (isfinite(s->best) && isfinite(g) && g != 0 && cv > 0 && isfinite(cv)) {{
-      t2 = t - g / cv;
-      for (i = 0; i < {p.get("polish_probes", POLISH)}; ++i) {{
-        if (!(0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t)) break;
-        if (fabs(t2 - t) <= 1e-12 * t) break;
-        kr_{k}_anchor_at(s, t2, &a); g2 = a.g;
-        if (!(isfinite(g2) && g2 != g)) break;
-        tn = t2 - g2 * (t2 - t) / (g2 - g);
-        t = t2; g = g2; t2 = tn;
-      }}
-{_polish_last_c(k, p, 1)}    }}
-  }}
-{walk_small.set_c(k)}  return s->bt;
+{_polish_last_c(k, p, 0)}{polish_c(k, p.get("polish_probes", POLISH), "a.g", _polish_last_c(k, p, 1))}{walk_small.set_c(k)}  return s->bt;
 }}
 
 {_batch_c(k, cs, n, n_target, widths, p.get("polish_accept") if p.get("polish_last") else None,

@@ -11,7 +11,8 @@ import math
 
 from kinorrt.codegen import walk_small
 from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, REACH_FTOL, REACH_TOL, _batch_c,
-                                    _c_double, _c_matvec)
+                                    _c_double, args_c, deferred_c, key_c, polish_c, push_c,
+                                    snap_c, v0_c)
 from kinorrt.codegen.walk_frame import row_width
 from kinorrt.codegen.walk_frame_anchor import NA, NSO, anchor_function, cost_function
 from kinorrt.codegen.walk_frame_ramp import ramp_c
@@ -19,6 +20,8 @@ from kinorrt.codegen.walk_frame_tail import tail_c
 
 # anchor value indices (kinorrt.steering.walk's anchor tuple)
 B, J, G, R1, N0, N1, N2, GAM, M0, M1 = range(10)
+FIELD = {"b": B, "J": J, "g": G}     # key_c's fields
+KEY_PRE = "  const casadi_real *L = c->L.v, *R = c->R.v;\n"
 E0 = NA - 1
 
 
@@ -366,29 +369,15 @@ def _table_c(k: str, p: dict) -> str:
         far = (f"  else if (b <= {_c_double(tab['t_e'])}) u = {tab['j0']} + (b - "
                f"{_c_double(tab['t_u'])}) / {_c_double(tab['h'])};\n"
                f"  else u = {tab['j1']} + log(b / {_c_double(tab['t_e'])}) / "
-               f"log({_c_double(tab['ratio2'])});")
+               f"log({_c_double(tab['ratio2'])});\n")
     else:
-        far = f"  else u = {tab['j0']} + (b - {_c_double(tab['t_u'])}) / {_c_double(tab['h'])};"
+        far = f"  else u = {tab['j0']} + (b - {_c_double(tab['t_u'])}) / {_c_double(tab['h'])};\n"
     return f"""static const casadi_real kr_{k}_tg[{ng}] = {{{grid}}};
 /* per grid time: the model-only row (codegen/walk_frame.py), {w} values */
 static const casadi_real kr_{k}_tab[{ng * w}] = {{
 {data}}};
 
-/* the grid point nearest b (clamped to the grid) strictly inside (lo, hi), or -1 */
-static int kr_{k}_snap(casadi_real lo, casadi_real hi, casadi_real b) {{
-  casadi_real u; int j;
-  if (b > kr_{k}_tg[{ng - 1}]) b = kr_{k}_tg[{ng - 1}];
-  if (!(b >= kr_{k}_tg[0])) b = kr_{k}_tg[0];
-  if (b <= {_c_double(tab["t_u"])}) u = log(b / {_c_double(tab["t0"])}) / log({_c_double(tab["ratio"])});
-{far}
-  j = (int)floor(u + 0.5);
-  if (j < 0) j = 0;
-  if (j > {ng - 1}) j = {ng - 1};
-  if (kr_{k}_tg[j] <= lo) ++j; else if (kr_{k}_tg[j] >= hi) --j;
-  if (j < 0 || j > {ng - 1} || !(lo < kr_{k}_tg[j] && kr_{k}_tg[j] < hi)) return -1;
-{walk_small.snap_c(k, p)}  return j;
-}}
-
+{snap_c(k, tab, far, walk_small.snap_c(k, p))}
 /* the prescan: the cost (and dc/dt) at every PRESCAN-th grid time from t_u up to the best
    so far, an early incumbent (no bound from it) */
 static void kr_{k}_prescan(kr_{k}_state* s) {{
@@ -416,9 +405,7 @@ def frame_c_text(kind: str, probe, cost, params: dict, n: int, n_target: int) ->
     nt = len(p["ntab"])
     assert all(len(fr[t]) == nt for t in ("ntab_s", "ntab_u", "ntab_sb", "ntab_ub"))
     A, cvec = p["A"], p["c"]
-    v0 = "\n".join(f"  v0[{i}] = " + " + ".join(
-        [f"{_c_double(A[i][j])} * x0[{j}]" for j in range(n) if A[i][j] != 0]
-        + [_c_double(cvec[i])]) + ";" for i in range(n))
+    v0 = v0_c(A, cvec, n)
     iw = max(ps[2], cs[2], pa[2], pc[2]) + 1
     wk = max(ps[3], cs[3], pa[3], pc[3]) + 1
     na = max(ps[0], pa[0], pc[0]) + 1
@@ -491,10 +478,7 @@ typedef struct {{
 /* the anchor at t from a row: {k}_fanchor, then the incumbent */
 static void kr_{k}_from_row(kr_{k}_state* s, const casadi_real* row, casadi_real t,
                             kr_{k}_anchor* a, const casadi_real* jp) {{
-  const casadi_real* arg[{na}]; casadi_real* res[{nres}]; int i;
-  for (i = 0; i < {na}; ++i) arg[i] = 0;
-  for (i = 0; i < {nres}; ++i) res[i] = 0;
-  arg[0] = row; arg[1] = s->x0; arg[2] = s->xt; arg[3] = &t; res[0] = a->v;
+{args_c(na, nres)}  arg[0] = row; arg[1] = s->x0; arg[2] = s->xt; arg[3] = &t; res[0] = a->v;
   if ({k}_fanchor(arg, res, kr_{k}_iw, kr_{k}_w, 0))
     for (i = 0; i < {NA}; ++i) a->v[i] = NAN;
   if (jp) {{ a->v[{J}] = jp[0]; a->v[{G}] = jp[1]; }}   /* below t_s (walk_small) */
@@ -511,10 +495,7 @@ static void kr_{k}_from_row(kr_{k}_state* s, const casadi_real* row, casadi_real
 /* the prescan's probe of a row: J, J' ({k}_fcost) */
 static void kr_{k}_fcost(kr_{k}_state* s, const casadi_real* row, casadi_real t,
                          casadi_real* Jv, casadi_real* gv) {{
-  const casadi_real* arg[{na}]; casadi_real* res[{nres}]; int i;
-  for (i = 0; i < {na}; ++i) arg[i] = 0;
-  for (i = 0; i < {nres}; ++i) res[i] = 0;
-  arg[0] = row; arg[1] = s->x0; arg[2] = s->xt; arg[3] = &t; res[0] = Jv; res[1] = gv;
+{args_c(na, nres)}  arg[0] = row; arg[1] = s->x0; arg[2] = s->xt; arg[3] = &t; res[0] = Jv; res[1] = gv;
   if ({k}_fcost(arg, res, kr_{k}_iw, kr_{k}_w, 0)) *Jv = NAN;
   if (!(*Jv == *Jv)) *Jv = HUGE_VAL;
 }}
@@ -522,10 +503,7 @@ static void kr_{k}_fcost(kr_{k}_state* s, const casadi_real* row, casadi_real t,
 /* the exact probe: the row at t ({k}_probe), then its anchor */
 static void kr_{k}_anchor_at(kr_{k}_state* s, casadi_real t, kr_{k}_anchor* a) {{
   casadi_real row[{w}], jg[2];
-  const casadi_real* arg[{na}]; casadi_real* res[{nres}]; int i;
-  for (i = 0; i < {na}; ++i) arg[i] = 0;
-  for (i = 0; i < {nres}; ++i) res[i] = 0;
-  arg[0] = s->x0; arg[1] = s->xt; arg[2] = &t; res[0] = row;
+{args_c(na, nres)}  arg[0] = s->x0; arg[1] = s->xt; arg[2] = &t; res[0] = row;
   if ({k}_probe(arg, res, kr_{k}_iw, kr_{k}_w, 0))
     for (i = 0; i < {w}; ++i) row[i] = NAN;
   kr_{k}_from_row(s, row, t, a, {walk_small.anchor_c(k, p, "t")});
@@ -549,14 +527,7 @@ static int kr_{k}_ok(const kr_{k}_anchor* a) {{
   return 1;
 }}
 
-static void kr_{k}_push(kr_{k}_state* s, casadi_real lo, casadi_real hi,
-                        const kr_{k}_anchor* L, const kr_{k}_anchor* R) {{
-  kr_{k}_cell* c;
-  if (s->top >= {int(p["stack"])}) {{ s->dropped = 1; return; }}
-  c = &s->stack[s->top++];
-  c->lo = lo; c->hi = hi; c->L = *L; c->R = *R;
-}}
-
+{push_c(k, int(p["stack"]))}
 static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo,
                          casadi_real hi, const kr_{k}_anchor* L, const kr_{k}_anchor* R) {{
   casadi_real thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
@@ -574,18 +545,7 @@ static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo
 
 static int kr_{k}_uncertified;
 {walk_small.decl_c(k)}
-static casadi_real kr_{k}_key(const kr_{k}_cell* c) {{
-  const casadi_real *L = c->L.v, *R = c->R.v;
-  casadi_real cv, k1, k2;
-  if (L[{G}] < 0 && 0 < R[{G}] && isfinite(L[{J}]) && isfinite(R[{J}])) {{
-    cv = (R[{G}] - L[{G}]) / (R[{B}] - L[{B}]);
-    k1 = L[{J}] - L[{G}] * L[{G}] / (2.0 * cv);
-    k2 = R[{J}] - R[{G}] * R[{G}] / (2.0 * cv);
-    return k1 < k2 ? k1 : k2;
-  }}
-  return fmin(L[{J}], R[{J}]);
-}}
-
+{key_c(k, lambda side, name: f"{side}[{FIELD[name]}]", KEY_PRE)}
 static void kr_{k}_run(kr_{k}_state* s, int phase) {{
   const casadi_real cap = {_c_double(p["t_cap"])};
   kr_{k}_anchor a; kr_{k}_cell c;
@@ -647,46 +607,9 @@ static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
   kr_{k}_prescan(s);
   kr_{k}_split(s, &a, 0.0, s->best < cap ? s->best : cap, &none, &noner);
   kr_{k}_run(s, 1);
-  while (s->ndef > 0 && s->top == 0 && s->probes < {int(p["max_probes"])}LL) {{
-    ib = 0; kbest = HUGE_VAL;
-    for (i = 0; i < s->ndef; ++i) {{
-      key = kr_{k}_key(&s->def[i]);
-      if (key < kbest) {{ kbest = key; ib = i; }}
-    }}
-    c = s->def[ib]; s->def[ib] = s->def[--s->ndef];
-    thr = s->best * (1.0 - {_c_double(p["eps_rel"])});
-    lo = c.lo; hi = c.hi;
-    if (hi > s->best) hi = s->best;{tail_def}
-    if (kr_{k}_ok(&c.L)) {{
-      r = kr_{k}_reach(c.L.v, 1, hi - c.L.v[{B}], thr, s->nv0);
-      if (c.L.v[{B}] + r > lo) lo = c.L.v[{B}] + r;
-    }}
-    if (kr_{k}_ok(&c.R)) {{
-      r = kr_{k}_reach(c.R.v, -1, c.R.v[{B}] - lo, thr, s->nv0);
-      if (c.R.v[{B}] - r < hi) hi = c.R.v[{B}] - r;
-    }}
-    if (hi > lo) {{
-      kr_{k}_push(s, lo, hi, &c.L, &c.R);
-      kr_{k}_run(s, 2);
-    }}
-  }}
-  kr_{k}_uncertified = s->top > 0 || s->ndef > 0 || s->dropped;
+{deferred_c(k, p, lambda side: f"c.{side}.v", lambda side: f"c.{side}.v[{B}]", tail_def)}  kr_{k}_uncertified = s->top > 0 || s->ndef > 0 || s->dropped;
   /* polish: Newton (the best anchor's curvature), then secant steps on J' */
-  {{
-    casadi_real t = s->bt, g = s->bg, t2, g2, tn, cv = s->bc; int i;
-    if (isfinite(s->best) && isfinite(g) && g != 0 && cv > 0 && isfinite(cv)) {{
-      t2 = t - g / cv;
-      for (i = 0; i < {POLISH}; ++i) {{
-        if (!(0 < t2 && t2 < cap && fabs(t2 - t) <= 1e-3 * t)) break;
-        if (fabs(t2 - t) <= 1e-12 * t) break;
-        kr_{k}_anchor_at(s, t2, &a); g2 = a.v[{G}];
-        if (!(isfinite(g2) && g2 != g)) break;
-        tn = t2 - g2 * (t2 - t) / (g2 - g);
-        t = t2; g = g2; t2 = tn;
-      }}
-    }}
-  }}
-{walk_small.set_c(k)}  return s->bt;
+{polish_c(k, POLISH, f"a.v[{G}]")}{walk_small.set_c(k)}  return s->bt;
 }}
 
 {_batch_c(k, cs, n, n_target, widths, net=walk_small.net_c(k, p))}"""
