@@ -247,6 +247,49 @@ def polish_c(k: str, count: int, g_of_a: str, after: str = "") -> str:
 """
 
 
+def run_c(k: str, p: dict, f, newton: str, tanchor: str, *, reals: str = "", ints: str = "",
+          cut: str = "", trim: str = "", span: str = "c.lo, c.hi") -> str:
+    """C of ``kr_<k>_run``, the branch and bound over the stack (phase 1 defers the cells
+    without a table time inside); f(side, name): the C of field name (b, g) of side L's or
+    R's anchor; newton: the C of b from the anchor an of smaller |J'| in a cell where J'
+    changes sign (an declared); tanchor: the C of the table anchor a at grid point j;
+    reals, ints: more declarations; cut: C that may lower c.hi before the width check, trim:
+    C after it; span: the interval the snap looks in."""
+    geo = _c_double(p["geo_floor"])
+    return f"""static void kr_{k}_run(kr_{k}_state* s, int phase) {{
+  const casadi_real cap = {_c_double(p["t_cap"])};
+  kr_{k}_anchor a; kr_{k}_cell c;
+  casadi_real b, w, tl, gl, tr, gr{reals};
+  int j{ints};
+  while (s->top > 0 && s->probes < {int(p["max_probes"])}LL) {{
+    c = s->stack[--s->top];
+    if (c.hi > s->best) c.hi = s->best;
+    if (c.hi > cap) c.hi = cap;{cut}
+    if (!(c.hi - c.lo > {_c_double(p["width_rel"])} * c.hi)) continue;
+{trim}    tl = {f("L", "b")}; gl = {f("L", "g")}; tr = {f("R", "b")}; gr = {f("R", "g")};
+    if (c.lo <= 0 || c.hi > 4.0 * c.lo) {{
+      b = c.lo > c.hi * {geo} ? c.lo : c.hi * {geo};
+      b = sqrt(b * c.hi);
+    }} else if (gl < 0 && 0 < gr) {{
+{newton}
+    }} else {{
+      b = 0.5 * (c.lo + c.hi);
+    }}
+    j = kr_{k}_snap({span}, b);
+    if (j >= 0) {{
+{tanchor}
+    }} else if (phase == 1 && s->ndef < {int(p['defer'])}) {{
+      s->def[s->ndef++] = c;
+      continue;
+    }} else {{
+      kr_{k}_anchor_at(s, b, &a);
+    }}
+    kr_{k}_split(s, &a, c.lo, c.hi, &c.L, &c.R);
+  }}
+}}
+"""
+
+
 def _snap_far_c(tab: dict) -> str:
     """The snap's branch for the grid's geometric part beyond t_e (walk_tables.time_grid;
     nothing for a grid without one)."""
@@ -265,14 +308,15 @@ def _ntab_r_c(k: str, p: dict) -> str:
     return f"static const casadi_real kr_{k}_ntab_r[{len(p['ntab_r'])}] = {{{vals}}};\n"
 
 
-def _newton_anchor_c(k: str, p: dict) -> str:
-    """C of the anchor inside a cell where J' changes sign: Newton from the neighbour of
+def newton_anchor_c(k: str, p: dict, an=lambda name: f"an->{name}") -> str:
+    """C of the anchor inside a cell where J' changes sign: Newton from the neighbour an of
     smaller |J'| (else the secant), at least ``clamp`` of the width inside (``clamp_newton``
-    for a Newton anchor, when the parameters have it)."""
+    for a Newton anchor, when the parameters have it); an(name): the C of its field name
+    (b, g, r1, gam)."""
     cl = _c_double(p["clamp"])
     if "clamp_newton" not in p:
-        return f"""      casadi_real cv = an->r1 + 2.0 * an->gam;
-      if (cv > 0 && isfinite(cv)) b = an->b - an->g / cv;
+        return f"""      casadi_real cv = {an("r1")} + 2.0 * {an("gam")};
+      if (cv > 0 && isfinite(cv)) b = {an("b")} - {an("g")} / cv;
       else b = tl - gl * (tr - tl) / (gr - gl);
       w = c.hi - c.lo;
       if (b < c.lo + {cl} * w) b = c.lo + {cl} * w;
@@ -286,6 +330,14 @@ def _newton_anchor_c(k: str, p: dict) -> str:
       w = c.hi - c.lo;
       if (b < c.lo + cl * w) b = c.lo + cl * w;
       if (b > c.hi - cl * w) b = c.hi - cl * w;"""
+
+
+def _newton_c(k: str, p: dict) -> str:
+    """C of the run loop's Newton anchor (the anchor struct's fields)."""
+    return f"""      /* a minimum inside: Newton from the anchor of smaller |J'| (curvature J'' = r1 +
+         2 gamma, the fixed final state's), else the secant */
+      const kr_{k}_anchor* an = -gl < gr ? &c.L : &c.R;
+{newton_anchor_c(k, p)}"""
 
 
 def _hermite_c(k: str, p: dict) -> str:
@@ -491,6 +543,10 @@ def certified_c_text(kind: str, probe, cost, params: dict, n: int, n_target: int
     A, BRB, cvec = p["A"], p["BRB"], p["c"]
     k = kind
     v0 = v0_c(A, cvec, n)
+    reals, ints = (", slo, shi", ", mlo, mhi") if _has_cells(p) else ("", "")
+    tanchor = f"""      casadi_real p0[{n}], p1[{n}];
+      kr_{k}_tprobe(s, j, &a.J, &a.g, p0, p1, &a.gam);
+      kr_{k}_anchor_from(s, kr_{k}_tg[j], p0, p1, &a);"""
     return f"""
 /* kinorrt certified walk of {k}: see codegen/walk.py (same algorithm as
    kinorrt/steering/walk.py). */
@@ -645,43 +701,8 @@ static int kr_{k}_uncertified;
 {key_c(k, lambda side, name: f"c->{side}.{name}")}
 /* the branch and bound over the stack; phase 1 defers the cells without a table time
    inside (see the module docstring) */
-static void kr_{k}_run(kr_{k}_state* s, int phase) {{
-  const casadi_real cap = {_c_double(p["t_cap"])};
-  kr_{k}_anchor a; kr_{k}_cell c;
-  casadi_real b, w, tl, gl, tr, gr{", slo, shi" if _has_cells(p) else ""};
-  int j{", mlo, mhi" if _has_cells(p) else ""};
-  while (s->top > 0 && s->probes < {int(p["max_probes"])}LL) {{
-    c = s->stack[--s->top];
-    if (c.hi > s->best) c.hi = s->best;
-    if (c.hi > cap) c.hi = cap;
-    if (!(c.hi - c.lo > {_c_double(p["width_rel"])} * c.hi)) continue;
-{_trim_call_c(k, p)}    tl = c.L.b; gl = c.L.g; tr = c.R.b; gr = c.R.g;
-    if (c.lo <= 0 || c.hi > 4.0 * c.lo) {{
-      b = c.lo > c.hi * {_c_double(p["geo_floor"])} ? c.lo : c.hi * {_c_double(p["geo_floor"])};
-      b = sqrt(b * c.hi);
-    }} else if (gl < 0 && 0 < gr) {{
-      /* a minimum inside: Newton from the anchor of smaller |J'| (curvature J'' = r1 +
-         2 gamma, the fixed final state's), else the secant */
-      const kr_{k}_anchor* an = -gl < gr ? &c.L : &c.R;
-{_newton_anchor_c(k, p)}
-    }} else {{
-      b = 0.5 * (c.lo + c.hi);
-    }}
-    j = kr_{k}_snap({"slo, shi" if _has_cells(p) else "c.lo, c.hi"}, b);
-    if (j >= 0) {{
-      casadi_real p0[{n}], p1[{n}];
-      kr_{k}_tprobe(s, j, &a.J, &a.g, p0, p1, &a.gam);
-      kr_{k}_anchor_from(s, kr_{k}_tg[j], p0, p1, &a);
-    }} else if (phase == 1 && s->ndef < {int(p['defer'])}) {{
-      s->def[s->ndef++] = c;
-      continue;
-    }} else {{
-      kr_{k}_anchor_at(s, b, &a);
-    }}
-    kr_{k}_split(s, &a, c.lo, c.hi, &c.L, &c.R);
-  }}
-}}
-
+{run_c(k, p, lambda side, name: f"c.{side}.{name}", _newton_c(k, p), tanchor, reals=reals,
+        ints=ints, trim=_trim_call_c(k, p), span="slo, shi" if _has_cells(p) else "c.lo, c.hi")}
 static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
   static kr_{k}_state st;
   kr_{k}_state* s = &st;

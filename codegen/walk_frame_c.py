@@ -11,8 +11,8 @@ import math
 
 from kinorrt.codegen import walk_small
 from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, REACH_FTOL, REACH_TOL, _batch_c,
-                                    _c_double, args_c, deferred_c, key_c, polish_c, push_c,
-                                    snap_c, v0_c)
+                                    _c_double, args_c, deferred_c, key_c, newton_anchor_c,
+                                    polish_c, push_c, run_c, snap_c, v0_c)
 from kinorrt.codegen.walk_frame import row_width
 from kinorrt.codegen.walk_frame_anchor import NA, NSO, anchor_function, cost_function
 from kinorrt.codegen.walk_frame_ramp import ramp_c
@@ -20,7 +20,7 @@ from kinorrt.codegen.walk_frame_tail import tail_c
 
 # anchor value indices (kinorrt.steering.walk's anchor tuple)
 B, J, G, R1, N0, N1, N2, GAM, M0, M1 = range(10)
-FIELD = {"b": B, "J": J, "g": G}     # key_c's fields
+FIELD = {"b": B, "J": J, "g": G, "r1": R1, "gam": GAM}     # the shared templates' fields
 KEY_PRE = "  const casadi_real *L = c->L.v, *R = c->R.v;\n"
 E0 = NA - 1
 
@@ -443,6 +443,8 @@ static casadi_real kr_{k}_tail(kr_{k}_state* s, casadi_real thr) {{
         rr = kr_{k}_ramp_reach(s->x0, s->v0, &d, b, 1, hi - b, thr);
       }}
     }}""" if rp else ""
+    newton = (f"      const casadi_real* an = -gl < gr ? c.L.v : c.R.v;\n"
+              + newton_anchor_c(k, p, lambda name: f"an[{FIELD[name]}]"))
     return f"""
 /* kinorrt certified walk of {k} in the scaled frame: see codegen/walk.py and
    codegen/walk_frame.py (same algorithm as kinorrt/steering/walk.py with p["frame"]). */
@@ -546,44 +548,8 @@ static void kr_{k}_split(kr_{k}_state* s, const kr_{k}_anchor* a, casadi_real lo
 static int kr_{k}_uncertified;
 {walk_small.decl_c(k)}
 {key_c(k, lambda side, name: f"{side}[{FIELD[name]}]", KEY_PRE)}
-static void kr_{k}_run(kr_{k}_state* s, int phase) {{
-  const casadi_real cap = {_c_double(p["t_cap"])};
-  kr_{k}_anchor a; kr_{k}_cell c;
-  casadi_real b, w, tl, gl, tr, gr;
-  int j;
-  while (s->top > 0 && s->probes < {int(p["max_probes"])}LL) {{
-    c = s->stack[--s->top];
-    if (c.hi > s->best) c.hi = s->best;
-    if (c.hi > cap) c.hi = cap;{tail_run}
-    if (!(c.hi - c.lo > {_c_double(p["width_rel"])} * c.hi)) continue;
-    tl = c.L.v[{B}]; gl = c.L.v[{G}]; tr = c.R.v[{B}]; gr = c.R.v[{G}];
-    if (c.lo <= 0 || c.hi > 4.0 * c.lo) {{
-      b = c.lo > c.hi * {_c_double(p["geo_floor"])} ? c.lo : c.hi * {_c_double(p["geo_floor"])};
-      b = sqrt(b * c.hi);
-    }} else if (gl < 0 && 0 < gr) {{
-      const casadi_real* an = -gl < gr ? c.L.v : c.R.v;
-      casadi_real cv = an[{R1}] + 2.0 * an[{GAM}];
-      if (cv > 0 && isfinite(cv)) b = an[{B}] - an[{G}] / cv;
-      else b = tl - gl * (tr - tl) / (gr - gl);
-      w = c.hi - c.lo;
-      if (b < c.lo + {_c_double(p["clamp"])} * w) b = c.lo + {_c_double(p["clamp"])} * w;
-      if (b > c.hi - {_c_double(p["clamp"])} * w) b = c.hi - {_c_double(p["clamp"])} * w;
-    }} else {{
-      b = 0.5 * (c.lo + c.hi);
-    }}
-    j = kr_{k}_snap(c.lo, c.hi, b);
-    if (j >= 0) {{
-      kr_{k}_tanchor(s, j, &a);
-    }} else if (phase == 1 && s->ndef < {int(p['defer'])}) {{
-      s->def[s->ndef++] = c;
-      continue;
-    }} else {{
-      kr_{k}_anchor_at(s, b, &a);
-    }}
-    kr_{k}_split(s, &a, c.lo, c.hi, &c.L, &c.R);
-  }}
-}}
-
+{run_c(k, p, lambda side, name: f"c.{side}.v[{FIELD[name]}]", newton,
+        f"      kr_{k}_tanchor(s, j, &a);", cut=tail_run)}
 static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
   static kr_{k}_state st;
   kr_{k}_state* s = &st;
