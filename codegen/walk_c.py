@@ -290,6 +290,27 @@ def run_c(k: str, p: dict, f, newton: str, tanchor: str, *, reals: str = "", int
 """
 
 
+def walk_start_c(k: str, p: dict, v0: str, anchors: str = "") -> str:
+    """C of ``kr_<k>_walk``'s opening: its state (static: one search at a time), variables
+    and the candidate's v0 = A x0 + c (the lines v0, `v0_c`); anchors: the anchors' storage
+    class."""
+    return f"""static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
+  static kr_{k}_state st;
+  kr_{k}_state* s = &st;
+  const casadi_real cap = {_c_double(p["t_cap"])};
+  {anchors}kr_{k}_anchor a, none, noner;
+  kr_{k}_cell c;
+  casadi_real t0 = {_c_double(p["t_seed"])}, thr, lo, hi, r, key, kbest;
+  int i, ib;
+  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->bg = 0; s->bc = NAN;
+  s->probes = 0; s->top = 0; s->dropped = 0; s->ndef = 0;
+  {{
+    casadi_real* v0 = s->v0;
+{v0}
+  }}
+"""
+
+
 def _snap_far_c(tab: dict) -> str:
     """The snap's branch for the grid's geometric part beyond t_e (walk_tables.time_grid;
     nothing for a grid without one)."""
@@ -703,21 +724,7 @@ static int kr_{k}_uncertified;
    inside (see the module docstring) */
 {run_c(k, p, lambda side, name: f"c.{side}.{name}", _newton_c(k, p), tanchor, reals=reals,
         ints=ints, trim=_trim_call_c(k, p), span="slo, shi" if _has_cells(p) else "c.lo, c.hi")}
-static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
-  static kr_{k}_state st;
-  kr_{k}_state* s = &st;
-  const casadi_real cap = {_c_double(p["t_cap"])};
-  kr_{k}_anchor a, none, noner;
-  kr_{k}_cell c;
-  casadi_real t0 = {_c_double(p["t_seed"])}, thr, lo, hi, r, key, kbest;
-  int i, ib;
-  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->bg = 0; s->bc = NAN;
-  s->probes = 0; s->top = 0; s->dropped = 0; s->ndef = 0;
-  {{
-    casadi_real* v0 = s->v0;
-{v0}
-  }}
-  s->nv0 = kr_{k}_norm(s->v0);
+{walk_start_c(k, p, v0)}  s->nv0 = kr_{k}_norm(s->v0);
 {_cin_c(k, p, n)}  /* no neighbour: at 0 on the left, at infinity on the right */
   none.b = 0; none.J = NAN; none.g = NAN; none.r1 = NAN; none.n0 = NAN; none.n1 = NAN;
   none.n2 = NAN; none.gam = NAN; none.m0 = NAN; none.m1 = NAN;

@@ -12,7 +12,7 @@ import math
 from kinorrt.codegen import walk_small
 from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, REACH_FTOL, REACH_TOL, _batch_c,
                                     _c_double, args_c, deferred_c, key_c, newton_anchor_c,
-                                    polish_c, push_c, run_c, snap_c, v0_c)
+                                    polish_c, push_c, run_c, snap_c, v0_c, walk_start_c)
 from kinorrt.codegen.walk_frame import row_width
 from kinorrt.codegen.walk_frame_anchor import NA, NSO, anchor_function, cost_function
 from kinorrt.codegen.walk_frame_ramp import ramp_c
@@ -550,21 +550,7 @@ static int kr_{k}_uncertified;
 {key_c(k, lambda side, name: f"{side}[{FIELD[name]}]", KEY_PRE)}
 {run_c(k, p, lambda side, name: f"c.{side}.v[{FIELD[name]}]", newton,
         f"      kr_{k}_tanchor(s, j, &a);", cut=tail_run)}
-static casadi_real kr_{k}_walk(const casadi_real* x0, const casadi_real* xt) {{
-  static kr_{k}_state st;
-  kr_{k}_state* s = &st;
-  const casadi_real cap = {_c_double(p["t_cap"])};
-  static kr_{k}_anchor a, none, noner;
-  kr_{k}_cell c;
-  casadi_real t0 = {_c_double(p["t_seed"])}, thr, lo, hi, r, key, kbest;
-  int i, ib;
-  s->x0 = x0; s->xt = xt; s->best = HUGE_VAL; s->bt = t0; s->bg = 0; s->bc = NAN;
-  s->probes = 0; s->top = 0; s->dropped = 0; s->ndef = 0;
-  {{
-    casadi_real* v0 = s->v0;
-{v0}
-  }}
-  s->nv0 = sqrt({" + ".join(f"s->v0[{i}] * s->v0[{i}]" for i in range(n))});
+{walk_start_c(k, p, v0, "static ")}  s->nv0 = sqrt({" + ".join(f"s->v0[{i}] * s->v0[{i}]" for i in range(n))});
 {tail_init}  /* no neighbour: at 0 on the left, at infinity on the right */
   for (i = 0; i < {NA + nl}; ++i) none.v[i] = NAN;
   none.v[{B}] = 0;
