@@ -12,6 +12,7 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+import kinorrt.kernels  # noqa: F401  (registers the C passes of the K(t) table search)
 from kinorrt.flags import nonnegative_int, positive_int
 from kinorrt.steering.model import load_model
 from kinorrt.steering.numeric import NumericSteer

@@ -13,6 +13,8 @@ objects whose work they do export what the kernels need.
 - `choose`: `ChooseCall` and `RewireCall`, ChooseParent and Rewire in one call each
   (the planner's side is `kinorrt.planners.kernels`).
 - `scan`: `within_scan`, NearestIndex's brute-force radius scan.
+- `ktable`: `KTableKernel`, the K(t) table search's passes (`kinorrt.steering.ktable`'s
+  twin); registered with the steering layer on import.
 
 Without a C compiler, with the model's serialized backend, or with ``KINORRT_KERNELS=0`` the
 kernels are unavailable (``None``) and the numpy paths run: same decisions, slower.
@@ -23,6 +25,7 @@ from kinorrt.kernels.choose import ChooseCall, Counts, RewireCall
 from kinorrt.kernels.edge import EdgeArrays, EdgeKernel
 from kinorrt.kernels.exact import ExactArrays, ExactKernel
 from kinorrt.kernels.scan import within_scan
+from kinorrt.kernels import ktable as _ktable  # noqa: F401  (registers the C table passes)
 
 __all__ = ["CertArrays", "CertKernel", "ChooseCall", "Counts", "EdgeArrays", "EdgeKernel", "ExactArrays", "ExactKernel",
            "RewireCall", "enabled", "library", "within_scan"]

@@ -25,7 +25,7 @@ from kinorrt.kernels import layout
 CSRC = Path(__file__).with_name("csrc")
 HEADER = CSRC / "kernels.h"
 SOURCES = tuple(CSRC / f for f in ("edge.c", "cert.c", "exact.c", "choose.c", "rewire.c", "scan.c",
-                                   "grid.c", "step.c", "layout.c"))
+                                   "grid.c", "step.c", "ktable.c", "layout.c"))
 _INCLUDE = '#include "kernels.h"'
 _SWITCH = {"": True, "1": True, "on": True, "true": True, "yes": True,
            "0": False, "off": False, "false": False, "no": False}

@@ -8,13 +8,14 @@ slower). No sympy is imported.
 from __future__ import annotations
 
 import ctypes
+import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from kinorrt.steering import artifacts, walk
+from kinorrt.steering import artifacts, ktable, walk
 from kinorrt.errors import ArtifactError, CacheError, UsageError
 from kinorrt.steering.carray import address
 from kinorrt.steering.protocol import SteerKind
@@ -180,6 +181,15 @@ class Model:
         self.poly_degrees = tuple(f["poly_degrees"])
         self.bounds = {k: np.array(v, dtype=float) for k, v in f["bounds"].items()}
         self.unstable_rate = float(f.get("unstable_rate", 0.0))
+        # certified tables of K(t) (kinorrt/steering/ktable.py): searched before the walk
+        self._ktables = {}
+        for k in self.kinds:
+            name = f"ktable_{k}.npz"
+            if name in doc["files"] and not self.nilpotent:
+                wk = f.get("walk", {}).get(str(k), {})
+                self._ktables[k] = ktable.TableSearch(
+                    ktable.KTable(folder / name, str(k), self.n, self._widths[k]), self.A,
+                    self.c, wk.get("eps_rel", 1e-8), wk.get("t_cap", math.inf))
         sig = doc["functions"]
         # models with unstable modes: the edge from both ends (codegen/expo.py traj_ends)
         self.two_sided = "traj_ends" in sig
@@ -260,8 +270,28 @@ class Model:
                                            f"broadcast), got {tg.shape[0]}")
             x0, tg = np.broadcast_arrays(x0, tg)
             x0, tg = np.ascontiguousarray(x0), np.ascontiguousarray(tg)
+        ts = self._ktables.get(kind)
+        if ts is not None and ktable.enabled():
+            return self._steer_table(ts, kind, x0, tg)
         tf, cost, run, pen, lam, xf, _ = self._call(self._opt[kind], tg.shape[0], [x0, tg])
         return SteerBatch(tf, cost, run, pen, lam, xf)
+
+    def _steer_table(self, ts, kind, x0, tg, stats=None) -> SteerBatch:
+        """The table search (ktable.py), then the walk for the pairs it did not certify."""
+        name = self._cost[kind]
+        cost = lambda a, b, t: self._call(name, a.shape[0], [  # noqa: E731
+            np.ascontiguousarray(a), np.ascontiguousarray(b), np.ascontiguousarray(t).reshape(-1, 1)])
+        tf, ok, outs = ts.search(x0, tg, cost, stats)
+        rest = np.flatnonzero(~ok)
+        if rest.size:
+            w = self._call(self._opt[kind], rest.size, [np.ascontiguousarray(x0[rest]),
+                                                        np.ascontiguousarray(tg[rest])])
+            tf = tf.copy()
+            tf[rest] = w[0]
+            outs = [o.copy() for o in outs]
+            for o, v in zip(outs, w[1:]):
+                o[rest] = v
+        return SteerBatch(tf, *outs[:5])
 
     def cost_at(self, kind: str, x0, target, tf) -> SteerBatch:
         """Cost and costate at given arrival times tf (K,); one row of x0, target or tf is

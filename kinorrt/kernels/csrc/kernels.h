@@ -21,6 +21,8 @@
  *   bound, kr_choose) and Rewire (branch and bound, kr_rewire) over the tree's arrays;
  *   kr_step_grow: the chosen node added to the tree, the grid and the bounds, then
  *   kr_step_rewire (step.c).
+ * kr_ktable_coef / kr_ktable_locate / kr_ktable_certify: the K(t) table search's passes
+ *   (kinorrt/steering/ktable.py; ktable.c).
  * Each replaces a numpy path of the same result (tests/kernels/test_kernels.py).
  */
 #ifndef KINORRT_KERNELS_H
@@ -38,6 +40,9 @@
 #define NOUT_MAX 16                   /* outputs of a steering function */
 #define CERT_N 16                     /* states, inputs, positions of kr_cert's models */
 #define CERT_SPLIT 4                  /* children of a split sample (linear.py's SPLIT) */
+#define KT_NMAX 64                    /* entries of a K(t) table's z (checked by Python) */
+#define KT_CMAX 4096                  /* cells of a K(t) table (checked by Python) */
+#define KT_STACK 256                  /* pieces pending in one cell's branch and bound */
 
 /* the model's generated kr_batch_<name>(K, inputs, outputs); nonzero on failure */
 typedef int (*batch_fn)(long long, const double **, double **);
@@ -190,7 +195,21 @@ typedef struct {
     double safety;
 } GrowParams;
 
+/* a K(t) table (kinorrt/steering/ktable.py KTable; kinorrt/kernels/ktable.py sets it) */
+typedef struct {
+    long long N, M, nc, d, samples, newton, max_evals;
+    double rnd, hmin;
+    const long long *iu0, *iu1, *bad;
+    const double *zmap, *T, *Wd, *Sc, *cab, *lo, *hi, *lm, *lh, *edges, *tmax;
+} KtabParams;
+
 const kr_entry *kr_layout(void);
+void kr_ktable_coef(const KtabParams *p, long long K, const double *raw, double *f,
+                    double *e, double *lb);
+void kr_ktable_locate(const KtabParams *p, long long K, const double *f, const double *lb,
+                      double *out);
+void kr_ktable_certify(const KtabParams *p, long long K, const double *f, const double *e,
+                       const double *lb, const double *thr, long long *ok);
 int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *lam,
             double tf);
 int kr_cert(batch_fn ends, const CertParams *p, const double *x0, const double *lam,

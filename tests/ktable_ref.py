@@ -1,0 +1,145 @@
+"""TEST-ONLY K(t) tables (the format of generated/<m>/ktable_<kind>.npz, see
+kinorrt/steering/ktable.py) built from tests/reference_long.py's LongReference.
+
+NOT a certified table: the error bound (delta, weight) is the fit error MEASURED against the
+reference on a 6x denser grid than the fit's nodes, times SAFETY, plus a floor of FLOOR times
+each row's entry scale for the reference's own error (LongReference agrees with mpmath to
+~1e-10 relative in the cost). Good enough to develop and test the runtime search (the tests
+compare its answers with the walk and with mpmath); the certified tables are the generator's
+(codegen/ktable*.py). Never committed into generated/.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from reference_long import LongReference, _mp_K, default_t0
+
+SAFETY = 10.0
+FLOOR = 1e-12
+MP_BELOW = 1.0      # cells below: K from mpmath at every node and check point
+
+
+def difference_map(model, kind) -> np.ndarray:
+    """zmap of the difference coordinates z = [x0; target - C x0; 1] (C: the target's rows)."""
+    n = np.asarray(model.A).shape[0]
+    rows = list(range(n)) if str(kind) == "fixed" else [int(i) for i in model.sampled]
+    m = len(rows)
+    Z = np.eye(n + m + 1)
+    for k, i in enumerate(rows):
+        Z[n + k, i] = -1.0
+    return Z
+
+
+def build(model, kind, t_lo=0.01, t_hi=1e4, ratio=2.0 ** 0.5, degree=12, zmap=True):
+    """The table's arrays (dict) on cells of constant ratio from t_lo to >= t_hi. K(t) from
+    LongReference restarted (from the exact mpmath K) every 6 cells from t_lo below
+    reference_long.default_t0 and once at default_t0 (a short start loses digits there, a
+    start below ~1e-2 s stalls the stiff solver)."""
+    kind = str(kind)
+    t0d = default_t0(model.A)
+    edges = [t_lo]
+    while edges[-1] < t_hi * (1 - 1e-12):
+        edges.append(edges[-1] * ratio)
+    edges = np.array(edges)
+    starts = [t for t in edges[::6] if t < t0d] + [t0d]
+    refs = {}
+
+    def ref_for(t):
+        s0 = max(s for s in starts if s <= t * (1 + 1e-12))
+        if s0 not in refs:
+            refs[s0] = LongReference(model, kind, t0=s0)
+        return refs[s0]
+
+    ref = ref_for(t_lo)
+    N = ref.N
+    Z = difference_map(model, kind) if zmap else np.eye(N)
+    Zi = np.linalg.inv(Z)                       # raw = Zi @ z (exact: +-1 entries)
+    nc, d = len(edges) - 1, degree
+    xk = np.cos(np.pi * (np.arange(d + 1) + 0.5) / (d + 1))
+    V = np.polynomial.chebyshev.chebvander(xk, d)
+    xs = np.linspace(-1, 1, 6 * (d + 1) + 1)
+    xm = np.concatenate([[-1.0, 1.0], 0.5 * (xk[1:] + xk[:-1])])     # the mpmath cells' checks
+    scale = np.empty((nc, N))
+    coef = np.empty((nc, d + 1, N, N))
+    weight = np.empty((nc, N))
+
+    def Kz(t, r):
+        if t.max() < MP_BELOW:         # the exact K in mpmath (LongReference drifts there)
+            K = np.array([_mp_K(model, kind, float(v)) for v in t])
+        else:
+            K = r.K(np.maximum(t, r.t0)).reshape(-1, N, N)
+        return np.einsum("ai,tab,bj->tij", Zi, K, Zi)
+
+    for c in range(nc):
+        la, lb = np.log(edges[c]), np.log(edges[c + 1])
+        tn = np.exp(0.5 * (la + lb) + 0.5 * (lb - la) * xk)
+        tn = np.clip(tn, edges[c], edges[c + 1])
+        r = ref_for(edges[c])
+        Kn = Kz(tn, r)
+        s = np.sqrt(np.abs(np.diagonal(Kn, axis1=1, axis2=2)).max(0))
+        # a floor: translation-invariant coordinates have K_ii = 0 up to rounding, which the
+        # scaling must not amplify
+        s = np.maximum(s, 0.1 * s.max()) if s.max() > 0 else np.ones(N)
+        scale[c] = s
+        Pn = Kn / np.outer(s, s)[None]
+        cf = np.linalg.solve(V, Pn.reshape(d + 1, -1)).reshape(d + 1, N, N)
+        coef[c] = 0.5 * (cf + cf.transpose(0, 2, 1))
+        xc = xm if edges[c + 1] < MP_BELOW else xs
+        ts = np.clip(np.exp(0.5 * (la + lb) + 0.5 * (lb - la) * xc), edges[c], edges[c + 1])
+        Ps = Kz(ts, r) / np.outer(s, s)[None]
+        Vc = np.polynomial.chebyshev.chebvander(xc, d)
+        err = np.abs(np.einsum("sj,jik->sik", Vc, coef[c]) - Ps).max(0)
+        big = np.abs(Ps).max(0)
+        # |z~^T E z~| <= sum_i z~_i^2 sum_k |E_ik| (E symmetric)
+        weight[c] = SAFETY * err.sum(1) + FLOOR * big.sum(1)
+    meta = {"kind": kind, "degree": d, "n": ref.n, "target_dim": ref.m, "t_lo": float(edges[0]),
+            "t_hi": float(edges[-1]), "method": "TEST-ONLY measured error (tests/ktable_ref.py)",
+            "version": 1}
+    return {"edges": edges, "scale": scale, "coef": coef, "delta": np.ones(nc),
+            "weight": weight, "zmap": Z, "meta": np.array(json.dumps(meta))}
+
+
+def write(arrays, path) -> None:
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+
+
+def folder_with(src: Path, dst: Path, tables: dict) -> Path:
+    """A copy of model folder src at dst with ktable_<kind>.npz files (kind -> arrays) listed
+    and hashed in its manifest."""
+    if dst.exists():
+        shutil.rmtree(dst)
+    shutil.copytree(src, dst)
+    doc = json.loads((dst / "manifest.json").read_text())
+    for kind, arrays in tables.items():
+        name = f"ktable_{kind}.npz"
+        write(arrays, dst / name)
+        doc["files"][name] = hashlib.sha256((dst / name).read_bytes()).hexdigest()
+    (dst / "manifest.json").write_text(json.dumps(doc, indent=1, sort_keys=True))
+    return dst
+
+
+def cached(model, kind, **params):
+    """`build` once per machine: kept in the artifact cache under a key of this file, the
+    reference's files, the model's manifest and the parameters."""
+    from kinorrt.steering import artifacts
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for f in (here / "ktable_ref.py", here / "reference_long.py", here / "reference.py",
+              Path(model.folder) / "manifest.json"):
+        h.update(f.read_bytes())
+    h.update(json.dumps([str(kind), sorted(params.items())]).encode())
+    path = artifacts.cache_dir() / "test_ktables" / f"{h.hexdigest()[:24]}.npz"
+    if not path.is_file():
+        arrays = build(model, kind, **params)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        write(arrays, tmp)
+        tmp.replace(path)
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
