@@ -4,7 +4,7 @@ kinorrt/steering/ktable.py) built from tests/reference_long.py's LongReference.
 NOT a certified table: the error bound (delta, weight) is the fit error MEASURED against the
 reference on a 6x denser grid than the fit's nodes, times SAFETY, plus a floor of FLOOR times
 each row's entry scale for the reference's own error (LongReference agrees with mpmath to
-~1e-10 relative in the cost). Good enough to develop and test the runtime search (the tests
+~1e-10 relative in the cost; FLOOR_MP in the cells below MP_BELOW, whose K is mpmath's). Good enough to develop and test the runtime search (the tests
 compare its answers with the walk and with mpmath); the certified tables are the generator's
 (codegen/ktable*.py). Never committed into generated/.
 """
@@ -21,6 +21,7 @@ from reference_long import LongReference, _mp_K, default_t0
 
 SAFETY = 10.0
 FLOOR = 1e-12
+FLOOR_MP = 1e-14     # the cells whose K is exact (mpmath): the fit's rounding only
 MP_BELOW = 1.0      # cells below: K from mpmath at every node and check point
 
 
@@ -96,7 +97,8 @@ def build(model, kind, t_lo=0.01, t_hi=1e4, ratio=2.0 ** 0.5, degree=12, zmap=Tr
         err = np.abs(np.einsum("sj,jik->sik", Vc, coef[c]) - Ps).max(0)
         big = np.abs(Ps).max(0)
         # |z~^T E z~| <= sum_i z~_i^2 sum_k |E_ik| (E symmetric)
-        weight[c] = SAFETY * err.sum(1) + FLOOR * big.sum(1)
+        floor = FLOOR_MP if edges[c + 1] < MP_BELOW else FLOOR
+        weight[c] = SAFETY * err.sum(1) + floor * big.sum(1)
     meta = {"kind": kind, "degree": d, "n": ref.n, "target_dim": ref.m, "t_lo": float(edges[0]),
             "t_hi": float(edges[-1]), "method": "TEST-ONLY measured error (tests/ktable_ref.py)",
             "version": 1}

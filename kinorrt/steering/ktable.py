@@ -34,9 +34,11 @@ The search (one pair; batched, the product is one GEMM over the pairs)
      threshold exists) or a piece narrower than 2^-40 or more than MAX_EVALS evaluations: not
      certified;
    - (0, t_lo]: the dual bound of the walk (codegen/walk.py) from the exact cost at b = t_lo:
-     J(s) >= J(b) - (b - s) (1 + 2 |q| |v0|) >= J(b) - b (1 + e^{|A| b} |lam_b| |v0|)
-     (q(r) = e^{A^T r} d, d = -lam_b / 2 the costate of the exact probe, v0 = A x0 + c), with
-     J(b) lowered by LEFT_REL for the generated cost's rounding.
+     J(s) >= J(b) - int_s^b rho, rho(r) <= 1 - 2 d^T e^{A r} v0 (d = -lam_b / 2 the costate of
+     the exact probe, q(r) = e^{A^T r} d, v0 = A x0 + c), and |e^{Ar} - I| <= e^{|A| r} - 1, so
+     J(s) >= J(b) - b max(0, X), X = 1 + lam_b^T v0 + |lam_b| |v0| (e^{|A| b} - 1 + 1e-12)
+     (the 1e-12: the dot product's rounding), with J(b) lowered by LEFT_REL for the generated
+     cost's rounding.
    A pair that passes all gets tf and the exact cost's outputs; the rest are not certified here
    (model.py runs the walk ``<kind>_opt`` for them).
 So the returned cost is within eps_rel of the global minimum over (0, t_cap] whenever the table's
@@ -61,7 +63,8 @@ from kinorrt.errors import ArtifactError, ConfigError
 EPS = 2.0 ** -52
 HMIN = 2.0 ** -40       # the narrowest piece of the branch and bound (tau units)
 MAX_EVALS = 4000        # evaluations of F per pair in pass 2
-LEFT_REL = 1e-9         # the generated cost's rounding allowed at t_lo (the sweep: 1e-13)
+LEFT_REL = 1e-6         # the generated cost's rounding allowed at t_lo (the sweep: 1e-13;
+                        # J(t_lo) is far above the threshold when the bound serves at all)
 SAMPLES = 9             # the locate pass's samples per cell
 NEWTON = 30
 _SWITCH = {"": True, "1": True, "on": True, "true": True, "yes": True,
@@ -197,6 +200,13 @@ class KTable:
             a0, a1, a2, b0, b1, b2 = b0, b1, b2, n0, n1, n2
         return t + p0, t * lh + p1, (t * lh) * lh + p2
 
+    def _value(self, fc, c, u):
+        """F at tau = u in cell c (Clenshaw)."""
+        b1, b2 = 0.0, 0.0
+        for j in range(self.d, 0, -1):
+            b1, b2 = fc[j] + (2.0 * u) * b1 - b2, b1
+        return math.exp(self.lm[c] + self.lh[c] * u) + (fc[0] + u * b1 - b2)
+
     def _newton(self, fc, c, u):
         F, F1, F2 = self._eval(fc, c, u)
         for _ in range(NEWTON):
@@ -236,7 +246,7 @@ class KTable:
                     break
                 seen[c] = True
                 for u in us:
-                    v = self._eval(fk[c], c, u)[0]
+                    v = self._value(fk[c], c, u)
                     if v < best:
                         best, bc, bu = v, c, u
             if bc < 0:
@@ -359,8 +369,8 @@ class TableSearch:
         nlam, nv0 = np.sqrt((lo[3] ** 2).sum(1)), np.sqrt((v0 ** 2).sum(1))
         b = tab.t_lo
         with np.errstate(all="ignore"):
-            left = lo[0] * (1.0 - LEFT_REL) - b * (1.0 + math.exp(self.a_norm * b) * nlam * nv0
-                                                    * (1.0 + LEFT_REL))
+            X = 1.0 + (lo[3] * v0).sum(1) + nlam * nv0 * (math.expm1(self.a_norm * b) + 1e-12)
+            left = lo[0] * (1.0 - LEFT_REL) - b * np.maximum(X, 0.0) * (1.0 + LEFT_REL)
         good = has & np.isfinite(J) & (left >= thr) & (tab.t_hi >= thr) & (tf <= self.t_cap)
         ok = impl.certify(f, e, lb, np.where(good, thr, math.nan)).astype(bool) & good
         if stats is not None:

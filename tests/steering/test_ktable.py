@@ -145,25 +145,25 @@ def test_a_wrong_table_is_not_certified_into_a_worse_minimum(cartpole, kind, tmp
 
 
 def test_the_left_bound_holds(cartpole):
-    """(0, t_lo]: J(s) >= J(b) - (b - s) (1 + e^{|A| b} |lam_b| |v0|) against mpmath at
-    s in (0, b) (b = 0.05, wider than the tables' t_lo, so the bound is tested where it is
-    looser), and it is not far from tight: half the slope term is exceeded somewhere."""
+    """(0, t_lo]: J(s) >= J(b) - (b - s) max(0, X), X = 1 + lam_b^T v0 + |lam_b| |v0|
+    (e^{|A| b} - 1) (ktable.py) against mpmath at s in (0, b), b = 0.05 and 1e-3 (wider than the
+    tables' t_lo, where the bound is looser), on nearby pairs (whose J falls to the left the
+    least steeply); the bound is not vacuous there (above 0.9 J(b) at s = b / 2 for b = 1e-3)."""
     m = load_model("cartpole_upright")
     a = float(np.linalg.norm(m.A, 2))
-    b = 0.05
-    worst = -math.inf
     for kind in ("fixed", "pff"):
-        x0, xt = _pairs(m, kind, 6, 5, box=1.0, reach=0.05)
-        lo = m.cost_at(kind, x0, xt, np.full(6, b))
-        v0 = x0 @ m.A.T + m.c
-        slope = math.exp(a * b) * np.linalg.norm(lo.lam, axis=1) * np.linalg.norm(v0, axis=1)
-        for s in (0.5 * b, 0.9 * b, 0.99 * b):
-            J = np.array([mp_cost(m, kind, x0[k], xt[k], s) for k in range(6)])
-            bound = lo.cost - (b - s) * (1 + slope)
-            assert (J >= bound).all()
-            # the drop J(b) - J(s) relative to the slope term
-            worst = max(worst, float(((lo.cost - J) / ((b - s) * (1 + slope))).max()))
-    assert worst > 0.0
+        for b in (0.05, 1e-3):
+            x0, xt = _pairs(m, kind, 3, 5, box=1.0, reach=0.05)
+            lo = m.cost_at(kind, x0, xt, np.full(3, b))
+            v0 = x0 @ m.A.T + m.c
+            X = 1 + (lo.lam * v0).sum(1) + np.linalg.norm(lo.lam, axis=1) * \
+                np.linalg.norm(v0, axis=1) * math.expm1(a * b)
+            for s in (1e-3 * b, 0.5 * b, 0.99 * b):
+                J = np.array([mp_cost(m, kind, x0[k], xt[k], s) for k in range(3)])
+                bound = lo.cost - (b - s) * np.maximum(X, 0)
+                assert (J >= bound).all(), (kind, b, s)
+                if s == 0.5 * b and b == 1e-3:
+                    assert (bound > 0.9 * lo.cost).all(), (kind, b, bound / lo.cost)
 
 
 def test_switch_and_errors(cartpole, monkeypatch, tmp_path):

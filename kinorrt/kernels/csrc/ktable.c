@@ -30,6 +30,18 @@ static double kt_eval(const KtabParams *p, const double *fc, long long c, double
     return t + p0;
 }
 
+/* F at tau = u in cell c (Clenshaw; the locate pass's samples) */
+static double kt_value(const KtabParams *p, const double *fc, long long c, double u)
+{
+    double b1 = 0.0, b2 = 0.0;
+    for (long long j = p->d; j > 0; j--) {
+        double b0 = fc[j] + (2.0 * u) * b1 - b2;
+        b2 = b1;
+        b1 = b0;
+    }
+    return exp(p->lm[c] + p->lh[c] * u) + (fc[0] + u * b1 - b2);
+}
+
 /* Newton with backtracking from u in cell c; returns F, sets u, F', F'' */
 static double kt_newton(const KtabParams *p, const double *fc, long long c, double *uio,
                         double *f1o, double *f2o)
@@ -57,37 +69,76 @@ static double kt_newton(const KtabParams *p, const double *fc, long long c, doub
     return F;
 }
 
+#define KT_PB 8      /* pairs per block of the product */
+#define KT_QB 128    /* columns per chunk of the product */
+
 void kr_ktable_coef(const KtabParams *p, long long K, const double *raw, double *f,
                     double *e, double *lb)
 {
-    long long N = p->N, nc = p->nc, R = p->nc * (p->d + 1);
-    double z[KT_NMAX];
-    for (long long k = 0; k < K; k++) {
-        const double *r = raw + k * N;
-        for (long long i = 0; i < N; i++) z[i] = 0.0;
-        for (long long l = 0; l < N; l++)
-            for (long long i = 0; i < N; i++) z[i] += r[l] * p->zmap[i * N + l];
-        double *fk = f + k * R;
-        for (long long q = 0; q < R; q++) fk[q] = 0.0;
-        for (long long m = 0; m < p->M; m++) {
-            double qm = z[p->iu0[m]] * z[p->iu1[m]];
-            const double *Tm = p->T + m * R;
-            for (long long q = 0; q < R; q++) fk[q] += qm * Tm[q];
+    long long N = p->N, nc = p->nc, R = p->nc * (p->d + 1), M = p->M;
+    double *qbuf = malloc(sizeof(double) * (size_t)(KT_PB * M));
+    double z[KT_PB][KT_NMAX];
+    if (!qbuf) {                       /* no memory: every pair uncertified (NaN bounds) */
+        for (long long q = 0; q < K * nc; q++) { e[q] = INFINITY; lb[q] = NAN; }
+        for (long long q = 0; q < K * R; q++) f[q] = NAN;
+        return;
+    }
+    for (long long k0 = 0; k0 < K; k0 += KT_PB) {
+        long long nb = K - k0 < KT_PB ? K - k0 : KT_PB;
+        for (long long b = 0; b < nb; b++) {
+            const double *r = raw + (k0 + b) * N;
+            for (long long i = 0; i < N; i++) z[b][i] = 0.0;
+            for (long long l = 0; l < N; l++)
+                for (long long i = 0; i < N; i++) z[b][i] += r[l] * p->zmap[i * N + l];
+            for (long long m = 0; m < M; m++) qbuf[m * KT_PB + b] = z[b][p->iu0[m]] * z[b][p->iu1[m]];
         }
-        double *ek = e + k * nc, *lk = lb + k * nc;
-        for (long long c = 0; c < nc; c++) {
-            double ec = 0.0, s1 = 0.0;
-            for (long long i = 0; i < N; i++) ec += (z[i] * z[i]) * p->Wd[c * N + i];
-            for (long long i = 0; i < N; i++) s1 += fabs(z[i]) * p->Sc[c * N + i];
-            ec += (p->cab[c] * s1) * s1;
-            if (p->bad[c]) ec = INFINITY;
-            const double *fc = fk + c * (p->d + 1);
-            double l = p->lo[c] + fc[0];
-            for (long long j = 1; j <= p->d; j++) l = l - fabs(fc[j]);
-            ek[c] = ec;
-            lk[c] = l - ec;
+        /* f[k][q] = sum_m q_m T[m][q], m ascending for every element (as the twin) */
+        for (long long q0 = 0; q0 < R; q0 += KT_QB) {
+            long long nq = R - q0 < KT_QB ? R - q0 : KT_QB;
+            for (long long b = 0; b < nb; b++) {
+                double *fk = f + (k0 + b) * R + q0;
+                for (long long q = 0; q < nq; q++) fk[q] = 0.0;
+            }
+            long long m = 0;
+            /* four m per sweep: fk[q] + q0 T0 + q1 T1 + ... rounds exactly as four sweeps */
+            for (; m + 4 <= M; m += 4) {
+                const double *T0 = p->T + m * R + q0, *T1 = T0 + R, *T2 = T1 + R, *T3 = T2 + R;
+                for (long long b = 0; b < nb; b++) {
+                    double a0 = qbuf[m * KT_PB + b], a1 = qbuf[(m + 1) * KT_PB + b];
+                    double a2 = qbuf[(m + 2) * KT_PB + b], a3 = qbuf[(m + 3) * KT_PB + b];
+                    double *fk = f + (k0 + b) * R + q0;
+                    for (long long q = 0; q < nq; q++)
+                        fk[q] = (((fk[q] + a0 * T0[q]) + a1 * T1[q]) + a2 * T2[q]) + a3 * T3[q];
+                }
+            }
+            for (; m < M; m++) {
+                const double *Tm = p->T + m * R + q0;
+                for (long long b = 0; b < nb; b++) {
+                    double qm = qbuf[m * KT_PB + b];
+                    double *fk = f + (k0 + b) * R + q0;
+                    for (long long q = 0; q < nq; q++) fk[q] += qm * Tm[q];
+                }
+            }
+        }
+        for (long long b = 0; b < nb; b++) {
+            long long k = k0 + b;
+            const double *fk = f + k * R;
+            double *ek = e + k * nc, *lk = lb + k * nc;
+            for (long long c = 0; c < nc; c++) {
+                double ec = 0.0, s1 = 0.0;
+                for (long long i = 0; i < N; i++) ec += (z[b][i] * z[b][i]) * p->Wd[c * N + i];
+                for (long long i = 0; i < N; i++) s1 += fabs(z[b][i]) * p->Sc[c * N + i];
+                ec += (p->cab[c] * s1) * s1;
+                if (p->bad[c]) ec = INFINITY;
+                const double *fc = fk + c * (p->d + 1);
+                double l = p->lo[c] + fc[0];
+                for (long long j = 1; j <= p->d; j++) l = l - fabs(fc[j]);
+                ek[c] = ec;
+                lk[c] = l - ec;
+            }
         }
     }
+    free(qbuf);
 }
 
 void kr_ktable_locate(const KtabParams *p, long long K, const double *f, const double *lb,
@@ -100,7 +151,7 @@ void kr_ktable_locate(const KtabParams *p, long long K, const double *f, const d
         double *o = out + k * 5;
         o[0] = NAN; o[1] = -1.0; o[2] = NAN; o[3] = NAN; o[4] = NAN;
         memset(seen, 0, (size_t)nc);
-        double best = INFINITY, bu = 0.0, d1, d2;
+        double best = INFINITY, bu = 0.0;
         long long bc = -1;
         for (;;) {
             long long c = -1;
@@ -111,7 +162,7 @@ void kr_ktable_locate(const KtabParams *p, long long K, const double *f, const d
             seen[c] = 1;
             for (long long s = 0; s < p->samples; s++) {
                 double u = -1.0 + 2.0 * (double)s / (double)(p->samples - 1);
-                double v = kt_eval(p, fk + c * D, c, u, &d1, &d2);
+                double v = kt_value(p, fk + c * D, c, u);
                 if (v < best) { best = v; bc = c; bu = u; }
             }
         }
