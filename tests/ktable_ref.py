@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import shutil
 from pathlib import Path
 
@@ -36,18 +37,22 @@ def difference_map(model, kind) -> np.ndarray:
     return Z
 
 
-def build(model, kind, t_lo=0.01, t_hi=1e4, ratio=2.0 ** 0.5, degree=12, zmap=True):
-    """The table's arrays (dict) on cells of constant ratio from t_lo to >= t_hi. K(t) from
+def build(model, kind, t_lo=0.01, t_hi=1e4, ratio=2.0 ** 0.5, degree=12, zmap=True,
+          max_len=None):
+    """The table's arrays (dict) on cells of constant ratio from t_lo to >= t_hi (at most
+    max_len long: oscillating K needs cells shorter than a period). K(t) from
     LongReference restarted (from the exact mpmath K) every 6 cells from t_lo below
     reference_long.default_t0 and once at default_t0 (a short start loses digits there, a
     start below ~1e-2 s stalls the stiff solver)."""
     kind = str(kind)
     t0d = default_t0(model.A)
     edges = [t_lo]
-    while edges[-1] < t_hi * (1 - 1e-12):
-        edges.append(edges[-1] * ratio)
+    while edges[-1] < t_hi * (1 - 1e-12):      # geometric, then at most max_len long
+        edges.append(edges[-1] + min(edges[-1] * (ratio - 1.0), max_len or math.inf))
     edges = np.array(edges)
-    starts = [t for t in edges[::6] if t < t0d] + [t0d]
+    # restarts (from the exact K) every 6 cells below t0d, and everywhere with max_len (an
+    # undamped oscillator's Riccati solution stalls the stiff solver after a few periods)
+    starts = sorted({float(t) for t in edges[::6] if t < t0d or max_len} | {t0d})
     refs = {}
 
     def ref_for(t):
@@ -72,6 +77,8 @@ def build(model, kind, t_lo=0.01, t_hi=1e4, ratio=2.0 ** 0.5, degree=12, zmap=Tr
     def Kz(t, r):
         if t.max() < MP_BELOW:         # the exact K in mpmath (LongReference drifts there)
             K = np.array([_mp_K(model, kind, float(v)) for v in t])
+        elif max_len:                  # oscillating: the float reference, by polarization
+            K = _polarized(model, kind, N, t)
         else:
             K = r.K(np.maximum(t, r.t0)).reshape(-1, N, N)
         return np.einsum("ai,tab,bj->tij", Zi, K, Zi)
@@ -104,6 +111,41 @@ def build(model, kind, t_lo=0.01, t_hi=1e4, ratio=2.0 ** 0.5, degree=12, zmap=Tr
             "version": 1}
     return {"edges": edges, "scale": scale, "coef": coef, "delta": np.ones(nc),
             "weight": weight, "zmap": Z, "meta": np.array(json.dumps(meta))}
+
+
+def _polarized(model, kind, N, t):
+    """K(t) (len(t), N, N) from tests/reference.py's float costs (sound for stable and
+    oscillating A) at w = 0, +-e_i, e_i + e_j: V(w) = [w; 1]^T K [w; 1]."""
+    from reference import NumericModel
+    num = NumericModel.of(model)
+    n, W = np.asarray(model.A).shape[0], N - 1
+    pts = [np.zeros(W)]
+    for i in range(W):
+        for sgn in (1.0, -1.0):
+            v = np.zeros(W)
+            v[i] = sgn
+            pts.append(v)
+    for i in range(W):
+        for j in range(i + 1, W):
+            v = np.zeros(W)
+            v[i] = v[j] = 1.0
+            pts.append(v)
+    P = np.array(pts)
+    V = num.costs(kind, P[:, :n], P[:, n:], t) - t[None]          # (points, len(t))
+    r = V[0]
+    Vp, Vm = V[1:1 + 2 * W:2], V[2:2 + 2 * W:2]
+    k = (Vp - Vm) / 4.0
+    d = (Vp + Vm - 2.0 * r) / 2.0
+    K = np.zeros((len(t), N, N))
+    K[:, -1, -1] = r
+    K[:, :W, -1] = K[:, -1, :W] = k.T
+    idx = 1 + 2 * W
+    for i in range(W):
+        K[:, i, i] = d[i]
+        for j in range(i + 1, W):
+            K[:, i, j] = K[:, j, i] = (V[idx] - d[i] - d[j] - 2 * k[i] - 2 * k[j] - r) / 2.0
+            idx += 1
+    return K
 
 
 def write(arrays, path) -> None:

@@ -40,6 +40,16 @@ def cartpole(tmp_path_factory):
     return m, Model(folder), tabs
 
 
+@pytest.fixture(scope="module")
+def spring(tmp_path_factory):
+    """spring_mass_2d (eigenvalues +-2i, J oscillates): cells at most a quarter period long."""
+    m = load_model("spring_mass_2d")
+    tabs = {"fixed": ktable_ref.cached(m, "fixed", t_lo=1e-4, t_hi=40.0, max_len=math.pi / 4)}
+    folder = ktable_ref.folder_with(artifacts.GENERATED / "spring_mass_2d",
+                                    tmp_path_factory.mktemp("kt") / "spring_mass_2d", tabs)
+    return m, Model(folder), tabs
+
+
 def _walk(m, kind, x0, xt):
     return m._call(f"{kind}_opt", len(x0), [x0, xt])
 
@@ -111,6 +121,30 @@ def test_c_passes_equal_the_twin(cartpole, kind, monkeypatch):
         t = mt.steer(kind, x0, xt)
         monkeypatch.delenv("KINORRT_KERNELS")
         assert np.array_equal(c.tf, t.tf) and np.array_equal(c.cost, t.cost)
+
+
+@pytest.mark.parametrize("kind", ["fixed"])
+def test_oscillating_model(spring, kind):
+    """spring_mass_2d: the table search's certified costs equal the walk's within eps_rel, no
+    point of the float reference's dense grid beats them, and most pairs are certified. (Only
+    `fixed`: the test table's PFF K from the float reference's polarized costs is off by up to
+    1e-7 of its scale, so its measured bound certifies few pairs; the wrong-table and C tests
+    cover PFF on the cart-pole.)"""
+    m, mt, _ = spring
+    x0, xt = _pairs(m, kind, 48, 3)
+    st = {}
+    tf, ok, outs = mt._ktables[kind].search(x0, xt, lambda a, b, t: mt._call(
+        f"{kind}_cost", len(a), [a, b, t.reshape(-1, 1)]), st)
+    w = _walk(m, kind, x0, xt)
+    assert ok.sum() >= 0.5 * len(ok), st
+    assert np.abs(outs[0][ok] / w[1][ok] - 1.0).max() <= 1.01 * EPS
+    ref = reference_for(m)
+    for k in np.flatnonzero(ok)[:4]:
+        J = outs[0][k]
+        costs = ref.costs(kind, x0[k:k + 1], xt[k:k + 1], ref.search_grid(J))[0]
+        assert np.nanmin(costs) >= J * (1 - EPS)
+    r = mt.steer(kind, x0, xt)
+    assert np.array_equal(r.cost[~ok], w[1][~ok]) and np.array_equal(r.cost[ok], outs[0][ok])
 
 
 def _minimum_cell(ts, x0, xt, kind, mt):
