@@ -1,0 +1,210 @@
+"""The certified K(t) tables (codegen/ktable.py, ktable_cert.py) against independent references:
+tests/reference_long.py's `_mp_K` (the exact form at t in mpmath, Van Loan at the full t, no
+doubling) and `LongReference` (scipy BDF on the Riccati ODE). The certificate must hold for
+every t in a cell and every z, including z near K's null space (target = the free response);
+it must reject a perturbed table; and it must hold on a model nothing was tuned on."""
+from __future__ import annotations
+
+import io
+import zipfile
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from kinorrt.codegen import ktable as kt
+from kinorrt.codegen import ktable_cert as kc
+from kinorrt.steering import load_model
+from reference import mp_blocks
+from reference_long import LongReference, _mp_K
+
+
+def _facts(m):
+    return kt.Facts(m.A, m.B, m.R, m.c, m.sampled, m.free, m.S)
+
+
+_CACHE = {}
+
+
+def _table(key, m, kind, t_lo, t_hi):
+    if key not in _CACHE:
+        _CACHE[key] = kt.build(_facts(m), kind, t_lo, t_hi)
+    return _CACHE[key]
+
+
+def _eval(tab, t, z_raw):
+    """(z~^T P z~, the certified bound delta sum w z~^2) at t for raw z rows."""
+    e = tab["edges"]
+    c = int(np.clip(np.searchsorted(e, t) - 1, 0, len(e) - 2))
+    a, b = e[c], e[c + 1]
+    tau = (2 * np.log(t) - np.log(a) - np.log(b)) / (np.log(b) - np.log(a))
+    P = np.polynomial.chebyshev.chebval(tau, tab["coef"][c])
+    zt = (z_raw @ tab["zmap"].T) * tab["scale"][c]
+    return np.einsum("ki,ij,kj->k", zt, P, zt), \
+        tab["delta"][c] * np.einsum("ki,i->k", zt ** 2, tab["weight"][c])
+
+
+def _zs(m, kind, t, rng, k=40, K=None):
+    """Random z = [x0; target; 1] (bench-like), half of them near K's null space: the target
+    is the free response Phi x0 + g (its sampled rows for PFF) plus 1e-6 where Phi is
+    moderate, else (unstable A at large t) K's two least eigen-directions (of D^-1 K D^-1,
+    D^2 = diag K) plus 1e-6. The bound holds for every z in R^N, pairs or not."""
+    import mpmath as mp
+    n = m.n
+    rows = list(range(n)) if kind == "fixed" else [int(i) for i in m.sampled]
+    x0 = rng.uniform(-1, 1, (k, n))
+    x0[:, [int(i) for i in m.sampled]] *= 20
+    tg = x0[:, rows] + rng.uniform(-4, 4, (k, len(rows)))
+    with mp.workdps(30):
+        phi, _, g = mp_blocks(m, t)
+    phi = np.array(phi.tolist(), float)
+    g = np.array(g.tolist(), float).reshape(-1)
+    free = x0 @ phi.T + g
+    h = k // 2
+    if np.abs(phi).max() < 1e6:
+        tg[:h] = free[:h][:, rows] + 1e-6 * rng.standard_normal((h, len(rows)))
+        return np.hstack([x0, tg, np.ones((k, 1))])
+    z = np.hstack([x0, tg, np.ones((k, 1))])
+    d = np.sqrt(np.maximum(np.abs(np.diag(K)), 1e-300))
+    _, V = np.linalg.eigh(K / np.outer(d, d))
+    for i in range(h):
+        v = V[:, i % 2] / d
+        z[i] = 20 * v / np.abs(v).max() * (1 + 1e-6 * rng.standard_normal(len(v)))
+    return z
+
+
+def _check_exact(m, kind, tab, ts, rng):
+    worst = 0.0
+    for t in ts:
+        K = _mp_K(m, kind, float(t), digits=40)
+        z = _zs(m, kind, float(t), rng, K=K)
+        exact = np.einsum("ki,ij,kj->k", z, K, z)
+        approx, bound = _eval(tab, float(t), z)
+        # the exact value itself is rounded to float: allow 1e-15 of |z|_K-scale
+        scale = np.einsum("ki,i->k", np.abs(z), np.sqrt(np.abs(np.diag(K)))) ** 2
+        err = np.abs(approx - exact)
+        assert np.all(err <= bound + 1e-15 * scale), (t, (err / (bound + 1e-300)).max())
+        worst = max(worst, float((err / (bound + 1e-300)).max()))
+    return worst
+
+
+@pytest.mark.parametrize("kind", ["fixed", "pff"])
+def test_cartpole_small_t_cells_hold_against_mpmath(kind):
+    """Two cells from t_lo (2.15 s) on: the bound holds at random t in each cell (and at the
+    ends) for random z and z near the null space, against the exact mpmath form."""
+    m = load_model("cartpole_upright")
+    f = _facts(m)
+    t_lo = kt.default_range(f)[0]
+    tab = _table(("cp", kind, "lo"), m, kind, t_lo, 2 * t_lo)
+    assert len(tab["delta"]) == 2 and np.all(np.isfinite(tab["delta"]))
+    rng = np.random.default_rng(1)
+    e = tab["edges"]
+    ts = [e[0], e[1], e[2]] + list(np.exp(rng.uniform(np.log(e[0]), np.log(e[-1]), 5)))
+    _check_exact(m, kind, tab, ts, rng)
+
+
+@pytest.mark.parametrize("kind", ["fixed", "pff"])
+def test_cartpole_stiff_cell_holds_against_references(kind):
+    """A cell at 64-90 s (g |Acl| ~ 1e3 in tau units, where the proof's metric matters):
+    against LongReference (scipy BDF, its own error ~1e-10 of K's scale allowed) at many t,
+    and against the exact mpmath form at two t."""
+    m = load_model("cartpole_upright")
+    tab = _table(("cp", kind, "mid"), m, kind, 64.0, 64.0 * 2 ** 0.5)
+    assert np.isfinite(tab["delta"][0])
+    rng = np.random.default_rng(2)
+    e = tab["edges"]
+    _check_exact(m, kind, tab, [e[0] * 1.0001, float(np.sqrt(e[0] * e[1]))], rng)
+    L = LongReference(m, kind)
+    ts = np.exp(rng.uniform(np.log(e[0]), np.log(e[-1]), 30))
+    Ks = L.K(ts).reshape(len(ts), L.N, L.N)
+    for t, K in zip(ts, Ks):
+        z = _zs(m, kind, float(t), rng, 20, K=K)
+        approx, bound = _eval(tab, float(t), z)
+        ref = np.einsum("ki,ij,kj->k", z, K, z)
+        scale = np.einsum("ki,i->k", np.abs(z), np.sqrt(np.abs(np.diag(K)))) ** 2
+        assert np.all(np.abs(approx - ref) <= bound + 1e-10 * scale)
+
+
+def test_mpmath_doubling_loses_fewer_than_LOST_digits():
+    """The certificate's allowance for K(a): the doubled mpmath form at DIGITS agrees with
+    the same at DIGITS + 30 to 10^-(DIGITS - LOST) of its largest entry, at 1e4 s."""
+    m = load_model("cartpole_upright")
+    f = _facts(m)
+    for t in (3.0, 1e4):
+        lo = kt.fixed_form_mp(f, t, kt.DIGITS)
+        hi = kt.fixed_form_mp(f, t, kt.DIGITS + 30)
+        diff = max(abs(float(x - y)) for x, y in zip(lo.ravel(), hi.ravel()))
+        top = max(abs(float(x)) for x in hi.ravel())
+        assert diff <= 10.0 ** -(kt.DIGITS - kc.LOST) * top
+
+
+@pytest.mark.parametrize("kind", ["fixed", "pff"])
+def test_certifier_rejects_a_perturbed_table(kind):
+    """coef perturbed by a few times delta (in one entry, or the whole cell by a relative
+    1e-9) no longer certifies to the same delta: the proof sees the change."""
+    m = load_model("cartpole_upright")
+    f = _facts(m)
+    t_lo = kt.default_range(f)[0]
+    tab = _table(("cp", kind, "lo"), m, kind, t_lo, 2 * t_lo)
+    c = 0
+    a, b = float(tab["edges"][0]), float(tab["edges"][1])
+    Z = tab["zmap"]
+    zero = kt.structural_zero(f, kind)
+    Ka = kt.to_table(kt.kind_form(f, kt.fixed_form_mp(f, a, kt.DIGITS), kind), Z)
+    P, s, d0 = tab["coef"][c], tab["scale"][c], tab["delta"][c]
+    same, _ = kc.certify(f, Z, a, b, s, P, Ka, kt.DIGITS, zero)
+    assert same == d0
+    i = int(np.flatnonzero(~zero)[1])
+    for j in (0, 3):                         # the start value, and an interior mode
+        Q = P.copy()
+        Q[j, i, i] += 5 * d0 * tab["weight"][c][i]
+        worse, _ = kc.certify(f, Z, a, b, s, Q, Ka, kt.DIGITS, zero)
+        assert worse > 2 * d0
+    Q = P * (1 + 1e-9)
+    worse, _ = kc.certify(f, Z, a, b, s, Q, Ka, kt.DIGITS, zero)
+    assert worse > 10 * d0
+
+
+def _random_model(seed=5):
+    """A controllable 4-state model with two unstable modes, a drift c, 2 inputs and an
+    off-diagonal R: nothing in the generator was tuned on it."""
+    rng = np.random.default_rng(seed)
+    Q, _ = np.linalg.qr(rng.standard_normal((4, 4)))
+    A = Q @ np.diag([0.8, -0.5, 0.3, -1.2]) @ Q.T + 0.3 * rng.standard_normal((4, 4))
+    B = rng.standard_normal((4, 2))
+    R = np.array([[1.0, 0.3], [0.3, 0.5]])
+    c = np.array([0.2, -0.1, 0.05, 0.3])
+    return SimpleNamespace(A=A, B=B, R=R, c=c, n=4, sampled=[0, 1], free=[2, 3], S=None)
+
+
+@pytest.mark.parametrize("kind", ["fixed", "pff"])
+def test_untested_model_table_holds(kind):
+    m = _random_model()
+    f = _facts(m)
+    assert not kt.structural_zero(f, kind).any()        # the drift and a full A: no zero rows
+    t_lo = kt.default_range(f)[0]
+    tab = kt.build(f, kind, t_lo, 2 * t_lo)
+    assert np.all(np.isfinite(tab["delta"]))
+    rng = np.random.default_rng(3)
+    e = tab["edges"]
+    ts = [e[0], e[-1]] + list(np.exp(rng.uniform(np.log(e[0]), np.log(e[-1]), 4)))
+    _check_exact(m, kind, tab, ts, rng)
+
+
+def test_table_bytes_are_deterministic():
+    m = load_model("cartpole_upright")
+    f = _facts(m)
+    t_lo = kt.default_range(f)[0]
+    tab = _table(("cp", "fixed", "lo"), m, "fixed", t_lo, 2 * t_lo)
+    raw = kt.npz_bytes(tab)
+    assert raw == kt.npz_bytes(dict(tab))
+    with zipfile.ZipFile(io.BytesIO(raw)) as zf:
+        assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in zf.infolist())
+    back = np.load(io.BytesIO(raw))
+    assert set(back.files) == {"edges", "scale", "coef", "delta", "weight", "zmap", "meta"}
+    for k in ("edges", "scale", "coef", "delta", "weight", "zmap"):
+        assert back[k].dtype == np.float64 and np.array_equal(back[k], tab[k])
+    import json
+    meta = json.loads(str(back["meta"]))
+    assert meta["version"] == 1 and meta["kind"] == "fixed" and meta["degree"] == kt.DEGREE
+    assert np.all(back["weight"] >= 0) and np.all(back["scale"] > 0)
