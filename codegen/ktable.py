@@ -250,9 +250,12 @@ def to_table(K, Z):
 
 
 def default_range(f: Facts):
-    """[t_lo, t_hi]: t_lo = 10 / |A| (the graded small-t machinery covers below), clipped to
-    [0.25 s, 20 s]; t_hi = 1e4 s (the bench pairs' optimal tf are below 300 s; J >= t)."""
-    t_lo = float(np.clip(10.0 / max(f.freq, 1e-3), 0.25, 20.0))
+    """[t_lo, t_hi] = [min(1 s, 5 / |A|), 1e4 s]. Below t_lo the runtime keeps its walk (the
+    graded small-t machinery); lower, K's t^-3 grading varies too fast across a sqrt-2 cell for
+    degree 16 (the cart-pole's fixed cell at 0.2 s certified only 1e-3). t_hi: the bench
+    pairs' optimal tf are below 300 s, and J >= t, so a minimum beyond t_hi needs a cost above
+    1e4 s."""
+    t_lo = float(max(0.05, min(1.0, 5.0 / max(f.freq, 1e-3))))
     return t_lo, 1e4
 
 
@@ -372,3 +375,15 @@ def npz_bytes(arrays) -> bytes:
             info.external_attr = 0o644 << 16
             zf.writestr(info, arr.getvalue())
     return buf.getvalue()
+
+
+def ktable_files(model, kinds) -> dict[str, bytes]:
+    """{"ktable_<kind>.npz": bytes} for a spec with [ktable] (its t_lo / t_hi, else
+    `default_range`), the kinds' node forms computed once."""
+    f = Facts.of(model)
+    lo, hi = default_range(f)
+    t_lo = model.ktable.get("t_lo", lo)
+    t_hi = model.ktable.get("t_hi", hi)
+    forms, _ = node_forms(f, cell_edges(t_lo, t_hi))
+    return {f"ktable_{kind}.npz": npz_bytes(build(f, kind, t_lo, t_hi, forms=forms))
+            for kind in kinds}

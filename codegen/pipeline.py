@@ -16,6 +16,7 @@ from kinorrt.codegen.conditioning import check
 from kinorrt.codegen.derive import derive
 from kinorrt.codegen.emit import Emitted, emit_polynomial
 from kinorrt.codegen.expo import emit_modal
+from kinorrt.codegen.ktable import ktable_files
 from kinorrt.codegen.nonlinear import nlp_artifacts
 from kinorrt.codegen.spec import LinearModel, load_spec
 from kinorrt.codegen.write import render, write_atomic
@@ -33,10 +34,13 @@ def generate_files(spec_path: str | Path) -> tuple[LinearModel, dict[str, str]]:
 def _generate_files(spec_path: Path) -> tuple[LinearModel, dict[str, str]]:
     model = load_spec(spec_path)
     check(model)
-    extra = None
+    extra = {}
     if model.nonlinear is not None:
-        extra = nlp_artifacts(tomllib.loads(spec_path.read_text()), model)
-    return model, render(model, emit(model), spec_path.read_text(), extra)
+        extra.update(nlp_artifacts(tomllib.loads(spec_path.read_text()), model))
+    emitted = emit(model)
+    if model.ktable is not None and emitted.searches:
+        extra.update(ktable_files(model, sorted(emitted.searches)))
+    return model, render(model, emitted, spec_path.read_text(), extra or None)
 
 
 def generate(spec_path: str | Path, out: str | Path | None = None) -> tuple[LinearModel, Path]:

@@ -20,6 +20,8 @@ floats are read as the exact decimal they print as, so ``9.81`` is ``981/100``):
     [bounds]                             # optional, for the planner
     state_lower = [..]; state_upper = [..]; input_lower = [..]; input_upper = [..]
     # use "-inf"/"inf" for an unbounded component
+    [ktable]                             # optional: certified K(t) tables (codegen/ktable.py)
+    t_lo = 2.0; t_hi = 1e4               # optional range in s (default ktable.default_range)
 """
 from __future__ import annotations
 
@@ -37,7 +39,7 @@ from kinorrt.errors import SpecError
 from kinorrt.steering.artifacts import normalized_hash
 
 KNOWN_KEYS = {"name", "description", "state", "input", "A", "B", "c", "R", "S", "sampled",
-              "free", "constants", "bounds", "nonlinear"}
+              "free", "constants", "bounds", "nonlinear", "ktable"}
 BOUND_KEYS = {"state_lower", "state_upper", "input_lower", "input_upper"}
 
 
@@ -58,6 +60,7 @@ class LinearModel:
     bounds: dict          # name -> tuple of floats (inf allowed), only keys given
     nonlinear: dict | None  # raw [nonlinear] table, interpreted by kinorrt.codegen.nonlinear
     spec_hash: str
+    ktable: dict | None = None  # [ktable]: {"t_lo"?, "t_hi"?} floats, or None (no tables)
 
     @property
     def n(self) -> int:
@@ -201,10 +204,31 @@ def parse_spec(raw: dict) -> LinearModel:
         raise SpecError("A, B", f"(A, B) is not controllable: the controllability matrix has "
                                 f"rank {rank}, expected {n}")
     bounds = _bounds(raw.get("bounds", {}), n, m)
+    ktable = _ktable(hashed.get("ktable"))
     return LinearModel(name=name, description=str(raw.get("description", "")), state=state,
                        input=inputs, A=A, B=B, c=c, R=R, S=S, sampled=sampled, free=free,
                        bounds=bounds, nonlinear=raw.get("nonlinear"),
-                       spec_hash=normalized_hash(hashed))
+                       spec_hash=normalized_hash(hashed), ktable=ktable)
+
+
+def _ktable(raw) -> dict | None:
+    """The optional [ktable] table: {} or t_lo / t_hi, positive, t_lo < t_hi."""
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise SpecError("ktable", f"expected a table, got {raw!r}")
+    unknown = set(raw) - {"t_lo", "t_hi"}
+    if unknown:
+        raise SpecError("ktable", f"unknown key(s) {sorted(unknown)}; known: ['t_hi', 't_lo']")
+    out = {}
+    for key, value in raw.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value) or value <= 0:
+            raise SpecError(f"ktable.{key}", f"expected a positive number of seconds, got {value!r}")
+        out[key] = float(value)
+    if "t_lo" in out and "t_hi" in out and out["t_lo"] >= out["t_hi"]:
+        raise SpecError("ktable.t_hi", f"expected t_hi > t_lo = {out['t_lo']}, got {out['t_hi']}")
+    return out
 
 
 def load_spec(path: str | Path) -> LinearModel:

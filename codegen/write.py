@@ -5,7 +5,9 @@ Files of ``generated/<name>/``:
                       evaluate K candidates in one call (the runtime calls them via ctypes);
   ``<name>.casadi``   the same functions serialized (fallback when no C compiler exists);
   ``spec.toml``       the spec the artifact was generated from;
-  ``manifest.json``   spec hash, tool versions, model facts, function signatures, file hashes.
+  ``manifest.json``   spec hash, tool versions, model facts, function signatures, file hashes;
+  ``ktable_<kind>.npz`` (specs with [ktable]) the certified K(t) tables (codegen/ktable.py),
+                      the one binary file kind (bytes, hashed as written).
 Everything is deterministic: no timestamps, no absolute paths, sorted keys.
 """
 from __future__ import annotations
@@ -108,7 +110,11 @@ def _matrix(M) -> list:
         if M is not None else None
 
 
-def manifest(model: LinearModel, emitted: Emitted, files: dict[str, str]) -> str:
+def _bytes(v: str | bytes) -> bytes:
+    return v if isinstance(v, bytes) else v.encode()
+
+
+def manifest(model: LinearModel, emitted: Emitted, files: dict[str, str | bytes]) -> str:
     facts = {
         "name": model.name, "description": model.description, "n": model.n, "m": model.m,
         "state": list(model.state), "input": list(model.input),
@@ -135,13 +141,13 @@ def manifest(model: LinearModel, emitted: Emitted, files: dict[str, str]) -> str
         "versions": {"casadi": ca.__version__, "sympy": sp.__version__},
         "model": facts,
         "functions": dict(sorted(functions.items())),
-        "files": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(files.items())},
+        "files": {k: hashlib.sha256(_bytes(v)).hexdigest() for k, v in sorted(files.items())},
     }
     return json.dumps(doc, indent=1, sort_keys=True) + "\n"
 
 
 def render(model: LinearModel, emitted: Emitted, spec_text: str,
-           extra: dict[str, str] | None = None) -> dict[str, str]:
+           extra: dict[str, str | bytes] | None = None) -> dict[str, str | bytes]:
     """All files of the artifact as {filename: content}."""
     files = {f"{model.name}.c": emit_c(model.name, emitted),
              f"{model.name}.casadi": emit_serialized(emitted),
@@ -151,13 +157,13 @@ def render(model: LinearModel, emitted: Emitted, spec_text: str,
     return files
 
 
-def write_atomic(folder: Path, files: dict[str, str]) -> None:
+def write_atomic(folder: Path, files: dict[str, str | bytes]) -> None:
     """Write every file through a temporary name and os.replace (never half-written)."""
     folder.mkdir(parents=True, exist_ok=True)
     for name, content in files.items():
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
         try:
-            with os.fdopen(fd, "w") as fh:
+            with os.fdopen(fd, "wb" if isinstance(content, bytes) else "w") as fh:
                 fh.write(content)
             os.chmod(tmp, 0o644)        # mkstemp creates 0600; artifacts are shared data
             os.replace(tmp, folder / name)

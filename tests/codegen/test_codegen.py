@@ -127,6 +127,12 @@ def test_regeneration_reproduces_the_artifact(name):
     for fname, content in files.items():
         if fname == "manifest.json":
             continue
+        if isinstance(content, bytes):              # the K(t) tables (.npz)
+            old = (folder / fname).read_bytes()
+            assert old == content or _same_tables(old, content), \
+                f"{name}/{fname} differs: regenerate"
+            assert committed["files"][fname] == hashlib.sha256(old).hexdigest()
+            continue
         old = (folder / fname).read_text()
         assert old == content or same_up_to_rounding(old, content), \
             f"{name}/{fname} differs: regenerate"
@@ -138,6 +144,24 @@ def test_regeneration_reproduces_the_artifact(name):
                                json.dumps(rest, sort_keys=True)), f"{name}/manifest.json differs"
     assert "/" not in manifest["regenerate"].split()[-1].rsplit("models/", 1)[0]
     assert str(REPO) not in files["manifest.json"]
+
+
+def _same_tables(a: bytes, b: bytes) -> bool:
+    """Two K(t) table files equal up to a BLAS build's rounding of the fit: same arrays
+    (names, shapes, meta, edges, zmap, scales exactly), coefficients to 1e-12 of each cell's
+    largest, and delta to 1e-6 relative (the proof is redone on the rounded coefficients)."""
+    import io
+    x, y = np.load(io.BytesIO(a)), np.load(io.BytesIO(b))
+    if set(x.files) != set(y.files) or str(x["meta"]) != str(y["meta"]):
+        return False
+    if any(not np.array_equal(x[k], y[k]) for k in ("edges", "zmap", "scale")):
+        return False
+    if x["coef"].shape != y["coef"].shape:
+        return False
+    top = np.abs(x["coef"]).max(axis=(1, 2, 3))[:, None, None, None]
+    return bool(np.all(np.abs(x["coef"] - y["coef"]) <= 1e-12 * top)
+                and np.allclose(x["delta"], y["delta"], rtol=1e-6, atol=0)
+                and np.allclose(x["weight"], y["weight"], rtol=1e-6, atol=0))
 
 
 def test_rounding_tolerance_is_not_a_loophole():

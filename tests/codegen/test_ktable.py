@@ -90,7 +90,7 @@ def _check_exact(m, kind, tab, ts, rng):
 
 @pytest.mark.parametrize("kind", ["fixed", "pff"])
 def test_cartpole_small_t_cells_hold_against_mpmath(kind):
-    """Two cells from t_lo (2.15 s) on: the bound holds at random t in each cell (and at the
+    """Two cells from t_lo (1 s) on: the bound holds at random t in each cell (and at the
     ends) for random z and z near the null space, against the exact mpmath form."""
     m = load_model("cartpole_upright")
     f = _facts(m)
@@ -208,3 +208,23 @@ def test_table_bytes_are_deterministic():
     meta = json.loads(str(back["meta"]))
     assert meta["version"] == 1 and meta["kind"] == "fixed" and meta["degree"] == kt.DEGREE
     assert np.all(back["weight"] >= 0) and np.all(back["scale"] > 0)
+
+
+def test_spec_ktable_table_is_validated():
+    """[ktable] in a spec: optional t_lo / t_hi, positive, t_lo < t_hi; else a SpecError
+    naming the field."""
+    import tomllib
+    from kinorrt.codegen.spec import SpecError, parse_spec
+    from pathlib import Path
+    raw = tomllib.loads((Path(__file__).resolve().parents[2] / "models"
+                         / "cartpole_upright.toml").read_text())
+    assert parse_spec(raw).ktable is None
+    assert parse_spec({**raw, "ktable": {}}).ktable == {}
+    assert parse_spec({**raw, "ktable": {"t_lo": 2, "t_hi": 100.0}}).ktable == \
+        {"t_lo": 2.0, "t_hi": 100.0}
+    for bad, field in (({"t_lo": -1.0}, "ktable.t_lo"), ({"t_hi": "x"}, "ktable.t_hi"),
+                       ({"t_lo": 5.0, "t_hi": 1.0}, "ktable.t_hi"), ({"dt": 1.0}, "ktable"),
+                       ([1, 2], "ktable")):
+        with pytest.raises(SpecError) as err:
+            parse_spec({**raw, "ktable": bad})
+        assert err.value.field == field
