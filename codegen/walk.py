@@ -262,7 +262,7 @@ def parameters(split, A: np.ndarray, BRB: np.ndarray, c: np.ndarray, kind: str =
         out["polish_last"], out["polish_probes"] = True, POLISH_PROBES
         out["polish_accept"] = POLISH_ACCEPT
     if fr is not None:
-        out["frame"] = walk_frame.constants(fr, A, BRB)
+        out["frame"] = walk_frame.constants(fr, A, BRB, c)
         out["frame"]["ntab_s"] = growth_forward(fr["As"], t_cap)
         out["frame"]["ntab_u"] = growth_forward(-fr["Au"], t_cap)
         out["frame"]["cu"] = decay_integral(fr["Au"])

@@ -231,7 +231,7 @@ def row_function(split, fr, BRB) -> ca.Function:
     return inner
 
 
-def constants(fr, A, BRB) -> dict:
+def constants(fr, A, BRB, c) -> dict:
     """The frame constants the search needs (manifest and C): V^T, V^-1, As, Au, Y, their
     norms (times MARGIN) and BRB_z's."""
     Vi = fr["Vinv"]
@@ -252,4 +252,4 @@ def constants(fr, A, BRB) -> dict:
             # the tiny-tf ramp bound's (codegen/walk_frame_ramp.py)
             "ramp": walk_frame_ramp.ramp_constants(A, fr["rows"]),
             # the long-tf tail bound's (codegen/walk_frame_tail.py; None: no bound)
-            "tail": walk_frame_tail.tail_constants(fr, BRB)}
+            "tail": walk_frame_tail.tail_constants(fr, BRB, c)}

@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 
 from kinorrt.codegen import walk_small
-from kinorrt.codegen.walk_c import (FALSI_REACH, POLISH, REACH_FTOL, REACH_TOL, _batch_c,
-                                    _c_double, args_c, deferred_c, key_c, newton_anchor_c,
-                                    polish_c, push_c, run_c, snap_c, v0_c, walk_start_c)
+from kinorrt.codegen.walk_c import (POLISH, _batch_c, _c_double, args_c, cubic_c, deferred_c,
+                                    key_c, level_c, newton_anchor_c, polish_c, push_c, run_c,
+                                    snap_c, v0_c, walk_start_c)
 from kinorrt.codegen.walk_frame import row_width
 from kinorrt.codegen.walk_frame_anchor import NA, NSO, anchor_function, cost_function
 from kinorrt.codegen.walk_frame_ramp import ramp_c
@@ -41,88 +41,6 @@ def _sizes(fn) -> list:
 
 def _arr(name: str, vals) -> str:
     return f"static const casadi_real {name}[{len(vals)}] = {{{', '.join(_cv(v) for v in vals)}}};"
-
-
-def _cubic_c(k: str) -> str:
-    """The cubic's value and first root (the same steps as kinorrt.steering.reach)."""
-    return f"""static casadi_real kr_{k}_cubic(casadi_real a0, casadi_real a1, casadi_real a2, casadi_real a3,
-                                casadi_real x) {{
-  return a0 + x * (a1 + x * (a2 - x * a3));
-}}
-
-/* largest s in [0, h] with a0 + a1 x + a2 x^2 - a3 x^3 > 0 on [0, s] (a0 > 0, a3 >= 0) */
-static casadi_real kr_{k}_cubic_reach(casadi_real a0, casadi_real a1, casadi_real a2,
-                                      casadi_real a3, casadi_real h) {{
-  casadi_real ends[3], lo = 0, hi, mid, x, y, disc, r, fl, fh, fm;
-  int ne = 0, i, j, side = 0;
-  if (a3 > 0) {{
-    disc = a2 * a2 + 3.0 * a3 * a1;
-    if (disc > 0) {{
-      /* the critical points (a2 -+ r) / (3 a3) without cancellation: the one of a2's sign
-         directly, the other from their product -a1 / (3 a3) */
-      r = sqrt(disc);
-      if (a2 >= 0) {{ x = -a1 / (a2 + r); y = (a2 + r) / (3.0 * a3); }}
-      else {{ x = (a2 - r) / (3.0 * a3); y = -a1 / (a2 - r); }}
-      if (y < x) {{ r = x; x = y; y = r; }}
-      if (0 < x && x < h) ends[ne++] = x;
-      if (0 < y && y < h) ends[ne++] = y;
-    }}
-  }} else if (a2 != 0) {{
-    x = -a1 / (2.0 * a2); if (0 < x && x < h) ends[ne++] = x;
-  }}
-  ends[ne++] = h;
-  for (i = 0; i < ne; ++i) {{
-    fh = kr_{k}_cubic(a0, a1, a2, a3, ends[i]);
-    if (!(fh > 0)) {{
-      hi = ends[i];
-      fl = kr_{k}_cubic(a0, a1, a2, a3, lo);
-      if (!(fh == fh)) fh = -1.0;
-      disc = a1 * a1 - 4.0 * a0 * a2;
-      r = disc >= 0 ? -a1 + sqrt(disc) : 0.0;
-      x = r > 0 ? 2.0 * a0 / r : hi;
-      for (j = 0; j < 2; ++j) {{
-        if (lo < x && x < hi) {{
-          fm = kr_{k}_cubic(a0, a1, a2, a3, x);
-          if (fm > 0) {{ lo = x; fl = fm; }} else {{ hi = x; fh = fm == fm ? fm : -1.0; }}
-        }}
-        r = a1 + hi * (2.0 * a2 - 3.0 * a3 * hi);
-        x = r < 0 ? hi - fh / r : 0.5 * (lo + hi);
-      }}
-      for (j = 0; j < {FALSI_REACH}; ++j) {{
-        if (hi - lo <= {_c_double(REACH_TOL)} * hi || fl <= {_c_double(REACH_FTOL)} * a0) break;
-        mid = (lo * fh - hi * fl) / (fh - fl);
-        if (!(mid > lo && mid < hi)) mid = 0.5 * (lo + hi);
-        fm = kr_{k}_cubic(a0, a1, a2, a3, mid);
-        if (fm > 0) {{ lo = mid; fl = fm; if (side == 1) fh *= 0.5; side = 1; }}
-        else {{ hi = mid; fh = fm == fm ? fm : -1.0; if (side == -1) fl *= 0.5; side = -1; }}
-      }}
-      return lo;
-    }}
-    lo = ends[i];
-  }}
-  return h;
-}}
-
-/* max(r, kr_{k}_cubic_reach(...)), without the root when it cannot exceed r: when r >= h, or
-   when the cubic is not positive at r > 0 (its first root is then at most r) */
-static casadi_real kr_{k}_over(casadi_real r, casadi_real a0, casadi_real a1, casadi_real a2,
-                               casadi_real a3, casadi_real h) {{
-  casadi_real s;
-  if (r >= h || (r > 0 && !(kr_{k}_cubic(a0, a1, a2, a3, r) > 0))) return r;
-  s = kr_{k}_cubic_reach(a0, a1, a2, a3, h);
-  return s > r ? s : r;
-}}
-
-static int kr_{k}_level(casadi_real h) {{
-  int e, k; casadi_real m;
-  if (!(h > 0)) return 0;
-  m = frexp(h, &e);
-  k = (m == 0.5 ? e - 1 : e) - (KR_{k.upper()}_KMIN);
-  if (k < 0) k = 0;
-  if (k > KR_{k.upper()}_NT - 1) k = KR_{k.upper()}_NT - 1;
-  return k;
-}}
-"""
 
 
 def _reach_c(k: str, p: dict) -> str:
@@ -474,7 +392,8 @@ typedef struct {{
   kr_{k}_cell stack[{int(p["stack"])}], def[{int(p['defer'])}]; int top, dropped, ndef;{tail_st}
 }} kr_{k}_state;
 {tail_fn}
-{_cubic_c(k)}
+{cubic_c(k)}
+{level_c(k, f"KR_{K}_KMIN", f"KR_{K}_NT - 1")}
 {_reach_c(k, p)}
 {ramp_c(k, p, NA) if rp else ""}{walk_small.graded_c(k, p, cs)}
 /* the anchor at t from a row: {k}_fanchor, then the incumbent */

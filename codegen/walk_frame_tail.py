@@ -114,9 +114,9 @@ def _gramian_limit(M, Q):
     return Lc, sl.solve_triangular(Lc, np.eye(M.shape[0]), lower=True)
 
 
-def tail_constants(fr, BRB) -> dict | None:
-    """The tail bound's tables (manifest and C), None when the unstable block's Gramian
-    H_inf is not (numerically) positive definite."""
+def tail_constants(fr, BRB, c) -> dict | None:
+    """The tail bound's tables (manifest and C; with the drift's terms, `_drift_terms`), None
+    when the unstable block's Gramian H_inf is not (numerically) positive definite."""
     ns, nu = fr["ns"], fr["nu"]
     Vi = np.asarray(fr["Vinv"], float)
     As, Au = np.asarray(fr["As"], float), np.asarray(fr["Au"], float)
@@ -158,6 +158,7 @@ def tail_constants(fr, BRB) -> dict | None:
     if dec is not None:
         out.update(dec)
         out["nDx"] = fro(np.asarray(dec["Dx"]))
+    out.update(_drift_terms(fr, c, out))
     return out
 
 
@@ -200,16 +201,16 @@ def _decaying(fr, Bz, Lc, Li, ts):
             "PAdi": (Pi @ np.linalg.solve(Ad, Yd)).tolist(), "thd": thd, "ieps": eps}
 
 
-def drift_terms(p: dict):
-    """(kc = Au^-1 c_u, |c_s|): the drift's terms (kinorrt.steering.walk_tail.model_terms, the
-    same numpy operations: the twin's values are the C's literals)."""
-    fr = p["frame"]
+def _drift_terms(fr, c, tl) -> dict:
+    """The drift's terms of the tables tl: kc = Au^-1 c_u, ncs = |c_s| and kd = Pc^-1 Ad^-1 c_d
+    (c_z = V^-1 c), read by the C and the twin (`kinorrt.steering.walk_tail`) alike."""
     ns = fr["ns"]
-    Vi = np.asarray(fr["Vinv"], float)
-    cz = Vi @ np.asarray(p["c"], float).reshape(-1)
-    kc = np.asarray(fr["tail"]["Aui"], float) @ cz[ns:]
-    kd = np.asarray(fr["tail"]["PAdi"], float) @ cz[:ns] if fr["tail"]["nd"] else np.zeros(0)
-    return [float(v) for v in kc], float(np.linalg.norm(cz[:ns])), [float(v) for v in kd]
+    Vi = np.ascontiguousarray(fr["Vinv"], dtype=float)
+    cz = Vi @ np.asarray(c, float).reshape(-1)
+    kc = np.asarray(tl["Aui"], float) @ cz[ns:]
+    kd = np.asarray(tl["PAdi"], float) @ cz[:ns] if tl["nd"] else np.zeros(0)
+    return {"kc": [float(v) for v in kc], "ncs": float(np.linalg.norm(cz[:ns])),
+            "kd": [float(v) for v in kd]}
 
 
 def tail_c(k: str, p: dict, dbl) -> str:
@@ -219,20 +220,20 @@ def tail_c(k: str, p: dict, dbl) -> str:
     tl = fr["tail"]
     n, ns, nu, nr = p["n"], fr["ns"], fr["nu"], fr["nr"]
     Vi, Y, Li = fr["Vinv"], fr["Y"], tl["Li"]
-    kc, ncs, kd = drift_terms(p)
+    kc, ncs, kd = tl["kc"], tl["ncs"], tl["kd"]
     nd = tl["nd"]
     nk = len(tl["theta"])
     arr = lambda name, v: (f"static const casadi_real kr_{k}_{name}[{len(v)}] = "   # noqa: E731
                            f"{{{', '.join(dbl(x) for x in v)}}};")
     flat = lambda M: [x for r in M for x in r]                                    # noqa: E731
     rel = dbl(tl["rel"])
-    dec_arr = dec_init = ""
+    dec_arr = dec_init = dec_part = ""
     if nd:
         dec_arr = "\n".join([arr("tl_dx", flat(tl["Dx"])), arr("tl_kd", kd),
                              arr("tl_thd", tl["thd"]),
                              arr("tl_ie", tl["ieps"])]) + "\n"
         dec_init = f"""  {{
-    casadi_real r0 = 0, r1 = 0, nkd = 0, d, w;
+    casadi_real nkd = 0;
     for (i = 0; i < {nd}; ++i) {{
       s0 = 0; s1 = 0;
       for (j = 0; j < {n}; ++j) {{
@@ -248,18 +249,13 @@ def tail_c(k: str, p: dict, dbl) -> str:
     nkd = sqrt(nkd);
     r0 = sqrt(r0) * (1.0 + {rel}) + {rel} * ({dbl(tl["nDx"])} * nx0 + nkd);
     r1 = sqrt(r1) * (1.0 - {rel}) - {rel} * ({dbl(tl["nDx"])} * nxt + nkd);
-    for (i = 0; i < {nk}; ++i) {{
-      s = nw0 - kr_{k}_tl_th[i] * nw1 - kr_{k}_tl_tn[i] * (nz + kr_{k}_tl_t[i + 1] * {dbl(ncs)});
-      if (s < 0) s = 0.0;
-      lb[i] = s * s * kr_{k}_tl_isg[i];
-      d = r1 - kr_{k}_tl_thd[i] * r0;
-      if (d > 0) {{
-        w = (s * s + d * d) * kr_{k}_tl_ie[i];
-        if (w > lb[i]) lb[i] = w;
-      }}
-    }}
-    return;
   }}
+"""
+        dec_part = f"""    d = r1 - kr_{k}_tl_thd[i] * r0;
+    if (d > 0) {{
+      w = (s * s + d * d) * kr_{k}_tl_ie[i];
+      if (w > lb[i]) lb[i] = w;
+    }}
 """
     return f"""
 /* the long-tf tail bound (codegen/walk_frame_tail.py): J >= t + lb[k] on [t_k, t_k+1] */
@@ -275,7 +271,7 @@ def tail_c(k: str, p: dict, dbl) -> str:
 {dec_arr}
 static void kr_{k}_tail_init(const casadi_real* x0, const casadi_real* xt, casadi_real* lb) {{
   casadi_real w0[{nu}], w1[{nu}], s, s0, s1, nz = 0, q0 = 0, q1 = 0, nx0 = 0, nxt = 0, nkc = 0;
-  casadi_real e0, e1, nw0, nw1;
+  casadi_real e0, e1, nw0, nw1{", r0 = 0, r1 = 0, d, w" if nd else ""};
   int i, j;
   for (i = 0; i < {nu}; ++i) {{
     s = 0;
@@ -313,7 +309,7 @@ static void kr_{k}_tail_init(const casadi_real* x0, const casadi_real* xt, casad
     s = nw0 - kr_{k}_tl_th[i] * nw1 - kr_{k}_tl_tn[i] * (nz + kr_{k}_tl_t[i + 1] * {dbl(ncs)});
     if (s < 0) s = 0.0;
     lb[i] = s * s * kr_{k}_tl_isg[i];
-  }}
+{dec_part}  }}
 }}
 
 static casadi_real kr_{k}_tail_cut(const casadi_real* lb, casadi_real thr) {{

@@ -19027,7 +19027,7 @@ static const casadi_real kr_fixed_tl_ie[136] = {0.4006408797238101, 0.4139017789
 
 static void kr_fixed_tail_init(const casadi_real* x0, const casadi_real* xt, casadi_real* lb) {
   casadi_real w0[1], w1[1], s, s0, s1, nz = 0, q0 = 0, q1 = 0, nx0 = 0, nxt = 0, nkc = 0;
-  casadi_real e0, e1, nw0, nw1;
+  casadi_real e0, e1, nw0, nw1, r0 = 0, r1 = 0, d, w;
   int i, j;
   for (i = 0; i < 1; ++i) {
     s = 0;
@@ -19062,7 +19062,7 @@ static void kr_fixed_tail_init(const casadi_real* x0, const casadi_real* xt, cas
   nw1 = sqrt(q1) * (1.0 + 1e-12) + e1;
   nz = nz * (1.0 + 1e-12) + 1e-12 * 2.8141258472586923 * nx0;
   {
-    casadi_real r0 = 0, r1 = 0, nkd = 0, d, w;
+    casadi_real nkd = 0;
     for (i = 0; i < 1; ++i) {
       s0 = 0; s1 = 0;
       for (j = 0; j < 4; ++j) {
@@ -19078,22 +19078,16 @@ static void kr_fixed_tail_init(const casadi_real* x0, const casadi_real* xt, cas
     nkd = sqrt(nkd);
     r0 = sqrt(r0) * (1.0 + 1e-12) + 1e-12 * (7.242517577009054 * nx0 + nkd);
     r1 = sqrt(r1) * (1.0 - 1e-12) - 1e-12 * (7.242517577009054 * nxt + nkd);
-    for (i = 0; i < 136; ++i) {
-      s = nw0 - kr_fixed_tl_th[i] * nw1 - kr_fixed_tl_tn[i] * (nz + kr_fixed_tl_t[i + 1] * 0.0);
-      if (s < 0) s = 0.0;
-      lb[i] = s * s * kr_fixed_tl_isg[i];
-      d = r1 - kr_fixed_tl_thd[i] * r0;
-      if (d > 0) {
-        w = (s * s + d * d) * kr_fixed_tl_ie[i];
-        if (w > lb[i]) lb[i] = w;
-      }
-    }
-    return;
   }
   for (i = 0; i < 136; ++i) {
     s = nw0 - kr_fixed_tl_th[i] * nw1 - kr_fixed_tl_tn[i] * (nz + kr_fixed_tl_t[i + 1] * 0.0);
     if (s < 0) s = 0.0;
     lb[i] = s * s * kr_fixed_tl_isg[i];
+    d = r1 - kr_fixed_tl_thd[i] * r0;
+    if (d > 0) {
+      w = (s * s + d * d) * kr_fixed_tl_ie[i];
+      if (w > lb[i]) lb[i] = w;
+    }
   }
 }
 
@@ -19146,9 +19140,14 @@ static casadi_real kr_fixed_cubic_reach(casadi_real a0, casadi_real a1, casadi_r
   for (i = 0; i < ne; ++i) {
     fh = kr_fixed_cubic(a0, a1, a2, a3, ends[i]);
     if (!(fh > 0)) {
+      /* Illinois false position on the monotone piece [lo, hi]: lo keeps f > 0 */
       hi = ends[i];
       fl = kr_fixed_cubic(a0, a1, a2, a3, lo);
       if (!(fh == fh)) fh = -1.0;
+      /* a first point from the balance of a0 with each term (false position alone moves
+         slowly from a bracket whose ends differ by orders of magnitude) */
+      /* the quadratic part's first root (above the cubic's: the cubic term is negative),
+         then a Newton step of the cubic from the upper end */
       disc = a1 * a1 - 4.0 * a0 * a2;
       r = disc >= 0 ? -a1 + sqrt(disc) : 0.0;
       x = r > 0 ? 2.0 * a0 / r : hi;
@@ -21467,9 +21466,14 @@ static casadi_real kr_pff_cubic_reach(casadi_real a0, casadi_real a1, casadi_rea
   for (i = 0; i < ne; ++i) {
     fh = kr_pff_cubic(a0, a1, a2, a3, ends[i]);
     if (!(fh > 0)) {
+      /* Illinois false position on the monotone piece [lo, hi]: lo keeps f > 0 */
       hi = ends[i];
       fl = kr_pff_cubic(a0, a1, a2, a3, lo);
       if (!(fh == fh)) fh = -1.0;
+      /* a first point from the balance of a0 with each term (false position alone moves
+         slowly from a bracket whose ends differ by orders of magnitude) */
+      /* the quadratic part's first root (above the cubic's: the cubic term is negative),
+         then a Newton step of the cubic from the upper end */
       disc = a1 * a1 - 4.0 * a0 * a2;
       r = disc >= 0 ? -a1 + sqrt(disc) : 0.0;
       x = r > 0 ? 2.0 * a0 / r : hi;

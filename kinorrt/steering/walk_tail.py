@@ -6,20 +6,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-
-def model_terms(p: dict):
-    """(kc = Au^-1 c_u, |c_s|, kd = Pc^-1 Ad^-1 c_d): the drift's terms (the C emitter's
-    codegen.walk_frame_tail.drift_terms, the same operations)."""
-    fr = p["frame"]
-    ns = fr["ns"]
-    Vi = np.asarray(fr["Vinv"], float)
-    cz = Vi @ np.asarray(p["c"], float).reshape(-1)
-    kc = np.asarray(fr["tail"]["Aui"], float) @ cz[ns:]
-    kd = np.asarray(fr["tail"]["PAdi"], float) @ cz[:ns] if fr["tail"]["nd"] else np.zeros(0)
-    return [float(v) for v in kc], float(np.linalg.norm(cz[:ns])), [float(v) for v in kd]
-
 
 class Tail:
     """The tail bound of one pair (x0, the target's constraint rows xt)."""
@@ -29,7 +15,7 @@ class Tail:
         tl = fr["tail"]
         n, ns, nu, nr = p["n"], fr["ns"], fr["nu"], fr["nr"]
         Vi, Y, Li = fr["Vinv"], fr["Y"], tl["Li"]
-        kc, ncs, kd = model_terms(p)
+        kc, ncs, kd = tl["kc"], tl["ncs"], tl["kd"]     # the drift's terms
         x0 = [float(v) for v in x0]
         xt = [float(v) for v in xt]
         w0, w1, zs = [], [], []

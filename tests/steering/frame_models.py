@@ -33,6 +33,9 @@ SPECS = {
                "B": [[0, 0], [0, 0], [0, 0], [1, 0], [0.5, 1], [0, 1]],
                "R": [[1, 0], [0, 0.5]], "sampled": ["th", "p", "q"], "free": ["om", "v", "w"]},
 }
+# mixed6 with a drift c on every mode (unstable, decaying, secular): the tail's drift terms
+SPECS["mixed6_drift"] = dict(SPECS["mixed6"], name="mixed6_drift",
+                             c=[0.2, -0.1, 0.3, 0.5, -0.4, 0.25])
 _CACHE = {}
 
 

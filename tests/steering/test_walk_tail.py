@@ -100,7 +100,7 @@ def test_tail_bound_raised_by_3_percent_is_caught(kind):
 
 @pytest.mark.parametrize("name,kind", [("pendulum_up", "fixed"), ("pendulum_up", "pff"),
                                        ("twin_pend", "fixed"), ("twin_pend", "pff"),
-                                       ("spiral_up", "fixed")] + [
+                                       ("spiral_up", "fixed"), ("mixed6_drift", "fixed")] + [
     pytest.param("mixed6", k, marks=pytest.mark.slow) for k in ("fixed", "pff")])
 def test_tail_bound_is_below_the_reference_on_new_models(name, kind):
     """Models not in the repository (a pendulum, two coupled pendulums with off-diagonal R,
@@ -123,3 +123,30 @@ def test_tail_search_minima_and_fewer_probes(kind, monkeypatch):
     N = 8
     x0, tg = _bench_pairs(ref, kind, N, 0)
     flag_search_check(monkeypatch, "TAIL", ref, p, row, kind, x0, tg, 0.9)
+
+
+@pytest.mark.parametrize("name,kind", [("spiral_up", "fixed"), ("mixed6_drift", "fixed"),
+                                       ("mixed6_drift", "pff")])
+def test_tail_drift_terms_are_the_models(name, kind):
+    """The drift's terms the generator writes into the tables (read by the C and the twin):
+    kc = Au^-1 c_u and |c_s| (c_z = V^-1 c) against a solve of the model's own c, kd =
+    Pc^-1 Ad^-1 c_d (decaying modes) against the tables' Pc^-1 Ad^-1 Yd; and the twin's
+    bound moves when they are perturbed (it reads them)."""
+    ref, p, _ = frame_search(name, kind)
+    fr, tl = p["frame"], p["frame"]["tail"]
+    ns = fr["ns"]
+    cz = np.linalg.solve(np.asarray(fr["VT"], float).T, np.asarray(ref.c, float))
+    kc = np.linalg.solve(np.asarray(fr["Au"], float), cz[ns:])
+    assert np.any(kc != 0)
+    np.testing.assert_allclose(tl["kc"], kc, rtol=1e-12, atol=1e-12 * np.abs(kc).max())
+    assert abs(tl["ncs"] - np.linalg.norm(cz[:ns])) <= 1e-12 * max(1.0, tl["ncs"])
+    if tl["nd"]:
+        kd = np.asarray(tl["PAdi"], float) @ cz[:ns]
+        assert np.any(kd != 0)
+        np.testing.assert_allclose(tl["kd"], kd, rtol=1e-12, atol=1e-12 * np.abs(kd).max())
+    else:
+        assert tl["kd"] == []
+    x0s, tgs = _pairs(name, kind, ref, "nominal", 2, 3)
+    base = Tail(p, x0s[0], tgs[0]).lb
+    q = dict(p, frame=dict(fr, tail=dict(tl, kc=[2.0 * v + 1.0 for v in tl["kc"]])))
+    assert Tail(q, x0s[0], tgs[0]).lb != base
