@@ -33,7 +33,7 @@ Arithmetic that decides the bound:
   * the scalar majorant stepped per sub-interval in mpmath with a relative margin 1e-20 per step
     (its few exp and products are correctly rounded to 30 digits).
   * delta(-1) from K~(a) computed in mpmath (`ktable.fixed_form_mp`, DIGITS digits; the doubling
-    loses fewer than LOST = 10 of them to cancellation: tests/codegen/test_ktable.py), with an
+    loses fewer than LOST = 10 of them to cancellation: tests/codegen/test_ktable_gen.py), with an
     allowance of 10^-(digits - LOST) max|K(a)| per entry before scaling.
 Metric: W = L L^T, L a dyadic lower-triangular factor of a Lyapunov metric of g Acl at the
 cell's centre (`_metric`), so mu is small although Acl is far from normal; the file's
