@@ -1,5 +1,6 @@
 """The exception hierarchy: every user-facing failure is one of these, with a message that
 says which field was wrong, what was expected and what was given."""
+import os
 
 
 class KinorrtError(Exception):
@@ -88,3 +89,17 @@ def checked_table(raw, field: str, known, required=(), error: type = ProblemErro
             prefix = field if prefix is None else prefix
             raise error(f"{prefix}.{key}" if prefix else key, "required key is missing")
     return raw
+
+
+_SWITCH = {"": True, "1": True, "on": True, "true": True, "yes": True,
+           "0": False, "off": False, "false": False, "no": False}
+
+
+def env_switch(name: str) -> bool:
+    """An on/off environment setting: unset, empty or 1 / on / true / yes is on; 0 / off /
+    false / no is off; any other value is a ConfigError naming the variable."""
+    value = os.environ.get(name, "")
+    on = _SWITCH.get(value.strip().lower())
+    if on is None:
+        raise ConfigError(f"{name}: expected 1/on/true/yes or 0/off/false/no, got {value!r}")
+    return on

@@ -11,7 +11,6 @@ difference.
 from __future__ import annotations
 
 import ctypes
-import os
 import warnings
 from functools import lru_cache
 from pathlib import Path
@@ -19,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from kinorrt.steering import artifacts
-from kinorrt.errors import BuildError, ConfigError
+from kinorrt.errors import BuildError, env_switch
 from kinorrt.kernels import layout
 
 CSRC = Path(__file__).with_name("csrc")
@@ -27,19 +26,10 @@ HEADER = CSRC / "kernels.h"
 SOURCES = tuple(CSRC / f for f in ("edge.c", "cert.c", "exact.c", "choose.c", "rewire.c", "scan.c",
                                    "grid.c", "step.c", "ktable.c", "layout.c"))
 _INCLUDE = '#include "kernels.h"'
-_SWITCH = {"": True, "1": True, "on": True, "true": True, "yes": True,
-           "0": False, "off": False, "false": False, "no": False}
-
-
 def enabled() -> bool:
     """Whether the kernels may be used: ``KINORRT_KERNELS`` unset, empty or 1 / on / true /
     yes; 0 / off / false / no turns them off; any other value is a ConfigError."""
-    value = os.environ.get("KINORRT_KERNELS", "")
-    on = _SWITCH.get(value.strip().lower())
-    if on is None:
-        raise ConfigError(f"KINORRT_KERNELS: expected 1/on/true/yes or 0/off/false/no, "
-                          f"got {value!r}")
-    return on
+    return env_switch("KINORRT_KERNELS")
 
 
 def unit_text() -> bytes:

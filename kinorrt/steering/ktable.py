@@ -53,12 +53,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
-from kinorrt.errors import ArtifactError, ConfigError
+from kinorrt.errors import ArtifactError, env_switch
 
 EPS = 2.0 ** -52
 HMIN = 2.0 ** -40       # the narrowest piece of the branch and bound (tau units)
@@ -67,20 +66,13 @@ LEFT_REL = 1e-6         # the generated cost's rounding allowed at t_lo (the swe
                         # J(t_lo) is far above the threshold when the bound serves at all)
 SAMPLES = 9             # the locate pass's samples per cell
 NEWTON = 30
-_SWITCH = {"": True, "1": True, "on": True, "true": True, "yes": True,
-           "0": False, "off": False, "false": False, "no": False}
 _KERNEL = {"make": None}
 
 
 def enabled() -> bool:
     """``KINORRT_KTABLE``: unset, empty or 1 / on / true / yes uses the tables; 0 / off / false
     / no turns them off (the walk only)."""
-    value = os.environ.get("KINORRT_KTABLE", "")
-    on = _SWITCH.get(value.strip().lower())
-    if on is None:
-        raise ConfigError(f"KINORRT_KTABLE: expected 1/on/true/yes or 0/off/false/no, got "
-                          f"{value!r}")
-    return on
+    return env_switch("KINORRT_KTABLE")
 
 
 def register_kernel(make) -> None:
