@@ -187,3 +187,25 @@ def cached(model, kind, **params):
         tmp.replace(path)
     with np.load(path, allow_pickle=False) as f:
         return {k: f[k] for k in f.files}
+
+
+def dense(arrays, seed=0, spread=0.3):
+    """The same TEST-ONLY table in dense coordinates z' = Q z (Q = I + spread * a random
+    dense matrix): zmap' = Q zmap, coef' = Q^-T coef Q^-1 in scale 1, and the error bound
+    carried over by Cauchy-Schwarz: (Q^-1 z')_i^2 <= (sum_k |Qi_ik|) sum_k |Qi_ik| z'_k^2, so
+    weight'_k = sum_i weight_i scale_i^2 (sum_l |Qi_il|) |Qi_ik| (a valid bound, looser)."""
+    rng = np.random.default_rng(seed)
+    Z, coef = arrays["zmap"], arrays["coef"]
+    N = Z.shape[0]
+    Q = np.eye(N) + spread * rng.standard_normal((N, N)) / math.sqrt(N)
+    Qi = np.linalg.inv(Q)
+    s = arrays["scale"]
+    # the polynomial in z: S P S; in z': Qi^T S P S Qi
+    P = coef * s[:, None, :, None] * s[:, None, None, :]
+    P2 = np.einsum("ai,cjab,bk->cjik", Qi, P, Qi)
+    P2 = 0.5 * (P2 + P2.transpose(0, 1, 3, 2))
+    A = np.abs(Qi)
+    w = (arrays["weight"] * s * s * A.sum(1)[None]) @ A * (1 + 1e-9)
+    out = dict(arrays)
+    out.update(zmap=Q @ Z, coef=P2, scale=np.ones_like(s), weight=w)
+    return out

@@ -89,10 +89,12 @@ class GrowParams(ctypes.Structure):
 
 class KtabParams(ctypes.Structure):
     """kr_ktable_*'s table (`kinorrt.kernels.ktable.KTableKernel` sets every field)."""
-    _fields_ = [(k, _ll) for k in ("N", "M", "nc", "d", "samples", "newton", "max_evals")] \
-        + [(k, _dbl) for k in ("rnd", "hmin")] + [(k, _L) for k in ("iu0", "iu1", "bad")] \
+    _fields_ = [(k, _ll) for k in ("N", "M", "nc", "d", "samples", "newton", "max_evals",
+                                   "exact_z")] \
+        + [(k, _dbl) for k in ("rnd", "hmin", "gz", "infl")] \
+        + [(k, _L) for k in ("iu0", "iu1", "bad")] \
         + [(k, _D) for k in ("zmap", "T", "Wd", "Sc", "cab", "lo", "hi", "lm", "lh", "edges",
-                             "tmax")]
+                             "tmax", "TL", "gsm", "smax", "tm0", "tm1", "zabs", "cabs")]
 
 
 class Entry(ctypes.Structure):
@@ -106,7 +108,8 @@ STRUCTS = {"EdgeParams": EdgeParams, "CertParams": CertParams, "ExactParams": Ex
            "GrowParams": GrowParams, "KtabParams": KtabParams}
 KMAX, RMAX, HMAX, NOUT_MAX = 16, 64, 64, 16     # array limits of the C side
 CERT_N, CERT_SPLIT = 16, 4      # kr_cert: largest n, m, d; children of a split sample
-KT_NMAX, KT_CMAX, KT_STACK = 64, 4096, 256   # kr_ktable_*: largest z, cells; B&B stack
+KT_NMAX, KT_CMAX, KT_STACK, KT_DMAX = 64, 4096, 256, 64   # kr_ktable_*: largest z, cells;
+#                                                          B&B stack; degree + 1
 ROW_WIDTH0 = 4                  # a chosen edge: tf, cost, running, penalty, lam (n), xf (n)
 VERDICTS = {"KR_OBSTACLE": 0, "KR_VALID": 1, "KR_DOMAIN": 2, "KR_STATE": 3, "KR_INPUT": 4,
             "KR_UNRESOLVED": 5, "KR_UNEVALUABLE": 6}
@@ -132,8 +135,8 @@ FUNCTIONS = {
                         _vp]),
     "kr_rewire_at": (_ll, [_vp, _ll, _vp, _vp, _vp, _dbl, _ll, _vp, _dbl, _dbl, _vp, _dbl,
                            _vp, _vp, _ll, _vp, _vp]),
-    "kr_ktable_coef": (None, [_vp, _ll, _vp, _vp, _vp, _vp]),
-    "kr_ktable_locate": (None, [_vp, _ll, _vp, _vp, _vp]),
+    "kr_ktable_bounds": (None, [_vp, _ll, _vp, _vp, _vp, _vp]),
+    "kr_ktable_locate": (None, [_vp, _ll, _vp, _vp, _vp, _vp]),
     "kr_ktable_certify": (None, [_vp, _ll, _vp, _vp, _vp, _vp, _vp]),
     "kr_within": (_ll, [_vp, _ll, _ll, _ll, _ll, _vp, _dbl, _vp]),
     "kr_grid_build": (_ll, [_vp, _ll, _vp]),
@@ -159,7 +162,8 @@ def expected() -> dict:
         for f, _ in cls._fields_:
             out[f"{cname}.{f}"] = getattr(cls, f).offset
     out.update(KMAX=KMAX, RMAX=RMAX, HMAX=HMAX, NOUT_MAX=NOUT_MAX, CERT_N=CERT_N,
-               CERT_SPLIT=CERT_SPLIT, KT_NMAX=KT_NMAX, KT_CMAX=KT_CMAX, KT_STACK=KT_STACK)
+               CERT_SPLIT=CERT_SPLIT, KT_NMAX=KT_NMAX, KT_CMAX=KT_CMAX, KT_STACK=KT_STACK,
+               KT_DMAX=KT_DMAX)
     out["ROW_WIDTH(0)"] = ROW_WIDTH0
     out.update(VERDICTS)
     out.update({c: i for i, c in enumerate(COUNTS)})

@@ -58,14 +58,12 @@ from pathlib import Path
 import numpy as np
 
 from kinorrt.errors import ArtifactError, env_switch
+from kinorrt.steering import ktable_twin
+from kinorrt.steering.ktable_twin import EPS, HMIN, LOW, MAX_EVALS, NEWTON, SAMPLES  # noqa: F401
 
-EPS = 2.0 ** -52
-HMIN = 2.0 ** -40       # the narrowest piece of the branch and bound (tau units)
-MAX_EVALS = 4000        # evaluations of F per pair in pass 2
 LEFT_REL = 1e-6         # the generated cost's rounding allowed at t_lo (the sweep: 1e-13;
                         # J(t_lo) is far above the threshold when the bound serves at all)
-SAMPLES = 9             # the locate pass's samples per cell
-NEWTON = 30
+POLISH_GAIN = 1e-12     # the exact Newton polish's least predicted gain, relative to J
 _KERNEL = {"make": None}
 
 
@@ -113,8 +111,9 @@ class KTable:
             _bad(path, "edges", "increasing positive finite cell edges")
         nc = len(edges) - 1
         if coef.ndim != 4 or coef.shape[0] != nc or coef.shape[2:] != (N, N) \
+                or coef.shape[1] < LOW \
                 or not np.isfinite(coef).all() or (coef != coef.transpose(0, 1, 3, 2)).any():
-            _bad(path, "coef", f"(cells, degree + 1, {N}, {N}) finite, symmetric")
+            _bad(path, "coef", f"(cells, degree + 1 >= {LOW}, {N}, {N}) finite, symmetric")
         if scale.shape != (nc, N) or not (scale > 0).all() or not np.isfinite(scale).all():
             _bad(path, "scale", f"({nc}, {N}) positive finite")
         if delta.shape != (nc,) or (delta < 0).any() or np.isnan(delta).any():
@@ -148,161 +147,63 @@ class KTable:
         self.tmax = np.ascontiguousarray(np.stack([np.ones(d + 1), j2, j2 * (j2 - 1) / 3.0,
                                                    j2 * (j2 - 1) * (j2 - 4) / 15.0]))
         self.rnd = 8.0 * (d + 2) ** 2 * EPS
+        # the cheap cell bound (module docstring, step 1): per cell the columns of the first
+        # LOW coefficients and of the tail matrix S_c (`_tail_matrix`), and the tangent of t
+        # at the cell's middle
+        S = np.stack([_tail_matrix(coef[c, LOW:], N, d) for c in range(nc)])
+        TS = (S * scale[:, :, None]) * scale[:, None, :]
+        TS = TS[:, iu[0], iu[1]] * np.where(iu[0] == iu[1], 1.0, 2.0)      # (nc, M)
+        low = np.concatenate([T.transpose(2, 0, 1)[:, :, :LOW], TS.T[:, :, None]], axis=2)
+        self.TL = np.ascontiguousarray(low.reshape(self.M, nc * (LOW + 1)))
+        self.smax = np.ascontiguousarray(np.abs(S).max(axis=(1, 2)) * (1.0 + 8.0 * EPS))
+        self.gsm = np.ascontiguousarray(2.0 * (self.M + 2 * N + 8) * EPS * self.smax)
+        tmid = np.exp(self.lm)
+        self.tm0, self.tm1 = tmid * (1.0 - 1e-11), tmid * self.lh
+        self.infl = 1.0 + 8.0 * (N + 8) * EPS
+        # z's rounding: a zmap whose rows have at most two nonzero entries, each a signed
+        # power of two (difference coordinates), gives z to one rounding (within gamma);
+        # any other zmap adds |z_true - z| <= gz sum_l |zmap_il| |raw_l| to the bounds
+        nz = zmap != 0
+        mant = np.frexp(np.abs(zmap))[0]
+        self.exact_z = bool((nz.sum(1) <= 2).all() and (mant[nz] == 0.5).all())
+        self.zabs = np.ascontiguousarray(np.abs(zmap))
+        self.gz = (N + 2) * EPS
+        self.cabs = np.ascontiguousarray(np.abs(coef).max(axis=(2, 3)).sum(1)
+                                         * (1.0 + 4.0 * (d + 2) * EPS))
 
-    # ------------------------------------------------------------------ pass 1 (twin)
-    def coefficients(self, raw: np.ndarray):
-        """(f (K, nc, d+1), e (K, nc), LB (K, nc)) of raw rows [x0, target, 1]."""
-        K, N = raw.shape[0], self.N
-        z = np.zeros((K, N))
-        for l in range(N):
-            z += raw[:, l:l + 1] * self.zmap[:, l]
-        acc = np.zeros((K, self.T.shape[1]))
-        for m in range(self.M):
-            acc += (z[:, self.iu0[m]] * z[:, self.iu1[m]])[:, None] * self.T[m]
-        f = acc.reshape(K, self.nc, self.d + 1)
-        e = np.zeros((K, self.nc))
-        s1 = np.zeros((K, self.nc))
-        for i in range(N):
-            e += (z[:, i] * z[:, i])[:, None] * self.Wd[:, i]
-        for i in range(N):
-            s1 += np.abs(z[:, i])[:, None] * self.Sc[:, i]
-        e += (self.cab * s1) * s1
-        e[:, self.bad.astype(bool)] = math.inf
-        lb = self.lo + f[:, :, 0]
-        for j in range(1, self.d + 1):
-            lb = lb - np.abs(f[:, :, j])
-        lb = lb - e
-        return f, e, lb
+    # the passes of the twin (ktable_twin.py; the C kernel has the same three)
+    def bounds(self, raw):
+        return ktable_twin.bounds(self, raw)
 
-    def _eval(self, fc, c, u):
-        """(F, F', F'') at tau = u in cell c (F in tau units; fc the cell's coefficients)."""
-        lh = self.lh[c]
-        t = math.exp(self.lm[c] + lh * u)
-        p0, p1, p2 = fc[0], 0.0, 0.0
-        a0, a1, a2 = 1.0, 0.0, 0.0          # T_{j-1} and its derivatives
-        b0, b1, b2 = u, 1.0, 0.0            # T_j
-        for j in range(1, self.d + 1):
-            cj = fc[j]
-            p0 += cj * b0
-            p1 += cj * b1
-            p2 += cj * b2
-            n0 = 2.0 * u * b0 - a0
-            n1 = 2.0 * b0 + 2.0 * u * b1 - a1
-            n2 = 4.0 * b1 + 2.0 * u * b2 - a2
-            a0, a1, a2, b0, b1, b2 = b0, b1, b2, n0, n1, n2
-        return t + p0, t * lh + p1, (t * lh) * lh + p2
+    def locate(self, q, e, lb):
+        return ktable_twin.locate(self, q, e, lb)
 
-    def _value(self, fc, c, u):
-        """F at tau = u in cell c (Clenshaw)."""
-        b1, b2 = 0.0, 0.0
-        for j in range(self.d, 0, -1):
-            b1, b2 = fc[j] + (2.0 * u) * b1 - b2, b1
-        return math.exp(self.lm[c] + self.lh[c] * u) + (fc[0] + u * b1 - b2)
+    def certify(self, q, e, lb, thr):
+        return ktable_twin.certify(self, q, e, lb, thr)
 
-    def _newton(self, fc, c, u):
-        F, F1, F2 = self._eval(fc, c, u)
-        for _ in range(NEWTON):
-            if not F2 > 0:
-                break
-            step = F1 / F2
-            moved = False
-            for _ in range(5):
-                un = min(1.0, max(-1.0, u - step))
-                if un == u:
-                    break
-                G = self._eval(fc, c, un)
-                if G[0] <= F:
-                    u, (F, F1, F2), moved = un, G, True
-                    break
-                step = 0.5 * step
-            if not moved or abs(step) < 1e-14:
-                break
-        return F, u, F1, F2
 
-    def locate(self, f, lb):
-        """Pass 1's candidate per pair: (tau, cell, t, F', F''), cell -1 when none."""
-        K = f.shape[0]
-        out = np.full((K, 5), math.nan)
-        out[:, 1] = -1
-        us = [-1.0 + 2.0 * k / (SAMPLES - 1) for k in range(SAMPLES)]
-        for k in range(K):
-            fk, lk = f[k], lb[k]
-            seen = np.zeros(self.nc, bool)
-            best, bc, bu = math.inf, -1, 0.0
-            while True:
-                c, lmin = -1, best
-                for i in range(self.nc):
-                    if not seen[i] and lk[i] < lmin:
-                        c, lmin = i, lk[i]
-                if c < 0:
-                    break
-                seen[c] = True
-                for u in us:
-                    v = self._value(fk[c], c, u)
-                    if v < best:
-                        best, bc, bu = v, c, u
-            if bc < 0:
-                continue
-            F, u, F1, F2 = self._newton(fk[bc], bc, bu)
-            c = bc
-            nb = bc + 1 if u == 1.0 else bc - 1 if u == -1.0 else -1
-            if 0 <= nb < self.nc:
-                G = self._newton(fk[nb], nb, -u)
-                if G[0] < F:
-                    (F, u, F1, F2), c = G, nb
-            t = min(self.edges[c + 1], max(self.edges[c], math.exp(self.lm[c] + self.lh[c] * u)))
-            out[k] = (u, c, t, F1, F2)
-        return out
-
-    # ------------------------------------------------------------------ pass 2 (twin)
-    def _cell_ok(self, fc, c, e, thr) -> bool:
-        lh, tb = self.lh[c], self.hi[c]
-        A = [0.0, 0.0, 0.0, 0.0]
-        for j in range(self.d + 1):
-            aj = abs(fc[j])
-            for k in range(4):
-                A[k] += aj * self.tmax[k, j]
-        M3 = A[3] + ((tb * lh) * lh) * lh
-        rf = self.rnd * (((A[0] + tb) + (A[1] + tb * lh)) + (A[2] + (tb * lh) * lh))
-        stack, evals = [(0.0, 1.0)], 0
-        while stack:
-            u, h = stack.pop()
-            evals += 1
-            if evals > MAX_EVALS:
-                return False
-            F, F1, F2 = self._eval(fc, c, u)
-            if F + e + rf < thr:
-                return False
-            if F2 > 0 and abs(F1) < F2 * h:
-                q = -(F1 * F1) / (2.0 * F2)
-            else:
-                q = -abs(F1) * h + (0.5 * F2) * h * h
-            if F + q - M3 * h * h * h / 6.0 - e - rf >= thr:
-                continue
-            if not h > HMIN:
-                return False
-            h = 0.5 * h
-            stack.append((u + h, h))
-            stack.append((u - h, h))
-        return True
-
-    def certify(self, f, e, lb, thr):
-        """Pass 2: 1 where every cell is proven >= thr (thr NaN: 0), per pair."""
-        K = f.shape[0]
-        ok = np.zeros(K, np.int64)
-        for k in range(K):
-            th = thr[k]
-            if not th == th:
-                continue
-            good = True
-            for c in range(self.nc):
-                if self.lo[c] >= th or lb[k, c] >= th:
-                    continue
-                if not math.isfinite(e[k, c]) or not self._cell_ok(f[k, c], c, e[k, c], th):
-                    good = False
-                    break
-            ok[k] = good
-        return ok
+def _tail_matrix(C, N: int, d: int) -> np.ndarray:
+    """S with |z^T C_j z| <= z^T S_j z for every z and j, S = sum_j S_j (so sum_{j >= LOW}
+    |f_j| <= z~^T S z~): S_j = V |L| V^T + r_j I from C_j's eigendecomposition C_j ~ V L V^T.
+    S_j -+ C_j = V (|L| -+ L) V^T (positive semi-definite for any V) plus the residuals
+    E1 = C_j - V L V^T and E2 = fl(V |L| V^T) - V |L| V^T, whose 2-norms r_j bounds by Frobenius
+    norms: |fl(E1) - E1| and |E2| are below g (V |L| |V|^T + |C_j|) elementwise; the sum's
+    rounding adds g_d |sum| to the diagonal."""
+    g = 2.0 * (N + 4) * EPS
+    S, Sabs = np.zeros((N, N)), np.zeros((N, N))
+    for Cj in C:
+        lam, V = np.linalg.eigh(Cj)
+        B = (V * np.abs(lam)) @ V.T
+        B = 0.5 * (B + B.T)
+        G = (np.abs(V) * np.abs(lam)) @ np.abs(V).T
+        R1 = Cj - (V * lam) @ V.T
+        r = (np.linalg.norm(R1) + g * (3.0 * np.linalg.norm(G) + np.linalg.norm(Cj))) \
+            * (1.0 + 1e-10) + 1e-300
+        Bj = B + r * np.eye(N)
+        S += Bj
+        Sabs += np.abs(Bj)
+    S += (2.0 * (d + 2) * EPS * np.linalg.norm(Sabs) * (1.0 + 1e-10)) * np.eye(N)
+    return 0.5 * (S + S.T)
 
 
 class TableSearch:
@@ -330,21 +231,28 @@ class TableSearch:
         tab, K = self.table, x0.shape[0]
         impl = self.passes()
         raw = np.ascontiguousarray(np.hstack([x0, tg, np.ones((K, 1))]))
-        f, e, lb = impl.coefficients(raw)
-        loc = impl.locate(f, lb)
+        q, e, lb = impl.bounds(raw)
+        loc = impl.locate(q, e, lb)
         has = loc[:, 1] >= 0
         tf = np.where(has, loc[:, 2], tab.t_lo)
         outs = cost(x0, tg, tf)
         J, dJ = outs[0], outs[5]
-        # one Newton step on the exact dJ/dt (curvature from the table), kept when cheaper
+        # one Newton step on the exact dJ/dt (curvature from the table), tried where it
+        # predicts a gain dJ^2 / (2 J'') above POLISH_GAIN J (the table's minimiser is
+        # usually exact to rounding: the bench pairs gain <= 3e-12 J) and kept when cheaper;
+        # evaluated in one call with (0, t_lo]'s probe at t_lo
         lh = tab.lh[np.where(has, loc[:, 1], 0).astype(int)]
         with np.errstate(all="ignore"):
             jtt = (loc[:, 4] - lh * loc[:, 3]) / (tf * lh) ** 2
             t2 = tf - dJ / jtt
+            gain = dJ * dJ / (2.0 * jtt)
         sel = np.flatnonzero(has & (jtt > 0) & np.isfinite(t2) & (np.abs(t2 - tf) <= 1e-3 * tf)
-                             & (t2 >= tab.t_lo) & (t2 <= tab.t_hi) & (t2 != tf))
+                             & (t2 >= tab.t_lo) & (t2 <= tab.t_hi) & (t2 != tf)
+                             & (gain > POLISH_GAIN * np.abs(J)))
+        both = cost(np.concatenate([x0[sel], x0]), np.concatenate([tg[sel], tg]),
+                    np.concatenate([t2[sel], np.full(K, tab.t_lo)]))
+        o2, lo = [o[:sel.size] for o in both], [o[sel.size:] for o in both]
         if sel.size:
-            o2 = cost(x0[sel], tg[sel], t2[sel])
             better = np.flatnonzero(o2[0] < J[sel])
             if better.size:
                 rows = sel[better]
@@ -356,7 +264,6 @@ class TableSearch:
                 J = outs[0]
         thr = J * (1.0 - self.eps)
         # (0, t_lo]: the dual bound from the exact cost at t_lo (module docstring)
-        lo = cost(x0, tg, np.full(K, tab.t_lo))
         v0 = x0 @ self.A.T + self.c
         nlam, nv0 = np.sqrt((lo[3] ** 2).sum(1)), np.sqrt((v0 ** 2).sum(1))
         b = tab.t_lo
@@ -364,7 +271,7 @@ class TableSearch:
             X = 1.0 + (lo[3] * v0).sum(1) + nlam * nv0 * (math.expm1(self.a_norm * b) + 1e-12)
             left = lo[0] * (1.0 - LEFT_REL) - b * np.maximum(X, 0.0) * (1.0 + LEFT_REL)
         good = has & np.isfinite(J) & (left >= thr) & (tab.t_hi >= thr) & (tf <= self.t_cap)
-        ok = impl.certify(f, e, lb, np.where(good, thr, math.nan)).astype(bool) & good
+        ok = impl.certify(q, e, lb, np.where(good, thr, math.nan)).astype(bool) & good
         if stats is not None:
             stats.update(pairs=K, certified=int(ok.sum()), left_fail=int((has & ~(left >= thr)).sum()),
                          right_fail=int((tab.t_hi < thr).sum()))

@@ -4,6 +4,9 @@ walk, mpmath and the float reference; C against the twin; a wrong table; the wir
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -98,7 +101,7 @@ def test_table_minimum_against_the_references(cartpole, kind):
 
 @pytest.mark.parametrize("kind", ["fixed", "pff"])
 def test_c_passes_equal_the_twin(cartpole, kind, monkeypatch):
-    """coef / locate / certify in C and in numpy, bit for bit; and the whole steer with
+    """bounds / locate / certify in C and in numpy, bit for bit; and the whole steer with
     KINORRT_KERNELS=0 (the twin) equals the C one."""
     m, mt, _ = cartpole
     ts = mt._ktables[kind]
@@ -107,9 +110,9 @@ def test_c_passes_equal_the_twin(cartpole, kind, monkeypatch):
     for seed, box in ((3, 20.0), (4, 1.0)):
         x0, xt = _pairs(m, kind, 24, seed, box, box / 5)
         raw = np.hstack([x0, xt, np.ones((24, 1))])
-        a, b = ts.table.coefficients(raw), kern.coefficients(raw)
+        a, b = ts.table.bounds(raw), kern.bounds(raw)
         assert all(np.array_equal(u, v) for u, v in zip(a, b))
-        la, lb = ts.table.locate(a[0], a[2]), kern.locate(a[0], a[2])
+        la, lb = ts.table.locate(*a), kern.locate(*a)
         assert np.array_equal(la, lb, equal_nan=True)
         w = _walk(m, kind, x0, xt)
         for s in (1 - EPS, 1 - 1e-12, 1 + 1e-6):
@@ -198,6 +201,22 @@ def test_the_left_bound_holds(cartpole):
                 assert (J >= bound).all(), (kind, b, s)
                 if s == 0.5 * b and b == 1e-3:
                     assert (bound > 0.9 * lo.cost).all(), (kind, b, bound / lo.cost)
+
+
+def test_c_passes_registered_on_load(cartpole):
+    """A fresh process that imports only `kinorrt` (not kinorrt.kernels): load_model's table
+    search runs the C passes; KINORRT_KERNELS=0 the twin."""
+    _, mt, _ = cartpole
+    code = ("import sys, kinorrt\n"
+            "m = kinorrt.load_model(sys.argv[1])\n"
+            "print(*(type(m._ktables[k].passes()).__name__ for k in ('fixed', 'pff')))\n")
+    for flag, want in ((None, "KTableKernel KTableKernel"), ("0", "KTable KTable")):
+        env = {k: v for k, v in os.environ.items() if k != "KINORRT_KERNELS"}
+        if flag is not None:
+            env["KINORRT_KERNELS"] = flag
+        out = subprocess.run([sys.executable, "-c", code, str(mt.folder)], env=env,
+                             capture_output=True, text=True, check=True)
+        assert out.stdout.split() == want.split(), out.stdout + out.stderr
 
 
 def test_switch_and_errors(cartpole, monkeypatch, tmp_path):

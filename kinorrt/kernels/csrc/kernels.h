@@ -21,7 +21,7 @@
  *   bound, kr_choose) and Rewire (branch and bound, kr_rewire) over the tree's arrays;
  *   kr_step_grow: the chosen node added to the tree, the grid and the bounds, then
  *   kr_step_rewire (step.c).
- * kr_ktable_coef / kr_ktable_locate / kr_ktable_certify: the K(t) table search's passes
+ * kr_ktable_bounds / kr_ktable_locate / kr_ktable_certify: the K(t) table search's passes
  *   (kinorrt/steering/ktable.py; ktable.c).
  * Each replaces a numpy path of the same result (tests/kernels/test_kernels.py).
  */
@@ -43,6 +43,7 @@
 #define KT_NMAX 64                    /* entries of a K(t) table's z (checked by Python) */
 #define KT_CMAX 4096                  /* cells of a K(t) table (checked by Python) */
 #define KT_STACK 256                  /* pieces pending in one cell's branch and bound */
+#define KT_DMAX 64                    /* a K(t) table's degree + 1 (checked by Python) */
 
 /* the model's generated kr_batch_<name>(K, inputs, outputs); nonzero on failure */
 typedef int (*batch_fn)(long long, const double **, double **);
@@ -197,18 +198,19 @@ typedef struct {
 
 /* a K(t) table (kinorrt/steering/ktable.py KTable; kinorrt/kernels/ktable.py sets it) */
 typedef struct {
-    long long N, M, nc, d, samples, newton, max_evals;
-    double rnd, hmin;
+    long long N, M, nc, d, samples, newton, max_evals, exact_z;
+    double rnd, hmin, gz, infl;
     const long long *iu0, *iu1, *bad;
     const double *zmap, *T, *Wd, *Sc, *cab, *lo, *hi, *lm, *lh, *edges, *tmax;
+    const double *TL, *gsm, *smax, *tm0, *tm1, *zabs, *cabs;
 } KtabParams;
 
 const kr_entry *kr_layout(void);
-void kr_ktable_coef(const KtabParams *p, long long K, const double *raw, double *f,
-                    double *e, double *lb);
-void kr_ktable_locate(const KtabParams *p, long long K, const double *f, const double *lb,
-                      double *out);
-void kr_ktable_certify(const KtabParams *p, long long K, const double *f, const double *e,
+void kr_ktable_bounds(const KtabParams *p, long long K, const double *raw, double *q,
+                      double *e, double *lb);
+void kr_ktable_locate(const KtabParams *p, long long K, const double *q, const double *e,
+                      const double *lb, double *out);
+void kr_ktable_certify(const KtabParams *p, long long K, const double *q, const double *e,
                        const double *lb, const double *thr, long long *ok);
 int kr_edge(batch_fn poly, const EdgeParams *p, const double *x0, const double *lam,
             double tf);

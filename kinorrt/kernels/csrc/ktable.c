@@ -71,16 +71,70 @@ static double kt_newton(const KtabParams *p, const double *fc, long long c, doub
 
 #define KT_PB 8      /* pairs per block of the product */
 #define KT_QB 128    /* columns per chunk of the product */
+#define KT_LOW 3     /* the cheap cell bound's Chebyshev coefficients (ktable_twin.LOW) */
+#define KT_RQ (32.0 * 2.220446049250313e-16)   /* ktable_twin.RQ */
 
-void kr_ktable_coef(const KtabParams *p, long long K, const double *raw, double *f,
-                    double *e, double *lb)
+/* f[k][q] = sum_m q_m T[m][q] for the pairs of a block, columns q0.. of a table of R columns,
+ * m ascending for every element from 0.0 (as the twin) */
+static void kt_product(const double *qbuf, long long nb, long long M, const double *T,
+                       long long R, long long q0, long long nq, double *f, long long ldf)
 {
-    long long N = p->N, nc = p->nc, R = p->nc * (p->d + 1), M = p->M;
+    for (long long b = 0; b < nb; b++)
+        for (long long q = 0; q < nq; q++) f[b * ldf + q] = 0.0;
+    long long m = 0;
+    /* four m per sweep: fk[q] + q0 T0 + q1 T1 + ... rounds exactly as four sweeps */
+    for (; m + 4 <= M; m += 4) {
+        const double *T0 = T + m * R + q0, *T1 = T0 + R, *T2 = T1 + R, *T3 = T2 + R;
+        for (long long b = 0; b < nb; b++) {
+            double a0 = qbuf[m * KT_PB + b], a1 = qbuf[(m + 1) * KT_PB + b];
+            double a2 = qbuf[(m + 2) * KT_PB + b], a3 = qbuf[(m + 3) * KT_PB + b];
+            double *fk = f + b * ldf;
+            for (long long q = 0; q < nq; q++)
+                fk[q] = (((fk[q] + a0 * T0[q]) + a1 * T1[q]) + a2 * T2[q]) + a3 * T3[q];
+        }
+    }
+    for (; m < M; m++) {
+        const double *Tm = T + m * R + q0;
+        for (long long b = 0; b < nb; b++) {
+            double qm = qbuf[m * KT_PB + b];
+            double *fk = f + b * ldf;
+            for (long long q = 0; q < nq; q++) fk[q] += qm * Tm[q];
+        }
+    }
+}
+
+/* the d + 1 coefficients of cell c of one pair (monomials q): the same sums as the product */
+static void kt_cell(const KtabParams *p, const double *q, long long c, double *fc)
+{
+    long long D = p->d + 1, R = p->nc * D, M = p->M;
+    const double *T = p->T + c * D;
+    for (long long j = 0; j < D; j++) fc[j] = 0.0;
+    long long m = 0;
+    for (; m + 4 <= M; m += 4) {
+        const double *T0 = T + m * R, *T1 = T0 + R, *T2 = T1 + R, *T3 = T2 + R;
+        double a0 = q[m], a1 = q[m + 1], a2 = q[m + 2], a3 = q[m + 3];
+        for (long long j = 0; j < D; j++)
+            fc[j] = (((fc[j] + a0 * T0[j]) + a1 * T1[j]) + a2 * T2[j]) + a3 * T3[j];
+    }
+    for (; m < M; m++) {
+        const double *Tm = T + m * R;
+        double a = q[m];
+        for (long long j = 0; j < D; j++) fc[j] += a * Tm[j];
+    }
+}
+
+/* pass 1 (ktable_twin.bounds): the monomials q, each cell's error e and lower bound lb */
+void kr_ktable_bounds(const KtabParams *p, long long K, const double *raw, double *qout,
+                      double *e, double *lb)
+{
+    long long N = p->N, nc = p->nc, M = p->M, L1 = KT_LOW + 1, R3 = p->nc * L1;
     double *qbuf = malloc(sizeof(double) * (size_t)(KT_PB * M));
-    double z[KT_PB][KT_NMAX];
-    if (!qbuf) {                       /* no memory: every pair uncertified (NaN bounds) */
-        for (long long q = 0; q < K * nc; q++) { e[q] = INFINITY; lb[q] = NAN; }
-        for (long long q = 0; q < K * R; q++) f[q] = NAN;
+    double *low = malloc(sizeof(double) * (size_t)(KT_PB * R3));
+    double z[KT_PB][KT_NMAX], za[KT_PB][KT_NMAX];
+    if (!qbuf || !low) {               /* no memory: every pair uncertified (NaN bounds) */
+        for (long long i = 0; i < K * nc; i++) { e[i] = INFINITY; lb[i] = NAN; }
+        for (long long i = 0; i < K * M; i++) qout[i] = NAN;
+        free(qbuf); free(low);
         return;
     }
     for (long long k0 = 0; k0 < K; k0 += KT_PB) {
@@ -90,68 +144,76 @@ void kr_ktable_coef(const KtabParams *p, long long K, const double *raw, double 
             for (long long i = 0; i < N; i++) z[b][i] = 0.0;
             for (long long l = 0; l < N; l++)
                 for (long long i = 0; i < N; i++) z[b][i] += r[l] * p->zmap[i * N + l];
-            for (long long m = 0; m < M; m++) qbuf[m * KT_PB + b] = z[b][p->iu0[m]] * z[b][p->iu1[m]];
+            if (p->exact_z) {
+                for (long long i = 0; i < N; i++) za[b][i] = fabs(z[b][i]);
+            } else {
+                double s[KT_NMAX];
+                for (long long i = 0; i < N; i++) s[i] = 0.0;
+                for (long long l = 0; l < N; l++)
+                    for (long long i = 0; i < N; i++) s[i] += fabs(r[l]) * p->zabs[i * N + l];
+                for (long long i = 0; i < N; i++) za[b][i] = fabs(z[b][i]) + s[i] * p->gz;
+            }
+            double *qk = qout + (k0 + b) * M;
+            for (long long m = 0; m < M; m++) {
+                double v = z[b][p->iu0[m]] * z[b][p->iu1[m]];
+                qbuf[m * KT_PB + b] = v;
+                qk[m] = v;
+            }
         }
-        /* f[k][q] = sum_m q_m T[m][q], m ascending for every element (as the twin) */
-        for (long long q0 = 0; q0 < R; q0 += KT_QB) {
-            long long nq = R - q0 < KT_QB ? R - q0 : KT_QB;
-            for (long long b = 0; b < nb; b++) {
-                double *fk = f + (k0 + b) * R + q0;
-                for (long long q = 0; q < nq; q++) fk[q] = 0.0;
-            }
-            long long m = 0;
-            /* four m per sweep: fk[q] + q0 T0 + q1 T1 + ... rounds exactly as four sweeps */
-            for (; m + 4 <= M; m += 4) {
-                const double *T0 = p->T + m * R + q0, *T1 = T0 + R, *T2 = T1 + R, *T3 = T2 + R;
-                for (long long b = 0; b < nb; b++) {
-                    double a0 = qbuf[m * KT_PB + b], a1 = qbuf[(m + 1) * KT_PB + b];
-                    double a2 = qbuf[(m + 2) * KT_PB + b], a3 = qbuf[(m + 3) * KT_PB + b];
-                    double *fk = f + (k0 + b) * R + q0;
-                    for (long long q = 0; q < nq; q++)
-                        fk[q] = (((fk[q] + a0 * T0[q]) + a1 * T1[q]) + a2 * T2[q]) + a3 * T3[q];
-                }
-            }
-            for (; m < M; m++) {
-                const double *Tm = p->T + m * R + q0;
-                for (long long b = 0; b < nb; b++) {
-                    double qm = qbuf[m * KT_PB + b];
-                    double *fk = f + (k0 + b) * R + q0;
-                    for (long long q = 0; q < nq; q++) fk[q] += qm * Tm[q];
-                }
-            }
+        for (long long q0 = 0; q0 < R3; q0 += KT_QB) {
+            long long nq = R3 - q0 < KT_QB ? R3 - q0 : KT_QB;
+            kt_product(qbuf, nb, M, p->TL, R3, q0, nq, low + q0, R3);
         }
         for (long long b = 0; b < nb; b++) {
             long long k = k0 + b;
-            const double *fk = f + k * R;
             double *ek = e + k * nc, *lk = lb + k * nc;
             for (long long c = 0; c < nc; c++) {
                 double ec = 0.0, s1 = 0.0;
-                for (long long i = 0; i < N; i++) ec += (z[b][i] * z[b][i]) * p->Wd[c * N + i];
-                for (long long i = 0; i < N; i++) s1 += fabs(z[b][i]) * p->Sc[c * N + i];
+                for (long long i = 0; i < N; i++) ec += (za[b][i] * za[b][i]) * p->Wd[c * N + i];
+                for (long long i = 0; i < N; i++) s1 += za[b][i] * p->Sc[c * N + i];
                 ec += (p->cab[c] * s1) * s1;
+                const double *fl = low + b * R3 + c * L1;
+                double tail = fl[KT_LOW] + (p->gsm[c] * s1) * s1;
+                if (!p->exact_z) {
+                    double sd = 0.0;
+                    for (long long i = 0; i < N; i++)
+                        sd += (za[b][i] - fabs(z[b][i])) * p->Sc[c * N + i];
+                    ec += p->cabs[c] * ((2.0 * s1 + sd) * sd);
+                    tail += p->smax[c] * ((2.0 * s1 + sd) * sd);
+                }
                 if (p->bad[c]) ec = INFINITY;
-                const double *fc = fk + c * (p->d + 1);
-                double l = p->lo[c] + fc[0];
-                for (long long j = 1; j <= p->d; j++) l = l - fabs(fc[j]);
+                double f0 = fl[0], f1 = fl[1], f2 = fl[2];
+                double a2 = 2.0 * f2, bb = f1 + p->tm1[c], c0 = (f0 - f2) + p->tm0[c];
+                double gm = (c0 - bb) + a2, gp = (c0 + bb) + a2;
+                double v = gm < gp ? gm : gp;
+                if (a2 > 0 && fabs(bb) < 2.0 * a2) {
+                    double gv = c0 - (bb * bb) / (4.0 * a2);
+                    if (gv < v) v = gv;
+                }
+                double mag = ((fabs(f0) + fabs(f1)) + fabs(f2)) + (p->tm0[c] + fabs(p->tm1[c]));
+                double l2 = (v - (tail + ec) * p->infl) - KT_RQ * mag;
                 ek[c] = ec;
-                lk[c] = l - ec;
+                lk[c] = l2 > p->lo[c] ? l2 : p->lo[c];
             }
         }
     }
     free(qbuf);
+    free(low);
 }
 
-void kr_ktable_locate(const KtabParams *p, long long K, const double *f, const double *lb,
-                      double *out)
+void kr_ktable_locate(const KtabParams *p, long long K, const double *q, const double *e,
+                      const double *lb, double *out)
 {
-    long long nc = p->nc, D = p->d + 1;
+    long long nc = p->nc, M = p->M;
     unsigned char seen[KT_CMAX];
+    double fc[KT_DMAX];
+    (void)e;
     for (long long k = 0; k < K; k++) {
-        const double *fk = f + k * nc * D, *lk = lb + k * nc;
+        const double *qk = q + k * M, *lk = lb + k * nc;
         double *o = out + k * 5;
         o[0] = NAN; o[1] = -1.0; o[2] = NAN; o[3] = NAN; o[4] = NAN;
         memset(seen, 0, (size_t)nc);
-        double best = INFINITY, bu = 0.0;
+        double best = INFINITY, bu = 0.0, b1 = 0.0, b2 = 0.0;
         long long bc = -1;
         for (;;) {
             long long c = -1;
@@ -160,20 +222,26 @@ void kr_ktable_locate(const KtabParams *p, long long K, const double *f, const d
                 if (!seen[i] && lk[i] < lmin) { c = i; lmin = lk[i]; }
             if (c < 0) break;
             seen[c] = 1;
+            kt_cell(p, qk, c, fc);
+            double sv = INFINITY, su = 0.0;
             for (long long s = 0; s < p->samples; s++) {
                 double u = -1.0 + 2.0 * (double)s / (double)(p->samples - 1);
-                double v = kt_value(p, fk + c * D, c, u);
-                if (v < best) { best = v; bc = c; bu = u; }
+                double v = kt_value(p, fc, c, u);
+                if (v < sv) { sv = v; su = u; }
             }
+            if (!(sv < best)) continue;
+            double u = su, F1, F2;
+            double F = kt_newton(p, fc, c, &u, &F1, &F2);
+            if (F < best) { best = F; bc = c; bu = u; b1 = F1; b2 = F2; }
         }
         if (bc < 0) continue;
-        double u = bu, F1, F2;
-        double F = kt_newton(p, fk + bc * D, bc, &u, &F1, &F2);
+        double u = bu, F = best, F1 = b1, F2 = b2;
         long long c = bc;
         long long nb = u == 1.0 ? bc + 1 : u == -1.0 ? bc - 1 : -1;
         if (nb >= 0 && nb < nc) {
             double v = -u, G1, G2;
-            double G = kt_newton(p, fk + nb * D, nb, &v, &G1, &G2);
+            kt_cell(p, qk, nb, fc);
+            double G = kt_newton(p, fc, nb, &v, &G1, &G2);
             if (G < F) { F = G; u = v; F1 = G1; F2 = G2; c = nb; }
         }
         double t = fmin(p->edges[c + 1], fmax(p->edges[c], exp(p->lm[c] + p->lh[c] * u)));
@@ -186,6 +254,9 @@ static int kt_cell_ok(const KtabParams *p, const double *fc, long long c, double
 {
     double lh = p->lh[c], tb = p->hi[c], A[4] = {0.0, 0.0, 0.0, 0.0};
     long long D = p->d + 1;
+    double l = p->lo[c] + fc[0];       /* the crude bound first */
+    for (long long j = 1; j <= p->d; j++) l = l - fabs(fc[j]);
+    if (l - e >= thr) return 1;
     for (long long j = 0; j < D; j++) {
         double aj = fabs(fc[j]);
         for (int k = 0; k < 4; k++) A[k] += aj * p->tmax[k * D + j];
@@ -213,10 +284,11 @@ static int kt_cell_ok(const KtabParams *p, const double *fc, long long c, double
     return 1;
 }
 
-void kr_ktable_certify(const KtabParams *p, long long K, const double *f, const double *e,
+void kr_ktable_certify(const KtabParams *p, long long K, const double *q, const double *e,
                        const double *lb, const double *thr, long long *ok)
 {
-    long long nc = p->nc, D = p->d + 1;
+    long long nc = p->nc, M = p->M;
+    double fc[KT_DMAX];
     for (long long k = 0; k < K; k++) {
         double th = thr[k];
         ok[k] = 0;
@@ -225,7 +297,9 @@ void kr_ktable_certify(const KtabParams *p, long long K, const double *f, const 
         for (long long c = 0; c < nc; c++) {
             if (p->lo[c] >= th || lb[k * nc + c] >= th) continue;
             double ec = e[k * nc + c];
-            if (!isfinite(ec) || !kt_cell_ok(p, f + (k * nc + c) * D, c, ec, th)) {
+            if (!isfinite(ec)) { good = 0; break; }
+            kt_cell(p, q + k * M, c, fc);
+            if (!kt_cell_ok(p, fc, c, ec, th)) {
                 good = 0;
                 break;
             }
