@@ -1,5 +1,5 @@
 """The certified arrival-time search over a K(t) table (``generated/<m>/ktable_<kind>.npz``),
-batched: the loader and the numpy twin of ``kinorrt/kernels/csrc/ktable.c``.
+batched: the loader (`KTable`) and the search (`TableSearch`).
 
 What the table proves
 ---------------------
@@ -10,23 +10,35 @@ P_c(tau) = sum_j coef[c, j] T_j(tau) and a PROVEN bound: for every t in the cell
 |z^T K(t) z - z~^T P_c z~| <= delta_c sum_i weight_ci z~_i^2, z~ = scale_c * z. Nothing is
 claimed outside [t_lo, t_hi] = [edges[0], edges[-1]].
 
-The search (one pair; batched, the product is one GEMM over the pairs)
---------------------------------------------------------------------
-1. Per cell the coefficients f_j = z~^T coef[c, j] z~ of the pair's polynomial, and its error
-   e_c = delta_c sum_i weight_ci z~_i^2 + gamma cab_c (sum_i |z~_i|)^2 (the second term bounds
-   the rounding of the product, the folded scale and z's difference coordinates:
-   cab_c = sum_j max |coef[c, j]|). So J(t) >= F_c(tau) - e_c with F_c = t(tau) + sum_j f_j T_j.
-   The crude cell bound LB_c = a_c + f_0 - sum_{j>=1} |f_j| - e_c.
-2. Locate (pass 1): the cells in increasing LB_c while LB_c is below the best sampled value are
-   sampled at 9 points; Newton (with backtracking) on F from the best sample, also in the
-   neighbouring cell when it stops at a cell edge. The candidate tf; then one Newton step on
-   the EXACT dJ/dt of the generated ``<kind>_cost`` (curvature from the table) is tried.
+The search (one pair; batched, the passes are one C call each over the pairs)
+----------------------------------------------------------------------------
+1. Bounds (pass 1, `ktable_twin.bounds`): the pair's quadratic monomials q (z = zmap @ [x0;
+   target; 1]), and per cell the error e_c = delta_c sum_i weight_ci z~_i^2 + gamma cab_c
+   (sum_i |z~_i|)^2 (the second term bounds the rounding of the product, the folded scale and
+   z's difference coordinates: cab_c = sum_j max |coef[c, j]|; a zmap whose rows are not
+   exact in floating point (`KTable.exact_z`) uses |z_i| + gz sum_l |zmap_il| |raw_l| >=
+   |z_true,i| throughout and adds the change of the product, cabs_c (2 s1 + sd) sd). So J(t)
+   >= F_c(tau) - e_c with F_c = t(tau) + sum_j f_j T_j, f_j = z~^T coef[c, j] z~. The cheap
+   cell bound computes only f_0, f_1, f_2 and a tail z~^T S_c z~ >= sum_{j>=3} |f_j| (S_c from
+   each coefficient's eigendecomposition with its residuals: `_tail_matrix`), with t(tau) >=
+   t_mid (1 + L tau) (convexity): lb_c = max(a_c, min_tau [quadratic] - (tail + e_c) (1 + ...)
+   - rounding), 4 of the (d+1) columns per cell. A pair's cells stop at the first c with a_c
+   >= U, U the least upper bound t_mid + f_0 - f_2 + tail + e of its cells so far (J >= t >= U
+   there); the rest get e = inf (a cell the threshold reaches there: not certified).
+2. Locate (`ktable_twin.locate`): the cells in increasing lb while lb is below the best value
+   found get their d+1 coefficients (on demand, in C) and are sampled at 9 points; Newton
+   (with backtracking) on F from each one's best sample, then in the neighbouring cell when
+   the best stops at a cell edge. The candidate tf; one Newton step on the EXACT dJ/dt of the
+   generated ``<kind>_cost`` (curvature from the table) is tried where it predicts a gain above
+   POLISH_GAIN J (the table's minimiser is exact to rounding on the bench pairs), in one call
+   with the probe at t_lo below.
 3. The incumbent J_inc is the generated EXACT cost at the returned tf (never the table's).
    thr = J_inc (1 - eps_rel), eps_rel the walk's (1e-8).
 4. Certify (pass 2): every part of (0, T] has a proven lower bound >= thr:
    - t >= max(thr, ...): J(t) >= t; so t_hi >= thr is required (above it nothing is known) and
      cells with a_c >= thr need nothing;
-   - a cell with LB_c >= thr is done; otherwise branch and bound in tau on [-1, 1]: on
+   - a cell with lb_c >= thr is done; otherwise its d+1 coefficients, the crude bound a_c + f_0 -
+     sum_{j>=1} |f_j| - e_c >= thr, else branch and bound in tau on [-1, 1]: on
      [u - h, u + h] Taylor's theorem gives F >= F(u) + qmin(F'(u), F''(u), h) - M3 h^3 / 6 with
      M3 = t(b) L^3 + sum_j |f_j| T_j'''(1) >= sup |F'''| (L = (ln b - ln a) / 2), lowered by e_c
      and by the evaluation's rounding (8 (d + 2)^2 eps sum_k (t(b) L^k + sum_j |f_j| T_j^(k)(1)));
@@ -43,11 +55,13 @@ The search (one pair; batched, the product is one GEMM over the pairs)
    (model.py runs the walk ``<kind>_opt`` for them).
 So the returned cost is within eps_rel of the global minimum over (0, t_cap] whenever the table's
 bound holds (what the generator proves) and the generated cost is exact to LEFT_REL; tf is the
-minimiser of the table polynomial, polished by one exact Newton step (not certified itself, as in
-the walk: the certified quantity is the cost).
+minimiser of the table polynomial, polished by one exact Newton step where that predicts a gain
+(not certified itself, as in the walk: the certified quantity is the cost).
 
-The twin and the C kernel do the same floating-point operations in the same order (no fused
-multiply-adds, libm's exp), so they agree bit for bit.
+The twin (`kinorrt.steering.ktable_twin`) and the C kernel (``kinorrt/kernels/csrc/ktable.c``,
+registered by `kinorrt.kernels.ktable`, which ``kinorrt/__init__.py`` imports) do the same
+floating-point operations in the same order (no fused multiply-adds, libm's exp), so they agree
+bit for bit.
 """
 from __future__ import annotations
 

@@ -80,6 +80,18 @@ def bounds(tab, raw):
     mag = ((np.abs(f0) + np.abs(f1)) + np.abs(f2)) + (tab.tm0 + np.abs(tab.tm1))
     lb2 = (v - (tail + e) * tab.infl) - RQ * mag
     lb = np.where(lb2 > tab.lo, lb2, tab.lo)
+    # a pair's cells stop at the first c with lo_c >= U, U the least UB_c = t_mid + f_0 - f_2 +
+    # tail + e_c (J(t_mid) <= UB_c) of its cells before c; the rest: J >= t only (e = inf)
+    ub = ((tab.tm0 + (f0 - f2)) + tail) + e
+    for k in range(K):
+        U = math.inf
+        for c in range(nc):
+            if tab.lo[c] >= U:
+                e[k, c:] = math.inf
+                lb[k, c:] = tab.lo[c:]
+                break
+            if ub[k, c] < U:
+                U = ub[k, c]
     return q, e, lb
 
 

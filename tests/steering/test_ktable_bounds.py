@@ -52,7 +52,8 @@ def _cell_minima(tab, f, k, c, n=2001):
 def test_cell_bound_is_below_the_table_and_tight(cartpole, kind):
     """lb_c <= min over the cell of F_c - e_c (what the table proves below J) in every cell
     below the threshold's reach, for pairs of three regimes; and the bound is tight: in some
-    cell it is within 1% of min F_c - e_c, so a bound 3% tighter fails this test."""
+    cell it is within 1% of min F_c - e_c, so a bound 3% tighter fails this test. The cells
+    past a pair's upper bound (not computed, e = inf) have lb = lo >= the walk's minimum."""
     _, mt, _ = cartpole
     tab = mt._ktables[kind].table
     ratio = []
@@ -61,10 +62,15 @@ def test_cell_bound_is_below_the_table_and_tight(cartpole, kind):
         raw = np.hstack([x0, xt, np.ones((6, 1))])
         q, e, lb = tab.bounds(raw)
         f = ktable_twin.full(tab, q)
+        w = mt._call(f"{kind}_opt", 6, [x0, xt])
         for k in range(6):
             for c in range(0, tab.nc, 2):
                 if tab.lo[c] > 1e5:
                     break
+                if not np.isfinite(e[k, c]):
+                    # a cell past the pair's upper bound U >= min J: J >= t >= lo_c >= min J
+                    assert lb[k, c] == tab.lo[c] and tab.lo[c] >= w[1][k] * (1 - EPS)
+                    continue
                 low = _cell_minima(tab, f, k, c) - e[k, c]
                 assert lb[k, c] <= low + 1e-12 * abs(low), (seed, k, c, lb[k, c], low)
                 if lb[k, c] > tab.lo[c] and low > 0:

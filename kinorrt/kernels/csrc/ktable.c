@@ -71,6 +71,7 @@ static double kt_newton(const KtabParams *p, const double *fc, long long c, doub
 
 #define KT_PB 8      /* pairs per block of the product */
 #define KT_QB 128    /* columns per chunk of the product */
+#define KT_CB 8      /* cells per chunk of the bounds pass */
 #define KT_LOW 3     /* the cheap cell bound's Chebyshev coefficients (ktable_twin.LOW) */
 #define KT_RQ (32.0 * 2.220446049250313e-16)   /* ktable_twin.RQ */
 
@@ -160,41 +161,54 @@ void kr_ktable_bounds(const KtabParams *p, long long K, const double *raw, doubl
                 qk[m] = v;
             }
         }
-        for (long long q0 = 0; q0 < R3; q0 += KT_QB) {
-            long long nq = R3 - q0 < KT_QB ? R3 - q0 : KT_QB;
-            kt_product(qbuf, nb, M, p->TL, R3, q0, nq, low + q0, R3);
-        }
-        for (long long b = 0; b < nb; b++) {
-            long long k = k0 + b;
-            double *ek = e + k * nc, *lk = lb + k * nc;
-            for (long long c = 0; c < nc; c++) {
-                double ec = 0.0, s1 = 0.0;
-                for (long long i = 0; i < N; i++) ec += (za[b][i] * za[b][i]) * p->Wd[c * N + i];
-                for (long long i = 0; i < N; i++) s1 += za[b][i] * p->Sc[c * N + i];
-                ec += (p->cab[c] * s1) * s1;
-                const double *fl = low + b * R3 + c * L1;
-                double tail = fl[KT_LOW] + (p->gsm[c] * s1) * s1;
-                if (!p->exact_z) {
-                    double sd = 0.0;
-                    for (long long i = 0; i < N; i++)
-                        sd += (za[b][i] - fabs(z[b][i])) * p->Sc[c * N + i];
-                    ec += p->cabs[c] * ((2.0 * s1 + sd) * sd);
-                    tail += p->smax[c] * ((2.0 * s1 + sd) * sd);
+        /* cells in chunks of KT_CB, ascending; a pair's cells stop at the first c with
+         * lo_c >= U (U: the least upper bound UB of its cells so far; ktable_twin.bounds) */
+        double U[KT_PB];
+        long long stop[KT_PB], left = nb;
+        for (long long b = 0; b < nb; b++) { U[b] = INFINITY; stop[b] = nc; }
+        for (long long c0c = 0; c0c < nc && left > 0; c0c += KT_CB) {
+            long long c1 = c0c + KT_CB < nc ? c0c + KT_CB : nc;
+            kt_product(qbuf, nb, M, p->TL, R3, c0c * L1, (c1 - c0c) * L1, low + c0c * L1, R3);
+            for (long long b = 0; b < nb; b++) {
+                if (stop[b] < nc) continue;
+                long long k = k0 + b;
+                double *ek = e + k * nc, *lk = lb + k * nc;
+                for (long long c = c0c; c < c1; c++) {
+                    if (p->lo[c] >= U[b]) { stop[b] = c; left--; break; }
+                    double ec = 0.0, s1 = 0.0;
+                    for (long long i = 0; i < N; i++) ec += (za[b][i] * za[b][i]) * p->Wd[c * N + i];
+                    for (long long i = 0; i < N; i++) s1 += za[b][i] * p->Sc[c * N + i];
+                    ec += (p->cab[c] * s1) * s1;
+                    const double *fl = low + b * R3 + c * L1;
+                    double tail = fl[KT_LOW] + (p->gsm[c] * s1) * s1;
+                    if (!p->exact_z) {
+                        double sd = 0.0;
+                        for (long long i = 0; i < N; i++)
+                            sd += (za[b][i] - fabs(z[b][i])) * p->Sc[c * N + i];
+                        ec += p->cabs[c] * ((2.0 * s1 + sd) * sd);
+                        tail += p->smax[c] * ((2.0 * s1 + sd) * sd);
+                    }
+                    if (p->bad[c]) ec = INFINITY;
+                    double f0 = fl[0], f1 = fl[1], f2 = fl[2];
+                    double a2 = 2.0 * f2, bb = f1 + p->tm1[c], c0 = (f0 - f2) + p->tm0[c];
+                    double gm = (c0 - bb) + a2, gp = (c0 + bb) + a2;
+                    double v = gm < gp ? gm : gp;
+                    if (a2 > 0 && fabs(bb) < 2.0 * a2) {
+                        double gv = c0 - (bb * bb) / (4.0 * a2);
+                        if (gv < v) v = gv;
+                    }
+                    double mag = ((fabs(f0) + fabs(f1)) + fabs(f2)) + (p->tm0[c] + fabs(p->tm1[c]));
+                    double l2 = (v - (tail + ec) * p->infl) - KT_RQ * mag;
+                    ek[c] = ec;
+                    lk[c] = l2 > p->lo[c] ? l2 : p->lo[c];
+                    double ub = ((p->tm0[c] + (f0 - f2)) + tail) + ec;
+                    if (ub < U[b]) U[b] = ub;
                 }
-                if (p->bad[c]) ec = INFINITY;
-                double f0 = fl[0], f1 = fl[1], f2 = fl[2];
-                double a2 = 2.0 * f2, bb = f1 + p->tm1[c], c0 = (f0 - f2) + p->tm0[c];
-                double gm = (c0 - bb) + a2, gp = (c0 + bb) + a2;
-                double v = gm < gp ? gm : gp;
-                if (a2 > 0 && fabs(bb) < 2.0 * a2) {
-                    double gv = c0 - (bb * bb) / (4.0 * a2);
-                    if (gv < v) v = gv;
-                }
-                double mag = ((fabs(f0) + fabs(f1)) + fabs(f2)) + (p->tm0[c] + fabs(p->tm1[c]));
-                double l2 = (v - (tail + ec) * p->infl) - KT_RQ * mag;
-                ek[c] = ec;
-                lk[c] = l2 > p->lo[c] ? l2 : p->lo[c];
             }
+        }
+        for (long long b = 0; b < nb; b++) {      /* cells not computed: J >= t only */
+            long long k = k0 + b;
+            for (long long c = stop[b]; c < nc; c++) { e[k * nc + c] = INFINITY; lb[k * nc + c] = p->lo[c]; }
         }
     }
     free(qbuf);
