@@ -244,7 +244,11 @@ class TableSearch:
         tf) -> the generated ``<kind>_cost`` outputs (cost, running, penalty, lam, xf, dcost)."""
         tab, K = self.table, x0.shape[0]
         impl = self.passes()
-        raw = np.ascontiguousarray(np.hstack([x0, tg, np.ones((K, 1))]))
+        n = x0.shape[1]
+        raw = np.empty((K, tab.N))
+        raw[:, :n] = x0
+        raw[:, n:-1] = tg
+        raw[:, -1] = 1.0
         q, e, lb = impl.bounds(raw)
         loc = impl.locate(q, e, lb)
         has = loc[:, 1] >= 0
@@ -258,24 +262,27 @@ class TableSearch:
         lh = tab.lh[np.where(has, loc[:, 1], 0).astype(int)]
         with np.errstate(all="ignore"):
             jtt = (loc[:, 4] - lh * loc[:, 3]) / (tf * lh) ** 2
-            t2 = tf - dJ / jtt
-            gain = dJ * dJ / (2.0 * jtt)
-        sel = np.flatnonzero(has & (jtt > 0) & np.isfinite(t2) & (np.abs(t2 - tf) <= 1e-3 * tf)
-                             & (t2 >= tab.t_lo) & (t2 <= tab.t_hi) & (t2 != tf)
-                             & (gain > POLISH_GAIN * np.abs(J)))
-        both = cost(np.concatenate([x0[sel], x0]), np.concatenate([tg[sel], tg]),
-                    np.concatenate([t2[sel], np.full(K, tab.t_lo)]))
-        o2, lo = [o[:sel.size] for o in both], [o[sel.size:] for o in both]
+            cand = has & (dJ * dJ / (2.0 * jtt) > POLISH_GAIN * np.abs(J))
+            if cand.any():
+                t2 = tf - dJ / jtt
+                cand &= (jtt > 0) & np.isfinite(t2) & (np.abs(t2 - tf) <= 1e-3 * tf) \
+                    & (t2 >= tab.t_lo) & (t2 <= tab.t_hi) & (t2 != tf)
+        sel = np.flatnonzero(cand)
         if sel.size:
+            both = cost(np.concatenate([x0[sel], x0]), np.concatenate([tg[sel], tg]),
+                        np.concatenate([t2[sel], np.full(K, tab.t_lo)]))
+            o2, lo = [o[:sel.size] for o in both], [o[sel.size:] for o in both]
             better = np.flatnonzero(o2[0] < J[sel])
             if better.size:
                 rows = sel[better]
                 tf = tf.copy()
                 tf[rows] = t2[rows]
                 outs = [o.copy() for o in outs]
-                for o, n in zip(outs, o2):
-                    o[rows] = n[better]
+                for o, v in zip(outs, o2):
+                    o[rows] = v[better]
                 J = outs[0]
+        else:
+            lo = cost(x0, tg, np.full(K, tab.t_lo))
         thr = J * (1.0 - self.eps)
         # (0, t_lo]: the dual bound from the exact cost at t_lo (module docstring)
         v0 = x0 @ self.A.T + self.c
