@@ -19,10 +19,15 @@ How K is computed (no ODE solver, nothing that grows like e^{mu t}):
   * in float64 for the fit (accurate to ~1e-15 of each entry's scale), and in mpmath
     (`digits`) for the certificate's cell starts.
 
-Coordinates: zmap = difference coordinates z = [x0; target - C x0; 1] (C selects the
-target's rows of x), so a pair's displacement is one block and translation-invariant
-directions are exact zero rows. Scaling: per cell, scale_i = 2^round(log2 sqrt K_ii(mid))
-(a power of two, so the certificate's scaled matrices are exact), 1 for exact-zero rows.
+Coordinates: zmap = [Zs x0; Zt (target - C x0); 1] (C selects the target's rows of x): the
+difference coordinates (a pair's displacement is one block, translation-invariant
+directions are exact zero rows) composed with rows adapted to K's small-t grading
+(`ktable_coords`: the identity where each input drives its own chain; the cart-pole's finest
+row is p + th / 2). Scaling: per cell, scale_i = 2^round(log2 sqrt K_ii(mid)) (a power of
+two, so the certificate's scaled matrices are exact), 1 for exact-zero rows. In these
+coordinates a diagonal scale follows K's grading, so sqrt-2 cells of degree 16 certify down to
+1e-4 s (the cart-pole: delta ~2e-11 of K's scale there, where K's entries span 30 decades);
+in the physical coordinates the cart-pole's cells below ~1 s could not be proven.
 
 Cells and degree (documented in each file's meta): `RATIO` = sqrt 2 per cell, degree
 `DEGREE` = 16 (the PFF kinds' coefficients reach rounding at 16; 12 left 1e-11), nodes
@@ -48,6 +53,7 @@ import mpmath as mp
 import numpy as np
 from scipy.linalg import expm
 
+from kinorrt.codegen import ktable_coords
 from kinorrt.codegen.ktable_cert import certify
 
 DEGREE = 16
@@ -138,17 +144,17 @@ def compose(C1, C2, solve):
     return (out + out.T) / 2
 
 
-def _mp_context(C):
-    """mpmath at DIGITS + 10 for object arrays (mpmath's default 15 digits would round the
+def _mp_context(C, digits=DIGITS):
+    """mpmath at digits + 10 for object arrays (mpmath's default 15 digits would round the
     Schur complement and the coordinate change), nothing for floats."""
     if C.dtype != object:
         return contextlib.nullcontext()
-    return mp.workdps(DIGITS + 10)
+    return mp.workdps(digits + 10)
 
 
-def kind_form(f: Facts, C, kind):
+def kind_form(f: Facts, C, kind, digits=DIGITS):
     """K over [x0; y; 1] (raw coordinates) from the fixed two-point form C."""
-    with _mp_context(C):
+    with _mp_context(C, digits):
         return _kind_form(f, C, kind)
 
 
@@ -230,31 +236,41 @@ def fixed_form_mp(f: Facts, t, digits=60):
 # -- coordinates, cells, fit ------------------------------------------------------------
 
 def zmap(f: Facts, kind):
-    """z_table = zmap @ [x0; target; 1]: [x0; target - C x0; 1]."""
-    rows = f.rows(kind)
-    N = f.n + len(rows) + 1
-    Z = np.eye(N)
-    for k, i in enumerate(rows):
-        Z[f.n + k, i] = -1.0
-    return Z
+    """z_table = zmap @ [x0; target; 1]: [Zs x0; Zt (target - C x0); 1], the rows adapted to
+    K's small-t grading (`ktable_coords`; the identity blocks where the physical coordinates
+    already are: then the plain difference coordinates [x0; target - C x0; 1])."""
+    return ktable_coords.zmap(f.A, f.B, f.rows(kind))
 
 
-def to_table(K, Z):
-    """K in table coordinates: z^T K z = zt^T Zi^T K Zi zt (Zi = Z^-1, integer)."""
-    Zi = np.round(np.linalg.inv(Z)).astype(int)
-    if K.dtype == object:
-        Zi = Zi.astype(object)
-    with _mp_context(K):
+def _zinv(Z, obj):
+    """Z^-1 exactly (dyadic: `ktable_coords`), as mpf (exact at the working precision:
+    asserted) or as floats."""
+    Zi = ktable_coords.inverse(Z)
+    if not obj:
+        return np.array([[float(v) for v in row] for row in Zi])
+    out = np.empty(Zi.shape, dtype=object)
+    for idx in np.ndindex(Zi.shape):
+        v = Zi[idx]
+        out[idx] = mp.mpf(v.numerator) / v.denominator
+        assert Fraction(int(out[idx] * v.denominator)) == v.numerator, "zmap inverse rounded"
+    return out
+
+
+def to_table(K, Z, digits=DIGITS):
+    """K in table coordinates: z^T K z = zt^T Zi^T K Zi zt (Zi = Z^-1, exact)."""
+    with _mp_context(K, digits):
+        Zi = _zinv(Z, K.dtype == object)
         out = Zi.T @ K @ Zi
         return (out + out.T) / 2
 
 
 def default_range(f: Facts):
-    """[t_lo, t_hi] = [min(1 s, 5 / |A|), 1e4 s]. Below t_lo the runtime keeps its walk (the
-    graded small-t machinery); lower, K's t^-3 grading varies too fast across a sqrt-2 cell for
-    degree 16 (the cart-pole's fixed cell at 0.2 s certified only 1e-3). t_hi: the bench
-    pairs' optimal tf are below 300 s, and J >= t, so a minimum beyond t_hi needs a cost above
-    1e4 s."""
+    """[t_lo, t_hi] = [min(1 s, 5 / |A|), 1e4 s] unless the spec's [ktable] says otherwise.
+    Cells below 1 s certify as well (the flag-adapted coordinates: `zmap`), but cost
+    generation time (about 5 s of mpmath per cell and kind); the runtime covers (0, t_lo] with
+    the walk's dual bound from t_lo, which needs a small t_lo on unstable models (the
+    cart-pole's specs set t_lo = 1e-4). t_hi: the runtime needs t_hi >= the incumbent's cost
+    (J >= t above it): the cart-pole's bench costs reach 4.7e4, so its specs set 1e5."""
     t_lo = float(max(0.05, min(1.0, 5.0 / max(f.freq, 1e-3))))
     return t_lo, 1e4
 
@@ -285,9 +301,8 @@ def structural_zero(f: Facts, kind):
     N = Z.shape[0]
     Az = np.zeros((N, N))
     Az[:f.n, :f.n], Az[:f.n, -1] = f.A, f.c
-    Zi = np.round(np.linalg.inv(Z)).astype(int)
     F = lambda M: np.array([[Fraction(float(v)) for v in row] for row in M], dtype=object)
-    Azt = F(Z) @ F(Az) @ F(Zi)
+    Azt = F(Z) @ F(Az) @ ktable_coords.inverse(Z)
     penal = set(f.free) if (kind == "pffs" and f.S is not None) else set()
     out = np.zeros(N, bool)
     for i in range(N):
@@ -316,11 +331,11 @@ def fit_cell(Ks, zero, d=DEGREE):
     return s, coef
 
 
-def node_forms(f: Facts, edges, d=DEGREE, digits=DIGITS):
+def node_forms(f: Facts, edges, d=DEGREE, digits=DIGITS, cells=None):
     """The fixed two-point form C_t (mpmath) at every cell's Lobatto nodes: {t: C_t}; a
     cell's start is the previous cell's end (one evaluation)."""
     out = {}
-    for c in range(len(edges) - 1):
+    for c in (range(len(edges) - 1) if cells is None else cells):
         ts = cell_times(float(edges[c]), float(edges[c + 1]), nodes(d))
         ts[0], ts[-1] = float(edges[c + 1]), float(edges[c])
         for t in ts:
@@ -329,16 +344,30 @@ def node_forms(f: Facts, edges, d=DEGREE, digits=DIGITS):
     return out, ts
 
 
+def start_digits(s, zero, digits=DIGITS):
+    """The mpmath digits of a cell's start K(a): `digits` plus twice the decades of K's
+    dynamic range sr = log10(max s^2 / min s^2) over the rows that are not structural zeros
+    (small t: the Gramian's condition grows like 10^sr, and the certificate's allowance,
+    10^-(digits - LOST - sr) of max|K(a)| per entry (ktable_cert), must stay small against
+    the coarsest entry, s_min^2)."""
+    sv = np.asarray(s, float)[~np.asarray(zero, bool)]
+    sr = math.ceil(2 * math.log10(sv.max() / sv.min())) if sv.size else 0
+    return digits + 2 * max(0, sr)
+
+
 def build(f: Facts, kind, t_lo=None, t_hi=None, d=DEGREE, ratio=RATIO, digits=DIGITS,
-          forms=None):
+          forms=None, cells=None):
     """The certified table of one kind: dict of the file's arrays (the TABLE FILE FORMAT of
-    the module docstring). `forms`: `node_forms` of the same edges (shared by the kinds)."""
+    the module docstring). `forms`: `node_forms` of the same edges (shared by the kinds).
+    `cells`: only these cell indices (scale, coef, delta, weight hold those rows, in that
+    order; what the default test run regenerates of a bundled table)."""
     lo, hi = default_range(f)
     t_lo = lo if t_lo is None else t_lo
     t_hi = hi if t_hi is None else t_hi
     edges = cell_edges(t_lo, t_hi, ratio)
-    nc = len(edges) - 1
-    forms = forms if forms is not None else node_forms(f, edges, d, digits)[0]
+    cells = list(range(len(edges) - 1)) if cells is None else list(cells)
+    nc = len(cells)
+    forms = forms if forms is not None else node_forms(f, edges, d, digits, cells)[0]
     Z = zmap(f, kind)
     N = Z.shape[0]
     zero = structural_zero(f, kind)
@@ -346,14 +375,17 @@ def build(f: Facts, kind, t_lo=None, t_hi=None, d=DEGREE, ratio=RATIO, digits=DI
     coef = np.empty((nc, d + 1, N, N))
     delta = np.empty(nc)
     weight = np.empty((nc, N))
-    for c in range(nc):
+    for k, c in enumerate(cells):
         a, b = float(edges[c]), float(edges[c + 1])
         ts = cell_times(a, b, nodes(d))
         ts[0], ts[-1] = b, a
         Kmp = [to_table(kind_form(f, forms[float(t)], kind), Z) for t in ts]
         s, P = fit_cell(np.array([K.astype(float) for K in Kmp]), zero, d)
-        delta[c], weight[c] = certify(f, Z, a, b, s, P, Kmp[-1], digits, zero)
-        scale[c], coef[c] = s, P
+        da = start_digits(s, zero, digits)
+        Ka = Kmp[-1] if da == digits else to_table(
+            kind_form(f, fixed_form_mp(f, a, da), kind, da), Z, da)
+        delta[k], weight[k] = certify(f, Z, a, b, s, P, Ka, da, zero)
+        scale[k], coef[k] = s, P
     meta = {"kind": kind, "degree": d, "n": f.n, "target_dim": len(f.rows(kind)),
             "t_lo": float(edges[0]), "t_hi": float(edges[-1]), "ratio": ratio,
             "method": "Chebyshev in log t per cell, fit to the doubled two-point form; "
@@ -377,13 +409,35 @@ def npz_bytes(arrays) -> bytes:
     return buf.getvalue()
 
 
-def ktable_files(model, kinds) -> dict[str, bytes]:
-    """{"ktable_<kind>.npz": bytes} for a spec with [ktable] (its t_lo / t_hi, else
-    `default_range`), the kinds' node forms computed once."""
-    f = Facts.of(model)
+def spec_range(model, f: Facts):
+    """(t_lo, t_hi) of a spec with [ktable] (its keys, else `default_range`)."""
     lo, hi = default_range(f)
-    t_lo = model.ktable.get("t_lo", lo)
-    t_hi = model.ktable.get("t_hi", hi)
+    return model.ktable.get("t_lo", lo), model.ktable.get("t_hi", hi)
+
+
+def ktable_files(model, kinds) -> dict[str, bytes]:
+    """{"ktable_<kind>.npz": bytes} for a spec with [ktable] (`spec_range`), the kinds' node
+    forms computed once."""
+    f = Facts.of(model)
+    t_lo, t_hi = spec_range(model, f)
     forms, _ = node_forms(f, cell_edges(t_lo, t_hi))
     return {f"ktable_{kind}.npz": npz_bytes(build(f, kind, t_lo, t_hi, forms=forms))
             for kind in kinds}
+
+
+def sample_cells(nc):
+    """The cells the default test run regenerates of a bundled table: the first (the graded
+    small-t end), one in the middle and the last (the stiffest)."""
+    return sorted({0, nc // 2, nc - 1})
+
+
+def ktable_sample(model, kinds) -> dict[str, dict]:
+    """{"ktable_<kind>.npz": build(..., cells=sample_cells(nc))}: a few cells of each table,
+    exactly as `ktable_files` computes them (the same edges, node forms and proof)."""
+    f = Facts.of(model)
+    t_lo, t_hi = spec_range(model, f)
+    edges = cell_edges(t_lo, t_hi)
+    cells = sample_cells(len(edges) - 1)
+    forms, _ = node_forms(f, edges, cells=cells)
+    return {f"ktable_{kind}.npz": {**build(f, kind, t_lo, t_hi, forms=forms, cells=cells),
+                                   "cells": np.array(cells)} for kind in kinds}

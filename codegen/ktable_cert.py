@@ -32,9 +32,13 @@ Arithmetic that decides the bound:
     width times sum_k k^2 ||S_k||_F (|T_k'| <= k^2); g bounded by h t at its ends.
   * the scalar majorant stepped per sub-interval in mpmath with a relative margin 1e-20 per step
     (its few exp and products are correctly rounded to 30 digits).
-  * delta(-1) from K~(a) computed in mpmath (`ktable.fixed_form_mp`, DIGITS digits; the doubling
-    loses fewer than LOST = 10 of them to cancellation: tests/codegen/test_ktable_gen.py), with an
-    allowance of 10^-(digits - LOST) max|K(a)| per entry before scaling.
+  * delta(-1) from K~(a) computed in mpmath (`ktable.fixed_form_mp` at `ktable.start_digits`
+    digits: DIGITS + 2 sr, sr = ceil(log10(max s^2 / min s^2)) the decades of K's dynamic range
+    on the cell); the doubling and the graded Gramian's inversion lose fewer than LOST + sr of
+    them (LOST = 10; tested at large t, where the doubling cancels, and at small t, where G's
+    condition is ~10^sr: tests/codegen/test_ktable_gen.py), so the allowance is
+    10^-(digits - LOST - sr) max|K~(a) s_i s_j| per entry before scaling, i.e. at most
+    10^-(DIGITS - LOST) of the coarsest entry's scale after it.
 Metric: W = L L^T, L a dyadic lower-triangular factor of a Lyapunov metric of g Acl at the
 cell's centre (`_metric`), so mu is small although Acl is far from normal; the file's
 diagonal weight is the row sums of |W| (W <= diag(row sums), diagonal dominance).
@@ -48,6 +52,8 @@ from fractions import Fraction
 import mpmath as mp
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
+
+from kinorrt.codegen import ktable_coords
 
 SHIFT = 0.25         # the metric's Lyapunov shift (tau units)
 NSUB = 16            # sub-intervals of tau for mu and m
@@ -198,8 +204,7 @@ def _scaled_model(f, Z, s):
     Az[:n, :n], Az[:n, -1] = f.A, f.c
     Bz = np.zeros((N, f.B.shape[1]))
     Bz[:n] = f.B
-    Zi = np.round(np.linalg.inv(Z)).astype(int)
-    Zf, Zif = _frac(Z), _frac(Zi)
+    Zf, Zif = _frac(Z), ktable_coords.inverse(Z)
     Dm = _diag(_frac(s))
     Dmi = _diag(_frac(1.0 / s))
     Azt = Dm @ Zf @ _frac(Az) @ Zif @ Dmi
@@ -258,7 +263,7 @@ def _fro_up(M, den=1):
     return _sqrt_up(sum(Fraction(v) ** 2 for v in M.ravel()) / Fraction(den) ** 2)
 
 
-def certify(f, Z, a, b, s, P, Ka, digits, zero=None):
+def certify(f, Z, a, b, s, P, Ka, digits, zero=None, info=None):
     """(delta, weight) of one cell (module docstring); delta = inf if it cannot be proven.
     `zero`: structural zero rows (`ktable.structural_zero`: K and P vanish there exactly;
     the proof runs on the other rows, whose Riccati equation is closed; weight 0 there)."""
@@ -273,13 +278,13 @@ def certify(f, Z, a, b, s, P, Ka, digits, zero=None):
     assert all(v == 0 for v in _scaled_model(f, Z, s)[0][np.ix_(keep, np.flatnonzero(zero))
                                                         ].ravel())
     dl, w = _certify(f, a, b, s[keep], P[:, keep][:, :, keep], Ka[np.ix_(keep, keep)],
-                     digits, Azt, Bzt, Ri)
+                     digits, Azt, Bzt, Ri, info)
     weight = np.zeros(Nfull)
     weight[keep] = w
     return dl, weight
 
 
-def _certify(f, a, b, s, P, Ka, digits, Azt, Bzt, Ri):
+def _certify(f, a, b, s, P, Ka, digits, Azt, Bzt, Ri, info=None):
     d = P.shape[0] - 1
     N = P.shape[1]
     Mzt = Bzt @ Ri @ Bzt.T
@@ -346,10 +351,14 @@ def _certify(f, a, b, s, P, Ka, digits, Azt, Bzt, Ri):
             E0[i, j] = D0[i, j] - Kq[i, j] / (sf[i] * sf[j])
             ea += (kmax / (float(s[i]) * float(s[j]))) ** 2
     li2 = _fro_up(Li) ** 2
-    delta0 = _up(_fro_up(Li @ E0 @ Li.T) + 10.0 ** -(digits - LOST) * math.sqrt(ea) * li2
+    sr = math.ceil(2 * math.log10(float(max(s)) / float(min(s))))
+    lost = LOST + max(0, sr)
+    delta0 = _up(_fro_up(Li @ E0 @ Li.T) + 10.0 ** -(digits - lost) * math.sqrt(ea) * li2
                  * (1 + 1e-9))
     # the reported diagonal weight: W = L L^T <= diag(row sums of |W|)
     W = L @ L.T
+    if info is not None:
+        info.update(rho=rho, delta0=delta0, mu=max(v[0] for v in sub), m=max(v[1] for v in sub))
     weight = np.array([_up(float(sum(abs(v) for v in W[i]))) for i in range(N)])
     with mp.workdps(30):
         cap = None

@@ -26,19 +26,24 @@ def emit(model: LinearModel) -> Emitted:
     return emit_polynomial(derive(model)) if model.nilpotent else emit_modal(model)
 
 
-def generate_files(spec_path: str | Path) -> tuple[LinearModel, dict[str, str]]:
+def generate_files(spec_path: str | Path, ktables: bool = True
+                   ) -> tuple[LinearModel, dict[str, str]]:
+    """The artifact's files; `ktables=False` leaves out the K(t) tables of a spec with
+    [ktable] (and their manifest entries): the default test run checks a sample of their
+    cells (`ktable.ktable_sample`) instead of the minutes of the whole tables."""
     with threadpool_limits(limits=1, user_api="blas"):
-        return _generate_files(Path(spec_path))
+        return _generate_files(Path(spec_path), ktables)
 
 
-def _generate_files(spec_path: Path) -> tuple[LinearModel, dict[str, str]]:
+def _generate_files(spec_path: Path, ktables: bool = True
+                    ) -> tuple[LinearModel, dict[str, str]]:
     model = load_spec(spec_path)
     check(model)
     extra = {}
     if model.nonlinear is not None:
         extra.update(nlp_artifacts(tomllib.loads(spec_path.read_text()), model))
     emitted = emit(model)
-    if model.ktable is not None and emitted.searches:
+    if ktables and model.ktable is not None and emitted.searches:
         extra.update(ktable_files(model, sorted(emitted.searches)))
     return model, render(model, emitted, spec_path.read_text(), extra or None)
 

@@ -115,11 +115,21 @@ def same_up_to_rounding(a: str, b: str) -> bool:
     return bool(np.all(d <= ROUNDING * scale) and np.array_equal(x == 0, y == 0))
 
 
-@pytest.mark.parametrize("name", BUNDLED)
+def _has_ktable(name):
+    return load_spec(REPO / "models" / f"{name}.toml").ktable is not None
+
+
+KTABLE = [n for n in BUNDLED if _has_ktable(n)]
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in KTABLE
+                                  else n for n in BUNDLED])
 def test_regeneration_reproduces_the_artifact(name):
     """Regenerating a bundled spec writes its committed artifact: byte for byte, or, where a
     BLAS build rounded differently, equal up to the last bits of its float literals
-    (`same_up_to_rounding`) with the manifest's file hashes those of the texts written."""
+    (`same_up_to_rounding`) with the manifest's file hashes those of the texts written.
+    Specs with [ktable] (minutes of mpmath per table) run under -m slow; the default run
+    checks them with `test_regeneration_reproduces_the_artifact_sampled`."""
     _, files = generate_files(REPO / "models" / f"{name}.toml")
     folder = REPO / "generated" / name
     manifest = json.loads(files["manifest.json"])
@@ -144,6 +154,49 @@ def test_regeneration_reproduces_the_artifact(name):
                                json.dumps(rest, sort_keys=True)), f"{name}/manifest.json differs"
     assert "/" not in manifest["regenerate"].split()[-1].rsplit("models/", 1)[0]
     assert str(REPO) not in files["manifest.json"]
+
+
+@pytest.mark.parametrize("name", KTABLE)
+def test_regeneration_reproduces_the_artifact_sampled(name):
+    """The default run's regeneration check of a bundled spec with [ktable]: every file but
+    the tables as in the full check; the tables' meta, edges and zmap exactly, and the cells
+    `ktable.sample_cells` (the graded small-t end, the middle, the stiffest) rebuilt equal to
+    the committed ones (as `_same_tables`), the committed bytes those the manifest hashes."""
+    import io
+    from kinorrt.codegen.ktable import ktable_sample
+    model, files = generate_files(REPO / "models" / f"{name}.toml", ktables=False)
+    folder = REPO / "generated" / name
+    manifest = json.loads(files["manifest.json"])
+    committed = json.loads((folder / "manifest.json").read_text())
+    tables = sorted(f for f in committed["files"] if f.startswith("ktable_"))
+    assert tables and set(manifest["files"]) == set(committed["files"]) - set(tables)
+    for fname, content in files.items():
+        if fname == "manifest.json":
+            continue
+        old = (folder / fname).read_text()
+        assert old == content or same_up_to_rounding(old, content), \
+            f"{name}/{fname} differs: regenerate"
+        assert committed["files"][fname] == hashlib.sha256(old.encode()).hexdigest()
+    rest = {k: v for k, v in manifest.items() if k != "files"}
+    rest_old = {k: v for k, v in committed.items() if k != "files"}
+    assert same_up_to_rounding(json.dumps(rest_old, sort_keys=True),
+                               json.dumps(rest, sort_keys=True)), f"{name}/manifest.json differs"
+    kinds = [f[len("ktable_"):-len(".npz")] for f in tables]
+    sample = ktable_sample(model, kinds)
+    assert sorted(sample) == tables
+    for fname, new in sample.items():
+        raw = (folder / fname).read_bytes()
+        assert committed["files"][fname] == hashlib.sha256(raw).hexdigest()
+        old = np.load(io.BytesIO(raw))
+        assert str(old["meta"]) == str(new["meta"])
+        assert np.array_equal(old["edges"], new["edges"]) and \
+            np.array_equal(old["zmap"], new["zmap"])
+        for k, c in enumerate(new["cells"]):
+            assert np.array_equal(old["scale"][c], new["scale"][k]), (fname, c)
+            top = np.abs(old["coef"][c]).max()
+            assert np.all(np.abs(old["coef"][c] - new["coef"][k]) <= 1e-12 * top), (fname, c)
+            for key in ("delta", "weight"):
+                assert np.allclose(old[key][c], new[key][k], rtol=1e-6, atol=0), (fname, c)
 
 
 def _same_tables(a: bytes, b: bytes) -> bool:

@@ -212,7 +212,7 @@ def test_switch_and_errors(cartpole, monkeypatch, tmp_path):
     with pytest.raises(ConfigError, match="KINORRT_KTABLE"):
         mt.steer("fixed", x0, xt)
     monkeypatch.delenv("KINORRT_KTABLE")
-    assert not m._ktables and set(mt._ktables) == {"fixed", "pff"}
+    assert not load_model("spring_mass_2d")._ktables and set(mt._ktables) == {"fixed", "pff"}
     bad = dict(tabs["fixed"])
     bad["weight"] = -bad["weight"]
     folder = ktable_ref.folder_with(artifacts.GENERATED / "cartpole_upright",

@@ -143,7 +143,9 @@ def _plain(monkeypatch):
                                         ("clohessy_wiltshire", 6)])
 def test_skipped_roots_change_no_search(monkeypatch, name, count):
     """The twin's search (the serialized route) on the bench's pairs: the same arrival times,
-    costs, exact probes and table anchors with and without the skips, with fewer roots."""
+    costs, exact probes and table anchors with and without the skips, with fewer roots.
+    The walk itself: the cart-pole's K(t) tables would certify these pairs first."""
+    monkeypatch.setenv("KINORRT_KTABLE", "0")
     model = kinorrt.load_model(name, backend="serialized")
     rng = np.random.default_rng(3)
     calls = {}
