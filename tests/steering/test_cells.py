@@ -13,6 +13,14 @@ from reference import NumericModel
 from regimes import pairs
 from test_reference import check_global
 
+
+@pytest.fixture(autouse=True)
+def _walk_only(monkeypatch):
+    """The walk is this module's subject: the cart-pole's K(t) tables (which `steer` tries
+    first) are turned off, so every pair takes the walk."""
+    monkeypatch.setenv("KINORRT_KTABLE", "0")
+
+
 TABLED = ["spring_mass_2d", "clohessy_wiltshire", "double_integrator_drag_2d"]
 SPANS = (1, 2, 5, 20, 80)
 

@@ -13,6 +13,14 @@ from kinorrt.bench.steer import _pairs
 from kinorrt.steering import reach, walk, walk_frame, walk_left, walk_second
 from kinorrt.steering.reach import REACH_FTOL, REACH_TOL, _cubic_reach, _reach_over
 
+
+@pytest.fixture(autouse=True)
+def _walk_only(monkeypatch):
+    """The walk is this module's subject: the cart-pole's K(t) tables (which `steer` tries
+    first) are turned off, so every pair takes the walk."""
+    monkeypatch.setenv("KINORRT_KTABLE", "0")
+
+
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 
 
@@ -144,8 +152,7 @@ def _plain(monkeypatch):
 def test_skipped_roots_change_no_search(monkeypatch, name, count):
     """The twin's search (the serialized route) on the bench's pairs: the same arrival times,
     costs, exact probes and table anchors with and without the skips, with fewer roots.
-    The walk itself: the cart-pole's K(t) tables would certify these pairs first."""
-    monkeypatch.setenv("KINORRT_KTABLE", "0")
+    The walk itself (the module's fixture turns the cart-pole's K(t) tables off)."""
     model = kinorrt.load_model(name, backend="serialized")
     rng = np.random.default_rng(3)
     calls = {}

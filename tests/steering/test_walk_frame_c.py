@@ -15,6 +15,14 @@ from kinorrt.steering.model import load_model
 from kinorrt.steering.reach import _norm
 from kinorrt.steering.walk_frame import _FTable
 
+
+@pytest.fixture(autouse=True)
+def _walk_only(monkeypatch):
+    """The walk is this module's subject: the cart-pole's K(t) tables (which `steer` tries
+    first) are turned off, so every pair takes the walk."""
+    monkeypatch.setenv("KINORRT_KTABLE", "0")
+
+
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 
 

@@ -23,6 +23,14 @@ import sweep
 from reference import NumericModel, mp_cost
 from regimes import pairs
 
+
+@pytest.fixture(autouse=True)
+def _walk_only(monkeypatch):
+    """The walk is this module's subject: the cart-pole's K(t) tables (which `steer` tries
+    first) are turned off, so every pair takes the walk."""
+    monkeypatch.setenv("KINORRT_KTABLE", "0")
+
+
 CP = "cartpole_upright"
 TOL = 1e-8
 
