@@ -143,15 +143,9 @@ def test_regeneration_reproduces_the_artifact(name):
                 f"{name}/{fname} differs: regenerate"
             assert committed["files"][fname] == hashlib.sha256(old).hexdigest()
             continue
-        old = (folder / fname).read_text()
-        assert old == content or same_up_to_rounding(old, content), \
-            f"{name}/{fname} differs: regenerate"
-        assert committed["files"][fname] == hashlib.sha256(old.encode()).hexdigest()
-    rest = {k: v for k, v in manifest.items() if k != "files"}
-    rest_old = {k: v for k, v in committed.items() if k != "files"}
+        _check_text(name, fname, folder, content, committed)
     assert set(manifest["files"]) == set(committed["files"])
-    assert same_up_to_rounding(json.dumps(rest_old, sort_keys=True),
-                               json.dumps(rest, sort_keys=True)), f"{name}/manifest.json differs"
+    _check_manifest_rest(name, manifest, committed)
     assert "/" not in manifest["regenerate"].split()[-1].rsplit("models/", 1)[0]
     assert str(REPO) not in files["manifest.json"]
 
@@ -173,14 +167,8 @@ def test_regeneration_reproduces_the_artifact_sampled(name):
     for fname, content in files.items():
         if fname == "manifest.json":
             continue
-        old = (folder / fname).read_text()
-        assert old == content or same_up_to_rounding(old, content), \
-            f"{name}/{fname} differs: regenerate"
-        assert committed["files"][fname] == hashlib.sha256(old.encode()).hexdigest()
-    rest = {k: v for k, v in manifest.items() if k != "files"}
-    rest_old = {k: v for k, v in committed.items() if k != "files"}
-    assert same_up_to_rounding(json.dumps(rest_old, sort_keys=True),
-                               json.dumps(rest, sort_keys=True)), f"{name}/manifest.json differs"
+        _check_text(name, fname, folder, content, committed)
+    _check_manifest_rest(name, manifest, committed)
     kinds = [f[len("ktable_"):-len(".npz")] for f in tables]
     sample = ktable_sample(model, kinds)
     assert sorted(sample) == tables
@@ -197,6 +185,23 @@ def test_regeneration_reproduces_the_artifact_sampled(name):
             assert np.all(np.abs(old["coef"][c] - new["coef"][k]) <= 1e-12 * top), (fname, c)
             for key in ("delta", "weight"):
                 assert np.allclose(old[key][c], new[key][k], rtol=1e-6, atol=0), (fname, c)
+
+
+def _check_text(name, fname, folder, content, committed):
+    """A regenerated text file equals the committed one (or up to rounding), whose bytes the
+    committed manifest hashes."""
+    old = (folder / fname).read_text()
+    assert old == content or same_up_to_rounding(old, content), \
+        f"{name}/{fname} differs: regenerate"
+    assert committed["files"][fname] == hashlib.sha256(old.encode()).hexdigest()
+
+
+def _check_manifest_rest(name, manifest, committed):
+    """The regenerated manifest equals the committed one (up to rounding) outside `files`."""
+    rest = {k: v for k, v in manifest.items() if k != "files"}
+    rest_old = {k: v for k, v in committed.items() if k != "files"}
+    assert same_up_to_rounding(json.dumps(rest_old, sort_keys=True),
+                               json.dumps(rest, sort_keys=True)), f"{name}/manifest.json differs"
 
 
 def _same_tables(a: bytes, b: bytes) -> bool:

@@ -15,19 +15,7 @@ from kinorrt.steering import artifacts, ktable, ktable_twin
 from kinorrt.steering.model import Model, load_model
 from reference import mp_cost
 from reference_long import reference_for
-
-EPS = 1e-8
-PARAMS = {"t_lo": 1e-4, "t_hi": 1e6}
-
-
-def _pairs(model, kind, K, seed, box=20.0, reach=4.0):
-    rng = np.random.default_rng(seed)
-    samp = model.sampled
-    x0 = rng.uniform(-1, 1, (K, model.n))
-    x1 = rng.uniform(-1, 1, (K, model.n))
-    x0[:, samp] = rng.uniform(0, box, (K, len(samp)))
-    x1[:, samp] = x0[:, samp] + rng.uniform(-reach, reach, (K, len(samp)))
-    return x0, np.ascontiguousarray(x1 if kind == "fixed" else x1[:, samp])
+from test_ktable import EPS, PARAMS, _pairs
 
 
 @pytest.fixture(scope="module")
