@@ -85,23 +85,6 @@ def _dyadic_ints(M):
     return out, e
 
 
-def _frac_inv(R):
-    """Exact inverse of a small fraction matrix (Gauss-Jordan)."""
-    n = R.shape[0]
-    A = [[R[i, j] for j in range(n)] + [Fraction(int(i == j)) for j in range(n)]
-         for i in range(n)]
-    for col in range(n):
-        piv = next(r for r in range(col, n) if A[r][col] != 0)
-        A[col], A[piv] = A[piv], A[col]
-        p = A[col][col]
-        A[col] = [v / p for v in A[col]]
-        for r in range(n):
-            if r != col and A[r][col] != 0:
-                fac = A[r][col]
-                A[r] = [v - fac * w for v, w in zip(A[r], A[col])]
-    return np.array([row[n:] for row in A], dtype=object)
-
-
 def _cheb_mul(X, Y, matmul):
     """2 * (X Y) as Chebyshev series: X (p+1, ...), Y (q+1, ...), product by `matmul`."""
     p, q = len(X) - 1, len(Y) - 1
@@ -209,7 +192,7 @@ def _scaled_model(f, Z, s):
     Dmi = _diag(_frac(1.0 / s))
     Azt = Dm @ Zf @ _frac(Az) @ Zif @ Dmi
     Bzt = Dm @ Zf @ _frac(Bz)
-    return Azt, Bzt, _frac_inv(_frac(f.R))
+    return Azt, Bzt, ktable_coords.inverse(f.R)
 
 
 def _diag(v):

@@ -109,24 +109,24 @@ def adapted_rows(flag, n):
     return out
 
 
-def state_rows(A, B):
-    """The state block Zs (module docstring)."""
+def state_rows(A, B, flag=None):
+    """The state block Zs (module docstring); `flag`: `_flag(A, B)` if already computed."""
     A = np.asarray(A, float)
-    return adapted_rows(_flag(A.tolist(), np.asarray(B, float).tolist()), A.shape[0])
+    if flag is None:
+        flag = _flag(A.tolist(), np.asarray(B, float).tolist())
+    return adapted_rows(flag, A.shape[0])
 
 
-def target_rows(A, B, rows):
+def target_rows(flag, rows):
     """The target block Zt: rows adapted to the flag C V_l of the target's coordinates."""
-    A = np.asarray(A, float)
-    flag = [[[v[i] for i in rows] for v in V] for V in _flag(A.tolist(),
-                                                             np.asarray(B, float).tolist())]
-    return adapted_rows(flag, len(rows))
+    return adapted_rows([[[v[i] for i in rows] for v in V] for V in flag], len(rows))
 
 
 def zmap(A, B, rows):
     """z_table = zmap @ [x0; target; 1] = [Zs x0; Zt (target - C x0); 1] (floats, exact)."""
     n, m = np.asarray(A).shape[0], len(rows)
-    Zs, Zt = state_rows(A, B), target_rows(A, B, rows)
+    flag = _flag(np.asarray(A, float).tolist(), np.asarray(B, float).tolist())
+    Zs, Zt = state_rows(A, B, flag), target_rows(flag, rows)
     N = n + m + 1
     Z = np.zeros((N, N))
     Z[:n, :n] = Zs
@@ -138,12 +138,13 @@ def zmap(A, B, rows):
 
 
 def inverse(Z):
-    """The exact inverse of a float zmap, as a Fraction object array (Gauss-Jordan)."""
+    """The exact inverse of a float matrix (a zmap, R), as a Fraction object array
+    (Gauss-Jordan)."""
     N = Z.shape[0]
     M = [[Fraction(float(Z[i, j])) for j in range(N)] + [Fraction(int(i == j))
                                                          for j in range(N)] for i in range(N)]
     R, piv = _rref(M, 2 * N)
-    assert piv[:N] == list(range(N)), "zmap is singular"
+    assert piv[:N] == list(range(N)), "singular matrix"
     out = np.empty((N, N), dtype=object)
     for i in range(N):
         for j in range(N):
